@@ -1,0 +1,364 @@
+//! Decomposed joint space of one arm (eqs. 6-9): the SVD split `V = [R | N]` of the task
+//! Jacobian, the null basis `Z` of eq. (9) with its time derivative, and the two operators of
+//! eq. (7): `R (J R)^-1` (= `J^+`) and `N (Z N)^-1`.
+//!
+//! Invariants (tested): `J Z^T = 0`; `J R (J R)^-1 = I`; `Z N (Z N)^-1 = I`; eq. (7) rebuilds
+//! `q_dot` from `p_dot = J q_dot` and `n_dot = Z q_dot`. Both operators are independent of the
+//! signs the SVD picks for `R` and `N`.
+//!
+//! Singularity (EQUATIONS.md): for `r = 1` eq. (9) is the generalised cross product of the rows
+//! of `J` and loses rank only with `J`; for `r >= 2` the `-det(J_m) I` block makes `Z` lose rank
+//! where `det(J_m) = 0`. When `sigma_min(J) / sigma_max(J)` (or, for `r >= 2`,
+//! `|det J_m| / sigma_max^m`) falls below [`SingularOptions::cond_threshold`], the fallback uses
+//! the damped pseudo-inverse `sum_k v_k u_k^T sigma_k / (sigma_k^2 + lambda^2)` for
+//! `R (J R)^-1`, the orthonormal `Z = N^T` (so `N (Z N)^-1 = N`) and `Z_dot = 0`, and sets
+//! [`Decomposition::fallback`]. Every output stays finite.
+//!
+//! The SVD is a one-sided Jacobi iteration on a copy of `J` in this workspace: accurate to
+//! machine precision for these small matrices and free of allocation.
+
+use nalgebra::DMatrix;
+
+use crate::arm::MAX_LINKS;
+use crate::model::SingularOptions;
+
+/// Workspace and result of the decomposition of one arm's `m x n` Jacobian.
+#[derive(Debug, Clone)]
+pub struct Decomposition {
+    /// Task dimension `m`.
+    pub m: usize,
+    /// Joint count `n`.
+    pub n: usize,
+    /// Singular values of `J`, descending (`m` entries).
+    pub sigma: Vec<f64>,
+    /// `R` (`n x m`): right singular vectors of the non-zero singular values.
+    pub r_basis: DMatrix<f64>,
+    /// `N` (`n x r`): orthonormal basis of the null space of `J`.
+    pub n_basis: DMatrix<f64>,
+    /// `R (J R)^-1` (`n x m`) = `J^+`; damped in the fallback.
+    pub jpinv: DMatrix<f64>,
+    /// Null basis `Z` (`r x n`) of eq. (9); `N^T` in the fallback.
+    pub z: DMatrix<f64>,
+    /// `Z_dot` (`r x n`); zero in the fallback.
+    pub zdot: DMatrix<f64>,
+    /// `N (Z N)^-1` (`n x r`); `N` in the fallback.
+    pub nzn_inv: DMatrix<f64>,
+    /// `sigma_min / sigma_max` of `J`.
+    pub cond: f64,
+    /// Whether the singular fallback was used.
+    pub fallback: bool,
+    a: DMatrix<f64>,
+    v: DMatrix<f64>,
+}
+
+impl Decomposition {
+    /// Workspace for an `m x n` Jacobian (`m <= n`, `n <= MAX_LINKS`).
+    pub fn new(m: usize, n: usize) -> Decomposition {
+        assert!(m <= n && n <= MAX_LINKS && (m == 2 || m == 3));
+        let r = n - m;
+        Decomposition {
+            m,
+            n,
+            sigma: vec![0.0; m],
+            r_basis: DMatrix::zeros(n, m),
+            n_basis: DMatrix::zeros(n, r),
+            jpinv: DMatrix::zeros(n, m),
+            z: DMatrix::zeros(r, n),
+            zdot: DMatrix::zeros(r, n),
+            nzn_inv: DMatrix::zeros(n, r),
+            cond: 1.0,
+            fallback: false,
+            a: DMatrix::zeros(m, n),
+            v: DMatrix::zeros(n, n),
+        }
+    }
+
+    /// Decompose `j` (`m x n`) with time derivative `jdot`; results in the public fields.
+    pub fn compute(&mut self, j: &DMatrix<f64>, jdot: &DMatrix<f64>, opts: &SingularOptions) {
+        let (m, n) = (self.m, self.n);
+        let r = n - m;
+        self.jacobi_svd(j);
+        // Order columns by singular value (descending).
+        let mut idx = [0usize; MAX_LINKS];
+        let mut sv = [0.0f64; MAX_LINKS];
+        for k in 0..n {
+            idx[k] = k;
+            let mut s = 0.0;
+            for i in 0..m {
+                s += self.a[(i, k)] * self.a[(i, k)];
+            }
+            sv[k] = s.sqrt();
+        }
+        idx[..n].sort_by(|&x, &y| sv[y].total_cmp(&sv[x]));
+        let smax = sv[idx[0]];
+        let smin = sv[idx[m - 1]];
+        for k in 0..m {
+            self.sigma[k] = sv[idx[k]];
+            for i in 0..n {
+                self.r_basis[(i, k)] = self.v[(i, idx[k])];
+            }
+        }
+        for k in 0..r {
+            for i in 0..n {
+                self.n_basis[(i, k)] = self.v[(i, idx[m + k])];
+            }
+        }
+        self.cond = if smax > 0.0 { smin / smax } else { 0.0 };
+
+        // Eq. (9): Z = [J_{n-m}^T adj(J_m)^T | -det(J_m) I_r] and its derivative.
+        let mut jm = [[0.0; 3]; 3];
+        let mut jmd = [[0.0; 3]; 3];
+        for i in 0..m {
+            for c in 0..m {
+                jm[i][c] = j[(i, c)];
+                jmd[i][c] = jdot[(i, c)];
+            }
+        }
+        let (adj, det) = adjugate(&jm, m);
+        let (adjd, detd) = adjugate_dot(&jm, &jmd, m);
+        for row in 0..r {
+            let col = m + row; // column of J_{n-m}
+            // (J_{n-m}^T adj^T)[row, c] = sum_i J[i, col] adj[c][i]
+            for c in 0..m {
+                let mut s = 0.0;
+                let mut sd = 0.0;
+                for i in 0..m {
+                    s += j[(i, col)] * adj[c][i];
+                    sd += jdot[(i, col)] * adj[c][i] + j[(i, col)] * adjd[c][i];
+                }
+                self.z[(row, c)] = s;
+                self.zdot[(row, c)] = sd;
+            }
+            for k in 0..r {
+                self.z[(row, m + k)] = if k == row { -det } else { 0.0 };
+                self.zdot[(row, m + k)] = if k == row { -detd } else { 0.0 };
+            }
+        }
+        let det_rel = if smax > 0.0 {
+            det.abs() / smax.powi(m as i32)
+        } else {
+            0.0
+        };
+        self.fallback =
+            !(self.cond >= opts.cond_threshold) || (r >= 2 && !(det_rel >= opts.cond_threshold));
+
+        // R (J R)^-1 = sum_k v_k u_k^T / sigma_k, u_k = a_k / sigma_k (damped in the fallback).
+        let lambda = opts.damping * smax;
+        for i in 0..n {
+            for c in 0..m {
+                let mut s = 0.0;
+                for k in 0..m {
+                    let sk = sv[idx[k]];
+                    let inv2 = if self.fallback {
+                        1.0 / (sk * sk + lambda * lambda)
+                    } else if sk > 0.0 {
+                        1.0 / (sk * sk)
+                    } else {
+                        0.0
+                    };
+                    // v_k u_k^T / sigma_k = v_k a_k^T / sigma_k^2
+                    s += self.v[(i, idx[k])] * self.a[(c, idx[k])] * inv2;
+                }
+                self.jpinv[(i, c)] = s;
+            }
+        }
+
+        if r == 0 {
+            return;
+        }
+        if self.fallback {
+            // Z = N^T with each row's sign aligned to eq. (9)'s Z where that is non-zero.
+            for row in 0..r {
+                let mut dot = 0.0;
+                for i in 0..n {
+                    dot += self.z[(row, i)] * self.n_basis[(i, row)];
+                }
+                let sgn = if dot < 0.0 { -1.0 } else { 1.0 };
+                for i in 0..n {
+                    self.z[(row, i)] = sgn * self.n_basis[(i, row)];
+                    self.zdot[(row, i)] = 0.0;
+                    self.nzn_inv[(i, row)] = sgn * self.n_basis[(i, row)];
+                }
+            }
+            return;
+        }
+        // N (Z N)^-1 by Gauss-Jordan on the r x r matrix Z N (stack storage).
+        let mut zn = [[0.0; MAX_LINKS]; MAX_LINKS];
+        for a in 0..r {
+            for b in 0..r {
+                let mut s = 0.0;
+                for i in 0..n {
+                    s += self.z[(a, i)] * self.n_basis[(i, b)];
+                }
+                zn[a][b] = s;
+            }
+        }
+        let mut inv = [[0.0; MAX_LINKS]; MAX_LINKS];
+        invert_small(&mut zn, &mut inv, r);
+        for i in 0..n {
+            for b in 0..r {
+                let mut s = 0.0;
+                for a in 0..r {
+                    s += self.n_basis[(i, a)] * inv[a][b];
+                }
+                self.nzn_inv[(i, b)] = s;
+            }
+        }
+    }
+
+    /// One-sided (Hestenes) Jacobi: rotate columns of `A = J` until pairwise orthogonal;
+    /// accumulate the rotations in `V` so that `J V = A`.
+    fn jacobi_svd(&mut self, j: &DMatrix<f64>) {
+        let (m, n) = (self.m, self.n);
+        self.a.copy_from(j);
+        self.v.fill(0.0);
+        for k in 0..n {
+            self.v[(k, k)] = 1.0;
+        }
+        for _sweep in 0..30 {
+            let mut off = 0.0f64;
+            for p in 0..n {
+                for q in (p + 1)..n {
+                    let (mut alpha, mut beta, mut gamma) = (0.0, 0.0, 0.0);
+                    for i in 0..m {
+                        let ap = self.a[(i, p)];
+                        let aq = self.a[(i, q)];
+                        alpha += ap * ap;
+                        beta += aq * aq;
+                        gamma += ap * aq;
+                    }
+                    if gamma == 0.0 || gamma.abs() <= 1e-15 * (alpha * beta).sqrt() {
+                        continue;
+                    }
+                    off = off.max(gamma.abs() / (alpha * beta).sqrt());
+                    let zeta = (beta - alpha) / (2.0 * gamma);
+                    let t = zeta.signum() / (zeta.abs() + (1.0 + zeta * zeta).sqrt());
+                    let c = 1.0 / (1.0 + t * t).sqrt();
+                    let s = c * t;
+                    for i in 0..m {
+                        let ap = self.a[(i, p)];
+                        let aq = self.a[(i, q)];
+                        self.a[(i, p)] = c * ap - s * aq;
+                        self.a[(i, q)] = s * ap + c * aq;
+                    }
+                    for i in 0..n {
+                        let vp = self.v[(i, p)];
+                        let vq = self.v[(i, q)];
+                        self.v[(i, p)] = c * vp - s * vq;
+                        self.v[(i, q)] = s * vp + c * vq;
+                    }
+                }
+            }
+            if off < 1e-15 {
+                break;
+            }
+        }
+    }
+}
+
+/// Adjugate and determinant of the leading `m x m` block (`m` = 2 or 3).
+fn adjugate(a: &[[f64; 3]; 3], m: usize) -> ([[f64; 3]; 3], f64) {
+    let mut adj = [[0.0; 3]; 3];
+    if m == 2 {
+        adj[0][0] = a[1][1];
+        adj[0][1] = -a[0][1];
+        adj[1][0] = -a[1][0];
+        adj[1][1] = a[0][0];
+        (adj, a[0][0] * a[1][1] - a[0][1] * a[1][0])
+    } else {
+        // adj[i][j] = cofactor C_ji
+        for i in 0..3 {
+            for j in 0..3 {
+                let (r0, r1) = others(j);
+                let (c0, c1) = others(i);
+                let minor = a[r0][c0] * a[r1][c1] - a[r0][c1] * a[r1][c0];
+                adj[i][j] = if (i + j) % 2 == 0 { minor } else { -minor };
+            }
+        }
+        let det = a[0][0] * adj[0][0] + a[0][1] * adj[1][0] + a[0][2] * adj[2][0];
+        (adj, det)
+    }
+}
+
+/// Time derivatives of the adjugate and determinant, given `a` and `a_dot`.
+fn adjugate_dot(a: &[[f64; 3]; 3], ad: &[[f64; 3]; 3], m: usize) -> ([[f64; 3]; 3], f64) {
+    let mut adjd = [[0.0; 3]; 3];
+    if m == 2 {
+        adjd[0][0] = ad[1][1];
+        adjd[0][1] = -ad[0][1];
+        adjd[1][0] = -ad[1][0];
+        adjd[1][1] = ad[0][0];
+        let detd = ad[0][0] * a[1][1] + a[0][0] * ad[1][1] - ad[0][1] * a[1][0] - a[0][1] * ad[1][0];
+        (adjd, detd)
+    } else {
+        for i in 0..3 {
+            for j in 0..3 {
+                let (r0, r1) = others(j);
+                let (c0, c1) = others(i);
+                let minor_d = ad[r0][c0] * a[r1][c1] + a[r0][c0] * ad[r1][c1]
+                    - ad[r0][c1] * a[r1][c0]
+                    - a[r0][c1] * ad[r1][c0];
+                adjd[i][j] = if (i + j) % 2 == 0 { minor_d } else { -minor_d };
+            }
+        }
+        let (adj, _) = adjugate(a, 3);
+        // d det = tr(adj(A) A_dot)
+        let mut detd = 0.0;
+        for i in 0..3 {
+            for k in 0..3 {
+                detd += adj[i][k] * ad[k][i];
+            }
+        }
+        (adjd, detd)
+    }
+}
+
+fn others(k: usize) -> (usize, usize) {
+    match k {
+        0 => (1, 2),
+        1 => (0, 2),
+        _ => (0, 1),
+    }
+}
+
+/// Inverse of the leading `r x r` block of `a` into `inv` by Gauss-Jordan with partial
+/// pivoting; `a` is destroyed. A zero pivot leaves zeros (the caller's fallback test runs first).
+fn invert_small(a: &mut [[f64; MAX_LINKS]; MAX_LINKS], inv: &mut [[f64; MAX_LINKS]; MAX_LINKS], r: usize) {
+    for i in 0..r {
+        for k in 0..r {
+            inv[i][k] = if i == k { 1.0 } else { 0.0 };
+        }
+    }
+    for col in 0..r {
+        let mut piv = col;
+        for row in (col + 1)..r {
+            if a[row][col].abs() > a[piv][col].abs() {
+                piv = row;
+            }
+        }
+        a.swap(col, piv);
+        inv.swap(col, piv);
+        let p = a[col][col];
+        if p == 0.0 {
+            for row in inv.iter_mut().take(r) {
+                row[..r].fill(0.0);
+            }
+            return;
+        }
+        for k in 0..r {
+            a[col][k] /= p;
+            inv[col][k] /= p;
+        }
+        for row in 0..r {
+            if row != col {
+                let f = a[row][col];
+                if f != 0.0 {
+                    for k in 0..r {
+                        a[row][k] -= f * a[col][k];
+                        inv[row][k] -= f * inv[col][k];
+                    }
+                }
+            }
+        }
+    }
+}

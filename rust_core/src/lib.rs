@@ -1,0 +1,20 @@
+//! # dualarm-core
+//!
+//! Analytic model and controllers of two cooperating redundant planar arms holding one object,
+//! after "Internal Force-based Coordinated Motion Control of Dual Redundant Manipulator" (the
+//! paper; our reading with its typos fixed is `shared/design/EQUATIONS.md`).
+//!
+//! Modules, one algorithm each: [`model`] (JSON files, validation), [`arm`] (kinematics and
+//! dynamics, eq. 1), [`object`] (`W`, `W^+`, `B`, `B_perp`, `J_o`; eqs. 2-6, 10),
+//! [`decompose`] (`R`, `N`, `Z`; eqs. 7-9). Units are SI, frames are the world plane unless a
+//! name or doc says otherwise, and `F` is always the force the arms apply **on the object**.
+
+#![warn(missing_docs)]
+
+pub mod arm;
+pub mod decompose;
+pub mod error;
+pub mod model;
+pub mod object;
+
+pub use error::{Error, Result};

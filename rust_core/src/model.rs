@@ -1,0 +1,857 @@
+//! Model and scenario files (JSON), validated field by field.
+//!
+//! Units are SI throughout: metres, kilograms, seconds, radians, newtons. The world frame is the
+//! horizontal plane (x right, y up in the figures); gravity is normal to it and does no work.
+//!
+//! A *model* file holds the physical parameters: two arms (base pose, link lengths, masses,
+//! optional per-link inertia about the COM), the object (mass, inertia, half-length `a`, grasp
+//! type) and the contact (`K_stiff`, `D_stiff`, `pad_mass`), plus the reference initial grasp.
+//! A *scenario* file names a model file (relative to itself) and adds the run: duration, period,
+//! object trajectory, desired internal force and the controller with its gains and switches.
+//!
+//! Every accessor records the JSON path it reads, so that any error names the file, the path
+//! (`arms[1].masses[2]`) and the offending value.
+
+use serde_json::Value;
+use std::path::{Path, PathBuf};
+
+use crate::error::{Error, Result};
+
+/// Grasp type of the contacts (EQUATIONS.md, "Notation").
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum GraspType {
+    /// Point contact: force only, task dimension `m = 2` per arm, `B` is 4x1 (compression).
+    Point,
+    /// Rigid grasp: force and moment, `m = 3` per arm, `B` is 6x3 (compression, shear, bending).
+    Rigid,
+}
+
+impl GraspType {
+    /// Task dimension per arm: 2 for a point contact, 3 for a rigid grasp.
+    pub fn task_dim(self) -> usize {
+        match self {
+            GraspType::Point => 2,
+            GraspType::Rigid => 3,
+        }
+    }
+}
+
+/// Parameters of one planar serial arm with revolute joints about z.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ArmParams {
+    /// Base position in the world frame, m.
+    pub base: [f64; 2],
+    /// Base orientation: angle of the first joint's zero direction from world x, rad.
+    pub base_angle: f64,
+    /// Link lengths `l_j`, m (`n` entries).
+    pub lengths: Vec<f64>,
+    /// Link masses `m_j`, kg; each link's COM sits at `l_j / 2` on the link axis.
+    pub masses: Vec<f64>,
+    /// Link inertias about the COM, `I_zz`, kg m^2; a uniform bar `m l^2 / 12` unless overridden.
+    pub inertias: Vec<f64>,
+}
+
+impl ArmParams {
+    /// Number of joints `n`.
+    pub fn n(&self) -> usize {
+        self.lengths.len()
+    }
+}
+
+/// Parameters of the held object.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ObjectParams {
+    /// Mass `m_o`, kg.
+    pub mass: f64,
+    /// Inertia about the centre, `I_o`, kg m^2 (box `m (w^2 + h^2) / 12` unless given).
+    pub inertia: f64,
+    /// Half distance between the two contacts, `a`, m: contacts at body `(-a, 0)` and `(+a, 0)`.
+    pub half_length: f64,
+    /// Box size (width along the grip, height), m; used for drawing and the MuJoCo geometry.
+    pub size: [f64; 2],
+    /// Grasp type.
+    pub grasp: GraspType,
+}
+
+/// Compliant contact parameters (eq. 13).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ContactParams {
+    /// Normal stiffness `K_stiff`, N/m.
+    pub k_stiff: f64,
+    /// Normal damping `D_stiff`, N s/m (0 for the ideal paper contact).
+    pub d_stiff: f64,
+    /// Point mass carried at each tip (the MuJoCo pad), kg (0 for the ideal paper contact).
+    pub pad_mass: f64,
+}
+
+/// Rule and data of the initial grasp, solved by analytic planar IK (`trajectory::initial_grasp`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct GraspParams {
+    /// Initial object pose `(x, y, theta)` in the world, m and rad.
+    pub object_pose: [f64; 3],
+    /// Initial penetration of each tip into the undeformed surface, m (> 0).
+    pub delta_0: f64,
+    /// Per arm, the world angles of links 3..n (n - 2 values each), rad: the redundancy rule.
+    pub tail_angles: [Vec<f64>; 2],
+    /// Per arm, the sign of the elbow angle `q_2` (+1 or -1).
+    pub elbow: [f64; 2],
+}
+
+/// A complete physical model: two arms, object, contact and reference grasp.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Model {
+    /// Name of the model (the file's `name`).
+    pub name: String,
+    /// File the model was read from (or `<string>`).
+    pub file: String,
+    /// The two arms.
+    pub arms: [ArmParams; 2],
+    /// The object.
+    pub object: ObjectParams,
+    /// The contact.
+    pub contact: ContactParams,
+    /// The reference initial grasp.
+    pub grasp: GraspParams,
+}
+
+/// Which controller a scenario runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ControllerKind {
+    /// Resolved-acceleration control with PI internal-force control (eq. 12).
+    Rac,
+    /// Impedance control decoupled in three subspaces (eq. 17).
+    Impedance,
+}
+
+/// Gains and switches of the RAC controller (eq. 12). Scalars act on every component.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RacGains {
+    /// Object pose proportional gain `K_p`, 1/s^2.
+    pub kp: f64,
+    /// Object pose derivative gain `K_d`, 1/s.
+    pub kd: f64,
+    /// Object pose integral gain `K_i`, 1/s^3.
+    pub ki: f64,
+    /// Internal force proportional gain `K_fp`, dimensionless.
+    pub kfp: f64,
+    /// Internal force integral gain `K_fi`, 1/s.
+    pub kfi: f64,
+    /// Null velocity proportional gain `K_null`, 1/s.
+    pub knull: f64,
+    /// Null velocity integral gain `K_null,i`, 1/s^2.
+    pub knull_i: f64,
+    /// Manipulability gradient gain `kappa`, 1/(m^2 s) with `w` in m^2.
+    pub kappa: f64,
+    /// Squeeze damping `K_dI`, 1/s (change 2 of EQUATIONS.md; used when `squeeze_damping`).
+    pub kdi: f64,
+    /// Change 1: pose-error velocity from the tips, `(W W^T)^-1 W J q_dot`, instead of `phi_dot`.
+    pub tip_velocity_feedback: bool,
+    /// Change 2: add `-K_dI B (B^T B)^-1 B^T J q_dot` to the task acceleration.
+    pub squeeze_damping: bool,
+}
+
+impl Default for RacGains {
+    /// The paper's gains (section 3.2) with the two changes of EQUATIONS.md switched on.
+    fn default() -> Self {
+        RacGains {
+            kp: 140.0,
+            kd: 70.0,
+            ki: 50.0,
+            kfp: 5.0,
+            kfi: 30.0,
+            knull: 100.0,
+            knull_i: 10.0,
+            kappa: 100.0,
+            kdi: 90.0,
+            tip_velocity_feedback: true,
+            squeeze_damping: true,
+        }
+    }
+}
+
+/// Gains and switches of the impedance controller (eqs. 14-17).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ImpedanceGains {
+    /// Internal-space inertia `M_I`.
+    pub m_i: f64,
+    /// Internal-space damping `B_I`.
+    pub b_i: f64,
+    /// Internal-space stiffness `K_I`.
+    pub k_i: f64,
+    /// Orthogonal-space inertia `M_O`.
+    pub m_o: f64,
+    /// Orthogonal-space damping `B_O`.
+    pub b_o: f64,
+    /// Orthogonal-space stiffness `K_O`.
+    pub k_o: f64,
+    /// Null-space inertia `M_null`.
+    pub m_null: f64,
+    /// Null-space damping `B_null`.
+    pub b_null: f64,
+    /// Manipulability gradient gain `kappa`.
+    pub kappa: f64,
+    /// Change 3: use `+(f_Id - f_I)` (force on the object); `false` is the printed `-(f_Id - f_I)`.
+    pub corrected_force_sign: bool,
+    /// Use the projection `B (B^T B)^-1` (true) or the printed `B` (false) in the internal term.
+    pub b_projection: bool,
+    /// Push the desired contact points inward by `delta_d = f_Id / K_stiff` (true, EQUATIONS.md).
+    pub push_desired: bool,
+}
+
+impl Default for ImpedanceGains {
+    /// The paper's gains (section 3.3) with the corrections of EQUATIONS.md switched on.
+    fn default() -> Self {
+        ImpedanceGains {
+            m_i: 1.0,
+            b_i: 200.0,
+            k_i: 150.0,
+            m_o: 10.0,
+            b_o: 160.0,
+            k_o: 200.0,
+            m_null: 1.0,
+            b_null: 100.0,
+            kappa: 100.0,
+            corrected_force_sign: true,
+            b_projection: true,
+            push_desired: true,
+        }
+    }
+}
+
+/// Controller settings of a scenario.
+#[derive(Debug, Clone, PartialEq)]
+pub enum ControllerParams {
+    /// RAC (eq. 12).
+    Rac(RacGains),
+    /// Impedance (eq. 17).
+    Impedance(ImpedanceGains),
+}
+
+impl ControllerParams {
+    /// Which controller.
+    pub fn kind(&self) -> ControllerKind {
+        match self {
+            ControllerParams::Rac(_) => ControllerKind::Rac,
+            ControllerParams::Impedance(_) => ControllerKind::Impedance,
+        }
+    }
+}
+
+/// Options of the singularity handling of the decomposition (eq. 9 and its fallback).
+#[derive(Debug, Clone, PartialEq)]
+pub struct SingularOptions {
+    /// Fallback when `sigma_min(J) / sigma_max(J)` drops below this. Small values keep the
+    /// exact eq. 7 longer (better tracking, larger joint rates near the singularity).
+    pub cond_threshold: f64,
+    /// Damping `lambda` of the damped pseudo-inverse `sigma / (sigma^2 + lambda^2)`, in units of
+    /// `sigma_max`. Larger values bound the joint rates more and track worse.
+    pub damping: f64,
+}
+
+impl Default for SingularOptions {
+    fn default() -> Self {
+        SingularOptions {
+            cond_threshold: 1e-3,
+            damping: 1e-2,
+        }
+    }
+}
+
+/// A scenario: model + run settings + controller.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Scenario {
+    /// Name (the file's `name`).
+    pub name: String,
+    /// File the scenario was read from.
+    pub file: String,
+    /// The physical model (from the file that `model` names).
+    pub model: Model,
+    /// Duration of the run, s.
+    pub t_end: f64,
+    /// Control and integration period, s.
+    pub dt: f64,
+    /// Integration sub-steps of the Rust plant per control period (1 = same dt as MuJoCo).
+    pub substeps: usize,
+    /// Goal object pose `(x, y, theta)`, m and rad.
+    pub goal: [f64; 3],
+    /// Start time of the quintic motion, s.
+    pub move_start: f64,
+    /// Duration of the quintic motion, s (then hold).
+    pub move_duration: f64,
+    /// Desired internal force `V_Id` (compression, N; for a rigid grasp also shear N, bending N m).
+    pub v_id: Vec<f64>,
+    /// Ramp time of the desired internal force, s (0 = step at t = 0).
+    pub force_ramp: f64,
+    /// Controller and gains.
+    pub controller: ControllerParams,
+    /// Singularity handling.
+    pub singular: SingularOptions,
+}
+
+/// Path-tracking reader over a JSON value: every failure names file, path and value.
+struct Reader<'a> {
+    file: &'a str,
+}
+
+impl Reader<'_> {
+    fn err(&self, path: &str, value: Option<&Value>, reason: impl Into<String>) -> Error {
+        Error::Model {
+            file: self.file.to_string(),
+            path: path.to_string(),
+            value: value
+                .map(|v| v.to_string())
+                .unwrap_or_else(|| "<missing>".to_string()),
+            reason: reason.into(),
+        }
+    }
+
+    fn field<'v>(&self, obj: &'v Value, path: &str, key: &str) -> Result<&'v Value> {
+        let p = join(path, key);
+        match obj {
+            Value::Object(map) => map
+                .get(key)
+                .ok_or_else(|| self.err(&p, None, "required field is missing")),
+            _ => Err(self.err(path, Some(obj), "expected an object")),
+        }
+    }
+
+    fn opt<'v>(&self, obj: &'v Value, key: &str) -> Option<&'v Value> {
+        match obj {
+            Value::Object(map) => map.get(key).filter(|v| !v.is_null()),
+            _ => None,
+        }
+    }
+
+    fn num(&self, v: &Value, path: &str) -> Result<f64> {
+        let x = v
+            .as_f64()
+            .ok_or_else(|| self.err(path, Some(v), "expected a number"))?;
+        if !x.is_finite() {
+            return Err(self.err(path, Some(v), "must be finite"));
+        }
+        Ok(x)
+    }
+
+    fn f64_at(&self, obj: &Value, path: &str, key: &str) -> Result<f64> {
+        let v = self.field(obj, path, key)?;
+        self.num(v, &join(path, key))
+    }
+
+    fn positive_at(&self, obj: &Value, path: &str, key: &str) -> Result<f64> {
+        let x = self.f64_at(obj, path, key)?;
+        self.positive(x, obj, path, key)
+    }
+
+    fn positive(&self, x: f64, obj: &Value, path: &str, key: &str) -> Result<f64> {
+        if x > 0.0 {
+            Ok(x)
+        } else {
+            Err(self.err(&join(path, key), self.opt(obj, key), "must be positive"))
+        }
+    }
+
+    fn nonneg_at(&self, obj: &Value, path: &str, key: &str) -> Result<f64> {
+        let x = self.f64_at(obj, path, key)?;
+        if x >= 0.0 {
+            Ok(x)
+        } else {
+            Err(self.err(&join(path, key), self.opt(obj, key), "must be >= 0"))
+        }
+    }
+
+    fn opt_f64(&self, obj: &Value, path: &str, key: &str, default: f64) -> Result<f64> {
+        match self.opt(obj, key) {
+            Some(v) => self.num(v, &join(path, key)),
+            None => Ok(default),
+        }
+    }
+
+    fn opt_nonneg(&self, obj: &Value, path: &str, key: &str, default: f64) -> Result<f64> {
+        let x = self.opt_f64(obj, path, key, default)?;
+        if x >= 0.0 {
+            Ok(x)
+        } else {
+            Err(self.err(&join(path, key), self.opt(obj, key), "must be >= 0"))
+        }
+    }
+
+    fn opt_bool(&self, obj: &Value, path: &str, key: &str, default: bool) -> Result<bool> {
+        match self.opt(obj, key) {
+            Some(v) => v
+                .as_bool()
+                .ok_or_else(|| self.err(&join(path, key), Some(v), "expected true or false")),
+            None => Ok(default),
+        }
+    }
+
+    fn array<'v>(&self, v: &'v Value, path: &str) -> Result<&'v Vec<Value>> {
+        v.as_array()
+            .ok_or_else(|| self.err(path, Some(v), "expected an array"))
+    }
+
+    /// Array of numbers; `len` = Some(k) requires exactly k entries.
+    fn nums(&self, v: &Value, path: &str, len: Option<usize>) -> Result<Vec<f64>> {
+        let arr = self.array(v, path)?;
+        if let Some(k) = len {
+            if arr.len() != k {
+                return Err(self.err(
+                    path,
+                    Some(v),
+                    format!("expected {k} numbers, got {}", arr.len()),
+                ));
+            }
+        }
+        arr.iter()
+            .enumerate()
+            .map(|(i, x)| self.num(x, &format!("{path}[{i}]")))
+            .collect()
+    }
+
+    fn nums_at(&self, obj: &Value, path: &str, key: &str, len: Option<usize>) -> Result<Vec<f64>> {
+        let v = self.field(obj, path, key)?;
+        self.nums(v, &join(path, key), len)
+    }
+
+    fn str_at<'v>(&self, obj: &'v Value, path: &str, key: &str) -> Result<&'v str> {
+        let v = self.field(obj, path, key)?;
+        v.as_str()
+            .ok_or_else(|| self.err(&join(path, key), Some(v), "expected a string"))
+    }
+
+    fn arm(&self, v: &Value, path: &str) -> Result<ArmParams> {
+        let base = self.nums_at(v, path, "base", Some(2))?;
+        let base_angle = self.opt_f64(v, path, "base_angle", 0.0)?;
+        let lengths = self.nums_at(v, path, "lengths", None)?;
+        let n = lengths.len();
+        if !(3..=crate::arm::MAX_LINKS).contains(&n) {
+            return Err(self.err(
+                &join(path, "lengths"),
+                self.opt(v, "lengths"),
+                format!(
+                    "a redundant planar arm needs 3..={} links, got {n}",
+                    crate::arm::MAX_LINKS
+                ),
+            ));
+        }
+        let masses = self.nums_at(v, path, "masses", Some(n))?;
+        for (name, vals) in [("lengths", &lengths), ("masses", &masses)] {
+            for (i, x) in vals.iter().enumerate() {
+                if *x <= 0.0 {
+                    return Err(self.err(
+                        &format!("{}[{i}]", join(path, name)),
+                        Some(&Value::from(*x)),
+                        "must be positive",
+                    ));
+                }
+            }
+        }
+        let inertias = match self.opt(v, "inertias") {
+            Some(iv) => {
+                let p = join(path, "inertias");
+                let arr = self.array(iv, &p)?;
+                if arr.len() != n {
+                    return Err(self.err(
+                        &p,
+                        Some(iv),
+                        format!("expected {n} entries (number or null), got {}", arr.len()),
+                    ));
+                }
+                let mut out = Vec::with_capacity(n);
+                for (i, x) in arr.iter().enumerate() {
+                    let bar = masses[i] * lengths[i] * lengths[i] / 12.0;
+                    if x.is_null() {
+                        out.push(bar);
+                    } else {
+                        let xi = self.num(x, &format!("{p}[{i}]"))?;
+                        if xi <= 0.0 {
+                            return Err(self.err(&format!("{p}[{i}]"), Some(x), "must be positive"));
+                        }
+                        out.push(xi);
+                    }
+                }
+                out
+            }
+            None => masses
+                .iter()
+                .zip(&lengths)
+                .map(|(m, l)| m * l * l / 12.0)
+                .collect(),
+        };
+        Ok(ArmParams {
+            base: [base[0], base[1]],
+            base_angle,
+            lengths,
+            masses,
+            inertias,
+        })
+    }
+
+    fn grasp(&self, v: &Value, path: &str, arms: &[ArmParams; 2]) -> Result<GraspParams> {
+        let pose = self.nums_at(v, path, "object_pose", Some(3))?;
+        let delta_0 = self.positive_at(v, path, "delta_0")?;
+        let tails_v = self.field(v, path, "tail_angles")?;
+        let tp = join(path, "tail_angles");
+        let tails = self.array(tails_v, &tp)?;
+        if tails.len() != 2 {
+            return Err(self.err(&tp, Some(tails_v), "expected one array per arm (2)"));
+        }
+        let t0 = self.nums(&tails[0], &format!("{tp}[0]"), Some(arms[0].n() - 2))?;
+        let t1 = self.nums(&tails[1], &format!("{tp}[1]"), Some(arms[1].n() - 2))?;
+        let elbow = self.nums_at(v, path, "elbow", Some(2))?;
+        for (i, e) in elbow.iter().enumerate() {
+            if *e != 1.0 && *e != -1.0 {
+                return Err(self.err(
+                    &format!("{}[{i}]", join(path, "elbow")),
+                    Some(&Value::from(*e)),
+                    "must be +1 or -1",
+                ));
+            }
+        }
+        Ok(GraspParams {
+            object_pose: [pose[0], pose[1], pose[2]],
+            delta_0,
+            tail_angles: [t0, t1],
+            elbow: [elbow[0], elbow[1]],
+        })
+    }
+
+    fn model(&self, root: &Value) -> Result<Model> {
+        let name = self.str_at(root, "", "name")?.to_string();
+        let arms_v = self.field(root, "", "arms")?;
+        let arms_a = self.array(arms_v, "arms")?;
+        if arms_a.len() != 2 {
+            return Err(self.err(
+                "arms",
+                Some(arms_v),
+                format!("expected 2 arms, got {}", arms_a.len()),
+            ));
+        }
+        let arms = [
+            self.arm(&arms_a[0], "arms[0]")?,
+            self.arm(&arms_a[1], "arms[1]")?,
+        ];
+        let ov = self.field(root, "", "object")?;
+        let mass = self.positive_at(ov, "object", "mass")?;
+        let half_length = self.positive_at(ov, "object", "half_length")?;
+        let size = self.nums_at(ov, "object", "size", Some(2))?;
+        for (i, s) in size.iter().enumerate() {
+            if *s <= 0.0 {
+                return Err(self.err(
+                    &format!("object.size[{i}]"),
+                    Some(&Value::from(*s)),
+                    "must be positive",
+                ));
+            }
+        }
+        let inertia = match self.opt(ov, "inertia") {
+            Some(_) => self.positive_at(ov, "object", "inertia")?,
+            None => mass * (size[0] * size[0] + size[1] * size[1]) / 12.0,
+        };
+        let grasp_s = self.str_at(ov, "object", "grasp")?;
+        let grasp = match grasp_s {
+            "point" => GraspType::Point,
+            "rigid" => GraspType::Rigid,
+            _ => {
+                return Err(self.err(
+                    "object.grasp",
+                    self.opt(ov, "grasp"),
+                    "expected \"point\" or \"rigid\"",
+                ))
+            }
+        };
+        let cv = self.field(root, "", "contact")?;
+        let contact = ContactParams {
+            k_stiff: self.positive_at(cv, "contact", "K_stiff")?,
+            d_stiff: self.nonneg_at(cv, "contact", "D_stiff")?,
+            pad_mass: self.nonneg_at(cv, "contact", "pad_mass")?,
+        };
+        let gv = self.field(root, "", "grasp")?;
+        let grasp_p = self.grasp(gv, "grasp", &arms)?;
+        Ok(Model {
+            name,
+            file: self.file.to_string(),
+            arms,
+            object: ObjectParams {
+                mass,
+                inertia,
+                half_length,
+                size: [size[0], size[1]],
+                grasp,
+            },
+            contact,
+            grasp: grasp_p,
+        })
+    }
+
+    fn rac(&self, v: &Value, path: &str) -> Result<RacGains> {
+        let d = RacGains::default();
+        let g = self.opt(v, "gains").cloned().unwrap_or(Value::Null);
+        let gp = join(path, "gains");
+        let s = self.opt(v, "switches").cloned().unwrap_or(Value::Null);
+        let sp = join(path, "switches");
+        Ok(RacGains {
+            kp: self.opt_nonneg(&g, &gp, "K_p", d.kp)?,
+            kd: self.opt_nonneg(&g, &gp, "K_d", d.kd)?,
+            ki: self.opt_nonneg(&g, &gp, "K_i", d.ki)?,
+            kfp: self.opt_nonneg(&g, &gp, "K_fp", d.kfp)?,
+            kfi: self.opt_nonneg(&g, &gp, "K_fi", d.kfi)?,
+            knull: self.opt_nonneg(&g, &gp, "K_null", d.knull)?,
+            knull_i: self.opt_nonneg(&g, &gp, "K_null_i", d.knull_i)?,
+            kappa: self.opt_nonneg(&g, &gp, "kappa", d.kappa)?,
+            kdi: self.opt_nonneg(&g, &gp, "K_dI", d.kdi)?,
+            tip_velocity_feedback: self.opt_bool(
+                &s,
+                &sp,
+                "tip_velocity_feedback",
+                d.tip_velocity_feedback,
+            )?,
+            squeeze_damping: self.opt_bool(&s, &sp, "squeeze_damping", d.squeeze_damping)?,
+        })
+    }
+
+    fn impedance(&self, v: &Value, path: &str) -> Result<ImpedanceGains> {
+        let d = ImpedanceGains::default();
+        let g = self.opt(v, "gains").cloned().unwrap_or(Value::Null);
+        let gp = join(path, "gains");
+        let s = self.opt(v, "switches").cloned().unwrap_or(Value::Null);
+        let sp = join(path, "switches");
+        let pos = |key: &str, def: f64| -> Result<f64> {
+            let x = self.opt_f64(&g, &gp, key, def)?;
+            self.positive(x, &g, &gp, key)
+        };
+        Ok(ImpedanceGains {
+            m_i: pos("M_I", d.m_i)?,
+            b_i: self.opt_nonneg(&g, &gp, "B_I", d.b_i)?,
+            k_i: self.opt_nonneg(&g, &gp, "K_I", d.k_i)?,
+            m_o: pos("M_O", d.m_o)?,
+            b_o: self.opt_nonneg(&g, &gp, "B_O", d.b_o)?,
+            k_o: self.opt_nonneg(&g, &gp, "K_O", d.k_o)?,
+            m_null: pos("M_null", d.m_null)?,
+            b_null: self.opt_nonneg(&g, &gp, "B_null", d.b_null)?,
+            kappa: self.opt_nonneg(&g, &gp, "kappa", d.kappa)?,
+            corrected_force_sign: self.opt_bool(
+                &s,
+                &sp,
+                "corrected_force_sign",
+                d.corrected_force_sign,
+            )?,
+            b_projection: self.opt_bool(&s, &sp, "b_projection", d.b_projection)?,
+            push_desired: self.opt_bool(&s, &sp, "push_desired", d.push_desired)?,
+        })
+    }
+
+    fn scenario(&self, root: &Value, model: Model) -> Result<Scenario> {
+        let name = self.str_at(root, "", "name")?.to_string();
+        let t_end = self.positive_at(root, "", "t_end")?;
+        let dt = self.positive_at(root, "", "dt")?;
+        if dt > t_end {
+            return Err(self.err("dt", self.opt(root, "dt"), "must not exceed t_end"));
+        }
+        let substeps_f = self.opt_f64(root, "", "substeps", 1.0)?;
+        if substeps_f < 1.0 || substeps_f.fract() != 0.0 || substeps_f > 1000.0 {
+            return Err(self.err(
+                "substeps",
+                self.opt(root, "substeps"),
+                "must be an integer in 1..=1000",
+            ));
+        }
+        let tv = self.field(root, "", "trajectory")?;
+        let goal = self.nums_at(tv, "trajectory", "goal", Some(3))?;
+        let move_start = self.opt_nonneg(tv, "trajectory", "start", 0.0)?;
+        let move_duration = self.positive_at(tv, "trajectory", "duration")?;
+        let fv = self.field(root, "", "force")?;
+        let m = model.object.grasp.task_dim();
+        let nb = if m == 2 { 1 } else { 3 };
+        let v_id = self.nums_at(fv, "force", "V_Id", Some(nb))?;
+        let force_ramp = self.opt_nonneg(fv, "force", "ramp_time", 0.0)?;
+        let cv = self.field(root, "", "controller")?;
+        let kind = self.str_at(cv, "controller", "type")?;
+        let controller = match kind {
+            "rac" => ControllerParams::Rac(self.rac(cv, "controller")?),
+            "impedance" => ControllerParams::Impedance(self.impedance(cv, "controller")?),
+            _ => {
+                return Err(self.err(
+                    "controller.type",
+                    self.opt(cv, "type"),
+                    "expected \"rac\" or \"impedance\"",
+                ))
+            }
+        };
+        let sd = SingularOptions::default();
+        let sv = self.opt(root, "singular").cloned().unwrap_or(Value::Null);
+        let singular = SingularOptions {
+            cond_threshold: self.opt_nonneg(&sv, "singular", "cond_threshold", sd.cond_threshold)?,
+            damping: self.opt_nonneg(&sv, "singular", "damping", sd.damping)?,
+        };
+        Ok(Scenario {
+            name,
+            file: self.file.to_string(),
+            model,
+            t_end,
+            dt,
+            substeps: substeps_f as usize,
+            goal: [goal[0], goal[1], goal[2]],
+            move_start,
+            move_duration,
+            v_id,
+            force_ramp,
+            controller,
+            singular,
+        })
+    }
+}
+
+fn join(path: &str, key: &str) -> String {
+    if path.is_empty() {
+        key.to_string()
+    } else {
+        format!("{path}.{key}")
+    }
+}
+
+fn parse_json(text: &str, file: &str) -> Result<Value> {
+    serde_json::from_str(text).map_err(|e| Error::Json {
+        file: file.to_string(),
+        line: e.line(),
+        column: e.column(),
+        reason: e.to_string(),
+    })
+}
+
+fn read_file(path: &Path) -> Result<String> {
+    std::fs::read_to_string(path).map_err(|e| Error::Io {
+        file: path.display().to_string(),
+        reason: e.to_string(),
+    })
+}
+
+impl Model {
+    /// Parse and validate a model from JSON text; `file` names the source in errors.
+    pub fn from_json_str(text: &str, file: &str) -> Result<Model> {
+        let root = parse_json(text, file)?;
+        Reader { file }.model(&root)
+    }
+
+    /// Read, parse and validate a model file.
+    pub fn load(path: impl AsRef<Path>) -> Result<Model> {
+        let path = path.as_ref();
+        let text = read_file(path)?;
+        Model::from_json_str(&text, &path.display().to_string())
+    }
+}
+
+impl Scenario {
+    /// Parse a scenario from JSON text. Its `model` field names a model file, resolved relative
+    /// to `base_dir`; alternatively `model` may hold the model object inline.
+    pub fn from_json_str(text: &str, file: &str, base_dir: &Path) -> Result<Scenario> {
+        let root = parse_json(text, file)?;
+        let r = Reader { file };
+        let mv = r.field(&root, "", "model")?;
+        let model = match mv {
+            Value::String(s) => {
+                let p: PathBuf = base_dir.join(s);
+                Model::load(&p)?
+            }
+            Value::Object(_) => Reader { file }.model(mv).map_err(|e| match e {
+                Error::Model {
+                    file,
+                    path,
+                    value,
+                    reason,
+                } => Error::Model {
+                    file,
+                    path: join("model", &path),
+                    value,
+                    reason,
+                },
+                other => other,
+            })?,
+            _ => {
+                return Err(r.err(
+                    "model",
+                    Some(mv),
+                    "expected a model file name or an inline model object",
+                ))
+            }
+        };
+        r.scenario(&root, model)
+    }
+
+    /// Read, parse and validate a scenario file (and the model file it names).
+    pub fn load(path: impl AsRef<Path>) -> Result<Scenario> {
+        let path = path.as_ref();
+        let text = read_file(path)?;
+        let base = path.parent().unwrap_or_else(|| Path::new("."));
+        Scenario::from_json_str(&text, &path.display().to_string(), base)
+    }
+
+    /// Number of control periods in the run, `round(t_end / dt)`.
+    pub fn steps(&self) -> usize {
+        (self.t_end / self.dt).round() as usize
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    pub(crate) const PAPER: &str = include_str!("../../models/paper.json");
+
+    #[test]
+    fn paper_model_loads() {
+        let m = Model::from_json_str(PAPER, "paper.json").unwrap();
+        assert_eq!(m.arms[0].n(), 3);
+        assert_eq!(m.arms[1].masses, vec![20.0, 10.0, 10.0]);
+        approx::assert_relative_eq!(m.arms[0].inertias[0], 20.0 * 0.09 / 12.0);
+        approx::assert_relative_eq!(m.object.inertia, 2.0 * (0.04 + 0.0025) / 12.0);
+    }
+
+    fn expect_model_err(text: &str, path: &str) -> String {
+        match Model::from_json_str(text, "bad.json") {
+            Err(Error::Model { file, path: p, .. }) => {
+                assert_eq!(file, "bad.json");
+                assert_eq!(p, path);
+                Model::from_json_str(text, "bad.json")
+                    .unwrap_err()
+                    .to_string()
+            }
+            other => panic!("expected a model error at {path}, got {other:?}"),
+        }
+    }
+
+    #[test]
+    fn negative_mass_names_field_and_value() {
+        let text = PAPER.replacen("[20.0, 10.0, 10.0]", "[20.0, -10.0, 10.0]", 1);
+        let msg = expect_model_err(&text, "arms[0].masses[1]");
+        assert!(msg.contains("-10"), "{msg}");
+        assert!(msg.contains("must be positive"), "{msg}");
+    }
+
+    #[test]
+    fn missing_field_is_named() {
+        let text = PAPER.replacen("\"K_stiff\"", "\"K_stif\"", 1);
+        let msg = expect_model_err(&text, "contact.K_stiff");
+        assert!(msg.contains("missing"), "{msg}");
+    }
+
+    #[test]
+    fn wrong_array_length_is_named() {
+        let text = PAPER.replacen("[20.0, 10.0, 10.0]", "[20.0, 10.0]", 1);
+        expect_model_err(&text, "arms[0].masses");
+    }
+
+    #[test]
+    fn wrong_type_is_named() {
+        let text = PAPER.replacen("\"mass\": 2.0", "\"mass\": \"heavy\"", 1);
+        expect_model_err(&text, "object.mass");
+    }
+
+    #[test]
+    fn malformed_json_gives_line() {
+        let err = Model::from_json_str("{\"name\": \"x\",\n  \"arms\": [}", "bad.json").unwrap_err();
+        match err {
+            Error::Json { line, .. } => assert_eq!(line, 2),
+            other => panic!("{other:?}"),
+        }
+    }
+}

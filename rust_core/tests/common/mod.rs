@@ -1,0 +1,98 @@
+//! Shared helpers of the integration tests: random arms and an independent RNEA.
+#![allow(dead_code)]
+
+use dualarm_core::arm::Arm;
+use dualarm_core::model::ArmParams;
+use proptest::prelude::*;
+
+/// A random planar arm: 3..=6 links, lengths 0.1..0.5 m, masses 0.5..20 kg, random base.
+pub fn arb_arm() -> impl Strategy<Value = Arm> {
+    (3usize..=6)
+        .prop_flat_map(|n| {
+            (
+                prop::collection::vec(0.1f64..0.5, n),
+                prop::collection::vec(0.5f64..20.0, n),
+                prop::collection::vec(0.5f64..1.5, n),
+                (-1.0f64..1.0, -1.0f64..1.0, -3.0f64..3.0),
+            )
+        })
+        .prop_map(|(lengths, masses, iscale, (bx, by, beta))| {
+            let inertias = masses
+                .iter()
+                .zip(&lengths)
+                .zip(&iscale)
+                .map(|((m, l), s)| s * m * l * l / 12.0)
+                .collect();
+            Arm::new(ArmParams {
+                base: [bx, by],
+                base_angle: beta,
+                lengths,
+                masses,
+                inertias,
+            })
+        })
+}
+
+/// An arm with a random joint state `(q, q_dot, q_dd)` of matching length.
+pub fn arb_arm_state() -> impl Strategy<Value = (Arm, Vec<f64>, Vec<f64>, Vec<f64>)> {
+    arb_arm().prop_flat_map(|arm| {
+        let n = arm.n();
+        (
+            Just(arm),
+            prop::collection::vec(-3.1f64..3.1, n),
+            prop::collection::vec(-3.0f64..3.0, n),
+            prop::collection::vec(-5.0f64..5.0, n),
+        )
+    })
+}
+
+fn cross(a: [f64; 2], b: [f64; 2]) -> f64 {
+    a[0] * b[1] - a[1] * b[0]
+}
+
+/// Recursive Newton-Euler for the planar chain, written independently of `arm.rs`:
+/// torques for `(q, q_dot, q_dd)` with a point mass `pad` at the tip. No gravity.
+pub fn rnea(arm: &Arm, q: &[f64], qd: &[f64], qdd: &[f64], pad: f64) -> Vec<f64> {
+    let p = &arm.params;
+    let n = arm.n();
+    let mut th = p.base_angle;
+    let (mut w, mut al) = (0.0, 0.0);
+    let mut a_joint = [0.0, 0.0];
+    let mut acom = vec![[0.0; 2]; n];
+    let mut alpha = vec![0.0; n];
+    let mut rc = vec![[0.0; 2]; n];
+    let mut rl = vec![[0.0; 2]; n];
+    for k in 0..n {
+        th += q[k];
+        w += qd[k];
+        al += qdd[k];
+        let u = [th.cos(), th.sin()];
+        let s = [-u[1], u[0]];
+        let l = p.lengths[k];
+        rc[k] = [0.5 * l * u[0], 0.5 * l * u[1]];
+        rl[k] = [l * u[0], l * u[1]];
+        acom[k] = [
+            a_joint[0] + al * 0.5 * l * s[0] - w * w * rc[k][0],
+            a_joint[1] + al * 0.5 * l * s[1] - w * w * rc[k][1],
+        ];
+        a_joint = [
+            a_joint[0] + al * l * s[0] - w * w * rl[k][0],
+            a_joint[1] + al * l * s[1] - w * w * rl[k][1],
+        ];
+        alpha[k] = al;
+    }
+    // Force and moment that link k+1 (or the pad) exerts back: start with the pad.
+    let mut f_next = [pad * a_joint[0], pad * a_joint[1]];
+    let mut n_next = 0.0;
+    let mut tau = vec![0.0; n];
+    for k in (0..n).rev() {
+        let m = p.masses[k];
+        let fm = [m * acom[k][0], m * acom[k][1]];
+        let f = [fm[0] + f_next[0], fm[1] + f_next[1]];
+        let nk = p.inertias[k] * alpha[k] + cross(rc[k], fm) + cross(rl[k], f_next) + n_next;
+        tau[k] = nk;
+        f_next = f;
+        n_next = nk;
+    }
+    tau
+}

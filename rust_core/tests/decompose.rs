@@ -1,0 +1,154 @@
+//! Property tests of `decompose.rs`: eq. (9) null basis, eq. (7) reconstruction, `Z_dot`
+//! against finite differences, and the singular fallback.
+
+mod common;
+
+use approx::assert_abs_diff_eq;
+use common::arb_arm_state;
+use dualarm_core::arm::Arm;
+use dualarm_core::decompose::Decomposition;
+use dualarm_core::model::{ArmParams, SingularOptions};
+use nalgebra::{DMatrix, DVector};
+use proptest::prelude::*;
+
+fn decompose(arm: &Arm, q: &[f64], qd: &[f64], m: usize) -> (DMatrix<f64>, Decomposition) {
+    let n = arm.n();
+    let mut j = DMatrix::zeros(m, n);
+    let mut jd = DMatrix::zeros(m, n);
+    arm.jacobian_into(q, &mut j);
+    arm.jacobian_dot_into(q, qd, &mut jd);
+    let mut d = Decomposition::new(m, n);
+    d.compute(&j, &jd, &SingularOptions::default());
+    (j, d)
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(256))]
+
+    #[test]
+    fn null_basis_and_eq7((arm, q, qd, _qdd) in arb_arm_state(), rigid in any::<bool>()) {
+        let m = if rigid { 3 } else { 2 };
+        let (j, d) = decompose(&arm, &q, &qd, m);
+        prop_assume!(!d.fallback);
+        let n = arm.n();
+        let scale = j.amax().max(1.0);
+        // J Z^T = 0 (eq. 9)
+        assert_abs_diff_eq!((&j * d.z.transpose()).amax() / scale.powi(m as i32), 0.0, epsilon = 1e-13);
+        // J R (J R)^-1 = I and Z N (Z N)^-1 = I
+        assert_abs_diff_eq!((&j * &d.jpinv - DMatrix::<f64>::identity(m, m)).amax(), 0.0, epsilon = 1e-9);
+        if n > m {
+            assert_abs_diff_eq!((&d.z * &d.nzn_inv - DMatrix::<f64>::identity(n - m, n - m)).amax(), 0.0, epsilon = 1e-8);
+        }
+        // J^+ equals nalgebra's pseudo-inverse
+        let pinv = j.clone().pseudo_inverse(1e-14).unwrap();
+        assert_abs_diff_eq!((&d.jpinv - pinv).amax(), 0.0, epsilon = 1e-8);
+        // [R | N] orthogonal
+        let mut v = DMatrix::zeros(n, n);
+        v.columns_mut(0, m).copy_from(&d.r_basis);
+        v.columns_mut(m, n - m).copy_from(&d.n_basis);
+        assert_abs_diff_eq!((v.transpose() * &v - DMatrix::<f64>::identity(n, n)).amax(), 0.0, epsilon = 1e-12);
+        // eq. (7): q_dot = R (J R)^-1 p_dot + N (Z N)^-1 n_dot
+        let qdv = DVector::from_column_slice(&qd);
+        let pd = &j * &qdv;
+        let nd = &d.z * &qdv;
+        let rebuilt = &d.jpinv * pd + &d.nzn_inv * nd;
+        assert_abs_diff_eq!((rebuilt - qdv).amax(), 0.0, epsilon = 1e-9);
+    }
+
+    #[test]
+    fn z_dot_matches_central_differences((arm, q, qd, _qdd) in arb_arm_state(), rigid in any::<bool>()) {
+        let m = if rigid { 3 } else { 2 };
+        let h = 1e-6;
+        let (_, d) = decompose(&arm, &q, &qd, m);
+        prop_assume!(!d.fallback);
+        let qp: Vec<f64> = q.iter().zip(&qd).map(|(a, b)| a + h * b).collect();
+        let qm: Vec<f64> = q.iter().zip(&qd).map(|(a, b)| a - h * b).collect();
+        let (_, dp) = decompose(&arm, &qp, &qd, m);
+        let (_, dm) = decompose(&arm, &qm, &qd, m);
+        let fd = (&dp.z - &dm.z) / (2.0 * h);
+        assert_abs_diff_eq!((&d.zdot - fd).amax(), 0.0, epsilon = 1e-7);
+    }
+}
+
+fn paper_arm() -> Arm {
+    Arm::new(ArmParams {
+        base: [-0.45, 0.0],
+        base_angle: 0.0,
+        lengths: vec![0.3, 0.25, 0.2],
+        masses: vec![20.0, 10.0, 10.0],
+        inertias: vec![0.15, 0.052, 0.033],
+    })
+}
+
+#[test]
+fn z_norm_equals_manipulability_for_r1() {
+    let arm = paper_arm();
+    let q = [0.7, 1.6, -0.9];
+    let (_, d) = decompose(&arm, &q, &[0.0; 3], 2);
+    assert!(!d.fallback);
+    assert_abs_diff_eq!(d.z.norm(), arm.manipulability(&q), epsilon = 1e-14);
+}
+
+#[test]
+fn det_jm_zero_is_harmless_for_r1() {
+    // det(J_m) = cross(tip - p1, tip - p2) vanishes when the tip lies on link 1's line
+    // (l2 sin q2 + l3 sin(q2 + q3) = 0); J itself keeps full rank there.
+    let arm = paper_arm();
+    let q3 = (-(0.25 * 0.5f64.sin()) / 0.2).asin() - 0.5;
+    let q = [0.3, 0.5, q3];
+    let (j, d) = decompose(&arm, &q, &[0.1, 0.2, 0.3], 2);
+    assert!(j.columns(0, 2).determinant().abs() < 1e-12);
+    assert!(!d.fallback, "cond = {}", d.cond);
+    assert_abs_diff_eq!((&j * d.z.transpose()).amax(), 0.0, epsilon = 1e-14);
+    assert!(d.nzn_inv.iter().all(|x| x.is_finite()));
+}
+
+#[test]
+fn stretched_arm_uses_fallback_and_stays_finite() {
+    let arm = paper_arm();
+    for eps in [0.0, 1e-9, 1e-6] {
+        let q = [0.4, eps, -eps];
+        let (j, d) = decompose(&arm, &q, &[1.0, -0.5, 0.2], 2);
+        assert!(d.fallback, "eps = {eps}: cond = {}", d.cond);
+        for v in d.jpinv.iter().chain(d.z.iter()).chain(d.zdot.iter()).chain(d.nzn_inv.iter()) {
+            assert!(v.is_finite());
+        }
+        // Damped pseudo-inverse stays bounded: |J^+| <= 1 / (2 lambda)
+        let lambda = 1e-2 * d.sigma[0];
+        assert!(d.jpinv.norm() <= 1.0 / (2.0 * lambda) + 1e-9);
+        // Z = N^T: still orthogonal to J's rows.
+        assert_abs_diff_eq!((&j * d.z.transpose()).amax(), 0.0, epsilon = 1e-8);
+    }
+}
+
+#[test]
+fn r2_arm_falls_back_where_det_jm_vanishes() {
+    // n = 4, m = 2: Z of eq. (9) has the -det(J_m) I_2 block, rank-deficient at q2 = 0.
+    let arm = Arm::new(ArmParams {
+        base: [0.0, 0.0],
+        base_angle: 0.0,
+        lengths: vec![0.3, 0.25, 0.2, 0.1],
+        masses: vec![5.0; 4],
+        inertias: vec![0.01; 4],
+    });
+    // tip on link 1's line: l2 sin q2 + l3 sin(q2 + q3) + l4 sin(q2 + q3 + q4) = 0
+    let (q2, q4) = (0.5f64, 0.3f64);
+    // solve for q3 by bisection on [-pi, 0]
+    let g = |q3: f64| 0.25 * q2.sin() + 0.2 * (q2 + q3).sin() + 0.1 * (q2 + q3 + q4).sin();
+    let (mut lo, mut hi) = (-3.0, 0.0);
+    for _ in 0..200 {
+        let mid = 0.5 * (lo + hi);
+        if g(lo) * g(mid) <= 0.0 {
+            hi = mid;
+        } else {
+            lo = mid;
+        }
+    }
+    let q = [0.3, q2, 0.5 * (lo + hi), q4];
+    let (j, d) = decompose(&arm, &q, &[0.0; 4], 2);
+    assert!(j.columns(0, 2).determinant().abs() < 1e-12);
+    assert!(d.fallback);
+    assert!(d.nzn_inv.iter().all(|x| x.is_finite()));
+    let (_, d) = decompose(&arm, &[0.3, 1.0, 1.0, -0.5], &[0.0; 4], 2);
+    assert!(!d.fallback);
+}
