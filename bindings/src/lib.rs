@@ -1,1 +1,20 @@
+//! `dualarm._core`: thin PyO3 + numpy bindings of `dualarm-core`. No logic lives here: each
+//! function checks its arguments (shape, length, finiteness), converts, calls the core and maps
+//! its errors onto the exception tree of `dualarm.errors`.
 
+mod convert;
+mod model;
+
+use pyo3::prelude::*;
+
+/// The native module.
+#[pymodule]
+fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    m.add_class::<model::PyModel>()?;
+    m.add_class::<model::PyArm>()?;
+    m.add_class::<model::PyObjectModel>()?;
+    m.add_function(wrap_pyfunction!(model::load_model, m)?)?;
+    m.add_function(wrap_pyfunction!(model::model_from_json, m)?)?;
+    Ok(())
+}

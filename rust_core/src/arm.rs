@@ -186,7 +186,10 @@ impl Arm {
             omega += qd[k];
             let e = u(c.theta[k]);
             let w2 = omega * omega;
-            acom[k] = [acc[0] - 0.5 * l[k] * w2 * e[0], acc[1] - 0.5 * l[k] * w2 * e[1]];
+            acom[k] = [
+                acc[0] - 0.5 * l[k] * w2 * e[0],
+                acc[1] - 0.5 * l[k] * w2 * e[1],
+            ];
             acc = [acc[0] - l[k] * w2 * e[0], acc[1] - l[k] * w2 * e[1]];
         }
         for i in 0..c.n {

@@ -118,7 +118,7 @@ impl Decomposition {
         let (adjd, detd) = adjugate_dot(&jm, &jmd, m);
         for row in 0..r {
             let col = m + row; // column of J_{n-m}
-            // (J_{n-m}^T adj^T)[row, c] = sum_i J[i, col] adj[c][i]
+                               // (J_{n-m}^T adj^T)[row, c] = sum_i J[i, col] adj[c][i]
             for c in 0..m {
                 let mut s = 0.0;
                 let mut sd = 0.0;
@@ -139,8 +139,9 @@ impl Decomposition {
         } else {
             0.0
         };
-        self.fallback =
-            !(self.cond >= opts.cond_threshold) || (r >= 2 && !(det_rel >= opts.cond_threshold));
+        // NaN-safe: a NaN condition also selects the fallback.
+        let below = |x: f64| x.is_nan() || x < opts.cond_threshold;
+        self.fallback = below(self.cond) || (r >= 2 && below(det_rel));
 
         // R (J R)^-1 = sum_k v_k u_k^T / sigma_k, u_k = a_k / sigma_k (damped in the fallback).
         let lambda = opts.damping * smax;
@@ -288,7 +289,8 @@ fn adjugate_dot(a: &[[f64; 3]; 3], ad: &[[f64; 3]; 3], m: usize) -> ([[f64; 3]; 
         adjd[0][1] = -ad[0][1];
         adjd[1][0] = -ad[1][0];
         adjd[1][1] = ad[0][0];
-        let detd = ad[0][0] * a[1][1] + a[0][0] * ad[1][1] - ad[0][1] * a[1][0] - a[0][1] * ad[1][0];
+        let detd =
+            ad[0][0] * a[1][1] + a[0][0] * ad[1][1] - ad[0][1] * a[1][0] - a[0][1] * ad[1][0];
         (adjd, detd)
     } else {
         for i in 0..3 {
@@ -323,7 +325,11 @@ fn others(k: usize) -> (usize, usize) {
 
 /// Inverse of the leading `r x r` block of `a` into `inv` by Gauss-Jordan with partial
 /// pivoting; `a` is destroyed. A zero pivot leaves zeros (the caller's fallback test runs first).
-fn invert_small(a: &mut [[f64; MAX_LINKS]; MAX_LINKS], inv: &mut [[f64; MAX_LINKS]; MAX_LINKS], r: usize) {
+fn invert_small(
+    a: &mut [[f64; MAX_LINKS]; MAX_LINKS],
+    inv: &mut [[f64; MAX_LINKS]; MAX_LINKS],
+    r: usize,
+) {
     for i in 0..r {
         for k in 0..r {
             inv[i][k] = if i == k { 1.0 } else { 0.0 };

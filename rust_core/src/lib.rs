@@ -16,5 +16,6 @@ pub mod decompose;
 pub mod error;
 pub mod model;
 pub mod object;
+pub mod trajectory;
 
 pub use error::{Error, Result};

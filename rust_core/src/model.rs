@@ -464,7 +464,11 @@ impl Reader<'_> {
                     } else {
                         let xi = self.num(x, &format!("{p}[{i}]"))?;
                         if xi <= 0.0 {
-                            return Err(self.err(&format!("{p}[{i}]"), Some(x), "must be positive"));
+                            return Err(self.err(
+                                &format!("{p}[{i}]"),
+                                Some(x),
+                                "must be positive",
+                            ));
                         }
                         out.push(xi);
                     }
@@ -680,7 +684,12 @@ impl Reader<'_> {
         let sd = SingularOptions::default();
         let sv = self.opt(root, "singular").cloned().unwrap_or(Value::Null);
         let singular = SingularOptions {
-            cond_threshold: self.opt_nonneg(&sv, "singular", "cond_threshold", sd.cond_threshold)?,
+            cond_threshold: self.opt_nonneg(
+                &sv,
+                "singular",
+                "cond_threshold",
+                sd.cond_threshold,
+            )?,
             damping: self.opt_nonneg(&sv, "singular", "damping", sd.damping)?,
         };
         Ok(Scenario {
@@ -848,7 +857,8 @@ mod tests {
 
     #[test]
     fn malformed_json_gives_line() {
-        let err = Model::from_json_str("{\"name\": \"x\",\n  \"arms\": [}", "bad.json").unwrap_err();
+        let err =
+            Model::from_json_str("{\"name\": \"x\",\n  \"arms\": [}", "bad.json").unwrap_err();
         match err {
             Error::Json { line, .. } => assert_eq!(line, 2),
             other => panic!("{other:?}"),

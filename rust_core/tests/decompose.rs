@@ -110,7 +110,13 @@ fn stretched_arm_uses_fallback_and_stays_finite() {
         let q = [0.4, eps, -eps];
         let (j, d) = decompose(&arm, &q, &[1.0, -0.5, 0.2], 2);
         assert!(d.fallback, "eps = {eps}: cond = {}", d.cond);
-        for v in d.jpinv.iter().chain(d.z.iter()).chain(d.zdot.iter()).chain(d.nzn_inv.iter()) {
+        for v in d
+            .jpinv
+            .iter()
+            .chain(d.z.iter())
+            .chain(d.zdot.iter())
+            .chain(d.nzn_inv.iter())
+        {
             assert!(v.is_finite());
         }
         // Damped pseudo-inverse stays bounded: |J^+| <= 1 / (2 lambda)

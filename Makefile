@@ -1,0 +1,41 @@
+# The README's two commands: `make validate` (set up, run the paper validation suite, write a
+# report) and `make test` (every check and test). Both create .venv on first use.
+VENV   ?= .venv
+PY     := $(VENV)/bin/python
+STAMP  := $(VENV)/.installed
+SOURCES := $(shell find rust_core/src bindings/src -name '*.rs') Cargo.toml Cargo.lock \
+           rust_core/Cargo.toml bindings/Cargo.toml pyproject.toml
+
+.PHONY: test validate lint rust-test py-test bench clean mjcf
+
+$(STAMP): $(SOURCES)
+	test -x $(PY) || python3 -m venv $(VENV)
+	$(PY) -m pip install -q -e '.[dev]'
+	touch $(STAMP)
+
+lint: $(STAMP)
+	cargo fmt --all -- --check
+	cargo clippy --all-targets --release -- -D warnings
+	$(VENV)/bin/ruff check validate tests
+	$(VENV)/bin/ruff format --check validate tests
+
+rust-test:
+	cargo test --release -p dualarm-core
+
+py-test: $(STAMP)
+	$(PY) -m pytest -q
+
+test: lint rust-test py-test
+
+validate: $(STAMP)
+	$(VENV)/bin/dualarm validate --suite paper
+
+mjcf: $(STAMP)
+	$(VENV)/bin/dualarm mjcf models/paper.json --variant pads -o mjcf/paper_pads.xml
+	$(VENV)/bin/dualarm mjcf models/paper.json --variant contact -o mjcf/paper_contact.xml
+
+bench: $(STAMP)
+	cargo bench -p dualarm-core
+
+clean:
+	rm -rf $(VENV) target reports/paper

@@ -1,0 +1,182 @@
+//! Input adapters (list, tuple or ndarray in; checked length and finiteness) and the mapping of
+//! `dualarm_core::Error` onto the Python exception tree of `dualarm.errors`.
+
+use dualarm_core::Error;
+use nalgebra::DMatrix;
+use numpy::ndarray::Array2;
+use numpy::{IntoPyArray, PyArray1, PyArray2, PyReadonlyArray1};
+use pyo3::exceptions::PyValueError;
+use pyo3::prelude::*;
+use pyo3::IntoPyObjectExt;
+
+/// Build the Python exception for a core error: the class of `dualarm.errors` named by the
+/// variant, with the structured fields as attributes. Falls back to `ValueError` if the Python
+/// package is not importable (bare `_core` use).
+pub fn core_err(py: Python<'_>, e: Error) -> PyErr {
+    let msg = e.to_string();
+    let (cls, attrs): (&str, Vec<(&str, Py<PyAny>)>) = match &e {
+        Error::Io { file, reason } => (
+            "ModelError",
+            vec![
+                ("file", o(py, file.clone())),
+                ("reason", o(py, reason.clone())),
+            ],
+        ),
+        Error::Json {
+            file,
+            line,
+            column,
+            reason,
+        } => (
+            "ModelError",
+            vec![
+                ("file", o(py, file.clone())),
+                ("line", o(py, line)),
+                ("column", o(py, column)),
+                ("reason", o(py, reason.clone())),
+            ],
+        ),
+        Error::Model {
+            file,
+            path,
+            value,
+            reason,
+        } => (
+            "ModelError",
+            vec![
+                ("file", o(py, file.clone())),
+                ("path", o(py, path.clone())),
+                ("value", o(py, value.clone())),
+                ("reason", o(py, reason.clone())),
+            ],
+        ),
+        Error::Unreachable { arm, distance, .. } => (
+            "UnreachableError",
+            vec![("arm", o(py, arm)), ("distance", o(py, distance))],
+        ),
+        Error::NonFinite { what, index } => (
+            "NonFiniteError",
+            vec![("what", o(py, what.clone())), ("index", o(py, index))],
+        ),
+        Error::Dimension {
+            what,
+            expected,
+            got,
+        } => (
+            "DimensionError",
+            vec![
+                ("what", o(py, what.clone())),
+                ("expected", o(py, expected)),
+                ("got", o(py, got)),
+            ],
+        ),
+        Error::Simulation { t, .. } => ("SimulationError", vec![("t", o(py, t))]),
+        _ => ("DualArmError", vec![]),
+    };
+    let build = || -> PyResult<PyErr> {
+        let module = py.import("dualarm.errors")?;
+        let class = module.getattr(cls)?;
+        let inst = class.call1((msg.clone(),))?;
+        for (k, v) in attrs {
+            inst.setattr(k, v)?;
+        }
+        Ok(PyErr::from_value(inst))
+    };
+    build().unwrap_or_else(|_| PyValueError::new_err(msg))
+}
+
+fn o<'py, T: IntoPyObject<'py>>(py: Python<'py>, x: T) -> Py<PyAny> {
+    x.into_bound_py_any(py)
+        .map(|b| b.unbind())
+        .unwrap_or_else(|_| py.None())
+}
+
+/// Extension to map `dualarm_core::Result` into `PyResult`.
+pub trait IntoPy<T> {
+    /// Convert the core error into the matching Python exception.
+    fn py_err(self, py: Python<'_>) -> PyResult<T>;
+}
+
+impl<T> IntoPy<T> for dualarm_core::Result<T> {
+    fn py_err(self, py: Python<'_>) -> PyResult<T> {
+        self.map_err(|e| core_err(py, e))
+    }
+}
+
+/// Read a 1-D float argument (ndarray, list or tuple) of exactly `len` finite entries into
+/// `out`. Shape or length mismatches raise `dualarm.DimensionError` (a `ValueError`) saying
+/// expected vs got; NaN or inf raise `dualarm.NonFiniteError`.
+pub fn read_vec(
+    py: Python<'_>,
+    obj: &Bound<'_, PyAny>,
+    name: &str,
+    out: &mut [f64],
+) -> PyResult<()> {
+    let len = out.len();
+    if let Ok(arr) = obj.extract::<PyReadonlyArray1<'_, f64>>() {
+        let a = arr.as_array();
+        if a.len() != len {
+            return Err(dim_err(py, name, len, a.len()));
+        }
+        for (o, v) in out.iter_mut().zip(a.iter()) {
+            *o = *v;
+        }
+    } else {
+        let v: Vec<f64> = match obj.extract::<Vec<f64>>() {
+            Ok(v) => v,
+            Err(_) => {
+                let shape = obj
+                    .getattr("shape")
+                    .map(|s| s.to_string())
+                    .unwrap_or_else(|_| obj.get_type().to_string());
+                return Err(core_err(
+                    py,
+                    Error::Dimension {
+                        what: format!("{name} (expected a 1-D array of floats, got {shape})"),
+                        expected: len,
+                        got: 0,
+                    },
+                ));
+            }
+        };
+        if v.len() != len {
+            return Err(dim_err(py, name, len, v.len()));
+        }
+        out.copy_from_slice(&v);
+    }
+    dualarm_core::error::check_finite(name, out).py_err(py)
+}
+
+/// `read_vec` into a new `Vec`.
+pub fn vec_arg(
+    py: Python<'_>,
+    obj: &Bound<'_, PyAny>,
+    name: &str,
+    len: usize,
+) -> PyResult<Vec<f64>> {
+    let mut v = vec![0.0; len];
+    read_vec(py, obj, name, &mut v)?;
+    Ok(v)
+}
+
+fn dim_err(py: Python<'_>, name: &str, expected: usize, got: usize) -> PyErr {
+    core_err(
+        py,
+        Error::Dimension {
+            what: name.to_string(),
+            expected,
+            got,
+        },
+    )
+}
+
+/// A `DMatrix` as a new 2-D numpy array (row-major copy).
+pub fn mat_to_py<'py>(py: Python<'py>, m: &DMatrix<f64>) -> Bound<'py, PyArray2<f64>> {
+    let a = Array2::from_shape_fn((m.nrows(), m.ncols()), |(i, j)| m[(i, j)]);
+    a.into_pyarray(py)
+}
+
+/// A slice as a new 1-D numpy array.
+pub fn vec_to_py<'py>(py: Python<'py>, v: &[f64]) -> Bound<'py, PyArray1<f64>> {
+    PyArray1::from_slice(py, v)
+}

@@ -1,0 +1,465 @@
+//! Python classes over the core model: `Model`, `Arm`, `Object` (thin: checks, converts, calls).
+
+use std::sync::Arc;
+
+use dualarm_core::arm::Arm;
+use dualarm_core::decompose::Decomposition;
+use dualarm_core::model::{GraspType, Model, SingularOptions};
+use dualarm_core::object::Object;
+use dualarm_core::trajectory::initial_grasp;
+use nalgebra::DMatrix;
+use numpy::{PyArray1, PyArray2};
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+
+/// Three 1-D arrays (q1, q2, phi).
+type Arrays3<'py> = (
+    Bound<'py, PyArray1<f64>>,
+    Bound<'py, PyArray1<f64>>,
+    Bound<'py, PyArray1<f64>>,
+);
+
+use crate::convert::{mat_to_py, vec_arg, vec_to_py, IntoPy};
+
+/// A physical model loaded from JSON: two arms, the object, the contact, the reference grasp.
+#[pyclass(name = "Model", module = "dualarm._core", frozen)]
+pub struct PyModel {
+    pub inner: Arc<Model>,
+}
+
+#[pymethods]
+impl PyModel {
+    /// Model name (the file's `name`).
+    #[getter]
+    fn name(&self) -> String {
+        self.inner.name.clone()
+    }
+
+    /// File the model was read from.
+    #[getter]
+    fn file(&self) -> String {
+        self.inner.file.clone()
+    }
+
+    /// The two arms, `[Arm, Arm]`.
+    #[getter]
+    fn arms(&self) -> Vec<PyArm> {
+        (0..2)
+            .map(|i| PyArm {
+                arm: Arm::new(self.inner.arms[i].clone()),
+                index: i,
+                pad_mass: self.inner.contact.pad_mass,
+            })
+            .collect()
+    }
+
+    /// The object.
+    #[getter]
+    fn object(&self) -> PyObjectModel {
+        PyObjectModel {
+            obj: Object::new(self.inner.object.clone()),
+        }
+    }
+
+    /// Contact parameters: `{"K_stiff": N/m, "D_stiff": N s/m, "pad_mass": kg}`.
+    #[getter]
+    fn contact<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let d = PyDict::new(py);
+        let c = &self.inner.contact;
+        d.set_item("K_stiff", c.k_stiff)?;
+        d.set_item("D_stiff", c.d_stiff)?;
+        d.set_item("pad_mass", c.pad_mass)?;
+        Ok(d)
+    }
+
+    /// Reference grasp: `{"object_pose", "delta_0", "tail_angles", "elbow"}` as in the file.
+    #[getter]
+    fn grasp<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let d = PyDict::new(py);
+        let g = &self.inner.grasp;
+        d.set_item("object_pose", g.object_pose.to_vec())?;
+        d.set_item("delta_0", g.delta_0)?;
+        d.set_item(
+            "tail_angles",
+            vec![g.tail_angles[0].clone(), g.tail_angles[1].clone()],
+        )?;
+        d.set_item("elbow", g.elbow.to_vec())?;
+        Ok(d)
+    }
+
+    /// Initial grasp by analytic planar IK (tips on the contact points pushed in by `delta_0`):
+    /// returns `(q1, q2, phi0)` as numpy arrays (rad, rad, (m, m, rad)). Raises
+    /// `UnreachableError` if an arm cannot reach.
+    fn initial_grasp<'py>(&self, py: Python<'py>) -> PyResult<Arrays3<'py>> {
+        let (qs, phi) = initial_grasp(&self.inner, &self.inner.grasp).py_err(py)?;
+        Ok((
+            vec_to_py(py, &qs[0]),
+            vec_to_py(py, &qs[1]),
+            vec_to_py(py, &phi),
+        ))
+    }
+
+    fn __repr__(&self) -> String {
+        format!(
+            "Model({:?}, n = [{}, {}])",
+            self.inner.name,
+            self.inner.arms[0].n(),
+            self.inner.arms[1].n()
+        )
+    }
+}
+
+/// One planar arm: kinematics and dynamics in the world frame (SI units; eq. 1).
+#[pyclass(name = "Arm", module = "dualarm._core", frozen)]
+#[derive(Clone)]
+pub struct PyArm {
+    pub arm: Arm,
+    pub index: usize,
+    pub pad_mass: f64,
+}
+
+impl PyArm {
+    fn q(&self, py: Python<'_>, q: &Bound<'_, PyAny>) -> PyResult<Vec<f64>> {
+        vec_arg(py, q, "q", self.arm.n())
+    }
+    fn qd(&self, py: Python<'_>, qd: &Bound<'_, PyAny>) -> PyResult<Vec<f64>> {
+        vec_arg(py, qd, "qd", self.arm.n())
+    }
+}
+
+#[pymethods]
+impl PyArm {
+    /// Number of joints.
+    #[getter]
+    fn n(&self) -> usize {
+        self.arm.n()
+    }
+    /// Arm index (0 or 1).
+    #[getter]
+    fn index(&self) -> usize {
+        self.index
+    }
+    /// Base position (world), m.
+    #[getter]
+    fn base(&self) -> Vec<f64> {
+        self.arm.params.base.to_vec()
+    }
+    /// Base angle, rad.
+    #[getter]
+    fn base_angle(&self) -> f64 {
+        self.arm.params.base_angle
+    }
+    /// Link lengths, m.
+    #[getter]
+    fn lengths(&self) -> Vec<f64> {
+        self.arm.params.lengths.clone()
+    }
+    /// Link masses, kg.
+    #[getter]
+    fn masses(&self) -> Vec<f64> {
+        self.arm.params.masses.clone()
+    }
+    /// Link inertias about the COM (z), kg m^2.
+    #[getter]
+    fn inertias(&self) -> Vec<f64> {
+        self.arm.params.inertias.clone()
+    }
+    /// Pad (tip point) mass of the model's contact, kg.
+    #[getter]
+    fn pad_mass(&self) -> f64 {
+        self.pad_mass
+    }
+
+    /// Tip pose `(x, y, theta_n)`: position in m (world), last link's world angle in rad.
+    fn tip<'py>(
+        &self,
+        py: Python<'py>,
+        q: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let q = self.q(py, q)?;
+        Ok(vec_to_py(py, &self.arm.tip(&q)))
+    }
+
+    /// World positions of the joints and the tip, `(n + 1, 2)`, m.
+    fn joint_positions<'py>(
+        &self,
+        py: Python<'py>,
+        q: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let q = self.q(py, q)?;
+        let n = self.arm.n();
+        let mut pts = vec![[0.0; 2]; n + 1];
+        self.arm.joint_positions(&q, &mut pts);
+        let m = DMatrix::from_fn(n + 1, 2, |i, j| pts[i][j]);
+        Ok(mat_to_py(py, &m))
+    }
+
+    /// Tip Jacobian `J` (`rows x n`; rows = 2 position, 3 adds the tip angle), world frame.
+    #[pyo3(signature = (q, rows = 2))]
+    fn jacobian<'py>(
+        &self,
+        py: Python<'py>,
+        q: &Bound<'py, PyAny>,
+        rows: usize,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        check_rows(rows)?;
+        let q = self.q(py, q)?;
+        let mut j = DMatrix::zeros(rows, self.arm.n());
+        self.arm.jacobian_into(&q, &mut j);
+        Ok(mat_to_py(py, &j))
+    }
+
+    /// `J_dot(q, q_dot)` (`rows x n`), world frame, 1/s.
+    #[pyo3(signature = (q, qd, rows = 2))]
+    fn jacobian_dot<'py>(
+        &self,
+        py: Python<'py>,
+        q: &Bound<'py, PyAny>,
+        qd: &Bound<'py, PyAny>,
+        rows: usize,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        check_rows(rows)?;
+        let (q, qd) = (self.q(py, q)?, self.qd(py, qd)?);
+        let mut j = DMatrix::zeros(rows, self.arm.n());
+        self.arm.jacobian_dot_into(&q, &qd, &mut j);
+        Ok(mat_to_py(py, &j))
+    }
+
+    /// `J_dot q_dot` of the tip position (2), m/s^2, world frame.
+    fn jdot_qdot<'py>(
+        &self,
+        py: Python<'py>,
+        q: &Bound<'py, PyAny>,
+        qd: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let (q, qd) = (self.q(py, q)?, self.qd(py, qd)?);
+        Ok(vec_to_py(py, &self.arm.jdot_qdot(&q, &qd)))
+    }
+
+    /// Joint-space inertia `M(q)` (`n x n`, kg m^2) of eq. (1). `pad_mass` (kg) adds a point
+    /// mass at the tip; default 0 (the bare arm, as MuJoCo's arm bodies).
+    #[pyo3(signature = (q, pad_mass = 0.0))]
+    fn mass_matrix<'py>(
+        &self,
+        py: Python<'py>,
+        q: &Bound<'py, PyAny>,
+        pad_mass: f64,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let q = self.q(py, q)?;
+        let mut m = DMatrix::zeros(self.arm.n(), self.arm.n());
+        self.arm.mass_matrix_into(&q, pad_mass, &mut m);
+        Ok(mat_to_py(py, &m))
+    }
+
+    /// Bias torques `h(q, q_dot)` (`n`, N m): Coriolis and centrifugal, no gravity (eq. 1).
+    #[pyo3(signature = (q, qd, pad_mass = 0.0))]
+    fn bias<'py>(
+        &self,
+        py: Python<'py>,
+        q: &Bound<'py, PyAny>,
+        qd: &Bound<'py, PyAny>,
+        pad_mass: f64,
+    ) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let (q, qd) = (self.q(py, q)?, self.qd(py, qd)?);
+        let mut h = vec![0.0; self.arm.n()];
+        self.arm.bias_into(&q, &qd, pad_mass, &mut h);
+        Ok(vec_to_py(py, &h))
+    }
+
+    /// Manipulability `w = sqrt(det(J J^T))` of the tip position rows, m^2.
+    fn manipulability(&self, py: Python<'_>, q: &Bound<'_, PyAny>) -> PyResult<f64> {
+        let q = self.q(py, q)?;
+        Ok(self.arm.manipulability(&q))
+    }
+
+    /// Gradient `dw/dq` (`n`), m^2/rad (analytic).
+    fn manipulability_grad<'py>(
+        &self,
+        py: Python<'py>,
+        q: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let q = self.q(py, q)?;
+        let mut g = vec![0.0; self.arm.n()];
+        self.arm.manipulability_grad(&q, &mut g);
+        Ok(vec_to_py(py, &g))
+    }
+
+    /// Hessian of `w` (`n x n`), central differences of the analytic gradient.
+    fn manipulability_hessian<'py>(
+        &self,
+        py: Python<'py>,
+        q: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let q = self.q(py, q)?;
+        let mut h = DMatrix::zeros(self.arm.n(), self.arm.n());
+        self.arm.manipulability_hessian_into(&q, &mut h);
+        Ok(mat_to_py(py, &h))
+    }
+
+    /// Decomposed joint space (eqs. 7, 9) at `(q, q_dot)` for task dimension `rows`:
+    /// dict with `R`, `N`, `Z`, `Z_dot`, `Jpinv` (= R (J R)^-1), `NZN_inv` (= N (Z N)^-1),
+    /// `sigma`, `cond`, `fallback`.
+    #[pyo3(signature = (q, qd, rows = 2))]
+    fn decompose<'py>(
+        &self,
+        py: Python<'py>,
+        q: &Bound<'py, PyAny>,
+        qd: &Bound<'py, PyAny>,
+        rows: usize,
+    ) -> PyResult<Bound<'py, PyDict>> {
+        check_rows(rows)?;
+        let (q, qd) = (self.q(py, q)?, self.qd(py, qd)?);
+        let n = self.arm.n();
+        let mut j = DMatrix::zeros(rows, n);
+        let mut jd = DMatrix::zeros(rows, n);
+        self.arm.jacobian_into(&q, &mut j);
+        self.arm.jacobian_dot_into(&q, &qd, &mut jd);
+        let mut d = Decomposition::new(rows, n);
+        d.compute(&j, &jd, &SingularOptions::default());
+        let out = PyDict::new(py);
+        out.set_item("R", mat_to_py(py, &d.r_basis))?;
+        out.set_item("N", mat_to_py(py, &d.n_basis))?;
+        out.set_item("Z", mat_to_py(py, &d.z))?;
+        out.set_item("Z_dot", mat_to_py(py, &d.zdot))?;
+        out.set_item("Jpinv", mat_to_py(py, &d.jpinv))?;
+        out.set_item("NZN_inv", mat_to_py(py, &d.nzn_inv))?;
+        out.set_item("sigma", vec_to_py(py, &d.sigma))?;
+        out.set_item("cond", d.cond)?;
+        out.set_item("fallback", d.fallback)?;
+        Ok(out)
+    }
+
+    fn __repr__(&self) -> String {
+        format!(
+            "Arm(index = {}, n = {}, lengths = {:?})",
+            self.index,
+            self.arm.n(),
+            self.arm.params.lengths
+        )
+    }
+}
+
+fn check_rows(rows: usize) -> PyResult<()> {
+    if rows == 2 || rows == 3 {
+        Ok(())
+    } else {
+        Err(pyo3::exceptions::PyValueError::new_err(format!(
+            "rows: expected 2 or 3, got {rows}"
+        )))
+    }
+}
+
+/// The held object: `W`, `W^+`, `B`, `B_perp`, `J_o`, `J_o_dot` (eqs. 3-6, 10) at a pose.
+#[pyclass(name = "Object", module = "dualarm._core", frozen)]
+pub struct PyObjectModel {
+    pub obj: Object,
+}
+
+#[pymethods]
+impl PyObjectModel {
+    /// Mass `m_o`, kg.
+    #[getter]
+    fn mass(&self) -> f64 {
+        self.obj.params.mass
+    }
+    /// Inertia `I_o` about the centre, kg m^2.
+    #[getter]
+    fn inertia(&self) -> f64 {
+        self.obj.params.inertia
+    }
+    /// Half distance between the contacts `a`, m.
+    #[getter]
+    fn half_length(&self) -> f64 {
+        self.obj.params.half_length
+    }
+    /// Box size (along the grip, across), m.
+    #[getter]
+    fn size(&self) -> Vec<f64> {
+        self.obj.params.size.to_vec()
+    }
+    /// Grasp type, `"point"` or `"rigid"`.
+    #[getter]
+    fn grasp(&self) -> &'static str {
+        match self.obj.params.grasp {
+            GraspType::Point => "point",
+            GraspType::Rigid => "rigid",
+        }
+    }
+
+    /// Grasp matrix `W` (`3 x 2m`) at orientation `theta` (rad), eq. (4).
+    fn grasp_matrix<'py>(&self, py: Python<'py>, theta: f64) -> Bound<'py, PyArray2<f64>> {
+        mat_to_py(py, &self.w(theta))
+    }
+    /// `W^+ = W^T (W W^T)^-1` (`2m x 3`), eq. (3).
+    fn grasp_pinv<'py>(&self, py: Python<'py>, theta: f64) -> Bound<'py, PyArray2<f64>> {
+        let w = self.w(theta);
+        let mut p = DMatrix::zeros(w.ncols(), 3);
+        self.obj.grasp_pinv_into(&w, &mut p);
+        mat_to_py(py, &p)
+    }
+    /// Internal-force basis `B` (`2m x k`, `W B = 0`), eq. (5).
+    fn internal_basis<'py>(&self, py: Python<'py>, theta: f64) -> Bound<'py, PyArray2<f64>> {
+        let mut b = DMatrix::zeros(2 * self.obj.m(), self.obj.n_internal());
+        self.obj.internal_basis_into(theta, &mut b);
+        mat_to_py(py, &b)
+    }
+    /// `B_perp`: orthonormal basis of `range(W^T)` (`2m x 3`).
+    fn complement_basis<'py>(&self, py: Python<'py>, theta: f64) -> Bound<'py, PyArray2<f64>> {
+        let w = self.w(theta);
+        let mut b = DMatrix::zeros(w.ncols(), 3);
+        self.obj.complement_basis_into(&w, &mut b);
+        mat_to_py(py, &b)
+    }
+    /// Contact Jacobian `J_o` (`2m x 3`, = `W^T`), eq. (6).
+    fn contact_jacobian<'py>(&self, py: Python<'py>, theta: f64) -> Bound<'py, PyArray2<f64>> {
+        let mut j = DMatrix::zeros(2 * self.obj.m(), 3);
+        self.obj.contact_jacobian_into(theta, &mut j);
+        mat_to_py(py, &j)
+    }
+    /// `J_o_dot` (`2m x 3`) at `theta` with rate `theta_dot`, eq. (10).
+    fn contact_jacobian_dot<'py>(
+        &self,
+        py: Python<'py>,
+        theta: f64,
+        theta_dot: f64,
+    ) -> Bound<'py, PyArray2<f64>> {
+        let mut j = DMatrix::zeros(2 * self.obj.m(), 3);
+        self.obj.contact_jacobian_dot_into(theta, theta_dot, &mut j);
+        mat_to_py(py, &j)
+    }
+    /// World contact points (2 x 2) of pose `phi`, pushed inward by `depth` (m, default 0).
+    #[pyo3(signature = (phi, depth = 0.0))]
+    fn contact_points<'py>(
+        &self,
+        py: Python<'py>,
+        phi: &Bound<'py, PyAny>,
+        depth: f64,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let phi = vec_arg(py, phi, "phi", 3)?;
+        let p = self.obj.contact_points(&phi, depth);
+        Ok(mat_to_py(py, &DMatrix::from_fn(2, 2, |i, j| p[i][j])))
+    }
+}
+
+impl PyObjectModel {
+    fn w(&self, theta: f64) -> DMatrix<f64> {
+        let mut w = DMatrix::zeros(3, 2 * self.obj.m());
+        self.obj.grasp_matrix_into(theta, &mut w);
+        w
+    }
+}
+
+/// Load and validate a model file. Raises `ModelError` naming file, JSON path and value.
+#[pyfunction]
+pub fn load_model(py: Python<'_>, path: std::path::PathBuf) -> PyResult<PyModel> {
+    let m = Model::load(&path).py_err(py)?;
+    Ok(PyModel { inner: Arc::new(m) })
+}
+
+/// Parse and validate a model from JSON text; `file` names the source in errors.
+#[pyfunction]
+#[pyo3(signature = (text, file = "<string>"))]
+pub fn model_from_json(py: Python<'_>, text: &str, file: &str) -> PyResult<PyModel> {
+    let m = Model::from_json_str(text, file).py_err(py)?;
+    Ok(PyModel { inner: Arc::new(m) })
+}

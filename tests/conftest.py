@@ -1,0 +1,15 @@
+"""Shared fixtures: the repository paths and the paper model."""
+
+from pathlib import Path
+
+import dualarm
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+MODELS = ROOT / "models"
+
+
+@pytest.fixture(scope="session")
+def paper_model():
+    """The reference model of EQUATIONS.md."""
+    return dualarm.load_model(MODELS / "paper.json")

@@ -1,0 +1,68 @@
+"""Checks with budgets and severities, and the budget file ``tolerances.json``.
+
+A check holds its value, its budget (already scaled by ``DUALARM_TOL_SCALE`` or
+``--tol-scale``) and a severity: ``pass`` (value <= budget), ``warn`` (<= 2 x budget) or
+``fail`` (beyond, or not finite). Reports print the value next to the budget.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+TOLERANCES_FILE = Path(__file__).with_name("tolerances.json")
+
+
+def tol_scale(override: float | None = None) -> float:
+    """The budget scale: ``override`` if given, else ``$DUALARM_TOL_SCALE``, else 1."""
+    if override is not None:
+        s = float(override)
+    else:
+        raw = os.environ.get("DUALARM_TOL_SCALE", "1")
+        try:
+            s = float(raw)
+        except ValueError as e:
+            raise ValueError(f"DUALARM_TOL_SCALE = {raw!r}: not a number") from e
+    if not (s > 0 and math.isfinite(s)):
+        raise ValueError(f"tolerance scale = {s}: must be a positive finite number")
+    return s
+
+
+def load_tolerances(path: Path = TOLERANCES_FILE) -> dict:
+    """The budget file as a dict."""
+    return json.loads(Path(path).read_text())
+
+
+@dataclass
+class Check:
+    """One validation check: ``value`` against ``budget`` (same unit)."""
+
+    name: str
+    level: str
+    value: float
+    budget: float
+    unit: str = ""
+    scenario: str = ""
+    detail: str = ""
+    severity: str = field(init=False)
+
+    def __post_init__(self) -> None:
+        v = float(self.value)
+        if not math.isfinite(v):
+            self.severity = "fail"
+        elif v <= self.budget:
+            self.severity = "pass"
+        elif v <= 2.0 * self.budget:
+            self.severity = "warn"
+        else:
+            self.severity = "fail"
+
+    def to_json(self) -> dict:
+        """JSON-ready dict (non-finite values as strings)."""
+        d = asdict(self)
+        if not math.isfinite(float(self.value)):
+            d["value"] = str(self.value)
+        return d

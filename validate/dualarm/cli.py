@@ -1,0 +1,87 @@
+"""Command line: ``dualarm mjcf``, ``dualarm validate``.
+
+Exit codes: 0 when every check passes, 1 when a check fails, 2 for bad input (unreadable or
+invalid file, unknown suite or variant), with the reason on stderr.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from dualarm.errors import DualArmError
+
+EXIT_OK, EXIT_FAIL, EXIT_INPUT = 0, 1, 2
+
+
+def _write_atomic(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` through a temporary file and a rename (never half-written)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(text)
+    tmp.replace(path)
+
+
+def cmd_mjcf(args: argparse.Namespace) -> int:
+    """Generate the MuJoCo XML of a model file for one variant."""
+    import dualarm
+    from dualarm import mjcf
+
+    model = dualarm.load_model(args.model)
+    text = mjcf.build(model, args.variant)
+    if args.output:
+        _write_atomic(Path(args.output), text)
+    else:
+        sys.stdout.write(text)
+    return EXIT_OK
+
+
+def cmd_validate(args: argparse.Namespace) -> int:
+    """Run a validation suite and write its report."""
+    from dualarm import suite
+
+    return suite.run_cli(args)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of the ``dualarm`` command."""
+    p = argparse.ArgumentParser(prog="dualarm", description=__doc__.splitlines()[0])
+    sub = p.add_subparsers(dest="command", required=True)
+
+    g = sub.add_parser("mjcf", help="generate the MuJoCo XML of a model file")
+    g.add_argument("model", help="model JSON file (models/*.json)")
+    g.add_argument("--variant", choices=("pads", "contact"), default="pads")
+    g.add_argument("-o", "--output", help="output file (default: stdout)")
+    g.set_defaults(func=cmd_mjcf)
+
+    v = sub.add_parser("validate", help="run a validation suite and write a report")
+    v.add_argument("--suite", default="paper", help="suite name: paper | all")
+    v.add_argument("--scenario", action="append", default=[], help="scenario file(s) to run")
+    v.add_argument("--variant", action="append", choices=("pads", "contact"), default=[])
+    v.add_argument("--out", default=None, help="report directory (default reports/<suite>)")
+    v.add_argument("--tol-scale", type=float, default=None, help="scale every budget")
+    v.add_argument("--quiet", action="store_true", help="no progress lines")
+    v.set_defaults(func=cmd_validate)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``dualarm`` console script; returns the exit code."""
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as e:  # argparse exits 2 on bad usage, 0 on --help
+        return int(e.code or 0)
+    try:
+        return int(args.func(args))
+    except (DualArmError, FileNotFoundError, ValueError) as e:
+        print(f"dualarm: error: {e}", file=sys.stderr)
+        return EXIT_INPUT
+    except KeyboardInterrupt:
+        print("dualarm: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

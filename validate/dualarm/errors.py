@@ -1,0 +1,38 @@
+"""Exception tree of dualarm, rooted at :class:`DualArmError`.
+
+Errors raised by the Rust core arrive as these classes (the bindings import this module), with
+the core's structured fields as attributes (``file``, ``path``, ``value``, ``reason``, ...).
+Bad input subclasses :class:`ValueError`, so ``except ValueError`` also catches it.
+"""
+
+
+class DualArmError(Exception):
+    """Base class of every dualarm error."""
+
+
+class ModelError(DualArmError, ValueError):
+    """A model or scenario file is unreadable, malformed, or has an invalid field.
+
+    Attributes (when known): ``file``, ``path`` (JSON path such as ``arms[0].masses[1]``),
+    ``value`` (the offending value as JSON text), ``reason``; ``line``/``column`` for bad JSON.
+    """
+
+
+class UnreachableError(DualArmError, ValueError):
+    """The initial grasp cannot be reached; attributes ``arm`` and ``distance`` (m)."""
+
+
+class NonFiniteError(DualArmError, ValueError):
+    """A NaN or infinite value where a finite one is required; ``what`` and ``index``."""
+
+
+class DimensionError(DualArmError, ValueError):
+    """An array has the wrong shape or length; ``what``, ``expected``, ``got``."""
+
+
+class SimulationError(DualArmError, RuntimeError):
+    """A simulation left its valid region (non-finite state, MuJoCo warning); ``t`` in s."""
+
+
+class ValidationError(DualArmError):
+    """The validation harness was given an impossible request (unknown suite, bad option)."""
