@@ -12,10 +12,13 @@
 #![warn(missing_docs)]
 
 pub mod arm;
+pub mod control;
 pub mod decompose;
 pub mod error;
 pub mod model;
 pub mod object;
+pub mod run;
+pub mod sim;
 pub mod trajectory;
 
 pub use error::{Error, Result};

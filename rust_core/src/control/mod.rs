@@ -1,0 +1,468 @@
+//! The paper's two controllers behind one [`Controller`] trait, and what they share.
+//!
+//! Sign convention (once for all controllers): `F` is the stacked force (and, rigid grasp,
+//! moment) the arms apply **on the object**, so eq. (1) reads `tau = M q_dd + h + J^T F`.
+//!
+//! Each control period the plant gives a [`Measurement`] (`q, q_dot` of both arms stacked,
+//! `phi, phi_dot` of the object, the wrist-sensor forces `F`, time) and the controller writes
+//! the stacked joint torques and fills [`Diagnostics`]. A step allocates nothing: all storage
+//! lives in [`Kinematics`] and the controller structs, sized once from the model.
+//!
+//! [`Kinematics::update`] evaluates, at the measured state, everything both controllers use:
+//! per arm `J, J_dot, M, h` (with the tip point mass `pad_mass`, the pad the arm carries),
+//! the decomposition `R (J R)^-1, N (Z N)^-1, Z, Z_dot` (eqs. 7, 9), `w, grad w, H_w`; for the
+//! object `W, W^+, B, (B^T B)^-1, B_perp, J_o, J_o_dot` at the measured orientation.
+//! [`Kinematics::assemble`] turns a task acceleration `p_dd` (stacked, `2m`), a null
+//! acceleration (stacked, `r_1 + r_2`) and a contact force `F_cmd` into
+//! `tau_i = M_i [R(JR)^-1 (p_dd_i - J_dot q_dot_i) + N(ZN)^-1 (n_dd_i - Z_dot q_dot_i)] + h_i
+//! + J_i^T F_cmd_i`, the common frame of eqs. (11), (12) and (17).
+
+pub mod impedance;
+pub mod rac;
+
+use nalgebra::{DMatrix, Matrix3};
+
+use crate::arm::{Arm, MAX_LINKS};
+use crate::decompose::Decomposition;
+use crate::error::{check_finite, Error, Result};
+use crate::model::{ControllerParams, GraspType, Model, Scenario, SingularOptions};
+use crate::object::Object;
+use crate::trajectory::{ForceProfile, ObjectRef, Quintic};
+
+pub use impedance::Impedance;
+pub use rac::Rac;
+
+/// What a controller sees each period (both plants alike; EQUATIONS.md "Measurement").
+#[derive(Debug, Clone, PartialEq)]
+pub struct Measurement {
+    /// Time, s.
+    pub t: f64,
+    /// Joint angles of arm 1 then arm 2, rad (`n_1 + n_2`).
+    pub q: Vec<f64>,
+    /// Joint rates, rad/s (`n_1 + n_2`).
+    pub qd: Vec<f64>,
+    /// Object pose `(x, y, theta)`, m, rad (world).
+    pub phi: [f64; 3],
+    /// Object velocity, m/s, rad/s.
+    pub phi_dot: [f64; 3],
+    /// Contact forces on the object, world frame, N (`2m`: `[f1x, f1y, f2x, f2y]` for point
+    /// contacts), as a wrist sensor reads them at this state with the previous torque.
+    pub f: Vec<f64>,
+}
+
+impl Measurement {
+    /// A zero measurement sized for `model`.
+    pub fn zeros(model: &Model) -> Measurement {
+        let n = model.arms[0].n() + model.arms[1].n();
+        Measurement {
+            t: 0.0,
+            q: vec![0.0; n],
+            qd: vec![0.0; n],
+            phi: [0.0; 3],
+            phi_dot: [0.0; 3],
+            f: vec![0.0; 2 * model.object.grasp.task_dim()],
+        }
+    }
+
+    /// Check sizes against `(n_total, 2m)` and finiteness of every entry.
+    pub fn validate(&self, n_total: usize, m2: usize) -> Result<()> {
+        crate::error::check_len("measurement.q", &self.q, n_total)?;
+        crate::error::check_len("measurement.qd", &self.qd, n_total)?;
+        crate::error::check_len("measurement.f", &self.f, m2)?;
+        check_finite("measurement.t", &[self.t])?;
+        check_finite("measurement.q", &self.q)?;
+        check_finite("measurement.qd", &self.qd)?;
+        check_finite("measurement.phi", &self.phi)?;
+        check_finite("measurement.phi_dot", &self.phi_dot)?;
+        check_finite("measurement.f", &self.f)
+    }
+}
+
+/// What a controller reports each step besides the torques.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Diagnostics {
+    /// Measured internal force `V_I = (B^T B)^-1 B^T F` (N; N, N m for a rigid grasp).
+    pub v_i: Vec<f64>,
+    /// Desired internal force `V_Id`.
+    pub v_id: Vec<f64>,
+    /// Object pose error `phi_d - phi` (m, m, rad).
+    pub pose_error: [f64; 3],
+    /// Null velocities `n_dot = Z q_dot`, arm 1 then arm 2 (`r_1 + r_2`).
+    pub n_dot: Vec<f64>,
+    /// Desired null velocities `kappa Z grad w`.
+    pub n_dot_d: Vec<f64>,
+    /// Manipulability of each arm, m^2.
+    pub w: [f64; 2],
+    /// Whether each arm's decomposition used the singular fallback.
+    pub fallback: [bool; 2],
+}
+
+impl Diagnostics {
+    /// Zero diagnostics sized for `model`.
+    pub fn zeros(model: &Model) -> Diagnostics {
+        let nb = if model.object.grasp == GraspType::Point {
+            1
+        } else {
+            3
+        };
+        let m = model.object.grasp.task_dim();
+        let r = model.arms[0].n() + model.arms[1].n() - 2 * m;
+        Diagnostics {
+            v_i: vec![0.0; nb],
+            v_id: vec![0.0; nb],
+            pose_error: [0.0; 3],
+            n_dot: vec![0.0; r],
+            n_dot_d: vec![0.0; r],
+            w: [0.0; 2],
+            fallback: [false; 2],
+        }
+    }
+}
+
+/// A joint-torque controller of the two arms.
+pub trait Controller {
+    /// Clear the integral states (and anything else that depends on history).
+    fn reset(&mut self);
+    /// One control step: stacked torques `tau` (`n_1 + n_2`, N m) for `meas`, diagnostics in
+    /// `diag`. A non-finite or wrongly sized measurement is an error and leaves `tau` unchanged.
+    fn step(&mut self, meas: &Measurement, tau: &mut [f64], diag: &mut Diagnostics) -> Result<()>;
+    /// Control period, s (the integrators use it).
+    fn dt(&self) -> f64;
+}
+
+/// Build the controller a scenario names.
+pub fn from_scenario(s: &Scenario) -> Box<dyn Controller + Send> {
+    match &s.controller {
+        ControllerParams::Rac(g) => Box::new(Rac::new(s, g.clone())),
+        ControllerParams::Impedance(g) => Box::new(Impedance::new(s, g.clone())),
+    }
+}
+
+/// Shared kinematic and dynamic quantities at the measured state (see the module docs).
+#[derive(Debug, Clone)]
+pub struct Kinematics {
+    /// The two arms.
+    pub arms: [Arm; 2],
+    /// The object.
+    pub obj: Object,
+    /// Tip point mass the arms carry (the pad), kg.
+    pub pad_mass: f64,
+    /// Singularity options.
+    pub singular: SingularOptions,
+    /// Joints per arm.
+    pub ns: [usize; 2],
+    /// Task rows per arm (2 point, 3 rigid).
+    pub m: usize,
+    /// Internal-force components (1 point, 3 rigid).
+    pub nb: usize,
+    /// Per arm `J` (`m x n_i`).
+    pub j: [DMatrix<f64>; 2],
+    /// Per arm `J_dot`.
+    pub jd: [DMatrix<f64>; 2],
+    /// Per arm `M` with the pad mass.
+    pub mass: [DMatrix<f64>; 2],
+    /// Per arm `h` with the pad mass.
+    pub h: [Vec<f64>; 2],
+    /// Per arm decomposition.
+    pub dec: [Decomposition; 2],
+    /// Per arm `grad w`.
+    pub grad: [Vec<f64>; 2],
+    /// Per arm Hessian of `w`.
+    pub hess: [DMatrix<f64>; 2],
+    /// Per arm `w`.
+    pub w: [f64; 2],
+    /// `W` (`3 x 2m`).
+    pub wm: DMatrix<f64>,
+    /// `W^+` (`2m x 3`).
+    pub wpinv: DMatrix<f64>,
+    /// `B` (`2m x nb`).
+    pub b: DMatrix<f64>,
+    /// `(B^T B)^-1` (`nb x nb`).
+    pub btb_inv: DMatrix<f64>,
+    /// `B_perp` (`2m x 3`).
+    pub bperp: DMatrix<f64>,
+    /// `J_o` (`2m x 3`).
+    pub jo: DMatrix<f64>,
+    /// `J_o_dot` (`2m x 3`).
+    pub jod: DMatrix<f64>,
+    /// Stacked tip task coordinates `p` (`2m`: x, y (, angle) per arm).
+    pub p: Vec<f64>,
+    /// Stacked `p_dot = J q_dot`.
+    pub pdot: Vec<f64>,
+    /// Stacked `J_dot q_dot`.
+    pub jdqd: Vec<f64>,
+}
+
+impl Kinematics {
+    /// Workspace sized for `model`, with singularity options `singular`.
+    pub fn new(model: &Model, singular: SingularOptions) -> Kinematics {
+        let arms = [
+            Arm::new(model.arms[0].clone()),
+            Arm::new(model.arms[1].clone()),
+        ];
+        let obj = Object::new(model.object.clone());
+        let m = obj.m();
+        let nb = obj.n_internal();
+        let ns = [arms[0].n(), arms[1].n()];
+        let mk = |f: &dyn Fn(usize) -> DMatrix<f64>| [f(ns[0]), f(ns[1])];
+        Kinematics {
+            pad_mass: model.contact.pad_mass,
+            singular,
+            ns,
+            m,
+            nb,
+            j: mk(&|n| DMatrix::zeros(m, n)),
+            jd: mk(&|n| DMatrix::zeros(m, n)),
+            mass: mk(&|n| DMatrix::zeros(n, n)),
+            h: [vec![0.0; ns[0]], vec![0.0; ns[1]]],
+            dec: [Decomposition::new(m, ns[0]), Decomposition::new(m, ns[1])],
+            grad: [vec![0.0; ns[0]], vec![0.0; ns[1]]],
+            hess: mk(&|n| DMatrix::zeros(n, n)),
+            w: [0.0; 2],
+            wm: DMatrix::zeros(3, 2 * m),
+            wpinv: DMatrix::zeros(2 * m, 3),
+            b: DMatrix::zeros(2 * m, nb),
+            btb_inv: DMatrix::zeros(nb, nb),
+            bperp: DMatrix::zeros(2 * m, 3),
+            jo: DMatrix::zeros(2 * m, 3),
+            jod: DMatrix::zeros(2 * m, 3),
+            p: vec![0.0; 2 * m],
+            pdot: vec![0.0; 2 * m],
+            jdqd: vec![0.0; 2 * m],
+            arms,
+            obj,
+        }
+    }
+
+    /// Total joints `n_1 + n_2`.
+    pub fn n_total(&self) -> usize {
+        self.ns[0] + self.ns[1]
+    }
+
+    /// Redundancy of arm `i`.
+    pub fn r(&self, i: usize) -> usize {
+        self.ns[i] - self.m
+    }
+
+    /// Offset of arm `i` in stacked joint vectors.
+    pub fn off(&self, i: usize) -> usize {
+        if i == 0 {
+            0
+        } else {
+            self.ns[0]
+        }
+    }
+
+    /// Evaluate every shared quantity at `meas` (sizes already validated).
+    pub fn update(&mut self, meas: &Measurement) {
+        let m = self.m;
+        for i in 0..2 {
+            let o = self.off(i);
+            let n = self.ns[i];
+            let q = &meas.q[o..o + n];
+            let qd = &meas.qd[o..o + n];
+            let arm = &self.arms[i];
+            arm.jacobian_into(q, &mut self.j[i]);
+            arm.jacobian_dot_into(q, qd, &mut self.jd[i]);
+            arm.mass_matrix_into(q, self.pad_mass, &mut self.mass[i]);
+            arm.bias_into(q, qd, self.pad_mass, &mut self.h[i]);
+            self.w[i] = arm.manipulability_grad(q, &mut self.grad[i]);
+            arm.manipulability_hessian_into(q, &mut self.hess[i]);
+            self.dec[i].compute(&self.j[i], &self.jd[i], &self.singular);
+            let tip = arm.tip(q);
+            let a = arm.jdot_qdot(q, qd);
+            for r in 0..m {
+                self.p[i * m + r] = tip[r];
+                let mut s = 0.0;
+                for k in 0..n {
+                    s += self.j[i][(r, k)] * qd[k];
+                }
+                self.pdot[i * m + r] = s;
+                self.jdqd[i * m + r] = if r < 2 { a[r] } else { 0.0 };
+            }
+        }
+        let th = meas.phi[2];
+        self.obj.grasp_matrix_into(th, &mut self.wm);
+        self.obj.grasp_pinv_into(&self.wm, &mut self.wpinv);
+        self.obj.internal_basis_into(th, &mut self.b);
+        self.obj.complement_basis_into(&self.wm, &mut self.bperp);
+        self.obj.contact_jacobian_into(th, &mut self.jo);
+        self.obj
+            .contact_jacobian_dot_into(th, meas.phi_dot[2], &mut self.jod);
+        let nb = self.nb;
+        if nb == 1 {
+            let mut s = 0.0;
+            for k in 0..2 * m {
+                s += self.b[(k, 0)] * self.b[(k, 0)];
+            }
+            self.btb_inv[(0, 0)] = 1.0 / s;
+        } else {
+            let mut g = Matrix3::zeros();
+            for r in 0..3 {
+                for c in 0..3 {
+                    let mut s = 0.0;
+                    for k in 0..2 * m {
+                        s += self.b[(k, r)] * self.b[(k, c)];
+                    }
+                    g[(r, c)] = s;
+                }
+            }
+            let gi = g.try_inverse().unwrap_or_else(Matrix3::zeros);
+            for r in 0..3 {
+                for c in 0..3 {
+                    self.btb_inv[(r, c)] = gi[(r, c)];
+                }
+            }
+        }
+    }
+
+    /// Measured internal force `V_I = (B^T B)^-1 B^T F` into `out` (`nb`).
+    pub fn internal_force(&self, f: &[f64], out: &mut [f64]) {
+        let mut btf = [0.0; 3];
+        for c in 0..self.nb {
+            for k in 0..2 * self.m {
+                btf[c] += self.b[(k, c)] * f[k];
+            }
+        }
+        for r in 0..self.nb {
+            let mut s = 0.0;
+            for c in 0..self.nb {
+                s += self.btb_inv[(r, c)] * btf[c];
+            }
+            out[r] = s;
+        }
+    }
+
+    /// `out = B (B^T B)^-1 B^T v` (`2m`), the projection onto the internal-force directions.
+    pub fn project_internal(&self, v: &[f64], out: &mut [f64]) {
+        let mut coef = [0.0; 3];
+        self.internal_force(v, &mut coef);
+        for k in 0..2 * self.m {
+            let mut s = 0.0;
+            for c in 0..self.nb {
+                s += self.b[(k, c)] * coef[c];
+            }
+            out[k] = s;
+        }
+    }
+
+    /// Null velocities `n_dot = Z q_dot`, desired `kappa Z grad w` and the feedforward
+    /// `n_dd_d = kappa (Z_dot grad w + Z H_w q_dot)` (stacked, `r_1 + r_2`).
+    pub fn null_terms(
+        &self,
+        qd: &[f64],
+        kappa: f64,
+        n_dot: &mut [f64],
+        n_dot_d: &mut [f64],
+        ndd_d: &mut [f64],
+    ) {
+        let mut row = 0;
+        for i in 0..2 {
+            let o = self.off(i);
+            let n = self.ns[i];
+            let d = &self.dec[i];
+            let mut hq = [0.0; MAX_LINKS];
+            for a in 0..n {
+                for b in 0..n {
+                    hq[a] += self.hess[i][(a, b)] * qd[o + b];
+                }
+            }
+            for k in 0..self.r(i) {
+                let (mut nd, mut ndd, mut zg, mut zdg, mut zhq) = (0.0, 0.0, 0.0, 0.0, 0.0);
+                for c in 0..n {
+                    nd += d.z[(k, c)] * qd[o + c];
+                    zg += d.z[(k, c)] * self.grad[i][c];
+                    zdg += d.zdot[(k, c)] * self.grad[i][c];
+                    zhq += d.z[(k, c)] * hq[c];
+                }
+                ndd += kappa * (zdg + zhq);
+                n_dot[row] = nd;
+                n_dot_d[row] = kappa * zg;
+                ndd_d[row] = ndd;
+                row += 1;
+            }
+        }
+    }
+
+    /// Torques of eq. (11)'s frame from task acceleration `pdd` (`2m`), null acceleration `nn`
+    /// (`r_1 + r_2`) and contact force `f_cmd` (`2m`, on the object), into `tau` (stacked).
+    pub fn assemble(&self, qd: &[f64], pdd: &[f64], nn: &[f64], f_cmd: &[f64], tau: &mut [f64]) {
+        let m = self.m;
+        let mut row = 0;
+        for i in 0..2 {
+            let o = self.off(i);
+            let n = self.ns[i];
+            let r = self.r(i);
+            let d = &self.dec[i];
+            let qdi = &qd[o..o + n];
+            let mut qdd = [0.0; MAX_LINKS];
+            for c in 0..m {
+                let a = pdd[i * m + c] - self.jdqd[i * m + c];
+                for k in 0..n {
+                    qdd[k] += d.jpinv[(k, c)] * a;
+                }
+            }
+            for kk in 0..r {
+                let mut zq = 0.0;
+                for c in 0..n {
+                    zq += d.zdot[(kk, c)] * qdi[c];
+                }
+                let a = nn[row + kk] - zq;
+                for k in 0..n {
+                    qdd[k] += d.nzn_inv[(k, kk)] * a;
+                }
+            }
+            row += r;
+            for a in 0..n {
+                let mut s = self.h[i][a];
+                for b in 0..n {
+                    s += self.mass[i][(a, b)] * qdd[b];
+                }
+                for c in 0..m {
+                    s += self.j[i][(c, a)] * f_cmd[i * m + c];
+                }
+                tau[o + a] = s;
+            }
+        }
+    }
+}
+
+/// Reference signals both controllers use: object trajectory and internal-force profile.
+#[derive(Debug, Clone)]
+pub struct References {
+    /// Object trajectory.
+    pub traj: Quintic,
+    /// Desired internal force.
+    pub force: ForceProfile,
+}
+
+impl References {
+    /// From a scenario.
+    pub fn new(s: &Scenario) -> References {
+        References {
+            traj: s.object_trajectory(),
+            force: s.force_profile(),
+        }
+    }
+
+    /// Object reference at `t`.
+    pub fn object(&self, t: f64) -> ObjectRef {
+        self.traj.eval(t)
+    }
+}
+
+/// Validate a measurement against the workspace sizes; a size error names the vector.
+pub(crate) fn check_measurement(k: &Kinematics, meas: &Measurement) -> Result<()> {
+    meas.validate(k.n_total(), 2 * k.m)
+}
+
+/// Check that every torque is finite (a controller never returns NaN torques).
+pub(crate) fn check_tau(tau: &[f64]) -> Result<()> {
+    check_finite("tau", tau).map_err(|e| match e {
+        Error::NonFinite { index, .. } => Error::NonFinite {
+            what: "tau (controller output)".into(),
+            index,
+        },
+        other => other,
+    })
+}

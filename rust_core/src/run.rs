@@ -1,0 +1,217 @@
+//! Run a scenario: a controller in the loop of a [`Plant`], recorded in a [`Trace`].
+//!
+//! Each period `k` (time `t_k = k dt`): the plant's [`Measurement`] (state at `t_k`, sensor
+//! forces with the torque of period `k - 1`), the controller's torque `tau_k`, held over
+//! `[t_k, t_k+1)`, and the diagnostics are recorded as row `k`; then the plant steps. The run
+//! stops early, with [`Trace::failure`] set, when the plant or the controller fails or the run
+//! diverges (object pose error above [`DIVERGED_POSE_ERROR`] or a joint rate above
+//! [`DIVERGED_JOINT_RATE`]).
+
+use crate::control::{self, Controller, Diagnostics, Measurement};
+use crate::error::Result;
+use crate::model::Scenario;
+use crate::sim::ClosedChain;
+use crate::trajectory::initial_grasp;
+
+/// Object pose error (m or rad, any component) beyond which a run counts as diverged.
+pub const DIVERGED_POSE_ERROR: f64 = 0.5;
+/// Joint rate (rad/s) beyond which a run counts as diverged.
+pub const DIVERGED_JOINT_RATE: f64 = 100.0;
+
+/// Whatever the controller drives.
+pub trait Plant {
+    /// Current measurement.
+    fn measure(&self, meas: &mut Measurement);
+    /// Advance one control period under `tau` (held).
+    fn step(&mut self, tau: &[f64]) -> Result<()>;
+    /// Penetration of each contact, m.
+    fn delta(&self) -> [f64; 2];
+    /// Constraint residual, m.
+    fn residual(&self) -> f64;
+}
+
+impl Plant for ClosedChain {
+    fn measure(&self, meas: &mut Measurement) {
+        ClosedChain::measure(self, meas)
+    }
+    fn step(&mut self, tau: &[f64]) -> Result<()> {
+        ClosedChain::step(self, tau)
+    }
+    fn delta(&self) -> [f64; 2] {
+        [self.contacts[0].delta, self.contacts[1].delta]
+    }
+    fn residual(&self) -> f64 {
+        ClosedChain::residual(self)
+    }
+}
+
+/// A recorded run: one row per control period, row-major flat arrays with the widths given.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Trace {
+    /// Scenario name.
+    pub scenario: String,
+    /// Rows recorded.
+    pub len: usize,
+    /// Joints per arm.
+    pub ns: [usize; 2],
+    /// Width of `f` (2m).
+    pub m2: usize,
+    /// Width of `v_i` (1 point, 3 rigid).
+    pub nb: usize,
+    /// Width of `n_dot` (`r_1 + r_2`).
+    pub nr: usize,
+    /// Time, s (1).
+    pub t: Vec<f64>,
+    /// Joint angles, rad (`n_1 + n_2`).
+    pub q: Vec<f64>,
+    /// Joint rates, rad/s.
+    pub qd: Vec<f64>,
+    /// Torques applied over the period, N m.
+    pub tau: Vec<f64>,
+    /// Object pose, m, rad (3).
+    pub phi: Vec<f64>,
+    /// Object velocity (3).
+    pub phi_dot: Vec<f64>,
+    /// Measured contact forces on the object, world, N (2m).
+    pub f: Vec<f64>,
+    /// Measured internal force (nb).
+    pub v_i: Vec<f64>,
+    /// Desired internal force (nb).
+    pub v_id: Vec<f64>,
+    /// Penetration per contact, m (2).
+    pub delta: Vec<f64>,
+    /// Pose error `phi_d - phi` (3).
+    pub e: Vec<f64>,
+    /// Null velocities (nr).
+    pub n_dot: Vec<f64>,
+    /// Desired null velocities (nr).
+    pub n_dot_d: Vec<f64>,
+    /// Manipulability per arm, m^2 (2).
+    pub w: Vec<f64>,
+    /// Singular fallback per arm, 0 or 1 (2).
+    pub fallback: Vec<f64>,
+    /// Constraint residual, m (1).
+    pub residual: Vec<f64>,
+    /// Why the run stopped early, if it did (with the time).
+    pub failure: Option<String>,
+}
+
+impl Trace {
+    fn with_capacity(s: &Scenario, rows: usize, meas: &Measurement, d: &Diagnostics) -> Trace {
+        let n = meas.q.len();
+        Trace {
+            scenario: s.name.clone(),
+            len: 0,
+            ns: [s.model.arms[0].n(), s.model.arms[1].n()],
+            m2: meas.f.len(),
+            nb: d.v_i.len(),
+            nr: d.n_dot.len(),
+            t: Vec::with_capacity(rows),
+            q: Vec::with_capacity(rows * n),
+            qd: Vec::with_capacity(rows * n),
+            tau: Vec::with_capacity(rows * n),
+            phi: Vec::with_capacity(rows * 3),
+            phi_dot: Vec::with_capacity(rows * 3),
+            f: Vec::with_capacity(rows * meas.f.len()),
+            v_i: Vec::with_capacity(rows * d.v_i.len()),
+            v_id: Vec::with_capacity(rows * d.v_i.len()),
+            delta: Vec::with_capacity(rows * 2),
+            e: Vec::with_capacity(rows * 3),
+            n_dot: Vec::with_capacity(rows * d.n_dot.len()),
+            n_dot_d: Vec::with_capacity(rows * d.n_dot.len()),
+            w: Vec::with_capacity(rows * 2),
+            fallback: Vec::with_capacity(rows * 2),
+            residual: Vec::with_capacity(rows),
+            failure: None,
+        }
+    }
+
+    /// Append one row.
+    pub fn push(
+        &mut self,
+        meas: &Measurement,
+        tau: &[f64],
+        d: &Diagnostics,
+        delta: [f64; 2],
+        residual: f64,
+    ) {
+        self.t.push(meas.t);
+        self.q.extend_from_slice(&meas.q);
+        self.qd.extend_from_slice(&meas.qd);
+        self.tau.extend_from_slice(tau);
+        self.phi.extend_from_slice(&meas.phi);
+        self.phi_dot.extend_from_slice(&meas.phi_dot);
+        self.f.extend_from_slice(&meas.f);
+        self.v_i.extend_from_slice(&d.v_i);
+        self.v_id.extend_from_slice(&d.v_id);
+        self.delta.extend_from_slice(&delta);
+        self.e.extend_from_slice(&d.pose_error);
+        self.n_dot.extend_from_slice(&d.n_dot);
+        self.n_dot_d.extend_from_slice(&d.n_dot_d);
+        self.w.extend_from_slice(&d.w);
+        self.fallback
+            .extend(d.fallback.iter().map(|&b| if b { 1.0 } else { 0.0 }));
+        self.residual.push(residual);
+        self.len += 1;
+    }
+
+    /// Width of the `q`, `qd`, `tau` rows.
+    pub fn n(&self) -> usize {
+        self.ns[0] + self.ns[1]
+    }
+
+    /// Whether the run diverged or failed.
+    pub fn diverged(&self) -> bool {
+        self.failure.is_some()
+    }
+}
+
+/// The scenario's initial measurement on the closed chain: grasp by IK, at rest.
+pub fn initial_plant(s: &Scenario) -> Result<ClosedChain> {
+    let (qs, phi) = initial_grasp(&s.model, &s.model.grasp)?;
+    let mut plant = ClosedChain::new(&s.model, s.dt, s.substeps)?;
+    let q: Vec<f64> = qs[0].iter().chain(qs[1].iter()).copied().collect();
+    let qd = vec![0.0; q.len()];
+    plant.reset(&q, &qd, phi, [0.0; 3])?;
+    Ok(plant)
+}
+
+/// Run `controller` on `plant` for the scenario's duration; see the module docs.
+pub fn run(s: &Scenario, plant: &mut dyn Plant, controller: &mut dyn Controller) -> Trace {
+    let steps = s.steps();
+    let mut meas = Measurement::zeros(&s.model);
+    let mut diag = Diagnostics::zeros(&s.model);
+    let mut tau = vec![0.0; meas.q.len()];
+    let mut trace = Trace::with_capacity(s, steps, &meas, &diag);
+    controller.reset();
+    plant.measure(&mut meas);
+    for _ in 0..steps {
+        if let Err(e) = controller.step(&meas, &mut tau, &mut diag) {
+            trace.failure = Some(format!("controller at t = {:.4} s: {e}", meas.t));
+            break;
+        }
+        trace.push(&meas, &tau, &diag, plant.delta(), plant.residual());
+        if diag
+            .pose_error
+            .iter()
+            .any(|x| x.abs() > DIVERGED_POSE_ERROR)
+            || meas.qd.iter().any(|x| x.abs() > DIVERGED_JOINT_RATE)
+        {
+            trace.failure = Some(format!("diverged at t = {:.4} s", meas.t));
+            break;
+        }
+        if let Err(e) = plant.step(&tau) {
+            trace.failure = Some(format!("plant: {e}"));
+            break;
+        }
+        plant.measure(&mut meas);
+    }
+    trace
+}
+
+/// Run a scenario on the Rust closed-chain plant with the controller it names.
+pub fn simulate(s: &Scenario) -> Result<Trace> {
+    let mut plant = initial_plant(s)?;
+    let mut ctrl = control::from_scenario(s);
+    Ok(run(s, &mut plant, ctrl.as_mut()))
+}

@@ -1,0 +1,576 @@
+//! Closed-chain reference simulator: both arms + the object + compliant contact as one system.
+//!
+//! Generalised coordinates `x = (q_1, q_2, phi)` (`n_1 + n_2 + 3`). Contact `i` (point grasp):
+//! with `rel_i = p_i(q_i) - x_o`, inward world normal `nu_i = R(theta) nu_b,i` and tangent
+//! `t_i = R(theta) S nu_b,i`,
+//! - the penetration `delta_i = nu_i . rel_i + a` carries the normal force
+//!   `f_n,i = K_stiff delta_i + D_stiff delta_dot_i` on the object along `nu_i` (eq. 13; a
+//!   potential `K delta^2 / 2` and a Rayleigh dissipation `D delta_dot^2 / 2`);
+//! - the tip is pinned tangentially to its material point, `g_i = t_i . rel_i = 0` (one
+//!   holonomic constraint per contact, assumption (i)); its multiplier `lambda_i` is the
+//!   tangential force, `f_i = f_n,i nu_i - lambda_i t_i` on the object.
+//!
+//! `pad_mass` rides at each tip as a point mass (the MuJoCo pad). Each evaluation solves the
+//! constrained dynamics exactly (`M a = Q + G^T lambda`, `G a = -gamma`, by the Schur
+//! complement on the 2x2 `G M^-1 G^T`), RK4 integrates with the torque held over the period,
+//! and after each step the state is projected back onto `g = 0`, `G v = 0` (mass-weighted,
+//! Newton), so the residual stays at round-off. Everything is allocation-free after `new`.
+//!
+//! The rigid grasp (moment at the contact, three constraints per contact) is not built; the
+//! constructor refuses it with a named error.
+
+use nalgebra::DMatrix;
+
+use crate::arm::{Arm, MAX_LINKS};
+use crate::control::Measurement;
+use crate::error::{check_finite, check_len, Error, Result};
+use crate::model::{GraspType, Model};
+
+const NMAX: usize = 2 * MAX_LINKS + 3;
+
+/// Per-contact quantities of one evaluation.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct ContactState {
+    /// Penetration `delta`, m (> 0 while in contact).
+    pub delta: f64,
+    /// `delta_dot`, m/s.
+    pub delta_dot: f64,
+    /// Tangential constraint residual `g`, m.
+    pub residual: f64,
+    /// Force on the object, world frame, N.
+    pub force: [f64; 2],
+}
+
+/// The closed-chain plant.
+#[derive(Debug, Clone)]
+pub struct ClosedChain {
+    arms: [Arm; 2],
+    ns: [usize; 2],
+    a: f64,
+    mo: [f64; 3],
+    k: f64,
+    d: f64,
+    pad: f64,
+    /// Control period (torque hold), s.
+    pub dt: f64,
+    /// RK4 steps per control period.
+    pub substeps: usize,
+    /// Time, s.
+    pub t: f64,
+    /// Positions `(q_1, q_2, phi)`.
+    pub x: Vec<f64>,
+    /// Velocities.
+    pub v: Vec<f64>,
+    /// Torque held over the current period (stacked).
+    pub tau: Vec<f64>,
+    /// Contacts at the current state with the held torque.
+    pub contacts: [ContactState; 2],
+    // workspace
+    mass: [DMatrix<f64>; 2],
+    chol: [DMatrix<f64>; 2],
+    jac: [DMatrix<f64>; 2],
+    h: [Vec<f64>; 2],
+    k1: (Vec<f64>, Vec<f64>),
+    k2: (Vec<f64>, Vec<f64>),
+    k3: (Vec<f64>, Vec<f64>),
+    k4: (Vec<f64>, Vec<f64>),
+    xs: Vec<f64>,
+    vs: Vec<f64>,
+    acc: Vec<f64>,
+}
+
+/// Rows of the constraint Jacobian and the bias of one evaluation.
+struct Constraint {
+    g: [[f64; NMAX]; 2],
+    gamma: [f64; 2],
+    resid: [f64; 2],
+}
+
+impl ClosedChain {
+    /// A plant for `model` with control period `dt` and `substeps` RK4 steps per period.
+    pub fn new(model: &Model, dt: f64, substeps: usize) -> Result<ClosedChain> {
+        if model.object.grasp != GraspType::Point {
+            return Err(Error::Model {
+                file: model.file.clone(),
+                path: "object.grasp".into(),
+                value: "\"rigid\"".into(),
+                reason: "the closed-chain simulator builds point contacts only".into(),
+            });
+        }
+        let arms = [
+            Arm::new(model.arms[0].clone()),
+            Arm::new(model.arms[1].clone()),
+        ];
+        let ns = [arms[0].n(), arms[1].n()];
+        let nt = ns[0] + ns[1] + 3;
+        let z = || (vec![0.0; nt], vec![0.0; nt]);
+        Ok(ClosedChain {
+            mass: [DMatrix::zeros(ns[0], ns[0]), DMatrix::zeros(ns[1], ns[1])],
+            chol: [DMatrix::zeros(ns[0], ns[0]), DMatrix::zeros(ns[1], ns[1])],
+            jac: [DMatrix::zeros(2, ns[0]), DMatrix::zeros(2, ns[1])],
+            h: [vec![0.0; ns[0]], vec![0.0; ns[1]]],
+            arms,
+            ns,
+            a: model.object.half_length,
+            mo: [model.object.mass, model.object.mass, model.object.inertia],
+            k: model.contact.k_stiff,
+            d: model.contact.d_stiff,
+            pad: model.contact.pad_mass,
+            dt,
+            substeps: substeps.max(1),
+            t: 0.0,
+            x: vec![0.0; nt],
+            v: vec![0.0; nt],
+            tau: vec![0.0; ns[0] + ns[1]],
+            contacts: [ContactState::default(); 2],
+            k1: z(),
+            k2: z(),
+            k3: z(),
+            k4: z(),
+            xs: vec![0.0; nt],
+            vs: vec![0.0; nt],
+            acc: vec![0.0; nt],
+        })
+    }
+
+    /// Set the state: stacked `q`, `q_dot`, object `phi`, `phi_dot`; time and torque to 0.
+    /// Velocities are projected onto the constraint (`G v = 0`).
+    pub fn reset(&mut self, q: &[f64], qd: &[f64], phi: [f64; 3], phi_dot: [f64; 3]) -> Result<()> {
+        let n = self.ns[0] + self.ns[1];
+        check_len("q", q, n)?;
+        check_len("qd", qd, n)?;
+        check_finite("q", q)?;
+        check_finite("qd", qd)?;
+        check_finite("phi", &phi)?;
+        check_finite("phi_dot", &phi_dot)?;
+        self.x[..n].copy_from_slice(q);
+        self.x[n..].copy_from_slice(&phi);
+        self.v[..n].copy_from_slice(qd);
+        self.v[n..].copy_from_slice(&phi_dot);
+        self.t = 0.0;
+        self.tau.fill(0.0);
+        self.project();
+        self.refresh_contacts();
+        Ok(())
+    }
+
+    /// Number of generalised coordinates.
+    pub fn nx(&self) -> usize {
+        self.x.len()
+    }
+
+    fn nq(&self) -> usize {
+        self.ns[0] + self.ns[1]
+    }
+
+    /// Contact geometry at positions `x` and velocities `v`: constraint rows, bias, residuals,
+    /// and per contact `(delta, delta_dot, grad delta row, nu, t)`.
+    fn geometry(
+        &self,
+        x: &[f64],
+        v: &[f64],
+        jac: &mut [DMatrix<f64>; 2],
+        grad_delta: &mut [[f64; NMAX]; 2],
+        cs: &mut [ContactState; 2],
+        frames: &mut [[[f64; 2]; 2]; 2],
+    ) -> Constraint {
+        let nq = self.nq();
+        let th = x[nq + 2];
+        let (s, c) = th.sin_cos();
+        let xo = [x[nq], x[nq + 1]];
+        let vo = [v[nq], v[nq + 1]];
+        let w = v[nq + 2];
+        let mut con = Constraint {
+            g: [[0.0; NMAX]; 2],
+            gamma: [0.0; 2],
+            resid: [0.0; 2],
+        };
+        for i in 0..2 {
+            let o = if i == 0 { 0 } else { self.ns[0] };
+            let n = self.ns[i];
+            let q = &x[o..o + n];
+            let qd = &v[o..o + n];
+            let arm = &self.arms[i];
+            let tip = arm.tip(q);
+            arm.jacobian_into(q, &mut jac[i]);
+            let jdqd = arm.jdot_qdot(q, qd);
+            let mut pd = [0.0; 2];
+            for r in 0..2 {
+                for k in 0..n {
+                    pd[r] += jac[i][(r, k)] * qd[k];
+                }
+            }
+            let sg = if i == 0 { 1.0 } else { -1.0 };
+            let nu = [sg * c, sg * s];
+            let tt = [-nu[1], nu[0]];
+            frames[i] = [nu, tt];
+            let rel = [tip[0] - xo[0], tip[1] - xo[1]];
+            let reld = [pd[0] - vo[0], pd[1] - vo[1]];
+            let nu_rel = nu[0] * rel[0] + nu[1] * rel[1];
+            let t_rel = tt[0] * rel[0] + tt[1] * rel[1];
+            let delta = nu_rel + self.a;
+            let delta_dot = nu[0] * reld[0] + nu[1] * reld[1] + w * t_rel;
+            cs[i].delta = delta;
+            cs[i].delta_dot = delta_dot;
+            cs[i].residual = t_rel;
+            con.resid[i] = t_rel;
+            let gd = &mut grad_delta[i];
+            gd.fill(0.0);
+            let gr = &mut con.g[i];
+            for k in 0..n {
+                gd[o + k] = nu[0] * jac[i][(0, k)] + nu[1] * jac[i][(1, k)];
+                gr[o + k] = tt[0] * jac[i][(0, k)] + tt[1] * jac[i][(1, k)];
+            }
+            gd[nq] = -nu[0];
+            gd[nq + 1] = -nu[1];
+            gd[nq + 2] = t_rel;
+            gr[nq] = -tt[0];
+            gr[nq + 1] = -tt[1];
+            gr[nq + 2] = -nu_rel;
+            con.gamma[i] = -w * w * t_rel - 2.0 * w * (nu[0] * reld[0] + nu[1] * reld[1])
+                + tt[0] * jdqd[0]
+                + tt[1] * jdqd[1];
+        }
+        con
+    }
+
+    /// Accelerations at `(x, v)` under torque `tau` into `acc`; contact forces into `cs`.
+    fn dynamics(
+        &mut self,
+        x: &[f64],
+        v: &[f64],
+        acc_out: Option<&mut [f64]>,
+        cs: &mut [ContactState; 2],
+    ) -> Result<()> {
+        let nq = self.nq();
+        let nt = nq + 3;
+        let mut jac = std::mem::take(&mut self.jac);
+        let mut gdel = [[0.0; NMAX]; 2];
+        let mut frames = [[[0.0; 2]; 2]; 2];
+        let con = self.geometry(x, v, &mut jac, &mut gdel, cs, &mut frames);
+        self.jac = jac;
+        // Generalised forces Q = [tau - h; 0] - sum_i f_n,i grad delta_i.
+        let mut qf = [0.0; NMAX];
+        for i in 0..2 {
+            let o = if i == 0 { 0 } else { self.ns[0] };
+            let n = self.ns[i];
+            let q = &x[o..o + n];
+            let qd = &v[o..o + n];
+            self.arms[i].mass_matrix_into(q, self.pad, &mut self.mass[i]);
+            self.arms[i].bias_into(q, qd, self.pad, &mut self.h[i]);
+            for k in 0..n {
+                qf[o + k] = self.tau[o + k] - self.h[i][k];
+            }
+            cholesky(&self.mass[i], &mut self.chol[i]).map_err(|_| Error::Simulation {
+                t: self.t,
+                reason: format!("arm {i}: inertia matrix not positive definite"),
+            })?;
+        }
+        let mut fnorm = [0.0; 2];
+        for i in 0..2 {
+            fnorm[i] = self.k * cs[i].delta + self.d * cs[i].delta_dot;
+            for k in 0..nt {
+                qf[k] -= fnorm[i] * gdel[i][k];
+            }
+        }
+        // u = M^-1 Q, Y = M^-1 G^T (block-diagonal M).
+        let mut u = qf;
+        let mut y = [[0.0; NMAX]; 2];
+        y[0][..nt].copy_from_slice(&con.g[0][..nt]);
+        y[1][..nt].copy_from_slice(&con.g[1][..nt]);
+        self.solve_m(&mut u);
+        self.solve_m(&mut y[0]);
+        self.solve_m(&mut y[1]);
+        // S lambda = -gamma - G u, S = G Y (2x2).
+        let mut sm = [[0.0; 2]; 2];
+        let mut rhs = [0.0; 2];
+        for a in 0..2 {
+            rhs[a] = -con.gamma[a];
+            for k in 0..nt {
+                rhs[a] -= con.g[a][k] * u[k];
+                for b in 0..2 {
+                    sm[a][b] += con.g[a][k] * y[b][k];
+                }
+            }
+        }
+        let det = sm[0][0] * sm[1][1] - sm[0][1] * sm[1][0];
+        if !(det.abs() > 0.0) {
+            return Err(Error::Simulation {
+                t: self.t,
+                reason: "constraint matrix G M^-1 G^T singular".into(),
+            });
+        }
+        let lam = [
+            (sm[1][1] * rhs[0] - sm[0][1] * rhs[1]) / det,
+            (-sm[1][0] * rhs[0] + sm[0][0] * rhs[1]) / det,
+        ];
+        for i in 0..2 {
+            let [nu, tt] = frames[i];
+            cs[i].force = [
+                fnorm[i] * nu[0] - lam[i] * tt[0],
+                fnorm[i] * nu[1] - lam[i] * tt[1],
+            ];
+        }
+        if let Some(acc) = acc_out {
+            for k in 0..nt {
+                acc[k] = u[k] + y[0][k] * lam[0] + y[1][k] * lam[1];
+            }
+        }
+        Ok(())
+    }
+
+    /// `v <- M^-1 v` in place (first `nt` entries), using the current Cholesky factors.
+    fn solve_m(&self, v: &mut [f64; NMAX]) {
+        for i in 0..2 {
+            let o = if i == 0 { 0 } else { self.ns[0] };
+            chol_solve(&self.chol[i], &mut v[o..o + self.ns[i]]);
+        }
+        let nq = self.nq();
+        for c in 0..3 {
+            v[nq + c] /= self.mo[c];
+        }
+    }
+
+    /// Recompute `contacts` (forces at the current state with the held torque).
+    fn refresh_contacts(&mut self) {
+        let (x, v) = (std::mem::take(&mut self.x), std::mem::take(&mut self.v));
+        let mut cs = [ContactState::default(); 2];
+        let _ = self.dynamics(&x, &v, None, &mut cs);
+        self.x = x;
+        self.v = v;
+        self.contacts = cs;
+    }
+
+    /// Project `(x, v)` onto `g = 0` (three Newton iterations, mass-weighted) and `G v = 0`.
+    fn project(&mut self) {
+        let nt = self.nx();
+        let mut x = std::mem::take(&mut self.x);
+        let mut v = std::mem::take(&mut self.v);
+        let mut jac = std::mem::take(&mut self.jac);
+        let mut gdel = [[0.0; NMAX]; 2];
+        let mut frames = [[[0.0; 2]; 2]; 2];
+        let mut cs = [ContactState::default(); 2];
+        for pass in 0..4 {
+            let con = self.geometry(&x, &v, &mut jac, &mut gdel, &mut cs, &mut frames);
+            for i in 0..2 {
+                let o = if i == 0 { 0 } else { self.ns[0] };
+                let n = self.ns[i];
+                self.arms[i].mass_matrix_into(&x[o..o + n], self.pad, &mut self.mass[i]);
+                if cholesky(&self.mass[i], &mut self.chol[i]).is_err() {
+                    break;
+                }
+            }
+            let mut y = [[0.0; NMAX]; 2];
+            y[0][..nt].copy_from_slice(&con.g[0][..nt]);
+            y[1][..nt].copy_from_slice(&con.g[1][..nt]);
+            self.solve_m(&mut y[0]);
+            self.solve_m(&mut y[1]);
+            let mut sm = [[0.0; 2]; 2];
+            for a in 0..2 {
+                for b in 0..2 {
+                    for k in 0..nt {
+                        sm[a][b] += con.g[a][k] * y[b][k];
+                    }
+                }
+            }
+            let det = sm[0][0] * sm[1][1] - sm[0][1] * sm[1][0];
+            if det.abs() == 0.0 {
+                break;
+            }
+            // rhs: position residual for the first passes, velocity residual for the last.
+            let rhs = if pass < 3 {
+                con.resid
+            } else {
+                let mut r = [0.0; 2];
+                for a in 0..2 {
+                    for k in 0..nt {
+                        r[a] += con.g[a][k] * v[k];
+                    }
+                }
+                r
+            };
+            let mu = [
+                (sm[1][1] * rhs[0] - sm[0][1] * rhs[1]) / det,
+                (-sm[1][0] * rhs[0] + sm[0][0] * rhs[1]) / det,
+            ];
+            let target = if pass < 3 { &mut x } else { &mut v };
+            for k in 0..nt {
+                target[k] -= y[0][k] * mu[0] + y[1][k] * mu[1];
+            }
+        }
+        self.x = x;
+        self.v = v;
+        self.jac = jac;
+    }
+
+    /// One control period under torque `tau` (held): `substeps` RK4 steps, projection, and
+    /// the contact forces at the new state with this torque (what the sensor reads next).
+    pub fn step(&mut self, tau: &[f64]) -> Result<()> {
+        check_len("tau", tau, self.nq())?;
+        check_finite("tau", tau)?;
+        self.tau.copy_from_slice(tau);
+        let h = self.dt / self.substeps as f64;
+        for _ in 0..self.substeps {
+            self.rk4(h)?;
+            self.t += h;
+        }
+        self.project();
+        if let Some(i) = self
+            .x
+            .iter()
+            .chain(self.v.iter())
+            .position(|z| !z.is_finite())
+        {
+            return Err(Error::Simulation {
+                t: self.t,
+                reason: format!("non-finite state entry {i}"),
+            });
+        }
+        self.refresh_contacts();
+        Ok(())
+    }
+
+    fn rk4(&mut self, h: f64) -> Result<()> {
+        let nt = self.nx();
+        let mut cs = [ContactState::default(); 2];
+        let x0 = std::mem::take(&mut self.x);
+        let v0 = std::mem::take(&mut self.v);
+        let mut xs = std::mem::take(&mut self.xs);
+        let mut vs = std::mem::take(&mut self.vs);
+        let mut acc = std::mem::take(&mut self.acc);
+        let mut ks = [
+            std::mem::take(&mut self.k1),
+            std::mem::take(&mut self.k2),
+            std::mem::take(&mut self.k3),
+            std::mem::take(&mut self.k4),
+        ];
+        let mut result = Ok(());
+        for stage in 0..4 {
+            let c = match stage {
+                0 => 0.0,
+                3 => h,
+                _ => 0.5 * h,
+            };
+            if stage == 0 {
+                xs.copy_from_slice(&x0);
+                vs.copy_from_slice(&v0);
+            } else {
+                let (dx, dv) = &ks[stage - 1];
+                for k in 0..nt {
+                    xs[k] = x0[k] + c * dx[k];
+                    vs[k] = v0[k] + c * dv[k];
+                }
+            }
+            if let Err(e) = self.dynamics(&xs, &vs, Some(&mut acc), &mut cs) {
+                result = Err(e);
+                break;
+            }
+            let (dx, dv) = &mut ks[stage];
+            dx.copy_from_slice(&vs);
+            dv.copy_from_slice(&acc);
+        }
+        let mut x = x0;
+        let mut v = v0;
+        if result.is_ok() {
+            for k in 0..nt {
+                x[k] += h / 6.0 * (ks[0].0[k] + 2.0 * ks[1].0[k] + 2.0 * ks[2].0[k] + ks[3].0[k]);
+                v[k] += h / 6.0 * (ks[0].1[k] + 2.0 * ks[1].1[k] + 2.0 * ks[2].1[k] + ks[3].1[k]);
+            }
+        }
+        self.x = x;
+        self.v = v;
+        self.xs = xs;
+        self.vs = vs;
+        self.acc = acc;
+        let [a, b, c, d] = ks;
+        self.k1 = a;
+        self.k2 = b;
+        self.k3 = c;
+        self.k4 = d;
+        result
+    }
+
+    /// Fill `meas` with the current state and the contact forces (world, on the object).
+    pub fn measure(&self, meas: &mut Measurement) {
+        let nq = self.nq();
+        meas.t = self.t;
+        meas.q.copy_from_slice(&self.x[..nq]);
+        meas.qd.copy_from_slice(&self.v[..nq]);
+        meas.phi.copy_from_slice(&self.x[nq..]);
+        meas.phi_dot.copy_from_slice(&self.v[nq..]);
+        for i in 0..2 {
+            meas.f[2 * i] = self.contacts[i].force[0];
+            meas.f[2 * i + 1] = self.contacts[i].force[1];
+        }
+    }
+
+    /// Total mechanical energy, J: kinetic (arms with pads, object) + contact springs.
+    pub fn energy(&self) -> f64 {
+        let nq = self.nq();
+        let mut e = 0.0;
+        for i in 0..2 {
+            let o = if i == 0 { 0 } else { self.ns[0] };
+            let n = self.ns[i];
+            e += self.arms[i].kinetic_energy(&self.x[o..o + n], &self.v[o..o + n], self.pad);
+        }
+        for c in 0..3 {
+            e += 0.5 * self.mo[c] * self.v[nq + c] * self.v[nq + c];
+        }
+        for cs in &self.contacts {
+            e += 0.5 * self.k * cs.delta * cs.delta;
+        }
+        e
+    }
+
+    /// Largest tangential constraint residual `|g_i|`, m.
+    pub fn residual(&self) -> f64 {
+        self.contacts[0]
+            .residual
+            .abs()
+            .max(self.contacts[1].residual.abs())
+    }
+}
+
+/// Lower Cholesky factor of the SPD matrix `a` into `l` (allocation-free).
+fn cholesky(a: &DMatrix<f64>, l: &mut DMatrix<f64>) -> std::result::Result<(), ()> {
+    let n = a.nrows();
+    l.fill(0.0);
+    for j in 0..n {
+        let mut s = a[(j, j)];
+        for k in 0..j {
+            s -= l[(j, k)] * l[(j, k)];
+        }
+        if !(s > 0.0) {
+            return Err(());
+        }
+        let d = s.sqrt();
+        l[(j, j)] = d;
+        for i in (j + 1)..n {
+            let mut s = a[(i, j)];
+            for k in 0..j {
+                s -= l[(i, k)] * l[(j, k)];
+            }
+            l[(i, j)] = s / d;
+        }
+    }
+    Ok(())
+}
+
+/// Solve `L L^T x = b` in place.
+fn chol_solve(l: &DMatrix<f64>, b: &mut [f64]) {
+    let n = l.nrows();
+    for i in 0..n {
+        let mut s = b[i];
+        for k in 0..i {
+            s -= l[(i, k)] * b[k];
+        }
+        b[i] = s / l[(i, i)];
+    }
+    for i in (0..n).rev() {
+        let mut s = b[i];
+        for k in (i + 1)..n {
+            s -= l[(k, i)] * b[k];
+        }
+        b[i] = s / l[(i, i)];
+    }
+}
