@@ -28,6 +28,7 @@ fn u(th: f64) -> [f64; 2] {
 struct Chain {
     n: usize,
     theta: [f64; MAX_LINKS],
+    e: [[f64; 2]; MAX_LINKS],
     joint: [[f64; 2]; MAX_LINKS],
     com: [[f64; 2]; MAX_LINKS],
     tip: [f64; 2],
@@ -60,6 +61,7 @@ impl Arm {
         let mut c = Chain {
             n,
             theta: [0.0; MAX_LINKS],
+            e: [[0.0; 2]; MAX_LINKS],
             joint: [[0.0; 2]; MAX_LINKS],
             com: [[0.0; 2]; MAX_LINKS],
             tip: [0.0; 2],
@@ -70,6 +72,7 @@ impl Arm {
             th += q[k];
             let e = u(th);
             c.theta[k] = th;
+            c.e[k] = e;
             c.joint[k] = pos;
             c.com[k] = [
                 pos[0] + 0.5 * p.lengths[k] * e[0],
@@ -98,6 +101,10 @@ impl Arm {
     /// world frame, m/rad and rad/rad. Column `j` is `S (tip - p_j)` with `S` the 90-degree turn.
     pub fn jacobian_into(&self, q: &[f64], out: &mut DMatrix<f64>) {
         let c = self.chain(q);
+        self.jacobian_c(&c, out)
+    }
+
+    fn jacobian_c(&self, c: &Chain, out: &mut DMatrix<f64>) {
         let rows = out.nrows();
         for j in 0..c.n {
             out[(0, j)] = -(c.tip[1] - c.joint[j][1]);
@@ -112,13 +119,17 @@ impl Arm {
     /// column `j` is `-sum_{k >= j} l_k omega_k u(theta_k)`, `omega_k` the world rate of link `k`.
     pub fn jacobian_dot_into(&self, q: &[f64], qd: &[f64], out: &mut DMatrix<f64>) {
         let c = self.chain(q);
+        self.jacobian_dot_c(&c, qd, out)
+    }
+
+    fn jacobian_dot_c(&self, c: &Chain, qd: &[f64], out: &mut DMatrix<f64>) {
         let l = &self.params.lengths;
         let rows = out.nrows();
         let mut omega = 0.0;
         let mut term = [[0.0; 2]; MAX_LINKS];
         for k in 0..c.n {
             omega += qd[k];
-            let e = u(c.theta[k]);
+            let e = c.e[k];
             term[k] = [-l[k] * omega * e[0], -l[k] * omega * e[1]];
         }
         let mut acc = [0.0, 0.0];
@@ -137,12 +148,16 @@ impl Arm {
     /// The angle row of a rigid grasp has `J_dot q_dot = 0`.
     pub fn jdot_qdot(&self, q: &[f64], qd: &[f64]) -> [f64; 2] {
         let c = self.chain(q);
+        self.jdot_qdot_c(&c, qd)
+    }
+
+    fn jdot_qdot_c(&self, c: &Chain, qd: &[f64]) -> [f64; 2] {
         let l = &self.params.lengths;
         let mut omega = 0.0;
         let mut a = [0.0, 0.0];
         for k in 0..c.n {
             omega += qd[k];
-            let e = u(c.theta[k]);
+            let e = c.e[k];
             a[0] -= l[k] * omega * omega * e[0];
             a[1] -= l[k] * omega * omega * e[1];
         }
@@ -153,6 +168,10 @@ impl Arm {
     /// `M_ij = sum_{k >= max(i,j)} [m_k (c_k - p_i).(c_k - p_j) + I_k] + m_pad (t - p_i).(t - p_j)`.
     pub fn mass_matrix_into(&self, q: &[f64], pad_mass: f64, out: &mut DMatrix<f64>) {
         let c = self.chain(q);
+        self.mass_matrix_c(&c, pad_mass, out)
+    }
+
+    fn mass_matrix_c(&self, c: &Chain, pad_mass: f64, out: &mut DMatrix<f64>) {
         let p = &self.params;
         for i in 0..c.n {
             for j in i..c.n {
@@ -176,6 +195,10 @@ impl Arm {
     /// at `q_dd = 0`; plus the tip point mass `pad_mass`. No gravity (horizontal plane).
     pub fn bias_into(&self, q: &[f64], qd: &[f64], pad_mass: f64, out: &mut [f64]) {
         let c = self.chain(q);
+        self.bias_c(&c, qd, pad_mass, out)
+    }
+
+    fn bias_c(&self, c: &Chain, qd: &[f64], pad_mass: f64, out: &mut [f64]) {
         let l = &self.params.lengths;
         let m = &self.params.masses;
         // Bias accelerations of the COMs and of the tip.
@@ -184,7 +207,7 @@ impl Arm {
         let mut omega = 0.0;
         for k in 0..c.n {
             omega += qd[k];
-            let e = u(c.theta[k]);
+            let e = c.e[k];
             let w2 = omega * omega;
             acom[k] = [
                 acc[0] - 0.5 * l[k] * w2 * e[0],
@@ -213,7 +236,7 @@ impl Arm {
         let mut t = 0.0;
         for k in 0..c.n {
             omega += qd[k];
-            let e = u(c.theta[k]);
+            let e = c.e[k];
             let vc = [
                 v[0] - 0.5 * p.lengths[k] * omega * e[1],
                 v[1] + 0.5 * p.lengths[k] * omega * e[0],
@@ -263,31 +286,135 @@ impl Arm {
         w
     }
 
-    /// Hessian of `w` (`n x n`, m^2/rad^2) by central differences (step 1e-6 rad) of the
-    /// analytic gradient [`Arm::manipulability_grad`], symmetrised. Accurate to ~1e-9.
+    /// Hessian of `w` (`n x n`, m^2/rad^2), analytic. With `d_j = tip - p_j`,
+    /// `P = sum_j d_j d_j^T` (so `w^2 = det P`), `dd_j/dq_i = S d_max(i,j)` and
+    /// `d2d_j/dq_i dq_k = -d_max(i,j,k)`: `w_ik = D_ik / (2w) - D_i D_k / (4 w^3)` with
+    /// `D = det P`. Checked against second differences of `w` in the tests.
     pub fn manipulability_hessian_into(&self, q: &[f64], out: &mut DMatrix<f64>) {
-        let n = self.n();
-        let h = 1e-6;
-        let mut qp = [0.0; MAX_LINKS];
-        let mut gp = [0.0; MAX_LINKS];
-        let mut gm = [0.0; MAX_LINKS];
-        qp[..n].copy_from_slice(q);
-        for k in 0..n {
-            qp[k] = q[k] + h;
-            self.manipulability_grad(&qp[..n], &mut gp[..n]);
-            qp[k] = q[k] - h;
-            self.manipulability_grad(&qp[..n], &mut gm[..n]);
-            qp[k] = q[k];
-            for i in 0..n {
-                out[(i, k)] = (gp[i] - gm[i]) / (2.0 * h);
+        let c = self.chain(q);
+        let mut g = [0.0; MAX_LINKS];
+        self.manipulability_all_c(&c, &mut g, out);
+    }
+
+    /// `w`, its gradient (into `grad`) and its Hessian (into `hess`) from one chain pass.
+    pub fn manipulability_all(&self, q: &[f64], grad: &mut [f64], hess: &mut DMatrix<f64>) -> f64 {
+        let c = self.chain(q);
+        self.manipulability_all_c(&c, grad, hess)
+    }
+
+    fn manipulability_all_c(&self, c: &Chain, grad: &mut [f64], hess: &mut DMatrix<f64>) -> f64 {
+        let n = c.n;
+        let mut d = [[0.0; 2]; MAX_LINKS];
+        for j in 0..n {
+            d[j] = [c.tip[0] - c.joint[j][0], c.tip[1] - c.joint[j][1]];
+        }
+        // P entries (xx, xy, yy) and first derivatives.
+        let (mut pxx, mut pxy, mut pyy) = (0.0, 0.0, 0.0);
+        for dj in d.iter().take(n) {
+            pxx += dj[0] * dj[0];
+            pxy += dj[0] * dj[1];
+            pyy += dj[1] * dj[1];
+        }
+        let mut p1 = [[0.0; 3]; MAX_LINKS];
+        for i in 0..n {
+            let (mut a, mut b, mut cc) = (0.0, 0.0, 0.0);
+            for j in 0..n {
+                let dm = d[i.max(j)];
+                let di = [-dm[1], dm[0]]; // S d_max(i,j)
+                a += 2.0 * di[0] * d[j][0];
+                b += di[0] * d[j][1] + d[j][0] * di[1];
+                cc += 2.0 * di[1] * d[j][1];
             }
+            p1[i] = [a, b, cc];
+        }
+        let det = pxx * pyy - pxy * pxy;
+        let w = det.max(0.0).sqrt();
+        let wg = w.max(1e-12);
+        let mut d1 = [0.0; MAX_LINKS];
+        for i in 0..n {
+            let [a, b, cc] = p1[i];
+            d1[i] = a * pyy + pxx * cc - 2.0 * pxy * b;
+            grad[i] = d1[i] / (2.0 * wg);
         }
         for i in 0..n {
-            for k in (i + 1)..n {
-                let s = 0.5 * (out[(i, k)] + out[(k, i)]);
-                out[(i, k)] = s;
-                out[(k, i)] = s;
+            for k in i..n {
+                let (mut a, mut b, mut cc) = (0.0, 0.0, 0.0);
+                for j in 0..n {
+                    let mi = d[i.max(j)];
+                    let mk = d[k.max(j)];
+                    let di = [-mi[1], mi[0]];
+                    let dk = [-mk[1], mk[0]];
+                    let mm = d[i.max(j).max(k)];
+                    let dik = [-mm[0], -mm[1]];
+                    a += 2.0 * (dik[0] * d[j][0] + di[0] * dk[0]);
+                    b += dik[0] * d[j][1] + di[0] * dk[1] + dk[0] * di[1] + d[j][0] * dik[1];
+                    cc += 2.0 * (dik[1] * d[j][1] + di[1] * dk[1]);
+                }
+                let dik2 = a * pyy + p1[i][0] * p1[k][2] + p1[k][0] * p1[i][2] + pxx * cc
+                    - 2.0 * (p1[k][1] * p1[i][1] + pxy * b);
+                let hv = dik2 / (2.0 * wg) - d1[i] * d1[k] / (4.0 * wg * wg * wg);
+                hess[(i, k)] = hv;
+                hess[(k, i)] = hv;
             }
+        }
+        w
+    }
+
+    /// Everything eq. (1) and the controllers need at `(q, q_dot)` from one pass over the chain:
+    /// tip pose, `J`, `J_dot`, `J_dot q_dot`, `M` and `h` with the tip mass `pad_mass`.
+    pub fn evaluate(&self, q: &[f64], qd: &[f64], pad_mass: f64, out: &mut ArmEval) {
+        let c = self.chain(q);
+        out.tip = [c.tip[0], c.tip[1], c.theta[c.n - 1]];
+        self.jacobian_c(&c, &mut out.j);
+        self.jacobian_dot_c(&c, qd, &mut out.jd);
+        out.jdqd = self.jdot_qdot_c(&c, qd);
+        self.mass_matrix_c(&c, pad_mass, &mut out.mass);
+        self.bias_c(&c, qd, pad_mass, &mut out.h);
+        if out.with_manipulability {
+            out.w = self.manipulability_all_c(&c, &mut out.grad, &mut out.hess);
+        }
+    }
+}
+
+/// Output of [`Arm::evaluate`] (a reusable workspace; world frame, SI units).
+#[derive(Debug, Clone)]
+pub struct ArmEval {
+    /// Tip `(x, y, theta_n)`.
+    pub tip: [f64; 3],
+    /// `J` (`rows x n`).
+    pub j: DMatrix<f64>,
+    /// `J_dot` (`rows x n`).
+    pub jd: DMatrix<f64>,
+    /// `J_dot q_dot` of the tip position.
+    pub jdqd: [f64; 2],
+    /// `M` (`n x n`) with the tip mass.
+    pub mass: DMatrix<f64>,
+    /// `h` (`n`) with the tip mass.
+    pub h: Vec<f64>,
+    /// Whether [`Arm::evaluate`] also fills `w`, `grad`, `hess`.
+    pub with_manipulability: bool,
+    /// Manipulability `w`.
+    pub w: f64,
+    /// `grad w`.
+    pub grad: Vec<f64>,
+    /// Hessian of `w`.
+    pub hess: DMatrix<f64>,
+}
+
+impl ArmEval {
+    /// Workspace for an arm of `n` joints and `rows` task rows (2 or 3).
+    pub fn new(n: usize, rows: usize, with_manipulability: bool) -> ArmEval {
+        ArmEval {
+            tip: [0.0; 3],
+            j: DMatrix::zeros(rows, n),
+            jd: DMatrix::zeros(rows, n),
+            jdqd: [0.0; 2],
+            mass: DMatrix::zeros(n, n),
+            h: vec![0.0; n],
+            with_manipulability,
+            w: 0.0,
+            grad: vec![0.0; n],
+            hess: DMatrix::zeros(n, n),
         }
     }
 }

@@ -74,7 +74,92 @@ impl Decomposition {
     }
 
     /// Decompose `j` (`m x n`) with time derivative `jdot`; results in the public fields.
+    ///
+    /// For the paper's case `m = 2, r = 1` away from the fallback this uses closed forms
+    /// (`J^+ = J^T (J J^T)^-1`, `N = Z^T / |Z|`, `N (Z N)^-1 = Z^T / |Z|^2`, singular values
+    /// from the 2x2 `J J^T`); otherwise, and whenever the fallback engages, the Jacobi SVD
+    /// ([`Decomposition::compute_svd`]). Both give the same operators (tested).
     pub fn compute(&mut self, j: &DMatrix<f64>, jdot: &DMatrix<f64>, opts: &SingularOptions) {
+        if self.m == 2 && self.n == 3 && self.compute_closed_form(j, jdot, opts) {
+            return;
+        }
+        self.compute_svd(j, jdot, opts);
+    }
+
+    /// Closed forms for `m = 2, n = 3`; returns false (nothing final written) when the
+    /// fallback is needed, so the caller takes the SVD path.
+    fn compute_closed_form(
+        &mut self,
+        j: &DMatrix<f64>,
+        jdot: &DMatrix<f64>,
+        opts: &SingularOptions,
+    ) -> bool {
+        let (mut a, mut b, mut c) = (0.0, 0.0, 0.0);
+        for k in 0..3 {
+            a += j[(0, k)] * j[(0, k)];
+            b += j[(0, k)] * j[(1, k)];
+            c += j[(1, k)] * j[(1, k)];
+        }
+        let det = a * c - b * b;
+        let tr = a + c;
+        let s2max = 0.5 * (tr + ((a - c) * (a - c) + 4.0 * b * b).sqrt());
+        if !(s2max > 0.0) {
+            return false;
+        }
+        let s2min = det / s2max;
+        let cond = (s2min.max(0.0) / s2max).sqrt();
+        if !(cond >= opts.cond_threshold) {
+            return false;
+        }
+        self.cond = cond;
+        self.fallback = false;
+        self.sigma[0] = s2max.sqrt();
+        self.sigma[1] = s2min.max(0.0).sqrt();
+        // J^+ = J^T (J J^T)^-1
+        let (ia, ib, ic) = (c / det, -b / det, a / det);
+        for k in 0..3 {
+            let (x, y) = (j[(0, k)], j[(1, k)]);
+            self.jpinv[(k, 0)] = x * ia + y * ib;
+            self.jpinv[(k, 1)] = x * ib + y * ic;
+        }
+        // Eq. (9) with m = 2, r = 1: Z = [adj(J_m) J_3 ; -det J_m], and its derivative.
+        let (p, q, r_, s) = (j[(0, 0)], j[(0, 1)], j[(1, 0)], j[(1, 1)]);
+        let (pd, qd, rd, sd) = (jdot[(0, 0)], jdot[(0, 1)], jdot[(1, 0)], jdot[(1, 1)]);
+        let (u, v) = (j[(0, 2)], j[(1, 2)]);
+        let (ud, vd) = (jdot[(0, 2)], jdot[(1, 2)]);
+        let z = [s * u - q * v, -r_ * u + p * v, -(p * s - q * r_)];
+        let zd = [
+            sd * u + s * ud - qd * v - q * vd,
+            -rd * u - r_ * ud + pd * v + p * vd,
+            -(pd * s + p * sd - qd * r_ - q * rd),
+        ];
+        let z2 = z[0] * z[0] + z[1] * z[1] + z[2] * z[2];
+        let zn = z2.sqrt();
+        for k in 0..3 {
+            self.z[(0, k)] = z[k];
+            self.zdot[(0, k)] = zd[k];
+            self.n_basis[(k, 0)] = z[k] / zn;
+            self.nzn_inv[(k, 0)] = z[k] / z2;
+        }
+        // R: orthonormal basis of the row space of J (Gram-Schmidt on its rows).
+        let r0n = a.sqrt();
+        let mut r1 = [0.0; 3];
+        for k in 0..3 {
+            self.r_basis[(k, 0)] = j[(0, k)] / r0n;
+        }
+        let proj = b / r0n;
+        for k in 0..3 {
+            r1[k] = j[(1, k)] - proj * self.r_basis[(k, 0)];
+        }
+        let r1n = (r1[0] * r1[0] + r1[1] * r1[1] + r1[2] * r1[2]).sqrt();
+        for k in 0..3 {
+            self.r_basis[(k, 1)] = r1[k] / r1n;
+        }
+        true
+    }
+
+    /// The general path: Jacobi SVD of `J`, eq. (9) for any `m` in {2, 3} and `r`, fallback.
+    pub fn compute_svd(&mut self, j: &DMatrix<f64>, jdot: &DMatrix<f64>, opts: &SingularOptions) {
         let (m, n) = (self.m, self.n);
         let r = n - m;
         self.jacobi_svd(j);
@@ -216,8 +301,11 @@ impl Decomposition {
         for k in 0..n {
             self.v[(k, k)] = 1.0;
         }
+        // Columns whose inner product is below eps * |J|_F^2 count as orthogonal: a null column
+        // (norm ~1e-17) must not keep the sweep alive.
+        let tiny = 1e-15 * self.a.norm_squared();
         for _sweep in 0..30 {
-            let mut off = 0.0f64;
+            let mut rotated = false;
             for p in 0..n {
                 for q in (p + 1)..n {
                     let (mut alpha, mut beta, mut gamma) = (0.0, 0.0, 0.0);
@@ -228,10 +316,10 @@ impl Decomposition {
                         beta += aq * aq;
                         gamma += ap * aq;
                     }
-                    if gamma == 0.0 || gamma.abs() <= 1e-15 * (alpha * beta).sqrt() {
+                    if gamma.abs() <= tiny || gamma.abs() <= 1e-15 * (alpha * beta).sqrt() {
                         continue;
                     }
-                    off = off.max(gamma.abs() / (alpha * beta).sqrt());
+                    rotated = true;
                     let zeta = (beta - alpha) / (2.0 * gamma);
                     let t = zeta.signum() / (zeta.abs() + (1.0 + zeta * zeta).sqrt());
                     let c = 1.0 / (1.0 + t * t).sqrt();
@@ -250,7 +338,7 @@ impl Decomposition {
                     }
                 }
             }
-            if off < 1e-15 {
+            if !rotated {
                 break;
             }
         }

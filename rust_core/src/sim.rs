@@ -13,20 +13,25 @@
 //! `pad_mass` rides at each tip as a point mass (the MuJoCo pad). Each evaluation solves the
 //! constrained dynamics exactly (`M a = Q + G^T lambda`, `G a = -gamma`, by the Schur
 //! complement on the 2x2 `G M^-1 G^T`), RK4 integrates with the torque held over the period,
-//! and after each step the state is projected back onto `g = 0`, `G v = 0` (mass-weighted,
-//! Newton), so the residual stays at round-off. Everything is allocation-free after `new`.
+//! and a step whose residual exceeds [`PROJECT_POSITION`] or [`PROJECT_VELOCITY`] ends with a
+//! projection back onto `g = 0`, `G v = 0` (mass-weighted Newton), so the residual stays near
+//! round-off. Everything is allocation-free after `new`.
 //!
 //! The rigid grasp (moment at the contact, three constraints per contact) is not built; the
 //! constructor refuses it with a named error.
 
 use nalgebra::DMatrix;
 
-use crate::arm::{Arm, MAX_LINKS};
+use crate::arm::{Arm, ArmEval, MAX_LINKS};
 use crate::control::Measurement;
 use crate::error::{check_finite, check_len, Error, Result};
 use crate::model::{GraspType, Model};
 
 const NMAX: usize = 2 * MAX_LINKS + 3;
+/// Constraint residual (m) above which a step ends with a projection onto `g = 0`.
+pub const PROJECT_POSITION: f64 = 1e-12;
+/// Constraint-rate residual (m/s) above which a step ends with a projection onto `G v = 0`.
+pub const PROJECT_VELOCITY: f64 = 1e-12;
 
 /// Per-contact quantities of one evaluation.
 #[derive(Debug, Clone, Copy, Default)]
@@ -37,6 +42,8 @@ pub struct ContactState {
     pub delta_dot: f64,
     /// Tangential constraint residual `g`, m.
     pub residual: f64,
+    /// Its rate `g_dot = G v`, m/s.
+    pub residual_rate: f64,
     /// Force on the object, world frame, N.
     pub force: [f64; 2],
 }
@@ -65,11 +72,11 @@ pub struct ClosedChain {
     pub tau: Vec<f64>,
     /// Contacts at the current state with the held torque.
     pub contacts: [ContactState; 2],
+    /// Number of periods that ended with a projection (diagnostic).
+    pub projections: usize,
     // workspace
-    mass: [DMatrix<f64>; 2],
+    ev: [ArmEval; 2],
     chol: [DMatrix<f64>; 2],
-    jac: [DMatrix<f64>; 2],
-    h: [Vec<f64>; 2],
     k1: (Vec<f64>, Vec<f64>),
     k2: (Vec<f64>, Vec<f64>),
     k3: (Vec<f64>, Vec<f64>),
@@ -84,6 +91,8 @@ struct Constraint {
     g: [[f64; NMAX]; 2],
     gamma: [f64; 2],
     resid: [f64; 2],
+    /// Whether both arm inertia matrices factored (SPD).
+    spd: bool,
 }
 
 impl ClosedChain {
@@ -105,10 +114,8 @@ impl ClosedChain {
         let nt = ns[0] + ns[1] + 3;
         let z = || (vec![0.0; nt], vec![0.0; nt]);
         Ok(ClosedChain {
-            mass: [DMatrix::zeros(ns[0], ns[0]), DMatrix::zeros(ns[1], ns[1])],
+            ev: [ArmEval::new(ns[0], 2, false), ArmEval::new(ns[1], 2, false)],
             chol: [DMatrix::zeros(ns[0], ns[0]), DMatrix::zeros(ns[1], ns[1])],
-            jac: [DMatrix::zeros(2, ns[0]), DMatrix::zeros(2, ns[1])],
-            h: [vec![0.0; ns[0]], vec![0.0; ns[1]]],
             arms,
             ns,
             a: model.object.half_length,
@@ -123,6 +130,7 @@ impl ClosedChain {
             v: vec![0.0; nt],
             tau: vec![0.0; ns[0] + ns[1]],
             contacts: [ContactState::default(); 2],
+            projections: 0,
             k1: z(),
             k2: z(),
             k3: z(),
@@ -166,15 +174,15 @@ impl ClosedChain {
     /// Contact geometry at positions `x` and velocities `v`: constraint rows, bias, residuals,
     /// and per contact `(delta, delta_dot, grad delta row, nu, t)`.
     fn geometry(
-        &self,
+        &mut self,
         x: &[f64],
         v: &[f64],
-        jac: &mut [DMatrix<f64>; 2],
         grad_delta: &mut [[f64; NMAX]; 2],
         cs: &mut [ContactState; 2],
         frames: &mut [[[f64; 2]; 2]; 2],
     ) -> Constraint {
         let nq = self.nq();
+        let nt = nq + 3;
         let th = x[nq + 2];
         let (s, c) = th.sin_cos();
         let xo = [x[nq], x[nq + 1]];
@@ -184,20 +192,24 @@ impl ClosedChain {
             g: [[0.0; NMAX]; 2],
             gamma: [0.0; 2],
             resid: [0.0; 2],
+            spd: true,
         };
         for i in 0..2 {
             let o = if i == 0 { 0 } else { self.ns[0] };
             let n = self.ns[i];
             let q = &x[o..o + n];
             let qd = &v[o..o + n];
-            let arm = &self.arms[i];
-            let tip = arm.tip(q);
-            arm.jacobian_into(q, &mut jac[i]);
-            let jdqd = arm.jdot_qdot(q, qd);
+            self.arms[i].evaluate(q, qd, self.pad, &mut self.ev[i]);
+            if cholesky(&self.ev[i].mass, &mut self.chol[i]).is_err() {
+                con.spd = false;
+            }
+            let ev = &self.ev[i];
+            let tip = ev.tip;
+            let jdqd = ev.jdqd;
             let mut pd = [0.0; 2];
             for r in 0..2 {
                 for k in 0..n {
-                    pd[r] += jac[i][(r, k)] * qd[k];
+                    pd[r] += ev.j[(r, k)] * qd[k];
                 }
             }
             let sg = if i == 0 { 1.0 } else { -1.0 };
@@ -218,8 +230,8 @@ impl ClosedChain {
             gd.fill(0.0);
             let gr = &mut con.g[i];
             for k in 0..n {
-                gd[o + k] = nu[0] * jac[i][(0, k)] + nu[1] * jac[i][(1, k)];
-                gr[o + k] = tt[0] * jac[i][(0, k)] + tt[1] * jac[i][(1, k)];
+                gd[o + k] = nu[0] * ev.j[(0, k)] + nu[1] * ev.j[(1, k)];
+                gr[o + k] = tt[0] * ev.j[(0, k)] + tt[1] * ev.j[(1, k)];
             }
             gd[nq] = -nu[0];
             gd[nq + 1] = -nu[1];
@@ -227,6 +239,7 @@ impl ClosedChain {
             gr[nq] = -tt[0];
             gr[nq + 1] = -tt[1];
             gr[nq + 2] = -nu_rel;
+            cs[i].residual_rate = (0..nt).map(|k| gr[k] * v[k]).sum();
             con.gamma[i] = -w * w * t_rel - 2.0 * w * (nu[0] * reld[0] + nu[1] * reld[1])
                 + tt[0] * jdqd[0]
                 + tt[1] * jdqd[1];
@@ -244,27 +257,22 @@ impl ClosedChain {
     ) -> Result<()> {
         let nq = self.nq();
         let nt = nq + 3;
-        let mut jac = std::mem::take(&mut self.jac);
         let mut gdel = [[0.0; NMAX]; 2];
         let mut frames = [[[0.0; 2]; 2]; 2];
-        let con = self.geometry(x, v, &mut jac, &mut gdel, cs, &mut frames);
-        self.jac = jac;
+        let con = self.geometry(x, v, &mut gdel, cs, &mut frames);
+        if !con.spd {
+            return Err(Error::Simulation {
+                t: self.t,
+                reason: "arm inertia matrix not positive definite".into(),
+            });
+        }
         // Generalised forces Q = [tau - h; 0] - sum_i f_n,i grad delta_i.
         let mut qf = [0.0; NMAX];
         for i in 0..2 {
             let o = if i == 0 { 0 } else { self.ns[0] };
-            let n = self.ns[i];
-            let q = &x[o..o + n];
-            let qd = &v[o..o + n];
-            self.arms[i].mass_matrix_into(q, self.pad, &mut self.mass[i]);
-            self.arms[i].bias_into(q, qd, self.pad, &mut self.h[i]);
-            for k in 0..n {
-                qf[o + k] = self.tau[o + k] - self.h[i][k];
+            for k in 0..self.ns[i] {
+                qf[o + k] = self.tau[o + k] - self.ev[i].h[k];
             }
-            cholesky(&self.mass[i], &mut self.chol[i]).map_err(|_| Error::Simulation {
-                t: self.t,
-                reason: format!("arm {i}: inertia matrix not positive definite"),
-            })?;
         }
         let mut fnorm = [0.0; 2];
         for i in 0..2 {
@@ -346,19 +354,15 @@ impl ClosedChain {
         let nt = self.nx();
         let mut x = std::mem::take(&mut self.x);
         let mut v = std::mem::take(&mut self.v);
-        let mut jac = std::mem::take(&mut self.jac);
         let mut gdel = [[0.0; NMAX]; 2];
         let mut frames = [[[0.0; 2]; 2]; 2];
         let mut cs = [ContactState::default(); 2];
-        for pass in 0..4 {
-            let con = self.geometry(&x, &v, &mut jac, &mut gdel, &mut cs, &mut frames);
-            for i in 0..2 {
-                let o = if i == 0 { 0 } else { self.ns[0] };
-                let n = self.ns[i];
-                self.arms[i].mass_matrix_into(&x[o..o + n], self.pad, &mut self.mass[i]);
-                if cholesky(&self.mass[i], &mut self.chol[i]).is_err() {
-                    break;
-                }
+        // One Newton pass on g = 0 (the RK4 drift is ~1e-12 m, so one pass reaches round-off),
+        // then the velocity projection at the corrected positions.
+        for pass in 0..2 {
+            let con = self.geometry(&x, &v, &mut gdel, &mut cs, &mut frames);
+            if !con.spd {
+                break;
             }
             let mut y = [[0.0; NMAX]; 2];
             y[0][..nt].copy_from_slice(&con.g[0][..nt]);
@@ -378,7 +382,7 @@ impl ClosedChain {
                 break;
             }
             // rhs: position residual for the first passes, velocity residual for the last.
-            let rhs = if pass < 3 {
+            let rhs = if pass == 0 {
                 con.resid
             } else {
                 let mut r = [0.0; 2];
@@ -393,14 +397,13 @@ impl ClosedChain {
                 (sm[1][1] * rhs[0] - sm[0][1] * rhs[1]) / det,
                 (-sm[1][0] * rhs[0] + sm[0][0] * rhs[1]) / det,
             ];
-            let target = if pass < 3 { &mut x } else { &mut v };
+            let target = if pass == 0 { &mut x } else { &mut v };
             for k in 0..nt {
                 target[k] -= y[0][k] * mu[0] + y[1][k] * mu[1];
             }
         }
         self.x = x;
         self.v = v;
-        self.jac = jac;
     }
 
     /// One control period under torque `tau` (held): `substeps` RK4 steps, projection, and

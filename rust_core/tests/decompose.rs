@@ -158,3 +158,37 @@ fn r2_arm_falls_back_where_det_jm_vanishes() {
     let (_, d) = decompose(&arm, &[0.3, 1.0, 1.0, -0.5], &[0.0; 4], 2);
     assert!(!d.fallback);
 }
+
+proptest! {
+    #[test]
+    fn closed_form_equals_svd_path((arm, q, qd, _qdd) in arb_arm_state()) {
+        prop_assume!(arm.n() == 3);
+        let mut j = DMatrix::zeros(2, 3);
+        let mut jd = DMatrix::zeros(2, 3);
+        arm.jacobian_into(&q, &mut j);
+        arm.jacobian_dot_into(&q, &qd, &mut jd);
+        let opts = SingularOptions::default();
+        let mut a = Decomposition::new(2, 3);
+        let mut b = Decomposition::new(2, 3);
+        a.compute(&j, &jd, &opts);
+        b.compute_svd(&j, &jd, &opts);
+        prop_assert_eq!(a.fallback, b.fallback);
+        prop_assume!(!a.fallback);
+        let scale = 1.0 + b.jpinv.amax();
+        assert_abs_diff_eq!((&a.jpinv - &b.jpinv).amax() / scale, 0.0, epsilon = 1e-10);
+        assert_abs_diff_eq!((&a.nzn_inv - &b.nzn_inv).amax() / (1.0 + b.nzn_inv.amax()), 0.0, epsilon = 1e-10);
+        assert_abs_diff_eq!((&a.z - &b.z).amax(), 0.0, epsilon = 1e-14);
+        assert_abs_diff_eq!((&a.zdot - &b.zdot).amax(), 0.0, epsilon = 1e-13);
+        assert_abs_diff_eq!(a.cond, b.cond, epsilon = 1e-9);
+        for k in 0..2 {
+            assert_abs_diff_eq!(a.sigma[k], b.sigma[k], epsilon = 1e-10);
+        }
+        // R and N span the same spaces (signs may differ): compare projectors.
+        let pa = &a.n_basis * a.n_basis.transpose();
+        let pb = &b.n_basis * b.n_basis.transpose();
+        assert_abs_diff_eq!((pa - pb).amax(), 0.0, epsilon = 1e-10);
+        let ra = &a.r_basis * a.r_basis.transpose();
+        let rb = &b.r_basis * b.r_basis.transpose();
+        assert_abs_diff_eq!((ra - rb).amax(), 0.0, epsilon = 1e-10);
+    }
+}

@@ -184,3 +184,26 @@ fn nan_torque_is_refused() {
     assert!(plant.step(&[0.0, f64::NAN, 0.0, 0.0, 0.0, 0.0]).is_err());
     assert!(plant.step(&[0.0; 5]).is_err());
 }
+
+#[test]
+fn paper_run_projection_count_and_residual() {
+    use dualarm_core::control::{self, Controller, Diagnostics};
+    let s = scenario();
+    let mut plant = initial_plant(&s).unwrap();
+    let mut ctrl = control::from_scenario(&s);
+    let mut meas = Measurement::zeros(&s.model);
+    let mut diag = Diagnostics::zeros(&s.model);
+    let mut tau = vec![0.0; 6];
+    let mut worst = 0.0f64;
+    for _ in 0..4000 {
+        plant.measure(&mut meas);
+        ctrl.step(&meas, &mut tau, &mut diag).unwrap();
+        plant.step(&tau).unwrap();
+        worst = worst.max(plant.residual());
+    }
+    eprintln!(
+        "projections: {} of 4000, worst residual {worst:e}",
+        plant.projections
+    );
+    assert!(worst < 1e-9);
+}

@@ -194,7 +194,7 @@ impl Controller for Impedance {
             self.nn[j] = ndd_d[j] + g.b_null * en / g.m_null;
         }
         k.assemble(&meas.qd, &self.pdd, &self.nn, &meas.f, &mut self.tau);
-        diag.w = k.w;
+        diag.w = [k.ev[0].w, k.ev[1].w];
         diag.fallback = [k.dec[0].fallback, k.dec[1].fallback];
         check_tau(&self.tau)?;
         tau.copy_from_slice(&self.tau);

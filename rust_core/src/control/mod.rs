@@ -22,7 +22,7 @@ pub mod rac;
 
 use nalgebra::{DMatrix, Matrix3};
 
-use crate::arm::{Arm, MAX_LINKS};
+use crate::arm::{Arm, ArmEval, MAX_LINKS};
 use crate::decompose::Decomposition;
 use crate::error::{check_finite, Error, Result};
 use crate::model::{ControllerParams, GraspType, Model, Scenario, SingularOptions};
@@ -155,22 +155,10 @@ pub struct Kinematics {
     pub m: usize,
     /// Internal-force components (1 point, 3 rigid).
     pub nb: usize,
-    /// Per arm `J` (`m x n_i`).
-    pub j: [DMatrix<f64>; 2],
-    /// Per arm `J_dot`.
-    pub jd: [DMatrix<f64>; 2],
-    /// Per arm `M` with the pad mass.
-    pub mass: [DMatrix<f64>; 2],
-    /// Per arm `h` with the pad mass.
-    pub h: [Vec<f64>; 2],
+    /// Per arm `J`, `J_dot`, `M`, `h` (with the pad mass), `w`, `grad w`, `H_w`.
+    pub ev: [ArmEval; 2],
     /// Per arm decomposition.
     pub dec: [Decomposition; 2],
-    /// Per arm `grad w`.
-    pub grad: [Vec<f64>; 2],
-    /// Per arm Hessian of `w`.
-    pub hess: [DMatrix<f64>; 2],
-    /// Per arm `w`.
-    pub w: [f64; 2],
     /// `W` (`3 x 2m`).
     pub wm: DMatrix<f64>,
     /// `W^+` (`2m x 3`).
@@ -204,21 +192,14 @@ impl Kinematics {
         let m = obj.m();
         let nb = obj.n_internal();
         let ns = [arms[0].n(), arms[1].n()];
-        let mk = |f: &dyn Fn(usize) -> DMatrix<f64>| [f(ns[0]), f(ns[1])];
         Kinematics {
             pad_mass: model.contact.pad_mass,
             singular,
             ns,
             m,
             nb,
-            j: mk(&|n| DMatrix::zeros(m, n)),
-            jd: mk(&|n| DMatrix::zeros(m, n)),
-            mass: mk(&|n| DMatrix::zeros(n, n)),
-            h: [vec![0.0; ns[0]], vec![0.0; ns[1]]],
+            ev: [ArmEval::new(ns[0], m, true), ArmEval::new(ns[1], m, true)],
             dec: [Decomposition::new(m, ns[0]), Decomposition::new(m, ns[1])],
-            grad: [vec![0.0; ns[0]], vec![0.0; ns[1]]],
-            hess: mk(&|n| DMatrix::zeros(n, n)),
-            w: [0.0; 2],
             wm: DMatrix::zeros(3, 2 * m),
             wpinv: DMatrix::zeros(2 * m, 3),
             b: DMatrix::zeros(2 * m, nb),
@@ -261,24 +242,17 @@ impl Kinematics {
             let n = self.ns[i];
             let q = &meas.q[o..o + n];
             let qd = &meas.qd[o..o + n];
-            let arm = &self.arms[i];
-            arm.jacobian_into(q, &mut self.j[i]);
-            arm.jacobian_dot_into(q, qd, &mut self.jd[i]);
-            arm.mass_matrix_into(q, self.pad_mass, &mut self.mass[i]);
-            arm.bias_into(q, qd, self.pad_mass, &mut self.h[i]);
-            self.w[i] = arm.manipulability_grad(q, &mut self.grad[i]);
-            arm.manipulability_hessian_into(q, &mut self.hess[i]);
-            self.dec[i].compute(&self.j[i], &self.jd[i], &self.singular);
-            let tip = arm.tip(q);
-            let a = arm.jdot_qdot(q, qd);
+            let ev = &mut self.ev[i];
+            self.arms[i].evaluate(q, qd, self.pad_mass, ev);
+            self.dec[i].compute(&ev.j, &ev.jd, &self.singular);
             for r in 0..m {
-                self.p[i * m + r] = tip[r];
+                self.p[i * m + r] = ev.tip[r];
                 let mut s = 0.0;
                 for k in 0..n {
-                    s += self.j[i][(r, k)] * qd[k];
+                    s += ev.j[(r, k)] * qd[k];
                 }
                 self.pdot[i * m + r] = s;
-                self.jdqd[i * m + r] = if r < 2 { a[r] } else { 0.0 };
+                self.jdqd[i * m + r] = if r < 2 { ev.jdqd[r] } else { 0.0 };
             }
         }
         let th = meas.phi[2];
@@ -364,15 +338,15 @@ impl Kinematics {
             let mut hq = [0.0; MAX_LINKS];
             for a in 0..n {
                 for b in 0..n {
-                    hq[a] += self.hess[i][(a, b)] * qd[o + b];
+                    hq[a] += self.ev[i].hess[(a, b)] * qd[o + b];
                 }
             }
             for k in 0..self.r(i) {
                 let (mut nd, mut ndd, mut zg, mut zdg, mut zhq) = (0.0, 0.0, 0.0, 0.0, 0.0);
                 for c in 0..n {
                     nd += d.z[(k, c)] * qd[o + c];
-                    zg += d.z[(k, c)] * self.grad[i][c];
-                    zdg += d.zdot[(k, c)] * self.grad[i][c];
+                    zg += d.z[(k, c)] * self.ev[i].grad[c];
+                    zdg += d.zdot[(k, c)] * self.ev[i].grad[c];
                     zhq += d.z[(k, c)] * hq[c];
                 }
                 ndd += kappa * (zdg + zhq);
@@ -414,12 +388,12 @@ impl Kinematics {
             }
             row += r;
             for a in 0..n {
-                let mut s = self.h[i][a];
+                let mut s = self.ev[i].h[a];
                 for b in 0..n {
-                    s += self.mass[i][(a, b)] * qdd[b];
+                    s += self.ev[i].mass[(a, b)] * qdd[b];
                 }
                 for c in 0..m {
-                    s += self.j[i][(c, a)] * f_cmd[i * m + c];
+                    s += self.ev[i].j[(c, a)] * f_cmd[i * m + c];
                 }
                 tau[o + a] = s;
             }

@@ -170,7 +170,7 @@ impl Controller for Rac {
         }
 
         k.assemble(&meas.qd, &self.pdd, &self.nn, &self.fcmd, &mut self.tau);
-        diag.w = k.w;
+        diag.w = [k.ev[0].w, k.ev[1].w];
         diag.fallback = [k.dec[0].fallback, k.dec[1].fallback];
         check_tau(&self.tau)?;
         tau.copy_from_slice(&self.tau);

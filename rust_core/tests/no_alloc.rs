@@ -1,0 +1,48 @@
+//! A control step and a plant step allocate nothing (counting global allocator; this test
+//! binary has the allocator to itself).
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+use dualarm_core::control::{self, Diagnostics, Measurement};
+use dualarm_core::model::Scenario;
+use dualarm_core::run::initial_plant;
+
+struct Counting;
+static ALLOCS: AtomicUsize = AtomicUsize::new(0);
+
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        ALLOCS.fetch_add(1, Ordering::SeqCst);
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        unsafe { System.dealloc(ptr, layout) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+#[test]
+fn control_and_plant_steps_allocate_nothing() {
+    for name in ["paper_rac.json", "paper_impedance.json"] {
+        let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../models")
+            .join(name);
+        let s = Scenario::load(p).unwrap();
+        let mut plant = initial_plant(&s).unwrap();
+        let mut ctrl = control::from_scenario(&s);
+        let mut meas = Measurement::zeros(&s.model);
+        let mut diag = Diagnostics::zeros(&s.model);
+        let mut tau = vec![0.0; 6];
+        let before = ALLOCS.load(Ordering::SeqCst);
+        for _ in 0..200 {
+            plant.measure(&mut meas);
+            ctrl.step(&meas, &mut tau, &mut diag).unwrap();
+            plant.step(&tau).unwrap();
+        }
+        let n = ALLOCS.load(Ordering::SeqCst) - before;
+        assert_eq!(n, 0, "{name}: {n} allocations in 200 periods");
+    }
+}
