@@ -3,7 +3,7 @@
 //! and the controllers' handling of bad input.
 
 use dualarm_core::arm::Arm;
-use dualarm_core::control::{self, Controller, Diagnostics, Measurement};
+use dualarm_core::control::{self, Diagnostics, Measurement};
 use dualarm_core::error::Error;
 use dualarm_core::model::{ControllerParams, Scenario};
 use dualarm_core::trajectory::initial_grasp;

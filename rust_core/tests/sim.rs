@@ -187,7 +187,7 @@ fn nan_torque_is_refused() {
 
 #[test]
 fn paper_run_projection_count_and_residual() {
-    use dualarm_core::control::{self, Controller, Diagnostics};
+    use dualarm_core::control::{self, Diagnostics};
     let s = scenario();
     let mut plant = initial_plant(&s).unwrap();
     let mut ctrl = control::from_scenario(&s);
