@@ -2,6 +2,7 @@
 //! function checks its arguments (shape, length, finiteness), converts, calls the core and maps
 //! its errors onto the exception tree of `dualarm.errors`.
 
+mod control;
 mod convert;
 mod model;
 
@@ -16,5 +17,11 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<model::PyObjectModel>()?;
     m.add_function(wrap_pyfunction!(model::load_model, m)?)?;
     m.add_function(wrap_pyfunction!(model::model_from_json, m)?)?;
+    m.add_class::<control::PyScenario>()?;
+    m.add_class::<control::PyController>()?;
+    m.add_class::<control::PyRustPlant>()?;
+    m.add_function(wrap_pyfunction!(control::load_scenario, m)?)?;
+    m.add_function(wrap_pyfunction!(control::scenario_from_json, m)?)?;
+    m.add_function(wrap_pyfunction!(control::simulate_trace, m)?)?;
     Ok(())
 }

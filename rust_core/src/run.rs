@@ -97,7 +97,8 @@ pub struct Trace {
 }
 
 impl Trace {
-    fn with_capacity(s: &Scenario, rows: usize, meas: &Measurement, d: &Diagnostics) -> Trace {
+    /// An empty trace for scenario `s` with room for `rows` rows, widths from `meas` and `d`.
+    pub fn with_capacity(s: &Scenario, rows: usize, meas: &Measurement, d: &Diagnostics) -> Trace {
         let n = meas.q.len();
         Trace {
             scenario: s.name.clone(),

@@ -8,7 +8,22 @@ Units are SI; frames are the world plane unless a name says otherwise; ``F`` is 
 the arms apply on the object.
 """
 
-from dualarm._core import Arm, Model, Object, __version__, load_model, model_from_json
+from pathlib import Path
+
+from dualarm._core import (
+    Arm,
+    Controller,
+    Model,
+    Object,
+    RustPlant,
+    Scenario,
+    __version__,
+    load_model,
+    load_scenario,
+    model_from_json,
+    scenario_from_json,
+    simulate_trace,
+)
 from dualarm.errors import (
     DimensionError,
     DualArmError,
@@ -19,8 +34,58 @@ from dualarm.errors import (
     ValidationError,
 )
 
+
+def as_scenario(scenario: "Scenario | str | Path") -> Scenario:
+    """A :class:`Scenario` from a scenario object or a path to a scenario file."""
+    if isinstance(scenario, Scenario):
+        return scenario
+    return load_scenario(Path(scenario))
+
+
+def _controller(kind: str, scenario, record: bool) -> Controller:
+    s = as_scenario(scenario)
+    if s.controller_kind != kind:
+        raise ModelError(
+            f"{s.file}: controller.type = {s.controller_kind!r}: expected {kind!r} for "
+            f"dualarm.{'Rac' if kind == 'rac' else 'Impedance'}"
+        )
+    return Controller(s, record)
+
+
+def Rac(scenario, record: bool = False) -> Controller:  # noqa: N802 (a class-like factory)
+    """The RAC controller (eq. 12) of a RAC scenario (object or file path)."""
+    return _controller("rac", scenario, record)
+
+
+def Impedance(scenario, record: bool = False) -> Controller:  # noqa: N802
+    """The impedance controller (eq. 17) of an impedance scenario (object or file path)."""
+    return _controller("impedance", scenario, record)
+
+
+def simulate(scenario) -> dict:
+    """Run a scenario (object or file path) on the Rust closed-chain plant.
+
+    Returns the trace as a dict of numpy arrays, one row per control period (1 ms in the paper
+    scenarios): ``t`` (s), ``q, qd, tau`` (both arms stacked; rad, rad/s, N m), ``phi,
+    phi_dot`` (object pose and rate), ``F`` (sensor forces on the object, world, N), ``V_I,
+    V_Id`` (internal force, N), ``delta`` (penetrations, m), ``e`` (pose error), ``n_dot,
+    n_dot_d`` (null velocities), ``w`` (manipulability, m^2), ``fallback`` (0/1 per arm),
+    ``residual`` (constraint residual, m), and ``failure`` (None, or why it stopped early).
+    """
+    return simulate_trace(as_scenario(scenario))
+
+
 __all__ = [
     "Arm",
+    "Controller",
+    "Impedance",
+    "Rac",
+    "RustPlant",
+    "Scenario",
+    "as_scenario",
+    "load_scenario",
+    "scenario_from_json",
+    "simulate",
     "DimensionError",
     "DualArmError",
     "Model",

@@ -131,7 +131,7 @@ pub trait Controller {
 }
 
 /// Build the controller a scenario names.
-pub fn from_scenario(s: &Scenario) -> Box<dyn Controller + Send> {
+pub fn from_scenario(s: &Scenario) -> Box<dyn Controller + Send + Sync> {
     match &s.controller {
         ControllerParams::Rac(g) => Box::new(Rac::new(s, g.clone())),
         ControllerParams::Impedance(g) => Box::new(Impedance::new(s, g.clone())),

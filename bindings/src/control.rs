@@ -1,0 +1,416 @@
+//! Python classes over the scenario, the controllers and the Rust plant.
+
+use std::sync::Arc;
+
+use dualarm_core::control::{self, Controller, Diagnostics, Measurement};
+use dualarm_core::model::{ControllerKind, Scenario};
+use dualarm_core::run::{initial_plant, simulate, Plant, Trace};
+use dualarm_core::sim::ClosedChain;
+use dualarm_core::trajectory::initial_grasp;
+use numpy::ndarray::Array2;
+use numpy::{IntoPyArray, PyArray1, PyReadwriteArray1};
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+
+use crate::convert::{read_vec, vec_to_py, IntoPy};
+use crate::model::PyModel;
+
+/// A scenario: model, run settings, trajectory, desired force and controller (from JSON).
+#[pyclass(name = "Scenario", module = "dualarm._core", frozen)]
+pub struct PyScenario {
+    pub inner: Arc<Scenario>,
+}
+
+#[pymethods]
+impl PyScenario {
+    /// Scenario name.
+    #[getter]
+    fn name(&self) -> String {
+        self.inner.name.clone()
+    }
+    /// File it was read from.
+    #[getter]
+    fn file(&self) -> String {
+        self.inner.file.clone()
+    }
+    /// The physical model.
+    #[getter]
+    fn model(&self) -> PyModel {
+        PyModel {
+            inner: Arc::new(self.inner.model.clone()),
+        }
+    }
+    /// Duration, s.
+    #[getter]
+    fn t_end(&self) -> f64 {
+        self.inner.t_end
+    }
+    /// Control (and integration) period, s.
+    #[getter]
+    fn dt(&self) -> f64 {
+        self.inner.dt
+    }
+    /// RK4 sub-steps of the Rust plant per period.
+    #[getter]
+    fn substeps(&self) -> usize {
+        self.inner.substeps
+    }
+    /// Number of control periods.
+    #[getter]
+    fn steps(&self) -> usize {
+        self.inner.steps()
+    }
+    /// `"rac"` or `"impedance"`.
+    #[getter]
+    fn controller_kind(&self) -> &'static str {
+        match self.inner.controller.kind() {
+            ControllerKind::Rac => "rac",
+            ControllerKind::Impedance => "impedance",
+        }
+    }
+    /// Desired internal force `V_Id` (N).
+    #[getter]
+    fn v_id(&self) -> Vec<f64> {
+        self.inner.v_id.clone()
+    }
+    /// Goal object pose.
+    #[getter]
+    fn goal(&self) -> Vec<f64> {
+        self.inner.goal.to_vec()
+    }
+
+    /// Initial state by IK at the model's grasp: `(q, phi)`, `q` stacked for both arms (rad),
+    /// `phi` the object pose (m, m, rad); all at rest.
+    fn initial_state<'py>(
+        &self,
+        py: Python<'py>,
+    ) -> PyResult<(Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>)> {
+        let (qs, phi) = initial_grasp(&self.inner.model, &self.inner.model.grasp).py_err(py)?;
+        let q: Vec<f64> = qs[0].iter().chain(qs[1].iter()).copied().collect();
+        Ok((vec_to_py(py, &q), vec_to_py(py, &phi)))
+    }
+
+    /// Desired object pose, velocity, acceleration at time `t` (each 3).
+    fn object_reference<'py>(
+        &self,
+        py: Python<'py>,
+        t: f64,
+    ) -> (
+        Bound<'py, PyArray1<f64>>,
+        Bound<'py, PyArray1<f64>>,
+        Bound<'py, PyArray1<f64>>,
+    ) {
+        let r = self.inner.object_trajectory().eval(t);
+        (
+            vec_to_py(py, &r.pose),
+            vec_to_py(py, &r.vel),
+            vec_to_py(py, &r.acc),
+        )
+    }
+
+    fn __repr__(&self) -> String {
+        format!(
+            "Scenario({:?}, {} steps of {} s)",
+            self.inner.name,
+            self.inner.steps(),
+            self.inner.dt
+        )
+    }
+}
+
+/// Load and validate a scenario file (and the model file it names).
+#[pyfunction]
+pub fn load_scenario(py: Python<'_>, path: std::path::PathBuf) -> PyResult<PyScenario> {
+    Ok(PyScenario {
+        inner: Arc::new(Scenario::load(&path).py_err(py)?),
+    })
+}
+
+/// Parse a scenario from JSON text; `model` paths resolve against `base_dir`.
+#[pyfunction]
+#[pyo3(signature = (text, file = "<string>", base_dir = None))]
+pub fn scenario_from_json(
+    py: Python<'_>,
+    text: &str,
+    file: &str,
+    base_dir: Option<std::path::PathBuf>,
+) -> PyResult<PyScenario> {
+    let base = base_dir.unwrap_or_else(|| std::path::PathBuf::from("."));
+    Ok(PyScenario {
+        inner: Arc::new(Scenario::from_json_str(text, file, &base).py_err(py)?),
+    })
+}
+
+fn trace_dict<'py>(py: Python<'py>, tr: &Trace) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    let n = tr.n();
+    let rows = tr.len;
+    let put = |name: &str, v: &Vec<f64>, w: usize| -> PyResult<()> {
+        let a = Array2::from_shape_vec((rows, w), v[..rows * w].to_vec())
+            .map_err(|e| pyo3::exceptions::PyRuntimeError::new_err(e.to_string()))?;
+        d.set_item(name, a.into_pyarray(py))
+    };
+    d.set_item("t", PyArray1::from_slice(py, &tr.t))?;
+    put("q", &tr.q, n)?;
+    put("qd", &tr.qd, n)?;
+    put("tau", &tr.tau, n)?;
+    put("phi", &tr.phi, 3)?;
+    put("phi_dot", &tr.phi_dot, 3)?;
+    put("F", &tr.f, tr.m2)?;
+    put("V_I", &tr.v_i, tr.nb)?;
+    put("V_Id", &tr.v_id, tr.nb)?;
+    put("delta", &tr.delta, 2)?;
+    put("e", &tr.e, 3)?;
+    put("n_dot", &tr.n_dot, tr.nr)?;
+    put("n_dot_d", &tr.n_dot_d, tr.nr)?;
+    put("w", &tr.w, 2)?;
+    put("fallback", &tr.fallback, 2)?;
+    d.set_item("residual", PyArray1::from_slice(py, &tr.residual))?;
+    d.set_item("failure", tr.failure.clone())?;
+    d.set_item("scenario", tr.scenario.clone())?;
+    Ok(d)
+}
+
+/// Run a scenario on the Rust closed-chain plant with its controller. Returns the trace as a
+/// dict of numpy arrays (one row per control period): `t, q, qd, tau, phi, phi_dot, F, V_I,
+/// V_Id, delta, e, n_dot, n_dot_d, w, fallback, residual`, plus `failure` (None or the reason
+/// the run stopped early) and `scenario`. The GIL is released while Rust runs.
+#[pyfunction]
+pub fn simulate_trace<'py>(py: Python<'py>, scenario: &PyScenario) -> PyResult<Bound<'py, PyDict>> {
+    let s = scenario.inner.clone();
+    let tr = py.detach(move || simulate(&s)).py_err(py)?;
+    trace_dict(py, &tr)
+}
+
+/// A controller of a scenario (RAC, eq. 12, or impedance, eq. 17, as the scenario says).
+///
+/// `step(t, x, v, F)` takes the stacked state `x = [q_1, q_2, phi]`, `v = [q_dot_1, q_dot_2,
+/// phi_dot]` (rad, m; per s) and the sensor forces on the object `F` (world, N) and returns the
+/// stacked joint torques (N m). With `record=True` each step's inputs, torques and diagnostics
+/// are kept in Rust; `trace()` returns them as arrays (the same fields as `simulate`).
+#[pyclass(name = "Controller", module = "dualarm._core")]
+pub struct PyController {
+    inner: Box<dyn Controller + Send + Sync>,
+    scen: Arc<Scenario>,
+    meas: Measurement,
+    diag: Diagnostics,
+    tau: Vec<f64>,
+    trace: Option<Trace>,
+}
+
+impl PyController {
+    fn read(
+        &mut self,
+        py: Python<'_>,
+        t: f64,
+        x: &Bound<'_, PyAny>,
+        v: &Bound<'_, PyAny>,
+        f: &Bound<'_, PyAny>,
+    ) -> PyResult<()> {
+        let n = self.meas.q.len();
+        let mut buf = [0.0; 2 * dualarm_core::arm::MAX_LINKS + 3];
+        read_vec(py, x, "x", &mut buf[..n + 3])?;
+        self.meas.q.copy_from_slice(&buf[..n]);
+        self.meas.phi.copy_from_slice(&buf[n..n + 3]);
+        read_vec(py, v, "v", &mut buf[..n + 3])?;
+        self.meas.qd.copy_from_slice(&buf[..n]);
+        self.meas.phi_dot.copy_from_slice(&buf[n..n + 3]);
+        read_vec(py, f, "F", &mut self.meas.f)?;
+        self.meas.t = t;
+        Ok(())
+    }
+
+    fn run_step(&mut self, py: Python<'_>) -> PyResult<()> {
+        self.inner
+            .step(&self.meas, &mut self.tau, &mut self.diag)
+            .py_err(py)?;
+        if let Some(tr) = self.trace.as_mut() {
+            tr.push(&self.meas, &self.tau, &self.diag, [0.0; 2], 0.0);
+        }
+        Ok(())
+    }
+}
+
+#[pymethods]
+impl PyController {
+    #[new]
+    #[pyo3(signature = (scenario, record = false))]
+    fn new(scenario: &PyScenario, record: bool) -> PyController {
+        let s = scenario.inner.clone();
+        let meas = Measurement::zeros(&s.model);
+        let diag = Diagnostics::zeros(&s.model);
+        let trace = record.then(|| Trace::with_capacity(&s, s.steps(), &meas, &diag));
+        PyController {
+            inner: control::from_scenario(&s),
+            tau: vec![0.0; meas.q.len()],
+            meas,
+            diag,
+            trace,
+            scen: s,
+        }
+    }
+
+    /// `"rac"` or `"impedance"`.
+    #[getter]
+    fn kind(&self) -> &'static str {
+        match self.scen.controller.kind() {
+            ControllerKind::Rac => "rac",
+            ControllerKind::Impedance => "impedance",
+        }
+    }
+
+    /// Clear integral states and the recorded trace.
+    fn reset(&mut self) {
+        self.inner.reset();
+        if let Some(tr) = self.trace.as_mut() {
+            *tr = Trace::with_capacity(&self.scen, self.scen.steps(), &self.meas, &self.diag);
+        }
+    }
+
+    /// One control step; returns the torques as a new array. Raises `NonFiniteError` for a
+    /// NaN/inf input and `DimensionError` for a wrong length (torques are then not produced).
+    fn step<'py>(
+        &mut self,
+        py: Python<'py>,
+        t: f64,
+        x: &Bound<'py, PyAny>,
+        v: &Bound<'py, PyAny>,
+        f: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        self.read(py, t, x, v, f)?;
+        self.run_step(py)?;
+        Ok(vec_to_py(py, &self.tau))
+    }
+
+    /// Like `step`, writing the torques into the float64 array `out` (e.g. MuJoCo's `ctrl`).
+    fn step_into(
+        &mut self,
+        py: Python<'_>,
+        t: f64,
+        x: &Bound<'_, PyAny>,
+        v: &Bound<'_, PyAny>,
+        f: &Bound<'_, PyAny>,
+        mut out: PyReadwriteArray1<'_, f64>,
+    ) -> PyResult<()> {
+        self.read(py, t, x, v, f)?;
+        self.run_step(py)?;
+        let mut o = out.as_array_mut();
+        if o.len() != self.tau.len() {
+            return Err(crate::convert::core_err(
+                py,
+                dualarm_core::Error::Dimension {
+                    what: "out".into(),
+                    expected: self.tau.len(),
+                    got: o.len(),
+                },
+            ));
+        }
+        for (a, b) in o.iter_mut().zip(&self.tau) {
+            *a = *b;
+        }
+        Ok(())
+    }
+
+    /// Diagnostics of the last step: `V_I, V_Id, e, n_dot, n_dot_d, w, fallback`.
+    fn diagnostics<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let d = PyDict::new(py);
+        let g = &self.diag;
+        d.set_item("V_I", vec_to_py(py, &g.v_i))?;
+        d.set_item("V_Id", vec_to_py(py, &g.v_id))?;
+        d.set_item("e", vec_to_py(py, &g.pose_error))?;
+        d.set_item("n_dot", vec_to_py(py, &g.n_dot))?;
+        d.set_item("n_dot_d", vec_to_py(py, &g.n_dot_d))?;
+        d.set_item("w", vec_to_py(py, &g.w))?;
+        d.set_item("fallback", g.fallback.to_vec())?;
+        Ok(d)
+    }
+
+    /// The recorded steps (needs `record=True`), as `simulate` returns them; `delta` and
+    /// `residual` are zeros here (the plant records those).
+    fn trace<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        match &self.trace {
+            Some(tr) => trace_dict(py, tr),
+            None => Err(pyo3::exceptions::PyValueError::new_err(
+                "trace(): the controller was created with record=False",
+            )),
+        }
+    }
+}
+
+/// The Rust closed-chain plant (`sim::ClosedChain`) for open-loop use from Python.
+#[pyclass(name = "RustPlant", module = "dualarm._core")]
+pub struct PyRustPlant {
+    plant: ClosedChain,
+    meas: Measurement,
+    n: usize,
+}
+
+#[pymethods]
+impl PyRustPlant {
+    /// A plant at the scenario's initial grasp, at rest.
+    #[new]
+    fn new(py: Python<'_>, scenario: &PyScenario) -> PyResult<PyRustPlant> {
+        let plant = initial_plant(&scenario.inner).py_err(py)?;
+        let meas = Measurement::zeros(&scenario.inner.model);
+        let n = meas.q.len();
+        Ok(PyRustPlant { plant, meas, n })
+    }
+
+    /// Set the state (`x = [q; phi]`, `v = [q_dot; phi_dot]`); velocities are projected onto
+    /// the constraints. Time resets to 0.
+    fn reset(
+        &mut self,
+        py: Python<'_>,
+        x: &Bound<'_, PyAny>,
+        v: &Bound<'_, PyAny>,
+    ) -> PyResult<()> {
+        let n = self.n;
+        let mut xb = vec![0.0; n + 3];
+        let mut vb = vec![0.0; n + 3];
+        read_vec(py, x, "x", &mut xb)?;
+        read_vec(py, v, "v", &mut vb)?;
+        self.plant
+            .reset(
+                &xb[..n],
+                &vb[..n],
+                [xb[n], xb[n + 1], xb[n + 2]],
+                [vb[n], vb[n + 1], vb[n + 2]],
+            )
+            .py_err(py)
+    }
+
+    /// Advance one control period under the stacked torque `tau` (held).
+    fn step(&mut self, py: Python<'_>, tau: &Bound<'_, PyAny>) -> PyResult<()> {
+        let mut t = vec![0.0; self.n];
+        read_vec(py, tau, "tau", &mut t)?;
+        self.plant.step(&t).py_err(py)
+    }
+
+    /// Current state: dict with `t, x, v, F, delta, residual, energy`.
+    fn state<'py>(&mut self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        self.plant.measure(&mut self.meas);
+        let d = PyDict::new(py);
+        let x: Vec<f64> = self
+            .meas
+            .q
+            .iter()
+            .chain(self.meas.phi.iter())
+            .copied()
+            .collect();
+        let v: Vec<f64> = self
+            .meas
+            .qd
+            .iter()
+            .chain(self.meas.phi_dot.iter())
+            .copied()
+            .collect();
+        d.set_item("t", self.meas.t)?;
+        d.set_item("x", vec_to_py(py, &x))?;
+        d.set_item("v", vec_to_py(py, &v))?;
+        d.set_item("F", vec_to_py(py, &self.meas.f))?;
+        d.set_item("delta", vec_to_py(py, &Plant::delta(&self.plant)))?;
+        d.set_item("residual", Plant::residual(&self.plant))?;
+        d.set_item("energy", self.plant.energy())?;
+        Ok(d)
+    }
+}
