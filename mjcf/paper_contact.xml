@@ -54,8 +54,8 @@
     </body>
   </worldbody>
   <contact>
-    <pair name="touch1" geom1="arm1_finger" geom2="object_geom" condim="3" friction="1.0 1.0 0.005 0.0001 0.0001" solref="-44.7937947258148 -0.0223968973629074" solreffriction="0.002 1" solimp="0.99 0.99 0.001 0.5 2.0"/>
-    <pair name="touch2" geom1="arm2_finger" geom2="object_geom" condim="3" friction="1.0 1.0 0.005 0.0001 0.0001" solref="-44.79379472581471 -0.02239689736290736" solreffriction="0.002 1" solimp="0.99 0.99 0.001 0.5 2.0"/>
+    <pair name="touch1" geom1="arm1_finger" geom2="object_geom" condim="3" friction="1.0 1.0 0.005 0.0001 0.0001" solref="-4434.585677855662 -2.2172928389278312" solreffriction="0.02 1" solimp="0.01 0.01 0.001 0.5 2.0"/>
+    <pair name="touch2" geom1="arm2_finger" geom2="object_geom" condim="3" friction="1.0 1.0 0.005 0.0001 0.0001" solref="-4434.585677855654 -2.217292838927827" solreffriction="0.02 1" solimp="0.01 0.01 0.001 0.5 2.0"/>
   </contact>
   <actuator>
     <motor name="arm1_m1" joint="arm1_j1" gear="1"/>

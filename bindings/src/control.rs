@@ -13,7 +13,10 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
 use crate::convert::{read_vec, vec_to_py, IntoPy};
-use crate::model::PyModel;
+use crate::model::{Arrays3, PyModel};
+
+/// Two 1-D arrays (q, phi).
+type Arrays2<'py> = (Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>);
 
 /// A scenario: model, run settings, trajectory, desired force and controller (from JSON).
 #[pyclass(name = "Scenario", module = "dualarm._core", frozen)]
@@ -81,25 +84,14 @@ impl PyScenario {
 
     /// Initial state by IK at the model's grasp: `(q, phi)`, `q` stacked for both arms (rad),
     /// `phi` the object pose (m, m, rad); all at rest.
-    fn initial_state<'py>(
-        &self,
-        py: Python<'py>,
-    ) -> PyResult<(Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>)> {
+    fn initial_state<'py>(&self, py: Python<'py>) -> PyResult<Arrays2<'py>> {
         let (qs, phi) = initial_grasp(&self.inner.model, &self.inner.model.grasp).py_err(py)?;
         let q: Vec<f64> = qs[0].iter().chain(qs[1].iter()).copied().collect();
         Ok((vec_to_py(py, &q), vec_to_py(py, &phi)))
     }
 
     /// Desired object pose, velocity, acceleration at time `t` (each 3).
-    fn object_reference<'py>(
-        &self,
-        py: Python<'py>,
-        t: f64,
-    ) -> (
-        Bound<'py, PyArray1<f64>>,
-        Bound<'py, PyArray1<f64>>,
-        Bound<'py, PyArray1<f64>>,
-    ) {
+    fn object_reference<'py>(&self, py: Python<'py>, t: f64) -> Arrays3<'py> {
         let r = self.inner.object_trajectory().eval(t);
         (
             vec_to_py(py, &r.pose),

@@ -126,13 +126,20 @@ proptest! {
             let mut e = vec![0.0; n];
             e[k] = 1.0;
             let fd = (arm.manipulability(&shifted(&q, &e, H)) - arm.manipulability(&shifted(&q, &e, -H))) / (2.0 * H);
-            assert_abs_diff_eq!(g[k], fd, epsilon = 1e-7);
+            assert_abs_diff_eq!(g[k], fd, epsilon = 1e-7 * (1.0 + g[k].abs()));
+            // Hessian column k against central differences of the analytic gradient ...
+            let (mut gp, mut gm) = (vec![0.0; n], vec![0.0; n]);
+            arm.manipulability_grad(&shifted(&q, &e, H), &mut gp);
+            arm.manipulability_grad(&shifted(&q, &e, -H), &mut gm);
             for i in 0..n {
+                let fd = (gp[i] - gm[i]) / (2.0 * H);
+                assert_abs_diff_eq!(hs[(i, k)], fd, epsilon = 1e-6 * (1.0 + hs[(i, k)].abs()));
+                // ... and against second differences of w itself (coarser, independent).
                 let mut ei = vec![0.0; n];
                 ei[i] = 1.0;
                 let f = |a: f64, b: f64| arm.manipulability(&shifted(&shifted(&q, &e, a), &ei, b));
                 let second = (f(hh, hh) - f(hh, -hh) - f(-hh, hh) + f(-hh, -hh)) / (4.0 * hh * hh);
-                assert_abs_diff_eq!(hs[(i, k)], second, epsilon = 1e-5);
+                assert_abs_diff_eq!(hs[(i, k)], second, epsilon = 1e-4 * (1.0 + hs[(i, k)].abs()));
             }
         }
     }

@@ -161,8 +161,7 @@ fn r2_arm_falls_back_where_det_jm_vanishes() {
 
 proptest! {
     #[test]
-    fn closed_form_equals_svd_path((arm, q, qd, _qdd) in arb_arm_state()) {
-        prop_assume!(arm.n() == 3);
+    fn closed_form_equals_svd_path((arm, q, qd, _qdd) in common::arb_arm_state_links(3..=3)) {
         let mut j = DMatrix::zeros(2, 3);
         let mut jd = DMatrix::zeros(2, 3);
         arm.jacobian_into(&q, &mut j);

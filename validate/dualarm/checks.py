@@ -38,7 +38,13 @@ def load_tolerances(path: Path = TOLERANCES_FILE) -> dict:
 
 @dataclass
 class Check:
-    """One validation check: ``value`` against ``budget`` (same unit)."""
+    """One validation check: ``value`` against ``budget`` (same unit).
+
+    ``kind = "max"`` (default): pass when ``value <= budget``, warn up to ``2 x budget``.
+    ``kind = "min"``: pass when ``value >= budget``, warn down to ``budget / 2``.
+    ``gate = False`` marks a realism check (contact variant): reported with its severity but
+    not counted by the exit code.
+    """
 
     name: str
     level: str
@@ -47,18 +53,27 @@ class Check:
     unit: str = ""
     scenario: str = ""
     detail: str = ""
+    kind: str = "max"
+    gate: bool = True
     severity: str = field(init=False)
 
     def __post_init__(self) -> None:
         v = float(self.value)
+        b = float(self.budget)
         if not math.isfinite(v):
             self.severity = "fail"
-        elif v <= self.budget:
-            self.severity = "pass"
-        elif v <= 2.0 * self.budget:
-            self.severity = "warn"
+        elif self.kind == "max":
+            self.severity = "pass" if v <= b else "warn" if v <= 2.0 * b else "fail"
+        elif self.kind == "min":
+            lo = b / 2.0 if b > 0 else 2.0 * b
+            self.severity = "pass" if v >= b else "warn" if v >= lo else "fail"
         else:
-            self.severity = "fail"
+            raise ValueError(f"check {self.name}: kind = {self.kind!r}: expected max or min")
+
+    @property
+    def gating_failure(self) -> bool:
+        """Whether this check fails the run (exit code 1)."""
+        return self.gate and self.severity == "fail"
 
     def to_json(self) -> dict:
         """JSON-ready dict (non-finite values as strings)."""

@@ -1,4 +1,4 @@
-"""Command line: ``dualarm mjcf``, ``dualarm validate``.
+"""Command line: ``dualarm validate | simulate | report | mjcf``.
 
 Exit codes: 0 when every check passes, 1 when a check fails, 2 for bad input (unreadable or
 invalid file, unknown suite or variant), with the reason on stderr.
@@ -44,6 +44,42 @@ def cmd_validate(args: argparse.Namespace) -> int:
     return suite.run_cli(args)
 
 
+def cmd_simulate(args: argparse.Namespace) -> int:
+    """Run one scenario on one plant and save the trace as .npz."""
+    import dualarm
+    from dualarm.report import save_trace
+
+    s = dualarm.load_scenario(args.scenario)
+    if args.plant == "rust":
+        tr = dualarm.simulate(s)
+    else:
+        from dualarm.mujoco_plant import run_mujoco
+
+        tr = run_mujoco(s, args.variant)
+    out = Path(args.output)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(f".{out.stem}.tmp.npz")
+    save_trace(tmp, tr)
+    tmp.replace(out)
+    e = tr["e"][-1] if len(tr["t"]) else [float("nan")] * 3
+    print(
+        f"{s.name} on {args.plant}{'' if args.plant == 'rust' else '-' + args.variant}: "
+        f"{len(tr['t'])} steps, final |e_xy| = {float((e[0] ** 2 + e[1] ** 2) ** 0.5):.3e} m, "
+        f"e_theta = {float(e[2]):.3e} rad"
+        + (f", FAILED: {tr['failure']}" if tr.get("failure") else "")
+        + f" -> {out}"
+    )
+    return EXIT_FAIL if tr.get("failure") else EXIT_OK
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    """Re-render report.html (and the PNGs) from a report directory's JSON and traces."""
+    from dualarm.report import rerender
+
+    print(rerender(Path(args.dir)))
+    return EXIT_OK
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the ``dualarm`` command."""
     p = argparse.ArgumentParser(prog="dualarm", description=__doc__.splitlines()[0])
@@ -63,6 +99,17 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--tol-scale", type=float, default=None, help="scale every budget")
     v.add_argument("--quiet", action="store_true", help="no progress lines")
     v.set_defaults(func=cmd_validate)
+
+    s = sub.add_parser("simulate", help="run one scenario on one plant, save the trace")
+    s.add_argument("scenario", help="scenario JSON file")
+    s.add_argument("--plant", choices=("rust", "mujoco"), default="rust")
+    s.add_argument("--variant", choices=("pads", "contact"), default="pads")
+    s.add_argument("-o", "--output", required=True, help="trace file (.npz)")
+    s.set_defaults(func=cmd_simulate)
+
+    r = sub.add_parser("report", help="re-render a report's HTML from its JSON and traces")
+    r.add_argument("dir", help="report directory (reports/<suite>)")
+    r.set_defaults(func=cmd_report)
     return p
 
 

@@ -15,10 +15,12 @@ Variants (ARCHITECTURE.md, "MuJoCo model"):
     connect ``solref="0.002 1"``, ``solimp="0.9999 0.9999 0.001 0.5 2"``.
 
 ``contact`` (realism check)
-    Sphere fingertips against the box faces, MuJoCo's own frictional soft contact, with the
-    normal stiffness calibrated to ``K_stiff`` by :func:`calibrate_contact` (flat ``solimp``
-    and ``solref = (-K (1-d) A, -D (1-d) A)``, ``A`` read from ``efc_R d / (1-d)``). The pad
-    mass rides at each tip as a welded point body, as in the Rust model.
+    Sphere fingertips against the box faces, MuJoCo's own frictional soft contact (elliptic
+    cone), with the normal stiffness calibrated to ``K_stiff`` by :func:`calibrate_contact`
+    (flat ``solimp`` ``d`` = :data:`CONTACT_D` and ``solref = (-K (1-d) A, -D (1-d) A)``, ``A``
+    read from ``efc_R d / (1-d)``). The pad mass rides at each tip as a welded point body, as
+    in the Rust model. The sphere rolls on the face when the last link turns, so the contact
+    point moves on the fingertip: one of the ways real contact strays from the ideal model.
 
 Names other code relies on: joints ``arm{i}_j{k}``, motors ``arm{i}_m{k}``, tip sites
 ``arm{i}_tip`` (i = 1, 2; k = 1..n), body ``object`` with joints ``object_x``, ``object_y``,
@@ -41,8 +43,16 @@ CONNECT_SOLIMP = "0.9999 0.9999 0.001 0.5 2"
 POINT_INERTIA = 1e-10
 #: Fingertip sphere radius of the contact variant, m.
 FINGER_RADIUS = 0.01
-#: Flat impedance of the calibrated contact (solimp d).
-CONTACT_D = 0.99
+#: Flat impedance of the calibrated contact (solimp d). A small d makes MuJoCo's soft contact
+#: behave as the calibrated spring also dynamically (the force is ``K (1-d) delta`` plus ``d``
+#: times the rigid-contact force); with d = 0.99 it is nearly rigid and the force loops of both
+#: controllers bounce the fingers off the box (measured: separation within 10 ms).
+CONTACT_D = 0.01
+#: impratio of the contact variant (friction rows R = normal R / impratio).
+IMPRATIO = 100.0
+#: solreffriction of the contact pairs. ``0.002 1`` (2 x dt) let the friction rows saturate
+#: the cone at the first step and the grasp slipped (measured with mujoco 4.0.1); 20 ms holds.
+FRICTION_SOLREF = "0.02 1"
 #: Tangential friction coefficient of the contact variant.
 FRICTION = 1.0
 
@@ -194,7 +204,7 @@ def build(model, variant: str = "pads", solref: tuple[str, str] | None = None) -
             lines.append(
                 f'    <pair name="touch{i}" geom1="arm{i}_finger" geom2="object_geom" '
                 f'condim="3" friction="{_vec(FRICTION, FRICTION, 0.005, 1e-4, 1e-4)}" '
-                f'solref="{{solref{i}}}" solreffriction="0.002 1" '
+                f'solref="{{solref{i}}}" solreffriction="{FRICTION_SOLREF}" '
                 f'solimp="{_vec(CONTACT_D, CONTACT_D, 0.001, 0.5, 2)}"/>'
             )
         lines.append("  </contact>")

@@ -1,27 +1,51 @@
-"""Validation suites: which scenarios and levels run, and the CLI glue of ``dualarm validate``."""
+"""Validation suites and the CLI glue of ``dualarm validate``.
+
+Suite ``paper`` (also ``all``, the same today): on the reference model, L1 for both MJCF
+variants and L2; for ``paper_rac`` and ``paper_impedance`` the Rust plant and MuJoCo (pads,
+and contact as a non-gating realism check), L3 for each variant and L4 on every trace (with the
+``*_no_null`` twins for the manipulability comparison). ``--scenario FILE`` runs given files
+instead (L1/L2 on their model, L3/L4 with the budgets of their name or the defaults).
+"""
 
 from __future__ import annotations
 
 import argparse
+import datetime
+import hashlib
 import json
+import os
 import platform
+import subprocess
 import sys
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import mujoco
 import numpy as np
 
 import dualarm
+from dualarm import compare
 from dualarm.checks import Check, load_tolerances, tol_scale
 from dualarm.errors import ValidationError
+from dualarm.mujoco_plant import run_mujoco
+from dualarm.report import SCHEMA, ReportWriter
 
 ROOT = Path(__file__).resolve().parents[2]
 MODELS = ROOT / "models"
 SUITES = {
-    "paper": {"model": "paper.json", "scenarios": ["paper_rac.json", "paper_impedance.json"]},
+    "paper": ["paper_rac.json", "paper_impedance.json"],
 }
 SUITES["all"] = SUITES["paper"]
+
+
+@dataclass
+class SuiteResult:
+    """Checks, traces and timing of one suite run."""
+
+    checks: list[Check] = field(default_factory=list)
+    traces: dict[str, dict] = field(default_factory=dict)
+    wall_s: float = 0.0
 
 
 def l1_checks(model, variant: str, budgets: dict, scale: float) -> list[Check]:
@@ -35,6 +59,7 @@ def l1_checks(model, variant: str, budgets: dict, scale: float) -> list[Check]:
             "L1",
             val,
             budgets[key.split(".")[1]] * scale,
+            scenario=model.name,
             detail=f"max |Rust - MuJoCo| over {r.n_states} random states",
         )
         for key, val in r.max_abs.items()
@@ -45,56 +70,216 @@ def l1_checks(model, variant: str, budgets: dict, scale: float) -> list[Check]:
             "L1",
             r.parameters_max_abs,
             budgets["parameters"] * scale,
-            detail="max |MJCF - JSON|",
+            scenario=model.name,
+            detail="max |MJCF - JSON| of masses, inertias, lengths",
         )
     )
     return checks
 
 
+def _sha256(path: str) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def _commit() -> str:
+    try:
+        out = subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"],
+            cwd=ROOT,
+            capture_output=True,
+            text=True,
+            timeout=5,
+        )
+        dirty = subprocess.run(
+            ["git", "status", "--porcelain", "--untracked-files=no"],
+            cwd=ROOT,
+            capture_output=True,
+            text=True,
+            timeout=5,
+        )
+        if out.returncode == 0:
+            return out.stdout.strip() + ("-dirty" if dirty.stdout.strip() else "")
+    except (OSError, subprocess.SubprocessError):
+        pass
+    return "unknown"
+
+
+def _no_null_twin(s) -> Path | None:
+    p = Path(s.file).with_name(f"{s.name}_no_null.json")
+    return p if p.exists() else None
+
+
+def run_suite(
+    scenarios: list, variants: list[str], scale: float, progress=None, mujoco_model=None
+) -> SuiteResult:
+    """Run every level on ``scenarios`` (Scenario objects). ``mujoco_model`` (tests) builds
+    the MuJoCo side from another model than the scenario's, so that a deliberately wrong Rust
+    model can be put against the true plant."""
+    say = progress or (lambda msg: None)
+    tol = load_tolerances()
+    res = SuiteResult()
+    t0 = time.perf_counter()
+    models_done = set()
+    for s in scenarios:
+        mj_model = mujoco_model
+        if s.model.file not in models_done:
+            models_done.add(s.model.file)
+            for v in variants:
+                say(f"[L1] {s.model.name} {v}")
+                res.checks += l1_checks(s.model, v, tol["L1"], scale)
+            say(f"[L2] {s.model.name} open loop")
+            res.checks += compare.l2_checks(s, tol["L2"], scale, model=mj_model)
+        say(f"[run] {s.name}: Rust plant")
+        rust = dualarm.simulate(s)
+        res.traces[f"{s.name}_rust"] = rust
+        l4 = tol["L4"].get(s.name, tol["L4"]["default"])
+        twin = _no_null_twin(s)
+        twin_s = dualarm.load_scenario(twin) if twin else None
+        rust_nn = dualarm.simulate(twin_s) if twin_s else None
+        res.checks += compare.l4_checks(s.name, "rust", rust, rust_nn, l4, scale)
+        for v in variants:
+            say(f"[run] {s.name}: MuJoCo {v}")
+            mj = run_mujoco(s, v, model=mj_model)
+            res.traces[f"{s.name}_mujoco-{v}"] = mj
+            res.checks += compare.l3_checks(s.name, v, rust, mj, tol["L3"], scale)
+            gate = bool(tol["L3"][v].get("gate", True))
+            mj_nn = run_mujoco(twin_s, v, model=mj_model) if (twin_s and gate) else None
+            res.checks += compare.l4_checks(s.name, f"mujoco-{v}", mj, mj_nn, l4, scale, gate=gate)
+    res.wall_s = time.perf_counter() - t0
+    return res
+
+
+def summary(checks: list[Check]) -> dict:
+    """Counts per severity, and the gating failures."""
+    out = {k: sum(c.severity == k for c in checks) for k in ("pass", "warn", "fail")}
+    out["gating_fail"] = sum(c.gating_failure for c in checks)
+    return out
+
+
 def print_table(checks: list[Check], out=sys.stdout) -> None:
-    """One-screen summary: failures first, then warnings, then passes."""
+    """One-screen summary: every check that is not a pass on its own line (gating first),
+    and the passes grouped by scenario and level with the worst value/budget ratio."""
     order = {"fail": 0, "warn": 1, "pass": 2}
-    rows = sorted(checks, key=lambda c: order[c.severity])
-    w = max(len(c.name) for c in rows)
-    print(f"{'check':<{w}}  {'value':>11}  {'budget':>9}  result", file=out)
-    for c in rows:
-        print(f"{c.name:<{w}}  {c.value:>11.3e}  {c.budget:>9.2e}  {c.severity.upper()}", file=out)
-    n = {s: sum(c.severity == s for c in checks) for s in order}
-    print(f"{n['pass']} passed, {n['fail']} failed, {n['warn']} warned", file=out)
+    bad = sorted(
+        (c for c in checks if c.severity != "pass"), key=lambda c: (not c.gate, order[c.severity])
+    )
+    groups: dict[tuple[str, str], list[Check]] = {}
+    for c in checks:
+        if c.severity == "pass":
+            groups.setdefault(
+                (
+                    c.scenario,
+                    c.name.split(" ")[0]
+                    + " "
+                    + c.name.split(" ")[1]
+                    + ("" if c.gate else " (realism)"),
+                ),
+                [],
+            ).append(c)
+    print(f"{'scenario':<16} {'checks':<28} {'result':>8}  worst value / budget", file=out)
+    for (scen, label), cs in groups.items():
+
+        def ratio(c):
+            b = abs(c.budget)
+            if c.kind == "min":
+                return b / c.value if c.value > 0 else float("inf")
+            return c.value / b if b > 0 else (0.0 if c.value == 0 else float("inf"))
+
+        worst = max(cs, key=ratio)
+        print(
+            f"{scen:<16} {label:<28} {len(cs):>3} pass  {ratio(worst):6.2f}  ({worst.name})",
+            file=out,
+        )
+    for c in bad:
+        cmp_ = ">=" if c.kind == "min" else "<="
+        note = "" if c.gate else " (realism, not gating)"
+        print(
+            f"{c.severity.upper():<5} {c.scenario} {c.name}: {c.value:.3e} {cmp_} "
+            f"{c.budget:.2e} {c.unit}{note}",
+            file=out,
+        )
+    s = summary(checks)
+    print(
+        f"{s['pass']} passed, {s['gating_fail']} failed, {s['warn']} warned"
+        f" ({s['fail'] - s['gating_fail']} realism checks beyond budget)",
+        file=out,
+    )
+
+
+def build_report(
+    name: str, scenarios: list, res: SuiteResult, scale: float, out_dir: Path, variants: list[str]
+) -> Path:
+    """Write the report directory (JSON, HTML, PNG, traces) atomically."""
+    writer = ReportWriter(out_dir)
+    try:
+        for key, tr in res.traces.items():
+            writer.trace(key, tr)
+        for s in scenarios:
+            for v in variants:
+                writer.figure(
+                    s.model,
+                    s.name,
+                    res.traces[f"{s.name}_rust"],
+                    res.traces[f"{s.name}_mujoco-{v}"],
+                    v,
+                )
+        model_file = scenarios[0].model.file
+        doc = {
+            "schema": SCHEMA,
+            "suite": name,
+            "created": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
+            "commit": _commit(),
+            "versions": {
+                "dualarm": dualarm.__version__,
+                "mujoco": mujoco.__version__,
+                "numpy": np.__version__,
+                "python": platform.python_version(),
+            },
+            "machine": {"platform": platform.platform(), "cpu_count": os.cpu_count()},
+            "tol_scale": float(scale),
+            "model": {"file": str(model_file), "sha256": _sha256(model_file)},
+            "scenarios": [
+                {"name": s.name, "file": str(s.file), "sha256": _sha256(s.file)} for s in scenarios
+            ],
+            "wall_s": float(res.wall_s),
+            "summary": summary(res.checks),
+            "checks": [c.to_json() for c in res.checks],
+        }
+        return writer.commit(doc)
+    except BaseException:
+        writer.abort()
+        raise
 
 
 def run_cli(args: argparse.Namespace) -> int:
-    """``dualarm validate``: run the suite, print the table, write the report; exit code."""
-    if args.suite not in SUITES:
-        raise ValidationError(f"unknown suite {args.suite!r}; expected one of {sorted(SUITES)}")
+    """``dualarm validate``: run, print the table, write the report; the exit code."""
+    if args.scenario:
+        files = [Path(f) for f in args.scenario]
+        name = args.suite if args.suite != "paper" else "custom"
+    else:
+        if args.suite not in SUITES:
+            raise ValidationError(f"unknown suite {args.suite!r}; expected one of {sorted(SUITES)}")
+        files = [MODELS / f for f in SUITES[args.suite]]
+        name = args.suite
     scale = tol_scale(args.tol_scale)
-    budgets = load_tolerances()
     variants = args.variant or ["pads", "contact"]
-    suite = SUITES[args.suite]
-    model = dualarm.load_model(MODELS / suite["model"])
+    scenarios = [dualarm.load_scenario(f) for f in files]
     t0 = time.perf_counter()
-    checks: list[Check] = []
-    for v in variants:
+
+    def progress(msg: str) -> None:
         if not args.quiet:
-            print(f"[L1] {model.name} {v} ...", file=sys.stderr, flush=True)
-        checks += l1_checks(model, v, budgets["L1"], scale)
-    print_table(checks)
-    out = Path(args.out) if args.out else ROOT / "reports" / args.suite
-    report = {
-        "schema": "dualarm.report/1",
-        "suite": args.suite,
-        "versions": {
-            "dualarm": dualarm.__version__,
-            "mujoco": mujoco.__version__,
-            "numpy": np.__version__,
-            "python": platform.python_version(),
-        },
-        "machine": {"platform": platform.platform(), "processor": platform.machine()},
-        "wall_s": time.perf_counter() - t0,
-        "checks": [c.to_json() for c in checks],
-    }
-    out.mkdir(parents=True, exist_ok=True)
-    tmp = out / ".report.json.tmp"
-    tmp.write_text(json.dumps(report, indent=2))
-    tmp.replace(out / "report.json")
-    return 1 if any(c.severity == "fail" for c in checks) else 0
+            print(f"{time.perf_counter() - t0:6.1f} s  {msg}", file=sys.stderr, flush=True)
+
+    res = run_suite(scenarios, variants, scale, progress)
+    out = Path(args.out) if args.out else ROOT / "reports" / name
+    progress(f"[report] {out}")
+    build_report(name, scenarios, res, scale, out, variants)
+    res.wall_s = time.perf_counter() - t0
+    print_table(res.checks)
+    print(f"report: {out / 'report.html'} ({res.wall_s:.1f} s)")
+    return 1 if any(c.gating_failure for c in res.checks) else 0
+
+
+def load_report(path: Path) -> dict:
+    """A saved report.json."""
+    return json.loads(Path(path).read_text())

@@ -7,7 +7,12 @@ use proptest::prelude::*;
 
 /// A random planar arm: 3..=6 links, lengths 0.1..0.5 m, masses 0.5..20 kg, random base.
 pub fn arb_arm() -> impl Strategy<Value = Arm> {
-    (3usize..=6)
+    arb_arm_links(3..=6)
+}
+
+/// A random planar arm with a link count drawn from `links`.
+pub fn arb_arm_links(links: std::ops::RangeInclusive<usize>) -> impl Strategy<Value = Arm> {
+    links
         .prop_flat_map(|n| {
             (
                 prop::collection::vec(0.1f64..0.5, n),
@@ -35,7 +40,14 @@ pub fn arb_arm() -> impl Strategy<Value = Arm> {
 
 /// An arm with a random joint state `(q, q_dot, q_dd)` of matching length.
 pub fn arb_arm_state() -> impl Strategy<Value = (Arm, Vec<f64>, Vec<f64>, Vec<f64>)> {
-    arb_arm().prop_flat_map(|arm| {
+    arb_arm_state_links(3..=6)
+}
+
+/// As [`arb_arm_state`] with the link count drawn from `links`.
+pub fn arb_arm_state_links(
+    links: std::ops::RangeInclusive<usize>,
+) -> impl Strategy<Value = (Arm, Vec<f64>, Vec<f64>, Vec<f64>)> {
+    arb_arm_links(links).prop_flat_map(|arm| {
         let n = arm.n();
         (
             Just(arm),

@@ -1,0 +1,193 @@
+"""The cross-validation harness: the paper suite passes, the gate catches a wrong model and a
+wrong controller, forces are read right, exit codes, report schema, atomic reports."""
+
+import json
+
+import dualarm
+import numpy as np
+import pytest
+from dualarm import compare, report, suite
+from dualarm.cli import main
+from dualarm.errors import SimulationError
+from dualarm.mujoco_plant import MujocoPlant, run_mujoco
+
+from .conftest import MODELS
+
+
+@pytest.fixture(scope="module")
+def scenarios():
+    return [dualarm.load_scenario(MODELS / f) for f in suite.SUITES["paper"]]
+
+
+@pytest.fixture(scope="module")
+def pads_result(scenarios):
+    return suite.run_suite(scenarios, ["pads"], 1.0)
+
+
+def test_paper_suite_passes_on_pads_for_both_controllers(pads_result):
+    fails = [
+        f"{c.scenario} {c.name} = {c.value:.3e} (budget {c.budget:.1e})"
+        for c in pads_result.checks
+        if c.severity == "fail"
+    ]
+    assert not fails, fails
+    levels = {c.level for c in pads_result.checks}
+    assert levels == {"L1", "L2", "L3", "L4"}
+    for name in ("paper_rac", "paper_impedance"):
+        l3 = [c for c in pads_result.checks if c.scenario == name and c.level == "L3"]
+        assert len(l3) == 6
+
+
+def _wrong_mass_scenario(name):
+    doc = json.loads((MODELS / name).read_text())
+    model = json.loads((MODELS / "paper.json").read_text())
+    model["arms"][0]["masses"][0] *= 1.01
+    doc["model"] = model
+    return dualarm.scenario_from_json(json.dumps(doc), "wrong_mass.json", MODELS)
+
+
+def test_suite_fails_when_the_rust_model_is_off_by_one_percent(scenarios, pads_result):
+    """Link 1 of arm 1 1% heavier in the Rust model than in MuJoCo: the open-loop level L2
+    fails (by 20x and more); the closed loop hides most of it by feedback, but its L3
+    differences still grow well above the correct model's."""
+    wrong = _wrong_mass_scenario("paper_rac.json")
+    res = suite.run_suite([wrong], ["pads"], 1.0, mujoco_model=scenarios[0].model)
+    failing = {c.name: c for c in res.checks if c.gating_failure}
+    for name in ("L2 free arms joints", "L2 closed chain joints"):
+        assert name in failing, sorted(failing)
+        assert failing[name].value > 20 * failing[name].budget
+    good = {c.name: c.value for c in pads_result.checks if c.scenario == "paper_rac"}
+    bad = {c.name: c.value for c in res.checks}
+    assert bad["L3 pads joints"] > 10 * good["L3 pads joints"]
+
+
+class FlippedSign:
+    """Test-only wrapper: the real controller with the sign of one joint torque flipped."""
+
+    def __init__(self, scenario):
+        self.inner = dualarm.Controller(scenario, record=True)
+
+    def step_into(self, t, x, v, f, out):
+        self.inner.step_into(t, x, v, f, out)
+        out[1] = -out[1]
+
+    def diagnostics(self):
+        return self.inner.diagnostics()
+
+    def trace(self):
+        return self.inner.trace()
+
+
+def test_gate_catches_a_flipped_torque_sign(scenarios):
+    s = scenarios[0]
+    rust = dualarm.simulate(s)
+    mj = run_mujoco(s, "pads", controller=FlippedSign(s))
+    checks = compare.l3_checks(s.name, "pads", rust, mj, suite.load_tolerances()["L3"], 1.0)
+    assert any(c.gating_failure for c in checks)
+    l4 = compare.l4_checks(
+        s.name, "mujoco-pads", mj, None, suite.load_tolerances()["L4"]["paper_rac"], 1.0
+    )
+    assert any(c.gating_failure for c in l4)
+
+
+def test_static_squeeze_forces_read_right(scenarios):
+    r = compare.static_squeeze_forces(scenarios[0])
+    # K delta_0 = 5 N; the soft connect leaves 0.2 mN
+    assert r["normal_force"] == pytest.approx(5.0, abs=1e-3)
+    assert r["normal_force_error"] < 1e-3
+    assert r["jtf_error"] < 1e-9
+
+
+def test_pads_forces_point_inward_and_match_rust_at_start(scenarios):
+    s = scenarios[0]
+    f_mj = MujocoPlant(s, "pads").forces()
+    f_rs = dualarm.RustPlant(s).state()["F"]
+    assert f_mj[0] > 4.9 and f_mj[2] < -4.9  # arm 1 pushes +x, arm 2 pushes -x
+    np.testing.assert_allclose(f_mj, f_rs, atol=5e-3)  # pad inertia in efc_force, ~4 mN
+
+
+def test_contact_variant_calibrated_to_k_delta(scenarios):
+    f = MujocoPlant(scenarios[0], "contact").forces()
+    assert f[0] == pytest.approx(5.0, rel=0.01)
+    assert f[2] == pytest.approx(-5.0, rel=0.01)
+
+
+def test_mujoco_warning_ends_the_run_with_its_name(scenarios):
+    plant = MujocoPlant(scenarios[0], "pads")
+    with pytest.raises(SimulationError, match="mjWARN_BAD"):
+        for _ in range(3):
+            plant.step(np.full(6, 1e200))
+
+
+def test_cli_exit_codes(tmp_path):
+    ok = main(["validate", "--variant", "pads", "--out", str(tmp_path / "ok"), "--quiet"])
+    assert ok == 0
+    doc = json.loads((tmp_path / "ok" / "report.json").read_text())
+    assert report.validate_schema(doc) == []
+    assert doc["summary"]["gating_fail"] == 0
+    for f in doc["artifacts"]["png"] + doc["artifacts"]["traces"] + ["report.html"]:
+        assert (tmp_path / "ok" / f).stat().st_size > 0
+    tight = main(
+        [
+            "validate",
+            "--variant",
+            "pads",
+            "--out",
+            str(tmp_path / "tight"),
+            "--tol-scale",
+            "1e-4",
+            "--quiet",
+        ]
+    )
+    assert tight == 1
+    assert (tmp_path / "tight" / "report.html").exists()  # a failed check still writes all
+    assert main(["validate", "--suite", "nope"]) == 2
+    bad = tmp_path / "bad.json"
+    bad.write_text("{")
+    assert main(["validate", "--scenario", str(bad)]) == 2
+    assert main(["validate", "--tol-scale", "-1", "--out", str(tmp_path / "x")]) == 2
+
+
+def test_report_schema_rejects_broken_documents(tmp_path):
+    main(["validate", "--variant", "pads", "--out", str(tmp_path / "r"), "--quiet"])
+    doc = json.loads((tmp_path / "r" / "report.json").read_text())
+    assert report.validate_schema(doc) == []
+    broken = dict(doc)
+    del broken["commit"]
+    broken["checks"] = [dict(doc["checks"][0], severity="maybe")]
+    problems = report.validate_schema(broken)
+    assert any("commit" in p for p in problems)
+    assert any("severity" in p for p in problems)
+    # dualarm report DIR re-renders from the saved JSON and traces
+    (tmp_path / "r" / "report.html").unlink()
+    assert main(["report", str(tmp_path / "r")]) == 0
+    assert "dualarm validation" in (tmp_path / "r" / "report.html").read_text()
+
+
+def test_interrupted_run_leaves_no_half_written_report(tmp_path, monkeypatch, scenarios):
+    out = tmp_path / "paper"
+    out.mkdir()
+    (out / "report.json").write_text('{"old": true}')
+    res = suite.run_suite(scenarios[:1], ["pads"], 1.0)
+
+    def boom(*a, **k):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(report.ReportWriter, "figure", boom)
+    with pytest.raises(KeyboardInterrupt):
+        suite.build_report("paper", scenarios[:1], res, 1.0, out, ["pads"])
+    assert json.loads((out / "report.json").read_text()) == {"old": True}
+    assert [p.name for p in tmp_path.iterdir()] == ["paper"]  # no temp dir left behind
+
+
+def test_simulate_cli_writes_npz(tmp_path):
+    out = tmp_path / "t.npz"
+    assert (
+        main(
+            ["simulate", str(MODELS / "paper_impedance.json"), "--plant", "mujoco", "-o", str(out)]
+        )
+        == 0
+    )
+    tr = report.load_trace(out)
+    assert tr["q"].shape == (4000, 6)
+    assert tr["failure"] is None
