@@ -188,6 +188,8 @@ pub struct PyController {
     diag: Diagnostics,
     tau: Vec<f64>,
     trace: Option<Trace>,
+    aux: Vec<f64>,
+    naux: usize,
 }
 
 impl PyController {
@@ -199,6 +201,17 @@ impl PyController {
         v: &Bound<'_, PyAny>,
         f: &Bound<'_, PyAny>,
     ) -> PyResult<()> {
+        self.read_xv(py, t, x, v)?;
+        read_vec(py, f, "F", &mut self.meas.f)
+    }
+
+    fn read_xv(
+        &mut self,
+        py: Python<'_>,
+        t: f64,
+        x: &Bound<'_, PyAny>,
+        v: &Bound<'_, PyAny>,
+    ) -> PyResult<()> {
         let n = self.meas.q.len();
         let mut buf = [0.0; 2 * dualarm_core::arm::MAX_LINKS + 3];
         read_vec(py, x, "x", &mut buf[..n + 3])?;
@@ -207,8 +220,65 @@ impl PyController {
         read_vec(py, v, "v", &mut buf[..n + 3])?;
         self.meas.qd.copy_from_slice(&buf[..n]);
         self.meas.phi_dot.copy_from_slice(&buf[n..n + 3]);
-        read_vec(py, f, "F", &mut self.meas.f)?;
         self.meas.t = t;
+        Ok(())
+    }
+
+    /// Write the torques into `out`: fast for a contiguous writeable float64 array, checked
+    /// (rust-numpy borrow) for anything else.
+    fn write_any(&self, py: Python<'_>, out: &Bound<'_, PyAny>) -> PyResult<()> {
+        if crate::convert::write_contiguous_f64(py, out, &self.tau, "out")? {
+            return Ok(());
+        }
+        let out: PyReadwriteArray1<'_, f64> = out.extract()?;
+        self.write_out(py, out)
+    }
+
+    fn write_out(&self, py: Python<'_>, mut out: PyReadwriteArray1<'_, f64>) -> PyResult<()> {
+        let mut o = out.as_array_mut();
+        if o.len() != self.tau.len() {
+            return Err(crate::convert::core_err(
+                py,
+                dualarm_core::Error::Dimension {
+                    what: "out".into(),
+                    expected: self.tau.len(),
+                    got: o.len(),
+                },
+            ));
+        }
+        for (a, b) in o.iter_mut().zip(&self.tau) {
+            *a = *b;
+        }
+        Ok(())
+    }
+
+    fn record_aux(&mut self, py: Python<'_>, aux: Option<Vec<Bound<'_, PyAny>>>) -> PyResult<()> {
+        if let (Some(aux), true) = (aux, self.trace.is_some()) {
+            let start = self.aux.len();
+            for a in &aux {
+                match crate::convert::contiguous_f64(a) {
+                    Some(sl) => self.aux.extend_from_slice(sl),
+                    None => {
+                        let v: Vec<f64> = a.extract()?;
+                        self.aux.extend_from_slice(&v);
+                    }
+                }
+            }
+            let width = self.aux.len() - start;
+            if self.naux == 0 {
+                self.naux = width;
+            } else if width != self.naux {
+                self.aux.truncate(start);
+                return Err(crate::convert::core_err(
+                    py,
+                    dualarm_core::Error::Dimension {
+                        what: "aux".into(),
+                        expected: self.naux,
+                        got: width,
+                    },
+                ));
+            }
+        }
         Ok(())
     }
 
@@ -238,6 +308,8 @@ impl PyController {
             meas,
             diag,
             trace,
+            aux: Vec::new(),
+            naux: 0,
             scen: s,
         }
     }
@@ -257,6 +329,8 @@ impl PyController {
         if let Some(tr) = self.trace.as_mut() {
             *tr = Trace::with_capacity(&self.scen, self.scen.steps(), &self.meas, &self.diag);
         }
+        self.aux.clear();
+        self.naux = 0;
     }
 
     /// One control step; returns the torques as a new array. Raises `NonFiniteError` for a
@@ -282,25 +356,63 @@ impl PyController {
         x: &Bound<'_, PyAny>,
         v: &Bound<'_, PyAny>,
         f: &Bound<'_, PyAny>,
-        mut out: PyReadwriteArray1<'_, f64>,
+        out: &Bound<'_, PyAny>,
     ) -> PyResult<()> {
         self.read(py, t, x, v, f)?;
         self.run_step(py)?;
-        let mut o = out.as_array_mut();
-        if o.len() != self.tau.len() {
+        self.write_any(py, out)
+    }
+
+    /// Like `step_into`, with the sensor forces given as per-contact force rows: `rows` holds
+    /// `k` floats per contact (e.g. MuJoCo's connect rows of `efc_force`, k = 3) and
+    /// `F_i = sign * rows[k i .. k i + 2]`. Saves building `F` in Python on the hot path.
+    ///
+    /// `aux` (optional) is a list of float arrays whose values are recorded with the step (when
+    /// `record=True`) and returned by `trace()` as `aux` (one row per step): the harness keeps
+    /// plant-side signals (pad penetrations, connect violations) there without a Python copy.
+    #[pyo3(signature = (t, x, v, rows, out, sign = -1.0, aux = None))]
+    fn step_rows(
+        &mut self,
+        py: Python<'_>,
+        t: f64,
+        x: &Bound<'_, PyAny>,
+        v: &Bound<'_, PyAny>,
+        rows: &Bound<'_, PyAny>,
+        out: &Bound<'_, PyAny>,
+        sign: f64,
+        aux: Option<Vec<Bound<'_, PyAny>>>,
+    ) -> PyResult<()> {
+        let mut rbuf = [0.0; 16];
+        let r: &[f64] = match crate::convert::contiguous_f64(rows) {
+            Some(r) => r,
+            None => {
+                let n = rows.len()?.min(16);
+                read_vec(py, rows, "rows", &mut rbuf[..n])?;
+                &rbuf[..n]
+            }
+        };
+        let m = self.meas.f.len() / 2;
+        if r.len() < 2 * m || r.len() % 2 != 0 {
             return Err(crate::convert::core_err(
                 py,
                 dualarm_core::Error::Dimension {
-                    what: "out".into(),
-                    expected: self.tau.len(),
-                    got: o.len(),
+                    what: "rows".into(),
+                    expected: 2 * m,
+                    got: r.len(),
                 },
             ));
         }
-        for (a, b) in o.iter_mut().zip(&self.tau) {
-            *a = *b;
+        let k = r.len() / 2;
+        self.read_xv(py, t, x, v)?;
+        for i in 0..2 {
+            for c in 0..m {
+                self.meas.f[i * m + c] = sign * r[i * k + c];
+            }
         }
-        Ok(())
+        dualarm_core::error::check_finite("rows", &self.meas.f).py_err(py)?;
+        self.run_step(py)?;
+        self.record_aux(py, aux)?;
+        self.write_any(py, out)
     }
 
     /// Diagnostics of the last step: `V_I, V_Id, e, n_dot, n_dot_d, w, fallback`.
@@ -321,12 +433,41 @@ impl PyController {
     /// `residual` are zeros here (the plant records those).
     fn trace<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         match &self.trace {
-            Some(tr) => trace_dict(py, tr),
+            Some(tr) => {
+                let d = trace_dict(py, tr)?;
+                if self.naux > 0 {
+                    let rows = self.aux.len() / self.naux;
+                    let a = Array2::from_shape_vec((rows, self.naux), self.aux.clone())
+                        .map_err(|e| pyo3::exceptions::PyRuntimeError::new_err(e.to_string()))?;
+                    d.set_item("aux", a.into_pyarray(py))?;
+                }
+                Ok(d)
+            }
             None => Err(pyo3::exceptions::PyValueError::new_err(
                 "trace(): the controller was created with record=False",
             )),
         }
     }
+}
+
+/// Per-period wall time of the Rust plant alone, the controller alone and the full Rust loop
+/// on a scenario (seconds, medians over `repeats` replays), for `dualarm bench`.
+#[pyfunction]
+#[pyo3(signature = (scenario, repeats = 5))]
+pub fn time_rust_split<'py>(
+    py: Python<'py>,
+    scenario: &PyScenario,
+    repeats: usize,
+) -> PyResult<Bound<'py, PyDict>> {
+    let s = scenario.inner.clone();
+    let t = py
+        .detach(move || dualarm_core::run::time_split(&s, repeats))
+        .py_err(py)?;
+    let d = PyDict::new(py);
+    d.set_item("plant_step_s", t.plant_step)?;
+    d.set_item("controller_step_s", t.controller_step)?;
+    d.set_item("loop_step_s", t.loop_step)?;
+    Ok(d)
 }
 
 /// The Rust closed-chain plant (`sim::ClosedChain`) for open-loop use from Python.

@@ -4,7 +4,9 @@
 use dualarm_core::Error;
 use nalgebra::DMatrix;
 use numpy::ndarray::Array2;
-use numpy::{IntoPyArray, PyArray1, PyArray2, PyReadonlyArray1};
+use numpy::{
+    IntoPyArray, PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray1, PyUntypedArrayMethods,
+};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::IntoPyObjectExt;
@@ -113,7 +115,12 @@ pub fn read_vec(
     out: &mut [f64],
 ) -> PyResult<()> {
     let len = out.len();
-    if let Ok(arr) = obj.extract::<PyReadonlyArray1<'_, f64>>() {
+    if let Some(src) = contiguous_f64(obj) {
+        if src.len() != len {
+            return Err(dim_err(py, name, len, src.len()));
+        }
+        out.copy_from_slice(src);
+    } else if let Ok(arr) = obj.extract::<PyReadonlyArray1<'_, f64>>() {
         let a = arr.as_array();
         if a.len() != len {
             return Err(dim_err(py, name, len, a.len()));
@@ -145,6 +152,48 @@ pub fn read_vec(
         out.copy_from_slice(&v);
     }
     dualarm_core::error::check_finite(name, out).py_err(py)
+}
+
+/// The data of a C-contiguous 1-D float64 ndarray, read without rust-numpy's borrow
+/// registry (which costs ~0.4 us per array, most of a control step's budget); `None` for
+/// anything else (lists, other dtypes, strided views), which take the checked path.
+///
+/// Safety of the unchecked read: the GIL is held for the whole call and no Rust code keeps
+/// a mutable borrow of any Python array, so nothing can write the buffer while we copy it.
+pub fn contiguous_f64<'a>(obj: &'a Bound<'_, PyAny>) -> Option<&'a [f64]> {
+    let arr = obj.cast::<PyArray1<f64>>().ok()?;
+    if !arr.is_c_contiguous() {
+        return None;
+    }
+    // SAFETY: see above; the slice does not outlive `obj` (lifetime 'a).
+    unsafe { arr.as_slice().ok() }
+}
+
+/// Write `src` into a C-contiguous, writeable 1-D float64 ndarray (e.g. MuJoCo's `ctrl`)
+/// without the borrow registry; `Ok(false)` when `obj` is not such an array.
+pub fn write_contiguous_f64(
+    py: Python<'_>,
+    obj: &Bound<'_, PyAny>,
+    src: &[f64],
+    name: &str,
+) -> PyResult<bool> {
+    let Ok(arr) = obj.cast::<PyArray1<f64>>() else {
+        return Ok(false);
+    };
+    // SAFETY: reading the flags field of a live ndarray object.
+    let writeable =
+        unsafe { (*arr.as_array_ptr()).fields.flags & numpy::npyffi::NPY_ARRAY_WRITEABLE != 0 };
+    if !arr.is_c_contiguous() || !writeable {
+        return Ok(false);
+    }
+    // SAFETY: GIL held, no other borrow of this buffer exists during the copy.
+    let dst = unsafe { arr.as_slice_mut() }
+        .map_err(|e| pyo3::exceptions::PyValueError::new_err(e.to_string()))?;
+    if dst.len() != src.len() {
+        return Err(dim_err(py, name, src.len(), dst.len()));
+    }
+    dst.copy_from_slice(src);
+    Ok(true)
 }
 
 /// `read_vec` into a new `Vec`.

@@ -23,5 +23,6 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(control::load_scenario, m)?)?;
     m.add_function(wrap_pyfunction!(control::scenario_from_json, m)?)?;
     m.add_function(wrap_pyfunction!(control::simulate_trace, m)?)?;
+    m.add_function(wrap_pyfunction!(control::time_rust_split, m)?)?;
     Ok(())
 }

@@ -1,4 +1,4 @@
-"""Command line: ``dualarm validate | simulate | report | mjcf``.
+"""Command line: ``dualarm validate | simulate | report | mjcf | bench``.
 
 Exit codes: 0 when every check passes, 1 when a check fails, 2 for bad input (unreadable or
 invalid file, unknown suite or variant), with the reason on stderr.
@@ -80,6 +80,21 @@ def cmd_report(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_bench(args: argparse.Namespace) -> int:
+    """Measure the performance figures and their targets."""
+    from dualarm import bench
+
+    res = bench.run(
+        args.repeats,
+        with_suite=not args.no_suite,
+        progress=lambda m: print(m, file=sys.stderr, flush=True),
+    )
+    bench.print_summary(res)
+    if args.json:
+        bench.write_json(res, Path(args.json))
+    return EXIT_OK
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the ``dualarm`` command."""
     p = argparse.ArgumentParser(prog="dualarm", description=__doc__.splitlines()[0])
@@ -106,6 +121,12 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--variant", choices=("pads", "contact"), default="pads")
     s.add_argument("-o", "--output", required=True, help="trace file (.npz)")
     s.set_defaults(func=cmd_simulate)
+
+    b = sub.add_parser("bench", help="measure loop costs and ratios against their targets")
+    b.add_argument("--json", help="write the figures to this file")
+    b.add_argument("--repeats", type=int, default=5)
+    b.add_argument("--no-suite", action="store_true", help="skip timing the validate suite")
+    b.set_defaults(func=cmd_bench)
 
     r = sub.add_parser("report", help="re-render a report's HTML from its JSON and traces")
     r.add_argument("dir", help="report directory (reports/<suite>)")

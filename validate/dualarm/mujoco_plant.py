@@ -3,9 +3,16 @@
 Each control period (ARCHITECTURE.md, "The loop"): the plant reports ``x = [q_1, q_2, phi]``,
 ``v`` and the sensor forces ``F`` on the object (world frame, N) at the current state with the
 previous period's torque; the Rust controller returns the torques; they are written to
-``ctrl`` (motors, gear 1) and held over one ``mj_step`` (RK4, the scenario's ``dt``); then
-``mj_forward`` evaluates the sensor forces at the new state with the held torque, exactly as
-the Rust plant does. Any MuJoCo warning that appears during a step ends the run with a
+``ctrl`` (motors, gear 1) and held over one RK4 step of the scenario's ``dt``; then the sensor
+forces are evaluated at the new state with the held torque, exactly as the Rust plant does.
+
+The step is ``mj_step`` taken apart so that no evaluation is wasted: the forward pass that
+gives the sensor reading at ``x_k`` (torque ``tau_{k-1}``) also serves as the position and
+velocity stages of the next step; only the acceleration stage is redone for ``tau_k``
+(``mj_forwardSkip(mjSTAGE_VEL)``), then ``mj_RungeKutta(4)`` and the ``mj_check*`` calls that
+``mj_step`` makes. It is bit-identical to ``mj_step`` followed by ``mj_forward`` (tested) and
+costs one acceleration stage more than a bare ``mj_step`` (the price of the lagged sensor).
+Any MuJoCo warning that appears during a step ends the run with a
 :class:`dualarm.SimulationError` naming the warning, the step and the DOF.
 
 Forces:
@@ -23,6 +30,8 @@ Forces:
 """
 
 from __future__ import annotations
+
+import time
 
 import mujoco
 import numpy as np
@@ -99,6 +108,7 @@ class MujocoPlant:
         mujoco.mj_resetDataKeyframe(self.m, self.d, 0)
         self.d.ctrl[:] = 0.0
         mujoco.mj_forward(self.m, self.d)
+        self._wn = self.d.warning.number  # a live view
         self._warnings = self._warning_counts()
         self.steps_done = 0
         if self.variant == "pads":
@@ -156,77 +166,161 @@ class MujocoPlant:
         return 0.0
 
     # -- stepping --------------------------------------------------------------------------
-    def _warning_counts(self) -> np.ndarray:
-        return np.array([self.d.warning[i].number for i in range(len(WARNING_NAMES))])
+    def _warning_counts(self) -> bytes:
+        return self._wn.tobytes()
 
     def step(self, tau) -> None:
         """Hold ``tau`` (stacked, N m) over one period, then evaluate the sensor forces."""
-        self.d.ctrl[:] = tau
-        mujoco.mj_step(self.m, self.d)
-        mujoco.mj_forward(self.m, self.d)
+        m, d = self.m, self.d
+        d.ctrl[:] = tau
+        mujoco.mj_forwardSkip(m, d, mujoco.mjtStage.mjSTAGE_VEL, 1)
+        mujoco.mj_checkAcc(m, d)
+        mujoco.mj_RungeKutta(m, d, 4)
+        mujoco.mj_checkPos(m, d)
+        mujoco.mj_checkVel(m, d)
+        mujoco.mj_forward(m, d)
         self.steps_done += 1
-        counts = self._warning_counts()
-        new = np.nonzero(counts > self._warnings)[0]
-        if new.size:
-            i = int(new[0])
-            raise SimulationError(
-                f"MuJoCo warning {WARNING_NAMES[i]} at step {self.steps_done} "
-                f"(t = {self.t:.4f} s, info/DOF {self.d.warning[i].lastinfo})"
-            )
-        if not (np.all(np.isfinite(self.d.qpos)) and np.all(np.isfinite(self.d.qvel))):
-            raise SimulationError(f"non-finite MuJoCo state at step {self.steps_done}")
+        if self._wn.tobytes() != self._warnings:
+            self._raise_warning()
+
+    def _raise_warning(self) -> None:
+        before = np.frombuffer(self._warnings, dtype=self._wn.dtype)
+        i = int(np.nonzero(self._wn > before)[0][0])
+        raise SimulationError(
+            f"MuJoCo warning {WARNING_NAMES[i]} at step {self.steps_done} "
+            f"(t = {self.t:.4f} s, info/DOF {self.d.warning[i].lastinfo})"
+        )
 
 
 def run_mujoco(scenario, variant: str = "pads", controller=None, model=None) -> dict:
     """Run ``scenario`` with its Rust controller (or ``controller``) on MuJoCo.
 
     Returns the trace with the fields of :func:`dualarm.simulate` (``delta`` from the plant,
-    ``residual`` the connect violation in m) plus ``warnings`` and ``failure``. A run that
-    diverges (pose error > 0.5 or joint rate > 100 rad/s), hits a MuJoCo warning or gets a
-    controller error stops early with ``failure`` set; the rows recorded so far are kept.
+    ``residual`` the connect violation in m) plus ``failure``, ``plant`` and ``loop_s`` (wall
+    time of the stepping loop alone, s). A run that
+    diverges (pose error > 0.5 or joint rate > 100 rad/s, checked every 10 periods), hits a
+    MuJoCo warning or gets a controller error stops early with ``failure`` set; the rows
+    recorded so far are kept.
     """
     scenario = dualarm.as_scenario(scenario)
     plant = MujocoPlant(scenario, variant, model=model)
     ctrl = controller if controller is not None else dualarm.Controller(scenario, record=True)
     steps = scenario.steps
-    delta = np.zeros((steps, 2))
-    resid = np.zeros(steps)
-    tau = np.zeros(plant.n)
+    d = plant.d
+    nx = plant.n + 3
+    fast = variant == "pads" and plant.contiguous and hasattr(ctrl, "step_rows")
     failure = None
-    k = 0
-    for k in range(steps):
-        delta[k] = plant.delta()
-        resid[k] = plant.violation()
-        try:
-            ctrl.step_into(plant.t, plant.x(), plant.v(), plant.forces(), tau)
-        except dualarm.DualArmError as e:
-            failure = f"controller at t = {plant.t:.4f} s: {e}"
-            break
-        d = ctrl.diagnostics() if _needs_check(k) else None
-        if d is not None and (
-            np.max(np.abs(d["e"])) > 0.5 or np.max(np.abs(plant.v()[: plant.n])) > 100.0
-        ):
-            failure = f"diverged at t = {plant.t:.4f} s"
-            k += 1
-            break
-        try:
-            plant.step(tau)
-        except SimulationError as e:
-            failure = str(e)
-            k += 1
-            break
+    rows = 0
+    t_loop = time.perf_counter()
+    if fast:
+        # Hot path: persistent views into MjData; the controller reads the connect rows,
+        # writes ctrl in place and records the pad penetrations and connect violations.
+        x, v, ctrl_out, pad_q = d.qpos[:nx], d.qvel[:nx], d.ctrl, d.qpos[nx : nx + 2]
+        for k in range(steps):
+            try:
+                ctrl.step_rows(d.time, x, v, d.efc_force[:6], ctrl_out, aux=[pad_q, d.efc_pos[:6]])
+            except dualarm.DualArmError as e:
+                failure = f"controller at t = {plant.t:.4f} s: {e}"
+                break
+            rows = k + 1
+            if k % 10 == 0 and _diverged(ctrl, v, plant.n):
+                failure = f"diverged at t = {plant.t:.4f} s"
+                break
+            try:
+                plant.step(ctrl_out)
+            except SimulationError as e:
+                failure = str(e)
+                break
+        t_loop = time.perf_counter() - t_loop
+        tr = ctrl.trace()
+        rows = min(rows, len(tr["t"]))
+        aux = tr.pop("aux", np.zeros((0, 8)))[:rows]
+        delta, resid = aux[:, :2], np.max(np.abs(aux[:, 2:8]), axis=1, initial=0.0)
     else:
-        k = steps
-    tr = ctrl.trace()
-    rows = min(k, len(tr["t"]))
+        tau = np.zeros(plant.n)
+        delta_l, resid_l = [], []
+        for k in range(steps):
+            delta_l.append(plant.delta())
+            resid_l.append(plant.violation())
+            err = _step_controller(
+                ctrl, plant, tau, forces=plant.forces(), x=plant.x(), v=plant.v()
+            )
+            if err:
+                failure = err
+                break
+            rows = k + 1
+            if k % 10 == 0 and _diverged(ctrl, plant.v(), plant.n):
+                failure = f"diverged at t = {plant.t:.4f} s"
+                break
+            try:
+                plant.step(tau)
+            except SimulationError as e:
+                failure = str(e)
+                break
+        t_loop = time.perf_counter() - t_loop
+        tr = ctrl.trace()
+        rows = min(rows, len(tr["t"]))
+        delta = np.array(delta_l[:rows]).reshape(rows, 2)
+        resid = np.array(resid_l[:rows])
     out = {key: (val[:rows] if isinstance(val, np.ndarray) else val) for key, val in tr.items()}
-    out["delta"] = delta[:rows]
-    out["residual"] = resid[:rows]
+    out["delta"] = delta
+    out["residual"] = resid
     out["failure"] = failure
     out["plant"] = f"mujoco-{variant}"
+    out["loop_s"] = t_loop
+    if variant == "contact":
+        out["events"] = contact_events(out, scenario)
     return out
 
 
-def _needs_check(k: int) -> bool:
-    """Divergence is checked every 10 periods (cheap, and fast enough to stop a blow-up)."""
-    return k % 10 == 0
+def _diverged(ctrl, v, n: int) -> bool:
+    """Pose error above 0.5 (m or rad) or a joint rate above 100 rad/s."""
+    e = ctrl.diagnostics()["e"]
+    return bool(np.max(np.abs(e)) > 0.5 or np.max(np.abs(v[:n])) > 100.0)
+
+
+def _step_controller(ctrl, plant, tau, forces, x, v):
+    """One controller call; returns an error text or None."""
+    try:
+        ctrl.step_into(plant.d.time, x, v, forces, tau)
+    except dualarm.DualArmError as e:
+        return f"controller at t = {plant.t:.4f} s: {e}"
+    return None
+
+
+def contact_events(tr: dict, scenario, slip_ratio: float = 0.99) -> list[dict]:
+    """Separation and slip events of a contact-variant trace: a contact whose penetration is
+    0 (no MuJoCo contact) starts a separation; one whose tangential force reaches
+    ``slip_ratio`` of the friction cone (``mu = mjcf.FRICTION``) starts a slip. Each event has
+    ``kind, contact, t_start, t_end`` (s)."""
+    events = []
+    t = tr["t"]
+    if len(t) == 0:
+        return events
+    th = tr["phi"][:, 2]
+    for i in range(2):
+        f = tr["F"][:, 2 * i : 2 * i + 2]
+        nu = np.column_stack([np.cos(th), np.sin(th)]) * (1 if i == 0 else -1)
+        fn = np.sum(f * nu, axis=1)
+        ft = np.abs(f[:, 0] * -nu[:, 1] + f[:, 1] * nu[:, 0])
+        sep = tr["delta"][:, i] <= 0.0
+        slip = (~sep) & (ft >= slip_ratio * mjcf.FRICTION * np.maximum(fn, 0.0)) & (fn > 0)
+        for kind, mask in (("separation", sep), ("slip", slip)):
+            k = 0
+            while k < len(mask):
+                if mask[k]:
+                    j = k
+                    while j + 1 < len(mask) and mask[j + 1]:
+                        j += 1
+                    events.append(
+                        {
+                            "kind": kind,
+                            "contact": i + 1,
+                            "t_start": float(t[k]),
+                            "t_end": float(t[j]),
+                        }
+                    )
+                    k = j + 1
+                else:
+                    k += 1
+    return sorted(events, key=lambda e: e["t_start"])

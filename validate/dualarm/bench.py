@@ -1,0 +1,174 @@
+"""``dualarm bench``: the figures users wait on, measured in one run, as medians and ratios.
+
+On the paper RAC scenario (pads variant, RK4 at the scenario's dt):
+
+- ``mujoco_step_us``: a bare MuJoCo loop from Python, ``ctrl`` set and ``mj_step`` only;
+- ``coupled_step_us``: the harness's own loop (:func:`dualarm.mujoco_plant.run_mujoco`, the
+  real code path: Rust controller through PyO3, lagged sensor, recording), loop time only;
+- ``rust_plant_step_us``: the Rust closed chain alone (RK4 period + contact forces), replaying
+  the run's torques; ``rust_loop_step_us`` the full Rust loop of ``simulate``;
+- ``controller_step_us``: one controller step for both arms (Rust, replaying measurements);
+- ``suite_wall_s`` and ``suite_peak_mb``: ``dualarm validate --suite paper`` (both controllers,
+  both variants, reports with plots) in a child process, wall time and peak RSS.
+
+Each figure is the median of ``--repeats`` interleaved runs (the machine is noisy). Targets
+(ratios in one run): coupled <= 1.10 x bare MuJoCo; Rust plant >= 5 x faster than the MuJoCo
+step; controller step <= 1 us; suite <= 15 s and <= 500 MB.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import resource
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+import dualarm
+from dualarm import mjcf
+from dualarm.mujoco_plant import run_mujoco
+
+ROOT = Path(__file__).resolve().parents[2]
+TARGETS = {
+    "coupled_over_mujoco": ("<=", 1.10),
+    "mujoco_over_rust_plant": (">=", 5.0),
+    "controller_step_us": ("<=", 1.0),
+    "suite_wall_s": ("<=", 15.0),
+    "suite_peak_mb": ("<=", 500.0),
+}
+
+
+def bare_mujoco_step_s(scenario, steps: int) -> float:
+    """Seconds per ``mj_step`` of the pads model from a Python loop (ctrl held constant)."""
+    m = mujoco.MjModel.from_xml_string(mjcf.build(scenario.model, "pads"))
+    m.opt.timestep = scenario.dt
+    d = mujoco.MjData(m)
+    mujoco.mj_resetDataKeyframe(m, d, 0)
+    tau = np.zeros(m.nu)
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        d.ctrl[:] = tau
+        mujoco.mj_step(m, d)
+    return (time.perf_counter() - t0) / steps
+
+
+def suite_run() -> tuple[float, float]:
+    """Wall seconds and peak RSS (MB) of ``dualarm validate --suite paper`` in a child."""
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        proc = subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "dualarm.cli",
+                "validate",
+                "--suite",
+                "paper",
+                "--out",
+                str(Path(tmp) / "paper"),
+                "--quiet",
+            ],
+            capture_output=True,
+            text=True,
+        )
+        wall = time.perf_counter() - t0
+    if proc.returncode not in (0, 1):
+        raise RuntimeError(f"validate failed ({proc.returncode}): {proc.stderr[-500:]}")
+    peak_kb = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+    return wall, peak_kb / 1024.0
+
+
+def run(repeats: int = 5, with_suite: bool = True, progress=print) -> dict:
+    """Measure every figure; returns the JSON-ready dict (figures, ratios, targets, versions)."""
+    s = dualarm.load_scenario(ROOT / "models" / "paper_rac.json")
+    steps = s.steps
+    samples: dict[str, list[float]] = {k: [] for k in ("mujoco", "coupled")}
+    for r in range(repeats):
+        progress(f"[bench] repeat {r + 1}/{repeats}: MuJoCo bare and coupled loops")
+        samples["mujoco"].append(bare_mujoco_step_s(s, steps))
+        samples["coupled"].append(run_mujoco(s, "pads")["loop_s"] / steps)
+    progress("[bench] Rust plant and controller")
+    split = dualarm._core.time_rust_split(s, repeats)
+    out = {
+        "mujoco_step_us": statistics.median(samples["mujoco"]) * 1e6,
+        "coupled_step_us": statistics.median(samples["coupled"]) * 1e6,
+        "rust_plant_step_us": split["plant_step_s"] * 1e6,
+        "rust_loop_step_us": split["loop_step_s"] * 1e6,
+        "controller_step_us": split["controller_step_s"] * 1e6,
+    }
+    if with_suite:
+        progress("[bench] dualarm validate --suite paper")
+        walls = []
+        peak = 0.0
+        for _ in range(max(1, min(repeats, 3))):
+            w, p = suite_run()
+            walls.append(w)
+            peak = max(peak, p)
+        out["suite_wall_s"] = statistics.median(walls)
+        out["suite_peak_mb"] = peak
+    out["coupled_over_mujoco"] = out["coupled_step_us"] / out["mujoco_step_us"]
+    out["mujoco_over_rust_plant"] = out["mujoco_step_us"] / out["rust_plant_step_us"]
+    out["targets"] = {}
+    for key, (op, target) in TARGETS.items():
+        if key in out:
+            v = out[key]
+            met = v <= target if op == "<=" else v >= target
+            out["targets"][key] = {"value": v, "target": f"{op} {target}", "met": bool(met)}
+    out["repeats"] = repeats
+    out["steps_per_run"] = steps
+    out["versions"] = {
+        "dualarm": dualarm.__version__,
+        "mujoco": mujoco.__version__,
+        "numpy": np.__version__,
+        "python": platform.python_version(),
+    }
+    out["machine"] = {
+        "platform": platform.platform(),
+        "cpu_count": os.cpu_count(),
+        "processor": platform.processor() or platform.machine(),
+    }
+    out["bounds"] = {
+        "coupled_over_mujoco": "the lagged sensor needs the forces at x_k+1 with tau_k, then "
+        "the RK4 start at x_k+1 with tau_k+1: one extra acceleration stage "
+        "(mj_forwardSkip(mjSTAGE_VEL), ~2 us, ~9% of mj_step) that a bare mj_step loop does "
+        "not pay, plus the PyO3 controller call (~1.3 us with recording)",
+    }
+    return out
+
+
+def print_summary(res: dict, out=sys.stdout) -> None:
+    """Human-readable figures with their targets."""
+    for key in (
+        "mujoco_step_us",
+        "coupled_step_us",
+        "rust_plant_step_us",
+        "rust_loop_step_us",
+        "controller_step_us",
+        "suite_wall_s",
+        "suite_peak_mb",
+    ):
+        if key in res:
+            print(f"{key:<24} {res[key]:10.3f}", file=out)
+    for key, t in res["targets"].items():
+        flag = "met" if t["met"] else "MISSED"
+        print(f"target {key:<24} {t['value']:8.3f} {t['target']:<8} {flag}", file=out)
+    for key, why in res["bounds"].items():
+        if not res["targets"].get(key, {}).get("met", True):
+            print(f"  {key} is bounded by: {why}", file=out)
+
+
+def write_json(res: dict, path: Path) -> None:
+    """Write the results atomically."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(json.dumps(res, indent=2))
+    tmp.replace(path)
