@@ -435,8 +435,7 @@ impl PyController {
         match &self.trace {
             Some(tr) => {
                 let d = trace_dict(py, tr)?;
-                if self.naux > 0 {
-                    let rows = self.aux.len() / self.naux;
+                if let Some(rows) = self.aux.len().checked_div(self.naux) {
                     let a = Array2::from_shape_vec((rows, self.naux), self.aux.clone())
                         .map_err(|e| pyo3::exceptions::PyRuntimeError::new_err(e.to_string()))?;
                     d.set_item("aux", a.into_pyarray(py))?;
