@@ -8,11 +8,19 @@
 //!
 //! Singularity (EQUATIONS.md): for `r = 1` eq. (9) is the generalised cross product of the rows
 //! of `J` and loses rank only with `J`; for `r >= 2` the `-det(J_m) I` block makes `Z` lose rank
-//! where `det(J_m) = 0`. When `sigma_min(J) / sigma_max(J)` (or, for `r >= 2`,
-//! `|det J_m| / sigma_max^m`) falls below [`SingularOptions::cond_threshold`], the fallback uses
-//! the damped pseudo-inverse `sum_k v_k u_k^T sigma_k / (sigma_k^2 + lambda^2)` for
-//! `R (J R)^-1`, the orthonormal `Z = N^T` (so `N (Z N)^-1 = N`) and `Z_dot = 0`, and sets
-//! [`Decomposition::fallback`]. Every output stays finite.
+//! where `det(J_m) = 0`. When `c = sigma_min(J) / sigma_max(J)` (or, for `r >= 2`,
+//! `|det J_m| / sigma_max^m`) falls below the threshold `c_0`
+//! ([`SingularOptions::cond_threshold`]), the fallback engages and
+//! [`Decomposition::fallback`] is set:
+//! - `R (J R)^-1` becomes the damped pseudo-inverse `sum_k v_k u_k^T sigma_k / (sigma_k^2 +
+//!   lambda^2)` with the smoothly growing damping `lambda^2 = (d sigma_max)^2 (1 - (c/c_0)^2)`
+//!   (`d` = [`SingularOptions::damping`]; zero at the threshold, so the torques do not jump);
+//! - for `r = 1`, `Z` stays eq. (9) (continuous, zero only where `J` is singular) and
+//!   `N (Z N)^-1 = Z^T / |Z|^2` is damped the same way, `Z^T / (|Z|^2 + mu^2)` with
+//!   `mu^2 = (d sigma_max^m)^2 (1 - (c/c_0)^2)`;
+//! - for `r >= 2`, `Z = N^T` (orthonormal, so `N (Z N)^-1 = N`) and `Z_dot = 0`.
+//!
+//! Every output stays finite, also exactly at the singularity.
 //!
 //! The SVD is a one-sided Jacobi iteration on a copy of `J` in this workspace: accurate to
 //! machine precision for these small matrices and free of allocation.
@@ -86,8 +94,8 @@ impl Decomposition {
         self.compute_svd(j, jdot, opts);
     }
 
-    /// Closed forms for `m = 2, n = 3`; returns false (nothing final written) when the
-    /// fallback is needed, so the caller takes the SVD path.
+    /// Closed forms for `m = 2, n = 3` (also in the damped fallback); returns false (nothing
+    /// final written) only when `J` is exactly rank-deficient, so the caller takes the SVD path.
     fn compute_closed_form(
         &mut self,
         j: &DMatrix<f64>,
@@ -108,15 +116,18 @@ impl Decomposition {
         }
         let s2min = det / s2max;
         let cond = (s2min.max(0.0) / s2max).sqrt();
-        if !(cond >= opts.cond_threshold) {
+        let f = damping_factor(cond, opts.cond_threshold);
+        if !(s2min > 0.0) || !(a > 0.0) {
             return false;
         }
         self.cond = cond;
-        self.fallback = false;
+        self.fallback = f > 0.0;
         self.sigma[0] = s2max.sqrt();
         self.sigma[1] = s2min.max(0.0).sqrt();
-        // J^+ = J^T (J J^T)^-1
-        let (ia, ib, ic) = (c / det, -b / det, a / det);
+        // J^+ = J^T (J J^T + lambda^2 I)^-1 (lambda = 0 away from the fallback)
+        let lam2 = (opts.damping * self.sigma[0]).powi(2) * f;
+        let detl = (a + lam2) * (c + lam2) - b * b;
+        let (ia, ib, ic) = ((c + lam2) / detl, -b / detl, (a + lam2) / detl);
         for k in 0..3 {
             let (x, y) = (j[(0, k)], j[(1, k)]);
             self.jpinv[(k, 0)] = x * ia + y * ib;
@@ -135,11 +146,12 @@ impl Decomposition {
         ];
         let z2 = z[0] * z[0] + z[1] * z[1] + z[2] * z[2];
         let zn = z2.sqrt();
+        let mu2 = (opts.damping * s2max).powi(2) * f;
         for k in 0..3 {
             self.z[(0, k)] = z[k];
             self.zdot[(0, k)] = zd[k];
             self.n_basis[(k, 0)] = z[k] / zn;
-            self.nzn_inv[(k, 0)] = z[k] / z2;
+            self.nzn_inv[(k, 0)] = z[k] / (z2 + mu2);
         }
         // R: orthonormal basis of the row space of J (Gram-Schmidt on its rows).
         let r0n = a.sqrt();
@@ -224,19 +236,23 @@ impl Decomposition {
         } else {
             0.0
         };
-        // NaN-safe: a NaN condition also selects the fallback.
-        let below = |x: f64| x.is_nan() || x < opts.cond_threshold;
-        self.fallback = below(self.cond) || (r >= 2 && below(det_rel));
+        let f_cond = damping_factor(self.cond, opts.cond_threshold);
+        let f_det = if r >= 2 {
+            damping_factor(det_rel, opts.cond_threshold)
+        } else {
+            0.0
+        };
+        self.fallback = f_cond > 0.0 || f_det > 0.0;
 
         // R (J R)^-1 = sum_k v_k u_k^T / sigma_k, u_k = a_k / sigma_k (damped in the fallback).
-        let lambda = opts.damping * smax;
+        let lam2 = (opts.damping * smax).powi(2) * f_cond;
         for i in 0..n {
             for c in 0..m {
                 let mut s = 0.0;
                 for k in 0..m {
                     let sk = sv[idx[k]];
-                    let inv2 = if self.fallback {
-                        1.0 / (sk * sk + lambda * lambda)
+                    let inv2 = if lam2 > 0.0 {
+                        1.0 / (sk * sk + lam2)
                     } else if sk > 0.0 {
                         1.0 / (sk * sk)
                     } else {
@@ -250,6 +266,22 @@ impl Decomposition {
         }
 
         if r == 0 {
+            return;
+        }
+        if r == 1 && self.fallback {
+            // Z of eq. (9) stays; N (Z N)^-1 = Z^T / |Z|^2 damped to Z^T / (|Z|^2 + mu^2).
+            let mut z2 = 0.0;
+            for i in 0..n {
+                z2 += self.z[(0, i)] * self.z[(0, i)];
+            }
+            let mu2 = (opts.damping * smax.powi(m as i32)).powi(2) * f_cond;
+            for i in 0..n {
+                self.nzn_inv[(i, 0)] = if z2 + mu2 > 0.0 {
+                    self.z[(0, i)] / (z2 + mu2)
+                } else {
+                    0.0
+                };
+            }
             return;
         }
         if self.fallback {
@@ -342,6 +374,18 @@ impl Decomposition {
                 break;
             }
         }
+    }
+}
+
+/// Fallback weight `1 - (c / c_0)^2` below the threshold `c_0`, 0 at and above it; NaN
+/// counts as fully singular (1).
+fn damping_factor(c: f64, c0: f64) -> f64 {
+    if c.is_nan() {
+        1.0
+    } else if c < c0 {
+        (1.0 - (c / c0).powi(2)).clamp(0.0, 1.0)
+    } else {
+        0.0
     }
 }
 

@@ -237,22 +237,26 @@ impl ControllerParams {
     }
 }
 
-/// Options of the singularity handling of the decomposition (eq. 9 and its fallback).
+/// Options of the singularity handling of the decomposition (eq. 9 and its fallback; see
+/// `decompose.rs` for the damped forms).
 #[derive(Debug, Clone, PartialEq)]
 pub struct SingularOptions {
-    /// Fallback when `sigma_min(J) / sigma_max(J)` drops below this. Small values keep the
-    /// exact eq. 7 longer (better tracking, larger joint rates near the singularity).
+    /// Fallback when `sigma_min(J) / sigma_max(J)` drops below this. Smaller values keep the
+    /// exact eq. 7 longer (better tracking, larger joint rates and torques near the
+    /// singularity). Default 0.05: the paper runs stay above 0.26; an arm driven to full
+    /// stretch without the fallback reached 8e-3 with torques of 1e5 N m and diverged.
     pub cond_threshold: f64,
-    /// Damping `lambda` of the damped pseudo-inverse `sigma / (sigma^2 + lambda^2)`, in units of
-    /// `sigma_max`. Larger values bound the joint rates more and track worse.
+    /// Largest damping `lambda` of the damped pseudo-inverse `sigma / (sigma^2 + lambda^2)`, in
+    /// units of `sigma_max` (reached at `sigma_min = 0`). Larger values bound joint rates
+    /// more and track worse.
     pub damping: f64,
 }
 
 impl Default for SingularOptions {
     fn default() -> Self {
         SingularOptions {
-            cond_threshold: 1e-3,
-            damping: 1e-2,
+            cond_threshold: 0.05,
+            damping: 0.05,
         }
     }
 }

@@ -239,3 +239,36 @@ fn rac_peak_torque_is_at_the_start() {
         "peak {peak} not in the first 50 ms ({early})"
     );
 }
+
+#[test]
+fn near_singular_path_engages_fallback_and_stays_bounded() {
+    // Arm 1 is asked to reach 3.4 mm beyond its full length: J loses rank at the end.
+    let s = scenario("near_singular_rac.json");
+    let tr = run(&s);
+    assert!(tr.failure.is_none(), "{:?}", tr.failure);
+    let first = (0..tr.len)
+        .find(|&r| tr.fallback[2 * r] > 0.5)
+        .expect("fallback never engaged");
+    assert!(
+        tr.t[first] > 1.0,
+        "fallback engaged too early: {}",
+        tr.t[first]
+    );
+    assert!(
+        tr.fallback[2 * (tr.len - 1)] > 0.5,
+        "arm 1 should end in the fallback"
+    );
+    assert!(
+        tr.fallback.iter().skip(1).step_by(2).all(|&f| f == 0.0),
+        "arm 2 never singular"
+    );
+    assert!(peak_tau(&tr) < 100.0, "peak torque {}", peak_tau(&tr));
+    assert!(tr.qd.iter().all(|x| x.abs() < 10.0));
+    assert!(min_delta(&tr) > 0.0);
+    let e = last3(&tr.e);
+    assert!(e[0].hypot(e[1]) < 0.01, "final error {e:?}");
+    // Without the fallback the same run diverges (torques beyond 1e5 N m were measured).
+    let mut s0 = s.clone();
+    s0.singular.cond_threshold = 0.0;
+    assert!(run(&s0).diverged());
+}

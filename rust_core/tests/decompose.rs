@@ -119,12 +119,45 @@ fn stretched_arm_uses_fallback_and_stays_finite() {
         {
             assert!(v.is_finite());
         }
-        // Damped pseudo-inverse stays bounded: |J^+| <= 1 / (2 lambda)
-        let lambda = 1e-2 * d.sigma[0];
-        assert!(d.jpinv.norm() <= 1.0 / (2.0 * lambda) + 1e-9);
-        // Z = N^T: still orthogonal to J's rows.
+        // Damped pseudo-inverse stays bounded: |J^+|_2 <= 1 / (2 lambda), lambda ~ d sigma_max
+        // at full stretch (cond ~ 0); the Frobenius norm of the rank-2 J^+ is at most sqrt(2)x.
+        let lambda = SingularOptions::default().damping * d.sigma[0];
+        assert!(
+            d.jpinv.norm() <= 2f64.sqrt() / (2.0 * lambda) + 1e-9,
+            "{}",
+            d.jpinv.norm()
+        );
+        // r = 1: Z stays eq. (9), orthogonal to J's rows, and N (Z N)^-1 is damped, bounded.
         assert_abs_diff_eq!((&j * d.z.transpose()).amax(), 0.0, epsilon = 1e-8);
+        assert!(d.nzn_inv.norm() < 1e6);
     }
+}
+
+#[test]
+fn fallback_damping_is_continuous_at_the_threshold() {
+    // Approach the stretched pose: J^+ and N (Z N)^-1 must not jump where the fallback engages.
+    let arm = paper_arm();
+    let opts = SingularOptions::default();
+    let mut prev: Option<(bool, DMatrix<f64>, DMatrix<f64>)> = None;
+    let mut switched = false;
+    for k in 0..4000 {
+        let bend = 0.6 * (1.0 - k as f64 / 4000.0);
+        let q = [0.4, bend, -0.5 * bend];
+        let mut j = DMatrix::zeros(2, 3);
+        arm.jacobian_into(&q, &mut j);
+        let mut d = Decomposition::new(2, 3);
+        d.compute(&j, &DMatrix::zeros(2, 3), &opts);
+        if let Some((fb, pj, pn)) = &prev {
+            if *fb != d.fallback {
+                switched = true;
+                let dj = (&d.jpinv - pj).amax() / pj.amax();
+                let dn = (&d.nzn_inv - pn).amax() / pn.amax();
+                assert!(dj < 1e-2 && dn < 1e-2, "jump at the threshold: {dj} {dn}");
+            }
+        }
+        prev = Some((d.fallback, d.jpinv.clone(), d.nzn_inv.clone()));
+    }
+    assert!(switched, "the sweep should cross the fallback threshold");
 }
 
 #[test]
@@ -172,7 +205,6 @@ proptest! {
         a.compute(&j, &jd, &opts);
         b.compute_svd(&j, &jd, &opts);
         prop_assert_eq!(a.fallback, b.fallback);
-        prop_assume!(!a.fallback);
         let scale = 1.0 + b.jpinv.amax();
         assert_abs_diff_eq!((&a.jpinv - &b.jpinv).amax() / scale, 0.0, epsilon = 1e-10);
         assert_abs_diff_eq!((&a.nzn_inv - &b.nzn_inv).amax() / (1.0 + b.nzn_inv.amax()), 0.0, epsilon = 1e-10);

@@ -239,6 +239,29 @@ def render_html(doc: dict, out_dir: Path) -> str:
         + f"; machine {html.escape(str(doc['machine'].get('platform')))}; "
         f"tolerance scale {doc['tol_scale']}"
     )
+    ev_rows = []
+    for run, evs in doc.get("events", {}).items():
+        for e in evs[:20]:
+            ev_rows.append(
+                f"<tr><td>{html.escape(run)}</td><td>{html.escape(e['kind'])}</td>"
+                f"<td>{e['contact']}</td><td>{e['t_start']:.3f}</td>"
+                f"<td>{e['t_end']:.3f}</td></tr>"
+            )
+        if len(evs) > 20:
+            ev_rows.append(f"<tr><td colspan=5>{html.escape(run)}: {len(evs) - 20} more</td></tr>")
+    for run, why in doc.get("failures", {}).items():
+        ev_rows.append(
+            f"<tr><td>{html.escape(run)}</td><td>stopped</td><td></td>"
+            f"<td colspan=2>{html.escape(why)}</td></tr>"
+        )
+    events = (
+        (
+            "<h2>Contact events and stopped runs</h2><table><tr><th>run</th><th>event</th>"
+            "<th>contact</th><th>from [s]</th><th>to [s]</th></tr>" + "".join(ev_rows) + "</table>"
+        )
+        if ev_rows
+        else ""
+    )
     scen = "".join(
         f"<li>{html.escape(x['name'])}: {html.escape(x['file'])} (sha256 {x['sha256'][:12]})</li>"
         for x in doc["scenarios"]
@@ -257,6 +280,7 @@ scenarios:</p><ul>{scen}</ul>
 <h2>Checks (failures first)</h2>
 <table><tr><th>result</th><th>level</th><th>scenario</th><th>check</th><th>value</th>
 <th>budget</th><th>what</th></tr>{"".join(rows)}</table>
+{events}
 <h2>Figures</h2>
 <p>Per controller the paper's six panels (Figs. 2, 3): Rust closed-chain plant solid, MuJoCo
 dashed, the MuJoCo - Rust difference beneath each panel.</p>

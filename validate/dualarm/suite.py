@@ -244,6 +244,8 @@ def build_report(
             "wall_s": float(res.wall_s),
             "summary": summary(res.checks),
             "checks": [c.to_json() for c in res.checks],
+            "events": {k: tr["events"] for k, tr in res.traces.items() if tr.get("events")},
+            "failures": {k: tr["failure"] for k, tr in res.traces.items() if tr.get("failure")},
         }
         return writer.commit(doc)
     except BaseException:
