@@ -1,4 +1,4 @@
-"""Command line: ``dualarm validate | simulate | report | mjcf | bench``.
+"""Command line: ``dualarm validate | simulate | sweep | report | mjcf | bench``.
 
 Exit codes: 0 when every check passes, 1 when a check fails, 2 for bad input (unreadable or
 invalid file, unknown suite or variant), with the reason on stderr.
@@ -95,6 +95,28 @@ def cmd_bench(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_sweep(args: argparse.Namespace) -> int:
+    """Perturbed samples of a scenario on both plants, aggregated into a report."""
+    from dualarm import sweep
+
+    if args.samples < 1 or args.jobs < 1:
+        raise ValueError(f"--samples = {args.samples}, --jobs = {args.jobs}: must be >= 1")
+    ranges = sweep.load_ranges(Path(args.ranges)) if args.ranges else None
+    doc = sweep.run(
+        Path(args.scenario),
+        args.samples,
+        args.seed,
+        args.jobs,
+        args.scheduler,
+        ranges,
+        progress=(None if args.quiet else lambda m: print(m, file=sys.stderr, flush=True)),
+    )
+    out = sweep.write(doc, Path(args.out))
+    sweep.print_summary(doc)
+    print(f"report: {out / 'report.html'}")
+    return 130 if doc["interrupted"] else EXIT_OK
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the ``dualarm`` command."""
     p = argparse.ArgumentParser(prog="dualarm", description=__doc__.splitlines()[0])
@@ -127,6 +149,17 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--repeats", type=int, default=5)
     b.add_argument("--no-suite", action="store_true", help="skip timing the validate suite")
     b.set_defaults(func=cmd_bench)
+
+    w = sub.add_parser("sweep", help="perturbed samples of a scenario on both plants")
+    w.add_argument("scenario", help="base scenario file")
+    w.add_argument("--samples", type=int, default=200)
+    w.add_argument("--seed", type=int, default=0)
+    w.add_argument("--jobs", type=int, default=2, help="parallel worker processes")
+    w.add_argument("--scheduler", help="Dask scheduler address tcp://HOST:PORT (optional)")
+    w.add_argument("--ranges", help="perturbation ranges file (default sweep_ranges.json)")
+    w.add_argument("--out", default=str(Path("reports") / "sweep"))
+    w.add_argument("--quiet", action="store_true")
+    w.set_defaults(func=cmd_sweep)
 
     r = sub.add_parser("report", help="re-render a report's HTML from its JSON and traces")
     r.add_argument("dir", help="report directory (reports/<suite>)")

@@ -1,0 +1,93 @@
+"""Sweeps: deterministic for a seed whatever the jobs or scheduler, interruptible, and the
+worst sample reproduces alone."""
+
+import json
+
+import pytest
+
+from dualarm import suite, sweep
+from dualarm.cli import main
+
+from .conftest import MODELS
+
+BASE = MODELS / "paper_impedance.json"
+
+
+def _values(doc):
+    return [(r["index"], r["params"], [(c["name"], c["value"]) for c in r["checks"]])
+            for r in doc["results"]]
+
+
+@pytest.fixture(scope="module")
+def serial():
+    return sweep.run(BASE, samples=4, seed=7, jobs=1)
+
+
+def test_samples_are_perturbed_within_the_ranges(serial):
+    ranges = sweep.load_ranges()
+    for r in serial["results"]:
+        p = r["params"]
+        assert all(ranges["link_mass"][0] <= f <= ranges["link_mass"][1]
+                   for f in p["arm1_mass_factors"] + p["arm2_mass_factors"])
+        assert ranges["K_stiff"][0] <= p["K_stiff_factor"] <= ranges["K_stiff"][1]
+        assert ranges["V_Id"][0] <= p["V_Id"] <= ranges["V_Id"][1]
+        assert r["checks"], r["failure"]
+    assert len({json.dumps(r["params"]) for r in serial["results"]}) == 4
+
+
+def test_same_seed_same_results_for_any_jobs(serial):
+    parallel = sweep.run(BASE, samples=4, seed=7, jobs=2)
+    assert _values(parallel) == _values(serial)
+    other = sweep.run(BASE, samples=2, seed=8, jobs=1)
+    assert _values(other)[0][1] != _values(serial)[0][1]
+
+
+def test_dask_local_cluster_equals_local_pool(serial):
+    distributed = pytest.importorskip("distributed")
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                  host="127.0.0.1", dashboard_address=None) as cluster:
+        assert cluster.scheduler_address.startswith("tcp://127.0.0.1:")
+        doc = sweep.run(BASE, samples=4, seed=7, scheduler=cluster.scheduler_address)
+    assert _values(doc) == _values(serial)
+
+
+def test_interrupt_keeps_finished_samples(monkeypatch):
+    real = sweep.run_sample
+    calls = []
+
+    def flaky(task):
+        calls.append(task[4])
+        if len(calls) == 3:
+            raise KeyboardInterrupt
+        return real(task)
+
+    monkeypatch.setattr(sweep, "run_sample", flaky)
+    doc = sweep.run(BASE, samples=5, seed=7, jobs=1)
+    assert doc["interrupted"] is True
+    assert [r["index"] for r in doc["results"]] == [0, 1]
+
+
+def test_worst_sample_reproduces_alone(tmp_path, serial):
+    out = sweep.write(serial, tmp_path / "sweep")
+    assert (out / "report.html").exists() and (out / "histograms.png").stat().st_size > 0
+    worst = out / "worst_01.json"
+    assert worst.exists()
+    idx = serial["worst"][0]["index"]
+    sample = next(r for r in serial["results"] if r["index"] == idx)
+    rc = main(["validate", "--scenario", str(worst), "--variant", "pads", "--out",
+               str(tmp_path / "rep"), "--quiet"])
+    assert rc in (0, 1)
+    rep = json.loads((tmp_path / "rep" / "report.json").read_text())
+    got = {c["name"]: c["value"] for c in rep["checks"]}
+    for c in sample["checks"]:
+        assert got[c["name"]] == c["value"], c["name"]
+    assert suite.SUITES["paper"]  # the suite module is importable alongside
+
+
+def test_cli_sweep(tmp_path):
+    rc = main(["sweep", str(BASE), "--samples", "2", "--seed", "3", "--jobs", "1",
+               "--out", str(tmp_path / "s"), "--quiet"])
+    assert rc == 0
+    doc = json.loads((tmp_path / "s" / "sweep.json").read_text())
+    assert doc["schema"] == "dualarm.sweep/1" and doc["samples_done"] == 2
+    assert main(["sweep", str(BASE), "--samples", "0"]) == 2

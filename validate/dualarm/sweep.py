@@ -1,0 +1,385 @@
+"""``dualarm sweep``: the fidelity checks across the parameter space, not only at one scenario.
+
+Each sample perturbs a base scenario within the ranges of ``sweep_ranges.json`` (link masses
+and lengths, object mass, ``K_stiff``, trajectory amplitude and duration, ``V_Id``, every
+controller gain), runs it on the Rust plant and on MuJoCo (pads), and keeps the L3 checks
+(Rust vs MuJoCo, the pads budgets) and the L4 claims (``L4.default`` budgets). Samples run in
+parallel processes (or on a Dask cluster with ``--scheduler tcp://HOST:PORT``); sample ``i``
+draws its parameters from ``numpy.random.default_rng([seed, i])``, so the results are the same
+for a given seed whatever ``--jobs`` or scheduler. Ctrl-C stops cleanly and the finished
+samples are still aggregated and written.
+
+Output (``reports/sweep/`` by default, written atomically): ``sweep.json`` (every sample's
+parameters and checks, pass rate per check), ``report.html`` (pass rates, the worst samples,
+histograms of the L3 differences), ``histograms.png`` and ``worst_NN.json``: each worst sample
+as a standalone scenario file, reproducible alone with
+``dualarm validate --scenario worst_NN.json --variant pads``.
+"""
+
+from __future__ import annotations
+
+import base64
+import concurrent.futures as cf
+import copy
+import html
+import json
+import math
+import signal
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+RANGES_FILE = Path(__file__).with_name("sweep_ranges.json")
+SCHEMA = "dualarm.sweep/1"
+
+
+def load_ranges(path: Path = RANGES_FILE) -> dict:
+    """The perturbation ranges."""
+    return json.loads(Path(path).read_text())
+
+
+def _uniform(rng, lo_hi):
+    return float(rng.uniform(lo_hi[0], lo_hi[1]))
+
+
+def _log_uniform(rng, lo_hi):
+    return float(math.exp(rng.uniform(math.log(lo_hi[0]), math.log(lo_hi[1]))))
+
+
+def sample_documents(
+    base_scenario: dict, base_model: dict, ranges: dict, seed: int, index: int
+) -> tuple[dict, dict]:
+    """Sample ``index``: the perturbed scenario document (model inline) and its parameters."""
+    rng = np.random.default_rng([seed, index])
+    model = copy.deepcopy(base_model)
+    scen = copy.deepcopy(base_scenario)
+    params: dict = {}
+    for i, arm in enumerate(model["arms"]):
+        fm = [_uniform(rng, ranges["link_mass"]) for _ in arm["masses"]]
+        fl = [_uniform(rng, ranges["link_length"]) for _ in arm["lengths"]]
+        arm["masses"] = [m * f for m, f in zip(arm["masses"], fm, strict=True)]
+        arm["lengths"] = [x * f for x, f in zip(arm["lengths"], fl, strict=True)]
+        arm.pop("inertias", None)  # uniform bars of the new mass and length
+        params[f"arm{i + 1}_mass_factors"] = fm
+        params[f"arm{i + 1}_length_factors"] = fl
+    fo = _uniform(rng, ranges["object_mass"])
+    model["object"]["mass"] *= fo
+    params["object_mass_factor"] = fo
+    fk = _log_uniform(rng, ranges["K_stiff"])
+    model["contact"]["K_stiff"] *= fk
+    params["K_stiff_factor"] = fk
+    start = np.array(model["grasp"]["object_pose"])
+    amp = _uniform(rng, ranges["amplitude"])
+    goal = start + amp * (np.array(scen["trajectory"]["goal"]) - start)
+    scen["trajectory"]["goal"] = [float(g) for g in goal]
+    params["amplitude"] = amp
+    dur = _uniform(rng, ranges["duration"])
+    scen["trajectory"]["duration"] = dur
+    params["duration_s"] = dur
+    vid = _uniform(rng, ranges["V_Id"])
+    scen["force"]["V_Id"] = [vid]
+    params["V_Id"] = vid
+    gains = scen["controller"].get("gains", {})
+    gf = {}
+    for key in sorted(gains):
+        f = _uniform(rng, ranges["gains"])
+        gains[key] = gains[key] * f
+        gf[key] = f
+    params["gain_factors"] = gf
+    scen["name"] = f"{base_scenario['name']}_sweep{seed}_{index:04d}"
+    scen["description"] = (
+        f"Sample {index} of `dualarm sweep` (seed {seed}) around "
+        f"{base_scenario['name']}: {json.dumps(params)}"
+    )
+    model["name"] = f"{base_model['name']}_sweep{seed}_{index:04d}"
+    scen["model"] = model
+    return scen, params
+
+
+def run_sample(task: tuple) -> dict:
+    """Run one sample (a worker function: plain data in, plain data out)."""
+    base_scenario, base_model, ranges, seed, index, tolerances = task
+    import dualarm
+    from dualarm import compare
+    from dualarm.mujoco_plant import run_mujoco
+
+    doc, params = sample_documents(base_scenario, base_model, ranges, seed, index)
+    out = {
+        "index": index,
+        "name": doc["name"],
+        "params": params,
+        "scenario": doc,
+        "checks": [],
+        "l3": {},
+        "failure": None,
+    }
+    t0 = time.perf_counter()
+    try:
+        s = dualarm.scenario_from_json(json.dumps(doc), f"<sweep sample {index}>")
+        rust = dualarm.simulate(s)
+        mj = run_mujoco(s, "pads")
+        checks = compare.l3_checks(s.name, "pads", rust, mj, tolerances["L3"], 1.0)
+        checks += compare.l4_checks(
+            s.name, "mujoco-pads", mj, None, tolerances["L4"]["default"], 1.0
+        )
+        out["checks"] = [c.to_json() for c in checks]
+        out["l3"] = {c.name: c.value for c in checks if c.level == "L3"}
+        out["failure"] = mj.get("failure") or rust.get("failure")
+    except Exception as e:  # a sample that cannot run is a named failure, not a crash
+        out["failure"] = f"{type(e).__name__}: {e}"
+    out["wall_s"] = time.perf_counter() - t0
+    return out
+
+
+def _ignore_sigint() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def run(
+    base_file: Path,
+    samples: int,
+    seed: int,
+    jobs: int = 1,
+    scheduler: str | None = None,
+    ranges: dict | None = None,
+    progress=None,
+) -> dict:
+    """Run the sweep; returns the aggregate document (also on Ctrl-C, with the finished
+    samples and ``interrupted: true``)."""
+    from dualarm.checks import load_tolerances
+
+    say = progress or (lambda m: None)
+    base_file = Path(base_file)
+    base_scenario = json.loads(base_file.read_text())
+    model_ref = base_scenario["model"]
+    base_model = (
+        model_ref
+        if isinstance(model_ref, dict)
+        else json.loads((base_file.parent / model_ref).read_text())
+    )
+    ranges = ranges or load_ranges()
+    tol = load_tolerances()
+    tasks = [(base_scenario, base_model, ranges, seed, i, tol) for i in range(samples)]
+    results: dict[int, dict] = {}
+    interrupted = False
+    t0 = time.perf_counter()
+    try:
+        if scheduler:
+            from dask.distributed import Client
+
+            with Client(scheduler) as client:
+                futures = client.map(run_sample, tasks, pure=False)
+                for fut in futures:
+                    r = fut.result()
+                    results[r["index"]] = r
+                    say(f"[sweep] {len(results)}/{samples}")
+        elif jobs <= 1:
+            for t in tasks:
+                r = run_sample(t)
+                results[r["index"]] = r
+                say(f"[sweep] {len(results)}/{samples}")
+        else:
+            with cf.ProcessPoolExecutor(max_workers=jobs, initializer=_ignore_sigint) as ex:
+                futs = [ex.submit(run_sample, t) for t in tasks]
+                try:
+                    for fut in cf.as_completed(futs):
+                        r = fut.result()
+                        results[r["index"]] = r
+                        say(f"[sweep] {len(results)}/{samples}")
+                except KeyboardInterrupt:
+                    for f in futs:
+                        f.cancel()
+                    raise
+    except KeyboardInterrupt:
+        interrupted = True
+        say(f"[sweep] interrupted: keeping {len(results)} finished samples")
+    ordered = [results[i] for i in sorted(results)]
+    return aggregate(
+        ordered, base_file, samples, seed, jobs, scheduler, interrupted, time.perf_counter() - t0
+    )
+
+
+def _ratio(c: dict) -> float:
+    v, b = float(c["value"]) if not isinstance(c["value"], str) else math.inf, float(c["budget"])
+    if c["kind"] == "min":
+        return abs(b) / v if v > 0 else math.inf
+    return v / b if b > 0 else (0.0 if v == 0 else math.inf)
+
+
+def aggregate(
+    results: list[dict],
+    base_file: Path,
+    samples: int,
+    seed: int,
+    jobs: int,
+    scheduler: str | None,
+    interrupted: bool,
+    wall: float,
+) -> dict:
+    """Pass rate per check, worst samples, the summary document."""
+    names: dict[str, list[str]] = {}
+    for r in results:
+        for c in r["checks"]:
+            names.setdefault(c["name"], []).append(c["severity"])
+    rates = {
+        n: {
+            "pass": sev.count("pass") / len(sev),
+            "warn": sev.count("warn") / len(sev),
+            "fail": sev.count("fail") / len(sev),
+            "n": len(sev),
+        }
+        for n, sev in names.items()
+    }
+    failed_runs = [r for r in results if not r["checks"]]
+
+    def score(r):
+        if not r["checks"]:
+            return math.inf
+        return max(_ratio(c) for c in r["checks"] if c["gate"])
+
+    worst = sorted(results, key=score, reverse=True)[:5]
+    return {
+        "schema": SCHEMA,
+        "base": str(base_file),
+        "seed": seed,
+        "samples_requested": samples,
+        "samples_done": len(results),
+        "interrupted": interrupted,
+        "jobs": jobs,
+        "scheduler": scheduler,
+        "wall_s": wall,
+        "pass_rate": rates,
+        "samples_failed_to_run": [
+            {"index": r["index"], "failure": r["failure"]} for r in failed_runs
+        ],
+        "worst": [
+            {
+                "index": r["index"],
+                "name": r["name"],
+                "score": score(r),
+                "params": r["params"],
+                "failure": r["failure"],
+            }
+            for r in worst
+        ],
+        "results": results,
+    }
+
+
+def histograms_png(doc: dict, path: Path) -> None:
+    """Histograms of the L3 differences over the samples, budget as a vertical line."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    keys = sorted({k for r in doc["results"] for k in r["l3"] if "run completed" not in k})
+    budgets = {}
+    for r in doc["results"]:
+        for c in r["checks"]:
+            budgets[c["name"]] = c["budget"]
+    n = max(1, len(keys))
+    fig, axes = plt.subplots(1, n, figsize=(4 * n, 3.2), dpi=90, squeeze=False)
+    for ax, k in zip(axes[0], keys, strict=False):
+        vals = np.array([r["l3"][k] for r in doc["results"] if k in r["l3"]], dtype=float)
+        vals = vals[np.isfinite(vals) & (vals > 0)]
+        if vals.size:
+            bins = np.logspace(
+                np.log10(vals.min()), np.log10(max(vals.max(), vals.min() * 1.01)), 20
+            )
+            ax.hist(vals, bins=bins, color="tab:blue")
+            ax.set_xscale("log")
+        ax.axvline(budgets.get(k, np.nan), color="red", ls="--", label="budget")
+        ax.set_title(k.replace("L3 pads ", ""), fontsize=9)
+        ax.set_xlabel("max |Rust - MuJoCo|")
+    axes[0][0].set_ylabel("samples")
+    axes[0][0].legend(fontsize=7)
+    fig.suptitle(f"L3 differences over {doc['samples_done']} samples (seed {doc['seed']})")
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def render_html(doc: dict, png: Path) -> str:
+    """The sweep's self-contained HTML."""
+    rows = "".join(
+        f"<tr><td>{html.escape(n)}</td><td>{r['pass'] * 100:.1f}%</td><td>{r['warn'] * 100:.1f}%"
+        f"</td><td>{r['fail'] * 100:.1f}%</td><td>{r['n']}</td></tr>"
+        for n, r in sorted(doc["pass_rate"].items(), key=lambda kv: kv[1]["pass"])
+    )
+    worst = "".join(
+        f"<tr><td>{w['index']}</td><td>{w['score']:.3g}</td><td>worst_{k + 1:02d}.json</td>"
+        f"<td>{html.escape(str(w['failure'] or ''))}</td>"
+        f"<td><code>{html.escape(json.dumps(w['params']))}</code></td></tr>"
+        for k, w in enumerate(doc["worst"])
+    )
+    img = base64.b64encode(png.read_bytes()).decode() if png.exists() else ""
+    state = " (interrupted)" if doc["interrupted"] else ""
+    return f"""<!DOCTYPE html><html><head><meta charset="utf-8"><title>dualarm sweep</title>
+<style>body{{font-family:sans-serif;margin:1.5em}}table{{border-collapse:collapse;font-size:13px}}
+td,th{{border:1px solid #ccc;padding:3px 6px}}th{{background:#eee}}code{{font-size:11px}}</style>
+</head><body><h1>dualarm sweep{state}</h1>
+<p>{doc["samples_done"]} of {doc["samples_requested"]} samples around
+{html.escape(doc["base"])}, seed {doc["seed"]}, {doc["wall_s"]:.1f} s wall
+({doc["jobs"]} jobs{", scheduler " + html.escape(doc["scheduler"]) if doc["scheduler"] else ""}).
+Checks: L3 Rust vs MuJoCo pads (budgets of tolerances.json), L4 claims (L4.default).</p>
+<h2>Pass rate per check (lowest first)</h2><table><tr><th>check</th><th>pass</th><th>warn</th>
+<th>fail</th><th>n</th></tr>{rows}</table>
+<h2>Worst samples</h2><p>Score: the largest value/budget ratio over the sample's checks.
+Reproduce one alone: <code>dualarm validate --scenario worst_01.json --variant pads</code>.</p>
+<table><tr><th>sample</th><th>score</th><th>file</th><th>stopped</th><th>parameters</th></tr>
+{worst}</table><h2>L3 differences</h2><img style="max-width:100%"
+src="data:image/png;base64,{img}"/></body></html>
+"""
+
+
+def write(doc: dict, out_dir: Path) -> Path:
+    """Write sweep.json, histograms.png, report.html and the worst samples' scenario files,
+    through a temporary directory renamed into place."""
+    import shutil
+    import tempfile
+
+    out_dir = Path(out_dir)
+    out_dir.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.tmp-", dir=out_dir.parent))
+    try:
+        by_index = {r["index"]: r for r in doc["results"]}
+        for k, w in enumerate(doc["worst"]):
+            (tmp / f"worst_{k + 1:02d}.json").write_text(
+                json.dumps(by_index[w["index"]]["scenario"], indent=2) + "\n"
+            )
+        (tmp / "sweep.json").write_text(json.dumps(doc, indent=1))
+        histograms_png(doc, tmp / "histograms.png")
+        (tmp / "report.html").write_text(render_html(doc, tmp / "histograms.png"))
+        old = None
+        if out_dir.exists():
+            old = out_dir.with_name(f".{out_dir.name}.old")
+            if old.exists():
+                shutil.rmtree(old)
+            out_dir.rename(old)
+        tmp.rename(out_dir)
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return out_dir
+
+
+def print_summary(doc: dict, out=sys.stdout) -> None:
+    """Pass rates and the worst samples, one screen."""
+    print(
+        f"{doc['samples_done']}/{doc['samples_requested']} samples in {doc['wall_s']:.1f} s"
+        + (" (interrupted)" if doc["interrupted"] else ""),
+        file=out,
+    )
+    for n, r in sorted(doc["pass_rate"].items(), key=lambda kv: kv[1]["pass"]):
+        print(f"  {n:<40} pass {r['pass'] * 100:5.1f}%  fail {r['fail'] * 100:5.1f}%", file=out)
+    for k, w in enumerate(doc["worst"]):
+        print(
+            f"  worst_{k + 1:02d}.json: sample {w['index']}, score {w['score']:.3g}"
+            + (f", {w['failure']}" if w["failure"] else ""),
+            file=out,
+        )
