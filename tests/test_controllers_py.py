@@ -55,7 +55,7 @@ def test_python_loop_is_bit_identical_to_rust_runner(rac, rac_trace):
     plant = dualarm.RustPlant(rac)
     for _ in range(rac.steps):
         st = plant.state()
-        plant.step(ctrl.step(st["t"], st["x"], st["v"], st["F"]))
+        plant.step(ctrl.step(st["t"], st["x"], st["v"], st["F"])[0])
     tr = ctrl.trace()
     for k in ("q", "qd", "tau", "phi", "F", "V_I", "e", "n_dot", "w"):
         assert_array_equal(tr[k], rac_trace[k], err_msg=k)
@@ -66,10 +66,11 @@ def test_step_into_writes_the_same_torques(rac):
     plant = dualarm.RustPlant(rac)
     st = plant.state()
     out = np.zeros(6)
-    tau = a.step(0.0, st["x"], st["v"], st["F"])
+    tau, d = a.step(0.0, st["x"], st["v"], st["F"])
     b.step_into(0.0, st["x"], st["v"], st["F"], out)
     assert_array_equal(tau, out)
-    d = a.diagnostics()
+    for key, val in a.diagnostics().items():
+        assert_array_equal(d[key], val, err_msg=key)
     assert d["V_I"][0] == pytest.approx(5.0, abs=1e-9)  # initial squeeze K delta_0
     assert d["fallback"] == [False, False]
 

@@ -14,8 +14,10 @@ BASE = MODELS / "paper_impedance.json"
 
 
 def _values(doc):
-    return [(r["index"], r["params"], [(c["name"], c["value"]) for c in r["checks"]])
-            for r in doc["results"]]
+    return [
+        (r["index"], r["params"], [(c["name"], c["value"]) for c in r["checks"]])
+        for r in doc["results"]
+    ]
 
 
 @pytest.fixture(scope="module")
@@ -27,8 +29,10 @@ def test_samples_are_perturbed_within_the_ranges(serial):
     ranges = sweep.load_ranges()
     for r in serial["results"]:
         p = r["params"]
-        assert all(ranges["link_mass"][0] <= f <= ranges["link_mass"][1]
-                   for f in p["arm1_mass_factors"] + p["arm2_mass_factors"])
+        assert all(
+            ranges["link_mass"][0] <= f <= ranges["link_mass"][1]
+            for f in p["arm1_mass_factors"] + p["arm2_mass_factors"]
+        )
         assert ranges["K_stiff"][0] <= p["K_stiff_factor"] <= ranges["K_stiff"][1]
         assert ranges["V_Id"][0] <= p["V_Id"] <= ranges["V_Id"][1]
         assert r["checks"], r["failure"]
@@ -44,8 +48,9 @@ def test_same_seed_same_results_for_any_jobs(serial):
 
 def test_dask_local_cluster_equals_local_pool(serial):
     distributed = pytest.importorskip("distributed")
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                                  host="127.0.0.1", dashboard_address=None) as cluster:
+    with distributed.LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None
+    ) as cluster:
         assert cluster.scheduler_address.startswith("tcp://127.0.0.1:")
         doc = sweep.run(BASE, samples=4, seed=7, scheduler=cluster.scheduler_address)
     assert _values(doc) == _values(serial)
@@ -74,8 +79,18 @@ def test_worst_sample_reproduces_alone(tmp_path, serial):
     assert worst.exists()
     idx = serial["worst"][0]["index"]
     sample = next(r for r in serial["results"] if r["index"] == idx)
-    rc = main(["validate", "--scenario", str(worst), "--variant", "pads", "--out",
-               str(tmp_path / "rep"), "--quiet"])
+    rc = main(
+        [
+            "validate",
+            "--scenario",
+            str(worst),
+            "--variant",
+            "pads",
+            "--out",
+            str(tmp_path / "rep"),
+            "--quiet",
+        ]
+    )
     assert rc in (0, 1)
     rep = json.loads((tmp_path / "rep" / "report.json").read_text())
     got = {c["name"]: c["value"] for c in rep["checks"]}
@@ -85,8 +100,21 @@ def test_worst_sample_reproduces_alone(tmp_path, serial):
 
 
 def test_cli_sweep(tmp_path):
-    rc = main(["sweep", str(BASE), "--samples", "2", "--seed", "3", "--jobs", "1",
-               "--out", str(tmp_path / "s"), "--quiet"])
+    rc = main(
+        [
+            "sweep",
+            str(BASE),
+            "--samples",
+            "2",
+            "--seed",
+            "3",
+            "--jobs",
+            "1",
+            "--out",
+            str(tmp_path / "s"),
+            "--quiet",
+        ]
+    )
     assert rc == 0
     doc = json.loads((tmp_path / "s" / "sweep.json").read_text())
     assert doc["schema"] == "dualarm.sweep/1" and doc["samples_done"] == 2

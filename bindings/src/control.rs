@@ -333,8 +333,9 @@ impl PyController {
         self.naux = 0;
     }
 
-    /// One control step; returns the torques as a new array. Raises `NonFiniteError` for a
-    /// NaN/inf input and `DimensionError` for a wrong length (torques are then not produced).
+    /// One control step: returns `(tau, diagnostics)`, the stacked torques (N m, a new array)
+    /// and the dict of `diagnostics()`. Raises `NonFiniteError` for a NaN/inf input and
+    /// `DimensionError` for a wrong length (torques are then not produced).
     fn step<'py>(
         &mut self,
         py: Python<'py>,
@@ -342,10 +343,10 @@ impl PyController {
         x: &Bound<'py, PyAny>,
         v: &Bound<'py, PyAny>,
         f: &Bound<'py, PyAny>,
-    ) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    ) -> PyResult<(Bound<'py, PyArray1<f64>>, Bound<'py, PyDict>)> {
         self.read(py, t, x, v, f)?;
         self.run_step(py)?;
-        Ok(vec_to_py(py, &self.tau))
+        Ok((vec_to_py(py, &self.tau), self.diagnostics(py)?))
     }
 
     /// Like `step`, writing the torques into the float64 array `out` (e.g. MuJoCo's `ctrl`).

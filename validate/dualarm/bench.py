@@ -136,10 +136,12 @@ def run(repeats: int = 5, with_suite: bool = True, progress=print) -> dict:
         "processor": platform.processor() or platform.machine(),
     }
     out["bounds"] = {
-        "coupled_over_mujoco": "the lagged sensor needs the forces at x_k+1 with tau_k, then "
+        "coupled_over_mujoco": "the lagged sensor needs the forces at x_k+1 with tau_k and "
         "the RK4 start at x_k+1 with tau_k+1: one extra acceleration stage "
-        "(mj_forwardSkip(mjSTAGE_VEL), ~2 us, ~9% of mj_step) that a bare mj_step loop does "
-        "not pay, plus the PyO3 controller call (~1.3 us with recording)",
+        "(mj_forwardSkip(mjSTAGE_VEL), ~2 us) and the mj_check* calls (~0.4 us) that a bare "
+        "mj_step loop does not pay; the PyO3 controller call with recording (~1.3 us alone, "
+        "~3 us inside the loop where MuJoCo's step has evicted the caches: 0.8 us of it is "
+        "the Rust control step); ~1 us of Python loop and attribute access",
     }
     return out
 
