@@ -2,8 +2,9 @@
 
 from pathlib import Path
 
-import dualarm
 import pytest
+
+import dualarm
 
 ROOT = Path(__file__).resolve().parents[1]
 MODELS = ROOT / "models"

@@ -2,9 +2,10 @@
 
 import json
 
-import dualarm
 import numpy as np
 import pytest
+
+import dualarm
 from dualarm.errors import DimensionError, ModelError, NonFiniteError
 
 from .conftest import MODELS

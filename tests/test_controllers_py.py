@@ -1,10 +1,11 @@
 """The Rust controllers and plant from Python: same numbers as Rust's own runner, bad input."""
 
-import dualarm
 import numpy as np
 import pytest
-from dualarm.errors import DimensionError, ModelError, NonFiniteError
 from numpy.testing import assert_array_equal
+
+import dualarm
+from dualarm.errors import DimensionError, ModelError, NonFiniteError
 
 from .conftest import MODELS
 

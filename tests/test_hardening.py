@@ -1,7 +1,8 @@
 """Determinism, the near-singular scenario from Python, contact-variant events."""
 
-import dualarm
 import numpy as np
+
+import dualarm
 from dualarm.mujoco_plant import run_mujoco
 
 from .conftest import MODELS

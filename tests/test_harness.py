@@ -3,9 +3,10 @@ wrong controller, forces are read right, exit codes, report schema, atomic repor
 
 import json
 
-import dualarm
 import numpy as np
 import pytest
+
+import dualarm
 from dualarm import compare, report, suite
 from dualarm.cli import main
 from dualarm.errors import SimulationError

@@ -2,6 +2,7 @@
 
 import mujoco
 import pytest
+
 from dualarm import mjcf
 from dualarm.errors import ModelError
 

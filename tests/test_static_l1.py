@@ -3,9 +3,10 @@
 import mujoco
 import numpy as np
 import pytest
+from numpy.testing import assert_allclose
+
 from dualarm import mjcf
 from dualarm.static import QUANTITIES, static_check
-from numpy.testing import assert_allclose
 
 from .conftest import ROOT
 
