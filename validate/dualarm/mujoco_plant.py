@@ -209,57 +209,47 @@ def run_mujoco(scenario, variant: str = "pads", controller=None, model=None) -> 
     d = plant.d
     nx = plant.n + 3
     fast = variant == "pads" and plant.contiguous and hasattr(ctrl, "step_rows")
-    failure = None
-    rows = 0
-    t_loop = time.perf_counter()
     if fast:
         # Hot path: persistent views into MjData; the controller reads the connect rows,
         # writes ctrl in place and records the pad penetrations and connect violations.
-        x, v, ctrl_out, pad_q = d.qpos[:nx], d.qvel[:nx], d.ctrl, d.qpos[nx : nx + 2]
-        for k in range(steps):
-            try:
-                ctrl.step_rows(d.time, x, v, d.efc_force[:6], ctrl_out, aux=[pad_q, d.efc_pos[:6]])
-            except dualarm.DualArmError as e:
-                failure = f"controller at t = {plant.t:.4f} s: {e}"
-                break
-            rows = k + 1
-            if k % 10 == 0 and _diverged(ctrl, v, plant.n):
-                failure = f"diverged at t = {plant.t:.4f} s"
-                break
-            try:
-                plant.step(ctrl_out)
-            except SimulationError as e:
-                failure = str(e)
-                break
-        t_loop = time.perf_counter() - t_loop
-        tr = ctrl.trace()
-        rows = min(rows, len(tr["t"]))
-        aux = tr.pop("aux", np.zeros((0, 8)))[:rows]
-        delta, resid = aux[:, :2], np.max(np.abs(aux[:, 2:8]), axis=1, initial=0.0)
+        x, v, tau, pad_q = d.qpos[:nx], d.qvel[:nx], d.ctrl, d.qpos[nx : nx + 2]
+
+        def control() -> None:
+            ctrl.step_rows(d.time, x, v, d.efc_force[:6], tau, aux=[pad_q, d.efc_pos[:6]])
     else:
         tau = np.zeros(plant.n)
         delta_l, resid_l = [], []
-        for k in range(steps):
+
+        def control() -> None:
             delta_l.append(plant.delta())
             resid_l.append(plant.violation())
-            err = _step_controller(
-                ctrl, plant, tau, forces=plant.forces(), x=plant.x(), v=plant.v()
-            )
-            if err:
-                failure = err
-                break
-            rows = k + 1
-            if k % 10 == 0 and _diverged(ctrl, plant.v(), plant.n):
-                failure = f"diverged at t = {plant.t:.4f} s"
-                break
-            try:
-                plant.step(tau)
-            except SimulationError as e:
-                failure = str(e)
-                break
-        t_loop = time.perf_counter() - t_loop
-        tr = ctrl.trace()
-        rows = min(rows, len(tr["t"]))
+            ctrl.step_into(d.time, plant.x(), plant.v(), plant.forces(), tau)
+
+    failure = None
+    rows = 0
+    t_loop = time.perf_counter()
+    for k in range(steps):
+        try:
+            control()
+        except dualarm.DualArmError as e:
+            failure = f"controller at t = {plant.t:.4f} s: {e}"
+            break
+        rows = k + 1
+        if k % 10 == 0 and _diverged(ctrl, plant.v(), plant.n):
+            failure = f"diverged at t = {plant.t:.4f} s"
+            break
+        try:
+            plant.step(tau)
+        except SimulationError as e:
+            failure = str(e)
+            break
+    t_loop = time.perf_counter() - t_loop
+    tr = ctrl.trace()
+    rows = min(rows, len(tr["t"]))
+    if fast:
+        aux = tr.pop("aux", np.zeros((0, 8)))[:rows]
+        delta, resid = aux[:, :2], np.max(np.abs(aux[:, 2:8]), axis=1, initial=0.0)
+    else:
         delta = np.array(delta_l[:rows]).reshape(rows, 2)
         resid = np.array(resid_l[:rows])
     out = {key: (val[:rows] if isinstance(val, np.ndarray) else val) for key, val in tr.items()}
@@ -277,15 +267,6 @@ def _diverged(ctrl, v, n: int) -> bool:
     """Pose error above 0.5 (m or rad) or a joint rate above 100 rad/s."""
     e = ctrl.diagnostics()["e"]
     return bool(np.max(np.abs(e)) > 0.5 or np.max(np.abs(v[:n])) > 100.0)
-
-
-def _step_controller(ctrl, plant, tau, forces, x, v):
-    """One controller call; returns an error text or None."""
-    try:
-        ctrl.step_into(plant.d.time, x, v, forces, tau)
-    except dualarm.DualArmError as e:
-        return f"controller at t = {plant.t:.4f} s: {e}"
-    return None
 
 
 def contact_events(tr: dict, scenario, slip_ratio: float = 0.99) -> list[dict]:
