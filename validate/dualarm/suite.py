@@ -121,14 +121,13 @@ def run_suite(
     t0 = time.perf_counter()
     models_done = set()
     for s in scenarios:
-        mj_model = mujoco_model
         if s.model.file not in models_done:
             models_done.add(s.model.file)
             for v in variants:
                 say(f"[L1] {s.model.name} {v}")
                 res.checks += l1_checks(s.model, v, tol["L1"], scale)
             say(f"[L2] {s.model.name} open loop")
-            res.checks += compare.l2_checks(s, tol["L2"], scale, model=mj_model)
+            res.checks += compare.l2_checks(s, tol["L2"], scale, model=mujoco_model)
         say(f"[run] {s.name}: Rust plant")
         rust = dualarm.simulate(s)
         res.traces[f"{s.name}_rust"] = rust
@@ -139,11 +138,11 @@ def run_suite(
         res.checks += compare.l4_checks(s.name, "rust", rust, rust_nn, l4, scale)
         for v in variants:
             say(f"[run] {s.name}: MuJoCo {v}")
-            mj = run_mujoco(s, v, model=mj_model)
+            mj = run_mujoco(s, v, model=mujoco_model)
             res.traces[f"{s.name}_mujoco-{v}"] = mj
             res.checks += compare.l3_checks(s.name, v, rust, mj, tol["L3"], scale)
             gate = bool(tol["L3"][v].get("gate", True))
-            mj_nn = run_mujoco(twin_s, v, model=mj_model) if (twin_s and gate) else None
+            mj_nn = run_mujoco(twin_s, v, model=mujoco_model) if (twin_s and gate) else None
             res.checks += compare.l4_checks(s.name, f"mujoco-{v}", mj, mj_nn, l4, scale, gate=gate)
     res.wall_s = time.perf_counter() - t0
     return res
@@ -169,10 +168,7 @@ def print_table(checks: list[Check], out=sys.stdout) -> None:
             groups.setdefault(
                 (
                     c.scenario,
-                    c.name.split(" ")[0]
-                    + " "
-                    + c.name.split(" ")[1]
-                    + ("" if c.gate else " (realism)"),
+                    " ".join(c.name.split(" ")[:2]) + ("" if c.gate else " (realism)"),
                 ),
                 [],
             ).append(c)
