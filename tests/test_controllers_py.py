@@ -117,3 +117,23 @@ def test_scenario_missing_model_file_names_it(tmp_path):
     p.write_text((MODELS / "paper_rac.json").read_text())
     with pytest.raises(ModelError, match="paper.json: cannot read"):
         dualarm.load_scenario(p)
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "path"),
+    [
+        ('"V_Id": [10.0]', '"V_Id": [-1.0]', "force.V_Id[0]"),
+        ('"t_end": 4.0', '"t_end": 40000.0', "t_end"),
+        ('"dt": 0.001', '"dt": -0.001', "dt"),
+        ('"duration": 2.0', '"duration": 0.0', "trajectory.duration"),
+    ],
+)
+def test_bad_scenario_fields_are_named(tmp_path, old, new, path):
+    text = (MODELS / "paper_rac.json").read_text()
+    assert old in text
+    p = tmp_path / "s.json"
+    p.write_text(text.replace(old, new))
+    (tmp_path / "paper.json").write_text((MODELS / "paper.json").read_text())
+    with pytest.raises(ModelError) as e:
+        dualarm.load_scenario(p)
+    assert e.value.path == path

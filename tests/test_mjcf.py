@@ -58,3 +58,17 @@ def test_cli_writes_the_file(tmp_path, paper_model):
     assert main(["mjcf", str(ROOT / "models" / "paper.json"), "-o", str(out)]) == 0
     assert out.read_text() == mjcf.build(paper_model, "pads")
     assert main(["mjcf", str(tmp_path / "missing.json")]) == 2
+
+
+def test_contact_variant_needs_fingers_on_the_faces():
+    import dualarm
+
+    text = (
+        (ROOT / "models" / "paper.json")
+        .read_text()
+        .replace('"size": [0.2, 0.05]', '"size": [0.3, 0.05]')
+    )
+    model = dualarm.model_from_json(text, "wide.json")
+    assert mjcf.build(model, "pads")  # the pads variant only draws the box
+    with pytest.raises(ModelError, match="size\\[0\\] / 2 must equal half_length"):
+        mjcf.build(model, "contact")

@@ -292,6 +292,10 @@ pub struct Scenario {
     pub singular: SingularOptions,
 }
 
+/// Largest number of control periods a scenario may ask for (`t_end / dt`): a trace of that
+/// length already takes about 1.5 GB.
+pub const MAX_STEPS: usize = 10_000_000;
+
 /// Path-tracking reader over a JSON value: every failure names file, path and value.
 struct Reader<'a> {
     file: &'a str,
@@ -655,6 +659,16 @@ impl Reader<'_> {
         if dt > t_end {
             return Err(self.err("dt", self.opt(root, "dt"), "must not exceed t_end"));
         }
+        if t_end / dt > MAX_STEPS as f64 {
+            return Err(self.err(
+                "t_end",
+                self.opt(root, "t_end"),
+                format!(
+                    "t_end / dt = {:.3e} periods; at most {MAX_STEPS:.0e} are allowed",
+                    t_end / dt
+                ),
+            ));
+        }
         let substeps_f = self.opt_f64(root, "", "substeps", 1.0)?;
         if substeps_f < 1.0 || substeps_f.fract() != 0.0 || substeps_f > 1000.0 {
             return Err(self.err(
@@ -671,6 +685,13 @@ impl Reader<'_> {
         let m = model.object.grasp.task_dim();
         let nb = if m == 2 { 1 } else { 3 };
         let v_id = self.nums_at(fv, "force", "V_Id", Some(nb))?;
+        if !(v_id[0] > 0.0) {
+            return Err(self.err(
+                "force.V_Id[0]",
+                Some(&Value::from(v_id[0])),
+                "the desired compression must be positive (a tension would open the grasp)",
+            ));
+        }
         let force_ramp = self.opt_nonneg(fv, "force", "ramp_time", 0.0)?;
         let cv = self.field(root, "", "controller")?;
         let kind = self.str_at(cv, "controller", "type")?;

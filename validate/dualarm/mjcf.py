@@ -146,6 +146,11 @@ def build(model, variant: str = "pads", solref: tuple[str, str] | None = None) -
             f"{model.file}: contact.pad_mass = {c['pad_mass']}: the MuJoCo model "
             "needs pad_mass > 0 (a massless moving body is not allowed)"
         )
+    if variant == "contact" and abs(obj.size[0] / 2 - obj.half_length) > 1e-12:
+        raise ModelError(
+            f"{model.file}: object.size[0] = {obj.size[0]}: the contact variant puts the fingers "
+            f"on the box faces, so size[0] / 2 must equal half_length = {obj.half_length}"
+        )
     if variant == "contact" and solref is None:
         return calibrate_contact(model)[0]
     q1, q2, phi = model.initial_grasp()
