@@ -15,7 +15,7 @@
 //! contribute to tracking".
 
 use crate::control::{
-    check_measurement, check_tau, Controller, Diagnostics, Kinematics, Measurement, References,
+    check_measurement, Controller, Diagnostics, Kinematics, Measurement, References,
 };
 use crate::error::Result;
 use crate::model::{ImpedanceGains, Scenario};
@@ -193,11 +193,14 @@ impl Controller for Impedance {
             let en = diag.n_dot_d[j] - diag.n_dot[j];
             self.nn[j] = ndd_d[j] + g.b_null * en / g.m_null;
         }
-        k.assemble(&meas.qd, &self.pdd, &self.nn, &meas.f, &mut self.tau);
-        diag.w = [k.ev[0].w, k.ev[1].w];
-        diag.fallback = [k.dec[0].fallback, k.dec[1].fallback];
-        check_tau(&self.tau)?;
-        tau.copy_from_slice(&self.tau);
-        Ok(())
+        k.finish(
+            &meas.qd,
+            &self.pdd,
+            &self.nn,
+            &meas.f,
+            &mut self.tau,
+            tau,
+            diag,
+        )
     }
 }

@@ -401,6 +401,30 @@ impl Kinematics {
     }
 }
 
+impl Kinematics {
+    /// The common tail of a control step: [`Kinematics::assemble`] into the scratch
+    /// `tau_buf`, `w` and the fallback flags into `diag`, then the torques into `tau` only if
+    /// every one is finite (a controller never returns NaN torques; on error `tau` is left as
+    /// it was).
+    pub(crate) fn finish(
+        &self,
+        qd: &[f64],
+        pdd: &[f64],
+        nn: &[f64],
+        f_cmd: &[f64],
+        tau_buf: &mut [f64],
+        tau: &mut [f64],
+        diag: &mut Diagnostics,
+    ) -> Result<()> {
+        self.assemble(qd, pdd, nn, f_cmd, tau_buf);
+        diag.w = [self.ev[0].w, self.ev[1].w];
+        diag.fallback = [self.dec[0].fallback, self.dec[1].fallback];
+        check_tau(tau_buf)?;
+        tau.copy_from_slice(tau_buf);
+        Ok(())
+    }
+}
+
 /// Reference signals both controllers use: object trajectory and internal-force profile.
 #[derive(Debug, Clone)]
 pub struct References {
@@ -431,7 +455,7 @@ pub(crate) fn check_measurement(k: &Kinematics, meas: &Measurement) -> Result<()
 }
 
 /// Check that every torque is finite (a controller never returns NaN torques).
-pub(crate) fn check_tau(tau: &[f64]) -> Result<()> {
+fn check_tau(tau: &[f64]) -> Result<()> {
     check_finite("tau", tau).map_err(|e| match e {
         Error::NonFinite { index, .. } => Error::NonFinite {
             what: "tau (controller output)".into(),

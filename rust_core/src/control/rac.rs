@@ -15,7 +15,7 @@
 //! before use, and reset by [`Controller::reset`].
 
 use crate::control::{
-    check_measurement, check_tau, Controller, Diagnostics, Kinematics, Measurement, References,
+    check_measurement, Controller, Diagnostics, Kinematics, Measurement, References,
 };
 use crate::error::Result;
 use crate::model::{RacGains, Scenario};
@@ -169,11 +169,14 @@ impl Controller for Rac {
             self.nn[j] = ndd_d[j] + g.knull * en + g.knull_i * self.int_n[j];
         }
 
-        k.assemble(&meas.qd, &self.pdd, &self.nn, &self.fcmd, &mut self.tau);
-        diag.w = [k.ev[0].w, k.ev[1].w];
-        diag.fallback = [k.dec[0].fallback, k.dec[1].fallback];
-        check_tau(&self.tau)?;
-        tau.copy_from_slice(&self.tau);
-        Ok(())
+        k.finish(
+            &meas.qd,
+            &self.pdd,
+            &self.nn,
+            &self.fcmd,
+            &mut self.tau,
+            tau,
+            diag,
+        )
     }
 }
