@@ -6,7 +6,7 @@ import pytest
 from numpy.testing import assert_allclose
 
 from dualarm import mjcf
-from dualarm.static import QUANTITIES, static_check
+from dualarm.static import OBJECT_QUANTITIES, QUANTITIES, static_check
 
 from .conftest import ROOT
 
@@ -16,7 +16,9 @@ BUDGET = 1e-9
 @pytest.mark.parametrize("variant", ["pads", "contact"])
 def test_rust_matches_mujoco_on_1000_states_per_arm(paper_model, variant):
     r = static_check(paper_model, variant, n_states=1000, seed=1)
-    assert set(r.max_abs) == {f"arm{i}.{q}" for i in (1, 2) for q in QUANTITIES}
+    assert set(r.max_abs) == {f"arm{i}.{q}" for i in (1, 2) for q in QUANTITIES} | {
+        f"object.{q}" for q in OBJECT_QUANTITIES
+    }
     bad = {k: v for k, v in r.max_abs.items() if not v <= BUDGET}
     assert not bad, f"L1 differences above {BUDGET}: {bad}"
     assert r.parameters_max_abs == 0.0

@@ -17,6 +17,9 @@ from dualarm import mjcf
 
 #: Quantities compared per arm, in report order.
 QUANTITIES = ("tip", "J", "Jdot_qdot", "M", "h")
+#: Object quantities: the wrench of contact forces (``W F`` vs ``mj_applyFT`` at the contact
+#: points) and the internal forces (``W B V`` must be zero in MuJoCo too).
+OBJECT_QUANTITIES = ("W", "WB")
 
 
 @dataclass
@@ -101,4 +104,45 @@ def static_check(model, variant: str = "pads", n_states: int = 1000, seed: int =
             err["h"] = max(err["h"], np.max(np.abs(d.qfrc_bias[vadr] - arm.bias(q, qd, pad))))
         for k, v in err.items():
             out[f"arm{i}.{k}"] = float(v)
+    out.update(object_check(model, m, d, rng, n_states))
     return StaticResult(variant, n_states, out, compiled_parameter_error(model, m))
+
+
+def object_check(model, m, d, rng, n_states: int) -> dict[str, float]:
+    """``W F`` (Rust) against the object's generalised force from ``mj_applyFT`` of each
+    contact force at its contact point, and ``B V_I`` producing none, on random object poses
+    and forces (N, N m)."""
+    obj = model.object
+    jx = [
+        m.jnt_dofadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n)]
+        for n in ("object_x", "object_y", "object_th")
+    ]
+    qx = [
+        m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n)]
+        for n in ("object_x", "object_y", "object_th")
+    ]
+    body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "object")
+    qfrc = np.zeros(m.nv)
+    err_w = err_b = 0.0
+    for _ in range(n_states):
+        mujoco.mj_resetDataKeyframe(m, d, 0)
+        phi = np.array([rng.uniform(-0.3, 0.3), rng.uniform(0.0, 0.6), rng.uniform(-np.pi, np.pi)])
+        d.qpos[qx] = phi
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_comPos(m, d)
+        pts = obj.contact_points(phi)
+        f = rng.uniform(-10.0, 10.0, 4)
+        for forces, err_kind in (
+            (f, "W"),
+            (obj.internal_basis(phi[2]) @ rng.uniform(-10, 10, 1), "WB"),
+        ):
+            qfrc[:] = 0.0
+            for i in range(2):
+                force = np.array([forces[2 * i], forces[2 * i + 1], 0.0])
+                point = np.array([pts[i, 0], pts[i, 1], 0.0])
+                mujoco.mj_applyFT(m, d, force, np.zeros(3), point, body, qfrc)
+            if err_kind == "W":
+                err_w = max(err_w, float(np.max(np.abs(qfrc[jx] - obj.grasp_matrix(phi[2]) @ f))))
+            else:
+                err_b = max(err_b, float(np.max(np.abs(qfrc[jx]))))
+    return {"object.W": err_w, "object.WB": err_b}
