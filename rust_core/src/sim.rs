@@ -74,6 +74,9 @@ pub struct ClosedChain {
     pub contacts: [ContactState; 2],
     /// Number of periods that ended with a projection (diagnostic).
     pub projections: usize,
+    /// The evaluation `refresh_contacts` made at the current state (its Cholesky factors are
+    /// the ones in `chol`); the next RK4 stage 0 reuses it with the new torque.
+    prepared: Option<Prepared>,
     // workspace
     ev: [ArmEval; 2],
     chol: [DMatrix<f64>; 2],
@@ -84,6 +87,19 @@ pub struct ClosedChain {
     xs: Vec<f64>,
     vs: Vec<f64>,
     acc: Vec<f64>,
+}
+
+/// The torque-independent part of one evaluation (see `ClosedChain::prepare`).
+#[derive(Debug, Clone, Copy)]
+struct Prepared {
+    g: [[f64; NMAX]; 2],
+    gamma: [f64; 2],
+    y: [[f64; NMAX]; 2],
+    sm: [[f64; 2]; 2],
+    det: f64,
+    q_rest: [f64; NMAX],
+    fnorm: [f64; 2],
+    frames: [[[f64; 2]; 2]; 2],
 }
 
 /// Rows of the constraint Jacobian and the bias of one evaluation.
@@ -131,6 +147,7 @@ impl ClosedChain {
             tau: vec![0.0; ns[0] + ns[1]],
             contacts: [ContactState::default(); 2],
             projections: 0,
+            prepared: None,
             k1: z(),
             k2: z(),
             k3: z(),
@@ -247,7 +264,7 @@ impl ClosedChain {
         con
     }
 
-    /// Accelerations at `(x, v)` under torque `tau` into `acc`; contact forces into `cs`.
+    /// Accelerations at `(x, v)` under the held torque into `acc`; contact forces into `cs`.
     fn dynamics(
         &mut self,
         x: &[f64],
@@ -255,6 +272,15 @@ impl ClosedChain {
         acc_out: Option<&mut [f64]>,
         cs: &mut [ContactState; 2],
     ) -> Result<()> {
+        let p = self.prepare(x, v, cs)?;
+        self.accelerate(&p, acc_out, cs);
+        Ok(())
+    }
+
+    /// The torque-independent part of an evaluation at `(x, v)`: contact geometry, the
+    /// Cholesky factors of `M` (left in `self.chol`), `Y = M^-1 G^T`, `S = G Y` and the
+    /// generalised forces without the torque.
+    fn prepare(&mut self, x: &[f64], v: &[f64], cs: &mut [ContactState; 2]) -> Result<Prepared> {
         let nq = self.nq();
         let nt = nq + 3;
         let mut gdel = [[0.0; NMAX]; 2];
@@ -266,36 +292,29 @@ impl ClosedChain {
                 reason: "arm inertia matrix not positive definite".into(),
             });
         }
-        // Generalised forces Q = [tau - h; 0] - sum_i f_n,i grad delta_i.
-        let mut qf = [0.0; NMAX];
+        // Q without the torque: -h - sum_i f_n,i grad delta_i.
+        let mut q_rest = [0.0; NMAX];
         for i in 0..2 {
             let o = if i == 0 { 0 } else { self.ns[0] };
             for k in 0..self.ns[i] {
-                qf[o + k] = self.tau[o + k] - self.ev[i].h[k];
+                q_rest[o + k] = -self.ev[i].h[k];
             }
         }
         let mut fnorm = [0.0; 2];
         for i in 0..2 {
             fnorm[i] = self.k * cs[i].delta + self.d * cs[i].delta_dot;
             for k in 0..nt {
-                qf[k] -= fnorm[i] * gdel[i][k];
+                q_rest[k] -= fnorm[i] * gdel[i][k];
             }
         }
-        // u = M^-1 Q, Y = M^-1 G^T (block-diagonal M).
-        let mut u = qf;
         let mut y = [[0.0; NMAX]; 2];
         y[0][..nt].copy_from_slice(&con.g[0][..nt]);
         y[1][..nt].copy_from_slice(&con.g[1][..nt]);
-        self.solve_m(&mut u);
         self.solve_m(&mut y[0]);
         self.solve_m(&mut y[1]);
-        // S lambda = -gamma - G u, S = G Y (2x2).
         let mut sm = [[0.0; 2]; 2];
-        let mut rhs = [0.0; 2];
         for a in 0..2 {
-            rhs[a] = -con.gamma[a];
             for k in 0..nt {
-                rhs[a] -= con.g[a][k] * u[k];
                 for b in 0..2 {
                     sm[a][b] += con.g[a][k] * y[b][k];
                 }
@@ -308,23 +327,52 @@ impl ClosedChain {
                 reason: "constraint matrix G M^-1 G^T singular".into(),
             });
         }
+        Ok(Prepared {
+            g: con.g,
+            gamma: con.gamma,
+            y,
+            sm,
+            det,
+            q_rest,
+            fnorm,
+            frames,
+        })
+    }
+
+    /// Finish an evaluation for the held torque: `u = M^-1 Q`, `S lambda = -gamma - G u`,
+    /// `a = u + Y lambda`, the contact forces on the object. Uses the factors of `prepare`.
+    fn accelerate(&self, p: &Prepared, acc_out: Option<&mut [f64]>, cs: &mut [ContactState; 2]) {
+        let nq = self.nq();
+        let nt = nq + 3;
+        let mut u = p.q_rest;
+        for k in 0..nq {
+            u[k] += self.tau[k];
+        }
+        self.solve_m(&mut u);
+        let mut rhs = [0.0; 2];
+        for a in 0..2 {
+            rhs[a] = -p.gamma[a];
+            for k in 0..nt {
+                rhs[a] -= p.g[a][k] * u[k];
+            }
+        }
+        let sm = &p.sm;
         let lam = [
-            (sm[1][1] * rhs[0] - sm[0][1] * rhs[1]) / det,
-            (-sm[1][0] * rhs[0] + sm[0][0] * rhs[1]) / det,
+            (sm[1][1] * rhs[0] - sm[0][1] * rhs[1]) / p.det,
+            (-sm[1][0] * rhs[0] + sm[0][0] * rhs[1]) / p.det,
         ];
         for i in 0..2 {
-            let [nu, tt] = frames[i];
+            let [nu, tt] = p.frames[i];
             cs[i].force = [
-                fnorm[i] * nu[0] - lam[i] * tt[0],
-                fnorm[i] * nu[1] - lam[i] * tt[1],
+                p.fnorm[i] * nu[0] - lam[i] * tt[0],
+                p.fnorm[i] * nu[1] - lam[i] * tt[1],
             ];
         }
         if let Some(acc) = acc_out {
             for k in 0..nt {
-                acc[k] = u[k] + y[0][k] * lam[0] + y[1][k] * lam[1];
+                acc[k] = u[k] + p.y[0][k] * lam[0] + p.y[1][k] * lam[1];
             }
         }
-        Ok(())
     }
 
     /// `v <- M^-1 v` in place (first `nt` entries), using the current Cholesky factors.
@@ -343,7 +391,13 @@ impl ClosedChain {
     fn refresh_contacts(&mut self) {
         let (x, v) = (std::mem::take(&mut self.x), std::mem::take(&mut self.v));
         let mut cs = [ContactState::default(); 2];
-        let _ = self.dynamics(&x, &v, None, &mut cs);
+        self.prepared = match self.prepare(&x, &v, &mut cs) {
+            Ok(p) => {
+                self.accelerate(&p, None, &mut cs);
+                Some(p)
+            }
+            Err(_) => None,
+        };
         self.x = x;
         self.v = v;
         self.contacts = cs;
@@ -351,6 +405,7 @@ impl ClosedChain {
 
     /// Project `(x, v)` onto `g = 0` (three Newton iterations, mass-weighted) and `G v = 0`.
     fn project(&mut self) {
+        self.prepared = None; // the factors in `chol` are about to change
         let nt = self.nx();
         let mut x = std::mem::take(&mut self.x);
         let mut v = std::mem::take(&mut self.v);
@@ -464,7 +519,15 @@ impl ClosedChain {
                     vs[k] = v0[k] + c * dv[k];
                 }
             }
-            if let Err(e) = self.dynamics(&xs, &vs, Some(&mut acc), &mut cs) {
+            // Stage 0 is at the state `refresh_contacts` just prepared: only the torque changed.
+            let step = match (stage, self.prepared.take()) {
+                (0, Some(p)) => {
+                    self.accelerate(&p, Some(&mut acc), &mut cs);
+                    Ok(())
+                }
+                _ => self.dynamics(&xs, &vs, Some(&mut acc), &mut cs),
+            };
+            if let Err(e) = step {
                 result = Err(e);
                 break;
             }
