@@ -307,11 +307,12 @@ impl ClosedChain {
                 q_rest[k] -= fnorm[i] * gdel[i][k];
             }
         }
+        // Row i of G touches only arm i and the object: solve just those blocks.
         let mut y = [[0.0; NMAX]; 2];
         y[0][..nt].copy_from_slice(&con.g[0][..nt]);
         y[1][..nt].copy_from_slice(&con.g[1][..nt]);
-        self.solve_m(&mut y[0]);
-        self.solve_m(&mut y[1]);
+        self.solve_m_arm(&mut y[0], 0);
+        self.solve_m_arm(&mut y[1], 1);
         let mut sm = [[0.0; 2]; 2];
         for a in 0..2 {
             for k in 0..nt {
@@ -375,6 +376,16 @@ impl ClosedChain {
         }
     }
 
+    /// `v <- M^-1 v` for a `v` that is zero outside arm `arm` and the object.
+    fn solve_m_arm(&self, v: &mut [f64; NMAX], arm: usize) {
+        let o = if arm == 0 { 0 } else { self.ns[0] };
+        chol_solve(&self.chol[arm], &mut v[o..o + self.ns[arm]]);
+        let nq = self.nq();
+        for c in 0..3 {
+            v[nq + c] /= self.mo[c];
+        }
+    }
+
     /// `v <- M^-1 v` in place (first `nt` entries), using the current Cholesky factors.
     fn solve_m(&self, v: &mut [f64; NMAX]) {
         for i in 0..2 {
@@ -422,8 +433,8 @@ impl ClosedChain {
             let mut y = [[0.0; NMAX]; 2];
             y[0][..nt].copy_from_slice(&con.g[0][..nt]);
             y[1][..nt].copy_from_slice(&con.g[1][..nt]);
-            self.solve_m(&mut y[0]);
-            self.solve_m(&mut y[1]);
+            self.solve_m_arm(&mut y[0], 0);
+            self.solve_m_arm(&mut y[1], 1);
             let mut sm = [[0.0; 2]; 2];
             for a in 0..2 {
                 for b in 0..2 {
@@ -622,21 +633,22 @@ fn cholesky(a: &DMatrix<f64>, l: &mut DMatrix<f64>) -> std::result::Result<(), (
     Ok(())
 }
 
-/// Solve `L L^T x = b` in place.
+/// Solve `L L^T x = b` in place (`L` lower triangular, column-major storage).
 fn chol_solve(l: &DMatrix<f64>, b: &mut [f64]) {
     let n = l.nrows();
+    let d = l.as_slice();
     for i in 0..n {
         let mut s = b[i];
         for k in 0..i {
-            s -= l[(i, k)] * b[k];
+            s -= d[i + k * n] * b[k];
         }
-        b[i] = s / l[(i, i)];
+        b[i] = s / d[i + i * n];
     }
     for i in (0..n).rev() {
         let mut s = b[i];
         for k in (i + 1)..n {
-            s -= l[(k, i)] * b[k];
+            s -= d[k + i * n] * b[k];
         }
-        b[i] = s / l[(i, i)];
+        b[i] = s / d[i + i * n];
     }
 }
