@@ -307,21 +307,7 @@ impl ClosedChain {
                 q_rest[k] -= fnorm[i] * gdel[i][k];
             }
         }
-        // Row i of G touches only arm i and the object: solve just those blocks.
-        let mut y = [[0.0; NMAX]; 2];
-        y[0][..nt].copy_from_slice(&con.g[0][..nt]);
-        y[1][..nt].copy_from_slice(&con.g[1][..nt]);
-        self.solve_m_arm(&mut y[0], 0);
-        self.solve_m_arm(&mut y[1], 1);
-        let mut sm = [[0.0; 2]; 2];
-        for a in 0..2 {
-            for k in 0..nt {
-                for b in 0..2 {
-                    sm[a][b] += con.g[a][k] * y[b][k];
-                }
-            }
-        }
-        let det = sm[0][0] * sm[1][1] - sm[0][1] * sm[1][0];
+        let (y, sm, det) = self.schur(&con.g);
         if !(det.abs() > 0.0) {
             return Err(Error::Simulation {
                 t: self.t,
@@ -374,6 +360,25 @@ impl ClosedChain {
                 acc[k] = u[k] + p.y[0][k] * lam[0] + p.y[1][k] * lam[1];
             }
         }
+    }
+
+    /// `Y = M^-1 G^T` (as two rows), the Schur complement `S = G Y` (2x2) and `det S`, with the
+    /// current Cholesky factors. Row i of `G` touches only arm i and the object, so only those
+    /// blocks are solved.
+    fn schur(&self, g: &[[f64; NMAX]; 2]) -> ([[f64; NMAX]; 2], [[f64; 2]; 2], f64) {
+        let nt = self.nq() + 3; // not nx(): the callers have taken `x` out of self
+        let mut y = *g;
+        self.solve_m_arm(&mut y[0], 0);
+        self.solve_m_arm(&mut y[1], 1);
+        let mut sm = [[0.0; 2]; 2];
+        for a in 0..2 {
+            for b in 0..2 {
+                for k in 0..nt {
+                    sm[a][b] += g[a][k] * y[b][k];
+                }
+            }
+        }
+        (y, sm, sm[0][0] * sm[1][1] - sm[0][1] * sm[1][0])
     }
 
     /// `v <- M^-1 v` for a `v` that is zero outside arm `arm` and the object.
@@ -430,20 +435,7 @@ impl ClosedChain {
             if !con.spd {
                 break;
             }
-            let mut y = [[0.0; NMAX]; 2];
-            y[0][..nt].copy_from_slice(&con.g[0][..nt]);
-            y[1][..nt].copy_from_slice(&con.g[1][..nt]);
-            self.solve_m_arm(&mut y[0], 0);
-            self.solve_m_arm(&mut y[1], 1);
-            let mut sm = [[0.0; 2]; 2];
-            for a in 0..2 {
-                for b in 0..2 {
-                    for k in 0..nt {
-                        sm[a][b] += con.g[a][k] * y[b][k];
-                    }
-                }
-            }
-            let det = sm[0][0] * sm[1][1] - sm[0][1] * sm[1][0];
+            let (y, sm, det) = self.schur(&con.g);
             if det.abs() == 0.0 {
                 break;
             }
