@@ -12,6 +12,14 @@ use pyo3::prelude::*;
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    m.add(
+        "DIVERGED_POSE_ERROR",
+        dualarm_core::run::DIVERGED_POSE_ERROR,
+    )?;
+    m.add(
+        "DIVERGED_JOINT_RATE",
+        dualarm_core::run::DIVERGED_JOINT_RATE,
+    )?;
     m.add_class::<model::PyModel>()?;
     m.add_class::<model::PyArm>()?;
     m.add_class::<model::PyObjectModel>()?;

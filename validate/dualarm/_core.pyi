@@ -6,6 +6,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 __version__: str
+DIVERGED_POSE_ERROR: float
+DIVERGED_JOINT_RATE: float
 
 F64 = NDArray[np.float64]
 

@@ -12,8 +12,7 @@ import numpy as np
 
 import dualarm
 from dualarm.checks import Check
-from dualarm.mujoco_plant import MujocoPlant
-from dualarm.static import joint_indices
+from dualarm.mujoco_plant import MujocoPlant, inward_normals
 
 #: Signals compared between two traces: name -> (trace key, columns or None for all).
 SIGNALS = {
@@ -124,12 +123,7 @@ def l2_closed_chain(scenario, duration: float, model=None) -> dict[str, float]:
     mj = MujocoPlant(scenario, "pads", model=model)
     st = rust.state()
     n = mj.n
-    hold = np.zeros(n)
-    o = 0
-    for i, arm in enumerate(scenario.model.arms):
-        j = arm.jacobian(st["x"][o : o + arm.n])
-        hold[o : o + arm.n] = j.T @ st["F"][2 * i : 2 * i + 2]
-        o += arm.n
+    hold = jacobian_transpose_times(scenario.model, st["x"], st["F"])
     steps = int(round(duration / scenario.dt))
     worst = {"joints": 0.0, "object position": 0.0, "object angle": 0.0}
     for k in range(steps):
@@ -376,37 +370,35 @@ def l4_checks(
     return checks
 
 
+def jacobian_transpose_times(model, q, f) -> np.ndarray:
+    """Stacked ``J_i(q_i)^T f_i`` (N m) for stacked joint angles ``q`` (extra entries, e.g.
+    the object pose, are ignored) and per-contact forces ``f = [f1x, f1y, f2x, f2y]`` (N)."""
+    out = np.zeros(sum(a.n for a in model.arms))
+    o = 0
+    for i, arm in enumerate(model.arms):
+        out[o : o + arm.n] = arm.jacobian(q[o : o + arm.n]).T @ f[2 * i : 2 * i + 2]
+        o += arm.n
+    return out
+
+
 def static_squeeze_forces(scenario) -> dict[str, float]:
     """Static squeeze: at the initial grasp, at rest, with the torques ``J^T (K delta_0 nu)``
     that hold it, the MuJoCo pads plant's measured normal forces against ``K delta`` (N) and
     ``J^T f`` against ``qfrc_constraint`` on the arm joints (N m)."""
     plant = MujocoPlant(scenario, "pads")
     k_stiff = scenario.model.contact["K_stiff"]
-    th0 = plant.x()[-1]
-    nu = np.array([[np.cos(th0), np.sin(th0)], [-np.cos(th0), -np.sin(th0)]])
-    hold = np.zeros(plant.n)
-    o = 0
-    for i, arm in enumerate(scenario.model.arms):
-        j = arm.jacobian(plant.x()[o : o + arm.n])
-        hold[o : o + arm.n] = j.T @ (k_stiff * plant.delta()[i] * nu[i])
-        o += arm.n
-    plant.d.ctrl[:] = hold
+    nu = inward_normals(plant.x()[-1])
+    delta = plant.delta()
+    spring = (k_stiff * delta[:, None] * nu).reshape(4)
+    plant.d.ctrl[:] = jacobian_transpose_times(scenario.model, plant.x(), spring)
     mujoco.mj_forward(plant.m, plant.d)
     f = plant.forces()
-    delta = plant.delta()
-    k = scenario.model.contact["K_stiff"]
-    theta = plant.x()[-1]
-    normals = np.array([[np.cos(theta), np.sin(theta)], [-np.cos(theta), -np.sin(theta)]])
-    fn = np.array([f[2 * i : 2 * i + 2] @ normals[i] for i in range(2)])
-    jtf_err = 0.0
-    for i, arm in enumerate(scenario.model.arms, start=1):
-        qadr, vadr = joint_indices(plant.m, i, arm.n)
-        j = arm.jacobian(plant.d.qpos[qadr])
-        # the arm feels -f (f on the object): qfrc_constraint = -J^T f
-        jtf = -j.T @ f[2 * (i - 1) : 2 * i]
-        jtf_err = max(jtf_err, float(np.max(np.abs(jtf - plant.d.qfrc_constraint[vadr]))))
+    fn = np.sum(f.reshape(2, 2) * nu, axis=1)
+    # the arm feels -f (f on the object): qfrc_constraint = -J^T f on the arm joints
+    jtf = -jacobian_transpose_times(scenario.model, plant.x(), f)
+    jtf_err = float(np.max(np.abs(jtf - plant.d.qfrc_constraint[plant.arm_dofs])))
     return {
-        "normal_force_error": float(np.max(np.abs(fn - k * delta))),
+        "normal_force_error": float(np.max(np.abs(fn - k_stiff * delta))),
         "jtf_error": jtf_err,
         "normal_force": float(fn.mean()),
     }

@@ -37,7 +37,7 @@ import mujoco
 import numpy as np
 
 import dualarm
-from dualarm import mjcf
+from dualarm import _core, mjcf
 from dualarm.errors import SimulationError
 
 #: MuJoCo warning names in index order of ``data.warning``.
@@ -135,28 +135,29 @@ class MujocoPlant:
             f = self.d.efc_force[:6].reshape(2, 3)[:, :2]
             return -f.reshape(4)
         out = np.zeros(4)
+        for i, j, con in self._finger_contacts():
+            mujoco.mj_contactForce(self.m, self.d, j, self._f6)
+            fw = con.frame.reshape(3, 3).T @ self._f6[:3]
+            if con.geom2 == self.finger[i]:  # force on the finger: the object gets the opposite
+                fw = -fw
+            out[2 * i : 2 * i + 2] += fw[:2]
+        return out
+
+    def _finger_contacts(self):
+        """``(finger index, contact index, contact)`` for each MuJoCo contact of a finger."""
         for j in range(self.d.ncon):
             con = self.d.contact[j]
             for i, g in enumerate(self.finger):
                 if g in (con.geom1, con.geom2):
-                    mujoco.mj_contactForce(self.m, self.d, j, self._f6)
-                    frame = con.frame.reshape(3, 3)
-                    fw = frame.T @ self._f6[:3]
-                    if con.geom2 == g:  # force on the finger: the object gets the opposite
-                        fw = -fw
-                    out[2 * i : 2 * i + 2] += fw[:2]
-        return out
+                    yield i, j, con
 
     def delta(self) -> np.ndarray:
         """Penetration of each contact, m (contact: 0 without contact)."""
         if self.variant == "pads":
             return self.d.qpos[self.pad_q].copy()
         out = np.zeros(2)
-        for j in range(self.d.ncon):
-            con = self.d.contact[j]
-            for i, g in enumerate(self.finger):
-                if g in (con.geom1, con.geom2):
-                    out[i] = max(out[i], -con.dist)
+        for i, _, con in self._finger_contacts():
+            out[i] = max(out[i], -con.dist)
         return out
 
     def violation(self) -> float:
@@ -198,7 +199,7 @@ def run_mujoco(scenario, variant: str = "pads", controller=None, model=None) -> 
     Returns the trace with the fields of :func:`dualarm.simulate` (``delta`` from the plant,
     ``residual`` the connect violation in m) plus ``failure``, ``plant`` and ``loop_s`` (wall
     time of the stepping loop alone, s). A run that
-    diverges (pose error > 0.5 or joint rate > 100 rad/s, checked every 10 periods), hits a
+    diverges (the Rust runner's thresholds, checked every 10 periods), hits a
     MuJoCo warning or gets a controller error stops early with ``failure`` set; the rows
     recorded so far are kept.
     """
@@ -264,9 +265,20 @@ def run_mujoco(scenario, variant: str = "pads", controller=None, model=None) -> 
 
 
 def _diverged(ctrl, v, n: int) -> bool:
-    """Pose error above 0.5 (m or rad) or a joint rate above 100 rad/s."""
+    """The Rust runner's divergence test: pose error above ``DIVERGED_POSE_ERROR`` (m or rad)
+    or a joint rate above ``DIVERGED_JOINT_RATE`` (rad/s)."""
     e = ctrl.diagnostics()["e"]
-    return bool(np.max(np.abs(e)) > 0.5 or np.max(np.abs(v[:n])) > 100.0)
+    return bool(
+        np.max(np.abs(e)) > _core.DIVERGED_POSE_ERROR
+        or np.max(np.abs(v[:n])) > _core.DIVERGED_JOINT_RATE
+    )
+
+
+def inward_normals(theta) -> np.ndarray:
+    """Inward unit normals ``nu_1 = +x_obj``, ``nu_2 = -x_obj`` (world) at orientation(s)
+    ``theta``: shape ``(2, 2)`` for a scalar, ``(2, N, 2)`` for an array."""
+    u = np.stack([np.cos(theta), np.sin(theta)], axis=-1)
+    return np.stack([u, -u])
 
 
 def contact_events(tr: dict, scenario, slip_ratio: float = 0.99) -> list[dict]:
@@ -278,10 +290,10 @@ def contact_events(tr: dict, scenario, slip_ratio: float = 0.99) -> list[dict]:
     t = tr["t"]
     if len(t) == 0:
         return events
-    th = tr["phi"][:, 2]
+    normals = inward_normals(tr["phi"][:, 2])
     for i in range(2):
         f = tr["F"][:, 2 * i : 2 * i + 2]
-        nu = np.column_stack([np.cos(th), np.sin(th)]) * (1 if i == 0 else -1)
+        nu = normals[i]
         fn = np.sum(f * nu, axis=1)
         ft = np.abs(f[:, 0] * -nu[:, 1] + f[:, 1] * nu[:, 0])
         sep = tr["delta"][:, i] <= 0.0
