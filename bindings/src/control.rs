@@ -58,6 +58,36 @@ impl PyScenario {
     fn substeps(&self) -> usize {
         self.inner.substeps
     }
+    /// The same scenario with `substeps` RK4 steps of the Rust plant per control period (the
+    /// harness's step-halving rerun measures the plant's own numerical floor with it).
+    fn with_substeps(&self, py: Python<'_>, substeps: usize) -> PyResult<PyScenario> {
+        if !(1..=1000).contains(&substeps) {
+            return Err(crate::convert::core_err(
+                py,
+                dualarm_core::Error::Model {
+                    file: self.inner.file.clone(),
+                    path: "substeps".into(),
+                    value: substeps.to_string(),
+                    reason: "must be an integer in 1..=1000".into(),
+                },
+            ));
+        }
+        let mut s = (*self.inner).clone();
+        s.substeps = substeps;
+        Ok(PyScenario { inner: Arc::new(s) })
+    }
+    /// The same scenario with the null-motion gain `kappa` (eq. 10-11; 0 switches the
+    /// manipulability-maximising null motion off); named `<name>_kappa<value>` for value 0 as
+    /// `<name>_no_null`. The claims level compares a scenario with its `kappa = 0` twin.
+    fn with_kappa(&self, kappa: f64) -> PyResult<PyScenario> {
+        if !(kappa >= 0.0 && kappa.is_finite()) {
+            return Err(pyo3::exceptions::PyValueError::new_err(format!(
+                "kappa = {kappa}: must be finite and >= 0"
+            )));
+        }
+        let s = self.inner.with_kappa(kappa);
+        Ok(PyScenario { inner: Arc::new(s) })
+    }
     /// Number of control periods.
     #[getter]
     fn steps(&self) -> usize {

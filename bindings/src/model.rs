@@ -266,6 +266,60 @@ impl PyArm {
         Ok(vec_to_py(py, &h))
     }
 
+    /// Free motion of the bare arm (no object): from `q0` at rest, RK4 with `substeps` steps
+    /// per period `dt` (s), the torque row `tau[k]` (N m) held over period `k`. Returns the
+    /// joint angles at the start of every period, shape `(len(tau), n)`, rad.
+    #[pyo3(signature = (q0, dt, tau, pad_mass = 0.0, substeps = 1))]
+    fn free_motion<'py>(
+        &self,
+        py: Python<'py>,
+        q0: &Bound<'py, PyAny>,
+        dt: f64,
+        tau: numpy::PyReadonlyArray2<'py, f64>,
+        pad_mass: f64,
+        substeps: usize,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let n = self.arm.n();
+        let mut q = self.q(py, q0)?;
+        let tau = tau.as_array();
+        if tau.ncols() != n {
+            return Err(crate::convert::core_err(
+                py,
+                dualarm_core::Error::Dimension {
+                    what: "tau columns".into(),
+                    expected: n,
+                    got: tau.ncols(),
+                },
+            ));
+        }
+        if !(dt > 0.0 && dt.is_finite()) || substeps == 0 || !pad_mass.is_finite() {
+            return Err(pyo3::exceptions::PyValueError::new_err(format!(
+                "dt = {dt}, substeps = {substeps}, pad_mass = {pad_mass}: need dt > 0, \
+                 substeps >= 1, finite pad_mass"
+            )));
+        }
+        let tau: Vec<f64> = tau.iter().copied().collect();
+        dualarm_core::error::check_finite("tau", &tau).py_err(py)?;
+        let steps = tau.len() / n;
+        let mut qd = vec![0.0; n];
+        let mut out = DMatrix::zeros(steps, n);
+        let h = dt / substeps as f64;
+        for k in 0..steps {
+            for i in 0..n {
+                out[(k, i)] = q[i];
+            }
+            let t = &tau[k * n..(k + 1) * n];
+            for _ in 0..substeps {
+                if !self.arm.free_rk4_step(&mut q, &mut qd, t, pad_mass, h) {
+                    return Err(pyo3::exceptions::PyValueError::new_err(format!(
+                        "free motion: M(q) not positive definite at period {k}"
+                    )));
+                }
+            }
+        }
+        Ok(mat_to_py(py, &out))
+    }
+
     /// Manipulability `w = sqrt(det(J J^T))` of the tip position rows, m^2.
     fn manipulability(&self, py: Python<'_>, q: &Bound<'_, PyAny>) -> PyResult<f64> {
         let q = self.q(py, q)?;

@@ -10,7 +10,8 @@
 //!
 //! Eq. (1) of the paper is `tau = M q_dd + h + J^T f`, with `f` the force the tip applies on the
 //! object. Every call here works on stack storage (at most [`MAX_LINKS`] links) and writes into
-//! caller-owned buffers: nothing allocates.
+//! caller-owned buffers: nothing allocates, except the free-arm integrator (`free_acceleration`,
+//! `free_rk4_step`), which factors a heap matrix and serves only the open-loop check.
 
 use nalgebra::DMatrix;
 
@@ -225,6 +226,73 @@ impl Arm {
             s += pad_mass * (-d[1] * acc[0] + d[0] * acc[1]);
             out[i] = s;
         }
+    }
+
+    /// Joint accelerations of the free arm (no object, no contact): `q_dd = M^-1 (tau - h)`
+    /// (eq. 1 with `f = 0`), rad/s^2, for the tip point mass `pad_mass` (kg). Returns `false`
+    /// (and leaves `out` unspecified) when `M` does not factor.
+    pub fn free_acceleration(
+        &self,
+        q: &[f64],
+        qd: &[f64],
+        tau: &[f64],
+        pad_mass: f64,
+        out: &mut [f64],
+    ) -> bool {
+        let n = self.n();
+        let c = self.chain(q);
+        let mut m = DMatrix::zeros(n, n);
+        self.mass_matrix_c(&c, pad_mass, &mut m);
+        let mut h = [0.0; MAX_LINKS];
+        self.bias_c(&c, qd, pad_mass, &mut h[..n]);
+        let Some(ch) = m.cholesky() else {
+            return false;
+        };
+        let rhs = nalgebra::DVector::from_iterator(n, (0..n).map(|i| tau[i] - h[i]));
+        let a = ch.solve(&rhs);
+        out[..n].copy_from_slice(a.as_slice());
+        true
+    }
+
+    /// One classical RK4 step of length `h` (s) of the free arm under the held torque `tau`
+    /// (N m): updates `q` (rad) and `qd` (rad/s) in place. Returns `false` when `M` did not
+    /// factor at a stage (the state is then left unchanged). The open-loop level compares this
+    /// with MuJoCo's RK4 on the same arm.
+    pub fn free_rk4_step(
+        &self,
+        q: &mut [f64],
+        qd: &mut [f64],
+        tau: &[f64],
+        pad_mass: f64,
+        h: f64,
+    ) -> bool {
+        let n = self.n();
+        let mut k = [[[0.0; MAX_LINKS]; 2]; 4];
+        let mut qs = [0.0; MAX_LINKS];
+        let mut vs = [0.0; MAX_LINKS];
+        let c = [0.0, 0.5 * h, 0.5 * h, h];
+        for st in 0..4 {
+            for i in 0..n {
+                let (dq, dv) = if st == 0 {
+                    (0.0, 0.0)
+                } else {
+                    (k[st - 1][0][i], k[st - 1][1][i])
+                };
+                qs[i] = q[i] + c[st] * dq;
+                vs[i] = qd[i] + c[st] * dv;
+            }
+            k[st][0][..n].copy_from_slice(&vs[..n]);
+            let mut a = [0.0; MAX_LINKS];
+            if !self.free_acceleration(&qs[..n], &vs[..n], tau, pad_mass, &mut a[..n]) {
+                return false;
+            }
+            k[st][1][..n].copy_from_slice(&a[..n]);
+        }
+        for i in 0..n {
+            q[i] += h / 6.0 * (k[0][0][i] + 2.0 * k[1][0][i] + 2.0 * k[2][0][i] + k[3][0][i]);
+            qd[i] += h / 6.0 * (k[0][1][i] + 2.0 * k[1][1][i] + 2.0 * k[2][1][i] + k[3][1][i]);
+        }
+        true
     }
 
     /// Kinetic energy `0.5 q_dot^T M q_dot`, J, computed from link velocities (not from `M`).

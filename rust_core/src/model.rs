@@ -819,6 +819,23 @@ impl Scenario {
         Scenario::from_json_str(&text, &path.display().to_string(), base)
     }
 
+    /// The same scenario with the null-motion gain `kappa` (eq. 10-11) replaced; `kappa = 0`
+    /// switches the manipulability-maximising null motion off. The name gets `_no_null` (for
+    /// 0) or `_kappa<value>` appended.
+    pub fn with_kappa(&self, kappa: f64) -> Scenario {
+        let mut s = self.clone();
+        match &mut s.controller {
+            ControllerParams::Rac(g) => g.kappa = kappa,
+            ControllerParams::Impedance(g) => g.kappa = kappa,
+        }
+        s.name = if kappa == 0.0 {
+            format!("{}_no_null", self.name)
+        } else {
+            format!("{}_kappa{kappa}", self.name)
+        };
+        s
+    }
+
     /// Number of control periods in the run, `round(t_end / dt)`.
     pub fn steps(&self) -> usize {
         (self.t_end / self.dt).round() as usize

@@ -79,7 +79,7 @@ fn check_paper_claims(name: &str, pos_tol: f64, ang_tol: f64) -> Trace {
         vi_err_after(&tr, 0.36)
     );
     // Null motion: manipulability up ~65% (EQUATIONS.md: 0.096 -> 0.159), more than without.
-    let no_null = run(&scenario(&format!("{name}_no_null.json")));
+    let no_null = run(&scenario(&format!("{name}.json")).with_kappa(0.0));
     assert!(no_null.failure.is_none());
     let (w0, w1, wn) = ([tr.w[0], tr.w[1]], w_end(&tr), w_end(&no_null));
     for i in 0..2 {

@@ -55,6 +55,8 @@ class Check:
     detail: str = ""
     kind: str = "max"
     gate: bool = True
+    #: The measured floor behind the budget (:mod:`dualarm.floor`), if any.
+    floor: dict | None = None
     severity: str = field(init=False)
 
     def __post_init__(self) -> None:

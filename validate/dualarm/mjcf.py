@@ -25,7 +25,9 @@ Variants (ARCHITECTURE.md, "MuJoCo model"):
 Names other code relies on: joints ``arm{i}_j{k}``, motors ``arm{i}_m{k}``, tip sites
 ``arm{i}_tip`` (i = 1, 2; k = 1..n), body ``object`` with joints ``object_x``, ``object_y``,
 ``object_th``; pads ``pad{i}`` with joints ``pad{i}_slide`` and sites ``pad{i}_site``; connects
-``grip{i}``; the keyframe ``grasp`` holds the model's initial grasp.
+``grip{i}``, force sensors ``pad{i}_force`` on the pad sites; the keyframe ``grasp`` holds the
+model's initial grasp. The XML's ``timestep`` is the control period of the paper scenarios; the
+harness sets ``opt.timestep = dt / substeps`` when it runs a scenario.
 """
 
 from __future__ import annotations
@@ -221,6 +223,13 @@ def build(model, variant: str = "pads", solref: tuple[str, str] | None = None) -
                 f'solref="{CONNECT_SOLREF}" solimp="{CONNECT_SOLIMP}"/>'
             )
         lines.append("  </equality>")
+    if variant == "pads":
+        # Force sensors on the pads: the force between pad and object (MuJoCo's own
+        # ``mj_rnePostConstraint`` quantities), in the pad frame; see mujoco_plant.
+        lines.append("  <sensor>")
+        for i in (1, 2):
+            lines.append(f'    <force name="pad{i}_force" site="pad{i}_site"/>')
+        lines.append("  </sensor>")
     lines.append("  <actuator>")
     for i, arm in enumerate(model.arms, start=1):
         for k in range(1, arm.n + 1):

@@ -1,44 +1,46 @@
-"""The MuJoCo plant: the generated MJCF driven by the Rust controller through PyO3.
+"""The MuJoCo plant: an MJCF model (generated, or the user's own) driven by the Rust controller.
 
-Each control period (ARCHITECTURE.md, "The loop"): the plant reports ``x = [q_1, q_2, phi]``,
-``v`` and the sensor forces ``F`` on the object (world frame, N) at the current state with the
-previous period's torque; the Rust controller returns the torques; they are written to
-``ctrl`` (motors, gear 1) and held over one RK4 step of the scenario's ``dt``; then the sensor
-forces are evaluated at the new state with the held torque, exactly as the Rust plant does.
+Each control period: the plant reports ``x = [q_1, q_2, phi]``, ``v`` and the sensor forces
+``F`` on the object (world frame, N) at the current state with the previous period's torque;
+the controller returns the torques; they are written to ``ctrl`` (motors, gear 1) and held
+over the period, which MuJoCo integrates as ``substeps`` RK4 steps of ``dt / substeps``
+(physics faster than control, as on hardware); then the sensors are evaluated at the new state
+with the held torque, exactly as the Rust plant does. ``substeps = 1`` is one ``mj_step`` per
+period. Every MuJoCo call that steps or evaluates goes through :meth:`MujocoPlant.guard`: a
+MuJoCo warning that appears ends the run with a :class:`dualarm.SimulationError` naming the
+warning, the step and the DOF.
 
-The step is ``mj_step`` taken apart so that no evaluation is wasted: the forward pass that
-gives the sensor reading at ``x_k`` (torque ``tau_{k-1}``) also serves as the position and
-velocity stages of the next step; only the acceleration stage is redone for ``tau_k``
-(``mj_forwardSkip(mjSTAGE_VEL)``), then ``mj_RungeKutta(4)`` and the ``mj_check*`` calls that
-``mj_step`` makes. It is bit-identical to ``mj_step`` followed by ``mj_forward`` (tested) and
-costs one acceleration stage more than a bare ``mj_step`` (the price of the lagged sensor).
-Any MuJoCo warning that appears during a step ends the run with a
-:class:`dualarm.SimulationError` naming the warning, the step and the DOF.
-
-Forces:
+One physical force on both plants: ``F`` is the force the arm side exerts on the object at each
+contact.
 
 ``pads``
-    The connect rows of ``efc_force`` (``efc_type == mjCNSTR_EQUALITY``) are the world force on
-    ``site1``'s body, the tip; the force the arm applies on the object (through its pad) is their
-    negative. The penetration is the pad slide coordinate, the constraint violation the largest
-    ``|efc_pos|`` of the connect rows.
+    Read from MuJoCo's own ``force`` sensors ``pad{i}_force`` on the pad sites: the interaction
+    force between the pad and its parent, the object (``mj_rnePostConstraint``), in the site
+    frame; the sensor gives the force on the pad, so the force on the object is
+    ``-site_xmat @ s``. It excludes the pad's own inertia ``m_pad a_pad`` (the connect force on
+    the tip includes it), as the Rust plant's pad-to-object force does. The penetration is the
+    pad slide coordinate, the constraint violation the largest ``|efc_pos|`` of the connects.
 ``contact``
     ``mj_contactForce`` gives the force in the contact frame (rows of ``con.frame``: normal, t1,
     t2); the pair is (finger, object), so ``frame^T f`` is the force on the object. The
     penetration is ``-dist``; a finger without contact reports ``delta = 0`` and counts as a
     separation event.
+
+A model is found by the names of :mod:`dualarm.mjcf` (``arm{i}_j{k}``, ``object_x`` ...); a
+missing or mismatched element is a :class:`dualarm.ModelError` that names it.
 """
 
 from __future__ import annotations
 
 import time
+from pathlib import Path
 
 import mujoco
 import numpy as np
 
 import dualarm
 from dualarm import _core, mjcf
-from dualarm.errors import SimulationError
+from dualarm.errors import ModelError, SimulationError
 
 #: MuJoCo warning names in index order of ``data.warning``.
 WARNING_NAMES = sorted(
@@ -46,75 +48,153 @@ WARNING_NAMES = sorted(
     key=lambda k: int(mujoco.mjtWarning.__members__[k]),
 )
 
+_KIND = {
+    "joint": mujoco.mjtObj.mjOBJ_JOINT,
+    "site": mujoco.mjtObj.mjOBJ_SITE,
+    "geom": mujoco.mjtObj.mjOBJ_GEOM,
+    "body": mujoco.mjtObj.mjOBJ_BODY,
+    "sensor": mujoco.mjtObj.mjOBJ_SENSOR,
+    "equality": mujoco.mjtObj.mjOBJ_EQUALITY,
+    "actuator": mujoco.mjtObj.mjOBJ_ACTUATOR,
+}
+
+
+def element_id(m: mujoco.MjModel, kind: str, name: str, where: str = "MJCF") -> int:
+    """Id of the element ``name`` of ``kind`` (joint, site, geom, body, sensor, equality,
+    actuator); a :class:`ModelError` ``"<where>: arm2_j3: no such joint"`` when absent."""
+    i = mujoco.mj_name2id(m, _KIND[kind], name)
+    if i < 0:
+        raise ModelError(f"{where}: {name}: no such {kind}")
+    return int(i)
+
+
+def check_joint(m: mujoco.MjModel, jid: int, name: str, jtype, where: str) -> None:
+    """Raise a named :class:`ModelError` unless joint ``jid`` is of type ``jtype``."""
+    if m.jnt_type[jid] != jtype:
+        raise ModelError(
+            f"{where}: {name}: joint type {mujoco.mjtJoint(m.jnt_type[jid]).name}, "
+            f"expected {mujoco.mjtJoint(jtype).name}"
+        )
+
+
+def load_mjcf(path) -> mujoco.MjModel:
+    """Compile the user's MJCF file; a :class:`ModelError` naming the file when it fails."""
+    p = Path(path)
+    if not p.is_file():
+        raise ModelError(f"{p}: no such MJCF file")
+    try:
+        return mujoco.MjModel.from_xml_path(str(p))
+    except ValueError as e:
+        raise ModelError(f"{p}: MuJoCo cannot compile it: {str(e).strip()}") from None
+
 
 class MujocoPlant:
     """MuJoCo model of a scenario, variant ``pads`` or ``contact``.
 
     ``model`` overrides the physical model the MJCF is generated from (tests use it to put a
-    deliberately different model under the same controller).
+    deliberately different model under the same controller); ``mjcf_file`` uses the user's own
+    MJCF instead of a generated one (its timestep is replaced by ``dt / substeps``).
+    ``substeps`` RK4 steps of MuJoCo per control period (torque held). ``connect_scale``
+    multiplies the connects' ``solref`` time constant (the floor's stiff-connect rerun uses 0.5:
+    a 4x stiffer connect).
     """
 
-    def __init__(self, scenario, variant: str = "pads", model=None, xml: str | None = None):
+    def __init__(
+        self,
+        scenario,
+        variant: str = "pads",
+        model=None,
+        xml: str | None = None,
+        substeps: int = 1,
+        mjcf_file=None,
+        connect_scale: float = 1.0,
+    ):
+        if variant not in mjcf.VARIANTS:
+            raise ModelError(f"unknown MuJoCo variant {variant!r}; expected one of {mjcf.VARIANTS}")
+        if int(substeps) != substeps or substeps < 1:
+            raise ValueError(f"substeps = {substeps}: must be an integer >= 1")
         self.scenario = scenario
         self.variant = variant
+        self.substeps = int(substeps)
         phys = model if model is not None else scenario.model
-        self.xml = xml if xml is not None else mjcf.build(phys, variant)
-        self.m = mujoco.MjModel.from_xml_string(self.xml)
-        self.m.opt.timestep = scenario.dt
+        self.where = str(mjcf_file) if mjcf_file is not None else f"generated MJCF ({variant})"
+        if mjcf_file is not None:
+            self.m = load_mjcf(mjcf_file)
+            self.xml = Path(mjcf_file).read_text()
+        else:
+            self.xml = xml if xml is not None else mjcf.build(phys, variant)
+            self.m = mujoco.MjModel.from_xml_string(self.xml)
+        self.m.opt.timestep = scenario.dt / self.substeps
         self.d = mujoco.MjData(self.m)
         self.n = sum(a.n for a in phys.arms)
-        names = [
-            f"arm{i}_j{k}" for i, a in enumerate(phys.arms, start=1) for k in range(1, a.n + 1)
-        ] + ["object_x", "object_y", "object_th"]
-        jids = [mujoco.mj_name2id(self.m, mujoco.mjtObj.mjOBJ_JOINT, nm) for nm in names]
-        self.qadr = np.array([self.m.jnt_qposadr[j] for j in jids])
-        self.vadr = np.array([self.m.jnt_dofadr[j] for j in jids])
-        nx = self.n + 3
-        # The generator puts arms then object first: read them as contiguous views.
-        self.contiguous = np.array_equal(self.qadr, np.arange(nx)) and np.array_equal(
-            self.vadr, np.arange(nx)
-        )
-        self.arm_dofs = self.vadr[: self.n]
-        self.k_stiff = phys.contact["K_stiff"]
-        self.d_stiff = phys.contact["D_stiff"]
-        if variant == "pads":
-            self.pad_q = np.array(
-                [
-                    self.m.jnt_qposadr[
-                        mujoco.mj_name2id(self.m, mujoco.mjtObj.mjOBJ_JOINT, f"pad{i}_slide")
-                    ]
-                    for i in (1, 2)
-                ]
-            )
-            self.pad_v = np.array(
-                [
-                    self.m.jnt_dofadr[
-                        mujoco.mj_name2id(self.m, mujoco.mjtObj.mjOBJ_JOINT, f"pad{i}_slide")
-                    ]
-                    for i in (1, 2)
-                ]
-            )
-        else:
-            self.finger = [
-                mujoco.mj_name2id(self.m, mujoco.mjtObj.mjOBJ_GEOM, f"arm{i}_finger")
-                for i in (1, 2)
-            ]
+        self._bind(phys)
+        if connect_scale != 1.0:
+            if variant != "pads":
+                raise ValueError("connect_scale applies to the pads variant only")
+            self.m.eq_solref[self.grips, 0] *= connect_scale
         self._f6 = np.zeros(6)
         self.reset()
+
+    def _bind(self, phys) -> None:
+        """Find every element the harness uses, with named errors."""
+        m, w = self.m, self.where
+        hinge, slide = mujoco.mjtJoint.mjJNT_HINGE, mujoco.mjtJoint.mjJNT_SLIDE
+        jids = []
+        for i, a in enumerate(phys.arms, start=1):
+            for k in range(1, a.n + 1):
+                nm = f"arm{i}_j{k}"
+                j = element_id(m, "joint", nm, w)
+                check_joint(m, j, nm, hinge, w)
+                jids.append(j)
+        for nm, jt in (("object_x", slide), ("object_y", slide), ("object_th", hinge)):
+            j = element_id(m, "joint", nm, w)
+            check_joint(m, j, nm, jt, w)
+            jids.append(j)
+        ob = element_id(m, "body", "object", w)
+        dofs = [int(m.jnt_dofadr[j]) for j in jids[-3:]]
+        own = [k for k in range(m.nv) if m.dof_bodyid[k] == ob]
+        if sorted(own) != sorted(dofs):
+            raise ModelError(f"{w}: object: {len(own)} DOF, expected 3 (object_x/y/th)")
+        self.acts = []
+        for i, a in enumerate(phys.arms, start=1):
+            for k in range(1, a.n + 1):
+                act = element_id(m, "actuator", f"arm{i}_m{k}", w)
+                if m.actuator_trnid[act][0] != jids[len(self.acts)]:
+                    raise ModelError(f"{w}: arm{i}_m{k}: does not drive joint arm{i}_j{k}")
+                self.acts.append(act)
+        if mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_KEY, "grasp") < 0:
+            raise ModelError(f"{w}: grasp: no such keyframe (the initial grasp)")
+        self.qadr = np.array([m.jnt_qposadr[j] for j in jids])
+        self.vadr = np.array([m.jnt_dofadr[j] for j in jids])
+        self.arm_dofs = self.vadr[: self.n]
+        self.tip_sites = [element_id(m, "site", f"arm{i}_tip", w) for i in (1, 2)]
+        if self.variant == "pads":
+            pj = [element_id(m, "joint", f"pad{i}_slide", w) for i in (1, 2)]
+            for i, j in enumerate(pj, start=1):
+                check_joint(m, j, f"pad{i}_slide", slide, w)
+            self.pad_q = np.array([m.jnt_qposadr[j] for j in pj])
+            self.pad_v = np.array([m.jnt_dofadr[j] for j in pj])
+            self.grips = [element_id(m, "equality", f"grip{i}", w) for i in (1, 2)]
+            sens = [element_id(m, "sensor", f"pad{i}_force", w) for i in (1, 2)]
+            for i, s in enumerate(sens, start=1):
+                if m.sensor_type[s] != mujoco.mjtSensor.mjSENS_FORCE:
+                    raise ModelError(f"{w}: pad{i}_force: not a force sensor")
+            self.sens_adr = [int(m.sensor_adr[s]) for s in sens]
+            self.sens_site = [int(m.sensor_objid[s]) for s in sens]
+        else:
+            self.finger = [element_id(m, "geom", f"arm{i}_finger", w) for i in (1, 2)]
 
     # -- state -----------------------------------------------------------------------------
     def reset(self) -> None:
         """Initial grasp (keyframe ``grasp``), at rest, zero torque; forces evaluated."""
         mujoco.mj_resetDataKeyframe(self.m, self.d, 0)
         self.d.ctrl[:] = 0.0
-        mujoco.mj_forward(self.m, self.d)
         self._wn = self.d.warning.number  # a live view
-        self._warnings = self._warning_counts()
+        self._warnings = self._wn.tobytes()
         self.steps_done = 0
+        self.guard(mujoco.mj_forward)
         if self.variant == "pads":
-            eq = np.nonzero(self.d.efc_type == mujoco.mjtConstraint.mjCNSTR_EQUALITY)[0]
-            if not np.array_equal(eq, np.arange(6)):
-                raise SimulationError(f"pads variant: expected connect rows 0..5, got {eq}")
+            self._eq_rows = np.nonzero(self.d.efc_type == mujoco.mjtConstraint.mjCNSTR_EQUALITY)[0]
 
     @property
     def t(self) -> float:
@@ -122,21 +202,26 @@ class MujocoPlant:
         return float(self.d.time)
 
     def x(self) -> np.ndarray:
-        """``[q_1, q_2, phi]`` (a view when the layout allows)."""
-        return self.d.qpos[: self.n + 3] if self.contiguous else self.d.qpos[self.qadr]
+        """``[q_1, q_2, phi]``."""
+        return self.d.qpos[self.qadr]
 
     def v(self) -> np.ndarray:
         """``[q_dot_1, q_dot_2, phi_dot]``."""
-        return self.d.qvel[: self.n + 3] if self.contiguous else self.d.qvel[self.vadr]
+        return self.d.qvel[self.vadr]
 
     def forces(self) -> np.ndarray:
-        """Sensor forces on the object ``[f1x, f1y, f2x, f2y]``, world frame, N."""
-        if self.variant == "pads":
-            f = self.d.efc_force[:6].reshape(2, 3)[:, :2]
-            return -f.reshape(4)
+        """Force the arm side exerts on the object at each contact ``[f1x, f1y, f2x, f2y]``,
+        world frame, N (module doc)."""
+        d = self.d
         out = np.zeros(4)
+        if self.variant == "pads":
+            for i in range(2):
+                s = d.sensordata[self.sens_adr[i] : self.sens_adr[i] + 3]
+                fw = d.site_xmat[self.sens_site[i]].reshape(3, 3) @ s
+                out[2 * i : 2 * i + 2] = -fw[:2]
+            return out
         for i, j, con in self._finger_contacts():
-            mujoco.mj_contactForce(self.m, self.d, j, self._f6)
+            mujoco.mj_contactForce(self.m, d, j, self._f6)
             fw = con.frame.reshape(3, 3).T @ self._f6[:3]
             if con.geom2 == self.finger[i]:  # force on the finger: the object gets the opposite
                 fw = -fw
@@ -162,76 +247,76 @@ class MujocoPlant:
 
     def violation(self) -> float:
         """Largest connect-constraint violation |efc_pos|, m (pads); 0 for contact."""
-        if self.variant == "pads":
-            return float(np.max(np.abs(self.d.efc_pos[:6])))
+        if self.variant == "pads" and len(self._eq_rows):
+            return float(np.max(np.abs(self.d.efc_pos[self._eq_rows])))
         return 0.0
 
     # -- stepping --------------------------------------------------------------------------
-    def _warning_counts(self) -> bytes:
-        return self._wn.tobytes()
-
-    def step(self, tau) -> None:
-        """Hold ``tau`` (stacked, N m) over one period, then evaluate the sensor forces."""
-        m, d = self.m, self.d
-        d.ctrl[:] = tau
-        mujoco.mj_forwardSkip(m, d, mujoco.mjtStage.mjSTAGE_VEL, 1)
-        mujoco.mj_checkAcc(m, d)
-        mujoco.mj_RungeKutta(m, d, 4)
-        mujoco.mj_checkPos(m, d)
-        mujoco.mj_checkVel(m, d)
-        mujoco.mj_forward(m, d)
-        self.steps_done += 1
+    def guard(self, fn, *args) -> None:
+        """Call the MuJoCo function ``fn(m, d, *args)``; raise :class:`SimulationError` naming
+        any warning it raised."""
+        fn(self.m, self.d, *args)
         if self._wn.tobytes() != self._warnings:
             self._raise_warning()
+
+    def step(self, tau) -> None:
+        """Hold ``tau`` (stacked, N m) over one period (``substeps`` RK4 steps), then evaluate
+        the sensor forces."""
+        self.d.ctrl[self.acts] = tau
+        for _ in range(self.substeps):
+            self.guard(mujoco.mj_step)
+        self.guard(mujoco.mj_forward)
+        self.steps_done += 1
 
     def _raise_warning(self) -> None:
         before = np.frombuffer(self._warnings, dtype=self._wn.dtype)
         i = int(np.nonzero(self._wn > before)[0][0])
+        self._warnings = self._wn.tobytes()
         raise SimulationError(
-            f"MuJoCo warning {WARNING_NAMES[i]} at step {self.steps_done} "
+            f"MuJoCo warning {WARNING_NAMES[i]} at step {self.steps_done + 1} "
             f"(t = {self.t:.4f} s, info/DOF {self.d.warning[i].lastinfo})"
         )
 
 
-def run_mujoco(scenario, variant: str = "pads", controller=None, model=None) -> dict:
+def run_mujoco(
+    scenario,
+    variant: str = "pads",
+    controller=None,
+    model=None,
+    substeps: int = 1,
+    mjcf_file=None,
+    connect_scale: float = 1.0,
+) -> dict:
     """Run ``scenario`` with its Rust controller (or ``controller``) on MuJoCo.
 
     Returns the trace with the fields of :func:`dualarm.simulate` (``delta`` from the plant,
     ``residual`` the connect violation in m) plus ``failure``, ``plant`` and ``loop_s`` (wall
-    time of the stepping loop alone, s). A run that
-    diverges (the Rust runner's thresholds, checked every 10 periods), hits a
-    MuJoCo warning or gets a controller error stops early with ``failure`` set; the rows
-    recorded so far are kept.
+    time of the stepping loop alone, s). A run that diverges (the Rust runner's thresholds,
+    checked every 10 periods), hits a MuJoCo warning or gets a controller error stops early
+    with ``failure`` set; the rows recorded so far are kept.
     """
     scenario = dualarm.as_scenario(scenario)
-    plant = MujocoPlant(scenario, variant, model=model)
+    plant = MujocoPlant(
+        scenario,
+        variant,
+        model=model,
+        substeps=substeps,
+        mjcf_file=mjcf_file,
+        connect_scale=connect_scale,
+    )
     ctrl = controller if controller is not None else dualarm.Controller(scenario, record=True)
     steps = scenario.steps
     d = plant.d
-    nx = plant.n + 3
-    fast = variant == "pads" and plant.contiguous and hasattr(ctrl, "step_rows")
-    if fast:
-        # Hot path: persistent views into MjData; the controller reads the connect rows,
-        # writes ctrl in place and records the pad penetrations and connect violations.
-        x, v, tau, pad_q = d.qpos[:nx], d.qvel[:nx], d.ctrl, d.qpos[nx : nx + 2]
-
-        def control() -> None:
-            ctrl.step_rows(d.time, x, v, d.efc_force[:6], tau, aux=[pad_q, d.efc_pos[:6]])
-    else:
-        tau = np.zeros(plant.n)
-        delta_l, resid_l = [], []
-
-        def control() -> None:
-            delta_l.append(plant.delta())
-            resid_l.append(plant.violation())
-            ctrl.step_into(d.time, plant.x(), plant.v(), plant.forces(), tau)
-
+    tau = np.zeros(plant.n)
+    delta_l, resid_l = [], []
     failure = None
     rows = 0
     t_loop = time.perf_counter()
     for k in range(steps):
         try:
-            control()
+            delta_l.append(plant.delta())
+            resid_l.append(plant.violation())
+            ctrl.step_into(d.time, plant.x(), plant.v(), plant.forces(), tau)
         except dualarm.DualArmError as e:
             failure = f"controller at t = {plant.t:.4f} s: {e}"
             break
@@ -247,15 +332,10 @@ def run_mujoco(scenario, variant: str = "pads", controller=None, model=None) -> 
     t_loop = time.perf_counter() - t_loop
     tr = ctrl.trace()
     rows = min(rows, len(tr["t"]))
-    if fast:
-        aux = tr.pop("aux", np.zeros((0, 8)))[:rows]
-        delta, resid = aux[:, :2], np.max(np.abs(aux[:, 2:8]), axis=1, initial=0.0)
-    else:
-        delta = np.array(delta_l[:rows]).reshape(rows, 2)
-        resid = np.array(resid_l[:rows])
     out = {key: (val[:rows] if isinstance(val, np.ndarray) else val) for key, val in tr.items()}
-    out["delta"] = delta
-    out["residual"] = resid
+    out.pop("aux", None)
+    out["delta"] = np.array(delta_l[:rows]).reshape(rows, 2)
+    out["residual"] = np.array(resid_l[:rows])
     out["failure"] = failure
     out["plant"] = f"mujoco-{variant}"
     out["loop_s"] = t_loop

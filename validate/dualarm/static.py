@@ -1,9 +1,16 @@
-"""Level L1: static cross-check of the Rust model against the compiled MuJoCo model.
+"""Level L1: static cross-check of the Rust model against what the compiled MuJoCo model does.
 
-On random joint states of each arm, compares tip position (``site_xpos``), the tip Jacobian
-(``mj_jacSite``), ``J_dot q_dot`` (``mj_jacDot``), the joint-space inertia (``mj_fullM``) and
-the bias forces (``qfrc_bias``) with the Rust arm; and the compiled masses, inertias and link
-lengths with the JSON. All in the world frame, SI units.
+On random joint states of each arm, compares tip position (``site_xpos``; arm lengths and base
+pose), the tip Jacobian (``mj_jacSite``), ``J_dot q_dot`` (``mj_jacDot``), the joint-space
+inertia (``mj_fullM``; masses, inertias, COM offsets) and the bias forces (``qfrc_bias``) with
+the Rust arm. For the object: ``W F`` and ``W B V_I`` against ``mj_applyFT`` at the contact
+points; the object's inertia block of ``mj_fullM`` (mass, inertia and the pads it carries)
+against ``m_o + 2 m_pad``, ``I_o + 2 m_pad a^2``; in ``pads``, the pad sites against the Rust
+contact points (``half_length``), each pad's own inertia (``pad_mass``) and the spring-damper
+force of its slide for random displacements and rates (``qfrc_passive`` against
+``K_stiff delta + D_stiff delta_dot``, eq. 13); the object box (``size``) where the model has
+one. Finally the compiled attributes against the JSON. World frame, SI units. Works on the
+generated MJCF or the user's own (``mjcf_file``), found by the documented names.
 """
 
 from __future__ import annotations
@@ -14,6 +21,7 @@ import mujoco
 import numpy as np
 
 from dualarm import mjcf
+from dualarm.mujoco_plant import element_id, load_mjcf
 
 #: Quantities compared per arm, in report order.
 QUANTITIES = ("tip", "J", "Jdot_qdot", "M", "h")
@@ -34,9 +42,7 @@ class StaticResult:
 
 def joint_indices(m: mujoco.MjModel, arm: int, n: int) -> tuple[np.ndarray, np.ndarray]:
     """qpos and dof addresses of arm ``arm`` (1-based) joints ``arm{arm}_j1..n``."""
-    ids = [
-        mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, f"arm{arm}_j{k}") for k in range(1, n + 1)
-    ]
+    ids = [element_id(m, "joint", f"arm{arm}_j{k}") for k in range(1, n + 1)]
     return np.array([m.jnt_qposadr[j] for j in ids]), np.array([m.jnt_dofadr[j] for j in ids])
 
 
@@ -46,32 +52,38 @@ def arm_pad_mass(model, variant: str) -> float:
 
 
 def compiled_parameter_error(model, m: mujoco.MjModel) -> float:
-    """Max |compiled - JSON| over link masses, COM offsets, inertias, lengths and the object."""
+    """Max |compiled - JSON| over link masses, COM offsets, inertias, lengths, base positions
+    and the object's mass and inertia (bodies found through their joints)."""
     errs = []
     for i, arm in enumerate(model.arms, start=1):
+        bodies = [m.jnt_bodyid[element_id(m, "joint", f"arm{i}_j{k + 1}")] for k in range(arm.n)]
         for k in range(arm.n):
-            b = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, f"arm{i}_link{k + 1}")
+            b = bodies[k]
             errs.append(abs(m.body_mass[b] - arm.masses[k]))
             errs.append(abs(m.body_inertia[b][2] - arm.inertias[k]))
             errs.append(abs(m.body_ipos[b][0] - arm.lengths[k] / 2))
+            errs.append(float(np.max(np.abs(m.body_ipos[b][1:]))))
             if k + 1 < arm.n:
-                child = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, f"arm{i}_link{k + 2}")
-                errs.append(abs(m.body_pos[child][0] - arm.lengths[k]))
+                errs.append(abs(m.body_pos[bodies[k + 1]][0] - arm.lengths[k]))
             else:
-                s = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, f"arm{i}_tip")
+                s = element_id(m, "site", f"arm{i}_tip")
                 errs.append(abs(m.site_pos[s][0] - arm.lengths[k]))
-        b1 = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, f"arm{i}_link1")
-        errs.append(float(np.max(np.abs(m.body_pos[b1][:2] - np.array(arm.base)))))
-    ob = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "object")
+        errs.append(float(np.max(np.abs(m.body_pos[bodies[0]][:2] - np.array(arm.base)))))
+    ob = element_id(m, "body", "object")
     errs.append(abs(m.body_mass[ob] - model.object.mass))
     errs.append(abs(m.body_inertia[ob][2] - model.object.inertia))
     return float(max(errs))
 
 
-def static_check(model, variant: str = "pads", n_states: int = 1000, seed: int = 0) -> StaticResult:
+def static_check(
+    model, variant: str = "pads", n_states: int = 1000, seed: int = 0, mjcf_file=None
+) -> StaticResult:
     """Run the L1 comparison on ``n_states`` random states per arm (q in [-pi, pi],
     q_dot in [-3, 3] rad/s), other joints at the keyframe ``grasp`` and at rest."""
-    m = mujoco.MjModel.from_xml_string(mjcf.build(model, variant))
+    if mjcf_file is not None:
+        m = load_mjcf(mjcf_file)
+    else:
+        m = mujoco.MjModel.from_xml_string(mjcf.build(model, variant))
     d = mujoco.MjData(m)
     rng = np.random.default_rng(seed)
     pad = arm_pad_mass(model, variant)
@@ -81,7 +93,7 @@ def static_check(model, variant: str = "pads", n_states: int = 1000, seed: int =
     jacr = np.zeros((3, m.nv))
     for i, arm in enumerate(model.arms, start=1):
         qadr, vadr = joint_indices(m, i, arm.n)
-        site = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, f"arm{i}_tip")
+        site = element_id(m, "site", f"arm{i}_tip")
         body = m.site_bodyid[site]
         err = dict.fromkeys(QUANTITIES, 0.0)
         for _ in range(n_states):
@@ -105,6 +117,10 @@ def static_check(model, variant: str = "pads", n_states: int = 1000, seed: int =
         for k, v in err.items():
             out[f"arm{i}.{k}"] = float(v)
     out.update(object_check(model, m, d, rng, n_states))
+    out.update(object_inertia_check(model, m, d, variant))
+    if variant == "pads":
+        out.update(pad_check(model, m, d, rng, n_states))
+    out.update(box_check(model, m, variant))
     return StaticResult(variant, n_states, out, compiled_parameter_error(model, m))
 
 
@@ -113,15 +129,8 @@ def object_check(model, m, d, rng, n_states: int) -> dict[str, float]:
     contact force at its contact point, and ``B V_I`` producing none, on random object poses
     and forces (N, N m)."""
     obj = model.object
-    jx = [
-        m.jnt_dofadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n)]
-        for n in ("object_x", "object_y", "object_th")
-    ]
-    qx = [
-        m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n)]
-        for n in ("object_x", "object_y", "object_th")
-    ]
-    body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "object")
+    jx, qx = _object_dofs(m)
+    body = element_id(m, "body", "object")
     qfrc = np.zeros(m.nv)
     err_w = err_b = 0.0
     for _ in range(n_states):
@@ -146,3 +155,78 @@ def object_check(model, m, d, rng, n_states: int) -> dict[str, float]:
             else:
                 err_b = max(err_b, float(np.max(np.abs(qfrc[jx]))))
     return {"object.W": err_w, "object.WB": err_b}
+
+
+def _object_dofs(m) -> tuple[list[int], list[int]]:
+    """dof and qpos addresses of ``object_x, object_y, object_th``."""
+    ids = [element_id(m, "joint", n) for n in ("object_x", "object_y", "object_th")]
+    return [int(m.jnt_dofadr[j]) for j in ids], [int(m.jnt_qposadr[j]) for j in ids]
+
+
+def _pads(m) -> tuple[list[int], list[int], list[int]]:
+    """qpos and dof addresses of ``pad{i}_slide`` and the ids of ``pad{i}_site``."""
+    ids = [element_id(m, "joint", f"pad{i}_slide") for i in (1, 2)]
+    sites = [element_id(m, "site", f"pad{i}_site") for i in (1, 2)]
+    return [int(m.jnt_qposadr[j]) for j in ids], [int(m.jnt_dofadr[j]) for j in ids], sites
+
+
+def object_inertia_check(model, m, d, variant: str) -> dict[str, float]:
+    """The object's 3x3 block of ``mj_fullM`` (pads at their springs' rest) against the Rust
+    model's object with the two pad masses it carries in ``pads``: ``diag(m_o + 2 m_pad,
+    m_o + 2 m_pad, I_o + 2 m_pad a^2)`` (kg, kg m^2)."""
+    jx, _ = _object_dofs(m)
+    mujoco.mj_resetDataKeyframe(m, d, 0)
+    if variant == "pads":
+        d.qpos[_pads(m)[0]] = 0.0
+    mujoco.mj_forward(m, d)
+    full = np.zeros((m.nv, m.nv))
+    mujoco.mj_fullM(m, d, full)
+    obj, c = model.object, model.contact
+    mp = c["pad_mass"] if variant == "pads" else 0.0
+    want = np.diag(
+        [obj.mass + 2 * mp, obj.mass + 2 * mp, obj.inertia + 2 * mp * obj.half_length**2]
+    )
+    return {"object.M": float(np.max(np.abs(full[np.ix_(jx, jx)] - want)))}
+
+
+def pad_check(model, m, d, rng, n_states: int) -> dict[str, float]:
+    """Pads: site positions against the Rust contact points at random object poses (pads at
+    rest; m), each pad's own inertia against ``pad_mass`` (kg), and the slide's passive force
+    against ``-(K_stiff delta + D_stiff delta_dot)`` for random ``delta``, ``delta_dot`` (N)."""
+    jx, qx = _object_dofs(m)
+    pq, pv, sites = _pads(m)
+    c = model.contact
+    full = np.zeros((m.nv, m.nv))
+    err_p = err_k = err_m = 0.0
+    for _ in range(n_states):
+        mujoco.mj_resetDataKeyframe(m, d, 0)
+        phi = np.array([rng.uniform(-0.3, 0.3), rng.uniform(0.0, 0.6), rng.uniform(-np.pi, np.pi)])
+        d.qpos[qx] = phi
+        d.qpos[pq] = 0.0
+        d.qvel[:] = 0.0
+        mujoco.mj_kinematics(m, d)
+        pts = model.object.contact_points(phi)
+        for i in range(2):
+            err_p = max(err_p, float(np.max(np.abs(d.site_xpos[sites[i]][:2] - pts[i]))))
+        delta = rng.uniform(-2e-3, 2e-3, 2)
+        rate = rng.uniform(-0.1, 0.1, 2)
+        d.qpos[pq] = delta
+        d.qvel[pv] = rate
+        mujoco.mj_forward(m, d)
+        want = -(c["K_stiff"] * delta + c["D_stiff"] * rate)
+        err_k = max(err_k, float(np.max(np.abs(d.qfrc_passive[pv] - want))))
+        mujoco.mj_fullM(m, d, full)
+        err_m = max(err_m, float(np.max(np.abs(np.diag(full)[pv] - c["pad_mass"]))))
+    return {"pads.points": err_p, "pads.spring": err_k, "pads.mass": err_m}
+
+
+def box_check(model, m, variant: str) -> dict[str, float]:
+    """The object box ``object_geom`` half-sizes against ``size / 2`` (m), when the model has
+    one (the contact variant needs it: the fingers touch its faces)."""
+    g = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "object_geom")
+    if g < 0:
+        if variant == "contact":
+            element_id(m, "geom", "object_geom")  # raises the named error
+        return {}
+    w, h = model.object.size
+    return {"object.size": float(np.max(np.abs(m.geom_size[g][:2] - np.array([w / 2, h / 2]))))}

@@ -25,7 +25,7 @@ import mujoco
 import numpy as np
 
 import dualarm
-from dualarm import compare
+from dualarm import claims, closed_loop, open_loop
 from dualarm.checks import Check, load_tolerances, tol_scale
 from dualarm.errors import ValidationError
 from dualarm.mujoco_plant import run_mujoco
@@ -48,11 +48,11 @@ class SuiteResult:
     wall_s: float = 0.0
 
 
-def l1_checks(model, variant: str, budgets: dict, scale: float) -> list[Check]:
+def l1_checks(model, variant: str, budgets: dict, scale: float, mjcf_file=None) -> list[Check]:
     """Level L1 (static Rust vs MuJoCo) checks for one model and variant."""
     from dualarm.static import static_check
 
-    r = static_check(model, variant, int(budgets["n_states"]))
+    r = static_check(model, variant, int(budgets["n_states"]), mjcf_file=mjcf_file)
     checks = [
         Check(
             f"L1 {variant} {key}",
@@ -104,46 +104,72 @@ def _commit() -> str:
     return "unknown"
 
 
-def _no_null_twin(s) -> Path | None:
-    p = Path(s.file).with_name(f"{s.name}_no_null.json")
-    return p if p.exists() else None
+def scenario_checks(
+    s,
+    variants: list[str],
+    tol: dict,
+    scale: float,
+    model_levels: bool = True,
+    mujoco_model=None,
+    mjcf_file=None,
+    say=None,
+) -> tuple[list[Check], dict[str, dict]]:
+    """Every level on one scenario: L1 (per variant) and L2 on its model when ``model_levels``,
+    then the Rust run, per variant the L3 runs, and L4 on every trace against its ``kappa = 0``
+    twin. Returns the checks and the traces (``<name>_rust``, ``<name>_mujoco-<variant>``)."""
+    say = say or (lambda msg: None)
+    ref = tol["reference"]
+    kw = {"model": mujoco_model, "mjcf_file": mjcf_file}
+    checks: list[Check] = []
+    traces: dict[str, dict] = {}
+    if model_levels:
+        for v in variants:
+            say(f"[L1] {s.model.name} {v}")
+            checks += l1_checks(s.model, v, tol["L1"], scale, mjcf_file=mjcf_file)
+        say(f"[L2] {s.model.name} open loop")
+        checks += open_loop.l2_checks(s, tol["L2"], ref, scale, **kw)
+    say(f"[run] {s.name}: Rust plant")
+    rust = dualarm.simulate(s)
+    traces[f"{s.name}_rust"] = rust
+    l4 = tol["L4"].get(s.name, tol["L4"]["default"])
+    twin = s.with_kappa(0.0)
+    checks += claims.l4_checks(s.name, "rust", rust, dualarm.simulate(twin), l4, scale)
+    for v in variants:
+        say(f"[run] {s.name}: MuJoCo {v}")
+        runs = closed_loop.runs(s, v, ref, rust=rust, **kw)
+        mj = runs["mujoco"]
+        traces[f"{s.name}_mujoco-{v}"] = mj
+        checks += closed_loop.l3_checks(s.name, v, runs, tol["L3"], scale)
+        gate = bool(tol["L3"][v].get("gate", True))
+        mj_nn = run_mujoco(twin, v, substeps=ref["substeps"], **kw) if gate else None
+        checks += claims.l4_checks(s.name, f"mujoco-{v}", mj, mj_nn, l4, scale, gate=gate)
+    return checks, traces
 
 
 def run_suite(
-    scenarios: list, variants: list[str], scale: float, progress=None, mujoco_model=None
+    scenarios: list,
+    variants: list[str],
+    scale: float,
+    progress=None,
+    mujoco_model=None,
+    mjcf_file=None,
 ) -> SuiteResult:
     """Run every level on ``scenarios`` (Scenario objects). ``mujoco_model`` (tests) builds
     the MuJoCo side from another model than the scenario's, so that a deliberately wrong Rust
-    model can be put against the true plant."""
-    say = progress or (lambda msg: None)
+    model can be put against the true plant; ``mjcf_file`` runs the user's own MJCF instead
+    of the generated one."""
     tol = load_tolerances()
     res = SuiteResult()
     t0 = time.perf_counter()
     models_done = set()
     for s in scenarios:
-        if s.model.file not in models_done:
-            models_done.add(s.model.file)
-            for v in variants:
-                say(f"[L1] {s.model.name} {v}")
-                res.checks += l1_checks(s.model, v, tol["L1"], scale)
-            say(f"[L2] {s.model.name} open loop")
-            res.checks += compare.l2_checks(s, tol["L2"], scale, model=mujoco_model)
-        say(f"[run] {s.name}: Rust plant")
-        rust = dualarm.simulate(s)
-        res.traces[f"{s.name}_rust"] = rust
-        l4 = tol["L4"].get(s.name, tol["L4"]["default"])
-        twin = _no_null_twin(s)
-        twin_s = dualarm.load_scenario(twin) if twin else None
-        rust_nn = dualarm.simulate(twin_s) if twin_s else None
-        res.checks += compare.l4_checks(s.name, "rust", rust, rust_nn, l4, scale)
-        for v in variants:
-            say(f"[run] {s.name}: MuJoCo {v}")
-            mj = run_mujoco(s, v, model=mujoco_model)
-            res.traces[f"{s.name}_mujoco-{v}"] = mj
-            res.checks += compare.l3_checks(s.name, v, rust, mj, tol["L3"], scale)
-            gate = bool(tol["L3"][v].get("gate", True))
-            mj_nn = run_mujoco(twin_s, v, model=mujoco_model) if (twin_s and gate) else None
-            res.checks += compare.l4_checks(s.name, f"mujoco-{v}", mj, mj_nn, l4, scale, gate=gate)
+        first = s.model.file not in models_done
+        models_done.add(s.model.file)
+        checks, traces = scenario_checks(
+            s, variants, tol, scale, first, mujoco_model, mjcf_file, progress
+        )
+        res.checks += checks
+        res.traces.update(traces)
     res.wall_s = time.perf_counter() - t0
     return res
 

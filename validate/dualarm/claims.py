@@ -1,0 +1,110 @@
+"""Level L4: the paper's claims, on every trace, as relative statements where they are.
+
+- final pose error at ``t_end`` (m, rad);
+- ``V_I`` within 1 %: ``max |V_I - V_Id| / V_Id`` after ``V_I_settle_time``, and at ``t_end``;
+- contact kept: the smallest penetration ``delta`` stays above ``min_delta``;
+- null motion raises manipulability: each arm's ``w_end`` against the same scenario with
+  ``kappa = 0`` (derived in code, :meth:`dualarm.Scenario.with_kappa`), relative:
+  ``min_i (w_end,i / w_end,i(kappa = 0) - 1)``; the absolute gain ``w_end / w_0 - 1`` is a claim
+  of the paper's own scenario only (``w_gain_min`` in its budgets), since it mixes in the
+  object's path;
+- null velocity tracking: ``max |n_dot - n_dot_d| / max |n_dot_d|`` after ``null_from``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from dualarm.checks import Check
+
+
+def l4_checks(
+    name: str,
+    plant: str,
+    tr: dict,
+    no_null: dict | None,
+    budgets: dict,
+    scale: float,
+    gate: bool = True,
+) -> list[Check]:
+    """The paper's claims evaluated on one trace (``no_null``: its ``kappa = 0`` twin)."""
+    b = budgets
+    pre = f"L4 {plant}"
+
+    def add(label, value, budget, unit, detail, kind="max"):
+        bud = budget * scale if kind == "max" else budget / scale
+        checks.append(Check(f"{pre} {label}", "L4", value, bud, unit, name, detail, kind, gate))
+
+    checks: list[Check] = []
+    if tr.get("failure") or len(tr["t"]) == 0:
+        add("run completed", 1.0, 0.0, "", tr.get("failure") or "empty")
+        return checks
+    e = tr["e"][-1]
+    add(
+        "final position error",
+        float(np.hypot(e[0], e[1])),
+        b["final_position"],
+        "m",
+        "|e_xy| at t_end",
+    )
+    add("final angle error", float(abs(e[2])), b["final_angle"], "rad", "|e_theta| at t_end")
+    vid = np.abs(tr["V_Id"][:, 0])
+    rel = np.abs(tr["V_I"][:, 0] - tr["V_Id"][:, 0]) / np.maximum(vid, 1e-12)
+    mask = tr["t"] >= b["V_I_settle_time"] - 1e-12
+    add(
+        "V_I within 1%",
+        float(np.max(rel[mask])) if mask.any() else float("nan"),
+        b["V_I_settle"],
+        "",
+        f"max |V_I - V_Id| / V_Id after {b['V_I_settle_time']} s",
+    )
+    add("final V_I", float(rel[-1]), b["final_V_I"], "", "|V_I - V_Id| / V_Id at t_end")
+    add(
+        "min penetration",
+        float(tr["delta"].min()),
+        b["min_delta"],
+        "m",
+        "contact kept (delta > 0)",
+        kind="min",
+    )
+    w0, w1 = tr["w"][0], tr["w"][-1]
+    if "w_gain_min" in b:
+        add(
+            "manipulability gain",
+            float(np.min(w1 / w0 - 1.0)),
+            b["w_gain_min"],
+            "",
+            "min over arms of w_end / w_0 - 1 (the paper's scenario: +65%)",
+            kind="min",
+        )
+    if no_null is not None:
+        if no_null.get("failure") or len(no_null["t"]) == 0:
+            add(
+                "null motion beats kappa = 0",
+                float("nan"),
+                b["w_advantage_min"],
+                "",
+                f"kappa = 0 twin did not complete: {no_null.get('failure')}",
+                kind="min",
+            )
+        else:
+            adv = float(np.min(w1 / no_null["w"][-1] - 1.0))
+            add(
+                "null motion beats kappa = 0",
+                adv,
+                b["w_advantage_min"],
+                "",
+                "min over arms of w_end / w_end(kappa = 0) - 1",
+                kind="min",
+            )
+    mask = tr["t"] >= b["null_from"] - 1e-12
+    scale_nd = float(np.max(np.abs(tr["n_dot_d"]))) or 1.0
+    trk = float(np.max(np.abs(tr["n_dot"][mask] - tr["n_dot_d"][mask]))) / scale_nd
+    add(
+        "null velocity tracking",
+        trk,
+        b["null_tracking"],
+        "",
+        f"max |n_dot - n_dot_d| / max |n_dot_d| after {b['null_from']} s",
+    )
+    return checks
