@@ -59,6 +59,10 @@
     <connect name="grip1" site1="arm1_tip" site2="pad1_site" solref="0.002 1" solimp="0.9999 0.9999 0.001 0.5 2"/>
     <connect name="grip2" site1="arm2_tip" site2="pad2_site" solref="0.002 1" solimp="0.9999 0.9999 0.001 0.5 2"/>
   </equality>
+  <sensor>
+    <force name="pad1_force" site="pad1_site"/>
+    <force name="pad2_force" site="pad2_site"/>
+  </sensor>
   <actuator>
     <motor name="arm1_m1" joint="arm1_j1" gear="1"/>
     <motor name="arm1_m2" joint="arm1_j2" gear="1"/>

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import dualarm
-from dualarm import compare, report, suite
+from dualarm import claims, closed_loop, report, suite
 from dualarm.cli import main
 from dualarm.errors import SimulationError
 from dualarm.mujoco_plant import MujocoPlant, run_mujoco
@@ -36,7 +36,7 @@ def test_paper_suite_passes_on_pads_for_both_controllers(pads_result):
     assert levels == {"L1", "L2", "L3", "L4"}
     for name in ("paper_rac", "paper_impedance"):
         l3 = [c for c in pads_result.checks if c.scenario == name and c.level == "L3"]
-        assert len(l3) == 6
+        assert len(l3) == 7  # five signals, reference converged, run completed
 
 
 def _wrong_mass_scenario(name):
@@ -48,8 +48,8 @@ def _wrong_mass_scenario(name):
 
 
 def test_suite_fails_when_the_rust_model_is_off_by_one_percent(scenarios, pads_result):
-    """Link 1 of arm 1 1% heavier in the Rust model than in MuJoCo: the open-loop level L2
-    fails (by 20x and more); the closed loop hides most of it by feedback, but its L3
+    """Link 1 of arm 1 1% heavier in the Rust model than in MuJoCo: L1 (M) and the open-loop
+    level fail by orders of magnitude; the closed loop hides most of it by feedback, but its L3
     differences still grow well above the correct model's."""
     wrong = _wrong_mass_scenario("paper_rac.json")
     res = suite.run_suite([wrong], ["pads"], 1.0, mujoco_model=scenarios[0].model)
@@ -81,30 +81,38 @@ class FlippedSign:
 
 def test_gate_catches_a_flipped_torque_sign(scenarios):
     s = scenarios[0]
-    rust = dualarm.simulate(s)
-    mj = run_mujoco(s, "pads", controller=FlippedSign(s))
-    checks = compare.l3_checks(s.name, "pads", rust, mj, suite.load_tolerances()["L3"], 1.0)
+    tol = suite.load_tolerances()
+    runs = closed_loop.runs(s, "pads", tol["reference"])
+    runs["mujoco"] = run_mujoco(s, "pads", controller=FlippedSign(s), substeps=8)
+    checks = closed_loop.l3_checks(s.name, "pads", runs, tol["L3"], 1.0)
     assert any(c.gating_failure for c in checks)
-    l4 = compare.l4_checks(
+    mj = runs["mujoco"]
+    l4 = claims.l4_checks(
         s.name, "mujoco-pads", mj, None, suite.load_tolerances()["L4"]["paper_rac"], 1.0
     )
     assert any(c.gating_failure for c in l4)
 
 
-def test_static_squeeze_forces_read_right(scenarios):
-    r = compare.static_squeeze_forces(scenarios[0])
-    # K delta_0 = 5 N; the soft connect leaves 0.2 mN
-    assert r["normal_force"] == pytest.approx(5.0, abs=1e-3)
-    assert r["normal_force_error"] < 1e-3
-    assert r["jtf_error"] < 1e-9
-
-
-def test_pads_forces_point_inward_and_match_rust_at_start(scenarios):
+def test_initial_squeeze_is_k_delta_on_both_plants(scenarios):
+    """One physical force on both plants: at the initial grasp, at rest, each plant's force on
+    the object along the inward normal is K_stiff delta_0 (5 N) to 1e-9 N; MuJoCo's is read
+    from its force sensors and excludes the pad's inertia."""
     s = scenarios[0]
-    f_mj = MujocoPlant(s, "pads").forces()
-    f_rs = dualarm.RustPlant(s).state()["F"]
-    assert f_mj[0] > 4.9 and f_mj[2] < -4.9  # arm 1 pushes +x, arm 2 pushes -x
-    np.testing.assert_allclose(f_mj, f_rs, atol=5e-3)  # pad inertia in efc_force, ~4 mN
+    k, d0 = s.model.contact["K_stiff"], s.model.grasp["delta_0"]
+    nu = np.array([[1.0, 0.0], [-1.0, 0.0]])  # object at theta = 0
+    for f in (MujocoPlant(s, "pads").forces(), dualarm.RustPlant(s).state()["F"]):
+        fn = np.sum(f.reshape(2, 2) * nu, axis=1)
+        np.testing.assert_allclose(fn, k * d0, atol=1e-9)
+
+
+@pytest.mark.parametrize("name", ["paper_rac.json", "paper_impedance.json"])
+def test_closed_loop_internal_force_agrees_within_1mN(name):
+    """Pad-to-object force on both plants: V_I agrees to <= 1 mN after 50 ms (it was 20.7 mN
+    with MuJoCo's tip-to-pad connect force, which holds m_pad a_pad)."""
+    s = dualarm.load_scenario(MODELS / name)
+    rust, mj = dualarm.simulate(s), run_mujoco(s, "pads", substeps=8)
+    after = rust["t"] >= 0.05
+    assert np.max(np.abs(rust["V_I"] - mj["V_I"])[after]) <= 1e-3
 
 
 def test_contact_variant_calibrated_to_k_delta(scenarios):

@@ -313,6 +313,31 @@ impl Reader<'_> {
         }
     }
 
+    /// Refuse any key of the object `obj` (at `path`) that is not in `allowed`, naming the
+    /// JSON path and the nearest valid key. A non-object `obj` (e.g. an absent section read as
+    /// null) has no keys to check.
+    fn known_keys(&self, obj: &Value, path: &str, allowed: &[&str]) -> Result<()> {
+        let Some(map) = obj.as_object() else {
+            return Ok(());
+        };
+        for key in map.keys() {
+            if allowed.contains(&key.as_str()) {
+                continue;
+            }
+            let best = allowed
+                .iter()
+                .map(|a| (strsim::levenshtein(key, a), *a))
+                .min()
+                .filter(|(d, a)| *d <= 3.max(a.len() / 3));
+            let hint = match best {
+                Some((_, a)) => format!("unknown key; did you mean \"{a}\"?"),
+                None => format!("unknown key; expected one of {}", allowed.join(", ")),
+            };
+            return Err(self.err(&join(path, key), map.get(key), hint));
+        }
+        Ok(())
+    }
+
     fn field<'v>(&self, obj: &'v Value, path: &str, key: &str) -> Result<&'v Value> {
         let p = join(path, key);
         match obj {
@@ -427,6 +452,7 @@ impl Reader<'_> {
     }
 
     fn arm(&self, v: &Value, path: &str) -> Result<ArmParams> {
+        self.known_keys(v, path, &["base", "base_angle", "lengths", "masses", "inertias"])?;
         let base = self.nums_at(v, path, "base", Some(2))?;
         let base_angle = self.opt_f64(v, path, "base_angle", 0.0)?;
         let lengths = self.nums_at(v, path, "lengths", None)?;
@@ -499,6 +525,7 @@ impl Reader<'_> {
     }
 
     fn grasp(&self, v: &Value, path: &str, arms: &[ArmParams; 2]) -> Result<GraspParams> {
+        self.known_keys(v, path, &["object_pose", "delta_0", "tail_angles", "elbow"])?;
         let pose = self.nums_at(v, path, "object_pose", Some(3))?;
         let delta_0 = self.positive_at(v, path, "delta_0")?;
         let tails_v = self.field(v, path, "tail_angles")?;
@@ -528,6 +555,11 @@ impl Reader<'_> {
     }
 
     fn model(&self, root: &Value) -> Result<Model> {
+        self.known_keys(
+            root,
+            "",
+            &["name", "description", "arms", "object", "contact", "grasp"],
+        )?;
         let name = self.str_at(root, "", "name")?.to_string();
         let arms_v = self.field(root, "", "arms")?;
         let arms_a = self.array(arms_v, "arms")?;
@@ -543,6 +575,11 @@ impl Reader<'_> {
             self.arm(&arms_a[1], "arms[1]")?,
         ];
         let ov = self.field(root, "", "object")?;
+        self.known_keys(
+            ov,
+            "object",
+            &["mass", "half_length", "size", "inertia", "grasp"],
+        )?;
         let mass = self.positive_at(ov, "object", "mass")?;
         let half_length = self.positive_at(ov, "object", "half_length")?;
         let size = self.nums_at(ov, "object", "size", Some(2))?;
@@ -572,6 +609,7 @@ impl Reader<'_> {
             }
         };
         let cv = self.field(root, "", "contact")?;
+        self.known_keys(cv, "contact", &["K_stiff", "D_stiff", "pad_mass"])?;
         let contact = ContactParams {
             k_stiff: self.positive_at(cv, "contact", "K_stiff")?,
             d_stiff: self.nonneg_at(cv, "contact", "D_stiff")?,
@@ -601,6 +639,12 @@ impl Reader<'_> {
         let gp = join(path, "gains");
         let s = self.opt(v, "switches").cloned().unwrap_or(Value::Null);
         let sp = join(path, "switches");
+        self.known_keys(
+            &g,
+            &gp,
+            &["K_p", "K_d", "K_i", "K_fp", "K_fi", "K_null", "K_null_i", "kappa", "K_dI"],
+        )?;
+        self.known_keys(&s, &sp, &["tip_velocity_feedback", "squeeze_damping"])?;
         Ok(RacGains {
             kp: self.opt_nonneg(&g, &gp, "K_p", d.kp)?,
             kd: self.opt_nonneg(&g, &gp, "K_d", d.kd)?,
@@ -627,6 +671,16 @@ impl Reader<'_> {
         let gp = join(path, "gains");
         let s = self.opt(v, "switches").cloned().unwrap_or(Value::Null);
         let sp = join(path, "switches");
+        self.known_keys(
+            &g,
+            &gp,
+            &["M_I", "B_I", "K_I", "M_O", "B_O", "K_O", "M_null", "B_null", "kappa"],
+        )?;
+        self.known_keys(
+            &s,
+            &sp,
+            &["corrected_force_sign", "b_projection", "push_desired"],
+        )?;
         let pos = |key: &str, def: f64| -> Result<f64> {
             let x = self.opt_f64(&g, &gp, key, def)?;
             self.positive(x, &g, &gp, key)
@@ -653,6 +707,22 @@ impl Reader<'_> {
     }
 
     fn scenario(&self, root: &Value, model: Model) -> Result<Scenario> {
+        self.known_keys(
+            root,
+            "",
+            &[
+                "name",
+                "description",
+                "model",
+                "t_end",
+                "dt",
+                "substeps",
+                "trajectory",
+                "force",
+                "controller",
+                "singular",
+            ],
+        )?;
         let name = self.str_at(root, "", "name")?.to_string();
         let t_end = self.positive_at(root, "", "t_end")?;
         let dt = self.positive_at(root, "", "dt")?;
@@ -678,10 +748,12 @@ impl Reader<'_> {
             ));
         }
         let tv = self.field(root, "", "trajectory")?;
+        self.known_keys(tv, "trajectory", &["goal", "start", "duration"])?;
         let goal = self.nums_at(tv, "trajectory", "goal", Some(3))?;
         let move_start = self.opt_nonneg(tv, "trajectory", "start", 0.0)?;
         let move_duration = self.positive_at(tv, "trajectory", "duration")?;
         let fv = self.field(root, "", "force")?;
+        self.known_keys(fv, "force", &["V_Id", "ramp_time"])?;
         let m = model.object.grasp.task_dim();
         let nb = if m == 2 { 1 } else { 3 };
         let v_id = self.nums_at(fv, "force", "V_Id", Some(nb))?;
@@ -694,6 +766,7 @@ impl Reader<'_> {
         }
         let force_ramp = self.opt_nonneg(fv, "force", "ramp_time", 0.0)?;
         let cv = self.field(root, "", "controller")?;
+        self.known_keys(cv, "controller", &["type", "gains", "switches"])?;
         let kind = self.str_at(cv, "controller", "type")?;
         let controller = match kind {
             "rac" => ControllerParams::Rac(self.rac(cv, "controller")?),
@@ -708,6 +781,7 @@ impl Reader<'_> {
         };
         let sd = SingularOptions::default();
         let sv = self.opt(root, "singular").cloned().unwrap_or(Value::Null);
+        self.known_keys(&sv, "singular", &["cond_threshold", "damping"])?;
         let singular = SingularOptions {
             cond_threshold: self.opt_nonneg(
                 &sv,
@@ -880,7 +954,7 @@ mod tests {
 
     #[test]
     fn missing_field_is_named() {
-        let text = PAPER.replacen("\"K_stiff\"", "\"K_stif\"", 1);
+        let text = PAPER.replacen("\"K_stiff\": 10000.0, ", "", 1);
         let msg = expect_model_err(&text, "contact.K_stiff");
         assert!(msg.contains("missing"), "{msg}");
     }
@@ -895,6 +969,30 @@ mod tests {
     fn wrong_type_is_named() {
         let text = PAPER.replacen("\"mass\": 2.0", "\"mass\": \"heavy\"", 1);
         expect_model_err(&text, "object.mass");
+    }
+
+    #[test]
+    fn unknown_key_is_an_error_with_the_nearest_valid_key() {
+        let text = PAPER.replacen("\"D_stiff\"", "\"D_stif\"", 1);
+        let msg = expect_model_err(&text, "contact.D_stif");
+        assert!(msg.contains("did you mean \"D_stiff\""), "{msg}");
+        let text = PAPER.replacen("\"grasp\": {", "\"grasp\": {\"zzz\": 1, ", 1);
+        let msg = expect_model_err(&text, "grasp.zzz");
+        assert!(msg.contains("expected one of"), "{msg}");
+    }
+
+    #[test]
+    fn misspelt_switch_in_a_scenario_is_refused() {
+        let text = include_str!("../../models/paper_rac.json")
+            .replacen("tip_velocity_feedback", "tip_velocity_feedbak", 1);
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../models");
+        match Scenario::from_json_str(&text, "s.json", &dir) {
+            Err(Error::Model { path, reason, .. }) => {
+                assert_eq!(path, "controller.switches.tip_velocity_feedbak");
+                assert!(reason.contains("tip_velocity_feedback"), "{reason}");
+            }
+            other => panic!("expected a model error, got {other:?}"),
+        }
     }
 
     #[test]

@@ -57,6 +57,9 @@ class Check:
     gate: bool = True
     #: The measured floor behind the budget (:mod:`dualarm.floor`), if any.
     floor: dict | None = None
+    #: Model parameters that explain a difference, best first (L1: the compiled model's
+    #: parameters that differ from the model file).
+    suspects: list | None = None
     severity: str = field(init=False)
 
     def __post_init__(self) -> None:

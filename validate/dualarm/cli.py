@@ -134,6 +134,12 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--variant", action="append", choices=("pads", "contact"), default=[])
     v.add_argument("--out", default=None, help="report directory (default reports/<suite>)")
     v.add_argument("--tol-scale", type=float, default=None, help="scale every budget")
+    v.add_argument(
+        "--mjcf",
+        default=None,
+        help="run every level against this MuJoCo model (yours, named as the generator names "
+        "its elements) instead of the generated one; default variant pads",
+    )
     v.add_argument("--quiet", action="store_true", help="no progress lines")
     v.set_defaults(func=cmd_validate)
 

@@ -38,6 +38,7 @@ class StaticResult:
     n_states: int
     max_abs: dict[str, float]  # "arm1.tip" -> value
     parameters_max_abs: float  # compiled masses/inertias/lengths vs JSON
+    suspects: list  # parameter_suspects of the compiled model
 
 
 def joint_indices(m: mujoco.MjModel, arm: int, n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -51,28 +52,50 @@ def arm_pad_mass(model, variant: str) -> float:
     return model.contact["pad_mass"] if variant == "contact" else 0.0
 
 
-def compiled_parameter_error(model, m: mujoco.MjModel) -> float:
-    """Max |compiled - JSON| over link masses, COM offsets, inertias, lengths, base positions
-    and the object's mass and inertia (bodies found through their joints)."""
-    errs = []
+def compiled_parameters(model, m: mujoco.MjModel) -> list[tuple[str, float, float, str]]:
+    """``(parameter, MuJoCo value, model value, unit)`` for every number of the model file
+    the compiled MuJoCo model holds: link masses, inertias, COM offsets, lengths, base
+    positions, the object's mass and inertia (bodies found through their joints)."""
+    rows = []
     for i, arm in enumerate(model.arms, start=1):
         bodies = [m.jnt_bodyid[element_id(m, "joint", f"arm{i}_j{k + 1}")] for k in range(arm.n)]
         for k in range(arm.n):
-            b = bodies[k]
-            errs.append(abs(m.body_mass[b] - arm.masses[k]))
-            errs.append(abs(m.body_inertia[b][2] - arm.inertias[k]))
-            errs.append(abs(m.body_ipos[b][0] - arm.lengths[k] / 2))
-            errs.append(float(np.max(np.abs(m.body_ipos[b][1:]))))
+            b, link = bodies[k], f"arm {i} link {k + 1}"
+            rows.append((f"{link} mass", m.body_mass[b], arm.masses[k], "kg"))
+            rows.append((f"{link} inertia", m.body_inertia[b][2], arm.inertias[k], "kg m^2"))
+            rows.append((f"{link} COM offset", m.body_ipos[b][0], arm.lengths[k] / 2, "m"))
+            rows.append(
+                (f"{link} lateral COM", float(np.max(np.abs(m.body_ipos[b][1:]))), 0.0, "m")
+            )
             if k + 1 < arm.n:
-                errs.append(abs(m.body_pos[bodies[k + 1]][0] - arm.lengths[k]))
+                nxt = m.body_pos[bodies[k + 1]][0]
             else:
-                s = element_id(m, "site", f"arm{i}_tip")
-                errs.append(abs(m.site_pos[s][0] - arm.lengths[k]))
-        errs.append(float(np.max(np.abs(m.body_pos[bodies[0]][:2] - np.array(arm.base)))))
+                nxt = m.site_pos[element_id(m, "site", f"arm{i}_tip")][0]
+            rows.append((f"{link} length", nxt, arm.lengths[k], "m"))
+        for c, axis in enumerate("xy"):
+            rows.append((f"arm {i} base {axis}", m.body_pos[bodies[0]][c], arm.base[c], "m"))
     ob = element_id(m, "body", "object")
-    errs.append(abs(m.body_mass[ob] - model.object.mass))
-    errs.append(abs(m.body_inertia[ob][2] - model.object.inertia))
-    return float(max(errs))
+    rows.append(("object mass", m.body_mass[ob], model.object.mass, "kg"))
+    rows.append(("object inertia", m.body_inertia[ob][2], model.object.inertia, "kg m^2"))
+    return [(n, float(a), float(b), u) for n, a, b, u in rows]
+
+
+def parameter_suspects(rows, tol: float = 1e-12) -> list[dict]:
+    """The compiled parameters that differ from the model file, largest relative difference
+    first: ``{parameter, mujoco, model, unit, relative}``."""
+    out = []
+    for name, mj, js, unit in rows:
+        if abs(mj - js) > tol:
+            rel = (mj - js) / abs(js) if js != 0 else float("inf")
+            out.append(
+                {"parameter": name, "mujoco": mj, "model": js, "unit": unit, "relative": rel}
+            )
+    return sorted(out, key=lambda r: -abs(r["relative"]))
+
+
+def compiled_parameter_error(model, m: mujoco.MjModel) -> float:
+    """Max |compiled - JSON| over :func:`compiled_parameters`."""
+    return float(max(abs(a - b) for _, a, b, _ in compiled_parameters(model, m)))
 
 
 def static_check(
@@ -121,7 +144,14 @@ def static_check(
     if variant == "pads":
         out.update(pad_check(model, m, d, rng, n_states))
     out.update(box_check(model, m, variant))
-    return StaticResult(variant, n_states, out, compiled_parameter_error(model, m))
+    rows = compiled_parameters(model, m)
+    return StaticResult(
+        variant,
+        n_states,
+        out,
+        float(max(abs(a - b) for _, a, b, _ in rows)),
+        parameter_suspects(rows),
+    )
 
 
 def object_check(model, m, d, rng, n_states: int) -> dict[str, float]:

@@ -64,6 +64,13 @@ def l1_checks(model, variant: str, budgets: dict, scale: float, mjcf_file=None) 
         )
         for key, val in r.max_abs.items()
     ]
+    top = r.suspects[0] if r.suspects else None
+    named = (
+        f"; worst: {top['parameter']}: MuJoCo {top['mujoco']:.6g} {top['unit']} vs model "
+        f"{top['model']:.6g} {top['unit']} ({top['relative'] * 100:+.2f} %)"
+        if top
+        else ""
+    )
     checks.append(
         Check(
             f"L1 {variant} compiled parameters",
@@ -71,7 +78,8 @@ def l1_checks(model, variant: str, budgets: dict, scale: float, mjcf_file=None) 
             r.parameters_max_abs,
             budgets["parameters"] * scale,
             scenario=model.name,
-            detail="max |MJCF - JSON| of masses, inertias, lengths",
+            detail="max |MJCF - JSON| of masses, inertias, COM offsets, lengths, base" + named,
+            suspects=r.suspects[:5] or None,
         )
     )
     return checks
@@ -220,6 +228,12 @@ def print_table(checks: list[Check], out=sys.stdout) -> None:
             f"{c.budget:.2e} {c.unit}{note}",
             file=out,
         )
+        for sp in (c.suspects or [])[:3] if c.severity == "fail" else []:
+            print(
+                f"      suspect: {sp['parameter']}: MuJoCo {sp['mujoco']:.6g} {sp['unit']} vs "
+                f"model {sp['model']:.6g} {sp['unit']} ({sp['relative'] * 100:+.2f} %)",
+                file=out,
+            )
     s = summary(checks)
     print(
         f"{s['pass']} passed, {s['gating_fail']} failed, {s['warn']} warned"
@@ -266,6 +280,7 @@ def build_report(
             "wall_s": float(res.wall_s),
             "summary": summary(res.checks),
             "checks": [c.to_json() for c in res.checks],
+            "suspects": [sp for c in res.checks if c.gating_failure for sp in (c.suspects or [])],
             "events": {k: tr["events"] for k, tr in res.traces.items() if tr.get("events")},
             "failures": {k: tr["failure"] for k, tr in res.traces.items() if tr.get("failure")},
         }
@@ -287,6 +302,15 @@ def run_cli(args: argparse.Namespace) -> int:
         name = args.suite
     scale = tol_scale(args.tol_scale)
     variants = args.variant or ["pads", "contact"]
+    mjcf_file = getattr(args, "mjcf", None)
+    if mjcf_file is not None:
+        from dualarm.mujoco_plant import load_mjcf
+
+        load_mjcf(mjcf_file)  # a file that does not compile is bad input (exit 2)
+        if len(variants) != 1:
+            variants = args.variant or ["pads"]
+        if len(variants) != 1:
+            raise ValidationError("--mjcf: give one --variant (the variant the MJCF is)")
     scenarios = [dualarm.load_scenario(f) for f in files]
     t0 = time.perf_counter()
 
@@ -294,7 +318,7 @@ def run_cli(args: argparse.Namespace) -> int:
         if not args.quiet:
             print(f"{time.perf_counter() - t0:6.1f} s  {msg}", file=sys.stderr, flush=True)
 
-    res = run_suite(scenarios, variants, scale, progress)
+    res = run_suite(scenarios, variants, scale, progress, mjcf_file=mjcf_file)
     out = Path(args.out) if args.out else ROOT / "reports" / name
     progress(f"[report] {out}")
     build_report(name, scenarios, res, scale, out, variants)

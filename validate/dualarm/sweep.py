@@ -1,9 +1,10 @@
 """``dualarm sweep``: the fidelity checks across the parameter space, not only at one scenario.
 
 Each sample perturbs a base scenario within the ranges of ``sweep_ranges.json`` (link masses
-and lengths, object mass, ``K_stiff``, trajectory amplitude and duration, ``V_Id``, every
-controller gain), runs it on the Rust plant and on MuJoCo (pads), and keeps the L3 checks
-(Rust vs MuJoCo, the pads budgets) and the L4 claims (``L4.default`` budgets). Samples run in
+and lengths, object mass, ``K_stiff``, ``D_stiff``, pad mass, ``delta_0``, trajectory amplitude
+and duration, ``V_Id``, every controller gain) and runs every level of ``dualarm validate`` on
+it (L1, L2, L3 against MuJoCo pads with the floor budgets, L4 with ``L4.default``), so a sample
+it rates "pass" passes ``dualarm validate --scenario worst_NN.json --variant pads``. Samples run in
 parallel processes (or on a Dask cluster with ``--scheduler tcp://HOST:PORT``); sample ``i``
 draws its parameters from ``numpy.random.default_rng([seed, i])``, so the results are the same
 for a given seed whatever ``--jobs`` or scheduler. Ctrl-C stops cleanly and the finished
@@ -70,6 +71,11 @@ def sample_documents(
     fk = _log_uniform(rng, ranges["K_stiff"])
     model["contact"]["K_stiff"] *= fk
     params["K_stiff_factor"] = fk
+    for key, where in (("D_stiff", "contact"), ("pad_mass", "contact"), ("delta_0", "grasp")):
+        if key in ranges:
+            f = _log_uniform(rng, ranges[key])
+            model[where][key] *= f
+            params[f"{key}_factor"] = f
     start = np.array(model["grasp"]["object_pose"])
     amp = _uniform(rng, ranges["amplitude"])
     goal = start + amp * (np.array(scen["trajectory"]["goal"]) - start)
@@ -99,11 +105,12 @@ def sample_documents(
 
 
 def run_sample(task: tuple) -> dict:
-    """Run one sample (a worker function: plain data in, plain data out)."""
+    """Run one sample (a worker function: plain data in, plain data out): every level of
+    ``dualarm validate`` (L1 and L2 on its model, L3 and L4 on MuJoCo pads) with the budgets of
+    ``tolerances.json`` (``L4.default``)."""
     base_scenario, base_model, ranges, seed, index, tolerances = task
     import dualarm
-    from dualarm import compare
-    from dualarm.mujoco_plant import run_mujoco
+    from dualarm.suite import scenario_checks
 
     doc, params = sample_documents(base_scenario, base_model, ranges, seed, index)
     out = {
@@ -118,15 +125,11 @@ def run_sample(task: tuple) -> dict:
     t0 = time.perf_counter()
     try:
         s = dualarm.scenario_from_json(json.dumps(doc), f"<sweep sample {index}>")
-        rust = dualarm.simulate(s)
-        mj = run_mujoco(s, "pads")
-        checks = compare.l3_checks(s.name, "pads", rust, mj, tolerances["L3"], 1.0)
-        checks += compare.l4_checks(
-            s.name, "mujoco-pads", mj, None, tolerances["L4"]["default"], 1.0
-        )
+        checks, traces = scenario_checks(s, ["pads"], tolerances, 1.0)
         out["checks"] = [c.to_json() for c in checks]
         out["l3"] = {c.name: c.value for c in checks if c.level == "L3"}
-        out["failure"] = mj.get("failure") or rust.get("failure")
+        fails = [tr.get("failure") for tr in traces.values() if tr.get("failure")]
+        out["failure"] = fails[0] if fails else None
     except Exception as e:  # a sample that cannot run is a named failure, not a crash
         out["failure"] = f"{type(e).__name__}: {e}"
     out["wall_s"] = time.perf_counter() - t0
@@ -324,7 +327,8 @@ td,th{{border:1px solid #ccc;padding:3px 6px}}th{{background:#eee}}code{{font-si
 <p>{doc["samples_done"]} of {doc["samples_requested"]} samples around
 {html.escape(doc["base"])}, seed {doc["seed"]}, {doc["wall_s"]:.1f} s wall
 ({doc["jobs"]} jobs{", scheduler " + html.escape(doc["scheduler"]) if doc["scheduler"] else ""}).
-Checks: L3 Rust vs MuJoCo pads (budgets of tolerances.json), L4 claims (L4.default).</p>
+Checks: every level (L1, L2, L3 against MuJoCo pads with budgets from each run's floor,
+L4 with L4.default).</p>
 <h2>Pass rate per check (lowest first)</h2><table><tr><th>check</th><th>pass</th><th>warn</th>
 <th>fail</th><th>n</th></tr>{rows}</table>
 <h2>Worst samples</h2><p>Score: the largest value/budget ratio over the sample's checks.
