@@ -1,11 +1,14 @@
 """Level L1: Rust model vs compiled MuJoCo model on random states, and the generated grasp."""
 
+import json
+
 import mujoco
 import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from dualarm import mjcf
+import dualarm
+from dualarm import mjcf, suite
 from dualarm.static import OBJECT_QUANTITIES, QUANTITIES, static_check
 
 from .conftest import ROOT
@@ -16,12 +19,50 @@ BUDGET = 1e-9
 @pytest.mark.parametrize("variant", ["pads", "contact"])
 def test_rust_matches_mujoco_on_1000_states_per_arm(paper_model, variant):
     r = static_check(paper_model, variant, n_states=1000, seed=1)
+    pads = {"pads.points", "pads.spring", "pads.mass"} if variant == "pads" else set()
     assert set(r.max_abs) == {f"arm{i}.{q}" for i in (1, 2) for q in QUANTITIES} | {
         f"object.{q}" for q in OBJECT_QUANTITIES
-    }
-    bad = {k: v for k, v in r.max_abs.items() if not v <= BUDGET}
-    assert not bad, f"L1 differences above {BUDGET}: {bad}"
+    } | {"object.M", "object.size"} | pads
+    tol = suite.load_tolerances()["L1"]
+    bad = {k: v for k, v in r.max_abs.items() if not v <= tol[k.split(".")[1]]}
+    assert not bad, f"L1 differences above their budgets: {bad}"
     assert r.parameters_max_abs == 0.0
+    assert r.suspects == []
+
+
+# (where in the model file, factor, the L1 quantity that must catch it)
+PLANTED = [
+    (("contact", "K_stiff"), 1.001, "pads.spring"),
+    (("contact", "D_stiff"), 1.001, "pads.spring"),
+    (("contact", "pad_mass"), 1.001, "pads.mass"),
+    (("object", "half_length"), 1.001, "pads.points"),
+    (("object", "mass"), 1.001, "object.M"),
+    (("object", "size"), 1.001, "object.size"),
+    (("arms", "base"), 1.001, "arm1.tip"),
+]
+
+
+@pytest.mark.parametrize("where,factor,catches", PLANTED)
+def test_l1_catches_a_planted_error_in_the_mjcf(paper_model, tmp_path, where, factor, catches):
+    """Every number of the model file is seen by what the compiled MJCF does: an MJCF
+    generated from a model with one number 0.1% off fails the L1 quantity named, by orders of
+    magnitude above its budget, against the true model."""
+    doc = json.loads((ROOT / "models" / "paper.json").read_text())
+    sec, key = where
+    if sec == "arms":
+        doc["arms"][0][key] = [x * factor + 1e-3 for x in doc["arms"][0][key]]
+    elif isinstance(doc[sec][key], list):
+        doc[sec][key] = [x * factor for x in doc[sec][key]]
+    else:
+        doc[sec][key] *= factor
+    if (sec, key) == ("object", "half_length"):
+        doc["object"]["size"][0] *= factor  # keep the box consistent with the pads
+    wrong = dualarm.model_from_json(json.dumps(doc), "wrong.json")
+    xml = tmp_path / "wrong.xml"
+    xml.write_text(mjcf.build(wrong, "pads"))
+    r = static_check(paper_model, "pads", n_states=50, seed=2, mjcf_file=xml)
+    budget = suite.load_tolerances()["L1"][catches.split(".")[1]]
+    assert r.max_abs[catches] > 1e3 * budget, r.max_abs
 
 
 def test_static_check_catches_a_wrong_mass(paper_model):

@@ -4,7 +4,7 @@ use std::sync::Arc;
 
 use dualarm_core::control::{self, Controller, Diagnostics, Measurement};
 use dualarm_core::model::{ControllerKind, Scenario};
-use dualarm_core::run::{initial_plant, simulate, Plant, Trace};
+use dualarm_core::run::{initial_plant, initial_plant_of, simulate, simulate_on, Plant, Trace};
 use dualarm_core::sim::ClosedChain;
 use dualarm_core::trajectory::initial_grasp;
 use numpy::ndarray::Array2;
@@ -198,9 +198,20 @@ fn trace_dict<'py>(py: Python<'py>, tr: &Trace) -> PyResult<Bound<'py, PyDict>> 
 /// V_Id, delta, e, n_dot, n_dot_d, w, fallback, residual`, plus `failure` (None or the reason
 /// the run stopped early) and `scenario`. The GIL is released while Rust runs.
 #[pyfunction]
-pub fn simulate_trace<'py>(py: Python<'py>, scenario: &PyScenario) -> PyResult<Bound<'py, PyDict>> {
+#[pyo3(signature = (scenario, plant_model = None))]
+pub fn simulate_trace<'py>(
+    py: Python<'py>,
+    scenario: &PyScenario,
+    plant_model: Option<&PyModel>,
+) -> PyResult<Bound<'py, PyDict>> {
     let s = scenario.inner.clone();
-    let tr = py.detach(move || simulate(&s)).py_err(py)?;
+    let pm = plant_model.map(|m| m.inner.clone());
+    let tr = py
+        .detach(move || match pm {
+            Some(m) => simulate_on(&s, &m),
+            None => simulate(&s),
+        })
+        .py_err(py)?;
     trace_dict(py, &tr)
 }
 
@@ -510,10 +521,20 @@ pub struct PyRustPlant {
 
 #[pymethods]
 impl PyRustPlant {
-    /// A plant at the scenario's initial grasp, at rest.
+    /// A plant at the scenario's initial grasp, at rest; `plant_model` builds it from another
+    /// physical model than the scenario's (at that model's grasp).
     #[new]
-    fn new(py: Python<'_>, scenario: &PyScenario) -> PyResult<PyRustPlant> {
-        let plant = initial_plant(&scenario.inner).py_err(py)?;
+    #[pyo3(signature = (scenario, plant_model = None))]
+    fn new(
+        py: Python<'_>,
+        scenario: &PyScenario,
+        plant_model: Option<&PyModel>,
+    ) -> PyResult<PyRustPlant> {
+        let plant = match plant_model {
+            Some(m) => initial_plant_of(&scenario.inner, &m.inner),
+            None => initial_plant(&scenario.inner),
+        }
+        .py_err(py)?;
         let meas = Measurement::zeros(&scenario.inner.model);
         let n = meas.q.len();
         Ok(PyRustPlant { plant, meas, n })

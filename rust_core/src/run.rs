@@ -169,8 +169,15 @@ impl Trace {
 
 /// The scenario's initial measurement on the closed chain: grasp by IK, at rest.
 pub fn initial_plant(s: &Scenario) -> Result<ClosedChain> {
-    let (qs, phi) = initial_grasp(&s.model, &s.model.grasp)?;
-    let mut plant = ClosedChain::new(&s.model, s.dt, s.substeps)?;
+    initial_plant_of(s, &s.model)
+}
+
+/// The closed chain of the physical model `plant_model` (which may differ from the
+/// controller's `s.model`: the harness's parameter sensitivities perturb the plant alone), at
+/// the grasp of `plant_model` by IK, at rest, with the scenario's period and substeps.
+pub fn initial_plant_of(s: &Scenario, plant_model: &crate::model::Model) -> Result<ClosedChain> {
+    let (qs, phi) = initial_grasp(plant_model, &plant_model.grasp)?;
+    let mut plant = ClosedChain::new(plant_model, s.dt, s.substeps)?;
     let q: Vec<f64> = qs[0].iter().chain(qs[1].iter()).copied().collect();
     let qd = vec![0.0; q.len()];
     plant.reset(&q, &qd, phi, [0.0; 3])?;
@@ -212,7 +219,24 @@ pub fn run(s: &Scenario, plant: &mut dyn Plant, controller: &mut dyn Controller)
 
 /// Run a scenario on the Rust closed-chain plant with the controller it names.
 pub fn simulate(s: &Scenario) -> Result<Trace> {
-    let mut plant = initial_plant(s)?;
+    simulate_on(s, &s.model)
+}
+
+/// Run a scenario's controller (built on `s.model`) on the Rust closed-chain plant of another
+/// physical model `plant_model` (see [`initial_plant_of`]); `simulate_on(s, &s.model)` is
+/// [`simulate`].
+pub fn simulate_on(s: &Scenario, plant_model: &crate::model::Model) -> Result<Trace> {
+    if plant_model.arms[0].n() != s.model.arms[0].n()
+        || plant_model.arms[1].n() != s.model.arms[1].n()
+    {
+        return Err(crate::Error::Model {
+            file: plant_model.file.clone(),
+            path: "arms".into(),
+            value: format!("{} + {} links", plant_model.arms[0].n(), plant_model.arms[1].n()),
+            reason: "the plant model must have as many links as the controller's".into(),
+        });
+    }
+    let mut plant = initial_plant_of(s, plant_model)?;
     let mut ctrl = control::from_scenario(s);
     Ok(run(s, &mut plant, ctrl.as_mut()))
 }

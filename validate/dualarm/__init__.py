@@ -62,8 +62,9 @@ def Impedance(scenario, record: bool = False) -> Controller:  # noqa: N802
     return _controller("impedance", scenario, record)
 
 
-def simulate(scenario) -> dict:
-    """Run a scenario (object or file path) on the Rust closed-chain plant.
+def simulate(scenario, plant_model: "Model | None" = None) -> dict:
+    """Run a scenario (object or file path) on the Rust closed-chain plant (of
+    ``plant_model`` when given: the controller keeps the scenario's model).
 
     Returns the trace as a dict of numpy arrays, one row per control period (1 ms in the paper
     scenarios): ``t`` (s), ``q, qd, tau`` (both arms stacked; rad, rad/s, N m), ``phi,
@@ -72,7 +73,7 @@ def simulate(scenario) -> dict:
     n_dot_d`` (null velocities), ``w`` (manipulability, m^2), ``fallback`` (0/1 per arm),
     ``residual`` (constraint residual, m), and ``failure`` (None, or why it stopped early).
     """
-    return simulate_trace(as_scenario(scenario))
+    return simulate_trace(as_scenario(scenario), plant_model)
 
 
 __all__ = [

@@ -11,6 +11,7 @@ real contact, not a numerical floor.
 from __future__ import annotations
 
 import dualarm
+from dualarm import localize
 from dualarm.checks import Check
 from dualarm.floor import Signal, floor_checks, max_diff
 from dualarm.mujoco_plant import run_mujoco
@@ -58,14 +59,31 @@ def runs(
     return out
 
 
-def l3_checks(name: str, variant: str, r: dict, budgets: dict, scale: float) -> list[Check]:
-    """Level L3 checks of one scenario and variant from its :func:`runs`."""
+def l3_checks(
+    name: str,
+    variant: str,
+    r: dict,
+    budgets: dict,
+    scale: float,
+    scenario=None,
+    localize_failures: bool = True,
+) -> list[Check]:
+    """Level L3 checks of one scenario and variant from its :func:`runs`; a failing signal
+    check of ``pads`` gets the parameters that explain the difference (``suspects``,
+    :mod:`dualarm.localize`) when ``scenario`` is given."""
+    localize_failures = localize_failures and scenario is not None
     b = budgets[variant]
     gate = bool(b.get("gate", True))
     sigs = signals(float(b["V_I_from"]))
     prefix = f"L3 {variant}"
     if variant == "pads":
         checks = floor_checks(prefix, "L3", name, sigs, r, b, scale, gate)
+        failing = [c for c in checks if c.severity == "fail" and c.floor is not None]
+        if failing and localize_failures and not r["rust"].get("failure"):
+            budgets = {sig.label: c.budget for sig, c in zip(sigs, checks, strict=False)}
+            sus = localize.closed_loop_suspects(scenario, r["rust"], r["mujoco"], sigs, budgets)
+            for c in failing:
+                c.suspects = sus
     else:
         checks = []
         for sig in sigs:

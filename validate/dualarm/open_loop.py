@@ -20,6 +20,7 @@ import mujoco
 import numpy as np
 
 import dualarm
+from dualarm import localize
 from dualarm.checks import Check
 from dualarm.errors import SimulationError
 from dualarm.floor import Signal, floor_checks
@@ -125,8 +126,8 @@ def chain_runs(s, duration: float, reference: dict, model=None, mjcf_file=None) 
     n = sum(a.n for a in s.model.arms)
     hold = jacobian_transpose_times(s.model, st["x"], st["F"])
 
-    def rust(substeps: int) -> dict:
-        p = dualarm.RustPlant(s.with_substeps(substeps))
+    def rust(substeps: int, plant_model=None) -> dict:
+        p = dualarm.RustPlant(s.with_substeps(substeps), plant_model)
         return _chain(p.step, lambda: p.state()["x"], steps, s.dt, n, hold)
 
     def mj(substeps: int, scale: float = 1.0) -> dict:
@@ -136,6 +137,7 @@ def chain_runs(s, duration: float, reference: dict, model=None, mjcf_file=None) 
         return _chain(p.step, p.x, steps, s.dt, n, hold)
 
     return {
+        "rerun": lambda plant_model: rust(s.substeps, plant_model),
         "rust": rust(s.substeps),
         "rust_half": rust(2 * s.substeps),
         "mujoco": mj(sub),
@@ -145,8 +147,9 @@ def chain_runs(s, duration: float, reference: dict, model=None, mjcf_file=None) 
 
 
 def _completed(prefix: str, name: str, r: dict, steps: int) -> Check:
-    why = next((f"{k}: {tr['failure']}" for k, tr in r.items() if tr and tr.get("failure")), "")
-    done = min(len(tr["t"]) for tr in r.values() if tr) / max(steps, 1)
+    traces = {k: tr for k, tr in r.items() if isinstance(tr, dict)}
+    why = next((f"{k}: {tr['failure']}" for k, tr in traces.items() if tr.get("failure")), "")
+    done = min(len(tr["t"]) for tr in traces.values()) / max(steps, 1)
     return Check(
         f"{prefix} run completed", "L2", 1.0 - done, 0.0, "", name, why or "every run completed"
     )
@@ -165,8 +168,13 @@ def l2_checks(
     ):
         r = fn(s, dur, reference, model=model, mjcf_file=mjcf_file)
         prefix = f"L2 {label}"
-        checks += floor_checks(
-            prefix, "L2", s.name, sigs, r, budgets[label.replace(" ", "_")], scale
-        )
+        cs = floor_checks(prefix, "L2", s.name, sigs, r, budgets[label.replace(" ", "_")], scale)
+        failing = [c for c in cs if c.severity == "fail" and c.floor is not None]
+        if failing and "rerun" in r and not r["rust"].get("failure"):
+            bud = {sig.label: c.budget for sig, c in zip(sigs, cs, strict=False)}
+            sus = localize.open_loop_suspects(s, r["rust"], r["mujoco"], sigs, bud, r["rerun"])
+            for c in failing:
+                c.suspects = sus
+        checks += cs
         checks.append(_completed(prefix, s.name, r, steps))
     return checks

@@ -266,6 +266,26 @@ def render_html(doc: dict, out_dir: Path) -> str:
         f"<li>{html.escape(x['name'])}: {html.escape(x['file'])} (sha256 {x['sha256'][:12]})</li>"
         for x in doc["scenarios"]
     )
+    sus_rows = []
+    for g in doc.get("suspects", []):
+        for k, sp in enumerate(g["ranked"][:3]):
+            expl = f"{sp['explained'] * 100:.1f} %" if "explained" in sp else "read directly"
+            sus_rows.append(
+                f"<tr><td>{html.escape(g['scenario'])}</td><td>{html.escape(g['level'])}</td>"
+                f"<td>{k + 1}</td><td><b>{html.escape(sp['parameter'])}</b></td>"
+                f"<td>MuJoCo {_fmt(sp['mujoco'])} {html.escape(sp['unit'])} vs model "
+                f"{_fmt(sp['model'])} {html.escape(sp['unit'])} ({sp['relative'] * 100:+.2f} %)"
+                f"</td><td>{expl}</td><td>{html.escape(', '.join(g['checks'][:4]))}</td></tr>"
+            )
+    suspects = (
+        "<h2>Suspects: the parameters that best explain the failures</h2>"
+        "<table><tr><th>scenario</th><th>level</th><th>rank</th><th>parameter</th>"
+        "<th>estimate</th><th>explained</th><th>failing checks</th></tr>"
+        + "".join(sus_rows)
+        + "</table>"
+        if sus_rows
+        else ""
+    )
     return f"""<!DOCTYPE html>
 <html><head><meta charset="utf-8"><title>dualarm report: {html.escape(doc["suite"])}</title>
 <style>body{{font-family:sans-serif;margin:1.5em;max-width:1500px}}
@@ -277,6 +297,7 @@ th{{background:#eee}}</style></head><body>
 {meta}</p>
 <p>Model {html.escape(doc["model"]["file"])} (sha256 {doc["model"]["sha256"][:12]});
 scenarios:</p><ul>{scen}</ul>
+{suspects}
 <h2>Checks (failures first)</h2>
 <table><tr><th>result</th><th>level</th><th>scenario</th><th>check</th><th>value</th>
 <th>budget</th><th>what</th></tr>{"".join(rows)}</table>

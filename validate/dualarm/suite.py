@@ -147,7 +147,7 @@ def scenario_checks(
         runs = closed_loop.runs(s, v, ref, rust=rust, **kw)
         mj = runs["mujoco"]
         traces[f"{s.name}_mujoco-{v}"] = mj
-        checks += closed_loop.l3_checks(s.name, v, runs, tol["L3"], scale)
+        checks += closed_loop.l3_checks(s.name, v, runs, tol["L3"], scale, scenario=s)
         gate = bool(tol["L3"][v].get("gate", True))
         mj_nn = run_mujoco(twin, v, substeps=ref["substeps"], **kw) if gate else None
         checks += claims.l4_checks(s.name, f"mujoco-{v}", mj, mj_nn, l4, scale, gate=gate)
@@ -180,6 +180,20 @@ def run_suite(
         res.traces.update(traces)
     res.wall_s = time.perf_counter() - t0
     return res
+
+
+def suspect_groups(checks: list[Check]) -> list[dict]:
+    """The suspects of the gating failures, one group per scenario and level (the checks of
+    a level share one ranking): ``{scenario, level, checks, ranked}``."""
+    groups: dict[tuple[str, str], dict] = {}
+    for c in checks:
+        if c.gating_failure and c.suspects:
+            g = groups.setdefault(
+                (c.scenario, c.level),
+                {"scenario": c.scenario, "level": c.level, "checks": [], "ranked": c.suspects},
+            )
+            g["checks"].append(c.name)
+    return list(groups.values())
 
 
 def summary(checks: list[Check]) -> dict:
@@ -228,12 +242,15 @@ def print_table(checks: list[Check], out=sys.stdout) -> None:
             f"{c.budget:.2e} {c.unit}{note}",
             file=out,
         )
-        for sp in (c.suspects or [])[:3] if c.severity == "fail" else []:
-            print(
-                f"      suspect: {sp['parameter']}: MuJoCo {sp['mujoco']:.6g} {sp['unit']} vs "
-                f"model {sp['model']:.6g} {sp['unit']} ({sp['relative'] * 100:+.2f} %)",
-                file=out,
-            )
+    for g in suspect_groups(checks):
+        top = g["ranked"][0]
+        print(
+            f"SUSPECT {g['scenario']} {g['level']}: {top['parameter']}: MuJoCo "
+            f"{top['mujoco']:.6g} {top['unit']} vs model {top['model']:.6g} {top['unit']} "
+            f"({top['relative'] * 100:+.2f} %)"
+            + (f", explains {top['explained'] * 100:.1f} %" if "explained" in top else ""),
+            file=out,
+        )
     s = summary(checks)
     print(
         f"{s['pass']} passed, {s['gating_fail']} failed, {s['warn']} warned"
@@ -280,7 +297,7 @@ def build_report(
             "wall_s": float(res.wall_s),
             "summary": summary(res.checks),
             "checks": [c.to_json() for c in res.checks],
-            "suspects": [sp for c in res.checks if c.gating_failure for sp in (c.suspects or [])],
+            "suspects": suspect_groups(res.checks),
             "events": {k: tr["events"] for k, tr in res.traces.items() if tr.get("events")},
             "failures": {k: tr["failure"] for k, tr in res.traces.items() if tr.get("failure")},
         }
