@@ -20,9 +20,13 @@ BUDGET = 1e-9
 def test_rust_matches_mujoco_on_1000_states_per_arm(paper_model, variant):
     r = static_check(paper_model, variant, n_states=1000, seed=1)
     pads = {"pads.points", "pads.spring", "pads.mass"} if variant == "pads" else set()
-    assert set(r.max_abs) == {f"arm{i}.{q}" for i in (1, 2) for q in QUANTITIES} | {
-        f"object.{q}" for q in OBJECT_QUANTITIES
-    } | {"object.M", "object.size"} | pads
+    assert (
+        set(r.max_abs)
+        == {f"arm{i}.{q}" for i in (1, 2) for q in QUANTITIES}
+        | {f"object.{q}" for q in OBJECT_QUANTITIES}
+        | {"object.M", "object.size"}
+        | pads
+    )
     tol = suite.load_tolerances()["L1"]
     bad = {k: v for k, v in r.max_abs.items() if not v <= tol[k.split(".")[1]]}
     assert not bad, f"L1 differences above their budgets: {bad}"

@@ -1,4 +1,4 @@
-"""Command line: ``dualarm validate | simulate | sweep | report | mjcf | bench``.
+"""Command line: ``dualarm validate | simulate | sweep | sensitivity | report | mjcf | bench``.
 
 Exit codes: 0 when every check passes, 1 when a check fails, 2 for bad input (unreadable or
 invalid file, unknown suite or variant), with the reason on stderr.
@@ -117,6 +117,37 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     return 130 if doc["interrupted"] else EXIT_OK
 
 
+def cmd_sensitivity(args: argparse.Namespace) -> int:
+    """Planted parameter errors on a ladder of sizes: what the gate catches and names."""
+    from dualarm import sensitivity, suite
+
+    files = [Path(f) for f in args.scenario] or [suite.MODELS / f for f in suite.SUITES["paper"]]
+    for f in files:
+        if not f.is_file():
+            raise FileNotFoundError(f"{f}: no such scenario file")
+    classes = sensitivity.CLASSES
+    if args.classes:
+        want = [c.strip() for c in args.classes.split(",")]
+        known = {c for c, _ in classes}
+        bad = [c for c in want if c not in known]
+        if bad:
+            raise ValueError(f"--classes: unknown {bad}; expected some of {sorted(known)}")
+        classes = [c for c in classes if c[0] in want]
+    sizes = tuple(float(x) for x in args.sizes.split(",")) if args.sizes else sensitivity.SIZES
+    doc = sensitivity.run(
+        files,
+        classes,
+        tuple(args.side) if args.side else sensitivity.SIDES,
+        sizes,
+        args.jobs,
+        progress=None if args.quiet else lambda m: print(m, file=sys.stderr, flush=True),
+    )
+    out = sensitivity.write(doc, Path(args.out))
+    sensitivity.print_summary(doc)
+    print(f"report: {out / 'sensitivity.md'}")
+    return EXIT_OK
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the ``dualarm`` command."""
     p = argparse.ArgumentParser(prog="dualarm", description=__doc__.splitlines()[0])
@@ -166,6 +197,20 @@ def build_parser() -> argparse.ArgumentParser:
     w.add_argument("--out", default=str(Path("reports") / "sweep"))
     w.add_argument("--quiet", action="store_true")
     w.set_defaults(func=cmd_sweep)
+
+    n = sub.add_parser(
+        "sensitivity", help="planted model errors: the smallest caught and whether it is named"
+    )
+    n.add_argument(
+        "--scenario", action="append", default=[], help="scenario file(s) (default: paper suite)"
+    )
+    n.add_argument("--out", default=str(Path("reports") / "sensitivity"), help="output folder")
+    n.add_argument("--classes", help="comma-separated parameter classes (default: all)")
+    n.add_argument("--side", action="append", choices=("mjcf", "rust"), help="default: both")
+    n.add_argument("--sizes", help="comma-separated relative sizes (default 1e-4,1e-3,1e-2)")
+    n.add_argument("--jobs", type=int, default=2, help="parallel worker processes")
+    n.add_argument("--quiet", action="store_true")
+    n.set_defaults(func=cmd_sensitivity)
 
     r = sub.add_parser("report", help="re-render a report's HTML from its JSON and traces")
     r.add_argument("dir", help="report directory (reports/<suite>)")

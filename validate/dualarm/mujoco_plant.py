@@ -85,7 +85,8 @@ def load_mjcf(path) -> mujoco.MjModel:
     try:
         return mujoco.MjModel.from_xml_path(str(p))
     except ValueError as e:
-        raise ModelError(f"{p}: MuJoCo cannot compile it: {str(e).strip()}") from None
+        why = "; ".join(line.strip() for line in str(e).strip().splitlines() if line.strip())
+        raise ModelError(f"{p}: MuJoCo cannot compile it: {why}") from None
 
 
 class MujocoPlant:

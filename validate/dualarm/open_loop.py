@@ -148,7 +148,7 @@ def chain_runs(s, duration: float, reference: dict, model=None, mjcf_file=None) 
 
 def _completed(prefix: str, name: str, r: dict, steps: int) -> Check:
     traces = {k: tr for k, tr in r.items() if isinstance(tr, dict)}
-    why = next((f"{k}: {tr['failure']}" for k, tr in traces.items() if tr.get("failure")), "")
+    why = "; ".join(f"{k}: {tr['failure']}" for k, tr in traces.items() if tr.get("failure"))
     done = min(len(tr["t"]) for tr in traces.values()) / max(steps, 1)
     return Check(
         f"{prefix} run completed", "L2", 1.0 - done, 0.0, "", name, why or "every run completed"

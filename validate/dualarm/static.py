@@ -15,6 +15,7 @@ generated MJCF or the user's own (``mjcf_file``), found by the documented names.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import mujoco
@@ -52,10 +53,14 @@ def arm_pad_mass(model, variant: str) -> float:
     return model.contact["pad_mass"] if variant == "contact" else 0.0
 
 
-def compiled_parameters(model, m: mujoco.MjModel) -> list[tuple[str, float, float, str]]:
+def compiled_parameters(
+    model, m: mujoco.MjModel, variant: str = "pads"
+) -> list[tuple[str, float, float, str]]:
     """``(parameter, MuJoCo value, model value, unit)`` for every number of the model file
     the compiled MuJoCo model holds: link masses, inertias, COM offsets, lengths, base
-    positions, the object's mass and inertia (bodies found through their joints)."""
+    positions and angles, the object's mass and inertia (bodies found through their joints);
+    in ``pads`` each pad's spring stiffness and damping, mass, distance from the object's
+    centre and keyframe penetration."""
     rows = []
     for i, arm in enumerate(model.arms, start=1):
         bodies = [m.jnt_bodyid[element_id(m, "joint", f"arm{i}_j{k + 1}")] for k in range(arm.n)]
@@ -74,9 +79,31 @@ def compiled_parameters(model, m: mujoco.MjModel) -> list[tuple[str, float, floa
             rows.append((f"{link} length", nxt, arm.lengths[k], "m"))
         for c, axis in enumerate("xy"):
             rows.append((f"arm {i} base {axis}", m.body_pos[bodies[0]][c], arm.base[c], "m"))
+        q = m.body_quat[bodies[0]]
+        rows.append((f"arm {i} base angle", 2 * math.atan2(q[3], q[0]), arm.base_angle, "rad"))
     ob = element_id(m, "body", "object")
     rows.append(("object mass", m.body_mass[ob], model.object.mass, "kg"))
     rows.append(("object inertia", m.body_inertia[ob][2], model.object.inertia, "kg m^2"))
+    if variant == "pads":
+        c = model.contact
+        for i in (1, 2):
+            j = element_id(m, "joint", f"pad{i}_slide")
+            b = m.jnt_bodyid[j]
+            rows.append((f"pad {i} K_stiff", m.jnt_stiffness[j], c["K_stiff"], "N/m"))
+            rows.append((f"pad {i} D_stiff", m.dof_damping[m.jnt_dofadr[j]], c["D_stiff"], "N s/m"))
+            rows.append((f"pad {i} mass", m.body_mass[b], c["pad_mass"], "kg"))
+            rows.append(
+                (f"pad {i} half_length", abs(m.body_pos[b][0]), model.object.half_length, "m")
+            )
+            key = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_KEY, "grasp")
+            rows.append(
+                (
+                    f"pad {i} delta_0",
+                    m.key_qpos[key][m.jnt_qposadr[j]],
+                    model.grasp["delta_0"],
+                    "m",
+                )
+            )
     return [(n, float(a), float(b), u) for n, a, b, u in rows]
 
 
@@ -95,18 +122,24 @@ def parameter_suspects(rows, tol: float = 1e-12) -> list[dict]:
 
 def compiled_parameter_error(model, m: mujoco.MjModel) -> float:
     """Max |compiled - JSON| over :func:`compiled_parameters`."""
-    return float(max(abs(a - b) for _, a, b, _ in compiled_parameters(model, m)))
+    return float(max(abs(a - b) for _, a, b, _ in compiled_parameters(model, m, "pads")))
 
 
 def static_check(
-    model, variant: str = "pads", n_states: int = 1000, seed: int = 0, mjcf_file=None
+    model,
+    variant: str = "pads",
+    n_states: int = 1000,
+    seed: int = 0,
+    mjcf_file=None,
+    mujoco_model=None,
 ) -> StaticResult:
     """Run the L1 comparison on ``n_states`` random states per arm (q in [-pi, pi],
-    q_dot in [-3, 3] rad/s), other joints at the keyframe ``grasp`` and at rest."""
+    q_dot in [-3, 3] rad/s), other joints at the keyframe ``grasp`` and at rest. The MuJoCo
+    side is ``mjcf_file``, or generated from ``mujoco_model`` (default: ``model``)."""
     if mjcf_file is not None:
         m = load_mjcf(mjcf_file)
     else:
-        m = mujoco.MjModel.from_xml_string(mjcf.build(model, variant))
+        m = mujoco.MjModel.from_xml_string(mjcf.build(mujoco_model or model, variant))
     d = mujoco.MjData(m)
     rng = np.random.default_rng(seed)
     pad = arm_pad_mass(model, variant)
@@ -144,7 +177,7 @@ def static_check(
     if variant == "pads":
         out.update(pad_check(model, m, d, rng, n_states))
     out.update(box_check(model, m, variant))
-    rows = compiled_parameters(model, m)
+    rows = compiled_parameters(model, m, variant)
     return StaticResult(
         variant,
         n_states,

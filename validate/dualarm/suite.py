@@ -48,11 +48,19 @@ class SuiteResult:
     wall_s: float = 0.0
 
 
-def l1_checks(model, variant: str, budgets: dict, scale: float, mjcf_file=None) -> list[Check]:
+def l1_checks(
+    model, variant: str, budgets: dict, scale: float, mjcf_file=None, mujoco_model=None
+) -> list[Check]:
     """Level L1 (static Rust vs MuJoCo) checks for one model and variant."""
     from dualarm.static import static_check
 
-    r = static_check(model, variant, int(budgets["n_states"]), mjcf_file=mjcf_file)
+    r = static_check(
+        model,
+        variant,
+        int(budgets["n_states"]),
+        mjcf_file=mjcf_file,
+        mujoco_model=mujoco_model,
+    )
     checks = [
         Check(
             f"L1 {variant} {key}",
@@ -133,7 +141,7 @@ def scenario_checks(
     if model_levels:
         for v in variants:
             say(f"[L1] {s.model.name} {v}")
-            checks += l1_checks(s.model, v, tol["L1"], scale, mjcf_file=mjcf_file)
+            checks += l1_checks(s.model, v, tol["L1"], scale, mjcf_file, mujoco_model)
         say(f"[L2] {s.model.name} open loop")
         checks += open_loop.l2_checks(s, tol["L2"], ref, scale, **kw)
     say(f"[run] {s.name}: Rust plant")
@@ -203,9 +211,10 @@ def summary(checks: list[Check]) -> dict:
     return out
 
 
-def print_table(checks: list[Check], out=sys.stdout) -> None:
+def print_table(checks: list[Check], out=None) -> None:
     """One-screen summary: every check that is not a pass on its own line (gating first),
     and the passes grouped by scenario and level with the worst value/budget ratio."""
+    out = out or sys.stdout
     order = {"fail": 0, "warn": 1, "pass": 2}
     bad = sorted(
         (c for c in checks if c.severity != "pass"), key=lambda c: (not c.gate, order[c.severity])
