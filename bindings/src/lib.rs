@@ -25,6 +25,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<model::PyObjectModel>()?;
     m.add_function(wrap_pyfunction!(model::load_model, m)?)?;
     m.add_function(wrap_pyfunction!(model::model_from_json, m)?)?;
+    m.add_function(wrap_pyfunction!(model::json_schema, m)?)?;
     m.add_class::<control::PyScenario>()?;
     m.add_class::<control::PyController>()?;
     m.add_class::<control::PyRustPlant>()?;

@@ -517,3 +517,15 @@ pub fn model_from_json(py: Python<'_>, text: &str, file: &str) -> PyResult<PyMod
     let m = Model::from_json_str(text, file).py_err(py)?;
     Ok(PyModel { inner: Arc::new(m) })
 }
+
+/// JSON Schema (draft 2020-12, as JSON text) of a `"model"` or `"scenario"` file: the tables
+/// of keys the loader enforces (`dualarm_core::schema`).
+#[pyfunction]
+pub fn json_schema(file: &str) -> PyResult<String> {
+    match dualarm_core::schema::json_schema(file) {
+        Some(v) => Ok(serde_json::to_string_pretty(&v).expect("a JSON value serializes")),
+        None => Err(pyo3::exceptions::PyValueError::new_err(format!(
+            "json_schema({file:?}): expected \"model\" or \"scenario\""
+        ))),
+    }
+}

@@ -6,7 +6,8 @@
 //!
 //! Modules, one algorithm each: [`model`] (JSON files, validation), [`arm`] (kinematics and
 //! dynamics, eq. 1), [`object`] (`W`, `W^+`, `B`, `B_perp`, `J_o`; eqs. 2-6, 10),
-//! [`decompose`] (`R`, `N`, `Z`; eqs. 7-9). Units are SI, frames are the world plane unless a
+//! [`decompose`] (`R`, `N`, `Z`; eqs. 7-9), [`schema`] (the keys of the files and their JSON
+//! Schema). Units are SI, frames are the world plane unless a
 //! name or doc says otherwise, and `F` is always the force the arms apply **on the object**.
 
 #![warn(missing_docs)]
@@ -18,6 +19,7 @@ pub mod error;
 pub mod model;
 pub mod object;
 pub mod run;
+pub mod schema;
 pub mod sim;
 pub mod trajectory;
 

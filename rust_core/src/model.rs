@@ -13,6 +13,8 @@
 //! (`arms[1].masses[2]`) and the offending value.
 
 use serde_json::Value;
+
+use crate::schema;
 use std::path::{Path, PathBuf};
 
 use crate::error::{Error, Result};
@@ -452,7 +454,7 @@ impl Reader<'_> {
     }
 
     fn arm(&self, v: &Value, path: &str) -> Result<ArmParams> {
-        self.known_keys(v, path, &["base", "base_angle", "lengths", "masses", "inertias"])?;
+        self.known_keys(v, path, &schema::names(schema::ARM))?;
         let base = self.nums_at(v, path, "base", Some(2))?;
         let base_angle = self.opt_f64(v, path, "base_angle", 0.0)?;
         let lengths = self.nums_at(v, path, "lengths", None)?;
@@ -525,7 +527,7 @@ impl Reader<'_> {
     }
 
     fn grasp(&self, v: &Value, path: &str, arms: &[ArmParams; 2]) -> Result<GraspParams> {
-        self.known_keys(v, path, &["object_pose", "delta_0", "tail_angles", "elbow"])?;
+        self.known_keys(v, path, &schema::names(schema::GRASP))?;
         let pose = self.nums_at(v, path, "object_pose", Some(3))?;
         let delta_0 = self.positive_at(v, path, "delta_0")?;
         let tails_v = self.field(v, path, "tail_angles")?;
@@ -555,11 +557,7 @@ impl Reader<'_> {
     }
 
     fn model(&self, root: &Value) -> Result<Model> {
-        self.known_keys(
-            root,
-            "",
-            &["name", "description", "arms", "object", "contact", "grasp"],
-        )?;
+        self.known_keys(root, "", &schema::names(schema::MODEL))?;
         let name = self.str_at(root, "", "name")?.to_string();
         let arms_v = self.field(root, "", "arms")?;
         let arms_a = self.array(arms_v, "arms")?;
@@ -575,11 +573,7 @@ impl Reader<'_> {
             self.arm(&arms_a[1], "arms[1]")?,
         ];
         let ov = self.field(root, "", "object")?;
-        self.known_keys(
-            ov,
-            "object",
-            &["mass", "half_length", "size", "inertia", "grasp"],
-        )?;
+        self.known_keys(ov, "object", &schema::names(schema::OBJECT))?;
         let mass = self.positive_at(ov, "object", "mass")?;
         let half_length = self.positive_at(ov, "object", "half_length")?;
         let size = self.nums_at(ov, "object", "size", Some(2))?;
@@ -609,7 +603,7 @@ impl Reader<'_> {
             }
         };
         let cv = self.field(root, "", "contact")?;
-        self.known_keys(cv, "contact", &["K_stiff", "D_stiff", "pad_mass"])?;
+        self.known_keys(cv, "contact", &schema::names(schema::CONTACT))?;
         let contact = ContactParams {
             k_stiff: self.positive_at(cv, "contact", "K_stiff")?,
             d_stiff: self.nonneg_at(cv, "contact", "D_stiff")?,
@@ -639,12 +633,8 @@ impl Reader<'_> {
         let gp = join(path, "gains");
         let s = self.opt(v, "switches").cloned().unwrap_or(Value::Null);
         let sp = join(path, "switches");
-        self.known_keys(
-            &g,
-            &gp,
-            &["K_p", "K_d", "K_i", "K_fp", "K_fi", "K_null", "K_null_i", "kappa", "K_dI"],
-        )?;
-        self.known_keys(&s, &sp, &["tip_velocity_feedback", "squeeze_damping"])?;
+        self.known_keys(&g, &gp, &schema::names(schema::RAC_GAINS))?;
+        self.known_keys(&s, &sp, &schema::names(schema::RAC_SWITCHES))?;
         Ok(RacGains {
             kp: self.opt_nonneg(&g, &gp, "K_p", d.kp)?,
             kd: self.opt_nonneg(&g, &gp, "K_d", d.kd)?,
@@ -671,16 +661,8 @@ impl Reader<'_> {
         let gp = join(path, "gains");
         let s = self.opt(v, "switches").cloned().unwrap_or(Value::Null);
         let sp = join(path, "switches");
-        self.known_keys(
-            &g,
-            &gp,
-            &["M_I", "B_I", "K_I", "M_O", "B_O", "K_O", "M_null", "B_null", "kappa"],
-        )?;
-        self.known_keys(
-            &s,
-            &sp,
-            &["corrected_force_sign", "b_projection", "push_desired"],
-        )?;
+        self.known_keys(&g, &gp, &schema::names(schema::IMPEDANCE_GAINS))?;
+        self.known_keys(&s, &sp, &schema::names(schema::IMPEDANCE_SWITCHES))?;
         let pos = |key: &str, def: f64| -> Result<f64> {
             let x = self.opt_f64(&g, &gp, key, def)?;
             self.positive(x, &g, &gp, key)
@@ -707,22 +689,7 @@ impl Reader<'_> {
     }
 
     fn scenario(&self, root: &Value, model: Model) -> Result<Scenario> {
-        self.known_keys(
-            root,
-            "",
-            &[
-                "name",
-                "description",
-                "model",
-                "t_end",
-                "dt",
-                "substeps",
-                "trajectory",
-                "force",
-                "controller",
-                "singular",
-            ],
-        )?;
+        self.known_keys(root, "", &schema::names(schema::SCENARIO))?;
         let name = self.str_at(root, "", "name")?.to_string();
         let t_end = self.positive_at(root, "", "t_end")?;
         let dt = self.positive_at(root, "", "dt")?;
@@ -748,12 +715,12 @@ impl Reader<'_> {
             ));
         }
         let tv = self.field(root, "", "trajectory")?;
-        self.known_keys(tv, "trajectory", &["goal", "start", "duration"])?;
+        self.known_keys(tv, "trajectory", &schema::names(schema::TRAJECTORY))?;
         let goal = self.nums_at(tv, "trajectory", "goal", Some(3))?;
         let move_start = self.opt_nonneg(tv, "trajectory", "start", 0.0)?;
         let move_duration = self.positive_at(tv, "trajectory", "duration")?;
         let fv = self.field(root, "", "force")?;
-        self.known_keys(fv, "force", &["V_Id", "ramp_time"])?;
+        self.known_keys(fv, "force", &schema::names(schema::FORCE))?;
         let m = model.object.grasp.task_dim();
         let nb = if m == 2 { 1 } else { 3 };
         let v_id = self.nums_at(fv, "force", "V_Id", Some(nb))?;
@@ -766,7 +733,7 @@ impl Reader<'_> {
         }
         let force_ramp = self.opt_nonneg(fv, "force", "ramp_time", 0.0)?;
         let cv = self.field(root, "", "controller")?;
-        self.known_keys(cv, "controller", &["type", "gains", "switches"])?;
+        self.known_keys(cv, "controller", schema::CONTROLLER)?;
         let kind = self.str_at(cv, "controller", "type")?;
         let controller = match kind {
             "rac" => ControllerParams::Rac(self.rac(cv, "controller")?),
@@ -781,7 +748,7 @@ impl Reader<'_> {
         };
         let sd = SingularOptions::default();
         let sv = self.opt(root, "singular").cloned().unwrap_or(Value::Null);
-        self.known_keys(&sv, "singular", &["cond_threshold", "damping"])?;
+        self.known_keys(&sv, "singular", &schema::names(schema::SINGULAR))?;
         let singular = SingularOptions {
             cond_threshold: self.opt_nonneg(
                 &sv,
@@ -983,8 +950,11 @@ mod tests {
 
     #[test]
     fn misspelt_switch_in_a_scenario_is_refused() {
-        let text = include_str!("../../models/paper_rac.json")
-            .replacen("tip_velocity_feedback", "tip_velocity_feedbak", 1);
+        let text = include_str!("../../models/paper_rac.json").replacen(
+            "tip_velocity_feedback",
+            "tip_velocity_feedbak",
+            1,
+        );
         let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../models");
         match Scenario::from_json_str(&text, "s.json", &dir) {
             Err(Error::Model { path, reason, .. }) => {

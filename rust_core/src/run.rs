@@ -232,7 +232,11 @@ pub fn simulate_on(s: &Scenario, plant_model: &crate::model::Model) -> Result<Tr
         return Err(crate::Error::Model {
             file: plant_model.file.clone(),
             path: "arms".into(),
-            value: format!("{} + {} links", plant_model.arms[0].n(), plant_model.arms[1].n()),
+            value: format!(
+                "{} + {} links",
+                plant_model.arms[0].n(),
+                plant_model.arms[1].n()
+            ),
             reason: "the plant model must have as many links as the controller's".into(),
         });
     }

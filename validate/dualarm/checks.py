@@ -32,8 +32,13 @@ def tol_scale(override: float | None = None) -> float:
 
 
 def load_tolerances(path: Path = TOLERANCES_FILE) -> dict:
-    """The budget file as a dict."""
-    return json.loads(Path(path).read_text())
+    """The budget file as a dict; an unknown key or a wrong type is a
+    :class:`dualarm.ValidationError` naming file, JSON path and the nearest valid key."""
+    from dualarm.schemas import TOLERANCES, check
+
+    doc = json.loads(Path(path).read_text())
+    check(doc, TOLERANCES, str(path))
+    return doc
 
 
 @dataclass

@@ -148,6 +148,20 @@ def cmd_sensitivity(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_schema(args: argparse.Namespace) -> int:
+    """Print (or write) the JSON Schema of one of the project's file kinds."""
+    import json
+
+    from dualarm import schemas
+
+    text = json.dumps(schemas.json_schema(args.name), indent=2, sort_keys=True) + "\n"
+    if args.output:
+        _write_atomic(Path(args.output), text)
+    else:
+        sys.stdout.write(text)
+    return EXIT_OK
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the ``dualarm`` command."""
     p = argparse.ArgumentParser(prog="dualarm", description=__doc__.splitlines()[0])
@@ -211,6 +225,11 @@ def build_parser() -> argparse.ArgumentParser:
     n.add_argument("--jobs", type=int, default=2, help="parallel worker processes")
     n.add_argument("--quiet", action="store_true")
     n.set_defaults(func=cmd_sensitivity)
+
+    c = sub.add_parser("schema", help="print the JSON Schema of a file kind")
+    c.add_argument("name", choices=("model", "scenario", "tolerances", "sweep_ranges"))
+    c.add_argument("-o", "--output", help="output file (default: stdout)")
+    c.set_defaults(func=cmd_schema)
 
     r = sub.add_parser("report", help="re-render a report's HTML from its JSON and traces")
     r.add_argument("dir", help="report directory (reports/<suite>)")

@@ -37,8 +37,13 @@ SCHEMA = "dualarm.sweep/1"
 
 
 def load_ranges(path: Path = RANGES_FILE) -> dict:
-    """The perturbation ranges."""
-    return json.loads(Path(path).read_text())
+    """The perturbation ranges; an unknown key or a wrong type is a
+    :class:`dualarm.ValidationError` naming the file, the key and the nearest valid key."""
+    from dualarm.schemas import SWEEP_RANGES, check
+
+    doc = json.loads(Path(path).read_text())
+    check(doc, SWEEP_RANGES, str(path))
+    return doc
 
 
 def _uniform(rng, lo_hi):

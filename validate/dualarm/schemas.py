@@ -1,0 +1,184 @@
+"""The keys of the harness's own files (``tolerances.json``, ``sweep_ranges.json``), enforced on
+load and turned into JSON Schemas; the model and scenario schemas come from the Rust loader's
+tables (:func:`dualarm._core.json_schema`). ``dualarm schema NAME`` prints one; the committed
+copies under ``schemas/`` are checked against these definitions by a test.
+
+A spec is a dict ``key -> spec``: a type name (``"number"``, ``"positive"``, ``"integer"``,
+``"bool"``, ``"string"``, ``"pair"``), or a nested dict; the key ``"*"`` matches any other key
+(scenario names in ``L4``). Every key of a file must be in its spec.
+"""
+
+from __future__ import annotations
+
+import difflib
+import json
+
+from dualarm.errors import ValidationError
+
+_BUDGETS_L1 = {
+    k: "positive"
+    for k in (
+        "tip",
+        "J",
+        "Jdot_qdot",
+        "M",
+        "h",
+        "W",
+        "WB",
+        "points",
+        "spring",
+        "mass",
+        "size",
+        "parameters",
+    )
+}
+_L3_SIGNALS = ("object_position", "object_angle", "V_I", "joints", "torques")
+
+
+def _floor_spec(signals) -> dict:
+    return {
+        "doc": "string",
+        "gate": "bool",
+        "k": "positive",
+        "converged": "positive",
+        "V_I_from": "number",
+        "abs_min": {s: "positive" for s in signals},
+        "ceiling": {s: "positive" for s in signals},
+    }
+
+
+_L4 = {
+    "doc": "string",
+    "final_position": "positive",
+    "final_angle": "positive",
+    "V_I_settle_time": "number",
+    "V_I_settle": "positive",
+    "final_V_I": "positive",
+    "min_delta": "number",
+    "w_gain_min": "number",
+    "w_advantage_min": "number",
+    "null_from": "number",
+    "null_tracking": "positive",
+}
+
+TOLERANCES = {
+    "schema": "string",
+    "doc": "string",
+    "reference": {"doc": "string", "substeps": "integer", "connect_factor": "positive"},
+    "L1": {"doc": "string", "n_states": "integer", **_BUDGETS_L1},
+    "L2": {
+        "doc": "string",
+        "duration": "positive",
+        "free_arms": _floor_spec(("joints",)),
+        "closed_chain": _floor_spec(("joints", "object_position", "object_angle")),
+    },
+    "L3": {
+        "pads": _floor_spec(_L3_SIGNALS),
+        "contact": {
+            "doc": "string",
+            "gate": "bool",
+            "V_I_from": "number",
+            **{s: "positive" for s in _L3_SIGNALS},
+        },
+    },
+    "L4": {"doc": "string", "default": _L4, "*": _L4},
+}
+
+SWEEP_RANGES = {
+    "doc": "string",
+    **{
+        k: "pair"
+        for k in (
+            "link_mass",
+            "link_length",
+            "object_mass",
+            "K_stiff",
+            "D_stiff",
+            "pad_mass",
+            "delta_0",
+            "amplitude",
+            "duration",
+            "V_Id",
+            "gains",
+        )
+    },
+}
+
+SPECS = {"tolerances": TOLERANCES, "sweep_ranges": SWEEP_RANGES}
+
+_TYPES = {
+    "number": {"type": "number"},
+    "positive": {"type": "number", "exclusiveMinimum": 0},
+    "integer": {"type": "integer", "minimum": 1},
+    "bool": {"type": "boolean"},
+    "string": {"type": "string"},
+    "pair": {"type": "array", "items": {"type": "number"}, "minItems": 2, "maxItems": 2},
+}
+
+
+def _ok(value, typ: str) -> bool:
+    if typ == "number":
+        return isinstance(value, int | float) and not isinstance(value, bool)
+    if typ == "positive":
+        return _ok(value, "number") and value > 0
+    if typ == "integer":
+        return isinstance(value, int) and not isinstance(value, bool) and value >= 1
+    if typ == "bool":
+        return isinstance(value, bool)
+    if typ == "string":
+        return isinstance(value, str)
+    if typ == "pair":
+        return (
+            isinstance(value, list)
+            and len(value) == 2
+            and all(_ok(x, "number") for x in value)
+            and value[0] <= value[1]
+        )
+    raise AssertionError(typ)
+
+
+def check(doc, spec: dict, file: str, path: str = "") -> None:
+    """Raise :class:`ValidationError` ``"<file>: <path>: unknown key; did you mean ..."`` (or a
+    wrong type) for the first key of ``doc`` that ``spec`` does not allow."""
+    if not isinstance(doc, dict):
+        raise ValidationError(f"{file}: {path or '<root>'}: expected an object")
+    for key, value in doc.items():
+        where = f"{path}.{key}" if path else key
+        sub = spec.get(key, spec.get("*"))
+        if sub is None:
+            near = difflib.get_close_matches(key, [k for k in spec if k != "*"], n=1)
+            hint = f"did you mean {near[0]!r}?" if near else f"expected one of {sorted(spec)}"
+            raise ValidationError(f"{file}: {where}: unknown key; {hint}")
+        if isinstance(sub, dict):
+            check(value, sub, file, where)
+        elif not _ok(value, sub):
+            raise ValidationError(f"{file}: {where} = {value!r}: expected {sub}")
+
+
+def json_schema(name: str) -> dict:
+    """The JSON Schema of file ``name``: ``model``, ``scenario`` (from the Rust loader),
+    ``tolerances`` or ``sweep_ranges``."""
+    if name in ("model", "scenario"):
+        from dualarm import _core
+
+        return json.loads(_core.json_schema(name))
+    if name not in SPECS:
+        raise ValidationError(
+            f"unknown schema {name!r}; expected model, scenario, tolerances or sweep_ranges"
+        )
+
+    def conv(spec: dict) -> dict:
+        props = {k: (conv(v) if isinstance(v, dict) else dict(_TYPES[v])) for k, v in spec.items()}
+        out = {"type": "object", "additionalProperties": props.pop("*", False)}
+        out["properties"] = props
+        return out
+
+    s = conv(SPECS[name])
+    return {
+        "$schema": "https://json-schema.org/draft/2020-12/schema",
+        "title": f"dualarm {name} file",
+        **s,
+    }
+
+
+NAMES = ("model", "scenario", "tolerances", "sweep_ranges")
