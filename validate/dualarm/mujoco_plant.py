@@ -342,6 +342,7 @@ def run_mujoco(
     out["loop_s"] = t_loop
     if variant == "contact":
         out["events"] = contact_events(out, scenario)
+        out.update(contact_realism(out, scenario.model))
     return out
 
 
@@ -360,6 +361,34 @@ def inward_normals(theta) -> np.ndarray:
     ``theta``: shape ``(2, 2)`` for a scalar, ``(2, N, 2)`` for an array."""
     u = np.stack([np.cos(theta), np.sin(theta)], axis=-1)
     return np.stack([u, -u])
+
+
+def contact_realism(tr: dict, model) -> dict[str, np.ndarray]:
+    """Per contact and period, what the realism check needs to explain its gap: ``cone_use``
+    ``|f_t| / (mu f_n)`` of the force on the object (``mu = mjcf.FRICTION``; for the Rust plant,
+    whose tips are pinned, the friction it would need; inf without compression) and ``slip``,
+    the tip's tangential position on the object face relative to its initial one (m; 0 for a
+    pinned tip). Tips from the Rust forward kinematics."""
+    n = len(tr["t"])
+    cone = np.zeros((n, 2))
+    slip = np.zeros((n, 2))
+    if n == 0:
+        return {"cone_use": cone, "slip": slip}
+    th = tr["phi"][:, 2]
+    nu = inward_normals(th)
+    tang = np.stack([-nu[..., 1], nu[..., 0]], axis=-1)
+    o = 0
+    for i, arm in enumerate(model.arms):
+        f = tr["F"][:, 2 * i : 2 * i + 2]
+        fn = np.sum(f * nu[i], axis=1)
+        ft = np.sum(f * tang[i], axis=1)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            cone[:, i] = np.where(fn > 0, np.abs(ft) / (mjcf.FRICTION * fn), np.inf)
+        tips = np.array([arm.tip(q)[:2] for q in tr["q"][:, o : o + arm.n]])
+        rel = np.sum((tips - tr["phi"][:, :2]) * tang[i], axis=1)
+        slip[:, i] = rel - rel[0]
+        o += arm.n
+    return {"cone_use": cone, "slip": slip}
 
 
 def contact_events(tr: dict, scenario, slip_ratio: float = 0.99) -> list[dict]:

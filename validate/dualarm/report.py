@@ -115,8 +115,16 @@ def controller_figure(model, name: str, rust: dict, mj: dict, variant: str, path
 
     n = min(len(rust["t"]), len(mj["t"]))
     t = rust["t"][:n]
-    fig = plt.figure(figsize=(16, 10), dpi=90)
-    gs = fig.add_gridspec(4, 3, height_ratios=[3, 1.2, 3, 1.2], hspace=0.45, wspace=0.28)
+    realism = variant == "contact" and "cone_use" in mj and "cone_use" in rust
+    rows = 6 if realism else 4
+    fig = plt.figure(figsize=(16, 15 if realism else 10), dpi=90)
+    gs = fig.add_gridspec(
+        rows,
+        3,
+        height_ratios=[3, 1.2, 3, 1.2] + ([3, 1.2] if realism else []),
+        hspace=0.45,
+        wspace=0.28,
+    )
     fig.suptitle(
         f"{name}: Rust plant (solid) vs MuJoCo {variant} (dashed)"
         + (f" - MuJoCo run stopped: {mj['failure']}" if mj.get("failure") else ""),
@@ -188,6 +196,41 @@ def controller_figure(model, name: str, rust: dict, mj: dict, variant: str, path
     )
     for tr in (rust, mj):
         tr.pop("_d_panel", None)
+    if realism:
+        # (g) friction-cone use, (h) tangential slip: why the realism check differs
+        def spans(ax):
+            for ev in mj.get("events", []):
+                colour = "orange" if ev["kind"] == "slip" else "grey"
+                ax.axvspan(ev["t_start"], ev["t_end"] + 1e-3, color=colour, alpha=0.25, lw=0)
+
+        def cone_extra(ax):
+            ax.axhline(1.0, color="k", ls=":", lw=0.8)
+            spans(ax)
+
+        for tr in (rust, mj):
+            tr["_cone"] = np.clip(tr["cone_use"], 0.0, 2.0)
+            tr["_slip"] = tr["slip"] * 1e3
+        pair(
+            4,
+            0,
+            "_cone",
+            "(g) friction-cone use |f_t| / (mu f_n); Rust: needed",
+            "",
+            labels=["contact 1", "contact 2"],
+            extra=cone_extra,
+        )
+        pair(
+            4,
+            1,
+            "_slip",
+            "(h) tip along the face: rolling + slip (orange: slip)",
+            "mm",
+            labels=["contact 1", "contact 2"],
+            extra=spans,
+        )
+        for tr in (rust, mj):
+            tr.pop("_cone", None)
+            tr.pop("_slip", None)
     fig.savefig(path)
     plt.close(fig)
 

@@ -146,6 +146,10 @@ def scenario_checks(
         checks += open_loop.l2_checks(s, tol["L2"], ref, scale, **kw)
     say(f"[run] {s.name}: Rust plant")
     rust = dualarm.simulate(s)
+    if "contact" in variants:
+        from dualarm.mujoco_plant import contact_realism
+
+        rust.update(contact_realism(rust, s.model))
     traces[f"{s.name}_rust"] = rust
     l4 = tol["L4"].get(s.name, tol["L4"]["default"])
     twin = s.with_kappa(0.0)
