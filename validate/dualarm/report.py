@@ -13,12 +13,12 @@ from __future__ import annotations
 import base64
 import html
 import json
-import os
 import shutil
-import tempfile
 from pathlib import Path
 
 import numpy as np
+
+from dualarm.staging import commit_stage, new_stage
 
 SCHEMA = "dualarm.report/1"
 
@@ -383,10 +383,7 @@ class ReportWriter:
 
     def __init__(self, out_dir: Path):
         self.out_dir = Path(out_dir)
-        self.out_dir.parent.mkdir(parents=True, exist_ok=True)
-        self.tmp = Path(
-            tempfile.mkdtemp(prefix=f".{self.out_dir.name}.tmp-", dir=self.out_dir.parent)
-        )
+        self.tmp = new_stage(self.out_dir)
         self.png: list[str] = []
         self.traces: list[str] = []
 
@@ -411,14 +408,7 @@ class ReportWriter:
         }
         (self.tmp / "report.json").write_text(json.dumps(doc, indent=2))
         (self.tmp / "report.html").write_text(render_html(doc, self.tmp))
-        old = None
-        if self.out_dir.exists():
-            old = self.out_dir.with_name(f".{self.out_dir.name}.old-{os.getpid()}")
-            self.out_dir.rename(old)
-        self.tmp.rename(self.out_dir)
-        if old is not None:
-            shutil.rmtree(old, ignore_errors=True)
-        return self.out_dir
+        return commit_stage(self.tmp, self.out_dir)
 
     def abort(self) -> None:
         """Remove the temporary directory (nothing of the new report remains)."""

@@ -285,27 +285,12 @@ def run(
 
 def write(doc: dict, out_dir: Path) -> Path:
     """``sensitivity.json`` and ``sensitivity.md`` into ``out_dir`` (atomically)."""
-    import shutil
-    import tempfile
+    from dualarm.staging import staged_dir
 
     out_dir = Path(out_dir)
-    out_dir.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.tmp-", dir=out_dir.parent))
-    try:
+    with staged_dir(out_dir) as tmp:
         (tmp / "sensitivity.json").write_text(json.dumps(doc, indent=1) + "\n")
         (tmp / "sensitivity.md").write_text(markdown(doc))
-        old = None
-        if out_dir.exists():
-            old = out_dir.with_name(f".{out_dir.name}.old")
-            if old.exists():
-                shutil.rmtree(old)
-            out_dir.rename(old)
-        tmp.rename(out_dir)
-        if old is not None:
-            shutil.rmtree(old, ignore_errors=True)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return out_dir
 
 

@@ -347,13 +347,10 @@ src="data:image/png;base64,{img}"/></body></html>
 def write(doc: dict, out_dir: Path) -> Path:
     """Write sweep.json, histograms.png, report.html and the worst samples' scenario files,
     through a temporary directory renamed into place."""
-    import shutil
-    import tempfile
+    from dualarm.staging import staged_dir
 
     out_dir = Path(out_dir)
-    out_dir.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.tmp-", dir=out_dir.parent))
-    try:
+    with staged_dir(out_dir) as tmp:
         by_index = {r["index"]: r for r in doc["results"]}
         for k, w in enumerate(doc["worst"]):
             (tmp / f"worst_{k + 1:02d}.json").write_text(
@@ -362,18 +359,6 @@ def write(doc: dict, out_dir: Path) -> Path:
         (tmp / "sweep.json").write_text(json.dumps(doc, indent=1))
         histograms_png(doc, tmp / "histograms.png")
         (tmp / "report.html").write_text(render_html(doc, tmp / "histograms.png"))
-        old = None
-        if out_dir.exists():
-            old = out_dir.with_name(f".{out_dir.name}.old")
-            if old.exists():
-                shutil.rmtree(old)
-            out_dir.rename(old)
-        tmp.rename(out_dir)
-        if old is not None:
-            shutil.rmtree(old, ignore_errors=True)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return out_dir
 
 
