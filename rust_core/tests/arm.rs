@@ -160,3 +160,34 @@ fn singular_arm_gives_finite_gradient() {
     assert!(w.abs() < 1e-12);
     assert!(g.iter().all(|x| x.is_finite()));
 }
+
+/// The free-arm RK4 of the open-loop check conserves energy without torque (to RK4's h^4
+/// error) and gains exactly the work of a constant torque on a one-link-moving start.
+#[test]
+fn free_rk4_conserves_energy_without_torque_and_follows_the_work_with_one() {
+    let m = dualarm_core::model::Model::from_json_str(
+        include_str!("../../models/paper.json"),
+        "paper.json",
+    )
+    .unwrap();
+    let arm = dualarm_core::arm::Arm::new(m.arms[0].clone());
+    let mut q = vec![0.3, 1.2, -0.8];
+    let mut qd = vec![1.0, -0.5, 2.0];
+    let e0 = arm.kinetic_energy(&q, &qd, 0.01);
+    for _ in 0..1000 {
+        assert!(arm.free_rk4_step(&mut q, &mut qd, &[0.0; 3], 0.01, 1e-3));
+    }
+    let e1 = arm.kinetic_energy(&q, &qd, 0.01);
+    approx::assert_relative_eq!(e1, e0, max_relative = 1e-8);
+    // constant torque from rest: kinetic energy = tau . (q - q0)
+    let q0 = vec![0.3, 1.2, -0.8];
+    let mut q = q0.clone();
+    let mut qd = vec![0.0; 3];
+    let tau = [0.5, -0.2, 0.1];
+    for _ in 0..500 {
+        assert!(arm.free_rk4_step(&mut q, &mut qd, &tau, 0.0, 1e-3));
+    }
+    let work: f64 = (0..3).map(|i| tau[i] * (q[i] - q0[i])).sum();
+    approx::assert_relative_eq!(arm.kinetic_energy(&q, &qd, 0.0), work, max_relative = 1e-8);
+    assert!(work > 1e-3, "the arm moved: work {work}");
+}
