@@ -14,7 +14,7 @@ import dualarm
 from dualarm import localize
 from dualarm.checks import Check
 from dualarm.floor import Signal, floor_checks, max_diff
-from dualarm.mujoco_plant import run_mujoco
+from dualarm.mujoco_plant import READERS, run_mujoco
 
 
 def signals(v_i_from: float) -> list[Signal]:
@@ -48,7 +48,7 @@ def runs(
         "mujoco_half": run_mujoco(s, variant, substeps=2 * sub, **kw),
         "mujoco_stiff": None,
     }
-    if variant == "pads":
+    if READERS[variant].connect:
         out["mujoco_stiff"] = run_mujoco(
             s,
             variant,
@@ -76,7 +76,7 @@ def l3_checks(
     gate = bool(b.get("gate", True))
     sigs = signals(float(b["V_I_from"]))
     prefix = f"L3 {variant}"
-    if variant == "pads":
+    if READERS[variant].connect:
         checks = floor_checks(prefix, "L3", name, sigs, r, b, scale, gate)
         failing = [c for c in checks if c.severity == "fail" and c.floor is not None]
         if failing and localize_failures and not r["rust"].get("failure"):

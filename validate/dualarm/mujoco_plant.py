@@ -89,6 +89,116 @@ def load_mjcf(path) -> mujoco.MjModel:
         raise ModelError(f"{p}: MuJoCo cannot compile it: {why}") from None
 
 
+class PadsReader:
+    """The ``pads`` variant (the fidelity reference): tips pinned by ``connect`` s to sprung pads
+    on the object. Owns its elements, its force reading (the pad force sensors), penetration
+    (pad slides), constraint violation (the connects) and the stiff-connect rerun."""
+
+    name = "pads"
+    #: Whether the variant has connects whose softness the floor's stiff rerun measures.
+    connect = True
+
+    def __init__(self, m: mujoco.MjModel, where: str):
+        slide = mujoco.mjtJoint.mjJNT_SLIDE
+        pj = [element_id(m, "joint", f"pad{i}_slide", where) for i in (1, 2)]
+        for i, j in enumerate(pj, start=1):
+            check_joint(m, j, f"pad{i}_slide", slide, where)
+        self.pad_q = np.array([m.jnt_qposadr[j] for j in pj])
+        self.pad_v = np.array([m.jnt_dofadr[j] for j in pj])
+        self.grips = [element_id(m, "equality", f"grip{i}", where) for i in (1, 2)]
+        sens = [element_id(m, "sensor", f"pad{i}_force", where) for i in (1, 2)]
+        for i, sid in enumerate(sens, start=1):
+            if m.sensor_type[sid] != mujoco.mjtSensor.mjSENS_FORCE:
+                raise ModelError(f"{where}: pad{i}_force: not a force sensor")
+        self.sens_adr = [int(m.sensor_adr[sid]) for sid in sens]
+        self.sens_site = [int(m.sensor_objid[sid]) for sid in sens]
+        self.eq_rows = np.zeros(0, dtype=int)
+
+    def scale_connect(self, m: mujoco.MjModel, factor: float) -> None:
+        """Multiply the connects' ``solref`` time constant by ``factor``."""
+        m.eq_solref[self.grips, 0] *= factor
+
+    def after_reset(self, d: mujoco.MjData) -> None:
+        """Find the connect rows of the constraint arrays."""
+        self.eq_rows = np.nonzero(d.efc_type == mujoco.mjtConstraint.mjCNSTR_EQUALITY)[0]
+
+    def forces(self, m, d, out: np.ndarray) -> None:
+        """Pad-to-object force per contact (world, N) from the pads' force sensors."""
+        for i in range(2):
+            sd = d.sensordata[self.sens_adr[i] : self.sens_adr[i] + 3]
+            fw = d.site_xmat[self.sens_site[i]].reshape(3, 3) @ sd
+            out[2 * i : 2 * i + 2] = -fw[:2]
+
+    def delta(self, m, d) -> np.ndarray:
+        """Penetration per contact: the pad slide coordinates, m."""
+        return d.qpos[self.pad_q].copy()
+
+    def violation(self, m, d) -> float:
+        """Largest connect violation ``|efc_pos|``, m."""
+        return float(np.max(np.abs(d.efc_pos[self.eq_rows]))) if len(self.eq_rows) else 0.0
+
+    def finish(self, tr: dict, scenario) -> dict:
+        """Extra trace fields of a finished run (none for pads)."""
+        return {}
+
+
+class ContactReader:
+    """The ``contact`` variant (realism check): sphere fingertips on the box faces, MuJoCo's
+    frictional soft contact. Owns its elements, its force reading (``mj_contactForce``), the
+    penetration (``-dist``), and its events and realism fields."""
+
+    name = "contact"
+    connect = False
+
+    def __init__(self, m: mujoco.MjModel, where: str):
+        self.finger = [element_id(m, "geom", f"arm{i}_finger", where) for i in (1, 2)]
+        self._f6 = np.zeros(6)
+
+    def scale_connect(self, m, factor: float) -> None:
+        raise ValueError("connect_scale applies to the pads variant only")
+
+    def after_reset(self, d) -> None:
+        """Nothing to find."""
+
+    def contacts(self, d):
+        """``(finger index, contact index, contact)`` for each MuJoCo contact of a finger."""
+        for j in range(d.ncon):
+            con = d.contact[j]
+            for i, g in enumerate(self.finger):
+                if g in (con.geom1, con.geom2):
+                    yield i, j, con
+
+    def forces(self, m, d, out: np.ndarray) -> None:
+        """Finger-to-object contact force per contact (world, N): ``frame^T f`` of
+        ``mj_contactForce``, negated when the finger is geom2."""
+        out[:] = 0.0
+        for i, j, con in self.contacts(d):
+            mujoco.mj_contactForce(m, d, j, self._f6)
+            fw = con.frame.reshape(3, 3).T @ self._f6[:3]
+            if con.geom2 == self.finger[i]:  # force on the finger: the object gets the opposite
+                fw = -fw
+            out[2 * i : 2 * i + 2] += fw[:2]
+
+    def delta(self, m, d) -> np.ndarray:
+        """Penetration per contact ``-dist``, m (0 without contact)."""
+        out = np.zeros(2)
+        for i, _, con in self.contacts(d):
+            out[i] = max(out[i], -con.dist)
+        return out
+
+    def violation(self, m, d) -> float:
+        """No connects: 0."""
+        return 0.0
+
+    def finish(self, tr: dict, scenario) -> dict:
+        """``events`` (separations, slips) and the realism fields ``cone_use``, ``slip``."""
+        return {"events": contact_events(tr, scenario), **contact_realism(tr, scenario.model)}
+
+
+#: The MuJoCo variants by name.
+READERS = {"pads": PadsReader, "contact": ContactReader}
+
+
 class MujocoPlant:
     """MuJoCo model of a scenario, variant ``pads`` or ``contact``.
 
@@ -129,11 +239,10 @@ class MujocoPlant:
         self.d = mujoco.MjData(self.m)
         self.n = sum(a.n for a in phys.arms)
         self._bind(phys)
+        self.reader = READERS[variant](self.m, self.where)
         if connect_scale != 1.0:
-            if variant != "pads":
-                raise ValueError("connect_scale applies to the pads variant only")
-            self.m.eq_solref[self.grips, 0] *= connect_scale
-        self._f6 = np.zeros(6)
+            self.reader.scale_connect(self.m, connect_scale)
+        self._f4 = np.zeros(4)
         self.reset()
 
     def _bind(self, phys) -> None:
@@ -169,21 +278,6 @@ class MujocoPlant:
         self.vadr = np.array([m.jnt_dofadr[j] for j in jids])
         self.arm_dofs = self.vadr[: self.n]
         self.tip_sites = [element_id(m, "site", f"arm{i}_tip", w) for i in (1, 2)]
-        if self.variant == "pads":
-            pj = [element_id(m, "joint", f"pad{i}_slide", w) for i in (1, 2)]
-            for i, j in enumerate(pj, start=1):
-                check_joint(m, j, f"pad{i}_slide", slide, w)
-            self.pad_q = np.array([m.jnt_qposadr[j] for j in pj])
-            self.pad_v = np.array([m.jnt_dofadr[j] for j in pj])
-            self.grips = [element_id(m, "equality", f"grip{i}", w) for i in (1, 2)]
-            sens = [element_id(m, "sensor", f"pad{i}_force", w) for i in (1, 2)]
-            for i, s in enumerate(sens, start=1):
-                if m.sensor_type[s] != mujoco.mjtSensor.mjSENS_FORCE:
-                    raise ModelError(f"{w}: pad{i}_force: not a force sensor")
-            self.sens_adr = [int(m.sensor_adr[s]) for s in sens]
-            self.sens_site = [int(m.sensor_objid[s]) for s in sens]
-        else:
-            self.finger = [element_id(m, "geom", f"arm{i}_finger", w) for i in (1, 2)]
 
     # -- state -----------------------------------------------------------------------------
     def reset(self) -> None:
@@ -194,8 +288,8 @@ class MujocoPlant:
         self._warnings = self._wn.tobytes()
         self.steps_done = 0
         self.guard(mujoco.mj_forward)
-        if self.variant == "pads":
-            self._eq_rows = np.nonzero(self.d.efc_type == mujoco.mjtConstraint.mjCNSTR_EQUALITY)[0]
+        if hasattr(self, "reader"):
+            self.reader.after_reset(self.d)
 
     @property
     def t(self) -> float:
@@ -212,45 +306,17 @@ class MujocoPlant:
 
     def forces(self) -> np.ndarray:
         """Force the arm side exerts on the object at each contact ``[f1x, f1y, f2x, f2y]``,
-        world frame, N (module doc)."""
-        d = self.d
-        out = np.zeros(4)
-        if self.variant == "pads":
-            for i in range(2):
-                s = d.sensordata[self.sens_adr[i] : self.sens_adr[i] + 3]
-                fw = d.site_xmat[self.sens_site[i]].reshape(3, 3) @ s
-                out[2 * i : 2 * i + 2] = -fw[:2]
-            return out
-        for i, j, con in self._finger_contacts():
-            mujoco.mj_contactForce(self.m, d, j, self._f6)
-            fw = con.frame.reshape(3, 3).T @ self._f6[:3]
-            if con.geom2 == self.finger[i]:  # force on the finger: the object gets the opposite
-                fw = -fw
-            out[2 * i : 2 * i + 2] += fw[:2]
-        return out
-
-    def _finger_contacts(self):
-        """``(finger index, contact index, contact)`` for each MuJoCo contact of a finger."""
-        for j in range(self.d.ncon):
-            con = self.d.contact[j]
-            for i, g in enumerate(self.finger):
-                if g in (con.geom1, con.geom2):
-                    yield i, j, con
+        world frame, N (module doc; read by the variant)."""
+        self.reader.forces(self.m, self.d, self._f4)
+        return self._f4.copy()
 
     def delta(self) -> np.ndarray:
         """Penetration of each contact, m (contact: 0 without contact)."""
-        if self.variant == "pads":
-            return self.d.qpos[self.pad_q].copy()
-        out = np.zeros(2)
-        for i, _, con in self._finger_contacts():
-            out[i] = max(out[i], -con.dist)
-        return out
+        return self.reader.delta(self.m, self.d)
 
     def violation(self) -> float:
         """Largest connect-constraint violation |efc_pos|, m (pads); 0 for contact."""
-        if self.variant == "pads" and len(self._eq_rows):
-            return float(np.max(np.abs(self.d.efc_pos[self._eq_rows])))
-        return 0.0
+        return self.reader.violation(self.m, self.d)
 
     # -- stepping --------------------------------------------------------------------------
     def guard(self, fn, *args) -> None:
@@ -340,9 +406,7 @@ def run_mujoco(
     out["failure"] = failure
     out["plant"] = f"mujoco-{variant}"
     out["loop_s"] = t_loop
-    if variant == "contact":
-        out["events"] = contact_events(out, scenario)
-        out.update(contact_realism(out, scenario.model))
+    out.update(plant.reader.finish(out, scenario))
     return out
 
 

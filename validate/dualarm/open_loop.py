@@ -59,7 +59,7 @@ def _mujoco_free(s, steps: int, substeps: int, model, mjcf_file) -> dict:
     m.eq_active0[:] = 0
     mujoco.mj_resetDataKeyframe(m, d, 0)
     d.eq_active[:] = 0
-    d.qpos[plant.pad_q] = 0.0  # pads at their springs' rest
+    d.qpos[plant.reader.pad_q] = 0.0  # pads at their springs' rest
     d.qvel[:] = 0.0
     plant.guard(mujoco.mj_forward)
     n = plant.n

@@ -28,7 +28,7 @@ import dualarm
 from dualarm import claims, closed_loop, open_loop
 from dualarm.checks import Check, load_tolerances, tol_scale
 from dualarm.errors import ValidationError
-from dualarm.mujoco_plant import run_mujoco
+from dualarm.mujoco_plant import READERS, contact_realism, run_mujoco
 from dualarm.report import SCHEMA, ReportWriter
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -146,9 +146,7 @@ def scenario_checks(
         checks += open_loop.l2_checks(s, tol["L2"], ref, scale, **kw)
     say(f"[run] {s.name}: Rust plant")
     rust = dualarm.simulate(s)
-    if "contact" in variants:
-        from dualarm.mujoco_plant import contact_realism
-
+    if any(not READERS[v].connect for v in variants):  # realism fields to compare with
         rust.update(contact_realism(rust, s.model))
     traces[f"{s.name}_rust"] = rust
     l4 = tol["L4"].get(s.name, tol["L4"]["default"])
