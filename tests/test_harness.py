@@ -176,7 +176,8 @@ def test_report_schema_rejects_broken_documents(tmp_path):
 def test_interrupted_run_leaves_no_half_written_report(tmp_path, monkeypatch, scenarios):
     out = tmp_path / "paper"
     out.mkdir()
-    (out / "report.json").write_text('{"old": true}')
+    old = {"schema": "dualarm.report/1", "old": True}
+    (out / "report.json").write_text(json.dumps(old))
     res = suite.run_suite(scenarios[:1], ["pads"], 1.0)
 
     def boom(*a, **k):
@@ -185,7 +186,7 @@ def test_interrupted_run_leaves_no_half_written_report(tmp_path, monkeypatch, sc
     monkeypatch.setattr(report.ReportWriter, "figure", boom)
     with pytest.raises(KeyboardInterrupt):
         suite.build_report("paper", scenarios[:1], res, 1.0, out, ["pads"])
-    assert json.loads((out / "report.json").read_text()) == {"old": True}
+    assert json.loads((out / "report.json").read_text()) == old
     assert [p.name for p in tmp_path.iterdir()] == ["paper"]  # no temp dir left behind
 
 

@@ -73,6 +73,20 @@ pub fn core_err(py: Python<'_>, e: Error) -> PyErr {
             ],
         ),
         Error::Simulation { t, .. } => ("SimulationError", vec![("t", o(py, t))]),
+        Error::OutOfRange {
+            what,
+            index,
+            value,
+            bound,
+        } => (
+            "RangeError",
+            vec![
+                ("what", o(py, what.clone())),
+                ("index", o(py, index)),
+                ("value", o(py, value)),
+                ("bound", o(py, bound)),
+            ],
+        ),
         _ => ("DualArmError", vec![]),
     };
     let build = || -> PyResult<PyErr> {
@@ -116,10 +130,20 @@ pub fn read_vec(
 ) -> PyResult<()> {
     let len = out.len();
     if let Some(src) = contiguous_f64(obj) {
+        // exact float64 ndarrays: the hot path of the control loop
         if src.len() != len {
             return Err(dim_err(py, name, len, src.len()));
         }
         out.copy_from_slice(src);
+    } else if let Some(kind) = refused_kind(obj) {
+        return Err(core_err(
+            py,
+            Error::Dimension {
+                what: format!("{name} (expected real numbers, got {kind})"),
+                expected: len,
+                got: 0,
+            },
+        ));
     } else if let Ok(arr) = obj.extract::<PyReadonlyArray1<'_, f64>>() {
         let a = arr.as_array();
         if a.len() != len {
@@ -154,6 +178,43 @@ pub fn read_vec(
     dualarm_core::error::check_finite(name, out).py_err(py)
 }
 
+/// What an argument is when it must be refused rather than coerced: a masked array (its mask
+/// would be ignored), a bool or complex array, or a list or tuple holding a bool or a complex.
+fn refused_kind(obj: &Bound<'_, PyAny>) -> Option<String> {
+    if obj.hasattr("mask").unwrap_or(false) {
+        return Some("a masked array".into());
+    }
+    if let Ok(dtype) = obj.getattr("dtype") {
+        let kind: String = dtype
+            .getattr("kind")
+            .and_then(|k| k.extract())
+            .unwrap_or_default();
+        return match kind.as_str() {
+            "f" | "i" | "u" => None,
+            "b" => Some("a bool array".into()),
+            "c" => Some("a complex array".into()),
+            _ => Some(format!("an array of dtype {dtype}")),
+        };
+    }
+    if obj.is_instance_of::<pyo3::types::PyList>() || obj.is_instance_of::<pyo3::types::PyTuple>() {
+        for x in obj.try_iter().ok()?.flatten() {
+            if x.is_instance_of::<pyo3::types::PyBool>() {
+                return Some("a bool".into());
+            }
+            if x.is_instance_of::<pyo3::types::PyComplex>() {
+                return Some("a complex number".into());
+            }
+        }
+    }
+    None
+}
+
+/// A finite scalar argument, or `NonFiniteError` naming it.
+pub fn finite(py: Python<'_>, name: &str, x: f64) -> PyResult<f64> {
+    dualarm_core::error::check_finite(name, &[x]).py_err(py)?;
+    Ok(x)
+}
+
 /// The data of a C-contiguous 1-D float64 ndarray, read without rust-numpy's borrow
 /// registry (which costs ~0.4 us per array, most of a control step's budget); `None` for
 /// anything else (lists, other dtypes, strided views), which take the checked path.
@@ -162,6 +223,9 @@ pub fn read_vec(
 /// a mutable borrow of any Python array, so nothing can write the buffer while we copy it.
 pub fn contiguous_f64<'a>(obj: &'a Bound<'_, PyAny>) -> Option<&'a [f64]> {
     let arr = obj.cast::<PyArray1<f64>>().ok()?;
+    if !obj.is_exact_instance_of::<PyArray1<f64>>() {
+        return None; // subclasses (masked arrays) take the checked path
+    }
     if !arr.is_c_contiguous() {
         return None;
     }

@@ -19,7 +19,9 @@ pub(crate) type Arrays3<'py> = (
     Bound<'py, PyArray1<f64>>,
 );
 
-use crate::convert::{mat_to_py, vec_arg, vec_to_py, IntoPy};
+use crate::convert::{finite, mat_to_py, vec_arg, vec_to_py, IntoPy};
+use dualarm_core::control::{BOUND_POSITION, BOUND_RATE};
+use dualarm_core::error::check_bound;
 
 /// A physical model loaded from JSON: two arms, the object, the contact, the reference grasp.
 #[pyclass(name = "Model", module = "dualarm._core", frozen)]
@@ -120,10 +122,14 @@ pub struct PyArm {
 
 impl PyArm {
     fn q(&self, py: Python<'_>, q: &Bound<'_, PyAny>) -> PyResult<Vec<f64>> {
-        vec_arg(py, q, "q", self.arm.n())
+        let q = vec_arg(py, q, "q", self.arm.n())?;
+        check_bound("q", &q, BOUND_POSITION).py_err(py)?;
+        Ok(q)
     }
     fn qd(&self, py: Python<'_>, qd: &Bound<'_, PyAny>) -> PyResult<Vec<f64>> {
-        vec_arg(py, qd, "qd", self.arm.n())
+        let qd = vec_arg(py, qd, "qd", self.arm.n())?;
+        check_bound("qd", &qd, BOUND_RATE).py_err(py)?;
+        Ok(qd)
     }
 }
 
@@ -245,6 +251,7 @@ impl PyArm {
         q: &Bound<'py, PyAny>,
         pad_mass: f64,
     ) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let pad_mass = finite(py, "pad_mass", pad_mass)?;
         let q = self.q(py, q)?;
         let mut m = DMatrix::zeros(self.arm.n(), self.arm.n());
         self.arm.mass_matrix_into(&q, pad_mass, &mut m);
@@ -260,6 +267,7 @@ impl PyArm {
         qd: &Bound<'py, PyAny>,
         pad_mass: f64,
     ) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let pad_mass = finite(py, "pad_mass", pad_mass)?;
         let (q, qd) = (self.q(py, q)?, self.qd(py, qd)?);
         let mut h = vec![0.0; self.arm.n()];
         self.arm.bias_into(&q, &qd, pad_mass, &mut h);
@@ -279,6 +287,8 @@ impl PyArm {
         pad_mass: f64,
         substeps: usize,
     ) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let dt = finite(py, "dt", dt)?;
+        let pad_mass = finite(py, "pad_mass", pad_mass)?;
         let n = self.arm.n();
         let mut q = self.q(py, q0)?;
         let tau = tau.as_array();
@@ -318,6 +328,22 @@ impl PyArm {
             }
         }
         Ok(mat_to_py(py, &out))
+    }
+
+    /// Joint torques `J(q)^T f` (`n`, N m) that balance the force `f` (2, N, world) the tip
+    /// exerts (the static part of eq. 1).
+    fn jacobian_transpose_times<'py>(
+        &self,
+        py: Python<'py>,
+        q: &Bound<'py, PyAny>,
+        f: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let q = self.q(py, q)?;
+        let f = vec_arg(py, f, "f", 2)?;
+        let mut out = vec![0.0; self.arm.n()];
+        self.arm
+            .jacobian_transpose_times(&q, [f[0], f[1]], &mut out);
+        Ok(vec_to_py(py, &out))
     }
 
     /// Manipulability `w = sqrt(det(J J^T))` of the tip position rows, m^2.
@@ -441,34 +467,55 @@ impl PyObjectModel {
     }
 
     /// Grasp matrix `W` (`3 x 2m`) at orientation `theta` (rad), eq. (4).
-    fn grasp_matrix<'py>(&self, py: Python<'py>, theta: f64) -> Bound<'py, PyArray2<f64>> {
-        mat_to_py(py, &self.w(theta))
+    fn grasp_matrix<'py>(
+        &self,
+        py: Python<'py>,
+        theta: f64,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let theta = finite(py, "theta", theta)?;
+        Ok(mat_to_py(py, &self.w(theta)))
     }
     /// `W^+ = W^T (W W^T)^-1` (`2m x 3`), eq. (3).
-    fn grasp_pinv<'py>(&self, py: Python<'py>, theta: f64) -> Bound<'py, PyArray2<f64>> {
+    fn grasp_pinv<'py>(&self, py: Python<'py>, theta: f64) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let theta = finite(py, "theta", theta)?;
         let w = self.w(theta);
         let mut p = DMatrix::zeros(w.ncols(), 3);
         self.obj.grasp_pinv_into(&w, &mut p);
-        mat_to_py(py, &p)
+        Ok(mat_to_py(py, &p))
     }
     /// Internal-force basis `B` (`2m x k`, `W B = 0`), eq. (5).
-    fn internal_basis<'py>(&self, py: Python<'py>, theta: f64) -> Bound<'py, PyArray2<f64>> {
+    fn internal_basis<'py>(
+        &self,
+        py: Python<'py>,
+        theta: f64,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let theta = finite(py, "theta", theta)?;
         let mut b = DMatrix::zeros(2 * self.obj.m(), self.obj.n_internal());
         self.obj.internal_basis_into(theta, &mut b);
-        mat_to_py(py, &b)
+        Ok(mat_to_py(py, &b))
     }
     /// `B_perp`: orthonormal basis of `range(W^T)` (`2m x 3`).
-    fn complement_basis<'py>(&self, py: Python<'py>, theta: f64) -> Bound<'py, PyArray2<f64>> {
+    fn complement_basis<'py>(
+        &self,
+        py: Python<'py>,
+        theta: f64,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let theta = finite(py, "theta", theta)?;
         let w = self.w(theta);
         let mut b = DMatrix::zeros(w.ncols(), 3);
         self.obj.complement_basis_into(&w, &mut b);
-        mat_to_py(py, &b)
+        Ok(mat_to_py(py, &b))
     }
     /// Contact Jacobian `J_o` (`2m x 3`, = `W^T`), eq. (6).
-    fn contact_jacobian<'py>(&self, py: Python<'py>, theta: f64) -> Bound<'py, PyArray2<f64>> {
+    fn contact_jacobian<'py>(
+        &self,
+        py: Python<'py>,
+        theta: f64,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let theta = finite(py, "theta", theta)?;
         let mut j = DMatrix::zeros(2 * self.obj.m(), 3);
         self.obj.contact_jacobian_into(theta, &mut j);
-        mat_to_py(py, &j)
+        Ok(mat_to_py(py, &j))
     }
     /// `J_o_dot` (`2m x 3`) at `theta` with rate `theta_dot`, eq. (10).
     fn contact_jacobian_dot<'py>(
@@ -476,10 +523,23 @@ impl PyObjectModel {
         py: Python<'py>,
         theta: f64,
         theta_dot: f64,
-    ) -> Bound<'py, PyArray2<f64>> {
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let theta = finite(py, "theta", theta)?;
+        let theta_dot = finite(py, "theta_dot", theta_dot)?;
         let mut j = DMatrix::zeros(2 * self.obj.m(), 3);
         self.obj.contact_jacobian_dot_into(theta, theta_dot, &mut j);
-        mat_to_py(py, &j)
+        Ok(mat_to_py(py, &j))
+    }
+    /// Inward unit normals of the two contacts (2 x 2, one row each, world frame) at
+    /// orientation `theta` (rad): the directions of the compressive forces on the object.
+    fn contact_normals<'py>(
+        &self,
+        py: Python<'py>,
+        theta: f64,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let theta = finite(py, "theta", theta)?;
+        let nu = self.obj.contact_normals(theta);
+        Ok(mat_to_py(py, &DMatrix::from_fn(2, 2, |i, j| nu[i][j])))
     }
     /// World contact points (2 x 2) of pose `phi`, pushed inward by `depth` (m, default 0).
     #[pyo3(signature = (phi, depth = 0.0))]
@@ -489,6 +549,7 @@ impl PyObjectModel {
         phi: &Bound<'py, PyAny>,
         depth: f64,
     ) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let depth = finite(py, "depth", depth)?;
         let phi = vec_arg(py, phi, "phi", 3)?;
         let p = self.obj.contact_points(&phi, depth);
         Ok(mat_to_py(py, &DMatrix::from_fn(2, 2, |i, j| p[i][j])))

@@ -228,6 +228,17 @@ impl Arm {
         }
     }
 
+    /// Joint torques `J(q)^T f` (N m) that balance a force `f` (N, world) exerted by the tip
+    /// (the static part of eq. 1: `tau = ... + J^T f`, `f` the force on the object).
+    pub fn jacobian_transpose_times(&self, q: &[f64], f: [f64; 2], out: &mut [f64]) {
+        let n = self.n();
+        let mut j = DMatrix::zeros(2, n);
+        self.jacobian_into(q, &mut j);
+        for k in 0..n {
+            out[k] = j[(0, k)] * f[0] + j[(1, k)] * f[1];
+        }
+    }
+
     /// Joint accelerations of the free arm (no object, no contact): `q_dd = M^-1 (tau - h)`
     /// (eq. 1 with `f = 0`), rad/s^2, for the tip point mass `pad_mass` (kg). Returns `false`
     /// (and leaves `out` unspecified) when `M` does not factor.

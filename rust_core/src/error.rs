@@ -62,6 +62,19 @@ pub enum Error {
         /// Index of the first non-finite entry.
         index: usize,
     },
+    /// A finite value beyond the documented plausibility bound of its kind (a sensor glitch or
+    /// a unit error that would drive the controller to absurd torques).
+    #[error("{what}[{index}] = {value:e}: beyond the plausible bound +-{bound:e}")]
+    OutOfRange {
+        /// Name of the vector, e.g. `measurement.q`.
+        what: String,
+        /// Index of the first offending entry.
+        index: usize,
+        /// Its value.
+        value: f64,
+        /// The bound, in the vector's unit.
+        bound: f64,
+    },
     /// A vector or matrix has the wrong size.
     #[error("{what}: expected {expected} values, got {got}")]
     Dimension {
@@ -91,6 +104,19 @@ pub fn check_finite(what: &str, v: &[f64]) -> Result<()> {
         Some(index) => Err(Error::NonFinite {
             what: what.to_string(),
             index,
+        }),
+        None => Ok(()),
+    }
+}
+
+/// Check that every entry of `v` lies within `+-bound`; `what` names the vector in the error.
+pub fn check_bound(what: &str, v: &[f64], bound: f64) -> Result<()> {
+    match v.iter().position(|x| x.abs() > bound) {
+        Some(index) => Err(Error::OutOfRange {
+            what: what.to_string(),
+            index,
+            value: v[index],
+            bound,
         }),
         None => Ok(()),
     }

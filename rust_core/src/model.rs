@@ -785,19 +785,97 @@ fn join(path: &str, key: &str) -> String {
 }
 
 fn parse_json(text: &str, file: &str) -> Result<Value> {
-    serde_json::from_str(text).map_err(|e| Error::Json {
+    // A UTF-8 byte-order mark (some editors write one) is not part of the JSON text.
+    let text = text.strip_prefix('\u{feff}').unwrap_or(text);
+    let json_err = |e: serde_json::Error| Error::Json {
         file: file.to_string(),
         line: e.line(),
         column: e.column(),
         reason: e.to_string(),
-    })
+    };
+    // Duplicate keys would silently keep the last value: refuse them (with their position).
+    let mut de = serde_json::Deserializer::from_str(text);
+    serde::de::Deserializer::deserialize_any(&mut de, NoDuplicateKeys).map_err(json_err)?;
+    serde_json::from_str(text).map_err(json_err)
 }
 
+/// A visitor that walks a JSON document and fails on the first object with a repeated key.
+struct NoDuplicateKeys;
+
+impl<'de> serde::de::Visitor<'de> for NoDuplicateKeys {
+    type Value = ();
+    fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+        f.write_str("a JSON value")
+    }
+    fn visit_map<A: serde::de::MapAccess<'de>>(
+        self,
+        mut map: A,
+    ) -> std::result::Result<(), A::Error> {
+        let mut seen = std::collections::HashSet::new();
+        while let Some(key) = map.next_key::<String>()? {
+            if !seen.insert(key.clone()) {
+                return Err(serde::de::Error::custom(format!("duplicate key {key:?}")));
+            }
+            map.next_value_seed(NoDuplicateKeys)?;
+        }
+        Ok(())
+    }
+    fn visit_seq<A: serde::de::SeqAccess<'de>>(
+        self,
+        mut seq: A,
+    ) -> std::result::Result<(), A::Error> {
+        while seq.next_element_seed(NoDuplicateKeys)?.is_some() {}
+        Ok(())
+    }
+    fn visit_bool<E>(self, _: bool) -> std::result::Result<(), E> {
+        Ok(())
+    }
+    fn visit_i64<E>(self, _: i64) -> std::result::Result<(), E> {
+        Ok(())
+    }
+    fn visit_u64<E>(self, _: u64) -> std::result::Result<(), E> {
+        Ok(())
+    }
+    fn visit_f64<E>(self, _: f64) -> std::result::Result<(), E> {
+        Ok(())
+    }
+    fn visit_str<E>(self, _: &str) -> std::result::Result<(), E> {
+        Ok(())
+    }
+    fn visit_unit<E>(self) -> std::result::Result<(), E> {
+        Ok(())
+    }
+}
+
+impl<'de> serde::de::DeserializeSeed<'de> for NoDuplicateKeys {
+    type Value = ();
+    fn deserialize<D: serde::Deserializer<'de>>(self, d: D) -> std::result::Result<(), D::Error> {
+        d.deserialize_any(self)
+    }
+}
+
+/// Largest model or scenario file read, bytes (a bigger one, or a device like `/dev/zero`,
+/// is refused with a named error instead of being read until memory runs out).
+pub const MAX_FILE_BYTES: u64 = 16 << 20;
+
 fn read_file(path: &Path) -> Result<String> {
-    std::fs::read_to_string(path).map_err(|e| Error::Io {
+    use std::io::Read;
+    let io = |reason: String| Error::Io {
         file: path.display().to_string(),
-        reason: e.to_string(),
-    })
+        reason,
+    };
+    let f = std::fs::File::open(path).map_err(|e| io(e.to_string()))?;
+    let mut bytes = Vec::new();
+    f.take(MAX_FILE_BYTES + 1)
+        .read_to_end(&mut bytes)
+        .map_err(|e| io(e.to_string()))?;
+    if bytes.len() as u64 > MAX_FILE_BYTES {
+        return Err(io(format!(
+            "larger than {} MiB: not a model or scenario file",
+            MAX_FILE_BYTES >> 20
+        )));
+    }
+    String::from_utf8(bytes).map_err(|e| io(format!("not UTF-8 text ({e})")))
 }
 
 impl Model {
@@ -962,6 +1040,32 @@ mod tests {
                 assert!(reason.contains("tip_velocity_feedback"), "{reason}");
             }
             other => panic!("expected a model error, got {other:?}"),
+        }
+    }
+
+    #[test]
+    fn duplicate_keys_are_refused_with_their_line() {
+        let text = PAPER.replacen("\"mass\": 2.0", "\"mass\": 2.0, \"mass\": 3.0", 1);
+        match Model::from_json_str(&text, "dup.json") {
+            Err(Error::Json { reason, line, .. }) => {
+                assert!(reason.contains("duplicate key \"mass\""), "{reason}");
+                assert!(line > 1);
+            }
+            other => panic!("expected a JSON error, got {other:?}"),
+        }
+    }
+
+    #[test]
+    fn a_byte_order_mark_is_accepted() {
+        let m = Model::from_json_str(&format!("\u{feff}{PAPER}"), "bom.json").unwrap();
+        assert_eq!(m.name, "paper");
+    }
+
+    #[test]
+    fn an_endless_file_is_refused_by_size() {
+        match Model::load("/dev/zero") {
+            Err(Error::Io { reason, .. }) => assert!(reason.contains("larger than"), "{reason}"),
+            other => panic!("expected an I/O error, got {other:?}"),
         }
     }
 

@@ -49,6 +49,14 @@ impl Object {
         [[1.0, 0.0], [-1.0, 0.0]]
     }
 
+    /// Inward unit normals `nu_i = R(theta) nu_b,i` of the two contacts in the world frame at
+    /// orientation `theta` (rad): the directions of the compressive normal forces on the object.
+    pub fn contact_normals(&self, theta: f64) -> [[f64; 2]; 2] {
+        let (s, c) = theta.sin_cos();
+        self.body_normals()
+            .map(|n| [c * n[0] - s * n[1], s * n[0] + c * n[1]])
+    }
+
     /// World offsets `r_i = R(theta) d_i` of the contacts from the object centre, m.
     pub fn contact_offsets(&self, theta: f64) -> [[f64; 2]; 2] {
         let (s, c) = theta.sin_cos();

@@ -87,6 +87,9 @@ pub struct ClosedChain {
     xs: Vec<f64>,
     vs: Vec<f64>,
     acc: Vec<f64>,
+    saved_x: Vec<f64>,
+    saved_v: Vec<f64>,
+    saved_tau: Vec<f64>,
 }
 
 /// The torque-independent part of one evaluation (see `ClosedChain::prepare`).
@@ -155,6 +158,9 @@ impl ClosedChain {
             xs: vec![0.0; nt],
             vs: vec![0.0; nt],
             acc: vec![0.0; nt],
+            saved_x: vec![0.0; nt],
+            saved_v: vec![0.0; nt],
+            saved_tau: vec![0.0; ns[0] + ns[1]],
         })
     }
 
@@ -465,10 +471,29 @@ impl ClosedChain {
     }
 
     /// One control period under torque `tau` (held): `substeps` RK4 steps, projection, and
-    /// the contact forces at the new state with this torque (what the sensor reads next).
+    /// the contact forces at the new state with this torque (what the sensor reads next). A
+    /// refused torque or a failed period (an error) leaves the plant as it was before the call.
     pub fn step(&mut self, tau: &[f64]) -> Result<()> {
         check_len("tau", tau, self.nq())?;
         check_finite("tau", tau)?;
+        self.saved_x.copy_from_slice(&self.x);
+        self.saved_v.copy_from_slice(&self.v);
+        self.saved_tau.copy_from_slice(&self.tau);
+        let (t0, projections) = (self.t, self.projections);
+        let r = self.advance(tau);
+        if r.is_err() {
+            // a failed period leaves the plant at the state it started from; the evaluation
+            // there (and the factors stage 0 reuses) is redone from that state
+            self.x.copy_from_slice(&self.saved_x);
+            self.v.copy_from_slice(&self.saved_v);
+            self.tau.copy_from_slice(&self.saved_tau);
+            (self.t, self.projections) = (t0, projections);
+            self.refresh_contacts();
+        }
+        r
+    }
+
+    fn advance(&mut self, tau: &[f64]) -> Result<()> {
         self.tau.copy_from_slice(tau);
         let h = self.dt / self.substeps as f64;
         for _ in 0..self.substeps {

@@ -191,3 +191,28 @@ fn free_rk4_conserves_energy_without_torque_and_follows_the_work_with_one() {
     approx::assert_relative_eq!(arm.kinetic_energy(&q, &qd, 0.0), work, max_relative = 1e-8);
     assert!(work > 1e-3, "the arm moved: work {work}");
 }
+
+/// `J^T f` is the virtual work of `f` at the tip: `(J^T f) . dq = f . dp` by finite differences.
+#[test]
+fn jacobian_transpose_times_is_the_virtual_work_of_the_tip_force() {
+    let m = dualarm_core::model::Model::from_json_str(
+        include_str!("../../models/paper.json"),
+        "paper.json",
+    )
+    .unwrap();
+    let arm = dualarm_core::arm::Arm::new(m.arms[1].clone());
+    let q = [0.4, -1.1, 2.0];
+    let f = [3.0, -7.0];
+    let mut tau = [0.0; 3];
+    arm.jacobian_transpose_times(&q, f, &mut tau);
+    let h = 1e-6;
+    for k in 0..3 {
+        let mut qp = q;
+        let mut qm = q;
+        qp[k] += h;
+        qm[k] -= h;
+        let (tp, tm) = (arm.tip(&qp), arm.tip(&qm));
+        let work = f[0] * (tp[0] - tm[0]) / (2.0 * h) + f[1] * (tp[1] - tm[1]) / (2.0 * h);
+        approx::assert_relative_eq!(tau[k], work, epsilon = 1e-8);
+    }
+}

@@ -395,3 +395,34 @@ fn reset_clears_integrators() {
     ctrl.step(&meas, &mut b, &mut diag).unwrap();
     assert_eq!(a, b);
 }
+
+/// A refused step leaves the controller as it was: after a measurement that overflows the
+/// torques (finite, huge forces) or one beyond the plausibility bounds, the next valid step
+/// equals a fresh controller's to the bit.
+#[test]
+fn refused_steps_leave_the_controller_untouched() {
+    for name in ["paper_rac.json", "paper_impedance.json"] {
+        let s = scenario(name);
+        let mut rng = Lcg(7);
+        let good = random_measurement(&s, &mut rng);
+        let n = good.q.len();
+        let mut fresh = control::from_scenario(&s);
+        let mut used = control::from_scenario(&s);
+        let (mut t1, mut t2) = (vec![0.0; n], vec![0.0; n]);
+        let mut d = Diagnostics::zeros(&s.model);
+        let mut huge = good.clone();
+        huge.f.iter_mut().for_each(|f| *f = 1e300); // finite, overflows the torques
+        let mut glitch = good.clone();
+        glitch.phi[0] = 1e6; // a 1e6 m sensor glitch
+        for bad in [&huge, &glitch] {
+            let err = used.step(bad, &mut t2, &mut d).unwrap_err();
+            assert!(
+                matches!(err, Error::NonFinite { .. } | Error::OutOfRange { .. }),
+                "{name}: {err}"
+            );
+        }
+        fresh.step(&good, &mut t1, &mut d).unwrap();
+        used.step(&good, &mut t2, &mut d).unwrap();
+        assert_eq!(t1, t2, "{name}: state changed by refused steps");
+    }
+}

@@ -223,3 +223,32 @@ proptest! {
         assert_abs_diff_eq!((ra - rb).amax(), 0.0, epsilon = 1e-10);
     }
 }
+
+/// The world contact normals point inward, opposite each other, along the object's x axis,
+/// and the internal-force basis of the point grasp lies along them.
+#[test]
+fn contact_normals_point_inward_along_the_object_axis() {
+    let m = dualarm_core::model::Model::from_json_str(
+        include_str!("../../models/paper.json"),
+        "paper.json",
+    )
+    .unwrap();
+    let obj = dualarm_core::object::Object::new(m.object.clone());
+    for theta in [0.0, 0.7, -2.5] {
+        let nu = obj.contact_normals(theta);
+        approx::assert_relative_eq!(nu[0][0], theta.cos(), epsilon = 1e-15);
+        approx::assert_relative_eq!(nu[0][1], theta.sin(), epsilon = 1e-15);
+        approx::assert_relative_eq!(nu[1][0], -nu[0][0], epsilon = 1e-15);
+        approx::assert_relative_eq!(nu[1][1], -nu[0][1], epsilon = 1e-15);
+        // each normal points from its contact point towards the centre
+        let p = obj.contact_points(&[0.0, 0.0, theta], 0.0);
+        for i in 0..2 {
+            assert!(-(p[i][0] * nu[i][0] + p[i][1] * nu[i][1]) > 0.0);
+        }
+        let mut b = nalgebra::DMatrix::zeros(4, 1);
+        obj.internal_basis_into(theta, &mut b);
+        let dot = b[(0, 0)] * nu[0][0] + b[(1, 0)] * nu[0][1];
+        let norm = (b[(0, 0)].powi(2) + b[(1, 0)].powi(2)).sqrt();
+        approx::assert_relative_eq!(dot, norm, epsilon = 1e-12);
+    }
+}

@@ -207,3 +207,22 @@ fn paper_run_projection_count_and_residual() {
     );
     assert!(worst < 1e-9);
 }
+
+/// A failed period (a finite torque that blows the state up) is an error and leaves the plant
+/// exactly where it was; the next sane period then matches a plant that never saw it.
+#[test]
+fn a_failed_period_leaves_the_plant_untouched() {
+    let s = scenario();
+    let mut used = initial_plant(&s).unwrap();
+    let mut fresh = initial_plant(&s).unwrap();
+    let n = used.tau.len();
+    let (x0, v0, t0) = (used.x.clone(), used.v.clone(), used.t);
+    assert!(used.step(&vec![1e300; n]).is_err());
+    assert!(used.step(&vec![f64::NAN; n]).is_err());
+    assert_eq!((used.x.clone(), used.v.clone(), used.t), (x0, v0, t0));
+    let tau = vec![0.3; n];
+    used.step(&tau).unwrap();
+    fresh.step(&tau).unwrap();
+    assert_eq!(used.x, fresh.x);
+    assert_eq!(used.v, fresh.v);
+}

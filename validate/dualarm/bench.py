@@ -171,6 +171,6 @@ def write_json(res: dict, path: Path) -> None:
     """Write the results atomically."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(json.dumps(res, indent=2))
-    tmp.replace(path)
+    from dualarm.staging import write_file_atomic
+
+    write_file_atomic(path, lambda p: p.write_text(json.dumps(res, indent=2)))

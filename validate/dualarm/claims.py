@@ -9,6 +9,9 @@
   of the paper's own scenario only (``w_gain_min`` in its budgets), since it mixes in the
   object's path;
 - null velocity tracking: ``max |n_dot - n_dot_d| / max |n_dot_d|`` after ``null_from``.
+
+A run shorter than a claim's window (``V_I_settle_time``, ``null_from``) does not test that
+claim: it is left out rather than failed.
 """
 
 from __future__ import annotations
@@ -51,13 +54,14 @@ def l4_checks(
     vid = np.abs(tr["V_Id"][:, 0])
     rel = np.abs(tr["V_I"][:, 0] - tr["V_Id"][:, 0]) / np.maximum(vid, 1e-12)
     mask = tr["t"] >= b["V_I_settle_time"] - 1e-12
-    add(
-        "V_I within 1%",
-        float(np.max(rel[mask])) if mask.any() else float("nan"),
-        b["V_I_settle"],
-        "",
-        f"max |V_I - V_Id| / V_Id after {b['V_I_settle_time']} s",
-    )
+    if mask.any():  # a run shorter than the settle time does not test this claim
+        add(
+            "V_I within 1%",
+            float(np.max(rel[mask])),
+            b["V_I_settle"],
+            "",
+            f"max |V_I - V_Id| / V_Id after {b['V_I_settle_time']} s",
+        )
     add("final V_I", float(rel[-1]), b["final_V_I"], "", "|V_I - V_Id| / V_Id at t_end")
     add(
         "min penetration",
@@ -98,6 +102,8 @@ def l4_checks(
                 kind="min",
             )
     mask = tr["t"] >= b["null_from"] - 1e-12
+    if not mask.any():  # a run shorter than null_from does not test this claim
+        return checks
     scale_nd = float(np.max(np.abs(tr["n_dot_d"]))) or 1.0
     trk = float(np.max(np.abs(tr["n_dot"][mask] - tr["n_dot_d"][mask]))) / scale_nd
     add(

@@ -1,7 +1,10 @@
 """Command line: ``dualarm validate | simulate | sweep | sensitivity | report | mjcf | bench``.
 
-Exit codes: 0 when every check passes, 1 when a check fails, 2 for bad input (unreadable or
-invalid file, unknown suite or variant), with the reason on stderr.
+Exit codes: 0 when every gating check passes; 1 when one fails (a plant that diverges or goes
+unstable in any level is such a failure, reported); 2 for bad input or an environment error
+(unreadable, invalid or unknown-key file, unknown suite or variant, unwritable output, full
+disk), one line on stderr naming the path and the cause; 130 when interrupted (SIGINT or
+SIGTERM), outputs left as they were.
 """
 
 from __future__ import annotations
@@ -12,15 +15,14 @@ from pathlib import Path
 
 from dualarm.errors import DualArmError
 
-EXIT_OK, EXIT_FAIL, EXIT_INPUT = 0, 1, 2
+EXIT_OK, EXIT_FAIL, EXIT_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
 
 
 def _write_atomic(path: Path, text: str) -> None:
     """Write ``text`` to ``path`` through a temporary file and a rename (never half-written)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(text)
-    tmp.replace(path)
+    from dualarm.staging import write_file_atomic
+
+    write_file_atomic(path, lambda p: p.write_text(text))
 
 
 def cmd_mjcf(args: argparse.Namespace) -> int:
@@ -49,6 +51,11 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     import dualarm
     from dualarm.report import save_trace
 
+    out = Path(args.output)
+    if out.suffix != ".npz":
+        raise ValueError(f"{out}: a trace is written as .npz (got {out.suffix or 'no suffix'!r})")
+    if out.is_dir():
+        raise IsADirectoryError(21, "Is a directory", str(out))
     s = dualarm.load_scenario(args.scenario)
     if args.plant == "rust":
         tr = dualarm.simulate(s)
@@ -56,11 +63,9 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         from dualarm.mujoco_plant import run_mujoco
 
         tr = run_mujoco(s, args.variant)
-    out = Path(args.output)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{out.stem}.tmp.npz")
-    save_trace(tmp, tr)
-    tmp.replace(out)
+    from dualarm.staging import write_file_atomic
+
+    write_file_atomic(out, lambda p: save_trace(p, tr))
     e = tr["e"][-1] if len(tr["t"]) else [float("nan")] * 3
     print(
         f"{s.name} on {args.plant}{'' if args.plant == 'rust' else '-' + args.variant}: "
@@ -84,6 +89,10 @@ def cmd_bench(args: argparse.Namespace) -> int:
     """Measure the performance figures and their targets."""
     from dualarm import bench
 
+    if args.json:
+        from dualarm.staging import check_parent
+
+        check_parent(Path(args.json))  # before the bench runs, not after
     res = bench.run(
         args.repeats,
         with_suite=not args.no_suite,
@@ -101,6 +110,12 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
     if args.samples < 1 or args.jobs < 1:
         raise ValueError(f"--samples = {args.samples}, --jobs = {args.jobs}: must be >= 1")
+    from dualarm.staging import check_replaceable
+
+    check_replaceable(Path(args.out), "sweep")
+    import dualarm
+
+    dualarm.load_scenario(args.scenario)  # a base the loader refuses is bad input (exit 2)
     ranges = sweep.load_ranges(Path(args.ranges)) if args.ranges else None
     doc = sweep.run(
         Path(args.scenario),
@@ -134,6 +149,9 @@ def cmd_sensitivity(args: argparse.Namespace) -> int:
             raise ValueError(f"--classes: unknown {bad}; expected some of {sorted(known)}")
         classes = [c for c in classes if c[0] in want]
     sizes = tuple(float(x) for x in args.sizes.split(",")) if args.sizes else sensitivity.SIZES
+    from dualarm.staging import check_replaceable
+
+    check_replaceable(Path(args.out), "sensitivity")
     doc = sensitivity.run(
         files,
         classes,
@@ -164,7 +182,13 @@ def cmd_schema(args: argparse.Namespace) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the ``dualarm`` command."""
-    p = argparse.ArgumentParser(prog="dualarm", description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(
+        prog="dualarm",
+        description=__doc__.splitlines()[0],
+        epilog="exit codes: 0 pass; 1 a gating check failed; 2 bad input or environment error "
+        "(one line naming the path and the cause); 130 interrupted (SIGINT, SIGTERM)",
+    )
+    p.add_argument("--debug", action="store_true", help="show tracebacks of errors")
     sub = p.add_subparsers(dest="command", required=True)
 
     g = sub.add_parser("mjcf", help="generate the MuJoCo XML of a model file")
@@ -237,21 +261,62 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, turned into an interruption so that every writer cleans up on the way out."""
+
+
+def _on_sigterm(signum, frame) -> None:
+    raise Terminated()
+
+
+def _one_line(e: BaseException) -> str:
+    """An error as one line naming the path and the cause."""
+    if isinstance(e, OSError) and e.filename is not None:
+        cause = e.strerror or type(e).__name__
+        return f"{e.filename}: {cause}"
+    return " ".join(str(e).split()) or type(e).__name__
+
+
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of the ``dualarm`` console script; returns the exit code."""
+    """Entry point of the ``dualarm`` console script; returns the exit code (module doc):
+    0 pass, 1 a gating check failed, 2 bad input or an environment error (one line on
+    stderr naming the path and the cause; ``--debug`` adds the traceback), 130 interrupted
+    (SIGINT or SIGTERM; outputs are left as they were)."""
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
     except SystemExit as e:  # argparse exits 2 on bad usage, 0 on --help
         return int(e.code or 0)
+    debug = bool(getattr(args, "debug", False))
+    import signal
+    import threading
+
+    previous = None
+    if threading.current_thread() is threading.main_thread():
+        previous = signal.signal(signal.SIGTERM, _on_sigterm)
     try:
         return int(args.func(args))
-    except (DualArmError, FileNotFoundError, ValueError) as e:
-        print(f"dualarm: error: {e}", file=sys.stderr)
+    except (DualArmError, ValueError, OSError) as e:
+        if debug:
+            raise
+        print(f"dualarm: error: {_one_line(e)}", file=sys.stderr)
         return EXIT_INPUT
-    except KeyboardInterrupt:
-        print("dualarm: interrupted", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as e:
+        what = "terminated" if isinstance(e, Terminated) else "interrupted"
+        print(f"dualarm: {what}", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except Exception as e:  # a bug: still one line, and an exit code that says "not a pass"
+        if debug:
+            raise
+        print(
+            f"dualarm: internal error ({type(e).__name__}: {_one_line(e)}); "
+            "run with --debug for the traceback",
+            file=sys.stderr,
+        )
+        return EXIT_INPUT
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":

@@ -26,6 +26,11 @@ class NonFiniteError(DualArmError, ValueError):
     """A NaN or infinite value where a finite one is required; ``what`` and ``index``."""
 
 
+class RangeError(DualArmError, ValueError):
+    """A finite value beyond its documented plausibility bound (e.g. a 1e6 m sensor glitch);
+    ``what``, ``index``, ``value``, ``bound``."""
+
+
 class DimensionError(DualArmError, ValueError):
     """An array has the wrong shape or length; ``what``, ``expected``, ``got``."""
 

@@ -420,11 +420,12 @@ def _diverged(ctrl, v, n: int) -> bool:
     )
 
 
-def inward_normals(theta) -> np.ndarray:
-    """Inward unit normals ``nu_1 = +x_obj``, ``nu_2 = -x_obj`` (world) at orientation(s)
-    ``theta``: shape ``(2, 2)`` for a scalar, ``(2, N, 2)`` for an array."""
-    u = np.stack([np.cos(theta), np.sin(theta)], axis=-1)
-    return np.stack([u, -u])
+def inward_normals(model, theta) -> np.ndarray:
+    """Inward unit normals of the two contacts (world) at orientations ``theta`` (array, rad),
+    shape ``(2, N, 2)``, from the Rust object model (:meth:`dualarm.Object.contact_normals`)."""
+    th = np.atleast_1d(np.asarray(theta, dtype=float))
+    nu = np.array([model.object.contact_normals(float(x)) for x in th]).reshape(len(th), 2, 2)
+    return nu.transpose(1, 0, 2)
 
 
 def contact_realism(tr: dict, model) -> dict[str, np.ndarray]:
@@ -439,7 +440,7 @@ def contact_realism(tr: dict, model) -> dict[str, np.ndarray]:
     if n == 0:
         return {"cone_use": cone, "slip": slip}
     th = tr["phi"][:, 2]
-    nu = inward_normals(th)
+    nu = inward_normals(model, th)
     tang = np.stack([-nu[..., 1], nu[..., 0]], axis=-1)
     o = 0
     for i, arm in enumerate(model.arms):
@@ -464,7 +465,7 @@ def contact_events(tr: dict, scenario, slip_ratio: float = 0.99) -> list[dict]:
     t = tr["t"]
     if len(t) == 0:
         return events
-    normals = inward_normals(tr["phi"][:, 2])
+    normals = inward_normals(scenario.model, tr["phi"][:, 2])
     for i in range(2):
         f = tr["F"][:, 2 * i : 2 * i + 2]
         nu = normals[i]

@@ -43,14 +43,14 @@ def torque_profile(t: float, n: int, hold: np.ndarray | None = None) -> np.ndarr
 
 
 def jacobian_transpose_times(model, q, f) -> np.ndarray:
-    """Stacked ``J_i(q_i)^T f_i`` (N m) for stacked joint angles ``q`` (extra entries, e.g.
-    the object pose, are ignored) and per-contact forces ``f = [f1x, f1y, f2x, f2y]`` (N)."""
-    out = np.zeros(sum(a.n for a in model.arms))
-    o = 0
+    """Stacked ``J_i(q_i)^T f_i`` (N m, :meth:`dualarm.Arm.jacobian_transpose_times`) for
+    stacked joint angles ``q`` (extra entries, e.g. the object pose, are ignored) and
+    per-contact forces ``f = [f1x, f1y, f2x, f2y]`` (N)."""
+    parts, o = [], 0
     for i, arm in enumerate(model.arms):
-        out[o : o + arm.n] = arm.jacobian(q[o : o + arm.n]).T @ f[2 * i : 2 * i + 2]
+        parts.append(arm.jacobian_transpose_times(q[o : o + arm.n], f[2 * i : 2 * i + 2]))
         o += arm.n
-    return out
+    return np.concatenate(parts)
 
 
 def _mujoco_free(s, steps: int, substeps: int, model, mjcf_file) -> dict:

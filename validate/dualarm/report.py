@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from dualarm.staging import commit_stage, new_stage
+from dualarm.staging import check_replaceable, commit_stage, new_stage, write_file_atomic
 
 SCHEMA = "dualarm.report/1"
 
@@ -383,6 +383,7 @@ class ReportWriter:
 
     def __init__(self, out_dir: Path):
         self.out_dir = Path(out_dir)
+        check_replaceable(self.out_dir, "report")
         self.tmp = new_stage(self.out_dir)
         self.png: list[str] = []
         self.traces: list[str] = []
@@ -408,7 +409,7 @@ class ReportWriter:
         }
         (self.tmp / "report.json").write_text(json.dumps(doc, indent=2))
         (self.tmp / "report.html").write_text(render_html(doc, self.tmp))
-        return commit_stage(self.tmp, self.out_dir)
+        return commit_stage(self.tmp, self.out_dir, "report")
 
     def abort(self) -> None:
         """Remove the temporary directory (nothing of the new report remains)."""
@@ -429,10 +430,11 @@ def rerender(report_dir: Path) -> Path:
         name, variant = png[: -len(".png")].rsplit("_", 1)
         rust = load_trace(report_dir / f"{name}_rust.npz")
         mj = load_trace(report_dir / f"{name}_mujoco-{variant}.npz")
-        tmp = report_dir / f".{png}.tmp.png"
-        controller_figure(model, name, rust, mj, variant, tmp)
-        tmp.replace(report_dir / png)
-    tmp = report_dir / ".report.html.tmp"
-    tmp.write_text(render_html(doc, report_dir))
-    tmp.replace(report_dir / "report.html")
+        write_file_atomic(
+            report_dir / png,
+            lambda p, n=name, r=rust, m=mj, v=variant: controller_figure(model, n, r, m, v, p),
+        )
+    write_file_atomic(
+        report_dir / "report.html", lambda p: p.write_text(render_html(doc, report_dir))
+    )
     return report_dir / "report.html"

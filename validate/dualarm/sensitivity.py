@@ -288,7 +288,7 @@ def write(doc: dict, out_dir: Path) -> Path:
     from dualarm.staging import staged_dir
 
     out_dir = Path(out_dir)
-    with staged_dir(out_dir) as tmp:
+    with staged_dir(out_dir, "sensitivity") as tmp:
         (tmp / "sensitivity.json").write_text(json.dumps(doc, indent=1) + "\n")
         (tmp / "sensitivity.md").write_text(markdown(doc))
     return out_dir

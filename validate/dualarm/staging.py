@@ -1,45 +1,143 @@
-"""Output folders written whole or not at all: files go to a temporary folder beside the
-target, which replaces the target in one rename when everything is written (an interrupted or
-failed write leaves the old folder as it was and no temporary folder behind)."""
+"""Outputs written whole or not at all, and never over a user's own files.
+
+Folders (reports, sweeps, sensitivity tables): files go to a temporary folder beside the target,
+which replaces the target in one rename when everything is written; an interrupted or failed
+write (exception, SIGINT, SIGTERM turned into an interruption by the CLI) leaves the old folder
+as it was and no temporary folder behind. A target that exists must be empty or hold a dualarm
+output of the same kind (its marker file with the right schema); anything else is refused
+before any work is done, so no command deletes a file it did not write. The final swap holds
+an exclusive lock on the parent folder, so concurrent writers to one target are serialised.
+
+Files (traces, MJCF, schemas): written to a temporary file in the same folder and renamed over
+the target; the temporary is removed on any failure.
+"""
 
 from __future__ import annotations
 
+import fcntl
+import json
 import os
 import shutil
 import tempfile
 from contextlib import contextmanager
 from pathlib import Path
 
+from dualarm.errors import ValidationError
+
+#: Output kinds: marker file and schema of a folder that may be replaced.
+KINDS = {
+    "report": ("report.json", "dualarm.report/1"),
+    "sweep": ("sweep.json", "dualarm.sweep/1"),
+    "sensitivity": ("sensitivity.json", "dualarm.sensitivity/1"),
+}
+
+
+def check_parent(path: Path) -> None:
+    """Refuse (:class:`ValidationError`) a ``path`` whose nearest existing ancestor is not a
+    folder (it could never be created)."""
+    path = Path(path)
+    for parent in path.parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise ValidationError(f"{path}: {parent} is not a folder")
+            return
+
+
+def check_replaceable(out_dir: Path, kind: str) -> None:
+    """Refuse (:class:`ValidationError`) an ``out_dir`` that exists and is neither empty nor
+    a dualarm output of ``kind``; also a path whose parent is not a folder."""
+    out_dir = Path(out_dir)
+    check_parent(out_dir)
+    if not out_dir.exists():
+        return
+    if not out_dir.is_dir():
+        raise ValidationError(f"{out_dir}: exists and is not a folder; refusing to replace it")
+    if not any(out_dir.iterdir()):
+        return
+    marker, schema = KINDS[kind]
+    try:
+        doc = json.loads((out_dir / marker).read_text())
+        ok = isinstance(doc, dict) and doc.get("schema") == schema
+    except (OSError, ValueError):
+        ok = False
+    if not ok:
+        raise ValidationError(
+            f"{out_dir}: not empty and not a dualarm {kind} folder (no {marker} with schema "
+            f"{schema}); refusing to replace it: give a new or empty folder"
+        )
+
 
 def new_stage(out_dir: Path) -> Path:
-    """A new temporary folder beside ``out_dir`` (created with its parents)."""
+    """A new temporary folder beside ``out_dir`` (created with its parents), with the
+    permissions a plain ``mkdir`` would give (the umask)."""
     out_dir = Path(out_dir)
     out_dir.parent.mkdir(parents=True, exist_ok=True)
-    return Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.tmp-", dir=out_dir.parent))
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.tmp-", dir=out_dir.parent))
+    umask = os.umask(0)
+    os.umask(umask)
+    tmp.chmod(0o777 & ~umask)
+    return tmp
 
 
-def commit_stage(tmp: Path, out_dir: Path) -> Path:
-    """Move the staged folder ``tmp`` into place as ``out_dir`` (the old one is removed only
-    after the new one is in place)."""
+@contextmanager
+def _locked(folder: Path):
+    fd = os.open(folder, os.O_RDONLY)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        yield
+    finally:
+        fcntl.flock(fd, fcntl.LOCK_UN)
+        os.close(fd)
+
+
+def commit_stage(tmp: Path, out_dir: Path, kind: str = "report") -> Path:
+    """Move the staged folder ``tmp`` into place as ``out_dir`` (the old one, checked again to
+    be replaceable, is removed only after the new one is in place)."""
     out_dir = Path(out_dir)
-    old = None
-    if out_dir.exists():
-        old = out_dir.with_name(f".{out_dir.name}.old-{os.getpid()}")
-        out_dir.rename(old)
-    Path(tmp).rename(out_dir)
+    with _locked(out_dir.parent):
+        check_replaceable(out_dir, kind)
+        old = None
+        if out_dir.exists():
+            old = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.old-", dir=out_dir.parent))
+            out_dir.rename(old / "x")
+        Path(tmp).rename(out_dir)
     if old is not None:
         shutil.rmtree(old, ignore_errors=True)
     return out_dir
 
 
 @contextmanager
-def staged_dir(out_dir: Path):
-    """``with staged_dir(out) as tmp:`` write into ``tmp``; on a normal exit it becomes
+def staged_dir(out_dir: Path, kind: str):
+    """``with staged_dir(out, kind) as tmp:`` write into ``tmp``; on a normal exit it becomes
     ``out``, on any exception (Ctrl-C too) it is removed and ``out`` is untouched."""
+    check_replaceable(out_dir, kind)
     tmp = new_stage(out_dir)
     try:
         yield tmp
-        commit_stage(tmp, out_dir)
+        commit_stage(tmp, out_dir, kind)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
+
+
+def write_file_atomic(path: Path, write) -> Path:
+    """``write(tmp_path)`` into a temporary file beside ``path`` (same suffix), then rename it
+    over ``path``; on any failure the temporary is removed and ``path`` is untouched. A
+    folder at ``path`` is an :class:`IsADirectoryError`."""
+    path = Path(path)
+    if path.is_dir():
+        raise IsADirectoryError(21, "Is a directory", str(path))
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, name = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix, dir=path.parent)
+    os.close(fd)
+    tmp = Path(name)
+    try:
+        write(tmp)
+        umask = os.umask(0)
+        os.umask(umask)
+        tmp.chmod(0o666 & ~umask)
+        tmp.replace(path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    return path

@@ -117,7 +117,8 @@ def parameter_suspects(rows, tol: float = 1e-12) -> list[dict]:
             out.append(
                 {"parameter": name, "mujoco": mj, "model": js, "unit": unit, "relative": rel}
             )
-    return sorted(out, key=lambda r: -abs(r["relative"]))
+    # a COM offset is derived from the length (uniform bars): on a tie the length explains it
+    return sorted(out, key=lambda r: (-round(abs(r["relative"]), 12), "COM" in r["parameter"]))
 
 
 def compiled_parameter_error(model, m: mujoco.MjModel) -> float:

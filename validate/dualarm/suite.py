@@ -30,6 +30,7 @@ from dualarm.checks import Check, load_tolerances, tol_scale
 from dualarm.errors import ValidationError
 from dualarm.mujoco_plant import READERS, contact_realism, run_mujoco
 from dualarm.report import SCHEMA, ReportWriter
+from dualarm.staging import check_replaceable
 
 ROOT = Path(__file__).resolve().parents[2]
 MODELS = ROOT / "models"
@@ -340,6 +341,8 @@ def run_cli(args: argparse.Namespace) -> int:
         if len(variants) != 1:
             raise ValidationError("--mjcf: give one --variant (the variant the MJCF is)")
     scenarios = [dualarm.load_scenario(f) for f in files]
+    out = Path(args.out) if args.out else ROOT / "reports" / name
+    check_replaceable(out, "report")  # before any work: never over a user's own folder
     t0 = time.perf_counter()
 
     def progress(msg: str) -> None:
@@ -347,7 +350,6 @@ def run_cli(args: argparse.Namespace) -> int:
             print(f"{time.perf_counter() - t0:6.1f} s  {msg}", file=sys.stderr, flush=True)
 
     res = run_suite(scenarios, variants, scale, progress, mjcf_file=mjcf_file)
-    out = Path(args.out) if args.out else ROOT / "reports" / name
     progress(f"[report] {out}")
     build_report(name, scenarios, res, scale, out, variants)
     res.wall_s = time.perf_counter() - t0

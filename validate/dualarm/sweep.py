@@ -350,7 +350,7 @@ def write(doc: dict, out_dir: Path) -> Path:
     from dualarm.staging import staged_dir
 
     out_dir = Path(out_dir)
-    with staged_dir(out_dir) as tmp:
+    with staged_dir(out_dir, "sweep") as tmp:
         by_index = {r["index"]: r for r in doc["results"]}
         for k, w in enumerate(doc["worst"]):
             (tmp / f"worst_{k + 1:02d}.json").write_text(

@@ -64,7 +64,9 @@ impl Measurement {
         }
     }
 
-    /// Check sizes against `(n_total, 2m)` and finiteness of every entry.
+    /// Check sizes against `(n_total, 2m)`, finiteness of every entry, and the plausibility
+    /// bounds [`BOUND_POSITION`], [`BOUND_RATE`], [`BOUND_FORCE`], [`BOUND_TIME`] (a refused
+    /// measurement leaves the controller as it was).
     pub fn validate(&self, n_total: usize, m2: usize) -> Result<()> {
         crate::error::check_len("measurement.q", &self.q, n_total)?;
         crate::error::check_len("measurement.qd", &self.qd, n_total)?;
@@ -74,9 +76,25 @@ impl Measurement {
         check_finite("measurement.qd", &self.qd)?;
         check_finite("measurement.phi", &self.phi)?;
         check_finite("measurement.phi_dot", &self.phi_dot)?;
-        check_finite("measurement.f", &self.f)
+        check_finite("measurement.f", &self.f)?;
+        crate::error::check_bound("measurement.t", &[self.t], BOUND_TIME)?;
+        crate::error::check_bound("measurement.q", &self.q, BOUND_POSITION)?;
+        crate::error::check_bound("measurement.qd", &self.qd, BOUND_RATE)?;
+        crate::error::check_bound("measurement.phi", &self.phi, BOUND_POSITION)?;
+        crate::error::check_bound("measurement.phi_dot", &self.phi_dot, BOUND_RATE)?;
+        crate::error::check_bound("measurement.f", &self.f, BOUND_FORCE)
     }
 }
+
+/// Largest plausible joint angle or object pose entry, rad or m (a 1e6 m sensor glitch drove
+/// 8e8 N m before this bound).
+pub const BOUND_POSITION: f64 = 1e3;
+/// Largest plausible joint or object rate, rad/s or m/s.
+pub const BOUND_RATE: f64 = 1e4;
+/// Largest plausible contact force component, N.
+pub const BOUND_FORCE: f64 = 1e7;
+/// Largest plausible time, s.
+pub const BOUND_TIME: f64 = 1e9;
 
 /// What a controller reports each step besides the torques.
 #[derive(Debug, Clone, PartialEq)]

@@ -33,6 +33,10 @@ pub struct Rac {
     int_e: [f64; 3],
     int_f: Vec<f64>,
     int_n: Vec<f64>,
+    // the integrals before the current step, restored when it is refused
+    saved_e: [f64; 3],
+    saved_f: Vec<f64>,
+    saved_n: Vec<f64>,
     // scratch
     pdd: Vec<f64>,
     nn: Vec<f64>,
@@ -56,6 +60,9 @@ impl Rac {
             int_e: [0.0; 3],
             int_f: vec![0.0; nb],
             int_n: vec![0.0; r],
+            saved_e: [0.0; 3],
+            saved_f: vec![0.0; nb],
+            saved_n: vec![0.0; r],
             pdd: vec![0.0; m2],
             nn: vec![0.0; r],
             fcmd: vec![0.0; m2],
@@ -77,7 +84,28 @@ impl Controller for Rac {
         self.dt
     }
 
+    /// One step; a refused step (an error) leaves the integrals as they were before it.
     fn step(&mut self, meas: &Measurement, tau: &mut [f64], diag: &mut Diagnostics) -> Result<()> {
+        self.saved_e = self.int_e;
+        self.saved_f.copy_from_slice(&self.int_f);
+        self.saved_n.copy_from_slice(&self.int_n);
+        let r = self.step_inner(meas, tau, diag);
+        if r.is_err() {
+            self.int_e = self.saved_e;
+            self.int_f.copy_from_slice(&self.saved_f);
+            self.int_n.copy_from_slice(&self.saved_n);
+        }
+        r
+    }
+}
+
+impl Rac {
+    fn step_inner(
+        &mut self,
+        meas: &Measurement,
+        tau: &mut [f64],
+        diag: &mut Diagnostics,
+    ) -> Result<()> {
         check_measurement(&self.kin, meas)?;
         crate::error::check_len("tau", tau, self.kin.n_total())?;
         let g = &self.gains;

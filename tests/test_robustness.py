@@ -1,0 +1,255 @@
+"""Hostile input and failing machines: exit codes that mean one thing each, no litter, state
+never corrupted by a refused call, input edge cases."""
+
+import json
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import numpy.ma as ma
+import pytest
+
+import dualarm
+from dualarm import mjcf
+from dualarm.cli import main
+from dualarm.errors import DimensionError, ModelError, NonFiniteError, RangeError
+
+from .conftest import MODELS
+
+PAPER = json.loads((MODELS / "paper.json").read_text())
+SCEN = json.loads((MODELS / "paper_rac.json").read_text())
+
+
+def _litter(folder):
+    return sorted(p.name for p in folder.iterdir() if p.name.startswith("."))
+
+
+# -- exit codes: environment errors are 2 with one line, never 1 with a traceback ------------
+
+
+def test_output_under_a_regular_file_is_exit_2_one_line(tmp_path, capsys):
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    for argv in (
+        [
+            "validate",
+            "--variant",
+            "pads",
+            "--scenario",
+            str(MODELS / "paper_rac.json"),
+            "--out",
+            str(blocker / "r"),
+            "--quiet",
+        ],
+        ["simulate", str(MODELS / "paper_rac.json"), "-o", str(blocker / "t.npz")],
+        ["mjcf", str(MODELS / "paper.json"), "-o", str(blocker / "m.xml")],
+        ["schema", "model", "-o", str(blocker / "s.json")],
+    ):
+        assert main(argv) == 2, argv
+        err = capsys.readouterr().err.strip()
+        assert err.count("\n") == 0 and str(blocker) in err and "Traceback" not in err, err
+    assert _litter(tmp_path) == []
+
+
+def test_a_directory_given_as_output_file_is_exit_2_and_no_temp_is_left(tmp_path, capsys):
+    d = tmp_path / "dir.npz"
+    d.mkdir()
+    assert main(["simulate", str(MODELS / "paper_rac.json"), "-o", str(d)]) == 2
+    assert "Is a directory" in capsys.readouterr().err
+    assert main(["mjcf", str(MODELS / "paper.json"), "-o", str(tmp_path)]) == 2
+    assert _litter(tmp_path) == []
+
+
+def test_sigterm_during_validate_leaves_nothing_and_exits_130(tmp_path):
+    out = tmp_path / "r"
+    p = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "dualarm.cli",
+            "validate",
+            "--variant",
+            "pads",
+            "--out",
+            str(out),
+            "--quiet",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+    )
+    time.sleep(4.0)
+    p.send_signal(signal.SIGTERM)
+    _, err = p.communicate(timeout=60)
+    assert p.returncode == 130, err
+    assert b"terminated" in err
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_out_never_replaces_a_folder_of_the_users_own(tmp_path, capsys):
+    """--out refuses a non-empty folder that is not a dualarm output of the same kind, before
+    any work, and leaves it exactly as it was; an empty folder or an old report is fine."""
+    mine = tmp_path / "mine"
+    (mine / "data").mkdir(parents=True)
+    (mine / "notes.txt").write_text("keep me")
+    (mine / "data" / "important.csv").write_text("1,2,3")
+    argv = ["--scenario", str(MODELS / "paper_rac.json"), "--variant", "pads", "--quiet"]
+    assert main(["validate", *argv, "--out", str(mine)]) == 2
+    assert "refusing to replace it" in capsys.readouterr().err
+    assert (mine / "notes.txt").read_text() == "keep me"
+    assert (mine / "data" / "important.csv").read_text() == "1,2,3"
+    assert (
+        main(["sweep", str(MODELS / "paper_rac.json"), "--samples", "1", "--out", str(mine)]) == 2
+    )
+    assert main(["sensitivity", "--out", str(mine), "--classes", "K_stiff"]) == 2
+    assert sorted(p.name for p in mine.rglob("*")) == ["data", "important.csv", "notes.txt"]
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    assert main(["validate", *argv, "--out", str(empty)]) == 0
+    assert main(["validate", *argv, "--out", str(empty)]) == 0  # replaces its own report
+    assert (empty / "report.json").exists()
+    assert _litter(tmp_path) == []
+
+
+# -- refused calls leave state untouched -----------------------------------------------------
+
+
+def _meas(s):
+    q, phi = s.initial_state()
+    x = np.concatenate([q, phi])
+    return x, np.zeros_like(x), dualarm.RustPlant(s).state()["F"]
+
+
+@pytest.mark.parametrize("name", ["paper_rac.json", "paper_impedance.json"])
+def test_refused_steps_leave_the_controller_as_a_fresh_one(name):
+    s = dualarm.load_scenario(MODELS / name)
+    x, v, f = _meas(s)
+    used, fresh = dualarm.Controller(s), dualarm.Controller(s)
+    with pytest.raises(RangeError):
+        used.step(0.0, x, v, np.full(4, 1e300))  # finite, would overflow the torques
+    glitch = x.copy()
+    glitch[-3] = 1e6  # a 1e6 m sensor glitch
+    with pytest.raises(RangeError, match="beyond the plausible bound"):
+        used.step(0.0, glitch, v, f)
+    a, _ = used.step(0.0, x, v, f)
+    b, _ = fresh.step(0.0, x, v, f)
+    np.testing.assert_array_equal(a, b)
+
+
+def test_refused_plant_step_leaves_the_plant_as_it_was():
+    s = dualarm.load_scenario(MODELS / "paper_rac.json")
+    used, fresh = dualarm.RustPlant(s), dualarm.RustPlant(s)
+    before = used.state()
+    for bad in (np.full(6, np.nan), np.full(6, 1e300)):
+        with pytest.raises(dualarm.DualArmError):
+            used.step(bad)
+    after = used.state()
+    np.testing.assert_array_equal(before["x"], after["x"])
+    used.step(np.full(6, 0.2))
+    fresh.step(np.full(6, 0.2))
+    np.testing.assert_array_equal(used.state()["x"], fresh.state()["x"])
+
+
+# -- arguments are checked, never coerced or turned into NaN ---------------------------------
+
+
+def test_overflowing_finite_arguments_are_refused_not_nan(paper_model):
+    arm = paper_model.arms[0]
+    with pytest.raises(RangeError):
+        arm.tip([1e308, 0.0, 0.0])
+    with pytest.raises(RangeError):
+        arm.bias([0.1, 0.2, 0.3], [1e200, 0.0, 0.0])
+    assert np.all(np.isfinite(arm.tip([999.0, 0.0, 0.0])))
+
+
+@pytest.mark.parametrize(
+    "call",
+    [
+        lambda m: m.arms[0].mass_matrix([0.1, 0.2, 0.3], float("nan")),
+        lambda m: m.arms[0].bias([0.1, 0.2, 0.3], [0, 0, 0], float("inf")),
+        lambda m: m.object.grasp_matrix(float("nan")),
+        lambda m: m.object.internal_basis(float("inf")),
+        lambda m: m.object.contact_jacobian_dot(0.1, float("nan")),
+        lambda m: m.object.contact_points([0, 0, 0], float("nan")),
+        lambda m: m.object.contact_normals(float("nan")),
+    ],
+)
+def test_non_finite_scalars_are_refused(paper_model, call):
+    with pytest.raises(NonFiniteError):
+        call(paper_model)
+
+
+@pytest.mark.parametrize(
+    "q",
+    [
+        np.array([True, False, True]),
+        np.array([0.1 + 1j, 0.2, 0.3]),
+        ma.masked_array([0.1, 0.2, 0.3], mask=[0, 1, 0]),
+        [True, 0.2, 0.3],
+        (0.1, 0.2j, 0.3),
+    ],
+    ids=["bool array", "complex array", "masked array", "bool in list", "complex in tuple"],
+)
+def test_bool_complex_and_masked_arrays_are_refused(paper_model, q):
+    with pytest.raises(DimensionError, match="expected real numbers"):
+        paper_model.arms[0].tip(q)
+
+
+def test_integer_arrays_and_lists_still_work(paper_model):
+    a = paper_model.arms[0].tip(np.array([0, 1, 2]))
+    b = paper_model.arms[0].tip([0.0, 1.0, 2.0])
+    np.testing.assert_array_equal(a, b)
+
+
+# -- input edge cases ------------------------------------------------------------------------
+
+
+def test_every_generated_mjcf_parses_whatever_the_model_name():
+    import mujoco
+
+    for name in ['a"b--c<d>&e', "x-", "tab\there", "élève", "--"]:
+        doc = dict(PAPER, name=name)
+        m = dualarm.model_from_json(json.dumps(doc), "n.json")
+        for v in mjcf.VARIANTS:
+            mujoco.MjModel.from_xml_string(mjcf.build(m, v))
+
+
+def test_duplicate_keys_are_refused_and_a_bom_is_accepted(tmp_path):
+    dup = tmp_path / "dup.json"
+    dup.write_text(json.dumps(PAPER).replace('"mass": 2.0', '"mass": 2.0, "mass": 3.0'))
+    with pytest.raises(ModelError, match='duplicate key "mass"'):
+        dualarm.load_model(dup)
+    bom = tmp_path / "bom.json"
+    bom.write_text("\ufeff" + json.dumps(PAPER), encoding="utf-8")
+    assert dualarm.load_model(bom).name == "paper"
+
+
+def test_an_endless_file_is_refused_by_size(capsys):
+    with pytest.raises(ModelError, match="larger than 16 MiB"):
+        dualarm.load_model("/dev/zero")
+    assert main(["validate", "--scenario", "/dev/zero"]) == 2
+
+
+@pytest.mark.parametrize("t_end", [0.005, 0.3])
+def test_short_scenarios_run_through_every_level(tmp_path, t_end):
+    doc = dict(SCEN, t_end=t_end, name=f"short_{int(t_end * 1000)}")
+    doc["trajectory"] = dict(SCEN["trajectory"], duration=t_end)
+    doc["model"] = str(MODELS / "paper.json")
+    f = tmp_path / "short.json"
+    f.write_text(json.dumps(doc))
+    rc = main(
+        [
+            "validate",
+            "--scenario",
+            str(f),
+            "--variant",
+            "pads",
+            "--out",
+            str(tmp_path / "r"),
+            "--quiet",
+        ]
+    )
+    assert rc in (0, 1)
+    rep = json.loads((tmp_path / "r" / "report.json").read_text())
+    assert {c["level"] for c in rep["checks"]} == {"L1", "L2", "L3", "L4"}
