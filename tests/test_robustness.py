@@ -2,6 +2,7 @@
 never corrupted by a refused call, input edge cases."""
 
 import json
+import os
 import signal
 import subprocess
 import sys
@@ -253,3 +254,113 @@ def test_short_scenarios_run_through_every_level(tmp_path, t_end):
     assert rc in (0, 1)
     rep = json.loads((tmp_path / "r" / "report.json").read_text())
     assert {c["level"] for c in rep["checks"]} == {"L1", "L2", "L3", "L4"}
+
+
+# -- sweeps: workers die with their parent, interruptions keep what finished -----------------
+
+
+def _children(pid):
+    out = subprocess.run(["ps", "-o", "pid=", "--ppid", str(pid)], capture_output=True, text=True)
+    return [int(x) for x in out.stdout.split()]
+
+
+def _alive(pid):
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    st = subprocess.run(["ps", "-o", "stat=", "-p", str(pid)], capture_output=True, text=True)
+    return bool(st.stdout.strip()) and not st.stdout.strip().startswith("Z")
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGKILL])
+def test_sweep_workers_die_with_their_parent(tmp_path, sig):
+    p = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "dualarm.cli",
+            "sweep",
+            str(MODELS / "paper_rac.json"),
+            "--samples",
+            "20",
+            "--jobs",
+            "2",
+            "--out",
+            str(tmp_path / "s"),
+            "--quiet",
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+    )
+    deadline = time.time() + 30
+    kids = []
+    while time.time() < deadline and len(kids) < 2:
+        time.sleep(0.5)
+        kids = _children(p.pid)
+    assert len(kids) >= 2, "the pool did not start"
+    p.send_signal(sig)
+    p.wait(timeout=60)
+    deadline = time.time() + 20
+    while time.time() < deadline and any(_alive(k) for k in kids):
+        time.sleep(0.2)
+    assert not any(_alive(k) for k in kids), "orphan workers"
+    if sig == signal.SIGTERM:
+        assert p.returncode == 130
+        doc = json.loads((tmp_path / "s" / "sweep.json").read_text())
+        assert doc["interrupted"] is True  # what finished was kept
+    leftovers = [q.name for q in tmp_path.iterdir() if q.name.startswith(".")]
+    assert leftovers == [] or sig == signal.SIGKILL  # SIGKILL cannot clean up; SIGTERM must
+
+
+def test_an_interruption_while_the_sweep_report_is_written_keeps_it(tmp_path, monkeypatch):
+    from dualarm import sweep
+
+    real = sweep.write
+
+    def interrupted_write(doc, out):
+        os.kill(os.getpid(), signal.SIGINT)  # arrives while writing: held until written
+        return real(doc, out)
+
+    monkeypatch.setattr(sweep, "write", interrupted_write)
+    rc = main(
+        [
+            "sweep",
+            str(MODELS / "paper_rac.json"),
+            "--samples",
+            "1",
+            "--jobs",
+            "1",
+            "--out",
+            str(tmp_path / "s"),
+            "--quiet",
+        ]
+    )
+    assert rc == 130
+    doc = json.loads((tmp_path / "s" / "sweep.json").read_text())
+    assert doc["samples_done"] == 1
+
+
+def test_sweep_input_errors_are_exit_2(tmp_path, capsys):
+    base = str(MODELS / "paper_rac.json")
+    assert main(["sweep", base, "--samples", "1000000", "--out", str(tmp_path / "a")]) == 2
+    assert "samples <= 10000" in capsys.readouterr().err
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps({k: v for k, v in SCEN.items() if k != "trajectory"}))
+    assert main(["sweep", str(bad), "--samples", "1", "--out", str(tmp_path / "b")]) == 2
+    t0 = time.time()
+    rc = main(
+        [
+            "sweep",
+            base,
+            "--samples",
+            "1",
+            "--scheduler",
+            "tcp://127.0.0.1:9",
+            "--out",
+            str(tmp_path / "c"),
+        ]
+    )
+    assert rc == 2 and time.time() - t0 < 25
+    assert "no Dask scheduler answered" in capsys.readouterr().err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.json"]

@@ -108,8 +108,11 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     """Perturbed samples of a scenario on both plants, aggregated into a report."""
     from dualarm import sweep
 
-    if args.samples < 1 or args.jobs < 1:
-        raise ValueError(f"--samples = {args.samples}, --jobs = {args.jobs}: must be >= 1")
+    if not (1 <= args.samples <= sweep.MAX_SAMPLES) or args.jobs < 1:
+        raise ValueError(
+            f"--samples = {args.samples}, --jobs = {args.jobs}: need 1 <= samples <= "
+            f"{sweep.MAX_SAMPLES} and jobs >= 1"
+        )
     from dualarm.staging import check_replaceable
 
     check_replaceable(Path(args.out), "sweep")
@@ -126,7 +129,10 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         ranges,
         progress=(None if args.quiet else lambda m: print(m, file=sys.stderr, flush=True)),
     )
-    out = sweep.write(doc, Path(args.out))
+    from dualarm.workers import deferred_signals
+
+    with deferred_signals():  # Ctrl-C while writing: the finished samples are written first
+        out = sweep.write(doc, Path(args.out))
     sweep.print_summary(doc)
     print(f"report: {out / 'report.html'}")
     return 130 if doc["interrupted"] else EXIT_OK

@@ -20,19 +20,24 @@ as a standalone scenario file, reproducible alone with
 from __future__ import annotations
 
 import base64
-import concurrent.futures as cf
 import copy
 import html
 import json
 import math
-import signal
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
+from dualarm.errors import ValidationError
+from dualarm.workers import run_bounded
+
 RANGES_FILE = Path(__file__).with_name("sweep_ranges.json")
+#: Seconds to wait for a Dask scheduler before a named error.
+SCHEDULER_TIMEOUT_S = 5
+#: Most samples one sweep runs (every sample's checks stay in memory and in sweep.json).
+MAX_SAMPLES = 10000
 SCHEMA = "dualarm.sweep/1"
 
 
@@ -141,10 +146,6 @@ def run_sample(task: tuple) -> dict:
     return out
 
 
-def _ignore_sigint() -> None:
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-
-
 def run(
     base_file: Path,
     samples: int,
@@ -169,37 +170,35 @@ def run(
     )
     ranges = ranges or load_ranges()
     tol = load_tolerances()
-    tasks = [(base_scenario, base_model, ranges, seed, i, tol) for i in range(samples)]
+    tasks = ((base_scenario, base_model, ranges, seed, i, tol) for i in range(samples))
     results: dict[int, dict] = {}
     interrupted = False
     t0 = time.perf_counter()
+
+    def keep(r: dict) -> None:
+        results[r["index"]] = r
+        say(f"[sweep] {len(results)}/{samples}")
+
     try:
         if scheduler:
-            from dask.distributed import Client
+            from dask.distributed import Client, as_completed
 
-            with Client(scheduler) as client:
-                futures = client.map(run_sample, tasks, pure=False)
-                for fut in futures:
-                    r = fut.result()
-                    results[r["index"]] = r
-                    say(f"[sweep] {len(results)}/{samples}")
+            try:
+                client = Client(scheduler, timeout=SCHEDULER_TIMEOUT_S)
+            except (OSError, TimeoutError) as e:
+                raise ValidationError(
+                    f"--scheduler {scheduler}: no Dask scheduler answered within "
+                    f"{SCHEDULER_TIMEOUT_S} s ({type(e).__name__})"
+                ) from None
+            with client:
+                say(f"[sweep] Dask dashboard: {client.dashboard_link}")
+                for fut in as_completed(client.map(run_sample, list(tasks), pure=False)):
+                    keep(fut.result())
         elif jobs <= 1:
             for t in tasks:
-                r = run_sample(t)
-                results[r["index"]] = r
-                say(f"[sweep] {len(results)}/{samples}")
+                keep(run_sample(t))
         else:
-            with cf.ProcessPoolExecutor(max_workers=jobs, initializer=_ignore_sigint) as ex:
-                futs = [ex.submit(run_sample, t) for t in tasks]
-                try:
-                    for fut in cf.as_completed(futs):
-                        r = fut.result()
-                        results[r["index"]] = r
-                        say(f"[sweep] {len(results)}/{samples}")
-                except KeyboardInterrupt:
-                    for f in futs:
-                        f.cancel()
-                    raise
+            run_bounded(run_sample, tasks, jobs, keep)
     except KeyboardInterrupt:
         interrupted = True
         say(f"[sweep] interrupted: keeping {len(results)} finished samples")

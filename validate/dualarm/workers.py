@@ -1,0 +1,86 @@
+"""Worker processes for sweeps and sensitivity runs: bounded submission, workers that die
+with their parent, and Ctrl-C that keeps what finished.
+
+``run_bounded`` keeps at most ``4 x jobs`` tasks in flight (memory stays bounded whatever the
+number of tasks), hands each result to ``on_result`` as it completes, and on Ctrl-C (or a
+SIGTERM the CLI turns into one) cancels what has not started and re-raises; the workers
+ignore SIGINT (the parent decides) and, on Linux, get SIGTERM when the parent dies
+(``PR_SET_PDEATHSIG``), so none is left behind.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import ctypes
+import signal
+import sys
+
+#: ``PR_SET_PDEATHSIG`` of prctl(2).
+_PR_SET_PDEATHSIG = 1
+
+
+def init_worker() -> None:
+    """Worker initializer: ignore SIGINT; die (SIGTERM) with the parent process (Linux)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    if sys.platform.startswith("linux"):
+        try:
+            ctypes.CDLL("libc.so.6", use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
+        except OSError:
+            pass
+
+
+def run_bounded(fn, tasks, jobs: int, on_result) -> None:
+    """Run ``fn(task)`` for every task in ``jobs`` worker processes, at most ``4 x jobs`` in
+    flight, calling ``on_result(result)`` in completion order."""
+    it = iter(tasks)
+    window = 4 * max(jobs, 1)
+    with cf.ProcessPoolExecutor(max_workers=jobs, initializer=init_worker) as ex:
+        pending: set = set()
+        try:
+            for task in it:
+                pending.add(ex.submit(fn, task))
+                if len(pending) >= window:
+                    break
+            while pending:
+                done, pending = cf.wait(pending, return_when=cf.FIRST_COMPLETED)
+                for fut in done:
+                    on_result(fut.result())
+                    for task in it:
+                        pending.add(ex.submit(fn, task))
+                        break
+        except BaseException:
+            for fut in pending:
+                fut.cancel()
+            ex.shutdown(wait=False, cancel_futures=True)
+            raise
+
+
+class deferred_signals:  # noqa: N801 (a context manager used as a statement)
+    """``with deferred_signals():`` SIGINT and SIGTERM that arrive inside are held until the
+    block ends, then handled as they would have been (KeyboardInterrupt, or the CLI's SIGTERM
+    handler): a report being written is finished first, so an interruption never loses what
+    was already computed. Outside the main thread it does nothing (only the main thread
+    handles signals)."""
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+    def __enter__(self):
+        import threading
+
+        self.got: list[int] = []
+        self.old: dict = {}
+        if threading.current_thread() is threading.main_thread():
+            for s in self.SIGNALS:
+                self.old[s] = signal.signal(s, lambda n, f: self.got.append(n))
+        return self
+
+    def __exit__(self, *exc) -> None:
+        for s, h in self.old.items():
+            signal.signal(s, h)
+        if self.got and exc[0] is None:
+            n = self.got[0]
+            h = self.old.get(n)
+            if callable(h):
+                h(n, None)
+            raise KeyboardInterrupt
