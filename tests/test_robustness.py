@@ -364,3 +364,97 @@ def test_sweep_input_errors_are_exit_2(tmp_path, capsys):
     assert rc == 2 and time.time() - t0 < 25
     assert "no Dask scheduler answered" in capsys.readouterr().err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.json"]
+
+
+# -- random documents: a named error or finite output, never a crash -------------------------
+
+
+def _perturb(rng, doc):
+    """A random edit of a JSON document: change, delete or retype one leaf."""
+    paths = []
+
+    def walk(node, path):
+        if isinstance(node, dict):
+            for k, v in node.items():
+                walk(v, path + [k])
+        elif isinstance(node, list):
+            for i, v in enumerate(node):
+                walk(v, path + [i])
+        paths.append(path)
+
+    walk(doc, [])
+    path = paths[rng.integers(len(paths))]
+    if not path:
+        return doc
+    parent = doc
+    for k in path[:-1]:
+        parent = parent[k]
+    choice = rng.integers(6)
+    leaf = path[-1]
+    if choice == 0 and isinstance(parent, dict):
+        del parent[leaf]
+    elif choice == 1:
+        parent[leaf] = float(rng.choice([0.0, -1.0, 1e300, -1e-300, 1e6]))
+    elif choice == 2:
+        parent[leaf] = "x"
+    elif choice == 3:
+        parent[leaf] = None
+    elif choice == 4:
+        parent[leaf] = [1.0] * int(rng.integers(0, 5))
+    elif isinstance(parent[leaf], int | float) and not isinstance(parent[leaf], bool):
+        parent[leaf] = parent[leaf] * float(rng.uniform(-3, 3))
+    return doc
+
+
+def test_random_scenario_documents_give_a_named_error_or_finite_output():
+    rng = np.random.default_rng(2026)
+    outcomes = {"error": 0, "ran": 0}
+    for _ in range(120):
+        doc = json.loads(json.dumps(SCEN))
+        doc["model"] = json.loads(json.dumps(PAPER))
+        doc["t_end"] = 0.02
+        for _ in range(int(rng.integers(1, 3))):
+            doc = _perturb(rng, doc)
+        try:
+            s = dualarm.scenario_from_json(json.dumps(doc), "random.json", MODELS)
+            tr = dualarm.simulate(s)
+        except dualarm.DualArmError as e:
+            assert str(e), "an error must say what it is"
+            outcomes["error"] += 1
+            continue
+        n = len(tr["t"])
+        for key in ("q", "qd", "tau", "phi", "V_I"):
+            assert np.all(np.isfinite(tr[key][:n])), key
+        assert tr["failure"] is None or isinstance(tr["failure"], str)
+        outcomes["ran"] += 1
+    assert outcomes["error"] > 10 and outcomes["ran"] > 10, outcomes
+
+
+def _write_reports(out, n, tag):
+    from dualarm.report import SCHEMA, ReportWriter
+
+    for k in range(n):
+        w = ReportWriter(out)
+        (w.tmp / "payload.txt").write_text(f"{tag} {k}\n" * 100)
+        (w.tmp / "report.json").write_text(json.dumps({"schema": SCHEMA}))
+        from dualarm.staging import commit_stage
+
+        commit_stage(w.tmp, out, "report")
+
+
+def test_concurrent_writers_to_one_out_are_serialised(tmp_path):
+    import multiprocessing as mp
+
+    out = tmp_path / "r"
+    ctx = mp.get_context("fork")
+    # without the lock this fails (measured: 3 of 4 writers died with FileNotFoundError or
+    # "Directory not empty" in 400 rounds, leaving .r.old-* and .r.tmp-* behind)
+    procs = [ctx.Process(target=_write_reports, args=(out, 300, t)) for t in "abcd"]
+    for p in procs:
+        p.start()
+    for p in procs:
+        p.join(60)
+    assert [p.exitcode for p in procs] == [0, 0, 0, 0]
+    text = (out / "payload.txt").read_text()
+    assert len(set(text.split("\n")) - {""}) == 1  # one writer's whole report, not a mix
+    assert _litter(tmp_path) == []

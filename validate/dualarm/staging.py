@@ -32,6 +32,17 @@ KINDS = {
 }
 
 
+@contextmanager
+def _locked(folder: Path):
+    fd = os.open(folder, os.O_RDONLY)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        yield
+    finally:
+        fcntl.flock(fd, fcntl.LOCK_UN)
+        os.close(fd)
+
+
 def check_parent(path: Path) -> None:
     """Refuse (:class:`ValidationError`) a ``path`` whose nearest existing ancestor is not a
     folder (it could never be created)."""
@@ -45,9 +56,18 @@ def check_parent(path: Path) -> None:
 
 def check_replaceable(out_dir: Path, kind: str) -> None:
     """Refuse (:class:`ValidationError`) an ``out_dir`` that exists and is neither empty nor
-    a dualarm output of ``kind``; also a path whose parent is not a folder."""
+    a dualarm output of ``kind``; also a path whose parent is not a folder. Read under the
+    parent's lock, so a concurrent writer's swap is never seen half done."""
     out_dir = Path(out_dir)
     check_parent(out_dir)
+    if out_dir.parent.is_dir():
+        with _locked(out_dir.parent):
+            _check_replaceable(out_dir, kind)
+    else:
+        _check_replaceable(out_dir, kind)
+
+
+def _check_replaceable(out_dir: Path, kind: str) -> None:
     if not out_dir.exists():
         return
     if not out_dir.is_dir():
@@ -79,23 +99,12 @@ def new_stage(out_dir: Path) -> Path:
     return tmp
 
 
-@contextmanager
-def _locked(folder: Path):
-    fd = os.open(folder, os.O_RDONLY)
-    try:
-        fcntl.flock(fd, fcntl.LOCK_EX)
-        yield
-    finally:
-        fcntl.flock(fd, fcntl.LOCK_UN)
-        os.close(fd)
-
-
 def commit_stage(tmp: Path, out_dir: Path, kind: str = "report") -> Path:
     """Move the staged folder ``tmp`` into place as ``out_dir`` (the old one, checked again to
     be replaceable, is removed only after the new one is in place)."""
     out_dir = Path(out_dir)
     with _locked(out_dir.parent):
-        check_replaceable(out_dir, kind)
+        _check_replaceable(out_dir, kind)
         old = None
         if out_dir.exists():
             old = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.old-", dir=out_dir.parent))
