@@ -458,3 +458,56 @@ def test_concurrent_writers_to_one_out_are_serialised(tmp_path):
     text = (out / "payload.txt").read_text()
     assert len(set(text.split("\n")) - {""}) == 1  # one writer's whole report, not a mix
     assert _litter(tmp_path) == []
+
+
+def test_runs_longer_than_the_memory_bound_are_refused_by_the_loader():
+    """1e6 periods (1000 s at 1 kHz) peak at 0.73 GB in `simulate` (measured); longer runs
+    are refused up front instead of exhausting memory (1e7 periods took 7 GB)."""
+    doc = dict(SCEN, t_end=1000.001, model=str(MODELS / "paper.json"))
+    with pytest.raises(ModelError, match="at most 1e6"):
+        dualarm.scenario_from_json(json.dumps(doc), "long.json", MODELS)
+    doc["t_end"] = 1000.0
+    assert dualarm.scenario_from_json(json.dumps(doc), "ok.json", MODELS).steps == 1_000_000
+
+
+def test_step_rows_refuses_a_changed_aux_width_before_stepping():
+    s = dualarm.load_scenario(MODELS / "paper_rac.json")
+    x, v, f = _meas(s)
+    rows = np.array([f[0], f[1], 0.0, f[2], f[3], 0.0])
+    ctrl = dualarm.Controller(s, record=True)
+    tau = np.zeros(6)
+    ctrl.step_rows(0.0, x, v, rows, tau, 1.0, aux=[np.zeros(2)])
+    with pytest.raises(DimensionError, match="aux"):
+        ctrl.step_rows(0.001, x, v, rows, tau, 1.0, aux=[np.zeros(3)])
+    assert len(ctrl.trace()["t"]) == 1  # the refused call recorded nothing
+
+
+def test_an_unstable_plant_is_a_reported_failure_with_its_true_time(tmp_path):
+    """K_stiff 1e9, D_stiff 1e8: a physically unstable model is a finding (exit 1, report
+    written, the MuJoCo warning named with the time it happened), not bad input."""
+    doc = dict(SCEN, name="unstable")
+    model = json.loads(json.dumps(PAPER))
+    model["contact"].update(K_stiff=1e9, D_stiff=1e8)
+    doc["model"] = model
+    f = tmp_path / "unstable.json"
+    f.write_text(json.dumps(doc))
+    rc = main(
+        [
+            "validate",
+            "--scenario",
+            str(f),
+            "--variant",
+            "pads",
+            "--out",
+            str(tmp_path / "r"),
+            "--quiet",
+        ]
+    )
+    assert rc == 1
+    rep = json.loads((tmp_path / "r" / "report.json").read_text())
+    done = [c for c in rep["checks"] if c["name"].endswith("run completed") and c["gate"]]
+    assert any(c["severity"] == "fail" for c in done)
+    text = " ".join(c["detail"] for c in done)
+    assert "mjWARN" in text or "simulation failed" in text
+    if "mjWARN" in text:
+        assert "control period" in text and "the physics step from t =" in text

@@ -452,6 +452,23 @@ impl PyController {
             }
         }
         dualarm_core::error::check_finite("rows", &self.meas.f).py_err(py)?;
+        if let (Some(a), true) = (&aux, self.naux != 0 && self.trace.is_some()) {
+            // refuse a changed aux width before stepping (a refused call changes nothing)
+            let mut width = 0;
+            for x in a {
+                width += x.len()?;
+            }
+            if width != self.naux {
+                return Err(crate::convert::core_err(
+                    py,
+                    dualarm_core::Error::Dimension {
+                        what: "aux".into(),
+                        expected: self.naux,
+                        got: width,
+                    },
+                ));
+            }
+        }
         self.run_step(py)?;
         self.record_aux(py, aux)?;
         self.write_any(py, out)

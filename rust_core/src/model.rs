@@ -294,9 +294,10 @@ pub struct Scenario {
     pub singular: SingularOptions,
 }
 
-/// Largest number of control periods a scenario may ask for (`t_end / dt`): a trace of that
-/// length already takes about 1.5 GB.
-pub const MAX_STEPS: usize = 10_000_000;
+/// Largest number of control periods a scenario may ask for (`t_end / dt`; 1000 s at 1 kHz).
+/// A run records every period: measured at this length, `dualarm.simulate` peaks at 0.73 GB
+/// (the Rust trace and its Python copy), so memory stays below 1 GB; 1e7 periods took 7 GB.
+pub const MAX_STEPS: usize = 1_000_000;
 
 /// Path-tracking reader over a JSON value: every failure names file, path and value.
 struct Reader<'a> {

@@ -322,9 +322,10 @@ class MujocoPlant:
     def guard(self, fn, *args) -> None:
         """Call the MuJoCo function ``fn(m, d, *args)``; raise :class:`SimulationError` naming
         any warning it raised."""
+        t_before = float(self.d.time)  # MuJoCo may reset the data on a warning
         fn(self.m, self.d, *args)
         if self._wn.tobytes() != self._warnings:
-            self._raise_warning()
+            self._raise_warning(t_before)
 
     def step(self, tau) -> None:
         """Hold ``tau`` (stacked, N m) over one period (``substeps`` RK4 steps), then evaluate
@@ -335,13 +336,13 @@ class MujocoPlant:
         self.guard(mujoco.mj_forward)
         self.steps_done += 1
 
-    def _raise_warning(self) -> None:
+    def _raise_warning(self, t: float) -> None:
         before = np.frombuffer(self._warnings, dtype=self._wn.dtype)
         i = int(np.nonzero(self._wn > before)[0][0])
         self._warnings = self._wn.tobytes()
         raise SimulationError(
-            f"MuJoCo warning {WARNING_NAMES[i]} at step {self.steps_done + 1} "
-            f"(t = {self.t:.4f} s, info/DOF {self.d.warning[i].lastinfo})"
+            f"MuJoCo warning {WARNING_NAMES[i]} in control period {self.steps_done + 1} "
+            f"(the physics step from t = {t:.6f} s; info/DOF {self.d.warning[i].lastinfo})"
         )
 
 

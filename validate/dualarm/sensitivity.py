@@ -20,13 +20,13 @@ parameter. Output: ``sensitivity.json`` and ``sensitivity.md`` in ``--out`` (def
 
 from __future__ import annotations
 
-import concurrent.futures as cf
 import json
 import math
-import signal
 import sys
 import time
 from pathlib import Path
+
+from dualarm.workers import run_bounded
 
 SCHEMA = "dualarm.sensitivity/1"
 
@@ -229,10 +229,6 @@ def targets(rows: list[dict]) -> dict:
     }
 
 
-def _ignore_sigint() -> None:
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-
-
 def run(
     scenario_files: list[Path],
     classes=CLASSES,
@@ -254,21 +250,16 @@ def run(
     ]
     t0 = time.perf_counter()
     cases = []
+
+    def keep(case: dict) -> None:
+        cases.append(case)
+        say(f"[sensitivity] {len(cases)}/{len(tasks)}")
+
     if jobs <= 1:
         for t in tasks:
-            cases.append(run_case(t))
-            say(f"[sensitivity] {len(cases)}/{len(tasks)}")
+            keep(run_case(t))
     else:
-        with cf.ProcessPoolExecutor(max_workers=jobs, initializer=_ignore_sigint) as ex:
-            futs = [ex.submit(run_case, t) for t in tasks]
-            try:
-                for fut in cf.as_completed(futs):
-                    cases.append(fut.result())
-                    say(f"[sensitivity] {len(cases)}/{len(tasks)}")
-            except KeyboardInterrupt:
-                for f in futs:
-                    f.cancel()
-                raise
+        run_bounded(run_case, tasks, jobs, keep)
     cases.sort(key=lambda c: (c["scenario"], c["class"], c["side"], c["size"]))
     rows = summarize(cases)
     return {
