@@ -511,3 +511,38 @@ def test_an_unstable_plant_is_a_reported_failure_with_its_true_time(tmp_path):
     assert "mjWARN" in text or "simulation failed" in text
     if "mjWARN" in text:
         assert "control period" in text and "the physics step from t =" in text
+
+
+def test_ctrl_c_while_queueing_and_a_second_ctrl_c_exit_promptly_keeping_samples(tmp_path):
+    p = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "dualarm.cli",
+            "sweep",
+            str(MODELS / "paper_rac.json"),
+            "--samples",
+            "400",
+            "--jobs",
+            "2",
+            "--out",
+            str(tmp_path / "s"),
+            "--quiet",
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+    )
+    deadline = time.time() + 30
+    while time.time() < deadline and len(_children(p.pid)) < 2:
+        time.sleep(0.3)
+    time.sleep(1.0)
+    p.send_signal(signal.SIGINT)
+    time.sleep(0.3)
+    t0 = time.time()
+    p.send_signal(signal.SIGINT)
+    _, err = p.communicate(timeout=60)
+    assert p.returncode == 130, err
+    assert time.time() - t0 < 15, "the second Ctrl-C must not wait for the queue"
+    doc = json.loads((tmp_path / "s" / "sweep.json").read_text())
+    assert doc["interrupted"] and doc["samples_requested"] == 400
+    assert [q.name for q in tmp_path.iterdir() if q.name.startswith(".")] == []
