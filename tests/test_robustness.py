@@ -232,27 +232,22 @@ def test_an_endless_file_is_refused_by_size(capsys):
     assert main(["validate", "--scenario", "/dev/zero"]) == 2
 
 
+def _validate_doc(tmp_path, doc):
+    """``dualarm validate`` (pads) on a scenario document: exit code and report.json."""
+    f = tmp_path / "scenario.json"
+    f.write_text(json.dumps(doc))
+    out = tmp_path / "r"
+    rc = main(["validate", "--scenario", str(f), "--variant", "pads", "--out", str(out), "--quiet"])
+    return rc, json.loads((out / "report.json").read_text())
+
+
 @pytest.mark.parametrize("t_end", [0.005, 0.3])
 def test_short_scenarios_run_through_every_level(tmp_path, t_end):
     doc = dict(SCEN, t_end=t_end, name=f"short_{int(t_end * 1000)}")
     doc["trajectory"] = dict(SCEN["trajectory"], duration=t_end)
     doc["model"] = str(MODELS / "paper.json")
-    f = tmp_path / "short.json"
-    f.write_text(json.dumps(doc))
-    rc = main(
-        [
-            "validate",
-            "--scenario",
-            str(f),
-            "--variant",
-            "pads",
-            "--out",
-            str(tmp_path / "r"),
-            "--quiet",
-        ]
-    )
+    rc, rep = _validate_doc(tmp_path, doc)
     assert rc in (0, 1)
-    rep = json.loads((tmp_path / "r" / "report.json").read_text())
     assert {c["level"] for c in rep["checks"]} == {"L1", "L2", "L3", "L4"}
 
 
@@ -489,22 +484,8 @@ def test_an_unstable_plant_is_a_reported_failure_with_its_true_time(tmp_path):
     model = json.loads(json.dumps(PAPER))
     model["contact"].update(K_stiff=1e9, D_stiff=1e8)
     doc["model"] = model
-    f = tmp_path / "unstable.json"
-    f.write_text(json.dumps(doc))
-    rc = main(
-        [
-            "validate",
-            "--scenario",
-            str(f),
-            "--variant",
-            "pads",
-            "--out",
-            str(tmp_path / "r"),
-            "--quiet",
-        ]
-    )
+    rc, rep = _validate_doc(tmp_path, doc)
     assert rc == 1
-    rep = json.loads((tmp_path / "r" / "report.json").read_text())
     done = [c for c in rep["checks"] if c["name"].endswith("run completed") and c["gate"]]
     assert any(c["severity"] == "fail" for c in done)
     text = " ".join(c["detail"] for c in done)

@@ -305,19 +305,9 @@ impl PyController {
                     }
                 }
             }
-            let width = self.aux.len() - start;
+            // the width was checked against the first call's before stepping (step_rows)
             if self.naux == 0 {
-                self.naux = width;
-            } else if width != self.naux {
-                self.aux.truncate(start);
-                return Err(crate::convert::core_err(
-                    py,
-                    dualarm_core::Error::Dimension {
-                        what: "aux".into(),
-                        expected: self.naux,
-                        got: width,
-                    },
-                ));
+                self.naux = self.aux.len() - start;
             }
         }
         Ok(())
