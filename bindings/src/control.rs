@@ -293,7 +293,7 @@ impl PyController {
         Ok(())
     }
 
-    fn record_aux(&mut self, py: Python<'_>, aux: Option<Vec<Bound<'_, PyAny>>>) -> PyResult<()> {
+    fn record_aux(&mut self, aux: Option<Vec<Bound<'_, PyAny>>>) -> PyResult<()> {
         if let (Some(aux), true) = (aux, self.trace.is_some()) {
             let start = self.aux.len();
             for a in &aux {
@@ -460,7 +460,7 @@ impl PyController {
             }
         }
         self.run_step(py)?;
-        self.record_aux(py, aux)?;
+        self.record_aux(aux)?;
         self.write_any(py, out)
     }
 
