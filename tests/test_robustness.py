@@ -174,6 +174,7 @@ def test_overflowing_finite_arguments_are_refused_not_nan(paper_model):
         lambda m: m.object.contact_jacobian_dot(0.1, float("nan")),
         lambda m: m.object.contact_points([0, 0, 0], float("nan")),
         lambda m: m.object.contact_normals(float("nan")),
+        lambda m: dualarm.load_scenario(MODELS / "paper_rac.json").object_reference(float("inf")),
     ],
 )
 def test_non_finite_scalars_are_refused(paper_model, call):
@@ -241,7 +242,7 @@ def _validate_doc(tmp_path, doc):
     return rc, json.loads((out / "report.json").read_text())
 
 
-@pytest.mark.parametrize("t_end", [0.005, 0.3])
+@pytest.mark.parametrize("t_end", [0.001, 0.005, 0.3])  # 0.001: dt = t_end, one period
 def test_short_scenarios_run_through_every_level(tmp_path, t_end):
     doc = dict(SCEN, t_end=t_end, name=f"short_{int(t_end * 1000)}")
     doc["trajectory"] = dict(SCEN["trajectory"], duration=t_end)

@@ -121,13 +121,14 @@ impl PyScenario {
     }
 
     /// Desired object pose, velocity, acceleration at time `t` (each 3).
-    fn object_reference<'py>(&self, py: Python<'py>, t: f64) -> Arrays3<'py> {
+    fn object_reference<'py>(&self, py: Python<'py>, t: f64) -> PyResult<Arrays3<'py>> {
+        let t = crate::convert::finite(py, "t", t)?;
         let r = self.inner.object_trajectory().eval(t);
-        (
+        Ok((
             vec_to_py(py, &r.pose),
             vec_to_py(py, &r.vel),
             vec_to_py(py, &r.acc),
-        )
+        ))
     }
 
     fn __repr__(&self) -> String {
