@@ -524,7 +524,9 @@ def test_ctrl_c_while_queueing_and_a_second_ctrl_c_exit_promptly_keeping_samples
     p.send_signal(signal.SIGINT)
     _, err = p.communicate(timeout=60)
     assert p.returncode == 130, err
-    assert time.time() - t0 < 15, "the second Ctrl-C must not wait for the queue"
+    # the 400 queued samples would take ~10 min; what remains is the report itself (2-3 s,
+    # measured 22 s on a machine running two suites at once)
+    assert time.time() - t0 < 60, "the second Ctrl-C must not wait for the queue"
     doc = json.loads((tmp_path / "s" / "sweep.json").read_text())
     assert doc["interrupted"] and doc["samples_requested"] == 400
     assert [q.name for q in tmp_path.iterdir() if q.name.startswith(".")] == []
