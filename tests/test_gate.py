@@ -67,22 +67,18 @@ def _wrong_xml(tmp_path, edit):
     return p
 
 
+def _validate_mjcf(tmp_path, scenario: str, xml) -> int:
+    """``dualarm validate --scenario models/<scenario> --mjcf xml``: the exit code."""
+    out = str(tmp_path / "r")
+    argv = ["validate", "--scenario", str(MODELS / scenario), "--mjcf", str(xml), "--out", out]
+    return main([*argv, "--quiet"])
+
+
 def test_hand_edited_mjcf_fails_and_names_the_mass(tmp_path, capsys):
     """The Done-when case: the generated MJCF with the object 1 % heavier, given with
     --mjcf, exits 1 and names the object mass first on the console and in report.json."""
     xml = _wrong_xml(tmp_path, lambda t: t.replace('mass="2.0"', 'mass="2.02"', 1))
-    rc = main(
-        [
-            "validate",
-            "--scenario",
-            str(MODELS / "paper_rac.json"),
-            "--mjcf",
-            str(xml),
-            "--out",
-            str(tmp_path / "r"),
-            "--quiet",
-        ]
-    )
+    rc = _validate_mjcf(tmp_path, "paper_rac.json", xml)
     assert rc == 1
     out = capsys.readouterr().out
     assert "SUSPECT paper L1: object mass: MuJoCo 2.02 kg vs model 2 kg (+1.00 %)" in out
@@ -95,18 +91,7 @@ def test_hand_edited_mjcf_fails_and_names_the_mass(tmp_path, capsys):
 
 
 def test_unedited_generated_mjcf_passes(tmp_path):
-    rc = main(
-        [
-            "validate",
-            "--scenario",
-            str(MODELS / "paper_impedance.json"),
-            "--mjcf",
-            str(ROOT / "mjcf" / "paper_pads.xml"),
-            "--out",
-            str(tmp_path / "r"),
-            "--quiet",
-        ]
-    )
+    rc = _validate_mjcf(tmp_path, "paper_impedance.json", ROOT / "mjcf" / "paper_pads.xml")
     assert rc == 0
 
 
@@ -130,18 +115,7 @@ def test_mismatched_mjcf_is_a_named_error(tmp_path, edit, message, capsys):
     s = dualarm.load_scenario(MODELS / "paper_rac.json")
     with pytest.raises(ModelError, match=re.escape(message)):
         MujocoPlant(s, "pads", mjcf_file=xml)
-    rc = main(
-        [
-            "validate",
-            "--scenario",
-            str(MODELS / "paper_rac.json"),
-            "--mjcf",
-            str(xml),
-            "--out",
-            str(tmp_path / "r"),
-            "--quiet",
-        ]
-    )
+    rc = _validate_mjcf(tmp_path, "paper_rac.json", xml)
     assert rc == 2
     assert message in capsys.readouterr().err
 

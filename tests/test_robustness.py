@@ -269,8 +269,8 @@ def _alive(pid):
     return bool(st.stdout.strip()) and not st.stdout.strip().startswith("Z")
 
 
-@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGKILL])
-def test_sweep_workers_die_with_their_parent(tmp_path, sig):
+def _start_sweep(tmp_path, samples):
+    """A ``dualarm sweep`` subprocess (2 workers), returned once both workers run."""
     p = subprocess.Popen(
         [
             sys.executable,
@@ -279,7 +279,7 @@ def test_sweep_workers_die_with_their_parent(tmp_path, sig):
             "sweep",
             str(MODELS / "paper_rac.json"),
             "--samples",
-            "20",
+            str(samples),
             "--jobs",
             "2",
             "--out",
@@ -292,9 +292,15 @@ def test_sweep_workers_die_with_their_parent(tmp_path, sig):
     deadline = time.time() + 30
     kids = []
     while time.time() < deadline and len(kids) < 2:
-        time.sleep(0.5)
+        time.sleep(0.3)
         kids = _children(p.pid)
     assert len(kids) >= 2, "the pool did not start"
+    return p, kids
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGKILL])
+def test_sweep_workers_die_with_their_parent(tmp_path, sig):
+    p, kids = _start_sweep(tmp_path, 20)
     p.send_signal(sig)
     p.wait(timeout=60)
     deadline = time.time() + 20
@@ -496,27 +502,7 @@ def test_an_unstable_plant_is_a_reported_failure_with_its_true_time(tmp_path):
 
 
 def test_ctrl_c_while_queueing_and_a_second_ctrl_c_exit_promptly_keeping_samples(tmp_path):
-    p = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "dualarm.cli",
-            "sweep",
-            str(MODELS / "paper_rac.json"),
-            "--samples",
-            "400",
-            "--jobs",
-            "2",
-            "--out",
-            str(tmp_path / "s"),
-            "--quiet",
-        ],
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
-    )
-    deadline = time.time() + 30
-    while time.time() < deadline and len(_children(p.pid)) < 2:
-        time.sleep(0.3)
+    p, _ = _start_sweep(tmp_path, 400)
     time.sleep(1.0)
     p.send_signal(signal.SIGINT)
     time.sleep(0.3)
