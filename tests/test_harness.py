@@ -84,7 +84,7 @@ def test_gate_catches_a_flipped_torque_sign(scenarios):
     tol = suite.load_tolerances()
     runs = closed_loop.runs(s, "pads", tol["reference"])
     runs["mujoco"] = run_mujoco(s, "pads", controller=FlippedSign(s), substeps=8)
-    checks = closed_loop.l3_checks(s.name, "pads", runs, tol["L3"], 1.0)
+    checks = closed_loop.l3_checks(s, "pads", runs, tol["L3"], 1.0, localize_failures=False)
     assert any(c.gating_failure for c in checks)
     mj = runs["mujoco"]
     l4 = claims.l4_checks(

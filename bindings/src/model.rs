@@ -302,10 +302,9 @@ impl PyArm {
                 },
             ));
         }
-        if !(dt > 0.0 && dt.is_finite()) || substeps == 0 || !pad_mass.is_finite() {
+        if dt <= 0.0 || substeps == 0 {
             return Err(pyo3::exceptions::PyValueError::new_err(format!(
-                "dt = {dt}, substeps = {substeps}, pad_mass = {pad_mass}: need dt > 0, \
-                 substeps >= 1, finite pad_mass"
+                "dt = {dt}, substeps = {substeps}: need dt > 0 and substeps >= 1"
             )));
         }
         let tau: Vec<f64> = tau.iter().copied().collect();

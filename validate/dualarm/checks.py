@@ -91,3 +91,13 @@ class Check:
         if not math.isfinite(float(self.value)):
             d["value"] = str(self.value)
         return d
+
+
+def suspect_estimate(sp: dict) -> str:
+    """A suspect's values as every output shows them: ``MuJoCo 2.02 kg vs model 2 kg
+    (+1.00 %)``."""
+    u = sp["unit"]
+    return (
+        f"MuJoCo {sp['mujoco']:.6g} {u} vs model {sp['model']:.6g} {u} "
+        f"({sp['relative'] * 100:+.2f} %)"
+    )

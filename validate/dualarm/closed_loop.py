@@ -13,7 +13,7 @@ from __future__ import annotations
 import dualarm
 from dualarm import localize
 from dualarm.checks import Check
-from dualarm.floor import Signal, floor_checks, max_diff
+from dualarm.floor import Signal, completed_check, floor_checks, max_diff
 from dualarm.mujoco_plant import READERS, run_mujoco
 
 
@@ -33,17 +33,19 @@ def runs(
     variant: str,
     reference: dict,
     rust: dict | None = None,
+    rust_half: dict | None = None,
     model=None,
     mjcf_file=None,
 ) -> dict:
     """The traces L3 compares: ``rust, rust_half, mujoco, mujoco_half`` and (pads)
-    ``mujoco_stiff``. ``reference`` holds ``substeps`` and ``connect_factor``."""
+    ``mujoco_stiff``. ``reference`` holds ``substeps`` and ``connect_factor``; ``rust`` and
+    ``rust_half`` may be given (the Rust runs do not depend on the variant)."""
     s = dualarm.as_scenario(scenario)
     sub = int(reference["substeps"])
     kw = {"model": model, "mjcf_file": mjcf_file}
     out = {
         "rust": rust if rust is not None else dualarm.simulate(s),
-        "rust_half": dualarm.simulate(s.with_substeps(2 * s.substeps)),
+        "rust_half": rust_half if rust_half is not None else rust_half_run(s),
         "mujoco": run_mujoco(s, variant, substeps=sub, **kw),
         "mujoco_half": run_mujoco(s, variant, substeps=2 * sub, **kw),
         "mujoco_stiff": None,
@@ -59,67 +61,47 @@ def runs(
     return out
 
 
+def rust_half_run(s) -> dict:
+    """The Rust plant's step-halving rerun (twice its RK4 substeps)."""
+    return dualarm.simulate(s.with_substeps(2 * s.substeps))
+
+
 def l3_checks(
-    name: str,
+    scenario,
     variant: str,
     r: dict,
     budgets: dict,
     scale: float,
-    scenario=None,
     localize_failures: bool = True,
 ) -> list[Check]:
     """Level L3 checks of one scenario and variant from its :func:`runs`; a failing signal
     check of ``pads`` gets the parameters that explain the difference (``suspects``,
-    :mod:`dualarm.localize`) when ``scenario`` is given."""
-    localize_failures = localize_failures and scenario is not None
+    :mod:`dualarm.localize`) unless ``localize_failures`` is off."""
+    name = scenario.name
     b = budgets[variant]
     gate = bool(b.get("gate", True))
     sigs = signals(float(b["V_I_from"]))
     prefix = f"L3 {variant}"
     if READERS[variant].connect:
         checks = floor_checks(prefix, "L3", name, sigs, r, b, scale, gate)
-        failing = [c for c in checks if c.severity == "fail" and c.floor is not None]
-        if failing and localize_failures and not r["rust"].get("failure"):
-            budgets = {sig.label: c.budget for sig, c in zip(sigs, checks, strict=False)}
-            sus = localize.closed_loop_suspects(scenario, r["rust"], r["mujoco"], sigs, budgets)
-            for c in failing:
-                c.suspects = sus
-    else:
-        checks = []
-        for sig in sigs:
-            key = sig.label.replace(" ", "_")
-            after = f" after {sig.t_from} s" if sig.t_from > 0 else ""
-            checks.append(
-                Check(
-                    f"{prefix} {sig.label}",
-                    "L3",
-                    max_diff(r["rust"], r["mujoco"], sig),
-                    b[key] * scale,
-                    sig.unit,
-                    name,
-                    f"max |Rust - MuJoCo|{after}; MuJoCo step-halving "
-                    f"{max_diff(r['mujoco'], r['mujoco_half'], sig):.1e} (realism budget)",
-                    gate=gate,
-                )
+        if localize_failures:
+            localize.attach_suspects(
+                checks, sigs, scenario, r, lambda pm: dualarm.simulate(scenario, pm)
             )
-    rust, mj = r["rust"], r["mujoco"]
-    complete = min(len(rust["t"]), len(mj["t"])) / max(len(rust["t"]), 1)
-    why = mj.get("failure") or rust.get("failure") or ""
-    for key in ("mujoco_half", "mujoco_stiff", "rust_half"):
-        tr = r.get(key)
-        if tr is not None and tr.get("failure") and not why:
-            why = f"{key} rerun: {tr['failure']}"
-            complete = min(complete, len(tr["t"]) / max(len(rust["t"]), 1))
-    checks.append(
-        Check(
-            f"{prefix} run completed",
-            "L3",
-            1.0 - complete,
-            0.0,
-            "",
-            name,
-            why or "every run reached t_end",
-            gate=gate,
-        )
-    )
+    else:
+        checks = [
+            Check(
+                f"{prefix} {sig.label}",
+                "L3",
+                max_diff(r["rust"], r["mujoco"], sig),
+                b[sig.budget_key] * scale,
+                sig.unit,
+                name,
+                f"max |Rust - MuJoCo|{sig.after}; MuJoCo step-halving "
+                f"{max_diff(r['mujoco'], r['mujoco_half'], sig):.1e} (realism budget)",
+                gate=gate,
+            )
+            for sig in sigs
+        ]
+    checks.append(completed_check(prefix, "L3", name, r, scenario.steps, gate))
     return checks

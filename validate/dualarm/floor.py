@@ -40,6 +40,16 @@ class Signal:
     unit: str
     t_from: float = 0.0
 
+    @property
+    def budget_key(self) -> str:
+        """The signal's key in ``tolerances.json`` (``object position`` -> ``object_position``)."""
+        return self.label.replace(" ", "_")
+
+    @property
+    def after(self) -> str:
+        """`` after <t_from> s`` for a check's detail, or nothing."""
+        return f" after {self.t_from} s" if self.t_from > 0 else ""
+
 
 def max_diff(a: dict, b: dict, sig: Signal) -> float:
     """Max over rows (``t >= sig.t_from``) and columns of ``|a - b|`` for ``sig``; rows both
@@ -100,11 +110,9 @@ def floor_checks(
     worst_conv = 0.0
     worst_name = ""
     for sig in signals:
-        key = sig.label.replace(" ", "_")
         fl = floor_of(runs, sig)
-        budget, how = budget_of(fl, b, key)
+        budget, how = budget_of(fl, b, sig.budget_key)
         budget *= scale
-        after = f" after {sig.t_from} s" if sig.t_from > 0 else ""
         checks.append(
             Check(
                 f"{prefix} {sig.label}",
@@ -113,7 +121,7 @@ def floor_checks(
                 budget,
                 sig.unit,
                 scenario,
-                f"max |Rust - MuJoCo|{after}; floor {fl['floor']:.2e} (Rust step-halving "
+                f"max |Rust - MuJoCo|{sig.after}; floor {fl['floor']:.2e} (Rust step-halving "
                 f"{fl['step_rust']:.1e}, MuJoCo step-halving {fl['step_mujoco']:.1e}, soft "
                 f"connect {fl['connect']:.1e}); budget {how}",
                 gate=gate,
@@ -136,3 +144,24 @@ def floor_checks(
         )
     )
     return checks
+
+
+def completed_check(
+    prefix: str, level: str, scenario: str, runs: dict, steps: int, gate: bool = True
+) -> Check:
+    """``<prefix> run completed``: the shortest of the comparison's traces against the
+    ``steps`` periods asked for (0 when every run reached the end), naming every run that
+    stopped and why."""
+    traces = {k: tr for k, tr in runs.items() if isinstance(tr, dict)}
+    why = "; ".join(f"{k}: {tr['failure']}" for k, tr in traces.items() if tr.get("failure"))
+    done = min(len(tr["t"]) for tr in traces.values()) / max(steps, 1)
+    return Check(
+        f"{prefix} run completed",
+        level,
+        1.0 - done,
+        0.0,
+        "",
+        scenario,
+        why or "every run completed",
+        gate=gate,
+    )

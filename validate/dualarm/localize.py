@@ -164,30 +164,28 @@ def rank(r: np.ndarray, columns: dict[str, np.ndarray], params: list[Param], top
     return out[:top]
 
 
-def closed_loop_suspects(s, rust: dict, mujoco: dict, sigs, budgets) -> list[dict]:
-    """Suspects of an L3 difference (``budgets``: signal label -> budget)."""
+def suspects(s, rust: dict, mujoco: dict, sigs, budgets, rerun) -> list[dict]:
+    """Ranked suspects of a Rust-vs-MuJoCo difference (``budgets``: signal label -> budget);
+    ``rerun(plant_model)`` reruns the Rust side of the comparison on another plant model."""
     doc = model_doc(s.model)
     params = parameters(s.model)
     r = _vector(rust, mujoco, sigs, budgets)
     cols = {}
     for p in params:
-        tr = dualarm.simulate(s, perturbed(doc, p, STEP * p.scale))
+        tr = rerun(perturbed(doc, p, STEP * p.scale))
         if tr.get("failure"):
             continue
         cols[p.label] = _vector(rust, tr, sigs, budgets) / STEP
     return rank(r, cols, params)
 
 
-def open_loop_suspects(s, rust: dict, mujoco: dict, sigs, budgets, chain_run) -> list[dict]:
-    """Suspects of an L2 closed-chain difference; ``chain_run(plant_model)`` reruns the Rust
-    open loop on another plant model."""
-    doc = model_doc(s.model)
-    params = parameters(s.model)
-    r = _vector(rust, mujoco, sigs, budgets)
-    cols = {}
-    for p in params:
-        tr = chain_run(perturbed(doc, p, STEP * p.scale))
-        if tr.get("failure"):
-            continue
-        cols[p.label] = _vector(rust, tr, sigs, budgets) / STEP
-    return rank(r, cols, params)
+def attach_suspects(checks: list, sigs, s, runs: dict, rerun) -> None:
+    """Give every failing floor check of ``checks`` (one per signal of ``sigs``, in order)
+    the suspects of its comparison ``runs``; nothing when none fails or the Rust run failed."""
+    failing = [c for c in checks if c.severity == "fail" and c.floor is not None]
+    if not failing or runs["rust"].get("failure"):
+        return
+    budgets = {sig.label: c.budget for sig, c in zip(sigs, checks, strict=False)}
+    ranked = suspects(s, runs["rust"], runs["mujoco"], sigs, budgets, rerun)
+    for c in failing:
+        c.suspects = ranked

@@ -276,7 +276,6 @@ class MujocoPlant:
             raise ModelError(f"{w}: grasp: no such keyframe (the initial grasp)")
         self.qadr = np.array([m.jnt_qposadr[j] for j in jids])
         self.vadr = np.array([m.jnt_dofadr[j] for j in jids])
-        self.arm_dofs = self.vadr[: self.n]
         self.tip_sites = [element_id(m, "site", f"arm{i}_tip", w) for i in (1, 2)]
 
     # -- state -----------------------------------------------------------------------------
@@ -288,8 +287,7 @@ class MujocoPlant:
         self._warnings = self._wn.tobytes()
         self.steps_done = 0
         self.guard(mujoco.mj_forward)
-        if hasattr(self, "reader"):
-            self.reader.after_reset(self.d)
+        self.reader.after_reset(self.d)
 
     @property
     def t(self) -> float:

@@ -23,7 +23,7 @@ import dualarm
 from dualarm import localize
 from dualarm.checks import Check
 from dualarm.errors import SimulationError
-from dualarm.floor import Signal, floor_checks
+from dualarm.floor import Signal, completed_check, floor_checks
 from dualarm.mujoco_plant import MujocoPlant
 
 FREE_SIGNALS = [Signal("joints", "q", None, "rad")]
@@ -111,7 +111,7 @@ def _chain(plant_step, state, steps: int, dt: float, n: int, hold) -> dict:
         q[k], phi[k] = x[:n], x[n : n + 3]
         try:
             plant_step(torque_profile(k * dt, n, hold))
-        except (SimulationError, dualarm.DualArmError) as e:
+        except dualarm.DualArmError as e:  # a MuJoCo warning or a Rust plant failure
             fail, q, phi = str(e), q[: k + 1], phi[: k + 1]
             break
     return {"t": np.arange(len(q)) * dt, "q": q, "phi": phi, "failure": fail}
@@ -146,15 +146,6 @@ def chain_runs(s, duration: float, reference: dict, model=None, mjcf_file=None) 
     }
 
 
-def _completed(prefix: str, name: str, r: dict, steps: int) -> Check:
-    traces = {k: tr for k, tr in r.items() if isinstance(tr, dict)}
-    why = "; ".join(f"{k}: {tr['failure']}" for k, tr in traces.items() if tr.get("failure"))
-    done = min(len(tr["t"]) for tr in traces.values()) / max(steps, 1)
-    return Check(
-        f"{prefix} run completed", "L2", 1.0 - done, 0.0, "", name, why or "every run completed"
-    )
-
-
 def l2_checks(
     s, budgets: dict, reference: dict, scale: float, model=None, mjcf_file=None
 ) -> list[Check]:
@@ -169,12 +160,8 @@ def l2_checks(
         r = fn(s, dur, reference, model=model, mjcf_file=mjcf_file)
         prefix = f"L2 {label}"
         cs = floor_checks(prefix, "L2", s.name, sigs, r, budgets[label.replace(" ", "_")], scale)
-        failing = [c for c in cs if c.severity == "fail" and c.floor is not None]
-        if failing and "rerun" in r and not r["rust"].get("failure"):
-            bud = {sig.label: c.budget for sig, c in zip(sigs, cs, strict=False)}
-            sus = localize.open_loop_suspects(s, r["rust"], r["mujoco"], sigs, bud, r["rerun"])
-            for c in failing:
-                c.suspects = sus
+        if "rerun" in r:
+            localize.attach_suspects(cs, sigs, s, r, r["rerun"])
         checks += cs
-        checks.append(_completed(prefix, s.name, r, steps))
+        checks.append(completed_check(prefix, "L2", s.name, r, steps))
     return checks

@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from dualarm.checks import suspect_estimate
 from dualarm.staging import check_replaceable, commit_stage, new_stage, write_file_atomic
 
 SCHEMA = "dualarm.report/1"
@@ -316,9 +317,8 @@ def render_html(doc: dict, out_dir: Path) -> str:
             sus_rows.append(
                 f"<tr><td>{html.escape(g['scenario'])}</td><td>{html.escape(g['level'])}</td>"
                 f"<td>{k + 1}</td><td><b>{html.escape(sp['parameter'])}</b></td>"
-                f"<td>MuJoCo {_fmt(sp['mujoco'])} {html.escape(sp['unit'])} vs model "
-                f"{_fmt(sp['model'])} {html.escape(sp['unit'])} ({sp['relative'] * 100:+.2f} %)"
-                f"</td><td>{expl}</td><td>{html.escape(', '.join(g['checks'][:4]))}</td></tr>"
+                f"<td>{html.escape(suspect_estimate(sp))}</td><td>{expl}</td>"
+                f"<td>{html.escape(', '.join(g['checks'][:4]))}</td></tr>"
             )
     suspects = (
         "<h2>Suspects: the parameters that best explain the failures</h2>"

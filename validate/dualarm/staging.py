@@ -87,15 +87,20 @@ def _check_replaceable(out_dir: Path, kind: str) -> None:
         )
 
 
+def _umask() -> int:
+    """The process umask (read by setting and restoring it)."""
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
 def new_stage(out_dir: Path) -> Path:
     """A new temporary folder beside ``out_dir`` (created with its parents), with the
     permissions a plain ``mkdir`` would give (the umask)."""
     out_dir = Path(out_dir)
     out_dir.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.tmp-", dir=out_dir.parent))
-    umask = os.umask(0)
-    os.umask(umask)
-    tmp.chmod(0o777 & ~umask)
+    tmp.chmod(0o777 & ~_umask())
     return tmp
 
 
@@ -142,9 +147,7 @@ def write_file_atomic(path: Path, write) -> Path:
     tmp = Path(name)
     try:
         write(tmp)
-        umask = os.umask(0)
-        os.umask(umask)
-        tmp.chmod(0o666 & ~umask)
+        tmp.chmod(0o666 & ~_umask())
         tmp.replace(path)
     except BaseException:
         tmp.unlink(missing_ok=True)

@@ -26,7 +26,7 @@ import numpy as np
 
 import dualarm
 from dualarm import claims, closed_loop, open_loop
-from dualarm.checks import Check, load_tolerances, tol_scale
+from dualarm.checks import Check, load_tolerances, suspect_estimate, tol_scale
 from dualarm.errors import ValidationError
 from dualarm.mujoco_plant import READERS, contact_realism, run_mujoco
 from dualarm.report import SCHEMA, ReportWriter
@@ -74,12 +74,7 @@ def l1_checks(
         for key, val in r.max_abs.items()
     ]
     top = r.suspects[0] if r.suspects else None
-    named = (
-        f"; worst: {top['parameter']}: MuJoCo {top['mujoco']:.6g} {top['unit']} vs model "
-        f"{top['model']:.6g} {top['unit']} ({top['relative'] * 100:+.2f} %)"
-        if top
-        else ""
-    )
+    named = f"; worst: {top['parameter']}: {suspect_estimate(top)}" if top else ""
     checks.append(
         Check(
             f"L1 {variant} compiled parameters",
@@ -153,12 +148,13 @@ def scenario_checks(
     l4 = tol["L4"].get(s.name, tol["L4"]["default"])
     twin = s.with_kappa(0.0)
     checks += claims.l4_checks(s.name, "rust", rust, dualarm.simulate(twin), l4, scale)
+    rust_half = closed_loop.rust_half_run(s) if variants else None
     for v in variants:
         say(f"[run] {s.name}: MuJoCo {v}")
-        runs = closed_loop.runs(s, v, ref, rust=rust, **kw)
+        runs = closed_loop.runs(s, v, ref, rust=rust, rust_half=rust_half, **kw)
         mj = runs["mujoco"]
         traces[f"{s.name}_mujoco-{v}"] = mj
-        checks += closed_loop.l3_checks(s.name, v, runs, tol["L3"], scale, scenario=s)
+        checks += closed_loop.l3_checks(s, v, runs, tol["L3"], scale)
         gate = bool(tol["L3"][v].get("gate", True))
         mj_nn = run_mujoco(twin, v, substeps=ref["substeps"], **kw) if gate else None
         checks += claims.l4_checks(s.name, f"mujoco-{v}", mj, mj_nn, l4, scale, gate=gate)
@@ -257,9 +253,7 @@ def print_table(checks: list[Check], out=None) -> None:
     for g in suspect_groups(checks):
         top = g["ranked"][0]
         print(
-            f"SUSPECT {g['scenario']} {g['level']}: {top['parameter']}: MuJoCo "
-            f"{top['mujoco']:.6g} {top['unit']} vs model {top['model']:.6g} {top['unit']} "
-            f"({top['relative'] * 100:+.2f} %)"
+            f"SUSPECT {g['scenario']} {g['level']}: {top['parameter']}: {suspect_estimate(top)}"
             + (f", explains {top['explained'] * 100:.1f} %" if "explained" in top else ""),
             file=out,
         )
