@@ -12,5 +12,5 @@ MODELS = ROOT / "models"
 
 @pytest.fixture(scope="session")
 def paper_model():
-    """The reference model of EQUATIONS.md."""
+    """The reference model of docs/equations.md."""
     return dualarm.load_model(MODELS / "paper.json")

@@ -44,7 +44,7 @@ def test_simulate_returns_the_documented_trace(rac, rac_trace):
         assert tr[k].shape == (n, w), k
     assert tr["t"].shape == (n,)
     np.testing.assert_allclose(np.diff(tr["t"]), rac.dt, rtol=1e-9)
-    # the paper's figures (EQUATIONS.md)
+    # the paper's figures (docs/equations.md)
     assert np.hypot(*tr["e"][-1, :2]) < 1e-5
     assert abs(tr["V_I"][-1, 0] - 10.0) < 1e-3
     assert tr["delta"].min() > 0

@@ -6,7 +6,7 @@
 //! `q_dot` from `p_dot = J q_dot` and `n_dot = Z q_dot`. Both operators are independent of the
 //! signs the SVD picks for `R` and `N`.
 //!
-//! Singularity (EQUATIONS.md): for `r = 1` eq. (9) is the generalised cross product of the rows
+//! Singularity (docs/equations.md): for `r = 1` eq. (9) is the generalised cross product of the rows
 //! of `J` and loses rank only with `J`; for `r >= 2` the `-det(J_m) I` block makes `Z` lose rank
 //! where `det(J_m) = 0`. When `c = sigma_min(J) / sigma_max(J)` (or, for `r >= 2`,
 //! `|det J_m| / sigma_max^m`) falls below the threshold `c_0`

@@ -2,7 +2,7 @@
 //!
 //! Analytic model and controllers of two cooperating redundant planar arms holding one object,
 //! after "Internal Force-based Coordinated Motion Control of Dual Redundant Manipulator" (the
-//! paper; our reading with its typos fixed is `shared/design/EQUATIONS.md`).
+//! paper; the reading implemented here, with its corrections, is `docs/equations.md`).
 //!
 //! Modules, one algorithm each: [`model`] (JSON files, validation), [`arm`] (kinematics and
 //! dynamics, eq. 1), [`object`] (`W`, `W^+`, `B`, `B_perp`, `J_o`; eqs. 2-6, 10),

@@ -19,7 +19,7 @@ use std::path::{Path, PathBuf};
 
 use crate::error::{Error, Result};
 
-/// Grasp type of the contacts (EQUATIONS.md, "Notation").
+/// Grasp type of the contacts (docs/equations.md, "Notation").
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum GraspType {
     /// Point contact: force only, task dimension `m = 2` per arm, `B` is 4x1 (compression).
@@ -144,7 +144,7 @@ pub struct RacGains {
     pub knull_i: f64,
     /// Manipulability gradient gain `kappa`, 1/(m^2 s) with `w` in m^2.
     pub kappa: f64,
-    /// Squeeze damping `K_dI`, 1/s (change 2 of EQUATIONS.md; used when `squeeze_damping`).
+    /// Squeeze damping `K_dI`, 1/s (change 2 of docs/equations.md; used when `squeeze_damping`).
     pub kdi: f64,
     /// Change 1: pose-error velocity from the tips, `(W W^T)^-1 W J q_dot`, instead of `phi_dot`.
     pub tip_velocity_feedback: bool,
@@ -153,7 +153,7 @@ pub struct RacGains {
 }
 
 impl Default for RacGains {
-    /// The paper's gains (section 3.2) with the two changes of EQUATIONS.md switched on.
+    /// The paper's gains (section 3.2) with the two changes of docs/equations.md switched on.
     fn default() -> Self {
         RacGains {
             kp: 140.0,
@@ -196,12 +196,12 @@ pub struct ImpedanceGains {
     pub corrected_force_sign: bool,
     /// Use the projection `B (B^T B)^-1` (true) or the printed `B` (false) in the internal term.
     pub b_projection: bool,
-    /// Push the desired contact points inward by `delta_d = f_Id / K_stiff` (true, EQUATIONS.md).
+    /// Push the desired contact points inward by `delta_d = f_Id / K_stiff` (true, docs/equations.md).
     pub push_desired: bool,
 }
 
 impl Default for ImpedanceGains {
-    /// The paper's gains (section 3.3) with the corrections of EQUATIONS.md switched on.
+    /// The paper's gains (section 3.3) with the corrections of docs/equations.md switched on.
     fn default() -> Self {
         ImpedanceGains {
             m_i: 1.0,

@@ -2,7 +2,7 @@
 //! internal-force basis `B` (eq. 5), the complement `B_perp`, and the contact Jacobian `J_o` with
 //! its time derivative (eqs. 6, 10).
 //!
-//! Conventions (EQUATIONS.md): object pose `phi = (x, y, theta)` in the world; contact `i` at body
+//! Conventions (docs/equations.md): object pose `phi = (x, y, theta)` in the world; contact `i` at body
 //! offset `d_1 = (-a, 0)`, `d_2 = (+a, 0)`, world offset `r_i = R(theta) d_i`; inward normals
 //! `nu_1 = +x_obj`, `nu_2 = -x_obj`. `F` stacks the forces (and, for a rigid grasp, moments) that
 //! the arms apply **on the object**: point `F = [f1x, f1y, f2x, f2y]`, rigid

@@ -227,7 +227,7 @@ pub const RAC_GAINS: &[Field] = &[
         "K_dI",
         Kind::NonNegative,
         false,
-        "squeeze damping, N s/m (default 90)",
+        "squeeze damping, 1/s (default 90)",
     ),
 ];
 /// RAC switches.

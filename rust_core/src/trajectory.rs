@@ -1,7 +1,7 @@
 //! Desired object motion (quintic between poses, then hold), desired internal-force profile, and
 //! the initial grasp by analytic planar IK.
 //!
-//! The IK rule (stated, as EQUATIONS.md asks): each tip is placed on its contact point pushed
+//! The IK rule (stated in docs/equations.md, "The reference scenario"): each tip is placed on its contact point pushed
 //! inward by `delta_0`; the world angles of links 3..n are given (`grasp.tail_angles`, for the
 //! paper "last links horizontal"), which fixes the wrist; the first two links reach the wrist
 //! with the elbow sign `grasp.elbow` (the sign of `q_2`).
@@ -232,7 +232,7 @@ mod tests {
                 epsilon = 1e-14
             );
         }
-        // EQUATIONS.md: q2 = +1.62 rad at the start, w = 0.096.
+        // docs/equations.md: q2 = +1.62 rad at the start, w = 0.096.
         assert_abs_diff_eq!(qs[0][1], 1.62, epsilon = 0.005);
         let arm = Arm::new(model.arms[0].clone());
         assert_abs_diff_eq!(arm.manipulability(&qs[0]), 0.096, epsilon = 0.001);

@@ -1,5 +1,5 @@
 //! Closed-loop tests on the Rust plant: the paper's claims for both controllers, and one test
-//! per EQUATIONS.md change showing what reverting it alone does.
+//! per docs/equations.md change showing what reverting it alone does.
 
 use dualarm_core::model::{ControllerParams, Scenario};
 use dualarm_core::run::{simulate, Trace};
@@ -72,13 +72,13 @@ fn check_paper_claims(name: &str, pos_tol: f64, ang_tol: f64) -> Trace {
     );
     let v_last = tr.v_i[tr.len - 1];
     assert!((v_last - 10.0).abs() < 1e-3, "{name}: final V_I = {v_last}");
-    // EQUATIONS.md's prototype: within 1% after 0.35 s; measured here: after 0.355 s (RAC).
+    // docs/equations.md: within 1% after 0.355 s (RAC).
     assert!(
         vi_err_after(&tr, 0.36) < 0.1,
         "{name}: V_I not within 1% after 0.36 s: {}",
         vi_err_after(&tr, 0.36)
     );
-    // Null motion: manipulability up ~65% (EQUATIONS.md: 0.096 -> 0.159), more than without.
+    // Null motion: manipulability up ~65% (docs/equations.md: 0.096 -> 0.159), more than without.
     let no_null = run(&scenario(&format!("{name}.json")).with_kappa(0.0));
     assert!(no_null.failure.is_none());
     let (w0, w1, wn) = ([tr.w[0], tr.w[1]], w_end(&tr), w_end(&no_null));
@@ -156,7 +156,7 @@ fn rac_paper_literal_diverges() {
     });
     assert!(tr.diverged(), "paper-literal eq. 12 should diverge");
     // The oscillation grows from t = 0; contact is first lost at 0.285 s here, the run is
-    // flagged diverged (pose error > 0.5) at 0.60 s; EQUATIONS.md's prototype: 0.51 s.
+    // flagged diverged (pose error > 0.5) at 0.60 s; on an ideal closed chain: 0.51 s (docs/equations.md).
     let t = first_contact_loss(&tr).unwrap();
     assert!((0.2..0.7).contains(&t), "contact lost at {t} s");
     assert!(tr.t[tr.len - 1] < 1.0);
@@ -196,13 +196,13 @@ fn impedance_printed_force_sign_diverges() {
     let t = first_contact_loss(&tr).unwrap();
     assert!(
         t < 0.4,
-        "contact lost at {t} s (EQUATIONS.md: diverges at ~0.21 s)"
+        "contact lost at {t} s (docs/equations.md: diverges at ~0.21 s)"
     );
 }
 
 #[test]
 fn impedance_printed_b_raises_peak_torque() {
-    // EQUATIONS.md: the printed B halves M_I in effect and raises the peak torque 10.7 -> 18.5 N m.
+    // docs/equations.md: the printed B halves M_I in effect and raises the peak torque 10.7 -> 18.5 N m.
     let good = run(&scenario("paper_impedance.json"));
     let printed = with_switch("paper_impedance.json", |c| {
         if let ControllerParams::Impedance(g) = c {

@@ -3,7 +3,7 @@
 The JSON model file stays the single source of truth; the XML is derived from it and the
 committed copies under ``mjcf/`` are checked against this generator by a test.
 
-Variants (ARCHITECTURE.md, "MuJoCo model"):
+Variants (README, "Your own MJCF" and "The gate"):
 
 ``pads`` (the fidelity reference)
     The object body (slides ``object_x``, ``object_y``, hinge ``object_th`` about its centre)
@@ -39,7 +39,7 @@ from dualarm.errors import ModelError
 
 VARIANTS = ("pads", "contact")
 
-#: Connect settings measured to reach ~1e-7 m against a converged reference (ARCHITECTURE.md).
+#: Connect settings measured to reach ~1e-7 m against a converged reference (README, "The gate").
 CONNECT_SOLREF = "0.002 1"
 CONNECT_SOLIMP = "0.9999 0.9999 0.001 0.5 2"
 #: Rotational inertia given to each pad / tip point body, kg m^2 (negligible: 1e-10 vs I_o 7e-3).
@@ -263,7 +263,7 @@ def calibrate_contact(model) -> tuple[str, tuple[str, str]]:
     settles at the normal force ``k' delta / ((1 - d) A)``, ``A`` the diagonal of the constraint
     inertia of the normal row. Writing ``k' = K (1 - d) A`` and ``b' = D (1 - d) A``, with
     ``A = efc_R d / (1 - d)`` read at the keyframe ``grasp`` after ``mj_forward``, makes the
-    static normal force ``K delta`` (ARCHITECTURE.md). Dynamically the contact still differs
+    static normal force ``K delta`` (README, "The gate"). Dynamically the contact still differs
     from an ideal spring; the contact variant is compared with looser budgets for that reason.
     """
     import mujoco

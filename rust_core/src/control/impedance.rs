@@ -1,4 +1,4 @@
-//! Impedance control decoupled in three subspaces (eqs. 14-17), in the form EQUATIONS.md says
+//! Impedance control decoupled in three subspaces (eqs. 14-17), in the form docs/equations.md says
 //! it must run, with each change behind a switch:
 //!
 //! ```text

@@ -32,7 +32,7 @@ use crate::trajectory::{ForceProfile, ObjectRef, Quintic};
 pub use impedance::Impedance;
 pub use rac::Rac;
 
-/// What a controller sees each period (both plants alike; EQUATIONS.md "Measurement").
+/// What a controller sees each period (both plants alike; docs/equations.md "Measurement").
 #[derive(Debug, Clone, PartialEq)]
 pub struct Measurement {
     /// Time, s.

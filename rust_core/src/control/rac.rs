@@ -1,5 +1,5 @@
 //! Resolved-acceleration control with PI internal-force control (eq. 12), in the form
-//! EQUATIONS.md says it must run, with each change behind a switch:
+//! docs/equations.md says it must run, with each change behind a switch:
 //!
 //! ```text
 //! tau = J^T B [V_Id + K_fp (V_Id - V_I) + K_fi int(V_Id - V_I)]
