@@ -198,6 +198,6 @@ def test_simulate_cli_writes_npz(tmp_path):
         )
         == 0
     )
-    tr = report.load_trace(out)
+    tr = dualarm.trace.load(out)
     assert tr["q"].shape == (4000, 6)
     assert tr["failure"] is None

@@ -4,7 +4,9 @@ use std::sync::Arc;
 
 use dualarm_core::control::{self, Controller, Diagnostics, Measurement};
 use dualarm_core::model::{ControllerKind, Scenario};
-use dualarm_core::run::{initial_plant, initial_plant_of, simulate, simulate_on, Plant, Trace};
+use dualarm_core::run::{
+    initial_plant, initial_plant_of, simulate, simulate_on, Plant, Trace, FIELDS,
+};
 use dualarm_core::sim::ClosedChain;
 use dualarm_core::trajectory::initial_grasp;
 use numpy::ndarray::Array2;
@@ -166,32 +168,126 @@ pub fn scenario_from_json(
 
 fn trace_dict<'py>(py: Python<'py>, tr: &Trace) -> PyResult<Bound<'py, PyDict>> {
     let d = PyDict::new(py);
-    let n = tr.n();
     let rows = tr.len;
-    let put = |name: &str, v: &Vec<f64>, w: usize| -> PyResult<()> {
-        let a = Array2::from_shape_vec((rows, w), v[..rows * w].to_vec())
-            .map_err(|e| pyo3::exceptions::PyRuntimeError::new_err(e.to_string()))?;
-        d.set_item(name, a.into_pyarray(py))
-    };
-    d.set_item("t", PyArray1::from_slice(py, &tr.t))?;
-    put("q", &tr.q, n)?;
-    put("qd", &tr.qd, n)?;
-    put("tau", &tr.tau, n)?;
-    put("phi", &tr.phi, 3)?;
-    put("phi_dot", &tr.phi_dot, 3)?;
-    put("F", &tr.f, tr.m2)?;
-    put("V_I", &tr.v_i, tr.nb)?;
-    put("V_Id", &tr.v_id, tr.nb)?;
-    put("delta", &tr.delta, 2)?;
-    put("e", &tr.e, 3)?;
-    put("n_dot", &tr.n_dot, tr.nr)?;
-    put("n_dot_d", &tr.n_dot_d, tr.nr)?;
-    put("w", &tr.w, 2)?;
-    put("fallback", &tr.fallback, 2)?;
-    d.set_item("residual", PyArray1::from_slice(py, &tr.residual))?;
+    for (field, v, w) in tr.columns() {
+        if field.scalar {
+            d.set_item(field.name, PyArray1::from_slice(py, &v[..rows]))?;
+        } else {
+            let a = Array2::from_shape_vec((rows, w), v[..rows * w].to_vec())
+                .map_err(|e| pyo3::exceptions::PyRuntimeError::new_err(e.to_string()))?;
+            d.set_item(field.name, a.into_pyarray(py))?;
+        }
+    }
     d.set_item("failure", tr.failure.clone())?;
     d.set_item("scenario", tr.scenario.clone())?;
     Ok(d)
+}
+
+/// The trace's fields in column order, each a dict `name, units, scalar, doc` (the names of
+/// the Python dict, the `.npz` file and the CSV header; `units` one per component, the last
+/// repeating).
+#[pyfunction]
+pub fn trace_fields<'py>(py: Python<'py>) -> PyResult<Vec<Bound<'py, PyDict>>> {
+    FIELDS
+        .iter()
+        .map(|f| {
+            let d = PyDict::new(py);
+            d.set_item("name", f.name)?;
+            d.set_item("units", f.units.to_vec())?;
+            d.set_item("scalar", f.scalar)?;
+            d.set_item("doc", f.doc)?;
+            Ok(d)
+        })
+        .collect()
+}
+
+/// Write a trace dict (the Rust plant's or the MuJoCo plant's: the [`FIELDS`] arrays, other
+/// keys ignored) to `path` as CSV, named columns with units in the header; the format of
+/// `Trace::write_csv`, so a CSV from Python and one from the Rust example read the same.
+#[pyfunction]
+pub fn write_trace_csv(
+    py: Python<'_>,
+    path: std::path::PathBuf,
+    trace: &Bound<'_, PyDict>,
+) -> PyResult<()> {
+    let mut cols: Vec<(Vec<f64>, usize)> = Vec::with_capacity(FIELDS.len());
+    let mut rows = None;
+    for f in FIELDS.iter() {
+        let item = trace.get_item(f.name)?.ok_or_else(|| {
+            pyo3::exceptions::PyKeyError::new_err(format!("trace has no field {:?}", f.name))
+        })?;
+        let a: numpy::PyReadonlyArrayDyn<'_, f64> = item.extract()?;
+        let shape = a.as_array().shape().to_vec();
+        let (r, w) = match shape.as_slice() {
+            [r] => (*r, 1),
+            [r, w] => (*r, *w),
+            _ => {
+                return Err(pyo3::exceptions::PyValueError::new_err(format!(
+                    "trace field {:?}: expected 1 or 2 dimensions, got {}",
+                    f.name,
+                    shape.len()
+                )))
+            }
+        };
+        if *rows.get_or_insert(r) != r {
+            return Err(pyo3::exceptions::PyValueError::new_err(format!(
+                "trace field {:?}: {r} rows, expected {}",
+                f.name,
+                rows.unwrap_or(0)
+            )));
+        }
+        cols.push((a.as_array().iter().copied().collect(), w));
+    }
+    let rows = rows.unwrap_or(0);
+    let w = |k: usize| cols[k].1;
+    let mut tr = Trace {
+        len: rows,
+        ns: [w(1), 0],
+        m2: w(6),
+        nb: w(7),
+        nr: w(11),
+        ..Trace::default()
+    };
+    let mut it = cols.into_iter().map(|(v, _)| v);
+    let mut next = || it.next().unwrap_or_default();
+    tr.t = next();
+    tr.q = next();
+    tr.qd = next();
+    tr.tau = next();
+    tr.phi = next();
+    tr.phi_dot = next();
+    tr.f = next();
+    tr.v_i = next();
+    tr.v_id = next();
+    tr.delta = next();
+    tr.e = next();
+    tr.n_dot = next();
+    tr.n_dot_d = next();
+    tr.w = next();
+    tr.fallback = next();
+    tr.residual = next();
+    if tr
+        .columns()
+        .iter()
+        .any(|(f, v, w)| v.len() != rows * w && !(f.scalar && v.len() == rows))
+    {
+        return Err(pyo3::exceptions::PyValueError::new_err(
+            "trace fields of inconsistent widths",
+        ));
+    }
+    py.detach(|| {
+        let file = std::fs::File::create(&path)?;
+        let mut out = std::io::BufWriter::new(file);
+        tr.write_csv(&mut out)?;
+        std::io::Write::flush(&mut out)
+    })
+    .map_err(|e| {
+        pyo3::exceptions::PyOSError::new_err((
+            e.raw_os_error().unwrap_or(5),
+            e.to_string(),
+            path.display().to_string(),
+        ))
+    })
 }
 
 /// Run a scenario on the Rust closed-chain plant with its controller. Returns the trace as a

@@ -32,6 +32,8 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(control::load_scenario, m)?)?;
     m.add_function(wrap_pyfunction!(control::scenario_from_json, m)?)?;
     m.add_function(wrap_pyfunction!(control::simulate_trace, m)?)?;
+    m.add_function(wrap_pyfunction!(control::trace_fields, m)?)?;
+    m.add_function(wrap_pyfunction!(control::write_trace_csv, m)?)?;
     m.add_function(wrap_pyfunction!(control::time_rust_split, m)?)?;
     Ok(())
 }

@@ -10,58 +10,21 @@ use std::io::Write;
 use dualarm_core::model::Scenario;
 use dualarm_core::run::{simulate, Trace};
 
+/// Write the trace as CSV through a temporary file and a rename (never half-written): the
+/// columns and their names are [`Trace::write_csv`]'s, the same as the Python dict and `.npz`.
 fn write_csv(tr: &Trace, path: &str) -> std::io::Result<()> {
-    let n = tr.n();
     let tmp = format!("{path}.tmp");
-    let mut f = std::io::BufWriter::new(std::fs::File::create(&tmp)?);
-    let mut head = vec!["t".to_string()];
-    for (name, w) in [
-        ("q", n),
-        ("qd", n),
-        ("tau", n),
-        ("phi", 3),
-        ("phi_dot", 3),
-        ("f", tr.m2),
-        ("v_i", tr.nb),
-        ("v_id", tr.nb),
-        ("delta", 2),
-        ("e", 3),
-        ("n_dot", tr.nr),
-        ("n_dot_d", tr.nr),
-        ("w", 2),
-        ("fallback", 2),
-    ] {
-        head.extend((0..w).map(|k| format!("{name}{k}")));
+    let result = (|| {
+        let mut f = std::io::BufWriter::new(std::fs::File::create(&tmp)?);
+        tr.write_csv(&mut f)?;
+        f.flush()?;
+        drop(f);
+        std::fs::rename(&tmp, path)
+    })();
+    if result.is_err() {
+        let _ = std::fs::remove_file(&tmp);
     }
-    head.push("residual".into());
-    writeln!(f, "{}", head.join(","))?;
-    for r in 0..tr.len {
-        let mut row = vec![tr.t[r]];
-        for (v, w) in [
-            (&tr.q, n),
-            (&tr.qd, n),
-            (&tr.tau, n),
-            (&tr.phi, 3),
-            (&tr.phi_dot, 3),
-            (&tr.f, tr.m2),
-            (&tr.v_i, tr.nb),
-            (&tr.v_id, tr.nb),
-            (&tr.delta, 2),
-            (&tr.e, 3),
-            (&tr.n_dot, tr.nr),
-            (&tr.n_dot_d, tr.nr),
-            (&tr.w, 2),
-            (&tr.fallback, 2),
-        ] {
-            row.extend_from_slice(&v[r * w..(r + 1) * w]);
-        }
-        row.push(tr.residual[r]);
-        let s: Vec<String> = row.iter().map(|x| format!("{x:e}")).collect();
-        writeln!(f, "{}", s.join(","))?;
-    }
-    f.flush()?;
-    drop(f);
-    std::fs::rename(tmp, path)
+    result
 }
 
 fn main() {

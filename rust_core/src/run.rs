@@ -165,7 +165,195 @@ impl Trace {
     pub fn diverged(&self) -> bool {
         self.failure.is_some()
     }
+
+    /// The trace's columns in [`FIELDS`] order: each field with its row-major values and its
+    /// width (values per row).
+    pub fn columns(&self) -> [(&'static Field, &[f64], usize); 16] {
+        let n = self.n();
+        let widths = [
+            1, n, n, n, 3, 3, self.m2, self.nb, self.nb, 2, 3, self.nr, self.nr, 2, 2, 1,
+        ];
+        let values: [&[f64]; 16] = [
+            &self.t,
+            &self.q,
+            &self.qd,
+            &self.tau,
+            &self.phi,
+            &self.phi_dot,
+            &self.f,
+            &self.v_i,
+            &self.v_id,
+            &self.delta,
+            &self.e,
+            &self.n_dot,
+            &self.n_dot_d,
+            &self.w,
+            &self.fallback,
+            &self.residual,
+        ];
+        std::array::from_fn(|k| (&FIELDS[k], values[k], widths[k]))
+    }
+
+    /// The CSV header cells, one per column: [`Field::column`] of every component.
+    pub fn csv_header(&self) -> Vec<String> {
+        self.columns()
+            .iter()
+            .flat_map(|(f, _, w)| (0..*w).map(move |k| f.column(k)))
+            .collect()
+    }
+
+    /// Write the trace as CSV: the [`Trace::csv_header`] line, then one line per row, each
+    /// value in Rust's shortest round-trip form (`{:e}`, read back bit for bit).
+    pub fn write_csv(&self, out: &mut dyn std::io::Write) -> std::io::Result<()> {
+        writeln!(out, "{}", self.csv_header().join(","))?;
+        let cols = self.columns();
+        let mut line = String::new();
+        for r in 0..self.len {
+            line.clear();
+            for (_, v, w) in &cols {
+                for x in &v[r * w..(r + 1) * w] {
+                    if !line.is_empty() {
+                        line.push(',');
+                    }
+                    line.push_str(&format!("{x:e}"));
+                }
+            }
+            writeln!(out, "{line}")?;
+        }
+        Ok(())
+    }
 }
+
+/// One field of a [`Trace`]: the name it has everywhere (the Python dict, the `.npz` file, the
+/// CSV header), its unit per component, and what it holds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Field {
+    /// Name in the Python dict, the `.npz` and the CSV header.
+    pub name: &'static str,
+    /// Unit of each component; the last one repeats for wider fields ("1": dimensionless).
+    pub units: &'static [&'static str],
+    /// Whether the field is one value per row (`t`, `residual`: 1-D arrays in Python).
+    pub scalar: bool,
+    /// What the field holds (frame, components).
+    pub doc: &'static str,
+}
+
+impl Field {
+    /// Unit of component `k`.
+    pub fn unit(&self, k: usize) -> &'static str {
+        self.units[k.min(self.units.len() - 1)]
+    }
+
+    /// CSV header cell of component `k`: `t [s]` for a scalar field, `q[0] [rad]` otherwise.
+    pub fn column(&self, k: usize) -> String {
+        if self.scalar {
+            format!("{} [{}]", self.name, self.unit(k))
+        } else {
+            format!("{}[{k}] [{}]", self.name, self.unit(k))
+        }
+    }
+}
+
+/// Every field of a [`Trace`], in column order.
+pub const FIELDS: [Field; 16] = [
+    Field {
+        name: "t",
+        units: &["s"],
+        scalar: true,
+        doc: "time of the row, t_k = k dt",
+    },
+    Field {
+        name: "q",
+        units: &["rad"],
+        scalar: false,
+        doc: "joint angles, arm 1 then arm 2",
+    },
+    Field {
+        name: "qd",
+        units: &["rad/s"],
+        scalar: false,
+        doc: "joint rates, arm 1 then arm 2",
+    },
+    Field {
+        name: "tau",
+        units: &["N m"],
+        scalar: false,
+        doc: "joint torques applied over [t_k, t_k+1), arm 1 then arm 2",
+    },
+    Field {
+        name: "phi",
+        units: &["m", "m", "rad"],
+        scalar: false,
+        doc: "object pose (x, y, theta), world frame",
+    },
+    Field {
+        name: "phi_dot",
+        units: &["m/s", "m/s", "rad/s"],
+        scalar: false,
+        doc: "object velocity (x_dot, y_dot, theta_dot), world frame",
+    },
+    Field {
+        name: "F",
+        units: &["N"],
+        scalar: false,
+        doc: "sensor forces on the object (f1x, f1y, f2x, f2y), world frame, measured with the \
+              torque of the previous period",
+    },
+    Field {
+        name: "V_I",
+        units: &["N"],
+        scalar: false,
+        doc: "internal force B^T F (eq. 5; point grasp: compression)",
+    },
+    Field {
+        name: "V_Id",
+        units: &["N"],
+        scalar: false,
+        doc: "desired internal force",
+    },
+    Field {
+        name: "delta",
+        units: &["m"],
+        scalar: false,
+        doc: "pad penetration per contact (eq. 13), positive when squeezed",
+    },
+    Field {
+        name: "e",
+        units: &["m", "m", "rad"],
+        scalar: false,
+        doc: "object pose error phi_d - phi, world frame",
+    },
+    Field {
+        name: "n_dot",
+        units: &["rad/s"],
+        scalar: false,
+        doc: "null velocities Z q_dot (eq. 9), arm 1 then arm 2",
+    },
+    Field {
+        name: "n_dot_d",
+        units: &["rad/s"],
+        scalar: false,
+        doc: "desired null velocities kappa Z grad w",
+    },
+    Field {
+        name: "w",
+        units: &["m^2"],
+        scalar: false,
+        doc: "manipulability per arm",
+    },
+    Field {
+        name: "fallback",
+        units: &["1"],
+        scalar: false,
+        doc: "singular fallback active per arm, 0 or 1",
+    },
+    Field {
+        name: "residual",
+        units: &["m"],
+        scalar: true,
+        doc: "closed-chain constraint residual (0 for a plant without one)",
+    },
+];
 
 /// The scenario's initial measurement on the closed chain: grasp by IK, at rest.
 pub fn initial_plant(s: &Scenario) -> Result<ClosedChain> {

@@ -10,6 +10,7 @@ the arms apply on the object.
 
 from pathlib import Path
 
+from dualarm import trace
 from dualarm._core import (
     Arm,
     Controller,
@@ -63,18 +64,23 @@ def Impedance(scenario, record: bool = False) -> Controller:  # noqa: N802
     return _controller("impedance", scenario, record)
 
 
-def simulate(scenario, plant_model: "Model | None" = None) -> dict:
+TRACE_FIELDS = trace.TRACE_FIELDS
+Trace = trace.Trace
+
+
+def simulate(scenario, plant_model: "Model | None" = None) -> "Trace":
     """Run a scenario (object or file path) on the Rust closed-chain plant (of
     ``plant_model`` when given: the controller keeps the scenario's model).
 
-    Returns the trace as a dict of numpy arrays, one row per control period (1 ms in the paper
+    Returns the :class:`Trace` (a dict of numpy arrays with names and units), one row per
+    control period (1 ms in the paper
     scenarios): ``t`` (s), ``q, qd, tau`` (both arms stacked; rad, rad/s, N m), ``phi,
     phi_dot`` (object pose and rate), ``F`` (sensor forces on the object, world, N), ``V_I,
     V_Id`` (internal force, N), ``delta`` (penetrations, m), ``e`` (pose error), ``n_dot,
     n_dot_d`` (null velocities), ``w`` (manipulability, m^2), ``fallback`` (0/1 per arm),
     ``residual`` (constraint residual, m), and ``failure`` (None, or why it stopped early).
     """
-    return simulate_trace(as_scenario(scenario), plant_model)
+    return Trace(simulate_trace(as_scenario(scenario), plant_model))
 
 
 __all__ = [
@@ -84,6 +90,8 @@ __all__ = [
     "Rac",
     "RustPlant",
     "Scenario",
+    "TRACE_FIELDS",
+    "Trace",
     "as_scenario",
     "load_scenario",
     "scenario_from_json",

@@ -35,8 +35,8 @@ import numpy as np
 import dualarm
 from dualarm import mjcf
 from dualarm.mujoco_plant import run_mujoco
+from dualarm.paths import MODELS
 
-ROOT = Path(__file__).resolve().parents[2]
 TARGETS = {
     "coupled_over_mujoco": ("<=", 1.10),
     "mujoco_over_rust_plant": (">=", 5.0),
@@ -88,7 +88,7 @@ def suite_run() -> tuple[float, float]:
 
 def run(repeats: int = 5, with_suite: bool = True, progress=print) -> dict:
     """Measure every figure; returns the JSON-ready dict (figures, ratios, targets, versions)."""
-    s = dualarm.load_scenario(ROOT / "models" / "paper_rac.json")
+    s = dualarm.load_scenario(MODELS / "paper_rac.json")
     steps = s.steps
     samples: dict[str, list[float]] = {k: [] for k in ("mujoco", "coupled")}
     for r in range(repeats):

@@ -13,7 +13,7 @@ import os
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-TOLERANCES_FILE = Path(__file__).with_name("tolerances.json")
+from dualarm.paths import TOLERANCES_FILE  # noqa: E402
 
 
 def tol_scale(override: float | None = None) -> float:

@@ -47,15 +47,17 @@ def cmd_validate(args: argparse.Namespace) -> int:
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
-    """Run one scenario on one plant and save the trace as .npz."""
+    """Run one scenario on one plant and save the trace (.npz or .csv, by the extension)."""
     import dualarm
-    from dualarm.report import save_trace
+    from dualarm import trace
 
     out = Path(args.output)
-    if out.suffix != ".npz":
-        raise ValueError(f"{out}: a trace is written as .npz (got {out.suffix or 'no suffix'!r})")
+    trace.check_format(out)
     if out.is_dir():
         raise IsADirectoryError(21, "Is a directory", str(out))
+    from dualarm.staging import check_parent, write_file_atomic
+
+    check_parent(out)
     s = dualarm.load_scenario(args.scenario)
     if args.plant == "rust":
         tr = dualarm.simulate(s)
@@ -63,9 +65,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         from dualarm.mujoco_plant import run_mujoco
 
         tr = run_mujoco(s, args.variant)
-    from dualarm.staging import write_file_atomic
-
-    write_file_atomic(out, lambda p: save_trace(p, tr))
+    write_file_atomic(out, lambda p: trace.save(p, tr))
     e = tr["e"][-1] if len(tr["t"]) else [float("nan")] * 3
     print(
         f"{s.name} on {args.plant}{'' if args.plant == 'rust' else '-' + args.variant}: "
@@ -186,29 +186,68 @@ def cmd_schema(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+class _HelpWithDefaults(argparse.HelpFormatter):
+    """Help that states every option's default (unless the text already says it)."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        if "default" in text or action.default is None or action.default is False:
+            return text
+        if action.default == [] or action.default == argparse.SUPPRESS:
+            return text
+        return f"{text} (default: %(default)s)".strip()
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the ``dualarm`` command."""
+    from dualarm import __version__
+
+    fmt = _HelpWithDefaults
     p = argparse.ArgumentParser(
         prog="dualarm",
         description=__doc__.splitlines()[0],
+        formatter_class=fmt,
         epilog="exit codes: 0 pass; 1 a gating check failed; 2 bad input or environment error "
         "(one line naming the path and the cause); 130 interrupted (SIGINT, SIGTERM)",
     )
     p.add_argument("--debug", action="store_true", help="show tracebacks of errors")
+    p.add_argument("--version", action="version", version=f"dualarm {__version__}")
     sub = p.add_subparsers(dest="command", required=True)
+    _add = sub.add_parser
+
+    def add_parser(name, **kw):
+        return _add(name, formatter_class=fmt, **kw)
+
+    sub.add_parser = add_parser
 
     g = sub.add_parser("mjcf", help="generate the MuJoCo XML of a model file")
     g.add_argument("model", help="model JSON file (models/*.json)")
-    g.add_argument("--variant", choices=("pads", "contact"), default="pads")
+    g.add_argument("--variant", choices=("pads", "contact"), default="pads", help="MJCF variant")
     g.add_argument("-o", "--output", help="output file (default: stdout)")
     g.set_defaults(func=cmd_mjcf)
 
     v = sub.add_parser("validate", help="run a validation suite and write a report")
     v.add_argument("--suite", default="paper", help="suite name: paper | all")
-    v.add_argument("--scenario", action="append", default=[], help="scenario file(s) to run")
-    v.add_argument("--variant", action="append", choices=("pads", "contact"), default=[])
+    v.add_argument(
+        "--scenario",
+        action="append",
+        default=[],
+        help="scenario file(s) to run instead of the suite",
+    )
+    v.add_argument(
+        "--variant",
+        action="append",
+        choices=("pads", "contact"),
+        default=[],
+        help="MJCF variant(s) to run (default: both; pads only with --mjcf)",
+    )
     v.add_argument("--out", default=None, help="report directory (default reports/<suite>)")
-    v.add_argument("--tol-scale", type=float, default=None, help="scale every budget")
+    v.add_argument(
+        "--tol-scale",
+        type=float,
+        default=None,
+        help="scale every budget (default: 1, or $DUALARM_TOL_SCALE)",
+    )
     v.add_argument(
         "--mjcf",
         default=None,
@@ -220,40 +259,50 @@ def build_parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("simulate", help="run one scenario on one plant, save the trace")
     s.add_argument("scenario", help="scenario JSON file")
-    s.add_argument("--plant", choices=("rust", "mujoco"), default="rust")
-    s.add_argument("--variant", choices=("pads", "contact"), default="pads")
-    s.add_argument("-o", "--output", required=True, help="trace file (.npz)")
+    s.add_argument("--plant", choices=("rust", "mujoco"), default="rust", help="plant to run")
+    s.add_argument(
+        "--variant", choices=("pads", "contact"), default="pads", help="MJCF variant (MuJoCo)"
+    )
+    s.add_argument(
+        "-o",
+        "--output",
+        required=True,
+        help="trace file: .npz (arrays, names, units) or .csv (named columns)",
+    )
     s.set_defaults(func=cmd_simulate)
 
     b = sub.add_parser("bench", help="measure loop costs and ratios against their targets")
     b.add_argument("--json", help="write the figures to this file")
-    b.add_argument("--repeats", type=int, default=5)
+    b.add_argument("--repeats", type=int, default=5, help="repeats per figure (median)")
     b.add_argument("--no-suite", action="store_true", help="skip timing the validate suite")
     b.set_defaults(func=cmd_bench)
 
     w = sub.add_parser("sweep", help="perturbed samples of a scenario on both plants")
     w.add_argument("scenario", help="base scenario file")
-    w.add_argument("--samples", type=int, default=200)
-    w.add_argument("--seed", type=int, default=0)
+    w.add_argument("--samples", type=int, default=200, help="number of perturbed samples")
+    w.add_argument("--seed", type=int, default=0, help="seed of the sample generator")
     w.add_argument("--jobs", type=int, default=2, help="parallel worker processes")
     w.add_argument("--scheduler", help="Dask scheduler address tcp://HOST:PORT (optional)")
     w.add_argument("--ranges", help="perturbation ranges file (default sweep_ranges.json)")
-    w.add_argument("--out", default=str(Path("reports") / "sweep"))
-    w.add_argument("--quiet", action="store_true")
+    w.add_argument("--out", default=str(Path("reports") / "sweep"), help="output folder")
+    w.add_argument("--quiet", action="store_true", help="no progress bar")
     w.set_defaults(func=cmd_sweep)
 
     n = sub.add_parser(
         "sensitivity", help="planted model errors: the smallest caught and whether it is named"
     )
     n.add_argument(
-        "--scenario", action="append", default=[], help="scenario file(s) (default: paper suite)"
+        "--scenario",
+        action="append",
+        default=[],
+        help="scenario file(s) (default: the paper suite)",
     )
     n.add_argument("--out", default=str(Path("reports") / "sensitivity"), help="output folder")
     n.add_argument("--classes", help="comma-separated parameter classes (default: all)")
     n.add_argument("--side", action="append", choices=("mjcf", "rust"), help="default: both")
     n.add_argument("--sizes", help="comma-separated relative sizes (default 1e-4,1e-3,1e-2)")
     n.add_argument("--jobs", type=int, default=2, help="parallel worker processes")
-    n.add_argument("--quiet", action="store_true")
+    n.add_argument("--quiet", action="store_true", help="no progress lines")
     n.set_defaults(func=cmd_sensitivity)
 
     c = sub.add_parser("schema", help="print the JSON Schema of a file kind")

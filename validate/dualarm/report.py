@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from dualarm import trace
 from dualarm.checks import suspect_estimate
 from dualarm.staging import check_replaceable, commit_stage, new_stage, write_file_atomic
 
@@ -357,26 +358,6 @@ dashed, the MuJoCo - Rust difference beneath each panel.</p>
 # writing
 
 
-def save_trace(path: Path, tr: dict) -> None:
-    """Save a trace as ``.npz`` (arrays only; strings as 0-d arrays)."""
-    arrays = {
-        k: np.asarray(v)
-        for k, v in tr.items()
-        if isinstance(v, np.ndarray) or isinstance(v, (str, int, float))
-    }
-    arrays["failure"] = np.asarray(tr.get("failure") or "")
-    np.savez_compressed(path, **arrays)
-
-
-def load_trace(path: Path) -> dict:
-    """Load a trace saved by :func:`save_trace`."""
-    with np.load(path, allow_pickle=False) as z:
-        tr = {k: z[k] for k in z.files}
-    f = str(tr.get("failure", ""))
-    tr["failure"] = f or None
-    return tr
-
-
 class ReportWriter:
     """Collects the artifacts of one report in a temporary directory beside ``out_dir`` and
     moves them into place in :meth:`commit` (the old report is replaced only then)."""
@@ -390,7 +371,7 @@ class ReportWriter:
 
     def trace(self, name: str, tr: dict) -> None:
         """Add a trace file ``name.npz``."""
-        save_trace(self.tmp / f"{name}.npz", tr)
+        trace.save_npz(self.tmp / f"{name}.npz", tr)
         self.traces.append(f"{name}.npz")
 
     def figure(self, model, name: str, rust: dict, mj: dict, variant: str) -> None:
@@ -428,8 +409,8 @@ def rerender(report_dir: Path) -> Path:
     model = dualarm.load_model(doc["model"]["file"])
     for png in doc["artifacts"]["png"]:
         name, variant = png[: -len(".png")].rsplit("_", 1)
-        rust = load_trace(report_dir / f"{name}_rust.npz")
-        mj = load_trace(report_dir / f"{name}_mujoco-{variant}.npz")
+        rust = dict(trace.load(report_dir / f"{name}_rust.npz"))
+        mj = dict(trace.load(report_dir / f"{name}_mujoco-{variant}.npz"))
         write_file_atomic(
             report_dir / png,
             lambda p, n=name, r=rust, m=mj, v=variant: controller_figure(model, n, r, m, v, p),

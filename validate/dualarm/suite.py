@@ -29,11 +29,10 @@ from dualarm import claims, closed_loop, open_loop
 from dualarm.checks import Check, load_tolerances, suspect_estimate, tol_scale
 from dualarm.errors import ValidationError
 from dualarm.mujoco_plant import READERS, contact_realism, run_mujoco
+from dualarm.paths import MODELS, default_out
 from dualarm.report import SCHEMA, ReportWriter
 from dualarm.staging import check_replaceable
 
-ROOT = Path(__file__).resolve().parents[2]
-MODELS = ROOT / "models"
 SUITES = {
     "paper": ["paper_rac.json", "paper_impedance.json"],
 }
@@ -97,14 +96,14 @@ def _commit() -> str:
     try:
         out = subprocess.run(
             ["git", "rev-parse", "--short", "HEAD"],
-            cwd=ROOT,
+            cwd=MODELS,
             capture_output=True,
             text=True,
             timeout=5,
         )
         dirty = subprocess.run(
             ["git", "status", "--porcelain", "--untracked-files=no"],
-            cwd=ROOT,
+            cwd=MODELS,
             capture_output=True,
             text=True,
             timeout=5,
@@ -335,7 +334,7 @@ def run_cli(args: argparse.Namespace) -> int:
         if len(variants) != 1:
             raise ValidationError("--mjcf: give one --variant (the variant the MJCF is)")
     scenarios = [dualarm.load_scenario(f) for f in files]
-    out = Path(args.out) if args.out else ROOT / "reports" / name
+    out = Path(args.out) if args.out else default_out(name)
     check_replaceable(out, "report")  # before any work: never over a user's own folder
     t0 = time.perf_counter()
 

@@ -31,9 +31,9 @@ from pathlib import Path
 import numpy as np
 
 from dualarm.errors import ValidationError
+from dualarm.paths import RANGES_FILE  # noqa: E402
 from dualarm.workers import run_bounded
 
-RANGES_FILE = Path(__file__).with_name("sweep_ranges.json")
 #: Seconds to wait for a Dask scheduler before a named error.
 SCHEDULER_TIMEOUT_S = 5
 #: Most samples one sweep runs (every sample's checks stay in memory and in sweep.json).

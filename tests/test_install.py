@@ -1,0 +1,73 @@
+"""The package as a user installs it: a wheel built from this checkout, installed into a fresh
+virtual environment outside the repository, run from an unrelated folder."""
+
+import json
+import os
+import subprocess
+import sys
+import venv
+
+import pytest
+
+from .conftest import ROOT
+
+
+def _run(cmd, cwd, timeout=600):
+    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "VIRTUAL_ENV")}
+    return subprocess.run(cmd, cwd=cwd, env=env, capture_output=True, text=True, timeout=timeout)
+
+
+@pytest.fixture(scope="module")
+def installed(tmp_path_factory):
+    """(python, dualarm script, an unrelated working folder) of a fresh venv with the wheel."""
+    base = tmp_path_factory.mktemp("wheel")
+    wheels = base / "dist"
+    r = _run(
+        [sys.executable, "-m", "pip", "wheel", str(ROOT), "--no-deps", "-q", "-w", str(wheels)],
+        base,
+    )
+    assert r.returncode == 0, r.stderr[-2000:]
+    (wheel,) = wheels.glob("dualarm-*.whl")
+    env_dir = base / "venv"
+    venv.create(env_dir, with_pip=True)
+    py = env_dir / "bin" / "python"
+    r = _run([str(py), "-m", "pip", "install", "-q", str(wheel)], base)
+    assert r.returncode == 0, r.stderr[-2000:]
+    work = base / "elsewhere"
+    work.mkdir()
+    return py, env_dir / "bin" / "dualarm", work
+
+
+def test_the_installed_package_is_the_wheel_not_the_checkout(installed):
+    py, _, work = installed
+    r = _run(
+        [
+            str(py),
+            "-c",
+            "import dualarm, dualarm.paths as p; print(dualarm.__file__); "
+            "print(p.MODELS); print(sorted(x.name for x in p.MODELS.glob('*.json')))",
+        ],
+        work,
+    )
+    assert r.returncode == 0, r.stderr
+    file, models, names = r.stdout.splitlines()
+    assert str(ROOT) not in file and "site-packages" in file
+    assert "site-packages" in models
+    assert "paper_rac.json" in names and "paper.json" in names
+
+
+def test_version_and_module_entry_point(installed):
+    py, script, work = installed
+    a = _run([str(py), "-m", "dualarm", "--version"], work)
+    b = _run([str(script), "--version"], work)
+    assert a.returncode == b.returncode == 0
+    assert a.stdout == b.stdout and a.stdout.startswith("dualarm 0.")
+
+
+def test_validate_paper_from_an_unrelated_folder_passes(installed):
+    _, script, work = installed
+    r = _run([str(script), "validate", "--suite", "paper", "--quiet"], work, timeout=900)
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-2000:]
+    doc = json.loads((work / "reports" / "paper" / "report.json").read_text())
+    assert doc["summary"]["gating_failed"] == 0
+    assert (work / "reports" / "paper" / "report.html").is_file()

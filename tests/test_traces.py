@@ -1,0 +1,100 @@
+"""Traces that describe themselves: one name per field in Rust, Python, .npz and CSV."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import dualarm
+from dualarm import trace
+from dualarm.cli import main
+
+from .conftest import MODELS, ROOT
+
+
+@pytest.fixture(scope="module")
+def rust_trace():
+    return dualarm.simulate(MODELS / "paper_rac.json")
+
+
+def test_the_python_dict_has_exactly_the_rust_fields_in_order(rust_trace):
+    names = [f["name"] for f in dualarm.TRACE_FIELDS]
+    assert rust_trace.fields == names
+    assert names[:3] == ["t", "q", "qd"] and "V_I" in names and "F" in names
+    assert rust_trace.units("phi") == ["m", "m", "rad"]
+    assert rust_trace.units("tau") == ["N m"] * 6
+
+
+@pytest.mark.parametrize("suffix", [".npz", ".csv"])
+def test_both_formats_read_back_bit_for_bit(rust_trace, tmp_path, suffix):
+    p = tmp_path / f"t{suffix}"
+    trace.save(p, rust_trace)
+    back = trace.load(p)
+    for k in rust_trace.fields:
+        np.testing.assert_array_equal(back[k], rust_trace[k], err_msg=k)
+
+
+def test_npz_carries_names_units_and_meaning(rust_trace, tmp_path):
+    p = tmp_path / "t.npz"
+    trace.save(p, rust_trace)
+    with np.load(p) as z:
+        meta = json.loads(str(z["__fields__"]))
+    by = {f["name"]: f for f in meta["fields"]}
+    assert by["phi"]["units"] == ["m", "m", "rad"]
+    assert by["q"]["columns"] == [f"q[{k}]" for k in range(6)]
+    assert meta["scenario"] == "paper_rac" and by["V_I"]["doc"]
+
+
+def test_rust_example_csv_has_the_same_columns_and_values(rust_trace, tmp_path):
+    out = tmp_path / "rust.csv"
+    r = subprocess.run(
+        [
+            "cargo",
+            "run",
+            "--release",
+            "-q",
+            "-p",
+            "dualarm-core",
+            "--example",
+            "paper",
+            "--",
+            str(MODELS / "paper_rac.json"),
+            str(out),
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert r.returncode == 0, r.stderr
+    py = tmp_path / "py.csv"
+    trace.save(py, rust_trace)
+    assert out.read_text().splitlines()[0] == py.read_text().splitlines()[0]
+    a, b = trace.load(out), trace.load(py)
+    for k in rust_trace.fields:
+        np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+
+
+def test_simulate_picks_the_format_from_the_extension(tmp_path, capsys):
+    scen = str(MODELS / "paper_rac.json")
+    assert main(["simulate", scen, "-o", str(tmp_path / "t.csv")]) == 0
+    assert (tmp_path / "t.csv").read_text().startswith("t [s],q[0] [rad]")
+    assert main(["simulate", scen, "-o", str(tmp_path / "t.txt")]) == 2
+    err = capsys.readouterr().err
+    assert "t.txt" in err and "unknown trace format '.txt'" in err and len(err.splitlines()) == 1
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["t.csv"]
+
+
+def test_to_dataframe_names_columns_and_units(rust_trace):
+    pd = pytest.importorskip("pandas")
+    df = rust_trace.to_dataframe()
+    assert isinstance(df, pd.DataFrame) and "V_I[0]" in df.columns
+    assert df.attrs["units"]["phi[2]"] == "rad"
+
+
+def test_to_dataframe_without_pandas_names_it(rust_trace, monkeypatch):
+    monkeypatch.setitem(sys.modules, "pandas", None)
+    with pytest.raises(ImportError, match="pip install pandas"):
+        rust_trace.to_dataframe()

@@ -1,0 +1,7 @@
+"""``python -m dualarm``: the same command line as the ``dualarm`` console script."""
+
+import sys
+
+from dualarm.cli import main
+
+sys.exit(main())

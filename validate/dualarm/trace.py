@@ -1,0 +1,204 @@
+"""Traces that describe themselves: the fields, their names and units, and the two file
+formats.
+
+A trace is one row per control period. Its fields are the Rust core's (``dualarm.TRACE_FIELDS``,
+the same names in the Python dict of :func:`dualarm.simulate` and of the MuJoCo runner, in the
+``.npz`` file, in the CSV header and in the Rust example's CSV), plus what the harness adds for
+the contact variant (``cone_use``, ``slip``). Files:
+
+- ``.npz``: one array per field under its name, and ``__fields__``: a JSON string with every
+  field's name, units, per-column names and meaning, the scenario, the plant and the failure.
+- ``.csv``: one column per component, headed ``name[k] [unit]`` (``t [s]`` for the scalar
+  fields), values in shortest round-trip form; written by the Rust core.
+
+Anything else is refused (:func:`save`).
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Mapping
+from pathlib import Path
+
+import numpy as np
+
+from dualarm import _core
+
+#: The Rust trace fields, in column order: dicts ``name, units, scalar, doc``.
+TRACE_FIELDS: list[dict] = _core.trace_fields()
+
+#: Fields the harness adds to a MuJoCo contact-variant trace (:mod:`dualarm.mujoco_plant`).
+EXTRA_FIELDS: list[dict] = [
+    {
+        "name": "cone_use",
+        "units": ["1"],
+        "scalar": False,
+        "doc": "friction-cone use |f_t| / (mu f_n) per contact (Rust: what it would need)",
+    },
+    {
+        "name": "slip",
+        "units": ["m"],
+        "scalar": False,
+        "doc": "tip position along the object's face per contact, from the start (rolling + slip)",
+    },
+]
+_BY_NAME = {f["name"]: f for f in TRACE_FIELDS + EXTRA_FIELDS}
+#: Keys of a trace dict that are not arrays.
+META_KEYS = ("failure", "scenario", "plant")
+FORMATS = (".npz", ".csv")
+
+
+def unit(name: str, k: int = 0) -> str:
+    """Unit of component ``k`` of field ``name`` (``"1"``: dimensionless)."""
+    u = _BY_NAME[name]["units"]
+    return u[min(k, len(u) - 1)]
+
+
+def column_names(name: str, width: int) -> list[str]:
+    """The column names of a field: ``[name]`` for a scalar field, else ``name[0] ...``."""
+    if _BY_NAME[name]["scalar"]:
+        return [name]
+    return [f"{name}[{k}]" for k in range(width)]
+
+
+class Trace(dict):
+    """A trace dict (field name -> array, plus ``failure``, ``scenario``, ``plant``) that knows
+    its names and units: ``tr["q"]`` is the ``(rows, n)`` array, ``tr.fields`` the field names
+    in column order, ``tr.units("phi")`` the units per component, ``tr.failure`` why the run
+    stopped early (or None)."""
+
+    @property
+    def fields(self) -> list[str]:
+        """The array fields present, in column order (Rust fields first)."""
+        return [f["name"] for f in TRACE_FIELDS + EXTRA_FIELDS if f["name"] in self]
+
+    @property
+    def failure(self) -> str | None:
+        """Why the run stopped early, or None."""
+        return self.get("failure") or None
+
+    def width(self, name: str) -> int:
+        """Values per row of a field."""
+        a = np.asarray(self[name])
+        return 1 if a.ndim == 1 else a.shape[1]
+
+    def units(self, name: str) -> list[str]:
+        """The unit of each component of a field."""
+        return [unit(name, k) for k in range(self.width(name))]
+
+    def columns(self) -> dict[str, str]:
+        """Every column name (``q[0]``...) and its unit, in column order."""
+        out = {}
+        for name in self.fields:
+            for k, col in enumerate(column_names(name, self.width(name))):
+                out[col] = unit(name, k)
+        return out
+
+    def to_dataframe(self):
+        """The trace as a pandas DataFrame (pandas is optional: ImportError names it), one
+        column per component (:meth:`columns`), units in ``df.attrs["units"]``."""
+        try:
+            import pandas as pd
+        except ImportError as e:
+            raise ImportError("Trace.to_dataframe needs pandas: pip install pandas") from e
+        cols = {}
+        for name in self.fields:
+            a = np.asarray(self[name], dtype=float).reshape(len(self["t"]), -1)
+            for k, col in enumerate(column_names(name, a.shape[1])):
+                cols[col] = a[:, k]
+        df = pd.DataFrame(cols)
+        df.attrs["units"] = self.columns()
+        df.attrs["failure"] = self.failure
+        return df
+
+    def save(self, path: Path) -> None:
+        """Write to ``path`` in the format its extension names (:func:`save`)."""
+        save(path, self)
+
+
+def _meta(tr: Mapping) -> dict:
+    fields = []
+    for f in TRACE_FIELDS + EXTRA_FIELDS:
+        if f["name"] in tr:
+            a = np.asarray(tr[f["name"]])
+            w = 1 if a.ndim == 1 else a.shape[1]
+            fields.append(
+                {
+                    "name": f["name"],
+                    "units": [unit(f["name"], k) for k in range(w)],
+                    "columns": column_names(f["name"], w),
+                    "doc": f["doc"],
+                }
+            )
+    return {
+        "schema": "dualarm.trace/1",
+        "fields": fields,
+        **{k: tr.get(k) for k in META_KEYS if isinstance(tr.get(k), str | type(None))},
+    }
+
+
+def save_npz(path: Path, tr: Mapping) -> None:
+    """Write a trace as ``.npz``: every array field, plus ``__fields__`` (names, units)."""
+    arrays = {
+        k: np.asarray(v) for k, v in tr.items() if isinstance(v, np.ndarray) and k in _BY_NAME
+    }
+    arrays["failure"] = np.asarray(tr.get("failure") or "")
+    arrays["__fields__"] = np.asarray(json.dumps(_meta(tr)))
+    with open(path, "wb") as fh:  # np.savez on a path would append ".npz" to a temp name
+        np.savez_compressed(fh, **arrays)
+
+
+def save_csv(path: Path, tr: Mapping) -> None:
+    """Write a trace as CSV through the Rust core (the Rust example's format)."""
+    d = {f["name"]: np.ascontiguousarray(tr[f["name"]], dtype=np.float64) for f in TRACE_FIELDS}
+    _core.write_trace_csv(Path(path), d)
+
+
+def check_format(path: Path) -> str:
+    """The format an output path names (``.npz`` or ``.csv``); anything else is a ValueError."""
+    suffix = Path(path).suffix.lower()
+    if suffix not in FORMATS:
+        raise ValueError(
+            f"{path}: unknown trace format {suffix or '(no extension)'!r}; "
+            "expected .npz (arrays with names and units) or .csv (named columns)"
+        )
+    return suffix
+
+
+def save(path: Path, tr: Mapping) -> None:
+    """Write a trace in the format of the path's extension (``.npz`` or ``.csv``)."""
+    if check_format(path) == ".csv":
+        save_csv(path, tr)
+    else:
+        save_npz(path, tr)
+
+
+def load(path: Path) -> Trace:
+    """Read a trace written by :func:`save` (``.npz`` or ``.csv``)."""
+    path = Path(path)
+    if check_format(path) == ".csv":
+        return Trace(_load_csv(path))
+    with np.load(path, allow_pickle=False) as z:
+        tr = {k: z[k] for k in z.files if k != "__fields__"}
+        meta = json.loads(str(z["__fields__"])) if "__fields__" in z.files else {}
+    tr["failure"] = str(tr.get("failure", "")) or None
+    for k in ("scenario", "plant"):
+        if meta.get(k) is not None:
+            tr[k] = meta[k]
+    return Trace(tr)
+
+
+def _load_csv(path: Path) -> dict:
+    with open(path) as fh:
+        header = fh.readline().rstrip("\n").split(",")
+    data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+    groups: dict[str, list[int]] = {}
+    for i, cell in enumerate(header):
+        name = cell.split(" [", 1)[0].split("[", 1)[0]
+        groups.setdefault(name, []).append(i)
+    tr = {}
+    for name, idx in groups.items():
+        a = data[:, idx]
+        tr[name] = a[:, 0] if _BY_NAME.get(name, {}).get("scalar") else a
+    tr["failure"] = None
+    return tr
