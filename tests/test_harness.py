@@ -63,20 +63,16 @@ def test_suite_fails_when_the_rust_model_is_off_by_one_percent(scenarios, pads_r
 
 
 class FlippedSign:
-    """Test-only wrapper: the real controller with the sign of one joint torque flipped."""
+    """A user controller (the documented protocol): the real controller with the sign of one
+    joint torque flipped."""
 
     def __init__(self, scenario):
-        self.inner = dualarm.Controller(scenario, record=True)
+        self.inner = dualarm.Controller(scenario)
 
-    def step_into(self, t, x, v, f, out):
-        self.inner.step_into(t, x, v, f, out)
-        out[1] = -out[1]
-
-    def diagnostics(self):
-        return self.inner.diagnostics()
-
-    def trace(self):
-        return self.inner.trace()
+    def step(self, t, x, v, f):
+        tau, _ = self.inner.step(t, x, v, f)
+        tau[1] = -tau[1]
+        return tau
 
 
 def test_gate_catches_a_flipped_torque_sign(scenarios):
@@ -133,7 +129,7 @@ def test_cli_exit_codes(tmp_path):
     assert ok == 0
     doc = json.loads((tmp_path / "ok" / "report.json").read_text())
     assert report.validate_schema(doc) == []
-    assert doc["summary"]["gating_fail"] == 0
+    assert doc["summary"]["verdict"] == "pass" and doc["summary"]["gate"]["fail"] == 0
     for f in doc["artifacts"]["png"] + doc["artifacts"]["traces"] + ["report.html"]:
         assert (tmp_path / "ok" / f).stat().st_size > 0
     tight = main(

@@ -69,5 +69,5 @@ def test_validate_paper_from_an_unrelated_folder_passes(installed):
     r = _run([str(script), "validate", "--suite", "paper", "--quiet"], work, timeout=900)
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-2000:]
     doc = json.loads((work / "reports" / "paper" / "report.json").read_text())
-    assert doc["summary"]["gating_failed"] == 0
+    assert doc["summary"]["verdict"] == "pass" and doc["summary"]["gate"]["fail"] == 0
     assert (work / "reports" / "paper" / "report.html").is_file()

@@ -119,3 +119,52 @@ def test_cli_sweep(tmp_path):
     doc = json.loads((tmp_path / "s" / "sweep.json").read_text())
     assert doc["schema"] == "dualarm.sweep/1" and doc["samples_done"] == 2
     assert main(["sweep", str(BASE), "--samples", "0"]) == 2
+
+
+def _diverging_base(tmp_path):
+    """The paper RAC scenario in its paper-literal form (no tip-velocity feedback, no squeeze
+    damping), which diverges at 0.51 s: every sample fails its `run completed` checks."""
+    doc = json.loads((MODELS / "paper_rac.json").read_text())
+    doc["name"] = "paper_rac_literal"
+    doc["model"] = json.loads((MODELS / "paper.json").read_text())
+    doc["controller"]["switches"] = {"tip_velocity_feedback": False, "squeeze_damping": False}
+    p = tmp_path / "literal.json"
+    p.write_text(json.dumps(doc))
+    return p
+
+
+def test_sweep_gates_on_the_fail_rate(tmp_path, capsys):
+    base = _diverging_base(tmp_path)
+    argv = ["sweep", str(base), "--samples", "2", "--jobs", "1", "--quiet"]
+    assert main([*argv, "--out", str(tmp_path / "a")]) == 1
+    doc = json.loads((tmp_path / "a" / "sweep.json").read_text())
+    assert doc["verdicts"]["fail"] == 2 and doc["gate"] == "fail" and doc["fail_rate"] == 1.0
+    assert "FAIL" in capsys.readouterr().out
+    # the same samples pass the gate when the user allows every sample to fail
+    assert main([*argv, "--out", str(tmp_path / "b"), "--max-fail-rate", "1"]) == 0
+    assert main([*argv, "--out", str(tmp_path / "c"), "--max-fail-rate", "1.5"]) == 2
+
+
+def test_sample_verdict_counts_only_gating_checks():
+    def c(sev, gate=True):
+        return {"severity": sev, "gate": gate}
+
+    assert sweep.sample_verdict({"checks": [c("pass"), c("fail", gate=False)]}) == "pass"
+    assert sweep.sample_verdict({"checks": [c("pass"), c("warn")]}) == "warn"
+    assert sweep.sample_verdict({"checks": [c("warn"), c("fail")]}) == "fail"
+    assert sweep.sample_verdict({"checks": []}) == "fail"  # could not run
+
+
+def test_progress_bar_shows_rate_eta_and_live_counts(tmp_path):
+    import io
+
+    buf = io.StringIO()
+    bar = sweep.Progress(3, enabled=True, file=buf)
+    bar.bar.mininterval = 0
+    for sev in ("pass", "fail", "warn"):
+        bar.sample({"checks": [{"severity": sev, "gate": True}]})
+    bar.close()
+    text = buf.getvalue()
+    assert "3/3" in text and "sample/s" in text or "s/sample" in text
+    assert "pass=1" in text and "warn=1" in text and "fail=1" in text
+    assert "<00:00" in text  # the ETA field

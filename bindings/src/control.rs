@@ -5,7 +5,7 @@ use std::sync::Arc;
 use dualarm_core::control::{self, Controller, Diagnostics, Measurement};
 use dualarm_core::model::{ControllerKind, Scenario};
 use dualarm_core::run::{
-    initial_plant, initial_plant_of, simulate, simulate_on, Plant, Trace, FIELDS,
+    initial_plant, initial_plant_of, simulate, simulate_on, simulate_with, Plant, Trace, FIELDS,
 };
 use dualarm_core::sim::ClosedChain;
 use dualarm_core::trajectory::initial_grasp;
@@ -294,21 +294,37 @@ pub fn write_trace_csv(
 /// dict of numpy arrays (one row per control period): `t, q, qd, tau, phi, phi_dot, F, V_I,
 /// V_Id, delta, e, n_dot, n_dot_d, w, fallback, residual`, plus `failure` (None or the reason
 /// the run stopped early) and `scenario`. The GIL is released while Rust runs.
+/// With `controller` (an object with `step(t, x, v, F) -> tau`) that controller runs instead
+/// of the scenario's, recorded with the core's observer; an exception it raises ends the run
+/// with `failure` naming it (Ctrl-C is re-raised).
 #[pyfunction]
-#[pyo3(signature = (scenario, plant_model = None))]
+#[pyo3(signature = (scenario, plant_model = None, controller = None))]
 pub fn simulate_trace<'py>(
     py: Python<'py>,
     scenario: &PyScenario,
     plant_model: Option<&PyModel>,
+    controller: Option<Py<PyAny>>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let s = scenario.inner.clone();
     let pm = plant_model.map(|m| m.inner.clone());
-    let tr = py
-        .detach(move || match pm {
-            Some(m) => simulate_on(&s, &m),
-            None => simulate(&s),
-        })
-        .py_err(py)?;
+    let tr = match controller {
+        None => py
+            .detach(move || match pm {
+                Some(m) => simulate_on(&s, &m),
+                None => simulate(&s),
+            })
+            .py_err(py)?,
+        Some(obj) => {
+            let mut cb = crate::callback::PyCallback::new(py, obj, &s)?;
+            let pending = cb.pending.clone();
+            let r = py.detach(|| {
+                let m: &dualarm_core::model::Model = pm.as_deref().unwrap_or(&s.model);
+                simulate_with(&s, m, &mut cb)
+            });
+            crate::callback::reraise(&pending)?;
+            r.py_err(py)?
+        }
+    };
     trace_dict(py, &tr)
 }
 
@@ -328,6 +344,8 @@ pub struct PyController {
     trace: Option<Trace>,
     aux: Vec<f64>,
     naux: usize,
+    /// Set for a user's Python controller: the interruption its `step` met, if any.
+    pending: Option<crate::callback::Pending>,
 }
 
 impl PyController {
@@ -411,9 +429,11 @@ impl PyController {
     }
 
     fn run_step(&mut self, py: Python<'_>) -> PyResult<()> {
-        self.inner
-            .step(&self.meas, &mut self.tau, &mut self.diag)
-            .py_err(py)?;
+        let r = self.inner.step(&self.meas, &mut self.tau, &mut self.diag);
+        if let Some(p) = &self.pending {
+            crate::callback::reraise(p)?;
+        }
+        r.py_err(py)?;
         if let Some(tr) = self.trace.as_mut() {
             tr.push(&self.meas, &self.tau, &self.diag, [0.0; 2], 0.0);
         }
@@ -423,15 +443,31 @@ impl PyController {
 
 #[pymethods]
 impl PyController {
+    /// The scenario's controller; with `python` (an object with `step(t, x, v, F) -> tau`,
+    /// see the module `callback`), that object instead, recorded with the core's observer.
     #[new]
-    #[pyo3(signature = (scenario, record = false))]
-    fn new(scenario: &PyScenario, record: bool) -> PyController {
+    #[pyo3(signature = (scenario, record = false, python = None))]
+    fn new(
+        py: Python<'_>,
+        scenario: &PyScenario,
+        record: bool,
+        python: Option<Py<PyAny>>,
+    ) -> PyResult<PyController> {
         let s = scenario.inner.clone();
         let meas = Measurement::zeros(&s.model);
         let diag = Diagnostics::zeros(&s.model);
         let trace = record.then(|| Trace::with_capacity(&s, s.steps(), &meas, &diag));
-        PyController {
-            inner: control::from_scenario(&s),
+        let (inner, pending): (Box<dyn Controller + Send + Sync>, _) = match python {
+            Some(obj) => {
+                let cb = crate::callback::PyCallback::new(py, obj, &s)?;
+                let p = cb.pending.clone();
+                (Box::new(cb), Some(p))
+            }
+            None => (control::from_scenario(&s), None),
+        };
+        Ok(PyController {
+            inner,
+            pending,
             tau: vec![0.0; meas.q.len()],
             meas,
             diag,
@@ -439,12 +475,15 @@ impl PyController {
             aux: Vec::new(),
             naux: 0,
             scen: s,
-        }
+        })
     }
 
-    /// `"rac"` or `"impedance"`.
+    /// `"rac"` or `"impedance"` (the scenario's), or `"python"` for a user's controller.
     #[getter]
     fn kind(&self) -> &'static str {
+        if self.pending.is_some() {
+            return "python";
+        }
         match self.scen.controller.kind() {
             ControllerKind::Rac => "rac",
             ControllerKind::Impedance => "impedance",

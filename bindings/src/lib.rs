@@ -2,6 +2,7 @@
 //! function checks its arguments (shape, length, finiteness), converts, calls the core and maps
 //! its errors onto the exception tree of `dualarm.errors`.
 
+mod callback;
 mod control;
 mod convert;
 mod model;

@@ -85,6 +85,12 @@ pub enum Error {
         /// Given length.
         got: usize,
     },
+    /// A controller the core does not own (a user's, through the bindings) failed.
+    #[error("{reason}")]
+    External {
+        /// What the controller reported.
+        reason: String,
+    },
     /// The closed-chain simulation left its valid region (contact lost badly, or non-finite state).
     #[error("simulation failed at t = {t:.4} s: {reason}")]
     Simulation {

@@ -414,6 +414,17 @@ pub fn simulate(s: &Scenario) -> Result<Trace> {
 /// physical model `plant_model` (see [`initial_plant_of`]); `simulate_on(s, &s.model)` is
 /// [`simulate`].
 pub fn simulate_on(s: &Scenario, plant_model: &crate::model::Model) -> Result<Trace> {
+    let mut ctrl = control::from_scenario(s);
+    simulate_with(s, plant_model, ctrl.as_mut())
+}
+
+/// Run `controller` (any [`Controller`], e.g. a user's through the bindings) on the Rust
+/// closed-chain plant of `plant_model`, recorded as [`run`] records the scenario's own.
+pub fn simulate_with(
+    s: &Scenario,
+    plant_model: &crate::model::Model,
+    controller: &mut dyn Controller,
+) -> Result<Trace> {
     if plant_model.arms[0].n() != s.model.arms[0].n()
         || plant_model.arms[1].n() != s.model.arms[1].n()
     {
@@ -429,8 +440,7 @@ pub fn simulate_on(s: &Scenario, plant_model: &crate::model::Model) -> Result<Tr
         });
     }
     let mut plant = initial_plant_of(s, plant_model)?;
-    let mut ctrl = control::from_scenario(s);
-    Ok(run(s, &mut plant, ctrl.as_mut()))
+    Ok(run(s, &mut plant, controller))
 }
 
 /// Wall-clock split of one run of a scenario: per-period seconds of the Rust plant alone

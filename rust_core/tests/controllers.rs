@@ -426,3 +426,32 @@ fn refused_steps_leave_the_controller_untouched() {
         assert_eq!(t1, t2, "{name}: state changed by refused steps");
     }
 }
+
+/// The observer records exactly what each controller records, bit for bit, along a whole
+/// closed-loop run on the Rust plant (its diagnostics are what a user's controller's traces
+/// carry, and the checks compare them with the built-in controllers').
+#[test]
+fn observer_diagnostics_equal_the_controllers_own_along_a_run() {
+    use dualarm_core::run::{initial_plant, Plant};
+    for name in ["paper_rac.json", "paper_impedance.json"] {
+        let s = scenario(name);
+        let mut plant = initial_plant(&s).unwrap();
+        let mut ctrl = control::from_scenario(&s);
+        let mut obs = control::Observer::new(&s);
+        let mut meas = Measurement::zeros(&s.model);
+        let (mut dc, mut dobs) = (Diagnostics::zeros(&s.model), Diagnostics::zeros(&s.model));
+        let mut tau = vec![0.0; meas.q.len()];
+        for k in 0..1500 {
+            Plant::measure(&plant, &mut meas);
+            ctrl.step(&meas, &mut tau, &mut dc).unwrap();
+            obs.observe(&meas, &mut dobs).unwrap();
+            assert_eq!(dc, dobs, "{name}: row {k}");
+            Plant::step(&mut plant, &tau).unwrap();
+        }
+        // a non-finite measurement is refused and leaves the diagnostics as they were
+        meas.f[0] = f64::NAN;
+        let before = dobs.clone();
+        assert!(obs.observe(&meas, &mut dobs).is_err());
+        assert_eq!(before, dobs);
+    }
+}

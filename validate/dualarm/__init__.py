@@ -68,9 +68,11 @@ TRACE_FIELDS = trace.TRACE_FIELDS
 Trace = trace.Trace
 
 
-def simulate(scenario, plant_model: "Model | None" = None) -> "Trace":
+def simulate(scenario, plant_model: "Model | None" = None, controller=None) -> "Trace":
     """Run a scenario (object or file path) on the Rust closed-chain plant (of
-    ``plant_model`` when given: the controller keeps the scenario's model).
+    ``plant_model`` when given: the controller keeps the scenario's model), with the
+    scenario's controller or ``controller``: your own (a class constructed with the scenario,
+    or an instance, with ``step(t, x, v, F) -> tau``; :mod:`dualarm.controllers`).
 
     Returns the :class:`Trace` (a dict of numpy arrays with names and units), one row per
     control period (1 ms in the paper
@@ -80,7 +82,21 @@ def simulate(scenario, plant_model: "Model | None" = None) -> "Trace":
     n_dot_d`` (null velocities), ``w`` (manipulability, m^2), ``fallback`` (0/1 per arm),
     ``residual`` (constraint residual, m), and ``failure`` (None, or why it stopped early).
     """
-    return Trace(simulate_trace(as_scenario(scenario), plant_model))
+    s = as_scenario(scenario)
+    if controller is None:
+        return Trace(simulate_trace(s, plant_model))
+    from dualarm.controllers import instance
+
+    return Trace(simulate_trace(s, plant_model, instance(controller, s)))
+
+
+def __getattr__(name: str):
+    """``dualarm.MujocoPlant`` without importing MuJoCo on ``import dualarm``."""
+    if name == "MujocoPlant":
+        from dualarm.mujoco_plant import MujocoPlant
+
+        return MujocoPlant
+    raise AttributeError(f"module 'dualarm' has no attribute {name!r}")
 
 
 __all__ = [
@@ -89,6 +105,7 @@ __all__ = [
     "Impedance",
     "Rac",
     "RustPlant",
+    "MujocoPlant",
     "Scenario",
     "TRACE_FIELDS",
     "Trace",

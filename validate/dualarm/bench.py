@@ -146,8 +146,9 @@ def run(repeats: int = 5, with_suite: bool = True, progress=print) -> dict:
     return out
 
 
-def print_summary(res: dict, out=sys.stdout) -> None:
+def print_summary(res: dict, out=None) -> None:
     """Human-readable figures with their targets."""
+    out = out or sys.stdout
     for key in (
         "mujoco_step_us",
         "coupled_step_us",

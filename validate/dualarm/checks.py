@@ -93,6 +93,12 @@ class Check:
         return d
 
 
+def unit_text(unit: str) -> str:
+    """A check's unit as every output prints it after a number: ``" m"``, ``" (ratio)"`` for
+    the dimensionless ``"1"``, nothing for no unit."""
+    return "" if not unit else " (ratio)" if unit == "1" else f" {unit}"
+
+
 def suspect_estimate(sp: dict) -> str:
     """A suspect's values as every output shows them: ``MuJoCo 2.02 kg vs model 2 kg
     (+1.00 %)``."""
@@ -101,3 +107,30 @@ def suspect_estimate(sp: dict) -> str:
         f"MuJoCo {sp['mujoco']:.6g} {u} vs model {sp['model']:.6g} {u} "
         f"({sp['relative'] * 100:+.2f} %)"
     )
+
+
+def summary(checks: list) -> dict:
+    """The run's verdict and its counts, in the one vocabulary of console, HTML, JSON, JUnit
+    and Markdown: ``verdict`` (``pass`` unless a gating check fails), ``gate`` (pass / warn /
+    fail counts of the gating checks) and ``realism`` (the same counts of the realism checks,
+    which never change the verdict). Takes :class:`Check` objects or their JSON dicts."""
+
+    def get(c, k):
+        return c[k] if isinstance(c, dict) else getattr(c, k)
+
+    out = {}
+    for group, gate in (("gate", True), ("realism", False)):
+        sev = [get(c, "severity") for c in checks if get(c, "gate") is gate]
+        out[group] = {k: sev.count(k) for k in ("pass", "warn", "fail")}
+    out["verdict"] = "fail" if out["gate"]["fail"] else "pass"
+    return out
+
+
+def summary_line(s: dict) -> str:
+    """The summary as one line: ``PASS: gate 104 pass, 2 warn, 0 fail; realism (not gating)
+    3 pass, 0 warn, 7 fail``."""
+    g, r = s["gate"], s["realism"]
+    line = f"{s['verdict'].upper()}: gate {g['pass']} pass, {g['warn']} warn, {g['fail']} fail"
+    if sum(r.values()):
+        line += f"; realism (not gating) {r['pass']} pass, {r['warn']} warn, {r['fail']} fail"
+    return line

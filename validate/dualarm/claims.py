@@ -29,8 +29,11 @@ def l4_checks(
     budgets: dict,
     scale: float,
     gate: bool = True,
+    null_claims: bool = True,
 ) -> list[Check]:
-    """The paper's claims evaluated on one trace (``no_null``: its ``kappa = 0`` twin)."""
+    """The paper's claims evaluated on one trace (``no_null``: its ``kappa = 0`` twin).
+    ``null_claims = False`` (a user's controller) leaves out the claims of the paper's null
+    motion (manipulability gain, advantage over ``kappa = 0``, null velocity tracking)."""
     b = budgets
     pre = f"L4 {plant}"
 
@@ -40,7 +43,7 @@ def l4_checks(
 
     checks: list[Check] = []
     if tr.get("failure") or len(tr["t"]) == 0:
-        add("run completed", 1.0, 0.0, "", tr.get("failure") or "empty")
+        add("run completed", 1.0, 0.0, "1", tr.get("failure") or "empty")
         return checks
     e = tr["e"][-1]
     add(
@@ -59,10 +62,10 @@ def l4_checks(
             "V_I within 1%",
             float(np.max(rel[mask])),
             b["V_I_settle"],
-            "",
+            "1",
             f"max |V_I - V_Id| / V_Id after {b['V_I_settle_time']} s",
         )
-    add("final V_I", float(rel[-1]), b["final_V_I"], "", "|V_I - V_Id| / V_Id at t_end")
+    add("final V_I", float(rel[-1]), b["final_V_I"], "1", "|V_I - V_Id| / V_Id at t_end")
     add(
         "min penetration",
         float(tr["delta"].min()),
@@ -71,13 +74,15 @@ def l4_checks(
         "contact kept (delta > 0)",
         kind="min",
     )
+    if not null_claims:
+        return checks
     w0, w1 = tr["w"][0], tr["w"][-1]
     if "w_gain_min" in b:
         add(
             "manipulability gain",
             float(np.min(w1 / w0 - 1.0)),
             b["w_gain_min"],
-            "",
+            "1",
             "min over arms of w_end / w_0 - 1 (the paper's scenario: +65%)",
             kind="min",
         )
@@ -87,7 +92,7 @@ def l4_checks(
                 "null motion beats kappa = 0",
                 float("nan"),
                 b["w_advantage_min"],
-                "",
+                "1",
                 f"kappa = 0 twin did not complete: {no_null.get('failure')}",
                 kind="min",
             )
@@ -97,7 +102,7 @@ def l4_checks(
                 "null motion beats kappa = 0",
                 adv,
                 b["w_advantage_min"],
-                "",
+                "1",
                 "min over arms of w_end / w_end(kappa = 0) - 1",
                 kind="min",
             )
@@ -110,7 +115,7 @@ def l4_checks(
         "null velocity tracking",
         trk,
         b["null_tracking"],
-        "",
+        "1",
         f"max |n_dot - n_dot_d| / max |n_dot_d| after {b['null_from']} s",
     )
     return checks

@@ -119,6 +119,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     import dualarm
 
     dualarm.load_scenario(args.scenario)  # a base the loader refuses is bad input (exit 2)
+    if not (0.0 <= args.max_fail_rate <= 1.0):
+        raise ValueError(f"--max-fail-rate = {args.max_fail_rate}: need a fraction in [0, 1]")
     ranges = sweep.load_ranges(Path(args.ranges)) if args.ranges else None
     doc = sweep.run(
         Path(args.scenario),
@@ -127,7 +129,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         args.jobs,
         args.scheduler,
         ranges,
-        progress=(None if args.quiet else lambda m: print(m, file=sys.stderr, flush=True)),
+        progress=sweep.Progress(args.samples, enabled=not args.quiet),
+        max_fail_rate=args.max_fail_rate,
     )
     from dualarm.workers import deferred_signals
 
@@ -135,7 +138,9 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         out = sweep.write(doc, Path(args.out))
     sweep.print_summary(doc)
     print(f"report: {out / 'report.html'}")
-    return 130 if doc["interrupted"] else EXIT_OK
+    if doc["interrupted"]:
+        return EXIT_INTERRUPTED
+    return EXIT_FAIL if doc["gate"] == "fail" else EXIT_OK
 
 
 def cmd_sensitivity(args: argparse.Namespace) -> int:
@@ -254,6 +259,18 @@ def build_parser() -> argparse.ArgumentParser:
         help="run every level against this MuJoCo model (yours, named as the generator names "
         "its elements) instead of the generated one; default variant pads",
     )
+    v.add_argument(
+        "--controller",
+        default=None,
+        help="run your own controller, module:Class or file.py:Class (step(t, x, v, F) -> tau; "
+        "README 'Bring your own controller') on both plants instead of the scenario's",
+    )
+    v.add_argument("--junit", default=None, help="also write JUnit XML here (one case per check)")
+    v.add_argument(
+        "--summary-md",
+        default=None,
+        help="append a Markdown summary here (e.g. $GITHUB_STEP_SUMMARY)",
+    )
     v.add_argument("--quiet", action="store_true", help="no progress lines")
     v.set_defaults(func=cmd_validate)
 
@@ -285,6 +302,12 @@ def build_parser() -> argparse.ArgumentParser:
     w.add_argument("--scheduler", help="Dask scheduler address tcp://HOST:PORT (optional)")
     w.add_argument("--ranges", help="perturbation ranges file (default sweep_ranges.json)")
     w.add_argument("--out", default=str(Path("reports") / "sweep"), help="output folder")
+    w.add_argument(
+        "--max-fail-rate",
+        type=float,
+        default=0.0,
+        help="exit 1 when more than this fraction of samples has a gating failure",
+    )
     w.add_argument("--quiet", action="store_true", help="no progress bar")
     w.set_defaults(func=cmd_sweep)
 

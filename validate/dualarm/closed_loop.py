@@ -36,16 +36,18 @@ def runs(
     rust_half: dict | None = None,
     model=None,
     mjcf_file=None,
+    controller=None,
 ) -> dict:
     """The traces L3 compares: ``rust, rust_half, mujoco, mujoco_half`` and (pads)
     ``mujoco_stiff``. ``reference`` holds ``substeps`` and ``connect_factor``; ``rust`` and
-    ``rust_half`` may be given (the Rust runs do not depend on the variant)."""
+    ``rust_half`` may be given (the Rust runs do not depend on the variant). ``controller``:
+    a user's controller class (:mod:`dualarm.controllers`) instead of the scenario's."""
     s = dualarm.as_scenario(scenario)
     sub = int(reference["substeps"])
-    kw = {"model": model, "mjcf_file": mjcf_file}
+    kw = {"model": model, "mjcf_file": mjcf_file, "controller": controller}
     out = {
-        "rust": rust if rust is not None else dualarm.simulate(s),
-        "rust_half": rust_half if rust_half is not None else rust_half_run(s),
+        "rust": rust if rust is not None else dualarm.simulate(s, controller=controller),
+        "rust_half": rust_half if rust_half is not None else rust_half_run(s, controller),
         "mujoco": run_mujoco(s, variant, substeps=sub, **kw),
         "mujoco_half": run_mujoco(s, variant, substeps=2 * sub, **kw),
         "mujoco_stiff": None,
@@ -61,9 +63,9 @@ def runs(
     return out
 
 
-def rust_half_run(s) -> dict:
+def rust_half_run(s, controller=None) -> dict:
     """The Rust plant's step-halving rerun (twice its RK4 substeps)."""
-    return dualarm.simulate(s.with_substeps(2 * s.substeps))
+    return dualarm.simulate(s.with_substeps(2 * s.substeps), controller=controller)
 
 
 def l3_checks(
@@ -73,6 +75,7 @@ def l3_checks(
     budgets: dict,
     scale: float,
     localize_failures: bool = True,
+    controller=None,
 ) -> list[Check]:
     """Level L3 checks of one scenario and variant from its :func:`runs`; a failing signal
     check of ``pads`` gets the parameters that explain the difference (``suspects``,
@@ -86,7 +89,11 @@ def l3_checks(
         checks = floor_checks(prefix, "L3", name, sigs, r, b, scale, gate)
         if localize_failures:
             localize.attach_suspects(
-                checks, sigs, scenario, r, lambda pm: dualarm.simulate(scenario, pm)
+                checks,
+                sigs,
+                scenario,
+                r,
+                lambda pm: dualarm.simulate(scenario, pm, controller=controller),
             )
     else:
         checks = [

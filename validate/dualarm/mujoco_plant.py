@@ -279,9 +279,23 @@ class MujocoPlant:
         self.tip_sites = [element_id(m, "site", f"arm{i}_tip", w) for i in (1, 2)]
 
     # -- state -----------------------------------------------------------------------------
-    def reset(self) -> None:
-        """Initial grasp (keyframe ``grasp``), at rest, zero torque; forces evaluated."""
+    def reset(self, x=None, v=None) -> None:
+        """Initial grasp (keyframe ``grasp``), at rest, zero torque; forces evaluated. With
+        ``x = [q; phi]`` (and ``v = [q_dot; phi_dot]``, default 0) those joints are set
+        instead (the pads keep the keyframe's; the connects pull any violation closed), as
+        :meth:`dualarm.RustPlant.reset` does. Time resets to 0."""
         mujoco.mj_resetDataKeyframe(self.m, self.d, 0)
+        if x is not None:
+            x = np.asarray(x, dtype=float)
+            v = np.zeros_like(x) if v is None else np.asarray(v, dtype=float)
+            if x.shape != (self.n + 3,) or v.shape != (self.n + 3,):
+                raise dualarm.DimensionError(
+                    f"x, v: expected {self.n + 3} values, got {x.size}, {v.size}"
+                )
+            if not (np.all(np.isfinite(x)) and np.all(np.isfinite(v))):
+                raise dualarm.NonFiniteError("x, v: non-finite value")
+            self.d.qpos[self.qadr] = x
+            self.d.qvel[self.vadr] = v
         self.d.ctrl[:] = 0.0
         self._wn = self.d.warning.number  # a live view
         self._warnings = self._wn.tobytes()
@@ -315,6 +329,22 @@ class MujocoPlant:
     def violation(self) -> float:
         """Largest connect-constraint violation |efc_pos|, m (pads); 0 for contact."""
         return self.reader.violation(self.m, self.d)
+
+    def state(self) -> dict:
+        """The current state as :meth:`dualarm.RustPlant.state` gives it: ``t`` (s), ``x``,
+        ``v``, ``F`` (on the object, world, N), ``delta`` (m), ``residual`` (the connect
+        violation, m) and ``energy`` (kinetic + potential incl. the pad springs, J)."""
+        mujoco.mj_energyPos(self.m, self.d)
+        mujoco.mj_energyVel(self.m, self.d)
+        return {
+            "t": self.t,
+            "x": self.x().copy(),
+            "v": self.v().copy(),
+            "F": self.forces(),
+            "delta": np.asarray(self.delta(), dtype=float).copy(),
+            "residual": float(self.violation()),
+            "energy": float(self.d.energy[0] + self.d.energy[1]),
+        }
 
     # -- stepping --------------------------------------------------------------------------
     def guard(self, fn, *args) -> None:
@@ -353,7 +383,9 @@ def run_mujoco(
     mjcf_file=None,
     connect_scale: float = 1.0,
 ) -> dict:
-    """Run ``scenario`` with its Rust controller (or ``controller``) on MuJoCo.
+    """Run ``scenario`` with its Rust controller, or with ``controller`` (yours: a class
+    constructed with the scenario, or an instance, with ``step(t, x, v, F) -> tau``;
+    :mod:`dualarm.controllers`), on MuJoCo.
 
     Returns the trace with the fields of :func:`dualarm.simulate` (``delta`` from the plant,
     ``residual`` the connect violation in m) plus ``failure``, ``plant`` and ``loop_s`` (wall
@@ -370,7 +402,12 @@ def run_mujoco(
         mjcf_file=mjcf_file,
         connect_scale=connect_scale,
     )
-    ctrl = controller if controller is not None else dualarm.Controller(scenario, record=True)
+    if controller is None:
+        ctrl = dualarm.Controller(scenario, record=True)
+    else:
+        from dualarm.controllers import instance
+
+        ctrl = dualarm.Controller(scenario, record=True, python=instance(controller, scenario))
     steps = scenario.steps
     d = plant.d
     tau = np.zeros(plant.n)

@@ -1,4 +1,4 @@
-"""Reports: ``report.json`` (schema ``dualarm.report/1``), a self-contained ``report.html``,
+"""Reports: ``report.json`` (schema ``dualarm.report/2``), a self-contained ``report.html``,
 the PNG panels and the traces (``.npz``), written to a temporary directory and renamed into
 place, so that an interrupted run never leaves a half-written report.
 
@@ -19,10 +19,10 @@ from pathlib import Path
 import numpy as np
 
 from dualarm import trace
-from dualarm.checks import suspect_estimate
+from dualarm.checks import summary_line, suspect_estimate, unit_text
 from dualarm.staging import check_replaceable, commit_stage, new_stage, write_file_atomic
 
-SCHEMA = "dualarm.report/1"
+SCHEMA = "dualarm.report/2"
 
 #: Required top-level fields of report.json and their types (checked by :func:`validate_schema`).
 SCHEMA_FIELDS = {
@@ -39,6 +39,7 @@ SCHEMA_FIELDS = {
     "summary": dict,
     "checks": list,
     "artifacts": dict,
+    "controller": str,
 }
 CHECK_FIELDS = {
     "name": str,
@@ -55,7 +56,7 @@ CHECK_FIELDS = {
 
 
 def validate_schema(doc: dict) -> list[str]:
-    """Problems of a report document against schema ``dualarm.report/1`` (empty when valid)."""
+    """Problems of a report document against schema ``dualarm.report/2`` (empty when valid)."""
     problems = []
     for key, typ in SCHEMA_FIELDS.items():
         if key not in doc:
@@ -73,9 +74,12 @@ def validate_schema(doc: dict) -> list[str]:
         if c.get("severity") not in ("pass", "warn", "fail"):
             problems.append(f"checks[{i}].severity = {c.get('severity')!r}")
     s = doc.get("summary", {})
-    for key in ("pass", "warn", "fail", "gating_fail"):
-        if not isinstance(s.get(key), int):
-            problems.append(f"summary.{key}: expected int")
+    if s.get("verdict") not in ("pass", "fail"):
+        problems.append(f"summary.verdict = {s.get('verdict')!r}")
+    for group in ("gate", "realism"):
+        for key in ("pass", "warn", "fail"):
+            if not isinstance(s.get(group, {}).get(key), int):
+                problems.append(f"summary.{group}.{key}: expected int")
     return problems
 
 
@@ -83,18 +87,22 @@ def validate_schema(doc: dict) -> list[str]:
 # plots
 
 
-def _stick(ax, model, tr, color, ls, times):
-    """Stick figures of both arms and the object box at ``times``."""
+def _stick(ax, model, tr, cmap, ls, times, label):
+    """Stick figures of both arms and the object box at ``times``, coloured light (start) to
+    dark (end) by ``cmap``; the first and last are labelled with their time."""
+    import matplotlib
+
     obj = model.object
     w, h = obj.size
-    for t in times:
+    colours = matplotlib.colormaps[cmap](np.linspace(0.35, 1.0, len(times)))
+    for j, t in enumerate(times):
         k = int(np.searchsorted(tr["t"], t - 1e-9))
         if k >= len(tr["t"]):
             continue
         o = 0
         for arm in model.arms:
             pts = arm.joint_positions(tr["q"][k, o : o + arm.n])
-            ax.plot(pts[:, 0], pts[:, 1], ls, color=color, lw=1.0, marker="o", ms=2)
+            ax.plot(pts[:, 0], pts[:, 1], ls, color=colours[j], lw=1.0, marker="o", ms=2)
             o += arm.n
         x, y, th = tr["phi"][k]
         c, s = np.cos(th), np.sin(th)
@@ -102,10 +110,32 @@ def _stick(ax, model, tr, color, ls, times):
             [[-w / 2, -h / 2], [w / 2, -h / 2], [w / 2, h / 2], [-w / 2, h / 2], [-w / 2, -h / 2]]
         )
         rot = corners @ np.array([[c, s], [-s, c]])
-        ax.plot(x + rot[:, 0], y + rot[:, 1], ls, color="green", lw=0.8)
+        ax.plot(x + rot[:, 0], y + rot[:, 1], ls, color=colours[j], lw=0.8)
+        if j in (0, len(times) - 1) and label:
+            ax.annotate(f"t = {tr['t'][k]:.1f} s", (x, y + h), fontsize=7, ha="center")
     ax.set_aspect("equal")
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
+
+
+def _events(tr: dict) -> list[tuple[str, float, float]]:
+    """(kind, t_start, t_end) of a trace's contact events and of its early stop."""
+    out = [(e["kind"], e["t_start"], e["t_end"]) for e in tr.get("events", [])]
+    if tr.get("failure") and len(tr["t"]):
+        out.append(("stopped", float(tr["t"][-1]), float(tr["t"][-1])))
+    return out
+
+
+EVENT_STYLE = {"slip": ("orange", "slip"), "separation": ("grey", "separation")}
+
+
+def mark_events(ax, events) -> None:
+    """Shade slip (orange) and separation (grey) spans, and draw the early stop (red line)."""
+    for kind, t0, t1 in events:
+        if kind == "stopped":
+            ax.axvline(t0, color="red", lw=1.0, ls="-")
+        else:
+            ax.axvspan(t0, t1 + 1e-3, color=EVENT_STYLE.get(kind, ("grey",))[0], alpha=0.25, lw=0)
 
 
 def controller_figure(model, name: str, rust: dict, mj: dict, variant: str, path: Path) -> None:
@@ -128,10 +158,23 @@ def controller_figure(model, name: str, rust: dict, mj: dict, variant: str, path
         wspace=0.28,
     )
     fig.suptitle(
-        f"{name}: Rust plant (solid) vs MuJoCo {variant} (dashed)"
+        f"{name}: Rust plant vs MuJoCo {variant}"
         + (f" - MuJoCo run stopped: {mj['failure']}" if mj.get("failure") else ""),
         fontsize=12,
     )
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
+
+    handles = [
+        Line2D([], [], color="k", ls="-", label="Rust closed-chain plant"),
+        Line2D([], [], color="k", ls="--", label=f"MuJoCo {variant}"),
+        Line2D([], [], color="k", ls=":", label="setpoint"),
+        Patch(color="orange", alpha=0.4, label="slip (MuJoCo)"),
+        Patch(color="grey", alpha=0.4, label="separation (MuJoCo)"),
+        Line2D([], [], color="red", ls="-", label="run stopped"),
+    ]
+    fig.legend(handles=handles, loc="upper right", ncol=3, fontsize=8, frameon=False)
+    events = _events(mj) + _events(rust)
 
     def pair(row, col, key, title, ylabel, cols=None, extra=None, labels=None):
         ax = fig.add_subplot(gs[row, col])
@@ -146,20 +189,26 @@ def controller_figure(model, name: str, rust: dict, mj: dict, variant: str, path
             axd.plot(t, b[:, j] - a[:, j], lw=0.8, color=line.get_color())
         if extra:
             extra(ax)
+        mark_events(ax, events)
+        mark_events(axd, events)
         if labels:
             ax.legend(fontsize=7, ncol=2, loc="best")
         ax.set_title(title, fontsize=10)
-        ax.set_ylabel(ylabel)
-        axd.set_ylabel("MuJoCo - Rust", fontsize=8)
+        ax.set_ylabel(f"[{ylabel}]" if ylabel else "[1]")
+        axd.set_ylabel(f"MuJoCo - Rust [{ylabel or '1'}]", fontsize=8)
         axd.set_xlabel("t [s]")
         axd.ticklabel_format(axis="y", style="sci", scilimits=(-2, 2))
         return ax
 
     ax = fig.add_subplot(gs[0:2, 0])
     times = np.linspace(0.0, rust["t"][n - 1], 9)
-    _stick(ax, model, rust, "tab:blue", "-", times)
-    _stick(ax, model, mj, "tab:red", "--", times)
-    ax.set_title("(a) joint configurations (every 0.5 s)", fontsize=10)
+    _stick(ax, model, rust, "Blues", "-", times, True)
+    _stick(ax, model, mj, "Reds", "--", times, False)
+    ax.set_title(
+        f"(a) configurations every {times[1] - times[0]:.2f} s, light to dark in time\n"
+        "(Rust blue solid, MuJoCo red dashed)",
+        fontsize=9,
+    )
     joints = [f"arm{i + 1} j{k + 1}" for i, a in enumerate(model.arms) for k in range(a.n)]
     pair(0, 1, "tau", "(b) joint torques", "N m", labels=joints)
     pair(
@@ -189,7 +238,7 @@ def controller_figure(model, name: str, rust: dict, mj: dict, variant: str, path
         2,
         "n_dot",
         "(f) null velocities n_dot (n_dot_d dotted)",
-        "m^2/s",
+        "rad/s",
         labels=[f"arm{i + 1}" for i in range(rust["n_dot"].shape[1])],
         extra=lambda a: [
             a.plot(t, rust["n_dot_d"][:n, j], ":", color="k", lw=0.8)
@@ -200,14 +249,8 @@ def controller_figure(model, name: str, rust: dict, mj: dict, variant: str, path
         tr.pop("_d_panel", None)
     if realism:
         # (g) friction-cone use, (h) tangential slip: why the realism check differs
-        def spans(ax):
-            for ev in mj.get("events", []):
-                colour = "orange" if ev["kind"] == "slip" else "grey"
-                ax.axvspan(ev["t_start"], ev["t_end"] + 1e-3, color=colour, alpha=0.25, lw=0)
-
         def cone_extra(ax):
             ax.axhline(1.0, color="k", ls=":", lw=0.8)
-            spans(ax)
 
         for tr in (rust, mj):
             tr["_cone"] = np.clip(tr["cone_use"], 0.0, 2.0)
@@ -217,7 +260,7 @@ def controller_figure(model, name: str, rust: dict, mj: dict, variant: str, path
             0,
             "_cone",
             "(g) friction-cone use |f_t| / (mu f_n); Rust: needed",
-            "",
+            "1",
             labels=["contact 1", "contact 2"],
             extra=cone_extra,
         )
@@ -228,12 +271,105 @@ def controller_figure(model, name: str, rust: dict, mj: dict, variant: str, path
             "(h) tip along the face: rolling + slip (orange: slip)",
             "mm",
             labels=["contact 1", "contact 2"],
-            extra=spans,
         )
         for tr in (rust, mj):
             tr.pop("_cone", None)
             tr.pop("_slip", None)
     fig.savefig(path)
+    plt.close(fig)
+
+
+#: Frames per second of the animations, and seconds of motion per frame (real time x 1).
+ANIMATION_FPS = 10
+
+
+def animation_gif(model, name: str, rust: dict, mj: dict, variant: str, path: Path) -> None:
+    """An animated GIF of one run: both arms and the object, Rust (blue, solid) and MuJoCo
+    (red, dashed) overlaid, real time at :data:`ANIMATION_FPS` frames per second, with the
+    time, ``V_I`` of both plants and any contact event or early stop in the title."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    n = max(len(rust["t"]), len(mj["t"]))
+    dt = float(rust["t"][1] - rust["t"][0]) if len(rust["t"]) > 1 else 1e-3
+    stride = max(1, int(round(1.0 / (ANIMATION_FPS * dt))))
+    frames = list(range(0, n, stride))
+    obj = model.object
+    w, h = obj.size
+    corners = np.array(
+        [[-w / 2, -h / 2], [w / 2, -h / 2], [w / 2, h / 2], [-w / 2, h / 2], [-w / 2, -h / 2]]
+    )
+    fig, ax = plt.subplots(figsize=(4.2, 3.6), dpi=64)
+    pts = [arm.joint_positions(rust["q"][0, : arm.n]) for arm in model.arms]
+    allx = np.concatenate([np.array(a.base)[:1] for a in model.arms])
+    reach = max(sum(a.lengths) for a in model.arms)
+    ax.set_xlim(allx.min() - 0.1 * reach, allx.max() + 0.1 * reach)
+    ax.set_ylim(-0.15 * reach, 1.05 * reach)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [m]", fontsize=8)
+    ax.set_ylabel("y [m]", fontsize=8)
+    ax.tick_params(labelsize=7)
+    lines = {}
+    for key, colour, ls in (("rust", "tab:blue", "-"), ("mj", "tab:red", "--")):
+        lines[key] = [ax.plot([], [], ls, color=colour, lw=1.4, marker="o", ms=3)[0] for _ in pts]
+        lines[key].append(ax.plot([], [], ls, color=colour, lw=1.0)[0])
+    lines["rust"][0].set_label("Rust")
+    lines["mj"][0].set_label(f"MuJoCo {variant}")
+    ax.legend(fontsize=7, loc="lower center", ncol=2)
+    title = ax.set_title("", fontsize=8)
+    events = _events(mj)
+
+    def draw(k):
+        for key, tr in (("rust", rust), ("mj", mj)):
+            kk = min(k, len(tr["t"]) - 1)
+            o = 0
+            for i, arm in enumerate(model.arms):
+                p = arm.joint_positions(tr["q"][kk, o : o + arm.n])
+                lines[key][i].set_data(p[:, 0], p[:, 1])
+                o += arm.n
+            x, y, th = tr["phi"][kk]
+            c, s = np.cos(th), np.sin(th)
+            r = corners @ np.array([[c, s], [-s, c]])
+            lines[key][-1].set_data(x + r[:, 0], y + r[:, 1])
+        tk = rust["t"][min(k, len(rust["t"]) - 1)]
+        now = [
+            e[0] for e in events if e[1] <= tk <= e[2] + 1e-3 or (e[0] == "stopped" and tk >= e[1])
+        ]
+        vi = (
+            f"V_I {rust['V_I'][min(k, len(rust['t']) - 1), 0]:.2f} / "
+            f"{mj['V_I'][min(k, len(mj['t']) - 1), 0]:.2f} N"
+        )
+        title.set_text(f"{name}  t = {tk:.1f} s  {vi}" + (f"  [{', '.join(now)}]" if now else ""))
+        return [*lines["rust"], *lines["mj"], title]
+
+    # Blitting by hand: the axes, ticks and legend are drawn once; each frame restores that
+    # background and draws only the moving artists (10x faster than FuncAnimation's redraws).
+    from PIL import Image
+
+    fig.tight_layout()
+    moving = [*lines["rust"], *lines["mj"], title]
+    for a in moving:
+        a.set_animated(True)
+    fig.canvas.draw()
+    background = fig.canvas.copy_from_bbox(fig.bbox)
+    images = []
+    for k in frames:
+        fig.canvas.restore_region(background)
+        for a in draw(k):
+            ax.draw_artist(a)
+        fig.canvas.blit(fig.bbox)
+        rgba = np.asarray(fig.canvas.buffer_rgba())
+        images.append(Image.fromarray(rgba[:, :, :3]).quantize(colors=32, dither=Image.Dither.NONE))
+    images[0].save(
+        path,
+        format="GIF",
+        save_all=True,
+        append_images=images[1:],
+        duration=int(1000 / ANIMATION_FPS),
+        loop=0,
+    )
     plt.close(fig)
 
 
@@ -248,38 +384,96 @@ def _fmt(v) -> str:
         return html.escape(str(v))
 
 
-def render_html(doc: dict, out_dir: Path) -> str:
-    """Self-contained HTML of a report (PNG panels embedded as base64)."""
-    order = {"fail": 0, "warn": 1, "pass": 2}
-    checks = sorted(doc["checks"], key=lambda c: (not c["gate"], order[c["severity"]]))
-    s = doc["summary"]
-    colour = {"pass": "#1b7f3b", "warn": "#b8860b", "fail": "#b22222"}
-    verdict = "FAIL" if s["gating_fail"] else "PASS"
+def _unit(u: str) -> str:
+    return html.escape(unit_text(u))
+
+
+def _check_rows(checks: list[dict], colour: dict) -> str:
     rows = []
     for c in checks:
         sev = c["severity"]
-        gate = "" if c["gate"] else " (realism, not gating)"
+        gate = "" if c["gate"] else " (realism)"
         cmp_ = "&ge;" if c["kind"] == "min" else "&le;"
+        sp = c.get("suspects") or []
+        sus = (
+            f"<br><b>suspect</b>: {html.escape(sp[0]['parameter'])}: "
+            f"{html.escape(suspect_estimate(sp[0]))}"
+            if sp and sev == "fail"
+            else ""
+        )
         rows.append(
             f"<tr><td style='color:{colour[sev]};font-weight:bold'>{sev.upper()}{gate}</td>"
-            f"<td>{html.escape(c['level'])}</td><td>{html.escape(c['scenario'])}</td>"
-            f"<td>{html.escape(c['name'])}</td><td style='text-align:right'>{_fmt(c['value'])}"
-            f"</td><td>{cmp_} {_fmt(c['budget'])} {html.escape(c['unit'])}</td>"
-            f"<td>{html.escape(c['detail'])}</td></tr>"
+            f"<td>{html.escape(c['scenario'])}</td><td>{html.escape(c['name'])}</td>"
+            f"<td style='text-align:right'>{_fmt(c['value'])}{_unit(c['unit'])}</td>"
+            f"<td>{cmp_} {_fmt(c['budget'])}{_unit(c['unit'])}</td>"
+            f"<td>{html.escape(c['detail'])}{sus}</td></tr>"
         )
-    figs = []
-    for png in doc["artifacts"].get("png", []):
-        p = out_dir / png
-        if p.exists():
-            b64 = base64.b64encode(p.read_bytes()).decode()
-            figs.append(
-                f"<h3>{html.escape(png)}</h3><img style='max-width:100%' "
-                f"src='data:image/png;base64,{b64}'/>"
-            )
+    head = (
+        "<tr><th>result</th><th>scenario</th><th>check</th><th>value</th><th>budget</th>"
+        "<th>what</th></tr>"
+    )
+    return f"<table>{head}{''.join(rows)}</table>"
+
+
+def _embed(out_dir: Path, name: str, mime: str, style: str) -> str:
+    p = out_dir / name
+    if not p.exists():
+        return ""
+    b64 = base64.b64encode(p.read_bytes()).decode()
+    return f"<img alt='{html.escape(name)}' style='{style}' src='data:{mime};base64,{b64}'/>"
+
+
+def render_html(doc: dict, out_dir: Path) -> str:
+    """Self-contained HTML of a report (PNG panels and GIF animations embedded as base64).
+
+    Read from the top: the verdict and its counts, the first gating failure, every gating
+    failure and warning, the realism checks beyond budget, the suspects, the animations; the
+    passing checks are folded away below them, the figures last."""
+    s = doc["summary"]
+    colour = {"pass": "#1b7f3b", "warn": "#b8860b", "fail": "#b22222"}
+    order = {"fail": 0, "warn": 1, "pass": 2}
+    checks = sorted(doc["checks"], key=lambda c: (order[c["severity"]], not c["gate"]))
+    gating_bad = [c for c in checks if c["gate"] and c["severity"] != "pass"]
+    realism_bad = [c for c in checks if not c["gate"] and c["severity"] != "pass"]
+    passes = [c for c in checks if c["severity"] == "pass"]
+    first = next((c for c in gating_bad if c["severity"] == "fail"), None)
+    if first is not None:
+        cmp_ = "&ge;" if first["kind"] == "min" else "&le;"
+        first_html = (
+            f"<div class='first'><b>First failure</b>: {html.escape(first['scenario'])} "
+            f"<b>{html.escape(first['name'])}</b> = {_fmt(first['value'])}{_unit(first['unit'])}"
+            f", budget {cmp_} {_fmt(first['budget'])}{_unit(first['unit'])}. "
+            f"{html.escape(first['detail'])}</div>"
+        )
+    else:
+        first_html = "<p>No gating check failed.</p>"
+    bad_html = (
+        "<h2>Gating failures and warnings</h2>" + _check_rows(gating_bad, colour)
+        if gating_bad
+        else ""
+    )
+    realism_html = (
+        "<h2>Realism checks beyond budget (contact variant; never gating)</h2>"
+        + _check_rows(realism_bad, colour)
+        if realism_bad
+        else ""
+    )
+    anims = "".join(
+        f"<figure style='display:inline-block;margin:4px'>"
+        f"{_embed(out_dir, g, 'image/gif', 'width:300px')}"
+        f"<figcaption style='font-size:12px'>{html.escape(g[: -len('.gif')])}</figcaption></figure>"
+        for g in doc["artifacts"].get("gif", [])
+    )
+    figs = "".join(
+        f"<h3>{html.escape(png)}</h3>{_embed(out_dir, png, 'image/png', 'max-width:100%')}"
+        for png in doc["artifacts"].get("png", [])
+    )
     v = doc["versions"]
     meta = (
-        f"suite <b>{html.escape(doc['suite'])}</b>, commit {html.escape(doc['commit'])}, "
-        f"created {html.escape(doc['created'])}, {doc['wall_s']:.1f} s wall; "
+        f"suite <b>{html.escape(doc['suite'])}</b>, controller "
+        f"{html.escape(str(doc.get('controller', 'scenario')))}, commit "
+        f"{html.escape(doc['commit'])}, created {html.escape(doc['created'])}, "
+        f"{doc['wall_s']:.1f} s wall; "
         + ", ".join(f"{html.escape(k)} {html.escape(str(x))}" for k, x in v.items())
         + f"; machine {html.escape(str(doc['machine'].get('platform')))}; "
         f"tolerance scale {doc['tol_scale']}"
@@ -332,24 +526,31 @@ def render_html(doc: dict, out_dir: Path) -> str:
     )
     return f"""<!DOCTYPE html>
 <html><head><meta charset="utf-8"><title>dualarm report: {html.escape(doc["suite"])}</title>
-<style>body{{font-family:sans-serif;margin:1.5em;max-width:1500px}}
+<style>body{{font-family:sans-serif;margin:1.2em;max-width:1500px}}
 table{{border-collapse:collapse;font-size:13px}}td,th{{border:1px solid #ccc;padding:3px 6px}}
-th{{background:#eee}}</style></head><body>
-<h1>dualarm validation: <span style="color:{colour["fail" if s["gating_fail"] else "pass"]}">
-{verdict}</span></h1>
-<p>{s["pass"]} passed, {s["warn"]} warned, {s["fail"]} failed ({s["gating_fail"]} gating).
-{meta}</p>
-<p>Model {html.escape(doc["model"]["file"])} (sha256 {doc["model"]["sha256"][:12]});
-scenarios:</p><ul>{scen}</ul>
+th{{background:#eee}}h1{{margin:0.2em 0}}h2{{font-size:1.15em;margin:0.8em 0 0.3em}}
+.first{{border-left:5px solid #b22222;background:#fbeaea;padding:6px 10px;margin:6px 0}}
+</style></head><body>
+<h1 id="verdict">dualarm validation:
+<span style="color:{colour[s["verdict"]]}">{s["verdict"].upper()}</span></h1>
+<p id="summary"><b>{html.escape(summary_line(s))}</b></p>
+{first_html}
+{bad_html}
+{realism_html}
 {suspects}
-<h2>Checks (failures first)</h2>
-<table><tr><th>result</th><th>level</th><th>scenario</th><th>check</th><th>value</th>
-<th>budget</th><th>what</th></tr>{"".join(rows)}</table>
+<h2>Runs (Rust blue solid, MuJoCo red dashed; real time)</h2>
+<div id="animations">{anims}</div>
+<details><summary><b>{len(passes)} passing checks</b> (click to show)</summary>
+{_check_rows(passes, colour)}</details>
+<p style="font-size:12px">{meta}</p>
+<p style="font-size:12px">Model {html.escape(doc["model"]["file"])}
+(sha256 {doc["model"]["sha256"][:12]}); scenarios:</p><ul style="font-size:12px">{scen}</ul>
 {events}
 <h2>Figures</h2>
 <p>Per controller the paper's six panels (Figs. 2, 3): Rust closed-chain plant solid, MuJoCo
-dashed, the MuJoCo - Rust difference beneath each panel.</p>
-{"".join(figs)}
+dashed, setpoints dotted, the MuJoCo - Rust difference beneath each panel; slip (orange) and
+separation (grey) shaded, an early stop as a red line.</p>
+{figs}
 </body></html>
 """
 
@@ -367,6 +568,7 @@ class ReportWriter:
         check_replaceable(self.out_dir, "report")
         self.tmp = new_stage(self.out_dir)
         self.png: list[str] = []
+        self.gif: list[str] = []
         self.traces: list[str] = []
 
     def trace(self, name: str, tr: dict) -> None:
@@ -380,14 +582,26 @@ class ReportWriter:
         controller_figure(model, name, rust, mj, variant, self.tmp / fname)
         self.png.append(fname)
 
-    def commit(self, doc: dict) -> Path:
-        """Write report.json and report.html, then move the directory into place."""
+    def animation(self, model, name: str, rust: dict, mj: dict, variant: str) -> None:
+        """Add the animation (GIF) of one controller and variant."""
+        fname = f"{name}_{variant}.gif"
+        animation_gif(model, name, rust, mj, variant, self.tmp / fname)
+        self.gif.append(fname)
+
+    def commit(self, doc: dict, wall_from: float | None = None) -> Path:
+        """Write report.json and report.html, then move the directory into place;
+        ``wall_from`` (a ``time.perf_counter()``) sets ``wall_s`` to the time until now."""
+        import time
+
         doc["artifacts"] = {
             "html": "report.html",
             "json": "report.json",
             "png": self.png,
+            "gif": self.gif,
             "traces": self.traces,
         }
+        if wall_from is not None:
+            doc["wall_s"] = float(time.perf_counter() - wall_from)
         (self.tmp / "report.json").write_text(json.dumps(doc, indent=2))
         (self.tmp / "report.html").write_text(render_html(doc, self.tmp))
         return commit_stage(self.tmp, self.out_dir, "report")
@@ -406,7 +620,7 @@ def rerender(report_dir: Path) -> Path:
     problems = validate_schema(doc)
     if problems:
         raise ValueError(f"{report_dir / 'report.json'}: not a {SCHEMA} report: {problems[:3]}")
-    model = dualarm.load_model(doc["model"]["file"])
+    model = dualarm.model_from_json(json.dumps(doc["model"]["content"]), doc["model"]["file"])
     for png in doc["artifacts"]["png"]:
         name, variant = png[: -len(".png")].rsplit("_", 1)
         rust = dict(trace.load(report_dir / f"{name}_rust.npz"))
@@ -415,6 +629,12 @@ def rerender(report_dir: Path) -> Path:
             report_dir / png,
             lambda p, n=name, r=rust, m=mj, v=variant: controller_figure(model, n, r, m, v, p),
         )
+        gif = f"{name}_{variant}.gif"
+        if gif in doc["artifacts"].get("gif", []):
+            write_file_atomic(
+                report_dir / gif,
+                lambda p, n=name, r=rust, m=mj, v=variant: animation_gif(model, n, r, m, v, p),
+            )
     write_file_atomic(
         report_dir / "report.html", lambda p: p.write_text(render_html(doc, report_dir))
     )

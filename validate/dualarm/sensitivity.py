@@ -285,6 +285,7 @@ def write(doc: dict, out_dir: Path) -> Path:
     return out_dir
 
 
-def print_summary(doc: dict, out=sys.stdout) -> None:
+def print_summary(doc: dict, out=None) -> None:
     """The table, one line per row."""
+    out = out or sys.stdout
     print(markdown(doc), file=out)

@@ -24,11 +24,11 @@ from pathlib import Path
 
 from dualarm.errors import ValidationError
 
-#: Output kinds: marker file and schema of a folder that may be replaced.
+#: Output kinds: marker file and schema family (any version) of a folder that may be replaced.
 KINDS = {
-    "report": ("report.json", "dualarm.report/1"),
-    "sweep": ("sweep.json", "dualarm.sweep/1"),
-    "sensitivity": ("sensitivity.json", "dualarm.sensitivity/1"),
+    "report": ("report.json", "dualarm.report/"),
+    "sweep": ("sweep.json", "dualarm.sweep/"),
+    "sensitivity": ("sensitivity.json", "dualarm.sensitivity/"),
 }
 
 
@@ -77,13 +77,13 @@ def _check_replaceable(out_dir: Path, kind: str) -> None:
     marker, schema = KINDS[kind]
     try:
         doc = json.loads((out_dir / marker).read_text())
-        ok = isinstance(doc, dict) and doc.get("schema") == schema
+        ok = isinstance(doc, dict) and str(doc.get("schema", "")).startswith(schema)
     except (OSError, ValueError):
         ok = False
     if not ok:
         raise ValidationError(
             f"{out_dir}: not empty and not a dualarm {kind} folder (no {marker} with schema "
-            f"{schema}); refusing to replace it: give a new or empty folder"
+            f"{schema}N); refusing to replace it: give a new or empty folder"
         )
 
 

@@ -26,7 +26,15 @@ import numpy as np
 
 import dualarm
 from dualarm import claims, closed_loop, open_loop
-from dualarm.checks import Check, load_tolerances, suspect_estimate, tol_scale
+from dualarm.checks import (
+    Check,
+    load_tolerances,
+    summary,
+    summary_line,
+    suspect_estimate,
+    tol_scale,
+    unit_text,
+)
 from dualarm.errors import ValidationError
 from dualarm.mujoco_plant import READERS, contact_realism, run_mujoco
 from dualarm.paths import MODELS, default_out
@@ -48,6 +56,29 @@ class SuiteResult:
     wall_s: float = 0.0
 
 
+#: Units of the L1 differences, by the key's last part (``arm1.J`` -> ``J``) or whole key.
+L1_UNITS = {
+    "tip": "m",
+    "J": "m/rad",
+    "Jdot_qdot": "m/s^2",
+    "M": "kg m^2",
+    "h": "N m",
+    "object.M": "kg, kg m^2",
+    "object.W": "N, N m",
+    "object.WB": "N, N m",
+    "object.size": "m",
+    "pads.points": "m",
+    "pads.spring": "N",
+    "pads.mass": "kg",
+    "box.size": "m",
+}
+
+
+def l1_unit(key: str) -> str:
+    """The unit of an L1 difference ``key`` (``arm1.J``, ``object.W`` ...)."""
+    return L1_UNITS.get(key) or L1_UNITS.get(key.split(".", 1)[-1], "")
+
+
 def l1_checks(
     model, variant: str, budgets: dict, scale: float, mjcf_file=None, mujoco_model=None
 ) -> list[Check]:
@@ -67,6 +98,7 @@ def l1_checks(
             "L1",
             val,
             budgets[key.split(".")[1]] * scale,
+            l1_unit(key),
             scenario=model.name,
             detail=f"max |Rust - MuJoCo| over {r.n_states} random states",
         )
@@ -80,6 +112,7 @@ def l1_checks(
             "L1",
             r.parameters_max_abs,
             budgets["parameters"] * scale,
+            "kg, kg m^2, m, rad",
             scenario=model.name,
             detail="max |MJCF - JSON| of masses, inertias, COM offsets, lengths, base" + named,
             suspects=r.suspects[:5] or None,
@@ -124,13 +157,18 @@ def scenario_checks(
     mujoco_model=None,
     mjcf_file=None,
     say=None,
+    controller=None,
 ) -> tuple[list[Check], dict[str, dict]]:
     """Every level on one scenario: L1 (per variant) and L2 on its model when ``model_levels``,
     then the Rust run, per variant the L3 runs, and L4 on every trace against its ``kappa = 0``
-    twin. Returns the checks and the traces (``<name>_rust``, ``<name>_mujoco-<variant>``)."""
+    twin. Returns the checks and the traces (``<name>_rust``, ``<name>_mujoco-<variant>``).
+    ``controller``: a user's controller class run instead of the scenario's (L4 then with
+    ``L4.default`` and without the null-motion claims)."""
     say = say or (lambda msg: None)
     ref = tol["reference"]
     kw = {"model": mujoco_model, "mjcf_file": mjcf_file}
+    ckw = {"controller": controller}
+    user = controller is not None
     checks: list[Check] = []
     traces: dict[str, dict] = {}
     if model_levels:
@@ -140,23 +178,26 @@ def scenario_checks(
         say(f"[L2] {s.model.name} open loop")
         checks += open_loop.l2_checks(s, tol["L2"], ref, scale, **kw)
     say(f"[run] {s.name}: Rust plant")
-    rust = dualarm.simulate(s)
+    rust = dualarm.simulate(s, **ckw)
     if any(not READERS[v].connect for v in variants):  # realism fields to compare with
         rust.update(contact_realism(rust, s.model))
     traces[f"{s.name}_rust"] = rust
-    l4 = tol["L4"].get(s.name, tol["L4"]["default"])
+    l4 = tol["L4"]["default"] if user else tol["L4"].get(s.name, tol["L4"]["default"])
     twin = s.with_kappa(0.0)
-    checks += claims.l4_checks(s.name, "rust", rust, dualarm.simulate(twin), l4, scale)
-    rust_half = closed_loop.rust_half_run(s) if variants else None
+    twin_rust = None if user else dualarm.simulate(twin)
+    checks += claims.l4_checks(s.name, "rust", rust, twin_rust, l4, scale, null_claims=not user)
+    rust_half = closed_loop.rust_half_run(s, controller) if variants else None
     for v in variants:
         say(f"[run] {s.name}: MuJoCo {v}")
-        runs = closed_loop.runs(s, v, ref, rust=rust, rust_half=rust_half, **kw)
+        runs = closed_loop.runs(s, v, ref, rust=rust, rust_half=rust_half, **kw, **ckw)
         mj = runs["mujoco"]
         traces[f"{s.name}_mujoco-{v}"] = mj
-        checks += closed_loop.l3_checks(s, v, runs, tol["L3"], scale)
+        checks += closed_loop.l3_checks(s, v, runs, tol["L3"], scale, **ckw)
         gate = bool(tol["L3"][v].get("gate", True))
-        mj_nn = run_mujoco(twin, v, substeps=ref["substeps"], **kw) if gate else None
-        checks += claims.l4_checks(s.name, f"mujoco-{v}", mj, mj_nn, l4, scale, gate=gate)
+        mj_nn = run_mujoco(twin, v, substeps=ref["substeps"], **kw) if gate and not user else None
+        checks += claims.l4_checks(
+            s.name, f"mujoco-{v}", mj, mj_nn, l4, scale, gate=gate, null_claims=not user
+        )
     return checks, traces
 
 
@@ -167,6 +208,7 @@ def run_suite(
     progress=None,
     mujoco_model=None,
     mjcf_file=None,
+    controller=None,
 ) -> SuiteResult:
     """Run every level on ``scenarios`` (Scenario objects). ``mujoco_model`` (tests) builds
     the MuJoCo side from another model than the scenario's, so that a deliberately wrong Rust
@@ -180,7 +222,7 @@ def run_suite(
         first = s.model.file not in models_done
         models_done.add(s.model.file)
         checks, traces = scenario_checks(
-            s, variants, tol, scale, first, mujoco_model, mjcf_file, progress
+            s, variants, tol, scale, first, mujoco_model, mjcf_file, progress, controller
         )
         res.checks += checks
         res.traces.update(traces)
@@ -200,13 +242,6 @@ def suspect_groups(checks: list[Check]) -> list[dict]:
             )
             g["checks"].append(c.name)
     return list(groups.values())
-
-
-def summary(checks: list[Check]) -> dict:
-    """Counts per severity, and the gating failures."""
-    out = {k: sum(c.severity == k for c in checks) for k in ("pass", "warn", "fail")}
-    out["gating_fail"] = sum(c.gating_failure for c in checks)
-    return out
 
 
 def print_table(checks: list[Check], out=None) -> None:
@@ -246,7 +281,7 @@ def print_table(checks: list[Check], out=None) -> None:
         note = "" if c.gate else " (realism, not gating)"
         print(
             f"{c.severity.upper():<5} {c.scenario} {c.name}: {c.value:.3e} {cmp_} "
-            f"{c.budget:.2e} {c.unit}{note}",
+            f"{c.budget:.2e}{unit_text(c.unit)}{note}",
             file=out,
         )
     for g in suspect_groups(checks):
@@ -256,32 +291,65 @@ def print_table(checks: list[Check], out=None) -> None:
             + (f", explains {top['explained'] * 100:.1f} %" if "explained" in top else ""),
             file=out,
         )
-    s = summary(checks)
-    print(
-        f"{s['pass']} passed, {s['gating_fail']} failed, {s['warn']} warned"
-        f" ({s['fail'] - s['gating_fail']} realism checks beyond budget)",
-        file=out,
-    )
+    print(summary_line(summary(checks)), file=out)
+
+
+def display_path(path) -> str:
+    """A path as a report stores it: relative to the working folder when inside it, else as
+    given (a report never needs the path: the contents are embedded)."""
+    p = Path(str(path))
+    try:
+        return str(p.resolve().relative_to(Path.cwd().resolve()))
+    except (ValueError, OSError):
+        return str(path)
+
+
+def _document(path: Path) -> dict | None:
+    try:
+        return json.loads(Path(path).read_text())
+    except (OSError, ValueError):
+        return None
+
+
+def scenario_content(s) -> dict | None:
+    """The scenario file's document with its model inlined: enough to rebuild the scenario
+    anywhere (``dualarm.scenario_from_json(json.dumps(doc))``)."""
+    doc = _document(s.file)
+    if doc is None:
+        return None
+    if isinstance(doc.get("model"), str):
+        model = _document(Path(s.file).parent / doc["model"])
+        if model is None:
+            return None
+        doc["model"] = model
+    return doc
 
 
 def build_report(
-    name: str, scenarios: list, res: SuiteResult, scale: float, out_dir: Path, variants: list[str]
+    name: str,
+    scenarios: list,
+    res: SuiteResult,
+    scale: float,
+    out_dir: Path,
+    variants: list[str],
+    t0: float | None = None,
+    controller: str | None = None,
 ) -> Path:
-    """Write the report directory (JSON, HTML, PNG, traces) atomically."""
+    """Write the report directory (JSON, HTML, PNG, GIF, traces) atomically. ``wall_s`` is
+    the time from ``t0`` (the run's start) to the report written, plots included.
+    ``report.json`` is self-contained: artifact paths relative to the report folder, the model
+    and every scenario embedded (``content``), so ``dualarm report`` re-renders it anywhere."""
+    t0 = time.perf_counter() - res.wall_s if t0 is None else t0
     writer = ReportWriter(out_dir)
     try:
         for key, tr in res.traces.items():
             writer.trace(key, tr)
         for s in scenarios:
             for v in variants:
-                writer.figure(
-                    s.model,
-                    s.name,
-                    res.traces[f"{s.name}_rust"],
-                    res.traces[f"{s.name}_mujoco-{v}"],
-                    v,
-                )
-        model_file = scenarios[0].model.file
+                rust, mj = res.traces[f"{s.name}_rust"], res.traces[f"{s.name}_mujoco-{v}"]
+                writer.figure(s.model, s.name, rust, mj, v)
+                writer.animation(s.model, s.name, rust, mj, v)
+        model = scenarios[0].model
         doc = {
             "schema": SCHEMA,
             "suite": name,
@@ -295,25 +363,38 @@ def build_report(
             },
             "machine": {"platform": platform.platform(), "cpu_count": os.cpu_count()},
             "tol_scale": float(scale),
-            "model": {"file": str(model_file), "sha256": _sha256(model_file)},
+            "controller": controller or "scenario",
+            "model": {
+                "name": model.name,
+                "file": display_path(model.file),
+                "sha256": _sha256(model.file) if Path(model.file).is_file() else "",
+                "content": _document(model.file) or scenario_content(scenarios[0])["model"],
+            },
             "scenarios": [
-                {"name": s.name, "file": str(s.file), "sha256": _sha256(s.file)} for s in scenarios
+                {
+                    "name": s.name,
+                    "file": display_path(s.file),
+                    "sha256": _sha256(s.file),
+                    "content": scenario_content(s),
+                }
+                for s in scenarios
             ],
-            "wall_s": float(res.wall_s),
+            "wall_s": 0.0,
             "summary": summary(res.checks),
             "checks": [c.to_json() for c in res.checks],
             "suspects": suspect_groups(res.checks),
             "events": {k: tr["events"] for k, tr in res.traces.items() if tr.get("events")},
             "failures": {k: tr["failure"] for k, tr in res.traces.items() if tr.get("failure")},
         }
-        return writer.commit(doc)
+        return writer.commit(doc, wall_from=t0)
     except BaseException:
         writer.abort()
         raise
 
 
 def run_cli(args: argparse.Namespace) -> int:
-    """``dualarm validate``: run, print the table, write the report; the exit code."""
+    """``dualarm validate``: run, print the table, write the report (and the JUnit and
+    Markdown files asked for); the exit code."""
     if args.scenario:
         files = [Path(f) for f in args.scenario]
         name = args.suite if args.suite != "paper" else "custom"
@@ -333,22 +414,47 @@ def run_cli(args: argparse.Namespace) -> int:
             variants = args.variant or ["pads"]
         if len(variants) != 1:
             raise ValidationError("--mjcf: give one --variant (the variant the MJCF is)")
+    controller = None
+    if getattr(args, "controller", None):
+        from dualarm import controllers
+
+        controller = controllers.load(args.controller)
     scenarios = [dualarm.load_scenario(f) for f in files]
     out = Path(args.out) if args.out else default_out(name)
     check_replaceable(out, "report")  # before any work: never over a user's own folder
+    from dualarm import ci
+
+    junit = Path(args.junit) if getattr(args, "junit", None) else None
+    summary_md = Path(args.summary_md) if getattr(args, "summary_md", None) else None
+    if junit is not None:
+        ci.check_junit_target(junit)
+    if summary_md is not None:
+        ci.check_markdown_target(summary_md)
     t0 = time.perf_counter()
 
     def progress(msg: str) -> None:
         if not args.quiet:
             print(f"{time.perf_counter() - t0:6.1f} s  {msg}", file=sys.stderr, flush=True)
 
-    res = run_suite(scenarios, variants, scale, progress, mjcf_file=mjcf_file)
+    res = run_suite(
+        scenarios, variants, scale, progress, mjcf_file=mjcf_file, controller=controller
+    )
     progress(f"[report] {out}")
-    build_report(name, scenarios, res, scale, out, variants)
+    cname = None
+    if controller is not None:
+        from dualarm.controllers import name_of
+
+        cname = name_of(controller)
+    build_report(name, scenarios, res, scale, out, variants, t0=t0, controller=cname)
     res.wall_s = time.perf_counter() - t0
+    doc = load_report(out / "report.json")
+    if junit is not None:
+        ci.write_junit(doc, junit)
+    if summary_md is not None:
+        ci.append_markdown(doc, summary_md, out)
     print_table(res.checks)
     print(f"report: {out / 'report.html'} ({res.wall_s:.1f} s)")
-    return 1 if any(c.gating_failure for c in res.checks) else 0
+    return 1 if summary(res.checks)["verdict"] == "fail" else 0
 
 
 def load_report(path: Path) -> dict:

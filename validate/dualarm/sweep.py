@@ -153,13 +153,16 @@ def run(
     jobs: int = 1,
     scheduler: str | None = None,
     ranges: dict | None = None,
-    progress=None,
+    progress: Progress | None = None,
+    max_fail_rate: float = 0.0,
 ) -> dict:
     """Run the sweep; returns the aggregate document (also on Ctrl-C, with the finished
-    samples and ``interrupted: true``)."""
+    samples and ``interrupted: true``). ``progress`` (a :class:`Progress`) sees every sample
+    as it finishes; ``max_fail_rate`` is the gate's threshold (:func:`aggregate`)."""
     from dualarm.checks import load_tolerances
 
-    say = progress or (lambda m: None)
+    progress = progress or Progress(samples, enabled=False)
+    say = progress.say
     base_file = Path(base_file)
     base_scenario = json.loads(base_file.read_text())
     model_ref = base_scenario["model"]
@@ -177,7 +180,7 @@ def run(
 
     def keep(r: dict) -> None:
         results[r["index"]] = r
-        say(f"[sweep] {len(results)}/{samples}")
+        progress.sample(r)
 
     try:
         if scheduler:
@@ -202,10 +205,67 @@ def run(
     except KeyboardInterrupt:
         interrupted = True
         say(f"[sweep] interrupted: keeping {len(results)} finished samples")
+    finally:
+        progress.close()
     ordered = [results[i] for i in sorted(results)]
     return aggregate(
-        ordered, base_file, samples, seed, jobs, scheduler, interrupted, time.perf_counter() - t0
+        ordered,
+        base_file,
+        samples,
+        seed,
+        jobs,
+        scheduler,
+        interrupted,
+        time.perf_counter() - t0,
+        max_fail_rate,
     )
+
+
+def sample_verdict(r: dict) -> str:
+    """A sample's verdict, as ``dualarm validate`` would give it: ``fail`` when a gating
+    check fails or the sample could not run at all, ``warn`` when a gating check warns,
+    else ``pass`` (realism checks never count)."""
+    if not r["checks"]:
+        return "fail"
+    sev = {c["severity"] for c in r["checks"] if c["gate"]}
+    return "fail" if "fail" in sev else "warn" if "warn" in sev else "pass"
+
+
+class Progress:
+    """The sweep's progress bar (tqdm, on stderr): samples done, rate, ETA and the live
+    pass/warn/fail counts of the sample verdicts; messages print above the bar. Disabled, it
+    counts silently."""
+
+    def __init__(self, total: int, enabled: bool = True, file=None):
+        from tqdm import tqdm
+
+        self.counts = {k: 0 for k in ("pass", "warn", "fail")}
+        self.enabled = enabled
+        self.file = file or sys.stderr
+        self.bar = tqdm(
+            total=total,
+            unit="sample",
+            file=self.file,
+            disable=not enabled,
+            dynamic_ncols=True,
+            mininterval=0.5,
+            desc="sweep",
+        )
+
+    def sample(self, r: dict) -> None:
+        """Count one finished sample."""
+        self.counts[sample_verdict(r)] += 1
+        self.bar.set_postfix(self.counts, refresh=False)
+        self.bar.update(1)
+
+    def say(self, msg: str) -> None:
+        """Print a message above the bar."""
+        if self.enabled:
+            self.bar.write(msg, file=self.file)
+
+    def close(self) -> None:
+        """End the bar (idempotent)."""
+        self.bar.close()
 
 
 def _ratio(c: dict) -> float:
@@ -224,8 +284,11 @@ def aggregate(
     scheduler: str | None,
     interrupted: bool,
     wall: float,
+    max_fail_rate: float = 0.0,
 ) -> dict:
-    """Pass rate per check, worst samples, the summary document."""
+    """Pass rate per check, the verdict of every sample, worst samples, the summary document.
+    The sweep's gate (``gate``): ``fail`` when the fraction of finished samples whose verdict
+    is ``fail`` (:func:`sample_verdict`) exceeds ``max_fail_rate``."""
     names: dict[str, list[str]] = {}
     for r in results:
         for c in r["checks"]:
@@ -247,8 +310,16 @@ def aggregate(
         return max(_ratio(c) for c in r["checks"] if c["gate"])
 
     worst = sorted(results, key=score, reverse=True)[:5]
+    verdicts = {k: 0 for k in ("pass", "warn", "fail")}
+    for r in results:
+        verdicts[sample_verdict(r)] += 1
+    fail_rate = verdicts["fail"] / len(results) if results else 0.0
     return {
         "schema": SCHEMA,
+        "gate": "fail" if fail_rate > max_fail_rate else "pass",
+        "verdicts": verdicts,
+        "fail_rate": fail_rate,
+        "max_fail_rate": max_fail_rate,
         "base": str(base_file),
         "seed": seed,
         "samples_requested": samples,
@@ -327,7 +398,12 @@ def render_html(doc: dict, png: Path) -> str:
     return f"""<!DOCTYPE html><html><head><meta charset="utf-8"><title>dualarm sweep</title>
 <style>body{{font-family:sans-serif;margin:1.5em}}table{{border-collapse:collapse;font-size:13px}}
 td,th{{border:1px solid #ccc;padding:3px 6px}}th{{background:#eee}}code{{font-size:11px}}</style>
-</head><body><h1>dualarm sweep{state}</h1>
+</head><body><h1>dualarm sweep{state}: <span style="color:{
+        "#b22222" if doc["gate"] == "fail" else "#1b7f3b"
+    }">{doc["gate"].upper()}</span></h1>
+<p>Samples: {doc["verdicts"]["pass"]} pass, {doc["verdicts"]["warn"]} warn,
+{doc["verdicts"]["fail"]} fail (a sample fails when one of its gating checks fails); fail rate
+{doc["fail_rate"] * 100:.1f} %, allowed {doc["max_fail_rate"] * 100:.1f} %.</p>
 <p>{doc["samples_done"]} of {doc["samples_requested"]} samples around
 {html.escape(doc["base"])}, seed {doc["seed"]}, {doc["wall_s"]:.1f} s wall
 ({doc["jobs"]} jobs{", scheduler " + html.escape(doc["scheduler"]) if doc["scheduler"] else ""}).
@@ -361,11 +437,16 @@ def write(doc: dict, out_dir: Path) -> Path:
     return out_dir
 
 
-def print_summary(doc: dict, out=sys.stdout) -> None:
+def print_summary(doc: dict, out=None) -> None:
     """Pass rates and the worst samples, one screen."""
+    out = out or sys.stdout
+    v = doc["verdicts"]
     print(
         f"{doc['samples_done']}/{doc['samples_requested']} samples in {doc['wall_s']:.1f} s"
-        + (" (interrupted)" if doc["interrupted"] else ""),
+        + (" (interrupted)" if doc["interrupted"] else "")
+        + f": {v['pass']} pass, {v['warn']} warn, {v['fail']} fail; fail rate "
+        f"{doc['fail_rate'] * 100:.1f} % vs --max-fail-rate {doc['max_fail_rate'] * 100:.1f} %: "
+        f"{doc['gate'].upper()}",
         file=out,
     )
     for n, r in sorted(doc["pass_rate"].items(), key=lambda kv: kv[1]["pass"]):

@@ -482,3 +482,62 @@ fn check_tau(tau: &[f64]) -> Result<()> {
         other => other,
     })
 }
+
+/// The diagnostics both controllers record, computed from a measurement alone (no controller
+/// state): what the harness records for a controller it does not own (a user's Python
+/// controller), so that its traces carry the same fields and the same checks apply.
+///
+/// `V_I = (B^T B)^-1 B^T F` (eq. 5), `V_Id` of the scenario's force profile at `t`, the pose
+/// error `phi_d(t) - phi` (angle wrapped), `n_dot = Z q_dot` and `n_dot_d = kappa Z grad w`
+/// (eqs. 9-10, `kappa` of the scenario's gains), `w` and the singular fallback per arm:
+/// the same expressions, in the same order, as [`Rac`] and [`Impedance`] record them.
+#[derive(Debug, Clone)]
+pub struct Observer {
+    kin: Kinematics,
+    refs: References,
+    kappa: f64,
+}
+
+impl Observer {
+    /// The observer of scenario `s` (its model, references and `kappa`).
+    pub fn new(s: &Scenario) -> Observer {
+        let kappa = match &s.controller {
+            ControllerParams::Rac(g) => g.kappa,
+            ControllerParams::Impedance(g) => g.kappa,
+        };
+        Observer {
+            kin: Kinematics::new(&s.model, s.singular.clone()),
+            refs: References::new(s),
+            kappa,
+        }
+    }
+
+    /// Diagnostics at `meas` into `diag`; a wrongly sized or non-finite measurement is an
+    /// error and leaves `diag` unchanged.
+    pub fn observe(&mut self, meas: &Measurement, diag: &mut Diagnostics) -> Result<()> {
+        check_measurement(&self.kin, meas)?;
+        self.kin.update(meas);
+        let k = &self.kin;
+        k.internal_force(&meas.f, &mut diag.v_i);
+        for c in 0..k.nb {
+            diag.v_id[c] = self.refs.force.eval(c, meas.t).0;
+        }
+        let rf = self.refs.object(meas.t);
+        for c in 0..3 {
+            diag.pose_error[c] = rf.pose[c] - meas.phi[c];
+        }
+        diag.pose_error[2] = crate::trajectory::wrap(diag.pose_error[2]);
+        let mut ndd_d = [0.0; 2 * crate::arm::MAX_LINKS];
+        let nr = diag.n_dot.len();
+        k.null_terms(
+            &meas.qd,
+            self.kappa,
+            &mut diag.n_dot,
+            &mut diag.n_dot_d,
+            &mut ndd_d[..nr],
+        );
+        diag.w = [k.ev[0].w, k.ev[1].w];
+        diag.fallback = [k.dec[0].fallback, k.dec[1].fallback];
+        Ok(())
+    }
+}

@@ -1,0 +1,83 @@
+"""Bring your own controller: the Python protocol, loading ``module:Class``, and running it on
+both plants through the same checks as the built-in controllers.
+
+The protocol (:class:`ControllerProtocol`): a class constructed with the :class:`Scenario`
+(``Class(scenario)``), with ``step(t, x, v, F) -> tau`` and optionally ``reset()``:
+
+- ``t``: time, s; ``x = [q_1, q_2, phi]`` (joint angles, rad; object pose x, y in m, theta in
+  rad); ``v = [q_dot_1, q_dot_2, phi_dot]`` (per s); ``F = [f1x, f1y, f2x, f2y]``: the force
+  each arm exerts on the object, world frame, N, measured with the previous period's torque;
+- returns ``tau``: the stacked joint torques ``n_1 + n_2``, N m (held over the period).
+
+The Rust core runs it (``dualarm.Controller(scenario, python=obj)``), on the Rust plant through
+the same runner as RAC and impedance (``dualarm.simulate(s, controller=...)``) and on MuJoCo
+through the same loop (``run_mujoco(s, controller=...)``); each step's diagnostics (``V_I,
+e, n_dot, w`` ...) are computed by the core's observer, so the trace has every field and L3
+and L4 apply unchanged (L4 without the claims of the paper's null motion, which a controller
+of your own does not make). An exception in ``step`` ends the run with a ``failure`` that
+names it.
+"""
+
+from __future__ import annotations
+
+import importlib
+import importlib.util
+import sys
+from pathlib import Path
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+from dualarm.errors import ValidationError
+
+
+@runtime_checkable
+class ControllerProtocol(Protocol):
+    """What ``--controller module:Class`` and ``controller=`` accept (module doc)."""
+
+    def step(self, t: float, x: np.ndarray, v: np.ndarray, F: np.ndarray) -> np.ndarray:  # noqa: N803
+        """Stacked joint torques (N m) for the state and sensor forces."""
+        ...
+
+
+def load(spec: str):
+    """The controller class named by ``module:Class`` (an importable module) or
+    ``path/to/file.py:Class``; a :class:`ValidationError` naming the spec when it cannot be
+    found or has no ``step``."""
+    if ":" not in spec:
+        raise ValidationError(f"--controller {spec}: expected module:Class or file.py:Class")
+    mod_name, _, cls_name = spec.rpartition(":")
+    try:
+        if mod_name.endswith(".py"):
+            path = Path(mod_name)
+            if not path.is_file():
+                raise FileNotFoundError(2, "No such file", str(path))
+            name = f"dualarm_user_{path.stem}"
+            sp = importlib.util.spec_from_file_location(name, path)
+            module = importlib.util.module_from_spec(sp)
+            sys.modules[name] = module
+            sp.loader.exec_module(module)
+        else:
+            module = importlib.import_module(mod_name)
+    except (ImportError, OSError, SyntaxError) as e:
+        raise ValidationError(f"--controller {spec}: cannot import {mod_name}: {e}") from None
+    cls = getattr(module, cls_name, None)
+    if cls is None:
+        raise ValidationError(f"--controller {spec}: {mod_name} has no {cls_name}")
+    if not callable(getattr(cls, "step", None)):
+        raise ValidationError(f"--controller {spec}: {cls_name} has no method step(t, x, v, F)")
+    return cls
+
+
+def instance(controller, scenario):
+    """The controller object for one run: ``controller`` itself when it already has ``step``
+    (an instance), else ``controller(scenario)`` (a class or factory)."""
+    if isinstance(controller, type) or not callable(getattr(controller, "step", None)):
+        return controller(scenario)
+    return controller
+
+
+def name_of(controller) -> str:
+    """``module:Class`` of a controller class or instance (for reports)."""
+    cls = controller if isinstance(controller, type) else type(controller)
+    return f"{cls.__module__}:{cls.__qualname__}"
