@@ -3,7 +3,7 @@
 //!
 //! The protocol (documented in the README): an object with `step(t, x, v, F) -> tau`, where
 //! `x = [q_1, q_2, phi]` (rad, m), `v = [q_dot_1, q_dot_2, phi_dot]` (per s), `F` the sensor
-//! forces on the object (world, N, `[f1x, f1y, f2x, f2y]`), and `tau` the stacked joint torques
+//! forces on the object (each a new float64 numpy array) (world, N, `[f1x, f1y, f2x, f2y]`), and `tau` the stacked joint torques
 //! (N m, any sequence of `n_1 + n_2` floats); optional `reset()` (called before a run). The
 //! diagnostics of each step (`V_I`, `e`, `n_dot`, ...) are the core's [`Observer`]'s, so a
 //! user's trace has every field of a built-in one.
@@ -13,6 +13,7 @@ use std::sync::{Arc, Mutex};
 use dualarm_core::control::{Controller, Diagnostics, Measurement, Observer};
 use dualarm_core::model::Scenario;
 use dualarm_core::Error;
+use numpy::PyArray1;
 use pyo3::prelude::*;
 
 /// An exception the Python side must see as itself (Ctrl-C, SystemExit), kept while the run
@@ -106,7 +107,12 @@ impl Controller for PyCallback {
                 .bind(py)
                 .call_method1(
                     "step",
-                    (meas.t, self.x.clone(), self.v.clone(), meas.f.clone()),
+                    (
+                        meas.t,
+                        PyArray1::from_slice(py, &self.x),
+                        PyArray1::from_slice(py, &self.v),
+                        PyArray1::from_slice(py, &meas.f),
+                    ),
                 )
                 .and_then(|r| {
                     // numpy arrays, lists and tuples alike

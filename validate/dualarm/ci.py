@@ -18,7 +18,7 @@ import os
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
-from dualarm.checks import summary_line, suspect_estimate
+from dualarm.checks import summary_line, suspect_estimate, unit_text
 from dualarm.errors import ValidationError
 from dualarm.staging import check_parent, write_file_atomic
 

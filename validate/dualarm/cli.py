@@ -1,4 +1,5 @@
-"""Command line: ``dualarm validate | simulate | sweep | sensitivity | report | mjcf | bench``.
+"""Command line: ``dualarm validate | simulate | sweep | sensitivity | report | view | mjcf |
+schema | bench``.
 
 Exit codes: 0 when every gating check passes; 1 when one fails (a plant that diverges or goes
 unstable in any level is such a failure, reported); 2 for bad input or an environment error
@@ -75,6 +76,31 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         + f" -> {out}"
     )
     return EXIT_FAIL if tr.get("failure") else EXIT_OK
+
+
+def cmd_view(args: argparse.Namespace) -> int:
+    """Run a scenario's controller (or yours) on MuJoCo in ``mujoco.viewer``, real time."""
+    import os
+
+    if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        raise OSError(
+            "dualarm view needs a display and there is none (DISPLAY and WAYLAND_DISPLAY are "
+            "unset); the report's animations show the same runs (report.html)"
+        )
+    import dualarm
+    from dualarm import viewer
+
+    s = dualarm.load_scenario(args.scenario)
+    controller = None
+    if args.controller:
+        from dualarm import controllers
+
+        controller = controllers.load(args.controller)
+    failure = viewer.run(s, args.variant, controller, speed=args.speed)
+    if failure:
+        print(f"{s.name}: run stopped: {failure}")
+        return EXIT_FAIL
+    return EXIT_OK
 
 
 def cmd_report(args: argparse.Namespace) -> int:
@@ -332,6 +358,15 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("name", choices=("model", "scenario", "tolerances", "sweep_ranges"))
     c.add_argument("-o", "--output", help="output file (default: stdout)")
     c.set_defaults(func=cmd_schema)
+
+    vw = sub.add_parser(
+        "view", help="watch a scenario on MuJoCo in mujoco.viewer (needs a display)"
+    )
+    vw.add_argument("scenario", help="scenario JSON file")
+    vw.add_argument("--variant", choices=("pads", "contact"), default="pads", help="MJCF variant")
+    vw.add_argument("--controller", default=None, help="your controller, module:Class")
+    vw.add_argument("--speed", type=float, default=1.0, help="playback speed (1 = real time)")
+    vw.set_defaults(func=cmd_view)
 
     r = sub.add_parser("report", help="re-render a report's HTML from its JSON and traces")
     r.add_argument("dir", help="report directory (reports/<suite>)")

@@ -295,13 +295,14 @@ def print_table(checks: list[Check], out=None) -> None:
 
 
 def display_path(path) -> str:
-    """A path as a report stores it: relative to the working folder when inside it, else as
-    given (a report never needs the path: the contents are embedded)."""
+    """A path as a report stores it: relative to the working folder when inside it, else its
+    file name (a report never needs the path, the contents are embedded, and it must not
+    carry the machine's folders)."""
     p = Path(str(path))
     try:
         return str(p.resolve().relative_to(Path.cwd().resolve()))
     except (ValueError, OSError):
-        return str(path)
+        return p.name
 
 
 def _document(path: Path) -> dict | None:

@@ -1,0 +1,293 @@
+"""The front door: one vocabulary in console, HTML, JSON, JUnit and Markdown; a report that
+reads from the top and re-renders anywhere; your own controller through the gate; the MuJoCo
+plant with the Rust plant's API; `view` without a display."""
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+import xml.etree.ElementTree as ET
+
+import numpy as np
+import pytest
+
+import dualarm
+from dualarm.checks import summary_line
+from dualarm.cli import main
+
+from .conftest import MODELS, ROOT
+
+PD = f"{ROOT / 'examples' / 'pd_controller.py'}:PDInternalForce"
+
+
+@pytest.fixture(scope="module")
+def failing(tmp_path_factory):
+    """A report with gating failures: the paper RAC scenario against budgets 20x tighter."""
+    d = tmp_path_factory.mktemp("failing")
+    argv = [
+        sys.executable,
+        "-m",
+        "dualarm",
+        "validate",
+        "--scenario",
+        str(MODELS / "paper_rac.json"),
+        "--variant",
+        "pads",
+        "--tol-scale",
+        "0.05",
+        "--out",
+        str(d / "rep"),
+        "--junit",
+        str(d / "junit.xml"),
+        "--summary-md",
+        str(d / "summary.md"),
+        "--quiet",
+    ]
+    r = subprocess.run(argv, cwd=d, capture_output=True, text=True, timeout=600)
+    return r, d
+
+
+def test_every_output_counts_the_same(failing):
+    r, d = failing
+    assert r.returncode == 1, r.stderr
+    doc = json.loads((d / "rep" / "report.json").read_text())
+    s = doc["summary"]
+    assert s["verdict"] == "fail" and s["gate"]["fail"] > 0
+    line = summary_line(s)
+    assert r.stdout.splitlines()[-2] == line  # the console
+    assert line in (d / "rep" / "report.html").read_text()  # the HTML
+    assert line in (d / "summary.md").read_text().splitlines()[0]  # the Markdown
+    root = ET.parse(d / "junit.xml").getroot()
+    assert root.get("name") == "dualarm" and int(root.get("failures")) == s["gate"]["fail"]
+    assert len(root.findall(".//failure")) == s["gate"]["fail"]
+    assert len(root.findall(".//testcase")) == len(doc["checks"])
+    fail = root.find(".//failure")
+    assert "<=" in fail.get("message") or ">=" in fail.get("message")
+
+
+def test_html_reads_from_the_top(failing):
+    _, d = failing
+    doc = json.loads((d / "rep" / "report.json").read_text())
+    text = (d / "rep" / "report.html").read_text()
+    first = next(c for c in doc["checks"] if c["gate"] and c["severity"] == "fail")
+    i_verdict = text.index('id="verdict"')
+    i_first = text.index("First failure")
+    i_anim = text.index("data:image/gif;base64")
+    i_pass = text.index(">PASS<")
+    assert i_verdict < i_first < i_anim < i_pass
+    assert first["name"] in text[i_first : i_first + 500]
+    assert text.index("<details>") < i_pass  # passes folded away
+    assert len(doc["artifacts"]["gif"]) == 1
+
+
+def test_report_is_self_contained_and_re_renders_elsewhere(failing, tmp_path):
+    _, d = failing
+    doc_text = (d / "rep" / "report.json").read_text()
+    assert str(ROOT) not in doc_text and str(d) not in doc_text  # no absolute paths
+    doc = json.loads(doc_text)
+    assert doc["model"]["content"]["object"]["mass"] == 2.0
+    scen = doc["scenarios"][0]["content"]
+    assert isinstance(scen["model"], dict)  # the model inlined: rebuilds anywhere
+    assert dualarm.scenario_from_json(json.dumps(scen)).name == "paper_rac"
+    moved = tmp_path / "elsewhere" / "rep"
+    shutil.copytree(d / "rep", moved)
+    (moved / "report.html").unlink()
+    r = subprocess.run(
+        [sys.executable, "-m", "dualarm", "report", "rep"],
+        cwd=moved.parent,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert r.returncode == 0, r.stderr
+    assert "First failure" in (moved / "report.html").read_text()
+
+
+def test_junit_never_replaces_a_file_of_yours(tmp_path, capsys):
+    mine = tmp_path / "junit.xml"
+    mine.write_text("<results>mine</results>")
+    argv = [
+        "validate",
+        "--scenario",
+        str(MODELS / "paper_rac.json"),
+        "--variant",
+        "pads",
+        "--junit",
+        str(mine),
+        "--out",
+        str(tmp_path / "r"),
+        "--quiet",
+    ]
+    assert main(argv) == 2
+    assert "not a dualarm JUnit file" in capsys.readouterr().err
+    assert mine.read_text() == "<results>mine</results>"
+    assert not (tmp_path / "r").exists()  # refused before any work
+
+
+def test_summary_md_appends_to_what_is_there(failing, tmp_path):
+    _, d = failing
+    from dualarm import ci
+
+    doc = json.loads((d / "rep" / "report.json").read_text())
+    md = tmp_path / "step_summary.md"
+    md.write_text("# earlier step\n")
+    ci.append_markdown(doc, md)
+    text = md.read_text()
+    assert text.startswith("# earlier step\n") and "dualarm validate" in text
+    assert "| FAIL |" in text
+
+
+class RaisingController:
+    def __init__(self, scenario):
+        self.n = sum(a.n for a in scenario.model.arms)
+
+    def step(self, t, x, v, F):  # noqa: N803
+        if t > 0.0105:
+            raise ValueError("boom")
+        return np.zeros(self.n)
+
+
+class InterruptingController(RaisingController):
+    def step(self, t, x, v, F):  # noqa: N803
+        raise KeyboardInterrupt
+
+
+def test_your_controller_passes_the_gate_on_both_plants(tmp_path):
+    out = tmp_path / "r"
+    argv = [
+        "validate",
+        "--scenario",
+        str(MODELS / "paper_rac.json"),
+        "--variant",
+        "pads",
+        "--controller",
+        PD,
+        "--out",
+        str(out),
+        "--quiet",
+    ]
+    assert main(argv) == 0
+    doc = json.loads((out / "report.json").read_text())
+    assert doc["controller"].endswith(":PDInternalForce")
+    names = {c["name"] for c in doc["checks"]}
+    assert {"L3 pads V_I", "L4 rust V_I within 1%", "L4 mujoco-pads final position error"} <= names
+    assert not any("null" in n for n in names)  # the paper's null-motion claims are not yours
+
+
+def test_a_sign_error_in_your_controller_fails_the_gate(tmp_path):
+    src = (ROOT / "examples" / "pd_controller.py").read_text()
+    bad = tmp_path / "bad_pd.py"
+    bad.write_text(
+        src.replace("+ j.T @ f_obj[2 * i : 2 * i + 2]", "- j.T @ f_obj[2 * i : 2 * i + 2]")
+    )
+    argv = [
+        "validate",
+        "--scenario",
+        str(MODELS / "paper_rac.json"),
+        "--variant",
+        "pads",
+        "--controller",
+        f"{bad}:PDInternalForce",
+        "--out",
+        str(tmp_path / "r"),
+        "--quiet",
+    ]
+    assert main(argv) == 1
+
+
+def test_an_exception_in_your_controller_ends_the_run_naming_it():
+    tr = dualarm.simulate(MODELS / "paper_rac.json", controller=RaisingController)
+    assert "user controller raised ValueError: boom" in tr.failure
+    assert 10 <= len(tr["t"]) <= 12
+    from dualarm.mujoco_plant import run_mujoco
+
+    mj = run_mujoco(MODELS / "paper_rac.json", "pads", controller=RaisingController)
+    assert "user controller raised ValueError: boom" in mj["failure"]
+
+
+def test_ctrl_c_in_your_controller_interrupts():
+    with pytest.raises(KeyboardInterrupt):
+        dualarm.simulate(MODELS / "paper_rac.json", controller=InterruptingController)
+
+
+@pytest.mark.parametrize(
+    "spec, why",
+    [
+        ("no_such_module_xyz:Pd", "cannot import"),
+        (f"{ROOT / 'examples' / 'pd_controller.py'}:Nope", "has no Nope"),
+        ("pd_controller", "expected module:Class"),
+        (f"{ROOT / 'examples' / 'missing.py'}:Pd", "cannot import"),
+    ],
+)
+def test_a_controller_that_cannot_be_loaded_is_exit_2(spec, why, tmp_path, capsys):
+    argv = [
+        "validate",
+        "--scenario",
+        str(MODELS / "paper_rac.json"),
+        "--controller",
+        spec,
+        "--out",
+        str(tmp_path / "r"),
+        "--quiet",
+    ]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert why in err and len(err.strip().splitlines()) == 1
+
+
+def test_the_mujoco_plant_has_the_rust_plant_api():
+    s = dualarm.load_scenario(MODELS / "paper_rac.json")
+    rust, mj = dualarm.RustPlant(s), dualarm.MujocoPlant(s, "pads", substeps=8)
+    a, b = rust.state(), mj.state()
+    assert set(a) == set(b) == {"t", "x", "v", "F", "delta", "residual", "energy"}
+    np.testing.assert_allclose(b["x"], a["x"], atol=1e-12)
+    np.testing.assert_allclose(b["F"][[0, 2]], a["F"][[0, 2]], atol=1e-9)  # the squeeze, N
+    np.testing.assert_allclose(b["energy"], a["energy"], rtol=1e-9)  # pad springs, J
+    tau = np.full(6, 0.5)
+    rust.step(tau)
+    mj.step(tau)
+    np.testing.assert_allclose(mj.state()["x"], rust.state()["x"], atol=1e-7)
+    x = a["x"].copy()
+    x[0] += 0.01
+    mj.reset(x, np.zeros(9))
+    assert mj.state()["t"] == 0.0 and mj.state()["x"][0] == pytest.approx(x[0])
+    with pytest.raises(dualarm.DimensionError):
+        mj.reset(x[:3])
+
+
+def test_view_without_a_display_says_so_and_exits_2(capsys, monkeypatch):
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    assert main(["view", str(MODELS / "paper_rac.json")]) == 2
+    err = capsys.readouterr().err
+    assert "needs a display" in err and len(err.strip().splitlines()) == 1
+
+
+def test_help_states_the_defaults(capsys):
+    with pytest.raises(SystemExit):
+        dualarm.cli.build_parser().parse_args(["sweep", "--help"])
+    out = capsys.readouterr().out
+    assert "(default: 200)" in out and "(default: 0)" in out and "--max-fail-rate" in out
+
+
+def test_no_absolute_path_in_a_passing_report_either(tmp_path):
+    os.chdir(tmp_path)
+    try:
+        assert (
+            main(
+                [
+                    "validate",
+                    "--scenario",
+                    str(MODELS / "paper_impedance.json"),
+                    "--variant",
+                    "pads",
+                    "--quiet",
+                ]
+            )
+            == 0
+        )
+    finally:
+        os.chdir(ROOT)
+    doc = (tmp_path / "reports" / "custom" / "report.json").read_text()
+    assert str(tmp_path) not in doc
