@@ -1,5 +1,6 @@
 # The README's two commands: `make validate` (set up, run the paper validation suite, write a
 # report) and `make test` (every check and test). Both create .venv on first use.
+SHELL  := /bin/bash
 VENV   ?= .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
@@ -9,9 +10,12 @@ SOURCES := $(shell find rust_core/src bindings/src -name '*.rs') Cargo.toml Carg
 .PHONY: test validate lint rust-test py-test bench clean mjcf
 
 $(STAMP): $(SOURCES)
-	test -x $(PY) || python3 -m venv $(VENV)
-	$(PY) -m pip install -q -e '.[dev]'
-	touch $(STAMP)
+	@test -x $(PY) || { echo "[setup] creating $(VENV)"; python3 -m venv $(VENV); }
+	@echo "[setup] building the Rust extension (release; about 2 minutes on a fresh machine) and installing the pinned Python dependencies"
+	@set -o pipefail; $(PY) -m pip install -v -e '.[dev]' 2>&1 \
+	  | { grep --line-buffered -E '^ *(Compiling|Finished|Successfully installed)|[Ee]rror' || true; }
+	@touch $(STAMP)
+	@echo "[setup] done"
 
 lint: $(STAMP)
 	cargo fmt --all -- --check

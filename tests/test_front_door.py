@@ -52,6 +52,9 @@ def test_every_output_counts_the_same(failing):
     r, d = failing
     assert r.returncode == 1, r.stderr
     doc = json.loads((d / "rep" / "report.json").read_text())
+    from dualarm import report
+
+    assert report.validate_schema(doc) == []  # schemas/report.schema.json, suspects included
     s = doc["summary"]
     assert s["verdict"] == "fail" and s["gate"]["fail"] > 0
     line = summary_line(s)

@@ -117,7 +117,10 @@ def test_cli_sweep(tmp_path):
     )
     assert rc == 0
     doc = json.loads((tmp_path / "s" / "sweep.json").read_text())
-    assert doc["schema"] == "dualarm.sweep/1" and doc["samples_done"] == 2
+    assert doc["schema"] == "dualarm.sweep/2" and doc["samples_done"] == 2
+    from dualarm.output_schemas import SWEEP, conforms
+
+    assert conforms(doc, SWEEP) == []
     assert main(["sweep", str(BASE), "--samples", "0"]) == 2
 
 

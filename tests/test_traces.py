@@ -98,3 +98,10 @@ def test_to_dataframe_without_pandas_names_it(rust_trace, monkeypatch):
     monkeypatch.setitem(sys.modules, "pandas", None)
     with pytest.raises(ImportError, match="pip install pandas"):
         rust_trace.to_dataframe()
+
+
+def test_docs_traces_md_is_generated_from_the_field_table():
+    text = (ROOT / "docs" / "traces.md").read_text()
+    assert text == trace.markdown(), "regenerate: python -c 'import dualarm.trace as t; ...'"
+    for f in dualarm.TRACE_FIELDS:
+        assert f"| `{f['name']}` |" in text

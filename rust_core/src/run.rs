@@ -303,7 +303,7 @@ pub const FIELDS: [Field; 16] = [
         name: "V_I",
         units: &["N"],
         scalar: false,
-        doc: "internal force B^T F (eq. 5; point grasp: compression)",
+        doc: "internal force (B^T B)^-1 B^T F (eq. 5; point grasp: the compression)",
     },
     Field {
         name: "V_Id",

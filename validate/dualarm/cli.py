@@ -355,7 +355,9 @@ def build_parser() -> argparse.ArgumentParser:
     n.set_defaults(func=cmd_sensitivity)
 
     c = sub.add_parser("schema", help="print the JSON Schema of a file kind")
-    c.add_argument("name", choices=("model", "scenario", "tolerances", "sweep_ranges"))
+    c.add_argument(
+        "name", choices=("model", "scenario", "tolerances", "sweep_ranges", "report", "sweep")
+    )
     c.add_argument("-o", "--output", help="output file (default: stdout)")
     c.set_defaults(func=cmd_schema)
 

@@ -20,67 +20,16 @@ import numpy as np
 
 from dualarm import trace
 from dualarm.checks import summary_line, suspect_estimate, unit_text
+from dualarm.output_schemas import REPORT_ID as SCHEMA  # noqa: E402
 from dualarm.staging import check_replaceable, commit_stage, new_stage, write_file_atomic
-
-SCHEMA = "dualarm.report/2"
-
-#: Required top-level fields of report.json and their types (checked by :func:`validate_schema`).
-SCHEMA_FIELDS = {
-    "schema": str,
-    "suite": str,
-    "created": str,
-    "commit": str,
-    "versions": dict,
-    "machine": dict,
-    "tol_scale": float,
-    "model": dict,
-    "scenarios": list,
-    "wall_s": float,
-    "summary": dict,
-    "checks": list,
-    "artifacts": dict,
-    "controller": str,
-}
-CHECK_FIELDS = {
-    "name": str,
-    "level": str,
-    "value": (float, int, str),
-    "budget": (float, int),
-    "unit": str,
-    "scenario": str,
-    "detail": str,
-    "kind": str,
-    "gate": bool,
-    "severity": str,
-}
 
 
 def validate_schema(doc: dict) -> list[str]:
-    """Problems of a report document against schema ``dualarm.report/2`` (empty when valid)."""
-    problems = []
-    for key, typ in SCHEMA_FIELDS.items():
-        if key not in doc:
-            problems.append(f"missing field {key}")
-        elif not isinstance(doc[key], typ):
-            problems.append(f"{key}: expected {typ.__name__}, got {type(doc[key]).__name__}")
-    if doc.get("schema") != SCHEMA:
-        problems.append(f"schema = {doc.get('schema')!r}, expected {SCHEMA!r}")
-    for i, c in enumerate(doc.get("checks", [])):
-        for key, typ in CHECK_FIELDS.items():
-            if key not in c:
-                problems.append(f"checks[{i}]: missing {key}")
-            elif not isinstance(c[key], typ):
-                problems.append(f"checks[{i}].{key}: wrong type {type(c[key]).__name__}")
-        if c.get("severity") not in ("pass", "warn", "fail"):
-            problems.append(f"checks[{i}].severity = {c.get('severity')!r}")
-    s = doc.get("summary", {})
-    if s.get("verdict") not in ("pass", "fail"):
-        problems.append(f"summary.verdict = {s.get('verdict')!r}")
-    for group in ("gate", "realism"):
-        for key in ("pass", "warn", "fail"):
-            if not isinstance(s.get(group, {}).get(key), int):
-                problems.append(f"summary.{group}.{key}: expected int")
-    return problems
+    """Problems of a report document against its JSON Schema
+    (:data:`dualarm.output_schemas.REPORT`, ``dualarm.report/2``); empty when valid."""
+    from dualarm.output_schemas import REPORT, conforms
+
+    return conforms(doc, REPORT)
 
 
 # --------------------------------------------------------------------------------------

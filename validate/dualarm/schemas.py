@@ -157,15 +157,18 @@ def check(doc, spec: dict, file: str, path: str = "") -> None:
 
 def json_schema(name: str) -> dict:
     """The JSON Schema of file ``name``: ``model``, ``scenario`` (from the Rust loader),
-    ``tolerances`` or ``sweep_ranges``."""
+    ``tolerances``, ``sweep_ranges`` (the specs above), ``report`` or ``sweep`` (the outputs,
+    :mod:`dualarm.output_schemas`)."""
     if name in ("model", "scenario"):
         from dualarm import _core
 
         return json.loads(_core.json_schema(name))
+    from dualarm.output_schemas import OUTPUTS
+
+    if name in OUTPUTS:
+        return OUTPUTS[name]
     if name not in SPECS:
-        raise ValidationError(
-            f"unknown schema {name!r}; expected model, scenario, tolerances or sweep_ranges"
-        )
+        raise ValidationError(f"unknown schema {name!r}; expected one of {', '.join(NAMES)}")
 
     def conv(spec: dict) -> dict:
         props = {k: (conv(v) if isinstance(v, dict) else dict(_TYPES[v])) for k, v in spec.items()}
@@ -181,4 +184,4 @@ def json_schema(name: str) -> dict:
     }
 
 
-NAMES = ("model", "scenario", "tolerances", "sweep_ranges")
+NAMES = ("model", "scenario", "tolerances", "sweep_ranges", "report", "sweep")

@@ -38,7 +38,7 @@ from dualarm.workers import run_bounded
 SCHEDULER_TIMEOUT_S = 5
 #: Most samples one sweep runs (every sample's checks stay in memory and in sweep.json).
 MAX_SAMPLES = 10000
-SCHEMA = "dualarm.sweep/1"
+from dualarm.output_schemas import SWEEP_ID as SCHEMA  # noqa: E402
 
 
 def load_ranges(path: Path = RANGES_FILE) -> dict:
@@ -320,7 +320,7 @@ def aggregate(
         "verdicts": verdicts,
         "fail_rate": fail_rate,
         "max_fail_rate": max_fail_rate,
-        "base": str(base_file),
+        "base": _display(base_file),
         "seed": seed,
         "samples_requested": samples,
         "samples_done": len(results),
@@ -336,7 +336,7 @@ def aggregate(
             {
                 "index": r["index"],
                 "name": r["name"],
-                "score": score(r),
+                "score": score(r) if math.isfinite(score(r)) else None,
                 "params": r["params"],
                 "failure": r["failure"],
             }
@@ -344,6 +344,12 @@ def aggregate(
         ],
         "results": results,
     }
+
+
+def _display(path) -> str:
+    from dualarm.suite import display_path
+
+    return display_path(path)
 
 
 def histograms_png(doc: dict, path: Path) -> None:
@@ -388,7 +394,7 @@ def render_html(doc: dict, png: Path) -> str:
         for n, r in sorted(doc["pass_rate"].items(), key=lambda kv: kv[1]["pass"])
     )
     worst = "".join(
-        f"<tr><td>{w['index']}</td><td>{w['score']:.3g}</td><td>worst_{k + 1:02d}.json</td>"
+        f"<tr><td>{w['index']}</td><td>{_score(w)}</td><td>worst_{k + 1:02d}.json</td>"
         f"<td>{html.escape(str(w['failure'] or ''))}</td>"
         f"<td><code>{html.escape(json.dumps(w['params']))}</code></td></tr>"
         for k, w in enumerate(doc["worst"])
@@ -437,6 +443,10 @@ def write(doc: dict, out_dir: Path) -> Path:
     return out_dir
 
 
+def _score(w: dict) -> str:
+    return "did not complete" if w["score"] is None else f"{w['score']:.3g}"
+
+
 def print_summary(doc: dict, out=None) -> None:
     """Pass rates and the worst samples, one screen."""
     out = out or sys.stdout
@@ -453,7 +463,7 @@ def print_summary(doc: dict, out=None) -> None:
         print(f"  {n:<40} pass {r['pass'] * 100:5.1f}%  fail {r['fail'] * 100:5.1f}%", file=out)
     for k, w in enumerate(doc["worst"]):
         print(
-            f"  worst_{k + 1:02d}.json: sample {w['index']}, score {w['score']:.3g}"
+            f"  worst_{k + 1:02d}.json: sample {w['index']}, score {_score(w)}"
             + (f", {w['failure']}" if w["failure"] else ""),
             file=out,
         )

@@ -202,3 +202,66 @@ def _load_csv(path: Path) -> dict:
         tr[name] = a[:, 0] if _BY_NAME.get(name, {}).get("scalar") else a
     tr["failure"] = None
     return tr
+
+
+def markdown() -> str:
+    """``docs/traces.md``: every trace field with its unit and meaning (generated from
+    :data:`TRACE_FIELDS` and :data:`EXTRA_FIELDS`; a test fails when the file drifts)."""
+    rows = [
+        "# Trace fields",
+        "",
+        "Generated from the Rust core's field table (`dualarm.TRACE_FIELDS`, "
+        "`rust_core/src/run.rs`) by `dualarm.trace.markdown()`; a test fails when this file "
+        "drifts. One row per control period; the names are the same in the Rust `Trace`, the "
+        "Python dict (`dualarm.Trace`), the `.npz` file and the CSV header. Stacked fields are "
+        "arm 1 then arm 2; a CSV column is `name[k] [unit]` (`t [s]` and `residual [m]` for the "
+        "scalar fields). Unit `1`: dimensionless.",
+        "",
+        "| field | columns | unit | what it holds |",
+        "|---|---|---|---|",
+    ]
+    widths = {
+        "t": "1",
+        "q": "n_1 + n_2",
+        "qd": "n_1 + n_2",
+        "tau": "n_1 + n_2",
+        "phi": "3",
+        "phi_dot": "3",
+        "F": "2 m (4: point grasp)",
+        "V_I": "1 (point grasp)",
+        "V_Id": "1 (point grasp)",
+        "delta": "2",
+        "e": "3",
+        "n_dot": "r_1 + r_2",
+        "n_dot_d": "r_1 + r_2",
+        "w": "2",
+        "fallback": "2",
+        "residual": "1",
+        "cone_use": "2",
+        "slip": "2",
+    }
+    for f in TRACE_FIELDS:
+        rows.append(
+            f"| `{f['name']}` | {widths[f['name']]} | {', '.join(f['units'])} | {f['doc']} |"
+        )
+    rows += [
+        "",
+        "The MuJoCo runner adds, for the `contact` variant (and the Rust trace it is compared "
+        "with):",
+        "",
+        "| field | columns | unit | what it holds |",
+        "|---|---|---|---|",
+    ]
+    for f in EXTRA_FIELDS:
+        rows.append(
+            f"| `{f['name']}` | {widths[f['name']]} | {', '.join(f['units'])} | {f['doc']} |"
+        )
+    rows += [
+        "",
+        "Besides the arrays: `failure` (why the run stopped early, with the time; empty when it "
+        "completed), `scenario`, and for MuJoCo `plant` (`mujoco-pads`, `mujoco-contact`). In "
+        "the `.npz` file, `__fields__` holds all of this as JSON (schema `dualarm.trace/1`: "
+        "per field its units, column names and meaning).",
+        "",
+    ]
+    return "\n".join(rows)
