@@ -21,6 +21,12 @@ from .conftest import MODELS, ROOT
 PD = f"{ROOT / 'examples' / 'pd_controller.py'}:PDInternalForce"
 
 
+def _validate_rac(out, *extra) -> int:
+    """``dualarm validate`` of the paper RAC scenario on pads into ``out``, plus ``extra``."""
+    argv = ["validate", "--scenario", str(MODELS / "paper_rac.json"), "--variant", "pads"]
+    return main([*argv, "--out", str(out), "--quiet", *extra])
+
+
 @pytest.fixture(scope="module")
 def failing(tmp_path_factory):
     """A report with gating failures: the paper RAC scenario against budgets 20x tighter."""
@@ -110,19 +116,7 @@ def test_report_is_self_contained_and_re_renders_elsewhere(failing, tmp_path):
 def test_junit_never_replaces_a_file_of_yours(tmp_path, capsys):
     mine = tmp_path / "junit.xml"
     mine.write_text("<results>mine</results>")
-    argv = [
-        "validate",
-        "--scenario",
-        str(MODELS / "paper_rac.json"),
-        "--variant",
-        "pads",
-        "--junit",
-        str(mine),
-        "--out",
-        str(tmp_path / "r"),
-        "--quiet",
-    ]
-    assert main(argv) == 2
+    assert _validate_rac(tmp_path / "r", "--junit", str(mine)) == 2
     assert "not a dualarm JUnit file" in capsys.readouterr().err
     assert mine.read_text() == "<results>mine</results>"
     assert not (tmp_path / "r").exists()  # refused before any work
@@ -158,19 +152,7 @@ class InterruptingController(RaisingController):
 
 def test_your_controller_passes_the_gate_on_both_plants(tmp_path):
     out = tmp_path / "r"
-    argv = [
-        "validate",
-        "--scenario",
-        str(MODELS / "paper_rac.json"),
-        "--variant",
-        "pads",
-        "--controller",
-        PD,
-        "--out",
-        str(out),
-        "--quiet",
-    ]
-    assert main(argv) == 0
+    assert _validate_rac(out, "--controller", PD) == 0
     doc = json.loads((out / "report.json").read_text())
     assert doc["controller"].endswith(":PDInternalForce")
     names = {c["name"] for c in doc["checks"]}
@@ -184,19 +166,7 @@ def test_a_sign_error_in_your_controller_fails_the_gate(tmp_path):
     bad.write_text(
         src.replace("+ j.T @ f_obj[2 * i : 2 * i + 2]", "- j.T @ f_obj[2 * i : 2 * i + 2]")
     )
-    argv = [
-        "validate",
-        "--scenario",
-        str(MODELS / "paper_rac.json"),
-        "--variant",
-        "pads",
-        "--controller",
-        f"{bad}:PDInternalForce",
-        "--out",
-        str(tmp_path / "r"),
-        "--quiet",
-    ]
-    assert main(argv) == 1
+    assert _validate_rac(tmp_path / "r", "--controller", f"{bad}:PDInternalForce") == 1
 
 
 def test_an_exception_in_your_controller_ends_the_run_naming_it():
@@ -224,17 +194,7 @@ def test_ctrl_c_in_your_controller_interrupts():
     ],
 )
 def test_a_controller_that_cannot_be_loaded_is_exit_2(spec, why, tmp_path, capsys):
-    argv = [
-        "validate",
-        "--scenario",
-        str(MODELS / "paper_rac.json"),
-        "--controller",
-        spec,
-        "--out",
-        str(tmp_path / "r"),
-        "--quiet",
-    ]
-    assert main(argv) == 2
+    assert _validate_rac(tmp_path / "r", "--controller", spec) == 2
     err = capsys.readouterr().err
     assert why in err and len(err.strip().splitlines()) == 1
 
@@ -294,3 +254,48 @@ def test_no_absolute_path_in_a_passing_report_either(tmp_path):
         os.chdir(ROOT)
     doc = (tmp_path / "reports" / "custom" / "report.json").read_text()
     assert str(tmp_path) not in doc
+
+
+def _chromium():
+    return shutil.which("chromium") or shutil.which("chromium-browser")
+
+
+@pytest.mark.skipif(not _chromium(), reason="no chromium (.ci/run installs it)")
+def test_a_browser_shows_verdict_first_failure_and_animation_on_the_first_screen(failing):
+    """The HTML as a reader sees it: headless Chromium, a 1280 x 1000 window, no scrolling."""
+    from PIL import Image
+
+    _, d = failing
+    shot = d / "shot.png"
+    r = subprocess.run(
+        [
+            _chromium(),
+            "--headless",
+            "--no-sandbox",
+            "--disable-gpu",
+            "--hide-scrollbars",
+            "--window-size=1280,1000",
+            f"--screenshot={shot}",
+            (d / "rep" / "report.html").as_uri(),
+        ],
+        cwd=d,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert shot.is_file(), r.stderr[-2000:]
+    px = np.asarray(Image.open(shot).convert("RGB")).astype(int)
+
+    def rows_with(rgb, tol=10, min_count=1):
+        hit = np.all(np.abs(px - np.array(rgb)) <= tol, axis=2)
+        return np.nonzero(hit.sum(axis=1) >= min_count)[0]
+
+    verdict = rows_with((178, 34, 34))  # the FAIL colour
+    box = rows_with((251, 234, 234), tol=3, min_count=600)  # the first failure's box
+    assert verdict.size and verdict.min() < 80, "the verdict at the top"
+    assert box.size and box.min() < 250, "the first failure right below it"
+    below = px[box.max() + 1 :]
+    r, g, b = below[..., 0], below[..., 1], below[..., 2]
+    blue = np.count_nonzero((b - r > 60) & (b > 120))  # Rust, tab:blue
+    red = np.count_nonzero((r - b > 100) & (r > 150) & (g < 120))  # MuJoCo, tab:red, and FAILs
+    assert blue > 30 and red > 30, "an animation (Rust blue, MuJoCo red) on the first screen"

@@ -375,8 +375,8 @@ def _embed(out_dir: Path, name: str, mime: str, style: str) -> str:
 def render_html(doc: dict, out_dir: Path) -> str:
     """Self-contained HTML of a report (PNG panels and GIF animations embedded as base64).
 
-    Read from the top: the verdict and its counts, the first gating failure, every gating
-    failure and warning, the realism checks beyond budget, the suspects, the animations; the
+    Read from the top: the verdict and its counts, the first gating failure, the animations,
+    every gating failure and warning, the realism checks beyond budget, the suspects; the
     passing checks are folded away below them, the figures last."""
     s = doc["summary"]
     colour = {"pass": "#1b7f3b", "warn": "#b8860b", "fail": "#b22222"}
@@ -409,7 +409,7 @@ def render_html(doc: dict, out_dir: Path) -> str:
     )
     anims = "".join(
         f"<figure style='display:inline-block;margin:4px'>"
-        f"{_embed(out_dir, g, 'image/gif', 'width:300px')}"
+        f"{_embed(out_dir, g, 'image/gif', 'image-rendering:pixelated')}"
         f"<figcaption style='font-size:12px'>{html.escape(g[: -len('.gif')])}</figcaption></figure>"
         for g in doc["artifacts"].get("gif", [])
     )
@@ -484,11 +484,12 @@ th{{background:#eee}}h1{{margin:0.2em 0}}h2{{font-size:1.15em;margin:0.8em 0 0.3
 <span style="color:{colour[s["verdict"]]}">{s["verdict"].upper()}</span></h1>
 <p id="summary"><b>{html.escape(summary_line(s))}</b></p>
 {first_html}
+<div id="animations">{anims}</div>
+<p style="font-size:12px;margin-top:0">The runs: Rust blue solid, MuJoCo red dashed, real
+time; contact events and an early stop in each title.</p>
 {bad_html}
 {realism_html}
 {suspects}
-<h2>Runs (Rust blue solid, MuJoCo red dashed; real time)</h2>
-<div id="animations">{anims}</div>
 <details><summary><b>{len(passes)} passing checks</b> (click to show)</summary>
 {_check_rows(passes, colour)}</details>
 <p style="font-size:12px">{meta}</p>

@@ -298,9 +298,9 @@ def display_path(path) -> str:
     """A path as a report stores it: relative to the working folder when inside it, else its
     file name (a report never needs the path, the contents are embedded, and it must not
     carry the machine's folders)."""
-    p = Path(str(path))
+    p = Path(os.path.abspath(str(path)))  # links kept: models/ stays models/
     try:
-        return str(p.resolve().relative_to(Path.cwd().resolve()))
+        return str(p.relative_to(Path(os.path.abspath(os.getcwd()))))
     except (ValueError, OSError):
         return p.name
 
