@@ -269,6 +269,31 @@ def _alive(pid):
     return bool(st.stdout.strip()) and not st.stdout.strip().startswith("Z")
 
 
+def _sigint_default() -> None:
+    """In the child before exec: SIGINT back to its default (a shell that started pytest in the
+    background ignores SIGINT for everything below it, and Python keeps an ignored SIGINT)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
+@pytest.fixture
+def sweeps():
+    """Start ``dualarm sweep`` subprocesses; whatever a test leaves running is killed with its
+    workers afterwards (a failing test leaves no orphan)."""
+    started = []
+
+    def start(tmp_path, samples):
+        p, kids = _start_sweep(tmp_path, samples)
+        started.append((p, kids))
+        return p, kids
+
+    yield start
+    for p, kids in started:
+        for pid in [p.pid, *kids, *_children(p.pid)]:
+            if _alive(pid):
+                os.kill(pid, signal.SIGKILL)
+        p.wait(timeout=30)
+
+
 def _start_sweep(tmp_path, samples):
     """A ``dualarm sweep`` subprocess (2 workers), returned once both workers run."""
     p = subprocess.Popen(
@@ -288,6 +313,7 @@ def _start_sweep(tmp_path, samples):
         ],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
+        preexec_fn=_sigint_default,
     )
     deadline = time.time() + 30
     kids = []
@@ -299,8 +325,8 @@ def _start_sweep(tmp_path, samples):
 
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGKILL])
-def test_sweep_workers_die_with_their_parent(tmp_path, sig):
-    p, kids = _start_sweep(tmp_path, 20)
+def test_sweep_workers_die_with_their_parent(tmp_path, sig, sweeps):
+    p, kids = sweeps(tmp_path, 20)
     p.send_signal(sig)
     p.wait(timeout=60)
     deadline = time.time() + 20
@@ -501,8 +527,8 @@ def test_an_unstable_plant_is_a_reported_failure_with_its_true_time(tmp_path):
         assert "control period" in text and "the physics step from t =" in text
 
 
-def test_ctrl_c_while_queueing_and_a_second_ctrl_c_exit_promptly_keeping_samples(tmp_path):
-    p, _ = _start_sweep(tmp_path, 400)
+def test_ctrl_c_while_queueing_and_a_second_ctrl_c_exit_promptly_keeping_samples(tmp_path, sweeps):
+    p, _ = sweeps(tmp_path, 400)
     time.sleep(1.0)
     p.send_signal(signal.SIGINT)
     time.sleep(0.3)
