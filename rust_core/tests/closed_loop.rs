@@ -272,3 +272,43 @@ fn near_singular_path_engages_fallback_and_stays_bounded() {
     s0.singular.cond_threshold = 0.0;
     assert!(run(&s0).diverged());
 }
+
+/// FNV-1a (64 bit) over the bit patterns of every value of every trace column, in column
+/// order: a digest that changes when any value changes in its last bit.
+fn digest(tr: &Trace) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for (_, v, w) in tr.columns() {
+        for x in &v[..tr.len * w] {
+            for b in x.to_bits().to_le_bytes() {
+                h ^= u64::from(b);
+                h = h.wrapping_mul(0x0000_0100_0000_01b3);
+            }
+        }
+    }
+    h
+}
+
+/// The point-grasp traces, bit for bit, as recorded before the core's modules were rearranged
+/// (a refactor must not change a single bit of them; the digests are of this machine's
+/// x86_64 build: the arithmetic is IEEE without FMA contraction, so they hold on x86_64).
+#[test]
+fn point_grasp_traces_are_bit_identical_to_the_recorded_ones() {
+    let want = [
+        ("paper_rac.json", DIGESTS[0]),
+        ("paper_impedance.json", DIGESTS[1]),
+        ("near_singular_rac.json", DIGESTS[2]),
+    ];
+    let got: Vec<u64> = want
+        .iter()
+        .map(|(n, _)| digest(&run(&scenario(n))))
+        .collect();
+    for ((name, d), g) in want.iter().zip(&got) {
+        assert_eq!(g, d, "{name}: digest {g:#018x} (all: {got:#018x?})");
+    }
+}
+
+const DIGESTS: [u64; 3] = [
+    0x48a4_c24e_1032_3cbd,
+    0x5fb0_6121_1599_da88,
+    0x7a37_887f_7daf_f9f7,
+];
