@@ -10,8 +10,9 @@
 
 use std::sync::{Arc, Mutex};
 
-use dualarm_core::control::{Controller, Diagnostics, Measurement, Observer};
+use dualarm_core::control::{Controller, Observer};
 use dualarm_core::model::Scenario;
+use dualarm_core::signals::{Diagnostics, Measurement};
 use dualarm_core::Error;
 use numpy::PyArray1;
 use pyo3::prelude::*;

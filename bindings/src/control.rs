@@ -2,13 +2,14 @@
 
 use std::sync::Arc;
 
-use dualarm_core::control::{self, Controller, Diagnostics, Measurement};
+use dualarm_core::control::{self, Controller};
+use dualarm_core::grasp::initial_grasp;
 use dualarm_core::model::{ControllerKind, Scenario};
 use dualarm_core::run::{
-    initial_plant, initial_plant_of, simulate, simulate_on, simulate_with, Plant, Trace, FIELDS,
+    initial_plant, initial_plant_of, simulate, simulate_on, simulate_with, Trace, FIELDS,
 };
+use dualarm_core::signals::{Diagnostics, Measurement, Plant};
 use dualarm_core::sim::ClosedChain;
-use dualarm_core::trajectory::initial_grasp;
 use numpy::ndarray::Array2;
 use numpy::{IntoPyArray, PyArray1, PyReadwriteArray1};
 use pyo3::prelude::*;
@@ -42,7 +43,7 @@ impl PyScenario {
     #[getter]
     fn model(&self) -> PyModel {
         PyModel {
-            inner: Arc::new(self.inner.model.clone()),
+            inner: self.inner.model.clone(), // shared, not copied
         }
     }
     /// Duration, s.
@@ -369,7 +370,7 @@ impl PyController {
         v: &Bound<'_, PyAny>,
     ) -> PyResult<()> {
         let n = self.meas.q.len();
-        let mut buf = [0.0; 2 * dualarm_core::arm::MAX_LINKS + 3];
+        let mut buf = [0.0; 2 * dualarm_core::model::MAX_LINKS + 3];
         read_vec(py, x, "x", &mut buf[..n + 3])?;
         self.meas.q.copy_from_slice(&buf[..n]);
         self.meas.phi.copy_from_slice(&buf[n..n + 3]);

@@ -4,9 +4,9 @@ use std::sync::Arc;
 
 use dualarm_core::arm::Arm;
 use dualarm_core::decompose::Decomposition;
+use dualarm_core::grasp::initial_grasp;
 use dualarm_core::model::{GraspType, Model, SingularOptions};
 use dualarm_core::object::Object;
-use dualarm_core::trajectory::initial_grasp;
 use nalgebra::DMatrix;
 use numpy::{PyArray1, PyArray2};
 use pyo3::prelude::*;
@@ -20,8 +20,8 @@ pub(crate) type Arrays3<'py> = (
 );
 
 use crate::convert::{finite, mat_to_py, vec_arg, vec_to_py, IntoPy};
-use dualarm_core::control::{BOUND_POSITION, BOUND_RATE};
 use dualarm_core::error::check_bound;
+use dualarm_core::signals::{BOUND_POSITION, BOUND_RATE};
 
 /// A physical model loaded from JSON: two arms, the object, the contact, the reference grasp.
 #[pyclass(name = "Model", module = "dualarm._core", frozen)]

@@ -4,10 +4,11 @@
 
 use libfuzzer_sys::fuzz_target;
 
-use dualarm_core::control::{self, Diagnostics, Measurement};
+use dualarm_core::control;
+use dualarm_core::signals::{Diagnostics, Measurement};
 use dualarm_core::model::{Model, Scenario};
 use dualarm_core::run::initial_plant;
-use dualarm_core::trajectory::initial_grasp;
+use dualarm_core::grasp::initial_grasp;
 
 fuzz_target!(|data: &[u8]| {
     let Ok(text) = std::str::from_utf8(data) else {

@@ -5,10 +5,11 @@ use std::hint::black_box;
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use dualarm_core::arm::Arm;
-use dualarm_core::control::{self, Diagnostics, Measurement};
+use dualarm_core::control;
 use dualarm_core::decompose::Decomposition;
 use dualarm_core::model::{Scenario, SingularOptions};
 use dualarm_core::run::initial_plant;
+use dualarm_core::signals::{Diagnostics, Measurement};
 use nalgebra::DMatrix;
 
 fn scenario(name: &str) -> Scenario {

@@ -15,10 +15,7 @@
 
 use nalgebra::DMatrix;
 
-use crate::model::ArmParams;
-
-/// Largest number of links an arm may have (stack storage of the kinematics).
-pub const MAX_LINKS: usize = 16;
+use crate::model::{ArmParams, MAX_LINKS};
 
 #[inline]
 fn u(th: f64) -> [f64; 2] {

@@ -27,8 +27,8 @@
 
 use nalgebra::DMatrix;
 
-use crate::arm::MAX_LINKS;
 use crate::model::SingularOptions;
+use crate::model::MAX_LINKS;
 
 /// Workspace and result of the decomposition of one arm's `m x n` Jacobian.
 #[derive(Debug, Clone)]

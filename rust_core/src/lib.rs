@@ -16,10 +16,12 @@ pub mod arm;
 pub mod control;
 pub mod decompose;
 pub mod error;
+pub mod grasp;
 pub mod model;
 pub mod object;
 pub mod run;
 pub mod schema;
+pub mod signals;
 pub mod sim;
 pub mod trajectory;
 

@@ -19,6 +19,10 @@ use std::path::{Path, PathBuf};
 
 use crate::error::{Error, Result};
 
+/// Largest number of links an arm may have: the loader refuses more, and the kinematics,
+/// decomposition and controllers size their stack storage by it.
+pub const MAX_LINKS: usize = 16;
+
 /// Grasp type of the contacts (docs/equations.md, "Notation").
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum GraspType {
@@ -86,7 +90,7 @@ pub struct ContactParams {
     pub pad_mass: f64,
 }
 
-/// Rule and data of the initial grasp, solved by analytic planar IK (`trajectory::initial_grasp`).
+/// Rule and data of the initial grasp, solved by analytic planar IK (`grasp::initial_grasp`).
 #[derive(Debug, Clone, PartialEq)]
 pub struct GraspParams {
     /// Initial object pose `(x, y, theta)` in the world, m and rad.
@@ -270,8 +274,9 @@ pub struct Scenario {
     pub name: String,
     /// File the scenario was read from.
     pub file: String,
-    /// The physical model (from the file that `model` names).
-    pub model: Model,
+    /// The physical model (from the file that `model` names), built once and shared by every
+    /// controller, plant and binding that uses this scenario.
+    pub model: std::sync::Arc<Model>,
     /// Duration of the run, s.
     pub t_end: f64,
     /// Control and integration period, s.
@@ -460,13 +465,13 @@ impl Reader<'_> {
         let base_angle = self.opt_f64(v, path, "base_angle", 0.0)?;
         let lengths = self.nums_at(v, path, "lengths", None)?;
         let n = lengths.len();
-        if !(3..=crate::arm::MAX_LINKS).contains(&n) {
+        if !(3..=MAX_LINKS).contains(&n) {
             return Err(self.err(
                 &join(path, "lengths"),
                 self.opt(v, "lengths"),
                 format!(
                     "a redundant planar arm needs 3..={} links, got {n}",
-                    crate::arm::MAX_LINKS
+                    MAX_LINKS
                 ),
             ));
         }
@@ -762,7 +767,7 @@ impl Reader<'_> {
         Ok(Scenario {
             name,
             file: self.file.to_string(),
-            model,
+            model: std::sync::Arc::new(model),
             t_end,
             dt,
             substeps: substeps_f as usize,

@@ -7,28 +7,17 @@
 //! diverges (object pose error above [`DIVERGED_POSE_ERROR`] or a joint rate above
 //! [`DIVERGED_JOINT_RATE`]).
 
-use crate::control::{self, Controller, Diagnostics, Measurement};
+use crate::control::{self, Controller};
 use crate::error::Result;
+use crate::grasp::initial_grasp;
 use crate::model::Scenario;
+use crate::signals::{Diagnostics, Measurement, Plant};
 use crate::sim::ClosedChain;
-use crate::trajectory::initial_grasp;
 
 /// Object pose error (m or rad, any component) beyond which a run counts as diverged.
 pub const DIVERGED_POSE_ERROR: f64 = 0.5;
 /// Joint rate (rad/s) beyond which a run counts as diverged.
 pub const DIVERGED_JOINT_RATE: f64 = 100.0;
-
-/// Whatever the controller drives.
-pub trait Plant {
-    /// Current measurement.
-    fn measure(&self, meas: &mut Measurement);
-    /// Advance one control period under `tau` (held).
-    fn step(&mut self, tau: &[f64]) -> Result<()>;
-    /// Penetration of each contact, m.
-    fn delta(&self) -> [f64; 2];
-    /// Constraint residual, m.
-    fn residual(&self) -> f64;
-}
 
 impl Plant for ClosedChain {
     fn measure(&self, meas: &mut Measurement) {

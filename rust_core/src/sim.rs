@@ -22,10 +22,11 @@
 
 use nalgebra::DMatrix;
 
-use crate::arm::{Arm, ArmEval, MAX_LINKS};
-use crate::control::Measurement;
+use crate::arm::{Arm, ArmEval};
 use crate::error::{check_finite, check_len, Error, Result};
+use crate::model::MAX_LINKS;
 use crate::model::{GraspType, Model};
+use crate::signals::Measurement;
 
 const NMAX: usize = 2 * MAX_LINKS + 3;
 /// Constraint residual (m) above which a step ends with a projection onto `g = 0`.

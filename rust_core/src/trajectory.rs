@@ -1,15 +1,7 @@
-//! Desired object motion (quintic between poses, then hold), desired internal-force profile, and
-//! the initial grasp by analytic planar IK.
-//!
-//! The IK rule (stated in docs/equations.md, "The reference scenario"): each tip is placed on its contact point pushed
-//! inward by `delta_0`; the world angles of links 3..n are given (`grasp.tail_angles`, for the
-//! paper "last links horizontal"), which fixes the wrist; the first two links reach the wrist
-//! with the elbow sign `grasp.elbow` (the sign of `q_2`).
+//! Desired object motion (quintic between poses, then hold) and the desired internal-force
+//! profile; the initial grasp is in [`crate::grasp`].
 
-use crate::arm::Arm;
-use crate::error::{Error, Result};
-use crate::model::{GraspParams, Model, Scenario};
-use crate::object::Object;
+use crate::model::Scenario;
 
 /// Desired object pose, velocity and acceleration at one time (world frame; m, rad, per s).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -104,62 +96,6 @@ pub fn wrap(a: f64) -> f64 {
     x
 }
 
-/// Analytic planar IK of one arm for a tip position, with the world angles of links 3..n given
-/// and the elbow sign. Returns `q` (n) or [`Error::Unreachable`].
-pub fn arm_ik(
-    arm: &Arm,
-    arm_index: usize,
-    tip: [f64; 2],
-    tail_angles: &[f64],
-    elbow: f64,
-) -> Result<Vec<f64>> {
-    let p = &arm.params;
-    let n = arm.n();
-    let mut wrist = tip;
-    for (k, th) in tail_angles.iter().enumerate() {
-        let l = p.lengths[k + 2];
-        wrist[0] -= l * th.cos();
-        wrist[1] -= l * th.sin();
-    }
-    let (l1, l2) = (p.lengths[0], p.lengths[1]);
-    let d = [wrist[0] - p.base[0], wrist[1] - p.base[1]];
-    let dist = (d[0] * d[0] + d[1] * d[1]).sqrt();
-    let (rmin, rmax) = ((l1 - l2).abs(), l1 + l2);
-    if !(dist > rmin && dist < rmax) {
-        return Err(Error::Unreachable {
-            arm: arm_index,
-            distance: dist,
-            reach_min: rmin,
-            reach_max: rmax,
-        });
-    }
-    let c2 = ((dist * dist - l1 * l1 - l2 * l2) / (2.0 * l1 * l2)).clamp(-1.0, 1.0);
-    let q2 = elbow * c2.acos();
-    let q1 = d[1].atan2(d[0]) - (l2 * q2.sin()).atan2(l1 + l2 * q2.cos()) - p.base_angle;
-    let mut q = vec![0.0; n];
-    q[0] = wrap(q1);
-    q[1] = q2;
-    let mut prev = p.base_angle + q1 + q2;
-    for (k, th) in tail_angles.iter().enumerate() {
-        q[k + 2] = wrap(th - prev);
-        prev = *th;
-    }
-    Ok(q)
-}
-
-/// Initial grasp: joint angles of both arms and the object pose `phi_0`. Each tip sits on its
-/// contact point pushed inward by `delta_0` (so each contact carries `K_stiff delta_0`).
-pub fn initial_grasp(model: &Model, grasp: &GraspParams) -> Result<([Vec<f64>; 2], [f64; 3])> {
-    let obj = Object::new(model.object.clone());
-    let pts = obj.contact_points(&grasp.object_pose, grasp.delta_0);
-    let mut qs: [Vec<f64>; 2] = [Vec::new(), Vec::new()];
-    for i in 0..2 {
-        let arm = Arm::new(model.arms[i].clone());
-        qs[i] = arm_ik(&arm, i, pts[i], &grasp.tail_angles[i], grasp.elbow[i])?;
-    }
-    Ok((qs, grasp.object_pose))
-}
-
 impl Scenario {
     /// The scenario's object trajectory (quintic from the grasp pose to the goal).
     pub fn object_trajectory(&self) -> Quintic {
@@ -211,36 +147,6 @@ mod tests {
                 );
                 assert_abs_diff_eq!(b.acc[k], (c.vel[k] - a.vel[k]) / (2.0 * h), epsilon = 1e-7);
             }
-        }
-    }
-
-    #[test]
-    fn ik_round_trip_and_unreachable() {
-        let model =
-            Model::from_json_str(include_str!("../../models/paper.json"), "paper.json").unwrap();
-        let (qs, phi) = initial_grasp(&model, &model.grasp).unwrap();
-        let obj = Object::new(model.object.clone());
-        let pts = obj.contact_points(&phi, model.grasp.delta_0);
-        for i in 0..2 {
-            let arm = Arm::new(model.arms[i].clone());
-            let tip = arm.tip(&qs[i]);
-            assert_abs_diff_eq!(tip[0], pts[i][0], epsilon = 1e-14);
-            assert_abs_diff_eq!(tip[1], pts[i][1], epsilon = 1e-14);
-            assert_abs_diff_eq!(
-                wrap(tip[2] - model.grasp.tail_angles[i][0]),
-                0.0,
-                epsilon = 1e-14
-            );
-        }
-        // docs/equations.md: q2 = +1.62 rad at the start, w = 0.096.
-        assert_abs_diff_eq!(qs[0][1], 1.62, epsilon = 0.005);
-        let arm = Arm::new(model.arms[0].clone());
-        assert_abs_diff_eq!(arm.manipulability(&qs[0]), 0.096, epsilon = 0.001);
-        let mut far = model.grasp.clone();
-        far.object_pose = [0.0, 1.5, 0.0];
-        match initial_grasp(&model, &far) {
-            Err(Error::Unreachable { arm: 0, .. }) => {}
-            other => panic!("{other:?}"),
         }
     }
 }

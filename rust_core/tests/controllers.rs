@@ -3,10 +3,11 @@
 //! and the controllers' handling of bad input.
 
 use dualarm_core::arm::Arm;
-use dualarm_core::control::{self, Diagnostics, Measurement};
+use dualarm_core::control;
 use dualarm_core::error::Error;
+use dualarm_core::grasp::initial_grasp;
 use dualarm_core::model::{ControllerParams, Scenario};
-use dualarm_core::trajectory::initial_grasp;
+use dualarm_core::signals::{Diagnostics, Measurement};
 use nalgebra::{DMatrix, DVector};
 
 fn scenario(name: &str) -> Scenario {
@@ -432,7 +433,8 @@ fn refused_steps_leave_the_controller_untouched() {
 /// carry, and the checks compare them with the built-in controllers').
 #[test]
 fn observer_diagnostics_equal_the_controllers_own_along_a_run() {
-    use dualarm_core::run::{initial_plant, Plant};
+    use dualarm_core::run::initial_plant;
+    use dualarm_core::signals::Plant;
     for name in ["paper_rac.json", "paper_impedance.json"] {
         let s = scenario(name);
         let mut plant = initial_plant(&s).unwrap();

@@ -4,9 +4,10 @@
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicUsize, Ordering};
 
-use dualarm_core::control::{self, Diagnostics, Measurement};
+use dualarm_core::control;
 use dualarm_core::model::Scenario;
 use dualarm_core::run::initial_plant;
+use dualarm_core::signals::{Diagnostics, Measurement};
 
 struct Counting;
 static ALLOCS: AtomicUsize = AtomicUsize::new(0);

@@ -1,10 +1,10 @@
 //! Closed-chain simulator: energy conservation, constraint residual, contact forces and the
 //! equations of motion of each body.
 
-use dualarm_core::control::Measurement;
 use dualarm_core::model::Scenario;
 use dualarm_core::object::Object;
 use dualarm_core::run::initial_plant;
+use dualarm_core::signals::Measurement;
 use dualarm_core::sim::ClosedChain;
 
 fn scenario() -> Scenario {
@@ -16,7 +16,7 @@ fn scenario() -> Scenario {
 /// starts with what the projection gives it, `phi_dot_0`).
 fn moving_plant_with(damping: f64, substeps: usize, phi_dot: [f64; 3]) -> ClosedChain {
     let mut s = scenario();
-    s.model.contact.d_stiff = damping;
+    std::sync::Arc::make_mut(&mut s.model).contact.d_stiff = damping;
     s.substeps = substeps;
     let mut plant = initial_plant(&s).unwrap();
     let mut meas = Measurement::zeros(&s.model);
@@ -187,7 +187,8 @@ fn nan_torque_is_refused() {
 
 #[test]
 fn paper_run_projection_count_and_residual() {
-    use dualarm_core::control::{self, Diagnostics};
+    use dualarm_core::control;
+    use dualarm_core::signals::Diagnostics;
     let s = scenario();
     let mut plant = initial_plant(&s).unwrap();
     let mut ctrl = control::from_scenario(&s);

@@ -181,7 +181,7 @@ impl Controller for Impedance {
         diag.pose_error[2] = crate::trajectory::wrap(diag.pose_error[2]);
         // Null subspace.
         let nr = self.nn.len();
-        let mut ndd_d = [0.0; 2 * crate::arm::MAX_LINKS];
+        let mut ndd_d = [0.0; 2 * crate::model::MAX_LINKS];
         k.null_terms(
             &meas.qd,
             g.kappa,

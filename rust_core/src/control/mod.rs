@@ -22,120 +22,16 @@ pub mod rac;
 
 use nalgebra::{DMatrix, Matrix3};
 
-use crate::arm::{Arm, ArmEval, MAX_LINKS};
+use crate::arm::{Arm, ArmEval};
 use crate::decompose::Decomposition;
 use crate::error::{check_finite, Error, Result};
-use crate::model::{ControllerParams, GraspType, Model, Scenario, SingularOptions};
+use crate::model::{ControllerParams, Model, Scenario, SingularOptions, MAX_LINKS};
 use crate::object::Object;
+use crate::signals::{Diagnostics, Measurement};
 use crate::trajectory::{ForceProfile, ObjectRef, Quintic};
 
 pub use impedance::Impedance;
 pub use rac::Rac;
-
-/// What a controller sees each period (both plants alike; docs/equations.md "Measurement").
-#[derive(Debug, Clone, PartialEq)]
-pub struct Measurement {
-    /// Time, s.
-    pub t: f64,
-    /// Joint angles of arm 1 then arm 2, rad (`n_1 + n_2`).
-    pub q: Vec<f64>,
-    /// Joint rates, rad/s (`n_1 + n_2`).
-    pub qd: Vec<f64>,
-    /// Object pose `(x, y, theta)`, m, rad (world).
-    pub phi: [f64; 3],
-    /// Object velocity, m/s, rad/s.
-    pub phi_dot: [f64; 3],
-    /// Contact forces on the object, world frame, N (`2m`: `[f1x, f1y, f2x, f2y]` for point
-    /// contacts), as a wrist sensor reads them at this state with the previous torque.
-    pub f: Vec<f64>,
-}
-
-impl Measurement {
-    /// A zero measurement sized for `model`.
-    pub fn zeros(model: &Model) -> Measurement {
-        let n = model.arms[0].n() + model.arms[1].n();
-        Measurement {
-            t: 0.0,
-            q: vec![0.0; n],
-            qd: vec![0.0; n],
-            phi: [0.0; 3],
-            phi_dot: [0.0; 3],
-            f: vec![0.0; 2 * model.object.grasp.task_dim()],
-        }
-    }
-
-    /// Check sizes against `(n_total, 2m)`, finiteness of every entry, and the plausibility
-    /// bounds [`BOUND_POSITION`], [`BOUND_RATE`], [`BOUND_FORCE`], [`BOUND_TIME`] (a refused
-    /// measurement leaves the controller as it was).
-    pub fn validate(&self, n_total: usize, m2: usize) -> Result<()> {
-        crate::error::check_len("measurement.q", &self.q, n_total)?;
-        crate::error::check_len("measurement.qd", &self.qd, n_total)?;
-        crate::error::check_len("measurement.f", &self.f, m2)?;
-        check_finite("measurement.t", &[self.t])?;
-        check_finite("measurement.q", &self.q)?;
-        check_finite("measurement.qd", &self.qd)?;
-        check_finite("measurement.phi", &self.phi)?;
-        check_finite("measurement.phi_dot", &self.phi_dot)?;
-        check_finite("measurement.f", &self.f)?;
-        crate::error::check_bound("measurement.t", &[self.t], BOUND_TIME)?;
-        crate::error::check_bound("measurement.q", &self.q, BOUND_POSITION)?;
-        crate::error::check_bound("measurement.qd", &self.qd, BOUND_RATE)?;
-        crate::error::check_bound("measurement.phi", &self.phi, BOUND_POSITION)?;
-        crate::error::check_bound("measurement.phi_dot", &self.phi_dot, BOUND_RATE)?;
-        crate::error::check_bound("measurement.f", &self.f, BOUND_FORCE)
-    }
-}
-
-/// Largest plausible joint angle or object pose entry, rad or m (a 1e6 m sensor glitch drove
-/// 8e8 N m before this bound).
-pub const BOUND_POSITION: f64 = 1e3;
-/// Largest plausible joint or object rate, rad/s or m/s.
-pub const BOUND_RATE: f64 = 1e4;
-/// Largest plausible contact force component, N.
-pub const BOUND_FORCE: f64 = 1e7;
-/// Largest plausible time, s.
-pub const BOUND_TIME: f64 = 1e9;
-
-/// What a controller reports each step besides the torques.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Diagnostics {
-    /// Measured internal force `V_I = (B^T B)^-1 B^T F` (N; N, N m for a rigid grasp).
-    pub v_i: Vec<f64>,
-    /// Desired internal force `V_Id`.
-    pub v_id: Vec<f64>,
-    /// Object pose error `phi_d - phi` (m, m, rad).
-    pub pose_error: [f64; 3],
-    /// Null velocities `n_dot = Z q_dot`, arm 1 then arm 2 (`r_1 + r_2`).
-    pub n_dot: Vec<f64>,
-    /// Desired null velocities `kappa Z grad w`.
-    pub n_dot_d: Vec<f64>,
-    /// Manipulability of each arm, m^2.
-    pub w: [f64; 2],
-    /// Whether each arm's decomposition used the singular fallback.
-    pub fallback: [bool; 2],
-}
-
-impl Diagnostics {
-    /// Zero diagnostics sized for `model`.
-    pub fn zeros(model: &Model) -> Diagnostics {
-        let nb = if model.object.grasp == GraspType::Point {
-            1
-        } else {
-            3
-        };
-        let m = model.object.grasp.task_dim();
-        let r = model.arms[0].n() + model.arms[1].n() - 2 * m;
-        Diagnostics {
-            v_i: vec![0.0; nb],
-            v_id: vec![0.0; nb],
-            pose_error: [0.0; 3],
-            n_dot: vec![0.0; r],
-            n_dot_d: vec![0.0; r],
-            w: [0.0; 2],
-            fallback: [false; 2],
-        }
-    }
-}
 
 /// A joint-torque controller of the two arms.
 pub trait Controller {
@@ -527,7 +423,7 @@ impl Observer {
             diag.pose_error[c] = rf.pose[c] - meas.phi[c];
         }
         diag.pose_error[2] = crate::trajectory::wrap(diag.pose_error[2]);
-        let mut ndd_d = [0.0; 2 * crate::arm::MAX_LINKS];
+        let mut ndd_d = [0.0; 2 * MAX_LINKS];
         let nr = diag.n_dot.len();
         k.null_terms(
             &meas.qd,

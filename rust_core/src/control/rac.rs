@@ -182,7 +182,7 @@ impl Rac {
         }
 
         // Null motion toward kappa Z grad w.
-        let mut ndd_d = [0.0; 2 * crate::arm::MAX_LINKS];
+        let mut ndd_d = [0.0; 2 * crate::model::MAX_LINKS];
         let nr = self.nn.len();
         k.null_terms(
             &meas.qd,
