@@ -299,3 +299,39 @@ def test_a_browser_shows_verdict_first_failure_and_animation_on_the_first_screen
     blue = np.count_nonzero((b - r > 60) & (b > 120))  # Rust, tab:blue
     red = np.count_nonzero((r - b > 100) & (r > 150) & (g < 120))  # MuJoCo, tab:red, and FAILs
     assert blue > 30 and red > 30, "an animation (Rust blue, MuJoCo red) on the first screen"
+
+
+@pytest.mark.skipif(not shutil.which("xvfb-run"), reason="no xvfb-run (.ci/run installs it)")
+@pytest.mark.parametrize("literal", [False, True])
+def test_view_runs_in_a_virtual_display(tmp_path, literal):
+    """`dualarm view` in mujoco.viewer under Xvfb: the paper run completes (exit 0); the
+    paper-literal RAC diverges and says so (exit 1)."""
+    scen = MODELS / "paper_rac.json"
+    if literal:
+        doc = json.loads(scen.read_text())
+        doc["model"] = json.loads((MODELS / "paper.json").read_text())
+        doc["controller"]["switches"] = {"tip_velocity_feedback": False, "squeeze_damping": False}
+        scen = tmp_path / "literal.json"
+        scen.write_text(json.dumps(doc))
+    r = subprocess.run(
+        [
+            "xvfb-run",
+            "-a",
+            "-s",
+            "-screen 0 1280x1024x24",
+            sys.executable,
+            "-m",
+            "dualarm",
+            "view",
+            str(scen),
+            "--speed",
+            "8",
+            "--no-hold",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert r.returncode == (1 if literal else 0), r.stdout + r.stderr[-2000:]
+    if literal:
+        assert "run stopped" in r.stdout and "diverged" in r.stdout

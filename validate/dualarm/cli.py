@@ -96,7 +96,7 @@ def cmd_view(args: argparse.Namespace) -> int:
         from dualarm import controllers
 
         controller = controllers.load(args.controller)
-    failure = viewer.run(s, args.variant, controller, speed=args.speed)
+    failure = viewer.run(s, args.variant, controller, speed=args.speed, hold=not args.no_hold)
     if failure:
         print(f"{s.name}: run stopped: {failure}")
         return EXIT_FAIL
@@ -368,6 +368,7 @@ def build_parser() -> argparse.ArgumentParser:
     vw.add_argument("--variant", choices=("pads", "contact"), default="pads", help="MJCF variant")
     vw.add_argument("--controller", default=None, help="your controller, module:Class")
     vw.add_argument("--speed", type=float, default=1.0, help="playback speed (1 = real time)")
+    vw.add_argument("--no-hold", action="store_true", help="close the window when the run ends")
     vw.set_defaults(func=cmd_view)
 
     r = sub.add_parser("report", help="re-render a report's HTML from its JSON and traces")

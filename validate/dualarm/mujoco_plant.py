@@ -424,7 +424,7 @@ def run_mujoco(
             failure = f"controller at t = {plant.t:.4f} s: {e}"
             break
         rows = k + 1
-        if k % 10 == 0 and _diverged(ctrl, plant.v(), plant.n):
+        if k % 10 == 0 and diverged(ctrl, plant.v(), plant.n):
             failure = f"diverged at t = {plant.t:.4f} s"
             break
         try:
@@ -446,7 +446,7 @@ def run_mujoco(
     return out
 
 
-def _diverged(ctrl, v, n: int) -> bool:
+def diverged(ctrl, v, n: int) -> bool:
     """The Rust runner's divergence test: pose error above ``DIVERGED_POSE_ERROR`` (m or rad)
     or a joint rate above ``DIVERGED_JOINT_RATE`` (rad/s)."""
     e = ctrl.diagnostics()["e"]

@@ -2,8 +2,8 @@
 by the scenario's Rust controller or by yours, paced to real time (``speed`` x).
 
 The loop is the harness's own (:func:`dualarm.mujoco_plant.run_mujoco`'s period: sensors,
-controller, held torque over ``substeps`` physics steps); the viewer only shows it. Closing
-the window ends the run.
+controller, held torque over ``substeps`` physics steps, the same divergence test); the viewer
+only shows it. Closing the window ends the run.
 """
 
 from __future__ import annotations
@@ -15,12 +15,15 @@ import numpy as np
 import dualarm
 from dualarm.checks import load_tolerances
 from dualarm.errors import SimulationError
-from dualarm.mujoco_plant import MujocoPlant
+from dualarm.mujoco_plant import MujocoPlant, diverged
 
 
-def run(scenario, variant: str = "pads", controller=None, speed: float = 1.0) -> str | None:
+def run(
+    scenario, variant: str = "pads", controller=None, speed: float = 1.0, hold: bool = True
+) -> str | None:
     """Show one run; returns why it stopped early (None when it reached ``t_end`` or the
-    window was closed)."""
+    window was closed). With ``hold`` the window stays open on the last state until you close
+    it."""
     import mujoco.viewer
 
     if not speed > 0:
@@ -34,18 +37,40 @@ def run(scenario, variant: str = "pads", controller=None, speed: float = 1.0) ->
 
         ctrl = dualarm.Controller(scenario, python=instance(controller, scenario))
     tau = np.zeros(plant.n)
-    with mujoco.viewer.launch_passive(plant.m, plant.d) as view:
+    view = mujoco.viewer.launch_passive(plant.m, plant.d)
+    failure = None
+    try:
         start = time.perf_counter()
-        for _ in range(scenario.steps):
+        for k in range(scenario.steps):
             if not view.is_running():
-                return None
+                break
+            t_k = plant.t
             try:
-                ctrl.step_into(plant.t, plant.x(), plant.v(), plant.forces(), tau)
+                ctrl.step_into(t_k, plant.x(), plant.v(), plant.forces(), tau)
+            except dualarm.DualArmError as e:
+                failure = f"controller at t = {t_k:.4f} s: {e}"
+                break
+            if k % 10 == 0 and diverged(ctrl, plant.v(), plant.n):  # as run_mujoco does
+                failure = f"diverged at t = {t_k:.4f} s"
+                break
+            try:
                 plant.step(tau)
-            except (dualarm.DualArmError, SimulationError) as e:
-                return f"t = {plant.t:.4f} s: {e}"
+            except SimulationError as e:
+                failure = str(e)
+                break
             view.sync()
             lag = plant.t / speed - (time.perf_counter() - start)
             if lag > 0:
                 time.sleep(lag)
-    return None
+        while hold and view.is_running():
+            time.sleep(0.05)
+    finally:
+        # close and wait for the render thread to let go of the window: a process that exits
+        # while it still swaps buffers dies in GLX (seen under Xvfb)
+        view.close()
+        for _ in range(100):
+            if not view.is_running():
+                break
+            time.sleep(0.02)
+        time.sleep(0.2)
+    return failure
