@@ -105,3 +105,17 @@ def test_docs_traces_md_is_generated_from_the_field_table():
     assert text == trace.markdown(), "regenerate: python -c 'import dualarm.trace as t; ...'"
     for f in dualarm.TRACE_FIELDS:
         assert f"| `{f['name']}` |" in text
+
+
+def test_contact_events_survive_the_npz(tmp_path):
+    """A contact run's slips and separations are kept in the file, so `dualarm report` shades
+    them again on re-render."""
+    from dualarm.mujoco_plant import run_mujoco
+
+    # one physics step per period leaves the contact's tangential dynamics unresolved: the
+    # impedance grasp slips and the run stops at 2.3 s
+    tr = run_mujoco(MODELS / "paper_impedance.json", "contact", substeps=1)
+    assert isinstance(tr, dualarm.Trace) and tr["events"] and tr.failure
+    p = tmp_path / "c.npz"
+    trace.save(p, tr)
+    assert trace.load(p)["events"] == tr["events"]

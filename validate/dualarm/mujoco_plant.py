@@ -382,7 +382,7 @@ def run_mujoco(
     substeps: int = 1,
     mjcf_file=None,
     connect_scale: float = 1.0,
-) -> dict:
+) -> dualarm.Trace:
     """Run ``scenario`` with its Rust controller, or with ``controller`` (yours: a class
     constructed with the scenario, or an instance, with ``step(t, x, v, F) -> tau``;
     :mod:`dualarm.controllers`), on MuJoCo.
@@ -443,7 +443,7 @@ def run_mujoco(
     out["plant"] = f"mujoco-{variant}"
     out["loop_s"] = t_loop
     out.update(plant.reader.finish(out, scenario))
-    return out
+    return dualarm.Trace(out)
 
 
 def diverged(ctrl, v, n: int) -> bool:

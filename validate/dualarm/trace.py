@@ -7,7 +7,8 @@ the same names in the Python dict of :func:`dualarm.simulate` and of the MuJoCo 
 the contact variant (``cone_use``, ``slip``). Files:
 
 - ``.npz``: one array per field under its name, and ``__fields__``: a JSON string with every
-  field's name, units, per-column names and meaning, the scenario, the plant and the failure.
+  field's name, units, per-column names and meaning, the scenario, the plant, the failure and
+  the contact events (slips, separations) of a MuJoCo contact run.
 - ``.csv``: one column per component, headed ``name[k] [unit]`` (``t [s]`` for the scalar
   fields), values in shortest round-trip form; written by the Rust core.
 
@@ -134,6 +135,7 @@ def _meta(tr: Mapping) -> dict:
         "schema": "dualarm.trace/1",
         "fields": fields,
         **{k: tr.get(k) for k in META_KEYS if isinstance(tr.get(k), str | type(None))},
+        "events": list(tr.get("events") or []),
     }
 
 
@@ -185,6 +187,8 @@ def load(path: Path) -> Trace:
     for k in ("scenario", "plant"):
         if meta.get(k) is not None:
             tr[k] = meta[k]
+    if meta.get("events"):
+        tr["events"] = meta["events"]
     return Trace(tr)
 
 
