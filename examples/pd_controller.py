@@ -9,6 +9,9 @@ comes from the Rust core through the package (`Arm.jacobian`, `Arm.mass_matrix`,
     dualarm validate --scenario models/paper_rac.json --variant pads \\
         --controller examples/pd_controller.py:PDInternalForce
 
+Its gains are tuned on the paper's model: it passes the paper scenario, and `dualarm sweep
+--controller` shows where it stops holding (with 3x softer pads its squeeze settles too slowly).
+
 The protocol: constructed with the `dualarm.Scenario`; `step(t, x, v, F) -> tau` with
 `x = [q_1, q_2, phi]`, `v = [q_dot_1, q_dot_2, phi_dot]`, `F = [f1x, f1y, f2x, f2y]` (force of
 each arm on the object, world frame, N); returns the stacked joint torques (N m). `reset()` is

@@ -171,3 +171,21 @@ def test_progress_bar_shows_rate_eta_and_live_counts(tmp_path):
     assert "3/3" in text and "sample/s" in text or "s/sample" in text
     assert "pass=1" in text and "warn=1" in text and "fail=1" in text
     assert "<00:00" in text  # the ETA field
+
+
+def test_sweep_runs_your_controller_on_every_sample(tmp_path):
+    from .conftest import ROOT
+
+    pd = f"{ROOT / 'examples' / 'pd_controller.py'}:PDInternalForce"
+    argv = ["sweep", str(MODELS / "paper_rac.json"), "--samples", "2", "--jobs", "2", "--quiet"]
+    # the example PD is tuned for the paper's model: on sample 0 of seed 0 its internal force
+    # settles too slowly (V_I 13 % off after 1 s), a gating failure; allow it here
+    rc = main([*argv, "--controller", pd, "--out", str(tmp_path / "a"), "--max-fail-rate", "1"])
+    assert rc == 0
+    doc = json.loads((tmp_path / "a" / "sweep.json").read_text())
+    assert doc["controller"] == pd and sum(doc["verdicts"].values()) == 2
+    assert doc["verdicts"] == {"pass": 1, "warn": 0, "fail": 1}
+    names = {c["name"] for c in doc["results"][0]["checks"]}
+    assert "L3 pads V_I" in names and not any("null" in n for n in names)
+    assert main([*argv, "--controller", "no_such_module:X", "--out", str(tmp_path / "b")]) == 2
+    assert not (tmp_path / "b").exists()

@@ -60,12 +60,17 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
     check_parent(out)
     s = dualarm.load_scenario(args.scenario)
+    controller = None
+    if args.controller:
+        from dualarm import controllers
+
+        controller = controllers.load(args.controller)
     if args.plant == "rust":
-        tr = dualarm.simulate(s)
+        tr = dualarm.simulate(s, controller=controller)
     else:
         from dualarm.mujoco_plant import run_mujoco
 
-        tr = run_mujoco(s, args.variant)
+        tr = run_mujoco(s, args.variant, controller=controller)
     write_file_atomic(out, lambda p: trace.save(p, tr))
     e = tr["e"][-1] if len(tr["t"]) else [float("nan")] * 3
     print(
@@ -148,6 +153,10 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     if not (0.0 <= args.max_fail_rate <= 1.0):
         raise ValueError(f"--max-fail-rate = {args.max_fail_rate}: need a fraction in [0, 1]")
     ranges = sweep.load_ranges(Path(args.ranges)) if args.ranges else None
+    if args.controller:
+        from dualarm import controllers
+
+        controllers.load(args.controller)  # a spec that cannot load is bad input, before work
     doc = sweep.run(
         Path(args.scenario),
         args.samples,
@@ -157,6 +166,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         ranges,
         progress=sweep.Progress(args.samples, enabled=not args.quiet),
         max_fail_rate=args.max_fail_rate,
+        controller=args.controller,
     )
     from dualarm.workers import deferred_signals
 
@@ -306,6 +316,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument(
         "--variant", choices=("pads", "contact"), default="pads", help="MJCF variant (MuJoCo)"
     )
+    s.add_argument("--controller", default=None, help="your controller, module:Class")
     s.add_argument(
         "-o",
         "--output",
@@ -333,6 +344,9 @@ def build_parser() -> argparse.ArgumentParser:
         type=float,
         default=0.0,
         help="exit 1 when more than this fraction of samples has a gating failure",
+    )
+    w.add_argument(
+        "--controller", default=None, help="your controller on every sample, module:Class"
     )
     w.add_argument("--quiet", action="store_true", help="no progress bar")
     w.set_defaults(func=cmd_sweep)

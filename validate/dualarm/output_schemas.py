@@ -150,6 +150,7 @@ SWEEP = {
                 )
             ),
             "results": arr(SAMPLE),
+            "controller": {**STR, "description": "'scenario', or module:Class of yours"},
         }
     ),
 }

@@ -118,7 +118,7 @@ def run_sample(task: tuple) -> dict:
     """Run one sample (a worker function: plain data in, plain data out): every level of
     ``dualarm validate`` (L1 and L2 on its model, L3 and L4 on MuJoCo pads) with the budgets of
     ``tolerances.json`` (``L4.default``)."""
-    base_scenario, base_model, ranges, seed, index, tolerances = task
+    base_scenario, base_model, ranges, seed, index, tolerances, controller_spec = task
     import dualarm
     from dualarm.suite import scenario_checks
 
@@ -135,7 +135,12 @@ def run_sample(task: tuple) -> dict:
     t0 = time.perf_counter()
     try:
         s = dualarm.scenario_from_json(json.dumps(doc), f"<sweep sample {index}>")
-        checks, traces = scenario_checks(s, ["pads"], tolerances, 1.0)
+        controller = None
+        if controller_spec:
+            from dualarm import controllers
+
+            controller = controllers.load(controller_spec)
+        checks, traces = scenario_checks(s, ["pads"], tolerances, 1.0, controller=controller)
         out["checks"] = [c.to_json() for c in checks]
         out["l3"] = {c.name: c.value for c in checks if c.level == "L3"}
         fails = [tr.get("failure") for tr in traces.values() if tr.get("failure")]
@@ -155,10 +160,13 @@ def run(
     ranges: dict | None = None,
     progress: Progress | None = None,
     max_fail_rate: float = 0.0,
+    controller: str | None = None,
 ) -> dict:
     """Run the sweep; returns the aggregate document (also on Ctrl-C, with the finished
     samples and ``interrupted: true``). ``progress`` (a :class:`Progress`) sees every sample
-    as it finishes; ``max_fail_rate`` is the gate's threshold (:func:`aggregate`)."""
+    as it finishes; ``max_fail_rate`` is the gate's threshold (:func:`aggregate`);
+    ``controller`` (``module:Class``, loaded in each worker) runs your controller on every
+    sample instead of the scenario's."""
     from dualarm.checks import load_tolerances
 
     progress = progress or Progress(samples, enabled=False)
@@ -173,7 +181,7 @@ def run(
     )
     ranges = ranges or load_ranges()
     tol = load_tolerances()
-    tasks = ((base_scenario, base_model, ranges, seed, i, tol) for i in range(samples))
+    tasks = ((base_scenario, base_model, ranges, seed, i, tol, controller) for i in range(samples))
     results: dict[int, dict] = {}
     interrupted = False
     t0 = time.perf_counter()
@@ -208,7 +216,7 @@ def run(
     finally:
         progress.close()
     ordered = [results[i] for i in sorted(results)]
-    return aggregate(
+    doc = aggregate(
         ordered,
         base_file,
         samples,
@@ -219,6 +227,8 @@ def run(
         time.perf_counter() - t0,
         max_fail_rate,
     )
+    doc["controller"] = controller or "scenario"
+    return doc
 
 
 def sample_verdict(r: dict) -> str:
