@@ -1,8 +1,11 @@
 """``dualarm bench``: the figures users wait on, measured in one run, as medians and ratios.
 
-On the paper RAC scenario (pads variant, RK4 at the scenario's dt):
+On the paper RAC scenario (pads variant, RK4, one physics step per 1 ms period, the same
+model and flags for every MuJoCo figure):
 
 - ``mujoco_step_us``: a bare MuJoCo loop from Python, ``ctrl`` set and ``mj_step`` only;
+- ``c_bare_step_us``: the same steps in a C loop (MuJoCo's own ``rollout``, one thread,
+  controls given): the floor of any loop that calls ``mj_step``;
 - ``coupled_step_us``: the harness's own loop (:func:`dualarm.mujoco_plant.run_mujoco`, the
   real code path: Rust controller through PyO3, lagged sensor, recording), loop time only;
 - ``rust_plant_step_us``: the Rust closed chain alone (RK4 period + contact forces), replaying
@@ -11,9 +14,16 @@ On the paper RAC scenario (pads variant, RK4 at the scenario's dt):
 - ``suite_wall_s`` and ``suite_peak_mb``: ``dualarm validate --suite paper`` (both controllers,
   both variants, reports with plots) in a child process, wall time and peak RSS.
 
-Each figure is the median of ``--repeats`` interleaved runs (the machine is noisy). Targets
-(ratios in one run): coupled <= 1.10 x bare MuJoCo; Rust plant >= 5 x faster than the MuJoCo
-step; controller step <= 1 us; suite <= 15 s and <= 500 MB.
+The loop figures are thread CPU time (``time.thread_time``: another process on the shared
+machine does not count), each the median of ``--repeats`` (default 7) runs of the variants
+interleaved in one process, with their ratios from the same run. ``profiling_timer_active``
+is whether ``mujoco.get_mjcb_time()`` reports a timer callback (``mjcb_time``; a callback set
+inside the library without the Python API would not show; the C loop runs in this same
+process, so it pays whatever the Python loop pays). ``threads2_speedup`` is
+null: the coupled loop runs in Python and holds the GIL, so two threads cannot run it in
+parallel (a native loop that releases it is the open issue). Targets (ratios in one run):
+coupled <= 1.10 x bare MuJoCo; Rust plant >= 5 x faster than the MuJoCo step; controller step
+<= 1 us; suite <= 15 s and <= 500 MB.
 """
 
 from __future__ import annotations
@@ -46,18 +56,38 @@ TARGETS = {
 }
 
 
-def bare_mujoco_step_s(scenario, steps: int) -> float:
-    """Seconds per ``mj_step`` of the pads model from a Python loop (ctrl held constant)."""
+def _pads_model(scenario):
     m = mujoco.MjModel.from_xml_string(mjcf.build(scenario.model, "pads"))
     m.opt.timestep = scenario.dt
     d = mujoco.MjData(m)
     mujoco.mj_resetDataKeyframe(m, d, 0)
+    return m, d
+
+
+def bare_mujoco_step_s(scenario, steps: int) -> float:
+    """Thread CPU seconds per ``mj_step`` of the pads model from a Python loop (ctrl held)."""
+    m, d = _pads_model(scenario)
     tau = np.zeros(m.nu)
-    t0 = time.perf_counter()
+    t0 = time.thread_time()
     for _ in range(steps):
         d.ctrl[:] = tau
         mujoco.mj_step(m, d)
-    return (time.perf_counter() - t0) / steps
+    return (time.thread_time() - t0) / steps
+
+
+def c_bare_step_s(scenario, steps: int) -> float:
+    """Thread CPU seconds per ``mj_step`` of the same model in a C loop: MuJoCo's ``rollout``
+    on one thread (the calling one), zero controls, state and sensors recorded."""
+    from mujoco import rollout
+
+    m, d = _pads_model(scenario)
+    spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    state = np.zeros(mujoco.mj_stateSize(m, spec))
+    mujoco.mj_getState(m, d, state, spec)
+    control = np.zeros((1, steps, m.nu))
+    t0 = time.thread_time()
+    rollout.rollout(m, d, state[None, :], control)
+    return (time.thread_time() - t0) / steps
 
 
 def suite_run() -> tuple[float, float]:
@@ -90,16 +120,20 @@ def run(repeats: int = 5, with_suite: bool = True, progress=print) -> dict:
     """Measure every figure; returns the JSON-ready dict (figures, ratios, targets, versions)."""
     s = dualarm.load_scenario(MODELS / "paper_rac.json")
     steps = s.steps
-    samples: dict[str, list[float]] = {k: [] for k in ("mujoco", "coupled")}
+    samples: dict[str, list[float]] = {k: [] for k in ("mujoco", "c_bare", "coupled")}
     for r in range(repeats):
-        progress(f"[bench] repeat {r + 1}/{repeats}: MuJoCo bare and coupled loops")
+        progress(f"[bench] repeat {r + 1}/{repeats}: MuJoCo bare (Python, C) and coupled loops")
         samples["mujoco"].append(bare_mujoco_step_s(s, steps))
+        samples["c_bare"].append(c_bare_step_s(s, steps))
         samples["coupled"].append(run_mujoco(s, "pads")["loop_s"] / steps)
     progress("[bench] Rust plant and controller")
     split = dualarm._core.time_rust_split(s, repeats)
     out = {
         "mujoco_step_us": statistics.median(samples["mujoco"]) * 1e6,
+        "c_bare_step_us": statistics.median(samples["c_bare"]) * 1e6,
         "coupled_step_us": statistics.median(samples["coupled"]) * 1e6,
+        "threads2_speedup": None,
+        "profiling_timer_active": mujoco.get_mjcb_time() is not None,
         "rust_plant_step_us": split["plant_step_s"] * 1e6,
         "rust_loop_step_us": split["loop_step_s"] * 1e6,
         "controller_step_us": split["controller_step_s"] * 1e6,
@@ -115,6 +149,8 @@ def run(repeats: int = 5, with_suite: bool = True, progress=print) -> dict:
         out["suite_wall_s"] = statistics.median(walls)
         out["suite_peak_mb"] = peak
     out["coupled_over_mujoco"] = out["coupled_step_us"] / out["mujoco_step_us"]
+    out["coupled_over_c_bare"] = out["coupled_step_us"] / out["c_bare_step_us"]
+    out["mujoco_over_c_bare"] = out["mujoco_step_us"] / out["c_bare_step_us"]
     out["mujoco_over_rust_plant"] = out["mujoco_step_us"] / out["rust_plant_step_us"]
     out["targets"] = {}
     for key, (op, target) in TARGETS.items():
@@ -136,12 +172,11 @@ def run(repeats: int = 5, with_suite: bool = True, progress=print) -> dict:
         "processor": platform.processor() or platform.machine(),
     }
     out["bounds"] = {
-        "coupled_over_mujoco": "the lagged sensor needs the forces at x_k+1 with tau_k and "
-        "the RK4 start at x_k+1 with tau_k+1: one extra acceleration stage "
-        "(mj_forwardSkip(mjSTAGE_VEL), ~2 us) and the mj_check* calls (~0.4 us) that a bare "
-        "mj_step loop does not pay; the PyO3 controller call with recording (~1.3 us alone, "
-        "~3 us inside the loop where MuJoCo's step has evicted the caches: 0.8 us of it is "
-        "the Rust control step); ~1 us of Python loop and attribute access",
+        "coupled_over_mujoco": "each period the harness calls mj_step and then mj_forward "
+        "(the sensors at the new state with the held torque: a whole extra forward pass), "
+        "reads the pad sensors, slides and connect rows and the state through numpy in "
+        "Python, and calls the Rust controller through PyO3 with recording; a bare loop "
+        "pays none of that",
     }
     return out
 
@@ -151,6 +186,7 @@ def print_summary(res: dict, out=None) -> None:
     out = out or sys.stdout
     for key in (
         "mujoco_step_us",
+        "c_bare_step_us",
         "coupled_step_us",
         "rust_plant_step_us",
         "rust_loop_step_us",
@@ -160,6 +196,13 @@ def print_summary(res: dict, out=None) -> None:
     ):
         if key in res:
             print(f"{key:<24} {res[key]:10.3f}", file=out)
+    print(f"{'coupled_over_c_bare':<24} {res['coupled_over_c_bare']:10.3f}", file=out)
+    print(f"{'mujoco_over_c_bare':<24} {res['mujoco_over_c_bare']:10.3f}", file=out)
+    print(
+        f"profiling timer (mjcb_time) {'active' if res['profiling_timer_active'] else 'off'};"
+        " threads2_speedup: n/a (the coupled loop holds the GIL)",
+        file=out,
+    )
     for key, t in res["targets"].items():
         flag = "met" if t["met"] else "MISSED"
         print(f"target {key:<24} {t['value']:8.3f} {t['target']:<8} {flag}", file=out)

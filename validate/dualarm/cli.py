@@ -327,7 +327,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     b = sub.add_parser("bench", help="measure loop costs and ratios against their targets")
     b.add_argument("--json", help="write the figures to this file")
-    b.add_argument("--repeats", type=int, default=5, help="repeats per figure (median)")
+    b.add_argument("--repeats", type=int, default=7, help="interleaved repeats (medians)")
     b.add_argument("--no-suite", action="store_true", help="skip timing the validate suite")
     b.set_defaults(func=cmd_bench)
 

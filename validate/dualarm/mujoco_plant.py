@@ -388,8 +388,8 @@ def run_mujoco(
     :mod:`dualarm.controllers`), on MuJoCo.
 
     Returns the trace with the fields of :func:`dualarm.simulate` (``delta`` from the plant,
-    ``residual`` the connect violation in m) plus ``failure``, ``plant`` and ``loop_s`` (wall
-    time of the stepping loop alone, s). A run that diverges (the Rust runner's thresholds,
+    ``residual`` the connect violation in m) plus ``failure``, ``plant`` and ``loop_s`` (thread
+    CPU time of the stepping loop alone, s). A run that diverges (the Rust runner's thresholds,
     checked every 10 periods), hits a MuJoCo warning or gets a controller error stops early
     with ``failure`` set; the rows recorded so far are kept.
     """
@@ -414,7 +414,7 @@ def run_mujoco(
     delta_l, resid_l = [], []
     failure = None
     rows = 0
-    t_loop = time.perf_counter()
+    t_loop = time.thread_time()
     for k in range(steps):
         try:
             delta_l.append(plant.delta())
@@ -432,7 +432,7 @@ def run_mujoco(
         except SimulationError as e:
             failure = str(e)
             break
-    t_loop = time.perf_counter() - t_loop
+    t_loop = time.thread_time() - t_loop
     tr = ctrl.trace()
     rows = min(rows, len(tr["t"]))
     out = {key: (val[:rows] if isinstance(val, np.ndarray) else val) for key, val in tr.items()}
