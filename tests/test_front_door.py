@@ -335,3 +335,23 @@ def test_view_runs_in_a_virtual_display(tmp_path, literal):
     assert r.returncode == (1 if literal else 0), r.stdout + r.stderr[-2000:]
     if literal:
         assert "run stopped" in r.stdout and "diverged" in r.stdout
+
+
+def test_bench_reports_every_figure_and_keeps_its_keys(tmp_path):
+    """The figures exist and are positive (no timing threshold: performance is measured in
+    the bench, not asserted in tests)."""
+    from dualarm import bench
+
+    res = bench.run(repeats=1, with_suite=False, progress=lambda m: None)
+    for key in (
+        "mujoco_step_us",
+        "c_bare_step_us",
+        "coupled_step_us",
+        "rust_plant_step_us",
+        "controller_step_us",
+        "coupled_over_c_bare",
+    ):
+        assert res[key] > 0, key
+    assert res["threads2_speedup"] is None and isinstance(res["profiling_timer_active"], bool)
+    bench.write_json(res, tmp_path / "b.json")
+    assert json.loads((tmp_path / "b.json").read_text())["c_bare_step_us"] > 0
