@@ -117,11 +117,15 @@ def test_contact_variant_calibrated_to_k_delta(scenarios):
     assert f[2] == pytest.approx(-5.0, rel=0.01)
 
 
-def test_mujoco_warning_ends_the_run_with_its_name(scenarios):
+def test_mujoco_warning_ends_the_run_with_its_name(scenarios, tmp_path, monkeypatch, capfd):
+    monkeypatch.chdir(tmp_path)
     plant = MujocoPlant(scenarios[0], "pads")
-    with pytest.raises(SimulationError, match="mjWARN_BAD"):
+    with pytest.raises(SimulationError, match="mjWARN_BAD") as e:
         for _ in range(3):
             plant.step(np.full(6, 1e200))
+    assert "The simulation is unstable" in str(e.value)  # MuJoCo's own text
+    assert list(tmp_path.iterdir()) == []  # no MUJOCO_LOG.TXT left in the working folder
+    assert "WARNING" not in capfd.readouterr().err  # nor printed
 
 
 def test_cli_exit_codes(tmp_path):

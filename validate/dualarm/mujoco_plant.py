@@ -8,7 +8,9 @@ over the period, which MuJoCo integrates as ``substeps`` RK4 steps of ``dt / sub
 with the held torque, exactly as the Rust plant does. ``substeps = 1`` is one ``mj_step`` per
 period. Every MuJoCo call that steps or evaluates goes through :meth:`MujocoPlant.guard`: a
 MuJoCo warning that appears ends the run with a :class:`dualarm.SimulationError` naming the
-warning, the step and the DOF.
+warning, the step, the DOF and MuJoCo's text. The module installs MuJoCo's warning handler
+(unless one is set already), so a warning is neither printed nor written to
+``MUJOCO_LOG.TXT`` in the working folder.
 
 One physical force on both plants: ``F`` is the force the arm side exerts on the object at each
 contact.
@@ -41,6 +43,20 @@ import numpy as np
 import dualarm
 from dualarm import _core, mjcf
 from dualarm.errors import ModelError, SimulationError
+
+#: The text of the last MuJoCo warning (what MuJoCo would print and log).
+LAST_WARNING: list[str] = []
+
+
+def _on_mujoco_warning(msg: str) -> None:
+    """MuJoCo's warning handler while the harness runs: keep the text for the named error
+    (:meth:`MujocoPlant.guard` sees the warning counter); nothing is printed, and MuJoCo does
+    not write ``MUJOCO_LOG.TXT`` into the user's working folder."""
+    LAST_WARNING[:] = [str(msg).strip()]
+
+
+if mujoco.get_mju_user_warning() is None:  # a handler of the user's own is left in place
+    mujoco.set_mju_user_warning(_on_mujoco_warning)
 
 #: MuJoCo warning names in index order of ``data.warning``.
 WARNING_NAMES = sorted(
@@ -368,9 +384,11 @@ class MujocoPlant:
         before = np.frombuffer(self._warnings, dtype=self._wn.dtype)
         i = int(np.nonzero(self._wn > before)[0][0])
         self._warnings = self._wn.tobytes()
+        text = f": {LAST_WARNING[0]}" if LAST_WARNING else ""
+        LAST_WARNING.clear()
         raise SimulationError(
             f"MuJoCo warning {WARNING_NAMES[i]} in control period {self.steps_done + 1} "
-            f"(the physics step from t = {t:.6f} s; info/DOF {self.d.warning[i].lastinfo})"
+            f"(the physics step from t = {t:.6f} s; info/DOF {self.d.warning[i].lastinfo})" + text
         )
 
 
