@@ -1,0 +1,43 @@
+"""The project's own documents say what the code does: the MJCF naming scheme names every
+element the generator writes, and the Makefile says what it is doing on a fresh machine."""
+
+import re
+import subprocess
+
+import pytest
+
+import dualarm
+from dualarm import mjcf
+
+from .conftest import MODELS, ROOT
+
+
+def _pattern(name: str) -> str:
+    """``arm2_link3_geom`` -> ``arm{i}_link{k}_geom``, ``pad1_force`` -> ``pad{i}_force``."""
+    name = re.sub(r"^arm\d", "arm{i}", name)
+    name = re.sub(r"^(pad|grip|touch)\d", r"\1{i}", name)
+    return re.sub(r"(_j|_m|_link)\d+", r"\1{k}", name)
+
+
+@pytest.mark.parametrize("variant", mjcf.VARIANTS)
+def test_docs_mjcf_names_every_generated_element(variant):
+    doc = (ROOT / "docs" / "mjcf.md").read_text()
+    xml = mjcf.build(dualarm.load_model(MODELS / "paper.json"), variant)
+    names = set(re.findall(r'name="([^"]+)"', xml)) - {"paper"}
+    assert len(names) > 20
+    missing = sorted({_pattern(n) for n in names if f"`{_pattern(n)}`" not in doc})
+    assert not missing, f"docs/mjcf.md does not name {missing}"
+
+
+def test_make_says_it_is_building_on_a_fresh_machine(tmp_path):
+    venv = tmp_path / "fresh" / ".venv"
+    r = subprocess.run(
+        ["make", "-n", f"VENV={venv}", f"{venv}/.installed"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert r.returncode == 0, r.stderr
+    assert "[setup] creating" in r.stdout and "building the Rust extension" in r.stdout
+    assert "Compiling" in r.stdout  # cargo's progress lines are let through
