@@ -355,3 +355,15 @@ def test_bench_reports_every_figure_and_keeps_its_keys(tmp_path):
     assert res["threads2_speedup"] is None and isinstance(res["profiling_timer_active"], bool)
     bench.write_json(res, tmp_path / "b.json")
     assert json.loads((tmp_path / "b.json").read_text())["c_bare_step_us"] > 0
+
+
+def test_shipped_scenarios_run_by_name_from_any_folder(tmp_path, monkeypatch, capsys):
+    """The installed command needs no checkout: `paper_rac` names the shipped scenario."""
+    monkeypatch.chdir(tmp_path)
+    assert main(["simulate", "paper_rac", "-o", "t.npz"]) == 0
+    assert dualarm.trace.load(tmp_path / "t.npz")["q"].shape == (4000, 6)
+    assert main(["simulate", "paper_rac.json", "-o", "t.csv"]) == 0
+    assert main(["simulate", "no_such_scenario", "-o", "u.npz"]) == 2
+    assert "no_such_scenario" in capsys.readouterr().err
+    (tmp_path / "paper_rac").mkdir()  # a folder of yours by that name is not a scenario
+    assert main(["simulate", "paper_rac", "-o", "v.npz"]) == 2

@@ -64,6 +64,13 @@ def test_version_and_module_entry_point(installed):
     assert a.stdout == b.stdout and a.stdout.startswith("dualarm 0.")
 
 
+def test_shipped_scenario_by_name_from_an_unrelated_folder(installed):
+    _, script, work = installed
+    r = _run([str(script), "simulate", "paper_impedance", "-o", "trace.csv"], work)
+    assert r.returncode == 0, r.stderr
+    assert (work / "trace.csv").read_text().startswith("t [s],q[0] [rad]")
+
+
 def test_validate_paper_from_an_unrelated_folder_passes(installed):
     _, script, work = installed
     r = _run([str(script), "validate", "--suite", "paper", "--quiet"], work, timeout=900)

@@ -59,7 +59,9 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     from dualarm.staging import check_parent, write_file_atomic
 
     check_parent(out)
-    s = dualarm.load_scenario(args.scenario)
+    from dualarm.paths import scenario_path
+
+    s = dualarm.load_scenario(scenario_path(args.scenario))
     controller = None
     if args.controller:
         from dualarm import controllers
@@ -94,8 +96,9 @@ def cmd_view(args: argparse.Namespace) -> int:
         )
     import dualarm
     from dualarm import viewer
+    from dualarm.paths import scenario_path
 
-    s = dualarm.load_scenario(args.scenario)
+    s = dualarm.load_scenario(scenario_path(args.scenario))
     controller = None
     if args.controller:
         from dualarm import controllers
@@ -148,8 +151,10 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
     check_replaceable(Path(args.out), "sweep")
     import dualarm
+    from dualarm.paths import scenario_path
 
-    dualarm.load_scenario(args.scenario)  # a base the loader refuses is bad input (exit 2)
+    base = scenario_path(args.scenario)
+    dualarm.load_scenario(base)  # a base the loader refuses is bad input (exit 2)
     if not (0.0 <= args.max_fail_rate <= 1.0):
         raise ValueError(f"--max-fail-rate = {args.max_fail_rate}: need a fraction in [0, 1]")
     ranges = sweep.load_ranges(Path(args.ranges)) if args.ranges else None
@@ -158,7 +163,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
         controllers.load(args.controller)  # a spec that cannot load is bad input, before work
     doc = sweep.run(
-        Path(args.scenario),
+        base,
         args.samples,
         args.seed,
         args.jobs,
@@ -182,8 +187,11 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 def cmd_sensitivity(args: argparse.Namespace) -> int:
     """Planted parameter errors on a ladder of sizes: what the gate catches and names."""
     from dualarm import sensitivity, suite
+    from dualarm.paths import scenario_path
 
-    files = [Path(f) for f in args.scenario] or [suite.MODELS / f for f in suite.SUITES["paper"]]
+    files = [scenario_path(f) for f in args.scenario] or [
+        suite.MODELS / f for f in suite.SUITES["paper"]
+    ]
     for f in files:
         if not f.is_file():
             raise FileNotFoundError(f"{f}: no such scenario file")

@@ -4,7 +4,9 @@ an editable install and a wheel installed anywhere resolve the same files.
 - ``MODELS``: the shipped model and scenario files (``dualarm/models/*.json``; the repository's
   ``models/`` is a link to it, one copy).
 - ``TOLERANCES_FILE``, ``RANGES_FILE``: the gate's budgets and the sweep's perturbation ranges.
-- ``default_out(kind, name)``: the default output folder, ``./reports/<name>`` below the current
+- ``scenario_path(arg)``: a scenario file, or the name of a shipped one (``paper_rac``), so
+  the installed command runs the paper scenarios without a checkout.
+- ``default_out(name)``: the default output folder, ``./reports/<name>`` below the current
   working directory (never inside the installed package).
 """
 
@@ -23,6 +25,19 @@ def package_file(*parts: str) -> Path:
 MODELS = package_file("models")
 TOLERANCES_FILE = package_file("tolerances.json")
 RANGES_FILE = package_file("sweep_ranges.json")
+
+
+def scenario_path(arg: str | Path) -> Path:
+    """A scenario given on the command line: the file when it exists, else the shipped
+    scenario of that name (``paper_rac`` or ``paper_rac.json``), else the path as given (the
+    loader then names it as missing)."""
+    p = Path(arg)
+    if p.exists():
+        return p
+    for cand in (MODELS / p.name, MODELS / f"{p.name}.json"):
+        if p.parent == Path(".") and cand.is_file():
+            return cand
+    return p
 
 
 def default_out(name: str) -> Path:

@@ -397,7 +397,9 @@ def run_cli(args: argparse.Namespace) -> int:
     """``dualarm validate``: run, print the table, write the report (and the JUnit and
     Markdown files asked for); the exit code."""
     if args.scenario:
-        files = [Path(f) for f in args.scenario]
+        from dualarm.paths import scenario_path
+
+        files = [scenario_path(f) for f in args.scenario]
         name = args.suite if args.suite != "paper" else "custom"
     else:
         if args.suite not in SUITES:
