@@ -380,6 +380,25 @@ class MujocoPlant:
         self.guard(mujoco.mj_forward)
         self.steps_done += 1
 
+    def period(self, ctrl, k: int, tau: np.ndarray) -> tuple[bool, str | None]:
+        """Control period ``k`` of the harness's loop: ``ctrl`` (a :class:`dualarm.Controller`)
+        on the current state and sensors, torques into ``tau``; every 10 periods the Rust
+        runner's divergence test; then the torque held over the physics substeps. Returns
+        whether the controller produced this period's row, and why the run must stop (None to
+        go on)."""
+        t = self.t
+        try:
+            ctrl.step_into(t, self.x(), self.v(), self.forces(), tau)
+        except dualarm.DualArmError as e:
+            return False, f"controller at t = {t:.4f} s: {e}"
+        if k % 10 == 0 and diverged(ctrl, self.v(), self.n):
+            return True, f"diverged at t = {t:.4f} s"
+        try:
+            self.step(tau)
+        except SimulationError as e:
+            return True, str(e)
+        return True, None
+
     def _raise_warning(self, t: float) -> None:
         before = np.frombuffer(self._warnings, dtype=self._wn.dtype)
         i = int(np.nonzero(self._wn > before)[0][0])
@@ -427,28 +446,17 @@ def run_mujoco(
 
         ctrl = dualarm.Controller(scenario, record=True, python=instance(controller, scenario))
     steps = scenario.steps
-    d = plant.d
     tau = np.zeros(plant.n)
     delta_l, resid_l = [], []
     failure = None
     rows = 0
     t_loop = time.thread_time()
     for k in range(steps):
-        try:
-            delta_l.append(plant.delta())
-            resid_l.append(plant.violation())
-            ctrl.step_into(d.time, plant.x(), plant.v(), plant.forces(), tau)
-        except dualarm.DualArmError as e:
-            failure = f"controller at t = {plant.t:.4f} s: {e}"
-            break
-        rows = k + 1
-        if k % 10 == 0 and diverged(ctrl, plant.v(), plant.n):
-            failure = f"diverged at t = {plant.t:.4f} s"
-            break
-        try:
-            plant.step(tau)
-        except SimulationError as e:
-            failure = str(e)
+        delta_l.append(plant.delta())
+        resid_l.append(plant.violation())
+        recorded, failure = plant.period(ctrl, k, tau)
+        rows = k + 1 if recorded else k
+        if failure:
             break
     t_loop = time.thread_time() - t_loop
     tr = ctrl.trace()

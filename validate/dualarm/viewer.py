@@ -14,8 +14,7 @@ import numpy as np
 
 import dualarm
 from dualarm.checks import load_tolerances
-from dualarm.errors import SimulationError
-from dualarm.mujoco_plant import MujocoPlant, diverged
+from dualarm.mujoco_plant import MujocoPlant
 
 
 def run(
@@ -44,19 +43,8 @@ def run(
         for k in range(scenario.steps):
             if not view.is_running():
                 break
-            t_k = plant.t
-            try:
-                ctrl.step_into(t_k, plant.x(), plant.v(), plant.forces(), tau)
-            except dualarm.DualArmError as e:
-                failure = f"controller at t = {t_k:.4f} s: {e}"
-                break
-            if k % 10 == 0 and diverged(ctrl, plant.v(), plant.n):  # as run_mujoco does
-                failure = f"diverged at t = {t_k:.4f} s"
-                break
-            try:
-                plant.step(tau)
-            except SimulationError as e:
-                failure = str(e)
+            _, failure = plant.period(ctrl, k, tau)  # the period of run_mujoco
+            if failure:
                 break
             view.sync()
             lag = plant.t / speed - (time.perf_counter() - start)
