@@ -11,10 +11,10 @@ for a given seed whatever ``--jobs`` or scheduler. Ctrl-C stops cleanly and the 
 samples are still aggregated and written.
 
 Output (``reports/sweep/`` by default, written atomically): ``sweep.json`` (every sample's
-parameters and checks, pass rate per check), ``report.html`` (pass rates, the worst samples,
-histograms of the L3 differences), ``histograms.png`` and ``worst_NN.json``: each worst sample
-as a standalone scenario file, reproducible alone with
-``dualarm validate --scenario worst_NN.json --variant pads``.
+parameters, checks and verdict, pass rate per check, the gate), ``report.html`` (the gate,
+pass rates, the worst samples, histograms of each L3 difference against its own budget),
+``histograms.png`` and ``worst_NN.json``: each worst sample as a standalone scenario file,
+reproducible alone with ``dualarm validate --scenario worst_NN.json --variant pads``.
 """
 
 from __future__ import annotations
@@ -363,34 +363,39 @@ def _display(path) -> str:
 
 
 def histograms_png(doc: dict, path: Path) -> None:
-    """Histograms of the L3 differences over the samples, budget as a vertical line."""
+    """Histograms over the samples of each L3 check's value / budget, each sample against its
+    own budget (the budgets come from each sample's measured floor, so one budget line for all
+    would mislead): 1 is the budget (pass below), 2 the fail line."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    keys = sorted({k for r in doc["results"] for k in r["l3"] if "run completed" not in k})
-    budgets = {}
+    ratios: dict[str, list[float]] = {}
     for r in doc["results"]:
         for c in r["checks"]:
-            budgets[c["name"]] = c["budget"]
+            if c["level"] == "L3" and "run completed" not in c["name"]:
+                ratios.setdefault(c["name"], []).append(_ratio(c))
+    keys = sorted(ratios)
     n = max(1, len(keys))
     fig, axes = plt.subplots(1, n, figsize=(4 * n, 3.2), dpi=90, squeeze=False)
     for ax, k in zip(axes[0], keys, strict=False):
-        vals = np.array([r["l3"][k] for r in doc["results"] if k in r["l3"]], dtype=float)
+        vals = np.array(ratios[k], dtype=float)
         vals = vals[np.isfinite(vals) & (vals > 0)]
         if vals.size:
-            bins = np.logspace(
-                np.log10(vals.min()), np.log10(max(vals.max(), vals.min() * 1.01)), 20
-            )
-            ax.hist(vals, bins=bins, color="tab:blue")
+            lo, hi = min(vals.min(), 0.5), max(vals.max(), 2.5)
+            ax.hist(vals, bins=np.logspace(np.log10(lo), np.log10(hi), 24), color="tab:blue")
             ax.set_xscale("log")
-        ax.axvline(budgets.get(k, np.nan), color="red", ls="--", label="budget")
+        ax.axvline(1.0, color="orange", ls="--", label="budget (warn above)")
+        ax.axvline(2.0, color="red", ls="--", label="fail above")
         ax.set_title(k.replace("L3 pads ", ""), fontsize=9)
-        ax.set_xlabel("max |Rust - MuJoCo|")
+        ax.set_xlabel("value / its budget [1]")
     axes[0][0].set_ylabel("samples")
     axes[0][0].legend(fontsize=7)
-    fig.suptitle(f"L3 differences over {doc['samples_done']} samples (seed {doc['seed']})")
+    fig.suptitle(
+        f"L3 over {doc['samples_done']} samples (seed {doc['seed']}): each difference against "
+        "its own budget (3 x its sample's floor)"
+    )
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
@@ -430,7 +435,7 @@ L4 with L4.default).</p>
 <h2>Worst samples</h2><p>Score: the largest value/budget ratio over the sample's checks.
 Reproduce one alone: <code>dualarm validate --scenario worst_01.json --variant pads</code>.</p>
 <table><tr><th>sample</th><th>score</th><th>file</th><th>stopped</th><th>parameters</th></tr>
-{worst}</table><h2>L3 differences</h2><img style="max-width:100%"
+{worst}</table><h2>L3: each difference against its own budget</h2><img style="max-width:100%"
 src="data:image/png;base64,{img}"/></body></html>
 """
 
