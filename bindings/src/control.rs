@@ -249,24 +249,9 @@ pub fn write_trace_csv(
         nr: w(11),
         ..Trace::default()
     };
-    let mut it = cols.into_iter().map(|(v, _)| v);
-    let mut next = || it.next().unwrap_or_default();
-    tr.t = next();
-    tr.q = next();
-    tr.qd = next();
-    tr.tau = next();
-    tr.phi = next();
-    tr.phi_dot = next();
-    tr.f = next();
-    tr.v_i = next();
-    tr.v_id = next();
-    tr.delta = next();
-    tr.e = next();
-    tr.n_dot = next();
-    tr.n_dot_d = next();
-    tr.w = next();
-    tr.fallback = next();
-    tr.residual = next();
+    for (slot, (v, _)) in tr.values_mut().into_iter().zip(cols) {
+        *slot = v;
+    }
     if tr
         .columns()
         .iter()

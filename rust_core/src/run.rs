@@ -183,6 +183,29 @@ impl Trace {
         std::array::from_fn(|k| (&FIELDS[k], values[k], widths[k]))
     }
 
+    /// The value vectors of every field, mutably, in [`FIELDS`] order (the order of
+    /// [`Trace::columns`]): for filling a trace from columns read elsewhere.
+    pub fn values_mut(&mut self) -> [&mut Vec<f64>; 16] {
+        [
+            &mut self.t,
+            &mut self.q,
+            &mut self.qd,
+            &mut self.tau,
+            &mut self.phi,
+            &mut self.phi_dot,
+            &mut self.f,
+            &mut self.v_i,
+            &mut self.v_id,
+            &mut self.delta,
+            &mut self.e,
+            &mut self.n_dot,
+            &mut self.n_dot_d,
+            &mut self.w,
+            &mut self.fallback,
+            &mut self.residual,
+        ]
+    }
+
     /// The CSV header cells, one per column: [`Field::column`] of every component.
     pub fn csv_header(&self) -> Vec<String> {
         self.columns()

@@ -62,11 +62,9 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     from dualarm.paths import scenario_path
 
     s = dualarm.load_scenario(scenario_path(args.scenario))
-    controller = None
-    if args.controller:
-        from dualarm import controllers
+    from dualarm.controllers import load_optional
 
-        controller = controllers.load(args.controller)
+    controller = load_optional(args.controller)
     if args.plant == "rust":
         tr = dualarm.simulate(s, controller=controller)
     else:
@@ -99,11 +97,9 @@ def cmd_view(args: argparse.Namespace) -> int:
     from dualarm.paths import scenario_path
 
     s = dualarm.load_scenario(scenario_path(args.scenario))
-    controller = None
-    if args.controller:
-        from dualarm import controllers
+    from dualarm.controllers import load_optional
 
-        controller = controllers.load(args.controller)
+    controller = load_optional(args.controller)
     failure = viewer.run(s, args.variant, controller, speed=args.speed, hold=not args.no_hold)
     if failure:
         print(f"{s.name}: run stopped: {failure}")
@@ -158,10 +154,9 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     if not (0.0 <= args.max_fail_rate <= 1.0):
         raise ValueError(f"--max-fail-rate = {args.max_fail_rate}: need a fraction in [0, 1]")
     ranges = sweep.load_ranges(Path(args.ranges)) if args.ranges else None
-    if args.controller:
-        from dualarm import controllers
+    from dualarm.controllers import load_optional
 
-        controllers.load(args.controller)  # a spec that cannot load is bad input, before work
+    load_optional(args.controller)  # a spec that cannot load is bad input, before any work
     doc = sweep.run(
         base,
         args.samples,

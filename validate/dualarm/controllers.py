@@ -69,6 +69,11 @@ def load(spec: str):
     return cls
 
 
+def load_optional(spec: str | None):
+    """:func:`load` of ``spec``, or None (the scenario's own controller) when none is given."""
+    return load(spec) if spec else None
+
+
 def instance(controller, scenario):
     """The controller object for one run: ``controller`` itself when it already has ``step``
     (an instance), else ``controller(scenario)`` (a class or factory)."""
@@ -77,7 +82,11 @@ def instance(controller, scenario):
     return controller
 
 
-def name_of(controller) -> str:
-    """``module:Class`` of a controller class or instance (for reports)."""
-    cls = controller if isinstance(controller, type) else type(controller)
-    return f"{cls.__module__}:{cls.__qualname__}"
+def core_controller(scenario, controller=None, record: bool = False):
+    """The :class:`dualarm.Controller` a MuJoCo loop steps: the scenario's own, or
+    ``controller`` (yours, class or instance) run by the Rust core with its observer."""
+    import dualarm
+
+    if controller is None:
+        return dualarm.Controller(scenario, record)
+    return dualarm.Controller(scenario, record, python=instance(controller, scenario))

@@ -439,12 +439,9 @@ def run_mujoco(
         mjcf_file=mjcf_file,
         connect_scale=connect_scale,
     )
-    if controller is None:
-        ctrl = dualarm.Controller(scenario, record=True)
-    else:
-        from dualarm.controllers import instance
+    from dualarm.controllers import core_controller
 
-        ctrl = dualarm.Controller(scenario, record=True, python=instance(controller, scenario))
+    ctrl = core_controller(scenario, controller, record=True)
     steps = scenario.steps
     tau = np.zeros(plant.n)
     delta_l, resid_l = [], []

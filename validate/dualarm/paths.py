@@ -6,6 +6,7 @@ an editable install and a wheel installed anywhere resolve the same files.
 - ``TOLERANCES_FILE``, ``RANGES_FILE``: the gate's budgets and the sweep's perturbation ranges.
 - ``scenario_path(arg)``: a scenario file, or the name of a shipped one (``paper_rac``), so
   the installed command runs the paper scenarios without a checkout.
+- ``display_path(path)``: a path as a report stores it (relative to the cwd, or the file name).
 - ``default_out(name)``: the default output folder, ``./reports/<name>`` below the current
   working directory (never inside the installed package).
 """
@@ -38,6 +39,17 @@ def scenario_path(arg: str | Path) -> Path:
         if p.parent == Path(".") and cand.is_file():
             return cand
     return p
+
+
+def display_path(path) -> str:
+    """A path as a report stores it: relative to the working folder when inside it, else its
+    file name (a report never needs the path, the contents are embedded, and it must not
+    carry the machine's folders)."""
+    p = Path(os.path.abspath(str(path)))  # links kept: models/ stays models/
+    try:
+        return str(p.relative_to(Path(os.path.abspath(os.getcwd()))))
+    except (ValueError, OSError):
+        return p.name
 
 
 def default_out(name: str) -> Path:

@@ -37,7 +37,7 @@ from dualarm.checks import (
 )
 from dualarm.errors import ValidationError
 from dualarm.mujoco_plant import READERS, contact_realism, run_mujoco
-from dualarm.paths import MODELS, default_out
+from dualarm.paths import MODELS, default_out, display_path
 from dualarm.report import SCHEMA, ReportWriter
 from dualarm.staging import check_replaceable
 
@@ -294,17 +294,6 @@ def print_table(checks: list[Check], out=None) -> None:
     print(summary_line(summary(checks)), file=out)
 
 
-def display_path(path) -> str:
-    """A path as a report stores it: relative to the working folder when inside it, else its
-    file name (a report never needs the path, the contents are embedded, and it must not
-    carry the machine's folders)."""
-    p = Path(os.path.abspath(str(path)))  # links kept: models/ stays models/
-    try:
-        return str(p.relative_to(Path(os.path.abspath(os.getcwd()))))
-    except (ValueError, OSError):
-        return p.name
-
-
 def _document(path: Path) -> dict | None:
     try:
         return json.loads(Path(path).read_text())
@@ -417,11 +406,10 @@ def run_cli(args: argparse.Namespace) -> int:
             variants = args.variant or ["pads"]
         if len(variants) != 1:
             raise ValidationError("--mjcf: give one --variant (the variant the MJCF is)")
-    controller = None
-    if getattr(args, "controller", None):
-        from dualarm import controllers
+    from dualarm.controllers import load_optional
 
-        controller = controllers.load(args.controller)
+    spec = getattr(args, "controller", None)
+    controller = load_optional(spec)
     scenarios = [dualarm.load_scenario(f) for f in files]
     out = Path(args.out) if args.out else default_out(name)
     check_replaceable(out, "report")  # before any work: never over a user's own folder
@@ -443,12 +431,7 @@ def run_cli(args: argparse.Namespace) -> int:
         scenarios, variants, scale, progress, mjcf_file=mjcf_file, controller=controller
     )
     progress(f"[report] {out}")
-    cname = None
-    if controller is not None:
-        from dualarm.controllers import name_of
-
-        cname = name_of(controller)
-    build_report(name, scenarios, res, scale, out, variants, t0=t0, controller=cname)
+    build_report(name, scenarios, res, scale, out, variants, t0=t0, controller=spec)
     res.wall_s = time.perf_counter() - t0
     doc = load_report(out / "report.json")
     if junit is not None:

@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from dualarm.errors import ValidationError
-from dualarm.paths import RANGES_FILE  # noqa: E402
+from dualarm.paths import RANGES_FILE, display_path  # noqa: E402
 from dualarm.workers import run_bounded
 
 #: Seconds to wait for a Dask scheduler before a named error.
@@ -135,11 +135,9 @@ def run_sample(task: tuple) -> dict:
     t0 = time.perf_counter()
     try:
         s = dualarm.scenario_from_json(json.dumps(doc), f"<sweep sample {index}>")
-        controller = None
-        if controller_spec:
-            from dualarm import controllers
+        from dualarm.controllers import load_optional
 
-            controller = controllers.load(controller_spec)
+        controller = load_optional(controller_spec)
         checks, traces = scenario_checks(s, ["pads"], tolerances, 1.0, controller=controller)
         out["checks"] = [c.to_json() for c in checks]
         out["l3"] = {c.name: c.value for c in checks if c.level == "L3"}
@@ -330,7 +328,7 @@ def aggregate(
         "verdicts": verdicts,
         "fail_rate": fail_rate,
         "max_fail_rate": max_fail_rate,
-        "base": _display(base_file),
+        "base": display_path(base_file),
         "seed": seed,
         "samples_requested": samples,
         "samples_done": len(results),
@@ -354,12 +352,6 @@ def aggregate(
         ],
         "results": results,
     }
-
-
-def _display(path) -> str:
-    from dualarm.suite import display_path
-
-    return display_path(path)
 
 
 def histograms_png(doc: dict, path: Path) -> None:

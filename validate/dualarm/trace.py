@@ -105,7 +105,7 @@ class Trace(dict):
         cols = {}
         for name in self.fields:
             a = np.asarray(self[name], dtype=float).reshape(len(self["t"]), -1)
-            for k, col in enumerate(column_names(name, a.shape[1])):
+            for k, col in enumerate(column_names(name, self.width(name))):
                 cols[col] = a[:, k]
         df = pd.DataFrame(cols)
         df.attrs["units"] = self.columns()
@@ -118,19 +118,16 @@ class Trace(dict):
 
 
 def _meta(tr: Mapping) -> dict:
-    fields = []
-    for f in TRACE_FIELDS + EXTRA_FIELDS:
-        if f["name"] in tr:
-            a = np.asarray(tr[f["name"]])
-            w = 1 if a.ndim == 1 else a.shape[1]
-            fields.append(
-                {
-                    "name": f["name"],
-                    "units": [unit(f["name"], k) for k in range(w)],
-                    "columns": column_names(f["name"], w),
-                    "doc": f["doc"],
-                }
-            )
+    t = tr if isinstance(tr, Trace) else Trace(tr)
+    fields = [
+        {
+            "name": n,
+            "units": t.units(n),
+            "columns": column_names(n, t.width(n)),
+            "doc": _BY_NAME[n]["doc"],
+        }
+        for n in t.fields
+    ]
     return {
         "schema": "dualarm.trace/1",
         "fields": fields,

@@ -12,7 +12,6 @@ import time
 
 import numpy as np
 
-import dualarm
 from dualarm.checks import load_tolerances
 from dualarm.mujoco_plant import MujocoPlant
 
@@ -29,12 +28,9 @@ def run(
         raise ValueError(f"--speed = {speed}: must be positive")
     sub = int(load_tolerances()["reference"]["substeps"])
     plant = MujocoPlant(scenario, variant, substeps=sub)
-    if controller is None:
-        ctrl = dualarm.Controller(scenario)
-    else:
-        from dualarm.controllers import instance
+    from dualarm.controllers import core_controller
 
-        ctrl = dualarm.Controller(scenario, python=instance(controller, scenario))
+    ctrl = core_controller(scenario, controller)
     tau = np.zeros(plant.n)
     view = mujoco.viewer.launch_passive(plant.m, plant.d)
     failure = None
