@@ -427,6 +427,56 @@ impl PyController {
     }
 }
 
+impl PyController {
+    /// Joints the controller drives (both arms).
+    pub(crate) fn n_joints(&self) -> usize {
+        self.meas.q.len()
+    }
+
+    /// The last step's torques (N m).
+    pub(crate) fn tau(&self) -> &[f64] {
+        &self.tau
+    }
+
+    /// The last step's object pose error (m, m, rad).
+    pub(crate) fn pose_error(&self) -> &[f64] {
+        &self.diag.pose_error
+    }
+
+    /// The interruption a user's Python controller met, if it is one.
+    pub(crate) fn pending(&self) -> Option<&crate::callback::Pending> {
+        self.pending.as_ref()
+    }
+
+    /// `step_into` without Python (the native loop): `x = [q, phi]`, `v`, `f` as the plant read
+    /// them, checked finite as `step_into` checks them (same errors, same order), stepped and
+    /// recorded.
+    pub(crate) fn step_slices(
+        &mut self,
+        t: f64,
+        x: &[f64],
+        v: &[f64],
+        f: &[f64],
+    ) -> dualarm_core::error::Result<()> {
+        use dualarm_core::error::check_finite;
+        let n = self.meas.q.len();
+        check_finite("x", x)?;
+        check_finite("v", v)?;
+        check_finite("F", f)?;
+        self.meas.q.copy_from_slice(&x[..n]);
+        self.meas.phi.copy_from_slice(&x[n..n + 3]);
+        self.meas.qd.copy_from_slice(&v[..n]);
+        self.meas.phi_dot.copy_from_slice(&v[n..n + 3]);
+        self.meas.f.copy_from_slice(f);
+        self.meas.t = t;
+        self.inner.step(&self.meas, &mut self.tau, &mut self.diag)?;
+        if let Some(tr) = self.trace.as_mut() {
+            tr.push(&self.meas, &self.tau, &self.diag, [0.0; 2], 0.0);
+        }
+        Ok(())
+    }
+}
+
 #[pymethods]
 impl PyController {
     /// The scenario's controller; with `python` (an object with `step(t, x, v, F) -> tau`,

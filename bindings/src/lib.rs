@@ -6,6 +6,7 @@ mod callback;
 mod control;
 mod convert;
 mod model;
+mod native;
 
 use pyo3::prelude::*;
 
@@ -36,5 +37,10 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(control::trace_fields, m)?)?;
     m.add_function(wrap_pyfunction!(control::write_trace_csv, m)?)?;
     m.add_function(wrap_pyfunction!(control::time_rust_split, m)?)?;
+    m.add_function(wrap_pyfunction!(native::load_mujoco, m)?)?;
+    m.add_function(wrap_pyfunction!(native::header_version, m)?)?;
+    m.add_function(wrap_pyfunction!(native::profiling_timer_active, m)?)?;
+    m.add_function(wrap_pyfunction!(native::mujoco_run, m)?)?;
+    m.add_function(wrap_pyfunction!(native::mujoco_bare_steps, m)?)?;
     Ok(())
 }

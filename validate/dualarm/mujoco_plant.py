@@ -28,12 +28,21 @@ contact.
     penetration is ``-dist``; a finger without contact reports ``delta = 0`` and counts as a
     separation event.
 
+Two loops run these periods and give the same trace bit for bit (tested): the native loop
+(``loop="native"``, the default; :func:`dualarm._core.mujoco_run`: the whole run in Rust against
+the installed mujoco package's own ``libmujoco``, GIL released, MuJoCo's profiling-timer
+callback ``mjcb_time`` cleared for the run) and this module's Python loop (``loop="python"``,
+the reference). Both split the first RK4 step of a period as :func:`first_substep` does. The
+environment variable ``DUALARM_MUJOCO_LOOP=python`` makes the Python loop the default.
+
 A model is found by the names of :mod:`dualarm.mjcf` (``arm{i}_j{k}``, ``object_x`` ...); a
 missing or mismatched element is a :class:`dualarm.ModelError` that names it.
 """
 
 from __future__ import annotations
 
+import os
+import threading
 import time
 from pathlib import Path
 
@@ -44,15 +53,22 @@ import dualarm
 from dualarm import _core, mjcf
 from dualarm.errors import ModelError, SimulationError
 
-#: The text of the last MuJoCo warning (what MuJoCo would print and log).
-LAST_WARNING: list[str] = []
+#: The text of the last MuJoCo warning of each thread (what MuJoCo would print and log):
+#: MuJoCo calls the handler on the thread that raised the warning.
+_WARNING_TEXT = threading.local()
 
 
 def _on_mujoco_warning(msg: str) -> None:
     """MuJoCo's warning handler while the harness runs: keep the text for the named error
     (:meth:`MujocoPlant.guard` sees the warning counter); nothing is printed, and MuJoCo does
     not write ``MUJOCO_LOG.TXT`` into the user's working folder."""
-    LAST_WARNING[:] = [str(msg).strip()]
+    _WARNING_TEXT.text = str(msg).strip()
+
+
+def _take_warning_text() -> str:
+    text = getattr(_WARNING_TEXT, "text", None)
+    _WARNING_TEXT.text = None
+    return f": {text}" if text else ""
 
 
 if mujoco.get_mju_user_warning() is None:  # a handler of the user's own is left in place
@@ -63,6 +79,74 @@ WARNING_NAMES = sorted(
     (k for k in mujoco.mjtWarning.__members__ if k != "mjNWARNING"),
     key=lambda k: int(mujoco.mjtWarning.__members__[k]),
 )
+
+LOOPS = ("native", "python")
+
+
+def _load_native() -> str | None:
+    """Take the mujoco package's own library for the native loop; the reason when it cannot."""
+    pkg = Path(mujoco.__file__).parent
+    libs = sorted(pkg.glob("libmujoco.so*")) or sorted(pkg.glob("libmujoco*.dylib"))
+    if not libs:
+        return f"{pkg}: no libmujoco shared library in the mujoco package"
+    try:
+        _core.load_mujoco(libs[0])
+    except ImportError as e:
+        return str(e)
+    return None
+
+
+#: Why the native loop cannot run here (None: it can).
+NATIVE_UNAVAILABLE = _load_native()
+
+
+def default_loop() -> str:
+    """``native`` unless ``DUALARM_MUJOCO_LOOP`` says ``python``."""
+    v = os.environ.get("DUALARM_MUJOCO_LOOP", "native").strip() or "native"
+    if v not in LOOPS:
+        raise dualarm.ValidationError(
+            f"DUALARM_MUJOCO_LOOP={v!r}: expected one of {', '.join(LOOPS)}"
+        )
+    return v
+
+
+def first_substep(m: mujoco.MjModel, d: mujoco.MjData) -> None:
+    """``mj_step`` with its forward pass split, for the first RK4 step of a period: the state
+    is the one the period's sensors were evaluated at (the previous period's closing
+    ``mj_forward``), so only the acceleration stage is recomputed for the new controls.
+    ``mj_step`` under RK4 is ``mj_checkPos, mj_checkVel, mj_forward, mj_checkAcc,
+    mj_RungeKutta(4)``; this is the same with ``mj_forwardSkip(mjSTAGE_VEL)``, so the result is
+    the same bit for bit (tested) at one forward pass less per period."""
+    mujoco.mj_checkPos(m, d)
+    mujoco.mj_checkVel(m, d)
+    mujoco.mj_forwardSkip(m, d, mujoco.mjtStage.mjSTAGE_VEL, 0)
+    mujoco.mj_checkAcc(m, d)
+    mujoco.mj_RungeKutta(m, d, 4)
+
+
+def can_split(m: mujoco.MjModel) -> bool:
+    """Whether :func:`first_substep` is ``mj_step`` for this model (RK4, no fwd/inv check)."""
+    return m.opt.integrator == mujoco.mjtIntegrator.mjINT_RK4 and not (
+        m.opt.enableflags & mujoco.mjtEnableBit.mjENBL_FWDINV
+    )
+
+
+def warning_message(index: int, period: int, t: float, lastinfo: int) -> str:
+    """The named stop of a MuJoCo warning (both loops): its name, the control period, the
+    time the physics step started from, MuJoCo's info/DOF and its text."""
+    return (
+        f"MuJoCo warning {WARNING_NAMES[index]} in control period {period} "
+        f"(the physics step from t = {t:.6f} s; info/DOF {lastinfo})" + _take_warning_text()
+    )
+
+
+def error_message(period: int, t: float, text: str) -> str:
+    """The named stop of a MuJoCo error (``mju_error``; both loops)."""
+    return (
+        f"MuJoCo error in control period {period} (the physics step from t = {t:.6f} s): "
+        + text.strip()
+    )
+
 
 _KIND = {
     "joint": mujoco.mjtObj.mjOBJ_JOINT,
@@ -129,6 +213,7 @@ class PadsReader:
         self.sens_adr = [int(m.sensor_adr[sid]) for sid in sens]
         self.sens_site = [int(m.sensor_objid[sid]) for sid in sens]
         self.eq_rows = np.zeros(0, dtype=int)
+        self._fw = np.zeros(3)
 
     def scale_connect(self, m: mujoco.MjModel, factor: float) -> None:
         """Multiply the connects' ``solref`` time constant by ``factor``."""
@@ -138,11 +223,22 @@ class PadsReader:
         """Find the connect rows of the constraint arrays."""
         self.eq_rows = np.nonzero(d.efc_type == mujoco.mjtConstraint.mjCNSTR_EQUALITY)[0]
 
+    def layout(self) -> dict:
+        """The element indices the native loop reads (:func:`dualarm._core.mujoco_run`)."""
+        return {
+            "variant": "pads",
+            "pad_q": [int(x) for x in self.pad_q],
+            "sens_adr": list(self.sens_adr),
+            "sens_site": list(self.sens_site),
+            "eq_rows": [int(x) for x in self.eq_rows],
+        }
+
     def forces(self, m, d, out: np.ndarray) -> None:
         """Pad-to-object force per contact (world, N) from the pads' force sensors."""
+        fw = self._fw
         for i in range(2):
             sd = d.sensordata[self.sens_adr[i] : self.sens_adr[i] + 3]
-            fw = d.site_xmat[self.sens_site[i]].reshape(3, 3) @ sd
+            mujoco.mju_mulMatVec3(fw, d.site_xmat[self.sens_site[i]], sd)
             out[2 * i : 2 * i + 2] = -fw[:2]
 
     def delta(self, m, d) -> np.ndarray:
@@ -169,12 +265,17 @@ class ContactReader:
     def __init__(self, m: mujoco.MjModel, where: str):
         self.finger = [element_id(m, "geom", f"arm{i}_finger", where) for i in (1, 2)]
         self._f6 = np.zeros(6)
+        self._fw = np.zeros(3)
 
     def scale_connect(self, m, factor: float) -> None:
         raise ValueError("connect_scale applies to the pads variant only")
 
     def after_reset(self, d) -> None:
         """Nothing to find."""
+
+    def layout(self) -> dict:
+        """The element indices the native loop reads (:func:`dualarm._core.mujoco_run`)."""
+        return {"variant": "contact", "finger": list(self.finger)}
 
     def contacts(self, d):
         """``(finger index, contact index, contact)`` for each MuJoCo contact of a finger."""
@@ -190,7 +291,8 @@ class ContactReader:
         out[:] = 0.0
         for i, j, con in self.contacts(d):
             mujoco.mj_contactForce(m, d, j, self._f6)
-            fw = con.frame.reshape(3, 3).T @ self._f6[:3]
+            fw = self._fw
+            mujoco.mju_mulMatTVec3(fw, con.frame, self._f6[:3])
             if con.geom2 == self.finger[i]:  # force on the finger: the object gets the opposite
                 fw = -fw
             out[2 * i : 2 * i + 2] += fw[:2]
@@ -252,6 +354,7 @@ class MujocoPlant:
             self.xml = xml if xml is not None else mjcf.build(phys, variant)
             self.m = mujoco.MjModel.from_xml_string(self.xml)
         self.m.opt.timestep = scenario.dt / self.substeps
+        self.split = can_split(self.m)
         self.d = mujoco.MjData(self.m)
         self.n = sum(a.n for a in phys.arms)
         self._bind(phys)
@@ -367,16 +470,19 @@ class MujocoPlant:
         """Call the MuJoCo function ``fn(m, d, *args)``; raise :class:`SimulationError` naming
         any warning it raised."""
         t_before = float(self.d.time)  # MuJoCo may reset the data on a warning
-        fn(self.m, self.d, *args)
+        try:
+            fn(self.m, self.d, *args)
+        except mujoco.FatalError as e:
+            raise SimulationError(error_message(self.steps_done + 1, t_before, str(e))) from None
         if self._wn.tobytes() != self._warnings:
             self._raise_warning(t_before)
 
     def step(self, tau) -> None:
-        """Hold ``tau`` (stacked, N m) over one period (``substeps`` RK4 steps), then evaluate
-        the sensor forces."""
+        """Hold ``tau`` (stacked, N m) over one period (``substeps`` RK4 steps, the first one
+        :func:`first_substep` when :func:`can_split`), then evaluate the sensor forces."""
         self.d.ctrl[self.acts] = tau
-        for _ in range(self.substeps):
-            self.guard(mujoco.mj_step)
+        for k in range(self.substeps):
+            self.guard(first_substep if k == 0 and self.split else mujoco.mj_step)
         self.guard(mujoco.mj_forward)
         self.steps_done += 1
 
@@ -403,12 +509,19 @@ class MujocoPlant:
         before = np.frombuffer(self._warnings, dtype=self._wn.dtype)
         i = int(np.nonzero(self._wn > before)[0][0])
         self._warnings = self._wn.tobytes()
-        text = f": {LAST_WARNING[0]}" if LAST_WARNING else ""
-        LAST_WARNING.clear()
         raise SimulationError(
-            f"MuJoCo warning {WARNING_NAMES[i]} in control period {self.steps_done + 1} "
-            f"(the physics step from t = {t:.6f} s; info/DOF {self.d.warning[i].lastinfo})" + text
+            warning_message(i, self.steps_done + 1, t, int(self.d.warning[i].lastinfo))
         )
+
+    def native_layout(self) -> dict:
+        """What :func:`dualarm._core.mujoco_run` reads and writes: the joints' ``qpos``/``qvel``
+        addresses (arms, then object x, y, theta), the motors, and the variant's elements."""
+        return {
+            "qadr": [int(x) for x in self.qadr],
+            "vadr": [int(x) for x in self.vadr],
+            "acts": [int(x) for x in self.acts],
+            **self.reader.layout(),
+        }
 
 
 def run_mujoco(
@@ -419,17 +532,31 @@ def run_mujoco(
     substeps: int = 1,
     mjcf_file=None,
     connect_scale: float = 1.0,
+    loop: str | None = None,
 ) -> dualarm.Trace:
     """Run ``scenario`` with its Rust controller, or with ``controller`` (yours: a class
     constructed with the scenario, or an instance, with ``step(t, x, v, F) -> tau``;
     :mod:`dualarm.controllers`), on MuJoCo.
 
+    ``loop``: ``"native"`` (the run in Rust, GIL released: threads run in parallel) or
+    ``"python"`` (this module's reference loop); None: :func:`default_loop`. Both give the same
+    trace bit for bit.
+
     Returns the trace with the fields of :func:`dualarm.simulate` (``delta`` from the plant,
     ``residual`` the connect violation in m) plus ``failure``, ``plant`` and ``loop_s`` (thread
     CPU time of the stepping loop alone, s). A run that diverges (the Rust runner's thresholds,
-    checked every 10 periods), hits a MuJoCo warning or gets a controller error stops early
-    with ``failure`` set; the rows recorded so far are kept.
+    checked every 10 periods), hits a MuJoCo warning or error, or gets a controller error stops
+    early with ``failure`` set; the rows recorded so far are kept. A Python exception raised
+    inside the run (Ctrl-C in your controller, a MuJoCo callback of yours) propagates.
     """
+    loop = default_loop() if loop is None else loop
+    if loop not in LOOPS:
+        raise dualarm.ValidationError(f"loop={loop!r}: expected one of {', '.join(LOOPS)}")
+    if loop == "native" and NATIVE_UNAVAILABLE:
+        raise dualarm.SimulationError(
+            f"the native MuJoCo loop cannot run: {NATIVE_UNAVAILABLE} "
+            "(DUALARM_MUJOCO_LOOP=python runs the Python loop)"
+        )
     scenario = dualarm.as_scenario(scenario)
     plant = MujocoPlant(
         scenario,
@@ -443,25 +570,38 @@ def run_mujoco(
 
     ctrl = core_controller(scenario, controller, record=True)
     steps = scenario.steps
-    tau = np.zeros(plant.n)
-    delta_l, resid_l = [], []
-    failure = None
-    rows = 0
     t_loop = time.thread_time()
-    for k in range(steps):
-        delta_l.append(plant.delta())
-        resid_l.append(plant.violation())
-        recorded, failure = plant.period(ctrl, k, tau)
-        rows = k + 1 if recorded else k
-        if failure:
-            break
+    if loop == "native":
+        res = _core.mujoco_run(
+            ctrl, plant.m, plant.d, plant.native_layout(), steps, plant.substeps, plant.split
+        )
+        rows, failure = res["rows"], res["failure"]
+        if res["warning"] is not None:
+            failure = warning_message(*res["warning"])
+        elif res["error"] is not None:
+            failure = error_message(*res["error"])
+        delta, resid = res["delta"], res["residual"]
+    else:
+        tau = np.zeros(plant.n)
+        delta_l, resid_l = [], []
+        failure = None
+        rows = 0
+        for k in range(steps):
+            delta_l.append(plant.delta())
+            resid_l.append(plant.violation())
+            recorded, failure = plant.period(ctrl, k, tau)
+            rows = k + 1 if recorded else k
+            if failure:
+                break
+        delta = np.array(delta_l).reshape(len(delta_l), 2)
+        resid = np.array(resid_l)
     t_loop = time.thread_time() - t_loop
     tr = ctrl.trace()
     rows = min(rows, len(tr["t"]))
     out = {key: (val[:rows] if isinstance(val, np.ndarray) else val) for key, val in tr.items()}
     out.pop("aux", None)
-    out["delta"] = np.array(delta_l[:rows]).reshape(rows, 2)
-    out["residual"] = np.array(resid_l[:rows])
+    out["delta"] = np.ascontiguousarray(delta[:rows]).reshape(rows, 2)
+    out["residual"] = np.ascontiguousarray(resid[:rows])
     out["failure"] = failure
     out["plant"] = f"mujoco-{variant}"
     out["loop_s"] = t_loop

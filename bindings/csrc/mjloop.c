@@ -1,0 +1,275 @@
+/* The MuJoCo side of the native coupled loop (bindings/src/native.rs): the only code that knows
+ * the layout of mjModel / mjData, compiled against the C headers shipped inside the installed
+ * `mujoco` Python package (bindings/build.rs finds them).
+ *
+ * No symbol of libmujoco is linked: dm_load() takes the library the `mujoco` package has
+ * already loaded into the process (dlopen with RTLD_NOLOAD on that file: never a second copy),
+ * resolves the functions used here, and refuses a library whose mj_version() differs from the
+ * headers' mjVERSION_HEADER.
+ *
+ * A MuJoCo error (mju_error) inside a guarded call does not end the process: a thread-local log
+ * handler (MuJoCo's _mjPRIVATE_setTlsLogHandler, the mechanism the mujoco Python bindings use)
+ * copies the message and longjmps back to the guard; only MuJoCo's own C frames lie between
+ * the setjmp and the longjmp. Warnings and other messages go on to the process's global log
+ * handler (the harness's Python warning handler included), as they would without the guard.
+ */
+#include <dlfcn.h>
+#include <setjmp.h>
+#include <stdio.h>
+#include <string.h>
+
+#include <mujoco/mujoco.h>
+
+/* ---------------------------------------------------------------- the library, resolved once */
+
+typedef struct {
+  int (*version)(void);
+  void (*step)(const mjModel*, mjData*);
+  void (*forward)(const mjModel*, mjData*);
+  void (*forward_skip)(const mjModel*, mjData*, int, int);
+  void (*runge_kutta)(const mjModel*, mjData*, int);
+  void (*check_pos)(const mjModel*, mjData*);
+  void (*check_vel)(const mjModel*, mjData*);
+  void (*check_acc)(const mjModel*, mjData*);
+  void (*contact_force)(const mjModel*, const mjData*, int, mjtNum*);
+  void (*mul_mat_vec3)(mjtNum*, const mjtNum*, const mjtNum*);
+  void (*mul_mat_t_vec3)(mjtNum*, const mjtNum*, const mjtNum*);
+  mjfLogHandler (*set_tls_log)(mjfLogHandler);
+  mjfLogHandler (*global_log)(void);
+  mjfTime* cb_time;
+} Api;
+
+static Api api;
+static int api_ready = 0;
+
+int dm_header_version(void) { return mjVERSION_HEADER; }
+
+/* Resolve the functions from the already-loaded library at `path`. Returns 0, or 1 (the
+ * library is not loaded in this process), 2 (a symbol is missing; named in err), 3 (the
+ * library's version differs from the headers'). Called with the GIL held (one caller). */
+int dm_load(const char* path, char* err, int errlen) {
+  if (api_ready) return 0;
+  void* h = dlopen(path, RTLD_NOW | RTLD_NOLOAD);
+  if (!h) {
+    snprintf(err, errlen, "%s: not loaded in this process (import mujoco first)", path);
+    return 1;
+  }
+#define DM_SYM(field, name)                                          \
+  do {                                                               \
+    *(void**)(&api.field) = dlsym(h, name);                          \
+    if (!api.field) {                                                \
+      snprintf(err, errlen, "%s: no symbol %s", path, name);         \
+      return 2;                                                      \
+    }                                                                \
+  } while (0)
+  DM_SYM(version, "mj_version");
+  DM_SYM(step, "mj_step");
+  DM_SYM(forward, "mj_forward");
+  DM_SYM(forward_skip, "mj_forwardSkip");
+  DM_SYM(runge_kutta, "mj_RungeKutta");
+  DM_SYM(check_pos, "mj_checkPos");
+  DM_SYM(check_vel, "mj_checkVel");
+  DM_SYM(check_acc, "mj_checkAcc");
+  DM_SYM(contact_force, "mj_contactForce");
+  DM_SYM(mul_mat_vec3, "mju_mulMatVec3");
+  DM_SYM(mul_mat_t_vec3, "mju_mulMatTVec3");
+  DM_SYM(set_tls_log, "_mjPRIVATE_setTlsLogHandler");
+  DM_SYM(global_log, "_mjPRIVATE_getGlobalLogHandler");
+  DM_SYM(cb_time, "mjcb_time");
+#undef DM_SYM
+  int v = api.version();
+  if (v != mjVERSION_HEADER) {
+    snprintf(err, errlen, "%s: library version %d, but dualarm was built against headers %d",
+             path, v, mjVERSION_HEADER);
+    return 3;
+  }
+  api_ready = 1;
+  return 0;
+}
+
+/* The version of the loaded library (dm_load must have succeeded). */
+int dm_library_version(void) { return api.version(); }
+
+/* The profiling-timer callback mjcb_time (a process global), and a setter. */
+void* dm_get_timer(void) { return (void*)*api.cb_time; }
+void dm_set_timer(void* f) { *api.cb_time = (mjfTime)f; }
+
+/* ------------------------------------------------------------------------- the error guard */
+
+static _Thread_local jmp_buf dm_jmp;
+static _Thread_local char dm_msg[1024];
+
+static void dm_log(const mjLogMessage* msg) {
+  if (msg->level >= mjLOG_ERROR) {
+    snprintf(dm_msg, sizeof dm_msg, "%s", msg->subject);
+    longjmp(dm_jmp, 1);
+  }
+  mjfLogHandler g = api.global_log();
+  if (g) g(msg);
+}
+
+/* ------------------------------------------------------------------------------ the plant */
+
+enum { DM_PADS = 0, DM_CONTACT = 1 };
+enum { DM_MAXJ = 64, DM_MAXEQ = 64 };
+
+/* What the loop reads and writes, found by the Python plant (names resolved there). */
+typedef struct {
+  const mjModel* m;
+  mjData* d;
+  int n;             /* arm joints, both arms */
+  int substeps;      /* RK4 steps per period */
+  int qadr[DM_MAXJ]; /* n + 3: arm joints then object x, y, theta */
+  int vadr[DM_MAXJ];
+  int acts[DM_MAXJ]; /* n */
+  int variant;       /* DM_PADS, DM_CONTACT */
+  int pad_q[2], sens_adr[2], sens_site[2];
+  int neq, eq_rows[DM_MAXEQ];
+  int finger[2];
+} DmPlant;
+
+/* Sizes the Rust side checks before filling a DmPlant. */
+int dm_max_joints(void) { return DM_MAXJ; }
+int dm_max_eq_rows(void) { return DM_MAXEQ; }
+int dm_nu(const mjModel* m) { return m->nu; }
+int dm_nq(const mjModel* m) { return m->nq; }
+int dm_nv(const mjModel* m) { return m->nv; }
+int dm_nsensordata(const mjModel* m) { return m->nsensordata; }
+int dm_nsite(const mjModel* m) { return m->nsite; }
+int dm_ngeom(const mjModel* m) { return m->ngeom; }
+int dm_nwarning(void) { return mjNWARNING; }
+
+/* The measurement at the current state: x = [q, phi], v, the force on the object at each
+ * contact f = [f1x, f1y, f2x, f2y] (world, N), the penetrations delta (m), the largest connect
+ * violation (m) and the time (s). Exactly what the Python plant reads. */
+void dm_read(const DmPlant* p, double* x, double* v, double* f, double* delta, double* resid,
+             double* t) {
+  const mjModel* m = p->m;
+  const mjData* d = p->d;
+  for (int i = 0; i < p->n + 3; i++) {
+    x[i] = d->qpos[p->qadr[i]];
+    v[i] = d->qvel[p->vadr[i]];
+  }
+  *t = d->time;
+  if (p->variant == DM_PADS) {
+    for (int i = 0; i < 2; i++) {
+      mjtNum fw[3];
+      api.mul_mat_vec3(fw, d->site_xmat + 9 * p->sens_site[i], d->sensordata + p->sens_adr[i]);
+      f[2 * i] = -fw[0];
+      f[2 * i + 1] = -fw[1];
+      delta[i] = d->qpos[p->pad_q[i]];
+    }
+    double r = 0.0;
+    for (int k = 0; k < p->neq; k++) {
+      double a = d->efc_pos[p->eq_rows[k]];
+      a = a < 0 ? -a : a;
+      if (a != a) { r = a; break; } /* NaN propagates, as numpy's max does */
+      if (a > r) r = a;
+    }
+    *resid = r;
+  } else {
+    f[0] = f[1] = f[2] = f[3] = 0.0;
+    delta[0] = delta[1] = 0.0;
+    for (int j = 0; j < d->ncon; j++) {
+      const mjContact* con = d->contact + j;
+      for (int i = 0; i < 2; i++) {
+        int g = p->finger[i];
+        if (con->geom[0] != g && con->geom[1] != g) continue;
+        mjtNum f6[6], fw[3];
+        api.contact_force(m, d, j, f6);
+        api.mul_mat_t_vec3(fw, con->frame, f6);
+        if (con->geom[1] == g) {
+          fw[0] = -fw[0];
+          fw[1] = -fw[1];
+        }
+        f[2 * i] += fw[0];
+        f[2 * i + 1] += fw[1];
+        double pen = -con->dist;
+        if (pen > delta[i]) delta[i] = pen;
+      }
+    }
+    *resid = 0.0;
+  }
+}
+
+/* Warning counters of d into out (mjNWARNING ints). */
+void dm_warnings(const DmPlant* p, int* out) {
+  for (int i = 0; i < mjNWARNING; i++) out[i] = p->d->warning[i].number;
+}
+
+/* First warning whose counter rose above before[]; -1 for none. */
+static int dm_new_warning(const mjData* d, const int* before) {
+  for (int i = 0; i < mjNWARNING; i++)
+    if (d->warning[i].number > before[i]) return i;
+  return -1;
+}
+
+/* One guarded MuJoCo stage: 0 = first substep of a period (split mj_step), 1 = mj_step,
+ * 2 = mj_forward. Returns 0, or 1 after a MuJoCo error (message in dm_msg). */
+static int dm_guarded(const DmPlant* p, int what) {
+  mjfLogHandler prev = api.set_tls_log(dm_log);
+  if (setjmp(dm_jmp) != 0) {
+    api.set_tls_log(prev);
+    return 1;
+  }
+  const mjModel* m = p->m;
+  mjData* d = p->d;
+  if (what == 0) {
+    /* mj_step with its forward pass split: positions and velocities are those the sensors
+     * were just evaluated at (the period's closing mj_forward), so only the acceleration
+     * stage is recomputed for the new controls. Bit for bit what mj_step computes (mj_step
+     * = checkPos, checkVel, forward, checkAcc, RungeKutta(4) under RK4; tested). */
+    api.check_pos(m, d);
+    api.check_vel(m, d);
+    api.forward_skip(m, d, mjSTAGE_VEL, 0);
+    api.check_acc(m, d);
+    api.runge_kutta(m, d, 4);
+  } else if (what == 1) {
+    api.step(m, d);
+  } else {
+    api.forward(m, d);
+  }
+  api.set_tls_log(prev);
+  return 0;
+}
+
+/* Whether the split first substep is valid for this model: RK4 and no forward/inverse
+ * comparison (mj_step then does exactly the split's calls). */
+int dm_can_split(const mjModel* m) {
+  return m->opt.integrator == mjINT_RK4 && !(m->opt.enableflags & mjENBL_FWDINV);
+}
+
+/* Hold tau (n, N m) on the motors over one period: `substeps` RK4 steps (the first split when
+ * `split`), then mj_forward (the sensors at the new state with the held torque). Returns 0;
+ * 1 when a MuJoCo warning appeared (its index, the time before the call and its lastinfo in
+ * *warn, *t_before, *info; the loop stops there); 2 after a MuJoCo error (message: dm_error). */
+int dm_period(const DmPlant* p, const double* tau, int split, int* warn, double* t_before,
+              int* info) {
+  mjData* d = p->d;
+  int before[mjNWARNING];
+  for (int i = 0; i < p->n; i++) d->ctrl[p->acts[i]] = tau[i];
+  for (int s = 0; s <= p->substeps; s++) {
+    int what = s == p->substeps ? 2 : (s == 0 && split ? 0 : 1);
+    for (int i = 0; i < mjNWARNING; i++) before[i] = d->warning[i].number;
+    *t_before = d->time;
+    if (dm_guarded(p, what)) return 2;
+    int w = dm_new_warning(d, before);
+    if (w >= 0) {
+      *warn = w;
+      *info = d->warning[w].lastinfo;
+      return 1;
+    }
+  }
+  return 0;
+}
+
+/* The message of the last MuJoCo error on this thread. */
+const char* dm_error(void) { return dm_msg; }
+
+/* mj_step alone, `steps` times, ctrl held (the bench's C bare loop). Returns 0, or 2 after a
+ * MuJoCo error. */
+int dm_bare(const DmPlant* p, long steps) {
+  for (long k = 0; k < steps; k++)
+    if (dm_guarded(p, 1)) return 2;
+  return 0;
+}

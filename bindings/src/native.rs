@@ -1,0 +1,521 @@
+//! The coupled loop in Rust: MuJoCo (the installed `mujoco` package's own library) driven by a
+//! core controller, period by period, with the GIL released.
+//!
+//! Each period does exactly what the Python reference loop (`dualarm.mujoco_plant`) does, in
+//! the same order and with the same MuJoCo calls, so the two traces are equal bit for bit
+//! (tested on every suite scenario and on a diverging one): read `x`, `v`, the sensor forces
+//! `F` on the object (pads: `-site_xmat s` of the pad force sensors, `mju_mulMatVec3`; contact:
+//! `mj_contactForce` rotated by `mju_mulMatTVec3`), the penetrations and the connect
+//! violation; step the controller; every 10 periods the runner's divergence test; hold the
+//! torques over `substeps` RK4 steps (the first with its forward pass split: only the
+//! acceleration stage is recomputed for the new torques), then `mj_forward` for the sensors at
+//! the new state. A MuJoCo warning stops the run (the Python side names it); a MuJoCo error
+//! (`mju_error`) becomes a Python exception, never a process exit (`csrc/mjloop.c`).
+//!
+//! The C side (`csrc/mjloop.c`, compiled against the package's headers) is the only code that
+//! knows the layout of `mjModel`/`mjData`. [`load_mujoco`] takes the library the package
+//! loaded (never a second copy) and checks its version against those headers.
+
+use std::ffi::{c_char, c_int, c_void, CStr, CString};
+
+use dualarm_core::run::{DIVERGED_JOINT_RATE, DIVERGED_POSE_ERROR};
+use numpy::{IntoPyArray, PyArray1, PyArrayMethods};
+use pyo3::exceptions::{PyImportError, PyValueError};
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+
+use crate::control::PyController;
+
+const MAXJ: usize = 64;
+const MAXEQ: usize = 64;
+
+/// `DmPlant` of `csrc/mjloop.c`, field for field.
+#[repr(C)]
+struct DmPlant {
+    m: *mut c_void,
+    d: *mut c_void,
+    n: c_int,
+    substeps: c_int,
+    qadr: [c_int; MAXJ],
+    vadr: [c_int; MAXJ],
+    acts: [c_int; MAXJ],
+    variant: c_int,
+    pad_q: [c_int; 2],
+    sens_adr: [c_int; 2],
+    sens_site: [c_int; 2],
+    neq: c_int,
+    eq_rows: [c_int; MAXEQ],
+    finger: [c_int; 2],
+}
+
+impl DmPlant {
+    /// A plant with no elements bound (every index 0).
+    fn empty(m: *mut c_void, d: *mut c_void, substeps: usize) -> DmPlant {
+        DmPlant {
+            m,
+            d,
+            n: 0,
+            substeps: substeps as c_int,
+            qadr: [0; MAXJ],
+            vadr: [0; MAXJ],
+            acts: [0; MAXJ],
+            variant: 0,
+            pad_q: [0; 2],
+            sens_adr: [0; 2],
+            sens_site: [0; 2],
+            neq: 0,
+            eq_rows: [0; MAXEQ],
+            finger: [0; 2],
+        }
+    }
+}
+
+// SAFETY: the pointers are the caller's mjModel/mjData, kept alive by the Python objects the
+// binding holds for the whole run; the run is the only user of that mjData (documented).
+unsafe impl Send for DmPlant {}
+
+extern "C" {
+    fn dm_header_version() -> c_int;
+    fn dm_load(path: *const c_char, err: *mut c_char, errlen: c_int) -> c_int;
+    fn dm_library_version() -> c_int;
+    fn dm_get_timer() -> *mut c_void;
+    fn dm_set_timer(f: *mut c_void);
+    fn dm_max_joints() -> c_int;
+    fn dm_max_eq_rows() -> c_int;
+    fn dm_nu(m: *const c_void) -> c_int;
+    fn dm_nq(m: *const c_void) -> c_int;
+    fn dm_nv(m: *const c_void) -> c_int;
+    fn dm_nsensordata(m: *const c_void) -> c_int;
+    fn dm_nsite(m: *const c_void) -> c_int;
+    fn dm_ngeom(m: *const c_void) -> c_int;
+    fn dm_can_split(m: *const c_void) -> c_int;
+    fn dm_read(
+        p: *const DmPlant,
+        x: *mut f64,
+        v: *mut f64,
+        f: *mut f64,
+        delta: *mut f64,
+        resid: *mut f64,
+        t: *mut f64,
+    );
+    fn dm_period(
+        p: *const DmPlant,
+        tau: *const f64,
+        split: c_int,
+        warn: *mut c_int,
+        t_before: *mut f64,
+        info: *mut c_int,
+    ) -> c_int;
+    fn dm_error() -> *const c_char;
+    fn dm_bare(p: *const DmPlant, steps: std::ffi::c_long) -> c_int;
+}
+
+static LOADED: std::sync::OnceLock<i32> = std::sync::OnceLock::new();
+
+fn loaded() -> PyResult<()> {
+    if LOADED.get().is_some() {
+        Ok(())
+    } else {
+        Err(PyImportError::new_err(
+            "the native MuJoCo loop is not loaded: call dualarm._core.load_mujoco(path) first",
+        ))
+    }
+}
+
+/// Take the MuJoCo library at `path` (the `mujoco` package's `libmujoco.so.*`, which `import
+/// mujoco` loaded) for the native loop, once per process. Returns its version number (e.g.
+/// 4000001). Raises `ImportError` naming the path and cause when the library is not loaded in
+/// this process, lacks a function, or its `mj_version()` differs from the headers dualarm was
+/// compiled against (`header_version()`).
+#[pyfunction]
+pub fn load_mujoco(path: std::path::PathBuf) -> PyResult<i32> {
+    if let Some(v) = LOADED.get() {
+        return Ok(*v);
+    }
+    let c = CString::new(path.to_string_lossy().as_bytes())
+        .map_err(|_| PyValueError::new_err("library path holds a NUL byte"))?;
+    let mut err = [0 as c_char; 512];
+    // SAFETY: c is NUL-terminated, err is a writable buffer of the length given.
+    let rc = unsafe { dm_load(c.as_ptr(), err.as_mut_ptr(), err.len() as c_int) };
+    if rc != 0 {
+        // SAFETY: dm_load wrote a NUL-terminated message into err.
+        let msg = unsafe { CStr::from_ptr(err.as_ptr()) }
+            .to_string_lossy()
+            .into_owned();
+        return Err(PyImportError::new_err(msg));
+    }
+    // SAFETY: dm_load succeeded, so the version function is resolved.
+    let v = unsafe { dm_library_version() };
+    Ok(*LOADED.get_or_init(|| v))
+}
+
+/// `mjVERSION_HEADER` of the MuJoCo headers this module was compiled against.
+#[pyfunction]
+pub fn header_version() -> i32 {
+    // SAFETY: returns a constant.
+    unsafe { dm_header_version() }
+}
+
+/// Whether MuJoCo's profiling-timer callback `mjcb_time` is set (`import mujoco` installs one
+/// inside the library that `mujoco.get_mjcb_time()` does not report).
+#[pyfunction]
+pub fn profiling_timer_active() -> PyResult<bool> {
+    loaded()?;
+    // SAFETY: the library is resolved; reads one global.
+    Ok(!unsafe { dm_get_timer() }.is_null())
+}
+
+fn ints(layout: &Bound<'_, PyDict>, key: &str) -> PyResult<Vec<c_int>> {
+    match layout.get_item(key)? {
+        Some(v) => v.extract(),
+        None => Err(PyValueError::new_err(format!(
+            "native layout: missing {key:?}"
+        ))),
+    }
+}
+
+fn fill(dst: &mut [c_int], src: &[c_int], what: &str, bound: c_int) -> PyResult<()> {
+    if src.len() > dst.len() {
+        return Err(PyValueError::new_err(format!(
+            "native layout: {what}: {} entries, at most {}",
+            src.len(),
+            dst.len()
+        )));
+    }
+    if let Some(x) = src.iter().find(|&&x| x < 0 || x >= bound) {
+        return Err(PyValueError::new_err(format!(
+            "native layout: {what}: index {x} outside 0..{bound}"
+        )));
+    }
+    dst[..src.len()].copy_from_slice(src);
+    Ok(())
+}
+
+fn address(obj: &Bound<'_, PyAny>, what: &str) -> PyResult<*mut c_void> {
+    let a: usize = obj
+        .getattr("_address")
+        .and_then(|a| a.extract())
+        .map_err(|_| PyValueError::new_err(format!("{what}: not a mujoco.{what} (no _address)")))?;
+    if a == 0 {
+        return Err(PyValueError::new_err(format!("{what}: null address")));
+    }
+    Ok(a as *mut c_void)
+}
+
+/// Build the C plant from the MuJoCo objects and the Python plant's element indices, every
+/// index checked against the model's sizes (a refused call touches nothing).
+fn plant(
+    m: &Bound<'_, PyAny>,
+    d: &Bound<'_, PyAny>,
+    layout: &Bound<'_, PyDict>,
+    substeps: usize,
+) -> PyResult<DmPlant> {
+    let mp = address(m, "MjModel")?;
+    let dp = address(d, "MjData")?;
+    // SAFETY: mp is a live mjModel (held by the caller); these read sizes.
+    let (nq, nv, nu, nsd, nsite, ngeom) = unsafe {
+        (
+            dm_nq(mp),
+            dm_nv(mp),
+            dm_nu(mp),
+            dm_nsensordata(mp),
+            dm_nsite(mp),
+            dm_ngeom(mp),
+        )
+    };
+    // SAFETY: constants.
+    debug_assert_eq!(unsafe { dm_max_joints() } as usize, MAXJ);
+    debug_assert_eq!(unsafe { dm_max_eq_rows() } as usize, MAXEQ);
+    let qadr = ints(layout, "qadr")?;
+    let vadr = ints(layout, "vadr")?;
+    let acts = ints(layout, "acts")?;
+    let n = acts.len();
+    if qadr.len() != n + 3 || vadr.len() != n + 3 {
+        return Err(PyValueError::new_err(format!(
+            "native layout: {} motors need {} joint addresses, got qadr {} vadr {}",
+            n,
+            n + 3,
+            qadr.len(),
+            vadr.len()
+        )));
+    }
+    if substeps == 0 || substeps > 1 << 20 {
+        return Err(PyValueError::new_err(format!(
+            "substeps = {substeps}: must be 1..{}",
+            1 << 20
+        )));
+    }
+    let mut p = DmPlant::empty(mp, dp, substeps);
+    p.n = n as c_int;
+    fill(&mut p.qadr, &qadr, "qadr", nq)?;
+    fill(&mut p.vadr, &vadr, "vadr", nv)?;
+    fill(&mut p.acts, &acts, "acts", nu)?;
+    let variant: String = layout
+        .get_item("variant")?
+        .ok_or_else(|| PyValueError::new_err("native layout: missing \"variant\""))?
+        .extract()?;
+    match variant.as_str() {
+        "pads" => {
+            p.variant = 0;
+            fill(&mut p.pad_q, &ints(layout, "pad_q")?, "pad_q", nq)?;
+            let adr = ints(layout, "sens_adr")?;
+            fill(&mut p.sens_adr, &adr, "sens_adr", (nsd - 2).max(0))?;
+            fill(
+                &mut p.sens_site,
+                &ints(layout, "sens_site")?,
+                "sens_site",
+                nsite,
+            )?;
+            let rows = ints(layout, "eq_rows")?;
+            fill(&mut p.eq_rows, &rows, "eq_rows", i32::MAX)?;
+            p.neq = rows.len() as c_int;
+        }
+        "contact" => {
+            p.variant = 1;
+            fill(&mut p.finger, &ints(layout, "finger")?, "finger", ngeom)?;
+        }
+        other => {
+            return Err(PyValueError::new_err(format!(
+                "native layout: unknown variant {other:?}"
+            )))
+        }
+    }
+    Ok(p)
+}
+
+/// How a native run ended early.
+enum Stop {
+    /// The controller refused the step: the message as the Python loop words it.
+    Controller(String),
+    /// The runner's divergence test.
+    Diverged(f64),
+    /// A MuJoCo warning: index, control period (1-based), time before the call, lastinfo.
+    Warning(i32, usize, f64, i32),
+    /// A MuJoCo error: control period, time before the call, MuJoCo's message.
+    Error(usize, f64, String),
+}
+
+/// Run `steps` control periods of `controller` (a `dualarm._core.Controller`, recording) on
+/// the MuJoCo model `m`/`data` (`mujoco.MjModel`/`MjData`, reset by the caller and evaluated
+/// with `mj_forward`) with the GIL released.
+///
+/// `layout` holds the element indices the Python plant found (`MujocoPlant.native_layout()`):
+/// `qadr`, `vadr` (arm joints, then object x, y, theta), `acts` (motors), `variant` (`"pads"`:
+/// `pad_q`, `sens_adr`, `sens_site`, `eq_rows`; `"contact"`: `finger`). `substeps` RK4 steps
+/// per period; `split` uses the split first substep (the Python loop's, bit for bit);
+/// `clear_timer` clears MuJoCo's profiling-timer callback `mjcb_time` for the run (it only
+/// feeds `data.timer`; restored afterwards). Returns a dict: `rows` (periods the controller
+/// recorded), `delta` (periods x 2, m), `residual` (m), and `failure` (None, or a string for a
+/// controller refusal or divergence), `warning` (None or `(index, period, t, lastinfo)`),
+/// `error` (None or `(period, t, message)`). A Python exception raised inside the run (a
+/// user's controller interrupted, a MuJoCo callback raising) is re-raised.
+///
+/// `data` must not be used by another thread during the run.
+#[pyfunction]
+#[pyo3(signature = (controller, m, data, layout, steps, substeps = 1, split = true, clear_timer = true))]
+pub fn mujoco_run<'py>(
+    py: Python<'py>,
+    controller: &Bound<'py, PyController>,
+    m: &Bound<'py, PyAny>,
+    data: &Bound<'py, PyAny>,
+    layout: &Bound<'py, PyDict>,
+    steps: usize,
+    substeps: usize,
+    split: bool,
+    clear_timer: bool,
+) -> PyResult<Bound<'py, PyDict>> {
+    loaded()?;
+    let p = plant(m, data, layout, substeps)?;
+    let mut ctrl = controller.try_borrow_mut()?;
+    let n = p.n as usize;
+    if ctrl.n_joints() != n {
+        return Err(PyValueError::new_err(format!(
+            "native layout: {n} motors, the controller drives {} joints",
+            ctrl.n_joints()
+        )));
+    }
+    if steps > dualarm_core::model::MAX_STEPS {
+        return Err(PyValueError::new_err(format!(
+            "steps = {steps}: at most {}",
+            dualarm_core::model::MAX_STEPS
+        )));
+    }
+    // SAFETY: p.m is live.
+    let split = split && unsafe { dm_can_split(p.m) } != 0;
+    let c: &mut PyController = &mut ctrl;
+    let (rows, delta, resid, stop) = py.detach(move || run(c, &p, steps, split, clear_timer));
+    if let Some(pending) = ctrl.pending() {
+        crate::callback::reraise(pending)?;
+    }
+    if let Some(Stop::Error(..)) = &stop {
+        if let Some(e) = PyErr::take(py) {
+            return Err(e);
+        }
+    }
+    let out = PyDict::new(py);
+    out.set_item("rows", rows)?;
+    let nd = delta.len() / 2;
+    out.set_item("delta", delta.into_pyarray(py).reshape([nd, 2])?)?;
+    out.set_item("residual", PyArray1::from_vec(py, resid))?;
+    out.set_item("failure", py.None())?;
+    out.set_item("warning", py.None())?;
+    out.set_item("error", py.None())?;
+    match stop {
+        None => {}
+        Some(Stop::Controller(s)) => out.set_item("failure", s)?,
+        Some(Stop::Diverged(t)) => out.set_item("failure", format!("diverged at t = {t:.4} s"))?,
+        Some(Stop::Warning(i, k, t, info)) => out.set_item("warning", (i, k, t, info))?,
+        Some(Stop::Error(k, t, msg)) => out.set_item("error", (k, t, msg))?,
+    }
+    Ok(out)
+}
+
+/// Clears MuJoCo's profiling-timer callback `mjcb_time` (a process global) while at least one
+/// native run that asked for it is going on, and restores it when the last one ends, however
+/// it ends (concurrent runs in threads share one count).
+struct TimerGuard(bool);
+
+static TIMER: std::sync::Mutex<(usize, usize)> = std::sync::Mutex::new((0, 0));
+
+impl TimerGuard {
+    fn new(clear: bool) -> TimerGuard {
+        if clear {
+            let mut g = TIMER.lock().unwrap_or_else(|e| e.into_inner());
+            if g.0 == 0 {
+                // SAFETY: the library is resolved; a process global, read then cleared.
+                g.1 = unsafe { dm_get_timer() } as usize;
+                unsafe { dm_set_timer(std::ptr::null_mut()) };
+            }
+            g.0 += 1;
+        }
+        TimerGuard(clear)
+    }
+}
+
+impl Drop for TimerGuard {
+    fn drop(&mut self) {
+        if self.0 {
+            let mut g = TIMER.lock().unwrap_or_else(|e| e.into_inner());
+            g.0 -= 1;
+            if g.0 == 0 {
+                // SAFETY: restores the value read when the first run started.
+                unsafe { dm_set_timer(g.1 as *mut c_void) }
+            }
+        }
+    }
+}
+
+/// The loop (no Python): returns the rows recorded, delta and residual per period read, and
+/// why it stopped early.
+fn run(
+    c: &mut PyController,
+    p: &DmPlant,
+    steps: usize,
+    split: bool,
+    clear_timer: bool,
+) -> (usize, Vec<f64>, Vec<f64>, Option<Stop>) {
+    let _timer = TimerGuard::new(clear_timer);
+    let n = p.n as usize;
+    let mut x = [0.0; MAXJ + 3];
+    let mut v = [0.0; MAXJ + 3];
+    let mut f = [0.0; 4];
+    let mut dl = [0.0; 2];
+    let mut delta = Vec::with_capacity(2 * steps);
+    let mut resid = Vec::with_capacity(steps);
+    let mut rows = 0;
+    for k in 0..steps {
+        let mut r = 0.0;
+        let mut t = 0.0;
+        // SAFETY: p is a checked plant over live objects; the buffers have the sizes read.
+        unsafe {
+            dm_read(
+                p,
+                x.as_mut_ptr(),
+                v.as_mut_ptr(),
+                f.as_mut_ptr(),
+                dl.as_mut_ptr(),
+                &mut r,
+                &mut t,
+            )
+        };
+        delta.extend_from_slice(&dl);
+        resid.push(r);
+        if let Err(e) = c.step_slices(t, &x[..n + 3], &v[..n + 3], &f) {
+            return (
+                k,
+                delta,
+                resid,
+                Some(Stop::Controller(format!("controller at t = {t:.4} s: {e}"))),
+            );
+        }
+        rows = k + 1;
+        if k % 10 == 0 && diverged(c, &v[..n]) {
+            return (rows, delta, resid, Some(Stop::Diverged(t)));
+        }
+        let (mut w, mut tb, mut info) = (0, 0.0, 0);
+        // SAFETY: tau has n entries; p as above.
+        let rc = unsafe {
+            dm_period(
+                p,
+                c.tau().as_ptr(),
+                split as c_int,
+                &mut w,
+                &mut tb,
+                &mut info,
+            )
+        };
+        match rc {
+            0 => {}
+            1 => return (rows, delta, resid, Some(Stop::Warning(w, k + 1, tb, info))),
+            _ => {
+                // SAFETY: dm_error returns this thread's NUL-terminated message buffer.
+                let msg = unsafe { CStr::from_ptr(dm_error()) }
+                    .to_string_lossy()
+                    .into_owned();
+                return (rows, delta, resid, Some(Stop::Error(k + 1, tb, msg)));
+            }
+        }
+    }
+    (rows, delta, resid, None)
+}
+
+/// The runner's divergence test on the last step: pose error or a joint rate beyond the core's
+/// thresholds (as `dualarm.mujoco_plant.diverged`).
+fn diverged(c: &PyController, qd: &[f64]) -> bool {
+    c.pose_error().iter().any(|x| x.abs() > DIVERGED_POSE_ERROR)
+        || qd.iter().any(|x| x.abs() > DIVERGED_JOINT_RATE)
+}
+
+/// Thread CPU time is measured by the caller; this runs `steps` bare `mj_step` calls of `m`/
+/// `data` (controls as they are) with the GIL released, `mjcb_time` cleared when
+/// `clear_timer`: the C-level floor of any loop that calls `mj_step` (`dualarm bench`).
+#[pyfunction]
+#[pyo3(signature = (m, data, steps, clear_timer = true))]
+pub fn mujoco_bare_steps(
+    py: Python<'_>,
+    m: &Bound<'_, PyAny>,
+    data: &Bound<'_, PyAny>,
+    steps: usize,
+    clear_timer: bool,
+) -> PyResult<()> {
+    loaded()?;
+    let p = DmPlant::empty(address(m, "MjModel")?, address(data, "MjData")?, 1);
+    let rc = py.detach(move || {
+        let _timer = TimerGuard::new(clear_timer);
+        // SAFETY: p is a checked plant over live objects.
+        unsafe { dm_bare(&p, steps as std::ffi::c_long) }
+    });
+    if rc != 0 {
+        if let Some(e) = PyErr::take(py) {
+            return Err(e);
+        }
+        // SAFETY: as in `run`.
+        let msg = unsafe { CStr::from_ptr(dm_error()) }
+            .to_string_lossy()
+            .into_owned();
+        return Err(pyo3::exceptions::PyRuntimeError::new_err(format!(
+            "MuJoCo error: {msg}"
+        )));
+    }
+    Ok(())
+}
