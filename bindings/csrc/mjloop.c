@@ -46,13 +46,23 @@ int dm_header_version(void) { return mjVERSION_HEADER; }
 
 /* Resolve the functions from the already-loaded library at `path`. Returns 0, or 1 (the
  * library is not loaded in this process), 2 (a symbol is missing; named in err), 3 (the
- * library's version differs from the headers'). Called with the GIL held (one caller). */
+ * library's version differs from the headers'), 4 (a second library after a first was
+ * taken). Called with the GIL held (one caller). */
 int dm_load(const char* path, char* err, int errlen) {
-  if (api_ready) return 0;
   void* h = dlopen(path, RTLD_NOW | RTLD_NOLOAD);
   if (!h) {
     snprintf(err, errlen, "%s: not loaded in this process (import mujoco first)", path);
     return 1;
+  }
+  if (api_ready) {
+    /* resolved before: the same library, or a second one, refused */
+    int (*version)(void) = NULL;
+    *(void**)(&version) = dlsym(h, "mj_version");
+    if ((void*)version != (void*)api.version) {
+      snprintf(err, errlen, "%s: another MuJoCo library than the one the native loop uses", path);
+      return 4;
+    }
+    return 0;
   }
 #define DM_SYM(field, name)                                          \
   do {                                                               \
@@ -189,6 +199,14 @@ void dm_read(const DmPlant* p, double* x, double* v, double* f, double* delta, d
       }
     }
     *resid = 0.0;
+  }
+}
+
+/* The state alone: x = [q, phi], v (the open-loop replay). */
+void dm_state(const DmPlant* p, double* x, double* v) {
+  for (int i = 0; i < p->n + 3; i++) {
+    x[i] = p->d->qpos[p->qadr[i]];
+    v[i] = p->d->qvel[p->vadr[i]];
   }
 }
 

@@ -19,7 +19,7 @@
 use std::ffi::{c_char, c_int, c_void, CStr, CString};
 
 use dualarm_core::run::{DIVERGED_JOINT_RATE, DIVERGED_POSE_ERROR};
-use numpy::{IntoPyArray, PyArray1, PyArrayMethods};
+use numpy::{IntoPyArray, PyArray1, PyArrayMethods, PyReadonlyArray2, PyUntypedArrayMethods};
 use pyo3::exceptions::{PyImportError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
@@ -106,6 +106,7 @@ extern "C" {
         t_before: *mut f64,
         info: *mut c_int,
     ) -> c_int;
+    fn dm_state(p: *const DmPlant, x: *mut f64, v: *mut f64);
     fn dm_error() -> *const c_char;
     fn dm_bare(p: *const DmPlant, steps: std::ffi::c_long) -> c_int;
 }
@@ -125,13 +126,10 @@ fn loaded() -> PyResult<()> {
 /// Take the MuJoCo library at `path` (the `mujoco` package's `libmujoco.so.*`, which `import
 /// mujoco` loaded) for the native loop, once per process. Returns its version number (e.g.
 /// 4000001). Raises `ImportError` naming the path and cause when the library is not loaded in
-/// this process, lacks a function, or its `mj_version()` differs from the headers dualarm was
-/// compiled against (`header_version()`).
+/// this process, lacks a function, its `mj_version()` differs from the headers dualarm was
+/// compiled against (`header_version()`), or it is not the library taken before.
 #[pyfunction]
 pub fn load_mujoco(path: std::path::PathBuf) -> PyResult<i32> {
-    if let Some(v) = LOADED.get() {
-        return Ok(*v);
-    }
     let c = CString::new(path.to_string_lossy().as_bytes())
         .map_err(|_| PyValueError::new_err("library path holds a NUL byte"))?;
     let mut err = [0 as c_char; 512];
@@ -293,6 +291,45 @@ enum Stop {
     Warning(i32, usize, f64, i32),
     /// A MuJoCo error: control period, time before the call, MuJoCo's message.
     Error(usize, f64, String),
+    /// Ctrl-C (a signal handler raised) or [`cancel`] while the run was going on.
+    Interrupted,
+}
+
+/// Periods between two looks at Ctrl-C and [`cancel`] (about 5-50 ms of MuJoCo).
+const POLL_PERIODS: usize = 256;
+
+static CANCEL: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+
+/// Ask every native run going on in this process to stop at its next poll (each raises
+/// `KeyboardInterrupt`), or with `False` allow runs again. The harness's thread pool calls it
+/// when Ctrl-C reaches the main thread while runs go on in worker threads.
+#[pyfunction]
+pub fn cancel(on: bool) {
+    CANCEL.store(on, std::sync::atomic::Ordering::SeqCst);
+}
+
+/// Whether the run must stop now: [`cancel`] was called, or (on the main thread) a signal
+/// handler raised; the exception is left pending for the binding to raise.
+fn interrupted() -> bool {
+    if CANCEL.load(std::sync::atomic::Ordering::Relaxed) {
+        return true;
+    }
+    // PyErr_CheckSignals runs the handlers on the main thread only (0 elsewhere).
+    Python::attach(|py| match py.check_signals() {
+        Ok(()) => false,
+        Err(e) => {
+            e.restore(py);
+            true
+        }
+    })
+}
+
+/// The Python exception of an interrupted run: the one a signal handler raised, else
+/// `KeyboardInterrupt` (cancelled).
+fn interruption(py: Python<'_>) -> PyErr {
+    PyErr::take(py).unwrap_or_else(|| {
+        pyo3::exceptions::PyKeyboardInterrupt::new_err("native MuJoCo run cancelled")
+    })
 }
 
 /// Run `steps` control periods of `controller` (a `dualarm._core.Controller`, recording) on
@@ -347,6 +384,9 @@ pub fn mujoco_run<'py>(
     if let Some(pending) = ctrl.pending() {
         crate::callback::reraise(pending)?;
     }
+    if let Some(Stop::Interrupted) = &stop {
+        return Err(interruption(py));
+    }
     if let Some(Stop::Error(..)) = &stop {
         if let Some(e) = PyErr::take(py) {
             return Err(e);
@@ -366,6 +406,7 @@ pub fn mujoco_run<'py>(
         Some(Stop::Diverged(t)) => out.set_item("failure", format!("diverged at t = {t:.4} s"))?,
         Some(Stop::Warning(i, k, t, info)) => out.set_item("warning", (i, k, t, info))?,
         Some(Stop::Error(k, t, msg)) => out.set_item("error", (k, t, msg))?,
+        Some(Stop::Interrupted) => unreachable!("raised above"),
     }
     Ok(out)
 }
@@ -424,6 +465,9 @@ fn run(
     let mut resid = Vec::with_capacity(steps);
     let mut rows = 0;
     for k in 0..steps {
+        if k % POLL_PERIODS == POLL_PERIODS - 1 && interrupted() {
+            return (rows, delta, resid, Some(Stop::Interrupted));
+        }
         let mut r = 0.0;
         let mut t = 0.0;
         // SAFETY: p is a checked plant over live objects; the buffers have the sizes read.
@@ -484,6 +528,99 @@ fn run(
 fn diverged(c: &PyController, qd: &[f64]) -> bool {
     c.pose_error().iter().any(|x| x.abs() > DIVERGED_POSE_ERROR)
         || qd.iter().any(|x| x.abs() > DIVERGED_JOINT_RATE)
+}
+
+/// Play the torque table `tau` (periods x motors, N m) open loop on the MuJoCo model: each
+/// period records `x = [q, phi]` (rad, m) and holds that row over `substeps` RK4 steps (the
+/// first split when `split`), then `mj_forward`, exactly as the Python plant's `step` does
+/// (the L2 open-loop runs). GIL released. Returns a dict: `x` (periods read x (n + 3)),
+/// `warning` (None or `(index, period, t, lastinfo)`), `error` (None or `(period, t, message)`);
+/// a stop keeps the rows read up to and including the period that stopped.
+#[pyfunction]
+#[pyo3(signature = (m, data, layout, tau, substeps = 1, split = true, clear_timer = true))]
+pub fn mujoco_replay<'py>(
+    py: Python<'py>,
+    m: &Bound<'py, PyAny>,
+    data: &Bound<'py, PyAny>,
+    layout: &Bound<'py, PyDict>,
+    tau: PyReadonlyArray2<'py, f64>,
+    substeps: usize,
+    split: bool,
+    clear_timer: bool,
+) -> PyResult<Bound<'py, PyDict>> {
+    loaded()?;
+    let p = plant(m, data, layout, substeps)?;
+    let n = p.n as usize;
+    let shape = tau.shape();
+    if shape[1] != n {
+        return Err(PyValueError::new_err(format!(
+            "tau: {} columns, the layout has {n} motors",
+            shape[1]
+        )));
+    }
+    let table: Vec<f64> = tau.as_array().iter().copied().collect();
+    dualarm_core::error::check_finite("tau", &table)
+        .map_err(|e| crate::convert::core_err(py, e))?;
+    let steps = shape[0];
+    // SAFETY: p.m is live.
+    let split = split && unsafe { dm_can_split(p.m) } != 0;
+    let (xs, stop) = py.detach(move || {
+        let _timer = TimerGuard::new(clear_timer);
+        let mut x = [0.0; MAXJ + 3];
+        let mut v = [0.0; MAXJ + 3];
+        let mut xs = Vec::with_capacity(steps * (n + 3));
+        for k in 0..steps {
+            if k % POLL_PERIODS == POLL_PERIODS - 1 && interrupted() {
+                return (xs, Some(Stop::Interrupted));
+            }
+            // SAFETY: p is a checked plant over live objects; buffers of n + 3.
+            unsafe { dm_state(&p, x.as_mut_ptr(), v.as_mut_ptr()) };
+            xs.extend_from_slice(&x[..n + 3]);
+            let (mut w, mut tb, mut info) = (0, 0.0, 0);
+            // SAFETY: the row has n entries.
+            let rc = unsafe {
+                dm_period(
+                    &p,
+                    table[k * n..].as_ptr(),
+                    split as c_int,
+                    &mut w,
+                    &mut tb,
+                    &mut info,
+                )
+            };
+            match rc {
+                0 => {}
+                1 => return (xs, Some(Stop::Warning(w, k + 1, tb, info))),
+                _ => {
+                    // SAFETY: this thread's message buffer.
+                    let msg = unsafe { CStr::from_ptr(dm_error()) }
+                        .to_string_lossy()
+                        .into_owned();
+                    return (xs, Some(Stop::Error(k + 1, tb, msg)));
+                }
+            }
+        }
+        (xs, None)
+    });
+    if let Some(Stop::Interrupted) = &stop {
+        return Err(interruption(py));
+    }
+    if let Some(Stop::Error(..)) = &stop {
+        if let Some(e) = PyErr::take(py) {
+            return Err(e);
+        }
+    }
+    let out = PyDict::new(py);
+    let rows = xs.len() / (n + 3);
+    out.set_item("x", xs.into_pyarray(py).reshape([rows, n + 3])?)?;
+    out.set_item("warning", py.None())?;
+    out.set_item("error", py.None())?;
+    match stop {
+        Some(Stop::Warning(i, k, t, info)) => out.set_item("warning", (i, k, t, info))?,
+        Some(Stop::Error(k, t, msg)) => out.set_item("error", (k, t, msg))?,
+        _ => {}
+    }
+    Ok(out)
 }
 
 /// Thread CPU time is measured by the caller; this runs `steps` bare `mj_step` calls of `m`/

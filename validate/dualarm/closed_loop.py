@@ -11,7 +11,7 @@ real contact, not a numerical floor.
 from __future__ import annotations
 
 import dualarm
-from dualarm import localize
+from dualarm import localize, parallel
 from dualarm.checks import Check
 from dualarm.floor import Signal, completed_check, floor_checks, max_diff
 from dualarm.mujoco_plant import READERS, run_mujoco
@@ -28,6 +28,26 @@ def signals(v_i_from: float) -> list[Signal]:
     ]
 
 
+def mujoco_jobs(
+    scenario, variant: str, reference: dict, model=None, mjcf_file=None, controller=None
+) -> dict:
+    """The MuJoCo runs L3 compares, not yet run: ``mujoco``, ``mujoco_half`` and (pads)
+    ``mujoco_stiff``, each a call without arguments (for :func:`dualarm.parallel.run_all`)."""
+    s = dualarm.as_scenario(scenario)
+    sub = int(reference["substeps"])
+    kw = {"model": model, "mjcf_file": mjcf_file, "controller": controller}
+    jobs = {
+        "mujoco": lambda: run_mujoco(s, variant, substeps=sub, **kw),
+        "mujoco_half": lambda: run_mujoco(s, variant, substeps=2 * sub, **kw),
+    }
+    if READERS[variant].connect:
+        factor = float(reference["connect_factor"])
+        jobs["mujoco_stiff"] = lambda: run_mujoco(
+            s, variant, substeps=2 * sub, connect_scale=factor, **kw
+        )
+    return jobs
+
+
 def runs(
     scenario,
     variant: str,
@@ -41,26 +61,24 @@ def runs(
     """The traces L3 compares: ``rust, rust_half, mujoco, mujoco_half`` and (pads)
     ``mujoco_stiff``. ``reference`` holds ``substeps`` and ``connect_factor``; ``rust`` and
     ``rust_half`` may be given (the Rust runs do not depend on the variant). ``controller``:
-    a user's controller class (:mod:`dualarm.controllers`) instead of the scenario's."""
+    a user's controller class (:mod:`dualarm.controllers`) instead of the scenario's. The MuJoCo
+    runs go on in parallel threads (:mod:`dualarm.parallel`)."""
     s = dualarm.as_scenario(scenario)
-    sub = int(reference["substeps"])
-    kw = {"model": model, "mjcf_file": mjcf_file, "controller": controller}
-    out = {
+    jobs = mujoco_jobs(s, variant, reference, model, mjcf_file, controller)
+    done = dict(zip(jobs, parallel.run_all(list(jobs.values())), strict=True))
+    return assemble(s, done, rust, rust_half, controller)
+
+
+def assemble(s, done: dict, rust=None, rust_half=None, controller=None) -> dict:
+    """The :func:`runs` dict from finished MuJoCo runs ``done`` (names of
+    :func:`mujoco_jobs`) and the Rust runs (run here when not given)."""
+    return {
         "rust": rust if rust is not None else dualarm.simulate(s, controller=controller),
         "rust_half": rust_half if rust_half is not None else rust_half_run(s, controller),
-        "mujoco": run_mujoco(s, variant, substeps=sub, **kw),
-        "mujoco_half": run_mujoco(s, variant, substeps=2 * sub, **kw),
-        "mujoco_stiff": None,
+        "mujoco": done["mujoco"],
+        "mujoco_half": done["mujoco_half"],
+        "mujoco_stiff": done.get("mujoco_stiff"),
     }
-    if READERS[variant].connect:
-        out["mujoco_stiff"] = run_mujoco(
-            s,
-            variant,
-            substeps=2 * sub,
-            connect_scale=float(reference["connect_factor"]),
-            **kw,
-        )
-    return out
 
 
 def rust_half_run(s, controller=None) -> dict:

@@ -110,6 +110,20 @@ def default_loop() -> str:
     return v
 
 
+def _resolve_loop(loop: str | None) -> str:
+    """``loop`` checked (None: :func:`default_loop`); a named error when the native loop is
+    asked for and cannot run here."""
+    loop = default_loop() if loop is None else loop
+    if loop not in LOOPS:
+        raise dualarm.ValidationError(f"loop={loop!r}: expected one of {', '.join(LOOPS)}")
+    if loop == "native" and NATIVE_UNAVAILABLE:
+        raise dualarm.SimulationError(
+            f"the native MuJoCo loop cannot run: {NATIVE_UNAVAILABLE} "
+            "(DUALARM_MUJOCO_LOOP=python runs the Python loop)"
+        )
+    return loop
+
+
 def first_substep(m: mujoco.MjModel, d: mujoco.MjData) -> None:
     """``mj_step`` with its forward pass split, for the first RK4 step of a period: the state
     is the one the period's sensors were evaluated at (the previous period's closing
@@ -486,6 +500,33 @@ class MujocoPlant:
         self.guard(mujoco.mj_forward)
         self.steps_done += 1
 
+    def replay(self, tau, loop: str | None = None) -> tuple[np.ndarray, str | None]:
+        """Play the torque table ``tau`` (periods x joints, N m) open loop from the current
+        state: each period records ``x = [q, phi]`` and then :meth:`step` s that row. Returns
+        the rows read (up to and including a period that stopped) and why it stopped (a named
+        MuJoCo warning or error; None when every period ran). ``loop`` as in
+        :func:`run_mujoco`; both loops give the same rows bit for bit."""
+        tau = np.ascontiguousarray(tau, dtype=float)
+        if _resolve_loop(loop) == "native":
+            res = _core.mujoco_replay(
+                self.m, self.d, self.native_layout(), tau, self.substeps, self.split
+            )
+            failure = None
+            if res["warning"] is not None:
+                failure = warning_message(*res["warning"])
+            elif res["error"] is not None:
+                failure = error_message(*res["error"])
+            self.steps_done += len(res["x"]) - (failure is not None)
+            return res["x"], failure
+        xs = np.zeros((len(tau), self.n + 3))
+        for k in range(len(tau)):
+            xs[k] = self.x()
+            try:
+                self.step(tau[k])
+            except SimulationError as e:
+                return xs[: k + 1], str(e)
+        return xs, None
+
     def period(self, ctrl, k: int, tau: np.ndarray) -> tuple[bool, str | None]:
         """Control period ``k`` of the harness's loop: ``ctrl`` (a :class:`dualarm.Controller`)
         on the current state and sensors, torques into ``tau``; every 10 periods the Rust
@@ -549,14 +590,7 @@ def run_mujoco(
     early with ``failure`` set; the rows recorded so far are kept. A Python exception raised
     inside the run (Ctrl-C in your controller, a MuJoCo callback of yours) propagates.
     """
-    loop = default_loop() if loop is None else loop
-    if loop not in LOOPS:
-        raise dualarm.ValidationError(f"loop={loop!r}: expected one of {', '.join(LOOPS)}")
-    if loop == "native" and NATIVE_UNAVAILABLE:
-        raise dualarm.SimulationError(
-            f"the native MuJoCo loop cannot run: {NATIVE_UNAVAILABLE} "
-            "(DUALARM_MUJOCO_LOOP=python runs the Python loop)"
-        )
+    loop = _resolve_loop(loop)
     scenario = dualarm.as_scenario(scenario)
     plant = MujocoPlant(
         scenario,

@@ -20,9 +20,8 @@ import mujoco
 import numpy as np
 
 import dualarm
-from dualarm import localize
+from dualarm import localize, parallel
 from dualarm.checks import Check
-from dualarm.errors import SimulationError
 from dualarm.floor import Signal, completed_check, floor_checks
 from dualarm.mujoco_plant import MujocoPlant
 
@@ -40,6 +39,11 @@ def torque_profile(t: float, n: int, hold: np.ndarray | None = None) -> np.ndarr
     k = np.arange(n)
     tau = 0.1 * np.sin(2 * np.pi * (0.7 + 0.3 * k) * t + k)
     return tau if hold is None else tau + hold
+
+
+def torque_table(steps: int, dt: float, n: int, hold=None) -> np.ndarray:
+    """:func:`torque_profile` at ``t = k dt`` for ``k < steps``: one row per period (N m)."""
+    return np.array([torque_profile(k * dt, n, hold) for k in range(steps)]).reshape(steps, n)
 
 
 def jacobian_transpose_times(model, q, f) -> np.ndarray:
@@ -63,21 +67,14 @@ def _mujoco_free(s, steps: int, substeps: int, model, mjcf_file) -> dict:
     d.qvel[:] = 0.0
     plant.guard(mujoco.mj_forward)
     n = plant.n
-    q = np.zeros((steps, n))
-    fail = None
-    for k in range(steps):
-        q[k] = d.qpos[plant.qadr[:n]]
-        try:
-            plant.step(torque_profile(k * s.dt, n))
-        except SimulationError as e:
-            fail, q = str(e), q[: k + 1]
-            break
+    x, fail = plant.replay(torque_table(steps, s.dt, n))
+    q = np.ascontiguousarray(x[:, :n])
     return {"t": np.arange(len(q)) * s.dt, "q": q, "failure": fail}
 
 
 def _rust_free(s, steps: int, q0: np.ndarray, substeps: int) -> dict:
     n = len(q0)
-    tau = np.array([torque_profile(k * s.dt, n) for k in range(steps)])
+    tau = torque_table(steps, s.dt, n)
     q = np.zeros((steps, n))
     o = 0
     for arm in s.model.arms:
@@ -92,13 +89,18 @@ def free_arm_runs(s, duration: float, reference: dict, model=None, mjcf_file=Non
     """Traces of the free-arms comparison (keys as :func:`dualarm.floor.floor_of` needs)."""
     steps = int(round(duration / s.dt))
     sub = int(reference["substeps"])
-    mj = _mujoco_free(s, steps, sub, model, mjcf_file)
+    mj, mj_half = parallel.run_all(
+        [
+            lambda: _mujoco_free(s, steps, sub, model, mjcf_file),
+            lambda: _mujoco_free(s, steps, 2 * sub, model, mjcf_file),
+        ]
+    )
     q0 = mj["q"][0]
     return {
         "rust": _rust_free(s, steps, q0, 1),
         "rust_half": _rust_free(s, steps, q0, 2),
         "mujoco": mj,
-        "mujoco_half": _mujoco_free(s, steps, 2 * sub, model, mjcf_file),
+        "mujoco_half": mj_half,
     }
 
 
@@ -134,15 +136,20 @@ def chain_runs(s, duration: float, reference: dict, model=None, mjcf_file=None) 
         p = MujocoPlant(
             s, "pads", model=model, substeps=substeps, mjcf_file=mjcf_file, connect_scale=scale
         )
-        return _chain(p.step, p.x, steps, s.dt, n, hold)
+        x, fail = p.replay(torque_table(steps, s.dt, n, hold))
+        t = np.arange(len(x)) * s.dt
+        q, phi = np.ascontiguousarray(x[:, :n]), np.ascontiguousarray(x[:, n : n + 3])
+        return {"t": t, "q": q, "phi": phi, "failure": fail}
 
+    factor = float(reference["connect_factor"])
+    mj_runs = parallel.run_all([lambda: mj(sub), lambda: mj(2 * sub), lambda: mj(2 * sub, factor)])
     return {
         "rerun": lambda plant_model: rust(s.substeps, plant_model),
         "rust": rust(s.substeps),
         "rust_half": rust(2 * s.substeps),
-        "mujoco": mj(sub),
-        "mujoco_half": mj(2 * sub),
-        "mujoco_stiff": mj(2 * sub, float(reference["connect_factor"])),
+        "mujoco": mj_runs[0],
+        "mujoco_half": mj_runs[1],
+        "mujoco_stiff": mj_runs[2],
     }
 
 

@@ -25,7 +25,7 @@ import mujoco
 import numpy as np
 
 import dualarm
-from dualarm import claims, closed_loop, open_loop
+from dualarm import claims, closed_loop, open_loop, parallel
 from dualarm.checks import (
     Check,
     load_tolerances,
@@ -187,16 +187,25 @@ def scenario_checks(
     twin_rust = None if user else dualarm.simulate(twin)
     checks += claims.l4_checks(s.name, "rust", rust, twin_rust, l4, scale, null_claims=not user)
     rust_half = closed_loop.rust_half_run(s, controller) if variants else None
+    # every MuJoCo run of the scenario at once, in parallel threads (dualarm.parallel)
+    jobs: dict[tuple[str, str], object] = {}
     for v in variants:
-        say(f"[run] {s.name}: MuJoCo {v}")
-        runs = closed_loop.runs(s, v, ref, rust=rust, rust_half=rust_half, **kw, **ckw)
+        for key, fn in closed_loop.mujoco_jobs(s, v, ref, **kw, **ckw).items():
+            jobs[(v, key)] = fn
+        if bool(tol["L3"][v].get("gate", True)) and not user:
+            jobs[(v, "twin")] = lambda v=v: run_mujoco(twin, v, substeps=ref["substeps"], **kw)
+    if variants:
+        say(f"[run] {s.name}: MuJoCo {', '.join(variants)} ({len(jobs)} runs)")
+    done = dict(zip(jobs, parallel.run_all(list(jobs.values())), strict=True))
+    for v in variants:
+        mine = {key: tr for (vv, key), tr in done.items() if vv == v}
+        runs = closed_loop.assemble(s, mine, rust, rust_half, controller)
         mj = runs["mujoco"]
         traces[f"{s.name}_mujoco-{v}"] = mj
         checks += closed_loop.l3_checks(s, v, runs, tol["L3"], scale, **ckw)
         gate = bool(tol["L3"][v].get("gate", True))
-        mj_nn = run_mujoco(twin, v, substeps=ref["substeps"], **kw) if gate and not user else None
         checks += claims.l4_checks(
-            s.name, f"mujoco-{v}", mj, mj_nn, l4, scale, gate=gate, null_claims=not user
+            s.name, f"mujoco-{v}", mj, mine.get("twin"), l4, scale, gate=gate, null_claims=not user
         )
     return checks, traces
 

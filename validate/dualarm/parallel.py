@@ -1,0 +1,91 @@
+"""Independent MuJoCo runs in threads of one process.
+
+The native loop (:func:`dualarm._core.mujoco_run`) releases the GIL, so runs that share
+nothing (each its own ``MjData``) go on in parallel threads: the suite's reruns of a scenario,
+the L2 open-loop plays and the samples of ``dualarm sweep --threads``. Results do not depend on
+the number of threads: each run is the same deterministic computation whichever thread does it
+(tested).
+
+The number of threads is ``DUALARM_THREADS`` if set, else the CPUs this process may use. Inside
+a sample that already runs in a thread of its own (:func:`serial`), the work stays in that
+thread (no nested pools). Ctrl-C in the main thread cancels the runs going on in the others
+(:func:`dualarm._core.cancel`): they stop at their next poll and the interrupt propagates.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import contextlib
+import os
+import threading
+
+from dualarm import _core
+
+_LOCAL = threading.local()
+
+
+def available_cpus() -> int:
+    """CPUs this process may run on."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):
+        return max(1, os.cpu_count() or 1)
+
+
+def threads() -> int:
+    """Threads :func:`run_all` may use here: 1 inside :func:`serial`, else ``DUALARM_THREADS``
+    (an integer >= 1) or :func:`available_cpus`."""
+    if getattr(_LOCAL, "serial", False):
+        return 1
+    v = os.environ.get("DUALARM_THREADS", "").strip()
+    if v:
+        try:
+            n = int(v)
+        except ValueError:
+            n = 0
+        if n < 1:
+            from dualarm.errors import ValidationError
+
+            raise ValidationError(f"DUALARM_THREADS={v!r}: expected an integer >= 1")
+        return n
+    return available_cpus()
+
+
+@contextlib.contextmanager
+def serial():
+    """Within the block, :func:`run_all` in this thread runs its calls one after another."""
+    old = getattr(_LOCAL, "serial", False)
+    _LOCAL.serial = True
+    try:
+        yield
+    finally:
+        _LOCAL.serial = old
+
+
+def _in_serial(fn):
+    with serial():
+        return fn()
+
+
+def run_all(fns: list, workers: int | None = None) -> list:
+    """Call every ``fn()`` of ``fns``, in up to ``workers`` threads (default :func:`threads`),
+    and return their results in the order given. The first exception (in that order) is
+    raised once every call has ended; Ctrl-C cancels the native runs still going on."""
+    fns = list(fns)
+    n = threads() if workers is None else max(1, int(workers))
+    if n <= 1 or len(fns) <= 1:
+        return [fn() for fn in fns]
+    with cf.ThreadPoolExecutor(max_workers=min(n, len(fns)), thread_name_prefix="dualarm") as ex:
+        futs = [ex.submit(_in_serial, fn) for fn in fns]
+        try:
+            cf.wait(futs)
+        except BaseException:
+            for f in futs:
+                f.cancel()
+            _core.cancel(True)
+            try:
+                cf.wait(futs)
+            finally:
+                _core.cancel(False)
+            raise
+        return [f.result() for f in futs]
