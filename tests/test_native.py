@@ -24,7 +24,8 @@ FACTOR = float(load_tolerances()["reference"]["connect_factor"])
 
 
 def _pd():
-    spec = importlib.util.spec_from_file_location("pd_controller", ROOT / "examples/pd_controller.py")
+    path = ROOT / "examples" / "pd_controller.py"
+    spec = importlib.util.spec_from_file_location("pd_controller", path)
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     return mod.PDInternalForce
