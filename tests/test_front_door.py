@@ -352,7 +352,8 @@ def test_bench_reports_every_figure_and_keeps_its_keys(tmp_path):
         "coupled_over_c_bare",
     ):
         assert res[key] > 0, key
-    assert res["threads2_speedup"] is None and isinstance(res["profiling_timer_active"], bool)
+    assert res["threads2_speedup"] > 0 and isinstance(res["profiling_timer_active"], bool)
+    assert res["c_bare_timer_step_us"] > 0 and res["coupled_python_step_us"] > 0
     bench.write_json(res, tmp_path / "b.json")
     assert json.loads((tmp_path / "b.json").read_text())["c_bare_step_us"] > 0
 

@@ -79,6 +79,19 @@ def test_native_loop_is_the_python_loop_bit_for_bit(name, variant, sub, scale):
     assert len(nat["t"]) > 100
 
 
+@pytest.mark.parametrize(
+    "name, variant", [("paper_impedance.json", "pads"), ("paper_rac.json", "contact")]
+)
+def test_the_split_first_substep_is_mj_step_bit_for_bit(name, variant, monkeypatch):
+    """Both loops split each period's first RK4 step (``first_substep``); with plain
+    ``mj_step`` instead the trace is the same to the bit."""
+    s = dualarm.load_scenario(MODELS / name)
+    split = mp.run_mujoco(s, variant, substeps=2, loop="python")
+    monkeypatch.setattr(mp, "can_split", lambda m: False)
+    plain = mp.run_mujoco(s, variant, substeps=2, loop="python")
+    assert_same_trace(split, plain)
+
+
 def test_a_diverging_run_stops_at_the_same_row_with_the_same_words(tmp_path):
     s = dualarm.load_scenario(_literal(tmp_path))
     py = mp.run_mujoco(s, "pads", loop="python")

@@ -46,6 +46,19 @@ def test_same_seed_same_results_for_any_jobs(serial):
     assert _values(other)[0][1] != _values(serial)[0][1]
 
 
+def test_threads_of_one_process_give_the_same_results(serial):
+    """Samples in two threads (the native loop releases the GIL), the Python reference loop,
+    and both at once: every sample's checks are the serial run's, value for value."""
+    threaded = sweep.run(BASE, samples=4, seed=7, threads=2)
+    assert threaded["threads"] == 2
+    assert _values(threaded) == _values(serial)
+
+
+def test_the_python_loop_gives_the_same_results(serial, monkeypatch):
+    monkeypatch.setenv("DUALARM_MUJOCO_LOOP", "python")
+    assert _values(sweep.run(BASE, samples=2, seed=7, jobs=1)) == _values(serial)[:2]
+
+
 def test_dask_local_cluster_equals_local_pool(serial):
     distributed = pytest.importorskip("distributed")
     with distributed.LocalCluster(

@@ -235,11 +235,13 @@ static int dm_guarded(const DmPlant* p, int what) {
   if (what == 0) {
     /* mj_step with its forward pass split: positions and velocities are those the sensors
      * were just evaluated at (the period's closing mj_forward), so only the acceleration
-     * stage is recomputed for the new controls. Bit for bit what mj_step computes (mj_step
-     * = checkPos, checkVel, forward, checkAcc, RungeKutta(4) under RK4; tested). */
+     * stage is recomputed for the new controls, without the sensors (the RK4 stages skip
+     * them too, and the period's closing mj_forward evaluates them again before anything
+     * reads them). The state and the sensors read are bit for bit mj_step's (mj_step =
+     * checkPos, checkVel, forward, checkAcc, RungeKutta(4) under RK4; tested). */
     api.check_pos(m, d);
     api.check_vel(m, d);
-    api.forward_skip(m, d, mjSTAGE_VEL, 0);
+    api.forward_skip(m, d, mjSTAGE_VEL, 1);
     api.check_acc(m, d);
     api.runge_kutta(m, d, 4);
   } else if (what == 1) {

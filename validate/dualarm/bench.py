@@ -3,27 +3,36 @@
 On the paper RAC scenario (pads variant, RK4, one physics step per 1 ms period, the same
 model and flags for every MuJoCo figure):
 
-- ``mujoco_step_us``: a bare MuJoCo loop from Python, ``ctrl`` set and ``mj_step`` only;
-- ``c_bare_step_us``: the same steps in a C loop (MuJoCo's own ``rollout``, one thread,
-  controls given): the floor of any loop that calls ``mj_step``;
+- ``mujoco_step_us``: a bare MuJoCo loop from Python, ``ctrl`` set and ``mj_step`` only, with
+  MuJoCo's profiling-timer callback as ``import mujoco`` leaves it;
+- ``c_bare_step_us``: the same steps in a C loop (Rust calling ``mj_step`` of the same
+  library on the same model, :func:`dualarm._core.mujoco_bare_steps`) with the profiling timer
+  cleared, as the native loop runs: the floor of any loop that calls ``mj_step``;
+  ``c_bare_timer_step_us``: the same with the timer left on (its cost is the difference);
 - ``coupled_step_us``: the harness's own loop (:func:`dualarm.mujoco_plant.run_mujoco`, the
-  real code path: Rust controller through PyO3, lagged sensor, recording), loop time only;
+  native loop: Rust controller, lagged sensor, recording), loop time only;
+  ``coupled_python_step_us``: the same run through the Python reference loop;
+- ``threads2_speedup``: throughput of two coupled runs in two threads (one process, GIL
+  released) over one run at a time, wall time;
 - ``rust_plant_step_us``: the Rust closed chain alone (RK4 period + contact forces), replaying
   the run's torques; ``rust_loop_step_us`` the full Rust loop of ``simulate``;
 - ``controller_step_us``: one controller step for both arms (Rust, replaying measurements);
 - ``suite_wall_s`` and ``suite_peak_mb``: ``dualarm validate --suite paper`` (both controllers,
-  both variants, reports with plots) in a child process, wall time and peak RSS.
+  both variants, the converged reference, reports with plots) in a child process, wall time and
+  peak RSS;
+- with ``--sweep N``: ``sweep_speedup``, a sweep of ``N`` samples of each controller (every
+  level, the same physics substeps) through the native loop in two threads of one process
+  against the same samples through the Python loop in one process
+  (``sweep_speedup_vs_processes``: against the Python loop in two worker processes), with
+  ``sweep_same_results`` whether every sample's checks came out identical.
 
 The loop figures are thread CPU time (``time.thread_time``: another process on the shared
 machine does not count), each the median of ``--repeats`` (default 7) runs of the variants
-interleaved in one process, with their ratios from the same run. ``profiling_timer_active``
-is whether ``mujoco.get_mjcb_time()`` reports a timer callback (``mjcb_time``; a callback set
-inside the library without the Python API would not show; the C loop runs in this same
-process, so it pays whatever the Python loop pays). ``threads2_speedup`` is
-null: the coupled loop runs in Python and holds the GIL, so two threads cannot run it in
-parallel (a native loop that releases it is the open issue). Targets (ratios in one run):
-coupled <= 1.10 x bare MuJoCo; Rust plant >= 5 x faster than the MuJoCo step; controller step
-<= 1 us; suite <= 15 s and <= 500 MB.
+interleaved in one process, with their ratios from the same run; the thread and sweep figures
+are wall time (parallelism is what they measure), medians of the same repeats.
+``profiling_timer_active`` says whether MuJoCo's profiling-timer callback ``mjcb_time`` was set
+(``import mujoco`` sets one inside the library, which ``mujoco.get_mjcb_time()`` does not
+report; the native loop clears it for its runs and restores it).
 """
 
 from __future__ import annotations
@@ -36,6 +45,7 @@ import statistics
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -43,15 +53,17 @@ import mujoco
 import numpy as np
 
 import dualarm
-from dualarm import mjcf
+from dualarm import _core, mjcf
 from dualarm.mujoco_plant import run_mujoco
 from dualarm.paths import MODELS
 
 TARGETS = {
-    "coupled_over_mujoco": ("<=", 1.10),
+    "coupled_over_c_bare": ("<=", 1.20),
+    "threads2_speedup": (">=", 1.8),
+    "sweep_speedup": (">=", 2.0),
     "mujoco_over_rust_plant": (">=", 5.0),
     "controller_step_us": ("<=", 1.0),
-    "suite_wall_s": ("<=", 15.0),
+    "suite_wall_s": ("<=", 6.0),
     "suite_peak_mb": ("<=", 500.0),
 }
 
@@ -75,19 +87,80 @@ def bare_mujoco_step_s(scenario, steps: int) -> float:
     return (time.thread_time() - t0) / steps
 
 
-def c_bare_step_s(scenario, steps: int) -> float:
-    """Thread CPU seconds per ``mj_step`` of the same model in a C loop: MuJoCo's ``rollout``
-    on one thread (the calling one), zero controls, state and sensors recorded."""
-    from mujoco import rollout
-
+def c_bare_step_s(scenario, steps: int, clear_timer: bool = True) -> float:
+    """Thread CPU seconds per ``mj_step`` of the same model in a C loop (Rust calling the
+    mujoco package's library; zero controls), the profiling timer cleared or not."""
     m, d = _pads_model(scenario)
-    spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
-    state = np.zeros(mujoco.mj_stateSize(m, spec))
-    mujoco.mj_getState(m, d, state, spec)
-    control = np.zeros((1, steps, m.nu))
     t0 = time.thread_time()
-    rollout.rollout(m, d, state[None, :], control)
+    _core.mujoco_bare_steps(m, d, steps, clear_timer)
     return (time.thread_time() - t0) / steps
+
+
+def threads2_speedup(scenario) -> float:
+    """Wall-time throughput of two coupled native runs in two threads over one run alone."""
+    t0 = time.perf_counter()
+    run_mujoco(scenario, "pads", loop="native")
+    one = time.perf_counter() - t0
+    ths = [
+        threading.Thread(target=run_mujoco, args=(scenario, "pads"), kwargs={"loop": "native"})
+        for _ in range(2)
+    ]
+    t0 = time.perf_counter()
+    for t in ths:
+        t.start()
+    for t in ths:
+        t.join()
+    two = time.perf_counter() - t0
+    return 2.0 * one / two
+
+
+def _sweep_once(samples: int, loop: str, threads: int, jobs: int) -> tuple[float, list]:
+    """Wall seconds of a sweep of ``samples`` samples of each shipped controller scenario,
+    and the per-sample results (checks) to compare."""
+    from dualarm import sweep
+
+    old = os.environ.get("DUALARM_MUJOCO_LOOP")
+    os.environ["DUALARM_MUJOCO_LOOP"] = loop
+    try:
+        t0 = time.perf_counter()
+        results = []
+        for i, name in enumerate(("paper_rac.json", "paper_impedance.json")):
+            doc = sweep.run(MODELS / name, samples, seed=1 + i, jobs=jobs, threads=threads)
+            results += [
+                (r["index"], [(c["name"], c["value"]) for c in r["checks"]], r["failure"])
+                for r in doc["results"]
+            ]
+        return time.perf_counter() - t0, results
+    finally:
+        if old is None:
+            os.environ.pop("DUALARM_MUJOCO_LOOP", None)
+        else:
+            os.environ["DUALARM_MUJOCO_LOOP"] = old
+
+
+def sweep_figures(samples: int, repeats: int, progress=print) -> dict:
+    """``sweep_speedup`` and friends (module doc), medians over ``repeats`` interleaved."""
+    walls: dict[str, list[float]] = {"native": [], "python": [], "python_jobs2": []}
+    same = True
+    for r in range(repeats):
+        progress(f"[bench] sweep repeat {r + 1}/{repeats}: native (2 threads), Python loop")
+        wn, rn = _sweep_once(samples, "native", threads=2, jobs=1)
+        wp, rp = _sweep_once(samples, "python", threads=1, jobs=1)
+        wj, rj = _sweep_once(samples, "python", threads=1, jobs=2)
+        walls["native"].append(wn)
+        walls["python"].append(wp)
+        walls["python_jobs2"].append(wj)
+        same = same and rn == rp == rj
+    med = {k: statistics.median(v) for k, v in walls.items()}
+    return {
+        "sweep_samples": 2 * samples,
+        "sweep_native_threads2_wall_s": med["native"],
+        "sweep_python_wall_s": med["python"],
+        "sweep_python_jobs2_wall_s": med["python_jobs2"],
+        "sweep_speedup": med["python"] / med["native"],
+        "sweep_speedup_vs_processes": med["python_jobs2"] / med["native"],
+        "sweep_same_results": bool(same),
+    }
 
 
 def suite_run() -> tuple[float, float]:
@@ -116,28 +189,39 @@ def suite_run() -> tuple[float, float]:
     return wall, peak_kb / 1024.0
 
 
-def run(repeats: int = 5, with_suite: bool = True, progress=print) -> dict:
-    """Measure every figure; returns the JSON-ready dict (figures, ratios, targets, versions)."""
+def run(repeats: int = 5, with_suite: bool = True, progress=print, sweep: int = 0) -> dict:
+    """Measure every figure; returns the JSON-ready dict (figures, ratios, targets, versions).
+    ``sweep`` > 0 adds the sweep figures with that many samples per controller."""
     s = dualarm.load_scenario(MODELS / "paper_rac.json")
     steps = s.steps
-    samples: dict[str, list[float]] = {k: [] for k in ("mujoco", "c_bare", "coupled")}
+    timer = _core.profiling_timer_active()
+    keys = ("mujoco", "c_bare", "c_bare_timer", "coupled", "coupled_python", "threads2")
+    samples: dict[str, list[float]] = {k: [] for k in keys}
     for r in range(repeats):
-        progress(f"[bench] repeat {r + 1}/{repeats}: MuJoCo bare (Python, C) and coupled loops")
+        progress(f"[bench] repeat {r + 1}/{repeats}: MuJoCo bare (Python, C), coupled, threads")
         samples["mujoco"].append(bare_mujoco_step_s(s, steps))
-        samples["c_bare"].append(c_bare_step_s(s, steps))
-        samples["coupled"].append(run_mujoco(s, "pads")["loop_s"] / steps)
+        samples["c_bare"].append(c_bare_step_s(s, steps, clear_timer=True))
+        samples["c_bare_timer"].append(c_bare_step_s(s, steps, clear_timer=False))
+        samples["coupled"].append(run_mujoco(s, "pads", loop="native")["loop_s"] / steps)
+        samples["coupled_python"].append(run_mujoco(s, "pads", loop="python")["loop_s"] / steps)
+        samples["threads2"].append(threads2_speedup(s))
     progress("[bench] Rust plant and controller")
     split = dualarm._core.time_rust_split(s, repeats)
+    med = {k: statistics.median(v) for k, v in samples.items()}
     out = {
-        "mujoco_step_us": statistics.median(samples["mujoco"]) * 1e6,
-        "c_bare_step_us": statistics.median(samples["c_bare"]) * 1e6,
-        "coupled_step_us": statistics.median(samples["coupled"]) * 1e6,
-        "threads2_speedup": None,
-        "profiling_timer_active": mujoco.get_mjcb_time() is not None,
+        "mujoco_step_us": med["mujoco"] * 1e6,
+        "c_bare_step_us": med["c_bare"] * 1e6,
+        "c_bare_timer_step_us": med["c_bare_timer"] * 1e6,
+        "coupled_step_us": med["coupled"] * 1e6,
+        "coupled_python_step_us": med["coupled_python"] * 1e6,
+        "threads2_speedup": med["threads2"],
+        "profiling_timer_active": bool(timer),
         "rust_plant_step_us": split["plant_step_s"] * 1e6,
         "rust_loop_step_us": split["loop_step_s"] * 1e6,
         "controller_step_us": split["controller_step_s"] * 1e6,
     }
+    if sweep > 0:
+        out.update(sweep_figures(sweep, max(1, min(repeats, 3)), progress))
     if with_suite:
         progress("[bench] dualarm validate --suite paper")
         walls = []
@@ -150,7 +234,9 @@ def run(repeats: int = 5, with_suite: bool = True, progress=print) -> dict:
         out["suite_peak_mb"] = peak
     out["coupled_over_mujoco"] = out["coupled_step_us"] / out["mujoco_step_us"]
     out["coupled_over_c_bare"] = out["coupled_step_us"] / out["c_bare_step_us"]
+    out["coupled_python_over_c_bare"] = out["coupled_python_step_us"] / out["c_bare_step_us"]
     out["mujoco_over_c_bare"] = out["mujoco_step_us"] / out["c_bare_step_us"]
+    out["timer_cost_us"] = out["c_bare_timer_step_us"] - out["c_bare_step_us"]
     out["mujoco_over_rust_plant"] = out["mujoco_step_us"] / out["rust_plant_step_us"]
     out["targets"] = {}
     for key, (op, target) in TARGETS.items():
@@ -166,17 +252,28 @@ def run(repeats: int = 5, with_suite: bool = True, progress=print) -> dict:
         "numpy": np.__version__,
         "python": platform.python_version(),
     }
+    from dualarm.parallel import available_cpus
+
     out["machine"] = {
         "platform": platform.platform(),
         "cpu_count": os.cpu_count(),
+        "cpus_available": available_cpus(),
         "processor": platform.processor() or platform.machine(),
     }
     out["bounds"] = {
-        "coupled_over_mujoco": "each period the harness calls mj_step and then mj_forward "
-        "(the sensors at the new state with the held torque: a whole extra forward pass), "
-        "reads the pad sensors, slides and connect rows and the state through numpy in "
-        "Python, and calls the Rust controller through PyO3 with recording; a bare loop "
-        "pays none of that",
+        "coupled_over_c_bare": "each period the native loop evaluates the sensors at the new "
+        "state with the held torque (the acceleration stage once more than mj_step: the "
+        "lagged-sensor semantics), reads the state, pad sensors, slides and connect rows, and "
+        "steps and records the Rust controller",
+        "threads2_speedup": "two threads need two free cores; on a shared machine another "
+        "process takes its share (cpus_available)",
+        "sweep_speedup": "a sweep sample is mostly RK4 physics steps (the converged "
+        "reference and the floor's reruns: 40 MuJoCo steps per control period); the native "
+        "loop removes the Python overhead and the profiling timer around them (about 1.25x) "
+        "and two threads add at most the second core",
+        "suite_wall_s": "the suite's work (the reference and floor reruns of both "
+        "controllers on both variants, the L1 sampling, the figures and animations) is about "
+        "15 s of CPU; two cores bound its wall time from below at about half of that",
     }
     return out
 
@@ -187,25 +284,37 @@ def print_summary(res: dict, out=None) -> None:
     for key in (
         "mujoco_step_us",
         "c_bare_step_us",
+        "c_bare_timer_step_us",
         "coupled_step_us",
+        "coupled_python_step_us",
+        "threads2_speedup",
         "rust_plant_step_us",
         "rust_loop_step_us",
         "controller_step_us",
+        "sweep_native_threads2_wall_s",
+        "sweep_python_wall_s",
+        "sweep_python_jobs2_wall_s",
+        "sweep_speedup",
+        "sweep_speedup_vs_processes",
         "suite_wall_s",
         "suite_peak_mb",
     ):
         if key in res:
-            print(f"{key:<24} {res[key]:10.3f}", file=out)
-    print(f"{'coupled_over_c_bare':<24} {res['coupled_over_c_bare']:10.3f}", file=out)
-    print(f"{'mujoco_over_c_bare':<24} {res['mujoco_over_c_bare']:10.3f}", file=out)
+            print(f"{key:<30} {res[key]:10.3f}", file=out)
+    for key in ("coupled_over_c_bare", "coupled_python_over_c_bare", "mujoco_over_c_bare"):
+        print(f"{key:<30} {res[key]:10.3f}", file=out)
+    if "sweep_same_results" in res:
+        same = "identical" if res["sweep_same_results"] else "DIFFERENT"
+        print(f"sweep per-sample results: {same} across loops, threads and processes", file=out)
     print(
-        f"profiling timer (mjcb_time) {'active' if res['profiling_timer_active'] else 'off'};"
-        " threads2_speedup: n/a (the coupled loop holds the GIL)",
+        f"profiling timer (mjcb_time): {'active' if res['profiling_timer_active'] else 'off'} "
+        f"in this process (cleared by the native loop for its runs; costs "
+        f"{res['timer_cost_us']:.2f} us per mj_step here)",
         file=out,
     )
     for key, t in res["targets"].items():
         flag = "met" if t["met"] else "MISSED"
-        print(f"target {key:<24} {t['value']:8.3f} {t['target']:<8} {flag}", file=out)
+        print(f"target {key:<28} {t['value']:8.3f} {t['target']:<8} {flag}", file=out)
     for key, why in res["bounds"].items():
         if not res["targets"].get(key, {}).get("met", True):
             print(f"  {key} is bounded by: {why}", file=out)

@@ -123,10 +123,13 @@ def cmd_bench(args: argparse.Namespace) -> int:
         from dualarm.staging import check_parent
 
         check_parent(Path(args.json))  # before the bench runs, not after
+    if args.sweep < 0 or args.repeats < 1:
+        raise ValueError(f"--sweep = {args.sweep}, --repeats = {args.repeats}: need >= 0, >= 1")
     res = bench.run(
         args.repeats,
         with_suite=not args.no_suite,
         progress=lambda m: print(m, file=sys.stderr, flush=True),
+        sweep=args.sweep,
     )
     bench.print_summary(res)
     if args.json:
@@ -138,10 +141,10 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     """Perturbed samples of a scenario on both plants, aggregated into a report."""
     from dualarm import sweep
 
-    if not (1 <= args.samples <= sweep.MAX_SAMPLES) or args.jobs < 1:
+    if not (1 <= args.samples <= sweep.MAX_SAMPLES) or args.jobs < 1 or args.threads < 1:
         raise ValueError(
-            f"--samples = {args.samples}, --jobs = {args.jobs}: need 1 <= samples <= "
-            f"{sweep.MAX_SAMPLES} and jobs >= 1"
+            f"--samples = {args.samples}, --jobs = {args.jobs}, --threads = {args.threads}: "
+            f"need 1 <= samples <= {sweep.MAX_SAMPLES}, jobs >= 1 and threads >= 1"
         )
     from dualarm.staging import check_replaceable
 
@@ -167,6 +170,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         progress=sweep.Progress(args.samples, enabled=not args.quiet),
         max_fail_rate=args.max_fail_rate,
         controller=args.controller,
+        threads=args.threads,
     )
     from dualarm.workers import deferred_signals
 
@@ -332,6 +336,12 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--json", help="write the figures to this file")
     b.add_argument("--repeats", type=int, default=7, help="interleaved repeats (medians)")
     b.add_argument("--no-suite", action="store_true", help="skip timing the validate suite")
+    b.add_argument(
+        "--sweep",
+        type=int,
+        default=0,
+        help="also time a sweep of this many samples per controller, native vs Python loop",
+    )
     b.set_defaults(func=cmd_bench)
 
     w = sub.add_parser("sweep", help="perturbed samples of a scenario on both plants")
@@ -339,6 +349,12 @@ def build_parser() -> argparse.ArgumentParser:
     w.add_argument("--samples", type=int, default=200, help="number of perturbed samples")
     w.add_argument("--seed", type=int, default=0, help="seed of the sample generator")
     w.add_argument("--jobs", type=int, default=2, help="parallel worker processes")
+    w.add_argument(
+        "--threads",
+        type=int,
+        default=1,
+        help="samples in this many threads of one process instead of --jobs processes",
+    )
     w.add_argument("--scheduler", help="Dask scheduler address tcp://HOST:PORT (optional)")
     w.add_argument("--ranges", help="perturbation ranges file (default sweep_ranges.json)")
     w.add_argument("--out", default=str(Path("reports") / "sweep"), help="output folder")

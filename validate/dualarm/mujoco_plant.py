@@ -127,13 +127,15 @@ def _resolve_loop(loop: str | None) -> str:
 def first_substep(m: mujoco.MjModel, d: mujoco.MjData) -> None:
     """``mj_step`` with its forward pass split, for the first RK4 step of a period: the state
     is the one the period's sensors were evaluated at (the previous period's closing
-    ``mj_forward``), so only the acceleration stage is recomputed for the new controls.
-    ``mj_step`` under RK4 is ``mj_checkPos, mj_checkVel, mj_forward, mj_checkAcc,
-    mj_RungeKutta(4)``; this is the same with ``mj_forwardSkip(mjSTAGE_VEL)``, so the result is
-    the same bit for bit (tested) at one forward pass less per period."""
+    ``mj_forward``), so only the acceleration stage is recomputed for the new controls, and
+    without the sensors (the RK4 stages skip them too; the period's closing ``mj_forward``
+    evaluates them before anything reads them). ``mj_step`` under RK4 is ``mj_checkPos,
+    mj_checkVel, mj_forward, mj_checkAcc, mj_RungeKutta(4)``; this is the same with
+    ``mj_forwardSkip(mjSTAGE_VEL, skipsensor=1)``, so the state and the sensors read are the
+    same bit for bit (tested), at one position, velocity and sensor pass less per period."""
     mujoco.mj_checkPos(m, d)
     mujoco.mj_checkVel(m, d)
-    mujoco.mj_forwardSkip(m, d, mujoco.mjtStage.mjSTAGE_VEL, 0)
+    mujoco.mj_forwardSkip(m, d, mujoco.mjtStage.mjSTAGE_VEL, 1)
     mujoco.mj_checkAcc(m, d)
     mujoco.mj_RungeKutta(m, d, 4)
 

@@ -151,7 +151,9 @@ SWEEP = {
             ),
             "results": arr(SAMPLE),
             "controller": {**STR, "description": "'scenario', or module:Class of yours"},
-        }
+            "threads": {**INT, "description": "samples in this many threads (1: processes)"},
+        },
+        optional=("threads",),
     ),
 }
 

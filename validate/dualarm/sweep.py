@@ -159,9 +159,13 @@ def run(
     progress: Progress | None = None,
     max_fail_rate: float = 0.0,
     controller: str | None = None,
+    threads: int = 1,
 ) -> dict:
     """Run the sweep; returns the aggregate document (also on Ctrl-C, with the finished
-    samples and ``interrupted: true``). ``progress`` (a :class:`Progress`) sees every sample
+    samples and ``interrupted: true``). Samples run in ``jobs`` worker processes, or with
+    ``threads`` > 1 in that many threads of this process (the native loop releases the GIL),
+    or on the Dask ``scheduler``; the per-sample results are the same whichever (tested).
+    ``progress`` (a :class:`Progress`) sees every sample
     as it finishes; ``max_fail_rate`` is the gate's threshold (:func:`aggregate`);
     ``controller`` (``module:Class``, loaded in each worker) runs your controller on every
     sample instead of the scenario's."""
@@ -203,6 +207,8 @@ def run(
                 say(f"[sweep] Dask dashboard: {client.dashboard_link}")
                 for fut in as_completed(client.map(run_sample, list(tasks), pure=False)):
                     keep(fut.result())
+        elif threads > 1:
+            run_bounded(run_sample, tasks, threads, keep, threads=True)
         elif jobs <= 1:
             for t in tasks:
                 keep(run_sample(t))
@@ -226,6 +232,7 @@ def run(
         max_fail_rate,
     )
     doc["controller"] = controller or "scenario"
+    doc["threads"] = int(threads)
     return doc
 
 

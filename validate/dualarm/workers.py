@@ -1,5 +1,5 @@
-"""Worker processes for sweeps and sensitivity runs: bounded submission, workers that die
-with their parent, and Ctrl-C that keeps what finished.
+"""Worker processes (or threads) for sweeps and sensitivity runs: bounded submission, workers
+that die with their parent, and Ctrl-C that keeps what finished.
 
 ``run_bounded`` keeps at most ``4 x jobs`` tasks in flight (memory stays bounded whatever the
 number of tasks), hands each result to ``on_result`` as it completes, and on Ctrl-C (or a
@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import ctypes
+import os
 import signal
 import sys
 
@@ -20,9 +21,11 @@ _PR_SET_PDEATHSIG = 1
 
 
 def init_worker() -> None:
-    """Worker initializer: ignore SIGINT; die (SIGTERM) with the parent process (Linux)."""
+    """Worker initializer: ignore SIGINT; die (SIGTERM) with the parent process (Linux); the
+    worker's own MuJoCo runs stay in its one thread (the processes are the parallelism)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    os.environ["DUALARM_THREADS"] = "1"
     if sys.platform.startswith("linux"):
         try:
             ctypes.CDLL("libc.so.6", use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
@@ -30,16 +33,31 @@ def init_worker() -> None:
             pass
 
 
-def run_bounded(fn, tasks, jobs: int, on_result) -> None:
-    """Run ``fn(task)`` for every task in ``jobs`` worker processes, at most ``4 x jobs`` in
-    flight, calling ``on_result(result)`` in completion order."""
+def _serial_call(fn, task):
+    from dualarm.parallel import serial
+
+    with serial():
+        return fn(task)
+
+
+def run_bounded(fn, tasks, jobs: int, on_result, threads: bool = False) -> None:
+    """Run ``fn(task)`` for every task in ``jobs`` worker processes (``threads``: threads of
+    this process, each task's own MuJoCo runs kept in its thread), at most ``4 x jobs`` in
+    flight, calling ``on_result(result)`` in completion order. On Ctrl-C the threads' native
+    runs are cancelled (:func:`dualarm._core.cancel`)."""
     it = iter(tasks)
     window = 4 * max(jobs, 1)
-    with cf.ProcessPoolExecutor(max_workers=jobs, initializer=init_worker) as ex:
+    if threads:
+        ex = cf.ThreadPoolExecutor(max_workers=jobs, thread_name_prefix="dualarm-sample")
+        submit = lambda task: ex.submit(_serial_call, fn, task)  # noqa: E731
+    else:
+        ex = cf.ProcessPoolExecutor(max_workers=jobs, initializer=init_worker)
+        submit = lambda task: ex.submit(fn, task)  # noqa: E731
+    with ex:
         pending: set = set()
         try:
             for task in it:
-                pending.add(ex.submit(fn, task))
+                pending.add(submit(task))
                 if len(pending) >= window:
                     break
             while pending:
@@ -47,12 +65,21 @@ def run_bounded(fn, tasks, jobs: int, on_result) -> None:
                 for fut in done:
                     on_result(fut.result())
                     for task in it:
-                        pending.add(ex.submit(fn, task))
+                        pending.add(submit(task))
                         break
         except BaseException:
             for fut in pending:
                 fut.cancel()
-            ex.shutdown(wait=False, cancel_futures=True)
+            if threads:
+                from dualarm import _core
+
+                _core.cancel(True)
+                try:
+                    ex.shutdown(wait=True, cancel_futures=True)
+                finally:
+                    _core.cancel(False)
+            else:
+                ex.shutdown(wait=False, cancel_futures=True)
             raise
 
 
