@@ -509,6 +509,15 @@ separation (grey) shaded, an early stop as a red line.</p>
 # writing
 
 
+#: The drawings of :meth:`ReportWriter.figures_and_animations` while its forked workers run.
+_RENDER: list[tuple] = []
+
+
+def _render_one(i: int) -> None:
+    draw, args = _RENDER[i]
+    draw(*args)
+
+
 class ReportWriter:
     """Collects the artifacts of one report in a temporary directory beside ``out_dir`` and
     moves them into place in :meth:`commit` (the old report is replaced only then)."""
@@ -537,6 +546,40 @@ class ReportWriter:
         fname = f"{name}_{variant}.gif"
         animation_gif(model, name, rust, mj, variant, self.tmp / fname)
         self.gif.append(fname)
+
+    def figures_and_animations(self, runs: list[tuple], workers: int = 1) -> None:
+        """:meth:`figure` and :meth:`animation` of every ``(model, name, rust, mj, variant)``
+        of ``runs``, drawn in up to ``workers`` forked processes (matplotlib holds the GIL, so
+        threads would not help; a forked child inherits the traces instead of receiving them).
+        The files and their order are those of the serial calls."""
+        global _RENDER
+        jobs = []
+        for model, name, rust, mj, variant in runs:
+            for draw, ext, names in (
+                (controller_figure, "png", self.png),
+                (animation_gif, "gif", self.gif),
+            ):
+                fname = f"{name}_{variant}.{ext}"
+                jobs.append((draw, (model, name, rust, mj, variant, self.tmp / fname)))
+                names.append(fname)
+        import multiprocessing as mp
+
+        if workers <= 1 or len(jobs) <= 1 or "fork" not in mp.get_all_start_methods():
+            for draw, args in jobs:
+                draw(*args)
+            return
+        import concurrent.futures as cf
+
+        from dualarm.workers import init_worker
+
+        _RENDER = jobs
+        try:
+            ctx = mp.get_context("fork")
+            n = min(workers, len(jobs))
+            with cf.ProcessPoolExecutor(n, mp_context=ctx, initializer=init_worker) as ex:
+                list(ex.map(_render_one, range(len(jobs))))
+        finally:
+            _RENDER = []
 
     def commit(self, doc: dict, wall_from: float | None = None) -> Path:
         """Write report.json and report.html, then move the directory into place;

@@ -343,11 +343,20 @@ def build_report(
     try:
         for key, tr in res.traces.items():
             writer.trace(key, tr)
-        for s in scenarios:
-            for v in variants:
-                rust, mj = res.traces[f"{s.name}_rust"], res.traces[f"{s.name}_mujoco-{v}"]
-                writer.figure(s.model, s.name, rust, mj, v)
-                writer.animation(s.model, s.name, rust, mj, v)
+        writer.figures_and_animations(
+            [
+                (
+                    s.model,
+                    s.name,
+                    res.traces[f"{s.name}_rust"],
+                    res.traces[f"{s.name}_mujoco-{v}"],
+                    v,
+                )
+                for s in scenarios
+                for v in variants
+            ],
+            workers=parallel.threads(),
+        )
         model = scenarios[0].model
         doc = {
             "schema": SCHEMA,
