@@ -22,7 +22,7 @@ model and flags for every MuJoCo figure):
   peak RSS;
 - with ``--sweep N``: ``sweep_speedup``, a sweep of ``N`` samples of each controller (every
   level, the same physics substeps) through the native loop in two threads of one process
-  against the same samples through the Python loop in one process
+  against the same samples through the Python loop, one run at a time in one process
   (``sweep_speedup_vs_processes``: against the Python loop in two worker processes), with
   ``sweep_same_results`` whether every sample's checks came out identical.
 
@@ -119,8 +119,10 @@ def _sweep_once(samples: int, loop: str, threads: int, jobs: int) -> tuple[float
     and the per-sample results (checks) to compare."""
     from dualarm import sweep
 
-    old = os.environ.get("DUALARM_MUJOCO_LOOP")
+    saved = {k: os.environ.get(k) for k in ("DUALARM_MUJOCO_LOOP", "DUALARM_THREADS")}
     os.environ["DUALARM_MUJOCO_LOOP"] = loop
+    if loop == "python" and jobs == 1:
+        os.environ["DUALARM_THREADS"] = "1"  # the Python loop as it ran: one run at a time
     try:
         t0 = time.perf_counter()
         results = []
@@ -132,10 +134,11 @@ def _sweep_once(samples: int, loop: str, threads: int, jobs: int) -> tuple[float
             ]
         return time.perf_counter() - t0, results
     finally:
-        if old is None:
-            os.environ.pop("DUALARM_MUJOCO_LOOP", None)
-        else:
-            os.environ["DUALARM_MUJOCO_LOOP"] = old
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
 
 
 def sweep_figures(samples: int, repeats: int, progress=print) -> dict:
