@@ -173,7 +173,9 @@ def test_report_schema_rejects_broken_documents(tmp_path):
     assert "dualarm validation" in (tmp_path / "r" / "report.html").read_text()
 
 
-def test_interrupted_run_leaves_no_half_written_report(tmp_path, monkeypatch, scenarios):
+@pytest.mark.parametrize("threads", ["1", "2"])  # figures drawn here, or in forked workers
+def test_interrupted_run_leaves_no_half_written_report(tmp_path, monkeypatch, scenarios, threads):
+    monkeypatch.setenv("DUALARM_THREADS", threads)
     out = tmp_path / "paper"
     out.mkdir()
     old = {"schema": "dualarm.report/1", "old": True}
@@ -183,7 +185,7 @@ def test_interrupted_run_leaves_no_half_written_report(tmp_path, monkeypatch, sc
     def boom(*a, **k):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(report.ReportWriter, "figure", boom)
+    monkeypatch.setattr(report, "controller_figure", boom)
     with pytest.raises(KeyboardInterrupt):
         suite.build_report("paper", scenarios[:1], res, 1.0, out, ["pads"])
     assert json.loads((out / "report.json").read_text()) == old

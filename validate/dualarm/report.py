@@ -535,23 +535,13 @@ class ReportWriter:
         trace.save_npz(self.tmp / f"{name}.npz", tr)
         self.traces.append(f"{name}.npz")
 
-    def figure(self, model, name: str, rust: dict, mj: dict, variant: str) -> None:
-        """Add the six-panel figure of one controller and variant."""
-        fname = f"{name}_{variant}.png"
-        controller_figure(model, name, rust, mj, variant, self.tmp / fname)
-        self.png.append(fname)
-
-    def animation(self, model, name: str, rust: dict, mj: dict, variant: str) -> None:
-        """Add the animation (GIF) of one controller and variant."""
-        fname = f"{name}_{variant}.gif"
-        animation_gif(model, name, rust, mj, variant, self.tmp / fname)
-        self.gif.append(fname)
-
     def figures_and_animations(self, runs: list[tuple], workers: int = 1) -> None:
-        """:meth:`figure` and :meth:`animation` of every ``(model, name, rust, mj, variant)``
-        of ``runs``, drawn in up to ``workers`` forked processes (matplotlib holds the GIL, so
-        threads would not help; a forked child inherits the traces instead of receiving them).
-        The files and their order are those of the serial calls."""
+        """Add the six-panel figure (PNG) and the animation (GIF) of every ``(model, name,
+        rust, mj, variant)`` of ``runs``, drawn in up to ``workers`` forked processes
+        (matplotlib holds the GIL, so threads would not help; a forked child inherits the
+        traces instead of receiving them).
+        The files and their order do not depend on ``workers``; an exception in a drawing
+        (Ctrl-C included) is raised here."""
         global _RENDER
         jobs = []
         for model, name, rust, mj, variant in runs:
