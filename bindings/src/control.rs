@@ -195,6 +195,7 @@ pub fn trace_fields<'py>(py: Python<'py>) -> PyResult<Vec<Bound<'py, PyDict>>> {
             let d = PyDict::new(py);
             d.set_item("name", f.name)?;
             d.set_item("units", f.units.to_vec())?;
+            d.set_item("rigid_units", f.rigid_units.to_vec())?;
             d.set_item("scalar", f.scalar)?;
             d.set_item("doc", f.doc)?;
             Ok(d)

@@ -23,6 +23,7 @@ pub mod run;
 pub mod schema;
 pub mod signals;
 pub mod sim;
+pub mod sim_rigid;
 pub mod trajectory;
 
 pub use error::{Error, Result};

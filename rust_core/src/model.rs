@@ -88,7 +88,23 @@ pub struct ContactParams {
     pub d_stiff: f64,
     /// Point mass carried at each tip (the MuJoCo pad), kg (0 for the ideal paper contact).
     pub pad_mass: f64,
+    /// Rigid grasp: tangential (shear) stiffness of each hand's coupling, N/m (default
+    /// `K_stiff`).
+    pub k_shear: f64,
+    /// Rigid grasp: tangential damping, N s/m (default `D_stiff`).
+    pub d_shear: f64,
+    /// Rigid grasp: rotational stiffness, N m/rad (default `K_stiff a^2`, `a` the object's
+    /// half-length: the pair of contacts' own scale).
+    pub k_rot: f64,
+    /// Rigid grasp: rotational damping, N m s/rad (default `D_stiff a^2`).
+    pub d_rot: f64,
+    /// Rigid grasp: the pad's rotational inertia about its centre at the tip, kg m^2 (default
+    /// `pad_mass (0.02 m)^2 / 6`, a 2 cm cube).
+    pub pad_inertia: f64,
 }
+
+/// Side of the cube the default pad inertia assumes, m.
+pub const PAD_SIDE: f64 = 0.02;
 
 /// Rule and data of the initial grasp, solved by analytic planar IK (`grasp::initial_grasp`).
 #[derive(Debug, Clone, PartialEq)]
@@ -610,10 +626,30 @@ impl Reader<'_> {
         };
         let cv = self.field(root, "", "contact")?;
         self.known_keys(cv, "contact", &schema::names(schema::CONTACT))?;
+        let k_stiff = self.positive_at(cv, "contact", "K_stiff")?;
+        let d_stiff = self.nonneg_at(cv, "contact", "D_stiff")?;
+        let pad_mass = self.nonneg_at(cv, "contact", "pad_mass")?;
+        let a2 = half_length * half_length;
         let contact = ContactParams {
-            k_stiff: self.positive_at(cv, "contact", "K_stiff")?,
-            d_stiff: self.nonneg_at(cv, "contact", "D_stiff")?,
-            pad_mass: self.nonneg_at(cv, "contact", "pad_mass")?,
+            k_stiff,
+            d_stiff,
+            pad_mass,
+            k_shear: match self.opt(cv, "K_shear") {
+                Some(_) => self.positive_at(cv, "contact", "K_shear")?,
+                None => k_stiff,
+            },
+            d_shear: self.opt_nonneg(cv, "contact", "D_shear", d_stiff)?,
+            k_rot: match self.opt(cv, "K_rot") {
+                Some(_) => self.positive_at(cv, "contact", "K_rot")?,
+                None => k_stiff * a2,
+            },
+            d_rot: self.opt_nonneg(cv, "contact", "D_rot", d_stiff * a2)?,
+            pad_inertia: self.opt_nonneg(
+                cv,
+                "contact",
+                "pad_inertia",
+                pad_mass * PAD_SIDE * PAD_SIDE / 6.0,
+            )?,
         };
         let gv = self.field(root, "", "grasp")?;
         let grasp_p = self.grasp(gv, "grasp", &arms)?;

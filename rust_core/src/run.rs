@@ -13,6 +13,7 @@ use crate::grasp::initial_grasp;
 use crate::model::Scenario;
 use crate::signals::{Diagnostics, Measurement, Plant};
 use crate::sim::ClosedChain;
+use crate::sim_rigid::RigidChain;
 
 /// Object pose error (m or rad, any component) beyond which a run counts as diverged.
 pub const DIVERGED_POSE_ERROR: f64 = 0.5;
@@ -210,7 +211,7 @@ impl Trace {
     pub fn csv_header(&self) -> Vec<String> {
         self.columns()
             .iter()
-            .flat_map(|(f, _, w)| (0..*w).map(move |k| f.column(k)))
+            .flat_map(|(f, _, w)| (0..*w).map(move |k| f.column_of(k, self.m2 == 6)))
             .collect()
     }
 
@@ -244,6 +245,9 @@ pub struct Field {
     pub name: &'static str,
     /// Unit of each component; the last one repeats for wider fields ("1": dimensionless).
     pub units: &'static [&'static str],
+    /// Units of a rigid-grasp trace where they differ (`F` and `V_I` hold moments); empty:
+    /// those of `units`.
+    pub rigid_units: &'static [&'static str],
     /// Whether the field is one value per row (`t`, `residual`: 1-D arrays in Python).
     pub scalar: bool,
     /// What the field holds (frame, components).
@@ -251,17 +255,32 @@ pub struct Field {
 }
 
 impl Field {
-    /// Unit of component `k`.
+    /// Unit of component `k` (of a point-grasp trace).
     pub fn unit(&self, k: usize) -> &'static str {
         self.units[k.min(self.units.len() - 1)]
     }
 
+    /// Unit of component `k` of a trace of the grasp `rigid` or not.
+    pub fn unit_of(&self, k: usize, rigid: bool) -> &'static str {
+        let u = if rigid && !self.rigid_units.is_empty() {
+            self.rigid_units
+        } else {
+            self.units
+        };
+        u[k.min(u.len() - 1)]
+    }
+
     /// CSV header cell of component `k`: `t [s]` for a scalar field, `q[0] [rad]` otherwise.
     pub fn column(&self, k: usize) -> String {
+        self.column_of(k, false)
+    }
+
+    /// [`Field::column`] for a trace of the grasp `rigid` or not.
+    pub fn column_of(&self, k: usize, rigid: bool) -> String {
         if self.scalar {
-            format!("{} [{}]", self.name, self.unit(k))
+            format!("{} [{}]", self.name, self.unit_of(k, rigid))
         } else {
-            format!("{}[{k}] [{}]", self.name, self.unit(k))
+            format!("{}[{k}] [{}]", self.name, self.unit_of(k, rigid))
         }
     }
 }
@@ -271,101 +290,149 @@ pub const FIELDS: [Field; 16] = [
     Field {
         name: "t",
         units: &["s"],
+        rigid_units: &[],
         scalar: true,
         doc: "time of the row, t_k = k dt",
     },
     Field {
         name: "q",
         units: &["rad"],
+        rigid_units: &[],
         scalar: false,
         doc: "joint angles, arm 1 then arm 2",
     },
     Field {
         name: "qd",
         units: &["rad/s"],
+        rigid_units: &[],
         scalar: false,
         doc: "joint rates, arm 1 then arm 2",
     },
     Field {
         name: "tau",
         units: &["N m"],
+        rigid_units: &[],
         scalar: false,
         doc: "joint torques applied over [t_k, t_k+1), arm 1 then arm 2",
     },
     Field {
         name: "phi",
         units: &["m", "m", "rad"],
+        rigid_units: &[],
         scalar: false,
         doc: "object pose (x, y, theta), world frame",
     },
     Field {
         name: "phi_dot",
         units: &["m/s", "m/s", "rad/s"],
+        rigid_units: &[],
         scalar: false,
         doc: "object velocity (x_dot, y_dot, theta_dot), world frame",
     },
     Field {
         name: "F",
         units: &["N"],
+        rigid_units: &["N", "N", "N m", "N", "N", "N m"],
         scalar: false,
-        doc: "sensor forces on the object (f1x, f1y, f2x, f2y), world frame, measured with the \
-              torque of the previous period",
+        doc: "sensor forces on the object (f1x, f1y, f2x, f2y; rigid grasp f1x, f1y, n1, f2x, \
+              f2y, n2 with the moments), world frame, measured with the torque of the previous \
+              period",
     },
     Field {
         name: "V_I",
         units: &["N"],
+        rigid_units: &["N", "N", "N m"],
         scalar: false,
-        doc: "internal force (B^T B)^-1 B^T F (eq. 5; point grasp: the compression)",
+        doc: "internal force (B^T B)^-1 B^T F (eq. 5; point grasp: the compression; rigid: \
+              compression, shear, bending moment)",
     },
     Field {
         name: "V_Id",
         units: &["N"],
+        rigid_units: &["N", "N", "N m"],
         scalar: false,
         doc: "desired internal force",
     },
     Field {
         name: "delta",
         units: &["m"],
+        rigid_units: &[],
         scalar: false,
         doc: "pad penetration per contact (eq. 13), positive when squeezed",
     },
     Field {
         name: "e",
         units: &["m", "m", "rad"],
+        rigid_units: &[],
         scalar: false,
         doc: "object pose error phi_d - phi, world frame",
     },
     Field {
         name: "n_dot",
         units: &["rad/s"],
+        rigid_units: &[],
         scalar: false,
         doc: "null velocities Z q_dot (eq. 9), arm 1 then arm 2",
     },
     Field {
         name: "n_dot_d",
         units: &["rad/s"],
+        rigid_units: &[],
         scalar: false,
         doc: "desired null velocities kappa Z grad w",
     },
     Field {
         name: "w",
         units: &["m^2"],
+        rigid_units: &[],
         scalar: false,
         doc: "manipulability per arm",
     },
     Field {
         name: "fallback",
         units: &["1"],
+        rigid_units: &[],
         scalar: false,
         doc: "singular fallback active per arm, 0 or 1",
     },
     Field {
         name: "residual",
         units: &["m"],
+        rigid_units: &[],
         scalar: true,
         doc: "closed-chain constraint residual (0 for a plant without one)",
     },
 ];
+
+impl Plant for RigidChain {
+    fn measure(&self, meas: &mut Measurement) {
+        RigidChain::measure(self, meas)
+    }
+    fn step(&mut self, tau: &[f64]) -> Result<()> {
+        RigidChain::step(self, tau)
+    }
+    fn delta(&self) -> [f64; 2] {
+        RigidChain::delta(self)
+    }
+    fn residual(&self) -> f64 {
+        0.0
+    }
+}
+
+/// The rigid-grasp closed chain of `plant_model` (its grasp `rigid`) at its grasp by IK, at
+/// rest, with the scenario's period and substeps (the rigid counterpart of
+/// [`initial_plant_of`]).
+pub fn initial_rigid_plant_of(
+    s: &Scenario,
+    plant_model: &crate::model::Model,
+) -> Result<RigidChain> {
+    let (qs, phi) = initial_grasp(plant_model, &plant_model.grasp)?;
+    let mut plant = RigidChain::new(plant_model, s.dt, s.substeps)?;
+    let q: Vec<f64> = qs[0].iter().chain(qs[1].iter()).copied().collect();
+    let qd = vec![0.0; q.len()];
+    plant.reset(&q, &qd, phi, [0.0; 3])?;
+    Ok(plant)
+}
 
 /// The scenario's initial measurement on the closed chain: grasp by IK, at rest.
 pub fn initial_plant(s: &Scenario) -> Result<ClosedChain> {
@@ -431,7 +498,8 @@ pub fn simulate_on(s: &Scenario, plant_model: &crate::model::Model) -> Result<Tr
 }
 
 /// Run `controller` (any [`Controller`], e.g. a user's through the bindings) on the Rust
-/// closed-chain plant of `plant_model`, recorded as [`run`] records the scenario's own.
+/// closed-chain plant of `plant_model` (`sim::ClosedChain` for a point grasp,
+/// `sim_rigid::RigidChain` for a rigid one), recorded as [`run`] records the scenario's own.
 pub fn simulate_with(
     s: &Scenario,
     plant_model: &crate::model::Model,
@@ -450,6 +518,18 @@ pub fn simulate_with(
             ),
             reason: "the plant model must have as many links as the controller's".into(),
         });
+    }
+    if plant_model.object.grasp != s.model.object.grasp {
+        return Err(crate::Error::Model {
+            file: plant_model.file.clone(),
+            path: "object.grasp".into(),
+            value: format!("{:?}", plant_model.object.grasp),
+            reason: "the plant model must have the controller's grasp type".into(),
+        });
+    }
+    if plant_model.object.grasp == crate::model::GraspType::Rigid {
+        let mut plant = initial_rigid_plant_of(s, plant_model)?;
+        return Ok(run(s, &mut plant, controller));
     }
     let mut plant = initial_plant_of(s, plant_model)?;
     Ok(run(s, &mut plant, controller))

@@ -136,6 +136,36 @@ pub const CONTACT: &[Field] = &[
         true,
         "pad mass riding at each tip, kg",
     ),
+    f(
+        "K_shear",
+        Kind::Positive,
+        false,
+        "rigid grasp: tangential stiffness of each hand, N/m (default K_stiff)",
+    ),
+    f(
+        "D_shear",
+        Kind::NonNegative,
+        false,
+        "rigid grasp: tangential damping, N s/m (default D_stiff)",
+    ),
+    f(
+        "K_rot",
+        Kind::Positive,
+        false,
+        "rigid grasp: rotational stiffness, N m/rad (default K_stiff half_length^2)",
+    ),
+    f(
+        "D_rot",
+        Kind::NonNegative,
+        false,
+        "rigid grasp: rotational damping, N m s/rad (default D_stiff half_length^2)",
+    ),
+    f(
+        "pad_inertia",
+        Kind::NonNegative,
+        false,
+        "rigid grasp: pad inertia about its centre at the tip, kg m^2 (default pad_mass 0.02^2 / 6)",
+    ),
 ];
 /// The initial grasp.
 pub const GRASP: &[Field] = &[

@@ -627,7 +627,7 @@ impl ClosedChain {
 }
 
 /// Lower Cholesky factor of the SPD matrix `a` into `l` (allocation-free).
-fn cholesky(a: &DMatrix<f64>, l: &mut DMatrix<f64>) -> std::result::Result<(), ()> {
+pub(crate) fn cholesky(a: &DMatrix<f64>, l: &mut DMatrix<f64>) -> std::result::Result<(), ()> {
     let n = a.nrows();
     l.fill(0.0);
     for j in 0..n {
@@ -652,7 +652,7 @@ fn cholesky(a: &DMatrix<f64>, l: &mut DMatrix<f64>) -> std::result::Result<(), (
 }
 
 /// Solve `L L^T x = b` in place (`L` lower triangular, column-major storage).
-fn chol_solve(l: &DMatrix<f64>, b: &mut [f64]) {
+pub(crate) fn chol_solve(l: &DMatrix<f64>, b: &mut [f64]) {
     let n = l.nrows();
     let d = l.as_slice();
     for i in 0..n {

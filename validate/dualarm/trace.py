@@ -49,9 +49,11 @@ META_KEYS = ("failure", "scenario", "plant")
 FORMATS = (".npz", ".csv")
 
 
-def unit(name: str, k: int = 0) -> str:
-    """Unit of component ``k`` of field ``name`` (``"1"``: dimensionless)."""
-    u = _BY_NAME[name]["units"]
+def unit(name: str, k: int = 0, rigid: bool = False) -> str:
+    """Unit of component ``k`` of field ``name`` (``"1"``: dimensionless) in a trace of the
+    point grasp or, ``rigid``, of the rigid grasp (``F`` and ``V_I`` hold moments, N m)."""
+    f = _BY_NAME[name]
+    u = f.get("rigid_units") if rigid and f.get("rigid_units") else f["units"]
     return u[min(k, len(u) - 1)]
 
 
@@ -83,16 +85,21 @@ class Trace(dict):
         a = np.asarray(self[name])
         return 1 if a.ndim == 1 else a.shape[1]
 
+    @property
+    def rigid(self) -> bool:
+        """Whether the trace is of a rigid grasp (six sensor components per row)."""
+        return "F" in self and self.width("F") == 6
+
     def units(self, name: str) -> list[str]:
         """The unit of each component of a field."""
-        return [unit(name, k) for k in range(self.width(name))]
+        return [unit(name, k, self.rigid) for k in range(self.width(name))]
 
     def columns(self) -> dict[str, str]:
         """Every column name (``q[0]``...) and its unit, in column order."""
         out = {}
         for name in self.fields:
             for k, col in enumerate(column_names(name, self.width(name))):
-                out[col] = unit(name, k)
+                out[col] = unit(name, k, self.rigid)
         return out
 
     def to_dataframe(self):
@@ -228,9 +235,9 @@ def markdown() -> str:
         "tau": "n_1 + n_2",
         "phi": "3",
         "phi_dot": "3",
-        "F": "2 m (4: point grasp)",
-        "V_I": "1 (point grasp)",
-        "V_Id": "1 (point grasp)",
+        "F": "2 m (4 point grasp, 6 rigid)",
+        "V_I": "1 point grasp, 3 rigid",
+        "V_Id": "1 point grasp, 3 rigid",
         "delta": "2",
         "e": "3",
         "n_dot": "r_1 + r_2",
@@ -242,9 +249,10 @@ def markdown() -> str:
         "slip": "2",
     }
     for f in TRACE_FIELDS:
-        rows.append(
-            f"| `{f['name']}` | {widths[f['name']]} | {', '.join(f['units'])} | {f['doc']} |"
-        )
+        u = ", ".join(f["units"])
+        if f.get("rigid_units"):
+            u += f" (rigid: {', '.join(f['rigid_units'])})"
+        rows.append(f"| `{f['name']}` | {widths[f['name']]} | {u} | {f['doc']} |")
     rows += [
         "",
         "The MuJoCo runner adds, for the `contact` variant (and the Rust trace it is compared "

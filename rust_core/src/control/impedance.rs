@@ -20,6 +20,14 @@ use crate::control::{
 use crate::error::Result;
 use crate::model::{ImpedanceGains, Scenario};
 
+/// Each hand's world angle relative to the object at the model's initial grasp, rad (the last
+/// link's world angle of the grasp rule minus the object's angle; 0 for a point grasp).
+pub fn hand_angles(s: &Scenario) -> [f64; 2] {
+    let g = &s.model.grasp;
+    let th = g.object_pose[2];
+    [0, 1].map(|i| g.tail_angles[i].last().map_or(0.0, |a| a - th))
+}
+
 /// The impedance controller (eq. 17).
 #[derive(Debug, Clone)]
 pub struct Impedance {
@@ -36,6 +44,13 @@ pub struct Impedance {
     pdd: Vec<f64>,
     nn: Vec<f64>,
     tau: Vec<f64>,
+    /// Rigid grasp: each hand's world angle relative to the object at the grasp (`theta_t,i -
+    /// theta` of the model's initial grasp), rad; the desired hand angle is `theta_d + rho_0,i`.
+    rho0: [f64; 2],
+    /// `B` at `theta = 0`: the internal-force basis in the object's frame.
+    b0: nalgebra::DMatrix<f64>,
+    k_shear: f64,
+    k_rot: f64,
 }
 
 impl Impedance {
@@ -56,51 +71,88 @@ impl Impedance {
             pdd: vec![0.0; m2],
             nn: vec![0.0; r],
             tau: vec![0.0; n],
+            rho0: hand_angles(s),
+            b0: {
+                let mut b = nalgebra::DMatrix::zeros(m2, kin.nb);
+                kin.obj.internal_basis_into(0.0, &mut b);
+                b
+            },
+            k_shear: s.model.contact.k_shear,
+            k_rot: s.model.contact.k_rot,
             kin,
         }
     }
 
     /// Desired contact points `p_d` (`2m`), their rates and accelerations at time `t`: the
-    /// contact points of the desired pose pushed inward by `delta_d(t) = f_Id(t) / K_stiff`.
+    /// contact points of the desired pose displaced by the contact's deflection under the
+    /// desired internal force (`push_desired`; without it `V_I` settles at `K / (K + 2 K_I)
+    /// f_Id`). Per hand, in the object's frame, the desired force `B_i(0) V_Id` (`B` at
+    /// `theta = 0` gives body-frame components) moves the tip by `f_n / K_stiff` along the inward
+    /// normal and, rigid grasp, by `f_t / K_shear` along the tangent, and turns the hand by
+    /// `n / K_rot` from its grasp angle. Point grasp: the compression pushes the point in by
+    /// `delta_d = f_Id / K_stiff`.
     fn desired_points(&mut self, t: f64) {
         let rf = self.refs.object(t);
-        let (fid, fid_d, fid_dd) = self.refs.force.eval(0, t);
-        let (dd, ddd, dddd) = if self.gains.push_desired {
-            (
-                fid / self.k_stiff,
-                fid_d / self.k_stiff,
-                fid_dd / self.k_stiff,
-            )
-        } else {
-            (0.0, 0.0, 0.0)
-        };
         let m = self.kin.m;
-        let a = self.kin.obj.params.half_length;
+        let nb = self.kin.nb;
+        // the desired internal force and its rates
+        let mut v = [[0.0; 3]; 3];
+        if self.gains.push_desired {
+            for c in 0..nb {
+                let (f, fd, fdd) = self.refs.force.eval(c, t);
+                v[0][c] = f;
+                v[1][c] = fd;
+                v[2][c] = fdd;
+            }
+        }
         let (s, c) = rf.pose[2].sin_cos();
         let (w, wd) = (rf.vel[2], rf.acc[2]);
+        let db = self.kin.obj.body_offsets();
+        let nub = self.kin.obj.body_normals();
         for i in 0..2 {
-            // body offset d_i + delta_d nu_i = sgn (a - delta_d) x_obj, sgn = -1 (i = 0), +1
-            let sgn = if i == 0 { -1.0 } else { 1.0 };
-            let ell = sgn * (a - dd);
-            let elld = -sgn * ddd;
-            let elldd = -sgn * dddd;
-            let r = [ell * c, ell * s]; // R (ell, 0)
-            let sr = [-r[1], r[0]]; // S r
-            let u = [c, s];
-            let su = [-s, c];
             let o = i * m;
+            let nu = nub[i];
+            let tg = [-nu[1], nu[0]];
+            // body-frame offset of the desired tip, its rate and acceleration; hand angle offset
+            let mut ob = [[db[i][0], db[i][1]], [0.0; 2], [0.0; 2]];
+            let mut rot = [0.0; 3];
+            for (d, vd) in v.iter().enumerate() {
+                let (mut fb, mut n) = ([0.0; 2], 0.0);
+                for cc in 0..nb {
+                    fb[0] += self.b0[(o, cc)] * vd[cc];
+                    fb[1] += self.b0[(o + 1, cc)] * vd[cc];
+                    if m == 3 {
+                        n += self.b0[(o + 2, cc)] * vd[cc];
+                    }
+                }
+                let fnorm = fb[0] * nu[0] + fb[1] * nu[1];
+                let ftan = fb[0] * tg[0] + fb[1] * tg[1];
+                let dn = fnorm / self.k_stiff;
+                ob[d][0] += dn * nu[0];
+                ob[d][1] += dn * nu[1];
+                if m == 3 {
+                    let dt = ftan / self.k_shear;
+                    ob[d][0] += dt * tg[0];
+                    ob[d][1] += dt * tg[1];
+                    rot[d] = n / self.k_rot;
+                }
+            }
+            let rot_b = |x: [f64; 2]| [c * x[0] - s * x[1], s * x[0] + c * x[1]];
+            let r = rot_b(ob[0]); // R o_b
+            let rd = rot_b(ob[1]); // R o_b_dot
+            let rdd = rot_b(ob[2]);
+            let sr = [-r[1], r[0]]; // S R o_b
+            let srd = [-rd[1], rd[0]];
             self.ep[o] = rf.pose[0] + r[0];
             self.ep[o + 1] = rf.pose[1] + r[1];
-            self.epd[o] = rf.vel[0] + w * sr[0] + elld * u[0];
-            self.epd[o + 1] = rf.vel[1] + w * sr[1] + elld * u[1];
-            self.pdd_d[o] =
-                rf.acc[0] + wd * sr[0] - w * w * r[0] + 2.0 * w * elld * su[0] + elldd * u[0];
-            self.pdd_d[o + 1] =
-                rf.acc[1] + wd * sr[1] - w * w * r[1] + 2.0 * w * elld * su[1] + elldd * u[1];
+            self.epd[o] = rf.vel[0] + w * sr[0] + rd[0];
+            self.epd[o + 1] = rf.vel[1] + w * sr[1] + rd[1];
+            self.pdd_d[o] = rf.acc[0] + wd * sr[0] - w * w * r[0] + 2.0 * w * srd[0] + rdd[0];
+            self.pdd_d[o + 1] = rf.acc[1] + wd * sr[1] - w * w * r[1] + 2.0 * w * srd[1] + rdd[1];
             if m == 3 {
-                self.ep[o + 2] = rf.pose[2];
-                self.epd[o + 2] = rf.vel[2];
-                self.pdd_d[o + 2] = rf.acc[2];
+                self.ep[o + 2] = rf.pose[2] + self.rho0[i] + rot[0];
+                self.epd[o + 2] = rf.vel[2] + rot[1];
+                self.pdd_d[o + 2] = rf.acc[2] + rot[2];
             }
         }
     }
@@ -126,6 +178,12 @@ impl Controller for Impedance {
         for r in 0..m2 {
             self.ep[r] -= k.p[r];
             self.epd[r] -= k.pdot[r];
+        }
+        if k.m == 3 {
+            // hand angles: the error on the circle
+            for i in 0..2 {
+                self.ep[3 * i + 2] = crate::trajectory::wrap(self.ep[3 * i + 2]);
+            }
         }
         k.internal_force(&meas.f, &mut diag.v_i);
         let sign = if g.corrected_force_sign { 1.0 } else { -1.0 };

@@ -1,0 +1,379 @@
+//! Closed-chain reference simulator for the **rigid grasp** (the paper's section 2.2, planar
+//! rigid body): both arms, the object, and at each hand a compliant 3-DOF coupling.
+//!
+//! Generalised coordinates `x = (q_1, q_2, phi)` (`n_1 + n_2 + 3`). Hand `i` holds a pad (mass
+//! `pad_mass`, inertia `pad_inertia` about its centre at the tip: they ride on the last link)
+//! coupled to the object's contact frame by three spring-dampers (eq. 13 extended to three
+//! directions). With the contact point `c_i = x_o + R(theta) d_i` (the undeformed surface),
+//! inward normal `nu_i`, tangent `t_i = S nu_i` (`S` the 90-degree turn), tip `p_i` and tip
+//! angle `theta_t,i`:
+//! - penetration `delta_i = nu_i . (p_i - c_i)` (normal, `K_stiff`, `D_stiff`),
+//! - shear displacement `s_i = t_i . (p_i - c_i)` (tangential, `K_shear`, `D_shear`),
+//! - rotation `rho_i = theta_t,i - theta - rho_0,i` (rotational, `K_rot`, `D_rot`), with
+//!   `rho_0,i` the relative angle at [`RigidChain::reset`] (the hands grasp without moment).
+//!
+//! The potential `V = sum_i (K delta_i^2 + K_shear s_i^2 + K_rot rho_i^2) / 2` and the
+//! Rayleigh dissipation `R = sum_i (D delta_dot_i^2 + D_shear s_dot_i^2 + D_rot rho_dot_i^2) / 2`
+//! give the force the hand applies on the object at the tip,
+//! `f_i = (K delta + D delta_dot) nu_i + (K_shear s + D_shear s_dot) t_i`, and the moment
+//! `n_i = K_rot rho + D_rot rho_dot`; the arm
+//! feels the opposite (eq. 1: `M q_dd + h = tau - J^T [f; n]`, `J` the 3-row tip Jacobian), the
+//! object `I_o phi_dd = [sum f_i; sum (p_i - x_o) x f_i + n_i]`. No constraint is left, so each
+//! evaluation is exact (one Cholesky solve per arm); RK4 integrates with the torque held over
+//! the period (`substeps` steps of `dt / substeps`). The sensor reading
+//! `F = [f1x, f1y, n1, f2x, f2y, n2]` is the wrench the hand applies on the object at its tip (a
+//! wrist force/torque sensor at the tip); it is a function of the state alone, so no torque lag
+//! arises. Everything is allocation-free after `new`.
+
+use nalgebra::DMatrix;
+
+use crate::arm::{Arm, ArmEval};
+use crate::error::{check_finite, check_len, Error, Result};
+use crate::model::{ContactParams, GraspType, Model};
+use crate::object::Object;
+use crate::signals::Measurement;
+use crate::sim::{chol_solve, cholesky};
+
+/// Per-hand quantities of one evaluation (world frame, SI units).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct RigidContact {
+    /// Penetration `delta`, m, and its rate.
+    pub delta: [f64; 2],
+    /// Shear displacement `s`, m, and its rate.
+    pub shear: [f64; 2],
+    /// Relative rotation `rho`, rad, and its rate.
+    pub rot: [f64; 2],
+    /// Force the hand applies on the object at the tip, N.
+    pub force: [f64; 2],
+    /// Moment the hand applies on the object, N m.
+    pub moment: f64,
+    /// Tip position, m.
+    pub tip: [f64; 2],
+}
+
+/// The immutable mechanics of the plant (arms, object, couplings, rest orientations).
+#[derive(Debug, Clone)]
+struct Body {
+    arms: [Arm; 2],
+    obj: Object,
+    ns: [usize; 2],
+    c: ContactParams,
+    mo: [f64; 3],
+    rho0: [f64; 2],
+}
+
+/// Per-evaluation workspace.
+#[derive(Debug, Clone)]
+struct Work {
+    ev: [ArmEval; 2],
+    chol: [DMatrix<f64>; 2],
+    mass: [DMatrix<f64>; 2],
+}
+
+/// The rigid-grasp closed-chain plant.
+#[derive(Debug, Clone)]
+pub struct RigidChain {
+    body: Body,
+    ws: Work,
+    /// Control period (torque hold), s.
+    pub dt: f64,
+    /// RK4 steps per control period.
+    pub substeps: usize,
+    /// Time, s.
+    pub t: f64,
+    /// Positions `(q_1, q_2, phi)`.
+    pub x: Vec<f64>,
+    /// Velocities.
+    pub v: Vec<f64>,
+    /// Torque held over the current period (stacked).
+    pub tau: Vec<f64>,
+    /// The hands' couplings at the current state.
+    pub contacts: [RigidContact; 2],
+    ks: [(Vec<f64>, Vec<f64>); 4],
+    xs: Vec<f64>,
+    vs: Vec<f64>,
+    acc: Vec<f64>,
+    zero: Vec<f64>,
+}
+
+impl Body {
+    /// Accelerations at `(x, v)` under `tau` into `acc`; returns the hands' couplings.
+    fn eval(
+        &self,
+        ws: &mut Work,
+        x: &[f64],
+        v: &[f64],
+        tau: &[f64],
+        acc: &mut [f64],
+    ) -> [RigidContact; 2] {
+        let nq = self.ns[0] + self.ns[1];
+        let phi = &x[nq..nq + 3];
+        let phid = &v[nq..nq + 3];
+        let (s, c) = phi[2].sin_cos();
+        let nub = self.obj.body_normals();
+        let db = self.obj.body_offsets();
+        let mut out = [RigidContact::default(); 2];
+        let mut wrench = [0.0; 3];
+        let mut o = 0;
+        for i in 0..2 {
+            let n = self.ns[i];
+            let (q, qd) = (&x[o..o + n], &v[o..o + n]);
+            self.arms[i].evaluate(q, qd, self.c.pad_mass, &mut ws.ev[i]);
+            let ev = &ws.ev[i];
+            // contact frame on the object
+            let nu = [c * nub[i][0] - s * nub[i][1], s * nub[i][0] + c * nub[i][1]];
+            let tg = [-nu[1], nu[0]];
+            let r = [c * db[i][0] - s * db[i][1], s * db[i][0] + c * db[i][1]];
+            let cp = [phi[0] + r[0], phi[1] + r[1]];
+            let cv = [phid[0] - phid[2] * r[1], phid[1] + phid[2] * r[0]];
+            // tip velocity and rate
+            let (mut pv, mut wt) = ([0.0; 2], 0.0);
+            for k in 0..n {
+                pv[0] += ev.j[(0, k)] * qd[k];
+                pv[1] += ev.j[(1, k)] * qd[k];
+                wt += ev.j[(2, k)] * qd[k];
+            }
+            let e = [ev.tip[0] - cp[0], ev.tip[1] - cp[1]];
+            let ed = [pv[0] - cv[0], pv[1] - cv[1]];
+            let delta = nu[0] * e[0] + nu[1] * e[1];
+            let shear = tg[0] * e[0] + tg[1] * e[1];
+            // d(nu)/dt = theta_dot t, d(t)/dt = -theta_dot nu
+            let delta_d = phid[2] * shear + nu[0] * ed[0] + nu[1] * ed[1];
+            let shear_d = -phid[2] * delta + tg[0] * ed[0] + tg[1] * ed[1];
+            let rho = ev.tip[2] - phi[2] - self.rho0[i];
+            let rho_d = wt - phid[2];
+            let fnorm = self.c.k_stiff * delta + self.c.d_stiff * delta_d;
+            let ftan = self.c.k_shear * shear + self.c.d_shear * shear_d;
+            let f = [fnorm * nu[0] + ftan * tg[0], fnorm * nu[1] + ftan * tg[1]];
+            let mom = self.c.k_rot * rho + self.c.d_rot * rho_d;
+            out[i] = RigidContact {
+                delta: [delta, delta_d],
+                shear: [shear, shear_d],
+                rot: [rho, rho_d],
+                force: f,
+                moment: mom,
+                tip: [ev.tip[0], ev.tip[1]],
+            };
+            let lever = [ev.tip[0] - phi[0], ev.tip[1] - phi[1]];
+            wrench[0] += f[0];
+            wrench[1] += f[1];
+            wrench[2] += lever[0] * f[1] - lever[1] * f[0] + mom;
+            // arm: (M + pad inertia on the last link) q_dd = tau - h - J^T [f; n]
+            let m = &mut ws.mass[i];
+            m.copy_from(&ev.mass);
+            m.add_scalar_mut(self.c.pad_inertia);
+            let rhs = &mut acc[o..o + n];
+            for k in 0..n {
+                rhs[k] = tau[o + k]
+                    - ev.h[k]
+                    - (ev.j[(0, k)] * f[0] + ev.j[(1, k)] * f[1] + ev.j[(2, k)] * mom);
+            }
+            if cholesky(m, &mut ws.chol[i]).is_ok() {
+                chol_solve(&ws.chol[i], rhs);
+            } else {
+                rhs.fill(f64::NAN);
+            }
+            o += n;
+        }
+        for k in 0..3 {
+            acc[nq + k] = wrench[k] / self.mo[k];
+        }
+        out
+    }
+}
+
+impl RigidChain {
+    /// A plant for `model` (its grasp must be `rigid`) with control period `dt` and `substeps`
+    /// RK4 steps per period. Call [`RigidChain::reset`] before stepping.
+    pub fn new(model: &Model, dt: f64, substeps: usize) -> Result<RigidChain> {
+        if model.object.grasp != GraspType::Rigid {
+            return Err(Error::Model {
+                file: model.file.clone(),
+                path: "object.grasp".into(),
+                value: "\"point\"".into(),
+                reason: "the rigid-grasp plant needs \"grasp\": \"rigid\" (the point grasp runs on sim::ClosedChain)".into(),
+            });
+        }
+        if !(dt > 0.0) || substeps == 0 {
+            return Err(Error::Model {
+                file: model.file.clone(),
+                path: "dt".into(),
+                value: format!("{dt} s, {substeps} substeps"),
+                reason: "need dt > 0 and substeps >= 1".into(),
+            });
+        }
+        let arms = [
+            Arm::new(model.arms[0].clone()),
+            Arm::new(model.arms[1].clone()),
+        ];
+        let ns = [arms[0].n(), arms[1].n()];
+        let nx = ns[0] + ns[1] + 3;
+        let z = || (vec![0.0; nx], vec![0.0; nx]);
+        let obj = Object::new(model.object.clone());
+        Ok(RigidChain {
+            body: Body {
+                mo: obj.inertia_diag(),
+                obj,
+                c: model.contact.clone(),
+                rho0: [0.0; 2],
+                ns,
+                arms,
+            },
+            ws: Work {
+                ev: [ArmEval::new(ns[0], 3, false), ArmEval::new(ns[1], 3, false)],
+                chol: [DMatrix::zeros(ns[0], ns[0]), DMatrix::zeros(ns[1], ns[1])],
+                mass: [DMatrix::zeros(ns[0], ns[0]), DMatrix::zeros(ns[1], ns[1])],
+            },
+            dt,
+            substeps,
+            t: 0.0,
+            x: vec![0.0; nx],
+            v: vec![0.0; nx],
+            tau: vec![0.0; ns[0] + ns[1]],
+            contacts: [RigidContact::default(); 2],
+            ks: [z(), z(), z(), z()],
+            xs: vec![0.0; nx],
+            vs: vec![0.0; nx],
+            acc: vec![0.0; nx],
+            zero: vec![0.0; ns[0] + ns[1]],
+        })
+    }
+
+    fn nq(&self) -> usize {
+        self.body.ns[0] + self.body.ns[1]
+    }
+
+    /// Set the state; the hands' rest orientations `rho_0,i` are taken from it (no moment at
+    /// this state). Time and the held torque reset to 0.
+    pub fn reset(&mut self, q: &[f64], qd: &[f64], phi: [f64; 3], phi_dot: [f64; 3]) -> Result<()> {
+        let n = self.nq();
+        check_len("q", q, n)?;
+        check_len("qd", qd, n)?;
+        check_finite("q", q)?;
+        check_finite("qd", qd)?;
+        check_finite("phi", &phi)?;
+        check_finite("phi_dot", &phi_dot)?;
+        self.x[..n].copy_from_slice(q);
+        self.x[n..].copy_from_slice(&phi);
+        self.v[..n].copy_from_slice(qd);
+        self.v[n..].copy_from_slice(&phi_dot);
+        let mut o = 0;
+        for i in 0..2 {
+            let tip = self.body.arms[i].tip(&q[o..o + self.body.ns[i]]);
+            self.body.rho0[i] = tip[2] - phi[2];
+            o += self.body.ns[i];
+        }
+        self.t = 0.0;
+        self.tau.fill(0.0);
+        self.contacts = self
+            .body
+            .eval(&mut self.ws, &self.x, &self.v, &self.zero, &mut self.acc);
+        Ok(())
+    }
+
+    /// Advance one control period under `tau` (stacked, N m, held): `substeps` RK4 steps.
+    pub fn step(&mut self, tau: &[f64]) -> Result<()> {
+        let nq = self.nq();
+        check_len("tau", tau, nq)?;
+        check_finite("tau", tau)?;
+        self.tau.copy_from_slice(tau);
+        let h = self.dt / self.substeps as f64;
+        let nx = self.x.len();
+        for _ in 0..self.substeps {
+            for stage in 0..4 {
+                let w = [0.0, 0.5, 0.5, 1.0][stage];
+                for k in 0..nx {
+                    let (dx, dv) = if stage == 0 {
+                        (0.0, 0.0)
+                    } else {
+                        (self.ks[stage - 1].0[k], self.ks[stage - 1].1[k])
+                    };
+                    self.xs[k] = self.x[k] + w * h * dx;
+                    self.vs[k] = self.v[k] + w * h * dv;
+                }
+                let (kx, kv) = &mut self.ks[stage];
+                kx.copy_from_slice(&self.vs);
+                self.body
+                    .eval(&mut self.ws, &self.xs, &self.vs, &self.tau, kv);
+            }
+            let k = &self.ks;
+            for i in 0..nx {
+                self.x[i] += h / 6.0 * (k[0].0[i] + 2.0 * k[1].0[i] + 2.0 * k[2].0[i] + k[3].0[i]);
+                self.v[i] += h / 6.0 * (k[0].1[i] + 2.0 * k[1].1[i] + 2.0 * k[2].1[i] + k[3].1[i]);
+            }
+        }
+        self.t += self.dt;
+        if let Some(index) = self
+            .x
+            .iter()
+            .chain(self.v.iter())
+            .position(|z| !z.is_finite())
+        {
+            return Err(Error::NonFinite {
+                what: "rigid-grasp plant state (x, v)".into(),
+                index,
+            });
+        }
+        self.contacts = self
+            .body
+            .eval(&mut self.ws, &self.x, &self.v, &self.tau, &mut self.acc);
+        Ok(())
+    }
+
+    /// Fill `meas` with the current state and the sensor wrenches `F = [f1x, f1y, n1, f2x,
+    /// f2y, n2]` (world, on the object, at the tips; N and N m).
+    pub fn measure(&self, meas: &mut Measurement) {
+        let nq = self.nq();
+        meas.t = self.t;
+        meas.q.copy_from_slice(&self.x[..nq]);
+        meas.qd.copy_from_slice(&self.v[..nq]);
+        meas.phi.copy_from_slice(&self.x[nq..]);
+        meas.phi_dot.copy_from_slice(&self.v[nq..]);
+        for i in 0..2 {
+            meas.f[3 * i] = self.contacts[i].force[0];
+            meas.f[3 * i + 1] = self.contacts[i].force[1];
+            meas.f[3 * i + 2] = self.contacts[i].moment;
+        }
+    }
+
+    /// Total mechanical energy, J: kinetic (arms with the pads' mass and inertia, object) and
+    /// the three springs of each hand.
+    pub fn energy(&self) -> f64 {
+        let nq = self.nq();
+        let mut e = 0.0;
+        let b = &self.body;
+        let mut o = 0;
+        for i in 0..2 {
+            let n = b.ns[i];
+            let (q, qd) = (&self.x[o..o + n], &self.v[o..o + n]);
+            e += b.arms[i].kinetic_energy(q, qd, b.c.pad_mass);
+            let w: f64 = qd.iter().sum();
+            e += 0.5 * b.c.pad_inertia * w * w;
+            o += n;
+        }
+        for k in 0..3 {
+            e += 0.5 * b.mo[k] * self.v[nq + k] * self.v[nq + k];
+        }
+        for cs in &self.contacts {
+            e += 0.5 * b.c.k_stiff * cs.delta[0] * cs.delta[0]
+                + 0.5 * b.c.k_shear * cs.shear[0] * cs.shear[0]
+                + 0.5 * b.c.k_rot * cs.rot[0] * cs.rot[0];
+        }
+        e
+    }
+
+    /// Accelerations `(q_dd_1, q_dd_2, phi_dd)` at the current state under `tau` (for the
+    /// equation-of-motion tests).
+    pub fn acceleration(&mut self, tau: &[f64]) -> Result<Vec<f64>> {
+        check_len("tau", tau, self.nq())?;
+        let mut acc = vec![0.0; self.x.len()];
+        self.body
+            .eval(&mut self.ws, &self.x, &self.v, tau, &mut acc);
+        Ok(acc)
+    }
+
+    /// Penetration of each hand, m.
+    pub fn delta(&self) -> [f64; 2] {
+        [self.contacts[0].delta[0], self.contacts[1].delta[0]]
+    }
+}
