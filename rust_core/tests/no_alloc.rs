@@ -46,4 +46,25 @@ fn control_and_plant_steps_allocate_nothing() {
         let n = ALLOCS.load(Ordering::SeqCst) - before;
         assert_eq!(n, 0, "{name}: {n} allocations in 200 periods");
     }
+    // the rigid grasp (sim_rigid::RigidChain, 4-link arms, m = 3), in the same test: the
+    // counter is global, so a second test running in parallel would count these
+    for name in ["paper_rigid_rac.json", "paper_rigid_impedance.json"] {
+        let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("tests/data")
+            .join(name);
+        let s = Scenario::load(p).unwrap();
+        let mut plant = dualarm_core::run::initial_rigid_plant_of(&s, &s.model).unwrap();
+        let mut ctrl = control::from_scenario(&s);
+        let mut meas = Measurement::zeros(&s.model);
+        let mut diag = Diagnostics::zeros(&s.model);
+        let mut tau = vec![0.0; 8];
+        let before = ALLOCS.load(Ordering::SeqCst);
+        for _ in 0..200 {
+            plant.measure(&mut meas);
+            ctrl.step(&meas, &mut tau, &mut diag).unwrap();
+            plant.step(&tau).unwrap();
+        }
+        let n = ALLOCS.load(Ordering::SeqCst) - before;
+        assert_eq!(n, 0, "{name}: {n} allocations in 200 periods");
+    }
 }
