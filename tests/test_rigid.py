@@ -1,10 +1,16 @@
 """The rigid grasp from Python: the Rust plant and both controllers run it (three internal-force
-components); the MuJoCo side refuses it by name until its rigid variant exists."""
+components); MuJoCo's rigid pads (three springs per pad, welded to the tips) agree with it
+within the L3 budgets of the measured floor, and a planted 1 % error is caught."""
+
+import json
 
 import numpy as np
 import pytest
 
 import dualarm
+from dualarm import closed_loop
+from dualarm import mujoco_plant as mp
+from dualarm.checks import load_tolerances
 from dualarm.cli import main
 
 from .conftest import ROOT
@@ -33,9 +39,52 @@ def test_the_rigid_trace_reads_back_from_csv(tmp_path):
     assert "F[2] [N m]" in header and "V_I[2] [N m]" in header and "F[1] [N]" in header
 
 
-def test_mujoco_refuses_the_rigid_grasp_by_name(tmp_path, capsys):
+def test_the_contact_variant_and_validate_refuse_the_rigid_grasp_by_name(tmp_path, capsys):
     scen = DATA / "paper_rigid_rac.json"
-    code = main(["simulate", str(scen), "--plant", "mujoco", "-o", str(tmp_path / "m.npz")])
+    out = tmp_path / "m.npz"
+    code = main(
+        ["simulate", str(scen), "--plant", "mujoco", "--variant", "contact", "-o", str(out)]
+    )
     err = capsys.readouterr().err
     assert code == 2 and "rigid" in err and len(err.strip().splitlines()) == 1
-    assert not (tmp_path / "m.npz").exists()
+    assert not out.exists()
+    assert main(["validate", "--scenario", str(scen), "--out", str(tmp_path / "r")]) == 2
+    err = capsys.readouterr().err
+    assert "rigid grasp" in err and not (tmp_path / "r").exists()
+
+
+def _l3(name, model=None):
+    s = dualarm.load_scenario(DATA / f"{name}.json")
+    tol = load_tolerances()
+    runs = closed_loop.runs(s, "pads", tol["reference"], model=model)
+    return runs, closed_loop.l3_checks(s, "pads", runs, tol["L3"], 1.0, localize_failures=False)
+
+
+@pytest.mark.parametrize(
+    "name", ["paper_rigid_rac", "paper_rigid_shear_rac", "paper_rigid_shear_impedance"]
+)
+def test_mujoco_rigid_pads_agree_with_the_rust_plant_within_the_floor_budgets(name):
+    runs, checks = _l3(name)
+    assert runs["mujoco"]["F"].shape == (4000, 6)
+    fails = [(c.name, c.value, c.budget) for c in checks if c.severity == "fail"]
+    assert not fails, fails
+    assert {c.name for c in checks} >= {"L3 pads V_I", "L3 pads object angle", "L3 pads torques"}
+
+
+def test_a_one_percent_error_in_the_bending_stiffness_is_caught():
+    doc = json.loads((DATA / "paper_rigid.json").read_text())
+    doc["contact"]["K_rot"] = 100.0 * 1.01  # the default K_stiff a^2, 1 % off in MuJoCo only
+    wrong = dualarm.model_from_json(json.dumps(doc), "<planted>")
+    _, checks = _l3("paper_rigid_shear_rac", model=wrong)
+    failed = {c.name for c in checks if c.severity == "fail"}
+    assert {"L3 pads V_I", "L3 pads torques"} <= failed, failed
+
+
+def test_the_native_loop_is_the_python_loop_on_the_rigid_grasp():
+    s = dualarm.load_scenario(DATA / "paper_rigid_shear_impedance.json")
+    a = mp.run_mujoco(s, "pads", substeps=2, loop="python")
+    b = mp.run_mujoco(s, "pads", substeps=2, loop="native")
+    for k, v in a.items():
+        if isinstance(v, np.ndarray):
+            assert v.tobytes() == b[k].tobytes(), k
+    assert a["failure"] is None and a["F"].shape == (4000, 6)

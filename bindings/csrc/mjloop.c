@@ -136,6 +136,8 @@ typedef struct {
   int pad_q[2], sens_adr[2], sens_site[2];
   int neq, eq_rows[DM_MAXEQ];
   int finger[2];
+  int rigid;         /* pads of a rigid grasp: f = [f1x, f1y, n1, f2x, f2y, n2] */
+  int torque_adr[2]; /* rigid: the pads' torque sensors */
 } DmPlant;
 
 /* Sizes the Rust side checks before filling a DmPlant. */
@@ -162,11 +164,18 @@ void dm_read(const DmPlant* p, double* x, double* v, double* f, double* delta, d
   }
   *t = d->time;
   if (p->variant == DM_PADS) {
+    int w = p->rigid ? 3 : 2;
     for (int i = 0; i < 2; i++) {
       mjtNum fw[3];
-      api.mul_mat_vec3(fw, d->site_xmat + 9 * p->sens_site[i], d->sensordata + p->sens_adr[i]);
-      f[2 * i] = -fw[0];
-      f[2 * i + 1] = -fw[1];
+      const mjtNum* xm = d->site_xmat + 9 * p->sens_site[i];
+      api.mul_mat_vec3(fw, xm, d->sensordata + p->sens_adr[i]);
+      f[w * i] = -fw[0];
+      f[w * i + 1] = -fw[1];
+      if (p->rigid) {
+        mjtNum tw[3];
+        api.mul_mat_vec3(tw, xm, d->sensordata + p->torque_adr[i]);
+        f[w * i + 2] = -tw[2];
+      }
       delta[i] = d->qpos[p->pad_q[i]];
     }
     double r = 0.0;

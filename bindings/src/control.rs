@@ -434,6 +434,11 @@ impl PyController {
         self.meas.q.len()
     }
 
+    /// Sensor components the controller reads (4 point grasp, 6 rigid).
+    pub(crate) fn n_forces(&self) -> usize {
+        self.meas.f.len()
+    }
+
     /// The last step's torques (N m).
     pub(crate) fn tau(&self) -> &[f64] {
         &self.tau

@@ -63,7 +63,9 @@ impl PyModel {
         }
     }
 
-    /// Contact parameters: `{"K_stiff": N/m, "D_stiff": N s/m, "pad_mass": kg}`.
+    /// Contact parameters: `{"K_stiff": N/m, "D_stiff": N s/m, "pad_mass": kg}` and, used by
+    /// a rigid grasp, `K_shear` (N/m), `D_shear` (N s/m), `K_rot` (N m/rad), `D_rot` (N m s/rad)
+    /// and `pad_inertia` (kg m^2), defaults filled in.
     #[getter]
     fn contact<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         let d = PyDict::new(py);
@@ -71,6 +73,11 @@ impl PyModel {
         d.set_item("K_stiff", c.k_stiff)?;
         d.set_item("D_stiff", c.d_stiff)?;
         d.set_item("pad_mass", c.pad_mass)?;
+        d.set_item("K_shear", c.k_shear)?;
+        d.set_item("D_shear", c.d_shear)?;
+        d.set_item("K_rot", c.k_rot)?;
+        d.set_item("D_rot", c.d_rot)?;
+        d.set_item("pad_inertia", c.pad_inertia)?;
         Ok(d)
     }
 

@@ -46,6 +46,8 @@ struct DmPlant {
     neq: c_int,
     eq_rows: [c_int; MAXEQ],
     finger: [c_int; 2],
+    rigid: c_int,
+    torque_adr: [c_int; 2],
 }
 
 impl DmPlant {
@@ -66,6 +68,8 @@ impl DmPlant {
             neq: 0,
             eq_rows: [0; MAXEQ],
             finger: [0; 2],
+            rigid: 0,
+            torque_adr: [0; 2],
         }
     }
 }
@@ -267,6 +271,11 @@ fn plant(
             let rows = ints(layout, "eq_rows")?;
             fill(&mut p.eq_rows, &rows, "eq_rows", i32::MAX)?;
             p.neq = rows.len() as c_int;
+            if let Some(t) = layout.get_item("torque_adr")? {
+                let t: Vec<c_int> = t.extract()?;
+                fill(&mut p.torque_adr, &t, "torque_adr", (nsd - 2).max(0))?;
+                p.rigid = 1;
+            }
         }
         "contact" => {
             p.variant = 1;
@@ -371,6 +380,13 @@ pub fn mujoco_run<'py>(
             ctrl.n_joints()
         )));
     }
+    let nf = if p.rigid != 0 { 6 } else { 4 };
+    if ctrl.n_forces() != nf {
+        return Err(PyValueError::new_err(format!(
+            "native layout: the plant reads {nf} force components, the controller takes {}",
+            ctrl.n_forces()
+        )));
+    }
     if steps > dualarm_core::model::MAX_STEPS {
         return Err(PyValueError::new_err(format!(
             "steps = {steps}: at most {}",
@@ -459,7 +475,8 @@ fn run(
     let n = p.n as usize;
     let mut x = [0.0; MAXJ + 3];
     let mut v = [0.0; MAXJ + 3];
-    let mut f = [0.0; 4];
+    let mut f = [0.0; 6];
+    let nf = if p.rigid != 0 { 6 } else { 4 };
     let mut dl = [0.0; 2];
     let mut delta = Vec::with_capacity(2 * steps);
     let mut resid = Vec::with_capacity(steps);
@@ -484,7 +501,7 @@ fn run(
         };
         delta.extend_from_slice(&dl);
         resid.push(r);
-        if let Err(e) = c.step_slices(t, &x[..n + 3], &v[..n + 3], &f) {
+        if let Err(e) = c.step_slices(t, &x[..n + 3], &v[..n + 3], &f[..nf]) {
             return (
                 k,
                 delta,

@@ -42,6 +42,12 @@ VARIANTS = ("pads", "contact")
 #: Connect settings measured to reach ~1e-7 m against a converged reference (README, "The gate").
 CONNECT_SOLREF = "0.002 1"
 CONNECT_SOLIMP = "0.9999 0.9999 0.001 0.5 2"
+#: Weld time constant of the rigid grasp's pads, s: the weld carries the shear force and the
+#: bending moment, and at the connects' 2 ms its softness put the Rust-MuJoCo difference of a
+#: sheared, bent grasp above the gate's ceilings (V_I 0.29 N, object angle 2.4e-4 rad; the
+#: difference falls 4x per 4x stiffer weld: it is the weld's). 0.25 ms is MuJoCo's limit at the
+#: reference's 8 substeps per 1 ms (twice the physics timestep).
+WELD_SOLREF = "0.00025 1"
 #: Rotational inertia given to each pad / tip point body, kg m^2 (negligible: 1e-10 vs I_o 7e-3).
 POINT_INERTIA = 1e-10
 #: Fingertip sphere radius of the contact variant, m.
@@ -145,10 +151,11 @@ def build(model, variant: str = "pads", solref: tuple[str, str] | None = None) -
         raise ModelError(f"unknown MJCF variant {variant!r}; expected one of {VARIANTS}")
     c = model.contact
     obj = model.object
-    if obj.grasp != "point":
+    rigid = obj.grasp == "rigid"
+    if rigid and variant != "pads":
         raise ModelError(
-            f"{model.file}: object.grasp = {obj.grasp!r}: the MJCF generator "
-            "builds point contacts only"
+            f"{model.file}: object.grasp = 'rigid': the {variant} variant builds point "
+            "contacts only (the rigid grasp has the pads variant)"
         )
     if c["pad_mass"] <= 0.0:
         raise ModelError(
@@ -193,6 +200,7 @@ def build(model, variant: str = "pads", solref: tuple[str, str] | None = None) -
             f'      <geom name="object_geom" type="box" size="{_vec(w / 2, h / 2, 0.02)}" '
             'contype="0" conaffinity="0" rgba="0.3 0.7 0.3 0.6"/>'
         )
+        rho0 = [model.grasp["tail_angles"][i][-1] - phi[2] for i in range(2)]
         for i, (sx, ax) in enumerate(((-a, 1.0), (a, -1.0)), start=1):
             lines.append(f'      <body name="pad{i}" pos="{_vec(sx, 0.0, 0.0)}">')
             lines.append(
@@ -200,11 +208,27 @@ def build(model, variant: str = "pads", solref: tuple[str, str] | None = None) -
                 f'axis="{_vec(ax, 0.0, 0.0)}" stiffness="{_f(c["K_stiff"])}" '
                 f'damping="{_f(c["D_stiff"])}" springref="0"/>'
             )
+            if rigid:
+                # shear along the tangent S nu, rotation about z: the rigid grasp's springs
+                lines.append(
+                    f'        <joint name="pad{i}_shear" type="slide" '
+                    f'axis="{_vec(0.0, ax, 0.0)}" stiffness="{_f(c["K_shear"])}" '
+                    f'damping="{_f(c["D_shear"])}" springref="0"/>'
+                )
+                lines.append(
+                    f'        <joint name="pad{i}_rot" type="hinge" axis="0 0 1" '
+                    f'stiffness="{_f(c["K_rot"])}" damping="{_f(c["D_rot"])}" springref="0"/>'
+                )
+            # rigid: the pad's inertia (a cube's: equal about every axis; only z acts)
+            izz = max(c["pad_inertia"], POINT_INERTIA) if rigid else POINT_INERTIA
             lines.append(
                 f'        <inertial pos="0 0 0" mass="{_f(c["pad_mass"])}" '
-                f'diaginertia="{_vec(POINT_INERTIA, POINT_INERTIA, POINT_INERTIA)}"/>'
+                f'diaginertia="{_vec(izz, izz, izz)}"/>'
             )
-            lines.append(f'        <site name="pad{i}_site" pos="0 0 0" size="0.004"/>')
+            # rigid: the site turned by the hand's grasp angle, so that it coincides with the
+            # tip site at the grasp (the weld keeps the two frames together)
+            quat = f' quat="{_quat_z(rho0[i - 1])}"' if rigid else ""
+            lines.append(f'        <site name="pad{i}_site" pos="0 0 0"{quat} size="0.004"/>')
             lines.append("      </body>")
     else:
         lines.append(
@@ -226,9 +250,10 @@ def build(model, variant: str = "pads", solref: tuple[str, str] | None = None) -
     if variant == "pads":
         lines.append("  <equality>")
         for i in (1, 2):
+            kind, ref = ("weld", WELD_SOLREF) if rigid else ("connect", CONNECT_SOLREF)
             lines.append(
-                f'    <connect name="grip{i}" site1="arm{i}_tip" site2="pad{i}_site" '
-                f'solref="{CONNECT_SOLREF}" solimp="{CONNECT_SOLIMP}"/>'
+                f'    <{kind} name="grip{i}" site1="arm{i}_tip" site2="pad{i}_site" '
+                f'solref="{ref}" solimp="{CONNECT_SOLIMP}"/>'
             )
         lines.append("  </equality>")
     if variant == "pads":
@@ -237,6 +262,8 @@ def build(model, variant: str = "pads", solref: tuple[str, str] | None = None) -
         lines.append("  <sensor>")
         for i in (1, 2):
             lines.append(f'    <force name="pad{i}_force" site="pad{i}_site"/>')
+            if rigid:
+                lines.append(f'    <torque name="pad{i}_torque" site="pad{i}_site"/>')
         lines.append("  </sensor>")
     lines.append("  <actuator>")
     for i, arm in enumerate(model.arms, start=1):
@@ -245,7 +272,7 @@ def build(model, variant: str = "pads", solref: tuple[str, str] | None = None) -
     lines.append("  </actuator>")
     qpos = list(q1) + list(q2) + list(phi)
     if variant == "pads":
-        qpos += [delta0, delta0]
+        qpos += [delta0, 0.0, 0.0, delta0, 0.0, 0.0] if rigid else [delta0, delta0]
     lines.append("  <keyframe>")
     lines.append(f'    <key name="grasp" qpos="{_vec(*qpos)}"/>')
     lines.append("  </keyframe>")

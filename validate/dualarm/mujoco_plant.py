@@ -214,8 +214,9 @@ class PadsReader:
     #: Whether the variant has connects whose softness the floor's stiff rerun measures.
     connect = True
 
-    def __init__(self, m: mujoco.MjModel, where: str):
+    def __init__(self, m: mujoco.MjModel, where: str, rigid: bool = False):
         slide = mujoco.mjtJoint.mjJNT_SLIDE
+        self.rigid = rigid
         pj = [element_id(m, "joint", f"pad{i}_slide", where) for i in (1, 2)]
         for i, j in enumerate(pj, start=1):
             check_joint(m, j, f"pad{i}_slide", slide, where)
@@ -228,6 +229,15 @@ class PadsReader:
                 raise ModelError(f"{where}: pad{i}_force: not a force sensor")
         self.sens_adr = [int(m.sensor_adr[sid]) for sid in sens]
         self.sens_site = [int(m.sensor_objid[sid]) for sid in sens]
+        self.torque_adr: list[int] = []
+        if rigid:  # the moments: MuJoCo's torque sensors on the same pad sites
+            tq = [element_id(m, "sensor", f"pad{i}_torque", where) for i in (1, 2)]
+            for i, sid in enumerate(tq, start=1):
+                if m.sensor_type[sid] != mujoco.mjtSensor.mjSENS_TORQUE:
+                    raise ModelError(f"{where}: pad{i}_torque: not a torque sensor")
+                if int(m.sensor_objid[sid]) != self.sens_site[i - 1]:
+                    raise ModelError(f"{where}: pad{i}_torque: not on the site of pad{i}_force")
+            self.torque_adr = [int(m.sensor_adr[sid]) for sid in tq]
         self.eq_rows = np.zeros(0, dtype=int)
         self._fw = np.zeros(3)
 
@@ -241,21 +251,31 @@ class PadsReader:
 
     def layout(self) -> dict:
         """The element indices the native loop reads (:func:`dualarm._core.mujoco_run`)."""
-        return {
+        out = {
             "variant": "pads",
             "pad_q": [int(x) for x in self.pad_q],
             "sens_adr": list(self.sens_adr),
             "sens_site": list(self.sens_site),
             "eq_rows": [int(x) for x in self.eq_rows],
         }
+        if self.rigid:
+            out["torque_adr"] = list(self.torque_adr)
+        return out
 
     def forces(self, m, d, out: np.ndarray) -> None:
-        """Pad-to-object force per contact (world, N) from the pads' force sensors."""
+        """Pad-to-object force per contact (world, N) from the pads' force sensors; rigid
+        grasp also the moment (N m, about the pad site, i.e. the tip) from the torque
+        sensors: ``[f1x, f1y, n1, f2x, f2y, n2]``."""
         fw = self._fw
+        w = 3 if self.rigid else 2
         for i in range(2):
             sd = d.sensordata[self.sens_adr[i] : self.sens_adr[i] + 3]
             mujoco.mju_mulMatVec3(fw, d.site_xmat[self.sens_site[i]], sd)
-            out[2 * i : 2 * i + 2] = -fw[:2]
+            out[w * i : w * i + 2] = -fw[:2]
+            if self.rigid:
+                td = d.sensordata[self.torque_adr[i] : self.torque_adr[i] + 3]
+                mujoco.mju_mulMatVec3(fw, d.site_xmat[self.sens_site[i]], td)
+                out[w * i + 2] = -fw[2]
 
     def delta(self, m, d) -> np.ndarray:
         """Penetration per contact: the pad slide coordinates, m."""
@@ -374,10 +394,17 @@ class MujocoPlant:
         self.d = mujoco.MjData(self.m)
         self.n = sum(a.n for a in phys.arms)
         self._bind(phys)
-        self.reader = READERS[variant](self.m, self.where)
+        self.rigid = phys.object.grasp == "rigid"
+        if self.rigid and variant != "pads":
+            raise ModelError(f"{self.where}: the rigid grasp has the pads variant only")
+        self.reader = (
+            PadsReader(self.m, self.where, rigid=True)
+            if self.rigid
+            else READERS[variant](self.m, self.where)
+        )
         if connect_scale != 1.0:
             self.reader.scale_connect(self.m, connect_scale)
-        self._f4 = np.zeros(4)
+        self._f4 = np.zeros(6 if self.rigid else 4)
         self.reset()
 
     def _bind(self, phys) -> None:

@@ -429,6 +429,12 @@ def run_cli(args: argparse.Namespace) -> int:
     spec = getattr(args, "controller", None)
     controller = load_optional(spec)
     scenarios = [dualarm.load_scenario(f) for f in files]
+    for s in scenarios:
+        if s.model.object.grasp == "rigid":
+            raise ValidationError(
+                f"{s.file}: a rigid grasp: its L1 and L2 checks are not built yet, so "
+                "validate does not run it (its L3 runs from Python: dualarm.closed_loop)"
+            )
     out = Path(args.out) if args.out else default_out(name)
     check_replaceable(out, "report")  # before any work: never over a user's own folder
     from dualarm import ci
