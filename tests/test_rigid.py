@@ -88,3 +88,23 @@ def test_the_native_loop_is_the_python_loop_on_the_rigid_grasp():
         if isinstance(v, np.ndarray):
             assert v.tobytes() == b[k].tobytes(), k
     assert a["failure"] is None and a["F"].shape == (4000, 6)
+
+
+def test_l1_covers_the_rigid_pads_and_names_a_wrong_bending_stiffness():
+    from dualarm.suite import l1_checks
+
+    tol = load_tolerances()["L1"]
+    model = dualarm.load_model(DATA / "paper_rigid.json")
+    checks = l1_checks(model, "pads", tol, 1.0)
+    names = {c.name for c in checks}
+    assert {"L1 pads arm1.tip_angle", "L1 pads pads.rigid_springs"} <= names
+    assert all(c.severity == "pass" for c in checks), [
+        c.name for c in checks if c.severity != "pass"
+    ]
+    doc = json.loads((DATA / "paper_rigid.json").read_text())
+    doc["contact"]["K_rot"] = 100.0 * (1 + 1e-6)  # MuJoCo side only
+    wrong = dualarm.model_from_json(json.dumps(doc), "<planted>")
+    bad = {c.name: c for c in l1_checks(model, "pads", tol, 1.0, mujoco_model=wrong)}
+    assert bad["L1 pads pads.rigid_springs"].severity == "fail"
+    top = bad["L1 pads compiled parameters"].suspects[0]["parameter"]
+    assert top.endswith("K_rot"), top

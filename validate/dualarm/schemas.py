@@ -19,6 +19,7 @@ _BUDGETS_L1 = {
     k: "positive"
     for k in (
         "tip",
+        "tip_angle",
         "J",
         "Jdot_qdot",
         "M",
@@ -27,6 +28,7 @@ _BUDGETS_L1 = {
         "WB",
         "points",
         "spring",
+        "rigid_springs",
         "mass",
         "size",
         "parameters",

@@ -104,6 +104,17 @@ def compiled_parameters(
                     "m",
                 )
             )
+            if model.object.grasp == "rigid":
+                for jn, ks, ds, ku, du in (
+                    ("shear", "K_shear", "D_shear", "N/m", "N s/m"),
+                    ("rot", "K_rot", "D_rot", "N m/rad", "N m s/rad"),
+                ):
+                    jj = element_id(m, "joint", f"pad{i}_{jn}")
+                    rows.append((f"pad {i} {ks}", m.jnt_stiffness[jj], c[ks], ku))
+                    rows.append((f"pad {i} {ds}", m.dof_damping[m.jnt_dofadr[jj]], c[ds], du))
+                rows.append(
+                    (f"pad {i} pad_inertia", m.body_inertia[b][2], c["pad_inertia"], "kg m^2")
+                )
     return [(n, float(a), float(b), u) for n, a, b, u in rows]
 
 
@@ -148,11 +159,13 @@ def static_check(
     full_m = np.zeros((m.nv, m.nv))
     jacp = np.zeros((3, m.nv))
     jacr = np.zeros((3, m.nv))
+    rigid = model.object.grasp == "rigid"
+    rows_j = 3 if rigid else 2
     for i, arm in enumerate(model.arms, start=1):
         qadr, vadr = joint_indices(m, i, arm.n)
         site = element_id(m, "site", f"arm{i}_tip")
         body = m.site_bodyid[site]
-        err = dict.fromkeys(QUANTITIES, 0.0)
+        err = dict.fromkeys(QUANTITIES + (("tip_angle",) if rigid else ()), 0.0)
         for _ in range(n_states):
             mujoco.mj_resetDataKeyframe(m, d, 0)
             q = rng.uniform(-np.pi, np.pi, arm.n)
@@ -162,8 +175,14 @@ def static_check(
             d.qvel[vadr] = qd
             mujoco.mj_forward(m, d)
             err["tip"] = max(err["tip"], np.max(np.abs(d.site_xpos[site][:2] - arm.tip(q)[:2])))
+            if rigid:  # the hand's angle: the site's x axis in the world
+                xm = d.site_xmat[site]
+                ang = math.atan2(xm[3], xm[0]) - arm.tip(q)[2]
+                ang = abs(math.atan2(math.sin(ang), math.cos(ang)))
+                err["tip_angle"] = max(err["tip_angle"], ang)
             mujoco.mj_jacSite(m, d, jacp, jacr, site)
-            err["J"] = max(err["J"], np.max(np.abs(jacp[:2, vadr] - arm.jacobian(q))))
+            jm = np.vstack([jacp[:2, vadr], jacr[2:3, vadr]]) if rigid else jacp[:2, vadr]
+            err["J"] = max(err["J"], np.max(np.abs(jm - arm.jacobian(q, rows_j))))
             mujoco.mj_jacDot(m, d, jacp, jacr, d.site_xpos[site], body)
             jdqd = jacp[:2] @ d.qvel
             err["Jdot_qdot"] = max(err["Jdot_qdot"], np.max(np.abs(jdqd - arm.jdot_qdot(q, qd))))
@@ -204,16 +223,19 @@ def object_check(model, m, d, rng, n_states: int) -> dict[str, float]:
         mujoco.mj_kinematics(m, d)
         mujoco.mj_comPos(m, d)
         pts = obj.contact_points(phi)
-        f = rng.uniform(-10.0, 10.0, 4)
+        w = 3 if obj.grasp == "rigid" else 2  # rigid: force and moment per contact
+        nb = 3 if obj.grasp == "rigid" else 1
+        f = rng.uniform(-10.0, 10.0, 2 * w)
         for forces, err_kind in (
             (f, "W"),
-            (obj.internal_basis(phi[2]) @ rng.uniform(-10, 10, 1), "WB"),
+            (obj.internal_basis(phi[2]) @ rng.uniform(-10, 10, nb), "WB"),
         ):
             qfrc[:] = 0.0
             for i in range(2):
-                force = np.array([forces[2 * i], forces[2 * i + 1], 0.0])
+                force = np.array([forces[w * i], forces[w * i + 1], 0.0])
+                torque = np.array([0.0, 0.0, forces[w * i + 2] if w == 3 else 0.0])
                 point = np.array([pts[i, 0], pts[i, 1], 0.0])
-                mujoco.mj_applyFT(m, d, force, np.zeros(3), point, body, qfrc)
+                mujoco.mj_applyFT(m, d, force, torque, point, body, qfrc)
             if err_kind == "W":
                 err_w = max(err_w, float(np.max(np.abs(qfrc[jx] - obj.grasp_matrix(phi[2]) @ f))))
             else:
@@ -234,6 +256,13 @@ def _pads(m) -> tuple[list[int], list[int], list[int]]:
     return [int(m.jnt_qposadr[j]) for j in ids], [int(m.jnt_dofadr[j]) for j in ids], sites
 
 
+def _rigid_pads(m) -> tuple[list[int], list[int]]:
+    """qpos and dof addresses of the rigid pads' ``pad{i}_shear``, ``pad{i}_rot`` joints, in
+    the order pad 1 shear, pad 1 rot, pad 2 shear, pad 2 rot."""
+    ids = [element_id(m, "joint", f"pad{i}_{k}") for i in (1, 2) for k in ("shear", "rot")]
+    return [int(m.jnt_qposadr[j]) for j in ids], [int(m.jnt_dofadr[j]) for j in ids]
+
+
 def object_inertia_check(model, m, d, variant: str) -> dict[str, float]:
     """The object's 3x3 block of ``mj_fullM`` (pads at their springs' rest) against the Rust
     model's object with the two pad masses it carries in ``pads``: ``diag(m_o + 2 m_pad,
@@ -242,13 +271,16 @@ def object_inertia_check(model, m, d, variant: str) -> dict[str, float]:
     mujoco.mj_resetDataKeyframe(m, d, 0)
     if variant == "pads":
         d.qpos[_pads(m)[0]] = 0.0
+        if model.object.grasp == "rigid":
+            d.qpos[_rigid_pads(m)[0]] = 0.0
     mujoco.mj_forward(m, d)
     full = np.zeros((m.nv, m.nv))
     mujoco.mj_fullM(m, d, full)
     obj, c = model.object, model.contact
     mp = c["pad_mass"] if variant == "pads" else 0.0
+    ip = c["pad_inertia"] if variant == "pads" and obj.grasp == "rigid" else 0.0
     want = np.diag(
-        [obj.mass + 2 * mp, obj.mass + 2 * mp, obj.inertia + 2 * mp * obj.half_length**2]
+        [obj.mass + 2 * mp, obj.mass + 2 * mp, obj.inertia + 2 * mp * obj.half_length**2 + 2 * ip]
     )
     return {"object.M": float(np.max(np.abs(full[np.ix_(jx, jx)] - want)))}
 
@@ -259,14 +291,18 @@ def pad_check(model, m, d, rng, n_states: int) -> dict[str, float]:
     against ``-(K_stiff delta + D_stiff delta_dot)`` for random ``delta``, ``delta_dot`` (N)."""
     jx, qx = _object_dofs(m)
     pq, pv, sites = _pads(m)
+    rigid = model.object.grasp == "rigid"
+    rq, rv = _rigid_pads(m) if rigid else ([], [])
     c = model.contact
     full = np.zeros((m.nv, m.nv))
-    err_p = err_k = err_m = 0.0
+    err_p = err_k = err_m = err_r = 0.0
     for _ in range(n_states):
         mujoco.mj_resetDataKeyframe(m, d, 0)
         phi = np.array([rng.uniform(-0.3, 0.3), rng.uniform(0.0, 0.6), rng.uniform(-np.pi, np.pi)])
         d.qpos[qx] = phi
         d.qpos[pq] = 0.0
+        if rigid:
+            d.qpos[rq] = 0.0
         d.qvel[:] = 0.0
         mujoco.mj_kinematics(m, d)
         pts = model.object.contact_points(phi)
@@ -279,9 +315,21 @@ def pad_check(model, m, d, rng, n_states: int) -> dict[str, float]:
         mujoco.mj_forward(m, d)
         want = -(c["K_stiff"] * delta + c["D_stiff"] * rate)
         err_k = max(err_k, float(np.max(np.abs(d.qfrc_passive[pv] - want))))
+        if rigid:  # shear (m) and rotation (rad) springs of each pad
+            dis = rng.uniform(-2e-3, 2e-3, 4)
+            rr = rng.uniform(-0.1, 0.1, 4)
+            d.qpos[rq] = dis
+            d.qvel[rv] = rr
+            mujoco.mj_forward(m, d)
+            k = np.array([c["K_shear"], c["K_rot"]] * 2)
+            dd = np.array([c["D_shear"], c["D_rot"]] * 2)
+            err_r = max(err_r, float(np.max(np.abs(d.qfrc_passive[rv] + k * dis + dd * rr))))
         mujoco.mj_fullM(m, d, full)
         err_m = max(err_m, float(np.max(np.abs(np.diag(full)[pv] - c["pad_mass"]))))
-    return {"pads.points": err_p, "pads.spring": err_k, "pads.mass": err_m}
+    out = {"pads.points": err_p, "pads.spring": err_k, "pads.mass": err_m}
+    if rigid:
+        out["pads.rigid_springs"] = err_r
+    return out
 
 
 def box_check(model, m, variant: str) -> dict[str, float]:

@@ -59,6 +59,7 @@ class SuiteResult:
 #: Units of the L1 differences, by the key's last part (``arm1.J`` -> ``J``) or whole key.
 L1_UNITS = {
     "tip": "m",
+    "tip_angle": "rad",
     "J": "m/rad",
     "Jdot_qdot": "m/s^2",
     "M": "kg m^2",
@@ -69,6 +70,7 @@ L1_UNITS = {
     "object.size": "m",
     "pads.points": "m",
     "pads.spring": "N",
+    "pads.rigid_springs": "N, N m",
     "pads.mass": "kg",
     "box.size": "m",
 }
