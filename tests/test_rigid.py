@@ -15,7 +15,7 @@ from dualarm.cli import main
 
 from .conftest import ROOT
 
-DATA = ROOT / "rust_core" / "tests" / "data"
+DATA = ROOT / "models"
 
 
 @pytest.mark.parametrize("name", ["paper_rigid_shear_rac", "paper_rigid_shear_impedance"])
@@ -39,18 +39,29 @@ def test_the_rigid_trace_reads_back_from_csv(tmp_path):
     assert "F[2] [N m]" in header and "V_I[2] [N m]" in header and "F[1] [N]" in header
 
 
-def test_the_contact_variant_and_validate_refuse_the_rigid_grasp_by_name(tmp_path, capsys):
+def test_the_contact_variant_refuses_the_rigid_grasp_by_name(tmp_path, capsys):
     scen = DATA / "paper_rigid_rac.json"
     out = tmp_path / "m.npz"
-    code = main(
-        ["simulate", str(scen), "--plant", "mujoco", "--variant", "contact", "-o", str(out)]
-    )
+    args = ["simulate", str(scen), "--plant", "mujoco", "--variant", "contact", "-o", str(out)]
+    code = main(args)
     err = capsys.readouterr().err
     assert code == 2 and "rigid" in err and len(err.strip().splitlines()) == 1
     assert not out.exists()
-    assert main(["validate", "--scenario", str(scen), "--out", str(tmp_path / "r")]) == 2
-    err = capsys.readouterr().err
-    assert "rigid grasp" in err and not (tmp_path / "r").exists()
+    args = ["validate", "--scenario", str(scen), "--variant", "contact"]
+    assert main(args + ["--out", str(tmp_path / "r")]) == 2
+    assert "contact variant" in capsys.readouterr().err and not (tmp_path / "r").exists()
+
+
+def test_validate_runs_every_level_on_a_rigid_scenario(tmp_path):
+    out = tmp_path / "r"
+    assert main(["validate", "--scenario", "paper_rigid_shear_rac", "--out", str(out)]) == 0
+    doc = json.loads((out / "report.json").read_text())
+    levels = {c["level"] for c in doc["checks"]}
+    assert levels == {"L1", "L2", "L3", "L4"}
+    names = {c["name"] for c in doc["checks"]}
+    assert "L1 pads pads.rigid_springs" in names and "L4 mujoco-pads V_I within 1%" in names
+    assert not any("contact" in n for n in names)
+    assert doc["artifacts"]["png"] == ["paper_rigid_shear_rac_pads.png"]
 
 
 def _l3(name, model=None):

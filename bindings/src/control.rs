@@ -6,7 +6,8 @@ use dualarm_core::control::{self, Controller};
 use dualarm_core::grasp::initial_grasp;
 use dualarm_core::model::{ControllerKind, Scenario};
 use dualarm_core::run::{
-    initial_plant, initial_plant_of, simulate, simulate_on, simulate_with, Trace, FIELDS,
+    initial_plant, initial_plant_of, initial_rigid_plant_of, simulate, simulate_on, simulate_with,
+    Trace, FIELDS,
 };
 use dualarm_core::signals::{Diagnostics, Measurement, Plant};
 use dualarm_core::sim::ClosedChain;
@@ -696,10 +697,57 @@ pub fn time_rust_split<'py>(
     Ok(d)
 }
 
-/// The Rust closed-chain plant (`sim::ClosedChain`) for open-loop use from Python.
+/// The Rust plant of a scenario's grasp: `sim::ClosedChain` (point) or `sim_rigid::RigidChain`
+/// (rigid).
+enum AnyPlant {
+    Point(ClosedChain),
+    Rigid(dualarm_core::sim_rigid::RigidChain),
+}
+
+impl AnyPlant {
+    fn reset(
+        &mut self,
+        q: &[f64],
+        qd: &[f64],
+        phi: [f64; 3],
+        phid: [f64; 3],
+    ) -> dualarm_core::Result<()> {
+        match self {
+            AnyPlant::Point(p) => p.reset(q, qd, phi, phid),
+            AnyPlant::Rigid(p) => p.reset(q, qd, phi, phid),
+        }
+    }
+    fn step(&mut self, tau: &[f64]) -> dualarm_core::Result<()> {
+        match self {
+            AnyPlant::Point(p) => p.step(tau),
+            AnyPlant::Rigid(p) => p.step(tau),
+        }
+    }
+    fn measure(&self, meas: &mut Measurement) {
+        match self {
+            AnyPlant::Point(p) => p.measure(meas),
+            AnyPlant::Rigid(p) => p.measure(meas),
+        }
+    }
+    fn energy(&self) -> f64 {
+        match self {
+            AnyPlant::Point(p) => p.energy(),
+            AnyPlant::Rigid(p) => p.energy(),
+        }
+    }
+    fn plant(&self) -> &dyn Plant {
+        match self {
+            AnyPlant::Point(p) => p,
+            AnyPlant::Rigid(p) => p,
+        }
+    }
+}
+
+/// The Rust plant for open-loop use from Python: the closed chain of the scenario's grasp
+/// (`sim::ClosedChain` for a point grasp, `sim_rigid::RigidChain` for a rigid one).
 #[pyclass(name = "RustPlant", module = "dualarm._core")]
 pub struct PyRustPlant {
-    plant: ClosedChain,
+    plant: AnyPlant,
     meas: Measurement,
     n: usize,
 }
@@ -715,9 +763,16 @@ impl PyRustPlant {
         scenario: &PyScenario,
         plant_model: Option<&PyModel>,
     ) -> PyResult<PyRustPlant> {
-        let plant = match plant_model {
-            Some(m) => initial_plant_of(&scenario.inner, &m.inner),
-            None => initial_plant(&scenario.inner),
+        let s = &scenario.inner;
+        let pm = plant_model.map_or(&s.model, |m| &m.inner);
+        let plant = if pm.object.grasp == dualarm_core::model::GraspType::Rigid {
+            initial_rigid_plant_of(s, pm).map(AnyPlant::Rigid)
+        } else {
+            match plant_model {
+                Some(m) => initial_plant_of(s, &m.inner),
+                None => initial_plant(s),
+            }
+            .map(AnyPlant::Point)
         }
         .py_err(py)?;
         let meas = Measurement::zeros(&scenario.inner.model);
@@ -777,8 +832,8 @@ impl PyRustPlant {
         d.set_item("x", vec_to_py(py, &x))?;
         d.set_item("v", vec_to_py(py, &v))?;
         d.set_item("F", vec_to_py(py, &self.meas.f))?;
-        d.set_item("delta", vec_to_py(py, &Plant::delta(&self.plant)))?;
-        d.set_item("residual", Plant::residual(&self.plant))?;
+        d.set_item("delta", vec_to_py(py, &self.plant.plant().delta()))?;
+        d.set_item("residual", self.plant.plant().residual())?;
         d.set_item("energy", self.plant.energy())?;
         Ok(d)
     }

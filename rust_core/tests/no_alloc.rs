@@ -50,7 +50,7 @@ fn control_and_plant_steps_allocate_nothing() {
     // counter is global, so a second test running in parallel would count these
     for name in ["paper_rigid_rac.json", "paper_rigid_impedance.json"] {
         let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("tests/data")
+            .join("../models")
             .join(name);
         let s = Scenario::load(p).unwrap();
         let mut plant = dualarm_core::run::initial_rigid_plant_of(&s, &s.model).unwrap();

@@ -7,7 +7,7 @@ use dualarm_core::run::initial_rigid_plant_of;
 
 fn data(name: &str) -> std::path::PathBuf {
     std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("tests/data")
+        .join("../models")
         .join(name)
 }
 

@@ -21,6 +21,21 @@ import numpy as np
 from dualarm.checks import Check
 
 
+def v_i_error(tr: dict, half_length: float = 1.0) -> np.ndarray:
+    """Per period, the largest internal-force error relative to the compression setpoint:
+    ``max_c |V_I,c - V_Id,c| / s_c`` with ``s_c = |V_Id,0|`` for the compression and (rigid
+    grasp) the shear, and ``|V_Id,0| a`` for the bending moment (the moment the compression
+    makes at a contact's distance ``a``). For a point grasp ``|V_I - V_Id| / V_Id``."""
+    vi = np.asarray(tr["V_I"]).reshape(len(tr["t"]), -1)
+    vd = np.asarray(tr["V_Id"]).reshape(len(tr["t"]), -1)
+    ref = np.maximum(np.abs(vd[:, 0]), 1e-12)
+    rel = np.abs(vi[:, 0] - vd[:, 0]) / ref
+    for c in range(1, vi.shape[1]):
+        s = ref * (half_length if c == 2 else 1.0)
+        rel = np.maximum(rel, np.abs(vi[:, c] - vd[:, c]) / s)
+    return rel
+
+
 def l4_checks(
     name: str,
     plant: str,
@@ -30,10 +45,13 @@ def l4_checks(
     scale: float,
     gate: bool = True,
     null_claims: bool = True,
+    half_length: float = 1.0,
 ) -> list[Check]:
     """The paper's claims evaluated on one trace (``no_null``: its ``kappa = 0`` twin).
     ``null_claims = False`` (a user's controller) leaves out the claims of the paper's null
-    motion (manipulability gain, advantage over ``kappa = 0``, null velocity tracking)."""
+    motion (manipulability gain, advantage over ``kappa = 0``, null velocity tracking); arms
+    without redundancy (``r = 0``: no null velocity) have no null velocity to track.
+    ``half_length`` (m) scales the bending component of a rigid grasp (:func:`v_i_error`)."""
     b = budgets
     pre = f"L4 {plant}"
 
@@ -54,8 +72,7 @@ def l4_checks(
         "|e_xy| at t_end",
     )
     add("final angle error", float(abs(e[2])), b["final_angle"], "rad", "|e_theta| at t_end")
-    vid = np.abs(tr["V_Id"][:, 0])
-    rel = np.abs(tr["V_I"][:, 0] - tr["V_Id"][:, 0]) / np.maximum(vid, 1e-12)
+    rel = v_i_error(tr, half_length)
     mask = tr["t"] >= b["V_I_settle_time"] - 1e-12
     if mask.any():  # a run shorter than the settle time does not test this claim
         add(
@@ -63,7 +80,8 @@ def l4_checks(
             float(np.max(rel[mask])),
             b["V_I_settle"],
             "1",
-            f"max |V_I - V_Id| / V_Id after {b['V_I_settle_time']} s",
+            f"max |V_I - V_Id| / V_Id after {b['V_I_settle_time']} s (rigid grasp: every "
+            "component, relative to the compression setpoint)",
         )
     add("final V_I", float(rel[-1]), b["final_V_I"], "1", "|V_I - V_Id| / V_Id at t_end")
     add(
@@ -76,6 +94,8 @@ def l4_checks(
     )
     if not null_claims:
         return checks
+    if np.asarray(tr["n_dot"]).reshape(len(tr["t"]), -1).shape[1] == 0:
+        return checks  # r = 0: no null motion, so no claim of it
     w0, w1 = tr["w"][0], tr["w"][-1]
     if "w_gain_min" in b:
         add(

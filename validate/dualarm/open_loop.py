@@ -49,10 +49,16 @@ def torque_table(steps: int, dt: float, n: int, hold=None) -> np.ndarray:
 def jacobian_transpose_times(model, q, f) -> np.ndarray:
     """Stacked ``J_i(q_i)^T f_i`` (N m, :meth:`dualarm.Arm.jacobian_transpose_times`) for
     stacked joint angles ``q`` (extra entries, e.g. the object pose, are ignored) and
-    per-contact forces ``f = [f1x, f1y, f2x, f2y]`` (N)."""
+    per-contact forces ``f = [f1x, f1y, f2x, f2y]`` (N); a rigid grasp's
+    ``f = [f1x, f1y, n1, f2x, f2y, n2]`` (N, N m) through the 3-row ``J``."""
+    w = len(f) // 2
     parts, o = [], 0
     for i, arm in enumerate(model.arms):
-        parts.append(arm.jacobian_transpose_times(q[o : o + arm.n], f[2 * i : 2 * i + 2]))
+        qi = np.asarray(q[o : o + arm.n], dtype=float)
+        if w == 3:
+            parts.append(arm.jacobian(qi, 3).T @ np.asarray(f[3 * i : 3 * i + 3]))
+        else:
+            parts.append(arm.jacobian_transpose_times(qi, f[2 * i : 2 * i + 2]))
         o += arm.n
     return np.concatenate(parts)
 

@@ -160,14 +160,31 @@ def controller_figure(model, name: str, rust: dict, mj: dict, variant: str, path
     )
     joints = [f"arm{i + 1} j{k + 1}" for i, a in enumerate(model.arms) for k in range(a.n)]
     pair(0, 1, "tau", "(b) joint torques", "N m", labels=joints)
-    pair(
-        0,
-        2,
-        "V_I",
-        "(c) internal force (compression)",
-        "N",
-        extra=lambda a: a.plot(t, rust["V_Id"][:n, 0], ":", color="k", lw=0.8, label="V_Id"),
-    )
+    vid = np.asarray(rust["V_Id"][:n]).reshape(n, -1)
+    if vid.shape[1] == 3:  # rigid grasp: every component against its own setpoint
+
+        def setpoints(a):
+            for c in range(3):
+                a.plot(t, vid[:, c], ":", color="k", lw=0.8)
+
+        pair(
+            0,
+            2,
+            "V_I",
+            "(c) internal force: compression, shear (N), bending (N m)",
+            "N, N m",
+            extra=setpoints,
+            labels=["compression", "shear", "bending"],
+        )
+    else:
+        pair(
+            0,
+            2,
+            "V_I",
+            "(c) internal force (compression)",
+            "N",
+            extra=lambda a: a.plot(t, vid[:, 0], ":", color="k", lw=0.8, label="V_Id"),
+        )
     # (d): deformation (penetration, mm) and position error norm (mm)
     for tr in (rust, mj):
         tr["_d_panel"] = np.column_stack(

@@ -43,8 +43,18 @@ from dualarm.staging import check_replaceable
 
 SUITES = {
     "paper": ["paper_rac.json", "paper_impedance.json"],
+    # the rigid grasp (section 2.2): compression only, then with shear and bending, and the
+    # paper's 3-link arms (r = 0)
+    "rigid": [
+        "paper_rigid_rac.json",
+        "paper_rigid_impedance.json",
+        "paper_rigid_shear_rac.json",
+        "paper_rigid_shear_impedance.json",
+        "paper_rigid3_rac.json",
+        "paper_rigid3_impedance.json",
+    ],
 }
-SUITES["all"] = SUITES["paper"]
+SUITES["all"] = SUITES["paper"] + SUITES["rigid"]
 
 
 @dataclass
@@ -168,6 +178,8 @@ def scenario_checks(
     ``L4.default`` and without the null-motion claims)."""
     say = say or (lambda msg: None)
     ref = tol["reference"]
+    if s.model.object.grasp == "rigid":  # the contact variant builds point contacts only
+        variants = [v for v in variants if v == "pads"]
     kw = {"model": mujoco_model, "mjcf_file": mjcf_file}
     ckw = {"controller": controller}
     user = controller is not None
@@ -187,7 +199,10 @@ def scenario_checks(
     l4 = tol["L4"]["default"] if user else tol["L4"].get(s.name, tol["L4"]["default"])
     twin = s.with_kappa(0.0)
     twin_rust = None if user else dualarm.simulate(twin)
-    checks += claims.l4_checks(s.name, "rust", rust, twin_rust, l4, scale, null_claims=not user)
+    a = s.model.object.half_length
+    checks += claims.l4_checks(
+        s.name, "rust", rust, twin_rust, l4, scale, null_claims=not user, half_length=a
+    )
     rust_half = closed_loop.rust_half_run(s, controller) if variants else None
     # every MuJoCo run of the scenario at once, in parallel threads (dualarm.parallel)
     jobs: dict[tuple[str, str], object] = {}
@@ -207,7 +222,15 @@ def scenario_checks(
         checks += closed_loop.l3_checks(s, v, runs, tol["L3"], scale, **ckw)
         gate = bool(tol["L3"][v].get("gate", True))
         checks += claims.l4_checks(
-            s.name, f"mujoco-{v}", mj, mine.get("twin"), l4, scale, gate=gate, null_claims=not user
+            s.name,
+            f"mujoco-{v}",
+            mj,
+            mine.get("twin"),
+            l4,
+            scale,
+            gate=gate,
+            null_claims=not user,
+            half_length=a,
         )
     return checks, traces
 
@@ -356,6 +379,7 @@ def build_report(
                 )
                 for s in scenarios
                 for v in variants
+                if f"{s.name}_mujoco-{v}" in res.traces  # a rigid grasp has no contact run
             ],
             workers=parallel.threads(),
         )
@@ -432,10 +456,10 @@ def run_cli(args: argparse.Namespace) -> int:
     controller = load_optional(spec)
     scenarios = [dualarm.load_scenario(f) for f in files]
     for s in scenarios:
-        if s.model.object.grasp == "rigid":
+        if s.model.object.grasp == "rigid" and variants == ["contact"]:
             raise ValidationError(
-                f"{s.file}: a rigid grasp: its L1 and L2 checks are not built yet, so "
-                "validate does not run it (its L3 runs from Python: dualarm.closed_loop)"
+                f"{s.file}: a rigid grasp: the contact variant builds point contacts only "
+                "(the rigid grasp runs on --variant pads)"
             )
     out = Path(args.out) if args.out else default_out(name)
     check_replaceable(out, "report")  # before any work: never over a user's own folder
