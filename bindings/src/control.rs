@@ -700,8 +700,8 @@ pub fn time_rust_split<'py>(
 /// The Rust plant of a scenario's grasp: `sim::ClosedChain` (point) or `sim_rigid::RigidChain`
 /// (rigid).
 enum AnyPlant {
-    Point(ClosedChain),
-    Rigid(dualarm_core::sim_rigid::RigidChain),
+    Point(Box<ClosedChain>),
+    Rigid(Box<dualarm_core::sim_rigid::RigidChain>),
 }
 
 impl AnyPlant {
@@ -737,8 +737,8 @@ impl AnyPlant {
     }
     fn plant(&self) -> &dyn Plant {
         match self {
-            AnyPlant::Point(p) => p,
-            AnyPlant::Rigid(p) => p,
+            AnyPlant::Point(p) => p.as_ref(),
+            AnyPlant::Rigid(p) => p.as_ref(),
         }
     }
 }
@@ -766,13 +766,13 @@ impl PyRustPlant {
         let s = &scenario.inner;
         let pm = plant_model.map_or(&s.model, |m| &m.inner);
         let plant = if pm.object.grasp == dualarm_core::model::GraspType::Rigid {
-            initial_rigid_plant_of(s, pm).map(AnyPlant::Rigid)
+            initial_rigid_plant_of(s, pm).map(|p| AnyPlant::Rigid(Box::new(p)))
         } else {
             match plant_model {
                 Some(m) => initial_plant_of(s, &m.inner),
                 None => initial_plant(s),
             }
-            .map(AnyPlant::Point)
+            .map(|p| AnyPlant::Point(Box::new(p)))
         }
         .py_err(py)?;
         let meas = Measurement::zeros(&scenario.inner.model);
