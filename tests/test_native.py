@@ -2,7 +2,6 @@
 MuJoCo's own library, warnings and errors named, threads that change nothing."""
 
 import importlib.util
-import json
 import threading
 from pathlib import Path
 
@@ -17,7 +16,7 @@ from dualarm.checks import load_tolerances
 from dualarm.open_loop import torque_table
 from dualarm.suite import SUITES
 
-from .conftest import MODELS, ROOT
+from .conftest import MODELS, ROOT, literal_rac
 
 SUB = int(load_tolerances()["reference"]["substeps"])
 FACTOR = float(load_tolerances()["reference"]["connect_factor"])
@@ -29,18 +28,6 @@ def _pd():
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     return mod.PDInternalForce
-
-
-def _literal(tmp_path: Path) -> Path:
-    """The paper RAC scenario as printed (no tip-velocity feedback, no squeeze damping): it
-    diverges at about 0.5 s."""
-    doc = json.loads((MODELS / "paper_rac.json").read_text())
-    doc["name"] = "paper_rac_literal"
-    doc["model"] = json.loads((MODELS / "paper.json").read_text())
-    doc["controller"]["switches"] = {"tip_velocity_feedback": False, "squeeze_damping": False}
-    p = tmp_path / "literal.json"
-    p.write_text(json.dumps(doc))
-    return p
 
 
 def assert_same_trace(a: dict, b: dict) -> None:
@@ -58,15 +45,20 @@ def assert_same_trace(a: dict, b: dict) -> None:
 
 
 SUITE_FILES = sorted({f for files in SUITES.values() for f in files})
-RUNS = [
-    (name, variant, sub, scale)
-    for name in SUITE_FILES
-    for variant, sub, scale in (
-        ("pads", SUB, 1.0),  # the reference run
-        ("pads", 2 * SUB, FACTOR),  # the floor's stiff-connect rerun
-        ("contact", SUB, 1.0),  # the realism run (paper impedance on contact diverges)
-    )
-] + [("near_singular_rac.json", "pads", 1, 1.0)]
+RIGID = {f for f in SUITE_FILES if "rigid" in f}  # pads only: the rigid grasp has no contact run
+RUNS = (
+    [
+        (name, variant, sub, scale)
+        for name in sorted(set(SUITE_FILES) - RIGID)
+        for variant, sub, scale in (
+            ("pads", SUB, 1.0),  # the reference run
+            ("pads", 2 * SUB, FACTOR),  # the floor's stiff-connect rerun
+            ("contact", SUB, 1.0),  # the realism run (paper impedance on contact diverges)
+        )
+    ]
+    + [(name, "pads", SUB, 1.0) for name in sorted(RIGID)]
+    + [("near_singular_rac.json", "pads", 1, 1.0)]
+)
 
 
 @pytest.mark.parametrize("name, variant, sub, scale", RUNS)
@@ -93,7 +85,7 @@ def test_the_split_first_substep_is_mj_step_bit_for_bit(name, variant, monkeypat
 
 
 def test_a_diverging_run_stops_at_the_same_row_with_the_same_words(tmp_path):
-    s = dualarm.load_scenario(_literal(tmp_path))
+    s = dualarm.load_scenario(literal_rac(tmp_path))
     py = mp.run_mujoco(s, "pads", loop="python")
     nat = mp.run_mujoco(s, "pads", loop="native")
     assert_same_trace(py, nat)

@@ -8,7 +8,7 @@ import pytest
 from dualarm import suite, sweep
 from dualarm.cli import main
 
-from .conftest import MODELS
+from .conftest import MODELS, literal_rac
 
 BASE = MODELS / "paper_impedance.json"
 
@@ -137,20 +137,8 @@ def test_cli_sweep(tmp_path):
     assert main(["sweep", str(BASE), "--samples", "0"]) == 2
 
 
-def _diverging_base(tmp_path):
-    """The paper RAC scenario in its paper-literal form (no tip-velocity feedback, no squeeze
-    damping), which diverges at 0.51 s: every sample fails its `run completed` checks."""
-    doc = json.loads((MODELS / "paper_rac.json").read_text())
-    doc["name"] = "paper_rac_literal"
-    doc["model"] = json.loads((MODELS / "paper.json").read_text())
-    doc["controller"]["switches"] = {"tip_velocity_feedback": False, "squeeze_damping": False}
-    p = tmp_path / "literal.json"
-    p.write_text(json.dumps(doc))
-    return p
-
-
 def test_sweep_gates_on_the_fail_rate(tmp_path, capsys):
-    base = _diverging_base(tmp_path)
+    base = literal_rac(tmp_path)  # every sample fails its `run completed` checks
     argv = ["sweep", str(base), "--samples", "2", "--jobs", "1", "--quiet"]
     assert main([*argv, "--out", str(tmp_path / "a")]) == 1
     doc = json.loads((tmp_path / "a" / "sweep.json").read_text())

@@ -400,31 +400,53 @@ pub fn mujoco_run<'py>(
     if let Some(pending) = ctrl.pending() {
         crate::callback::reraise(pending)?;
     }
-    if let Some(Stop::Interrupted) = &stop {
-        return Err(interruption(py));
-    }
-    if let Some(Stop::Error(..)) = &stop {
-        if let Some(e) = PyErr::take(py) {
-            return Err(e);
-        }
-    }
+    raise_stop(py, &stop)?;
     let out = PyDict::new(py);
     out.set_item("rows", rows)?;
     let nd = delta.len() / 2;
     out.set_item("delta", delta.into_pyarray(py).reshape([nd, 2])?)?;
     out.set_item("residual", PyArray1::from_vec(py, resid))?;
-    out.set_item("failure", py.None())?;
-    out.set_item("warning", py.None())?;
-    out.set_item("error", py.None())?;
+    record_stop(py, &out, stop)?;
+    Ok(out)
+}
+
+/// The message of this thread's last MuJoCo error.
+fn last_error() -> String {
+    // SAFETY: dm_error returns this thread's NUL-terminated message buffer.
+    unsafe { CStr::from_ptr(dm_error()) }
+        .to_string_lossy()
+        .into_owned()
+}
+
+/// Raise what a stopped run must raise: the interruption, or the Python exception a MuJoCo
+/// error carried (a raising MuJoCo callback); `Ok` for every other stop.
+fn raise_stop(py: Python<'_>, stop: &Option<Stop>) -> PyResult<()> {
     match stop {
-        None => {}
+        Some(Stop::Interrupted) => Err(interruption(py)),
+        Some(Stop::Error(..)) => match PyErr::take(py) {
+            Some(e) => Err(e),
+            None => Ok(()),
+        },
+        _ => Ok(()),
+    }
+}
+
+/// Put a stop into the result dict: `failure` (controller, divergence), `warning` or `error`
+/// (each None when it is not that stop).
+fn record_stop(py: Python<'_>, out: &Bound<'_, PyDict>, stop: Option<Stop>) -> PyResult<()> {
+    for key in ["failure", "warning", "error"] {
+        if !out.contains(key)? {
+            out.set_item(key, py.None())?;
+        }
+    }
+    match stop {
+        None | Some(Stop::Interrupted) => {}
         Some(Stop::Controller(s)) => out.set_item("failure", s)?,
         Some(Stop::Diverged(t)) => out.set_item("failure", format!("diverged at t = {t:.4} s"))?,
         Some(Stop::Warning(i, k, t, info)) => out.set_item("warning", (i, k, t, info))?,
         Some(Stop::Error(k, t, msg)) => out.set_item("error", (k, t, msg))?,
-        Some(Stop::Interrupted) => unreachable!("raised above"),
     }
-    Ok(out)
+    Ok(())
 }
 
 /// Clears MuJoCo's profiling-timer callback `mjcb_time` (a process global) while at least one
@@ -529,11 +551,12 @@ fn run(
             0 => {}
             1 => return (rows, delta, resid, Some(Stop::Warning(w, k + 1, tb, info))),
             _ => {
-                // SAFETY: dm_error returns this thread's NUL-terminated message buffer.
-                let msg = unsafe { CStr::from_ptr(dm_error()) }
-                    .to_string_lossy()
-                    .into_owned();
-                return (rows, delta, resid, Some(Stop::Error(k + 1, tb, msg)));
+                return (
+                    rows,
+                    delta,
+                    resid,
+                    Some(Stop::Error(k + 1, tb, last_error())),
+                );
             }
         }
     }
@@ -609,34 +632,17 @@ pub fn mujoco_replay<'py>(
                 0 => {}
                 1 => return (xs, Some(Stop::Warning(w, k + 1, tb, info))),
                 _ => {
-                    // SAFETY: this thread's message buffer.
-                    let msg = unsafe { CStr::from_ptr(dm_error()) }
-                        .to_string_lossy()
-                        .into_owned();
-                    return (xs, Some(Stop::Error(k + 1, tb, msg)));
+                    return (xs, Some(Stop::Error(k + 1, tb, last_error())));
                 }
             }
         }
         (xs, None)
     });
-    if let Some(Stop::Interrupted) = &stop {
-        return Err(interruption(py));
-    }
-    if let Some(Stop::Error(..)) = &stop {
-        if let Some(e) = PyErr::take(py) {
-            return Err(e);
-        }
-    }
+    raise_stop(py, &stop)?;
     let out = PyDict::new(py);
     let rows = xs.len() / (n + 3);
     out.set_item("x", xs.into_pyarray(py).reshape([rows, n + 3])?)?;
-    out.set_item("warning", py.None())?;
-    out.set_item("error", py.None())?;
-    match stop {
-        Some(Stop::Warning(i, k, t, info)) => out.set_item("warning", (i, k, t, info))?,
-        Some(Stop::Error(k, t, msg)) => out.set_item("error", (k, t, msg))?,
-        _ => {}
-    }
+    record_stop(py, &out, stop)?;
     Ok(out)
 }
 
@@ -663,10 +669,7 @@ pub fn mujoco_bare_steps(
         if let Some(e) = PyErr::take(py) {
             return Err(e);
         }
-        // SAFETY: as in `run`.
-        let msg = unsafe { CStr::from_ptr(dm_error()) }
-            .to_string_lossy()
-            .into_owned();
+        let msg = last_error();
         return Err(pyo3::exceptions::PyRuntimeError::new_err(format!(
             "MuJoCo error: {msg}"
         )));

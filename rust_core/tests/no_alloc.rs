@@ -25,46 +25,44 @@ unsafe impl GlobalAlloc for Counting {
 #[global_allocator]
 static GLOBAL: Counting = Counting;
 
+/// Allocations in 200 periods of the scenario `name` (under `dir`) on its plant.
+fn allocations(dir: &str, name: &str, rigid: bool) -> usize {
+    let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join(dir)
+        .join(name);
+    let s = Scenario::load(p).unwrap();
+    let mut point;
+    let mut rigid_plant;
+    let plant: &mut dyn dualarm_core::signals::Plant = if rigid {
+        rigid_plant = dualarm_core::run::initial_rigid_plant_of(&s, &s.model).unwrap();
+        &mut rigid_plant
+    } else {
+        point = initial_plant(&s).unwrap();
+        &mut point
+    };
+    let mut ctrl = control::from_scenario(&s);
+    let mut meas = Measurement::zeros(&s.model);
+    let mut diag = Diagnostics::zeros(&s.model);
+    let mut tau = vec![0.0; meas.q.len()];
+    let before = ALLOCS.load(Ordering::SeqCst);
+    for _ in 0..200 {
+        plant.measure(&mut meas);
+        ctrl.step(&meas, &mut tau, &mut diag).unwrap();
+        plant.step(&tau).unwrap();
+    }
+    ALLOCS.load(Ordering::SeqCst) - before
+}
+
 #[test]
 fn control_and_plant_steps_allocate_nothing() {
-    for name in ["paper_rac.json", "paper_impedance.json"] {
-        let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("../models")
-            .join(name);
-        let s = Scenario::load(p).unwrap();
-        let mut plant = initial_plant(&s).unwrap();
-        let mut ctrl = control::from_scenario(&s);
-        let mut meas = Measurement::zeros(&s.model);
-        let mut diag = Diagnostics::zeros(&s.model);
-        let mut tau = vec![0.0; 6];
-        let before = ALLOCS.load(Ordering::SeqCst);
-        for _ in 0..200 {
-            plant.measure(&mut meas);
-            ctrl.step(&meas, &mut tau, &mut diag).unwrap();
-            plant.step(&tau).unwrap();
-        }
-        let n = ALLOCS.load(Ordering::SeqCst) - before;
-        assert_eq!(n, 0, "{name}: {n} allocations in 200 periods");
-    }
-    // the rigid grasp (sim_rigid::RigidChain, 4-link arms, m = 3), in the same test: the
-    // counter is global, so a second test running in parallel would count these
-    for name in ["paper_rigid_rac.json", "paper_rigid_impedance.json"] {
-        let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("../models")
-            .join(name);
-        let s = Scenario::load(p).unwrap();
-        let mut plant = dualarm_core::run::initial_rigid_plant_of(&s, &s.model).unwrap();
-        let mut ctrl = control::from_scenario(&s);
-        let mut meas = Measurement::zeros(&s.model);
-        let mut diag = Diagnostics::zeros(&s.model);
-        let mut tau = vec![0.0; 8];
-        let before = ALLOCS.load(Ordering::SeqCst);
-        for _ in 0..200 {
-            plant.measure(&mut meas);
-            ctrl.step(&meas, &mut tau, &mut diag).unwrap();
-            plant.step(&tau).unwrap();
-        }
-        let n = ALLOCS.load(Ordering::SeqCst) - before;
+    // one test: the counter is global, so a second test running in parallel would count these
+    for (name, rigid) in [
+        ("paper_rac.json", false),
+        ("paper_impedance.json", false),
+        ("paper_rigid_rac.json", true),
+        ("paper_rigid_impedance.json", true),
+    ] {
+        let n = allocations("../models", name, rigid);
         assert_eq!(n, 0, "{name}: {n} allocations in 200 periods");
     }
 }
