@@ -535,32 +535,24 @@ fn run(
         if k % 10 == 0 && diverged(c, &v[..n]) {
             return (rows, delta, resid, Some(Stop::Diverged(t)));
         }
-        let (mut w, mut tb, mut info) = (0, 0.0, 0);
-        // SAFETY: tau has n entries; p as above.
-        let rc = unsafe {
-            dm_period(
-                p,
-                c.tau().as_ptr(),
-                split as c_int,
-                &mut w,
-                &mut tb,
-                &mut info,
-            )
-        };
-        match rc {
-            0 => {}
-            1 => return (rows, delta, resid, Some(Stop::Warning(w, k + 1, tb, info))),
-            _ => {
-                return (
-                    rows,
-                    delta,
-                    resid,
-                    Some(Stop::Error(k + 1, tb, last_error())),
-                );
-            }
+        if let Some(stop) = period(p, c.tau(), split, k) {
+            return (rows, delta, resid, Some(stop));
         }
     }
     (rows, delta, resid, None)
+}
+
+/// Hold `tau` over control period `k` (0-based) with `dm_period`; the stop it ends in, if any.
+fn period(p: &DmPlant, tau: &[f64], split: bool, k: usize) -> Option<Stop> {
+    debug_assert_eq!(tau.len(), p.n as usize);
+    let (mut w, mut tb, mut info) = (0, 0.0, 0);
+    // SAFETY: p is a checked plant over live objects; tau has its n entries.
+    let rc = unsafe { dm_period(p, tau.as_ptr(), split as c_int, &mut w, &mut tb, &mut info) };
+    match rc {
+        0 => None,
+        1 => Some(Stop::Warning(w, k + 1, tb, info)),
+        _ => Some(Stop::Error(k + 1, tb, last_error())),
+    }
 }
 
 /// The runner's divergence test on the last step: pose error or a joint rate beyond the core's
@@ -616,24 +608,8 @@ pub fn mujoco_replay<'py>(
             // SAFETY: p is a checked plant over live objects; buffers of n + 3.
             unsafe { dm_state(&p, x.as_mut_ptr(), v.as_mut_ptr()) };
             xs.extend_from_slice(&x[..n + 3]);
-            let (mut w, mut tb, mut info) = (0, 0.0, 0);
-            // SAFETY: the row has n entries.
-            let rc = unsafe {
-                dm_period(
-                    &p,
-                    table[k * n..].as_ptr(),
-                    split as c_int,
-                    &mut w,
-                    &mut tb,
-                    &mut info,
-                )
-            };
-            match rc {
-                0 => {}
-                1 => return (xs, Some(Stop::Warning(w, k + 1, tb, info))),
-                _ => {
-                    return (xs, Some(Stop::Error(k + 1, tb, last_error())));
-                }
+            if let Some(stop) = period(&p, &table[k * n..(k + 1) * n], split, k) {
+                return (xs, Some(stop));
             }
         }
         (xs, None)
