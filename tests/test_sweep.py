@@ -190,3 +190,20 @@ def test_sweep_runs_your_controller_on_every_sample(tmp_path):
     assert "L3 pads V_I" in names and not any("null" in n for n in names)
     assert main([*argv, "--controller", "no_such_module:X", "--out", str(tmp_path / "b")]) == 2
     assert not (tmp_path / "b").exists()
+
+
+def test_a_rigid_base_keeps_its_three_internal_force_components():
+    base = json.loads((MODELS / "paper_rigid_shear_rac.json").read_text())
+    model = json.loads((MODELS / "paper_rigid.json").read_text())
+    doc, params = sweep.sample_documents(base, model, sweep.load_ranges(), 3, 0)
+    vid = doc["force"]["V_Id"]
+    assert len(vid) == 3 and vid[0] == params["V_Id"]
+    assert vid[1] / vid[0] == pytest.approx(0.2) and vid[2] / vid[0] == pytest.approx(0.02)
+    point, _ = sweep.sample_documents(
+        json.loads((MODELS / "paper_rac.json").read_text()),
+        json.loads((MODELS / "paper.json").read_text()),
+        sweep.load_ranges(),
+        3,
+        0,
+    )
+    assert point["force"]["V_Id"] == [params["V_Id"]]

@@ -95,7 +95,9 @@ def sample_documents(
     scen["trajectory"]["duration"] = dur
     params["duration_s"] = dur
     vid = _uniform(rng, ranges["V_Id"])
-    scen["force"]["V_Id"] = [vid]
+    # the compression setpoint is drawn; a rigid grasp's shear and bending scale with it
+    base_vid = [float(x) for x in base_scenario["force"]["V_Id"]]
+    scen["force"]["V_Id"] = [vid] + [x * vid / base_vid[0] for x in base_vid[1:]]
     params["V_Id"] = vid
     gains = scen["controller"].get("gains", {})
     gf = {}
