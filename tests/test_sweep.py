@@ -199,11 +199,11 @@ def test_a_rigid_base_keeps_its_three_internal_force_components():
     vid = doc["force"]["V_Id"]
     assert len(vid) == 3 and vid[0] == params["V_Id"]
     assert vid[1] / vid[0] == pytest.approx(0.2) and vid[2] / vid[0] == pytest.approx(0.02)
-    point, _ = sweep.sample_documents(
+    point, pp = sweep.sample_documents(
         json.loads((MODELS / "paper_rac.json").read_text()),
         json.loads((MODELS / "paper.json").read_text()),
         sweep.load_ranges(),
         3,
         0,
     )
-    assert point["force"]["V_Id"] == [params["V_Id"]]
+    assert point["force"]["V_Id"] == [pp["V_Id"]]  # a point grasp: the compression alone
