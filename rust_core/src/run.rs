@@ -426,12 +426,18 @@ pub fn initial_rigid_plant_of(
     s: &Scenario,
     plant_model: &crate::model::Model,
 ) -> Result<RigidChain> {
-    let (qs, phi) = initial_grasp(plant_model, &plant_model.grasp)?;
+    let (q, qd, phi) = initial_state(plant_model)?;
     let mut plant = RigidChain::new(plant_model, s.dt, s.substeps)?;
-    let q: Vec<f64> = qs[0].iter().chain(qs[1].iter()).copied().collect();
-    let qd = vec![0.0; q.len()];
     plant.reset(&q, &qd, phi, [0.0; 3])?;
     Ok(plant)
+}
+
+/// The grasp of `plant_model` by IK, at rest: stacked `q`, `q_dot = 0` and the object pose.
+fn initial_state(plant_model: &crate::model::Model) -> Result<(Vec<f64>, Vec<f64>, [f64; 3])> {
+    let (qs, phi) = initial_grasp(plant_model, &plant_model.grasp)?;
+    let q: Vec<f64> = qs[0].iter().chain(qs[1].iter()).copied().collect();
+    let qd = vec![0.0; q.len()];
+    Ok((q, qd, phi))
 }
 
 /// The scenario's initial measurement on the closed chain: grasp by IK, at rest.
@@ -443,10 +449,8 @@ pub fn initial_plant(s: &Scenario) -> Result<ClosedChain> {
 /// controller's `s.model`: the harness's parameter sensitivities perturb the plant alone), at
 /// the grasp of `plant_model` by IK, at rest, with the scenario's period and substeps.
 pub fn initial_plant_of(s: &Scenario, plant_model: &crate::model::Model) -> Result<ClosedChain> {
-    let (qs, phi) = initial_grasp(plant_model, &plant_model.grasp)?;
+    let (q, qd, phi) = initial_state(plant_model)?;
     let mut plant = ClosedChain::new(plant_model, s.dt, s.substeps)?;
-    let q: Vec<f64> = qs[0].iter().chain(qs[1].iter()).copied().collect();
-    let qd = vec![0.0; q.len()];
     plant.reset(&q, &qd, phi, [0.0; 3])?;
     Ok(plant)
 }

@@ -168,17 +168,7 @@ impl ClosedChain {
     /// Set the state: stacked `q`, `q_dot`, object `phi`, `phi_dot`; time and torque to 0.
     /// Velocities are projected onto the constraint (`G v = 0`).
     pub fn reset(&mut self, q: &[f64], qd: &[f64], phi: [f64; 3], phi_dot: [f64; 3]) -> Result<()> {
-        let n = self.ns[0] + self.ns[1];
-        check_len("q", q, n)?;
-        check_len("qd", qd, n)?;
-        check_finite("q", q)?;
-        check_finite("qd", qd)?;
-        check_finite("phi", &phi)?;
-        check_finite("phi_dot", &phi_dot)?;
-        self.x[..n].copy_from_slice(q);
-        self.x[n..].copy_from_slice(&phi);
-        self.v[..n].copy_from_slice(qd);
-        self.v[n..].copy_from_slice(&phi_dot);
+        set_state(&mut self.x, &mut self.v, q, qd, phi, phi_dot)?;
         self.t = 0.0;
         self.tau.fill(0.0);
         self.project();
@@ -587,12 +577,7 @@ impl ClosedChain {
 
     /// Fill `meas` with the current state and the contact forces (world, on the object).
     pub fn measure(&self, meas: &mut Measurement) {
-        let nq = self.nq();
-        meas.t = self.t;
-        meas.q.copy_from_slice(&self.x[..nq]);
-        meas.qd.copy_from_slice(&self.v[..nq]);
-        meas.phi.copy_from_slice(&self.x[nq..]);
-        meas.phi_dot.copy_from_slice(&self.v[nq..]);
+        measure_state(self.t, &self.x, &self.v, meas);
         for i in 0..2 {
             meas.f[2 * i] = self.contacts[i].force[0];
             meas.f[2 * i + 1] = self.contacts[i].force[1];
@@ -624,6 +609,42 @@ impl ClosedChain {
             .abs()
             .max(self.contacts[1].residual.abs())
     }
+}
+
+/// Set a plant's positions `x = (q, phi)` and velocities `v = (q_dot, phi_dot)` from the
+/// stacked joint values and the object's, checked for length (`x` holds `q.len() + 3`) and
+/// finiteness first (a refused state changes nothing). Shared by both closed chains.
+pub(crate) fn set_state(
+    x: &mut [f64],
+    v: &mut [f64],
+    q: &[f64],
+    qd: &[f64],
+    phi: [f64; 3],
+    phi_dot: [f64; 3],
+) -> Result<()> {
+    let n = x.len() - 3;
+    check_len("q", q, n)?;
+    check_len("qd", qd, n)?;
+    check_finite("q", q)?;
+    check_finite("qd", qd)?;
+    check_finite("phi", &phi)?;
+    check_finite("phi_dot", &phi_dot)?;
+    x[..n].copy_from_slice(q);
+    x[n..].copy_from_slice(&phi);
+    v[..n].copy_from_slice(qd);
+    v[n..].copy_from_slice(&phi_dot);
+    Ok(())
+}
+
+/// The state part of a measurement (`t`, `q`, `q_dot`, `phi`, `phi_dot`) from a plant's
+/// time, positions and velocities. Shared by both closed chains.
+pub(crate) fn measure_state(t: f64, x: &[f64], v: &[f64], meas: &mut Measurement) {
+    let nq = x.len() - 3;
+    meas.t = t;
+    meas.q.copy_from_slice(&x[..nq]);
+    meas.qd.copy_from_slice(&v[..nq]);
+    meas.phi.copy_from_slice(&x[nq..]);
+    meas.phi_dot.copy_from_slice(&v[nq..]);
 }
 
 /// Lower Cholesky factor of the SPD matrix `a` into `l` (allocation-free).

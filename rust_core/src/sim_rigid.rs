@@ -32,7 +32,7 @@ use crate::error::{check_finite, check_len, Error, Result};
 use crate::model::{ContactParams, GraspType, Model};
 use crate::object::Object;
 use crate::signals::Measurement;
-use crate::sim::{chol_solve, cholesky};
+use crate::sim::{chol_solve, cholesky, measure_state, set_state};
 
 /// Per-hand quantities of one evaluation (world frame, SI units).
 #[derive(Debug, Clone, Copy, Default)]
@@ -246,17 +246,7 @@ impl RigidChain {
     /// Set the state; the hands' rest orientations `rho_0,i` are taken from it (no moment at
     /// this state). Time and the held torque reset to 0.
     pub fn reset(&mut self, q: &[f64], qd: &[f64], phi: [f64; 3], phi_dot: [f64; 3]) -> Result<()> {
-        let n = self.nq();
-        check_len("q", q, n)?;
-        check_len("qd", qd, n)?;
-        check_finite("q", q)?;
-        check_finite("qd", qd)?;
-        check_finite("phi", &phi)?;
-        check_finite("phi_dot", &phi_dot)?;
-        self.x[..n].copy_from_slice(q);
-        self.x[n..].copy_from_slice(&phi);
-        self.v[..n].copy_from_slice(qd);
-        self.v[n..].copy_from_slice(&phi_dot);
+        set_state(&mut self.x, &mut self.v, q, qd, phi, phi_dot)?;
         let mut o = 0;
         for i in 0..2 {
             let tip = self.body.arms[i].tip(&q[o..o + self.body.ns[i]]);
@@ -323,12 +313,7 @@ impl RigidChain {
     /// Fill `meas` with the current state and the sensor wrenches `F = [f1x, f1y, n1, f2x,
     /// f2y, n2]` (world, on the object, at the tips; N and N m).
     pub fn measure(&self, meas: &mut Measurement) {
-        let nq = self.nq();
-        meas.t = self.t;
-        meas.q.copy_from_slice(&self.x[..nq]);
-        meas.qd.copy_from_slice(&self.v[..nq]);
-        meas.phi.copy_from_slice(&self.x[nq..]);
-        meas.phi_dot.copy_from_slice(&self.v[nq..]);
+        measure_state(self.t, &self.x, &self.v, meas);
         for i in 0..2 {
             meas.f[3 * i] = self.contacts[i].force[0];
             meas.f[3 * i + 1] = self.contacts[i].force[1];
