@@ -156,6 +156,16 @@ def warning_message(index: int, period: int, t: float, lastinfo: int) -> str:
     )
 
 
+def native_failure(res: dict) -> str | None:
+    """Why a native run or replay stopped, in the Python loop's words: its ``failure``
+    (controller refusal, divergence), else its MuJoCo warning or error (None: it ran through)."""
+    if res["warning"] is not None:
+        return warning_message(*res["warning"])
+    if res["error"] is not None:
+        return error_message(*res["error"])
+    return res["failure"]
+
+
 def error_message(period: int, t: float, text: str) -> str:
     """The named stop of a MuJoCo error (``mju_error``; both loops)."""
     return (
@@ -540,11 +550,7 @@ class MujocoPlant:
             res = _core.mujoco_replay(
                 self.m, self.d, self.native_layout(), tau, self.substeps, self.split
             )
-            failure = None
-            if res["warning"] is not None:
-                failure = warning_message(*res["warning"])
-            elif res["error"] is not None:
-                failure = error_message(*res["error"])
+            failure = native_failure(res)
             self.steps_done += len(res["x"]) - (failure is not None)
             return res["x"], failure
         xs = np.zeros((len(tau), self.n + 3))
@@ -638,11 +644,7 @@ def run_mujoco(
         res = _core.mujoco_run(
             ctrl, plant.m, plant.d, plant.native_layout(), steps, plant.substeps, plant.split
         )
-        rows, failure = res["rows"], res["failure"]
-        if res["warning"] is not None:
-            failure = warning_message(*res["warning"])
-        elif res["error"] is not None:
-            failure = error_message(*res["error"])
+        rows, failure = res["rows"], native_failure(res)
         delta, resid = res["delta"], res["residual"]
     else:
         tau = np.zeros(plant.n)

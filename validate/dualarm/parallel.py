@@ -62,9 +62,22 @@ def serial():
         _LOCAL.serial = old
 
 
-def _in_serial(fn):
+def in_serial(fn, *args):
+    """``fn(*args)`` with :func:`run_all` in this thread serial: the body of a worker thread
+    (its own runs stay in it; no nested pools)."""
     with serial():
-        return fn()
+        return fn(*args)
+
+
+def cancel_and_wait(wait) -> None:
+    """Stop the native runs going on in this process's worker threads at their next poll
+    (:func:`dualarm._core.cancel`) and ``wait()`` for the threads to end; runs are allowed
+    again afterwards, however the wait ends."""
+    _core.cancel(True)
+    try:
+        wait()
+    finally:
+        _core.cancel(False)
 
 
 def run_all(fns: list, workers: int | None = None) -> list:
@@ -76,16 +89,12 @@ def run_all(fns: list, workers: int | None = None) -> list:
     if n <= 1 or len(fns) <= 1:
         return [fn() for fn in fns]
     with cf.ThreadPoolExecutor(max_workers=min(n, len(fns)), thread_name_prefix="dualarm") as ex:
-        futs = [ex.submit(_in_serial, fn) for fn in fns]
+        futs = [ex.submit(in_serial, fn) for fn in fns]
         try:
             cf.wait(futs)
         except BaseException:
             for f in futs:
                 f.cancel()
-            _core.cancel(True)
-            try:
-                cf.wait(futs)
-            finally:
-                _core.cancel(False)
+            cancel_and_wait(lambda: cf.wait(futs))
             raise
         return [f.result() for f in futs]

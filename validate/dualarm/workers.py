@@ -33,13 +33,6 @@ def init_worker() -> None:
             pass
 
 
-def _serial_call(fn, task):
-    from dualarm.parallel import serial
-
-    with serial():
-        return fn(task)
-
-
 def run_bounded(fn, tasks, jobs: int, on_result, threads: bool = False) -> None:
     """Run ``fn(task)`` for every task in ``jobs`` worker processes (``threads``: threads of
     this process, each task's own MuJoCo runs kept in its thread), at most ``4 x jobs`` in
@@ -48,8 +41,10 @@ def run_bounded(fn, tasks, jobs: int, on_result, threads: bool = False) -> None:
     it = iter(tasks)
     window = 4 * max(jobs, 1)
     if threads:
+        from dualarm.parallel import cancel_and_wait, in_serial
+
         ex = cf.ThreadPoolExecutor(max_workers=jobs, thread_name_prefix="dualarm-sample")
-        submit = lambda task: ex.submit(_serial_call, fn, task)  # noqa: E731
+        submit = lambda task: ex.submit(in_serial, fn, task)  # noqa: E731
     else:
         ex = cf.ProcessPoolExecutor(max_workers=jobs, initializer=init_worker)
         submit = lambda task: ex.submit(fn, task)  # noqa: E731
@@ -71,13 +66,7 @@ def run_bounded(fn, tasks, jobs: int, on_result, threads: bool = False) -> None:
             for fut in pending:
                 fut.cancel()
             if threads:
-                from dualarm import _core
-
-                _core.cancel(True)
-                try:
-                    ex.shutdown(wait=True, cancel_futures=True)
-                finally:
-                    _core.cancel(False)
+                cancel_and_wait(lambda: ex.shutdown(wait=True, cancel_futures=True))
             else:
                 ex.shutdown(wait=False, cancel_futures=True)
             raise
