@@ -149,7 +149,6 @@ int dm_nv(const mjModel* m) { return m->nv; }
 int dm_nsensordata(const mjModel* m) { return m->nsensordata; }
 int dm_nsite(const mjModel* m) { return m->nsite; }
 int dm_ngeom(const mjModel* m) { return m->ngeom; }
-int dm_nwarning(void) { return mjNWARNING; }
 
 /* The measurement at the current state: x = [q, phi], v, the force on the object at each
  * contact f = [f1x, f1y, f2x, f2y] (world, N), the penetrations delta (m), the largest connect
@@ -217,11 +216,6 @@ void dm_state(const DmPlant* p, double* x, double* v) {
     x[i] = p->d->qpos[p->qadr[i]];
     v[i] = p->d->qvel[p->vadr[i]];
   }
-}
-
-/* Warning counters of d into out (mjNWARNING ints). */
-void dm_warnings(const DmPlant* p, int* out) {
-  for (int i = 0; i < mjNWARNING; i++) out[i] = p->d->warning[i].number;
 }
 
 /* First warning whose counter rose above before[]; -1 for none. */

@@ -257,7 +257,7 @@ pub struct Field {
 impl Field {
     /// Unit of component `k` (of a point-grasp trace).
     pub fn unit(&self, k: usize) -> &'static str {
-        self.units[k.min(self.units.len() - 1)]
+        self.unit_of(k, false)
     }
 
     /// Unit of component `k` of a trace of the grasp `rigid` or not.
