@@ -384,7 +384,8 @@ impl PyArm {
 
     /// Decomposed joint space (eqs. 7, 9) at `(q, q_dot)` for task dimension `rows`:
     /// dict with `R`, `N`, `Z`, `Z_dot`, `Jpinv` (= R (J R)^-1), `NZN_inv` (= N (Z N)^-1),
-    /// `sigma`, `cond`, `fallback`.
+    /// `sigma`, `cond`, `fallback`; `rows = 3` as the controllers decompose it (the angle row
+    /// scaled by the arm's characteristic length for `sigma`, `cond` and the fallback).
     #[pyo3(signature = (q, qd, rows = 2))]
     fn decompose<'py>(
         &self,
@@ -400,7 +401,7 @@ impl PyArm {
         let mut jd = DMatrix::zeros(rows, n);
         self.arm.jacobian_into(&q, &mut j);
         self.arm.jacobian_dot_into(&q, &qd, &mut jd);
-        let mut d = Decomposition::new(rows, n);
+        let mut d = Decomposition::new(rows, n).with_angle_scale(self.arm.characteristic_length());
         d.compute(&j, &jd, &SingularOptions::default());
         let out = PyDict::new(py);
         out.set_item("R", mat_to_py(py, &d.r_basis))?;

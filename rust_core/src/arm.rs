@@ -15,6 +15,8 @@
 
 use nalgebra::DMatrix;
 
+use std::sync::Arc;
+
 use crate::model::{ArmParams, MAX_LINKS};
 
 #[inline]
@@ -35,14 +37,17 @@ struct Chain {
 /// One planar arm (immutable model part).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Arm {
-    /// The arm's parameters (base pose, lengths, masses, inertias).
-    pub params: ArmParams,
+    /// The arm's parameters (base pose, lengths, masses, inertias), shared with the
+    /// [`crate::model::Model`] they come from.
+    pub params: Arc<ArmParams>,
 }
 
 impl Arm {
-    /// Wrap validated parameters. Panics if the arm has more than [`MAX_LINKS`] links (the
-    /// model loader rejects those first).
-    pub fn new(params: ArmParams) -> Arm {
+    /// Wrap validated parameters: a model's shared ones (`model.arms[i].clone()`, an [`Arc`]
+    /// clone) or an `ArmParams` of its own. Panics if the arm has more than [`MAX_LINKS`] links
+    /// (the model loader rejects those first).
+    pub fn new(params: impl Into<Arc<ArmParams>>) -> Arm {
+        let params = params.into();
         assert!(params.n() <= MAX_LINKS, "at most {MAX_LINKS} links");
         Arm { params }
     }
@@ -50,6 +55,13 @@ impl Arm {
     /// Number of joints `n`.
     pub fn n(&self) -> usize {
         self.params.n()
+    }
+
+    /// The arm's characteristic length, m: the mean link length `sum l_j / n`. It turns the
+    /// tip-angle row of the rigid grasp's `J` (rad) into metres for the conditioning
+    /// ([`crate::decompose::Decomposition::with_angle_scale`]).
+    pub fn characteristic_length(&self) -> f64 {
+        self.params.lengths.iter().sum::<f64>() / self.n() as f64
     }
 
     fn chain(&self, q: &[f64]) -> Chain {

@@ -22,6 +22,10 @@
 //!
 //! Every output stays finite, also exactly at the singularity.
 //!
+//! Rigid grasp (`m = 3`): `J`'s angle row is in rad, its position rows in m; the decomposition
+//! runs on `diag(1, 1, l) J` with the arm's characteristic length `l`, so that `cond` is
+//! dimensionless ([`Decomposition::with_angle_scale`]).
+//!
 //! The SVD is a one-sided Jacobi iteration on a copy of `J` in this workspace: accurate to
 //! machine precision for these small matrices and free of allocation.
 
@@ -55,8 +59,14 @@ pub struct Decomposition {
     pub cond: f64,
     /// Whether the singular fallback was used.
     pub fallback: bool,
+    /// `m = 3`: the length `l` (m) the angle row of `J` is multiplied by before the
+    /// decomposition, so that `sigma`, `cond` and the fallback's damping are in one unit
+    /// (metres); 1 for `m = 2`. See [`Decomposition::with_angle_scale`].
+    pub angle_scale: f64,
     a: DMatrix<f64>,
     v: DMatrix<f64>,
+    js: DMatrix<f64>,
+    jds: DMatrix<f64>,
 }
 
 impl Decomposition {
@@ -76,9 +86,30 @@ impl Decomposition {
             nzn_inv: DMatrix::zeros(n, r),
             cond: 1.0,
             fallback: false,
+            angle_scale: 1.0,
             a: DMatrix::zeros(m, n),
             v: DMatrix::zeros(n, n),
+            js: DMatrix::zeros(m, n),
+            jds: DMatrix::zeros(m, n),
         }
+    }
+
+    /// `m = 3` (rigid grasp): decompose `S J` with `S = diag(1, 1, l)`, the tip-angle row
+    /// (rad) turned into metres by the arm's characteristic length `l` (m;
+    /// [`crate::arm::Arm::characteristic_length`]). The row space and null space of `J` do not
+    /// change, nor do the operators once unscaled (`R (J R)^-1` gets its angle column times
+    /// `l`, `Z` and `Z_dot` are divided by `l`, `N (Z N)^-1` multiplied by it, so they are
+    /// eq. (9)'s `Z` and its inverse for `J` itself), but `sigma`, `cond` and the fallback's
+    /// damping are then in one unit. Without it the angle row of ones (norm `sqrt(n)`)
+    /// dominates the position rows (norm ~ the reach) and `cond` falls below the threshold
+    /// far from any singularity (measured: 0.03 on a sweep sample whose scaled `cond` stays
+    /// above 0.07). Ignored for `m = 2`.
+    pub fn with_angle_scale(mut self, l: f64) -> Decomposition {
+        assert!(l > 0.0 && l.is_finite(), "angle scale must be positive");
+        if self.m == 3 {
+            self.angle_scale = l;
+        }
+        self
     }
 
     /// Decompose `j` (`m x n`) with time derivative `jdot`; results in the public fields.
@@ -91,7 +122,32 @@ impl Decomposition {
         if self.m == 2 && self.n == 3 && self.compute_closed_form(j, jdot, opts) {
             return;
         }
+        if self.m == 3 && self.angle_scale != 1.0 {
+            self.compute_scaled(j, jdot, opts);
+            return;
+        }
         self.compute_svd(j, jdot, opts);
+    }
+
+    /// [`Decomposition::with_angle_scale`]: the SVD path on `S J`, `S J_dot`, then the
+    /// operators unscaled back to `J`.
+    fn compute_scaled(&mut self, j: &DMatrix<f64>, jdot: &DMatrix<f64>, opts: &SingularOptions) {
+        let l = self.angle_scale;
+        let (mut js, mut jds) = (std::mem::take(&mut self.js), std::mem::take(&mut self.jds));
+        js.copy_from(j);
+        jds.copy_from(jdot);
+        for c in 0..self.n {
+            js[(2, c)] *= l;
+            jds[(2, c)] *= l;
+        }
+        self.compute_svd(&js, &jds, opts);
+        (self.js, self.jds) = (js, jds);
+        for i in 0..self.n {
+            self.jpinv[(i, 2)] *= l;
+        }
+        self.z.unscale_mut(l);
+        self.zdot.unscale_mut(l);
+        self.nzn_inv.scale_mut(l);
     }
 
     /// Closed forms for `m = 2, n = 3` (also in the damped fallback); returns false (nothing

@@ -12,6 +12,7 @@
 //! Every accessor records the JSON path it reads, so that any error names the file, the path
 //! (`arms[1].masses[2]`) and the offending value.
 
+use std::sync::Arc;
 use serde_json::Value;
 
 use crate::schema;
@@ -99,12 +100,12 @@ pub struct ContactParams {
     /// Rigid grasp: rotational damping, N m s/rad (default `D_stiff a^2`).
     pub d_rot: f64,
     /// Rigid grasp: the pad's rotational inertia about its centre at the tip, kg m^2 (default
-    /// `pad_mass (0.02 m)^2 / 6`, a 2 cm cube).
+    /// `pad_mass a^2 / 3`: the pad's mass spread over `a` on either side of the tip, 3.3e-5 for
+    /// the paper's 10 g and `a = 0.1 m`, under 1 % of the last link's. MuJoCo's weld holds the
+    /// pad with a stiffness proportional to this inertia: a 2 cm cube's 6.7e-7 made the weld
+    /// the largest Rust-MuJoCo difference, above the gate's ceilings on stiff contacts).
     pub pad_inertia: f64,
 }
-
-/// Side of the cube the default pad inertia assumes, m.
-pub const PAD_SIDE: f64 = 0.02;
 
 /// Rule and data of the initial grasp, solved by analytic planar IK (`grasp::initial_grasp`).
 #[derive(Debug, Clone, PartialEq)]
@@ -120,6 +121,10 @@ pub struct GraspParams {
 }
 
 /// A complete physical model: two arms, object, contact and reference grasp.
+///
+/// Built once from the model file and never changed: the arms' and the object's parameters
+/// are held by [`Arc`], and every [`crate::arm::Arm`], [`crate::object::Object`], controller,
+/// plant and binding getter built from the model shares them (an [`Arc`] clone, no copy).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Model {
     /// Name of the model (the file's `name`).
@@ -127,9 +132,9 @@ pub struct Model {
     /// File the model was read from (or `<string>`).
     pub file: String,
     /// The two arms.
-    pub arms: [ArmParams; 2],
+    pub arms: [Arc<ArmParams>; 2],
     /// The object.
-    pub object: ObjectParams,
+    pub object: Arc<ObjectParams>,
     /// The contact.
     pub contact: ContactParams,
     /// The reference initial grasp.
@@ -170,6 +175,9 @@ pub struct RacGains {
     pub tip_velocity_feedback: bool,
     /// Change 2: add `-K_dI B (B^T B)^-1 B^T J q_dot` to the task acceleration.
     pub squeeze_damping: bool,
+    /// Change 4 (rigid grasp): the proportional force term feeds back the compliance-weighted
+    /// internal force `(B^T C B)^-1 B^T C F` instead of `V_I`; no effect on the point grasp.
+    pub weighted_force_feedback: bool,
 }
 
 impl Default for RacGains {
@@ -187,6 +195,7 @@ impl Default for RacGains {
             kdi: 90.0,
             tip_velocity_feedback: true,
             squeeze_damping: true,
+            weighted_force_feedback: true,
         }
     }
 }
@@ -218,6 +227,9 @@ pub struct ImpedanceGains {
     pub b_projection: bool,
     /// Push the desired contact points inward by `delta_d = f_Id / K_stiff` (true, docs/equations.md).
     pub push_desired: bool,
+    /// Change 5 (rigid grasp): the force error enters as `K_stiff (B^T B)^-1 B^T C B (f_Id - f_I)`;
+    /// no effect on the point grasp.
+    pub weighted_force_error: bool,
 }
 
 impl Default for ImpedanceGains {
@@ -236,6 +248,7 @@ impl Default for ImpedanceGains {
             corrected_force_sign: true,
             b_projection: true,
             push_desired: true,
+            weighted_force_error: true,
         }
     }
 }
@@ -292,7 +305,7 @@ pub struct Scenario {
     pub file: String,
     /// The physical model (from the file that `model` names), built once and shared by every
     /// controller, plant and binding that uses this scenario.
-    pub model: std::sync::Arc<Model>,
+    pub model: Arc<Model>,
     /// Duration of the run, s.
     pub t_end: f64,
     /// Control and integration period, s.
@@ -548,7 +561,7 @@ impl Reader<'_> {
         })
     }
 
-    fn grasp(&self, v: &Value, path: &str, arms: &[ArmParams; 2]) -> Result<GraspParams> {
+    fn grasp(&self, v: &Value, path: &str, arms: &[Arc<ArmParams>; 2]) -> Result<GraspParams> {
         self.known_keys(v, path, &schema::names(schema::GRASP))?;
         let pose = self.nums_at(v, path, "object_pose", Some(3))?;
         let delta_0 = self.positive_at(v, path, "delta_0")?;
@@ -591,8 +604,8 @@ impl Reader<'_> {
             ));
         }
         let arms = [
-            self.arm(&arms_a[0], "arms[0]")?,
-            self.arm(&arms_a[1], "arms[1]")?,
+            Arc::new(self.arm(&arms_a[0], "arms[0]")?),
+            Arc::new(self.arm(&arms_a[1], "arms[1]")?),
         ];
         let ov = self.field(root, "", "object")?;
         self.known_keys(ov, "object", &schema::names(schema::OBJECT))?;
@@ -644,12 +657,7 @@ impl Reader<'_> {
                 None => k_stiff * a2,
             },
             d_rot: self.opt_nonneg(cv, "contact", "D_rot", d_stiff * a2)?,
-            pad_inertia: self.opt_nonneg(
-                cv,
-                "contact",
-                "pad_inertia",
-                pad_mass * PAD_SIDE * PAD_SIDE / 6.0,
-            )?,
+            pad_inertia: self.opt_nonneg(cv, "contact", "pad_inertia", pad_mass * a2 / 3.0)?,
         };
         let gv = self.field(root, "", "grasp")?;
         let grasp_p = self.grasp(gv, "grasp", &arms)?;
@@ -657,13 +665,13 @@ impl Reader<'_> {
             name,
             file: self.file.to_string(),
             arms,
-            object: ObjectParams {
+            object: Arc::new(ObjectParams {
                 mass,
                 inertia,
                 half_length,
                 size: [size[0], size[1]],
                 grasp,
-            },
+            }),
             contact,
             grasp: grasp_p,
         })
@@ -694,6 +702,12 @@ impl Reader<'_> {
                 d.tip_velocity_feedback,
             )?,
             squeeze_damping: self.opt_bool(&s, &sp, "squeeze_damping", d.squeeze_damping)?,
+            weighted_force_feedback: self.opt_bool(
+                &s,
+                &sp,
+                "weighted_force_feedback",
+                d.weighted_force_feedback,
+            )?,
         })
     }
 
@@ -727,6 +741,12 @@ impl Reader<'_> {
             )?,
             b_projection: self.opt_bool(&s, &sp, "b_projection", d.b_projection)?,
             push_desired: self.opt_bool(&s, &sp, "push_desired", d.push_desired)?,
+            weighted_force_error: self.opt_bool(
+                &s,
+                &sp,
+                "weighted_force_error",
+                d.weighted_force_error,
+            )?,
         })
     }
 
@@ -803,7 +823,7 @@ impl Reader<'_> {
         Ok(Scenario {
             name,
             file: self.file.to_string(),
-            model: std::sync::Arc::new(model),
+            model: Arc::new(model),
             t_end,
             dt,
             substeps: substeps_f as usize,

@@ -10,19 +10,24 @@
 
 use nalgebra::{DMatrix, Matrix3};
 
+use std::sync::Arc;
+
 use crate::model::{GraspType, ObjectParams};
 
 /// The object (immutable model part).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Object {
-    /// The object's parameters.
-    pub params: ObjectParams,
+    /// The object's parameters, shared with the [`crate::model::Model`] they come from.
+    pub params: Arc<ObjectParams>,
 }
 
 impl Object {
-    /// Wrap validated parameters.
-    pub fn new(params: ObjectParams) -> Object {
-        Object { params }
+    /// Wrap validated parameters: a model's shared ones (`model.object.clone()`, an [`Arc`]
+    /// clone) or an `ObjectParams` of its own.
+    pub fn new(params: impl Into<Arc<ObjectParams>>) -> Object {
+        Object {
+            params: params.into(),
+        }
     }
 
     /// Rows of `F` per contact: 2 (point) or 3 (rigid).

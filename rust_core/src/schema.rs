@@ -164,7 +164,7 @@ pub const CONTACT: &[Field] = &[
         "pad_inertia",
         Kind::NonNegative,
         false,
-        "rigid grasp: pad inertia about its centre at the tip, kg m^2 (default pad_mass 0.02^2 / 6)",
+        "rigid grasp: pad inertia about its centre at the tip, kg m^2 (default pad_mass half_length^2 / 3)",
     ),
 ];
 /// The initial grasp.
@@ -274,6 +274,12 @@ pub const RAC_SWITCHES: &[Field] = &[
         false,
         "default true (false: no K_dI)",
     ),
+    f(
+        "weighted_force_feedback",
+        Kind::Bool,
+        false,
+        "default true: rigid grasp, K_fp acts on (B^T C B)^-1 B^T C F (false: on V_I)",
+    ),
 ];
 /// Impedance gains (eq. 17).
 pub const IMPEDANCE_GAINS: &[Field] = &[
@@ -351,6 +357,12 @@ pub const IMPEDANCE_SWITCHES: &[Field] = &[
         Kind::Bool,
         false,
         "default true: desired points pushed in by delta",
+    ),
+    f(
+        "weighted_force_error",
+        Kind::Bool,
+        false,
+        "default true: rigid grasp, force error K_stiff (B^T B)^-1 B^T C B (f_Id - f_I)",
     ),
 ];
 /// Keys of the `controller` object (the gains and switches follow `type`).

@@ -457,3 +457,30 @@ fn observer_diagnostics_equal_the_controllers_own_along_a_run() {
         assert_eq!(before, dobs);
     }
 }
+
+#[test]
+fn one_model_is_shared_not_copied() {
+    // the scenario's model is built once: the controller's arms and object point at the very
+    // parameters the model holds (Arc), as do two controllers built from the same scenario
+    use std::sync::Arc;
+    let s = dualarm_core::model::Scenario::load(
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/paper_rac.json"),
+    )
+    .unwrap();
+    let g = match &s.controller {
+        dualarm_core::model::ControllerParams::Rac(g) => g.clone(),
+        _ => unreachable!(),
+    };
+    let (a, b) = (
+        dualarm_core::control::Rac::new(&s, g.clone()),
+        dualarm_core::control::Rac::new(&s, g),
+    );
+    for i in 0..2 {
+        assert!(Arc::ptr_eq(&a.kin.arms[i].params, &s.model.arms[i]));
+        assert!(Arc::ptr_eq(&a.kin.arms[i].params, &b.kin.arms[i].params));
+    }
+    assert!(Arc::ptr_eq(&a.kin.obj.params, &s.model.object));
+    // a scenario derived from it (the kappa = 0 twin) shares the model too
+    let s2 = s.with_kappa(0.0);
+    assert!(Arc::ptr_eq(&s.model, &s2.model));
+}

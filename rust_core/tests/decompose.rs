@@ -252,3 +252,55 @@ fn contact_normals_point_inward_along_the_object_axis() {
         approx::assert_relative_eq!(dot, norm, epsilon = 1e-12);
     }
 }
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(256))]
+
+    /// The rigid grasp's angle-row scaling changes the conditioning only: away from both
+    /// fallbacks the operators equal the unscaled ones (eq. 9's `Z` of `J` itself).
+    #[test]
+    fn angle_scaling_keeps_the_operators((arm, q, qd, _qdd) in arb_arm_state()) {
+        prop_assume!(arm.n() >= 3);
+        let (j, plain) = decompose(&arm, &q, &qd, 3);
+        let mut jd = DMatrix::zeros(3, arm.n());
+        arm.jacobian_dot_into(&q, &qd, &mut jd);
+        let l = arm.characteristic_length();
+        let mut scaled = Decomposition::new(3, arm.n()).with_angle_scale(l);
+        scaled.compute(&j, &jd, &SingularOptions::default());
+        prop_assume!(!plain.fallback && !scaled.fallback);
+        let close = |a: &DMatrix<f64>, b: &DMatrix<f64>| (a - b).amax() / a.amax().max(1e-300);
+        prop_assert!(close(&plain.jpinv, &scaled.jpinv) < 1e-9);
+        prop_assert!(close(&plain.z, &scaled.z) < 1e-12);
+        prop_assert!(close(&plain.zdot, &scaled.zdot) < 1e-12);
+        prop_assert!(close(&plain.nzn_inv, &scaled.nzn_inv) < 1e-9);
+        // and the scaled sigma are those of diag(1, 1, l) J
+        let mut js = j.clone();
+        for c in 0..arm.n() {
+            js[(2, c)] *= l;
+        }
+        let sv = js.singular_values();
+        let smax = sv.max();
+        prop_assert!((scaled.sigma[0] - smax).abs() < 1e-12 * smax);
+    }
+}
+
+#[test]
+fn the_angle_row_in_radians_no_longer_trips_the_fallback() {
+    // a configuration of the paper_rigid arm (0.3, 0.25, 0.1, 0.1 m) where J's angle row of
+    // ones makes sigma_min / sigma_max 0.030 (below the 0.05 threshold) while, in metres
+    // (l = 0.1875 m), it is 0.157: no singularity, no fallback
+    let arm = Arm::new(ArmParams {
+        base: [-0.45, 0.0],
+        base_angle: 0.0,
+        lengths: vec![0.3, 0.25, 0.1, 0.1],
+        masses: vec![20.0, 10.0, 5.0, 5.0],
+        inertias: vec![0.15, 0.0521, 0.00417, 0.00417],
+    });
+    let q = [0.71760117, -2.83306621, -0.81369286, -2.57940935];
+    let (j, plain) = decompose(&arm, &q, &[0.0; 4], 3);
+    assert!(plain.fallback && plain.cond < 0.031, "{}", plain.cond);
+    let mut scaled = Decomposition::new(3, 4).with_angle_scale(arm.characteristic_length());
+    scaled.compute(&j, &DMatrix::zeros(3, 4), &SingularOptions::default());
+    assert!(!scaled.fallback, "{}", scaled.cond);
+    assert_abs_diff_eq!(scaled.cond, 0.1571, epsilon = 1e-3);
+}

@@ -122,17 +122,17 @@ fn each_internal_force_component_tracks_its_own_setpoint() {
     assert_relative_eq!(v[1], 2.0, max_relative = 1e-3);
     assert_relative_eq!(v[2], 0.2, max_relative = 1e-3);
     assert!(final_pose_error(&tr) < 2e-4, "{}", final_pose_error(&tr));
-    // impedance: compression and shear within 0.1 %; bending, slow in the internal subspace of
-    // eq. 14 with the paper's gains (M_I, B_I, K_I act on rad there as on m), is at 97.6 % after
-    // 4 s and still rising: within 3 %, closer at the end than at 2 s
+    // impedance: all three within 0.1 % at the end, and already within 0.5 % at 0.35 s (the
+    // weighted force error: each component settles as the compression does)
     let tr = run("paper_rigid_shear_impedance.json");
     assert!(tr.failure.is_none(), "{:?}", tr.failure);
-    let v = v_i(&tr, tr.len - 1);
-    println!("impedance V_I at t_end {v:?}");
-    assert_relative_eq!(v[0], 10.0, max_relative = 1e-3);
-    assert_relative_eq!(v[1], 2.0, max_relative = 1e-3);
-    assert_relative_eq!(v[2], 0.2, max_relative = 3e-2);
-    assert!((v_i(&tr, 2000)[2] - 0.2).abs() > (v[2] - 0.2).abs());
+    for (k, tol) in [(350, 5e-3), (tr.len - 1, 1e-3)] {
+        let v = v_i(&tr, k);
+        println!("impedance V_I at row {k}: {v:?}");
+        assert_relative_eq!(v[0], 10.0, max_relative = tol);
+        assert_relative_eq!(v[1], 2.0, max_relative = tol);
+        assert_relative_eq!(v[2], 0.2, max_relative = tol);
+    }
     // and with no shear or bending asked, none appears
     for name in ["paper_rigid_rac.json", "paper_rigid_impedance.json"] {
         let tr = run(name);
@@ -194,22 +194,54 @@ fn three_link_arms_run_the_rigid_grasp_without_null_motion() {
 #[test]
 fn the_paper_literal_forms_on_the_rigid_grasp() {
     // RAC as printed (no tip-velocity feedback, no squeeze damping) diverges, as on the point
-    // grasp; so does the paper's K_fp = 5 with both changes on (the scenario uses K_fp = 1)
+    // grasp
     let lit = run_with("paper_rigid_rac.json", |d| {
-        d["controller"]["switches"] =
-            serde_json::json!({"tip_velocity_feedback": false, "squeeze_damping": false});
+        d["controller"]["switches"] = serde_json::json!({
+            "tip_velocity_feedback": false, "squeeze_damping": false,
+            "weighted_force_feedback": false});
     });
     assert!(
         lit.failure.as_deref().unwrap_or("").starts_with("diverged"),
         "{:?}",
         lit.failure
     );
-    let kfp5 = run_with("paper_rigid_rac.json", |d| {
-        d["controller"]["gains"]["K_fp"] = serde_json::json!(5.0);
+    // K_fp = 5 on V_I itself (changes 1, 2 on, change 4 off) diverges on the rigid grasp: the
+    // fed-back contact stiffness (I + K_fp B (B^T B)^-1 B^T) K_c is not symmetric; the run with
+    // change 4 (the scenario) tracks, and K_fp = 1 on V_I still runs
+    for (name, at) in [
+        ("paper_rigid_rac.json", 0.689),
+        ("paper_rigid_shear_rac.json", 0.248),
+    ] {
+        let plain = run_with(name, |d| {
+            d["controller"]["switches"]["weighted_force_feedback"] = serde_json::json!(false);
+        });
+        let f = plain.failure.clone().unwrap_or_default();
+        println!("{name}: RAC K_fp = 5 on V_I: {f}");
+        assert!(f.starts_with("diverged"), "{f}");
+        let t = plain.t[plain.len - 1];
+        assert!(
+            (t - at).abs() < 0.02,
+            "{name}: diverged at {t}, measured {at}"
+        );
+        let kfp1 = run_with(name, |d| {
+            d["controller"]["switches"]["weighted_force_feedback"] = serde_json::json!(false);
+            d["controller"]["gains"]["K_fp"] = serde_json::json!(1.0);
+        });
+        assert!(kfp1.failure.is_none(), "{name}: {:?}", kfp1.failure);
+        assert!(run(name).failure.is_none());
+    }
+    // impedance on the raw force error: bending settles slowly (eq. 14's M_I, B_I, K_I meet the
+    // rotational contact's K_rot = K_stiff a^2): 30 % of the setpoint still missing at 1 s,
+    // where the weighted error is within 0.1 %
+    let raw = run_with("paper_rigid_shear_impedance.json", |d| {
+        d["controller"]["switches"]["weighted_force_error"] = serde_json::json!(false);
     });
-    let f = kfp5.failure.clone().unwrap_or_default();
-    println!("RAC K_fp = 5: {f}; as printed: {:?}", lit.failure);
-    assert!(f.starts_with("diverged"), "{f}");
+    assert!(raw.failure.is_none(), "{:?}", raw.failure);
+    let weighted = run("paper_rigid_shear_impedance.json");
+    let (b_raw, b_w) = (v_i(&raw, 1000)[2], v_i(&weighted, 1000)[2]);
+    println!("bending at 1 s: raw {b_raw}, weighted {b_w}");
+    assert!((b_raw - 0.2).abs() > 0.3 * 0.2, "{b_raw}");
+    assert!((b_w - 0.2).abs() < 1e-3 * 0.2, "{b_w}");
     // impedance with the printed force sign (positive feedback) diverges
     let imp = run_with("paper_rigid_impedance.json", |d| {
         d["controller"]["switches"] = serde_json::json!({"corrected_force_sign": false});
@@ -285,4 +317,90 @@ fn each_body_obeys_its_equation_of_motion_with_the_wrench_the_sensor_reads() {
         cs.delta[0].abs() > 1e-5 && cs.shear[0].abs() > 1e-7 && cs.rot[0].abs() > 1e-7,
         "{cs:?}"
     );
+}
+
+#[test]
+fn the_weighted_internal_force_makes_the_fed_back_contact_stiffness_symmetric() {
+    // K_c (world, per hand R diag(K_stiff, K_shear) R^T and K_rot), built here from the normals,
+    // not from the controller's C B; a measured state with the object turned 0.3 rad
+    use dualarm_core::control::Kinematics;
+    use nalgebra::{DMatrix, DVector};
+    let s = scenario("paper_rigid_rac.json");
+    let mut kin = Kinematics::new(&s.model, s.singular.clone());
+    let mut meas = dualarm_core::signals::Measurement::zeros(&s.model);
+    let (qs, _) = dualarm_core::grasp::initial_grasp(&s.model, &s.model.grasp).unwrap();
+    let q0: Vec<f64> = qs[0].iter().chain(qs[1].iter()).copied().collect();
+    meas.q.copy_from_slice(&q0);
+    meas.phi = [0.01, 0.35, 0.3];
+    kin.update(&meas);
+    let c = &s.model.contact;
+    let mut kc = DMatrix::zeros(6, 6);
+    for (i, nu) in kin.obj.contact_normals(0.3).iter().enumerate() {
+        let tg = [-nu[1], nu[0]];
+        for a in 0..2 {
+            for b in 0..2 {
+                kc[(3 * i + a, 3 * i + b)] = c.k_stiff * nu[a] * nu[b] + c.k_shear * tg[a] * tg[b];
+            }
+        }
+        kc[(3 * i + 2, 3 * i + 2)] = c.k_rot;
+    }
+    let cm = kc.clone().try_inverse().unwrap();
+    let b = kin.b.clone();
+    let btcb = b.transpose() * &cm * &b;
+    let pw = &b * btcb.clone().try_inverse().unwrap() * b.transpose() * &cm;
+    let pb = &b * (b.transpose() * &b).try_inverse().unwrap() * b.transpose();
+    // the closed-loop stiffness K_c + K_fp P K_c: symmetric for P_w, not for P_B
+    let sw = &pw * &kc;
+    let sb = &pb * &kc;
+    let asym = |m: &DMatrix<f64>| (m - m.transpose()).norm() / m.norm();
+    println!("asymmetry: weighted {:e}, V_I {:e}", asym(&sw), asym(&sb));
+    assert!(asym(&sw) < 1e-12, "{}", asym(&sw));
+    assert!(asym(&sb) > 0.05, "{}", asym(&sb));
+    // the weighted estimate is (B^T C B)^-1 B^T C F, and V_I itself for a purely internal F
+    let fvec = DVector::from_vec(vec![3.0, -1.0, 0.4, -2.0, 0.5, -0.1]);
+    let mut out = [0.0; 3];
+    kin.internal_force_weighted(fvec.as_slice(), &mut out);
+    let want = btcb.clone().try_inverse().unwrap() * b.transpose() * &cm * &fvec;
+    for r in 0..3 {
+        assert_relative_eq!(out[r], want[r], epsilon = 1e-12);
+    }
+    let v = [10.0, 2.0, 0.2];
+    let internal = &b * DVector::from_row_slice(&v);
+    kin.internal_force_weighted(internal.as_slice(), &mut out);
+    for r in 0..3 {
+        assert_relative_eq!(out[r], v[r], epsilon = 1e-12);
+    }
+    // the impedance's weighted force error: K_stiff (B^T B)^-1 B^T C B df; a bending error of
+    // 1 N m meets the normal contact's stiffness: K_stiff / K_rot (1 / a^2 = 100 here)
+    let g = (b.transpose() * &b).try_inverse().unwrap() * &btcb * c.k_stiff;
+    let df = [0.3, -0.2, 1.0];
+    kin.force_error_weighted(&df, &mut out);
+    let want = &g * DVector::from_row_slice(&df);
+    for r in 0..3 {
+        assert_relative_eq!(out[r], want[r], epsilon = 1e-9);
+    }
+    assert_relative_eq!(g[(2, 2)], c.k_stiff / c.k_rot, max_relative = 1e-12);
+    assert_relative_eq!(g[(0, 0)], 1.0, max_relative = 1e-12);
+}
+
+#[test]
+fn on_the_point_grasp_the_weighted_forms_are_the_plain_ones() {
+    // B^T C B = B^T B / K_stiff there: both switches change nothing (the point traces are
+    // also guarded bit for bit by tests/closed_loop.rs)
+    use dualarm_core::control::Kinematics;
+    let s = Scenario::load(data("paper_rac.json")).unwrap();
+    let mut kin = Kinematics::new(&s.model, s.singular.clone());
+    let mut meas = dualarm_core::signals::Measurement::zeros(&s.model);
+    let (qs, _) = dualarm_core::grasp::initial_grasp(&s.model, &s.model.grasp).unwrap();
+    let q0: Vec<f64> = qs[0].iter().chain(qs[1].iter()).copied().collect();
+    meas.q.copy_from_slice(&q0);
+    meas.phi = [0.0, 0.35, 0.2];
+    kin.update(&meas);
+    let f = [3.0, -1.0, -2.0, 0.5];
+    let (mut a, mut b) = ([0.0; 1], [0.0; 1]);
+    kin.internal_force(&f, &mut a);
+    kin.internal_force_weighted(&f, &mut b);
+    assert_eq!(a, b);
+    kin.force_error_weighted(&[0.7], &mut b);
+    assert_eq!(b, [0.7]);
 }

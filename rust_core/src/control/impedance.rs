@@ -2,13 +2,17 @@
 //! it must run, with each change behind a switch:
 //!
 //! ```text
-//! tau = M { R(JR)^-1 [ P_B ( B^T pdd_d + M_I^-1 (B_I e_I_dot + K_I e_I + s (f_Id - f_I)) )
+//! tau = M { R(JR)^-1 [ P_B ( B^T pdd_d + M_I^-1 (B_I e_I_dot + K_I e_I + s G (f_Id - f_I)) )
 //!                     + B_perp ( B_perp^T pdd_d + M_O^-1 (B_O e_O_dot + K_O e_O) ) - J_dot q_dot ]
 //!         + N(ZN)^-1 [ ndd_d + M_null^-1 B_null e_null_dot - Z_dot q_dot ] } + h + J^T F_ext
 //! e_I = B^T (p_d - p),  e_O = B_perp^T (p_d - p),  e_null_dot = n_dot_d - n_dot
 //! ```
 //! `s = +1` with `F` the force on the object (change 3; the printed `-1` is positive feedback);
 //! `P_B = B (B^T B)^-1` (the projection; the printed `B` with `b_projection = false`);
+//! `G = K_stiff (B^T B)^-1 B^T C B` with `C` the contact compliance (`weighted_force_error`,
+//! [`Kinematics::force_error_weighted`]; `G = 1` for the point grasp and the paper-literal form),
+//! so that bending, whose `K_rot` is 100x softer than `K_stiff` in `B`'s units, settles as fast
+//! as compression;
 //! `p_d` are the contact points of the desired pose pushed inward by `delta_d = f_Id / K_stiff`
 //! (`push_desired`), so that `V_I` settles at `f_Id` rather than `K / (K + 2 K_I) f_Id`.
 //! `F_ext` is the measured `F`: the load is fed forward, so "the object dynamics do not
@@ -189,6 +193,16 @@ impl Controller for Impedance {
         let sign = if g.corrected_force_sign { 1.0 } else { -1.0 };
         // Internal subspace: coefficient vector c_I = B^T pdd_d + M_I^-1 (...), nb entries.
         let mut ci = [0.0; 3];
+        // The force error f_Id - f_I, weighted by the compliance (switch weighted_force_error).
+        let mut dfw = [0.0; 3];
+        for c in 0..nb {
+            let (fid, _, _) = self.refs.force.eval(c, meas.t);
+            dfw[c] = fid - diag.v_i[c];
+        }
+        if g.weighted_force_error {
+            let df = dfw;
+            k.force_error_weighted(&df[..nb], &mut dfw[..nb]);
+        }
         for c in 0..nb {
             let (fid, _, _) = self.refs.force.eval(c, meas.t);
             diag.v_id[c] = fid;
@@ -198,7 +212,7 @@ impl Controller for Impedance {
                 eid += k.b[(r, c)] * self.epd[r];
                 bp += k.b[(r, c)] * self.pdd_d[r];
             }
-            ci[c] = bp + (g.b_i * eid + g.k_i * ei + sign * (fid - diag.v_i[c])) / g.m_i;
+            ci[c] = bp + (g.b_i * eid + g.k_i * ei + sign * dfw[c]) / g.m_i;
         }
         // P_B c_I with P_B = B (B^T B)^-1 (or B).
         let mut pc = [0.0; 3];

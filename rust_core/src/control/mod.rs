@@ -93,6 +93,17 @@ pub struct Kinematics {
     pub pdot: Vec<f64>,
     /// Stacked `J_dot q_dot`.
     pub jdqd: Vec<f64>,
+    /// Contact stiffnesses of the controller's model `[K_stiff, K_shear, K_rot]` (normal and
+    /// tangent N/m, rotation N m/rad).
+    pub k_contact: [f64; 3],
+    /// Rigid grasp: `C B` (`2m x nb`), `C` the contacts' compliance in the world frame at the
+    /// measured orientation (per hand `nu nu^T / K_stiff + t t^T / K_shear` and `1 / K_rot`;
+    /// m/N, rad/(N m)). Zero for the point grasp (not used there).
+    pub cb: DMatrix<f64>,
+    /// Rigid grasp: `B^T C B` (`nb x nb`).
+    pub btcb: DMatrix<f64>,
+    /// Rigid grasp: `(B^T C B)^-1` (`nb x nb`).
+    pub btcb_inv: DMatrix<f64>,
 }
 
 impl Kinematics {
@@ -113,7 +124,9 @@ impl Kinematics {
             m,
             nb,
             ev: [ArmEval::new(ns[0], m, true), ArmEval::new(ns[1], m, true)],
-            dec: [Decomposition::new(m, ns[0]), Decomposition::new(m, ns[1])],
+            dec: [0, 1].map(|i| {
+                Decomposition::new(m, ns[i]).with_angle_scale(arms[i].characteristic_length())
+            }),
             wm: DMatrix::zeros(3, 2 * m),
             wpinv: DMatrix::zeros(2 * m, 3),
             b: DMatrix::zeros(2 * m, nb),
@@ -124,6 +137,14 @@ impl Kinematics {
             p: vec![0.0; 2 * m],
             pdot: vec![0.0; 2 * m],
             jdqd: vec![0.0; 2 * m],
+            k_contact: [
+                model.contact.k_stiff,
+                model.contact.k_shear,
+                model.contact.k_rot,
+            ],
+            cb: DMatrix::zeros(2 * m, nb),
+            btcb: DMatrix::zeros(nb, nb),
+            btcb_inv: DMatrix::zeros(nb, nb),
             arms,
             obj,
         }
@@ -201,6 +222,82 @@ impl Kinematics {
                     self.btb_inv[(r, c)] = gi[(r, c)];
                 }
             }
+            self.compliance_terms(th);
+        }
+    }
+
+    /// Rigid grasp: `C B`, `B^T C B` and its inverse at orientation `theta` (rad).
+    fn compliance_terms(&mut self, theta: f64) {
+        let [kn, kt, kr] = self.k_contact;
+        let nus = self.obj.contact_normals(theta);
+        for (i, nu) in nus.iter().enumerate() {
+            let tg = [-nu[1], nu[0]];
+            let cxy = |a: usize, b: usize| nu[a] * nu[b] / kn + tg[a] * tg[b] / kt;
+            for c in 0..3 {
+                let (bx, by) = (self.b[(3 * i, c)], self.b[(3 * i + 1, c)]);
+                self.cb[(3 * i, c)] = cxy(0, 0) * bx + cxy(0, 1) * by;
+                self.cb[(3 * i + 1, c)] = cxy(1, 0) * bx + cxy(1, 1) * by;
+                self.cb[(3 * i + 2, c)] = self.b[(3 * i + 2, c)] / kr;
+            }
+        }
+        let mut g = Matrix3::zeros();
+        for r in 0..3 {
+            for c in 0..3 {
+                let mut s = 0.0;
+                for k in 0..6 {
+                    s += self.b[(k, r)] * self.cb[(k, c)];
+                }
+                g[(r, c)] = s;
+                self.btcb[(r, c)] = s;
+            }
+        }
+        let gi = g.try_inverse().unwrap_or_else(Matrix3::zeros);
+        for r in 0..3 {
+            for c in 0..3 {
+                self.btcb_inv[(r, c)] = gi[(r, c)];
+            }
+        }
+    }
+
+    /// Compliance-weighted internal force `(B^T C B)^-1 B^T C F` into `out` (`nb`, N and N m):
+    /// the internal force the contacts' deflection along `B` says, `(B^T C B)^-1 B^T x` for
+    /// `x = C F`. Equals `V_I` for a purely internal `F = B V_I`; a load on the object
+    /// (`F` with a part in `range(W^T)`) shifts it, since `B^T C W^T != 0`. Fed back, its
+    /// closed-loop contact stiffness `K_c + K_fp B (B^T C B)^-1 B^T` is symmetric, where that of
+    /// `V_I` (`(I + K_fp B (B^T B)^-1 B^T) K_c`) is not when `K_c` mixes N/m and N m/rad
+    /// (docs/equations.md, change 4). Point grasp: `V_I` itself (the two coincide there).
+    pub fn internal_force_weighted(&self, f: &[f64], out: &mut [f64]) {
+        if self.nb != 3 {
+            self.internal_force(f, out);
+            return;
+        }
+        let mut ctf = [0.0; 3];
+        for (c, v) in ctf.iter_mut().enumerate() {
+            for k in 0..2 * self.m {
+                *v += self.cb[(k, c)] * f[k];
+            }
+        }
+        for r in 0..3 {
+            out[r] = (0..3).map(|c| self.btcb_inv[(r, c)] * ctf[c]).sum();
+        }
+    }
+
+    /// A force error `df` (`nb`, N and N m) as the impedance's internal subspace should see it:
+    /// `K_stiff (B^T B)^-1 (B^T C B) df`, the deflection along `B` that `df` makes, in the
+    /// normal contact's force units. Each component then meets the stiffness of the normal
+    /// contact (bending's `K_rot` is `K_stiff a^2` by default: seen raw it is 100x softer and
+    /// settles 100x slower; docs/equations.md, change 5). Point grasp: `df` itself.
+    pub fn force_error_weighted(&self, df: &[f64], out: &mut [f64]) {
+        if self.nb != 3 {
+            out[..self.nb].copy_from_slice(&df[..self.nb]);
+            return;
+        }
+        let mut t = [0.0; 3];
+        for (r, v) in t.iter_mut().enumerate() {
+            *v = (0..3).map(|c| self.btcb[(r, c)] * df[c]).sum();
+        }
+        for r in 0..3 {
+            out[r] = self.k_contact[0] * (0..3).map(|c| self.btb_inv[(r, c)] * t[c]).sum::<f64>();
         }
     }
 

@@ -2,7 +2,7 @@
 //! docs/equations.md says it must run, with each change behind a switch:
 //!
 //! ```text
-//! tau = J^T B [V_Id + K_fp (V_Id - V_I) + K_fi int(V_Id - V_I)]
+//! tau = J^T B [V_Id + K_fp (V_Id - V_I,w) + K_fi int(V_Id - V_I)]               [switch 4]
 //!     + M { R(JR)^-1 ( J_o (phidd_d + K_d e_dot + K_p e + K_i int e) + J_o_dot phi_dot - J_dot q_dot
 //!                      - K_dI B (B^T B)^-1 B^T J q_dot )                            [switch 2]
 //!         + N(ZN)^-1 ( ndd_d + K_null e_n_dot + K_null_i int e_n_dot - Z_dot q_dot ) }
@@ -11,6 +11,9 @@
 //!                   (paper-literal: e_dot = phi_dot_d - phi_dot)
 //! e_n_dot = n_dot_d - n_dot,  n_dot_d = kappa Z grad w,  ndd_d = kappa (Z_dot grad w + Z H_w q_dot)
 //! ```
+//! `V_I,w = (B^T C B)^-1 B^T C F`, the compliance-weighted internal force
+//! ([`Kinematics::internal_force_weighted`]; paper-literal and point grasp: `V_I`). The integral
+//! acts on `V_I` itself, so `V_I` settles at `V_Id` exactly.
 //! `Q_o = 0` (horizontal plane). Integrals are rectangle sums over the control period, updated
 //! before use, and reset by [`Controller::reset`].
 
@@ -119,13 +122,19 @@ impl Rac {
 
         // Internal force: V_I from the sensor, PI on V_Id - V_I.
         k.internal_force(&meas.f, &mut diag.v_i);
+        // The proportional term's V_I: compliance-weighted (switch 4) or V_I itself.
+        let mut v_p = [0.0; 3];
+        if g.weighted_force_feedback {
+            k.internal_force_weighted(&meas.f, &mut v_p);
+        } else {
+            v_p[..nb].copy_from_slice(&diag.v_i[..nb]);
+        }
         let mut vcmd = [0.0; 3];
         for c in 0..nb {
             let (vid, _, _) = self.refs.force.eval(c, meas.t);
             diag.v_id[c] = vid;
-            let ef = vid - diag.v_i[c];
-            self.int_f[c] += ef * dt;
-            vcmd[c] = vid + g.kfp * ef + g.kfi * self.int_f[c];
+            self.int_f[c] += (vid - diag.v_i[c]) * dt;
+            vcmd[c] = vid + g.kfp * (vid - v_p[c]) + g.kfi * self.int_f[c];
         }
         // F_cmd = B vcmd + W^+ (I_o phidd_d)
         let io = k.obj.inertia_diag();
