@@ -1,4 +1,4 @@
-# The README's two commands: `make validate` (set up, run the paper validation suite, write a
+# The README's two commands: `make validate` (set up, run the validation suites, paper and rigid, write a
 # report) and `make test` (every check and test). Both create .venv on first use.
 SHELL  := /bin/bash
 VENV   ?= .venv
@@ -32,7 +32,7 @@ py-test: $(STAMP)
 test: lint rust-test py-test
 
 validate: $(STAMP)
-	$(VENV)/bin/dualarm validate --suite paper
+	$(VENV)/bin/dualarm validate --suite all
 
 mjcf: $(STAMP)
 	$(VENV)/bin/dualarm mjcf models/paper.json --variant pads -o mjcf/paper_pads.xml
@@ -42,4 +42,4 @@ bench: $(STAMP)
 	cargo bench -p dualarm-core
 
 clean:
-	rm -rf $(VENV) target reports/paper
+	rm -rf $(VENV) target reports/all

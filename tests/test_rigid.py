@@ -82,9 +82,11 @@ def test_mujoco_rigid_pads_agree_with_the_rust_plant_within_the_floor_budgets(na
     assert {c.name for c in checks} >= {"L3 pads V_I", "L3 pads object angle", "L3 pads torques"}
 
 
-def test_a_one_percent_error_in_the_bending_stiffness_is_caught():
+def test_a_tenth_of_a_percent_error_in_the_bending_stiffness_is_caught():
+    # measured: 0.1 % fails V_I, joints and torques (3.7x, 13x, 9x their budgets); 0.01 %
+    # reaches 1.04x at most (joints), 0.003 % 0.28x
     doc = json.loads((DATA / "paper_rigid.json").read_text())
-    doc["contact"]["K_rot"] = 100.0 * 1.01  # the default K_stiff a^2, 1 % off in MuJoCo only
+    doc["contact"]["K_rot"] = 100.0 * 1.001  # the default K_stiff a^2, 0.1 % off in MuJoCo only
     wrong = dualarm.model_from_json(json.dumps(doc), "<planted>")
     _, checks = _l3("paper_rigid_shear_rac", model=wrong)
     failed = {c.name for c in checks if c.severity == "fail"}
@@ -119,3 +121,17 @@ def test_l1_covers_the_rigid_pads_and_names_a_wrong_bending_stiffness():
     assert bad["L1 pads pads.rigid_springs"].severity == "fail"
     top = bad["L1 pads compiled parameters"].suspects[0]["parameter"]
     assert top.endswith("K_rot"), top
+
+
+def test_rigid_scenarios_and_samples_take_the_rigid_l4_defaults():
+    from dualarm import claims
+
+    l4 = load_tolerances()["L4"]
+    assert claims.budgets(l4, "paper_rigid_rac", rigid=True) is l4["default_rigid"]
+    assert claims.budgets(l4, "paper_rigid_rac_sweep3_0007", rigid=True) is l4["default_rigid"]
+    assert claims.budgets(l4, "paper_rac", rigid=False) is l4["paper_rac"]
+    assert claims.budgets(l4, "paper_rac", rigid=False, user=True) is l4["default"]
+    assert claims.budgets(l4, "mine", rigid=False) is l4["default"]
+    # the rigid defaults differ from the point grasp's in the two null-motion claims only
+    differ = {k for k in l4["default"] if l4["default"][k] != l4["default_rigid"][k]}
+    assert differ == {"null_from", "w_advantage_min"}

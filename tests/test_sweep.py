@@ -207,3 +207,20 @@ def test_a_rigid_base_keeps_its_three_internal_force_components():
         0,
     )
     assert point["force"]["V_Id"] == [pp["V_Id"]]  # a point grasp: the compression alone
+
+
+def test_a_rigid_base_draws_from_the_rigid_ranges():
+    # the rigid grasp's default ranges: the point grasp's with K_stiff up to 2 x (not 3 x),
+    # inside RAC's stability edge at 1 kHz; every other range the same
+    rigid = json.loads((MODELS / "paper_rigid.json").read_text())
+    point = json.loads((MODELS / "paper.json").read_text())
+    assert sweep.default_ranges_file(rigid).name == "sweep_ranges_rigid.json"
+    assert sweep.default_ranges_file(point).name == "sweep_ranges.json"
+    r, p = (sweep.load_ranges(sweep.default_ranges_file(m)) for m in (rigid, point))
+    assert r["K_stiff"] == [0.3, 2.0] and p["K_stiff"] == [0.3, 3.0]
+    assert {k: v for k, v in r.items() if k not in ("K_stiff", "doc")} == {
+        k: v for k, v in p.items() if k not in ("K_stiff", "doc")
+    }
+    base = json.loads((MODELS / "paper_rigid_shear_rac.json").read_text())
+    ks = [sweep.sample_documents(base, rigid, r, 0, i)[1]["K_stiff_factor"] for i in range(50)]
+    assert 0.3 <= min(ks) and max(ks) <= 2.0 and max(ks) > 1.5

@@ -16,7 +16,7 @@ jobs:
         run: python -m pip install .
       - name: Fidelity gate
         run: >
-          dualarm validate --suite paper
+          dualarm validate --suite all
           --junit reports/junit.xml
           --summary-md "$GITHUB_STEP_SUMMARY"
       - name: Upload the report
@@ -25,5 +25,5 @@ jobs:
         with:
           name: dualarm-report
           path: |
-            reports/paper
+            reports/all
             reports/junit.xml

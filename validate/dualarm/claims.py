@@ -21,6 +21,13 @@ import numpy as np
 from dualarm.checks import Check
 
 
+def budgets(l4: dict, name: str, rigid: bool, user: bool = False) -> dict:
+    """The L4 budgets of scenario ``name``: its own entry in ``tolerances.json``'s ``L4`` (not
+    for your controller), else ``default_rigid`` for a rigid-grasp model, else ``default``."""
+    fallback = l4["default_rigid"] if rigid else l4["default"]
+    return fallback if user else l4.get(name, fallback)
+
+
 def v_i_error(tr: dict, half_length: float = 1.0) -> np.ndarray:
     """Per period, the largest internal-force error relative to the compression setpoint:
     ``max_c |V_I,c - V_Id,c| / s_c`` with ``s_c = |V_Id,0|`` for the compression and (rigid

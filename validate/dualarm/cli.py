@@ -275,7 +275,7 @@ def build_parser() -> argparse.ArgumentParser:
     g.set_defaults(func=cmd_mjcf)
 
     v = sub.add_parser("validate", help="run a validation suite and write a report")
-    v.add_argument("--suite", default="paper", help="suite name: paper | all")
+    v.add_argument("--suite", default="paper", help="suite: paper | rigid | all (paper + rigid)")
     v.add_argument(
         "--scenario",
         action="append",
@@ -356,7 +356,11 @@ def build_parser() -> argparse.ArgumentParser:
         help="samples in this many threads of one process instead of --jobs processes",
     )
     w.add_argument("--scheduler", help="Dask scheduler address tcp://HOST:PORT (optional)")
-    w.add_argument("--ranges", help="perturbation ranges file (default sweep_ranges.json)")
+    w.add_argument(
+        "--ranges",
+        help="perturbation ranges file (default sweep_ranges.json; "
+        "sweep_ranges_rigid.json for a rigid-grasp model)",
+    )
     w.add_argument("--out", default=str(Path("reports") / "sweep"), help="output folder")
     w.add_argument(
         "--max-fail-rate",

@@ -3,7 +3,8 @@ an editable install and a wheel installed anywhere resolve the same files.
 
 - ``MODELS``: the shipped model and scenario files (``dualarm/models/*.json``; the repository's
   ``models/`` is a link to it, one copy).
-- ``TOLERANCES_FILE``, ``RANGES_FILE``: the gate's budgets and the sweep's perturbation ranges.
+- ``TOLERANCES_FILE``, ``RANGES_FILE``, ``RANGES_RIGID_FILE``: the gate's budgets and the
+  sweep's perturbation ranges (the point grasp's, the rigid grasp's).
 - ``scenario_path(arg)``: a scenario file, or the name of a shipped one (``paper_rac``), so
   the installed command runs the paper scenarios without a checkout.
 - ``display_path(path)``: a path as a report stores it (relative to the cwd, or the file name).
@@ -26,6 +27,8 @@ def package_file(*parts: str) -> Path:
 MODELS = package_file("models")
 TOLERANCES_FILE = package_file("tolerances.json")
 RANGES_FILE = package_file("sweep_ranges.json")
+#: The sweep's default ranges for a base model with the rigid grasp.
+RANGES_RIGID_FILE = package_file("sweep_ranges_rigid.json")
 
 
 def scenario_path(arg: str | Path) -> Path:

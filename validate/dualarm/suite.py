@@ -175,7 +175,7 @@ def scenario_checks(
     then the Rust run, per variant the L3 runs, and L4 on every trace against its ``kappa = 0``
     twin. Returns the checks and the traces (``<name>_rust``, ``<name>_mujoco-<variant>``).
     ``controller``: a user's controller class run instead of the scenario's (L4 then with
-    ``L4.default`` and without the null-motion claims)."""
+    ``L4.default``, or ``L4.default_rigid``, and without the null-motion claims)."""
     say = say or (lambda msg: None)
     ref = tol["reference"]
     if s.model.object.grasp == "rigid":  # the contact variant builds point contacts only
@@ -196,7 +196,7 @@ def scenario_checks(
     if any(not READERS[v].connect for v in variants):  # realism fields to compare with
         rust.update(contact_realism(rust, s.model))
     traces[f"{s.name}_rust"] = rust
-    l4 = tol["L4"]["default"] if user else tol["L4"].get(s.name, tol["L4"]["default"])
+    l4 = claims.budgets(tol["L4"], s.name, s.model.object.grasp == "rigid", user)
     twin = s.with_kappa(0.0)
     twin_rust = None if user else dualarm.simulate(twin)
     a = s.model.object.half_length

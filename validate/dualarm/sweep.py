@@ -3,7 +3,8 @@
 Each sample perturbs a base scenario within the ranges of ``sweep_ranges.json`` (link masses
 and lengths, object mass, ``K_stiff``, ``D_stiff``, pad mass, ``delta_0``, trajectory amplitude
 and duration, ``V_Id``, every controller gain) and runs every level of ``dualarm validate`` on
-it (L1, L2, L3 against MuJoCo pads with the floor budgets, L4 with ``L4.default``), so a sample
+it (L1, L2, L3 against MuJoCo pads with the floor budgets, L4 with ``L4.default``, or
+``L4.default_rigid`` for a rigid-grasp model), so a sample
 it rates "pass" passes ``dualarm validate --scenario worst_NN.json --variant pads``. Samples run in
 parallel processes (or on a Dask cluster with ``--scheduler tcp://HOST:PORT``); sample ``i``
 draws its parameters from ``numpy.random.default_rng([seed, i])``, so the results are the same
@@ -31,7 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from dualarm.errors import ValidationError
-from dualarm.paths import RANGES_FILE, display_path  # noqa: E402
+from dualarm.paths import RANGES_FILE, RANGES_RIGID_FILE, display_path  # noqa: E402
 from dualarm.workers import run_bounded
 
 #: Seconds to wait for a Dask scheduler before a named error.
@@ -49,6 +50,13 @@ def load_ranges(path: Path = RANGES_FILE) -> dict:
     doc = json.loads(Path(path).read_text())
     check(doc, SWEEP_RANGES, str(path))
     return doc
+
+
+def default_ranges_file(model: dict) -> Path:
+    """The ranges a sweep of a base model (its JSON document) uses without ``--ranges``:
+    ``sweep_ranges_rigid.json`` for the rigid grasp, ``sweep_ranges.json`` otherwise."""
+    rigid = model.get("object", {}).get("grasp") == "rigid"
+    return RANGES_RIGID_FILE if rigid else RANGES_FILE
 
 
 def _uniform(rng, lo_hi):
@@ -119,7 +127,7 @@ def sample_documents(
 def run_sample(task: tuple) -> dict:
     """Run one sample (a worker function: plain data in, plain data out): every level of
     ``dualarm validate`` (L1 and L2 on its model, L3 and L4 on MuJoCo pads) with the budgets of
-    ``tolerances.json`` (``L4.default``)."""
+    ``tolerances.json`` (``L4.default`` or, rigid grasp, ``L4.default_rigid``)."""
     base_scenario, base_model, ranges, seed, index, tolerances, controller_spec = task
     import dualarm
     from dualarm.suite import scenario_checks
@@ -183,7 +191,7 @@ def run(
         if isinstance(model_ref, dict)
         else json.loads((base_file.parent / model_ref).read_text())
     )
-    ranges = ranges or load_ranges()
+    ranges = ranges or load_ranges(default_ranges_file(base_model))
     tol = load_tolerances()
     tasks = ((base_scenario, base_model, ranges, seed, i, tol, controller) for i in range(samples))
     results: dict[int, dict] = {}
@@ -430,7 +438,7 @@ td,th{{border:1px solid #ccc;padding:3px 6px}}th{{background:#eee}}code{{font-si
 {html.escape(doc["base"])}, seed {doc["seed"]}, {doc["wall_s"]:.1f} s wall
 ({doc["jobs"]} jobs{", scheduler " + html.escape(doc["scheduler"]) if doc["scheduler"] else ""}).
 Checks: every level (L1, L2, L3 against MuJoCo pads with budgets from each run's floor,
-L4 with L4.default).</p>
+L4 with L4.default, or L4.default_rigid for a rigid-grasp model).</p>
 <h2>Pass rate per check (lowest first)</h2><table><tr><th>check</th><th>pass</th><th>warn</th>
 <th>fail</th><th>n</th></tr>{rows}</table>
 <h2>Worst samples</h2><p>Score: the largest value/budget ratio over the sample's checks.
