@@ -12,8 +12,8 @@
 //! Every accessor records the JSON path it reads, so that any error names the file, the path
 //! (`arms[1].masses[2]`) and the offending value.
 
-use std::sync::Arc;
 use serde_json::Value;
+use std::sync::Arc;
 
 use crate::schema;
 use std::path::{Path, PathBuf};
