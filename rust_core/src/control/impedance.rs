@@ -41,7 +41,6 @@ pub struct Impedance {
     pub kin: Kinematics,
     refs: References,
     dt: f64,
-    k_stiff: f64,
     ep: Vec<f64>,
     epd: Vec<f64>,
     pdd_d: Vec<f64>,
@@ -53,8 +52,6 @@ pub struct Impedance {
     rho0: [f64; 2],
     /// `B` at `theta = 0`: the internal-force basis in the object's frame.
     b0: nalgebra::DMatrix<f64>,
-    k_shear: f64,
-    k_rot: f64,
 }
 
 impl Impedance {
@@ -68,7 +65,6 @@ impl Impedance {
             gains,
             refs: References::new(s),
             dt: s.dt,
-            k_stiff: s.model.contact.k_stiff,
             ep: vec![0.0; m2],
             epd: vec![0.0; m2],
             pdd_d: vec![0.0; m2],
@@ -81,8 +77,6 @@ impl Impedance {
                 kin.obj.internal_basis_into(0.0, &mut b);
                 b
             },
-            k_shear: s.model.contact.k_shear,
-            k_rot: s.model.contact.k_rot,
             kin,
         }
     }
@@ -112,6 +106,7 @@ impl Impedance {
         let (s, c) = rf.pose[2].sin_cos();
         let (w, wd) = (rf.vel[2], rf.acc[2]);
         let db = self.kin.obj.body_offsets();
+        let [k_n, k_t, k_r] = self.kin.k_contact;
         let nub = self.kin.obj.body_normals();
         for i in 0..2 {
             let o = i * m;
@@ -131,14 +126,14 @@ impl Impedance {
                 }
                 let fnorm = fb[0] * nu[0] + fb[1] * nu[1];
                 let ftan = fb[0] * tg[0] + fb[1] * tg[1];
-                let dn = fnorm / self.k_stiff;
+                let dn = fnorm / k_n;
                 ob[d][0] += dn * nu[0];
                 ob[d][1] += dn * nu[1];
                 if m == 3 {
-                    let dt = ftan / self.k_shear;
+                    let dt = ftan / k_t;
                     ob[d][0] += dt * tg[0];
                     ob[d][1] += dt * tg[1];
-                    rot[d] = n / self.k_rot;
+                    rot[d] = n / k_r;
                 }
             }
             let rot_b = |x: [f64; 2]| [c * x[0] - s * x[1], s * x[0] + c * x[1]];
@@ -197,6 +192,7 @@ impl Controller for Impedance {
         let mut dfw = [0.0; 3];
         for c in 0..nb {
             let (fid, _, _) = self.refs.force.eval(c, meas.t);
+            diag.v_id[c] = fid;
             dfw[c] = fid - diag.v_i[c];
         }
         if g.weighted_force_error {
@@ -204,8 +200,6 @@ impl Controller for Impedance {
             k.force_error_weighted(&df[..nb], &mut dfw[..nb]);
         }
         for c in 0..nb {
-            let (fid, _, _) = self.refs.force.eval(c, meas.t);
-            diag.v_id[c] = fid;
             let (mut ei, mut eid, mut bp) = (0.0, 0.0, 0.0);
             for r in 0..m2 {
                 ei += k.b[(r, c)] * self.ep[r];

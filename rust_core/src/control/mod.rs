@@ -206,22 +206,8 @@ impl Kinematics {
             }
             self.btb_inv[(0, 0)] = 1.0 / s;
         } else {
-            let mut g = Matrix3::zeros();
-            for r in 0..3 {
-                for c in 0..3 {
-                    let mut s = 0.0;
-                    for k in 0..2 * m {
-                        s += self.b[(k, r)] * self.b[(k, c)];
-                    }
-                    g[(r, c)] = s;
-                }
-            }
-            let gi = g.try_inverse().unwrap_or_else(Matrix3::zeros);
-            for r in 0..3 {
-                for c in 0..3 {
-                    self.btb_inv[(r, c)] = gi[(r, c)];
-                }
-            }
+            let g = gram3(&self.b, &self.b);
+            copy3(&inverse3(&g), &mut self.btb_inv);
             self.compliance_terms(th);
         }
     }
@@ -240,23 +226,9 @@ impl Kinematics {
                 self.cb[(3 * i + 2, c)] = self.b[(3 * i + 2, c)] / kr;
             }
         }
-        let mut g = Matrix3::zeros();
-        for r in 0..3 {
-            for c in 0..3 {
-                let mut s = 0.0;
-                for k in 0..6 {
-                    s += self.b[(k, r)] * self.cb[(k, c)];
-                }
-                g[(r, c)] = s;
-                self.btcb[(r, c)] = s;
-            }
-        }
-        let gi = g.try_inverse().unwrap_or_else(Matrix3::zeros);
-        for r in 0..3 {
-            for c in 0..3 {
-                self.btcb_inv[(r, c)] = gi[(r, c)];
-            }
-        }
+        let g = gram3(&self.b, &self.cb);
+        copy3(&g, &mut self.btcb);
+        copy3(&inverse3(&g), &mut self.btcb_inv);
     }
 
     /// Compliance-weighted internal force `(B^T C B)^-1 B^T C F` into `out` (`nb`, N and N m):
@@ -271,15 +243,7 @@ impl Kinematics {
             self.internal_force(f, out);
             return;
         }
-        let mut ctf = [0.0; 3];
-        for (c, v) in ctf.iter_mut().enumerate() {
-            for k in 0..2 * self.m {
-                *v += self.cb[(k, c)] * f[k];
-            }
-        }
-        for r in 0..3 {
-            out[r] = (0..3).map(|c| self.btcb_inv[(r, c)] * ctf[c]).sum();
-        }
+        self.coefficients(&self.cb, &self.btcb_inv, f, out);
     }
 
     /// A force error `df` (`nb`, N and N m) as the impedance's internal subspace should see it:
@@ -303,16 +267,22 @@ impl Kinematics {
 
     /// Measured internal force `V_I = (B^T B)^-1 B^T F` into `out` (`nb`).
     pub fn internal_force(&self, f: &[f64], out: &mut [f64]) {
-        let mut btf = [0.0; 3];
+        self.coefficients(&self.b, &self.btb_inv, f, out);
+    }
+
+    /// `out = G X^T f` (`nb`) for `X` (`2m x nb`) and `G` (`nb x nb`): `V_I` with `(B, (B^T
+    /// B)^-1)`, its compliance-weighted form with `(C B, (B^T C B)^-1)`.
+    fn coefficients(&self, x: &DMatrix<f64>, g: &DMatrix<f64>, f: &[f64], out: &mut [f64]) {
+        let mut xtf = [0.0; 3];
         for c in 0..self.nb {
             for k in 0..2 * self.m {
-                btf[c] += self.b[(k, c)] * f[k];
+                xtf[c] += x[(k, c)] * f[k];
             }
         }
         for r in 0..self.nb {
             let mut s = 0.0;
             for c in 0..self.nb {
-                s += self.btb_inv[(r, c)] * btf[c];
+                s += g[(r, c)] * xtf[c];
             }
             out[r] = s;
         }
@@ -408,6 +378,35 @@ impl Kinematics {
                 }
                 tau[o + a] = s;
             }
+        }
+    }
+}
+
+/// `A^T B` (3 x 3) for two `6 x 3` matrices (the rigid grasp's `B`, `C B`).
+fn gram3(a: &DMatrix<f64>, b: &DMatrix<f64>) -> Matrix3<f64> {
+    let mut g = Matrix3::zeros();
+    for r in 0..3 {
+        for c in 0..3 {
+            let mut s = 0.0;
+            for k in 0..a.nrows() {
+                s += a[(k, r)] * b[(k, c)];
+            }
+            g[(r, c)] = s;
+        }
+    }
+    g
+}
+
+/// The inverse of `g`, zero if it is singular.
+fn inverse3(g: &Matrix3<f64>) -> Matrix3<f64> {
+    g.try_inverse().unwrap_or_else(Matrix3::zeros)
+}
+
+/// `g` into the `3 x 3` workspace `out`.
+fn copy3(g: &Matrix3<f64>, out: &mut DMatrix<f64>) {
+    for r in 0..3 {
+        for c in 0..3 {
+            out[(r, c)] = g[(r, c)];
         }
     }
 }
