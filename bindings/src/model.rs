@@ -401,7 +401,7 @@ impl PyArm {
         let mut jd = DMatrix::zeros(rows, n);
         self.arm.jacobian_into(&q, &mut j);
         self.arm.jacobian_dot_into(&q, &qd, &mut jd);
-        let mut d = Decomposition::new(rows, n).with_angle_scale(self.arm.characteristic_length());
+        let mut d = Decomposition::for_arm(rows, &self.arm);
         d.compute(&j, &jd, &SingularOptions::default());
         let out = PyDict::new(py);
         out.set_item("R", mat_to_py(py, &d.r_basis))?;

@@ -94,6 +94,12 @@ impl Decomposition {
         }
     }
 
+    /// Workspace for `arm` with `m` task rows, as the controllers decompose it: for `m = 3` the
+    /// angle row scaled by the arm's characteristic length ([`Decomposition::with_angle_scale`]).
+    pub fn for_arm(m: usize, arm: &crate::arm::Arm) -> Decomposition {
+        Decomposition::new(m, arm.n()).with_angle_scale(arm.characteristic_length())
+    }
+
     /// `m = 3` (rigid grasp): decompose `S J` with `S = diag(1, 1, l)`, the tip-angle row
     /// (rad) turned into metres by the arm's characteristic length `l` (m;
     /// [`crate::arm::Arm::characteristic_length`]). The row space and null space of `J` do not

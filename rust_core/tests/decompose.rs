@@ -299,7 +299,7 @@ fn the_angle_row_in_radians_no_longer_trips_the_fallback() {
     let q = [0.71760117, -2.83306621, -0.81369286, -2.57940935];
     let (j, plain) = decompose(&arm, &q, &[0.0; 4], 3);
     assert!(plain.fallback && plain.cond < 0.031, "{}", plain.cond);
-    let mut scaled = Decomposition::new(3, 4).with_angle_scale(arm.characteristic_length());
+    let mut scaled = Decomposition::for_arm(3, &arm);
     scaled.compute(&j, &DMatrix::zeros(3, 4), &SingularOptions::default());
     assert!(!scaled.fallback, "{}", scaled.cond);
     assert_abs_diff_eq!(scaled.cond, 0.1571, epsilon = 1e-3);

@@ -124,9 +124,7 @@ impl Kinematics {
             m,
             nb,
             ev: [ArmEval::new(ns[0], m, true), ArmEval::new(ns[1], m, true)],
-            dec: [0, 1].map(|i| {
-                Decomposition::new(m, ns[i]).with_angle_scale(arms[i].characteristic_length())
-            }),
+            dec: [0, 1].map(|i| Decomposition::for_arm(m, &arms[i])),
             wm: DMatrix::zeros(3, 2 * m),
             wpinv: DMatrix::zeros(2 * m, 3),
             b: DMatrix::zeros(2 * m, nb),
