@@ -28,6 +28,7 @@ from dualarm._core import (
 from dualarm.errors import (
     DimensionError,
     DualArmError,
+    InputError,
     ModelError,
     NonFiniteError,
     RangeError,
@@ -115,6 +116,7 @@ __all__ = [
     "simulate",
     "DimensionError",
     "DualArmError",
+    "InputError",
     "Model",
     "ModelError",
     "NonFiniteError",

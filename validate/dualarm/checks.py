@@ -36,7 +36,9 @@ def load_tolerances(path: Path = TOLERANCES_FILE) -> dict:
     :class:`dualarm.ValidationError` naming file, JSON path and the nearest valid key."""
     from dualarm.schemas import TOLERANCES, check
 
-    doc = json.loads(Path(path).read_text())
+    from dualarm.inputs import read_json
+
+    doc = read_json(Path(path), "tolerance file")
     check(doc, TOLERANCES, str(path))
     return doc
 

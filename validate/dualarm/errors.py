@@ -41,3 +41,14 @@ class SimulationError(DualArmError, RuntimeError):
 
 class ValidationError(DualArmError):
     """The validation harness was given an impossible request (unknown suite, bad option)."""
+
+
+class InputError(DualArmError, ValueError):
+    """An input file (tolerances, ranges, MJCF, report, trace) cannot be used: too large, not
+    UTF-8, not JSON, a duplicate key, too deep, or not what it claims to be. ``file`` is the
+    path, ``reason`` the cause; the message is ``"<file>: <reason>"``."""
+
+    def __init__(self, file, reason: str):
+        super().__init__(f"{file}: {reason}")
+        self.file = str(file)
+        self.reason = reason

@@ -205,9 +205,12 @@ def check_joint(m: mujoco.MjModel, jid: int, name: str, jtype, where: str) -> No
 
 def load_mjcf(path) -> mujoco.MjModel:
     """Compile the user's MJCF file; a :class:`ModelError` naming the file when it fails."""
+    from dualarm.inputs import read_text
+
     p = Path(path)
     if not p.is_file():
         raise ModelError(f"{p}: no such MJCF file")
+    read_text(p, "MJCF file")  # the size cap and UTF-8, with the path, before MuJoCo reads it
     try:
         return mujoco.MjModel.from_xml_path(str(p))
     except ValueError as e:
@@ -395,7 +398,9 @@ class MujocoPlant:
         self.where = str(mjcf_file) if mjcf_file is not None else f"generated MJCF ({variant})"
         if mjcf_file is not None:
             self.m = load_mjcf(mjcf_file)
-            self.xml = Path(mjcf_file).read_text()
+            from dualarm.inputs import read_text
+
+            self.xml = read_text(Path(mjcf_file), "MJCF file")
         else:
             self.xml = xml if xml is not None else mjcf.build(phys, variant)
             self.m = mujoco.MjModel.from_xml_string(self.xml)

@@ -381,8 +381,39 @@ def _check_rows(checks: list[dict], colour: dict) -> str:
     return f"<table>{head}{''.join(rows)}</table>"
 
 
+def inside(folder: Path, name, what: str, suffix: str) -> Path:
+    """``folder / name`` for a ``name`` read from a report: a plain file name (text, no path
+    separator, no ``..``, not absolute, not hidden, no control character) ending in
+    ``suffix``, which, if it exists, is (or links to) a regular file inside ``folder``. Else an
+    :class:`~dualarm.errors.InputError` naming the entry: a copied report cannot make a
+    command read or write outside its folder."""
+    from dualarm.errors import InputError
+
+    where = folder / "report.json"
+    ok = (
+        isinstance(name, str)
+        and name.endswith(suffix)
+        and len(name) > len(suffix)
+        and not name.startswith(".")
+        and "/" not in name
+        and "\\" not in name
+        and all(ord(ch) >= 32 and ch != "\x7f" for ch in name)
+    )
+    if not ok:
+        raise InputError(
+            where, f"{what} {name!r} is not a plain {suffix} file name inside {folder}"
+        )
+    p = folder / name
+    if p.is_symlink() or p.exists():
+        target = p.resolve()
+        if target.parent != folder.resolve() or not target.is_file():
+            raise InputError(where, f"{what} {name!r} leads outside {folder} or is not a file")
+    return p
+
+
 def _embed(out_dir: Path, name: str, mime: str, style: str) -> str:
-    p = out_dir / name
+    suffix = "." + mime.split("/")[1]
+    p = inside(out_dir, name, "artifact", suffix)
     if not p.exists():
         return ""
     b64 = base64.b64encode(p.read_bytes()).decode()
@@ -612,29 +643,49 @@ class ReportWriter:
 
 
 def rerender(report_dir: Path) -> Path:
-    """``dualarm report DIR``: rebuild the PNGs and report.html from report.json + traces."""
+    """``dualarm report DIR``: rebuild the PNGs and report.html from report.json + traces.
+
+    The folder is untrusted (a downloaded CI artifact): ``report.json`` is read through
+    :mod:`dualarm.inputs`, every name in it must be a plain file name inside DIR
+    (:func:`inside`), and every trace must load (:func:`dualarm.trace.load`), all before
+    anything is written; a refusal is an :class:`~dualarm.errors.InputError` naming the entry."""
     import dualarm
+    from dualarm.errors import InputError
+    from dualarm.inputs import read_json
 
     report_dir = Path(report_dir)
-    doc = json.loads((report_dir / "report.json").read_text())
+    if not report_dir.is_dir():
+        raise InputError(report_dir, "not a folder: expected a report folder")
+    doc = read_json(inside(report_dir, "report.json", "report", ".json"), "dualarm report")
     problems = validate_schema(doc)
     if problems:
-        raise ValueError(f"{report_dir / 'report.json'}: not a {SCHEMA} report: {problems[:3]}")
+        raise InputError(report_dir / "report.json", f"not a {SCHEMA} report: {problems[:3]}")
+    art = doc["artifacts"]
+    for key, suffix in (("png", ".png"), ("gif", ".gif"), ("traces", ".npz")):
+        for name in art.get(key, []):
+            inside(report_dir, name, f"artifacts.{key} entry", suffix)
+    for key, suffix in (("html", ".html"), ("json", ".json")):
+        if key in art:
+            inside(report_dir, art[key], f"artifacts.{key}", suffix)
     model = dualarm.model_from_json(json.dumps(doc["model"]["content"]), doc["model"]["file"])
-    for png in doc["artifacts"]["png"]:
-        name, variant = png[: -len(".png")].rsplit("_", 1)
-        rust = dict(trace.load(report_dir / f"{name}_rust.npz"))
-        mj = dict(trace.load(report_dir / f"{name}_mujoco-{variant}.npz"))
-        write_file_atomic(
-            report_dir / png,
-            lambda p, n=name, r=rust, m=mj, v=variant: controller_figure(model, n, r, m, v, p),
-        )
-        gif = f"{name}_{variant}.gif"
-        if gif in doc["artifacts"].get("gif", []):
-            write_file_atomic(
-                report_dir / gif,
-                lambda p, n=name, r=rust, m=mj, v=variant: animation_gif(model, n, r, m, v, p),
+    drawings = []
+    for png in art["png"]:
+        name, _, variant = png[: -len(".png")].rpartition("_")
+        if not name or variant not in ("pads", "contact"):
+            raise InputError(
+                report_dir / "report.json",
+                f"artifacts.png entry {png!r} is not <scenario>_<pads|contact>.png",
             )
+        files = [f"{name}_rust.npz", f"{name}_mujoco-{variant}.npz"]
+        rust, mj = (
+            dict(trace.load(inside(report_dir, f, "trace", ".npz"))) for f in files
+        )
+        drawings.append((png, controller_figure, (model, name, rust, mj, variant)))
+        gif = f"{name}_{variant}.gif"
+        if gif in art.get("gif", []):
+            drawings.append((gif, animation_gif, (model, name, rust, mj, variant)))
+    for fname, draw, args in drawings:
+        write_file_atomic(report_dir / fname, lambda p, d=draw, a=args: d(*a, p))
     write_file_atomic(
         report_dir / "report.html", lambda p: p.write_text(render_html(doc, report_dir))
     )

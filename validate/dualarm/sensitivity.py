@@ -26,6 +26,7 @@ import sys
 import time
 from pathlib import Path
 
+from dualarm.inputs import read_json
 from dualarm.workers import run_bounded
 
 SCHEMA = "dualarm.sensitivity/1"
@@ -85,7 +86,7 @@ def run_case(task: tuple) -> dict:
         if side == "mjcf":
             checks, _ = scenario_checks(s, ["pads"], load_tolerances(), 1.0, mujoco_model=wrong)
         else:
-            sd = json.loads(Path(scen_file).read_text())
+            sd = read_json(Path(scen_file), "scenario file")
             wd = json.loads(json.dumps(doc))
             localize.set_path(wd, p.path, p.value + size * p.scale)
             sd["model"] = wd

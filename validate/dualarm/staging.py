@@ -23,6 +23,7 @@ from contextlib import contextmanager
 from pathlib import Path
 
 from dualarm.errors import ValidationError
+from dualarm.inputs import read_json
 
 #: Output kinds: marker file and schema family (any version) of a folder that may be replaced.
 KINDS = {
@@ -76,9 +77,9 @@ def _check_replaceable(out_dir: Path, kind: str) -> None:
         return
     marker, schema = KINDS[kind]
     try:
-        doc = json.loads((out_dir / marker).read_text())
-        ok = isinstance(doc, dict) and str(doc.get("schema", "")).startswith(schema)
-    except (OSError, ValueError):
+        doc = read_json(out_dir / marker, f"dualarm {kind} marker")
+        ok = str(doc.get("schema", "")).startswith(schema)
+    except ValueError:
         ok = False
     if not ok:
         raise ValidationError(

@@ -329,9 +329,11 @@ def print_table(checks: list[Check], out=None) -> None:
 
 
 def _document(path: Path) -> dict | None:
+    from dualarm.inputs import read_json
+
     try:
-        return json.loads(Path(path).read_text())
-    except (OSError, ValueError):
+        return read_json(Path(path), "JSON file")
+    except ValueError:
         return None
 
 
@@ -494,5 +496,7 @@ def run_cli(args: argparse.Namespace) -> int:
 
 
 def load_report(path: Path) -> dict:
-    """A saved report.json."""
-    return json.loads(Path(path).read_text())
+    """A saved report.json (:func:`dualarm.inputs.read_json`: size cap, strict JSON)."""
+    from dualarm.inputs import read_json
+
+    return read_json(Path(path), "dualarm report")

@@ -47,7 +47,9 @@ def load_ranges(path: Path = RANGES_FILE) -> dict:
     :class:`dualarm.ValidationError` naming the file, the key and the nearest valid key."""
     from dualarm.schemas import SWEEP_RANGES, check
 
-    doc = json.loads(Path(path).read_text())
+    from dualarm.inputs import read_json
+
+    doc = read_json(Path(path), "sweep ranges file")
     check(doc, SWEEP_RANGES, str(path))
     return doc
 
@@ -184,12 +186,14 @@ def run(
     progress = progress or Progress(samples, enabled=False)
     say = progress.say
     base_file = Path(base_file)
-    base_scenario = json.loads(base_file.read_text())
+    from dualarm.inputs import read_json
+
+    base_scenario = read_json(base_file, "scenario file")
     model_ref = base_scenario["model"]
     base_model = (
         model_ref
         if isinstance(model_ref, dict)
-        else json.loads((base_file.parent / model_ref).read_text())
+        else read_json(base_file.parent / model_ref, "model file")
     )
     ranges = ranges or load_ranges(default_ranges_file(base_model))
     tol = load_tolerances()

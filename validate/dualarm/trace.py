@@ -18,6 +18,7 @@ Anything else is refused (:func:`save`).
 from __future__ import annotations
 
 import json
+import zipfile
 from collections.abc import Mapping
 from pathlib import Path
 
@@ -180,13 +181,32 @@ def save(path: Path, tr: Mapping) -> None:
 
 
 def load(path: Path) -> Trace:
-    """Read a trace written by :func:`save` (``.npz`` or ``.csv``)."""
+    """Read a trace written by :func:`save` (``.npz`` or ``.csv``). A ``.npz`` is untrusted
+    input (:mod:`dualarm.inputs`): beyond the size caps, pickled objects, a missing Rust field,
+    a non-numeric field or rows of different counts are an :class:`~dualarm.errors.InputError`
+    naming the path and the field."""
     path = Path(path)
     if check_format(path) == ".csv":
         return Trace(_load_csv(path))
-    with np.load(path, allow_pickle=False) as z:
-        tr = {k: z[k] for k in z.files if k != "__fields__"}
-        meta = json.loads(str(z["__fields__"])) if "__fields__" in z.files else {}
+    from dualarm.errors import InputError
+    from dualarm.inputs import check_npz, parse_json
+
+    check_npz(path)
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            tr = {k: z[k] for k in z.files if k != "__fields__"}
+            meta_text = str(z["__fields__"]) if "__fields__" in z.files else "{}"
+    except ValueError as e:  # pickled (object) arrays, a malformed .npy header
+        raise InputError(path, f"not a dualarm trace ({e})") from None
+    except (OSError, EOFError, zipfile.BadZipFile) as e:
+        raise InputError(path, f"not a readable .npz archive ({e})") from None
+    meta = parse_json(meta_text, f"{path}: __fields__", "trace field table")
+    if not isinstance(meta, dict):
+        raise InputError(path, "__fields__ is not a JSON object: not a dualarm trace")
+    _check_arrays(path, tr)
+    events = meta.get("events") or []
+    if not isinstance(events, list) or not all(_is_event(e) for e in events):
+        raise InputError(path, "__fields__.events is not a list of contact events")
     tr["failure"] = str(tr.get("failure", "")) or None
     for k in ("scenario", "plant"):
         if meta.get(k) is not None:
@@ -194,6 +214,41 @@ def load(path: Path) -> Trace:
     if meta.get("events"):
         tr["events"] = meta["events"]
     return Trace(tr)
+
+
+def _is_event(e) -> bool:
+    num = (int, float)
+    return (
+        isinstance(e, dict)
+        and isinstance(e.get("kind"), str)
+        and isinstance(e.get("contact"), int)
+        and all(isinstance(e.get(k), num) and not isinstance(e.get(k), bool) for k in ("t_start", "t_end"))
+    )
+
+
+def _check_arrays(path: Path, tr: dict) -> None:
+    """Every Rust field present, numeric, with one row count (the rows of ``t``)."""
+    from dualarm.errors import InputError
+
+    for f in TRACE_FIELDS + EXTRA_FIELDS:
+        name = f["name"]
+        if name not in tr:
+            if f in EXTRA_FIELDS:
+                continue
+            raise InputError(path, f"no field {name!r}: not a dualarm trace")
+        a = tr[name]
+        if a.dtype.kind not in "fiu" or a.ndim not in (1, 2) or (f["scalar"] and a.ndim != 1):
+            raise InputError(
+                path, f"field {name!r} is not a numeric {'column' if f['scalar'] else 'table'} "
+                f"(dtype {a.dtype}, shape {a.shape}): not a dualarm trace"
+            )
+        if len(a) != len(tr["t"]):
+            raise InputError(
+                path, f"field {name!r} has {len(a)} rows, 't' has {len(tr['t'])}: not a "
+                "dualarm trace"
+            )
+    if "failure" in tr and tr["failure"].dtype.kind != "U":
+        raise InputError(path, "field 'failure' is not text: not a dualarm trace")
 
 
 def _load_csv(path: Path) -> dict:
