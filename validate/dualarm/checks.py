@@ -7,7 +7,6 @@ A check holds its value, its budget (already scaled by ``DUALARM_TOL_SCALE`` or
 
 from __future__ import annotations
 
-import json
 import math
 import os
 from dataclasses import asdict, dataclass, field
@@ -34,9 +33,8 @@ def tol_scale(override: float | None = None) -> float:
 def load_tolerances(path: Path = TOLERANCES_FILE) -> dict:
     """The budget file as a dict; an unknown key or a wrong type is a
     :class:`dualarm.ValidationError` naming file, JSON path and the nearest valid key."""
-    from dualarm.schemas import TOLERANCES, check
-
     from dualarm.inputs import read_json
+    from dualarm.schemas import TOLERANCES, check
 
     doc = read_json(Path(path), "tolerance file")
     check(doc, TOLERANCES, str(path))

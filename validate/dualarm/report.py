@@ -677,9 +677,7 @@ def rerender(report_dir: Path) -> Path:
                 f"artifacts.png entry {png!r} is not <scenario>_<pads|contact>.png",
             )
         files = [f"{name}_rust.npz", f"{name}_mujoco-{variant}.npz"]
-        rust, mj = (
-            dict(trace.load(inside(report_dir, f, "trace", ".npz"))) for f in files
-        )
+        rust, mj = (dict(trace.load(inside(report_dir, f, "trace", ".npz"))) for f in files)
         drawings.append((png, controller_figure, (model, name, rust, mj, variant)))
         gif = f"{name}_{variant}.gif"
         if gif in art.get("gif", []):

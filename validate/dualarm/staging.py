@@ -15,7 +15,6 @@ the target; the temporary is removed on any failure.
 from __future__ import annotations
 
 import fcntl
-import json
 import os
 import shutil
 import tempfile

@@ -45,9 +45,8 @@ from dualarm.output_schemas import SWEEP_ID as SCHEMA  # noqa: E402
 def load_ranges(path: Path = RANGES_FILE) -> dict:
     """The perturbation ranges; an unknown key or a wrong type is a
     :class:`dualarm.ValidationError` naming the file, the key and the nearest valid key."""
-    from dualarm.schemas import SWEEP_RANGES, check
-
     from dualarm.inputs import read_json
+    from dualarm.schemas import SWEEP_RANGES, check
 
     doc = read_json(Path(path), "sweep ranges file")
     check(doc, SWEEP_RANGES, str(path))

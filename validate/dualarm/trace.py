@@ -222,7 +222,10 @@ def _is_event(e) -> bool:
         isinstance(e, dict)
         and isinstance(e.get("kind"), str)
         and isinstance(e.get("contact"), int)
-        and all(isinstance(e.get(k), num) and not isinstance(e.get(k), bool) for k in ("t_start", "t_end"))
+        and all(
+            isinstance(e.get(k), num) and not isinstance(e.get(k), bool)
+            for k in ("t_start", "t_end")
+        )
     )
 
 
@@ -239,13 +242,14 @@ def _check_arrays(path: Path, tr: dict) -> None:
         a = tr[name]
         if a.dtype.kind not in "fiu" or a.ndim not in (1, 2) or (f["scalar"] and a.ndim != 1):
             raise InputError(
-                path, f"field {name!r} is not a numeric {'column' if f['scalar'] else 'table'} "
-                f"(dtype {a.dtype}, shape {a.shape}): not a dualarm trace"
+                path,
+                f"field {name!r} is not a numeric {'column' if f['scalar'] else 'table'} "
+                f"(dtype {a.dtype}, shape {a.shape}): not a dualarm trace",
             )
         if len(a) != len(tr["t"]):
             raise InputError(
-                path, f"field {name!r} has {len(a)} rows, 't' has {len(tr['t'])}: not a "
-                "dualarm trace"
+                path,
+                f"field {name!r} has {len(a)} rows, 't' has {len(tr['t'])}: not a dualarm trace",
             )
     if "failure" in tr and tr["failure"].dtype.kind != "U":
         raise InputError(path, "field 'failure' is not text: not a dualarm trace")
