@@ -31,6 +31,9 @@ pub struct PyCallback {
     v: Vec<f64>,
     /// The interruption met inside `step`, if any.
     pub pending: Pending,
+    /// Why the last `reset()` failed: the run's first `step` fails with it (a controller
+    /// whose reset raised is not in the state its author meant; it must not run as if reset).
+    reset_failure: Option<String>,
 }
 
 impl PyCallback {
@@ -55,10 +58,15 @@ impl PyCallback {
             x: vec![0.0; n + 3],
             v: vec![0.0; n + 3],
             pending: Arc::new(Mutex::new(None)),
+            reset_failure: None,
         })
     }
 
     fn fail(&self, py: Python<'_>, e: PyErr) -> Error {
+        self.fail_in(py, e, "")
+    }
+
+    fn fail_in(&self, py: Python<'_>, e: PyErr, what: &str) -> Error {
         let reason = match e.get_type(py).name() {
             Ok(name) => format!("{name}: {}", e.value(py)),
             Err(_) => e.to_string(),
@@ -71,20 +79,21 @@ impl PyCallback {
             }
         }
         Error::External {
-            reason: format!("user controller raised {reason}"),
+            reason: format!("user controller{what} raised {reason}"),
         }
     }
 }
 
 impl Controller for PyCallback {
     fn reset(&mut self) {
-        Python::attach(|py| {
+        self.reset_failure = Python::attach(|py| {
             let o = self.obj.bind(py);
             if o.hasattr("reset").unwrap_or(false) {
                 if let Err(e) = o.call_method0("reset") {
-                    let _ = self.fail(py, e);
+                    return Some(self.fail_in(py, e, "'s reset()").to_string());
                 }
             }
+            None
         })
     }
 
@@ -95,6 +104,11 @@ impl Controller for PyCallback {
         diag: &mut Diagnostics,
     ) -> dualarm_core::error::Result<()> {
         dualarm_core::error::check_len("tau", tau, self.n)?;
+        if let Some(reason) = &self.reset_failure {
+            return Err(Error::External {
+                reason: reason.clone(),
+            });
+        }
         let mut d = diag.clone();
         self.obs.observe(meas, &mut d)?;
         let n = self.n;

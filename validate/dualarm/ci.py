@@ -20,7 +20,7 @@ from pathlib import Path
 
 from dualarm.checks import summary_line, suspect_estimate, unit_text
 from dualarm.errors import ValidationError
-from dualarm.staging import check_parent, write_file_atomic
+from dualarm.staging import check_writable, write_file_atomic
 
 #: The ``name`` of the root element of the JUnit files dualarm writes (what makes one ours).
 JUNIT_ROOT = "dualarm"
@@ -47,9 +47,7 @@ def check_junit_target(path: Path) -> None:
     """Refuse (:class:`ValidationError`) a JUnit path that holds a file dualarm did not
     write, before any work."""
     path = Path(path)
-    check_parent(path)
-    if path.is_dir():
-        raise IsADirectoryError(21, "Is a directory", str(path))
+    check_writable(path)
     if path.exists():
         try:
             ours = ET.parse(path).getroot().get("name") == JUNIT_ROOT
@@ -103,11 +101,9 @@ def write_junit(doc: dict, path: Path) -> None:
 
 
 def check_markdown_target(path: Path) -> None:
-    """Refuse a Markdown path that cannot be appended to, before any work."""
-    path = Path(path)
-    check_parent(path)
-    if path.is_dir():
-        raise IsADirectoryError(21, "Is a directory", str(path))
+    """Refuse a Markdown path that cannot be appended to, before any work (a full disk, as
+    ``/dev/full``, shows only when written: then the error names the path)."""
+    check_writable(Path(path), append=True)
 
 
 def markdown(doc: dict, report_dir: Path | None = None) -> str:
@@ -146,8 +142,12 @@ def append_markdown(doc: dict, path: Path, report_dir: Path | None = None) -> No
     """Append the Markdown summary to ``path`` (created if absent; existing text is kept),
     in one write."""
     text = markdown(doc, report_dir).encode()
-    fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o666)
     try:
-        os.write(fd, text)
-    finally:
-        os.close(fd)
+        fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o666)
+        try:
+            while text:
+                text = text[os.write(fd, text) :]
+        finally:
+            os.close(fd)
+    except OSError as e:
+        raise OSError(e.errno, e.strerror, str(path)) from None

@@ -56,15 +56,15 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     trace.check_format(out)
     if out.is_dir():
         raise IsADirectoryError(21, "Is a directory", str(out))
-    from dualarm.staging import check_parent, write_file_atomic
+    from dualarm.staging import check_writable, write_file_atomic
 
-    check_parent(out)
+    check_writable(out)
     from dualarm.paths import scenario_path
 
     s = dualarm.load_scenario(scenario_path(args.scenario))
     from dualarm.controllers import load_optional
 
-    controller = load_optional(args.controller)
+    controller = load_optional(args.controller, s)
     if args.plant == "rust":
         tr = dualarm.simulate(s, controller=controller)
     else:
@@ -99,7 +99,7 @@ def cmd_view(args: argparse.Namespace) -> int:
     s = dualarm.load_scenario(scenario_path(args.scenario))
     from dualarm.controllers import load_optional
 
-    controller = load_optional(args.controller)
+    controller = load_optional(args.controller, s)
     failure = viewer.run(s, args.variant, controller, speed=args.speed, hold=not args.no_hold)
     if failure:
         print(f"{s.name}: run stopped: {failure}")
@@ -120,9 +120,9 @@ def cmd_bench(args: argparse.Namespace) -> int:
     from dualarm import bench
 
     if args.json:
-        from dualarm.staging import check_parent
+        from dualarm.staging import check_writable
 
-        check_parent(Path(args.json))  # before the bench runs, not after
+        check_writable(Path(args.json))  # before the bench runs, not after
     if args.sweep < 0 or args.repeats < 1:
         raise ValueError(f"--sweep = {args.sweep}, --repeats = {args.repeats}: need >= 0, >= 1")
     res = bench.run(
@@ -153,13 +153,13 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     from dualarm.paths import scenario_path
 
     base = scenario_path(args.scenario)
-    dualarm.load_scenario(base)  # a base the loader refuses is bad input (exit 2)
+    base_scenario = dualarm.load_scenario(base)  # a base the loader refuses is bad input (exit 2)
     if not (0.0 <= args.max_fail_rate <= 1.0):
         raise ValueError(f"--max-fail-rate = {args.max_fail_rate}: need a fraction in [0, 1]")
     ranges = sweep.load_ranges(Path(args.ranges)) if args.ranges else None
     from dualarm.controllers import load_optional
 
-    load_optional(args.controller)  # a spec that cannot load is bad input, before any work
+    load_optional(args.controller, base_scenario)  # one that cannot load: exit 2, before work
     doc = sweep.run(
         base,
         args.samples,

@@ -69,9 +69,18 @@ def load(spec: str):
     return cls
 
 
-def load_optional(spec: str | None):
-    """:func:`load` of ``spec``, or None (the scenario's own controller) when none is given."""
-    return load(spec) if spec else None
+def load_optional(spec: str | None, scenario=None):
+    """The command line's ``--controller spec``: None (the scenario's own controller) when
+    none is given, else an :class:`dualarm.isolation.Isolated` factory that runs the
+    controller in a process of its own for every run, after a check in such a process that
+    it imports, has ``step`` and (given ``scenario``) constructs (a :class:`ValidationError`
+    naming the spec otherwise). The calling process never imports ``spec``: nothing the
+    controller does can end it or produce its verdict (:mod:`dualarm.isolation`)."""
+    if not spec:
+        return None
+    from dualarm.isolation import preflight
+
+    return preflight(spec, scenario)
 
 
 def instance(controller, scenario):

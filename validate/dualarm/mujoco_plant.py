@@ -210,7 +210,7 @@ def load_mjcf(path) -> mujoco.MjModel:
     p = Path(path)
     if not p.is_file():
         raise ModelError(f"{p}: no such MJCF file")
-    read_text(p, "MJCF file")  # the size cap and UTF-8, with the path, before MuJoCo reads it
+    read_text(p, "MuJoCo MJCF file")  # the size cap and UTF-8, with the path, before MuJoCo reads it
     try:
         return mujoco.MjModel.from_xml_path(str(p))
     except ValueError as e:
@@ -400,7 +400,7 @@ class MujocoPlant:
             self.m = load_mjcf(mjcf_file)
             from dualarm.inputs import read_text
 
-            self.xml = read_text(Path(mjcf_file), "MJCF file")
+            self.xml = read_text(Path(mjcf_file), "MuJoCo MJCF file")
         else:
             self.xml = xml if xml is not None else mjcf.build(phys, variant)
             self.m = mujoco.MjModel.from_xml_string(self.xml)

@@ -118,7 +118,10 @@ SWEEP = {
     **obj(
         {
             "schema": {"const": SWEEP_ID},
-            "gate": {"enum": ["pass", "fail"], "description": "fail_rate > max_fail_rate: fail"},
+            "gate": {
+                "enum": ["pass", "fail", "interrupted"],
+                "description": "fail_rate > max_fail_rate: fail; interrupted: no verdict",
+            },
             "verdicts": COUNTS,
             "fail_rate": NUM,
             "max_fail_rate": NUM,

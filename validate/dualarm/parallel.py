@@ -74,6 +74,9 @@ def cancel_and_wait(wait) -> None:
     (:func:`dualarm._core.cancel`) and ``wait()`` for the threads to end; runs are allowed
     again afterwards, however the wait ends."""
     _core.cancel(True)
+    from dualarm.isolation import kill_all
+
+    kill_all()  # a run waiting on a controller's host would not see the cancel flag
     try:
         wait()
     finally:

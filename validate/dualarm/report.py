@@ -87,6 +87,34 @@ def mark_events(ax, events) -> None:
             ax.axvspan(t0, t1 + 1e-3, color=EVENT_STYLE.get(kind, ("grey",))[0], alpha=0.25, lw=0)
 
 
+def no_rows(name: str, rust: dict, mj: dict, variant: str, path: Path) -> None:
+    """The figure (PNG or GIF, by ``path``'s suffix) of a run in which a plant completed no
+    control period (e.g. the controller failed at its first step): what each plant said."""
+    import io
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from PIL import Image
+
+    lines = [f"{name}: Rust plant vs MuJoCo {variant}: nothing to plot"]
+    for plant, tr in (("Rust", rust), (f"MuJoCo {variant}", mj)):
+        why = tr.get("failure") or "ran through"
+        lines.append(f"{plant}: {len(tr['t'])} control periods; {why}")
+    fig = plt.figure(figsize=(9, 1.6), dpi=90)
+    import textwrap
+
+    text = "\n".join(textwrap.fill(line, 110) for line in lines)
+    fig.text(0.01, 0.5, text, fontsize=9, va="center", family="monospace")
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png")
+    plt.close(fig)
+    buf.seek(0)
+    with Image.open(buf) as im:
+        im.save(path, format="GIF" if Path(path).suffix.lower() == ".gif" else "PNG")
+
+
 def controller_figure(model, name: str, rust: dict, mj: dict, variant: str, path: Path) -> None:
     """The six panels for one controller, Rust vs MuJoCo ``variant``, saved as PNG."""
     import matplotlib
@@ -95,6 +123,8 @@ def controller_figure(model, name: str, rust: dict, mj: dict, variant: str, path
     import matplotlib.pyplot as plt
 
     n = min(len(rust["t"]), len(mj["t"]))
+    if n == 0:
+        return no_rows(name, rust, mj, variant, path)
     t = rust["t"][:n]
     realism = variant == "contact" and "cone_use" in mj and "cone_use" in rust
     rows = 6 if realism else 4
@@ -258,6 +288,8 @@ def animation_gif(model, name: str, rust: dict, mj: dict, variant: str, path: Pa
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    if min(len(rust["t"]), len(mj["t"])) == 0:
+        return no_rows(name, rust, mj, variant, path)
     n = max(len(rust["t"]), len(mj["t"]))
     dt = float(rust["t"][1] - rust["t"][0]) if len(rust["t"]) > 1 else 1e-3
     stride = max(1, int(round(1.0 / (ANIMATION_FPS * dt))))
@@ -608,14 +640,18 @@ class ReportWriter:
             return
         import concurrent.futures as cf
 
-        from dualarm.workers import init_worker
+        from dualarm.workers import init_worker, kill_pool
 
         _RENDER = jobs
         try:
             ctx = mp.get_context("fork")
             n = min(workers, len(jobs))
             with cf.ProcessPoolExecutor(n, mp_context=ctx, initializer=init_worker) as ex:
-                list(ex.map(_render_one, range(len(jobs))))
+                try:
+                    list(ex.map(_render_one, range(len(jobs))))
+                except BaseException:
+                    kill_pool(ex)  # Ctrl-C: do not wait for the drawings in flight
+                    raise
         finally:
             _RENDER = []
 

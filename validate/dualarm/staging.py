@@ -134,6 +134,39 @@ def staged_dir(out_dir: Path, kind: str):
         raise
 
 
+def _named(e: OSError, path: Path) -> OSError:
+    """``e`` naming ``path`` (the file asked for, not a temporary beside it)."""
+    return OSError(e.errno, e.strerror or type(e).__name__, str(path))
+
+
+def check_writable(path: Path, append: bool = False) -> None:
+    """Refuse (``OSError`` naming ``path``) an output file that could not be written, before
+    any work: its parent must be a folder in which a file can be created (probed with a
+    temporary file, removed at once); with ``append``, an existing ``path`` must open for
+    appending (nothing is written to it). A folder at ``path`` is an ``IsADirectoryError``."""
+    path = Path(path)
+    check_parent(path)
+    if path.is_dir():
+        raise IsADirectoryError(21, "Is a directory", str(path))
+    if append and path.exists():
+        try:
+            os.close(os.open(path, os.O_WRONLY | os.O_APPEND))
+        except OSError as e:
+            raise _named(e, path) from None
+        return
+    parent = path.parent
+    for p in [parent, *parent.parents]:  # the nearest existing ancestor holds the new folders
+        if p.exists():
+            parent = p
+            break
+    try:
+        fd, name = tempfile.mkstemp(prefix=f".{path.stem}.probe-", dir=parent)
+    except OSError as e:
+        raise _named(e, path) from None
+    os.close(fd)
+    os.unlink(name)
+
+
 def write_file_atomic(path: Path, write) -> Path:
     """``write(tmp_path)`` into a temporary file beside ``path`` (same suffix), then rename it
     over ``path``; on any failure the temporary is removed and ``path`` is untouched. A
@@ -141,14 +174,20 @@ def write_file_atomic(path: Path, write) -> Path:
     path = Path(path)
     if path.is_dir():
         raise IsADirectoryError(21, "Is a directory", str(path))
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, name = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix, dir=path.parent)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, name = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix, dir=path.parent)
+    except OSError as e:
+        raise _named(e, path) from None
     os.close(fd)
     tmp = Path(name)
     try:
         write(tmp)
         tmp.chmod(0o666 & ~_umask())
         tmp.replace(path)
+    except OSError as e:
+        tmp.unlink(missing_ok=True)
+        raise _named(e, path) from None
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise

@@ -295,7 +295,9 @@ def print_table(checks: list[Check], out=None) -> None:
                 ),
                 [],
             ).append(c)
-    print(f"{'scenario':<16} {'checks':<28} {'result':>8}  worst value / budget", file=out)
+    ws = max([16, *(len(s) for s, _ in groups)])  # aligned for any scenario name
+    wl = max([28, *(len(label) for _, label in groups)])
+    print(f"{'scenario':<{ws}} {'checks':<{wl}} {'result':>8}  worst value / budget", file=out)
     for (scen, label), cs in groups.items():
 
         def ratio(c):
@@ -306,7 +308,7 @@ def print_table(checks: list[Check], out=None) -> None:
 
         worst = max(cs, key=ratio)
         print(
-            f"{scen:<16} {label:<28} {len(cs):>3} pass  {ratio(worst):6.2f}  ({worst.name})",
+            f"{scen:<{ws}} {label:<{wl}} {len(cs):>3} pass  {ratio(worst):6.2f}  ({worst.name})",
             file=out,
         )
     for c in bad:
@@ -454,8 +456,8 @@ def run_cli(args: argparse.Namespace) -> int:
     from dualarm.controllers import load_optional
 
     spec = getattr(args, "controller", None)
-    controller = load_optional(spec)
     scenarios = [dualarm.load_scenario(f) for f in files]
+    controller = load_optional(spec, scenarios[0] if scenarios else None)
     for s in scenarios:
         if s.model.object.grasp == "rigid" and variants == ["contact"]:
             raise ValidationError(
@@ -485,12 +487,12 @@ def run_cli(args: argparse.Namespace) -> int:
     build_report(name, scenarios, res, scale, out, variants, t0=t0, controller=spec)
     res.wall_s = time.perf_counter() - t0
     doc = load_report(out / "report.json")
+    print_table(res.checks)  # the verdict first: a JUnit or Markdown write failing below
+    print(f"report: {out / 'report.html'} ({res.wall_s:.1f} s)")  # must not hide it
     if junit is not None:
         ci.write_junit(doc, junit)
     if summary_md is not None:
         ci.append_markdown(doc, summary_md, out)
-    print_table(res.checks)
-    print(f"report: {out / 'report.html'} ({res.wall_s:.1f} s)")
     return 1 if summary(res.checks)["verdict"] == "fail" else 0
 
 

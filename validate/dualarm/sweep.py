@@ -146,9 +146,9 @@ def run_sample(task: tuple) -> dict:
     t0 = time.perf_counter()
     try:
         s = dualarm.scenario_from_json(json.dumps(doc), f"<sweep sample {index}>")
-        from dualarm.controllers import load_optional
+        from dualarm.isolation import Isolated
 
-        controller = load_optional(controller_spec)
+        controller = Isolated(controller_spec) if controller_spec else None
         checks, traces = scenario_checks(s, ["pads"], tolerances, 1.0, controller=controller)
         out["checks"] = [c.to_json() for c in checks]
         out["l3"] = {c.name: c.value for c in checks if c.level == "L3"}
@@ -217,9 +217,15 @@ def run(
                     f"{SCHEDULER_TIMEOUT_S} s ({type(e).__name__})"
                 ) from None
             with client:
-                say(f"[sweep] Dask dashboard: {client.dashboard_link}")
-                for fut in as_completed(client.map(run_sample, list(tasks), pure=False)):
-                    keep(fut.result())
+                if _has_dashboard(client):
+                    say(f"[sweep] Dask dashboard: {client.dashboard_link}")
+                futs = client.map(run_sample, list(tasks), pure=False)
+                try:
+                    for fut in as_completed(futs):
+                        keep(fut.result())
+                except BaseException:
+                    client.cancel(futs, force=True)  # the cluster stops them too
+                    raise
         elif threads > 1:
             run_bounded(run_sample, tasks, threads, keep, threads=True)
         elif jobs <= 1:
@@ -344,7 +350,10 @@ def aggregate(
     fail_rate = verdicts["fail"] / len(results) if results else 0.0
     return {
         "schema": SCHEMA,
-        "gate": "fail" if fail_rate > max_fail_rate else "pass",
+        # an interrupted sweep has no verdict: its samples are kept, its gate is not claimed
+        "gate": "interrupted"
+        if interrupted
+        else ("fail" if fail_rate > max_fail_rate else "pass"),
         "verdicts": verdicts,
         "fail_rate": fail_rate,
         "max_fail_rate": max_fail_rate,
@@ -432,7 +441,7 @@ def render_html(doc: dict, png: Path) -> str:
 <style>body{{font-family:sans-serif;margin:1.5em}}table{{border-collapse:collapse;font-size:13px}}
 td,th{{border:1px solid #ccc;padding:3px 6px}}th{{background:#eee}}code{{font-size:11px}}</style>
 </head><body><h1>dualarm sweep{state}: <span style="color:{
-        "#b22222" if doc["gate"] == "fail" else "#1b7f3b"
+        {"fail": "#b22222", "pass": "#1b7f3b"}.get(doc["gate"], "#b8860b")
     }">{doc["gate"].upper()}</span></h1>
 <p>Samples: {doc["verdicts"]["pass"]} pass, {doc["verdicts"]["warn"]} warn,
 {doc["verdicts"]["fail"]} fail (a sample fails when one of its gating checks fails); fail rate
@@ -470,6 +479,16 @@ def write(doc: dict, out_dir: Path) -> Path:
     return out_dir
 
 
+def _has_dashboard(client) -> bool:
+    """Whether the scheduler serves a dashboard (one started with ``--no-dashboard`` has no
+    ``dashboard`` service, and its ``dashboard_link`` would point at nothing)."""
+    try:
+        info = client.scheduler_info()
+        return "dashboard" in (info.get("services") or {})
+    except Exception:  # noqa: BLE001: no link rather than a wrong one
+        return False
+
+
 def _score(w: dict) -> str:
     return "did not complete" if w["score"] is None else f"{w['score']:.3g}"
 
@@ -486,8 +505,9 @@ def print_summary(doc: dict, out=None) -> None:
         f"{doc['gate'].upper()}",
         file=out,
     )
+    width = max([40, *(len(n) for n in doc["pass_rate"])])
     for n, r in sorted(doc["pass_rate"].items(), key=lambda kv: kv[1]["pass"]):
-        print(f"  {n:<40} pass {r['pass'] * 100:5.1f}%  fail {r['fail'] * 100:5.1f}%", file=out)
+        print(f"  {n:<{width}} pass {r['pass'] * 100:5.1f}%  fail {r['fail'] * 100:5.1f}%", file=out)
     for k, w in enumerate(doc["worst"]):
         print(
             f"  worst_{k + 1:02d}.json: sample {w['index']}, score {_score(w)}"

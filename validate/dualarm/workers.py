@@ -68,8 +68,26 @@ def run_bounded(fn, tasks, jobs: int, on_result, threads: bool = False) -> None:
             if threads:
                 cancel_and_wait(lambda: ex.shutdown(wait=True, cancel_futures=True))
             else:
-                ex.shutdown(wait=False, cancel_futures=True)
+                kill_pool(ex)
             raise
+
+
+def kill_pool(ex: cf.ProcessPoolExecutor) -> None:
+    """Stop a process pool now: cancel what has not started, SIGKILL the workers (a sample in
+    flight is lost, never waited for: an interrupted command ends within seconds whatever the
+    samples' length) and reap them, so none is left behind."""
+    procs = list((getattr(ex, "_processes", None) or {}).values())
+    for p in procs:
+        try:
+            p.kill()
+        except (OSError, ValueError):
+            pass
+    ex.shutdown(wait=False, cancel_futures=True)
+    for p in procs:
+        try:
+            p.join(5)
+        except (OSError, ValueError, AssertionError):
+            pass
 
 
 class deferred_signals:  # noqa: N801 (a context manager used as a statement)

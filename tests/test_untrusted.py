@@ -1,0 +1,368 @@
+"""Untrusted inputs stay inside their box: a copied report folder cannot make ``dualarm report``
+write or read outside it, a controller cannot fake a verdict, every input file goes through one
+reader (size cap, UTF-8, strict JSON, duplicate keys, depth) and every refusal is exit 2 with one
+line naming the path and the cause, before any work."""
+
+import json
+import os
+import shutil
+
+import numpy as np
+import psutil
+import pytest
+
+import dualarm
+from dualarm import inputs
+from dualarm.cli import main
+
+from .conftest import MODELS
+
+SCEN = json.loads((MODELS / "paper_rac.json").read_text())
+
+CONTROLLERS = '''
+import os, sys
+
+class Exit0:
+    def __init__(self, s): pass
+    def step(self, t, x, v, F): sys.exit(0)
+
+class OsExit:
+    def __init__(self, s): pass
+    def step(self, t, x, v, F): os._exit(0)
+
+class Interrupt:
+    def __init__(self, s): pass
+    def step(self, t, x, v, F): raise KeyboardInterrupt
+
+class Fork:
+    def __init__(self, s): pass
+    def step(self, t, x, v, F):
+        if os.fork() == 0:
+            sys.exit(0)
+        return [0.0] * 6
+
+class BadReset:
+    def __init__(self, s): pass
+    def reset(self): raise RuntimeError("boom in reset")
+    def step(self, t, x, v, F): return [0.0] * 6
+
+class BadInit:
+    def __init__(self, s): raise RuntimeError("boom in init")
+    def step(self, t, x, v, F): return [0.0] * 6
+
+class Late:
+    """Exits after 20 periods: the rows before are kept."""
+    def __init__(self, s): self.k = 0
+    def step(self, t, x, v, F):
+        self.k += 1
+        if self.k > 20:
+            os._exit(0)
+        return [0.0] * 6
+'''
+
+
+def _short(folder, t_end=0.05):
+    doc = dict(SCEN, t_end=t_end, name="short_rac", model=str(MODELS / "paper.json"))
+    doc["trajectory"] = dict(SCEN["trajectory"], duration=t_end)
+    p = folder / "short.json"
+    p.write_text(json.dumps(doc))
+    return p
+
+
+@pytest.fixture(scope="module")
+def report(tmp_path_factory):
+    """A report folder that ``dualarm validate`` wrote (a short scenario, pads)."""
+    d = tmp_path_factory.mktemp("rep")
+    scen = _short(d)
+    assert main(["validate", "--scenario", str(scen), "--variant", "pads", "--out",
+                 str(d / "r"), "--quiet"]) in (0, 1)  # fmt: skip
+    return d / "r"
+
+
+@pytest.fixture()
+def copy(report, tmp_path):
+    """A copy of the report folder to tamper with, and a victim folder beside it."""
+    c = tmp_path / "r"
+    shutil.copytree(report, c)
+    (tmp_path / "victim").mkdir()
+    (tmp_path / "victim" / "short_rac_pads.png").write_bytes(b"a user's file")
+    return c
+
+
+def _edit(folder, fn):
+    doc = json.loads((folder / "report.json").read_text())
+    fn(doc)
+    (folder / "report.json").write_text(json.dumps(doc))
+
+
+def _one_line_2(argv, capsys, *needles):
+    assert main(argv) == 2, argv
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "Traceback" not in err, err
+    for n in needles:
+        assert n in err, (n, err)
+
+
+def _snapshot(folder):
+    return {p.name: p.read_bytes() for p in sorted(folder.iterdir())}
+
+
+# -- dualarm report: names inside the folder, traces that are traces --------------------------
+
+
+@pytest.mark.parametrize(
+    "key,name",
+    [
+        ("png", "../victim/short_rac_pads.png"),
+        ("png", "/tmp/dualarm_probe_abs/short_rac_pads.png"),
+        ("gif", "/etc/passwd"),
+        ("gif", "../victim/short_rac_pads.gif"),
+        ("traces", "sub/short_rac_rust.npz"),
+        ("png", ".hidden_pads.png"),
+    ],
+)
+def test_report_names_outside_the_folder_are_refused_before_anything_is_written(
+    copy, capsys, key, name
+):
+    _edit(copy, lambda d: d["artifacts"].__setitem__(key, [name]))
+    before = _snapshot(copy)
+    _one_line_2(["report", str(copy)], capsys, repr(name), "report.json")
+    assert _snapshot(copy) == before  # nothing rewritten, not even report.html
+    assert (copy.parent / "victim" / "short_rac_pads.png").read_bytes() == b"a user's file"
+    assert sorted(p.name for p in (copy.parent / "victim").iterdir()) == ["short_rac_pads.png"]
+    assert not os.path.exists("/tmp/dualarm_probe_abs")
+
+
+def test_a_trace_symlinked_out_of_the_folder_is_not_read(copy, capsys, tmp_path):
+    outside = tmp_path / "outside.npz"
+    shutil.move(copy / "short_rac_rust.npz", outside)
+    (copy / "short_rac_rust.npz").symlink_to(outside)
+    _one_line_2(["report", str(copy)], capsys, "short_rac_rust.npz", "outside")
+
+
+def test_a_symlink_inside_the_folder_is_followed(copy):
+    shutil.move(copy / "short_rac_rust.npz", copy / "real.npz")
+    (copy / "short_rac_rust.npz").symlink_to("real.npz")
+    assert main(["report", str(copy)]) == 0
+
+
+def test_the_embedded_files_are_the_reports_own(copy):
+    assert main(["report", str(copy)]) == 0
+    html = (copy / "report.html").read_text()
+    assert "cm9vdDp4OjA6MDo" not in html  # base64 of "root:x:0:0:" (/etc/passwd)
+
+
+def _npz_without(src, dst, key=None, **replace):
+    z = dict(np.load(src, allow_pickle=False))
+    if key:
+        del z[key]
+    z.update(replace)
+    np.savez(dst, **z)
+
+
+@pytest.mark.parametrize(
+    "what,needle",
+    [
+        ("garbage", "not a .npz archive"),
+        ("no q", "no field 'q'"),
+        ("object", "not a dualarm trace"),
+        ("rows", "has 3 rows"),
+        ("text field", "field 'tau' is not a numeric"),
+        ("bomb", "expands beyond"),
+    ],
+)
+def test_a_bad_trace_is_named_with_its_cause(copy, capsys, what, needle, monkeypatch):
+    p = copy / "short_rac_rust.npz"
+    if what == "garbage":
+        p.write_bytes(os.urandom(2000))
+    elif what == "no q":
+        _npz_without(p, p, "q")
+    elif what == "object":
+        _npz_without(p, p, q=np.array([object()] * 50, dtype=object))
+    elif what == "rows":
+        _npz_without(p, p, q=np.zeros((3, 6)))
+    elif what == "text field":
+        _npz_without(p, p, tau=np.array(["x"] * 50))
+    else:  # the cap made small: the archive fits on disk but expands beyond it
+        monkeypatch.setattr(inputs, "MAX_TRACE_BYTES", p.stat().st_size)
+    _one_line_2(["report", str(copy)], capsys, str(p), needle)
+
+
+@pytest.mark.parametrize(
+    "content,needle",
+    [
+        (b"[" * 100_000, "nested deeper than 64"),
+        (b'{"schema": "dualarm.report/2", "schema": "x"}', "duplicate key 'schema'"),
+        (b"\xff\xfe{}", "not UTF-8 text (byte 0xff at offset 0)"),
+        (b"", "empty file"),
+        (b'{"schema": ', "not JSON (Expecting value at line 1 column 12)"),
+        (b"[1, 2]", "top level is a JSON list"),
+        (b" " * ((16 << 20) + 1) + b"{}", "larger than 16 MiB"),
+    ],
+)
+def test_a_bad_report_json_is_named_with_its_cause(copy, capsys, content, needle):
+    (copy / "report.json").write_bytes(content)
+    _one_line_2(["report", str(copy)], capsys, str(copy / "report.json"), needle)
+
+
+def test_a_duplicate_key_deep_in_a_real_report_is_refused(copy, capsys):
+    text = (copy / "report.json").read_text()
+    text = text.replace('"suite":', '"suite": "x", "suite":', 1)
+    (copy / "report.json").write_text(text)
+    _one_line_2(["report", str(copy)], capsys, "duplicate key 'suite'")
+
+
+# -- the input reader: every kind of file ---------------------------------------------------
+
+
+def test_every_input_kind_goes_through_the_reader(tmp_path, capsys):
+    scen = _short(tmp_path)
+    big = tmp_path / "big.xml"
+    big.write_text("<mujoco>" + " " * (20 << 20) + "</mujoco>")
+    bad = tmp_path / "bad.xml"
+    bad.write_bytes(b'<mujoco model="\xff"/>')
+    dup = tmp_path / "dup.json"
+    dup.write_text('{"a": 1, "a": 2}')
+    common = ["--scenario", str(scen), "--out", str(tmp_path / "o"), "--quiet"]
+    _one_line_2(["validate", "--mjcf", str(big), *common], capsys, str(big), "16 MiB")
+    _one_line_2(["validate", "--mjcf", str(bad), *common], capsys, str(bad), "not UTF-8")
+    argv = ["sweep", str(scen), "--ranges", str(dup), "--samples", "1", "--out",
+            str(tmp_path / "s"), "--quiet"]  # fmt: skip
+    _one_line_2(argv, capsys, str(dup), "duplicate key 'a'")
+    assert not (tmp_path / "o").exists() and not (tmp_path / "s").exists()
+    with pytest.raises(dualarm.InputError, match="duplicate key 'a'"):
+        from dualarm.checks import load_tolerances
+
+        load_tolerances(dup)
+
+
+# -- outputs: checked before the work, named in every error ----------------------------------
+
+
+def test_outputs_into_impossible_places_are_refused_before_the_work(tmp_path, capsys):
+    scen = _short(tmp_path)
+    out = tmp_path / "o"
+    for flag, target in (("--junit", "/proc/junit.xml"), ("--summary-md", "/proc/x/summary.md")):
+        argv = ["validate", "--scenario", str(scen), "--variant", "pads", "--out", str(out),
+                flag, target, "--quiet"]  # fmt: skip
+        _one_line_2(argv, capsys, target)
+        assert not out.exists()  # refused before the work: no report was written
+
+
+def test_a_full_disk_for_the_summary_names_the_path_after_printing_the_verdict(
+    tmp_path, capsys
+):
+    scen = _short(tmp_path)
+    argv = ["validate", "--scenario", str(scen), "--variant", "pads", "--out",
+            str(tmp_path / "o"), "--summary-md", "/dev/full", "--quiet"]  # fmt: skip
+    assert main(argv) == 2
+    cap = capsys.readouterr()
+    assert "/dev/full: No space left on device" in cap.err
+    assert "gate" in cap.out  # the verdict was printed before the failed write
+
+
+# -- controllers: nothing they do makes a verdict ---------------------------------------------
+
+
+@pytest.fixture()
+def ctl(tmp_path):
+    p = tmp_path / "se.py"
+    p.write_text(CONTROLLERS)
+    return p
+
+
+def _no_children():
+    kids = psutil.Process().children(recursive=True)
+    assert kids == [], kids
+
+
+@pytest.mark.parametrize(
+    "cls,says",
+    [
+        ("Exit0", "step raised SystemExit: 0"),
+        ("OsExit", "its process ended (exit code 0) in step"),
+        ("Interrupt", "step raised KeyboardInterrupt"),
+        ("Fork", "forked a process in step"),
+        ("BadReset", "reset raised RuntimeError: boom in reset"),
+    ],
+)
+def test_a_controller_cannot_end_validate_with_a_pass(tmp_path, ctl, capsys, cls, says):
+    scen = _short(tmp_path)
+    out, junit = tmp_path / "o", tmp_path / "j.xml"
+    argv = ["validate", "--scenario", str(scen), "--variant", "pads", "--controller",
+            f"{ctl}:{cls}", "--out", str(out), "--junit", str(junit), "--quiet"]  # fmt: skip
+    assert main(argv) == 1
+    doc = json.loads((out / "report.json").read_text())
+    assert doc["summary"]["verdict"] == "fail"
+    assert f"{ctl}:{cls}: {says}" in json.dumps(doc)
+    assert junit.is_file() and "<failure" in junit.read_text()
+    _no_children()
+
+
+def test_a_controller_cannot_end_simulate_with_a_pass(tmp_path, ctl, capsys):
+    scen = _short(tmp_path)
+    for plant in ("rust", "mujoco"):
+        out = tmp_path / f"{plant}.npz"
+        argv = ["simulate", str(scen), "--plant", plant, "--controller", f"{ctl}:Late",
+                "-o", str(out)]  # fmt: skip
+        assert main(argv) == 1
+        tr = dualarm.trace.load(out)
+        assert len(tr["t"]) == 20 and "its process ended (exit code 0) in step" in tr.failure
+    _no_children()
+
+
+def test_a_controller_that_raises_in_init_is_exit_2_naming_it(tmp_path, ctl, capsys):
+    scen = _short(tmp_path)
+    argv = ["validate", "--scenario", str(scen), "--controller", f"{ctl}:BadInit", "--out",
+            str(tmp_path / "o"), "--quiet"]  # fmt: skip
+    _one_line_2(argv, capsys, f"{ctl}:BadInit", "__init__ raised RuntimeError: boom in init")
+    assert not (tmp_path / "o").exists()
+
+
+def test_a_sweep_with_an_exiting_controller_fails_and_writes_its_report(tmp_path, ctl, capsys):
+    scen = _short(tmp_path)
+    out = tmp_path / "s"
+    argv = ["sweep", str(scen), "--samples", "2", "--jobs", "2", "--controller",
+            f"{ctl}:Exit0", "--out", str(out), "--quiet"]  # fmt: skip
+    assert main(argv) == 1
+    doc = json.loads((out / "sweep.json").read_text())
+    assert doc["gate"] == "fail" and doc["verdicts"]["fail"] == 2
+    assert all("step raised SystemExit" in r["failure"] for r in doc["results"])
+
+
+def test_the_isolated_controller_gives_the_in_process_trace_bit_for_bit(tmp_path):
+    from dualarm.controllers import load
+    from dualarm.isolation import Isolated
+
+    s = dualarm.load_scenario(_short(tmp_path, t_end=0.3))
+    spec = f"{MODELS.parent / 'examples' / 'pd_controller.py'}:PDInternalForce"
+    a = dualarm.simulate(s, controller=load(spec))
+    b = dualarm.simulate(s, controller=Isolated(spec))
+    assert a.failure is None and b.failure is None and len(a["t"]) == 300
+    for k, v in a.items():
+        if isinstance(v, np.ndarray):
+            np.testing.assert_array_equal(v, b[k], err_msg=k)
+    _no_children()
+
+
+def test_a_reset_that_raises_fails_the_run_in_process_too(tmp_path):
+    class BadReset:
+        def __init__(self, s):
+            pass
+
+        def reset(self):
+            raise RuntimeError("boom in reset")
+
+        def step(self, t, x, v, F):  # noqa: N803
+            return [0.0] * 6
+
+    tr = dualarm.simulate(_short(tmp_path), controller=BadReset)
+    assert len(tr["t"]) == 0
+    assert "reset() raised RuntimeError: boom in reset" in tr.failure
+
+
+def test_an_interrupted_sweep_claims_no_gate():
+    from dualarm import sweep
+
+    doc = sweep.aggregate([], MODELS / "paper_rac.json", 10, 0, 2, None, True, 1.0, 0.0)
+    assert doc["gate"] == "interrupted" and doc["samples_done"] == 0

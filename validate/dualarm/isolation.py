@@ -1,0 +1,326 @@
+"""Your controller in a process of its own, so that nothing it does can produce a verdict.
+
+``dualarm validate | simulate | sweep | view --controller SPEC`` never imports ``SPEC`` in the
+process that owns the verdict, the report and the exit code. Each run forks a *host*: a child
+process that imports the module, constructs the class with the run's :class:`Scenario` (the
+fork hands it over whole, nothing is serialised) and answers ``step`` and ``reset`` over a
+pipe. The parent's :class:`IsolatedController` stands in for the object: the Rust core calls
+its ``step`` as it would call yours, and gets the same floats back (float64 bytes, so a trace
+is bit-identical to an in-process run: tested).
+
+What a controller can do and what it becomes (the run fails, its trace's ``failure`` names the
+controller and the act, the report is written and the gate says FAIL):
+
+- raise anything in ``step``, ``reset`` or ``__init__``, including ``SystemExit``
+  (``sys.exit(0)``) and ``KeyboardInterrupt``: ``<spec>: step raised SystemExit: 0``;
+- end its process (``os._exit(0)``, a crash, a signal): ``<spec>: its process ended (exit
+  code 0) in step``;
+- fork (``os.fork``, multiprocessing's fork): the forked copy ends at once, and the call
+  fails with ``<spec>: forked a process in step``;
+- print: its ``stdout`` goes to ``stderr``, so a command's own output stays clean.
+
+A real Ctrl-C or SIGTERM is the parent's: hosts ignore SIGINT, die with their parent
+(``PR_SET_PDEATHSIG``), and are killed when runs are cancelled (:func:`kill_all`), so an
+interrupted command leaves no process behind.
+
+This guards the verdict against a controller's accidents and shortcuts; it is not a security
+sandbox. The host runs with your privileges, so a controller that sets out to (killing its
+parent, writing files) can still do harm, though never turn a run into a pass: a parent
+killed by a signal never exits 0.
+
+The library API (``dualarm.simulate(s, controller=obj)``, ``dualarm.Controller(s,
+python=obj)``) runs your object in your process, as you asked: there the process is yours.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import struct
+import sys
+import threading
+import weakref
+
+import numpy as np
+
+from dualarm.errors import ValidationError
+
+#: Exit code of a copy forked by a controller inside its host (it ends at once).
+FORKED_EXIT = 70
+_HEAD = struct.Struct("<cI")  # tag, payload length in bytes
+_STEP = struct.Struct("<dIII")  # t, len(x), len(v), len(F)
+_LIVE: weakref.WeakSet = weakref.WeakSet()
+_LIVE_LOCK = threading.Lock()
+
+
+class _Gone(Exception):
+    """The host's end of the pipe closed."""
+
+
+def _write(fd: int, tag: bytes, payload: bytes = b"") -> None:
+    data = _HEAD.pack(tag, len(payload)) + payload
+    while data:
+        data = data[os.write(fd, data) :]
+
+
+def _read_exact(fd: int, n: int) -> bytes:
+    parts, got = [], 0
+    while got < n:
+        b = os.read(fd, n - got)
+        if not b:
+            raise _Gone()
+        parts.append(b)
+        got += len(b)
+    return b"".join(parts)
+
+
+def _read(fd: int) -> tuple[bytes, bytes]:
+    tag, n = _HEAD.unpack(_read_exact(fd, _HEAD.size))
+    return tag, _read_exact(fd, n)
+
+
+def _describe(e: BaseException) -> str:
+    text = " ".join(str(e).split())
+    return f"{type(e).__name__}: {text}" if text else type(e).__name__
+
+
+def _die_with_parent() -> None:
+    """Ask Linux to SIGKILL this process when its parent ends (no orphan host)."""
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, signal.SIGKILL, 0, 0, 0)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):  # not Linux: the pipe's EOF still ends an idle host
+        pass
+
+
+def _host(spec: str, scenario, rd: int, wr: int, construct: bool) -> None:
+    """The child's whole life: load, construct, then answer requests until told to quit or the
+    pipe closes. Never returns (``os._exit``): the parent's stack, ``finally`` blocks and
+    ``atexit`` handlers are not the child's to run."""
+    code = 0
+    try:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+        _die_with_parent()
+        os.dup2(2, 1)
+        sys.stdout = sys.stderr
+        forked = []
+        os.register_at_fork(
+            after_in_child=lambda: os._exit(FORKED_EXIT), after_in_parent=lambda: forked.append(1)
+        )
+        from dualarm.controllers import instance, load
+
+        what = "import"
+        try:
+            cls = load(spec)
+            what = "__init__"
+            obj = instance(cls, scenario) if construct else None
+        except ValidationError as e:
+            _write(wr, b"E", " ".join(str(e).split()).encode())
+            return
+        except BaseException as e:  # noqa: BLE001: whatever it is, the parent is told
+            _write(wr, b"E", f"{spec}: {what} raised {_describe(e)}".encode())
+            return
+        if forked:
+            _write(wr, b"E", f"{spec}: forked a process in {what}".encode())
+            return
+        _write(wr, b"K")
+        while True:
+            try:
+                tag, payload = _read(rd)
+            except _Gone:
+                return
+            if tag == b"Q":
+                return
+            try:
+                if tag == b"S":
+                    t, nx, nv, nf = _STEP.unpack_from(payload)
+                    a = np.frombuffer(payload, np.float64, offset=_STEP.size)
+                    x, v, f = a[:nx].copy(), a[nx : nx + nv].copy(), a[nx + nv :].copy()
+                    what = "step"
+                    r = obj.step(t, x, v, f)
+                    r = r.tolist() if hasattr(r, "tolist") else r
+                    out = np.array([_real(c) for c in r], dtype=np.float64)
+                    reply = (b"T", out.tobytes())
+                else:  # b"R"
+                    what = "reset"
+                    reset = getattr(obj, "reset", None)
+                    if reset is not None:
+                        reset()
+                    reply = (b"K", b"")
+            except BaseException as e:  # noqa: BLE001: SystemExit, KeyboardInterrupt too
+                reply = (b"E", f"{spec}: {what} raised {_describe(e)}".encode())
+            if forked:
+                reply = (b"E", f"{spec}: forked a process in {what}".encode())
+                forked.clear()
+            _write(wr, *reply)
+    except BaseException:  # noqa: BLE001: a broken pipe, a signal: the host just ends
+        code = 1
+    finally:
+        os._exit(code)
+
+
+def _real(c) -> float:
+    if isinstance(c, bool) or not isinstance(c, int | float | np.integer | np.floating):
+        raise TypeError(f"tau holds {type(c).__name__} {c!r}, expected real numbers")
+    return float(c)
+
+
+class ControllerFailed(RuntimeError):
+    """Your controller did something other than return torques (the message names it)."""
+
+
+class IsolatedController:
+    """Stands in for ``SPEC``'s object, which lives in a forked host (module doc): ``step``
+    and ``reset`` as yours; a failure there raises :class:`ControllerFailed` naming ``spec``
+    and the act."""
+
+    def __init__(self, spec: str, scenario, construct: bool = True):
+        self.spec = spec
+        self.pid = 0
+        self.error: str | None = None
+        p_rd, c_wr = os.pipe()
+        c_rd, p_wr = os.pipe()
+        sys.stdout.flush()
+        sys.stderr.flush()
+        pid = os.fork()
+        if pid == 0:
+            os.close(p_rd)
+            os.close(p_wr)
+            _host(spec, scenario, c_rd, c_wr, construct)
+        os.close(c_rd)
+        os.close(c_wr)
+        self.pid, self._rd, self._wr = pid, p_rd, p_wr
+        with _LIVE_LOCK:
+            _LIVE.add(self)
+        tag, payload = self._call(None, "__init__")
+        if tag == b"E":
+            self.error = payload.decode()
+            self.close()
+
+    def _call(self, msg: tuple[bytes, bytes] | None, what: str) -> tuple[bytes, bytes]:
+        try:
+            if msg is not None:
+                _write(self._wr, *msg)
+            return _read(self._rd)
+        except (_Gone, BrokenPipeError):
+            status = self._reap()
+            self.error = f"{self.spec}: its process ended ({status}) in {what}"
+            raise ControllerFailed(self.error) from None
+
+    def _reap(self) -> str:
+        try:
+            _, st = os.waitpid(self.pid, 0)
+        except ChildProcessError:
+            return "already reaped"
+        finally:
+            self._close_fds()
+        if os.WIFSIGNALED(st):
+            return f"killed by {signal.Signals(os.WTERMSIG(st)).name}"
+        return f"exit code {os.WEXITSTATUS(st)}"
+
+    def _fail(self) -> None:
+        if self.error is not None:
+            raise ControllerFailed(self.error)
+
+    def step(self, t, x, v, F):  # noqa: N803: the protocol's name
+        """``tau`` from your controller's ``step(t, x, v, F)`` (a list of floats)."""
+        self._fail()
+        x, v, F = (np.ascontiguousarray(a, dtype=np.float64) for a in (x, v, F))
+        payload = _STEP.pack(float(t), len(x), len(v), len(F)) + x.tobytes() + v.tobytes()
+        tag, body = self._call((b"S", payload + F.tobytes()), "step")
+        if tag == b"E":
+            self.error = body.decode()
+            raise ControllerFailed(self.error)
+        return np.frombuffer(body, np.float64).tolist()
+
+    def reset(self) -> None:
+        """Your controller's ``reset()``, if it has one."""
+        self._fail()
+        tag, body = self._call((b"R", b""), "reset")
+        if tag == b"E":
+            self.error = body.decode()
+            raise ControllerFailed(self.error)
+
+    def _close_fds(self) -> None:
+        for name in ("_rd", "_wr"):
+            fd = getattr(self, name, None)
+            if fd is not None:
+                setattr(self, name, None)
+                try:
+                    os.close(fd)
+                except OSError:
+                    pass
+
+    def close(self) -> None:
+        """End the host (asked to quit, then killed if it does not) and reap it."""
+        if not self.pid:
+            return
+        pid, self.pid = self.pid, 0
+        if getattr(self, "_wr", None) is not None:
+            try:
+                _write(self._wr, b"Q")
+            except OSError:
+                pass
+        self._close_fds()
+        try:
+            os.kill(pid, signal.SIGKILL)  # a host busy in step would not read "Q"
+        except ProcessLookupError:
+            pass
+        try:
+            os.waitpid(pid, 0)
+        except ChildProcessError:
+            pass
+        with _LIVE_LOCK:
+            _LIVE.discard(self)
+
+    def kill(self) -> None:
+        """SIGKILL the host (the parent's cancel path); the run waiting on it then fails."""
+        if self.pid:
+            try:
+                os.kill(self.pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+
+    def __del__(self):
+        try:
+            self.close()
+        except Exception:  # noqa: BLE001: interpreter shutdown
+            pass
+
+
+def kill_all() -> None:
+    """SIGKILL every live host (runs are being cancelled: their pipes close, their runs end)."""
+    with _LIVE_LOCK:
+        live = list(_LIVE)
+    for c in live:
+        c.kill()
+
+
+class Isolated:
+    """``--controller SPEC`` for the harness: called with a scenario, it starts an
+    :class:`IsolatedController` for that run (the harness's ``instance`` calls it)."""
+
+    def __init__(self, spec: str):
+        self.spec = spec
+
+    def __call__(self, scenario) -> IsolatedController:
+        return IsolatedController(self.spec, scenario)
+
+    def __repr__(self) -> str:
+        return f"Isolated({self.spec!r})"
+
+
+def preflight(spec: str, scenario=None) -> Isolated:
+    """Check, in a host, that ``spec`` imports, has ``step`` and (given ``scenario``)
+    constructs; a :class:`ValidationError` naming it otherwise (exit 2, before any work)."""
+    if ":" not in spec:
+        raise ValidationError(f"--controller {spec}: expected module:Class or file.py:Class")
+    c = IsolatedController(spec, scenario, construct=scenario is not None)
+    err = c.error
+    c.close()
+    if err is not None:
+        raise ValidationError(err if err.startswith("--controller") else f"--controller {err}")
+    return Isolated(spec)
