@@ -249,9 +249,7 @@ def test_outputs_into_impossible_places_are_refused_before_the_work(tmp_path, ca
         assert not out.exists()  # refused before the work: no report was written
 
 
-def test_a_full_disk_for_the_summary_names_the_path_after_printing_the_verdict(
-    tmp_path, capsys
-):
+def test_a_full_disk_for_the_summary_names_the_path_after_printing_the_verdict(tmp_path, capsys):
     scen = _short(tmp_path)
     argv = ["validate", "--scenario", str(scen), "--variant", "pads", "--out",
             str(tmp_path / "o"), "--summary-md", "/dev/full", "--quiet"]  # fmt: skip

@@ -4,7 +4,7 @@ use std::sync::Arc;
 
 use dualarm_core::control::{self, Controller};
 use dualarm_core::grasp::initial_grasp;
-use dualarm_core::model::{ControllerKind, Scenario};
+use dualarm_core::model::{ControllerKind, ControllerParams, Scenario};
 use dualarm_core::run::{
     initial_plant, initial_plant_of, initial_rigid_plant_of, simulate, simulate_on, simulate_with,
     Trace, FIELDS,
@@ -106,6 +106,15 @@ impl PyScenario {
         }
     }
     /// Desired internal force `V_Id` (N).
+    /// The null-motion gain `kappa` of the scenario's controller (eqs. 10-11), 1/(m^2 s):
+    /// 0 means no null motion, so the claims of null motion do not apply.
+    #[getter]
+    fn kappa(&self) -> f64 {
+        match &self.inner.controller {
+            ControllerParams::Rac(g) => g.kappa,
+            ControllerParams::Impedance(g) => g.kappa,
+        }
+    }
     #[getter]
     fn v_id(&self) -> Vec<f64> {
         self.inner.v_id.clone()

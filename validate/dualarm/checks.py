@@ -49,6 +49,11 @@ class Check:
     ``kind = "min"``: pass when ``value >= budget``, warn down to ``budget / 2``.
     ``gate = False`` marks a realism check (contact variant): reported with its severity but
     not counted by the exit code.
+
+    ``na`` (a reason) marks a check that does not apply to this scenario (a claim of null
+    motion when ``kappa = 0`` or ``r = 0``, a window the run never reaches): it could not fail
+    on any outcome, so it is severity ``na`` (*not applicable*), counted apart from the passes
+    everywhere and never a pass.
     """
 
     name: str
@@ -65,20 +70,29 @@ class Check:
     #: Model parameters that explain a difference, best first (L1: the compiled model's
     #: parameters that differ from the model file).
     suspects: list | None = None
+    #: Why the check does not apply ("" when it does).
+    na: str = ""
     severity: str = field(init=False)
 
     def __post_init__(self) -> None:
         v = float(self.value)
         b = float(self.budget)
-        if not math.isfinite(v):
+        if self.kind not in ("max", "min"):
+            raise ValueError(f"check {self.name}: kind = {self.kind!r}: expected max or min")
+        if self.na:
+            self.severity = "na"
+        elif not math.isfinite(v):
             self.severity = "fail"
         elif self.kind == "max":
             self.severity = "pass" if v <= b else "warn" if v <= 2.0 * b else "fail"
         elif self.kind == "min":
             lo = b / 2.0 if b > 0 else 2.0 * b
             self.severity = "pass" if v >= b else "warn" if v >= lo else "fail"
-        else:
-            raise ValueError(f"check {self.name}: kind = {self.kind!r}: expected max or min")
+
+    @classmethod
+    def not_applicable(cls, name, level, budget, unit, scenario, reason, kind="max", gate=True):
+        """A check that does not apply, with the ``reason`` (value NaN, severity ``na``)."""
+        return cls(name, level, float("nan"), budget, unit, scenario, reason, kind, gate, na=reason)
 
     @property
     def gating_failure(self) -> bool:
@@ -91,6 +105,37 @@ class Check:
         if not math.isfinite(float(self.value)):
             d["value"] = str(self.value)
         return d
+
+
+#: Severities in the order every output lists them.
+SEVERITIES = ("pass", "warn", "fail", "na")
+
+
+def ratio(c) -> float:
+    """How much of its budget a check uses, 1 at the boundary, above 1 beyond it: ``value /
+    budget`` for a ``max`` check, ``budget / value`` for a ``min`` check with a positive
+    budget, and ``value / budget`` (both negative) for a ``min`` check with a negative one
+    (a lower bound below zero: ``-5e-3`` allows a small loss). ``nan`` for a check that does
+    not apply or a non-finite value; never ``inf`` for a check that passed. Takes a
+    :class:`Check` or its JSON dict."""
+
+    def get(k):
+        return c[k] if isinstance(c, dict) else getattr(c, k)
+
+    value = get("value")
+    v = float(value) if not isinstance(value, str) else math.nan
+    b = float(get("budget"))
+    if get("severity") == "na" or not math.isfinite(v):
+        return math.nan
+    if get("kind") == "min":
+        if b > 0:
+            return b / v if v > 0 else math.inf
+        if b < 0:
+            return v / b if v < 0 else 0.0
+        return 0.0 if v > 0 else (1.0 if v == 0 else math.inf)
+    if b > 0:
+        return v / b
+    return 0.0 if v == 0 else math.inf
 
 
 def unit_text(unit: str) -> str:
@@ -121,7 +166,7 @@ def summary(checks: list) -> dict:
     out = {}
     for group, gate in (("gate", True), ("realism", False)):
         sev = [get(c, "severity") for c in checks if get(c, "gate") is gate]
-        out[group] = {k: sev.count(k) for k in ("pass", "warn", "fail")}
+        out[group] = {k: sev.count(k) for k in SEVERITIES}
     out["verdict"] = "fail" if out["gate"]["fail"] else "pass"
     return out
 
@@ -130,7 +175,12 @@ def summary_line(s: dict) -> str:
     """The summary as one line: ``PASS: gate 104 pass, 2 warn, 0 fail; realism (not gating)
     3 pass, 0 warn, 7 fail``."""
     g, r = s["gate"], s["realism"]
-    line = f"{s['verdict'].upper()}: gate {g['pass']} pass, {g['warn']} warn, {g['fail']} fail"
+
+    def counts(c):
+        na = f", {c['na']} not applicable" if c.get("na") else ""
+        return f"{c['pass']} pass, {c['warn']} warn, {c['fail']} fail{na}"
+
+    line = f"{s['verdict'].upper()}: gate {counts(g)}"
     if sum(r.values()):
-        line += f"; realism (not gating) {r['pass']} pass, {r['warn']} warn, {r['fail']} fail"
+        line += f"; realism (not gating) {counts(r)}"
     return line

@@ -67,6 +67,7 @@ def junit_tree(doc: dict) -> ET.ElementTree:
         name=JUNIT_ROOT,
         tests=str(len(doc["checks"])),
         failures=str(s["gate"]["fail"]),
+        skipped=str(sum(c["severity"] == "na" for c in doc["checks"])),
         time=f"{doc['wall_s']:.3f}",
     )
     by_scenario: dict[str, list[dict]] = {}
@@ -74,8 +75,14 @@ def junit_tree(doc: dict) -> ET.ElementTree:
         by_scenario.setdefault(c["scenario"] or doc["suite"], []).append(c)
     for scen, checks in by_scenario.items():
         fails = sum(c["gate"] and c["severity"] == "fail" for c in checks)
+        skipped = sum(c["severity"] == "na" for c in checks)
         suite = ET.SubElement(
-            root, "testsuite", name=scen, tests=str(len(checks)), failures=str(fails)
+            root,
+            "testsuite",
+            name=scen,
+            tests=str(len(checks)),
+            failures=str(fails),
+            skipped=str(skipped),
         )
         for c in checks:
             case = ET.SubElement(
@@ -87,6 +94,8 @@ def junit_tree(doc: dict) -> ET.ElementTree:
                 f.text = describe(c) + (
                     f"\nsuspect: {sp[0]['parameter']}: {suspect_estimate(sp[0])}" if sp else ""
                 )
+            elif c["severity"] == "na":
+                ET.SubElement(case, "skipped", message=f"not applicable: {c.get('na', '')}")
             elif c["severity"] != "pass":
                 what = "warning" if c["gate"] else "realism (not gating), beyond budget"
                 ET.SubElement(case, "system-out").text = f"{what}: {describe(c)}"
@@ -111,7 +120,7 @@ def markdown(doc: dict, report_dir: Path | None = None) -> str:
     s = doc["summary"]
     icon = "❌" if s["verdict"] == "fail" else "✅"
     lines = [f"## {icon} dualarm validate {doc['suite']}: {summary_line(s)}", ""]
-    bad = [c for c in doc["checks"] if c["severity"] != "pass" and c["gate"]]
+    bad = [c for c in doc["checks"] if c["severity"] in ("warn", "fail") and c["gate"]]
     bad.sort(key=lambda c: c["severity"] != "fail")
     if bad:
         lines += ["| result | scenario | check | value | budget |", "|---|---|---|---|---|"]

@@ -104,7 +104,7 @@ def l3_checks(
     sigs = signals(float(b["V_I_from"]))
     prefix = f"L3 {variant}"
     if READERS[variant].connect:
-        checks = floor_checks(prefix, "L3", name, sigs, r, b, scale, gate)
+        checks = floor_checks(prefix, "L3", name, sigs, r, b, scale, gate, scenario.t_end)
         if localize_failures:
             localize.attach_suspects(
                 checks,
@@ -124,6 +124,16 @@ def l3_checks(
                 name,
                 f"max |Rust - MuJoCo|{sig.after}; MuJoCo step-halving "
                 f"{max_diff(r['mujoco'], r['mujoco_half'], sig):.1e} (realism budget)",
+                gate=gate,
+            )
+            if sig.t_from <= scenario.t_end + 1e-12
+            else Check.not_applicable(
+                f"{prefix} {sig.label}",
+                "L3",
+                b[sig.budget_key] * scale,
+                sig.unit,
+                name,
+                f"the run ends ({scenario.t_end:g} s) before the window{sig.after}",
                 gate=gate,
             )
             for sig in sigs

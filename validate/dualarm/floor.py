@@ -103,13 +103,30 @@ def floor_checks(
     b: dict,
     scale: float,
     gate: bool = True,
+    t_end: float = float("inf"),
 ) -> list[Check]:
     """One check per signal (``|Rust - MuJoCo|`` against the budget from its floor) and one
-    that the MuJoCo reference is converged."""
+    that the MuJoCo reference is converged. A signal whose window starts after the
+    scenario's ``t_end`` (s) is not applicable (nothing to compare), and so is the convergence
+    check when no signal applies."""
     checks = []
     worst_conv = 0.0
     worst_name = ""
+    applicable = [sig for sig in signals if sig.t_from <= t_end + 1e-12]
     for sig in signals:
+        if sig not in applicable:
+            checks.append(
+                Check.not_applicable(
+                    f"{prefix} {sig.label}",
+                    level,
+                    float(b["abs_min"][sig.budget_key]) * scale,
+                    sig.unit,
+                    scenario,
+                    f"the run ends ({t_end:g} s) before the window{sig.after}",
+                    gate=gate,
+                )
+            )
+            continue
         fl = floor_of(runs, sig)
         budget, how = budget_of(fl, b, sig.budget_key)
         budget *= scale
@@ -131,6 +148,19 @@ def floor_checks(
         conv = fl["step_mujoco"] / budget if budget > 0 else float("inf")
         if not np.isfinite(conv) or conv > worst_conv:
             worst_conv, worst_name = conv, sig.label
+    if not applicable:
+        checks.append(
+            Check.not_applicable(
+                f"{prefix} reference converged",
+                level,
+                float(b["converged"]),
+                "1",
+                scenario,
+                "no signal to compare",
+                gate=gate,
+            )
+        )
+        return checks
     checks.append(
         Check(
             f"{prefix} reference converged",

@@ -120,7 +120,7 @@ def _host(spec: str, scenario, rd: int, wr: int, construct: bool) -> None:
         except ValidationError as e:
             _write(wr, b"E", " ".join(str(e).split()).encode())
             return
-        except BaseException as e:  # noqa: BLE001: whatever it is, the parent is told
+        except BaseException as e:  # noqa: BLE001 -- whatever it is, the parent is told
             _write(wr, b"E", f"{spec}: {what} raised {_describe(e)}".encode())
             return
         if forked:
@@ -150,13 +150,13 @@ def _host(spec: str, scenario, rd: int, wr: int, construct: bool) -> None:
                     if reset is not None:
                         reset()
                     reply = (b"K", b"")
-            except BaseException as e:  # noqa: BLE001: SystemExit, KeyboardInterrupt too
+            except BaseException as e:  # noqa: BLE001 -- SystemExit, KeyboardInterrupt too
                 reply = (b"E", f"{spec}: {what} raised {_describe(e)}".encode())
             if forked:
                 reply = (b"E", f"{spec}: forked a process in {what}".encode())
                 forked.clear()
             _write(wr, *reply)
-    except BaseException:  # noqa: BLE001: a broken pipe, a signal: the host just ends
+    except BaseException:  # noqa: BLE001 -- a broken pipe, a signal: the host just ends
         code = 1
     finally:
         os._exit(code)
@@ -225,7 +225,7 @@ class IsolatedController:
         if self.error is not None:
             raise ControllerFailed(self.error)
 
-    def step(self, t, x, v, F):  # noqa: N803: the protocol's name
+    def step(self, t, x, v, F):  # noqa: N803 -- the protocol's name
         """``tau`` from your controller's ``step(t, x, v, F)`` (a list of floats)."""
         self._fail()
         x, v, F = (np.ascontiguousarray(a, dtype=np.float64) for a in (x, v, F))
@@ -287,7 +287,7 @@ class IsolatedController:
     def __del__(self):
         try:
             self.close()
-        except Exception:  # noqa: BLE001: interpreter shutdown
+        except Exception:  # noqa: BLE001 -- interpreter shutdown
             pass
 
 

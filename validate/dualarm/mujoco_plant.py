@@ -210,7 +210,7 @@ def load_mjcf(path) -> mujoco.MjModel:
     p = Path(path)
     if not p.is_file():
         raise ModelError(f"{p}: no such MJCF file")
-    read_text(p, "MuJoCo MJCF file")  # the size cap and UTF-8, with the path, before MuJoCo reads it
+    read_text(p, "MuJoCo MJCF file")  # the size cap and UTF-8, named, before MuJoCo reads it
     try:
         return mujoco.MjModel.from_xml_path(str(p))
     except ValueError as e:

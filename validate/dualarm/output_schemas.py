@@ -34,7 +34,7 @@ def arr(items: dict) -> dict:
     return {"type": "array", "items": items}
 
 
-COUNTS = obj({"pass": INT, "warn": INT, "fail": INT})
+COUNTS = obj({"pass": INT, "warn": INT, "fail": INT, "na": INT}, optional=("na",))
 SUSPECT = {"type": "object", "required": ["parameter", "unit", "model", "mujoco", "relative"]}
 CHECK = obj(
     {
@@ -49,8 +49,10 @@ CHECK = obj(
         "gate": {**BOOL, "description": "false: a realism check, never changes the verdict"},
         "floor": {"type": ["object", "null"], "description": "the measured floor behind it"},
         "suspects": {"type": ["array", "null"], "items": SUSPECT},
-        "severity": {"enum": ["pass", "warn", "fail"]},
-    }
+        "severity": {"enum": ["pass", "warn", "fail", "na"], "description": "na: not applicable"},
+        "na": {**STR, "description": "why the check does not apply ('' when it does)"},
+    },
+    optional=("na",),
 )
 FILE = obj(
     {
@@ -135,7 +137,10 @@ SWEEP = {
             "wall_s": NUM,
             "pass_rate": {
                 "type": "object",
-                "additionalProperties": obj({"pass": NUM, "warn": NUM, "fail": NUM, "n": INT}),
+                "additionalProperties": obj(
+                    {"pass": NUM, "warn": NUM, "fail": NUM, "n": INT, "na": INT},
+                    optional=("na",),
+                ),
             },
             "samples_failed_to_run": arr(obj({"index": INT, "failure": STR_OR_NULL})),
             "worst": arr(

@@ -459,12 +459,25 @@ def render_html(doc: dict, out_dir: Path) -> str:
     every gating failure and warning, the realism checks beyond budget, the suspects; the
     passing checks are folded away below them, the figures last."""
     s = doc["summary"]
-    colour = {"pass": "#1b7f3b", "warn": "#b8860b", "fail": "#b22222"}
-    order = {"fail": 0, "warn": 1, "pass": 2}
+    colour = {"pass": "#1b7f3b", "warn": "#b8860b", "fail": "#b22222", "na": "#777777"}
+    order = {"fail": 0, "warn": 1, "pass": 2, "na": 3}
     checks = sorted(doc["checks"], key=lambda c: (order[c["severity"]], not c["gate"]))
-    gating_bad = [c for c in checks if c["gate"] and c["severity"] != "pass"]
-    realism_bad = [c for c in checks if not c["gate"] and c["severity"] != "pass"]
+    gating_bad = [c for c in checks if c["gate"] and c["severity"] in ("warn", "fail")]
+    realism_bad = [c for c in checks if not c["gate"] and c["severity"] in ("warn", "fail")]
     passes = [c for c in checks if c["severity"] == "pass"]
+    na = [c for c in checks if c["severity"] == "na"]
+    na_html = (
+        "<h2>Not applicable (not a pass: these checks ask nothing of this run)</h2><table>"
+        "<tr><th>scenario</th><th>check</th><th>why it does not apply</th></tr>"
+        + "".join(
+            f"<tr><td>{html.escape(c['scenario'])}</td><td>{html.escape(c['name'])}</td>"
+            f"<td>{html.escape(c.get('na') or c['detail'])}</td></tr>"
+            for c in na
+        )
+        + "</table>"
+        if na
+        else ""
+    )
     first = next((c for c in gating_bad if c["severity"] == "fail"), None)
     if first is not None:
         cmp_ = "&ge;" if first["kind"] == "min" else "&le;"
@@ -572,6 +585,7 @@ time; contact events and an early stop in each title.</p>
 {suspects}
 <details><summary><b>{len(passes)} passing checks</b> (click to show)</summary>
 {_check_rows(passes, colour)}</details>
+{na_html}
 <p style="font-size:12px">{meta}</p>
 <p style="font-size:12px">Model {html.escape(doc["model"]["file"])}
 (sha256 {doc["model"]["sha256"][:12]}); scenarios:</p><ul style="font-size:12px">{scen}</ul>

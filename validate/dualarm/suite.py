@@ -28,6 +28,7 @@ from dualarm import claims, closed_loop, open_loop, parallel
 from dualarm.checks import (
     Check,
     load_tolerances,
+    ratio,
     summary,
     summary_line,
     suspect_estimate,
@@ -196,19 +197,29 @@ def scenario_checks(
         rust.update(contact_realism(rust, s.model))
     traces[f"{s.name}_rust"] = rust
     l4 = claims.budgets(tol["L4"], s.name, s.model.object.grasp == "rigid", user)
-    twin = s.with_kappa(0.0)
-    twin_rust = None if user else dualarm.simulate(twin)
+    # the kappa = 0 twin only where the null-motion claims apply (kappa = 0: it is the run)
+    twin = None if user or s.kappa == 0.0 else s.with_kappa(0.0)
+    twin_rust = None if twin is None else dualarm.simulate(twin)
     a = s.model.object.half_length
+    rust_half = closed_loop.rust_half_run(s, controller) if variants or twin else None
+    lkw = {"half_length": a, "kappa": s.kappa, "k_noise": float(tol["L3"]["pads"]["k"])}
     checks += claims.l4_checks(
-        s.name, "rust", rust, twin_rust, l4, scale, null_claims=not user, half_length=a
+        s.name,
+        "rust",
+        rust,
+        twin_rust,
+        l4,
+        scale,
+        null_claims=not user,
+        w_noise=claims.w_noise(rust, rust_half),
+        **lkw,
     )
-    rust_half = closed_loop.rust_half_run(s, controller) if variants else None
     # every MuJoCo run of the scenario at once, in parallel threads (dualarm.parallel)
     jobs: dict[tuple[str, str], object] = {}
     for v in variants:
         for key, fn in closed_loop.mujoco_jobs(s, v, ref, **kw, **ckw).items():
             jobs[(v, key)] = fn
-        if bool(tol["L3"][v].get("gate", True)) and not user:
+        if bool(tol["L3"][v].get("gate", True)) and twin is not None:
             jobs[(v, "twin")] = lambda v=v: run_mujoco(twin, v, substeps=ref["substeps"], **kw)
     if variants:
         say(f"[run] {s.name}: MuJoCo {', '.join(variants)} ({len(jobs)} runs)")
@@ -229,7 +240,8 @@ def scenario_checks(
             scale,
             gate=gate,
             null_claims=not user,
-            half_length=a,
+            w_noise=claims.w_noise(mj, runs.get("mujoco_half")),
+            **lkw,
         )
     return checks, traces
 
@@ -283,8 +295,10 @@ def print_table(checks: list[Check], out=None) -> None:
     out = out or sys.stdout
     order = {"fail": 0, "warn": 1, "pass": 2}
     bad = sorted(
-        (c for c in checks if c.severity != "pass"), key=lambda c: (not c.gate, order[c.severity])
+        (c for c in checks if c.severity in order and c.severity != "pass"),
+        key=lambda c: (not c.gate, order[c.severity]),
     )
+    not_applicable = [c for c in checks if c.severity == "na"]
     groups: dict[tuple[str, str], list[Check]] = {}
     for c in checks:
         if c.severity == "pass":
@@ -299,18 +313,13 @@ def print_table(checks: list[Check], out=None) -> None:
     wl = max([28, *(len(label) for _, label in groups)])
     print(f"{'scenario':<{ws}} {'checks':<{wl}} {'result':>8}  worst value / budget", file=out)
     for (scen, label), cs in groups.items():
-
-        def ratio(c):
-            b = abs(c.budget)
-            if c.kind == "min":
-                return b / c.value if c.value > 0 else float("inf")
-            return c.value / b if b > 0 else (0.0 if c.value == 0 else float("inf"))
-
         worst = max(cs, key=ratio)
         print(
             f"{scen:<{ws}} {label:<{wl}} {len(cs):>3} pass  {ratio(worst):6.2f}  ({worst.name})",
             file=out,
         )
+    for c in not_applicable:
+        print(f"N/A   {c.scenario} {c.name}: {c.na}", file=out)
     for c in bad:
         cmp_ = ">=" if c.kind == "min" else "<="
         note = "" if c.gate else " (realism, not gating)"

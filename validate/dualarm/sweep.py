@@ -31,6 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
+from dualarm.checks import ratio
 from dualarm.errors import ValidationError
 from dualarm.paths import RANGES_FILE, RANGES_RIGID_FILE, display_path  # noqa: E402
 from dualarm.workers import run_bounded
@@ -302,13 +303,6 @@ class Progress:
         self.bar.close()
 
 
-def _ratio(c: dict) -> float:
-    v, b = float(c["value"]) if not isinstance(c["value"], str) else math.inf, float(c["budget"])
-    if c["kind"] == "min":
-        return abs(b) / v if v > 0 else math.inf
-    return v / b if b > 0 else (0.0 if v == 0 else math.inf)
-
-
 def aggregate(
     results: list[dict],
     base_file: Path,
@@ -327,21 +321,24 @@ def aggregate(
     for r in results:
         for c in r["checks"]:
             names.setdefault(c["name"], []).append(c["severity"])
-    rates = {
-        n: {
-            "pass": sev.count("pass") / len(sev),
-            "warn": sev.count("warn") / len(sev),
-            "fail": sev.count("fail") / len(sev),
-            "n": len(sev),
-        }
-        for n, sev in names.items()
-    }
+
+    def rate(sev: list[str]) -> dict:
+        # fractions of the samples the check applied to; "na": how many it did not apply to
+        n = len(sev) - sev.count("na")
+        out = {k: (sev.count(k) / n if n else 0.0) for k in ("pass", "warn", "fail")}
+        return {**out, "n": n, "na": sev.count("na")}
+
+    rates = {n: rate(sev) for n, sev in names.items()}
     failed_runs = [r for r in results if not r["checks"]]
 
     def score(r):
         if not r["checks"]:
             return math.inf
-        return max(_ratio(c) for c in r["checks"] if c["gate"])
+        used = [ratio(c) for c in r["checks"] if c["gate"]]
+        if any(c["gate"] and c["severity"] == "fail" and not math.isfinite(ratio(c))
+               for c in r["checks"]):  # fmt: skip
+            return math.inf
+        return max((x for x in used if math.isfinite(x)), default=0.0)
 
     worst = sorted(results, key=score, reverse=True)[:5]
     verdicts = {k: 0 for k in ("pass", "warn", "fail")}
@@ -351,9 +348,7 @@ def aggregate(
     return {
         "schema": SCHEMA,
         # an interrupted sweep has no verdict: its samples are kept, its gate is not claimed
-        "gate": "interrupted"
-        if interrupted
-        else ("fail" if fail_rate > max_fail_rate else "pass"),
+        "gate": "interrupted" if interrupted else ("fail" if fail_rate > max_fail_rate else "pass"),
         "verdicts": verdicts,
         "fail_rate": fail_rate,
         "max_fail_rate": max_fail_rate,
@@ -396,7 +391,7 @@ def histograms_png(doc: dict, path: Path) -> None:
     for r in doc["results"]:
         for c in r["checks"]:
             if c["level"] == "L3" and "run completed" not in c["name"]:
-                ratios.setdefault(c["name"], []).append(_ratio(c))
+                ratios.setdefault(c["name"], []).append(ratio(c))
     keys = sorted(ratios)
     n = max(1, len(keys))
     fig, axes = plt.subplots(1, n, figsize=(4 * n, 3.2), dpi=90, squeeze=False)
@@ -485,7 +480,7 @@ def _has_dashboard(client) -> bool:
     try:
         info = client.scheduler_info()
         return "dashboard" in (info.get("services") or {})
-    except Exception:  # noqa: BLE001: no link rather than a wrong one
+    except Exception:  # noqa: BLE001 -- no link rather than a wrong one
         return False
 
 
@@ -507,7 +502,11 @@ def print_summary(doc: dict, out=None) -> None:
     )
     width = max([40, *(len(n) for n in doc["pass_rate"])])
     for n, r in sorted(doc["pass_rate"].items(), key=lambda kv: kv[1]["pass"]):
-        print(f"  {n:<{width}} pass {r['pass'] * 100:5.1f}%  fail {r['fail'] * 100:5.1f}%", file=out)
+        na = f"  not applicable in {r['na']}" if r.get("na") else ""
+        print(
+            f"  {n:<{width}} pass {r['pass'] * 100:5.1f}%  fail {r['fail'] * 100:5.1f}%{na}",
+            file=out,
+        )
     for k, w in enumerate(doc["worst"]):
         print(
             f"  worst_{k + 1:02d}.json: sample {w['index']}, score {_score(w)}"
