@@ -157,7 +157,9 @@ def test_your_controller_passes_the_gate_on_both_plants(tmp_path):
     assert doc["controller"].endswith(":PDInternalForce")
     names = {c["name"] for c in doc["checks"]}
     assert {"L3 pads V_I", "L4 rust V_I within 1%", "L4 mujoco-pads final position error"} <= names
-    assert not any("null" in n for n in names)  # the paper's null-motion claims are not yours
+    null = [c for c in doc["checks"] if "null" in c["name"]]
+    assert null and all(c["severity"] == "na" for c in null)  # the paper's claims, not yours
+    assert all("controller of your own" in c["na"] for c in null)
 
 
 def test_a_sign_error_in_your_controller_fails_the_gate(tmp_path):

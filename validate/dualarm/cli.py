@@ -179,6 +179,11 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     sweep.print_summary(doc)
     print(f"report: {out / 'report.html'}")
     if doc["interrupted"]:
+        v = doc["verdicts"]
+        print(
+            f"INTERRUPTED: {doc['samples_done']}/{doc['samples_requested']} samples written "
+            f"({v['pass']} pass, {v['warn']} warn, {v['fail']} fail); no verdict"
+        )
         return EXIT_INTERRUPTED
     return EXIT_FAIL if doc["gate"] == "fail" else EXIT_OK
 
@@ -214,9 +219,15 @@ def cmd_sensitivity(args: argparse.Namespace) -> int:
         args.jobs,
         progress=None if args.quiet else lambda m: print(m, file=sys.stderr, flush=True),
     )
-    out = sensitivity.write(doc, Path(args.out))
+    from dualarm.workers import deferred_signals
+
+    with deferred_signals():  # a signal while writing: the finished cases are written first
+        out = sensitivity.write(doc, Path(args.out))
     sensitivity.print_summary(doc)
     print(f"report: {out / 'sensitivity.md'}")
+    if doc["interrupted"]:
+        print(f"INTERRUPTED: {len(doc['cases'])} of {doc['cases_requested']} cases written")
+        return EXIT_INTERRUPTED
     return EXIT_OK
 
 
@@ -455,8 +466,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"dualarm: error: {_one_line(e)}", file=sys.stderr)
         return EXIT_INPUT
     except KeyboardInterrupt as e:
-        what = "terminated" if isinstance(e, Terminated) else "interrupted"
-        print(f"dualarm: {what}", file=sys.stderr)
+        what = "terminated (SIGTERM)" if isinstance(e, Terminated) else "interrupted (SIGINT)"
+        print(
+            f"dualarm: INTERRUPTED: {what}; no verdict, outputs left as they were", file=sys.stderr
+        )
         return EXIT_INTERRUPTED
     except Exception as e:  # a bug: still one line, and an exit code that says "not a pass"
         if debug:

@@ -29,12 +29,19 @@ def signals(v_i_from: float) -> list[Signal]:
 
 
 def mujoco_jobs(
-    scenario, variant: str, reference: dict, model=None, mjcf_file=None, controller=None
+    scenario,
+    variant: str,
+    reference: dict,
+    model=None,
+    mjcf_file=None,
+    controller=None,
+    substeps: int | None = None,
 ) -> dict:
     """The MuJoCo runs L3 compares, not yet run: ``mujoco``, ``mujoco_half`` and (pads)
-    ``mujoco_stiff``, each a call without arguments (for :func:`dualarm.parallel.run_all`)."""
+    ``mujoco_stiff``, each a call without arguments (for :func:`dualarm.parallel.run_all`);
+    at ``substeps`` (default the reference's)."""
     s = dualarm.as_scenario(scenario)
-    sub = int(reference["substeps"])
+    sub = int(substeps or reference["substeps"])
     kw = {"model": model, "mjcf_file": mjcf_file, "controller": controller}
     jobs = {
         "mujoco": lambda: run_mujoco(s, variant, substeps=sub, **kw),

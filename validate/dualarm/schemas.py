@@ -66,7 +66,12 @@ _L4 = {
 TOLERANCES = {
     "schema": "string",
     "doc": "string",
-    "reference": {"doc": "string", "substeps": "integer", "connect_factor": "positive"},
+    "reference": {
+        "doc": "string",
+        "substeps": "integer",
+        "max_substeps": "integer",
+        "connect_factor": "positive",
+    },
     "L1": {"doc": "string", "n_states": "integer", **_BUDGETS_L1},
     "L2": {
         "doc": "string",

@@ -168,8 +168,14 @@ def markdown(doc: dict) -> str:
     def pct(x):
         return "not caught" if x is None else f"{x * 100:g} %"
 
+    state = (
+        f"INTERRUPTED: {len(doc['cases'])} of {doc['cases_requested']} cases; the rows are "
+        "incomplete, "
+        if doc.get("interrupted")
+        else ""
+    )
     lines = [
-        f"# dualarm sensitivity ({doc['created']}, {doc['wall_s']:.0f} s)",
+        f"# dualarm sensitivity ({state}{doc['created']}, {doc['wall_s']:.0f} s)",
         "",
         "Smallest relative change of one model number (of `max(|value|, 0.1)` for positions and "
         "angles) that fails the gate, on each side; the level that caught it; the smallest each "
@@ -256,11 +262,16 @@ def run(
         cases.append(case)
         say(f"[sensitivity] {len(cases)}/{len(tasks)}")
 
-    if jobs <= 1:
-        for t in tasks:
-            keep(run_case(t))
-    else:
-        run_bounded(run_case, tasks, jobs, keep)
+    interrupted = False
+    try:
+        if jobs <= 1:
+            for t in tasks:
+                keep(run_case(t))
+        else:
+            run_bounded(run_case, tasks, jobs, keep)
+    except KeyboardInterrupt:  # SIGINT, or SIGTERM turned into one: keep what finished
+        interrupted = True
+        say(f"[sensitivity] interrupted: keeping {len(cases)} finished cases")
     cases.sort(key=lambda c: (c["scenario"], c["class"], c["side"], c["size"]))
     rows = summarize(cases)
     return {
@@ -272,6 +283,8 @@ def run(
         "targets": targets(rows),
         "rows": rows,
         "cases": cases,
+        "cases_requested": len(tasks),
+        "interrupted": interrupted,
     }
 
 

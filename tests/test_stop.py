@@ -1,0 +1,134 @@
+"""Stop means stop: SIGTERM and SIGINT end ``validate``, ``sweep``, ``sensitivity`` and
+``bench`` in every parallel mode with exit 130 within 5 s, whatever the samples' length, with no
+process left and the work that finished written; an interrupted run never says PASS or FAIL."""
+
+import json
+import signal
+import subprocess
+import sys
+import time
+
+import psutil
+import pytest
+
+from .conftest import MODELS
+
+#: Signal to exit, measured here (2 shared cores): 0.1-3.0 s; the promise is 5 s.
+LIMIT_S = 5.0
+
+
+def _start(argv, tmp_path):
+    return subprocess.Popen(
+        [sys.executable, "-m", "dualarm.cli", *argv],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        cwd=tmp_path,
+    )
+
+
+def _stop(p, sig, after_s):
+    """Send ``sig`` after ``after_s``; the time to exit, the exit code, the output and the
+    processes that were the command's children when it was signalled."""
+    time.sleep(after_s)
+    kids = psutil.Process(p.pid).children(recursive=True)
+    t0 = time.perf_counter()
+    p.send_signal(sig)
+    out, err = p.communicate(timeout=120)
+    return time.perf_counter() - t0, p.returncode, out.decode(), err.decode(), kids
+
+
+def _none_left(kids):
+    time.sleep(0.2)
+    alive = []
+    for k in kids:
+        try:
+            if k.is_running() and k.status() != psutil.STATUS_ZOMBIE:
+                alive.append(k)
+        except psutil.NoSuchProcess:
+            pass
+    assert alive == [], alive
+
+
+SWEEP_MODES = [["--jobs", "1"], ["--jobs", "2"], ["--threads", "2"]]
+
+
+@pytest.mark.parametrize("mode", SWEEP_MODES, ids=lambda m: " ".join(m))
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT], ids=["TERM", "INT"])
+def test_a_sweep_of_long_samples_stops_within_seconds(tmp_path, mode, sig):
+    # paper_rac samples take 10-20 s each here: a sweep that waited for them would take that
+    argv = ["sweep", str(MODELS / "paper_rac.json"), "--samples", "50", *mode, "--out", "s",
+            "--quiet"]  # fmt: skip
+    dt, rc, out, err, kids = _start_stop(argv, tmp_path, sig, 4.0)
+    assert rc == 130, err
+    assert dt < LIMIT_S, dt
+    _none_left(kids)
+    doc = json.loads((tmp_path / "s" / "sweep.json").read_text())
+    assert doc["interrupted"] is True and doc["gate"] == "interrupted"
+    last = out.strip().splitlines()[-1]
+    assert "INTERRUPTED" in last and "PASS" not in last and "FAIL" not in last, last
+
+
+def _start_stop(argv, tmp_path, sig, after_s):
+    return _stop(_start(argv, tmp_path), sig, after_s)
+
+
+def test_a_sweep_keeps_the_samples_that_finished_before_the_signal(tmp_path):
+    base = json.loads((MODELS / "paper_rac.json").read_text())
+    base.update(t_end=0.3, model=str(MODELS / "paper.json"))
+    base["trajectory"] = dict(base["trajectory"], duration=0.3)
+    (tmp_path / "short.json").write_text(json.dumps(base))
+    argv = ["sweep", "short.json", "--samples", "400", "--jobs", "2", "--out", "s", "--quiet"]
+    dt, rc, out, err, kids = _start_stop(argv, tmp_path, signal.SIGTERM, 12.0)
+    assert rc == 130 and dt < LIMIT_S, (rc, dt, err)
+    _none_left(kids)
+    doc = json.loads((tmp_path / "s" / "sweep.json").read_text())
+    assert 1 <= doc["samples_done"] < 400
+    assert len(doc["results"]) == doc["samples_done"]
+    assert f"{doc['samples_done']}/400 samples" in out
+
+
+@pytest.mark.parametrize("threads", ["1", "2"])
+def test_validate_stops_within_seconds_and_writes_nothing_half_done(tmp_path, threads):
+    import os
+
+    env = dict(os.environ, DUALARM_THREADS=threads)
+    p = subprocess.Popen(
+        [sys.executable, "-m", "dualarm.cli", "validate", "--out", "r", "--quiet"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        cwd=tmp_path,
+        env=env,
+    )
+    dt, rc, out, err, kids = _stop(p, signal.SIGTERM, 5.0)
+    assert rc == 130 and dt < LIMIT_S, (rc, dt, err)
+    _none_left(kids)
+    assert "INTERRUPTED" in err.strip().splitlines()[-1]
+    assert sorted(x.name for x in tmp_path.iterdir()) == []  # no report, no temporary
+
+
+def test_a_controllers_validate_stops_and_leaves_no_host(tmp_path):
+    pd = MODELS.parent / "examples" / "pd_controller.py"
+    argv = ["validate", "--scenario", str(MODELS / "paper_rac.json"), "--controller",
+            f"{pd}:PDInternalForce", "--out", "r", "--quiet"]  # fmt: skip
+    dt, rc, out, err, kids = _start_stop(argv, tmp_path, signal.SIGINT, 6.0)
+    assert rc == 130 and dt < LIMIT_S, (rc, dt, err)
+    _none_left(kids)
+
+
+def test_sensitivity_stops_within_seconds_and_keeps_the_finished_cases(tmp_path):
+    argv = ["sensitivity", "--scenario", str(MODELS / "paper_rac.json"), "--classes",
+            "link mass,K_stiff", "--jobs", "2", "--out", "n", "--quiet"]  # fmt: skip
+    dt, rc, out, err, kids = _start_stop(argv, tmp_path, signal.SIGTERM, 25.0)
+    assert rc == 130 and dt < LIMIT_S, (rc, dt, err)
+    _none_left(kids)
+    doc = json.loads((tmp_path / "n" / "sensitivity.json").read_text())
+    assert doc["interrupted"] is True and 0 < len(doc["cases"]) < doc["cases_requested"]
+    assert out.strip().splitlines()[-1].startswith("INTERRUPTED")
+
+
+def test_bench_stops_within_seconds(tmp_path):
+    argv = ["bench", "--repeats", "3", "--json", "b.json"]
+    dt, rc, out, err, kids = _start_stop(argv, tmp_path, signal.SIGTERM, 4.0)
+    assert rc == 130 and dt < LIMIT_S, (rc, dt, err)
+    _none_left(kids)
+    assert not (tmp_path / "b.json").exists()
