@@ -186,8 +186,9 @@ def test_sweep_runs_your_controller_on_every_sample(tmp_path):
     doc = json.loads((tmp_path / "a" / "sweep.json").read_text())
     assert doc["controller"] == pd and sum(doc["verdicts"].values()) == 2
     assert doc["verdicts"] == {"pass": 1, "warn": 0, "fail": 1}
-    names = {c["name"] for c in doc["results"][0]["checks"]}
-    assert "L3 pads V_I" in names and not any("null" in n for n in names)
+    checks = doc["results"][0]["checks"]
+    assert "L3 pads V_I" in {c["name"] for c in checks}
+    assert all(c["severity"] == "na" for c in checks if "null" in c["name"])  # not its claims
     assert main([*argv, "--controller", "no_such_module:X", "--out", str(tmp_path / "b")]) == 2
     assert not (tmp_path / "b").exists()
 

@@ -269,9 +269,13 @@ def ctl(tmp_path):
     return p
 
 
-def _no_children():
-    kids = psutil.Process().children(recursive=True)
-    assert kids == [], kids
+@pytest.fixture()
+def no_new_children():
+    """Fails the test if it leaves a process of its own behind (hosts, workers)."""
+    before = {p.pid for p in psutil.Process().children(recursive=True)}
+    yield
+    left = [p for p in psutil.Process().children(recursive=True) if p.pid not in before]
+    assert left == [], left
 
 
 @pytest.mark.parametrize(
@@ -284,7 +288,9 @@ def _no_children():
         ("BadReset", "reset raised RuntimeError: boom in reset"),
     ],
 )
-def test_a_controller_cannot_end_validate_with_a_pass(tmp_path, ctl, capsys, cls, says):
+def test_a_controller_cannot_end_validate_with_a_pass(
+    tmp_path, ctl, capsys, cls, says, no_new_children
+):
     scen = _short(tmp_path)
     out, junit = tmp_path / "o", tmp_path / "j.xml"
     argv = ["validate", "--scenario", str(scen), "--variant", "pads", "--controller",
@@ -294,10 +300,9 @@ def test_a_controller_cannot_end_validate_with_a_pass(tmp_path, ctl, capsys, cls
     assert doc["summary"]["verdict"] == "fail"
     assert f"{ctl}:{cls}: {says}" in json.dumps(doc)
     assert junit.is_file() and "<failure" in junit.read_text()
-    _no_children()
 
 
-def test_a_controller_cannot_end_simulate_with_a_pass(tmp_path, ctl, capsys):
+def test_a_controller_cannot_end_simulate_with_a_pass(tmp_path, ctl, capsys, no_new_children):
     scen = _short(tmp_path)
     for plant in ("rust", "mujoco"):
         out = tmp_path / f"{plant}.npz"
@@ -306,7 +311,6 @@ def test_a_controller_cannot_end_simulate_with_a_pass(tmp_path, ctl, capsys):
         assert main(argv) == 1
         tr = dualarm.trace.load(out)
         assert len(tr["t"]) == 20 and "its process ended (exit code 0) in step" in tr.failure
-    _no_children()
 
 
 def test_a_controller_that_raises_in_init_is_exit_2_naming_it(tmp_path, ctl, capsys):
@@ -328,7 +332,7 @@ def test_a_sweep_with_an_exiting_controller_fails_and_writes_its_report(tmp_path
     assert all("step raised SystemExit" in r["failure"] for r in doc["results"])
 
 
-def test_the_isolated_controller_gives_the_in_process_trace_bit_for_bit(tmp_path):
+def test_the_isolated_controller_gives_the_in_process_trace_bit_for_bit(tmp_path, no_new_children):
     from dualarm.controllers import load
     from dualarm.isolation import Isolated
 
@@ -340,7 +344,6 @@ def test_the_isolated_controller_gives_the_in_process_trace_bit_for_bit(tmp_path
     for k, v in a.items():
         if isinstance(v, np.ndarray):
             np.testing.assert_array_equal(v, b[k], err_msg=k)
-    _no_children()
 
 
 def test_a_reset_that_raises_fails_the_run_in_process_too(tmp_path):
@@ -364,3 +367,13 @@ def test_an_interrupted_sweep_claims_no_gate():
 
     doc = sweep.aggregate([], MODELS / "paper_rac.json", 10, 0, 2, None, True, 1.0, 0.0)
     assert doc["gate"] == "interrupted" and doc["samples_done"] == 0
+
+
+def test_a_bad_trace_csv_is_named_with_its_cause(tmp_path):
+    p = tmp_path / "t.csv"
+    p.write_text("t [s],q[0] [rad]\n0.0,x\n")
+    with pytest.raises(dualarm.InputError, match="not a dualarm trace CSV"):
+        dualarm.trace.load(p)
+    p.write_bytes(b"t [s]\n\xff\n")
+    with pytest.raises(dualarm.InputError, match="not UTF-8"):
+        dualarm.trace.load(p)

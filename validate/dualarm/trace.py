@@ -256,9 +256,19 @@ def _check_arrays(path: Path, tr: dict) -> None:
 
 
 def _load_csv(path: Path) -> dict:
-    with open(path) as fh:
-        header = fh.readline().rstrip("\n").split(",")
-    data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+    import io
+
+    from dualarm.errors import InputError
+    from dualarm.inputs import MAX_TRACE_BYTES, read_text
+
+    text = read_text(path, "trace CSV", limit=MAX_TRACE_BYTES)
+    header = text.split("\n", 1)[0].rstrip("\r").split(",")
+    try:
+        data = np.loadtxt(io.StringIO(text), delimiter=",", skiprows=1, ndmin=2)
+    except ValueError as e:
+        raise InputError(path, f"not a dualarm trace CSV ({' '.join(str(e).split())})") from None
+    if data.shape[1] != len(header):
+        raise InputError(path, f"{data.shape[1]} columns, the header names {len(header)}")
     groups: dict[str, list[int]] = {}
     for i, cell in enumerate(header):
         name = cell.split(" [", 1)[0].split("[", 1)[0]
