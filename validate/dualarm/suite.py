@@ -197,8 +197,11 @@ def scenario_checks(
         rust.update(contact_realism(rust, s.model))
     traces[f"{s.name}_rust"] = rust
     l4 = claims.budgets(tol["L4"], s.name, s.model.object.grasp == "rigid", user)
-    # the kappa = 0 twin only where the null-motion claims apply (kappa = 0: it is the run)
-    twin = None if user or s.kappa == 0.0 else s.with_kappa(0.0)
+    # the kappa = 0 twin only where the null-motion claims apply (kappa = 0: it is the run;
+    # r = 0: no null space, the twin would be the run again)
+    m = 3 if s.model.object.grasp == "rigid" else 2
+    no_null = user or s.kappa == 0.0 or all(arm.n <= m for arm in s.model.arms)
+    twin = None if no_null else s.with_kappa(0.0)
     twin_rust = None if twin is None else dualarm.simulate(twin)
     a = s.model.object.half_length
     rust_half = closed_loop.rust_half_run(s, controller) if variants or twin else None
