@@ -132,3 +132,23 @@ def test_bench_stops_within_seconds(tmp_path):
     assert rc == 130 and dt < LIMIT_S, (rc, dt, err)
     _none_left(kids)
     assert not (tmp_path / "b.json").exists()
+
+
+def test_a_sweep_on_a_dask_cluster_stops_and_cancels_its_tasks(tmp_path):
+    distributed = pytest.importorskip("distributed")
+    with distributed.LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None
+    ) as cluster:
+        argv = ["sweep", str(MODELS / "paper_rac.json"), "--samples", "20", "--scheduler",
+                cluster.scheduler_address, "--out", "s"]  # fmt: skip
+        dt, rc, out, err, kids = _start_stop(argv, tmp_path, signal.SIGTERM, 8.0)
+        assert rc == 130 and dt < LIMIT_S, (rc, dt, err)
+        _none_left(kids)
+        assert "dashboard" not in err.lower()  # this scheduler has none: no link to nothing
+        with distributed.Client(cluster.scheduler_address) as c:
+            deadline = time.time() + 10
+            while time.time() < deadline and any(c.processing().values()):
+                time.sleep(0.2)
+            assert not any(c.processing().values())  # the cluster stopped the samples too
+    doc = json.loads((tmp_path / "s" / "sweep.json").read_text())
+    assert doc["interrupted"] is True and doc["gate"] == "interrupted"

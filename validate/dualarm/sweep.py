@@ -475,11 +475,14 @@ def write(doc: dict, out_dir: Path) -> Path:
 
 
 def _has_dashboard(client) -> bool:
-    """Whether the scheduler serves a dashboard (one started with ``--no-dashboard`` has no
-    ``dashboard`` service, and its ``dashboard_link`` would point at nothing)."""
+    """Whether the scheduler's dashboard answers at ``client.dashboard_link`` (HTTP 200 within
+    2 s). The scheduler's ``services`` list a dashboard port even when it was started with
+    ``--no-dashboard`` or without bokeh (then the port answers 404), so the link is asked."""
+    import urllib.request
+
     try:
-        info = client.scheduler_info()
-        return "dashboard" in (info.get("services") or {})
+        with urllib.request.urlopen(client.dashboard_link, timeout=2.0) as r:
+            return r.status == 200
     except Exception:  # noqa: BLE001 -- no link rather than a wrong one
         return False
 
