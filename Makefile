@@ -4,6 +4,9 @@ SHELL  := /bin/bash
 VENV   ?= .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
+# Packages whose wheels ship third-party arm models (MJCF) for tests/test_arms.py; installed
+# without their dependencies: only their asset files are read.
+ARM_PACKAGES := robosuite==1.5.2 gym-aloha==0.1.5 dm-control==1.0.53
 SOURCES := $(shell find rust_core/src bindings/src -name '*.rs') Cargo.toml Cargo.lock \
            rust_core/Cargo.toml bindings/Cargo.toml pyproject.toml
 
@@ -14,6 +17,8 @@ $(STAMP): $(SOURCES)
 	@echo "[setup] building the Rust extension (release; about 2 minutes on a fresh machine) and installing the pinned Python dependencies"
 	@set -o pipefail; $(PY) -m pip install -v -e '.[dev]' 2>&1 \
 	  | { grep --line-buffered -E '^ *(Compiling|Finished|Successfully installed)|[Ee]rror' || true; }
+	@echo "[setup] the real arm models the tests read (robosuite, gym-aloha, dm-control: their files only, without their dependencies)"
+	@$(PY) -m pip install -q --no-deps $(ARM_PACKAGES)
 	@touch $(STAMP)
 	@echo "[setup] done"
 

@@ -7,6 +7,7 @@ mod control;
 mod convert;
 mod model;
 mod native;
+mod spatial;
 
 use pyo3::prelude::*;
 
@@ -25,6 +26,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<model::PyModel>()?;
     m.add_class::<model::PyArm>()?;
     m.add_class::<model::PyObjectModel>()?;
+    m.add_class::<spatial::PySpatialArm>()?;
     m.add_function(wrap_pyfunction!(model::load_model, m)?)?;
     m.add_function(wrap_pyfunction!(model::model_from_json, m)?)?;
     m.add_function(wrap_pyfunction!(model::json_schema, m)?)?;

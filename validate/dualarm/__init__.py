@@ -92,7 +92,12 @@ def simulate(scenario, plant_model: "Model | None" = None, controller=None) -> "
 
 
 def __getattr__(name: str):
-    """``dualarm.MujocoPlant`` without importing MuJoCo on ``import dualarm``."""
+    """``dualarm.MujocoPlant`` and ``dualarm.load_arm`` without importing MuJoCo on ``import
+    dualarm``."""
+    if name == "load_arm":
+        from dualarm.arms import load_arm
+
+        return load_arm
     if name == "MujocoPlant":
         from dualarm.mujoco_plant import MujocoPlant
 
@@ -107,6 +112,7 @@ __all__ = [
     "Rac",
     "RustPlant",
     "MujocoPlant",
+    "load_arm",
     "Scenario",
     "TRACE_FIELDS",
     "Trace",

@@ -11,6 +11,54 @@ DIVERGED_JOINT_RATE: float
 
 F64 = NDArray[np.float64]
 
+class SpatialArm:
+    """A spatial serial arm (dualarm_core::spatial; world frame, SI units): built by
+    dualarm.load_arm from a compiled MuJoCo model's parameters."""
+
+    def __init__(
+        self,
+        *,
+        source: str,
+        body_names: list[str],
+        body_parent: list[int],
+        body_pos: list[list[float]],
+        body_quat: list[list[float]],
+        body_mass: list[float],
+        body_ipos: list[list[float]],
+        body_iquat: list[list[float]],
+        body_inertia: list[list[float]],
+        joint_names: list[str],
+        joint_kind: list[str],
+        joint_body: list[int],
+        joint_axis: list[list[float]],
+        joint_anchor: list[list[float]],
+        joint_q0: list[float],
+        joint_armature: list[float],
+        joint_damping: list[float],
+        joint_stiffness: list[float],
+        joint_springref: list[float],
+        hand_body: int,
+        hand_pos: list[float],
+        hand_quat: list[float],
+        gravity: list[float],
+        base_pos: list[float],
+        base_quat: list[float],
+    ) -> None: ...
+    @property
+    def n(self) -> int: ...
+    @property
+    def joint_names(self) -> list[str]: ...
+    def hand(self, q: ArrayLike) -> tuple[F64, F64]: ...
+    def tip(self, q: ArrayLike) -> F64: ...
+    def body_frames(self, q: ArrayLike) -> tuple[F64, F64]: ...
+    def jacobian(self, q: ArrayLike) -> F64: ...
+    def jacobian_dot_times(self, q: ArrayLike, qd: ArrayLike) -> F64: ...
+    def mass_matrix(self, q: ArrayLike) -> F64: ...
+    def bias(self, q: ArrayLike, qd: ArrayLike) -> F64: ...
+    def passive(self, q: ArrayLike, qd: ArrayLike) -> F64: ...
+    def manipulability(self, q: ArrayLike, rows: int = 3) -> float: ...
+    def manipulability_grad(self, q: ArrayLike, rows: int = 3) -> F64: ...
+
 class Arm:
     """One planar arm (world frame, SI units)."""
 

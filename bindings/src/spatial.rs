@@ -1,0 +1,376 @@
+//! `SpatialArm`: the core's spatial serial arm (`dualarm_core::spatial`) for Python. The
+//! parameters come as plain lists (`dualarm.arms` reads them from a compiled MuJoCo model);
+//! each method checks its arguments and returns new numpy arrays.
+
+use std::sync::Mutex;
+
+use dualarm_core::spatial::{
+    BodyParams, JointKind, JointParams, SpatialArm, SpatialParams, SpatialWork,
+};
+use dualarm_core::Error;
+use nalgebra::DMatrix;
+use numpy::{PyArray1, PyArray2};
+use pyo3::prelude::*;
+
+use crate::convert::{core_err, mat_to_py, vec_arg, vec_to_py, IntoPy};
+
+/// A vector and a matrix, as numpy arrays.
+type VecMat<'py> = (Bound<'py, PyArray1<f64>>, Bound<'py, PyArray2<f64>>);
+/// Two matrices, as numpy arrays.
+type MatMat<'py> = (Bound<'py, PyArray2<f64>>, Bound<'py, PyArray2<f64>>);
+
+fn fixed<const N: usize>(py: Python<'_>, what: &str, v: &[f64]) -> PyResult<[f64; N]> {
+    v.try_into().map_err(|_| {
+        core_err(
+            py,
+            Error::Dimension {
+                what: what.into(),
+                expected: N,
+                got: v.len(),
+            },
+        )
+    })
+}
+
+fn rows<const N: usize>(
+    py: Python<'_>,
+    what: &str,
+    v: &[Vec<f64>],
+    len: usize,
+) -> PyResult<Vec<[f64; N]>> {
+    if v.len() != len {
+        return Err(core_err(
+            py,
+            Error::Dimension {
+                what: what.into(),
+                expected: len,
+                got: v.len(),
+            },
+        ));
+    }
+    v.iter()
+        .enumerate()
+        .map(|(i, r)| fixed::<N>(py, &format!("{what}[{i}]"), r))
+        .collect()
+}
+
+fn column(py: Python<'_>, what: &str, v: &[f64], len: usize) -> PyResult<()> {
+    if v.len() != len {
+        return Err(core_err(
+            py,
+            Error::Dimension {
+                what: what.into(),
+                expected: len,
+                got: v.len(),
+            },
+        ));
+    }
+    Ok(())
+}
+
+/// A spatial serial arm (module `dualarm_core::spatial`): forward kinematics, the hand's
+/// geometric Jacobian, `J_dot q_dot`, the mass matrix, the bias with gravity, the passive
+/// forces and manipulability, world frame, SI units. Built by `dualarm.load_arm`.
+#[pyclass(name = "SpatialArm", module = "dualarm._core", frozen)]
+pub struct PySpatialArm {
+    arm: SpatialArm,
+    work: Mutex<SpatialWork>,
+}
+
+impl PySpatialArm {
+    fn with<T>(
+        &self,
+        py: Python<'_>,
+        f: impl FnOnce(&SpatialArm, &mut SpatialWork) -> dualarm_core::Result<T>,
+    ) -> PyResult<T> {
+        let mut ws = self
+            .work
+            .lock()
+            .map_err(|_| pyo3::exceptions::PyRuntimeError::new_err("SpatialArm work poisoned"))?;
+        f(&self.arm, &mut ws).py_err(py)
+    }
+}
+
+#[pymethods]
+impl PySpatialArm {
+    /// Build the arm from its parameters (`dualarm_core::spatial::SpatialParams`): per body
+    /// (parents first) its parent index (-1: the base), offset `pos` (m) and `quat` (w, x, y,
+    /// z) in the parent frame, `mass` (kg), centre of mass `ipos` (m), principal axes `iquat`
+    /// and moments `inertia` (kg m^2); per chain joint (base to hand) its `kind` ("hinge" or
+    /// "slide"), body index, `axis` and `anchor` in the body frame, reference `q0`,
+    /// `armature`, `damping`, `stiffness` and `springref`; the hand (body, `pos`, `quat`),
+    /// `gravity` (m/s^2) and the base pose in the world. Invalid parameters raise
+    /// `dualarm.ModelError` naming the field.
+    #[new]
+    #[allow(clippy::too_many_arguments)]
+    #[pyo3(signature = (*, source, body_names, body_parent, body_pos, body_quat, body_mass,
+        body_ipos, body_iquat, body_inertia, joint_names, joint_kind, joint_body, joint_axis,
+        joint_anchor, joint_q0, joint_armature, joint_damping, joint_stiffness,
+        joint_springref, hand_body, hand_pos, hand_quat, gravity, base_pos, base_quat))]
+    fn new(
+        py: Python<'_>,
+        source: String,
+        body_names: Vec<String>,
+        body_parent: Vec<i64>,
+        body_pos: Vec<Vec<f64>>,
+        body_quat: Vec<Vec<f64>>,
+        body_mass: Vec<f64>,
+        body_ipos: Vec<Vec<f64>>,
+        body_iquat: Vec<Vec<f64>>,
+        body_inertia: Vec<Vec<f64>>,
+        joint_names: Vec<String>,
+        joint_kind: Vec<String>,
+        joint_body: Vec<usize>,
+        joint_axis: Vec<Vec<f64>>,
+        joint_anchor: Vec<Vec<f64>>,
+        joint_q0: Vec<f64>,
+        joint_armature: Vec<f64>,
+        joint_damping: Vec<f64>,
+        joint_stiffness: Vec<f64>,
+        joint_springref: Vec<f64>,
+        hand_body: usize,
+        hand_pos: Vec<f64>,
+        hand_quat: Vec<f64>,
+        gravity: Vec<f64>,
+        base_pos: Vec<f64>,
+        base_quat: Vec<f64>,
+    ) -> PyResult<PySpatialArm> {
+        let nb = body_names.len();
+        let pos = rows::<3>(py, "body_pos", &body_pos, nb)?;
+        let quat = rows::<4>(py, "body_quat", &body_quat, nb)?;
+        let ipos = rows::<3>(py, "body_ipos", &body_ipos, nb)?;
+        let iquat = rows::<4>(py, "body_iquat", &body_iquat, nb)?;
+        let inertia = rows::<3>(py, "body_inertia", &body_inertia, nb)?;
+        column(py, "body_mass", &body_mass, nb)?;
+        if body_parent.len() != nb {
+            return Err(core_err(
+                py,
+                Error::Dimension {
+                    what: "body_parent".into(),
+                    expected: nb,
+                    got: body_parent.len(),
+                },
+            ));
+        }
+        let bodies = (0..nb)
+            .map(|i| BodyParams {
+                name: body_names[i].clone(),
+                parent: usize::try_from(body_parent[i]).ok(),
+                pos: pos[i],
+                quat: quat[i],
+                mass: body_mass[i],
+                ipos: ipos[i],
+                iquat: iquat[i],
+                inertia: inertia[i],
+            })
+            .collect();
+        let n = joint_names.len();
+        let axis = rows::<3>(py, "joint_axis", &joint_axis, n)?;
+        let anchor = rows::<3>(py, "joint_anchor", &joint_anchor, n)?;
+        for (what, v) in [
+            ("joint_q0", &joint_q0),
+            ("joint_armature", &joint_armature),
+            ("joint_damping", &joint_damping),
+            ("joint_stiffness", &joint_stiffness),
+            ("joint_springref", &joint_springref),
+        ] {
+            column(py, what, v, n)?;
+        }
+        if joint_kind.len() != n || joint_body.len() != n {
+            return Err(core_err(
+                py,
+                Error::Dimension {
+                    what: "joint_kind / joint_body".into(),
+                    expected: n,
+                    got: joint_kind.len().min(joint_body.len()),
+                },
+            ));
+        }
+        let mut joints = Vec::with_capacity(n);
+        for i in 0..n {
+            let kind = match joint_kind[i].as_str() {
+                "hinge" => JointKind::Hinge,
+                "slide" => JointKind::Slide,
+                other => {
+                    return Err(core_err(
+                        py,
+                        Error::Model {
+                            file: source.clone(),
+                            path: format!("joints[{i}] ({}).kind", joint_names[i]),
+                            value: other.into(),
+                            reason: "expected hinge or slide".into(),
+                        },
+                    ))
+                }
+            };
+            joints.push(JointParams {
+                name: joint_names[i].clone(),
+                kind,
+                body: joint_body[i],
+                axis: axis[i],
+                anchor: anchor[i],
+                q0: joint_q0[i],
+                armature: joint_armature[i],
+                damping: joint_damping[i],
+                stiffness: joint_stiffness[i],
+                springref: joint_springref[i],
+            });
+        }
+        let params = SpatialParams {
+            source,
+            bodies,
+            joints,
+            hand_body,
+            hand_pos: fixed::<3>(py, "hand_pos", &hand_pos)?,
+            hand_quat: fixed::<4>(py, "hand_quat", &hand_quat)?,
+            gravity: fixed::<3>(py, "gravity", &gravity)?,
+            base_pos: fixed::<3>(py, "base_pos", &base_pos)?,
+            base_quat: fixed::<4>(py, "base_quat", &base_quat)?,
+        };
+        let arm = SpatialArm::new(params).py_err(py)?;
+        let work = Mutex::new(arm.work());
+        Ok(PySpatialArm { arm, work })
+    }
+
+    /// Number of joints `n`.
+    #[getter]
+    fn n(&self) -> usize {
+        self.arm.n()
+    }
+
+    /// The chain's joint names, in the order of `q`.
+    #[getter]
+    fn joint_names(&self) -> Vec<String> {
+        self.arm
+            .params()
+            .joints
+            .iter()
+            .map(|j| j.name.clone())
+            .collect()
+    }
+
+    /// Hand pose at `q`: origin (3, m, world) and rotation matrix (3 x 3, hand axes in
+    /// world coordinates as columns).
+    fn hand<'py>(&self, py: Python<'py>, q: &Bound<'py, PyAny>) -> PyResult<VecMat<'py>> {
+        let q = vec_arg(py, q, "q", self.arm.n())?;
+        let (p, r) = self.with(py, |a, ws| {
+            a.kinematics(&q, ws)?;
+            Ok(a.hand(ws))
+        })?;
+        let rm = DMatrix::from_fn(3, 3, |i, j| r[(i, j)]);
+        Ok((vec_to_py(py, p.as_slice()), mat_to_py(py, &rm)))
+    }
+
+    /// Hand origin at `q` (3, m, world).
+    fn tip<'py>(
+        &self,
+        py: Python<'py>,
+        q: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        Ok(self.hand(py, q)?.0)
+    }
+
+    /// Every body's frame at `q`: origins `(n_bodies, 3)` m and rotations `(n_bodies, 3, 3)`
+    /// flattened row-major to `(n_bodies, 9)`, world frame.
+    fn body_frames<'py>(&self, py: Python<'py>, q: &Bound<'py, PyAny>) -> PyResult<MatMat<'py>> {
+        let q = vec_arg(py, q, "q", self.arm.n())?;
+        let (p, r) = self.with(py, |a, ws| {
+            a.kinematics(&q, ws)?;
+            let nb = ws.pos.len();
+            let p = DMatrix::from_fn(nb, 3, |i, j| ws.pos[i][j]);
+            let r = DMatrix::from_fn(nb, 9, |i, k| ws.rot[i][(k / 3, k % 3)]);
+            Ok((p, r))
+        })?;
+        Ok((mat_to_py(py, &p), mat_to_py(py, &r)))
+    }
+
+    /// Geometric Jacobian of the hand origin at `q` (6 x n: linear velocity over angular
+    /// velocity, world frame; MuJoCo's `jacp` over `jacr`).
+    fn jacobian<'py>(
+        &self,
+        py: Python<'py>,
+        q: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let q = vec_arg(py, q, "q", self.arm.n())?;
+        let mut out = DMatrix::zeros(6, self.arm.n());
+        self.with(py, |a, ws| a.jacobian(&q, ws, &mut out))?;
+        Ok(mat_to_py(py, &out))
+    }
+
+    /// `J_dot q_dot` of the hand at `(q, q_dot)` (6: m/s^2 over rad/s^2, world frame).
+    fn jacobian_dot_times<'py>(
+        &self,
+        py: Python<'py>,
+        q: &Bound<'py, PyAny>,
+        qd: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let q = vec_arg(py, q, "q", self.arm.n())?;
+        let qd = vec_arg(py, qd, "qd", self.arm.n())?;
+        let out = self.with(py, |a, ws| a.jdot_qdot(&q, &qd, ws))?;
+        Ok(vec_to_py(py, &out))
+    }
+
+    /// Joint-space mass matrix at `q` (n x n, with the armature).
+    fn mass_matrix<'py>(
+        &self,
+        py: Python<'py>,
+        q: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let q = vec_arg(py, q, "q", self.arm.n())?;
+        let n = self.arm.n();
+        let mut out = DMatrix::zeros(n, n);
+        self.with(py, |a, ws| a.mass_matrix(&q, ws, &mut out))?;
+        Ok(mat_to_py(py, &out))
+    }
+
+    /// Bias forces `h(q, q_dot)` (n; Coriolis, centrifugal and gravity; MuJoCo's
+    /// `qfrc_bias`).
+    fn bias<'py>(
+        &self,
+        py: Python<'py>,
+        q: &Bound<'py, PyAny>,
+        qd: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let q = vec_arg(py, q, "q", self.arm.n())?;
+        let qd = vec_arg(py, qd, "qd", self.arm.n())?;
+        let mut out = vec![0.0; self.arm.n()];
+        self.with(py, |a, ws| a.bias(&q, &qd, ws, &mut out))?;
+        Ok(vec_to_py(py, &out))
+    }
+
+    /// Passive joint forces `-k (q - q_spring) - b q_dot` (n; MuJoCo's `qfrc_passive`).
+    fn passive<'py>(
+        &self,
+        py: Python<'py>,
+        q: &Bound<'py, PyAny>,
+        qd: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let q = vec_arg(py, q, "q", self.arm.n())?;
+        let qd = vec_arg(py, qd, "qd", self.arm.n())?;
+        let mut out = vec![0.0; self.arm.n()];
+        self.arm.passive(&q, &qd, &mut out).py_err(py)?;
+        Ok(vec_to_py(py, &out))
+    }
+
+    /// Manipulability `sqrt(det(J_t J_t^T))` of the translational (`rows = 3`, default) or
+    /// whole (`rows = 6`) Jacobian at `q`.
+    #[pyo3(signature = (q, rows = 3))]
+    fn manipulability(&self, py: Python<'_>, q: &Bound<'_, PyAny>, rows: usize) -> PyResult<f64> {
+        let q = vec_arg(py, q, "q", self.arm.n())?;
+        self.with(py, |a, ws| a.manipulability(&q, rows, ws, None))
+    }
+
+    /// Gradient `dw/dq` (n) of [`manipulability`] (analytic).
+    #[pyo3(signature = (q, rows = 3))]
+    fn manipulability_grad<'py>(
+        &self,
+        py: Python<'py>,
+        q: &Bound<'py, PyAny>,
+        rows: usize,
+    ) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let q = vec_arg(py, q, "q", self.arm.n())?;
+        let mut g = vec![0.0; self.arm.n()];
+        self.with(py, |a, ws| a.manipulability(&q, rows, ws, Some(&mut g)))?;
+        Ok(vec_to_py(py, &g))
+    }
+}

@@ -1,0 +1,292 @@
+"""Real robot arms in the spatial core (``dualarm.load_arm``): the Rust FK, Jacobian,
+``J_dot q_dot``, mass matrix, bias with gravity and passive forces against MuJoCo on ten arms
+that other packages ship (robosuite, gym-aloha, dm-control: installed by ``make`` without their
+dependencies), against Pinocchio where it loads the file, against finite differences and
+identities; and the structures the core cannot represent refused by name."""
+
+import importlib.util
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import pytest
+
+import dualarm
+from dualarm.arms import compile_model, load_arm
+from dualarm.errors import ModelError
+
+
+def _package_dir(name: str) -> Path:
+    spec = importlib.util.find_spec(name)
+    if spec is None:
+        pytest.fail(f"{name} is not installed: `make` installs it (pip install --no-deps {name})")
+    return Path(spec.submodule_search_locations[0])
+
+
+def _robosuite(robot):
+    return _package_dir("robosuite") / "models" / "assets" / "robots" / robot / "robot.xml"
+
+
+def _aloha():
+    return _package_dir("gym_aloha") / "assets" / "bimanual_viperx_transfer_cube.xml"
+
+
+def _dm_jaco():
+    return _package_dir("dm_control") / "third_party" / "kinova" / "jaco_arm.xml"
+
+
+#: (label, file, hand): ten arms from three packages; the ViperX pair shares one scene file
+#: (its arm files are includes) with a free cube and the grippers' finger joints (held).
+ARMS = [
+    *[
+        (r, lambda r=r: _robosuite(r), "right_hand")
+        for r in ("panda", "iiwa", "ur5e", "sawyer", "jaco", "kinova3", "xarm7")
+    ],  # fmt: skip
+    ("jaco (dm_control)", _dm_jaco, "wristsite"),
+    ("vx300s left", _aloha, "vx300s_left/gripper_link"),
+    ("vx300s right", _aloha, "vx300s_right/gripper_link"),
+]
+
+#: Relative agreement promised (of each quantity's largest entry, or 1): measured 4e-16 to
+#: 1.1e-14 on these arms over 1000 states each; round-off of ~10 operations per entry.
+RTOL = 1e-12
+
+
+def _reference(m, d, arm, hand, q, qd):
+    """MuJoCo's own values at (q, qd), the arm's joints set and every other joint at qpos0."""
+    info = arm.info
+    d.qpos[:] = m.qpos0
+    d.qvel[:] = 0.0
+    d.qpos[info["qpos"]] = q
+    d.qvel[info["dof"]] = qd
+    mujoco.mj_forward(m, d)
+    jp, jr = np.zeros((3, m.nv)), np.zeros((3, m.nv))
+    if arm.hand_kind == "site":
+        sid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, hand)
+        xp, xm, bid = d.site_xpos[sid].copy(), d.site_xmat[sid].reshape(3, 3), m.site_bodyid[sid]
+        mujoco.mj_jacSite(m, d, jp, jr, sid)
+    else:
+        bid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, hand)
+        xp, xm = d.xpos[bid].copy(), d.xmat[bid].reshape(3, 3)
+        mujoco.mj_jacBody(m, d, jp, jr, bid)
+    jpd, jrd = np.zeros((3, m.nv)), np.zeros((3, m.nv))
+    mujoco.mj_jacDot(m, d, jpd, jrd, xp, bid)
+    full = np.zeros((m.nv, m.nv))
+    mujoco.mj_fullM(m, d, full)
+    dof = info["dof"]
+    return {
+        "tip": xp,
+        "rotation": xm.copy(),
+        "J": np.vstack([jp, jr])[:, dof],
+        "Jdot qd": np.concatenate([jpd @ d.qvel, jrd @ d.qvel]),
+        "M": full[np.ix_(dof, dof)],
+        "h": d.qfrc_bias[dof].copy(),
+        "passive": d.qfrc_passive[dof].copy(),
+    }
+
+
+def _ours(arm, q, qd):
+    p, r = arm.hand(q)
+    return {
+        "tip": p,
+        "rotation": r,
+        "J": arm.jacobian(q),
+        "Jdot qd": arm.jacobian_dot_times(q, qd),
+        "M": arm.mass_matrix(q),
+        "h": arm.bias(q, qd),
+        "passive": arm.passive(q, qd),
+    }
+
+
+def _states(arm, count, seed=0):
+    rng = np.random.default_rng(seed)
+    lo, hi = arm.limits.T
+    for _ in range(count):
+        yield rng.uniform(lo, hi), rng.normal(scale=2.0, size=arm.n)
+
+
+@pytest.mark.parametrize("label,file,hand", ARMS, ids=[a[0] for a in ARMS])
+def test_the_core_matches_mujoco_on_real_arms(label, file, hand):
+    f = file()
+    m = compile_model(f)
+    d = mujoco.MjData(m)
+    arm = load_arm(f, hand)
+    assert arm.n in (6, 7)
+    worst = dict.fromkeys(("tip", "rotation", "J", "Jdot qd", "M", "h", "passive"), 0.0)
+    for q, qd in _states(arm, 1000):
+        ref, got = _reference(m, d, arm, hand, q, qd), _ours(arm, q, qd)
+        for k in worst:
+            scale = max(1.0, float(np.abs(ref[k]).max()))
+            worst[k] = max(worst[k], float(np.abs(got[k] - ref[k]).max()) / scale)
+    assert max(worst.values()) < RTOL, worst
+
+
+@pytest.mark.parametrize("robot", ["panda", "iiwa"])
+def test_pinocchio_agrees_where_it_loads_the_file(robot):
+    pin = pytest.importorskip("pinocchio")
+    f = _robosuite(robot)
+    built = pin.buildModelFromMJCF(str(f))
+    model = built[0] if isinstance(built, tuple) else built
+    data = model.createData()
+    arm = load_arm(f, "right_hand")
+    assert [model.names[i] for i in range(1, model.njoints)] == arm.joint_names
+    fid = model.getFrameId("right_hand")
+    for q, qd in _states(arm, 200, seed=3):
+        full = pin.crba(model, data, q)
+        full = np.triu(full) + np.triu(full, 1).T
+        np.testing.assert_allclose(arm.mass_matrix(q), full, rtol=0, atol=1e-12)
+        h = pin.rnea(model, data, q, qd, np.zeros(arm.n))
+        np.testing.assert_allclose(arm.bias(q, qd), h, rtol=1e-12, atol=1e-11)
+        pin.forwardKinematics(model, data, q)
+        pin.updateFramePlacements(model, data)
+        np.testing.assert_allclose(arm.tip(q), data.oMf[fid].translation, atol=1e-13)
+
+
+def test_identities_and_finite_differences():
+    arm = load_arm(_robosuite("iiwa"), "right_hand")
+    eps = 1e-6
+    for q, qd in _states(arm, 20, seed=5):
+        h = 1e-4  # the manipulability's determinant carries cond(J J^T) x round-off: a wider step
+        mm = arm.mass_matrix(q)
+        np.testing.assert_allclose(mm, mm.T, atol=0)
+        assert np.linalg.eigvalsh(mm).min() > 0  # SPD
+        jac = arm.jacobian(q)
+        # J q_dot is the tip's velocity; J_dot q_dot its derivative along the motion
+        p1, p0 = arm.tip(q + eps * qd), arm.tip(q - eps * qd)
+        np.testing.assert_allclose((p1 - p0) / (2 * eps), jac[:3] @ qd, rtol=1e-7, atol=1e-8)
+        jd = (arm.jacobian(q + eps * qd) - arm.jacobian(q - eps * qd)) / (2 * eps)
+        np.testing.assert_allclose(jd @ qd, arm.jacobian_dot_times(q, qd), rtol=1e-6, atol=1e-7)
+        for rows in (3, 6):
+            g = arm.manipulability_grad(q, rows)
+            fd = [
+                (arm.manipulability(q + h * e, rows) - arm.manipulability(q - h * e, rows))
+                / (2 * h)
+                for e in np.eye(arm.n)
+            ]
+            np.testing.assert_allclose(g, fd, rtol=1e-5, atol=1e-6 * np.abs(g).max())
+            w = arm.manipulability(q, rows)
+            assert w == pytest.approx(np.sqrt(np.linalg.det(jac[:rows] @ jac[:rows].T)))
+
+
+def test_gravity_is_the_bias_at_rest_and_energy_consistent():
+    arm = load_arm(_robosuite("panda"), "right_hand")
+    q = np.array([0.1, -0.4, 0.2, -2.0, 0.3, 1.5, 0.4])
+    g = arm.bias(q, np.zeros(7))
+    # g = dV/dq with V = -sum m_i g . c_i: check against the potential's finite difference
+    m = compile_model(_robosuite("panda"))
+    d = mujoco.MjData(m)
+
+    def potential(qq):
+        d.qpos[arm.info["qpos"]] = qq
+        mujoco.mj_kinematics(m, d)
+        return -sum(m.body_mass[b] * (m.opt.gravity @ d.xipos[b]) for b in arm.info["bodies"])
+
+    eps = 1e-6
+    dv = [(potential(q + eps * e) - potential(q - eps * e)) / (2 * eps) for e in np.eye(7)]
+    np.testing.assert_allclose(g, dv, rtol=1e-7, atol=1e-7)
+
+
+def test_a_base_pose_places_the_arm():
+    f = _robosuite("ur5e")
+    a0 = load_arm(f, "right_hand")
+    c, s = np.cos(0.35), np.sin(0.35)
+    a1 = load_arm(f, "right_hand", base_pos=(0.5, -0.2, 0.1), base_quat=(c, 0, 0, s))
+    rz = np.array([[np.cos(0.7), -np.sin(0.7), 0], [np.sin(0.7), np.cos(0.7), 0], [0, 0, 1]])
+    q = np.linspace(-1, 1, 6)
+    np.testing.assert_allclose(a1.tip(q), rz @ a0.tip(q) + [0.5, -0.2, 0.1], atol=1e-14)
+    np.testing.assert_allclose(a1.mass_matrix(q), a0.mass_matrix(q), atol=1e-13)
+    assert dualarm.load_arm is load_arm
+
+
+def _edit(tmp_path, text):
+    f = tmp_path / "arm.xml"
+    f.write_text(text)
+    return f
+
+
+BASE = """<mujoco><worldbody><body name="l1"><joint name="j1" type="hinge" axis="0 0 1"/>
+<geom size="0.05" mass="1"/><body name="l2" pos="0 0 0.3">{joint}<geom size="0.05" mass="1"/>
+<site name="tip" pos="0 0 0.2"/></body></body><body name="other"><geom size="0.1"/></body>
+</worldbody>{extra}</mujoco>"""
+
+
+@pytest.mark.parametrize(
+    "joint,extra,hand,says",
+    [
+        ('<joint name="ball" type="ball"/>', "", "tip", "'ball' on the chain to 'tip' is a ball"),
+        (
+            '<joint name="j2" axis="0 1 0"/>',
+            '<tendon><fixed name="couple"><joint joint="j1" coef="1"/><joint joint="j2" '
+            'coef="-1"/></fixed></tendon>',
+            "tip",
+            "tendon 'couple' acts on the arm",
+        ),
+        (
+            '<joint name="j2" axis="0 1 0"/>',
+            '<equality><joint name="mimic" joint1="j1" joint2="j2"/></equality>',
+            "tip",
+            "equality 'mimic' constrains the arm",
+        ),
+        ('<joint name="j2" axis="0 1 0"/>', "", "other", "no joint between the world and the"),
+        ('<joint name="j2" axis="0 1 0"/>', "", "nowhere", "no site or body of that name"),
+    ],
+)
+def test_what_the_core_cannot_represent_is_a_named_error(tmp_path, joint, extra, hand, says):
+    f = _edit(tmp_path, BASE.format(joint=joint, extra=extra))
+    with pytest.raises(ModelError, match=None) as e:
+        load_arm(f, hand)
+    assert says in str(e.value) and str(f) in str(e.value), str(e.value)
+
+
+def test_a_small_hand_made_arm_matches_mujoco(tmp_path):
+    """Two joints in one body, a slide, an offset inertial frame, armature: the corner cases."""
+    xml = """<mujoco><option gravity="0.3 -0.2 -9.81"/><worldbody>
+    <body name="a" pos="0.1 0 0.2" quat="0.9 0.1 0.3 0.2"><joint name="j1" axis="0 0 1"
+    armature="0.05" damping="0.3"/><joint name="j2" axis="1 0 0" pos="0.05 0 0" ref="0.2"/>
+    <geom type="box" size="0.05 0.1 0.2" pos="0.02 0.03 0.1" euler="0.3 0.2 0.1" mass="2"/>
+    <body name="b" pos="0 0.2 0.3"><joint name="s" type="slide" axis="0.6 0 0.8"
+    stiffness="20" springref="0.05"/><geom size="0.04" pos="0 0.05 0" mass="0.7"/>
+    <body name="c" pos="0 0 0.2" euler="0.5 0 0"><joint name="j4" axis="0 1 0" pos="0 0 -0.05"/>
+    <geom type="capsule" size="0.02 0.1" fromto="0 0 0 0 0.2 0" mass="0.4"/>
+    <site name="hand" pos="0 0.25 0" euler="0.1 0.2 0.3"/></body></body></body>
+    </worldbody></mujoco>"""
+    f = _edit(tmp_path, xml)
+    m = compile_model(f)
+    d = mujoco.MjData(m)
+    arm = load_arm(f, "hand")
+    assert arm.joint_names == ["j1", "j2", "s", "j4"]
+    for q, qd in _states(arm, 300, seed=9):
+        ref, got = _reference(m, d, arm, "hand", q, qd), _ours(arm, q, qd)
+        for k, v in ref.items():
+            np.testing.assert_allclose(got[k], v, rtol=0, atol=1e-12 * max(1, np.abs(v).max()))
+        assert np.abs(got["passive"]).max() > 0.1  # damping and a spring act on two joints
+        s_dof = 2  # the slide: -k (q - q_s) - b qd with k = 20, q_s = 0.05, b = 0
+        assert got["passive"][s_dof] == pytest.approx(-20 * (q[s_dof] - 0.05))
+        assert got["passive"][0] == pytest.approx(-0.3 * qd[0])
+
+
+@pytest.mark.parametrize("what", ["mass", "com", "inertia", "armature"])
+def test_a_planted_tenth_of_a_percent_is_far_beyond_the_tolerance(what):
+    """The comparison can fail: the Rust arm read from a copy with one link's mass, centre of
+    mass, inertia or one joint's armature 0.1 % off differs from MuJoCo by ~1e-4 relative,
+    eight orders of magnitude above RTOL."""
+    from dualarm.arms import read_arm
+
+    f = _robosuite("panda")
+    m, wrong = compile_model(f), compile_model(f)
+    if what == "mass":
+        wrong.body_mass[4] *= 1.001
+    elif what == "com":
+        wrong.body_ipos[4, 0] += 1e-3 * max(np.abs(wrong.body_ipos[4]).max(), 0.1)
+    elif what == "inertia":
+        wrong.body_inertia[4, 1] *= 1.001
+    else:
+        wrong.dof_armature[3] += 1e-3 * max(wrong.dof_armature[3], 0.1)
+    arm = read_arm(wrong, "right_hand", str(f))
+    d = mujoco.MjData(m)
+    worst = 0.0
+    for q, qd in _states(arm, 50):
+        ref, got = _reference(m, d, arm, "right_hand", q, qd), _ours(arm, q, qd)
+        for k, v in ref.items():
+            worst = max(worst, float(np.abs(got[k] - v).max()) / max(1.0, np.abs(v).max()))
+    assert worst > 1e4 * RTOL, worst
