@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 import dualarm
+from dualarm import arm_check
 from dualarm.arms import compile_model, load_arm
 from dualarm.errors import ModelError
 
@@ -49,60 +50,16 @@ ARMS = [
 
 #: Relative agreement promised (of each quantity's largest entry, or 1): measured 4e-16 to
 #: 1.1e-14 on these arms over 1000 states each; round-off of ~10 operations per entry.
-RTOL = 1e-12
+RTOL = arm_check.BUDGET
 
 
 def _reference(m, d, arm, hand, q, qd):
-    """MuJoCo's own values at (q, qd), the arm's joints set and every other joint at qpos0."""
-    info = arm.info
-    d.qpos[:] = m.qpos0
-    d.qvel[:] = 0.0
-    d.qpos[info["qpos"]] = q
-    d.qvel[info["dof"]] = qd
-    mujoco.mj_forward(m, d)
-    jp, jr = np.zeros((3, m.nv)), np.zeros((3, m.nv))
-    if arm.hand_kind == "site":
-        sid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, hand)
-        xp, xm, bid = d.site_xpos[sid].copy(), d.site_xmat[sid].reshape(3, 3), m.site_bodyid[sid]
-        mujoco.mj_jacSite(m, d, jp, jr, sid)
-    else:
-        bid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, hand)
-        xp, xm = d.xpos[bid].copy(), d.xmat[bid].reshape(3, 3)
-        mujoco.mj_jacBody(m, d, jp, jr, bid)
-    jpd, jrd = np.zeros((3, m.nv)), np.zeros((3, m.nv))
-    mujoco.mj_jacDot(m, d, jpd, jrd, xp, bid)
-    full = np.zeros((m.nv, m.nv))
-    mujoco.mj_fullM(m, d, full)
-    dof = info["dof"]
-    return {
-        "tip": xp,
-        "rotation": xm.copy(),
-        "J": np.vstack([jp, jr])[:, dof],
-        "Jdot qd": np.concatenate([jpd @ d.qvel, jrd @ d.qvel]),
-        "M": full[np.ix_(dof, dof)],
-        "h": d.qfrc_bias[dof].copy(),
-        "passive": d.qfrc_passive[dof].copy(),
-    }
+    assert hand == arm.hand_name
+    return arm_check.reference(m, d, arm, q, qd)
 
 
-def _ours(arm, q, qd):
-    p, r = arm.hand(q)
-    return {
-        "tip": p,
-        "rotation": r,
-        "J": arm.jacobian(q),
-        "Jdot qd": arm.jacobian_dot_times(q, qd),
-        "M": arm.mass_matrix(q),
-        "h": arm.bias(q, qd),
-        "passive": arm.passive(q, qd),
-    }
-
-
-def _states(arm, count, seed=0):
-    rng = np.random.default_rng(seed)
-    lo, hi = arm.limits.T
-    for _ in range(count):
-        yield rng.uniform(lo, hi), rng.normal(scale=2.0, size=arm.n)
+_ours = arm_check.ours
+_states = arm_check.states
 
 
 @pytest.mark.parametrize("label,file,hand", ARMS, ids=[a[0] for a in ARMS])
@@ -290,3 +247,41 @@ def test_a_planted_tenth_of_a_percent_is_far_beyond_the_tolerance(what):
         for k, v in ref.items():
             worst = max(worst, float(np.abs(got[k] - v).max()) / max(1.0, np.abs(v).max()))
     assert worst > 1e4 * RTOL, worst
+
+
+@pytest.mark.parametrize("label,file,hand", ARMS, ids=[a[0] for a in ARMS])
+def test_check_arm_passes_every_real_arm(label, file, hand, tmp_path, capsys):
+    from dualarm.cli import main
+
+    out = tmp_path / "ac"
+    assert main(["check-arm", str(file()), "--hand", hand, "--states", "200", "--out", str(out),
+                 "--junit", str(tmp_path / "j.xml")]) == 0  # fmt: skip
+    doc = __import__("json").loads((out / "arm_check.json").read_text())
+    assert doc["summary"]["verdict"] == "pass" and doc["summary"]["gate"]["fail"] == 0
+    assert len(doc["checks"]) == 7 and "PASS" in capsys.readouterr().out
+
+
+def test_check_arm_fails_a_wrong_reading_and_refuses_what_it_cannot_represent(
+    tmp_path, capsys, monkeypatch
+):
+    from dualarm import arms
+    from dualarm.cli import main
+
+    real = arms.read_arm
+
+    def heavier(m, *a, **k):  # the reading 0.1 % off in link3's mass (link1's is invisible:
+        # its centre of mass sits on joint 1's vertical axis)
+        m.body_mass[5] *= 1.001
+        arm = real(m, *a, **k)
+        m.body_mass[5] /= 1.001
+        return arm
+
+    monkeypatch.setattr(arms, "read_arm", heavier)
+    argv = ["check-arm", str(_robosuite("panda")), "--hand", "right_hand", "--states", "20"]
+    assert main(argv) == 1
+    assert "FAIL  L1 arm M" in capsys.readouterr().out
+    monkeypatch.setattr(arms, "read_arm", real)
+    f = _edit(tmp_path, BASE.format(joint='<joint name="ball" type="ball"/>', extra=""))
+    assert main(["check-arm", str(f), "--hand", "tip"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "'ball'" in err and str(f) in err

@@ -1,5 +1,5 @@
 """Command line: ``dualarm validate | simulate | sweep | sensitivity | report | view | mjcf |
-schema | bench``.
+schema | bench | check-arm``.
 
 Exit codes: 0 when every gating check passes; 1 when one fails (a plant that diverges or goes
 unstable in any level is such a failure, reported); 2 for bad input or an environment error
@@ -45,6 +45,13 @@ def cmd_validate(args: argparse.Namespace) -> int:
     from dualarm import suite
 
     return suite.run_cli(args)
+
+
+def cmd_check_arm(args: argparse.Namespace) -> int:
+    """L1 for one real arm: the Rust spatial arm against MuJoCo on random states."""
+    from dualarm import arm_check
+
+    return arm_check.cli(args)
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
@@ -418,6 +425,19 @@ def build_parser() -> argparse.ArgumentParser:
     vw.add_argument("--speed", type=float, default=1.0, help="playback speed (1 = real time)")
     vw.add_argument("--no-hold", action="store_true", help="close the window when the run ends")
     vw.set_defaults(func=cmd_view)
+
+    a = sub.add_parser(
+        "check-arm",
+        help="L1 for a real arm (MJCF or URDF): the Rust spatial arm against MuJoCo",
+    )
+    a.add_argument("file", help="MJCF or URDF file MuJoCo compiles")
+    a.add_argument("--hand", required=True, help="the hand: a site or body name")
+    a.add_argument("--states", type=int, default=1000, help="random states compared")
+    a.add_argument("--seed", type=int, default=0, help="seed of the states")
+    a.add_argument("--base", help="base pose in the world: x,y,z,qw,qx,qy,qz")
+    a.add_argument("--out", help="write arm_check.json into this folder")
+    a.add_argument("--junit", help="also write JUnit XML here (one case per quantity)")
+    a.set_defaults(func=cmd_check_arm)
 
     r = sub.add_parser("report", help="re-render a report's HTML from its JSON and traces")
     r.add_argument("dir", help="report directory (reports/<suite>)")

@@ -29,6 +29,7 @@ KINDS = {
     "report": ("report.json", "dualarm.report/"),
     "sweep": ("sweep.json", "dualarm.sweep/"),
     "sensitivity": ("sensitivity.json", "dualarm.sensitivity/"),
+    "arm-check": ("arm_check.json", "dualarm.arm-check/"),
 }
 
 

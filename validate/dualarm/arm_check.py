@@ -1,0 +1,209 @@
+"""``dualarm check-arm FILE --hand NAME``: L1 for one real arm. The Rust spatial arm
+(:func:`dualarm.arms.load_arm`, parameters read from the compiled model) against MuJoCo's own
+functions on random states within the joint ranges:
+
+- hand pose (``site_xpos``/``xpos``, ``site_xmat``/``xmat`` after ``mj_forward``),
+- the hand Jacobian (``mj_jacSite`` or ``mj_jacBody``), ``J_dot q_dot`` (``mj_jacDot`` times
+  ``qvel``),
+- the mass matrix (``mj_fullM``, the arm's rows and columns), the bias with gravity
+  (``qfrc_bias``) and the passive forces (``qfrc_passive``),
+
+each as the largest difference over the states relative to the quantity's largest entry (or 1),
+against a budget of :data:`BUDGET`. The other joints of the model sit at ``qpos0`` and rest.
+Joint friction loss is not part of the smooth dynamics: the joints that have it are listed, and
+nothing of it is compared.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from dualarm.checks import Check
+
+#: Relative budget of every quantity: the measured floor is 4e-16 to 1.1e-14 (ten arms from
+#: robosuite, dm-control and gym-aloha, 1000 states each; round-off of the two evaluation
+#: orders), and a 0.1 % error in one link's mass, centre of mass or inertia, or one joint's
+#: armature, shows as 1e-7 to 1e-3 (tests/test_arms.py).
+BUDGET = 1e-12
+#: The quantities compared, in report order, with their units.
+QUANTITIES = {
+    "tip": "m",
+    "rotation": "1",
+    "J": "m or 1 per joint unit",
+    "Jdot qd": "m/s^2, rad/s^2",
+    "M": "kg m^2",
+    "h": "N m",
+    "passive": "N m",
+}
+
+
+def reference(m, d, arm, q, qd) -> dict:
+    """MuJoCo's values of every quantity at ``(q, qd)`` (arm joints set, every other joint at
+    ``qpos0`` and rest)."""
+    import mujoco
+
+    info = arm.info
+    d.qpos[:] = m.qpos0
+    d.qvel[:] = 0.0
+    d.qpos[info["qpos"]] = q
+    d.qvel[info["dof"]] = qd
+    mujoco.mj_forward(m, d)
+    jp, jr = np.zeros((3, m.nv)), np.zeros((3, m.nv))
+    obj = mujoco.mjtObj
+    if arm.hand_kind == "site":
+        sid = mujoco.mj_name2id(m, obj.mjOBJ_SITE, arm.hand_name)
+        xp, xm, bid = d.site_xpos[sid].copy(), d.site_xmat[sid].reshape(3, 3), m.site_bodyid[sid]
+        mujoco.mj_jacSite(m, d, jp, jr, sid)
+    else:
+        bid = mujoco.mj_name2id(m, obj.mjOBJ_BODY, arm.hand_name)
+        xp, xm = d.xpos[bid].copy(), d.xmat[bid].reshape(3, 3)
+        mujoco.mj_jacBody(m, d, jp, jr, bid)
+    jpd, jrd = np.zeros((3, m.nv)), np.zeros((3, m.nv))
+    mujoco.mj_jacDot(m, d, jpd, jrd, xp, bid)
+    full = np.zeros((m.nv, m.nv))
+    mujoco.mj_fullM(m, d, full)
+    dof = info["dof"]
+    return {
+        "tip": xp,
+        "rotation": xm.copy(),
+        "J": np.vstack([jp, jr])[:, dof],
+        "Jdot qd": np.concatenate([jpd @ d.qvel, jrd @ d.qvel]),
+        "M": full[np.ix_(dof, dof)],
+        "h": d.qfrc_bias[dof].copy(),
+        "passive": d.qfrc_passive[dof].copy(),
+    }
+
+
+def ours(arm, q, qd) -> dict:
+    """The Rust spatial arm's values of every quantity at ``(q, qd)``."""
+    p, r = arm.hand(q)
+    return {
+        "tip": p,
+        "rotation": r,
+        "J": arm.jacobian(q),
+        "Jdot qd": arm.jacobian_dot_times(q, qd),
+        "M": arm.mass_matrix(q),
+        "h": arm.bias(q, qd),
+        "passive": arm.passive(q, qd),
+    }
+
+
+def states(arm, count: int, seed: int = 0):
+    """``count`` random states: ``q`` uniform within the joint ranges, ``q_dot`` normal (2
+    per s)."""
+    rng = np.random.default_rng(seed)
+    lo, hi = arm.limits.T
+    for _ in range(count):
+        yield rng.uniform(lo, hi), rng.normal(scale=2.0, size=arm.n)
+
+
+def worst_differences(m, arm, count: int, seed: int = 0) -> dict[str, float]:
+    """Per quantity, the largest ``|Rust - MuJoCo|`` over ``count`` states relative to the
+    quantity's largest entry (or 1)."""
+    import mujoco
+
+    d = mujoco.MjData(m)
+    worst = dict.fromkeys(QUANTITIES, 0.0)
+    for q, qd in states(arm, count, seed):
+        ref, got = reference(m, d, arm, q, qd), ours(arm, q, qd)
+        for k in worst:
+            scale = max(1.0, float(np.abs(ref[k]).max()))
+            worst[k] = max(worst[k], float(np.abs(got[k] - ref[k]).max()) / scale)
+    return worst
+
+
+def run(path, hand: str, count: int = 1000, seed: int = 0, base_pos=None, base_quat=None):
+    """The checks of one arm file (a list of :class:`~dualarm.checks.Check`) and the arm."""
+    from dualarm.arms import compile_model, read_arm
+
+    m = compile_model(path)
+    arm = read_arm(m, hand, str(path), base_pos, base_quat)
+    worst = worst_differences(m, arm, count, seed)
+    label = f"{arm.source}:{hand}"
+    jnt = arm.info["joints"]
+    sprung = any(m.jnt_stiffness[j] > 0 for j in jnt) or any(
+        m.dof_damping[d] > 0 for d in arm.info["dof"]
+    )
+    checks = []
+    for k, v in worst.items():
+        detail = f"max |Rust - MuJoCo| / max(1, max |MuJoCo|) over {count} states ({QUANTITIES[k]})"
+        if k == "passive" and not sprung:  # 0 against 0: it could not fail
+            why = "no spring or damper on the arm's joints: both sides are zero"
+            checks.append(Check.not_applicable(f"L1 arm {k}", "L1", BUDGET, "1", label, why))
+        else:
+            checks.append(Check(f"L1 arm {k}", "L1", v, BUDGET, "1", label, detail))
+    return checks, arm
+
+
+def document(checks, arm, count: int, seed: int, wall_s: float) -> dict:
+    """The ``arm_check.json`` document (schema ``dualarm.arm-check/1``)."""
+    from dualarm.checks import summary
+
+    fl = [
+        {"joint": n, "frictionloss": float(f)}
+        for n, f in zip(arm.joint_names, arm.frictionloss, strict=True)
+        if f > 0
+    ]
+    return {
+        "schema": "dualarm.arm-check/1",
+        "suite": "check-arm",
+        "file": arm.source,
+        "hand": arm.hand_name,
+        "joints": arm.joint_names,
+        "locked_joints": arm.info["locked_joints"],
+        "frictionloss_not_compared": fl,
+        "states": count,
+        "seed": seed,
+        "wall_s": wall_s,
+        "summary": summary(checks),
+        "checks": [c.to_json() for c in checks],
+    }
+
+
+def cli(args) -> int:
+    """``dualarm check-arm``: run, print, write ``--out`` and ``--junit``; the exit code."""
+    from pathlib import Path
+
+    from dualarm import ci
+    from dualarm.checks import summary, summary_line
+    from dualarm.errors import ValidationError
+    from dualarm.staging import check_replaceable, staged_dir
+
+    if not (1 <= args.states <= 100_000):
+        raise ValidationError(f"--states = {args.states}: need 1..100000")
+    base_pos = base_quat = None
+    if args.base:
+        vals = [float(x) for x in args.base.split(",")]
+        if len(vals) != 7:
+            raise ValidationError(f"--base {args.base}: expected x,y,z,qw,qx,qy,qz")
+        base_pos, base_quat = vals[:3], vals[3:]
+    out = Path(args.out) if args.out else None
+    if out is not None:
+        check_replaceable(out, "arm-check")
+    if args.junit:
+        ci.check_junit_target(Path(args.junit))
+    t0 = time.perf_counter()
+    checks, arm = run(args.file, args.hand, args.states, args.seed, base_pos, base_quat)
+    doc = document(checks, arm, args.states, args.seed, time.perf_counter() - t0)
+    for c in checks:
+        if c.severity == "na":
+            print(f"N/A   {c.name:<20} {c.na}")
+        else:
+            print(f"{c.severity.upper():<5} {c.name:<20} {c.value:.2e} <= {c.budget:.0e}")
+    if doc["frictionloss_not_compared"]:
+        names = ", ".join(x["joint"] for x in doc["frictionloss_not_compared"])
+        print(f"note: friction loss (not part of the smooth dynamics, not compared): {names}")
+    if doc["locked_joints"]:
+        print(f"note: joints off the chain, held at qpos0: {', '.join(doc['locked_joints'])}")
+    if out is not None:
+        import json
+
+        with staged_dir(out, "arm-check") as tmp:
+            (tmp / "arm_check.json").write_text(json.dumps(doc, indent=1) + "\n")
+        print(f"report: {out / 'arm_check.json'}")
+    if args.junit:
+        ci.write_junit(doc, Path(args.junit))
+    print(f"{arm.source} ({arm.n} joints, hand {arm.hand_name}): {summary_line(summary(checks))}")
+    return 1 if summary(checks)["verdict"] == "fail" else 0
