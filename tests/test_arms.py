@@ -28,6 +28,11 @@ def _robosuite(robot):
     return _package_dir("robosuite") / "models" / "assets" / "robots" / robot / "robot.xml"
 
 
+def _urdf(robot):
+    bullet = _package_dir("robosuite") / "models" / "assets" / "bullet_data"
+    return bullet / f"{robot}_description" / "urdf" / f"{robot}_arm.urdf"
+
+
 def _aloha():
     return _package_dir("gym_aloha") / "assets" / "bimanual_viperx_transfer_cube.xml"
 
@@ -46,6 +51,8 @@ ARMS = [
     ("jaco (dm_control)", _dm_jaco, "wristsite"),
     ("vx300s left", _aloha, "vx300s_left/gripper_link"),
     ("vx300s right", _aloha, "vx300s_right/gripper_link"),
+    ("panda urdf", lambda: _urdf("panda"), "panda_link8"),
+    ("sawyer urdf", lambda: _urdf("sawyer"), "right_l6"),
 ]
 
 #: Relative agreement promised (of each quantity's largest entry, or 1): measured 4e-16 to
@@ -78,16 +85,28 @@ def test_the_core_matches_mujoco_on_real_arms(label, file, hand):
     assert max(worst.values()) < RTOL, worst
 
 
-@pytest.mark.parametrize("robot", ["panda", "iiwa"])
-def test_pinocchio_agrees_where_it_loads_the_file(robot):
+@pytest.mark.parametrize(
+    "label,file,hand",
+    [
+        ("panda", lambda: _robosuite("panda"), "right_hand"),
+        ("iiwa", lambda: _robosuite("iiwa"), "right_hand"),
+        ("panda urdf", lambda: _urdf("panda"), "panda_link8"),
+        ("sawyer urdf", lambda: _urdf("sawyer"), "right_l6"),
+    ],
+    ids=lambda x: x if isinstance(x, str) else "",
+)
+def test_pinocchio_agrees_where_it_loads_the_file(label, file, hand):
+    """Pinocchio parses the file itself (its own MJCF and URDF readers): a third, independent
+    reading of the same arm."""
     pin = pytest.importorskip("pinocchio")
-    f = _robosuite(robot)
-    built = pin.buildModelFromMJCF(str(f))
+    f = file()
+    build = pin.buildModelFromUrdf if f.suffix == ".urdf" else pin.buildModelFromMJCF
+    built = build(str(f))
     model = built[0] if isinstance(built, tuple) else built
     data = model.createData()
-    arm = load_arm(f, "right_hand")
+    arm = load_arm(f, hand)
     assert [model.names[i] for i in range(1, model.njoints)] == arm.joint_names
-    fid = model.getFrameId("right_hand")
+    fid = model.getFrameId(hand)
     for q, qd in _states(arm, 200, seed=3):
         full = pin.crba(model, data, q)
         full = np.triu(full) + np.triu(full, 1).T
@@ -285,3 +304,15 @@ def test_check_arm_fails_a_wrong_reading_and_refuses_what_it_cannot_represent(
     assert main(["check-arm", str(f), "--hand", "tip"]) == 2
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and "'ball'" in err and str(f) in err
+
+
+def test_a_urdf_link_whose_mass_would_come_from_its_meshes_is_refused(tmp_path):
+    f = tmp_path / "arm.urdf"
+    f.write_text(
+        '<robot name="r"><link name="base"/><link name="l1"><visual><geometry><box size="1 1 1"/>'
+        '</geometry></visual></link><joint name="j1" type="revolute"><parent link="base"/>'
+        '<child link="l1"/><axis xyz="0 0 1"/><limit lower="-1" upper="1" effort="1" '
+        'velocity="1"/></joint></robot>'
+    )
+    with pytest.raises(ModelError, match="link 'l1' has geometry but no <inertial>"):
+        load_arm(f, "l1")

@@ -83,9 +83,39 @@ def _name(m, kind, i) -> str:
     return mujoco.mj_id2name(m, kind, i) or f"#{i}"
 
 
+def urdf_for_dynamics(text: str, source) -> str:
+    """A URDF as MuJoCo should compile it for the arm's dynamics: every fixed link kept as its
+    own body (``fusestatic="false"``, so a hand link keeps its name) and the visual and
+    collision geometry left out (meshes named as ``package://`` paths cannot be found outside
+    ROS, and geometry does not enter the dynamics: every link must then carry its own
+    ``<inertial>``, else a ModelError names it)."""
+    import xml.etree.ElementTree as ET
+
+    try:
+        root = ET.fromstring(text)
+    except ET.ParseError as e:
+        raise ModelError(f"{source}: not XML: {e}") from None
+    if root.tag != "robot":
+        raise ModelError(f"{source}: not a URDF (root element <{root.tag}>, expected <robot>)")
+    for link in root.findall("link"):
+        geometry = link.findall("visual") + link.findall("collision")
+        if geometry and link.find("inertial") is None:
+            raise ModelError(
+                f"{source}: link {link.get('name')!r} has geometry but no <inertial>: its mass "
+                "would come from its meshes, which the arm model does not read"
+            )
+        for g in geometry:
+            link.remove(g)
+    for old in root.findall("mujoco"):
+        root.remove(old)
+    ext = ET.SubElement(root, "mujoco")
+    ET.SubElement(ext, "compiler", fusestatic="false", discardvisual="false")
+    return ET.tostring(root, encoding="unicode")
+
+
 def compile_model(path):
     """The compiled ``mujoco.MjModel`` of an MJCF or URDF file (a ModelError naming it
-    when MuJoCo refuses it)."""
+    when MuJoCo refuses it); a ``.urdf`` through :func:`urdf_for_dynamics`."""
     import mujoco
 
     from dualarm.inputs import read_text
@@ -93,8 +123,10 @@ def compile_model(path):
     p = Path(path)
     if not p.is_file():
         raise ModelError(f"{p}: no such file")
-    read_text(p, "MJCF or URDF file")  # the size cap and UTF-8, named, before MuJoCo reads it
+    text = read_text(p, "MJCF or URDF file")  # the size cap and UTF-8, named, first
     try:
+        if p.suffix.lower() == ".urdf":
+            return mujoco.MjModel.from_xml_string(urdf_for_dynamics(text, p))
         return mujoco.MjModel.from_xml_path(str(p))
     except ValueError as e:
         why = "; ".join(line.strip() for line in str(e).strip().splitlines() if line.strip())
