@@ -65,4 +65,64 @@ fn control_and_plant_steps_allocate_nothing() {
         let n = allocations("../models", name, rigid);
         assert_eq!(n, 0, "{name}: {n} allocations in 200 periods");
     }
+    let n = spatial_allocations();
+    assert_eq!(n, 0, "spatial arm: {n} allocations in 200 evaluations");
+}
+
+/// Allocations of 200 evaluations of a 4-joint spatial arm's FK, J, J_dot q_dot, M, h and
+/// passive forces in a reused workspace.
+fn spatial_allocations() -> usize {
+    use dualarm_core::spatial::{BodyParams, JointKind, JointParams, SpatialArm, SpatialParams};
+    use nalgebra::DMatrix;
+    let body = |i: usize| BodyParams {
+        name: format!("b{i}"),
+        parent: i.checked_sub(1),
+        pos: [0.0, 0.1, 0.3],
+        quat: [0.9, 0.1, 0.3, 0.2_f64].map(|x| x / (0.81f64 + 0.01 + 0.09 + 0.04).sqrt()),
+        mass: 1.0 + i as f64,
+        ipos: [0.02, 0.0, 0.1],
+        iquat: [1.0, 0.0, 0.0, 0.0],
+        inertia: [0.01, 0.02, 0.03],
+    };
+    let joint = |i: usize| JointParams {
+        name: format!("j{i}"),
+        kind: if i == 2 {
+            JointKind::Slide
+        } else {
+            JointKind::Hinge
+        },
+        body: i,
+        axis: [0.0, 0.6, 0.8],
+        anchor: [0.0, 0.0, 0.05],
+        q0: 0.0,
+        armature: 0.01,
+        damping: 0.1,
+        stiffness: 1.0,
+        springref: 0.0,
+    };
+    let arm = SpatialArm::new(SpatialParams {
+        source: "test".into(),
+        bodies: (0..4).map(body).collect(),
+        joints: (0..4).map(joint).collect(),
+        hand_body: 3,
+        hand_pos: [0.0, 0.0, 0.1],
+        hand_quat: [1.0, 0.0, 0.0, 0.0],
+        gravity: [0.0, 0.0, -9.81],
+        base_pos: [0.0; 3],
+        base_quat: [1.0, 0.0, 0.0, 0.0],
+    })
+    .unwrap();
+    let mut ws = arm.work();
+    let (mut j, mut m) = (DMatrix::zeros(6, 4), DMatrix::zeros(4, 4));
+    let (mut h, mut p) = (vec![0.0; 4], vec![0.0; 4]);
+    let (q, qd) = ([0.1, -0.4, 0.05, 1.2], [0.3, 0.2, -0.1, 0.5]);
+    let before = ALLOCS.load(Ordering::SeqCst);
+    for _ in 0..200 {
+        arm.jacobian(&q, &mut ws, &mut j).unwrap();
+        arm.jdot_qdot(&q, &qd, &mut ws).unwrap();
+        arm.mass_matrix(&q, &mut ws, &mut m).unwrap();
+        arm.bias(&q, &qd, &mut ws, &mut h).unwrap();
+        arm.passive(&q, &qd, &mut p).unwrap();
+    }
+    ALLOCS.load(Ordering::SeqCst) - before
 }
