@@ -69,6 +69,72 @@ fn benches(c: &mut Criterion) {
         "closed chain: one RK4 period (4 evaluations + projection)",
         |b| b.iter(|| plant.step(black_box(&tau)).unwrap()),
     );
+    spatial(c);
+}
+
+/// A 7-joint spatial chain shaped like a Panda (hinges alternating about z and y, 0.3 m links,
+/// offset centres of mass): J + J_dot q_dot + M + h with gravity, the quantities a controller
+/// of a real arm needs each period.
+fn spatial(c: &mut Criterion) {
+    use dualarm_core::spatial::{BodyParams, JointKind, JointParams, SpatialArm, SpatialParams};
+    let s2 = std::f64::consts::FRAC_1_SQRT_2;
+    let bodies = (0..7usize)
+        .map(|i| BodyParams {
+            name: format!("link{i}"),
+            parent: i.checked_sub(1),
+            pos: [0.0, 0.0, if i == 0 { 0.33 } else { 0.3 }],
+            quat: if i % 2 == 1 {
+                [s2, -s2, 0.0, 0.0]
+            } else {
+                [s2, s2, 0.0, 0.0]
+            },
+            mass: 3.0 - 0.3 * i as f64,
+            ipos: [0.01, -0.03, 0.12],
+            iquat: [1.0, 0.0, 0.0, 0.0],
+            inertia: [0.02, 0.018, 0.007],
+        })
+        .collect();
+    let joints = (0..7)
+        .map(|i| JointParams {
+            name: format!("joint{i}"),
+            kind: JointKind::Hinge,
+            body: i,
+            axis: [0.0, 0.0, 1.0],
+            anchor: [0.0; 3],
+            q0: 0.0,
+            armature: 0.1,
+            damping: 0.0,
+            stiffness: 0.0,
+            springref: 0.0,
+        })
+        .collect();
+    let arm = SpatialArm::new(SpatialParams {
+        source: "bench".into(),
+        bodies,
+        joints,
+        hand_body: 6,
+        hand_pos: [0.0, 0.0, 0.1],
+        hand_quat: [1.0, 0.0, 0.0, 0.0],
+        gravity: [0.0, 0.0, -9.81],
+        base_pos: [0.0; 3],
+        base_quat: [1.0, 0.0, 0.0, 0.0],
+    })
+    .unwrap();
+    let mut ws = arm.work();
+    let q = [0.1, -0.4, 0.2, -2.0, 0.3, 1.5, 0.4];
+    let qd = [0.3, -0.2, 0.5, 0.1, -0.4, 0.2, 0.6];
+    let (mut j, mut m, mut h) = (DMatrix::zeros(6, 7), DMatrix::zeros(7, 7), [0.0; 7]);
+    c.bench_function(
+        "spatial 7-joint arm: J + J_dot q_dot + M + h (gravity)",
+        |b| {
+            b.iter(|| {
+                arm.jacobian(black_box(&q), &mut ws, &mut j).unwrap();
+                arm.jdot_qdot(&q, black_box(&qd), &mut ws).unwrap();
+                arm.mass_matrix(&q, &mut ws, &mut m).unwrap();
+                arm.bias(&q, &qd, &mut ws, &mut h).unwrap();
+            })
+        },
+    );
 }
 
 criterion_group!(core, benches);
