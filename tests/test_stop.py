@@ -87,8 +87,10 @@ def test_a_sweep_keeps_the_samples_that_finished_before_the_signal(tmp_path):
     assert f"{doc['samples_done']}/400 samples" in out
 
 
-@pytest.mark.parametrize("threads", ["1", "2"])
-def test_validate_stops_within_seconds_and_writes_nothing_half_done(tmp_path, threads):
+@pytest.mark.parametrize(
+    "threads,sig", [("1", signal.SIGTERM), ("2", signal.SIGTERM), ("2", signal.SIGINT)]
+)
+def test_validate_stops_within_seconds_and_writes_nothing_half_done(tmp_path, threads, sig):
     import os
 
     env = dict(os.environ, DUALARM_THREADS=threads)
@@ -99,7 +101,7 @@ def test_validate_stops_within_seconds_and_writes_nothing_half_done(tmp_path, th
         cwd=tmp_path,
         env=env,
     )
-    dt, rc, out, err, kids = _stop(p, signal.SIGTERM, 5.0)
+    dt, rc, out, err, kids = _stop(p, sig, 5.0)
     assert rc == 130 and dt < LIMIT_S, (rc, dt, err)
     _none_left(kids)
     assert "INTERRUPTED" in err.strip().splitlines()[-1]
@@ -115,10 +117,11 @@ def test_a_controllers_validate_stops_and_leaves_no_host(tmp_path):
     _none_left(kids)
 
 
-def test_sensitivity_stops_within_seconds_and_keeps_the_finished_cases(tmp_path):
+@pytest.mark.parametrize("jobs,sig", [("2", signal.SIGTERM), ("1", signal.SIGINT)])
+def test_sensitivity_stops_within_seconds_and_keeps_the_finished_cases(tmp_path, jobs, sig):
     argv = ["sensitivity", "--scenario", str(MODELS / "paper_rac.json"), "--classes",
-            "link mass,K_stiff", "--jobs", "2", "--out", "n", "--quiet"]  # fmt: skip
-    dt, rc, out, err, kids = _start_stop(argv, tmp_path, signal.SIGTERM, 25.0)
+            "link mass,K_stiff", "--jobs", jobs, "--out", "n", "--quiet"]  # fmt: skip
+    dt, rc, out, err, kids = _start_stop(argv, tmp_path, sig, 25.0)
     assert rc == 130 and dt < LIMIT_S, (rc, dt, err)
     _none_left(kids)
     doc = json.loads((tmp_path / "n" / "sensitivity.json").read_text())
@@ -126,9 +129,10 @@ def test_sensitivity_stops_within_seconds_and_keeps_the_finished_cases(tmp_path)
     assert out.strip().splitlines()[-1].startswith("INTERRUPTED")
 
 
-def test_bench_stops_within_seconds(tmp_path):
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT], ids=["TERM", "INT"])
+def test_bench_stops_within_seconds(tmp_path, sig):
     argv = ["bench", "--repeats", "3", "--json", "b.json"]
-    dt, rc, out, err, kids = _start_stop(argv, tmp_path, signal.SIGTERM, 4.0)
+    dt, rc, out, err, kids = _start_stop(argv, tmp_path, sig, 4.0)
     assert rc == 130 and dt < LIMIT_S, (rc, dt, err)
     _none_left(kids)
     assert not (tmp_path / "b.json").exists()
