@@ -34,7 +34,11 @@ def _stop(p, sig, after_s):
     t0 = time.perf_counter()
     p.send_signal(sig)
     out, err = p.communicate(timeout=120)
-    return time.perf_counter() - t0, p.returncode, out.decode(), err.decode(), kids
+    dt = time.perf_counter() - t0
+    print(
+        f"[stop] {' '.join(p.args[3:6])} ... signal {int(sig)}: exit {p.returncode} in {dt:.2f} s"
+    )
+    return dt, p.returncode, out.decode(), err.decode(), kids
 
 
 def _none_left(kids):
