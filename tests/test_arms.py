@@ -316,3 +316,81 @@ def test_a_urdf_link_whose_mass_would_come_from_its_meshes_is_refused(tmp_path):
     )
     with pytest.raises(ModelError, match="link 'l1' has geometry but no <inertial>"):
         load_arm(f, "l1")
+
+
+# -- compare-arms: two descriptions of one arm, and what differs -------------------------------
+
+
+def _planted(tmp_path, kind, link, k, size):
+    """A copy of robosuite's Panda with one number changed by ``size`` (relative), its meshes
+    found where they are; and the suspect label that names the change."""
+    import xml.etree.ElementTree as ET
+
+    src = _robosuite("panda")
+    tree = ET.parse(src)
+    root = tree.getroot()
+    root.find("compiler").set("meshdir", str(src.parent))
+    body = next(b for b in root.iter("body") if b.get("name") == link)
+    inertial = body.find("inertial")
+    if kind == "mass":
+        inertial.set("mass", repr(float(inertial.get("mass")) * (1 + size)))
+        label = f"{link} mass"
+    elif kind == "com":
+        p = [float(x) for x in inertial.get("pos").split()]
+        p[k] += size * max(abs(p[k]), 0.1)
+        inertial.set("pos", " ".join(map(repr, p)))
+        label = f"{link} com {'xyz'[k]}"
+    elif kind == "inertia":
+        p = [float(x) for x in inertial.get("diaginertia").split()]
+        p[k] *= 1 + size
+        inertial.set("diaginertia", " ".join(map(repr, p)))
+        label = f"{link} inertia {k + 1}"
+    else:
+        joint = body.find("joint")
+        a = float(joint.get("armature", "0"))
+        joint.set("armature", repr(a * (1 + size) if a > 0 else size * 0.01))
+        label = f"{joint.get('name')} armature"
+    out = tmp_path / f"{kind}_{link}_{k}.xml"
+    tree.write(out)
+    return out, label
+
+
+def test_compare_arms_names_a_planted_tenth_of_a_percent(tmp_path):
+    """Every link's mass, centre of mass, principal inertias and every joint's armature, 0.1 %
+    off in B: each change the dynamics can see fails the comparison with the planted parameter
+    named first, alone or among the parameters the dynamics cannot tell apart from it; a
+    change they cannot see (the first link turns about a vertical axis through its centre of
+    mass) leaves the files equal."""
+    from dualarm import compare_arms
+
+    a = _robosuite("panda")
+    named = visible = invisible = 0
+    for n in range(1, 8):
+        for kind, k in [("mass", 0), *[("com", i) for i in range(3)],
+                        *[("inertia", i) for i in range(3)], ("armature", 0)]:  # fmt: skip
+            b, label = _planted(tmp_path, kind, f"link{n}", k, 1e-3)
+            res = compare_arms.compare(a, b, "right_hand")
+            if max(res["worst"].values()) == 0.0:
+                invisible += 1
+                continue
+            visible += 1
+            assert max(res["worst"].values()) > 1e-9, (label, res["worst"])
+            named += label in res["tied"]
+    assert visible >= 50 and invisible <= 6
+    assert named / visible >= 0.9, (named, visible)
+
+
+def test_compare_arms_on_the_command_line(tmp_path, capsys):
+    from dualarm.cli import main
+
+    a = _robosuite("panda")
+    b, label = _planted(tmp_path, "mass", "link4", 0, 1e-2)
+    assert main(["compare-arms", str(a), str(b), "--hand", "right_hand"]) == 1
+    out = capsys.readouterr().out
+    assert "suspect 1: link4 mass: A 2 kg, B's dynamics imply 2.02 (+1.00 %)" in out
+    assert main(["compare-arms", str(a), str(a), "--hand", "right_hand"]) == 0
+    # two descriptions of one robot from one package: the MJCF and the URDF of the Panda
+    assert main(["compare-arms", str(a), str(_urdf("panda")), "--hand", "right_hand",
+                 "--hand-b", "panda_link8"]) == 1  # fmt: skip
+    assert "suspect 1:" in capsys.readouterr().out
+    assert main(["compare-arms", str(a), str(_robosuite("ur5e")), "--hand", "right_hand"]) == 2

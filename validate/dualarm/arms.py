@@ -135,9 +135,23 @@ def compile_model(path):
 
 def read_arm(m, hand: str, source: str, base_pos=None, base_quat=None) -> Arm3:
     """The arm of compiled model ``m`` whose hand is the site or body ``hand`` (module doc)."""
-    import mujoco
+    params, hand_kind, info = arm_params(m, hand, source, base_pos, base_quat)
+    return build(params, hand, hand_kind, info)
 
+
+def build(params: dict, hand: str, hand_kind: str, info: dict) -> Arm3:
+    """The :class:`Arm3` of the core's ``SpatialArm`` parameters ``params`` (keyword
+    arguments, as :func:`arm_params` gives them; a perturbed copy for the suspects)."""
     from dualarm import _core
+
+    return Arm3(_core.SpatialArm(**params), params["source"], hand, hand_kind, info)
+
+
+def arm_params(m, hand: str, source: str, base_pos=None, base_quat=None):
+    """The parameters of the arm of ``m`` (module doc): the core's ``SpatialArm`` keyword
+    arguments, the hand's kind (``site`` or ``body``) and what was read (addresses, ranges,
+    friction loss, the bodies and the locked joints)."""
+    import mujoco
 
     obj = mujoco.mjtObj
     site = mujoco.mj_name2id(m, obj.mjOBJ_SITE, hand)
@@ -190,7 +204,7 @@ def read_arm(m, hand: str, source: str, base_pos=None, base_quat=None) -> Arm3:
         list(m.jnt_range[j]) if m.jnt_limited[j] else [-np.pi, np.pi] for j in joints
     ]  # fmt: skip
     parent = [index.get(int(m.body_parentid[b]), -1) for b in subtree]
-    core = _core.SpatialArm(
+    params = dict(
         source=source,
         body_names=[_name(m, obj.mjOBJ_BODY, b) for b in subtree],
         body_parent=parent,
@@ -234,7 +248,7 @@ def read_arm(m, hand: str, source: str, base_pos=None, base_quat=None) -> Arm3:
             for j in range(m.body_jntadr[b], m.body_jntadr[b] + m.body_jntnum[b])
         ],
     }
-    return Arm3(core, source, hand, hand_kind, info)
+    return params, hand_kind, info
 
 
 def _ancestor(m, a: int, b: int) -> bool:

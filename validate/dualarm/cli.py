@@ -54,6 +54,13 @@ def cmd_check_arm(args: argparse.Namespace) -> int:
     return arm_check.cli(args)
 
 
+def cmd_compare_arms(args: argparse.Namespace) -> int:
+    """Two descriptions of one arm compared by their dynamics; what differs named."""
+    from dualarm import compare_arms
+
+    return compare_arms.cli(args)
+
+
 def cmd_simulate(args: argparse.Namespace) -> int:
     """Run one scenario on one plant and save the trace (.npz or .csv, by the extension)."""
     import dualarm
@@ -438,6 +445,20 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("--out", help="write arm_check.json into this folder")
     a.add_argument("--junit", help="also write JUnit XML here (one case per quantity)")
     a.set_defaults(func=cmd_check_arm)
+
+    ca = sub.add_parser(
+        "compare-arms", help="two descriptions of one arm: their dynamics, and what differs"
+    )
+    ca.add_argument("a", help="the reference file (MJCF or URDF)")
+    ca.add_argument("b", help="the other description of the same arm")
+    ca.add_argument("--hand", required=True, help="the hand in A (a site or body name)")
+    ca.add_argument("--hand-b", help="the hand in B, when named otherwise")
+    ca.add_argument("--states", type=int, default=40, help="random states compared")
+    ca.add_argument("--seed", type=int, default=0, help="seed of the states")
+    ca.add_argument(
+        "--rtol", type=float, default=1e-12, help="largest relative difference that passes"
+    )
+    ca.set_defaults(func=cmd_compare_arms)
 
     r = sub.add_parser("report", help="re-render a report's HTML from its JSON and traces")
     r.add_argument("dir", help="report directory (reports/<suite>)")

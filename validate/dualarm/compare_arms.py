@@ -1,0 +1,181 @@
+"""``dualarm compare-arms A B --hand NAME``: two descriptions of one arm (the maker's URDF and
+a simulation MJCF, two versions of one file) compared by their dynamics, and what differs
+named.
+
+Both files are read by :func:`dualarm.arms.load_arm` and evaluated by the Rust core on the
+same random states (``q`` within A's joint ranges, ``q_dot`` normal): the mass matrix ``M(q)``
+and the bias ``h(q, q_dot)`` with gravity, in joint space, so the two need no common frame
+convention (only the same joints in the same order, and the same direction of gravity relative
+to their bases). Each difference is relative to the quantity's scale; beyond ``--rtol`` the
+files differ (exit 1).
+
+What differs is named by the suspects method of ``validate``: for every parameter of A (each
+carried body's mass, centre of mass and principal moments of inertia, its offset from its
+parent; each joint's armature, damping and anchor), the finite-difference sensitivity of the
+stacked ``(M, h)`` over the states; the difference B - A is fitted by each one alone
+(:func:`dualarm.localize.rank`), and the parameters are ranked by the share of the difference
+they explain, each with the value that B's dynamics imply. Parameters that explain it equally
+(:data:`TIE`) are reported together: joint-space dynamics cannot distinguish them. A change
+that leaves the dynamics unchanged (the first link's mass when its centre of mass sits on a
+vertical joint axis) is no difference at all: the files then compare equal.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+
+import numpy as np
+
+from dualarm.checks import Check
+from dualarm.localize import STEP, Param, rank
+
+#: The states compared (the suspects' fit uses the same ones).
+STATES = 40
+#: Suspects whose explained share is within this of the best are tied: the joint-space
+#: dynamics cannot tell them apart (on the Panda: the first link's centre of mass x and y, its
+#: inertia about joint 1 and joint 1's armature all only add to ``M_11``).
+TIE = 1e-6
+
+
+def _signature(arm, states) -> np.ndarray:
+    """``M`` and ``h`` over ``states``, stacked (the vector the suspects fit)."""
+    out = []
+    for q, qd in states:
+        out.append(arm.mass_matrix(q).ravel())
+        out.append(arm.bias(q, qd))
+    return np.concatenate(out)
+
+
+def _scales(arm, states) -> np.ndarray:
+    """Per entry of :func:`_signature`, the scale of its quantity (max |M|, max |h|, or 1)."""
+    out = []
+    for q, qd in states:
+        mm, h = arm.mass_matrix(q), arm.bias(q, qd)
+        out.append(np.full(mm.size, max(1.0, float(np.abs(mm).max()))))
+        out.append(np.full(h.size, max(1.0, float(np.abs(h).max()))))
+    return np.concatenate(out)
+
+
+def parameters(params: dict) -> list[tuple[Param, tuple]]:
+    """A's parameters the suspects consider: ``(Param, where)`` with ``where`` the key and
+    indices in the core's keyword arguments."""
+    out = []
+    for b, name in enumerate(params["body_names"]):
+        mass = params["body_mass"][b]
+        if mass <= 0:
+            continue
+        out.append((Param(f"{name} mass", (), mass, "kg", max(mass, 0.01)), ("body_mass", b)))
+        for k, axis in enumerate("xyz"):
+            v = params["body_ipos"][b][k]
+            out.append(
+                (Param(f"{name} com {axis}", (), v, "m", max(abs(v), 0.1)), ("body_ipos", b, k))
+            )
+        for k in range(3):
+            v = params["body_inertia"][b][k]
+            out.append(
+                (
+                    Param(f"{name} inertia {k + 1}", (), v, "kg m^2", max(v, 1e-4)),
+                    ("body_inertia", b, k),
+                )
+            )
+        for k, axis in enumerate("xyz"):
+            v = params["body_pos"][b][k]
+            out.append(
+                (Param(f"{name} offset {axis}", (), v, "m", max(abs(v), 0.1)), ("body_pos", b, k))
+            )
+    for j, name in enumerate(params["joint_names"]):
+        for key, unit, floor in (
+            ("joint_armature", "kg m^2", 0.01),
+            ("joint_damping", "N m s/rad", 0.01),
+        ):
+            v = params[key][j]
+            label = key.split("_")[1]
+            out.append((Param(f"{name} {label}", (), v, unit, max(v, floor)), (key, j)))
+    return out
+
+
+def _set(params: dict, where: tuple, delta: float) -> dict:
+    p = copy.deepcopy(params)
+    if len(where) == 2:
+        p[where[0]][where[1]] += delta
+    else:
+        p[where[0]][where[1]][where[2]] += delta
+    return p
+
+
+def compare(file_a, file_b, hand: str, hand_b: str | None = None, count: int = STATES, seed=0):
+    """The comparison of two arm files: per quantity the largest relative difference, and the
+    ranked suspects (A's parameters that best explain B - A)."""
+    from dualarm import arm_check
+    from dualarm.arms import arm_params, build, compile_model
+    from dualarm.errors import ValidationError
+
+    pa, kind_a, info_a = arm_params(compile_model(file_a), hand, str(file_a))
+    arm_a = build(pa, hand, kind_a, info_a)
+    pb, kind_b, info_b = arm_params(compile_model(file_b), hand_b or hand, str(file_b))
+    arm_b = build(pb, hand_b or hand, kind_b, info_b)
+    if arm_a.n != arm_b.n:
+        raise ValidationError(
+            f"{file_a} has {arm_a.n} joints to {hand!r}, {file_b} has {arm_b.n}: not one arm"
+        )
+    states = list(arm_check.states(arm_a, count, seed))
+    sig_a, sig_b = _signature(arm_a, states), _signature(arm_b, states)
+    scale = _scales(arm_a, states)
+    r = (sig_b - sig_a) / scale
+    n = arm_a.n
+    per = n * n + n
+    mask_m = np.tile(np.r_[np.ones(n * n, bool), np.zeros(n, bool)], len(states))
+    worst = {
+        "M": float(np.abs(r[mask_m]).max()),
+        "h": float(np.abs(r[~mask_m]).max()),
+    }
+    assert r.size == per * len(states)
+    cols, params = {}, []
+    for prm, where in parameters(pa):
+        arm_p = build(_set(pa, where, STEP * prm.scale), hand, kind_a, info_a)
+        cols[prm.label] = (_signature(arm_p, states) - sig_a) / scale / STEP
+        params.append(prm)
+    ranked = rank(r, cols, params, top=10) if float(r @ r) > 0 else []
+    best = ranked[0]["explained"] if ranked else 0.0
+    tied = [s["parameter"] for s in ranked if best - s["explained"] <= TIE]
+    return {"worst": worst, "suspects": ranked, "tied": tied, "arm_a": arm_a, "arm_b": arm_b}
+
+
+def cli(args) -> int:
+    """``dualarm compare-arms``: print the differences and the suspects; the exit code."""
+    from dualarm.checks import summary, summary_line
+    from dualarm.errors import ValidationError
+
+    if not (args.rtol > 0 and math.isfinite(args.rtol)):
+        raise ValidationError(f"--rtol = {args.rtol}: need a positive number")
+    res = compare(args.a, args.b, args.hand, args.hand_b, args.states, args.seed)
+    label = f"{args.a} vs {args.b}"
+    checks = [
+        Check(
+            f"compare-arms {k}",
+            "L1",
+            v,
+            args.rtol,
+            "1",
+            label,
+            f"max |B - A| / max(1, max |A|) over {args.states} states",
+        )
+        for k, v in res["worst"].items()
+    ]
+    for c in checks:
+        print(f"{c.severity.upper():<5} {c.name:<16} {c.value:.2e} <= {c.budget:.0e}")
+    if any(c.severity != "pass" for c in checks):
+        if len(res["tied"]) > 1:
+            print(
+                "the dynamics cannot tell these apart (each explains the difference alone): "
+                + ", ".join(res["tied"])
+            )
+        for k, sp in enumerate(res["suspects"][:5], start=1):
+            print(
+                f"suspect {k}: {sp['parameter']}: A {sp['model']:.6g} {sp['unit']}, B's dynamics "
+                f"imply {sp['mujoco']:.6g} ({sp['relative'] * 100:+.2f} %), explains "
+                f"{sp['explained'] * 100:.1f} %"
+            )
+    print(f"{label}: {summary_line(summary(checks))}")
+    return 1 if summary(checks)["verdict"] == "fail" else 0
