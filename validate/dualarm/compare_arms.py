@@ -149,6 +149,8 @@ def cli(args) -> int:
 
     if not (args.rtol > 0 and math.isfinite(args.rtol)):
         raise ValidationError(f"--rtol = {args.rtol}: need a positive number")
+    if not (1 <= args.states <= 10_000):
+        raise ValidationError(f"--states = {args.states}: need 1..10000")
     res = compare(args.a, args.b, args.hand, args.hand_b, args.states, args.seed)
     label = f"{args.a} vs {args.b}"
     checks = [
