@@ -76,13 +76,18 @@ def _start_stop(argv, tmp_path, sig, after_s):
     return _stop(_start(argv, tmp_path), sig, after_s)
 
 
-def test_a_sweep_keeps_the_samples_that_finished_before_the_signal(tmp_path):
+def _short(tmp_path):
+    """The paper RAC scenario cut to 0.3 s (a sweep sample or sensitivity case of ~1 s)."""
     base = json.loads((MODELS / "paper_rac.json").read_text())
     base.update(t_end=0.3, model=str(MODELS / "paper.json"))
     base["trajectory"] = dict(base["trajectory"], duration=0.3)
     (tmp_path / "short.json").write_text(json.dumps(base))
-    argv = ["sweep", "short.json", "--samples", "400", "--jobs", "2", "--out", "s", "--quiet"]
-    dt, rc, out, err, kids = _start_stop(argv, tmp_path, signal.SIGTERM, 12.0)
+    return "short.json"
+
+
+def test_a_sweep_keeps_the_samples_that_finished_before_the_signal(tmp_path):
+    argv = ["sweep", _short(tmp_path), "--samples", "400", "--jobs", "2", "--out", "s", "--quiet"]
+    dt, rc, out, err, kids = _start_stop(argv, tmp_path, signal.SIGTERM, 7.0)
     assert rc == 130 and dt < LIMIT_S, (rc, dt, err)
     _none_left(kids)
     doc = json.loads((tmp_path / "s" / "sweep.json").read_text())
@@ -105,7 +110,7 @@ def test_validate_stops_within_seconds_and_writes_nothing_half_done(tmp_path, th
         cwd=tmp_path,
         env=env,
     )
-    dt, rc, out, err, kids = _stop(p, sig, 5.0)
+    dt, rc, out, err, kids = _stop(p, sig, 3.0)
     assert rc == 130 and dt < LIMIT_S, (rc, dt, err)
     _none_left(kids)
     assert "INTERRUPTED" in err.strip().splitlines()[-1]
@@ -123,9 +128,9 @@ def test_a_controllers_validate_stops_and_leaves_no_host(tmp_path):
 
 @pytest.mark.parametrize("jobs,sig", [("2", signal.SIGTERM), ("1", signal.SIGINT)])
 def test_sensitivity_stops_within_seconds_and_keeps_the_finished_cases(tmp_path, jobs, sig):
-    argv = ["sensitivity", "--scenario", str(MODELS / "paper_rac.json"), "--classes",
-            "link mass,K_stiff", "--jobs", jobs, "--out", "n", "--quiet"]  # fmt: skip
-    dt, rc, out, err, kids = _start_stop(argv, tmp_path, sig, 25.0)
+    argv = ["sensitivity", "--scenario", _short(tmp_path), "--classes", "link mass,K_stiff",
+            "--jobs", jobs, "--out", "n", "--quiet"]  # fmt: skip
+    dt, rc, out, err, kids = _start_stop(argv, tmp_path, sig, 10.0)
     assert rc == 130 and dt < LIMIT_S, (rc, dt, err)
     _none_left(kids)
     doc = json.loads((tmp_path / "n" / "sensitivity.json").read_text())
