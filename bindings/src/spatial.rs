@@ -13,6 +13,8 @@ use numpy::{PyArray1, PyArray2};
 use pyo3::prelude::*;
 
 use crate::convert::{core_err, mat_to_py, vec_arg, vec_to_py, IntoPy};
+use dualarm_core::error::check_bound;
+use dualarm_core::signals::{BOUND_POSITION, BOUND_RATE};
 
 /// A vector and a matrix, as numpy arrays.
 type VecMat<'py> = (Bound<'py, PyArray1<f64>>, Bound<'py, PyArray2<f64>>);
@@ -88,6 +90,38 @@ impl PySpatialArm {
             .lock()
             .map_err(|_| pyo3::exceptions::PyRuntimeError::new_err("SpatialArm work poisoned"))?;
         f(&self.arm, &mut ws).py_err(py)
+    }
+
+    /// A joint vector argument (`q` or `qd`): length, finiteness and plausibility checked.
+    fn joints(&self, py: Python<'_>, v: &Bound<'_, PyAny>, what: &str) -> PyResult<Vec<f64>> {
+        let v = vec_arg(py, v, what, self.arm.n())?;
+        let bound = if what == "q" {
+            BOUND_POSITION
+        } else {
+            BOUND_RATE
+        };
+        check_bound(what, &v, bound).py_err(py)?;
+        Ok(v)
+    }
+
+    /// A per-joint force vector at `(q, q_dot)` computed by `f` into a new array.
+    fn forces<'py>(
+        &self,
+        py: Python<'py>,
+        q: &Bound<'py, PyAny>,
+        qd: &Bound<'py, PyAny>,
+        f: impl FnOnce(
+            &SpatialArm,
+            &mut SpatialWork,
+            &[f64],
+            &[f64],
+            &mut [f64],
+        ) -> dualarm_core::Result<()>,
+    ) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let (q, qd) = (self.joints(py, q, "q")?, self.joints(py, qd, "qd")?);
+        let mut out = vec![0.0; self.arm.n()];
+        self.with(py, |a, ws| f(a, ws, &q, &qd, &mut out))?;
+        Ok(vec_to_py(py, &out))
     }
 }
 
@@ -252,7 +286,7 @@ impl PySpatialArm {
     /// Hand pose at `q`: origin (3, m, world) and rotation matrix (3 x 3, hand axes in
     /// world coordinates as columns).
     fn hand<'py>(&self, py: Python<'py>, q: &Bound<'py, PyAny>) -> PyResult<VecMat<'py>> {
-        let q = vec_arg(py, q, "q", self.arm.n())?;
+        let q = self.joints(py, q, "q")?;
         let (p, r) = self.with(py, |a, ws| {
             a.kinematics(&q, ws)?;
             Ok(a.hand(ws))
@@ -273,7 +307,7 @@ impl PySpatialArm {
     /// Every body's frame at `q`: origins `(n_bodies, 3)` m and rotations `(n_bodies, 3, 3)`
     /// flattened row-major to `(n_bodies, 9)`, world frame.
     fn body_frames<'py>(&self, py: Python<'py>, q: &Bound<'py, PyAny>) -> PyResult<MatMat<'py>> {
-        let q = vec_arg(py, q, "q", self.arm.n())?;
+        let q = self.joints(py, q, "q")?;
         let (p, r) = self.with(py, |a, ws| {
             a.kinematics(&q, ws)?;
             let nb = ws.pos.len();
@@ -291,7 +325,7 @@ impl PySpatialArm {
         py: Python<'py>,
         q: &Bound<'py, PyAny>,
     ) -> PyResult<Bound<'py, PyArray2<f64>>> {
-        let q = vec_arg(py, q, "q", self.arm.n())?;
+        let q = self.joints(py, q, "q")?;
         let mut out = DMatrix::zeros(6, self.arm.n());
         self.with(py, |a, ws| a.jacobian(&q, ws, &mut out))?;
         Ok(mat_to_py(py, &out))
@@ -304,8 +338,8 @@ impl PySpatialArm {
         q: &Bound<'py, PyAny>,
         qd: &Bound<'py, PyAny>,
     ) -> PyResult<Bound<'py, PyArray1<f64>>> {
-        let q = vec_arg(py, q, "q", self.arm.n())?;
-        let qd = vec_arg(py, qd, "qd", self.arm.n())?;
+        let q = self.joints(py, q, "q")?;
+        let qd = self.joints(py, qd, "qd")?;
         let out = self.with(py, |a, ws| a.jdot_qdot(&q, &qd, ws))?;
         Ok(vec_to_py(py, &out))
     }
@@ -316,7 +350,7 @@ impl PySpatialArm {
         py: Python<'py>,
         q: &Bound<'py, PyAny>,
     ) -> PyResult<Bound<'py, PyArray2<f64>>> {
-        let q = vec_arg(py, q, "q", self.arm.n())?;
+        let q = self.joints(py, q, "q")?;
         let n = self.arm.n();
         let mut out = DMatrix::zeros(n, n);
         self.with(py, |a, ws| a.mass_matrix(&q, ws, &mut out))?;
@@ -331,11 +365,7 @@ impl PySpatialArm {
         q: &Bound<'py, PyAny>,
         qd: &Bound<'py, PyAny>,
     ) -> PyResult<Bound<'py, PyArray1<f64>>> {
-        let q = vec_arg(py, q, "q", self.arm.n())?;
-        let qd = vec_arg(py, qd, "qd", self.arm.n())?;
-        let mut out = vec![0.0; self.arm.n()];
-        self.with(py, |a, ws| a.bias(&q, &qd, ws, &mut out))?;
-        Ok(vec_to_py(py, &out))
+        self.forces(py, q, qd, |a, ws, q, qd, out| a.bias(q, qd, ws, out))
     }
 
     /// Passive joint forces `-k (q - q_spring) - b q_dot` (n; MuJoCo's `qfrc_passive`).
@@ -345,18 +375,14 @@ impl PySpatialArm {
         q: &Bound<'py, PyAny>,
         qd: &Bound<'py, PyAny>,
     ) -> PyResult<Bound<'py, PyArray1<f64>>> {
-        let q = vec_arg(py, q, "q", self.arm.n())?;
-        let qd = vec_arg(py, qd, "qd", self.arm.n())?;
-        let mut out = vec![0.0; self.arm.n()];
-        self.arm.passive(&q, &qd, &mut out).py_err(py)?;
-        Ok(vec_to_py(py, &out))
+        self.forces(py, q, qd, |a, _, q, qd, out| a.passive(q, qd, out))
     }
 
     /// Manipulability `sqrt(det(J_t J_t^T))` of the translational (`rows = 3`, default) or
     /// whole (`rows = 6`) Jacobian at `q`.
     #[pyo3(signature = (q, rows = 3))]
     fn manipulability(&self, py: Python<'_>, q: &Bound<'_, PyAny>, rows: usize) -> PyResult<f64> {
-        let q = vec_arg(py, q, "q", self.arm.n())?;
+        let q = self.joints(py, q, "q")?;
         self.with(py, |a, ws| a.manipulability(&q, rows, ws, None))
     }
 
@@ -368,7 +394,7 @@ impl PySpatialArm {
         q: &Bound<'py, PyAny>,
         rows: usize,
     ) -> PyResult<Bound<'py, PyArray1<f64>>> {
-        let q = vec_arg(py, q, "q", self.arm.n())?;
+        let q = self.joints(py, q, "q")?;
         let mut g = vec![0.0; self.arm.n()];
         self.with(py, |a, ws| a.manipulability(&q, rows, ws, Some(&mut g)))?;
         Ok(vec_to_py(py, &g))
