@@ -162,6 +162,17 @@ def document(checks, arm, count: int, seed: int, wall_s: float) -> dict:
     }
 
 
+def print_checks(checks) -> None:
+    """One line per check of an arm: severity, name, value against its budget (or why it
+    does not apply); the names aligned."""
+    width = max(len(c.name) for c in checks)
+    for c in checks:
+        if c.severity == "na":
+            print(f"N/A   {c.name:<{width}} {c.na}")
+        else:
+            print(f"{c.severity.upper():<5} {c.name:<{width}} {c.value:.2e} <= {c.budget:.0e}")
+
+
 def cli(args) -> int:
     """``dualarm check-arm``: run, print, write ``--out`` and ``--junit``; the exit code."""
     from pathlib import Path
@@ -187,11 +198,7 @@ def cli(args) -> int:
     t0 = time.perf_counter()
     checks, arm = run(args.file, args.hand, args.states, args.seed, base_pos, base_quat)
     doc = document(checks, arm, args.states, args.seed, time.perf_counter() - t0)
-    for c in checks:
-        if c.severity == "na":
-            print(f"N/A   {c.name:<20} {c.na}")
-        else:
-            print(f"{c.severity.upper():<5} {c.name:<20} {c.value:.2e} <= {c.budget:.0e}")
+    print_checks(checks)
     if doc["frictionloss_not_compared"]:
         names = ", ".join(x["joint"] for x in doc["frictionloss_not_compared"])
         print(f"note: friction loss (not part of the smooth dynamics, not compared): {names}")

@@ -113,24 +113,31 @@ def urdf_for_dynamics(text: str, source) -> str:
     return ET.tostring(root, encoding="unicode")
 
 
-def compile_model(path):
-    """The compiled ``mujoco.MjModel`` of an MJCF or URDF file (a ModelError naming it
-    when MuJoCo refuses it); a ``.urdf`` through :func:`urdf_for_dynamics`."""
+def compile_file(path, what: str = "MJCF or URDF file"):
+    """``(mujoco.MjModel, text)`` of an MJCF or URDF file, read once through the input reader
+    (size cap, UTF-8) and compiled by MuJoCo (a ``.urdf`` through :func:`urdf_for_dynamics`);
+    a ModelError naming the file when it is missing or MuJoCo refuses it. The one compiler of
+    users' model files: ``--mjcf`` (:func:`dualarm.mujoco_plant.load_mjcf`) and the arms."""
     import mujoco
 
     from dualarm.inputs import read_text
 
     p = Path(path)
     if not p.is_file():
-        raise ModelError(f"{p}: no such file")
-    text = read_text(p, "MJCF or URDF file")  # the size cap and UTF-8, named, first
+        raise ModelError(f"{p}: no such {what}")
+    text = read_text(p, what)  # the size cap and UTF-8, named, before MuJoCo reads it
     try:
         if p.suffix.lower() == ".urdf":
-            return mujoco.MjModel.from_xml_string(urdf_for_dynamics(text, p))
-        return mujoco.MjModel.from_xml_path(str(p))
+            return mujoco.MjModel.from_xml_string(urdf_for_dynamics(text, p)), text
+        return mujoco.MjModel.from_xml_path(str(p)), text
     except ValueError as e:
         why = "; ".join(line.strip() for line in str(e).strip().splitlines() if line.strip())
         raise ModelError(f"{p}: MuJoCo cannot compile it: {why}") from None
+
+
+def compile_model(path):
+    """The compiled ``mujoco.MjModel`` of an MJCF or URDF file (:func:`compile_file`)."""
+    return compile_file(path)[0]
 
 
 def read_arm(m, hand: str, source: str, base_pos=None, base_quat=None) -> Arm3:

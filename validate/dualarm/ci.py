@@ -20,7 +20,7 @@ from pathlib import Path
 
 from dualarm.checks import summary_line, suspect_estimate, unit_text
 from dualarm.errors import ValidationError
-from dualarm.staging import check_writable, write_file_atomic
+from dualarm.staging import check_writable, named, write_file_atomic
 
 #: The ``name`` of the root element of the JUnit files dualarm writes (what makes one ours).
 JUNIT_ROOT = "dualarm"
@@ -159,4 +159,4 @@ def append_markdown(doc: dict, path: Path, report_dir: Path | None = None) -> No
         finally:
             os.close(fd)
     except OSError as e:
-        raise OSError(e.errno, e.strerror, str(path)) from None
+        raise named(e, path) from None

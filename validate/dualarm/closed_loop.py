@@ -13,7 +13,13 @@ from __future__ import annotations
 import dualarm
 from dualarm import localize, parallel
 from dualarm.checks import Check
-from dualarm.floor import Signal, completed_check, floor_checks, max_diff
+from dualarm.floor import (
+    Signal,
+    completed_check,
+    floor_checks,
+    max_diff,
+    window_not_applicable,
+)
 from dualarm.mujoco_plant import READERS, run_mujoco
 
 
@@ -88,6 +94,43 @@ def assemble(s, done: dict, rust=None, rust_half=None, controller=None) -> dict:
     }
 
 
+def refine(s, variant, reference, budgets, scale, done, rust, rust_half, twin=None, **kw):
+    """The MuJoCo runs ``done`` of ``variant`` (:func:`mujoco_jobs`' names, and ``twin`` the
+    ``kappa = 0`` scenario's run at the same substeps, if any) with a converged reference:
+    while the ``reference converged`` check is not a pass (the reference's own step-halving
+    change above ``converged`` x a budget), the substeps double (the half-step run becomes the
+    reference; new half-step, stiff-connect and twin runs), up to ``reference.max_substeps``.
+    A correct model then shows no warning for want of resolution; a wrong one still fails,
+    since the budgets come from the floor, not from the difference. Returns the runs and the
+    substeps they are at (``None``: the reference's own). ``kw``: ``model``, ``mjcf_file``,
+    ``controller``, ``say`` (progress)."""
+    say = kw.pop("say", None) or (lambda msg: None)
+    sub = int(reference["substeps"])
+    top = int(reference.get("max_substeps", sub))
+    b = budgets[variant]
+    mkw = {k: kw.get(k) for k in ("model", "mjcf_file")}  # the twin runs the scenario's own
+    refined = None
+    while READERS[variant].connect and 2 * sub <= top:
+        runs = assemble(s, done, rust, rust_half, kw.get("controller"))
+        sigs = signals(float(b["V_I_from"]))
+        conv = floor_checks("", "L3", s.name, sigs, runs, b, scale, True, s.t_end)[-1]
+        if conv.severity in ("pass", "na"):
+            break
+        sub *= 2
+        refined = sub
+        say(
+            f"[run] {s.name}: MuJoCo {variant} reference not converged ({conv.value:.3g}): "
+            f"{sub} substeps"
+        )
+        jobs = mujoco_jobs(s, variant, reference, substeps=sub, **kw)
+        jobs.pop("mujoco")  # the previous half-step run is this reference
+        if twin is not None and "twin" in done:
+            jobs["twin"] = lambda n=sub: run_mujoco(twin, variant, substeps=n, **mkw)
+        new = dict(zip(jobs, parallel.run_all(list(jobs.values())), strict=True))
+        done = {**done, "mujoco": done["mujoco_half"], **new}
+    return done, refined
+
+
 def rust_half_run(s, controller=None) -> dict:
     """The Rust plant's step-halving rerun (twice its RK4 substeps)."""
     return dualarm.simulate(s.with_substeps(2 * s.substeps), controller=controller)
@@ -101,17 +144,20 @@ def l3_checks(
     scale: float,
     localize_failures: bool = True,
     controller=None,
+    substeps: int | None = None,
 ) -> list[Check]:
     """Level L3 checks of one scenario and variant from its :func:`runs`; a failing signal
     check of ``pads`` gets the parameters that explain the difference (``suspects``,
-    :mod:`dualarm.localize`) unless ``localize_failures`` is off."""
+    :mod:`dualarm.localize`) unless ``localize_failures`` is off. ``substeps``: those of a
+    reference :func:`refine` took above the default, said in ``reference converged``."""
     name = scenario.name
     b = budgets[variant]
     gate = bool(b.get("gate", True))
     sigs = signals(float(b["V_I_from"]))
     prefix = f"L3 {variant}"
     if READERS[variant].connect:
-        checks = floor_checks(prefix, "L3", name, sigs, r, b, scale, gate, scenario.t_end)
+        note = f"; reference refined to {substeps} substeps" if substeps else ""
+        checks = floor_checks(prefix, "L3", name, sigs, r, b, scale, gate, scenario.t_end, note)
         if localize_failures:
             localize.attach_suspects(
                 checks,
@@ -134,14 +180,8 @@ def l3_checks(
                 gate=gate,
             )
             if sig.t_from <= scenario.t_end + 1e-12
-            else Check.not_applicable(
-                f"{prefix} {sig.label}",
-                "L3",
-                b[sig.budget_key] * scale,
-                sig.unit,
-                name,
-                f"the run ends ({scenario.t_end:g} s) before the window{sig.after}",
-                gate=gate,
+            else window_not_applicable(
+                prefix, "L3", name, sig, b[sig.budget_key] * scale, scenario.t_end, gate
             )
             for sig in sigs
         ]

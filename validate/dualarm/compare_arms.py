@@ -38,23 +38,16 @@ STATES = 40
 TIE = 1e-6
 
 
-def _signature(arm, states) -> np.ndarray:
-    """``M`` and ``h`` over ``states``, stacked (the vector the suspects fit)."""
-    out = []
+def _signature(arm, states, scales: bool = False):
+    """``M`` and ``h`` over ``states``, stacked (the vector the suspects fit); with
+    ``scales``, also per entry the scale of its quantity (max |M|, max |h|, or 1)."""
+    out, scale = [], []
     for q, qd in states:
-        out.append(arm.mass_matrix(q).ravel())
-        out.append(arm.bias(q, qd))
-    return np.concatenate(out)
-
-
-def _scales(arm, states) -> np.ndarray:
-    """Per entry of :func:`_signature`, the scale of its quantity (max |M|, max |h|, or 1)."""
-    out = []
-    for q, qd in states:
-        mm, h = arm.mass_matrix(q), arm.bias(q, qd)
-        out.append(np.full(mm.size, max(1.0, float(np.abs(mm).max()))))
-        out.append(np.full(h.size, max(1.0, float(np.abs(h).max()))))
-    return np.concatenate(out)
+        for x in (arm.mass_matrix(q).ravel(), arm.bias(q, qd)):
+            out.append(x)
+            scale.append(np.full(x.size, max(1.0, float(np.abs(x).max()))))
+    sig = np.concatenate(out)
+    return (sig, np.concatenate(scale)) if scales else sig
 
 
 def parameters(params: dict) -> list[tuple[Param, tuple]]:
@@ -120,17 +113,14 @@ def compare(file_a, file_b, hand: str, hand_b: str | None = None, count: int = S
             f"{file_a} has {arm_a.n} joints to {hand!r}, {file_b} has {arm_b.n}: not one arm"
         )
     states = list(arm_check.states(arm_a, count, seed))
-    sig_a, sig_b = _signature(arm_a, states), _signature(arm_b, states)
-    scale = _scales(arm_a, states)
+    (sig_a, scale), sig_b = _signature(arm_a, states, scales=True), _signature(arm_b, states)
     r = (sig_b - sig_a) / scale
     n = arm_a.n
-    per = n * n + n
     mask_m = np.tile(np.r_[np.ones(n * n, bool), np.zeros(n, bool)], len(states))
     worst = {
         "M": float(np.abs(r[mask_m]).max()),
         "h": float(np.abs(r[~mask_m]).max()),
     }
-    assert r.size == per * len(states)
     cols, params = {}, []
     for prm, where in parameters(pa):
         arm_p = build(_set(pa, where, STEP * prm.scale), hand, kind_a, info_a)
@@ -144,6 +134,7 @@ def compare(file_a, file_b, hand: str, hand_b: str | None = None, count: int = S
 
 def cli(args) -> int:
     """``dualarm compare-arms``: print the differences and the suspects; the exit code."""
+    from dualarm.arm_check import print_checks
     from dualarm.checks import summary, summary_line
     from dualarm.errors import ValidationError
 
@@ -165,8 +156,7 @@ def cli(args) -> int:
         )
         for k, v in res["worst"].items()
     ]
-    for c in checks:
-        print(f"{c.severity.upper():<5} {c.name:<16} {c.value:.2e} <= {c.budget:.0e}")
+    print_checks(checks)
     if any(c.severity != "pass" for c in checks):
         if len(res["tied"]) > 1:
             print(

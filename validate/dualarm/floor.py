@@ -94,6 +94,21 @@ def budget_of(fl: dict[str, float], b: dict, key: str) -> tuple[float, str]:
     return raw, f"{k:g} x floor"
 
 
+def window_not_applicable(
+    prefix: str, level: str, scenario: str, sig: Signal, budget: float, t_end: float, gate: bool
+) -> Check:
+    """The check of ``sig`` when the run ends (``t_end``, s) before its window starts."""
+    return Check.not_applicable(
+        f"{prefix} {sig.label}",
+        level,
+        budget,
+        sig.unit,
+        scenario,
+        f"the run ends ({t_end:g} s) before the window{sig.after}",
+        gate=gate,
+    )
+
+
 def floor_checks(
     prefix: str,
     level: str,
@@ -104,28 +119,20 @@ def floor_checks(
     scale: float,
     gate: bool = True,
     t_end: float = float("inf"),
+    converged_note: str = "",
 ) -> list[Check]:
     """One check per signal (``|Rust - MuJoCo|`` against the budget from its floor) and one
-    that the MuJoCo reference is converged. A signal whose window starts after the
-    scenario's ``t_end`` (s) is not applicable (nothing to compare), and so is the convergence
-    check when no signal applies."""
+    that the MuJoCo reference is converged (its detail ends with ``converged_note``). A signal
+    whose window starts after the scenario's ``t_end`` (s) is not applicable (nothing to
+    compare), and so is the convergence check when no signal applies."""
     checks = []
     worst_conv = 0.0
     worst_name = ""
     applicable = [sig for sig in signals if sig.t_from <= t_end + 1e-12]
     for sig in signals:
         if sig not in applicable:
-            checks.append(
-                Check.not_applicable(
-                    f"{prefix} {sig.label}",
-                    level,
-                    float(b["abs_min"][sig.budget_key]) * scale,
-                    sig.unit,
-                    scenario,
-                    f"the run ends ({t_end:g} s) before the window{sig.after}",
-                    gate=gate,
-                )
-            )
+            budget = float(b["abs_min"][sig.budget_key]) * scale
+            checks.append(window_not_applicable(prefix, level, scenario, sig, budget, t_end, gate))
             continue
         fl = floor_of(runs, sig)
         budget, how = budget_of(fl, b, sig.budget_key)
@@ -169,7 +176,8 @@ def floor_checks(
             float(b["converged"]),
             "1",
             scenario,
-            f"max over signals of MuJoCo step-halving change / budget (worst: {worst_name})",
+            f"max over signals of MuJoCo step-halving change / budget (worst: {worst_name})"
+            + converged_note,
             gate=gate,
         )
     )

@@ -204,18 +204,11 @@ def check_joint(m: mujoco.MjModel, jid: int, name: str, jtype, where: str) -> No
 
 
 def load_mjcf(path) -> mujoco.MjModel:
-    """Compile the user's MJCF file; a :class:`ModelError` naming the file when it fails."""
-    from dualarm.inputs import read_text
+    """Compile the user's MJCF file; a :class:`ModelError` naming the file when it fails
+    (:func:`dualarm.arms.compile_file`)."""
+    from dualarm.arms import compile_file
 
-    p = Path(path)
-    if not p.is_file():
-        raise ModelError(f"{p}: no such MJCF file")
-    read_text(p, "MuJoCo MJCF file")  # the size cap and UTF-8, named, before MuJoCo reads it
-    try:
-        return mujoco.MjModel.from_xml_path(str(p))
-    except ValueError as e:
-        why = "; ".join(line.strip() for line in str(e).strip().splitlines() if line.strip())
-        raise ModelError(f"{p}: MuJoCo cannot compile it: {why}") from None
+    return compile_file(path, "MuJoCo MJCF file")[0]
 
 
 class PadsReader:
@@ -397,10 +390,9 @@ class MujocoPlant:
         phys = model if model is not None else scenario.model
         self.where = str(mjcf_file) if mjcf_file is not None else f"generated MJCF ({variant})"
         if mjcf_file is not None:
-            self.m = load_mjcf(mjcf_file)
-            from dualarm.inputs import read_text
+            from dualarm.arms import compile_file
 
-            self.xml = read_text(Path(mjcf_file), "MuJoCo MJCF file")
+            self.m, self.xml = compile_file(mjcf_file, "MuJoCo MJCF file")
         else:
             self.xml = xml if xml is not None else mjcf.build(phys, variant)
             self.m = mujoco.MjModel.from_xml_string(self.xml)

@@ -44,15 +44,16 @@ def _locked(folder: Path):
         os.close(fd)
 
 
-def check_parent(path: Path) -> None:
+def check_parent(path: Path) -> Path:
     """Refuse (:class:`ValidationError`) a ``path`` whose nearest existing ancestor is not a
-    folder (it could never be created)."""
+    folder (it could never be created); that ancestor otherwise."""
     path = Path(path)
     for parent in path.parents:
         if parent.exists():
             if not parent.is_dir():
                 raise ValidationError(f"{path}: {parent} is not a folder")
-            return
+            return parent
+    return Path(".")
 
 
 def check_replaceable(out_dir: Path, kind: str) -> None:
@@ -135,7 +136,7 @@ def staged_dir(out_dir: Path, kind: str):
         raise
 
 
-def _named(e: OSError, path: Path) -> OSError:
+def named(e: OSError, path: Path) -> OSError:
     """``e`` naming ``path`` (the file asked for, not a temporary beside it)."""
     return OSError(e.errno, e.strerror or type(e).__name__, str(path))
 
@@ -146,24 +147,19 @@ def check_writable(path: Path, append: bool = False) -> None:
     temporary file, removed at once); with ``append``, an existing ``path`` must open for
     appending (nothing is written to it). A folder at ``path`` is an ``IsADirectoryError``."""
     path = Path(path)
-    check_parent(path)
+    parent = check_parent(path)  # the nearest existing ancestor holds the new folders
     if path.is_dir():
         raise IsADirectoryError(21, "Is a directory", str(path))
     if append and path.exists():
         try:
             os.close(os.open(path, os.O_WRONLY | os.O_APPEND))
         except OSError as e:
-            raise _named(e, path) from None
+            raise named(e, path) from None
         return
-    parent = path.parent
-    for p in [parent, *parent.parents]:  # the nearest existing ancestor holds the new folders
-        if p.exists():
-            parent = p
-            break
     try:
         fd, name = tempfile.mkstemp(prefix=f".{path.stem}.probe-", dir=parent)
     except OSError as e:
-        raise _named(e, path) from None
+        raise named(e, path) from None
     os.close(fd)
     os.unlink(name)
 
@@ -179,7 +175,7 @@ def write_file_atomic(path: Path, write) -> Path:
         path.parent.mkdir(parents=True, exist_ok=True)
         fd, name = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix, dir=path.parent)
     except OSError as e:
-        raise _named(e, path) from None
+        raise named(e, path) from None
     os.close(fd)
     tmp = Path(name)
     try:
@@ -188,7 +184,7 @@ def write_file_atomic(path: Path, write) -> Path:
         tmp.replace(path)
     except OSError as e:
         tmp.unlink(missing_ok=True)
-        raise _named(e, path) from None
+        raise named(e, path) from None
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise

@@ -229,18 +229,13 @@ def scenario_checks(
     done = dict(zip(jobs, parallel.run_all(list(jobs.values())), strict=True))
     for v in variants:
         mine = {key: tr for (vv, key), tr in done.items() if vv == v}
-        mine, sub = refine_reference(s, v, mine, rust, rust_half, tol, scale, twin, kw, ckw, say)
+        mine, sub = closed_loop.refine(
+            s, v, ref, tol["L3"], scale, mine, rust, rust_half, twin, **kw, **ckw, say=say
+        )
         runs = closed_loop.assemble(s, mine, rust, rust_half, controller)
         mj = runs["mujoco"]
         traces[f"{s.name}_mujoco-{v}"] = mj
-        l3 = closed_loop.l3_checks(s, v, runs, tol["L3"], scale, **ckw)
-        if sub != int(ref["substeps"]):
-            for c in l3:
-                if c.name.endswith("reference converged"):
-                    c.detail += (
-                        f"; reference refined to {sub} substeps ({ref['substeps']} not converged)"
-                    )
-        checks += l3
+        checks += closed_loop.l3_checks(s, v, runs, tol["L3"], scale, **ckw, substeps=sub)
         gate = bool(tol["L3"][v].get("gate", True))
         checks += claims.l4_checks(
             s.name,
@@ -255,37 +250,6 @@ def scenario_checks(
             **lkw,
         )
     return checks, traces
-
-
-def refine_reference(s, v, mine, rust, rust_half, tol, scale, twin, kw, ckw, say):
-    """The MuJoCo runs of variant ``v`` with a converged reference: while L3's ``reference
-    converged`` check is not a pass (the reference's own step-halving change is above
-    ``converged`` x a budget), double the reference's substeps (the old half-step run becomes
-    the reference, the new half-step, stiff-connect and ``kappa = 0`` runs are run), up to
-    ``reference.max_substeps``. Returns the runs and the substeps they are at. A correct model
-    then shows no warning for want of resolution; a wrong one still fails, since the budgets
-    come from the floor, not from the difference."""
-    ref = tol["reference"]
-    sub = int(ref["substeps"])
-    top = int(ref.get("max_substeps", sub))
-    while 2 * sub <= top:
-        runs = closed_loop.assemble(s, mine, rust, rust_half, ckw["controller"])
-        l3 = closed_loop.l3_checks(s, v, runs, tol["L3"], scale, localize_failures=False, **ckw)
-        conv = [c for c in l3 if c.name.endswith("reference converged")]
-        if not conv or conv[0].severity in ("pass", "na"):
-            break
-        sub *= 2
-        say(
-            f"[run] {s.name}: MuJoCo {v} reference not converged "
-            f"({conv[0].value:.3g}): {sub} substeps"
-        )
-        jobs = closed_loop.mujoco_jobs(s, v, ref, **kw, **ckw, substeps=sub)
-        jobs.pop("mujoco")  # the previous half-step run is this reference
-        if "twin" in mine:
-            jobs["twin"] = lambda n=sub: run_mujoco(twin, v, substeps=n, **kw)
-        new = dict(zip(jobs, parallel.run_all(list(jobs.values())), strict=True))
-        mine = {**mine, "mujoco": mine["mujoco_half"], **new}
-    return mine, sub
 
 
 def run_suite(

@@ -334,11 +334,10 @@ def aggregate(
     def score(r):
         if not r["checks"]:
             return math.inf
-        used = [ratio(c) for c in r["checks"] if c["gate"]]
-        if any(c["gate"] and c["severity"] == "fail" and not math.isfinite(ratio(c))
-               for c in r["checks"]):  # fmt: skip
+        used = [(c["severity"], ratio(c)) for c in r["checks"] if c["gate"]]
+        if any(sev == "fail" and not math.isfinite(x) for sev, x in used):
             return math.inf
-        return max((x for x in used if math.isfinite(x)), default=0.0)
+        return max((x for _, x in used if math.isfinite(x)), default=0.0)
 
     worst = sorted(results, key=score, reverse=True)[:5]
     verdicts = {k: 0 for k in ("pass", "warn", "fail")}
