@@ -34,6 +34,15 @@ typedef struct {
   void (*contact_force)(const mjModel*, const mjData*, int, mjtNum*);
   void (*mul_mat_vec3)(mjtNum*, const mjtNum*, const mjtNum*);
   void (*mul_mat_t_vec3)(mjtNum*, const mjtNum*, const mjtNum*);
+  void (*kinematics)(const mjModel*, mjData*);
+  void (*com_pos)(const mjModel*, mjData*);
+  void (*make_m)(const mjModel*, mjData*);
+  void (*full_m)(const mjModel*, const mjData*, mjtNum*);
+  void (*com_vel)(const mjModel*, mjData*);
+  void (*rne)(const mjModel*, mjData*, int, mjtNum*);
+  void (*jac_site)(const mjModel*, const mjData*, mjtNum*, mjtNum*, int);
+  void (*jac_body)(const mjModel*, const mjData*, mjtNum*, mjtNum*, int);
+  void (*jac_dot)(const mjModel*, const mjData*, mjtNum*, mjtNum*, const mjtNum*, int);
   mjfLogHandler (*set_tls_log)(mjfLogHandler);
   mjfLogHandler (*global_log)(void);
   mjfTime* cb_time;
@@ -83,6 +92,15 @@ int dm_load(const char* path, char* err, int errlen) {
   DM_SYM(contact_force, "mj_contactForce");
   DM_SYM(mul_mat_vec3, "mju_mulMatVec3");
   DM_SYM(mul_mat_t_vec3, "mju_mulMatTVec3");
+  DM_SYM(kinematics, "mj_kinematics");
+  DM_SYM(com_pos, "mj_comPos");
+  DM_SYM(make_m, "mj_makeM");
+  DM_SYM(full_m, "mj_fullM");
+  DM_SYM(com_vel, "mj_comVel");
+  DM_SYM(rne, "mj_rne");
+  DM_SYM(jac_site, "mj_jacSite");
+  DM_SYM(jac_body, "mj_jacBody");
+  DM_SYM(jac_dot, "mj_jacDot");
   DM_SYM(set_tls_log, "_mjPRIVATE_setTlsLogHandler");
   DM_SYM(global_log, "_mjPRIVATE_getGlobalLogHandler");
   DM_SYM(cb_time, "mjcb_time");
@@ -149,6 +167,7 @@ int dm_nv(const mjModel* m) { return m->nv; }
 int dm_nsensordata(const mjModel* m) { return m->nsensordata; }
 int dm_nsite(const mjModel* m) { return m->nsite; }
 int dm_ngeom(const mjModel* m) { return m->ngeom; }
+int dm_nbody(const mjModel* m) { return m->nbody; }
 
 /* The measurement at the current state: x = [q, phi], v, the force on the object at each
  * contact f = [f1x, f1y, f2x, f2y] (world, N), the penetrations delta (m), the largest connect
@@ -294,5 +313,55 @@ const char* dm_error(void) { return dm_msg; }
 int dm_bare(const DmPlant* p, long steps) {
   for (long k = 0; k < steps; k++)
     if (dm_guarded(p, 1)) return 2;
+  return 0;
+}
+
+/* The bench's MuJoCo side for one arm (dualarm.bench, arm figures): `count` passes over the
+ * `nstates` states (rows of q and qd, n each, at the arm's qpos / dof addresses; every other
+ * coordinate as the caller left it), each computing with MuJoCo's own functions what the Rust
+ * core's SpatialArm::terms computes: mj_kinematics, mj_comPos, mj_makeM then mj_fullM (M),
+ * mj_comVel then mj_rne without acceleration (h, gravity included), mj_jacSite (site >= 0) or
+ * mj_jacBody (J at the hand), mj_jacDot at the hand point times qd (J_dot q_dot). The last
+ * state's results stay in the outputs (M nv x nv, h nv, jac 6 x nv: jacp over jacr, jdq 6), for
+ * the check that both sides computed the same thing; jd is scratch (6 x nv). Returns 0, or 1
+ * after a MuJoCo error (message: dm_error). */
+int dm_arm_terms(const mjModel* m, mjData* d, int n, const int* qadr, const int* vadr,
+                 int site, int body, const double* q, const double* qd, int nstates, long count,
+                 double* M, double* h, double* jac, double* jd, double* jdq) {
+  mjfLogHandler prev = api.set_tls_log(dm_log);
+  if (setjmp(dm_jmp) != 0) {
+    api.set_tls_log(prev);
+    return 1;
+  }
+  int nv = m->nv;
+  for (long c = 0; c < count; c++) {
+    for (int s = 0; s < nstates; s++) {
+      for (int i = 0; i < n; i++) {
+        d->qpos[qadr[i]] = q[s * n + i];
+        d->qvel[vadr[i]] = qd[s * n + i];
+      }
+      api.kinematics(m, d);
+      api.com_pos(m, d);
+      api.make_m(m, d);
+      api.full_m(m, d, M);
+      api.com_vel(m, d);
+      api.rne(m, d, 0, h);
+      const mjtNum* point;
+      if (site >= 0) {
+        api.jac_site(m, d, jac, jac + 3 * nv, site);
+        point = d->site_xpos + 3 * site;
+      } else {
+        api.jac_body(m, d, jac, jac + 3 * nv, body);
+        point = d->xpos + 3 * body;
+      }
+      api.jac_dot(m, d, jd, jd + 3 * nv, point, body);
+      for (int r = 0; r < 6; r++) {
+        double a = 0.0;
+        for (int i = 0; i < n; i++) a += jd[r * nv + vadr[i]] * qd[s * n + i];
+        jdq[r] = a;
+      }
+    }
+  }
+  api.set_tls_log(prev);
   return 0;
 }

@@ -4,13 +4,16 @@
 
 use std::sync::Mutex;
 
+use dualarm_core::decompose::Decomposition;
+use dualarm_core::model::SingularOptions;
 use dualarm_core::spatial::{
-    BodyParams, JointKind, JointParams, SpatialArm, SpatialParams, SpatialWork,
+    BodyParams, JointKind, JointParams, SpatialArm, SpatialParams, SpatialTerms, SpatialWork,
 };
 use dualarm_core::Error;
 use nalgebra::DMatrix;
-use numpy::{PyArray1, PyArray2};
+use numpy::{PyArray1, PyArray2, PyReadonlyArray2, PyUntypedArrayMethods};
 use pyo3::prelude::*;
+use pyo3::types::PyDict;
 
 use crate::convert::{core_err, mat_to_py, vec_arg, vec_to_py, IntoPy};
 use dualarm_core::error::check_bound;
@@ -123,6 +126,39 @@ impl PySpatialArm {
         self.with(py, |a, ws| f(a, ws, &q, &qd, &mut out))?;
         Ok(vec_to_py(py, &out))
     }
+}
+
+/// `SpatialTerms` as a dict: `hand_pos`, `hand_rot`, `J`, `Jdot_qd`, `M`, `h`.
+fn terms_dict<'py>(py: Python<'py>, t: &SpatialTerms) -> PyResult<Bound<'py, PyDict>> {
+    let out = PyDict::new(py);
+    out.set_item("hand_pos", vec_to_py(py, t.hand_pos.as_slice()))?;
+    let r = DMatrix::from_fn(3, 3, |i, j| t.hand_rot[(i, j)]);
+    out.set_item("hand_rot", mat_to_py(py, &r))?;
+    out.set_item("J", mat_to_py(py, &t.jac))?;
+    out.set_item("Jdot_qd", vec_to_py(py, &t.jdot_qdot))?;
+    out.set_item("M", mat_to_py(py, &t.mass))?;
+    out.set_item("h", vec_to_py(py, &t.bias))?;
+    Ok(out)
+}
+
+/// A `(k, n)` float64 array of joint states, row-major, every entry finite and within `bound`.
+fn states(
+    py: Python<'_>,
+    a: &PyReadonlyArray2<'_, f64>,
+    what: &str,
+    n: usize,
+    bound: f64,
+) -> PyResult<Vec<f64>> {
+    let shape = a.shape();
+    if shape[1] != n || shape[0] == 0 {
+        return Err(pyo3::exceptions::PyValueError::new_err(format!(
+            "{what}: expected shape (k >= 1, {n}), got {shape:?}"
+        )));
+    }
+    let v: Vec<f64> = a.as_array().iter().copied().collect();
+    dualarm_core::error::check_finite(what, &v).py_err(py)?;
+    check_bound(what, &v, bound).py_err(py)?;
+    Ok(v)
 }
 
 #[pymethods]
@@ -355,6 +391,120 @@ impl PySpatialArm {
         let mut out = DMatrix::zeros(n, n);
         self.with(py, |a, ws| a.mass_matrix(&q, ws, &mut out))?;
         Ok(mat_to_py(py, &out))
+    }
+
+    /// Time derivative of the hand Jacobian at `(q, q_dot)` (6 x n, rows as `jacobian`, per
+    /// second; MuJoCo's `mj_jacDot`).
+    fn jacobian_dot<'py>(
+        &self,
+        py: Python<'py>,
+        q: &Bound<'py, PyAny>,
+        qd: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let (q, qd) = (self.joints(py, q, "q")?, self.joints(py, qd, "qd")?);
+        let mut out = DMatrix::zeros(6, self.arm.n());
+        self.with(py, |a, ws| a.jacobian_dot(&q, &qd, ws, &mut out))?;
+        Ok(mat_to_py(py, &out))
+    }
+
+    /// What a controller needs each period at `(q, q_dot)`, from one pass over the chain:
+    /// dict with `hand_pos` (3, m), `hand_rot` (3 x 3), `J` (6 x n), `Jdot_qd` (6), `M` (n x n,
+    /// with armature) and `h` (n, with gravity), world frame (`dualarm_core::spatial::
+    /// SpatialArm::terms`).
+    fn terms<'py>(
+        &self,
+        py: Python<'py>,
+        q: &Bound<'py, PyAny>,
+        qd: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyDict>> {
+        let (q, qd) = (self.joints(py, q, "q")?, self.joints(py, qd, "qd")?);
+        let mut t = self.arm.terms_buffer();
+        self.with(py, |a, ws| a.terms(&q, &qd, ws, &mut t))?;
+        terms_dict(py, &t)
+    }
+
+    /// `terms` over the rows of `q` and `qd` (`(k, n)` arrays), `passes` times, with the GIL
+    /// released (the bench's Rust side, timed by its caller in thread CPU time); returns the
+    /// last row's `terms`.
+    fn terms_loop<'py>(
+        &self,
+        py: Python<'py>,
+        q: PyReadonlyArray2<'py, f64>,
+        qd: PyReadonlyArray2<'py, f64>,
+        passes: usize,
+    ) -> PyResult<Bound<'py, PyDict>> {
+        let n = self.arm.n();
+        let qs = states(py, &q, "q", n, BOUND_POSITION)?;
+        let qds = states(py, &qd, "qd", n, BOUND_RATE)?;
+        if qs.len() != qds.len() || passes == 0 {
+            return Err(pyo3::exceptions::PyValueError::new_err(
+                "q and qd: the same number of rows, and passes >= 1",
+            ));
+        }
+        let mut t = self.arm.terms_buffer();
+        let mut ws = self.arm.work();
+        let arm = &self.arm;
+        py.detach(|| -> dualarm_core::Result<()> {
+            for _ in 0..passes {
+                for (q, qd) in qs.chunks_exact(n).zip(qds.chunks_exact(n)) {
+                    arm.terms(q, qd, &mut ws, &mut t)?;
+                }
+            }
+            Ok(())
+        })
+        .py_err(py)?;
+        terms_dict(py, &t)
+    }
+
+    /// The arm's characteristic length, m (`SpatialArm::characteristic_length`): the scale of
+    /// the Jacobian's angular rows in `decompose`.
+    #[getter]
+    fn characteristic_length(&self) -> f64 {
+        self.arm.characteristic_length()
+    }
+
+    /// Decomposed joint space (eqs. 6-9) of the hand Jacobian at `(q, q_dot)`: `rows = 6`
+    /// (default) the whole Jacobian (a rigid grasp; angular rows scaled by the characteristic
+    /// length for `sigma`, `cond` and the fallback), `rows = 3` its translational rows (a
+    /// point grasp); `r = n - rows >= 0`. Dict with `R`, `N`, `Z`, `Z_dot`, `Jpinv` (= R (J
+    /// R)^-1), `NZN_inv` (= N (Z N)^-1), `sigma`, `cond`, `fallback`, as the planar `Arm`'s.
+    #[pyo3(signature = (q, qd, rows = 6))]
+    fn decompose<'py>(
+        &self,
+        py: Python<'py>,
+        q: &Bound<'py, PyAny>,
+        qd: &Bound<'py, PyAny>,
+        rows: usize,
+    ) -> PyResult<Bound<'py, PyDict>> {
+        let n = self.arm.n();
+        if !(rows == 3 || rows == 6) || rows > n {
+            return Err(pyo3::exceptions::PyValueError::new_err(format!(
+                "rows: expected 3 or 6 and at most n = {n}, got {rows}"
+            )));
+        }
+        let (q, qd) = (self.joints(py, q, "q")?, self.joints(py, qd, "qd")?);
+        let (mut j, mut jd) = (DMatrix::zeros(6, n), DMatrix::zeros(6, n));
+        self.with(py, |a, ws| {
+            a.jacobian(&q, ws, &mut j)?;
+            a.jacobian_dot(&q, &qd, ws, &mut jd)
+        })?;
+        let (j, jd) = (
+            j.rows(0, rows).clone_owned(),
+            jd.rows(0, rows).clone_owned(),
+        );
+        let mut d = Decomposition::spatial(rows, n, self.arm.characteristic_length());
+        d.compute(&j, &jd, &SingularOptions::default());
+        let out = PyDict::new(py);
+        out.set_item("R", mat_to_py(py, &d.r_basis))?;
+        out.set_item("N", mat_to_py(py, &d.n_basis))?;
+        out.set_item("Z", mat_to_py(py, &d.z))?;
+        out.set_item("Z_dot", mat_to_py(py, &d.zdot))?;
+        out.set_item("Jpinv", mat_to_py(py, &d.jpinv))?;
+        out.set_item("NZN_inv", mat_to_py(py, &d.nzn_inv))?;
+        out.set_item("sigma", vec_to_py(py, &d.sigma))?;
+        out.set_item("cond", d.cond)?;
+        out.set_item("fallback", d.fallback)?;
+        Ok(out)
     }
 
     /// Bias forces `h(q, q_dot)` (n; Coriolis, centrifugal and gravity; MuJoCo's

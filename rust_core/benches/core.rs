@@ -123,18 +123,48 @@ fn spatial(c: &mut Criterion) {
     let mut ws = arm.work();
     let q = [0.1, -0.4, 0.2, -2.0, 0.3, 1.5, 0.4];
     let qd = [0.3, -0.2, 0.5, 0.1, -0.4, 0.2, 0.6];
-    let (mut j, mut m, mut h) = (DMatrix::zeros(6, 7), DMatrix::zeros(7, 7), [0.0; 7]);
+    let mut t = arm.terms_buffer();
     c.bench_function(
-        "spatial 7-joint arm: J + J_dot q_dot + M + h (gravity)",
+        "spatial 7-joint arm: J + J_dot q_dot + M + h (gravity), one pass",
         |b| {
             b.iter(|| {
-                arm.jacobian(black_box(&q), &mut ws, &mut j).unwrap();
-                arm.jdot_qdot(&q, black_box(&qd), &mut ws).unwrap();
-                arm.mass_matrix(&q, &mut ws, &mut m).unwrap();
-                arm.bias(&q, &qd, &mut ws, &mut h).unwrap();
+                arm.terms(black_box(&q), black_box(&qd), &mut ws, &mut t)
+                    .unwrap()
             })
         },
     );
+    // The planar fast path against the same arm as a spatial chain: J + J_dot + M + h.
+    let s = scenario("paper_rac.json");
+    let planar = Arm::new(s.model.arms[0].clone());
+    let chain = SpatialArm::new(SpatialParams::planar(&s.model.arms[0], 0.01)).unwrap();
+    let mut ws = chain.work();
+    let mut t = chain.terms_buffer();
+    let mut jd6 = DMatrix::zeros(6, 3);
+    let (q, qd) = ([0.45, 1.62, -2.07], [0.3, -0.2, 0.5]);
+    let (mut j, mut jd, mut m, mut h) = (
+        DMatrix::zeros(2, 3),
+        DMatrix::zeros(2, 3),
+        DMatrix::zeros(3, 3),
+        [0.0; 3],
+    );
+    let mut group = c.benchmark_group("planar arm, J + J_dot + M + h");
+    group.bench_function("planar path", |b| {
+        b.iter(|| {
+            planar.jacobian_into(black_box(&q), &mut j);
+            planar.jacobian_dot_into(&q, black_box(&qd), &mut jd);
+            planar.mass_matrix_into(&q, 0.01, &mut m);
+            planar.bias_into(&q, &qd, 0.01, &mut h);
+        })
+    });
+    group.bench_function("as a spatial chain", |b| {
+        b.iter(|| {
+            chain
+                .terms(black_box(&q), black_box(&qd), &mut ws, &mut t)
+                .unwrap();
+            chain.jacobian_dot(&q, &qd, &mut ws, &mut jd6).unwrap();
+        })
+    });
+    group.finish();
 }
 
 criterion_group!(core, benches);

@@ -63,6 +63,8 @@ pub struct Decomposition {
     /// decomposition, so that `sigma`, `cond` and the fallback's damping are in one unit
     /// (metres); 1 for `m = 2`. See [`Decomposition::with_angle_scale`].
     pub angle_scale: f64,
+    /// The rows of `J` in rad per joint rate, scaled by `angle_scale`: the first and how many.
+    angle_rows: (usize, usize),
     a: DMatrix<f64>,
     v: DMatrix<f64>,
     js: DMatrix<f64>,
@@ -73,6 +75,25 @@ impl Decomposition {
     /// Workspace for an `m x n` Jacobian (`m <= n`, `n <= MAX_LINKS`).
     pub fn new(m: usize, n: usize) -> Decomposition {
         assert!(m <= n && n <= MAX_LINKS && (m == 2 || m == 3));
+        Decomposition::alloc(m, n, (2, 1))
+    }
+
+    /// Workspace for a spatial arm's `m x n` hand Jacobian ([`crate::spatial::SpatialArm`]):
+    /// `m = 3`, its translational rows (a point grasp; no scaling); `m = 6`, the whole
+    /// Jacobian, linear over angular rows, the three angular rows multiplied by the arm's
+    /// characteristic length `l` (m) as [`Decomposition::with_angle_scale`] does for the
+    /// plane's one. `m <= n <= MAX_LINKS` (`r = n - m >= 0`).
+    pub fn spatial(m: usize, n: usize, l: f64) -> Decomposition {
+        assert!(m <= n && n <= MAX_LINKS && (m == 3 || m == 6));
+        assert!(l > 0.0 && l.is_finite(), "angle scale must be positive");
+        let mut d = Decomposition::alloc(m, n, (3, 3));
+        if m == 6 {
+            d.angle_scale = l;
+        }
+        d
+    }
+
+    fn alloc(m: usize, n: usize, angle_rows: (usize, usize)) -> Decomposition {
         let r = n - m;
         Decomposition {
             m,
@@ -87,6 +108,7 @@ impl Decomposition {
             cond: 1.0,
             fallback: false,
             angle_scale: 1.0,
+            angle_rows,
             a: DMatrix::zeros(m, n),
             v: DMatrix::zeros(n, n),
             js: DMatrix::zeros(m, n),
@@ -128,7 +150,7 @@ impl Decomposition {
         if self.m == 2 && self.n == 3 && self.compute_closed_form(j, jdot, opts) {
             return;
         }
-        if self.m == 3 && self.angle_scale != 1.0 {
+        if self.angle_scale != 1.0 {
             self.compute_scaled(j, jdot, opts);
             return;
         }
@@ -139,21 +161,28 @@ impl Decomposition {
     /// operators unscaled back to `J`.
     fn compute_scaled(&mut self, j: &DMatrix<f64>, jdot: &DMatrix<f64>, opts: &SingularOptions) {
         let l = self.angle_scale;
+        let (first, count) = self.angle_rows;
         let (mut js, mut jds) = (std::mem::take(&mut self.js), std::mem::take(&mut self.jds));
         js.copy_from(j);
         jds.copy_from(jdot);
-        for c in 0..self.n {
-            js[(2, c)] *= l;
-            jds[(2, c)] *= l;
+        for row in first..first + count {
+            for c in 0..self.n {
+                js[(row, c)] *= l;
+                jds[(row, c)] *= l;
+            }
         }
         self.compute_svd(&js, &jds, opts);
         (self.js, self.jds) = (js, jds);
         for i in 0..self.n {
-            self.jpinv[(i, 2)] *= l;
+            for row in first..first + count {
+                self.jpinv[(i, row)] *= l;
+            }
         }
-        self.z.unscale_mut(l);
-        self.zdot.unscale_mut(l);
-        self.nzn_inv.scale_mut(l);
+        // eq. (9)'s Z is m x m determinants: each scaled row multiplies it by l
+        let lk = l.powi(count as i32);
+        self.z.unscale_mut(lk);
+        self.zdot.unscale_mut(lk);
+        self.nzn_inv.scale_mut(lk);
     }
 
     /// Closed forms for `m = 2, n = 3` (also in the damped fallback); returns false (nothing
@@ -265,34 +294,11 @@ impl Decomposition {
         self.cond = if smax > 0.0 { smin / smax } else { 0.0 };
 
         // Eq. (9): Z = [J_{n-m}^T adj(J_m)^T | -det(J_m) I_r] and its derivative.
-        let mut jm = [[0.0; 3]; 3];
-        let mut jmd = [[0.0; 3]; 3];
-        for i in 0..m {
-            for c in 0..m {
-                jm[i][c] = j[(i, c)];
-                jmd[i][c] = jdot[(i, c)];
-            }
-        }
-        let (adj, det) = adjugate(&jm, m);
-        let (adjd, detd) = adjugate_dot(&jm, &jmd, m);
-        for row in 0..r {
-            let col = m + row; // column of J_{n-m}
-                               // (J_{n-m}^T adj^T)[row, c] = sum_i J[i, col] adj[c][i]
-            for c in 0..m {
-                let mut s = 0.0;
-                let mut sd = 0.0;
-                for i in 0..m {
-                    s += j[(i, col)] * adj[c][i];
-                    sd += jdot[(i, col)] * adj[c][i] + j[(i, col)] * adjd[c][i];
-                }
-                self.z[(row, c)] = s;
-                self.zdot[(row, c)] = sd;
-            }
-            for k in 0..r {
-                self.z[(row, m + k)] = if k == row { -det } else { 0.0 };
-                self.zdot[(row, m + k)] = if k == row { -detd } else { 0.0 };
-            }
-        }
+        let det = if m <= 3 {
+            self.null_basis_adjugate(j, jdot)
+        } else {
+            self.null_basis_cramer(j, jdot)
+        };
         let det_rel = if smax > 0.0 {
             det.abs() / smax.powi(m as i32)
         } else {
@@ -386,6 +392,78 @@ impl Decomposition {
         }
     }
 
+    /// Eq. (9) for `m <= 3` through the adjugate of `J_m`: `Z`, `Z_dot`; returns `det J_m`.
+    fn null_basis_adjugate(&mut self, j: &DMatrix<f64>, jdot: &DMatrix<f64>) -> f64 {
+        let (m, n) = (self.m, self.n);
+        let r = n - m;
+        let mut jm = [[0.0; 3]; 3];
+        let mut jmd = [[0.0; 3]; 3];
+        for i in 0..m {
+            for c in 0..m {
+                jm[i][c] = j[(i, c)];
+                jmd[i][c] = jdot[(i, c)];
+            }
+        }
+        let (adj, det) = adjugate(&jm, m);
+        let (adjd, detd) = adjugate_dot(&jm, &jmd, m);
+        for row in 0..r {
+            let col = m + row; // column of J_{n-m}
+                               // (J_{n-m}^T adj^T)[row, c] = sum_i J[i, col] adj[c][i]
+            for c in 0..m {
+                let mut s = 0.0;
+                let mut sd = 0.0;
+                for i in 0..m {
+                    s += j[(i, col)] * adj[c][i];
+                    sd += jdot[(i, col)] * adj[c][i] + j[(i, col)] * adjd[c][i];
+                }
+                self.z[(row, c)] = s;
+                self.zdot[(row, c)] = sd;
+            }
+            for k in 0..r {
+                self.z[(row, m + k)] = if k == row { -det } else { 0.0 };
+                self.zdot[(row, m + k)] = if k == row { -detd } else { 0.0 };
+            }
+        }
+        det
+    }
+
+    /// Eq. (9) for any `m` (the spatial `m = 6`) by Cramer's rule: `(adj(J_m) b)_c` is the
+    /// determinant of `J_m` with column `c` replaced by `b`, so every entry of `Z` is an
+    /// `m x m` determinant and of `Z_dot` the sum of those with one column differentiated.
+    /// Returns `det J_m`. Valid also where `J_m` is singular (no inverse is formed).
+    fn null_basis_cramer(&mut self, j: &DMatrix<f64>, jdot: &DMatrix<f64>) -> f64 {
+        let (m, n) = (self.m, self.n);
+        // det of J_m with column c replaced by J's column `with` (`rep`; None: J_m itself),
+        // the column `dot_at` taken from J_dot
+        let det_of = |rep: Option<(usize, usize)>, dot_at: Option<usize>| -> f64 {
+            det_small(m, |i, k| {
+                let jc = match rep {
+                    Some((c, with)) if k == c => with,
+                    _ => k,
+                };
+                if dot_at == Some(k) {
+                    jdot[(i, jc)]
+                } else {
+                    j[(i, jc)]
+                }
+            })
+        };
+        let det = det_of(None, None);
+        let det_d: f64 = (0..m).map(|k| det_of(None, Some(k))).sum();
+        for row in 0..n - m {
+            for c in 0..m {
+                let rep = Some((c, m + row));
+                self.z[(row, c)] = det_of(rep, None);
+                self.zdot[(row, c)] = (0..m).map(|k| det_of(rep, Some(k))).sum();
+            }
+            for k in 0..n - m {
+                self.z[(row, m + k)] = if k == row { -det } else { 0.0 };
+                self.zdot[(row, m + k)] = if k == row { -det_d } else { 0.0 };
+            }
+        }
+        det
+    }
+
     /// One-sided (Hestenes) Jacobi: rotate columns of `A = J` until pairwise orthogonal;
     /// accumulate the rotations in `V` so that `J V = A`.
     fn jacobi_svd(&mut self, j: &DMatrix<f64>) {
@@ -449,6 +527,41 @@ fn damping_factor(c: f64, c0: f64) -> f64 {
     } else {
         0.0
     }
+}
+
+/// Determinant of the `m x m` matrix with entries `a(i, k)` (`m <= 6`), by Gaussian
+/// elimination with partial pivoting on a stack copy.
+fn det_small(m: usize, a: impl Fn(usize, usize) -> f64) -> f64 {
+    let mut w = [[0.0; 6]; 6];
+    for (i, row) in w.iter_mut().enumerate().take(m) {
+        for (k, x) in row.iter_mut().enumerate().take(m) {
+            *x = a(i, k);
+        }
+    }
+    let mut det = 1.0;
+    for c in 0..m {
+        let mut piv = c;
+        for r in (c + 1)..m {
+            if w[r][c].abs() > w[piv][c].abs() {
+                piv = r;
+            }
+        }
+        if w[piv][c] == 0.0 {
+            return 0.0;
+        }
+        if piv != c {
+            w.swap(piv, c);
+            det = -det;
+        }
+        det *= w[c][c];
+        for r in (c + 1)..m {
+            let f = w[r][c] / w[c][c];
+            for k in (c + 1)..m {
+                w[r][k] -= f * w[c][k];
+            }
+        }
+    }
+    det
 }
 
 /// Adjugate and determinant of the leading `m x m` block (`m` = 2 or 3).

@@ -127,6 +127,71 @@ pub struct SpatialParams {
     pub base_quat: [f64; 4],
 }
 
+impl SpatialParams {
+    /// The paper's planar arm (`arm`) as a spatial chain in the plane `z = 0` without
+    /// gravity: link `k` a body at the previous link's end (the first at the base, turned by
+    /// the base angle), a hinge about `z` at its origin, its centre of mass at `l_k / 2` on
+    /// its `x` axis, the principal moments `I_zz` about all three axes (the out-of-plane ones
+    /// do not act in the plane), and a pad of `pad_mass` (kg) as a point mass at the tip, which
+    /// is the hand. FK, `J`, `J_dot q_dot`, `M` and `h` are the planar arm's (tested).
+    pub fn planar(arm: &crate::model::ArmParams, pad_mass: f64) -> SpatialParams {
+        let n = arm.n();
+        let (c, s) = ((arm.base_angle / 2.0).cos(), (arm.base_angle / 2.0).sin());
+        let unit = [1.0, 0.0, 0.0, 0.0];
+        let mut bodies: Vec<BodyParams> = (0..n)
+            .map(|k| BodyParams {
+                name: format!("link{k}"),
+                parent: k.checked_sub(1),
+                pos: if k == 0 {
+                    [arm.base[0], arm.base[1], 0.0]
+                } else {
+                    [arm.lengths[k - 1], 0.0, 0.0]
+                },
+                quat: if k == 0 { [c, 0.0, 0.0, s] } else { unit },
+                mass: arm.masses[k],
+                ipos: [arm.lengths[k] / 2.0, 0.0, 0.0],
+                iquat: unit,
+                inertia: [arm.inertias[k]; 3],
+            })
+            .collect();
+        bodies.push(BodyParams {
+            name: "pad".into(),
+            parent: Some(n - 1),
+            pos: [arm.lengths[n - 1], 0.0, 0.0],
+            quat: unit,
+            mass: pad_mass,
+            ipos: [0.0; 3],
+            iquat: unit,
+            inertia: [0.0; 3],
+        });
+        let joints = (0..n)
+            .map(|k| JointParams {
+                name: format!("q{k}"),
+                kind: JointKind::Hinge,
+                body: k,
+                axis: [0.0, 0.0, 1.0],
+                anchor: [0.0; 3],
+                q0: 0.0,
+                armature: 0.0,
+                damping: 0.0,
+                stiffness: 0.0,
+                springref: 0.0,
+            })
+            .collect();
+        SpatialParams {
+            source: "planar arm".into(),
+            bodies,
+            joints,
+            hand_body: n,
+            hand_pos: [0.0; 3],
+            hand_quat: unit,
+            gravity: [0.0; 3],
+            base_pos: [0.0; 3],
+            base_quat: unit,
+        }
+    }
+}
+
 /// A validated spatial arm (module doc). Construct with [`SpatialArm::new`].
 #[derive(Debug, Clone)]
 pub struct SpatialArm {
@@ -135,30 +200,59 @@ pub struct SpatialArm {
     body_pos: Vec<Vector3<f64>>,
     /// Per body, the indices of its chain joints in order.
     body_joints: Vec<Vec<usize>>,
-    /// Per body, the spatial inertia's parts in the body frame: mass, centre of mass, the
-    /// rotational inertia about the centre of mass.
-    inertia_local: Vec<(f64, Vector3<f64>, Matrix3<f64>)>,
+    /// The chain's links, base to hand (bodies that carry chain joints, with every body
+    /// rigidly attached to them lumped in).
+    links: Vec<Link>,
+    /// Per joint, the index of its link.
+    joint_link: Vec<usize>,
+    /// Per joint, its axis and anchor in its body's frame.
+    joint_axis: Vec<Vector3<f64>>,
+    joint_anchor: Vec<Vector3<f64>>,
+    /// The hand frame in the last link's frame.
     hand_rot: Matrix3<f64>,
     hand_pos: Vector3<f64>,
     base_rot: Matrix3<f64>,
     base_pos: Vector3<f64>,
     gravity: Vector3<f64>,
+    length: f64,
 }
 
-/// The buffers of one evaluation of a [`SpatialArm`] (one per thread), filled by
-/// [`SpatialArm::kinematics`]: world frames of the bodies, joint axes and anchors, joint
+/// One link of the chain: a body carrying chain joints and the bodies rigidly attached to it
+/// (fixed links after it, fingers, sensors: every body whose nearest ancestor-or-self with a
+/// chain joint is this one), lumped into one rigid body in the link's frame.
+#[derive(Debug, Clone)]
+struct Link {
+    /// Its joints (a contiguous range of the chain's).
+    joints: std::ops::Range<usize>,
+    /// The link's body frame in the previous link's frame (the base frame for the first link)
+    /// at the reference configuration.
+    off_rot: Matrix3<f64>,
+    off_pos: Vector3<f64>,
+    /// Lumped mass (kg), centre of mass (m, link frame), rotational inertia about it (kg m^2,
+    /// link frame).
+    mass: f64,
+    com: Vector3<f64>,
+    inertia: Matrix3<f64>,
+}
+
+/// The buffers of one evaluation of a [`SpatialArm`] (one per thread): world frames of the
+/// bodies ([`SpatialArm::kinematics`]) and of the chain's links, joint axes and anchors, joint
 /// motion subspaces, and the recursion's velocities, accelerations, forces and inertias.
 #[derive(Debug, Clone)]
 pub struct SpatialWork {
-    /// Rotation of each body frame in the world.
+    /// Rotation of each body frame in the world (after [`SpatialArm::kinematics`]).
     pub rot: Vec<Matrix3<f64>>,
-    /// Origin of each body frame in the world, m.
+    /// Origin of each body frame in the world, m (after [`SpatialArm::kinematics`]).
     pub pos: Vec<Vector3<f64>>,
     /// Each joint's axis in the world (unit).
     pub axis: Vec<Vector3<f64>>,
     /// Each joint's anchor in the world, m.
     pub anchor: Vec<Vector3<f64>>,
+    link_rot: Vec<Matrix3<f64>>,
+    link_pos: Vec<Vector3<f64>>,
     s: Vec<Vector6<f64>>,
+    /// Per joint, the spatial velocity of its body just before the joint's own motion.
+    vel_before: Vec<Vector6<f64>>,
     vel: Vec<Vector6<f64>>,
     acc: Vec<Vector6<f64>>,
     frc: Vec<Vector6<f64>>,
@@ -166,6 +260,24 @@ pub struct SpatialWork {
     jac: DMatrix<f64>,
     jjt: DMatrix<f64>,
     djac: DMatrix<f64>,
+}
+
+/// What a controller of a real arm needs each period, from one pass over the chain
+/// ([`SpatialArm::terms`]): the hand Jacobian, `J_dot q_dot`, `M` and `h` (with gravity).
+#[derive(Debug, Clone)]
+pub struct SpatialTerms {
+    /// Hand origin in the world, m.
+    pub hand_pos: Vector3<f64>,
+    /// Hand orientation in the world.
+    pub hand_rot: Matrix3<f64>,
+    /// The hand Jacobian (6 x n, rows as [`SpatialArm::jacobian`]).
+    pub jac: DMatrix<f64>,
+    /// `J_dot q_dot` (rows as [`SpatialArm::jdot_qdot`]).
+    pub jdot_qdot: [f64; 6],
+    /// The mass matrix with armature (n x n, [`SpatialArm::mass_matrix`]).
+    pub mass: DMatrix<f64>,
+    /// The bias forces with gravity (n, [`SpatialArm::bias`]).
+    pub bias: Vec<f64>,
 }
 
 fn v3(a: [f64; 3]) -> Vector3<f64> {
@@ -193,6 +305,13 @@ fn skew(c: &Vector3<f64>) -> Matrix3<f64> {
     Matrix3::new(0.0, -c[2], c[1], c[2], 0.0, -c[0], -c[1], c[0], 0.0)
 }
 
+/// The rotation by `angle` (rad) about the unit axis `a` (Rodrigues).
+fn axis_angle(a: &Vector3<f64>, angle: f64) -> Matrix3<f64> {
+    let (s, c) = angle.sin_cos();
+    let k = skew(a);
+    Matrix3::identity() + k * s + k * k * (1.0 - c)
+}
+
 /// Spatial cross product of motion vectors, `v x m` (`crm(v) m`).
 fn crm(v: &Vector6<f64>, m: &Vector6<f64>) -> Vector6<f64> {
     let (w, u) = (v.fixed_rows::<3>(0), v.fixed_rows::<3>(3));
@@ -209,6 +328,14 @@ fn crf(v: &Vector6<f64>, f: &Vector6<f64>) -> Vector6<f64> {
     let a = w.cross(&n) + u.cross(&fl);
     let b = w.cross(&fl);
     Vector6::new(a[0], a[1], a[2], b[0], b[1], b[2])
+}
+
+/// The angular and linear parts of a spatial vector.
+fn parts(v: &Vector6<f64>) -> (Vector3<f64>, Vector3<f64>) {
+    (
+        Vector3::new(v[0], v[1], v[2]),
+        Vector3::new(v[3], v[4], v[5]),
+    )
 }
 
 impl SpatialArm {
@@ -329,16 +456,120 @@ impl SpatialArm {
         }
         let hand_rot = rot_of(params.hand_quat, "hand_quat", &src)?;
         let base_rot = rot_of(params.base_quat, "base_quat", &src)?;
+
+        // Every body's frame at the reference configuration (base at the identity): the
+        // joints' transforms are identities there, so frames of rigidly attached bodies
+        // relative to each other are these.
+        let mut ref_rot = Vec::with_capacity(nb);
+        let mut ref_pos = Vec::with_capacity(nb);
+        for (b, body) in params.bodies.iter().enumerate() {
+            let (prot, ppos) = match body.parent {
+                Some(p) => (ref_rot[p], ref_pos[p]),
+                None => (Matrix3::identity(), Vector3::zeros()),
+            };
+            ref_rot.push(prot * body_rot[b]);
+            ref_pos.push(ppos + prot * body_pos[b]);
+        }
+        let rel = |a: Option<usize>, b: usize| -> (Matrix3<f64>, Vector3<f64>) {
+            match a {
+                Some(a) => (
+                    ref_rot[a].transpose() * ref_rot[b],
+                    ref_rot[a].transpose() * (ref_pos[b] - ref_pos[a]),
+                ),
+                None => (ref_rot[b], ref_pos[b]),
+            }
+        };
+        // the links, base to hand, and each body's link (nearest ancestor-or-self carrying a
+        // chain joint; none for the bodies the chain does not move)
+        let link_bodies: Vec<usize> = path
+            .iter()
+            .copied()
+            .filter(|&b| !body_joints[b].is_empty())
+            .collect();
+        let mut links = Vec::with_capacity(link_bodies.len());
+        let mut joint_link = vec![0; params.joints.len()];
+        for (k, &b) in link_bodies.iter().enumerate() {
+            let prev = k.checked_sub(1).map(|i| link_bodies[i]);
+            let (off_rot, off_pos) = rel(prev, b);
+            let js = &body_joints[b];
+            for &j in js {
+                joint_link[j] = k;
+            }
+            links.push(Link {
+                joints: js[0]..js[js.len() - 1] + 1,
+                off_rot,
+                off_pos,
+                mass: 0.0,
+                com: Vector3::zeros(),
+                inertia: Matrix3::zeros(),
+            });
+        }
+        let link_of = |mut b: usize| -> Option<usize> {
+            loop {
+                if let Some(k) = link_bodies.iter().position(|&l| l == b) {
+                    return Some(k);
+                }
+                b = params.bodies[b].parent?;
+            }
+        };
+        // lumped inertias: mass and first moment, then the rotational inertia about the COM
+        let owner: Vec<Option<usize>> = (0..nb).map(link_of).collect();
+        let placed = |d: usize, k: usize| {
+            let (r, p) = rel(Some(link_bodies[k]), d);
+            let (m, ipos, ic) = &inertia_local[d];
+            (*m, p + r * ipos, r * ic * r.transpose())
+        };
+        for d in 0..nb {
+            if let Some(k) = owner[d] {
+                let (m, c, _) = placed(d, k);
+                links[k].mass += m;
+                links[k].com += c * m;
+            }
+        }
+        for link in &mut links {
+            if link.mass > 0.0 {
+                link.com /= link.mass;
+            }
+        }
+        for d in 0..nb {
+            if let Some(k) = owner[d] {
+                let (m, c, ic) = placed(d, k);
+                let r = c - links[k].com;
+                links[k].inertia +=
+                    ic + (Matrix3::identity() * r.norm_squared() - r * r.transpose()) * m;
+            }
+        }
+        let last_link = *link_bodies.last().unwrap();
+        let (hr, hp) = rel(Some(last_link), params.hand_body);
+        // the chain's length at the reference configuration: from anchor to anchor, then to
+        // the hand
+        let mut points: Vec<Vector3<f64>> = params
+            .joints
+            .iter()
+            .map(|j| ref_pos[j.body] + ref_rot[j.body] * v3(j.anchor))
+            .collect();
+        let hb = params.hand_body;
+        points.push(ref_pos[hb] + ref_rot[hb] * v3(params.hand_pos));
+        let total: f64 = points.windows(2).map(|w| (w[1] - w[0]).norm()).sum();
+        let length = if total > 0.0 {
+            total / params.joints.len() as f64
+        } else {
+            1.0
+        };
         Ok(SpatialArm {
-            hand_pos: v3(params.hand_pos),
+            hand_pos: hp + hr * v3(params.hand_pos),
+            hand_rot: hr * hand_rot,
             base_pos: v3(params.base_pos),
             gravity: v3(params.gravity),
+            joint_axis: params.joints.iter().map(|j| v3(j.axis)).collect(),
+            joint_anchor: params.joints.iter().map(|j| v3(j.anchor)).collect(),
             body_rot,
             body_pos,
             body_joints,
-            inertia_local,
-            hand_rot,
+            links,
+            joint_link,
             base_rot,
+            length,
             params,
         })
     }
@@ -348,6 +579,21 @@ impl SpatialArm {
         self.params.joints.len()
     }
 
+    /// Number of links: bodies carrying chain joints, each with the bodies rigidly attached to
+    /// it lumped in (the chain the dynamics recurse over).
+    pub fn links(&self) -> usize {
+        self.links.len()
+    }
+
+    /// The arm's characteristic length, m: the chain's length at the reference configuration
+    /// (anchor to anchor, then to the hand) over `n` (1 m for a chain of coincident points).
+    /// It turns the Jacobian's angular rows (rad) into metres for the conditioning of the
+    /// decomposition ([`crate::decompose::Decomposition::spatial`]), as the planar arm's mean
+    /// link length does.
+    pub fn characteristic_length(&self) -> f64 {
+        self.length
+    }
+
     /// The parameters the arm was built from.
     pub fn params(&self) -> &SpatialParams {
         &self.params
@@ -355,20 +601,36 @@ impl SpatialArm {
 
     /// Buffers for this arm's evaluations (allocated once; reuse them every call).
     pub fn work(&self) -> SpatialWork {
-        let (nb, n) = (self.params.bodies.len(), self.n());
+        let (nb, n, nl) = (self.params.bodies.len(), self.n(), self.links.len());
         SpatialWork {
             rot: vec![Matrix3::identity(); nb],
             pos: vec![Vector3::zeros(); nb],
             axis: vec![Vector3::zeros(); n],
             anchor: vec![Vector3::zeros(); n],
+            link_rot: vec![Matrix3::identity(); nl],
+            link_pos: vec![Vector3::zeros(); nl],
             s: vec![Vector6::zeros(); n],
-            vel: vec![Vector6::zeros(); nb],
-            acc: vec![Vector6::zeros(); nb],
-            frc: vec![Vector6::zeros(); nb],
-            ic: vec![Matrix6::zeros(); nb],
+            vel_before: vec![Vector6::zeros(); n],
+            vel: vec![Vector6::zeros(); nl],
+            acc: vec![Vector6::zeros(); nl],
+            frc: vec![Vector6::zeros(); nl],
+            ic: vec![Matrix6::zeros(); nl],
             jac: DMatrix::zeros(6, n),
             jjt: DMatrix::zeros(6, 6),
             djac: DMatrix::zeros(6, n),
+        }
+    }
+
+    /// Output buffers for [`SpatialArm::terms`] (allocated once).
+    pub fn terms_buffer(&self) -> SpatialTerms {
+        let n = self.n();
+        SpatialTerms {
+            hand_pos: Vector3::zeros(),
+            hand_rot: Matrix3::identity(),
+            jac: DMatrix::zeros(6, n),
+            jdot_qdot: [0.0; 6],
+            mass: DMatrix::zeros(n, n),
+            bias: vec![0.0; n],
         }
     }
 
@@ -377,37 +639,28 @@ impl SpatialArm {
         crate::error::check_finite(what, v)
     }
 
-    /// Forward kinematics at `q` (rad or m, the joints' order): every body frame, joint axis
-    /// and anchor, and joint motion subspace, in the world frame, into `ws`.
-    pub fn kinematics(&self, q: &[f64], ws: &mut SpatialWork) -> Result<()> {
+    /// Forward kinematics of the chain at `q`: each link's frame, joint axis, anchor and motion
+    /// subspace in the world frame, into `ws`.
+    fn chain(&self, q: &[f64], ws: &mut SpatialWork) -> Result<()> {
         self.check("q", q)?;
-        for (b, body) in self.params.bodies.iter().enumerate() {
-            let (prot, ppos) = match body.parent {
-                Some(p) => (ws.rot[p], ws.pos[p]),
+        for (k, link) in self.links.iter().enumerate() {
+            let (prot, ppos) = match k.checked_sub(1) {
+                Some(p) => (ws.link_rot[p], ws.link_pos[p]),
                 None => (self.base_rot, self.base_pos),
             };
-            let mut rot = prot * self.body_rot[b];
-            let mut pos = ppos + prot * self.body_pos[b];
-            for &j in &self.body_joints[b] {
-                let jp = &self.params.joints[j];
-                let axis_local = v3(jp.axis);
-                let anchor_local = v3(jp.anchor);
+            let mut rot = prot * link.off_rot;
+            let mut pos = ppos + prot * link.off_pos;
+            for j in link.joints.clone() {
+                let (axis_local, anchor_local) = (&self.joint_axis[j], &self.joint_anchor[j]);
                 let axis = rot * axis_local;
                 let anchor = pos + rot * anchor_local;
-                let dq = q[j] - jp.q0;
-                match jp.kind {
+                let dq = q[j] - self.params.joints[j].q0;
+                match self.params.joints[j].kind {
                     JointKind::Hinge => {
-                        let r = UnitQuaternion::from_scaled_axis(axis_local * dq);
-                        rot *= r.to_rotation_matrix().matrix();
+                        rot *= axis_angle(axis_local, dq);
                         pos = anchor - rot * anchor_local;
-                        ws.s[j] = Vector6::new(
-                            axis[0],
-                            axis[1],
-                            axis[2],
-                            anchor[1] * axis[2] - anchor[2] * axis[1],
-                            anchor[2] * axis[0] - anchor[0] * axis[2],
-                            anchor[0] * axis[1] - anchor[1] * axis[0],
-                        );
+                        let m = anchor.cross(&axis);
+                        ws.s[j] = Vector6::new(axis[0], axis[1], axis[2], m[0], m[1], m[2]);
                     }
                     JointKind::Slide => {
                         pos += axis * dq;
@@ -417,40 +670,55 @@ impl SpatialArm {
                 ws.axis[j] = axis;
                 ws.anchor[j] = anchor;
             }
+            ws.link_rot[k] = rot;
+            ws.link_pos[k] = pos;
+        }
+        Ok(())
+    }
+
+    /// Forward kinematics at `q` (rad or m, the joints' order): every body frame (`ws.rot`,
+    /// `ws.pos`), joint axis and anchor, and joint motion subspace, in the world frame, into
+    /// `ws`. Bodies off the chain are placed with their own joints at `q0`.
+    pub fn kinematics(&self, q: &[f64], ws: &mut SpatialWork) -> Result<()> {
+        self.chain(q, ws)?;
+        for (b, body) in self.params.bodies.iter().enumerate() {
+            let (prot, ppos) = match body.parent {
+                Some(p) => (ws.rot[p], ws.pos[p]),
+                None => (self.base_rot, self.base_pos),
+            };
+            let mut rot = prot * self.body_rot[b];
+            let mut pos = ppos + prot * self.body_pos[b];
+            for &j in &self.body_joints[b] {
+                let anchor_local = &self.joint_anchor[j];
+                let anchor = pos + rot * anchor_local;
+                let dq = q[j] - self.params.joints[j].q0;
+                match self.params.joints[j].kind {
+                    JointKind::Hinge => {
+                        rot *= axis_angle(&self.joint_axis[j], dq);
+                        pos = anchor - rot * anchor_local;
+                    }
+                    JointKind::Slide => pos += rot * self.joint_axis[j] * dq,
+                }
+            }
             ws.rot[b] = rot;
             ws.pos[b] = pos;
         }
         Ok(())
     }
 
-    /// The hand frame in the world after [`SpatialArm::kinematics`]: origin (m) and rotation.
+    /// The hand frame in the world after any evaluation at `q` (the chain's kinematics, which
+    /// every method runs): origin (m) and rotation.
     pub fn hand(&self, ws: &SpatialWork) -> (Vector3<f64>, Matrix3<f64>) {
-        let b = self.params.hand_body;
-        (
-            ws.pos[b] + ws.rot[b] * self.hand_pos,
-            ws.rot[b] * self.hand_rot,
-        )
-    }
-
-    /// Whether joint `j` moves body `b` (its body is `b` or an ancestor of `b`).
-    fn moves(&self, j: usize, mut b: usize) -> bool {
-        let jb = self.params.joints[j].body;
-        loop {
-            if b == jb {
-                return true;
-            }
-            match self.params.bodies[b].parent {
-                Some(p) => b = p,
-                None => return false,
-            }
-        }
+        let k = self.links.len() - 1;
+        let (r, p) = (ws.link_rot[k], ws.link_pos[k]);
+        (p + r * self.hand_pos, r * self.hand_rot)
     }
 
     /// The geometric Jacobian of the hand point at `q` into `out` (6 x n; rows 0-2 the hand
     /// origin's linear velocity, m/s per joint rate, rows 3-5 the angular velocity, rad/s;
     /// world frame: MuJoCo's `mj_jacSite` `jacp` over `jacr`).
     pub fn jacobian(&self, q: &[f64], ws: &mut SpatialWork, out: &mut DMatrix<f64>) -> Result<()> {
-        self.kinematics(q, ws)?;
+        self.chain(q, ws)?;
         let (p, _) = self.hand(ws);
         self.jacobian_at(&p, ws, out);
         Ok(())
@@ -470,22 +738,48 @@ impl SpatialArm {
         }
     }
 
-    /// Spatial inertia of body `b` in the world frame at the origin, `[[I_c - m [c][c], m [c]],
+    /// Spatial inertia of link `k` in the world frame at the origin, `[[I_c - m [c][c], m [c]],
     /// [-m [c], m 1]]` (`c` the world centre of mass, `I_c` the rotational inertia about it).
-    fn spatial_inertia(&self, b: usize, ws: &SpatialWork) -> Matrix6<f64> {
-        let (m, ipos, ic_local) = &self.inertia_local[b];
-        let r = ws.rot[b];
-        let c = ws.pos[b] + r * ipos;
-        let ic = r * ic_local * r.transpose();
+    fn spatial_inertia(&self, k: usize, ws: &SpatialWork) -> Matrix6<f64> {
+        let link = &self.links[k];
+        let m = link.mass;
+        let r = ws.link_rot[k];
+        let c = ws.link_pos[k] + r * link.com;
+        let ic = r * link.inertia * r.transpose();
         let cx = skew(&c);
         let mut out = Matrix6::zeros();
         out.fixed_view_mut::<3, 3>(0, 0)
-            .copy_from(&(ic - cx * cx * *m));
-        out.fixed_view_mut::<3, 3>(0, 3).copy_from(&(cx * *m));
-        out.fixed_view_mut::<3, 3>(3, 0).copy_from(&(-cx * *m));
+            .copy_from(&(ic - cx * cx * m));
+        out.fixed_view_mut::<3, 3>(0, 3).copy_from(&(cx * m));
+        out.fixed_view_mut::<3, 3>(3, 0).copy_from(&(-cx * m));
         out.fixed_view_mut::<3, 3>(3, 3)
-            .copy_from(&(Matrix3::identity() * *m));
+            .copy_from(&(Matrix3::identity() * m));
         out
+    }
+
+    /// Each link's spatial inertia in the world (`ws.ic`, before the subtree sums).
+    fn inertias(&self, ws: &mut SpatialWork) {
+        for k in 0..self.links.len() {
+            ws.ic[k] = self.spatial_inertia(k, ws);
+        }
+    }
+
+    /// CRBA after [`SpatialArm::inertias`]: the subtree sums in `ws.ic` and `M` into `out`.
+    fn crba(&self, ws: &mut SpatialWork, out: &mut DMatrix<f64>) {
+        for k in (1..self.links.len()).rev() {
+            let child = ws.ic[k];
+            ws.ic[k - 1] += child;
+        }
+        for j in 0..self.n() {
+            // joint j's link is at or below joint k's for k <= j (chain order)
+            let f = ws.ic[self.joint_link[j]] * ws.s[j];
+            for k in 0..=j {
+                let v = ws.s[k].dot(&f);
+                out[(j, k)] = v;
+                out[(k, j)] = v;
+            }
+            out[(j, j)] += self.params.joints[j].armature;
+        }
     }
 
     /// The joint-space mass matrix at `q` into `out` (n x n, kg m^2 / kg; symmetric positive
@@ -496,47 +790,53 @@ impl SpatialArm {
         ws: &mut SpatialWork,
         out: &mut DMatrix<f64>,
     ) -> Result<()> {
-        self.kinematics(q, ws)?;
-        let nb = self.params.bodies.len();
-        for b in 0..nb {
-            ws.ic[b] = self.spatial_inertia(b, ws);
-        }
-        for b in (0..nb).rev() {
-            if let Some(p) = self.params.bodies[b].parent {
-                let child = ws.ic[b];
-                ws.ic[p] += child;
-            }
-        }
-        let n = self.n();
-        for j in 0..n {
-            // joint j's body is at or below joint k's for k <= j (chain order)
-            let f = ws.ic[self.params.joints[j].body] * ws.s[j];
-            for k in 0..=j {
-                let v = ws.s[k].dot(&f);
-                out[(j, k)] = v;
-                out[(k, j)] = v;
-            }
-            out[(j, j)] += self.params.joints[j].armature;
-        }
+        self.chain(q, ws)?;
+        self.inertias(ws);
+        self.crba(ws, out);
         Ok(())
     }
 
-    /// Velocities and accelerations of every body at `q_dd = 0` (`ws.vel`, `ws.acc`), the
-    /// base accelerating at `a0` (`-gravity` for the bias, 0 for `J_dot q_dot`).
+    /// Velocities and accelerations of every link at `q_dd = 0` (`ws.vel`, `ws.acc`, and each
+    /// joint's `ws.vel_before`), the base accelerating at `a0` (`-gravity` for the bias, 0 for
+    /// `J_dot q_dot`).
     fn velocities(&self, qd: &[f64], a0: Vector6<f64>, ws: &mut SpatialWork) {
-        for b in 0..self.params.bodies.len() {
-            let (mut v, mut a) = match self.params.bodies[b].parent {
+        for (k, link) in self.links.iter().enumerate() {
+            let (mut v, mut a) = match k.checked_sub(1) {
                 Some(p) => (ws.vel[p], ws.acc[p]),
                 None => (Vector6::zeros(), a0),
             };
-            for &j in &self.body_joints[b] {
+            for j in link.joints.clone() {
+                ws.vel_before[j] = v;
                 let sq = ws.s[j] * qd[j];
                 v += sq;
                 a += crm(&v, &sq);
             }
-            ws.vel[b] = v;
-            ws.acc[b] = a;
+            ws.vel[k] = v;
+            ws.acc[k] = a;
         }
+    }
+
+    /// RNEA's force pass after [`SpatialArm::inertias`] and [`SpatialArm::velocities`] (the
+    /// inertias before the CRBA's subtree sums): `h` into `out`.
+    fn forces(&self, ws: &mut SpatialWork, out: &mut [f64]) {
+        let nl = self.links.len();
+        for k in 0..nl {
+            let i = &ws.ic[k];
+            ws.frc[k] = i * ws.acc[k] + crf(&ws.vel[k], &(i * ws.vel[k]));
+        }
+        for k in (1..nl).rev() {
+            let f = ws.frc[k];
+            ws.frc[k - 1] += f;
+        }
+        for (j, o) in out.iter_mut().enumerate() {
+            *o = ws.s[j].dot(&ws.frc[self.joint_link[j]]);
+        }
+    }
+
+    /// The base's spatial acceleration that puts gravity into the recursion.
+    fn gravity_acc(&self) -> Vector6<f64> {
+        let g = self.gravity;
+        Vector6::new(0.0, 0.0, 0.0, -g[0], -g[1], -g[2])
     }
 
     /// The bias forces at `(q, q_dot)` into `out` (n; N m or N): Coriolis, centrifugal and
@@ -544,23 +844,10 @@ impl SpatialArm {
     pub fn bias(&self, q: &[f64], qd: &[f64], ws: &mut SpatialWork, out: &mut [f64]) -> Result<()> {
         self.check("qd", qd)?;
         crate::error::check_len("h", out, self.n())?;
-        self.kinematics(q, ws)?;
-        let g = self.gravity;
-        self.velocities(qd, Vector6::new(0.0, 0.0, 0.0, -g[0], -g[1], -g[2]), ws);
-        let nb = self.params.bodies.len();
-        for b in 0..nb {
-            let i = self.spatial_inertia(b, ws);
-            ws.frc[b] = i * ws.acc[b] + crf(&ws.vel[b], &(i * ws.vel[b]));
-        }
-        for b in (0..nb).rev() {
-            if let Some(p) = self.params.bodies[b].parent {
-                let f = ws.frc[b];
-                ws.frc[p] += f;
-            }
-        }
-        for (j, o) in out.iter_mut().enumerate() {
-            *o = ws.s[j].dot(&ws.frc[self.params.joints[j].body]);
-        }
+        self.chain(q, ws)?;
+        self.velocities(qd, self.gravity_acc(), ws);
+        self.inertias(ws);
+        self.forces(ws, out);
         Ok(())
     }
 
@@ -576,22 +863,88 @@ impl SpatialArm {
         Ok(())
     }
 
+    /// The hand's `J_dot q_dot` from the last link's velocity and its acceleration without
+    /// gravity (`acc`): `[a_p; alpha]`.
+    fn hand_acc(&self, p: &Vector3<f64>, v: &Vector6<f64>, acc: &Vector6<f64>) -> [f64; 6] {
+        let (w, vo) = parts(v);
+        let (alpha, ao) = parts(acc);
+        let vp = vo + w.cross(p);
+        let ap = ao + alpha.cross(p) + w.cross(&vp);
+        [ap[0], ap[1], ap[2], alpha[0], alpha[1], alpha[2]]
+    }
+
     /// `J_dot q_dot` of the hand at `(q, q_dot)` (6; rows as [`SpatialArm::jacobian`]: the
     /// hand origin's acceleration at `q_dd = 0`, m/s^2, and the angular acceleration, rad/s^2).
     pub fn jdot_qdot(&self, q: &[f64], qd: &[f64], ws: &mut SpatialWork) -> Result<[f64; 6]> {
         self.check("qd", qd)?;
-        self.kinematics(q, ws)?;
+        self.chain(q, ws)?;
         self.velocities(qd, Vector6::zeros(), ws);
-        let b = self.params.hand_body;
+        let k = self.links.len() - 1;
         let (p, _) = self.hand(ws);
-        let (v, a) = (ws.vel[b], ws.acc[b]);
-        let w = Vector3::new(v[0], v[1], v[2]);
-        let vo = Vector3::new(v[3], v[4], v[5]);
-        let alpha = Vector3::new(a[0], a[1], a[2]);
-        let ao = Vector3::new(a[3], a[4], a[5]);
-        let vp = vo + w.cross(&p);
-        let ap = ao + alpha.cross(&p) + w.cross(&vp);
-        Ok([ap[0], ap[1], ap[2], alpha[0], alpha[1], alpha[2]])
+        Ok(self.hand_acc(&p, &ws.vel[k], &ws.acc[k]))
+    }
+
+    /// The time derivative of the hand Jacobian at `(q, q_dot)` into `out` (6 x n, rows as
+    /// [`SpatialArm::jacobian`], per second): column `j` of a hinge is `[a_dot x (p - c) + a x
+    /// (p_dot - c_dot); a_dot]`, of a slide `[a_dot; 0]`, with `a_dot = omega x a` and `c_dot`
+    /// the anchor's velocity before the joint's own motion, `p_dot` the hand's. `J_dot q_dot`
+    /// is [`SpatialArm::jdot_qdot`] (tested).
+    pub fn jacobian_dot(
+        &self,
+        q: &[f64],
+        qd: &[f64],
+        ws: &mut SpatialWork,
+        out: &mut DMatrix<f64>,
+    ) -> Result<()> {
+        self.check("qd", qd)?;
+        self.chain(q, ws)?;
+        self.velocities(qd, Vector6::zeros(), ws);
+        let (p, _) = self.hand(ws);
+        let (wh, voh) = parts(&ws.vel[self.links.len() - 1]);
+        let pdot = voh + wh.cross(&p);
+        for j in 0..self.n() {
+            let (w, vo) = parts(&ws.vel_before[j]);
+            let (a, c) = (ws.axis[j], ws.anchor[j]);
+            let adot = w.cross(&a);
+            let (lin, ang) = match self.params.joints[j].kind {
+                JointKind::Hinge => {
+                    let cdot = vo + w.cross(&c);
+                    (adot.cross(&(p - c)) + a.cross(&(pdot - cdot)), adot)
+                }
+                JointKind::Slide => (adot, Vector3::zeros()),
+            };
+            for r in 0..3 {
+                out[(r, j)] = lin[r];
+                out[(r + 3, j)] = ang[r];
+            }
+        }
+        Ok(())
+    }
+
+    /// Everything a controller needs each period, in one pass over the chain: the hand pose,
+    /// `J`, `J_dot q_dot`, `M` (with armature) and `h` (with gravity) at `(q, q_dot)` into
+    /// `out` ([`SpatialArm::terms_buffer`]); each equals its own method's result.
+    pub fn terms(
+        &self,
+        q: &[f64],
+        qd: &[f64],
+        ws: &mut SpatialWork,
+        out: &mut SpatialTerms,
+    ) -> Result<()> {
+        self.check("qd", qd)?;
+        self.chain(q, ws)?;
+        let (p, r) = self.hand(ws);
+        (out.hand_pos, out.hand_rot) = (p, r);
+        self.jacobian_at(&p, ws, &mut out.jac);
+        let a0 = self.gravity_acc();
+        self.velocities(qd, a0, ws);
+        self.inertias(ws);
+        self.forces(ws, &mut out.bias);
+        let k = self.links.len() - 1;
+        // the base's acceleration propagates unchanged: without it, the acceleration at q_dd = 0
+        out.jdot_qdot = self.hand_acc(&p, &ws.vel[k], &(ws.acc[k] - a0));
+        self.crba(ws, &mut out.mass);
+        Ok(())
     }
 
     /// Manipulability `w = sqrt(det(J_t J_t^T))` at `q` of the first `rows` rows of the
@@ -611,7 +964,7 @@ impl SpatialArm {
                 got: rows,
             });
         }
-        self.kinematics(q, ws)?;
+        self.chain(q, ws)?;
         let (p, _) = self.hand(ws);
         let mut jac = std::mem::replace(&mut ws.jac, DMatrix::zeros(0, 0));
         self.jacobian_at(&p, ws, &mut jac);
@@ -654,7 +1007,7 @@ impl SpatialArm {
         Ok(w)
     }
 
-    /// `dJ/dq_k` of the hand point's Jacobian (6 x n) after [`SpatialArm::kinematics`].
+    /// `dJ/dq_k` of the hand point's Jacobian (6 x n) after the chain's kinematics.
     fn djacobian_dq(&self, k: usize, p: &Vector3<f64>, ws: &SpatialWork, out: &mut DMatrix<f64>) {
         let (ak, ck) = (ws.axis[k], ws.anchor[k]);
         let hinge_k = self.params.joints[k].kind == JointKind::Hinge;
@@ -663,10 +1016,9 @@ impl SpatialArm {
         let dp = moved(p);
         for j in 0..self.n() {
             let (a, c) = (ws.axis[j], ws.anchor[j]);
-            // joint k moves joint j's axis and anchor when k comes first on the chain (or k is
-            // j itself, which leaves its own axis and anchor in place)
-            let upstream = k < j && self.moves(k, self.params.joints[j].body);
-            let (da, dc) = if upstream {
+            // every chain joint before j moves joint j's axis and anchor (joint j itself
+            // leaves its own in place)
+            let (da, dc) = if k < j {
                 (
                     if hinge_k {
                         ak.cross(&a)

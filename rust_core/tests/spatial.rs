@@ -13,71 +13,8 @@ use proptest::prelude::*;
 
 const PAD: f64 = 0.01;
 
-/// The planar arm as a spatial chain: link `k` a body at the previous link's end (the first at
-/// the base, turned by the base angle), a hinge about z at its origin, its COM at `l_k / 2` on
-/// x, `I_zz` as given (the other principal moments do not act in the plane), and the pad as a
-/// point mass at the tip, in the plane z = 0 without gravity.
 fn spatial_of(arm: &Arm) -> SpatialArm {
-    let p = &arm.params;
-    let n = p.lengths.len();
-    let mut bodies = Vec::new();
-    let mut joints = Vec::new();
-    let (h, c) = ((p.base_angle / 2.0).cos(), (p.base_angle / 2.0).sin());
-    for k in 0..n {
-        let pos = if k == 0 {
-            [p.base[0], p.base[1], 0.0]
-        } else {
-            [p.lengths[k - 1], 0.0, 0.0]
-        };
-        bodies.push(BodyParams {
-            name: format!("link{k}"),
-            parent: k.checked_sub(1),
-            pos,
-            quat: if k == 0 {
-                [h, 0.0, 0.0, c]
-            } else {
-                [1.0, 0.0, 0.0, 0.0]
-            },
-            mass: p.masses[k],
-            ipos: [p.lengths[k] / 2.0, 0.0, 0.0],
-            iquat: [1.0, 0.0, 0.0, 0.0],
-            inertia: [0.3 * p.inertias[k], 0.7 * p.inertias[k], p.inertias[k]],
-        });
-        joints.push(JointParams {
-            name: format!("q{k}"),
-            kind: JointKind::Hinge,
-            body: k,
-            axis: [0.0, 0.0, 1.0],
-            anchor: [0.0, 0.0, 0.0],
-            q0: 0.0,
-            armature: 0.0,
-            damping: 0.0,
-            stiffness: 0.0,
-            springref: 0.0,
-        });
-    }
-    bodies.push(BodyParams {
-        name: "pad".into(),
-        parent: Some(n - 1),
-        pos: [p.lengths[n - 1], 0.0, 0.0],
-        quat: [1.0, 0.0, 0.0, 0.0],
-        mass: PAD,
-        ipos: [0.0; 3],
-        iquat: [1.0, 0.0, 0.0, 0.0],
-        inertia: [0.0; 3],
-    });
-    SpatialArm::new(SpatialParams {
-        source: "planar".into(),
-        hand_body: n,
-        bodies,
-        joints,
-        hand_pos: [0.0; 3],
-        hand_quat: [1.0, 0.0, 0.0, 0.0],
-        gravity: [0.0; 3],
-        base_pos: [0.0; 3],
-        base_quat: [1.0, 0.0, 0.0, 0.0],
-    })
-    .unwrap()
+    SpatialArm::new(SpatialParams::planar(&arm.params, PAD)).unwrap()
 }
 
 proptest! {
@@ -166,4 +103,259 @@ fn invalid_parameters_are_named() {
     p.joints.swap(0, 2);
     let e = SpatialArm::new(p).unwrap_err().to_string();
     assert!(e.contains("chain order"), "{e}");
+}
+
+/// A 7-joint spatial chain shaped like a Panda (hinges alternating about z and y), with a
+/// slide joint, a fixed link between two jointed ones, a two-finger hand hanging off the last
+/// link (off the chain: lumped into it), gravity, armature and a tilted base.
+fn panda_like() -> SpatialArm {
+    let s2 = std::f64::consts::FRAC_1_SQRT_2;
+    let mut bodies: Vec<BodyParams> = (0..8usize)
+        .map(|i| BodyParams {
+            name: format!("link{i}"),
+            parent: i.checked_sub(1),
+            pos: [0.02 * i as f64, 0.0, if i == 0 { 0.33 } else { 0.3 }],
+            quat: match i % 3 {
+                0 => [1.0, 0.0, 0.0, 0.0],
+                1 => [s2, -s2, 0.0, 0.0],
+                _ => [s2, 0.0, s2, 0.0],
+            },
+            mass: 3.0 - 0.3 * i as f64,
+            ipos: [0.01, -0.03, 0.12],
+            iquat: [0.9, 0.1, -0.3, 0.2],
+            inertia: [0.02, 0.018, 0.007],
+        })
+        .collect();
+    // principal axes tilted: a unit quaternion
+    for b in &mut bodies {
+        let n = b.iquat.iter().map(|x| x * x).sum::<f64>().sqrt();
+        b.iquat = b.iquat.map(|x| x / n);
+    }
+    for (k, y) in [(0, 0.04), (1, -0.04)] {
+        bodies.push(BodyParams {
+            name: format!("finger{k}"),
+            parent: Some(7),
+            pos: [0.0, y, 0.1],
+            quat: [s2, 0.0, 0.0, s2],
+            mass: 0.1,
+            ipos: [0.0, 0.0, 0.02],
+            iquat: [1.0, 0.0, 0.0, 0.0],
+            inertia: [1e-4, 2e-4, 3e-5],
+        });
+    }
+    let jointed = [0usize, 1, 2, 4, 5, 6, 7]; // link3 is a fixed link
+    let joints = jointed
+        .iter()
+        .enumerate()
+        .map(|(j, &b)| JointParams {
+            name: format!("joint{j}"),
+            kind: if j == 3 {
+                JointKind::Slide
+            } else {
+                JointKind::Hinge
+            },
+            body: b,
+            axis: if j % 2 == 0 {
+                [0.0, 0.0, 1.0]
+            } else {
+                [0.0, 0.6, 0.8]
+            },
+            anchor: [0.01, 0.0, -0.02 * j as f64],
+            q0: 0.1 * j as f64,
+            armature: 0.1,
+            damping: 0.2,
+            stiffness: 0.0,
+            springref: 0.0,
+        })
+        .collect();
+    SpatialArm::new(SpatialParams {
+        source: "panda_like".into(),
+        bodies,
+        joints,
+        hand_body: 7,
+        hand_pos: [0.0, 0.0, 0.1],
+        hand_quat: [s2, 0.0, 0.0, s2],
+        gravity: [0.0, 0.0, -9.81],
+        base_pos: [0.3, -0.2, 0.1],
+        base_quat: [0.96, 0.0, 0.28, 0.0],
+    })
+    .unwrap()
+}
+
+fn state(seed: u64, n: usize) -> (Vec<f64>, Vec<f64>) {
+    let mut x = seed
+        .wrapping_mul(6364136223846793005)
+        .wrapping_add(1442695040888963407);
+    let mut next = || {
+        x = x
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        ((x >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
+    };
+    let q = (0..n).map(|_| 1.5 * next()).collect();
+    let qd = (0..n).map(|_| 2.0 * next()).collect();
+    (q, qd)
+}
+
+/// `terms` is each method's result from one pass; `J_dot` matches `J_dot q_dot` and the
+/// central difference of `J` along `q_dot`; `q_dot^T M_dot q_dot = 2 q_dot^T C q_dot` (the
+/// skew-symmetry of `M_dot - 2C`, which catches a wrong sign in the velocity terms); and the
+/// gravity forces are the gradient of the potential energy of every body (off-chain included).
+#[test]
+fn spatial_identities_on_a_panda_like_chain() {
+    let arm = panda_like();
+    assert_eq!(arm.links(), 7); // eight bodies on the path, one a fixed link; fingers lumped
+    let n = arm.n();
+    let mut ws = arm.work();
+    let mut t = arm.terms_buffer();
+    let (mut j, mut jd, mut m) = (
+        DMatrix::zeros(6, n),
+        DMatrix::zeros(6, n),
+        DMatrix::zeros(n, n),
+    );
+    let mut h = vec![0.0; n];
+    for seed in 0..50 {
+        let (q, qd) = state(seed, n);
+        arm.terms(&q, &qd, &mut ws, &mut t).unwrap();
+        arm.jacobian(&q, &mut ws, &mut j).unwrap();
+        arm.mass_matrix(&q, &mut ws, &mut m).unwrap();
+        arm.bias(&q, &qd, &mut ws, &mut h).unwrap();
+        let jdq = arm.jdot_qdot(&q, &qd, &mut ws).unwrap();
+        assert_eq!(t.jac, j);
+        assert_eq!(t.mass, m);
+        assert_eq!(t.bias, h);
+        for r in 0..6 {
+            assert_relative_eq!(
+                t.jdot_qdot[r],
+                jdq[r],
+                epsilon = 1e-13,
+                max_relative = 1e-13
+            );
+        }
+        assert!(m.clone().cholesky().is_some());
+
+        arm.jacobian_dot(&q, &qd, &mut ws, &mut jd).unwrap();
+        let prod = &jd * nalgebra::DVector::from_column_slice(&qd);
+        for r in 0..6 {
+            assert_relative_eq!(prod[r], jdq[r], epsilon = 1e-12, max_relative = 1e-12);
+        }
+        let eps = 1e-6;
+        let shift = |s: f64| -> Vec<f64> { q.iter().zip(&qd).map(|(a, b)| a + s * b).collect() };
+        let (mut jp, mut jm) = (DMatrix::zeros(6, n), DMatrix::zeros(6, n));
+        arm.jacobian(&shift(eps), &mut ws, &mut jp).unwrap();
+        arm.jacobian(&shift(-eps), &mut ws, &mut jm).unwrap();
+        let fd = (jp - jm) / (2.0 * eps);
+        assert_relative_eq!(fd, jd.clone(), epsilon = 1e-7);
+
+        // q_dot^T M_dot q_dot = 2 q_dot^T (h(q, q_dot) - h(q, 0))
+        let (mut mp, mut mm) = (DMatrix::zeros(n, n), DMatrix::zeros(n, n));
+        arm.mass_matrix(&shift(eps), &mut ws, &mut mp).unwrap();
+        arm.mass_matrix(&shift(-eps), &mut ws, &mut mm).unwrap();
+        let v = nalgebra::DVector::from_column_slice(&qd);
+        let mdot = (mp - mm) / (2.0 * eps);
+        let lhs = v.dot(&(&mdot * &v));
+        let mut g = vec![0.0; n];
+        arm.bias(&q, &vec![0.0; n], &mut ws, &mut g).unwrap();
+        let rhs: f64 = 2.0 * (0..n).map(|k| qd[k] * (h[k] - g[k])).sum::<f64>();
+        assert_relative_eq!(lhs, rhs, epsilon = 1e-6, max_relative = 1e-7);
+
+        // g = dV/dq, V = -sum m_b gravity . c_b over every body
+        let potential = |q: &[f64], ws: &mut dualarm_core::spatial::SpatialWork| -> f64 {
+            arm.kinematics(q, ws).unwrap();
+            arm.params()
+                .bodies
+                .iter()
+                .enumerate()
+                .map(|(b, body)| {
+                    let c =
+                        ws.pos[b] + ws.rot[b] * nalgebra::Vector3::from_column_slice(&body.ipos);
+                    -body.mass * (-9.81 * c[2])
+                })
+                .sum()
+        };
+        for k in 0..n {
+            let mut qp = q.clone();
+            let mut qm = q.clone();
+            qp[k] += eps;
+            qm[k] -= eps;
+            let dv = (potential(&qp, &mut ws) - potential(&qm, &mut ws)) / (2.0 * eps);
+            assert_relative_eq!(g[k], dv, epsilon = 1e-7, max_relative = 1e-7);
+        }
+    }
+}
+
+/// The decomposition of eqs. 6-9 for a spatial hand Jacobian (`m = 6`, `r = 1`; `m = 3`,
+/// `r = 4`): `J Z^T = 0`, `Z N (Z N)^-1 = I`, and away from the damped pseudo-inverse `J R (J
+/// R)^-1 = I` and eq. 7 rebuilding `q_dot`; where eq. 9's `Z` holds (no fallback), `Z_dot` is
+/// the central difference of `Z` along `q_dot` (a wrong sign in any determinant's derivative
+/// fails it). For `r >= 2` eq. 9 needs `det J_m` (the first `m` columns) away from zero, which
+/// the chain's translational block rarely gives: the fallback's `Z = N^T` is checked there.
+#[test]
+fn the_spatial_decomposition_keeps_eq_7_and_eq_9() {
+    use dualarm_core::decompose::Decomposition;
+    use dualarm_core::model::SingularOptions;
+    let arm = panda_like();
+    let n = arm.n();
+    let l = arm.characteristic_length();
+    assert!(l > 0.1 && l < 0.5, "{l}");
+    let mut ws = arm.work();
+    let opts = SingularOptions::default();
+    let (mut j6, mut jd6) = (DMatrix::zeros(6, n), DMatrix::zeros(6, n));
+    for m in [6usize, 3] {
+        let (mut eq9, mut fallback) = (0, 0);
+        let mut dec = Decomposition::spatial(m, n, l);
+        let mut dec_p = Decomposition::spatial(m, n, l);
+        let mut dec_m = Decomposition::spatial(m, n, l);
+        for seed in 100..140 {
+            let (q, qd) = state(seed, n);
+            let mut jz = |q: &[f64]| {
+                arm.jacobian(q, &mut ws, &mut j6).unwrap();
+                arm.jacobian_dot(q, &qd, &mut ws, &mut jd6).unwrap();
+                (j6.rows(0, m).clone_owned(), jd6.rows(0, m).clone_owned())
+            };
+            let (j, jd) = jz(&q);
+            dec.compute(&j, &jd, &opts);
+            let r = n - m;
+            assert_relative_eq!(
+                &j * dec.z.transpose(),
+                DMatrix::zeros(m, r),
+                epsilon = 1e-12
+            );
+            if !(r == 1 && dec.fallback) {
+                // (r = 1 damps N (Z N)^-1 in the fallback, by design)
+                assert_relative_eq!(
+                    &dec.z * &dec.nzn_inv,
+                    DMatrix::identity(r, r),
+                    epsilon = 1e-10
+                );
+            }
+            if dec.cond >= opts.cond_threshold {
+                let v = nalgebra::DVector::from_column_slice(&qd);
+                assert_relative_eq!(&j * &dec.jpinv, DMatrix::identity(m, m), epsilon = 1e-10);
+                let rebuilt = &dec.jpinv * (&j * &v) + &dec.nzn_inv * (&dec.z * &v);
+                assert_relative_eq!(rebuilt, v, epsilon = 1e-10);
+            }
+            if dec.fallback {
+                fallback += 1;
+                continue;
+            }
+            eq9 += 1;
+            let eps = 1e-6;
+            let shift =
+                |s: f64| -> Vec<f64> { q.iter().zip(&qd).map(|(a, b)| a + s * b).collect() };
+            let (jp, jdp) = jz(&shift(eps));
+            dec_p.compute(&jp, &jdp, &opts);
+            let (jm, jdm) = jz(&shift(-eps));
+            dec_m.compute(&jm, &jdm, &opts);
+            let fd = (&dec_p.z - &dec_m.z) / (2.0 * eps);
+            let scale = dec.zdot.abs().max().max(1e-3);
+            assert_relative_eq!(fd / scale, dec.zdot.clone() / scale, epsilon = 1e-6);
+        }
+        eprintln!("m = {m}: {eq9} states with eq. 9, {fallback} in the fallback");
+        assert!(
+            eq9 >= 20 || m == 3,
+            "m = {m}: only {eq9} states away from the fallback"
+        );
+        assert_eq!(eq9 + fallback, 40);
+    }
 }

@@ -20,6 +20,22 @@ model and flags for every MuJoCo figure):
 - ``suite_wall_s`` and ``suite_peak_mb``: ``dualarm validate --suite paper`` (both controllers,
   both variants, the converged reference, reports with plots) in a child process, wall time and
   peak RSS;
+- with ``--arm FILE --hand NAME`` (a real arm, MJCF or URDF; :mod:`dualarm.arms`), per
+  evaluation of what a controller needs each period (the hand pose, ``J``, ``J_dot q_dot``,
+  ``M`` with armature, ``h`` with gravity) on ``--arm-states`` random states within the joint
+  ranges: ``arm_rust_terms_us``, the Rust core's one pass (``SpatialArm.terms``, a loop in Rust
+  with the GIL released); ``arm_mujoco_terms_us``, MuJoCo's own C functions for the same
+  quantities through the package's library in a C loop (``mj_kinematics``, ``mj_comPos``,
+  ``mj_makeM``, ``mj_fullM``, ``mj_comVel``, ``mj_rne``, ``mj_jacSite``/``mj_jacBody``,
+  ``mj_jacDot``; :func:`dualarm._core.mujoco_arm_terms`); ``arm_rust_over_mujoco`` (target
+  <= 1: the core must not be slower than MuJoCo at what it exists to compute); and, where
+  Pinocchio is installed and loads the file, ``arm_pinocchio_terms_us`` (``crba``,
+  ``nonLinearEffects``, ``computeFrameJacobian``, ``forwardKinematics`` at zero acceleration
+  and the frame's classical acceleration), called from a Python loop, so it carries about a
+  microsecond of call overhead per function: beside the others, not gated. Both gated sides
+  are first checked to compute the same values (``arm_terms_agree``, relative to each
+  quantity's scale); MuJoCo's ``mj_kinematics`` also places every geom and site of the file,
+  which is part of its cost of the pose;
 - with ``--sweep N``: ``sweep_speedup``, a sweep of ``N`` samples of each controller (every
   level, the same physics substeps) through the native loop in two threads of one process
   against the same samples through the Python loop, one run at a time in one process
@@ -63,6 +79,7 @@ TARGETS = {
     "sweep_speedup": (">=", 2.0),
     "mujoco_over_rust_plant": (">=", 5.0),
     "controller_step_us": ("<=", 1.0),
+    "arm_rust_over_mujoco": ("<=", 1.0),
     "suite_wall_s": ("<=", 6.0),
     "suite_peak_mb": ("<=", 500.0),
 }
@@ -94,6 +111,110 @@ def c_bare_step_s(scenario, steps: int, clear_timer: bool = True) -> float:
     t0 = time.thread_time()
     _core.mujoco_bare_steps(m, d, steps, clear_timer)
     return (time.thread_time() - t0) / steps
+
+
+def _pinocchio_terms(path: Path, hand: str, n: int):
+    """A callable ``(q, qd) -> None`` evaluating Pinocchio's counterparts of the arm's terms,
+    or ``(None, reason)`` when Pinocchio is absent or cannot load the file."""
+    try:
+        import pinocchio as pin
+    except ImportError:
+        return None, "pinocchio is not installed"
+    try:
+        build = pin.buildModelFromUrdf if path.suffix == ".urdf" else pin.buildModelFromMJCF
+        built = build(str(path))
+        model = built[0] if isinstance(built, tuple) else built
+        if model.nq != n or model.nv != n or not model.existFrame(hand):
+            return None, f"pinocchio reads {model.nq} joints or no frame {hand!r}"
+        data = model.createData()
+        fid = model.getFrameId(hand)
+    except Exception as e:  # noqa: BLE001 - Pinocchio's own refusal, reported as a reason
+        return None, f"pinocchio cannot load the file: {str(e).splitlines()[0][:120]}"
+    zero = np.zeros(n)
+    frame = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+
+    def evaluate(q, qd):
+        pin.crba(model, data, q)
+        pin.nonLinearEffects(model, data, q, qd)
+        pin.computeFrameJacobian(model, data, q, fid, frame)
+        pin.forwardKinematics(model, data, q, qd, zero)
+        pin.getFrameClassicalAcceleration(model, data, fid, frame)
+
+    return evaluate, ""
+
+
+def arm_figures(path, hand: str, repeats: int, count: int = 200, passes: int = 50,
+                progress=print) -> dict:
+    """The arm figures of the module doc: medians over ``repeats`` interleaved runs of
+    ``passes`` passes over ``count`` random states."""
+    from dualarm import arm_check, arms
+
+    path = Path(path)
+    m = arms.compile_model(path)
+    arm = arms.read_arm(m, hand, str(path))
+    d = mujoco.MjData(m)
+    d.qpos[:] = m.qpos0
+    d.qvel[:] = 0.0
+    info = arm.info
+    qs, qds = zip(*arm_check.states(arm, count, seed=11))
+    q, qd = np.array(qs), np.array(qds)
+    obj = mujoco.mjtObj
+    if arm.hand_kind == "site":
+        site = mujoco.mj_name2id(m, obj.mjOBJ_SITE, hand)
+        body = int(m.site_bodyid[site])
+    else:
+        site, body = -1, mujoco.mj_name2id(m, obj.mjOBJ_BODY, hand)
+    qadr, dof = list(info["qpos"]), list(info["dof"])
+
+    def mujoco_terms(p):
+        return _core.mujoco_arm_terms(m, d, qadr, dof, site, body, q, qd, p)
+
+    # the same quantities on both sides, at the last state
+    ours, ref = arm.terms_loop(q, qd, 1), mujoco_terms(1)
+    pairs = {
+        "M": (ours["M"], ref["M"][np.ix_(dof, dof)]),
+        "h": (ours["h"], ref["h"][dof]),
+        "J": (ours["J"], ref["J"][:, dof]),
+        "Jdot_qd": (ours["Jdot_qd"], ref["Jdot_qd"]),
+    }
+    agree = max(
+        float(np.max(np.abs(a - b)) / max(1.0, float(np.max(np.abs(b))))) for a, b in pairs.values()
+    )
+    if not agree <= 1e-12:
+        raise RuntimeError(f"{path}: the Rust and MuJoCo terms differ by {agree:.2e} (relative)")
+    pin_eval, pin_reason = _pinocchio_terms(path, hand, arm.n)
+    samples: dict[str, list[float]] = {"rust": [], "mujoco": [], "pinocchio": []}
+    per = passes * count
+    for r in range(repeats):
+        progress(f"[bench] arm repeat {r + 1}/{repeats}: Rust, MuJoCo (C), Pinocchio")
+        t0 = time.thread_time()
+        arm.terms_loop(q, qd, passes)
+        samples["rust"].append((time.thread_time() - t0) / per)
+        t0 = time.thread_time()
+        mujoco_terms(passes)
+        samples["mujoco"].append((time.thread_time() - t0) / per)
+        if pin_eval is not None:
+            t0 = time.thread_time()
+            for k in range(count):
+                pin_eval(q[k], qd[k])
+            samples["pinocchio"].append((time.thread_time() - t0) / count)
+    med = {k: statistics.median(v) * 1e6 for k, v in samples.items() if v}
+    out = {
+        "arm_file": str(path),
+        "arm_hand": hand,
+        "arm_joints": arm.n,
+        "arm_bodies": int(m.nbody),
+        "arm_geoms": int(m.ngeom),
+        "arm_terms_agree": agree,
+        "arm_rust_terms_us": med["rust"],
+        "arm_mujoco_terms_us": med["mujoco"],
+        "arm_rust_over_mujoco": med["rust"] / med["mujoco"],
+    }
+    if "pinocchio" in med:
+        out["arm_pinocchio_terms_us"] = med["pinocchio"]
+    else:
+        out["arm_pinocchio_not_measured"] = pin_reason
+    return out
 
 
 def threads2_speedup(scenario) -> float:
@@ -192,9 +313,21 @@ def suite_run() -> tuple[float, float]:
     return wall, peak_kb / 1024.0
 
 
-def run(repeats: int = 5, with_suite: bool = True, progress=print, sweep: int = 0) -> dict:
+def run(
+    repeats: int = 5,
+    with_suite: bool = True,
+    progress=print,
+    sweep: int = 0,
+    arm: tuple | None = None,
+    arm_only: bool = False,
+    arm_states: int = 200,
+) -> dict:
     """Measure every figure; returns the JSON-ready dict (figures, ratios, targets, versions).
-    ``sweep`` > 0 adds the sweep figures with that many samples per controller."""
+    ``sweep`` > 0 adds the sweep figures with that many samples per controller; ``arm`` =
+    ``(file, hand)`` the arm figures (``arm_only``: those alone)."""
+    arm_out = arm_figures(*arm, repeats, arm_states, progress=progress) if arm else {}
+    if arm_only:
+        return _finish(arm_out, repeats, 0)
     s = dualarm.load_scenario(MODELS / "paper_rac.json")
     steps = s.steps
     timer = _core.profiling_timer_active()
@@ -241,6 +374,12 @@ def run(repeats: int = 5, with_suite: bool = True, progress=print, sweep: int = 
     out["mujoco_over_c_bare"] = out["mujoco_step_us"] / out["c_bare_step_us"]
     out["timer_cost_us"] = out["c_bare_timer_step_us"] - out["c_bare_step_us"]
     out["mujoco_over_rust_plant"] = out["mujoco_step_us"] / out["rust_plant_step_us"]
+    out.update(arm_out)
+    return _finish(out, repeats, steps)
+
+
+def _finish(out: dict, repeats: int, steps: int) -> dict:
+    """The targets met or missed, the run's settings, versions, machine and the bounds."""
     out["targets"] = {}
     for key, (op, target) in TARGETS.items():
         if key in out:
@@ -248,7 +387,8 @@ def run(repeats: int = 5, with_suite: bool = True, progress=print, sweep: int = 
             met = v <= target if op == "<=" else v >= target
             out["targets"][key] = {"value": v, "target": f"{op} {target}", "met": bool(met)}
     out["repeats"] = repeats
-    out["steps_per_run"] = steps
+    if steps:
+        out["steps_per_run"] = steps
     out["versions"] = {
         "dualarm": dualarm.__version__,
         "mujoco": mujoco.__version__,
@@ -274,6 +414,8 @@ def run(repeats: int = 5, with_suite: bool = True, progress=print, sweep: int = 
         "reference and the floor's reruns: 40 MuJoCo steps per control period); the native "
         "loop removes the Python overhead and the profiling timer around them (about 1.25x) "
         "and two threads add at most the second core",
+        "arm_rust_over_mujoco": "MuJoCo's pipeline also places every geom and site of the "
+        "file in mj_kinematics; the core's cost grows with the chain's links only",
         "suite_wall_s": "the suite's work (the reference and floor reruns of both "
         "controllers on both variants, the L1 sampling, the figures and animations) is about "
         "15 s of CPU; two cores bound its wall time from below at about half of that",
@@ -301,20 +443,34 @@ def print_summary(res: dict, out=None) -> None:
         "sweep_speedup_vs_processes",
         "suite_wall_s",
         "suite_peak_mb",
+        "arm_rust_terms_us",
+        "arm_mujoco_terms_us",
+        "arm_pinocchio_terms_us",
     ):
         if key in res:
             print(f"{key:<30} {res[key]:10.3f}", file=out)
     for key in ("coupled_over_c_bare", "coupled_python_over_c_bare", "mujoco_over_c_bare"):
-        print(f"{key:<30} {res[key]:10.3f}", file=out)
+        if key in res:
+            print(f"{key:<30} {res[key]:10.3f}", file=out)
+    if "arm_file" in res:
+        print(
+            f"arm: {res['arm_file']} (hand {res['arm_hand']}, {res['arm_joints']} joints, "
+            f"{res['arm_bodies']} bodies, {res['arm_geoms']} geoms); Rust and MuJoCo terms "
+            f"agree to {res['arm_terms_agree']:.1e}",
+            file=out,
+        )
+    if "arm_pinocchio_not_measured" in res:
+        print(f"pinocchio not measured: {res['arm_pinocchio_not_measured']}", file=out)
     if "sweep_same_results" in res:
         same = "identical" if res["sweep_same_results"] else "DIFFERENT"
         print(f"sweep per-sample results: {same} across loops, threads and processes", file=out)
-    print(
-        f"profiling timer (mjcb_time): {'active' if res['profiling_timer_active'] else 'off'} "
-        f"in this process (cleared by the native loop for its runs; costs "
-        f"{res['timer_cost_us']:.2f} us per mj_step here)",
-        file=out,
-    )
+    if "profiling_timer_active" in res:
+        print(
+            f"profiling timer (mjcb_time): {'active' if res['profiling_timer_active'] else 'off'}"
+            f" in this process (cleared by the native loop for its runs; costs "
+            f"{res['timer_cost_us']:.2f} us per mj_step here)",
+            file=out,
+        )
     for key, t in res["targets"].items():
         flag = "met" if t["met"] else "MISSED"
         print(f"target {key:<28} {t['value']:8.3f} {t['target']:<8} {flag}", file=out)

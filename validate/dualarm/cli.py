@@ -139,11 +139,18 @@ def cmd_bench(args: argparse.Namespace) -> int:
         check_writable(Path(args.json))  # before the bench runs, not after
     if args.sweep < 0 or args.repeats < 1:
         raise ValueError(f"--sweep = {args.sweep}, --repeats = {args.repeats}: need >= 0, >= 1")
+    if (args.arm is None) != (args.hand is None) or (args.arm_only and args.arm is None):
+        raise ValueError("--arm FILE and --hand NAME go together (and --arm-only needs them)")
+    if not 1 <= args.arm_states <= 100000:
+        raise ValueError(f"--arm-states = {args.arm_states}: need 1..100000")
     res = bench.run(
         args.repeats,
         with_suite=not args.no_suite,
         progress=lambda m: print(m, file=sys.stderr, flush=True),
         sweep=args.sweep,
+        arm=(args.arm, args.hand) if args.arm else None,
+        arm_only=args.arm_only,
+        arm_states=args.arm_states,
     )
     bench.print_summary(res)
     if args.json:
@@ -367,6 +374,14 @@ def build_parser() -> argparse.ArgumentParser:
         default=0,
         help="also time a sweep of this many samples per controller, native vs Python loop",
     )
+    b.add_argument(
+        "--arm",
+        help="also time a real arm's J, J_dot q_dot, M and h: Rust against MuJoCo's C "
+        "functions (and Pinocchio where installed); an MJCF or URDF file",
+    )
+    b.add_argument("--hand", help="the arm's hand: a site or body name (with --arm)")
+    b.add_argument("--arm-only", action="store_true", help="time the arm alone")
+    b.add_argument("--arm-states", type=int, default=200, help="random states per pass (--arm)")
     b.set_defaults(func=cmd_bench)
 
     w = sub.add_parser("sweep", help="perturbed samples of a scenario on both plants")
