@@ -286,20 +286,27 @@ def test_check_arm_fails_a_wrong_reading_and_refuses_what_it_cannot_represent(
     from dualarm import arms
     from dualarm.cli import main
 
-    real = arms.read_arm
+    real = arms.arm_params
 
     def heavier(m, *a, **k):  # the reading 0.1 % off in link3's mass (link1's is invisible:
         # its centre of mass sits on joint 1's vertical axis)
         m.body_mass[5] *= 1.001
-        arm = real(m, *a, **k)
+        params = real(m, *a, **k)
         m.body_mass[5] /= 1.001
-        return arm
+        return params
 
-    monkeypatch.setattr(arms, "read_arm", heavier)
-    argv = ["check-arm", str(_robosuite("panda")), "--hand", "right_hand", "--states", "20"]
+    monkeypatch.setattr(arms, "arm_params", heavier)
+    out = tmp_path / "wrong"
+    argv = ["check-arm", str(_robosuite("panda")), "--hand", "right_hand", "--states", "20",
+            "--out", str(out)]  # fmt: skip
     assert main(argv) == 1
-    assert "FAIL  L1 arm M" in capsys.readouterr().out
-    monkeypatch.setattr(arms, "read_arm", real)
+    printed = capsys.readouterr().out
+    assert "FAIL  L1 arm M" in printed
+    # the suspects name what the reading got wrong, and by how much
+    assert "suspect 1: link3 mass: read 2.002 kg, MuJoCo's dynamics imply 2 (-0.10 %)" in printed
+    doc = __import__("json").loads((out / "arm_check.json").read_text())
+    assert doc["suspects"][0]["parameter"] == "link3 mass"
+    monkeypatch.setattr(arms, "arm_params", real)
     f = _edit(tmp_path, BASE.format(joint='<joint name="ball" type="ball"/>', extra=""))
     assert main(["check-arm", str(f), "--hand", "tip"]) == 2
     err = capsys.readouterr().err.strip()
@@ -394,3 +401,95 @@ def test_compare_arms_on_the_command_line(tmp_path, capsys):
                  "--hand-b", "panda_link8"]) == 1  # fmt: skip
     assert "suspect 1:" in capsys.readouterr().out
     assert main(["compare-arms", str(a), str(_robosuite("ur5e")), "--hand", "right_hand"]) == 2
+
+
+# -- the core's one pass, the decomposition, the bench's sides, the sensitivity study --------
+
+
+def test_terms_and_jacobian_dot_match_mujoco_and_the_decomposition_keeps_eq_7():
+    """``terms`` (one pass) equals MuJoCo's values; ``jacobian_dot`` is ``mj_jacDot``; the
+    decomposition of the whole hand Jacobian (``r = 1`` on the Panda) keeps ``J Z^T = 0`` and
+    eq. 7, and its ``Z_dot`` is the derivative of ``Z`` along the motion."""
+    f = _robosuite("panda")
+    m = compile_model(f)
+    d = mujoco.MjData(m)
+    arm = load_arm(f, "right_hand")
+    dof = arm.info["dof"]
+    eps = 1e-6
+    for q, qd in _states(arm, 20, seed=7):
+        ref = _reference(m, d, arm, "right_hand", q, qd)
+        t = arm.terms(q, qd)
+        for k, key in (("J", "J"), ("M", "M"), ("h", "h"), ("Jdot qd", "Jdot_qd")):
+            scale = max(1.0, np.abs(ref[k]).max())
+            np.testing.assert_allclose(t[key] / scale, ref[k] / scale, rtol=0, atol=RTOL)
+        np.testing.assert_allclose(t["hand_pos"], ref["tip"], rtol=0, atol=1e-14)
+        jpd, jrd = np.zeros((3, m.nv)), np.zeros((3, m.nv))
+        assert arm.hand_kind == "body"
+        bid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "right_hand")
+        mujoco.mj_jacDot(m, d, jpd, jrd, d.xpos[bid], bid)
+        np.testing.assert_allclose(arm.jacobian_dot(q, qd), np.vstack([jpd, jrd])[:, dof],
+                                   rtol=0, atol=1e-13)  # fmt: skip
+        dec = arm.decompose(q, qd)
+        jac = t["J"]
+        np.testing.assert_allclose(jac @ dec["Z"].T, 0.0, atol=1e-12)
+        if dec["fallback"]:
+            continue
+        rebuilt = dec["Jpinv"] @ (jac @ qd) + dec["NZN_inv"] @ (dec["Z"] @ qd)
+        np.testing.assert_allclose(rebuilt, qd, atol=1e-10)
+        zp = arm.decompose(q + eps * qd, qd)["Z"]
+        zm = arm.decompose(q - eps * qd, qd)["Z"]
+        np.testing.assert_allclose((zp - zm) / (2 * eps), dec["Z_dot"], rtol=1e-6,
+                                   atol=1e-6 * np.abs(dec["Z_dot"]).max())  # fmt: skip
+    with pytest.raises(ValueError, match="rows: expected 3 or 6"):
+        arm.decompose(q, qd, rows=4)
+    six = load_arm(_robosuite("ur5e"), "right_hand")  # r = 0
+    assert six.decompose(np.linspace(-1, 1, 6), np.zeros(6))["Z"].shape == (0, 6)
+
+
+def test_the_bench_compares_the_same_quantities_on_both_sides():
+    """The bench's Rust and MuJoCo sides compute the same values before they are timed (no
+    figure asserted here: performance is measured by ``dualarm bench``)."""
+    from dualarm import bench
+
+    res = bench.arm_figures(_robosuite("panda"), "right_hand", repeats=1, count=5, passes=1,
+                            progress=lambda _: None)  # fmt: skip
+    assert res["arm_terms_agree"] <= 1e-12 and res["arm_joints"] == 7
+    assert res["arm_rust_terms_us"] > 0 and res["arm_mujoco_terms_us"] > 0
+    with pytest.raises(ValueError, match="qadr"):
+        m = compile_model(_robosuite("panda"))
+        q = np.zeros((1, 7))
+        dualarm._core.mujoco_arm_terms(m, mujoco.MjData(m), [99] * 7, list(range(7)), 0, 1,
+                                       q, q, 1)  # fmt: skip
+
+
+SMALL = """<mujoco><option gravity="0 0 -9.81"/><worldbody><body name="l1" pos="0 0 0.1">
+<joint name="j1" axis="0 0 1" armature="0.02"/><inertial pos="0.05 0.01 0.1" mass="1.2"
+diaginertia="0.01 0.02 0.015"/><body name="l2" pos="0 0 0.3"><joint name="j2" axis="0 1 0"
+armature="0.01"/><inertial pos="0.1 0 0.02" mass="0.8" diaginertia="0.004 0.006 0.005"/>
+<body name="l3" pos="0.25 0 0"><joint name="j3" axis="0 1 0"/><inertial pos="0.08 0.01 0"
+mass="0.5" diaginertia="0.002 0.003 0.0025"/><site name="tip" pos="0.15 0 0"/></body></body>
+</body></worldbody></mujoco>"""
+
+
+def test_arm_sensitivity_catches_and_names_a_tenth_of_a_percent(tmp_path, capsys):
+    """The study on a small 3-joint arm at 1e-9 and 0.1 %: every change the dynamics see is
+    caught at 0.1 % on both sides and named first; the command writes its table and exits 0."""
+    from dualarm import arm_sensitivity
+    from dualarm.cli import main
+
+    f = _edit(tmp_path, SMALL)
+    rows = arm_sensitivity.run_arm(f, "tip", sizes=(1e-9, 1e-3))
+    assert {r["class"] for r in rows} == {"mass", "com", "inertia", "armature"}
+    v = arm_sensitivity.verdict(rows)
+    assert v["reading"]["met"] and v["file"]["met"], v
+    assert v["file"]["visible"] >= 20
+    # a change a hundred times below the floor is not caught: the study can say "no"
+    small = arm_sensitivity.run_arm(f, "tip", sizes=(1e-14,), sides=("file",))
+    assert any(r["visible"] and r["caught_at"] is None for r in small)
+    out = tmp_path / "as"
+    argv = ["arm-sensitivity", "--arm", str(f), "--hand", "tip", "--sizes", "1e-3",
+            "--out", str(out), "--quiet"]  # fmt: skip
+    assert main(argv) == 0
+    table = (out / "arm_sensitivity.md").read_text()
+    assert "| mass | reading |" in table and "named first: met" in capsys.readouterr().out
+    assert main(["arm-sensitivity", "--arm", str(f), "--out", str(out)]) == 2  # no --hand

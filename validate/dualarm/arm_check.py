@@ -116,10 +116,11 @@ def worst_differences(m, arm, count: int, seed: int = 0) -> dict[str, float]:
 
 def run(path, hand: str, count: int = 1000, seed: int = 0, base_pos=None, base_quat=None):
     """The checks of one arm file (a list of :class:`~dualarm.checks.Check`) and the arm."""
-    from dualarm.arms import compile_model, read_arm
+    from dualarm.arms import arm_params, build, compile_model
 
     m = compile_model(path)
-    arm = read_arm(m, hand, str(path), base_pos, base_quat)
+    params, kind, info = arm_params(m, hand, str(path), base_pos, base_quat)
+    arm = build(params, hand, kind, info)
     worst = worst_differences(m, arm, count, seed)
     label = f"{arm.source}:{hand}"
     jnt = arm.info["joints"]
@@ -134,7 +135,25 @@ def run(path, hand: str, count: int = 1000, seed: int = 0, base_pos=None, base_q
             checks.append(Check.not_applicable(f"L1 arm {k}", "L1", BUDGET, "1", label, why))
         else:
             checks.append(Check(f"L1 arm {k}", "L1", v, BUDGET, "1", label, detail))
-    return checks, arm
+    failed = any(c.severity == "fail" for c in checks if c.name in ("L1 arm M", "L1 arm h"))
+    return checks, arm, (suspects(m, arm, params, seed) if failed else None)
+
+
+def suspects(m, arm, params: dict, seed: int = 0) -> dict:
+    """Which parameter of the Rust arm's reading explains its difference from MuJoCo in ``M``
+    and ``h`` (the suspects method of ``compare-arms``, :class:`dualarm.compare_arms.Suspects`,
+    with MuJoCo's values as the target) on the first states of the check."""
+    import mujoco
+
+    from dualarm.compare_arms import STATES, Suspects
+
+    sus = Suspects(params, arm.hand_name, arm.hand_kind, arm.info, states(arm, STATES, seed))
+    d = mujoco.MjData(m)
+    target = []
+    for q, qd in sus.states:
+        ref = reference(m, d, arm, q, qd)
+        target += [ref["M"].ravel(), ref["h"]]
+    return sus.explain(np.concatenate(target))
 
 
 def document(checks, arm, count: int, seed: int, wall_s: float) -> dict:
@@ -196,9 +215,17 @@ def cli(args) -> int:
     if args.junit:
         ci.check_junit_target(Path(args.junit))
     t0 = time.perf_counter()
-    checks, arm = run(args.file, args.hand, args.states, args.seed, base_pos, base_quat)
+    checks, arm, found = run(args.file, args.hand, args.states, args.seed, base_pos, base_quat)
     doc = document(checks, arm, args.states, args.seed, time.perf_counter() - t0)
     print_checks(checks)
+    if found is not None:
+        from dualarm.compare_arms import print_suspects
+
+        print_suspects(found, "read", "MuJoCo's dynamics")
+        doc["suspects"] = [
+            {k: sp[k] for k in ("parameter", "model", "mujoco", "relative", "explained", "unit")}
+            for sp in found["suspects"][:5]
+        ]
     if doc["frictionloss_not_compared"]:
         names = ", ".join(x["joint"] for x in doc["frictionloss_not_compared"])
         print(f"note: friction loss (not part of the smooth dynamics, not compared): {names}")

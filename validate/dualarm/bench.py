@@ -143,8 +143,9 @@ def _pinocchio_terms(path: Path, hand: str, n: int):
     return evaluate, ""
 
 
-def arm_figures(path, hand: str, repeats: int, count: int = 200, passes: int = 50,
-                progress=print) -> dict:
+def arm_figures(
+    path, hand: str, repeats: int, count: int = 200, passes: int = 50, progress=print
+) -> dict:
     """The arm figures of the module doc: medians over ``repeats`` interleaved runs of
     ``passes`` passes over ``count`` random states."""
     from dualarm import arm_check, arms
@@ -156,7 +157,7 @@ def arm_figures(path, hand: str, repeats: int, count: int = 200, passes: int = 5
     d.qpos[:] = m.qpos0
     d.qvel[:] = 0.0
     info = arm.info
-    qs, qds = zip(*arm_check.states(arm, count, seed=11))
+    qs, qds = zip(*arm_check.states(arm, count, seed=11), strict=True)
     q, qd = np.array(qs), np.array(qds)
     obj = mujoco.mjtObj
     if arm.hand_kind == "site":

@@ -1,5 +1,5 @@
 """Command line: ``dualarm validate | simulate | sweep | sensitivity | report | view | mjcf |
-schema | bench | check-arm``.
+schema | bench | check-arm | compare-arms | arm-sensitivity``.
 
 Exit codes: 0 when every gating check passes; 1 when one fails (a plant that diverges or goes
 unstable in any level is such a failure, reported); 2 for bad input or an environment error
@@ -52,6 +52,35 @@ def cmd_check_arm(args: argparse.Namespace) -> int:
     from dualarm import arm_check
 
     return arm_check.cli(args)
+
+
+def cmd_arm_sensitivity(args: argparse.Namespace) -> int:
+    """Planted errors in real arms on a ladder of sizes: what check-arm and compare-arms
+    catch and name."""
+    from dualarm import arm_sensitivity as sens
+    from dualarm.staging import check_replaceable
+
+    if len(args.arm) != len(args.hand):
+        raise ValueError(f"{len(args.arm)} --arm and {len(args.hand)} --hand: one hand per arm")
+    for f in args.arm:
+        if not Path(f).is_file():
+            raise FileNotFoundError(f"{f}: no such arm file")
+    sizes = sens.SIZES
+    if args.sizes:
+        sizes = tuple(float(x) for x in args.sizes.split(","))
+        if not all(0 < x < 1 for x in sizes):
+            raise ValueError(f"--sizes {args.sizes}: relative sizes in (0, 1)")
+    check_replaceable(Path(args.out), "arm-sensitivity")
+    doc = sens.run(
+        list(zip(args.arm, args.hand, strict=True)),
+        sizes,
+        tuple(args.side) if args.side else sens.SIDES,
+        progress=None if args.quiet else lambda m: print(m, file=sys.stderr, flush=True),
+    )
+    out = sens.write(doc, Path(args.out))
+    print(sens.markdown(doc).split("At 0.1 %:")[1].strip())
+    print(f"report: {out / 'arm_sensitivity.md'}")
+    return EXIT_OK if all(v["met"] for v in doc["verdict"].values()) else EXIT_FAIL
 
 
 def cmd_compare_arms(args: argparse.Namespace) -> int:
@@ -474,6 +503,18 @@ def build_parser() -> argparse.ArgumentParser:
         "--rtol", type=float, default=1e-12, help="largest relative difference that passes"
     )
     ca.set_defaults(func=cmd_compare_arms)
+
+    asn = sub.add_parser(
+        "arm-sensitivity",
+        help="planted errors in real arms: the smallest size check-arm and compare-arms catch",
+    )
+    asn.add_argument("--arm", action="append", required=True, help="an MJCF or URDF file")
+    asn.add_argument("--hand", action="append", required=True, help="its hand (one per --arm)")
+    asn.add_argument("--sizes", help="relative sizes, comma-separated (default 1e-9 .. 1e-2)")
+    asn.add_argument("--side", action="append", choices=("reading", "file"), help="one side")
+    asn.add_argument("--out", required=True, help="folder for arm_sensitivity.json and .md")
+    asn.add_argument("--quiet", action="store_true", help="no progress lines")
+    asn.set_defaults(func=cmd_arm_sensitivity)
 
     r = sub.add_parser("report", help="re-render a report's HTML from its JSON and traces")
     r.add_argument("dir", help="report directory (reports/<suite>)")

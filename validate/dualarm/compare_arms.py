@@ -97,39 +97,101 @@ def _set(params: dict, where: tuple, delta: float) -> dict:
     return p
 
 
-def compare(file_a, file_b, hand: str, hand_b: str | None = None, count: int = STATES, seed=0):
-    """The comparison of two arm files: per quantity the largest relative difference, and the
-    ranked suspects (A's parameters that best explain B - A)."""
+class Suspects:
+    """The suspects of an arm ``A`` (its core parameters ``params``) on ``states``: A's
+    stacked ``(M, h)`` and, per parameter, its finite-difference sensitivity, computed once;
+    :meth:`explain` fits a target's difference from A with each parameter alone."""
+
+    def __init__(self, params: dict, hand: str, kind: str, info: dict, states):
+        from dualarm.arms import build
+
+        self.states = list(states)
+        arm = build(params, hand, kind, info)
+        self.sig, self.scale = _signature(arm, self.states, scales=True)
+        n = arm.n
+        self.mask_m = np.tile(np.r_[np.ones(n * n, bool), np.zeros(n, bool)], len(self.states))
+        self.cols, self.params = {}, []
+        for prm, where in parameters(params):
+            arm_p = build(_set(params, where, STEP * prm.scale), hand, kind, info)
+            self.cols[prm.label] = (_signature(arm_p, self.states) - self.sig) / self.scale / STEP
+            self.params.append(prm)
+
+    def explain(self, target) -> dict:
+        """``target``: stacked ``(M, h)`` over the same states (another arm's
+        :func:`_signature`, or MuJoCo's). Per quantity the largest relative difference from A,
+        the ranked suspects (the value each implies is the target's) and the tied best."""
+        r = (target - self.sig) / self.scale
+        worst = {
+            "M": float(np.abs(r[self.mask_m]).max()),
+            "h": float(np.abs(r[~self.mask_m]).max()),
+        }
+        ranked = rank(r, self.cols, self.params, top=10) if float(r @ r) > 0 else []
+        best = ranked[0]["explained"] if ranked else 0.0
+        tied = [s["parameter"] for s in ranked if best - s["explained"] <= TIE]
+        return {"worst": worst, "suspects": ranked, "tied": tied}
+
+
+def print_suspects(res: dict, ours: str, theirs: str) -> None:
+    """The ranked suspects of :meth:`Suspects.explain` (the first five), and the tied ones:
+    ``suspect 1: link4 mass: A 2 kg, B's dynamics imply 2.02 (+1.00 %), explains 100.0 %``."""
+    if len(res["tied"]) > 1:
+        print(
+            "the dynamics cannot tell these apart (each explains the difference alone): "
+            + ", ".join(res["tied"])
+        )
+    for k, sp in enumerate(res["suspects"][:5], start=1):
+        print(
+            f"suspect {k}: {sp['parameter']}: {ours} {sp['model']:.6g} {sp['unit']}, {theirs} "
+            f"imply {sp['mujoco']:.6g} ({sp['relative'] * 100:+.2f} %), explains "
+            f"{sp['explained'] * 100:.1f} %"
+        )
+
+
+def compare_models(
+    m_a,
+    m_b,
+    hand: str,
+    hand_b: str | None = None,
+    count: int = STATES,
+    seed=0,
+    sources=("A", "B"),
+    suspects: Suspects | None = None,
+) -> dict:
+    """:func:`compare` of two compiled models (``suspects``: A's, computed before on the
+    same states, reused)."""
     from dualarm import arm_check
-    from dualarm.arms import arm_params, build, compile_model
+    from dualarm.arms import arm_params, build
     from dualarm.errors import ValidationError
 
-    pa, kind_a, info_a = arm_params(compile_model(file_a), hand, str(file_a))
+    pa, kind_a, info_a = arm_params(m_a, hand, sources[0])
     arm_a = build(pa, hand, kind_a, info_a)
-    pb, kind_b, info_b = arm_params(compile_model(file_b), hand_b or hand, str(file_b))
+    pb, kind_b, info_b = arm_params(m_b, hand_b or hand, sources[1])
     arm_b = build(pb, hand_b or hand, kind_b, info_b)
     if arm_a.n != arm_b.n:
         raise ValidationError(
-            f"{file_a} has {arm_a.n} joints to {hand!r}, {file_b} has {arm_b.n}: not one arm"
+            f"{sources[0]} has {arm_a.n} joints to {hand!r}, {sources[1]} has {arm_b.n}: not "
+            "one arm"
         )
-    states = list(arm_check.states(arm_a, count, seed))
-    (sig_a, scale), sig_b = _signature(arm_a, states, scales=True), _signature(arm_b, states)
-    r = (sig_b - sig_a) / scale
-    n = arm_a.n
-    mask_m = np.tile(np.r_[np.ones(n * n, bool), np.zeros(n, bool)], len(states))
-    worst = {
-        "M": float(np.abs(r[mask_m]).max()),
-        "h": float(np.abs(r[~mask_m]).max()),
-    }
-    cols, params = {}, []
-    for prm, where in parameters(pa):
-        arm_p = build(_set(pa, where, STEP * prm.scale), hand, kind_a, info_a)
-        cols[prm.label] = (_signature(arm_p, states) - sig_a) / scale / STEP
-        params.append(prm)
-    ranked = rank(r, cols, params, top=10) if float(r @ r) > 0 else []
-    best = ranked[0]["explained"] if ranked else 0.0
-    tied = [s["parameter"] for s in ranked if best - s["explained"] <= TIE]
-    return {"worst": worst, "suspects": ranked, "tied": tied, "arm_a": arm_a, "arm_b": arm_b}
+    if suspects is None:
+        suspects = Suspects(pa, hand, kind_a, info_a, arm_check.states(arm_a, count, seed))
+    res = suspects.explain(_signature(arm_b, suspects.states))
+    return {**res, "arm_a": arm_a, "arm_b": arm_b}
+
+
+def compare(file_a, file_b, hand: str, hand_b: str | None = None, count: int = STATES, seed=0):
+    """The comparison of two arm files: per quantity the largest relative difference, and the
+    ranked suspects (A's parameters that best explain B - A)."""
+    from dualarm.arms import compile_model
+
+    return compare_models(
+        compile_model(file_a),
+        compile_model(file_b),
+        hand,
+        hand_b,
+        count,
+        seed,
+        sources=(str(file_a), str(file_b)),
+    )
 
 
 def cli(args) -> int:
@@ -158,16 +220,6 @@ def cli(args) -> int:
     ]
     print_checks(checks)
     if any(c.severity != "pass" for c in checks):
-        if len(res["tied"]) > 1:
-            print(
-                "the dynamics cannot tell these apart (each explains the difference alone): "
-                + ", ".join(res["tied"])
-            )
-        for k, sp in enumerate(res["suspects"][:5], start=1):
-            print(
-                f"suspect {k}: {sp['parameter']}: A {sp['model']:.6g} {sp['unit']}, B's dynamics "
-                f"imply {sp['mujoco']:.6g} ({sp['relative'] * 100:+.2f} %), explains "
-                f"{sp['explained'] * 100:.1f} %"
-            )
+        print_suspects(res, "A", "B's dynamics")
     print(f"{label}: {summary_line(summary(checks))}")
     return 1 if summary(checks)["verdict"] == "fail" else 0
