@@ -43,8 +43,12 @@ mjcf: $(STAMP)
 	$(VENV)/bin/dualarm mjcf models/paper.json --variant pads -o mjcf/paper_pads.xml
 	$(VENV)/bin/dualarm mjcf models/paper.json --variant contact -o mjcf/paper_contact.xml
 
+# The real arm the spatial figures are measured on (robosuite's Panda, installed by setup).
+PANDA = $(shell $(PY) -c "import robosuite, os; print(os.path.join(os.path.dirname(robosuite.__file__), 'models/assets/robots/panda/robot.xml'))" 2>/dev/null)
+
 bench: $(STAMP)
 	cargo bench -p dualarm-core
+	$(VENV)/bin/dualarm bench --arm "$(PANDA)" --hand right_hand
 
 clean:
 	rm -rf $(VENV) target reports/all

@@ -30,6 +30,7 @@ KINDS = {
     "sweep": ("sweep.json", "dualarm.sweep/"),
     "sensitivity": ("sensitivity.json", "dualarm.sensitivity/"),
     "arm-check": ("arm_check.json", "dualarm.arm-check/"),
+    "arm-sensitivity": ("arm_sensitivity.json", "dualarm.arm-sensitivity/"),
 }
 
 
