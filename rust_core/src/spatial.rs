@@ -36,10 +36,18 @@
 //! Bodies hanging off the chain (fingers, sensors, a gripper) are carried rigidly; any joint of
 //! theirs is held at its reference position `q0` (where its transform is the identity), which
 //! is what MuJoCo's arm-joint rows of `M` and `qfrc_bias` give at that configuration with
-//! those joints at rest. Every method works in a [`SpatialWork`] allocated once
+//! those joints at rest. At construction every body is lumped into its *link* (the nearest
+//! body at or above it that carries a chain joint: mass, centre of mass and rotational inertia
+//! about it by the parallel-axis theorem), so the recursions run over the chain's links only;
+//! bodies no chain joint moves do not enter `M` or `h`. [`SpatialArm::terms`] gives the hand
+//! pose, `J`, `J_dot q_dot`, `M` and `h` from one pass (the base's acceleration `-gravity`
+//! passes through the recursion unchanged, so the hand's acceleration without it is `J_dot
+//! q_dot`); [`SpatialArm::jacobian_dot`] the whole `J_dot`; [`SpatialArm::kinematics`] the
+//! frame of every body. Every method works in a [`SpatialWork`] allocated once
 //! ([`SpatialArm::work`]); kinematics, the Jacobian, `M`, `h`, `J_dot q_dot` and the passive
 //! forces allocate nothing, the manipulability's determinant and inverse do (a few small
-//! matrices).
+//! matrices). The decomposition of eqs. 6-9 for the hand Jacobian is
+//! [`crate::decompose::Decomposition::spatial`].
 
 use nalgebra::{DMatrix, Matrix3, Matrix6, Quaternion, UnitQuaternion, Vector3, Vector6};
 

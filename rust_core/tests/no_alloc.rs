@@ -69,8 +69,8 @@ fn control_and_plant_steps_allocate_nothing() {
     assert_eq!(n, 0, "spatial arm: {n} allocations in 200 evaluations");
 }
 
-/// Allocations of 200 evaluations of a 4-joint spatial arm's FK, J, J_dot q_dot, M, h and
-/// passive forces in a reused workspace.
+/// Allocations of 200 evaluations of a 4-joint spatial arm's FK, J, J_dot, J_dot q_dot, M, h,
+/// passive forces, the one-pass terms and the spatial decomposition in reused workspaces.
 fn spatial_allocations() -> usize {
     use dualarm_core::spatial::{BodyParams, JointKind, JointParams, SpatialArm, SpatialParams};
     use nalgebra::DMatrix;
@@ -116,8 +116,19 @@ fn spatial_allocations() -> usize {
     let (mut j, mut m) = (DMatrix::zeros(6, 4), DMatrix::zeros(4, 4));
     let (mut h, mut p) = (vec![0.0; 4], vec![0.0; 4]);
     let (q, qd) = ([0.1, -0.4, 0.05, 1.2], [0.3, 0.2, -0.1, 0.5]);
+    let mut t = arm.terms_buffer();
+    let mut jd = DMatrix::zeros(6, 4);
+    let mut dec = dualarm_core::decompose::Decomposition::spatial(3, 4, 0.3);
+    let (mut j3, mut jd3) = (DMatrix::zeros(3, 4), DMatrix::zeros(3, 4));
+    let opts = dualarm_core::model::SingularOptions::default();
     let before = ALLOCS.load(Ordering::SeqCst);
     for _ in 0..200 {
+        arm.kinematics(&q, &mut ws).unwrap();
+        arm.terms(&q, &qd, &mut ws, &mut t).unwrap();
+        arm.jacobian_dot(&q, &qd, &mut ws, &mut jd).unwrap();
+        j3.copy_from(&t.jac.rows(0, 3));
+        jd3.copy_from(&jd.rows(0, 3));
+        dec.compute(&j3, &jd3, &opts);
         arm.jacobian(&q, &mut ws, &mut j).unwrap();
         arm.jdot_qdot(&q, &qd, &mut ws).unwrap();
         arm.mass_matrix(&q, &mut ws, &mut m).unwrap();

@@ -33,7 +33,7 @@ import numpy as np
 from dualarm import arm_check
 from dualarm.compare_arms import STATES, Suspects, _signature
 
-SIZES = (1e-9, 1e-8, 1e-7, 1e-6, 1e-5, 1e-4, 1e-3, 1e-2)
+SIZES = tuple(10.0**-k for k in range(12, 1, -1))  # 1e-12 .. 1e-2
 SIDES = ("reading", "file")
 CLASSES = ("mass", "com", "inertia", "armature")
 #: The size the issue's claim is made at: every visible change caught and named first.
@@ -143,9 +143,9 @@ def table(rows: list[dict]) -> list[dict]:
     smallest size caught and at :data:`CLAIM`."""
     groups: dict[tuple, list[dict]] = {}
     for r in rows:
-        groups.setdefault((r["arm"], r["class"], r["side"]), []).append(r)
+        groups.setdefault((r["arm"], r["hand"], r["class"], r["side"]), []).append(r)
     out = []
-    for (arm, cls, side), rs in groups.items():
+    for (arm, hand, cls, side), rs in groups.items():
         vis = [r for r in rs if r["visible"]]
         caught = [r["caught_at"] for r in vis]
         every = None if not vis or None in caught else max(caught)
@@ -153,6 +153,7 @@ def table(rows: list[dict]) -> list[dict]:
         out.append(
             {
                 "arm": arm,
+                "hand": hand,
                 "class": cls,
                 "side": side,
                 "changes": len(rs),
@@ -213,7 +214,8 @@ def markdown(doc: dict) -> str:
         nc = "-" if t["named_at_caught"] is None else f"{t['named_at_caught'] * 100:.0f} %"
         n1 = "-" if t["named_at_claim"] is None else f"{t['named_at_claim'] * 100:.0f} %"
         lines.append(
-            f"| {Path(t['arm']).parent.name}/{Path(t['arm']).name} | {t['class']} | {t['side']} "
+            f"| {Path(t['arm']).parent.name}/{Path(t['arm']).name} ({t['hand']}) | {t['class']} "
+            f"| {t['side']} "
             f"| {t['changes']} | {t['visible']} | {_pct(t['all_caught_at'])} "
             f"| {_pct(t['first_caught_at'])} | {nc} | {n1} |"
         )

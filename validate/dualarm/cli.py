@@ -510,7 +510,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     asn.add_argument("--arm", action="append", required=True, help="an MJCF or URDF file")
     asn.add_argument("--hand", action="append", required=True, help="its hand (one per --arm)")
-    asn.add_argument("--sizes", help="relative sizes, comma-separated (default 1e-9 .. 1e-2)")
+    asn.add_argument(
+        "--sizes", help="relative sizes, comma-separated (default 1e-12 .. 1e-2, decades)"
+    )
     asn.add_argument("--side", action="append", choices=("reading", "file"), help="one side")
     asn.add_argument("--out", required=True, help="folder for arm_sensitivity.json and .md")
     asn.add_argument("--quiet", action="store_true", help="no progress lines")
