@@ -7,8 +7,9 @@
 //! Modules, one algorithm each: [`model`] (JSON files, validation), [`arm`] (kinematics and
 //! dynamics, eq. 1), [`object`] (`W`, `W^+`, `B`, `B_perp`, `J_o`; eqs. 2-6, 10),
 //! [`decompose`] (`R`, `N`, `Z`; eqs. 7-9), [`spatial`] (spatial serial arms read from MuJoCo
-//! models: FK, `J`, `J_dot q_dot`, `M`, `h` with gravity, passive forces; eq. 1 in 3-D), [`schema`] (the keys of the files and their JSON
-//! Schema). Units are SI, frames are the world plane unless a
+//! models: FK, `J`, `J_dot q_dot`, `M`, `h` with gravity, passive forces; eq. 1 in 3-D),
+//! [`spatial_object`] (the object in SE(3), the 3-D grasp matrix and internal-wrench basis;
+//! eqs. 2-5 in 3-D), [`schema`] (the keys of the files and their JSON Schema). Units are SI, frames are the world plane unless a
 //! name or doc says otherwise, and `F` is always the force the arms apply **on the object**.
 
 #![warn(missing_docs)]
@@ -26,6 +27,7 @@ pub mod signals;
 pub mod sim;
 pub mod sim_rigid;
 pub mod spatial;
+pub mod spatial_object;
 pub mod trajectory;
 
 pub use error::{Error, Result};
