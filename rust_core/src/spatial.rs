@@ -45,8 +45,7 @@
 //! q_dot`); [`SpatialArm::jacobian_dot`] the whole `J_dot`; [`SpatialArm::kinematics`] the
 //! frame of every body. Every method works in a [`SpatialWork`] allocated once
 //! ([`SpatialArm::work`]); kinematics, the Jacobian, `M`, `h`, `J_dot q_dot` and the passive
-//! forces allocate nothing, the manipulability's determinant and inverse do (a few small
-//! matrices). The decomposition of eqs. 6-9 for the hand Jacobian is
+//! forces and the manipulability with its gradient allocate nothing. The decomposition of eqs. 6-9 for the hand Jacobian is
 //! [`crate::decompose::Decomposition::spatial`].
 
 use nalgebra::{DMatrix, Matrix3, Matrix6, Quaternion, UnitQuaternion, Vector3, Vector6};
@@ -266,7 +265,6 @@ pub struct SpatialWork {
     frc: Vec<Vector6<f64>>,
     ic: Vec<Matrix6<f64>>,
     jac: DMatrix<f64>,
-    jjt: DMatrix<f64>,
     djac: DMatrix<f64>,
 }
 
@@ -624,7 +622,6 @@ impl SpatialArm {
             frc: vec![Vector6::zeros(); nl],
             ic: vec![Matrix6::zeros(); nl],
             jac: DMatrix::zeros(6, n),
-            jjt: DMatrix::zeros(6, 6),
             djac: DMatrix::zeros(6, n),
         }
     }
@@ -973,34 +970,35 @@ impl SpatialArm {
             });
         }
         self.chain(q, ws)?;
+        if let Some(g) = &grad {
+            crate::error::check_len("grad", g, self.n())?;
+        }
         let (p, _) = self.hand(ws);
         let mut jac = std::mem::replace(&mut ws.jac, DMatrix::zeros(0, 0));
         self.jacobian_at(&p, ws, &mut jac);
         let n = self.n();
-        let jt = jac.rows(0, rows);
-        let mut jjt = std::mem::replace(&mut ws.jjt, DMatrix::zeros(0, 0));
+        // J_t J_t^T in the leading rows x rows block of a stack matrix, the identity below it:
+        // the same determinant and, in that block, the same inverse
+        let mut jjt = Matrix6::identity();
         for r in 0..rows {
             for c in 0..rows {
-                jjt[(r, c)] = jt.row(r).dot(&jt.row(c));
+                jjt[(r, c)] = (0..n).map(|k| jac[(r, k)] * jac[(c, k)]).sum::<f64>();
             }
         }
-        let view = jjt.view((0, 0), (rows, rows)).clone_owned();
-        let det = view.determinant();
-        let w = det.max(0.0).sqrt();
+        let w = jjt.determinant().max(0.0).sqrt();
         if let Some(grad) = grad {
-            crate::error::check_len("grad", grad, n)?;
             // dw/dq_k = w tr((J J^T)^-1 J dJ^T/dq_k) = w sum_ij [(J J^T)^-1 J]_ij dJ_ij/dq_k
-            let inv = view.clone().try_inverse();
+            let inv = jjt.try_inverse();
             let mut djac = std::mem::replace(&mut ws.djac, DMatrix::zeros(0, 0));
             for (k, g) in grad.iter_mut().enumerate() {
                 *g = match &inv {
                     Some(inv) if w > 0.0 => {
                         self.djacobian_dq(k, &p, ws, &mut djac);
-                        let a = inv * jt;
                         let mut s = 0.0;
                         for r in 0..rows {
                             for c in 0..n {
-                                s += a[(r, c)] * djac[(r, c)];
+                                let a: f64 = (0..rows).map(|m| inv[(r, m)] * jac[(m, c)]).sum();
+                                s += a * djac[(r, c)];
                             }
                         }
                         w * s
@@ -1011,7 +1009,6 @@ impl SpatialArm {
             ws.djac = djac;
         }
         ws.jac = jac;
-        ws.jjt = jjt;
         Ok(w)
     }
 

@@ -70,7 +70,8 @@ fn control_and_plant_steps_allocate_nothing() {
 }
 
 /// Allocations of 200 evaluations of a 4-joint spatial arm's FK, J, J_dot, J_dot q_dot, M, h,
-/// passive forces, the one-pass terms and the spatial decomposition in reused workspaces.
+/// passive forces, the one-pass terms, manipulability with its gradient and the spatial
+/// decomposition in reused workspaces.
 fn spatial_allocations() -> usize {
     use dualarm_core::spatial::{BodyParams, JointKind, JointParams, SpatialArm, SpatialParams};
     use nalgebra::DMatrix;
@@ -117,6 +118,7 @@ fn spatial_allocations() -> usize {
     let (mut h, mut p) = (vec![0.0; 4], vec![0.0; 4]);
     let (q, qd) = ([0.1, -0.4, 0.05, 1.2], [0.3, 0.2, -0.1, 0.5]);
     let mut t = arm.terms_buffer();
+    let mut g = [0.0; 4];
     let mut jd = DMatrix::zeros(6, 4);
     let mut dec = dualarm_core::decompose::Decomposition::spatial(3, 4, 0.3);
     let (mut j3, mut jd3) = (DMatrix::zeros(3, 4), DMatrix::zeros(3, 4));
@@ -129,6 +131,8 @@ fn spatial_allocations() -> usize {
         j3.copy_from(&t.jac.rows(0, 3));
         jd3.copy_from(&jd.rows(0, 3));
         dec.compute(&j3, &jd3, &opts);
+        arm.manipulability(&q, 3, &mut ws, Some(&mut g)).unwrap();
+        arm.manipulability(&q, 6, &mut ws, None).unwrap();
         arm.jacobian(&q, &mut ws, &mut j).unwrap();
         arm.jdot_qdot(&q, &qd, &mut ws).unwrap();
         arm.mass_matrix(&q, &mut ws, &mut m).unwrap();
