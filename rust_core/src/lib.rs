@@ -9,7 +9,8 @@
 //! [`decompose`] (`R`, `N`, `Z`; eqs. 7-9), [`spatial`] (spatial serial arms read from MuJoCo
 //! models: FK, `J`, `J_dot q_dot`, `M`, `h` with gravity, passive forces; eq. 1 in 3-D),
 //! [`spatial_object`] (the object in SE(3), the 3-D grasp matrix and internal-wrench basis;
-//! eqs. 2-5 in 3-D), [`schema`] (the keys of the files and their JSON Schema). Units are SI, frames are the world plane unless a
+//! eqs. 2-5 in 3-D), [`spatial_plant`] (two spatial arms, the object and 6-D grasp springs:
+//! the 3-D reference plant), [`schema`] (the keys of the files and their JSON Schema). Units are SI, frames are the world plane unless a
 //! name or doc says otherwise, and `F` is always the force the arms apply **on the object**.
 
 #![warn(missing_docs)]
@@ -28,6 +29,7 @@ pub mod sim;
 pub mod sim_rigid;
 pub mod spatial;
 pub mod spatial_object;
+pub mod spatial_plant;
 pub mod trajectory;
 
 pub use error::{Error, Result};

@@ -952,6 +952,18 @@ impl SpatialArm {
         Ok(())
     }
 
+    /// The potential energy of gravity at `q`, `-sum m_k gravity . c_k` over the links (J; the
+    /// bodies the chain does not move are left out: a constant). `h(q, 0)` is its gradient.
+    pub fn potential(&self, q: &[f64], ws: &mut SpatialWork) -> Result<f64> {
+        self.chain(q, ws)?;
+        Ok(self
+            .links
+            .iter()
+            .enumerate()
+            .map(|(k, l)| -l.mass * self.gravity.dot(&(ws.link_pos[k] + ws.link_rot[k] * l.com)))
+            .sum())
+    }
+
     /// Manipulability `w = sqrt(det(J_t J_t^T))` at `q` of the first `rows` rows of the
     /// Jacobian (3: translational, m^3 for three independent directions; 6: the whole
     /// Jacobian), with its gradient `dw/dq` (n) into `grad` when given (analytic, module doc).

@@ -1,5 +1,8 @@
-//! A control step and a plant step allocate nothing (counting global allocator; this test
-//! binary has the allocator to itself).
+//! A control step and a plant step allocate nothing (a counting global allocator; this binary
+//! runs without the test harness, `harness = false`, so no other thread of libtest's can
+//! allocate while it counts).
+
+mod common;
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -25,6 +28,16 @@ unsafe impl GlobalAlloc for Counting {
 #[global_allocator]
 static GLOBAL: Counting = Counting;
 
+/// The allocations so far.
+fn start() -> usize {
+    ALLOCS.load(Ordering::SeqCst)
+}
+
+/// The allocations since `before`.
+fn stop(before: usize) -> usize {
+    ALLOCS.load(Ordering::SeqCst) - before
+}
+
 /// Allocations in 200 periods of the scenario `name` (under `dir`) on its plant.
 fn allocations(dir: &str, name: &str, rigid: bool) -> usize {
     let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -44,16 +57,20 @@ fn allocations(dir: &str, name: &str, rigid: bool) -> usize {
     let mut meas = Measurement::zeros(&s.model);
     let mut diag = Diagnostics::zeros(&s.model);
     let mut tau = vec![0.0; meas.q.len()];
-    let before = ALLOCS.load(Ordering::SeqCst);
+    let before = start();
     for _ in 0..200 {
         plant.measure(&mut meas);
         ctrl.step(&meas, &mut tau, &mut diag).unwrap();
         plant.step(&tau).unwrap();
     }
-    ALLOCS.load(Ordering::SeqCst) - before
+    stop(before)
 }
 
-#[test]
+fn main() {
+    control_and_plant_steps_allocate_nothing();
+    println!("no_alloc: the control, plant and spatial steps allocate nothing");
+}
+
 fn control_and_plant_steps_allocate_nothing() {
     // one test: the counter is global, so a second test running in parallel would count these
     for (name, rigid) in [
@@ -67,6 +84,59 @@ fn control_and_plant_steps_allocate_nothing() {
     }
     let n = spatial_allocations();
     assert_eq!(n, 0, "spatial arm: {n} allocations in 200 evaluations");
+    let n = spatial_plant_allocations();
+    assert_eq!(n, 0, "spatial plant: {n} allocations in 100 RK4 steps");
+}
+
+/// Allocations of 100 RK4 steps of the 3-D plant: two 7-joint arms, a box, rigid grasp.
+fn spatial_plant_allocations() -> usize {
+    use dualarm_core::spatial_object::{Pose, SpatialGrasp};
+    use dualarm_core::spatial_plant::{Compliance, Pad, SpatialPlant, SpatialScene, SpatialState};
+    use nalgebra::{Matrix3, UnitQuaternion, Vector3, Vector6};
+    let s2 = std::f64::consts::FRAC_1_SQRT_2;
+    let arms = [
+        common::panda_like_at([0.0, -0.55, 0.0], [s2, 0.0, 0.0, s2]),
+        common::panda_like_at([0.0, 0.55, 0.0], [s2, 0.0, 0.0, -s2]),
+    ];
+    let pad = |y: f64| Pad {
+        pos: Vector3::new(0.0, y, 0.0),
+        rot: Matrix3::identity(),
+        mass: 0.05,
+        inertia: Matrix3::identity() * 2e-5,
+    };
+    let c = Compliance {
+        k_lin: 5e3,
+        d_lin: 20.0,
+        k_rot: 40.0,
+        d_rot: 0.2,
+    };
+    let g = Vector3::new(0.0, 0.0, -9.81);
+    let scene = SpatialScene::new(
+        arms,
+        1.2,
+        Matrix3::identity() * 5e-3,
+        SpatialGrasp::Rigid,
+        [pad(-0.1), pad(0.1)],
+        [c, c],
+        g,
+    )
+    .unwrap();
+    let state = SpatialState {
+        q: [vec![0.2; 7], vec![-0.2; 7]],
+        qd: [vec![0.1; 7], vec![-0.1; 7]],
+        pose: Pose {
+            p: Vector3::new(0.0, 0.0, 0.6),
+            q: UnitQuaternion::identity(),
+        },
+        twist: Vector6::zeros(),
+    };
+    let mut plant = SpatialPlant::new(scene, &state).unwrap();
+    let tau = [0.0; 7];
+    let before = start();
+    for _ in 0..100 {
+        plant.step([&tau, &tau], 1e-4).unwrap();
+    }
+    stop(before)
 }
 
 /// Allocations of 200 evaluations of a 4-joint spatial arm's FK, J, J_dot, J_dot q_dot, M, h,
@@ -123,7 +193,7 @@ fn spatial_allocations() -> usize {
     let mut dec = dualarm_core::decompose::Decomposition::spatial(3, 4, 0.3);
     let (mut j3, mut jd3) = (DMatrix::zeros(3, 4), DMatrix::zeros(3, 4));
     let opts = dualarm_core::model::SingularOptions::default();
-    let before = ALLOCS.load(Ordering::SeqCst);
+    let before = start();
     for _ in 0..200 {
         arm.kinematics(&q, &mut ws).unwrap();
         arm.terms(&q, &qd, &mut ws, &mut t).unwrap();
@@ -139,5 +209,5 @@ fn spatial_allocations() -> usize {
         arm.bias(&q, &qd, &mut ws, &mut h).unwrap();
         arm.passive(&q, &qd, &mut p).unwrap();
     }
-    ALLOCS.load(Ordering::SeqCst) - before
+    stop(before)
 }

@@ -7,7 +7,7 @@ mod common;
 
 use approx::assert_relative_eq;
 use dualarm_core::arm::Arm;
-use dualarm_core::spatial::{BodyParams, JointKind, JointParams, SpatialArm, SpatialParams};
+use dualarm_core::spatial::{SpatialArm, SpatialParams};
 use nalgebra::DMatrix;
 use proptest::prelude::*;
 
@@ -105,105 +105,13 @@ fn invalid_parameters_are_named() {
     assert!(e.contains("chain order"), "{e}");
 }
 
-/// A 7-joint spatial chain shaped like a Panda (hinges alternating about z and y), with a
-/// slide joint, a fixed link between two jointed ones, a two-finger hand hanging off the last
-/// link (off the chain: lumped into it), gravity, armature and a tilted base.
-fn panda_like() -> SpatialArm {
-    let s2 = std::f64::consts::FRAC_1_SQRT_2;
-    let mut bodies: Vec<BodyParams> = (0..8usize)
-        .map(|i| BodyParams {
-            name: format!("link{i}"),
-            parent: i.checked_sub(1),
-            pos: [0.02 * i as f64, 0.0, if i == 0 { 0.33 } else { 0.3 }],
-            quat: match i % 3 {
-                0 => [1.0, 0.0, 0.0, 0.0],
-                1 => [s2, -s2, 0.0, 0.0],
-                _ => [s2, 0.0, s2, 0.0],
-            },
-            mass: 3.0 - 0.3 * i as f64,
-            ipos: [0.01, -0.03, 0.12],
-            iquat: [0.9, 0.1, -0.3, 0.2],
-            inertia: [0.02, 0.018, 0.007],
-        })
-        .collect();
-    // principal axes tilted: a unit quaternion
-    for b in &mut bodies {
-        let n = b.iquat.iter().map(|x| x * x).sum::<f64>().sqrt();
-        b.iquat = b.iquat.map(|x| x / n);
-    }
-    for (k, y) in [(0, 0.04), (1, -0.04)] {
-        bodies.push(BodyParams {
-            name: format!("finger{k}"),
-            parent: Some(7),
-            pos: [0.0, y, 0.1],
-            quat: [s2, 0.0, 0.0, s2],
-            mass: 0.1,
-            ipos: [0.0, 0.0, 0.02],
-            iquat: [1.0, 0.0, 0.0, 0.0],
-            inertia: [1e-4, 2e-4, 3e-5],
-        });
-    }
-    let jointed = [0usize, 1, 2, 4, 5, 6, 7]; // link3 is a fixed link
-    let joints = jointed
-        .iter()
-        .enumerate()
-        .map(|(j, &b)| JointParams {
-            name: format!("joint{j}"),
-            kind: if j == 3 {
-                JointKind::Slide
-            } else {
-                JointKind::Hinge
-            },
-            body: b,
-            axis: if j % 2 == 0 {
-                [0.0, 0.0, 1.0]
-            } else {
-                [0.0, 0.6, 0.8]
-            },
-            anchor: [0.01, 0.0, -0.02 * j as f64],
-            q0: 0.1 * j as f64,
-            armature: 0.1,
-            damping: 0.2,
-            stiffness: 0.0,
-            springref: 0.0,
-        })
-        .collect();
-    SpatialArm::new(SpatialParams {
-        source: "panda_like".into(),
-        bodies,
-        joints,
-        hand_body: 7,
-        hand_pos: [0.0, 0.0, 0.1],
-        hand_quat: [s2, 0.0, 0.0, s2],
-        gravity: [0.0, 0.0, -9.81],
-        base_pos: [0.3, -0.2, 0.1],
-        base_quat: [0.96, 0.0, 0.28, 0.0],
-    })
-    .unwrap()
-}
-
-fn state(seed: u64, n: usize) -> (Vec<f64>, Vec<f64>) {
-    let mut x = seed
-        .wrapping_mul(6364136223846793005)
-        .wrapping_add(1442695040888963407);
-    let mut next = || {
-        x = x
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        ((x >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
-    };
-    let q = (0..n).map(|_| 1.5 * next()).collect();
-    let qd = (0..n).map(|_| 2.0 * next()).collect();
-    (q, qd)
-}
-
 /// `terms` is each method's result from one pass; `J_dot` matches `J_dot q_dot` and the
 /// central difference of `J` along `q_dot`; `q_dot^T M_dot q_dot = 2 q_dot^T C q_dot` (the
 /// skew-symmetry of `M_dot - 2C`, which catches a wrong sign in the velocity terms); and the
 /// gravity forces are the gradient of the potential energy of every body (off-chain included).
 #[test]
 fn spatial_identities_on_a_panda_like_chain() {
-    let arm = panda_like();
+    let arm = common::panda_like();
     assert_eq!(arm.links(), 7); // eight bodies on the path, one a fixed link; fingers lumped
     let n = arm.n();
     let mut ws = arm.work();
@@ -215,7 +123,7 @@ fn spatial_identities_on_a_panda_like_chain() {
     );
     let mut h = vec![0.0; n];
     for seed in 0..50 {
-        let (q, qd) = state(seed, n);
+        let (q, qd) = common::spatial_state(seed, n);
         arm.terms(&q, &qd, &mut ws, &mut t).unwrap();
         arm.jacobian(&q, &mut ws, &mut j).unwrap();
         arm.mass_matrix(&q, &mut ws, &mut m).unwrap();
@@ -294,7 +202,7 @@ fn spatial_identities_on_a_panda_like_chain() {
 fn the_spatial_decomposition_keeps_eq_7_and_eq_9() {
     use dualarm_core::decompose::Decomposition;
     use dualarm_core::model::SingularOptions;
-    let arm = panda_like();
+    let arm = common::panda_like();
     let n = arm.n();
     let l = arm.characteristic_length();
     assert!(l > 0.1 && l < 0.5, "{l}");
@@ -307,7 +215,7 @@ fn the_spatial_decomposition_keeps_eq_7_and_eq_9() {
         let mut dec_p = Decomposition::spatial(m, n, l);
         let mut dec_m = Decomposition::spatial(m, n, l);
         for seed in 100..140 {
-            let (q, qd) = state(seed, n);
+            let (q, qd) = common::spatial_state(seed, n);
             let mut jz = |q: &[f64]| {
                 arm.jacobian(q, &mut ws, &mut j6).unwrap();
                 arm.jacobian_dot(q, &qd, &mut ws, &mut jd6).unwrap();

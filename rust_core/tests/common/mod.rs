@@ -108,3 +108,104 @@ pub fn rnea(arm: &Arm, q: &[f64], qd: &[f64], qdd: &[f64], pad: f64) -> Vec<f64>
     }
     tau
 }
+
+use dualarm_core::spatial::{BodyParams, JointKind, JointParams, SpatialArm, SpatialParams};
+
+/// A 7-joint spatial chain shaped like a Panda (hinges alternating about z and y), with a
+/// slide joint, a fixed link between two jointed ones, a two-finger hand hanging off the last
+/// link (off the chain: lumped into it), gravity, armature and a tilted base.
+pub fn panda_like() -> SpatialArm {
+    panda_like_at([0.3, -0.2, 0.1], [0.96, 0.0, 0.28, 0.0])
+}
+
+/// [`panda_like`] with its base at `base_pos`, `base_quat` (w, x, y, z; normalised here).
+pub fn panda_like_at(base_pos: [f64; 3], base_quat: [f64; 4]) -> SpatialArm {
+    let nq = base_quat.iter().map(|x| x * x).sum::<f64>().sqrt();
+    let s2 = std::f64::consts::FRAC_1_SQRT_2;
+    let mut bodies: Vec<BodyParams> = (0..8usize)
+        .map(|i| BodyParams {
+            name: format!("link{i}"),
+            parent: i.checked_sub(1),
+            pos: [0.02 * i as f64, 0.0, if i == 0 { 0.33 } else { 0.3 }],
+            quat: match i % 3 {
+                0 => [1.0, 0.0, 0.0, 0.0],
+                1 => [s2, -s2, 0.0, 0.0],
+                _ => [s2, 0.0, s2, 0.0],
+            },
+            mass: 3.0 - 0.3 * i as f64,
+            ipos: [0.01, -0.03, 0.12],
+            iquat: [0.9, 0.1, -0.3, 0.2],
+            inertia: [0.02, 0.018, 0.007],
+        })
+        .collect();
+    // principal axes tilted: a unit quaternion
+    for b in &mut bodies {
+        let n = b.iquat.iter().map(|x| x * x).sum::<f64>().sqrt();
+        b.iquat = b.iquat.map(|x| x / n);
+    }
+    for (k, y) in [(0, 0.04), (1, -0.04)] {
+        bodies.push(BodyParams {
+            name: format!("finger{k}"),
+            parent: Some(7),
+            pos: [0.0, y, 0.1],
+            quat: [s2, 0.0, 0.0, s2],
+            mass: 0.1,
+            ipos: [0.0, 0.0, 0.02],
+            iquat: [1.0, 0.0, 0.0, 0.0],
+            inertia: [1e-4, 2e-4, 3e-5],
+        });
+    }
+    let jointed = [0usize, 1, 2, 4, 5, 6, 7]; // link3 is a fixed link
+    let joints = jointed
+        .iter()
+        .enumerate()
+        .map(|(j, &b)| JointParams {
+            name: format!("joint{j}"),
+            kind: if j == 3 {
+                JointKind::Slide
+            } else {
+                JointKind::Hinge
+            },
+            body: b,
+            axis: if j % 2 == 0 {
+                [0.0, 0.0, 1.0]
+            } else {
+                [0.0, 0.6, 0.8]
+            },
+            anchor: [0.01, 0.0, -0.02 * j as f64],
+            q0: 0.1 * j as f64,
+            armature: 0.1,
+            damping: 0.2,
+            stiffness: 0.0,
+            springref: 0.0,
+        })
+        .collect();
+    SpatialArm::new(SpatialParams {
+        source: "panda_like".into(),
+        bodies,
+        joints,
+        hand_body: 7,
+        hand_pos: [0.0, 0.0, 0.1],
+        hand_quat: [s2, 0.0, 0.0, s2],
+        gravity: [0.0, 0.0, -9.81],
+        base_pos,
+        base_quat: base_quat.map(|x| x / nq),
+    })
+    .unwrap()
+}
+
+/// Random joint positions (within +-1.5) and rates (+-2) from a seed.
+pub fn spatial_state(seed: u64, n: usize) -> (Vec<f64>, Vec<f64>) {
+    let mut x = seed
+        .wrapping_mul(6364136223846793005)
+        .wrapping_add(1442695040888963407);
+    let mut next = || {
+        x = x
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        ((x >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
+    };
+    let q = (0..n).map(|_| 1.5 * next()).collect();
+    let qd = (0..n).map(|_| 2.0 * next()).collect();
+    (q, qd)
+}
