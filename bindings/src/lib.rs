@@ -8,6 +8,7 @@ mod convert;
 mod model;
 mod native;
 mod spatial;
+mod spatial_plant;
 
 use pyo3::prelude::*;
 
@@ -24,6 +25,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
         dualarm_core::run::DIVERGED_JOINT_RATE,
     )?;
     m.add_class::<model::PyModel>()?;
+    m.add_class::<spatial_plant::PySpatialPlant>()?;
     m.add_class::<model::PyArm>()?;
     m.add_class::<model::PyObjectModel>()?;
     m.add_class::<spatial::PySpatialArm>()?;

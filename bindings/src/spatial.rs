@@ -78,7 +78,7 @@ fn column(py: Python<'_>, what: &str, v: &[f64], len: usize) -> PyResult<()> {
 /// forces and manipulability, world frame, SI units. Built by `dualarm.load_arm`.
 #[pyclass(name = "SpatialArm", module = "dualarm._core", frozen)]
 pub struct PySpatialArm {
-    arm: SpatialArm,
+    pub(crate) arm: SpatialArm,
     work: Mutex<SpatialWork>,
 }
 

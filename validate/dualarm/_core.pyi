@@ -66,6 +66,34 @@ class SpatialArm:
     def manipulability(self, q: ArrayLike, rows: int = 3) -> float: ...
     def manipulability_grad(self, q: ArrayLike, rows: int = 3) -> F64: ...
 
+class SpatialPlant:
+    """The 3-D reference plant (dualarm_core::spatial_plant): two SpatialArms, the object with
+    its pads, a 6-D spring-damper per hand; RK4 with the torques held."""
+
+    def __init__(
+        self,
+        *,
+        arms: tuple[SpatialArm, SpatialArm],
+        mass: float,
+        inertia: list[list[float]],
+        grasp: str,
+        pad_pos: list[list[float]],
+        pad_rot: list[list[list[float]]],
+        pad_mass: list[float],
+        pad_inertia: list[list[list[float]]],
+        compliance: list[list[float]],
+        gravity: list[float],
+        q: list[list[float]],
+        qd: list[list[float]],
+        pos: list[float],
+        quat: list[float],
+        twist: list[float],
+    ) -> None: ...
+    def step(self, tau0: list[float], tau1: list[float], dt: float, steps: int) -> None: ...
+    def state(self) -> dict[str, Any]: ...
+    def wrenches(self) -> F64: ...
+    def energy(self) -> float: ...
+
 class Arm:
     """One planar arm (world frame, SI units)."""
 

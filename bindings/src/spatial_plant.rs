@@ -1,0 +1,199 @@
+//! `SpatialPlant`: the core's 3-D reference plant (`dualarm_core::spatial_plant`) for Python:
+//! two `SpatialArm`s, the object with its pads, the grasp springs; RK4 steps with the GIL
+//! released.
+
+use std::sync::Mutex;
+
+use dualarm_core::spatial_object::{Pose, SpatialGrasp};
+use dualarm_core::spatial_plant::{Compliance, Pad, SpatialPlant, SpatialScene, SpatialState};
+use nalgebra::{Matrix3, Quaternion, UnitQuaternion, Vector3, Vector6};
+use numpy::PyArray1;
+use pyo3::exceptions::PyValueError;
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+
+use crate::convert::{vec_to_py, IntoPy};
+use crate::spatial::PySpatialArm;
+
+fn v3(v: &[f64], what: &str) -> PyResult<Vector3<f64>> {
+    if v.len() != 3 || !v.iter().all(|x| x.is_finite()) {
+        return Err(PyValueError::new_err(format!(
+            "{what}: expected 3 finite numbers"
+        )));
+    }
+    Ok(Vector3::new(v[0], v[1], v[2]))
+}
+
+fn m3(v: &[Vec<f64>], what: &str) -> PyResult<Matrix3<f64>> {
+    if v.len() != 3
+        || v.iter()
+            .any(|r| r.len() != 3 || !r.iter().all(|x| x.is_finite()))
+    {
+        return Err(PyValueError::new_err(format!(
+            "{what}: expected a finite 3 x 3 matrix"
+        )));
+    }
+    Ok(Matrix3::from_fn(|i, j| v[i][j]))
+}
+
+fn unit_quat(v: &[f64], what: &str) -> PyResult<UnitQuaternion<f64>> {
+    if v.len() != 4 || !v.iter().all(|x| x.is_finite()) {
+        return Err(PyValueError::new_err(format!(
+            "{what}: expected 4 finite numbers (w, x, y, z)"
+        )));
+    }
+    let q = Quaternion::new(v[0], v[1], v[2], v[3]);
+    if (q.norm() - 1.0).abs() > 1e-6 {
+        return Err(PyValueError::new_err(format!(
+            "{what}: not a unit quaternion"
+        )));
+    }
+    Ok(UnitQuaternion::from_quaternion(q))
+}
+
+/// The 3-D reference plant (`dualarm_core::spatial_plant`; world frame, SI units): two arms,
+/// the object (`mass`, kg; `inertia` about its centre of mass, object frame, kg m^2), the
+/// grasp (`"rigid"` or `"point"`), per hand a pad (`pad_pos` m and `pad_rot` in the object
+/// frame, `pad_mass` kg, `pad_inertia` about its origin, pad frame) and its compliance
+/// (`[k_lin N/m, d_lin N s/m, k_rot N m/rad, d_rot N m s/rad]`), gravity (m/s^2), and the
+/// initial state: joints `q`, `qd` per arm, the object frame's `pos` (m), `quat` (w, x, y, z)
+/// and twist `[v; omega]` (world).
+#[pyclass(name = "SpatialPlant", module = "dualarm._core")]
+pub struct PySpatialPlant {
+    plant: Mutex<SpatialPlant>,
+    state: Mutex<SpatialState>,
+}
+
+#[pymethods]
+impl PySpatialPlant {
+    #[new]
+    #[pyo3(signature = (*, arms, mass, inertia, grasp, pad_pos, pad_rot, pad_mass, pad_inertia,
+                        compliance, gravity, q, qd, pos, quat, twist))]
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        py: Python<'_>,
+        arms: (PyRef<'_, PySpatialArm>, PyRef<'_, PySpatialArm>),
+        mass: f64,
+        inertia: Vec<Vec<f64>>,
+        grasp: &str,
+        pad_pos: [Vec<f64>; 2],
+        pad_rot: [Vec<Vec<f64>>; 2],
+        pad_mass: [f64; 2],
+        pad_inertia: [Vec<Vec<f64>>; 2],
+        compliance: [[f64; 4]; 2],
+        gravity: Vec<f64>,
+        q: [Vec<f64>; 2],
+        qd: [Vec<f64>; 2],
+        pos: Vec<f64>,
+        quat: Vec<f64>,
+        twist: Vec<f64>,
+    ) -> PyResult<Self> {
+        let grasp = match grasp {
+            "rigid" => SpatialGrasp::Rigid,
+            "point" => SpatialGrasp::Point,
+            other => {
+                return Err(PyValueError::new_err(format!(
+                    "grasp: {other:?}, expected \"rigid\" or \"point\""
+                )))
+            }
+        };
+        let mut pads = Vec::new();
+        for i in 0..2 {
+            pads.push(Pad {
+                pos: v3(&pad_pos[i], "pad_pos")?,
+                rot: m3(&pad_rot[i], "pad_rot")?,
+                mass: pad_mass[i],
+                inertia: m3(&pad_inertia[i], "pad_inertia")?,
+            });
+        }
+        let comp = compliance.map(|c| Compliance {
+            k_lin: c[0],
+            d_lin: c[1],
+            k_rot: c[2],
+            d_rot: c[3],
+        });
+        if twist.len() != 6 || !twist.iter().all(|x| x.is_finite()) {
+            return Err(PyValueError::new_err("twist: expected 6 finite numbers"));
+        }
+        let scene = SpatialScene::new(
+            [arms.0.arm.clone(), arms.1.arm.clone()],
+            mass,
+            m3(&inertia, "inertia")?,
+            grasp,
+            [pads[0], pads[1]],
+            comp,
+            v3(&gravity, "gravity")?,
+        )
+        .py_err(py)?;
+        let state = SpatialState {
+            q,
+            qd,
+            pose: Pose {
+                p: v3(&pos, "pos")?,
+                q: unit_quat(&quat, "quat")?,
+            },
+            twist: Vector6::from_column_slice(&twist),
+        };
+        let plant = SpatialPlant::new(scene, &state).py_err(py)?;
+        Ok(PySpatialPlant {
+            plant: Mutex::new(plant),
+            state: Mutex::new(state),
+        })
+    }
+
+    /// `steps` RK4 steps of `dt` (s) with the torques `tau0`, `tau1` (per joint) held, the GIL
+    /// released.
+    fn step(
+        &self,
+        py: Python<'_>,
+        tau0: Vec<f64>,
+        tau1: Vec<f64>,
+        dt: f64,
+        steps: usize,
+    ) -> PyResult<()> {
+        if !(dt > 0.0 && dt.is_finite()) {
+            return Err(PyValueError::new_err("dt: must be > 0"));
+        }
+        let plant = &self.plant;
+        py.detach(|| {
+            let mut p = plant.lock().unwrap();
+            for _ in 0..steps {
+                p.step([&tau0, &tau1], dt)?;
+            }
+            Ok(())
+        })
+        .py_err(py)
+    }
+
+    /// The state: dict with `q0`, `q1`, `qd0`, `qd1`, `pos`, `quat` (w, x, y, z), `twist`, `t`.
+    fn state<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let p = self.plant.lock().unwrap();
+        let mut s = self.state.lock().unwrap();
+        p.state_into(&mut s);
+        let out = PyDict::new(py);
+        out.set_item("q0", vec_to_py(py, &s.q[0]))?;
+        out.set_item("q1", vec_to_py(py, &s.q[1]))?;
+        out.set_item("qd0", vec_to_py(py, &s.qd[0]))?;
+        out.set_item("qd1", vec_to_py(py, &s.qd[1]))?;
+        out.set_item("pos", vec_to_py(py, s.pose.p.as_slice()))?;
+        let qq = s.pose.q.into_inner();
+        out.set_item("quat", vec_to_py(py, &[qq.w, qq.i, qq.j, qq.k]))?;
+        out.set_item("twist", vec_to_py(py, s.twist.as_slice()))?;
+        out.set_item("t", p.time())?;
+        Ok(out)
+    }
+
+    /// The wrench each hand applies on the object now (2 x 6: `[f; n]`, N, N m, world, about
+    /// the pad origin).
+    fn wrenches<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let mut p = self.plant.lock().unwrap();
+        let w = p.wrenches().py_err(py)?;
+        let flat: Vec<f64> = w.iter().flat_map(|x| x.iter().copied()).collect();
+        Ok(vec_to_py(py, &flat))
+    }
+
+    /// Total mechanical energy now (J).
+    fn energy(&self, py: Python<'_>) -> PyResult<f64> {
+        self.plant.lock().unwrap().energy().py_err(py)
+    }
+}
