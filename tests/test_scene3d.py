@@ -64,3 +64,63 @@ def test_the_rust_plant_is_mujoco_up_to_the_weld(grasp):
     c[0] *= 1.001
     stiffer = _difference(sc, dataclasses.replace(sc, compliance=(tuple(c), tuple(c))))
     assert heavier > 10 * floor and stiffer > 5 * floor, (floor, heavier, stiffer)
+
+
+# -- the scene file ---------------------------------------------------------------------------
+
+SCENES = __import__("pathlib").Path(__file__).resolve().parents[1] / "models" / "scenes"
+
+
+@pytest.mark.parametrize("grasp", ["rigid", "point"])
+def test_the_shipped_scenes_load_with_the_springs_at_rest(grasp):
+    sc = scene3d.load_scene(SCENES / f"two_pandas_box_{grasp}.json")
+    arms = scene3d.arms_of(sc)
+    for arm, q in zip(arms, sc.q, strict=True):
+        lo, hi = arm.limits.T
+        assert np.all(lo <= q) and np.all(q <= hi)
+    assert np.abs(scene3d.rust_plant(sc).wrenches()).max() < 1e-6  # N: the IK's 1e-10 m
+    m, d, _ = scene3d.mujoco_model(sc, 1e-4)
+    assert np.abs(d.efc_pos).max() < 1e-10
+    assert _difference(sc, sc, steps=200) < 1e-8
+
+
+def _write(tmp_path, edit):
+    doc = __import__("json").loads((SCENES / "two_pandas_box_rigid.json").read_text())
+    edit(doc)
+    f = tmp_path / "scene.json"
+    f.write_text(__import__("json").dumps(doc))
+    return f
+
+
+def test_bad_scenes_are_named(tmp_path):
+    from dualarm.errors import ModelError, UnreachableError, ValidationError
+
+    def typo(d):
+        d["object"]["mas"] = 1.0
+
+    with pytest.raises(ValidationError, match=r"object\.mas: unknown key; did you mean 'mass'"):
+        scene3d.load_scene(_write(tmp_path, typo))
+
+    def both(d):
+        d["object"]["inertia"] = [[1e-3, 0, 0], [0, 1e-3, 0], [0, 0, 1e-3]]
+
+    with pytest.raises(ModelError, match="either inertia"):
+        scene3d.load_scene(_write(tmp_path, both))
+
+    def far(d):
+        d["object"]["pos"] = [3.0, 0.0, 0.35]
+
+    with pytest.raises(UnreachableError, match=r"arms\[0\] \(robot.xml\): hand pose unreachable"):
+        scene3d.load_scene(_write(tmp_path, far))
+
+    def missing(d):
+        del d["grasp"]["compliance"]
+
+    with pytest.raises(ModelError, match=r"grasp\.compliance: missing"):
+        scene3d.load_scene(_write(tmp_path, missing))
+
+    def nopkg(d):
+        d["arms"][0]["file"] = "pkg:no_such_package/robot.xml"
+
+    with pytest.raises(ModelError, match="no installed package 'no_such_package'"):
+        scene3d.load_scene(_write(tmp_path, nopkg))

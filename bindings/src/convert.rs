@@ -56,6 +56,17 @@ pub fn core_err(py: Python<'_>, e: Error) -> PyErr {
             "UnreachableError",
             vec![("arm", o(py, arm)), ("distance", o(py, distance))],
         ),
+        Error::PoseUnreachable {
+            what,
+            position_error,
+            ..
+        } => (
+            "UnreachableError",
+            vec![
+                ("arm", o(py, what.clone())),
+                ("distance", o(py, position_error)),
+            ],
+        ),
         Error::NonFinite { what, index } => (
             "NonFiniteError",
             vec![("what", o(py, what.clone())), ("index", o(py, index))],

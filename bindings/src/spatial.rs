@@ -456,6 +456,41 @@ impl PySpatialArm {
         terms_dict(py, &t)
     }
 
+    /// Inverse kinematics (`SpatialArm::inverse_kinematics`): joint positions from `seed` that
+    /// put the hand at `pos` (3, m, world) and, when given, rotation `rot` (3 x 3); raises
+    /// `UnreachableError` naming `what` when damped least squares does not converge to 1e-10.
+    #[pyo3(signature = (pos, seed, rot = None, what = "arm"))]
+    fn inverse_kinematics<'py>(
+        &self,
+        py: Python<'py>,
+        pos: &Bound<'py, PyAny>,
+        seed: &Bound<'py, PyAny>,
+        rot: Option<Vec<Vec<f64>>>,
+        what: &str,
+    ) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let p = vec_arg(py, pos, "pos", 3)?;
+        let mut q = self.joints(py, seed, "q")?;
+        let r = match rot {
+            Some(r) => {
+                if r.len() != 3
+                    || r.iter()
+                        .any(|x| x.len() != 3 || !x.iter().all(|v| v.is_finite()))
+                {
+                    return Err(pyo3::exceptions::PyValueError::new_err(
+                        "rot: expected a finite 3 x 3 matrix",
+                    ));
+                }
+                Some(nalgebra::Matrix3::from_fn(|i, j| r[i][j]))
+            }
+            None => None,
+        };
+        let target = nalgebra::Vector3::new(p[0], p[1], p[2]);
+        self.with(py, |a, ws| {
+            a.inverse_kinematics(&target, r.as_ref(), &mut q, ws, what)
+        })?;
+        Ok(vec_to_py(py, &q))
+    }
+
     /// The arm's characteristic length, m (`SpatialArm::characteristic_length`): the scale of
     /// the Jacobian's angular rows in `decompose`.
     #[getter]

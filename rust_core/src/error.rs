@@ -54,6 +54,18 @@ pub enum Error {
         /// Largest reachable distance l1 + l2, m.
         reach_max: f64,
     },
+    /// A spatial arm cannot reach a hand pose (inverse kinematics did not converge).
+    #[error("{what}: hand pose unreachable from the seed: {position_error:.3e} m and {angle_error:.3e} rad off after {iterations} iterations")]
+    PoseUnreachable {
+        /// Which arm or pose (for the message).
+        what: String,
+        /// Remaining distance of the hand origin from the target, m.
+        position_error: f64,
+        /// Remaining rotation angle of the hand from the target, rad.
+        angle_error: f64,
+        /// Iterations run.
+        iterations: usize,
+    },
     /// A NaN or infinite value was given where a finite number is required.
     #[error("non-finite value in {what}[{index}]")]
     NonFinite {

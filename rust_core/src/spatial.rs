@@ -952,6 +952,86 @@ impl SpatialArm {
         Ok(())
     }
 
+    /// Inverse kinematics: joint positions (into `q`, which holds the seed on entry) that put
+    /// the hand at `pos` (m, world) and, when given, orientation `rot`, by damped least
+    /// squares on the hand's pose error (position; rotation vector of `rot R^T`): `dq = J^T (J
+    /// J^T + lambda^2 I)^-1 e`, the damping `lambda = 1e-3` m, each step at most 0.2 rad.
+    /// Converged when the hand is within `1e-10` m and `1e-10` rad; otherwise
+    /// [`Error::PoseUnreachable`] naming `what` (a target out of reach, or a seed in the
+    /// wrong basin), `q` then at the last iterate. Returns the iterations used.
+    pub fn inverse_kinematics(
+        &self,
+        pos: &Vector3<f64>,
+        rot: Option<&Matrix3<f64>>,
+        q: &mut [f64],
+        ws: &mut SpatialWork,
+        what: &str,
+    ) -> Result<usize> {
+        const ITER: usize = 500;
+        let n = self.n();
+        let rows = if rot.is_some() { 6 } else { 3 };
+        let mut jac = std::mem::replace(&mut ws.jac, DMatrix::zeros(0, 0));
+        let mut out = Err(Error::PoseUnreachable {
+            what: what.into(),
+            position_error: f64::NAN,
+            angle_error: f64::NAN,
+            iterations: ITER,
+        });
+        for it in 0..=ITER {
+            if let Err(e) = self.chain(q, ws) {
+                out = Err(e);
+                break;
+            }
+            let (p, r) = self.hand(ws);
+            let ep = pos - p;
+            let er = match rot {
+                Some(target) => UnitQuaternion::from_rotation_matrix(
+                    &nalgebra::Rotation3::from_matrix_unchecked(target * r.transpose()),
+                )
+                .scaled_axis(),
+                None => Vector3::zeros(),
+            };
+            if ep.norm() < 1e-10 && er.norm() < 1e-10 {
+                out = Ok(it);
+                break;
+            }
+            if it == ITER {
+                out = Err(Error::PoseUnreachable {
+                    what: what.into(),
+                    position_error: ep.norm(),
+                    angle_error: er.norm(),
+                    iterations: ITER,
+                });
+                break;
+            }
+            self.jacobian_at(&p, ws, &mut jac);
+            let e = Vector6::new(ep[0], ep[1], ep[2], er[0], er[1], er[2]);
+            let mut a = Matrix6::identity();
+            for i in 0..rows {
+                for k in 0..rows {
+                    a[(i, k)] = (0..n).map(|c| jac[(i, c)] * jac[(k, c)]).sum::<f64>()
+                        + if i == k { 1e-6 } else { 0.0 };
+                }
+            }
+            let y = a
+                .try_inverse()
+                .map(|ai| ai * e)
+                .unwrap_or_else(Vector6::zeros);
+            let mut step: f64 = 0.0;
+            for (c, _) in q.iter().enumerate() {
+                let d: f64 = (0..rows).map(|i| jac[(i, c)] * y[i]).sum();
+                step = step.max(d.abs());
+            }
+            let scale = if step > 0.2 { 0.2 / step } else { 1.0 };
+            for (c, qc) in q.iter_mut().enumerate() {
+                let d: f64 = (0..rows).map(|i| jac[(i, c)] * y[i]).sum();
+                *qc += scale * d;
+            }
+        }
+        ws.jac = jac;
+        out
+    }
+
     /// The potential energy of gravity at `q`, `-sum m_k gravity . c_k` over the links (J; the
     /// bodies the chain does not move are left out: a constant). `h(q, 0)` is its gradient.
     pub fn potential(&self, q: &[f64], ws: &mut SpatialWork) -> Result<f64> {

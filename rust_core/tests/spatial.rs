@@ -267,3 +267,46 @@ fn the_spatial_decomposition_keeps_eq_7_and_eq_9() {
         assert_eq!(eq9 + fallback, 40);
     }
 }
+
+/// Inverse kinematics finds a pose the arm can reach from a seed 0.3 rad off (position and
+/// orientation, or position alone), and names a pose out of reach.
+#[test]
+fn inverse_kinematics_reaches_reachable_poses_and_names_the_rest() {
+    let arm = common::panda_like();
+    let n = arm.n();
+    let mut ws = arm.work();
+    for seed in 0..20 {
+        let (q, _) = common::spatial_state(200 + seed, n);
+        arm.kinematics(&q, &mut ws).unwrap();
+        let (p, r) = arm.hand(&ws);
+        for with_rot in [true, false] {
+            let mut qs: Vec<f64> = q
+                .iter()
+                .enumerate()
+                .map(|(k, x)| x + 0.3 * (-1f64).powi(k as i32))
+                .collect();
+            let it = arm
+                .inverse_kinematics(&p, with_rot.then_some(&r), &mut qs, &mut ws, "arm")
+                .unwrap();
+            assert!(it < 500);
+            arm.kinematics(&qs, &mut ws).unwrap();
+            let (p2, r2) = arm.hand(&ws);
+            assert!((p2 - p).norm() < 1e-10);
+            if with_rot {
+                assert!((r2 - r).norm() < 1e-9);
+            }
+        }
+    }
+    // out of reach (hinges only: the slide would reach anything along its axis)
+    let mut params = arm.params().clone();
+    params.joints[3].kind = dualarm_core::spatial::JointKind::Hinge;
+    let hinged = SpatialArm::new(params).unwrap();
+    let mut ws = hinged.work();
+    let mut qs = vec![0.1; n];
+    let far = nalgebra::Vector3::new(5.0, 0.0, 0.0);
+    let e = hinged
+        .inverse_kinematics(&far, None, &mut qs, &mut ws, "arms[0]")
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("arms[0]: hand pose unreachable"), "{e}");
+}

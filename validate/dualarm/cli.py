@@ -54,6 +54,13 @@ def cmd_check_arm(args: argparse.Namespace) -> int:
     return arm_check.cli(args)
 
 
+def schemas_names() -> tuple:
+    """The files ``dualarm schema`` knows (:data:`dualarm.schemas.NAMES`)."""
+    from dualarm.schemas import NAMES
+
+    return NAMES
+
+
 def cmd_arm_sensitivity(args: argparse.Namespace) -> int:
     """Planted errors in real arms on a ladder of sizes: what check-arm and compare-arms
     catch and name."""
@@ -461,9 +468,7 @@ def build_parser() -> argparse.ArgumentParser:
     n.set_defaults(func=cmd_sensitivity)
 
     c = sub.add_parser("schema", help="print the JSON Schema of a file kind")
-    c.add_argument(
-        "name", choices=("model", "scenario", "tolerances", "sweep_ranges", "report", "sweep")
-    )
+    c.add_argument("name", choices=schemas_names())
     c.add_argument("-o", "--output", help="output file (default: stdout)")
     c.set_defaults(func=cmd_schema)
 

@@ -11,15 +11,27 @@ not smooth dynamics), every arm joint's friction loss set to 0; the arms' own ar
 damping stay. The difference between the plants is then the weld's softness (it falls as the
 weld stiffens) and round-off: the floor a budget is derived from.
 
-Not built yet: the scene file, the controllers in 3-D, the contact variant, the levels and the
-reports (the spatial cooperation issue).
+A scene file (:func:`load_scene`; keys in ``docs/scenes.md`` and ``schemas/scene.schema.json``,
+unknown keys refused) names the two arm files (relative to the scene's folder, or
+``pkg:<package>/<path>`` inside an installed Python package, found without importing it), their
+hands and base poses, the object (mass, and its inertia or a box's size), the grasp (where
+each hand holds the object, the compliance per hand, the pads) and gravity; the initial joint
+angles come from inverse kinematics on the grasp from each arm's seed (``q_seed``, else the
+file's ``qpos0``). An unreachable grasp, or one that needs a joint outside its range, is a
+named error.
+
+Not built yet: the controllers in 3-D, the contact variant, the levels and the reports (the
+spatial cooperation issue).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
+
+from dualarm.errors import ModelError, UnreachableError
 
 #: Weld time constant (s) and damping ratio of the pad-object welds: stiff (the planar rigid
 #: grasp's 0.25 ms).
@@ -52,6 +64,143 @@ class Scene3:
     grasp: str
     q: tuple
     gravity: np.ndarray = field(default_factory=lambda: np.array([0.0, 0.0, -9.81]))
+
+
+def resolve(ref: str, base: Path) -> Path:
+    """An arm file of a scene: ``pkg:<package>/<path>`` inside an installed package (located
+    with ``importlib.util.find_spec``, never imported), else a path relative to ``base``."""
+    import importlib.util
+
+    if ref.startswith("pkg:"):
+        pkg, _, rest = ref[4:].partition("/")
+        spec = importlib.util.find_spec(pkg) if pkg.isidentifier() else None
+        if spec is None or not spec.submodule_search_locations:
+            raise ModelError(f"{ref}: no installed package {pkg!r}")
+        return Path(list(spec.submodule_search_locations)[0]) / rest
+    p = Path(ref)
+    return p if p.is_absolute() else base / p
+
+
+def _quat_mat(q) -> np.ndarray:
+    import mujoco
+
+    q = np.asarray(q, float)
+    r = np.zeros(9)
+    mujoco.mju_quat2Mat(r, q / np.linalg.norm(q))
+    return r.reshape(3, 3)
+
+
+def load_scene(path) -> Scene3:
+    """The scene of a scene file (module doc), its initial joint angles solved: a
+    :class:`ModelError` naming the file and key for a bad or missing value, an
+    :class:`~dualarm.errors.UnreachableError` naming the arm for an unreachable grasp."""
+    from dualarm import schemas
+    from dualarm.arms import compile_model, read_arm
+    from dualarm.inputs import read_json
+
+    path = Path(path)
+    doc = read_json(path, "scene file")
+    schemas.check(doc, schemas.SCENE, str(path))
+
+    def need(d, key, where):
+        if key not in d:
+            raise ModelError(f"{path}: {where}{key}: missing")
+        return d[key]
+
+    for key in ("arms", "object", "grasp"):
+        need(doc, key, "")
+    obj, grasp = doc["object"], doc["grasp"]
+    gtype = need(grasp, "type", "grasp.")
+    if gtype not in ("rigid", "point"):
+        raise ModelError(f"{path}: grasp.type = {gtype!r}: expected 'rigid' or 'point'")
+    mass = float(need(obj, "mass", "object."))
+    if ("inertia" in obj) == ("box" in obj):
+        raise ModelError(f"{path}: object: give either inertia (3 x 3) or box (its size), not both")
+    if "box" in obj:
+        sx, sy, sz = (float(x) for x in obj["box"])
+        inertia = np.diag([sy**2 + sz**2, sx**2 + sz**2, sx**2 + sy**2]) * mass / 12
+    else:
+        inertia = np.asarray(obj["inertia"], float)
+        if not (np.allclose(inertia, inertia.T) and np.all(np.linalg.eigvalsh(inertia) > 0)):
+            raise ModelError(f"{path}: object.inertia: must be symmetric positive definite")
+    pos = np.asarray(need(obj, "pos", "object."), float)
+    quat = np.asarray(obj.get("quat", [1.0, 0.0, 0.0, 0.0]), float)
+    if abs(np.linalg.norm(quat) - 1) > 1e-9:
+        raise ModelError(f"{path}: object.quat: not a unit quaternion")
+    r_o = _quat_mat(quat)
+    hands = need(grasp, "hands", "grasp.")
+    comp = need(grasp, "compliance", "grasp.")
+    pad = need(grasp, "pad", "grasp.")
+    gravity = np.asarray(doc.get("gravity", [0.0, 0.0, -9.81]), float)
+    files, names, bpos, bquat, qs, pad_pos, pad_rot, compliance = [], [], [], [], [], [], [], []
+    for i, arm_doc in enumerate(doc["arms"]):
+        f = resolve(need(arm_doc, "file", f"arms[{i}]."), path.parent)
+        hand = need(arm_doc, "hand", f"arms[{i}].")
+        bp = np.asarray(arm_doc.get("base_pos", [0.0, 0.0, 0.0]), float)
+        bq = np.asarray(arm_doc.get("base_quat", [1.0, 0.0, 0.0, 0.0]), float)
+        m = compile_model(f)
+        if not np.allclose(m.opt.gravity, gravity):
+            raise ModelError(
+                f"{path}: gravity {gravity.tolist()}: {f} has {m.opt.gravity.tolist()}"
+            )
+        arm = read_arm(m, hand, str(f), bp, bq)
+        seed = np.asarray(arm_doc.get("q_seed", m.qpos0[arm.info["qpos"]]), float)
+        if seed.shape != (arm.n,):
+            raise ModelError(f"{path}: arms[{i}].q_seed: {arm.n} joints, got {seed.size} values")
+        h = hands[i]
+        d_i = np.asarray(need(h, "pos", f"grasp.hands[{i}]."), float)
+        r_i = _quat_mat(h.get("quat", [1.0, 0.0, 0.0, 0.0]))
+        target = pos + r_o @ d_i
+        rot = (r_o @ r_i).tolist() if gtype == "rigid" else None
+        q = arm.inverse_kinematics(target, seed, rot=rot, what=f"{path}: arms[{i}] ({f.name})")
+        lo, hi = arm.limits.T
+        bad = [k for k in range(arm.n) if not lo[k] <= q[k] <= hi[k]]
+        if bad:
+            k = bad[0]
+            raise UnreachableError(
+                f"{path}: arms[{i}]: the grasp needs {arm.joint_names[k]} = {q[k]:.4f}, outside "
+                f"its range [{lo[k]:.4f}, {hi[k]:.4f}]: give a q_seed near another solution"
+            )
+        _, r_h = arm.hand(q)
+        files.append(f)
+        names.append(hand)
+        bpos.append(tuple(bp))
+        bquat.append(tuple(bq))
+        qs.append(q)
+        pad_pos.append(d_i)
+        # a point grasp's pad turns freely on the hand: its rest frame is the hand's
+        pad_rot.append(r_i if gtype == "rigid" else r_o.T @ r_h)
+        c = comp[i]
+        k_rot, d_rot = float(c.get("k_rot", 0.0)), float(c.get("d_rot", 0.0))
+        if gtype == "point" and (k_rot or d_rot):
+            raise ModelError(f"{path}: grasp.compliance[{i}]: a point grasp passes no moment")
+        compliance.append(
+            (
+                float(need(c, "k_lin", f"grasp.compliance[{i}].")),
+                float(c.get("d_lin", 0.0)),
+                k_rot,
+                d_rot,
+            )  # fmt: skip
+        )
+    pm, pi = float(need(pad, "mass", "grasp.pad.")), float(need(pad, "inertia", "grasp.pad."))
+    return Scene3(
+        files=tuple(files),
+        hands=tuple(names),
+        base_pos=tuple(bpos),
+        base_quat=tuple(bquat),
+        mass=mass,
+        inertia=inertia,
+        pos=pos,
+        quat=quat,
+        pad_pos=tuple(pad_pos),
+        pad_rot=tuple(pad_rot),
+        pad_mass=(pm, pm),
+        pad_inertia=(np.eye(3) * pi, np.eye(3) * pi),
+        compliance=tuple(compliance),
+        grasp=gtype,
+        q=tuple(qs),
+        gravity=gravity,
+    )
 
 
 def arms_of(scene: Scene3):

@@ -4,14 +4,17 @@ tables (:func:`dualarm._core.json_schema`). ``dualarm schema NAME`` prints one; 
 copies under ``schemas/`` are checked against these definitions by a test.
 
 A spec is a dict ``key -> spec``: a type name (``"number"``, ``"positive"``, ``"integer"``,
-``"bool"``, ``"string"``, ``"pair"``), or a nested dict; the key ``"*"`` matches any other key
-(scenario names in ``L4``). Every key of a file must be in its spec.
+``"bool"``, ``"string"``, ``"pair"``, ``"vec3"``, ``"quat"``, ``"vector"``, ``"matrix3"``), a
+nested dict, or ``Two(dict)``: a list of exactly two objects of that spec (a scene's arms); the
+key ``"*"`` matches any other key (scenario names in ``L4``). Every key of a file must be in
+its spec.
 """
 
 from __future__ import annotations
 
 import difflib
 import json
+import math
 
 from dualarm.errors import ValidationError
 
@@ -111,7 +114,42 @@ SWEEP_RANGES = {
     },
 }
 
-SPECS = {"tolerances": TOLERANCES, "sweep_ranges": SWEEP_RANGES}
+
+class Two(dict):
+    """A list of exactly two objects of this spec (module doc)."""
+
+
+#: A 3-D scene of two arms holding one object (:mod:`dualarm.scene3d`, ``docs/scenes.md``).
+SCENE = {
+    "name": "string",
+    "arms": Two(
+        {
+            "file": "string",
+            "hand": "string",
+            "base_pos": "vec3",
+            "base_quat": "quat",
+            "q_seed": "vector",
+        }
+    ),
+    "object": {
+        "mass": "positive",
+        "inertia": "matrix3",
+        "box": "vec3",
+        "pos": "vec3",
+        "quat": "quat",
+    },
+    "grasp": {
+        "type": "string",
+        "hands": Two({"pos": "vec3", "quat": "quat"}),
+        "compliance": Two(
+            {"k_lin": "positive", "d_lin": "number", "k_rot": "number", "d_rot": "number"}
+        ),
+        "pad": {"mass": "positive", "inertia": "positive"},
+    },
+    "gravity": "vec3",
+}
+
+SPECS = {"tolerances": TOLERANCES, "sweep_ranges": SWEEP_RANGES, "scene": SCENE}
 
 _TYPES = {
     "number": {"type": "number"},
@@ -120,6 +158,15 @@ _TYPES = {
     "bool": {"type": "boolean"},
     "string": {"type": "string"},
     "pair": {"type": "array", "items": {"type": "number"}, "minItems": 2, "maxItems": 2},
+    "vec3": {"type": "array", "items": {"type": "number"}, "minItems": 3, "maxItems": 3},
+    "quat": {"type": "array", "items": {"type": "number"}, "minItems": 4, "maxItems": 4},
+    "vector": {"type": "array", "items": {"type": "number"}},
+    "matrix3": {
+        "type": "array",
+        "minItems": 3,
+        "maxItems": 3,
+        "items": {"type": "array", "items": {"type": "number"}, "minItems": 3, "maxItems": 3},
+    },
 }
 
 
@@ -134,6 +181,15 @@ def _ok(value, typ: str) -> bool:
         return isinstance(value, bool)
     if typ == "string":
         return isinstance(value, str)
+    if typ in ("vec3", "quat", "vector"):
+        size = {"vec3": 3, "quat": 4}.get(typ)
+        return (
+            isinstance(value, list)
+            and (size is None or len(value) == size)
+            and all(_ok(x, "number") and math.isfinite(x) for x in value)
+        )
+    if typ == "matrix3":
+        return isinstance(value, list) and len(value) == 3 and all(_ok(r, "vec3") for r in value)
     if typ == "pair":
         return (
             isinstance(value, list)
@@ -156,7 +212,12 @@ def check(doc, spec: dict, file: str, path: str = "") -> None:
             near = difflib.get_close_matches(key, [k for k in spec if k != "*"], n=1)
             hint = f"did you mean {near[0]!r}?" if near else f"expected one of {sorted(spec)}"
             raise ValidationError(f"{file}: {where}: unknown key; {hint}")
-        if isinstance(sub, dict):
+        if isinstance(sub, Two):
+            if not (isinstance(value, list) and len(value) == 2):
+                raise ValidationError(f"{file}: {where}: expected a list of two objects")
+            for i, item in enumerate(value):
+                check(item, sub, file, f"{where}[{i}]")
+        elif isinstance(sub, dict):
             check(value, sub, file, where)
         elif not _ok(value, sub):
             raise ValidationError(f"{file}: {where} = {value!r}: expected {sub}")
@@ -178,7 +239,12 @@ def json_schema(name: str) -> dict:
         raise ValidationError(f"unknown schema {name!r}; expected one of {', '.join(NAMES)}")
 
     def conv(spec: dict) -> dict:
-        props = {k: (conv(v) if isinstance(v, dict) else dict(_TYPES[v])) for k, v in spec.items()}
+        props = {}
+        for k, v in spec.items():
+            if isinstance(v, Two):
+                props[k] = {"type": "array", "minItems": 2, "maxItems": 2, "items": conv(v)}
+            else:
+                props[k] = conv(v) if isinstance(v, dict) else dict(_TYPES[v])
         out = {"type": "object", "additionalProperties": props.pop("*", False)}
         out["properties"] = props
         return out
@@ -191,4 +257,4 @@ def json_schema(name: str) -> dict:
     }
 
 
-NAMES = ("model", "scenario", "tolerances", "sweep_ranges", "report", "sweep")
+NAMES = ("model", "scenario", "tolerances", "sweep_ranges", "report", "sweep", "scene")
