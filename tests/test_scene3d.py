@@ -124,3 +124,20 @@ def test_bad_scenes_are_named(tmp_path):
 
     with pytest.raises(ModelError, match="no installed package 'no_such_package'"):
         scene3d.load_scene(_write(tmp_path, nopkg))
+
+
+@pytest.mark.parametrize("grasp", ["rigid", "point"])
+def test_the_grasp_springs_are_mujocos_on_random_states(grasp):
+    """L1 of the springs: the Rust pad wrenches against MuJoCo's pad-joint passive forces on
+    100 random states (measured floor 5.1e-13 rigid, 3.2e-13 point, relative to ~50 N: round-off
+    of the hands' kinematics times k = 5e3 N/m); a 0.1 % error in one stiffness on the Rust
+    side shows as 1e-3."""
+    sc = scene3d.load_scene(SCENES / f"two_pandas_box_{grasp}.json")
+    got = scene3d.spring_check(sc, 100, seed=1)
+    assert got["wrench"] < 1e-11 and got["pad velocity"] < 1e-12, got
+    c = list(sc.compliance[1])
+    c[0] *= 1.001
+    # the Rust plant reads the wrong stiffness, MuJoCo the scene's
+    wrong = scene3d.spring_check(dataclasses.replace(sc, compliance=(sc.compliance[0], tuple(c))),
+                                 20, seed=1, mujoco_scene=sc)  # fmt: skip
+    assert wrong["wrench"] > 1e-5, wrong

@@ -363,3 +363,125 @@ def mujoco_model(scene: Scene3, dt: float, weld_solref=WELD_SOLREF):
 def _full(i: np.ndarray) -> list:
     """MuJoCo's ``fullinertia`` order: xx, yy, zz, xy, xz, yz."""
     return [i[0, 0], i[1, 1], i[2, 2], i[0, 1], i[0, 2], i[1, 2]]
+
+
+def spring_check(
+    scene: Scene3, count: int = 200, seed: int = 0, dt: float = 1e-4, mujoco_scene=None
+) -> dict:
+    """L1 of the grasp springs on ``count`` random states (joints within their ranges and
+    rates normal 1/s, the object's pose within 2 cm and 0.1 rad of the scene's and a random
+    twist): the Rust plant's wrench of each pad on the object (``SpatialPlant.wrenches``)
+    against MuJoCo's, read from the pad joints' passive forces (``qfrc_passive``: slides along
+    the hand's axes, ball in the pad's frame) with the pad joints set to the pad's pose and
+    velocity relative to the hand; the MuJoCo pad's velocity then also checks the relative
+    velocity the Rust springs use (``mj_objectVelocity`` against the object-attached pad).
+    Per quantity the largest difference relative to its scale (or 1). ``mujoco_scene``: the
+    scene MuJoCo is built from, when it differs from the Rust plant's (a planted error)."""
+    import mujoco
+
+    from dualarm import _core
+
+    rng = np.random.default_rng(seed)
+    arms = arms_of(scene)
+    m, d, names = mujoco_model(mujoco_scene or scene, dt)
+    pads = [m.body(f"pad{i}").id for i in range(2)]
+    pj = [
+        [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, f"pad{i}_s{a}") for a in range(3)]
+        + [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, f"pad{i}_ball")]
+        for i in range(2)
+    ]
+    worst = {"wrench": 0.0, "pad velocity": 0.0}
+    for _ in range(count):
+        qs, qds = [], []
+        for arm, q0 in zip(arms, scene.q, strict=True):
+            lo, hi = arm.limits.T
+            qs.append(np.clip(q0 + rng.normal(scale=0.05, size=arm.n), lo, hi))
+            qds.append(rng.normal(size=arm.n))
+        pos = scene.pos + rng.uniform(-0.02, 0.02, 3)
+        dq = np.zeros(4)
+        axis = rng.normal(size=3)
+        mujoco.mju_axisAngle2Quat(dq, axis / np.linalg.norm(axis), rng.uniform(0, 0.1))
+        quat = np.zeros(4)
+        mujoco.mju_mulQuat(quat, dq, scene.quat)
+        twist = rng.normal(scale=0.3, size=6)
+        p = _core.SpatialPlant(
+            arms=(arms[0]._core, arms[1]._core),
+            mass=scene.mass,
+            inertia=scene.inertia.tolist(),
+            grasp=scene.grasp,
+            pad_pos=[list(map(float, x)) for x in scene.pad_pos],
+            pad_rot=[np.asarray(r).tolist() for r in scene.pad_rot],
+            pad_mass=list(scene.pad_mass),
+            pad_inertia=[np.asarray(i).tolist() for i in scene.pad_inertia],
+            compliance=[list(c) for c in scene.compliance],
+            gravity=list(map(float, scene.gravity)),
+            q=[q.tolist() for q in qs],
+            qd=[q.tolist() for q in qds],
+            pos=pos.tolist(),
+            quat=quat.tolist(),
+            twist=twist.tolist(),
+        )
+        ours = p.wrenches().reshape(2, 6)
+        r_o = _quat_mat(quat)
+        v, w = twist[:3], twist[3:]
+        d.qpos[:] = m.qpos0
+        d.qvel[:] = 0.0
+        for i in range(2):
+            d.qpos[names["qpos"][i]] = qs[i]
+            d.qvel[names["dof"][i]] = qds[i]
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_comPos(m, d)
+        for i in range(2):
+            hb = m.body_parentid[pads[i]]
+            # the hand frame is the pad's rest frame: the pad body's parent frame composed with
+            # its fixed offset (identity joints)
+            r_h = d.xmat[hb].reshape(3, 3) @ _quat_mat(m.body_quat[pads[i]])
+            x_h = d.xpos[hb] + d.xmat[hb].reshape(3, 3) @ m.body_pos[pads[i]]
+            r = r_o @ scene.pad_pos[i]
+            x_p, r_p = pos + r, r_o @ scene.pad_rot[i]
+            s = r_h.T @ (x_p - x_h)
+            rel = np.zeros(4)
+            mujoco.mju_mat2Quat(rel, (r_h.T @ r_p).ravel())
+            adr = [int(m.jnt_qposadr[j]) for j in pj[i]]
+            d.qpos[adr[:3]] = s
+            d.qpos[adr[3] : adr[3] + 4] = rel
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_comPos(m, d)
+        mujoco.mj_comVel(m, d)
+        for i in range(2):
+            # the pad's velocity relative to the hand, in the pad joints' coordinates
+            # with the pad joints' rates still zero, the pad moves with the hand: MuJoCo's
+            # velocity of the hand's material point at the pad origin, [angular; linear], world
+            hb = m.body_parentid[pads[i]]
+            hv = np.zeros(6)
+            mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_BODY, pads[i], hv, 0)
+            r_h = d.xmat[hb].reshape(3, 3) @ _quat_mat(m.body_quat[pads[i]])
+            w_h, v_h_at_pad = hv[:3], hv[3:]
+            x_p = d.xpos[pads[i]]
+            v_p = v + np.cross(w, x_p - pos)
+            r_p = d.xmat[pads[i]].reshape(3, 3)
+            # v_pad = v_hand_at_pad + R_h s_dot (the pad's origin moves along the slides)
+            s_dot = r_h.T @ (v_p - v_h_at_pad)
+            w_rel = r_p.T @ (w - w_h)
+            adr = [int(m.jnt_dofadr[j]) for j in pj[i]]
+            d.qvel[adr[:3]] = s_dot
+            d.qvel[adr[3] : adr[3] + 3] = w_rel
+        mujoco.mj_forward(m, d)
+        for i in range(2):
+            hv = np.zeros(6)
+            mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_BODY, pads[i], hv, 0)
+            x_p = d.xpos[pads[i]]
+            want = np.r_[w, v + np.cross(w, x_p - pos)]
+            worst["pad velocity"] = max(
+                worst["pad velocity"], float(np.abs(hv - want).max()) / max(1.0, np.abs(want).max())
+            )
+            hb = m.body_parentid[pads[i]]
+            r_h = d.xmat[hb].reshape(3, 3) @ _quat_mat(m.body_quat[pads[i]])
+            adr = [int(m.jnt_dofadr[j]) for j in pj[i]]
+            tau_s, tau_b = d.qfrc_passive[adr[:3]], d.qfrc_passive[adr[3] : adr[3] + 3]
+            theirs = np.r_[r_h @ tau_s, d.xmat[pads[i]].reshape(3, 3) @ tau_b]
+            worst["wrench"] = max(
+                worst["wrench"],
+                float(np.abs(ours[i] - theirs).max()) / max(1.0, np.abs(theirs).max()),
+            )
+    return worst
