@@ -141,3 +141,38 @@ def test_the_grasp_springs_are_mujocos_on_random_states(grasp):
     wrong = scene3d.spring_check(dataclasses.replace(sc, compliance=(sc.compliance[0], tuple(c))),
                                  20, seed=1, mujoco_scene=sc)  # fmt: skip
     assert wrong["wrench"] > 1e-5, wrong
+
+
+def test_check_scene_passes_the_shipped_scenes_and_fails_a_planted_error(tmp_path, capsys):
+    """``dualarm check-scene``: every L1 and L2 check passes on both shipped scenes (L2's
+    difference is 1.0 x its measured floor: the weld's), and the Rust plant with the object's
+    mass 0.1 % off fails L2 (about 30 x the floor, the budget 4 x)."""
+    from dualarm import scene_check
+    from dualarm.cli import main
+
+    for grasp in ("rigid", "point"):
+        out = tmp_path / grasp
+        argv = ["check-scene", str(SCENES / f"two_pandas_box_{grasp}.json"), "--states", "100",
+                "--out", str(out), "--junit", str(tmp_path / f"{grasp}.xml")]  # fmt: skip
+        assert main(argv) == 0
+        doc = __import__("json").loads((out / "scene_check.json").read_text())
+        assert doc["summary"]["gate"]["fail"] == 0 and len(doc["checks"]) == 19
+    assert "PASS  L2 free chain joints" in capsys.readouterr().out
+    sc = scene3d.load_scene(SCENES / "two_pandas_box_rigid.json")
+    wrong = scene_check.l2_checks(
+        sc, 0.05, rust_scene=dataclasses.replace(sc, mass=sc.mass * 1.001)
+    )
+    assert any(c.severity == "fail" for c in wrong), [(c.name, c.value, c.budget) for c in wrong]
+
+
+def test_check_arm_places_the_reference_at_the_base_pose():
+    """An arm checked at a tilted base pose: MuJoCo's reference is carried into the world and
+    its gravity turned into the base frame, so the check passes (it failed before)."""
+    from dualarm import arm_check
+
+    c, s = np.cos(0.4), np.sin(0.4)
+    checks, _, _ = arm_check.run(_robosuite("panda"), "right_hand", 50, 0, (0.5, 0.1, -0.2),
+                                 (c, 0.0, s, 0.0))  # fmt: skip
+    assert all(ch.severity in ("pass", "na") for ch in checks), [
+        (ch.name, ch.value) for ch in checks
+    ]

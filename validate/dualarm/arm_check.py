@@ -39,9 +39,11 @@ QUANTITIES = {
 }
 
 
-def reference(m, d, arm, q, qd) -> dict:
+def reference(m, d, arm, q, qd, base=None) -> dict:
     """MuJoCo's values of every quantity at ``(q, qd)`` (arm joints set, every other joint at
-    ``qpos0`` and rest)."""
+    ``qpos0`` and rest); with ``base = (R, p)`` (the arm placed at that pose in the world, the
+    model's gravity already turned into the base frame, :func:`placed`), the kinematic ones
+    carried into the world."""
     import mujoco
 
     info = arm.info
@@ -65,7 +67,7 @@ def reference(m, d, arm, q, qd) -> dict:
     full = np.zeros((m.nv, m.nv))
     mujoco.mj_fullM(m, d, full)
     dof = info["dof"]
-    return {
+    out = {
         "tip": xp,
         "rotation": xm.copy(),
         "J": np.vstack([jp, jr])[:, dof],
@@ -74,6 +76,34 @@ def reference(m, d, arm, q, qd) -> dict:
         "h": d.qfrc_bias[dof].copy(),
         "passive": d.qfrc_passive[dof].copy(),
     }
+    if base is not None:
+        rb, pb = base
+        out["tip"] = rb @ out["tip"] + pb
+        out["rotation"] = rb @ out["rotation"]
+        six = np.kron(np.eye(2), rb)
+        out["J"], out["Jdot qd"] = six @ out["J"], six @ out["Jdot qd"]
+    return out
+
+
+def placed(m, base_pos=None, base_quat=None):
+    """``(model, base)`` for :func:`reference` of an arm placed at a base pose: a copy of
+    ``m`` whose gravity is the world's seen from the base (an arm turned in the world feels
+    gravity turned the other way in its own frame), and ``(R, p)``; ``(m, None)`` without a
+    pose."""
+    import copy
+
+    import mujoco
+
+    if base_pos is None and base_quat is None:
+        return m, None
+    q = np.asarray(base_quat if base_quat is not None else (1.0, 0.0, 0.0, 0.0), float)
+    r = np.zeros(9)
+    mujoco.mju_quat2Mat(r, q / np.linalg.norm(q))
+    r = r.reshape(3, 3)
+    mb = copy.copy(m)
+    mb.opt.gravity[:] = r.T @ m.opt.gravity
+    p = np.asarray(base_pos if base_pos is not None else (0.0, 0.0, 0.0), float)
+    return mb, (r, p)
 
 
 def ours(arm, q, qd) -> dict:
@@ -99,15 +129,15 @@ def states(arm, count: int, seed: int = 0):
         yield rng.uniform(lo, hi), rng.normal(scale=2.0, size=arm.n)
 
 
-def worst_differences(m, arm, count: int, seed: int = 0) -> dict[str, float]:
+def worst_differences(m, arm, count: int, seed: int = 0, base=None) -> dict[str, float]:
     """Per quantity, the largest ``|Rust - MuJoCo|`` over ``count`` states relative to the
-    quantity's largest entry (or 1)."""
+    quantity's largest entry (or 1); ``base`` as :func:`reference`."""
     import mujoco
 
     d = mujoco.MjData(m)
     worst = dict.fromkeys(QUANTITIES, 0.0)
     for q, qd in states(arm, count, seed):
-        ref, got = reference(m, d, arm, q, qd), ours(arm, q, qd)
+        ref, got = reference(m, d, arm, q, qd, base), ours(arm, q, qd)
         for k in worst:
             scale = max(1.0, float(np.abs(ref[k]).max()))
             worst[k] = max(worst[k], float(np.abs(got[k] - ref[k]).max()) / scale)
@@ -121,7 +151,8 @@ def run(path, hand: str, count: int = 1000, seed: int = 0, base_pos=None, base_q
     m = compile_model(path)
     params, kind, info = arm_params(m, hand, str(path), base_pos, base_quat)
     arm = build(params, hand, kind, info)
-    worst = worst_differences(m, arm, count, seed)
+    m_ref, base = placed(m, base_pos, base_quat)
+    worst = worst_differences(m_ref, arm, count, seed, base)
     label = f"{arm.source}:{hand}"
     jnt = arm.info["joints"]
     sprung = any(m.jnt_stiffness[j] > 0 for j in jnt) or any(
@@ -136,7 +167,7 @@ def run(path, hand: str, count: int = 1000, seed: int = 0, base_pos=None, base_q
         else:
             checks.append(Check(f"L1 arm {k}", "L1", v, BUDGET, "1", label, detail))
     failed = any(c.severity == "fail" for c in checks if c.name in ("L1 arm M", "L1 arm h"))
-    return checks, arm, (suspects(m, arm, params, seed) if failed else None)
+    return checks, arm, (suspects(m_ref, arm, params, seed) if failed else None)
 
 
 def suspects(m, arm, params: dict, seed: int = 0) -> dict:

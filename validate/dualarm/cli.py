@@ -1,5 +1,5 @@
 """Command line: ``dualarm validate | simulate | sweep | sensitivity | report | view | mjcf |
-schema | bench | check-arm | compare-arms | arm-sensitivity``.
+schema | bench | check-arm | compare-arms | arm-sensitivity | check-scene``.
 
 Exit codes: 0 when every gating check passes; 1 when one fails (a plant that diverges or goes
 unstable in any level is such a failure, reported); 2 for bad input or an environment error
@@ -88,6 +88,13 @@ def cmd_arm_sensitivity(args: argparse.Namespace) -> int:
     print(sens.markdown(doc).split("At 0.1 %:")[1].strip())
     print(f"report: {out / 'arm_sensitivity.md'}")
     return EXIT_OK if all(v["met"] for v in doc["verdict"].values()) else EXIT_FAIL
+
+
+def cmd_check_scene(args: argparse.Namespace) -> int:
+    """Two real arms and one object in 3-D: the Rust plant against MuJoCo."""
+    from dualarm import scene_check
+
+    return scene_check.cli(args)
 
 
 def cmd_compare_arms(args: argparse.Namespace) -> int:
@@ -508,6 +515,18 @@ def build_parser() -> argparse.ArgumentParser:
         "--rtol", type=float, default=1e-12, help="largest relative difference that passes"
     )
     ca.set_defaults(func=cmd_compare_arms)
+
+    cs = sub.add_parser(
+        "check-scene",
+        help="two real arms holding one object in 3-D: the Rust plant against MuJoCo (L1, L2)",
+    )
+    cs.add_argument("scene", help="scene file (docs/scenes.md)")
+    cs.add_argument("--states", type=int, default=1000, help="random states of the L1 checks")
+    cs.add_argument("--duration", type=float, default=0.05, help="L2 free-motion run, s")
+    cs.add_argument("--seed", type=int, default=0, help="seed of the states")
+    cs.add_argument("--out", help="write scene_check.json into this folder")
+    cs.add_argument("--junit", help="also write JUnit XML here")
+    cs.set_defaults(func=cmd_check_scene)
 
     asn = sub.add_parser(
         "arm-sensitivity",

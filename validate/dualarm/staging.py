@@ -31,6 +31,7 @@ KINDS = {
     "sensitivity": ("sensitivity.json", "dualarm.sensitivity/"),
     "arm-check": ("arm_check.json", "dualarm.arm-check/"),
     "arm-sensitivity": ("arm_sensitivity.json", "dualarm.arm-sensitivity/"),
+    "scene-check": ("scene_check.json", "dualarm.scene-check/"),
 }
 
 

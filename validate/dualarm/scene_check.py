@@ -1,0 +1,217 @@
+"""``dualarm check-scene SCENE``: the closed chain of two real arms and one object in 3-D,
+the Rust reference plant against MuJoCo (:mod:`dualarm.scene3d`), at two levels.
+
+- **L1**: each arm as ``check-arm`` checks it, at its base pose (``J``, ``J_dot q_dot``, ``M``,
+  ``h``, passive forces on ``--states`` random states, budget ``arm_check.BUDGET``); the grasp
+  springs (:func:`dualarm.scene3d.spring_check`: the pad wrenches against MuJoCo's pad-joint
+  passive forces, and the pads' relative velocity, on random states; budgets
+  :data:`SPRING_BUDGET`, :data:`VELOCITY_BUDGET`, round-off scale: measured 5e-13 and 2e-14).
+- **L2**: both plants free under gravity with zero torque for ``--duration`` s from the
+  scene's initial state (RK4, 0.1 ms): the largest difference of the joint angles, the object's
+  position and its attitude. Each signal's budget is ``K x floor``, the floor measured by reruns
+  as for the planar plants (:mod:`dualarm.floor`): the Rust plant at half the step, MuJoCo at
+  half the step, and MuJoCo with the welds' time constant halved (the soft weld's error of the
+  nominal run is ``4/3`` of that change, Richardson). On the shipped scenes the difference is
+  1.0 x its floor: the weld's (measured), so ``K`` = :data:`K` leaves a margin of 4 for the
+  random correct scenes no sweep has measured yet, and a planted 0.1 % error in the object's
+  mass (15 x the floor on the rigid scene) fails.
+
+The report (``--out``: ``scene_check.json``, ``--junit``) and the exit codes are
+``check-arm``'s.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from dualarm.checks import Check
+
+#: L1 budgets of the grasp springs (relative to each quantity's scale, or 1).
+SPRING_BUDGET = 1e-11
+VELOCITY_BUDGET = 1e-12
+#: L2: budget = K x the measured floor (module doc).
+K = 4.0
+DT = 1e-4
+
+
+def _run(scene, rust_scene, dt, duration, solref):
+    """Both plants from the scene's initial state: sampled every 5 ms, the joints (rad), the
+    object's position (m) and attitude quaternion of each."""
+    import mujoco
+
+    from dualarm import scene3d
+
+    m, d, names = scene3d.mujoco_model(scene, dt, solref)
+    p = scene3d.rust_plant(rust_scene)
+    zero = [[0.0] * len(q) for q in scene.q]
+    per = max(1, int(round(0.005 / dt)))
+    steps = int(round(duration / dt))
+    rust, muj = [], []
+    fq = names["free"]
+    for _ in range(max(1, steps // per)):
+        p.step(zero[0], zero[1], dt, per)
+        for _ in range(per):
+            mujoco.mj_step(m, d)
+        st = p.state()
+        rust.append((np.r_[st["q0"], st["q1"]], st["pos"].copy(), st["quat"].copy()))
+        qm = np.r_[d.qpos[names["qpos"][0]], d.qpos[names["qpos"][1]]]
+        muj.append((qm, d.qpos[fq : fq + 3].copy(), d.qpos[fq + 3 : fq + 7].copy()))
+    return rust, muj
+
+
+def _angle(qa, qb) -> float:
+    """The rotation angle between two attitude quaternions, rad (from the relative
+    quaternion's vector part: exact also for tiny angles, where an arccos of the dot product
+    resolves only ~1e-8 rad)."""
+    w = qa[0] * qb[0] + np.dot(qa[1:], qb[1:])
+    v = qa[0] * qb[1:] - qb[0] * qa[1:] - np.cross(qa[1:], qb[1:])
+    return 2.0 * float(np.arctan2(np.linalg.norm(v), abs(w)))
+
+
+def _diffs(a, b) -> dict:
+    """Per signal the largest difference over the samples of two runs."""
+    return {
+        "joints": max(float(np.abs(x[0] - y[0]).max()) for x, y in zip(a, b, strict=True)),
+        "object position": max(float(np.abs(x[1] - y[1]).max()) for x, y in zip(a, b, strict=True)),
+        "object angle": max(_angle(x[2], y[2]) for x, y in zip(a, b, strict=True)),
+    }
+
+
+UNITS = {"joints": "rad", "object position": "m", "object angle": "rad"}
+
+
+def l2_checks(scene, duration: float, rust_scene=None) -> list[Check]:
+    """The L2 checks of the module doc (``rust_scene``: the Rust plant's scene, when it differs
+    from MuJoCo's: a planted error)."""
+    from dualarm.scene3d import WELD_SOLREF
+
+    rust_scene = rust_scene or scene
+    rust, muj = _run(scene, rust_scene, DT, duration, WELD_SOLREF)
+    rust_half, muj_half = _run(scene, rust_scene, DT / 2, duration, WELD_SOLREF)
+    # the weld halved at half the step (MuJoCo keeps a time constant >= 2 steps)
+    _, muj_weld = _run(scene, rust_scene, DT / 2, duration, (WELD_SOLREF[0] / 2, WELD_SOLREF[1]))
+    diff = _diffs(rust, muj)
+    step_r, step_m = _diffs(rust, rust_half), _diffs(muj, muj_half)
+    weld = _diffs(muj_half, muj_weld)
+    out = []
+    for key, v in diff.items():
+        floor = step_r[key] + step_m[key] + 4.0 / 3.0 * weld[key]
+        if floor == 0.0 and v == 0.0:
+            out.append(
+                Check.not_applicable(
+                    f"L2 free chain {key}",
+                    "L2",
+                    0.0,
+                    UNITS[key],
+                    "",
+                    "identically the same on both plants and every rerun "
+                    "(the run does not move it): nothing to compare",
+                )  # fmt: skip
+            )
+            continue
+        out.append(
+            Check(
+                f"L2 free chain {key}",
+                "L2",
+                v,
+                K * floor,
+                UNITS[key],
+                "",
+                f"max |Rust - MuJoCo| over {duration} s free under gravity; budget {K:g} x "
+                f"floor {floor:.3e} (step Rust {step_r[key]:.2e}, step MuJoCo {step_m[key]:.2e},"
+                f" weld 4/3 x {weld[key]:.2e}); ratio to the floor {v / floor if floor else 0:.2f}",
+                floor={"step_rust": step_r[key], "step_mujoco": step_m[key], "weld": weld[key]},
+            )
+        )
+    return out
+
+
+def run(path, states: int = 1000, duration: float = 0.05, seed: int = 0) -> tuple[list, object]:
+    """Every check of the scene file ``path``, and the scene."""
+    from dualarm import arm_check, scene3d
+
+    sc = scene3d.load_scene(path)
+    label = str(path)
+    checks = []
+    for i, (f, hand) in enumerate(zip(sc.files, sc.hands, strict=True)):
+        arm_checks, _, _ = arm_check.run(f, hand, states, seed, sc.base_pos[i], sc.base_quat[i])
+        for c in arm_checks:
+            c.name = c.name.replace("L1 arm", f"L1 arm {i}")
+            c.scenario = label
+            checks.append(c)
+    springs = scene3d.spring_check(sc, min(states, 200), seed)
+    checks.append(
+        Check(
+            "L1 grasp springs",
+            "L1",
+            springs["wrench"],
+            SPRING_BUDGET,
+            "1",
+            label,
+            "max |Rust - MuJoCo| / max(1, |MuJoCo|) of the pad wrenches on random states",
+        )  # fmt: skip
+    )
+    checks.append(
+        Check(
+            "L1 grasp pad velocity",
+            "L1",
+            springs["pad velocity"],
+            VELOCITY_BUDGET,
+            "1",
+            label,
+            "the pads' velocity the springs use against MuJoCo's",
+        )  # fmt: skip
+    )
+    for c in l2_checks(sc, duration):
+        c.scenario = label
+        checks.append(c)
+    return checks, sc
+
+
+def cli(args) -> int:
+    """``dualarm check-scene``: run, print, write ``--out`` and ``--junit``; the exit code."""
+    import json
+    from pathlib import Path
+
+    from dualarm import ci
+    from dualarm.arm_check import print_checks
+    from dualarm.checks import summary, summary_line
+    from dualarm.errors import ValidationError
+    from dualarm.staging import check_replaceable, staged_dir
+
+    if not (1 <= args.states <= 100_000):
+        raise ValidationError(f"--states = {args.states}: need 1..100000")
+    if not (0.005 <= args.duration <= 10.0):
+        raise ValidationError(f"--duration = {args.duration}: need 0.005..10 s")
+    out = Path(args.out) if args.out else None
+    if out is not None:
+        check_replaceable(out, "scene-check")
+    if args.junit:
+        ci.check_junit_target(Path(args.junit))
+    t0 = time.perf_counter()
+    checks, sc = run(args.scene, args.states, args.duration, args.seed)
+    doc = {
+        "schema": "dualarm.scene-check/1",
+        "suite": "check-scene",
+        "file": str(args.scene),
+        "grasp": sc.grasp,
+        "arms": [{"file": str(f), "hand": h} for f, h in zip(sc.files, sc.hands, strict=True)],
+        "q0": [q.tolist() for q in sc.q],
+        "states": args.states,
+        "duration": args.duration,
+        "seed": args.seed,
+        "wall_s": time.perf_counter() - t0,
+        "summary": summary(checks),
+        "checks": [c.to_json() for c in checks],
+    }
+    print_checks(checks)
+    if out is not None:
+        with staged_dir(out, "scene-check") as tmp:
+            (tmp / "scene_check.json").write_text(json.dumps(doc, indent=1) + "\n")
+        print(f"report: {out / 'scene_check.json'}")
+    if args.junit:
+        ci.write_junit(doc, Path(args.junit))
+    print(f"{args.scene} ({sc.grasp} grasp): {summary_line(summary(checks))}")
+    return 1 if summary(checks)["verdict"] == "fail" else 0
