@@ -11,10 +11,13 @@ the Rust reference plant against MuJoCo (:mod:`dualarm.scene3d`), at two levels.
   position and its attitude. Each signal's budget is ``K x floor``, the floor measured by reruns
   as for the planar plants (:mod:`dualarm.floor`): the Rust plant at half the step, MuJoCo at
   half the step, and MuJoCo with the welds' time constant halved (the soft weld's error of the
-  nominal run is ``4/3`` of that change, Richardson). On the shipped scenes the difference is
-  1.0 x its floor: the weld's (measured), so ``K`` = :data:`K` leaves a margin of 4 for the
-  random correct scenes no sweep has measured yet, and a planted 0.1 % error in the object's
-  mass (15 x the floor on the rigid scene) fails.
+  nominal run is ``4/3`` of that change, Richardson; the halved weld runs at half the step,
+  since MuJoCo keeps a time constant of at least two steps). The difference is the floor:
+  1.00 x on the shipped scenes, and 0.977 to 1.007 x over 30 random correct variants of them
+  (object mass and principal inertias +-10 %, grasp stiffness x0.3-3 and damping x0.5-2, pad
+  mass x0.5-2; measured), so ``K`` = :data:`K` leaves a margin of 4 and a planted 0.1 %
+  error in the object's mass (30 x the floor on the rigid scene) or the grasp stiffness (13 x)
+  fails.
 
 The report (``--out``: ``scene_check.json``, ``--junit``) and the exit codes are
 ``check-arm``'s.
