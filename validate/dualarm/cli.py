@@ -520,7 +520,7 @@ def build_parser() -> argparse.ArgumentParser:
         "check-scene",
         help="two real arms holding one object in 3-D: the Rust plant against MuJoCo (L1, L2)",
     )
-    cs.add_argument("scene", help="scene file (docs/scenes.md)")
+    cs.add_argument("scene", help="scene file (docs/scenes.md), or a shipped scene's name")
     cs.add_argument("--states", type=int, default=1000, help="random states of the L1 checks")
     cs.add_argument("--duration", type=float, default=0.05, help="L2 free-motion run, s")
     cs.add_argument("--seed", type=int, default=0, help="seed of the states")

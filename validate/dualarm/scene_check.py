@@ -26,6 +26,7 @@ The report (``--out``: ``scene_check.json``, ``--junit``) and the exit codes are
 from __future__ import annotations
 
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -173,10 +174,23 @@ def run(path, states: int = 1000, duration: float = 0.05, seed: int = 0) -> tupl
     return checks, sc
 
 
+def scene_path(arg) -> Path:
+    """A scene given on the command line: the file when it exists, else the shipped scene of
+    that name (``two_pandas_box_rigid`` or ``two_pandas_box_rigid.json``, under
+    ``models/scenes/``), else the path as given (the loader then names it as missing)."""
+    from dualarm.paths import MODELS
+
+    p = Path(arg)
+    if p.exists():
+        return p
+    name = p.name if p.suffix == ".json" else f"{p.name}.json"
+    shipped = MODELS / "scenes" / name
+    return shipped if shipped.is_file() else p
+
+
 def cli(args) -> int:
     """``dualarm check-scene``: run, print, write ``--out`` and ``--junit``; the exit code."""
     import json
-    from pathlib import Path
 
     from dualarm import ci
     from dualarm.arm_check import print_checks
@@ -194,6 +208,7 @@ def cli(args) -> int:
     if args.junit:
         ci.check_junit_target(Path(args.junit))
     t0 = time.perf_counter()
+    args.scene = scene_path(args.scene)
     checks, sc = run(args.scene, args.states, args.duration, args.seed)
     doc = {
         "schema": "dualarm.scene-check/1",
