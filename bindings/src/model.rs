@@ -403,17 +403,7 @@ impl PyArm {
         self.arm.jacobian_dot_into(&q, &qd, &mut jd);
         let mut d = Decomposition::for_arm(rows, &self.arm);
         d.compute(&j, &jd, &SingularOptions::default());
-        let out = PyDict::new(py);
-        out.set_item("R", mat_to_py(py, &d.r_basis))?;
-        out.set_item("N", mat_to_py(py, &d.n_basis))?;
-        out.set_item("Z", mat_to_py(py, &d.z))?;
-        out.set_item("Z_dot", mat_to_py(py, &d.zdot))?;
-        out.set_item("Jpinv", mat_to_py(py, &d.jpinv))?;
-        out.set_item("NZN_inv", mat_to_py(py, &d.nzn_inv))?;
-        out.set_item("sigma", vec_to_py(py, &d.sigma))?;
-        out.set_item("cond", d.cond)?;
-        out.set_item("fallback", d.fallback)?;
-        Ok(out)
+        decomposition_dict(py, &d)
     }
 
     fn __repr__(&self) -> String {
@@ -424,6 +414,25 @@ impl PyArm {
             self.arm.params.lengths
         )
     }
+}
+
+/// A computed decomposition as the dict both arms' `decompose` return: `R`, `N`, `Z`,
+/// `Z_dot`, `Jpinv` (= R (J R)^-1), `NZN_inv` (= N (Z N)^-1), `sigma`, `cond`, `fallback`.
+pub(crate) fn decomposition_dict<'py>(
+    py: Python<'py>,
+    d: &Decomposition,
+) -> PyResult<Bound<'py, PyDict>> {
+    let out = PyDict::new(py);
+    out.set_item("R", mat_to_py(py, &d.r_basis))?;
+    out.set_item("N", mat_to_py(py, &d.n_basis))?;
+    out.set_item("Z", mat_to_py(py, &d.z))?;
+    out.set_item("Z_dot", mat_to_py(py, &d.zdot))?;
+    out.set_item("Jpinv", mat_to_py(py, &d.jpinv))?;
+    out.set_item("NZN_inv", mat_to_py(py, &d.nzn_inv))?;
+    out.set_item("sigma", vec_to_py(py, &d.sigma))?;
+    out.set_item("cond", d.cond)?;
+    out.set_item("fallback", d.fallback)?;
+    Ok(out)
 }
 
 fn check_rows(rows: usize) -> PyResult<()> {

@@ -16,6 +16,7 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
 use crate::convert::{core_err, mat_to_py, vec_arg, vec_to_py, IntoPy};
+use crate::model::decomposition_dict;
 use dualarm_core::error::check_bound;
 use dualarm_core::signals::{BOUND_POSITION, BOUND_RATE};
 
@@ -529,17 +530,7 @@ impl PySpatialArm {
         );
         let mut d = Decomposition::spatial(rows, n, self.arm.characteristic_length());
         d.compute(&j, &jd, &SingularOptions::default());
-        let out = PyDict::new(py);
-        out.set_item("R", mat_to_py(py, &d.r_basis))?;
-        out.set_item("N", mat_to_py(py, &d.n_basis))?;
-        out.set_item("Z", mat_to_py(py, &d.z))?;
-        out.set_item("Z_dot", mat_to_py(py, &d.zdot))?;
-        out.set_item("Jpinv", mat_to_py(py, &d.jpinv))?;
-        out.set_item("NZN_inv", mat_to_py(py, &d.nzn_inv))?;
-        out.set_item("sigma", vec_to_py(py, &d.sigma))?;
-        out.set_item("cond", d.cond)?;
-        out.set_item("fallback", d.fallback)?;
-        Ok(out)
+        decomposition_dict(py, &d)
     }
 
     /// Bias forces `h(q, q_dot)` (n; Coriolis, centrifugal and gravity; MuJoCo's

@@ -644,6 +644,30 @@ impl SpatialArm {
         crate::error::check_finite(what, v)
     }
 
+    /// Move the frame `(rot, pos)` of joint `j`'s body by the joint at position `qj` (module
+    /// doc: a hinge turns it by `qj - q0` about the axis through the anchor, a slide
+    /// translates it along the axis); the joint's world axis and anchor before its motion.
+    fn apply_joint(
+        &self,
+        j: usize,
+        qj: f64,
+        rot: &mut Matrix3<f64>,
+        pos: &mut Vector3<f64>,
+    ) -> (Vector3<f64>, Vector3<f64>) {
+        let (axis_local, anchor_local) = (&self.joint_axis[j], &self.joint_anchor[j]);
+        let axis = *rot * axis_local;
+        let anchor = *pos + *rot * anchor_local;
+        let dq = qj - self.params.joints[j].q0;
+        match self.params.joints[j].kind {
+            JointKind::Hinge => {
+                *rot *= axis_angle(axis_local, dq);
+                *pos = anchor - *rot * anchor_local;
+            }
+            JointKind::Slide => *pos += axis * dq,
+        }
+        (axis, anchor)
+    }
+
     /// Forward kinematics of the chain at `q`: each link's frame, joint axis, anchor and motion
     /// subspace in the world frame, into `ws`.
     fn chain(&self, q: &[f64], ws: &mut SpatialWork) -> Result<()> {
@@ -656,22 +680,14 @@ impl SpatialArm {
             let mut rot = prot * link.off_rot;
             let mut pos = ppos + prot * link.off_pos;
             for j in link.joints.clone() {
-                let (axis_local, anchor_local) = (&self.joint_axis[j], &self.joint_anchor[j]);
-                let axis = rot * axis_local;
-                let anchor = pos + rot * anchor_local;
-                let dq = q[j] - self.params.joints[j].q0;
-                match self.params.joints[j].kind {
+                let (axis, anchor) = self.apply_joint(j, q[j], &mut rot, &mut pos);
+                ws.s[j] = match self.params.joints[j].kind {
                     JointKind::Hinge => {
-                        rot *= axis_angle(axis_local, dq);
-                        pos = anchor - rot * anchor_local;
                         let m = anchor.cross(&axis);
-                        ws.s[j] = Vector6::new(axis[0], axis[1], axis[2], m[0], m[1], m[2]);
+                        Vector6::new(axis[0], axis[1], axis[2], m[0], m[1], m[2])
                     }
-                    JointKind::Slide => {
-                        pos += axis * dq;
-                        ws.s[j] = Vector6::new(0.0, 0.0, 0.0, axis[0], axis[1], axis[2]);
-                    }
-                }
+                    JointKind::Slide => Vector6::new(0.0, 0.0, 0.0, axis[0], axis[1], axis[2]),
+                };
                 ws.axis[j] = axis;
                 ws.anchor[j] = anchor;
             }
@@ -694,16 +710,7 @@ impl SpatialArm {
             let mut rot = prot * self.body_rot[b];
             let mut pos = ppos + prot * self.body_pos[b];
             for &j in &self.body_joints[b] {
-                let anchor_local = &self.joint_anchor[j];
-                let anchor = pos + rot * anchor_local;
-                let dq = q[j] - self.params.joints[j].q0;
-                match self.params.joints[j].kind {
-                    JointKind::Hinge => {
-                        rot *= axis_angle(&self.joint_axis[j], dq);
-                        pos = anchor - rot * anchor_local;
-                    }
-                    JointKind::Slide => pos += rot * self.joint_axis[j] * dq,
-                }
+                self.apply_joint(j, q[j], &mut rot, &mut pos);
             }
             ws.rot[b] = rot;
             ws.pos[b] = pos;

@@ -92,14 +92,11 @@ def placed(m, base_pos=None, base_quat=None):
     pose."""
     import copy
 
-    import mujoco
+    from dualarm.arms import quat_matrix
 
     if base_pos is None and base_quat is None:
         return m, None
-    q = np.asarray(base_quat if base_quat is not None else (1.0, 0.0, 0.0, 0.0), float)
-    r = np.zeros(9)
-    mujoco.mju_quat2Mat(r, q / np.linalg.norm(q))
-    r = r.reshape(3, 3)
+    r = quat_matrix(base_quat if base_quat is not None else (1.0, 0.0, 0.0, 0.0))
     mb = copy.copy(m)
     mb.opt.gravity[:] = r.T @ m.opt.gravity
     p = np.asarray(base_pos if base_pos is not None else (0.0, 0.0, 0.0), float)
@@ -228,9 +225,8 @@ def cli(args) -> int:
     from pathlib import Path
 
     from dualarm import ci
-    from dualarm.checks import summary, summary_line
     from dualarm.errors import ValidationError
-    from dualarm.staging import check_replaceable, staged_dir
+    from dualarm.staging import check_replaceable
 
     if not (1 <= args.states <= 100_000):
         raise ValidationError(f"--states = {args.states}: need 1..100000")
@@ -262,13 +258,27 @@ def cli(args) -> int:
         print(f"note: friction loss (not part of the smooth dynamics, not compared): {names}")
     if doc["locked_joints"]:
         print(f"note: joints off the chain, held at qpos0: {', '.join(doc['locked_joints'])}")
-    if out is not None:
-        import json
+    return finish(doc, checks, out, "arm-check", args.junit,
+                  f"{arm.source} ({arm.n} joints, hand {arm.hand_name})")  # fmt: skip
 
-        with staged_dir(out, "arm-check") as tmp:
-            (tmp / "arm_check.json").write_text(json.dumps(doc, indent=1) + "\n")
-        print(f"report: {out / 'arm_check.json'}")
-    if args.junit:
-        ci.write_junit(doc, Path(args.junit))
-    print(f"{arm.source} ({arm.n} joints, hand {arm.hand_name}): {summary_line(summary(checks))}")
+
+def finish(doc: dict, checks, out, kind: str, junit, label: str) -> int:
+    """The end of a check command (``check-arm``, ``check-scene``): ``doc`` into ``out``
+    (staged, as ``<kind>.json`` with ``-`` as ``_``), the JUnit file, the summary line after
+    ``label``; the exit code (1 when a gating check failed)."""
+    import json
+    from pathlib import Path
+
+    from dualarm import ci
+    from dualarm.checks import summary, summary_line
+    from dualarm.staging import staged_dir
+
+    if out is not None:
+        name = f"{kind.replace('-', '_')}.json"
+        with staged_dir(out, kind) as tmp:
+            (tmp / name).write_text(json.dumps(doc, indent=1) + "\n")
+        print(f"report: {out / name}")
+    if junit:
+        ci.write_junit(doc, Path(junit))
+    print(f"{label}: {summary_line(summary(checks))}")
     return 1 if summary(checks)["verdict"] == "fail" else 0

@@ -77,6 +77,16 @@ class Arm3:
         return f"Arm3({self.source!r}, hand={self.hand_name!r}, n={self.n})"
 
 
+def quat_matrix(q) -> np.ndarray:
+    """The rotation matrix (3 x 3) of a quaternion ``(w, x, y, z)``, normalised first."""
+    import mujoco
+
+    q = np.asarray(q, float)
+    r = np.zeros(9)
+    mujoco.mju_quat2Mat(r, q / np.linalg.norm(q))
+    return r.reshape(3, 3)
+
+
 def _name(m, kind, i) -> str:
     import mujoco
 

@@ -31,6 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
+from dualarm.arms import quat_matrix
 from dualarm.errors import ModelError, UnreachableError
 
 #: Weld time constant (s) and damping ratio of the pad-object welds: stiff (the planar rigid
@@ -81,15 +82,6 @@ def resolve(ref: str, base: Path) -> Path:
     return p if p.is_absolute() else base / p
 
 
-def _quat_mat(q) -> np.ndarray:
-    import mujoco
-
-    q = np.asarray(q, float)
-    r = np.zeros(9)
-    mujoco.mju_quat2Mat(r, q / np.linalg.norm(q))
-    return r.reshape(3, 3)
-
-
 def load_scene(path) -> Scene3:
     """The scene of a scene file (module doc), its initial joint angles solved: a
     :class:`ModelError` naming the file and key for a bad or missing value, an
@@ -127,7 +119,7 @@ def load_scene(path) -> Scene3:
     quat = np.asarray(obj.get("quat", [1.0, 0.0, 0.0, 0.0]), float)
     if abs(np.linalg.norm(quat) - 1) > 1e-9:
         raise ModelError(f"{path}: object.quat: not a unit quaternion")
-    r_o = _quat_mat(quat)
+    r_o = quat_matrix(quat)
     hands = need(grasp, "hands", "grasp.")
     comp = need(grasp, "compliance", "grasp.")
     pad = need(grasp, "pad", "grasp.")
@@ -149,7 +141,7 @@ def load_scene(path) -> Scene3:
             raise ModelError(f"{path}: arms[{i}].q_seed: {arm.n} joints, got {seed.size} values")
         h = hands[i]
         d_i = np.asarray(need(h, "pos", f"grasp.hands[{i}]."), float)
-        r_i = _quat_mat(h.get("quat", [1.0, 0.0, 0.0, 0.0]))
+        r_i = quat_matrix(h.get("quat", [1.0, 0.0, 0.0, 0.0]))
         target = pos + r_o @ d_i
         rot = (r_o @ r_i).tolist() if gtype == "rigid" else None
         q = arm.inverse_kinematics(target, seed, rot=rot, what=f"{path}: arms[{i}] ({f.name})")
@@ -219,8 +211,6 @@ def grasp_at(files, hands, base_pos, base_quat, q, mass, inertia, grasp, complia
              pad_mass=0.05, pad_inertia=2e-5, att=(1.0, 0.0, 0.0, 0.0)) -> Scene3:  # fmt: skip
     """A scene whose object sits between the hands at joint angles ``q`` (its centre midway,
     attitude ``att``), each pad on its hand: the springs at rest."""
-    import mujoco
-
     from dualarm.arms import load_arm
 
     arms = [
@@ -229,9 +219,7 @@ def grasp_at(files, hands, base_pos, base_quat, q, mass, inertia, grasp, complia
     ]
     poses = [a.hand(qq) for a, qq in zip(arms, q, strict=True)]
     centre = (poses[0][0] + poses[1][0]) / 2
-    r = np.zeros(9)
-    mujoco.mju_quat2Mat(r, np.asarray(att, float))
-    r = r.reshape(3, 3)
+    r = quat_matrix(att)
     return Scene3(
         files=tuple(files),
         hands=tuple(hands),
@@ -251,11 +239,14 @@ def grasp_at(files, hands, base_pos, base_quat, q, mass, inertia, grasp, complia
     )
 
 
-def rust_plant(scene: Scene3):
-    """The Rust reference plant of ``scene`` at its initial state."""
+def rust_plant(scene: Scene3, q=None, qd=None, pos=None, quat=None, twist=None, arms=None):
+    """The Rust reference plant of ``scene`` at its initial state at rest, or at the state
+    given (joints ``q``, ``qd`` per arm; the object's ``pos``, ``quat`` and ``twist``);
+    ``arms``: the scene's arms (:func:`arms_of`) when already read."""
     from dualarm import _core
 
-    arms = arms_of(scene)
+    arms = arms_of(scene) if arms is None else arms
+    q = scene.q if q is None else q
     return _core.SpatialPlant(
         arms=(arms[0]._core, arms[1]._core),
         mass=scene.mass,
@@ -267,11 +258,11 @@ def rust_plant(scene: Scene3):
         pad_inertia=[np.asarray(i).tolist() for i in scene.pad_inertia],
         compliance=[list(c) for c in scene.compliance],
         gravity=list(map(float, scene.gravity)),
-        q=[list(map(float, x)) for x in scene.q],
-        qd=[[0.0] * len(x) for x in scene.q],
-        pos=list(map(float, scene.pos)),
-        quat=list(map(float, scene.quat)),
-        twist=[0.0] * 6,
+        q=[list(map(float, x)) for x in q],
+        qd=[[0.0] * len(x) for x in q] if qd is None else [list(map(float, x)) for x in qd],
+        pos=list(map(float, scene.pos if pos is None else pos)),
+        quat=list(map(float, scene.quat if quat is None else quat)),
+        twist=[0.0] * 6 if twist is None else list(map(float, twist)),
     )
 
 
@@ -379,8 +370,6 @@ def spring_check(
     scene MuJoCo is built from, when it differs from the Rust plant's (a planted error)."""
     import mujoco
 
-    from dualarm import _core
-
     rng = np.random.default_rng(seed)
     arms = arms_of(scene)
     m, d, names = mujoco_model(mujoco_scene or scene, dt)
@@ -404,25 +393,9 @@ def spring_check(
         quat = np.zeros(4)
         mujoco.mju_mulQuat(quat, dq, scene.quat)
         twist = rng.normal(scale=0.3, size=6)
-        p = _core.SpatialPlant(
-            arms=(arms[0]._core, arms[1]._core),
-            mass=scene.mass,
-            inertia=scene.inertia.tolist(),
-            grasp=scene.grasp,
-            pad_pos=[list(map(float, x)) for x in scene.pad_pos],
-            pad_rot=[np.asarray(r).tolist() for r in scene.pad_rot],
-            pad_mass=list(scene.pad_mass),
-            pad_inertia=[np.asarray(i).tolist() for i in scene.pad_inertia],
-            compliance=[list(c) for c in scene.compliance],
-            gravity=list(map(float, scene.gravity)),
-            q=[q.tolist() for q in qs],
-            qd=[q.tolist() for q in qds],
-            pos=pos.tolist(),
-            quat=quat.tolist(),
-            twist=twist.tolist(),
-        )
+        p = rust_plant(scene, qs, qds, pos, quat, twist, arms)
         ours = p.wrenches().reshape(2, 6)
-        r_o = _quat_mat(quat)
+        r_o = quat_matrix(quat)
         v, w = twist[:3], twist[3:]
         d.qpos[:] = m.qpos0
         d.qvel[:] = 0.0
@@ -435,7 +408,7 @@ def spring_check(
             hb = m.body_parentid[pads[i]]
             # the hand frame is the pad's rest frame: the pad body's parent frame composed with
             # its fixed offset (identity joints)
-            r_h = d.xmat[hb].reshape(3, 3) @ _quat_mat(m.body_quat[pads[i]])
+            r_h = d.xmat[hb].reshape(3, 3) @ quat_matrix(m.body_quat[pads[i]])
             x_h = d.xpos[hb] + d.xmat[hb].reshape(3, 3) @ m.body_pos[pads[i]]
             r = r_o @ scene.pad_pos[i]
             x_p, r_p = pos + r, r_o @ scene.pad_rot[i]
@@ -455,7 +428,7 @@ def spring_check(
             hb = m.body_parentid[pads[i]]
             hv = np.zeros(6)
             mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_BODY, pads[i], hv, 0)
-            r_h = d.xmat[hb].reshape(3, 3) @ _quat_mat(m.body_quat[pads[i]])
+            r_h = d.xmat[hb].reshape(3, 3) @ quat_matrix(m.body_quat[pads[i]])
             w_h, v_h_at_pad = hv[:3], hv[3:]
             x_p = d.xpos[pads[i]]
             v_p = v + np.cross(w, x_p - pos)
@@ -476,7 +449,7 @@ def spring_check(
                 worst["pad velocity"], float(np.abs(hv - want).max()) / max(1.0, np.abs(want).max())
             )
             hb = m.body_parentid[pads[i]]
-            r_h = d.xmat[hb].reshape(3, 3) @ _quat_mat(m.body_quat[pads[i]])
+            r_h = d.xmat[hb].reshape(3, 3) @ quat_matrix(m.body_quat[pads[i]])
             adr = [int(m.jnt_dofadr[j]) for j in pj[i]]
             tau_s, tau_b = d.qfrc_passive[adr[:3]], d.qfrc_passive[adr[3] : adr[3] + 3]
             theirs = np.r_[r_h @ tau_s, d.xmat[pads[i]].reshape(3, 3) @ tau_b]

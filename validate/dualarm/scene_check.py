@@ -190,13 +190,12 @@ def scene_path(arg) -> Path:
 
 def cli(args) -> int:
     """``dualarm check-scene``: run, print, write ``--out`` and ``--junit``; the exit code."""
-    import json
 
     from dualarm import ci
-    from dualarm.arm_check import print_checks
-    from dualarm.checks import summary, summary_line
+    from dualarm.arm_check import finish, print_checks
+    from dualarm.checks import summary
     from dualarm.errors import ValidationError
-    from dualarm.staging import check_replaceable, staged_dir
+    from dualarm.staging import check_replaceable
 
     if not (1 <= args.states <= 100_000):
         raise ValidationError(f"--states = {args.states}: need 1..100000")
@@ -225,11 +224,4 @@ def cli(args) -> int:
         "checks": [c.to_json() for c in checks],
     }
     print_checks(checks)
-    if out is not None:
-        with staged_dir(out, "scene-check") as tmp:
-            (tmp / "scene_check.json").write_text(json.dumps(doc, indent=1) + "\n")
-        print(f"report: {out / 'scene_check.json'}")
-    if args.junit:
-        ci.write_junit(doc, Path(args.junit))
-    print(f"{args.scene} ({sc.grasp} grasp): {summary_line(summary(checks))}")
-    return 1 if summary(checks)["verdict"] == "fail" else 0
+    return finish(doc, checks, out, "scene-check", args.junit, f"{args.scene} ({sc.grasp} grasp)")
