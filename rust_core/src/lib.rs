@@ -28,8 +28,10 @@ pub mod signals;
 pub mod sim;
 pub mod sim_rigid;
 pub mod spatial;
+pub mod spatial_control;
 pub mod spatial_object;
 pub mod spatial_plant;
+pub mod spatial_run;
 pub mod trajectory;
 
 pub use error::{Error, Result};

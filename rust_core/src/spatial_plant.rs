@@ -335,9 +335,15 @@ impl SpatialPlant {
     /// The wrench each hand applies on the object at the current state (`[f; n]`, N, N m,
     /// world, about the pad origin), the force sensor's reading.
     pub fn wrenches(&mut self) -> Result<[Vector6<f64>; 2]> {
-        let (q, qd, pose, twist) = (self.q.clone(), self.qd.clone(), self.pose, self.twist);
-        self.evaluate_forces(&q, &qd, &pose, &twist)?;
-        Ok(self.wrench)
+        let (q, qd, pose, twist) = (
+            std::mem::take(&mut self.q),
+            std::mem::take(&mut self.qd),
+            self.pose,
+            self.twist,
+        );
+        let r = self.evaluate_forces(&q, &qd, &pose, &twist);
+        (self.q, self.qd) = (q, qd);
+        r.map(|_| self.wrench)
     }
 
     /// The grasp springs' wrenches at a state, into `self.wrench` and the arms' generalized

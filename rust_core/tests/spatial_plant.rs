@@ -8,73 +8,9 @@
 mod common;
 
 use approx::assert_relative_eq;
-use dualarm_core::spatial::SpatialArm;
 use dualarm_core::spatial_object::{Pose, SpatialGrasp};
-use dualarm_core::spatial_plant::{Compliance, Pad, SpatialPlant, SpatialScene, SpatialState};
+use dualarm_core::spatial_plant::{Pad, SpatialPlant, SpatialScene, SpatialState};
 use nalgebra::{Matrix3, UnitQuaternion, Vector3, Vector6};
-
-/// Two arms facing each other across the y axis, a 1.2 kg box held between their hands in
-/// the hands' own poses at `q` (the springs at rest there).
-fn scene(grasp: SpatialGrasp, damped: bool, gravity: bool) -> (SpatialScene, SpatialState) {
-    let s2 = std::f64::consts::FRAC_1_SQRT_2;
-    let mut arms: [SpatialArm; 2] = [
-        common::panda_like_at([0.0, -0.55, 0.0], [s2, 0.0, 0.0, s2]),
-        common::panda_like_at([0.0, 0.55, 0.0], [s2, 0.0, 0.0, -s2]),
-    ];
-    let g = if gravity { [0.0, 0.0, -9.81] } else { [0.0; 3] };
-    for a in &mut arms {
-        let mut p = a.params().clone();
-        p.gravity = g;
-        if !damped {
-            for j in &mut p.joints {
-                j.damping = 0.0; // the arm joints' own damping off
-            }
-        }
-        *a = SpatialArm::new(p).unwrap();
-    }
-    let q = [
-        vec![0.2, 0.5, -0.3, 0.05, 0.4, -0.6, 0.3],
-        vec![-0.2, 0.5, 0.3, 0.05, -0.4, -0.6, -0.3],
-    ];
-    let hands: Vec<(Vector3<f64>, Matrix3<f64>)> = (0..2)
-        .map(|i| {
-            let mut ws = arms[i].work();
-            let mut t = arms[i].terms_buffer();
-            arms[i].terms(&q[i], &[0.0; 7], &mut ws, &mut t).unwrap();
-            (t.hand_pos, t.hand_rot)
-        })
-        .collect();
-    let centre = (hands[0].0 + hands[1].0) / 2.0;
-    let att = UnitQuaternion::from_scaled_axis(Vector3::new(0.1, -0.2, 0.3));
-    let ro = att.to_rotation_matrix();
-    let pads = [0, 1].map(|i| Pad {
-        pos: ro.transpose() * (hands[i].0 - centre),
-        rot: ro.transpose().matrix() * hands[i].1,
-        mass: 0.05,
-        inertia: Matrix3::identity() * 2e-5,
-    });
-    let rot = if grasp == SpatialGrasp::Rigid {
-        1.0
-    } else {
-        0.0
-    };
-    let d = if damped { 1.0 } else { 0.0 };
-    let c = Compliance {
-        k_lin: 5e3,
-        d_lin: 20.0 * d,
-        k_rot: 40.0 * rot,
-        d_rot: 0.2 * rot * d,
-    };
-    let inertia = Matrix3::new(4e-3, 1e-4, 0.0, 1e-4, 6e-3, -2e-4, 0.0, -2e-4, 5e-3);
-    let sc = SpatialScene::new(arms, 1.2, inertia, grasp, pads, [c, c], Vector3::from(g)).unwrap();
-    let state = SpatialState {
-        q: q.clone(),
-        qd: [vec![0.0; 7], vec![0.0; 7]],
-        pose: Pose { p: centre, q: att },
-        twist: Vector6::zeros(),
-    };
-    (sc, state)
-}
 
 fn moving(mut s: SpatialState) -> SpatialState {
     s.qd = [
@@ -91,7 +27,7 @@ fn moving(mut s: SpatialState) -> SpatialState {
 #[test]
 fn energy_is_conserved_without_damping_or_input() {
     for grasp in [SpatialGrasp::Rigid, SpatialGrasp::Point] {
-        let (sc, st) = scene(grasp, false, true);
+        let (sc, st) = common::two_arm_scene(grasp, false, true);
         let mut p = SpatialPlant::new(sc, &moving(st)).unwrap();
         let e0 = p.energy().unwrap();
         let zero = [0.0; 7];
@@ -115,7 +51,7 @@ fn energy_is_conserved_without_damping_or_input() {
 
 #[test]
 fn with_damping_the_energy_only_falls() {
-    let (sc, st) = scene(SpatialGrasp::Rigid, true, false);
+    let (sc, st) = common::two_arm_scene(SpatialGrasp::Rigid, true, false);
     let mut p = SpatialPlant::new(sc, &moving(st)).unwrap();
     let zero = [0.0; 7];
     let mut last = p.energy().unwrap();
@@ -131,7 +67,7 @@ fn with_damping_the_energy_only_falls() {
 
 #[test]
 fn at_rest_in_the_springs_rest_pose_nothing_moves_and_the_state_round_trips() {
-    let (sc, st) = scene(SpatialGrasp::Rigid, true, false);
+    let (sc, st) = common::two_arm_scene(SpatialGrasp::Rigid, true, false);
     let mut p = SpatialPlant::new(sc, &st).unwrap();
     let w = p.wrenches().unwrap();
     assert!(w[0].norm() < 1e-9 && w[1].norm() < 1e-9, "{w:?}");
@@ -160,7 +96,7 @@ fn the_sensed_wrenches_drive_the_object_and_the_arms() {
     // over one tiny step from a moving state with gravity, the object's momentum changes by
     // (sum f + m g) dt and each arm's by eq. 1 with the hand wrench -F (first order in dt)
     for grasp in [SpatialGrasp::Rigid, SpatialGrasp::Point] {
-        let (sc, st) = scene(grasp, true, true);
+        let (sc, st) = common::two_arm_scene(grasp, true, true);
         let st = moving(st);
         let mut p = SpatialPlant::new(sc.clone(), &st).unwrap();
         let w = p.wrenches().unwrap();
@@ -216,7 +152,7 @@ fn the_sensed_wrenches_drive_the_object_and_the_arms() {
 
 #[test]
 fn a_point_grasp_with_rotational_compliance_or_another_gravity_is_refused() {
-    let (sc, _) = scene(SpatialGrasp::Rigid, true, false);
+    let (sc, _) = common::two_arm_scene(SpatialGrasp::Rigid, true, false);
     let c = sc.compliance[0];
     let pads = [0, 1].map(|i| Pad {
         pos: sc.body.hands[i] + sc.com,

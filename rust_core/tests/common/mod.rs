@@ -209,3 +209,74 @@ pub fn spatial_state(seed: u64, n: usize) -> (Vec<f64>, Vec<f64>) {
     let qd = (0..n).map(|_| 2.0 * next()).collect();
     (q, qd)
 }
+
+use dualarm_core::spatial_object::{Pose, SpatialGrasp};
+use dualarm_core::spatial_plant::{Compliance, Pad, SpatialScene, SpatialState};
+use nalgebra::{Matrix3, UnitQuaternion, Vector3, Vector6};
+
+/// Two arms facing each other across the y axis, a 1.2 kg box held between their hands in
+/// the hands' own poses at `q` (the springs at rest there).
+pub fn two_arm_scene(
+    grasp: SpatialGrasp,
+    damped: bool,
+    gravity: bool,
+) -> (SpatialScene, SpatialState) {
+    let s2 = std::f64::consts::FRAC_1_SQRT_2;
+    let mut arms: [SpatialArm; 2] = [
+        panda_like_at([0.0, -0.55, 0.0], [s2, 0.0, 0.0, s2]),
+        panda_like_at([0.0, 0.55, 0.0], [s2, 0.0, 0.0, -s2]),
+    ];
+    let g = if gravity { [0.0, 0.0, -9.81] } else { [0.0; 3] };
+    for a in &mut arms {
+        let mut p = a.params().clone();
+        p.gravity = g;
+        if !damped {
+            for j in &mut p.joints {
+                j.damping = 0.0; // the arm joints' own damping off
+            }
+        }
+        *a = SpatialArm::new(p).unwrap();
+    }
+    let q = [
+        vec![0.2, 0.5, -0.3, 0.05, 0.4, -0.6, 0.3],
+        vec![-0.2, 0.5, 0.3, 0.05, -0.4, -0.6, -0.3],
+    ];
+    let hands: Vec<(Vector3<f64>, Matrix3<f64>)> = (0..2)
+        .map(|i| {
+            let mut ws = arms[i].work();
+            let mut t = arms[i].terms_buffer();
+            arms[i].terms(&q[i], &[0.0; 7], &mut ws, &mut t).unwrap();
+            (t.hand_pos, t.hand_rot)
+        })
+        .collect();
+    let centre = (hands[0].0 + hands[1].0) / 2.0;
+    let att = UnitQuaternion::from_scaled_axis(Vector3::new(0.1, -0.2, 0.3));
+    let ro = att.to_rotation_matrix();
+    let pads = [0, 1].map(|i| Pad {
+        pos: ro.transpose() * (hands[i].0 - centre),
+        rot: ro.transpose().matrix() * hands[i].1,
+        mass: 0.05,
+        inertia: Matrix3::identity() * 2e-5,
+    });
+    let rot = if grasp == SpatialGrasp::Rigid {
+        1.0
+    } else {
+        0.0
+    };
+    let d = if damped { 1.0 } else { 0.0 };
+    let c = Compliance {
+        k_lin: 5e3,
+        d_lin: 20.0 * d,
+        k_rot: 40.0 * rot,
+        d_rot: 0.2 * rot * d,
+    };
+    let inertia = Matrix3::new(4e-3, 1e-4, 0.0, 1e-4, 6e-3, -2e-4, 0.0, -2e-4, 5e-3);
+    let sc = SpatialScene::new(arms, 1.2, inertia, grasp, pads, [c, c], Vector3::from(g)).unwrap();
+    let state = SpatialState {
+        q: q.clone(),
+        qd: [vec![0.0; 7], vec![0.0; 7]],
+        pose: Pose { p: centre, q: att },
+        twist: Vector6::zeros(),
+    };
+    (sc, state)
+}

@@ -1,0 +1,1289 @@
+//! The paper's two controllers in 3-D, for two spatial arms ([`crate::spatial`]) holding one
+//! object ([`crate::spatial_object`]) in the scene of [`crate::spatial_plant`]: RAC with PI
+//! control of every internal component (eq. 12) and impedance control in three subspaces (eq.
+//! 17), with null motion toward maximal manipulability where an arm is redundant (`r = n - m >
+//! 0`).
+//!
+//! Conventions (those of [`crate::spatial_object`]): world frame; an arm's task coordinates are
+//! its hand's, `m = 6` for a rigid grasp (the hand's velocity `[v; omega] = J q_dot`, linear
+//! over angular) and `m = 3` for a point grasp (the hand point's velocity, the translational
+//! rows of `J`); `F` (6 or 12) is the wrench each hand applies **on the object**, the moment
+//! about the hand's pad origin (a wrist sensor's reading carried to the grasp point), so eq. 1
+//! reads `tau = M q_dd + h - tau_passive + J^T F`. The object's pose in a [`SpatialMeasurement`]
+//! is the object frame's; the controller works at the centre of mass of the object with its pads
+//! (the scene's composite body), converting the measurement and the reference there.
+//!
+//! Shared per period ([`SpatialKinematics::update`]): per arm `J`, `J_dot q_dot`, `J_dot`, `M`,
+//! `h`, the passive forces, the decomposition (eqs. 7, 9; [`Decomposition::spatial`]), the
+//! manipulability `w` of the task rows with its gradient and `H_w q_dot` (the gradient's central
+//! difference along `q_dot`); for the object `W`, `W^+`, `B`, `(B^T B)^-1` at the measured pose
+//! and `J_o = W^T`, `J_o_dot V = [omega x (omega x r_i); 0]`. The torques of both controllers
+//! are then ([`SpatialKinematics::assemble`])
+//!
+//! ```text
+//! tau_i = M_i [R(JR)^-1 (p_dd_i - J_dot q_dot_i) + N(ZN)^-1 (n_dd_i - Z_dot q_dot_i)] + h_i
+//!         - tau_passive,i + J_i^T F_cmd,i
+//! ```
+//!
+//! **RAC** ([`SpatialRac`]):
+//! ```text
+//! e = [p_d - p; log(q_d q^-1)] (m; rad, world: crate::spatial_object::orientation_error)
+//! e_dot = V_d - V,  a = V_dot_d + K_d e_dot + K_p e + K_i int e
+//! p_dd = J_o a + J_o_dot V - K_dI P_B J q_dot        (P_B = B (B^T B)^-1 B^T; squeeze damping)
+//! V_cmd = V_Id + K_fp (V_Id - V_I) + K_fi int (V_Id - V_I),   V_I = (B^T B)^-1 B^T F
+//! F_cmd = B V_cmd + W^+ [m (a_d - g); I_w alpha_d + omega x I_w omega]
+//! n_dd = n_dd_d + K_null e_n_dot + K_null_i int e_n_dot
+//! ```
+//! The point grasp's uncontrolled axis (rotation about the line through the hands) is taken
+//! out of the task: `J_o` annihilates it, so its error drives nothing, and the pose error
+//! reported for it ([`SpatialDiagnostics::pose_error`]) keeps it (see
+//! [`SpatialKinematics::uncontrolled`]).
+//!
+//! **Impedance** ([`SpatialImpedance`]), with the hands' pose errors `e` (per hand `[x_d - x;
+//! log(R_d R^T)]`, or the position alone for a point grasp), the desired hand poses those of the
+//! desired object pose pushed by the grasp compliance under the desired internal wrench (`x_d =
+//! x_pad,d + f_Id,i / k_lin`, `R_d = exp(n_Id,i / k_rot) R_pad,d`), so that the internal force
+//! settles at its setpoint:
+//! ```text
+//! p_dd = P_B p_dd_d + B (B^T B)^-1 [b_i B^T e_dot + k_i B^T e + g (f_Id - f_I)] / m_i
+//!      + P_O [p_dd_d + (b_o e_dot + k_o e) / m_o]          (P_O = I - P_B: the object's motion)
+//! n_dd = n_dd_d + b_null e_n_dot,   F_cmd = F (the measured wrench: the load fed forward)
+//! ```
+//!
+//! Null motion (both): `n_dot = Z q_dot`, desired `n_dot_d = kappa Z grad w`, `n_dd_d = kappa
+//! (Z_dot grad w + Z H_w q_dot)`.
+//!
+//! A step allocates nothing (every buffer is sized at construction), and a refused step (a
+//! wrongly sized or non-finite measurement, non-finite torques) leaves the torques and the
+//! integral states as they were.
+
+use nalgebra::{DMatrix, Matrix3, UnitQuaternion, Vector3, Vector6};
+use serde::Deserialize;
+
+use crate::decompose::Decomposition;
+use crate::error::{check_finite, check_len, Error, Result};
+use crate::model::{SingularOptions, MAX_LINKS};
+use crate::spatial::{SpatialArm, SpatialTerms, SpatialWork};
+use crate::spatial_object::{orientation_error, Pose, SpatialGrasp, SpatialObject};
+use crate::spatial_plant::SpatialScene;
+
+/// A 3-D scenario (JSON, strict keys; `docs/scenes.md`): how long, the control period, the
+/// object's trajectory, the internal-wrench setpoint and the controller.
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct SpatialScenario {
+    /// A name for reports.
+    #[serde(default)]
+    pub name: String,
+    /// The scene file (read by the harness, relative to the scenario's folder).
+    #[serde(default)]
+    pub scene: String,
+    /// Duration, s.
+    pub duration: f64,
+    /// Control period, s (torques held over it).
+    #[serde(default = "default_dt")]
+    pub dt: f64,
+    /// Desired object motion.
+    pub trajectory: SpatialTrajectory,
+    /// Desired internal wrench.
+    pub internal: InternalSetpoint,
+    /// The controller and its gains.
+    pub controller: SpatialControllerParams,
+    /// Singularity handling of the decomposition.
+    #[serde(default)]
+    pub singular: SingularSettings,
+}
+
+fn default_dt() -> f64 {
+    1e-3
+}
+
+/// [`SingularOptions`] as a scenario file writes them.
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct SingularSettings {
+    /// Fallback below this `sigma_min / sigma_max`.
+    #[serde(default = "default_cond")]
+    pub cond_threshold: f64,
+    /// The damped pseudo-inverse's largest damping, in units of `sigma_max`.
+    #[serde(default = "default_cond")]
+    pub damping: f64,
+}
+
+fn default_cond() -> f64 {
+    0.05
+}
+
+impl Default for SingularSettings {
+    fn default() -> Self {
+        SingularSettings {
+            cond_threshold: default_cond(),
+            damping: default_cond(),
+        }
+    }
+}
+
+/// The object's desired motion: from its initial pose, a rest-to-rest quintic over `[start,
+/// end]` (s) by `lift` (m, world) and a rotation by the rotation vector `turn` (rad, world
+/// axes, about the object frame's origin), held after.
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct SpatialTrajectory {
+    /// Translation of the object frame's origin, m, world.
+    pub lift: [f64; 3],
+    /// Rotation vector, rad, world.
+    pub turn: [f64; 3],
+    /// Start of the motion, s.
+    pub start: f64,
+    /// End of the motion, s (> start).
+    pub end: f64,
+}
+
+/// The desired internal wrench: its components (as [`SpatialGrasp::internal_names`]: N, N m),
+/// reached from zero by a quintic ramp over `[0, ramp]` s (a step when `ramp == 0`).
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct InternalSetpoint {
+    /// Target per component.
+    pub setpoint: Vec<f64>,
+    /// Ramp duration, s.
+    pub ramp: f64,
+}
+
+/// Which controller, with its gains.
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(tag = "type", rename_all = "lowercase")]
+pub enum SpatialControllerParams {
+    /// RAC (eq. 12).
+    Rac(SpatialRacGains),
+    /// Impedance (eq. 17).
+    Impedance(SpatialImpedanceGains),
+}
+
+/// RAC gains (module doc): pose `kp` (1/s^2), `kd` (1/s), `ki` (1/s^3) on all six pose
+/// components; internal force `kfp` (1), `kfi` (1/s); squeeze damping `kdi` (1/s); null
+/// motion `kappa` (1/s per unit of `grad w`), `knull` (1/s), `knull_i` (1/s^2).
+#[derive(Debug, Clone, Copy, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct SpatialRacGains {
+    /// Pose stiffness, 1/s^2.
+    pub kp: f64,
+    /// Pose damping, 1/s.
+    pub kd: f64,
+    /// Pose integral, 1/s^3.
+    pub ki: f64,
+    /// Internal-force proportional gain.
+    pub kfp: f64,
+    /// Internal-force integral gain, 1/s.
+    pub kfi: f64,
+    /// Squeeze damping, 1/s.
+    pub kdi: f64,
+    /// Null-motion gain on `grad w`.
+    pub kappa: f64,
+    /// Null-velocity gain, 1/s.
+    pub knull: f64,
+    /// Null-velocity integral gain, 1/s^2.
+    pub knull_i: f64,
+}
+
+/// Impedance gains (module doc): internal subspace `m_i` (kg), `b_i` (N s/m), `k_i` (N/m),
+/// force gain `g` (1); object subspace `m_o`, `b_o`, `k_o`; null motion `kappa`, `b_null` (1/s).
+#[derive(Debug, Clone, Copy, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct SpatialImpedanceGains {
+    /// Internal-subspace inertia.
+    pub m_i: f64,
+    /// Internal-subspace damping.
+    pub b_i: f64,
+    /// Internal-subspace stiffness.
+    pub k_i: f64,
+    /// Internal-force error gain.
+    pub g: f64,
+    /// Object-subspace inertia.
+    pub m_o: f64,
+    /// Object-subspace damping.
+    pub b_o: f64,
+    /// Object-subspace stiffness.
+    pub k_o: f64,
+    /// Null-motion gain on `grad w`.
+    pub kappa: f64,
+    /// Null-velocity gain, 1/s.
+    pub b_null: f64,
+}
+
+impl SpatialScenario {
+    /// Parse a scenario from JSON text; `file` names it in errors.
+    pub fn from_json(text: &str, file: &str) -> Result<SpatialScenario> {
+        let s: SpatialScenario = serde_json::from_str(text).map_err(|e| Error::Json {
+            file: file.into(),
+            line: e.line(),
+            column: e.column(),
+            reason: e.to_string(),
+        })?;
+        s.validate(file)?;
+        Ok(s)
+    }
+
+    fn validate(&self, file: &str) -> Result<()> {
+        let bad = |path: &str, value: String, reason: &str| {
+            Err(Error::Model {
+                file: file.into(),
+                path: path.into(),
+                value,
+                reason: reason.into(),
+            })
+        };
+        if !(self.duration.is_finite() && self.duration > 0.0) {
+            return bad("duration", self.duration.to_string(), "finite, > 0");
+        }
+        if !(self.dt.is_finite() && self.dt > 0.0 && self.dt <= self.duration) {
+            return bad("dt", self.dt.to_string(), "finite, 0 < dt <= duration");
+        }
+        let t = &self.trajectory;
+        if !(t.lift.iter().chain(&t.turn).all(|x| x.is_finite())
+            && t.start.is_finite()
+            && t.end.is_finite()
+            && t.start >= 0.0
+            && t.end > t.start)
+        {
+            return bad("trajectory", format!("{t:?}"), "finite; 0 <= start < end");
+        }
+        let i = &self.internal;
+        if !(i.setpoint.iter().all(|x| x.is_finite()) && i.ramp.is_finite() && i.ramp >= 0.0) {
+            return bad("internal", format!("{i:?}"), "finite; ramp >= 0");
+        }
+        let gains: Vec<(&str, f64)> = match &self.controller {
+            SpatialControllerParams::Rac(g) => vec![
+                ("kp", g.kp),
+                ("kd", g.kd),
+                ("ki", g.ki),
+                ("kfp", g.kfp),
+                ("kfi", g.kfi),
+                ("kdi", g.kdi),
+                ("kappa", g.kappa),
+                ("knull", g.knull),
+                ("knull_i", g.knull_i),
+            ],
+            SpatialControllerParams::Impedance(g) => vec![
+                ("m_i", g.m_i),
+                ("b_i", g.b_i),
+                ("k_i", g.k_i),
+                ("g", g.g),
+                ("m_o", g.m_o),
+                ("b_o", g.b_o),
+                ("k_o", g.k_o),
+                ("kappa", g.kappa),
+                ("b_null", g.b_null),
+            ],
+        };
+        for (k, v) in gains {
+            if !(v.is_finite() && v >= 0.0) {
+                return bad(&format!("controller.{k}"), v.to_string(), "finite, >= 0");
+            }
+        }
+        if let SpatialControllerParams::Impedance(g) = &self.controller {
+            if g.m_i <= 0.0 || g.m_o <= 0.0 {
+                return bad(
+                    "controller.m_i, m_o",
+                    format!("{}, {}", g.m_i, g.m_o),
+                    "> 0",
+                );
+            }
+        }
+        let s = &self.singular;
+        if !(s.cond_threshold > 0.0 && s.cond_threshold < 1.0 && s.damping > 0.0) {
+            return bad(
+                "singular",
+                format!("{s:?}"),
+                "0 < cond_threshold < 1, damping > 0",
+            );
+        }
+        Ok(())
+    }
+
+    /// The number of internal components the setpoint must have for `grasp`; an error naming
+    /// the scenario when it has another.
+    pub fn check_grasp(&self, grasp: SpatialGrasp, file: &str) -> Result<()> {
+        let n = grasp.n_internal();
+        if self.internal.setpoint.len() != n {
+            return Err(Error::Model {
+                file: file.into(),
+                path: "internal.setpoint".into(),
+                value: format!("{:?}", self.internal.setpoint),
+                reason: format!(
+                    "the grasp has {n} internal components ({})",
+                    grasp.internal_names().join(", ")
+                ),
+            });
+        }
+        Ok(())
+    }
+}
+
+/// `s(tau) = 10 tau^3 - 15 tau^4 + 6 tau^5` over `[t0, t1]` (clamped), with its first and
+/// second time derivatives (1/s, 1/s^2): zero rate and acceleration at both ends.
+pub fn quintic(t: f64, t0: f64, t1: f64) -> (f64, f64, f64) {
+    let d = t1 - t0;
+    if d <= 0.0 {
+        return (if t >= t0 { 1.0 } else { 0.0 }, 0.0, 0.0);
+    }
+    let tau = ((t - t0) / d).clamp(0.0, 1.0);
+    let s = tau * tau * tau * (10.0 + tau * (-15.0 + 6.0 * tau));
+    if t <= t0 || t >= t1 {
+        return (s, 0.0, 0.0);
+    }
+    let sd = 30.0 * tau * tau * (1.0 - tau) * (1.0 - tau) / d;
+    let sdd = 60.0 * tau * (1.0 - tau) * (1.0 - 2.0 * tau) / (d * d);
+    (s, sd, sdd)
+}
+
+/// The desired motion of the object frame at one time: pose, twist `[v; omega]` and its rate
+/// (world; `v` of the frame's origin).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SpatialRef {
+    /// Desired pose of the object frame.
+    pub pose: Pose,
+    /// Desired twist, m/s and rad/s.
+    pub twist: Vector6<f64>,
+    /// Desired twist rate, m/s^2 and rad/s^2.
+    pub acc: Vector6<f64>,
+}
+
+impl SpatialTrajectory {
+    /// The reference at `t` from the initial pose `pose0`: `p = p_0 + s lift`, `q =
+    /// exp(s turn) q_0` (a fixed world axis: `omega = s_dot turn`, `alpha = s_dd turn`).
+    pub fn eval(&self, pose0: &Pose, t: f64) -> SpatialRef {
+        let (s, sd, sdd) = quintic(t, self.start, self.end);
+        let lift = Vector3::from(self.lift);
+        let turn = Vector3::from(self.turn);
+        let q = UnitQuaternion::from_scaled_axis(turn * s) * pose0.q;
+        let (v, w) = (lift * sd, turn * sd);
+        let (a, al) = (lift * sdd, turn * sdd);
+        SpatialRef {
+            pose: Pose {
+                p: pose0.p + lift * s,
+                q,
+            },
+            twist: Vector6::new(v[0], v[1], v[2], w[0], w[1], w[2]),
+            acc: Vector6::new(a[0], a[1], a[2], al[0], al[1], al[2]),
+        }
+    }
+}
+
+impl InternalSetpoint {
+    /// `V_Id` of component `k` at `t`.
+    pub fn eval(&self, k: usize, t: f64) -> f64 {
+        self.setpoint[k] * quintic(t, 0.0, self.ramp).0
+    }
+}
+
+/// What a 3-D controller is given each period (world frame, SI).
+#[derive(Debug, Clone, PartialEq)]
+pub struct SpatialMeasurement {
+    /// Joint positions, arm 1 then arm 2.
+    pub q: Vec<f64>,
+    /// Joint rates, stacked as `q`.
+    pub qd: Vec<f64>,
+    /// The object frame's pose.
+    pub pose: Pose,
+    /// The object frame's twist `[v; omega]` (`v` of its origin).
+    pub twist: Vector6<f64>,
+    /// `F`: each hand's wrench on the object (6 point, 12 rigid; module doc).
+    pub wrench: Vec<f64>,
+    /// Time, s.
+    pub t: f64,
+}
+
+/// What a 3-D controller reports each period.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SpatialDiagnostics {
+    /// Measured internal wrench `V_I = (B^T B)^-1 B^T F` (N; N m), [`SpatialGrasp::internal_names`].
+    pub v_i: Vec<f64>,
+    /// Its setpoint `V_Id`.
+    pub v_id: Vec<f64>,
+    /// Object pose error `[p_d - p; log(q_d q^-1)]` at the object frame (m; rad, world).
+    pub pose_error: [f64; 6],
+    /// Null velocities `Z q_dot`, arm 1 then arm 2 (`r_1 + r_2`).
+    pub n_dot: Vec<f64>,
+    /// Desired null velocities `kappa Z grad w`.
+    pub n_dot_d: Vec<f64>,
+    /// Each arm's manipulability of its task rows (m^3 for 3 rows; m^3 rad^3 for 6).
+    pub w: [f64; 2],
+    /// Whether each arm's decomposition used the singular fallback.
+    pub fallback: [bool; 2],
+}
+
+impl SpatialDiagnostics {
+    /// Zeros sized for `kin`.
+    pub fn zeros(kin: &SpatialKinematics) -> SpatialDiagnostics {
+        let nb = kin.nb;
+        let r = kin.r(0) + kin.r(1);
+        SpatialDiagnostics {
+            v_i: vec![0.0; nb],
+            v_id: vec![0.0; nb],
+            pose_error: [0.0; 6],
+            n_dot: vec![0.0; r],
+            n_dot_d: vec![0.0; r],
+            w: [0.0; 2],
+            fallback: [false; 2],
+        }
+    }
+}
+
+/// A joint-torque controller of the two spatial arms.
+pub trait SpatialController {
+    /// Clear the integral states.
+    fn reset(&mut self);
+    /// One step: stacked torques `tau` (`n_1 + n_2`) for `meas`, diagnostics into `diag`.
+    fn step(
+        &mut self,
+        meas: &SpatialMeasurement,
+        tau: &mut [f64],
+        diag: &mut SpatialDiagnostics,
+    ) -> Result<()>;
+    /// Control period, s.
+    fn dt(&self) -> f64;
+    /// The shared workspace (sizes, the object model).
+    fn kinematics(&self) -> &SpatialKinematics;
+}
+
+/// The controller `s` names, on the model `scene`, the object's initial pose `pose0` (the
+/// object frame's: the trajectory starts there).
+pub fn controller(
+    scene: &SpatialScene,
+    s: &SpatialScenario,
+    pose0: Pose,
+) -> Result<Box<dyn SpatialController + Send + Sync>> {
+    s.check_grasp(scene.body.grasp, "scenario")?;
+    Ok(match &s.controller {
+        SpatialControllerParams::Rac(g) => Box::new(SpatialRac::new(scene, s, *g, pose0)),
+        SpatialControllerParams::Impedance(g) => {
+            Box::new(SpatialImpedance::new(scene, s, *g, pose0))
+        }
+    })
+}
+
+/// Shared kinematic and dynamic quantities at the measured state (module doc).
+#[derive(Debug, Clone)]
+pub struct SpatialKinematics {
+    arms: [SpatialArm; 2],
+    /// The object with its pads (the scene's composite body).
+    pub body: SpatialObject,
+    /// The composite's centre of mass in the object frame, m.
+    pub com: Vector3<f64>,
+    /// Each pad's orientation in the object frame.
+    pub pad_rot: [Matrix3<f64>; 2],
+    /// Each hand's grasp stiffness `(k_lin, k_rot)` (N/m, N m/rad).
+    pub stiffness: [(f64, f64); 2],
+    /// Gravity, m/s^2.
+    pub gravity: Vector3<f64>,
+    singular: SingularOptions,
+    /// Joints per arm.
+    pub ns: [usize; 2],
+    /// Task rows per arm (3 point, 6 rigid).
+    pub m: usize,
+    /// Internal components (1 point, 6 rigid).
+    pub nb: usize,
+    ws: [SpatialWork; 2],
+    /// Per arm: hand pose, `J` (6 x n), `J_dot q_dot`, `M`, `h`.
+    pub terms: [SpatialTerms; 2],
+    jd6: [DMatrix<f64>; 2],
+    jt: [DMatrix<f64>; 2],
+    jdt: [DMatrix<f64>; 2],
+    /// Per arm passive forces.
+    pub passive: [Vec<f64>; 2],
+    /// Per arm decomposition of the task rows.
+    pub dec: [Decomposition; 2],
+    /// Per arm manipulability.
+    pub w: [f64; 2],
+    grad: [Vec<f64>; 2],
+    hq: [Vec<f64>; 2],
+    gtmp: Vec<f64>,
+    qtmp: Vec<f64>,
+    /// The composite's pose (centre of mass) at the measurement.
+    pub pose: Pose,
+    /// Its twist `[v; omega]` (of the centre of mass).
+    pub twist: Vector6<f64>,
+    /// `W` (`6 x 2m`).
+    pub wm: DMatrix<f64>,
+    /// `W^+` (`2m x 6`).
+    pub wpinv: DMatrix<f64>,
+    /// `B` (`2m x nb`).
+    pub b: DMatrix<f64>,
+    /// `(B^T B)^-1`.
+    pub btb_inv: DMatrix<f64>,
+    /// Stacked hand task velocities `J q_dot` (`2m`).
+    pub pdot: Vec<f64>,
+    /// Stacked `J_dot q_dot` (`2m`).
+    pub jdqd: Vec<f64>,
+}
+
+/// The composite's centre-of-mass pose and twist from the object frame's, `com` in the object
+/// frame: `p_c = p + R c`, `v_c = v + omega x R c`.
+fn to_com(pose: &Pose, twist: &Vector6<f64>, com: &Vector3<f64>) -> (Pose, Vector6<f64>) {
+    let c = pose.q * com;
+    let w = Vector3::new(twist[3], twist[4], twist[5]);
+    let v = Vector3::new(twist[0], twist[1], twist[2]) + w.cross(&c);
+    (
+        Pose {
+            p: pose.p + c,
+            q: pose.q,
+        },
+        Vector6::new(v[0], v[1], v[2], w[0], w[1], w[2]),
+    )
+}
+
+impl SpatialKinematics {
+    /// Workspace for `scene` (the controller's model of the plant).
+    pub fn new(scene: &SpatialScene, singular: SingularOptions) -> SpatialKinematics {
+        let grasp = scene.body.grasp;
+        let m = grasp.per_hand().max(3);
+        let m = if grasp == SpatialGrasp::Rigid { 6 } else { m };
+        let nb = grasp.n_internal();
+        let arms = scene.arms.clone();
+        let ns = [arms[0].n(), arms[1].n()];
+        let z2 = |r: usize| [DMatrix::zeros(r, ns[0]), DMatrix::zeros(r, ns[1])];
+        let v2 = || [vec![0.0; ns[0]], vec![0.0; ns[1]]];
+        let k = 2 * m;
+        SpatialKinematics {
+            ws: [arms[0].work(), arms[1].work()],
+            terms: [arms[0].terms_buffer(), arms[1].terms_buffer()],
+            jd6: z2(6),
+            jt: z2(m),
+            jdt: z2(m),
+            passive: v2(),
+            dec: [0, 1].map(|i| Decomposition::spatial(m, ns[i], arms[i].characteristic_length())),
+            w: [0.0; 2],
+            grad: v2(),
+            hq: v2(),
+            gtmp: vec![0.0; MAX_LINKS],
+            qtmp: vec![0.0; MAX_LINKS],
+            pose: Pose {
+                p: Vector3::zeros(),
+                q: UnitQuaternion::identity(),
+            },
+            twist: Vector6::zeros(),
+            wm: DMatrix::zeros(6, k),
+            wpinv: DMatrix::zeros(k, 6),
+            b: DMatrix::zeros(k, nb),
+            btb_inv: DMatrix::zeros(nb, nb),
+            pdot: vec![0.0; k],
+            jdqd: vec![0.0; k],
+            body: scene.body.clone(),
+            com: scene.com,
+            pad_rot: scene.pad_rot,
+            stiffness: [0, 1].map(|i| (scene.compliance[i].k_lin, scene.compliance[i].k_rot)),
+            gravity: scene.gravity,
+            singular,
+            ns,
+            m,
+            nb,
+            arms,
+        }
+    }
+
+    /// Total joints.
+    pub fn n_total(&self) -> usize {
+        self.ns[0] + self.ns[1]
+    }
+
+    /// Redundancy `n_i - m` of arm `i` (0 when the arm has fewer joints than task rows).
+    pub fn r(&self, i: usize) -> usize {
+        self.ns[i].saturating_sub(self.m)
+    }
+
+    /// Offset of arm `i` in stacked joint vectors.
+    pub fn off(&self, i: usize) -> usize {
+        if i == 0 {
+            0
+        } else {
+            self.ns[0]
+        }
+    }
+
+    /// The axis of object motion a point grasp leaves uncontrolled (unit, world: the line
+    /// through the hands) at the measured pose; `None` for a rigid grasp.
+    pub fn uncontrolled(&self) -> Option<Vector3<f64>> {
+        match self.body.grasp {
+            SpatialGrasp::Rigid => None,
+            SpatialGrasp::Point => {
+                let e = self.pose.q * self.body.line_frame().column(0).into_owned();
+                Some(e)
+            }
+        }
+    }
+
+    fn check(&self, meas: &SpatialMeasurement) -> Result<()> {
+        let n = self.n_total();
+        check_len("q", &meas.q, n)?;
+        check_len("qd", &meas.qd, n)?;
+        check_len("wrench", &meas.wrench, 2 * self.body.grasp.per_hand())?;
+        check_finite("q", &meas.q)?;
+        check_finite("qd", &meas.qd)?;
+        check_finite("wrench", &meas.wrench)?;
+        let pose = [
+            meas.pose.p[0],
+            meas.pose.p[1],
+            meas.pose.p[2],
+            meas.pose.q.w,
+            meas.pose.q.i,
+            meas.pose.q.j,
+            meas.pose.q.k,
+        ];
+        check_finite("object pose", &pose)?;
+        check_finite("object twist", meas.twist.as_slice())?;
+        if !meas.t.is_finite() {
+            return Err(Error::NonFinite {
+                what: "t".into(),
+                index: 0,
+            });
+        }
+        Ok(())
+    }
+
+    /// Evaluate every shared quantity at `meas` (module doc), after checking its sizes and
+    /// values.
+    pub fn update(&mut self, meas: &SpatialMeasurement, kappa: f64) -> Result<()> {
+        self.check(meas)?;
+        let m = self.m;
+        let rows = if m == 6 { 6 } else { 3 };
+        for i in 0..2 {
+            let (o, n) = (self.off(i), self.ns[i]);
+            let (q, qd) = (&meas.q[o..o + n], &meas.qd[o..o + n]);
+            let arm = &self.arms[i];
+            arm.terms(q, qd, &mut self.ws[i], &mut self.terms[i])?;
+            arm.jacobian_dot(q, qd, &mut self.ws[i], &mut self.jd6[i])?;
+            arm.passive(q, qd, &mut self.passive[i])?;
+            let t = &self.terms[i];
+            for r in 0..m {
+                for c in 0..n {
+                    self.jt[i][(r, c)] = t.jac[(r, c)];
+                    self.jdt[i][(r, c)] = self.jd6[i][(r, c)];
+                }
+                self.pdot[i * m + r] = (0..n).map(|c| t.jac[(r, c)] * qd[c]).sum();
+                self.jdqd[i * m + r] = t.jdot_qdot[r];
+            }
+            if n >= m {
+                self.dec[i].compute(&self.jt[i], &self.jdt[i], &self.singular);
+            }
+            self.w[i] = arm.manipulability(q, rows, &mut self.ws[i], Some(&mut self.grad[i]))?;
+            // H_w q_dot: the gradient's central difference along q_dot (only needed when the
+            // null motion is on and the arm is redundant)
+            self.hq[i].fill(0.0);
+            let speed = qd.iter().map(|x| x * x).sum::<f64>().sqrt();
+            if kappa != 0.0 && self.r(i) > 0 && speed > 0.0 {
+                let h = 1e-6 / speed.max(1.0);
+                for sign in [1.0, -1.0] {
+                    for c in 0..n {
+                        self.qtmp[c] = q[c] + sign * h * qd[c];
+                    }
+                    arm.manipulability(
+                        &self.qtmp[..n],
+                        rows,
+                        &mut self.ws[i],
+                        Some(&mut self.gtmp[..n]),
+                    )?;
+                    for c in 0..n {
+                        self.hq[i][c] += sign * self.gtmp[c] / (2.0 * h);
+                    }
+                }
+            }
+        }
+        (self.pose, self.twist) = to_com(&meas.pose, &meas.twist, &self.com);
+        self.body.grasp_matrix(&self.pose, &mut self.wm)?;
+        self.body
+            .grasp_pinv(&self.pose, &self.wm, &mut self.wpinv)?;
+        self.body.internal_basis(&self.pose, &mut self.b)?;
+        let nb = self.nb;
+        // B^T B (its columns are mutually orthogonal, so it is diagonal; inverted in full all
+        // the same)
+        let mut btb = [[0.0; 6]; 6];
+        for (r, row) in btb.iter_mut().enumerate().take(nb) {
+            for (c, x) in row.iter_mut().enumerate().take(nb) {
+                *x = (0..2 * m).map(|k| self.b[(k, r)] * self.b[(k, c)]).sum();
+            }
+        }
+        let full = nalgebra::Matrix6::from_fn(|r, c| {
+            if r < nb && c < nb {
+                btb[r][c]
+            } else if r == c {
+                1.0
+            } else {
+                0.0
+            }
+        });
+        let inv = full.try_inverse().ok_or_else(|| Error::Dimension {
+            what: "B^T B (singular: the hands coincide)".into(),
+            expected: nb,
+            got: 0,
+        })?;
+        for r in 0..nb {
+            for c in 0..nb {
+                self.btb_inv[(r, c)] = inv[(r, c)];
+            }
+        }
+        Ok(())
+    }
+
+    /// `out = (B^T B)^-1 B^T x` (`nb`) for `x` (`2m`): the internal coordinates of `x`
+    /// (`V_I` for `x = F`).
+    pub fn internal_coords(&self, x: &[f64], out: &mut [f64]) {
+        let nb = self.nb;
+        let mut btx = [0.0; 6];
+        for (c, v) in btx.iter_mut().enumerate().take(nb) {
+            *v = (0..x.len()).map(|k| self.b[(k, c)] * x[k]).sum();
+        }
+        for (r, o) in out.iter_mut().enumerate().take(nb) {
+            *o = (0..nb).map(|c| self.btb_inv[(r, c)] * btx[c]).sum();
+        }
+    }
+
+    /// `out = B^T x` (`nb`).
+    pub fn b_transpose(&self, x: &[f64], out: &mut [f64]) {
+        for (c, o) in out.iter_mut().enumerate().take(self.nb) {
+            *o = (0..x.len()).map(|k| self.b[(k, c)] * x[k]).sum();
+        }
+    }
+
+    /// `out = B y` (`2m`) for `y` (`nb`).
+    pub fn b_times(&self, y: &[f64], out: &mut [f64]) {
+        for (k, o) in out.iter_mut().enumerate() {
+            *o = (0..self.nb).map(|c| self.b[(k, c)] * y[c]).sum();
+        }
+    }
+
+    /// The hands' task acceleration of an object acceleration `acc` (`[a; alpha]` of the
+    /// centre of mass): `J_o acc + J_o_dot V` (`2m`) at the measured twist `V`, into `out`.
+    /// `J_o = W^T`: `v_i = v + omega x r_i` (and `omega_i = omega`), so `J_o_dot V = [omega x
+    /// (omega x r_i); 0]`.
+    pub fn hand_acc(&self, acc: &Vector6<f64>, out: &mut [f64]) {
+        let w = Vector3::new(self.twist[3], self.twist[4], self.twist[5]);
+        let a = Vector3::new(acc[0], acc[1], acc[2]);
+        let al = Vector3::new(acc[3], acc[4], acc[5]);
+        let m = self.m;
+        for (i, r) in self.body.offsets(&self.pose).iter().enumerate() {
+            let lin = a + al.cross(r) + w.cross(&w.cross(r));
+            for c in 0..3 {
+                out[i * m + c] = lin[c];
+                if m == 6 {
+                    out[i * m + 3 + c] = al[c];
+                }
+            }
+        }
+    }
+
+    /// The hands' task velocities of an object twist `v` (of the centre of mass): `J_o v`.
+    pub fn hand_vel(&self, v: &Vector6<f64>, out: &mut [f64]) {
+        let lin = Vector3::new(v[0], v[1], v[2]);
+        let w = Vector3::new(v[3], v[4], v[5]);
+        let m = self.m;
+        for (i, r) in self.body.offsets(&self.pose).iter().enumerate() {
+            let l = lin + w.cross(r);
+            for c in 0..3 {
+                out[i * m + c] = l[c];
+                if m == 6 {
+                    out[i * m + 3 + c] = w[c];
+                }
+            }
+        }
+    }
+
+    /// Null terms (module doc) stacked over both arms: `n_dot`, `n_dot_d`, `n_dd_d`.
+    pub fn null_terms(
+        &self,
+        qd: &[f64],
+        kappa: f64,
+        n_dot: &mut [f64],
+        n_dot_d: &mut [f64],
+        ndd_d: &mut [f64],
+    ) {
+        let mut row = 0;
+        for i in 0..2 {
+            let (o, n) = (self.off(i), self.ns[i]);
+            let d = &self.dec[i];
+            for k in 0..self.r(i) {
+                let (mut nd, mut zg, mut zdg, mut zhq) = (0.0, 0.0, 0.0, 0.0);
+                for c in 0..n {
+                    nd += d.z[(k, c)] * qd[o + c];
+                    zg += d.z[(k, c)] * self.grad[i][c];
+                    zdg += d.zdot[(k, c)] * self.grad[i][c];
+                    zhq += d.z[(k, c)] * self.hq[i][c];
+                }
+                n_dot[row] = nd;
+                n_dot_d[row] = kappa * zg;
+                ndd_d[row] = kappa * (zdg + zhq);
+                row += 1;
+            }
+        }
+    }
+
+    /// The torques of the common frame (module doc) from the task accelerations `pdd` (`2m`),
+    /// null accelerations `nn` and the wrench `f_cmd` (`2m`, on the object) into `tau`.
+    pub fn assemble(&self, qd: &[f64], pdd: &[f64], nn: &[f64], f_cmd: &[f64], tau: &mut [f64]) {
+        let m = self.m;
+        let mut row = 0;
+        for i in 0..2 {
+            let (o, n, r) = (self.off(i), self.ns[i], self.r(i));
+            let d = &self.dec[i];
+            let t = &self.terms[i];
+            let qdi = &qd[o..o + n];
+            let mut qdd = [0.0; MAX_LINKS];
+            for c in 0..m.min(n) {
+                let a = pdd[i * m + c] - self.jdqd[i * m + c];
+                for (k, x) in qdd.iter_mut().enumerate().take(n) {
+                    *x += d.jpinv[(k, c)] * a;
+                }
+            }
+            for kk in 0..r {
+                let zq: f64 = (0..n).map(|c| d.zdot[(kk, c)] * qdi[c]).sum();
+                let a = nn[row + kk] - zq;
+                for (k, x) in qdd.iter_mut().enumerate().take(n) {
+                    *x += d.nzn_inv[(k, kk)] * a;
+                }
+            }
+            row += r;
+            for a in 0..n {
+                let mut s = t.bias[a] - self.passive[i][a];
+                for b in 0..n {
+                    s += t.mass[(a, b)] * qdd[b];
+                }
+                for c in 0..m {
+                    s += t.jac[(c, a)] * f_cmd[i * m + c];
+                }
+                tau[o + a] = s;
+            }
+        }
+    }
+
+    /// The wrench on the object (about its centre of mass, world) that gives it the
+    /// acceleration `acc` at twist `twist` against gravity (eq. 2): `[m (a - g); I_w alpha +
+    /// omega x I_w omega]`, `I_w` at the measured pose.
+    pub fn load(&self, acc: &Vector6<f64>, twist: &Vector6<f64>) -> [f64; 6] {
+        let iw = self.body.world_inertia(&self.pose);
+        let w = Vector3::new(twist[3], twist[4], twist[5]);
+        let al = Vector3::new(acc[3], acc[4], acc[5]);
+        let f = (Vector3::new(acc[0], acc[1], acc[2]) - self.gravity) * self.body.mass;
+        let n = iw * al + w.cross(&(iw * w));
+        [f[0], f[1], f[2], n[0], n[1], n[2]]
+    }
+
+    /// The object frame's pose error `[p_d - p; log(q_d q^-1)]` (m; rad, world) of `meas`
+    /// against `rf`.
+    pub fn pose_error(meas: &SpatialMeasurement, rf: &SpatialRef) -> [f64; 6] {
+        let ep = rf.pose.p - meas.pose.p;
+        let eo = orientation_error(&rf.pose.q, &meas.pose.q);
+        [ep[0], ep[1], ep[2], eo[0], eo[1], eo[2]]
+    }
+
+    /// The desired pose, twist and twist rate of the centre of mass from the object frame's
+    /// reference (`a_c = a + alpha x c + omega x (omega x c)`).
+    pub fn reference_at_com(&self, rf: &SpatialRef) -> (Pose, Vector6<f64>, Vector6<f64>) {
+        let (pose, tw) = to_com(&rf.pose, &rf.twist, &self.com);
+        let c = rf.pose.q * self.com;
+        let w = Vector3::new(rf.twist[3], rf.twist[4], rf.twist[5]);
+        let al = Vector3::new(rf.acc[3], rf.acc[4], rf.acc[5]);
+        let a =
+            Vector3::new(rf.acc[0], rf.acc[1], rf.acc[2]) + al.cross(&c) + w.cross(&w.cross(&c));
+        (
+            pose,
+            tw,
+            Vector6::new(a[0], a[1], a[2], al[0], al[1], al[2]),
+        )
+    }
+
+    /// The finish of a step: torques assembled into `buf`, `w` and the fallback flags into
+    /// `diag`, then copied into `tau` if all are finite.
+    #[allow(clippy::too_many_arguments)]
+    fn finish(
+        &self,
+        qd: &[f64],
+        pdd: &[f64],
+        nn: &[f64],
+        f_cmd: &[f64],
+        buf: &mut [f64],
+        tau: &mut [f64],
+        diag: &mut SpatialDiagnostics,
+    ) -> Result<()> {
+        self.assemble(qd, pdd, nn, f_cmd, buf);
+        diag.w = self.w;
+        diag.fallback = [self.dec[0].fallback, self.dec[1].fallback];
+        check_finite("tau (controller output)", buf)?;
+        tau.copy_from_slice(buf);
+        Ok(())
+    }
+}
+
+/// Shared per-controller storage.
+#[derive(Debug, Clone)]
+struct Scratch {
+    pdd: Vec<f64>,
+    tmp: Vec<f64>,
+    fcmd: Vec<f64>,
+    nn: Vec<f64>,
+    ndd_d: Vec<f64>,
+    tau: Vec<f64>,
+}
+
+impl Scratch {
+    fn new(kin: &SpatialKinematics) -> Scratch {
+        let k = 2 * kin.m;
+        let r = kin.r(0) + kin.r(1);
+        Scratch {
+            pdd: vec![0.0; k],
+            tmp: vec![0.0; k],
+            fcmd: vec![0.0; k],
+            nn: vec![0.0; r],
+            ndd_d: vec![0.0; r],
+            tau: vec![0.0; kin.n_total()],
+        }
+    }
+}
+
+/// RAC in 3-D (eq. 12; module doc).
+#[derive(Debug, Clone)]
+pub struct SpatialRac {
+    /// Gains.
+    pub gains: SpatialRacGains,
+    /// Shared workspace.
+    pub kin: SpatialKinematics,
+    traj: SpatialTrajectory,
+    internal: InternalSetpoint,
+    pose0: Pose,
+    dt: f64,
+    int_e: [f64; 6],
+    int_f: Vec<f64>,
+    int_n: Vec<f64>,
+    saved: ([f64; 6], Vec<f64>, Vec<f64>),
+    sc: Scratch,
+}
+
+impl SpatialRac {
+    /// RAC on the model `scene` for scenario `s` with `gains`, the trajectory starting at the
+    /// object frame's pose `pose0`.
+    pub fn new(
+        scene: &SpatialScene,
+        s: &SpatialScenario,
+        gains: SpatialRacGains,
+        pose0: Pose,
+    ) -> SpatialRac {
+        let kin = SpatialKinematics::new(scene, singular_options(s));
+        let r = kin.r(0) + kin.r(1);
+        SpatialRac {
+            gains,
+            traj: s.trajectory.clone(),
+            internal: s.internal.clone(),
+            pose0,
+            dt: s.dt,
+            int_e: [0.0; 6],
+            int_f: vec![0.0; kin.nb],
+            int_n: vec![0.0; r],
+            saved: ([0.0; 6], vec![0.0; kin.nb], vec![0.0; r]),
+            sc: Scratch::new(&kin),
+            kin,
+        }
+    }
+
+    fn step_inner(
+        &mut self,
+        meas: &SpatialMeasurement,
+        tau: &mut [f64],
+        diag: &mut SpatialDiagnostics,
+    ) -> Result<()> {
+        let g = self.gains;
+        self.kin.update(meas, g.kappa)?;
+        let k = &self.kin;
+        let (m2, nb, dt) = (2 * k.m, k.nb, self.dt);
+        let rf = self.traj.eval(&self.pose0, meas.t);
+        let (pose_d, tw_d, acc_d) = k.reference_at_com(&rf);
+
+        // internal wrench: PI on V_Id - V_I
+        k.internal_coords(&meas.wrench, &mut diag.v_i);
+        let mut vcmd = [0.0; 6];
+        for c in 0..nb {
+            let vid = self.internal.eval(c, meas.t);
+            diag.v_id[c] = vid;
+            self.int_f[c] += (vid - diag.v_i[c]) * dt;
+            vcmd[c] = vid + g.kfp * (vid - diag.v_i[c]) + g.kfi * self.int_f[c];
+        }
+        let load = k.load(&acc_d, &k.twist);
+        k.b_times(&vcmd[..nb], &mut self.sc.fcmd);
+        for r in 0..m2 {
+            self.sc.fcmd[r] += (0..6).map(|c| k.wpinv[(r, c)] * load[c]).sum::<f64>();
+        }
+
+        // the pose loop at the centre of mass
+        let ep = pose_d.p - k.pose.p;
+        let eo = orientation_error(&pose_d.q, &k.pose.q);
+        let e = [ep[0], ep[1], ep[2], eo[0], eo[1], eo[2]];
+        let mut acc = Vector6::zeros();
+        for c in 0..6 {
+            let edot = tw_d[c] - k.twist[c];
+            self.int_e[c] += e[c] * dt;
+            acc[c] = acc_d[c] + g.kd * edot + g.kp * e[c] + g.ki * self.int_e[c];
+        }
+        diag.pose_error = SpatialKinematics::pose_error(meas, &rf);
+        k.hand_acc(&acc, &mut self.sc.pdd);
+        // squeeze damping: - K_dI P_B J q_dot
+        let mut coef = [0.0; 6];
+        k.internal_coords(&k.pdot, &mut coef);
+        k.b_times(&coef[..nb], &mut self.sc.tmp);
+        for r in 0..m2 {
+            self.sc.pdd[r] -= g.kdi * self.sc.tmp[r];
+        }
+
+        // null motion
+        let nr = self.int_n.len();
+        k.null_terms(
+            &meas.qd,
+            g.kappa,
+            &mut diag.n_dot,
+            &mut diag.n_dot_d,
+            &mut self.sc.ndd_d,
+        );
+        for j in 0..nr {
+            let en = diag.n_dot_d[j] - diag.n_dot[j];
+            self.int_n[j] += en * dt;
+            self.sc.nn[j] = self.sc.ndd_d[j] + g.knull * en + g.knull_i * self.int_n[j];
+        }
+        let sc = &mut self.sc;
+        k.finish(&meas.qd, &sc.pdd, &sc.nn, &sc.fcmd, &mut sc.tau, tau, diag)
+    }
+}
+
+/// The unit quaternion of a rotation matrix.
+fn rot_quat(r: &Matrix3<f64>) -> UnitQuaternion<f64> {
+    UnitQuaternion::from_rotation_matrix(&nalgebra::Rotation3::from_matrix_unchecked(*r))
+}
+
+fn singular_options(s: &SpatialScenario) -> SingularOptions {
+    SingularOptions {
+        cond_threshold: s.singular.cond_threshold,
+        damping: s.singular.damping,
+    }
+}
+
+impl SpatialController for SpatialRac {
+    fn reset(&mut self) {
+        self.int_e = [0.0; 6];
+        self.int_f.fill(0.0);
+        self.int_n.fill(0.0);
+    }
+
+    fn step(
+        &mut self,
+        meas: &SpatialMeasurement,
+        tau: &mut [f64],
+        diag: &mut SpatialDiagnostics,
+    ) -> Result<()> {
+        check_len("tau", tau, self.kin.n_total())?;
+        self.saved.0 = self.int_e;
+        self.saved.1.copy_from_slice(&self.int_f);
+        self.saved.2.copy_from_slice(&self.int_n);
+        let r = self.step_inner(meas, tau, diag);
+        if r.is_err() {
+            self.int_e = self.saved.0;
+            self.int_f.copy_from_slice(&self.saved.1);
+            self.int_n.copy_from_slice(&self.saved.2);
+        }
+        r
+    }
+
+    fn dt(&self) -> f64 {
+        self.dt
+    }
+
+    fn kinematics(&self) -> &SpatialKinematics {
+        &self.kin
+    }
+}
+
+/// Impedance control in 3-D (eq. 17; module doc).
+#[derive(Debug, Clone)]
+pub struct SpatialImpedance {
+    /// Gains.
+    pub gains: SpatialImpedanceGains,
+    /// Shared workspace.
+    pub kin: SpatialKinematics,
+    traj: SpatialTrajectory,
+    internal: InternalSetpoint,
+    pose0: Pose,
+    dt: f64,
+    sc: Scratch,
+    e: Vec<f64>,
+    edot: Vec<f64>,
+    pdd_d: Vec<f64>,
+    vel_d: Vec<f64>,
+}
+
+impl SpatialImpedance {
+    /// Impedance control on the model `scene` for scenario `s` with `gains`, the trajectory
+    /// starting at `pose0`.
+    pub fn new(
+        scene: &SpatialScene,
+        s: &SpatialScenario,
+        gains: SpatialImpedanceGains,
+        pose0: Pose,
+    ) -> SpatialImpedance {
+        let kin = SpatialKinematics::new(scene, singular_options(s));
+        let k = 2 * kin.m;
+        SpatialImpedance {
+            gains,
+            traj: s.trajectory.clone(),
+            internal: s.internal.clone(),
+            pose0,
+            dt: s.dt,
+            sc: Scratch::new(&kin),
+            e: vec![0.0; k],
+            edot: vec![0.0; k],
+            pdd_d: vec![0.0; k],
+            vel_d: vec![0.0; k],
+            kin,
+        }
+    }
+
+    fn step_inner(
+        &mut self,
+        meas: &SpatialMeasurement,
+        tau: &mut [f64],
+        diag: &mut SpatialDiagnostics,
+    ) -> Result<()> {
+        let g = self.gains;
+        self.kin.update(meas, g.kappa)?;
+        let k = &self.kin;
+        let (m, nb) = (k.m, k.nb);
+        let m2 = 2 * m;
+        let rf = self.traj.eval(&self.pose0, meas.t);
+        let (pose_d, tw_d, acc_d) = k.reference_at_com(&rf);
+        diag.pose_error = SpatialKinematics::pose_error(meas, &rf);
+        k.internal_coords(&meas.wrench, &mut diag.v_i);
+        let mut vid = [0.0; 6];
+        for (c, v) in vid.iter_mut().enumerate().take(nb) {
+            *v = self.internal.eval(c, meas.t);
+            diag.v_id[c] = *v;
+        }
+
+        // the desired hand poses: the pads at the desired object pose, pushed by the
+        // compliance under the desired internal wrench B V_Id (evaluated at the desired pose)
+        let mut f_d = [0.0; 12];
+        {
+            // the wrench the hands apply at the desired motion, B V_Id + W^+ L_d, at the
+            // measured pose, then turned to the desired one (B's and W^+'s blocks turn with the
+            // object)
+            let load = k.load(&acc_d, &tw_d);
+            let r_rel = pose_d.q * k.pose.q.inverse();
+            for r in 0..m2 {
+                f_d[r] = (0..nb).map(|c| k.b[(r, c)] * vid[c]).sum::<f64>()
+                    + (0..6).map(|c| k.wpinv[(r, c)] * load[c]).sum::<f64>();
+            }
+            for i in 0..2 {
+                let lin = r_rel * Vector3::new(f_d[i * m], f_d[i * m + 1], f_d[i * m + 2]);
+                f_d[i * m..i * m + 3].copy_from_slice(lin.as_slice());
+                if m == 6 {
+                    let ang = r_rel * Vector3::new(f_d[i * m + 3], f_d[i * m + 4], f_d[i * m + 5]);
+                    f_d[i * m + 3..i * m + 6].copy_from_slice(ang.as_slice());
+                }
+            }
+        }
+        let pads_d = k.body.hand_points(&pose_d);
+        let r_od = pose_d.q.to_rotation_matrix();
+        for i in 0..2 {
+            let t = &k.terms[i];
+            let (kl, kr) = k.stiffness[i];
+            let fd = Vector3::new(f_d[i * m], f_d[i * m + 1], f_d[i * m + 2]);
+            let xd = pads_d[i] + fd / kl;
+            let ex = xd - t.hand_pos;
+            for c in 0..3 {
+                self.e[i * m + c] = ex[c];
+            }
+            if m == 6 {
+                let nd = Vector3::new(f_d[i * m + 3], f_d[i * m + 4], f_d[i * m + 5]);
+                let rd = UnitQuaternion::from_scaled_axis(nd / kr)
+                    * rot_quat(&(r_od.matrix() * k.pad_rot[i]));
+                let rh = rot_quat(&t.hand_rot);
+                let eo = orientation_error(&rd, &rh);
+                for c in 0..3 {
+                    self.e[i * m + 3 + c] = eo[c];
+                }
+            }
+        }
+        // desired hand velocities and accelerations: J_o V_d, J_o a_d + J_o_dot V_d (at the
+        // measured pose)
+        k.hand_vel(&tw_d, &mut self.vel_d);
+        for r in 0..m2 {
+            self.edot[r] = self.vel_d[r] - k.pdot[r];
+        }
+        k.hand_acc(&acc_d, &mut self.pdd_d);
+
+        // internal subspace
+        let (mut ei, mut edi, mut fi) = ([0.0; 6], [0.0; 6], [0.0; 6]);
+        k.b_transpose(&self.e, &mut ei);
+        k.b_transpose(&self.edot, &mut edi);
+        k.internal_coords(&self.pdd_d, &mut fi); // (B^T B)^-1 B^T pdd_d
+        let mut y = [0.0; 6];
+        for c in 0..nb {
+            let s = g.b_i * edi[c] + g.k_i * ei[c] + g.g * (vid[c] - diag.v_i[c]);
+            // (B^T B)^-1 (...) / m_i
+            y[c] = s / g.m_i;
+        }
+        let mut yi = [0.0; 6];
+        for (r, o) in yi.iter_mut().enumerate().take(nb) {
+            *o = fi[r] + (0..nb).map(|c| k.btb_inv[(r, c)] * y[c]).sum::<f64>();
+        }
+        k.b_times(&yi[..nb], &mut self.sc.pdd);
+        // object subspace: P_O x with P_O = I - P_B
+        for r in 0..m2 {
+            self.sc.tmp[r] = self.pdd_d[r] + (g.b_o * self.edot[r] + g.k_o * self.e[r]) / g.m_o;
+        }
+        let mut coef = [0.0; 6];
+        k.internal_coords(&self.sc.tmp, &mut coef);
+        let mut proj = [0.0; 12];
+        k.b_times(&coef[..nb], &mut proj[..m2]);
+        for r in 0..m2 {
+            self.sc.pdd[r] += self.sc.tmp[r] - proj[r];
+        }
+        // null motion
+        let nr = self.sc.nn.len();
+        k.null_terms(
+            &meas.qd,
+            g.kappa,
+            &mut diag.n_dot,
+            &mut diag.n_dot_d,
+            &mut self.sc.ndd_d,
+        );
+        for j in 0..nr {
+            self.sc.nn[j] = self.sc.ndd_d[j] + g.b_null * (diag.n_dot_d[j] - diag.n_dot[j]);
+        }
+        let sc = &mut self.sc;
+        k.finish(
+            &meas.qd,
+            &sc.pdd,
+            &sc.nn,
+            &meas.wrench,
+            &mut sc.tau,
+            tau,
+            diag,
+        )
+    }
+}
+
+impl SpatialController for SpatialImpedance {
+    fn reset(&mut self) {}
+
+    fn step(
+        &mut self,
+        meas: &SpatialMeasurement,
+        tau: &mut [f64],
+        diag: &mut SpatialDiagnostics,
+    ) -> Result<()> {
+        check_len("tau", tau, self.kin.n_total())?;
+        self.step_inner(meas, tau, diag)
+    }
+
+    fn dt(&self) -> f64 {
+        self.dt
+    }
+
+    fn kinematics(&self) -> &SpatialKinematics {
+        &self.kin
+    }
+}

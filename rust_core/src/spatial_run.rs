@@ -1,0 +1,206 @@
+//! A 3-D scenario in closed loop on the Rust plant, and the record of a run: each control
+//! period the plant's state and sensed wrenches become a [`SpatialMeasurement`], the
+//! controller's torques are held over the period (zero-order hold, `substeps` RK4 steps of the
+//! plant), and one row per field is appended to a [`SpatialTrace`].
+//!
+//! The trace's fields are named once, in [`SPATIAL_FIELDS`] (name, what, unit); their widths
+//! follow from the scene ([`SpatialTrace::widths`]). The MuJoCo side of the harness records the
+//! same fields under the same names.
+
+use nalgebra::{UnitQuaternion, Vector6};
+
+use crate::error::{Error, Result};
+use crate::spatial_control::{SpatialController, SpatialDiagnostics, SpatialMeasurement};
+use crate::spatial_object::Pose;
+use crate::spatial_plant::{SpatialPlant, SpatialState};
+
+/// The trace's fields: name, meaning, unit. Widths: [`SpatialTrace::widths`].
+pub const SPATIAL_FIELDS: [(&str, &str, &str); 15] = [
+    ("t", "time at the start of the period", "s"),
+    ("q", "joint positions, arm 1 then arm 2", "rad or m"),
+    ("qd", "joint rates", "rad/s or m/s"),
+    ("tau", "joint torques held over the period", "N m or N"),
+    ("pos", "object frame origin", "m, world"),
+    ("quat", "object attitude (w, x, y, z)", "1"),
+    (
+        "twist",
+        "object twist [v; omega] (v of the frame origin)",
+        "m/s, rad/s, world",
+    ),
+    (
+        "wrench",
+        "F: each hand's wrench on the object",
+        "N, N m, world",
+    ),
+    ("v_i", "internal wrench (B^T B)^-1 B^T F", "N, N m"),
+    ("v_id", "its setpoint", "N, N m"),
+    (
+        "pose_error",
+        "object pose error [p_d - p; log(q_d q^-1)]",
+        "m, rad, world",
+    ),
+    ("n_dot", "null velocities Z q_dot", "per s"),
+    ("n_dot_d", "desired null velocities kappa Z grad w", "per s"),
+    (
+        "w",
+        "manipulability of each arm",
+        "m^3 (point) or m^3 rad^3",
+    ),
+    (
+        "fallback",
+        "the decomposition's singular fallback per arm (1 used)",
+        "1",
+    ),
+];
+
+/// One run's record: per field a row-major `rows x width` table.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SpatialTrace {
+    /// Per field (as [`SPATIAL_FIELDS`]) its width.
+    pub widths: [usize; 15],
+    /// Per field the values, row after row.
+    pub data: [Vec<f64>; 15],
+    /// Rows recorded.
+    pub rows: usize,
+}
+
+impl SpatialTrace {
+    /// An empty trace for `n` joints in all, a wrench of `nf`, `nb` internal components and
+    /// `r` null velocities, with room for `rows` rows.
+    pub fn new(n: usize, nf: usize, nb: usize, r: usize, rows: usize) -> SpatialTrace {
+        let widths = Self::widths(n, nf, nb, r);
+        SpatialTrace {
+            data: widths.map(|w| Vec::with_capacity(w * rows)),
+            widths,
+            rows: 0,
+        }
+    }
+
+    /// The fields' widths, in the order of [`SPATIAL_FIELDS`].
+    pub fn widths(n: usize, nf: usize, nb: usize, r: usize) -> [usize; 15] {
+        [1, n, n, n, 3, 4, 6, nf, nb, nb, 6, r, r, 2, 2]
+    }
+
+    /// Append one period.
+    pub fn push(&mut self, meas: &SpatialMeasurement, tau: &[f64], diag: &SpatialDiagnostics) {
+        let p = &meas.pose;
+        let q = p.q.as_ref();
+        let rows: [&[f64]; 15] = [
+            &[meas.t],
+            &meas.q,
+            &meas.qd,
+            tau,
+            p.p.as_slice(),
+            &[q.w, q.i, q.j, q.k],
+            meas.twist.as_slice(),
+            &meas.wrench,
+            &diag.v_i,
+            &diag.v_id,
+            &diag.pose_error,
+            &diag.n_dot,
+            &diag.n_dot_d,
+            &diag.w,
+            &[diag.fallback[0] as u8 as f64, diag.fallback[1] as u8 as f64],
+        ];
+        for (k, r) in rows.iter().enumerate() {
+            debug_assert_eq!(r.len(), self.widths[k]);
+            self.data[k].extend_from_slice(r);
+        }
+        self.rows += 1;
+    }
+}
+
+/// The measurement of `plant` at its current state (the wrench its springs apply), into
+/// `meas` (sized for the plant) using `state` as scratch.
+pub fn measure(
+    plant: &mut SpatialPlant,
+    state: &mut SpatialState,
+    meas: &mut SpatialMeasurement,
+) -> Result<()> {
+    let f = plant.wrenches()?;
+    plant.state_into(state);
+    let n0 = state.q[0].len();
+    meas.q[..n0].copy_from_slice(&state.q[0]);
+    meas.q[n0..].copy_from_slice(&state.q[1]);
+    meas.qd[..n0].copy_from_slice(&state.qd[0]);
+    meas.qd[n0..].copy_from_slice(&state.qd[1]);
+    meas.pose = state.pose;
+    meas.twist = state.twist;
+    let k = meas.wrench.len() / 2;
+    for i in 0..2 {
+        meas.wrench[i * k..i * k + 3].copy_from_slice(&f[i].as_slice()[..3]);
+        if k == 6 {
+            meas.wrench[i * k + 3..i * k + 6].copy_from_slice(&f[i].as_slice()[3..]);
+        }
+    }
+    meas.t = plant.time();
+    Ok(())
+}
+
+/// A measurement sized for `plant`'s scene, at rest.
+pub fn measurement_for(plant: &SpatialPlant) -> SpatialMeasurement {
+    let sc = plant.scene();
+    let n = sc.arms[0].n() + sc.arms[1].n();
+    SpatialMeasurement {
+        q: vec![0.0; n],
+        qd: vec![0.0; n],
+        pose: Pose {
+            p: Default::default(),
+            q: UnitQuaternion::identity(),
+        },
+        twist: Vector6::zeros(),
+        wrench: vec![0.0; 2 * sc.body.grasp.per_hand()],
+        t: 0.0,
+    }
+}
+
+/// Run `ctl` on `plant` for `periods` control periods of `ctl.dt()`, `substeps` plant steps
+/// each (`>= 1`). A refused control step or a failed plant step ends the run with
+/// [`Error::Simulation`] naming the time; the trace up to there is lost with it (a run either
+/// completes or says why not).
+pub fn run(
+    plant: &mut SpatialPlant,
+    ctl: &mut dyn SpatialController,
+    periods: usize,
+    substeps: usize,
+) -> Result<SpatialTrace> {
+    if substeps == 0 {
+        return Err(Error::Dimension {
+            what: "substeps (>= 1)".into(),
+            expected: 1,
+            got: 0,
+        });
+    }
+    let k = ctl.kinematics();
+    let n = k.n_total();
+    let (nf, nb, r) = (2 * k.body.grasp.per_hand(), k.nb, k.r(0) + k.r(1));
+    let mut diag = SpatialDiagnostics::zeros(k);
+    let mut trace = SpatialTrace::new(n, nf, nb, r, periods);
+    let mut meas = measurement_for(plant);
+    let sc = plant.scene();
+    let n0 = sc.arms[0].n();
+    let mut state = SpatialState {
+        q: [vec![0.0; n0], vec![0.0; n - n0]],
+        qd: [vec![0.0; n0], vec![0.0; n - n0]],
+        pose: meas.pose,
+        twist: Vector6::zeros(),
+    };
+    let mut tau = vec![0.0; n];
+    let h = ctl.dt() / substeps as f64;
+    let fail = |t: f64, e: Error| Error::Simulation {
+        t,
+        reason: e.to_string(),
+    };
+    for _ in 0..periods {
+        measure(plant, &mut state, &mut meas).map_err(|e| fail(plant.time(), e))?;
+        ctl.step(&meas, &mut tau, &mut diag)
+            .map_err(|e| fail(meas.t, e))?;
+        trace.push(&meas, &tau, &diag);
+        for _ in 0..substeps {
+            plant
+                .step([&tau[..n0], &tau[n0..]], h)
+                .map_err(|e| fail(plant.time(), e))?;
+        }
+    }
+    Ok(trace)
+}

@@ -1,0 +1,230 @@
+//! The 3-D controllers (`dualarm_core::spatial_control`) in closed loop on the 3-D Rust plant:
+//! two Panda-like arms carrying a box, rigid and point grasps, RAC and impedance. Each run lifts
+//! the box 10 cm and turns it 0.3 rad while squeezing it; over the last 0.5 s every internal
+//! component stays within 1 % of its setpoint and the pose error within 0.5 mm and 1 mrad
+//! (for a point grasp, the rotation about the line through the hands, which it cannot control,
+//! left out). Squeeze damping off, the rigid RAC fails; null motion raises the manipulability
+//! over `kappa = 0`. The shared quantities obey their identities (`W B = 0`, `J Z^T = 0`, the
+//! hands' task acceleration `J_o a + J_o_dot V` the derivative of their velocity `J_o V`); a
+//! refused step changes nothing; scenario files are strict.
+
+mod common;
+
+use approx::assert_relative_eq;
+use dualarm_core::spatial_control::{
+    controller, SpatialController, SpatialDiagnostics, SpatialKinematics, SpatialMeasurement,
+    SpatialScenario,
+};
+use dualarm_core::spatial_object::{integrate_attitude, Pose, SpatialGrasp};
+use dualarm_core::spatial_plant::{SpatialPlant, SpatialScene, SpatialState};
+use dualarm_core::spatial_run::{measure, measurement_for, run, SpatialTrace};
+use nalgebra::{Vector3, Vector6};
+
+const RAC: &str = r#"{"type": "rac", "kp": 100, "kd": 20, "ki": 0, "kfp": 0.5, "kfi": 5,
+                      "kdi": 10, "kappa": 1, "knull": 10, "knull_i": 0}"#;
+const IMPEDANCE: &str = r#"{"type": "impedance", "m_i": 1, "b_i": 60, "k_i": 900, "g": 1,
+                            "m_o": 1, "b_o": 20, "k_o": 100, "kappa": 1, "b_null": 10}"#;
+
+fn scenario(grasp: SpatialGrasp, gains: &str) -> SpatialScenario {
+    let setpoint = match grasp {
+        SpatialGrasp::Point => "[10.0]",
+        SpatialGrasp::Rigid => "[10.0, 1.0, -1.0, 0.05, 0.1, -0.1]",
+    };
+    let text = format!(
+        r#"{{"duration": 4.0, "dt": 0.001,
+            "trajectory": {{"lift": [0.0, 0.0, 0.1], "turn": [0.0, 0.0, 0.3],
+                            "start": 0.5, "end": 2.0}},
+            "internal": {{"setpoint": {setpoint}, "ramp": 0.5}},
+            "controller": {gains}}}"#
+    );
+    SpatialScenario::from_json(&text, "test").unwrap()
+}
+
+fn run_case(
+    grasp: SpatialGrasp,
+    gains: &str,
+) -> (SpatialTrace, Box<dyn SpatialController + Send + Sync>) {
+    let (sc, st) = common::two_arm_scene(grasp, true, true);
+    let s = scenario(grasp, gains);
+    let mut c = controller(&sc, &s, st.pose).unwrap();
+    let mut plant = SpatialPlant::new(sc, &st).unwrap();
+    let tr = run(&mut plant, c.as_mut(), 4000, 4).unwrap();
+    (tr, c)
+}
+
+/// Field `k`'s rows from `from` on.
+fn rows(tr: &SpatialTrace, k: usize, from: usize) -> impl Iterator<Item = &[f64]> {
+    tr.data[k].chunks(tr.widths[k]).skip(from)
+}
+
+/// Over the last 0.5 s: the largest internal-force error relative to each setpoint, the
+/// largest position error (m) and orientation error (rad) without the uncontrolled axis.
+fn settled(tr: &SpatialTrace, axis: Option<Vector3<f64>>) -> (f64, f64, f64) {
+    let from = tr.rows - 500;
+    let mut f = 0.0f64;
+    for (vi, vid) in rows(tr, 8, from).zip(rows(tr, 9, from)) {
+        for c in 0..vi.len() {
+            f = f.max((vi[c] - vid[c]).abs() / vid[c].abs());
+        }
+    }
+    let (mut p, mut o) = (0.0f64, 0.0f64);
+    for e in rows(tr, 10, from) {
+        p = p.max(Vector3::new(e[0], e[1], e[2]).norm());
+        let mut eo = Vector3::new(e[3], e[4], e[5]);
+        if let Some(a) = axis {
+            eo -= a * a.dot(&eo);
+        }
+        o = o.max(eo.norm());
+    }
+    (f, p, o)
+}
+
+#[test]
+fn both_controllers_track_every_internal_component_and_the_pose_on_both_grasps() {
+    for grasp in [SpatialGrasp::Rigid, SpatialGrasp::Point] {
+        for gains in [RAC, IMPEDANCE] {
+            let (tr, c) = run_case(grasp, gains);
+            let axis = c.kinematics().uncontrolled();
+            let (f, p, o) = settled(&tr, axis);
+            println!(
+                "{grasp:?} {}: force {f:.2e}, position {p:.2e} m, angle {o:.2e} rad",
+                &gains[10..14]
+            );
+            assert!(f < 0.01, "{grasp:?}: internal force off by {f:.3e}");
+            assert!(p < 5e-4, "{grasp:?}: position off by {p:.3e} m");
+            assert!(o < 1e-3, "{grasp:?}: orientation off by {o:.3e} rad");
+        }
+    }
+}
+
+#[test]
+fn the_rigid_rac_needs_its_squeeze_damping() {
+    let gains = RAC.replace(r#""kdi": 10"#, r#""kdi": 0"#);
+    let (tr, _) = run_case(SpatialGrasp::Rigid, &gains);
+    let (f, _, _) = settled(&tr, None);
+    assert!(
+        f > 0.1,
+        "without squeeze damping the internal force still settled ({f:.3e})"
+    );
+}
+
+#[test]
+fn null_motion_raises_the_manipulability() {
+    let w_end = |gains: &str| {
+        let (tr, _) = run_case(SpatialGrasp::Rigid, gains);
+        let w = rows(&tr, 13, tr.rows - 1).next().unwrap().to_vec();
+        w
+    };
+    let with = w_end(RAC);
+    let without = w_end(&RAC.replace(r#""kappa": 1"#, r#""kappa": 0"#));
+    for i in 0..2 {
+        assert!(
+            with[i] > without[i] * 1.001,
+            "arm {i}: w {} vs {} without",
+            with[i],
+            without[i]
+        );
+    }
+}
+
+/// A measurement of the plant at a moving state.
+fn moving(grasp: SpatialGrasp, seed: u64) -> (SpatialScene, SpatialMeasurement, SpatialState) {
+    let (sc, mut st) = common::two_arm_scene(grasp, true, true);
+    for i in 0..2 {
+        let (dq, qd) = common::spatial_state(seed + i as u64, 7);
+        for j in 0..7 {
+            st.q[i][j] += 0.05 * dq[j];
+        }
+        st.qd[i] = qd;
+    }
+    st.twist = Vector6::new(0.1, -0.2, 0.05, 0.3, -0.2, 0.4);
+    let mut plant = SpatialPlant::new(sc.clone(), &st).unwrap();
+    let mut meas = measurement_for(&plant);
+    let mut scratch = st.clone();
+    measure(&mut plant, &mut scratch, &mut meas).unwrap();
+    (sc, meas, st)
+}
+
+#[test]
+fn shared_quantities_obey_their_identities() {
+    for grasp in [SpatialGrasp::Rigid, SpatialGrasp::Point] {
+        let (sc, meas, _) = moving(grasp, 3);
+        let mut k = SpatialKinematics::new(&sc, Default::default());
+        k.update(&meas, 1.0).unwrap();
+        let wb = &k.wm * &k.b;
+        assert!(wb.amax() < 1e-14, "W B = {wb}");
+        for i in 0..2 {
+            let d = &k.dec[i];
+            let j = k.terms[i].jac.rows(0, k.m).clone_owned();
+            assert!((&j * d.z.transpose()).amax() < 1e-12);
+        }
+        // J_o a + J_o_dot V is the time derivative of J_o V along the motion
+        let acc = Vector6::new(0.3, -0.1, 0.2, -0.5, 0.4, 0.1);
+        let mut pdd = vec![0.0; 2 * k.m];
+        k.hand_acc(&acc, &mut pdd);
+        let h = 1e-6;
+        let vel_at = |s: f64| {
+            let mut kk = k.clone();
+            let w = Vector3::new(kk.twist[3], kk.twist[4], kk.twist[5]);
+            kk.pose = Pose {
+                p: k.pose.p + Vector3::new(k.twist[0], k.twist[1], k.twist[2]) * s,
+                q: integrate_attitude(&k.pose.q, &w, s),
+            };
+            let tw = k.twist + acc * s;
+            let mut out = vec![0.0; 2 * k.m];
+            kk.hand_vel(&tw, &mut out);
+            out
+        };
+        let (a, b) = (vel_at(h), vel_at(-h));
+        for r in 0..2 * k.m {
+            assert_relative_eq!(pdd[r], (a[r] - b[r]) / (2.0 * h), epsilon = 1e-7);
+        }
+    }
+}
+
+#[test]
+fn a_refused_step_changes_nothing() {
+    let (sc, mut meas, st) = moving(SpatialGrasp::Rigid, 5);
+    let s = scenario(SpatialGrasp::Rigid, RAC);
+    let mut c = controller(&sc, &s, st.pose).unwrap();
+    let mut diag = SpatialDiagnostics::zeros(c.kinematics());
+    let mut tau = vec![0.0; 14];
+    c.step(&meas, &mut tau, &mut diag).unwrap();
+    let mut clone_tau = tau.clone();
+    let mut twin = controller(&sc, &s, st.pose).unwrap();
+    twin.step(&meas, &mut clone_tau, &mut diag).unwrap();
+    let good = meas.clone();
+    meas.wrench[3] = f64::NAN;
+    let before = tau.clone();
+    assert!(c.step(&meas, &mut tau, &mut diag).is_err());
+    assert_eq!(tau, before);
+    // the integrals too: the next good step matches a twin that never saw the bad one
+    let (mut t1, mut t2) = (vec![0.0; 14], vec![0.0; 14]);
+    c.step(&good, &mut t1, &mut diag).unwrap();
+    twin.step(&good, &mut t2, &mut diag).unwrap();
+    assert_eq!(t1, t2);
+}
+
+#[test]
+fn scenario_files_are_strict() {
+    let ok = scenario(SpatialGrasp::Rigid, RAC);
+    assert!(
+        ok.check_grasp(SpatialGrasp::Point, "s").is_err(),
+        "6 setpoints on a point grasp"
+    );
+    let bad = r#"{"duration": 1, "trajectory": {"lift": [0,0,0], "turn": [0,0,0], "start": 0,
+        "end": 1}, "internal": {"setpoint": [1], "ramp": 0}, "controller": {"type": "rac",
+        "kp": 1, "kd": 1, "ki": 0, "kfp": 0, "kfi": 0, "kdi": 0, "kappa": 0, "knull": 0,
+        "knull_i": 0, "kq": 3}}"#;
+    let e = SpatialScenario::from_json(bad, "s.json")
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("kq"), "{e}");
+    let neg = bad
+        .replace(r#", "kq": 3"#, "")
+        .replace(r#""kp": 1"#, r#""kp": -1"#);
+    let e = SpatialScenario::from_json(&neg, "s.json")
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("controller.kp"), "{e}");
+}
