@@ -8,6 +8,7 @@ mod convert;
 mod model;
 mod native;
 mod spatial;
+mod spatial_control;
 mod spatial_plant;
 
 use pyo3::prelude::*;
@@ -26,6 +27,8 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     )?;
     m.add_class::<model::PyModel>()?;
     m.add_class::<spatial_plant::PySpatialPlant>()?;
+    m.add_class::<spatial_control::PySpatialController>()?;
+    m.add_function(wrap_pyfunction!(spatial_control::spatial_trace_fields, m)?)?;
     m.add_class::<model::PyArm>()?;
     m.add_class::<model::PyObjectModel>()?;
     m.add_class::<spatial::PySpatialArm>()?;
@@ -49,5 +52,6 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(native::mujoco_arm_terms, m)?)?;
     m.add_function(wrap_pyfunction!(native::mujoco_replay, m)?)?;
     m.add_function(wrap_pyfunction!(native::cancel, m)?)?;
+    m.add_function(wrap_pyfunction!(native::cancelled, m)?)?;
     Ok(())
 }

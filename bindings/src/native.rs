@@ -336,9 +336,15 @@ pub fn cancel(on: bool) {
     CANCEL.store(on, std::sync::atomic::Ordering::SeqCst);
 }
 
+/// Whether [`cancel`] asked the runs going on to stop (the harness's Python loops poll it).
+#[pyfunction]
+pub fn cancelled() -> bool {
+    CANCEL.load(std::sync::atomic::Ordering::SeqCst)
+}
+
 /// Whether the run must stop now: [`cancel`] was called, or (on the main thread) a signal
 /// handler raised; the exception is left pending for the binding to raise.
-fn interrupted() -> bool {
+pub(crate) fn interrupted() -> bool {
     if CANCEL.load(std::sync::atomic::Ordering::Relaxed) {
         return true;
     }

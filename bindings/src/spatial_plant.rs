@@ -60,7 +60,7 @@ fn unit_quat(v: &[f64], what: &str) -> PyResult<UnitQuaternion<f64>> {
 /// and twist `[v; omega]` (world).
 #[pyclass(name = "SpatialPlant", module = "dualarm._core")]
 pub struct PySpatialPlant {
-    plant: Mutex<SpatialPlant>,
+    pub(crate) plant: Mutex<SpatialPlant>,
     state: Mutex<SpatialState>,
 }
 

@@ -164,6 +164,21 @@ pub fn run(
     periods: usize,
     substeps: usize,
 ) -> Result<SpatialTrace> {
+    run_polled(plant, ctl, periods, substeps, &mut || false)
+}
+
+/// Control periods between two calls of the `stop` poll of [`run_polled`].
+pub const POLL_PERIODS: usize = 256;
+
+/// [`run`], asking `stop` every [`POLL_PERIODS`] periods whether to end: when it says so the
+/// run ends with [`Error::External`] `"interrupted"` (the caller knows why).
+pub fn run_polled(
+    plant: &mut SpatialPlant,
+    ctl: &mut dyn SpatialController,
+    periods: usize,
+    substeps: usize,
+    stop: &mut dyn FnMut() -> bool,
+) -> Result<SpatialTrace> {
     if substeps == 0 {
         return Err(Error::Dimension {
             what: "substeps (>= 1)".into(),
@@ -191,7 +206,12 @@ pub fn run(
         t,
         reason: e.to_string(),
     };
-    for _ in 0..periods {
+    for k in 0..periods {
+        if k % POLL_PERIODS == 0 && stop() {
+            return Err(Error::External {
+                reason: "interrupted".into(),
+            });
+        }
         measure(plant, &mut state, &mut meas).map_err(|e| fail(plant.time(), e))?;
         ctl.step(&meas, &mut tau, &mut diag)
             .map_err(|e| fail(meas.t, e))?;

@@ -210,14 +210,19 @@ def document(checks, arm, count: int, seed: int, wall_s: float) -> dict:
 
 
 def print_checks(checks) -> None:
-    """One line per check of an arm: severity, name, value against its budget (or why it
-    does not apply); the names aligned."""
+    """One line per check: severity, name, value against its budget (or why it does not
+    apply), the names aligned; a line naming the scenario (or scene) before its checks."""
     width = max(len(c.name) for c in checks)
+    where = ""
     for c in checks:
+        if c.scenario and c.scenario != where:
+            where = c.scenario
+            print(f"{where}:")
         if c.severity == "na":
             print(f"N/A   {c.name:<{width}} {c.na}")
         else:
-            print(f"{c.severity.upper():<5} {c.name:<{width}} {c.value:.2e} <= {c.budget:.0e}")
+            cmp = ">=" if c.kind == "min" else "<="
+            print(f"{c.severity.upper():<5} {c.name:<{width}} {c.value:.2e} {cmp} {c.budget:.0e}")
 
 
 def cli(args) -> int:

@@ -350,7 +350,10 @@ def build_parser() -> argparse.ArgumentParser:
     g.set_defaults(func=cmd_mjcf)
 
     v = sub.add_parser("validate", help="run a validation suite and write a report")
-    v.add_argument("--suite", default="paper", help="suite: paper | rigid | all (paper + rigid)")
+    v.add_argument(
+        "--suite", default="paper", help="paper | rigid | all (paper + rigid) | spatial (3-D)"
+    )
+    v.add_argument("--scene", default=None, help="3-D: the scene file the --scenario files run on")
     v.add_argument(
         "--scenario",
         action="append",

@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import datetime
 import hashlib
+import json
 import os
 import platform
 import subprocess
@@ -444,9 +445,34 @@ def build_report(
         raise
 
 
+def spatial_request(args: argparse.Namespace) -> bool:
+    """Whether ``dualarm validate`` was asked for the 3-D path (:mod:`dualarm.spatial_suite`):
+    ``--suite spatial``, ``--scene``, or scenarios that each name a scene (a 3-D scenario);
+    planar and 3-D scenarios mixed are bad input."""
+    if args.suite == "spatial" or getattr(args, "scene", None):
+        return True
+    if not args.scenario:
+        return False
+    kinds = set()
+    for f in args.scenario:
+        try:
+            doc = json.loads(Path(f).read_text())
+        except (OSError, ValueError):
+            kinds.add("planar")  # the planar loader names what is wrong with it
+            continue
+        kinds.add("spatial" if isinstance(doc, dict) and "scene" in doc else "planar")
+    if len(kinds) > 1:
+        raise ValidationError("--scenario: planar and 3-D scenarios mixed; run them apart")
+    return kinds == {"spatial"}
+
+
 def run_cli(args: argparse.Namespace) -> int:
     """``dualarm validate``: run, print the table, write the report (and the JUnit and
     Markdown files asked for); the exit code."""
+    if spatial_request(args):
+        from dualarm import spatial_suite
+
+        return spatial_suite.run_cli(args)
     if args.scenario:
         from dualarm.paths import scenario_path
 

@@ -1,0 +1,398 @@
+"""A 3-D scenario in closed loop on both plants, and its levels L3 and L4.
+
+The Rust controller (:class:`dualarm._core.SpatialController`: RAC or impedance, as the
+scenario says) drives the Rust plant (:class:`dualarm._core.SpatialPlant`, the run in the core)
+and the MuJoCo reference model of the same scene (:func:`dualarm.scene3d.mujoco_model`, the
+loop here). Each control period MuJoCo's state is read as the controller sees the Rust plant's:
+the joints, the object frame's pose and twist (MuJoCo's free joint: linear velocity of the
+frame's origin in the world, angular velocity in the body frame, turned into the world), and
+each hand's wrench on the object from MuJoCo's own passive forces of the pad joints
+(``qfrc_passive`` of the sprung slides, along the hand's axes, and of the sprung ball, in the
+pad's frame: what a wrist sensor under the pad reads). The torques go into ``qfrc_applied``,
+held over the period. Both traces have the fields of :func:`dualarm._core.spatial_trace_fields`.
+
+- **L3** (:func:`l3_checks`): the difference of the two runs per signal (joints, torques, the
+  object's position and attitude, each internal component) against ``K x floor``, the floor
+  measured by reruns as L2 does (:mod:`dualarm.scene_check`: the Rust plant at half its step,
+  MuJoCo at half its step, MuJoCo with the welds' time constant halved, weighted 4/3).
+- **L4** (:func:`l4_checks`): the claims on each plant: every internal component within 1 % of
+  its setpoint over the last 0.5 s, the object's final position within 1 mm and attitude within
+  1 mrad of the reference (a point grasp's rotation about the line through the hands, which it
+  cannot control, left out), and, where the arms are redundant, null motion raising both arms'
+  manipulability over the same run with ``kappa = 0``.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from dualarm.checks import Check
+
+#: Physics step of both plants, s (MuJoCo's welds need at most half their 0.25 ms).
+DT = 1e-4
+#: L3: budget = K x the measured floor.
+K = 4.0
+#: L4: the settled window (s), the internal-force tolerance (relative to each setpoint), the
+#: final pose tolerances (m, rad).
+SETTLE = 0.5
+FORCE_TOL = 0.01
+POSITION_TOL = 1e-3
+ANGLE_TOL = 1e-3
+
+
+def load_scenario(path) -> tuple[str, Path]:
+    """A 3-D scenario file: its text (checked by the core when a controller is built) and the
+    scene it names (``scene``, relative to the scenario's folder)."""
+    from dualarm.errors import ModelError
+
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as e:
+        raise ModelError(f"{path}: cannot read: {e.strerror or e}") from None
+    try:
+        doc = json.loads(text)
+    except json.JSONDecodeError as e:
+        raise ModelError(f"{path}: malformed JSON at line {e.lineno}: {e.msg}") from None
+    scene = doc.get("scene") if isinstance(doc, dict) else None
+    if not isinstance(scene, str) or not scene:
+        raise ModelError(f"{path}: scene: missing (the scene file this scenario runs on)")
+    return text, path.parent / scene
+
+
+def controller(scene, text: str, file: str):
+    """The Rust controller of scenario ``text`` on the model ``scene`` (its initial state)."""
+    from dualarm import _core, scene3d
+
+    return _core.SpatialController(scene3d.rust_plant(scene), text, file)
+
+
+def rust_trace(scene, text: str, file: str, dt: float = DT) -> dict:
+    """The scenario on the Rust plant of ``scene`` (physics step ``dt``)."""
+    from dualarm import scene3d
+
+    plant = scene3d.rust_plant(scene)
+    ctl = controller(scene, text, file)
+    return ctl.run(plant, substeps(ctl.dt, dt))
+
+
+def substeps(period: float, dt: float) -> int:
+    """Physics steps per control period (a whole number, else bad input)."""
+    from dualarm.errors import ValidationError
+
+    n = int(round(period / dt))
+    if n < 1 or abs(n * dt - period) > 1e-9 * period:
+        raise ValidationError(f"control period {period} s is not a multiple of the step {dt} s")
+    return n
+
+
+class MujocoScene:
+    """The MuJoCo reference model of a scene with the addresses its loop reads and writes."""
+
+    def __init__(self, scene, dt: float, solref=None):
+        import mujoco
+
+        from dualarm import scene3d
+        from dualarm.arms import quat_matrix
+
+        solref = scene3d.WELD_SOLREF if solref is None else solref
+        self.m, self.d, names = scene3d.mujoco_model(scene, dt, solref)
+        self.qpos = np.r_[names["qpos"][0], names["qpos"][1]].astype(int)
+        self.dof = np.r_[names["dof"][0], names["dof"][1]].astype(int)
+        self.free, self.free_dof = names["free"], names["free_dof"]
+        self.rigid = scene.grasp == "rigid"
+        self.pads, self.hand_off, self.slides, self.balls = [], [], [], []
+        for i in range(2):
+            pad = self.m.body(f"pad{i}").id
+            self.pads.append(pad)
+            self.hand_off.append(quat_matrix(self.m.body_quat[pad]))
+            jid = [
+                mujoco.mj_name2id(self.m, mujoco.mjtObj.mjOBJ_JOINT, f"pad{i}_s{a}")
+                for a in range(3)
+            ]
+            self.slides.append(np.array([self.m.jnt_dofadr[j] for j in jid]))
+            b = mujoco.mj_name2id(self.m, mujoco.mjtObj.mjOBJ_JOINT, f"pad{i}_ball")
+            self.balls.append(np.arange(3) + self.m.jnt_dofadr[b])
+
+    def measure(self):
+        """``(q, qd, pos, quat, twist, wrench, t)`` at the current state (after ``mj_forward``)."""
+        d = self.d
+        f = self.free
+        pos, quat = d.qpos[f : f + 3].copy(), d.qpos[f + 3 : f + 7].copy()
+        v = d.qvel[self.free_dof : self.free_dof + 6]
+        r_o = d.xmat[self.m.body("object").id].reshape(3, 3)
+        twist = np.r_[v[:3], r_o @ v[3:]]
+        parts = []
+        for i in range(2):
+            pad = self.pads[i]
+            r_h = d.xmat[self.m.body_parentid[pad]].reshape(3, 3) @ self.hand_off[i]
+            parts.append(r_h @ d.qfrc_passive[self.slides[i]])
+            if self.rigid:
+                parts.append(d.xmat[pad].reshape(3, 3) @ d.qfrc_passive[self.balls[i]])
+        return (
+            d.qpos[self.qpos].copy(),
+            d.qvel[self.dof].copy(),
+            pos,
+            quat,
+            twist,
+            np.concatenate(parts),
+            float(d.time),
+        )
+
+
+def mujoco_trace(
+    scene, text: str, file: str, dt: float = DT, solref=None, model_scene=None
+) -> dict:
+    """The scenario on the MuJoCo model of ``scene`` (step ``dt``, the welds' ``solref``), the
+    controller's model ``model_scene`` (default ``scene``: a planted error has MuJoCo differ)."""
+    import mujoco
+
+    from dualarm import _core
+
+    ctl = controller(model_scene or scene, text, file)
+    n = substeps(ctl.dt, dt)
+    ms = MujocoScene(scene, dt, solref)
+    m, d = ms.m, ms.d
+    names = [f[0] for f in _core.spatial_trace_fields()]
+    rows = {k: [] for k in names}
+    for k in range(ctl.periods):
+        if k % 256 == 0 and _core.cancelled():
+            raise KeyboardInterrupt  # the harness cancels the runs in its worker threads
+        mujoco.mj_forward(m, d)
+        q, qd, pos, quat, twist, wrench, t = ms.measure()
+        tau = ctl.step(q, qd, pos, quat, twist, wrench, t)
+        diag = ctl.diagnostics()
+        row = {
+            "t": [t],
+            "q": q,
+            "qd": qd,
+            "tau": tau,
+            "pos": pos,
+            "quat": quat,
+            "twist": twist,
+            "wrench": wrench,
+        }
+        row.update(diag)
+        for k in names:
+            rows[k].append(np.asarray(row[k], float))
+        d.qfrc_applied[ms.dof] = tau
+        mujoco.mj_step(m, d, nstep=n)
+        if not np.isfinite(d.qpos).all():
+            from dualarm.errors import SimulationError
+
+            raise SimulationError(f"MuJoCo's state is not finite at t = {d.time:.4f} s")
+    return {k: np.array(v) for k, v in rows.items()}
+
+
+def _angles(qa: np.ndarray, qb: np.ndarray) -> np.ndarray:
+    """Rotation angle between rows of attitude quaternions, rad (exact for tiny angles)."""
+    w = np.abs((qa * qb).sum(axis=1))
+    v = qa[:, :1] * qb[:, 1:] - qb[:, :1] * qa[:, 1:] - np.cross(qa[:, 1:], qb[:, 1:])
+    return 2.0 * np.arctan2(np.linalg.norm(v, axis=1), w)
+
+
+def diffs(a: dict, b: dict, internal_names) -> dict:
+    """Per signal the largest difference of two traces."""
+    out = {
+        "joints": float(np.abs(a["q"] - b["q"]).max()),
+        "torques": float(np.abs(a["tau"] - b["tau"]).max()),
+        "object position": float(np.abs(a["pos"] - b["pos"]).max()),
+        "object angle": float(_angles(a["quat"], b["quat"]).max()),
+    }
+    for c, name in enumerate(internal_names):
+        out[f"internal {name}"] = float(np.abs(a["v_i"][:, c] - b["v_i"][:, c]).max())
+    return out
+
+
+def units(internal_names) -> dict:
+    u = {"joints": "rad", "torques": "N m", "object position": "m", "object angle": "rad"}
+    for name in internal_names:
+        u[f"internal {name}"] = "N m" if name.startswith(("torsion", "bending")) else "N"
+    return u
+
+
+def l3_checks(
+    scene, text: str, file: str, label: str, model_scene=None, traces=None
+) -> list[Check]:
+    """L3 of the module doc for one scenario (``model_scene``: the Rust side's scene when it
+    differs from MuJoCo's; ``traces``: a dict the nominal traces are stored into)."""
+    from dualarm.parallel import run_all
+    from dualarm.scene3d import WELD_SOLREF
+
+    rs = model_scene or scene
+    names = controller(rs, text, file).internal_names
+    weld = (WELD_SOLREF[0] / 2, WELD_SOLREF[1])
+    # independent runs: in threads (MuJoCo's steps and the Rust run release the GIL)
+    rust, rust_half, muj, muj_half, muj_weld = run_all(
+        [
+            lambda: rust_trace(rs, text, file, DT),
+            lambda: rust_trace(rs, text, file, DT / 2),
+            lambda: mujoco_trace(scene, text, file, DT, model_scene=rs),
+            lambda: mujoco_trace(scene, text, file, DT / 2, model_scene=rs),
+            lambda: mujoco_trace(scene, text, file, DT / 2, weld, model_scene=rs),
+        ]
+    )
+    if traces is not None:
+        traces.update(rust=rust, mujoco=muj)
+    diff = diffs(rust, muj, names)
+    step_r, step_m = diffs(rust, rust_half, names), diffs(muj, muj_half, names)
+    weld_d = diffs(muj_half, muj_weld, names)
+    u = units(names)
+    out = []
+    for key, v in diff.items():
+        floor = step_r[key] + step_m[key] + 4.0 / 3.0 * weld_d[key]
+        name = f"L3 {key}"
+        if floor == 0.0:
+            out.append(
+                Check.not_applicable(
+                    name,
+                    "L3",
+                    v,
+                    u[key],
+                    label,
+                    "the reruns do not move it: no floor to scale a budget",
+                )
+            )
+            continue
+        out.append(
+            Check(
+                name,
+                "L3",
+                v,
+                K * floor,
+                u[key],
+                label,
+                f"max |Rust - MuJoCo| over the closed-loop run; budget {K:g} x floor {floor:.3e} "
+                f"(step Rust {step_r[key]:.2e}, step MuJoCo {step_m[key]:.2e}, weld 4/3 x "
+                f"{weld_d[key]:.2e}); ratio to the floor {v / floor:.2f}",
+                floor={"step_rust": step_r[key], "step_mujoco": step_m[key], "weld": weld_d[key]},
+            )
+        )
+    return out
+
+
+def settled(tr: dict, dt: float, axis=None) -> tuple[float, float, float]:
+    """Over the last :data:`SETTLE` s: the largest internal-force error relative to each
+    setpoint; at the end, the position error (m) and the orientation error (rad) without the
+    component along ``axis`` (a point grasp's uncontrolled axis)."""
+    k = int(round(SETTLE / dt))
+    vi, vid = tr["v_i"][-k:], tr["v_id"][-k:]
+    force = float((np.abs(vi - vid) / np.abs(vid)).max())
+    e = tr["pose_error"][-1]
+    eo = e[3:].copy()
+    if axis is not None:
+        a = np.asarray(axis)
+        eo -= a * (a @ eo)
+    return force, float(np.linalg.norm(e[:3])), float(np.linalg.norm(eo))
+
+
+def l4_checks(scene, text: str, file: str, label: str, traces: dict) -> list[Check]:
+    """L4 of the module doc on both plants, from the nominal ``traces`` (``rust``, ``mujoco``)
+    and, where an arm is redundant and ``kappa > 0``, reruns with ``kappa = 0``."""
+    doc = json.loads(text)
+    ctl = controller(scene, text, file)
+    dt = ctl.dt
+    out = []
+    # the uncontrolled axis at the end (the controller's kinematics after its last step)
+    axis = None
+    if scene.grasp == "point":
+        probe = controller(scene, text, file)
+        tr = traces["rust"]
+        probe.step(
+            tr["q"][-1],
+            tr["qd"][-1],
+            tr["pos"][-1],
+            tr["quat"][-1],
+            tr["twist"][-1],
+            tr["wrench"][-1],
+            float(tr["t"][-1, 0]),
+        )
+        axis = probe.uncontrolled()
+    if any(np.abs(np.asarray(doc["internal"]["setpoint"])) == 0.0):
+        zero = [
+            n
+            for n, s in zip(ctl.internal_names, doc["internal"]["setpoint"], strict=True)
+            if s == 0.0
+        ]
+        raise_bad(file, f"internal.setpoint: {zero} are 0: the 1 % claim needs a nonzero setpoint")
+    for plant, tr in traces.items():
+        force, pos, ang = settled(tr, dt, axis)
+        left = (
+            " (the rotation about the line through the hands left out)" if axis is not None else ""
+        )
+        out += [
+            Check(
+                f"L4 {plant} internal wrench settled",
+                "L4",
+                force,
+                FORCE_TOL,
+                "1",
+                label,
+                f"max |V_I - V_Id| / |V_Id| per component over the last {SETTLE} s",
+            ),
+            Check(
+                f"L4 {plant} final position",
+                "L4",
+                pos,
+                POSITION_TOL,
+                "m",
+                label,
+                "|p_d - p| of the object frame at the end",
+            ),
+            Check(
+                f"L4 {plant} final attitude",
+                "L4",
+                ang,
+                ANGLE_TOL,
+                "rad",
+                label,
+                f"|log(q_d q^-1)| at the end{left}",
+            ),
+        ]
+    kappa = doc["controller"].get("kappa", 0.0)
+    redundant = traces["rust"]["n_dot"].shape[1] > 0
+    if not redundant or kappa == 0.0:
+        out.append(
+            Check.not_applicable(
+                "L4 null motion raises w",
+                "L4",
+                0.0,
+                "1",
+                label,
+                "no redundancy or kappa = 0: no null motion to compare",
+            )
+        )
+        return out
+    doc["controller"]["kappa"] = 0.0
+    still = json.dumps(doc)
+    from dualarm.parallel import run_all
+
+    r0, m0 = run_all(
+        [lambda: rust_trace(scene, still, file), lambda: mujoco_trace(scene, still, file)]
+    )
+    base = {"rust": r0, "mujoco": m0}
+    for plant, tr in traces.items():
+        gain = float((tr["w"][-1] / base[plant]["w"][-1]).min())
+        out.append(
+            Check(
+                f"L4 {plant} null motion raises w",
+                "L4",
+                gain,
+                1.0,
+                "1",
+                label,
+                "the smaller of both arms' final manipulability over the run with kappa = 0 "
+                "(must exceed 1)",
+                kind="min",
+            )
+        )
+    return out
+
+
+def raise_bad(file: str, msg: str):
+    from dualarm.errors import ModelError
+
+    raise ModelError(f"{file}: {msg}")

@@ -1,0 +1,184 @@
+"""``dualarm validate --suite spatial`` and ``dualarm validate --scene FILE --scenario FILE``:
+two real arms holding one object in 3-D, every level.
+
+Per scene: L1 and L2 as ``check-scene`` runs them (:mod:`dualarm.scene_check`); per scenario on
+it: L3 and L4 (:mod:`dualarm.scene_control`). The report folder (``--out``, default
+``reports/spatial``) gets ``report.json`` (schema ``dualarm.spatial-report/1``), ``report.html``
+(the checks and, per scenario, panels of every internal component against its setpoint and
+of the pose error on both plants) and each run's trace (``<scenario>_<plant>.npz``, the fields
+of :func:`dualarm._core.spatial_trace_fields`); ``--junit`` also writes JUnit XML. Exit codes
+as ``dualarm validate``'s.
+"""
+
+from __future__ import annotations
+
+import html
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from dualarm.paths import MODELS
+
+#: The spatial suite: scenes (under ``models/scenes``) and the scenarios run on each.
+SPATIAL = {
+    "two_pandas_box_rigid.json": [
+        "two_pandas_box_rigid_rac.json",
+        "two_pandas_box_rigid_impedance.json",
+    ],
+    "two_pandas_box_point.json": [
+        "two_pandas_box_point_rac.json",
+        "two_pandas_box_point_impedance.json",
+    ],
+}
+
+
+def scenario_checks(scene, text: str, file: str, label: str) -> tuple[list, dict]:
+    """L3 and L4 of one scenario, and its nominal traces."""
+    from dualarm import scene_control
+
+    traces: dict = {}
+    checks = scene_control.l3_checks(scene, text, file, label, traces=traces)
+    checks += scene_control.l4_checks(scene, text, file, label, traces)
+    return checks, traces
+
+
+def figure(name: str, traces: dict, names: list, path: Path) -> None:
+    """Every internal component against its setpoint, and the pose error, on both plants."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    nb = len(names)
+    fig, axes = plt.subplots(nb + 1, 1, figsize=(8, 1.8 * (nb + 1)), sharex=True)
+    axes = np.atleast_1d(axes)
+    for plant, ls in (("rust", "-"), ("mujoco", "--")):
+        tr = traces[plant]
+        t = tr["t"][:, 0]
+        for c in range(nb):
+            axes[c].plot(t, tr["v_i"][:, c], ls, label=f"{plant}")
+            if plant == "rust":
+                axes[c].plot(t, tr["v_id"][:, c], ":", color="k", label="setpoint")
+        e = tr["pose_error"]
+        axes[nb].semilogy(
+            t, np.linalg.norm(e[:, :3], axis=1) + 1e-12, ls, label=f"{plant} position (m)"
+        )
+        axes[nb].semilogy(
+            t, np.linalg.norm(e[:, 3:], axis=1) + 1e-12, ls, label=f"{plant} angle (rad)"
+        )
+    unit = {True: "N m", False: "N"}
+    for c, n in enumerate(names):
+        axes[c].set_ylabel(f"{n}\n({unit[n.startswith(('torsion', 'bending'))]})", fontsize=8)
+    axes[0].legend(fontsize=7, loc="lower right")
+    axes[nb].legend(fontsize=7, loc="upper right")
+    axes[nb].set_xlabel("t (s)")
+    axes[0].set_title(name, fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=80)
+    plt.close(fig)
+
+
+def render_html(doc: dict, out: Path) -> str:
+    """The report page: verdict, the checks (failures first), the figures embedded."""
+    from dualarm.report import _check_rows, _embed
+
+    colour = {"pass": "#1a7f37", "warn": "#9a6700", "fail": "#cf222e", "na": "#57606a"}
+    order = {"fail": 0, "warn": 1, "pass": 2, "na": 3}
+    checks = sorted(doc["checks"], key=lambda c: order[c["severity"]])
+    figs = "".join(
+        f"<h3>{html.escape(s['name'])}</h3>"
+        + _embed(out, s["figure"], "image/png", "max-width:100%")
+        for s in doc["scenarios"]
+    )
+    s = doc["summary"]
+    return (
+        "<!doctype html><meta charset='utf-8'><title>dualarm spatial report</title>"
+        "<style>body{font-family:sans-serif;margin:2em}table{border-collapse:collapse}"
+        "td,th{border:1px solid #ddd;padding:3px 6px;font-size:13px}</style>"
+        f"<h1>dualarm spatial: <span style='color:{colour[s['verdict']]}'>"
+        f"{s['verdict'].upper()}</span></h1><p>{html.escape(json.dumps(s))}</p>"
+        f"{_check_rows(checks, colour)}<h2>Runs</h2>{figs}"
+    )
+
+
+def run_cli(args) -> int:
+    """Run the scenes and scenarios asked for, write the report; the exit code."""
+    from dualarm import ci, scene_check, scene_control
+    from dualarm.arm_check import print_checks
+    from dualarm.checks import summary, summary_line
+    from dualarm.errors import ValidationError
+    from dualarm.staging import check_replaceable, staged_dir
+
+    if args.scenario:
+        runs: dict = {}
+        for f in args.scenario:
+            text, named = scene_control.load_scenario(f)
+            scene_file = scene_check.scene_path(args.scene) if args.scene else named
+            runs.setdefault(str(scene_file), []).append((Path(f), text))
+        name = "custom"
+    else:
+        if args.scene:
+            raise ValidationError("--scene needs --scenario (the scenarios to run on it)")
+        runs = {}
+        for sc, files in SPATIAL.items():
+            runs[str(MODELS / "scenes" / sc)] = [
+                (MODELS / "scenes" / f, (MODELS / "scenes" / f).read_text()) for f in files
+            ]
+        name = "spatial"
+    out = Path(args.out) if args.out else Path("reports") / name
+    check_replaceable(out, "report")
+    junit = Path(args.junit) if getattr(args, "junit", None) else None
+    if junit is not None:
+        ci.check_junit_target(junit)
+    t0 = time.perf_counter()
+
+    def progress(msg: str) -> None:
+        if not args.quiet:
+            print(f"{time.perf_counter() - t0:6.1f} s  {msg}", file=sys.stderr, flush=True)
+
+    checks, scen, files = [], [], {}
+    for scene_file, scenarios in runs.items():
+        progress(f"[L1 L2] {Path(scene_file).name}")
+        c, scene = scene_check.run(Path(scene_file), states=200)
+        checks += c
+        for f, text in scenarios:
+            progress(f"[L3 L4] {f.name}")
+            label = f.stem
+            c, traces = scenario_checks(scene, text, str(f), label)
+            checks += c
+            names = scene_control.controller(scene, text, str(f)).internal_names
+            entry = {
+                "name": label,
+                "file": str(f),
+                "scene": scene_file,
+                "grasp": scene.grasp,
+                "internal": names,
+                "figure": f"{label}.png",
+                "traces": [f"{label}_{p}.npz" for p in traces],
+            }
+            scen.append(entry)
+            files[label] = (traces, names)
+    doc = {
+        "schema": "dualarm.spatial-report/1",
+        "suite": name,
+        "scenarios": scen,
+        "wall_s": time.perf_counter() - t0,
+        "summary": summary(checks),
+        "checks": [c.to_json() for c in checks],
+    }
+    with staged_dir(out, "report") as tmp:
+        for label, (traces, names) in files.items():
+            for plant, tr in traces.items():
+                np.savez_compressed(tmp / f"{label}_{plant}.npz", **tr)
+            figure(label, traces, names, tmp / f"{label}.png")
+        (tmp / "report.json").write_text(json.dumps(doc, indent=1) + "\n")
+        (tmp / "report.html").write_text(render_html(doc, tmp))
+    print_checks(checks)
+    print(f"report: {out / 'report.html'} ({time.perf_counter() - t0:.1f} s)")
+    if junit is not None:
+        ci.write_junit(doc, junit)
+    print(f"{name}: {summary_line(summary(checks))}")
+    return 1 if summary(checks)["verdict"] == "fail" else 0
