@@ -38,6 +38,13 @@ pub fn core_err(py: Python<'_>, e: Error) -> PyErr {
                 ("reason", o(py, reason.clone())),
             ],
         ),
+        Error::Schema { file, reason } => (
+            "ModelError",
+            vec![
+                ("file", o(py, file.clone())),
+                ("reason", o(py, reason.clone())),
+            ],
+        ),
         Error::Model {
             file,
             path,

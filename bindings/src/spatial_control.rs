@@ -34,7 +34,7 @@ pub struct PySpatialController {
 
 fn trace_dict<'py>(py: Python<'py>, tr: &SpatialTrace) -> PyResult<Bound<'py, PyDict>> {
     let out = PyDict::new(py);
-    for (k, (name, _, _)) in SPATIAL_FIELDS.iter().enumerate() {
+    for (k, (name, _, _, _)) in SPATIAL_FIELDS.iter().enumerate() {
         let w = tr.widths[k];
         let a = Array2::from_shape_vec((tr.rows, w), tr.data[k].clone())
             .map_err(|e| PyValueError::new_err(e.to_string()))?;
@@ -46,7 +46,12 @@ fn trace_dict<'py>(py: Python<'py>, tr: &SpatialTrace) -> PyResult<Bound<'py, Py
 #[pymethods]
 impl PySpatialController {
     #[new]
-    fn new(py: Python<'_>, plant: PyRef<'_, PySpatialPlant>, scenario: &str, file: &str) -> PyResult<Self> {
+    fn new(
+        py: Python<'_>,
+        plant: PyRef<'_, PySpatialPlant>,
+        scenario: &str,
+        file: &str,
+    ) -> PyResult<Self> {
         let s = SpatialScenario::from_json(scenario, file).py_err(py)?;
         let p = plant.plant.lock().unwrap();
         let sc = p.scene();
@@ -114,7 +119,14 @@ impl PySpatialController {
     /// The internal components' names (the trace's `v_i` columns).
     #[getter]
     fn internal_names(&self) -> Vec<&'static str> {
-        self.ctl.lock().unwrap().kinematics().body.grasp.internal_names().to_vec()
+        self.ctl
+            .lock()
+            .unwrap()
+            .kinematics()
+            .body
+            .grasp
+            .internal_names()
+            .to_vec()
     }
 
     /// The uncontrolled axis of a point grasp at the last measurement (unit, world), or None.
@@ -215,17 +227,16 @@ impl PySpatialController {
         });
         if stopped {
             // the signal handler's exception (main thread) is pending; else a cancel
-            return Err(PyErr::take(py).unwrap_or_else(|| {
-                pyo3::exceptions::PyKeyboardInterrupt::new_err("cancelled")
-            }));
+            return Err(PyErr::take(py)
+                .unwrap_or_else(|| pyo3::exceptions::PyKeyboardInterrupt::new_err("cancelled")));
         }
         let tr = r.py_err(py)?;
         trace_dict(py, &tr)
     }
 }
 
-/// The 3-D trace's fields: `(name, meaning, unit)` in order.
+/// The 3-D trace's fields: `(name, columns, meaning, unit)` in order.
 #[pyfunction]
-pub fn spatial_trace_fields() -> Vec<(&'static str, &'static str, &'static str)> {
+pub fn spatial_trace_fields() -> Vec<(&'static str, &'static str, &'static str, &'static str)> {
     SPATIAL_FIELDS.to_vec()
 }

@@ -192,6 +192,21 @@ impl PySpatialPlant {
         Ok(vec_to_py(py, &flat))
     }
 
+    /// Joint rates per arm (two arrays) that carry each hand with the object at the object
+    /// frame's twist `twist` (`[v; omega]`, world): the least-norm solution of `J q_dot =` the
+    /// hand's twist on the moving object, from the current joint positions.
+    fn rates_with_object<'py>(
+        &self,
+        py: Python<'py>,
+        twist: [f64; 6],
+    ) -> PyResult<(Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>)> {
+        let mut p = self.plant.lock().unwrap();
+        let r = p
+            .rates_with_object(&Vector6::from_column_slice(&twist))
+            .py_err(py)?;
+        Ok((vec_to_py(py, &r[0]), vec_to_py(py, &r[1])))
+    }
+
     /// Total mechanical energy now (J).
     fn energy(&self, py: Python<'_>) -> PyResult<f64> {
         self.plant.lock().unwrap().energy().py_err(py)

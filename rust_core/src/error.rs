@@ -30,6 +30,15 @@ pub enum Error {
         /// serde_json's message.
         reason: String,
     },
+    /// A file is valid JSON but not of its schema: an unknown or missing key, a value of the
+    /// wrong type (serde's message, with the line and column).
+    #[error("{file}: {reason}")]
+    Schema {
+        /// Path of the file as given.
+        file: String,
+        /// What is wrong and where.
+        reason: String,
+    },
     /// A field of a model or scenario file is missing, has the wrong type or an invalid value.
     #[error("{file}: {path} = {value}: {reason}")]
     Model {

@@ -214,11 +214,20 @@ pub struct SpatialImpedanceGains {
 impl SpatialScenario {
     /// Parse a scenario from JSON text; `file` names it in errors.
     pub fn from_json(text: &str, file: &str) -> Result<SpatialScenario> {
-        let s: SpatialScenario = serde_json::from_str(text).map_err(|e| Error::Json {
-            file: file.into(),
-            line: e.line(),
-            column: e.column(),
-            reason: e.to_string(),
+        let s: SpatialScenario = serde_json::from_str(text).map_err(|e| {
+            if e.is_data() {
+                Error::Schema {
+                    file: file.into(),
+                    reason: e.to_string(),
+                }
+            } else {
+                Error::Json {
+                    file: file.into(),
+                    line: e.line(),
+                    column: e.column(),
+                    reason: e.to_string(),
+                }
+            }
         })?;
         s.validate(file)?;
         Ok(s)

@@ -332,6 +332,41 @@ impl SpatialPlant {
         out.twist = Vector6::new(v[0], v[1], v[2], w[0], w[1], w[2]);
     }
 
+    /// Joint rates per arm that carry each hand with the object at the object frame's twist
+    /// `twist` (`[v; omega]`, world, `v` of the frame's origin) from the current joint
+    /// positions: the least-norm `q_dot_i` with `J_i q_dot_i = [v + omega x (x_h,i - p);
+    /// omega]` (the hand's whole twist, so the pads' joints stay at rest). An arm whose `J J^T`
+    /// is singular (fewer than six joints, or a singular pose) is an error.
+    pub fn rates_with_object(&mut self, twist: &Vector6<f64>) -> Result<[Vec<f64>; 2]> {
+        let mut st = SpatialState {
+            q: self.q.clone(),
+            qd: self.qd.clone(),
+            pose: self.pose,
+            twist: self.twist,
+        };
+        self.state_into(&mut st);
+        let v = Vector3::new(twist[0], twist[1], twist[2]);
+        let w = Vector3::new(twist[3], twist[4], twist[5]);
+        let mut out = [Vec::new(), Vec::new()];
+        for i in 0..2 {
+            let arm = &self.scene.arms[i];
+            let n = arm.n();
+            arm.terms(&st.q[i], &vec![0.0; n], &mut self.ws[i], &mut self.terms[i])?;
+            let t = &self.terms[i];
+            let lin = v + w.cross(&(t.hand_pos - st.pose.p));
+            let target = Vector6::new(lin[0], lin[1], lin[2], w[0], w[1], w[2]);
+            let jjt = &t.jac * t.jac.transpose();
+            let y = jjt.lu().solve(&DMatrix::from_column_slice(6, 1, target.as_slice()));
+            let y = y.ok_or_else(|| Error::Dimension {
+                what: format!("arm {i}: J J^T singular (the hand cannot follow the object)"),
+                expected: 6,
+                got: n.min(6),
+            })?;
+            out[i] = (t.jac.transpose() * y).column(0).iter().copied().collect();
+        }
+        Ok(out)
+    }
+
     /// The wrench each hand applies on the object at the current state (`[f; n]`, N, N m,
     /// world, about the pad origin), the force sensor's reading.
     pub fn wrenches(&mut self) -> Result<[Vector6<f64>; 2]> {

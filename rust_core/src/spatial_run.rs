@@ -14,43 +14,24 @@ use crate::spatial_control::{SpatialController, SpatialDiagnostics, SpatialMeasu
 use crate::spatial_object::Pose;
 use crate::spatial_plant::{SpatialPlant, SpatialState};
 
-/// The trace's fields: name, meaning, unit. Widths: [`SpatialTrace::widths`].
-pub const SPATIAL_FIELDS: [(&str, &str, &str); 15] = [
-    ("t", "time at the start of the period", "s"),
-    ("q", "joint positions, arm 1 then arm 2", "rad or m"),
-    ("qd", "joint rates", "rad/s or m/s"),
-    ("tau", "joint torques held over the period", "N m or N"),
-    ("pos", "object frame origin", "m, world"),
-    ("quat", "object attitude (w, x, y, z)", "1"),
-    (
-        "twist",
-        "object twist [v; omega] (v of the frame origin)",
-        "m/s, rad/s, world",
-    ),
-    (
-        "wrench",
-        "F: each hand's wrench on the object",
-        "N, N m, world",
-    ),
-    ("v_i", "internal wrench (B^T B)^-1 B^T F", "N, N m"),
-    ("v_id", "its setpoint", "N, N m"),
-    (
-        "pose_error",
-        "object pose error [p_d - p; log(q_d q^-1)]",
-        "m, rad, world",
-    ),
-    ("n_dot", "null velocities Z q_dot", "per s"),
-    ("n_dot_d", "desired null velocities kappa Z grad w", "per s"),
-    (
-        "w",
-        "manipulability of each arm",
-        "m^3 (point) or m^3 rad^3",
-    ),
-    (
-        "fallback",
-        "the decomposition's singular fallback per arm (1 used)",
-        "1",
-    ),
+/// The trace's fields: name, columns, meaning, unit (the widths themselves:
+/// [`SpatialTrace::widths`]).
+pub const SPATIAL_FIELDS: [(&str, &str, &str, &str); 15] = [
+    ("t", "1", "time at the start of the period", "s"),
+    ("q", "n_1 + n_2", "joint positions, arm 1 then arm 2", "rad (m: slides)"),
+    ("qd", "n_1 + n_2", "joint rates", "rad/s (m/s: slides)"),
+    ("tau", "n_1 + n_2", "joint torques held over the period", "N m (N: slides)"),
+    ("pos", "3", "object frame origin, world", "m"),
+    ("quat", "4", "object attitude (w, x, y, z), object to world", "1"),
+    ("twist", "6", "object twist [v; omega], v of the frame origin, world", "m/s, rad/s"),
+    ("wrench", "6 point, 12 rigid", "F: each hand's wrench on the object about its pad origin, world ([f_1; f_2] or [f_1; n_1; f_2; n_2])", "N, N m"),
+    ("v_i", "1 point, 6 rigid", "internal wrench (B^T B)^-1 B^T F: compression (rigid: shear u, shear v, torsion, bending u, bending v)", "N, N m"),
+    ("v_id", "1 point, 6 rigid", "its setpoint", "N, N m"),
+    ("pose_error", "6", "object pose error [p_d - p; log(q_d q^-1)], world", "m, rad"),
+    ("n_dot", "r_1 + r_2", "null velocities Z q_dot", "per s"),
+    ("n_dot_d", "r_1 + r_2", "desired null velocities kappa Z grad w", "per s"),
+    ("w", "2", "manipulability sqrt(det(J_t J_t^T)) of each arm's task rows", "m^3"),
+    ("fallback", "2", "the decomposition's singular fallback per arm, 0 or 1", "1"),
 ];
 
 /// One run's record: per field a row-major `rows x width` table.

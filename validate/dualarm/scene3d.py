@@ -274,10 +274,12 @@ def _mat2quat(r) -> np.ndarray:
     return out
 
 
-def mujoco_model(scene: Scene3, dt: float, weld_solref=WELD_SOLREF):
+def mujoco_model(scene: Scene3, dt: float, weld_solref=WELD_SOLREF, edit=None):
     """The MuJoCo reference model of ``scene`` (module doc): ``(MjModel, MjData, names)``
     with the data at the scene's initial state; ``names`` holds the arm joints' qpos and dof
-    addresses per arm and the object's free joint address."""
+    addresses per arm and the object's free joint address. ``edit(m)``: a change to the
+    compiled model before the data is made (a planted error: arm ``i``'s elements are named
+    ``a<i>/<name>``)."""
     import mujoco
 
     from dualarm.arms import compile_model
@@ -333,6 +335,8 @@ def mujoco_model(scene: Scene3, dt: float, weld_solref=WELD_SOLREF):
                           name1="object", name2=f"pad{i}", data=rel,
                           solref=list(weld_solref), solimp=list(WELD_SOLIMP))  # fmt: skip
     m = spec.compile()
+    if edit is not None:
+        edit(m)
     d = mujoco.MjData(m)
     names = {"qpos": [], "dof": []}
     for i, arm in enumerate(arms):

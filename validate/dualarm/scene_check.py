@@ -38,31 +38,77 @@ VELOCITY_BUDGET = 1e-12
 #: L2: budget = K x the measured floor (module doc).
 K = 4.0
 DT = 1e-4
+#: The object's twist at the start of L2 (m/s, rad/s, world; the arms carrying their hands
+#: with it): a moving start excites every joint's inertia, armature and damping, which a fall
+#: from rest leaves nearly still (the first joint's vertical axis).
+TWIST0 = (0.05, -0.05, 0.05, 0.3, -0.3, 0.3)
 
 
-def _run(scene, rust_scene, dt, duration, solref):
-    """Both plants from the scene's initial state: sampled every 5 ms, the joints (rad), the
-    object's position (m) and attitude quaternion of each."""
+def _samples(duration: float, dt: float) -> tuple[int, int]:
+    """Steps per 5 ms sample and samples of a run."""
+    per = max(1, int(round(0.005 / dt)))
+    return per, max(1, int(round(duration / dt)) // per)
+
+
+def initial_motion(scene, arms=None) -> tuple:
+    """The L2 runs' initial rates: the object at :data:`TWIST0`, each arm's joint rates
+    carrying its hand with it (least norm, :meth:`dualarm._core.SpatialPlant.rates_with_object`
+    on the Rust plant of ``scene``), so that the grasp springs start at rest."""
+    from dualarm import scene3d
+
+    qd = scene3d.rust_plant(scene, arms=arms).rates_with_object(list(TWIST0))
+    return [np.asarray(x) for x in qd], np.asarray(TWIST0, float)
+
+
+def rust_run(scene, dt, duration, arms=None, motion=None) -> list:
+    """The Rust plant of ``scene`` free from its initial pose moving as ``motion`` (default
+    :func:`initial_motion`; ``arms``: its arms when already read, or changed ones): sampled
+    every 5 ms, the joints (rad), the object's position (m) and attitude quaternion."""
+    from dualarm import scene3d
+
+    qd, twist = motion or initial_motion(scene, arms)
+    p = scene3d.rust_plant(scene, qd=qd, twist=twist, arms=arms)
+    zero = [[0.0] * len(q) for q in scene.q]
+    per, count = _samples(duration, dt)
+    out = []
+    for _ in range(count):
+        p.step(zero[0], zero[1], dt, per)
+        st = p.state()
+        out.append((np.r_[st["q0"], st["q1"]], st["pos"].copy(), st["quat"].copy()))
+    return out
+
+
+def mujoco_run(scene, dt, duration, solref, edit=None, motion=None) -> list:
+    """MuJoCo's model of ``scene`` free from its initial pose moving as ``motion`` (default
+    :func:`initial_motion`; ``edit``: a planted change, :func:`dualarm.scene3d.mujoco_model`),
+    sampled as :func:`rust_run`."""
     import mujoco
 
     from dualarm import scene3d
+    from dualarm.arms import quat_matrix
 
-    m, d, names = scene3d.mujoco_model(scene, dt, solref)
-    p = scene3d.rust_plant(rust_scene)
-    zero = [[0.0] * len(q) for q in scene.q]
-    per = max(1, int(round(0.005 / dt)))
-    steps = int(round(duration / dt))
-    rust, muj = [], []
+    qd, twist = motion or initial_motion(scene)
+    m, d, names = scene3d.mujoco_model(scene, dt, solref, edit)
+    for i in range(2):
+        d.qvel[names["dof"][i]] = qd[i]
+    fd = names["free_dof"]
+    d.qvel[fd : fd + 3] = twist[:3]
+    d.qvel[fd + 3 : fd + 6] = quat_matrix(scene.quat).T @ twist[3:]  # body frame
+    mujoco.mj_forward(m, d)
+    per, count = _samples(duration, dt)
     fq = names["free"]
-    for _ in range(max(1, steps // per)):
-        p.step(zero[0], zero[1], dt, per)
-        for _ in range(per):
-            mujoco.mj_step(m, d)
-        st = p.state()
-        rust.append((np.r_[st["q0"], st["q1"]], st["pos"].copy(), st["quat"].copy()))
+    out = []
+    for _ in range(count):
+        mujoco.mj_step(m, d, nstep=per)
         qm = np.r_[d.qpos[names["qpos"][0]], d.qpos[names["qpos"][1]]]
-        muj.append((qm, d.qpos[fq : fq + 3].copy(), d.qpos[fq + 3 : fq + 7].copy()))
-    return rust, muj
+        out.append((qm, d.qpos[fq : fq + 3].copy(), d.qpos[fq + 3 : fq + 7].copy()))
+    return out
+
+
+def _run(scene, rust_scene, dt, duration, solref, edit=None, motion=None):
+    """Both plants from the same initial state (:func:`rust_run`, :func:`mujoco_run`)."""
+    return (rust_run(rust_scene, dt, duration, motion=motion),
+            mujoco_run(scene, dt, duration, solref, edit, motion))  # fmt: skip
 
 
 def _angle(qa, qb) -> float:
@@ -86,16 +132,21 @@ def _diffs(a, b) -> dict:
 UNITS = {"joints": "rad", "object position": "m", "object angle": "rad"}
 
 
-def l2_checks(scene, duration: float, rust_scene=None) -> list[Check]:
+def l2_checks(scene, duration: float, rust_scene=None, edit=None, runs=None) -> list[Check]:
     """The L2 checks of the module doc (``rust_scene``: the Rust plant's scene, when it differs
-    from MuJoCo's: a planted error)."""
+    from MuJoCo's, or ``edit`` MuJoCo's compiled model: a planted error; ``runs``: a dict the
+    nominal runs are stored into, ``rust`` and ``mujoco``)."""
     from dualarm.scene3d import WELD_SOLREF
 
     rust_scene = rust_scene or scene
-    rust, muj = _run(scene, rust_scene, DT, duration, WELD_SOLREF)
-    rust_half, muj_half = _run(scene, rust_scene, DT / 2, duration, WELD_SOLREF)
+    mo = initial_motion(rust_scene)  # both plants start alike: the Rust model's rates
+    rust, muj = _run(scene, rust_scene, DT, duration, WELD_SOLREF, edit, mo)
+    rust_half, muj_half = _run(scene, rust_scene, DT / 2, duration, WELD_SOLREF, edit, mo)
     # the weld halved at half the step (MuJoCo keeps a time constant >= 2 steps)
-    _, muj_weld = _run(scene, rust_scene, DT / 2, duration, (WELD_SOLREF[0] / 2, WELD_SOLREF[1]))
+    weld = (WELD_SOLREF[0] / 2, WELD_SOLREF[1])
+    muj_weld = mujoco_run(scene, DT / 2, duration, weld, edit, mo)
+    if runs is not None:
+        runs.update(rust=rust, mujoco=muj)
     diff = _diffs(rust, muj)
     step_r, step_m = _diffs(rust, rust_half), _diffs(muj, muj_half)
     weld = _diffs(muj_half, muj_weld)

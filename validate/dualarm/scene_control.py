@@ -274,13 +274,30 @@ def l3_checks(
     return out
 
 
-def settled(tr: dict, dt: float, axis=None) -> tuple[float, float, float]:
+def force_scales(setpoint, names) -> np.ndarray:
+    """Per internal component the scale its settled error is relative to: its setpoint's size,
+    or for a zero setpoint the largest setpoint of the same unit (N or N m); NaN when every
+    component of that unit is zero (nothing to be relative to: left out of the claim)."""
+    sp = np.abs(np.asarray(setpoint, float))
+    u = units(names)
+    unit = [u[f"internal {n}"] for n in names]
+    out = sp.copy()
+    for c in range(len(sp)):
+        if sp[c] == 0.0:
+            same = [sp[k] for k in range(len(sp)) if unit[k] == unit[c]]
+            out[c] = max(same) if max(same) > 0.0 else np.nan
+    return out
+
+
+def settled(tr: dict, dt: float, scales, axis=None) -> tuple[float, float, float]:
     """Over the last :data:`SETTLE` s: the largest internal-force error relative to each
-    setpoint; at the end, the position error (m) and the orientation error (rad) without the
-    component along ``axis`` (a point grasp's uncontrolled axis)."""
+    component's scale (:func:`force_scales`; NaN ones left out); at the end, the position error
+    (m) and the orientation error (rad) without the component along ``axis`` (a point grasp's
+    uncontrolled axis)."""
     k = int(round(SETTLE / dt))
-    vi, vid = tr["v_i"][-k:], tr["v_id"][-k:]
-    force = float((np.abs(vi - vid) / np.abs(vid)).max())
+    keep = np.isfinite(scales)
+    vi, vid = tr["v_i"][-k:, keep], tr["v_id"][-k:, keep]
+    force = float((np.abs(vi - vid) / scales[keep]).max()) if keep.any() else float("nan")
     e = tr["pose_error"][-1]
     eo = e[3:].copy()
     if axis is not None:
@@ -311,47 +328,29 @@ def l4_checks(scene, text: str, file: str, label: str, traces: dict) -> list[Che
             float(tr["t"][-1, 0]),
         )
         axis = probe.uncontrolled()
-    if any(np.abs(np.asarray(doc["internal"]["setpoint"])) == 0.0):
-        zero = [
-            n
-            for n, s in zip(ctl.internal_names, doc["internal"]["setpoint"], strict=True)
-            if s == 0.0
-        ]
-        raise_bad(file, f"internal.setpoint: {zero} are 0: the 1 % claim needs a nonzero setpoint")
+    scales = force_scales(doc["internal"]["setpoint"], ctl.internal_names)
     for plant, tr in traces.items():
-        force, pos, ang = settled(tr, dt, axis)
-        left = (
-            " (the rotation about the line through the hands left out)" if axis is not None else ""
-        )
+        force, pos, ang = settled(tr, dt, scales, axis)
+        left = " (the rotation about the line through the hands left out)" if axis else ""
+        name = f"L4 {plant} internal wrench settled"
+        if np.isnan(force):
+            out.append(
+                Check.not_applicable(name, "L4", FORCE_TOL, "1", label, "every setpoint is 0")
+            )
+        else:
+            out.append(
+                Check(
+                    name, "L4", force, FORCE_TOL, "1", label,
+                    f"max |V_I - V_Id| / scale per component over the last {SETTLE} s (scale: "
+                    "the setpoint, or for a zero one the largest setpoint of its unit)",
+                )
+            )  # fmt: skip
         out += [
-            Check(
-                f"L4 {plant} internal wrench settled",
-                "L4",
-                force,
-                FORCE_TOL,
-                "1",
-                label,
-                f"max |V_I - V_Id| / |V_Id| per component over the last {SETTLE} s",
-            ),
-            Check(
-                f"L4 {plant} final position",
-                "L4",
-                pos,
-                POSITION_TOL,
-                "m",
-                label,
-                "|p_d - p| of the object frame at the end",
-            ),
-            Check(
-                f"L4 {plant} final attitude",
-                "L4",
-                ang,
-                ANGLE_TOL,
-                "rad",
-                label,
-                f"|log(q_d q^-1)| at the end{left}",
-            ),
-        ]
+            Check(f"L4 {plant} final position", "L4", pos, POSITION_TOL, "m", label,
+                  "|p_d - p| of the object frame at the end"),
+            Check(f"L4 {plant} final attitude", "L4", ang, ANGLE_TOL, "rad", label,
+                  f"|log(q_d q^-1)| at the end{left}"),
+        ]  # fmt: skip
     kappa = doc["controller"].get("kappa", 0.0)
     redundant = traces["rust"]["n_dot"].shape[1] > 0
     if not redundant or kappa == 0.0:
@@ -390,9 +389,3 @@ def l4_checks(scene, text: str, file: str, label: str, traces: dict) -> list[Che
             )
         )
     return out
-
-
-def raise_bad(file: str, msg: str):
-    from dualarm.errors import ModelError
-
-    raise ModelError(f"{file}: {msg}")

@@ -106,7 +106,7 @@ def render_html(doc: dict, out: Path) -> str:
 
 def run_cli(args) -> int:
     """Run the scenes and scenarios asked for, write the report; the exit code."""
-    from dualarm import ci, scene_check, scene_control
+    from dualarm import ci, scene3d, scene_check, scene_control
     from dualarm.arm_check import print_checks
     from dualarm.checks import summary, summary_line
     from dualarm.errors import ValidationError
@@ -128,6 +128,12 @@ def run_cli(args) -> int:
                 (MODELS / "scenes" / f, (MODELS / "scenes" / f).read_text()) for f in files
             ]
         name = "spatial"
+    # every scenario checked against its scene before any work (bad input exits 2 at once)
+    scenes = {}
+    for scene_file, scenarios in runs.items():
+        scenes[scene_file] = scene3d.load_scene(Path(scene_file))
+        for f, text in scenarios:
+            scene_control.controller(scenes[scene_file], text, str(f))
     out = Path(args.out) if args.out else Path("reports") / name
     check_replaceable(out, "report")
     junit = Path(args.junit) if getattr(args, "junit", None) else None

@@ -341,5 +341,19 @@ def markdown() -> str:
         "the `.npz` file, `__fields__` holds all of this as JSON (schema `dualarm.trace/1`: "
         "per field its units, column names and meaning).",
         "",
+        "## 3-D traces",
+        "",
+        "The runs of a 3-D scenario (`dualarm validate --suite spatial`; the Rust core's "
+        "`SPATIAL_FIELDS`, `rust_core/src/spatial_run.rs`, `dualarm._core.spatial_trace_fields()`) "
+        "record these fields, the same on both plants, one row per control period (the `.npz` "
+        "files beside the report):",
+        "",
+        "| field | columns | unit | what it holds |",
+        "|---|---|---|---|",
     ]
+    from dualarm import _core
+
+    for name, cols, doc, unit in _core.spatial_trace_fields():
+        rows.append(f"| `{name}` | {cols} | {unit} | {doc} |")
+    rows.append("")
     return "\n".join(rows)

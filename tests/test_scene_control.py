@@ -1,0 +1,112 @@
+"""The 3-D closed loop on both plants (``dualarm.scene_control``, ``dualarm.spatial_suite``):
+MuJoCo's state read as the controller sees the Rust plant's; L3 passes the shipped point-grasp
+scenario cut short and fails it with 0.1 % more object mass in MuJoCo; the L4 scales; the
+command's bad inputs exit 2 with one line."""
+
+import dataclasses
+import json
+import subprocess
+import sys
+
+import mujoco
+import numpy as np
+import pytest
+
+from dualarm import scene3d, scene_control
+from dualarm.arms import quat_matrix
+
+from .conftest import MODELS
+
+SCENES = MODELS / "scenes"
+
+
+def _short(name: str) -> tuple[str, object]:
+    """A shipped scenario cut to 1 s (motion 0.2-0.8 s) and its scene."""
+    f = SCENES / f"{name}.json"
+    doc = json.loads(f.read_text())
+    doc.update(duration=1.0)
+    doc["trajectory"].update(start=0.2, end=0.8)
+    doc["internal"]["ramp"] = 0.2
+    return json.dumps(doc), scene3d.load_scene(SCENES / doc["scene"])
+
+
+def test_mujoco_is_read_as_the_rust_plant_is():
+    # the object's twist in the world (MuJoCo's free joint keeps its angular velocity in the
+    # body frame); each pad's wrench from its joints' springs: a slide stretched by s (hand
+    # frame) pushes the object by -k s, turned into the world by the hand's rotation
+    text, sc = _short("two_pandas_box_rigid_rac")
+    ms = scene_control.MujocoScene(sc, 1e-4)
+    w = np.array([0.3, -0.2, 0.5])
+    r_o = quat_matrix(sc.quat)
+    ms.d.qvel[ms.free_dof : ms.free_dof + 6] = np.r_[0.1, 0.0, -0.2, r_o.T @ w]
+    s = np.array([1e-3, -2e-3, 5e-4])
+    slide = [int(ms.m.jnt_qposadr[mujoco.mj_name2id(ms.m, mujoco.mjtObj.mjOBJ_JOINT, f"pad1_s{a}")])
+             for a in range(3)]  # fmt: skip
+    ms.d.qpos[slide] = s
+    mujoco.mj_forward(ms.m, ms.d)
+    q, qd, pos, quat, twist, wrench, t = ms.measure()
+    np.testing.assert_allclose(twist, np.r_[0.1, 0.0, -0.2, w], atol=1e-15)
+    k_lin, d_lin = sc.compliance[1][:2]
+    pad = ms.m.body("pad1").id
+    r_h = ms.d.xmat[ms.m.body_parentid[pad]].reshape(3, 3) @ quat_matrix(ms.m.body_quat[pad])
+    # the slides' rates are zero, so the dampers add nothing
+    np.testing.assert_allclose(wrench[6:9], r_h @ (-k_lin * s), rtol=1e-12)
+    np.testing.assert_allclose(wrench[:6], 0.0, atol=1e-12)
+
+
+def test_l3_passes_the_nominal_run_and_fails_a_planted_object_mass():
+    text, sc = _short("two_pandas_box_point_rac")
+    checks = scene_control.l3_checks(sc, text, "short.json", "short")
+    bad = [c.name for c in checks if c.severity != "pass"]
+    assert bad == [], bad
+    heavier = dataclasses.replace(sc, mass=sc.mass * 1.001)
+    checks = scene_control.l3_checks(heavier, text, "short.json", "short", model_scene=sc)
+    failed = [c.name for c in checks if c.severity == "fail"]
+    print("0.1 % object mass:", [(c.name, f"{c.value / (c.budget / scene_control.K):.1f}")
+                                 for c in checks])  # fmt: skip
+    assert "L3 object position" in failed, failed
+
+
+def test_force_scales():
+    names = ["compression", "shear u", "shear v", "torsion", "bending u", "bending v"]
+    s = scene_control.force_scales([10, 0, -2, 0.0, 0.5, 0], names)
+    np.testing.assert_array_equal(s, [10, 10, 2, 0.5, 0.5, 0.5])
+    s = scene_control.force_scales([10, 0, 0, 0, 0, 0], names)
+    assert np.isnan(s[3:]).all() and (s[:3] == 10).all()
+
+
+def _cli(*argv, cwd):
+    return subprocess.run([sys.executable, "-m", "dualarm.cli", *argv], capture_output=True,
+                          text=True, cwd=cwd)  # fmt: skip
+
+
+def test_bad_3d_scenarios_exit_2_with_one_line(tmp_path):
+    doc = json.loads((SCENES / "two_pandas_box_point_rac.json").read_text())
+    doc["controller"]["kq"] = 1.0
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps(doc))
+    r = _cli("validate", "--scene", str(SCENES / "two_pandas_box_point.json"), "--scenario",
+             str(bad), "--out", "r", cwd=tmp_path)  # fmt: skip
+    assert r.returncode == 2, r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1 and "kq" in r.stderr, r.stderr
+    assert not (tmp_path / "r").exists()
+    r = _cli("validate", "--scenario", str(SCENES / "two_pandas_box_point_rac.json"), "--scenario",
+             str(MODELS / "paper_rac.json"), "--out", "r", cwd=tmp_path)  # fmt: skip
+    assert r.returncode == 2 and "mixed" in r.stderr, r.stderr
+    six = dict(doc)
+    del six["controller"]["kq"]
+    six["internal"]["setpoint"] = [1.0] * 6
+    bad.write_text(json.dumps(six))
+    r = _cli("validate", "--scenario", str(bad), "--scene",
+             str(SCENES / "two_pandas_box_point.json"), "--out", "r", cwd=tmp_path)  # fmt: skip
+    assert r.returncode == 2 and "internal.setpoint" in r.stderr, r.stderr
+
+
+@pytest.mark.parametrize("grasp", ["rigid", "point"])
+def test_the_scenario_s_scene_key_is_needed_without_scene(tmp_path, grasp):
+    doc = json.loads((SCENES / f"two_pandas_box_{grasp}_rac.json").read_text())
+    del doc["scene"]
+    f = tmp_path / "s.json"
+    f.write_text(json.dumps(doc))
+    with pytest.raises(Exception, match="scene"):
+        scene_control.load_scenario(f)
