@@ -56,11 +56,12 @@ def test_mujoco_is_read_as_the_rust_plant_is():
 
 def test_l3_passes_the_nominal_run_and_fails_a_planted_object_mass():
     text, sc = _short("two_pandas_box_point_rac")
-    checks = scene_control.l3_checks(sc, text, "short.json", "short")
+    checks = scene_control.l3_checks(scene_control.Sides.same(sc), text, "short.json", "short")
     bad = [c.name for c in checks if c.severity != "pass"]
     assert bad == [], bad
     heavier = dataclasses.replace(sc, mass=sc.mass * 1.001)
-    checks = scene_control.l3_checks(heavier, text, "short.json", "short", model_scene=sc)
+    planted = scene_control.Sides(rust=sc, mujoco=heavier)
+    checks = scene_control.l3_checks(planted, text, "short.json", "short")
     failed = [c.name for c in checks if c.severity == "fail"]
     print("0.1 % object mass:", [(c.name, f"{c.value / (c.budget / scene_control.K):.1f}")
                                  for c in checks])  # fmt: skip

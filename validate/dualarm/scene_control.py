@@ -25,6 +25,7 @@ held over the period. Both traces have the fields of :func:`dualarm._core.spatia
 from __future__ import annotations
 
 import json
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -63,19 +64,37 @@ def load_scenario(path) -> tuple[str, Path]:
     return text, path.parent / scene
 
 
-def controller(scene, text: str, file: str):
-    """The Rust controller of scenario ``text`` on the model ``scene`` (its initial state)."""
+@dataclass(frozen=True)
+class Sides:
+    """What each plant of a run is built from: the Rust side's scene and arms (``None``: read
+    from the scene's files) — also the controller's model —, and MuJoCo's scene with an edit
+    of its compiled model (:func:`dualarm.scene3d.mujoco_model`). Equal sides are a correct
+    model; a planted error makes them differ."""
+
+    rust: object
+    mujoco: object
+    arms: tuple | None = None
+    edit: object = None
+
+    @classmethod
+    def same(cls, scene) -> Sides:
+        """Both plants of ``scene`` as its files say."""
+        return cls(scene, scene)
+
+
+def controller(sides: Sides, text: str, file: str):
+    """The Rust controller of scenario ``text`` on the Rust side's model (its initial state)."""
     from dualarm import _core, scene3d
 
-    return _core.SpatialController(scene3d.rust_plant(scene), text, file)
+    return _core.SpatialController(scene3d.rust_plant(sides.rust, arms=sides.arms), text, file)
 
 
-def rust_trace(scene, text: str, file: str, dt: float = DT) -> dict:
-    """The scenario on the Rust plant of ``scene`` (physics step ``dt``)."""
+def rust_trace(sides: Sides, text: str, file: str, dt: float = DT) -> dict:
+    """The scenario on the Rust plant (physics step ``dt``)."""
     from dualarm import scene3d
 
-    plant = scene3d.rust_plant(scene)
-    ctl = controller(scene, text, file)
+    plant = scene3d.rust_plant(sides.rust, arms=sides.arms)
+    ctl = controller(sides, text, file)
     return ctl.run(plant, substeps(ctl.dt, dt))
 
 
@@ -92,14 +111,14 @@ def substeps(period: float, dt: float) -> int:
 class MujocoScene:
     """The MuJoCo reference model of a scene with the addresses its loop reads and writes."""
 
-    def __init__(self, scene, dt: float, solref=None):
+    def __init__(self, scene, dt: float, solref=None, edit=None):
         import mujoco
 
         from dualarm import scene3d
         from dualarm.arms import quat_matrix
 
         solref = scene3d.WELD_SOLREF if solref is None else solref
-        self.m, self.d, names = scene3d.mujoco_model(scene, dt, solref)
+        self.m, self.d, names = scene3d.mujoco_model(scene, dt, solref, edit)
         self.qpos = np.r_[names["qpos"][0], names["qpos"][1]].astype(int)
         self.dof = np.r_[names["dof"][0], names["dof"][1]].astype(int)
         self.free, self.free_dof = names["free"], names["free_dof"]
@@ -143,18 +162,16 @@ class MujocoScene:
         )
 
 
-def mujoco_trace(
-    scene, text: str, file: str, dt: float = DT, solref=None, model_scene=None
-) -> dict:
-    """The scenario on the MuJoCo model of ``scene`` (step ``dt``, the welds' ``solref``), the
-    controller's model ``model_scene`` (default ``scene``: a planted error has MuJoCo differ)."""
+def mujoco_trace(sides: Sides, text: str, file: str, dt: float = DT, solref=None) -> dict:
+    """The scenario on MuJoCo's model (step ``dt``, the welds' ``solref``), driven by the
+    controller of the Rust side's model."""
     import mujoco
 
     from dualarm import _core
 
-    ctl = controller(model_scene or scene, text, file)
+    ctl = controller(sides, text, file)
     n = substeps(ctl.dt, dt)
-    ms = MujocoScene(scene, dt, solref)
+    ms = MujocoScene(sides.mujoco, dt, solref, sides.edit)
     m, d = ms.m, ms.d
     names = [f[0] for f in _core.spatial_trace_fields()]
     rows = {k: [] for k in names}
@@ -214,25 +231,22 @@ def units(internal_names) -> dict:
     return u
 
 
-def l3_checks(
-    scene, text: str, file: str, label: str, model_scene=None, traces=None
-) -> list[Check]:
-    """L3 of the module doc for one scenario (``model_scene``: the Rust side's scene when it
-    differs from MuJoCo's; ``traces``: a dict the nominal traces are stored into)."""
+def l3_checks(sides: Sides, text: str, file: str, label: str, traces=None) -> list[Check]:
+    """L3 of the module doc for one scenario (``traces``: a dict the nominal traces are stored
+    into)."""
     from dualarm.parallel import run_all
     from dualarm.scene3d import WELD_SOLREF
 
-    rs = model_scene or scene
-    names = controller(rs, text, file).internal_names
+    names = controller(sides, text, file).internal_names
     weld = (WELD_SOLREF[0] / 2, WELD_SOLREF[1])
     # independent runs: in threads (MuJoCo's steps and the Rust run release the GIL)
     rust, rust_half, muj, muj_half, muj_weld = run_all(
         [
-            lambda: rust_trace(rs, text, file, DT),
-            lambda: rust_trace(rs, text, file, DT / 2),
-            lambda: mujoco_trace(scene, text, file, DT, model_scene=rs),
-            lambda: mujoco_trace(scene, text, file, DT / 2, model_scene=rs),
-            lambda: mujoco_trace(scene, text, file, DT / 2, weld, model_scene=rs),
+            lambda: rust_trace(sides, text, file, DT),
+            lambda: rust_trace(sides, text, file, DT / 2),
+            lambda: mujoco_trace(sides, text, file, DT),
+            lambda: mujoco_trace(sides, text, file, DT / 2),
+            lambda: mujoco_trace(sides, text, file, DT / 2, weld),
         ]
     )
     if traces is not None:
@@ -306,17 +320,17 @@ def settled(tr: dict, dt: float, scales, axis=None) -> tuple[float, float, float
     return force, float(np.linalg.norm(e[:3])), float(np.linalg.norm(eo))
 
 
-def l4_checks(scene, text: str, file: str, label: str, traces: dict) -> list[Check]:
+def l4_checks(sides: Sides, text: str, file: str, label: str, traces: dict) -> list[Check]:
     """L4 of the module doc on both plants, from the nominal ``traces`` (``rust``, ``mujoco``)
     and, where an arm is redundant and ``kappa > 0``, reruns with ``kappa = 0``."""
     doc = json.loads(text)
-    ctl = controller(scene, text, file)
+    ctl = controller(sides, text, file)
     dt = ctl.dt
     out = []
     # the uncontrolled axis at the end (the controller's kinematics after its last step)
     axis = None
-    if scene.grasp == "point":
-        probe = controller(scene, text, file)
+    if sides.rust.grasp == "point":
+        probe = controller(sides, text, file)
         tr = traces["rust"]
         probe.step(
             tr["q"][-1],
@@ -370,7 +384,7 @@ def l4_checks(scene, text: str, file: str, label: str, traces: dict) -> list[Che
     from dualarm.parallel import run_all
 
     r0, m0 = run_all(
-        [lambda: rust_trace(scene, still, file), lambda: mujoco_trace(scene, still, file)]
+        [lambda: rust_trace(sides, still, file), lambda: mujoco_trace(sides, still, file)]
     )
     base = {"rust": r0, "mujoco": m0}
     for plant, tr in traces.items():

@@ -39,9 +39,10 @@ def scenario_checks(scene, text: str, file: str, label: str) -> tuple[list, dict
     """L3 and L4 of one scenario, and its nominal traces."""
     from dualarm import scene_control
 
+    sides = scene_control.Sides.same(scene)
     traces: dict = {}
-    checks = scene_control.l3_checks(scene, text, file, label, traces=traces)
-    checks += scene_control.l4_checks(scene, text, file, label, traces)
+    checks = scene_control.l3_checks(sides, text, file, label, traces=traces)
+    checks += scene_control.l4_checks(sides, text, file, label, traces)
     return checks, traces
 
 
@@ -133,7 +134,7 @@ def run_cli(args) -> int:
     for scene_file, scenarios in runs.items():
         scenes[scene_file] = scene3d.load_scene(Path(scene_file))
         for f, text in scenarios:
-            scene_control.controller(scenes[scene_file], text, str(f))
+            scene_control.controller(scene_control.Sides.same(scenes[scene_file]), text, str(f))
     out = Path(args.out) if args.out else Path("reports") / name
     check_replaceable(out, "report")
     junit = Path(args.junit) if getattr(args, "junit", None) else None
@@ -155,7 +156,8 @@ def run_cli(args) -> int:
             label = f.stem
             c, traces = scenario_checks(scene, text, str(f), label)
             checks += c
-            names = scene_control.controller(scene, text, str(f)).internal_names
+            names = scene_control.controller(scene_control.Sides.same(scene), text, str(f))
+            names = names.internal_names
             entry = {
                 "name": label,
                 "file": str(f),
