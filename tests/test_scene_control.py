@@ -40,8 +40,10 @@ def test_mujoco_is_read_as_the_rust_plant_is():
     r_o = quat_matrix(sc.quat)
     ms.d.qvel[ms.free_dof : ms.free_dof + 6] = np.r_[0.1, 0.0, -0.2, r_o.T @ w]
     s = np.array([1e-3, -2e-3, 5e-4])
-    slide = [int(ms.m.jnt_qposadr[mujoco.mj_name2id(ms.m, mujoco.mjtObj.mjOBJ_JOINT, f"pad1_s{a}")])
-             for a in range(3)]  # fmt: skip
+    slide = [
+        int(ms.m.jnt_qposadr[mujoco.mj_name2id(ms.m, mujoco.mjtObj.mjOBJ_JOINT, f"pad1_s{a}")])
+        for a in range(3)
+    ]
     ms.d.qpos[slide] = s
     mujoco.mj_forward(ms.m, ms.d)
     q, qd, pos, quat, twist, wrench, t = ms.measure()
@@ -63,8 +65,10 @@ def test_l3_passes_the_nominal_run_and_fails_a_planted_object_mass():
     planted = scene_control.Sides(rust=sc, mujoco=heavier)
     checks = scene_control.l3_checks(planted, text, "short.json", "short")
     failed = [c.name for c in checks if c.severity == "fail"]
-    print("0.1 % object mass:", [(c.name, f"{c.value / (c.budget / scene_control.K):.1f}")
-                                 for c in checks])  # fmt: skip
+    print(
+        "0.1 % object mass:",
+        [(c.name, f"{c.value / (c.budget / scene_control.K):.1f}") for c in checks],
+    )
     assert "L3 object position" in failed, failed
 
 
@@ -77,8 +81,9 @@ def test_force_scales():
 
 
 def _cli(*argv, cwd):
-    return subprocess.run([sys.executable, "-m", "dualarm.cli", *argv], capture_output=True,
-                          text=True, cwd=cwd)  # fmt: skip
+    return subprocess.run(
+        [sys.executable, "-m", "dualarm.cli", *argv], capture_output=True, text=True, cwd=cwd
+    )
 
 
 def test_bad_3d_scenarios_exit_2_with_one_line(tmp_path):
@@ -86,20 +91,44 @@ def test_bad_3d_scenarios_exit_2_with_one_line(tmp_path):
     doc["controller"]["kq"] = 1.0
     bad = tmp_path / "bad.json"
     bad.write_text(json.dumps(doc))
-    r = _cli("validate", "--scene", str(SCENES / "two_pandas_box_point.json"), "--scenario",
-             str(bad), "--out", "r", cwd=tmp_path)  # fmt: skip
+    r = _cli(
+        "validate",
+        "--scene",
+        str(SCENES / "two_pandas_box_point.json"),
+        "--scenario",
+        str(bad),
+        "--out",
+        "r",
+        cwd=tmp_path,
+    )
     assert r.returncode == 2, r.stderr
     assert len(r.stderr.strip().splitlines()) == 1 and "kq" in r.stderr, r.stderr
     assert not (tmp_path / "r").exists()
-    r = _cli("validate", "--scenario", str(SCENES / "two_pandas_box_point_rac.json"), "--scenario",
-             str(MODELS / "paper_rac.json"), "--out", "r", cwd=tmp_path)  # fmt: skip
+    r = _cli(
+        "validate",
+        "--scenario",
+        str(SCENES / "two_pandas_box_point_rac.json"),
+        "--scenario",
+        str(MODELS / "paper_rac.json"),
+        "--out",
+        "r",
+        cwd=tmp_path,
+    )
     assert r.returncode == 2 and "mixed" in r.stderr, r.stderr
     six = dict(doc)
     del six["controller"]["kq"]
     six["internal"]["setpoint"] = [1.0] * 6
     bad.write_text(json.dumps(six))
-    r = _cli("validate", "--scenario", str(bad), "--scene",
-             str(SCENES / "two_pandas_box_point.json"), "--out", "r", cwd=tmp_path)  # fmt: skip
+    r = _cli(
+        "validate",
+        "--scenario",
+        str(bad),
+        "--scene",
+        str(SCENES / "two_pandas_box_point.json"),
+        "--out",
+        "r",
+        cwd=tmp_path,
+    )
     assert r.returncode == 2 and "internal.setpoint" in r.stderr, r.stderr
 
 

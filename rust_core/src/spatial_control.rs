@@ -187,7 +187,8 @@ pub struct SpatialRacGains {
 }
 
 /// Impedance gains (module doc): internal subspace `m_i` (kg), `b_i` (N s/m), `k_i` (N/m),
-/// force gain `g` (1); object subspace `m_o`, `b_o`, `k_o`; null motion `kappa`, `b_null` (1/s).
+/// force gain `g` (1); object subspace `m_o`, `b_o`, `k_o`; null motion `kappa`, `b_null` (1/s);
+/// the switch `load_push`.
 #[derive(Debug, Clone, Copy, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct SpatialImpedanceGains {
@@ -209,6 +210,15 @@ pub struct SpatialImpedanceGains {
     pub kappa: f64,
     /// Null-velocity gain, 1/s.
     pub b_null: f64,
+    /// Push the desired hands by the compliance under the whole desired wrench `B V_Id + W^+
+    /// L_d` (default); `false`: under `B V_Id` alone, the planar form, which leaves the object
+    /// hanging by its weight's spring deflection (module doc, `docs/equations.md`).
+    #[serde(default = "yes")]
+    pub load_push: bool,
+}
+
+fn yes() -> bool {
+    true
 }
 
 impl SpatialScenario {
@@ -1178,7 +1188,11 @@ impl SpatialImpedance {
             // the wrench the hands apply at the desired motion, B V_Id + W^+ L_d, at the
             // measured pose, then turned to the desired one (B's and W^+'s blocks turn with the
             // object)
-            let load = k.load(&acc_d, &tw_d);
+            let load = if g.load_push {
+                k.load(&acc_d, &tw_d)
+            } else {
+                [0.0; 6]
+            };
             let r_rel = pose_d.q * k.pose.q.inverse();
             for r in 0..m2 {
                 f_d[r] = (0..nb).map(|c| k.b[(r, c)] * vid[c]).sum::<f64>()

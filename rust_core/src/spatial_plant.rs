@@ -356,7 +356,9 @@ impl SpatialPlant {
             let lin = v + w.cross(&(t.hand_pos - st.pose.p));
             let target = Vector6::new(lin[0], lin[1], lin[2], w[0], w[1], w[2]);
             let jjt = &t.jac * t.jac.transpose();
-            let y = jjt.lu().solve(&DMatrix::from_column_slice(6, 1, target.as_slice()));
+            let y = jjt
+                .lu()
+                .solve(&DMatrix::from_column_slice(6, 1, target.as_slice()));
             let y = y.ok_or_else(|| Error::Dimension {
                 what: format!("arm {i}: J J^T singular (the hand cannot follow the object)"),
                 expected: 6,

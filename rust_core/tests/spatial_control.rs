@@ -109,6 +109,19 @@ fn the_rigid_rac_needs_its_squeeze_damping() {
 }
 
 #[test]
+fn the_impedance_needs_its_load_push_under_gravity() {
+    // the planar form pushes the desired hands by B V_Id alone: the box then hangs by its
+    // weight's spring deflection (about 1.2 mm here), far outside the 0.5 mm of the claim
+    let gains = IMPEDANCE.replace(r#""b_null": 10"#, r#""b_null": 10, "load_push": false"#);
+    let (tr, _) = run_case(SpatialGrasp::Rigid, &gains);
+    let (_, p, _) = settled(&tr, None);
+    assert!(
+        p > 1e-3,
+        "without the load push the object still settled at {p:.3e} m"
+    );
+}
+
+#[test]
 fn null_motion_raises_the_manipulability() {
     let w_end = |gains: &str| {
         let (tr, _) = run_case(SpatialGrasp::Rigid, gains);

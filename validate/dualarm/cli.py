@@ -1,5 +1,6 @@
 """Command line: ``dualarm validate | simulate | sweep | sensitivity | report | view | mjcf |
-schema | bench | check-arm | compare-arms | arm-sensitivity | check-scene``.
+schema | bench | check-arm | compare-arms | arm-sensitivity | check-scene |
+scene-sweep | scene-sensitivity``.
 
 Exit codes: 0 when every gating check passes; 1 when one fails (a plant that diverges or goes
 unstable in any level is such a failure, reported); 2 for bad input or an environment error
@@ -95,6 +96,20 @@ def cmd_check_scene(args: argparse.Namespace) -> int:
     from dualarm import scene_check
 
     return scene_check.cli(args)
+
+
+def cmd_scene_sweep(args: argparse.Namespace) -> int:
+    """Random correct variants of a 3-D scenario: no false alarm."""
+    from dualarm import scene_sweep
+
+    return scene_sweep.cli(args)
+
+
+def cmd_scene_sensitivity(args: argparse.Namespace) -> int:
+    """Planted errors in a scene's MuJoCo model: caught and named."""
+    from dualarm import scene_sensitivity
+
+    return scene_sensitivity.cli(args)
 
 
 def cmd_compare_arms(args: argparse.Namespace) -> int:
@@ -530,6 +545,31 @@ def build_parser() -> argparse.ArgumentParser:
     cs.add_argument("--out", help="write scene_check.json into this folder")
     cs.add_argument("--junit", help="also write JUnit XML here")
     cs.set_defaults(func=cmd_check_scene)
+
+    ss = sub.add_parser(
+        "scene-sweep",
+        help="random correct variants of a 3-D scenario and its scene through L3 and L4",
+    )
+    ss.add_argument("scenario", help="3-D scenario file (its scene key names the scene)")
+    ss.add_argument("--samples", type=int, default=100, help="number of samples")
+    ss.add_argument("--seed", type=int, default=0, help="seed of the samples")
+    ss.add_argument("--jobs", type=int, default=1, help="worker processes (each sample also "
+                    "runs its five plays in threads)")  # fmt: skip
+    ss.add_argument("--out", default=str(Path("reports") / "scene_sweep"), help="output folder")
+    ss.add_argument("--quiet", action="store_true", help="no progress lines")
+    ss.set_defaults(func=cmd_scene_sweep)
+
+    sn = sub.add_parser(
+        "scene-sensitivity",
+        help="planted 0.1 %% errors in a scene's MuJoCo model: caught and named at L2?",
+    )
+    sn.add_argument("scene", help="scene file, or a shipped scene's name")
+    sn.add_argument("--size", type=float, default=1e-3, help="relative size of each change")
+    sn.add_argument("--arms", default="0", help="arms whose parameters are planted: 0, 1 or 0,1")
+    sn.add_argument("--out", default=str(Path("reports") / "scene_sensitivity"),
+                    help="folder for scene_sensitivity.json and .md")  # fmt: skip
+    sn.add_argument("--quiet", action="store_true", help="no progress lines")
+    sn.set_defaults(func=cmd_scene_sensitivity)
 
     asn = sub.add_parser(
         "arm-sensitivity",

@@ -296,11 +296,26 @@ def mujoco_model(scene: Scene3, dt: float, weld_solref=WELD_SOLREF, edit=None):
         child = mujoco.MjSpec.from_file(str(f))
         for j in child.joints:
             j.frictionloss = 0.0
+        # joints off the chain (a gripper's fingers) are held at qpos0, as the Rust arm lumps
+        # their bodies into the link they hang on
+        for name in arms[i].info["locked_joints"]:
+            child.delete(child.joint(name))
+        # the controller's torques act through qfrc_applied: the file's actuators (a position
+        # servo at ctrl 0 would pull every joint to 0) go, and with them its keyframes (of its
+        # own joints), and the couplings and sensors of the off-chain joints held above (the
+        # arm's reading refuses couplings on the chain)
+        for el in [*child.actuators, *child.keys, *child.equalities, *child.tendons,
+                   *child.sensors]:  # fmt: skip
+            child.delete(el)
+        # the file's camera clip planes, else MuJoCo warns of an attach conflict
+        spec.visual.map.znear, spec.visual.map.zfar = child.visual.map.znear, child.visual.map.zfar
         frame = spec.worldbody.add_frame(
             pos=np.asarray(scene.base_pos[i], float), quat=np.asarray(scene.base_quat[i], float)
         )
-        frame.attach_body(child.worldbody.first_body(), f"a{i}/", "")
         m_arm = compile_model(f)
+        # the file's top body that carries the hand (a file may hold more than one arm)
+        root = _root_body(m_arm, arms[i])
+        frame.attach_body(child.body(root), f"a{i}/", "")
         if arms[i].hand_kind == "site":
             sid = mujoco.mj_name2id(m_arm, mujoco.mjtObj.mjOBJ_SITE, hand)
             body = mujoco.mj_id2name(m_arm, mujoco.mjtObj.mjOBJ_BODY, int(m_arm.site_bodyid[sid]))
@@ -353,6 +368,15 @@ def mujoco_model(scene: Scene3, dt: float, weld_solref=WELD_SOLREF, edit=None):
     d.qpos[names["free"] + 3 : names["free"] + 7] = scene.quat
     mujoco.mj_forward(m, d)
     return m, d, names
+
+
+def _root_body(m, arm) -> str:
+    """The name of the top-level body (a child of the world) of compiled model ``m`` that holds
+    ``arm``'s chain."""
+    import mujoco
+
+    b = int(arm.info["bodies"][0])
+    return mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, int(m.body_rootid[b]))
 
 
 def _full(i: np.ndarray) -> list:

@@ -354,17 +354,36 @@ def l4_checks(sides: Sides, text: str, file: str, label: str, traces: dict) -> l
         else:
             out.append(
                 Check(
-                    name, "L4", force, FORCE_TOL, "1", label,
+                    name,
+                    "L4",
+                    force,
+                    FORCE_TOL,
+                    "1",
+                    label,
                     f"max |V_I - V_Id| / scale per component over the last {SETTLE} s (scale: "
                     "the setpoint, or for a zero one the largest setpoint of its unit)",
                 )
-            )  # fmt: skip
+            )
         out += [
-            Check(f"L4 {plant} final position", "L4", pos, POSITION_TOL, "m", label,
-                  "|p_d - p| of the object frame at the end"),
-            Check(f"L4 {plant} final attitude", "L4", ang, ANGLE_TOL, "rad", label,
-                  f"|log(q_d q^-1)| at the end{left}"),
-        ]  # fmt: skip
+            Check(
+                f"L4 {plant} final position",
+                "L4",
+                pos,
+                POSITION_TOL,
+                "m",
+                label,
+                "|p_d - p| of the object frame at the end",
+            ),
+            Check(
+                f"L4 {plant} final attitude",
+                "L4",
+                ang,
+                ANGLE_TOL,
+                "rad",
+                label,
+                f"|log(q_d q^-1)| at the end{left}",
+            ),
+        ]
     kappa = doc["controller"].get("kappa", 0.0)
     redundant = traces["rust"]["n_dot"].shape[1] > 0
     if not redundant or kappa == 0.0:

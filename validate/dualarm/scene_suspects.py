@@ -33,9 +33,10 @@ def _arm_parts(scene):
 
     return [
         arm_params(compile_model(f), h, str(f), p, q)
-        for f, h, p, q in zip(scene.files, scene.hands, scene.base_pos, scene.base_quat,
-                              strict=True)
-    ]  # fmt: skip
+        for f, h, p, q in zip(
+            scene.files, scene.hands, scene.base_pos, scene.base_quat, strict=True
+        )
+    ]
 
 
 def parameters(scene) -> list[tuple[Param, object]]:
@@ -142,43 +143,50 @@ class SceneSuspects:
         return ranked
 
 
+def delta(prm: Param, size: float) -> float:
+    """The change of a planted error of relative ``size``: ``size`` of the value (a position:
+    of its scale, so that a zero coordinate moves too)."""
+    positional = prm.unit == "m"
+    return size * (prm.scale if positional or prm.value == 0 else abs(prm.value))
+
+
 def plant(scene, label: str, size: float):
     """MuJoCo's side of a planted change: parameter ``label`` (:func:`parameters`) multiplied
-    by ``1 + size`` (a centre of mass coordinate or offset moved by ``size`` of its scale):
-    ``(scene, edit)`` for :func:`dualarm.scene_check.mujoco_run`."""
+    by :func:`delta`: ``(scene, edit)`` for :func:`dualarm.scene_check.mujoco_run`."""
     import mujoco
 
+    params = {p.label: (p, change) for p, change in parameters(scene)}
+    if label not in params:
+        raise ValueError(f"no parameter {label!r}")
+    prm, change = params[label]
+    dv = delta(prm, size)
     head, _, rest = label.partition(" ")
     if head.startswith("arm"):
         a = int(head[3:])
         words = rest.split(" ")
         name, what = " ".join(words[:-1]), words[-1]
-        scale = {p.label: p for p, _ in parameters(scene)}[label].scale
         obj = mujoco.mjtObj
 
         def edit(m):
             if what in ("armature", "damping"):
                 j = mujoco.mj_name2id(m, obj.mjOBJ_JOINT, f"a{a}/{name}")
                 arr = m.dof_armature if what == "armature" else m.dof_damping
-                arr[m.jnt_dofadr[j]] += size * scale
+                arr[m.jnt_dofadr[j]] += dv
                 return
             body, kind = (" ".join(words[:-2]), words[-2]) if len(words) > 2 else (name, what)
             b = mujoco.mj_name2id(m, obj.mjOBJ_BODY, f"a{a}/{body}")
             if what == "mass":
-                m.body_mass[mujoco.mj_name2id(m, obj.mjOBJ_BODY, f"a{a}/{name}")] *= 1 + size
+                m.body_mass[mujoco.mj_name2id(m, obj.mjOBJ_BODY, f"a{a}/{name}")] += dv
             elif kind == "com":
-                m.body_ipos[b]["xyz".index(what)] += size * scale
+                m.body_ipos[b]["xyz".index(what)] += dv
                 m.body_sameframe[b] = 0  # else MuJoCo keeps the centre of mass at the origin
             elif kind == "inertia":
-                m.body_inertia[b][int(what) - 1] *= 1 + size
+                m.body_inertia[b][int(what) - 1] += dv
             elif kind == "offset":
-                m.body_pos[b]["xyz".index(what)] += size * scale
+                m.body_pos[b]["xyz".index(what)] += dv
             else:
                 raise ValueError(label)
 
         return scene, edit
-    for prm, change in parameters(scene):
-        if prm.label == label:
-            sc, _ = change(size * abs(prm.value) if prm.value else size * prm.scale)
-            return sc, None
-    raise ValueError(f"no parameter {label!r}")
+    sc, _ = change(dv)
+    return sc, None
