@@ -72,6 +72,21 @@ def test_l3_passes_the_nominal_run_and_fails_a_planted_object_mass():
     assert "L3 object position" in failed, failed
 
 
+@pytest.mark.parametrize("name", ["two_pandas_box_rigid_rac", "two_pandas_box_point_impedance"])
+def test_the_native_loop_is_the_python_loop_to_the_bit(name):
+    text, sc = _short(name)
+    doc = json.loads(text)
+    doc["duration"] = 0.3
+    text = json.dumps(doc)
+    sides = scene_control.Sides.same(sc)
+    native = scene_control.mujoco_trace(sides, text, "s.json", loop="native")
+    python = scene_control.mujoco_trace(sides, text, "s.json", loop="python")
+    assert native.keys() == python.keys()
+    for k in native:
+        np.testing.assert_array_equal(native[k], python[k], err_msg=k)
+    assert np.abs(native["v_i"]).max() > 1.0  # it squeezed: there was something to compare
+
+
 def test_force_scales():
     names = ["compression", "shear u", "shear v", "torsion", "bending u", "bending v"]
     s = scene_control.force_scales([10, 0, -2, 0.0, 0.5, 0], names)

@@ -34,6 +34,7 @@ typedef struct {
   void (*contact_force)(const mjModel*, const mjData*, int, mjtNum*);
   void (*mul_mat_vec3)(mjtNum*, const mjtNum*, const mjtNum*);
   void (*mul_mat_t_vec3)(mjtNum*, const mjtNum*, const mjtNum*);
+  void (*mul_mat_mat)(mjtNum*, const mjtNum*, const mjtNum*, int, int, int);
   void (*kinematics)(const mjModel*, mjData*);
   void (*com_pos)(const mjModel*, mjData*);
   void (*make_m)(const mjModel*, mjData*);
@@ -92,6 +93,7 @@ int dm_load(const char* path, char* err, int errlen) {
   DM_SYM(contact_force, "mj_contactForce");
   DM_SYM(mul_mat_vec3, "mju_mulMatVec3");
   DM_SYM(mul_mat_t_vec3, "mju_mulMatTVec3");
+  DM_SYM(mul_mat_mat, "mju_mulMatMat");
   DM_SYM(kinematics, "mj_kinematics");
   DM_SYM(com_pos, "mj_comPos");
   DM_SYM(make_m, "mj_makeM");
@@ -246,14 +248,16 @@ static int dm_new_warning(const mjData* d, const int* before) {
 
 /* One guarded MuJoCo stage: 0 = first substep of a period (split mj_step), 1 = mj_step,
  * 2 = mj_forward. Returns 0, or 1 after a MuJoCo error (message in dm_msg). */
-static int dm_guarded(const DmPlant* p, int what) {
+static int dm_guarded_md(const mjModel* m, mjData* d, int what);
+
+static int dm_guarded(const DmPlant* p, int what) { return dm_guarded_md(p->m, p->d, what); }
+
+static int dm_guarded_md(const mjModel* m, mjData* d, int what) {
   mjfLogHandler prev = api.set_tls_log(dm_log);
   if (setjmp(dm_jmp) != 0) {
     api.set_tls_log(prev);
     return 1;
   }
-  const mjModel* m = p->m;
-  mjData* d = p->d;
   if (what == 0) {
     /* mj_step with its forward pass split: positions and velocities are those the sensors
      * were just evaluated at (the period's closing mj_forward), so only the acceleration
@@ -365,3 +369,83 @@ int dm_arm_terms(const mjModel* m, mjData* d, int n, const int* qadr, const int*
   api.set_tls_log(prev);
   return 0;
 }
+
+/* --------------------------------------------------------- the 3-D scene (bindings/src/native.rs)
+ * Two arms, the free object and the sprung pads of dualarm.scene3d.mujoco_model, read and
+ * driven exactly as the Python loop of dualarm.scene_control does. */
+
+typedef struct {
+  const mjModel* m;
+  mjData* d;
+  int n;                 /* arm joints, both arms stacked */
+  int substeps;
+  int qadr[DM_MAXJ];
+  int vadr[DM_MAXJ];
+  int free_q, free_v, obj;
+  int rigid;
+  int pad[2];            /* the pad bodies; their parents are the hands' bodies */
+  double hoff[2][9];     /* each hand's frame in its body's frame (the pad's rest rotation) */
+  int slide[2][3];       /* dof addresses of the pad slides */
+  int ball[2];           /* first dof address of the pad ball */
+} DmScene;
+
+/* The measurement at the current state (after mj_forward): joints, the object frame's pose
+ * and twist (its free joint's angular velocity turned from the body frame into the world),
+ * each hand's wrench on the object from the pad joints' passive forces (slides along the
+ * hand's axes, ball in the pad's frame), time. */
+void dm_scene_read(const DmScene* s, double* q, double* qd, double* pos, double* quat,
+                   double* twist, double* wrench, double* t) {
+  const mjModel* m = s->m;
+  const mjData* d = s->d;
+  for (int i = 0; i < s->n; i++) {
+    q[i] = d->qpos[s->qadr[i]];
+    qd[i] = d->qvel[s->vadr[i]];
+  }
+  for (int k = 0; k < 3; k++) pos[k] = d->qpos[s->free_q + k];
+  for (int k = 0; k < 4; k++) quat[k] = d->qpos[s->free_q + 3 + k];
+  for (int k = 0; k < 3; k++) twist[k] = d->qvel[s->free_v + k];
+  api.mul_mat_vec3(twist + 3, d->xmat + 9 * s->obj, d->qvel + s->free_v + 3);
+  int w = 0;
+  for (int i = 0; i < 2; i++) {
+    const double* rb = d->xmat + 9 * m->body_parentid[s->pad[i]];
+    double rh[9];
+    api.mul_mat_mat(rh, rb, s->hoff[i], 3, 3, 3);
+    double ts[3];
+    for (int k = 0; k < 3; k++) ts[k] = d->qfrc_passive[s->slide[i][k]];
+    api.mul_mat_vec3(wrench + w, rh, ts);
+    w += 3;
+    if (s->rigid) {
+      api.mul_mat_vec3(wrench + w, d->xmat + 9 * s->pad[i], d->qfrc_passive + s->ball[i]);
+      w += 3;
+    }
+  }
+  *t = d->time;
+}
+
+/* Hold tau (n) in qfrc_applied over one period: `substeps` RK4 steps (the first split as in
+ * dm_period: the state is the one the closing mj_forward evaluated), then mj_forward. Returns
+ * 0; 1 when a MuJoCo warning appeared (as dm_period); 2 after a MuJoCo error (message:
+ * dm_error). */
+int dm_scene_period(const DmScene* s, const double* tau, int* warn, double* t_before,
+                    int* info) {
+  mjData* d = s->d;
+  int before[mjNWARNING];
+  int split = dm_can_split(s->m);
+  for (int i = 0; i < s->n; i++) d->qfrc_applied[s->vadr[i]] = tau[i];
+  for (int k = 0; k <= s->substeps; k++) {
+    int what = k == s->substeps ? 2 : (k == 0 && split ? 0 : 1);
+    for (int i = 0; i < mjNWARNING; i++) before[i] = d->warning[i].number;
+    *t_before = d->time;
+    if (dm_guarded_md(s->m, d, what)) return 2;
+    int w = dm_new_warning(d, before);
+    if (w >= 0) {
+      *warn = w;
+      *info = d->warning[w].lastinfo;
+      return 1;
+    }
+  }
+  return 0;
+}
+
+/* mj_forward, guarded (the loop's first evaluation). Returns 0, or 2 after a MuJoCo error. */
+int dm_scene_forward(const DmScene* s) { return dm_guarded_md(s->m, s->d, 2) ? 2 : 0; }

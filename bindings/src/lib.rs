@@ -48,6 +48,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(native::header_version, m)?)?;
     m.add_function(wrap_pyfunction!(native::profiling_timer_active, m)?)?;
     m.add_function(wrap_pyfunction!(native::mujoco_run, m)?)?;
+    m.add_function(wrap_pyfunction!(native::mujoco_spatial_run, m)?)?;
     m.add_function(wrap_pyfunction!(native::mujoco_bare_steps, m)?)?;
     m.add_function(wrap_pyfunction!(native::mujoco_arm_terms, m)?)?;
     m.add_function(wrap_pyfunction!(native::mujoco_replay, m)?)?;

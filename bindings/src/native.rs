@@ -791,3 +791,261 @@ pub fn mujoco_arm_terms<'py>(
     out.set_item("Jdot_qd", jdq.to_vec().into_pyarray(py))?;
     Ok(out)
 }
+
+// ------------------------------------------------------------------------------ the 3-D scene
+
+/// `DmScene` of `csrc/mjloop.c`, field for field.
+#[repr(C)]
+struct DmScene {
+    m: *const c_void,
+    d: *mut c_void,
+    n: c_int,
+    substeps: c_int,
+    qadr: [c_int; MAXJ],
+    vadr: [c_int; MAXJ],
+    free_q: c_int,
+    free_v: c_int,
+    obj: c_int,
+    rigid: c_int,
+    pad: [c_int; 2],
+    hoff: [[f64; 9]; 2],
+    slide: [[c_int; 3]; 2],
+    ball: [c_int; 2],
+}
+
+// SAFETY: as DmPlant's: the caller's live objects, one user of that mjData for the run.
+unsafe impl Send for DmScene {}
+
+extern "C" {
+    fn dm_scene_read(
+        s: *const DmScene,
+        q: *mut f64,
+        qd: *mut f64,
+        pos: *mut f64,
+        quat: *mut f64,
+        twist: *mut f64,
+        wrench: *mut f64,
+        t: *mut f64,
+    );
+    fn dm_scene_period(
+        s: *const DmScene,
+        tau: *const f64,
+        warn: *mut c_int,
+        t_before: *mut f64,
+        info: *mut c_int,
+    ) -> c_int;
+    fn dm_scene_forward(s: *const DmScene) -> c_int;
+}
+
+/// The C scene from the MuJoCo objects and `layout` (`dualarm.scene_control.MujocoScene.
+/// native_layout()`), every index checked against the model's sizes.
+fn scene(
+    m: &Bound<'_, PyAny>,
+    d: &Bound<'_, PyAny>,
+    layout: &Bound<'_, PyDict>,
+) -> PyResult<DmScene> {
+    let (mp, dp) = (address(m, "MjModel")?, address(d, "MjData")?);
+    // SAFETY: mp is a live mjModel (address() checked the object).
+    let (nq, nv, nbody) = unsafe { (dm_nq(mp), dm_nv(mp), dm_nbody(mp)) };
+    let qadr = ints(layout, "qadr")?;
+    let vadr = ints(layout, "vadr")?;
+    if qadr.len() != vadr.len() || qadr.is_empty() {
+        return Err(PyValueError::new_err(
+            "native layout: qadr and vadr: one address per arm joint each",
+        ));
+    }
+    let substeps = ints(layout, "substeps")?;
+    let substeps = *substeps.first().unwrap_or(&0);
+    if !(1..=1 << 20).contains(&substeps) {
+        return Err(PyValueError::new_err(format!(
+            "native layout: substeps = {substeps}: must be 1..{}",
+            1 << 20
+        )));
+    }
+    let mut s = DmScene {
+        m: mp,
+        d: dp,
+        n: qadr.len() as c_int,
+        substeps,
+        qadr: [0; MAXJ],
+        vadr: [0; MAXJ],
+        free_q: 0,
+        free_v: 0,
+        obj: 0,
+        rigid: 0,
+        pad: [0; 2],
+        hoff: [[0.0; 9]; 2],
+        slide: [[0; 3]; 2],
+        ball: [0; 2],
+    };
+    fill(&mut s.qadr, &qadr, "qadr", nq)?;
+    fill(&mut s.vadr, &vadr, "vadr", nv)?;
+    let one = |key: &str, bound: c_int| -> PyResult<c_int> {
+        let v = ints(layout, key)?;
+        let mut out = [0];
+        if v.len() != 1 {
+            return Err(PyValueError::new_err(format!(
+                "native layout: {key}: one index"
+            )));
+        }
+        fill(&mut out, &v, key, bound)?;
+        Ok(out[0])
+    };
+    s.free_q = one("free_q", nq - 6)?;
+    s.free_v = one("free_v", nv - 5)?;
+    s.obj = one("obj", nbody)?;
+    s.rigid = one("rigid", 2)?;
+    fill(&mut s.pad, &ints(layout, "pad")?, "pad", nbody)?;
+    let slide = ints(layout, "slide")?;
+    if slide.len() != 6 {
+        return Err(PyValueError::new_err("native layout: slide: 3 per pad"));
+    }
+    fill(&mut s.slide[0], &slide[..3], "slide", nv)?;
+    fill(&mut s.slide[1], &slide[3..], "slide", nv)?;
+    fill(&mut s.ball, &ints(layout, "ball")?, "ball", nv - 2)?;
+    let hoff: Vec<f64> = layout
+        .get_item("hoff")?
+        .ok_or_else(|| PyValueError::new_err("native layout: missing \"hoff\""))?
+        .extract()?;
+    if hoff.len() != 18 || !hoff.iter().all(|x| x.is_finite()) {
+        return Err(PyValueError::new_err(
+            "native layout: hoff: two finite 3 x 3 rotations",
+        ));
+    }
+    s.hoff[0].copy_from_slice(&hoff[..9]);
+    s.hoff[1].copy_from_slice(&hoff[9..]);
+    Ok(s)
+}
+
+/// Run the 3-D `controller` (a `dualarm._core.SpatialController`) on the MuJoCo model of a
+/// scene (`m`/`data`, at the scene's initial state; `layout` from `MujocoScene.
+/// native_layout()`) for its scenario's periods with the GIL released: the same calls, in
+/// the same order, as the Python loop of `dualarm.scene_control.mujoco_trace` (tested equal
+/// to the bit), the trace as a dict of arrays (`spatial_trace_fields()`). A MuJoCo warning
+/// or error, or a refused control step, raises `SimulationError` naming the time; Ctrl-C and
+/// `cancel` stop the run (`KeyboardInterrupt`).
+#[pyfunction]
+pub fn mujoco_spatial_run<'py>(
+    py: Python<'py>,
+    controller: &Bound<'py, crate::spatial_control::PySpatialController>,
+    m: &Bound<'py, PyAny>,
+    data: &Bound<'py, PyAny>,
+    layout: &Bound<'py, PyDict>,
+    clear_timer: bool,
+) -> PyResult<Bound<'py, PyDict>> {
+    use dualarm_core::spatial_control::SpatialMeasurement;
+    use dualarm_core::spatial_object::Pose;
+    use dualarm_core::spatial_run::SpatialTrace;
+    use nalgebra::{Quaternion, UnitQuaternion, Vector3, Vector6};
+
+    const QUAT: usize = 5;
+    assert_eq!(dualarm_core::spatial_run::SPATIAL_FIELDS[QUAT].0, "quat");
+    loaded()?;
+    let s = scene(m, data, layout)?;
+    let c = controller.borrow();
+    let periods = c.periods_count();
+    let mut ctl = c.ctl.lock().unwrap();
+    let mut diag = c.diag.lock().unwrap();
+    let k = ctl.kinematics();
+    let n = k.n_total();
+    if n != s.n as usize {
+        return Err(PyValueError::new_err(format!(
+            "native layout: {} arm joints, the controller drives {n}",
+            s.n
+        )));
+    }
+    let nf = 2 * k.body.grasp.per_hand();
+    if (nf == 12) != (s.rigid != 0) {
+        return Err(PyValueError::new_err(
+            "native layout: the scene's grasp and the controller's differ",
+        ));
+    }
+    let (nb, r) = (k.nb, k.r(0) + k.r(1));
+    let ctl: &mut (dyn dualarm_core::spatial_control::SpatialController + Send + Sync) =
+        ctl.as_mut();
+    let diag = &mut *diag;
+    let result = py.detach(move || {
+        let _timer = TimerGuard::new(clear_timer);
+        let mut trace = SpatialTrace::new(n, nf, nb, r, periods);
+        let (mut q, mut qd, mut wrench) = (vec![0.0; n], vec![0.0; n], vec![0.0; nf]);
+        let (mut pos, mut quat, mut twist, mut t) = ([0.0; 3], [0.0; 4], [0.0; 6], 0.0);
+        let mut tau = vec![0.0; n];
+        // SAFETY: s is a checked scene over live objects (here and below).
+        if unsafe { dm_scene_forward(&s) } != 0 {
+            return Err((Stop::Error(0, 0.0, last_error()), trace));
+        }
+        for period in 0..periods {
+            if period % POLL_PERIODS == 0 && interrupted() {
+                return Err((Stop::Interrupted, trace));
+            }
+            unsafe {
+                dm_scene_read(
+                    &s,
+                    q.as_mut_ptr(),
+                    qd.as_mut_ptr(),
+                    pos.as_mut_ptr(),
+                    quat.as_mut_ptr(),
+                    twist.as_mut_ptr(),
+                    wrench.as_mut_ptr(),
+                    &mut t,
+                )
+            };
+            let meas = SpatialMeasurement {
+                q: std::mem::take(&mut q),
+                qd: std::mem::take(&mut qd),
+                pose: Pose {
+                    p: Vector3::from(pos),
+                    q: UnitQuaternion::from_quaternion(Quaternion::new(
+                        quat[0], quat[1], quat[2], quat[3],
+                    )),
+                },
+                twist: Vector6::from_column_slice(&twist),
+                wrench: std::mem::take(&mut wrench),
+                t,
+            };
+            let step = ctl.step(&meas, &mut tau, diag);
+            trace.push(&meas, &tau, diag);
+            // the attitude as MuJoCo holds it (the controller's copy is renormalised)
+            let end = trace.data[QUAT].len();
+            trace.data[QUAT][end - 4..].copy_from_slice(&quat);
+            (q, qd, wrench) = (meas.q, meas.qd, meas.wrench);
+            if let Err(e) = step {
+                return Err((Stop::Controller(e.to_string()), trace));
+            }
+            let (mut warn, mut info, mut t_before) = (0, 0, 0.0);
+            let rc = unsafe {
+                dm_scene_period(&s, tau.as_ptr(), &mut warn, &mut t_before, &mut info)
+            };
+            match rc {
+                0 => {}
+                1 => return Err((Stop::Warning(warn, period + 1, t_before, info), trace)),
+                _ => return Err((Stop::Error(period + 1, t_before, last_error()), trace)),
+            }
+        }
+        Ok(trace)
+    });
+    match result {
+        Ok(tr) => crate::spatial_control::trace_dict(py, &tr),
+        Err((Stop::Interrupted, _)) => Err(interruption(py)),
+        Err((stop, _)) => {
+            if let Stop::Error(..) = stop {
+                if let Some(e) = PyErr::take(py) {
+                    return Err(e);
+                }
+            }
+            let msg = match stop {
+                Stop::Controller(s) => format!("controller refused the step: {s}"),
+                Stop::Warning(w, p, t, info) => {
+                    format!("MuJoCo warning {w} (info {info}) at period {p}, t = {t:.4} s")
+                }
+                Stop::Error(p, t, m) => format!("MuJoCo error at period {p}, t = {t:.4} s: {m}"),
+                Stop::Diverged(t) => format!("diverged at t = {t:.4} s"),
+                Stop::Interrupted => unreachable!(),
+            };
+            Err(crate::convert::core_err(
+                py,
+                dualarm_core::Error::Simulation { t: 0.0, reason: msg },
+            ))
+        }
+    }
+}

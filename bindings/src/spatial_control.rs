@@ -26,13 +26,13 @@ use crate::spatial_plant::PySpatialPlant;
 /// text (`file` names it in errors; strict keys, `docs/scenes.md`).
 #[pyclass(name = "SpatialController", module = "dualarm._core")]
 pub struct PySpatialController {
-    ctl: Mutex<Box<dyn SpatialController + Send + Sync>>,
-    diag: Mutex<SpatialDiagnostics>,
+    pub(crate) ctl: Mutex<Box<dyn SpatialController + Send + Sync>>,
+    pub(crate) diag: Mutex<SpatialDiagnostics>,
     scenario: SpatialScenario,
     nf: usize,
 }
 
-fn trace_dict<'py>(py: Python<'py>, tr: &SpatialTrace) -> PyResult<Bound<'py, PyDict>> {
+pub(crate) fn trace_dict<'py>(py: Python<'py>, tr: &SpatialTrace) -> PyResult<Bound<'py, PyDict>> {
     let out = PyDict::new(py);
     for (k, (name, _, _, _)) in SPATIAL_FIELDS.iter().enumerate() {
         let w = tr.widths[k];
@@ -41,6 +41,13 @@ fn trace_dict<'py>(py: Python<'py>, tr: &SpatialTrace) -> PyResult<Bound<'py, Py
         out.set_item(*name, a.into_pyarray(py))?;
     }
     Ok(out)
+}
+
+impl PySpatialController {
+    /// Control periods of the run (`round(duration / dt)`).
+    pub(crate) fn periods_count(&self) -> usize {
+        (self.scenario.duration / self.scenario.dt).round() as usize
+    }
 }
 
 #[pymethods]
@@ -92,7 +99,7 @@ impl PySpatialController {
     /// Control periods of the run (`round(duration / dt)`).
     #[getter]
     fn periods(&self) -> usize {
-        (self.scenario.duration / self.scenario.dt).round() as usize
+        self.periods_count()
     }
 
     /// The scenario's name and scene file, as written.
@@ -213,7 +220,7 @@ impl PySpatialController {
         plant: PyRef<'_, PySpatialPlant>,
         substeps: usize,
     ) -> PyResult<Bound<'py, PyDict>> {
-        let periods = self.periods();
+        let periods = self.periods_count();
         let ctl = &self.ctl;
         let pl = &plant.plant;
         let mut stopped = false;

@@ -123,6 +123,7 @@ class MujocoScene:
         self.dof = np.r_[names["dof"][0], names["dof"][1]].astype(int)
         self.free, self.free_dof = names["free"], names["free_dof"]
         self.rigid = scene.grasp == "rigid"
+        self.obj = self.m.body("object").id
         self.pads, self.hand_off, self.slides, self.balls = [], [], [], []
         for i in range(2):
             pad = self.m.body(f"pad{i}").id
@@ -136,21 +137,49 @@ class MujocoScene:
             b = mujoco.mj_name2id(self.m, mujoco.mjtObj.mjOBJ_JOINT, f"pad{i}_ball")
             self.balls.append(np.arange(3) + self.m.jnt_dofadr[b])
 
+    def native_layout(self, substeps: int) -> dict:
+        """The element indices the native loop reads and writes
+        (:func:`dualarm._core.mujoco_spatial_run`)."""
+        return {
+            "qadr": [int(x) for x in self.qpos],
+            "vadr": [int(x) for x in self.dof],
+            "substeps": [int(substeps)],
+            "free_q": [int(self.free)],
+            "free_v": [int(self.free_dof)],
+            "obj": [int(self.obj)],
+            "rigid": [int(self.rigid)],
+            "pad": [int(p) for p in self.pads],
+            "hoff": [float(x) for h in self.hand_off for x in np.asarray(h).ravel()],
+            "slide": [int(x) for s in self.slides for x in s],
+            "ball": [int(b[0]) for b in self.balls],
+        }
+
     def measure(self):
-        """``(q, qd, pos, quat, twist, wrench, t)`` at the current state (after ``mj_forward``)."""
+        """``(q, qd, pos, quat, twist, wrench, t)`` at the current state (after ``mj_forward``),
+        with MuJoCo's own products (``mju_mulMatVec3``, ``mju_mulMatMat``), as the
+        native loop computes them."""
+        import mujoco
+
         d = self.d
         f = self.free
         pos, quat = d.qpos[f : f + 3].copy(), d.qpos[f + 3 : f + 7].copy()
         v = d.qvel[self.free_dof : self.free_dof + 6]
-        r_o = d.xmat[self.m.body("object").id].reshape(3, 3)
-        twist = np.r_[v[:3], r_o @ v[3:]]
+        w = np.zeros(3)
+        mujoco.mju_mulMatVec3(w, d.xmat[self.obj], v[3:].copy())
+        twist = np.r_[v[:3], w]
         parts = []
         for i in range(2):
             pad = self.pads[i]
-            r_h = d.xmat[self.m.body_parentid[pad]].reshape(3, 3) @ self.hand_off[i]
-            parts.append(r_h @ d.qfrc_passive[self.slides[i]])
+            r_h = np.zeros((3, 3))
+            rb = d.xmat[self.m.body_parentid[pad]].reshape(3, 3)
+            mujoco.mju_mulMatMat(r_h, rb, self.hand_off[i])
+            f_i = np.zeros(3)
+            mujoco.mju_mulMatVec3(f_i, r_h.ravel(), d.qfrc_passive[self.slides[i]].copy())
+            parts.append(f_i)
             if self.rigid:
-                parts.append(d.xmat[pad].reshape(3, 3) @ d.qfrc_passive[self.balls[i]])
+                n_i = np.zeros(3)
+                mujoco.mju_mulMatVec3(n_i, d.xmat[pad], d.qfrc_passive[self.balls[i]].copy())
+                parts.append(n_i)
         return (
             d.qpos[self.qpos].copy(),
             d.qvel[self.dof].copy(),
@@ -162,9 +191,14 @@ class MujocoScene:
         )
 
 
-def mujoco_trace(sides: Sides, text: str, file: str, dt: float = DT, solref=None) -> dict:
+def mujoco_trace(
+    sides: Sides, text: str, file: str, dt: float = DT, solref=None, loop: str = "native"
+) -> dict:
     """The scenario on MuJoCo's model (step ``dt``, the welds' ``solref``), driven by the
-    controller of the Rust side's model."""
+    controller of the Rust side's model: in the native loop
+    (:func:`dualarm._core.mujoco_spatial_run`, the GIL released) or, ``loop="python"``, in
+    the loop below, which makes the same MuJoCo calls in the same order (the native one is
+    tested equal to it to the bit)."""
     import mujoco
 
     from dualarm import _core
@@ -173,6 +207,13 @@ def mujoco_trace(sides: Sides, text: str, file: str, dt: float = DT, solref=None
     n = substeps(ctl.dt, dt)
     ms = MujocoScene(sides.mujoco, dt, solref, sides.edit)
     m, d = ms.m, ms.d
+    if loop == "native":
+        from dualarm.errors import ValidationError
+        from dualarm.mujoco_plant import NATIVE_UNAVAILABLE
+
+        if NATIVE_UNAVAILABLE:
+            raise ValidationError(f"the native MuJoCo loop cannot run: {NATIVE_UNAVAILABLE}")
+        return _core.mujoco_spatial_run(ctl, m, d, ms.native_layout(n), False)
     names = [f[0] for f in _core.spatial_trace_fields()]
     rows = {k: [] for k in names}
     for k in range(ctl.periods):
