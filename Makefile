@@ -48,7 +48,7 @@ PANDA = $(shell $(PY) -c "import robosuite, os; print(os.path.join(os.path.dirna
 
 bench: $(STAMP)
 	cargo bench -p dualarm-core
-	$(VENV)/bin/dualarm bench --arm "$(PANDA)" --hand right_hand
+	$(VENV)/bin/dualarm bench --arm "$(PANDA)" --hand right_hand --scene models/scenes/two_pandas_box_rigid_rac.json
 
 clean:
 	rm -rf $(VENV) target reports/all

@@ -80,6 +80,8 @@ TARGETS = {
     "mujoco_over_rust_plant": (">=", 5.0),
     "controller_step_us": ("<=", 1.0),
     "arm_rust_over_mujoco": ("<=", 1.0),
+    "scene_coupled_over_c_bare": ("<=", 1.20),
+    "scene_rust_plant_over_c_bare": ("<", 1.0),
     "suite_wall_s": ("<=", 6.0),
     "suite_peak_mb": ("<=", 500.0),
 }
@@ -314,6 +316,63 @@ def suite_run() -> tuple[float, float]:
     return wall, peak_kb / 1024.0
 
 
+def scene_figures(path, repeats: int, duration: float = 0.5, progress=print) -> dict:
+    """The 3-D figures of a scenario cut to ``duration`` s: per physics step (thread CPU
+    time, medians of ``repeats`` interleaved runs) MuJoCo's bare C step loop of the scene's
+    model (``mj_step`` alone, torques zero), the coupled native loop (the Rust controller
+    driving that model: :func:`dualarm._core.mujoco_spatial_run`), the Rust plant's bare step
+    and the Rust closed loop (the controller on the Rust plant)."""
+    import json as _json
+
+    from dualarm import scene3d, scene_control
+
+    text, scene_file = scene_control.load_scenario(path)
+    doc = _json.loads(text)
+    doc["duration"] = duration
+    text = _json.dumps(doc)
+    scene = scene3d.load_scene(scene_file)
+    sides = scene_control.Sides.same(scene)
+    dt = scene_control.DT
+    ctl0 = scene_control.controller(sides, text, str(path))
+    sub = scene_control.substeps(ctl0.dt, dt)
+    steps = ctl0.periods * sub
+    keys = ("c_bare", "coupled", "rust_plant", "rust_loop")
+    samples: dict[str, list[float]] = {k: [] for k in keys}
+    zero = [[0.0] * len(q) for q in scene.q]
+    for r in range(repeats):
+        progress(f"[bench] scene repeat {r + 1}/{repeats}: MuJoCo bare (C), coupled, Rust")
+        ms = scene_control.MujocoScene(scene, dt)
+        t0 = time.thread_time()
+        _core.mujoco_bare_steps(ms.m, ms.d, steps, True)
+        samples["c_bare"].append((time.thread_time() - t0) / steps)
+        ms = scene_control.MujocoScene(scene, dt)
+        ctl = scene_control.controller(sides, text, str(path))
+        t0 = time.thread_time()
+        _core.mujoco_spatial_run(ctl, ms.m, ms.d, ms.native_layout(sub), True)
+        samples["coupled"].append((time.thread_time() - t0) / steps)
+        plant = scene3d.rust_plant(scene)
+        t0 = time.thread_time()
+        plant.step(zero[0], zero[1], dt, steps)
+        samples["rust_plant"].append((time.thread_time() - t0) / steps)
+        plant = scene3d.rust_plant(scene)
+        ctl = scene_control.controller(sides, text, str(path))
+        t0 = time.thread_time()
+        ctl.run(plant, sub)
+        samples["rust_loop"].append((time.thread_time() - t0) / steps)
+    med = {k: statistics.median(v) * 1e6 for k, v in samples.items()}
+    return {
+        "scene_scenario": str(path),
+        "scene_steps_per_run": steps,
+        "scene_c_bare_step_us": med["c_bare"],
+        "scene_coupled_step_us": med["coupled"],
+        "scene_rust_plant_step_us": med["rust_plant"],
+        "scene_rust_loop_step_us": med["rust_loop"],
+        "scene_coupled_over_c_bare": med["coupled"] / med["c_bare"],
+        "scene_rust_plant_over_c_bare": med["rust_plant"] / med["c_bare"],
+        "scene_rust_loop_over_coupled": med["rust_loop"] / med["coupled"],
+    }
+
+
 def run(
     repeats: int = 5,
     with_suite: bool = True,
@@ -322,12 +381,16 @@ def run(
     arm: tuple | None = None,
     arm_only: bool = False,
     arm_states: int = 200,
+    scene=None,
+    scene_only: bool = False,
 ) -> dict:
     """Measure every figure; returns the JSON-ready dict (figures, ratios, targets, versions).
     ``sweep`` > 0 adds the sweep figures with that many samples per controller; ``arm`` =
     ``(file, hand)`` the arm figures (``arm_only``: those alone)."""
     arm_out = arm_figures(*arm, repeats, arm_states, progress=progress) if arm else {}
-    if arm_only:
+    if scene is not None:
+        arm_out.update(scene_figures(scene, repeats, progress=progress))
+    if arm_only or scene_only:
         return _finish(arm_out, repeats, 0)
     s = dualarm.load_scenario(MODELS / "paper_rac.json")
     steps = s.steps
@@ -385,7 +448,7 @@ def _finish(out: dict, repeats: int, steps: int) -> dict:
     for key, (op, target) in TARGETS.items():
         if key in out:
             v = out[key]
-            met = v <= target if op == "<=" else v >= target
+            met = {"<=": v <= target, "<": v < target, ">=": v >= target}[op]
             out["targets"][key] = {"value": v, "target": f"{op} {target}", "met": bool(met)}
     out["repeats"] = repeats
     if steps:
@@ -415,6 +478,10 @@ def _finish(out: dict, repeats: int, steps: int) -> dict:
         "reference and the floor's reruns: 40 MuJoCo steps per control period); the native "
         "loop removes the Python overhead and the profiling timer around them (about 1.25x) "
         "and two threads add at most the second core",
+        "scene_coupled_over_c_bare": "each control period (10 physics steps) the native loop "
+        "evaluates the sensors at the new state (mj_forward), reads the pad joints' passive "
+        "forces, and steps and records the Rust controller (the 3-D decomposition, the "
+        "manipulability gradient and its central difference along q_dot)",
         "arm_rust_over_mujoco": "MuJoCo's pipeline also places every geom and site of the "
         "file in mj_kinematics; the core's cost grows with the chain's links only",
         "suite_wall_s": "the suite's work (the reference and floor reruns of both "
@@ -447,6 +514,10 @@ def print_summary(res: dict, out=None) -> None:
         "arm_rust_terms_us",
         "arm_mujoco_terms_us",
         "arm_pinocchio_terms_us",
+        "scene_c_bare_step_us",
+        "scene_coupled_step_us",
+        "scene_rust_plant_step_us",
+        "scene_rust_loop_step_us",
     ):
         if key in res:
             print(f"{key:<30} {res[key]:10.3f}", file=out)

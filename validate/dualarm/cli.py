@@ -197,6 +197,8 @@ def cmd_bench(args: argparse.Namespace) -> int:
         check_writable(Path(args.json))  # before the bench runs, not after
     if args.sweep < 0 or args.repeats < 1:
         raise ValueError(f"--sweep = {args.sweep}, --repeats = {args.repeats}: need >= 0, >= 1")
+    if args.scene_only and args.scene is None:
+        raise ValueError("--scene-only needs --scene SCENARIO")
     if (args.arm is None) != (args.hand is None) or (args.arm_only and args.arm is None):
         raise ValueError("--arm FILE and --hand NAME go together (and --arm-only needs them)")
     if not 1 <= args.arm_states <= 100000:
@@ -208,6 +210,8 @@ def cmd_bench(args: argparse.Namespace) -> int:
         sweep=args.sweep,
         arm=(args.arm, args.hand) if args.arm else None,
         arm_only=args.arm_only,
+        scene=args.scene,
+        scene_only=args.scene_only,
         arm_states=args.arm_states,
     )
     bench.print_summary(res)
@@ -442,6 +446,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     b.add_argument("--hand", help="the arm's hand: a site or body name (with --arm)")
     b.add_argument("--arm-only", action="store_true", help="time the arm alone")
+    b.add_argument("--scene", help="a 3-D scenario: time its coupled loop and both plants")
+    b.add_argument("--scene-only", action="store_true", help="time the 3-D scenario alone")
     b.add_argument("--arm-states", type=int, default=200, help="random states per pass (--arm)")
     b.set_defaults(func=cmd_bench)
 
