@@ -1,5 +1,7 @@
-# The README's two commands: `make validate` (set up, run the validation suites, paper and rigid, write a
-# report) and `make test` (every check and test). Both create .venv on first use.
+# The README's two commands: `make validate` (set up, run the validation suites: paper and rigid,
+# then the 3-D spatial suite; write their reports; the exit code is the first failing one's,
+# 130 at once when interrupted) and `make test` (every check and test). Both create .venv on
+# first use.
 SHELL  := /bin/bash
 VENV   ?= .venv
 PY     := $(VENV)/bin/python
@@ -37,7 +39,10 @@ py-test: $(STAMP)
 test: lint rust-test py-test
 
 validate: $(STAMP)
-	$(VENV)/bin/dualarm validate --suite all
+	@rc=0; $(VENV)/bin/dualarm validate --suite all || rc=$$?; \
+	[ $$rc -ne 130 ] || exit 130; \
+	$(VENV)/bin/dualarm validate --suite spatial || { r=$$?; [ $$rc -ne 0 ] && [ $$r -ne 130 ] || rc=$$r; }; \
+	exit $$rc
 
 mjcf: $(STAMP)
 	$(VENV)/bin/dualarm mjcf models/paper.json --variant pads -o mjcf/paper_pads.xml

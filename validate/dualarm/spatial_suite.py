@@ -32,6 +32,10 @@ SPATIAL = {
         "two_pandas_box_point_rac.json",
         "two_pandas_box_point_impedance.json",
     ],
+    "two_viperx_box_rigid.json": [
+        "two_viperx_box_rigid_rac.json",
+        "two_viperx_box_rigid_impedance.json",
+    ],
 }
 
 
@@ -136,7 +140,7 @@ def run_cli(args) -> int:
         for f, text in scenarios:
             scene_control.controller(scene_control.Sides.same(scenes[scene_file]), text, str(f))
     out = Path(args.out) if args.out else Path("reports") / name
-    check_replaceable(out, "report")
+    check_replaceable(out, "spatial-report")
     junit = Path(args.junit) if getattr(args, "junit", None) else None
     if junit is not None:
         ci.check_junit_target(junit)
@@ -177,7 +181,7 @@ def run_cli(args) -> int:
         "summary": summary(checks),
         "checks": [c.to_json() for c in checks],
     }
-    with staged_dir(out, "report") as tmp:
+    with staged_dir(out, "spatial-report") as tmp:
         for label, (traces, names) in files.items():
             for plant, tr in traces.items():
                 np.savez_compressed(tmp / f"{label}_{plant}.npz", **tr)

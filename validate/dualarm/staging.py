@@ -32,6 +32,9 @@ KINDS = {
     "arm-check": ("arm_check.json", "dualarm.arm-check/"),
     "arm-sensitivity": ("arm_sensitivity.json", "dualarm.arm-sensitivity/"),
     "scene-check": ("scene_check.json", "dualarm.scene-check/"),
+    "spatial-report": ("report.json", "dualarm.spatial-report/"),
+    "scene-sweep": ("sweep.json", "dualarm.scene-sweep/"),
+    "scene-sensitivity": ("scene_sensitivity.json", "dualarm.scene-sensitivity/"),
 }
 
 
