@@ -155,3 +155,68 @@ def test_the_scenario_s_scene_key_is_needed_without_scene(tmp_path, grasp):
     f.write_text(json.dumps(doc))
     with pytest.raises(Exception, match="scene"):
         scene_control.load_scenario(f)
+
+
+def test_a_sweep_sample_is_one_model_on_both_plants():
+    # a sample changes every carried body's inertial parameters, the grasp and the object on
+    # both sides alike: L2 passes; the same sample with MuJoCo's edit left out fails
+    from dualarm import scene_check, scene_sweep
+
+    sc = scene3d.load_scene(SCENES / "two_pandas_box_point.json")
+    doc = json.loads((SCENES / "two_pandas_box_point_rac.json").read_text())
+    sides, text, changes = scene_sweep.sample(sc, doc, seed=3, index=1)
+    assert changes["arm parameters changed"] > 100
+    again = scene_sweep.sample(sc, doc, seed=3, index=1)
+    assert again[1] == text and again[2] == changes  # reproducible from (seed, index)
+
+    def l2(edit):
+        rust = scene_check.rust_run(sides.rust, scene_check.DT, 0.02, list(sides.arms))
+        muj = scene_check.mujoco_run(sides.mujoco, scene_check.DT, 0.02, scene3d.WELD_SOLREF,
+                                     edit)  # fmt: skip
+        return max(float(np.abs(a[0] - b[0]).max()) for a, b in zip(rust, muj, strict=True))
+
+    same, apart = l2(sides.edit), l2(None)
+    assert same < 1e-8 and apart > 100 * same, (same, apart)
+
+
+def test_scene_sensitivity_classes_and_table():
+    from dualarm import scene_sensitivity as ss
+
+    assert [ss.klass(x) for x in ("arm0 link3 mass", "arm1 link2 com x", "arm0 link4 inertia 2",
+            "arm0 link1 offset z", "arm0 joint2 armature", "arm1 joint7 damping", "hand0 k_lin",
+            "pad1 mass", "object inertia y")] == ["mass", "com", "inertia", "offset", "armature",
+            "damping", "grasp", "pad", "object"]  # fmt: skip
+    rows = [
+        {"parameter": "arm0 a mass", "class": "mass", "visible": True, "caught": True,
+         "named": True},
+        {"parameter": "arm0 b mass", "class": "mass", "visible": True, "caught": False,
+         "named": False, "worst": 1.5, "first": "arm0 a mass"},
+        {"parameter": "arm0 c mass", "class": "mass", "visible": False, "effect": 0.3},
+    ]  # fmt: skip
+    t = ss.table(rows)
+    assert t == {"mass": {"changes": 3, "visible": 2, "caught": 1, "named": 1}}
+    md = ss.markdown({"scene": "s.json", "size": 1e-3, "arms": [0], "classes": t, "rows": rows})
+    assert "| mass | 3 | 2 | 1 | 1 |" in md and "arm0 b mass" in md and "arm0 c mass" not in md
+
+
+def test_the_spatial_command_writes_its_report(tmp_path):
+    text, _ = _short("two_pandas_box_point_impedance")
+    doc = json.loads(text)
+    doc["duration"], doc["internal"]["ramp"] = 0.6, 0.1
+    doc["trajectory"].update(start=0.1, end=0.3)
+    f = tmp_path / "short.json"
+    f.write_text(json.dumps(doc))
+    r = _cli("validate", "--scene", str(SCENES / "two_pandas_box_point.json"), "--scenario",
+             str(f), "--out", "r", "--quiet", "--junit", "j.xml", cwd=tmp_path)  # fmt: skip
+    # 0.6 s is too short for the 1 % claim after settling: L4 may fail, the rest must pass
+    out = json.loads((tmp_path / "r" / "report.json").read_text())
+    assert out["schema"] == "dualarm.spatial-report/1"
+    bad = [c["name"] for c in out["checks"] if c["severity"] == "fail" and c["level"] != "L4"]
+    assert bad == [], bad
+    assert r.returncode in (0, 1), r.stderr
+    for name in ("report.html", "short.png", "short_rust.npz", "short_mujoco.npz"):
+        assert (tmp_path / "r" / name).is_file(), name
+    assert (tmp_path / "j.xml").is_file()
+    from dualarm.staging import check_replaceable
+
+    check_replaceable(tmp_path / "r", "spatial-report")  # a second run may replace it
