@@ -340,6 +340,12 @@ def mujoco_model(scene: Scene3, dt: float, weld_solref=WELD_SOLREF, edit=None):
     obj = spec.worldbody.add_body(name="object", pos=np.asarray(scene.pos, float),
                                   quat=np.asarray(scene.quat, float))  # fmt: skip
     obj.add_freejoint(name="object_free")
+    # what the report's frames draw: the box of the object's inertia (no mass, no contact:
+    # the body's inertial is explicit and contacts are off), and a light
+    obj.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, size=_equivalent_box(scene) / 2,
+                 contype=0, conaffinity=0, mass=0.0, rgba=[0.85, 0.55, 0.2, 1.0])  # fmt: skip
+    spec.worldbody.add_light(pos=[0.0, 0.0, 3.0], dir=[0.0, 0.0, -1.0], diffuse=[0.7] * 3)
+    spec.visual.headlight.ambient = [0.35] * 3
     obj.ipos, obj.iquat = np.zeros(3), np.array([1.0, 0, 0, 0])  # (as for the pads)
     obj.mass = float(scene.mass)
     obj.fullinertia = _full(scene.inertia)
@@ -377,6 +383,14 @@ def _root_body(m, arm) -> str:
 
     b = int(arm.info["bodies"][0])
     return mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, int(m.body_rootid[b]))
+
+
+def _equivalent_box(scene: Scene3) -> np.ndarray:
+    """The size (m) of the uniform box with the object's mass and principal moments (object
+    axes; a visual only)."""
+    i = np.diag(scene.inertia)
+    sq = 6.0 / scene.mass * np.array([i[1] + i[2] - i[0], i[0] + i[2] - i[1], i[0] + i[1] - i[2]])
+    return np.sqrt(np.maximum(sq, 1e-6))
 
 
 def _full(i: np.ndarray) -> list:

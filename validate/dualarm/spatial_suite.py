@@ -86,6 +86,79 @@ def figure(name: str, traces: dict, names: list, path: Path) -> None:
     plt.close(fig)
 
 
+#: Frames of the 3-D motion in the report (times spread over the run), and their size (px).
+FRAMES = 6
+FRAME_SIZE = (320, 240)
+
+
+def frames(scene, traces: dict, path: Path) -> str:
+    """Both runs drawn by MuJoCo's offscreen renderer on the scene's MuJoCo model, at
+    :data:`FRAMES` times: the MuJoCo run from its own trace, the Rust run by setting its joint
+    angles and object pose on the same model (the pads on their hands), one row each, into the
+    PNG ``path``. ``""`` when drawn, else why not (no OpenGL context here: the report says so
+    and goes on)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import mujoco
+
+    from dualarm.scene_control import MujocoScene
+
+    ms = MujocoScene(scene, 1e-4)
+    m, d = ms.m, ms.d
+    w, h = FRAME_SIZE
+    try:  # a headless EGL context (no display needed), MuJoCo's offscreen buffer
+        from mujoco.egl import GLContext
+
+        gl = GLContext(w, h)
+        gl.make_current()
+        con = mujoco.MjrContext(m, mujoco.mjtFontScale.mjFONTSCALE_100)
+        mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, con)
+    except Exception as e:  # no OpenGL here: not an error of the run
+        return f"{type(e).__name__}: {e}"
+    scn = mujoco.MjvScene(m, maxgeom=20000)
+    opt, pert = mujoco.MjvOption(), mujoco.MjvPerturb()
+    rect = mujoco.MjrRect(0, 0, w, h)
+    rgb = np.zeros((h, w, 3), np.uint8)
+
+    def render():
+        mujoco.mjv_updateScene(m, d, opt, pert, cam, int(mujoco.mjtCatBit.mjCAT_ALL), scn)
+        mujoco.mjr_render(rect, scn, con)
+        mujoco.mjr_readPixels(rgb, None, rect, con)
+        return np.flipud(rgb).copy()
+
+    cam = mujoco.MjvCamera()
+    cam.lookat[:] = scene.pos
+    cam.distance, cam.azimuth, cam.elevation = 1.3, 180.0, -25.0
+    n = len(traces["rust"]["t"])
+    rows = list(traces)
+    fig, axes = plt.subplots(len(rows), FRAMES, figsize=(2.2 * FRAMES, 1.8 * len(rows)))
+    axes = np.atleast_2d(axes)
+    f = ms.free
+    try:
+        for r, plant in enumerate(rows):
+            tr = traces[plant]
+            for c, k in enumerate(np.linspace(0, n - 1, FRAMES).astype(int)):
+                d.qpos[:] = m.qpos0
+                d.qpos[ms.qpos] = tr["q"][k]
+                d.qpos[f : f + 3], d.qpos[f + 3 : f + 7] = tr["pos"][k], tr["quat"][k]
+                mujoco.mj_forward(m, d)
+                axes[r, c].imshow(render())
+                axes[r, c].set_xticks([])
+                axes[r, c].set_yticks([])
+                if r == 0:
+                    axes[r, c].set_title(f"t = {tr['t'][k, 0]:.2f} s", fontsize=8)
+            axes[r, 0].set_ylabel(plant, fontsize=9)
+        fig.tight_layout()
+        fig.savefig(path, dpi=80)
+    finally:
+        plt.close(fig)
+        con.free()
+        gl.free()
+    return ""
+
+
 def render_html(doc: dict, out: Path) -> str:
     """The report page: verdict, the checks (failures first), the figures embedded."""
     from dualarm.report import _check_rows, _embed
@@ -93,8 +166,15 @@ def render_html(doc: dict, out: Path) -> str:
     colour = {"pass": "#1a7f37", "warn": "#9a6700", "fail": "#cf222e", "na": "#57606a"}
     order = {"fail": 0, "warn": 1, "pass": 2, "na": 3}
     checks = sorted(doc["checks"], key=lambda c: order[c["severity"]])
+
+    def motion(s) -> str:
+        if s.get("frames_missing"):
+            return f"<p>3-D frames not drawn: {html.escape(s['frames_missing'])}</p>"
+        return _embed(out, s["frames"], "image/png", "max-width:100%")
+
     figs = "".join(
         f"<h3>{html.escape(s['name'])}</h3>"
+        + motion(s)
         + _embed(out, s["figure"], "image/png", "max-width:100%")
         for s in doc["scenarios"]
     )
@@ -172,7 +252,7 @@ def run_cli(args) -> int:
                 "traces": [f"{label}_{p}.npz" for p in traces],
             }
             scen.append(entry)
-            files[label] = (traces, names)
+            files[label] = (traces, names, scene)
     doc = {
         "schema": "dualarm.spatial-report/1",
         "suite": name,
@@ -182,10 +262,15 @@ def run_cli(args) -> int:
         "checks": [c.to_json() for c in checks],
     }
     with staged_dir(out, "spatial-report") as tmp:
-        for label, (traces, names) in files.items():
+        for entry in scen:
+            label = entry["name"]
+            traces, names, scene = files[label]
             for plant, tr in traces.items():
                 np.savez_compressed(tmp / f"{label}_{plant}.npz", **tr)
             figure(label, traces, names, tmp / f"{label}.png")
+            entry["frames"] = f"{label}_frames.png"
+            entry["frames_missing"] = frames(scene, traces, tmp / entry["frames"])
+        doc["wall_s"] = time.perf_counter() - t0
         (tmp / "report.json").write_text(json.dumps(doc, indent=1) + "\n")
         (tmp / "report.html").write_text(render_html(doc, tmp))
     print_checks(checks)
