@@ -370,3 +370,21 @@ def test_shipped_scenarios_run_by_name_from_any_folder(tmp_path, monkeypatch, ca
     assert "no_such_scenario" in capsys.readouterr().err
     (tmp_path / "paper_rac").mkdir()  # a folder of yours by that name is not a scenario
     assert main(["simulate", "paper_rac", "-o", "v.npz"]) == 2
+
+
+@pytest.mark.skipif(not shutil.which("xvfb-run"), reason="no xvfb-run (.ci/run installs it)")
+def test_view_runs_a_3d_scenario_in_a_virtual_display(tmp_path):
+    """`dualarm view` on a 3-D scenario (two Pandas and a box, cut to 0.5 s): the scene's MuJoCo
+    model driven by the Rust controller completes (exit 0)."""
+    doc = json.loads((MODELS / "scenes" / "two_pandas_box_rigid_rac.json").read_text())
+    doc["scene"] = str(MODELS / "scenes" / doc["scene"])
+    doc["duration"] = 0.5
+    doc["trajectory"].update(start=0.1, end=0.4)
+    scen = tmp_path / "short.json"
+    scen.write_text(json.dumps(doc))
+    r = subprocess.run(
+        ["xvfb-run", "-a", "-s", "-screen 0 1280x1024x24", sys.executable, "-m", "dualarm",
+         "view", str(scen), "--speed", "4", "--no-hold"],
+        capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert r.returncode == 0, r.stdout + r.stderr[-2000:]

@@ -167,7 +167,16 @@ def cmd_view(args: argparse.Namespace) -> int:
     import dualarm
     from dualarm import viewer
     from dualarm.paths import scenario_path
+    from dualarm.suite import is_spatial_scenario
 
+    if is_spatial_scenario(args.scenario):
+        if args.controller:
+            raise ValueError("--controller: a 3-D scenario runs the core's controllers only")
+        failure = viewer.run_scene(Path(args.scenario), speed=args.speed, hold=not args.no_hold)
+        if failure:
+            print(f"{args.scenario}: run stopped: {failure}")
+            return EXIT_FAIL
+        return EXIT_OK
     s = dualarm.load_scenario(scenario_path(args.scenario))
     from dualarm.controllers import load_optional
 

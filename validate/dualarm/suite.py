@@ -445,6 +445,16 @@ def build_report(
         raise
 
 
+def is_spatial_scenario(f) -> bool:
+    """Whether file ``f`` is a 3-D scenario (a JSON object naming a ``scene``); a file that
+    cannot be read is left to the planar loader, which names what is wrong with it."""
+    try:
+        doc = json.loads(Path(f).read_text())
+    except (OSError, ValueError):
+        return False
+    return isinstance(doc, dict) and "scene" in doc
+
+
 def spatial_request(args: argparse.Namespace) -> bool:
     """Whether ``dualarm validate`` was asked for the 3-D path (:mod:`dualarm.spatial_suite`):
     ``--suite spatial``, ``--scene``, or scenarios that each name a scene (a 3-D scenario);
@@ -453,14 +463,7 @@ def spatial_request(args: argparse.Namespace) -> bool:
         return True
     if not args.scenario:
         return False
-    kinds = set()
-    for f in args.scenario:
-        try:
-            doc = json.loads(Path(f).read_text())
-        except (OSError, ValueError):
-            kinds.add("planar")  # the planar loader names what is wrong with it
-            continue
-        kinds.add("spatial" if isinstance(doc, dict) and "scene" in doc else "planar")
+    kinds = {"spatial" if is_spatial_scenario(f) else "planar" for f in args.scenario}
     if len(kinds) > 1:
         raise ValidationError("--scenario: planar and 3-D scenarios mixed; run them apart")
     return kinds == {"spatial"}

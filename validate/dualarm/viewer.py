@@ -58,3 +58,49 @@ def run(
             time.sleep(0.02)
         time.sleep(0.2)
     return failure
+
+
+def run_scene(path, speed: float = 1.0, hold: bool = True) -> str | None:
+    """Show a 3-D scenario (``path``; its scene) on the scene's MuJoCo model driven by the Rust
+    controller, in real time: the loop of :func:`dualarm.scene_control.mujoco_trace`, one
+    control period per frame. Returns why it stopped early, or None."""
+    import mujoco.viewer
+
+    from dualarm import scene3d, scene_control
+
+    if not speed > 0:
+        raise ValueError(f"--speed = {speed}: must be positive")
+    text, scene_file = scene_control.load_scenario(path)
+    scene = scene3d.load_scene(scene_file)
+    ctl = scene_control.controller(scene_control.Sides.same(scene), text, str(path))
+    ms = scene_control.MujocoScene(scene, scene_control.DT)
+    n = scene_control.substeps(ctl.dt, scene_control.DT)
+    view = mujoco.viewer.launch_passive(ms.m, ms.d)
+    failure = None
+    try:
+        start = time.perf_counter()
+        for _ in range(ctl.periods):
+            if not view.is_running():
+                break
+            mujoco.mj_forward(ms.m, ms.d)
+            try:
+                tau = ctl.step(*ms.measure())
+            except ValueError as e:
+                failure = str(e)
+                break
+            ms.d.qfrc_applied[ms.dof] = tau
+            mujoco.mj_step(ms.m, ms.d, nstep=n)
+            view.sync()
+            lag = ms.d.time / speed - (time.perf_counter() - start)
+            if lag > 0:
+                time.sleep(lag)
+        while hold and view.is_running():
+            time.sleep(0.05)
+    finally:
+        view.close()
+        for _ in range(100):
+            if not view.is_running():
+                break
+            time.sleep(0.02)
+        time.sleep(0.2)
+    return failure
