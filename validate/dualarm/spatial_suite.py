@@ -130,7 +130,12 @@ def frames(scene, traces: dict, path: Path) -> str:
 
     cam = mujoco.MjvCamera()
     cam.lookat[:] = scene.pos
-    cam.distance, cam.azimuth, cam.elevation = 1.3, 180.0, -25.0
+    # look across the line through the hands (both arms side by side in the frame)
+    from dualarm.arms import quat_matrix
+
+    d_h = quat_matrix(scene.quat) @ (np.asarray(scene.pad_pos[1]) - scene.pad_pos[0])
+    azimuth = float(np.degrees(np.arctan2(d_h[1], d_h[0]))) + 90.0
+    cam.distance, cam.azimuth, cam.elevation = 1.3, azimuth, -25.0
     n = len(traces["rust"]["t"])
     rows = list(traces)
     fig, axes = plt.subplots(len(rows), FRAMES, figsize=(2.2 * FRAMES, 1.8 * len(rows)))
