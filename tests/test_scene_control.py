@@ -171,7 +171,7 @@ def test_a_sweep_sample_is_one_model_on_both_plants():
 
     def l2(edit):
         rust = scene_check.rust_run(sides.rust, scene_check.DT, 0.02, list(sides.arms))
-        muj = scene_check.mujoco_run(sides.mujoco, scene_check.DT, 0.02, scene3d.WELD_SOLREF,
+        muj = scene_check.mujoco_run(sides.mujoco, scene_check.DT, 0.02, scene_check.WELD,
                                      edit)  # fmt: skip
         return max(float(np.abs(a[0] - b[0]).max()) for a, b in zip(rust, muj, strict=True))
 
@@ -188,15 +188,18 @@ def test_scene_sensitivity_classes_and_table():
             "damping", "grasp", "pad", "object"]  # fmt: skip
     rows = [
         {"parameter": "arm0 a mass", "class": "mass", "visible": True, "caught": True,
-         "named": True},
+         "caught_l2": True, "named": True, "worst_l2": 9.0},
         {"parameter": "arm0 b mass", "class": "mass", "visible": True, "caught": False,
-         "named": False, "worst": 1.5, "first": "arm0 a mass"},
-        {"parameter": "arm0 c mass", "class": "mass", "visible": False, "effect": 0.3},
+         "caught_l2": False, "worst_l2": 1.5, "worst_l3": 1.2},
+        {"parameter": "arm0 c mass", "class": "mass", "visible": False, "caught": False,
+         "caught_l2": False, "worst_l2": 0.3},
     ]  # fmt: skip
     t = ss.table(rows)
-    assert t == {"mass": {"changes": 3, "visible": 2, "caught": 1, "named": 1}}
-    md = ss.markdown({"scene": "s.json", "size": 1e-3, "arms": [0], "classes": t, "rows": rows})
-    assert "| mass | 3 | 2 | 1 | 1 |" in md and "arm0 b mass" in md and "arm0 c mass" not in md
+    assert t == {"mass": {"changes": 3, "visible": 2, "caught_l2": 1, "caught": 1, "named": 1}}
+    md = ss.markdown({"scene": "s.json", "size": 1e-3, "arms": [0], "classes": t, "rows": rows,
+                      "l3_scenario": "s_rac.json"})  # fmt: skip
+    assert "| mass | 3 | 2 | 1 | 1 | 1 |" in md and "arm0 b mass" in md
+    assert "arm0 c mass" not in md
 
 
 def test_the_spatial_command_writes_its_report(tmp_path):

@@ -571,6 +571,8 @@ def build_parser() -> argparse.ArgumentParser:
     ss.add_argument("--jobs", type=int, default=1, help="worker processes (each sample also "
                     "runs its five plays in threads)")  # fmt: skip
     ss.add_argument("--out", default=str(Path("reports") / "scene_sweep"), help="output folder")
+    ss.add_argument("--levels", choices=("all", "l2", "l3"), default="all",
+                    help="L2 and L3 + L4 (all), or one of them")  # fmt: skip
     ss.add_argument("--quiet", action="store_true", help="no progress lines")
     ss.set_defaults(func=cmd_scene_sweep)
 
@@ -581,6 +583,8 @@ def build_parser() -> argparse.ArgumentParser:
     sn.add_argument("scene", help="scene file, or a shipped scene's name")
     sn.add_argument("--size", type=float, default=1e-3, help="relative size of each change")
     sn.add_argument("--arms", default="0", help="arms whose parameters are planted: 0, 1 or 0,1")
+    sn.add_argument("--scenario", help="3-D scenario of the L3 stage (default: the scene's "
+                    "<scene>_rac.json beside it), cut to 1 s")  # fmt: skip
     sn.add_argument("--out", default=str(Path("reports") / "scene_sensitivity"),
                     help="folder for scene_sensitivity.json and .md")  # fmt: skip
     sn.add_argument("--quiet", action="store_true", help="no progress lines")

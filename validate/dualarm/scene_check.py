@@ -37,7 +37,13 @@ SPRING_BUDGET = 1e-11
 VELOCITY_BUDGET = 1e-12
 #: L2: budget = K x the measured floor (module doc).
 K = 4.0
-DT = 1e-4
+#: L2's step (s) and the welds' time constant and damping ratio there: stiffer than the closed
+#: loop's (0.25 ms at 0.1 ms, :data:`dualarm.scene3d.WELD_SOLREF`). The weld's softness is
+#: L2's whole floor (the steps' part is 1e-5 of it, measured), and it falls with the square of
+#: the time constant: at 0.05 ms (two steps of 25 us, MuJoCo's least) the floor is 25 x lower
+#: and L2 sees 25 x smaller model errors, for 50 ms runs that stay cheap.
+DT = 2.5e-5
+WELD = (5e-5, 1.0)
 #: The object's twist at the start of L2 (m/s, rad/s, world; the arms carrying their hands
 #: with it): a moving start excites every joint's inertia, armature and damping, which a fall
 #: from rest leaves nearly still (the first joint's vertical axis).
@@ -105,10 +111,12 @@ def mujoco_run(scene, dt, duration, solref, edit=None, motion=None) -> list:
     return out
 
 
-def _run(scene, rust_scene, dt, duration, solref, edit=None, motion=None):
+def _run(scene, rust_scene, dt, duration, solref, edit=None, motion=None, arms=None):
     """Both plants from the same initial state (:func:`rust_run`, :func:`mujoco_run`)."""
-    return (rust_run(rust_scene, dt, duration, motion=motion),
-            mujoco_run(scene, dt, duration, solref, edit, motion))  # fmt: skip
+    return (
+        rust_run(rust_scene, dt, duration, arms, motion=motion),
+        mujoco_run(scene, dt, duration, solref, edit, motion),
+    )
 
 
 def _angle(qa, qb) -> float:
@@ -132,18 +140,19 @@ def _diffs(a, b) -> dict:
 UNITS = {"joints": "rad", "object position": "m", "object angle": "rad"}
 
 
-def l2_checks(scene, duration: float, rust_scene=None, edit=None, runs=None) -> list[Check]:
+def l2_checks(
+    scene, duration: float, rust_scene=None, edit=None, runs=None, arms=None
+) -> list[Check]:
     """The L2 checks of the module doc (``rust_scene``: the Rust plant's scene, when it differs
     from MuJoCo's, or ``edit`` MuJoCo's compiled model: a planted error; ``runs``: a dict the
-    nominal runs are stored into, ``rust`` and ``mujoco``)."""
-    from dualarm.scene3d import WELD_SOLREF
-
+    nominal runs are stored into, ``rust`` and ``mujoco``; ``arms``: the Rust side's arms, when
+    they differ from the files')."""
     rust_scene = rust_scene or scene
-    mo = initial_motion(rust_scene)  # both plants start alike: the Rust model's rates
-    rust, muj = _run(scene, rust_scene, DT, duration, WELD_SOLREF, edit, mo)
-    rust_half, muj_half = _run(scene, rust_scene, DT / 2, duration, WELD_SOLREF, edit, mo)
+    mo = initial_motion(rust_scene, arms)  # both plants start alike: the Rust model's rates
+    rust, muj = _run(scene, rust_scene, DT, duration, WELD, edit, mo, arms)
+    rust_half, muj_half = _run(scene, rust_scene, DT / 2, duration, WELD, edit, mo, arms)
     # the weld halved at half the step (MuJoCo keeps a time constant >= 2 steps)
-    weld = (WELD_SOLREF[0] / 2, WELD_SOLREF[1])
+    weld = (WELD[0] / 2, WELD[1])
     muj_weld = mujoco_run(scene, DT / 2, duration, weld, edit, mo)
     if runs is not None:
         runs.update(rust=rust, mujoco=muj)

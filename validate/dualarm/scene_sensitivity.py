@@ -1,5 +1,5 @@
 """``dualarm scene-sensitivity SCENE``: planted errors in a scene's MuJoCo model, one at a time,
-and whether L2 catches and names them.
+and whether the gate (L2, else L3) catches them and L2's suspects name them.
 
 For each parameter of :func:`dualarm.scene_suspects.parameters` (the arms' given by ``--arms``,
 every grasp, pad and object parameter), MuJoCo's side is changed by ``--size`` (0.1 % by
@@ -8,12 +8,12 @@ or offset moved by ``size`` of its scale) while the Rust side keeps the file's v
 (:mod:`dualarm.scene_check`) and the suspects (:class:`dualarm.scene_suspects.SceneSuspects`)
 rank every parameter. Per change:
 
-- **visible**: the same change made on the Rust side moves the L2 run by at least twice its
-  budget (a check fails beyond twice its budget, warns between; the budget is ``K`` times the
-  measured floor): a change below that cannot fail any check at this size and is counted
-  apart, never as a miss (a centre of mass on a vertical first joint's axis, the inertias of a
-  link that turns about one axis only);
-- **caught**: an L2 check fails (``warned``: the worst only warns);
+- **caught**: an L2 check fails, or else an L3 check on a short closed-loop run (the scene's
+  RAC scenario cut to :data:`L3_DURATION`, or ``--scenario``);
+- **visible**: caught, or the same change made on the Rust side moves the L2 run by at least
+  :data:`INVISIBLE` of its budget: the rest cannot be seen at this size and are counted apart,
+  never as a miss (a centre of mass on a vertical first joint's axis, the inertias of a link
+  that turns about one axis only);
 - **named**: the first suspect is the change, or tied with it (its sensitivity indistinguishable
   from the change's in this run: cosine above :data:`SAME`).
 
@@ -50,16 +50,44 @@ def klass(label: str) -> str:
     return words[-1]  # armature, damping
 
 
-def run(scene_file, size: float = 1e-3, arms=(0,), progress=None) -> dict:
+#: Changes that move the Rust L2 run by less than this share of its budget, and that L3 does
+#: not catch either, are invisible at the size planted (counted apart).
+INVISIBLE = 0.01
+#: L3's run: the scene's RAC scenario cut to this long (s).
+L3_DURATION = 1.0
+
+
+def l3_scenario(scene_file: Path, scenario=None) -> tuple[str, str]:
+    """The scenario of the L3 stage: ``scenario`` or the scene's shipped RAC scenario
+    (``<scene>_rac.json`` beside it), cut to :data:`L3_DURATION` (motion from 0.1 s to 0.8 s,
+    the internal setpoint ramped over 0.2 s): its text and file."""
+    from dualarm.errors import ModelError
+
+    f = (
+        Path(scenario)
+        if scenario
+        else Path(scene_file).with_name(Path(scene_file).stem + "_rac.json")
+    )
+    try:
+        doc = json.loads(f.read_text())
+    except (OSError, ValueError) as e:
+        raise ModelError(f"{f}: the L3 stage's scenario cannot be read: {e}") from None
+    doc["duration"] = L3_DURATION
+    doc["trajectory"].update(start=0.1, end=0.8)
+    doc["internal"]["ramp"] = 0.2
+    return json.dumps(doc), str(f)
+
+
+def run(scene_file, size: float = 1e-3, arms=(0,), progress=None, scenario=None) -> dict:
     """Every planted change of the module doc: the document of ``scene_sensitivity.json``."""
-    from dualarm import scene3d, scene_check
+    from dualarm import scene3d, scene_check, scene_control
     from dualarm.scene_suspects import SceneSuspects, delta, parameters, plant, vector
 
     t0 = time.perf_counter()
     scene = scene3d.load_scene(scene_file)
-    runs: dict = {}
+    text3, file3 = l3_scenario(scene_file, scenario)
     duration = 0.05
-    nominal = scene_check.l2_checks(scene, duration, runs=runs)
+    nominal = scene_check.l2_checks(scene, duration)
     budgets = {c.name.replace("L2 free chain ", ""): c.budget for c in nominal}
     sus = SceneSuspects(scene, duration, budgets)
     changes = dict(parameters(scene))
@@ -70,31 +98,30 @@ def run(scene_file, size: float = 1e-3, arms=(0,), progress=None) -> dict:
             continue
         col = sus.cols[label]
         sc_r, arms_r = changes[prm](delta(prm, size))
-        effect = float(
-            np.abs(
-                vector(
-                    sus.nominal,
-                    scene_check.rust_run(sc_r, scene_check.DT, duration, arms_r, motion=sus.motion),
-                    budgets,
-                )
-            ).max()
-        )
+        rerun = scene_check.rust_run(sc_r, scene_check.DT, duration, arms_r, motion=sus.motion)
+        effect = float(np.abs(vector(sus.nominal, rerun, budgets)).max())
+        sc, edit = plant(scene, label, size)
+        checks = scene_check.l2_checks(sc, duration, rust_scene=scene, edit=edit)
         row = {
             "parameter": label,
             "class": klass(label),
             "value": prm.value,
             "unit": prm.unit,
             "effect": effect,
-            "visible": effect >= 2.0,
+            "caught_l2": any(c.severity == "fail" for c in checks),
+            "worst_l2": max((c.value / c.budget for c in checks if c.budget), default=0.0),
+            "caught_l3": None,
         }
-        if row["visible"]:
-            sc, edit = plant(scene, label, size)
-            checks = scene_check.l2_checks(sc, duration, rust_scene=scene, edit=edit)
-            row["caught"] = any(c.severity == "fail" for c in checks)
-            row["warned"] = not row["caught"] and any(c.severity == "warn" for c in checks)
-            row["worst"] = max((c.value / c.budget for c in checks if c.budget), default=0.0)
+        if not row["caught_l2"]:
+            sides = scene_control.Sides(rust=scene, mujoco=sc, edit=edit)
+            c3 = scene_control.l3_checks(sides, text3, file3, "planted")
+            row["caught_l3"] = any(c.severity == "fail" for c in c3)
+            row["worst_l3"] = max((c.value / c.budget for c in c3 if c.budget), default=0.0)
+        row["caught"] = bool(row["caught_l2"] or row["caught_l3"])
+        row["visible"] = row["caught"] or effect >= INVISIBLE
+        if row["caught"]:
             m = scene_check.mujoco_run(
-                sc, scene_check.DT, duration, scene3d.WELD_SOLREF, edit, sus.motion
+                sc, scene_check.DT, duration, scene_check.WELD, edit, sus.motion
             )
             top = sus.explain(m, top=3)
             first = top[0]["parameter"] if top else ""
@@ -115,8 +142,9 @@ def run(scene_file, size: float = 1e-3, arms=(0,), progress=None) -> dict:
         if progress:
             progress(row)
     return {
-        "schema": "dualarm.scene-sensitivity/1",
+        "schema": "dualarm.scene-sensitivity/2",
         "scene": str(scene_file),
+        "l3_scenario": file3,
         "size": size,
         "arms": list(arms),
         "budgets": budgets,
@@ -127,15 +155,18 @@ def run(scene_file, size: float = 1e-3, arms=(0,), progress=None) -> dict:
 
 
 def table(rows: list[dict]) -> dict:
-    """Per class: changes, visible, caught, named first (alone or tied) among the visible."""
+    """Per class: changes, visible, caught at L2, caught by the gate (L2 or L3), named first
+    (alone or tied) among the caught."""
     out = {}
     for r in rows:
-        c = out.setdefault(r["class"], {"changes": 0, "visible": 0, "caught": 0, "named": 0})
+        c = out.setdefault(
+            r["class"], {"changes": 0, "visible": 0, "caught_l2": 0, "caught": 0, "named": 0}
+        )
         c["changes"] += 1
-        if r["visible"]:
-            c["visible"] += 1
-            c["caught"] += bool(r.get("caught"))
-            c["named"] += bool(r.get("named"))
+        c["visible"] += bool(r["visible"])
+        c["caught_l2"] += bool(r["caught_l2"])
+        c["caught"] += bool(r["caught"])
+        c["named"] += bool(r.get("named"))
     return out
 
 
@@ -146,33 +177,39 @@ def markdown(doc: dict) -> str:
         "",
         f"Each parameter changed alone by {doc['size']:g} (relative) in MuJoCo's compiled "
         f"model, the Rust side as read (`dualarm scene-sensitivity`; arms {doc['arms']}, every "
-        "grasp, pad and object parameter). Visible: the same change on the Rust side moves the "
-        "L2 run by at least twice its budget (where a check fails). Caught: an L2 check fails. "
-        "Named: the first suspect is "
-        "the change, or indistinguishable from it in the run (sensitivities parallel to "
-        f"{SAME}).",
+        "grasp, pad and object parameter). Caught at L2: a check of the free run fails. Caught: "
+        "at L2, or else at L3 (the closed loop of "
+        f"`{Path(doc['l3_scenario']).name}` cut to {L3_DURATION:g} s). Named: L2's first "
+        "suspect is the change, or indistinguishable from it in the run (sensitivities parallel "
+        f"to {SAME}). Visible: caught, or the same change on the Rust side moves the L2 run by "
+        f"at least {INVISIBLE:g} of its budget (the rest cannot be seen at this size: a centre "
+        "of mass on a vertical first joint's axis, a link turning about one axis only).",
         "",
-        "| class | changes | visible | caught | named first |",
-        "|---|---|---|---|---|",
+        "| class | changes | visible | caught at L2 | caught | named first |",
+        "|---|---|---|---|---|---|",
     ]
-    tot = {"changes": 0, "visible": 0, "caught": 0, "named": 0}
+    keys = ("changes", "visible", "caught_l2", "caught", "named")
+    tot = dict.fromkeys(keys, 0)
     for k, c in doc["classes"].items():
-        lines.append(f"| {k} | {c['changes']} | {c['visible']} | {c['caught']} | {c['named']} |")
+        lines.append(f"| {k} | " + " | ".join(str(c[x]) for x in keys) + " |")
         if k in CLAIMED:
-            for x in tot:
+            for x in keys:
                 tot[x] += c[x]
+    share = 100 * tot["named"] / max(tot["caught"], 1)
     lines += [
-        f"| **claimed classes** | {tot['changes']} | {tot['visible']} | {tot['caught']} | "
-        f"{tot['named']} ({100 * tot['named'] / max(tot['visible'], 1):.0f} %) |",
+        "| **claimed classes** | "
+        + " | ".join(str(tot[x]) for x in keys[:-1])
+        + f" | {tot['named']} ({share:.0f} %) |",
         "",
-        "Visible but not caught, or not named:",
+        "Visible but not caught, or caught and not named first:",
         "",
     ]
     for r in doc["rows"]:
-        if r["visible"] and not (r.get("caught") and r.get("named")):
+        if r["visible"] and not (r["caught"] and r.get("named")):
             lines.append(
-                f"- {r['parameter']}: caught {r.get('caught')}, worst "
-                f"{r.get('worst', 0):.2f} x budget, first suspect {r.get('first')}"
+                f"- {r['parameter']}: caught {r['caught']} (L2 worst {r['worst_l2']:.2f} x "
+                f"budget, L3 {r.get('worst_l3', float('nan')):.2f} x), first suspect "
+                f"{r.get('first')}"
             )
     lines.append("")
     return "\n".join(lines)
@@ -200,22 +237,18 @@ def cli(args) -> int:
     def progress(r):
         if not args.quiet:
             what = (
-                f"caught {r['caught']} named {r['named']} (first {r['first']})"
-                if r["visible"]
-                else f"below the budget ({r['effect']:.2f} x)"
+                f"caught {'L2' if r['caught_l2'] else 'L3' if r['caught'] else 'no'}"
+                f", named {r.get('named')} (first {r.get('first')})"
             )
-            print(
-                f"{time.perf_counter() - t0:7.1f} s  {r['parameter']}: {what}",
-                file=sys.stderr,
-                flush=True,
-            )
+            print(f"{time.perf_counter() - t0:7.1f} s  {r['parameter']}: {what}",
+                  file=sys.stderr, flush=True)  # fmt: skip
 
-    doc = run(scene_path(args.scene), args.size, arms, progress)
+    doc = run(scene_path(args.scene), args.size, arms, progress, args.scenario)
     with staged_dir(out, "scene-sensitivity") as tmp:
         (tmp / "scene_sensitivity.json").write_text(json.dumps(doc, indent=1) + "\n")
         (tmp / "scene_sensitivity.md").write_text(markdown(doc))
     print(markdown(doc))
     claimed = [r for r in doc["rows"] if r["class"] in CLAIMED and r["visible"]]
     caught = all(r["caught"] for r in claimed)
-    named = sum(r["named"] for r in claimed) >= 0.9 * len(claimed)
+    named = sum(bool(r.get("named")) for r in claimed) >= 0.9 * len(claimed)
     return 0 if caught and named else 1

@@ -1,5 +1,6 @@
 """``dualarm scene-sweep SCENARIO``: random correct variants of a 3-D scenario and its scene,
-each run through L3 and L4 on both plants: the gate must pass every one (a fail or a warning
+each run through L2 (both plants free from a moving start), L3 and L4 (both plants in closed
+loop; ``--levels`` picks) : the gate must pass every one (a fail or a warning
 on a correct model is a false alarm).
 
 A sample (:func:`sample`, reproducible from ``--seed`` and its index) changes, the same on the
@@ -116,19 +117,24 @@ def sample(scene, doc: dict, seed: int, index: int):
 
 
 def run_sample(task) -> dict:
-    """One sample's L3 and L4 (``task``: scenario path, seed, index)."""
-    from dualarm import scene3d, scene_control
+    """One sample's checks (``task``: scenario path, seed, index, levels)."""
+    from dualarm import scene3d, scene_check, scene_control
 
-    path, seed, index = task
+    path, seed, index, levels = task
     text, scene_file = scene_control.load_scenario(path)
     scene = scene3d.load_scene(scene_file)
     sides, text_i, changes = sample(scene, json.loads(text), seed, index)
     t0 = time.perf_counter()
     label = f"sample {index}"
     try:
-        traces: dict = {}
-        checks = scene_control.l3_checks(sides, text_i, str(path), label, traces=traces)
-        checks += scene_control.l4_checks(sides, text_i, str(path), label, traces)
+        checks = []
+        if "L2" in levels:
+            checks += scene_check.l2_checks(sides.mujoco, 0.05, rust_scene=sides.rust,
+                                            edit=sides.edit, arms=list(sides.arms))  # fmt: skip
+        if "L3" in levels:
+            traces: dict = {}
+            checks += scene_control.l3_checks(sides, text_i, str(path), label, traces=traces)
+            checks += scene_control.l4_checks(sides, text_i, str(path), label, traces)
         failure = ""
     except Exception as e:  # a run that breaks is a failed sample, named
         checks, failure = [], f"{type(e).__name__}: {e}"
@@ -187,7 +193,8 @@ def cli(args) -> int:
                 flush=True,
             )
 
-    tasks = [(str(path), args.seed, i) for i in range(args.samples)]
+    levels = {"all": ("L2", "L3"), "l2": ("L2",), "l3": ("L3",)}[args.levels]
+    tasks = [(str(path), args.seed, i, levels) for i in range(args.samples)]
     interrupted = False
     try:
         if args.jobs <= 1:
@@ -207,6 +214,7 @@ def cli(args) -> int:
         "schema": "dualarm.scene-sweep/1",
         "scenario": str(path),
         "seed": args.seed,
+        "levels": list(levels),
         "samples": len(results),
         "interrupted": interrupted,
         "false_alarms": sum(r["verdict"] != "pass" for r in results),
