@@ -7,17 +7,17 @@ the Rust reference plant against MuJoCo (:mod:`dualarm.scene3d`), at two levels.
   passive forces, and the pads' relative velocity, on random states; budgets
   :data:`SPRING_BUDGET`, :data:`VELOCITY_BUDGET`, round-off scale: measured 5e-13 and 2e-14).
 - **L2**: both plants free under gravity with zero torque for ``--duration`` s from the
-  scene's initial state (RK4, 0.1 ms): the largest difference of the joint angles, the object's
-  position and its attitude. Each signal's budget is ``K x floor``, the floor measured by reruns
-  as for the planar plants (:mod:`dualarm.floor`): the Rust plant at half the step, MuJoCo at
-  half the step, and MuJoCo with the welds' time constant halved (the soft weld's error of the
-  nominal run is ``4/3`` of that change, Richardson; the halved weld runs at half the step,
-  since MuJoCo keeps a time constant of at least two steps). The difference is the floor:
-  1.00 x on the shipped scenes, and 0.977 to 1.007 x over 30 random correct variants of them
-  (object mass and principal inertias +-10 %, grasp stiffness x0.3-3 and damping x0.5-2, pad
-  mass x0.5-2; measured), so ``K`` = :data:`K` leaves a margin of 4 and a planted 0.1 %
-  error in the object's mass (30 x the floor on the rigid scene) or the grasp stiffness (13 x)
-  fails.
+  scene's initial pose moving (the object at :data:`TWIST0`, each arm carrying its hand with
+  it; RK4 at :data:`DT` with the welds at :data:`WELD`): the largest difference of the joint
+  angles, the object's position and its attitude. Each signal's budget is ``K x floor``, the
+  floor measured by reruns as for the planar plants (:mod:`dualarm.floor`): the Rust plant at
+  half the step, MuJoCo at half the step, and MuJoCo with the welds' time constant halved (the
+  soft weld's error of the nominal run is ``4/3`` of that change, Richardson; the halved weld
+  runs at half the step, since MuJoCo keeps a time constant of at least two steps). The
+  difference is the floor: 1.00 x on the shipped scenes and at most 1.3 x over random correct
+  variants (``dualarm scene-sweep --levels l2``; ``reports/scene_sweep/``), so ``K`` =
+  :data:`K`; planted 0.1 % errors in MuJoCo's model and what catches them:
+  ``dualarm scene-sensitivity`` (``reports/scene_sensitivity/``).
 
 The report (``--out``: ``scene_check.json``, ``--junit``) and the exit codes are
 ``check-arm``'s.
