@@ -217,13 +217,10 @@ def test_the_spatial_command_writes_its_report(tmp_path):
     bad = [c["name"] for c in out["checks"] if c["severity"] == "fail" and c["level"] != "L4"]
     assert bad == [], bad
     assert r.returncode in (0, 1), r.stderr
-    for name in (
-        "report.html",
-        "short.png",
-        "short_frames.png",
-        "short_rust.npz",
-        "short_mujoco.npz",
-    ):
+    # the 3-D frames need an OpenGL context (headless EGL); without one the report says why
+    entry = out["scenarios"][0]
+    drawn = [] if entry["frames_missing"] else ["short_frames.png"]
+    for name in ["report.html", "short.png", "short_rust.npz", "short_mujoco.npz", *drawn]:
         assert (tmp_path / "r" / name).is_file(), name
     assert (tmp_path / "j.xml").is_file()
     from dualarm.staging import check_replaceable
