@@ -1013,9 +1013,8 @@ pub fn mujoco_spatial_run<'py>(
                 return Err((Stop::Controller(e.to_string()), trace));
             }
             let (mut warn, mut info, mut t_before) = (0, 0, 0.0);
-            let rc = unsafe {
-                dm_scene_period(&s, tau.as_ptr(), &mut warn, &mut t_before, &mut info)
-            };
+            let rc =
+                unsafe { dm_scene_period(&s, tau.as_ptr(), &mut warn, &mut t_before, &mut info) };
             match rc {
                 0 => {}
                 1 => return Err((Stop::Warning(warn, period + 1, t_before, info), trace)),
@@ -1044,7 +1043,10 @@ pub fn mujoco_spatial_run<'py>(
             };
             Err(crate::convert::core_err(
                 py,
-                dualarm_core::Error::Simulation { t: 0.0, reason: msg },
+                dualarm_core::Error::Simulation {
+                    t: 0.0,
+                    reason: msg,
+                },
             ))
         }
     }

@@ -41,9 +41,10 @@
 //!
 //! **Impedance** ([`SpatialImpedance`]), with the hands' pose errors `e` (per hand `[x_d - x;
 //! log(R_d R^T)]`, or the position alone for a point grasp), the desired hand poses those of the
-//! desired object pose pushed by the grasp compliance under the desired internal wrench (`x_d =
-//! x_pad,d + f_Id,i / k_lin`, `R_d = exp(n_Id,i / k_rot) R_pad,d`), so that the internal force
-//! settles at its setpoint:
+//! desired object pose pushed by the grasp compliance under the wrench the desired motion needs
+//! (`x_d = x_pad,d + f_d,i / k_lin`, `R_d = exp(n_d,i / k_rot) R_pad,d` with `[f_d; n_d] = B V_Id
+//! + W^+ L_d` at the desired pose, `L_d` RAC's load; switch `load_push`), so that the internal
+//! force settles at its setpoint and the object does not hang by its weight's deflection:
 //! ```text
 //! p_dd = P_B p_dd_d + B (B^T B)^-1 [b_i B^T e_dot + k_i B^T e + g (f_Id - f_I)] / m_i
 //!      + P_O [p_dd_d + (b_o e_dot + k_o e) / m_o]          (P_O = I - P_B: the object's motion)
@@ -1132,6 +1133,8 @@ pub struct SpatialImpedance {
     edot: Vec<f64>,
     pdd_d: Vec<f64>,
     vel_d: Vec<f64>,
+    wd: DMatrix<f64>,
+    wpd: DMatrix<f64>,
 }
 
 impl SpatialImpedance {
@@ -1156,6 +1159,8 @@ impl SpatialImpedance {
             edot: vec![0.0; k],
             pdd_d: vec![0.0; k],
             vel_d: vec![0.0; k],
+            wd: DMatrix::zeros(6, k),
+            wpd: DMatrix::zeros(k, 6),
             kin,
         }
     }
@@ -1186,8 +1191,10 @@ impl SpatialImpedance {
         let mut f_d = [0.0; 12];
         {
             // the wrench the hands apply at the desired motion, B V_Id + W^+ L_d, at the
-            // measured pose, then turned to the desired one (B's and W^+'s blocks turn with the
-            // object)
+            // desired pose: B's blocks (directions fixed in the object) turned there from the
+            // measured pose, W^+ evaluated there (the load L_d is a world wrench: turning it
+            // with the object would tilt the weight's support by whatever the object is off,
+            // e.g. a point grasp's free spin about the line through the hands)
             let load = if g.load_push {
                 k.load(&acc_d, &tw_d)
             } else {
@@ -1195,8 +1202,7 @@ impl SpatialImpedance {
             };
             let r_rel = pose_d.q * k.pose.q.inverse();
             for r in 0..m2 {
-                f_d[r] = (0..nb).map(|c| k.b[(r, c)] * vid[c]).sum::<f64>()
-                    + (0..6).map(|c| k.wpinv[(r, c)] * load[c]).sum::<f64>();
+                f_d[r] = (0..nb).map(|c| k.b[(r, c)] * vid[c]).sum::<f64>();
             }
             for i in 0..2 {
                 let lin = r_rel * Vector3::new(f_d[i * m], f_d[i * m + 1], f_d[i * m + 2]);
@@ -1204,6 +1210,13 @@ impl SpatialImpedance {
                 if m == 6 {
                     let ang = r_rel * Vector3::new(f_d[i * m + 3], f_d[i * m + 4], f_d[i * m + 5]);
                     f_d[i * m + 3..i * m + 6].copy_from_slice(ang.as_slice());
+                }
+            }
+            if g.load_push {
+                k.body.grasp_matrix(&pose_d, &mut self.wd)?;
+                k.body.grasp_pinv(&pose_d, &self.wd, &mut self.wpd)?;
+                for r in 0..m2 {
+                    f_d[r] += (0..6).map(|c| self.wpd[(r, c)] * load[c]).sum::<f64>();
                 }
             }
         }
