@@ -42,9 +42,10 @@
 //! **Impedance** ([`SpatialImpedance`]), with the hands' pose errors `e` (per hand `[x_d - x;
 //! log(R_d R^T)]`, or the position alone for a point grasp), the desired hand poses those of the
 //! desired object pose pushed by the grasp compliance under the wrench the desired motion needs
-//! (`x_d = x_pad,d + f_d,i / k_lin`, `R_d = exp(n_d,i / k_rot) R_pad,d` with `[f_d; n_d] = B V_Id
-//! + W^+ L_d` at the desired pose, `L_d` RAC's load; switch `load_push`), so that the internal
-//! force settles at its setpoint and the object does not hang by its weight's deflection:
+//! (`x_d = x_pad,d + f_d,i / k_lin`, `R_d = exp(n_d,i / k_rot) R_pad,d` with
+//! `[f_d; n_d] = B V_Id + W^+ L_d` at the desired pose, `L_d` RAC's load; switch `load_push`),
+//! so that the internal force settles at its setpoint and the object does not hang by its
+//! weight's deflection:
 //! ```text
 //! p_dd = P_B p_dd_d + B (B^T B)^-1 [b_i B^T e_dot + k_i B^T e + g (f_Id - f_I)] / m_i
 //!      + P_O [p_dd_d + (b_o e_dot + k_o e) / m_o]          (P_O = I - P_B: the object's motion)
