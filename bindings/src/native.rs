@@ -972,11 +972,11 @@ pub fn mujoco_spatial_run<'py>(
         let mut tau = vec![0.0; n];
         // SAFETY: s is a checked scene over live objects (here and below).
         if unsafe { dm_scene_forward(&s) } != 0 {
-            return Err((Stop::Error(0, 0.0, last_error()), trace));
+            return Err(Stop::Error(0, 0.0, last_error()));
         }
         for period in 0..periods {
             if period % POLL_PERIODS == 0 && interrupted() {
-                return Err((Stop::Interrupted, trace));
+                return Err(Stop::Interrupted);
             }
             unsafe {
                 dm_scene_read(
@@ -1010,23 +1010,23 @@ pub fn mujoco_spatial_run<'py>(
             trace.data[QUAT][end - 4..].copy_from_slice(&quat);
             (q, qd, wrench) = (meas.q, meas.qd, meas.wrench);
             if let Err(e) = step {
-                return Err((Stop::Controller(e.to_string()), trace));
+                return Err(Stop::Controller(e.to_string()));
             }
             let (mut warn, mut info, mut t_before) = (0, 0, 0.0);
             let rc =
                 unsafe { dm_scene_period(&s, tau.as_ptr(), &mut warn, &mut t_before, &mut info) };
             match rc {
                 0 => {}
-                1 => return Err((Stop::Warning(warn, period + 1, t_before, info), trace)),
-                _ => return Err((Stop::Error(period + 1, t_before, last_error()), trace)),
+                1 => return Err(Stop::Warning(warn, period + 1, t_before, info)),
+                _ => return Err(Stop::Error(period + 1, t_before, last_error())),
             }
         }
         Ok(trace)
     });
     match result {
         Ok(tr) => crate::spatial_control::trace_dict(py, &tr),
-        Err((Stop::Interrupted, _)) => Err(interruption(py)),
-        Err((stop, _)) => {
+        Err(Stop::Interrupted) => Err(interruption(py)),
+        Err(stop) => {
             if let Stop::Error(..) = stop {
                 if let Some(e) = PyErr::take(py) {
                     return Err(e);

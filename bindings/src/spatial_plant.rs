@@ -51,6 +51,9 @@ fn unit_quat(v: &[f64], what: &str) -> PyResult<UnitQuaternion<f64>> {
     Ok(UnitQuaternion::from_quaternion(q))
 }
 
+/// Joint rates of both arms, as two numpy arrays.
+type RatePair<'py> = (Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>);
+
 /// The 3-D reference plant (`dualarm_core::spatial_plant`; world frame, SI units): two arms,
 /// the object (`mass`, kg; `inertia` about its centre of mass, object frame, kg m^2), the
 /// grasp (`"rigid"` or `"point"`), per hand a pad (`pad_pos` m and `pad_rot` in the object
@@ -195,11 +198,7 @@ impl PySpatialPlant {
     /// Joint rates per arm (two arrays) that carry each hand with the object at the object
     /// frame's twist `twist` (`[v; omega]`, world): the least-norm solution of `J q_dot =` the
     /// hand's twist on the moving object, from the current joint positions.
-    fn rates_with_object<'py>(
-        &self,
-        py: Python<'py>,
-        twist: [f64; 6],
-    ) -> PyResult<(Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>)> {
+    fn rates_with_object<'py>(&self, py: Python<'py>, twist: [f64; 6]) -> PyResult<RatePair<'py>> {
         let mut p = self.plant.lock().unwrap();
         let r = p
             .rates_with_object(&Vector6::from_column_slice(&twist))
