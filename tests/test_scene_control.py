@@ -147,6 +147,12 @@ def test_bad_3d_scenarios_exit_2_with_one_line(tmp_path):
     assert r.returncode == 2 and "internal.setpoint" in r.stderr, r.stderr
 
 
+def test_an_endless_3d_scenario_is_refused_by_size(tmp_path):
+    r = _cli("validate", "--scene", str(SCENES / "two_pandas_box_point.json"), "--scenario",
+             "/dev/zero", "--out", "r", cwd=tmp_path)  # fmt: skip
+    assert r.returncode == 2 and "larger than 16 MiB" in r.stderr, r.stderr
+
+
 @pytest.mark.parametrize("grasp", ["rigid", "point"])
 def test_the_scenario_s_scene_key_is_needed_without_scene(tmp_path, grasp):
     doc = json.loads((SCENES / f"two_pandas_box_{grasp}_rac.json").read_text())

@@ -48,16 +48,11 @@ def load_scenario(path) -> tuple[str, Path]:
     """A 3-D scenario file: its text (checked by the core when a controller is built) and the
     scene it names (``scene``, relative to the scenario's folder)."""
     from dualarm.errors import ModelError
+    from dualarm.inputs import parse_json, read_text
 
     path = Path(path)
-    try:
-        text = path.read_text()
-    except OSError as e:
-        raise ModelError(f"{path}: cannot read: {e.strerror or e}") from None
-    try:
-        doc = json.loads(text)
-    except json.JSONDecodeError as e:
-        raise ModelError(f"{path}: malformed JSON at line {e.lineno}: {e.msg}") from None
+    text = read_text(path, "3-D scenario file")  # the size cap, UTF-8, one line naming the file
+    doc = parse_json(text, path, "3-D scenario file")
     scene = doc.get("scene") if isinstance(doc, dict) else None
     if not isinstance(scene, str) or not scene:
         raise ModelError(f"{path}: scene: missing (the scene file this scenario runs on)")

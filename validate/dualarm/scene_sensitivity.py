@@ -61,17 +61,15 @@ def l3_scenario(scene_file: Path, scenario=None) -> tuple[str, str]:
     """The scenario of the L3 stage: ``scenario`` or the scene's shipped RAC scenario
     (``<scene>_rac.json`` beside it), cut to :data:`L3_DURATION` (motion from 0.1 s to 0.8 s,
     the internal setpoint ramped over 0.2 s): its text and file."""
-    from dualarm.errors import ModelError
 
     f = (
         Path(scenario)
         if scenario
         else Path(scene_file).with_name(Path(scene_file).stem + "_rac.json")
     )
-    try:
-        doc = json.loads(f.read_text())
-    except (OSError, ValueError) as e:
-        raise ModelError(f"{f}: the L3 stage's scenario cannot be read: {e}") from None
+    from dualarm.inputs import read_json
+
+    doc = read_json(f, "3-D scenario file (the L3 stage's)")
     doc["duration"] = L3_DURATION
     doc["trajectory"].update(start=0.1, end=0.8)
     doc["internal"]["ramp"] = 0.2

@@ -215,7 +215,8 @@ def run_cli(args) -> int:
         runs = {}
         for sc, files in SPATIAL.items():
             runs[str(MODELS / "scenes" / sc)] = [
-                (MODELS / "scenes" / f, (MODELS / "scenes" / f).read_text()) for f in files
+                (MODELS / "scenes" / f, scene_control.load_scenario(MODELS / "scenes" / f)[0])
+                for f in files
             ]
         name = "spatial"
     # every scenario checked against its scene before any work (bad input exits 2 at once)

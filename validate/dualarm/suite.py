@@ -12,7 +12,6 @@ from __future__ import annotations
 import argparse
 import datetime
 import hashlib
-import json
 import os
 import platform
 import subprocess
@@ -446,13 +445,16 @@ def build_report(
 
 
 def is_spatial_scenario(f) -> bool:
-    """Whether file ``f`` is a 3-D scenario (a JSON object naming a ``scene``); a file that
+    """Whether file ``f`` is a 3-D scenario (a JSON object naming a ``scene``), read by the one
+    reader of input files (its size cap: ``/dev/zero`` is refused, not read); a file that
     cannot be read is left to the planar loader, which names what is wrong with it."""
+    from dualarm.inputs import read_json
+
     try:
-        doc = json.loads(Path(f).read_text())
+        doc = read_json(Path(f), "scenario file")
     except (OSError, ValueError):
         return False
-    return isinstance(doc, dict) and "scene" in doc
+    return "scene" in doc
 
 
 def spatial_request(args: argparse.Namespace) -> bool:
