@@ -73,8 +73,11 @@ class Sides:
 
     @classmethod
     def same(cls, scene) -> Sides:
-        """Both plants of ``scene`` as its files say."""
-        return cls(scene, scene)
+        """Both plants of ``scene`` as its files say (the arms read from them once, here, for
+        every run and controller built on these sides)."""
+        from dualarm.scene3d import arms_of
+
+        return cls(scene, scene, arms=tuple(arms_of(scene)))
 
 
 def controller(sides: Sides, text: str, file: str):
@@ -366,9 +369,8 @@ def l4_checks(sides: Sides, text: str, file: str, label: str, traces: dict) -> l
     # the uncontrolled axis at the end (the controller's kinematics after its last step)
     axis = None
     if sides.rust.grasp == "point":
-        probe = controller(sides, text, file)
         tr = traces["rust"]
-        probe.step(
+        ctl.step(  # ctl has not stepped yet: its first step is at the run's last state
             tr["q"][-1],
             tr["qd"][-1],
             tr["pos"][-1],
@@ -377,7 +379,7 @@ def l4_checks(sides: Sides, text: str, file: str, label: str, traces: dict) -> l
             tr["wrench"][-1],
             float(tr["t"][-1, 0]),
         )
-        axis = probe.uncontrolled()
+        axis = ctl.uncontrolled()
     scales = force_scales(doc["internal"]["setpoint"], ctl.internal_names)
     for plant, tr in traces.items():
         force, pos, ang = settled(tr, dt, scales, axis)

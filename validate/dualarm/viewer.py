@@ -33,17 +33,30 @@ def run(
     ctrl = core_controller(scenario, controller)
     tau = np.zeros(plant.n)
     view = mujoco.viewer.launch_passive(plant.m, plant.d)
+
+    def advance(k):
+        _, failure = plant.period(ctrl, k, tau)  # the period of run_mujoco
+        return plant.t, failure
+
+    return _play(view, scenario.steps, advance, speed, hold)
+
+
+def _play(view, periods: int, advance, speed: float, hold: bool) -> str | None:
+    """Show ``periods`` control periods in ``view`` in real time divided by ``speed``:
+    ``advance(k)`` runs period ``k`` and returns the simulated time after it and why the run
+    stopped (or None); with ``hold`` the window stays open until it is closed. Returns why the
+    run stopped early, or None."""
     failure = None
     try:
         start = time.perf_counter()
-        for k in range(scenario.steps):
+        for k in range(periods):
             if not view.is_running():
                 break
-            _, failure = plant.period(ctrl, k, tau)  # the period of run_mujoco
+            t, failure = advance(k)
             if failure:
                 break
             view.sync()
-            lag = plant.t / speed - (time.perf_counter() - start)
+            lag = t / speed - (time.perf_counter() - start)
             if lag > 0:
                 time.sleep(lag)
         while hold and view.is_running():
@@ -76,31 +89,15 @@ def run_scene(path, speed: float = 1.0, hold: bool = True) -> str | None:
     ms = scene_control.MujocoScene(scene, scene_control.DT)
     n = scene_control.substeps(ctl.dt, scene_control.DT)
     view = mujoco.viewer.launch_passive(ms.m, ms.d)
-    failure = None
-    try:
-        start = time.perf_counter()
-        for _ in range(ctl.periods):
-            if not view.is_running():
-                break
-            mujoco.mj_forward(ms.m, ms.d)
-            try:
-                tau = ctl.step(*ms.measure())
-            except ValueError as e:
-                failure = str(e)
-                break
-            ms.d.qfrc_applied[ms.dof] = tau
-            mujoco.mj_step(ms.m, ms.d, nstep=n)
-            view.sync()
-            lag = ms.d.time / speed - (time.perf_counter() - start)
-            if lag > 0:
-                time.sleep(lag)
-        while hold and view.is_running():
-            time.sleep(0.05)
-    finally:
-        view.close()
-        for _ in range(100):
-            if not view.is_running():
-                break
-            time.sleep(0.02)
-        time.sleep(0.2)
-    return failure
+
+    def advance(_k):
+        mujoco.mj_forward(ms.m, ms.d)
+        try:
+            tau = ctl.step(*ms.measure())
+        except ValueError as e:
+            return ms.d.time, str(e)
+        ms.d.qfrc_applied[ms.dof] = tau
+        mujoco.mj_step(ms.m, ms.d, nstep=n)
+        return ms.d.time, None
+
+    return _play(view, ctl.periods, advance, speed, hold)
