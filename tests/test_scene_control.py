@@ -220,8 +220,16 @@ def test_the_spatial_command_writes_its_report(tmp_path):
     # 0.6 s is too short for the 1 % claim after settling: L4 may fail, the rest must pass
     out = json.loads((tmp_path / "r" / "report.json").read_text())
     assert out["schema"] == "dualarm.spatial-report/1"
-    bad = [c["name"] for c in out["checks"] if c["severity"] == "fail" and c["level"] != "L4"]
+    bad = [
+        c["name"]
+        for c in out["checks"]
+        if c["severity"] == "fail" and c["level"] != "L4" and c["gate"]
+    ]
     assert bad == [], bad
+    # the point grasp's contact variant ran beside (realism, not gating) and was saved
+    realism = [c for c in out["checks"] if not c["gate"]]
+    assert any(c["name"] == "L3 contact run completed" for c in realism)
+    assert (tmp_path / "r" / "short_mujoco-contact.npz").is_file()
     assert r.returncode in (0, 1), r.stderr
     # the 3-D frames need an OpenGL context (headless EGL); without one the report says why
     entry = out["scenarios"][0]
@@ -232,3 +240,48 @@ def test_the_spatial_command_writes_its_report(tmp_path):
     from dualarm.staging import check_replaceable
 
     check_replaceable(tmp_path / "r", "spatial-report")  # a second run may replace it
+
+
+def test_the_contact_variant_holds_the_box_with_calibrated_springs():
+    # point grasp: sphere fingertips on the box faces, MuJoCo's friction; both plants start
+    # squeezed. The normal force over the penetration is the hand's k_lin (the calibration),
+    # the force on the object pushes inward (compression > 0: a wrong sign of the reading would
+    # make the squeeze loop run away), the box stays gripped and never slips
+    text, sc = _short("two_pandas_box_point_rac")
+    traces = {}
+    checks = scene_control.contact_checks(scene_control.Sides.same(sc), text, "s.json", "s", traces)
+    by = {c.name: c for c in checks}
+    assert all(not c.gate for c in checks)
+    assert by["L3 contact run completed"].severity == "pass"
+    con = traces["mujoco-contact"]
+    k_lin = sc.compliance[0][0]
+    f = con["v_i"][-200:, 0]
+    depth = con["delta"][-200:].mean(axis=1)
+    np.testing.assert_allclose(f / depth, k_lin, rtol=0.01)
+    assert f.min() > 9.0  # the setpoint is 10 N
+    assert by["L4 mujoco-contact squeeze kept"].severity == "pass"
+    assert by["L4 mujoco-contact friction cone use"].severity == "pass"
+    assert by["L3 contact object position"].value < 5e-3
+    # the same scenario on a rigid grasp: not applicable (patch contacts are not built)
+    text, sc = _short("two_pandas_box_rigid_rac")
+    (c,) = scene_control.contact_checks(scene_control.Sides.same(sc), text, "s.json", "s")
+    assert c.severity == "na" and "rigid" in c.na
+
+
+def test_the_attitude_difference_leaves_out_the_spin_about_the_line():
+    def about(axis, angle):
+        axis = np.asarray(axis, float) / np.linalg.norm(axis)
+        return np.r_[np.cos(angle / 2), np.sin(angle / 2) * axis]
+
+    def mul(a, b):
+        out = np.zeros(4)
+        mujoco.mju_mulQuat(out, a, b)
+        return out
+
+    qb = about([0.3, 0.2, 1.0], 0.7)
+    line = np.array([0.0, 1.0, 0.0])  # object frame
+    spun = mul(qb, about(line, 2.6))  # a large free spin about the line
+    tilt = np.cross(quat_matrix(qb) @ line, [1.0, 0.0, 0.0])
+    tilted = mul(about(tilt, 0.01), spun)  # and 10 mrad about an axis across it
+    got = scene_control._swing_angles(np.array([spun, tilted]), np.array([qb, qb]), line)
+    np.testing.assert_allclose(got, [0.0, 0.01], atol=1e-12)

@@ -20,8 +20,15 @@ angles come from inverse kinematics on the grasp from each arm's seed (``q_seed`
 file's ``qpos0``). An unreachable grasp, or one that needs a joint outside its range, is a
 named error.
 
-Not built yet: the controllers in 3-D, the contact variant, the levels and the reports (the
-spatial cooperation issue).
+The *contact* variant (``variant="contact"``, a realism check, point grasps on a box only):
+no pads and no welds; each hand carries a sphere fingertip (:data:`FINGER_RADIUS`, the pad's
+mass riding on the hand) whose surface touches the box's face at the grasp point, and MuJoCo's
+own frictional soft contact (elliptic cone, ``condim = 3``: no torsional friction, so the box
+spins freely about the line through the fingertips as the point grasp lets it) acts between
+fingertip and box through explicit pairs (every other geom collides with nothing). The normal
+stiffness and damping are the hand's ``k_lin``, ``d_lin`` (:func:`_calibrate_contact`). A box
+held by friction alone falls while the squeeze ramps up from zero, so the contact run starts
+squeezed (:func:`pressed`, :func:`dualarm.scene_control.contact_checks`).
 """
 
 from __future__ import annotations
@@ -39,6 +46,15 @@ from dualarm.errors import ModelError, UnreachableError
 WELD_SOLREF = (0.00025, 1.0)
 #: Its impedance: as hard as MuJoCo allows (the planar pads' connects use the same).
 WELD_SOLIMP = (0.9999, 0.9999, 0.001, 0.5, 2.0)
+#: The contact variant (realism check): fingertip sphere radius (m), friction coefficient,
+#: flat impedance of the calibrated contact (small: the contact behaves as the calibrated
+#: spring also dynamically), impratio and the friction rows' solref (the planar contact
+#: variant's measured settings, :mod:`dualarm.mjcf`).
+FINGER_RADIUS = 0.01
+CONTACT_FRICTION = 1.0
+CONTACT_D = 0.01
+CONTACT_IMPRATIO = 100.0
+CONTACT_SOLREFFRICTION = (0.02, 1.0)
 
 
 @dataclass
@@ -65,6 +81,9 @@ class Scene3:
     grasp: str
     q: tuple
     gravity: np.ndarray = field(default_factory=lambda: np.array([0.0, 0.0, -9.81]))
+    #: The object's box size (m, object axes) when the file gives one (the contact variant's
+    #: geometry), else None.
+    box: np.ndarray | None = None
 
 
 def resolve(ref: str, base: Path) -> Path:
@@ -192,6 +211,7 @@ def load_scene(path) -> Scene3:
         grasp=gtype,
         q=tuple(qs),
         gravity=gravity,
+        box=np.array([float(x) for x in obj["box"]]) if "box" in obj else None,
     )
 
 
@@ -274,21 +294,34 @@ def _mat2quat(r) -> np.ndarray:
     return out
 
 
-def mujoco_model(scene: Scene3, dt: float, weld_solref=WELD_SOLREF, edit=None):
-    """The MuJoCo reference model of ``scene`` (module doc): ``(MjModel, MjData, names)``
-    with the data at the scene's initial state; ``names`` holds the arm joints' qpos and dof
-    addresses per arm and the object's free joint address. ``edit(m)``: a change to the
+def mujoco_model(
+    scene: Scene3, dt: float, weld_solref=WELD_SOLREF, edit=None, variant: str = "pads"
+):
+    """The MuJoCo model of ``scene`` (module doc): ``(MjModel, MjData, names)`` with the
+    data at the scene's initial state; ``names`` holds the arm joints' qpos and dof addresses
+    per arm and the object's free joint address. ``variant``: ``"pads"`` (the reference) or
+    ``"contact"`` (the realism model, module doc; :func:`pressed` starts it squeezing).
+    ``edit(m)``: a change to the
     compiled model before the data is made (a planted error: arm ``i``'s elements are named
     ``a<i>/<name>``)."""
     import mujoco
 
     from dualarm.arms import compile_model
 
+    contact = variant == "contact"
+    if variant not in ("pads", "contact"):
+        raise ValueError(f"variant {variant!r}: expected 'pads' or 'contact'")
+    if contact:
+        contact_possible(scene)
     spec = mujoco.MjSpec()
     spec.option.timestep = dt
     spec.option.integrator = mujoco.mjtIntegrator.mjINT_RK4
     spec.option.gravity = np.asarray(scene.gravity, float)
-    spec.option.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
+    if contact:
+        spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
+        spec.option.impratio = CONTACT_IMPRATIO
+    else:
+        spec.option.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
     spec.option.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_LIMIT)
     arms = arms_of(scene)
     pads = []
@@ -330,6 +363,25 @@ def mujoco_model(scene: Scene3, dt: float, weld_solref=WELD_SOLREF, edit=None):
         pad.mass = float(scene.pad_mass[i])
         pad.fullinertia = _full(np.asarray(scene.pad_inertia[i], float))
         pad.explicitinertial = True
+        if contact:
+            # the pad rides on the hand (no springs) and carries the fingertip sphere, its
+            # surface touching the object at the grasp point, its centre out along the line
+            # through the two grasp points
+            p_i, p_j = np.asarray(scene.pad_pos[i], float), np.asarray(scene.pad_pos[1 - i], float)
+            n_in = (p_j - p_i) / np.linalg.norm(p_j - p_i)
+            centre = -FINGER_RADIUS * np.asarray(scene.pad_rot[i], float).T @ n_in
+            pad.add_geom(
+                name=f"finger{i}",
+                type=mujoco.mjtGeom.mjGEOM_SPHERE,
+                size=[FINGER_RADIUS, 0, 0],
+                pos=centre,
+                contype=0,
+                conaffinity=0,
+                mass=0.0,
+                rgba=[0.2, 0.6, 0.9, 1.0],
+            )
+            pads.append(pad)
+            continue
         k_lin, d_lin, k_rot, d_rot = scene.compliance[i]
         for a, axis in enumerate(np.eye(3)):
             pad.add_joint(name=f"pad{i}_s{a}", type=mujoco.mjtJoint.mjJNT_SLIDE, axis=axis,
@@ -342,7 +394,8 @@ def mujoco_model(scene: Scene3, dt: float, weld_solref=WELD_SOLREF, edit=None):
     obj.add_freejoint(name="object_free")
     # what the report's frames draw: the box of the object's inertia (no mass, no contact:
     # the body's inertial is explicit and contacts are off), and a light
-    obj.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, size=_equivalent_box(scene) / 2,
+    size = scene.box if contact else _equivalent_box(scene)
+    obj.add_geom(name="object_box", type=mujoco.mjtGeom.mjGEOM_BOX, size=np.asarray(size) / 2,
                  contype=0, conaffinity=0, mass=0.0, rgba=[0.85, 0.55, 0.2, 1.0])  # fmt: skip
     spec.worldbody.add_light(pos=[0.0, 0.0, 3.0], dir=[0.0, 0.0, -1.0], diffuse=[0.7] * 3)
     spec.visual.headlight.ambient = [0.35] * 3
@@ -350,7 +403,22 @@ def mujoco_model(scene: Scene3, dt: float, weld_solref=WELD_SOLREF, edit=None):
     obj.mass = float(scene.mass)
     obj.fullinertia = _full(scene.inertia)
     obj.explicitinertial = True
-    for i in range(2):
+    if contact:
+        # the arms' own geoms collide with nothing; only the two fingertip-box pairs do
+        for g in spec.geoms:
+            g.contype, g.conaffinity = 0, 0
+        for i in range(2):
+            spec.add_pair(
+                name=f"grip{i}",
+                geomname1=f"finger{i}",
+                geomname2="object_box",
+                condim=3,
+                friction=[CONTACT_FRICTION] * 2 + [0.0, 0.0, 0.0],
+                solref=[-1000.0, -1.0],  # a placeholder until calibrated
+                solimp=[CONTACT_D, CONTACT_D, 0.001, 0.5, 2],
+                solreffriction=list(CONTACT_SOLREFFRICTION),
+            )
+    for i in range(0 if contact else 2):
         rel = np.r_[np.zeros(3), scene.pad_pos[i], _mat2quat(scene.pad_rot[i]), 1.0, 0.0]
         spec.add_equality(type=mujoco.mjtEq.mjEQ_WELD, objtype=mujoco.mjtObj.mjOBJ_BODY,
                           name1="object", name2=f"pad{i}", data=rel,
@@ -372,8 +440,67 @@ def mujoco_model(scene: Scene3, dt: float, weld_solref=WELD_SOLREF, edit=None):
     names["free_dof"] = int(m.jnt_dofadr[free])
     d.qpos[names["free"] : names["free"] + 3] = scene.pos
     d.qpos[names["free"] + 3 : names["free"] + 7] = scene.quat
+    if contact:
+        _calibrate_contact(m, d, scene)
     mujoco.mj_forward(m, d)
     return m, d, names
+
+
+def pressed(scene: Scene3, depth, arms=None) -> Scene3:
+    """``scene`` with each hand moved ``depth[i]`` (m) into the object along the line through
+    the grasp points (the joint angles by inverse kinematics from the scene's): the contact
+    variant's start, its fingertips pressed in as far as the grasp springs deflect under the
+    squeeze (a box held by friction alone falls while a squeeze ramps up from zero)."""
+    import dataclasses
+
+    arms = arms or arms_of(scene)
+    r_o = quat_matrix(scene.quat)
+    qs = []
+    for i, arm in enumerate(arms):
+        p_i, p_j = np.asarray(scene.pad_pos[i], float), np.asarray(scene.pad_pos[1 - i], float)
+        n_in = r_o @ (p_j - p_i) / np.linalg.norm(p_j - p_i)
+        pos, _ = arm.hand(np.asarray(scene.q[i], float))
+        target = np.asarray(pos) + float(depth[i]) * n_in
+        qs.append(arm.inverse_kinematics(target, scene.q[i], what=f"arm {i} pressed"))
+    return dataclasses.replace(scene, q=tuple(qs))
+
+
+def contact_possible(scene: Scene3) -> None:
+    """A :class:`ModelError` unless the contact variant can be built for ``scene``: a point
+    grasp (two sphere fingertips press; a rigid grasp's six components would need patch
+    contacts) on an object given as a box."""
+    if scene.grasp != "point":
+        raise ModelError("the contact variant builds point contacts only: the grasp is rigid")
+    if scene.box is None:
+        raise ModelError("the contact variant needs the object as a box (object.box)")
+
+
+def finger_contacts(m, d, i: int) -> list[int]:
+    """Indices into ``d.contact`` of fingertip ``i``'s contacts (contact variant)."""
+    g = m.geom(f"finger{i}").id
+    return [j for j in range(d.ncon) if g in (d.contact[j].geom1, d.contact[j].geom2)]
+
+
+def _calibrate_contact(m, d, scene: Scene3) -> None:
+    """Give each fingertip pair the normal stiffness and damping of the hand's ``k_lin``,
+    ``d_lin``. MuJoCo's soft contact with flat impedance ``d`` and direct ``solref = (-k',
+    -b')`` pushes with ``(k' delta - b' v) / ((1 - d) A)`` at rest, ``A`` the normal row's
+    approximate inverse inertia (``efc_R d / (1 - d)``); ``k' = K (1 - d) A`` makes it ``K
+    delta``. ``A`` is read at the initial state with the pairs' margin opened by 1 mm (the
+    spheres touch the faces, where MuJoCo makes no row yet), then the margin is closed."""
+    import mujoco
+
+    m.pair_margin[:] = 1e-3
+    mujoco.mj_forward(m, d)
+    for i in range(2):
+        rows = finger_contacts(m, d, i)
+        if not rows:
+            raise ModelError(f"contact variant: fingertip {i} does not reach the object's box")
+        adr = int(d.contact[rows[0]].efc_address)
+        area = float(d.efc_R[adr]) * CONTACT_D / (1.0 - CONTACT_D)
+        k_lin, d_lin = scene.compliance[i][:2]
+        m.pair_solref[i] = [-k_lin * (1.0 - CONTACT_D) * area, -d_lin * (1.0 - CONTACT_D) * area]
+    m.pair_margin[:] = 0.0
 
 
 def _root_body(m, arm) -> str:

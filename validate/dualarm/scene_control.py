@@ -109,14 +109,15 @@ def substeps(period: float, dt: float) -> int:
 class MujocoScene:
     """The MuJoCo reference model of a scene with the addresses its loop reads and writes."""
 
-    def __init__(self, scene, dt: float, solref=None, edit=None):
+    def __init__(self, scene, dt: float, solref=None, edit=None, variant: str = "pads"):
         import mujoco
 
         from dualarm import scene3d
         from dualarm.arms import quat_matrix
 
         solref = scene3d.WELD_SOLREF if solref is None else solref
-        self.m, self.d, names = scene3d.mujoco_model(scene, dt, solref, edit)
+        self.m, self.d, names = scene3d.mujoco_model(scene, dt, solref, edit, variant)
+        self.variant = variant
         self.qpos = np.r_[names["qpos"][0], names["qpos"][1]].astype(int)
         self.dof = np.r_[names["dof"][0], names["dof"][1]].astype(int)
         self.free, self.free_dof = names["free"], names["free_dof"]
@@ -127,6 +128,8 @@ class MujocoScene:
             pad = self.m.body(f"pad{i}").id
             self.pads.append(pad)
             self.hand_off.append(quat_matrix(self.m.body_quat[pad]))
+            if variant == "contact":
+                continue
             jid = [
                 mujoco.mj_name2id(self.m, mujoco.mjtObj.mjOBJ_JOINT, f"pad{i}_s{a}")
                 for a in range(3)
@@ -165,6 +168,68 @@ class MujocoScene:
         w = np.zeros(3)
         mujoco.mju_mulMatVec3(w, d.xmat[self.obj], v[3:].copy())
         twist = np.r_[v[:3], w]
+        if self.variant == "contact":
+            wrench = self.contact_forces()
+        else:
+            wrench = self.pad_wrenches()
+        return (
+            d.qpos[self.qpos].copy(),
+            d.qvel[self.dof].copy(),
+            pos,
+            quat,
+            twist,
+            wrench,
+            float(d.time),
+        )
+
+    def contact_forces(self) -> np.ndarray:
+        """Contact variant: each fingertip's force on the object (world, N), the sum over its
+        contacts of ``frame^T f`` of ``mj_contactForce`` (MuJoCo's force on ``geom2``, negated
+        when the fingertip is ``geom2``)."""
+        import mujoco
+
+        from dualarm.scene3d import finger_contacts
+
+        m, d = self.m, self.d
+        out = np.zeros(6)
+        f6, fw = np.zeros(6), np.zeros(3)
+        for i in range(2):
+            g = m.geom(f"finger{i}").id
+            for j in finger_contacts(m, d, i):
+                con = d.contact[j]
+                mujoco.mj_contactForce(m, d, j, f6)
+                mujoco.mju_mulMatTVec3(fw, con.frame, f6[:3])
+                out[3 * i : 3 * i + 3] += -fw if con.geom2 == g else fw
+        return out
+
+    def contact_state(self) -> tuple[np.ndarray, np.ndarray]:
+        """Contact variant: each fingertip's deepest penetration ``-dist`` (m; 0 without
+        contact) and its largest use of the friction cone ``|f_t| / (mu f_n)`` over its
+        contacts (``mj_contactForce`` in the contact frame: normal, then tangential; 0 without
+        contact)."""
+        import mujoco
+
+        from dualarm.scene3d import finger_contacts
+
+        m, d = self.m, self.d
+        delta, cone = np.zeros(2), np.zeros(2)
+        f6 = np.zeros(6)
+        for i in range(2):
+            for j in finger_contacts(m, d, i):
+                con = d.contact[j]
+                delta[i] = max(delta[i], -float(con.dist))
+                mujoco.mj_contactForce(m, d, j, f6)
+                mu = float(con.friction[0])
+                use = np.inf if f6[0] <= 0 else float(np.hypot(f6[1], f6[2]) / (mu * f6[0]))
+                cone[i] = max(cone[i], use)
+        return delta, cone
+
+    def pad_wrenches(self) -> np.ndarray:
+        """Pads variant: each pad's wrench on the object (world) from the pad joints' passive
+        forces (module doc)."""
+        import mujoco
+
+        d = self.d
         parts = []
         for i in range(2):
             pad = self.pads[i]
@@ -178,41 +243,44 @@ class MujocoScene:
                 n_i = np.zeros(3)
                 mujoco.mju_mulMatVec3(n_i, d.xmat[pad], d.qfrc_passive[self.balls[i]].copy())
                 parts.append(n_i)
-        return (
-            d.qpos[self.qpos].copy(),
-            d.qvel[self.dof].copy(),
-            pos,
-            quat,
-            twist,
-            np.concatenate(parts),
-            float(d.time),
-        )
+        return np.concatenate(parts)
 
 
 def mujoco_trace(
-    sides: Sides, text: str, file: str, dt: float = DT, solref=None, loop: str = "native"
+    sides: Sides,
+    text: str,
+    file: str,
+    dt: float = DT,
+    solref=None,
+    loop: str = "native",
+    variant: str = "pads",
 ) -> dict:
     """The scenario on MuJoCo's model (step ``dt``, the welds' ``solref``), driven by the
     controller of the Rust side's model: in the native loop
     (:func:`dualarm._core.mujoco_spatial_run`, the GIL released) or, ``loop="python"``, in
     the loop below, which makes the same MuJoCo calls in the same order (the native one is
-    tested equal to it to the bit)."""
+    tested equal to it to the bit). ``variant="contact"``: the contact variant
+    (:func:`dualarm.scene3d.mujoco_model`), in the loop below; its ``wrench`` is the
+    fingertips' contact forces and its trace has two more fields, ``delta`` and ``cone``
+    (per fingertip the penetration, m, and the friction cone's use:
+    :meth:`MujocoScene.contact_state`)."""
     import mujoco
 
     from dualarm import _core
 
     ctl = controller(sides, text, file)
     n = substeps(ctl.dt, dt)
-    ms = MujocoScene(sides.mujoco, dt, solref, sides.edit)
+    ms = MujocoScene(sides.mujoco, dt, solref, sides.edit, variant)
     m, d = ms.m, ms.d
-    if loop == "native":
+    contact = variant == "contact"
+    if loop == "native" and not contact:
         from dualarm.errors import ValidationError
         from dualarm.mujoco_plant import NATIVE_UNAVAILABLE
 
         if NATIVE_UNAVAILABLE:
             raise ValidationError(f"the native MuJoCo loop cannot run: {NATIVE_UNAVAILABLE}")
         return _core.mujoco_spatial_run(ctl, m, d, ms.native_layout(n), False)
-    names = [f[0] for f in _core.spatial_trace_fields()]
+    names = [f[0] for f in _core.spatial_trace_fields()] + (["delta", "cone"] if contact else [])
     rows = {k: [] for k in names}
     for k in range(ctl.periods):
         if k % 256 == 0 and _core.cancelled():
@@ -232,10 +300,17 @@ def mujoco_trace(
             "wrench": wrench,
         }
         row.update(diag)
+        if contact:
+            row["delta"], row["cone"] = ms.contact_state()
         for k in names:
             rows[k].append(np.asarray(row[k], float))
         d.qfrc_applied[ms.dof] = tau
         mujoco.mj_step(m, d, nstep=n)
+        bad = [mujoco.mjtWarning(w).name for w in range(len(d.warning)) if d.warning[w].number]
+        if bad:
+            from dualarm.errors import SimulationError
+
+            raise SimulationError(f"MuJoCo warned {', '.join(bad)} by t = {d.time:.4f} s")
         if not np.isfinite(d.qpos).all():
             from dualarm.errors import SimulationError
 
@@ -250,13 +325,37 @@ def _angles(qa: np.ndarray, qb: np.ndarray) -> np.ndarray:
     return 2.0 * np.arctan2(np.linalg.norm(v, axis=1), w)
 
 
-def diffs(a: dict, b: dict, internal_names) -> dict:
-    """Per signal the largest difference of two traces."""
+def _swing_angles(qa: np.ndarray, qb: np.ndarray, axis: np.ndarray) -> np.ndarray:
+    """Per row the angle of ``qa qb^-1`` once its twist about ``R(qb) axis`` (``axis`` in the
+    object frame: a point grasp's free spin about the line through the hands) is taken out
+    (the swing of the swing-twist decomposition), rad."""
+    from dualarm.arms import quat_matrix
+
+    w = qa[:, 0] * qb[:, 0] + (qa[:, 1:] * qb[:, 1:]).sum(axis=1)
+    v = qb[:, :1] * qa[:, 1:] - qa[:, :1] * qb[:, 1:] - np.cross(qa[:, 1:], qb[:, 1:])
+    e = np.array([quat_matrix(q) @ axis for q in qb])
+    vt = (v * e).sum(axis=1)
+    n = np.hypot(w, vt)
+    n[n == 0] = 1.0
+    tw, tv = w / n, vt / n  # the twist (tw, tv e), a unit quaternion
+    # swing = (w, v) (tw, -tv e): vector part w (-tv e) + tw v - v x (tv e)
+    sv = -w[:, None] * tv[:, None] * e + tw[:, None] * v - np.cross(v, tv[:, None] * e)
+    sw = w * tw + vt * tv
+    return 2.0 * np.arctan2(np.linalg.norm(sv, axis=1), np.abs(sw))
+
+
+def diffs(a: dict, b: dict, internal_names, spin_axis=None) -> dict:
+    """Per signal the largest difference of two traces (``spin_axis``: the object-frame axis
+    whose rotation the attitude's difference leaves out, :func:`_swing_angles`)."""
+    if spin_axis is None:
+        angle = _angles(a["quat"], b["quat"])
+    else:
+        angle = _swing_angles(a["quat"], b["quat"], np.asarray(spin_axis, float))
     out = {
         "joints": float(np.abs(a["q"] - b["q"]).max()),
         "torques": float(np.abs(a["tau"] - b["tau"]).max()),
         "object position": float(np.abs(a["pos"] - b["pos"]).max()),
-        "object angle": float(_angles(a["quat"], b["quat"]).max()),
+        "object angle": float(angle.max()),
     }
     for c, name in enumerate(internal_names):
         out[f"internal {name}"] = float(np.abs(a["v_i"][:, c] - b["v_i"][:, c]).max())
@@ -359,69 +458,88 @@ def settled(tr: dict, dt: float, scales, axis=None) -> tuple[float, float, float
     return force, float(np.linalg.norm(e[:3])), float(np.linalg.norm(eo))
 
 
+def _end_axis(ctl, tr: dict):
+    """A point grasp's uncontrolled axis at the end of ``tr`` (``ctl``, not stepped yet,
+    takes its first step at the run's last state), else None (a rigid grasp)."""
+    if ctl.internal_names != ["compression"]:
+        return None
+    ctl.step(
+        tr["q"][-1],
+        tr["qd"][-1],
+        tr["pos"][-1],
+        tr["quat"][-1],
+        tr["twist"][-1],
+        tr["wrench"][-1],
+        float(tr["t"][-1, 0]),
+    )
+    return ctl.uncontrolled()
+
+
+def claim_checks(
+    plant: str, tr: dict, dt: float, scales, axis, label: str, gate: bool = True
+) -> list[Check]:
+    """The claims on one trace: the internal wrench settled, the final position and attitude
+    (L4 of the module doc; ``gate=False``: a realism check)."""
+    force, pos, ang = settled(tr, dt, scales, axis)
+    left = " (the rotation about the line through the hands left out)" if axis is not None else ""
+    name = f"L4 {plant} internal wrench settled"
+    if np.isnan(force):
+        out = [
+            Check.not_applicable(
+                name, "L4", FORCE_TOL, "1", label, "every setpoint is 0", gate=gate
+            )
+        ]
+    else:
+        out = [
+            Check(
+                name,
+                "L4",
+                force,
+                FORCE_TOL,
+                "1",
+                label,
+                f"max |V_I - V_Id| / scale per component over the last {SETTLE} s (scale: "
+                "the setpoint, or for a zero one the largest setpoint of its unit)",
+                gate=gate,
+            )
+        ]
+    return out + [
+        Check(
+            f"L4 {plant} final position",
+            "L4",
+            pos,
+            POSITION_TOL,
+            "m",
+            label,
+            "|p_d - p| of the object frame at the end",
+            gate=gate,
+        ),
+        Check(
+            f"L4 {plant} final attitude",
+            "L4",
+            ang,
+            ANGLE_TOL,
+            "rad",
+            label,
+            f"|log(q_d q^-1)| at the end{left}",
+            gate=gate,
+        ),
+    ]
+
+
 def l4_checks(sides: Sides, text: str, file: str, label: str, traces: dict) -> list[Check]:
     """L4 of the module doc on both plants, from the nominal ``traces`` (``rust``, ``mujoco``)
     and, where an arm is redundant and ``kappa > 0``, reruns with ``kappa = 0``."""
     doc = json.loads(text)
     ctl = controller(sides, text, file)
     dt = ctl.dt
-    out = []
+    names = ctl.internal_names
     # the uncontrolled axis at the end (the controller's kinematics after its last step)
-    axis = None
-    if sides.rust.grasp == "point":
-        tr = traces["rust"]
-        ctl.step(  # ctl has not stepped yet: its first step is at the run's last state
-            tr["q"][-1],
-            tr["qd"][-1],
-            tr["pos"][-1],
-            tr["quat"][-1],
-            tr["twist"][-1],
-            tr["wrench"][-1],
-            float(tr["t"][-1, 0]),
-        )
-        axis = ctl.uncontrolled()
-    scales = force_scales(doc["internal"]["setpoint"], ctl.internal_names)
+    axis = _end_axis(ctl, traces["rust"])
+    scales = force_scales(doc["internal"]["setpoint"], names)
+    out = []
     for plant, tr in traces.items():
-        force, pos, ang = settled(tr, dt, scales, axis)
-        left = " (the rotation about the line through the hands left out)" if axis else ""
-        name = f"L4 {plant} internal wrench settled"
-        if np.isnan(force):
-            out.append(
-                Check.not_applicable(name, "L4", FORCE_TOL, "1", label, "every setpoint is 0")
-            )
-        else:
-            out.append(
-                Check(
-                    name,
-                    "L4",
-                    force,
-                    FORCE_TOL,
-                    "1",
-                    label,
-                    f"max |V_I - V_Id| / scale per component over the last {SETTLE} s (scale: "
-                    "the setpoint, or for a zero one the largest setpoint of its unit)",
-                )
-            )
-        out += [
-            Check(
-                f"L4 {plant} final position",
-                "L4",
-                pos,
-                POSITION_TOL,
-                "m",
-                label,
-                "|p_d - p| of the object frame at the end",
-            ),
-            Check(
-                f"L4 {plant} final attitude",
-                "L4",
-                ang,
-                ANGLE_TOL,
-                "rad",
-                label,
-                f"|log(q_d q^-1)| at the end{left}",
-            ),
-        ]
+        out += claim_checks(plant, tr, dt, scales, axis, label)
     kappa = doc["controller"].get("kappa", 0.0)
     redundant = traces["rust"]["n_dot"].shape[1] > 0
     if not redundant or kappa == 0.0:
@@ -459,4 +577,117 @@ def l4_checks(sides: Sides, text: str, file: str, label: str, traces: dict) -> l
                 kind="min",
             )
         )
+    return out
+
+
+#: The contact variant's realism checks (not gating): the largest difference to the Rust
+#: plant each signal may show (the planar contact variant's budgets, ``tolerances.json``
+#: ``L3.contact``: how far real contact may stray from the ideal grasp), the least squeeze
+#: kept (penetration relative to the start's) and the largest use of the friction cone.
+CONTACT_KEPT = 0.5
+CONE_USE = 0.9
+
+
+def contact_checks(sides: Sides, text: str, file: str, label: str, traces=None) -> list[Check]:
+    """The contact variant (:func:`dualarm.scene3d.mujoco_model`) as a realism check, not
+    gating: the scenario with its squeeze from the start (no ramp; the fingertips pressed in as
+    the grasp springs deflect under it, :func:`dualarm.scene3d.pressed`: from zero squeeze a
+    box held by friction falls) on the Rust plant and on MuJoCo's frictional contact. Per
+    signal the difference against the planar contact budgets, the claims (L4) on the contact
+    run, the squeeze kept (least penetration over the run relative to the start's) and the
+    friction cone's use (``|f_t| / (mu f_n)``, largest over the run). ``traces``: a dict the
+    two runs are stored into (``rust-squeezed``, ``mujoco-contact``)."""
+    from dualarm.checks import load_tolerances
+    from dualarm.errors import ModelError, SimulationError
+    from dualarm.scene3d import contact_possible, pressed
+
+    try:
+        contact_possible(sides.mujoco)
+    except ModelError as e:
+        return [
+            Check.not_applicable(
+                "L3 contact run completed", "L3", 0.0, "1", label, str(e), gate=False
+            )
+        ]
+    doc = json.loads(text)
+    doc["internal"]["ramp"] = 0.0
+    squeezed = json.dumps(doc)
+    names = controller(sides, squeezed, file).internal_names
+    c = float(doc["internal"]["setpoint"][0])
+    depth = [c / sides.mujoco.compliance[i][0] for i in range(2)]
+    # both plants start squeezed (the Rust plant's springs deflected by the same depth)
+    start = Sides(
+        pressed(sides.rust, depth, sides.arms),
+        pressed(sides.mujoco, depth, sides.arms),
+        sides.arms,
+        sides.edit,
+    )
+    from dualarm.parallel import run_all
+
+    try:
+        rust, con = run_all(
+            [
+                lambda: rust_trace(start, squeezed, file),
+                lambda: mujoco_trace(start, squeezed, file, loop="python", variant="contact"),
+            ]
+        )
+    except SimulationError as e:
+        return [Check("L3 contact run completed", "L3", 1.0, 0.0, "1", label, str(e), gate=False)]
+    if traces is not None:
+        traces.update({"rust-squeezed": rust, "mujoco-contact": con})
+    tol = load_tolerances()["L3"]["contact"]
+    keys = {
+        "joints": "joints",
+        "torques": "torques",
+        "object position": "object_position",
+        "object angle": "object_angle",
+    }
+    out = [Check("L3 contact run completed", "L3", 0.0, 0.0, "1", label, "MuJoCo ran", gate=False)]
+    u = units(names)
+    p = np.asarray(sides.rust.pad_pos, float)
+    line = (p[1] - p[0]) / np.linalg.norm(p[1] - p[0])
+    for key, v in diffs(rust, con, names, spin_axis=line).items():
+        budget = float(tol[keys.get(key, "V_I")])
+        out.append(
+            Check(
+                f"L3 contact {key}",
+                "L3",
+                v,
+                budget,
+                u[key],
+                label,
+                "max |Rust plant - MuJoCo contact| over the run (attitude: the spin about the "
+                "line through the hands left out; realism: the planar contact variant's budget)",
+                gate=False,
+            )
+        )
+    scales = force_scales(doc["internal"]["setpoint"], names)
+    ctl = controller(start, squeezed, file)
+    out += claim_checks("mujoco-contact", con, ctl.dt, scales, _end_axis(ctl, con), label, False)
+    kept = float((con["delta"] / np.asarray(depth)).min())
+    out.append(
+        Check(
+            "L4 mujoco-contact squeeze kept",
+            "L4",
+            kept,
+            CONTACT_KEPT,
+            "1",
+            label,
+            "least fingertip penetration over the run relative to the start's (0: contact lost)",
+            kind="min",
+            gate=False,
+        )
+    )
+    out.append(
+        Check(
+            "L4 mujoco-contact friction cone use",
+            "L4",
+            float(con["cone"].max()),
+            CONE_USE,
+            "1",
+            label,
+            "largest |f_t| / (mu f_n) of a fingertip over the run (1: slipping)",
+            gate=False,
+        )
+    )
     return out

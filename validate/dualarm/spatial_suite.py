@@ -47,11 +47,13 @@ def scenario_checks(scene, text: str, file: str, label: str) -> tuple[list, dict
     traces: dict = {}
     checks = scene_control.l3_checks(sides, text, file, label, traces=traces)
     checks += scene_control.l4_checks(sides, text, file, label, traces)
+    checks += scene_control.contact_checks(sides, text, file, label, traces)
     return checks, traces
 
 
 def figure(name: str, traces: dict, names: list, path: Path) -> None:
-    """Every internal component against its setpoint, and the pose error, on both plants."""
+    """Every internal component against its setpoint, and the pose error, on both plants
+    (and on the contact variant's runs, when there are any)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -60,7 +62,10 @@ def figure(name: str, traces: dict, names: list, path: Path) -> None:
     nb = len(names)
     fig, axes = plt.subplots(nb + 1, 1, figsize=(8, 1.8 * (nb + 1)), sharex=True)
     axes = np.atleast_1d(axes)
-    for plant, ls in (("rust", "-"), ("mujoco", "--")):
+    styles = (("rust", "-"), ("mujoco", "--"), ("rust-squeezed", "-."), ("mujoco-contact", ":"))
+    for plant, ls in styles:
+        if plant not in traces:
+            continue
         tr = traces[plant]
         t = tr["t"][:, 0]
         for c in range(nb):
