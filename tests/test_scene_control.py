@@ -7,6 +7,7 @@ import dataclasses
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -16,6 +17,7 @@ from dualarm import scene3d, scene_control
 from dualarm.arms import quat_matrix
 
 from .conftest import MODELS
+from .spatial_delegate import Delegate, Flipped
 
 SCENES = MODELS / "scenes"
 
@@ -285,3 +287,88 @@ def test_the_attitude_difference_leaves_out_the_spin_about_the_line():
     tilted = mul(about(tilt, 0.01), spun)  # and 10 mrad about an axis across it
     got = scene_control._swing_angles(np.array([spun, tilted]), np.array([qb, qb]), line)
     np.testing.assert_allclose(got, [0.0, 0.01], atol=1e-12)
+
+
+@pytest.mark.parametrize("name", ["two_pandas_box_point_rac", "two_pandas_box_rigid_impedance"])
+def test_your_own_3d_controller_runs_as_the_built_in_ones(name):
+    text, sc = _short(name)
+    doc = json.loads(text)
+    doc["duration"] = 0.3
+    text = json.dumps(doc)
+    sides = scene_control.Sides.same(sc)
+    s = scene_control.setup(sides, text, "s.json")
+    assert s.joints == (7, 7) and s.wrench == (6 if sc.grasp == "point" else 12)
+    ctl = scene_control.controller(sides, text, "s.json", Delegate)
+    assert ctl.kind == "python"
+    for run in (scene_control.rust_trace, scene_control.mujoco_trace):
+        mine = run(sides, text, "s.json", user=Delegate)
+        theirs = run(sides, text, "s.json")
+        assert mine.keys() == theirs.keys()
+        # the observer's diagnostics too; equal to round-off (the attitude handed over in x
+        # is normalised once more by the delegate's step: a last bit, then its echo). The
+        # null velocities per arm by their size: a null basis of r = 4 is only defined up to
+        # a rotation, which round-off may turn
+        r = mine["n_dot"].shape[1] // 2
+        for tr in (mine, theirs):
+            for k in ("n_dot", "n_dot_d"):
+                tr[k] = np.linalg.norm(tr[k].reshape(len(tr[k]), 2, r), axis=2)
+        for k in mine:
+            np.testing.assert_allclose(
+                mine[k],
+                theirs[k],
+                rtol=0,
+                atol=1e-9 * max(1.0, np.abs(theirs[k]).max()),
+                err_msg=f"{run.__name__} {k}",
+            )
+        assert np.array_equal(mine["t"], theirs["t"])
+        flipped = run(sides, text, "s.json", user=Flipped)
+        assert np.abs(flipped["v_i"] - theirs["v_i"]).max() > 1.0
+
+
+def test_a_3d_controller_that_raises_or_returns_the_wrong_size_is_named():
+    from dualarm.errors import DualArmError
+
+    text, sc = _short("two_pandas_box_point_rac")
+    sides = scene_control.Sides.same(sc)
+
+    class Raises(Delegate):
+        def step(self, t, x, v, F):  # noqa: N803
+            if t > 0.05:
+                raise RuntimeError("my bug")
+            return super().step(t, x, v, F)
+
+    class Short(Delegate):
+        def step(self, t, x, v, F):  # noqa: N803
+            return super().step(t, x, v, F)[:-1]
+
+    with pytest.raises(DualArmError, match="user controller raised RuntimeError: my bug"):
+        scene_control.rust_trace(sides, text, "s.json", user=Raises)
+    with pytest.raises(DualArmError, match="user controller's tau: expected 14 values, got 13"):
+        scene_control.mujoco_trace(sides, text, "s.json", user=Short)
+
+
+def test_your_own_3d_controller_through_the_command(tmp_path):
+    # in a process of its own (dualarm.isolation), every level: the delegate passes the gate
+    # (exit 0: its runs are the built-in ones), the flipped wrench fails it (exit 1)
+    text, _ = _short("two_pandas_box_point_rac")
+    doc = json.loads(text)
+    doc["duration"] = 2.0
+    f = tmp_path / "short.json"
+    f.write_text(json.dumps(doc))
+    here = Path(__file__).parent / "spatial_delegate.py"
+    scene = str(SCENES / "two_pandas_box_point.json")
+    for cls, code in (("Delegate", 0), ("Flipped", 1)):
+        r = _cli("validate", "--scene", scene, "--scenario", str(f), "--out", cls, "--quiet",
+                 "--controller", f"{here}:{cls}", cwd=tmp_path)  # fmt: skip
+        out = json.loads((tmp_path / cls / "report.json").read_text())
+        assert out["controller"] == f"{here}:{cls}"
+        failed = [c["name"] for c in out["checks"] if c["severity"] == "fail" and c["gate"]]
+        assert r.returncode == code, (failed, r.stderr)
+        if code == 0:
+            na = {c["name"]: c["na"] for c in out["checks"] if c["severity"] == "na"}
+            assert "no claim of the paper's null motion" in na["L4 null motion raises w"]
+        else:
+            # the squeeze loop runs away: the run ends, one failed check says why
+            (why,) = [c["detail"] for c in out["checks"] if c["name"] == "L3 run completed"]
+            assert failed == ["L3 run completed"] and why, out["checks"]
+            print("flipped:", why)

@@ -1023,6 +1023,8 @@ pub fn mujoco_spatial_run<'py>(
         }
         Ok(trace)
     });
+    // a user's controller met Ctrl-C or SystemExit: that, not the refused step
+    c.reraise()?;
     match result {
         Ok(tr) => crate::spatial_control::trace_dict(py, &tr),
         Err(Stop::Interrupted) => Err(interruption(py)),

@@ -23,13 +23,17 @@ use crate::spatial_plant::PySpatialPlant;
 
 /// A 3-D controller (RAC or impedance, as the scenario says) on the model of `plant`'s scene;
 /// the object's trajectory starts at the plant's current object pose. `scenario`: the JSON
-/// text (`file` names it in errors; strict keys, `docs/scenes.md`).
+/// text (`file` names it in errors; strict keys, `docs/scenes.md`). `python`: a user's own
+/// controller object instead (`step(t, x, v, F) -> tau`, the module `callback`), its
+/// diagnostics the core's observer's.
 #[pyclass(name = "SpatialController", module = "dualarm._core")]
 pub struct PySpatialController {
     pub(crate) ctl: Mutex<Box<dyn SpatialController + Send + Sync>>,
     pub(crate) diag: Mutex<SpatialDiagnostics>,
     scenario: SpatialScenario,
     nf: usize,
+    /// Set for a user's Python controller: the interruption its `step` met, if any.
+    pub(crate) pending: Option<crate::callback::Pending>,
 }
 
 pub(crate) fn trace_dict<'py>(py: Python<'py>, tr: &SpatialTrace) -> PyResult<Bound<'py, PyDict>> {
@@ -48,16 +52,26 @@ impl PySpatialController {
     pub(crate) fn periods_count(&self) -> usize {
         (self.scenario.duration / self.scenario.dt).round() as usize
     }
+
+    /// Re-raise the interruption (Ctrl-C, `SystemExit`) a user's controller met, if any.
+    pub(crate) fn reraise(&self) -> PyResult<()> {
+        match &self.pending {
+            Some(p) => crate::callback::reraise(p),
+            None => Ok(()),
+        }
+    }
 }
 
 #[pymethods]
 impl PySpatialController {
     #[new]
+    #[pyo3(signature = (plant, scenario, file, python = None))]
     fn new(
         py: Python<'_>,
         plant: PyRef<'_, PySpatialPlant>,
         scenario: &str,
         file: &str,
+        python: Option<Py<PyAny>>,
     ) -> PyResult<Self> {
         let s = SpatialScenario::from_json(scenario, file).py_err(py)?;
         let p = plant.plant.lock().unwrap();
@@ -74,13 +88,21 @@ impl PySpatialController {
             twist: Vector6::zeros(),
         };
         p.state_into(&mut st);
-        let ctl = controller(sc, &s, st.pose).py_err(py)?;
+        let (ctl, pending): (Box<dyn SpatialController + Send + Sync>, _) = match python {
+            None => (controller(sc, &s, st.pose).py_err(py)?, None),
+            Some(obj) => {
+                let cb = crate::callback::PySpatialCallback::new(py, obj, sc, &s, st.pose)?;
+                let pending = cb.pending.clone();
+                (Box::new(cb), Some(pending))
+            }
+        };
         let diag = SpatialDiagnostics::zeros(ctl.kinematics());
         Ok(PySpatialController {
             nf: 2 * sc.body.grasp.per_hand(),
             ctl: Mutex::new(ctl),
             diag: Mutex::new(diag),
             scenario: s,
+            pending,
         })
     }
 
@@ -114,9 +136,12 @@ impl PySpatialController {
         self.scenario.scene.clone()
     }
 
-    /// `"rac"` or `"impedance"`.
+    /// `"rac"` or `"impedance"` (the scenario's), or `"python"` for a user's controller.
     #[getter]
     fn kind(&self) -> &'static str {
+        if self.pending.is_some() {
+            return "python";
+        }
         match self.scenario.controller {
             dualarm_core::spatial_control::SpatialControllerParams::Rac(_) => "rac",
             dualarm_core::spatial_control::SpatialControllerParams::Impedance(_) => "impedance",
@@ -189,7 +214,9 @@ impl PySpatialController {
         let mut c = self.ctl.lock().unwrap();
         let mut d = self.diag.lock().unwrap();
         let mut tau = vec![0.0; c.kinematics().n_total()];
-        c.step(&meas, &mut tau, &mut d).py_err(py)?;
+        let r = c.step(&meas, &mut tau, &mut d);
+        self.reraise()?;
+        r.py_err(py)?;
         Ok(vec_to_py(py, &tau))
     }
 
@@ -237,6 +264,7 @@ impl PySpatialController {
             return Err(PyErr::take(py)
                 .unwrap_or_else(|| pyo3::exceptions::PyKeyboardInterrupt::new_err("cancelled")));
         }
+        self.reraise()?;
         let tr = r.py_err(py)?;
         trace_dict(py, &tr)
     }

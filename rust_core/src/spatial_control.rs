@@ -468,6 +468,70 @@ pub trait SpatialController {
     fn kinematics(&self) -> &SpatialKinematics;
 }
 
+/// The diagnostics of a step for a controller that computes none itself (a user's own, from
+/// Python): what the built-in controllers report, from the measurement and the scenario alone.
+/// `V_I` from the sensed wrench, `V_Id` the scenario's ramped setpoint, the pose error against
+/// the scenario's trajectory from `pose0`, the null velocities `Z q_dot` and `kappa Z grad w`
+/// with the scenario's `kappa`, each arm's manipulability and fallback flag: equal to the
+/// built-in controllers' for the same measurement (tested), so a user's trace has every field.
+#[derive(Debug, Clone)]
+pub struct SpatialObserver {
+    /// Shared workspace (sizes, the object model), updated at each measurement.
+    pub kin: SpatialKinematics,
+    traj: SpatialTrajectory,
+    internal: InternalSetpoint,
+    pose0: Pose,
+    kappa: f64,
+    ndd: Vec<f64>,
+}
+
+impl SpatialObserver {
+    /// The observer of scenario `s` on the model `scene`, the trajectory from `pose0`.
+    pub fn new(scene: &SpatialScene, s: &SpatialScenario, pose0: Pose) -> Result<SpatialObserver> {
+        s.check_grasp(scene.body.grasp, "scenario")?;
+        let kin = SpatialKinematics::new(scene, singular_options(s));
+        let kappa = match &s.controller {
+            SpatialControllerParams::Rac(g) => g.kappa,
+            SpatialControllerParams::Impedance(g) => g.kappa,
+        };
+        Ok(SpatialObserver {
+            ndd: vec![0.0; kin.r(0) + kin.r(1)],
+            traj: s.trajectory.clone(),
+            internal: s.internal.clone(),
+            pose0,
+            kappa,
+            kin,
+        })
+    }
+
+    /// The diagnostics at `meas` into `diag` (struct doc); an error for a measurement of the
+    /// wrong size or not finite (as the controllers' `step`).
+    pub fn observe(
+        &mut self,
+        meas: &SpatialMeasurement,
+        diag: &mut SpatialDiagnostics,
+    ) -> Result<()> {
+        self.kin.update(meas, self.kappa)?;
+        let k = &self.kin;
+        let rf = self.traj.eval(&self.pose0, meas.t);
+        k.internal_coords(&meas.wrench, &mut diag.v_i);
+        for c in 0..k.nb {
+            diag.v_id[c] = self.internal.eval(c, meas.t);
+        }
+        diag.pose_error = SpatialKinematics::pose_error(meas, &rf);
+        k.null_terms(
+            &meas.qd,
+            self.kappa,
+            &mut diag.n_dot,
+            &mut diag.n_dot_d,
+            &mut self.ndd,
+        );
+        diag.w = k.w;
+        diag.fallback = [k.dec[0].fallback, k.dec[1].fallback];
+        Ok(())
+    }
+}
+
 /// The controller `s` names, on the model `scene`, the object's initial pose `pose0` (the
 /// object frame's: the trajectory starts there).
 pub fn controller(

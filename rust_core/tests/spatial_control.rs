@@ -13,7 +13,7 @@ mod common;
 use approx::assert_relative_eq;
 use dualarm_core::spatial_control::{
     controller, SpatialController, SpatialDiagnostics, SpatialKinematics, SpatialMeasurement,
-    SpatialScenario,
+    SpatialObserver, SpatialScenario,
 };
 use dualarm_core::spatial_object::{integrate_attitude, Pose, SpatialGrasp};
 use dualarm_core::spatial_plant::{SpatialPlant, SpatialScene, SpatialState};
@@ -216,6 +216,36 @@ fn a_refused_step_changes_nothing() {
     c.step(&good, &mut t1, &mut diag).unwrap();
     twin.step(&good, &mut t2, &mut diag).unwrap();
     assert_eq!(t1, t2);
+}
+
+#[test]
+fn the_observer_reports_what_the_controllers_report() {
+    // a user's controller computes no diagnostics: the observer's must be the built-in ones
+    // for the same measurement (at t = 1.2 s: mid-trajectory, the setpoint ramped up)
+    for grasp in [SpatialGrasp::Rigid, SpatialGrasp::Point] {
+        for gains in [RAC, IMPEDANCE] {
+            let (sc, mut meas, st) = moving(grasp, 7);
+            meas.t = 1.2;
+            for (k, f) in meas.wrench.iter_mut().enumerate() {
+                *f = 3.0 * (k as f64 + 1.0).sin();
+            }
+            let s = scenario(grasp, gains);
+            let mut c = controller(&sc, &s, st.pose).unwrap();
+            let mut want = SpatialDiagnostics::zeros(c.kinematics());
+            let mut tau = vec![0.0; 14];
+            c.step(&meas, &mut tau, &mut want).unwrap();
+            let mut obs = SpatialObserver::new(&sc, &s, st.pose).unwrap();
+            let mut got = SpatialDiagnostics::zeros(&obs.kin);
+            obs.observe(&meas, &mut got).unwrap();
+            assert_eq!(got, want, "{grasp:?}");
+            assert!(want.v_id.iter().any(|v| *v != 0.0) && want.n_dot.iter().any(|v| *v != 0.0));
+            assert!(want.v_i.iter().any(|v| *v != 0.0) && want.pose_error[2] != 0.0);
+            // and not what a step at another time reports
+            meas.t = 0.3;
+            obs.observe(&meas, &mut got).unwrap();
+            assert_ne!(got.v_id, want.v_id);
+        }
+    }
 }
 
 #[test]

@@ -80,19 +80,64 @@ class Sides:
         return cls(scene, scene, arms=tuple(arms_of(scene)))
 
 
-def controller(sides: Sides, text: str, file: str):
-    """The Rust controller of scenario ``text`` on the Rust side's model (its initial state)."""
+@dataclass(frozen=True)
+class SpatialSetup:
+    """What your own controller of a 3-D scene is constructed with (``Class(setup)``; the
+    protocol is the planar one with the scene's sizes, README "Bring your own controller"):
+    the scenario file's keys (``scenario``: trajectory, setpoints, gains as written), the scene
+    (:class:`dualarm.scene3d.Scene3`), the two Rust arms of the scene's files
+    (:class:`dualarm._core.SpatialArm`: kinematics, ``M``, ``h``, Jacobians at their base
+    poses), the control period ``dt`` (s), the joints per arm, the wrench's size (6 for a point
+    grasp, 12 for a rigid one) and the internal components' names."""
+
+    scenario: dict
+    scene: object
+    arms: tuple
+    dt: float
+    joints: tuple
+    wrench: int
+    internal_names: tuple
+
+
+def setup(sides: Sides, text: str, file: str) -> SpatialSetup:
+    """The :class:`SpatialSetup` of scenario ``text`` on the Rust side's model."""
+    from dualarm.scene3d import arms_of
+
+    ctl = controller(sides, text, file)
+    arms = sides.arms if sides.arms is not None else tuple(arms_of(sides.rust))
+    return SpatialSetup(
+        scenario=json.loads(text),
+        scene=sides.rust,
+        arms=arms,
+        dt=ctl.dt,
+        joints=tuple(a.n for a in arms),
+        wrench=6 if sides.rust.grasp == "point" else 12,
+        internal_names=tuple(ctl.internal_names),
+    )
+
+
+def controller(sides: Sides, text: str, file: str, user=None):
+    """The Rust controller of scenario ``text`` on the Rust side's model (its initial state);
+    ``user``: your own controller (class, factory or instance, or a
+    :class:`dualarm.isolation.Isolated` one) instead, constructed with :func:`setup` and run
+    by the core with its observer (:class:`dualarm._core.SpatialController`'s ``python``)."""
     from dualarm import _core, scene3d
 
-    return _core.SpatialController(scene3d.rust_plant(sides.rust, arms=sides.arms), text, file)
+    plant = scene3d.rust_plant(sides.rust, arms=sides.arms)
+    if user is None:
+        return _core.SpatialController(plant, text, file)
+    from dualarm.controllers import instance
+
+    obj = instance(user, setup(sides, text, file))
+    return _core.SpatialController(plant, text, file, python=obj)
 
 
-def rust_trace(sides: Sides, text: str, file: str, dt: float = DT) -> dict:
-    """The scenario on the Rust plant (physics step ``dt``)."""
+def rust_trace(sides: Sides, text: str, file: str, dt: float = DT, user=None) -> dict:
+    """The scenario on the Rust plant (physics step ``dt``; ``user``: :func:`controller`)."""
     from dualarm import scene3d
 
     plant = scene3d.rust_plant(sides.rust, arms=sides.arms)
-    ctl = controller(sides, text, file)
+    ctl = controller(sides, text, file, user)
     return ctl.run(plant, substeps(ctl.dt, dt))
 
 
@@ -254,6 +299,7 @@ def mujoco_trace(
     solref=None,
     loop: str = "native",
     variant: str = "pads",
+    user=None,
 ) -> dict:
     """The scenario on MuJoCo's model (step ``dt``, the welds' ``solref``), driven by the
     controller of the Rust side's model: in the native loop
@@ -263,12 +309,12 @@ def mujoco_trace(
     (:func:`dualarm.scene3d.mujoco_model`), in the loop below; its ``wrench`` is the
     fingertips' contact forces and its trace has two more fields, ``delta`` and ``cone``
     (per fingertip the penetration, m, and the friction cone's use:
-    :meth:`MujocoScene.contact_state`)."""
+    :meth:`MujocoScene.contact_state`). ``user``: your own controller (:func:`controller`)."""
     import mujoco
 
     from dualarm import _core
 
-    ctl = controller(sides, text, file)
+    ctl = controller(sides, text, file, user)
     n = substeps(ctl.dt, dt)
     ms = MujocoScene(sides.mujoco, dt, solref, sides.edit, variant)
     m, d = ms.m, ms.d
@@ -369,9 +415,11 @@ def units(internal_names) -> dict:
     return u
 
 
-def l3_checks(sides: Sides, text: str, file: str, label: str, traces=None) -> list[Check]:
+def l3_checks(
+    sides: Sides, text: str, file: str, label: str, traces=None, user=None
+) -> list[Check]:
     """L3 of the module doc for one scenario (``traces``: a dict the nominal traces are stored
-    into)."""
+    into; ``user``: your own controller, :func:`controller`)."""
     from dualarm.parallel import run_all
     from dualarm.scene3d import WELD_SOLREF
 
@@ -380,11 +428,11 @@ def l3_checks(sides: Sides, text: str, file: str, label: str, traces=None) -> li
     # independent runs: in threads (MuJoCo's steps and the Rust run release the GIL)
     rust, rust_half, muj, muj_half, muj_weld = run_all(
         [
-            lambda: rust_trace(sides, text, file, DT),
-            lambda: rust_trace(sides, text, file, DT / 2),
-            lambda: mujoco_trace(sides, text, file, DT),
-            lambda: mujoco_trace(sides, text, file, DT / 2),
-            lambda: mujoco_trace(sides, text, file, DT / 2, weld),
+            lambda: rust_trace(sides, text, file, DT, user=user),
+            lambda: rust_trace(sides, text, file, DT / 2, user=user),
+            lambda: mujoco_trace(sides, text, file, DT, user=user),
+            lambda: mujoco_trace(sides, text, file, DT / 2, user=user),
+            lambda: mujoco_trace(sides, text, file, DT / 2, weld, user=user),
         ]
     )
     if traces is not None:
@@ -527,9 +575,13 @@ def claim_checks(
     ]
 
 
-def l4_checks(sides: Sides, text: str, file: str, label: str, traces: dict) -> list[Check]:
+def l4_checks(
+    sides: Sides, text: str, file: str, label: str, traces: dict, user=None
+) -> list[Check]:
     """L4 of the module doc on both plants, from the nominal ``traces`` (``rust``, ``mujoco``)
-    and, where an arm is redundant and ``kappa > 0``, reruns with ``kappa = 0``."""
+    and, where an arm is redundant and ``kappa > 0``, reruns with ``kappa = 0``. ``user``:
+    the traces are of your own controller, which makes no claim of the paper's null motion
+    (that check is then not applicable)."""
     doc = json.loads(text)
     ctl = controller(sides, text, file)
     dt = ctl.dt
@@ -542,6 +594,18 @@ def l4_checks(sides: Sides, text: str, file: str, label: str, traces: dict) -> l
         out += claim_checks(plant, tr, dt, scales, axis, label)
     kappa = doc["controller"].get("kappa", 0.0)
     redundant = traces["rust"]["n_dot"].shape[1] > 0
+    if user is not None:
+        out.append(
+            Check.not_applicable(
+                "L4 null motion raises w",
+                "L4",
+                0.0,
+                "1",
+                label,
+                "your own controller: no claim of the paper's null motion",
+            )
+        )
+        return out
     if not redundant or kappa == 0.0:
         out.append(
             Check.not_applicable(
@@ -588,7 +652,9 @@ CONTACT_KEPT = 0.5
 CONE_USE = 0.9
 
 
-def contact_checks(sides: Sides, text: str, file: str, label: str, traces=None) -> list[Check]:
+def contact_checks(
+    sides: Sides, text: str, file: str, label: str, traces=None, user=None
+) -> list[Check]:
     """The contact variant (:func:`dualarm.scene3d.mujoco_model`) as a realism check, not
     gating: the scenario with its squeeze from the start (no ramp; the fingertips pressed in as
     the grasp springs deflect under it, :func:`dualarm.scene3d.pressed`: from zero squeeze a
@@ -596,9 +662,10 @@ def contact_checks(sides: Sides, text: str, file: str, label: str, traces=None) 
     signal the difference against the planar contact budgets, the claims (L4) on the contact
     run, the squeeze kept (least penetration over the run relative to the start's) and the
     friction cone's use (``|f_t| / (mu f_n)``, largest over the run). ``traces``: a dict the
-    two runs are stored into (``rust-squeezed``, ``mujoco-contact``)."""
+    two runs are stored into (``rust-squeezed``, ``mujoco-contact``); ``user``: your own
+    controller (:func:`controller`)."""
     from dualarm.checks import load_tolerances
-    from dualarm.errors import ModelError, SimulationError
+    from dualarm.errors import DualArmError, ModelError
     from dualarm.scene3d import contact_possible, pressed
 
     try:
@@ -627,11 +694,13 @@ def contact_checks(sides: Sides, text: str, file: str, label: str, traces=None) 
     try:
         rust, con = run_all(
             [
-                lambda: rust_trace(start, squeezed, file),
-                lambda: mujoco_trace(start, squeezed, file, loop="python", variant="contact"),
+                lambda: rust_trace(start, squeezed, file, user=user),
+                lambda: mujoco_trace(
+                    start, squeezed, file, loop="python", variant="contact", user=user
+                ),
             ]
         )
-    except SimulationError as e:
+    except DualArmError as e:  # MuJoCo warned or diverged; your controller refused
         return [Check("L3 contact run completed", "L3", 1.0, 0.0, "1", label, str(e), gate=False)]
     if traces is not None:
         traces.update({"rust-squeezed": rust, "mujoco-contact": con})

@@ -39,15 +39,26 @@ SPATIAL = {
 }
 
 
-def scenario_checks(scene, text: str, file: str, label: str) -> tuple[list, dict]:
-    """L3 and L4 of one scenario, and its nominal traces."""
+def scenario_checks(scene, text: str, file: str, label: str, user=None) -> tuple[list, dict]:
+    """L3 and L4 of one scenario (and the contact variant's realism checks), and its nominal
+    traces. ``user``: your own controller (:func:`dualarm.scene_control.controller`) instead
+    of the scenario's; a run it ends (an exception, torques of the wrong size or not finite)
+    is one failed check naming why, and no traces."""
     from dualarm import scene_control
+    from dualarm.checks import Check
+    from dualarm.errors import DualArmError
 
     sides = scene_control.Sides.same(scene)
     traces: dict = {}
-    checks = scene_control.l3_checks(sides, text, file, label, traces=traces)
-    checks += scene_control.l4_checks(sides, text, file, label, traces)
-    checks += scene_control.contact_checks(sides, text, file, label, traces)
+    try:
+        checks = scene_control.l3_checks(sides, text, file, label, traces=traces, user=user)
+    except DualArmError as e:
+        if user is None:
+            raise
+        why = " ".join(str(e).split())
+        return [Check("L3 run completed", "L3", 1.0, 0.0, "1", label, why)], {}
+    checks += scene_control.l4_checks(sides, text, file, label, traces, user=user)
+    checks += scene_control.contact_checks(sides, text, file, label, traces, user=user)
     return checks, traces
 
 
@@ -185,7 +196,7 @@ def render_html(doc: dict, out: Path) -> str:
     figs = "".join(
         f"<h3>{html.escape(s['name'])}</h3>"
         + motion(s)
-        + _embed(out, s["figure"], "image/png", "max-width:100%")
+        + (_embed(out, s["figure"], "image/png", "max-width:100%") if s["figure"] else "")
         for s in doc["scenarios"]
     )
     s = doc["summary"]
@@ -195,6 +206,7 @@ def render_html(doc: dict, out: Path) -> str:
         "td,th{border:1px solid #ddd;padding:3px 6px;font-size:13px}</style>"
         f"<h1>dualarm spatial: <span style='color:{colour[s['verdict']]}'>"
         f"{s['verdict'].upper()}</span></h1><p>{html.escape(json.dumps(s))}</p>"
+        f"<p>controller: {html.escape(doc.get('controller', 'scenario'))}</p>"
         f"{_check_rows(checks, colour)}<h2>Runs</h2>{figs}"
     )
 
@@ -230,6 +242,16 @@ def run_cli(args) -> int:
         scenes[scene_file] = scene3d.load_scene(Path(scene_file))
         for f, text in scenarios:
             scene_control.controller(scene_control.Sides.same(scenes[scene_file]), text, str(f))
+    # your own controller: imported and constructed in a process of its own, never here
+    from dualarm.controllers import load_optional
+
+    spec = getattr(args, "controller", None)
+    user = None
+    if spec:
+        scene_file, scenarios = next(iter(runs.items()))
+        sides = scene_control.Sides.same(scenes[scene_file])
+        f0, text0 = scenarios[0]
+        user = load_optional(spec, scene_control.setup(sides, text0, str(f0)))
     out = Path(args.out) if args.out else Path("reports") / name
     check_replaceable(out, "spatial-report")
     junit = Path(args.junit) if getattr(args, "junit", None) else None
@@ -249,7 +271,7 @@ def run_cli(args) -> int:
         for f, text in scenarios:
             progress(f"[L3 L4] {f.name}")
             label = f.stem
-            c, traces = scenario_checks(scene, text, str(f), label)
+            c, traces = scenario_checks(scene, text, str(f), label, user)
             checks += c
             names = scene_control.controller(scene_control.Sides.same(scene), text, str(f))
             names = names.internal_names
@@ -267,6 +289,7 @@ def run_cli(args) -> int:
     doc = {
         "schema": "dualarm.spatial-report/1",
         "suite": name,
+        "controller": spec or "scenario",
         "scenarios": scen,
         "wall_s": time.perf_counter() - t0,
         "summary": summary(checks),
@@ -278,6 +301,10 @@ def run_cli(args) -> int:
             traces, names, scene = files[label]
             for plant, tr in traces.items():
                 np.savez_compressed(tmp / f"{label}_{plant}.npz", **tr)
+            if not traces:  # your controller ended the run: nothing to draw
+                entry["figure"], entry["frames"] = None, None
+                entry["frames_missing"] = "no run to draw"
+                continue
             figure(label, traces, names, tmp / f"{label}.png")
             entry["frames"] = f"{label}_frames.png"
             entry["frames_missing"] = frames(scene, traces, tmp / entry["frames"])
