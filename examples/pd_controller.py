@@ -63,9 +63,13 @@ class PDInternalForce:
         err = self.v_id - v_i
         self.int_f += err * self.dt
         v_cmd = self.v_id + self.K_fp * err + self.K_fi * self.int_f
-        wrench = np.array([self.obj.mass * acc[0], self.obj.mass * acc[1], self.obj.inertia * acc[2]])
+        wrench = np.array(
+            [self.obj.mass * acc[0], self.obj.mass * acc[1], self.obj.inertia * acc[2]]
+        )
         f_obj = self.obj.grasp_pinv(th) @ wrench + b @ v_cmd  # force of each arm on the object
-        p_dd = self.obj.contact_jacobian(th) @ acc + self.obj.contact_jacobian_dot(th, phid[2]) @ phid
+        p_dd = (
+            self.obj.contact_jacobian(th) @ acc + self.obj.contact_jacobian_dot(th, phid[2]) @ phid
+        )
         proj = b @ np.linalg.lstsq(b, p_dot, rcond=None)[0]
         p_dd -= self.K_squeeze * proj  # damp the squeeze rate
         tau = np.zeros(n)

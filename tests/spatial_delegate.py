@@ -29,3 +29,12 @@ class Flipped(Delegate):
     """The same with the sensed wrench's sign flipped."""
 
     sign = -1.0
+
+
+class Raises(Delegate):
+    """The same, raising after 50 ms."""
+
+    def step(self, t, x, v, F):  # noqa: N803
+        if t > 0.05:
+            raise RuntimeError("my bug")
+        return super().step(t, x, v, F)

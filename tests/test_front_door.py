@@ -382,9 +382,17 @@ def test_view_runs_a_3d_scenario_in_a_virtual_display(tmp_path):
     doc["trajectory"].update(start=0.1, end=0.4)
     scen = tmp_path / "short.json"
     scen.write_text(json.dumps(doc))
-    r = subprocess.run(
-        ["xvfb-run", "-a", "-s", "-screen 0 1280x1024x24", sys.executable, "-m", "dualarm",
-         "view", str(scen), "--speed", "4", "--no-hold"],
-        capture_output=True, text=True, timeout=300,
-    )  # fmt: skip
+    view = ["xvfb-run", "-a", "-s", "-screen 0 1280x1024x24", sys.executable, "-m", "dualarm",
+            "view", str(scen), "--speed", "4", "--no-hold"]  # fmt: skip
+    r = subprocess.run(view, capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stdout + r.stderr[-2000:]
+    # your own controller too (in its own process): one that runs, one that raises
+    here = ROOT / "tests" / "spatial_delegate.py"
+    r = subprocess.run(
+        [*view, "--controller", f"{here}:Delegate"], capture_output=True, text=True, timeout=300
+    )
+    assert r.returncode == 0, r.stdout + r.stderr[-2000:]
+    r = subprocess.run(
+        [*view, "--controller", f"{here}:Raises"], capture_output=True, text=True, timeout=300
+    )
+    assert r.returncode == 1 and "raised RuntimeError: my bug" in r.stdout, r.stdout + r.stderr

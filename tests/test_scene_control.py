@@ -17,7 +17,7 @@ from dualarm import scene3d, scene_control
 from dualarm.arms import quat_matrix
 
 from .conftest import MODELS
-from .spatial_delegate import Delegate, Flipped
+from .spatial_delegate import Delegate, Flipped, Raises
 
 SCENES = MODELS / "scenes"
 
@@ -331,12 +331,6 @@ def test_a_3d_controller_that_raises_or_returns_the_wrong_size_is_named():
     text, sc = _short("two_pandas_box_point_rac")
     sides = scene_control.Sides.same(sc)
 
-    class Raises(Delegate):
-        def step(self, t, x, v, F):  # noqa: N803
-            if t > 0.05:
-                raise RuntimeError("my bug")
-            return super().step(t, x, v, F)
-
     class Short(Delegate):
         def step(self, t, x, v, F):  # noqa: N803
             return super().step(t, x, v, F)[:-1]
@@ -372,3 +366,37 @@ def test_your_own_3d_controller_through_the_command(tmp_path):
             (why,) = [c["detail"] for c in out["checks"] if c["name"] == "L3 run completed"]
             assert failed == ["L3 run completed"] and why, out["checks"]
             print("flipped:", why)
+
+
+def test_the_example_3d_controller_meets_the_claims():
+    # examples/spatial_pd_controller.py: written on the package's arm functions and numpy,
+    # not on the core's controllers; on the Rust plant it settles the squeeze within 1 % and
+    # the pose within L4's budgets. With its wrench reading's sign flipped it does not
+    import importlib.util
+
+    path = Path(__file__).parents[1] / "examples" / "spatial_pd_controller.py"
+    spec = importlib.util.spec_from_file_location("spatial_pd_controller", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+
+    class Flip(mod.SpatialPD):
+        def step(self, t, x, v, F):  # noqa: N803
+            return super().step(t, x, v, -F)
+
+    f = SCENES / "two_pandas_box_point_rac.json"
+    text, scene_file = scene_control.load_scenario(f)
+    sides = scene_control.Sides.same(scene3d.load_scene(scene_file))
+    ctl = scene_control.controller(sides, text, str(f))
+    scales = scene_control.force_scales(json.loads(text)["internal"]["setpoint"], ["compression"])
+    verdicts = {}
+    for cls in (mod.SpatialPD, Flip):
+        try:
+            tr = scene_control.rust_trace(sides, text, str(f), user=cls)
+        except Exception as e:  # noqa: BLE001 -- a run that ends is a failed claim
+            verdicts[cls.__name__] = [f"run ended: {e}"]
+            continue
+        axis = scene_control._end_axis(scene_control.controller(sides, text, str(f)), tr)
+        checks = scene_control.claim_checks("rust", tr, ctl.dt, scales, axis, "pd")
+        verdicts[cls.__name__] = [c.name for c in checks if c.severity != "pass"]
+    assert verdicts["SpatialPD"] == [], verdicts
+    assert verdicts["Flip"], verdicts

@@ -104,9 +104,13 @@ class SpatialPlant:
 
 class SpatialController:
     """A 3-D controller (dualarm_core::spatial_control: RAC or impedance, as the scenario
-    says) on the model of a SpatialPlant's scene; the trajectory starts at its object pose."""
+    says) on the model of a SpatialPlant's scene; the trajectory starts at its object pose.
+    ``python``: your own controller object instead (``step(t, x, v, F) -> tau``), its
+    diagnostics the core's observer's."""
 
-    def __init__(self, plant: SpatialPlant, scenario: str, file: str) -> None: ...
+    def __init__(
+        self, plant: SpatialPlant, scenario: str, file: str, python: object | None = None
+    ) -> None: ...
     @property
     def dt(self) -> float: ...
     @property

@@ -170,9 +170,9 @@ def cmd_view(args: argparse.Namespace) -> int:
     from dualarm.suite import is_spatial_scenario
 
     if is_spatial_scenario(args.scenario):
-        if args.controller:
-            raise ValueError("--controller: a 3-D scenario runs the core's controllers only")
-        failure = viewer.run_scene(Path(args.scenario), speed=args.speed, hold=not args.no_hold)
+        failure = viewer.run_scene(
+            Path(args.scenario), speed=args.speed, hold=not args.no_hold, user=args.controller
+        )
         if failure:
             print(f"{args.scenario}: run stopped: {failure}")
             return EXIT_FAIL

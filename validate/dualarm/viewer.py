@@ -73,19 +73,24 @@ def _play(view, periods: int, advance, speed: float, hold: bool) -> str | None:
     return failure
 
 
-def run_scene(path, speed: float = 1.0, hold: bool = True) -> str | None:
+def run_scene(path, speed: float = 1.0, hold: bool = True, user: str | None = None) -> str | None:
     """Show a 3-D scenario (``path``; its scene) on the scene's MuJoCo model driven by the Rust
-    controller, in real time: the loop of :func:`dualarm.scene_control.mujoco_trace`, one
-    control period per frame. Returns why it stopped early, or None."""
+    controller (``user``: your own, ``module:Class``, in a process of its own), in real time:
+    the loop of :func:`dualarm.scene_control.mujoco_trace`, one control period per frame.
+    Returns why it stopped early, or None."""
     import mujoco.viewer
 
     from dualarm import scene3d, scene_control
+    from dualarm.controllers import load_optional
+    from dualarm.errors import DualArmError
 
     if not speed > 0:
         raise ValueError(f"--speed = {speed}: must be positive")
     text, scene_file = scene_control.load_scenario(path)
     scene = scene3d.load_scene(scene_file)
-    ctl = scene_control.controller(scene_control.Sides.same(scene), text, str(path))
+    sides = scene_control.Sides.same(scene)
+    mine = load_optional(user, scene_control.setup(sides, text, str(path))) if user else None
+    ctl = scene_control.controller(sides, text, str(path), mine)
     ms = scene_control.MujocoScene(scene, scene_control.DT)
     n = scene_control.substeps(ctl.dt, scene_control.DT)
     view = mujoco.viewer.launch_passive(ms.m, ms.d)
@@ -94,7 +99,7 @@ def run_scene(path, speed: float = 1.0, hold: bool = True) -> str | None:
         mujoco.mj_forward(ms.m, ms.d)
         try:
             tau = ctl.step(*ms.measure())
-        except ValueError as e:
+        except (ValueError, DualArmError) as e:
             return ms.d.time, str(e)
         ms.d.qfrc_applied[ms.dof] = tau
         mujoco.mj_step(ms.m, ms.d, nstep=n)
