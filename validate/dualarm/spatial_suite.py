@@ -129,11 +129,17 @@ def frames(scene, traces: dict, path: Path) -> str:
 
         gl = GLContext(w, h)
         gl.make_current()
+        # software rendering here (no GPU): no multisampling, shadows or reflections, which
+        # cost most of a frame's time and show nothing the report needs
+        m.vis.quality.offsamples = 0
         con = mujoco.MjrContext(m, mujoco.mjtFontScale.mjFONTSCALE_100)
         mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, con)
     except Exception as e:  # no OpenGL here: not an error of the run
         return f"{type(e).__name__}: {e}"
     scn = mujoco.MjvScene(m, maxgeom=20000)
+    scn.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = False
+    scn.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = False
+    scn.flags[mujoco.mjtRndFlag.mjRND_SKYBOX] = False
     opt, pert = mujoco.MjvOption(), mujoco.MjvPerturb()
     rect = mujoco.MjrRect(0, 0, w, h)
     rgb = np.zeros((h, w, 3), np.uint8)
