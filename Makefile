@@ -12,7 +12,7 @@ ARM_PACKAGES := robosuite==1.5.2 gym-aloha==0.1.5 dm-control==1.0.53
 SOURCES := $(shell find rust_core/src bindings/src -name '*.rs') Cargo.toml Cargo.lock \
            rust_core/Cargo.toml bindings/Cargo.toml pyproject.toml
 
-.PHONY: test validate lint rust-test py-test bench clean mjcf
+.PHONY: test check validate lint rust-test py-test bench clean mjcf
 
 $(STAMP): $(SOURCES)
 	@test -x $(PY) || { echo "[setup] creating $(VENV)"; python3 -m venv $(VENV); }
@@ -37,6 +37,15 @@ py-test: $(STAMP)
 	$(PY) -m pytest -q
 
 test: lint rust-test py-test
+
+# The quick loop while developing: lint, the core's Rust tests and the Python tests that run
+# no closed loop (inputs, schemas, the MJCF generator, L1, the docs against the tree); `make
+# test` runs everything.
+QUICK_TESTS := tests/test_strict_inputs.py tests/test_stubs.py tests/test_mjcf.py \
+               tests/test_bad_input.py tests/test_hardening.py tests/test_static_l1.py \
+               tests/test_docs.py
+check: lint rust-test
+	$(PY) -m pytest -q $(QUICK_TESTS)
 
 validate: $(STAMP)
 	@rc=0; $(VENV)/bin/dualarm validate --suite all || rc=$$?; \

@@ -41,3 +41,28 @@ def test_make_says_it_is_building_on_a_fresh_machine(tmp_path):
     assert r.returncode == 0, r.stderr
     assert "[setup] creating" in r.stdout and "building the Rust extension" in r.stdout
     assert "Compiling" in r.stdout  # cargo's progress lines are let through
+
+
+def test_the_readme_layout_names_every_source_file():
+    # the folder map a newcomer reads first: every module of the core, the bindings and the
+    # package, and every example, is named there (a file added without a line fails here)
+    text = (ROOT / "README.md").read_text()
+    i = text.index("pyproject.toml        maturin")
+    block = text[text.rfind("```", 0, i) : text.index("```", i)]
+    files = [
+        *ROOT.glob("rust_core/src/**/*.rs"),
+        *ROOT.glob("bindings/src/*.rs"),
+        *ROOT.glob("bindings/csrc/*.c"),
+        *ROOT.glob("validate/dualarm/*.py"),
+        *ROOT.glob("validate/dualarm/*.json"),
+        *ROOT.glob("examples/*.py"),
+    ]
+    assert len(files) > 60
+    missing = [str(f.relative_to(ROOT)) for f in files if f.name not in block]
+    assert missing == [], missing
+    # and the crate's own map names each of its modules
+    lib = (ROOT / "rust_core" / "src" / "lib.rs").read_text()
+    doc = "\n".join(line for line in lib.splitlines() if line.startswith("//!"))
+    mods = re.findall(r"^pub mod (\w+);", lib, re.M)
+    assert len(mods) > 15
+    assert [m for m in mods if f"[`{m}`]" not in doc] == []

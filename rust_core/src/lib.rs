@@ -1,17 +1,26 @@
 //! # dualarm-core
 //!
-//! Analytic model and controllers of two cooperating redundant planar arms holding one object,
+//! Analytic model and controllers of two cooperating redundant arms holding one object (the
+//! paper's planar pair, and real arms in 3-D),
 //! after "Internal Force-based Coordinated Motion Control of Dual Redundant Manipulator" (the
 //! paper; the reading implemented here, with its corrections, is `docs/equations.md`).
 //!
-//! Modules, one algorithm each: [`model`] (JSON files, validation), [`arm`] (kinematics and
-//! dynamics, eq. 1), [`object`] (`W`, `W^+`, `B`, `B_perp`, `J_o`; eqs. 2-6, 10),
-//! [`decompose`] (`R`, `N`, `Z`; eqs. 7-9), [`spatial`] (spatial serial arms read from MuJoCo
+//! Modules, one algorithm each. The paper's planar pair: [`model`] (JSON files, validation),
+//! [`arm`] (kinematics and dynamics, eq. 1), [`object`] (`W`, `W^+`, `B`, `B_perp`, `J_o`;
+//! eqs. 2-6, 10), [`decompose`] (`R`, `N`, `Z`; eqs. 7-9), [`trajectory`] (the object's
+//! quintic and the force profile), [`grasp`] (the initial grasp by inverse kinematics),
+//! [`signals`] (what passes between plant and controller: measurement, diagnostics, the
+//! `Plant` trait), [`control`] (RAC, eq. 12; impedance, eq. 17; the observer), [`sim`] (the
+//! point grasp's closed-chain plant, RK4) and [`sim_rigid`] (the rigid grasp's), [`run`] (the
+//! closed loop and its trace). In 3-D: [`spatial`] (spatial serial arms read from MuJoCo
 //! models: FK, `J`, `J_dot q_dot`, `M`, `h` with gravity, passive forces; eq. 1 in 3-D),
 //! [`spatial_object`] (the object in SE(3), the 3-D grasp matrix and internal-wrench basis;
 //! eqs. 2-5 in 3-D), [`spatial_plant`] (two spatial arms, the object and 6-D grasp springs:
-//! the 3-D reference plant), [`schema`] (the keys of the files and their JSON Schema). Units are SI, frames are the world plane unless a
-//! name or doc says otherwise, and `F` is always the force the arms apply **on the object**.
+//! the 3-D reference plant), [`spatial_control`] (both controllers in 3-D, the observer, the
+//! 3-D scenario file), [`spatial_run`] (the closed loop on the 3-D plant, its trace). Shared:
+//! [`error`] (one error type), [`schema`] (the keys of the files and their JSON Schema). Units
+//! are SI, frames are the world's unless a name or doc says otherwise, and `F` is always the
+//! force (and moment) the arms apply **on the object**.
 
 #![warn(missing_docs)]
 

@@ -207,7 +207,7 @@ impl Trace {
         ]
     }
 
-    /// The CSV header cells, one per column: [`Field::column`] of every component.
+    /// The CSV header cells, one per column: [`Field::column_of`] of every component.
     pub fn csv_header(&self) -> Vec<String> {
         self.columns()
             .iter()
@@ -255,11 +255,6 @@ pub struct Field {
 }
 
 impl Field {
-    /// Unit of component `k` (of a point-grasp trace).
-    pub fn unit(&self, k: usize) -> &'static str {
-        self.unit_of(k, false)
-    }
-
     /// Unit of component `k` of a trace of the grasp `rigid` or not.
     pub fn unit_of(&self, k: usize, rigid: bool) -> &'static str {
         let u = if rigid && !self.rigid_units.is_empty() {
@@ -270,12 +265,8 @@ impl Field {
         u[k.min(u.len() - 1)]
     }
 
-    /// CSV header cell of component `k`: `t [s]` for a scalar field, `q[0] [rad]` otherwise.
-    pub fn column(&self, k: usize) -> String {
-        self.column_of(k, false)
-    }
-
-    /// [`Field::column`] for a trace of the grasp `rigid` or not.
+    /// CSV header cell of component `k` of a trace of the grasp `rigid` or not: `t [s]` for a
+    /// scalar field, `q[0] [rad]` otherwise.
     pub fn column_of(&self, k: usize, rigid: bool) -> String {
         if self.scalar {
             format!("{} [{}]", self.name, self.unit_of(k, rigid))

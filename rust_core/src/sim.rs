@@ -17,8 +17,8 @@
 //! projection back onto `g = 0`, `G v = 0` (mass-weighted Newton), so the residual stays near
 //! round-off. Everything is allocation-free after `new`.
 //!
-//! The rigid grasp (moment at the contact, three constraints per contact) is not built; the
-//! constructor refuses it with a named error.
+//! A rigid grasp (a moment at each contact, three constraints per contact) is the plant of
+//! [`crate::sim_rigid`]; this constructor refuses one with a named error.
 
 use nalgebra::DMatrix;
 
