@@ -39,11 +39,11 @@ py-test: $(STAMP)
 test: lint rust-test py-test
 
 # The quick loop while developing: lint, the core's Rust tests and the Python tests that run
-# no closed loop (inputs, schemas, the MJCF generator, L1, the docs against the tree); `make
-# test` runs everything.
+# no closed loop (inputs, schemas, the MJCF generator, L1, the docs against the tree, the
+# gate's pieces on constructed inputs); `make test` runs everything.
 QUICK_TESTS := tests/test_strict_inputs.py tests/test_stubs.py tests/test_mjcf.py \
                tests/test_bad_input.py tests/test_hardening.py tests/test_static_l1.py \
-               tests/test_docs.py
+               tests/test_docs.py tests/test_gate_units.py
 check: lint rust-test
 	$(PY) -m pytest -q $(QUICK_TESTS)
 
