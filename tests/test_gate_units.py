@@ -155,3 +155,28 @@ def test_check_severities_and_ratios():
     assert realism.severity == "fail" and not realism.gating_failure
     s = summary([realism, Check("d", "L3", 0.5, 1.0)])
     assert s["verdict"] == "pass" and s["realism"]["fail"] == 1 and s["gate"]["pass"] == 1
+
+
+def test_the_suspects_cover_the_rigid_grasp_s_springs_and_name_them():
+    # every parameter of a rigid model's file is a suspect (the point grasp has no shear or
+    # rotational spring); a 1 % stiffer K_rot on the plant side is named first by L2's
+    # closed-chain comparison (the Rust plant standing in for MuJoCo)
+    import dualarm
+    from dualarm import open_loop
+    from dualarm.localize import model_doc, parameters, perturbed, suspects
+
+    from .conftest import MODELS
+
+    rigid = dualarm.load_scenario(MODELS / "paper_rigid_rac.json")
+    point = dualarm.load_scenario(MODELS / "paper_rac.json")
+    extra = {"K_shear", "D_shear", "K_rot", "D_rot", "pad inertia"}
+    assert extra <= {p.label for p in parameters(rigid.model)}
+    assert not extra & {p.label for p in parameters(point.model)}
+    ref = {"substeps": 8, "connect_factor": 0.5}
+    runs = open_loop.chain_runs(rigid, 0.2, ref)
+    k_rot = next(p for p in parameters(rigid.model) if p.label == "K_rot")
+    wrong = runs["rerun"](perturbed(model_doc(rigid.model), k_rot, 0.01 * k_rot.value))
+    budgets = {"joints": 1e-9, "object position": 1e-9, "object angle": 1e-9}
+    ranked = suspects(rigid, runs["rust"], wrong, open_loop.CHAIN_SIGNALS, budgets, runs["rerun"])
+    assert ranked[0]["parameter"] == "K_rot", ranked
+    assert ranked[0]["relative"] == pytest.approx(0.01, rel=0.05)

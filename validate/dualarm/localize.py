@@ -2,7 +2,8 @@
 
 Every number of the model file is a parameter (:func:`parameters`): per arm and link the mass,
 length and inertia, the base position and angle; the object's mass, inertia and
-``half_length``; ``K_stiff``, ``D_stiff``, the pad mass and ``delta_0``. For a failing L2 or L3
+``half_length``; ``K_stiff``, ``D_stiff``, the pad mass and ``delta_0``; for a rigid grasp also
+``K_shear``, ``D_shear``, ``K_rot``, ``D_rot`` and the pad inertia. For a failing L2 or L3
 comparison, the Rust plant is rerun with one parameter changed at a time (the controller keeps
 the model file: only the plant changes, as when the MJCF is the one that is off), which gives
 finite-difference sensitivities ``S_j`` of the compared signals, each divided by its budget.
@@ -95,6 +96,14 @@ def parameters(model) -> list[Param]:
         Param("pad mass", ("contact", "pad_mass"), c["pad_mass"], "kg", 0),
         Param("delta_0", ("grasp", "delta_0"), model.grasp["delta_0"], "m", 0),
     ]
+    if o.grasp == "rigid":  # the rigid grasp's own springs and pads (a point grasp has none)
+        out += [
+            Param("K_shear", ("contact", "K_shear"), c["K_shear"], "N/m", 0),
+            Param("D_shear", ("contact", "D_shear"), c["D_shear"], "N s/m", 0),
+            Param("K_rot", ("contact", "K_rot"), c["K_rot"], "N m/rad", 0),
+            Param("D_rot", ("contact", "D_rot"), c["D_rot"], "N m s/rad", 0),
+            Param("pad inertia", ("contact", "pad_inertia"), c["pad_inertia"], "kg m^2", 0),
+        ]
     floors = {"m": 0.1, "rad": 0.1}
     return [
         Param(p.label, p.path, float(p.value), p.unit, max(abs(p.value), floors.get(p.unit, 0)))
