@@ -400,3 +400,29 @@ def test_the_example_3d_controller_meets_the_claims():
         verdicts[cls.__name__] = [c.name for c in checks if c.severity != "pass"]
     assert verdicts["SpatialPD"] == [], verdicts
     assert verdicts["Flip"], verdicts
+
+
+def test_simulate_runs_a_3d_scenario_on_each_plant(tmp_path):
+    text, _ = _short("two_pandas_box_point_rac")
+    doc = json.loads(text)
+    doc["duration"] = 0.2
+    doc["scene"] = str(SCENES / "two_pandas_box_point.json")
+    f = tmp_path / "s.json"
+    f.write_text(json.dumps(doc))
+    runs = {"rust.npz": ["--plant", "rust"], "pads.csv": ["--plant", "mujoco"],
+            "contact.npz": ["--plant", "mujoco", "--variant", "contact"]}  # fmt: skip
+    for out, argv in runs.items():
+        r = _cli("simulate", str(f), *argv, "-o", out, cwd=tmp_path)
+        assert r.returncode == 0, r.stderr
+    rust = np.load(tmp_path / "rust.npz")
+    assert rust["q"].shape == (200, 14) and rust["wrench"].shape == (200, 6)
+    contact = np.load(tmp_path / "contact.npz")
+    assert (contact["delta"] > 0).all()  # started squeezed, kept
+    lines = (tmp_path / "pads.csv").read_text().splitlines()
+    assert len(lines) == 201 and lines[0].startswith("t [s],q[0] [rad")
+    row = [float(x) for x in lines[-1].split(",")]
+    np.testing.assert_allclose(row[1:15], rust["q"][-1], atol=1e-6)  # the plants agree
+    # a controller that raises: exit 1 naming it, and no trace written
+    here = Path(__file__).parent / "spatial_delegate.py"
+    r = _cli("simulate", str(f), "--controller", f"{here}:Raises", "-o", "x.npz", cwd=tmp_path)
+    assert r.returncode == 1 and "my bug" in r.stdout and not (tmp_path / "x.npz").exists()

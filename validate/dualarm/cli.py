@@ -132,7 +132,10 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
     check_writable(out)
     from dualarm.paths import scenario_path
+    from dualarm.suite import is_spatial_scenario
 
+    if is_spatial_scenario(args.scenario):
+        return _simulate_scene(args, out)
     s = dualarm.load_scenario(scenario_path(args.scenario))
     from dualarm.controllers import load_optional
 
@@ -153,6 +156,48 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         + f" -> {out}"
     )
     return EXIT_FAIL if tr.get("failure") else EXIT_OK
+
+
+def _simulate_scene(args: argparse.Namespace, out: Path) -> int:
+    """``dualarm simulate`` of a 3-D scenario: the Rust plant, MuJoCo's reference model
+    (``pads``) or its contact variant (started squeezed, as the realism check runs it:
+    :func:`dualarm.scene_control.squeezed_start`); the trace written whole, or, when the run
+    ends early, nothing and exit 1 naming why."""
+    import numpy as np
+
+    from dualarm import scene3d, scene_control, trace
+    from dualarm.controllers import load_optional
+    from dualarm.errors import ModelError, ValidationError
+    from dualarm.staging import write_file_atomic
+
+    f = str(args.scenario)
+    text, scene_file = scene_control.load_scenario(args.scenario)
+    sides = scene_control.Sides.same(scene3d.load_scene(scene_file))
+    user = load_optional(args.controller, scene_control.setup(sides, text, f))
+    what = args.plant if args.plant == "rust" else f"mujoco-{args.variant}"
+    try:
+        if args.plant == "rust":
+            tr = scene_control.rust_trace(sides, text, f, user=user)
+        elif args.variant == "pads":
+            tr = scene_control.mujoco_trace(sides, text, f, user=user)
+        else:
+            start, squeezed, _ = scene_control.squeezed_start(sides, text)
+            tr = scene_control.mujoco_trace(
+                start, squeezed, f, loop="python", variant="contact", user=user
+            )
+    except DualArmError as e:
+        if isinstance(e, ValidationError | ModelError):
+            raise
+        print(f"{args.scenario} on {what}: FAILED: {' '.join(str(e).split())} (no trace written)")
+        return EXIT_FAIL
+    write_file_atomic(out, lambda p: trace.save_spatial(p, tr))
+    e = tr["pose_error"][-1]
+    print(
+        f"{args.scenario} on {what}: {len(tr['t'])} periods, final |e_p| = "
+        f"{float(np.linalg.norm(e[:3])):.3e} m, |e_o| = {float(np.linalg.norm(e[3:])):.3e} rad "
+        f"-> {out}"
+    )
+    return EXIT_OK
 
 
 def cmd_view(args: argparse.Namespace) -> int:

@@ -652,6 +652,29 @@ CONTACT_KEPT = 0.5
 CONE_USE = 0.9
 
 
+def squeezed_start(sides: Sides, text: str) -> tuple[Sides, str, list]:
+    """The contact variant's run of scenario ``text``: both plants started squeezed (each
+    hand moved into the object by ``setpoint / k_lin`` along the line through the grasp
+    points, :func:`dualarm.scene3d.pressed`: the Rust plant's springs deflected as far) and
+    the scenario with its squeeze from the start (``internal.ramp`` 0). Returns the sides, the
+    scenario's text and the depths (m). A :class:`ModelError` when the contact variant cannot
+    be built (:func:`dualarm.scene3d.contact_possible`)."""
+    from dualarm.scene3d import contact_possible, pressed
+
+    contact_possible(sides.mujoco)
+    doc = json.loads(text)
+    doc["internal"]["ramp"] = 0.0
+    c = float(doc["internal"]["setpoint"][0])
+    depth = [c / sides.mujoco.compliance[i][0] for i in range(2)]
+    start = Sides(
+        pressed(sides.rust, depth, sides.arms),
+        pressed(sides.mujoco, depth, sides.arms),
+        sides.arms,
+        sides.edit,
+    )
+    return start, json.dumps(doc), depth
+
+
 def contact_checks(
     sides: Sides, text: str, file: str, label: str, traces=None, user=None
 ) -> list[Check]:
@@ -666,7 +689,7 @@ def contact_checks(
     controller (:func:`controller`)."""
     from dualarm.checks import load_tolerances
     from dualarm.errors import DualArmError, ModelError
-    from dualarm.scene3d import contact_possible, pressed
+    from dualarm.scene3d import contact_possible
 
     try:
         contact_possible(sides.mujoco)
@@ -676,19 +699,9 @@ def contact_checks(
                 "L3 contact run completed", "L3", 0.0, "1", label, str(e), gate=False
             )
         ]
-    doc = json.loads(text)
-    doc["internal"]["ramp"] = 0.0
-    squeezed = json.dumps(doc)
+    start, squeezed, depth = squeezed_start(sides, text)
+    doc = json.loads(squeezed)
     names = controller(sides, squeezed, file).internal_names
-    c = float(doc["internal"]["setpoint"][0])
-    depth = [c / sides.mujoco.compliance[i][0] for i in range(2)]
-    # both plants start squeezed (the Rust plant's springs deflected by the same depth)
-    start = Sides(
-        pressed(sides.rust, depth, sides.arms),
-        pressed(sides.mujoco, depth, sides.arms),
-        sides.arms,
-        sides.edit,
-    )
     from dualarm.parallel import run_all
 
     try:

@@ -224,6 +224,7 @@ def run_cli(args) -> int:
     from dualarm.checks import summary, summary_line
     from dualarm.errors import ValidationError
     from dualarm.staging import check_replaceable, staged_dir
+    from dualarm.trace import save_spatial
 
     if args.scenario:
         runs: dict = {}
@@ -306,7 +307,7 @@ def run_cli(args) -> int:
             label = entry["name"]
             traces, names, scene = files[label]
             for plant, tr in traces.items():
-                np.savez_compressed(tmp / f"{label}_{plant}.npz", **tr)
+                save_spatial(tmp / f"{label}_{plant}.npz", tr)
             if not traces:  # your controller ended the run: nothing to draw
                 entry["figure"], entry["frames"] = None, None
                 entry["frames_missing"] = "no run to draw"

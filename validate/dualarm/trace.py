@@ -161,6 +161,28 @@ def save_csv(path: Path, tr: Mapping) -> None:
     _core.write_trace_csv(Path(path), d)
 
 
+def save_spatial(path: Path, tr: Mapping) -> None:
+    """Write a 3-D trace (the fields of :func:`dualarm._core.spatial_trace_fields`, and a
+    contact run's ``delta`` and ``cone``) as ``.npz`` (one array per field) or ``.csv`` (one
+    column per component, ``name[k] [unit]``; ``t [s]``), by the path's extension."""
+    units = {name: unit for name, _, _, unit in _core.spatial_trace_fields()}
+    units.update(delta="m", cone="1")
+    if check_format(path) == ".npz":
+        with open(path, "wb") as fh:  # np.savez on a path would append ".npz" to a temp name
+            np.savez_compressed(fh, **{k: np.asarray(v) for k, v in tr.items()})
+        return
+    names, cols = [], []
+    for k, v in tr.items():
+        a = np.asarray(v, float).reshape(len(v), -1)
+        for c in range(a.shape[1]):
+            names.append(f"{k} [{units[k]}]" if k == "t" else f"{k}[{c}] [{units[k]}]")
+            cols.append(a[:, c])
+    with open(path, "w", newline="") as fh:
+        fh.write(",".join(f'"{n}"' if "," in n else n for n in names) + "\n")
+        for row in np.column_stack(cols) if cols else []:
+            fh.write(",".join(repr(float(x)) for x in row) + "\n")
+
+
 def check_format(path: Path) -> str:
     """The format an output path names (``.npz`` or ``.csv``); anything else is a ValueError."""
     suffix = Path(path).suffix.lower()
