@@ -618,6 +618,9 @@ def build_parser() -> argparse.ArgumentParser:
     ss.add_argument("--out", default=str(Path("reports") / "scene_sweep"), help="output folder")
     ss.add_argument("--levels", choices=("all", "l2", "l3"), default="all",
                     help="L2 and L3 + L4 (all), or one of them")  # fmt: skip
+    ss.add_argument(
+        "--controller", default=None, help="your controller on every sample, module:Class"
+    )
     ss.add_argument("--quiet", action="store_true", help="no progress lines")
     ss.set_defaults(func=cmd_scene_sweep)
 

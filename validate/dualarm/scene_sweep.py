@@ -117,10 +117,14 @@ def sample(scene, doc: dict, seed: int, index: int):
 
 
 def run_sample(task) -> dict:
-    """One sample's checks (``task``: scenario path, seed, index, levels)."""
+    """One sample's checks (``task``: scenario path, seed, index, levels, and your own
+    controller's ``module:Class`` or None: run in a process of its own,
+    :mod:`dualarm.isolation`)."""
     from dualarm import scene3d, scene_check, scene_control
+    from dualarm.isolation import Isolated
 
-    path, seed, index, levels = task
+    path, seed, index, levels, spec = task
+    user = Isolated(spec) if spec else None
     text, scene_file = scene_control.load_scenario(path)
     scene = scene3d.load_scene(scene_file)
     sides, text_i, changes = sample(scene, json.loads(text), seed, index)
@@ -133,8 +137,10 @@ def run_sample(task) -> dict:
                                             edit=sides.edit, arms=list(sides.arms))  # fmt: skip
         if "L3" in levels:
             traces: dict = {}
-            checks += scene_control.l3_checks(sides, text_i, str(path), label, traces=traces)
-            checks += scene_control.l4_checks(sides, text_i, str(path), label, traces)
+            checks += scene_control.l3_checks(
+                sides, text_i, str(path), label, traces=traces, user=user
+            )
+            checks += scene_control.l4_checks(sides, text_i, str(path), label, traces, user=user)
         failure = ""
     except Exception as e:  # a run that breaks is a failed sample, named
         checks, failure = [], f"{type(e).__name__}: {e}"
@@ -176,7 +182,13 @@ def cli(args) -> int:
 
     text, scene_file = scene_control.load_scenario(path)
     scene = scene3d.load_scene(scene_file)
-    scene_control.controller(scene_control.Sides.same(scene), text, str(path))
+    sides = scene_control.Sides.same(scene)
+    scene_control.controller(sides, text, str(path))
+    spec = getattr(args, "controller", None)
+    if spec:  # imports and constructs, in a process of its own, before any work (else exit 2)
+        from dualarm.controllers import load_optional
+
+        load_optional(spec, scene_control.setup(sides, text, str(path)))
     out = Path(args.out)
     check_replaceable(out, "scene-sweep")
     results: list = []
@@ -194,7 +206,7 @@ def cli(args) -> int:
             )
 
     levels = {"all": ("L2", "L3"), "l2": ("L2",), "l3": ("L3",)}[args.levels]
-    tasks = [(str(path), args.seed, i, levels) for i in range(args.samples)]
+    tasks = [(str(path), args.seed, i, levels, spec) for i in range(args.samples)]
     interrupted = False
     try:
         if args.jobs <= 1:
@@ -215,6 +227,7 @@ def cli(args) -> int:
         "scenario": str(path),
         "seed": args.seed,
         "levels": list(levels),
+        "controller": spec or "scenario",
         "samples": len(results),
         "interrupted": interrupted,
         "false_alarms": sum(r["verdict"] != "pass" for r in results),
