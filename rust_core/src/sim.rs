@@ -126,6 +126,14 @@ impl ClosedChain {
                 reason: "the closed-chain simulator builds point contacts only".into(),
             });
         }
+        if !(dt > 0.0) || substeps == 0 {
+            return Err(Error::Model {
+                file: model.file.clone(),
+                path: "dt".into(),
+                value: format!("{dt} s, {substeps} substeps"),
+                reason: "need dt > 0 and substeps >= 1".into(),
+            });
+        }
         let arms = [
             Arm::new(model.arms[0].clone()),
             Arm::new(model.arms[1].clone()),
@@ -144,7 +152,7 @@ impl ClosedChain {
             d: model.contact.d_stiff,
             pad: model.contact.pad_mass,
             dt,
-            substeps: substeps.max(1),
+            substeps,
             t: 0.0,
             x: vec![0.0; nt],
             v: vec![0.0; nt],

@@ -227,3 +227,14 @@ fn a_failed_period_leaves_the_plant_untouched() {
     assert_eq!(used.x, fresh.x);
     assert_eq!(used.v, fresh.v);
 }
+
+#[test]
+fn zero_substeps_or_a_bad_period_are_refused_by_name() {
+    // one rule for both plants (the rigid grasp's refuses the same): no silent substeps = 1
+    let s = scenario();
+    for (dt, sub) in [(s.dt, 0), (0.0, 4), (f64::NAN, 4)] {
+        let e = ClosedChain::new(&s.model, dt, sub).err().expect("refused");
+        assert!(e.to_string().contains("substeps >= 1"), "{e}");
+    }
+    assert!(ClosedChain::new(&s.model, s.dt, 1).is_ok());
+}
