@@ -233,7 +233,9 @@ fn zero_substeps_or_a_bad_period_are_refused_by_name() {
     // one rule for both plants (the rigid grasp's refuses the same): no silent substeps = 1
     let s = scenario();
     for (dt, sub) in [(s.dt, 0), (0.0, 4), (f64::NAN, 4)] {
-        let e = ClosedChain::new(&s.model, dt, sub).err().expect("refused");
+        let Err(e) = ClosedChain::new(&s.model, dt, sub) else {
+            panic!("dt {dt}, {sub} substeps: accepted")
+        };
         assert!(e.to_string().contains("substeps >= 1"), "{e}");
     }
     assert!(ClosedChain::new(&s.model, s.dt, 1).is_ok());
