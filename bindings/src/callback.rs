@@ -3,8 +3,9 @@
 //!
 //! The protocol (documented in the README): an object with `step(t, x, v, F) -> tau`, where
 //! `x = [q_1, q_2, phi]` (rad, m), `v = [q_dot_1, q_dot_2, phi_dot]` (per s), `F` the sensor
-//! forces on the object (each a new float64 numpy array) (world, N, `[f1x, f1y, f2x, f2y]`), and `tau` the stacked joint torques
-//! (N m, any sequence of `n_1 + n_2` floats); optional `reset()` (called before a run). The
+//! forces on the object (each a new float64 numpy array; world, N: `[f1x, f1y, f2x, f2y]`, a
+//! rigid grasp `[f1x, f1y, n1, f2x, f2y, n2]` with the moments, N m), and `tau` the stacked
+//! joint torques (N m, any sequence of `n_1 + n_2` floats); optional `reset()` (called before a run). The
 //! diagnostics of each step (`V_I`, `e`, `n_dot`, ...) are the core's [`Observer`]'s, so a
 //! user's trace has every field of a built-in one. A 3-D scene's controller speaks the same
 //! protocol with the scene's sizes ([`PySpatialCallback`]).

@@ -486,8 +486,9 @@ class MujocoPlant:
         return self.d.qvel[self.vadr]
 
     def forces(self) -> np.ndarray:
-        """Force the arm side exerts on the object at each contact ``[f1x, f1y, f2x, f2y]``,
-        world frame, N (module doc; read by the variant)."""
+        """Force the arm side exerts on the object at each contact, world frame: ``[f1x, f1y,
+        f2x, f2y]`` (N), for a rigid grasp ``[f1x, f1y, n1, f2x, f2y, n2]`` (N, N m) (module
+        doc; read by the variant)."""
         self.reader.forces(self.m, self.d, self._f4)
         return self._f4.copy()
 
