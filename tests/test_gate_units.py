@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from dualarm import claims, floor, localize
-from dualarm.checks import Check, ratio, summary
+from dualarm.checks import Check, ratio, scaled, summary
 
 T = np.linspace(0.0, 1.0, 11)
 SIG = floor.Signal("object position", "x", slice(0, 2), "m")
@@ -136,6 +136,14 @@ def test_the_claims_helpers():
     assert claims.budgets(l4, "paper_rac", False) == {"x": 3}
     assert claims.budgets(l4, "paper_rac", False, user=True) == {"x": 1}
     assert claims.budgets(l4, "other", True) == {"x": 2}
+
+
+def test_the_tolerance_scale_loosens_both_kinds_of_bound():
+    assert scaled(2.0, 3.0) == 6.0 and scaled(2.0, 3.0, "max") == 6.0
+    assert scaled(0.3, 3.0, "min") == pytest.approx(0.1)  # a lower bound comes down
+    # a negative lower bound (a small loss allowed) allows more loss, not less (it used to
+    # be divided: --tol-scale 2 tightened it)
+    assert scaled(-5e-3, 2.0, "min") == pytest.approx(-1e-2)
 
 
 def test_check_severities_and_ratios():

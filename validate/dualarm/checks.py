@@ -107,6 +107,15 @@ class Check:
         return d
 
 
+def scaled(budget: float, scale: float, kind: str = "max") -> float:
+    """A budget under ``--tol-scale``, looser for ``scale > 1``: a ``max`` bound times
+    ``scale``; a positive ``min`` bound over it; a negative ``min`` bound (a small loss
+    allowed) times it. The one place the scale is applied."""
+    if kind == "max" or budget < 0:
+        return budget * scale
+    return budget / scale
+
+
 #: Severities in the order every output lists them.
 SEVERITIES = ("pass", "warn", "fail", "na")
 

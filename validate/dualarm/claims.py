@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from dualarm.checks import Check
+from dualarm.checks import Check, scaled
 
 
 def budgets(l4: dict, name: str, rigid: bool, user: bool = False) -> dict:
@@ -90,7 +90,7 @@ def l4_checks(
     pre = f"L4 {plant}"
 
     def add(label, value, budget, unit, detail, kind="max"):
-        bud = budget * scale if kind == "max" else budget / scale
+        bud = scaled(budget, scale, kind)
         checks.append(Check(f"{pre} {label}", "L4", value, bud, unit, name, detail, kind, gate))
 
     def na(label, budget, unit, why, kind="max"):

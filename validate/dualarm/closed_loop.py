@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import dualarm
 from dualarm import localize, parallel
-from dualarm.checks import Check
+from dualarm.checks import Check, scaled
 from dualarm.floor import (
     Signal,
     completed_check,
@@ -172,7 +172,7 @@ def l3_checks(
                 f"{prefix} {sig.label}",
                 "L3",
                 max_diff(r["rust"], r["mujoco"], sig),
-                b[sig.budget_key] * scale,
+                scaled(b[sig.budget_key], scale),
                 sig.unit,
                 name,
                 f"max |Rust - MuJoCo|{sig.after}; MuJoCo step-halving "
@@ -181,7 +181,7 @@ def l3_checks(
             )
             if sig.t_from <= scenario.t_end + 1e-12
             else window_not_applicable(
-                prefix, "L3", name, sig, b[sig.budget_key] * scale, scenario.t_end, gate
+                prefix, "L3", name, sig, scaled(b[sig.budget_key], scale), scenario.t_end, gate
             )
             for sig in sigs
         ]

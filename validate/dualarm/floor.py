@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dualarm.checks import Check
+from dualarm.checks import Check, scaled
 
 #: Richardson factor of the soft-connect error from the connect-halving difference.
 RICHARDSON = 4.0 / 3.0
@@ -131,12 +131,12 @@ def floor_checks(
     applicable = [sig for sig in signals if sig.t_from <= t_end + 1e-12]
     for sig in signals:
         if sig not in applicable:
-            budget = float(b["abs_min"][sig.budget_key]) * scale
+            budget = scaled(float(b["abs_min"][sig.budget_key]), scale)
             checks.append(window_not_applicable(prefix, level, scenario, sig, budget, t_end, gate))
             continue
         fl = floor_of(runs, sig)
         budget, how = budget_of(fl, b, sig.budget_key)
-        budget *= scale
+        budget = scaled(budget, scale)
         checks.append(
             Check(
                 f"{prefix} {sig.label}",
