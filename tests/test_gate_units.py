@@ -188,3 +188,18 @@ def test_the_suspects_cover_the_rigid_grasp_s_springs_and_name_them():
     ranked = suspects(rigid, runs["rust"], wrong, open_loop.CHAIN_SIGNALS, budgets, runs["rerun"])
     assert ranked[0]["parameter"] == "K_rot", ranked
     assert ranked[0]["relative"] == pytest.approx(0.01, rel=0.05)
+
+
+def test_the_object_says_its_grasp_s_sizes():
+    # the harness asks these instead of restating the dimensions from the grasp's name
+    import dualarm
+
+    from .conftest import MODELS
+
+    point = dualarm.load_model(MODELS / "paper.json").object
+    rigid = dualarm.load_model(MODELS / "paper_rigid.json").object
+    assert (point.rigid, point.task_dim, point.n_internal) == (False, 2, 1)
+    assert (rigid.rigid, rigid.task_dim, rigid.n_internal) == (True, 3, 3)
+    for o in (point, rigid):
+        assert o.grasp_matrix(0.3).shape == (3, 2 * o.task_dim)
+        assert o.internal_basis(0.3).shape == (2 * o.task_dim, o.n_internal)

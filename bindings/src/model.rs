@@ -473,13 +473,34 @@ impl PyObjectModel {
     fn size(&self) -> Vec<f64> {
         self.obj.params.size.to_vec()
     }
-    /// Grasp type, `"point"` or `"rigid"`.
+    /// Grasp type, `"point"` or `"rigid"` (as the file says; ask `rigid`, `task_dim` and
+    /// `n_internal` rather than comparing it).
     #[getter]
     fn grasp(&self) -> &'static str {
         match self.obj.params.grasp {
             GraspType::Point => "point",
             GraspType::Rigid => "rigid",
         }
+    }
+
+    /// Whether the grasp is rigid (a moment at each contact).
+    #[getter]
+    fn rigid(&self) -> bool {
+        self.obj.params.grasp == GraspType::Rigid
+    }
+
+    /// Rows of `F` per contact (the task size per arm): 2 (point: a force), 3 (rigid: force
+    /// and moment).
+    #[getter]
+    fn task_dim(&self) -> usize {
+        self.obj.m()
+    }
+
+    /// Internal-force components: 1 (point: compression), 3 (rigid: compression, shear,
+    /// bending).
+    #[getter]
+    fn n_internal(&self) -> usize {
+        self.obj.n_internal()
     }
 
     /// Grasp matrix `W` (`3 x 2m`) at orientation `theta` (rad), eq. (4).

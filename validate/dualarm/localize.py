@@ -96,7 +96,7 @@ def parameters(model) -> list[Param]:
         Param("pad mass", ("contact", "pad_mass"), c["pad_mass"], "kg", 0),
         Param("delta_0", ("grasp", "delta_0"), model.grasp["delta_0"], "m", 0),
     ]
-    if o.grasp == "rigid":  # the rigid grasp's own springs and pads (a point grasp has none)
+    if o.rigid:  # the rigid grasp's own springs and pads (a point grasp has none)
         out += [
             Param("K_shear", ("contact", "K_shear"), c["K_shear"], "N/m", 0),
             Param("D_shear", ("contact", "D_shear"), c["D_shear"], "N s/m", 0),

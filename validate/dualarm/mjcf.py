@@ -151,7 +151,7 @@ def build(model, variant: str = "pads", solref: tuple[str, str] | None = None) -
         raise ModelError(f"unknown MJCF variant {variant!r}; expected one of {VARIANTS}")
     c = model.contact
     obj = model.object
-    rigid = obj.grasp == "rigid"
+    rigid = obj.rigid
     if rigid and variant != "pads":
         raise ModelError(
             f"{model.file}: object.grasp = 'rigid': the {variant} variant builds point "

@@ -401,7 +401,7 @@ class MujocoPlant:
         self.d = mujoco.MjData(self.m)
         self.n = sum(a.n for a in phys.arms)
         self._bind(phys)
-        self.rigid = phys.object.grasp == "rigid"
+        self.rigid = phys.object.rigid
         if self.rigid and variant != "pads":
             raise ModelError(f"{self.where}: the rigid grasp has the pads variant only")
         self.reader = (

@@ -104,7 +104,7 @@ def compiled_parameters(
                     "m",
                 )
             )
-            if model.object.grasp == "rigid":
+            if model.object.rigid:
                 for jn, ks, ds, ku, du in (
                     ("shear", "K_shear", "D_shear", "N/m", "N s/m"),
                     ("rot", "K_rot", "D_rot", "N m/rad", "N m s/rad"),
@@ -159,7 +159,7 @@ def static_check(
     full_m = np.zeros((m.nv, m.nv))
     jacp = np.zeros((3, m.nv))
     jacr = np.zeros((3, m.nv))
-    rigid = model.object.grasp == "rigid"
+    rigid = model.object.rigid
     rows_j = 3 if rigid else 2
     for i, arm in enumerate(model.arms, start=1):
         qadr, vadr = joint_indices(m, i, arm.n)
@@ -223,8 +223,8 @@ def object_check(model, m, d, rng, n_states: int) -> dict[str, float]:
         mujoco.mj_kinematics(m, d)
         mujoco.mj_comPos(m, d)
         pts = obj.contact_points(phi)
-        w = 3 if obj.grasp == "rigid" else 2  # rigid: force and moment per contact
-        nb = 3 if obj.grasp == "rigid" else 1
+        w = obj.task_dim  # rigid: force and moment per contact
+        nb = obj.n_internal
         f = rng.uniform(-10.0, 10.0, 2 * w)
         for forces, err_kind in (
             (f, "W"),
@@ -271,14 +271,14 @@ def object_inertia_check(model, m, d, variant: str) -> dict[str, float]:
     mujoco.mj_resetDataKeyframe(m, d, 0)
     if variant == "pads":
         d.qpos[_pads(m)[0]] = 0.0
-        if model.object.grasp == "rigid":
+        if model.object.rigid:
             d.qpos[_rigid_pads(m)[0]] = 0.0
     mujoco.mj_forward(m, d)
     full = np.zeros((m.nv, m.nv))
     mujoco.mj_fullM(m, d, full)
     obj, c = model.object, model.contact
     mp = c["pad_mass"] if variant == "pads" else 0.0
-    ip = c["pad_inertia"] if variant == "pads" and obj.grasp == "rigid" else 0.0
+    ip = c["pad_inertia"] if variant == "pads" and obj.rigid else 0.0
     want = np.diag(
         [obj.mass + 2 * mp, obj.mass + 2 * mp, obj.inertia + 2 * mp * obj.half_length**2 + 2 * ip]
     )
@@ -291,7 +291,7 @@ def pad_check(model, m, d, rng, n_states: int) -> dict[str, float]:
     against ``-(K_stiff delta + D_stiff delta_dot)`` for random ``delta``, ``delta_dot`` (N)."""
     jx, qx = _object_dofs(m)
     pq, pv, sites = _pads(m)
-    rigid = model.object.grasp == "rigid"
+    rigid = model.object.rigid
     rq, rv = _rigid_pads(m) if rigid else ([], [])
     c = model.contact
     full = np.zeros((m.nv, m.nv))

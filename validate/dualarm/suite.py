@@ -179,7 +179,7 @@ def scenario_checks(
     ``L4.default``, or ``L4.default_rigid``, and without the null-motion claims)."""
     say = say or (lambda msg: None)
     ref = tol["reference"]
-    if s.model.object.grasp == "rigid":  # the contact variant builds point contacts only
+    if s.model.object.rigid:  # the contact variant builds point contacts only
         variants = [v for v in variants if v == "pads"]
     kw = {"model": mujoco_model, "mjcf_file": mjcf_file}
     ckw = {"controller": controller}
@@ -197,10 +197,10 @@ def scenario_checks(
     if any(not READERS[v].connect for v in variants):  # realism fields to compare with
         rust.update(contact_realism(rust, s.model))
     traces[f"{s.name}_rust"] = rust
-    l4 = claims.budgets(tol["L4"], s.name, s.model.object.grasp == "rigid", user)
+    l4 = claims.budgets(tol["L4"], s.name, s.model.object.rigid, user)
     # the kappa = 0 twin only where the null-motion claims apply (kappa = 0: it is the run;
     # r = 0: no null space, the twin would be the run again)
-    m = 3 if s.model.object.grasp == "rigid" else 2
+    m = s.model.object.task_dim
     no_null = user or s.kappa == 0.0 or all(arm.n <= m for arm in s.model.arms)
     twin = None if no_null else s.with_kappa(0.0)
     twin_rust = None if twin is None else dualarm.simulate(twin)
@@ -506,7 +506,7 @@ def run_cli(args: argparse.Namespace) -> int:
     scenarios = [dualarm.load_scenario(f) for f in files]
     controller = load_optional(spec, scenarios[0] if scenarios else None)
     for s in scenarios:
-        if s.model.object.grasp == "rigid" and variants == ["contact"]:
+        if s.model.object.rigid and variants == ["contact"]:
             raise ValidationError(
                 f"{s.file}: a rigid grasp: the contact variant builds point contacts only "
                 "(the rigid grasp runs on --variant pads)"
