@@ -415,26 +415,41 @@ def units(internal_names) -> dict:
     return u
 
 
-def l3_checks(
-    sides: Sides, text: str, file: str, label: str, traces=None, user=None
-) -> list[Check]:
-    """L3 of the module doc for one scenario (``traces``: a dict the nominal traces are stored
-    into; ``user``: your own controller, :func:`controller`)."""
-    from dualarm.parallel import run_all
+def l3_jobs(sides: Sides, text: str, file: str, user=None) -> dict:
+    """The runs L3 compares, as calls (:func:`run_jobs`): ``rust``, ``rust_half`` (half the
+    step), ``mujoco``, ``mujoco_half``, ``mujoco_weld`` (half the step, the welds' time
+    constant halved)."""
     from dualarm.scene3d import WELD_SOLREF
 
-    names = controller(sides, text, file).internal_names
     weld = (WELD_SOLREF[0] / 2, WELD_SOLREF[1])
-    # independent runs: in threads (MuJoCo's steps and the Rust run release the GIL)
-    rust, rust_half, muj, muj_half, muj_weld = run_all(
-        [
-            lambda: rust_trace(sides, text, file, DT, user=user),
-            lambda: rust_trace(sides, text, file, DT / 2, user=user),
-            lambda: mujoco_trace(sides, text, file, DT, user=user),
-            lambda: mujoco_trace(sides, text, file, DT / 2, user=user),
-            lambda: mujoco_trace(sides, text, file, DT / 2, weld, user=user),
-        ]
-    )
+    return {
+        "rust": lambda: rust_trace(sides, text, file, DT, user=user),
+        "rust_half": lambda: rust_trace(sides, text, file, DT / 2, user=user),
+        "mujoco": lambda: mujoco_trace(sides, text, file, DT, user=user),
+        "mujoco_half": lambda: mujoco_trace(sides, text, file, DT / 2, user=user),
+        "mujoco_weld": lambda: mujoco_trace(sides, text, file, DT / 2, weld, user=user),
+    }
+
+
+def run_jobs(jobs: dict) -> dict:
+    """Every call of ``jobs`` (name -> call), independent runs in threads (MuJoCo's steps and
+    the Rust runs release the GIL): their results by name."""
+    from dualarm.parallel import run_all
+
+    return dict(zip(jobs, run_all(list(jobs.values())), strict=True))
+
+
+def l3_checks(
+    sides: Sides, text: str, file: str, label: str, traces=None, user=None, runs=None
+) -> list[Check]:
+    """L3 of the module doc for one scenario (``traces``: a dict the nominal traces are stored
+    into; ``user``: your own controller, :func:`controller`; ``runs``: the results of
+    :func:`l3_jobs` when already run)."""
+    names = controller(sides, text, file).internal_names
+    if runs is None:
+        runs = run_jobs(l3_jobs(sides, text, file, user))
+    rust, rust_half, muj = runs["rust"], runs["rust_half"], runs["mujoco"]
+    muj_half, muj_weld = runs["mujoco_half"], runs["mujoco_weld"]
     if traces is not None:
         traces.update(rust=rust, mujoco=muj)
     diff = diffs(rust, muj, names)
@@ -575,13 +590,38 @@ def claim_checks(
     ]
 
 
+def _still(text: str) -> str | None:
+    """The scenario with ``kappa = 0`` (the null-motion claim's twin), or None when its
+    ``kappa`` is already 0."""
+    doc = json.loads(text)
+    if doc["controller"].get("kappa", 0.0) == 0.0:
+        return None
+    doc["controller"]["kappa"] = 0.0
+    return json.dumps(doc)
+
+
+def l4_jobs(sides: Sides, text: str, file: str, user=None) -> dict:
+    """The reruns L4's null-motion claim compares with (``rust_still``, ``mujoco_still``:
+    ``kappa = 0``), as calls (:func:`run_jobs`); none where the claim does not apply (your
+    own controller, ``kappa = 0``, no redundancy)."""
+    still = _still(text)
+    ctl = controller(sides, text, file)
+    if user is not None or still is None or len(ctl.diagnostics()["n_dot"]) == 0:
+        return {}
+    return {
+        "rust_still": lambda: rust_trace(sides, still, file),
+        "mujoco_still": lambda: mujoco_trace(sides, still, file),
+    }
+
+
 def l4_checks(
-    sides: Sides, text: str, file: str, label: str, traces: dict, user=None
+    sides: Sides, text: str, file: str, label: str, traces: dict, user=None, runs=None
 ) -> list[Check]:
     """L4 of the module doc on both plants, from the nominal ``traces`` (``rust``, ``mujoco``)
-    and, where an arm is redundant and ``kappa > 0``, reruns with ``kappa = 0``. ``user``:
-    the traces are of your own controller, which makes no claim of the paper's null motion
-    (that check is then not applicable)."""
+    and, where an arm is redundant and ``kappa > 0``, reruns with ``kappa = 0`` (``runs``:
+    the results of :func:`l4_jobs` when already run). ``user``: the traces are of your own
+    controller, which makes no claim of the paper's null motion (that check is then not
+    applicable)."""
     doc = json.loads(text)
     ctl = controller(sides, text, file)
     dt = ctl.dt
@@ -618,14 +658,9 @@ def l4_checks(
             )
         )
         return out
-    doc["controller"]["kappa"] = 0.0
-    still = json.dumps(doc)
-    from dualarm.parallel import run_all
-
-    r0, m0 = run_all(
-        [lambda: rust_trace(sides, still, file), lambda: mujoco_trace(sides, still, file)]
-    )
-    base = {"rust": r0, "mujoco": m0}
+    if not runs:
+        runs = run_jobs(l4_jobs(sides, text, file))
+    base = {"rust": runs["rust_still"], "mujoco": runs["mujoco_still"]}
     for plant, tr in traces.items():
         gain = float((tr["w"][-1] / base[plant]["w"][-1]).min())
         out.append(
@@ -675,8 +710,36 @@ def squeezed_start(sides: Sides, text: str) -> tuple[Sides, str, list]:
     return start, json.dumps(doc), depth
 
 
+def contact_jobs(sides: Sides, text: str, file: str, user=None) -> dict:
+    """The contact variant's two runs (``rust-squeezed``, ``mujoco-contact``) as calls
+    (:func:`run_jobs`) that return a run's error instead of raising it (a realism run that
+    ends is a finding, not an error of the command); none when the variant cannot be built."""
+    from dualarm.errors import DualArmError, ModelError
+
+    try:
+        start, squeezed, _ = squeezed_start(sides, text)
+    except ModelError:
+        return {}
+
+    def caught(fn):
+        def call():
+            try:
+                return fn()
+            except DualArmError as e:  # MuJoCo warned or diverged; your controller refused
+                return e
+
+        return call
+
+    return {
+        "rust-squeezed": caught(lambda: rust_trace(start, squeezed, file, user=user)),
+        "mujoco-contact": caught(
+            lambda: mujoco_trace(start, squeezed, file, loop="python", variant="contact", user=user)
+        ),
+    }
+
+
 def contact_checks(
-    sides: Sides, text: str, file: str, label: str, traces=None, user=None
+    sides: Sides, text: str, file: str, label: str, traces=None, user=None, runs=None
 ) -> list[Check]:
     """The contact variant (:func:`dualarm.scene3d.mujoco_model`) as a realism check, not
     gating: the scenario with its squeeze from the start (no ramp; the fingertips pressed in as
@@ -686,9 +749,10 @@ def contact_checks(
     run, the squeeze kept (least penetration over the run relative to the start's) and the
     friction cone's use (``|f_t| / (mu f_n)``, largest over the run). ``traces``: a dict the
     two runs are stored into (``rust-squeezed``, ``mujoco-contact``); ``user``: your own
-    controller (:func:`controller`)."""
+    controller (:func:`controller`); ``runs``: the results of :func:`contact_jobs` when
+    already run."""
     from dualarm.checks import load_tolerances
-    from dualarm.errors import DualArmError, ModelError
+    from dualarm.errors import ModelError
     from dualarm.scene3d import contact_possible
 
     try:
@@ -702,19 +766,13 @@ def contact_checks(
     start, squeezed, depth = squeezed_start(sides, text)
     doc = json.loads(squeezed)
     names = controller(sides, squeezed, file).internal_names
-    from dualarm.parallel import run_all
-
-    try:
-        rust, con = run_all(
-            [
-                lambda: rust_trace(start, squeezed, file, user=user),
-                lambda: mujoco_trace(
-                    start, squeezed, file, loop="python", variant="contact", user=user
-                ),
-            ]
-        )
-    except DualArmError as e:  # MuJoCo warned or diverged; your controller refused
-        return [Check("L3 contact run completed", "L3", 1.0, 0.0, "1", label, str(e), gate=False)]
+    if runs is None:
+        runs = run_jobs(contact_jobs(sides, text, file, user))
+    rust, con = runs["rust-squeezed"], runs["mujoco-contact"]
+    for e in (rust, con):
+        if isinstance(e, Exception):
+            why = str(e)
+            return [Check("L3 contact run completed", "L3", 1.0, 0.0, "1", label, why, gate=False)]
     if traces is not None:
         traces.update({"rust-squeezed": rust, "mujoco-contact": con})
     tol = load_tolerances()["L3"]["contact"]

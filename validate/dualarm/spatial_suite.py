@@ -48,17 +48,30 @@ def scenario_checks(scene, text: str, file: str, label: str, user=None) -> tuple
     from dualarm.checks import Check
     from dualarm.errors import DualArmError
 
-    sides = scene_control.Sides.same(scene)
+    sc = scene_control
+    sides = sc.Sides.same(scene)
     traces: dict = {}
+    # every run of the scenario in one pool (no core idle between the levels' batches), the
+    # slowest first: MuJoCo at half its step
+    levels = {
+        "l3": sc.l3_jobs(sides, text, file, user),
+        "l4": sc.l4_jobs(sides, text, file, user),
+        "contact": sc.contact_jobs(sides, text, file, user),
+    }
+    jobs = {(lv, k): fn for lv, js in levels.items() for k, fn in js.items()}
+    slow = [key for key in jobs if key[1] in ("mujoco_half", "mujoco_weld")]
+    jobs = {key: jobs[key] for key in slow + [k for k in jobs if k not in slow]}
     try:
-        checks = scene_control.l3_checks(sides, text, file, label, traces=traces, user=user)
+        done = sc.run_jobs(jobs)
     except DualArmError as e:
         if user is None:
             raise
         why = " ".join(str(e).split())
         return [Check("L3 run completed", "L3", 1.0, 0.0, "1", label, why)], {}
-    checks += scene_control.l4_checks(sides, text, file, label, traces, user=user)
-    checks += scene_control.contact_checks(sides, text, file, label, traces, user=user)
+    runs = {lv: {k: done[(lv, k)] for k in js} for lv, js in levels.items()}
+    checks = sc.l3_checks(sides, text, file, label, traces, user, runs["l3"])
+    checks += sc.l4_checks(sides, text, file, label, traces, user, runs["l4"])
+    checks += sc.contact_checks(sides, text, file, label, traces, user, runs["contact"] or None)
     return checks, traces
 
 
