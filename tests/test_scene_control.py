@@ -22,11 +22,11 @@ from .spatial_delegate import Delegate, Flipped, Raises
 SCENES = MODELS / "scenes"
 
 
-def _short(name: str) -> tuple[str, object]:
-    """A shipped scenario cut to 1 s (motion 0.2-0.8 s) and its scene."""
+def _short(name: str, duration: float = 1.0) -> tuple[str, object]:
+    """A shipped scenario cut to ``duration`` s (motion 0.2-0.8 s) and its scene."""
     f = SCENES / f"{name}.json"
     doc = json.loads(f.read_text())
-    doc.update(duration=1.0)
+    doc.update(duration=duration)
     doc["trajectory"].update(start=0.2, end=0.8)
     doc["internal"]["ramp"] = 0.2
     return json.dumps(doc), scene3d.load_scene(SCENES / doc["scene"])
@@ -76,10 +76,7 @@ def test_l3_passes_the_nominal_run_and_fails_a_planted_object_mass():
 
 @pytest.mark.parametrize("name", ["two_pandas_box_rigid_rac", "two_pandas_box_point_impedance"])
 def test_the_native_loop_is_the_python_loop_to_the_bit(name):
-    text, sc = _short(name)
-    doc = json.loads(text)
-    doc["duration"] = 0.3
-    text = json.dumps(doc)
+    text, sc = _short(name, duration=0.3)
     sides = scene_control.Sides.same(sc)
     native = scene_control.mujoco_trace(sides, text, "s.json", loop="native")
     python = scene_control.mujoco_trace(sides, text, "s.json", loop="python")
@@ -291,10 +288,7 @@ def test_the_attitude_difference_leaves_out_the_spin_about_the_line():
 
 @pytest.mark.parametrize("name", ["two_pandas_box_point_rac", "two_pandas_box_rigid_impedance"])
 def test_your_own_3d_controller_runs_as_the_built_in_ones(name):
-    text, sc = _short(name)
-    doc = json.loads(text)
-    doc["duration"] = 0.3
-    text = json.dumps(doc)
+    text, sc = _short(name, duration=0.3)
     sides = scene_control.Sides.same(sc)
     s = scene_control.setup(sides, text, "s.json")
     assert s.joints == (7, 7) and s.wrench == (6 if sc.grasp == "point" else 12)

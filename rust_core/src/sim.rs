@@ -115,6 +115,20 @@ struct Constraint {
     spd: bool,
 }
 
+/// A plant's control period `dt` (s) and its RK4 `substeps`, as both plants require them:
+/// `dt > 0` and at least one substep, else an error naming them.
+pub(crate) fn check_period(model: &Model, dt: f64, substeps: usize) -> Result<()> {
+    if !(dt > 0.0) || substeps == 0 {
+        return Err(Error::Model {
+            file: model.file.clone(),
+            path: "dt".into(),
+            value: format!("{dt} s, {substeps} substeps"),
+            reason: "need dt > 0 and substeps >= 1".into(),
+        });
+    }
+    Ok(())
+}
+
 impl ClosedChain {
     /// A plant for `model` with control period `dt` and `substeps` RK4 steps per period.
     pub fn new(model: &Model, dt: f64, substeps: usize) -> Result<ClosedChain> {
@@ -126,14 +140,7 @@ impl ClosedChain {
                 reason: "the closed-chain simulator builds point contacts only".into(),
             });
         }
-        if !(dt > 0.0) || substeps == 0 {
-            return Err(Error::Model {
-                file: model.file.clone(),
-                path: "dt".into(),
-                value: format!("{dt} s, {substeps} substeps"),
-                reason: "need dt > 0 and substeps >= 1".into(),
-            });
-        }
+        check_period(model, dt, substeps)?;
         let arms = [
             Arm::new(model.arms[0].clone()),
             Arm::new(model.arms[1].clone()),

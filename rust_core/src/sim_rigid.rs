@@ -194,14 +194,7 @@ impl RigidChain {
                 reason: "the rigid-grasp plant needs \"grasp\": \"rigid\" (the point grasp runs on sim::ClosedChain)".into(),
             });
         }
-        if !(dt > 0.0) || substeps == 0 {
-            return Err(Error::Model {
-                file: model.file.clone(),
-                path: "dt".into(),
-                value: format!("{dt} s, {substeps} substeps"),
-                reason: "need dt > 0 and substeps >= 1".into(),
-            });
-        }
+        crate::sim::check_period(model, dt, substeps)?;
         let arms = [
             Arm::new(model.arms[0].clone()),
             Arm::new(model.arms[1].clone()),

@@ -227,46 +227,44 @@ class MujocoScene:
             float(d.time),
         )
 
-    def contact_forces(self) -> np.ndarray:
-        """Contact variant: each fingertip's force on the object (world, N), the sum over its
-        contacts of ``frame^T f`` of ``mj_contactForce`` (MuJoCo's force on ``geom2``, negated
-        when the fingertip is ``geom2``)."""
+    def _finger_contacts(self):
+        """Contact variant: ``(fingertip i, contact, f6)`` for each MuJoCo contact of a
+        fingertip, ``f6`` its ``mj_contactForce`` (contact frame: normal, then tangential;
+        MuJoCo's force on ``geom2``)."""
         import mujoco
 
         from dualarm.scene3d import finger_contacts
 
         m, d = self.m, self.d
-        out = np.zeros(6)
-        f6, fw = np.zeros(6), np.zeros(3)
         for i in range(2):
-            g = m.geom(f"finger{i}").id
             for j in finger_contacts(m, d, i):
-                con = d.contact[j]
+                f6 = np.zeros(6)
                 mujoco.mj_contactForce(m, d, j, f6)
-                mujoco.mju_mulMatTVec3(fw, con.frame, f6[:3])
-                out[3 * i : 3 * i + 3] += -fw if con.geom2 == g else fw
+                yield i, d.contact[j], f6
+
+    def contact_forces(self) -> np.ndarray:
+        """Contact variant: each fingertip's force on the object (world, N), the sum over its
+        contacts of ``frame^T f`` (negated when the fingertip is ``geom2``)."""
+        import mujoco
+
+        out = np.zeros(6)
+        fw = np.zeros(3)
+        fingers = [self.m.geom(f"finger{i}").id for i in range(2)]
+        for i, con, f6 in self._finger_contacts():
+            mujoco.mju_mulMatTVec3(fw, con.frame, f6[:3])
+            out[3 * i : 3 * i + 3] += -fw if con.geom2 == fingers[i] else fw
         return out
 
     def contact_state(self) -> tuple[np.ndarray, np.ndarray]:
         """Contact variant: each fingertip's deepest penetration ``-dist`` (m; 0 without
         contact) and its largest use of the friction cone ``|f_t| / (mu f_n)`` over its
-        contacts (``mj_contactForce`` in the contact frame: normal, then tangential; 0 without
-        contact)."""
-        import mujoco
-
-        from dualarm.scene3d import finger_contacts
-
-        m, d = self.m, self.d
+        contacts (0 without contact)."""
         delta, cone = np.zeros(2), np.zeros(2)
-        f6 = np.zeros(6)
-        for i in range(2):
-            for j in finger_contacts(m, d, i):
-                con = d.contact[j]
-                delta[i] = max(delta[i], -float(con.dist))
-                mujoco.mj_contactForce(m, d, j, f6)
-                mu = float(con.friction[0])
-                use = np.inf if f6[0] <= 0 else float(np.hypot(f6[1], f6[2]) / (mu * f6[0]))
-                cone[i] = max(cone[i], use)
+        for i, con, f6 in self._finger_contacts():
+            delta[i] = max(delta[i], -float(con.dist))
+            mu = float(con.friction[0])
+            use = np.inf if f6[0] <= 0 else float(np.hypot(f6[1], f6[2]) / (mu * f6[0]))
+            cone[i] = max(cone[i], use)
         return delta, cone
 
     def pad_wrenches(self) -> np.ndarray:
@@ -634,29 +632,15 @@ def l4_checks(
         out += claim_checks(plant, tr, dt, scales, axis, label)
     kappa = doc["controller"].get("kappa", 0.0)
     redundant = traces["rust"]["n_dot"].shape[1] > 0
-    if user is not None:
-        out.append(
-            Check.not_applicable(
-                "L4 null motion raises w",
-                "L4",
-                0.0,
-                "1",
-                label,
-                "your own controller: no claim of the paper's null motion",
-            )
-        )
-        return out
-    if not redundant or kappa == 0.0:
-        out.append(
-            Check.not_applicable(
-                "L4 null motion raises w",
-                "L4",
-                0.0,
-                "1",
-                label,
-                "no redundancy or kappa = 0: no null motion to compare",
-            )
-        )
+    why = (
+        "your own controller: no claim of the paper's null motion"
+        if user is not None
+        else "no redundancy or kappa = 0: no null motion to compare"
+        if not redundant or kappa == 0.0
+        else ""
+    )
+    if why:
+        out.append(Check.not_applicable("L4 null motion raises w", "L4", 0.0, "1", label, why))
         return out
     if not runs:
         runs = run_jobs(l4_jobs(sides, text, file))
