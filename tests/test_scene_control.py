@@ -291,7 +291,7 @@ def test_your_own_3d_controller_runs_as_the_built_in_ones(name):
     text, sc = _short(name, duration=0.3)
     sides = scene_control.Sides.same(sc)
     s = scene_control.setup(sides, text, "s.json")
-    assert s.joints == (7, 7) and s.wrench == (6 if sc.grasp == "point" else 12)
+    assert s.joints == (7, 7) and s.wrench == (6 if str(sc.grasp) == "point" else 12)
     ctl = scene_control.controller(sides, text, "s.json", Delegate)
     assert ctl.kind == "python"
     for run in (scene_control.rust_trace, scene_control.mujoco_trace):

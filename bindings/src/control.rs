@@ -4,7 +4,7 @@ use std::sync::Arc;
 
 use dualarm_core::control::{self, Controller};
 use dualarm_core::grasp::initial_grasp;
-use dualarm_core::model::{ControllerKind, ControllerParams, Scenario};
+use dualarm_core::model::{ControllerKind, ControllerParams, GraspType, Scenario};
 use dualarm_core::run::{
     initial_plant, initial_plant_of, initial_rigid_plant_of, simulate, simulate_on, simulate_with,
     Trace, FIELDS,
@@ -444,9 +444,9 @@ impl PyController {
         self.meas.q.len()
     }
 
-    /// Sensor components the controller reads (4 point grasp, 6 rigid).
-    pub(crate) fn n_forces(&self) -> usize {
-        self.meas.f.len()
+    /// The grasp of the controller's model.
+    pub(crate) fn grasp(&self) -> GraspType {
+        self.scen.model.object.grasp
     }
 
     /// The last step's torques (N m).

@@ -394,14 +394,14 @@ impl PyArm {
         qd: &Bound<'py, PyAny>,
         rows: usize,
     ) -> PyResult<Bound<'py, PyDict>> {
-        check_rows(rows)?;
+        let grasp = check_rows(rows)?;
         let (q, qd) = (self.q(py, q)?, self.qd(py, qd)?);
         let n = self.arm.n();
         let mut j = DMatrix::zeros(rows, n);
         let mut jd = DMatrix::zeros(rows, n);
         self.arm.jacobian_into(&q, &mut j);
         self.arm.jacobian_dot_into(&q, &qd, &mut jd);
-        let mut d = Decomposition::for_arm(rows, &self.arm);
+        let mut d = Decomposition::for_arm(grasp, &self.arm);
         d.compute(&j, &jd, &SingularOptions::default());
         decomposition_dict(py, &d)
     }
@@ -435,14 +435,11 @@ pub(crate) fn decomposition_dict<'py>(
     Ok(out)
 }
 
-fn check_rows(rows: usize) -> PyResult<()> {
-    if rows == 2 || rows == 3 {
-        Ok(())
-    } else {
-        Err(pyo3::exceptions::PyValueError::new_err(format!(
-            "rows: expected 2 or 3, got {rows}"
-        )))
-    }
+/// The grasp a planar Jacobian's row count names (2 point, 3 rigid), or a ValueError.
+fn check_rows(rows: usize) -> PyResult<GraspType> {
+    GraspType::from_task_dim(rows).ok_or_else(|| {
+        pyo3::exceptions::PyValueError::new_err(format!("rows: expected 2 or 3, got {rows}"))
+    })
 }
 
 /// The held object: `W`, `W^+`, `B`, `B_perp`, `J_o`, `J_o_dot` (eqs. 3-6, 10) at a pose.

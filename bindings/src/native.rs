@@ -18,6 +18,7 @@
 
 use std::ffi::{c_char, c_int, c_void, CStr, CString};
 
+use dualarm_core::model::GraspType;
 use dualarm_core::run::{DIVERGED_JOINT_RATE, DIVERGED_POSE_ERROR};
 use numpy::{IntoPyArray, PyArray1, PyArrayMethods, PyReadonlyArray2, PyUntypedArrayMethods};
 use pyo3::exceptions::{PyImportError, PyValueError};
@@ -230,6 +231,7 @@ fn plant(
     d: &Bound<'_, PyAny>,
     layout: &Bound<'_, PyDict>,
     substeps: usize,
+    grasp: Option<GraspType>,
 ) -> PyResult<DmPlant> {
     let mp = address(m, "MjModel")?;
     let dp = address(d, "MjData")?;
@@ -290,10 +292,24 @@ fn plant(
             let rows = ints(layout, "eq_rows")?;
             fill(&mut p.eq_rows, &rows, "eq_rows", i32::MAX)?;
             p.neq = rows.len() as c_int;
-            if let Some(t) = layout.get_item("torque_adr")? {
-                let t: Vec<c_int> = t.extract()?;
-                fill(&mut p.torque_adr, &t, "torque_adr", (nsd - 2).max(0))?;
-                p.rigid = 1;
+            // the moments (rigid grasp): the torque sensors on the pad sites; a run that reads
+            // no forces (`grasp` None: the replay) reads no moments either
+            let torque = layout.get_item("torque_adr")?;
+            match (grasp.map(GraspType::has_moment), torque) {
+                (Some(true), Some(t)) => {
+                    let t: Vec<c_int> = t.extract()?;
+                    fill(&mut p.torque_adr, &t, "torque_adr", (nsd - 2).max(0))?;
+                    p.rigid = 1;
+                }
+                (Some(false), None) | (None, _) => {}
+                (Some(moment), _) => {
+                    return Err(PyValueError::new_err(format!(
+                        "native layout: the controller's grasp {} moments, \
+                         the plant's layout {} torque sensors",
+                        if moment { "reads" } else { "does not read" },
+                        if moment { "has no" } else { "names" },
+                    )))
+                }
             }
         }
         "contact" => {
@@ -396,20 +412,13 @@ pub fn mujoco_run<'py>(
     clear_timer: bool,
 ) -> PyResult<Bound<'py, PyDict>> {
     loaded()?;
-    let p = plant(m, data, layout, substeps)?;
     let mut ctrl = controller.try_borrow_mut()?;
+    let p = plant(m, data, layout, substeps, Some(ctrl.grasp()))?;
     let n = p.n as usize;
     if ctrl.n_joints() != n {
         return Err(PyValueError::new_err(format!(
             "native layout: {n} motors, the controller drives {} joints",
             ctrl.n_joints()
-        )));
-    }
-    let nf = if p.rigid != 0 { 6 } else { 4 };
-    if ctrl.n_forces() != nf {
-        return Err(PyValueError::new_err(format!(
-            "native layout: the plant reads {nf} force components, the controller takes {}",
-            ctrl.n_forces()
         )));
     }
     if steps > dualarm_core::model::MAX_STEPS {
@@ -606,7 +615,7 @@ pub fn mujoco_replay<'py>(
     clear_timer: bool,
 ) -> PyResult<Bound<'py, PyDict>> {
     loaded()?;
-    let p = plant(m, data, layout, substeps)?;
+    let p = plant(m, data, layout, substeps, None)?;
     let n = p.n as usize;
     let shape = tau.shape();
     if shape[1] != n {
@@ -894,7 +903,15 @@ fn scene(
     s.free_q = one("free_q", nq - 6)?;
     s.free_v = one("free_v", nv - 5)?;
     s.obj = one("obj", nbody)?;
-    s.rigid = one("rigid", 2)?;
+    let grasp = layout
+        .get_item("grasp")?
+        .ok_or_else(|| PyValueError::new_err("native layout: missing \"grasp\""))?;
+    let grasp = grasp
+        .cast::<crate::spatial_plant::PySpatialGrasp>()
+        .map_err(|_| PyValueError::new_err("native layout: grasp: not a SpatialGrasp"))?
+        .get()
+        .inner;
+    s.rigid = c_int::from(grasp.has_moment());
     fill(&mut s.pad, &ints(layout, "pad")?, "pad", nbody)?;
     let slide = ints(layout, "slide")?;
     if slide.len() != 6 {
@@ -955,7 +972,7 @@ pub fn mujoco_spatial_run<'py>(
         )));
     }
     let nf = 2 * k.body.grasp.per_hand();
-    if (nf == 12) != (s.rigid != 0) {
+    if k.body.grasp.has_moment() != (s.rigid != 0) {
         return Err(PyValueError::new_err(
             "native layout: the scene's grasp and the controller's differ",
         ));

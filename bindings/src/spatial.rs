@@ -9,6 +9,7 @@ use dualarm_core::model::SingularOptions;
 use dualarm_core::spatial::{
     BodyParams, JointKind, JointParams, SpatialArm, SpatialParams, SpatialTerms, SpatialWork,
 };
+use dualarm_core::spatial_object::SpatialGrasp;
 use dualarm_core::Error;
 use nalgebra::DMatrix;
 use numpy::{PyArray1, PyArray2, PyReadonlyArray2, PyUntypedArrayMethods};
@@ -513,11 +514,14 @@ impl PySpatialArm {
         rows: usize,
     ) -> PyResult<Bound<'py, PyDict>> {
         let n = self.arm.n();
-        if !(rows == 3 || rows == 6) || rows > n {
-            return Err(pyo3::exceptions::PyValueError::new_err(format!(
-                "rows: expected 3 or 6 and at most n = {n}, got {rows}"
-            )));
-        }
+        let grasp = match SpatialGrasp::from_per_hand(rows) {
+            Some(g) if rows <= n => g,
+            _ => {
+                return Err(pyo3::exceptions::PyValueError::new_err(format!(
+                    "rows: expected 3 or 6 and at most n = {n}, got {rows}"
+                )))
+            }
+        };
         let (q, qd) = (self.joints(py, q, "q")?, self.joints(py, qd, "qd")?);
         let (mut j, mut jd) = (DMatrix::zeros(6, n), DMatrix::zeros(6, n));
         self.with(py, |a, ws| {
@@ -528,7 +532,7 @@ impl PySpatialArm {
             j.rows(0, rows).clone_owned(),
             jd.rows(0, rows).clone_owned(),
         );
-        let mut d = Decomposition::spatial(rows, n, self.arm.characteristic_length());
+        let mut d = Decomposition::spatial(grasp, n, self.arm.characteristic_length());
         d.compute(&j, &jd, &SingularOptions::default());
         decomposition_dict(py, &d)
     }

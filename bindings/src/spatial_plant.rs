@@ -51,12 +51,95 @@ fn unit_quat(v: &[f64], what: &str) -> PyResult<UnitQuaternion<f64>> {
     Ok(UnitQuaternion::from_quaternion(q))
 }
 
+/// How the hands hold the object in 3-D (`dualarm_core::spatial_object::SpatialGrasp`), built
+/// from its name in a scene file (`"point"` or `"rigid"`): the one place the name is read.
+/// Every size the harness needs comes from it: `per_hand` (rows of one hand's wrench: 3
+/// point, 6 rigid), `wrench_len` (both hands), `n_internal` (columns of `B`), `has_moment`
+/// (whether a hand also applies a moment, N m), `internal_names`. `str()` gives the name back.
+#[pyclass(name = "SpatialGrasp", module = "dualarm._core", frozen, eq)]
+#[derive(Clone, Copy, PartialEq)]
+pub struct PySpatialGrasp {
+    pub(crate) inner: SpatialGrasp,
+}
+
+#[pymethods]
+impl PySpatialGrasp {
+    #[new]
+    fn new(name: &str) -> PyResult<Self> {
+        let inner = match name {
+            "rigid" => SpatialGrasp::Rigid,
+            "point" => SpatialGrasp::Point,
+            other => {
+                return Err(PyValueError::new_err(format!(
+                    "grasp: {other:?}, expected \"rigid\" or \"point\""
+                )))
+            }
+        };
+        Ok(PySpatialGrasp { inner })
+    }
+
+    /// The name as a scene file writes it: `"point"` or `"rigid"`.
+    #[getter]
+    fn name(&self) -> &'static str {
+        match self.inner {
+            SpatialGrasp::Point => "point",
+            SpatialGrasp::Rigid => "rigid",
+        }
+    }
+
+    /// Rows of one hand's wrench (and task): 3 (point: force), 6 (rigid: force and moment).
+    #[getter]
+    fn per_hand(&self) -> usize {
+        self.inner.per_hand()
+    }
+
+    /// Components of both hands' stacked wrench `F`: 6 or 12.
+    #[getter]
+    fn wrench_len(&self) -> usize {
+        2 * self.inner.per_hand()
+    }
+
+    /// Internal components (columns of `B`): 1 (point) or 6 (rigid).
+    #[getter]
+    fn n_internal(&self) -> usize {
+        self.inner.n_internal()
+    }
+
+    /// Whether each hand also applies a moment (the rigid grasp).
+    #[getter]
+    fn has_moment(&self) -> bool {
+        self.inner.has_moment()
+    }
+
+    /// The internal components' names, in the order of `B`'s columns.
+    #[getter]
+    fn internal_names(&self) -> Vec<&'static str> {
+        self.inner.internal_names().to_vec()
+    }
+
+    fn __str__(&self) -> &'static str {
+        self.name()
+    }
+
+    fn __repr__(&self) -> String {
+        format!("SpatialGrasp({:?})", self.name())
+    }
+
+    fn __hash__(&self) -> u64 {
+        u64::from(self.inner.has_moment())
+    }
+
+    fn __reduce__(slf: &Bound<'_, Self>) -> PyResult<(Py<pyo3::types::PyType>, (&'static str,))> {
+        Ok((slf.get_type().unbind(), (slf.get().name(),)))
+    }
+}
+
 /// Joint rates of both arms, as two numpy arrays.
 type RatePair<'py> = (Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>);
 
 /// The 3-D reference plant (`dualarm_core::spatial_plant`; world frame, SI units): two arms,
 /// the object (`mass`, kg; `inertia` about its centre of mass, object frame, kg m^2), the
-/// grasp (`"rigid"` or `"point"`), per hand a pad (`pad_pos` m and `pad_rot` in the object
+/// grasp (a [`PySpatialGrasp`]), per hand a pad (`pad_pos` m and `pad_rot` in the object
 /// frame, `pad_mass` kg, `pad_inertia` about its origin, pad frame) and its compliance
 /// (`[k_lin N/m, d_lin N s/m, k_rot N m/rad, d_rot N m s/rad]`), gravity (m/s^2), and the
 /// initial state: joints `q`, `qd` per arm, the object frame's `pos` (m), `quat` (w, x, y, z)
@@ -78,7 +161,7 @@ impl PySpatialPlant {
         arms: (PyRef<'_, PySpatialArm>, PyRef<'_, PySpatialArm>),
         mass: f64,
         inertia: Vec<Vec<f64>>,
-        grasp: &str,
+        grasp: PyRef<'_, PySpatialGrasp>,
         pad_pos: [Vec<f64>; 2],
         pad_rot: [Vec<Vec<f64>>; 2],
         pad_mass: [f64; 2],
@@ -91,15 +174,7 @@ impl PySpatialPlant {
         quat: Vec<f64>,
         twist: Vec<f64>,
     ) -> PyResult<Self> {
-        let grasp = match grasp {
-            "rigid" => SpatialGrasp::Rigid,
-            "point" => SpatialGrasp::Point,
-            other => {
-                return Err(PyValueError::new_err(format!(
-                    "grasp: {other:?}, expected \"rigid\" or \"point\""
-                )))
-            }
-        };
+        let grasp = grasp.inner;
         let mut pads = Vec::new();
         for i in 0..2 {
             pads.push(Pad {

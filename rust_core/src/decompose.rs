@@ -31,8 +31,9 @@
 
 use nalgebra::DMatrix;
 
-use crate::model::SingularOptions;
 use crate::model::MAX_LINKS;
+use crate::model::{GraspType, SingularOptions};
+use crate::spatial_object::SpatialGrasp;
 
 /// Workspace and result of the decomposition of one arm's `m x n` Jacobian.
 #[derive(Debug, Clone)]
@@ -59,9 +60,9 @@ pub struct Decomposition {
     pub cond: f64,
     /// Whether the singular fallback was used.
     pub fallback: bool,
-    /// `m = 3`: the length `l` (m) the angle row of `J` is multiplied by before the
-    /// decomposition, so that `sigma`, `cond` and the fallback's damping are in one unit
-    /// (metres); 1 for `m = 2`. See [`Decomposition::with_angle_scale`].
+    /// With angle rows (the rigid grasps): the length `l` (m) they are multiplied by before
+    /// the decomposition, so that `sigma`, `cond` and the fallback's damping are in one unit
+    /// (metres); 1 without. See [`Decomposition::with_angle_scale`].
     pub angle_scale: f64,
     /// The rows of `J` in rad per joint rate, scaled by `angle_scale`: the first and how many.
     angle_rows: (usize, usize),
@@ -72,25 +73,33 @@ pub struct Decomposition {
 }
 
 impl Decomposition {
-    /// Workspace for an `m x n` Jacobian (`m <= n`, `n <= MAX_LINKS`).
+    /// Workspace for an `m x n` Jacobian (`m <= n`, `n <= MAX_LINKS`) with no angle rows:
+    /// `sigma` and `cond` in the Jacobian's own units. A controller's workspace comes from its
+    /// grasp ([`Decomposition::for_arm`], [`Decomposition::spatial`]).
     pub fn new(m: usize, n: usize) -> Decomposition {
-        assert!(m <= n && n <= MAX_LINKS && (m == 2 || m == 3));
-        Decomposition::alloc(m, n, (2, 1))
+        assert!(m >= 1 && m <= n && n <= MAX_LINKS);
+        Decomposition::alloc(m, n, (m, 0))
     }
 
-    /// Workspace for a spatial arm's `m x n` hand Jacobian ([`crate::spatial::SpatialArm`]):
-    /// `m = 3`, its translational rows (a point grasp; no scaling); `m = 6`, the whole
-    /// Jacobian, linear over angular rows, the three angular rows multiplied by the arm's
-    /// characteristic length `l` (m) as [`Decomposition::with_angle_scale`] does for the
-    /// plane's one. `m <= n <= MAX_LINKS` (`r = n - m >= 0`).
-    pub fn spatial(m: usize, n: usize, l: f64) -> Decomposition {
-        assert!(m <= n && n <= MAX_LINKS && (m == 3 || m == 6));
-        assert!(l > 0.0 && l.is_finite(), "angle scale must be positive");
-        let mut d = Decomposition::alloc(m, n, (3, 3));
-        if m == 6 {
-            d.angle_scale = l;
-        }
-        d
+    /// Workspace for a planar arm of `n` links under `grasp`: `m = grasp.task_dim()` rows,
+    /// the angle rows `grasp.angle_rows()` (the rigid grasp's hand angle) scaled by
+    /// [`Decomposition::with_angle_scale`].
+    pub fn for_grasp(grasp: GraspType, n: usize) -> Decomposition {
+        let m = grasp.task_dim();
+        assert!(m <= n && n <= MAX_LINKS);
+        Decomposition::alloc(m, n, grasp.angle_rows())
+    }
+
+    /// Workspace for a spatial arm's `m x n` hand Jacobian ([`crate::spatial::SpatialArm`])
+    /// under `grasp`, `m = grasp.per_hand()`: the point grasp, its translational rows (no
+    /// scaling); the rigid grasp, the whole Jacobian, linear over angular rows, the three
+    /// angular rows multiplied by the arm's characteristic length `l` (m) as
+    /// [`Decomposition::with_angle_scale`] does for the plane's one. `m <= n <= MAX_LINKS`
+    /// (`r = n - m >= 0`).
+    pub fn spatial(grasp: SpatialGrasp, n: usize, l: f64) -> Decomposition {
+        let m = grasp.per_hand();
+        assert!(m <= n && n <= MAX_LINKS);
+        Decomposition::alloc(m, n, grasp.angle_rows()).with_angle_scale(l)
     }
 
     fn alloc(m: usize, n: usize, angle_rows: (usize, usize)) -> Decomposition {
@@ -116,10 +125,10 @@ impl Decomposition {
         }
     }
 
-    /// Workspace for `arm` with `m` task rows, as the controllers decompose it: for `m = 3` the
+    /// Workspace for `arm` under `grasp`, as the controllers decompose it: the rigid grasp's
     /// angle row scaled by the arm's characteristic length ([`Decomposition::with_angle_scale`]).
-    pub fn for_arm(m: usize, arm: &crate::arm::Arm) -> Decomposition {
-        Decomposition::new(m, arm.n()).with_angle_scale(arm.characteristic_length())
+    pub fn for_arm(grasp: GraspType, arm: &crate::arm::Arm) -> Decomposition {
+        Decomposition::for_grasp(grasp, arm.n()).with_angle_scale(arm.characteristic_length())
     }
 
     /// `m = 3` (rigid grasp): decompose `S J` with `S = diag(1, 1, l)`, the tip-angle row
@@ -131,10 +140,10 @@ impl Decomposition {
     /// damping are then in one unit. Without it the angle row of ones (norm `sqrt(n)`)
     /// dominates the position rows (norm ~ the reach) and `cond` falls below the threshold
     /// far from any singularity (measured: 0.03 on a sweep sample whose scaled `cond` stays
-    /// above 0.07). Ignored for `m = 2`.
+    /// above 0.07). Ignored without angle rows (the point grasps).
     pub fn with_angle_scale(mut self, l: f64) -> Decomposition {
         assert!(l > 0.0 && l.is_finite(), "angle scale must be positive");
-        if self.m == 3 {
+        if self.angle_rows.1 > 0 {
             self.angle_scale = l;
         }
         self

@@ -37,10 +37,7 @@ impl Object {
 
     /// Number of internal-force components: 1 (point: compression) or 3 (rigid).
     pub fn n_internal(&self) -> usize {
-        match self.params.grasp {
-            GraspType::Point => 1,
-            GraspType::Rigid => 3,
-        }
+        self.params.grasp.n_internal()
     }
 
     /// Body offsets `d_i` of the two contacts, m.
@@ -97,7 +94,7 @@ impl Object {
             out[(1, o + 1)] = 1.0;
             out[(2, o)] = -r[i][1];
             out[(2, o + 1)] = r[i][0];
-            if m == 3 {
+            if self.params.grasp.has_moment() {
                 out[(2, o + 2)] = 1.0;
             }
         }
@@ -198,7 +195,7 @@ impl Object {
             out[(o, 2)] = -r[i][1];
             out[(o + 1, 1)] = 1.0;
             out[(o + 1, 2)] = r[i][0];
-            if m == 3 {
+            if self.params.grasp.has_moment() {
                 out[(o + 2, 2)] = 1.0;
             }
         }

@@ -622,8 +622,7 @@ impl SpatialKinematics {
     /// Workspace for `scene` (the controller's model of the plant).
     pub fn new(scene: &SpatialScene, singular: SingularOptions) -> SpatialKinematics {
         let grasp = scene.body.grasp;
-        let m = grasp.per_hand().max(3);
-        let m = if grasp == SpatialGrasp::Rigid { 6 } else { m };
+        let m = grasp.per_hand();
         let nb = grasp.n_internal();
         let arms = scene.arms.clone();
         let ns = [arms[0].n(), arms[1].n()];
@@ -637,7 +636,8 @@ impl SpatialKinematics {
             jt: z2(m),
             jdt: z2(m),
             passive: v2(),
-            dec: [0, 1].map(|i| Decomposition::spatial(m, ns[i], arms[i].characteristic_length())),
+            dec: [0, 1]
+                .map(|i| Decomposition::spatial(grasp, ns[i], arms[i].characteristic_length())),
             w: [0.0; 2],
             grad: v2(),
             hq: v2(),
@@ -731,7 +731,6 @@ impl SpatialKinematics {
     pub fn update(&mut self, meas: &SpatialMeasurement, kappa: f64) -> Result<()> {
         self.check(meas)?;
         let m = self.m;
-        let rows = if m == 6 { 6 } else { 3 };
         for i in 0..2 {
             let (o, n) = (self.off(i), self.ns[i]);
             let (q, qd) = (&meas.q[o..o + n], &meas.qd[o..o + n]);
@@ -751,7 +750,7 @@ impl SpatialKinematics {
             if n >= m {
                 self.dec[i].compute(&self.jt[i], &self.jdt[i], &self.singular);
             }
-            self.w[i] = arm.manipulability(q, rows, &mut self.ws[i], Some(&mut self.grad[i]))?;
+            self.w[i] = arm.manipulability(q, m, &mut self.ws[i], Some(&mut self.grad[i]))?;
             // H_w q_dot: the gradient's central difference along q_dot (only needed when the
             // null motion is on and the arm is redundant)
             self.hq[i].fill(0.0);
@@ -764,7 +763,7 @@ impl SpatialKinematics {
                     }
                     arm.manipulability(
                         &self.qtmp[..n],
-                        rows,
+                        m,
                         &mut self.ws[i],
                         Some(&mut self.gtmp[..n]),
                     )?;
@@ -850,7 +849,7 @@ impl SpatialKinematics {
             let lin = a + al.cross(r) + w.cross(&w.cross(r));
             for c in 0..3 {
                 out[i * m + c] = lin[c];
-                if m == 6 {
+                if self.body.grasp.has_moment() {
                     out[i * m + 3 + c] = al[c];
                 }
             }
@@ -866,7 +865,7 @@ impl SpatialKinematics {
             let l = lin + w.cross(r);
             for c in 0..3 {
                 out[i * m + c] = l[c];
-                if m == 6 {
+                if self.body.grasp.has_moment() {
                     out[i * m + 3 + c] = w[c];
                 }
             }
@@ -1272,7 +1271,7 @@ impl SpatialImpedance {
             for i in 0..2 {
                 let lin = r_rel * Vector3::new(f_d[i * m], f_d[i * m + 1], f_d[i * m + 2]);
                 f_d[i * m..i * m + 3].copy_from_slice(lin.as_slice());
-                if m == 6 {
+                if k.body.grasp.has_moment() {
                     let ang = r_rel * Vector3::new(f_d[i * m + 3], f_d[i * m + 4], f_d[i * m + 5]);
                     f_d[i * m + 3..i * m + 6].copy_from_slice(ang.as_slice());
                 }
@@ -1296,7 +1295,7 @@ impl SpatialImpedance {
             for c in 0..3 {
                 self.e[i * m + c] = ex[c];
             }
-            if m == 6 {
+            if k.body.grasp.has_moment() {
                 let nd = Vector3::new(f_d[i * m + 3], f_d[i * m + 4], f_d[i * m + 5]);
                 let rd = UnitQuaternion::from_scaled_axis(nd / kr)
                     * rot_quat(&(r_od.matrix() * k.pad_rot[i]));

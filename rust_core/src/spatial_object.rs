@@ -66,12 +66,36 @@ impl SpatialGrasp {
         }
     }
 
+    /// The grasp whose wrench per hand has `m` rows (3 or 6), if any: how an API that takes a
+    /// Jacobian's row count (`SpatialArm.decompose(rows=...)`) names the grasp.
+    pub fn from_per_hand(m: usize) -> Option<SpatialGrasp> {
+        [SpatialGrasp::Point, SpatialGrasp::Rigid]
+            .into_iter()
+            .find(|g| g.per_hand() == m)
+    }
+
     /// Number of internal components (columns of `B`): 1 or 6.
     pub fn n_internal(self) -> usize {
         match self {
             SpatialGrasp::Point => 1,
             SpatialGrasp::Rigid => 6,
         }
+    }
+
+    /// Whether each hand also applies a moment (the rigid grasp): rows 4..6 of its wrench
+    /// (N m) and of its task (the hand's attitude, rad).
+    pub fn has_moment(self) -> bool {
+        match self {
+            SpatialGrasp::Point => false,
+            SpatialGrasp::Rigid => true,
+        }
+    }
+
+    /// The rows of one hand's task vector that are angles (rad): `(first, count)`, scaled by
+    /// the arm's characteristic length before a decomposition
+    /// ([`crate::decompose::Decomposition::spatial`]).
+    pub fn angle_rows(self) -> (usize, usize) {
+        (3, if self.has_moment() { 3 } else { 0 })
     }
 
     /// The internal components' names, in the order of `B`'s columns (module doc).

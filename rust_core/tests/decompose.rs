@@ -7,7 +7,7 @@ use approx::assert_abs_diff_eq;
 use common::arb_arm_state;
 use dualarm_core::arm::Arm;
 use dualarm_core::decompose::Decomposition;
-use dualarm_core::model::{ArmParams, SingularOptions};
+use dualarm_core::model::{ArmParams, GraspType, SingularOptions};
 use nalgebra::{DMatrix, DVector};
 use proptest::prelude::*;
 
@@ -265,7 +265,7 @@ proptest! {
         let mut jd = DMatrix::zeros(3, arm.n());
         arm.jacobian_dot_into(&q, &qd, &mut jd);
         let l = arm.characteristic_length();
-        let mut scaled = Decomposition::new(3, arm.n()).with_angle_scale(l);
+        let mut scaled = Decomposition::for_grasp(GraspType::Rigid, arm.n()).with_angle_scale(l);
         scaled.compute(&j, &jd, &SingularOptions::default());
         prop_assume!(!plain.fallback && !scaled.fallback);
         let close = |a: &DMatrix<f64>, b: &DMatrix<f64>| (a - b).amax() / a.amax().max(1e-300);
@@ -299,7 +299,7 @@ fn the_angle_row_in_radians_no_longer_trips_the_fallback() {
     let q = [0.71760117, -2.83306621, -0.81369286, -2.57940935];
     let (j, plain) = decompose(&arm, &q, &[0.0; 4], 3);
     assert!(plain.fallback && plain.cond < 0.031, "{}", plain.cond);
-    let mut scaled = Decomposition::for_arm(3, &arm);
+    let mut scaled = Decomposition::for_arm(GraspType::Rigid, &arm);
     scaled.compute(&j, &DMatrix::zeros(3, 4), &SingularOptions::default());
     assert!(!scaled.fallback, "{}", scaled.cond);
     assert_abs_diff_eq!(scaled.cond, 0.1571, epsilon = 1e-3);

@@ -190,7 +190,11 @@ fn spatial_allocations() -> usize {
     let mut t = arm.terms_buffer();
     let mut g = [0.0; 4];
     let mut jd = DMatrix::zeros(6, 4);
-    let mut dec = dualarm_core::decompose::Decomposition::spatial(3, 4, 0.3);
+    let mut dec = dualarm_core::decompose::Decomposition::spatial(
+        dualarm_core::spatial_object::SpatialGrasp::Point,
+        4,
+        0.3,
+    );
     let (mut j3, mut jd3) = (DMatrix::zeros(3, 4), DMatrix::zeros(3, 4));
     let opts = dualarm_core::model::SingularOptions::default();
     let before = start();

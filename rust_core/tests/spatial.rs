@@ -8,6 +8,7 @@ mod common;
 use approx::assert_relative_eq;
 use dualarm_core::arm::Arm;
 use dualarm_core::spatial::{SpatialArm, SpatialParams};
+use dualarm_core::spatial_object::SpatialGrasp;
 use nalgebra::DMatrix;
 use proptest::prelude::*;
 
@@ -209,11 +210,12 @@ fn the_spatial_decomposition_keeps_eq_7_and_eq_9() {
     let mut ws = arm.work();
     let opts = SingularOptions::default();
     let (mut j6, mut jd6) = (DMatrix::zeros(6, n), DMatrix::zeros(6, n));
-    for m in [6usize, 3] {
+    for grasp in [SpatialGrasp::Rigid, SpatialGrasp::Point] {
+        let m = grasp.per_hand();
         let (mut eq9, mut fallback) = (0, 0);
-        let mut dec = Decomposition::spatial(m, n, l);
-        let mut dec_p = Decomposition::spatial(m, n, l);
-        let mut dec_m = Decomposition::spatial(m, n, l);
+        let mut dec = Decomposition::spatial(grasp, n, l);
+        let mut dec_p = Decomposition::spatial(grasp, n, l);
+        let mut dec_m = Decomposition::spatial(grasp, n, l);
         for seed in 100..140 {
             let (q, qd) = common::spatial_state(seed, n);
             let mut jz = |q: &[f64]| {

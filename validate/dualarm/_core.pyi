@@ -73,6 +73,24 @@ class SpatialArm:
     def manipulability(self, q: ArrayLike, rows: int = 3) -> float: ...
     def manipulability_grad(self, q: ArrayLike, rows: int = 3) -> F64: ...
 
+class SpatialGrasp:
+    """How the hands hold the object in 3-D, from its name in a scene file ("point" or
+    "rigid"); every size follows from it. str() gives the name back."""
+
+    def __init__(self, name: str) -> None: ...
+    @property
+    def name(self) -> str: ...
+    @property
+    def per_hand(self) -> int: ...
+    @property
+    def wrench_len(self) -> int: ...
+    @property
+    def n_internal(self) -> int: ...
+    @property
+    def has_moment(self) -> bool: ...
+    @property
+    def internal_names(self) -> list[str]: ...
+
 class SpatialPlant:
     """The 3-D reference plant (dualarm_core::spatial_plant): two SpatialArms, the object with
     its pads, a 6-D spring-damper per hand; RK4 with the torques held."""
@@ -83,7 +101,7 @@ class SpatialPlant:
         arms: tuple[SpatialArm, SpatialArm],
         mass: float,
         inertia: list[list[float]],
-        grasp: str,
+        grasp: SpatialGrasp,
         pad_pos: list[list[float]],
         pad_rot: list[list[list[float]]],
         pad_mass: list[float],

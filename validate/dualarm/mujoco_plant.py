@@ -220,9 +220,11 @@ class PadsReader:
     #: Whether the variant has connects whose softness the floor's stiff rerun measures.
     connect = True
 
-    def __init__(self, m: mujoco.MjModel, where: str, rigid: bool = False):
+    def __init__(self, m: mujoco.MjModel, where: str, obj):
         slide = mujoco.mjtJoint.mjJNT_SLIDE
-        self.rigid = rigid
+        # the grasp (the core's Object): whether the pads also pass a moment, and the rows of
+        # F per contact
+        self.rigid, self.task_dim = bool(obj.rigid), int(obj.task_dim)
         pj = [element_id(m, "joint", f"pad{i}_slide", where) for i in (1, 2)]
         for i, j in enumerate(pj, start=1):
             check_joint(m, j, f"pad{i}_slide", slide, where)
@@ -236,7 +238,7 @@ class PadsReader:
         self.sens_adr = [int(m.sensor_adr[sid]) for sid in sens]
         self.sens_site = [int(m.sensor_objid[sid]) for sid in sens]
         self.torque_adr: list[int] = []
-        if rigid:  # the moments: MuJoCo's torque sensors on the same pad sites
+        if self.rigid:  # the moments: MuJoCo's torque sensors on the same pad sites
             tq = [element_id(m, "sensor", f"pad{i}_torque", where) for i in (1, 2)]
             for i, sid in enumerate(tq, start=1):
                 if m.sensor_type[sid] != mujoco.mjtSensor.mjSENS_TORQUE:
@@ -273,7 +275,7 @@ class PadsReader:
         grasp also the moment (N m, about the pad site, i.e. the tip) from the torque
         sensors: ``[f1x, f1y, n1, f2x, f2y, n2]``."""
         fw = self._fw
-        w = 3 if self.rigid else 2
+        w = self.task_dim
         for i in range(2):
             sd = d.sensordata[self.sens_adr[i] : self.sens_adr[i] + 3]
             mujoco.mju_mulMatVec3(fw, d.site_xmat[self.sens_site[i]], sd)
@@ -304,7 +306,8 @@ class ContactReader:
     name = "contact"
     connect = False
 
-    def __init__(self, m: mujoco.MjModel, where: str):
+    def __init__(self, m: mujoco.MjModel, where: str, obj):
+        # a point contact per fingertip (the caller refuses a rigid grasp's obj)
         self.finger = [element_id(m, "geom", f"arm{i}_finger", where) for i in (1, 2)]
         self._f6 = np.zeros(6)
         self._fw = np.zeros(3)
@@ -404,14 +407,10 @@ class MujocoPlant:
         self.rigid = phys.object.rigid
         if self.rigid and variant != "pads":
             raise ModelError(f"{self.where}: the rigid grasp has the pads variant only")
-        self.reader = (
-            PadsReader(self.m, self.where, rigid=True)
-            if self.rigid
-            else READERS[variant](self.m, self.where)
-        )
+        self.reader = READERS[variant](self.m, self.where, phys.object)
         if connect_scale != 1.0:
             self.reader.scale_connect(self.m, connect_scale)
-        self._f4 = np.zeros(6 if self.rigid else 4)
+        self._f4 = np.zeros(2 * phys.object.task_dim)
         self.reset()
 
     def _bind(self, phys) -> None:

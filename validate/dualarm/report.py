@@ -191,7 +191,7 @@ def controller_figure(model, name: str, rust: dict, mj: dict, variant: str, path
     joints = [f"arm{i + 1} j{k + 1}" for i, a in enumerate(model.arms) for k in range(a.n)]
     pair(0, 1, "tau", "(b) joint torques", "N m", labels=joints)
     vid = np.asarray(rust["V_Id"][:n]).reshape(n, -1)
-    if vid.shape[1] == 3:  # rigid grasp: every component against its own setpoint
+    if model.object.rigid:  # every component against its own setpoint
 
         def setpoints(a):
             for c in range(3):

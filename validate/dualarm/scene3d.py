@@ -38,6 +38,7 @@ from pathlib import Path
 
 import numpy as np
 
+from dualarm._core import SpatialGrasp
 from dualarm.arms import quat_matrix
 from dualarm.errors import ModelError, UnreachableError
 
@@ -62,7 +63,8 @@ class Scene3:
     """A scene's values (world frame, SI): per arm its file, hand (site or body), base pose;
     the object's mass, inertia about its centre of mass (object frame) and initial pose; per
     hand the pad (pose in the object frame, mass, inertia about its origin) and compliance
-    ``(k_lin, d_lin, k_rot, d_rot)``; the grasp ``"rigid"`` or ``"point"``; the initial
+    ``(k_lin, d_lin, k_rot, d_rot)``; the grasp (a :class:`dualarm._core.SpatialGrasp`, read
+    once from the file's ``"rigid"`` or ``"point"``: every size follows from it); the initial
     joint angles."""
 
     files: tuple
@@ -78,7 +80,7 @@ class Scene3:
     pad_mass: tuple
     pad_inertia: tuple
     compliance: tuple
-    grasp: str
+    grasp: SpatialGrasp
     q: tuple
     gravity: np.ndarray = field(default_factory=lambda: np.array([0.0, 0.0, -9.81]))
     #: The object's box size (m, object axes) when the file gives one (the contact variant's
@@ -124,6 +126,7 @@ def load_scene(path) -> Scene3:
     gtype = need(grasp, "type", "grasp.")
     if gtype not in ("rigid", "point"):
         raise ModelError(f"{path}: grasp.type = {gtype!r}: expected 'rigid' or 'point'")
+    kind = SpatialGrasp(gtype)
     mass = float(need(obj, "mass", "object."))
     if ("inertia" in obj) == ("box" in obj):
         raise ModelError(f"{path}: object: give either inertia (3 x 3) or box (its size), not both")
@@ -162,7 +165,7 @@ def load_scene(path) -> Scene3:
         d_i = np.asarray(need(h, "pos", f"grasp.hands[{i}]."), float)
         r_i = quat_matrix(h.get("quat", [1.0, 0.0, 0.0, 0.0]))
         target = pos + r_o @ d_i
-        rot = (r_o @ r_i).tolist() if gtype == "rigid" else None
+        rot = (r_o @ r_i).tolist() if kind.has_moment else None
         q = arm.inverse_kinematics(target, seed, rot=rot, what=f"{path}: arms[{i}] ({f.name})")
         lo, hi = arm.limits.T
         bad = [k for k in range(arm.n) if not lo[k] <= q[k] <= hi[k]]
@@ -180,10 +183,10 @@ def load_scene(path) -> Scene3:
         qs.append(q)
         pad_pos.append(d_i)
         # a point grasp's pad turns freely on the hand: its rest frame is the hand's
-        pad_rot.append(r_i if gtype == "rigid" else r_o.T @ r_h)
+        pad_rot.append(r_i if kind.has_moment else r_o.T @ r_h)
         c = comp[i]
         k_rot, d_rot = float(c.get("k_rot", 0.0)), float(c.get("d_rot", 0.0))
-        if gtype == "point" and (k_rot or d_rot):
+        if not kind.has_moment and (k_rot or d_rot):
             raise ModelError(f"{path}: grasp.compliance[{i}]: a point grasp passes no moment")
         compliance.append(
             (
@@ -208,7 +211,7 @@ def load_scene(path) -> Scene3:
         pad_mass=(pm, pm),
         pad_inertia=(np.eye(3) * pi, np.eye(3) * pi),
         compliance=tuple(compliance),
-        grasp=gtype,
+        grasp=kind,
         q=tuple(qs),
         gravity=gravity,
         box=np.array([float(x) for x in obj["box"]]) if "box" in obj else None,
@@ -254,7 +257,7 @@ def grasp_at(files, hands, base_pos, base_quat, q, mass, inertia, grasp, complia
         pad_mass=(pad_mass, pad_mass),
         pad_inertia=(np.eye(3) * pad_inertia, np.eye(3) * pad_inertia),
         compliance=tuple(compliance),
-        grasp=grasp,
+        grasp=SpatialGrasp(str(grasp)),
         q=tuple(np.asarray(x, float) for x in q),
     )
 
@@ -469,7 +472,7 @@ def contact_possible(scene: Scene3) -> None:
     """A :class:`ModelError` unless the contact variant can be built for ``scene``: a point
     grasp (two sphere fingertips press; a rigid grasp's six components would need patch
     contacts) on an object given as a box."""
-    if scene.grasp != "point":
+    if scene.grasp.has_moment:
         raise ModelError("the contact variant builds point contacts only: the grasp is rigid")
     if scene.box is None:
         raise ModelError("the contact variant needs the object as a box (object.box)")

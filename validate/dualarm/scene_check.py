@@ -273,7 +273,7 @@ def cli(args) -> int:
         "schema": "dualarm.scene-check/1",
         "suite": "check-scene",
         "file": str(args.scene),
-        "grasp": sc.grasp,
+        "grasp": str(sc.grasp),
         "arms": [{"file": str(f), "hand": h} for f, h in zip(sc.files, sc.hands, strict=True)],
         "q0": [q.tolist() for q in sc.q],
         "states": args.states,

@@ -111,7 +111,7 @@ def setup(sides: Sides, text: str, file: str) -> SpatialSetup:
         arms=arms,
         dt=ctl.dt,
         joints=tuple(a.n for a in arms),
-        wrench=6 if sides.rust.grasp == "point" else 12,
+        wrench=sides.rust.grasp.wrench_len,
         internal_names=tuple(ctl.internal_names),
     )
 
@@ -166,7 +166,7 @@ class MujocoScene:
         self.qpos = np.r_[names["qpos"][0], names["qpos"][1]].astype(int)
         self.dof = np.r_[names["dof"][0], names["dof"][1]].astype(int)
         self.free, self.free_dof = names["free"], names["free_dof"]
-        self.rigid = scene.grasp == "rigid"
+        self.grasp = scene.grasp
         self.obj = self.m.body("object").id
         self.pads, self.hand_off, self.slides, self.balls = [], [], [], []
         for i in range(2):
@@ -193,7 +193,7 @@ class MujocoScene:
             "free_q": [int(self.free)],
             "free_v": [int(self.free_dof)],
             "obj": [int(self.obj)],
-            "rigid": [int(self.rigid)],
+            "grasp": self.grasp,
             "pad": [int(p) for p in self.pads],
             "hoff": [float(x) for h in self.hand_off for x in np.asarray(h).ravel()],
             "slide": [int(x) for s in self.slides for x in s],
@@ -282,7 +282,7 @@ class MujocoScene:
             f_i = np.zeros(3)
             mujoco.mju_mulMatVec3(f_i, r_h.ravel(), d.qfrc_passive[self.slides[i]].copy())
             parts.append(f_i)
-            if self.rigid:
+            if self.grasp.has_moment:
                 n_i = np.zeros(3)
                 mujoco.mju_mulMatVec3(n_i, d.xmat[pad], d.qfrc_passive[self.balls[i]].copy())
                 parts.append(n_i)

@@ -62,7 +62,7 @@ def parameters(scene) -> list[tuple[Param, object]]:
     for i in range(2):
         for k, key in enumerate(("k_lin", "d_lin", "k_rot", "d_rot")):
             v = float(scene.compliance[i][k])
-            if scene.grasp == "point" and k >= 2:
+            if not scene.grasp.has_moment and k >= 2:
                 continue  # a point grasp has no rotational spring
 
             def change(delta, i=i, k=k):

@@ -299,7 +299,7 @@ def run_cli(args) -> int:
                 "name": label,
                 "file": str(f),
                 "scene": scene_file,
-                "grasp": scene.grasp,
+                "grasp": str(scene.grasp),
                 "internal": names,
                 "figure": f"{label}.png",
                 "traces": [f"{label}_{p}.npz" for p in traces],

@@ -160,7 +160,7 @@ def static_check(
     jacp = np.zeros((3, m.nv))
     jacr = np.zeros((3, m.nv))
     rigid = model.object.rigid
-    rows_j = 3 if rigid else 2
+    rows_j = model.object.task_dim
     for i, arm in enumerate(model.arms, start=1):
         qadr, vadr = joint_indices(m, i, arm.n)
         site = element_id(m, "site", f"arm{i}_tip")

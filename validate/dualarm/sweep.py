@@ -57,7 +57,11 @@ def load_ranges(path: Path = RANGES_FILE) -> dict:
 def default_ranges_file(model: dict) -> Path:
     """The ranges a sweep of a base model (its JSON document) uses without ``--ranges``:
     ``sweep_ranges_rigid.json`` for the rigid grasp, ``sweep_ranges.json`` otherwise."""
-    rigid = model.get("object", {}).get("grasp") == "rigid"
+    import json
+
+    from dualarm._core import model_from_json
+
+    rigid = model_from_json(json.dumps(model), "base model").object.rigid
     return RANGES_RIGID_FILE if rigid else RANGES_FILE
 
 

@@ -93,6 +93,7 @@ impl Impedance {
         let rf = self.refs.object(t);
         let m = self.kin.m;
         let nb = self.kin.nb;
+        let moment = self.kin.grasp.has_moment();
         // the desired internal force and its rates
         let mut v = [[0.0; 3]; 3];
         if self.gains.push_desired {
@@ -120,7 +121,7 @@ impl Impedance {
                 for cc in 0..nb {
                     fb[0] += self.b0[(o, cc)] * vd[cc];
                     fb[1] += self.b0[(o + 1, cc)] * vd[cc];
-                    if m == 3 {
+                    if moment {
                         n += self.b0[(o + 2, cc)] * vd[cc];
                     }
                 }
@@ -129,7 +130,7 @@ impl Impedance {
                 let dn = fnorm / k_n;
                 ob[d][0] += dn * nu[0];
                 ob[d][1] += dn * nu[1];
-                if m == 3 {
+                if moment {
                     let dt = ftan / k_t;
                     ob[d][0] += dt * tg[0];
                     ob[d][1] += dt * tg[1];
@@ -148,7 +149,7 @@ impl Impedance {
             self.epd[o + 1] = rf.vel[1] + w * sr[1] + rd[1];
             self.pdd_d[o] = rf.acc[0] + wd * sr[0] - w * w * r[0] + 2.0 * w * srd[0] + rdd[0];
             self.pdd_d[o + 1] = rf.acc[1] + wd * sr[1] - w * w * r[1] + 2.0 * w * srd[1] + rdd[1];
-            if m == 3 {
+            if moment {
                 self.ep[o + 2] = rf.pose[2] + self.rho0[i] + rot[0];
                 self.epd[o + 2] = rf.vel[2] + rot[1];
                 self.pdd_d[o + 2] = rf.acc[2] + rot[2];
@@ -178,7 +179,7 @@ impl Controller for Impedance {
             self.ep[r] -= k.p[r];
             self.epd[r] -= k.pdot[r];
         }
-        if k.m == 3 {
+        if k.grasp.has_moment() {
             // hand angles: the error on the circle
             for i in 0..2 {
                 self.ep[3 * i + 2] = crate::trajectory::wrap(self.ep[3 * i + 2]);

@@ -25,7 +25,7 @@ use nalgebra::{DMatrix, Matrix3};
 use crate::arm::{Arm, ArmEval};
 use crate::decompose::Decomposition;
 use crate::error::{check_finite, Error, Result};
-use crate::model::{ControllerParams, Model, Scenario, SingularOptions, MAX_LINKS};
+use crate::model::{ControllerParams, GraspType, Model, Scenario, SingularOptions, MAX_LINKS};
 use crate::object::Object;
 use crate::signals::{Diagnostics, Measurement};
 use crate::trajectory::{ForceProfile, ObjectRef, Quintic};
@@ -65,9 +65,11 @@ pub struct Kinematics {
     pub singular: SingularOptions,
     /// Joints per arm.
     pub ns: [usize; 2],
-    /// Task rows per arm (2 point, 3 rigid).
+    /// The grasp, from which every size below follows.
+    pub grasp: GraspType,
+    /// Task rows per arm (`grasp.task_dim()`: 2 point, 3 rigid).
     pub m: usize,
-    /// Internal-force components (1 point, 3 rigid).
+    /// Internal-force components (`grasp.n_internal()`: 1 point, 3 rigid).
     pub nb: usize,
     /// Per arm `J`, `J_dot`, `M`, `h` (with the pad mass), `w`, `grad w`, `H_w`.
     pub ev: [ArmEval; 2],
@@ -114,17 +116,18 @@ impl Kinematics {
             Arm::new(model.arms[1].clone()),
         ];
         let obj = Object::new(model.object.clone());
-        let m = obj.m();
-        let nb = obj.n_internal();
+        let grasp = obj.params.grasp;
+        let (m, nb) = (grasp.task_dim(), grasp.n_internal());
         let ns = [arms[0].n(), arms[1].n()];
         Kinematics {
             pad_mass: model.contact.pad_mass,
             singular,
             ns,
+            grasp,
             m,
             nb,
             ev: [ArmEval::new(ns[0], m, true), ArmEval::new(ns[1], m, true)],
-            dec: [0, 1].map(|i| Decomposition::for_arm(m, &arms[i])),
+            dec: [0, 1].map(|i| Decomposition::for_arm(grasp, &arms[i])),
             wm: DMatrix::zeros(3, 2 * m),
             wpinv: DMatrix::zeros(2 * m, 3),
             b: DMatrix::zeros(2 * m, nb),
@@ -196,17 +199,19 @@ impl Kinematics {
         self.obj.contact_jacobian_into(th, &mut self.jo);
         self.obj
             .contact_jacobian_dot_into(th, meas.phi_dot[2], &mut self.jod);
-        let nb = self.nb;
-        if nb == 1 {
-            let mut s = 0.0;
-            for k in 0..2 * m {
-                s += self.b[(k, 0)] * self.b[(k, 0)];
+        match self.grasp {
+            GraspType::Point => {
+                let mut s = 0.0;
+                for k in 0..2 * m {
+                    s += self.b[(k, 0)] * self.b[(k, 0)];
+                }
+                self.btb_inv[(0, 0)] = 1.0 / s;
             }
-            self.btb_inv[(0, 0)] = 1.0 / s;
-        } else {
-            let g = gram3(&self.b, &self.b);
-            copy3(&inverse3(&g), &mut self.btb_inv);
-            self.compliance_terms(th);
+            GraspType::Rigid => {
+                let g = gram3(&self.b, &self.b);
+                copy3(&inverse3(&g), &mut self.btb_inv);
+                self.compliance_terms(th);
+            }
         }
     }
 
@@ -237,7 +242,7 @@ impl Kinematics {
     /// `V_I` (`(I + K_fp B (B^T B)^-1 B^T) K_c`) is not when `K_c` mixes N/m and N m/rad
     /// (docs/equations.md, change 4). Point grasp: `V_I` itself (the two coincide there).
     pub fn internal_force_weighted(&self, f: &[f64], out: &mut [f64]) {
-        if self.nb != 3 {
+        if !self.grasp.has_moment() {
             self.internal_force(f, out);
             return;
         }
@@ -250,7 +255,7 @@ impl Kinematics {
     /// contact (bending's `K_rot` is `K_stiff a^2` by default: seen raw it is 100x softer and
     /// settles 100x slower; docs/equations.md, change 5). Point grasp: `df` itself.
     pub fn force_error_weighted(&self, df: &[f64], out: &mut [f64]) {
-        if self.nb != 3 {
+        if !self.grasp.has_moment() {
             out[..self.nb].copy_from_slice(&df[..self.nb]);
             return;
         }
