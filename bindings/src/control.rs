@@ -7,10 +7,10 @@ use dualarm_core::grasp::initial_grasp;
 use dualarm_core::model::{ControllerKind, ControllerParams, GraspType, Scenario};
 use dualarm_core::run::{
     initial_plant, initial_plant_of, initial_rigid_plant_of, simulate, simulate_on, simulate_with,
-    Trace, FIELDS,
 };
 use dualarm_core::signals::{Diagnostics, Measurement, Plant};
 use dualarm_core::sim::ClosedChain;
+use dualarm_core::trace::{Shape, Trace, Width, FIELDS};
 use numpy::ndarray::Array2;
 use numpy::{IntoPyArray, PyArray1, PyReadwriteArray1};
 use pyo3::prelude::*;
@@ -181,7 +181,7 @@ fn trace_dict<'py>(py: Python<'py>, tr: &Trace) -> PyResult<Bound<'py, PyDict>> 
     let d = PyDict::new(py);
     let rows = tr.len;
     for (field, v, w) in tr.columns() {
-        if field.scalar {
+        if field.scalar() {
             d.set_item(field.name, PyArray1::from_slice(py, &v[..rows]))?;
         } else {
             let a = Array2::from_shape_vec((rows, w), v[..rows * w].to_vec())
@@ -194,9 +194,9 @@ fn trace_dict<'py>(py: Python<'py>, tr: &Trace) -> PyResult<Bound<'py, PyDict>> 
     Ok(d)
 }
 
-/// The trace's fields in column order, each a dict `name, units, scalar, doc` (the names of
-/// the Python dict, the `.npz` file and the CSV header; `units` one per component, the last
-/// repeating).
+/// The trace's fields in column order, each a dict `name, width, units, rigid_units, scalar,
+/// doc` (the names of the Python dict, the `.npz` file and the CSV header; `width` as
+/// `docs/traces.md` writes it; `units` one per component, the last repeating).
 #[pyfunction]
 pub fn trace_fields<'py>(py: Python<'py>) -> PyResult<Vec<Bound<'py, PyDict>>> {
     FIELDS
@@ -204,9 +204,10 @@ pub fn trace_fields<'py>(py: Python<'py>) -> PyResult<Vec<Bound<'py, PyDict>>> {
         .map(|f| {
             let d = PyDict::new(py);
             d.set_item("name", f.name)?;
+            d.set_item("width", f.width.label())?;
             d.set_item("units", f.units.to_vec())?;
             d.set_item("rigid_units", f.rigid_units.to_vec())?;
-            d.set_item("scalar", f.scalar)?;
+            d.set_item("scalar", f.scalar())?;
             d.set_item("doc", f.doc)?;
             Ok(d)
         })
@@ -251,22 +252,34 @@ pub fn write_trace_csv(
         cols.push((a.as_array().iter().copied().collect(), w));
     }
     let rows = rows.unwrap_or(0);
-    let w = |k: usize| cols[k].1;
-    let mut tr = Trace {
-        len: rows,
-        ns: [w(1), 0],
-        m2: w(6),
-        nb: w(7),
-        nr: w(11),
-        ..Trace::default()
+    // the sizes from the first field of each width; the grasp from F's (the one place a
+    // trace arrives without its model)
+    let width_of = |w: Width| {
+        FIELDS
+            .iter()
+            .position(|f| f.width == w)
+            .map_or(0, |k| cols[k].1)
     };
+    let grasp = GraspType::from_task_dim(width_of(Width::Wrench) / 2).ok_or_else(|| {
+        pyo3::exceptions::PyValueError::new_err(format!(
+            "trace field \"F\": {} columns, expected 4 (point grasp) or 6 (rigid)",
+            width_of(Width::Wrench)
+        ))
+    })?;
+    let shape = Shape {
+        grasp,
+        ns: [width_of(Width::Joints), 0],
+        nr: width_of(Width::Null),
+    };
+    let mut tr = Trace::empty("", shape, 0);
+    tr.len = rows;
     for (slot, (v, _)) in tr.values_mut().into_iter().zip(cols) {
         *slot = v;
     }
     if tr
         .columns()
         .iter()
-        .any(|(f, v, w)| v.len() != rows * w && !(f.scalar && v.len() == rows))
+        .any(|(f, v, w)| v.len() != rows * w && !(f.scalar() && v.len() == rows))
     {
         return Err(pyo3::exceptions::PyValueError::new_err(
             "trace fields of inconsistent widths",
@@ -508,7 +521,7 @@ impl PyController {
         let s = scenario.inner.clone();
         let meas = Measurement::zeros(&s.model);
         let diag = Diagnostics::zeros(&s.model);
-        let trace = record.then(|| Trace::with_capacity(&s, s.steps(), &meas, &diag));
+        let trace = record.then(|| Trace::with_capacity(&s, s.steps(), &diag));
         let (inner, pending): (Box<dyn Controller + Send + Sync>, _) = match python {
             Some(obj) => {
                 let cb = crate::callback::PyCallback::new(py, obj, &s)?;
@@ -546,7 +559,7 @@ impl PyController {
     fn reset(&mut self) {
         self.inner.reset();
         if let Some(tr) = self.trace.as_mut() {
-            *tr = Trace::with_capacity(&self.scen, self.scen.steps(), &self.meas, &self.diag);
+            *tr = Trace::with_capacity(&self.scen, self.scen.steps(), &self.diag);
         }
         self.aux.clear();
         self.naux = 0;
@@ -697,7 +710,7 @@ pub fn time_rust_split<'py>(
 ) -> PyResult<Bound<'py, PyDict>> {
     let s = scenario.inner.clone();
     let t = py
-        .detach(move || dualarm_core::run::time_split(&s, repeats))
+        .detach(move || dualarm_core::timing::time_split(&s, repeats))
         .py_err(py)?;
     let d = PyDict::new(py);
     d.set_item("plant_step_s", t.plant_step)?;

@@ -8,7 +8,8 @@
 use std::io::Write;
 
 use dualarm_core::model::Scenario;
-use dualarm_core::run::{simulate, Trace};
+use dualarm_core::run::simulate;
+use dualarm_core::trace::Trace;
 
 /// Write the trace as CSV through a temporary file and a rename (never half-written): the
 /// columns and their names are [`Trace::write_csv`]'s, the same as the Python dict and `.npz`.
@@ -60,7 +61,7 @@ fn main() {
         wall,
         e[0].hypot(e[1]),
         e[2],
-        tr.v_i[last * tr.nb],
+        tr.v_i[last * tr.width(dualarm_core::trace::Width::Internal)],
         tr.w[0],
         tr.w[2 * last],
         tr.w[1],

@@ -12,7 +12,8 @@
 //! [`signals`] (what passes between plant and controller: measurement, diagnostics, the
 //! `Plant` trait), [`control`] (RAC, eq. 12; impedance, eq. 17; the observer), [`sim`] (the
 //! point grasp's closed-chain plant, RK4) and [`sim_rigid`] (the rigid grasp's), [`run`] (the
-//! closed loop and its trace). In 3-D: [`spatial`] (spatial serial arms read from MuJoCo
+//! closed loop), [`trace`] (its record, the fields named in one table), [`timing`] (the
+//! wall-clock split `dualarm bench` reports). In 3-D: [`spatial`] (spatial serial arms read from MuJoCo
 //! models: FK, `J`, `J_dot q_dot`, `M`, `h` with gravity, passive forces; eq. 1 in 3-D),
 //! [`spatial_object`] (the object in SE(3), the 3-D grasp matrix and internal-wrench basis;
 //! eqs. 2-5 in 3-D), [`spatial_plant`] (two spatial arms, the object and 6-D grasp springs:
@@ -41,6 +42,8 @@ pub mod spatial_control;
 pub mod spatial_object;
 pub mod spatial_plant;
 pub mod spatial_run;
+pub mod timing;
+pub mod trace;
 pub mod trajectory;
 
 pub use error::{Error, Result};

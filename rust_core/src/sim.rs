@@ -26,7 +26,7 @@ use crate::arm::{Arm, ArmEval};
 use crate::error::{check_finite, check_len, Error, Result};
 use crate::model::MAX_LINKS;
 use crate::model::{GraspType, Model};
-use crate::signals::Measurement;
+use crate::signals::{Measurement, Plant};
 
 const NMAX: usize = 2 * MAX_LINKS + 3;
 /// Constraint residual (m) above which a step ends with a projection onto `g = 0`.
@@ -704,5 +704,21 @@ pub(crate) fn chol_solve(l: &DMatrix<f64>, b: &mut [f64]) {
             s -= d[k + i * n] * b[k];
         }
         b[i] = s / d[i + i * n];
+    }
+}
+
+/// The closed loop's view of the plant ([`crate::run::run`]).
+impl Plant for ClosedChain {
+    fn measure(&self, meas: &mut Measurement) {
+        ClosedChain::measure(self, meas)
+    }
+    fn step(&mut self, tau: &[f64]) -> Result<()> {
+        ClosedChain::step(self, tau)
+    }
+    fn delta(&self) -> [f64; 2] {
+        [self.contacts[0].delta, self.contacts[1].delta]
+    }
+    fn residual(&self) -> f64 {
+        ClosedChain::residual(self)
     }
 }

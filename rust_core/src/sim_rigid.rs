@@ -31,7 +31,7 @@ use crate::arm::{Arm, ArmEval};
 use crate::error::{check_finite, check_len, Error, Result};
 use crate::model::{ContactParams, GraspType, Model};
 use crate::object::Object;
-use crate::signals::Measurement;
+use crate::signals::{Measurement, Plant};
 use crate::sim::{chol_solve, cholesky, measure_state, set_state};
 
 /// Per-hand quantities of one evaluation (world frame, SI units).
@@ -353,5 +353,21 @@ impl RigidChain {
     /// Penetration of each hand, m.
     pub fn delta(&self) -> [f64; 2] {
         [self.contacts[0].delta[0], self.contacts[1].delta[0]]
+    }
+}
+
+/// The closed loop's view of the plant ([`crate::run::run`]).
+impl Plant for RigidChain {
+    fn measure(&self, meas: &mut Measurement) {
+        RigidChain::measure(self, meas)
+    }
+    fn step(&mut self, tau: &[f64]) -> Result<()> {
+        RigidChain::step(self, tau)
+    }
+    fn delta(&self) -> [f64; 2] {
+        RigidChain::delta(self)
+    }
+    fn residual(&self) -> f64 {
+        0.0
     }
 }

@@ -2,7 +2,8 @@
 //! per docs/equations.md change showing what reverting it alone does.
 
 use dualarm_core::model::{ControllerParams, Scenario};
-use dualarm_core::run::{simulate, Trace};
+use dualarm_core::run::simulate;
+use dualarm_core::trace::Trace;
 
 fn scenario(name: &str) -> Scenario {
     let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -41,8 +42,8 @@ fn null_tracking(tr: &Trace, t0: f64) -> f64 {
     let scale = tr.n_dot_d.iter().map(|x| x.abs()).fold(0.0, f64::max);
     let err = (0..tr.len)
         .filter(|&r| tr.t[r] >= t0)
-        .flat_map(|r| (0..tr.nr).map(move |k| (r, k)))
-        .map(|(r, k)| (tr.n_dot[r * tr.nr + k] - tr.n_dot_d[r * tr.nr + k]).abs())
+        .flat_map(|r| (0..tr.shape.nr).map(move |k| (r, k)))
+        .map(|(r, k)| (tr.n_dot[r * tr.shape.nr + k] - tr.n_dot_d[r * tr.shape.nr + k]).abs())
         .fold(0.0, f64::max);
     err / scale
 }

@@ -89,11 +89,11 @@ fn the_holding_torque_balances_the_initial_grasp() {
     }
 }
 
-fn run(name: &str) -> dualarm_core::run::Trace {
+fn run(name: &str) -> dualarm_core::trace::Trace {
     dualarm_core::run::simulate(&scenario(name)).unwrap()
 }
 
-fn run_with(name: &str, edit: impl Fn(&mut serde_json::Value)) -> dualarm_core::run::Trace {
+fn run_with(name: &str, edit: impl Fn(&mut serde_json::Value)) -> dualarm_core::trace::Trace {
     let path = data(name);
     let mut doc: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
@@ -103,11 +103,11 @@ fn run_with(name: &str, edit: impl Fn(&mut serde_json::Value)) -> dualarm_core::
 }
 
 /// `V_I` row `k` (3 components).
-fn v_i(tr: &dualarm_core::run::Trace, k: usize) -> [f64; 3] {
+fn v_i(tr: &dualarm_core::trace::Trace, k: usize) -> [f64; 3] {
     [tr.v_i[3 * k], tr.v_i[3 * k + 1], tr.v_i[3 * k + 2]]
 }
 
-fn final_pose_error(tr: &dualarm_core::run::Trace) -> f64 {
+fn final_pose_error(tr: &dualarm_core::trace::Trace) -> f64 {
     let k = tr.len - 1;
     (0..3).map(|c| tr.e[3 * k + c].abs()).fold(0.0, f64::max)
 }
@@ -182,7 +182,7 @@ fn three_link_arms_run_the_rigid_grasp_without_null_motion() {
     for name in ["paper_rigid3_rac.json", "paper_rigid3_impedance.json"] {
         let tr = run(name);
         assert!(tr.failure.is_none(), "{name}: {:?}", tr.failure);
-        assert_eq!(tr.nr, 0, "{name}: r = 0, no null velocity");
+        assert_eq!(tr.shape.nr, 0, "{name}: r = 0, no null velocity");
         assert!(tr.n_dot.is_empty() && tr.len == 4000);
         assert!(tr.tau.iter().all(|x| x.is_finite()));
         let v = v_i(&tr, tr.len - 1);

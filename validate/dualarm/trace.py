@@ -26,19 +26,21 @@ import numpy as np
 
 from dualarm import _core
 
-#: The Rust trace fields, in column order: dicts ``name, units, scalar, doc``.
+#: The Rust trace fields, in column order: dicts ``name, width, units, rigid_units, scalar, doc``.
 TRACE_FIELDS: list[dict] = _core.trace_fields()
 
 #: Fields the harness adds to a MuJoCo contact-variant trace (:mod:`dualarm.mujoco_plant`).
 EXTRA_FIELDS: list[dict] = [
     {
         "name": "cone_use",
+        "width": "2",
         "units": ["1"],
         "scalar": False,
         "doc": "friction-cone use |f_t| / (mu f_n) per contact (Rust: what it would need)",
     },
     {
         "name": "slip",
+        "width": "2",
         "units": ["m"],
         "scalar": False,
         "doc": "tip position along the object's face per contact, from the start (rolling + slip)",
@@ -310,7 +312,7 @@ def markdown() -> str:
         "# Trace fields",
         "",
         "Generated from the Rust core's field table (`dualarm.TRACE_FIELDS`, "
-        "`rust_core/src/run.rs`) by `dualarm.trace.markdown()`; a test fails when this file "
+        "`rust_core/src/trace.rs`) by `dualarm.trace.markdown()`; a test fails when this file "
         "drifts. One row per control period; the names are the same in the Rust `Trace`, the "
         "Python dict (`dualarm.Trace`), the `.npz` file and the CSV header. Stacked fields are "
         "arm 1 then arm 2; a CSV column is `name[k] [unit]` (`t [s]` and `residual [m]` for the "
@@ -319,31 +321,11 @@ def markdown() -> str:
         "| field | columns | unit | what it holds |",
         "|---|---|---|---|",
     ]
-    widths = {
-        "t": "1",
-        "q": "n_1 + n_2",
-        "qd": "n_1 + n_2",
-        "tau": "n_1 + n_2",
-        "phi": "3",
-        "phi_dot": "3",
-        "F": "2 m (4 point grasp, 6 rigid)",
-        "V_I": "1 point grasp, 3 rigid",
-        "V_Id": "1 point grasp, 3 rigid",
-        "delta": "2",
-        "e": "3",
-        "n_dot": "r_1 + r_2",
-        "n_dot_d": "r_1 + r_2",
-        "w": "2",
-        "fallback": "2",
-        "residual": "1",
-        "cone_use": "2",
-        "slip": "2",
-    }
     for f in TRACE_FIELDS:
         u = ", ".join(f["units"])
         if f.get("rigid_units"):
             u += f" (rigid: {', '.join(f['rigid_units'])})"
-        rows.append(f"| `{f['name']}` | {widths[f['name']]} | {u} | {f['doc']} |")
+        rows.append(f"| `{f['name']}` | {f['width']} | {u} | {f['doc']} |")
     rows += [
         "",
         "The MuJoCo runner adds, for the `contact` variant (and the Rust trace it is compared "
@@ -354,7 +336,7 @@ def markdown() -> str:
     ]
     for f in EXTRA_FIELDS:
         rows.append(
-            f"| `{f['name']}` | {widths[f['name']]} | {', '.join(f['units'])} | {f['doc']} |"
+            f"| `{f['name']}` | {f['width']} | {', '.join(f['units'])} | {f['doc']} |"
         )
     rows += [
         "",

@@ -1,0 +1,285 @@
+//! The record of a planar run: [`Trace`], one row per control period, its fields named once in
+//! the table of this file's `trace_fields!` invocation, from which the struct, [`FIELDS`]
+//! (names, widths, units, docs: what the bindings, the Python dict, the `.npz` and CSV files
+//! and `docs/traces.md` read), [`Trace::columns`], [`Trace::values_mut`], the allocation and
+//! [`Trace::push`] all follow.
+
+use crate::model::{GraspType, Scenario};
+use crate::signals::{Diagnostics, Measurement};
+
+/// How many values a field holds per row.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Width {
+    /// One (a scalar column: `t`, `residual`).
+    One,
+    /// Two: one per arm or per contact.
+    Two,
+    /// Three: an object pose-sized vector (x, y, theta).
+    Three,
+    /// The joints of both arms, `n_1 + n_2`.
+    Joints,
+    /// The stacked contact forces `F`, `2 m` (4 point grasp, 6 rigid).
+    Wrench,
+    /// The internal-force components (1 point grasp, 3 rigid).
+    Internal,
+    /// The null-space coordinates of both arms, `r_1 + r_2`.
+    Null,
+}
+
+impl Width {
+    /// The width as `docs/traces.md` writes it.
+    pub fn label(self) -> &'static str {
+        match self {
+            Width::One => "1",
+            Width::Two => "2",
+            Width::Three => "3",
+            Width::Joints => "n_1 + n_2",
+            Width::Wrench => "2 m (4 point grasp, 6 rigid)",
+            Width::Internal => "1 point grasp, 3 rigid",
+            Width::Null => "r_1 + r_2",
+        }
+    }
+}
+
+/// One field of a [`Trace`]: the name it has everywhere (the Python dict, the `.npz` file, the
+/// CSV header), its width, its unit per component, and what it holds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Field {
+    /// Name in the Python dict, the `.npz` and the CSV header.
+    pub name: &'static str,
+    /// Values per row.
+    pub width: Width,
+    /// Unit of each component; the last one repeats for wider fields ("1": dimensionless).
+    pub units: &'static [&'static str],
+    /// Units of a rigid-grasp trace where they differ (`F` and `V_I` hold moments); empty:
+    /// those of `units`.
+    pub rigid_units: &'static [&'static str],
+    /// What the field holds (frame, components).
+    pub doc: &'static str,
+}
+
+impl Field {
+    /// Whether the field is one value per row (`t`, `residual`: 1-D arrays in Python).
+    pub fn scalar(&self) -> bool {
+        self.width == Width::One
+    }
+
+    /// Unit of component `k` of a trace of the grasp `rigid` or not.
+    pub fn unit_of(&self, k: usize, rigid: bool) -> &'static str {
+        let u = if rigid && !self.rigid_units.is_empty() {
+            self.rigid_units
+        } else {
+            self.units
+        };
+        u[k.min(u.len() - 1)]
+    }
+
+    /// CSV header cell of component `k` of a trace of the grasp `rigid` or not: `t [s]` for a
+    /// scalar field, `q[0] [rad]` otherwise.
+    pub fn column_of(&self, k: usize, rigid: bool) -> String {
+        if self.scalar() {
+            format!("{} [{}]", self.name, self.unit_of(k, rigid))
+        } else {
+            format!("{}[{k}] [{}]", self.name, self.unit_of(k, rigid))
+        }
+    }
+}
+
+/// The sizes a trace's widths resolve to, and its grasp.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Shape {
+    /// The grasp (the units of `F` and `V_I`).
+    pub grasp: GraspType,
+    /// Joints per arm.
+    pub ns: [usize; 2],
+    /// Null-space coordinates of both arms, `r_1 + r_2`.
+    pub nr: usize,
+}
+
+impl Shape {
+    /// Values per row of a field of width `w`.
+    pub fn width(&self, w: Width) -> usize {
+        match w {
+            Width::One => 1,
+            Width::Two => 2,
+            Width::Three => 3,
+            Width::Joints => self.ns[0] + self.ns[1],
+            Width::Wrench => 2 * self.grasp.task_dim(),
+            Width::Internal => self.grasp.n_internal(),
+            Width::Null => self.nr,
+        }
+    }
+}
+
+/// The table: per field its struct member, name, width, units, rigid-grasp units, doc, and
+/// the values one row appends, an expression of the `push` arguments named in the header.
+macro_rules! trace_fields {
+    (
+        push($meas:ident, $tau:ident, $d:ident, $delta:ident, $residual:ident);
+        $( $id:ident: $name:literal, $width:ident, [$($u:literal),*], [$($ru:literal),*],
+           $doc:literal, $src:expr; )*
+    ) => {
+        /// A recorded run: one row per control period, each field a row-major flat array of
+        /// [`Trace::width`] values per row (the module's table).
+        #[derive(Debug, Clone, PartialEq)]
+        pub struct Trace {
+            /// Scenario name.
+            pub scenario: String,
+            /// Rows recorded.
+            pub len: usize,
+            /// The sizes the fields' widths resolve to, and the grasp.
+            pub shape: Shape,
+            $( #[doc = $doc] pub $id: Vec<f64>, )*
+            /// Why the run stopped early, if it did (with the time).
+            pub failure: Option<String>,
+        }
+
+        /// Every field of a [`Trace`], in column order.
+        pub const FIELDS: [Field; [$(stringify!($id)),*].len()] = [
+            $( Field {
+                name: $name,
+                width: Width::$width,
+                units: &[$($u),*],
+                rigid_units: &[$($ru),*],
+                doc: $doc,
+            }, )*
+        ];
+
+        impl Trace {
+            /// An empty trace of `shape` with room for `rows` rows.
+            pub fn empty(scenario: &str, shape: Shape, rows: usize) -> Trace {
+                Trace {
+                    scenario: scenario.to_owned(),
+                    len: 0,
+                    shape,
+                    $( $id: Vec::with_capacity(rows * shape.width(Width::$width)), )*
+                    failure: None,
+                }
+            }
+
+            /// The trace's columns in [`FIELDS`] order: each field with its row-major values
+            /// and its width (values per row).
+            pub fn columns(&self) -> [(&'static Field, &[f64], usize); FIELDS.len()] {
+                let values: [&[f64]; FIELDS.len()] = [$(&self.$id),*];
+                std::array::from_fn(|k| (&FIELDS[k], values[k], self.shape.width(FIELDS[k].width)))
+            }
+
+            /// The value vectors of every field, mutably, in [`FIELDS`] order (the order of
+            /// [`Trace::columns`]): for filling a trace from columns read elsewhere.
+            pub fn values_mut(&mut self) -> [&mut Vec<f64>; FIELDS.len()] {
+                [$(&mut self.$id),*]
+            }
+
+            /// Append one row: the measurement the controller saw, its torques, its
+            /// diagnostics, and the plant's penetrations (m) and constraint residual (m).
+            pub fn push(
+                &mut self,
+                $meas: &Measurement,
+                $tau: &[f64],
+                $d: &Diagnostics,
+                $delta: [f64; 2],
+                $residual: f64,
+            ) {
+                $( self.$id.extend($src); )*
+                self.len += 1;
+            }
+        }
+    };
+}
+
+trace_fields! {
+    push(meas, tau, d, delta, residual);
+    t: "t", One, ["s"], [],
+        "time of the row, t_k = k dt", [meas.t];
+    q: "q", Joints, ["rad"], [],
+        "joint angles, arm 1 then arm 2", meas.q.iter().copied();
+    qd: "qd", Joints, ["rad/s"], [],
+        "joint rates, arm 1 then arm 2", meas.qd.iter().copied();
+    tau: "tau", Joints, ["N m"], [],
+        "joint torques applied over [t_k, t_k+1), arm 1 then arm 2", tau.iter().copied();
+    phi: "phi", Three, ["m", "m", "rad"], [],
+        "object pose (x, y, theta), world frame", meas.phi.iter().copied();
+    phi_dot: "phi_dot", Three, ["m/s", "m/s", "rad/s"], [],
+        "object velocity (x_dot, y_dot, theta_dot), world frame", meas.phi_dot.iter().copied();
+    f: "F", Wrench, ["N"], ["N", "N", "N m", "N", "N", "N m"],
+        "sensor forces on the object (f1x, f1y, f2x, f2y; rigid grasp f1x, f1y, n1, f2x, \
+         f2y, n2 with the moments), world frame, measured with the torque of the previous \
+         period", meas.f.iter().copied();
+    v_i: "V_I", Internal, ["N"], ["N", "N", "N m"],
+        "internal force (B^T B)^-1 B^T F (eq. 5; point grasp: the compression; rigid: \
+         compression, shear, bending moment)", d.v_i.iter().copied();
+    v_id: "V_Id", Internal, ["N"], ["N", "N", "N m"],
+        "desired internal force", d.v_id.iter().copied();
+    delta: "delta", Two, ["m"], [],
+        "pad penetration per contact (eq. 13), positive when squeezed", delta;
+    e: "e", Three, ["m", "m", "rad"], [],
+        "object pose error phi_d - phi, world frame", d.pose_error.iter().copied();
+    n_dot: "n_dot", Null, ["rad/s"], [],
+        "null velocities Z q_dot (eq. 9), arm 1 then arm 2", d.n_dot.iter().copied();
+    n_dot_d: "n_dot_d", Null, ["rad/s"], [],
+        "desired null velocities kappa Z grad w", d.n_dot_d.iter().copied();
+    w: "w", Two, ["m^2"], [],
+        "manipulability per arm", d.w.iter().copied();
+    fallback: "fallback", Two, ["1"], [],
+        "singular fallback active per arm, 0 or 1",
+        d.fallback.iter().map(|&b| if b { 1.0 } else { 0.0 });
+    residual: "residual", One, ["m"], [],
+        "closed-chain constraint residual (0 for a plant without one)", [residual];
+}
+
+impl Trace {
+    /// An empty trace for scenario `s` with room for `rows` rows, the null width from `d`.
+    pub fn with_capacity(s: &Scenario, rows: usize, d: &Diagnostics) -> Trace {
+        let shape = Shape {
+            grasp: s.model.object.grasp,
+            ns: [s.model.arms[0].n(), s.model.arms[1].n()],
+            nr: d.n_dot.len(),
+        };
+        Trace::empty(&s.name, shape, rows)
+    }
+
+    /// Values per row of a field of width `w`.
+    pub fn width(&self, w: Width) -> usize {
+        self.shape.width(w)
+    }
+
+    /// Width of the `q`, `qd`, `tau` rows.
+    pub fn n(&self) -> usize {
+        self.width(Width::Joints)
+    }
+
+    /// Whether the run diverged or failed.
+    pub fn diverged(&self) -> bool {
+        self.failure.is_some()
+    }
+
+    /// The CSV header cells, one per column: [`Field::column_of`] of every component.
+    pub fn csv_header(&self) -> Vec<String> {
+        let rigid = self.shape.grasp.has_moment();
+        self.columns()
+            .iter()
+            .flat_map(|(f, _, w)| (0..*w).map(move |k| f.column_of(k, rigid)))
+            .collect()
+    }
+
+    /// Write the trace as CSV: the [`Trace::csv_header`] line, then one line per row, each
+    /// value in Rust's shortest round-trip form (`{:e}`, read back bit for bit).
+    pub fn write_csv(&self, out: &mut dyn std::io::Write) -> std::io::Result<()> {
+        writeln!(out, "{}", self.csv_header().join(","))?;
+        let cols = self.columns();
+        let mut line = String::new();
+        for r in 0..self.len {
+            line.clear();
+            for (_, v, w) in &cols {
+                for x in &v[r * w..(r + 1) * w] {
+                    if !line.is_empty() {
+                        line.push(',');
+                    }
+                    line.push_str(&format!("{x:e}"));
+                }
+            }
+            writeln!(out, "{line}")?;
+        }
+        Ok(())
+    }
+}
