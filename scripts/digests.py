@@ -36,7 +36,8 @@ def _checks(folder: Path) -> dict[str, object]:
     report = json.loads((folder / "report.json").read_text())
     out: dict[str, object] = {}
     for c in report["checks"]:
-        key = f"{c.get('scenario', '')}|{c['level']}|{c['name']}"
+        # a scene's scenario is its file's path: its name only (the clone's folder differs)
+        key = f"{Path(c.get('scenario') or '').name}|{c['level']}|{c['name']}"
         out[key] = {k: c.get(k) for k in CHECK_KEYS}
     return out
 
