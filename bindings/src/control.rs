@@ -177,7 +177,8 @@ pub fn scenario_from_json(
     })
 }
 
-fn trace_dict<'py>(py: Python<'py>, tr: &Trace) -> PyResult<Bound<'py, PyDict>> {
+/// A trace as the Python dict: every [`FIELDS`] array, `failure` and `scenario`.
+pub(crate) fn trace_dict<'py>(py: Python<'py>, tr: &Trace) -> PyResult<Bound<'py, PyDict>> {
     let d = PyDict::new(py);
     let rows = tr.len;
     for (field, v, w) in tr.columns() {
@@ -462,47 +463,15 @@ impl PyController {
         self.scen.model.object.grasp
     }
 
-    /// The last step's torques (N m).
-    pub(crate) fn tau(&self) -> &[f64] {
-        &self.tau
-    }
-
-    /// The last step's object pose error (m, m, rad).
-    pub(crate) fn pose_error(&self) -> &[f64] {
-        &self.diag.pose_error
+    /// The scenario and the core controller, for a run of the core's loop (the native MuJoCo
+    /// loop; the controller's own trace is not recorded there: the loop records its own).
+    pub(crate) fn parts(&mut self) -> (&Scenario, &mut (dyn Controller + Send + Sync)) {
+        (&self.scen, self.inner.as_mut())
     }
 
     /// The interruption a user's Python controller met, if it is one.
     pub(crate) fn pending(&self) -> Option<&crate::callback::Pending> {
         self.pending.as_ref()
-    }
-
-    /// `step_into` without Python (the native loop): `x = [q, phi]`, `v`, `f` as the plant read
-    /// them, checked finite as `step_into` checks them (same errors, same order), stepped and
-    /// recorded.
-    pub(crate) fn step_slices(
-        &mut self,
-        t: f64,
-        x: &[f64],
-        v: &[f64],
-        f: &[f64],
-    ) -> dualarm_core::error::Result<()> {
-        use dualarm_core::error::check_finite;
-        let n = self.meas.q.len();
-        check_finite("x", x)?;
-        check_finite("v", v)?;
-        check_finite("F", f)?;
-        self.meas.q.copy_from_slice(&x[..n]);
-        self.meas.phi.copy_from_slice(&x[n..n + 3]);
-        self.meas.qd.copy_from_slice(&v[..n]);
-        self.meas.phi_dot.copy_from_slice(&v[n..n + 3]);
-        self.meas.f.copy_from_slice(f);
-        self.meas.t = t;
-        self.inner.step(&self.meas, &mut self.tau, &mut self.diag)?;
-        if let Some(tr) = self.trace.as_mut() {
-            tr.push(&self.meas, &self.tau, &self.diag, [0.0; 2], 0.0);
-        }
-        Ok(())
     }
 }
 

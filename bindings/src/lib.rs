@@ -28,6 +28,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<model::PyModel>()?;
     m.add_class::<spatial_plant::PySpatialPlant>()?;
     m.add_class::<spatial_plant::PySpatialGrasp>()?;
+    m.add_class::<native::PyStop>()?;
     m.add_class::<spatial_control::PySpatialController>()?;
     m.add_function(wrap_pyfunction!(spatial_control::spatial_trace_fields, m)?)?;
     m.add_class::<model::PyArm>()?;

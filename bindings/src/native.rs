@@ -1,16 +1,19 @@
-//! The coupled loop in Rust: MuJoCo (the installed `mujoco` package's own library) driven by a
-//! core controller, period by period, with the GIL released.
+//! The coupled loop in Rust: MuJoCo (the installed `mujoco` package's own library) as a core
+//! [`Plant`] (`MujocoPlant`), driven by the core's one loop (`dualarm_core::run::run_for`:
+//! the same loop, divergence test and stops as the Rust plant's runs), period by period,
+//! with the GIL released.
 //!
 //! Each period does exactly what the Python reference loop (`dualarm.mujoco_plant`) does, in
 //! the same order and with the same MuJoCo calls, so the two traces are equal bit for bit
 //! (tested on every suite scenario and on a diverging one): read `x`, `v`, the sensor forces
 //! `F` on the object (pads: `-site_xmat s` of the pad force sensors, `mju_mulMatVec3`; contact:
 //! `mj_contactForce` rotated by `mju_mulMatTVec3`), the penetrations and the connect
-//! violation; step the controller; every 10 periods the runner's divergence test; hold the
-//! torques over `substeps` RK4 steps (the first with its forward pass split: only the
-//! acceleration stage is recomputed for the new torques), then `mj_forward` for the sensors at
-//! the new state. A MuJoCo warning stops the run (the Python side names it); a MuJoCo error
-//! (`mju_error`) becomes a Python exception, never a process exit (`csrc/mjloop.c`).
+//! violation; step the controller; the runner's divergence test; hold the torques over
+//! `substeps` RK4 steps (the first with its forward pass split: only the acceleration stage
+//! is recomputed for the new torques), then `mj_forward` for the sensors at the new state. A
+//! MuJoCo warning stops the run (a typed `signals::Stop`, `RunStop` in Python; the Python side
+//! names the warning); a MuJoCo error (`mju_error`) becomes a Python exception, never a
+//! process exit (`csrc/mjloop.c`).
 //!
 //! The C side (`csrc/mjloop.c`, compiled against the package's headers) is the only code that
 //! knows the layout of `mjModel`/`mjData`. [`load_mujoco`] takes the library the package
@@ -18,9 +21,11 @@
 
 use std::ffi::{c_char, c_int, c_void, CStr, CString};
 
+use std::cell::Cell;
+
 use dualarm_core::model::GraspType;
-use dualarm_core::run::{DIVERGED_JOINT_RATE, DIVERGED_POSE_ERROR};
-use numpy::{IntoPyArray, PyArray1, PyArrayMethods, PyReadonlyArray2, PyUntypedArrayMethods};
+use dualarm_core::signals::{Measurement, Plant, Stop};
+use numpy::{IntoPyArray, PyArrayMethods, PyReadonlyArray2, PyUntypedArrayMethods};
 use pyo3::exceptions::{PyImportError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
@@ -325,20 +330,6 @@ fn plant(
     Ok(p)
 }
 
-/// How a native run ended early.
-enum Stop {
-    /// The controller refused the step: the message as the Python loop words it.
-    Controller(String),
-    /// The runner's divergence test.
-    Diverged(f64),
-    /// A MuJoCo warning: index, control period (1-based), time before the call, lastinfo.
-    Warning(i32, usize, f64, i32),
-    /// A MuJoCo error: control period, time before the call, MuJoCo's message.
-    Error(usize, f64, String),
-    /// Ctrl-C (a signal handler raised) or [`cancel`] while the run was going on.
-    Interrupted,
-}
-
 /// Periods between two looks at Ctrl-C and [`cancel`] (about 5-50 ms of MuJoCo).
 const POLL_PERIODS: usize = 256;
 
@@ -430,17 +421,24 @@ pub fn mujoco_run<'py>(
     // SAFETY: p.m is live.
     let split = split && unsafe { dm_can_split(p.m) } != 0;
     let c: &mut PyController = &mut ctrl;
-    let (rows, delta, resid, stop) = py.detach(move || run(c, &p, steps, split, clear_timer));
+    let trace = py.detach(move || {
+        let _timer = TimerGuard::new(clear_timer);
+        let mut plant = MujocoPlant {
+            p: &p,
+            split,
+            k: 0,
+            delta: Cell::new([0.0; 2]),
+            residual: Cell::new(0.0),
+        };
+        let (scenario, inner) = c.parts();
+        dualarm_core::run::run_for(scenario, steps, &mut plant, inner)
+    });
     if let Some(pending) = ctrl.pending() {
         crate::callback::reraise(pending)?;
     }
-    raise_stop(py, &stop)?;
-    let out = PyDict::new(py);
-    out.set_item("rows", rows)?;
-    let nd = delta.len() / 2;
-    out.set_item("delta", delta.into_pyarray(py).reshape([nd, 2])?)?;
-    out.set_item("residual", PyArray1::from_vec(py, resid))?;
-    record_stop(py, &out, stop)?;
+    raise_stop(py, trace.stop.as_ref())?;
+    let out = crate::control::trace_dict(py, &trace)?;
+    record_stop(py, &out, trace.stop.as_ref())?;
     Ok(out)
 }
 
@@ -454,10 +452,10 @@ fn last_error() -> String {
 
 /// Raise what a stopped run must raise: the interruption, or the Python exception a MuJoCo
 /// error carried (a raising MuJoCo callback); `Ok` for every other stop.
-fn raise_stop(py: Python<'_>, stop: &Option<Stop>) -> PyResult<()> {
+fn raise_stop(py: Python<'_>, stop: Option<&Stop>) -> PyResult<()> {
     match stop {
         Some(Stop::Interrupted) => Err(interruption(py)),
-        Some(Stop::Error(..)) => match PyErr::take(py) {
+        Some(Stop::Error { .. }) => match PyErr::take(py) {
             Some(e) => Err(e),
             None => Ok(()),
         },
@@ -465,22 +463,65 @@ fn raise_stop(py: Python<'_>, stop: &Option<Stop>) -> PyResult<()> {
     }
 }
 
-/// Put a stop into the result dict: `failure` (controller, divergence), `warning` or `error`
-/// (each None when it is not that stop).
-fn record_stop(py: Python<'_>, out: &Bound<'_, PyDict>, stop: Option<Stop>) -> PyResult<()> {
-    for key in ["failure", "warning", "error"] {
-        if !out.contains(key)? {
-            out.set_item(key, py.None())?;
+/// A run's stop as Python sees it (`dualarm._core.RunStop`, the core's `signals::Stop`):
+/// `kind` (`controller`, `diverged`, `plant`, `warning`, `error`), `period` (1-based control
+/// period; None where the stop has none), `t` (s: the measurement's time, or the time the
+/// physics step started from), `message` (the trace's `failure` text; MuJoCo's own for an
+/// error), `index` and `info` (a warning's `mjtWarning` index and `lastinfo`).
+#[pyclass(name = "RunStop", module = "dualarm._core", frozen, get_all)]
+pub struct PyStop {
+    kind: &'static str,
+    period: Option<usize>,
+    t: Option<f64>,
+    message: String,
+    index: Option<i32>,
+    info: Option<i32>,
+}
+
+#[pymethods]
+impl PyStop {
+    fn __repr__(&self) -> String {
+        format!("RunStop({:?}, {:?})", self.kind, self.message)
+    }
+}
+
+impl PyStop {
+    fn of(stop: &Stop) -> PyStop {
+        let mut out = PyStop {
+            kind: stop.kind(),
+            period: None,
+            t: None,
+            message: stop.to_string(),
+            index: None,
+            info: None,
+        };
+        match stop {
+            Stop::Controller { t, .. } | Stop::Diverged { t } => out.t = Some(*t),
+            Stop::Warning {
+                index,
+                period,
+                t,
+                info,
+            } => {
+                (out.period, out.t) = (Some(*period), Some(*t));
+                (out.index, out.info) = (Some(*index), Some(*info));
+            }
+            Stop::Error { period, t, message } => {
+                (out.period, out.t) = (Some(*period), Some(*t));
+                out.message = message.clone();
+            }
+            Stop::Plant { .. } | Stop::Interrupted => {}
         }
+        out
     }
+}
+
+/// Put a stop into the result dict as `stop` (a [`PyStop`]; None when the run went through).
+fn record_stop(py: Python<'_>, out: &Bound<'_, PyDict>, stop: Option<&Stop>) -> PyResult<()> {
     match stop {
-        None | Some(Stop::Interrupted) => {}
-        Some(Stop::Controller(s)) => out.set_item("failure", s)?,
-        Some(Stop::Diverged(t)) => out.set_item("failure", format!("diverged at t = {t:.4} s"))?,
-        Some(Stop::Warning(i, k, t, info)) => out.set_item("warning", (i, k, t, info))?,
-        Some(Stop::Error(k, t, msg)) => out.set_item("error", (k, t, msg))?,
+        None | Some(Stop::Interrupted) => out.set_item("stop", py.None()),
+        Some(s) => out.set_item("stop", PyStop::of(s)),
     }
-    Ok(())
 }
 
 /// Clears MuJoCo's profiling-timer callback `mjcb_time` (a process global) while at least one
@@ -518,35 +559,29 @@ impl Drop for TimerGuard {
     }
 }
 
-/// The loop (no Python): returns the rows recorded, delta and residual per period read, and
-/// why it stopped early.
-fn run(
-    c: &mut PyController,
-    p: &DmPlant,
-    steps: usize,
+/// The MuJoCo model as a core [`Plant`], for the core's loop ([`dualarm_core::run::run_for`]):
+/// `measure` reads the state, the sensor forces, the penetrations and the connect violation
+/// (`dm_read`); `step` holds the torques over one control period (`dm_period`), looking at
+/// Ctrl-C and [`cancel`] every [`POLL_PERIODS`] periods.
+struct MujocoPlant<'a> {
+    p: &'a DmPlant,
     split: bool,
-    clear_timer: bool,
-) -> (usize, Vec<f64>, Vec<f64>, Option<Stop>) {
-    let _timer = TimerGuard::new(clear_timer);
-    let n = p.n as usize;
-    let mut x = [0.0; MAXJ + 3];
-    let mut v = [0.0; MAXJ + 3];
-    let mut f = [0.0; 6];
-    let nf = if p.rigid != 0 { 6 } else { 4 };
-    let mut dl = [0.0; 2];
-    let mut delta = Vec::with_capacity(2 * steps);
-    let mut resid = Vec::with_capacity(steps);
-    let mut rows = 0;
-    for k in 0..steps {
-        if k % POLL_PERIODS == POLL_PERIODS - 1 && interrupted() {
-            return (rows, delta, resid, Some(Stop::Interrupted));
-        }
-        let mut r = 0.0;
-        let mut t = 0.0;
+    /// Periods stepped.
+    k: usize,
+    /// What the last `measure` read beside the measurement.
+    delta: Cell<[f64; 2]>,
+    residual: Cell<f64>,
+}
+
+impl Plant for MujocoPlant<'_> {
+    fn measure(&self, meas: &mut Measurement) {
+        let n = self.p.n as usize;
+        let (mut x, mut v, mut f) = ([0.0; MAXJ + 3], [0.0; MAXJ + 3], [0.0; 6]);
+        let (mut dl, mut r, mut t) = ([0.0; 2], 0.0, 0.0);
         // SAFETY: p is a checked plant over live objects; the buffers have the sizes read.
         unsafe {
             dm_read(
-                p,
+                self.p,
                 x.as_mut_ptr(),
                 v.as_mut_ptr(),
                 f.as_mut_ptr(),
@@ -555,25 +590,32 @@ fn run(
                 &mut t,
             )
         };
-        delta.extend_from_slice(&dl);
-        resid.push(r);
-        if let Err(e) = c.step_slices(t, &x[..n + 3], &v[..n + 3], &f[..nf]) {
-            return (
-                k,
-                delta,
-                resid,
-                Some(Stop::Controller(format!("controller at t = {t:.4} s: {e}"))),
-            );
-        }
-        rows = k + 1;
-        if k % 10 == 0 && diverged(c, &v[..n]) {
-            return (rows, delta, resid, Some(Stop::Diverged(t)));
-        }
-        if let Some(stop) = period(p, c.tau(), split, k) {
-            return (rows, delta, resid, Some(stop));
-        }
+        meas.t = t;
+        meas.q.copy_from_slice(&x[..n]);
+        meas.phi.copy_from_slice(&x[n..n + 3]);
+        meas.qd.copy_from_slice(&v[..n]);
+        meas.phi_dot.copy_from_slice(&v[n..n + 3]);
+        let nf = meas.f.len();
+        meas.f.copy_from_slice(&f[..nf]);
+        self.delta.set(dl);
+        self.residual.set(r);
     }
-    (rows, delta, resid, None)
+
+    fn step(&mut self, tau: &[f64]) -> Result<(), Stop> {
+        if self.k % POLL_PERIODS == POLL_PERIODS - 1 && interrupted() {
+            return Err(Stop::Interrupted);
+        }
+        self.k += 1;
+        period(self.p, tau, self.split, self.k - 1).map_or(Ok(()), Err)
+    }
+
+    fn delta(&self) -> [f64; 2] {
+        self.delta.get()
+    }
+
+    fn residual(&self) -> f64 {
+        self.residual.get()
+    }
 }
 
 /// Hold `tau` over control period `k` (0-based) with `dm_period`; the stop it ends in, if any.
@@ -584,16 +626,18 @@ fn period(p: &DmPlant, tau: &[f64], split: bool, k: usize) -> Option<Stop> {
     let rc = unsafe { dm_period(p, tau.as_ptr(), split as c_int, &mut w, &mut tb, &mut info) };
     match rc {
         0 => None,
-        1 => Some(Stop::Warning(w, k + 1, tb, info)),
-        _ => Some(Stop::Error(k + 1, tb, last_error())),
+        1 => Some(Stop::Warning {
+            index: w,
+            period: k + 1,
+            t: tb,
+            info,
+        }),
+        _ => Some(Stop::Error {
+            period: k + 1,
+            t: tb,
+            message: last_error(),
+        }),
     }
-}
-
-/// The runner's divergence test on the last step: pose error or a joint rate beyond the core's
-/// thresholds (as `dualarm.mujoco_plant.diverged`).
-fn diverged(c: &PyController, qd: &[f64]) -> bool {
-    c.pose_error().iter().any(|x| x.abs() > DIVERGED_POSE_ERROR)
-        || qd.iter().any(|x| x.abs() > DIVERGED_JOINT_RATE)
 }
 
 /// Play the torque table `tau` (periods x motors, N m) open loop on the MuJoCo model: each
@@ -648,11 +692,11 @@ pub fn mujoco_replay<'py>(
         }
         (xs, None)
     });
-    raise_stop(py, &stop)?;
+    raise_stop(py, stop.as_ref())?;
     let out = PyDict::new(py);
     let rows = xs.len() / (n + 3);
     out.set_item("x", xs.into_pyarray(py).reshape([rows, n + 3])?)?;
-    record_stop(py, &out, stop)?;
+    record_stop(py, &out, stop.as_ref())?;
     Ok(out)
 }
 
@@ -989,7 +1033,11 @@ pub fn mujoco_spatial_run<'py>(
         let mut tau = vec![0.0; n];
         // SAFETY: s is a checked scene over live objects (here and below).
         if unsafe { dm_scene_forward(&s) } != 0 {
-            return Err(Stop::Error(0, 0.0, last_error()));
+            return Err(Stop::Error {
+                period: 0,
+                t: 0.0,
+                message: last_error(),
+            });
         }
         for period in 0..periods {
             if period % POLL_PERIODS == 0 && interrupted() {
@@ -1027,15 +1075,31 @@ pub fn mujoco_spatial_run<'py>(
             trace.data[QUAT][end - 4..].copy_from_slice(&quat);
             (q, qd, wrench) = (meas.q, meas.qd, meas.wrench);
             if let Err(e) = step {
-                return Err(Stop::Controller(e.to_string()));
+                return Err(Stop::Controller {
+                    t,
+                    message: e.to_string(),
+                });
             }
             let (mut warn, mut info, mut t_before) = (0, 0, 0.0);
             let rc =
                 unsafe { dm_scene_period(&s, tau.as_ptr(), &mut warn, &mut t_before, &mut info) };
             match rc {
                 0 => {}
-                1 => return Err(Stop::Warning(warn, period + 1, t_before, info)),
-                _ => return Err(Stop::Error(period + 1, t_before, last_error())),
+                1 => {
+                    return Err(Stop::Warning {
+                        index: warn,
+                        period: period + 1,
+                        t: t_before,
+                        info,
+                    })
+                }
+                _ => {
+                    return Err(Stop::Error {
+                        period: period + 1,
+                        t: t_before,
+                        message: last_error(),
+                    })
+                }
             }
         }
         Ok(trace)
@@ -1046,18 +1110,28 @@ pub fn mujoco_spatial_run<'py>(
         Ok(tr) => crate::spatial_control::trace_dict(py, &tr),
         Err(Stop::Interrupted) => Err(interruption(py)),
         Err(stop) => {
-            if let Stop::Error(..) = stop {
+            if let Stop::Error { .. } = stop {
                 if let Some(e) = PyErr::take(py) {
                     return Err(e);
                 }
             }
             let msg = match stop {
-                Stop::Controller(s) => format!("controller refused the step: {s}"),
-                Stop::Warning(w, p, t, info) => {
-                    format!("MuJoCo warning {w} (info {info}) at period {p}, t = {t:.4} s")
+                Stop::Controller { message, .. } => {
+                    format!("controller refused the step: {message}")
                 }
-                Stop::Error(p, t, m) => format!("MuJoCo error at period {p}, t = {t:.4} s: {m}"),
-                Stop::Diverged(t) => format!("diverged at t = {t:.4} s"),
+                Stop::Warning {
+                    index,
+                    period,
+                    t,
+                    info,
+                } => {
+                    format!("MuJoCo warning {index} (info {info}) at period {period}, t = {t:.4} s")
+                }
+                Stop::Error { period, t, message } => {
+                    format!("MuJoCo error at period {period}, t = {t:.4} s: {message}")
+                }
+                Stop::Diverged { t } => format!("diverged at t = {t:.4} s"),
+                Stop::Plant { message } => format!("plant: {message}"),
                 Stop::Interrupted => unreachable!(),
             };
             Err(crate::convert::core_err(

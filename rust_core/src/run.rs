@@ -12,7 +12,7 @@ use crate::control::{self, Controller};
 use crate::error::Result;
 use crate::grasp::initial_grasp;
 use crate::model::Scenario;
-use crate::signals::{Diagnostics, Measurement, Plant};
+use crate::signals::{Diagnostics, Measurement, Plant, Stop};
 use crate::sim::ClosedChain;
 use crate::sim_rigid::RigidChain;
 use crate::trace::Trace;
@@ -60,7 +60,17 @@ pub fn initial_plant_of(s: &Scenario, plant_model: &crate::model::Model) -> Resu
 
 /// Run `controller` on `plant` for the scenario's duration; see the module docs.
 pub fn run(s: &Scenario, plant: &mut dyn Plant, controller: &mut dyn Controller) -> Trace {
-    let steps = s.steps();
+    run_for(s, s.steps(), plant, controller)
+}
+
+/// [`run`] for `steps` periods: the one closed loop, whatever the plant (the Rust plants
+/// here, MuJoCo through the bindings).
+pub fn run_for(
+    s: &Scenario,
+    steps: usize,
+    plant: &mut dyn Plant,
+    controller: &mut dyn Controller,
+) -> Trace {
     let mut meas = Measurement::zeros(&s.model);
     let mut diag = Diagnostics::zeros(&s.model);
     let mut tau = vec![0.0; meas.q.len()];
@@ -69,26 +79,33 @@ pub fn run(s: &Scenario, plant: &mut dyn Plant, controller: &mut dyn Controller)
     plant.measure(&mut meas);
     for _ in 0..steps {
         if let Err(e) = controller.step(&meas, &mut tau, &mut diag) {
-            trace.failure = Some(format!("controller at t = {:.4} s: {e}", meas.t));
+            trace.stop(Stop::Controller {
+                t: meas.t,
+                message: e.to_string(),
+            });
             break;
         }
         trace.push(&meas, &tau, &diag, plant.delta(), plant.residual());
-        if diag
-            .pose_error
-            .iter()
-            .any(|x| x.abs() > DIVERGED_POSE_ERROR)
-            || meas.qd.iter().any(|x| x.abs() > DIVERGED_JOINT_RATE)
-        {
-            trace.failure = Some(format!("diverged at t = {:.4} s", meas.t));
+        if diverged(&meas, &diag) {
+            trace.stop(Stop::Diverged { t: meas.t });
             break;
         }
-        if let Err(e) = plant.step(&tau) {
-            trace.failure = Some(format!("plant: {e}"));
+        if let Err(stop) = plant.step(&tau) {
+            trace.stop(stop);
             break;
         }
         plant.measure(&mut meas);
     }
     trace
+}
+
+/// The divergence test on a recorded row: an object pose error beyond
+/// [`DIVERGED_POSE_ERROR`] or a joint rate beyond [`DIVERGED_JOINT_RATE`].
+pub fn diverged(meas: &Measurement, diag: &Diagnostics) -> bool {
+    diag.pose_error
+        .iter()
+        .any(|x| x.abs() > DIVERGED_POSE_ERROR)
+        || meas.qd.iter().any(|x| x.abs() > DIVERGED_JOINT_RATE)
 }
 
 /// Run a scenario on the Rust closed-chain plant with the controller it names.

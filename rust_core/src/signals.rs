@@ -112,12 +112,112 @@ impl Diagnostics {
     }
 }
 
+/// Why a run ended before its last period: the one record of a stop, whichever plant ran
+/// ([`crate::run::run`] makes the first three; a plant's [`Plant::step`] any of the last four).
+#[derive(Debug, Clone, PartialEq)]
+pub enum Stop {
+    /// The controller refused the measurement at `t` (s): its error.
+    Controller {
+        /// Time of the measurement, s.
+        t: f64,
+        /// The controller's error.
+        message: String,
+    },
+    /// The runner's divergence test failed at `t` (s): an object pose error beyond
+    /// [`crate::run::DIVERGED_POSE_ERROR`] or a joint rate beyond
+    /// [`crate::run::DIVERGED_JOINT_RATE`].
+    Diverged {
+        /// Time of the row that failed the test, s.
+        t: f64,
+    },
+    /// The plant could not step: its error.
+    Plant {
+        /// The plant's error.
+        message: String,
+    },
+    /// A MuJoCo warning (`mjtWarning` index `index`, its `lastinfo`) in control period
+    /// `period` (1-based), the physics step from `t` (s).
+    Warning {
+        /// `mjtWarning` index.
+        index: i32,
+        /// Control period, 1-based.
+        period: usize,
+        /// Time the physics step started from, s.
+        t: f64,
+        /// MuJoCo's `lastinfo` (the DOF or count the warning names).
+        info: i32,
+    },
+    /// A MuJoCo error (`mju_error`) in control period `period` (1-based), the physics step
+    /// from `t` (s): MuJoCo's message.
+    Error {
+        /// Control period, 1-based.
+        period: usize,
+        /// Time the physics step started from, s.
+        t: f64,
+        /// MuJoCo's message.
+        message: String,
+    },
+    /// Ctrl-C or a cancel request.
+    Interrupted,
+}
+
+impl Stop {
+    /// A plant's error as a stop.
+    pub fn plant(e: impl std::fmt::Display) -> Stop {
+        Stop::Plant {
+            message: e.to_string(),
+        }
+    }
+
+    /// The kind as the bindings name it: `controller`, `diverged`, `plant`, `warning`,
+    /// `error`, `interrupted`.
+    pub fn kind(&self) -> &'static str {
+        match self {
+            Stop::Controller { .. } => "controller",
+            Stop::Diverged { .. } => "diverged",
+            Stop::Plant { .. } => "plant",
+            Stop::Warning { .. } => "warning",
+            Stop::Error { .. } => "error",
+            Stop::Interrupted => "interrupted",
+        }
+    }
+}
+
+impl std::fmt::Display for Stop {
+    /// The trace's `failure` text. A MuJoCo warning's is the harness's
+    /// (`dualarm.mujoco_plant.warning_message`: it knows the warning's name and MuJoCo's text).
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Stop::Controller { t, message } => write!(f, "controller at t = {t:.4} s: {message}"),
+            Stop::Diverged { t } => write!(f, "diverged at t = {t:.4} s"),
+            Stop::Plant { message } => write!(f, "plant: {message}"),
+            Stop::Warning {
+                index,
+                period,
+                t,
+                info,
+            } => write!(
+                f,
+                "MuJoCo warning {index} in control period {period} (the physics step from \
+                 t = {t:.6} s; info/DOF {info})"
+            ),
+            Stop::Error { period, t, message } => write!(
+                f,
+                "MuJoCo error in control period {period} (the physics step from t = {t:.6} s): \
+                 {}",
+                message.trim()
+            ),
+            Stop::Interrupted => write!(f, "interrupted"),
+        }
+    }
+}
+
 /// Whatever the controller drives.
 pub trait Plant {
     /// Current measurement.
     fn measure(&self, meas: &mut Measurement);
-    /// Advance one control period under `tau` (held).
-    fn step(&mut self, tau: &[f64]) -> Result<()>;
+    /// Advance one control period under `tau` (held); the [`Stop`] that ends the run, if any.
+    fn step(&mut self, tau: &[f64]) -> std::result::Result<(), Stop>;
     /// Penetration of each contact, m.
     fn delta(&self) -> [f64; 2];
     /// Constraint residual, m.

@@ -26,7 +26,7 @@ use crate::arm::{Arm, ArmEval};
 use crate::error::{check_finite, check_len, Error, Result};
 use crate::model::MAX_LINKS;
 use crate::model::{GraspType, Model};
-use crate::signals::{Measurement, Plant};
+use crate::signals::{Measurement, Plant, Stop};
 
 const NMAX: usize = 2 * MAX_LINKS + 3;
 /// Constraint residual (m) above which a step ends with a projection onto `g = 0`.
@@ -712,8 +712,8 @@ impl Plant for ClosedChain {
     fn measure(&self, meas: &mut Measurement) {
         ClosedChain::measure(self, meas)
     }
-    fn step(&mut self, tau: &[f64]) -> Result<()> {
-        ClosedChain::step(self, tau)
+    fn step(&mut self, tau: &[f64]) -> std::result::Result<(), Stop> {
+        ClosedChain::step(self, tau).map_err(Stop::plant)
     }
     fn delta(&self) -> [f64; 2] {
         [self.contacts[0].delta, self.contacts[1].delta]

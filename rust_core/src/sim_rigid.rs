@@ -31,7 +31,7 @@ use crate::arm::{Arm, ArmEval};
 use crate::error::{check_finite, check_len, Error, Result};
 use crate::model::{ContactParams, GraspType, Model};
 use crate::object::Object;
-use crate::signals::{Measurement, Plant};
+use crate::signals::{Measurement, Plant, Stop};
 use crate::sim::{chol_solve, cholesky, measure_state, set_state};
 
 /// Per-hand quantities of one evaluation (world frame, SI units).
@@ -361,8 +361,8 @@ impl Plant for RigidChain {
     fn measure(&self, meas: &mut Measurement) {
         RigidChain::measure(self, meas)
     }
-    fn step(&mut self, tau: &[f64]) -> Result<()> {
-        RigidChain::step(self, tau)
+    fn step(&mut self, tau: &[f64]) -> std::result::Result<(), Stop> {
+        RigidChain::step(self, tau).map_err(Stop::plant)
     }
     fn delta(&self) -> [f64; 2] {
         RigidChain::delta(self)

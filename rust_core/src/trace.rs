@@ -5,7 +5,7 @@
 //! [`Trace::push`] all follow.
 
 use crate::model::{GraspType, Scenario};
-use crate::signals::{Diagnostics, Measurement};
+use crate::signals::{Diagnostics, Measurement, Stop};
 
 /// How many values a field holds per row.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -130,7 +130,9 @@ macro_rules! trace_fields {
             /// The sizes the fields' widths resolve to, and the grasp.
             pub shape: Shape,
             $( #[doc = $doc] pub $id: Vec<f64>, )*
-            /// Why the run stopped early, if it did (with the time).
+            /// Why the run stopped early, if it did.
+            pub stop: Option<Stop>,
+            /// The stop's text (its `Display`; for a MuJoCo warning the harness words it).
             pub failure: Option<String>,
         }
 
@@ -153,6 +155,7 @@ macro_rules! trace_fields {
                     len: 0,
                     shape,
                     $( $id: Vec::with_capacity(rows * shape.width(Width::$width)), )*
+                    stop: None,
                     failure: None,
                 }
             }
@@ -246,6 +249,12 @@ impl Trace {
     /// Width of the `q`, `qd`, `tau` rows.
     pub fn n(&self) -> usize {
         self.width(Width::Joints)
+    }
+
+    /// Record why the run stopped (its text in `failure`).
+    pub fn stop(&mut self, stop: Stop) {
+        self.failure = Some(stop.to_string());
+        self.stop = Some(stop);
     }
 
     /// Whether the run diverged or failed.

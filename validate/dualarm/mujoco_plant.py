@@ -157,13 +157,17 @@ def warning_message(index: int, period: int, t: float, lastinfo: int) -> str:
 
 
 def native_failure(res: dict) -> str | None:
-    """Why a native run or replay stopped, in the Python loop's words: its ``failure``
-    (controller refusal, divergence), else its MuJoCo warning or error (None: it ran through)."""
-    if res["warning"] is not None:
-        return warning_message(*res["warning"])
-    if res["error"] is not None:
-        return error_message(*res["error"])
-    return res["failure"]
+    """Why a native run or replay stopped (its ``stop``, a :class:`dualarm._core.RunStop`), in
+    the Python loop's words: a MuJoCo warning or error named here, any other stop as the core
+    words it (None: it ran through)."""
+    stop = res["stop"]
+    if stop is None:
+        return None
+    if stop.kind == "warning":
+        return warning_message(stop.index, stop.period, stop.t, stop.info)
+    if stop.kind == "error":
+        return error_message(stop.period, stop.t, stop.message)
+    return stop.message
 
 
 def error_message(period: int, t: float, text: str) -> str:
@@ -560,9 +564,9 @@ class MujocoPlant:
         return xs, None
 
     def period(self, ctrl, k: int, tau: np.ndarray) -> tuple[bool, str | None]:
-        """Control period ``k`` of the harness's loop: ``ctrl`` (a :class:`dualarm.Controller`)
-        on the current state and sensors, torques into ``tau``; every 10 periods the Rust
-        runner's divergence test; then the torque held over the physics substeps. Returns
+        """Control period ``k`` of the reference loop: ``ctrl`` (a :class:`dualarm.Controller`)
+        on the current state and sensors, torques into ``tau``; the core runner's divergence
+        test; then the torque held over the physics substeps. Returns
         whether the controller produced this period's row, and why the run must stop (None to
         go on)."""
         t = self.t
@@ -570,7 +574,7 @@ class MujocoPlant:
             ctrl.step_into(t, self.x(), self.v(), self.forces(), tau)
         except dualarm.DualArmError as e:
             return False, f"controller at t = {t:.4f} s: {e}"
-        if k % 10 == 0 and diverged(ctrl, self.v(), self.n):
+        if diverged(ctrl, self.v(), self.n):
             return True, f"diverged at t = {t:.4f} s"
         try:
             self.step(tau)
@@ -618,7 +622,7 @@ def run_mujoco(
     Returns the trace with the fields of :func:`dualarm.simulate` (``delta`` from the plant,
     ``residual`` the connect violation in m) plus ``failure``, ``plant`` and ``loop_s`` (thread
     CPU time of the stepping loop alone, s). A run that diverges (the Rust runner's thresholds,
-    checked every 10 periods), hits a MuJoCo warning or error, or gets a controller error stops
+    checked every period), hits a MuJoCo warning or error, or gets a controller error stops
     early with ``failure`` set; the rows recorded so far are kept. A Python exception raised
     inside the run (Ctrl-C in your controller, a MuJoCo callback of yours) propagates.
     """
@@ -637,13 +641,13 @@ def run_mujoco(
     ctrl = core_controller(scenario, controller, record=True)
     steps = scenario.steps
     t_loop = time.thread_time()
-    if loop == "native":
-        res = _core.mujoco_run(
+    if loop == "native":  # the core's loop (dualarm_core::run) on the MuJoCo plant
+        out = _core.mujoco_run(
             ctrl, plant.m, plant.d, plant.native_layout(), steps, plant.substeps, plant.split
         )
-        rows, failure = res["rows"], native_failure(res)
-        delta, resid = res["delta"], res["residual"]
-    else:
+        out["failure"] = native_failure(out)
+        del out["stop"]
+    else:  # the reference loop the native one is tested against, bit for bit
         tau = np.zeros(plant.n)
         delta_l, resid_l = [], []
         failure = None
@@ -657,14 +661,14 @@ def run_mujoco(
                 break
         delta = np.array(delta_l).reshape(len(delta_l), 2)
         resid = np.array(resid_l)
+        tr = ctrl.trace()
+        rows = min(rows, len(tr["t"]))
+        out = {k: (v[:rows] if isinstance(v, np.ndarray) else v) for k, v in tr.items()}
+        out.pop("aux", None)
+        out["delta"] = np.ascontiguousarray(delta[:rows]).reshape(rows, 2)
+        out["residual"] = np.ascontiguousarray(resid[:rows])
+        out["failure"] = failure
     t_loop = time.thread_time() - t_loop
-    tr = ctrl.trace()
-    rows = min(rows, len(tr["t"]))
-    out = {key: (val[:rows] if isinstance(val, np.ndarray) else val) for key, val in tr.items()}
-    out.pop("aux", None)
-    out["delta"] = np.ascontiguousarray(delta[:rows]).reshape(rows, 2)
-    out["residual"] = np.ascontiguousarray(resid[:rows])
-    out["failure"] = failure
     out["plant"] = f"mujoco-{variant}"
     out["loop_s"] = t_loop
     out.update(plant.reader.finish(out, scenario))

@@ -335,9 +335,7 @@ def markdown() -> str:
         "|---|---|---|---|",
     ]
     for f in EXTRA_FIELDS:
-        rows.append(
-            f"| `{f['name']}` | {f['width']} | {', '.join(f['units'])} | {f['doc']} |"
-        )
+        rows.append(f"| `{f['name']}` | {f['width']} | {', '.join(f['units'])} | {f['doc']} |")
     rows += [
         "",
         "Besides the arrays: `failure` (why the run stopped early, with the time; empty when it "
