@@ -12,7 +12,7 @@ in numpy (the paper's eq. 2 in 3-D). Run it through every level on both plants:
         --controller examples/spatial_pd_controller.py:SpatialPD --out reports/spatial_pd
 
 The protocol is the planar one with the scene's sizes: constructed with a
-`dualarm.scene_control.SpatialSetup` (the scenario's keys, the scene, the two Rust arms, `dt`);
+`dualarm.spatial.scene_control.SpatialSetup` (the scenario's keys, the scene, the two Rust arms, `dt`);
 `step(t, x, v, F) -> tau` with `x = [q_1, q_2, p, quat]` (rad; the object frame's origin, m,
 world; its attitude w, x, y, z), `v = [q_dot_1, q_dot_2, v, omega]` (per s; world),
 `F = [f_1, f_2]` (the force of each hand on the object, world, N; a rigid grasp gives each
@@ -21,7 +21,7 @@ hand's force and moment, 12 values); returns the stacked joint torques (N m).
 
 import numpy as np
 
-from dualarm.arms import quat_matrix
+from dualarm.spatial.arms import quat_matrix
 
 
 def _skew(a):

@@ -3,7 +3,7 @@ tests/spatial_delegate.py:Delegate``): through the protocol, it steps the core's
 
 import json
 
-from dualarm import scene3d
+from dualarm.spatial import scene3d
 
 
 class Delegate:

@@ -12,9 +12,9 @@ import numpy as np
 import pytest
 
 import dualarm
-from dualarm import arm_check
-from dualarm.arms import compile_model, load_arm
 from dualarm.errors import ModelError
+from dualarm.spatial import arm_check
+from dualarm.spatial.arms import compile_model, load_arm
 
 
 def _package_dir(name: str) -> Path:
@@ -246,7 +246,7 @@ def test_a_planted_tenth_of_a_percent_is_far_beyond_the_tolerance(what):
     """The comparison can fail: the Rust arm read from a copy with one link's mass, centre of
     mass, inertia or one joint's armature 0.1 % off differs from MuJoCo by ~1e-4 relative,
     eight orders of magnitude above RTOL."""
-    from dualarm.arms import read_arm
+    from dualarm.spatial.arms import read_arm
 
     f = _robosuite("panda")
     m, wrong = compile_model(f), compile_model(f)
@@ -283,8 +283,8 @@ def test_check_arm_passes_every_real_arm(label, file, hand, tmp_path, capsys):
 def test_check_arm_fails_a_wrong_reading_and_refuses_what_it_cannot_represent(
     tmp_path, capsys, monkeypatch
 ):
-    from dualarm import arms
     from dualarm.cli import main
+    from dualarm.spatial import arms
 
     real = arms.arm_params
 
@@ -368,7 +368,7 @@ def test_compare_arms_names_a_planted_tenth_of_a_percent(tmp_path):
     named first, alone or among the parameters the dynamics cannot tell apart from it; a
     change they cannot see (the first link turns about a vertical axis through its centre of
     mass) leaves the files equal."""
-    from dualarm import compare_arms
+    from dualarm.spatial import compare_arms
 
     a = _robosuite("panda")
     named = visible = invisible = 0
@@ -449,7 +449,7 @@ def test_terms_and_jacobian_dot_match_mujoco_and_the_decomposition_keeps_eq_7():
 def test_the_bench_compares_the_same_quantities_on_both_sides():
     """The bench's Rust and MuJoCo sides compute the same values before they are timed (no
     figure asserted here: performance is measured by ``dualarm bench``)."""
-    from dualarm import bench
+    from dualarm.tools import bench
 
     res = bench.arm_figures(_robosuite("panda"), "right_hand", repeats=1, count=5, passes=1,
                             progress=lambda _: None)  # fmt: skip
@@ -474,8 +474,8 @@ mass="0.5" diaginertia="0.002 0.003 0.0025"/><site name="tip" pos="0.15 0 0"/></
 def test_arm_sensitivity_catches_and_names_a_tenth_of_a_percent(tmp_path, capsys):
     """The study on a small 3-joint arm at 1e-9 and 0.1 %: every change the dynamics see is
     caught at 0.1 % on both sides and named first; the command writes its table and exits 0."""
-    from dualarm import arm_sensitivity
     from dualarm.cli import main
+    from dualarm.spatial import arm_sensitivity
 
     f = _edit(tmp_path, SMALL)
     rows = arm_sensitivity.run_arm(f, "tip", sizes=(1e-9, 1e-3))

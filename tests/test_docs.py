@@ -7,7 +7,7 @@ import subprocess
 import pytest
 
 import dualarm
-from dualarm import mjcf
+from dualarm.reference import mjcf
 
 from .conftest import MODELS, ROOT
 
@@ -53,13 +53,23 @@ def test_the_readme_layout_names_every_source_file():
         *ROOT.glob("rust_core/src/**/*.rs"),
         *ROOT.glob("bindings/src/*.rs"),
         *ROOT.glob("bindings/csrc/*.c"),
-        *ROOT.glob("validate/dualarm/*.py"),
-        *ROOT.glob("validate/dualarm/*.json"),
+        *ROOT.glob("validate/dualarm/**/*.py"),
+        *ROOT.glob("validate/dualarm/**/*.json"),
         *ROOT.glob("examples/*.py"),
     ]
     assert len(files) > 60
+    models = ROOT / "validate" / "dualarm" / "models"
+    files = [f for f in files if models not in f.parents and f.name != "__init__.py"]
     missing = [str(f.relative_to(ROOT)) for f in files if f.name not in block]
     assert missing == [], missing
+    # each layer package of the Python side is a line of its own, its modules on that line
+    pkg = ROOT / "validate" / "dualarm"
+    for sub in sorted(p for p in pkg.iterdir() if (p / "__init__.py").exists()):
+        start = block.index(f"\n  {sub.name}/")
+        end = re.compile(r"\n(  \S|\S)").search(block, start + 1)
+        line = block[start : end.start() if end else None]
+        mods = [m.name for m in sub.glob("*.py") if m.name != "__init__.py"]
+        assert mods and [m for m in mods if m not in line] == [], sub.name
     # and the crate's own map names each of its modules
     lib = (ROOT / "rust_core" / "src" / "lib.rs").read_text()
     doc = "\n".join(line for line in lib.splitlines() if line.startswith("//!"))

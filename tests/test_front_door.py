@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 
 import dualarm
-from dualarm.checks import summary_line
 from dualarm.cli import main
+from dualarm.gate.checks import summary_line
 
 from .conftest import MODELS, ROOT
 
@@ -58,7 +58,7 @@ def test_every_output_counts_the_same(failing):
     r, d = failing
     assert r.returncode == 1, r.stderr
     doc = json.loads((d / "rep" / "report.json").read_text())
-    from dualarm import report
+    from dualarm.outputs import report
 
     assert report.validate_schema(doc) == []  # schemas/report.schema.json, suspects included
     s = doc["summary"]
@@ -124,7 +124,7 @@ def test_junit_never_replaces_a_file_of_yours(tmp_path, capsys):
 
 def test_summary_md_appends_to_what_is_there(failing, tmp_path):
     _, d = failing
-    from dualarm import ci
+    from dualarm.outputs import ci
 
     doc = json.loads((d / "rep" / "report.json").read_text())
     md = tmp_path / "step_summary.md"
@@ -175,7 +175,7 @@ def test_an_exception_in_your_controller_ends_the_run_naming_it():
     tr = dualarm.simulate(MODELS / "paper_rac.json", controller=RaisingController)
     assert "user controller raised ValueError: boom" in tr.failure
     assert 10 <= len(tr["t"]) <= 12
-    from dualarm.mujoco_plant import run_mujoco
+    from dualarm.reference.mujoco_plant import run_mujoco
 
     mj = run_mujoco(MODELS / "paper_rac.json", "pads", controller=RaisingController)
     assert "user controller raised ValueError: boom" in mj["failure"]
@@ -342,7 +342,7 @@ def test_view_runs_in_a_virtual_display(tmp_path, literal):
 def test_bench_reports_every_figure_and_keeps_its_keys(tmp_path):
     """The figures exist and are positive (no timing threshold: performance is measured in
     the bench, not asserted in tests)."""
-    from dualarm import bench
+    from dualarm.tools import bench
 
     res = bench.run(repeats=1, with_suite=False, progress=lambda m: None)
     for key in (
@@ -364,7 +364,7 @@ def test_shipped_scenarios_run_by_name_from_any_folder(tmp_path, monkeypatch, ca
     """The installed command needs no checkout: `paper_rac` names the shipped scenario."""
     monkeypatch.chdir(tmp_path)
     assert main(["simulate", "paper_rac", "-o", "t.npz"]) == 0
-    assert dualarm.trace.load(tmp_path / "t.npz")["q"].shape == (4000, 6)
+    assert dualarm.outputs.trace.load(tmp_path / "t.npz")["q"].shape == (4000, 6)
     assert main(["simulate", "paper_rac.json", "-o", "t.csv"]) == 0
     assert main(["simulate", "no_such_scenario", "-o", "u.npz"]) == 2
     assert "no_such_scenario" in capsys.readouterr().err

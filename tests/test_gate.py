@@ -9,10 +9,13 @@ import numpy as np
 import pytest
 
 import dualarm
-from dualarm import floor, open_loop, sensitivity, suite
+from dualarm import suite
 from dualarm.cli import main
 from dualarm.errors import ModelError
-from dualarm.mujoco_plant import MujocoPlant
+from dualarm.gate import floor
+from dualarm.levels import open_loop
+from dualarm.reference.mujoco_plant import MujocoPlant
+from dualarm.tools import sensitivity
 
 from .conftest import MODELS, ROOT
 

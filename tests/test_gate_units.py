@@ -1,13 +1,16 @@
 """The gate's pieces on small constructed inputs, without a run: the floor and the budgets
-(:mod:`dualarm.floor`), the suspects' ranking (:mod:`dualarm.localize`), the claims' helpers
-(:mod:`dualarm.claims`) and a check's severities (:mod:`dualarm.checks`). Each assertion is
+(:mod:`dualarm.gate.floor`), the suspects' ranking (:mod:`dualarm.gate.localize`), the claims'
+helpers
+(:mod:`dualarm.levels.claims`) and a check's severities (:mod:`dualarm.gate.checks`). Each
+assertion is
 one a wrong sign, factor or comparison would break."""
 
 import numpy as np
 import pytest
 
-from dualarm import claims, floor, localize
-from dualarm.checks import Check, ratio, scaled, summary
+from dualarm.gate import floor, localize
+from dualarm.gate.checks import Check, ratio, scaled, summary
+from dualarm.levels import claims
 
 T = np.linspace(0.0, 1.0, 11)
 SIG = floor.Signal("object position", "x", slice(0, 2), "m")
@@ -170,8 +173,8 @@ def test_the_suspects_cover_the_rigid_grasp_s_springs_and_name_them():
     # rotational spring); a 1 % stiffer K_rot on the plant side is named first by L2's
     # closed-chain comparison (the Rust plant standing in for MuJoCo)
     import dualarm
-    from dualarm import open_loop
-    from dualarm.localize import model_doc, parameters, perturbed, suspects
+    from dualarm.gate.localize import model_doc, parameters, perturbed, suspects
+    from dualarm.levels import open_loop
 
     from .conftest import MODELS
 

@@ -3,7 +3,7 @@
 import numpy as np
 
 import dualarm
-from dualarm.mujoco_plant import run_mujoco
+from dualarm.reference.mujoco_plant import run_mujoco
 
 from .conftest import MODELS
 

@@ -7,10 +7,12 @@ import numpy as np
 import pytest
 
 import dualarm
-from dualarm import claims, closed_loop, report, suite
+from dualarm import suite
 from dualarm.cli import main
 from dualarm.errors import SimulationError
-from dualarm.mujoco_plant import MujocoPlant, run_mujoco
+from dualarm.levels import claims, closed_loop
+from dualarm.outputs import report
+from dualarm.reference.mujoco_plant import MujocoPlant, run_mujoco
 
 from .conftest import MODELS
 
@@ -200,6 +202,6 @@ def test_simulate_cli_writes_npz(tmp_path):
         )
         == 0
     )
-    tr = dualarm.trace.load(out)
+    tr = dualarm.outputs.trace.load(out)
     assert tr["q"].shape == (4000, 6)
     assert tr["failure"] is None

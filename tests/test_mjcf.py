@@ -3,8 +3,8 @@
 import mujoco
 import pytest
 
-from dualarm import mjcf
 from dualarm.errors import ModelError
+from dualarm.reference import mjcf
 
 from .conftest import ROOT
 

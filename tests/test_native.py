@@ -11,9 +11,9 @@ import pytest
 
 import dualarm
 from dualarm import _core, parallel
-from dualarm import mujoco_plant as mp
-from dualarm.checks import load_tolerances
-from dualarm.open_loop import torque_table
+from dualarm.gate.checks import load_tolerances
+from dualarm.levels.open_loop import torque_table
+from dualarm.reference import mujoco_plant as mp
 from dualarm.suite import SUITES
 
 from .conftest import MODELS, ROOT, literal_rac

@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 
 import dualarm
-from dualarm import closed_loop
-from dualarm import mujoco_plant as mp
-from dualarm.checks import load_tolerances
 from dualarm.cli import main
+from dualarm.gate.checks import load_tolerances
+from dualarm.levels import closed_loop
+from dualarm.reference import mujoco_plant as mp
 
 from .conftest import ROOT
 
@@ -31,7 +31,7 @@ def test_rigid_grasp_runs_on_the_rust_plant_with_three_components(name):
 def test_the_rigid_trace_reads_back_from_csv(tmp_path):
     out = tmp_path / "t.csv"
     assert main(["simulate", str(DATA / "paper_rigid_rac.json"), "-o", str(out)]) == 0
-    back = dualarm.trace.load(out)
+    back = dualarm.outputs.trace.load(out)
     assert back["F"].shape == (4000, 6)
     assert back.units("F") == ["N", "N", "N m", "N", "N", "N m"]
     assert back.units("V_I") == ["N", "N", "N m"]
@@ -124,7 +124,7 @@ def test_l1_covers_the_rigid_pads_and_names_a_wrong_bending_stiffness():
 
 
 def test_rigid_scenarios_and_samples_take_the_rigid_l4_defaults():
-    from dualarm import claims
+    from dualarm.levels import claims
 
     l4 = load_tolerances()["L4"]
     assert claims.budgets(l4, "paper_rigid_rac", rigid=True) is l4["default_rigid"]

@@ -13,9 +13,9 @@ import numpy.ma as ma
 import pytest
 
 import dualarm
-from dualarm import mjcf
 from dualarm.cli import main
 from dualarm.errors import DimensionError, ModelError, NonFiniteError, RangeError
+from dualarm.reference import mjcf
 
 from .conftest import MODELS
 
@@ -342,7 +342,7 @@ def test_sweep_workers_die_with_their_parent(tmp_path, sig, sweeps):
 
 
 def test_an_interruption_while_the_sweep_report_is_written_keeps_it(tmp_path, monkeypatch):
-    from dualarm import sweep
+    from dualarm.tools import sweep
 
     real = sweep.write
 
@@ -459,13 +459,13 @@ def test_random_scenario_documents_give_a_named_error_or_finite_output():
 
 
 def _write_reports(out, n, tag):
-    from dualarm.report import SCHEMA, ReportWriter
+    from dualarm.outputs.report import SCHEMA, ReportWriter
 
     for k in range(n):
         w = ReportWriter(out)
         (w.tmp / "payload.txt").write_text(f"{tag} {k}\n" * 100)
         (w.tmp / "report.json").write_text(json.dumps({"schema": SCHEMA}))
-        from dualarm.staging import commit_stage
+        from dualarm.outputs.staging import commit_stage
 
         commit_stage(w.tmp, out, "report")
 

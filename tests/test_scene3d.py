@@ -1,4 +1,4 @@
-"""Two real arms holding one object in 3-D on both plants (``dualarm.scene3d``): the Rust
+"""Two real arms holding one object in 3-D on both plants (``dualarm.spatial.scene3d``): the Rust
 reference plant against the MuJoCo model of the same scene built from robosuite's Panda files
 (attached at two base poses by ``mujoco.MjSpec``), both free under gravity with zero torque for
 50 ms (the arms sag 0.04 rad holding a 1.2 kg box).
@@ -15,7 +15,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from dualarm import scene3d
+from dualarm.spatial import scene3d
 from tests.test_arms import _robosuite
 
 S2 = np.sqrt(0.5)
@@ -147,8 +147,8 @@ def test_check_scene_passes_the_shipped_scenes_and_fails_a_planted_error(tmp_pat
     """``dualarm check-scene``: every L1 and L2 check passes on both shipped scenes (L2's
     difference is 1.0 x its measured floor: the weld's), and the Rust plant with the object's
     mass 0.1 % off fails L2 (about 30 x the floor, the budget 4 x)."""
-    from dualarm import scene_check
     from dualarm.cli import main
+    from dualarm.spatial import scene_check
 
     for grasp in ("rigid", "point"):
         out = tmp_path / grasp
@@ -168,7 +168,7 @@ def test_check_scene_passes_the_shipped_scenes_and_fails_a_planted_error(tmp_pat
 def test_check_arm_places_the_reference_at_the_base_pose():
     """An arm checked at a tilted base pose: MuJoCo's reference is carried into the world and
     its gravity turned into the base frame, so the check passes (it failed before)."""
-    from dualarm import arm_check
+    from dualarm.spatial import arm_check
 
     c, s = np.cos(0.4), np.sin(0.4)
     checks, _, _ = arm_check.run(_robosuite("panda"), "right_hand", 50, 0, (0.5, 0.1, -0.2),

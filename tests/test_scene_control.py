@@ -1,4 +1,5 @@
-"""The 3-D closed loop on both plants (``dualarm.scene_control``, ``dualarm.spatial_suite``):
+"""The 3-D closed loop on both plants (``dualarm.spatial.scene_control``,
+``dualarm.spatial.spatial_suite``):
 MuJoCo's state read as the controller sees the Rust plant's; L3 passes the shipped point-grasp
 scenario cut short and fails it with 0.1 % more object mass in MuJoCo; the L4 scales; the
 command's bad inputs exit 2 with one line."""
@@ -13,8 +14,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from dualarm import scene3d, scene_control
-from dualarm.arms import quat_matrix
+from dualarm.spatial import scene3d, scene_control
+from dualarm.spatial.arms import quat_matrix
 
 from .conftest import MODELS
 from .spatial_delegate import Delegate, Flipped, Raises
@@ -165,7 +166,7 @@ def test_the_scenario_s_scene_key_is_needed_without_scene(tmp_path, grasp):
 def test_a_sweep_sample_is_one_model_on_both_plants():
     # a sample changes every carried body's inertial parameters, the grasp and the object on
     # both sides alike: L2 passes; the same sample with MuJoCo's edit left out fails
-    from dualarm import scene_check, scene_sweep
+    from dualarm.spatial import scene_check, scene_sweep
 
     sc = scene3d.load_scene(SCENES / "two_pandas_box_point.json")
     doc = json.loads((SCENES / "two_pandas_box_point_rac.json").read_text())
@@ -185,7 +186,7 @@ def test_a_sweep_sample_is_one_model_on_both_plants():
 
 
 def test_scene_sensitivity_classes_and_table():
-    from dualarm import scene_sensitivity as ss
+    from dualarm.spatial import scene_sensitivity as ss
 
     assert [ss.klass(x) for x in ("arm0 link3 mass", "arm1 link2 com x", "arm0 link4 inertia 2",
             "arm0 link1 offset z", "arm0 joint2 armature", "arm1 joint7 damping", "hand0 k_lin",
@@ -236,7 +237,7 @@ def test_the_spatial_command_writes_its_report(tmp_path):
     for name in ["report.html", "short.png", "short_rust.npz", "short_mujoco.npz", *drawn]:
         assert (tmp_path / "r" / name).is_file(), name
     assert (tmp_path / "j.xml").is_file()
-    from dualarm.staging import check_replaceable
+    from dualarm.outputs.staging import check_replaceable
 
     check_replaceable(tmp_path / "r", "spatial-report")  # a second run may replace it
 

@@ -8,8 +8,9 @@ import pytest
 from numpy.testing import assert_allclose
 
 import dualarm
-from dualarm import mjcf, suite
-from dualarm.static import OBJECT_QUANTITIES, QUANTITIES, static_check
+from dualarm import suite
+from dualarm.levels.static import OBJECT_QUANTITIES, QUANTITIES, static_check
+from dualarm.reference import mjcf
 
 from .conftest import ROOT
 

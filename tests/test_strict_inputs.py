@@ -7,10 +7,11 @@ import json
 import pytest
 
 import dualarm
-from dualarm import schemas, sweep
-from dualarm.checks import load_tolerances
+from dualarm import schemas
 from dualarm.cli import main
 from dualarm.errors import ValidationError
+from dualarm.gate.checks import load_tolerances
+from dualarm.tools import sweep
 
 from .conftest import MODELS, ROOT
 
@@ -53,7 +54,7 @@ def test_unknown_key_in_an_inline_model_is_named(tmp_path):
 
 
 def test_tolerance_file_typo_is_named(tmp_path):
-    doc = json.loads((ROOT / "validate" / "dualarm" / "tolerances.json").read_text())
+    doc = json.loads((ROOT / "validate" / "dualarm" / "gate" / "tolerances.json").read_text())
     doc["L3"]["pads"]["abs_min"]["object_positon"] = 1e-7
     f = tmp_path / "tol.json"
     f.write_text(json.dumps(doc))

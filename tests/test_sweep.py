@@ -5,8 +5,9 @@ import json
 
 import pytest
 
-from dualarm import suite, sweep
+from dualarm import suite
 from dualarm.cli import main
+from dualarm.tools import sweep
 
 from .conftest import MODELS, literal_rac
 
@@ -131,7 +132,7 @@ def test_cli_sweep(tmp_path):
     assert rc == 0
     doc = json.loads((tmp_path / "s" / "sweep.json").read_text())
     assert doc["schema"] == "dualarm.sweep/2" and doc["samples_done"] == 2
-    from dualarm.output_schemas import SWEEP, conforms
+    from dualarm.outputs.output_schemas import SWEEP, conforms
 
     assert conforms(doc, SWEEP) == []
     assert main(["sweep", str(BASE), "--samples", "0"]) == 2

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 import dualarm
-from dualarm import trace
 from dualarm.cli import main
+from dualarm.outputs import trace
 
 from .conftest import MODELS, ROOT
 
@@ -102,7 +102,9 @@ def test_to_dataframe_without_pandas_names_it(rust_trace, monkeypatch):
 
 def test_docs_traces_md_is_generated_from_the_field_table():
     text = (ROOT / "docs" / "traces.md").read_text()
-    assert text == trace.markdown(), "regenerate: python -c 'import dualarm.trace as t; ...'"
+    assert text == trace.markdown(), (
+        "regenerate: python -c 'import dualarm.outputs.trace as t; ...'"
+    )
     for f in dualarm.TRACE_FIELDS:
         assert f"| `{f['name']}` |" in text
 
@@ -110,7 +112,7 @@ def test_docs_traces_md_is_generated_from_the_field_table():
 def test_contact_events_survive_the_npz(tmp_path):
     """A contact run's slips and separations are kept in the file, so `dualarm report` shades
     them again on re-render."""
-    from dualarm.mujoco_plant import run_mujoco
+    from dualarm.reference.mujoco_plant import run_mujoco
 
     # one physics step per period leaves the contact's tangential dynamics unresolved: the
     # impedance grasp slips and the run stops at 2.3 s

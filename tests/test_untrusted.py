@@ -231,7 +231,7 @@ def test_every_input_kind_goes_through_the_reader(tmp_path, capsys):
     _one_line_2(argv, capsys, str(dup), "duplicate key 'a'")
     assert not (tmp_path / "o").exists() and not (tmp_path / "s").exists()
     with pytest.raises(dualarm.InputError, match="duplicate key 'a'"):
-        from dualarm.checks import load_tolerances
+        from dualarm.gate.checks import load_tolerances
 
         load_tolerances(dup)
 
@@ -309,7 +309,7 @@ def test_a_controller_cannot_end_simulate_with_a_pass(tmp_path, ctl, capsys, no_
         argv = ["simulate", str(scen), "--plant", plant, "--controller", f"{ctl}:Late",
                 "-o", str(out)]  # fmt: skip
         assert main(argv) == 1
-        tr = dualarm.trace.load(out)
+        tr = dualarm.outputs.trace.load(out)
         assert len(tr["t"]) == 20 and "its process ended (exit code 0) in step" in tr.failure
 
 
@@ -363,7 +363,7 @@ def test_a_reset_that_raises_fails_the_run_in_process_too(tmp_path):
 
 
 def test_an_interrupted_sweep_claims_no_gate():
-    from dualarm import sweep
+    from dualarm.tools import sweep
 
     doc = sweep.aggregate([], MODELS / "paper_rac.json", 10, 0, 2, None, True, 1.0, 0.0)
     assert doc["gate"] == "interrupted" and doc["samples_done"] == 0
@@ -373,7 +373,7 @@ def test_a_bad_trace_csv_is_named_with_its_cause(tmp_path):
     p = tmp_path / "t.csv"
     p.write_text("t [s],q[0] [rad]\n0.0,x\n")
     with pytest.raises(dualarm.InputError, match="not a dualarm trace CSV"):
-        dualarm.trace.load(p)
+        dualarm.outputs.trace.load(p)
     p.write_bytes(b"t [s]\n\xff\n")
     with pytest.raises(dualarm.InputError, match="not UTF-8"):
-        dualarm.trace.load(p)
+        dualarm.outputs.trace.load(p)

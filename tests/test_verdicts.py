@@ -19,10 +19,10 @@ import xml.etree.ElementTree as ET
 import numpy as np
 import pytest
 
-from dualarm import ci
-from dualarm.checks import Check, ratio, summary, summary_line
-from dualarm.claims import l4_checks, w_noise
 from dualarm.cli import main
+from dualarm.gate.checks import Check, ratio, summary, summary_line
+from dualarm.levels.claims import l4_checks, w_noise
+from dualarm.outputs import ci
 from dualarm.paths import TOLERANCES_FILE
 
 from .conftest import MODELS, ROOT

@@ -320,7 +320,7 @@ int dm_bare(const DmPlant* p, long steps) {
   return 0;
 }
 
-/* The bench's MuJoCo side for one arm (dualarm.bench, arm figures): `count` passes over the
+/* The bench's MuJoCo side for one arm (dualarm.tools.bench, arm figures): `count` passes over the
  * `nstates` states (rows of q and qd, n each, at the arm's qpos / dof addresses; every other
  * coordinate as the caller left it), each computing with MuJoCo's own functions what the Rust
  * core's SpatialArm::terms computes: mj_kinematics, mj_comPos, mj_makeM then mj_fullM (M),
@@ -371,8 +371,8 @@ int dm_arm_terms(const mjModel* m, mjData* d, int n, const int* qadr, const int*
 }
 
 /* --------------------------------------------------------- the 3-D scene (bindings/src/native.rs)
- * Two arms, the free object and the sprung pads of dualarm.scene3d.mujoco_model, read and
- * driven exactly as the Python loop of dualarm.scene_control does. */
+ * Two arms, the free object and the sprung pads of dualarm.spatial.scene3d.mujoco_model, read and
+ * driven exactly as the Python loop of dualarm.spatial.scene_control does. */
 
 typedef struct {
   const mjModel* m;

@@ -3,7 +3,7 @@
 //! the same loop, divergence test and stops as the Rust plant's runs), period by period,
 //! with the GIL released.
 //!
-//! Each period does exactly what the Python reference loop (`dualarm.mujoco_plant`) does, in
+//! Each period does exactly what the Python reference loop (`dualarm.reference.mujoco_plant`) does, in
 //! the same order and with the same MuJoCo calls, so the two traces are equal bit for bit
 //! (tested on every suite scenario and on a diverging one): read `x`, `v`, the sensor forces
 //! `F` on the object (pads: `-site_xmat s` of the pad force sensors, `mju_mulMatVec3`; contact:
@@ -731,7 +731,7 @@ pub fn mujoco_bare_steps(
     Ok(())
 }
 
-/// The bench's MuJoCo side for one arm (`dualarm.bench`): `passes` passes over the rows of `q`
+/// The bench's MuJoCo side for one arm (`dualarm.tools.bench`): `passes` passes over the rows of `q`
 /// and `qd` (`(k, n)`, the arm's joints at `qadr` / `vadr` in `qpos` / `qvel`), each computing
 /// with MuJoCo's own functions what `SpatialArm.terms` computes (`mj_kinematics`, `mj_comPos`,
 /// `mj_makeM`, `mj_fullM`, `mj_comVel`, `mj_rne` without acceleration, `mj_jacSite` for
@@ -890,7 +890,7 @@ extern "C" {
     fn dm_scene_forward(s: *const DmScene) -> c_int;
 }
 
-/// The C scene from the MuJoCo objects and `layout` (`dualarm.scene_control.MujocoScene.
+/// The C scene from the MuJoCo objects and `layout` (`dualarm.spatial.scene_control.MujocoScene.
 /// native_layout()`), every index checked against the model's sizes.
 fn scene(
     m: &Bound<'_, PyAny>,
@@ -981,7 +981,7 @@ fn scene(
 /// Run the 3-D `controller` (a `dualarm._core.SpatialController`) on the MuJoCo model of a
 /// scene (`m`/`data`, at the scene's initial state; `layout` from `MujocoScene.
 /// native_layout()`) for its scenario's periods with the GIL released: the same calls, in
-/// the same order, as the Python loop of `dualarm.scene_control.mujoco_trace` (tested equal
+/// the same order, as the Python loop of `dualarm.spatial.scene_control.mujoco_trace` (tested equal
 /// to the bit), the trace as a dict of arrays (`spatial_trace_fields()`). A MuJoCo warning
 /// or error, or a refused control step, raises `SimulationError` naming the time; Ctrl-C and
 /// `cancel` stop the run (`KeyboardInterrupt`).

@@ -1,5 +1,5 @@
 //! `SpatialArm`: the core's spatial serial arm (`dualarm_core::spatial`) for Python. The
-//! parameters come as plain lists (`dualarm.arms` reads them from a compiled MuJoCo model);
+//! parameters come as plain lists (`dualarm.spatial.arms` reads them from a compiled MuJoCo model);
 //! each method checks its arguments and returns new numpy arrays.
 
 use std::sync::Mutex;

@@ -185,7 +185,7 @@ impl Stop {
 
 impl std::fmt::Display for Stop {
     /// The trace's `failure` text. A MuJoCo warning's is the harness's
-    /// (`dualarm.mujoco_plant.warning_message`: it knows the warning's name and MuJoCo's text).
+    /// (`dualarm.reference.mujoco_plant.warning_message`: it knows the warning's name and MuJoCo's text).
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
             Stop::Controller { t, message } => write!(f, "controller at t = {t:.4} s: {message}"),

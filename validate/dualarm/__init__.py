@@ -2,7 +2,8 @@
 
 The analytic model, both controllers of the paper (RAC, eq. 12; impedance, eq. 17) and the
 closed-chain reference simulator are in Rust (``dualarm._core``); this package adds the MuJoCo
-model generator (:mod:`dualarm.mjcf`), the MuJoCo plant, the comparison harness and reports.
+model generator (:mod:`dualarm.reference.mjcf`), the MuJoCo plant, the comparison harness and
+reports.
 
 Units are SI; frames are the world plane unless a name says otherwise; ``F`` is always the force
 the arms apply on the object.
@@ -10,7 +11,6 @@ the arms apply on the object.
 
 from pathlib import Path
 
-from dualarm import trace
 from dualarm._core import (
     Arm,
     Controller,
@@ -36,6 +36,7 @@ from dualarm.errors import (
     UnreachableError,
     ValidationError,
 )
+from dualarm.outputs import trace
 
 
 def as_scenario(scenario: "Scenario | str | Path") -> Scenario:
@@ -95,11 +96,11 @@ def __getattr__(name: str):
     """``dualarm.MujocoPlant`` and ``dualarm.load_arm`` without importing MuJoCo on ``import
     dualarm``."""
     if name == "load_arm":
-        from dualarm.arms import load_arm
+        from dualarm.spatial.arms import load_arm
 
         return load_arm
     if name == "MujocoPlant":
-        from dualarm.mujoco_plant import MujocoPlant
+        from dualarm.reference.mujoco_plant import MujocoPlant
 
         return MujocoPlant
     raise AttributeError(f"module 'dualarm' has no attribute {name!r}")

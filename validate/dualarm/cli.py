@@ -22,7 +22,7 @@ EXIT_OK, EXIT_FAIL, EXIT_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
 
 def _write_atomic(path: Path, text: str) -> None:
     """Write ``text`` to ``path`` through a temporary file and a rename (never half-written)."""
-    from dualarm.staging import write_file_atomic
+    from dualarm.outputs.staging import write_file_atomic
 
     write_file_atomic(path, lambda p: p.write_text(text))
 
@@ -30,7 +30,7 @@ def _write_atomic(path: Path, text: str) -> None:
 def cmd_mjcf(args: argparse.Namespace) -> int:
     """Generate the MuJoCo XML of a model file for one variant."""
     import dualarm
-    from dualarm import mjcf
+    from dualarm.reference import mjcf
 
     model = dualarm.load_model(args.model)
     text = mjcf.build(model, args.variant)
@@ -50,7 +50,7 @@ def cmd_validate(args: argparse.Namespace) -> int:
 
 def cmd_check_arm(args: argparse.Namespace) -> int:
     """L1 for one real arm: the Rust spatial arm against MuJoCo on random states."""
-    from dualarm import arm_check
+    from dualarm.spatial import arm_check
 
     return arm_check.cli(args)
 
@@ -65,8 +65,8 @@ def schemas_names() -> tuple:
 def cmd_arm_sensitivity(args: argparse.Namespace) -> int:
     """Planted errors in real arms on a ladder of sizes: what check-arm and compare-arms
     catch and name."""
-    from dualarm import arm_sensitivity as sens
-    from dualarm.staging import check_replaceable
+    from dualarm.outputs.staging import check_replaceable
+    from dualarm.spatial import arm_sensitivity as sens
 
     if len(args.arm) != len(args.hand):
         raise ValueError(f"{len(args.arm)} --arm and {len(args.hand)} --hand: one hand per arm")
@@ -93,28 +93,28 @@ def cmd_arm_sensitivity(args: argparse.Namespace) -> int:
 
 def cmd_check_scene(args: argparse.Namespace) -> int:
     """Two real arms and one object in 3-D: the Rust plant against MuJoCo."""
-    from dualarm import scene_check
+    from dualarm.spatial import scene_check
 
     return scene_check.cli(args)
 
 
 def cmd_scene_sweep(args: argparse.Namespace) -> int:
     """Random correct variants of a 3-D scenario: no false alarm."""
-    from dualarm import scene_sweep
+    from dualarm.spatial import scene_sweep
 
     return scene_sweep.cli(args)
 
 
 def cmd_scene_sensitivity(args: argparse.Namespace) -> int:
     """Planted errors in a scene's MuJoCo model: caught and named."""
-    from dualarm import scene_sensitivity
+    from dualarm.spatial import scene_sensitivity
 
     return scene_sensitivity.cli(args)
 
 
 def cmd_compare_arms(args: argparse.Namespace) -> int:
     """Two descriptions of one arm compared by their dynamics; what differs named."""
-    from dualarm import compare_arms
+    from dualarm.spatial import compare_arms
 
     return compare_arms.cli(args)
 
@@ -122,13 +122,13 @@ def cmd_compare_arms(args: argparse.Namespace) -> int:
 def cmd_simulate(args: argparse.Namespace) -> int:
     """Run one scenario on one plant and save the trace (.npz or .csv, by the extension)."""
     import dualarm
-    from dualarm import trace
+    from dualarm.outputs import trace
 
     out = Path(args.output)
     trace.check_format(out)
     if out.is_dir():
         raise IsADirectoryError(21, "Is a directory", str(out))
-    from dualarm.staging import check_writable, write_file_atomic
+    from dualarm.outputs.staging import check_writable, write_file_atomic
 
     check_writable(out)
     from dualarm.paths import scenario_path
@@ -143,7 +143,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     if args.plant == "rust":
         tr = dualarm.simulate(s, controller=controller)
     else:
-        from dualarm.mujoco_plant import run_mujoco
+        from dualarm.reference.mujoco_plant import run_mujoco
 
         tr = run_mujoco(s, args.variant, controller=controller)
     write_file_atomic(out, lambda p: trace.save(p, tr))
@@ -161,14 +161,15 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 def _simulate_scene(args: argparse.Namespace, out: Path) -> int:
     """``dualarm simulate`` of a 3-D scenario: the Rust plant, MuJoCo's reference model
     (``pads``) or its contact variant (started squeezed, as the realism check runs it:
-    :func:`dualarm.scene_control.squeezed_start`); the trace written whole, or, when the run
+    :func:`dualarm.spatial.scene_control.squeezed_start`); the trace written whole, or, when the run
     ends early, nothing and exit 1 naming why."""
     import numpy as np
 
-    from dualarm import scene3d, scene_control, trace
     from dualarm.controllers import load_optional
     from dualarm.errors import ModelError, ValidationError
-    from dualarm.staging import write_file_atomic
+    from dualarm.outputs import trace
+    from dualarm.outputs.staging import write_file_atomic
+    from dualarm.spatial import scene3d, scene_control
 
     f = str(args.scenario)
     text, scene_file = scene_control.load_scenario(args.scenario)
@@ -210,9 +211,9 @@ def cmd_view(args: argparse.Namespace) -> int:
             "unset); the report's animations show the same runs (report.html)"
         )
     import dualarm
-    from dualarm import viewer
     from dualarm.paths import scenario_path
     from dualarm.suite import is_spatial_scenario
+    from dualarm.tools import viewer
 
     if is_spatial_scenario(args.scenario):
         failure = viewer.run_scene(
@@ -235,7 +236,7 @@ def cmd_view(args: argparse.Namespace) -> int:
 
 def cmd_report(args: argparse.Namespace) -> int:
     """Re-render report.html (and the PNGs) from a report directory's JSON and traces."""
-    from dualarm.report import rerender
+    from dualarm.outputs.report import rerender
 
     print(rerender(Path(args.dir)))
     return EXIT_OK
@@ -243,10 +244,10 @@ def cmd_report(args: argparse.Namespace) -> int:
 
 def cmd_bench(args: argparse.Namespace) -> int:
     """Measure the performance figures and their targets."""
-    from dualarm import bench
+    from dualarm.tools import bench
 
     if args.json:
-        from dualarm.staging import check_writable
+        from dualarm.outputs.staging import check_writable
 
         check_writable(Path(args.json))  # before the bench runs, not after
     if args.sweep < 0 or args.repeats < 1:
@@ -276,14 +277,14 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
 def cmd_sweep(args: argparse.Namespace) -> int:
     """Perturbed samples of a scenario on both plants, aggregated into a report."""
-    from dualarm import sweep
+    from dualarm.tools import sweep
 
     if not (1 <= args.samples <= sweep.MAX_SAMPLES) or args.jobs < 1 or args.threads < 1:
         raise ValueError(
             f"--samples = {args.samples}, --jobs = {args.jobs}, --threads = {args.threads}: "
             f"need 1 <= samples <= {sweep.MAX_SAMPLES}, jobs >= 1 and threads >= 1"
         )
-    from dualarm.staging import check_replaceable
+    from dualarm.outputs.staging import check_replaceable
 
     check_replaceable(Path(args.out), "sweep")
     import dualarm
@@ -327,8 +328,9 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
 def cmd_sensitivity(args: argparse.Namespace) -> int:
     """Planted parameter errors on a ladder of sizes: what the gate catches and names."""
-    from dualarm import sensitivity, suite
+    from dualarm import suite
     from dualarm.paths import scenario_path
+    from dualarm.tools import sensitivity
 
     files = [scenario_path(f) for f in args.scenario] or [
         suite.MODELS / f for f in suite.SUITES["paper"]
@@ -345,7 +347,7 @@ def cmd_sensitivity(args: argparse.Namespace) -> int:
             raise ValueError(f"--classes: unknown {bad}; expected some of {sorted(known)}")
         classes = [c for c in classes if c[0] in want]
     sizes = tuple(float(x) for x in args.sizes.split(",")) if args.sizes else sensitivity.SIZES
-    from dualarm.staging import check_replaceable
+    from dualarm.outputs.staging import check_replaceable
 
     check_replaceable(Path(args.out), "sensitivity")
     doc = sensitivity.run(

@@ -8,7 +8,7 @@ The protocol (:class:`ControllerProtocol`): a class constructed with the :class:
   rad); ``v = [q_dot_1, q_dot_2, phi_dot]`` (per s); ``F = [f1x, f1y, f2x, f2y]``: the force
   each arm exerts on the object, world frame, N (a rigid grasp: ``[f1x, f1y, n1, f2x, f2y,
   n2]``, with each contact's moment, N m), measured with the previous period's torque; a 3-D
-  scene: the same protocol with its sizes (:class:`dualarm.scene_control.SpatialSetup`);
+  scene: the same protocol with its sizes (:class:`dualarm.spatial.scene_control.SpatialSetup`);
 - returns ``tau``: the stacked joint torques ``n_1 + n_2``, N m (held over the period).
 
 The Rust core runs it (``dualarm.Controller(scenario, python=obj)``), on the Rust plant through

@@ -25,10 +25,10 @@ def package_file(*parts: str) -> Path:
 
 
 MODELS = package_file("models")
-TOLERANCES_FILE = package_file("tolerances.json")
-RANGES_FILE = package_file("sweep_ranges.json")
+TOLERANCES_FILE = package_file("gate", "tolerances.json")
+RANGES_FILE = package_file("tools", "sweep_ranges.json")
 #: The sweep's default ranges for a base model with the rigid grasp.
-RANGES_RIGID_FILE = package_file("sweep_ranges_rigid.json")
+RANGES_RIGID_FILE = package_file("tools", "sweep_ranges_rigid.json")
 
 
 def scenario_path(arg: str | Path) -> Path:

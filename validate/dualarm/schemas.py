@@ -119,7 +119,7 @@ class Two(dict):
     """A list of exactly two objects of this spec (module doc)."""
 
 
-#: A 3-D scene of two arms holding one object (:mod:`dualarm.scene3d`, ``docs/scenes.md``).
+#: A 3-D scene of two arms holding one object (:mod:`dualarm.spatial.scene3d`, ``docs/scenes.md``).
 SCENE = {
     "name": "string",
     "arms": Two(
@@ -226,12 +226,12 @@ def check(doc, spec: dict, file: str, path: str = "") -> None:
 def json_schema(name: str) -> dict:
     """The JSON Schema of file ``name``: ``model``, ``scenario`` (from the Rust loader),
     ``tolerances``, ``sweep_ranges`` (the specs above), ``report`` or ``sweep`` (the outputs,
-    :mod:`dualarm.output_schemas`)."""
+    :mod:`dualarm.outputs.output_schemas`)."""
     if name in ("model", "scenario"):
         from dualarm import _core
 
         return json.loads(_core.json_schema(name))
-    from dualarm.output_schemas import OUTPUTS
+    from dualarm.outputs.output_schemas import OUTPUTS
 
     if name in OUTPUTS:
         return OUTPUTS[name]

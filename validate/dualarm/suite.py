@@ -24,8 +24,9 @@ import mujoco
 import numpy as np
 
 import dualarm
-from dualarm import claims, closed_loop, open_loop, parallel
-from dualarm.checks import (
+from dualarm import parallel
+from dualarm.errors import ValidationError
+from dualarm.gate.checks import (
     Check,
     load_tolerances,
     ratio,
@@ -36,11 +37,11 @@ from dualarm.checks import (
     tol_scale,
     unit_text,
 )
-from dualarm.errors import ValidationError
-from dualarm.mujoco_plant import READERS, contact_realism, run_mujoco
+from dualarm.levels import claims, closed_loop, open_loop
+from dualarm.outputs.report import SCHEMA, ReportWriter
+from dualarm.outputs.staging import check_replaceable
 from dualarm.paths import MODELS, default_out, display_path
-from dualarm.report import SCHEMA, ReportWriter
-from dualarm.staging import check_replaceable
+from dualarm.reference.mujoco_plant import READERS, contact_realism, run_mujoco
 
 SUITES = {
     "paper": ["paper_rac.json", "paper_impedance.json"],
@@ -96,7 +97,7 @@ def l1_checks(
     model, variant: str, budgets: dict, scale: float, mjcf_file=None, mujoco_model=None
 ) -> list[Check]:
     """Level L1 (static Rust vs MuJoCo) checks for one model and variant."""
-    from dualarm.static import static_check
+    from dualarm.levels.static import static_check
 
     r = static_check(
         model,
@@ -459,7 +460,8 @@ def is_spatial_scenario(f) -> bool:
 
 
 def spatial_request(args: argparse.Namespace) -> bool:
-    """Whether ``dualarm validate`` was asked for the 3-D path (:mod:`dualarm.spatial_suite`):
+    """Whether ``dualarm validate`` was asked for the 3-D path
+    (:mod:`dualarm.spatial.spatial_suite`):
     ``--suite spatial``, ``--scene``, or scenarios that each name a scene (a 3-D scenario);
     planar and 3-D scenarios mixed are bad input."""
     if args.suite == "spatial" or getattr(args, "scene", None):
@@ -476,7 +478,7 @@ def run_cli(args: argparse.Namespace) -> int:
     """``dualarm validate``: run, print the table, write the report (and the JUnit and
     Markdown files asked for); the exit code."""
     if spatial_request(args):
-        from dualarm import spatial_suite
+        from dualarm.spatial import spatial_suite
 
         return spatial_suite.run_cli(args)
     if args.scenario:
@@ -493,7 +495,7 @@ def run_cli(args: argparse.Namespace) -> int:
     variants = args.variant or ["pads", "contact"]
     mjcf_file = getattr(args, "mjcf", None)
     if mjcf_file is not None:
-        from dualarm.mujoco_plant import load_mjcf
+        from dualarm.reference.mujoco_plant import load_mjcf
 
         load_mjcf(mjcf_file)  # a file that does not compile is bad input (exit 2)
         if len(variants) != 1:
@@ -513,7 +515,7 @@ def run_cli(args: argparse.Namespace) -> int:
             )
     out = Path(args.out) if args.out else default_out(name)
     check_replaceable(out, "report")  # before any work: never over a user's own folder
-    from dualarm import ci
+    from dualarm.outputs import ci
 
     junit = Path(args.junit) if getattr(args, "junit", None) else None
     summary_md = Path(args.summary_md) if getattr(args, "summary_md", None) else None

@@ -1,0 +1,218 @@
+"""JSON Schemas (draft 2020-12) of the files dualarm writes: ``report.json``
+(``dualarm.report/2``) and ``sweep.json`` (``dualarm.sweep/2``), and
+:func:`conforms`, the
+small validator that checks a document against them (the subset of JSON Schema used here:
+``type``, ``const``, ``enum``, ``required``, ``properties``, ``additionalProperties``,
+``items``). ``report.validate_schema`` and the tests use it; ``dualarm schema report|sweep``
+prints them; the committed copies under ``schemas/`` are drift-tested.
+"""
+
+from __future__ import annotations
+
+REPORT_ID = "dualarm.report/2"
+SWEEP_ID = "dualarm.sweep/2"
+
+STR = {"type": "string"}
+NUM = {"type": "number"}
+INT = {"type": "integer"}
+BOOL = {"type": "boolean"}
+ANY_OBJ = {"type": "object"}
+STR_OR_NULL = {"type": ["string", "null"]}
+
+
+def obj(props: dict, extra=False, optional: tuple = ()) -> dict:
+    """An object schema: every property required except ``optional``; ``extra`` the schema of
+    other keys (False: none allowed)."""
+    return {
+        "type": "object",
+        "properties": props,
+        "required": [k for k in props if k not in optional],
+        "additionalProperties": extra,
+    }
+
+
+def arr(items: dict) -> dict:
+    return {"type": "array", "items": items}
+
+
+COUNTS = obj({"pass": INT, "warn": INT, "fail": INT, "na": INT}, optional=("na",))
+SUSPECT = {"type": "object", "required": ["parameter", "unit", "model", "mujoco", "relative"]}
+CHECK = obj(
+    {
+        "name": STR,
+        "level": {"enum": ["L1", "L2", "L3", "L4"]},
+        "value": {"type": ["number", "string"], "description": "non-finite values as strings"},
+        "budget": NUM,
+        "unit": {**STR, "description": "SI; '1' for a ratio; '' for none"},
+        "scenario": STR,
+        "detail": STR,
+        "kind": {"enum": ["max", "min"]},
+        "gate": {**BOOL, "description": "false: a realism check, never changes the verdict"},
+        "floor": {"type": ["object", "null"], "description": "the measured floor behind it"},
+        "suspects": {"type": ["array", "null"], "items": SUSPECT},
+        "severity": {"enum": ["pass", "warn", "fail", "na"], "description": "na: not applicable"},
+        "na": {**STR, "description": "why the check does not apply ('' when it does)"},
+    },
+    optional=("na",),
+)
+FILE = obj(
+    {
+        "name": STR,
+        "file": {**STR, "description": "relative to where the run started, or the file name"},
+        "sha256": STR,
+        "content": {"type": ["object", "null"], "description": "the document (model inlined)"},
+    }
+)
+
+REPORT = {
+    "$schema": "https://json-schema.org/draft/2020-12/schema",
+    "title": "dualarm report.json",
+    **obj(
+        {
+            "schema": {"const": REPORT_ID},
+            "suite": STR,
+            "created": {**STR, "description": "UTC, ISO 8601"},
+            "commit": STR,
+            "versions": obj({"dualarm": STR, "mujoco": STR, "numpy": STR, "python": STR}),
+            "machine": {"type": "object"},
+            "tol_scale": NUM,
+            "controller": {**STR, "description": "'scenario', or module:Class of yours"},
+            "model": FILE,
+            "scenarios": arr(FILE),
+            "wall_s": {**NUM, "description": "the whole run, s, plots included"},
+            "summary": obj(
+                {"verdict": {"enum": ["pass", "fail"]}, "gate": COUNTS, "realism": COUNTS}
+            ),
+            "checks": arr(CHECK),
+            "suspects": arr(
+                obj({"scenario": STR, "level": STR, "checks": arr(STR), "ranked": arr(SUSPECT)})
+            ),
+            "events": {"type": "object", "additionalProperties": arr(ANY_OBJ)},
+            "failures": {"type": "object", "additionalProperties": STR},
+            "artifacts": obj(
+                {
+                    "html": STR,
+                    "json": STR,
+                    "png": arr(STR),
+                    "gif": arr(STR),
+                    "traces": arr(STR),
+                }
+            ),
+        }
+    ),
+}
+
+SAMPLE = obj(
+    {
+        "index": INT,
+        "name": STR,
+        "params": ANY_OBJ,
+        "scenario": {**ANY_OBJ, "description": "the sample's scenario, model inlined"},
+        "checks": arr(CHECK),
+        "l3": {"type": "object", "additionalProperties": {"type": ["number", "string"]}},
+        "failure": STR_OR_NULL,
+        "wall_s": NUM,
+    }
+)
+
+SWEEP = {
+    "$schema": "https://json-schema.org/draft/2020-12/schema",
+    "title": "dualarm sweep.json",
+    **obj(
+        {
+            "schema": {"const": SWEEP_ID},
+            "gate": {
+                "enum": ["pass", "fail", "interrupted"],
+                "description": "fail_rate > max_fail_rate: fail; interrupted: no verdict",
+            },
+            "verdicts": COUNTS,
+            "fail_rate": NUM,
+            "max_fail_rate": NUM,
+            "base": STR,
+            "seed": INT,
+            "samples_requested": INT,
+            "samples_done": INT,
+            "interrupted": BOOL,
+            "jobs": INT,
+            "scheduler": STR_OR_NULL,
+            "wall_s": NUM,
+            "pass_rate": {
+                "type": "object",
+                "additionalProperties": obj(
+                    {"pass": NUM, "warn": NUM, "fail": NUM, "n": INT, "na": INT},
+                    optional=("na",),
+                ),
+            },
+            "samples_failed_to_run": arr(obj({"index": INT, "failure": STR_OR_NULL})),
+            "worst": arr(
+                obj(
+                    {
+                        "index": INT,
+                        "name": STR,
+                        "score": {
+                            "type": ["number", "null"],
+                            "description": "largest value/budget; null: did not complete",
+                        },
+                        "params": ANY_OBJ,
+                        "failure": STR_OR_NULL,
+                    }
+                )
+            ),
+            "results": arr(SAMPLE),
+            "controller": {**STR, "description": "'scenario', or module:Class of yours"},
+            "threads": {**INT, "description": "samples in this many threads (1: processes)"},
+        },
+        optional=("threads",),
+    ),
+}
+
+OUTPUTS = {"report": REPORT, "sweep": SWEEP}
+
+_PY = {
+    "string": (str,),
+    "number": (int, float),
+    "integer": (int,),
+    "boolean": (bool,),
+    "object": (dict,),
+    "array": (list,),
+    "null": (type(None),),
+}
+
+
+def _is(value, typ: str) -> bool:
+    if typ in ("number", "integer") and isinstance(value, bool):
+        return False
+    return isinstance(value, _PY[typ])
+
+
+def conforms(doc, schema: dict, path: str = "") -> list[str]:
+    """The problems of ``doc`` against ``schema`` (empty when it conforms), each naming the
+    JSON path."""
+    where = path or "<root>"
+    out: list[str] = []
+    if "const" in schema and doc != schema["const"]:
+        return [f"{where} = {doc!r}, expected {schema['const']!r}"]
+    if "enum" in schema and doc not in schema["enum"]:
+        return [f"{where} = {doc!r}, expected one of {schema['enum']}"]
+    if "type" in schema:
+        types = schema["type"] if isinstance(schema["type"], list) else [schema["type"]]
+        if not any(_is(doc, t) for t in types):
+            return [f"{where}: expected {' or '.join(types)}, got {type(doc).__name__}"]
+    if isinstance(doc, dict):
+        props = schema.get("properties", {})
+        for k in schema.get("required", []):
+            if k not in doc:
+                out.append(f"{where}: missing {k}")
+        extra = schema.get("additionalProperties", True)
+        for k, v in doc.items():
+            sub = f"{path}.{k}" if path else k
+            if k in props:
+                out += conforms(v, props[k], sub)
+            elif extra is False:
+                out.append(f"{sub}: unknown key")
+            elif isinstance(extra, dict):
+                out += conforms(v, extra, sub)
+    if isinstance(doc, list) and "items" in schema:
+        for i, v in enumerate(doc):
+            out += conforms(v, schema["items"], f"{path}[{i}]")
+    return out

@@ -1,0 +1,362 @@
+"""Traces that describe themselves: the fields, their names and units, and the two file
+formats.
+
+A trace is one row per control period. Its fields are the Rust core's (``dualarm.TRACE_FIELDS``,
+the same names in the Python dict of :func:`dualarm.simulate` and of the MuJoCo runner, in the
+``.npz`` file, in the CSV header and in the Rust example's CSV), plus what the harness adds for
+the contact variant (``cone_use``, ``slip``). Files:
+
+- ``.npz``: one array per field under its name, and ``__fields__``: a JSON string with every
+  field's name, units, per-column names and meaning, the scenario, the plant, the failure and
+  the contact events (slips, separations) of a MuJoCo contact run.
+- ``.csv``: one column per component, headed ``name[k] [unit]`` (``t [s]`` for the scalar
+  fields), values in shortest round-trip form; written by the Rust core.
+
+Anything else is refused (:func:`save`).
+"""
+
+from __future__ import annotations
+
+import json
+import zipfile
+from collections.abc import Mapping
+from pathlib import Path
+
+import numpy as np
+
+from dualarm import _core
+
+#: The Rust trace fields, in column order: dicts ``name, width, units, rigid_units, scalar, doc``.
+TRACE_FIELDS: list[dict] = _core.trace_fields()
+
+#: Fields the harness adds to a MuJoCo contact-variant trace
+# (:mod:`dualarm.reference.mujoco_plant`).
+EXTRA_FIELDS: list[dict] = [
+    {
+        "name": "cone_use",
+        "width": "2",
+        "units": ["1"],
+        "scalar": False,
+        "doc": "friction-cone use |f_t| / (mu f_n) per contact (Rust: what it would need)",
+    },
+    {
+        "name": "slip",
+        "width": "2",
+        "units": ["m"],
+        "scalar": False,
+        "doc": "tip position along the object's face per contact, from the start (rolling + slip)",
+    },
+]
+_BY_NAME = {f["name"]: f for f in TRACE_FIELDS + EXTRA_FIELDS}
+#: Keys of a trace dict that are not arrays.
+META_KEYS = ("failure", "scenario", "plant")
+FORMATS = (".npz", ".csv")
+
+
+def unit(name: str, k: int = 0, rigid: bool = False) -> str:
+    """Unit of component ``k`` of field ``name`` (``"1"``: dimensionless) in a trace of the
+    point grasp or, ``rigid``, of the rigid grasp (``F`` and ``V_I`` hold moments, N m)."""
+    f = _BY_NAME[name]
+    u = f.get("rigid_units") if rigid and f.get("rigid_units") else f["units"]
+    return u[min(k, len(u) - 1)]
+
+
+def column_names(name: str, width: int) -> list[str]:
+    """The column names of a field: ``[name]`` for a scalar field, else ``name[0] ...``."""
+    if _BY_NAME[name]["scalar"]:
+        return [name]
+    return [f"{name}[{k}]" for k in range(width)]
+
+
+class Trace(dict):
+    """A trace dict (field name -> array, plus ``failure``, ``scenario``, ``plant``) that knows
+    its names and units: ``tr["q"]`` is the ``(rows, n)`` array, ``tr.fields`` the field names
+    in column order, ``tr.units("phi")`` the units per component, ``tr.failure`` why the run
+    stopped early (or None)."""
+
+    @property
+    def fields(self) -> list[str]:
+        """The array fields present, in column order (Rust fields first)."""
+        return [f["name"] for f in TRACE_FIELDS + EXTRA_FIELDS if f["name"] in self]
+
+    @property
+    def failure(self) -> str | None:
+        """Why the run stopped early, or None."""
+        return self.get("failure") or None
+
+    def width(self, name: str) -> int:
+        """Values per row of a field."""
+        a = np.asarray(self[name])
+        return 1 if a.ndim == 1 else a.shape[1]
+
+    @property
+    def rigid(self) -> bool:
+        """Whether the trace is of a rigid grasp (six sensor components per row)."""
+        return "F" in self and self.width("F") == 6
+
+    def units(self, name: str) -> list[str]:
+        """The unit of each component of a field."""
+        return [unit(name, k, self.rigid) for k in range(self.width(name))]
+
+    def columns(self) -> dict[str, str]:
+        """Every column name (``q[0]``...) and its unit, in column order."""
+        out = {}
+        for name in self.fields:
+            for k, col in enumerate(column_names(name, self.width(name))):
+                out[col] = unit(name, k, self.rigid)
+        return out
+
+    def to_dataframe(self):
+        """The trace as a pandas DataFrame (pandas is optional: ImportError names it), one
+        column per component (:meth:`columns`), units in ``df.attrs["units"]``."""
+        try:
+            import pandas as pd
+        except ImportError as e:
+            raise ImportError("Trace.to_dataframe needs pandas: pip install pandas") from e
+        cols = {}
+        for name in self.fields:
+            a = np.asarray(self[name], dtype=float).reshape(len(self["t"]), -1)
+            for k, col in enumerate(column_names(name, self.width(name))):
+                cols[col] = a[:, k]
+        df = pd.DataFrame(cols)
+        df.attrs["units"] = self.columns()
+        df.attrs["failure"] = self.failure
+        return df
+
+    def save(self, path: Path) -> None:
+        """Write to ``path`` in the format its extension names (:func:`save`)."""
+        save(path, self)
+
+
+def _meta(tr: Mapping) -> dict:
+    t = tr if isinstance(tr, Trace) else Trace(tr)
+    fields = [
+        {
+            "name": n,
+            "units": t.units(n),
+            "columns": column_names(n, t.width(n)),
+            "doc": _BY_NAME[n]["doc"],
+        }
+        for n in t.fields
+    ]
+    return {
+        "schema": "dualarm.trace/1",
+        "fields": fields,
+        **{k: tr.get(k) for k in META_KEYS if isinstance(tr.get(k), str | type(None))},
+        "events": list(tr.get("events") or []),
+    }
+
+
+def save_npz(path: Path, tr: Mapping) -> None:
+    """Write a trace as ``.npz``: every array field, plus ``__fields__`` (names, units)."""
+    arrays = {
+        k: np.asarray(v) for k, v in tr.items() if isinstance(v, np.ndarray) and k in _BY_NAME
+    }
+    arrays["failure"] = np.asarray(tr.get("failure") or "")
+    arrays["__fields__"] = np.asarray(json.dumps(_meta(tr)))
+    with open(path, "wb") as fh:  # np.savez on a path would append ".npz" to a temp name
+        np.savez_compressed(fh, **arrays)
+
+
+def save_csv(path: Path, tr: Mapping) -> None:
+    """Write a trace as CSV through the Rust core (the Rust example's format)."""
+    d = {f["name"]: np.ascontiguousarray(tr[f["name"]], dtype=np.float64) for f in TRACE_FIELDS}
+    _core.write_trace_csv(Path(path), d)
+
+
+def save_spatial(path: Path, tr: Mapping) -> None:
+    """Write a 3-D trace (the fields of :func:`dualarm._core.spatial_trace_fields`, and a
+    contact run's ``delta`` and ``cone``) as ``.npz`` (one array per field) or ``.csv`` (one
+    column per component, ``name[k] [unit]``; ``t [s]``), by the path's extension."""
+    units = {name: unit for name, _, _, unit in _core.spatial_trace_fields()}
+    units.update(delta="m", cone="1")
+    if check_format(path) == ".npz":
+        with open(path, "wb") as fh:  # np.savez on a path would append ".npz" to a temp name
+            np.savez_compressed(fh, **{k: np.asarray(v) for k, v in tr.items()})
+        return
+    names, cols = [], []
+    for k, v in tr.items():
+        a = np.asarray(v, float).reshape(len(v), -1)
+        for c in range(a.shape[1]):
+            names.append(f"{k} [{units[k]}]" if k == "t" else f"{k}[{c}] [{units[k]}]")
+            cols.append(a[:, c])
+    with open(path, "w", newline="") as fh:
+        fh.write(",".join(f'"{n}"' if "," in n else n for n in names) + "\n")
+        for row in np.column_stack(cols) if cols else []:
+            fh.write(",".join(repr(float(x)) for x in row) + "\n")
+
+
+def check_format(path: Path) -> str:
+    """The format an output path names (``.npz`` or ``.csv``); anything else is a ValueError."""
+    suffix = Path(path).suffix.lower()
+    if suffix not in FORMATS:
+        raise ValueError(
+            f"{path}: unknown trace format {suffix or '(no extension)'!r}; "
+            "expected .npz (arrays with names and units) or .csv (named columns)"
+        )
+    return suffix
+
+
+def save(path: Path, tr: Mapping) -> None:
+    """Write a trace in the format of the path's extension (``.npz`` or ``.csv``)."""
+    if check_format(path) == ".csv":
+        save_csv(path, tr)
+    else:
+        save_npz(path, tr)
+
+
+def load(path: Path) -> Trace:
+    """Read a trace written by :func:`save` (``.npz`` or ``.csv``). A ``.npz`` is untrusted
+    input (:mod:`dualarm.inputs`): beyond the size caps, pickled objects, a missing Rust field,
+    a non-numeric field or rows of different counts are an :class:`~dualarm.errors.InputError`
+    naming the path and the field."""
+    path = Path(path)
+    if check_format(path) == ".csv":
+        return Trace(_load_csv(path))
+    from dualarm.errors import InputError
+    from dualarm.inputs import check_npz, parse_json
+
+    check_npz(path)
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            tr = {k: z[k] for k in z.files if k != "__fields__"}
+            meta_text = str(z["__fields__"]) if "__fields__" in z.files else "{}"
+    except ValueError as e:  # pickled (object) arrays, a malformed .npy header
+        raise InputError(path, f"not a dualarm trace ({e})") from None
+    except (OSError, EOFError, zipfile.BadZipFile) as e:
+        raise InputError(path, f"not a readable .npz archive ({e})") from None
+    meta = parse_json(meta_text, f"{path}: __fields__", "trace field table")
+    if not isinstance(meta, dict):
+        raise InputError(path, "__fields__ is not a JSON object: not a dualarm trace")
+    _check_arrays(path, tr)
+    events = meta.get("events") or []
+    if not isinstance(events, list) or not all(_is_event(e) for e in events):
+        raise InputError(path, "__fields__.events is not a list of contact events")
+    tr["failure"] = str(tr.get("failure", "")) or None
+    for k in ("scenario", "plant"):
+        if meta.get(k) is not None:
+            tr[k] = meta[k]
+    if meta.get("events"):
+        tr["events"] = meta["events"]
+    return Trace(tr)
+
+
+def _is_event(e) -> bool:
+    num = (int, float)
+    return (
+        isinstance(e, dict)
+        and isinstance(e.get("kind"), str)
+        and isinstance(e.get("contact"), int)
+        and all(
+            isinstance(e.get(k), num) and not isinstance(e.get(k), bool)
+            for k in ("t_start", "t_end")
+        )
+    )
+
+
+def _check_arrays(path: Path, tr: dict) -> None:
+    """Every Rust field present, numeric, with one row count (the rows of ``t``)."""
+    from dualarm.errors import InputError
+
+    for f in TRACE_FIELDS + EXTRA_FIELDS:
+        name = f["name"]
+        if name not in tr:
+            if f in EXTRA_FIELDS:
+                continue
+            raise InputError(path, f"no field {name!r}: not a dualarm trace")
+        a = tr[name]
+        if a.dtype.kind not in "fiu" or a.ndim not in (1, 2) or (f["scalar"] and a.ndim != 1):
+            raise InputError(
+                path,
+                f"field {name!r} is not a numeric {'column' if f['scalar'] else 'table'} "
+                f"(dtype {a.dtype}, shape {a.shape}): not a dualarm trace",
+            )
+        if len(a) != len(tr["t"]):
+            raise InputError(
+                path,
+                f"field {name!r} has {len(a)} rows, 't' has {len(tr['t'])}: not a dualarm trace",
+            )
+    if "failure" in tr and tr["failure"].dtype.kind != "U":
+        raise InputError(path, "field 'failure' is not text: not a dualarm trace")
+
+
+def _load_csv(path: Path) -> dict:
+    import io
+
+    from dualarm.errors import InputError
+    from dualarm.inputs import MAX_TRACE_BYTES, read_text
+
+    text = read_text(path, "trace CSV", limit=MAX_TRACE_BYTES)
+    header = text.split("\n", 1)[0].rstrip("\r").split(",")
+    try:
+        data = np.loadtxt(io.StringIO(text), delimiter=",", skiprows=1, ndmin=2)
+    except ValueError as e:
+        raise InputError(path, f"not a dualarm trace CSV ({' '.join(str(e).split())})") from None
+    if data.shape[1] != len(header):
+        raise InputError(path, f"{data.shape[1]} columns, the header names {len(header)}")
+    groups: dict[str, list[int]] = {}
+    for i, cell in enumerate(header):
+        name = cell.split(" [", 1)[0].split("[", 1)[0]
+        groups.setdefault(name, []).append(i)
+    tr = {}
+    for name, idx in groups.items():
+        a = data[:, idx]
+        tr[name] = a[:, 0] if _BY_NAME.get(name, {}).get("scalar") else a
+    tr["failure"] = None
+    return tr
+
+
+def markdown() -> str:
+    """``docs/traces.md``: every trace field with its unit and meaning (generated from
+    :data:`TRACE_FIELDS` and :data:`EXTRA_FIELDS`; a test fails when the file drifts)."""
+    rows = [
+        "# Trace fields",
+        "",
+        "Generated from the Rust core's field table (`dualarm.TRACE_FIELDS`, "
+        "`rust_core/src/trace.rs`) by `dualarm.outputs.trace.markdown()`; a test fails "
+        "when this file drifts. One row per control period; the names are the same in the "
+        "Rust `Trace`, the Python dict (`dualarm.Trace`), the `.npz` file and the CSV header. "
+        "Stacked fields are arm 1 then arm 2; a CSV column is `name[k] [unit]` (`t [s]` and "
+        "`residual [m]` for the scalar fields). Unit `1`: dimensionless.",
+        "",
+        "| field | columns | unit | what it holds |",
+        "|---|---|---|---|",
+    ]
+    for f in TRACE_FIELDS:
+        u = ", ".join(f["units"])
+        if f.get("rigid_units"):
+            u += f" (rigid: {', '.join(f['rigid_units'])})"
+        rows.append(f"| `{f['name']}` | {f['width']} | {u} | {f['doc']} |")
+    rows += [
+        "",
+        "The MuJoCo runner adds, for the `contact` variant (and the Rust trace it is compared "
+        "with):",
+        "",
+        "| field | columns | unit | what it holds |",
+        "|---|---|---|---|",
+    ]
+    for f in EXTRA_FIELDS:
+        rows.append(f"| `{f['name']}` | {f['width']} | {', '.join(f['units'])} | {f['doc']} |")
+    rows += [
+        "",
+        "Besides the arrays: `failure` (why the run stopped early, with the time; empty when it "
+        "completed), `scenario`, and for MuJoCo `plant` (`mujoco-pads`, `mujoco-contact`). In "
+        "the `.npz` file, `__fields__` holds all of this as JSON (schema `dualarm.trace/1`: "
+        "per field its units, column names and meaning).",
+        "",
+        "## 3-D traces",
+        "",
+        "The runs of a 3-D scenario (`dualarm validate --suite spatial`; the Rust core's "
+        "`SPATIAL_FIELDS`, `rust_core/src/spatial_run.rs`, `dualarm._core.spatial_trace_fields()`) "
+        "record these fields, the same on both plants, one row per control period (the `.npz` "
+        "files beside the report):",
+        "",
+        "| field | columns | unit | what it holds |",
+        "|---|---|---|---|",
+    ]
+    from dualarm import _core
+
+    for name, cols, doc, unit in _core.spatial_trace_fields():
+        rows.append(f"| `{name}` | {cols} | {unit} | {doc} |")
+    rows.append("")
+    return "\n".join(rows)

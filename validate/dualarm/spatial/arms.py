@@ -1,0 +1,316 @@
+"""Real robot arms: a spatial serial chain read from any model MuJoCo compiles (MJCF or URDF).
+
+``load_arm(FILE, hand=NAME)`` compiles the file with MuJoCo and reads the *parameters* of the
+chain from the compiled model (``mjModel``: body offsets and orientations, inertial frames,
+masses, principal inertias, joint types, axes and anchors, armature, damping, stiffness and
+spring reference, ``qpos0``, gravity, the hand site or body). The dynamics are then the Rust
+core's own (``dualarm_core::spatial``: FK, Jacobian, ``J_dot q_dot``, CRBA mass matrix, RNEA
+bias with gravity, passive forces), never MuJoCo's: MuJoCo's functions are only the reference
+the tests and ``check-arm`` compare with.
+
+The chain is the path from the world to the hand: every joint on it is an arm joint, in the
+file's order. Bodies below the chain's root that hang off the path (fingers, a camera mount)
+are carried as rigid bodies; their own joints are held at ``qpos0``. What the core cannot
+represent is a :class:`~dualarm.errors.ModelError` naming the element, never a silent
+approximation:
+
+- a ball or free joint on the chain, or no joint between the world and the hand;
+- a tendon that couples an arm joint or pulls on an arm body;
+- an equality constraint on an arm joint or body (coupled joints, welds);
+- gravity compensation on an arm body (``gravcomp``).
+
+Joint friction loss is not part of the smooth dynamics (it is a constraint in MuJoCo):
+the arm reports it (:attr:`Arm3.frictionloss`) and leaves it out.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from dualarm.errors import ModelError
+
+
+class Arm3:
+    """A spatial arm (module doc): the Rust core's ``SpatialArm`` plus what was read to build
+    it. ``q`` is in the order of :attr:`joint_names` (the file's joint order); world frame,
+    SI units. Methods: ``tip(q)``, ``hand(q)`` (origin and rotation), ``jacobian(q)`` (6 x n:
+    linear over angular), ``jacobian_dot_times(q, qd)``, ``mass_matrix(q)``, ``bias(q, qd)``
+    (with gravity), ``passive(q, qd)``, ``manipulability(q, rows=3)`` and
+    ``manipulability_grad(q, rows=3)``."""
+
+    def __init__(self, core, source: str, hand: str, hand_kind: str, info: dict):
+        self._core = core
+        self.source = source
+        self.hand_name = hand
+        self.hand_kind = hand_kind
+        #: Joint names, qpos and dof addresses in the compiled model, limits, friction loss.
+        self.info = info
+
+    @property
+    def n(self) -> int:
+        """Number of joints."""
+        return self._core.n
+
+    @property
+    def joint_names(self) -> list[str]:
+        """The chain's joints, base to hand (the order of ``q``)."""
+        return self._core.joint_names
+
+    @property
+    def frictionloss(self) -> np.ndarray:
+        """Each joint's friction loss (N m or N): not part of the smooth dynamics."""
+        return np.asarray(self.info["frictionloss"])
+
+    @property
+    def limits(self) -> np.ndarray:
+        """Joint ranges ``(n, 2)`` (rad or m); ``[-pi, pi]`` where the file sets none."""
+        return np.asarray(self.info["range"])
+
+    def __getattr__(self, name):
+        if name.startswith("_"):
+            raise AttributeError(name)
+        return getattr(self._core, name)
+
+    def __repr__(self) -> str:
+        return f"Arm3({self.source!r}, hand={self.hand_name!r}, n={self.n})"
+
+
+def quat_matrix(q) -> np.ndarray:
+    """The rotation matrix (3 x 3) of a quaternion ``(w, x, y, z)``, normalised first."""
+    import mujoco
+
+    q = np.asarray(q, float)
+    r = np.zeros(9)
+    mujoco.mju_quat2Mat(r, q / np.linalg.norm(q))
+    return r.reshape(3, 3)
+
+
+def _name(m, kind, i) -> str:
+    import mujoco
+
+    return mujoco.mj_id2name(m, kind, i) or f"#{i}"
+
+
+def urdf_for_dynamics(text: str, source) -> str:
+    """A URDF as MuJoCo should compile it for the arm's dynamics: every fixed link kept as its
+    own body (``fusestatic="false"``, so a hand link keeps its name) and the visual and
+    collision geometry left out (meshes named as ``package://`` paths cannot be found outside
+    ROS, and geometry does not enter the dynamics: every link must then carry its own
+    ``<inertial>``, else a ModelError names it)."""
+    import xml.etree.ElementTree as ET
+
+    try:
+        root = ET.fromstring(text)
+    except ET.ParseError as e:
+        raise ModelError(f"{source}: not XML: {e}") from None
+    if root.tag != "robot":
+        raise ModelError(f"{source}: not a URDF (root element <{root.tag}>, expected <robot>)")
+    for link in root.findall("link"):
+        geometry = link.findall("visual") + link.findall("collision")
+        if geometry and link.find("inertial") is None:
+            raise ModelError(
+                f"{source}: link {link.get('name')!r} has geometry but no <inertial>: its mass "
+                "would come from its meshes, which the arm model does not read"
+            )
+        for g in geometry:
+            link.remove(g)
+    for old in root.findall("mujoco"):
+        root.remove(old)
+    ext = ET.SubElement(root, "mujoco")
+    ET.SubElement(ext, "compiler", fusestatic="false", discardvisual="false")
+    return ET.tostring(root, encoding="unicode")
+
+
+def compile_file(path, what: str = "MJCF or URDF file"):
+    """``(mujoco.MjModel, text)`` of an MJCF or URDF file, read once through the input reader
+    (size cap, UTF-8) and compiled by MuJoCo (a ``.urdf`` through :func:`urdf_for_dynamics`);
+    a ModelError naming the file when it is missing or MuJoCo refuses it. The one compiler of
+    users' model files: ``--mjcf`` (:func:`dualarm.reference.mujoco_plant.load_mjcf`) and the
+    arms."""
+    import mujoco
+
+    from dualarm.inputs import read_text
+
+    p = Path(path)
+    if not p.is_file():
+        raise ModelError(f"{p}: no such {what}")
+    text = read_text(p, what)  # the size cap and UTF-8, named, before MuJoCo reads it
+    try:
+        if p.suffix.lower() == ".urdf":
+            return mujoco.MjModel.from_xml_string(urdf_for_dynamics(text, p)), text
+        return mujoco.MjModel.from_xml_path(str(p)), text
+    except ValueError as e:
+        why = "; ".join(line.strip() for line in str(e).strip().splitlines() if line.strip())
+        raise ModelError(f"{p}: MuJoCo cannot compile it: {why}") from None
+
+
+def compile_model(path):
+    """The compiled ``mujoco.MjModel`` of an MJCF or URDF file (:func:`compile_file`)."""
+    return compile_file(path)[0]
+
+
+def read_arm(m, hand: str, source: str, base_pos=None, base_quat=None) -> Arm3:
+    """The arm of compiled model ``m`` whose hand is the site or body ``hand`` (module doc)."""
+    params, hand_kind, info = arm_params(m, hand, source, base_pos, base_quat)
+    return build(params, hand, hand_kind, info)
+
+
+def build(params: dict, hand: str, hand_kind: str, info: dict) -> Arm3:
+    """The :class:`Arm3` of the core's ``SpatialArm`` parameters ``params`` (keyword
+    arguments, as :func:`arm_params` gives them; a perturbed copy for the suspects)."""
+    from dualarm import _core
+
+    return Arm3(_core.SpatialArm(**params), params["source"], hand, hand_kind, info)
+
+
+def arm_params(m, hand: str, source: str, base_pos=None, base_quat=None):
+    """The parameters of the arm of ``m`` (module doc): the core's ``SpatialArm`` keyword
+    arguments, the hand's kind (``site`` or ``body``) and what was read (addresses, ranges,
+    friction loss, the bodies and the locked joints)."""
+    import mujoco
+
+    obj = mujoco.mjtObj
+    site = mujoco.mj_name2id(m, obj.mjOBJ_SITE, hand)
+    if site >= 0:
+        hand_body, hand_kind = int(m.site_bodyid[site]), "site"
+        hand_pos, hand_quat = m.site_pos[site], m.site_quat[site]
+    else:
+        hand_body = mujoco.mj_name2id(m, obj.mjOBJ_BODY, hand)
+        if hand_body < 0:
+            raise ModelError(f"{source}: hand {hand!r}: no site or body of that name")
+        hand_kind = "body"
+        hand_pos, hand_quat = np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0])
+    path = [hand_body]
+    while m.body_parentid[path[-1]] != 0:
+        path.append(int(m.body_parentid[path[-1]]))
+    path.reverse()  # from the chain's root (a child of the world) to the hand's body
+    if hand_body == 0:
+        raise ModelError(f"{source}: hand {hand!r} is on the world body: no joint moves it")
+    root = path[0]
+    subtree = [b for b in range(1, m.nbody) if _ancestor(m, root, b)]
+    index = {b: i for i, b in enumerate(subtree)}
+    on_path = set(path)
+    jtype = mujoco.mjtJoint
+    joints = []
+    for b in path:
+        for j in range(m.body_jntadr[b], m.body_jntadr[b] + m.body_jntnum[b]):
+            kind = int(m.jnt_type[j])  # the enum does not compare with numpy integers
+            if kind not in (int(jtype.mjJNT_HINGE), int(jtype.mjJNT_SLIDE)):
+                what = "ball" if kind == int(jtype.mjJNT_BALL) else "free"
+                raise ModelError(
+                    f"{source}: joint {_name(m, obj.mjOBJ_JOINT, j)!r} on the chain to "
+                    f"{hand!r} is a {what} joint: the spatial arm takes hinge and slide joints"
+                )
+            joints.append(j)
+    if not joints:
+        raise ModelError(f"{source}: no joint between the world and the hand {hand!r}")
+    arm_joints = set(joints)
+    arm_bodies = set(subtree)
+    _refuse_couplings(m, source, arm_joints, arm_bodies)
+    for b in subtree:
+        if m.body_gravcomp[b] != 0:
+            raise ModelError(
+                f"{source}: body {_name(m, obj.mjOBJ_BODY, b)!r} has gravcomp = "
+                f"{m.body_gravcomp[b]:g}: gravity compensation is not part of the arm model"
+            )
+    names = [_name(m, obj.mjOBJ_JOINT, j) for j in joints]
+    dof = [int(m.jnt_dofadr[j]) for j in joints]
+    qadr = [int(m.jnt_qposadr[j]) for j in joints]
+    rng = [
+        list(m.jnt_range[j]) if m.jnt_limited[j] else [-np.pi, np.pi] for j in joints
+    ]  # fmt: skip
+    parent = [index.get(int(m.body_parentid[b]), -1) for b in subtree]
+    params = dict(
+        source=source,
+        body_names=[_name(m, obj.mjOBJ_BODY, b) for b in subtree],
+        body_parent=parent,
+        body_pos=m.body_pos[subtree].tolist(),
+        body_quat=m.body_quat[subtree].tolist(),
+        body_mass=m.body_mass[subtree].tolist(),
+        body_ipos=m.body_ipos[subtree].tolist(),
+        body_iquat=m.body_iquat[subtree].tolist(),
+        body_inertia=m.body_inertia[subtree].tolist(),
+        joint_names=names,
+        joint_kind=[
+            "hinge" if int(m.jnt_type[j]) == int(jtype.mjJNT_HINGE) else "slide" for j in joints
+        ],
+        joint_body=[index[int(m.jnt_bodyid[j])] for j in joints],
+        joint_axis=m.jnt_axis[joints].tolist(),
+        joint_anchor=m.jnt_pos[joints].tolist(),
+        joint_q0=[float(m.qpos0[a]) for a in qadr],
+        joint_armature=[float(m.dof_armature[d]) for d in dof],
+        joint_damping=[float(m.dof_damping[d]) for d in dof],
+        joint_stiffness=[float(m.jnt_stiffness[j]) for j in joints],
+        joint_springref=[float(m.qpos_spring[a]) for a in qadr],
+        hand_body=index[hand_body],
+        hand_pos=list(map(float, hand_pos)),
+        hand_quat=list(map(float, hand_quat)),
+        gravity=list(map(float, m.opt.gravity)),
+        base_pos=list(map(float, base_pos if base_pos is not None else (0.0, 0.0, 0.0))),
+        base_quat=list(map(float, base_quat if base_quat is not None else (1.0, 0, 0, 0))),
+    )
+    info = {
+        "joints": joints,
+        "dof": dof,
+        "qpos": qadr,
+        "range": rng,
+        "frictionloss": [float(m.dof_frictionloss[d]) for d in dof],
+        "bodies": subtree,
+        "path": path,
+        "locked_joints": [
+            _name(m, obj.mjOBJ_JOINT, j)
+            for b in subtree
+            if b not in on_path
+            for j in range(m.body_jntadr[b], m.body_jntadr[b] + m.body_jntnum[b])
+        ],
+    }
+    return params, hand_kind, info
+
+
+def _ancestor(m, a: int, b: int) -> bool:
+    while b > 0:
+        if b == a:
+            return True
+        b = int(m.body_parentid[b])
+    return False
+
+
+def _refuse_couplings(m, source, arm_joints: set, arm_bodies: set) -> None:
+    import mujoco
+
+    obj, wrap, eq = mujoco.mjtObj, mujoco.mjtWrap, mujoco.mjtEq
+    for t in range(m.ntendon):
+        for w in range(m.tendon_adr[t], m.tendon_adr[t] + m.tendon_num[t]):
+            kind, oid = int(m.wrap_type[w]), int(m.wrap_objid[w])
+            hits = (kind == int(wrap.mjWRAP_JOINT) and oid in arm_joints) or (
+                kind == int(wrap.mjWRAP_SITE) and int(m.site_bodyid[oid]) in arm_bodies
+            )
+            if hits:
+                raise ModelError(
+                    f"{source}: tendon {_name(m, obj.mjOBJ_TENDON, t)!r} acts on the arm: "
+                    "tendons are not part of the arm model"
+                )
+    for e in range(m.neq):
+        kind, o1, o2 = int(m.eq_type[e]), int(m.eq_obj1id[e]), int(m.eq_obj2id[e])
+        body_pair = int(m.eq_objtype[e]) == int(obj.mjOBJ_BODY)
+        if kind == int(eq.mjEQ_JOINT):
+            hit = o1 in arm_joints or o2 in arm_joints
+        elif kind in (int(eq.mjEQ_CONNECT), int(eq.mjEQ_WELD)) and body_pair:
+            hit = o1 in arm_bodies or o2 in arm_bodies
+        else:
+            hit = False
+        if hit:
+            raise ModelError(
+                f"{source}: equality {_name(m, obj.mjOBJ_EQUALITY, e)!r} constrains the arm "
+                "(coupled joints or a weld): not part of the arm model"
+            )
+
+
+def load_arm(path, hand: str, base_pos=None, base_quat=None) -> Arm3:
+    """The spatial arm of an MJCF or URDF file whose hand is the site or body ``hand``,
+    optionally placed at ``base_pos`` (m) and ``base_quat`` (w, x, y, z) in the world (module
+    doc; a :class:`~dualarm.errors.ModelError` names what cannot be represented)."""
+    m = compile_model(path)
+    return read_arm(m, hand, str(path), base_pos, base_quat)

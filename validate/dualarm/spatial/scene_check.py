@@ -1,0 +1,288 @@
+"""``dualarm check-scene SCENE``: the closed chain of two real arms and one object in 3-D,
+the Rust reference plant against MuJoCo (:mod:`dualarm.spatial.scene3d`), at two levels.
+
+- **L1**: each arm as ``check-arm`` checks it, at its base pose (``J``, ``J_dot q_dot``, ``M``,
+  ``h``, passive forces on ``--states`` random states, budget ``arm_check.BUDGET``); the grasp
+  springs (:func:`dualarm.spatial.scene3d.spring_check`: the pad wrenches against MuJoCo's pad-joint
+  passive forces, and the pads' relative velocity, on random states; budgets
+  :data:`SPRING_BUDGET`, :data:`VELOCITY_BUDGET`, round-off scale: measured 5e-13 and 2e-14).
+- **L2**: both plants free under gravity with zero torque for ``--duration`` s from the
+  scene's initial pose moving (the object at :data:`TWIST0`, each arm carrying its hand with
+  it; RK4 at :data:`DT` with the welds at :data:`WELD`): the largest difference of the joint
+  angles, the object's position and its attitude. Each signal's budget is ``K x floor``, the
+  floor measured by reruns as for the planar plants (:mod:`dualarm.gate.floor`): the Rust plant at
+  half the step, MuJoCo at half the step, and MuJoCo with the welds' time constant halved (the
+  soft weld's error of the nominal run is ``4/3`` of that change, Richardson; the halved weld
+  runs at half the step, since MuJoCo keeps a time constant of at least two steps). The
+  difference is the floor: 1.00 x on the shipped scenes and at most 1.3 x over random correct
+  variants (``dualarm scene-sweep --levels l2``; ``reports/scene_sweep/``), so ``K`` =
+  :data:`K`; planted 0.1 % errors in MuJoCo's model and what catches them:
+  ``dualarm scene-sensitivity`` (``reports/scene_sensitivity/``).
+
+The report (``--out``: ``scene_check.json``, ``--junit``) and the exit codes are
+``check-arm``'s.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+
+from dualarm.gate.checks import Check
+
+#: L1 budgets of the grasp springs (relative to each quantity's scale, or 1).
+SPRING_BUDGET = 1e-11
+VELOCITY_BUDGET = 1e-12
+#: L2: budget = K x the measured floor (module doc).
+K = 4.0
+#: L2's step (s) and the welds' time constant and damping ratio there: stiffer than the closed
+#: loop's (0.25 ms at 0.1 ms, :data:`dualarm.spatial.scene3d.WELD_SOLREF`). The weld's softness is
+#: L2's whole floor (the steps' part is 1e-5 of it, measured), and it falls with the square of
+#: the time constant: at 0.05 ms (two steps of 25 us, MuJoCo's least) the floor is 25 x lower
+#: and L2 sees 25 x smaller model errors, for 50 ms runs that stay cheap.
+DT = 2.5e-5
+WELD = (5e-5, 1.0)
+#: The object's twist at the start of L2 (m/s, rad/s, world; the arms carrying their hands
+#: with it): a moving start excites every joint's inertia, armature and damping, which a fall
+#: from rest leaves nearly still (the first joint's vertical axis).
+TWIST0 = (0.05, -0.05, 0.05, 0.3, -0.3, 0.3)
+
+
+def _samples(duration: float, dt: float) -> tuple[int, int]:
+    """Steps per 5 ms sample and samples of a run."""
+    per = max(1, int(round(0.005 / dt)))
+    return per, max(1, int(round(duration / dt)) // per)
+
+
+def initial_motion(scene, arms=None) -> tuple:
+    """The L2 runs' initial rates: the object at :data:`TWIST0`, each arm's joint rates
+    carrying its hand with it (least norm, :meth:`dualarm._core.SpatialPlant.rates_with_object`
+    on the Rust plant of ``scene``), so that the grasp springs start at rest."""
+    from dualarm.spatial import scene3d
+
+    qd = scene3d.rust_plant(scene, arms=arms).rates_with_object(list(TWIST0))
+    return [np.asarray(x) for x in qd], np.asarray(TWIST0, float)
+
+
+def rust_run(scene, dt, duration, arms=None, motion=None) -> list:
+    """The Rust plant of ``scene`` free from its initial pose moving as ``motion`` (default
+    :func:`initial_motion`; ``arms``: its arms when already read, or changed ones): sampled
+    every 5 ms, the joints (rad), the object's position (m) and attitude quaternion."""
+    from dualarm.spatial import scene3d
+
+    qd, twist = motion or initial_motion(scene, arms)
+    p = scene3d.rust_plant(scene, qd=qd, twist=twist, arms=arms)
+    zero = [[0.0] * len(q) for q in scene.q]
+    per, count = _samples(duration, dt)
+    out = []
+    for _ in range(count):
+        p.step(zero[0], zero[1], dt, per)
+        st = p.state()
+        out.append((np.r_[st["q0"], st["q1"]], st["pos"].copy(), st["quat"].copy()))
+    return out
+
+
+def mujoco_run(scene, dt, duration, solref, edit=None, motion=None) -> list:
+    """MuJoCo's model of ``scene`` free from its initial pose moving as ``motion`` (default
+    :func:`initial_motion`; ``edit``: a planted change,
+    :func:`dualarm.spatial.scene3d.mujoco_model`),
+    sampled as :func:`rust_run`."""
+    import mujoco
+
+    from dualarm.spatial import scene3d
+    from dualarm.spatial.arms import quat_matrix
+
+    qd, twist = motion or initial_motion(scene)
+    m, d, names = scene3d.mujoco_model(scene, dt, solref, edit)
+    for i in range(2):
+        d.qvel[names["dof"][i]] = qd[i]
+    fd = names["free_dof"]
+    d.qvel[fd : fd + 3] = twist[:3]
+    d.qvel[fd + 3 : fd + 6] = quat_matrix(scene.quat).T @ twist[3:]  # body frame
+    mujoco.mj_forward(m, d)
+    per, count = _samples(duration, dt)
+    fq = names["free"]
+    out = []
+    for _ in range(count):
+        mujoco.mj_step(m, d, nstep=per)
+        qm = np.r_[d.qpos[names["qpos"][0]], d.qpos[names["qpos"][1]]]
+        out.append((qm, d.qpos[fq : fq + 3].copy(), d.qpos[fq + 3 : fq + 7].copy()))
+    return out
+
+
+def _run(scene, rust_scene, dt, duration, solref, edit=None, motion=None, arms=None):
+    """Both plants from the same initial state (:func:`rust_run`, :func:`mujoco_run`)."""
+    return (
+        rust_run(rust_scene, dt, duration, arms, motion=motion),
+        mujoco_run(scene, dt, duration, solref, edit, motion),
+    )
+
+
+def _angle(qa, qb) -> float:
+    """The rotation angle between two attitude quaternions, rad (from the relative
+    quaternion's vector part: exact also for tiny angles, where an arccos of the dot product
+    resolves only ~1e-8 rad)."""
+    w = qa[0] * qb[0] + np.dot(qa[1:], qb[1:])
+    v = qa[0] * qb[1:] - qb[0] * qa[1:] - np.cross(qa[1:], qb[1:])
+    return 2.0 * float(np.arctan2(np.linalg.norm(v), abs(w)))
+
+
+def _diffs(a, b) -> dict:
+    """Per signal the largest difference over the samples of two runs."""
+    return {
+        "joints": max(float(np.abs(x[0] - y[0]).max()) for x, y in zip(a, b, strict=True)),
+        "object position": max(float(np.abs(x[1] - y[1]).max()) for x, y in zip(a, b, strict=True)),
+        "object angle": max(_angle(x[2], y[2]) for x, y in zip(a, b, strict=True)),
+    }
+
+
+UNITS = {"joints": "rad", "object position": "m", "object angle": "rad"}
+
+
+def l2_checks(
+    scene, duration: float, rust_scene=None, edit=None, runs=None, arms=None
+) -> list[Check]:
+    """The L2 checks of the module doc (``rust_scene``: the Rust plant's scene, when it differs
+    from MuJoCo's, or ``edit`` MuJoCo's compiled model: a planted error; ``runs``: a dict the
+    nominal runs are stored into, ``rust`` and ``mujoco``; ``arms``: the Rust side's arms, when
+    they differ from the files')."""
+    rust_scene = rust_scene or scene
+    mo = initial_motion(rust_scene, arms)  # both plants start alike: the Rust model's rates
+    rust, muj = _run(scene, rust_scene, DT, duration, WELD, edit, mo, arms)
+    rust_half, muj_half = _run(scene, rust_scene, DT / 2, duration, WELD, edit, mo, arms)
+    # the weld halved at half the step (MuJoCo keeps a time constant >= 2 steps)
+    weld = (WELD[0] / 2, WELD[1])
+    muj_weld = mujoco_run(scene, DT / 2, duration, weld, edit, mo)
+    if runs is not None:
+        runs.update(rust=rust, mujoco=muj)
+    diff = _diffs(rust, muj)
+    step_r, step_m = _diffs(rust, rust_half), _diffs(muj, muj_half)
+    weld = _diffs(muj_half, muj_weld)
+    out = []
+    for key, v in diff.items():
+        floor = step_r[key] + step_m[key] + 4.0 / 3.0 * weld[key]
+        if floor == 0.0 and v == 0.0:
+            out.append(
+                Check.not_applicable(
+                    f"L2 free chain {key}",
+                    "L2",
+                    0.0,
+                    UNITS[key],
+                    "",
+                    "identically the same on both plants and every rerun "
+                    "(the run does not move it): nothing to compare",
+                )  # fmt: skip
+            )
+            continue
+        out.append(
+            Check(
+                f"L2 free chain {key}",
+                "L2",
+                v,
+                K * floor,
+                UNITS[key],
+                "",
+                f"max |Rust - MuJoCo| over {duration} s free under gravity; budget {K:g} x "
+                f"floor {floor:.3e} (step Rust {step_r[key]:.2e}, step MuJoCo {step_m[key]:.2e},"
+                f" weld 4/3 x {weld[key]:.2e}); ratio to the floor {v / floor if floor else 0:.2f}",
+                floor={"step_rust": step_r[key], "step_mujoco": step_m[key], "weld": weld[key]},
+            )
+        )
+    return out
+
+
+def run(path, states: int = 1000, duration: float = 0.05, seed: int = 0) -> tuple[list, object]:
+    """Every check of the scene file ``path``, and the scene."""
+    from dualarm.spatial import arm_check, scene3d
+
+    sc = scene3d.load_scene(path)
+    label = str(path)
+    checks = []
+    for i, (f, hand) in enumerate(zip(sc.files, sc.hands, strict=True)):
+        arm_checks, _, _ = arm_check.run(f, hand, states, seed, sc.base_pos[i], sc.base_quat[i])
+        for c in arm_checks:
+            c.name = c.name.replace("L1 arm", f"L1 arm {i}")
+            c.scenario = label
+            checks.append(c)
+    springs = scene3d.spring_check(sc, min(states, 200), seed)
+    checks.append(
+        Check(
+            "L1 grasp springs",
+            "L1",
+            springs["wrench"],
+            SPRING_BUDGET,
+            "1",
+            label,
+            "max |Rust - MuJoCo| / max(1, |MuJoCo|) of the pad wrenches on random states",
+        )  # fmt: skip
+    )
+    checks.append(
+        Check(
+            "L1 grasp pad velocity",
+            "L1",
+            springs["pad velocity"],
+            VELOCITY_BUDGET,
+            "1",
+            label,
+            "the pads' velocity the springs use against MuJoCo's",
+        )  # fmt: skip
+    )
+    for c in l2_checks(sc, duration):
+        c.scenario = label
+        checks.append(c)
+    return checks, sc
+
+
+def scene_path(arg) -> Path:
+    """A scene given on the command line: the file when it exists, else the shipped scene of
+    that name (``two_pandas_box_rigid`` or ``two_pandas_box_rigid.json``, under
+    ``models/scenes/``), else the path as given (the loader then names it as missing)."""
+    from dualarm.paths import MODELS
+
+    p = Path(arg)
+    if p.exists():
+        return p
+    name = p.name if p.suffix == ".json" else f"{p.name}.json"
+    shipped = MODELS / "scenes" / name
+    return shipped if shipped.is_file() else p
+
+
+def cli(args) -> int:
+    """``dualarm check-scene``: run, print, write ``--out`` and ``--junit``; the exit code."""
+
+    from dualarm.errors import ValidationError
+    from dualarm.gate.checks import summary
+    from dualarm.outputs import ci
+    from dualarm.outputs.staging import check_replaceable
+    from dualarm.spatial.arm_check import finish, print_checks
+
+    if not (1 <= args.states <= 100_000):
+        raise ValidationError(f"--states = {args.states}: need 1..100000")
+    if not (0.005 <= args.duration <= 10.0):
+        raise ValidationError(f"--duration = {args.duration}: need 0.005..10 s")
+    out = Path(args.out) if args.out else None
+    if out is not None:
+        check_replaceable(out, "scene-check")
+    if args.junit:
+        ci.check_junit_target(Path(args.junit))
+    t0 = time.perf_counter()
+    args.scene = scene_path(args.scene)
+    checks, sc = run(args.scene, args.states, args.duration, args.seed)
+    doc = {
+        "schema": "dualarm.scene-check/1",
+        "suite": "check-scene",
+        "file": str(args.scene),
+        "grasp": str(sc.grasp),
+        "arms": [{"file": str(f), "hand": h} for f, h in zip(sc.files, sc.hands, strict=True)],
+        "q0": [q.tolist() for q in sc.q],
+        "states": args.states,
+        "duration": args.duration,
+        "seed": args.seed,
+        "wall_s": time.perf_counter() - t0,
+        "summary": summary(checks),
+        "checks": [c.to_json() for c in checks],
+    }
+    print_checks(checks)
+    return finish(doc, checks, out, "scene-check", args.junit, f"{args.scene} ({sc.grasp} grasp)")

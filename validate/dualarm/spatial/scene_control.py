@@ -1,0 +1,819 @@
+"""A 3-D scenario in closed loop on both plants, and its levels L3 and L4.
+
+The Rust controller (:class:`dualarm._core.SpatialController`: RAC or impedance, as the
+scenario says) drives the Rust plant (:class:`dualarm._core.SpatialPlant`, the run in the core)
+and the MuJoCo reference model of the same scene (:func:`dualarm.spatial.scene3d.mujoco_model`, the
+loop here). Each control period MuJoCo's state is read as the controller sees the Rust plant's:
+the joints, the object frame's pose and twist (MuJoCo's free joint: linear velocity of the
+frame's origin in the world, angular velocity in the body frame, turned into the world), and
+each hand's wrench on the object from MuJoCo's own passive forces of the pad joints
+(``qfrc_passive`` of the sprung slides, along the hand's axes, and of the sprung ball, in the
+pad's frame: what a wrist sensor under the pad reads). The torques go into ``qfrc_applied``,
+held over the period. Both traces have the fields of :func:`dualarm._core.spatial_trace_fields`.
+
+- **L3** (:func:`l3_checks`): the difference of the two runs per signal (joints, torques, the
+  object's position and attitude, each internal component) against ``K x floor``, the floor
+  measured by reruns as L2 does (:mod:`dualarm.spatial.scene_check`: the Rust plant at half its
+  step,
+  MuJoCo at half its step, MuJoCo with the welds' time constant halved, weighted 4/3).
+- **L4** (:func:`l4_checks`): the claims on each plant: every internal component within 1 % of
+  its setpoint over the last 0.5 s, the object's final position within 1 mm and attitude within
+  1 mrad of the reference (a point grasp's rotation about the line through the hands, which it
+  cannot control, left out), and, where the arms are redundant, null motion raising both arms'
+  manipulability over the same run with ``kappa = 0``.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from dualarm.gate.checks import Check
+
+#: Physics step of both plants, s (MuJoCo's welds need at most half their 0.25 ms).
+DT = 1e-4
+#: L3: budget = K x the measured floor.
+K = 4.0
+#: L4: the settled window (s), the internal-force tolerance (relative to each setpoint), the
+#: final pose tolerances (m, rad).
+SETTLE = 0.5
+FORCE_TOL = 0.01
+POSITION_TOL = 1e-3
+ANGLE_TOL = 1e-3
+
+
+def load_scenario(path) -> tuple[str, Path]:
+    """A 3-D scenario file: its text (checked by the core when a controller is built) and the
+    scene it names (``scene``, relative to the scenario's folder)."""
+    from dualarm.errors import ModelError
+    from dualarm.inputs import parse_json, read_text
+
+    path = Path(path)
+    text = read_text(path, "3-D scenario file")  # the size cap, UTF-8, one line naming the file
+    doc = parse_json(text, path, "3-D scenario file")
+    scene = doc.get("scene") if isinstance(doc, dict) else None
+    if not isinstance(scene, str) or not scene:
+        raise ModelError(f"{path}: scene: missing (the scene file this scenario runs on)")
+    return text, path.parent / scene
+
+
+@dataclass(frozen=True)
+class Sides:
+    """What each plant of a run is built from: the Rust side's scene and arms (``None``: read
+    from the scene's files) — also the controller's model —, and MuJoCo's scene with an edit
+    of its compiled model (:func:`dualarm.spatial.scene3d.mujoco_model`). Equal sides are a correct
+    model; a planted error makes them differ."""
+
+    rust: object
+    mujoco: object
+    arms: tuple | None = None
+    edit: object = None
+
+    @classmethod
+    def same(cls, scene) -> Sides:
+        """Both plants of ``scene`` as its files say (the arms read from them once, here, for
+        every run and controller built on these sides)."""
+        from dualarm.spatial.scene3d import arms_of
+
+        return cls(scene, scene, arms=tuple(arms_of(scene)))
+
+
+@dataclass(frozen=True)
+class SpatialSetup:
+    """What your own controller of a 3-D scene is constructed with (``Class(setup)``; the
+    protocol is the planar one with the scene's sizes, README "Bring your own controller"):
+    the scenario file's keys (``scenario``: trajectory, setpoints, gains as written), the scene
+    (:class:`dualarm.spatial.scene3d.Scene3`), the two Rust arms of the scene's files
+    (:class:`dualarm._core.SpatialArm`: kinematics, ``M``, ``h``, Jacobians at their base
+    poses), the control period ``dt`` (s), the joints per arm, the wrench's size (6 for a point
+    grasp, 12 for a rigid one) and the internal components' names."""
+
+    scenario: dict
+    scene: object
+    arms: tuple
+    dt: float
+    joints: tuple
+    wrench: int
+    internal_names: tuple
+
+
+def setup(sides: Sides, text: str, file: str) -> SpatialSetup:
+    """The :class:`SpatialSetup` of scenario ``text`` on the Rust side's model."""
+    from dualarm.spatial.scene3d import arms_of
+
+    ctl = controller(sides, text, file)
+    arms = sides.arms if sides.arms is not None else tuple(arms_of(sides.rust))
+    return SpatialSetup(
+        scenario=json.loads(text),
+        scene=sides.rust,
+        arms=arms,
+        dt=ctl.dt,
+        joints=tuple(a.n for a in arms),
+        wrench=sides.rust.grasp.wrench_len,
+        internal_names=tuple(ctl.internal_names),
+    )
+
+
+def controller(sides: Sides, text: str, file: str, user=None):
+    """The Rust controller of scenario ``text`` on the Rust side's model (its initial state);
+    ``user``: your own controller (class, factory or instance, or a
+    :class:`dualarm.isolation.Isolated` one) instead, constructed with :func:`setup` and run
+    by the core with its observer (:class:`dualarm._core.SpatialController`'s ``python``)."""
+    from dualarm import _core
+    from dualarm.spatial import scene3d
+
+    plant = scene3d.rust_plant(sides.rust, arms=sides.arms)
+    if user is None:
+        return _core.SpatialController(plant, text, file)
+    from dualarm.controllers import instance
+
+    obj = instance(user, setup(sides, text, file))
+    return _core.SpatialController(plant, text, file, python=obj)
+
+
+def rust_trace(sides: Sides, text: str, file: str, dt: float = DT, user=None) -> dict:
+    """The scenario on the Rust plant (physics step ``dt``; ``user``: :func:`controller`)."""
+    from dualarm.spatial import scene3d
+
+    plant = scene3d.rust_plant(sides.rust, arms=sides.arms)
+    ctl = controller(sides, text, file, user)
+    return ctl.run(plant, substeps(ctl.dt, dt))
+
+
+def substeps(period: float, dt: float) -> int:
+    """Physics steps per control period (a whole number, else bad input)."""
+    from dualarm.errors import ValidationError
+
+    n = int(round(period / dt))
+    if n < 1 or abs(n * dt - period) > 1e-9 * period:
+        raise ValidationError(f"control period {period} s is not a multiple of the step {dt} s")
+    return n
+
+
+class MujocoScene:
+    """The MuJoCo reference model of a scene with the addresses its loop reads and writes."""
+
+    def __init__(self, scene, dt: float, solref=None, edit=None, variant: str = "pads"):
+        import mujoco
+
+        from dualarm.spatial import scene3d
+        from dualarm.spatial.arms import quat_matrix
+
+        solref = scene3d.WELD_SOLREF if solref is None else solref
+        self.m, self.d, names = scene3d.mujoco_model(scene, dt, solref, edit, variant)
+        self.variant = variant
+        self.qpos = np.r_[names["qpos"][0], names["qpos"][1]].astype(int)
+        self.dof = np.r_[names["dof"][0], names["dof"][1]].astype(int)
+        self.free, self.free_dof = names["free"], names["free_dof"]
+        self.grasp = scene.grasp
+        self.obj = self.m.body("object").id
+        self.pads, self.hand_off, self.slides, self.balls = [], [], [], []
+        for i in range(2):
+            pad = self.m.body(f"pad{i}").id
+            self.pads.append(pad)
+            self.hand_off.append(quat_matrix(self.m.body_quat[pad]))
+            if variant == "contact":
+                continue
+            jid = [
+                mujoco.mj_name2id(self.m, mujoco.mjtObj.mjOBJ_JOINT, f"pad{i}_s{a}")
+                for a in range(3)
+            ]
+            self.slides.append(np.array([self.m.jnt_dofadr[j] for j in jid]))
+            b = mujoco.mj_name2id(self.m, mujoco.mjtObj.mjOBJ_JOINT, f"pad{i}_ball")
+            self.balls.append(np.arange(3) + self.m.jnt_dofadr[b])
+
+    def native_layout(self, substeps: int) -> dict:
+        """The element indices the native loop reads and writes
+        (:func:`dualarm._core.mujoco_spatial_run`)."""
+        return {
+            "qadr": [int(x) for x in self.qpos],
+            "vadr": [int(x) for x in self.dof],
+            "substeps": [int(substeps)],
+            "free_q": [int(self.free)],
+            "free_v": [int(self.free_dof)],
+            "obj": [int(self.obj)],
+            "grasp": self.grasp,
+            "pad": [int(p) for p in self.pads],
+            "hoff": [float(x) for h in self.hand_off for x in np.asarray(h).ravel()],
+            "slide": [int(x) for s in self.slides for x in s],
+            "ball": [int(b[0]) for b in self.balls],
+        }
+
+    def measure(self):
+        """``(q, qd, pos, quat, twist, wrench, t)`` at the current state (after ``mj_forward``),
+        with MuJoCo's own products (``mju_mulMatVec3``, ``mju_mulMatMat``), as the
+        native loop computes them."""
+        import mujoco
+
+        d = self.d
+        f = self.free
+        pos, quat = d.qpos[f : f + 3].copy(), d.qpos[f + 3 : f + 7].copy()
+        v = d.qvel[self.free_dof : self.free_dof + 6]
+        w = np.zeros(3)
+        mujoco.mju_mulMatVec3(w, d.xmat[self.obj], v[3:].copy())
+        twist = np.r_[v[:3], w]
+        if self.variant == "contact":
+            wrench = self.contact_forces()
+        else:
+            wrench = self.pad_wrenches()
+        return (
+            d.qpos[self.qpos].copy(),
+            d.qvel[self.dof].copy(),
+            pos,
+            quat,
+            twist,
+            wrench,
+            float(d.time),
+        )
+
+    def _finger_contacts(self):
+        """Contact variant: ``(fingertip i, contact, f6)`` for each MuJoCo contact of a
+        fingertip, ``f6`` its ``mj_contactForce`` (contact frame: normal, then tangential;
+        MuJoCo's force on ``geom2``)."""
+        import mujoco
+
+        from dualarm.spatial.scene3d import finger_contacts
+
+        m, d = self.m, self.d
+        for i in range(2):
+            for j in finger_contacts(m, d, i):
+                f6 = np.zeros(6)
+                mujoco.mj_contactForce(m, d, j, f6)
+                yield i, d.contact[j], f6
+
+    def contact_forces(self) -> np.ndarray:
+        """Contact variant: each fingertip's force on the object (world, N), the sum over its
+        contacts of ``frame^T f`` (negated when the fingertip is ``geom2``)."""
+        import mujoco
+
+        out = np.zeros(6)
+        fw = np.zeros(3)
+        fingers = [self.m.geom(f"finger{i}").id for i in range(2)]
+        for i, con, f6 in self._finger_contacts():
+            mujoco.mju_mulMatTVec3(fw, con.frame, f6[:3])
+            out[3 * i : 3 * i + 3] += -fw if con.geom2 == fingers[i] else fw
+        return out
+
+    def contact_state(self) -> tuple[np.ndarray, np.ndarray]:
+        """Contact variant: each fingertip's deepest penetration ``-dist`` (m; 0 without
+        contact) and its largest use of the friction cone ``|f_t| / (mu f_n)`` over its
+        contacts (0 without contact)."""
+        delta, cone = np.zeros(2), np.zeros(2)
+        for i, con, f6 in self._finger_contacts():
+            delta[i] = max(delta[i], -float(con.dist))
+            mu = float(con.friction[0])
+            use = np.inf if f6[0] <= 0 else float(np.hypot(f6[1], f6[2]) / (mu * f6[0]))
+            cone[i] = max(cone[i], use)
+        return delta, cone
+
+    def pad_wrenches(self) -> np.ndarray:
+        """Pads variant: each pad's wrench on the object (world) from the pad joints' passive
+        forces (module doc)."""
+        import mujoco
+
+        d = self.d
+        parts = []
+        for i in range(2):
+            pad = self.pads[i]
+            r_h = np.zeros((3, 3))
+            rb = d.xmat[self.m.body_parentid[pad]].reshape(3, 3)
+            mujoco.mju_mulMatMat(r_h, rb, self.hand_off[i])
+            f_i = np.zeros(3)
+            mujoco.mju_mulMatVec3(f_i, r_h.ravel(), d.qfrc_passive[self.slides[i]].copy())
+            parts.append(f_i)
+            if self.grasp.has_moment:
+                n_i = np.zeros(3)
+                mujoco.mju_mulMatVec3(n_i, d.xmat[pad], d.qfrc_passive[self.balls[i]].copy())
+                parts.append(n_i)
+        return np.concatenate(parts)
+
+
+def mujoco_trace(
+    sides: Sides,
+    text: str,
+    file: str,
+    dt: float = DT,
+    solref=None,
+    loop: str = "native",
+    variant: str = "pads",
+    user=None,
+) -> dict:
+    """The scenario on MuJoCo's model (step ``dt``, the welds' ``solref``), driven by the
+    controller of the Rust side's model: in the native loop
+    (:func:`dualarm._core.mujoco_spatial_run`, the GIL released) or, ``loop="python"``, in
+    the loop below, which makes the same MuJoCo calls in the same order (the native one is
+    tested equal to it to the bit). ``variant="contact"``: the contact variant
+    (:func:`dualarm.spatial.scene3d.mujoco_model`), in the loop below; its ``wrench`` is the
+    fingertips' contact forces and its trace has two more fields, ``delta`` and ``cone``
+    (per fingertip the penetration, m, and the friction cone's use:
+    :meth:`MujocoScene.contact_state`). ``user``: your own controller (:func:`controller`)."""
+    import mujoco
+
+    from dualarm import _core
+
+    ctl = controller(sides, text, file, user)
+    n = substeps(ctl.dt, dt)
+    ms = MujocoScene(sides.mujoco, dt, solref, sides.edit, variant)
+    m, d = ms.m, ms.d
+    contact = variant == "contact"
+    if loop == "native" and not contact:
+        from dualarm.errors import ValidationError
+        from dualarm.reference.mujoco_plant import NATIVE_UNAVAILABLE
+
+        if NATIVE_UNAVAILABLE:
+            raise ValidationError(f"the native MuJoCo loop cannot run: {NATIVE_UNAVAILABLE}")
+        return _core.mujoco_spatial_run(ctl, m, d, ms.native_layout(n), False)
+    names = [f[0] for f in _core.spatial_trace_fields()] + (["delta", "cone"] if contact else [])
+    rows = {k: [] for k in names}
+    for k in range(ctl.periods):
+        if k % 256 == 0 and _core.cancelled():
+            raise KeyboardInterrupt  # the harness cancels the runs in its worker threads
+        mujoco.mj_forward(m, d)
+        q, qd, pos, quat, twist, wrench, t = ms.measure()
+        tau = ctl.step(q, qd, pos, quat, twist, wrench, t)
+        diag = ctl.diagnostics()
+        row = {
+            "t": [t],
+            "q": q,
+            "qd": qd,
+            "tau": tau,
+            "pos": pos,
+            "quat": quat,
+            "twist": twist,
+            "wrench": wrench,
+        }
+        row.update(diag)
+        if contact:
+            row["delta"], row["cone"] = ms.contact_state()
+        for k in names:
+            rows[k].append(np.asarray(row[k], float))
+        d.qfrc_applied[ms.dof] = tau
+        mujoco.mj_step(m, d, nstep=n)
+        bad = [mujoco.mjtWarning(w).name for w in range(len(d.warning)) if d.warning[w].number]
+        if bad:
+            from dualarm.errors import SimulationError
+
+            raise SimulationError(f"MuJoCo warned {', '.join(bad)} by t = {d.time:.4f} s")
+        if not np.isfinite(d.qpos).all():
+            from dualarm.errors import SimulationError
+
+            raise SimulationError(f"MuJoCo's state is not finite at t = {d.time:.4f} s")
+    return {k: np.array(v) for k, v in rows.items()}
+
+
+def _angles(qa: np.ndarray, qb: np.ndarray) -> np.ndarray:
+    """Rotation angle between rows of attitude quaternions, rad (exact for tiny angles)."""
+    w = np.abs((qa * qb).sum(axis=1))
+    v = qa[:, :1] * qb[:, 1:] - qb[:, :1] * qa[:, 1:] - np.cross(qa[:, 1:], qb[:, 1:])
+    return 2.0 * np.arctan2(np.linalg.norm(v, axis=1), w)
+
+
+def _swing_angles(qa: np.ndarray, qb: np.ndarray, axis: np.ndarray) -> np.ndarray:
+    """Per row the angle of ``qa qb^-1`` once its twist about ``R(qb) axis`` (``axis`` in the
+    object frame: a point grasp's free spin about the line through the hands) is taken out
+    (the swing of the swing-twist decomposition), rad."""
+    from dualarm.spatial.arms import quat_matrix
+
+    w = qa[:, 0] * qb[:, 0] + (qa[:, 1:] * qb[:, 1:]).sum(axis=1)
+    v = qb[:, :1] * qa[:, 1:] - qa[:, :1] * qb[:, 1:] - np.cross(qa[:, 1:], qb[:, 1:])
+    e = np.array([quat_matrix(q) @ axis for q in qb])
+    vt = (v * e).sum(axis=1)
+    n = np.hypot(w, vt)
+    n[n == 0] = 1.0
+    tw, tv = w / n, vt / n  # the twist (tw, tv e), a unit quaternion
+    # swing = (w, v) (tw, -tv e): vector part w (-tv e) + tw v - v x (tv e)
+    sv = -w[:, None] * tv[:, None] * e + tw[:, None] * v - np.cross(v, tv[:, None] * e)
+    sw = w * tw + vt * tv
+    return 2.0 * np.arctan2(np.linalg.norm(sv, axis=1), np.abs(sw))
+
+
+def diffs(a: dict, b: dict, internal_names, spin_axis=None) -> dict:
+    """Per signal the largest difference of two traces (``spin_axis``: the object-frame axis
+    whose rotation the attitude's difference leaves out, :func:`_swing_angles`)."""
+    if spin_axis is None:
+        angle = _angles(a["quat"], b["quat"])
+    else:
+        angle = _swing_angles(a["quat"], b["quat"], np.asarray(spin_axis, float))
+    out = {
+        "joints": float(np.abs(a["q"] - b["q"]).max()),
+        "torques": float(np.abs(a["tau"] - b["tau"]).max()),
+        "object position": float(np.abs(a["pos"] - b["pos"]).max()),
+        "object angle": float(angle.max()),
+    }
+    for c, name in enumerate(internal_names):
+        out[f"internal {name}"] = float(np.abs(a["v_i"][:, c] - b["v_i"][:, c]).max())
+    return out
+
+
+def units(internal_names) -> dict:
+    u = {"joints": "rad", "torques": "N m", "object position": "m", "object angle": "rad"}
+    for name in internal_names:
+        u[f"internal {name}"] = "N m" if name.startswith(("torsion", "bending")) else "N"
+    return u
+
+
+def l3_jobs(sides: Sides, text: str, file: str, user=None) -> dict:
+    """The runs L3 compares, as calls (:func:`run_jobs`): ``rust``, ``rust_half`` (half the
+    step), ``mujoco``, ``mujoco_half``, ``mujoco_weld`` (half the step, the welds' time
+    constant halved)."""
+    from dualarm.spatial.scene3d import WELD_SOLREF
+
+    weld = (WELD_SOLREF[0] / 2, WELD_SOLREF[1])
+    return {
+        "rust": lambda: rust_trace(sides, text, file, DT, user=user),
+        "rust_half": lambda: rust_trace(sides, text, file, DT / 2, user=user),
+        "mujoco": lambda: mujoco_trace(sides, text, file, DT, user=user),
+        "mujoco_half": lambda: mujoco_trace(sides, text, file, DT / 2, user=user),
+        "mujoco_weld": lambda: mujoco_trace(sides, text, file, DT / 2, weld, user=user),
+    }
+
+
+def run_jobs(jobs: dict) -> dict:
+    """Every call of ``jobs`` (name -> call), independent runs in threads (MuJoCo's steps and
+    the Rust runs release the GIL): their results by name."""
+    from dualarm.parallel import run_all
+
+    return dict(zip(jobs, run_all(list(jobs.values())), strict=True))
+
+
+def l3_checks(
+    sides: Sides, text: str, file: str, label: str, traces=None, user=None, runs=None
+) -> list[Check]:
+    """L3 of the module doc for one scenario (``traces``: a dict the nominal traces are stored
+    into; ``user``: your own controller, :func:`controller`; ``runs``: the results of
+    :func:`l3_jobs` when already run)."""
+    names = controller(sides, text, file).internal_names
+    if runs is None:
+        runs = run_jobs(l3_jobs(sides, text, file, user))
+    rust, rust_half, muj = runs["rust"], runs["rust_half"], runs["mujoco"]
+    muj_half, muj_weld = runs["mujoco_half"], runs["mujoco_weld"]
+    if traces is not None:
+        traces.update(rust=rust, mujoco=muj)
+    diff = diffs(rust, muj, names)
+    step_r, step_m = diffs(rust, rust_half, names), diffs(muj, muj_half, names)
+    weld_d = diffs(muj_half, muj_weld, names)
+    u = units(names)
+    out = []
+    for key, v in diff.items():
+        floor = step_r[key] + step_m[key] + 4.0 / 3.0 * weld_d[key]
+        name = f"L3 {key}"
+        if floor == 0.0:
+            out.append(
+                Check.not_applicable(
+                    name,
+                    "L3",
+                    v,
+                    u[key],
+                    label,
+                    "the reruns do not move it: no floor to scale a budget",
+                )
+            )
+            continue
+        out.append(
+            Check(
+                name,
+                "L3",
+                v,
+                K * floor,
+                u[key],
+                label,
+                f"max |Rust - MuJoCo| over the closed-loop run; budget {K:g} x floor {floor:.3e} "
+                f"(step Rust {step_r[key]:.2e}, step MuJoCo {step_m[key]:.2e}, weld 4/3 x "
+                f"{weld_d[key]:.2e}); ratio to the floor {v / floor:.2f}",
+                floor={"step_rust": step_r[key], "step_mujoco": step_m[key], "weld": weld_d[key]},
+            )
+        )
+    return out
+
+
+def force_scales(setpoint, names) -> np.ndarray:
+    """Per internal component the scale its settled error is relative to: its setpoint's size,
+    or for a zero setpoint the largest setpoint of the same unit (N or N m); NaN when every
+    component of that unit is zero (nothing to be relative to: left out of the claim)."""
+    sp = np.abs(np.asarray(setpoint, float))
+    u = units(names)
+    unit = [u[f"internal {n}"] for n in names]
+    out = sp.copy()
+    for c in range(len(sp)):
+        if sp[c] == 0.0:
+            same = [sp[k] for k in range(len(sp)) if unit[k] == unit[c]]
+            out[c] = max(same) if max(same) > 0.0 else np.nan
+    return out
+
+
+def settled(tr: dict, dt: float, scales, axis=None) -> tuple[float, float, float]:
+    """Over the last :data:`SETTLE` s: the largest internal-force error relative to each
+    component's scale (:func:`force_scales`; NaN ones left out); at the end, the position error
+    (m) and the orientation error (rad) without the component along ``axis`` (a point grasp's
+    uncontrolled axis)."""
+    k = int(round(SETTLE / dt))
+    keep = np.isfinite(scales)
+    vi, vid = tr["v_i"][-k:, keep], tr["v_id"][-k:, keep]
+    force = float((np.abs(vi - vid) / scales[keep]).max()) if keep.any() else float("nan")
+    e = tr["pose_error"][-1]
+    eo = e[3:].copy()
+    if axis is not None:
+        a = np.asarray(axis)
+        eo -= a * (a @ eo)
+    return force, float(np.linalg.norm(e[:3])), float(np.linalg.norm(eo))
+
+
+def _end_axis(ctl, tr: dict):
+    """A point grasp's uncontrolled axis at the end of ``tr`` (``ctl``, not stepped yet,
+    takes its first step at the run's last state), else None (a rigid grasp)."""
+    if ctl.internal_names != ["compression"]:
+        return None
+    ctl.step(
+        tr["q"][-1],
+        tr["qd"][-1],
+        tr["pos"][-1],
+        tr["quat"][-1],
+        tr["twist"][-1],
+        tr["wrench"][-1],
+        float(tr["t"][-1, 0]),
+    )
+    return ctl.uncontrolled()
+
+
+def claim_checks(
+    plant: str, tr: dict, dt: float, scales, axis, label: str, gate: bool = True
+) -> list[Check]:
+    """The claims on one trace: the internal wrench settled, the final position and attitude
+    (L4 of the module doc; ``gate=False``: a realism check)."""
+    force, pos, ang = settled(tr, dt, scales, axis)
+    left = " (the rotation about the line through the hands left out)" if axis is not None else ""
+    name = f"L4 {plant} internal wrench settled"
+    if np.isnan(force):
+        out = [
+            Check.not_applicable(
+                name, "L4", FORCE_TOL, "1", label, "every setpoint is 0", gate=gate
+            )
+        ]
+    else:
+        out = [
+            Check(
+                name,
+                "L4",
+                force,
+                FORCE_TOL,
+                "1",
+                label,
+                f"max |V_I - V_Id| / scale per component over the last {SETTLE} s (scale: "
+                "the setpoint, or for a zero one the largest setpoint of its unit)",
+                gate=gate,
+            )
+        ]
+    return out + [
+        Check(
+            f"L4 {plant} final position",
+            "L4",
+            pos,
+            POSITION_TOL,
+            "m",
+            label,
+            "|p_d - p| of the object frame at the end",
+            gate=gate,
+        ),
+        Check(
+            f"L4 {plant} final attitude",
+            "L4",
+            ang,
+            ANGLE_TOL,
+            "rad",
+            label,
+            f"|log(q_d q^-1)| at the end{left}",
+            gate=gate,
+        ),
+    ]
+
+
+def _still(text: str) -> str | None:
+    """The scenario with ``kappa = 0`` (the null-motion claim's twin), or None when its
+    ``kappa`` is already 0."""
+    doc = json.loads(text)
+    if doc["controller"].get("kappa", 0.0) == 0.0:
+        return None
+    doc["controller"]["kappa"] = 0.0
+    return json.dumps(doc)
+
+
+def l4_jobs(sides: Sides, text: str, file: str, user=None) -> dict:
+    """The reruns L4's null-motion claim compares with (``rust_still``, ``mujoco_still``:
+    ``kappa = 0``), as calls (:func:`run_jobs`); none where the claim does not apply (your
+    own controller, ``kappa = 0``, no redundancy)."""
+    still = _still(text)
+    ctl = controller(sides, text, file)
+    if user is not None or still is None or len(ctl.diagnostics()["n_dot"]) == 0:
+        return {}
+    return {
+        "rust_still": lambda: rust_trace(sides, still, file),
+        "mujoco_still": lambda: mujoco_trace(sides, still, file),
+    }
+
+
+def l4_checks(
+    sides: Sides, text: str, file: str, label: str, traces: dict, user=None, runs=None
+) -> list[Check]:
+    """L4 of the module doc on both plants, from the nominal ``traces`` (``rust``, ``mujoco``)
+    and, where an arm is redundant and ``kappa > 0``, reruns with ``kappa = 0`` (``runs``:
+    the results of :func:`l4_jobs` when already run). ``user``: the traces are of your own
+    controller, which makes no claim of the paper's null motion (that check is then not
+    applicable)."""
+    doc = json.loads(text)
+    ctl = controller(sides, text, file)
+    dt = ctl.dt
+    names = ctl.internal_names
+    # the uncontrolled axis at the end (the controller's kinematics after its last step)
+    axis = _end_axis(ctl, traces["rust"])
+    scales = force_scales(doc["internal"]["setpoint"], names)
+    out = []
+    for plant, tr in traces.items():
+        out += claim_checks(plant, tr, dt, scales, axis, label)
+    kappa = doc["controller"].get("kappa", 0.0)
+    redundant = traces["rust"]["n_dot"].shape[1] > 0
+    why = (
+        "your own controller: no claim of the paper's null motion"
+        if user is not None
+        else "no redundancy or kappa = 0: no null motion to compare"
+        if not redundant or kappa == 0.0
+        else ""
+    )
+    if why:
+        out.append(Check.not_applicable("L4 null motion raises w", "L4", 0.0, "1", label, why))
+        return out
+    if not runs:
+        runs = run_jobs(l4_jobs(sides, text, file))
+    base = {"rust": runs["rust_still"], "mujoco": runs["mujoco_still"]}
+    for plant, tr in traces.items():
+        gain = float((tr["w"][-1] / base[plant]["w"][-1]).min())
+        out.append(
+            Check(
+                f"L4 {plant} null motion raises w",
+                "L4",
+                gain,
+                1.0,
+                "1",
+                label,
+                "the smaller of both arms' final manipulability over the run with kappa = 0 "
+                "(must exceed 1)",
+                kind="min",
+            )
+        )
+    return out
+
+
+#: The contact variant's realism checks (not gating): the largest difference to the Rust
+#: plant each signal may show (the planar contact variant's budgets, ``tolerances.json``
+#: ``L3.contact``: how far real contact may stray from the ideal grasp), the least squeeze
+#: kept (penetration relative to the start's) and the largest use of the friction cone.
+CONTACT_KEPT = 0.5
+CONE_USE = 0.9
+
+
+def squeezed_start(sides: Sides, text: str) -> tuple[Sides, str, list]:
+    """The contact variant's run of scenario ``text``: both plants started squeezed (each
+    hand moved into the object by ``setpoint / k_lin`` along the line through the grasp
+    points, :func:`dualarm.spatial.scene3d.pressed`: the Rust plant's springs deflected as far) and
+    the scenario with its squeeze from the start (``internal.ramp`` 0). Returns the sides, the
+    scenario's text and the depths (m). A :class:`ModelError` when the contact variant cannot
+    be built (:func:`dualarm.spatial.scene3d.contact_possible`)."""
+    from dualarm.spatial.scene3d import contact_possible, pressed
+
+    contact_possible(sides.mujoco)
+    doc = json.loads(text)
+    doc["internal"]["ramp"] = 0.0
+    c = float(doc["internal"]["setpoint"][0])
+    depth = [c / sides.mujoco.compliance[i][0] for i in range(2)]
+    start = Sides(
+        pressed(sides.rust, depth, sides.arms),
+        pressed(sides.mujoco, depth, sides.arms),
+        sides.arms,
+        sides.edit,
+    )
+    return start, json.dumps(doc), depth
+
+
+def contact_jobs(sides: Sides, text: str, file: str, user=None) -> dict:
+    """The contact variant's two runs (``rust-squeezed``, ``mujoco-contact``) as calls
+    (:func:`run_jobs`) that return a run's error instead of raising it (a realism run that
+    ends is a finding, not an error of the command); none when the variant cannot be built."""
+    from dualarm.errors import DualArmError, ModelError
+
+    try:
+        start, squeezed, _ = squeezed_start(sides, text)
+    except ModelError:
+        return {}
+
+    def caught(fn):
+        def call():
+            try:
+                return fn()
+            except DualArmError as e:  # MuJoCo warned or diverged; your controller refused
+                return e
+
+        return call
+
+    return {
+        "rust-squeezed": caught(lambda: rust_trace(start, squeezed, file, user=user)),
+        "mujoco-contact": caught(
+            lambda: mujoco_trace(start, squeezed, file, loop="python", variant="contact", user=user)
+        ),
+    }
+
+
+def contact_checks(
+    sides: Sides, text: str, file: str, label: str, traces=None, user=None, runs=None
+) -> list[Check]:
+    """The contact variant (:func:`dualarm.spatial.scene3d.mujoco_model`) as a realism check, not
+    gating: the scenario with its squeeze from the start (no ramp; the fingertips pressed in as
+    the grasp springs deflect under it, :func:`dualarm.spatial.scene3d.pressed`: from zero squeeze a
+    box held by friction falls) on the Rust plant and on MuJoCo's frictional contact. Per
+    signal the difference against the planar contact budgets, the claims (L4) on the contact
+    run, the squeeze kept (least penetration over the run relative to the start's) and the
+    friction cone's use (``|f_t| / (mu f_n)``, largest over the run). ``traces``: a dict the
+    two runs are stored into (``rust-squeezed``, ``mujoco-contact``); ``user``: your own
+    controller (:func:`controller`); ``runs``: the results of :func:`contact_jobs` when
+    already run."""
+    from dualarm.errors import ModelError
+    from dualarm.gate.checks import load_tolerances
+    from dualarm.spatial.scene3d import contact_possible
+
+    try:
+        contact_possible(sides.mujoco)
+    except ModelError as e:
+        return [
+            Check.not_applicable(
+                "L3 contact run completed", "L3", 0.0, "1", label, str(e), gate=False
+            )
+        ]
+    start, squeezed, depth = squeezed_start(sides, text)
+    doc = json.loads(squeezed)
+    names = controller(sides, squeezed, file).internal_names
+    if runs is None:
+        runs = run_jobs(contact_jobs(sides, text, file, user))
+    rust, con = runs["rust-squeezed"], runs["mujoco-contact"]
+    for e in (rust, con):
+        if isinstance(e, Exception):
+            why = str(e)
+            return [Check("L3 contact run completed", "L3", 1.0, 0.0, "1", label, why, gate=False)]
+    if traces is not None:
+        traces.update({"rust-squeezed": rust, "mujoco-contact": con})
+    tol = load_tolerances()["L3"]["contact"]
+    keys = {
+        "joints": "joints",
+        "torques": "torques",
+        "object position": "object_position",
+        "object angle": "object_angle",
+    }
+    out = [Check("L3 contact run completed", "L3", 0.0, 0.0, "1", label, "MuJoCo ran", gate=False)]
+    u = units(names)
+    p = np.asarray(sides.rust.pad_pos, float)
+    line = (p[1] - p[0]) / np.linalg.norm(p[1] - p[0])
+    for key, v in diffs(rust, con, names, spin_axis=line).items():
+        budget = float(tol[keys.get(key, "V_I")])
+        out.append(
+            Check(
+                f"L3 contact {key}",
+                "L3",
+                v,
+                budget,
+                u[key],
+                label,
+                "max |Rust plant - MuJoCo contact| over the run (attitude: the spin about the "
+                "line through the hands left out; realism: the planar contact variant's budget)",
+                gate=False,
+            )
+        )
+    scales = force_scales(doc["internal"]["setpoint"], names)
+    ctl = controller(start, squeezed, file)
+    out += claim_checks("mujoco-contact", con, ctl.dt, scales, _end_axis(ctl, con), label, False)
+    kept = float((con["delta"] / np.asarray(depth)).min())
+    out.append(
+        Check(
+            "L4 mujoco-contact squeeze kept",
+            "L4",
+            kept,
+            CONTACT_KEPT,
+            "1",
+            label,
+            "least fingertip penetration over the run relative to the start's (0: contact lost)",
+            kind="min",
+            gate=False,
+        )
+    )
+    out.append(
+        Check(
+            "L4 mujoco-contact friction cone use",
+            "L4",
+            float(con["cone"].max()),
+            CONE_USE,
+            "1",
+            label,
+            "largest |f_t| / (mu f_n) of a fingertip over the run (1: slipping)",
+            gate=False,
+        )
+    )
+    return out

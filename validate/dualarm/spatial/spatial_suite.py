@@ -1,0 +1,341 @@
+"""``dualarm validate --suite spatial`` and ``dualarm validate --scene FILE --scenario FILE``:
+two real arms holding one object in 3-D, every level.
+
+Per scene: L1 and L2 as ``check-scene`` runs them (:mod:`dualarm.spatial.scene_check`); per
+scenario on
+it: L3 and L4 (:mod:`dualarm.spatial.scene_control`). The report folder (``--out``, default
+``reports/spatial``) gets ``report.json`` (schema ``dualarm.spatial-report/1``), ``report.html``
+(the checks and, per scenario, panels of every internal component against its setpoint and
+of the pose error on both plants) and each run's trace (``<scenario>_<plant>.npz``, the fields
+of :func:`dualarm._core.spatial_trace_fields`); ``--junit`` also writes JUnit XML. Exit codes
+as ``dualarm validate``'s.
+"""
+
+from __future__ import annotations
+
+import html
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from dualarm.paths import MODELS
+
+#: The spatial suite: scenes (under ``models/scenes``) and the scenarios run on each.
+SPATIAL = {
+    "two_pandas_box_rigid.json": [
+        "two_pandas_box_rigid_rac.json",
+        "two_pandas_box_rigid_impedance.json",
+    ],
+    "two_pandas_box_point.json": [
+        "two_pandas_box_point_rac.json",
+        "two_pandas_box_point_impedance.json",
+    ],
+    "two_viperx_box_rigid.json": [
+        "two_viperx_box_rigid_rac.json",
+        "two_viperx_box_rigid_impedance.json",
+    ],
+}
+
+
+def scenario_checks(scene, text: str, file: str, label: str, user=None) -> tuple[list, dict]:
+    """L3 and L4 of one scenario (and the contact variant's realism checks), and its nominal
+    traces. ``user``: your own controller (:func:`dualarm.spatial.scene_control.controller`) instead
+    of the scenario's; a run it ends (an exception, torques of the wrong size or not finite)
+    is one failed check naming why, and no traces."""
+    from dualarm.errors import DualArmError
+    from dualarm.gate.checks import Check
+    from dualarm.spatial import scene_control
+
+    sc = scene_control
+    sides = sc.Sides.same(scene)
+    traces: dict = {}
+    # every run of the scenario in one pool (no core idle between the levels' batches), the
+    # slowest first: MuJoCo at half its step
+    levels = {
+        "l3": sc.l3_jobs(sides, text, file, user),
+        "l4": sc.l4_jobs(sides, text, file, user),
+        "contact": sc.contact_jobs(sides, text, file, user),
+    }
+    jobs = {(lv, k): fn for lv, js in levels.items() for k, fn in js.items()}
+    slow = [key for key in jobs if key[1] in ("mujoco_half", "mujoco_weld")]
+    jobs = {key: jobs[key] for key in slow + [k for k in jobs if k not in slow]}
+    try:
+        done = sc.run_jobs(jobs)
+    except DualArmError as e:
+        if user is None:
+            raise
+        why = " ".join(str(e).split())
+        return [Check("L3 run completed", "L3", 1.0, 0.0, "1", label, why)], {}
+    runs = {lv: {k: done[(lv, k)] for k in js} for lv, js in levels.items()}
+    checks = sc.l3_checks(sides, text, file, label, traces, user, runs["l3"])
+    checks += sc.l4_checks(sides, text, file, label, traces, user, runs["l4"])
+    checks += sc.contact_checks(sides, text, file, label, traces, user, runs["contact"] or None)
+    return checks, traces
+
+
+def figure(name: str, traces: dict, names: list, path: Path) -> None:
+    """Every internal component against its setpoint, and the pose error, on both plants
+    (and on the contact variant's runs, when there are any)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    nb = len(names)
+    fig, axes = plt.subplots(nb + 1, 1, figsize=(8, 1.8 * (nb + 1)), sharex=True)
+    axes = np.atleast_1d(axes)
+    styles = (("rust", "-"), ("mujoco", "--"), ("rust-squeezed", "-."), ("mujoco-contact", ":"))
+    for plant, ls in styles:
+        if plant not in traces:
+            continue
+        tr = traces[plant]
+        t = tr["t"][:, 0]
+        for c in range(nb):
+            axes[c].plot(t, tr["v_i"][:, c], ls, label=f"{plant}")
+            if plant == "rust":
+                axes[c].plot(t, tr["v_id"][:, c], ":", color="k", label="setpoint")
+        e = tr["pose_error"]
+        axes[nb].semilogy(
+            t, np.linalg.norm(e[:, :3], axis=1) + 1e-12, ls, label=f"{plant} position (m)"
+        )
+        axes[nb].semilogy(
+            t, np.linalg.norm(e[:, 3:], axis=1) + 1e-12, ls, label=f"{plant} angle (rad)"
+        )
+    unit = {True: "N m", False: "N"}
+    for c, n in enumerate(names):
+        axes[c].set_ylabel(f"{n}\n({unit[n.startswith(('torsion', 'bending'))]})", fontsize=8)
+    axes[0].legend(fontsize=7, loc="lower right")
+    axes[nb].legend(fontsize=7, loc="upper right")
+    axes[nb].set_xlabel("t (s)")
+    axes[0].set_title(name, fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=80)
+    plt.close(fig)
+
+
+#: Frames of the 3-D motion in the report (times spread over the run), and their size (px).
+FRAMES = 6
+FRAME_SIZE = (320, 240)
+
+
+def frames(scene, traces: dict, path: Path) -> str:
+    """Both runs drawn by MuJoCo's offscreen renderer on the scene's MuJoCo model, at
+    :data:`FRAMES` times: the MuJoCo run from its own trace, the Rust run by setting its joint
+    angles and object pose on the same model (the pads on their hands), one row each, into the
+    PNG ``path``. ``""`` when drawn, else why not (no OpenGL context here: the report says so
+    and goes on)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import mujoco
+
+    from dualarm.spatial.scene_control import MujocoScene
+
+    ms = MujocoScene(scene, 1e-4)
+    m, d = ms.m, ms.d
+    w, h = FRAME_SIZE
+    try:  # a headless EGL context (no display needed), MuJoCo's offscreen buffer
+        from mujoco.egl import GLContext
+
+        gl = GLContext(w, h)
+        gl.make_current()
+        # software rendering here (no GPU): no multisampling, shadows or reflections, which
+        # cost most of a frame's time and show nothing the report needs
+        m.vis.quality.offsamples = 0
+        con = mujoco.MjrContext(m, mujoco.mjtFontScale.mjFONTSCALE_100)
+        mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, con)
+    except Exception as e:  # no OpenGL here: not an error of the run
+        return f"{type(e).__name__}: {e}"
+    scn = mujoco.MjvScene(m, maxgeom=20000)
+    scn.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = False
+    scn.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = False
+    scn.flags[mujoco.mjtRndFlag.mjRND_SKYBOX] = False
+    opt, pert = mujoco.MjvOption(), mujoco.MjvPerturb()
+    rect = mujoco.MjrRect(0, 0, w, h)
+    rgb = np.zeros((h, w, 3), np.uint8)
+
+    def render():
+        mujoco.mjv_updateScene(m, d, opt, pert, cam, int(mujoco.mjtCatBit.mjCAT_ALL), scn)
+        mujoco.mjr_render(rect, scn, con)
+        mujoco.mjr_readPixels(rgb, None, rect, con)
+        return np.flipud(rgb).copy()
+
+    cam = mujoco.MjvCamera()
+    cam.lookat[:] = scene.pos
+    # look across the line through the hands (both arms side by side in the frame)
+    from dualarm.spatial.arms import quat_matrix
+
+    d_h = quat_matrix(scene.quat) @ (np.asarray(scene.pad_pos[1]) - scene.pad_pos[0])
+    azimuth = float(np.degrees(np.arctan2(d_h[1], d_h[0]))) + 90.0
+    cam.distance, cam.azimuth, cam.elevation = 1.3, azimuth, -25.0
+    n = len(traces["rust"]["t"])
+    rows = list(traces)
+    fig, axes = plt.subplots(len(rows), FRAMES, figsize=(2.2 * FRAMES, 1.8 * len(rows)))
+    axes = np.atleast_2d(axes)
+    f = ms.free
+    try:
+        for r, plant in enumerate(rows):
+            tr = traces[plant]
+            for c, k in enumerate(np.linspace(0, n - 1, FRAMES).astype(int)):
+                d.qpos[:] = m.qpos0
+                d.qpos[ms.qpos] = tr["q"][k]
+                d.qpos[f : f + 3], d.qpos[f + 3 : f + 7] = tr["pos"][k], tr["quat"][k]
+                mujoco.mj_forward(m, d)
+                axes[r, c].imshow(render())
+                axes[r, c].set_xticks([])
+                axes[r, c].set_yticks([])
+                if r == 0:
+                    axes[r, c].set_title(f"t = {tr['t'][k, 0]:.2f} s", fontsize=8)
+            axes[r, 0].set_ylabel(plant, fontsize=9)
+        fig.tight_layout()
+        fig.savefig(path, dpi=80)
+    finally:
+        plt.close(fig)
+        con.free()
+        gl.free()
+    return ""
+
+
+def render_html(doc: dict, out: Path) -> str:
+    """The report page: verdict, the checks (failures first), the figures embedded."""
+    from dualarm.outputs.report import _check_rows, _embed
+
+    colour = {"pass": "#1a7f37", "warn": "#9a6700", "fail": "#cf222e", "na": "#57606a"}
+    order = {"fail": 0, "warn": 1, "pass": 2, "na": 3}
+    checks = sorted(doc["checks"], key=lambda c: order[c["severity"]])
+
+    def motion(s) -> str:
+        if s.get("frames_missing"):
+            return f"<p>3-D frames not drawn: {html.escape(s['frames_missing'])}</p>"
+        return _embed(out, s["frames"], "image/png", "max-width:100%")
+
+    figs = "".join(
+        f"<h3>{html.escape(s['name'])}</h3>"
+        + motion(s)
+        + (_embed(out, s["figure"], "image/png", "max-width:100%") if s["figure"] else "")
+        for s in doc["scenarios"]
+    )
+    s = doc["summary"]
+    return (
+        "<!doctype html><meta charset='utf-8'><title>dualarm spatial report</title>"
+        "<style>body{font-family:sans-serif;margin:2em}table{border-collapse:collapse}"
+        "td,th{border:1px solid #ddd;padding:3px 6px;font-size:13px}</style>"
+        f"<h1>dualarm spatial: <span style='color:{colour[s['verdict']]}'>"
+        f"{s['verdict'].upper()}</span></h1><p>{html.escape(json.dumps(s))}</p>"
+        f"<p>controller: {html.escape(doc.get('controller', 'scenario'))}</p>"
+        f"{_check_rows(checks, colour)}<h2>Runs</h2>{figs}"
+    )
+
+
+def run_cli(args) -> int:
+    """Run the scenes and scenarios asked for, write the report; the exit code."""
+    from dualarm.errors import ValidationError
+    from dualarm.gate.checks import summary, summary_line
+    from dualarm.outputs import ci
+    from dualarm.outputs.staging import check_replaceable, staged_dir
+    from dualarm.outputs.trace import save_spatial
+    from dualarm.spatial import scene3d, scene_check, scene_control
+    from dualarm.spatial.arm_check import print_checks
+
+    if args.scenario:
+        runs: dict = {}
+        for f in args.scenario:
+            text, named = scene_control.load_scenario(f)
+            scene_file = scene_check.scene_path(args.scene) if args.scene else named
+            runs.setdefault(str(scene_file), []).append((Path(f), text))
+        name = "custom"
+    else:
+        if args.scene:
+            raise ValidationError("--scene needs --scenario (the scenarios to run on it)")
+        runs = {}
+        for sc, files in SPATIAL.items():
+            runs[str(MODELS / "scenes" / sc)] = [
+                (MODELS / "scenes" / f, scene_control.load_scenario(MODELS / "scenes" / f)[0])
+                for f in files
+            ]
+        name = "spatial"
+    # every scenario checked against its scene before any work (bad input exits 2 at once)
+    scenes = {}
+    for scene_file, scenarios in runs.items():
+        scenes[scene_file] = scene3d.load_scene(Path(scene_file))
+        for f, text in scenarios:
+            scene_control.controller(scene_control.Sides.same(scenes[scene_file]), text, str(f))
+    # your own controller: imported and constructed in a process of its own, never here
+    from dualarm.controllers import load_optional
+
+    spec = getattr(args, "controller", None)
+    user = None
+    if spec:
+        scene_file, scenarios = next(iter(runs.items()))
+        sides = scene_control.Sides.same(scenes[scene_file])
+        f0, text0 = scenarios[0]
+        user = load_optional(spec, scene_control.setup(sides, text0, str(f0)))
+    out = Path(args.out) if args.out else Path("reports") / name
+    check_replaceable(out, "spatial-report")
+    junit = Path(args.junit) if getattr(args, "junit", None) else None
+    if junit is not None:
+        ci.check_junit_target(junit)
+    t0 = time.perf_counter()
+
+    def progress(msg: str) -> None:
+        if not args.quiet:
+            print(f"{time.perf_counter() - t0:6.1f} s  {msg}", file=sys.stderr, flush=True)
+
+    checks, scen, files = [], [], {}
+    for scene_file, scenarios in runs.items():
+        progress(f"[L1 L2] {Path(scene_file).name}")
+        c, scene = scene_check.run(Path(scene_file), states=200)
+        checks += c
+        for f, text in scenarios:
+            progress(f"[L3 L4] {f.name}")
+            label = f.stem
+            c, traces = scenario_checks(scene, text, str(f), label, user)
+            checks += c
+            names = scene_control.controller(scene_control.Sides.same(scene), text, str(f))
+            names = names.internal_names
+            entry = {
+                "name": label,
+                "file": str(f),
+                "scene": scene_file,
+                "grasp": str(scene.grasp),
+                "internal": names,
+                "figure": f"{label}.png",
+                "traces": [f"{label}_{p}.npz" for p in traces],
+            }
+            scen.append(entry)
+            files[label] = (traces, names, scene)
+    doc = {
+        "schema": "dualarm.spatial-report/1",
+        "suite": name,
+        "controller": spec or "scenario",
+        "scenarios": scen,
+        "wall_s": time.perf_counter() - t0,
+        "summary": summary(checks),
+        "checks": [c.to_json() for c in checks],
+    }
+    with staged_dir(out, "spatial-report") as tmp:
+        for entry in scen:
+            label = entry["name"]
+            traces, names, scene = files[label]
+            for plant, tr in traces.items():
+                save_spatial(tmp / f"{label}_{plant}.npz", tr)
+            if not traces:  # your controller ended the run: nothing to draw
+                entry["figure"], entry["frames"] = None, None
+                entry["frames_missing"] = "no run to draw"
+                continue
+            figure(label, traces, names, tmp / f"{label}.png")
+            entry["frames"] = f"{label}_frames.png"
+            entry["frames_missing"] = frames(scene, traces, tmp / entry["frames"])
+        doc["wall_s"] = time.perf_counter() - t0
+        (tmp / "report.json").write_text(json.dumps(doc, indent=1) + "\n")
+        (tmp / "report.html").write_text(render_html(doc, tmp))
+    print_checks(checks)
+    print(f"report: {out / 'report.html'} ({time.perf_counter() - t0:.1f} s)")
+    if junit is not None:
+        ci.write_junit(doc, junit)
+    print(f"{name}: {summary_line(summary(checks))}")
+    return 1 if summary(checks)["verdict"] == "fail" else 0

@@ -1,0 +1,521 @@
+"""``dualarm sweep``: the fidelity checks across the parameter space, not only at one scenario.
+
+Each sample perturbs a base scenario within the ranges of ``sweep_ranges.json`` (link masses
+and lengths, object mass, ``K_stiff``, ``D_stiff``, pad mass, ``delta_0``, trajectory amplitude
+and duration, ``V_Id``, every controller gain) and runs every level of ``dualarm validate`` on
+it (L1, L2, L3 against MuJoCo pads with the floor budgets, L4 with ``L4.default``, or
+``L4.default_rigid`` for a rigid-grasp model), so a sample
+it rates "pass" passes ``dualarm validate --scenario worst_NN.json --variant pads``. Samples run in
+parallel processes (or on a Dask cluster with ``--scheduler tcp://HOST:PORT``); sample ``i``
+draws its parameters from ``numpy.random.default_rng([seed, i])``, so the results are the same
+for a given seed whatever ``--jobs`` or scheduler. Ctrl-C stops cleanly and the finished
+samples are still aggregated and written.
+
+Output (``reports/sweep/`` by default, written atomically): ``sweep.json`` (every sample's
+parameters, checks and verdict, pass rate per check, the gate), ``report.html`` (the gate,
+pass rates, the worst samples, histograms of each L3 difference against its own budget),
+``histograms.png`` and ``worst_NN.json``: each worst sample as a standalone scenario file,
+reproducible alone with ``dualarm validate --scenario worst_NN.json --variant pads``.
+"""
+
+from __future__ import annotations
+
+import base64
+import copy
+import html
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from dualarm.errors import ValidationError
+from dualarm.gate.checks import ratio
+from dualarm.paths import RANGES_FILE, RANGES_RIGID_FILE, display_path  # noqa: E402
+from dualarm.workers import run_bounded
+
+#: Seconds to wait for a Dask scheduler before a named error.
+SCHEDULER_TIMEOUT_S = 5
+#: Most samples one sweep runs (every sample's checks stay in memory and in sweep.json).
+MAX_SAMPLES = 10000
+from dualarm.outputs.output_schemas import SWEEP_ID as SCHEMA  # noqa: E402
+
+
+def load_ranges(path: Path = RANGES_FILE) -> dict:
+    """The perturbation ranges; an unknown key or a wrong type is a
+    :class:`dualarm.ValidationError` naming the file, the key and the nearest valid key."""
+    from dualarm.inputs import read_json
+    from dualarm.schemas import SWEEP_RANGES, check
+
+    doc = read_json(Path(path), "sweep ranges file")
+    check(doc, SWEEP_RANGES, str(path))
+    return doc
+
+
+def default_ranges_file(model: dict) -> Path:
+    """The ranges a sweep of a base model (its JSON document) uses without ``--ranges``:
+    ``sweep_ranges_rigid.json`` for the rigid grasp, ``sweep_ranges.json`` otherwise."""
+    import json
+
+    from dualarm._core import model_from_json
+
+    rigid = model_from_json(json.dumps(model), "base model").object.rigid
+    return RANGES_RIGID_FILE if rigid else RANGES_FILE
+
+
+def _uniform(rng, lo_hi):
+    return float(rng.uniform(lo_hi[0], lo_hi[1]))
+
+
+def _log_uniform(rng, lo_hi):
+    return float(math.exp(rng.uniform(math.log(lo_hi[0]), math.log(lo_hi[1]))))
+
+
+def sample_documents(
+    base_scenario: dict, base_model: dict, ranges: dict, seed: int, index: int
+) -> tuple[dict, dict]:
+    """Sample ``index``: the perturbed scenario document (model inline) and its parameters."""
+    rng = np.random.default_rng([seed, index])
+    model = copy.deepcopy(base_model)
+    scen = copy.deepcopy(base_scenario)
+    params: dict = {}
+    for i, arm in enumerate(model["arms"]):
+        fm = [_uniform(rng, ranges["link_mass"]) for _ in arm["masses"]]
+        fl = [_uniform(rng, ranges["link_length"]) for _ in arm["lengths"]]
+        arm["masses"] = [m * f for m, f in zip(arm["masses"], fm, strict=True)]
+        arm["lengths"] = [x * f for x, f in zip(arm["lengths"], fl, strict=True)]
+        arm.pop("inertias", None)  # uniform bars of the new mass and length
+        params[f"arm{i + 1}_mass_factors"] = fm
+        params[f"arm{i + 1}_length_factors"] = fl
+    fo = _uniform(rng, ranges["object_mass"])
+    model["object"]["mass"] *= fo
+    params["object_mass_factor"] = fo
+    fk = _log_uniform(rng, ranges["K_stiff"])
+    model["contact"]["K_stiff"] *= fk
+    params["K_stiff_factor"] = fk
+    for key, where in (("D_stiff", "contact"), ("pad_mass", "contact"), ("delta_0", "grasp")):
+        if key in ranges:
+            f = _log_uniform(rng, ranges[key])
+            model[where][key] *= f
+            params[f"{key}_factor"] = f
+    start = np.array(model["grasp"]["object_pose"])
+    amp = _uniform(rng, ranges["amplitude"])
+    goal = start + amp * (np.array(scen["trajectory"]["goal"]) - start)
+    scen["trajectory"]["goal"] = [float(g) for g in goal]
+    params["amplitude"] = amp
+    dur = _uniform(rng, ranges["duration"])
+    scen["trajectory"]["duration"] = dur
+    params["duration_s"] = dur
+    vid = _uniform(rng, ranges["V_Id"])
+    # the compression setpoint is drawn; a rigid grasp's shear and bending scale with it
+    base_vid = [float(x) for x in base_scenario["force"]["V_Id"]]
+    scen["force"]["V_Id"] = [vid] + [x * vid / base_vid[0] for x in base_vid[1:]]
+    params["V_Id"] = vid
+    gains = scen["controller"].get("gains", {})
+    gf = {}
+    for key in sorted(gains):
+        f = _uniform(rng, ranges["gains"])
+        gains[key] = gains[key] * f
+        gf[key] = f
+    params["gain_factors"] = gf
+    scen["name"] = f"{base_scenario['name']}_sweep{seed}_{index:04d}"
+    scen["description"] = (
+        f"Sample {index} of `dualarm sweep` (seed {seed}) around "
+        f"{base_scenario['name']}: {json.dumps(params)}"
+    )
+    model["name"] = f"{base_model['name']}_sweep{seed}_{index:04d}"
+    scen["model"] = model
+    return scen, params
+
+
+def run_sample(task: tuple) -> dict:
+    """Run one sample (a worker function: plain data in, plain data out): every level of
+    ``dualarm validate`` (L1 and L2 on its model, L3 and L4 on MuJoCo pads) with the budgets of
+    ``tolerances.json`` (``L4.default`` or, rigid grasp, ``L4.default_rigid``)."""
+    base_scenario, base_model, ranges, seed, index, tolerances, controller_spec = task
+    import dualarm
+    from dualarm.suite import scenario_checks
+
+    doc, params = sample_documents(base_scenario, base_model, ranges, seed, index)
+    out = {
+        "index": index,
+        "name": doc["name"],
+        "params": params,
+        "scenario": doc,
+        "checks": [],
+        "l3": {},
+        "failure": None,
+    }
+    t0 = time.perf_counter()
+    try:
+        s = dualarm.scenario_from_json(json.dumps(doc), f"<sweep sample {index}>")
+        from dualarm.isolation import Isolated
+
+        controller = Isolated(controller_spec) if controller_spec else None
+        checks, traces = scenario_checks(s, ["pads"], tolerances, 1.0, controller=controller)
+        out["checks"] = [c.to_json() for c in checks]
+        out["l3"] = {c.name: c.value for c in checks if c.level == "L3"}
+        fails = [tr.get("failure") for tr in traces.values() if tr.get("failure")]
+        out["failure"] = fails[0] if fails else None
+    except Exception as e:  # a sample that cannot run is a named failure, not a crash
+        out["failure"] = f"{type(e).__name__}: {e}"
+    out["wall_s"] = time.perf_counter() - t0
+    return out
+
+
+def run(
+    base_file: Path,
+    samples: int,
+    seed: int,
+    jobs: int = 1,
+    scheduler: str | None = None,
+    ranges: dict | None = None,
+    progress: Progress | None = None,
+    max_fail_rate: float = 0.0,
+    controller: str | None = None,
+    threads: int = 1,
+) -> dict:
+    """Run the sweep; returns the aggregate document (also on Ctrl-C, with the finished
+    samples and ``interrupted: true``). Samples run in ``jobs`` worker processes, or with
+    ``threads`` > 1 in that many threads of this process (the native loop releases the GIL),
+    or on the Dask ``scheduler``; the per-sample results are the same whichever (tested).
+    ``progress`` (a :class:`Progress`) sees every sample
+    as it finishes; ``max_fail_rate`` is the gate's threshold (:func:`aggregate`);
+    ``controller`` (``module:Class``, loaded in each worker) runs your controller on every
+    sample instead of the scenario's."""
+    from dualarm.gate.checks import load_tolerances
+
+    progress = progress or Progress(samples, enabled=False)
+    say = progress.say
+    base_file = Path(base_file)
+    from dualarm.inputs import read_json
+
+    base_scenario = read_json(base_file, "scenario file")
+    model_ref = base_scenario["model"]
+    base_model = (
+        model_ref
+        if isinstance(model_ref, dict)
+        else read_json(base_file.parent / model_ref, "model file")
+    )
+    ranges = ranges or load_ranges(default_ranges_file(base_model))
+    tol = load_tolerances()
+    tasks = ((base_scenario, base_model, ranges, seed, i, tol, controller) for i in range(samples))
+    results: dict[int, dict] = {}
+    interrupted = False
+    t0 = time.perf_counter()
+
+    def keep(r: dict) -> None:
+        results[r["index"]] = r
+        progress.sample(r)
+
+    try:
+        if scheduler:
+            from dask.distributed import Client, as_completed
+
+            try:
+                client = Client(scheduler, timeout=SCHEDULER_TIMEOUT_S)
+            except (OSError, TimeoutError) as e:
+                raise ValidationError(
+                    f"--scheduler {scheduler}: no Dask scheduler answered within "
+                    f"{SCHEDULER_TIMEOUT_S} s ({type(e).__name__})"
+                ) from None
+            with client:
+                if _has_dashboard(client):
+                    say(f"[sweep] Dask dashboard: {client.dashboard_link}")
+                futs = client.map(run_sample, list(tasks), pure=False)
+                try:
+                    for fut in as_completed(futs):
+                        keep(fut.result())
+                except BaseException:
+                    client.cancel(futs, force=True)  # the cluster stops them too
+                    raise
+        elif threads > 1:
+            run_bounded(run_sample, tasks, threads, keep, threads=True)
+        elif jobs <= 1:
+            for t in tasks:
+                keep(run_sample(t))
+        else:
+            run_bounded(run_sample, tasks, jobs, keep)
+    except KeyboardInterrupt:
+        interrupted = True
+        say(f"[sweep] interrupted: keeping {len(results)} finished samples")
+    finally:
+        progress.close()
+    ordered = [results[i] for i in sorted(results)]
+    doc = aggregate(
+        ordered,
+        base_file,
+        samples,
+        seed,
+        jobs,
+        scheduler,
+        interrupted,
+        time.perf_counter() - t0,
+        max_fail_rate,
+    )
+    doc["controller"] = controller or "scenario"
+    doc["threads"] = int(threads)
+    return doc
+
+
+def sample_verdict(r: dict) -> str:
+    """A sample's verdict, as ``dualarm validate`` would give it: ``fail`` when a gating
+    check fails or the sample could not run at all, ``warn`` when a gating check warns,
+    else ``pass`` (realism checks never count)."""
+    if not r["checks"]:
+        return "fail"
+    sev = {c["severity"] for c in r["checks"] if c["gate"]}
+    return "fail" if "fail" in sev else "warn" if "warn" in sev else "pass"
+
+
+class Progress:
+    """The sweep's progress bar (tqdm, on stderr): samples done, rate, ETA and the live
+    pass/warn/fail counts of the sample verdicts; messages print above the bar. Disabled, it
+    counts silently."""
+
+    def __init__(self, total: int, enabled: bool = True, file=None):
+        from tqdm import tqdm
+
+        self.counts = {k: 0 for k in ("pass", "warn", "fail")}
+        self.enabled = enabled
+        self.file = file or sys.stderr
+        self.bar = tqdm(
+            total=total,
+            unit="sample",
+            file=self.file,
+            disable=not enabled,
+            dynamic_ncols=True,
+            mininterval=0.5,
+            desc="sweep",
+        )
+
+    def sample(self, r: dict) -> None:
+        """Count one finished sample."""
+        self.counts[sample_verdict(r)] += 1
+        self.bar.set_postfix(self.counts, refresh=False)
+        self.bar.update(1)
+
+    def say(self, msg: str) -> None:
+        """Print a message above the bar."""
+        if self.enabled:
+            self.bar.write(msg, file=self.file)
+
+    def close(self) -> None:
+        """End the bar (idempotent)."""
+        self.bar.close()
+
+
+def aggregate(
+    results: list[dict],
+    base_file: Path,
+    samples: int,
+    seed: int,
+    jobs: int,
+    scheduler: str | None,
+    interrupted: bool,
+    wall: float,
+    max_fail_rate: float = 0.0,
+) -> dict:
+    """Pass rate per check, the verdict of every sample, worst samples, the summary document.
+    The sweep's gate (``gate``): ``fail`` when the fraction of finished samples whose verdict
+    is ``fail`` (:func:`sample_verdict`) exceeds ``max_fail_rate``."""
+    names: dict[str, list[str]] = {}
+    for r in results:
+        for c in r["checks"]:
+            names.setdefault(c["name"], []).append(c["severity"])
+
+    def rate(sev: list[str]) -> dict:
+        # fractions of the samples the check applied to; "na": how many it did not apply to
+        n = len(sev) - sev.count("na")
+        out = {k: (sev.count(k) / n if n else 0.0) for k in ("pass", "warn", "fail")}
+        return {**out, "n": n, "na": sev.count("na")}
+
+    rates = {n: rate(sev) for n, sev in names.items()}
+    failed_runs = [r for r in results if not r["checks"]]
+
+    def score(r):
+        if not r["checks"]:
+            return math.inf
+        used = [(c["severity"], ratio(c)) for c in r["checks"] if c["gate"]]
+        if any(sev == "fail" and not math.isfinite(x) for sev, x in used):
+            return math.inf
+        return max((x for _, x in used if math.isfinite(x)), default=0.0)
+
+    worst = sorted(results, key=score, reverse=True)[:5]
+    verdicts = {k: 0 for k in ("pass", "warn", "fail")}
+    for r in results:
+        verdicts[sample_verdict(r)] += 1
+    fail_rate = verdicts["fail"] / len(results) if results else 0.0
+    return {
+        "schema": SCHEMA,
+        # an interrupted sweep has no verdict: its samples are kept, its gate is not claimed
+        "gate": "interrupted" if interrupted else ("fail" if fail_rate > max_fail_rate else "pass"),
+        "verdicts": verdicts,
+        "fail_rate": fail_rate,
+        "max_fail_rate": max_fail_rate,
+        "base": display_path(base_file),
+        "seed": seed,
+        "samples_requested": samples,
+        "samples_done": len(results),
+        "interrupted": interrupted,
+        "jobs": jobs,
+        "scheduler": scheduler,
+        "wall_s": wall,
+        "pass_rate": rates,
+        "samples_failed_to_run": [
+            {"index": r["index"], "failure": r["failure"]} for r in failed_runs
+        ],
+        "worst": [
+            {
+                "index": r["index"],
+                "name": r["name"],
+                "score": score(r) if math.isfinite(score(r)) else None,
+                "params": r["params"],
+                "failure": r["failure"],
+            }
+            for r in worst
+        ],
+        "results": results,
+    }
+
+
+def histograms_png(doc: dict, path: Path) -> None:
+    """Histograms over the samples of each L3 check's value / budget, each sample against its
+    own budget (the budgets come from each sample's measured floor, so one budget line for all
+    would mislead): 1 is the budget (pass below), 2 the fail line."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    ratios: dict[str, list[float]] = {}
+    for r in doc["results"]:
+        for c in r["checks"]:
+            if c["level"] == "L3" and "run completed" not in c["name"]:
+                ratios.setdefault(c["name"], []).append(ratio(c))
+    keys = sorted(ratios)
+    n = max(1, len(keys))
+    fig, axes = plt.subplots(1, n, figsize=(4 * n, 3.2), dpi=90, squeeze=False)
+    for ax, k in zip(axes[0], keys, strict=False):
+        vals = np.array(ratios[k], dtype=float)
+        vals = vals[np.isfinite(vals) & (vals > 0)]
+        if vals.size:
+            lo, hi = min(vals.min(), 0.5), max(vals.max(), 2.5)
+            ax.hist(vals, bins=np.logspace(np.log10(lo), np.log10(hi), 24), color="tab:blue")
+            ax.set_xscale("log")
+        ax.axvline(1.0, color="orange", ls="--", label="budget (warn above)")
+        ax.axvline(2.0, color="red", ls="--", label="fail above")
+        ax.set_title(k.replace("L3 pads ", ""), fontsize=9)
+        ax.set_xlabel("value / its budget [1]")
+    axes[0][0].set_ylabel("samples")
+    axes[0][0].legend(fontsize=7)
+    fig.suptitle(
+        f"L3 over {doc['samples_done']} samples (seed {doc['seed']}): each difference against "
+        "its own budget (3 x its sample's floor)"
+    )
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def render_html(doc: dict, png: Path) -> str:
+    """The sweep's self-contained HTML."""
+    rows = "".join(
+        f"<tr><td>{html.escape(n)}</td><td>{r['pass'] * 100:.1f}%</td><td>{r['warn'] * 100:.1f}%"
+        f"</td><td>{r['fail'] * 100:.1f}%</td><td>{r['n']}</td></tr>"
+        for n, r in sorted(doc["pass_rate"].items(), key=lambda kv: kv[1]["pass"])
+    )
+    worst = "".join(
+        f"<tr><td>{w['index']}</td><td>{_score(w)}</td><td>worst_{k + 1:02d}.json</td>"
+        f"<td>{html.escape(str(w['failure'] or ''))}</td>"
+        f"<td><code>{html.escape(json.dumps(w['params']))}</code></td></tr>"
+        for k, w in enumerate(doc["worst"])
+    )
+    img = base64.b64encode(png.read_bytes()).decode() if png.exists() else ""
+    state = " (interrupted)" if doc["interrupted"] else ""
+    return f"""<!DOCTYPE html><html><head><meta charset="utf-8"><title>dualarm sweep</title>
+<style>body{{font-family:sans-serif;margin:1.5em}}table{{border-collapse:collapse;font-size:13px}}
+td,th{{border:1px solid #ccc;padding:3px 6px}}th{{background:#eee}}code{{font-size:11px}}</style>
+</head><body><h1>dualarm sweep{state}: <span style="color:{
+        {"fail": "#b22222", "pass": "#1b7f3b"}.get(doc["gate"], "#b8860b")
+    }">{doc["gate"].upper()}</span></h1>
+<p>Samples: {doc["verdicts"]["pass"]} pass, {doc["verdicts"]["warn"]} warn,
+{doc["verdicts"]["fail"]} fail (a sample fails when one of its gating checks fails); fail rate
+{doc["fail_rate"] * 100:.1f} %, allowed {doc["max_fail_rate"] * 100:.1f} %.</p>
+<p>{doc["samples_done"]} of {doc["samples_requested"]} samples around
+{html.escape(doc["base"])}, seed {doc["seed"]}, {doc["wall_s"]:.1f} s wall
+({doc["jobs"]} jobs{", scheduler " + html.escape(doc["scheduler"]) if doc["scheduler"] else ""}).
+Checks: every level (L1, L2, L3 against MuJoCo pads with budgets from each run's floor,
+L4 with L4.default, or L4.default_rigid for a rigid-grasp model).</p>
+<h2>Pass rate per check (lowest first)</h2><table><tr><th>check</th><th>pass</th><th>warn</th>
+<th>fail</th><th>n</th></tr>{rows}</table>
+<h2>Worst samples</h2><p>Score: the largest value/budget ratio over the sample's checks.
+Reproduce one alone: <code>dualarm validate --scenario worst_01.json --variant pads</code>.</p>
+<table><tr><th>sample</th><th>score</th><th>file</th><th>stopped</th><th>parameters</th></tr>
+{worst}</table><h2>L3: each difference against its own budget</h2><img style="max-width:100%"
+src="data:image/png;base64,{img}"/></body></html>
+"""
+
+
+def write(doc: dict, out_dir: Path) -> Path:
+    """Write sweep.json, histograms.png, report.html and the worst samples' scenario files,
+    through a temporary directory renamed into place."""
+    from dualarm.outputs.staging import staged_dir
+
+    out_dir = Path(out_dir)
+    with staged_dir(out_dir, "sweep") as tmp:
+        by_index = {r["index"]: r for r in doc["results"]}
+        for k, w in enumerate(doc["worst"]):
+            (tmp / f"worst_{k + 1:02d}.json").write_text(
+                json.dumps(by_index[w["index"]]["scenario"], indent=2) + "\n"
+            )
+        (tmp / "sweep.json").write_text(json.dumps(doc, indent=1))
+        histograms_png(doc, tmp / "histograms.png")
+        (tmp / "report.html").write_text(render_html(doc, tmp / "histograms.png"))
+    return out_dir
+
+
+def _has_dashboard(client) -> bool:
+    """Whether the scheduler's dashboard answers at ``client.dashboard_link`` (HTTP 200 within
+    2 s). The scheduler's ``services`` list a dashboard port even when it was started with
+    ``--no-dashboard`` or without bokeh (then the port answers 404), so the link is asked."""
+    import urllib.request
+
+    try:
+        with urllib.request.urlopen(client.dashboard_link, timeout=2.0) as r:
+            return r.status == 200
+    except Exception:  # noqa: BLE001 -- no link rather than a wrong one
+        return False
+
+
+def _score(w: dict) -> str:
+    return "did not complete" if w["score"] is None else f"{w['score']:.3g}"
+
+
+def print_summary(doc: dict, out=None) -> None:
+    """Pass rates and the worst samples, one screen."""
+    out = out or sys.stdout
+    v = doc["verdicts"]
+    print(
+        f"{doc['samples_done']}/{doc['samples_requested']} samples in {doc['wall_s']:.1f} s"
+        + (" (interrupted)" if doc["interrupted"] else "")
+        + f": {v['pass']} pass, {v['warn']} warn, {v['fail']} fail; fail rate "
+        f"{doc['fail_rate'] * 100:.1f} % vs --max-fail-rate {doc['max_fail_rate'] * 100:.1f} %: "
+        f"{doc['gate'].upper()}",
+        file=out,
+    )
+    width = max([40, *(len(n) for n in doc["pass_rate"])])
+    for n, r in sorted(doc["pass_rate"].items(), key=lambda kv: kv[1]["pass"]):
+        na = f"  not applicable in {r['na']}" if r.get("na") else ""
+        print(
+            f"  {n:<{width}} pass {r['pass'] * 100:5.1f}%  fail {r['fail'] * 100:5.1f}%{na}",
+            file=out,
+        )
+    for k, w in enumerate(doc["worst"]):
+        print(
+            f"  worst_{k + 1:02d}.json: sample {w['index']}, score {_score(w)}"
+            + (f", {w['failure']}" if w["failure"] else ""),
+            file=out,
+        )

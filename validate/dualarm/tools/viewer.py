@@ -1,0 +1,108 @@
+"""``dualarm view``: the MuJoCo plant of a scenario in ``mujoco.viewer`` (passive viewer), driven
+by the scenario's Rust controller or by yours, paced to real time (``speed`` x).
+
+The loop is the harness's own (:func:`dualarm.reference.mujoco_plant.run_mujoco`'s period: sensors,
+controller, held torque over ``substeps`` physics steps, the same divergence test); the viewer
+only shows it. Closing the window ends the run.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from dualarm.gate.checks import load_tolerances
+from dualarm.reference.mujoco_plant import MujocoPlant
+
+
+def run(
+    scenario, variant: str = "pads", controller=None, speed: float = 1.0, hold: bool = True
+) -> str | None:
+    """Show one run; returns why it stopped early (None when it reached ``t_end`` or the
+    window was closed). With ``hold`` the window stays open on the last state until you close
+    it."""
+    import mujoco.viewer
+
+    if not speed > 0:
+        raise ValueError(f"--speed = {speed}: must be positive")
+    sub = int(load_tolerances()["reference"]["substeps"])
+    plant = MujocoPlant(scenario, variant, substeps=sub)
+    from dualarm.controllers import core_controller
+
+    ctrl = core_controller(scenario, controller)
+    tau = np.zeros(plant.n)
+    view = mujoco.viewer.launch_passive(plant.m, plant.d)
+
+    def advance(k):
+        _, failure = plant.period(ctrl, k, tau)  # the period of run_mujoco
+        return plant.t, failure
+
+    return _play(view, scenario.steps, advance, speed, hold)
+
+
+def _play(view, periods: int, advance, speed: float, hold: bool) -> str | None:
+    """Show ``periods`` control periods in ``view`` in real time divided by ``speed``:
+    ``advance(k)`` runs period ``k`` and returns the simulated time after it and why the run
+    stopped (or None); with ``hold`` the window stays open until it is closed. Returns why the
+    run stopped early, or None."""
+    failure = None
+    try:
+        start = time.perf_counter()
+        for k in range(periods):
+            if not view.is_running():
+                break
+            t, failure = advance(k)
+            if failure:
+                break
+            view.sync()
+            lag = t / speed - (time.perf_counter() - start)
+            if lag > 0:
+                time.sleep(lag)
+        while hold and view.is_running():
+            time.sleep(0.05)
+    finally:
+        # close and wait for the render thread to let go of the window: a process that exits
+        # while it still swaps buffers dies in GLX (seen under Xvfb)
+        view.close()
+        for _ in range(100):
+            if not view.is_running():
+                break
+            time.sleep(0.02)
+        time.sleep(0.2)
+    return failure
+
+
+def run_scene(path, speed: float = 1.0, hold: bool = True, user: str | None = None) -> str | None:
+    """Show a 3-D scenario (``path``; its scene) on the scene's MuJoCo model driven by the Rust
+    controller (``user``: your own, ``module:Class``, in a process of its own), in real time:
+    the loop of :func:`dualarm.spatial.scene_control.mujoco_trace`, one control period per frame.
+    Returns why it stopped early, or None."""
+    import mujoco.viewer
+
+    from dualarm.controllers import load_optional
+    from dualarm.errors import DualArmError
+    from dualarm.spatial import scene3d, scene_control
+
+    if not speed > 0:
+        raise ValueError(f"--speed = {speed}: must be positive")
+    text, scene_file = scene_control.load_scenario(path)
+    scene = scene3d.load_scene(scene_file)
+    sides = scene_control.Sides.same(scene)
+    mine = load_optional(user, scene_control.setup(sides, text, str(path))) if user else None
+    ctl = scene_control.controller(sides, text, str(path), mine)
+    ms = scene_control.MujocoScene(scene, scene_control.DT)
+    n = scene_control.substeps(ctl.dt, scene_control.DT)
+    view = mujoco.viewer.launch_passive(ms.m, ms.d)
+
+    def advance(_k):
+        mujoco.mj_forward(ms.m, ms.d)
+        try:
+            tau = ctl.step(*ms.measure())
+        except (ValueError, DualArmError) as e:
+            return ms.d.time, str(e)
+        ms.d.qfrc_applied[ms.dof] = tau
+        mujoco.mj_step(ms.m, ms.d, nstep=n)
+        return ms.d.time, None
+
+    return _play(view, ctl.periods, advance, speed, hold)
