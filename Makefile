@@ -29,6 +29,7 @@ lint: $(STAMP)
 	cargo clippy --all-targets --release -- -D warnings
 	$(VENV)/bin/ruff check validate tests
 	$(VENV)/bin/ruff format --check validate tests
+	$(VENV)/bin/mypy
 
 rust-test:
 	cargo test --release -p dualarm-core

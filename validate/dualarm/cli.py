@@ -329,12 +329,10 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 def cmd_sensitivity(args: argparse.Namespace) -> int:
     """Planted parameter errors on a ladder of sizes: what the gate catches and names."""
     from dualarm import suite
-    from dualarm.paths import scenario_path
+    from dualarm.paths import MODELS, scenario_path
     from dualarm.tools import sensitivity
 
-    files = [scenario_path(f) for f in args.scenario] or [
-        suite.MODELS / f for f in suite.SUITES["paper"]
-    ]
+    files = [scenario_path(f) for f in args.scenario] or [MODELS / f for f in suite.SUITES["paper"]]
     for f in files:
         if not f.is_file():
             raise FileNotFoundError(f"{f}: no such scenario file")
@@ -416,7 +414,7 @@ def build_parser() -> argparse.ArgumentParser:
     def add_parser(name, **kw):
         return _add(name, formatter_class=fmt, **kw)
 
-    sub.add_parser = add_parser
+    sub.add_parser = add_parser  # type: ignore[method-assign]  # every subcommand's formatter
 
     g = sub.add_parser("mjcf", help="generate the MuJoCo XML of a model file")
     g.add_argument("model", help="model JSON file (models/*.json)")

@@ -56,6 +56,8 @@ def load(spec: str):
                 raise FileNotFoundError(2, "No such file", str(path))
             name = f"dualarm_user_{path.stem}"
             sp = importlib.util.spec_from_file_location(name, path)
+            if sp is None or sp.loader is None:
+                raise ImportError(f"{path}: not a Python module")
             module = importlib.util.module_from_spec(sp)
             sys.modules[name] = module
             sp.loader.exec_module(module)

@@ -140,6 +140,7 @@ def _host(spec: str, scenario, rd: int, wr: int, construct: bool) -> None:
                     a = np.frombuffer(payload, np.float64, offset=_STEP.size)
                     x, v, f = a[:nx].copy(), a[nx : nx + nv].copy(), a[nx + nv :].copy()
                     what = "step"
+                    assert obj is not None  # a step comes after the construction
                     r = obj.step(t, x, v, f)
                     r = r.tolist() if hasattr(r, "tolist") else r
                     out = np.array([_real(c) for c in r], dtype=np.float64)

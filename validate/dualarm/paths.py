@@ -21,7 +21,7 @@ from pathlib import Path
 
 def package_file(*parts: str) -> Path:
     """The path of a file shipped inside the ``dualarm`` package."""
-    return Path(os.fspath(files("dualarm").joinpath(*parts)))
+    return Path(str(files("dualarm").joinpath(*parts)))
 
 
 MODELS = package_file("models")

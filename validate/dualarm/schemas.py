@@ -15,6 +15,7 @@ from __future__ import annotations
 import difflib
 import json
 import math
+from typing import Any
 
 from dualarm.errors import ValidationError
 
@@ -149,9 +150,13 @@ SCENE = {
     "gravity": "vec3",
 }
 
-SPECS = {"tolerances": TOLERANCES, "sweep_ranges": SWEEP_RANGES, "scene": SCENE}
+SPECS: dict[str, dict[str, Any]] = {
+    "tolerances": TOLERANCES,
+    "sweep_ranges": SWEEP_RANGES,
+    "scene": SCENE,
+}
 
-_TYPES = {
+_TYPES: dict[str, dict[str, Any]] = {
     "number": {"type": "number"},
     "positive": {"type": "number", "exclusiveMinimum": 0},
     "integer": {"type": "integer", "minimum": 1},
@@ -238,14 +243,14 @@ def json_schema(name: str) -> dict:
     if name not in SPECS:
         raise ValidationError(f"unknown schema {name!r}; expected one of {', '.join(NAMES)}")
 
-    def conv(spec: dict) -> dict:
-        props = {}
+    def conv(spec: dict[str, Any]) -> dict[str, Any]:
+        props: dict[str, Any] = {}
         for k, v in spec.items():
             if isinstance(v, Two):
                 props[k] = {"type": "array", "minItems": 2, "maxItems": 2, "items": conv(v)}
             else:
                 props[k] = conv(v) if isinstance(v, dict) else dict(_TYPES[v])
-        out = {"type": "object", "additionalProperties": props.pop("*", False)}
+        out: dict[str, Any] = {"type": "object", "additionalProperties": props.pop("*", False)}
         out["properties"] = props
         return out
 

@@ -38,7 +38,8 @@ from dualarm.gate.checks import (
     unit_text,
 )
 from dualarm.levels import claims, closed_loop, open_loop
-from dualarm.outputs.report import SCHEMA, ReportWriter
+from dualarm.outputs.output_schemas import REPORT_ID as SCHEMA
+from dualarm.outputs.report import ReportWriter
 from dualarm.outputs.staging import check_replaceable
 from dualarm.paths import MODELS, default_out, display_path
 from dualarm.reference.mujoco_plant import READERS, contact_realism, run_mujoco
@@ -422,7 +423,7 @@ def build_report(
                 "name": model.name,
                 "file": display_path(model.file),
                 "sha256": _sha256(model.file) if Path(model.file).is_file() else "",
-                "content": _document(model.file) or scenario_content(scenarios[0])["model"],
+                "content": _document(model.file) or (scenario_content(scenarios[0]) or {})["model"],
             },
             "scenarios": [
                 {

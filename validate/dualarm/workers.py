@@ -40,6 +40,7 @@ def run_bounded(fn, tasks, jobs: int, on_result, threads: bool = False) -> None:
     runs are cancelled (:func:`dualarm._core.cancel`)."""
     it = iter(tasks)
     window = 4 * max(jobs, 1)
+    ex: cf.Executor
     if threads:
         from dualarm.parallel import cancel_and_wait, in_serial
 
@@ -68,6 +69,7 @@ def run_bounded(fn, tasks, jobs: int, on_result, threads: bool = False) -> None:
             if threads:
                 cancel_and_wait(lambda: ex.shutdown(wait=True, cancel_futures=True))
             else:
+                assert isinstance(ex, cf.ProcessPoolExecutor)
                 kill_pool(ex)
             raise
 

@@ -11,6 +11,7 @@ import math
 import os
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Any
 
 from dualarm.paths import TOLERANCES_FILE  # noqa: E402
 
@@ -172,7 +173,7 @@ def summary(checks: list) -> dict:
     def get(c, k):
         return c[k] if isinstance(c, dict) else getattr(c, k)
 
-    out = {}
+    out: dict[str, Any] = {}
     for group, gate in (("gate", True), ("realism", False)):
         sev = [get(c, "severity") for c in checks if get(c, "gate") is gate]
         out[group] = {k: sev.count(k) for k in SEVERITIES}

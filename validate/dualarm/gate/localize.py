@@ -18,6 +18,7 @@ from __future__ import annotations
 import copy
 import json
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -81,8 +82,8 @@ def parameters(model) -> list[Param]:
             out.append(
                 Param(f"{link} inertia", ("arms", i, "inertias", k), arm.inertias[k], "kg m^2", 0)
             )
-        for c, ax in enumerate("xy"):
-            out.append(Param(f"arm {i + 1} base {ax}", ("arms", i, "base", c), arm.base[c], "m", 0))
+        for k, ax in enumerate("xy"):
+            out.append(Param(f"arm {i + 1} base {ax}", ("arms", i, "base", k), arm.base[k], "m", 0))
         out.append(
             Param(f"arm {i + 1} base angle", ("arms", i, "base_angle"), arm.base_angle, "rad", 0)
         )
@@ -147,7 +148,7 @@ def rank(r: np.ndarray, columns: dict[str, np.ndarray], params: list[Param], top
     """Single-parameter fits of ``r`` by each sensitivity column, best explanation first:
     ``{parameter, mujoco, model, unit, relative, explained}``."""
     rr = float(r @ r)
-    out = []
+    out: list[dict[str, Any]] = []
     for p in params:
         s = columns.get(p.label)
         if s is None or len(s) != len(r):
@@ -169,7 +170,7 @@ def rank(r: np.ndarray, columns: dict[str, np.ndarray], params: list[Param], top
                 "explained": explained,
             }
         )
-    out.sort(key=lambda d: -d["explained"])
+    out.sort(key=lambda d: -float(d["explained"]))
     return out[:top]
 
 

@@ -10,6 +10,8 @@ real contact, not a numerical floor.
 
 from __future__ import annotations
 
+from typing import Any
+
 import dualarm
 from dualarm import parallel
 from dualarm.gate import localize
@@ -109,7 +111,9 @@ def refine(s, variant, reference, budgets, scale, done, rust, rust_half, twin=No
     sub = int(reference["substeps"])
     top = int(reference.get("max_substeps", sub))
     b = budgets[variant]
-    mkw = {k: kw.get(k) for k in ("model", "mjcf_file")}  # the twin runs the scenario's own
+    mkw: dict[str, Any] = {
+        k: kw.get(k) for k in ("model", "mjcf_file")
+    }  # the twin runs the scenario's own
     refined = None
     while READERS[variant].connect and 2 * sub <= top:
         runs = assemble(s, done, rust, rust_half, kw.get("controller"))

@@ -24,7 +24,7 @@ from dualarm import parallel
 from dualarm.gate import localize
 from dualarm.gate.checks import Check
 from dualarm.gate.floor import Signal, completed_check, floor_checks
-from dualarm.reference.mujoco_plant import MujocoPlant
+from dualarm.reference.mujoco_plant import MujocoPlant, PadsReader
 
 FREE_SIGNALS = [Signal("joints", "q", None, "rad")]
 CHAIN_SIGNALS = [
@@ -70,6 +70,7 @@ def _mujoco_free(s, steps: int, substeps: int, model, mjcf_file) -> dict:
     m.eq_active0[:] = 0
     mujoco.mj_resetDataKeyframe(m, d, 0)
     d.eq_active[:] = 0
+    assert isinstance(plant.reader, PadsReader)  # the free chain's pads variant
     d.qpos[plant.reader.pad_q] = 0.0  # pads at their springs' rest
     d.qvel[:] = 0.0
     plant.guard(mujoco.mj_forward)

@@ -77,8 +77,8 @@ def compiled_parameters(
             else:
                 nxt = m.site_pos[element_id(m, "site", f"arm{i}_tip")][0]
             rows.append((f"{link} length", nxt, arm.lengths[k], "m"))
-        for c, axis in enumerate("xy"):
-            rows.append((f"arm {i} base {axis}", m.body_pos[bodies[0]][c], arm.base[c], "m"))
+        for k, axis in enumerate("xy"):
+            rows.append((f"arm {i} base {axis}", m.body_pos[bodies[0]][k], arm.base[k], "m"))
         q = m.body_quat[bodies[0]]
         rows.append((f"arm {i} base angle", 2 * math.atan2(q[3], q[0]), arm.base_angle, "rad"))
     ob = element_id(m, "body", "object")

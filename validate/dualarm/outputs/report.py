@@ -15,6 +15,7 @@ import html
 import json
 import shutil
 from pathlib import Path
+from typing import TYPE_CHECKING, cast
 
 import numpy as np
 
@@ -22,6 +23,9 @@ from dualarm.gate.checks import summary_line, suspect_estimate, unit_text
 from dualarm.outputs import trace
 from dualarm.outputs.output_schemas import REPORT_ID as SCHEMA  # noqa: E402
 from dualarm.outputs.staging import check_replaceable, commit_stage, new_stage, write_file_atomic
+
+if TYPE_CHECKING:
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
 
 
 def validate_schema(doc: dict) -> list[str]:
@@ -351,15 +355,16 @@ def animation_gif(model, name: str, rust: dict, mj: dict, variant: str, path: Pa
     moving = [*lines["rust"], *lines["mj"], title]
     for a in moving:
         a.set_animated(True)
-    fig.canvas.draw()
-    background = fig.canvas.copy_from_bbox(fig.bbox)
+    canvas = cast("FigureCanvasAgg", fig.canvas)  # the Agg backend (set above)
+    canvas.draw()
+    background = canvas.copy_from_bbox(fig.bbox)
     images = []
     for k in frames:
-        fig.canvas.restore_region(background)
+        canvas.restore_region(background)
         for a in draw(k):
             ax.draw_artist(a)
-        fig.canvas.blit(fig.bbox)
-        rgba = np.asarray(fig.canvas.buffer_rgba())
+        canvas.blit(fig.bbox)
+        rgba = np.asarray(canvas.buffer_rgba())
         images.append(Image.fromarray(rgba[:, :, :3]).quantize(colors=32, dither=Image.Dither.NONE))
     images[0].save(
         path,

@@ -21,6 +21,7 @@ import json
 import zipfile
 from collections.abc import Mapping
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -57,7 +58,7 @@ def unit(name: str, k: int = 0, rigid: bool = False) -> str:
     """Unit of component ``k`` of field ``name`` (``"1"``: dimensionless) in a trace of the
     point grasp or, ``rigid``, of the rigid grasp (``F`` and ``V_I`` hold moments, N m)."""
     f = _BY_NAME[name]
-    u = f.get("rigid_units") if rigid and f.get("rigid_units") else f["units"]
+    u = f["rigid_units"] if rigid and f.get("rigid_units") else f["units"]
     return u[min(k, len(u) - 1)]
 
 
@@ -155,7 +156,7 @@ def save_npz(path: Path, tr: Mapping) -> None:
     arrays["failure"] = np.asarray(tr.get("failure") or "")
     arrays["__fields__"] = np.asarray(json.dumps(_meta(tr)))
     with open(path, "wb") as fh:  # np.savez on a path would append ".npz" to a temp name
-        np.savez_compressed(fh, **arrays)
+        np.savez_compressed(fh, **arrays)  # type: ignore[arg-type]  # numpy's stub: kwargs
 
 
 def save_csv(path: Path, tr: Mapping) -> None:
@@ -172,7 +173,8 @@ def save_spatial(path: Path, tr: Mapping) -> None:
     units.update(delta="m", cone="1")
     if check_format(path) == ".npz":
         with open(path, "wb") as fh:  # np.savez on a path would append ".npz" to a temp name
-            np.savez_compressed(fh, **{k: np.asarray(v) for k, v in tr.items()})
+            arrays = {k: np.asarray(v) for k, v in tr.items()}
+            np.savez_compressed(fh, **arrays)  # type: ignore[arg-type]  # numpy's stub: kwargs
         return
     names, cols = [], []
     for k, v in tr.items():
@@ -298,7 +300,7 @@ def _load_csv(path: Path) -> dict:
     for i, cell in enumerate(header):
         name = cell.split(" [", 1)[0].split("[", 1)[0]
         groups.setdefault(name, []).append(i)
-    tr = {}
+    tr: dict[str, Any] = {}
     for name, idx in groups.items():
         a = data[:, idx]
         tr[name] = a[:, 0] if _BY_NAME.get(name, {}).get("scalar") else a

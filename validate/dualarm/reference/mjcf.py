@@ -279,6 +279,7 @@ def build(model, variant: str = "pads", solref: tuple[str, str] | None = None) -
     lines.append("</mujoco>")
     text = "\n".join(lines) + "\n"
     if variant == "contact":
+        assert solref is not None  # calibrated above
         text = text.replace("{solref1}", solref[0]).replace("{solref2}", solref[1])
     return text
 

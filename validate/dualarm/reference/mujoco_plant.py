@@ -365,7 +365,10 @@ class ContactReader:
 
 
 #: The MuJoCo variants by name.
-READERS = {"pads": PadsReader, "contact": ContactReader}
+READERS: dict[str, type[PadsReader] | type[ContactReader]] = {
+    "pads": PadsReader,
+    "contact": ContactReader,
+}
 
 
 class MujocoPlant:
@@ -413,7 +416,7 @@ class MujocoPlant:
         self.rigid = phys.object.rigid
         if self.rigid and variant != "pads":
             raise ModelError(f"{self.where}: the rigid grasp has the pads variant only")
-        self.reader = READERS[variant](self.m, self.where, phys.object)
+        self.reader: PadsReader | ContactReader = READERS[variant](self.m, self.where, phys.object)
         if connect_scale != 1.0:
             self.reader.scale_connect(self.m, connect_scale)
         self._f4 = np.zeros(2 * phys.object.task_dim)
@@ -439,7 +442,7 @@ class MujocoPlant:
         own = [k for k in range(m.nv) if m.dof_bodyid[k] == ob]
         if sorted(own) != sorted(dofs):
             raise ModelError(f"{w}: object: {len(own)} DOF, expected 3 (object_x/y/th)")
-        self.acts = []
+        self.acts: list[int] = []
         for i, a in enumerate(phys.arms, start=1):
             for k in range(1, a.n + 1):
                 act = element_id(m, "actuator", f"arm{i}_m{k}", w)
@@ -728,7 +731,7 @@ def contact_events(tr: dict, scenario, slip_ratio: float = 0.99) -> list[dict]:
     0 (no MuJoCo contact) starts a separation; one whose tangential force reaches
     ``slip_ratio`` of the friction cone (``mu = mjcf.FRICTION``) starts a slip. Each event has
     ``kind, contact, t_start, t_end`` (s)."""
-    events = []
+    events: list[dict] = []
     t = tr["t"]
     if len(t) == 0:
         return events

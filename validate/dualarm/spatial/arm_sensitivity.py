@@ -87,7 +87,7 @@ def run_arm(path, hand: str, sizes=SIZES, sides=SIDES, progress=None) -> list[di
     states = list(arm_check.states(arm, STATES, 0))
     sig_a = _signature(arm, states)
     file_suspects = Suspects(params, hand, kind, info, states) if "file" in sides else None
-    rows = []
+    rows: list[dict] = []
     for cls, label, apply in plants(m, arm, params):
         cases = {side: _row(path, hand, cls, label, side) for side in sides}
         for size in sorted(sizes):
@@ -105,6 +105,7 @@ def run_arm(path, hand: str, sizes=SIZES, sides=SIDES, progress=None) -> list[di
                 if not first and size != CLAIM:
                     continue  # caught at a smaller size: only the claim's size is looked at
                 if side == "file":
+                    assert file_suspects is not None  # "file" in sides
                     res = file_suspects.explain(sig_w)
                     caught = max(res["worst"].values()) > FILE_RTOL
                     named = caught and label in res["tied"]

@@ -53,7 +53,7 @@ def _signature(arm, states, scales: bool = False):
 def parameters(params: dict) -> list[tuple[Param, tuple]]:
     """A's parameters the suspects consider: ``(Param, where)`` with ``where`` the key and
     indices in the core's keyword arguments."""
-    out = []
+    out: list[tuple[Param, tuple]] = []
     for b, name in enumerate(params["body_names"]):
         mass = params["body_mass"][b]
         if mass <= 0:

@@ -35,6 +35,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -430,7 +431,7 @@ def mujoco_model(
     if edit is not None:
         edit(m)
     d = mujoco.MjData(m)
-    names = {"qpos": [], "dof": []}
+    names: dict[str, Any] = {"qpos": [], "dof": []}
     for i, arm in enumerate(arms):
         jid = [
             mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, f"a{i}/{n}") for n in arm.joint_names

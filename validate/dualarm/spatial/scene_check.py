@@ -27,10 +27,14 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from dualarm.gate.checks import Check
+
+if TYPE_CHECKING:
+    from dualarm.spatial.scene3d import Scene3
 
 #: L1 budgets of the grasp springs (relative to each quantity's scale, or 1).
 SPRING_BUDGET = 1e-11
@@ -159,10 +163,10 @@ def l2_checks(
         runs.update(rust=rust, mujoco=muj)
     diff = _diffs(rust, muj)
     step_r, step_m = _diffs(rust, rust_half), _diffs(muj, muj_half)
-    weld = _diffs(muj_half, muj_weld)
+    weld_diff = _diffs(muj_half, muj_weld)
     out = []
     for key, v in diff.items():
-        floor = step_r[key] + step_m[key] + 4.0 / 3.0 * weld[key]
+        floor = step_r[key] + step_m[key] + 4.0 / 3.0 * weld_diff[key]
         if floor == 0.0 and v == 0.0:
             out.append(
                 Check.not_applicable(
@@ -186,14 +190,19 @@ def l2_checks(
                 "",
                 f"max |Rust - MuJoCo| over {duration} s free under gravity; budget {K:g} x "
                 f"floor {floor:.3e} (step Rust {step_r[key]:.2e}, step MuJoCo {step_m[key]:.2e},"
-                f" weld 4/3 x {weld[key]:.2e}); ratio to the floor {v / floor if floor else 0:.2f}",
-                floor={"step_rust": step_r[key], "step_mujoco": step_m[key], "weld": weld[key]},
+                f" weld 4/3 x {weld_diff[key]:.2e}); ratio to the floor "
+                f"{v / floor if floor else 0:.2f}",
+                floor={
+                    "step_rust": step_r[key],
+                    "step_mujoco": step_m[key],
+                    "weld": weld_diff[key],
+                },
             )
         )
     return out
 
 
-def run(path, states: int = 1000, duration: float = 0.05, seed: int = 0) -> tuple[list, object]:
+def run(path, states: int = 1000, duration: float = 0.05, seed: int = 0) -> tuple[list, Scene3]:
     """Every check of the scene file ``path``, and the scene."""
     from dualarm.spatial import arm_check, scene3d
 

@@ -26,12 +26,17 @@ held over the period. Both traces have the fields of :func:`dualarm._core.spatia
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from dualarm.gate.checks import Check
+
+if TYPE_CHECKING:
+    from dualarm.spatial.scene3d import Scene3
 
 #: Physics step of both plants, s (MuJoCo's welds need at most half their 0.25 ms).
 DT = 1e-4
@@ -67,10 +72,10 @@ class Sides:
     of its compiled model (:func:`dualarm.spatial.scene3d.mujoco_model`). Equal sides are a correct
     model; a planted error makes them differ."""
 
-    rust: object
-    mujoco: object
+    rust: Scene3
+    mujoco: Scene3
     arms: tuple | None = None
-    edit: object = None
+    edit: Callable[..., Any] | None = None
 
     @classmethod
     def same(cls, scene) -> Sides:
@@ -327,7 +332,7 @@ def mujoco_trace(
             raise ValidationError(f"the native MuJoCo loop cannot run: {NATIVE_UNAVAILABLE}")
         return _core.mujoco_spatial_run(ctl, m, d, ms.native_layout(n), False)
     names = [f[0] for f in _core.spatial_trace_fields()] + (["delta", "cone"] if contact else [])
-    rows = {k: [] for k in names}
+    rows: dict[str, list] = {k: [] for k in names}
     for k in range(ctl.periods):
         if k % 256 == 0 and _core.cancelled():
             raise KeyboardInterrupt  # the harness cancels the runs in its worker threads
@@ -348,8 +353,8 @@ def mujoco_trace(
         row.update(diag)
         if contact:
             row["delta"], row["cone"] = ms.contact_state()
-        for k in names:
-            rows[k].append(np.asarray(row[k], float))
+        for key in names:
+            rows[key].append(np.asarray(row[key], float))
         d.qfrc_applied[ms.dof] = tau
         mujoco.mj_step(m, d, nstep=n)
         bad = [mujoco.mjtWarning(w).name for w in range(len(d.warning)) if d.warning[w].number]
@@ -755,9 +760,9 @@ def contact_checks(
     if runs is None:
         runs = run_jobs(contact_jobs(sides, text, file, user))
     rust, con = runs["rust-squeezed"], runs["mujoco-contact"]
-    for e in (rust, con):
-        if isinstance(e, Exception):
-            why = str(e)
+    for run in (rust, con):
+        if isinstance(run, Exception):
+            why = str(run)
             return [Check("L3 contact run completed", "L3", 1.0, 0.0, "1", label, why, gate=False)]
     if traces is not None:
         traces.update({"rust-squeezed": rust, "mujoco-contact": con})
@@ -770,7 +775,7 @@ def contact_checks(
     }
     out = [Check("L3 contact run completed", "L3", 0.0, 0.0, "1", label, "MuJoCo ran", gate=False)]
     u = units(names)
-    p = np.asarray(sides.rust.pad_pos, float)
+    p = np.asarray(sides.rust.pad_pos, dtype=float)
     line = (p[1] - p[0]) / np.linalg.norm(p[1] - p[0])
     for key, v in diffs(rust, con, names, spin_axis=line).items():
         budget = float(tol[keys.get(key, "V_I")])

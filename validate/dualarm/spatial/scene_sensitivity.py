@@ -125,7 +125,7 @@ def run(scene_file, size: float = 1e-3, arms=(0,), progress=None, scenario=None)
             )
             top = sus.explain(m, top=3)
             first = top[0]["parameter"] if top else ""
-            f = sus.cols.get(first)
+            f = sus.cols.get(first, np.zeros(0))
             cos = (
                 abs(float(f @ col)) / float(np.linalg.norm(f) * np.linalg.norm(col))
                 if first and np.any(f) and np.any(col)
@@ -157,7 +157,7 @@ def run(scene_file, size: float = 1e-3, arms=(0,), progress=None, scenario=None)
 def table(rows: list[dict]) -> dict:
     """Per class: changes, visible, caught at L2, caught by the gate (L2 or L3), named first
     (alone or tied) among the caught."""
-    out = {}
+    out: dict[str, dict] = {}
     for r in rows:
         c = out.setdefault(
             r["class"], {"changes": 0, "visible": 0, "caught_l2": 0, "caught": 0, "named": 0}

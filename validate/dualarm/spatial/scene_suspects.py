@@ -19,6 +19,8 @@ rebuilt): the planted errors of ``dualarm scene-sensitivity``.
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
@@ -40,7 +42,7 @@ def _arm_parts(scene):
     ]
 
 
-def parameters(scene) -> list[tuple[Param, object]]:
+def parameters(scene) -> list[tuple[Param, Callable[..., Any]]]:
     """``(Param, change)`` for every parameter of the module doc; ``change(delta)`` returns the
     Rust side ``(scene, arms)`` with that parameter moved by ``delta`` (its unit)."""
     from dualarm.spatial.arms import build
@@ -49,16 +51,16 @@ def parameters(scene) -> list[tuple[Param, object]]:
 
     parts = _arm_parts(scene)
     arms = [build(p, h, k, i) for (p, k, i), h in zip(parts, scene.hands, strict=True)]
-    out = []
+    out: list[tuple[Param, Callable[..., Any]]] = []
     for a, ((params, kind, info), hand) in enumerate(zip(parts, scene.hands, strict=True)):
         for prm, where in arm_parameters(params):
 
-            def change(delta, a=a, where=where, params=params, kind=kind, info=info, hand=hand):
+            def change_arm(delta, a=a, where=where, params=params, kind=kind, info=info, hand=hand):
                 moved = list(arms)
                 moved[a] = build(_set(params, where, delta), hand, kind, info)
                 return scene, moved
 
-            out.append((dataclasses.replace(prm, label=f"arm{a} {prm.label}"), change))
+            out.append((dataclasses.replace(prm, label=f"arm{a} {prm.label}"), change_arm))
     units = ("N/m", "N s/m", "N m/rad", "N m s/rad")
     for i in range(2):
         for k, key in enumerate(("k_lin", "d_lin", "k_rot", "d_rot")):
@@ -66,12 +68,12 @@ def parameters(scene) -> list[tuple[Param, object]]:
             if not scene.grasp.has_moment and k >= 2:
                 continue  # a point grasp has no rotational spring
 
-            def change(delta, i=i, k=k):
+            def change_spring(delta, i=i, k=k):
                 comp = [list(c) for c in scene.compliance]
                 comp[i][k] += delta
                 return dataclasses.replace(scene, compliance=tuple(comp)), arms
 
-            out.append((Param(f"hand{i} {key}", (), v, units[k], max(abs(v), 1e-3)), change))
+            out.append((Param(f"hand{i} {key}", (), v, units[k], max(abs(v), 1e-3)), change_spring))
         m = float(scene.pad_mass[i])
 
         def pad(delta, i=i):

@@ -27,7 +27,7 @@ import numpy as np
 
 def _arm_changes(rng, params: dict) -> dict:
     """Random inertial changes of one arm's parameters: ``{(key, b, k): new value}``."""
-    out = {}
+    out: dict[tuple, float] = {}
     for b, mass in enumerate(params["body_mass"]):
         if mass <= 0:
             continue

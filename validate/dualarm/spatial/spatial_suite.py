@@ -252,10 +252,10 @@ def run_cli(args) -> int:
         if args.scene:
             raise ValidationError("--scene needs --scenario (the scenarios to run on it)")
         runs = {}
-        for sc, files in SPATIAL.items():
+        for sc, scenario_files in SPATIAL.items():
             runs[str(MODELS / "scenes" / sc)] = [
                 (MODELS / "scenes" / f, scene_control.load_scenario(MODELS / "scenes" / f)[0])
-                for f in files
+                for f in scenario_files
             ]
         name = "spatial"
     # every scenario checked against its scene before any work (bad input exits 2 at once)
@@ -285,7 +285,9 @@ def run_cli(args) -> int:
         if not args.quiet:
             print(f"{time.perf_counter() - t0:6.1f} s  {msg}", file=sys.stderr, flush=True)
 
-    checks, scen, files = [], [], {}
+    checks: list = []
+    scen: list[dict] = []
+    files: dict[str, tuple] = {}
     for scene_file, scenarios in runs.items():
         progress(f"[L1 L2] {Path(scene_file).name}")
         c, scene = scene_check.run(Path(scene_file), states=200)

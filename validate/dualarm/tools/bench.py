@@ -389,7 +389,7 @@ def run(
     """Measure every figure; returns the JSON-ready dict (figures, ratios, targets, versions).
     ``sweep`` > 0 adds the sweep figures with that many samples per controller; ``arm`` =
     ``(file, hand)`` the arm figures (``arm_only``: those alone)."""
-    arm_out = arm_figures(*arm, repeats, arm_states, progress=progress) if arm else {}
+    arm_out = arm_figures(arm[0], arm[1], repeats, arm_states, progress=progress) if arm else {}
     if scene is not None:
         arm_out.update(scene_figures(scene, repeats, progress=progress))
     if arm_only or scene_only:
