@@ -173,7 +173,7 @@ def test_the_suspects_cover_the_rigid_grasp_s_springs_and_name_them():
     # rotational spring); a 1 % stiffer K_rot on the plant side is named first by L2's
     # closed-chain comparison (the Rust plant standing in for MuJoCo)
     import dualarm
-    from dualarm.gate.localize import model_doc, parameters, perturbed, suspects
+    from dualarm.gate.localize import parameters, perturbed, suspects
     from dualarm.levels import open_loop
 
     from .conftest import MODELS
@@ -186,7 +186,7 @@ def test_the_suspects_cover_the_rigid_grasp_s_springs_and_name_them():
     ref = {"substeps": 8, "connect_factor": 0.5}
     runs = open_loop.chain_runs(rigid, 0.2, ref)
     k_rot = next(p for p in parameters(rigid.model) if p.label == "K_rot")
-    wrong = runs["rerun"](perturbed(model_doc(rigid.model), k_rot, 0.01 * k_rot.value))
+    wrong = runs["rerun"](perturbed(rigid.model, k_rot, 0.01 * k_rot.value))
     budgets = {"joints": 1e-9, "object position": 1e-9, "object angle": 1e-9}
     ranked = suspects(rigid, runs["rust"], wrong, open_loop.CHAIN_SIGNALS, budgets, runs["rerun"])
     assert ranked[0]["parameter"] == "K_rot", ranked
@@ -206,3 +206,35 @@ def test_the_object_says_its_grasp_s_sizes():
     for o in (point, rigid):
         assert o.grasp_matrix(0.3).shape == (3, 2 * o.task_dim)
         assert o.internal_basis(0.3).shape == (2 * o.task_dim, o.n_internal)
+
+
+def test_a_perturbation_moves_one_number_of_the_model_and_nothing_else():
+    # the suspects' and the planted errors' perturbation is a typed call into the core: the
+    # number at the parameter's file path moves, every other number stays; the loader's rule
+    # holds (a mass must stay positive) and a refused call changes nothing
+    import dualarm
+    from dualarm.gate.localize import parameters, perturbed
+
+    from .conftest import MODELS
+
+    s = dualarm.load_scenario(MODELS / "paper_rigid_rac.json")
+    params = parameters(s.model)
+    for p in params:
+        w = perturbed(s.model, p, 0.25 * max(abs(p.value), 1.0))
+        moved = [q.label for q in params if w.value_at(q.path) != s.model.value_at(q.path)]
+        assert moved == [p.label], (p.label, moved)
+        assert w.value_at(p.path) == p.value + 0.25 * max(abs(p.value), 1.0)
+    mass = next(p for p in params if p.label == "arm 1 link 1 mass")
+    with pytest.raises(dualarm.ModelError, match=r"arms\[0\]\.masses\[0\].*positive"):
+        perturbed(s.model, mass, -2 * mass.value)
+    assert s.model.value_at(mass.path) == mass.value
+    with pytest.raises(ValueError, match="not a number of the model file"):
+        s.model.with_value(("object", "colour"), 1.0)
+    # the scenario on a perturbed model: the controller's model moves, nothing else
+    w = perturbed(s.model, mass, 1.0)
+    sw = s.with_model(w, "<heavier>")
+    assert sw.model.value_at(mass.path) == mass.value + 1.0 and sw.file == "<heavier>"
+    assert (sw.name, sw.dt, sw.steps) == (s.name, s.dt, s.steps)
+    point = dualarm.load_scenario(MODELS / "paper_rac.json")
+    with pytest.raises(dualarm.ModelError, match="grasp and link counts"):
+        s.with_model(point.model)

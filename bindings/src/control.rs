@@ -92,6 +92,17 @@ impl PyScenario {
         let s = self.inner.with_kappa(kappa);
         Ok(PyScenario { inner: Arc::new(s) })
     }
+    /// The same scenario on another physical model (a perturbed `Model.with_value`: the
+    /// planted errors in the controller's model), `file` its name in messages; `ModelError`
+    /// unless the model has this one's grasp and link counts.
+    #[pyo3(signature = (model, file = "<perturbed>"))]
+    fn with_model(&self, py: Python<'_>, model: &PyModel, file: &str) -> PyResult<PyScenario> {
+        let s = self
+            .inner
+            .with_model(model.inner.as_ref().clone(), file)
+            .py_err(py)?;
+        Ok(PyScenario { inner: Arc::new(s) })
+    }
     /// Number of control periods.
     #[getter]
     fn steps(&self) -> usize {

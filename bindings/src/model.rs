@@ -5,7 +5,7 @@ use std::sync::Arc;
 use dualarm_core::arm::Arm;
 use dualarm_core::decompose::Decomposition;
 use dualarm_core::grasp::initial_grasp;
-use dualarm_core::model::{GraspType, Model, SingularOptions};
+use dualarm_core::model::{GraspType, Model, Parameter, PathKey, SingularOptions};
 use dualarm_core::object::Object;
 use nalgebra::DMatrix;
 use numpy::{PyArray1, PyArray2};
@@ -31,6 +31,35 @@ pub struct PyModel {
 
 #[pymethods]
 impl PyModel {
+    /// This model with one number of its file set to `value` (its unit): `path` the keys and
+    /// indices that reach it in the file (`("arms", 0, "masses", 2)`, `("contact",
+    /// "K_stiff")`), `file` the name the new model goes by in messages. Every other number
+    /// is unchanged; the value meets the loader's rule for that field (`ModelError` if not:
+    /// a refused call leaves this model as it is). What the suspects and the planted errors
+    /// perturb (`dualarm_core::model::Parameter`).
+    #[pyo3(signature = (path, value, file = "<perturbed>"))]
+    fn with_value(
+        &self,
+        py: Python<'_>,
+        path: Vec<Bound<'_, PyAny>>,
+        value: f64,
+        file: &str,
+    ) -> PyResult<PyModel> {
+        let p = parameter(&path)?;
+        let inner = self.inner.with_value(p, value, file).py_err(py)?;
+        Ok(PyModel {
+            inner: Arc::new(inner),
+        })
+    }
+
+    /// The value of the number at `path` (as [`PyModel::with_value`] takes it).
+    fn value_at(&self, path: Vec<Bound<'_, PyAny>>) -> PyResult<f64> {
+        let p = parameter(&path)?;
+        self.inner.value(p).ok_or_else(|| {
+            pyo3::exceptions::PyValueError::new_err(format!("{}: no such number", p.path()))
+        })
+    }
+
     /// Model name (the file's `name`).
     #[getter]
     fn name(&self) -> String {
@@ -433,6 +462,36 @@ pub(crate) fn decomposition_dict<'py>(
     out.set_item("cond", d.cond)?;
     out.set_item("fallback", d.fallback)?;
     Ok(out)
+}
+
+/// The model parameter a path of keys (str) and indices (int) names, or a ValueError.
+fn parameter(path: &[Bound<'_, PyAny>]) -> PyResult<Parameter> {
+    /// One step, owned (a key's text outlives the borrowed `PathKey`).
+    enum Step {
+        Key(String),
+        Index(usize),
+    }
+    let steps = path
+        .iter()
+        .map(|item| match item.extract::<usize>() {
+            Ok(i) => Ok(Step::Index(i)),
+            Err(_) => item.extract::<String>().map(Step::Key).map_err(|_| {
+                pyo3::exceptions::PyValueError::new_err("path: keys (str) and indices (int) only")
+            }),
+        })
+        .collect::<PyResult<Vec<Step>>>()?;
+    let keys: Vec<PathKey<'_>> = steps
+        .iter()
+        .map(|s| match s {
+            Step::Key(k) => PathKey::Key(k),
+            Step::Index(i) => PathKey::Index(*i),
+        })
+        .collect();
+    Parameter::at(&keys).ok_or_else(|| {
+        pyo3::exceptions::PyValueError::new_err(format!(
+            "path {keys:?}: not a number of the model file"
+        ))
+    })
 }
 
 /// The grasp a planar Jacobian's row count names (2 point, 3 rigid), or a ValueError.

@@ -174,6 +174,259 @@ pub struct Model {
     pub grasp: GraspParams,
 }
 
+/// One number of a model file, by its place in the file (the names are the file's: one name per
+/// parameter): what the harness perturbs to rank its suspects and to plant errors
+/// ([`Model::with_value`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Parameter {
+    /// `arms[arm].masses[link]`, kg.
+    LinkMass {
+        /// Arm, 0 or 1.
+        arm: usize,
+        /// Link, 0-based.
+        link: usize,
+    },
+    /// `arms[arm].lengths[link]`, m.
+    LinkLength {
+        /// Arm, 0 or 1.
+        arm: usize,
+        /// Link, 0-based.
+        link: usize,
+    },
+    /// `arms[arm].inertias[link]`, kg m^2.
+    LinkInertia {
+        /// Arm, 0 or 1.
+        arm: usize,
+        /// Link, 0-based.
+        link: usize,
+    },
+    /// `arms[arm].base[axis]`, m.
+    Base {
+        /// Arm, 0 or 1.
+        arm: usize,
+        /// Axis, 0 (x) or 1 (y).
+        axis: usize,
+    },
+    /// `arms[arm].base_angle`, rad.
+    BaseAngle {
+        /// Arm, 0 or 1.
+        arm: usize,
+    },
+    /// `object.mass`, kg.
+    ObjectMass,
+    /// `object.inertia`, kg m^2.
+    ObjectInertia,
+    /// `object.half_length`, m.
+    HalfLength,
+    /// `contact.K_stiff`, N/m.
+    KStiff,
+    /// `contact.D_stiff`, N s/m.
+    DStiff,
+    /// `contact.pad_mass`, kg.
+    PadMass,
+    /// `contact.K_shear`, N/m.
+    KShear,
+    /// `contact.D_shear`, N s/m.
+    DShear,
+    /// `contact.K_rot`, N m/rad.
+    KRot,
+    /// `contact.D_rot`, N m s/rad.
+    DRot,
+    /// `contact.pad_inertia`, kg m^2.
+    PadInertia,
+    /// `grasp.delta_0`, m.
+    Delta0,
+}
+
+impl Parameter {
+    /// The parameter at a file path given as keys and indices (`["arms", 0, "masses", 2]`,
+    /// `["contact", "K_stiff"]`), each an [`PathKey`]; None for a path that names no number
+    /// of [`Parameter`].
+    pub fn at(path: &[PathKey<'_>]) -> Option<Parameter> {
+        use PathKey::{Index as I, Key as K};
+        Some(match path {
+            [K("arms"), I(arm), K("masses"), I(link)] => Parameter::LinkMass {
+                arm: *arm,
+                link: *link,
+            },
+            [K("arms"), I(arm), K("lengths"), I(link)] => Parameter::LinkLength {
+                arm: *arm,
+                link: *link,
+            },
+            [K("arms"), I(arm), K("inertias"), I(link)] => Parameter::LinkInertia {
+                arm: *arm,
+                link: *link,
+            },
+            [K("arms"), I(arm), K("base"), I(axis)] if *axis < 2 => Parameter::Base {
+                arm: *arm,
+                axis: *axis,
+            },
+            [K("arms"), I(arm), K("base_angle")] => Parameter::BaseAngle { arm: *arm },
+            [K("object"), K("mass")] => Parameter::ObjectMass,
+            [K("object"), K("inertia")] => Parameter::ObjectInertia,
+            [K("object"), K("half_length")] => Parameter::HalfLength,
+            [K("contact"), K("K_stiff")] => Parameter::KStiff,
+            [K("contact"), K("D_stiff")] => Parameter::DStiff,
+            [K("contact"), K("pad_mass")] => Parameter::PadMass,
+            [K("contact"), K("K_shear")] => Parameter::KShear,
+            [K("contact"), K("D_shear")] => Parameter::DShear,
+            [K("contact"), K("K_rot")] => Parameter::KRot,
+            [K("contact"), K("D_rot")] => Parameter::DRot,
+            [K("contact"), K("pad_inertia")] => Parameter::PadInertia,
+            [K("grasp"), K("delta_0")] => Parameter::Delta0,
+            _ => return None,
+        })
+    }
+
+    /// The JSON path as the loader's errors write it (`arms[0].masses[2]`).
+    pub fn path(&self) -> String {
+        match self {
+            Parameter::LinkMass { arm, link } => format!("arms[{arm}].masses[{link}]"),
+            Parameter::LinkLength { arm, link } => format!("arms[{arm}].lengths[{link}]"),
+            Parameter::LinkInertia { arm, link } => format!("arms[{arm}].inertias[{link}]"),
+            Parameter::Base { arm, axis } => format!("arms[{arm}].base[{axis}]"),
+            Parameter::BaseAngle { arm } => format!("arms[{arm}].base_angle"),
+            Parameter::ObjectMass => "object.mass".into(),
+            Parameter::ObjectInertia => "object.inertia".into(),
+            Parameter::HalfLength => "object.half_length".into(),
+            Parameter::KStiff => "contact.K_stiff".into(),
+            Parameter::DStiff => "contact.D_stiff".into(),
+            Parameter::PadMass => "contact.pad_mass".into(),
+            Parameter::KShear => "contact.K_shear".into(),
+            Parameter::DShear => "contact.D_shear".into(),
+            Parameter::KRot => "contact.K_rot".into(),
+            Parameter::DRot => "contact.D_rot".into(),
+            Parameter::PadInertia => "contact.pad_inertia".into(),
+            Parameter::Delta0 => "grasp.delta_0".into(),
+        }
+    }
+
+    /// The loader's rule for the value: `Some(true)` positive, `Some(false)` non-negative,
+    /// None any finite number (a base position or angle).
+    fn sign_rule(&self) -> Option<bool> {
+        match self {
+            Parameter::Base { .. } | Parameter::BaseAngle { .. } => None,
+            Parameter::DStiff
+            | Parameter::PadMass
+            | Parameter::DShear
+            | Parameter::DRot
+            | Parameter::PadInertia => Some(false),
+            _ => Some(true),
+        }
+    }
+}
+
+/// One step of a path into a model file: an object key or an array index.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PathKey<'a> {
+    /// An object's key.
+    Key(&'a str),
+    /// An array's index.
+    Index(usize),
+}
+
+impl Model {
+    /// This model with parameter `p` set to `value` (its unit) and `file` as its name in
+    /// messages; every other number unchanged (a default the file left out stays the value it
+    /// was derived as: a link's inertia does not follow its mass). The value meets the
+    /// loader's rule for that field (positive, non-negative or finite), else the loader's
+    /// error. The arms and the object not touched stay shared with this model. One coupling
+    /// is kept: an object whose `size[0]` is `2 half_length` (gripped at its end faces) keeps
+    /// that length when `half_length` moves.
+    pub fn with_value(&self, p: Parameter, value: f64, file: &str) -> Result<Model> {
+        let bad = |reason: &str| Error::Model {
+            file: file.to_string(),
+            path: p.path(),
+            value: value.to_string(),
+            reason: reason.to_string(),
+        };
+        if !value.is_finite() {
+            return Err(bad("must be a finite number"));
+        }
+        match p.sign_rule() {
+            Some(true) if value <= 0.0 => return Err(bad("must be positive")),
+            Some(false) if value < 0.0 => return Err(bad("must be non-negative")),
+            _ => {}
+        }
+        let mut m = self.clone();
+        m.file = file.to_string();
+        let arm_slot = |m: &mut Model, arm: usize, link: Option<usize>| -> Result<()> {
+            let ok = arm < 2 && link.is_none_or(|k| k < m.arms[arm].n());
+            if ok {
+                Ok(())
+            } else {
+                Err(bad("no such link"))
+            }
+        };
+        match p {
+            Parameter::LinkMass { arm, link } => {
+                arm_slot(&mut m, arm, Some(link))?;
+                Arc::make_mut(&mut m.arms[arm]).masses[link] = value;
+            }
+            Parameter::LinkLength { arm, link } => {
+                arm_slot(&mut m, arm, Some(link))?;
+                Arc::make_mut(&mut m.arms[arm]).lengths[link] = value;
+            }
+            Parameter::LinkInertia { arm, link } => {
+                arm_slot(&mut m, arm, Some(link))?;
+                Arc::make_mut(&mut m.arms[arm]).inertias[link] = value;
+            }
+            Parameter::Base { arm, axis } => {
+                arm_slot(&mut m, arm, None)?;
+                Arc::make_mut(&mut m.arms[arm]).base[axis] = value;
+            }
+            Parameter::BaseAngle { arm } => {
+                arm_slot(&mut m, arm, None)?;
+                Arc::make_mut(&mut m.arms[arm]).base_angle = value;
+            }
+            Parameter::ObjectMass => Arc::make_mut(&mut m.object).mass = value,
+            Parameter::ObjectInertia => Arc::make_mut(&mut m.object).inertia = value,
+            Parameter::HalfLength => {
+                // a box gripped at its end faces (size[0] = 2 half_length) keeps that length
+                let o = Arc::make_mut(&mut m.object);
+                if (o.size[0] - 2.0 * o.half_length).abs() < 1e-12 {
+                    o.size[0] = 2.0 * value;
+                }
+                o.half_length = value;
+            }
+            Parameter::KStiff => m.contact.k_stiff = value,
+            Parameter::DStiff => m.contact.d_stiff = value,
+            Parameter::PadMass => m.contact.pad_mass = value,
+            Parameter::KShear => m.contact.k_shear = value,
+            Parameter::DShear => m.contact.d_shear = value,
+            Parameter::KRot => m.contact.k_rot = value,
+            Parameter::DRot => m.contact.d_rot = value,
+            Parameter::PadInertia => m.contact.pad_inertia = value,
+            Parameter::Delta0 => m.grasp.delta_0 = value,
+        }
+        Ok(m)
+    }
+
+    /// The value of parameter `p` (its unit), or None for a link or arm it does not have.
+    pub fn value(&self, p: Parameter) -> Option<f64> {
+        let arm = |i: usize| self.arms.get(i);
+        Some(match p {
+            Parameter::LinkMass { arm: a, link } => *arm(a)?.masses.get(link)?,
+            Parameter::LinkLength { arm: a, link } => *arm(a)?.lengths.get(link)?,
+            Parameter::LinkInertia { arm: a, link } => *arm(a)?.inertias.get(link)?,
+            Parameter::Base { arm: a, axis } => *arm(a)?.base.get(axis)?,
+            Parameter::BaseAngle { arm: a } => arm(a)?.base_angle,
+            Parameter::ObjectMass => self.object.mass,
+            Parameter::ObjectInertia => self.object.inertia,
+            Parameter::HalfLength => self.object.half_length,
+            Parameter::KStiff => self.contact.k_stiff,
+            Parameter::DStiff => self.contact.d_stiff,
+            Parameter::PadMass => self.contact.pad_mass,
+            Parameter::KShear => self.contact.k_shear,
+            Parameter::DShear => self.contact.d_shear,
+            Parameter::KRot => self.contact.k_rot,
+            Parameter::DRot => self.contact.d_rot,
+            Parameter::PadInertia => self.contact.pad_inertia,
+            Parameter::Delta0 => self.grasp.delta_0,
+        })
+    }
+}
+
 /// Which controller a scenario runs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum ControllerKind {
@@ -1049,6 +1302,27 @@ impl Scenario {
         s
     }
 
+    /// The same scenario on another physical model `model` (a perturbed one: the harness's
+    /// planted errors in the controller's model), `file` its name in messages. Refused (a
+    /// model error) unless `model` has this one's grasp and link counts, the sizes the
+    /// scenario's values were checked against.
+    pub fn with_model(&self, model: Model, file: &str) -> Result<Scenario> {
+        let same = model.object.grasp == self.model.object.grasp
+            && (0..2).all(|i| model.arms[i].n() == self.model.arms[i].n());
+        if !same {
+            return Err(Error::Model {
+                file: file.to_string(),
+                path: "model".into(),
+                value: model.name.clone(),
+                reason: "must have the scenario's grasp and link counts".into(),
+            });
+        }
+        let mut s = self.clone();
+        s.model = Arc::new(model);
+        s.file = file.to_string();
+        Ok(s)
+    }
+
     /// Number of control periods in the run, `round(t_end / dt)`.
     pub fn steps(&self) -> usize {
         (self.t_end / self.dt).round() as usize
@@ -1060,6 +1334,53 @@ mod tests {
     use super::*;
 
     pub(crate) const PAPER: &str = include_str!("../../models/paper.json");
+
+    #[test]
+    fn with_value_moves_one_number_and_keeps_the_rules() {
+        let m =
+            Model::from_json_str(include_str!("../../models/paper.json"), "paper.json").unwrap();
+        let p = Parameter::at(&[
+            PathKey::Key("arms"),
+            PathKey::Index(1),
+            PathKey::Key("masses"),
+            PathKey::Index(2),
+        ])
+        .unwrap();
+        let w = m.with_value(p, 12.5, "<w>").unwrap();
+        assert_eq!(w.arms[1].masses[2], 12.5);
+        assert_eq!(w.value(p), Some(12.5));
+        // only that number: the link's inertia does not follow, arm 1 still shared
+        assert_eq!(w.arms[1].inertias, m.arms[1].inertias);
+        assert!(Arc::ptr_eq(&w.arms[0], &m.arms[0]) && Arc::ptr_eq(&w.object, &m.object));
+        assert_eq!(w.file, "<w>");
+        // the loader's rules: a mass must be positive, a damping non-negative
+        let e = m.with_value(p, 0.0, "<w>").unwrap_err().to_string();
+        assert!(
+            e.contains("arms[1].masses[2]") && e.contains("positive"),
+            "{e}"
+        );
+        assert!(m.with_value(Parameter::DStiff, 0.0, "<w>").is_ok());
+        assert!(m.with_value(Parameter::DStiff, -1.0, "<w>").is_err());
+        assert!(m
+            .with_value(Parameter::BaseAngle { arm: 0 }, -1.0, "<w>")
+            .is_ok());
+        assert!(m.with_value(Parameter::KStiff, f64::NAN, "<w>").is_err());
+        let far = Parameter::LinkMass { arm: 0, link: 9 };
+        assert!(m.with_value(far, 1.0, "<w>").is_err() && m.value(far).is_none());
+        assert!(Parameter::at(&[PathKey::Key("object"), PathKey::Key("colour")]).is_none());
+        // the box gripped at its faces keeps size[0] = 2 half_length
+        let h = m.with_value(Parameter::HalfLength, 0.11, "<h>").unwrap();
+        assert_eq!((h.object.half_length, h.object.size[0]), (0.11, 0.22));
+        // the number the loader reads from the file with that number changed; a default
+        // derived from it (K_rot = K_stiff a^2) stays what it was
+        let text = include_str!("../../models/paper.json")
+            .replace("\"K_stiff\": 10000.0", "\"K_stiff\": 20000.0");
+        let k = m.with_value(Parameter::KStiff, 2e4, "paper.json").unwrap();
+        let loaded = Model::from_json_str(&text, "paper.json").unwrap();
+        assert_eq!(k.contact.k_stiff, loaded.contact.k_stiff);
+        assert_eq!(k.contact.k_rot, m.contact.k_rot);
+        assert_ne!(loaded.contact.k_rot, m.contact.k_rot);
+    }
 
     #[test]
     fn paper_model_loads() {

@@ -15,14 +15,11 @@ suspects directly from the compiled model (:func:`dualarm.levels.static.paramete
 
 from __future__ import annotations
 
-import copy
-import json
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-import dualarm
 from dualarm.gate.floor import Signal
 
 #: Relative step of the finite differences (of each parameter's scale).
@@ -41,34 +38,6 @@ class Param:
     value: float
     unit: str
     scale: float
-
-
-def model_doc(model) -> dict:
-    """The JSON document of a loaded model with every default explicit (link inertias, base
-    angles, object inertia), so that changing one number changes only that number."""
-    o = model.object
-    return {
-        "name": model.name,
-        "arms": [
-            {
-                "base": list(a.base),
-                "base_angle": float(a.base_angle),
-                "lengths": list(a.lengths),
-                "masses": list(a.masses),
-                "inertias": list(a.inertias),
-            }
-            for a in model.arms
-        ],
-        "object": {
-            "mass": o.mass,
-            "half_length": o.half_length,
-            "size": list(o.size),
-            "inertia": o.inertia,
-            "grasp": o.grasp,
-        },
-        "contact": dict(model.contact),
-        "grasp": {k: v for k, v in model.grasp.items()},
-    }
 
 
 def parameters(model) -> list[Param]:
@@ -112,22 +81,10 @@ def parameters(model) -> list[Param]:
     ]
 
 
-def set_path(doc: dict, path: tuple, value: float) -> None:
-    """``doc[path] = value`` (keeps ``object.size[0] = 2 half_length`` when they agreed)."""
-    node = doc
-    for key in path[:-1]:
-        node = node[key]
-    old = node[path[-1]]
-    node[path[-1]] = value
-    if path == ("object", "half_length") and abs(doc["object"]["size"][0] - 2 * old) < 1e-12:
-        doc["object"]["size"][0] = 2 * value
-
-
-def perturbed(doc: dict, p: Param, delta: float, file: str = "<perturbed>"):
-    """The model of ``doc`` with parameter ``p`` moved by ``delta`` (its unit)."""
-    d = copy.deepcopy(doc)
-    set_path(d, p.path, p.value + delta)
-    return dualarm.model_from_json(json.dumps(d), file)
+def perturbed(model, p: Param, delta: float, file: str = "<perturbed>"):
+    """``model`` with parameter ``p`` moved by ``delta`` (its unit): every other number as it
+    was (:meth:`dualarm.Model.with_value`, a typed call into the core)."""
+    return model.with_value(p.path, p.value + delta, file)
 
 
 def _vector(a: dict, b: dict, sigs: list[Signal], budgets: dict[str, float]) -> np.ndarray:
@@ -177,12 +134,11 @@ def rank(r: np.ndarray, columns: dict[str, np.ndarray], params: list[Param], top
 def suspects(s, rust: dict, mujoco: dict, sigs, budgets, rerun) -> list[dict]:
     """Ranked suspects of a Rust-vs-MuJoCo difference (``budgets``: signal label -> budget);
     ``rerun(plant_model)`` reruns the Rust side of the comparison on another plant model."""
-    doc = model_doc(s.model)
     params = parameters(s.model)
     r = _vector(rust, mujoco, sigs, budgets)
     cols = {}
     for p in params:
-        tr = rerun(perturbed(doc, p, STEP * p.scale))
+        tr = rerun(perturbed(s.model, p, STEP * p.scale))
         if tr.get("failure"):
             continue
         cols[p.label] = _vector(rust, tr, sigs, budgets) / STEP

@@ -26,7 +26,6 @@ import sys
 import time
 from pathlib import Path
 
-from dualarm.inputs import read_json
 from dualarm.workers import run_bounded
 
 SCHEMA = "dualarm.sensitivity/1"
@@ -77,20 +76,15 @@ def run_case(task: tuple) -> dict:
     from dualarm.suite import scenario_checks, suspect_groups
 
     s = dualarm.load_scenario(scen_file)
-    doc = localize.model_doc(s.model)
     p = next(q for q in localize.parameters(s.model) if q.label == label)
-    wrong = localize.perturbed(doc, p, size * p.scale, file=f"<{label} {size:+g}>")
+    wrong = localize.perturbed(s.model, p, size * p.scale, file=f"<{label} {size:+g}>")
     out = {"scenario": s.name, "class": cls, "parameter": label, "side": side, "size": size}
     t0 = time.perf_counter()
     try:
         if side == "mjcf":
             checks, _ = scenario_checks(s, ["pads"], load_tolerances(), 1.0, mujoco_model=wrong)
         else:
-            sd = read_json(Path(scen_file), "scenario file")
-            wd = json.loads(json.dumps(doc))
-            localize.set_path(wd, p.path, p.value + size * p.scale)
-            sd["model"] = wd
-            sw = dualarm.scenario_from_json(json.dumps(sd), f"<{label} {size:+g}>")
+            sw = s.with_model(wrong, f"<{label} {size:+g}>")
             checks, _ = scenario_checks(sw, ["pads"], load_tolerances(), 1.0, mujoco_model=s.model)
         fails = [c for c in checks if c.gating_failure]
 
