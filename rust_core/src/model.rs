@@ -168,8 +168,8 @@ pub struct Model {
     pub arms: [Arc<ArmParams>; 2],
     /// The object.
     pub object: Arc<ObjectParams>,
-    /// The contact.
-    pub contact: ContactParams,
+    /// The contact, shared with every plant and controller built on this model.
+    pub contact: Arc<ContactParams>,
     /// The reference initial grasp.
     pub grasp: GraspParams,
 }
@@ -389,14 +389,14 @@ impl Model {
                 }
                 o.half_length = value;
             }
-            Parameter::KStiff => m.contact.k_stiff = value,
-            Parameter::DStiff => m.contact.d_stiff = value,
-            Parameter::PadMass => m.contact.pad_mass = value,
-            Parameter::KShear => m.contact.k_shear = value,
-            Parameter::DShear => m.contact.d_shear = value,
-            Parameter::KRot => m.contact.k_rot = value,
-            Parameter::DRot => m.contact.d_rot = value,
-            Parameter::PadInertia => m.contact.pad_inertia = value,
+            Parameter::KStiff => Arc::make_mut(&mut m.contact).k_stiff = value,
+            Parameter::DStiff => Arc::make_mut(&mut m.contact).d_stiff = value,
+            Parameter::PadMass => Arc::make_mut(&mut m.contact).pad_mass = value,
+            Parameter::KShear => Arc::make_mut(&mut m.contact).k_shear = value,
+            Parameter::DShear => Arc::make_mut(&mut m.contact).d_shear = value,
+            Parameter::KRot => Arc::make_mut(&mut m.contact).k_rot = value,
+            Parameter::DRot => Arc::make_mut(&mut m.contact).d_rot = value,
+            Parameter::PadInertia => Arc::make_mut(&mut m.contact).pad_inertia = value,
             Parameter::Delta0 => m.grasp.delta_0 = value,
         }
         Ok(m)
@@ -958,7 +958,7 @@ impl Reader<'_> {
                 size: [size[0], size[1]],
                 grasp,
             }),
-            contact,
+            contact: Arc::new(contact),
             grasp: grasp_p,
         })
     }

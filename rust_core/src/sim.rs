@@ -25,8 +25,10 @@ use nalgebra::DMatrix;
 use crate::arm::{Arm, ArmEval};
 use crate::error::{check_finite, check_len, Error, Result};
 use crate::model::MAX_LINKS;
-use crate::model::{GraspType, Model};
+use crate::model::{ContactParams, GraspType, Model};
+use crate::object::Object;
 use crate::signals::{Measurement, Plant, Stop};
+use std::sync::Arc;
 
 const NMAX: usize = 2 * MAX_LINKS + 3;
 /// Constraint residual (m) above which a step ends with a projection onto `g = 0`.
@@ -54,11 +56,9 @@ pub struct ContactState {
 pub struct ClosedChain {
     arms: [Arm; 2],
     ns: [usize; 2],
-    a: f64,
-    mo: [f64; 3],
-    k: f64,
-    d: f64,
-    pad: f64,
+    /// The object and the contact, shared with the model (no copies of their numbers).
+    obj: Object,
+    contact: Arc<ContactParams>,
     /// Control period (torque hold), s.
     pub dt: f64,
     /// RK4 steps per control period.
@@ -153,11 +153,8 @@ impl ClosedChain {
             chol: [DMatrix::zeros(ns[0], ns[0]), DMatrix::zeros(ns[1], ns[1])],
             arms,
             ns,
-            a: model.object.half_length,
-            mo: [model.object.mass, model.object.mass, model.object.inertia],
-            k: model.contact.k_stiff,
-            d: model.contact.d_stiff,
-            pad: model.contact.pad_mass,
+            obj: Object::new(model.object.clone()),
+            contact: model.contact.clone(),
             dt,
             substeps,
             t: 0.0,
@@ -228,7 +225,7 @@ impl ClosedChain {
             let n = self.ns[i];
             let q = &x[o..o + n];
             let qd = &v[o..o + n];
-            self.arms[i].evaluate(q, qd, self.pad, &mut self.ev[i]);
+            self.arms[i].evaluate(q, qd, self.contact.pad_mass, &mut self.ev[i]);
             if cholesky(&self.ev[i].mass, &mut self.chol[i]).is_err() {
                 con.spd = false;
             }
@@ -249,7 +246,7 @@ impl ClosedChain {
             let reld = [pd[0] - vo[0], pd[1] - vo[1]];
             let nu_rel = nu[0] * rel[0] + nu[1] * rel[1];
             let t_rel = tt[0] * rel[0] + tt[1] * rel[1];
-            let delta = nu_rel + self.a;
+            let delta = nu_rel + self.obj.params.half_length;
             let delta_dot = nu[0] * reld[0] + nu[1] * reld[1] + w * t_rel;
             cs[i].delta = delta;
             cs[i].delta_dot = delta_dot;
@@ -314,7 +311,7 @@ impl ClosedChain {
         }
         let mut fnorm = [0.0; 2];
         for i in 0..2 {
-            fnorm[i] = self.k * cs[i].delta + self.d * cs[i].delta_dot;
+            fnorm[i] = self.contact.k_stiff * cs[i].delta + self.contact.d_stiff * cs[i].delta_dot;
             for k in 0..nt {
                 q_rest[k] -= fnorm[i] * gdel[i][k];
             }
@@ -399,7 +396,7 @@ impl ClosedChain {
         chol_solve(&self.chol[arm], &mut v[o..o + self.ns[arm]]);
         let nq = self.nq();
         for c in 0..3 {
-            v[nq + c] /= self.mo[c];
+            v[nq + c] /= self.obj.inertia_diag()[c];
         }
     }
 
@@ -411,7 +408,7 @@ impl ClosedChain {
         }
         let nq = self.nq();
         for c in 0..3 {
-            v[nq + c] /= self.mo[c];
+            v[nq + c] /= self.obj.inertia_diag()[c];
         }
     }
 
@@ -606,13 +603,17 @@ impl ClosedChain {
         for i in 0..2 {
             let o = if i == 0 { 0 } else { self.ns[0] };
             let n = self.ns[i];
-            e += self.arms[i].kinetic_energy(&self.x[o..o + n], &self.v[o..o + n], self.pad);
+            e += self.arms[i].kinetic_energy(
+                &self.x[o..o + n],
+                &self.v[o..o + n],
+                self.contact.pad_mass,
+            );
         }
         for c in 0..3 {
-            e += 0.5 * self.mo[c] * self.v[nq + c] * self.v[nq + c];
+            e += 0.5 * self.obj.inertia_diag()[c] * self.v[nq + c] * self.v[nq + c];
         }
         for cs in &self.contacts {
-            e += 0.5 * self.k * cs.delta * cs.delta;
+            e += 0.5 * self.contact.k_stiff * cs.delta * cs.delta;
         }
         e
     }

@@ -33,6 +33,7 @@ use crate::model::{ContactParams, GraspType, Model};
 use crate::object::Object;
 use crate::signals::{Measurement, Plant, Stop};
 use crate::sim::{chol_solve, cholesky, measure_state, set_state};
+use std::sync::Arc;
 
 /// Per-hand quantities of one evaluation (world frame, SI units).
 #[derive(Debug, Clone, Copy, Default)]
@@ -57,8 +58,8 @@ struct Body {
     arms: [Arm; 2],
     obj: Object,
     ns: [usize; 2],
-    c: ContactParams,
-    mo: [f64; 3],
+    /// The contact, shared with the model (no copy of its numbers).
+    c: Arc<ContactParams>,
     rho0: [f64; 2],
 }
 
@@ -176,7 +177,7 @@ impl Body {
             o += n;
         }
         for k in 0..3 {
-            acc[nq + k] = wrench[k] / self.mo[k];
+            acc[nq + k] = wrench[k] / self.obj.inertia_diag()[k];
         }
         out
     }
@@ -205,7 +206,6 @@ impl RigidChain {
         let obj = Object::new(model.object.clone());
         Ok(RigidChain {
             body: Body {
-                mo: obj.inertia_diag(),
                 obj,
                 c: model.contact.clone(),
                 rho0: [0.0; 2],
@@ -330,7 +330,7 @@ impl RigidChain {
             o += n;
         }
         for k in 0..3 {
-            e += 0.5 * b.mo[k] * self.v[nq + k] * self.v[nq + k];
+            e += 0.5 * b.obj.inertia_diag()[k] * self.v[nq + k] * self.v[nq + k];
         }
         for cs in &self.contacts {
             e += 0.5 * b.c.k_stiff * cs.delta[0] * cs.delta[0]

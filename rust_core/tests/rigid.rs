@@ -17,9 +17,8 @@ fn scenario(name: &str) -> Scenario {
 
 fn undamped(model: &Model) -> Model {
     let mut m = model.clone();
-    m.contact.d_stiff = 0.0;
-    m.contact.d_shear = 0.0;
-    m.contact.d_rot = 0.0;
+    let c = std::sync::Arc::make_mut(&mut m.contact);
+    (c.d_stiff, c.d_shear, c.d_rot) = (0.0, 0.0, 0.0);
     m
 }
 

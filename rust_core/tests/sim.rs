@@ -16,7 +16,7 @@ fn scenario() -> Scenario {
 /// starts with what the projection gives it, `phi_dot_0`).
 fn moving_plant_with(damping: f64, substeps: usize, phi_dot: [f64; 3]) -> ClosedChain {
     let mut s = scenario();
-    std::sync::Arc::make_mut(&mut s.model).contact.d_stiff = damping;
+    std::sync::Arc::make_mut(&mut std::sync::Arc::make_mut(&mut s.model).contact).d_stiff = damping;
     s.substeps = substeps;
     let mut plant = initial_plant(&s).unwrap();
     let mut meas = Measurement::zeros(&s.model);

@@ -107,7 +107,7 @@ impl Impedance {
         let (s, c) = rf.pose[2].sin_cos();
         let (w, wd) = (rf.vel[2], rf.acc[2]);
         let db = self.kin.obj.body_offsets();
-        let [k_n, k_t, k_r] = self.kin.k_contact;
+        let [k_n, k_t, k_r] = self.kin.k_contact();
         let nub = self.kin.obj.body_normals();
         for i in 0..2 {
             let o = i * m;

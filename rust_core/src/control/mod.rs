@@ -25,7 +25,11 @@ use nalgebra::{DMatrix, Matrix3};
 use crate::arm::{Arm, ArmEval};
 use crate::decompose::Decomposition;
 use crate::error::{check_finite, Error, Result};
-use crate::model::{ControllerParams, GraspType, Model, Scenario, SingularOptions, MAX_LINKS};
+use std::sync::Arc;
+
+use crate::model::{
+    ContactParams, ControllerParams, GraspType, Model, Scenario, SingularOptions, MAX_LINKS,
+};
 use crate::object::Object;
 use crate::signals::{Diagnostics, Measurement};
 use crate::trajectory::{ForceProfile, ObjectRef, Quintic};
@@ -59,8 +63,9 @@ pub struct Kinematics {
     pub arms: [Arm; 2],
     /// The object.
     pub obj: Object,
-    /// Tip point mass the arms carry (the pad), kg.
-    pub pad_mass: f64,
+    /// The contact of the controller's model (shared with it: the pad mass the arms carry, kg;
+    /// the stiffnesses of [`Kinematics::k_contact`]).
+    pub contact: Arc<ContactParams>,
     /// Singularity options.
     pub singular: SingularOptions,
     /// Joints per arm.
@@ -95,9 +100,6 @@ pub struct Kinematics {
     pub pdot: Vec<f64>,
     /// Stacked `J_dot q_dot`.
     pub jdqd: Vec<f64>,
-    /// Contact stiffnesses of the controller's model `[K_stiff, K_shear, K_rot]` (normal and
-    /// tangent N/m, rotation N m/rad).
-    pub k_contact: [f64; 3],
     /// Rigid grasp: `C B` (`2m x nb`), `C` the contacts' compliance in the world frame at the
     /// measured orientation (per hand `nu nu^T / K_stiff + t t^T / K_shear` and `1 / K_rot`;
     /// m/N, rad/(N m)). Zero for the point grasp (not used there).
@@ -120,7 +122,7 @@ impl Kinematics {
         let (m, nb) = (grasp.task_dim(), grasp.n_internal());
         let ns = [arms[0].n(), arms[1].n()];
         Kinematics {
-            pad_mass: model.contact.pad_mass,
+            contact: model.contact.clone(),
             singular,
             ns,
             grasp,
@@ -138,11 +140,6 @@ impl Kinematics {
             p: vec![0.0; 2 * m],
             pdot: vec![0.0; 2 * m],
             jdqd: vec![0.0; 2 * m],
-            k_contact: [
-                model.contact.k_stiff,
-                model.contact.k_shear,
-                model.contact.k_rot,
-            ],
             cb: DMatrix::zeros(2 * m, nb),
             btcb: DMatrix::zeros(nb, nb),
             btcb_inv: DMatrix::zeros(nb, nb),
@@ -179,7 +176,7 @@ impl Kinematics {
             let q = &meas.q[o..o + n];
             let qd = &meas.qd[o..o + n];
             let ev = &mut self.ev[i];
-            self.arms[i].evaluate(q, qd, self.pad_mass, ev);
+            self.arms[i].evaluate(q, qd, self.contact.pad_mass, ev);
             self.dec[i].compute(&ev.j, &ev.jd, &self.singular);
             for r in 0..m {
                 self.p[i * m + r] = ev.tip[r];
@@ -215,9 +212,16 @@ impl Kinematics {
         }
     }
 
+    /// Contact stiffnesses of the controller's model `[K_stiff, K_shear, K_rot]` (normal and
+    /// tangent N/m, rotation N m/rad).
+    pub fn k_contact(&self) -> [f64; 3] {
+        let c = &self.contact;
+        [c.k_stiff, c.k_shear, c.k_rot]
+    }
+
     /// Rigid grasp: `C B`, `B^T C B` and its inverse at orientation `theta` (rad).
     fn compliance_terms(&mut self, theta: f64) {
-        let [kn, kt, kr] = self.k_contact;
+        let [kn, kt, kr] = self.k_contact();
         let nus = self.obj.contact_normals(theta);
         for (i, nu) in nus.iter().enumerate() {
             let tg = [-nu[1], nu[0]];
@@ -264,7 +268,8 @@ impl Kinematics {
             *v = (0..3).map(|c| self.btcb[(r, c)] * df[c]).sum();
         }
         for r in 0..3 {
-            out[r] = self.k_contact[0] * (0..3).map(|c| self.btb_inv[(r, c)] * t[c]).sum::<f64>();
+            out[r] =
+                self.contact.k_stiff * (0..3).map(|c| self.btb_inv[(r, c)] * t[c]).sum::<f64>();
         }
     }
 

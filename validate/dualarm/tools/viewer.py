@@ -22,7 +22,6 @@ def run(
     """Show one run; returns why it stopped early (None when it reached ``t_end`` or the
     window was closed). With ``hold`` the window stays open on the last state until you close
     it."""
-    import mujoco.viewer
 
     if not speed > 0:
         raise ValueError(f"--speed = {speed}: must be positive")
@@ -32,13 +31,26 @@ def run(
 
     ctrl = core_controller(scenario, controller)
     tau = np.zeros(plant.n)
-    view = mujoco.viewer.launch_passive(plant.m, plant.d)
+    view = _launch(plant.m, plant.d)
 
     def advance(k):
         _, failure = plant.period(ctrl, k, tau)  # the period of run_mujoco
         return plant.t, failure
 
     return _play(view, scenario.steps, advance, speed, hold)
+
+
+def _launch(m, d):
+    """MuJoCo's passive viewer on ``m``/``d``, with the threads it started (``view.threads``):
+    :func:`_play` joins them before it returns."""
+    import threading
+
+    import mujoco.viewer
+
+    before = set(threading.enumerate())
+    view = mujoco.viewer.launch_passive(m, d)
+    view.threads = [t for t in threading.enumerate() if t not in before]
+    return view
 
 
 def _play(view, periods: int, advance, speed: float, hold: bool) -> str | None:
@@ -62,14 +74,12 @@ def _play(view, periods: int, advance, speed: float, hold: bool) -> str | None:
         while hold and view.is_running():
             time.sleep(0.05)
     finally:
-        # close and wait for the render thread to let go of the window: a process that exits
-        # while it still swaps buffers dies in GLX (seen under Xvfb)
+        # close and wait for the render thread to end: a process that exits while it still
+        # renders dies in GLX (MuJoCo's exit handler terminates GLFW under it: a segfault,
+        # seen under Xvfb on a loaded machine in about 1 of 4 runs with a fixed 0.2 s wait)
         view.close()
-        for _ in range(100):
-            if not view.is_running():
-                break
-            time.sleep(0.02)
-        time.sleep(0.2)
+        for t in getattr(view, "threads", []):
+            t.join(timeout=30)
     return failure
 
 
@@ -93,7 +103,7 @@ def run_scene(path, speed: float = 1.0, hold: bool = True, user: str | None = No
     ctl = scene_control.controller(sides, text, str(path), mine)
     ms = scene_control.MujocoScene(scene, scene_control.DT)
     n = scene_control.substeps(ctl.dt, scene_control.DT)
-    view = mujoco.viewer.launch_passive(ms.m, ms.d)
+    view = _launch(ms.m, ms.d)
 
     def advance(_k):
         mujoco.mj_forward(ms.m, ms.d)
