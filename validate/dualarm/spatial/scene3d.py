@@ -125,9 +125,10 @@ def load_scene(path) -> Scene3:
         need(doc, key, "")
     obj, grasp = doc["object"], doc["grasp"]
     gtype = need(grasp, "type", "grasp.")
-    if gtype not in ("rigid", "point"):
-        raise ModelError(f"{path}: grasp.type = {gtype!r}: expected 'rigid' or 'point'")
-    kind = SpatialGrasp(gtype)
+    try:  # the core reads the name (the one place that does)
+        kind = SpatialGrasp(gtype)
+    except (ValueError, TypeError):
+        raise ModelError(f"{path}: grasp.type = {gtype!r}: expected 'rigid' or 'point'") from None
     mass = float(need(obj, "mass", "object."))
     if ("inertia" in obj) == ("box" in obj):
         raise ModelError(f"{path}: object: give either inertia (3 x 3) or box (its size), not both")
