@@ -15,6 +15,7 @@ from dualarm.errors import ModelError
 from dualarm.gate import floor
 from dualarm.levels import open_loop
 from dualarm.reference.mujoco_plant import MujocoPlant
+from dualarm.reference.settings import RunSettings
 from dualarm.tools import sensitivity
 
 from .conftest import MODELS, ROOT
@@ -158,7 +159,7 @@ def test_free_arms_have_no_loose_pads_with_stiff_springs():
     with the pads at rest the free-arms check passes at round-off."""
     s = _scenario_with(K_stiff=1e5, D_stiff=50.0)
     tol = suite.load_tolerances()
-    checks = open_loop.l2_checks(s, tol["L2"], tol["reference"], 1.0)
+    checks = open_loop.l2_checks(s, tol["L2"], RunSettings.from_budgets(tol), 1.0)
     free = {c.name: c for c in checks if c.name.startswith("L2 free arms")}
     assert free["L2 free arms run completed"].value == 0.0
     assert free["L2 free arms joints"].severity == "pass"
@@ -168,7 +169,7 @@ def test_free_arms_have_no_loose_pads_with_stiff_springs():
 def test_a_mujoco_warning_in_the_open_loop_is_a_failed_check_not_a_crash():
     s = _scenario_with(K_stiff=1e9, D_stiff=1e8)
     tol = suite.load_tolerances()
-    checks = open_loop.l2_checks(s, tol["L2"], tol["reference"], 1.0)
+    checks = open_loop.l2_checks(s, tol["L2"], RunSettings.from_budgets(tol), 1.0)
     done = {c.name: c for c in checks if c.name.endswith("run completed")}
     chain = done["L2 closed chain run completed"]
     assert chain.gating_failure and "mjWARN" in chain.detail

@@ -11,6 +11,7 @@ import pytest
 from dualarm.gate import floor, localize
 from dualarm.gate.checks import Check, ratio, scaled, summary
 from dualarm.levels import claims
+from dualarm.reference.settings import RunSettings
 
 T = np.linspace(0.0, 1.0, 11)
 SIG = floor.Signal("object position", "x", slice(0, 2), "m")
@@ -183,7 +184,7 @@ def test_the_suspects_cover_the_rigid_grasp_s_springs_and_name_them():
     extra = {"K_shear", "D_shear", "K_rot", "D_rot", "pad inertia"}
     assert extra <= {p.label for p in parameters(rigid.model)}
     assert not extra & {p.label for p in parameters(point.model)}
-    ref = {"substeps": 8, "connect_factor": 0.5}
+    ref = RunSettings(substeps=8, connect_factor=0.5, max_substeps=8)
     runs = open_loop.chain_runs(rigid, 0.2, ref)
     k_rot = next(p for p in parameters(rigid.model) if p.label == "K_rot")
     wrong = runs["rerun"](perturbed(rigid.model, k_rot, 0.01 * k_rot.value))

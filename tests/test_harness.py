@@ -13,6 +13,7 @@ from dualarm.errors import SimulationError
 from dualarm.levels import claims, closed_loop
 from dualarm.outputs import report
 from dualarm.reference.mujoco_plant import MujocoPlant, run_mujoco
+from dualarm.reference.settings import RunSettings
 
 from .conftest import MODELS
 
@@ -80,7 +81,7 @@ class FlippedSign:
 def test_gate_catches_a_flipped_torque_sign(scenarios):
     s = scenarios[0]
     tol = suite.load_tolerances()
-    runs = closed_loop.runs(s, "pads", tol["reference"])
+    runs = closed_loop.runs(s, "pads", RunSettings.from_budgets(tol))
     runs["mujoco"] = run_mujoco(s, "pads", controller=FlippedSign(s), substeps=8)
     checks = closed_loop.l3_checks(s, "pads", runs, tol["L3"], 1.0, localize_failures=False)
     assert any(c.gating_failure for c in checks)

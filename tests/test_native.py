@@ -11,15 +11,15 @@ import pytest
 
 import dualarm
 from dualarm import _core, parallel
-from dualarm.gate.checks import load_tolerances
 from dualarm.levels.open_loop import torque_table
 from dualarm.reference import mujoco_plant as mp
+from dualarm.reference.settings import RunSettings
 from dualarm.suite import SUITES
 
 from .conftest import MODELS, ROOT, literal_rac
 
-SUB = int(load_tolerances()["reference"]["substeps"])
-FACTOR = float(load_tolerances()["reference"]["connect_factor"])
+SUB = RunSettings.load().substeps
+FACTOR = RunSettings.load().connect_factor
 
 
 def _pd():

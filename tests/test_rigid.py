@@ -12,6 +12,7 @@ from dualarm.cli import main
 from dualarm.gate.checks import load_tolerances
 from dualarm.levels import closed_loop
 from dualarm.reference import mujoco_plant as mp
+from dualarm.reference.settings import RunSettings
 
 from .conftest import ROOT
 
@@ -67,7 +68,7 @@ def test_validate_runs_every_level_on_a_rigid_scenario(tmp_path):
 def _l3(name, model=None):
     s = dualarm.load_scenario(DATA / f"{name}.json")
     tol = load_tolerances()
-    runs = closed_loop.runs(s, "pads", tol["reference"], model=model)
+    runs = closed_loop.runs(s, "pads", RunSettings.from_budgets(tol), model=model)
     return runs, closed_loop.l3_checks(s, "pads", runs, tol["L3"], 1.0, localize_failures=False)
 
 

@@ -43,6 +43,7 @@ from dualarm.outputs.report import ReportWriter
 from dualarm.outputs.staging import check_replaceable
 from dualarm.paths import MODELS, default_out, display_path
 from dualarm.reference.mujoco_plant import READERS, contact_realism, run_mujoco
+from dualarm.reference.settings import RunSettings
 
 SUITES = {
     "paper": ["paper_rac.json", "paper_impedance.json"],
@@ -180,7 +181,7 @@ def scenario_checks(
     ``controller``: a user's controller class run instead of the scenario's (L4 then with
     ``L4.default``, or ``L4.default_rigid``, and without the null-motion claims)."""
     say = say or (lambda msg: None)
-    ref = tol["reference"]
+    ref = RunSettings.from_budgets(tol)
     if s.model.object.rigid:  # the contact variant builds point contacts only
         variants = [v for v in variants if v == "pads"]
     kw = {"model": mujoco_model, "mjcf_file": mjcf_file}
@@ -226,7 +227,7 @@ def scenario_checks(
         for key, fn in closed_loop.mujoco_jobs(s, v, ref, **kw, **ckw).items():
             jobs[(v, key)] = fn
         if bool(tol["L3"][v].get("gate", True)) and twin is not None:
-            jobs[(v, "twin")] = lambda v=v: run_mujoco(twin, v, substeps=ref["substeps"], **kw)
+            jobs[(v, "twin")] = lambda v=v: run_mujoco(twin, v, substeps=ref.substeps, **kw)
     if variants:
         say(f"[run] {s.name}: MuJoCo {', '.join(variants)} ({len(jobs)} runs)")
     done = dict(zip(jobs, parallel.run_all(list(jobs.values())), strict=True))

@@ -24,6 +24,7 @@ from dualarm.gate.floor import (
     window_not_applicable,
 )
 from dualarm.reference.mujoco_plant import READERS, run_mujoco
+from dualarm.reference.settings import RunSettings
 
 
 def signals(v_i_from: float) -> list[Signal]:
@@ -40,7 +41,7 @@ def signals(v_i_from: float) -> list[Signal]:
 def mujoco_jobs(
     scenario,
     variant: str,
-    reference: dict,
+    reference: RunSettings,
     model=None,
     mjcf_file=None,
     controller=None,
@@ -50,14 +51,14 @@ def mujoco_jobs(
     ``mujoco_stiff``, each a call without arguments (for :func:`dualarm.parallel.run_all`);
     at ``substeps`` (default the reference's)."""
     s = dualarm.as_scenario(scenario)
-    sub = int(substeps or reference["substeps"])
+    sub = int(substeps or reference.substeps)
     kw = {"model": model, "mjcf_file": mjcf_file, "controller": controller}
     jobs = {
         "mujoco": lambda: run_mujoco(s, variant, substeps=sub, **kw),
         "mujoco_half": lambda: run_mujoco(s, variant, substeps=2 * sub, **kw),
     }
     if READERS[variant].connect:
-        factor = float(reference["connect_factor"])
+        factor = reference.connect_factor
         jobs["mujoco_stiff"] = lambda: run_mujoco(
             s, variant, substeps=2 * sub, connect_scale=factor, **kw
         )
@@ -67,7 +68,7 @@ def mujoco_jobs(
 def runs(
     scenario,
     variant: str,
-    reference: dict,
+    reference: RunSettings,
     rust: dict | None = None,
     rust_half: dict | None = None,
     model=None,
@@ -75,7 +76,7 @@ def runs(
     controller=None,
 ) -> dict:
     """The traces L3 compares: ``rust, rust_half, mujoco, mujoco_half`` and (pads)
-    ``mujoco_stiff``. ``reference`` holds ``substeps`` and ``connect_factor``; ``rust`` and
+    ``mujoco_stiff``. ``reference``: the MuJoCo run settings; ``rust`` and
     ``rust_half`` may be given (the Rust runs do not depend on the variant). ``controller``:
     a user's controller class (:mod:`dualarm.controllers`) instead of the scenario's. The MuJoCo
     runs go on in parallel threads (:mod:`dualarm.parallel`)."""
@@ -108,12 +109,10 @@ def refine(s, variant, reference, budgets, scale, done, rust, rust_half, twin=No
     substeps they are at (``None``: the reference's own). ``kw``: ``model``, ``mjcf_file``,
     ``controller``, ``say`` (progress)."""
     say = kw.pop("say", None) or (lambda msg: None)
-    sub = int(reference["substeps"])
-    top = int(reference.get("max_substeps", sub))
+    sub, top = reference.substeps, reference.max_substeps
     b = budgets[variant]
-    mkw: dict[str, Any] = {
-        k: kw.get(k) for k in ("model", "mjcf_file")
-    }  # the twin runs the scenario's own
+    # the twin runs the scenario's own controller
+    mkw: dict[str, Any] = {k: kw.get(k) for k in ("model", "mjcf_file")}
     refined = None
     while READERS[variant].connect and 2 * sub <= top:
         runs = assemble(s, done, rust, rust_half, kw.get("controller"))

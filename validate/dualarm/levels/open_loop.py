@@ -25,6 +25,7 @@ from dualarm.gate import localize
 from dualarm.gate.checks import Check
 from dualarm.gate.floor import Signal, completed_check, floor_checks
 from dualarm.reference.mujoco_plant import MujocoPlant, PadsReader
+from dualarm.reference.settings import RunSettings
 
 FREE_SIGNALS = [Signal("joints", "q", None, "rad")]
 CHAIN_SIGNALS = [
@@ -93,10 +94,10 @@ def _rust_free(s, steps: int, q0: np.ndarray, substeps: int) -> dict:
     return {"t": np.arange(steps) * s.dt, "q": q, "failure": None}
 
 
-def free_arm_runs(s, duration: float, reference: dict, model=None, mjcf_file=None) -> dict:
+def free_arm_runs(s, duration: float, reference: RunSettings, model=None, mjcf_file=None) -> dict:
     """Traces of the free-arms comparison (keys as :func:`dualarm.gate.floor.floor_of` needs)."""
     steps = int(round(duration / s.dt))
-    sub = int(reference["substeps"])
+    sub = reference.substeps
     mj, mj_half = parallel.run_all(
         [
             lambda: _mujoco_free(s, steps, sub, model, mjcf_file),
@@ -105,8 +106,8 @@ def free_arm_runs(s, duration: float, reference: dict, model=None, mjcf_file=Non
     )
     q0 = mj["q"][0]
     return {
-        "rust": _rust_free(s, steps, q0, 1),
-        "rust_half": _rust_free(s, steps, q0, 2),
+        "rust": _rust_free(s, steps, q0, s.substeps),
+        "rust_half": _rust_free(s, steps, q0, 2 * s.substeps),
         "mujoco": mj,
         "mujoco_half": mj_half,
     }
@@ -127,10 +128,10 @@ def _chain(plant_step, state, steps: int, dt: float, n: int, hold) -> dict:
     return {"t": np.arange(len(q)) * dt, "q": q, "phi": phi, "failure": fail}
 
 
-def chain_runs(s, duration: float, reference: dict, model=None, mjcf_file=None) -> dict:
+def chain_runs(s, duration: float, reference: RunSettings, model=None, mjcf_file=None) -> dict:
     """Traces of the closed-chain comparison."""
     steps = int(round(duration / s.dt))
-    sub = int(reference["substeps"])
+    sub = reference.substeps
     rp = dualarm.RustPlant(s)
     st = rp.state()
     n = sum(a.n for a in s.model.arms)
@@ -149,7 +150,7 @@ def chain_runs(s, duration: float, reference: dict, model=None, mjcf_file=None) 
         q, phi = np.ascontiguousarray(x[:, :n]), np.ascontiguousarray(x[:, n : n + 3])
         return {"t": t, "q": q, "phi": phi, "failure": fail}
 
-    factor = float(reference["connect_factor"])
+    factor = reference.connect_factor
     mj_runs = parallel.run_all([lambda: mj(sub), lambda: mj(2 * sub), lambda: mj(2 * sub, factor)])
     return {
         "rerun": lambda plant_model: rust(s.substeps, plant_model),
@@ -162,7 +163,7 @@ def chain_runs(s, duration: float, reference: dict, model=None, mjcf_file=None) 
 
 
 def l2_checks(
-    s, budgets: dict, reference: dict, scale: float, model=None, mjcf_file=None
+    s, budgets: dict, reference: RunSettings, scale: float, model=None, mjcf_file=None
 ) -> list[Check]:
     """Level L2 checks for one scenario's model (free arms, closed chain)."""
     dur = float(budgets["duration"])

@@ -12,8 +12,8 @@ import time
 
 import numpy as np
 
-from dualarm.gate.checks import load_tolerances
 from dualarm.reference.mujoco_plant import MujocoPlant
+from dualarm.reference.settings import RunSettings
 
 
 def run(
@@ -25,7 +25,7 @@ def run(
 
     if not speed > 0:
         raise ValueError(f"--speed = {speed}: must be positive")
-    sub = int(load_tolerances()["reference"]["substeps"])
+    sub = RunSettings.load().substeps
     plant = MujocoPlant(scenario, variant, substeps=sub)
     from dualarm.controllers import core_controller
 
