@@ -243,7 +243,7 @@ impl SpatialObject {
                 for b in 0..3 {
                     out[(3 + a, c + b)] = rx[(a, b)];
                 }
-                if k == 6 {
+                if self.grasp.has_moment() {
                     out[(3 + a, c + 3 + a)] = 1.0;
                 }
             }

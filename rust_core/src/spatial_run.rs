@@ -107,10 +107,11 @@ pub fn measure(
     meas.qd[n0..].copy_from_slice(&state.qd[1]);
     meas.pose = state.pose;
     meas.twist = state.twist;
-    let k = meas.wrench.len() / 2;
+    let grasp = plant.scene().body.grasp;
+    let k = grasp.per_hand();
     for i in 0..2 {
         meas.wrench[i * k..i * k + 3].copy_from_slice(&f[i].as_slice()[..3]);
-        if k == 6 {
+        if grasp.has_moment() {
             meas.wrench[i * k + 3..i * k + 6].copy_from_slice(&f[i].as_slice()[3..]);
         }
     }
