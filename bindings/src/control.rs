@@ -201,7 +201,7 @@ pub(crate) fn trace_dict<'py>(py: Python<'py>, tr: &Trace) -> PyResult<Bound<'py
             d.set_item(field.name, a.into_pyarray(py))?;
         }
     }
-    d.set_item("failure", tr.failure.clone())?;
+    d.set_item("failure", tr.failure())?;
     d.set_item("scenario", tr.scenario.clone())?;
     Ok(d)
 }

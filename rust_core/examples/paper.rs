@@ -67,7 +67,7 @@ fn main() {
         tr.w[1],
         tr.w[2 * last + 1],
         min_delta,
-        tr.failure
+        tr.failure()
             .as_ref()
             .map(|f| format!("; FAILED: {f}"))
             .unwrap_or_default()
@@ -78,7 +78,7 @@ fn main() {
             std::process::exit(2);
         }
     }
-    if tr.failure.is_some() {
+    if tr.failure().is_some() {
         std::process::exit(1);
     }
 }

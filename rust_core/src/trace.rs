@@ -130,10 +130,8 @@ macro_rules! trace_fields {
             /// The sizes the fields' widths resolve to, and the grasp.
             pub shape: Shape,
             $( #[doc = $doc] pub $id: Vec<f64>, )*
-            /// Why the run stopped early, if it did.
+            /// Why the run stopped early, if it did ([`Trace::failure`] its text).
             pub stop: Option<Stop>,
-            /// The stop's text (its `Display`; for a MuJoCo warning the harness words it).
-            pub failure: Option<String>,
         }
 
         /// Every field of a [`Trace`], in column order.
@@ -156,7 +154,6 @@ macro_rules! trace_fields {
                     shape,
                     $( $id: Vec::with_capacity(rows * shape.width(Width::$width)), )*
                     stop: None,
-                    failure: None,
                 }
             }
 
@@ -251,15 +248,20 @@ impl Trace {
         self.width(Width::Joints)
     }
 
-    /// Record why the run stopped (its text in `failure`).
+    /// Record why the run stopped.
     pub fn stop(&mut self, stop: Stop) {
-        self.failure = Some(stop.to_string());
         self.stop = Some(stop);
+    }
+
+    /// Why the run stopped early, as text (the stop's `Display`; for a MuJoCo warning the
+    /// harness words it, knowing the warning's name); None when it ran through.
+    pub fn failure(&self) -> Option<String> {
+        self.stop.as_ref().map(Stop::to_string)
     }
 
     /// Whether the run diverged or failed.
     pub fn diverged(&self) -> bool {
-        self.failure.is_some()
+        self.stop.is_some()
     }
 
     /// The CSV header cells, one per column: [`Field::column_of`] of every component.

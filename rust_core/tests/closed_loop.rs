@@ -55,7 +55,7 @@ fn w_end(tr: &Trace) -> [f64; 2] {
 fn check_paper_claims(name: &str, pos_tol: f64, ang_tol: f64) -> Trace {
     let s = scenario(&format!("{name}.json"));
     let tr = run(&s);
-    assert!(tr.failure.is_none(), "{name}: {:?}", tr.failure);
+    assert!(tr.failure().is_none(), "{name}: {:?}", tr.failure());
     assert_eq!(tr.len, 4000);
     let e = last3(&tr.e);
     let exy = e[0].hypot(e[1]);
@@ -81,7 +81,7 @@ fn check_paper_claims(name: &str, pos_tol: f64, ang_tol: f64) -> Trace {
     );
     // Null motion: manipulability up ~65% (docs/equations.md: 0.096 -> 0.159), more than without.
     let no_null = run(&scenario(&format!("{name}.json")).with_kappa(0.0));
-    assert!(no_null.failure.is_none());
+    assert!(no_null.failure().is_none());
     let (w0, w1, wn) = ([tr.w[0], tr.w[1]], w_end(&tr), w_end(&no_null));
     for i in 0..2 {
         assert!(
@@ -210,7 +210,7 @@ fn impedance_printed_b_raises_peak_torque() {
             g.b_projection = false;
         }
     });
-    assert!(printed.failure.is_none());
+    assert!(printed.failure().is_none());
     let (a, b) = (peak_tau(&good), peak_tau(&printed));
     assert!((a - 10.7).abs() < 1.0, "peak torque with projection {a}");
     assert!(b > 1.5 * a, "peak torque printed B {b} vs projection {a}");
@@ -246,7 +246,7 @@ fn near_singular_path_engages_fallback_and_stays_bounded() {
     // Arm 1 is asked to reach 3.4 mm beyond its full length: J loses rank at the end.
     let s = scenario("near_singular_rac.json");
     let tr = run(&s);
-    assert!(tr.failure.is_none(), "{:?}", tr.failure);
+    assert!(tr.failure().is_none(), "{:?}", tr.failure());
     let first = (0..tr.len)
         .find(|&r| tr.fallback[2 * r] > 0.5)
         .expect("fallback never engaged");

@@ -115,7 +115,7 @@ fn final_pose_error(tr: &dualarm_core::trace::Trace) -> f64 {
 fn each_internal_force_component_tracks_its_own_setpoint() {
     // RAC: compression, shear and bending at (10 N, 2 N, 0.2 N m) within 0.1 % at the end
     let tr = run("paper_rigid_shear_rac.json");
-    assert!(tr.failure.is_none(), "{:?}", tr.failure);
+    assert!(tr.failure().is_none(), "{:?}", tr.failure());
     let v = v_i(&tr, tr.len - 1);
     assert_relative_eq!(v[0], 10.0, max_relative = 1e-3);
     assert_relative_eq!(v[1], 2.0, max_relative = 1e-3);
@@ -124,7 +124,7 @@ fn each_internal_force_component_tracks_its_own_setpoint() {
     // impedance: all three within 0.1 % at the end, and already within 0.5 % at 0.35 s (the
     // weighted force error: each component settles as the compression does)
     let tr = run("paper_rigid_shear_impedance.json");
-    assert!(tr.failure.is_none(), "{:?}", tr.failure);
+    assert!(tr.failure().is_none(), "{:?}", tr.failure());
     for (k, tol) in [(350, 5e-3), (tr.len - 1, 1e-3)] {
         let v = v_i(&tr, k);
         println!("impedance V_I at row {k}: {v:?}");
@@ -135,7 +135,7 @@ fn each_internal_force_component_tracks_its_own_setpoint() {
     // and with no shear or bending asked, none appears
     for name in ["paper_rigid_rac.json", "paper_rigid_impedance.json"] {
         let tr = run(name);
-        assert!(tr.failure.is_none(), "{name}: {:?}", tr.failure);
+        assert!(tr.failure().is_none(), "{name}: {:?}", tr.failure());
         let v = v_i(&tr, tr.len - 1);
         assert_relative_eq!(v[0], 10.0, max_relative = 1e-3);
         assert!(v[1].abs() < 1e-2 && v[2].abs() < 1e-3, "{name}: {v:?}");
@@ -161,7 +161,7 @@ fn a_shear_step_with_the_compression_held() {
         d["model"] = model;
     };
     let tr = run_with("paper_rigid_rac.json", edit);
-    assert!(tr.failure.is_none(), "{:?}", tr.failure);
+    assert!(tr.failure().is_none(), "{:?}", tr.failure());
     let v0 = v_i(&tr, 0);
     assert_relative_eq!(v0[0], 10.0, max_relative = 1e-6);
     assert!(v0[1].abs() < 1e-9);
@@ -180,7 +180,7 @@ fn a_shear_step_with_the_compression_held() {
 fn three_link_arms_run_the_rigid_grasp_without_null_motion() {
     for name in ["paper_rigid3_rac.json", "paper_rigid3_impedance.json"] {
         let tr = run(name);
-        assert!(tr.failure.is_none(), "{name}: {:?}", tr.failure);
+        assert!(tr.failure().is_none(), "{name}: {:?}", tr.failure());
         assert_eq!(tr.shape.nr, 0, "{name}: r = 0, no null velocity");
         assert!(tr.n_dot.is_empty() && tr.len == 4000);
         assert!(tr.tau.iter().all(|x| x.is_finite()));
@@ -200,9 +200,12 @@ fn the_paper_literal_forms_on_the_rigid_grasp() {
             "weighted_force_feedback": false});
     });
     assert!(
-        lit.failure.as_deref().unwrap_or("").starts_with("diverged"),
+        lit.failure()
+            .as_deref()
+            .unwrap_or("")
+            .starts_with("diverged"),
         "{:?}",
-        lit.failure
+        lit.failure()
     );
     // K_fp = 5 on V_I itself (changes 1, 2 on, change 4 off) diverges on the rigid grasp: the
     // fed-back contact stiffness (I + K_fp B (B^T B)^-1 B^T) K_c is not symmetric; the run with
@@ -214,7 +217,7 @@ fn the_paper_literal_forms_on_the_rigid_grasp() {
         let plain = run_with(name, |d| {
             d["controller"]["switches"]["weighted_force_feedback"] = serde_json::json!(false);
         });
-        let f = plain.failure.clone().unwrap_or_default();
+        let f = plain.failure().unwrap_or_default();
         println!("{name}: RAC K_fp = 5 on V_I: {f}");
         assert!(f.starts_with("diverged"), "{f}");
         let t = plain.t[plain.len - 1];
@@ -226,8 +229,8 @@ fn the_paper_literal_forms_on_the_rigid_grasp() {
             d["controller"]["switches"]["weighted_force_feedback"] = serde_json::json!(false);
             d["controller"]["gains"]["K_fp"] = serde_json::json!(1.0);
         });
-        assert!(kfp1.failure.is_none(), "{name}: {:?}", kfp1.failure);
-        assert!(run(name).failure.is_none());
+        assert!(kfp1.failure().is_none(), "{name}: {:?}", kfp1.failure());
+        assert!(run(name).failure().is_none());
     }
     // impedance on the raw force error: bending settles slowly (eq. 14's M_I, B_I, K_I meet the
     // rotational contact's K_rot = K_stiff a^2): 30 % of the setpoint still missing at 1 s,
@@ -235,7 +238,7 @@ fn the_paper_literal_forms_on_the_rigid_grasp() {
     let raw = run_with("paper_rigid_shear_impedance.json", |d| {
         d["controller"]["switches"]["weighted_force_error"] = serde_json::json!(false);
     });
-    assert!(raw.failure.is_none(), "{:?}", raw.failure);
+    assert!(raw.failure().is_none(), "{:?}", raw.failure());
     let weighted = run("paper_rigid_shear_impedance.json");
     let (b_raw, b_w) = (v_i(&raw, 1000)[2], v_i(&weighted, 1000)[2]);
     println!("bending at 1 s: raw {b_raw}, weighted {b_w}");
@@ -246,15 +249,18 @@ fn the_paper_literal_forms_on_the_rigid_grasp() {
         d["controller"]["switches"] = serde_json::json!({"corrected_force_sign": false});
     });
     assert!(
-        imp.failure.as_deref().unwrap_or("").starts_with("diverged"),
+        imp.failure()
+            .as_deref()
+            .unwrap_or("")
+            .starts_with("diverged"),
         "{:?}",
-        imp.failure
+        imp.failure()
     );
     // and without the pushed desired points the compression settles low
     let low = run_with("paper_rigid_impedance.json", |d| {
         d["controller"]["switches"] = serde_json::json!({"push_desired": false});
     });
-    assert!(low.failure.is_none());
+    assert!(low.failure().is_none());
     let v = v_i(&low, low.len - 1)[0];
     assert!(v < 9.9 && v > 9.0, "{v}");
 }

@@ -31,33 +31,26 @@ def run(
 
     ctrl = core_controller(scenario, controller)
     tau = np.zeros(plant.n)
-    view = _launch(plant.m, plant.d)
 
     def advance(k):
         _, failure = plant.period(ctrl, k, tau)  # the period of run_mujoco
         return plant.t, failure
 
-    return _play(view, scenario.steps, advance, speed, hold)
+    return _play(plant.m, plant.d, scenario.steps, advance, speed, hold)
 
 
-def _launch(m, d):
-    """MuJoCo's passive viewer on ``m``/``d``, with the threads it started (``view.threads``):
-    :func:`_play` joins them before it returns."""
+def _play(m, d, periods: int, advance, speed: float, hold: bool) -> str | None:
+    """Show ``periods`` control periods of ``m``/``d`` in MuJoCo's passive viewer in real time
+    divided by ``speed``: ``advance(k)`` runs period ``k`` and returns the simulated time after
+    it and why the run stopped (or None); with ``hold`` the window stays open until it is
+    closed. Returns why the run stopped early, or None."""
     import threading
 
     import mujoco.viewer
 
     before = set(threading.enumerate())
     view = mujoco.viewer.launch_passive(m, d)
-    view.threads = [t for t in threading.enumerate() if t not in before]
-    return view
-
-
-def _play(view, periods: int, advance, speed: float, hold: bool) -> str | None:
-    """Show ``periods`` control periods in ``view`` in real time divided by ``speed``:
-    ``advance(k)`` runs period ``k`` and returns the simulated time after it and why the run
-    stopped (or None); with ``hold`` the window stays open until it is closed. Returns why the
-    run stopped early, or None."""
+    threads = [t for t in threading.enumerate() if t not in before]  # the viewer's own
     failure = None
     try:
         start = time.perf_counter()
@@ -78,7 +71,7 @@ def _play(view, periods: int, advance, speed: float, hold: bool) -> str | None:
         # renders dies in GLX (MuJoCo's exit handler terminates GLFW under it: a segfault,
         # seen under Xvfb on a loaded machine in about 1 of 4 runs with a fixed 0.2 s wait)
         view.close()
-        for t in getattr(view, "threads", []):
+        for t in threads:
             t.join(timeout=30)
     return failure
 
@@ -88,7 +81,7 @@ def run_scene(path, speed: float = 1.0, hold: bool = True, user: str | None = No
     controller (``user``: your own, ``module:Class``, in a process of its own), in real time:
     the loop of :func:`dualarm.spatial.scene_control.mujoco_trace`, one control period per frame.
     Returns why it stopped early, or None."""
-    import mujoco.viewer
+    import mujoco
 
     from dualarm.controllers import load_optional
     from dualarm.errors import DualArmError
@@ -103,7 +96,6 @@ def run_scene(path, speed: float = 1.0, hold: bool = True, user: str | None = No
     ctl = scene_control.controller(sides, text, str(path), mine)
     ms = scene_control.MujocoScene(scene, scene_control.DT)
     n = scene_control.substeps(ctl.dt, scene_control.DT)
-    view = _launch(ms.m, ms.d)
 
     def advance(_k):
         mujoco.mj_forward(ms.m, ms.d)
@@ -115,4 +107,4 @@ def run_scene(path, speed: float = 1.0, hold: bool = True, user: str | None = No
         mujoco.mj_step(ms.m, ms.d, nstep=n)
         return ms.d.time, None
 
-    return _play(view, ctl.periods, advance, speed, hold)
+    return _play(ms.m, ms.d, ctl.periods, advance, speed, hold)
