@@ -5,11 +5,8 @@ use std::sync::Arc;
 use dualarm_core::control::{self, Controller};
 use dualarm_core::grasp::initial_grasp;
 use dualarm_core::model::{ControllerKind, ControllerParams, GraspType, Scenario};
-use dualarm_core::run::{
-    initial_plant, initial_plant_of, initial_rigid_plant_of, simulate, simulate_on, simulate_with,
-};
-use dualarm_core::signals::{Diagnostics, Measurement, Plant};
-use dualarm_core::sim::ClosedChain;
+use dualarm_core::run::{initial_chain, simulate, simulate_on, simulate_with, ChainPlant};
+use dualarm_core::signals::{Diagnostics, Measurement};
 use dualarm_core::trace::{Shape, Trace, Width, FIELDS};
 use numpy::ndarray::Array2;
 use numpy::{IntoPyArray, PyArray1, PyReadwriteArray1};
@@ -699,57 +696,11 @@ pub fn time_rust_split<'py>(
     Ok(d)
 }
 
-/// The Rust plant of a scenario's grasp: `sim::ClosedChain` (point) or `sim_rigid::RigidChain`
-/// (rigid).
-enum AnyPlant {
-    Point(Box<ClosedChain>),
-    Rigid(Box<dualarm_core::sim_rigid::RigidChain>),
-}
-
-impl AnyPlant {
-    fn reset(
-        &mut self,
-        q: &[f64],
-        qd: &[f64],
-        phi: [f64; 3],
-        phid: [f64; 3],
-    ) -> dualarm_core::Result<()> {
-        match self {
-            AnyPlant::Point(p) => p.reset(q, qd, phi, phid),
-            AnyPlant::Rigid(p) => p.reset(q, qd, phi, phid),
-        }
-    }
-    fn step(&mut self, tau: &[f64]) -> dualarm_core::Result<()> {
-        match self {
-            AnyPlant::Point(p) => p.step(tau),
-            AnyPlant::Rigid(p) => p.step(tau),
-        }
-    }
-    fn measure(&self, meas: &mut Measurement) {
-        match self {
-            AnyPlant::Point(p) => p.measure(meas),
-            AnyPlant::Rigid(p) => p.measure(meas),
-        }
-    }
-    fn energy(&self) -> f64 {
-        match self {
-            AnyPlant::Point(p) => p.energy(),
-            AnyPlant::Rigid(p) => p.energy(),
-        }
-    }
-    fn plant(&self) -> &dyn Plant {
-        match self {
-            AnyPlant::Point(p) => p.as_ref(),
-            AnyPlant::Rigid(p) => p.as_ref(),
-        }
-    }
-}
-
 /// The Rust plant for open-loop use from Python: the closed chain of the scenario's grasp
 /// (`sim::ClosedChain` for a point grasp, `sim_rigid::RigidChain` for a rigid one).
 #[pyclass(name = "RustPlant", module = "dualarm._core")]
 pub struct PyRustPlant {
-    plant: AnyPlant,
+    plant: Box<dyn ChainPlant>,
     meas: Measurement,
     n: usize,
 }
@@ -767,16 +718,7 @@ impl PyRustPlant {
     ) -> PyResult<PyRustPlant> {
         let s = &scenario.inner;
         let pm = plant_model.map_or(&s.model, |m| &m.inner);
-        let plant = if pm.object.grasp == dualarm_core::model::GraspType::Rigid {
-            initial_rigid_plant_of(s, pm).map(|p| AnyPlant::Rigid(Box::new(p)))
-        } else {
-            match plant_model {
-                Some(m) => initial_plant_of(s, &m.inner),
-                None => initial_plant(s),
-            }
-            .map(|p| AnyPlant::Point(Box::new(p)))
-        }
-        .py_err(py)?;
+        let plant = initial_chain(s, pm).py_err(py)?;
         let meas = Measurement::zeros(&scenario.inner.model);
         let n = meas.q.len();
         Ok(PyRustPlant { plant, meas, n })
@@ -809,7 +751,7 @@ impl PyRustPlant {
     fn step(&mut self, py: Python<'_>, tau: &Bound<'_, PyAny>) -> PyResult<()> {
         let mut t = vec![0.0; self.n];
         read_vec(py, tau, "tau", &mut t)?;
-        self.plant.step(&t).py_err(py)
+        self.plant.advance(&t).py_err(py)
     }
 
     /// Current state: dict with `t, x, v, F, delta, residual, energy`.
@@ -834,8 +776,8 @@ impl PyRustPlant {
         d.set_item("x", vec_to_py(py, &x))?;
         d.set_item("v", vec_to_py(py, &v))?;
         d.set_item("F", vec_to_py(py, &self.meas.f))?;
-        d.set_item("delta", vec_to_py(py, &self.plant.plant().delta()))?;
-        d.set_item("residual", self.plant.plant().residual())?;
+        d.set_item("delta", vec_to_py(py, &self.plant.delta()))?;
+        d.set_item("residual", self.plant.residual())?;
         d.set_item("energy", self.plant.energy())?;
         Ok(d)
     }

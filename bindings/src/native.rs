@@ -1,7 +1,9 @@
 //! The coupled loop in Rust: MuJoCo (the installed `mujoco` package's own library) as a core
 //! [`Plant`] (`MujocoPlant`), driven by the core's one loop (`dualarm_core::run::run_for`:
 //! the same loop, divergence test and stops as the Rust plant's runs), period by period,
-//! with the GIL released.
+//! with the GIL released. A 3-D scene's MuJoCo model is likewise a core `ScenePlant`
+//! (`MujocoScene`) for the core's one 3-D loop (`dualarm_core::spatial_run::run_scene`, the
+//! Rust plant's too).
 //!
 //! Each period does exactly what the Python reference loop (`dualarm.reference.mujoco_plant`) does, in
 //! the same order and with the same MuJoCo calls, so the two traces are equal bit for bit
@@ -25,6 +27,9 @@ use std::cell::Cell;
 
 use dualarm_core::model::GraspType;
 use dualarm_core::signals::{Measurement, Plant, Stop};
+use dualarm_core::spatial_control::SpatialMeasurement;
+use dualarm_core::spatial_object::Pose;
+use dualarm_core::spatial_run::ScenePlant;
 use numpy::{IntoPyArray, PyArrayMethods, PyReadonlyArray2, PyUntypedArrayMethods};
 use pyo3::exceptions::{PyImportError, PyValueError};
 use pyo3::prelude::*;
@@ -978,9 +983,97 @@ fn scene(
     Ok(s)
 }
 
+/// The MuJoCo model of a scene as a core [`ScenePlant`], for the core's one 3-D loop
+/// ([`dualarm_core::spatial_run::run_scene`]): each period `dm_scene_read` (state and the
+/// pads' wrenches), then `dm_scene_period` (the scene's substeps under the held torques and
+/// `mj_forward` for the sensors at the new state).
+struct MujocoScene {
+    s: DmScene,
+    /// Control periods stepped so far.
+    k: usize,
+    /// The attitude last read, `(w, x, y, z)` as MuJoCo holds it.
+    quat: [f64; 4],
+}
+
+impl MujocoScene {
+    /// The plant of the checked scene `s`, after the `mj_forward` that gives the sensors at the initial state (a MuJoCo error there stops
+    /// the run in period 0).
+    fn new(s: DmScene) -> Result<MujocoScene, Stop> {
+        // SAFETY: s is a checked scene over live objects.
+        if unsafe { dm_scene_forward(&s) } != 0 {
+            return Err(Stop::Error {
+                period: 0,
+                t: 0.0,
+                message: last_error(),
+            });
+        }
+        Ok(MujocoScene {
+            s,
+            k: 0,
+            quat: [0.0; 4],
+        })
+    }
+}
+
+impl ScenePlant for MujocoScene {
+    fn measure(&mut self, meas: &mut SpatialMeasurement) -> Result<(), Stop> {
+        use nalgebra::{Quaternion, UnitQuaternion, Vector3, Vector6};
+        let (mut pos, mut twist, mut t) = ([0.0; 3], [0.0; 6], 0.0);
+        // SAFETY: a checked scene over live objects; the buffers are sized for it.
+        unsafe {
+            dm_scene_read(
+                &self.s,
+                meas.q.as_mut_ptr(),
+                meas.qd.as_mut_ptr(),
+                pos.as_mut_ptr(),
+                self.quat.as_mut_ptr(),
+                twist.as_mut_ptr(),
+                meas.wrench.as_mut_ptr(),
+                &mut t,
+            )
+        };
+        let q = self.quat;
+        meas.pose = Pose {
+            p: Vector3::from(pos),
+            q: UnitQuaternion::from_quaternion(Quaternion::new(q[0], q[1], q[2], q[3])),
+        };
+        meas.twist = Vector6::from_column_slice(&twist);
+        meas.t = t;
+        Ok(())
+    }
+
+    fn step(&mut self, tau: &[f64]) -> Result<(), Stop> {
+        let (mut warn, mut info, mut t_before) = (0, 0, 0.0);
+        // SAFETY: a checked scene over live objects; tau holds its n torques.
+        let rc =
+            unsafe { dm_scene_period(&self.s, tau.as_ptr(), &mut warn, &mut t_before, &mut info) };
+        self.k += 1;
+        match rc {
+            0 => Ok(()),
+            1 => Err(Stop::Warning {
+                index: warn,
+                period: self.k,
+                t: t_before,
+                info,
+            }),
+            _ => Err(Stop::Error {
+                period: self.k,
+                t: t_before,
+                message: last_error(),
+            }),
+        }
+    }
+
+    /// The attitude as MuJoCo holds it (the measurement's is renormalised).
+    fn attitude(&self) -> Option<[f64; 4]> {
+        Some(self.quat)
+    }
+}
+
 /// Run the 3-D `controller` (a `dualarm._core.SpatialController`) on the MuJoCo model of a
 /// scene (`m`/`data`, at the scene's initial state; `layout` from `MujocoScene.
-/// native_layout()`) for its scenario's periods with the GIL released: the same calls, in
+/// native_layout()`) for its scenario's periods with the GIL released, in the core's 3-D loop
+/// ([`dualarm_core::spatial_run::run_scene`]): the same calls, in
 /// the same order, as the Python loop of `dualarm.spatial.scene_control.mujoco_trace` (tested equal
 /// to the bit), the trace as a dict of arrays (`spatial_trace_fields()`). A MuJoCo warning
 /// or error, or a refused control step, raises `SimulationError` naming the time; Ctrl-C and
@@ -994,19 +1087,11 @@ pub fn mujoco_spatial_run<'py>(
     layout: &Bound<'py, PyDict>,
     clear_timer: bool,
 ) -> PyResult<Bound<'py, PyDict>> {
-    use dualarm_core::spatial_control::SpatialMeasurement;
-    use dualarm_core::spatial_object::Pose;
-    use dualarm_core::spatial_run::SpatialTrace;
-    use nalgebra::{Quaternion, UnitQuaternion, Vector3, Vector6};
-
-    const QUAT: usize = 5;
-    assert_eq!(dualarm_core::spatial_run::SPATIAL_FIELDS[QUAT].0, "quat");
     loaded()?;
     let s = scene(m, data, layout)?;
     let c = controller.borrow();
     let periods = c.periods_count();
     let mut ctl = c.ctl.lock().unwrap();
-    let mut diag = c.diag.lock().unwrap();
     let k = ctl.kinematics();
     let n = k.n_total();
     if n != s.n as usize {
@@ -1015,94 +1100,17 @@ pub fn mujoco_spatial_run<'py>(
             s.n
         )));
     }
-    let nf = 2 * k.body.grasp.per_hand();
     if k.body.grasp.has_moment() != (s.rigid != 0) {
         return Err(PyValueError::new_err(
             "native layout: the scene's grasp and the controller's differ",
         ));
     }
-    let (nb, r) = (k.nb, k.r(0) + k.r(1));
     let ctl: &mut (dyn dualarm_core::spatial_control::SpatialController + Send + Sync) =
         ctl.as_mut();
-    let diag = &mut *diag;
     let result = py.detach(move || {
         let _timer = TimerGuard::new(clear_timer);
-        let mut trace = SpatialTrace::new(n, nf, nb, r, periods);
-        let (mut q, mut qd, mut wrench) = (vec![0.0; n], vec![0.0; n], vec![0.0; nf]);
-        let (mut pos, mut quat, mut twist, mut t) = ([0.0; 3], [0.0; 4], [0.0; 6], 0.0);
-        let mut tau = vec![0.0; n];
-        // SAFETY: s is a checked scene over live objects (here and below).
-        if unsafe { dm_scene_forward(&s) } != 0 {
-            return Err(Stop::Error {
-                period: 0,
-                t: 0.0,
-                message: last_error(),
-            });
-        }
-        for period in 0..periods {
-            if period % POLL_PERIODS == 0 && interrupted() {
-                return Err(Stop::Interrupted);
-            }
-            unsafe {
-                dm_scene_read(
-                    &s,
-                    q.as_mut_ptr(),
-                    qd.as_mut_ptr(),
-                    pos.as_mut_ptr(),
-                    quat.as_mut_ptr(),
-                    twist.as_mut_ptr(),
-                    wrench.as_mut_ptr(),
-                    &mut t,
-                )
-            };
-            let meas = SpatialMeasurement {
-                q: std::mem::take(&mut q),
-                qd: std::mem::take(&mut qd),
-                pose: Pose {
-                    p: Vector3::from(pos),
-                    q: UnitQuaternion::from_quaternion(Quaternion::new(
-                        quat[0], quat[1], quat[2], quat[3],
-                    )),
-                },
-                twist: Vector6::from_column_slice(&twist),
-                wrench: std::mem::take(&mut wrench),
-                t,
-            };
-            let step = ctl.step(&meas, &mut tau, diag);
-            trace.push(&meas, &tau, diag);
-            // the attitude as MuJoCo holds it (the controller's copy is renormalised)
-            let end = trace.data[QUAT].len();
-            trace.data[QUAT][end - 4..].copy_from_slice(&quat);
-            (q, qd, wrench) = (meas.q, meas.qd, meas.wrench);
-            if let Err(e) = step {
-                return Err(Stop::Controller {
-                    t,
-                    message: e.to_string(),
-                });
-            }
-            let (mut warn, mut info, mut t_before) = (0, 0, 0.0);
-            let rc =
-                unsafe { dm_scene_period(&s, tau.as_ptr(), &mut warn, &mut t_before, &mut info) };
-            match rc {
-                0 => {}
-                1 => {
-                    return Err(Stop::Warning {
-                        index: warn,
-                        period: period + 1,
-                        t: t_before,
-                        info,
-                    })
-                }
-                _ => {
-                    return Err(Stop::Error {
-                        period: period + 1,
-                        t: t_before,
-                        message: last_error(),
-                    })
-                }
-            }
-        }
-        Ok(trace)
+        let mut plant = MujocoScene::new(s)?;
+        dualarm_core::spatial_run::run_scene(&mut plant, ctl, periods, &mut interrupted)
     });
     // a user's controller met Ctrl-C or SystemExit: that, not the refused step
     c.reraise()?;

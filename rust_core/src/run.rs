@@ -43,6 +43,55 @@ fn initial_state(plant_model: &crate::model::Model) -> Result<(Vec<f64>, Vec<f64
     Ok((q, qd, phi))
 }
 
+/// A Rust closed chain of either grasp ([`ClosedChain`] for a point grasp, [`RigidChain`]
+/// for a rigid one) beyond the loop's [`Plant`]: what open-loop use needs (the bindings'
+/// `RustPlant`, the harness's L2).
+pub trait ChainPlant: Plant + Send + Sync {
+    /// Set the state (joint angles `q`, rad; rates `qd`, rad/s; object pose `phi` and rate
+    /// `phi_dot`, world, m and rad); the rates are projected onto the constraints; time 0.
+    fn reset(&mut self, q: &[f64], qd: &[f64], phi: [f64; 3], phi_dot: [f64; 3]) -> Result<()>;
+    /// One control period under the stacked torques `tau` (N m, held), its error as the core's.
+    fn advance(&mut self, tau: &[f64]) -> Result<()>;
+    /// Total mechanical energy, J: kinetic (arms with pads, object) and the contact springs'.
+    fn energy(&self) -> f64;
+}
+
+impl ChainPlant for ClosedChain {
+    fn reset(&mut self, q: &[f64], qd: &[f64], phi: [f64; 3], phi_dot: [f64; 3]) -> Result<()> {
+        ClosedChain::reset(self, q, qd, phi, phi_dot)
+    }
+    fn advance(&mut self, tau: &[f64]) -> Result<()> {
+        ClosedChain::step(self, tau)
+    }
+    fn energy(&self) -> f64 {
+        ClosedChain::energy(self)
+    }
+}
+
+impl ChainPlant for RigidChain {
+    fn reset(&mut self, q: &[f64], qd: &[f64], phi: [f64; 3], phi_dot: [f64; 3]) -> Result<()> {
+        RigidChain::reset(self, q, qd, phi, phi_dot)
+    }
+    fn advance(&mut self, tau: &[f64]) -> Result<()> {
+        RigidChain::step(self, tau)
+    }
+    fn energy(&self) -> f64 {
+        RigidChain::energy(self)
+    }
+}
+
+/// The Rust closed chain of `plant_model`'s grasp (the one dispatch on the grasp type), at
+/// that model's grasp by IK, at rest, with the scenario's period and substeps.
+pub fn initial_chain(
+    s: &Scenario,
+    plant_model: &crate::model::Model,
+) -> Result<Box<dyn ChainPlant>> {
+    Ok(match plant_model.object.grasp {
+        crate::model::GraspType::Rigid => Box::new(initial_rigid_plant_of(s, plant_model)?),
+        crate::model::GraspType::Point => Box::new(initial_plant_of(s, plant_model)?),
+    })
+}
+
 /// The scenario's initial measurement on the closed chain: grasp by IK, at rest.
 pub fn initial_plant(s: &Scenario) -> Result<ClosedChain> {
     initial_plant_of(s, &s.model)
@@ -151,10 +200,6 @@ pub fn simulate_with(
             reason: "the plant model must have the controller's grasp type".into(),
         });
     }
-    if plant_model.object.grasp == crate::model::GraspType::Rigid {
-        let mut plant = initial_rigid_plant_of(s, plant_model)?;
-        return Ok(run(s, &mut plant, controller));
-    }
-    let mut plant = initial_plant_of(s, plant_model)?;
-    Ok(run(s, &mut plant, controller))
+    let mut plant = initial_chain(s, plant_model)?;
+    Ok(run(s, plant.as_mut(), controller))
 }

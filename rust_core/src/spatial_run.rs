@@ -10,6 +10,7 @@
 use nalgebra::{UnitQuaternion, Vector6};
 
 use crate::error::{Error, Result};
+use crate::signals::Stop;
 use crate::spatial_control::{SpatialController, SpatialDiagnostics, SpatialMeasurement};
 use crate::spatial_object::Pose;
 use crate::spatial_plant::{SpatialPlant, SpatialState};
@@ -136,6 +137,134 @@ pub fn measurement_for(plant: &SpatialPlant) -> SpatialMeasurement {
     }
 }
 
+/// A 3-D plant as the loop ([`run_scene`]) drives it: the Rust closed chain
+/// ([`RustScene`]), MuJoCo through the bindings. The 3-D counterpart of
+/// [`crate::signals::Plant`].
+pub trait ScenePlant {
+    /// The measurement at the current state (the hands' wrenches with the torque held over
+    /// the last period), into `meas` (sized for the scene: [`measurement_for`]).
+    fn measure(&mut self, meas: &mut SpatialMeasurement) -> std::result::Result<(), Stop>;
+    /// Advance one control period under `tau` (N m, arm 1 then arm 2; zero-order hold); the
+    /// [`Stop`] that ends the run, if any.
+    fn step(&mut self, tau: &[f64]) -> std::result::Result<(), Stop>;
+    /// The attitude `(w, x, y, z)` to record for the last measurement when the plant holds
+    /// it otherwise than the measurement's unit quaternion (MuJoCo's own, not renormalised);
+    /// `None`: the measurement's.
+    fn attitude(&self) -> Option<[f64; 4]> {
+        None
+    }
+}
+
+/// Control periods between two calls of the `stop` poll of [`run_scene`].
+pub const POLL_PERIODS: usize = 256;
+
+/// The one 3-D closed loop, whatever the plant: for each of `periods` control periods (each
+/// [`POLL_PERIODS`]-th first asking `poll` whether to end: [`Stop::Interrupted`]) the plant's
+/// measurement, the controller's torques, one trace row, one plant period. The first stop
+/// ends the run (the trace up to there is dropped with it: a run completes or says why not):
+/// a refused control step is [`Stop::Controller`] at the measurement's time.
+pub fn run_scene(
+    plant: &mut dyn ScenePlant,
+    ctl: &mut dyn SpatialController,
+    periods: usize,
+    poll: &mut dyn FnMut() -> bool,
+) -> std::result::Result<SpatialTrace, Stop> {
+    const QUAT: usize = 5;
+    debug_assert_eq!(SPATIAL_FIELDS[QUAT].0, "quat");
+    let k = ctl.kinematics();
+    let n = k.n_total();
+    let nf = 2 * k.body.grasp.per_hand();
+    let (nb, r) = (k.nb, k.r(0) + k.r(1));
+    let mut diag = SpatialDiagnostics::zeros(k);
+    let mut trace = SpatialTrace::new(n, nf, nb, r, periods);
+    let mut meas = SpatialMeasurement {
+        q: vec![0.0; n],
+        qd: vec![0.0; n],
+        pose: Pose {
+            p: Default::default(),
+            q: UnitQuaternion::identity(),
+        },
+        twist: Vector6::zeros(),
+        wrench: vec![0.0; nf],
+        t: 0.0,
+    };
+    let mut tau = vec![0.0; n];
+    for period in 0..periods {
+        if period % POLL_PERIODS == 0 && poll() {
+            return Err(Stop::Interrupted);
+        }
+        plant.measure(&mut meas)?;
+        ctl.step(&meas, &mut tau, &mut diag)
+            .map_err(|e| Stop::Controller {
+                t: meas.t,
+                message: e.to_string(),
+            })?;
+        trace.push(&meas, &tau, &diag);
+        if let Some(q) = plant.attitude() {
+            let end = trace.data[QUAT].len();
+            trace.data[QUAT][end - 4..].copy_from_slice(&q);
+        }
+        plant.step(&tau)?;
+    }
+    Ok(trace)
+}
+
+/// The Rust closed chain as a [`ScenePlant`]: each period `substeps` RK4 steps of `dt /
+/// substeps` under the held torques; its errors are [`Stop::Plant`].
+pub struct RustScene<'a> {
+    plant: &'a mut SpatialPlant,
+    state: SpatialState,
+    n0: usize,
+    substeps: usize,
+    h: f64,
+}
+
+impl<'a> RustScene<'a> {
+    /// `plant` stepped at `dt` (s) per control period in `substeps` (`>= 1`) steps.
+    pub fn new(plant: &'a mut SpatialPlant, dt: f64, substeps: usize) -> Result<RustScene<'a>> {
+        if substeps == 0 {
+            return Err(Error::Dimension {
+                what: "substeps (>= 1)".into(),
+                expected: 1,
+                got: 0,
+            });
+        }
+        let sc = plant.scene();
+        let (n0, n1) = (sc.arms[0].n(), sc.arms[1].n());
+        let state = SpatialState {
+            q: [vec![0.0; n0], vec![0.0; n1]],
+            qd: [vec![0.0; n0], vec![0.0; n1]],
+            pose: Pose {
+                p: Default::default(),
+                q: UnitQuaternion::identity(),
+            },
+            twist: Vector6::zeros(),
+        };
+        Ok(RustScene {
+            plant,
+            state,
+            n0,
+            substeps,
+            h: dt / substeps as f64,
+        })
+    }
+}
+
+impl ScenePlant for RustScene<'_> {
+    fn measure(&mut self, meas: &mut SpatialMeasurement) -> std::result::Result<(), Stop> {
+        measure(self.plant, &mut self.state, meas).map_err(Stop::plant)
+    }
+
+    fn step(&mut self, tau: &[f64]) -> std::result::Result<(), Stop> {
+        for _ in 0..self.substeps {
+            self.plant
+                .step([&tau[..self.n0], &tau[self.n0..]], self.h)
+                .map_err(Stop::plant)?;
+        }
+        Ok(())
+    }
+}
+
 /// Run `ctl` on `plant` for `periods` control periods of `ctl.dt()`, `substeps` plant steps
 /// each (`>= 1`). A refused control step or a failed plant step ends the run with
 /// [`Error::Simulation`] naming the time; the trace up to there is lost with it (a run either
@@ -149,11 +278,9 @@ pub fn run(
     run_polled(plant, ctl, periods, substeps, &mut || false)
 }
 
-/// Control periods between two calls of the `stop` poll of [`run_polled`].
-pub const POLL_PERIODS: usize = 256;
-
-/// [`run`], asking `stop` every [`POLL_PERIODS`] periods whether to end: when it says so the
-/// run ends with [`Error::External`] `"interrupted"` (the caller knows why).
+/// [`run`] on the Rust plant through [`run_scene`], asking `stop` every [`POLL_PERIODS`]
+/// periods whether to end: when it says so the run ends with [`Error::External`]
+/// `"interrupted"` (the caller knows why).
 pub fn run_polled(
     plant: &mut SpatialPlant,
     ctl: &mut dyn SpatialController,
@@ -161,48 +288,20 @@ pub fn run_polled(
     substeps: usize,
     stop: &mut dyn FnMut() -> bool,
 ) -> Result<SpatialTrace> {
-    if substeps == 0 {
-        return Err(Error::Dimension {
-            what: "substeps (>= 1)".into(),
-            expected: 1,
-            got: 0,
-        });
+    let dt = ctl.dt();
+    let mut scene = RustScene::new(plant, dt, substeps)?;
+    match run_scene(&mut scene, ctl, periods, stop) {
+        Ok(trace) => Ok(trace),
+        Err(Stop::Interrupted) => Err(Error::External {
+            reason: "interrupted".into(),
+        }),
+        Err(Stop::Controller { t, message }) => Err(Error::Simulation { t, reason: message }),
+        Err(stop) => Err(Error::Simulation {
+            t: plant.time(),
+            reason: match stop {
+                Stop::Plant { message } => message,
+                other => other.to_string(),
+            },
+        }),
     }
-    let k = ctl.kinematics();
-    let n = k.n_total();
-    let (nf, nb, r) = (2 * k.body.grasp.per_hand(), k.nb, k.r(0) + k.r(1));
-    let mut diag = SpatialDiagnostics::zeros(k);
-    let mut trace = SpatialTrace::new(n, nf, nb, r, periods);
-    let mut meas = measurement_for(plant);
-    let sc = plant.scene();
-    let n0 = sc.arms[0].n();
-    let mut state = SpatialState {
-        q: [vec![0.0; n0], vec![0.0; n - n0]],
-        qd: [vec![0.0; n0], vec![0.0; n - n0]],
-        pose: meas.pose,
-        twist: Vector6::zeros(),
-    };
-    let mut tau = vec![0.0; n];
-    let h = ctl.dt() / substeps as f64;
-    let fail = |t: f64, e: Error| Error::Simulation {
-        t,
-        reason: e.to_string(),
-    };
-    for k in 0..periods {
-        if k % POLL_PERIODS == 0 && stop() {
-            return Err(Error::External {
-                reason: "interrupted".into(),
-            });
-        }
-        measure(plant, &mut state, &mut meas).map_err(|e| fail(plant.time(), e))?;
-        ctl.step(&meas, &mut tau, &mut diag)
-            .map_err(|e| fail(meas.t, e))?;
-        trace.push(&meas, &tau, &diag);
-        for _ in 0..substeps {
-            plant
-                .step([&tau[..n0], &tau[n0..]], h)
-                .map_err(|e| fail(plant.time(), e))?;
-        }
-    }
-    Ok(trace)
 }

@@ -643,7 +643,8 @@ def run_mujoco(
     )
     from dualarm.controllers import core_controller
 
-    ctrl = core_controller(scenario, controller, record=True)
+    # the reference loop reads the controller's own record; the native loop records its own
+    ctrl = core_controller(scenario, controller, record=loop == "python")
     steps = scenario.steps
     t_loop = time.thread_time()
     if loop == "native":  # the core's loop (dualarm_core::run) on the MuJoCo plant
