@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
+from typing import Any
 
 from dualarm.errors import DualArmError
 
@@ -411,7 +412,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True)
     _add = sub.add_parser
 
-    def add_parser(name, **kw):
+    def add_parser(name: str, **kw: Any) -> argparse.ArgumentParser:
         return _add(name, formatter_class=fmt, **kw)
 
     sub.add_parser = add_parser  # type: ignore[method-assign]  # every subcommand's formatter
@@ -662,7 +663,7 @@ class Terminated(KeyboardInterrupt):
     """SIGTERM, turned into an interruption so that every writer cleans up on the way out."""
 
 
-def _on_sigterm(signum, frame) -> None:
+def _on_sigterm(signum: int, frame: object) -> None:
     raise Terminated()
 
 

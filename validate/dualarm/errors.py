@@ -5,6 +5,10 @@ the core's structured fields as attributes (``file``, ``path``, ``value``, ``rea
 Bad input subclasses :class:`ValueError`, so ``except ValueError`` also catches it.
 """
 
+from __future__ import annotations
+
+from os import PathLike
+
 
 class DualArmError(Exception):
     """Base class of every dualarm error."""
@@ -48,7 +52,7 @@ class InputError(DualArmError, ValueError):
     UTF-8, not JSON, a duplicate key, too deep, or not what it claims to be. ``file`` is the
     path, ``reason`` the cause; the message is ``"<file>: <reason>"``."""
 
-    def __init__(self, file, reason: str):
+    def __init__(self, file: str | PathLike[str], reason: str) -> None:
         super().__init__(f"{file}: {reason}")
         self.file = str(file)
         self.reason = reason

@@ -21,6 +21,7 @@ from __future__ import annotations
 import json
 import zipfile
 from pathlib import Path
+from typing import Any
 
 from dualarm.errors import InputError
 
@@ -77,7 +78,7 @@ class _Duplicate(Exception):
     pass
 
 
-def _depth(doc) -> int:
+def _depth(doc: object) -> int:
     """Nesting depth of a parsed JSON value (iterative: no recursion limit)."""
     deepest, stack = 0, [(doc, 1)]
     while stack:
@@ -90,7 +91,7 @@ def _depth(doc) -> int:
     return deepest
 
 
-def parse_json(text: str, path: Path | str, what: str):
+def parse_json(text: str, path: Path | str, what: str) -> Any:
     """Parse ``text`` (from ``path``) strictly: syntax, duplicate keys, nesting depth."""
     if not text.strip():
         raise InputError(path, f"empty file: not a {what}")
@@ -109,7 +110,7 @@ def parse_json(text: str, path: Path | str, what: str):
     return doc
 
 
-def read_json(path: Path, what: str, kind: type | None = dict):
+def read_json(path: Path, what: str, kind: type | None = dict) -> Any:
     """The parsed JSON of ``path`` (:func:`read_text`, :func:`parse_json`); with ``kind``, the
     top level must be of that type (an object by default)."""
     doc = parse_json(read_text(path, what), path, what)

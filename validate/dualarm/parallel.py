@@ -18,8 +18,12 @@ import concurrent.futures as cf
 import contextlib
 import os
 import threading
+from collections.abc import Callable, Iterator
+from typing import TypeVar
 
 from dualarm import _core
+
+T = TypeVar("T")
 
 _LOCAL = threading.local()
 
@@ -52,7 +56,7 @@ def threads() -> int:
 
 
 @contextlib.contextmanager
-def serial():
+def serial() -> Iterator[None]:
     """Within the block, :func:`run_all` in this thread runs its calls one after another."""
     old = getattr(_LOCAL, "serial", False)
     _LOCAL.serial = True
@@ -62,14 +66,14 @@ def serial():
         _LOCAL.serial = old
 
 
-def in_serial(fn, *args):
+def in_serial(fn: Callable[..., T], *args: object) -> T:
     """``fn(*args)`` with :func:`run_all` in this thread serial: the body of a worker thread
     (its own runs stay in it; no nested pools)."""
     with serial():
         return fn(*args)
 
 
-def cancel_and_wait(wait) -> None:
+def cancel_and_wait(wait: Callable[[], object]) -> None:
     """Stop the native runs going on in this process's worker threads at their next poll
     (:func:`dualarm._core.cancel`) and ``wait()`` for the threads to end; runs are allowed
     again afterwards, however the wait ends."""

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import os
 from importlib.resources import files
+from os import PathLike
 from pathlib import Path
 
 
@@ -44,7 +45,7 @@ def scenario_path(arg: str | Path) -> Path:
     return p
 
 
-def display_path(path) -> str:
+def display_path(path: str | PathLike[str]) -> str:
     """A path as a report stores it: relative to the working folder when inside it, else its
     file name (a report never needs the path, the contents are embedded, and it must not
     carry the machine's folders)."""

@@ -15,6 +15,7 @@ from __future__ import annotations
 import difflib
 import json
 import math
+from collections.abc import Iterable
 from typing import Any
 
 from dualarm.errors import ValidationError
@@ -41,7 +42,7 @@ _BUDGETS_L1 = {
 _L3_SIGNALS = ("object_position", "object_angle", "V_I", "joints", "torques")
 
 
-def _floor_spec(signals) -> dict:
+def _floor_spec(signals: Iterable[str]) -> dict:
     return {
         "doc": "string",
         "gate": "bool",
@@ -175,11 +176,11 @@ _TYPES: dict[str, dict[str, Any]] = {
 }
 
 
-def _ok(value, typ: str) -> bool:
+def _ok(value: object, typ: str) -> bool:
     if typ == "number":
         return isinstance(value, int | float) and not isinstance(value, bool)
     if typ == "positive":
-        return _ok(value, "number") and value > 0
+        return isinstance(value, int | float) and not isinstance(value, bool) and value > 0
     if typ == "integer":
         return isinstance(value, int) and not isinstance(value, bool) and value >= 1
     if typ == "bool":
@@ -205,7 +206,7 @@ def _ok(value, typ: str) -> bool:
     raise AssertionError(typ)
 
 
-def check(doc, spec: dict, file: str, path: str = "") -> None:
+def check(doc: object, spec: dict, file: str, path: str = "") -> None:
     """Raise :class:`ValidationError` ``"<file>: <path>: unknown key; did you mean ..."`` (or a
     wrong type) for the first key of ``doc`` that ``spec`` does not allow."""
     if not isinstance(doc, dict):

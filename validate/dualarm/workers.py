@@ -15,6 +15,8 @@ import ctypes
 import os
 import signal
 import sys
+from collections.abc import Callable, Iterable
+from typing import Any, Self
 
 #: ``PR_SET_PDEATHSIG`` of prctl(2).
 _PR_SET_PDEATHSIG = 1
@@ -33,7 +35,13 @@ def init_worker() -> None:
             pass
 
 
-def run_bounded(fn, tasks, jobs: int, on_result, threads: bool = False) -> None:
+def run_bounded(
+    fn: Callable[[Any], Any],
+    tasks: Iterable[Any],
+    jobs: int,
+    on_result: Callable[[Any], object],
+    threads: bool = False,
+) -> None:
     """Run ``fn(task)`` for every task in ``jobs`` worker processes (``threads``: threads of
     this process, each task's own MuJoCo runs kept in its thread), at most ``4 x jobs`` in
     flight, calling ``on_result(result)`` in completion order. On Ctrl-C the threads' native
@@ -101,7 +109,7 @@ class deferred_signals:  # noqa: N801 (a context manager used as a statement)
 
     SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
-    def __enter__(self):
+    def __enter__(self) -> Self:
         import threading
 
         self.got: list[int] = []
@@ -111,7 +119,7 @@ class deferred_signals:  # noqa: N801 (a context manager used as a statement)
                 self.old[s] = signal.signal(s, lambda n, f: self.got.append(n))
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         for s, h in self.old.items():
             signal.signal(s, h)
         if self.got and exc[0] is None:

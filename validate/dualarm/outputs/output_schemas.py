@@ -20,7 +20,7 @@ ANY_OBJ = {"type": "object"}
 STR_OR_NULL = {"type": ["string", "null"]}
 
 
-def obj(props: dict, extra=False, optional: tuple = ()) -> dict:
+def obj(props: dict, extra: bool | dict = False, optional: tuple = ()) -> dict:
     """An object schema: every property required except ``optional``; ``extra`` the schema of
     other keys (False: none allowed)."""
     return {
@@ -179,13 +179,13 @@ _PY = {
 }
 
 
-def _is(value, typ: str) -> bool:
+def _is(value: object, typ: str) -> bool:
     if typ in ("number", "integer") and isinstance(value, bool):
         return False
     return isinstance(value, _PY[typ])
 
 
-def conforms(doc, schema: dict, path: str = "") -> list[str]:
+def conforms(doc: object, schema: dict, path: str = "") -> list[str]:
     """The problems of ``doc`` against ``schema`` (empty when it conforms), each naming the
     JSON path."""
     where = path or "<root>"

@@ -15,7 +15,7 @@ import html
 import json
 import shutil
 from pathlib import Path
-from typing import TYPE_CHECKING, cast
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
@@ -739,7 +739,11 @@ def rerender(report_dir: Path) -> Path:
         if gif in art.get("gif", []):
             drawings.append((gif, animation_gif, (model, name, rust, mj, variant)))
     for fname, draw, args in drawings:
-        write_file_atomic(report_dir / fname, lambda p, d=draw, a=args: d(*a, p))
+
+        def write(p: Path, d: Any = draw, a: tuple = args) -> None:
+            d(*a, p)
+
+        write_file_atomic(report_dir / fname, write)
     write_file_atomic(
         report_dir / "report.html", lambda p: p.write_text(render_html(doc, report_dir))
     )

@@ -18,6 +18,7 @@ import fcntl
 import os
 import shutil
 import tempfile
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -39,7 +40,7 @@ KINDS = {
 
 
 @contextmanager
-def _locked(folder: Path):
+def _locked(folder: Path) -> Iterator[None]:
     fd = os.open(folder, os.O_RDONLY)
     try:
         fcntl.flock(fd, fcntl.LOCK_EX)
@@ -128,7 +129,7 @@ def commit_stage(tmp: Path, out_dir: Path, kind: str = "report") -> Path:
 
 
 @contextmanager
-def staged_dir(out_dir: Path, kind: str):
+def staged_dir(out_dir: Path, kind: str) -> Iterator[Path]:
     """``with staged_dir(out, kind) as tmp:`` write into ``tmp``; on a normal exit it becomes
     ``out``, on any exception (Ctrl-C too) it is removed and ``out`` is untouched."""
     check_replaceable(out_dir, kind)
@@ -169,7 +170,7 @@ def check_writable(path: Path, append: bool = False) -> None:
     os.unlink(name)
 
 
-def write_file_atomic(path: Path, write) -> Path:
+def write_file_atomic(path: Path, write: Callable[[Path], object]) -> Path:
     """``write(tmp_path)`` into a temporary file beside ``path`` (same suffix), then rename it
     over ``path``; on any failure the temporary is removed and ``path`` is untouched. A
     folder at ``path`` is an :class:`IsADirectoryError`."""

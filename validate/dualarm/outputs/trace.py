@@ -107,7 +107,7 @@ class Trace(dict):
                 out[col] = unit(name, k, self.rigid)
         return out
 
-    def to_dataframe(self):
+    def to_dataframe(self) -> Any:
         """The trace as a pandas DataFrame (pandas is optional: ImportError names it), one
         column per component (:meth:`columns`), units in ``df.attrs["units"]``."""
         try:
@@ -243,7 +243,7 @@ def load(path: Path) -> Trace:
     return Trace(tr)
 
 
-def _is_event(e) -> bool:
+def _is_event(e: object) -> bool:
     num = (int, float)
     return (
         isinstance(e, dict)
