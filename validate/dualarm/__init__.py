@@ -10,6 +10,7 @@ the arms apply on the object.
 """
 
 from pathlib import Path
+from typing import Any
 
 from dualarm._core import (
     Arm,
@@ -46,7 +47,7 @@ def as_scenario(scenario: "Scenario | str | Path") -> Scenario:
     return load_scenario(Path(scenario))
 
 
-def _controller(kind: str, scenario, record: bool) -> Controller:
+def _controller(kind: str, scenario: "Scenario | str | Path", record: bool) -> Controller:
     s = as_scenario(scenario)
     if s.controller_kind != kind:
         raise ModelError(
@@ -56,12 +57,12 @@ def _controller(kind: str, scenario, record: bool) -> Controller:
     return Controller(s, record)
 
 
-def Rac(scenario, record: bool = False) -> Controller:  # noqa: N802 (a class-like factory)
+def Rac(scenario: "Scenario | str | Path", record: bool = False) -> Controller:  # noqa: N802 (a class-like factory)
     """The RAC controller (eq. 12) of a RAC scenario (object or file path)."""
     return _controller("rac", scenario, record)
 
 
-def Impedance(scenario, record: bool = False) -> Controller:  # noqa: N802
+def Impedance(scenario: "Scenario | str | Path", record: bool = False) -> Controller:  # noqa: N802
     """The impedance controller (eq. 17) of an impedance scenario (object or file path)."""
     return _controller("impedance", scenario, record)
 
@@ -70,7 +71,9 @@ TRACE_FIELDS = trace.TRACE_FIELDS
 Trace = trace.Trace
 
 
-def simulate(scenario, plant_model: "Model | None" = None, controller=None) -> "Trace":
+def simulate(
+    scenario: "Scenario | str | Path", plant_model: "Model | None" = None, controller: Any = None
+) -> "Trace":
     """Run a scenario (object or file path) on the Rust closed-chain plant (of
     ``plant_model`` when given: the controller keeps the scenario's model), with the
     scenario's controller or ``controller``: your own (a class constructed with the scenario,
@@ -92,7 +95,7 @@ def simulate(scenario, plant_model: "Model | None" = None, controller=None) -> "
     return Trace(simulate_trace(s, plant_model, instance(controller, s)))
 
 
-def __getattr__(name: str):
+def __getattr__(name: str) -> Any:
     """``dualarm.MujocoPlant`` and ``dualarm.load_arm`` without importing MuJoCo on ``import
     dualarm``."""
     if name == "load_arm":

@@ -22,6 +22,13 @@ names it.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from dualarm._core import Controller, Scenario
+    from dualarm.spatial.scene_control import SpatialSetup
+
+
 import importlib
 import importlib.util
 import sys
@@ -42,7 +49,7 @@ class ControllerProtocol(Protocol):
         ...
 
 
-def load(spec: str):
+def load(spec: str) -> type:
     """The controller class named by ``module:Class`` (an importable module) or
     ``path/to/file.py:Class``; a :class:`ValidationError` naming the spec when it cannot be
     found or has no ``step``."""
@@ -73,7 +80,7 @@ def load(spec: str):
     return cls
 
 
-def load_optional(spec: str | None, scenario=None):
+def load_optional(spec: str | None, scenario: Scenario | SpatialSetup | None = None) -> Any:
     """The command line's ``--controller spec``: None (the scenario's own controller) when
     none is given, else an :class:`dualarm.isolation.Isolated` factory that runs the
     controller in a process of its own for every run, after a check in such a process that
@@ -87,7 +94,7 @@ def load_optional(spec: str | None, scenario=None):
     return preflight(spec, scenario)
 
 
-def instance(controller, scenario):
+def instance(controller: Any, scenario: Scenario | SpatialSetup) -> Any:
     """The controller object for one run: ``controller`` itself when it already has ``step``
     (an instance), else ``controller(scenario)`` (a class or factory)."""
     if isinstance(controller, type) or not callable(getattr(controller, "step", None)):
@@ -95,7 +102,7 @@ def instance(controller, scenario):
     return controller
 
 
-def core_controller(scenario, controller=None, record: bool = False):
+def core_controller(scenario: Scenario, controller: Any = None, record: bool = False) -> Controller:
     """The :class:`dualarm.Controller` a MuJoCo loop steps: the scenario's own, or
     ``controller`` (yours, class or instance) run by the Rust core with its observer."""
     import dualarm

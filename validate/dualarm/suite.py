@@ -9,6 +9,13 @@ instead (L1/L2 on their model, L3/L4 with the budgets of their name or the defau
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from os import PathLike
+from typing import TYPE_CHECKING, Any, TextIO
+
+if TYPE_CHECKING:
+    from dualarm._core import Model, Scenario
+
 import argparse
 import datetime
 import hashlib
@@ -96,7 +103,12 @@ def l1_unit(key: str) -> str:
 
 
 def l1_checks(
-    model, variant: str, budgets: dict, scale: float, mjcf_file=None, mujoco_model=None
+    model: Model,
+    variant: str,
+    budgets: dict,
+    scale: float,
+    mjcf_file: str | PathLike[str] | None = None,
+    mujoco_model: Model | None = None,
 ) -> list[Check]:
     """Level L1 (static Rust vs MuJoCo) checks for one model and variant."""
     from dualarm.levels.static import static_check
@@ -165,15 +177,15 @@ def _commit() -> str:
 
 
 def scenario_checks(
-    s,
+    s: Scenario,
     variants: list[str],
     tol: dict,
     scale: float,
     model_levels: bool = True,
-    mujoco_model=None,
-    mjcf_file=None,
-    say=None,
-    controller=None,
+    mujoco_model: Model | None = None,
+    mjcf_file: str | PathLike[str] | None = None,
+    say: Callable[[str], object] | None = None,
+    controller: Any = None,
 ) -> tuple[list[Check], dict[str, dict]]:
     """Every level on one scenario: L1 (per variant) and L2 on its model when ``model_levels``,
     then the Rust run, per variant the L3 runs, and L4 on every trace against its ``kappa = 0``
@@ -184,8 +196,8 @@ def scenario_checks(
     ref = RunSettings.from_budgets(tol)
     if s.model.object.rigid:  # the contact variant builds point contacts only
         variants = [v for v in variants if v == "pads"]
-    kw = {"model": mujoco_model, "mjcf_file": mjcf_file}
-    ckw = {"controller": controller}
+    kw: dict[str, Any] = {"model": mujoco_model, "mjcf_file": mjcf_file}
+    ckw: dict[str, Any] = {"controller": controller}
     user = controller is not None
     checks: list[Check] = []
     traces: dict[str, dict] = {}
@@ -209,7 +221,11 @@ def scenario_checks(
     twin_rust = None if twin is None else dualarm.simulate(twin)
     a = s.model.object.half_length
     rust_half = closed_loop.rust_half_run(s, controller) if variants or twin else None
-    lkw = {"half_length": a, "kappa": s.kappa, "k_noise": float(tol["L3"]["pads"]["k"])}
+    lkw: dict[str, Any] = {
+        "half_length": a,
+        "kappa": s.kappa,
+        "k_noise": float(tol["L3"]["pads"]["k"]),
+    }
     checks += claims.l4_checks(
         s.name,
         "rust",
@@ -260,10 +276,10 @@ def run_suite(
     scenarios: list,
     variants: list[str],
     scale: float,
-    progress=None,
-    mujoco_model=None,
-    mjcf_file=None,
-    controller=None,
+    progress: Callable[[str], object] | None = None,
+    mujoco_model: Model | None = None,
+    mjcf_file: str | PathLike[str] | None = None,
+    controller: Any = None,
 ) -> SuiteResult:
     """Run every level on ``scenarios`` (Scenario objects). ``mujoco_model`` (tests) builds
     the MuJoCo side from another model than the scenario's, so that a deliberately wrong Rust
@@ -299,7 +315,7 @@ def suspect_groups(checks: list[Check]) -> list[dict]:
     return list(groups.values())
 
 
-def print_table(checks: list[Check], out=None) -> None:
+def print_table(checks: list[Check], out: TextIO | None = None) -> None:
     """One-screen summary: every check that is not a pass on its own line (gating first),
     and the passes grouped by scenario and level with the worst value/budget ratio."""
     out = out or sys.stdout
@@ -348,7 +364,7 @@ def print_table(checks: list[Check], out=None) -> None:
     print(summary_line(summary(checks)), file=out)
 
 
-def _document(path: Path) -> dict | None:
+def _document(path: str | PathLike[str]) -> dict | None:
     from dualarm.inputs import read_json
 
     try:
@@ -357,7 +373,7 @@ def _document(path: Path) -> dict | None:
         return None
 
 
-def scenario_content(s) -> dict | None:
+def scenario_content(s: Scenario) -> dict | None:
     """The scenario file's document with its model inlined: enough to rebuild the scenario
     anywhere (``dualarm.scenario_from_json(json.dumps(doc))``)."""
     doc = _document(s.file)
@@ -448,7 +464,7 @@ def build_report(
         raise
 
 
-def is_spatial_scenario(f) -> bool:
+def is_spatial_scenario(f: str | PathLike[str]) -> bool:
     """Whether file ``f`` is a 3-D scenario (a JSON object naming a ``scene``), read by the one
     reader of input files (its size cap: ``/dev/zero`` is refused, not read); a file that
     cannot be read is left to the planar loader, which names what is wrong with it."""

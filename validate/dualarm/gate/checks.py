@@ -91,7 +91,17 @@ class Check:
             self.severity = "pass" if v >= b else "warn" if v >= lo else "fail"
 
     @classmethod
-    def not_applicable(cls, name, level, budget, unit, scenario, reason, kind="max", gate=True):
+    def not_applicable(
+        cls,
+        name: str,
+        level: str,
+        budget: float,
+        unit: str,
+        scenario: str,
+        reason: str,
+        kind: str = "max",
+        gate: bool = True,
+    ) -> Check:
         """A check that does not apply, with the ``reason`` (value NaN, severity ``na``)."""
         return cls(name, level, float("nan"), budget, unit, scenario, reason, kind, gate, na=reason)
 
@@ -121,7 +131,7 @@ def scaled(budget: float, scale: float, kind: str = "max") -> float:
 SEVERITIES = ("pass", "warn", "fail", "na")
 
 
-def ratio(c) -> float:
+def ratio(c: Check | dict) -> float:
     """How much of its budget a check uses, 1 at the boundary, above 1 beyond it: ``value /
     budget`` for a ``max`` check, ``budget / value`` for a ``min`` check with a positive
     budget, and ``value / budget`` (both negative) for a ``min`` check with a negative one
@@ -129,7 +139,7 @@ def ratio(c) -> float:
     not apply or a non-finite value; never ``inf`` for a check that passed. Takes a
     :class:`Check` or its JSON dict."""
 
-    def get(k):
+    def get(k: str) -> Any:
         return c[k] if isinstance(c, dict) else getattr(c, k)
 
     value = get("value")
@@ -170,7 +180,7 @@ def summary(checks: list) -> dict:
     fail counts of the gating checks) and ``realism`` (the same counts of the realism checks,
     which never change the verdict). Takes :class:`Check` objects or their JSON dicts."""
 
-    def get(c, k):
+    def get(c: Check | dict, k: str) -> Any:
         return c[k] if isinstance(c, dict) else getattr(c, k)
 
     out: dict[str, Any] = {}
@@ -186,7 +196,7 @@ def summary_line(s: dict) -> str:
     3 pass, 0 warn, 7 fail``."""
     g, r = s["gate"], s["realism"]
 
-    def counts(c):
+    def counts(c: dict) -> str:
         na = f", {c['na']} not applicable" if c.get("na") else ""
         return f"{c['pass']} pass, {c['warn']} warn, {c['fail']} fail{na}"
 

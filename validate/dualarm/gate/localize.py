@@ -15,6 +15,13 @@ suspects directly from the compiled model (:func:`dualarm.levels.static.paramete
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from dualarm._core import Model, Scenario
+
+
 from dataclasses import dataclass
 from typing import Any
 
@@ -40,7 +47,7 @@ class Param:
     scale: float
 
 
-def parameters(model) -> list[Param]:
+def parameters(model: Model) -> list[Param]:
     """Every parameter of the model file (module doc)."""
     out = []
     for i, arm in enumerate(model.arms):
@@ -81,7 +88,7 @@ def parameters(model) -> list[Param]:
     ]
 
 
-def perturbed(model, p: Param, delta: float, file: str = "<perturbed>"):
+def perturbed(model: Model, p: Param, delta: float, file: str = "<perturbed>") -> Model:
     """``model`` with parameter ``p`` moved by ``delta`` (its unit): every other number as it
     was (:meth:`dualarm.Model.with_value`, a typed call into the core)."""
     return model.with_value(p.path, p.value + delta, file)
@@ -101,7 +108,9 @@ def _vector(a: dict, b: dict, sigs: list[Signal], budgets: dict[str, float]) -> 
     return np.concatenate(parts) if parts else np.zeros(0)
 
 
-def rank(r: np.ndarray, columns: dict[str, np.ndarray], params: list[Param], top: int = 5):
+def rank(
+    r: np.ndarray, columns: dict[str, np.ndarray], params: list[Param], top: int = 5
+) -> list[dict[str, Any]]:
     """Single-parameter fits of ``r`` by each sensitivity column, best explanation first:
     ``{parameter, mujoco, model, unit, relative, explained}``."""
     rr = float(r @ r)
@@ -131,7 +140,14 @@ def rank(r: np.ndarray, columns: dict[str, np.ndarray], params: list[Param], top
     return out[:top]
 
 
-def suspects(s, rust: dict, mujoco: dict, sigs, budgets, rerun) -> list[dict]:
+def suspects(
+    s: Scenario,
+    rust: dict,
+    mujoco: dict,
+    sigs: list[Signal],
+    budgets: dict[str, float],
+    rerun: Callable[[Model], Any],
+) -> list[dict]:
     """Ranked suspects of a Rust-vs-MuJoCo difference (``budgets``: signal label -> budget);
     ``rerun(plant_model)`` reruns the Rust side of the comparison on another plant model."""
     params = parameters(s.model)
@@ -145,7 +161,13 @@ def suspects(s, rust: dict, mujoco: dict, sigs, budgets, rerun) -> list[dict]:
     return rank(r, cols, params)
 
 
-def attach_suspects(checks: list, sigs, s, runs: dict, rerun) -> None:
+def attach_suspects(
+    checks: list,
+    sigs: list[Signal],
+    s: Scenario,
+    runs: dict,
+    rerun: Callable[[Model], Any],
+) -> None:
     """Give every failing floor check of ``checks`` (one per signal of ``sigs``, in order)
     the suspects of its comparison ``runs``; nothing when none fails or the Rust run failed."""
     failing = [c for c in checks if c.severity == "fail" and c.floor is not None]

@@ -89,11 +89,13 @@ def l4_checks(
     b = budgets
     pre = f"L4 {plant}"
 
-    def add(label, value, budget, unit, detail, kind="max"):
+    def add(
+        label: str, value: float, budget: float, unit: str, detail: str, kind: str = "max"
+    ) -> None:
         bud = scaled(budget, scale, kind)
         checks.append(Check(f"{pre} {label}", "L4", value, bud, unit, name, detail, kind, gate))
 
-    def na(label, budget, unit, why, kind="max"):
+    def na(label: str, budget: float, unit: str, why: str, kind: str = "max") -> None:
         checks.append(
             Check.not_applicable(f"{pre} {label}", "L4", budget, unit, name, why, kind, gate)
         )

@@ -10,7 +10,9 @@ real contact, not a numerical floor.
 
 from __future__ import annotations
 
-from typing import Any
+from os import PathLike
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import dualarm
 from dualarm import parallel
@@ -26,6 +28,9 @@ from dualarm.gate.floor import (
 from dualarm.reference.mujoco_plant import READERS, run_mujoco
 from dualarm.reference.settings import RunSettings
 
+if TYPE_CHECKING:
+    from dualarm._core import Model, Scenario
+
 
 def signals(v_i_from: float) -> list[Signal]:
     """The L3 signals (labels are the check names and the ``tolerances.json`` keys)."""
@@ -39,12 +44,12 @@ def signals(v_i_from: float) -> list[Signal]:
 
 
 def mujoco_jobs(
-    scenario,
+    scenario: Scenario | str | Path,
     variant: str,
     reference: RunSettings,
-    model=None,
-    mjcf_file=None,
-    controller=None,
+    model: Model | None = None,
+    mjcf_file: str | PathLike[str] | None = None,
+    controller: Any = None,
     substeps: int | None = None,
 ) -> dict:
     """The MuJoCo runs L3 compares, not yet run: ``mujoco``, ``mujoco_half`` and (pads)
@@ -66,14 +71,14 @@ def mujoco_jobs(
 
 
 def runs(
-    scenario,
+    scenario: Scenario | str | Path,
     variant: str,
     reference: RunSettings,
     rust: dict | None = None,
     rust_half: dict | None = None,
-    model=None,
-    mjcf_file=None,
-    controller=None,
+    model: Model | None = None,
+    mjcf_file: str | PathLike[str] | None = None,
+    controller: Any = None,
 ) -> dict:
     """The traces L3 compares: ``rust, rust_half, mujoco, mujoco_half`` and (pads)
     ``mujoco_stiff``. ``reference``: the MuJoCo run settings; ``rust`` and
@@ -86,7 +91,13 @@ def runs(
     return assemble(s, done, rust, rust_half, controller)
 
 
-def assemble(s, done: dict, rust=None, rust_half=None, controller=None) -> dict:
+def assemble(
+    s: Scenario,
+    done: dict,
+    rust: dict | None = None,
+    rust_half: dict | None = None,
+    controller: Any = None,
+) -> dict:
     """The :func:`runs` dict from finished MuJoCo runs ``done`` (names of
     :func:`mujoco_jobs`) and the Rust runs (run here when not given)."""
     return {
@@ -98,7 +109,18 @@ def assemble(s, done: dict, rust=None, rust_half=None, controller=None) -> dict:
     }
 
 
-def refine(s, variant, reference, budgets, scale, done, rust, rust_half, twin=None, **kw):
+def refine(
+    s: Scenario,
+    variant: str,
+    reference: RunSettings,
+    budgets: dict,
+    scale: float,
+    done: dict,
+    rust: dict | None,
+    rust_half: dict | None,
+    twin: Scenario | None = None,
+    **kw: Any,
+) -> tuple[dict, int | None]:
     """The MuJoCo runs ``done`` of ``variant`` (:func:`mujoco_jobs`' names, and ``twin`` the
     ``kappa = 0`` scenario's run at the same substeps, if any) with a converged reference:
     while the ``reference converged`` check is not a pass (the reference's own step-halving
@@ -135,19 +157,19 @@ def refine(s, variant, reference, budgets, scale, done, rust, rust_half, twin=No
     return done, refined
 
 
-def rust_half_run(s, controller=None) -> dict:
+def rust_half_run(s: Scenario, controller: Any = None) -> dict:
     """The Rust plant's step-halving rerun (twice its RK4 substeps)."""
     return dualarm.simulate(s.with_substeps(2 * s.substeps), controller=controller)
 
 
 def l3_checks(
-    scenario,
+    scenario: Scenario,
     variant: str,
     r: dict,
     budgets: dict,
     scale: float,
     localize_failures: bool = True,
-    controller=None,
+    controller: Any = None,
     substeps: int | None = None,
 ) -> list[Check]:
     """Level L3 checks of one scenario and variant from its :func:`runs`; a failing signal

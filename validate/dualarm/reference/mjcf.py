@@ -32,6 +32,12 @@ harness sets ``opt.timestep = dt / substeps`` when it runs a scenario.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from dualarm._core import Arm, Model
+
+
 import math
 from xml.sax.saxutils import quoteattr
 
@@ -85,7 +91,7 @@ def _quat_z(angle: float) -> str:
     return _vec(math.cos(angle / 2.0), 0.0, 0.0, math.sin(angle / 2.0))
 
 
-def _arm_xml(arm, i: int, variant: str, pad_mass: float, indent: str) -> list[str]:
+def _arm_xml(arm: Arm, i: int, variant: str, pad_mass: float, indent: str) -> list[str]:
     """Nested bodies of arm ``i`` (1-based) in the world frame."""
     lines = []
     n = arm.n
@@ -140,7 +146,7 @@ def _arm_xml(arm, i: int, variant: str, pad_mass: float, indent: str) -> list[st
     return lines
 
 
-def build(model, variant: str = "pads", solref: tuple[str, str] | None = None) -> str:
+def build(model: Model, variant: str = "pads", solref: tuple[str, str] | None = None) -> str:
     """MJCF text of ``model`` (a :class:`dualarm.Model`) for ``variant`` ("pads" | "contact").
 
     For ``contact`` the fingertip ``solref`` is calibrated (:func:`calibrate_contact`) unless
@@ -284,7 +290,7 @@ def build(model, variant: str = "pads", solref: tuple[str, str] | None = None) -
     return text
 
 
-def calibrate_contact(model) -> tuple[str, tuple[str, str]]:
+def calibrate_contact(model: Model) -> tuple[str, tuple[str, str]]:
     """Calibrated contact-variant XML and its two fingertip ``solref`` strings.
 
     MuJoCo's soft contact with flat impedance ``d`` and direct (negative) ``solref = (-k', -b')``

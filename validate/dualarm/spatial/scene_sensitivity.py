@@ -24,9 +24,12 @@ rank every parameter. Per change:
 
 from __future__ import annotations
 
+import argparse
 import json
 import sys
 import time
+from collections.abc import Callable
+from os import PathLike
 from pathlib import Path
 
 import numpy as np
@@ -59,7 +62,9 @@ INVISIBLE = 0.01
 L3_DURATION = 1.0
 
 
-def l3_scenario(scene_file: Path, scenario=None) -> tuple[str, str]:
+def l3_scenario(
+    scene_file: str | PathLike[str], scenario: str | PathLike[str] | None = None
+) -> tuple[str, str]:
     """The scenario of the L3 stage: ``scenario`` or the scene's shipped RAC scenario
     (``<scene>_rac.json`` beside it), cut to :data:`L3_DURATION` (motion from 0.1 s to 0.8 s,
     the internal setpoint ramped over 0.2 s): its text and file."""
@@ -78,7 +83,13 @@ def l3_scenario(scene_file: Path, scenario=None) -> tuple[str, str]:
     return json.dumps(doc), str(f)
 
 
-def run(scene_file, size: float = 1e-3, arms=(0,), progress=None, scenario=None) -> dict:
+def run(
+    scene_file: str | PathLike[str],
+    size: float = 1e-3,
+    arms: tuple[int, ...] = (0,),
+    progress: Callable[[dict], object] | None = None,
+    scenario: str | PathLike[str] | None = None,
+) -> dict:
     """Every planted change of the module doc: the document of ``scene_sensitivity.json``."""
     from dualarm.spatial import scene3d, scene_check, scene_control
     from dualarm.spatial.scene_suspects import SceneSuspects, delta, parameters, plant, vector
@@ -215,7 +226,7 @@ def markdown(doc: dict) -> str:
     return "\n".join(lines)
 
 
-def cli(args) -> int:
+def cli(args: argparse.Namespace) -> int:
     """Run, write ``scene_sensitivity.json`` and ``.md``; exit 1 when a claimed visible change
     is not caught or fewer than 90 % of them are named first."""
     from dualarm.errors import ValidationError
@@ -234,7 +245,7 @@ def cli(args) -> int:
     check_replaceable(out, "scene-sensitivity")
     t0 = time.perf_counter()
 
-    def progress(r):
+    def progress(r: dict) -> None:
         if not args.quiet:
             what = (
                 f"caught {'L2' if r['caught_l2'] else 'L3' if r['caught'] else 'no'}"

@@ -13,11 +13,13 @@ as ``dualarm validate``'s.
 
 from __future__ import annotations
 
+import argparse
 import html
 import json
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -40,7 +42,7 @@ SPATIAL = {
 }
 
 
-def scenario_checks(scene, text: str, file: str, label: str, user=None) -> tuple[list, dict]:
+def scenario_checks(scene, text: str, file: str, label: str, user: Any = None) -> tuple[list, dict]:
     """L3 and L4 of one scenario (and the contact variant's realism checks), and its nominal
     traces. ``user``: your own controller (:func:`dualarm.spatial.scene_control.controller`) instead
     of the scenario's; a run it ends (an exception, torques of the wrong size or not finite)
@@ -158,7 +160,7 @@ def frames(scene, traces: dict, path: Path) -> str:
     rect = mujoco.MjrRect(0, 0, w, h)
     rgb = np.zeros((h, w, 3), np.uint8)
 
-    def render():
+    def render() -> np.ndarray:
         mujoco.mjv_updateScene(m, d, opt, pert, cam, int(mujoco.mjtCatBit.mjCAT_ALL), scn)
         mujoco.mjr_render(rect, scn, con)
         mujoco.mjr_readPixels(rgb, None, rect, con)
@@ -208,7 +210,7 @@ def render_html(doc: dict, out: Path) -> str:
     order = {"fail": 0, "warn": 1, "pass": 2, "na": 3}
     checks = sorted(doc["checks"], key=lambda c: order[c["severity"]])
 
-    def motion(s) -> str:
+    def motion(s: dict) -> str:
         if s.get("frames_missing"):
             return f"<p>3-D frames not drawn: {html.escape(s['frames_missing'])}</p>"
         return _embed(out, s["frames"], "image/png", "max-width:100%")
@@ -231,7 +233,7 @@ def render_html(doc: dict, out: Path) -> str:
     )
 
 
-def run_cli(args) -> int:
+def run_cli(args: argparse.Namespace) -> int:
     """Run the scenes and scenarios asked for, write the report; the exit code."""
     from dualarm.errors import ValidationError
     from dualarm.gate.checks import summary, summary_line

@@ -24,8 +24,11 @@ import json
 import math
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import TextIO
 
+from dualarm.gate.checks import Check
 from dualarm.workers import run_bounded
 
 SCHEMA = "dualarm.sensitivity/1"
@@ -88,7 +91,7 @@ def run_case(task: tuple) -> dict:
             checks, _ = scenario_checks(sw, ["pads"], load_tolerances(), 1.0, mujoco_model=s.model)
         fails = [c for c in checks if c.gating_failure]
 
-        def ratio(c):
+        def ratio(c: Check) -> float:
             b = abs(c.budget)
             v = float(c.value)
             if c.kind == "min":
@@ -159,7 +162,7 @@ def summarize(cases: list[dict]) -> list[dict]:
 def markdown(doc: dict) -> str:
     """The table as Markdown."""
 
-    def pct(x):
+    def pct(x: float | None) -> str:
         return "not caught" if x is None else f"{x * 100:g} %"
 
     state = (
@@ -232,11 +235,11 @@ def targets(rows: list[dict]) -> dict:
 
 def run(
     scenario_files: list[Path],
-    classes=CLASSES,
-    sides=SIDES,
-    sizes=SIZES,
+    classes: list = CLASSES,
+    sides: tuple[str, ...] = SIDES,
+    sizes: tuple[float, ...] = SIZES,
     jobs: int = 1,
-    progress=None,
+    progress: Callable[[str], object] | None = None,
 ) -> dict:
     """Run every case; returns the document (``rows``, ``cases``, ``targets``)."""
     import datetime
@@ -293,7 +296,7 @@ def write(doc: dict, out_dir: Path) -> Path:
     return out_dir
 
 
-def print_summary(doc: dict, out=None) -> None:
+def print_summary(doc: dict, out: TextIO | None = None) -> None:
     """The table, one line per row."""
     out = out or sys.stdout
     print(markdown(doc), file=out)

@@ -8,6 +8,16 @@ only shows it. Closing the window ends the run.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from os import PathLike
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    import mujoco
+
+    from dualarm._core import Scenario
+
+
 import time
 
 import numpy as np
@@ -17,7 +27,11 @@ from dualarm.reference.settings import RunSettings
 
 
 def run(
-    scenario, variant: str = "pads", controller=None, speed: float = 1.0, hold: bool = True
+    scenario: Scenario,
+    variant: str = "pads",
+    controller: Any = None,
+    speed: float = 1.0,
+    hold: bool = True,
 ) -> str | None:
     """Show one run; returns why it stopped early (None when it reached ``t_end`` or the
     window was closed). With ``hold`` the window stays open on the last state until you close
@@ -32,14 +46,21 @@ def run(
     ctrl = core_controller(scenario, controller)
     tau = np.zeros(plant.n)
 
-    def advance(k):
+    def advance(k: int) -> tuple[float, str | None]:
         _, failure = plant.period(ctrl, k, tau)  # the period of run_mujoco
         return plant.t, failure
 
     return _play(plant.m, plant.d, scenario.steps, advance, speed, hold)
 
 
-def _play(m, d, periods: int, advance, speed: float, hold: bool) -> str | None:
+def _play(
+    m: mujoco.MjModel,
+    d: mujoco.MjData,
+    periods: int,
+    advance: Callable[[int], tuple[float, str | None]],
+    speed: float,
+    hold: bool,
+) -> str | None:
     """Show ``periods`` control periods of ``m``/``d`` in MuJoCo's passive viewer in real time
     divided by ``speed``: ``advance(k)`` runs period ``k`` and returns the simulated time after
     it and why the run stopped (or None); with ``hold`` the window stays open until it is
@@ -71,12 +92,14 @@ def _play(m, d, periods: int, advance, speed: float, hold: bool) -> str | None:
         # renders dies in GLX (MuJoCo's exit handler terminates GLFW under it: a segfault,
         # seen under Xvfb on a loaded machine in about 1 of 4 runs with a fixed 0.2 s wait)
         view.close()
-        for t in threads:
-            t.join(timeout=30)
+        for th in threads:
+            th.join(timeout=30)
     return failure
 
 
-def run_scene(path, speed: float = 1.0, hold: bool = True, user: str | None = None) -> str | None:
+def run_scene(
+    path: str | PathLike[str], speed: float = 1.0, hold: bool = True, user: str | None = None
+) -> str | None:
     """Show a 3-D scenario (``path``; its scene) on the scene's MuJoCo model driven by the Rust
     controller (``user``: your own, ``module:Class``, in a process of its own), in real time:
     the loop of :func:`dualarm.spatial.scene_control.mujoco_trace`, one control period per frame.
@@ -97,7 +120,7 @@ def run_scene(path, speed: float = 1.0, hold: bool = True, user: str | None = No
     ms = scene_control.MujocoScene(scene, scene_control.DT)
     n = scene_control.substeps(ctl.dt, scene_control.DT)
 
-    def advance(_k):
+    def advance(_k: int) -> tuple[float, str | None]:
         mujoco.mj_forward(ms.m, ms.d)
         try:
             tau = ctl.step(*ms.measure())
