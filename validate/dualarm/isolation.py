@@ -40,6 +40,7 @@ import struct
 import sys
 import threading
 import weakref
+from typing import Any
 
 import numpy as np
 
@@ -95,7 +96,7 @@ def _die_with_parent() -> None:
         pass
 
 
-def _host(spec: str, scenario, rd: int, wr: int, construct: bool) -> None:
+def _host(spec: str, scenario: Any, rd: int, wr: int, construct: bool) -> None:
     """The child's whole life: load, construct, then answer requests until told to quit or the
     pipe closes. Never returns (``os._exit``): the parent's stack, ``finally`` blocks and
     ``atexit`` handlers are not the child's to run."""
@@ -163,7 +164,7 @@ def _host(spec: str, scenario, rd: int, wr: int, construct: bool) -> None:
         os._exit(code)
 
 
-def _real(c) -> float:
+def _real(c: object) -> float:
     if isinstance(c, bool) or not isinstance(c, int | float | np.integer | np.floating):
         raise TypeError(f"tau holds {type(c).__name__} {c!r}, expected real numbers")
     return float(c)
@@ -178,7 +179,7 @@ class IsolatedController:
     and ``reset`` as yours; a failure there raises :class:`ControllerFailed` naming ``spec``
     and the act."""
 
-    def __init__(self, spec: str, scenario, construct: bool = True):
+    def __init__(self, spec: str, scenario: Any, construct: bool = True) -> None:
         self.spec = spec
         self.pid = 0
         self.error: str | None = None
@@ -226,7 +227,7 @@ class IsolatedController:
         if self.error is not None:
             raise ControllerFailed(self.error)
 
-    def step(self, t, x, v, F):  # noqa: N803 -- the protocol's name
+    def step(self, t: float, x: np.ndarray, v: np.ndarray, F: np.ndarray) -> np.ndarray:  # noqa: N803 -- the protocol's name
         """``tau`` from your controller's ``step(t, x, v, F)`` (a list of floats)."""
         self._fail()
         x, v, F = (np.ascontiguousarray(a, dtype=np.float64) for a in (x, v, F))
@@ -285,7 +286,7 @@ class IsolatedController:
             except ProcessLookupError:
                 pass
 
-    def __del__(self):
+    def __del__(self) -> None:
         try:
             self.close()
         except Exception:  # noqa: BLE001 -- interpreter shutdown
@@ -304,17 +305,17 @@ class Isolated:
     """``--controller SPEC`` for the harness: called with a scenario, it starts an
     :class:`IsolatedController` for that run (the harness's ``instance`` calls it)."""
 
-    def __init__(self, spec: str):
+    def __init__(self, spec: str) -> None:
         self.spec = spec
 
-    def __call__(self, scenario) -> IsolatedController:
+    def __call__(self, scenario: Any) -> IsolatedController:
         return IsolatedController(self.spec, scenario)
 
     def __repr__(self) -> str:
         return f"Isolated({self.spec!r})"
 
 
-def preflight(spec: str, scenario=None) -> Isolated:
+def preflight(spec: str, scenario: Any = None) -> Isolated:
     """Check, in a host, that ``spec`` imports, has ``step`` and (given ``scenario``)
     constructs; a :class:`ValidationError` naming it otherwise (exit 2, before any work)."""
     if ":" not in spec:

@@ -16,6 +16,13 @@ crash).
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from os import PathLike
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from dualarm._core import Model, Scenario
+
 import mujoco
 import numpy as np
 
@@ -43,29 +50,36 @@ def torque_profile(t: float, n: int, hold: np.ndarray | None = None) -> np.ndarr
     return tau if hold is None else tau + hold
 
 
-def torque_table(steps: int, dt: float, n: int, hold=None) -> np.ndarray:
+def torque_table(steps: int, dt: float, n: int, hold: np.ndarray | None = None) -> np.ndarray:
     """:func:`torque_profile` at ``t = k dt`` for ``k < steps``: one row per period (N m)."""
     return np.array([torque_profile(k * dt, n, hold) for k in range(steps)]).reshape(steps, n)
 
 
-def jacobian_transpose_times(model, q, f) -> np.ndarray:
+def jacobian_transpose_times(model: Model, q: np.ndarray, f: np.ndarray) -> np.ndarray:
     """Stacked ``J_i(q_i)^T f_i`` (N m, :meth:`dualarm.Arm.jacobian_transpose_times`) for
     stacked joint angles ``q`` (extra entries, e.g. the object pose, are ignored) and
     per-contact forces ``f = [f1x, f1y, f2x, f2y]`` (N); a rigid grasp's
     ``f = [f1x, f1y, n1, f2x, f2y, n2]`` (N, N m) through the 3-row ``J``."""
-    w = len(f) // 2
+    m = model.object.task_dim  # rows of f per contact, from the grasp
     parts, o = [], 0
     for i, arm in enumerate(model.arms):
         qi = np.asarray(q[o : o + arm.n], dtype=float)
-        if w == 3:
-            parts.append(arm.jacobian(qi, 3).T @ np.asarray(f[3 * i : 3 * i + 3]))
+        fi = np.asarray(f[m * i : m * i + m])
+        if model.object.rigid:  # force and moment through the 3-row J
+            parts.append(arm.jacobian(qi, m).T @ fi)
         else:
-            parts.append(arm.jacobian_transpose_times(qi, f[2 * i : 2 * i + 2]))
+            parts.append(arm.jacobian_transpose_times(qi, fi))
         o += arm.n
     return np.concatenate(parts)
 
 
-def _mujoco_free(s, steps: int, substeps: int, model, mjcf_file) -> dict:
+def _mujoco_free(
+    s: Scenario,
+    steps: int,
+    substeps: int,
+    model: Model | None,
+    mjcf_file: str | PathLike[str] | None,
+) -> dict:
     plant = MujocoPlant(s, "pads", model=model, substeps=substeps, mjcf_file=mjcf_file)
     m, d = plant.m, plant.d
     m.eq_active0[:] = 0
@@ -81,7 +95,7 @@ def _mujoco_free(s, steps: int, substeps: int, model, mjcf_file) -> dict:
     return {"t": np.arange(len(q)) * s.dt, "q": q, "failure": fail}
 
 
-def _rust_free(s, steps: int, q0: np.ndarray, substeps: int) -> dict:
+def _rust_free(s: Scenario, steps: int, q0: np.ndarray, substeps: int) -> dict:
     n = len(q0)
     tau = torque_table(steps, s.dt, n)
     q = np.zeros((steps, n))
@@ -94,7 +108,13 @@ def _rust_free(s, steps: int, q0: np.ndarray, substeps: int) -> dict:
     return {"t": np.arange(steps) * s.dt, "q": q, "failure": None}
 
 
-def free_arm_runs(s, duration: float, reference: RunSettings, model=None, mjcf_file=None) -> dict:
+def free_arm_runs(
+    s: Scenario,
+    duration: float,
+    reference: RunSettings,
+    model: Model | None = None,
+    mjcf_file: str | PathLike[str] | None = None,
+) -> dict:
     """Traces of the free-arms comparison (keys as :func:`dualarm.gate.floor.floor_of` needs)."""
     steps = int(round(duration / s.dt))
     sub = reference.substeps
@@ -113,7 +133,14 @@ def free_arm_runs(s, duration: float, reference: RunSettings, model=None, mjcf_f
     }
 
 
-def _chain(plant_step, state, steps: int, dt: float, n: int, hold) -> dict:
+def _chain(
+    plant_step: Callable[[np.ndarray], object],
+    state: Callable[[], np.ndarray],
+    steps: int,
+    dt: float,
+    n: int,
+    hold: np.ndarray | None,
+) -> dict:
     q = np.zeros((steps, n))
     phi = np.zeros((steps, 3))
     fail = None
@@ -128,7 +155,13 @@ def _chain(plant_step, state, steps: int, dt: float, n: int, hold) -> dict:
     return {"t": np.arange(len(q)) * dt, "q": q, "phi": phi, "failure": fail}
 
 
-def chain_runs(s, duration: float, reference: RunSettings, model=None, mjcf_file=None) -> dict:
+def chain_runs(
+    s: Scenario,
+    duration: float,
+    reference: RunSettings,
+    model: Model | None = None,
+    mjcf_file: str | PathLike[str] | None = None,
+) -> dict:
     """Traces of the closed-chain comparison."""
     steps = int(round(duration / s.dt))
     sub = reference.substeps
@@ -137,7 +170,7 @@ def chain_runs(s, duration: float, reference: RunSettings, model=None, mjcf_file
     n = sum(a.n for a in s.model.arms)
     hold = jacobian_transpose_times(s.model, st["x"], st["F"])
 
-    def rust(substeps: int, plant_model=None) -> dict:
+    def rust(substeps: int, plant_model: Model | None = None) -> dict:
         p = dualarm.RustPlant(s.with_substeps(substeps), plant_model)
         return _chain(p.step, lambda: p.state()["x"], steps, s.dt, n, hold)
 
@@ -163,7 +196,12 @@ def chain_runs(s, duration: float, reference: RunSettings, model=None, mjcf_file
 
 
 def l2_checks(
-    s, budgets: dict, reference: RunSettings, scale: float, model=None, mjcf_file=None
+    s: Scenario,
+    budgets: dict,
+    reference: RunSettings,
+    scale: float,
+    model: Model | None = None,
+    mjcf_file: str | PathLike[str] | None = None,
 ) -> list[Check]:
     """Level L2 checks for one scenario's model (free arms, closed chain)."""
     dur = float(budgets["duration"])

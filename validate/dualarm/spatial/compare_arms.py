@@ -22,6 +22,16 @@ vertical joint axis) is no difference at all: the files then compare equal.
 
 from __future__ import annotations
 
+import argparse
+from collections.abc import Iterable
+from os import PathLike
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    import mujoco
+
+    from dualarm.spatial.arms import Arm3
+
 import copy
 import math
 
@@ -38,16 +48,22 @@ STATES = 40
 TIE = 1e-6
 
 
-def _signature(arm, states, scales: bool = False):
-    """``M`` and ``h`` over ``states``, stacked (the vector the suspects fit); with
-    ``scales``, also per entry the scale of its quantity (max |M|, max |h|, or 1)."""
+def _signature(arm: Arm3, states: Iterable[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
+    """``M`` and ``h`` over ``states``, stacked (the vector the suspects fit)."""
+    return _signature_scaled(arm, states)[0]
+
+
+def _signature_scaled(
+    arm: Arm3, states: Iterable[tuple[np.ndarray, np.ndarray]]
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`_signature` and per entry the scale of its quantity (max |M|, max |h|, or 1)."""
     out, scale = [], []
     for q, qd in states:
         for x in (arm.mass_matrix(q).ravel(), arm.bias(q, qd)):
             out.append(x)
             scale.append(np.full(x.size, max(1.0, float(np.abs(x).max()))))
     sig = np.concatenate(out)
-    return (sig, np.concatenate(scale)) if scales else sig
+    return sig, np.concatenate(scale)
 
 
 def parameters(params: dict) -> list[tuple[Param, tuple]]:
@@ -102,12 +118,19 @@ class Suspects:
     stacked ``(M, h)`` and, per parameter, its finite-difference sensitivity, computed once;
     :meth:`explain` fits a target's difference from A with each parameter alone."""
 
-    def __init__(self, params: dict, hand: str, kind: str, info: dict, states):
+    def __init__(
+        self,
+        params: dict,
+        hand: str,
+        kind: str,
+        info: dict,
+        states: Iterable[tuple[np.ndarray, np.ndarray]],
+    ) -> None:
         from dualarm.spatial.arms import build
 
         self.states = list(states)
         arm = build(params, hand, kind, info)
-        self.sig, self.scale = _signature(arm, self.states, scales=True)
+        self.sig, self.scale = _signature_scaled(arm, self.states)
         n = arm.n
         self.mask_m = np.tile(np.r_[np.ones(n * n, bool), np.zeros(n, bool)], len(self.states))
         self.cols, self.params = {}, []
@@ -116,7 +139,7 @@ class Suspects:
             self.cols[prm.label] = (_signature(arm_p, self.states) - self.sig) / self.scale / STEP
             self.params.append(prm)
 
-    def explain(self, target) -> dict:
+    def explain(self, target: np.ndarray) -> dict:
         """``target``: stacked ``(M, h)`` over the same states (another arm's
         :func:`_signature`, or MuJoCo's). Per quantity the largest relative difference from A,
         the ranked suspects (the value each implies is the target's) and the tied best."""
@@ -148,13 +171,13 @@ def print_suspects(res: dict, ours: str, theirs: str) -> None:
 
 
 def compare_models(
-    m_a,
-    m_b,
+    m_a: mujoco.MjModel,
+    m_b: mujoco.MjModel,
     hand: str,
     hand_b: str | None = None,
     count: int = STATES,
-    seed=0,
-    sources=("A", "B"),
+    seed: int = 0,
+    sources: tuple[str, str] = ("A", "B"),
     suspects: Suspects | None = None,
 ) -> dict:
     """:func:`compare` of two compiled models (``suspects``: A's, computed before on the
@@ -178,7 +201,14 @@ def compare_models(
     return {**res, "arm_a": arm_a, "arm_b": arm_b}
 
 
-def compare(file_a, file_b, hand: str, hand_b: str | None = None, count: int = STATES, seed=0):
+def compare(
+    file_a: str | PathLike[str],
+    file_b: str | PathLike[str],
+    hand: str,
+    hand_b: str | None = None,
+    count: int = STATES,
+    seed: int = 0,
+) -> dict:
     """The comparison of two arm files: per quantity the largest relative difference, and the
     ranked suspects (A's parameters that best explain B - A)."""
     from dualarm.spatial.arms import compile_model
@@ -194,7 +224,7 @@ def compare(file_a, file_b, hand: str, hand_b: str | None = None, count: int = S
     )
 
 
-def cli(args) -> int:
+def cli(args: argparse.Namespace) -> int:
     """``dualarm compare-arms``: print the differences and the suspects; the exit code."""
     from dualarm.errors import ValidationError
     from dualarm.gate.checks import summary, summary_line

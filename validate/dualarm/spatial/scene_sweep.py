@@ -15,6 +15,14 @@ changes, verdict, every check's value, budget and ratio to its floor) go to ``--
 
 from __future__ import annotations
 
+import argparse
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    import mujoco
+
+    from dualarm.spatial.scene3d import Scene3
+
 import dataclasses
 import json
 import math
@@ -25,7 +33,7 @@ from pathlib import Path
 import numpy as np
 
 
-def _arm_changes(rng, params: dict) -> dict:
+def _arm_changes(rng: np.random.Generator, params: dict) -> dict:
     """Random inertial changes of one arm's parameters: ``{(key, b, k): new value}``."""
     out: dict[tuple, float] = {}
     for b, mass in enumerate(params["body_mass"]):
@@ -50,7 +58,7 @@ def _apply(params: dict, changes: dict) -> dict:
     return p
 
 
-def sample(scene, doc: dict, seed: int, index: int):
+def sample(scene: Scene3, doc: dict, seed: int, index: int):
     """Sample ``index`` of the sweep: ``(Sides, scenario text, changes)`` (module doc)."""
     from dualarm.spatial.arms import build
     from dualarm.spatial.scene_control import Sides
@@ -65,7 +73,7 @@ def sample(scene, doc: dict, seed: int, index: int):
         arms.append(build(_apply(params, ch), hand, kind, info))
     names = [p[0]["body_names"] for p in parts]
 
-    def edit(m, arm_changes=arm_changes, names=names):
+    def edit(m: mujoco.MjModel, arm_changes=arm_changes, names=names):
         import mujoco
 
         for a, ch in enumerate(arm_changes):
@@ -116,7 +124,7 @@ def sample(scene, doc: dict, seed: int, index: int):
     return sides, json.dumps(d), changes
 
 
-def run_sample(task) -> dict:
+def run_sample(task: tuple) -> dict:
     """One sample's checks (``task``: scenario path, seed, index, levels, and your own
     controller's ``module:Class`` or None: run in a process of its own,
     :mod:`dualarm.isolation`)."""
@@ -169,7 +177,7 @@ def run_sample(task) -> dict:
     }
 
 
-def cli(args) -> int:
+def cli(args: argparse.Namespace) -> int:
     """Run the sweep; exit 1 when any sample fails or warns (a false alarm)."""
     from dualarm.errors import ValidationError
     from dualarm.outputs.staging import check_replaceable, staged_dir
@@ -194,7 +202,7 @@ def cli(args) -> int:
     results: list = []
     t0 = time.perf_counter()
 
-    def done(r):
+    def done(r: dict) -> None:
         results.append(r)
         if not args.quiet:
             print(

@@ -13,6 +13,11 @@ as ``dualarm validate``'s.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from dualarm.spatial.scene3d import Scene3
+
 import argparse
 import html
 import json
@@ -42,7 +47,9 @@ SPATIAL = {
 }
 
 
-def scenario_checks(scene, text: str, file: str, label: str, user: Any = None) -> tuple[list, dict]:
+def scenario_checks(
+    scene: Scene3, text: str, file: str, label: str, user: Any = None
+) -> tuple[list, dict]:
     """L3 and L4 of one scenario (and the contact variant's realism checks), and its nominal
     traces. ``user``: your own controller (:func:`dualarm.spatial.scene_control.controller`) instead
     of the scenario's; a run it ends (an exception, torques of the wrong size or not finite)
@@ -123,7 +130,7 @@ FRAMES = 6
 FRAME_SIZE = (320, 240)
 
 
-def frames(scene, traces: dict, path: Path) -> str:
+def frames(scene: Scene3, traces: dict, path: Path) -> str:
     """Both runs drawn by MuJoCo's offscreen renderer on the scene's MuJoCo model, at
     :data:`FRAMES` times: the MuJoCo run from its own trace, the Rust run by setting its joint
     angles and object pose on the same model (the pads on their hands), one row each, into the

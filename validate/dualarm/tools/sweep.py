@@ -27,7 +27,9 @@ import json
 import math
 import sys
 import time
+from collections.abc import Sequence
 from pathlib import Path
+from typing import Any, TextIO
 
 import numpy as np
 
@@ -65,11 +67,11 @@ def default_ranges_file(model: dict) -> Path:
     return RANGES_RIGID_FILE if rigid else RANGES_FILE
 
 
-def _uniform(rng, lo_hi):
+def _uniform(rng: np.random.Generator, lo_hi: Sequence[float]) -> float:
     return float(rng.uniform(lo_hi[0], lo_hi[1]))
 
 
-def _log_uniform(rng, lo_hi):
+def _log_uniform(rng: np.random.Generator, lo_hi: Sequence[float]) -> float:
     return float(math.exp(rng.uniform(math.log(lo_hi[0]), math.log(lo_hi[1]))))
 
 
@@ -275,7 +277,7 @@ class Progress:
     pass/warn/fail counts of the sample verdicts; messages print above the bar. Disabled, it
     counts silently."""
 
-    def __init__(self, total: int, enabled: bool = True, file=None):
+    def __init__(self, total: int, enabled: bool = True, file: TextIO | None = None) -> None:
         from tqdm import tqdm
 
         self.counts = {k: 0 for k in ("pass", "warn", "fail")}
@@ -335,7 +337,7 @@ def aggregate(
     rates = {n: rate(sev) for n, sev in names.items()}
     failed_runs = [r for r in results if not r["checks"]]
 
-    def score(r):
+    def score(r: dict) -> float:
         if not r["checks"]:
             return math.inf
         used = [(c["severity"], ratio(c)) for c in r["checks"] if c["gate"]]
@@ -477,7 +479,7 @@ def write(doc: dict, out_dir: Path) -> Path:
     return out_dir
 
 
-def _has_dashboard(client) -> bool:
+def _has_dashboard(client: Any) -> bool:
     """Whether the scheduler's dashboard answers at ``client.dashboard_link`` (HTTP 200 within
     2 s). The scheduler's ``services`` list a dashboard port even when it was started with
     ``--no-dashboard`` or without bokeh (then the port answers 404), so the link is asked."""
@@ -494,7 +496,7 @@ def _score(w: dict) -> str:
     return "did not complete" if w["score"] is None else f"{w['score']:.3g}"
 
 
-def print_summary(doc: dict, out=None) -> None:
+def print_summary(doc: dict, out: TextIO | None = None) -> None:
     """Pass rates and the worst samples, one screen."""
     out = out or sys.stdout
     v = doc["verdicts"]
