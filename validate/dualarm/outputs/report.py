@@ -14,6 +14,7 @@ import base64
 import html
 import json
 import shutil
+from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, cast
 
@@ -26,6 +27,8 @@ from dualarm.outputs.staging import check_replaceable, commit_stage, new_stage, 
 
 if TYPE_CHECKING:
     from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    from dualarm._core import Model
 
 
 def validate_schema(doc: dict) -> list[str]:
@@ -41,7 +44,9 @@ def validate_schema(doc: dict) -> list[str]:
 # plots
 
 
-def _stick(ax, model, tr, cmap, ls, times, label):
+def _stick(
+    ax: Any, model: Model, tr: dict, cmap: str, ls: str, times: np.ndarray, label: bool
+) -> None:
     """Stick figures of both arms and the object box at ``times``, coloured light (start) to
     dark (end) by ``cmap``; the first and last are labelled with their time."""
     import matplotlib
@@ -83,7 +88,7 @@ def _events(tr: dict) -> list[tuple[str, float, float]]:
 EVENT_STYLE = {"slip": ("orange", "slip"), "separation": ("grey", "separation")}
 
 
-def mark_events(ax, events) -> None:
+def mark_events(ax: Any, events: Iterable[tuple[str, float, float]]) -> None:
     """Shade slip (orange) and separation (grey) spans, and draw the early stop (red line)."""
     for kind, t0, t1 in events:
         if kind == "stopped":
@@ -120,7 +125,9 @@ def no_rows(name: str, rust: dict, mj: dict, variant: str, path: Path) -> None:
         im.save(path, format="GIF" if Path(path).suffix.lower() == ".gif" else "PNG")
 
 
-def controller_figure(model, name: str, rust: dict, mj: dict, variant: str, path: Path) -> None:
+def controller_figure(
+    model: Model, name: str, rust: dict, mj: dict, variant: str, path: Path
+) -> None:
     """The six panels for one controller, Rust vs MuJoCo ``variant``, saved as PNG."""
     import matplotlib
 
@@ -160,7 +167,16 @@ def controller_figure(model, name: str, rust: dict, mj: dict, variant: str, path
     fig.legend(handles=handles, loc="upper right", ncol=3, fontsize=8, frameon=False)
     events = _events(mj) + _events(rust)
 
-    def pair(row, col, key, title, ylabel, cols=None, extra=None, labels=None):
+    def pair(
+        row: int,
+        col: int,
+        key: str,
+        title: str,
+        ylabel: str,
+        cols: Any = None,
+        extra: Callable[[Any], object] | None = None,
+        labels: Sequence[str] | None = None,
+    ) -> Any:
         ax = fig.add_subplot(gs[row, col])
         axd = fig.add_subplot(gs[row + 1, col], sharex=ax)
         a = rust[key][:n] if cols is None else rust[key][:n, cols]
@@ -198,7 +214,7 @@ def controller_figure(model, name: str, rust: dict, mj: dict, variant: str, path
     vid = np.asarray(rust["V_Id"][:n]).reshape(n, -1)
     if model.object.rigid:  # every component against its own setpoint
 
-        def setpoints(a):
+        def setpoints(a: Any) -> None:
             for c in range(3):
                 a.plot(t, vid[:, c], ":", color="k", lw=0.8)
 
@@ -250,7 +266,7 @@ def controller_figure(model, name: str, rust: dict, mj: dict, variant: str, path
         tr.pop("_d_panel", None)
     if realism:
         # (g) friction-cone use, (h) tangential slip: why the realism check differs
-        def cone_extra(ax):
+        def cone_extra(ax: Any) -> None:
             ax.axhline(1.0, color="k", ls=":", lw=0.8)
 
         for tr in (rust, mj):
@@ -284,7 +300,7 @@ def controller_figure(model, name: str, rust: dict, mj: dict, variant: str, path
 ANIMATION_FPS = 10
 
 
-def animation_gif(model, name: str, rust: dict, mj: dict, variant: str, path: Path) -> None:
+def animation_gif(model: Model, name: str, rust: dict, mj: dict, variant: str, path: Path) -> None:
     """An animated GIF of one run: both arms and the object, Rust (blue, solid) and MuJoCo
     (red, dashed) overlaid, real time at :data:`ANIMATION_FPS` frames per second, with the
     time, ``V_I`` of both plants and any contact event or early stop in the title."""
@@ -324,7 +340,7 @@ def animation_gif(model, name: str, rust: dict, mj: dict, variant: str, path: Pa
     title = ax.set_title("", fontsize=8)
     events = _events(mj)
 
-    def draw(k):
+    def draw(k: int) -> list:
         for key, tr in (("rust", rust), ("mj", mj)):
             kk = min(k, len(tr["t"]) - 1)
             o = 0
@@ -381,7 +397,7 @@ def animation_gif(model, name: str, rust: dict, mj: dict, variant: str, path: Pa
 # HTML
 
 
-def _fmt(v) -> str:
+def _fmt(v: Any) -> str:
     try:
         return f"{float(v):.3e}"
     except (TypeError, ValueError):
@@ -419,7 +435,7 @@ def _check_rows(checks: list[dict], colour: dict) -> str:
     return f"<table>{head}{''.join(rows)}</table>"
 
 
-def inside(folder: Path, name, what: str, suffix: str) -> Path:
+def inside(folder: Path, name: str, what: str, suffix: str) -> Path:
     """``folder / name`` for a ``name`` read from a report: a plain file name (text, no path
     separator, no ``..``, not absolute, not hidden, no control character) ending in
     ``suffix``, which, if it exists, is (or links to) a regular file inside ``folder``. Else an

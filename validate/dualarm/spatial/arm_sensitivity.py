@@ -24,6 +24,15 @@ on any state: it is counted as invisible, not as a miss.
 
 from __future__ import annotations
 
+from collections.abc import Callable, Iterable, Iterator
+from os import PathLike
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    import mujoco
+
+    from dualarm.spatial.arms import Arm3
+
 import copy
 import time
 from pathlib import Path
@@ -41,7 +50,9 @@ CLAIM = 1e-3
 FILE_RTOL = 1e-12
 
 
-def plants(m, arm, params: dict):
+def plants(
+    m: mujoco.MjModel, arm: Arm3, params: dict
+) -> Iterator[tuple[str, str, Callable[[mujoco.MjModel, float], None]]]:
     """Every planted change of the arm: ``(class, label, apply)`` with ``apply(model, size)``
     changing the compiled model in place; ``label`` is the suspects' name of the parameter."""
     import mujoco
@@ -52,31 +63,37 @@ def plants(m, arm, params: dict):
             continue
         b = mujoco.mj_name2id(m, obj.mjOBJ_BODY, name)
 
-        def mass_(mm, s, b=b):
+        def mass_(mm: mujoco.MjModel, s: float, b: int = b) -> None:
             mm.body_mass[b] *= 1 + s
 
         yield "mass", f"{name} mass", mass_
         for k, axis in enumerate("xyz"):
 
-            def com(mm, s, b=b, k=k):
+            def com(mm: mujoco.MjModel, s: float, b: int = b, k: int = k) -> None:
                 mm.body_ipos[b, k] += s * max(abs(mm.body_ipos[b, k]), 0.1)
 
             yield "com", f"{name} com {axis}", com
         for k in range(3):
 
-            def inertia(mm, s, b=b, k=k):
+            def inertia(mm: mujoco.MjModel, s: float, b: int = b, k: int = k) -> None:
                 mm.body_inertia[b, k] += s * max(mm.body_inertia[b, k], 1e-4)
 
             yield "inertia", f"{name} inertia {k + 1}", inertia
     for name, dof in zip(arm.joint_names, arm.info["dof"], strict=True):
 
-        def armature(mm, s, dof=dof):
+        def armature(mm: mujoco.MjModel, s: float, dof: int = dof) -> None:
             mm.dof_armature[dof] += s * max(mm.dof_armature[dof], 0.01)
 
         yield "armature", f"{name} armature", armature
 
 
-def run_arm(path, hand: str, sizes=SIZES, sides=SIDES, progress=None) -> list[dict]:
+def run_arm(
+    path: str | PathLike[str],
+    hand: str,
+    sizes: tuple[float, ...] = SIZES,
+    sides: tuple[str, ...] = SIDES,
+    progress: Callable[[str], object] | None = None,
+) -> list[dict]:
     """The planted changes of one arm on both sides: one row per change and side."""
     from dualarm.spatial.arms import arm_params, build, compile_model
 
@@ -124,7 +141,7 @@ def run_arm(path, hand: str, sizes=SIZES, sides=SIDES, progress=None) -> list[di
     return rows
 
 
-def _row(path, hand, cls, label, side) -> dict:
+def _row(path: str | PathLike[str], hand: str, cls: str, label: str, side: str) -> dict:
     return {
         "arm": str(path),
         "hand": hand,
@@ -168,9 +185,9 @@ def table(rows: list[dict]) -> list[dict]:
     return out
 
 
-def _share(flags) -> float | None:
-    flags = [bool(f) for f in flags]
-    return sum(flags) / len(flags) if flags else None
+def _share(flags: Iterable[object]) -> float | None:
+    got = [bool(f) for f in flags]
+    return sum(got) / len(got) if got else None
 
 
 def verdict(rows: list[dict]) -> dict:
@@ -190,7 +207,7 @@ def verdict(rows: list[dict]) -> dict:
     return out
 
 
-def _pct(x) -> str:
+def _pct(x: float | None) -> str:
     return "not caught" if x is None else f"{x * 100:g} %"
 
 
@@ -230,7 +247,12 @@ def markdown(doc: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def run(arms: list[tuple[str, str]], sizes=SIZES, sides=SIDES, progress=None) -> dict:
+def run(
+    arms: list[tuple[str, str]],
+    sizes: tuple[float, ...] = SIZES,
+    sides: tuple[str, ...] = SIDES,
+    progress: Callable[[str], object] | None = None,
+) -> dict:
     """The whole study over ``arms`` (``(file, hand)`` pairs): the document
     (``dualarm.arm-sensitivity/1``)."""
     import datetime

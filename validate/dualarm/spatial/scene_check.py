@@ -25,7 +25,10 @@ The report (``--out``: ``scene_check.json``, ``--junit``) and the exit codes are
 
 from __future__ import annotations
 
+import argparse
 import time
+from collections.abc import Callable, Sequence
+from os import PathLike
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -34,6 +37,9 @@ import numpy as np
 from dualarm.gate.checks import Check
 
 if TYPE_CHECKING:
+    import mujoco
+
+    from dualarm.spatial.arms import Arm3
     from dualarm.spatial.scene3d import Scene3
 
 #: L1 budgets of the grasp springs (relative to each quantity's scale, or 1).
@@ -60,7 +66,7 @@ def _samples(duration: float, dt: float) -> tuple[int, int]:
     return per, max(1, int(round(duration / dt)) // per)
 
 
-def initial_motion(scene, arms=None) -> tuple:
+def initial_motion(scene: Scene3, arms: Sequence[Arm3] | None = None) -> tuple:
     """The L2 runs' initial rates: the object at :data:`TWIST0`, each arm's joint rates
     carrying its hand with it (least norm, :meth:`dualarm._core.SpatialPlant.rates_with_object`
     on the Rust plant of ``scene``), so that the grasp springs start at rest."""
@@ -70,7 +76,13 @@ def initial_motion(scene, arms=None) -> tuple:
     return [np.asarray(x) for x in qd], np.asarray(TWIST0, float)
 
 
-def rust_run(scene, dt, duration, arms=None, motion=None) -> list:
+def rust_run(
+    scene: Scene3,
+    dt: float,
+    duration: float,
+    arms: Sequence[Arm3] | None = None,
+    motion: tuple | None = None,
+) -> list:
     """The Rust plant of ``scene`` free from its initial pose moving as ``motion`` (default
     :func:`initial_motion`; ``arms``: its arms when already read, or changed ones): sampled
     every 5 ms, the joints (rad), the object's position (m) and attitude quaternion."""
@@ -88,7 +100,14 @@ def rust_run(scene, dt, duration, arms=None, motion=None) -> list:
     return out
 
 
-def mujoco_run(scene, dt, duration, solref, edit=None, motion=None) -> list:
+def mujoco_run(
+    scene: Scene3,
+    dt: float,
+    duration: float,
+    solref: Sequence[float],
+    edit: Callable[[mujoco.MjModel], object] | None = None,
+    motion: tuple | None = None,
+) -> list:
     """MuJoCo's model of ``scene`` free from its initial pose moving as ``motion`` (default
     :func:`initial_motion`; ``edit``: a planted change,
     :func:`dualarm.spatial.scene3d.mujoco_model`),
@@ -116,7 +135,16 @@ def mujoco_run(scene, dt, duration, solref, edit=None, motion=None) -> list:
     return out
 
 
-def _run(scene, rust_scene, dt, duration, solref, edit=None, motion=None, arms=None):
+def _run(
+    scene: Scene3,
+    rust_scene: Scene3,
+    dt: float,
+    duration: float,
+    solref: Sequence[float],
+    edit: Callable[[mujoco.MjModel], object] | None = None,
+    motion: tuple | None = None,
+    arms: Sequence[Arm3] | None = None,
+) -> tuple[list, list]:
     """Both plants from the same initial state (:func:`rust_run`, :func:`mujoco_run`)."""
     return (
         rust_run(rust_scene, dt, duration, arms, motion=motion),
@@ -124,7 +152,7 @@ def _run(scene, rust_scene, dt, duration, solref, edit=None, motion=None, arms=N
     )
 
 
-def _angle(qa, qb) -> float:
+def _angle(qa: np.ndarray, qb: np.ndarray) -> float:
     """The rotation angle between two attitude quaternions, rad (from the relative
     quaternion's vector part: exact also for tiny angles, where an arccos of the dot product
     resolves only ~1e-8 rad)."""
@@ -133,7 +161,7 @@ def _angle(qa, qb) -> float:
     return 2.0 * float(np.arctan2(np.linalg.norm(v), abs(w)))
 
 
-def _diffs(a, b) -> dict:
+def _diffs(a: list, b: list) -> dict:
     """Per signal the largest difference over the samples of two runs."""
     return {
         "joints": max(float(np.abs(x[0] - y[0]).max()) for x, y in zip(a, b, strict=True)),
@@ -146,7 +174,12 @@ UNITS = {"joints": "rad", "object position": "m", "object angle": "rad"}
 
 
 def l2_checks(
-    scene, duration: float, rust_scene=None, edit=None, runs=None, arms=None
+    scene: Scene3,
+    duration: float,
+    rust_scene: Scene3 | None = None,
+    edit: Callable[[mujoco.MjModel], object] | None = None,
+    runs: dict | None = None,
+    arms: Sequence[Arm3] | None = None,
 ) -> list[Check]:
     """The L2 checks of the module doc (``rust_scene``: the Rust plant's scene, when it differs
     from MuJoCo's, or ``edit`` MuJoCo's compiled model: a planted error; ``runs``: a dict the
@@ -202,7 +235,9 @@ def l2_checks(
     return out
 
 
-def run(path, states: int = 1000, duration: float = 0.05, seed: int = 0) -> tuple[list, Scene3]:
+def run(
+    path: str | PathLike[str], states: int = 1000, duration: float = 0.05, seed: int = 0
+) -> tuple[list, Scene3]:
     """Every check of the scene file ``path``, and the scene."""
     from dualarm.spatial import arm_check, scene3d
 
@@ -244,7 +279,7 @@ def run(path, states: int = 1000, duration: float = 0.05, seed: int = 0) -> tupl
     return checks, sc
 
 
-def scene_path(arg) -> Path:
+def scene_path(arg: str) -> Path:
     """A scene given on the command line: the file when it exists, else the shipped scene of
     that name (``two_pandas_box_rigid`` or ``two_pandas_box_rigid.json``, under
     ``models/scenes/``), else the path as given (the loader then names it as missing)."""
@@ -258,7 +293,7 @@ def scene_path(arg) -> Path:
     return shipped if shipped.is_file() else p
 
 
-def cli(args) -> int:
+def cli(args: argparse.Namespace) -> int:
     """``dualarm check-scene``: run, print, write ``--out`` and ``--junit``; the exit code."""
 
     from dualarm.errors import ValidationError

@@ -36,6 +36,7 @@ import numpy as np
 from dualarm.gate.checks import Check
 
 if TYPE_CHECKING:
+    from dualarm.spatial.arms import Arm3
     from dualarm.spatial.scene3d import Scene3
 
 #: Physics step of both plants, s (MuJoCo's welds need at most half their 0.25 ms).
@@ -74,7 +75,7 @@ class Sides:
 
     rust: Scene3
     mujoco: Scene3
-    arms: tuple | None = None
+    arms: tuple[Arm3, ...] | None = None
     edit: Callable[..., Any] | None = None
 
     @classmethod

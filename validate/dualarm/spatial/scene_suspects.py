@@ -20,7 +20,12 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Callable
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    import mujoco
+
+    from dualarm.spatial.scene3d import Scene3
 
 import numpy as np
 
@@ -30,7 +35,7 @@ from dualarm.gate.localize import STEP, Param, rank
 TIE = 1e-6
 
 
-def _arm_parts(scene):
+def _arm_parts(scene: Scene3) -> list:
     """Per arm its core parameters, hand kind and info (:func:`dualarm.spatial.arms.arm_params`)."""
     from dualarm.spatial.arms import arm_params, compile_model
 
@@ -42,7 +47,7 @@ def _arm_parts(scene):
     ]
 
 
-def parameters(scene) -> list[tuple[Param, Callable[..., Any]]]:
+def parameters(scene: Scene3) -> list[tuple[Param, Callable[..., Any]]]:
     """``(Param, change)`` for every parameter of the module doc; ``change(delta)`` returns the
     Rust side ``(scene, arms)`` with that parameter moved by ``delta`` (its unit)."""
     from dualarm.spatial.arms import build
@@ -55,7 +60,15 @@ def parameters(scene) -> list[tuple[Param, Callable[..., Any]]]:
     for a, ((params, kind, info), hand) in enumerate(zip(parts, scene.hands, strict=True)):
         for prm, where in arm_parameters(params):
 
-            def change_arm(delta, a=a, where=where, params=params, kind=kind, info=info, hand=hand):
+            def change_arm(
+                delta: float,
+                a: int = a,
+                where: tuple = where,
+                params: dict = params,
+                kind: str = kind,
+                info: dict = info,
+                hand: str = hand,
+            ) -> tuple[Scene3, list]:
                 moved = list(arms)
                 moved[a] = build(_set(params, where, delta), hand, kind, info)
                 return scene, moved
@@ -68,7 +81,7 @@ def parameters(scene) -> list[tuple[Param, Callable[..., Any]]]:
             if not scene.grasp.has_moment and k >= 2:
                 continue  # a point grasp has no rotational spring
 
-            def change_spring(delta, i=i, k=k):
+            def change_spring(delta: float, i: int = i, k: int = k) -> tuple[Scene3, list]:
                 comp = [list(c) for c in scene.compliance]
                 comp[i][k] += delta
                 return dataclasses.replace(scene, compliance=tuple(comp)), arms
@@ -76,21 +89,21 @@ def parameters(scene) -> list[tuple[Param, Callable[..., Any]]]:
             out.append((Param(f"hand{i} {key}", (), v, units[k], max(abs(v), 1e-3)), change_spring))
         m = float(scene.pad_mass[i])
 
-        def pad(delta, i=i):
+        def pad(delta: float, i: int = i) -> tuple[Scene3, list]:
             pm = list(scene.pad_mass)
             pm[i] += delta
             return dataclasses.replace(scene, pad_mass=tuple(pm)), arms
 
         out.append((Param(f"pad{i} mass", (), m, "kg", max(m, 1e-3)), pad))
 
-    def mass(delta):
+    def mass(delta: float) -> tuple[Scene3, list]:
         return dataclasses.replace(scene, mass=scene.mass + delta), arms
 
     out.append((Param("object mass", (), scene.mass, "kg", scene.mass), mass))
     for k in range(3):
         v = float(scene.inertia[k, k])
 
-        def inertia(delta, k=k):
+        def inertia(delta: float, k: int = k) -> tuple[Scene3, list]:
             i = scene.inertia.copy()
             i[k, k] += delta
             return dataclasses.replace(scene, inertia=i), arms
@@ -122,7 +135,7 @@ class SceneSuspects:
     """The suspects of a scene at L2: its nominal Rust run and every parameter's sensitivity,
     computed once (``duration``: the L2 run's, s); :meth:`explain` ranks them for a MuJoCo run."""
 
-    def __init__(self, scene, duration: float, budgets: dict):
+    def __init__(self, scene: Scene3, duration: float, budgets: dict) -> None:
         from dualarm.spatial.scene_check import DT, initial_motion, rust_run
 
         self.budgets = dict(budgets)
@@ -153,7 +166,9 @@ def delta(prm: Param, size: float) -> float:
     return size * (prm.scale if positional or prm.value == 0 else abs(prm.value))
 
 
-def plant(scene, label: str, size: float):
+def plant(
+    scene: Scene3, label: str, size: float
+) -> tuple[Scene3, Callable[[mujoco.MjModel], None] | None]:
     """MuJoCo's side of a planted change: parameter ``label`` (:func:`parameters`) multiplied
     by :func:`delta`: ``(scene, edit)`` for :func:`dualarm.spatial.scene_check.mujoco_run`."""
     import mujoco
@@ -170,7 +185,7 @@ def plant(scene, label: str, size: float):
         name, what = " ".join(words[:-1]), words[-1]
         obj = mujoco.mjtObj
 
-        def edit(m):
+        def edit(m: mujoco.MjModel) -> None:
             if what in ("armature", "damping"):
                 j = mujoco.mj_name2id(m, obj.mjOBJ_JOINT, f"a{a}/{name}")
                 arr = m.dof_armature if what == "armature" else m.dof_damping

@@ -22,6 +22,7 @@ if TYPE_CHECKING:
     import mujoco
 
     from dualarm.spatial.scene3d import Scene3
+    from dualarm.spatial.scene_control import Sides
 
 import dataclasses
 import json
@@ -58,7 +59,7 @@ def _apply(params: dict, changes: dict) -> dict:
     return p
 
 
-def sample(scene: Scene3, doc: dict, seed: int, index: int):
+def sample(scene: Scene3, doc: dict, seed: int, index: int) -> tuple[Sides, str, dict]:
     """Sample ``index`` of the sweep: ``(Sides, scenario text, changes)`` (module doc)."""
     from dualarm.spatial.arms import build
     from dualarm.spatial.scene_control import Sides
@@ -73,7 +74,7 @@ def sample(scene: Scene3, doc: dict, seed: int, index: int):
         arms.append(build(_apply(params, ch), hand, kind, info))
     names = [p[0]["body_names"] for p in parts]
 
-    def edit(m: mujoco.MjModel, arm_changes=arm_changes, names=names):
+    def edit(m: mujoco.MjModel, arm_changes: list = arm_changes, names: list = names) -> None:
         import mujoco
 
         for a, ch in enumerate(arm_changes):
@@ -142,7 +143,7 @@ def run_sample(task: tuple) -> dict:
         checks = []
         if "L2" in levels:
             checks += scene_check.l2_checks(sides.mujoco, 0.05, rust_scene=sides.rust,
-                                            edit=sides.edit, arms=list(sides.arms))  # fmt: skip
+                                            edit=sides.edit, arms=sides.arms)  # fmt: skip
         if "L3" in levels:
             traces: dict = {}
             checks += scene_control.l3_checks(
