@@ -15,6 +15,12 @@ generated MJCF or the user's own (``mjcf_file``), found by the documented names.
 
 from __future__ import annotations
 
+from os import PathLike
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from dualarm._core import Model
+
 import math
 from dataclasses import dataclass
 
@@ -48,13 +54,13 @@ def joint_indices(m: mujoco.MjModel, arm: int, n: int) -> tuple[np.ndarray, np.n
     return np.array([m.jnt_qposadr[j] for j in ids]), np.array([m.jnt_dofadr[j] for j in ids])
 
 
-def arm_pad_mass(model, variant: str) -> float:
+def arm_pad_mass(model: Model, variant: str) -> float:
     """Point mass MuJoCo hangs on the arm tip: none in ``pads`` (pads ride on the object)."""
     return model.contact["pad_mass"] if variant == "contact" else 0.0
 
 
 def compiled_parameters(
-    model, m: mujoco.MjModel, variant: str = "pads"
+    model: Model, m: mujoco.MjModel, variant: str = "pads"
 ) -> list[tuple[str, float, float, str]]:
     """``(parameter, MuJoCo value, model value, unit)`` for every number of the model file
     the compiled MuJoCo model holds: link masses, inertias, COM offsets, lengths, base
@@ -118,7 +124,7 @@ def compiled_parameters(
     return [(n, float(a), float(b), u) for n, a, b, u in rows]
 
 
-def parameter_suspects(rows, tol: float = 1e-12) -> list[dict]:
+def parameter_suspects(rows: list[tuple[str, float, float, str]], tol: float = 1e-12) -> list[dict]:
     """The compiled parameters that differ from the model file, largest relative difference
     first: ``{parameter, mujoco, model, unit, relative}``."""
     out = []
@@ -132,18 +138,18 @@ def parameter_suspects(rows, tol: float = 1e-12) -> list[dict]:
     return sorted(out, key=lambda r: (-round(abs(r["relative"]), 12), "COM" in r["parameter"]))
 
 
-def compiled_parameter_error(model, m: mujoco.MjModel) -> float:
+def compiled_parameter_error(model: Model, m: mujoco.MjModel) -> float:
     """Max |compiled - JSON| over :func:`compiled_parameters`."""
     return float(max(abs(a - b) for _, a, b, _ in compiled_parameters(model, m, "pads")))
 
 
 def static_check(
-    model,
+    model: Model,
     variant: str = "pads",
     n_states: int = 1000,
     seed: int = 0,
-    mjcf_file=None,
-    mujoco_model=None,
+    mjcf_file: str | PathLike[str] | None = None,
+    mujoco_model: Model | None = None,
 ) -> StaticResult:
     """Run the L1 comparison on ``n_states`` random states per arm (q in [-pi, pi],
     q_dot in [-3, 3] rad/s), other joints at the keyframe ``grasp`` and at rest. The MuJoCo
@@ -207,7 +213,9 @@ def static_check(
     )
 
 
-def object_check(model, m, d, rng, n_states: int) -> dict[str, float]:
+def object_check(
+    model: Model, m: mujoco.MjModel, d: mujoco.MjData, rng: np.random.Generator, n_states: int
+) -> dict[str, float]:
     """``W F`` (Rust) against the object's generalised force from ``mj_applyFT`` of each
     contact force at its contact point, and ``B V_I`` producing none, on random object poses
     and forces (N, N m)."""
@@ -243,27 +251,29 @@ def object_check(model, m, d, rng, n_states: int) -> dict[str, float]:
     return {"object.W": err_w, "object.WB": err_b}
 
 
-def _object_dofs(m) -> tuple[list[int], list[int]]:
+def _object_dofs(m: mujoco.MjModel) -> tuple[list[int], list[int]]:
     """dof and qpos addresses of ``object_x, object_y, object_th``."""
     ids = [element_id(m, "joint", n) for n in ("object_x", "object_y", "object_th")]
     return [int(m.jnt_dofadr[j]) for j in ids], [int(m.jnt_qposadr[j]) for j in ids]
 
 
-def _pads(m) -> tuple[list[int], list[int], list[int]]:
+def _pads(m: mujoco.MjModel) -> tuple[list[int], list[int], list[int]]:
     """qpos and dof addresses of ``pad{i}_slide`` and the ids of ``pad{i}_site``."""
     ids = [element_id(m, "joint", f"pad{i}_slide") for i in (1, 2)]
     sites = [element_id(m, "site", f"pad{i}_site") for i in (1, 2)]
     return [int(m.jnt_qposadr[j]) for j in ids], [int(m.jnt_dofadr[j]) for j in ids], sites
 
 
-def _rigid_pads(m) -> tuple[list[int], list[int]]:
+def _rigid_pads(m: mujoco.MjModel) -> tuple[list[int], list[int]]:
     """qpos and dof addresses of the rigid pads' ``pad{i}_shear``, ``pad{i}_rot`` joints, in
     the order pad 1 shear, pad 1 rot, pad 2 shear, pad 2 rot."""
     ids = [element_id(m, "joint", f"pad{i}_{k}") for i in (1, 2) for k in ("shear", "rot")]
     return [int(m.jnt_qposadr[j]) for j in ids], [int(m.jnt_dofadr[j]) for j in ids]
 
 
-def object_inertia_check(model, m, d, variant: str) -> dict[str, float]:
+def object_inertia_check(
+    model: Model, m: mujoco.MjModel, d: mujoco.MjData, variant: str
+) -> dict[str, float]:
     """The object's 3x3 block of ``mj_fullM`` (pads at their springs' rest) against the Rust
     model's object with the two pad masses it carries in ``pads``: ``diag(m_o + 2 m_pad,
     m_o + 2 m_pad, I_o + 2 m_pad a^2)`` (kg, kg m^2)."""
@@ -285,7 +295,9 @@ def object_inertia_check(model, m, d, variant: str) -> dict[str, float]:
     return {"object.M": float(np.max(np.abs(full[np.ix_(jx, jx)] - want)))}
 
 
-def pad_check(model, m, d, rng, n_states: int) -> dict[str, float]:
+def pad_check(
+    model: Model, m: mujoco.MjModel, d: mujoco.MjData, rng: np.random.Generator, n_states: int
+) -> dict[str, float]:
     """Pads: site positions against the Rust contact points at random object poses (pads at
     rest; m), each pad's own inertia against ``pad_mass`` (kg), and the slide's passive force
     against ``-(K_stiff delta + D_stiff delta_dot)`` for random ``delta``, ``delta_dot`` (N)."""
@@ -332,7 +344,7 @@ def pad_check(model, m, d, rng, n_states: int) -> dict[str, float]:
     return out
 
 
-def box_check(model, m, variant: str) -> dict[str, float]:
+def box_check(model: Model, m: mujoco.MjModel, variant: str) -> dict[str, float]:
     """The object box ``object_geom`` half-sizes against ``size / 2`` (m), when the model has
     one (the contact variant needs it: the fingers touch its faces)."""
     g = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "object_geom")

@@ -17,6 +17,18 @@ nothing of it is compared.
 
 from __future__ import annotations
 
+import argparse
+from collections.abc import Iterator, Sequence
+from os import PathLike
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    import mujoco
+
+    from dualarm.gate.checks import Check
+    from dualarm.spatial.arms import Arm3
+
 import time
 
 import numpy as np
@@ -40,7 +52,14 @@ QUANTITIES = {
 }
 
 
-def reference(m, d, arm, q, qd, base=None) -> dict:
+def reference(
+    m: mujoco.MjModel,
+    d: mujoco.MjData,
+    arm: Arm3,
+    q: np.ndarray,
+    qd: np.ndarray,
+    base: tuple[np.ndarray, np.ndarray] | None = None,
+) -> dict:
     """MuJoCo's values of every quantity at ``(q, qd)`` (arm joints set, every other joint at
     ``qpos0`` and rest); with ``base = (R, p)`` (the arm placed at that pose in the world, the
     model's gravity already turned into the base frame, :func:`placed`), the kinematic ones
@@ -86,7 +105,11 @@ def reference(m, d, arm, q, qd, base=None) -> dict:
     return out
 
 
-def placed(m, base_pos=None, base_quat=None):
+def placed(
+    m: mujoco.MjModel,
+    base_pos: Sequence[float] | np.ndarray | None = None,
+    base_quat: Sequence[float] | np.ndarray | None = None,
+) -> tuple[mujoco.MjModel, tuple[np.ndarray, np.ndarray] | None]:
     """``(model, base)`` for :func:`reference` of an arm placed at a base pose: a copy of
     ``m`` whose gravity is the world's seen from the base (an arm turned in the world feels
     gravity turned the other way in its own frame), and ``(R, p)``; ``(m, None)`` without a
@@ -104,7 +127,7 @@ def placed(m, base_pos=None, base_quat=None):
     return mb, (r, p)
 
 
-def ours(arm, q, qd) -> dict:
+def ours(arm: Arm3, q: np.ndarray, qd: np.ndarray) -> dict:
     """The Rust spatial arm's values of every quantity at ``(q, qd)``."""
     p, r = arm.hand(q)
     return {
@@ -118,7 +141,7 @@ def ours(arm, q, qd) -> dict:
     }
 
 
-def states(arm, count: int, seed: int = 0):
+def states(arm: Arm3, count: int, seed: int = 0) -> Iterator[tuple[np.ndarray, np.ndarray]]:
     """``count`` random states: ``q`` uniform within the joint ranges, ``q_dot`` normal (2
     per s)."""
     rng = np.random.default_rng(seed)
@@ -127,7 +150,13 @@ def states(arm, count: int, seed: int = 0):
         yield rng.uniform(lo, hi), rng.normal(scale=2.0, size=arm.n)
 
 
-def worst_differences(m, arm, count: int, seed: int = 0, base=None) -> dict[str, float]:
+def worst_differences(
+    m: mujoco.MjModel,
+    arm: Arm3,
+    count: int,
+    seed: int = 0,
+    base: tuple[np.ndarray, np.ndarray] | None = None,
+) -> dict[str, float]:
     """Per quantity, the largest ``|Rust - MuJoCo|`` over ``count`` states relative to the
     quantity's largest entry (or 1); ``base`` as :func:`reference`."""
     import mujoco
@@ -142,7 +171,14 @@ def worst_differences(m, arm, count: int, seed: int = 0, base=None) -> dict[str,
     return worst
 
 
-def run(path, hand: str, count: int = 1000, seed: int = 0, base_pos=None, base_quat=None):
+def run(
+    path: str | PathLike[str],
+    hand: str,
+    count: int = 1000,
+    seed: int = 0,
+    base_pos: Sequence[float] | np.ndarray | None = None,
+    base_quat: Sequence[float] | np.ndarray | None = None,
+) -> tuple[list[Check], Arm3, dict | None]:
     """The checks of one arm file (a list of :class:`~dualarm.gate.checks.Check`) and the arm."""
     from dualarm.spatial.arms import arm_params, build, compile_model
 
@@ -168,7 +204,7 @@ def run(path, hand: str, count: int = 1000, seed: int = 0, base_pos=None, base_q
     return checks, arm, (suspects(m_ref, arm, params, seed) if failed else None)
 
 
-def suspects(m, arm, params: dict, seed: int = 0) -> dict:
+def suspects(m: mujoco.MjModel, arm: Arm3, params: dict, seed: int = 0) -> dict:
     """Which parameter of the Rust arm's reading explains its difference from MuJoCo in ``M``
     and ``h`` (the suspects method of ``compare-arms``,
     :class:`dualarm.spatial.compare_arms.Suspects`,
@@ -186,7 +222,7 @@ def suspects(m, arm, params: dict, seed: int = 0) -> dict:
     return sus.explain(np.concatenate(target))
 
 
-def document(checks, arm, count: int, seed: int, wall_s: float) -> dict:
+def document(checks: list[Check], arm: Arm3, count: int, seed: int, wall_s: float) -> dict:
     """The ``arm_check.json`` document (schema ``dualarm.arm-check/1``)."""
     from dualarm.gate.checks import summary
 
@@ -211,7 +247,7 @@ def document(checks, arm, count: int, seed: int, wall_s: float) -> dict:
     }
 
 
-def print_checks(checks) -> None:
+def print_checks(checks: list[Check]) -> None:
     """One line per check: severity, name, value against its budget (or why it does not
     apply), the names aligned; a line naming the scenario (or scene) before its checks."""
     width = max(len(c.name) for c in checks)
@@ -227,7 +263,7 @@ def print_checks(checks) -> None:
             print(f"{c.severity.upper():<5} {c.name:<{width}} {c.value:.2e} {cmp} {c.budget:.0e}")
 
 
-def cli(args) -> int:
+def cli(args: argparse.Namespace) -> int:
     """``dualarm check-arm``: run, print, write ``--out`` and ``--junit``; the exit code."""
     from pathlib import Path
 
@@ -269,7 +305,9 @@ def cli(args) -> int:
                   f"{arm.source} ({arm.n} joints, hand {arm.hand_name})")  # fmt: skip
 
 
-def finish(doc: dict, checks, out, kind: str, junit, label: str) -> int:
+def finish(
+    doc: dict, checks: list[Check], out: Path | None, kind: str, junit: Path | None, label: str
+) -> int:
     """The end of a check command (``check-arm``, ``check-scene``): ``doc`` into ``out``
     (staged, as ``<kind>.json`` with ``-`` as ``_``), the JUnit file, the summary line after
     ``label``; the exit code (1 when a gating check failed)."""

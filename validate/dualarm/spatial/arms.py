@@ -25,6 +25,15 @@ the arm reports it (:attr:`Arm3.frictionloss`) and leaves it out.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+from os import PathLike
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    import mujoco
+
+    from dualarm._core import SpatialArm
+
 from pathlib import Path
 
 import numpy as np
@@ -40,7 +49,9 @@ class Arm3:
     (with gravity), ``passive(q, qd)``, ``manipulability(q, rows=3)`` and
     ``manipulability_grad(q, rows=3)``."""
 
-    def __init__(self, core, source: str, hand: str, hand_kind: str, info: dict):
+    def __init__(
+        self, core: SpatialArm, source: str, hand: str, hand_kind: str, info: dict
+    ) -> None:
         self._core = core
         self.source = source
         self.hand_name = hand
@@ -68,7 +79,7 @@ class Arm3:
         """Joint ranges ``(n, 2)`` (rad or m); ``[-pi, pi]`` where the file sets none."""
         return np.asarray(self.info["range"])
 
-    def __getattr__(self, name):
+    def __getattr__(self, name: str) -> Any:
         if name.startswith("_"):
             raise AttributeError(name)
         return getattr(self._core, name)
@@ -77,7 +88,7 @@ class Arm3:
         return f"Arm3({self.source!r}, hand={self.hand_name!r}, n={self.n})"
 
 
-def quat_matrix(q) -> np.ndarray:
+def quat_matrix(q: Sequence[float] | np.ndarray) -> np.ndarray:
     """The rotation matrix (3 x 3) of a quaternion ``(w, x, y, z)``, normalised first."""
     import mujoco
 
@@ -87,13 +98,13 @@ def quat_matrix(q) -> np.ndarray:
     return r.reshape(3, 3)
 
 
-def _name(m, kind, i) -> str:
+def _name(m: mujoco.MjModel, kind: int, i: int) -> str:
     import mujoco
 
     return mujoco.mj_id2name(m, kind, i) or f"#{i}"
 
 
-def urdf_for_dynamics(text: str, source) -> str:
+def urdf_for_dynamics(text: str, source: str | PathLike[str]) -> str:
     """A URDF as MuJoCo should compile it for the arm's dynamics: every fixed link kept as its
     own body (``fusestatic="false"``, so a hand link keeps its name) and the visual and
     collision geometry left out (meshes named as ``package://`` paths cannot be found outside
@@ -123,7 +134,9 @@ def urdf_for_dynamics(text: str, source) -> str:
     return ET.tostring(root, encoding="unicode")
 
 
-def compile_file(path, what: str = "MJCF or URDF file"):
+def compile_file(
+    path: str | PathLike[str], what: str = "MJCF or URDF file"
+) -> tuple[mujoco.MjModel, str]:
     """``(mujoco.MjModel, text)`` of an MJCF or URDF file, read once through the input reader
     (size cap, UTF-8) and compiled by MuJoCo (a ``.urdf`` through :func:`urdf_for_dynamics`);
     a ModelError naming the file when it is missing or MuJoCo refuses it. The one compiler of
@@ -146,12 +159,18 @@ def compile_file(path, what: str = "MJCF or URDF file"):
         raise ModelError(f"{p}: MuJoCo cannot compile it: {why}") from None
 
 
-def compile_model(path):
+def compile_model(path: str | PathLike[str]) -> mujoco.MjModel:
     """The compiled ``mujoco.MjModel`` of an MJCF or URDF file (:func:`compile_file`)."""
     return compile_file(path)[0]
 
 
-def read_arm(m, hand: str, source: str, base_pos=None, base_quat=None) -> Arm3:
+def read_arm(
+    m: mujoco.MjModel,
+    hand: str,
+    source: str,
+    base_pos: Sequence[float] | np.ndarray | None = None,
+    base_quat: Sequence[float] | np.ndarray | None = None,
+) -> Arm3:
     """The arm of compiled model ``m`` whose hand is the site or body ``hand`` (module doc)."""
     params, hand_kind, info = arm_params(m, hand, source, base_pos, base_quat)
     return build(params, hand, hand_kind, info)
@@ -165,7 +184,13 @@ def build(params: dict, hand: str, hand_kind: str, info: dict) -> Arm3:
     return Arm3(_core.SpatialArm(**params), params["source"], hand, hand_kind, info)
 
 
-def arm_params(m, hand: str, source: str, base_pos=None, base_quat=None):
+def arm_params(
+    m: mujoco.MjModel,
+    hand: str,
+    source: str,
+    base_pos: Sequence[float] | np.ndarray | None = None,
+    base_quat: Sequence[float] | np.ndarray | None = None,
+) -> tuple[dict, str, dict]:
     """The parameters of the arm of ``m`` (module doc): the core's ``SpatialArm`` keyword
     arguments, the hand's kind (``site`` or ``body``) and what was read (addresses, ranges,
     friction loss, the bodies and the locked joints)."""
@@ -269,7 +294,7 @@ def arm_params(m, hand: str, source: str, base_pos=None, base_quat=None):
     return params, hand_kind, info
 
 
-def _ancestor(m, a: int, b: int) -> bool:
+def _ancestor(m: mujoco.MjModel, a: int, b: int) -> bool:
     while b > 0:
         if b == a:
             return True
@@ -277,7 +302,9 @@ def _ancestor(m, a: int, b: int) -> bool:
     return False
 
 
-def _refuse_couplings(m, source, arm_joints: set, arm_bodies: set) -> None:
+def _refuse_couplings(
+    m: mujoco.MjModel, source: str | PathLike[str], arm_joints: set, arm_bodies: set
+) -> None:
     import mujoco
 
     obj, wrap, eq = mujoco.mjtObj, mujoco.mjtWrap, mujoco.mjtEq
@@ -308,7 +335,12 @@ def _refuse_couplings(m, source, arm_joints: set, arm_bodies: set) -> None:
             )
 
 
-def load_arm(path, hand: str, base_pos=None, base_quat=None) -> Arm3:
+def load_arm(
+    path: str | PathLike[str],
+    hand: str,
+    base_pos: Sequence[float] | np.ndarray | None = None,
+    base_quat: Sequence[float] | np.ndarray | None = None,
+) -> Arm3:
     """The spatial arm of an MJCF or URDF file whose hand is the site or body ``hand``,
     optionally placed at ``base_pos`` (m) and ``base_quat`` (w, x, y, z) in the world (module
     doc; a :class:`~dualarm.errors.ModelError` names what cannot be represented)."""

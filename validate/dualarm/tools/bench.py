@@ -54,6 +54,13 @@ report; the native loop clears it for its runs and restores it).
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from os import PathLike
+from typing import TYPE_CHECKING, Any, TextIO
+
+if TYPE_CHECKING:
+    from dualarm._core import Scenario
+
 import json
 import os
 import platform
@@ -89,7 +96,7 @@ TARGETS = {
 }
 
 
-def _pads_model(scenario):
+def _pads_model(scenario: Scenario) -> tuple[mujoco.MjModel, mujoco.MjData]:
     m = mujoco.MjModel.from_xml_string(mjcf.build(scenario.model, "pads"))
     m.opt.timestep = scenario.dt
     d = mujoco.MjData(m)
@@ -97,7 +104,7 @@ def _pads_model(scenario):
     return m, d
 
 
-def bare_mujoco_step_s(scenario, steps: int) -> float:
+def bare_mujoco_step_s(scenario: Scenario, steps: int) -> float:
     """Thread CPU seconds per ``mj_step`` of the pads model from a Python loop (ctrl held)."""
     m, d = _pads_model(scenario)
     tau = np.zeros(m.nu)
@@ -108,7 +115,7 @@ def bare_mujoco_step_s(scenario, steps: int) -> float:
     return (time.thread_time() - t0) / steps
 
 
-def c_bare_step_s(scenario, steps: int, clear_timer: bool = True) -> float:
+def c_bare_step_s(scenario: Scenario, steps: int, clear_timer: bool = True) -> float:
     """Thread CPU seconds per ``mj_step`` of the same model in a C loop (Rust calling the
     mujoco package's library; zero controls), the profiling timer cleared or not."""
     m, d = _pads_model(scenario)
@@ -117,7 +124,9 @@ def c_bare_step_s(scenario, steps: int, clear_timer: bool = True) -> float:
     return (time.thread_time() - t0) / steps
 
 
-def _pinocchio_terms(path: Path, hand: str, n: int):
+def _pinocchio_terms(
+    path: Path, hand: str, n: int
+) -> tuple[Callable[[np.ndarray, np.ndarray], None] | None, str]:
     """A callable ``(q, qd) -> None`` evaluating Pinocchio's counterparts of the arm's terms,
     or ``(None, reason)`` when Pinocchio is absent or cannot load the file."""
     try:
@@ -137,7 +146,7 @@ def _pinocchio_terms(path: Path, hand: str, n: int):
     zero = np.zeros(n)
     frame = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
-    def evaluate(q, qd):
+    def evaluate(q: np.ndarray, qd: np.ndarray) -> None:
         pin.crba(model, data, q)
         pin.nonLinearEffects(model, data, q, qd)
         pin.computeFrameJacobian(model, data, q, fid, frame)
@@ -148,7 +157,12 @@ def _pinocchio_terms(path: Path, hand: str, n: int):
 
 
 def arm_figures(
-    path, hand: str, repeats: int, count: int = 200, passes: int = 50, progress=print
+    path: str | PathLike[str],
+    hand: str,
+    repeats: int,
+    count: int = 200,
+    passes: int = 50,
+    progress: Callable[[str], object] = print,
 ) -> dict:
     """The arm figures of the module doc: medians over ``repeats`` interleaved runs of
     ``passes`` passes over ``count`` random states."""
@@ -171,7 +185,7 @@ def arm_figures(
         site, body = -1, mujoco.mj_name2id(m, obj.mjOBJ_BODY, hand)
     qadr, dof = list(info["qpos"]), list(info["dof"])
 
-    def mujoco_terms(p):
+    def mujoco_terms(p: int) -> Any:
         return _core.mujoco_arm_terms(m, d, qadr, dof, site, body, q, qd, p)
 
     # the same quantities on both sides, at the last state
@@ -222,7 +236,7 @@ def arm_figures(
     return out
 
 
-def threads2_speedup(scenario) -> float:
+def threads2_speedup(scenario: Scenario) -> float:
     """Wall-time throughput of two coupled native runs in two threads over one run alone."""
     t0 = time.perf_counter()
     run_mujoco(scenario, "pads", loop="native")
@@ -267,7 +281,7 @@ def _sweep_once(samples: int, loop: str, threads: int, jobs: int) -> tuple[float
                 os.environ[k] = v
 
 
-def sweep_figures(samples: int, repeats: int, progress=print) -> dict:
+def sweep_figures(samples: int, repeats: int, progress: Callable[[str], object] = print) -> dict:
     """``sweep_speedup`` and friends (module doc), medians over ``repeats`` interleaved."""
     walls: dict[str, list[float]] = {"native": [], "python": [], "python_jobs2": []}
     same = True
@@ -318,7 +332,12 @@ def suite_run() -> tuple[float, float]:
     return wall, peak_kb / 1024.0
 
 
-def scene_figures(path, repeats: int, duration: float = 0.5, progress=print) -> dict:
+def scene_figures(
+    path: str | PathLike[str],
+    repeats: int,
+    duration: float = 0.5,
+    progress: Callable[[str], object] = print,
+) -> dict:
     """The 3-D figures of a scenario cut to ``duration`` s: per physics step (thread CPU
     time, medians of ``repeats`` interleaved runs) MuJoCo's bare C step loop of the scene's
     model (``mj_step`` alone, torques zero), the coupled native loop (the Rust controller
@@ -378,12 +397,12 @@ def scene_figures(path, repeats: int, duration: float = 0.5, progress=print) -> 
 def run(
     repeats: int = 5,
     with_suite: bool = True,
-    progress=print,
+    progress: Callable[[str], object] = print,
     sweep: int = 0,
     arm: tuple | None = None,
     arm_only: bool = False,
     arm_states: int = 200,
-    scene=None,
+    scene: str | PathLike[str] | None = None,
     scene_only: bool = False,
 ) -> dict:
     """Measure every figure; returns the JSON-ready dict (figures, ratios, targets, versions).
@@ -493,7 +512,7 @@ def _finish(out: dict, repeats: int, steps: int) -> dict:
     return out
 
 
-def print_summary(res: dict, out=None) -> None:
+def print_summary(res: dict, out: TextIO | None = None) -> None:
     """Human-readable figures with their targets."""
     out = out or sys.stdout
     for key in (
