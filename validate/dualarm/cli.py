@@ -56,7 +56,7 @@ def cmd_check_arm(args: argparse.Namespace) -> int:
     return arm_check.cli(args)
 
 
-def schemas_names() -> tuple:
+def schemas_names() -> tuple[Any, ...]:
     """The files ``dualarm schema`` knows (:data:`dualarm.schemas.NAMES`)."""
     from dualarm.schemas import NAMES
 

@@ -77,7 +77,8 @@ def load(spec: str) -> type:
         raise ValidationError(f"--controller {spec}: {mod_name} has no {cls_name}")
     if not callable(getattr(cls, "step", None)):
         raise ValidationError(f"--controller {spec}: {cls_name} has no method step(t, x, v, F)")
-    return cls
+    result: type = cls
+    return result
 
 
 def load_optional(spec: str | None, scenario: Scenario | SpatialSetup | None = None) -> Any:

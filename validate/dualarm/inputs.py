@@ -65,8 +65,8 @@ def read_text(path: Path, what: str, limit: int = MAX_BYTES) -> str:
     return decode(read_bytes(path, what, limit), path, what)
 
 
-def _no_duplicates(pairs: list[tuple[str, object]]) -> dict:
-    out: dict = {}
+def _no_duplicates(pairs: list[tuple[str, object]]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
     for k, v in pairs:
         if k in out:
             raise _Duplicate(k)

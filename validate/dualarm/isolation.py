@@ -50,7 +50,7 @@ from dualarm.errors import ValidationError
 FORKED_EXIT = 70
 _HEAD = struct.Struct("<cI")  # tag, payload length in bytes
 _STEP = struct.Struct("<dIII")  # t, len(x), len(v), len(F)
-_LIVE: weakref.WeakSet = weakref.WeakSet()
+_LIVE: weakref.WeakSet[IsolatedController] = weakref.WeakSet()
 _LIVE_LOCK = threading.Lock()
 
 
@@ -236,7 +236,8 @@ class IsolatedController:
         if tag == b"E":
             self.error = body.decode()
             raise ControllerFailed(self.error)
-        return np.frombuffer(body, np.float64).tolist()
+        result: np.ndarray = np.frombuffer(body, np.float64).tolist()
+        return result
 
     def reset(self) -> None:
         """Your controller's ``reset()``, if it has one."""

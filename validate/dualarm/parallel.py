@@ -19,7 +19,7 @@ import contextlib
 import os
 import threading
 from collections.abc import Callable, Iterator
-from typing import TypeVar
+from typing import Any, TypeVar
 
 from dualarm import _core
 
@@ -87,7 +87,7 @@ def cancel_and_wait(wait: Callable[[], object]) -> None:
         _core.cancel(False)
 
 
-def run_all(fns: list, workers: int | None = None) -> list:
+def run_all(fns: list[Any], workers: int | None = None) -> list[Any]:
     """Call every ``fn()`` of ``fns``, in up to ``workers`` threads (default :func:`threads`),
     and return their results in the order given. The first exception (in that order) is
     raised once every call has ended; Ctrl-C cancels the native runs still going on."""

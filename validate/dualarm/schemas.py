@@ -42,7 +42,7 @@ _BUDGETS_L1 = {
 _L3_SIGNALS = ("object_position", "object_angle", "V_I", "joints", "torques")
 
 
-def _floor_spec(signals: Iterable[str]) -> dict:
+def _floor_spec(signals: Iterable[str]) -> dict[str, Any]:
     return {
         "doc": "string",
         "gate": "bool",
@@ -117,7 +117,7 @@ SWEEP_RANGES = {
 }
 
 
-class Two(dict):
+class Two(dict[str, Any]):
     """A list of exactly two objects of this spec (module doc)."""
 
 
@@ -206,7 +206,7 @@ def _ok(value: object, typ: str) -> bool:
     raise AssertionError(typ)
 
 
-def check(doc: object, spec: dict, file: str, path: str = "") -> None:
+def check(doc: object, spec: dict[str, Any], file: str, path: str = "") -> None:
     """Raise :class:`ValidationError` ``"<file>: <path>: unknown key; did you mean ..."`` (or a
     wrong type) for the first key of ``doc`` that ``spec`` does not allow."""
     if not isinstance(doc, dict):
@@ -229,14 +229,15 @@ def check(doc: object, spec: dict, file: str, path: str = "") -> None:
             raise ValidationError(f"{file}: {where} = {value!r}: expected {sub}")
 
 
-def json_schema(name: str) -> dict:
+def json_schema(name: str) -> dict[str, Any]:
     """The JSON Schema of file ``name``: ``model``, ``scenario`` (from the Rust loader),
     ``tolerances``, ``sweep_ranges`` (the specs above), ``report`` or ``sweep`` (the outputs,
     :mod:`dualarm.outputs.output_schemas`)."""
     if name in ("model", "scenario"):
         from dualarm import _core
 
-        return json.loads(_core.json_schema(name))
+        result: dict[str, Any] = json.loads(_core.json_schema(name))
+        return result
     from dualarm.outputs.output_schemas import OUTPUTS
 
     if name in OUTPUTS:

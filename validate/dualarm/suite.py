@@ -73,7 +73,7 @@ class SuiteResult:
     """Checks, traces and timing of one suite run."""
 
     checks: list[Check] = field(default_factory=list)
-    traces: dict[str, dict] = field(default_factory=dict)
+    traces: dict[str, dict[str, Any]] = field(default_factory=dict)
     wall_s: float = 0.0
 
 
@@ -105,7 +105,7 @@ def l1_unit(key: str) -> str:
 def l1_checks(
     model: Model,
     variant: str,
-    budgets: dict,
+    budgets: dict[str, Any],
     scale: float,
     mjcf_file: str | PathLike[str] | None = None,
     mujoco_model: Model | None = None,
@@ -179,14 +179,14 @@ def _commit() -> str:
 def scenario_checks(
     s: Scenario,
     variants: list[str],
-    tol: dict,
+    tol: dict[str, Any],
     scale: float,
     model_levels: bool = True,
     mujoco_model: Model | None = None,
     mjcf_file: str | PathLike[str] | None = None,
     say: Callable[[str], object] | None = None,
     controller: Any = None,
-) -> tuple[list[Check], dict[str, dict]]:
+) -> tuple[list[Check], dict[str, dict[str, Any]]]:
     """Every level on one scenario: L1 (per variant) and L2 on its model when ``model_levels``,
     then the Rust run, per variant the L3 runs, and L4 on every trace against its ``kappa = 0``
     twin. Returns the checks and the traces (``<name>_rust``, ``<name>_mujoco-<variant>``).
@@ -200,7 +200,7 @@ def scenario_checks(
     ckw: dict[str, Any] = {"controller": controller}
     user = controller is not None
     checks: list[Check] = []
-    traces: dict[str, dict] = {}
+    traces: dict[str, dict[str, Any]] = {}
     if model_levels:
         for v in variants:
             say(f"[L1] {s.model.name} {v}")
@@ -273,7 +273,7 @@ def scenario_checks(
 
 
 def run_suite(
-    scenarios: list,
+    scenarios: list[Any],
     variants: list[str],
     scale: float,
     progress: Callable[[str], object] | None = None,
@@ -301,10 +301,10 @@ def run_suite(
     return res
 
 
-def suspect_groups(checks: list[Check]) -> list[dict]:
+def suspect_groups(checks: list[Check]) -> list[dict[str, Any]]:
     """The suspects of the gating failures, one group per scenario and level (the checks of
     a level share one ranking): ``{scenario, level, checks, ranked}``."""
-    groups: dict[tuple[str, str], dict] = {}
+    groups: dict[tuple[str, str], dict[str, Any]] = {}
     for c in checks:
         if c.gating_failure and c.suspects:
             g = groups.setdefault(
@@ -364,16 +364,17 @@ def print_table(checks: list[Check], out: TextIO | None = None) -> None:
     print(summary_line(summary(checks)), file=out)
 
 
-def _document(path: str | PathLike[str]) -> dict | None:
+def _document(path: str | PathLike[str]) -> dict[str, Any] | None:
     from dualarm.inputs import read_json
 
     try:
-        return read_json(Path(path), "JSON file")
+        result: dict[str, Any] | None = read_json(Path(path), "JSON file")
+        return result
     except ValueError:
         return None
 
 
-def scenario_content(s: Scenario) -> dict | None:
+def scenario_content(s: Scenario) -> dict[str, Any] | None:
     """The scenario file's document with its model inlined: enough to rebuild the scenario
     anywhere (``dualarm.scenario_from_json(json.dumps(doc))``)."""
     doc = _document(s.file)
@@ -389,7 +390,7 @@ def scenario_content(s: Scenario) -> dict | None:
 
 def build_report(
     name: str,
-    scenarios: list,
+    scenarios: list[Any],
     res: SuiteResult,
     scale: float,
     out_dir: Path,
@@ -563,8 +564,9 @@ def run_cli(args: argparse.Namespace) -> int:
     return 1 if summary(res.checks)["verdict"] == "fail" else 0
 
 
-def load_report(path: Path) -> dict:
+def load_report(path: Path) -> dict[str, Any]:
     """A saved report.json (:func:`dualarm.inputs.read_json`: size cap, strict JSON)."""
     from dualarm.inputs import read_json
 
-    return read_json(Path(path), "dualarm report")
+    result: dict[str, Any] = read_json(Path(path), "dualarm report")
+    return result

@@ -49,6 +49,7 @@ def run_bounded(
     it = iter(tasks)
     window = 4 * max(jobs, 1)
     ex: cf.Executor
+    submit: Callable[[Any], cf.Future[Any]]
     if threads:
         from dualarm.parallel import cancel_and_wait, in_serial
 
@@ -58,7 +59,7 @@ def run_bounded(
         ex = cf.ProcessPoolExecutor(max_workers=jobs, initializer=init_worker)
         submit = lambda task: ex.submit(fn, task)  # noqa: E731
     with ex:
-        pending: set = set()
+        pending: set[Any] = set()
         try:
             for task in it:
                 pending.add(submit(task))
@@ -113,7 +114,7 @@ class deferred_signals:  # noqa: N801 (a context manager used as a statement)
         import threading
 
         self.got: list[int] = []
-        self.old: dict = {}
+        self.old: dict[int, Any] = {}
         if threading.current_thread() is threading.main_thread():
             for s in self.SIGNALS:
                 self.old[s] = signal.signal(s, lambda n, f: self.got.append(n))

@@ -31,7 +31,7 @@ def tol_scale(override: float | None = None) -> float:
     return s
 
 
-def load_tolerances(path: Path = TOLERANCES_FILE) -> dict:
+def load_tolerances(path: Path = TOLERANCES_FILE) -> dict[str, Any]:
     """The budget file as a dict; an unknown key or a wrong type is a
     :class:`dualarm.ValidationError` naming file, JSON path and the nearest valid key."""
     from dualarm.inputs import read_json
@@ -39,7 +39,8 @@ def load_tolerances(path: Path = TOLERANCES_FILE) -> dict:
 
     doc = read_json(Path(path), "tolerance file")
     check(doc, TOLERANCES, str(path))
-    return doc
+    result: dict[str, Any] = doc
+    return result
 
 
 @dataclass
@@ -67,10 +68,10 @@ class Check:
     kind: str = "max"
     gate: bool = True
     #: The measured floor behind the budget (:mod:`dualarm.gate.floor`), if any.
-    floor: dict | None = None
+    floor: dict[str, Any] | None = None
     #: Model parameters that explain a difference, best first (L1: the compiled model's
     #: parameters that differ from the model file).
-    suspects: list | None = None
+    suspects: list[Any] | None = None
     #: Why the check does not apply ("" when it does).
     na: str = ""
     severity: str = field(init=False)
@@ -110,7 +111,7 @@ class Check:
         """Whether this check fails the run (exit code 1)."""
         return self.gate and self.severity == "fail"
 
-    def to_json(self) -> dict:
+    def to_json(self) -> dict[str, Any]:
         """JSON-ready dict (non-finite values as strings)."""
         d = asdict(self)
         if not math.isfinite(float(self.value)):
@@ -131,7 +132,7 @@ def scaled(budget: float, scale: float, kind: str = "max") -> float:
 SEVERITIES = ("pass", "warn", "fail", "na")
 
 
-def ratio(c: Check | dict) -> float:
+def ratio(c: Check | dict[str, Any]) -> float:
     """How much of its budget a check uses, 1 at the boundary, above 1 beyond it: ``value /
     budget`` for a ``max`` check, ``budget / value`` for a ``min`` check with a positive
     budget, and ``value / budget`` (both negative) for a ``min`` check with a negative one
@@ -164,7 +165,7 @@ def unit_text(unit: str) -> str:
     return "" if not unit else " (ratio)" if unit == "1" else f" {unit}"
 
 
-def suspect_estimate(sp: dict) -> str:
+def suspect_estimate(sp: dict[str, Any]) -> str:
     """A suspect's values as every output shows them: ``MuJoCo 2.02 kg vs model 2 kg
     (+1.00 %)``."""
     u = sp["unit"]
@@ -174,13 +175,13 @@ def suspect_estimate(sp: dict) -> str:
     )
 
 
-def summary(checks: list) -> dict:
+def summary(checks: list[Any]) -> dict[str, Any]:
     """The run's verdict and its counts, in the one vocabulary of console, HTML, JSON, JUnit
     and Markdown: ``verdict`` (``pass`` unless a gating check fails), ``gate`` (pass / warn /
     fail counts of the gating checks) and ``realism`` (the same counts of the realism checks,
     which never change the verdict). Takes :class:`Check` objects or their JSON dicts."""
 
-    def get(c: Check | dict, k: str) -> Any:
+    def get(c: Check | dict[str, Any], k: str) -> Any:
         return c[k] if isinstance(c, dict) else getattr(c, k)
 
     out: dict[str, Any] = {}
@@ -191,12 +192,12 @@ def summary(checks: list) -> dict:
     return out
 
 
-def summary_line(s: dict) -> str:
+def summary_line(s: dict[str, Any]) -> str:
     """The summary as one line: ``PASS: gate 104 pass, 2 warn, 0 fail; realism (not gating)
     3 pass, 0 warn, 7 fail``."""
     g, r = s["gate"], s["realism"]
 
-    def counts(c: dict) -> str:
+    def counts(c: dict[str, Any]) -> str:
         na = f", {c['na']} not applicable" if c.get("na") else ""
         return f"{c['pass']} pass, {c['warn']} warn, {c['fail']} fail{na}"
 

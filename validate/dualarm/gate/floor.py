@@ -21,6 +21,7 @@ own step-halving change is below ``converged`` (1/10) of every budget.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -51,7 +52,7 @@ class Signal:
         return f" after {self.t_from} s" if self.t_from > 0 else ""
 
 
-def max_diff(a: dict, b: dict, sig: Signal) -> float:
+def max_diff(a: dict[str, Any], b: dict[str, Any], sig: Signal) -> float:
     """Max over rows (``t >= sig.t_from``) and columns of ``|a - b|`` for ``sig``; rows both
     traces have (a failed run is shorter); NaN when none."""
     n = min(len(a["t"]), len(b["t"]))
@@ -63,7 +64,7 @@ def max_diff(a: dict, b: dict, sig: Signal) -> float:
     return float(d.max()) if d.size else float("nan")
 
 
-def floor_of(runs: dict, sig: Signal) -> dict[str, float]:
+def floor_of(runs: dict[str, Any], sig: Signal) -> dict[str, float]:
     """Per-signal difference and floor terms of ``runs`` (keys ``rust, rust_half, mujoco,
     mujoco_half`` and optionally ``mujoco_stiff``)."""
     out = {
@@ -78,7 +79,7 @@ def floor_of(runs: dict, sig: Signal) -> dict[str, float]:
     return out
 
 
-def budget_of(fl: dict[str, float], b: dict, key: str) -> tuple[float, str]:
+def budget_of(fl: dict[str, float], b: dict[str, Any], key: str) -> tuple[float, str]:
     """The budget of signal ``key`` from its floor and the settings ``b`` (``k``, ``abs_min``,
     ``ceiling``), and how it was set."""
     k = float(b["k"])
@@ -114,8 +115,8 @@ def floor_checks(
     level: str,
     scenario: str,
     signals: list[Signal],
-    runs: dict,
-    b: dict,
+    runs: dict[str, Any],
+    b: dict[str, Any],
     scale: float,
     gate: bool = True,
     t_end: float = float("inf"),
@@ -185,7 +186,7 @@ def floor_checks(
 
 
 def completed_check(
-    prefix: str, level: str, scenario: str, runs: dict, steps: int, gate: bool = True
+    prefix: str, level: str, scenario: str, runs: dict[str, Any], steps: int, gate: bool = True
 ) -> Check:
     """``<prefix> run completed``: the shortest of the comparison's traces against the
     ``steps`` periods asked for (0 when every run reached the end), naming every run that

@@ -41,7 +41,7 @@ class Param:
     ``max(|value|, floor)``, so that zero-valued positions and angles move too)."""
 
     label: str
-    path: tuple
+    path: tuple[Any, ...]
     value: float
     unit: str
     scale: float
@@ -94,7 +94,9 @@ def perturbed(model: Model, p: Param, delta: float, file: str = "<perturbed>") -
     return model.with_value(p.path, p.value + delta, file)
 
 
-def _vector(a: dict, b: dict, sigs: list[Signal], budgets: dict[str, float]) -> np.ndarray:
+def _vector(
+    a: dict[str, Any], b: dict[str, Any], sigs: list[Signal], budgets: dict[str, float]
+) -> np.ndarray:
     """``(b - a) / budget`` of every signal over common rows (every STRIDE-th), flattened."""
     n = min(len(a["t"]), len(b["t"]))
     parts = []
@@ -142,12 +144,12 @@ def rank(
 
 def suspects(
     s: Scenario,
-    rust: dict,
-    mujoco: dict,
+    rust: dict[str, Any],
+    mujoco: dict[str, Any],
     sigs: list[Signal],
     budgets: dict[str, float],
     rerun: Callable[[Model], Any],
-) -> list[dict]:
+) -> list[dict[str, Any]]:
     """Ranked suspects of a Rust-vs-MuJoCo difference (``budgets``: signal label -> budget);
     ``rerun(plant_model)`` reruns the Rust side of the comparison on another plant model."""
     params = parameters(s.model)
@@ -162,10 +164,10 @@ def suspects(
 
 
 def attach_suspects(
-    checks: list,
+    checks: list[Any],
     sigs: list[Signal],
     s: Scenario,
-    runs: dict,
+    runs: dict[str, Any],
     rerun: Callable[[Model], Any],
 ) -> None:
     """Give every failing floor check of ``checks`` (one per signal of ``sigs``, in order)

@@ -24,19 +24,22 @@ does not lower the manipulability, and is named so (``null motion keeps w vs kap
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from dualarm.gate.checks import Check, scaled
 
 
-def budgets(l4: dict, name: str, rigid: bool, user: bool = False) -> dict:
+def budgets(l4: dict[str, Any], name: str, rigid: bool, user: bool = False) -> dict[str, Any]:
     """The L4 budgets of scenario ``name``: its own entry in ``tolerances.json``'s ``L4`` (not
     for your controller), else ``default_rigid`` for a rigid-grasp model, else ``default``."""
     fallback = l4["default_rigid"] if rigid else l4["default"]
-    return fallback if user else l4.get(name, fallback)
+    result: dict[str, Any] = fallback if user else l4.get(name, fallback)
+    return result
 
 
-def v_i_error(tr: dict, half_length: float = 1.0) -> np.ndarray:
+def v_i_error(tr: dict[str, Any], half_length: float = 1.0) -> np.ndarray:
     """Per period, the largest internal-force error relative to the compression setpoint:
     ``max_c |V_I,c - V_Id,c| / s_c`` with ``s_c = |V_Id,0|`` for the compression and (rigid
     grasp) the shear, and ``|V_Id,0| a`` for the bending moment (the moment the compression
@@ -48,10 +51,11 @@ def v_i_error(tr: dict, half_length: float = 1.0) -> np.ndarray:
     for c in range(1, vi.shape[1]):
         s = ref * (half_length if c == 2 else 1.0)
         rel = np.maximum(rel, np.abs(vi[:, c] - vd[:, c]) / s)
-    return rel
+    result: np.ndarray = rel
+    return result
 
 
-def w_noise(tr: dict, tr_half: dict | None) -> float:
+def w_noise(tr: dict[str, Any], tr_half: dict[str, Any] | None) -> float:
     """The relative step-halving change of ``w_end``, ``max_i |w_end,i - w_end,i(half)| /
     w_end,i``: the noise of a comparison of ``w_end`` on this plant; NaN when either run did
     not complete (then "beats" has no margin to stand on, and the check fails)."""
@@ -67,9 +71,9 @@ def w_noise(tr: dict, tr_half: dict | None) -> float:
 def l4_checks(
     name: str,
     plant: str,
-    tr: dict,
-    no_null: dict | None,
-    budgets: dict,
+    tr: dict[str, Any],
+    no_null: dict[str, Any] | None,
+    budgets: dict[str, Any],
     scale: float,
     gate: bool = True,
     null_claims: bool = True,

@@ -51,7 +51,7 @@ def mujoco_jobs(
     mjcf_file: str | PathLike[str] | None = None,
     controller: Any = None,
     substeps: int | None = None,
-) -> dict:
+) -> dict[str, Any]:
     """The MuJoCo runs L3 compares, not yet run: ``mujoco``, ``mujoco_half`` and (pads)
     ``mujoco_stiff``, each a call without arguments (for :func:`dualarm.parallel.run_all`);
     at ``substeps`` (default the reference's)."""
@@ -74,12 +74,12 @@ def runs(
     scenario: Scenario | str | Path,
     variant: str,
     reference: RunSettings,
-    rust: dict | None = None,
-    rust_half: dict | None = None,
+    rust: dict[str, Any] | None = None,
+    rust_half: dict[str, Any] | None = None,
     model: Model | None = None,
     mjcf_file: str | PathLike[str] | None = None,
     controller: Any = None,
-) -> dict:
+) -> dict[str, Any]:
     """The traces L3 compares: ``rust, rust_half, mujoco, mujoco_half`` and (pads)
     ``mujoco_stiff``. ``reference``: the MuJoCo run settings; ``rust`` and
     ``rust_half`` may be given (the Rust runs do not depend on the variant). ``controller``:
@@ -93,11 +93,11 @@ def runs(
 
 def assemble(
     s: Scenario,
-    done: dict,
-    rust: dict | None = None,
-    rust_half: dict | None = None,
+    done: dict[str, Any],
+    rust: dict[str, Any] | None = None,
+    rust_half: dict[str, Any] | None = None,
     controller: Any = None,
-) -> dict:
+) -> dict[str, Any]:
     """The :func:`runs` dict from finished MuJoCo runs ``done`` (names of
     :func:`mujoco_jobs`) and the Rust runs (run here when not given)."""
     return {
@@ -113,14 +113,14 @@ def refine(
     s: Scenario,
     variant: str,
     reference: RunSettings,
-    budgets: dict,
+    budgets: dict[str, Any],
     scale: float,
-    done: dict,
-    rust: dict | None,
-    rust_half: dict | None,
+    done: dict[str, Any],
+    rust: dict[str, Any] | None,
+    rust_half: dict[str, Any] | None,
     twin: Scenario | None = None,
     **kw: Any,
-) -> tuple[dict, int | None]:
+) -> tuple[dict[str, Any], int | None]:
     """The MuJoCo runs ``done`` of ``variant`` (:func:`mujoco_jobs`' names, and ``twin`` the
     ``kappa = 0`` scenario's run at the same substeps, if any) with a converged reference:
     while the ``reference converged`` check is not a pass (the reference's own step-halving
@@ -157,7 +157,7 @@ def refine(
     return done, refined
 
 
-def rust_half_run(s: Scenario, controller: Any = None) -> dict:
+def rust_half_run(s: Scenario, controller: Any = None) -> dict[str, Any]:
     """The Rust plant's step-halving rerun (twice its RK4 substeps)."""
     return dualarm.simulate(s.with_substeps(2 * s.substeps), controller=controller)
 
@@ -165,8 +165,8 @@ def rust_half_run(s: Scenario, controller: Any = None) -> dict:
 def l3_checks(
     scenario: Scenario,
     variant: str,
-    r: dict,
-    budgets: dict,
+    r: dict[str, Any],
+    budgets: dict[str, Any],
     scale: float,
     localize_failures: bool = True,
     controller: Any = None,

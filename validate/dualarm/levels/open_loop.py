@@ -18,7 +18,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from os import PathLike
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     from dualarm._core import Model, Scenario
@@ -47,7 +47,8 @@ def torque_profile(t: float, n: int, hold: np.ndarray | None = None) -> np.ndarr
     (moves the paper chain's joints by up to 0.14 rad in 1 s)."""
     k = np.arange(n)
     tau = 0.1 * np.sin(2 * np.pi * (0.7 + 0.3 * k) * t + k)
-    return tau if hold is None else tau + hold
+    result: np.ndarray = tau if hold is None else tau + hold
+    return result
 
 
 def torque_table(steps: int, dt: float, n: int, hold: np.ndarray | None = None) -> np.ndarray:
@@ -79,7 +80,7 @@ def _mujoco_free(
     substeps: int,
     model: Model | None,
     mjcf_file: str | PathLike[str] | None,
-) -> dict:
+) -> dict[str, Any]:
     plant = MujocoPlant(s, "pads", model=model, substeps=substeps, mjcf_file=mjcf_file)
     m, d = plant.m, plant.d
     m.eq_active0[:] = 0
@@ -95,7 +96,7 @@ def _mujoco_free(
     return {"t": np.arange(len(q)) * s.dt, "q": q, "failure": fail}
 
 
-def _rust_free(s: Scenario, steps: int, q0: np.ndarray, substeps: int) -> dict:
+def _rust_free(s: Scenario, steps: int, q0: np.ndarray, substeps: int) -> dict[str, Any]:
     n = len(q0)
     tau = torque_table(steps, s.dt, n)
     q = np.zeros((steps, n))
@@ -114,7 +115,7 @@ def free_arm_runs(
     reference: RunSettings,
     model: Model | None = None,
     mjcf_file: str | PathLike[str] | None = None,
-) -> dict:
+) -> dict[str, Any]:
     """Traces of the free-arms comparison (keys as :func:`dualarm.gate.floor.floor_of` needs)."""
     steps = int(round(duration / s.dt))
     sub = reference.substeps
@@ -140,7 +141,7 @@ def _chain(
     dt: float,
     n: int,
     hold: np.ndarray | None,
-) -> dict:
+) -> dict[str, Any]:
     q = np.zeros((steps, n))
     phi = np.zeros((steps, 3))
     fail = None
@@ -161,7 +162,7 @@ def chain_runs(
     reference: RunSettings,
     model: Model | None = None,
     mjcf_file: str | PathLike[str] | None = None,
-) -> dict:
+) -> dict[str, Any]:
     """Traces of the closed-chain comparison."""
     steps = int(round(duration / s.dt))
     sub = reference.substeps
@@ -170,11 +171,11 @@ def chain_runs(
     n = sum(a.n for a in s.model.arms)
     hold = jacobian_transpose_times(s.model, st["x"], st["F"])
 
-    def rust(substeps: int, plant_model: Model | None = None) -> dict:
+    def rust(substeps: int, plant_model: Model | None = None) -> dict[str, Any]:
         p = dualarm.RustPlant(s.with_substeps(substeps), plant_model)
         return _chain(p.step, lambda: p.state()["x"], steps, s.dt, n, hold)
 
-    def mj(substeps: int, scale: float = 1.0) -> dict:
+    def mj(substeps: int, scale: float = 1.0) -> dict[str, Any]:
         p = MujocoPlant(
             s, "pads", model=model, substeps=substeps, mjcf_file=mjcf_file, connect_scale=scale
         )
@@ -197,7 +198,7 @@ def chain_runs(
 
 def l2_checks(
     s: Scenario,
-    budgets: dict,
+    budgets: dict[str, Any],
     reference: RunSettings,
     scale: float,
     model: Model | None = None,

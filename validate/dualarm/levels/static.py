@@ -16,7 +16,7 @@ generated MJCF or the user's own (``mjcf_file``), found by the documented names.
 from __future__ import annotations
 
 from os import PathLike
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     from dualarm._core import Model
@@ -45,7 +45,7 @@ class StaticResult:
     n_states: int
     max_abs: dict[str, float]  # "arm1.tip" -> value
     parameters_max_abs: float  # compiled masses/inertias/lengths vs JSON
-    suspects: list  # parameter_suspects of the compiled model
+    suspects: list[Any]  # parameter_suspects of the compiled model
 
 
 def joint_indices(m: mujoco.MjModel, arm: int, n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -124,7 +124,9 @@ def compiled_parameters(
     return [(n, float(a), float(b), u) for n, a, b, u in rows]
 
 
-def parameter_suspects(rows: list[tuple[str, float, float, str]], tol: float = 1e-12) -> list[dict]:
+def parameter_suspects(
+    rows: list[tuple[str, float, float, str]], tol: float = 1e-12
+) -> list[dict[str, Any]]:
     """The compiled parameters that differ from the model file, largest relative difference
     first: ``{parameter, mujoco, model, unit, relative}``."""
     out = []

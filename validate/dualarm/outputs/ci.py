@@ -17,6 +17,7 @@ from __future__ import annotations
 import os
 import xml.etree.ElementTree as ET
 from pathlib import Path
+from typing import Any
 
 from dualarm.errors import ValidationError
 from dualarm.gate.checks import summary_line, suspect_estimate, unit_text
@@ -26,18 +27,18 @@ from dualarm.outputs.staging import check_writable, named, write_file_atomic
 JUNIT_ROOT = "dualarm"
 
 
-def _value(c: dict) -> str:
+def _value(c: dict[str, Any]) -> str:
     try:
         return f"{float(c['value']):.3e}"
     except (TypeError, ValueError):
         return str(c["value"])
 
 
-def _cmp(c: dict) -> str:
+def _cmp(c: dict[str, Any]) -> str:
     return ">=" if c["kind"] == "min" else "<="
 
 
-def describe(c: dict) -> str:
+def describe(c: dict[str, Any]) -> str:
     """A check as one line: ``value <= budget unit (detail)``."""
     unit = unit_text(c["unit"])
     return f"{_value(c)} {_cmp(c)} {float(c['budget']):.3e}{unit} ({c['detail']})"
@@ -59,7 +60,7 @@ def check_junit_target(path: Path) -> None:
             )
 
 
-def junit_tree(doc: dict) -> ET.ElementTree:
+def junit_tree(doc: dict[str, Any]) -> ET.ElementTree:
     """The JUnit XML of a report document."""
     s = doc["summary"]
     root = ET.Element(
@@ -70,7 +71,7 @@ def junit_tree(doc: dict) -> ET.ElementTree:
         skipped=str(sum(c["severity"] == "na" for c in doc["checks"])),
         time=f"{doc['wall_s']:.3f}",
     )
-    by_scenario: dict[str, list[dict]] = {}
+    by_scenario: dict[str, list[dict[str, Any]]] = {}
     for c in doc["checks"]:
         by_scenario.setdefault(c["scenario"] or doc["suite"], []).append(c)
     for scen, checks in by_scenario.items():
@@ -103,7 +104,7 @@ def junit_tree(doc: dict) -> ET.ElementTree:
     return ET.ElementTree(root)
 
 
-def write_junit(doc: dict, path: Path) -> None:
+def write_junit(doc: dict[str, Any], path: Path) -> None:
     """Write the JUnit XML of ``doc`` to ``path`` atomically."""
     tree = junit_tree(doc)
     write_file_atomic(Path(path), lambda p: tree.write(p, encoding="utf-8", xml_declaration=True))
@@ -115,7 +116,7 @@ def check_markdown_target(path: Path) -> None:
     check_writable(Path(path), append=True)
 
 
-def markdown(doc: dict, report_dir: Path | None = None) -> str:
+def markdown(doc: dict[str, Any], report_dir: Path | None = None) -> str:
     """The Markdown summary of a report document."""
     s = doc["summary"]
     icon = "❌" if s["verdict"] == "fail" else "✅"
@@ -147,7 +148,7 @@ def markdown(doc: dict, report_dir: Path | None = None) -> str:
     return "\n".join(lines) + "\n"
 
 
-def append_markdown(doc: dict, path: Path, report_dir: Path | None = None) -> None:
+def append_markdown(doc: dict[str, Any], path: Path, report_dir: Path | None = None) -> None:
     """Append the Markdown summary to ``path`` (created if absent; existing text is kept),
     in one write."""
     text = markdown(doc, report_dir).encode()

@@ -9,6 +9,8 @@ prints them; the committed copies under ``schemas/`` are drift-tested.
 
 from __future__ import annotations
 
+from typing import Any
+
 REPORT_ID = "dualarm.report/2"
 SWEEP_ID = "dualarm.sweep/2"
 
@@ -20,7 +22,9 @@ ANY_OBJ = {"type": "object"}
 STR_OR_NULL = {"type": ["string", "null"]}
 
 
-def obj(props: dict, extra: bool | dict = False, optional: tuple = ()) -> dict:
+def obj(
+    props: dict[str, Any], extra: bool | dict[str, Any] = False, optional: tuple[Any, ...] = ()
+) -> dict[str, Any]:
     """An object schema: every property required except ``optional``; ``extra`` the schema of
     other keys (False: none allowed)."""
     return {
@@ -31,7 +35,7 @@ def obj(props: dict, extra: bool | dict = False, optional: tuple = ()) -> dict:
     }
 
 
-def arr(items: dict) -> dict:
+def arr(items: dict[str, Any]) -> dict[str, Any]:
     return {"type": "array", "items": items}
 
 
@@ -185,7 +189,7 @@ def _is(value: object, typ: str) -> bool:
     return isinstance(value, _PY[typ])
 
 
-def conforms(doc: object, schema: dict, path: str = "") -> list[str]:
+def conforms(doc: object, schema: dict[str, Any], path: str = "") -> list[str]:
     """The problems of ``doc`` against ``schema`` (empty when it conforms), each naming the
     JSON path."""
     where = path or "<root>"

@@ -31,7 +31,7 @@ if TYPE_CHECKING:
     from dualarm._core import Model
 
 
-def validate_schema(doc: dict) -> list[str]:
+def validate_schema(doc: dict[str, Any]) -> list[str]:
     """Problems of a report document against its JSON Schema
     (:data:`dualarm.outputs.output_schemas.REPORT`, ``dualarm.report/2``); empty when
     valid."""
@@ -45,7 +45,7 @@ def validate_schema(doc: dict) -> list[str]:
 
 
 def _stick(
-    ax: Any, model: Model, tr: dict, cmap: str, ls: str, times: np.ndarray, label: bool
+    ax: Any, model: Model, tr: dict[str, Any], cmap: str, ls: str, times: np.ndarray, label: bool
 ) -> None:
     """Stick figures of both arms and the object box at ``times``, coloured light (start) to
     dark (end) by ``cmap``; the first and last are labelled with their time."""
@@ -77,7 +77,7 @@ def _stick(
     ax.set_ylabel("y [m]")
 
 
-def _events(tr: dict) -> list[tuple[str, float, float]]:
+def _events(tr: dict[str, Any]) -> list[tuple[str, float, float]]:
     """(kind, t_start, t_end) of a trace's contact events and of its early stop."""
     out = [(e["kind"], e["t_start"], e["t_end"]) for e in tr.get("events", [])]
     if tr.get("failure") and len(tr["t"]):
@@ -97,7 +97,7 @@ def mark_events(ax: Any, events: Iterable[tuple[str, float, float]]) -> None:
             ax.axvspan(t0, t1 + 1e-3, color=EVENT_STYLE.get(kind, ("grey",))[0], alpha=0.25, lw=0)
 
 
-def no_rows(name: str, rust: dict, mj: dict, variant: str, path: Path) -> None:
+def no_rows(name: str, rust: dict[str, Any], mj: dict[str, Any], variant: str, path: Path) -> None:
     """The figure (PNG or GIF, by ``path``'s suffix) of a run in which a plant completed no
     control period (e.g. the controller failed at its first step): what each plant said."""
     import io
@@ -126,7 +126,7 @@ def no_rows(name: str, rust: dict, mj: dict, variant: str, path: Path) -> None:
 
 
 def controller_figure(
-    model: Model, name: str, rust: dict, mj: dict, variant: str, path: Path
+    model: Model, name: str, rust: dict[str, Any], mj: dict[str, Any], variant: str, path: Path
 ) -> None:
     """The six panels for one controller, Rust vs MuJoCo ``variant``, saved as PNG."""
     import matplotlib
@@ -300,7 +300,9 @@ def controller_figure(
 ANIMATION_FPS = 10
 
 
-def animation_gif(model: Model, name: str, rust: dict, mj: dict, variant: str, path: Path) -> None:
+def animation_gif(
+    model: Model, name: str, rust: dict[str, Any], mj: dict[str, Any], variant: str, path: Path
+) -> None:
     """An animated GIF of one run: both arms and the object, Rust (blue, solid) and MuJoCo
     (red, dashed) overlaid, real time at :data:`ANIMATION_FPS` frames per second, with the
     time, ``V_I`` of both plants and any contact event or early stop in the title."""
@@ -340,7 +342,7 @@ def animation_gif(model: Model, name: str, rust: dict, mj: dict, variant: str, p
     title = ax.set_title("", fontsize=8)
     events = _events(mj)
 
-    def draw(k: int) -> list:
+    def draw(k: int) -> list[Any]:
         for key, tr in (("rust", rust), ("mj", mj)):
             kk = min(k, len(tr["t"]) - 1)
             o = 0
@@ -408,7 +410,7 @@ def _unit(u: str) -> str:
     return html.escape(unit_text(u))
 
 
-def _check_rows(checks: list[dict], colour: dict) -> str:
+def _check_rows(checks: list[dict[str, Any]], colour: dict[str, Any]) -> str:
     rows = []
     for c in checks:
         sev = c["severity"]
@@ -474,7 +476,7 @@ def _embed(out_dir: Path, name: str, mime: str, style: str) -> str:
     return f"<img alt='{html.escape(name)}' style='{style}' src='data:{mime};base64,{b64}'/>"
 
 
-def render_html(doc: dict, out_dir: Path) -> str:
+def render_html(doc: dict[str, Any], out_dir: Path) -> str:
     """Self-contained HTML of a report (PNG panels and GIF animations embedded as base64).
 
     Read from the top: the verdict and its counts, the first gating failure, the animations,
@@ -626,7 +628,7 @@ separation (grey) shaded, an early stop as a red line.</p>
 
 
 #: The drawings of :meth:`ReportWriter.figures_and_animations` while its forked workers run.
-_RENDER: list[tuple] = []
+_RENDER: list[tuple[Any, ...]] = []
 
 
 def _render_one(i: int) -> None:
@@ -646,12 +648,12 @@ class ReportWriter:
         self.gif: list[str] = []
         self.traces: list[str] = []
 
-    def trace(self, name: str, tr: dict) -> None:
+    def trace(self, name: str, tr: dict[str, Any]) -> None:
         """Add a trace file ``name.npz``."""
         trace.save_npz(self.tmp / f"{name}.npz", tr)
         self.traces.append(f"{name}.npz")
 
-    def figures_and_animations(self, runs: list[tuple], workers: int = 1) -> None:
+    def figures_and_animations(self, runs: list[tuple[Any, ...]], workers: int = 1) -> None:
         """Add the six-panel figure (PNG) and the animation (GIF) of every ``(model, name,
         rust, mj, variant)`` of ``runs``, drawn in up to ``workers`` forked processes
         (matplotlib holds the GIL, so threads would not help; a forked child inherits the
@@ -691,7 +693,7 @@ class ReportWriter:
         finally:
             _RENDER = []
 
-    def commit(self, doc: dict, wall_from: float | None = None) -> Path:
+    def commit(self, doc: dict[str, Any], wall_from: float | None = None) -> Path:
         """Write report.json and report.html, then move the directory into place;
         ``wall_from`` (a ``time.perf_counter()``) sets ``wall_s`` to the time until now."""
         import time
@@ -756,7 +758,7 @@ def rerender(report_dir: Path) -> Path:
             drawings.append((gif, animation_gif, (model, name, rust, mj, variant)))
     for fname, draw, args in drawings:
 
-        def write(p: Path, d: Any = draw, a: tuple = args) -> None:
+        def write(p: Path, d: Any = draw, a: tuple[Any, ...] = args) -> None:
             d(*a, p)
 
         write_file_atomic(report_dir / fname, write)

@@ -28,11 +28,11 @@ import numpy as np
 from dualarm import _core
 
 #: The Rust trace fields, in column order: dicts ``name, width, units, rigid_units, scalar, doc``.
-TRACE_FIELDS: list[dict] = _core.trace_fields()
+TRACE_FIELDS: list[dict[str, Any]] = _core.trace_fields()
 
 #: Fields the harness adds to a MuJoCo contact-variant trace
 # (:mod:`dualarm.reference.mujoco_plant`).
-EXTRA_FIELDS: list[dict] = [
+EXTRA_FIELDS: list[dict[str, Any]] = [
     {
         "name": "cone_use",
         "width": "2",
@@ -59,7 +59,8 @@ def unit(name: str, k: int = 0, rigid: bool = False) -> str:
     point grasp or, ``rigid``, of the rigid grasp (``F`` and ``V_I`` hold moments, N m)."""
     f = _BY_NAME[name]
     u = f["rigid_units"] if rigid and f.get("rigid_units") else f["units"]
-    return u[min(k, len(u) - 1)]
+    result: str = u[min(k, len(u) - 1)]
+    return result
 
 
 def column_names(name: str, width: int) -> list[str]:
@@ -69,7 +70,7 @@ def column_names(name: str, width: int) -> list[str]:
     return [f"{name}[{k}]" for k in range(width)]
 
 
-class Trace(dict):
+class Trace(dict[str, Any]):
     """A trace dict (field name -> array, plus ``failure``, ``scenario``, ``plant``) that knows
     its names and units: ``tr["q"]`` is the ``(rows, n)`` array, ``tr.fields`` the field names
     in column order, ``tr.units("phi")`` the units per component, ``tr.failure`` why the run
@@ -129,7 +130,7 @@ class Trace(dict):
         save(path, self)
 
 
-def _meta(tr: Mapping) -> dict:
+def _meta(tr: Mapping[str, Any]) -> dict[str, Any]:
     t = tr if isinstance(tr, Trace) else Trace(tr)
     fields = [
         {
@@ -148,7 +149,7 @@ def _meta(tr: Mapping) -> dict:
     }
 
 
-def save_npz(path: Path, tr: Mapping) -> None:
+def save_npz(path: Path, tr: Mapping[str, Any]) -> None:
     """Write a trace as ``.npz``: every array field, plus ``__fields__`` (names, units)."""
     arrays = {
         k: np.asarray(v) for k, v in tr.items() if isinstance(v, np.ndarray) and k in _BY_NAME
@@ -159,13 +160,13 @@ def save_npz(path: Path, tr: Mapping) -> None:
         np.savez_compressed(fh, **arrays)  # type: ignore[arg-type]  # numpy's stub: kwargs
 
 
-def save_csv(path: Path, tr: Mapping) -> None:
+def save_csv(path: Path, tr: Mapping[str, Any]) -> None:
     """Write a trace as CSV through the Rust core (the Rust example's format)."""
     d = {f["name"]: np.ascontiguousarray(tr[f["name"]], dtype=np.float64) for f in TRACE_FIELDS}
     _core.write_trace_csv(Path(path), d)
 
 
-def save_spatial(path: Path, tr: Mapping) -> None:
+def save_spatial(path: Path, tr: Mapping[str, Any]) -> None:
     """Write a 3-D trace (the fields of :func:`dualarm._core.spatial_trace_fields`, and a
     contact run's ``delta`` and ``cone``) as ``.npz`` (one array per field) or ``.csv`` (one
     column per component, ``name[k] [unit]``; ``t [s]``), by the path's extension."""
@@ -199,7 +200,7 @@ def check_format(path: Path) -> str:
     return suffix
 
 
-def save(path: Path, tr: Mapping) -> None:
+def save(path: Path, tr: Mapping[str, Any]) -> None:
     """Write a trace in the format of the path's extension (``.npz`` or ``.csv``)."""
     if check_format(path) == ".csv":
         save_csv(path, tr)
@@ -256,7 +257,7 @@ def _is_event(e: object) -> bool:
     )
 
 
-def _check_arrays(path: Path, tr: dict) -> None:
+def _check_arrays(path: Path, tr: dict[str, Any]) -> None:
     """Every Rust field present, numeric, with one row count (the rows of ``t``)."""
     from dualarm.errors import InputError
 
@@ -282,7 +283,7 @@ def _check_arrays(path: Path, tr: dict) -> None:
         raise InputError(path, "field 'failure' is not text: not a dualarm trace")
 
 
-def _load_csv(path: Path) -> dict:
+def _load_csv(path: Path) -> dict[str, Any]:
     import io
 
     from dualarm.errors import InputError

@@ -42,6 +42,13 @@ missing or mismatched element is a :class:`dualarm.ModelError` that names it.
 
 from __future__ import annotations
 
+from collections.abc import Callable, Iterator
+from os import PathLike
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from dualarm._core import Controller, Model, Object, Scenario
+
 import os
 import threading
 import time
@@ -158,7 +165,7 @@ def warning_message(index: int, period: int, t: float, lastinfo: int) -> str:
     )
 
 
-def native_failure(res: dict) -> str | None:
+def native_failure(res: dict[str, Any]) -> str | None:
     """Why a native run or replay stopped (its ``stop``, a :class:`dualarm._core.RunStop`), in
     the Python loop's words: a MuJoCo warning or error named here, any other stop as the core
     words it (None: it ran through)."""
@@ -169,7 +176,8 @@ def native_failure(res: dict) -> str | None:
         return warning_message(stop.index, stop.period, stop.t, stop.info)
     if stop.kind == "error":
         return error_message(stop.period, stop.t, stop.message)
-    return stop.message
+    result: str | None = stop.message
+    return result
 
 
 def error_message(period: int, t: float, text: str) -> str:
@@ -200,7 +208,7 @@ def element_id(m: mujoco.MjModel, kind: str, name: str, where: str = "MJCF") -> 
     return int(i)
 
 
-def check_joint(m: mujoco.MjModel, jid: int, name: str, jtype, where: str) -> None:
+def check_joint(m: mujoco.MjModel, jid: int, name: str, jtype: int, where: str) -> None:
     """Raise a named :class:`ModelError` unless joint ``jid`` is of type ``jtype``."""
     if m.jnt_type[jid] != jtype:
         raise ModelError(
@@ -209,7 +217,7 @@ def check_joint(m: mujoco.MjModel, jid: int, name: str, jtype, where: str) -> No
         )
 
 
-def load_mjcf(path) -> mujoco.MjModel:
+def load_mjcf(path: str | PathLike[str]) -> mujoco.MjModel:
     """Compile the user's MJCF file; a :class:`ModelError` naming the file when it fails
     (:func:`dualarm.spatial.arms.compile_file`)."""
     from dualarm.spatial.arms import compile_file
@@ -226,7 +234,7 @@ class PadsReader:
     #: Whether the variant has connects whose softness the floor's stiff rerun measures.
     connect = True
 
-    def __init__(self, m: mujoco.MjModel, where: str, obj):
+    def __init__(self, m: mujoco.MjModel, where: str, obj: Object) -> None:
         slide = mujoco.mjtJoint.mjJNT_SLIDE
         # the grasp (the core's Object): whether the pads also pass a moment, and the rows of
         # F per contact
@@ -263,7 +271,7 @@ class PadsReader:
         """Find the connect rows of the constraint arrays."""
         self.eq_rows = np.nonzero(d.efc_type == mujoco.mjtConstraint.mjCNSTR_EQUALITY)[0]
 
-    def layout(self) -> dict:
+    def layout(self) -> dict[str, Any]:
         """The element indices the native loop reads (:func:`dualarm._core.mujoco_run`)."""
         out = {
             "variant": "pads",
@@ -276,7 +284,7 @@ class PadsReader:
             out["torque_adr"] = list(self.torque_adr)
         return out
 
-    def forces(self, m, d, out: np.ndarray) -> None:
+    def forces(self, m: mujoco.MjModel, d: mujoco.MjData, out: np.ndarray) -> None:
         """Pad-to-object force per contact (world, N) from the pads' force sensors; rigid
         grasp also the moment (N m, about the pad site, i.e. the tip) from the torque
         sensors: ``[f1x, f1y, n1, f2x, f2y, n2]``."""
@@ -291,15 +299,16 @@ class PadsReader:
                 mujoco.mju_mulMatVec3(fw, d.site_xmat[self.sens_site[i]], td)
                 out[w * i + 2] = -fw[2]
 
-    def delta(self, m, d) -> np.ndarray:
+    def delta(self, m: mujoco.MjModel, d: mujoco.MjData) -> np.ndarray:
         """Penetration per contact: the pad slide coordinates, m."""
-        return d.qpos[self.pad_q].copy()
+        result: np.ndarray = d.qpos[self.pad_q].copy()
+        return result
 
-    def violation(self, m, d) -> float:
+    def violation(self, m: mujoco.MjModel, d: mujoco.MjData) -> float:
         """Largest connect violation ``|efc_pos|``, m."""
         return float(np.max(np.abs(d.efc_pos[self.eq_rows]))) if len(self.eq_rows) else 0.0
 
-    def finish(self, tr: dict, scenario) -> dict:
+    def finish(self, tr: dict[str, Any], scenario: Scenario) -> dict[str, Any]:
         """Extra trace fields of a finished run (none for pads)."""
         return {}
 
@@ -312,23 +321,23 @@ class ContactReader:
     name = "contact"
     connect = False
 
-    def __init__(self, m: mujoco.MjModel, where: str, obj):
+    def __init__(self, m: mujoco.MjModel, where: str, obj: Object) -> None:
         # a point contact per fingertip (the caller refuses a rigid grasp's obj)
         self.finger = [element_id(m, "geom", f"arm{i}_finger", where) for i in (1, 2)]
         self._f6 = np.zeros(6)
         self._fw = np.zeros(3)
 
-    def scale_connect(self, m, factor: float) -> None:
+    def scale_connect(self, m: mujoco.MjModel, factor: float) -> None:
         raise ValueError("connect_scale applies to the pads variant only")
 
-    def after_reset(self, d) -> None:
+    def after_reset(self, d: mujoco.MjData) -> None:
         """Nothing to find."""
 
-    def layout(self) -> dict:
+    def layout(self) -> dict[str, Any]:
         """The element indices the native loop reads (:func:`dualarm._core.mujoco_run`)."""
         return {"variant": "contact", "finger": list(self.finger)}
 
-    def contacts(self, d):
+    def contacts(self, d: mujoco.MjData) -> Iterator[tuple[int, int, Any]]:
         """``(finger index, contact index, contact)`` for each MuJoCo contact of a finger."""
         for j in range(d.ncon):
             con = d.contact[j]
@@ -336,7 +345,7 @@ class ContactReader:
                 if g in (con.geom1, con.geom2):
                     yield i, j, con
 
-    def forces(self, m, d, out: np.ndarray) -> None:
+    def forces(self, m: mujoco.MjModel, d: mujoco.MjData, out: np.ndarray) -> None:
         """Finger-to-object contact force per contact (world, N): ``frame^T f`` of
         ``mj_contactForce``, negated when the finger is geom2."""
         out[:] = 0.0
@@ -348,18 +357,18 @@ class ContactReader:
                 fw = -fw
             out[2 * i : 2 * i + 2] += fw[:2]
 
-    def delta(self, m, d) -> np.ndarray:
+    def delta(self, m: mujoco.MjModel, d: mujoco.MjData) -> np.ndarray:
         """Penetration per contact ``-dist``, m (0 without contact)."""
         out = np.zeros(2)
         for i, _, con in self.contacts(d):
             out[i] = max(out[i], -con.dist)
         return out
 
-    def violation(self, m, d) -> float:
+    def violation(self, m: mujoco.MjModel, d: mujoco.MjData) -> float:
         """No connects: 0."""
         return 0.0
 
-    def finish(self, tr: dict, scenario) -> dict:
+    def finish(self, tr: dict[str, Any], scenario: Scenario) -> dict[str, Any]:
         """``events`` (separations, slips) and the realism fields ``cone_use``, ``slip``."""
         return {"events": contact_events(tr, scenario), **contact_realism(tr, scenario.model)}
 
@@ -384,14 +393,14 @@ class MujocoPlant:
 
     def __init__(
         self,
-        scenario,
+        scenario: Scenario,
         variant: str = "pads",
-        model=None,
+        model: Model | None = None,
         xml: str | None = None,
         substeps: int = 1,
-        mjcf_file=None,
+        mjcf_file: str | PathLike[str] | None = None,
         connect_scale: float = 1.0,
-    ):
+    ) -> None:
         if variant not in mjcf.VARIANTS:
             raise ModelError(f"unknown MuJoCo variant {variant!r}; expected one of {mjcf.VARIANTS}")
         if int(substeps) != substeps or substeps < 1:
@@ -422,7 +431,7 @@ class MujocoPlant:
         self._f4 = np.zeros(2 * phys.object.task_dim)
         self.reset()
 
-    def _bind(self, phys) -> None:
+    def _bind(self, phys: Model) -> None:
         """Find every element the harness uses, with named errors."""
         m, w = self.m, self.where
         hinge, slide = mujoco.mjtJoint.mjJNT_HINGE, mujoco.mjtJoint.mjJNT_SLIDE
@@ -456,7 +465,7 @@ class MujocoPlant:
         self.tip_sites = [element_id(m, "site", f"arm{i}_tip", w) for i in (1, 2)]
 
     # -- state -----------------------------------------------------------------------------
-    def reset(self, x=None, v=None) -> None:
+    def reset(self, x: np.ndarray | None = None, v: np.ndarray | None = None) -> None:
         """Initial grasp (keyframe ``grasp``), at rest, zero torque; forces evaluated. With
         ``x = [q; phi]`` (and ``v = [q_dot; phi_dot]``, default 0) those joints are set
         instead (the pads keep the keyframe's; the connects pull any violation closed), as
@@ -487,11 +496,13 @@ class MujocoPlant:
 
     def x(self) -> np.ndarray:
         """``[q_1, q_2, phi]``."""
-        return self.d.qpos[self.qadr]
+        result: np.ndarray = self.d.qpos[self.qadr]
+        return result
 
     def v(self) -> np.ndarray:
         """``[q_dot_1, q_dot_2, phi_dot]``."""
-        return self.d.qvel[self.vadr]
+        result: np.ndarray = self.d.qvel[self.vadr]
+        return result
 
     def forces(self) -> np.ndarray:
         """Force the arm side exerts on the object at each contact, world frame: ``[f1x, f1y,
@@ -508,7 +519,7 @@ class MujocoPlant:
         """Largest connect-constraint violation |efc_pos|, m (pads); 0 for contact."""
         return self.reader.violation(self.m, self.d)
 
-    def state(self) -> dict:
+    def state(self) -> dict[str, Any]:
         """The current state as :meth:`dualarm.RustPlant.state` gives it: ``t`` (s), ``x``,
         ``v``, ``F`` (on the object, world, N), ``delta`` (m), ``residual`` (the connect
         violation, m) and ``energy`` (kinetic + potential incl. the pad springs, J)."""
@@ -525,7 +536,7 @@ class MujocoPlant:
         }
 
     # -- stepping --------------------------------------------------------------------------
-    def guard(self, fn, *args) -> None:
+    def guard(self, fn: Callable[..., object], *args: object) -> None:
         """Call the MuJoCo function ``fn(m, d, *args)``; raise :class:`SimulationError` naming
         any warning it raised."""
         t_before = float(self.d.time)  # MuJoCo may reset the data on a warning
@@ -536,7 +547,7 @@ class MujocoPlant:
         if self._wn.tobytes() != self._warnings:
             self._raise_warning(t_before)
 
-    def step(self, tau) -> None:
+    def step(self, tau: np.ndarray) -> None:
         """Hold ``tau`` (stacked, N m) over one period (``substeps`` RK4 steps, the first one
         :func:`first_substep` when :func:`can_split`), then evaluate the sensor forces."""
         self.d.ctrl[self.acts] = tau
@@ -545,7 +556,7 @@ class MujocoPlant:
         self.guard(mujoco.mj_forward)
         self.steps_done += 1
 
-    def replay(self, tau, loop: str | None = None) -> tuple[np.ndarray, str | None]:
+    def replay(self, tau: np.ndarray, loop: str | None = None) -> tuple[np.ndarray, str | None]:
         """Play the torque table ``tau`` (periods x joints, N m) open loop from the current
         state: each period records ``x = [q, phi]`` and then :meth:`step` s that row. Returns
         the rows read (up to and including a period that stopped) and why it stopped (a named
@@ -568,7 +579,7 @@ class MujocoPlant:
                 return xs[: k + 1], str(e)
         return xs, None
 
-    def period(self, ctrl, k: int, tau: np.ndarray) -> tuple[bool, str | None]:
+    def period(self, ctrl: Controller, k: int, tau: np.ndarray) -> tuple[bool, str | None]:
         """Control period ``k`` of the reference loop: ``ctrl`` (a :class:`dualarm.Controller`)
         on the current state and sensors, torques into ``tau``; the core runner's divergence
         test; then the torque held over the physics substeps. Returns
@@ -595,7 +606,7 @@ class MujocoPlant:
             warning_message(i, self.steps_done + 1, t, int(self.d.warning[i].lastinfo))
         )
 
-    def native_layout(self) -> dict:
+    def native_layout(self) -> dict[str, Any]:
         """What :func:`dualarm._core.mujoco_run` reads and writes: the joints' ``qpos``/``qvel``
         addresses (arms, then object x, y, theta), the motors, and the variant's elements."""
         return {
@@ -607,12 +618,12 @@ class MujocoPlant:
 
 
 def run_mujoco(
-    scenario,
+    scenario: Scenario,
     variant: str = "pads",
-    controller=None,
-    model=None,
+    controller: Any = None,
+    model: Model | None = None,
     substeps: int = 1,
-    mjcf_file=None,
+    mjcf_file: str | PathLike[str] | None = None,
     connect_scale: float = 1.0,
     loop: str | None = None,
 ) -> dualarm.Trace:
@@ -681,7 +692,7 @@ def run_mujoco(
     return dualarm.Trace(out)
 
 
-def diverged(ctrl, v, n: int) -> bool:
+def diverged(ctrl: Controller, v: np.ndarray, n: int) -> bool:
     """The Rust runner's divergence test: pose error above ``DIVERGED_POSE_ERROR`` (m or rad)
     or a joint rate above ``DIVERGED_JOINT_RATE`` (rad/s)."""
     e = ctrl.diagnostics()["e"]
@@ -691,7 +702,7 @@ def diverged(ctrl, v, n: int) -> bool:
     )
 
 
-def inward_normals(model, theta) -> np.ndarray:
+def inward_normals(model: Model, theta: float | np.ndarray) -> np.ndarray:
     """Inward unit normals of the two contacts (world) at orientations ``theta`` (array, rad),
     shape ``(2, N, 2)``, from the Rust object model (:meth:`dualarm.Object.contact_normals`)."""
     th = np.atleast_1d(np.asarray(theta, dtype=float))
@@ -699,7 +710,7 @@ def inward_normals(model, theta) -> np.ndarray:
     return nu.transpose(1, 0, 2)
 
 
-def contact_realism(tr: dict, model) -> dict[str, np.ndarray]:
+def contact_realism(tr: dict[str, Any], model: Model) -> dict[str, np.ndarray]:
     """Per contact and period, what the realism check needs to explain its gap: ``cone_use``
     ``|f_t| / (mu f_n)`` of the force on the object (``mu = mjcf.FRICTION``; for the Rust plant,
     whose tips are pinned, the friction it would need; inf without compression) and ``slip``,
@@ -727,12 +738,14 @@ def contact_realism(tr: dict, model) -> dict[str, np.ndarray]:
     return {"cone_use": cone, "slip": slip}
 
 
-def contact_events(tr: dict, scenario, slip_ratio: float = 0.99) -> list[dict]:
+def contact_events(
+    tr: dict[str, Any], scenario: Scenario, slip_ratio: float = 0.99
+) -> list[dict[str, Any]]:
     """Separation and slip events of a contact-variant trace: a contact whose penetration is
     0 (no MuJoCo contact) starts a separation; one whose tangential force reaches
     ``slip_ratio`` of the friction cone (``mu = mjcf.FRICTION``) starts a slip. Each event has
     ``kind, contact, t_start, t_end`` (s)."""
-    events: list[dict] = []
+    events: list[dict[str, Any]] = []
     t = tr["t"]
     if len(t) == 0:
         return events

@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 
 @dataclass(frozen=True)
@@ -18,7 +19,7 @@ class RunSettings:
     max_substeps: int
 
     @classmethod
-    def from_budgets(cls, tol: dict) -> RunSettings:
+    def from_budgets(cls, tol: dict[str, Any]) -> RunSettings:
         """The settings of a loaded budget file (:func:`dualarm.gate.checks.load_tolerances`)."""
         ref = tol["reference"]
         sub = int(ref["substeps"])

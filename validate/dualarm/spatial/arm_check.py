@@ -21,7 +21,7 @@ import argparse
 from collections.abc import Iterator, Sequence
 from os import PathLike
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     import mujoco
@@ -59,7 +59,7 @@ def reference(
     q: np.ndarray,
     qd: np.ndarray,
     base: tuple[np.ndarray, np.ndarray] | None = None,
-) -> dict:
+) -> dict[str, Any]:
     """MuJoCo's values of every quantity at ``(q, qd)`` (arm joints set, every other joint at
     ``qpos0`` and rest); with ``base = (R, p)`` (the arm placed at that pose in the world, the
     model's gravity already turned into the base frame, :func:`placed`), the kinematic ones
@@ -127,7 +127,7 @@ def placed(
     return mb, (r, p)
 
 
-def ours(arm: Arm3, q: np.ndarray, qd: np.ndarray) -> dict:
+def ours(arm: Arm3, q: np.ndarray, qd: np.ndarray) -> dict[str, Any]:
     """The Rust spatial arm's values of every quantity at ``(q, qd)``."""
     p, r = arm.hand(q)
     return {
@@ -178,7 +178,7 @@ def run(
     seed: int = 0,
     base_pos: Sequence[float] | np.ndarray | None = None,
     base_quat: Sequence[float] | np.ndarray | None = None,
-) -> tuple[list[Check], Arm3, dict | None]:
+) -> tuple[list[Check], Arm3, dict[str, Any] | None]:
     """The checks of one arm file (a list of :class:`~dualarm.gate.checks.Check`) and the arm."""
     from dualarm.spatial.arms import arm_params, build, compile_model
 
@@ -204,7 +204,7 @@ def run(
     return checks, arm, (suspects(m_ref, arm, params, seed) if failed else None)
 
 
-def suspects(m: mujoco.MjModel, arm: Arm3, params: dict, seed: int = 0) -> dict:
+def suspects(m: mujoco.MjModel, arm: Arm3, params: dict[str, Any], seed: int = 0) -> dict[str, Any]:
     """Which parameter of the Rust arm's reading explains its difference from MuJoCo in ``M``
     and ``h`` (the suspects method of ``compare-arms``,
     :class:`dualarm.spatial.compare_arms.Suspects`,
@@ -222,7 +222,9 @@ def suspects(m: mujoco.MjModel, arm: Arm3, params: dict, seed: int = 0) -> dict:
     return sus.explain(np.concatenate(target))
 
 
-def document(checks: list[Check], arm: Arm3, count: int, seed: int, wall_s: float) -> dict:
+def document(
+    checks: list[Check], arm: Arm3, count: int, seed: int, wall_s: float
+) -> dict[str, Any]:
     """The ``arm_check.json`` document (schema ``dualarm.arm-check/1``)."""
     from dualarm.gate.checks import summary
 
@@ -306,7 +308,12 @@ def cli(args: argparse.Namespace) -> int:
 
 
 def finish(
-    doc: dict, checks: list[Check], out: Path | None, kind: str, junit: Path | None, label: str
+    doc: dict[str, Any],
+    checks: list[Check],
+    out: Path | None,
+    kind: str,
+    junit: Path | None,
+    label: str,
 ) -> int:
     """The end of a check command (``check-arm``, ``check-scene``): ``doc`` into ``out``
     (staged, as ``<kind>.json`` with ``-`` as ``_``), the JUnit file, the summary line after

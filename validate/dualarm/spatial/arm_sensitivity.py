@@ -26,7 +26,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Iterable, Iterator
 from os import PathLike
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     import mujoco
@@ -51,7 +51,7 @@ FILE_RTOL = 1e-12
 
 
 def plants(
-    m: mujoco.MjModel, arm: Arm3, params: dict
+    m: mujoco.MjModel, arm: Arm3, params: dict[str, Any]
 ) -> Iterator[tuple[str, str, Callable[[mujoco.MjModel, float], None]]]:
     """Every planted change of the arm: ``(class, label, apply)`` with ``apply(model, size)``
     changing the compiled model in place; ``label`` is the suspects' name of the parameter."""
@@ -93,7 +93,7 @@ def run_arm(
     sizes: tuple[float, ...] = SIZES,
     sides: tuple[str, ...] = SIDES,
     progress: Callable[[str], object] | None = None,
-) -> list[dict]:
+) -> list[dict[str, Any]]:
     """The planted changes of one arm on both sides: one row per change and side."""
     from dualarm.spatial.arms import arm_params, build, compile_model
 
@@ -104,7 +104,7 @@ def run_arm(
     states = list(arm_check.states(arm, STATES, 0))
     sig_a = _signature(arm, states)
     file_suspects = Suspects(params, hand, kind, info, states) if "file" in sides else None
-    rows: list[dict] = []
+    rows: list[dict[str, Any]] = []
     for cls, label, apply in plants(m, arm, params):
         cases = {side: _row(path, hand, cls, label, side) for side in sides}
         for size in sorted(sizes):
@@ -141,7 +141,7 @@ def run_arm(
     return rows
 
 
-def _row(path: str | PathLike[str], hand: str, cls: str, label: str, side: str) -> dict:
+def _row(path: str | PathLike[str], hand: str, cls: str, label: str, side: str) -> dict[str, Any]:
     return {
         "arm": str(path),
         "hand": hand,
@@ -155,11 +155,11 @@ def _row(path: str | PathLike[str], hand: str, cls: str, label: str, side: str) 
     }
 
 
-def table(rows: list[dict]) -> list[dict]:
+def table(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
     """Per arm, class and side: how many changes the dynamics see, the smallest size that
     catches all of them and the smallest that catches any, and the share named first at the
     smallest size caught and at :data:`CLAIM`."""
-    groups: dict[tuple, list[dict]] = {}
+    groups: dict[tuple[Any, ...], list[dict[str, Any]]] = {}
     for r in rows:
         groups.setdefault((r["arm"], r["hand"], r["class"], r["side"]), []).append(r)
     out = []
@@ -190,7 +190,7 @@ def _share(flags: Iterable[object]) -> float | None:
     return sum(got) / len(got) if got else None
 
 
-def verdict(rows: list[dict]) -> dict:
+def verdict(rows: list[dict[str, Any]]) -> dict[str, Any]:
     """The claim at :data:`CLAIM` (0.1 %): every visible change caught, and named first in at
     least 90 % of them, on each side."""
     out = {}
@@ -211,7 +211,7 @@ def _pct(x: float | None) -> str:
     return "not caught" if x is None else f"{x * 100:g} %"
 
 
-def markdown(doc: dict) -> str:
+def markdown(doc: dict[str, Any]) -> str:
     """The committed table (``arm_sensitivity.md``)."""
     lines = [
         f"# dualarm arm-sensitivity ({doc['created']}, {doc['wall_s']:.0f} s)",
@@ -252,7 +252,7 @@ def run(
     sizes: tuple[float, ...] = SIZES,
     sides: tuple[str, ...] = SIDES,
     progress: Callable[[str], object] | None = None,
-) -> dict:
+) -> dict[str, Any]:
     """The whole study over ``arms`` (``(file, hand)`` pairs): the document
     (``dualarm.arm-sensitivity/1``)."""
     import datetime
@@ -274,7 +274,7 @@ def run(
     }
 
 
-def write(doc: dict, out: Path) -> Path:
+def write(doc: dict[str, Any], out: Path) -> Path:
     """``arm_sensitivity.json`` and ``arm_sensitivity.md`` into ``out`` (staged: nothing
     half-written)."""
     import json

@@ -50,7 +50,7 @@ class Arm3:
     ``manipulability_grad(q, rows=3)``."""
 
     def __init__(
-        self, core: SpatialArm, source: str, hand: str, hand_kind: str, info: dict
+        self, core: SpatialArm, source: str, hand: str, hand_kind: str, info: dict[str, Any]
     ) -> None:
         self._core = core
         self.source = source
@@ -176,7 +176,7 @@ def read_arm(
     return build(params, hand, hand_kind, info)
 
 
-def build(params: dict, hand: str, hand_kind: str, info: dict) -> Arm3:
+def build(params: dict[str, Any], hand: str, hand_kind: str, info: dict[str, Any]) -> Arm3:
     """The :class:`Arm3` of the core's ``SpatialArm`` parameters ``params`` (keyword
     arguments, as :func:`arm_params` gives them; a perturbed copy for the suspects)."""
     from dualarm import _core
@@ -190,7 +190,7 @@ def arm_params(
     source: str,
     base_pos: Sequence[float] | np.ndarray | None = None,
     base_quat: Sequence[float] | np.ndarray | None = None,
-) -> tuple[dict, str, dict]:
+) -> tuple[dict[str, Any], str, dict[str, Any]]:
     """The parameters of the arm of ``m`` (module doc): the core's ``SpatialArm`` keyword
     arguments, the hand's kind (``site`` or ``body``) and what was read (addresses, ranges,
     friction loss, the bodies and the locked joints)."""
@@ -303,7 +303,7 @@ def _ancestor(m: mujoco.MjModel, a: int, b: int) -> bool:
 
 
 def _refuse_couplings(
-    m: mujoco.MjModel, source: str | PathLike[str], arm_joints: set, arm_bodies: set
+    m: mujoco.MjModel, source: str | PathLike[str], arm_joints: set[Any], arm_bodies: set[Any]
 ) -> None:
     import mujoco
 

@@ -25,7 +25,7 @@ from __future__ import annotations
 import argparse
 from collections.abc import Iterable
 from os import PathLike
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     import mujoco
@@ -66,10 +66,10 @@ def _signature_scaled(
     return sig, np.concatenate(scale)
 
 
-def parameters(params: dict) -> list[tuple[Param, tuple]]:
+def parameters(params: dict[str, Any]) -> list[tuple[Param, tuple[Any, ...]]]:
     """A's parameters the suspects consider: ``(Param, where)`` with ``where`` the key and
     indices in the core's keyword arguments."""
-    out: list[tuple[Param, tuple]] = []
+    out: list[tuple[Param, tuple[Any, ...]]] = []
     for b, name in enumerate(params["body_names"]):
         mass = params["body_mass"][b]
         if mass <= 0:
@@ -104,7 +104,7 @@ def parameters(params: dict) -> list[tuple[Param, tuple]]:
     return out
 
 
-def _set(params: dict, where: tuple, delta: float) -> dict:
+def _set(params: dict[str, Any], where: tuple[Any, ...], delta: float) -> dict[str, Any]:
     p = copy.deepcopy(params)
     if len(where) == 2:
         p[where[0]][where[1]] += delta
@@ -120,10 +120,10 @@ class Suspects:
 
     def __init__(
         self,
-        params: dict,
+        params: dict[str, Any],
         hand: str,
         kind: str,
-        info: dict,
+        info: dict[str, Any],
         states: Iterable[tuple[np.ndarray, np.ndarray]],
     ) -> None:
         from dualarm.spatial.arms import build
@@ -139,7 +139,7 @@ class Suspects:
             self.cols[prm.label] = (_signature(arm_p, self.states) - self.sig) / self.scale / STEP
             self.params.append(prm)
 
-    def explain(self, target: np.ndarray) -> dict:
+    def explain(self, target: np.ndarray) -> dict[str, Any]:
         """``target``: stacked ``(M, h)`` over the same states (another arm's
         :func:`_signature`, or MuJoCo's). Per quantity the largest relative difference from A,
         the ranked suspects (the value each implies is the target's) and the tied best."""
@@ -154,7 +154,7 @@ class Suspects:
         return {"worst": worst, "suspects": ranked, "tied": tied}
 
 
-def print_suspects(res: dict, ours: str, theirs: str) -> None:
+def print_suspects(res: dict[str, Any], ours: str, theirs: str) -> None:
     """The ranked suspects of :meth:`Suspects.explain` (the first five), and the tied ones:
     ``suspect 1: link4 mass: A 2 kg, B's dynamics imply 2.02 (+1.00 %), explains 100.0 %``."""
     if len(res["tied"]) > 1:
@@ -179,7 +179,7 @@ def compare_models(
     seed: int = 0,
     sources: tuple[str, str] = ("A", "B"),
     suspects: Suspects | None = None,
-) -> dict:
+) -> dict[str, Any]:
     """:func:`compare` of two compiled models (``suspects``: A's, computed before on the
     same states, reused)."""
     from dualarm.errors import ValidationError
@@ -208,7 +208,7 @@ def compare(
     hand_b: str | None = None,
     count: int = STATES,
     seed: int = 0,
-) -> dict:
+) -> dict[str, Any]:
     """The comparison of two arm files: per quantity the largest relative difference, and the
     ranked suspects (A's parameters that best explain B - A)."""
     from dualarm.spatial.arms import compile_model

@@ -33,15 +33,23 @@ squeezed (:func:`pressed`, :func:`dualarm.spatial.scene_control.contact_checks`)
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from os import PathLike
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from dualarm._core import SpatialGrasp
 from dualarm.errors import ModelError, UnreachableError
 from dualarm.spatial.arms import quat_matrix
+
+if TYPE_CHECKING:
+    import mujoco
+
+    from dualarm._core import SpatialPlant
+    from dualarm.spatial.arms import Arm3
 
 #: Weld time constant (s) and damping ratio of the pad-object welds: stiff (the planar rigid
 #: grasp's 0.25 ms).
@@ -68,21 +76,21 @@ class Scene3:
     once from the file's ``"rigid"`` or ``"point"``: every size follows from it); the initial
     joint angles."""
 
-    files: tuple
-    hands: tuple
-    base_pos: tuple
-    base_quat: tuple
+    files: tuple[Any, ...]
+    hands: tuple[Any, ...]
+    base_pos: tuple[Any, ...]
+    base_quat: tuple[Any, ...]
     mass: float
     inertia: np.ndarray
     pos: np.ndarray
     quat: np.ndarray
-    pad_pos: tuple
-    pad_rot: tuple
-    pad_mass: tuple
-    pad_inertia: tuple
-    compliance: tuple
+    pad_pos: tuple[Any, ...]
+    pad_rot: tuple[Any, ...]
+    pad_mass: tuple[Any, ...]
+    pad_inertia: tuple[Any, ...]
+    compliance: tuple[Any, ...]
     grasp: SpatialGrasp
-    q: tuple
+    q: tuple[Any, ...]
     gravity: np.ndarray = field(default_factory=lambda: np.array([0.0, 0.0, -9.81]))
     #: The object's box size (m, object axes) when the file gives one (the contact variant's
     #: geometry), else None.
@@ -104,7 +112,7 @@ def resolve(ref: str, base: Path) -> Path:
     return p if p.is_absolute() else base / p
 
 
-def load_scene(path) -> Scene3:
+def load_scene(path: str | PathLike[str]) -> Scene3:
     """The scene of a scene file (module doc), its initial joint angles solved: a
     :class:`ModelError` naming the file and key for a bad or missing value, an
     :class:`~dualarm.errors.UnreachableError` naming the arm for an unreachable grasp."""
@@ -116,7 +124,7 @@ def load_scene(path) -> Scene3:
     doc = read_json(path, "scene file")
     schemas.check(doc, schemas.SCENE, str(path))
 
-    def need(d, key, where):
+    def need(d: dict[str, Any], key: str, where: str) -> Any:
         if key not in d:
             raise ModelError(f"{path}: {where}{key}: missing")
         return d[key]
@@ -220,7 +228,7 @@ def load_scene(path) -> Scene3:
     )
 
 
-def arms_of(scene: Scene3):
+def arms_of(scene: Scene3) -> list[Arm3]:
     """The two Rust arms (:func:`dualarm.spatial.arms.load_arm` at the base poses)."""
     from dualarm.spatial.arms import load_arm
 
@@ -232,8 +240,20 @@ def arms_of(scene: Scene3):
     ]
 
 
-def grasp_at(files, hands, base_pos, base_quat, q, mass, inertia, grasp, compliance,
-             pad_mass=0.05, pad_inertia=2e-5, att=(1.0, 0.0, 0.0, 0.0)) -> Scene3:  # fmt: skip
+def grasp_at(
+    files: Sequence[Path],
+    hands: Sequence[str],
+    base_pos: Sequence[np.ndarray],
+    base_quat: Sequence[np.ndarray],
+    q: Sequence[np.ndarray],
+    mass: float,
+    inertia: np.ndarray,
+    grasp: SpatialGrasp,
+    compliance: Sequence[Sequence[float]],
+    pad_mass: float = 0.05,
+    pad_inertia: float = 2e-5,
+    att: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0),
+) -> Scene3:
     """A scene whose object sits between the hands at joint angles ``q`` (its centre midway,
     attitude ``att``), each pad on its hand: the springs at rest."""
     from dualarm.spatial.arms import load_arm
@@ -264,7 +284,15 @@ def grasp_at(files, hands, base_pos, base_quat, q, mass, inertia, grasp, complia
     )
 
 
-def rust_plant(scene: Scene3, q=None, qd=None, pos=None, quat=None, twist=None, arms=None):
+def rust_plant(
+    scene: Scene3,
+    q: Sequence[Any] | None = None,
+    qd: Sequence[Any] | None = None,
+    pos: Sequence[float] | np.ndarray | None = None,
+    quat: Sequence[float] | np.ndarray | None = None,
+    twist: Sequence[float] | np.ndarray | None = None,
+    arms: Sequence[Arm3] | None = None,
+) -> SpatialPlant:
     """The Rust reference plant of ``scene`` at its initial state at rest, or at the state
     given (joints ``q``, ``qd`` per arm; the object's ``pos``, ``quat`` and ``twist``);
     ``arms``: the scene's arms (:func:`arms_of`) when already read."""
@@ -291,7 +319,7 @@ def rust_plant(scene: Scene3, q=None, qd=None, pos=None, quat=None, twist=None, 
     )
 
 
-def _mat2quat(r) -> np.ndarray:
+def _mat2quat(r: np.ndarray) -> np.ndarray:
     import mujoco
 
     out = np.zeros(4)
@@ -300,8 +328,12 @@ def _mat2quat(r) -> np.ndarray:
 
 
 def mujoco_model(
-    scene: Scene3, dt: float, weld_solref=WELD_SOLREF, edit=None, variant: str = "pads"
-):
+    scene: Scene3,
+    dt: float,
+    weld_solref: Sequence[float] = WELD_SOLREF,
+    edit: Callable[[mujoco.MjModel], object] | None = None,
+    variant: str = "pads",
+) -> tuple[mujoco.MjModel, mujoco.MjData, dict[str, Any]]:
     """The MuJoCo model of ``scene`` (module doc): ``(MjModel, MjData, names)`` with the
     data at the scene's initial state; ``names`` holds the arm joints' qpos and dof addresses
     per arm and the object's free joint address. ``variant``: ``"pads"`` (the reference) or
@@ -451,7 +483,7 @@ def mujoco_model(
     return m, d, names
 
 
-def pressed(scene: Scene3, depth, arms=None) -> Scene3:
+def pressed(scene: Scene3, depth: Sequence[float], arms: Sequence[Arm3] | None = None) -> Scene3:
     """``scene`` with each hand moved ``depth[i]`` (m) into the object along the line through
     the grasp points (the joint angles by inverse kinematics from the scene's): the contact
     variant's start, its fingertips pressed in as far as the grasp springs deflect under the
@@ -480,13 +512,13 @@ def contact_possible(scene: Scene3) -> None:
         raise ModelError("the contact variant needs the object as a box (object.box)")
 
 
-def finger_contacts(m, d, i: int) -> list[int]:
+def finger_contacts(m: mujoco.MjModel, d: mujoco.MjData, i: int) -> list[int]:
     """Indices into ``d.contact`` of fingertip ``i``'s contacts (contact variant)."""
     g = m.geom(f"finger{i}").id
     return [j for j in range(d.ncon) if g in (d.contact[j].geom1, d.contact[j].geom2)]
 
 
-def _calibrate_contact(m, d, scene: Scene3) -> None:
+def _calibrate_contact(m: mujoco.MjModel, d: mujoco.MjData, scene: Scene3) -> None:
     """Give each fingertip pair the normal stiffness and damping of the hand's ``k_lin``,
     ``d_lin``. MuJoCo's soft contact with flat impedance ``d`` and direct ``solref = (-k',
     -b')`` pushes with ``(k' delta - b' v) / ((1 - d) A)`` at rest, ``A`` the normal row's
@@ -508,13 +540,14 @@ def _calibrate_contact(m, d, scene: Scene3) -> None:
     m.pair_margin[:] = 0.0
 
 
-def _root_body(m, arm) -> str:
+def _root_body(m: mujoco.MjModel, arm: Arm3) -> str:
     """The name of the top-level body (a child of the world) of compiled model ``m`` that holds
     ``arm``'s chain."""
     import mujoco
 
     b = int(arm.info["bodies"][0])
-    return mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, int(m.body_rootid[b]))
+    result: str = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, int(m.body_rootid[b]))
+    return result
 
 
 def _equivalent_box(scene: Scene3) -> np.ndarray:
@@ -525,14 +558,18 @@ def _equivalent_box(scene: Scene3) -> np.ndarray:
     return np.sqrt(np.maximum(sq, 1e-6))
 
 
-def _full(i: np.ndarray) -> list:
+def _full(i: np.ndarray) -> list[Any]:
     """MuJoCo's ``fullinertia`` order: xx, yy, zz, xy, xz, yz."""
     return [i[0, 0], i[1, 1], i[2, 2], i[0, 1], i[0, 2], i[1, 2]]
 
 
 def spring_check(
-    scene: Scene3, count: int = 200, seed: int = 0, dt: float = 1e-4, mujoco_scene=None
-) -> dict:
+    scene: Scene3,
+    count: int = 200,
+    seed: int = 0,
+    dt: float = 1e-4,
+    mujoco_scene: Scene3 | None = None,
+) -> dict[str, Any]:
     """L1 of the grasp springs on ``count`` random states (joints within their ranges and
     rates normal 1/s, the object's pose within 2 cm and 0.1 rad of the scene's and a random
     twist): the Rust plant's wrench of each pad on the object (``SpatialPlant.wrenches``)

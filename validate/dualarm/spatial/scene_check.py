@@ -30,7 +30,7 @@ import time
 from collections.abc import Callable, Sequence
 from os import PathLike
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -66,7 +66,7 @@ def _samples(duration: float, dt: float) -> tuple[int, int]:
     return per, max(1, int(round(duration / dt)) // per)
 
 
-def initial_motion(scene: Scene3, arms: Sequence[Arm3] | None = None) -> tuple:
+def initial_motion(scene: Scene3, arms: Sequence[Arm3] | None = None) -> tuple[Any, ...]:
     """The L2 runs' initial rates: the object at :data:`TWIST0`, each arm's joint rates
     carrying its hand with it (least norm, :meth:`dualarm._core.SpatialPlant.rates_with_object`
     on the Rust plant of ``scene``), so that the grasp springs start at rest."""
@@ -81,8 +81,8 @@ def rust_run(
     dt: float,
     duration: float,
     arms: Sequence[Arm3] | None = None,
-    motion: tuple | None = None,
-) -> list:
+    motion: tuple[Any, ...] | None = None,
+) -> list[Any]:
     """The Rust plant of ``scene`` free from its initial pose moving as ``motion`` (default
     :func:`initial_motion`; ``arms``: its arms when already read, or changed ones): sampled
     every 5 ms, the joints (rad), the object's position (m) and attitude quaternion."""
@@ -106,8 +106,8 @@ def mujoco_run(
     duration: float,
     solref: Sequence[float],
     edit: Callable[[mujoco.MjModel], object] | None = None,
-    motion: tuple | None = None,
-) -> list:
+    motion: tuple[Any, ...] | None = None,
+) -> list[Any]:
     """MuJoCo's model of ``scene`` free from its initial pose moving as ``motion`` (default
     :func:`initial_motion`; ``edit``: a planted change,
     :func:`dualarm.spatial.scene3d.mujoco_model`),
@@ -142,9 +142,9 @@ def _run(
     duration: float,
     solref: Sequence[float],
     edit: Callable[[mujoco.MjModel], object] | None = None,
-    motion: tuple | None = None,
+    motion: tuple[Any, ...] | None = None,
     arms: Sequence[Arm3] | None = None,
-) -> tuple[list, list]:
+) -> tuple[list[Any], list[Any]]:
     """Both plants from the same initial state (:func:`rust_run`, :func:`mujoco_run`)."""
     return (
         rust_run(rust_scene, dt, duration, arms, motion=motion),
@@ -161,7 +161,7 @@ def _angle(qa: np.ndarray, qb: np.ndarray) -> float:
     return 2.0 * float(np.arctan2(np.linalg.norm(v), abs(w)))
 
 
-def _diffs(a: list, b: list) -> dict:
+def _diffs(a: list[Any], b: list[Any]) -> dict[str, Any]:
     """Per signal the largest difference over the samples of two runs."""
     return {
         "joints": max(float(np.abs(x[0] - y[0]).max()) for x, y in zip(a, b, strict=True)),
@@ -178,7 +178,7 @@ def l2_checks(
     duration: float,
     rust_scene: Scene3 | None = None,
     edit: Callable[[mujoco.MjModel], object] | None = None,
-    runs: dict | None = None,
+    runs: dict[str, Any] | None = None,
     arms: Sequence[Arm3] | None = None,
 ) -> list[Check]:
     """The L2 checks of the module doc (``rust_scene``: the Rust plant's scene, when it differs
@@ -237,7 +237,7 @@ def l2_checks(
 
 def run(
     path: str | PathLike[str], states: int = 1000, duration: float = 0.05, seed: int = 0
-) -> tuple[list, Scene3]:
+) -> tuple[list[Any], Scene3]:
     """Every check of the scene file ``path``, and the scene."""
     from dualarm.spatial import arm_check, scene3d
 

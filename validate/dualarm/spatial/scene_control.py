@@ -26,8 +26,9 @@ held over the period. Both traces have the fields of :func:`dualarm._core.spatia
 from __future__ import annotations
 
 import json
-from collections.abc import Callable
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
+from os import PathLike
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -36,6 +37,9 @@ import numpy as np
 from dualarm.gate.checks import Check
 
 if TYPE_CHECKING:
+    import mujoco
+
+    from dualarm._core import SpatialController
     from dualarm.spatial.arms import Arm3
     from dualarm.spatial.scene3d import Scene3
 
@@ -51,7 +55,7 @@ POSITION_TOL = 1e-3
 ANGLE_TOL = 1e-3
 
 
-def load_scenario(path) -> tuple[str, Path]:
+def load_scenario(path: str | PathLike[str]) -> tuple[str, Path]:
     """A 3-D scenario file: its text (checked by the core when a controller is built) and the
     scene it names (``scene``, relative to the scenario's folder)."""
     from dualarm.errors import ModelError
@@ -79,7 +83,7 @@ class Sides:
     edit: Callable[..., Any] | None = None
 
     @classmethod
-    def same(cls, scene) -> Sides:
+    def same(cls, scene: Scene3) -> Sides:
         """Both plants of ``scene`` as its files say (the arms read from them once, here, for
         every run and controller built on these sides)."""
         from dualarm.spatial.scene3d import arms_of
@@ -97,13 +101,13 @@ class SpatialSetup:
     poses), the control period ``dt`` (s), the joints per arm, the wrench's size (6 for a point
     grasp, 12 for a rigid one) and the internal components' names."""
 
-    scenario: dict
+    scenario: dict[str, Any]
     scene: object
-    arms: tuple
+    arms: tuple[Any, ...]
     dt: float
-    joints: tuple
+    joints: tuple[Any, ...]
     wrench: int
-    internal_names: tuple
+    internal_names: tuple[Any, ...]
 
 
 def setup(sides: Sides, text: str, file: str) -> SpatialSetup:
@@ -123,7 +127,7 @@ def setup(sides: Sides, text: str, file: str) -> SpatialSetup:
     )
 
 
-def controller(sides: Sides, text: str, file: str, user=None):
+def controller(sides: Sides, text: str, file: str, user: Any = None) -> SpatialController:
     """The Rust controller of scenario ``text`` on the Rust side's model (its initial state);
     ``user``: your own controller (class, factory or instance, or a
     :class:`dualarm.isolation.Isolated` one) instead, constructed with :func:`setup` and run
@@ -140,7 +144,9 @@ def controller(sides: Sides, text: str, file: str, user=None):
     return _core.SpatialController(plant, text, file, python=obj)
 
 
-def rust_trace(sides: Sides, text: str, file: str, dt: float = DT, user=None) -> dict:
+def rust_trace(
+    sides: Sides, text: str, file: str, dt: float = DT, user: Any = None
+) -> dict[str, Any]:
     """The scenario on the Rust plant (physics step ``dt``; ``user``: :func:`controller`)."""
     from dualarm.spatial import scene3d
 
@@ -162,7 +168,14 @@ def substeps(period: float, dt: float) -> int:
 class MujocoScene:
     """The MuJoCo reference model of a scene with the addresses its loop reads and writes."""
 
-    def __init__(self, scene, dt: float, solref=None, edit=None, variant: str = "pads"):
+    def __init__(
+        self,
+        scene: Scene3,
+        dt: float,
+        solref: tuple[float, float] | None = None,
+        edit: Callable[[mujoco.MjModel], object] | None = None,
+        variant: str = "pads",
+    ) -> None:
         import mujoco
 
         from dualarm.spatial import scene3d
@@ -191,7 +204,7 @@ class MujocoScene:
             b = mujoco.mj_name2id(self.m, mujoco.mjtObj.mjOBJ_JOINT, f"pad{i}_ball")
             self.balls.append(np.arange(3) + self.m.jnt_dofadr[b])
 
-    def native_layout(self, substeps: int) -> dict:
+    def native_layout(self, substeps: int) -> dict[str, Any]:
         """The element indices the native loop reads and writes
         (:func:`dualarm._core.mujoco_spatial_run`)."""
         return {
@@ -208,7 +221,7 @@ class MujocoScene:
             "ball": [int(b[0]) for b in self.balls],
         }
 
-    def measure(self):
+    def measure(self) -> tuple[Any, ...]:
         """``(q, qd, pos, quat, twist, wrench, t)`` at the current state (after ``mj_forward``),
         with MuJoCo's own products (``mju_mulMatVec3``, ``mju_mulMatMat``), as the
         native loop computes them."""
@@ -235,7 +248,7 @@ class MujocoScene:
             float(d.time),
         )
 
-    def _finger_contacts(self):
+    def _finger_contacts(self) -> Iterator[tuple[int, Any, np.ndarray]]:
         """Contact variant: ``(fingertip i, contact, f6)`` for each MuJoCo contact of a
         fingertip, ``f6`` its ``mj_contactForce`` (contact frame: normal, then tangential;
         MuJoCo's force on ``geom2``)."""
@@ -302,11 +315,11 @@ def mujoco_trace(
     text: str,
     file: str,
     dt: float = DT,
-    solref=None,
+    solref: tuple[float, float] | None = None,
     loop: str = "native",
     variant: str = "pads",
-    user=None,
-) -> dict:
+    user: Any = None,
+) -> dict[str, Any]:
     """The scenario on MuJoCo's model (step ``dt``, the welds' ``solref``), driven by the
     controller of the Rust side's model: in the native loop
     (:func:`dualarm._core.mujoco_spatial_run`, the GIL released) or, ``loop="python"``, in
@@ -333,7 +346,7 @@ def mujoco_trace(
             raise ValidationError(f"the native MuJoCo loop cannot run: {NATIVE_UNAVAILABLE}")
         return _core.mujoco_spatial_run(ctl, m, d, ms.native_layout(n), False)
     names = [f[0] for f in _core.spatial_trace_fields()] + (["delta", "cone"] if contact else [])
-    rows: dict[str, list] = {k: [] for k in names}
+    rows: dict[str, list[Any]] = {k: [] for k in names}
     for k in range(ctl.periods):
         if k % 256 == 0 and _core.cancelled():
             raise KeyboardInterrupt  # the harness cancels the runs in its worker threads
@@ -374,7 +387,8 @@ def _angles(qa: np.ndarray, qb: np.ndarray) -> np.ndarray:
     """Rotation angle between rows of attitude quaternions, rad (exact for tiny angles)."""
     w = np.abs((qa * qb).sum(axis=1))
     v = qa[:, :1] * qb[:, 1:] - qb[:, :1] * qa[:, 1:] - np.cross(qa[:, 1:], qb[:, 1:])
-    return 2.0 * np.arctan2(np.linalg.norm(v, axis=1), w)
+    result: np.ndarray = 2.0 * np.arctan2(np.linalg.norm(v, axis=1), w)
+    return result
 
 
 def _swing_angles(qa: np.ndarray, qb: np.ndarray, axis: np.ndarray) -> np.ndarray:
@@ -393,10 +407,16 @@ def _swing_angles(qa: np.ndarray, qb: np.ndarray, axis: np.ndarray) -> np.ndarra
     # swing = (w, v) (tw, -tv e): vector part w (-tv e) + tw v - v x (tv e)
     sv = -w[:, None] * tv[:, None] * e + tw[:, None] * v - np.cross(v, tv[:, None] * e)
     sw = w * tw + vt * tv
-    return 2.0 * np.arctan2(np.linalg.norm(sv, axis=1), np.abs(sw))
+    result: np.ndarray = 2.0 * np.arctan2(np.linalg.norm(sv, axis=1), np.abs(sw))
+    return result
 
 
-def diffs(a: dict, b: dict, internal_names, spin_axis=None) -> dict:
+def diffs(
+    a: dict[str, Any],
+    b: dict[str, Any],
+    internal_names: Sequence[str],
+    spin_axis: Sequence[float] | np.ndarray | None = None,
+) -> dict[str, Any]:
     """Per signal the largest difference of two traces (``spin_axis``: the object-frame axis
     whose rotation the attitude's difference leaves out, :func:`_swing_angles`)."""
     if spin_axis is None:
@@ -414,14 +434,14 @@ def diffs(a: dict, b: dict, internal_names, spin_axis=None) -> dict:
     return out
 
 
-def units(internal_names) -> dict:
+def units(internal_names: Sequence[str]) -> dict[str, Any]:
     u = {"joints": "rad", "torques": "N m", "object position": "m", "object angle": "rad"}
     for name in internal_names:
         u[f"internal {name}"] = "N m" if name.startswith(("torsion", "bending")) else "N"
     return u
 
 
-def l3_jobs(sides: Sides, text: str, file: str, user=None) -> dict:
+def l3_jobs(sides: Sides, text: str, file: str, user: Any = None) -> dict[str, Any]:
     """The runs L3 compares, as calls (:func:`run_jobs`): ``rust``, ``rust_half`` (half the
     step), ``mujoco``, ``mujoco_half``, ``mujoco_weld`` (half the step, the welds' time
     constant halved)."""
@@ -437,7 +457,7 @@ def l3_jobs(sides: Sides, text: str, file: str, user=None) -> dict:
     }
 
 
-def run_jobs(jobs: dict) -> dict:
+def run_jobs(jobs: dict[Any, Any]) -> dict[Any, Any]:
     """Every call of ``jobs`` (name -> call), independent runs in threads (MuJoCo's steps and
     the Rust runs release the GIL): their results by name."""
     from dualarm.parallel import run_all
@@ -446,7 +466,13 @@ def run_jobs(jobs: dict) -> dict:
 
 
 def l3_checks(
-    sides: Sides, text: str, file: str, label: str, traces=None, user=None, runs=None
+    sides: Sides,
+    text: str,
+    file: str,
+    label: str,
+    traces: dict[str, Any] | None = None,
+    user: Any = None,
+    runs: dict[str, Any] | None = None,
 ) -> list[Check]:
     """L3 of the module doc for one scenario (``traces``: a dict the nominal traces are stored
     into; ``user``: your own controller, :func:`controller`; ``runs``: the results of
@@ -495,7 +521,7 @@ def l3_checks(
     return out
 
 
-def force_scales(setpoint, names) -> np.ndarray:
+def force_scales(setpoint: np.ndarray, names: Sequence[str]) -> np.ndarray:
     """Per internal component the scale its settled error is relative to: its setpoint's size,
     or for a zero setpoint the largest setpoint of the same unit (N or N m); NaN when every
     component of that unit is zero (nothing to be relative to: left out of the claim)."""
@@ -507,10 +533,16 @@ def force_scales(setpoint, names) -> np.ndarray:
         if sp[c] == 0.0:
             same = [sp[k] for k in range(len(sp)) if unit[k] == unit[c]]
             out[c] = max(same) if max(same) > 0.0 else np.nan
-    return out
+    result: np.ndarray = out
+    return result
 
 
-def settled(tr: dict, dt: float, scales, axis=None) -> tuple[float, float, float]:
+def settled(
+    tr: dict[str, Any],
+    dt: float,
+    scales: np.ndarray,
+    axis: Sequence[float] | np.ndarray | None = None,
+) -> tuple[float, float, float]:
     """Over the last :data:`SETTLE` s: the largest internal-force error relative to each
     component's scale (:func:`force_scales`; NaN ones left out); at the end, the position error
     (m) and the orientation error (rad) without the component along ``axis`` (a point grasp's
@@ -527,7 +559,7 @@ def settled(tr: dict, dt: float, scales, axis=None) -> tuple[float, float, float
     return force, float(np.linalg.norm(e[:3])), float(np.linalg.norm(eo))
 
 
-def _end_axis(ctl, tr: dict):
+def _end_axis(ctl: SpatialController, tr: dict[str, Any]) -> list[float] | None:
     """A point grasp's uncontrolled axis at the end of ``tr`` (``ctl``, not stepped yet,
     takes its first step at the run's last state), else None (a rigid grasp)."""
     if ctl.internal_names != ["compression"]:
@@ -545,7 +577,13 @@ def _end_axis(ctl, tr: dict):
 
 
 def claim_checks(
-    plant: str, tr: dict, dt: float, scales, axis, label: str, gate: bool = True
+    plant: str,
+    tr: dict[str, Any],
+    dt: float,
+    scales: np.ndarray,
+    axis: Sequence[float] | np.ndarray | None,
+    label: str,
+    gate: bool = True,
 ) -> list[Check]:
     """The claims on one trace: the internal wrench settled, the final position and attitude
     (L4 of the module doc; ``gate=False``: a realism check)."""
@@ -606,7 +644,7 @@ def _still(text: str) -> str | None:
     return json.dumps(doc)
 
 
-def l4_jobs(sides: Sides, text: str, file: str, user=None) -> dict:
+def l4_jobs(sides: Sides, text: str, file: str, user: Any = None) -> dict[str, Any]:
     """The reruns L4's null-motion claim compares with (``rust_still``, ``mujoco_still``:
     ``kappa = 0``), as calls (:func:`run_jobs`); none where the claim does not apply (your
     own controller, ``kappa = 0``, no redundancy)."""
@@ -621,7 +659,13 @@ def l4_jobs(sides: Sides, text: str, file: str, user=None) -> dict:
 
 
 def l4_checks(
-    sides: Sides, text: str, file: str, label: str, traces: dict, user=None, runs=None
+    sides: Sides,
+    text: str,
+    file: str,
+    label: str,
+    traces: dict[str, Any],
+    user: Any = None,
+    runs: dict[str, Any] | None = None,
 ) -> list[Check]:
     """L4 of the module doc on both plants, from the nominal ``traces`` (``rust``, ``mujoco``)
     and, where an arm is redundant and ``kappa > 0``, reruns with ``kappa = 0`` (``runs``:
@@ -679,7 +723,7 @@ CONTACT_KEPT = 0.5
 CONE_USE = 0.9
 
 
-def squeezed_start(sides: Sides, text: str) -> tuple[Sides, str, list]:
+def squeezed_start(sides: Sides, text: str) -> tuple[Sides, str, list[Any]]:
     """The contact variant's run of scenario ``text``: both plants started squeezed (each
     hand moved into the object by ``setpoint / k_lin`` along the line through the grasp
     points, :func:`dualarm.spatial.scene3d.pressed`: the Rust plant's springs deflected as far) and
@@ -702,7 +746,7 @@ def squeezed_start(sides: Sides, text: str) -> tuple[Sides, str, list]:
     return start, json.dumps(doc), depth
 
 
-def contact_jobs(sides: Sides, text: str, file: str, user=None) -> dict:
+def contact_jobs(sides: Sides, text: str, file: str, user: Any = None) -> dict[str, Any]:
     """The contact variant's two runs (``rust-squeezed``, ``mujoco-contact``) as calls
     (:func:`run_jobs`) that return a run's error instead of raising it (a realism run that
     ends is a finding, not an error of the command); none when the variant cannot be built."""
@@ -713,8 +757,8 @@ def contact_jobs(sides: Sides, text: str, file: str, user=None) -> dict:
     except ModelError:
         return {}
 
-    def caught(fn):
-        def call():
+    def caught(fn: Callable[[], dict[str, Any]]) -> Callable[[], dict[str, Any] | DualArmError]:
+        def call() -> dict[str, Any] | DualArmError:
             try:
                 return fn()
             except DualArmError as e:  # MuJoCo warned or diverged; your controller refused
@@ -731,7 +775,13 @@ def contact_jobs(sides: Sides, text: str, file: str, user=None) -> dict:
 
 
 def contact_checks(
-    sides: Sides, text: str, file: str, label: str, traces=None, user=None, runs=None
+    sides: Sides,
+    text: str,
+    file: str,
+    label: str,
+    traces: dict[str, Any] | None = None,
+    user: Any = None,
+    runs: dict[str, Any] | None = None,
 ) -> list[Check]:
     """The contact variant (:func:`dualarm.spatial.scene3d.mujoco_model`) as a realism check, not
     gating: the scenario with its squeeze from the start (no ramp; the fingertips pressed in as

@@ -31,6 +31,7 @@ import time
 from collections.abc import Callable
 from os import PathLike
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -87,9 +88,9 @@ def run(
     scene_file: str | PathLike[str],
     size: float = 1e-3,
     arms: tuple[int, ...] = (0,),
-    progress: Callable[[dict], object] | None = None,
+    progress: Callable[[dict[str, Any]], object] | None = None,
     scenario: str | PathLike[str] | None = None,
-) -> dict:
+) -> dict[str, Any]:
     """Every planted change of the module doc: the document of ``scene_sensitivity.json``."""
     from dualarm.spatial import scene3d, scene_check, scene_control
     from dualarm.spatial.scene_suspects import SceneSuspects, delta, parameters, plant, vector
@@ -165,10 +166,10 @@ def run(
     }
 
 
-def table(rows: list[dict]) -> dict:
+def table(rows: list[dict[str, Any]]) -> dict[str, Any]:
     """Per class: changes, visible, caught at L2, caught by the gate (L2 or L3), named first
     (alone or tied) among the caught."""
-    out: dict[str, dict] = {}
+    out: dict[str, dict[str, Any]] = {}
     for r in rows:
         c = out.setdefault(
             r["class"], {"changes": 0, "visible": 0, "caught_l2": 0, "caught": 0, "named": 0}
@@ -181,7 +182,7 @@ def table(rows: list[dict]) -> dict:
     return out
 
 
-def markdown(doc: dict) -> str:
+def markdown(doc: dict[str, Any]) -> str:
     """The table of ``scene_sensitivity.md``."""
     lines = [
         f"# Planted errors in a scene's MuJoCo model: {Path(doc['scene']).name}",
@@ -245,7 +246,7 @@ def cli(args: argparse.Namespace) -> int:
     check_replaceable(out, "scene-sensitivity")
     t0 = time.perf_counter()
 
-    def progress(r: dict) -> None:
+    def progress(r: dict[str, Any]) -> None:
         if not args.quiet:
             what = (
                 f"caught {'L2' if r['caught_l2'] else 'L3' if r['caught'] else 'no'}"

@@ -35,7 +35,7 @@ from dualarm.gate.localize import STEP, Param, rank
 TIE = 1e-6
 
 
-def _arm_parts(scene: Scene3) -> list:
+def _arm_parts(scene: Scene3) -> list[Any]:
     """Per arm its core parameters, hand kind and info (:func:`dualarm.spatial.arms.arm_params`)."""
     from dualarm.spatial.arms import arm_params, compile_model
 
@@ -63,12 +63,12 @@ def parameters(scene: Scene3) -> list[tuple[Param, Callable[..., Any]]]:
             def change_arm(
                 delta: float,
                 a: int = a,
-                where: tuple = where,
-                params: dict = params,
+                where: tuple[Any, ...] = where,
+                params: dict[str, Any] = params,
                 kind: str = kind,
-                info: dict = info,
+                info: dict[str, Any] = info,
                 hand: str = hand,
-            ) -> tuple[Scene3, list]:
+            ) -> tuple[Scene3, list[Any]]:
                 moved = list(arms)
                 moved[a] = build(_set(params, where, delta), hand, kind, info)
                 return scene, moved
@@ -81,7 +81,7 @@ def parameters(scene: Scene3) -> list[tuple[Param, Callable[..., Any]]]:
             if not scene.grasp.has_moment and k >= 2:
                 continue  # a point grasp has no rotational spring
 
-            def change_spring(delta: float, i: int = i, k: int = k) -> tuple[Scene3, list]:
+            def change_spring(delta: float, i: int = i, k: int = k) -> tuple[Scene3, list[Any]]:
                 comp = [list(c) for c in scene.compliance]
                 comp[i][k] += delta
                 return dataclasses.replace(scene, compliance=tuple(comp)), arms
@@ -89,21 +89,21 @@ def parameters(scene: Scene3) -> list[tuple[Param, Callable[..., Any]]]:
             out.append((Param(f"hand{i} {key}", (), v, units[k], max(abs(v), 1e-3)), change_spring))
         m = float(scene.pad_mass[i])
 
-        def pad(delta: float, i: int = i) -> tuple[Scene3, list]:
+        def pad(delta: float, i: int = i) -> tuple[Scene3, list[Any]]:
             pm = list(scene.pad_mass)
             pm[i] += delta
             return dataclasses.replace(scene, pad_mass=tuple(pm)), arms
 
         out.append((Param(f"pad{i} mass", (), m, "kg", max(m, 1e-3)), pad))
 
-    def mass(delta: float) -> tuple[Scene3, list]:
+    def mass(delta: float) -> tuple[Scene3, list[Any]]:
         return dataclasses.replace(scene, mass=scene.mass + delta), arms
 
     out.append((Param("object mass", (), scene.mass, "kg", scene.mass), mass))
     for k in range(3):
         v = float(scene.inertia[k, k])
 
-        def inertia(delta: float, k: int = k) -> tuple[Scene3, list]:
+        def inertia(delta: float, k: int = k) -> tuple[Scene3, list[Any]]:
             i = scene.inertia.copy()
             i[k, k] += delta
             return dataclasses.replace(scene, inertia=i), arms
@@ -116,10 +116,11 @@ def rotvec(qa: np.ndarray, qb: np.ndarray) -> np.ndarray:
     """The rotation vector of ``qa qb^-1`` (rad, world), for small rotations."""
     w = qa[0] * qb[0] + qa[1:] @ qb[1:]
     v = qb[0] * qa[1:] - qa[0] * qb[1:] - np.cross(qa[1:], qb[1:])
-    return 2.0 * v * np.sign(w if w != 0 else 1.0)
+    result: np.ndarray = 2.0 * v * np.sign(w if w != 0 else 1.0)
+    return result
 
 
-def vector(a: list, b: list, budgets: dict) -> np.ndarray:
+def vector(a: list[Any], b: list[Any], budgets: dict[str, Any]) -> np.ndarray:
     """``(b - a) / budget`` of every L2 signal over the samples, flattened."""
     parts = []
     for (qa, pa, oa), (qb, pb, ob) in zip(a, b, strict=True):
@@ -135,7 +136,7 @@ class SceneSuspects:
     """The suspects of a scene at L2: its nominal Rust run and every parameter's sensitivity,
     computed once (``duration``: the L2 run's, s); :meth:`explain` ranks them for a MuJoCo run."""
 
-    def __init__(self, scene: Scene3, duration: float, budgets: dict) -> None:
+    def __init__(self, scene: Scene3, duration: float, budgets: dict[str, Any]) -> None:
         from dualarm.spatial.scene_check import DT, initial_motion, rust_run
 
         self.budgets = dict(budgets)
@@ -148,7 +149,7 @@ class SceneSuspects:
             self.cols[prm.label] = vector(self.nominal, run, self.budgets) / STEP
             self.params.append(prm)
 
-    def explain(self, mujoco: list, top: int = 5) -> list[dict]:
+    def explain(self, mujoco: list[Any], top: int = 5) -> list[dict[str, Any]]:
         """The ranked suspects of MuJoCo's run ``mujoco`` against the nominal Rust run (each
         with ``tied``: whether it is within :data:`TIE` of the best)."""
         r = vector(self.nominal, mujoco, self.budgets)

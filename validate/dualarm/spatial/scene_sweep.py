@@ -16,7 +16,7 @@ changes, verdict, every check's value, budget and ratio to its floor) go to ``--
 from __future__ import annotations
 
 import argparse
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     import mujoco
@@ -34,9 +34,9 @@ from pathlib import Path
 import numpy as np
 
 
-def _arm_changes(rng: np.random.Generator, params: dict) -> dict:
+def _arm_changes(rng: np.random.Generator, params: dict[str, Any]) -> dict[tuple[Any, ...], float]:
     """Random inertial changes of one arm's parameters: ``{(key, b, k): new value}``."""
-    out: dict[tuple, float] = {}
+    out: dict[tuple[Any, ...], float] = {}
     for b, mass in enumerate(params["body_mass"]):
         if mass <= 0:
             continue
@@ -47,7 +47,7 @@ def _arm_changes(rng: np.random.Generator, params: dict) -> dict:
     return out
 
 
-def _apply(params: dict, changes: dict) -> dict:
+def _apply(params: dict[str, Any], changes: dict[tuple[Any, ...], float]) -> dict[str, Any]:
     import copy
 
     p = copy.deepcopy(params)
@@ -59,7 +59,9 @@ def _apply(params: dict, changes: dict) -> dict:
     return p
 
 
-def sample(scene: Scene3, doc: dict, seed: int, index: int) -> tuple[Sides, str, dict]:
+def sample(
+    scene: Scene3, doc: dict[str, Any], seed: int, index: int
+) -> tuple[Sides, str, dict[str, Any]]:
     """Sample ``index`` of the sweep: ``(Sides, scenario text, changes)`` (module doc)."""
     from dualarm.spatial.arms import build
     from dualarm.spatial.scene_control import Sides
@@ -74,7 +76,9 @@ def sample(scene: Scene3, doc: dict, seed: int, index: int) -> tuple[Sides, str,
         arms.append(build(_apply(params, ch), hand, kind, info))
     names = [p[0]["body_names"] for p in parts]
 
-    def edit(m: mujoco.MjModel, arm_changes: list = arm_changes, names: list = names) -> None:
+    def edit(
+        m: mujoco.MjModel, arm_changes: list[Any] = arm_changes, names: list[Any] = names
+    ) -> None:
         import mujoco
 
         for a, ch in enumerate(arm_changes):
@@ -125,7 +129,7 @@ def sample(scene: Scene3, doc: dict, seed: int, index: int) -> tuple[Sides, str,
     return sides, json.dumps(d), changes
 
 
-def run_sample(task: tuple) -> dict:
+def run_sample(task: tuple[Any, ...]) -> dict[str, Any]:
     """One sample's checks (``task``: scenario path, seed, index, levels, and your own
     controller's ``module:Class`` or None: run in a process of its own,
     :mod:`dualarm.isolation`)."""
@@ -145,7 +149,7 @@ def run_sample(task: tuple) -> dict:
             checks += scene_check.l2_checks(sides.mujoco, 0.05, rust_scene=sides.rust,
                                             edit=sides.edit, arms=sides.arms)  # fmt: skip
         if "L3" in levels:
-            traces: dict = {}
+            traces: dict[str, Any] = {}
             checks += scene_control.l3_checks(
                 sides, text_i, str(path), label, traces=traces, user=user
             )
@@ -200,10 +204,10 @@ def cli(args: argparse.Namespace) -> int:
         load_optional(spec, scene_control.setup(sides, text, str(path)))
     out = Path(args.out)
     check_replaceable(out, "scene-sweep")
-    results: list = []
+    results: list[Any] = []
     t0 = time.perf_counter()
 
-    def done(r: dict) -> None:
+    def done(r: dict[str, Any]) -> None:
         results.append(r)
         if not args.quiet:
             print(
@@ -226,7 +230,7 @@ def cli(args: argparse.Namespace) -> int:
     except KeyboardInterrupt:
         interrupted = True
     results.sort(key=lambda r: r["index"])
-    ratios: dict = {}
+    ratios: dict[str, Any] = {}
     for r in results:
         for c in r["checks"]:
             if c["ratio"] is not None:

@@ -49,7 +49,7 @@ SPATIAL = {
 
 def scenario_checks(
     scene: Scene3, text: str, file: str, label: str, user: Any = None
-) -> tuple[list, dict]:
+) -> tuple[list[Any], dict[str, Any]]:
     """L3 and L4 of one scenario (and the contact variant's realism checks), and its nominal
     traces. ``user``: your own controller (:func:`dualarm.spatial.scene_control.controller`) instead
     of the scenario's; a run it ends (an exception, torques of the wrong size or not finite)
@@ -60,7 +60,7 @@ def scenario_checks(
 
     sc = scene_control
     sides = sc.Sides.same(scene)
-    traces: dict = {}
+    traces: dict[str, Any] = {}
     # every run of the scenario in one pool (no core idle between the levels' batches), the
     # slowest first: MuJoCo at half its step
     levels = {
@@ -85,7 +85,7 @@ def scenario_checks(
     return checks, traces
 
 
-def figure(name: str, traces: dict, names: list, path: Path) -> None:
+def figure(name: str, traces: dict[str, Any], names: list[Any], path: Path) -> None:
     """Every internal component against its setpoint, and the pose error, on both plants
     (and on the contact variant's runs, when there are any)."""
     import matplotlib
@@ -130,7 +130,7 @@ FRAMES = 6
 FRAME_SIZE = (320, 240)
 
 
-def frames(scene: Scene3, traces: dict, path: Path) -> str:
+def frames(scene: Scene3, traces: dict[str, Any], path: Path) -> str:
     """Both runs drawn by MuJoCo's offscreen renderer on the scene's MuJoCo model, at
     :data:`FRAMES` times: the MuJoCo run from its own trace, the Rust run by setting its joint
     angles and object pose on the same model (the pads on their hands), one row each, into the
@@ -209,7 +209,7 @@ def frames(scene: Scene3, traces: dict, path: Path) -> str:
     return ""
 
 
-def render_html(doc: dict, out: Path) -> str:
+def render_html(doc: dict[str, Any], out: Path) -> str:
     """The report page: verdict, the checks (failures first), the figures embedded."""
     from dualarm.outputs.report import _check_rows, _embed
 
@@ -217,7 +217,7 @@ def render_html(doc: dict, out: Path) -> str:
     order = {"fail": 0, "warn": 1, "pass": 2, "na": 3}
     checks = sorted(doc["checks"], key=lambda c: order[c["severity"]])
 
-    def motion(s: dict) -> str:
+    def motion(s: dict[str, Any]) -> str:
         if s.get("frames_missing"):
             return f"<p>3-D frames not drawn: {html.escape(s['frames_missing'])}</p>"
         return _embed(out, s["frames"], "image/png", "max-width:100%")
@@ -251,11 +251,11 @@ def run_cli(args: argparse.Namespace) -> int:
     from dualarm.spatial.arm_check import print_checks
 
     if args.scenario:
-        runs: dict = {}
+        runs: dict[str, Any] = {}
         for f in args.scenario:
             text, named = scene_control.load_scenario(f)
-            scene_file = scene_check.scene_path(args.scene) if args.scene else named
-            runs.setdefault(str(scene_file), []).append((Path(f), text))
+            scene_file = str(scene_check.scene_path(args.scene) if args.scene else named)
+            runs.setdefault(scene_file, []).append((Path(f), text))
         name = "custom"
     else:
         if args.scene:
@@ -294,9 +294,9 @@ def run_cli(args: argparse.Namespace) -> int:
         if not args.quiet:
             print(f"{time.perf_counter() - t0:6.1f} s  {msg}", file=sys.stderr, flush=True)
 
-    checks: list = []
-    scen: list[dict] = []
-    files: dict[str, tuple] = {}
+    checks: list[Any] = []
+    scen: list[dict[str, Any]] = []
+    files: dict[str, tuple[Any, ...]] = {}
     for scene_file, scenarios in runs.items():
         progress(f"[L1 L2] {Path(scene_file).name}")
         c, scene = scene_check.run(Path(scene_file), states=200)
@@ -306,8 +306,8 @@ def run_cli(args: argparse.Namespace) -> int:
             label = f.stem
             c, traces = scenario_checks(scene, text, str(f), label, user)
             checks += c
-            names = scene_control.controller(scene_control.Sides.same(scene), text, str(f))
-            names = names.internal_names
+            ctl = scene_control.controller(scene_control.Sides.same(scene), text, str(f))
+            names = ctl.internal_names
             entry = {
                 "name": label,
                 "file": str(f),

@@ -163,7 +163,7 @@ def arm_figures(
     count: int = 200,
     passes: int = 50,
     progress: Callable[[str], object] = print,
-) -> dict:
+) -> dict[str, Any]:
     """The arm figures of the module doc: medians over ``repeats`` interleaved runs of
     ``passes`` passes over ``count`` random states."""
     from dualarm.spatial import arm_check, arms
@@ -254,7 +254,7 @@ def threads2_speedup(scenario: Scenario) -> float:
     return 2.0 * one / two
 
 
-def _sweep_once(samples: int, loop: str, threads: int, jobs: int) -> tuple[float, list]:
+def _sweep_once(samples: int, loop: str, threads: int, jobs: int) -> tuple[float, list[Any]]:
     """Wall seconds of a sweep of ``samples`` samples of each shipped controller scenario,
     and the per-sample results (checks) to compare."""
     from dualarm.tools import sweep
@@ -281,7 +281,9 @@ def _sweep_once(samples: int, loop: str, threads: int, jobs: int) -> tuple[float
                 os.environ[k] = v
 
 
-def sweep_figures(samples: int, repeats: int, progress: Callable[[str], object] = print) -> dict:
+def sweep_figures(
+    samples: int, repeats: int, progress: Callable[[str], object] = print
+) -> dict[str, Any]:
     """``sweep_speedup`` and friends (module doc), medians over ``repeats`` interleaved."""
     walls: dict[str, list[float]] = {"native": [], "python": [], "python_jobs2": []}
     same = True
@@ -337,7 +339,7 @@ def scene_figures(
     repeats: int,
     duration: float = 0.5,
     progress: Callable[[str], object] = print,
-) -> dict:
+) -> dict[str, Any]:
     """The 3-D figures of a scenario cut to ``duration`` s: per physics step (thread CPU
     time, medians of ``repeats`` interleaved runs) MuJoCo's bare C step loop of the scene's
     model (``mj_step`` alone, torques zero), the coupled native loop (the Rust controller
@@ -399,12 +401,12 @@ def run(
     with_suite: bool = True,
     progress: Callable[[str], object] = print,
     sweep: int = 0,
-    arm: tuple | None = None,
+    arm: tuple[Any, ...] | None = None,
     arm_only: bool = False,
     arm_states: int = 200,
     scene: str | PathLike[str] | None = None,
     scene_only: bool = False,
-) -> dict:
+) -> dict[str, Any]:
     """Measure every figure; returns the JSON-ready dict (figures, ratios, targets, versions).
     ``sweep`` > 0 adds the sweep figures with that many samples per controller; ``arm`` =
     ``(file, hand)`` the arm figures (``arm_only``: those alone)."""
@@ -463,7 +465,7 @@ def run(
     return _finish(out, repeats, steps)
 
 
-def _finish(out: dict, repeats: int, steps: int) -> dict:
+def _finish(out: dict[str, Any], repeats: int, steps: int) -> dict[str, Any]:
     """The targets met or missed, the run's settings, versions, machine and the bounds."""
     out["targets"] = {}
     for key, (op, target) in TARGETS.items():
@@ -512,7 +514,7 @@ def _finish(out: dict, repeats: int, steps: int) -> dict:
     return out
 
 
-def print_summary(res: dict, out: TextIO | None = None) -> None:
+def print_summary(res: dict[str, Any], out: TextIO | None = None) -> None:
     """Human-readable figures with their targets."""
     out = out or sys.stdout
     for key in (
@@ -572,7 +574,7 @@ def print_summary(res: dict, out: TextIO | None = None) -> None:
             print(f"  {key} is bounded by: {why}", file=out)
 
 
-def write_json(res: dict, path: Path) -> None:
+def write_json(res: dict[str, Any], path: Path) -> None:
     """Write the results atomically."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)

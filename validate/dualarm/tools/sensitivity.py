@@ -26,7 +26,7 @@ import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import TextIO
+from typing import Any, TextIO
 
 from dualarm.gate.checks import Check
 from dualarm.workers import run_bounded
@@ -70,7 +70,7 @@ def _names(suspect: str, param: str) -> bool:
     return _L1_NAMES.get(suspect, suspect) == param
 
 
-def run_case(task: tuple) -> dict:
+def run_case(task: tuple[Any, ...]) -> dict[str, Any]:
     """One (scenario file, class, side, size): plain data in, plain data out."""
     scen_file, cls, label, side, size = task
     import dualarm
@@ -114,7 +114,7 @@ def run_case(task: tuple) -> dict:
     return out
 
 
-def summarize(cases: list[dict]) -> list[dict]:
+def summarize(cases: list[dict[str, Any]]) -> list[dict[str, Any]]:
     """One row per (scenario, class, side): smallest size caught overall and per level, the
     level(s) at that size, and whether the first suspect named the parameter there."""
     rows = []
@@ -159,7 +159,7 @@ def summarize(cases: list[dict]) -> list[dict]:
     return rows
 
 
-def markdown(doc: dict) -> str:
+def markdown(doc: dict[str, Any]) -> str:
     """The table as Markdown."""
 
     def pct(x: float | None) -> str:
@@ -205,7 +205,7 @@ def markdown(doc: dict) -> str:
     return "\n".join(lines)
 
 
-def targets(rows: list[dict]) -> dict:
+def targets(rows: list[dict[str, Any]]) -> dict[str, Any]:
     """The targets of the gate (README): every class caught at <= 1 %; the arm and object
     inertial and kinematic classes at <= 0.1 %; the right parameter named first in >= 90 %
     of the single-parameter cases at 1 %."""
@@ -235,12 +235,12 @@ def targets(rows: list[dict]) -> dict:
 
 def run(
     scenario_files: list[Path],
-    classes: list = CLASSES,
+    classes: list[Any] = CLASSES,
     sides: tuple[str, ...] = SIDES,
     sizes: tuple[float, ...] = SIZES,
     jobs: int = 1,
     progress: Callable[[str], object] | None = None,
-) -> dict:
+) -> dict[str, Any]:
     """Run every case; returns the document (``rows``, ``cases``, ``targets``)."""
     import datetime
 
@@ -255,7 +255,7 @@ def run(
     t0 = time.perf_counter()
     cases = []
 
-    def keep(case: dict) -> None:
+    def keep(case: dict[str, Any]) -> None:
         cases.append(case)
         say(f"[sensitivity] {len(cases)}/{len(tasks)}")
 
@@ -285,7 +285,7 @@ def run(
     }
 
 
-def write(doc: dict, out_dir: Path) -> Path:
+def write(doc: dict[str, Any], out_dir: Path) -> Path:
     """``sensitivity.json`` and ``sensitivity.md`` into ``out_dir`` (atomically)."""
     from dualarm.outputs.staging import staged_dir
 
@@ -296,7 +296,7 @@ def write(doc: dict, out_dir: Path) -> Path:
     return out_dir
 
 
-def print_summary(doc: dict, out: TextIO | None = None) -> None:
+def print_summary(doc: dict[str, Any], out: TextIO | None = None) -> None:
     """The table, one line per row."""
     out = out or sys.stdout
     print(markdown(doc), file=out)

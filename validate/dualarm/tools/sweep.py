@@ -45,7 +45,7 @@ MAX_SAMPLES = 10000
 from dualarm.outputs.output_schemas import SWEEP_ID as SCHEMA  # noqa: E402
 
 
-def load_ranges(path: Path = RANGES_FILE) -> dict:
+def load_ranges(path: Path = RANGES_FILE) -> dict[str, Any]:
     """The perturbation ranges; an unknown key or a wrong type is a
     :class:`dualarm.ValidationError` naming the file, the key and the nearest valid key."""
     from dualarm.inputs import read_json
@@ -53,10 +53,11 @@ def load_ranges(path: Path = RANGES_FILE) -> dict:
 
     doc = read_json(Path(path), "sweep ranges file")
     check(doc, SWEEP_RANGES, str(path))
-    return doc
+    result: dict[str, Any] = doc
+    return result
 
 
-def default_ranges_file(model: dict) -> Path:
+def default_ranges_file(model: dict[str, Any]) -> Path:
     """The ranges a sweep of a base model (its JSON document) uses without ``--ranges``:
     ``sweep_ranges_rigid.json`` for the rigid grasp, ``sweep_ranges.json`` otherwise."""
     import json
@@ -76,13 +77,17 @@ def _log_uniform(rng: np.random.Generator, lo_hi: Sequence[float]) -> float:
 
 
 def sample_documents(
-    base_scenario: dict, base_model: dict, ranges: dict, seed: int, index: int
-) -> tuple[dict, dict]:
+    base_scenario: dict[str, Any],
+    base_model: dict[str, Any],
+    ranges: dict[str, Any],
+    seed: int,
+    index: int,
+) -> tuple[dict[str, Any], dict[str, Any]]:
     """Sample ``index``: the perturbed scenario document (model inline) and its parameters."""
     rng = np.random.default_rng([seed, index])
     model = copy.deepcopy(base_model)
     scen = copy.deepcopy(base_scenario)
-    params: dict = {}
+    params: dict[str, Any] = {}
     for i, arm in enumerate(model["arms"]):
         fm = [_uniform(rng, ranges["link_mass"]) for _ in arm["masses"]]
         fl = [_uniform(rng, ranges["link_length"]) for _ in arm["lengths"]]
@@ -132,7 +137,7 @@ def sample_documents(
     return scen, params
 
 
-def run_sample(task: tuple) -> dict:
+def run_sample(task: tuple[Any, ...]) -> dict[str, Any]:
     """Run one sample (a worker function: plain data in, plain data out): every level of
     ``dualarm validate`` (L1 and L2 on its model, L3 and L4 on MuJoCo pads) with the budgets of
     ``tolerances.json`` (``L4.default`` or, rigid grasp, ``L4.default_rigid``)."""
@@ -173,12 +178,12 @@ def run(
     seed: int,
     jobs: int = 1,
     scheduler: str | None = None,
-    ranges: dict | None = None,
+    ranges: dict[str, Any] | None = None,
     progress: Progress | None = None,
     max_fail_rate: float = 0.0,
     controller: str | None = None,
     threads: int = 1,
-) -> dict:
+) -> dict[str, Any]:
     """Run the sweep; returns the aggregate document (also on Ctrl-C, with the finished
     samples and ``interrupted: true``). Samples run in ``jobs`` worker processes, or with
     ``threads`` > 1 in that many threads of this process (the native loop releases the GIL),
@@ -204,11 +209,11 @@ def run(
     ranges = ranges or load_ranges(default_ranges_file(base_model))
     tol = load_tolerances()
     tasks = ((base_scenario, base_model, ranges, seed, i, tol, controller) for i in range(samples))
-    results: dict[int, dict] = {}
+    results: dict[int, dict[str, Any]] = {}
     interrupted = False
     t0 = time.perf_counter()
 
-    def keep(r: dict) -> None:
+    def keep(r: dict[str, Any]) -> None:
         results[r["index"]] = r
         progress.sample(r)
 
@@ -262,7 +267,7 @@ def run(
     return doc
 
 
-def sample_verdict(r: dict) -> str:
+def sample_verdict(r: dict[str, Any]) -> str:
     """A sample's verdict, as ``dualarm validate`` would give it: ``fail`` when a gating
     check fails or the sample could not run at all, ``warn`` when a gating check warns,
     else ``pass`` (realism checks never count)."""
@@ -293,7 +298,7 @@ class Progress:
             desc="sweep",
         )
 
-    def sample(self, r: dict) -> None:
+    def sample(self, r: dict[str, Any]) -> None:
         """Count one finished sample."""
         self.counts[sample_verdict(r)] += 1
         self.bar.set_postfix(self.counts, refresh=False)
@@ -310,7 +315,7 @@ class Progress:
 
 
 def aggregate(
-    results: list[dict],
+    results: list[dict[str, Any]],
     base_file: Path,
     samples: int,
     seed: int,
@@ -319,7 +324,7 @@ def aggregate(
     interrupted: bool,
     wall: float,
     max_fail_rate: float = 0.0,
-) -> dict:
+) -> dict[str, Any]:
     """Pass rate per check, the verdict of every sample, worst samples, the summary document.
     The sweep's gate (``gate``): ``fail`` when the fraction of finished samples whose verdict
     is ``fail`` (:func:`sample_verdict`) exceeds ``max_fail_rate``."""
@@ -328,7 +333,7 @@ def aggregate(
         for c in r["checks"]:
             names.setdefault(c["name"], []).append(c["severity"])
 
-    def rate(sev: list[str]) -> dict:
+    def rate(sev: list[str]) -> dict[str, Any]:
         # fractions of the samples the check applied to; "na": how many it did not apply to
         n = len(sev) - sev.count("na")
         out = {k: (sev.count(k) / n if n else 0.0) for k in ("pass", "warn", "fail")}
@@ -337,7 +342,7 @@ def aggregate(
     rates = {n: rate(sev) for n, sev in names.items()}
     failed_runs = [r for r in results if not r["checks"]]
 
-    def score(r: dict) -> float:
+    def score(r: dict[str, Any]) -> float:
         if not r["checks"]:
             return math.inf
         used = [(c["severity"], ratio(c)) for c in r["checks"] if c["gate"]]
@@ -383,7 +388,7 @@ def aggregate(
     }
 
 
-def histograms_png(doc: dict, path: Path) -> None:
+def histograms_png(doc: dict[str, Any], path: Path) -> None:
     """Histograms over the samples of each L3 check's value / budget, each sample against its
     own budget (the budgets come from each sample's measured floor, so one budget line for all
     would mislead): 1 is the budget (pass below), 2 the fail line."""
@@ -422,7 +427,7 @@ def histograms_png(doc: dict, path: Path) -> None:
     plt.close(fig)
 
 
-def render_html(doc: dict, png: Path) -> str:
+def render_html(doc: dict[str, Any], png: Path) -> str:
     """The sweep's self-contained HTML."""
     rows = "".join(
         f"<tr><td>{html.escape(n)}</td><td>{r['pass'] * 100:.1f}%</td><td>{r['warn'] * 100:.1f}%"
@@ -461,7 +466,7 @@ src="data:image/png;base64,{img}"/></body></html>
 """
 
 
-def write(doc: dict, out_dir: Path) -> Path:
+def write(doc: dict[str, Any], out_dir: Path) -> Path:
     """Write sweep.json, histograms.png, report.html and the worst samples' scenario files,
     through a temporary directory renamed into place."""
     from dualarm.outputs.staging import staged_dir
@@ -487,16 +492,17 @@ def _has_dashboard(client: Any) -> bool:
 
     try:
         with urllib.request.urlopen(client.dashboard_link, timeout=2.0) as r:
-            return r.status == 200
+            result: bool = r.status == 200
+            return result
     except Exception:  # noqa: BLE001 -- no link rather than a wrong one
         return False
 
 
-def _score(w: dict) -> str:
+def _score(w: dict[str, Any]) -> str:
     return "did not complete" if w["score"] is None else f"{w['score']:.3g}"
 
 
-def print_summary(doc: dict, out: TextIO | None = None) -> None:
+def print_summary(doc: dict[str, Any], out: TextIO | None = None) -> None:
     """Pass rates and the worst samples, one screen."""
     out = out or sys.stdout
     v = doc["verdicts"]
