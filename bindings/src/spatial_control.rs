@@ -148,6 +148,14 @@ impl PySpatialController {
         }
     }
 
+    /// The grasp the controller was built for (its sizes and basis follow from it).
+    #[getter]
+    fn grasp(&self) -> crate::spatial_plant::PySpatialGrasp {
+        crate::spatial_plant::PySpatialGrasp {
+            inner: self.ctl.lock().unwrap().kinematics().body.grasp,
+        }
+    }
+
     /// The internal components' names (the trace's `v_i` columns).
     #[getter]
     fn internal_names(&self) -> Vec<&'static str> {

@@ -562,7 +562,7 @@ def settled(
 def _end_axis(ctl: SpatialController, tr: dict[str, Any]) -> list[float] | None:
     """A point grasp's uncontrolled axis at the end of ``tr`` (``ctl``, not stepped yet,
     takes its first step at the run's last state), else None (a rigid grasp)."""
-    if ctl.internal_names != ["compression"]:
+    if ctl.grasp.has_moment:  # a rigid grasp controls every axis
         return None
     ctl.step(
         tr["q"][-1],
