@@ -6,6 +6,11 @@ name, dtype, shape and the SHA-256 of its bytes) and every check of ``report.jso
 level, scenario, value, budget, floor, severity, detail, suspects). ``compare OLD.json
 DIR [DIR ...]`` computes the same and lists every difference (exit 1 if any, 0 if none).
 Timings and dates are not digested: they change from run to run.
+
+Compare on one machine: the traces were the same bits on both machines compared, but a few check
+values computed by numpy from them can differ in the last bit between CPUs (its SIMD loops
+reduce in another order). A committed digest file from another machine can then show those as
+differences; the digests of the commit before, run on the same machine, are the baseline.
 """
 
 from __future__ import annotations
