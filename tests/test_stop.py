@@ -85,9 +85,22 @@ def _short(tmp_path):
     return "short.json"
 
 
+def _one_sample_s(tmp_path, scenario: str) -> float:
+    """Wall time of a one-sample sweep of ``scenario`` on this machine, start-up included (its
+    verdict does not matter: only how long a sample takes here)."""
+    t0 = time.perf_counter()
+    argv = ["sweep", scenario, "--samples", "1", "--jobs", "1", "--out", "one", "--quiet"]
+    subprocess.run([sys.executable, "-m", "dualarm.cli", *argv], cwd=tmp_path, capture_output=True)
+    return time.perf_counter() - t0
+
+
 def test_a_sweep_keeps_the_samples_that_finished_before_the_signal(tmp_path):
-    argv = ["sweep", _short(tmp_path), "--samples", "400", "--jobs", "2", "--out", "s", "--quiet"]
-    dt, rc, out, err, kids = _start_stop(argv, tmp_path, signal.SIGTERM, 7.0)
+    short = _short(tmp_path)
+    # the signal after the first samples have finished, however fast this machine is (a fixed
+    # 7 s came before the first sample on a machine where one takes 6-7 s with its start-up)
+    after_s = max(7.0, 2.0 * _one_sample_s(tmp_path, short))
+    argv = ["sweep", short, "--samples", "400", "--jobs", "2", "--out", "s", "--quiet"]
+    dt, rc, out, err, kids = _start_stop(argv, tmp_path, signal.SIGTERM, after_s)
     assert rc == 130 and dt < LIMIT_S, (rc, dt, err)
     _none_left(kids)
     doc = json.loads((tmp_path / "s" / "sweep.json").read_text())
