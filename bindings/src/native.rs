@@ -335,8 +335,9 @@ fn plant(
     Ok(p)
 }
 
-/// Periods between two looks at Ctrl-C and [`cancel`] (about 5-50 ms of MuJoCo).
-const POLL_PERIODS: usize = 256;
+// Periods between two looks at Ctrl-C and `cancel` (about 5-50 ms of MuJoCo): the core's 3-D
+// loop's own, one count for every run.
+use dualarm_core::spatial_run::POLL_PERIODS;
 
 static CANCEL: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
 
@@ -996,8 +997,8 @@ struct MujocoScene {
 }
 
 impl MujocoScene {
-    /// The plant of the checked scene `s`, after the `mj_forward` that gives the sensors at the initial state (a MuJoCo error there stops
-    /// the run in period 0).
+    /// The plant of the checked scene `s`, after the `mj_forward` that gives the sensors at
+    /// the initial state (a MuJoCo error there stops the run in period 0).
     fn new(s: DmScene) -> Result<MujocoScene, Stop> {
         // SAFETY: s is a checked scene over live objects.
         if unsafe { dm_scene_forward(&s) } != 0 {

@@ -78,15 +78,7 @@ impl PySpatialController {
         let sc = p.scene();
         s.check_grasp(sc.body.grasp, file).py_err(py)?;
         let n = [sc.arms[0].n(), sc.arms[1].n()];
-        let mut st = SpatialState {
-            q: [vec![0.0; n[0]], vec![0.0; n[1]]],
-            qd: [vec![0.0; n[0]], vec![0.0; n[1]]],
-            pose: Pose {
-                p: Vector3::zeros(),
-                q: UnitQuaternion::identity(),
-            },
-            twist: Vector6::zeros(),
-        };
+        let mut st = SpatialState::zeros(n);
         p.state_into(&mut st);
         let (ctl, pending): (Box<dyn SpatialController + Send + Sync>, _) = match python {
             None => (controller(sc, &s, st.pose).py_err(py)?, None),

@@ -415,6 +415,21 @@ pub struct SpatialMeasurement {
     pub t: f64,
 }
 
+impl SpatialMeasurement {
+    /// A measurement of `n` joints in all and a wrench of `nf` entries, every entry zero and
+    /// the object at the world frame (the buffer a plant's measurement fills).
+    pub fn zeros(n: usize, nf: usize) -> SpatialMeasurement {
+        SpatialMeasurement {
+            q: vec![0.0; n],
+            qd: vec![0.0; n],
+            pose: Pose::identity(),
+            twist: Vector6::zeros(),
+            wrench: vec![0.0; nf],
+            t: 0.0,
+        }
+    }
+}
+
 /// What a 3-D controller reports each period.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SpatialDiagnostics {
@@ -643,10 +658,7 @@ impl SpatialKinematics {
             hq: v2(),
             gtmp: vec![0.0; MAX_LINKS],
             qtmp: vec![0.0; MAX_LINKS],
-            pose: Pose {
-                p: Vector3::zeros(),
-                q: UnitQuaternion::identity(),
-            },
+            pose: Pose::identity(),
             twist: Vector6::zeros(),
             wm: DMatrix::zeros(6, k),
             wpinv: DMatrix::zeros(k, 6),

@@ -140,6 +140,16 @@ pub struct Pose {
     pub q: UnitQuaternion<f64>,
 }
 
+impl Pose {
+    /// The world frame itself: at the origin, not turned.
+    pub fn identity() -> Pose {
+        Pose {
+            p: Vector3::zeros(),
+            q: UnitQuaternion::identity(),
+        }
+    }
+}
+
 impl SpatialObject {
     /// The object, checked: mass and inertia positive (inertia symmetric positive definite),
     /// the two hands at distinct points. `source` names the file in errors.

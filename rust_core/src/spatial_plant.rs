@@ -177,6 +177,19 @@ pub struct SpatialState {
     pub twist: Vector6<f64>,
 }
 
+impl SpatialState {
+    /// A state for arms of `n[0]` and `n[1]` joints, every entry zero and the object at the
+    /// world frame (the buffer [`SpatialPlant::state_into`] fills).
+    pub fn zeros(n: [usize; 2]) -> SpatialState {
+        SpatialState {
+            q: n.map(|k| vec![0.0; k]),
+            qd: n.map(|k| vec![0.0; k]),
+            pose: Pose::identity(),
+            twist: Vector6::zeros(),
+        }
+    }
+}
+
 /// One evaluation's rates: joint accelerations per arm and the composite's acceleration `[a;
 /// alpha]` (its centre of mass).
 #[derive(Debug, Clone)]

@@ -7,12 +7,9 @@
 //! follow from the scene ([`SpatialTrace::widths`]). The MuJoCo side of the harness records the
 //! same fields under the same names.
 
-use nalgebra::{UnitQuaternion, Vector6};
-
 use crate::error::{Error, Result};
 use crate::signals::Stop;
 use crate::spatial_control::{SpatialController, SpatialDiagnostics, SpatialMeasurement};
-use crate::spatial_object::Pose;
 use crate::spatial_plant::{SpatialPlant, SpatialState};
 
 /// The trace's fields: name, columns, meaning, unit (the widths themselves:
@@ -123,18 +120,10 @@ pub fn measure(
 /// A measurement sized for `plant`'s scene, at rest.
 pub fn measurement_for(plant: &SpatialPlant) -> SpatialMeasurement {
     let sc = plant.scene();
-    let n = sc.arms[0].n() + sc.arms[1].n();
-    SpatialMeasurement {
-        q: vec![0.0; n],
-        qd: vec![0.0; n],
-        pose: Pose {
-            p: Default::default(),
-            q: UnitQuaternion::identity(),
-        },
-        twist: Vector6::zeros(),
-        wrench: vec![0.0; 2 * sc.body.grasp.per_hand()],
-        t: 0.0,
-    }
+    SpatialMeasurement::zeros(
+        sc.arms[0].n() + sc.arms[1].n(),
+        2 * sc.body.grasp.per_hand(),
+    )
 }
 
 /// A 3-D plant as the loop ([`run_scene`]) drives it: the Rust closed chain
@@ -177,17 +166,7 @@ pub fn run_scene(
     let (nb, r) = (k.nb, k.r(0) + k.r(1));
     let mut diag = SpatialDiagnostics::zeros(k);
     let mut trace = SpatialTrace::new(n, nf, nb, r, periods);
-    let mut meas = SpatialMeasurement {
-        q: vec![0.0; n],
-        qd: vec![0.0; n],
-        pose: Pose {
-            p: Default::default(),
-            q: UnitQuaternion::identity(),
-        },
-        twist: Vector6::zeros(),
-        wrench: vec![0.0; nf],
-        t: 0.0,
-    };
+    let mut meas = SpatialMeasurement::zeros(n, nf);
     let mut tau = vec![0.0; n];
     for period in 0..periods {
         if period % POLL_PERIODS == 0 && poll() {
@@ -231,15 +210,7 @@ impl<'a> RustScene<'a> {
         }
         let sc = plant.scene();
         let (n0, n1) = (sc.arms[0].n(), sc.arms[1].n());
-        let state = SpatialState {
-            q: [vec![0.0; n0], vec![0.0; n1]],
-            qd: [vec![0.0; n0], vec![0.0; n1]],
-            pose: Pose {
-                p: Default::default(),
-                q: UnitQuaternion::identity(),
-            },
-            twist: Vector6::zeros(),
-        };
+        let state = SpatialState::zeros([n0, n1]);
         Ok(RustScene {
             plant,
             state,

@@ -48,22 +48,23 @@ STATES = 40
 TIE = 1e-6
 
 
+def _quantities(arm: Arm3, states: Iterable[tuple[np.ndarray, np.ndarray]]) -> list[np.ndarray]:
+    """``M`` (flattened) and ``h`` at each of ``states``, in order."""
+    return [x for q, qd in states for x in (arm.mass_matrix(q).ravel(), arm.bias(q, qd))]
+
+
 def _signature(arm: Arm3, states: Iterable[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
     """``M`` and ``h`` over ``states``, stacked (the vector the suspects fit)."""
-    return _signature_scaled(arm, states)[0]
+    return np.concatenate(_quantities(arm, states))
 
 
 def _signature_scaled(
     arm: Arm3, states: Iterable[tuple[np.ndarray, np.ndarray]]
 ) -> tuple[np.ndarray, np.ndarray]:
     """:func:`_signature` and per entry the scale of its quantity (max |M|, max |h|, or 1)."""
-    out, scale = [], []
-    for q, qd in states:
-        for x in (arm.mass_matrix(q).ravel(), arm.bias(q, qd)):
-            out.append(x)
-            scale.append(np.full(x.size, max(1.0, float(np.abs(x).max()))))
-    sig = np.concatenate(out)
-    return sig, np.concatenate(scale)
+    out = _quantities(arm, states)
+    scale = [np.full(x.size, max(1.0, float(np.abs(x).max()))) for x in out]
+    return np.concatenate(out), np.concatenate(scale)
 
 
 def parameters(params: dict[str, Any]) -> list[tuple[Param, tuple[Any, ...]]]:
