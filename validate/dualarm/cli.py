@@ -299,6 +299,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     from dualarm.controllers import load_optional
 
     load_optional(args.controller, base_scenario)  # one that cannot load: exit 2, before work
+    sweep.pyplot()  # imported now, not on an interrupted sweep's way out
     doc = sweep.run(
         base,
         args.samples,

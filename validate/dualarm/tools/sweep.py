@@ -14,8 +14,9 @@ samples are still aggregated and written.
 Output (``reports/sweep/`` by default, written atomically): ``sweep.json`` (every sample's
 parameters, checks and verdict, pass rate per check, the gate), ``report.html`` (the gate,
 pass rates, the worst samples, histograms of each L3 difference against its own budget),
-``histograms.png`` and ``worst_NN.json``: each worst sample as a standalone scenario file,
-reproducible alone with ``dualarm validate --scenario worst_NN.json --variant pads``.
+``histograms.png`` (when a finished sample has L3 checks) and ``worst_NN.json``: each worst
+sample as a standalone scenario file, reproducible alone with
+``dualarm validate --scenario worst_NN.json --variant pads``.
 """
 
 from __future__ import annotations
@@ -388,14 +389,26 @@ def aggregate(
     }
 
 
-def histograms_png(doc: dict[str, Any], path: Path) -> None:
-    """Histograms over the samples of each L3 check's value / budget, each sample against its
-    own budget (the budgets come from each sample's measured floor, so one budget line for all
-    would mislead): 1 is the budget (pass below), 2 the fail line."""
+def pyplot() -> Any:
+    """matplotlib's pyplot on the Agg backend. The sweep command calls it before the samples
+    run: the import takes 1.5-3 s on a loaded machine, and an interrupted sweep draws its
+    figure on its way out, where those seconds would count against the prompt stop."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
+    return plt
+
+
+def histograms_png(doc: dict[str, Any], path: Path) -> bool:
+    """Histograms over the samples of each L3 check's value / budget, each sample against its
+    own budget (the budgets come from each sample's measured floor, so one budget line for all
+    would mislead): 1 is the budget (pass below), 2 the fail line. Draws nothing and returns
+    False when no finished sample has an L3 check (an interrupted sweep before its first)."""
+    from matplotlib.ticker import LogLocator
+
+    plt = pyplot()
 
     ratios: dict[str, list[float]] = {}
     for r in doc["results"]:
@@ -403,8 +416,14 @@ def histograms_png(doc: dict[str, Any], path: Path) -> None:
             if c["level"] == "L3" and "run completed" not in c["name"]:
                 ratios.setdefault(c["name"], []).append(ratio(c))
     keys = sorted(ratios)
-    n = max(1, len(keys))
+    if not keys:
+        return False
+    n = len(keys)
+    # a fixed layout and no minor ticks: tight_layout and the log axes' minor ticks took 5 of
+    # the 6 s this figure cost, and an interrupted sweep draws it on its way out
     fig, axes = plt.subplots(1, n, figsize=(4 * n, 3.2), dpi=90, squeeze=False)
+    fig.subplots_adjust(left=0.9 / (4 * n), right=1 - 0.2 / (4 * n), bottom=0.17, top=0.8,
+                        wspace=0.25)  # fmt: skip
     for ax, k in zip(axes[0], keys, strict=False):
         vals = np.array(ratios[k], dtype=float)
         vals = vals[np.isfinite(vals) & (vals > 0)]
@@ -412,6 +431,7 @@ def histograms_png(doc: dict[str, Any], path: Path) -> None:
             lo, hi = min(vals.min(), 0.5), max(vals.max(), 2.5)
             ax.hist(vals, bins=np.logspace(np.log10(lo), np.log10(hi), 24), color="tab:blue")
             ax.set_xscale("log")
+            ax.xaxis.set_minor_locator(LogLocator(subs=(2.0, 5.0)))
         ax.axvline(1.0, color="orange", ls="--", label="budget (warn above)")
         ax.axvline(2.0, color="red", ls="--", label="fail above")
         ax.set_title(k.replace("L3 pads ", ""), fontsize=9)
@@ -422,9 +442,9 @@ def histograms_png(doc: dict[str, Any], path: Path) -> None:
         f"L3 over {doc['samples_done']} samples (seed {doc['seed']}): each difference against "
         "its own budget (3 x its sample's floor)"
     )
-    fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
+    return True
 
 
 def render_html(doc: dict[str, Any], png: Path) -> str:
@@ -440,7 +460,12 @@ def render_html(doc: dict[str, Any], png: Path) -> str:
         f"<td><code>{html.escape(json.dumps(w['params']))}</code></td></tr>"
         for k, w in enumerate(doc["worst"])
     )
-    img = base64.b64encode(png.read_bytes()).decode() if png.exists() else ""
+    img = (
+        f'<img style="max-width:100%" src="data:image/png;base64,'
+        f'{base64.b64encode(png.read_bytes()).decode()}"/>'
+        if png.exists()
+        else "<p>No finished sample has an L3 check: nothing to draw.</p>"
+    )
     state = " (interrupted)" if doc["interrupted"] else ""
     return f"""<!DOCTYPE html><html><head><meta charset="utf-8"><title>dualarm sweep</title>
 <style>body{{font-family:sans-serif;margin:1.5em}}table{{border-collapse:collapse;font-size:13px}}
@@ -461,8 +486,7 @@ L4 with L4.default, or L4.default_rigid for a rigid-grasp model).</p>
 <h2>Worst samples</h2><p>Score: the largest value/budget ratio over the sample's checks.
 Reproduce one alone: <code>dualarm validate --scenario worst_01.json --variant pads</code>.</p>
 <table><tr><th>sample</th><th>score</th><th>file</th><th>stopped</th><th>parameters</th></tr>
-{worst}</table><h2>L3: each difference against its own budget</h2><img style="max-width:100%"
-src="data:image/png;base64,{img}"/></body></html>
+{worst}</table><h2>L3: each difference against its own budget</h2>{img}</body></html>
 """
 
 
