@@ -1,8 +1,10 @@
 """The generated MuJoCo models: committed copies match the generator; names and settings."""
 
 import mujoco
+import numpy as np
 import pytest
 
+import dualarm
 from dualarm.errors import ModelError
 from dualarm.reference import mjcf
 
@@ -72,3 +74,46 @@ def test_contact_variant_needs_fingers_on_the_faces():
     assert mjcf.build(model, "pads")  # the pads variant only draws the box
     with pytest.raises(ModelError, match="size\\[0\\] / 2 must equal half_length"):
         mjcf.build(model, "contact")
+
+
+def _arrays(m):
+    """Every numeric array of a compiled model, by name."""
+    out = {}
+    for k in dir(m):
+        if k.startswith("_"):
+            continue
+        try:
+            v = getattr(m, k)
+        except Exception:  # noqa: BLE001 -- a property that needs more than the model
+            continue
+        if isinstance(v, np.ndarray) and v.dtype != object:
+            out[k] = v.copy()
+    return out
+
+
+@pytest.mark.parametrize(
+    "name,variant",
+    [
+        (n, v)
+        for n in ("paper.json", "paper_rigid.json", "paper_rigid3.json")
+        for v in mjcf.VARIANTS
+        if not (v == "contact" and n.startswith("paper_rigid"))
+    ],  # fmt: skip
+)
+def test_the_spec_path_compiles_the_model_its_text_compiles_to(name, variant):
+    """``compile_model`` (one parse into MjSpec; contact: calibrated by editing the spec) gives
+    the model MuJoCo compiles from the exported text, every array to the bit; a solref off by
+    one ulp in the calibrated contact is seen."""
+    model = dualarm.load_model(ROOT / "models" / name)
+    m, text = mjcf.compile_model(model, variant)
+    assert text == mjcf.build(model, variant)
+    want = _arrays(mujoco.MjModel.from_xml_string(text))
+    got = _arrays(m)
+    assert sorted(got) == sorted(want) and len(got) > 100
+    for k in want:
+        np.testing.assert_array_equal(got[k], want[k], err_msg=k)
+    if variant == "contact":  # the comparison sees a calibrated solref one ulp off
+        (k, b), second = mjcf.calibrated_solref(model, m)
+        off = mjcf._text(model, variant, ((np.nextafter(k, 0.0), b), second))
+        other = mujoco.MjModel.from_xml_string(off).pair_solref
+        assert not np.array_equal(other, got["pair_solref"])

@@ -31,7 +31,7 @@ from dualarm import parallel
 from dualarm.gate import localize
 from dualarm.gate.checks import Check
 from dualarm.gate.floor import Signal, completed_check, floor_checks
-from dualarm.reference.mujoco_plant import MujocoPlant, PadsReader
+from dualarm.reference.mujoco_plant import MujocoPlant
 from dualarm.reference.settings import RunSettings
 
 FREE_SIGNALS = [Signal("joints", "q", None, "rad")]
@@ -86,8 +86,7 @@ def _mujoco_free(
     m.eq_active0[:] = 0
     mujoco.mj_resetDataKeyframe(m, d, 0)
     d.eq_active[:] = 0
-    assert isinstance(plant.reader, PadsReader)  # the free chain's pads variant
-    d.qpos[plant.reader.pad_q] = 0.0  # pads at their springs' rest
+    d.qpos[plant.el.pad_q] = 0.0  # pads at their springs' rest
     d.qvel[:] = 0.0
     plant.guard(mujoco.mj_forward)
     n = plant.n

@@ -28,7 +28,8 @@ import mujoco
 import numpy as np
 
 from dualarm.reference import mjcf
-from dualarm.reference.mujoco_plant import element_id, load_mjcf
+from dualarm.reference.elements import Elements
+from dualarm.reference.mujoco_plant import load_mjcf
 
 #: Quantities compared per arm, in report order.
 QUANTITIES = ("tip", "J", "Jdot_qdot", "M", "h")
@@ -48,19 +49,13 @@ class StaticResult:
     suspects: list[Any]  # parameter_suspects of the compiled model
 
 
-def joint_indices(m: mujoco.MjModel, arm: int, n: int) -> tuple[np.ndarray, np.ndarray]:
-    """qpos and dof addresses of arm ``arm`` (1-based) joints ``arm{arm}_j1..n``."""
-    ids = [element_id(m, "joint", f"arm{arm}_j{k}") for k in range(1, n + 1)]
-    return np.array([m.jnt_qposadr[j] for j in ids]), np.array([m.jnt_dofadr[j] for j in ids])
-
-
 def arm_pad_mass(model: Model, variant: str) -> float:
     """Point mass MuJoCo hangs on the arm tip: none in ``pads`` (pads ride on the object)."""
     return model.contact["pad_mass"] if variant == "contact" else 0.0
 
 
 def compiled_parameters(
-    model: Model, m: mujoco.MjModel, variant: str = "pads"
+    model: Model, m: mujoco.MjModel, el: Elements
 ) -> list[tuple[str, float, float, str]]:
     """``(parameter, MuJoCo value, model value, unit)`` for every number of the model file
     the compiled MuJoCo model holds: link masses, inertias, COM offsets, lengths, base
@@ -69,7 +64,7 @@ def compiled_parameters(
     centre and keyframe penetration."""
     rows = []
     for i, arm in enumerate(model.arms, start=1):
-        bodies = [m.jnt_bodyid[element_id(m, "joint", f"arm{i}_j{k + 1}")] for k in range(arm.n)]
+        bodies = [m.jnt_bodyid[j] for j in el.arm_joints[i - 1]]
         for k in range(arm.n):
             b, link = bodies[k], f"arm {i} link {k + 1}"
             rows.append((f"{link} mass", m.body_mass[b], arm.masses[k], "kg"))
@@ -81,19 +76,19 @@ def compiled_parameters(
             if k + 1 < arm.n:
                 nxt = m.body_pos[bodies[k + 1]][0]
             else:
-                nxt = m.site_pos[element_id(m, "site", f"arm{i}_tip")][0]
+                nxt = m.site_pos[el.tip_sites[i - 1]][0]
             rows.append((f"{link} length", nxt, arm.lengths[k], "m"))
         for k, axis in enumerate("xy"):
             rows.append((f"arm {i} base {axis}", m.body_pos[bodies[0]][k], arm.base[k], "m"))
         q = m.body_quat[bodies[0]]
         rows.append((f"arm {i} base angle", 2 * math.atan2(q[3], q[0]), arm.base_angle, "rad"))
-    ob = element_id(m, "body", "object")
+    ob = el.object_body
     rows.append(("object mass", m.body_mass[ob], model.object.mass, "kg"))
     rows.append(("object inertia", m.body_inertia[ob][2], model.object.inertia, "kg m^2"))
-    if variant == "pads":
+    if el.variant == "pads":
         c = model.contact
         for i in (1, 2):
-            j = element_id(m, "joint", f"pad{i}_slide")
+            j = el.pad_slides[i - 1]
             b = m.jnt_bodyid[j]
             rows.append((f"pad {i} K_stiff", m.jnt_stiffness[j], c["K_stiff"], "N/m"))
             rows.append((f"pad {i} D_stiff", m.dof_damping[m.jnt_dofadr[j]], c["D_stiff"], "N s/m"))
@@ -101,21 +96,19 @@ def compiled_parameters(
             rows.append(
                 (f"pad {i} half_length", abs(m.body_pos[b][0]), model.object.half_length, "m")
             )
-            key = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_KEY, "grasp")
             rows.append(
                 (
                     f"pad {i} delta_0",
-                    m.key_qpos[key][m.jnt_qposadr[j]],
+                    m.key_qpos[el.key][m.jnt_qposadr[j]],
                     model.grasp["delta_0"],
                     "m",
                 )
             )
             if model.object.rigid:
-                for jn, ks, ds, ku, du in (
-                    ("shear", "K_shear", "D_shear", "N/m", "N s/m"),
-                    ("rot", "K_rot", "D_rot", "N m/rad", "N m s/rad"),
+                for jj, ks, ds, ku, du in (
+                    (el.pad_springs[2 * i - 2], "K_shear", "D_shear", "N/m", "N s/m"),
+                    (el.pad_springs[2 * i - 1], "K_rot", "D_rot", "N m/rad", "N m s/rad"),
                 ):
-                    jj = element_id(m, "joint", f"pad{i}_{jn}")
                     rows.append((f"pad {i} {ks}", m.jnt_stiffness[jj], c[ks], ku))
                     rows.append((f"pad {i} {ds}", m.dof_damping[m.jnt_dofadr[jj]], c[ds], du))
                 rows.append(
@@ -140,11 +133,6 @@ def parameter_suspects(
     return sorted(out, key=lambda r: (-round(abs(r["relative"]), 12), "COM" in r["parameter"]))
 
 
-def compiled_parameter_error(model: Model, m: mujoco.MjModel) -> float:
-    """Max |compiled - JSON| over :func:`compiled_parameters`."""
-    return float(max(abs(a - b) for _, a, b, _ in compiled_parameters(model, m, "pads")))
-
-
 def static_check(
     model: Model,
     variant: str = "pads",
@@ -157,9 +145,11 @@ def static_check(
     q_dot in [-3, 3] rad/s), other joints at the keyframe ``grasp`` and at rest. The MuJoCo
     side is ``mjcf_file``, or generated from ``mujoco_model`` (default: ``model``)."""
     if mjcf_file is not None:
-        m = load_mjcf(mjcf_file)
+        m, where = load_mjcf(mjcf_file), str(mjcf_file)
     else:
-        m = mujoco.MjModel.from_xml_string(mjcf.build(mujoco_model or model, variant))
+        m = mjcf.compile_model(mujoco_model or model, variant)[0]
+        where = f"generated MJCF ({variant})"
+    el = Elements.of(m, model, variant, where)
     d = mujoco.MjData(m)
     rng = np.random.default_rng(seed)
     pad = arm_pad_mass(model, variant)
@@ -170,8 +160,8 @@ def static_check(
     rigid = model.object.rigid
     rows_j = model.object.task_dim
     for i, arm in enumerate(model.arms, start=1):
-        qadr, vadr = joint_indices(m, i, arm.n)
-        site = element_id(m, "site", f"arm{i}_tip")
+        qadr, vadr = el.arm_qadr(m, i - 1), el.arm_vadr(m, i - 1)
+        site = el.tip_sites[i - 1]
         body = m.site_bodyid[site]
         err = dict.fromkeys(QUANTITIES + (("tip_angle",) if rigid else ()), 0.0)
         for _ in range(n_states):
@@ -200,12 +190,12 @@ def static_check(
             err["h"] = max(err["h"], np.max(np.abs(d.qfrc_bias[vadr] - arm.bias(q, qd, pad))))
         for k, v in err.items():
             out[f"arm{i}.{k}"] = float(v)
-    out.update(object_check(model, m, d, rng, n_states))
-    out.update(object_inertia_check(model, m, d, variant))
+    out.update(object_check(model, m, d, el, rng, n_states))
+    out.update(object_inertia_check(model, m, d, el))
     if variant == "pads":
-        out.update(pad_check(model, m, d, rng, n_states))
-    out.update(box_check(model, m, variant))
-    rows = compiled_parameters(model, m, variant)
+        out.update(pad_check(model, m, d, el, rng, n_states))
+    out.update(box_check(model, m, el))
+    rows = compiled_parameters(model, m, el)
     return StaticResult(
         variant,
         n_states,
@@ -216,14 +206,19 @@ def static_check(
 
 
 def object_check(
-    model: Model, m: mujoco.MjModel, d: mujoco.MjData, rng: np.random.Generator, n_states: int
+    model: Model,
+    m: mujoco.MjModel,
+    d: mujoco.MjData,
+    el: Elements,
+    rng: np.random.Generator,
+    n_states: int,
 ) -> dict[str, float]:
     """``W F`` (Rust) against the object's generalised force from ``mj_applyFT`` of each
     contact force at its contact point, and ``B V_I`` producing none, on random object poses
     and forces (N, N m)."""
     obj = model.object
-    jx, qx = _object_dofs(m)
-    body = element_id(m, "body", "object")
+    jx, qx = el.object_vadr(), el.object_qadr()
+    body = el.object_body
     qfrc = np.zeros(m.nv)
     err_w = err_b = 0.0
     for _ in range(n_states):
@@ -253,38 +248,17 @@ def object_check(
     return {"object.W": err_w, "object.WB": err_b}
 
 
-def _object_dofs(m: mujoco.MjModel) -> tuple[list[int], list[int]]:
-    """dof and qpos addresses of ``object_x, object_y, object_th``."""
-    ids = [element_id(m, "joint", n) for n in ("object_x", "object_y", "object_th")]
-    return [int(m.jnt_dofadr[j]) for j in ids], [int(m.jnt_qposadr[j]) for j in ids]
-
-
-def _pads(m: mujoco.MjModel) -> tuple[list[int], list[int], list[int]]:
-    """qpos and dof addresses of ``pad{i}_slide`` and the ids of ``pad{i}_site``."""
-    ids = [element_id(m, "joint", f"pad{i}_slide") for i in (1, 2)]
-    sites = [element_id(m, "site", f"pad{i}_site") for i in (1, 2)]
-    return [int(m.jnt_qposadr[j]) for j in ids], [int(m.jnt_dofadr[j]) for j in ids], sites
-
-
-def _rigid_pads(m: mujoco.MjModel) -> tuple[list[int], list[int]]:
-    """qpos and dof addresses of the rigid pads' ``pad{i}_shear``, ``pad{i}_rot`` joints, in
-    the order pad 1 shear, pad 1 rot, pad 2 shear, pad 2 rot."""
-    ids = [element_id(m, "joint", f"pad{i}_{k}") for i in (1, 2) for k in ("shear", "rot")]
-    return [int(m.jnt_qposadr[j]) for j in ids], [int(m.jnt_dofadr[j]) for j in ids]
-
-
 def object_inertia_check(
-    model: Model, m: mujoco.MjModel, d: mujoco.MjData, variant: str
+    model: Model, m: mujoco.MjModel, d: mujoco.MjData, el: Elements
 ) -> dict[str, float]:
     """The object's 3x3 block of ``mj_fullM`` (pads at their springs' rest) against the Rust
     model's object with the two pad masses it carries in ``pads``: ``diag(m_o + 2 m_pad,
     m_o + 2 m_pad, I_o + 2 m_pad a^2)`` (kg, kg m^2)."""
-    jx, _ = _object_dofs(m)
+    jx = el.object_vadr()
+    variant = el.variant
     mujoco.mj_resetDataKeyframe(m, d, 0)
-    if variant == "pads":
-        d.qpos[_pads(m)[0]] = 0.0
-        if model.object.rigid:
-            d.qpos[_rigid_pads(m)[0]] = 0.0
+    d.qpos[el.pad_q] = 0.0  # pads at their springs' rest (none in contact)
+    d.qpos[el.spring_q] = 0.0
     mujoco.mj_forward(m, d)
     full = np.zeros((m.nv, m.nv))
     mujoco.mj_fullM(m, d, full)
@@ -298,15 +272,20 @@ def object_inertia_check(
 
 
 def pad_check(
-    model: Model, m: mujoco.MjModel, d: mujoco.MjData, rng: np.random.Generator, n_states: int
+    model: Model,
+    m: mujoco.MjModel,
+    d: mujoco.MjData,
+    el: Elements,
+    rng: np.random.Generator,
+    n_states: int,
 ) -> dict[str, float]:
     """Pads: site positions against the Rust contact points at random object poses (pads at
     rest; m), each pad's own inertia against ``pad_mass`` (kg), and the slide's passive force
     against ``-(K_stiff delta + D_stiff delta_dot)`` for random ``delta``, ``delta_dot`` (N)."""
-    jx, qx = _object_dofs(m)
-    pq, pv, sites = _pads(m)
+    qx = el.object_qadr()
+    pq, pv, sites = el.pad_q, el.pad_v, el.pad_sites
     rigid = model.object.rigid
-    rq, rv = _rigid_pads(m) if rigid else ([], [])
+    rq, rv = el.spring_q, el.spring_v
     c = model.contact
     full = np.zeros((m.nv, m.nv))
     err_p = err_k = err_m = err_r = 0.0
@@ -346,13 +325,11 @@ def pad_check(
     return out
 
 
-def box_check(model: Model, m: mujoco.MjModel, variant: str) -> dict[str, float]:
+def box_check(model: Model, m: mujoco.MjModel, el: Elements) -> dict[str, float]:
     """The object box ``object_geom`` half-sizes against ``size / 2`` (m), when the model has
-    one (the contact variant needs it: the fingers touch its faces)."""
-    g = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "object_geom")
+    one (the contact variant needs it: the fingers touch its faces, :class:`Elements`)."""
+    g = el.object_geom
     if g < 0:
-        if variant == "contact":
-            element_id(m, "geom", "object_geom")  # raises the named error
         return {}
     w, h = model.object.size
     return {"object.size": float(np.max(np.abs(m.geom_size[g][:2] - np.array([w / 2, h / 2]))))}

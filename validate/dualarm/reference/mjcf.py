@@ -16,7 +16,7 @@ Variants (README, "Your own MJCF" and "The gate"):
 
 ``contact`` (realism check)
     Sphere fingertips against the box faces, MuJoCo's own frictional soft contact (elliptic
-    cone), with the normal stiffness calibrated to ``K_stiff`` by :func:`calibrate_contact`
+    cone), with the normal stiffness calibrated to ``K_stiff`` by :func:`calibrated_solref`
     (flat ``solimp`` ``d`` = :data:`CONTACT_D` and ``solref = (-K (1-d) A, -D (1-d) A)``, ``A``
     read from ``efc_R d / (1-d)``). The pad mass rides at each tip as a welded point body, as
     in the Rust model. The sphere rolls on the face when the last link turns, so the contact
@@ -35,6 +35,8 @@ from __future__ import annotations
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
+    import mujoco
+
     from dualarm._core import Arm, Model
 
 
@@ -70,6 +72,12 @@ IMPRATIO = 100.0
 FRICTION_SOLREF = "0.02 1"
 #: Tangential friction coefficient of the contact variant.
 FRICTION = 1.0
+#: A contact pair's direct ``solref`` ``(-stiffness, -damping)`` (N/m and N s/m, scaled: see
+#: :func:`calibrated_solref`).
+Solref = tuple[float, float]
+#: The fingertips' direct ``solref`` the contact variant is compiled with once, to read the
+#: constraint inertia the calibrated one is computed from (:func:`calibrated_solref`).
+PLACEHOLDER_SOLREF = (-1000.0, -1.0)
 
 
 def _comment(text: str) -> str:
@@ -146,13 +154,45 @@ def _arm_xml(arm: Arm, i: int, variant: str, pad_mass: float, indent: str) -> li
     return lines
 
 
-def build(model: Model, variant: str = "pads", solref: tuple[str, str] | None = None) -> str:
-    """MJCF text of ``model`` (a :class:`dualarm.Model`) for ``variant`` ("pads" | "contact").
+def build(model: Model, variant: str = "pads") -> str:
+    """MJCF text of ``model`` (a :class:`dualarm.Model`) for ``variant`` ("pads" | "contact"),
+    every number at full (round-trip) precision; for ``contact`` with the fingertips' ``solref``
+    calibrated (:func:`compile_model`). Raises :class:`ModelError` for a variant that the model
+    cannot express (pads need ``pad_mass > 0``)."""
+    if variant == "contact":
+        return compile_model(model, variant)[1]
+    return _text(model, variant)
 
-    For ``contact`` the fingertip ``solref`` is calibrated (:func:`calibrate_contact`) unless
-    given as two ``"k b"`` strings. Raises :class:`ModelError` for a variant that the model
-    cannot express (pads need ``pad_mass > 0``).
-    """
+
+def compile_model(model: Model, variant: str = "pads") -> tuple[mujoco.MjModel, str]:
+    """The compiled MuJoCo model of ``model`` for ``variant`` and its MJCF text (:func:`build`).
+
+    The text is generated once and parsed once into a ``mujoco.MjSpec``. ``pads`` compiles it
+    once. ``contact`` compiles it with a placeholder fingertip ``solref``, reads the normal
+    rows' constraint inertia at the keyframe ``grasp`` (:func:`calibrated_solref`), sets the
+    calibrated ``solref`` on the spec's two pairs and compiles the spec again (the text, written
+    with the same two numbers, compiles to the same model: tested).
+
+    The text is written here and not by ``MjSpec.to_xml``: MuJoCo 4.0.1 writes 6 significant
+    digits (``1/3`` as ``0.333333``), and an exported file would then compile to parameters
+    up to 5e-7 relative away from the model file's."""
+    import mujoco
+
+    contact = variant == "contact"
+    text = _text(model, variant, (PLACEHOLDER_SOLREF, PLACEHOLDER_SOLREF) if contact else None)
+    spec = mujoco.MjSpec.from_string(text)
+    m = spec.compile()
+    if contact:
+        refs = calibrated_solref(model, m)
+        for i, ref in enumerate(refs, start=1):
+            spec.pair(f"touch{i}").solref = ref
+        m = spec.compile()
+        text = _text(model, variant, refs)
+    return m, text
+
+
+def _text(model: Model, variant: str, solref: tuple[Solref, Solref] | None = None) -> str:
+    """The generator behind :func:`build`; ``contact`` writes the two given pair ``solref``."""
     if variant not in VARIANTS:
         raise ModelError(f"unknown MJCF variant {variant!r}; expected one of {VARIANTS}")
     c = model.contact
@@ -173,8 +213,6 @@ def build(model: Model, variant: str = "pads", solref: tuple[str, str] | None = 
             f"{model.file}: object.size[0] = {obj.size[0]}: the contact variant puts the fingers "
             f"on the box faces, so size[0] / 2 must equal half_length = {obj.half_length}"
         )
-    if variant == "contact" and solref is None:
-        return calibrate_contact(model)[0]
     q1, q2, phi = model.initial_grasp()
     delta0 = model.grasp["delta_0"]
     a = obj.half_length
@@ -244,12 +282,13 @@ def build(model: Model, variant: str = "pads", solref: tuple[str, str] | None = 
     lines.append("    </body>")
     lines.append("  </worldbody>")
     if variant == "contact":
+        assert solref is not None  # compile_model passes the placeholder or the calibrated
         lines.append("  <contact>")
         for i in (1, 2):
             lines.append(
                 f'    <pair name="touch{i}" geom1="arm{i}_finger" geom2="object_geom" '
                 f'condim="3" friction="{_vec(FRICTION, FRICTION, 0.005, 1e-4, 1e-4)}" '
-                f'solref="{{solref{i}}}" solreffriction="{FRICTION_SOLREF}" '
+                f'solref="{_vec(*solref[i - 1])}" solreffriction="{FRICTION_SOLREF}" '
                 f'solimp="{_vec(CONTACT_D, CONTACT_D, 0.001, 0.5, 2)}"/>'
             )
         lines.append("  </contact>")
@@ -283,34 +322,32 @@ def build(model: Model, variant: str = "pads", solref: tuple[str, str] | None = 
     lines.append(f'    <key name="grasp" qpos="{_vec(*qpos)}"/>')
     lines.append("  </keyframe>")
     lines.append("</mujoco>")
-    text = "\n".join(lines) + "\n"
-    if variant == "contact":
-        assert solref is not None  # calibrated above
-        text = text.replace("{solref1}", solref[0]).replace("{solref2}", solref[1])
-    return text
+    return "\n".join(lines) + "\n"
 
 
-def calibrate_contact(model: Model) -> tuple[str, tuple[str, str]]:
-    """Calibrated contact-variant XML and its two fingertip ``solref`` strings.
+def calibrated_solref(model: Model, m: mujoco.MjModel) -> tuple[Solref, Solref]:
+    """The two fingertips' calibrated contact ``solref`` ``(-k', -b')`` from the contact
+    variant ``m`` compiled with any direct ``solref`` (:func:`compile_model`).
 
     MuJoCo's soft contact with flat impedance ``d`` and direct (negative) ``solref = (-k', -b')``
     settles at the normal force ``k' delta / ((1 - d) A)``, ``A`` the diagonal of the constraint
     inertia of the normal row. Writing ``k' = K (1 - d) A`` and ``b' = D (1 - d) A``, with
     ``A = efc_R d / (1 - d)`` read at the keyframe ``grasp`` after ``mj_forward``, makes the
-    static normal force ``K delta`` (README, "The gate"). Dynamically the contact still differs
-    from an ideal spring; the contact variant is compared with looser budgets for that reason.
+    static normal force ``K delta`` (N/m, N s/m: ``K_stiff``, ``D_stiff``; README, "The gate").
+    Dynamically the contact still differs from an ideal spring; the contact variant is compared
+    with looser budgets for that reason.
     """
     import mujoco
 
-    placeholder = ("-1000 -1", "-1000 -1")
-    m = mujoco.MjModel.from_xml_string(build(model, "contact", solref=placeholder))
+    from dualarm.reference.elements import Elements
+
     d = mujoco.MjData(m)
     mujoco.mj_resetDataKeyframe(m, d, 0)
     mujoco.mj_forward(m, d)
     c = model.contact
     refs = []
-    for i in (1, 2):
-        gid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"arm{i}_finger")
+    fingers = Elements.of(m, model, "contact", "generated MJCF (contact)").fingers
+    for i, gid in enumerate(fingers, start=1):
         rows = [j for j in range(d.ncon) if gid in (d.contact[j].geom1, d.contact[j].geom2)]
         if not rows:
             raise ModelError(
@@ -320,8 +357,5 @@ def calibrate_contact(model: Model) -> tuple[str, tuple[str, str]]:
         adr = d.contact[rows[0]].efc_address
         imp = float(d.efc_KBIP[adr][2])
         area = float(d.efc_R[adr]) * imp / (1.0 - imp)
-        k = c["K_stiff"] * (1.0 - imp) * area
-        b = c["D_stiff"] * (1.0 - imp) * area
-        refs.append(f"{_f(-k)} {_f(-b)}")
-    pair = (refs[0], refs[1])
-    return build(model, "contact", solref=pair), pair
+        refs.append((-c["K_stiff"] * (1.0 - imp) * area, -c["D_stiff"] * (1.0 - imp) * area))
+    return refs[0], refs[1]

@@ -35,9 +35,9 @@ callback ``mjcb_time`` cleared for the run) and this module's Python loop (``loo
 the reference). Both split the first RK4 step of a period as :func:`first_substep` does. The
 environment variable ``DUALARM_MUJOCO_LOOP=python`` makes the Python loop the default.
 
-A model is found by the names of :mod:`dualarm.reference.mjcf` (``arm{i}_j{k}``, ``object_x`` ...);
-a
-missing or mismatched element is a :class:`dualarm.ModelError` that names it.
+A model is read through the names of :mod:`dualarm.reference.mjcf` (``arm{i}_j{k}``,
+``object_x`` ...), looked up once into :class:`dualarm.reference.elements.Elements`; a missing
+or mismatched element is a :class:`dualarm.ModelError` that names it.
 """
 
 from __future__ import annotations
@@ -61,6 +61,7 @@ import dualarm
 from dualarm import _core
 from dualarm.errors import ModelError, SimulationError
 from dualarm.reference import mjcf
+from dualarm.reference.elements import Elements
 
 #: The text of the last MuJoCo warning of each thread (what MuJoCo would print and log):
 #: MuJoCo calls the handler on the thread that raised the warning.
@@ -188,35 +189,6 @@ def error_message(period: int, t: float, text: str) -> str:
     )
 
 
-_KIND = {
-    "joint": mujoco.mjtObj.mjOBJ_JOINT,
-    "site": mujoco.mjtObj.mjOBJ_SITE,
-    "geom": mujoco.mjtObj.mjOBJ_GEOM,
-    "body": mujoco.mjtObj.mjOBJ_BODY,
-    "sensor": mujoco.mjtObj.mjOBJ_SENSOR,
-    "equality": mujoco.mjtObj.mjOBJ_EQUALITY,
-    "actuator": mujoco.mjtObj.mjOBJ_ACTUATOR,
-}
-
-
-def element_id(m: mujoco.MjModel, kind: str, name: str, where: str = "MJCF") -> int:
-    """Id of the element ``name`` of ``kind`` (joint, site, geom, body, sensor, equality,
-    actuator); a :class:`ModelError` ``"<where>: arm2_j3: no such joint"`` when absent."""
-    i = mujoco.mj_name2id(m, _KIND[kind], name)
-    if i < 0:
-        raise ModelError(f"{where}: {name}: no such {kind}")
-    return int(i)
-
-
-def check_joint(m: mujoco.MjModel, jid: int, name: str, jtype: int, where: str) -> None:
-    """Raise a named :class:`ModelError` unless joint ``jid`` is of type ``jtype``."""
-    if m.jnt_type[jid] != jtype:
-        raise ModelError(
-            f"{where}: {name}: joint type {mujoco.mjtJoint(m.jnt_type[jid]).name}, "
-            f"expected {mujoco.mjtJoint(jtype).name}"
-        )
-
-
 def load_mjcf(path: str | PathLike[str]) -> mujoco.MjModel:
     """Compile the user's MJCF file; a :class:`ModelError` naming the file when it fails
     (:func:`dualarm.spatial.arms.compile_file`)."""
@@ -234,32 +206,15 @@ class PadsReader:
     #: Whether the variant has connects whose softness the floor's stiff rerun measures.
     connect = True
 
-    def __init__(self, m: mujoco.MjModel, where: str, obj: Object) -> None:
-        slide = mujoco.mjtJoint.mjJNT_SLIDE
+    def __init__(self, el: Elements, obj: Object) -> None:
         # the grasp (the core's Object): whether the pads also pass a moment, and the rows of
         # F per contact
         self.rigid, self.task_dim = bool(obj.rigid), int(obj.task_dim)
-        pj = [element_id(m, "joint", f"pad{i}_slide", where) for i in (1, 2)]
-        for i, j in enumerate(pj, start=1):
-            check_joint(m, j, f"pad{i}_slide", slide, where)
-        self.pad_q = np.array([m.jnt_qposadr[j] for j in pj])
-        self.pad_v = np.array([m.jnt_dofadr[j] for j in pj])
-        self.grips = [element_id(m, "equality", f"grip{i}", where) for i in (1, 2)]
-        sens = [element_id(m, "sensor", f"pad{i}_force", where) for i in (1, 2)]
-        for i, sid in enumerate(sens, start=1):
-            if m.sensor_type[sid] != mujoco.mjtSensor.mjSENS_FORCE:
-                raise ModelError(f"{where}: pad{i}_force: not a force sensor")
-        self.sens_adr = [int(m.sensor_adr[sid]) for sid in sens]
-        self.sens_site = [int(m.sensor_objid[sid]) for sid in sens]
-        self.torque_adr: list[int] = []
-        if self.rigid:  # the moments: MuJoCo's torque sensors on the same pad sites
-            tq = [element_id(m, "sensor", f"pad{i}_torque", where) for i in (1, 2)]
-            for i, sid in enumerate(tq, start=1):
-                if m.sensor_type[sid] != mujoco.mjtSensor.mjSENS_TORQUE:
-                    raise ModelError(f"{where}: pad{i}_torque: not a torque sensor")
-                if int(m.sensor_objid[sid]) != self.sens_site[i - 1]:
-                    raise ModelError(f"{where}: pad{i}_torque: not on the site of pad{i}_force")
-            self.torque_adr = [int(m.sensor_adr[sid]) for sid in tq]
+        self.pad_q = el.pad_q
+        self.grips = list(el.grips)
+        self.sens_adr = list(el.force_adr)
+        self.sens_site = list(el.pad_sites)
+        self.torque_adr = list(el.torque_adr)
         self.eq_rows = np.zeros(0, dtype=int)
         self._fw = np.zeros(3)
 
@@ -321,9 +276,9 @@ class ContactReader:
     name = "contact"
     connect = False
 
-    def __init__(self, m: mujoco.MjModel, where: str, obj: Object) -> None:
+    def __init__(self, el: Elements, obj: Object) -> None:
         # a point contact per fingertip (the caller refuses a rigid grasp's obj)
-        self.finger = [element_id(m, "geom", f"arm{i}_finger", where) for i in (1, 2)]
+        self.finger = list(el.fingers)
         self._f6 = np.zeros(6)
         self._fw = np.zeros(3)
 
@@ -396,7 +351,6 @@ class MujocoPlant:
         scenario: Scenario,
         variant: str = "pads",
         model: Model | None = None,
-        xml: str | None = None,
         substeps: int = 1,
         mjcf_file: str | PathLike[str] | None = None,
         connect_scale: float = 1.0,
@@ -410,59 +364,26 @@ class MujocoPlant:
         self.substeps = int(substeps)
         phys = model if model is not None else scenario.model
         self.where = str(mjcf_file) if mjcf_file is not None else f"generated MJCF ({variant})"
+        self.rigid = phys.object.rigid
+        if self.rigid and variant != "pads":
+            raise ModelError(f"{self.where}: the rigid grasp has the pads variant only")
         if mjcf_file is not None:
-            from dualarm.spatial.arms import compile_file
-
-            self.m, self.xml = compile_file(mjcf_file, "MuJoCo MJCF file")
+            self.m = load_mjcf(mjcf_file)
         else:
-            self.xml = xml if xml is not None else mjcf.build(phys, variant)
-            self.m = mujoco.MjModel.from_xml_string(self.xml)
+            self.m = mjcf.compile_model(phys, variant)[0]
         self.m.opt.timestep = scenario.dt / self.substeps
         self.split = can_split(self.m)
         self.d = mujoco.MjData(self.m)
         self.n = sum(a.n for a in phys.arms)
-        self._bind(phys)
-        self.rigid = phys.object.rigid
-        if self.rigid and variant != "pads":
-            raise ModelError(f"{self.where}: the rigid grasp has the pads variant only")
-        self.reader: PadsReader | ContactReader = READERS[variant](self.m, self.where, phys.object)
+        #: every element the plant, its reader and the native loop use (named errors)
+        self.el = Elements.of(self.m, phys, variant, self.where)
+        self.qadr, self.vadr, self.acts = self.el.qadr, self.el.vadr, list(self.el.actuators)
+        self.tip_sites = list(self.el.tip_sites)
+        self.reader: PadsReader | ContactReader = READERS[variant](self.el, phys.object)
         if connect_scale != 1.0:
             self.reader.scale_connect(self.m, connect_scale)
         self._f4 = np.zeros(2 * phys.object.task_dim)
         self.reset()
-
-    def _bind(self, phys: Model) -> None:
-        """Find every element the harness uses, with named errors."""
-        m, w = self.m, self.where
-        hinge, slide = mujoco.mjtJoint.mjJNT_HINGE, mujoco.mjtJoint.mjJNT_SLIDE
-        jids = []
-        for i, a in enumerate(phys.arms, start=1):
-            for k in range(1, a.n + 1):
-                nm = f"arm{i}_j{k}"
-                j = element_id(m, "joint", nm, w)
-                check_joint(m, j, nm, hinge, w)
-                jids.append(j)
-        for nm, jt in (("object_x", slide), ("object_y", slide), ("object_th", hinge)):
-            j = element_id(m, "joint", nm, w)
-            check_joint(m, j, nm, jt, w)
-            jids.append(j)
-        ob = element_id(m, "body", "object", w)
-        dofs = [int(m.jnt_dofadr[j]) for j in jids[-3:]]
-        own = [k for k in range(m.nv) if m.dof_bodyid[k] == ob]
-        if sorted(own) != sorted(dofs):
-            raise ModelError(f"{w}: object: {len(own)} DOF, expected 3 (object_x/y/th)")
-        self.acts: list[int] = []
-        for i, a in enumerate(phys.arms, start=1):
-            for k in range(1, a.n + 1):
-                act = element_id(m, "actuator", f"arm{i}_m{k}", w)
-                if m.actuator_trnid[act][0] != jids[len(self.acts)]:
-                    raise ModelError(f"{w}: arm{i}_m{k}: does not drive joint arm{i}_j{k}")
-                self.acts.append(act)
-        if mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_KEY, "grasp") < 0:
-            raise ModelError(f"{w}: grasp: no such keyframe (the initial grasp)")
-        self.qadr = np.array([m.jnt_qposadr[j] for j in jids])
-        self.vadr = np.array([m.jnt_dofadr[j] for j in jids])
-        self.tip_sites = [element_id(m, "site", f"arm{i}_tip", w) for i in (1, 2)]
 
     # -- state -----------------------------------------------------------------------------
     def reset(self, x: np.ndarray | None = None, v: np.ndarray | None = None) -> None:

@@ -97,7 +97,7 @@ TARGETS = {
 
 
 def _pads_model(scenario: Scenario) -> tuple[mujoco.MjModel, mujoco.MjData]:
-    m = mujoco.MjModel.from_xml_string(mjcf.build(scenario.model, "pads"))
+    m = mjcf.compile_model(scenario.model, "pads")[0]
     m.opt.timestep = scenario.dt
     d = mujoco.MjData(m)
     mujoco.mj_resetDataKeyframe(m, d, 0)
