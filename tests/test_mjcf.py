@@ -117,3 +117,26 @@ def test_the_spec_path_compiles_the_model_its_text_compiles_to(name, variant):
         off = mjcf._text(model, variant, ((np.nextafter(k, 0.0), b), second))
         other = mujoco.MjModel.from_xml_string(off).pair_solref
         assert not np.array_equal(other, got["pair_solref"])
+
+
+def test_elements_are_found_once_and_a_misplaced_sensor_is_named(paper_model):
+    from dualarm.reference.elements import Elements
+
+    text = mjcf.build(paper_model, "pads")
+    m = mujoco.MjModel.from_xml_string(text)
+    el = Elements.of(m, paper_model, "pads", "mine.xml")
+    assert len(el.qadr) == len(el.vadr) == 9 and len(el.actuators) == 6
+    assert [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, j) for j in el.pad_slides] == [
+        "pad1_slide",
+        "pad2_slide",
+    ]
+    assert el.pad_springs == () and el.torque_adr == () and el.fingers == ()
+    moved = text.replace(
+        '<force name="pad1_force" site="pad1_site"/>', '<force name="pad1_force" site="pad2_site"/>'
+    )
+    assert moved != text
+    with pytest.raises(ModelError, match="mine.xml: pad1_force: not on the site pad1_site"):
+        Elements.of(mujoco.MjModel.from_xml_string(moved), paper_model, "pads", "mine.xml")
+    rigid = dualarm.load_model(ROOT / "models" / "paper_rigid.json")
+    el = Elements.of(mjcf.compile_model(rigid, "pads")[0], rigid, "pads")
+    assert len(el.pad_springs) == 4 and len(el.torque_adr) == 2
