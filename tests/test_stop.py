@@ -3,9 +3,11 @@
 process left and the work that finished written; an interrupted run never says PASS or FAIL."""
 
 import json
+import re
 import signal
 import subprocess
 import sys
+import threading
 import time
 
 import psutil
@@ -35,10 +37,14 @@ def _stop(p, sig, after_s):
     p.send_signal(sig)
     out, err = p.communicate(timeout=120)
     dt = time.perf_counter() - t0
+    _say(p, sig, dt)
+    return dt, p.returncode, out.decode(), err.decode(), kids
+
+
+def _say(p, sig, dt):
     print(
         f"[stop] {' '.join(p.args[3:6])} ... signal {int(sig)}: exit {p.returncode} in {dt:.2f} s"
     )
-    return dt, p.returncode, out.decode(), err.decode(), kids
 
 
 def _none_left(kids):
@@ -85,22 +91,41 @@ def _short(tmp_path):
     return "short.json"
 
 
-def _one_sample_s(tmp_path, scenario: str) -> float:
-    """Wall time of a one-sample sweep of ``scenario`` on this machine, start-up included (its
-    verdict does not matter: only how long a sample takes here)."""
+def _start_stop_after_progress(argv, tmp_path, sig, pattern, wait_s=600.0):
+    """Start the command and send ``sig`` as soon as its progress on stderr matches
+    ``pattern`` (its first finished sample or case): the work that must be kept has finished
+    before the signal however slow or loaded this machine (fixed delays came before the first
+    finished case on a loaded machine). Returns what :func:`_stop` returns."""
+    p = _start(argv, tmp_path)
+    err = bytearray()
+    seen = threading.Event()
+
+    def read():
+        while chunk := p.stderr.read1(4096):
+            err.extend(chunk)
+            if re.search(pattern, err.decode(errors="replace")):
+                seen.set()
+        seen.set()  # the command ended on its own: the test's assertions say how
+
+    reader = threading.Thread(target=read, daemon=True)
+    reader.start()
+    assert seen.wait(wait_s), f"no progress matching {pattern!r} within {wait_s} s"
+    kids = psutil.Process(p.pid).children(recursive=True)
     t0 = time.perf_counter()
-    argv = ["sweep", scenario, "--samples", "1", "--jobs", "1", "--out", "one", "--quiet"]
-    subprocess.run([sys.executable, "-m", "dualarm.cli", *argv], cwd=tmp_path, capture_output=True)
-    return time.perf_counter() - t0
+    p.send_signal(sig)
+    p.wait(timeout=120)
+    dt = time.perf_counter() - t0
+    reader.join(timeout=10)
+    out = p.stdout.read().decode()
+    _say(p, sig, dt)
+    return dt, p.returncode, out, err.decode(errors="replace"), kids
 
 
 def test_a_sweep_keeps_the_samples_that_finished_before_the_signal(tmp_path):
-    short = _short(tmp_path)
-    # the signal after the first samples have finished, however fast this machine is (a fixed
-    # 7 s came before the first sample on a machine where one takes 6-7 s with its start-up)
-    after_s = max(7.0, 2.0 * _one_sample_s(tmp_path, short))
-    argv = ["sweep", short, "--samples", "400", "--jobs", "2", "--out", "s", "--quiet"]
-    dt, rc, out, err, kids = _start_stop(argv, tmp_path, signal.SIGTERM, after_s)
+    argv = ["sweep", _short(tmp_path), "--samples", "400", "--jobs", "2", "--out", "s"]
+    dt, rc, out, err, kids = _start_stop_after_progress(
+        argv, tmp_path, signal.SIGTERM, r"\b[1-9]\d*/400\b"
+    )
     assert rc == 130 and dt < LIMIT_S, (rc, dt, err)
     _none_left(kids)
     doc = json.loads((tmp_path / "s" / "sweep.json").read_text())
@@ -142,8 +167,10 @@ def test_a_controllers_validate_stops_and_leaves_no_host(tmp_path):
 @pytest.mark.parametrize("jobs,sig", [("2", signal.SIGTERM), ("1", signal.SIGINT)])
 def test_sensitivity_stops_within_seconds_and_keeps_the_finished_cases(tmp_path, jobs, sig):
     argv = ["sensitivity", "--scenario", _short(tmp_path), "--classes", "link mass,K_stiff",
-            "--jobs", jobs, "--out", "n", "--quiet"]  # fmt: skip
-    dt, rc, out, err, kids = _start_stop(argv, tmp_path, sig, 10.0)
+            "--jobs", jobs, "--out", "n"]  # fmt: skip
+    dt, rc, out, err, kids = _start_stop_after_progress(
+        argv, tmp_path, sig, r"\[sensitivity\] [1-9]\d*/"
+    )
     assert rc == 130 and dt < LIMIT_S, (rc, dt, err)
     _none_left(kids)
     doc = json.loads((tmp_path / "n" / "sensitivity.json").read_text())
