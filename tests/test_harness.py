@@ -139,9 +139,12 @@ def test_cli_exit_codes(tmp_path):
     assert doc["summary"]["verdict"] == "pass" and doc["summary"]["gate"]["fail"] == 0
     for f in doc["artifacts"]["png"] + doc["artifacts"]["traces"] + ["report.html"]:
         assert (tmp_path / "ok" / f).stat().st_size > 0
+    # the failing gate on one of the suite's scenarios (the whole suite passed above)
     tight = main(
         [
             "validate",
+            "--scenario",
+            str(MODELS / "paper_rac.json"),
             "--variant",
             "pads",
             "--out",
@@ -161,7 +164,9 @@ def test_cli_exit_codes(tmp_path):
 
 
 def test_report_schema_rejects_broken_documents(tmp_path):
-    main(["validate", "--variant", "pads", "--out", str(tmp_path / "r"), "--quiet"])
+    scenario = str(MODELS / "paper_rac.json")
+    main(["validate", "--scenario", scenario, "--variant", "pads", "--out", str(tmp_path / "r"),
+          "--quiet"])  # fmt: skip
     doc = json.loads((tmp_path / "r" / "report.json").read_text())
     assert report.validate_schema(doc) == []
     broken = dict(doc)
