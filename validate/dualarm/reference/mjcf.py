@@ -1,7 +1,10 @@
 """MuJoCo model (MJCF) generator: one XML text per variant, from a loaded :class:`dualarm.Model`.
 
 The JSON model file stays the single source of truth; the XML is derived from it and the
-committed copies under ``mjcf/`` are checked against this generator by a test.
+committed copies under ``mjcf/`` are checked against this generator by a test. The harness
+compiles a variant through :func:`compile_model` (the text parsed once into a ``mujoco.MjSpec``;
+the contact variant calibrated by editing the spec) and reads the compiled model's elements
+through :class:`dualarm.reference.elements.Elements`.
 
 Variants (README, "Your own MJCF" and "The gate"):
 
@@ -167,11 +170,11 @@ def build(model: Model, variant: str = "pads") -> str:
 def compile_model(model: Model, variant: str = "pads") -> tuple[mujoco.MjModel, str]:
     """The compiled MuJoCo model of ``model`` for ``variant`` and its MJCF text (:func:`build`).
 
-    The text is generated once and parsed once into a ``mujoco.MjSpec``. ``pads`` compiles it
-    once. ``contact`` compiles it with a placeholder fingertip ``solref``, reads the normal
-    rows' constraint inertia at the keyframe ``grasp`` (:func:`calibrated_solref`), sets the
-    calibrated ``solref`` on the spec's two pairs and compiles the spec again (the text, written
-    with the same two numbers, compiles to the same model: tested).
+    The generated text is parsed once into a ``mujoco.MjSpec``. ``pads`` compiles it once.
+    ``contact`` compiles it with a placeholder fingertip ``solref``, reads the normal rows'
+    constraint inertia at the keyframe ``grasp`` (:func:`calibrated_solref`), sets the
+    calibrated ``solref`` on the spec's two pairs and compiles the spec again; the text
+    returned is written with the same two numbers and compiles to the same model (tested).
 
     The text is written here and not by ``MjSpec.to_xml``: MuJoCo 4.0.1 writes 6 significant
     digits (``1/3`` as ``0.333333``), and an exported file would then compile to parameters
