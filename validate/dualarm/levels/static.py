@@ -160,7 +160,7 @@ def static_check(
     rigid = model.object.rigid
     rows_j = model.object.task_dim
     for i, arm in enumerate(model.arms, start=1):
-        qadr, vadr = el.arm_qadr(m, i - 1), el.arm_vadr(m, i - 1)
+        qadr, vadr = el.arm_qadr(i - 1), el.arm_vadr(i - 1)
         site = el.tip_sites[i - 1]
         body = m.site_bodyid[site]
         err = dict.fromkeys(QUANTITIES + (("tip_angle",) if rigid else ()), 0.0)

@@ -181,13 +181,17 @@ class Elements:
             object_geom=int(mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "object_geom")),
         )
 
-    def arm_qadr(self, m: mujoco.MjModel, i: int) -> np.ndarray:
-        """``qpos`` addresses of arm ``i``'s joints (0-based ``i``)."""
-        return _qadr(m, self.arm_joints[i])
+    def arm_qadr(self, i: int) -> np.ndarray:
+        """``qpos`` addresses of arm ``i``'s joints (0-based ``i``; their run of :attr:`qadr`)."""
+        return self.qadr[self._arm_slice(i)]
 
-    def arm_vadr(self, m: mujoco.MjModel, i: int) -> np.ndarray:
-        """``qvel`` (DOF) addresses of arm ``i``'s joints (0-based ``i``)."""
-        return _vadr(m, self.arm_joints[i])
+    def arm_vadr(self, i: int) -> np.ndarray:
+        """``qvel`` (DOF) addresses of arm ``i``'s joints (their run of :attr:`vadr`)."""
+        return self.vadr[self._arm_slice(i)]
+
+    def _arm_slice(self, i: int) -> slice:
+        start = sum(len(a) for a in self.arm_joints[:i])
+        return slice(start, start + len(self.arm_joints[i]))
 
     def object_qadr(self) -> np.ndarray:
         """``qpos`` addresses of ``phi = (x, y, theta)`` (the last three of :attr:`qadr`)."""

@@ -210,17 +210,13 @@ class PadsReader:
         # the grasp (the core's Object): whether the pads also pass a moment, and the rows of
         # F per contact
         self.rigid, self.task_dim = bool(obj.rigid), int(obj.task_dim)
-        self.pad_q = el.pad_q
-        self.grips = list(el.grips)
-        self.sens_adr = list(el.force_adr)
-        self.sens_site = list(el.pad_sites)
-        self.torque_adr = list(el.torque_adr)
+        self.el = el
         self.eq_rows = np.zeros(0, dtype=int)
         self._fw = np.zeros(3)
 
     def scale_connect(self, m: mujoco.MjModel, factor: float) -> None:
         """Multiply the connects' ``solref`` time constant by ``factor``."""
-        m.eq_solref[self.grips, 0] *= factor
+        m.eq_solref[list(self.el.grips), 0] *= factor
 
     def after_reset(self, d: mujoco.MjData) -> None:
         """Find the connect rows of the constraint arrays."""
@@ -230,33 +226,33 @@ class PadsReader:
         """The element indices the native loop reads (:func:`dualarm._core.mujoco_run`)."""
         out = {
             "variant": "pads",
-            "pad_q": [int(x) for x in self.pad_q],
-            "sens_adr": list(self.sens_adr),
-            "sens_site": list(self.sens_site),
+            "pad_q": [int(x) for x in self.el.pad_q],
+            "sens_adr": list(self.el.force_adr),
+            "sens_site": list(self.el.pad_sites),
             "eq_rows": [int(x) for x in self.eq_rows],
         }
         if self.rigid:
-            out["torque_adr"] = list(self.torque_adr)
+            out["torque_adr"] = list(self.el.torque_adr)
         return out
 
     def forces(self, m: mujoco.MjModel, d: mujoco.MjData, out: np.ndarray) -> None:
         """Pad-to-object force per contact (world, N) from the pads' force sensors; rigid
         grasp also the moment (N m, about the pad site, i.e. the tip) from the torque
         sensors: ``[f1x, f1y, n1, f2x, f2y, n2]``."""
-        fw = self._fw
+        fw, el = self._fw, self.el
         w = self.task_dim
         for i in range(2):
-            sd = d.sensordata[self.sens_adr[i] : self.sens_adr[i] + 3]
-            mujoco.mju_mulMatVec3(fw, d.site_xmat[self.sens_site[i]], sd)
+            sd = d.sensordata[el.force_adr[i] : el.force_adr[i] + 3]
+            mujoco.mju_mulMatVec3(fw, d.site_xmat[el.pad_sites[i]], sd)
             out[w * i : w * i + 2] = -fw[:2]
             if self.rigid:
-                td = d.sensordata[self.torque_adr[i] : self.torque_adr[i] + 3]
-                mujoco.mju_mulMatVec3(fw, d.site_xmat[self.sens_site[i]], td)
+                td = d.sensordata[el.torque_adr[i] : el.torque_adr[i] + 3]
+                mujoco.mju_mulMatVec3(fw, d.site_xmat[el.pad_sites[i]], td)
                 out[w * i + 2] = -fw[2]
 
     def delta(self, m: mujoco.MjModel, d: mujoco.MjData) -> np.ndarray:
         """Penetration per contact: the pad slide coordinates, m."""
-        result: np.ndarray = d.qpos[self.pad_q].copy()
+        result: np.ndarray = d.qpos[self.el.pad_q].copy()
         return result
 
     def violation(self, m: mujoco.MjModel, d: mujoco.MjData) -> float:
@@ -278,7 +274,7 @@ class ContactReader:
 
     def __init__(self, el: Elements, obj: Object) -> None:
         # a point contact per fingertip (the caller refuses a rigid grasp's obj)
-        self.finger = list(el.fingers)
+        self.finger = el.fingers
         self._f6 = np.zeros(6)
         self._fw = np.zeros(3)
 
@@ -378,7 +374,6 @@ class MujocoPlant:
         #: every element the plant, its reader and the native loop use (named errors)
         self.el = Elements.of(self.m, phys, variant, self.where)
         self.qadr, self.vadr, self.acts = self.el.qadr, self.el.vadr, list(self.el.actuators)
-        self.tip_sites = list(self.el.tip_sites)
         self.reader: PadsReader | ContactReader = READERS[variant](self.el, phys.object)
         if connect_scale != 1.0:
             self.reader.scale_connect(self.m, connect_scale)
