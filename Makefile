@@ -34,19 +34,19 @@ lint: $(STAMP)
 rust-test:
 	cargo test --release -p dualarm-core
 
+# Two workers (pytest-xdist), each module on one worker (its module-scoped fixtures computed
+# once); PYTEST_WORKERS=0 runs them in this process.
+PYTEST_WORKERS ?= 2
 py-test: $(STAMP)
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q $(if $(filter 0,$(PYTEST_WORKERS)),,-n $(PYTEST_WORKERS) --dist loadscope)
 
 test: lint rust-test py-test
 
-# The quick loop while developing: lint, the core's Rust tests and the Python tests that run
-# no closed loop (inputs, schemas, the MJCF generator, L1, the docs against the tree, the
-# gate's pieces on constructed inputs); `make test` runs everything.
-QUICK_TESTS := tests/test_strict_inputs.py tests/test_stubs.py tests/test_mjcf.py \
-               tests/test_bad_input.py tests/test_hardening.py tests/test_static_l1.py \
-               tests/test_docs.py tests/test_gate_units.py
+# The quick loop while developing: lint, the core's Rust tests and the Python tests of the
+# `unit` tier (no MuJoCo closed loop, no suite; pyproject.toml registers the tiers and
+# tests/conftest.py refuses a test without one); `make test` runs every tier.
 check: lint rust-test
-	$(PY) -m pytest -q $(QUICK_TESTS)
+	$(PY) -m pytest -q -m unit
 
 validate: $(STAMP)
 	@rc=0; $(VENV)/bin/dualarm validate --suite all || rc=$$?; \

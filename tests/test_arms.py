@@ -69,6 +69,7 @@ _ours = arm_check.ours
 _states = arm_check.states
 
 
+@pytest.mark.e2e
 @pytest.mark.parametrize("label,file,hand", ARMS, ids=[a[0] for a in ARMS])
 def test_the_core_matches_mujoco_on_real_arms(label, file, hand):
     f = file()
@@ -85,6 +86,7 @@ def test_the_core_matches_mujoco_on_real_arms(label, file, hand):
     assert max(worst.values()) < RTOL, worst
 
 
+@pytest.mark.unit
 @pytest.mark.parametrize(
     "label,file,hand",
     [
@@ -118,6 +120,7 @@ def test_pinocchio_agrees_where_it_loads_the_file(label, file, hand):
         np.testing.assert_allclose(arm.tip(q), data.oMf[fid].translation, atol=1e-13)
 
 
+@pytest.mark.unit
 def test_identities_and_finite_differences():
     arm = load_arm(_robosuite("iiwa"), "right_hand")
     eps = 1e-6
@@ -144,6 +147,7 @@ def test_identities_and_finite_differences():
             assert w == pytest.approx(np.sqrt(np.linalg.det(jac[:rows] @ jac[:rows].T)))
 
 
+@pytest.mark.unit
 def test_gravity_is_the_bias_at_rest_and_energy_consistent():
     arm = load_arm(_robosuite("panda"), "right_hand")
     q = np.array([0.1, -0.4, 0.2, -2.0, 0.3, 1.5, 0.4])
@@ -162,6 +166,7 @@ def test_gravity_is_the_bias_at_rest_and_energy_consistent():
     np.testing.assert_allclose(g, dv, rtol=1e-7, atol=1e-7)
 
 
+@pytest.mark.unit
 def test_a_base_pose_places_the_arm():
     f = _robosuite("ur5e")
     a0 = load_arm(f, "right_hand")
@@ -186,6 +191,7 @@ BASE = """<mujoco><worldbody><body name="l1"><joint name="j1" type="hinge" axis=
 </worldbody>{extra}</mujoco>"""
 
 
+@pytest.mark.unit
 @pytest.mark.parametrize(
     "joint,extra,hand,says",
     [
@@ -214,6 +220,7 @@ def test_what_the_core_cannot_represent_is_a_named_error(tmp_path, joint, extra,
     assert says in str(e.value) and str(f) in str(e.value), str(e.value)
 
 
+@pytest.mark.unit
 def test_a_small_hand_made_arm_matches_mujoco(tmp_path):
     """Two joints in one body, a slide, an offset inertial frame, armature: the corner cases."""
     xml = """<mujoco><option gravity="0.3 -0.2 -9.81"/><worldbody>
@@ -241,6 +248,7 @@ def test_a_small_hand_made_arm_matches_mujoco(tmp_path):
         assert got["passive"][0] == pytest.approx(-0.3 * qd[0])
 
 
+@pytest.mark.unit
 @pytest.mark.parametrize("what", ["mass", "com", "inertia", "armature"])
 def test_a_planted_tenth_of_a_percent_is_far_beyond_the_tolerance(what):
     """The comparison can fail: the Rust arm read from a copy with one link's mass, centre of
@@ -268,6 +276,7 @@ def test_a_planted_tenth_of_a_percent_is_far_beyond_the_tolerance(what):
     assert worst > 1e4 * RTOL, worst
 
 
+@pytest.mark.unit
 @pytest.mark.parametrize("label,file,hand", ARMS, ids=[a[0] for a in ARMS])
 def test_check_arm_passes_every_real_arm(label, file, hand, tmp_path, capsys):
     from dualarm.cli import main
@@ -280,6 +289,7 @@ def test_check_arm_passes_every_real_arm(label, file, hand, tmp_path, capsys):
     assert len(doc["checks"]) == 7 and "PASS" in capsys.readouterr().out
 
 
+@pytest.mark.unit
 def test_check_arm_fails_a_wrong_reading_and_refuses_what_it_cannot_represent(
     tmp_path, capsys, monkeypatch
 ):
@@ -313,6 +323,7 @@ def test_check_arm_fails_a_wrong_reading_and_refuses_what_it_cannot_represent(
     assert err.count("\n") == 0 and "'ball'" in err and str(f) in err
 
 
+@pytest.mark.unit
 def test_a_urdf_link_whose_mass_would_come_from_its_meshes_is_refused(tmp_path):
     f = tmp_path / "arm.urdf"
     f.write_text(
@@ -362,6 +373,7 @@ def _planted(tmp_path, kind, link, k, size):
     return out, label
 
 
+@pytest.mark.e2e
 def test_compare_arms_names_a_planted_tenth_of_a_percent(tmp_path):
     """Every link's mass, centre of mass, principal inertias and every joint's armature, 0.1 %
     off in B: each change the dynamics can see fails the comparison with the planted parameter
@@ -387,6 +399,7 @@ def test_compare_arms_names_a_planted_tenth_of_a_percent(tmp_path):
     assert named / visible >= 0.9, (named, visible)
 
 
+@pytest.mark.unit
 def test_compare_arms_on_the_command_line(tmp_path, capsys):
     from dualarm.cli import main
 
@@ -406,6 +419,7 @@ def test_compare_arms_on_the_command_line(tmp_path, capsys):
 # -- the core's one pass, the decomposition, the bench's sides, the sensitivity study --------
 
 
+@pytest.mark.unit
 def test_terms_and_jacobian_dot_match_mujoco_and_the_decomposition_keeps_eq_7():
     """``terms`` (one pass) equals MuJoCo's values; ``jacobian_dot`` is ``mj_jacDot``; the
     decomposition of the whole hand Jacobian (``r = 1`` on the Panda) keeps ``J Z^T = 0`` and
@@ -446,6 +460,7 @@ def test_terms_and_jacobian_dot_match_mujoco_and_the_decomposition_keeps_eq_7():
     assert six.decompose(np.linspace(-1, 1, 6), np.zeros(6))["Z"].shape == (0, 6)
 
 
+@pytest.mark.unit
 def test_the_bench_compares_the_same_quantities_on_both_sides():
     """The bench's Rust and MuJoCo sides compute the same values before they are timed (no
     figure asserted here: performance is measured by ``dualarm bench``)."""
@@ -471,6 +486,7 @@ mass="0.5" diaginertia="0.002 0.003 0.0025"/><site name="tip" pos="0.15 0 0"/></
 </body></worldbody></mujoco>"""
 
 
+@pytest.mark.e2e
 def test_arm_sensitivity_catches_and_names_a_tenth_of_a_percent(tmp_path, capsys):
     """The study on a small 3-joint arm at 1e-9 and 0.1 %: every change the dynamics see is
     caught at 0.1 % on both sides and named first; the command writes its table and exits 0."""

@@ -10,6 +10,8 @@ from dualarm.errors import DimensionError, ModelError, NonFiniteError
 
 from .conftest import MODELS
 
+pytestmark = pytest.mark.unit
+
 PAPER = json.loads((MODELS / "paper.json").read_text())
 
 

@@ -9,6 +9,8 @@ from dualarm.errors import DimensionError, ModelError, NonFiniteError
 
 from .conftest import MODELS
 
+pytestmark = pytest.mark.unit
+
 
 @pytest.fixture(scope="module")
 def rac():

@@ -11,6 +11,8 @@ from dualarm.reference import mjcf
 
 from .conftest import MODELS, ROOT
 
+pytestmark = pytest.mark.unit
+
 
 def _pattern(name: str) -> str:
     """``arm2_link3_geom`` -> ``arm{i}_link{k}_geom``, ``pad1_force`` -> ``pad{i}_force``."""

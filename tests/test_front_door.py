@@ -54,6 +54,7 @@ def failing(tmp_path_factory):
     return r, d
 
 
+@pytest.mark.e2e
 def test_every_output_counts_the_same(failing):
     r, d = failing
     assert r.returncode == 1, r.stderr
@@ -75,6 +76,7 @@ def test_every_output_counts_the_same(failing):
     assert "<=" in fail.get("message") or ">=" in fail.get("message")
 
 
+@pytest.mark.e2e
 def test_html_reads_from_the_top(failing):
     _, d = failing
     doc = json.loads((d / "rep" / "report.json").read_text())
@@ -90,6 +92,7 @@ def test_html_reads_from_the_top(failing):
     assert len(doc["artifacts"]["gif"]) == 1
 
 
+@pytest.mark.e2e
 def test_report_is_self_contained_and_re_renders_elsewhere(failing, tmp_path):
     _, d = failing
     doc_text = (d / "rep" / "report.json").read_text()
@@ -113,6 +116,7 @@ def test_report_is_self_contained_and_re_renders_elsewhere(failing, tmp_path):
     assert "First failure" in (moved / "report.html").read_text()
 
 
+@pytest.mark.unit
 def test_junit_never_replaces_a_file_of_yours(tmp_path, capsys):
     mine = tmp_path / "junit.xml"
     mine.write_text("<results>mine</results>")
@@ -122,6 +126,7 @@ def test_junit_never_replaces_a_file_of_yours(tmp_path, capsys):
     assert not (tmp_path / "r").exists()  # refused before any work
 
 
+@pytest.mark.e2e
 def test_summary_md_appends_to_what_is_there(failing, tmp_path):
     _, d = failing
     from dualarm.outputs import ci
@@ -150,6 +155,7 @@ class InterruptingController(RaisingController):
         raise KeyboardInterrupt
 
 
+@pytest.mark.e2e
 def test_your_controller_passes_the_gate_on_both_plants(tmp_path):
     out = tmp_path / "r"
     assert _validate_rac(out, "--controller", PD) == 0
@@ -162,6 +168,7 @@ def test_your_controller_passes_the_gate_on_both_plants(tmp_path):
     assert all("controller of your own" in c["na"] for c in null)
 
 
+@pytest.mark.e2e
 def test_a_sign_error_in_your_controller_fails_the_gate(tmp_path):
     src = (ROOT / "examples" / "pd_controller.py").read_text()
     bad = tmp_path / "bad_pd.py"
@@ -171,6 +178,7 @@ def test_a_sign_error_in_your_controller_fails_the_gate(tmp_path):
     assert _validate_rac(tmp_path / "r", "--controller", f"{bad}:PDInternalForce") == 1
 
 
+@pytest.mark.unit
 def test_an_exception_in_your_controller_ends_the_run_naming_it():
     tr = dualarm.simulate(MODELS / "paper_rac.json", controller=RaisingController)
     assert "user controller raised ValueError: boom" in tr.failure
@@ -181,11 +189,13 @@ def test_an_exception_in_your_controller_ends_the_run_naming_it():
     assert "user controller raised ValueError: boom" in mj["failure"]
 
 
+@pytest.mark.unit
 def test_ctrl_c_in_your_controller_interrupts():
     with pytest.raises(KeyboardInterrupt):
         dualarm.simulate(MODELS / "paper_rac.json", controller=InterruptingController)
 
 
+@pytest.mark.unit
 @pytest.mark.parametrize(
     "spec, why",
     [
@@ -201,6 +211,7 @@ def test_a_controller_that_cannot_be_loaded_is_exit_2(spec, why, tmp_path, capsy
     assert why in err and len(err.strip().splitlines()) == 1
 
 
+@pytest.mark.unit
 def test_the_mujoco_plant_has_the_rust_plant_api():
     s = dualarm.load_scenario(MODELS / "paper_rac.json")
     rust, mj = dualarm.RustPlant(s), dualarm.MujocoPlant(s, "pads", substeps=8)
@@ -221,6 +232,7 @@ def test_the_mujoco_plant_has_the_rust_plant_api():
         mj.reset(x[:3])
 
 
+@pytest.mark.unit
 def test_view_without_a_display_says_so_and_exits_2(capsys, monkeypatch):
     monkeypatch.delenv("DISPLAY", raising=False)
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
@@ -229,6 +241,7 @@ def test_view_without_a_display_says_so_and_exits_2(capsys, monkeypatch):
     assert "needs a display" in err and len(err.strip().splitlines()) == 1
 
 
+@pytest.mark.unit
 def test_help_states_the_defaults(capsys):
     with pytest.raises(SystemExit):
         dualarm.cli.build_parser().parse_args(["sweep", "--help"])
@@ -236,6 +249,7 @@ def test_help_states_the_defaults(capsys):
     assert "(default: 200)" in out and "(default: 0)" in out and "--max-fail-rate" in out
 
 
+@pytest.mark.e2e
 def test_no_absolute_path_in_a_passing_report_either(tmp_path):
     os.chdir(tmp_path)
     try:
@@ -262,6 +276,7 @@ def _chromium():
     return shutil.which("chromium") or shutil.which("chromium-browser")
 
 
+@pytest.mark.release
 @pytest.mark.skipif(not _chromium(), reason="no chromium (.ci/run installs it)")
 def test_a_browser_shows_verdict_first_failure_and_animation_on_the_first_screen(failing):
     """The HTML as a reader sees it: headless Chromium, a 1280 x 1000 window, no scrolling."""
@@ -303,6 +318,7 @@ def test_a_browser_shows_verdict_first_failure_and_animation_on_the_first_screen
     assert blue > 30 and red > 30, "an animation (Rust blue, MuJoCo red) on the first screen"
 
 
+@pytest.mark.release
 @pytest.mark.skipif(not shutil.which("xvfb-run"), reason="no xvfb-run (.ci/run installs it)")
 @pytest.mark.parametrize("literal", [False, True])
 def test_view_runs_in_a_virtual_display(tmp_path, literal):
@@ -339,6 +355,7 @@ def test_view_runs_in_a_virtual_display(tmp_path, literal):
         assert "run stopped" in r.stdout and "diverged" in r.stdout
 
 
+@pytest.mark.e2e
 def test_bench_reports_every_figure_and_keeps_its_keys(tmp_path):
     """The figures exist and are positive (no timing threshold: performance is measured in
     the bench, not asserted in tests)."""
@@ -360,6 +377,7 @@ def test_bench_reports_every_figure_and_keeps_its_keys(tmp_path):
     assert json.loads((tmp_path / "b.json").read_text())["c_bare_step_us"] > 0
 
 
+@pytest.mark.e2e
 def test_shipped_scenarios_run_by_name_from_any_folder(tmp_path, monkeypatch, capsys):
     """The installed command needs no checkout: `paper_rac` names the shipped scenario."""
     monkeypatch.chdir(tmp_path)
@@ -372,6 +390,7 @@ def test_shipped_scenarios_run_by_name_from_any_folder(tmp_path, monkeypatch, ca
     assert main(["simulate", "paper_rac", "-o", "v.npz"]) == 2
 
 
+@pytest.mark.release
 @pytest.mark.skipif(not shutil.which("xvfb-run"), reason="no xvfb-run (.ci/run installs it)")
 def test_view_runs_a_3d_scenario_in_a_virtual_display(tmp_path):
     """`dualarm view` on a 3-D scenario (two Pandas and a box, cut to 0.5 s): the scene's MuJoCo

@@ -21,6 +21,7 @@ from dualarm.tools import sensitivity
 from .conftest import MODELS, ROOT
 
 
+@pytest.mark.unit
 def test_budget_follows_the_floor_with_its_limits():
     b = {"k": 3.0, "abs_min": {"x": 1e-9}, "ceiling": {"x": 1e-3}}
     assert floor.budget_of({"floor": 1e-6}, b, "x") == (3e-6, "3 x floor")
@@ -30,6 +31,7 @@ def test_budget_follows_the_floor_with_its_limits():
     assert floor.budget_of({"floor": float("nan")}, b, "x")[0] == 1e-3
 
 
+@pytest.mark.unit
 def test_floor_terms_are_measured_per_run():
     t = np.arange(5) * 1e-3
     base = {"t": t, "x": np.zeros((5, 1))}
@@ -48,6 +50,7 @@ def test_floor_terms_are_measured_per_run():
     assert fl["connect"] == pytest.approx(4e-6)
 
 
+@pytest.mark.e2e
 def test_paper_l3_budgets_sit_at_most_10x_their_floor():
     """Every L3 pads budget of the paper scenarios is at <= 10x the measured difference,
     and the reference's own step halving is < 1/10 of every budget."""
@@ -78,6 +81,7 @@ def _validate_mjcf(tmp_path, scenario: str, xml) -> int:
     return main([*argv, "--quiet"])
 
 
+@pytest.mark.e2e
 def test_hand_edited_mjcf_fails_and_names_the_mass(tmp_path, capsys):
     """The Done-when case: the generated MJCF with the object 1 % heavier, given with
     --mjcf, exits 1 and names the object mass first on the console and in report.json."""
@@ -94,11 +98,13 @@ def test_hand_edited_mjcf_fails_and_names_the_mass(tmp_path, capsys):
         assert top["relative"] == pytest.approx(0.01, rel=0.02)
 
 
+@pytest.mark.e2e
 def test_unedited_generated_mjcf_passes(tmp_path):
     rc = _validate_mjcf(tmp_path, "paper_impedance.json", ROOT / "mjcf" / "paper_pads.xml")
     assert rc == 0
 
 
+@pytest.mark.unit
 @pytest.mark.parametrize(
     "edit,message",
     [
@@ -124,6 +130,7 @@ def test_mismatched_mjcf_is_a_named_error(tmp_path, edit, message, capsys):
     assert message in capsys.readouterr().err
 
 
+@pytest.mark.unit
 def test_mjcf_that_does_not_compile_is_one_line_naming_the_file(tmp_path):
     xml = _wrong_xml(tmp_path, lambda t: t.replace('joint="arm2_j3"', 'joint="nope"'))
     with pytest.raises(ModelError) as e:
@@ -132,6 +139,7 @@ def test_mjcf_that_does_not_compile_is_one_line_naming_the_file(tmp_path):
     assert "\n" not in msg and str(xml) in msg and "nope" in msg
 
 
+@pytest.mark.unit
 def test_object_with_an_extra_dof_is_named(tmp_path):
     xml = _wrong_xml(
         tmp_path,
@@ -154,6 +162,7 @@ def _scenario_with(**contact):
     return dualarm.scenario_from_json(json.dumps(doc), "stiff.json", MODELS)
 
 
+@pytest.mark.e2e
 def test_free_arms_have_no_loose_pads_with_stiff_springs():
     """K_stiff 1e5 and D_stiff 50 made the loose 10 g pad RK4-unstable (BADQACC, '2.69 rad');
     with the pads at rest the free-arms check passes at round-off."""
@@ -166,6 +175,7 @@ def test_free_arms_have_no_loose_pads_with_stiff_springs():
     assert free["L2 free arms joints"].value < 1e-10
 
 
+@pytest.mark.e2e
 def test_a_mujoco_warning_in_the_open_loop_is_a_failed_check_not_a_crash():
     s = _scenario_with(K_stiff=1e9, D_stiff=1e8)
     tol = suite.load_tolerances()
@@ -175,6 +185,7 @@ def test_a_mujoco_warning_in_the_open_loop_is_a_failed_check_not_a_crash():
     assert chain.gating_failure and "mjWARN" in chain.detail
 
 
+@pytest.mark.e2e
 def test_sensitivity_catches_and_names_planted_errors_and_passes_a_zero_change():
     f = str(MODELS / "paper_rac.json")
     for cls, label, side in (
@@ -190,6 +201,7 @@ def test_sensitivity_catches_and_names_planted_errors_and_passes_a_zero_change()
     assert zero["error"] is None and not zero["caught"], zero
 
 
+@pytest.mark.unit
 def test_committed_sweeps_show_no_false_fail():
     """>= 200 random correct models (both controllers, every level): no gating failure."""
     total = 0
@@ -210,6 +222,7 @@ def test_committed_sweeps_show_no_false_fail():
     assert total >= 200
 
 
+@pytest.mark.unit
 def test_committed_sensitivity_meets_the_targets():
     doc = json.loads((ROOT / "reports" / "sensitivity" / "sensitivity.json").read_text())
     t = doc["targets"]

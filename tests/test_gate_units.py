@@ -13,6 +13,8 @@ from dualarm.gate.checks import Check, ratio, scaled, summary
 from dualarm.levels import claims
 from dualarm.reference.settings import RunSettings
 
+pytestmark = pytest.mark.unit
+
 T = np.linspace(0.0, 1.0, 11)
 SIG = floor.Signal("object position", "x", slice(0, 2), "m")
 LATE = floor.Signal("object position", "x", slice(0, 2), "m", t_from=0.5)

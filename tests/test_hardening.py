@@ -1,6 +1,7 @@
 """Determinism, the near-singular scenario from Python, contact-variant events."""
 
 import numpy as np
+import pytest
 
 import dualarm
 from dualarm.reference.mujoco_plant import run_mujoco
@@ -8,6 +9,7 @@ from dualarm.reference.mujoco_plant import run_mujoco
 from .conftest import MODELS
 
 
+@pytest.mark.unit
 def test_rust_runs_are_bit_identical():
     a = dualarm.simulate(MODELS / "paper_impedance.json")
     b = dualarm.simulate(MODELS / "paper_impedance.json")
@@ -15,6 +17,7 @@ def test_rust_runs_are_bit_identical():
         np.testing.assert_array_equal(a[k], b[k], err_msg=k)
 
 
+@pytest.mark.e2e
 def test_mujoco_runs_are_bit_identical():
     s = dualarm.load_scenario(MODELS / "paper_rac.json")
     a, b = run_mujoco(s, "pads"), run_mujoco(s, "pads")
@@ -22,6 +25,7 @@ def test_mujoco_runs_are_bit_identical():
         np.testing.assert_array_equal(a[k], b[k], err_msg=k)
 
 
+@pytest.mark.e2e
 def test_near_singular_scenario_reports_fallback_on_both_plants():
     s = dualarm.load_scenario(MODELS / "near_singular_rac.json")
     for tr in (dualarm.simulate(s), run_mujoco(s, "pads")):
@@ -31,6 +35,7 @@ def test_near_singular_scenario_reports_fallback_on_both_plants():
         assert tr["delta"].min() > 0.0
 
 
+@pytest.mark.e2e
 def test_contact_variant_reports_slip_before_it_diverges():
     s = dualarm.load_scenario(MODELS / "paper_impedance.json")
     tr = run_mujoco(s, "contact")

@@ -28,6 +28,7 @@ def pads_result(scenarios):
     return suite.run_suite(scenarios, ["pads"], 1.0)
 
 
+@pytest.mark.e2e
 def test_paper_suite_passes_on_pads_for_both_controllers(pads_result):
     fails = [
         f"{c.scenario} {c.name} = {c.value:.3e} (budget {c.budget:.1e})"
@@ -50,6 +51,7 @@ def _wrong_mass_scenario(name):
     return dualarm.scenario_from_json(json.dumps(doc), "wrong_mass.json", MODELS)
 
 
+@pytest.mark.e2e
 def test_suite_fails_when_the_rust_model_is_off_by_one_percent(scenarios, pads_result):
     """Link 1 of arm 1 1% heavier in the Rust model than in MuJoCo: L1 (M) and the open-loop
     level fail by orders of magnitude; the closed loop hides most of it by feedback, but its L3
@@ -78,6 +80,7 @@ class FlippedSign:
         return tau
 
 
+@pytest.mark.e2e
 def test_gate_catches_a_flipped_torque_sign(scenarios):
     s = scenarios[0]
     tol = suite.load_tolerances()
@@ -92,6 +95,7 @@ def test_gate_catches_a_flipped_torque_sign(scenarios):
     assert any(c.gating_failure for c in l4)
 
 
+@pytest.mark.unit
 def test_initial_squeeze_is_k_delta_on_both_plants(scenarios):
     """One physical force on both plants: at the initial grasp, at rest, each plant's force on
     the object along the inward normal is K_stiff delta_0 (5 N) to 1e-9 N; MuJoCo's is read
@@ -104,6 +108,7 @@ def test_initial_squeeze_is_k_delta_on_both_plants(scenarios):
         np.testing.assert_allclose(fn, k * d0, atol=1e-9)
 
 
+@pytest.mark.e2e
 @pytest.mark.parametrize("name", ["paper_rac.json", "paper_impedance.json"])
 def test_closed_loop_internal_force_agrees_within_1mN(name):
     """Pad-to-object force on both plants: V_I agrees to <= 1 mN after 50 ms (it was 20.7 mN
@@ -114,12 +119,14 @@ def test_closed_loop_internal_force_agrees_within_1mN(name):
     assert np.max(np.abs(rust["V_I"] - mj["V_I"])[after]) <= 1e-3
 
 
+@pytest.mark.unit
 def test_contact_variant_calibrated_to_k_delta(scenarios):
     f = MujocoPlant(scenarios[0], "contact").forces()
     assert f[0] == pytest.approx(5.0, rel=0.01)
     assert f[2] == pytest.approx(-5.0, rel=0.01)
 
 
+@pytest.mark.unit
 def test_mujoco_warning_ends_the_run_with_its_name(scenarios, tmp_path, monkeypatch, capfd):
     monkeypatch.chdir(tmp_path)
     plant = MujocoPlant(scenarios[0], "pads")
@@ -131,6 +138,7 @@ def test_mujoco_warning_ends_the_run_with_its_name(scenarios, tmp_path, monkeypa
     assert "WARNING" not in capfd.readouterr().err  # nor printed
 
 
+@pytest.mark.e2e
 def test_cli_exit_codes(tmp_path):
     ok = main(["validate", "--variant", "pads", "--out", str(tmp_path / "ok"), "--quiet"])
     assert ok == 0
@@ -163,6 +171,7 @@ def test_cli_exit_codes(tmp_path):
     assert main(["validate", "--tol-scale", "-1", "--out", str(tmp_path / "x")]) == 2
 
 
+@pytest.mark.e2e
 def test_report_schema_rejects_broken_documents(tmp_path):
     scenario = str(MODELS / "paper_rac.json")
     main(["validate", "--scenario", scenario, "--variant", "pads", "--out", str(tmp_path / "r"),
@@ -181,6 +190,7 @@ def test_report_schema_rejects_broken_documents(tmp_path):
     assert "dualarm validation" in (tmp_path / "r" / "report.html").read_text()
 
 
+@pytest.mark.e2e
 @pytest.mark.parametrize("threads", ["1", "2"])  # figures drawn here, or in forked workers
 def test_interrupted_run_leaves_no_half_written_report(tmp_path, monkeypatch, scenarios, threads):
     monkeypatch.setenv("DUALARM_THREADS", threads)
@@ -200,6 +210,7 @@ def test_interrupted_run_leaves_no_half_written_report(tmp_path, monkeypatch, sc
     assert [p.name for p in tmp_path.iterdir()] == ["paper"]  # no temp dir left behind
 
 
+@pytest.mark.e2e
 def test_simulate_cli_writes_npz(tmp_path):
     out = tmp_path / "t.npz"
     assert (

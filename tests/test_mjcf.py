@@ -10,6 +10,8 @@ from dualarm.reference import mjcf
 
 from .conftest import ROOT
 
+pytestmark = pytest.mark.unit
+
 
 @pytest.mark.parametrize("variant", ["pads", "contact"])
 def test_committed_mjcf_matches_generator(paper_model, variant):

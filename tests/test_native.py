@@ -61,6 +61,7 @@ RUNS = (
 )
 
 
+@pytest.mark.e2e
 @pytest.mark.parametrize("name, variant, sub, scale", RUNS)
 def test_native_loop_is_the_python_loop_bit_for_bit(name, variant, sub, scale):
     s = dualarm.load_scenario(MODELS / name)
@@ -71,6 +72,7 @@ def test_native_loop_is_the_python_loop_bit_for_bit(name, variant, sub, scale):
     assert len(nat["t"]) > 100
 
 
+@pytest.mark.e2e
 @pytest.mark.parametrize(
     "name, variant", [("paper_impedance.json", "pads"), ("paper_rac.json", "contact")]
 )
@@ -84,6 +86,7 @@ def test_the_split_first_substep_is_mj_step_bit_for_bit(name, variant, monkeypat
     assert_same_trace(split, plain)
 
 
+@pytest.mark.e2e
 def test_a_diverging_run_stops_at_the_same_row_with_the_same_words(tmp_path):
     s = dualarm.load_scenario(literal_rac(tmp_path))
     py = mp.run_mujoco(s, "pads", loop="python")
@@ -92,6 +95,7 @@ def test_a_diverging_run_stops_at_the_same_row_with_the_same_words(tmp_path):
     assert nat["failure"].startswith("diverged at t = ") and len(nat["t"]) < s.steps
 
 
+@pytest.mark.e2e
 def test_your_python_controller_runs_in_the_native_loop_bit_for_bit():
     s = dualarm.load_scenario(MODELS / "paper_rac.json")
     pd = _pd()
@@ -116,6 +120,7 @@ class Interrupting(NaNController):
         return np.zeros(self.n)
 
 
+@pytest.mark.e2e
 def test_a_controller_refusal_ends_both_loops_with_the_same_words():
     s = dualarm.load_scenario(MODELS / "paper_rac.json")
     py = mp.run_mujoco(s, "pads", controller=NaNController, loop="python")
@@ -124,11 +129,13 @@ def test_a_controller_refusal_ends_both_loops_with_the_same_words():
     assert "controller at t = 0.0210 s" in nat["failure"] and "non-finite" in nat["failure"]
 
 
+@pytest.mark.e2e
 def test_ctrl_c_in_your_controller_interrupts_the_native_loop():
     with pytest.raises(KeyboardInterrupt):
         mp.run_mujoco(MODELS / "paper_rac.json", "pads", controller=Interrupting, loop="native")
 
 
+@pytest.mark.e2e
 def test_open_loop_replay_is_the_python_loop_bit_for_bit_and_names_a_warning():
     s = dualarm.load_scenario(MODELS / "paper_rac.json")
     n = sum(a.n for a in s.model.arms)
@@ -144,6 +151,7 @@ def test_open_loop_replay_is_the_python_loop_bit_for_bit_and_names_a_warning():
     assert "in control period" in fn and len(xn) < 500
 
 
+@pytest.mark.e2e
 def test_a_warning_in_the_closed_loop_is_named_alike():
     s = dualarm.load_scenario(MODELS / "paper_rac.json")
 
@@ -157,6 +165,7 @@ def test_a_warning_in_the_closed_loop_is_named_alike():
     assert nat["failure"].startswith("MuJoCo warning mjWARN_"), nat["failure"]
 
 
+@pytest.mark.e2e
 def test_a_mujoco_error_becomes_the_python_exception_not_an_exit():
     """A MuJoCo callback of the user's raising inside ``mj_step`` (installed mid-run by the
     controller): MuJoCo calls ``mju_error``; both loops raise the callback's own exception, and
@@ -182,6 +191,7 @@ def test_a_mujoco_error_becomes_the_python_exception_not_an_exit():
     assert ok["failure"] is None
 
 
+@pytest.mark.unit
 def test_the_library_is_the_mujoco_package_s_own_and_its_version_is_checked(tmp_path):
     assert mp.NATIVE_UNAVAILABLE is None
     assert _core.header_version() == mujoco.mj_version()
@@ -196,6 +206,7 @@ def test_the_library_is_the_mujoco_package_s_own_and_its_version_is_checked(tmp_
     assert str(other) not in maps and str(lib.resolve()) in maps
 
 
+@pytest.mark.e2e
 def test_the_profiling_timer_is_cleared_only_during_native_runs():
     before = _core.profiling_timer_active()
     seen = []
@@ -211,6 +222,7 @@ def test_the_profiling_timer_is_cleared_only_during_native_runs():
     assert _core.profiling_timer_active() == before
 
 
+@pytest.mark.e2e
 def test_native_runs_in_threads_give_the_same_traces():
     s = dualarm.load_scenario(MODELS / "paper_impedance.json")
     jobs = [lambda sub=sub: mp.run_mujoco(s, "pads", substeps=sub) for sub in (1, 2, 1, 2)]
@@ -221,6 +233,7 @@ def test_native_runs_in_threads_give_the_same_traces():
     assert_same_trace(serial[0], serial[2])
 
 
+@pytest.mark.e2e
 def test_ctrl_c_in_the_main_thread_cancels_runs_in_worker_threads():
     """``dualarm._core.cancel`` stops every native run at its next poll."""
     s = dualarm.load_scenario(MODELS / "paper_impedance.json")
@@ -241,6 +254,7 @@ def test_ctrl_c_in_the_main_thread_cancels_runs_in_worker_threads():
     assert not th.is_alive() and err
 
 
+@pytest.mark.unit
 def test_a_refused_layout_touches_nothing():
     s = dualarm.load_scenario(MODELS / "paper_rac.json")
     p = mp.MujocoPlant(s, "pads")

@@ -53,11 +53,13 @@ def scratch(tmp_path_factory):
     return d
 
 
+@pytest.mark.unit
 def test_the_readme_has_commands_to_run():
     cmds = _commands()
     assert any(c.startswith("dualarm validate") for c in cmds) and len(cmds) >= 8
 
 
+@pytest.mark.e2e
 @pytest.mark.parametrize("cmd", _commands())
 def test_readme_command_runs_as_written(cmd, scratch):
     env = dict(os.environ)
@@ -72,6 +74,7 @@ def test_readme_command_runs_as_written(cmd, scratch):
             assert (scratch / word).is_file(), word
 
 
+@pytest.mark.e2e
 def test_readme_python_example_runs_as_written(scratch):
     (code,) = [b for b in _blocks("python") if "dualarm.simulate" in b]
     r = subprocess.run(

@@ -19,6 +19,7 @@ from .conftest import ROOT
 DATA = ROOT / "models"
 
 
+@pytest.mark.unit
 @pytest.mark.parametrize("name", ["paper_rigid_shear_rac", "paper_rigid_shear_impedance"])
 def test_rigid_grasp_runs_on_the_rust_plant_with_three_components(name):
     tr = dualarm.simulate(DATA / f"{name}.json")
@@ -29,6 +30,7 @@ def test_rigid_grasp_runs_on_the_rust_plant_with_three_components(name):
     assert tr["n_dot"].shape == (4000, 2)  # 4-link arms, m = 3: r = 1 per arm
 
 
+@pytest.mark.unit
 def test_the_rigid_trace_reads_back_from_csv(tmp_path):
     out = tmp_path / "t.csv"
     assert main(["simulate", str(DATA / "paper_rigid_rac.json"), "-o", str(out)]) == 0
@@ -40,6 +42,7 @@ def test_the_rigid_trace_reads_back_from_csv(tmp_path):
     assert "F[2] [N m]" in header and "V_I[2] [N m]" in header and "F[1] [N]" in header
 
 
+@pytest.mark.unit
 def test_the_contact_variant_refuses_the_rigid_grasp_by_name(tmp_path, capsys):
     scen = DATA / "paper_rigid_rac.json"
     out = tmp_path / "m.npz"
@@ -53,6 +56,7 @@ def test_the_contact_variant_refuses_the_rigid_grasp_by_name(tmp_path, capsys):
     assert "contact variant" in capsys.readouterr().err and not (tmp_path / "r").exists()
 
 
+@pytest.mark.e2e
 def test_validate_runs_every_level_on_a_rigid_scenario(tmp_path):
     out = tmp_path / "r"
     assert main(["validate", "--scenario", "paper_rigid_shear_rac", "--out", str(out)]) == 0
@@ -72,6 +76,7 @@ def _l3(name, model=None):
     return runs, closed_loop.l3_checks(s, "pads", runs, tol["L3"], 1.0, localize_failures=False)
 
 
+@pytest.mark.e2e
 @pytest.mark.parametrize(
     "name", ["paper_rigid_rac", "paper_rigid_shear_rac", "paper_rigid_shear_impedance"]
 )
@@ -83,6 +88,7 @@ def test_mujoco_rigid_pads_agree_with_the_rust_plant_within_the_floor_budgets(na
     assert {c.name for c in checks} >= {"L3 pads V_I", "L3 pads object angle", "L3 pads torques"}
 
 
+@pytest.mark.e2e
 def test_a_tenth_of_a_percent_error_in_the_bending_stiffness_is_caught():
     # measured: 0.1 % fails V_I, joints and torques (3.7x, 13x, 9x their budgets); 0.01 %
     # reaches 1.04x at most (joints), 0.003 % 0.28x
@@ -94,6 +100,7 @@ def test_a_tenth_of_a_percent_error_in_the_bending_stiffness_is_caught():
     assert {"L3 pads V_I", "L3 pads torques"} <= failed, failed
 
 
+@pytest.mark.e2e
 def test_the_native_loop_is_the_python_loop_on_the_rigid_grasp():
     s = dualarm.load_scenario(DATA / "paper_rigid_shear_impedance.json")
     a = mp.run_mujoco(s, "pads", substeps=2, loop="python")
@@ -104,6 +111,7 @@ def test_the_native_loop_is_the_python_loop_on_the_rigid_grasp():
     assert a["failure"] is None and a["F"].shape == (4000, 6)
 
 
+@pytest.mark.unit
 def test_l1_covers_the_rigid_pads_and_names_a_wrong_bending_stiffness():
     from dualarm.suite import l1_checks
 
@@ -124,6 +132,7 @@ def test_l1_covers_the_rigid_pads_and_names_a_wrong_bending_stiffness():
     assert top.endswith("K_rot"), top
 
 
+@pytest.mark.unit
 def test_rigid_scenarios_and_samples_take_the_rigid_l4_defaults():
     from dualarm.levels import claims
 

@@ -30,6 +30,7 @@ def _litter(folder):
 # -- exit codes: environment errors are 2 with one line, never 1 with a traceback ------------
 
 
+@pytest.mark.unit
 def test_output_under_a_regular_file_is_exit_2_one_line(tmp_path, capsys):
     blocker = tmp_path / "file"
     blocker.write_text("x")
@@ -54,6 +55,7 @@ def test_output_under_a_regular_file_is_exit_2_one_line(tmp_path, capsys):
     assert _litter(tmp_path) == []
 
 
+@pytest.mark.unit
 def test_a_directory_given_as_output_file_is_exit_2_and_no_temp_is_left(tmp_path, capsys):
     d = tmp_path / "dir.npz"
     d.mkdir()
@@ -63,6 +65,7 @@ def test_a_directory_given_as_output_file_is_exit_2_and_no_temp_is_left(tmp_path
     assert _litter(tmp_path) == []
 
 
+@pytest.mark.e2e
 def test_sigterm_during_validate_leaves_nothing_and_exits_130(tmp_path):
     out = tmp_path / "r"
     p = subprocess.Popen(
@@ -88,6 +91,7 @@ def test_sigterm_during_validate_leaves_nothing_and_exits_130(tmp_path):
     assert list(tmp_path.iterdir()) == []
 
 
+@pytest.mark.e2e
 def test_out_never_replaces_a_folder_of_the_users_own(tmp_path, capsys):
     """--out refuses a non-empty folder that is not a dualarm output of the same kind, before
     any work, and leaves it exactly as it was; an empty folder or an old report is fine."""
@@ -122,6 +126,7 @@ def _meas(s):
     return x, np.zeros_like(x), dualarm.RustPlant(s).state()["F"]
 
 
+@pytest.mark.unit
 @pytest.mark.parametrize("name", ["paper_rac.json", "paper_impedance.json"])
 def test_refused_steps_leave_the_controller_as_a_fresh_one(name):
     s = dualarm.load_scenario(MODELS / name)
@@ -138,6 +143,7 @@ def test_refused_steps_leave_the_controller_as_a_fresh_one(name):
     np.testing.assert_array_equal(a, b)
 
 
+@pytest.mark.unit
 def test_refused_plant_step_leaves_the_plant_as_it_was():
     s = dualarm.load_scenario(MODELS / "paper_rac.json")
     used, fresh = dualarm.RustPlant(s), dualarm.RustPlant(s)
@@ -155,6 +161,7 @@ def test_refused_plant_step_leaves_the_plant_as_it_was():
 # -- arguments are checked, never coerced or turned into NaN ---------------------------------
 
 
+@pytest.mark.unit
 def test_overflowing_finite_arguments_are_refused_not_nan(paper_model):
     arm = paper_model.arms[0]
     with pytest.raises(RangeError):
@@ -164,6 +171,7 @@ def test_overflowing_finite_arguments_are_refused_not_nan(paper_model):
     assert np.all(np.isfinite(arm.tip([999.0, 0.0, 0.0])))
 
 
+@pytest.mark.unit
 @pytest.mark.parametrize(
     "call",
     [
@@ -182,6 +190,7 @@ def test_non_finite_scalars_are_refused(paper_model, call):
         call(paper_model)
 
 
+@pytest.mark.unit
 @pytest.mark.parametrize(
     "q",
     [
@@ -198,6 +207,7 @@ def test_bool_complex_and_masked_arrays_are_refused(paper_model, q):
         paper_model.arms[0].tip(q)
 
 
+@pytest.mark.unit
 def test_integer_arrays_and_lists_still_work(paper_model):
     a = paper_model.arms[0].tip(np.array([0, 1, 2]))
     b = paper_model.arms[0].tip([0.0, 1.0, 2.0])
@@ -207,6 +217,7 @@ def test_integer_arrays_and_lists_still_work(paper_model):
 # -- input edge cases ------------------------------------------------------------------------
 
 
+@pytest.mark.unit
 def test_every_generated_mjcf_parses_whatever_the_model_name():
     import mujoco
 
@@ -217,6 +228,7 @@ def test_every_generated_mjcf_parses_whatever_the_model_name():
             mujoco.MjModel.from_xml_string(mjcf.build(m, v))
 
 
+@pytest.mark.unit
 def test_duplicate_keys_are_refused_and_a_bom_is_accepted(tmp_path):
     dup = tmp_path / "dup.json"
     dup.write_text(json.dumps(PAPER).replace('"mass": 2.0', '"mass": 2.0, "mass": 3.0'))
@@ -227,6 +239,7 @@ def test_duplicate_keys_are_refused_and_a_bom_is_accepted(tmp_path):
     assert dualarm.load_model(bom).name == "paper"
 
 
+@pytest.mark.unit
 def test_an_endless_file_is_refused_by_size(capsys):
     with pytest.raises(ModelError, match="larger than 16 MiB"):
         dualarm.load_model("/dev/zero")
@@ -242,6 +255,7 @@ def _validate_doc(tmp_path, doc):
     return rc, json.loads((out / "report.json").read_text())
 
 
+@pytest.mark.e2e
 @pytest.mark.parametrize("t_end", [0.001, 0.005, 0.3])  # 0.001: dt = t_end, one period
 def test_short_scenarios_run_through_every_level(tmp_path, t_end):
     doc = dict(SCEN, t_end=t_end, name=f"short_{int(t_end * 1000)}")
@@ -324,6 +338,7 @@ def _start_sweep(tmp_path, samples):
     return p, kids
 
 
+@pytest.mark.e2e
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGKILL])
 def test_sweep_workers_die_with_their_parent(tmp_path, sig, sweeps):
     p, kids = sweeps(tmp_path, 20)
@@ -341,6 +356,7 @@ def test_sweep_workers_die_with_their_parent(tmp_path, sig, sweeps):
     assert leftovers == [] or sig == signal.SIGKILL  # SIGKILL cannot clean up; SIGTERM must
 
 
+@pytest.mark.e2e
 def test_an_interruption_while_the_sweep_report_is_written_keeps_it(tmp_path, monkeypatch):
     from dualarm.tools import sweep
 
@@ -369,6 +385,7 @@ def test_an_interruption_while_the_sweep_report_is_written_keeps_it(tmp_path, mo
     assert doc["samples_done"] == 1
 
 
+@pytest.mark.e2e
 def test_sweep_input_errors_are_exit_2(tmp_path, capsys):
     base = str(MODELS / "paper_rac.json")
     assert main(["sweep", base, "--samples", "1000000", "--out", str(tmp_path / "a")]) == 2
@@ -434,6 +451,7 @@ def _perturb(rng, doc):
     return doc
 
 
+@pytest.mark.unit
 def test_random_scenario_documents_give_a_named_error_or_finite_output():
     rng = np.random.default_rng(2026)
     outcomes = {"error": 0, "ran": 0}
@@ -470,6 +488,7 @@ def _write_reports(out, n, tag):
         commit_stage(w.tmp, out, "report")
 
 
+@pytest.mark.e2e
 def test_concurrent_writers_to_one_out_are_serialised(tmp_path):
     import multiprocessing as mp
 
@@ -488,6 +507,7 @@ def test_concurrent_writers_to_one_out_are_serialised(tmp_path):
     assert _litter(tmp_path) == []
 
 
+@pytest.mark.unit
 def test_runs_longer_than_the_memory_bound_are_refused_by_the_loader():
     """1e6 periods (1000 s at 1 kHz) peak at 0.73 GB in `simulate` (measured); longer runs
     are refused up front instead of exhausting memory (1e7 periods took 7 GB)."""
@@ -498,6 +518,7 @@ def test_runs_longer_than_the_memory_bound_are_refused_by_the_loader():
     assert dualarm.scenario_from_json(json.dumps(doc), "ok.json", MODELS).steps == 1_000_000
 
 
+@pytest.mark.unit
 def test_step_rows_refuses_a_changed_aux_width_before_stepping():
     s = dualarm.load_scenario(MODELS / "paper_rac.json")
     x, v, f = _meas(s)
@@ -510,6 +531,7 @@ def test_step_rows_refuses_a_changed_aux_width_before_stepping():
     assert len(ctrl.trace()["t"]) == 1  # the refused call recorded nothing
 
 
+@pytest.mark.e2e
 def test_an_unstable_plant_is_a_reported_failure_with_its_true_time(tmp_path):
     """K_stiff 1e9, D_stiff 1e8: a physically unstable model is a finding (exit 1, report
     written, the MuJoCo warning named with the time it happened), not bad input."""
@@ -527,6 +549,7 @@ def test_an_unstable_plant_is_a_reported_failure_with_its_true_time(tmp_path):
         assert "control period" in text and "the physics step from t =" in text
 
 
+@pytest.mark.e2e
 def test_ctrl_c_while_queueing_and_a_second_ctrl_c_exit_promptly_keeping_samples(tmp_path, sweeps):
     p, _ = sweeps(tmp_path, 400)
     time.sleep(1.0)

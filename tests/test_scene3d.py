@@ -50,6 +50,7 @@ def _difference(scene, rust_scene, solref=scene3d.WELD_SOLREF, dt=1e-4, steps=50
     return worst
 
 
+@pytest.mark.e2e
 @pytest.mark.parametrize("grasp", ["rigid", "point"])
 def test_the_rust_plant_is_mujoco_up_to_the_weld(grasp):
     sc = _scene(grasp)
@@ -71,6 +72,7 @@ def test_the_rust_plant_is_mujoco_up_to_the_weld(grasp):
 SCENES = __import__("pathlib").Path(__file__).resolve().parents[1] / "models" / "scenes"
 
 
+@pytest.mark.e2e
 @pytest.mark.parametrize("grasp", ["rigid", "point"])
 def test_the_shipped_scenes_load_with_the_springs_at_rest(grasp):
     sc = scene3d.load_scene(SCENES / f"two_pandas_box_{grasp}.json")
@@ -92,6 +94,7 @@ def _write(tmp_path, edit):
     return f
 
 
+@pytest.mark.unit
 def test_bad_scenes_are_named(tmp_path):
     from dualarm.errors import ModelError, UnreachableError, ValidationError
 
@@ -126,6 +129,7 @@ def test_bad_scenes_are_named(tmp_path):
         scene3d.load_scene(_write(tmp_path, nopkg))
 
 
+@pytest.mark.e2e
 @pytest.mark.parametrize("grasp", ["rigid", "point"])
 def test_the_grasp_springs_are_mujocos_on_random_states(grasp):
     """L1 of the springs: the Rust pad wrenches against MuJoCo's pad-joint passive forces on
@@ -143,6 +147,7 @@ def test_the_grasp_springs_are_mujocos_on_random_states(grasp):
     assert wrong["wrench"] > 1e-5, wrong
 
 
+@pytest.mark.e2e
 def test_check_scene_passes_the_shipped_scenes_and_fails_a_planted_error(tmp_path, capsys):
     """``dualarm check-scene``: every L1 and L2 check passes on both shipped scenes (L2's
     difference is 1.0 x its measured floor: the weld's), and the Rust plant with the object's
@@ -165,6 +170,7 @@ def test_check_scene_passes_the_shipped_scenes_and_fails_a_planted_error(tmp_pat
     assert any(c.severity == "fail" for c in wrong), [(c.name, c.value, c.budget) for c in wrong]
 
 
+@pytest.mark.unit
 def test_check_arm_places_the_reference_at_the_base_pose():
     """An arm checked at a tilted base pose: MuJoCo's reference is carried into the world and
     its gravity turned into the base frame, so the check passes (it failed before)."""

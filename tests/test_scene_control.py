@@ -33,6 +33,7 @@ def _short(name: str, duration: float = 1.0) -> tuple[str, object]:
     return json.dumps(doc), scene3d.load_scene(SCENES / doc["scene"])
 
 
+@pytest.mark.e2e
 def test_mujoco_is_read_as_the_rust_plant_is():
     # the object's twist in the world (MuJoCo's free joint keeps its angular velocity in the
     # body frame); each pad's wrench from its joints' springs: a slide stretched by s (hand
@@ -59,6 +60,7 @@ def test_mujoco_is_read_as_the_rust_plant_is():
     np.testing.assert_allclose(wrench[:6], 0.0, atol=1e-12)
 
 
+@pytest.mark.e2e
 def test_l3_passes_the_nominal_run_and_fails_a_planted_object_mass():
     text, sc = _short("two_pandas_box_point_rac")
     checks = scene_control.l3_checks(scene_control.Sides.same(sc), text, "short.json", "short")
@@ -75,6 +77,7 @@ def test_l3_passes_the_nominal_run_and_fails_a_planted_object_mass():
     assert "L3 object position" in failed, failed
 
 
+@pytest.mark.e2e
 @pytest.mark.parametrize("name", ["two_pandas_box_rigid_rac", "two_pandas_box_point_impedance"])
 def test_the_native_loop_is_the_python_loop_to_the_bit(name):
     text, sc = _short(name, duration=0.3)
@@ -87,6 +90,7 @@ def test_the_native_loop_is_the_python_loop_to_the_bit(name):
     assert np.abs(native["v_i"]).max() > 1.0  # it squeezed: there was something to compare
 
 
+@pytest.mark.unit
 def test_force_scales():
     names = ["compression", "shear u", "shear v", "torsion", "bending u", "bending v"]
     s = scene_control.force_scales([10, 0, -2, 0.0, 0.5, 0], names)
@@ -101,6 +105,7 @@ def _cli(*argv, cwd):
     )
 
 
+@pytest.mark.e2e
 def test_bad_3d_scenarios_exit_2_with_one_line(tmp_path):
     doc = json.loads((SCENES / "two_pandas_box_point_rac.json").read_text())
     doc["controller"]["kq"] = 1.0
@@ -147,12 +152,14 @@ def test_bad_3d_scenarios_exit_2_with_one_line(tmp_path):
     assert r.returncode == 2 and "internal.setpoint" in r.stderr, r.stderr
 
 
+@pytest.mark.unit
 def test_an_endless_3d_scenario_is_refused_by_size(tmp_path):
     r = _cli("validate", "--scene", str(SCENES / "two_pandas_box_point.json"), "--scenario",
              "/dev/zero", "--out", "r", cwd=tmp_path)  # fmt: skip
     assert r.returncode == 2 and "larger than 16 MiB" in r.stderr, r.stderr
 
 
+@pytest.mark.unit
 @pytest.mark.parametrize("grasp", ["rigid", "point"])
 def test_the_scenario_s_scene_key_is_needed_without_scene(tmp_path, grasp):
     doc = json.loads((SCENES / f"two_pandas_box_{grasp}_rac.json").read_text())
@@ -163,6 +170,7 @@ def test_the_scenario_s_scene_key_is_needed_without_scene(tmp_path, grasp):
         scene_control.load_scenario(f)
 
 
+@pytest.mark.e2e
 def test_a_sweep_sample_is_one_model_on_both_plants():
     # a sample changes every carried body's inertial parameters, the grasp and the object on
     # both sides alike: L2 passes; the same sample with MuJoCo's edit left out fails
@@ -185,6 +193,7 @@ def test_a_sweep_sample_is_one_model_on_both_plants():
     assert same < 1e-8 and apart > 100 * same, (same, apart)
 
 
+@pytest.mark.unit
 def test_scene_sensitivity_classes_and_table():
     from dualarm.spatial import scene_sensitivity as ss
 
@@ -208,6 +217,7 @@ def test_scene_sensitivity_classes_and_table():
     assert "arm0 c mass" not in md
 
 
+@pytest.mark.e2e
 def test_the_spatial_command_writes_its_report(tmp_path):
     text, _ = _short("two_pandas_box_point_impedance")
     doc = json.loads(text)
@@ -242,6 +252,7 @@ def test_the_spatial_command_writes_its_report(tmp_path):
     check_replaceable(tmp_path / "r", "spatial-report")  # a second run may replace it
 
 
+@pytest.mark.e2e
 def test_the_contact_variant_holds_the_box_with_calibrated_springs():
     # point grasp: sphere fingertips on the box faces, MuJoCo's friction; both plants start
     # squeezed. The normal force over the penetration is the hand's k_lin (the calibration),
@@ -268,6 +279,7 @@ def test_the_contact_variant_holds_the_box_with_calibrated_springs():
     assert c.severity == "na" and "rigid" in c.na
 
 
+@pytest.mark.unit
 def test_the_attitude_difference_leaves_out_the_spin_about_the_line():
     def about(axis, angle):
         axis = np.asarray(axis, float) / np.linalg.norm(axis)
@@ -287,6 +299,7 @@ def test_the_attitude_difference_leaves_out_the_spin_about_the_line():
     np.testing.assert_allclose(got, [0.0, 0.01], atol=1e-12)
 
 
+@pytest.mark.e2e
 @pytest.mark.parametrize("name", ["two_pandas_box_point_rac", "two_pandas_box_rigid_impedance"])
 def test_your_own_3d_controller_runs_as_the_built_in_ones(name):
     text, sc = _short(name, duration=0.3)
@@ -320,6 +333,7 @@ def test_your_own_3d_controller_runs_as_the_built_in_ones(name):
         assert np.abs(flipped["v_i"] - theirs["v_i"]).max() > 1.0
 
 
+@pytest.mark.e2e
 def test_a_3d_controller_that_raises_or_returns_the_wrong_size_is_named():
     from dualarm.errors import DualArmError
 
@@ -336,6 +350,7 @@ def test_a_3d_controller_that_raises_or_returns_the_wrong_size_is_named():
         scene_control.mujoco_trace(sides, text, "s.json", user=Short)
 
 
+@pytest.mark.e2e
 def test_your_own_3d_controller_through_the_command(tmp_path):
     # in a process of its own (dualarm.isolation), every level: the delegate passes the gate
     # (exit 0: its runs are the built-in ones), the flipped wrench fails it (exit 1)
@@ -363,6 +378,7 @@ def test_your_own_3d_controller_through_the_command(tmp_path):
             print("flipped:", why)
 
 
+@pytest.mark.e2e
 def test_the_example_3d_controller_meets_the_claims():
     # examples/spatial_pd_controller.py: written on the package's arm functions and numpy,
     # not on the core's controllers; on the Rust plant it settles the squeeze within 1 % and
@@ -397,6 +413,7 @@ def test_the_example_3d_controller_meets_the_claims():
     assert verdicts["Flip"], verdicts
 
 
+@pytest.mark.e2e
 def test_simulate_runs_a_3d_scenario_on_each_plant(tmp_path):
     text, _ = _short("two_pandas_box_point_rac")
     doc = json.loads(text)

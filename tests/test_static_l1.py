@@ -14,6 +14,8 @@ from dualarm.reference import mjcf
 
 from .conftest import ROOT
 
+pytestmark = pytest.mark.unit
+
 BUDGET = 1e-9
 
 

@@ -15,6 +15,8 @@ import pytest
 
 from .conftest import MODELS
 
+pytestmark = pytest.mark.e2e
+
 #: Signal to exit, measured here (2 shared cores): 0.1-3.0 s; the promise is 5 s.
 LIMIT_S = 5.0
 

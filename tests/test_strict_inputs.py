@@ -15,6 +15,8 @@ from dualarm.tools import sweep
 
 from .conftest import MODELS, ROOT
 
+pytestmark = pytest.mark.unit
+
 
 @pytest.mark.parametrize("name", schemas.NAMES)
 def test_committed_schemas_match_the_definitions(name):

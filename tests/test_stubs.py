@@ -3,7 +3,11 @@
 import ast
 from pathlib import Path
 
+import pytest
+
 import dualarm._core as core
+
+pytestmark = pytest.mark.unit
 
 STUB = Path(core.__file__).with_name("_core.pyi")
 

@@ -26,6 +26,7 @@ def serial():
     return sweep.run(BASE, samples=4, seed=7, jobs=1)
 
 
+@pytest.mark.e2e
 def test_samples_are_perturbed_within_the_ranges(serial):
     ranges = sweep.load_ranges()
     for r in serial["results"]:
@@ -40,6 +41,7 @@ def test_samples_are_perturbed_within_the_ranges(serial):
     assert len({json.dumps(r["params"]) for r in serial["results"]}) == 4
 
 
+@pytest.mark.e2e
 def test_same_seed_same_results_for_any_jobs(serial):
     parallel = sweep.run(BASE, samples=4, seed=7, jobs=2)
     assert _values(parallel) == _values(serial)
@@ -47,6 +49,7 @@ def test_same_seed_same_results_for_any_jobs(serial):
     assert _values(other)[0][1] != _values(serial)[0][1]
 
 
+@pytest.mark.e2e
 def test_threads_of_one_process_give_the_same_results(serial):
     """Samples in two threads (the native loop releases the GIL), the Python reference loop,
     and both at once: every sample's checks are the serial run's, value for value."""
@@ -55,11 +58,13 @@ def test_threads_of_one_process_give_the_same_results(serial):
     assert _values(threaded) == _values(serial)
 
 
+@pytest.mark.e2e
 def test_the_python_loop_gives_the_same_results(serial, monkeypatch):
     monkeypatch.setenv("DUALARM_MUJOCO_LOOP", "python")
     assert _values(sweep.run(BASE, samples=2, seed=7, jobs=1)) == _values(serial)[:2]
 
 
+@pytest.mark.e2e
 def test_dask_local_cluster_equals_local_pool(serial):
     distributed = pytest.importorskip("distributed")
     with distributed.LocalCluster(
@@ -70,6 +75,7 @@ def test_dask_local_cluster_equals_local_pool(serial):
     assert _values(doc) == _values(serial)
 
 
+@pytest.mark.e2e
 def test_interrupt_keeps_finished_samples(monkeypatch):
     real = sweep.run_sample
     calls = []
@@ -86,6 +92,7 @@ def test_interrupt_keeps_finished_samples(monkeypatch):
     assert [r["index"] for r in doc["results"]] == [0, 1]
 
 
+@pytest.mark.e2e
 def test_worst_sample_reproduces_alone(tmp_path, serial):
     out = sweep.write(serial, tmp_path / "sweep")
     assert (out / "report.html").exists() and (out / "histograms.png").stat().st_size > 0
@@ -113,6 +120,7 @@ def test_worst_sample_reproduces_alone(tmp_path, serial):
     assert suite.SUITES["paper"]  # the suite module is importable alongside
 
 
+@pytest.mark.e2e
 def test_cli_sweep(tmp_path):
     rc = main(
         [
@@ -138,6 +146,7 @@ def test_cli_sweep(tmp_path):
     assert main(["sweep", str(BASE), "--samples", "0"]) == 2
 
 
+@pytest.mark.e2e
 def test_sweep_gates_on_the_fail_rate(tmp_path, capsys):
     base = literal_rac(tmp_path)  # every sample fails its `run completed` checks
     argv = ["sweep", str(base), "--samples", "2", "--jobs", "1", "--quiet"]
@@ -150,6 +159,7 @@ def test_sweep_gates_on_the_fail_rate(tmp_path, capsys):
     assert main([*argv, "--out", str(tmp_path / "c"), "--max-fail-rate", "1.5"]) == 2
 
 
+@pytest.mark.unit
 def test_sample_verdict_counts_only_gating_checks():
     def c(sev, gate=True):
         return {"severity": sev, "gate": gate}
@@ -160,6 +170,7 @@ def test_sample_verdict_counts_only_gating_checks():
     assert sweep.sample_verdict({"checks": []}) == "fail"  # could not run
 
 
+@pytest.mark.unit
 def test_progress_bar_shows_rate_eta_and_live_counts(tmp_path):
     import io
 
@@ -175,6 +186,7 @@ def test_progress_bar_shows_rate_eta_and_live_counts(tmp_path):
     assert "<00:00" in text  # the ETA field
 
 
+@pytest.mark.e2e
 def test_sweep_runs_your_controller_on_every_sample(tmp_path):
     from .conftest import ROOT
 
@@ -194,6 +206,7 @@ def test_sweep_runs_your_controller_on_every_sample(tmp_path):
     assert not (tmp_path / "b").exists()
 
 
+@pytest.mark.unit
 def test_a_rigid_base_keeps_its_three_internal_force_components():
     base = json.loads((MODELS / "paper_rigid_shear_rac.json").read_text())
     model = json.loads((MODELS / "paper_rigid.json").read_text())
@@ -211,6 +224,7 @@ def test_a_rigid_base_keeps_its_three_internal_force_components():
     assert point["force"]["V_Id"] == [pp["V_Id"]]  # a point grasp: the compression alone
 
 
+@pytest.mark.unit
 def test_a_rigid_base_draws_from_the_rigid_ranges():
     # the rigid grasp's default ranges: the point grasp's with K_stiff up to 2 x (not 3 x),
     # inside RAC's stability edge at 1 kHz; every other range the same

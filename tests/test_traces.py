@@ -19,6 +19,7 @@ def rust_trace():
     return dualarm.simulate(MODELS / "paper_rac.json")
 
 
+@pytest.mark.unit
 def test_the_python_dict_has_exactly_the_rust_fields_in_order(rust_trace):
     names = [f["name"] for f in dualarm.TRACE_FIELDS]
     assert rust_trace.fields == names
@@ -27,6 +28,7 @@ def test_the_python_dict_has_exactly_the_rust_fields_in_order(rust_trace):
     assert rust_trace.units("tau") == ["N m"] * 6
 
 
+@pytest.mark.unit
 @pytest.mark.parametrize("suffix", [".npz", ".csv"])
 def test_both_formats_read_back_bit_for_bit(rust_trace, tmp_path, suffix):
     p = tmp_path / f"t{suffix}"
@@ -36,6 +38,7 @@ def test_both_formats_read_back_bit_for_bit(rust_trace, tmp_path, suffix):
         np.testing.assert_array_equal(back[k], rust_trace[k], err_msg=k)
 
 
+@pytest.mark.unit
 def test_npz_carries_names_units_and_meaning(rust_trace, tmp_path):
     p = tmp_path / "t.npz"
     trace.save(p, rust_trace)
@@ -47,6 +50,7 @@ def test_npz_carries_names_units_and_meaning(rust_trace, tmp_path):
     assert meta["scenario"] == "paper_rac" and by["V_I"]["doc"]
 
 
+@pytest.mark.e2e
 def test_rust_example_csv_has_the_same_columns_and_values(rust_trace, tmp_path):
     out = tmp_path / "rust.csv"
     r = subprocess.run(
@@ -77,6 +81,7 @@ def test_rust_example_csv_has_the_same_columns_and_values(rust_trace, tmp_path):
         np.testing.assert_array_equal(a[k], b[k], err_msg=k)
 
 
+@pytest.mark.unit
 def test_simulate_picks_the_format_from_the_extension(tmp_path, capsys):
     scen = str(MODELS / "paper_rac.json")
     assert main(["simulate", scen, "-o", str(tmp_path / "t.csv")]) == 0
@@ -87,6 +92,7 @@ def test_simulate_picks_the_format_from_the_extension(tmp_path, capsys):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["t.csv"]
 
 
+@pytest.mark.unit
 def test_to_dataframe_names_columns_and_units(rust_trace):
     pd = pytest.importorskip("pandas")
     df = rust_trace.to_dataframe()
@@ -94,12 +100,14 @@ def test_to_dataframe_names_columns_and_units(rust_trace):
     assert df.attrs["units"]["phi[2]"] == "rad"
 
 
+@pytest.mark.unit
 def test_to_dataframe_without_pandas_names_it(rust_trace, monkeypatch):
     monkeypatch.setitem(sys.modules, "pandas", None)
     with pytest.raises(ImportError, match="pip install pandas"):
         rust_trace.to_dataframe()
 
 
+@pytest.mark.unit
 def test_docs_traces_md_is_generated_from_the_field_table():
     text = (ROOT / "docs" / "traces.md").read_text()
     assert text == trace.markdown(), (
@@ -109,6 +117,7 @@ def test_docs_traces_md_is_generated_from_the_field_table():
         assert f"| `{f['name']}` |" in text
 
 
+@pytest.mark.e2e
 def test_contact_events_survive_the_npz(tmp_path):
     """A contact run's slips and separations are kept in the file, so `dualarm report` shades
     them again on re-render."""

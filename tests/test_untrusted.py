@@ -110,6 +110,7 @@ def _snapshot(folder):
 # -- dualarm report: names inside the folder, traces that are traces --------------------------
 
 
+@pytest.mark.e2e
 @pytest.mark.parametrize(
     "key,name",
     [
@@ -133,6 +134,7 @@ def test_report_names_outside_the_folder_are_refused_before_anything_is_written(
     assert not os.path.exists("/tmp/dualarm_probe_abs")
 
 
+@pytest.mark.e2e
 def test_a_trace_symlinked_out_of_the_folder_is_not_read(copy, capsys, tmp_path):
     outside = tmp_path / "outside.npz"
     shutil.move(copy / "short_rac_rust.npz", outside)
@@ -140,12 +142,14 @@ def test_a_trace_symlinked_out_of_the_folder_is_not_read(copy, capsys, tmp_path)
     _one_line_2(["report", str(copy)], capsys, "short_rac_rust.npz", "outside")
 
 
+@pytest.mark.e2e
 def test_a_symlink_inside_the_folder_is_followed(copy):
     shutil.move(copy / "short_rac_rust.npz", copy / "real.npz")
     (copy / "short_rac_rust.npz").symlink_to("real.npz")
     assert main(["report", str(copy)]) == 0
 
 
+@pytest.mark.e2e
 def test_the_embedded_files_are_the_reports_own(copy):
     assert main(["report", str(copy)]) == 0
     html = (copy / "report.html").read_text()
@@ -160,6 +164,7 @@ def _npz_without(src, dst, key=None, **replace):
     np.savez(dst, **z)
 
 
+@pytest.mark.e2e
 @pytest.mark.parametrize(
     "what,needle",
     [
@@ -188,6 +193,7 @@ def test_a_bad_trace_is_named_with_its_cause(copy, capsys, what, needle, monkeyp
     _one_line_2(["report", str(copy)], capsys, str(p), needle)
 
 
+@pytest.mark.e2e
 @pytest.mark.parametrize(
     "content,needle",
     [
@@ -205,6 +211,7 @@ def test_a_bad_report_json_is_named_with_its_cause(copy, capsys, content, needle
     _one_line_2(["report", str(copy)], capsys, str(copy / "report.json"), needle)
 
 
+@pytest.mark.e2e
 def test_a_duplicate_key_deep_in_a_real_report_is_refused(copy, capsys):
     text = (copy / "report.json").read_text()
     text = text.replace('"suite":', '"suite": "x", "suite":', 1)
@@ -215,6 +222,7 @@ def test_a_duplicate_key_deep_in_a_real_report_is_refused(copy, capsys):
 # -- the input reader: every kind of file ---------------------------------------------------
 
 
+@pytest.mark.unit
 def test_every_input_kind_goes_through_the_reader(tmp_path, capsys):
     scen = _short(tmp_path)
     big = tmp_path / "big.xml"
@@ -239,6 +247,7 @@ def test_every_input_kind_goes_through_the_reader(tmp_path, capsys):
 # -- outputs: checked before the work, named in every error ----------------------------------
 
 
+@pytest.mark.unit
 def test_outputs_into_impossible_places_are_refused_before_the_work(tmp_path, capsys):
     scen = _short(tmp_path)
     out = tmp_path / "o"
@@ -249,6 +258,7 @@ def test_outputs_into_impossible_places_are_refused_before_the_work(tmp_path, ca
         assert not out.exists()  # refused before the work: no report was written
 
 
+@pytest.mark.e2e
 def test_a_full_disk_for_the_summary_names_the_path_after_printing_the_verdict(tmp_path, capsys):
     scen = _short(tmp_path)
     argv = ["validate", "--scenario", str(scen), "--variant", "pads", "--out",
@@ -278,6 +288,7 @@ def no_new_children():
     assert left == [], left
 
 
+@pytest.mark.e2e
 @pytest.mark.parametrize(
     "cls,says",
     [
@@ -302,6 +313,7 @@ def test_a_controller_cannot_end_validate_with_a_pass(
     assert junit.is_file() and "<failure" in junit.read_text()
 
 
+@pytest.mark.e2e
 def test_a_controller_cannot_end_simulate_with_a_pass(tmp_path, ctl, capsys, no_new_children):
     scen = _short(tmp_path)
     for plant in ("rust", "mujoco"):
@@ -313,6 +325,7 @@ def test_a_controller_cannot_end_simulate_with_a_pass(tmp_path, ctl, capsys, no_
         assert len(tr["t"]) == 20 and "its process ended (exit code 0) in step" in tr.failure
 
 
+@pytest.mark.e2e
 def test_a_controller_that_raises_in_init_is_exit_2_naming_it(tmp_path, ctl, capsys):
     scen = _short(tmp_path)
     argv = ["validate", "--scenario", str(scen), "--controller", f"{ctl}:BadInit", "--out",
@@ -321,6 +334,7 @@ def test_a_controller_that_raises_in_init_is_exit_2_naming_it(tmp_path, ctl, cap
     assert not (tmp_path / "o").exists()
 
 
+@pytest.mark.e2e
 def test_a_sweep_with_an_exiting_controller_fails_and_writes_its_report(tmp_path, ctl, capsys):
     scen = _short(tmp_path)
     out = tmp_path / "s"
@@ -332,6 +346,7 @@ def test_a_sweep_with_an_exiting_controller_fails_and_writes_its_report(tmp_path
     assert all("step raised SystemExit" in r["failure"] for r in doc["results"])
 
 
+@pytest.mark.unit
 def test_the_isolated_controller_gives_the_in_process_trace_bit_for_bit(tmp_path, no_new_children):
     from dualarm.controllers import load
     from dualarm.isolation import Isolated
@@ -346,6 +361,7 @@ def test_the_isolated_controller_gives_the_in_process_trace_bit_for_bit(tmp_path
             np.testing.assert_array_equal(v, b[k], err_msg=k)
 
 
+@pytest.mark.unit
 def test_a_reset_that_raises_fails_the_run_in_process_too(tmp_path):
     class BadReset:
         def __init__(self, s):
@@ -362,6 +378,7 @@ def test_a_reset_that_raises_fails_the_run_in_process_too(tmp_path):
     assert "reset() raised RuntimeError: boom in reset" in tr.failure
 
 
+@pytest.mark.unit
 def test_an_interrupted_sweep_claims_no_gate():
     from dualarm.tools import sweep
 
@@ -369,6 +386,7 @@ def test_an_interrupted_sweep_claims_no_gate():
     assert doc["gate"] == "interrupted" and doc["samples_done"] == 0
 
 
+@pytest.mark.unit
 def test_a_bad_trace_csv_is_named_with_its_cause(tmp_path):
     p = tmp_path / "t.csv"
     p.write_text("t [s],q[0] [rad]\n0.0,x\n")

@@ -55,6 +55,7 @@ def _by_name(doc):
     return {c["name"]: c for c in doc["checks"]}
 
 
+@pytest.mark.e2e
 def test_kappa_zero_makes_the_null_claims_not_applicable_everywhere(tmp_path, capsys):
     rc, doc = _run(tmp_path, _scenario(tmp_path, kappa=0.0))
     out = capsys.readouterr().out
@@ -76,6 +77,7 @@ def test_kappa_zero_makes_the_null_claims_not_applicable_everywhere(tmp_path, ca
     assert "4 not applicable" in ci.markdown(doc)
 
 
+@pytest.mark.e2e
 def test_windows_the_run_never_reaches_are_not_applicable(tmp_path):
     rc, doc = _run(tmp_path, _scenario(tmp_path, t_end=0.03))  # V_I is compared after 50 ms
     checks = _by_name(doc)
@@ -89,6 +91,7 @@ def test_windows_the_run_never_reaches_are_not_applicable(tmp_path):
     assert not any(isinstance(c["value"], str) and c["severity"] == "pass" for c in doc["checks"])
 
 
+@pytest.mark.e2e
 def test_your_controller_makes_no_null_claim_and_gets_no_pass_for_one(tmp_path):
     pd = ROOT / "examples" / "pd_controller.py"
     rc, doc = _run(tmp_path, _scenario(tmp_path), "--controller", f"{pd}:PDInternalForce")
@@ -111,6 +114,7 @@ def _trace(n=100, null_width=1, w_end=0.2):
     }
 
 
+@pytest.mark.unit
 def test_r_zero_makes_the_null_claims_not_applicable():
     b = TOL["L4"]["default"]
     checks = l4_checks("s", "rust", _trace(null_width=0), _trace(), b, 1.0)
@@ -118,6 +122,7 @@ def test_r_zero_makes_the_null_claims_not_applicable():
     assert len(null) == 2 and all(c.severity == "na" and "r = 0" in c.na for c in null)
 
 
+@pytest.mark.unit
 def test_beats_needs_a_margin_above_the_noise_a_tie_fails():
     b = dict(TOL["L4"]["default"], w_advantage_min=0.0)
     tie = l4_checks("s", "rust", _trace(), _trace(), b, 1.0, w_noise=1e-9)
@@ -130,6 +135,7 @@ def test_beats_needs_a_margin_above_the_noise_a_tie_fails():
     assert math.isnan(w_noise(_trace(), None))
 
 
+@pytest.mark.unit
 def test_a_negative_budget_is_the_weaker_claim_and_named_so():
     b = dict(TOL["L4"]["default"], w_advantage_min=-5e-3)
     checks = l4_checks("s", "rust", _trace(), _trace(), b, 1.0, w_noise=1e-3)
@@ -138,6 +144,7 @@ def test_a_negative_budget_is_the_weaker_claim_and_named_so():
     assert c.severity == "pass"
 
 
+@pytest.mark.unit
 def test_not_applicable_is_counted_apart_and_ratios_are_finite_for_passes():
     cs = [
         Check("a", "L4", 1.0, 2.0),
