@@ -1,5 +1,13 @@
-"""Shared fixtures: the repository paths and the paper model."""
+"""Shared fixtures: the repository paths, the paper model, the results computed once per test
+session (the README's folder and its `--suite all` run), short scenarios for behaviour tests,
+and the tiers every test carries."""
 
+import fcntl
+import json
+import os
+import re
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -8,6 +16,101 @@ import dualarm
 
 ROOT = Path(__file__).resolve().parents[1]
 MODELS = ROOT / "models"
+README = (ROOT / "README.md").read_text()
+
+
+def short_scenario(folder: Path, t_end: float = 0.1, base: str = "paper_rac.json", **keys) -> Path:
+    """A shipped scenario cut to ``t_end`` seconds (its trajectory too), its model inline by
+    path, written to ``folder/short.json``: for the tests of an exit code, a message, a file
+    layout, a signal or an untrusted input, which need a run, not a long one. ``keys`` replace
+    top-level keys (``name``, ...)."""
+    doc = json.loads((MODELS / base).read_text())
+    doc.update(t_end=t_end, name=f"short_{Path(base).stem}", model=str(MODELS / "paper.json"))
+    doc["trajectory"] = dict(doc["trajectory"], duration=t_end)
+    doc.update(keys)
+    p = folder / "short.json"
+    p.write_text(json.dumps(doc))
+    return p
+
+
+def _shared_root(tmp_path_factory) -> Path:
+    """The folder every xdist worker of this session sees (the plain session's own base)."""
+    base = tmp_path_factory.getbasetemp()
+    return base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base
+
+
+def once_per_session(tmp_path_factory, name: str, make) -> Path:
+    """``make(folder)`` run once per test session, whichever worker asks first (a file lock;
+    the others wait and reuse it); its JSON-able result is kept beside. Returns the folder."""
+    root = _shared_root(tmp_path_factory)
+    folder, done = root / f"once-{name}", root / f"once-{name}.json"
+    with open(root / f"once-{name}.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if not done.exists():
+            folder.mkdir(exist_ok=True)
+            done.write_text(json.dumps(make(folder)))
+    return folder
+
+
+def once_result(folder: Path):
+    """The result :func:`once_per_session` kept for ``folder``."""
+    return json.loads(folder.with_name(folder.name + ".json").read_text())
+
+
+def readme_commands() -> list[str]:
+    """Every command line of the README's ``sh`` blocks (continuations joined, comments off)."""
+    out = []
+    for block in re.findall(r"^```sh\n(.*?)^```", README, flags=re.S | re.M):
+        for line in block.replace("\\\n", " ").splitlines():
+            line = line.split("  #", 1)[0].strip()
+            if line:
+                out.append(line)
+    return out
+
+
+def run_readme_command(cmd: str, folder: Path) -> dict:
+    """Run one README command as written in ``folder``; its exit code and output's tails."""
+    env = dict(os.environ)
+    env["PATH"] = f"{Path(sys.executable).parent}{os.pathsep}{env['PATH']}"
+    env["GITHUB_STEP_SUMMARY"] = str(folder / "step_summary.md")
+    r = subprocess.run(
+        ["bash", "-c", cmd], cwd=folder, env=env, capture_output=True, text=True, timeout=900
+    )
+    return {"cmd": cmd, "rc": r.returncode, "stdout": r.stdout[-4000:], "stderr": r.stderr[-4000:]}
+
+
+def _make_readme_folder(d: Path) -> dict:
+    for name in ("models", "examples", "Cargo.toml", "Cargo.lock", "rust_core", "bindings",
+                 "target"):  # fmt: skip
+        (d / name).symlink_to(ROOT / name)
+    (d / "my_arms.xml").write_text((ROOT / "mjcf" / "paper_pads.xml").read_text())
+    return {}
+
+
+@pytest.fixture(scope="session")
+def readme_folder(tmp_path_factory) -> Path:
+    """A scratch folder that looks like the repository (``models/``, ``examples/``, the Cargo
+    workspace linked in) where the README's commands run as written, once per session."""
+    return once_per_session(tmp_path_factory, "readme", _make_readme_folder)
+
+
+#: The README's command that runs the paper and rigid suites, whose report the tests of the
+#: paper suite, its floors and its exit-0 path read (the suites run once per test session).
+SUITE_ALL = next(c for c in readme_commands() if c.startswith("dualarm validate --suite all"))
+
+
+@pytest.fixture(scope="session")
+def suite_all(tmp_path_factory, readme_folder) -> dict:
+    """The README's ``dualarm validate --suite all ...`` run once per session in the README's
+    folder: its exit code and output (``rc``, ``stdout``, ``stderr``), the report's folder
+    (``out``) and its parsed ``report.json`` (``doc``)."""
+    marker = once_per_session(
+        tmp_path_factory, "suite-all", lambda _: run_readme_command(SUITE_ALL, readme_folder)
+    )
+    res = once_result(marker)
+    out = readme_folder / "reports" / "all"
+    doc = json.loads((out / "report.json").read_text()) if res["rc"] in (0, 1) else None
+    return dict(res, out=out, doc=doc)
 
 
 @pytest.fixture(scope="session")

@@ -4,6 +4,7 @@ reports."""
 
 import json
 import re
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -51,18 +52,21 @@ def test_floor_terms_are_measured_per_run():
 
 
 @pytest.mark.e2e
-def test_paper_l3_budgets_sit_at_most_10x_their_floor():
+def test_paper_l3_budgets_sit_at_most_10x_their_floor(suite_all):
     """Every L3 pads budget of the paper scenarios is at <= 10x the measured difference,
-    and the reference's own step halving is < 1/10 of every budget."""
-    res = suite.run_suite(
-        [dualarm.load_scenario(MODELS / f) for f in suite.SUITES["paper"]], ["pads"], 1.0
-    )
-    l3 = [c for c in res.checks if c.name.startswith("L3 pads") and c.floor is not None]
+    and the reference's own step halving is < 1/10 of every budget (the session's one run of
+    the suites: the README's ``--suite all``)."""
+    paper = {Path(f).stem for f in suite.SUITES["paper"]}
+    l3 = [
+        c
+        for c in suite_all["doc"]["checks"]
+        if c["scenario"] in paper and c["name"].startswith("L3 pads") and c["floor"] is not None
+    ]
     assert len(l3) == 10
     for c in l3:
-        assert c.severity == "pass", c
-        assert c.budget <= 10 * c.value, (c.name, c.scenario, c.value, c.budget)
-        assert c.floor["step_mujoco"] < 0.1 * c.budget
+        assert c["severity"] == "pass", c
+        assert c["budget"] <= 10 * c["value"], (c["name"], c["scenario"], c["value"], c["budget"])
+        assert c["floor"]["step_mujoco"] < 0.1 * c["budget"]
 
 
 def _wrong_xml(tmp_path, edit):

@@ -2,6 +2,7 @@
 wrong controller, forces are read right, exit codes, report schema, atomic reports."""
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -15,7 +16,7 @@ from dualarm.outputs import report
 from dualarm.reference.mujoco_plant import MujocoPlant, run_mujoco
 from dualarm.reference.settings import RunSettings
 
-from .conftest import MODELS
+from .conftest import MODELS, short_scenario
 
 
 @pytest.fixture(scope="module")
@@ -23,24 +24,43 @@ def scenarios():
     return [dualarm.load_scenario(MODELS / f) for f in suite.SUITES["paper"]]
 
 
-@pytest.fixture(scope="module")
-def pads_result(scenarios):
-    return suite.run_suite(scenarios, ["pads"], 1.0)
+def _paper_checks(suite_all):
+    """The paper scenarios' checks in the session's one ``--suite all`` report (L1's are the
+    model's: scenario ``paper``)."""
+    names = {Path(f).stem for f in suite.SUITES["paper"]} | {"paper"}
+    return [c for c in suite_all["doc"]["checks"] if c["scenario"] in names]
 
 
 @pytest.mark.e2e
-def test_paper_suite_passes_on_pads_for_both_controllers(pads_result):
+def test_paper_suite_passes_on_pads_for_both_controllers(suite_all):
+    checks = _paper_checks(suite_all)
     fails = [
-        f"{c.scenario} {c.name} = {c.value:.3e} (budget {c.budget:.1e})"
-        for c in pads_result.checks
-        if c.severity == "fail"
+        f"{c['scenario']} {c['name']} = {c['value']} (budget {c['budget']:.1e})"
+        for c in checks
+        if c["severity"] == "fail" and c["gate"]  # the contact variant's realism checks warn
     ]
     assert not fails, fails
-    levels = {c.level for c in pads_result.checks}
-    assert levels == {"L1", "L2", "L3", "L4"}
+    assert {c["level"] for c in checks} == {"L1", "L2", "L3", "L4"}
     for name in ("paper_rac", "paper_impedance"):
-        l3 = [c for c in pads_result.checks if c.scenario == name and c.level == "L3"]
+        l3 = [c for c in checks if c["scenario"] == name and c["name"].startswith("L3 pads")]
         assert len(l3) == 7  # five signals, reference converged, run completed
+
+
+@pytest.mark.unit
+@pytest.mark.parametrize("name", ["paper", "rigid", "all"])
+def test_each_suite_selects_its_scenarios_and_all_is_paper_then_rigid(name, monkeypatch, tmp_path):
+    """``--suite NAME`` runs exactly the files of ``suite.SUITES[NAME]`` (the README test runs
+    ``--suite all``; ``--suite rigid`` and ``--suite paper`` select parts of it)."""
+    seen = []
+
+    def record(scenarios, *a, **k):
+        seen.extend(Path(s.file).name for s in scenarios)
+        raise KeyboardInterrupt  # stop before any work
+
+    monkeypatch.setattr(suite, "run_suite", record)
+    assert main(["validate", "--suite", name, "--out", str(tmp_path / "r"), "--quiet"]) == 130
+    assert seen == suite.SUITES[name]
+    assert suite.SUITES["all"] == suite.SUITES["paper"] + suite.SUITES["rigid"]
 
 
 def _wrong_mass_scenario(name):
@@ -52,7 +72,7 @@ def _wrong_mass_scenario(name):
 
 
 @pytest.mark.e2e
-def test_suite_fails_when_the_rust_model_is_off_by_one_percent(scenarios, pads_result):
+def test_suite_fails_when_the_rust_model_is_off_by_one_percent(scenarios, suite_all):
     """Link 1 of arm 1 1% heavier in the Rust model than in MuJoCo: L1 (M) and the open-loop
     level fail by orders of magnitude; the closed loop hides most of it by feedback, but its L3
     differences still grow well above the correct model's."""
@@ -62,7 +82,7 @@ def test_suite_fails_when_the_rust_model_is_off_by_one_percent(scenarios, pads_r
     for name in ("L2 free arms joints", "L2 closed chain joints"):
         assert name in failing, sorted(failing)
         assert failing[name].value > 20 * failing[name].budget
-    good = {c.name: c.value for c in pads_result.checks if c.scenario == "paper_rac"}
+    good = {c["name"]: c["value"] for c in _paper_checks(suite_all) if c["scenario"] == "paper_rac"}
     bad = {c.name: c.value for c in res.checks}
     assert bad["L3 pads joints"] > 10 * good["L3 pads joints"]
 
@@ -139,20 +159,20 @@ def test_mujoco_warning_ends_the_run_with_its_name(scenarios, tmp_path, monkeypa
 
 
 @pytest.mark.e2e
-def test_cli_exit_codes(tmp_path):
-    ok = main(["validate", "--variant", "pads", "--out", str(tmp_path / "ok"), "--quiet"])
-    assert ok == 0
-    doc = json.loads((tmp_path / "ok" / "report.json").read_text())
+def test_cli_exit_codes(tmp_path, suite_all):
+    # exit 0: the session's --suite all run (the README's command), its report whole
+    assert suite_all["rc"] == 0, suite_all["stderr"]
+    doc, out = suite_all["doc"], suite_all["out"]
     assert report.validate_schema(doc) == []
     assert doc["summary"]["verdict"] == "pass" and doc["summary"]["gate"]["fail"] == 0
     for f in doc["artifacts"]["png"] + doc["artifacts"]["traces"] + ["report.html"]:
-        assert (tmp_path / "ok" / f).stat().st_size > 0
-    # the failing gate on one of the suite's scenarios (the whole suite passed above)
+        assert (out / f).stat().st_size > 0
+    # exit 1: a failing gate (a short run against budgets 1e4 times tighter)
     tight = main(
         [
             "validate",
             "--scenario",
-            str(MODELS / "paper_rac.json"),
+            str(short_scenario(tmp_path, 0.1)),
             "--variant",
             "pads",
             "--out",
@@ -173,7 +193,7 @@ def test_cli_exit_codes(tmp_path):
 
 @pytest.mark.e2e
 def test_report_schema_rejects_broken_documents(tmp_path):
-    scenario = str(MODELS / "paper_rac.json")
+    scenario = str(short_scenario(tmp_path, 0.1))
     main(["validate", "--scenario", scenario, "--variant", "pads", "--out", str(tmp_path / "r"),
           "--quiet"])  # fmt: skip
     doc = json.loads((tmp_path / "r" / "report.json").read_text())
@@ -198,27 +218,27 @@ def test_interrupted_run_leaves_no_half_written_report(tmp_path, monkeypatch, sc
     out.mkdir()
     old = {"schema": "dualarm.report/1", "old": True}
     (out / "report.json").write_text(json.dumps(old))
-    res = suite.run_suite(scenarios[:1], ["pads"], 1.0)
+    short = [dualarm.load_scenario(short_scenario(tmp_path, 0.1))]
+    res = suite.run_suite(short, ["pads"], 1.0)
 
     def boom(*a, **k):
         raise KeyboardInterrupt
 
     monkeypatch.setattr(report, "controller_figure", boom)
     with pytest.raises(KeyboardInterrupt):
-        suite.build_report("paper", scenarios[:1], res, 1.0, out, ["pads"])
+        suite.build_report("paper", short, res, 1.0, out, ["pads"])
     assert json.loads((out / "report.json").read_text()) == old
-    assert [p.name for p in tmp_path.iterdir()] == ["paper"]  # no temp dir left behind
+    assert sorted(p.name for p in tmp_path.iterdir()) == [
+        "paper",
+        "short.json",
+    ]  # no temp dir left behind
 
 
 @pytest.mark.e2e
 def test_simulate_cli_writes_npz(tmp_path):
     out = tmp_path / "t.npz"
-    assert (
-        main(
-            ["simulate", str(MODELS / "paper_impedance.json"), "--plant", "mujoco", "-o", str(out)]
-        )
-        == 0
-    )
+    scen = short_scenario(tmp_path, 0.2, "paper_impedance.json")
+    assert main(["simulate", str(scen), "--plant", "mujoco", "-o", str(out)]) == 0
     tr = dualarm.outputs.trace.load(out)
-    assert tr["q"].shape == (4000, 6)
+    assert tr["q"].shape == (200, 6)  # 0.2 s at 1 kHz
     assert tr["failure"] is None

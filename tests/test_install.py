@@ -9,7 +9,7 @@ import venv
 
 import pytest
 
-from .conftest import ROOT
+from .conftest import ROOT, readme_commands
 
 pytestmark = pytest.mark.release
 
@@ -73,9 +73,17 @@ def test_shipped_scenario_by_name_from_an_unrelated_folder(installed):
     assert (work / "trace.csv").read_text().startswith("t [s],q[0] [rad]")
 
 
-def test_validate_paper_from_an_unrelated_folder_passes(installed):
-    _, script, work = installed
-    r = _run([str(script), "validate", "--suite", "paper", "--quiet"], work, timeout=900)
+def test_the_readme_s_validate_paper_runs_as_written_from_an_unrelated_folder(installed):
+    """The README's ``python -m dualarm validate --suite paper`` (section Install), with the
+    wheel's ``python`` first on PATH, as a user of the installed package runs it."""
+    py, _, work = installed
+    (cmd,) = [c for c in readme_commands() if c.startswith("python -m dualarm validate")]
+    assert cmd == "python -m dualarm validate --suite paper"
+    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "VIRTUAL_ENV")}
+    env["PATH"] = f"{py.parent}{os.pathsep}{env['PATH']}"
+    r = subprocess.run(
+        ["bash", "-c", cmd], cwd=work, env=env, capture_output=True, text=True, timeout=900
+    )
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-2000:]
     doc = json.loads((work / "reports" / "paper" / "report.json").read_text())
     assert doc["summary"]["verdict"] == "pass" and doc["summary"]["gate"]["fail"] == 0

@@ -1,22 +1,25 @@
 """The README's commands and its Python example, run as written (in a scratch folder that looks
-like the repository: `models/`, `examples/`, the Cargo workspace linked in)."""
+like the repository: `models/`, `examples/`, the Cargo workspace linked in), each once: the
+`--suite all` command's run is the session's one run of the paper and rigid suites, which the
+harness and gate tests read too."""
 
-import os
 import re
 import shlex
 import subprocess
 import sys
-from pathlib import Path
 
 import pytest
 
-from .conftest import ROOT
+from .conftest import README, SUITE_ALL, readme_commands, run_readme_command
 
-README = (ROOT / "README.md").read_text()
 #: Lines not run here, and where they are covered.
 NOT_HERE = {
     "make ": "the README's two commands are what CI runs (.ci/run)",
     "pip install": "tests/test_install.py builds and installs the wheel",
+    "python -m dualarm validate --suite paper": "tests/test_install.py runs it as written, from "
+    "the installed wheel in an unrelated folder",
+    "dualarm validate --suite rigid": "its runs are the rigid half of `--suite all` (run here); "
+    "tests/test_harness.py shows `--suite rigid` selects exactly those scenarios",
     "cargo install": "fuzzing is documented, not in CI",
     "cd fuzz": "fuzzing is documented, not in CI",
 }
@@ -27,58 +30,35 @@ def _blocks(lang: str) -> list[str]:
 
 
 def _commands() -> list[str]:
-    out = []
-    for block in _blocks("sh"):
-        for line in block.replace("\\\n", " ").splitlines():
-            line = line.split("  #", 1)[0].strip()
-            if line and not any(line.startswith(k) for k in NOT_HERE):
-                out.append(line)
-    return out
-
-
-@pytest.fixture(scope="module")
-def scratch(tmp_path_factory):
-    d = tmp_path_factory.mktemp("readme")
-    for name in (
-        "models",
-        "examples",
-        "Cargo.toml",
-        "Cargo.lock",
-        "rust_core",
-        "bindings",
-        "target",
-    ):
-        (d / name).symlink_to(ROOT / name)
-    (d / "my_arms.xml").write_text((ROOT / "mjcf" / "paper_pads.xml").read_text())
-    return d
+    return [c for c in readme_commands() if not any(c.startswith(k) for k in NOT_HERE)]
 
 
 @pytest.mark.unit
 def test_the_readme_has_commands_to_run():
     cmds = _commands()
     assert any(c.startswith("dualarm validate") for c in cmds) and len(cmds) >= 8
+    assert SUITE_ALL in cmds
 
 
 @pytest.mark.e2e
 @pytest.mark.parametrize("cmd", _commands())
-def test_readme_command_runs_as_written(cmd, scratch):
-    env = dict(os.environ)
-    env["PATH"] = f"{Path(sys.executable).parent}{os.pathsep}{env['PATH']}"
-    env["GITHUB_STEP_SUMMARY"] = str(scratch / "step_summary.md")
-    r = subprocess.run(
-        ["bash", "-c", cmd], cwd=scratch, env=env, capture_output=True, text=True, timeout=900
-    )
-    assert r.returncode == 0, f"{cmd}\n{r.stdout[-2000:]}\n{r.stderr[-2000:]}"
+def test_readme_command_runs_as_written(cmd, readme_folder, request):
+    if cmd == SUITE_ALL:  # run once per session by the fixture the harness tests share
+        r = request.getfixturevalue("suite_all")
+    else:
+        r = run_readme_command(cmd, readme_folder)
+    assert r["rc"] == 0, f"{cmd}\n{r['stdout'][-2000:]}\n{r['stderr'][-2000:]}"
     for word in shlex.split(cmd):
         if word.endswith((".csv", ".npz", ".xml")) and word != "my_arms.xml":
-            assert (scratch / word).is_file(), word
+            assert (readme_folder / word).is_file(), word
 
 
 @pytest.mark.e2e
-def test_readme_python_example_runs_as_written(scratch):
+def test_readme_python_example_runs_as_written(readme_folder):
     (code,) = [b for b in _blocks("python") if "dualarm.simulate" in b]
     r = subprocess.run(
-        [sys.executable, "-c", code], cwd=scratch, capture_output=True, text=True, timeout=600
-    )
+        [sys.executable, "-c", code], cwd=readme_folder, capture_output=True, text=True,
+        timeout=600,
+    )  # fmt: skip
     assert r.returncode == 0, r.stderr[-3000:]
-    assert (scratch / "trace.csv").read_text().startswith("t [s],")
+    assert (readme_folder / "trace.csv").read_text().startswith("t [s],")
