@@ -6,10 +6,14 @@ import fcntl
 import json
 import os
 import re
+import signal
 import subprocess
 import sys
+import threading
+import time
 from pathlib import Path
 
+import psutil
 import pytest
 
 import dualarm
@@ -31,6 +35,50 @@ def short_scenario(folder: Path, t_end: float = 0.1, base: str = "paper_rac.json
     p = folder / "short.json"
     p.write_text(json.dumps(doc))
     return p
+
+
+def sigint_default() -> None:
+    """In a command's child before exec: SIGINT back to its default (a shell that started
+    pytest in the background ignores SIGINT for everything below it, and Python keeps an
+    ignored SIGINT)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
+def say_stop(p, sig, dt):
+    """Print what a stop test measured (pytest -s, or the log of a failing test)."""
+    print(
+        f"[stop] {' '.join(p.args[3:6])} ... signal {int(sig)}: exit {p.returncode} in {dt:.2f} s"
+    )
+
+
+def signal_after_progress(p, sig, pattern, wait_s=600.0):
+    """Send ``sig`` to the command ``p`` as soon as its progress on stderr matches ``pattern``
+    (the state the test needs: its runs under way, its first finished sample or case), never
+    after a fixed delay, which came too early on a loaded machine. The time from the signal to
+    the exit, the exit code, the output and the processes that were the command's children
+    when it was signalled."""
+    err = bytearray()
+    seen = threading.Event()
+
+    def read():
+        while chunk := p.stderr.read1(4096):
+            err.extend(chunk)
+            if re.search(pattern, err.decode(errors="replace")):
+                seen.set()
+        seen.set()  # the command ended on its own: the test's assertions say how
+
+    reader = threading.Thread(target=read, daemon=True)
+    reader.start()
+    assert seen.wait(wait_s), f"no progress matching {pattern!r} within {wait_s} s"
+    kids = psutil.Process(p.pid).children(recursive=True)
+    t0 = time.perf_counter()
+    p.send_signal(sig)
+    p.wait(timeout=120)
+    dt = time.perf_counter() - t0
+    reader.join(timeout=10)
+    out = p.stdout.read().decode()
+    say_stop(p, sig, dt)
+    return dt, p.returncode, out, err.decode(errors="replace"), kids
 
 
 def _shared_root(tmp_path_factory) -> Path:

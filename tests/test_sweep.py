@@ -9,9 +9,14 @@ from dualarm import suite
 from dualarm.cli import main
 from dualarm.tools import sweep
 
-from .conftest import MODELS, literal_rac
+from .conftest import MODELS, literal_rac, short_scenario
 
-BASE = MODELS / "paper_impedance.json"
+
+@pytest.fixture(scope="module")
+def base(tmp_path_factory):
+    """The sweeps' base: the paper impedance scenario cut to 0.3 s (what these tests show, the
+    same results for any jobs, threads, loop or scheduler, needs samples, not long ones)."""
+    return short_scenario(tmp_path_factory.mktemp("base"), 0.3, "paper_impedance.json")
 
 
 def _values(doc):
@@ -22,8 +27,8 @@ def _values(doc):
 
 
 @pytest.fixture(scope="module")
-def serial():
-    return sweep.run(BASE, samples=4, seed=7, jobs=1)
+def serial(base):
+    return sweep.run(base, samples=4, seed=7, jobs=1)
 
 
 @pytest.mark.e2e
@@ -42,41 +47,41 @@ def test_samples_are_perturbed_within_the_ranges(serial):
 
 
 @pytest.mark.e2e
-def test_same_seed_same_results_for_any_jobs(serial):
-    parallel = sweep.run(BASE, samples=4, seed=7, jobs=2)
+def test_same_seed_same_results_for_any_jobs(base, serial):
+    parallel = sweep.run(base, samples=4, seed=7, jobs=2)
     assert _values(parallel) == _values(serial)
-    other = sweep.run(BASE, samples=2, seed=8, jobs=1)
+    other = sweep.run(base, samples=2, seed=8, jobs=1)
     assert _values(other)[0][1] != _values(serial)[0][1]
 
 
 @pytest.mark.e2e
-def test_threads_of_one_process_give_the_same_results(serial):
+def test_threads_of_one_process_give_the_same_results(base, serial):
     """Samples in two threads (the native loop releases the GIL), the Python reference loop,
     and both at once: every sample's checks are the serial run's, value for value."""
-    threaded = sweep.run(BASE, samples=4, seed=7, threads=2)
+    threaded = sweep.run(base, samples=4, seed=7, threads=2)
     assert threaded["threads"] == 2
     assert _values(threaded) == _values(serial)
 
 
 @pytest.mark.e2e
-def test_the_python_loop_gives_the_same_results(serial, monkeypatch):
+def test_the_python_loop_gives_the_same_results(base, serial, monkeypatch):
     monkeypatch.setenv("DUALARM_MUJOCO_LOOP", "python")
-    assert _values(sweep.run(BASE, samples=2, seed=7, jobs=1)) == _values(serial)[:2]
+    assert _values(sweep.run(base, samples=2, seed=7, jobs=1)) == _values(serial)[:2]
 
 
 @pytest.mark.e2e
-def test_dask_local_cluster_equals_local_pool(serial):
+def test_dask_local_cluster_equals_local_pool(base, serial):
     distributed = pytest.importorskip("distributed")
     with distributed.LocalCluster(
         n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None
     ) as cluster:
         assert cluster.scheduler_address.startswith("tcp://127.0.0.1:")
-        doc = sweep.run(BASE, samples=4, seed=7, scheduler=cluster.scheduler_address)
+        doc = sweep.run(base, samples=4, seed=7, scheduler=cluster.scheduler_address)
     assert _values(doc) == _values(serial)
 
 
 @pytest.mark.e2e
-def test_interrupt_keeps_finished_samples(monkeypatch):
+def test_interrupt_keeps_finished_samples(base, monkeypatch):
     real = sweep.run_sample
     calls = []
 
@@ -87,7 +92,7 @@ def test_interrupt_keeps_finished_samples(monkeypatch):
         return real(task)
 
     monkeypatch.setattr(sweep, "run_sample", flaky)
-    doc = sweep.run(BASE, samples=5, seed=7, jobs=1)
+    doc = sweep.run(base, samples=5, seed=7, jobs=1)
     assert doc["interrupted"] is True
     assert [r["index"] for r in doc["results"]] == [0, 1]
 
@@ -121,11 +126,11 @@ def test_worst_sample_reproduces_alone(tmp_path, serial):
 
 
 @pytest.mark.e2e
-def test_cli_sweep(tmp_path):
+def test_cli_sweep(base, tmp_path):
     rc = main(
         [
             "sweep",
-            str(BASE),
+            str(base),
             "--samples",
             "2",
             "--seed",
@@ -143,7 +148,7 @@ def test_cli_sweep(tmp_path):
     from dualarm.outputs.output_schemas import SWEEP, conforms
 
     assert conforms(doc, SWEEP) == []
-    assert main(["sweep", str(BASE), "--samples", "0"]) == 2
+    assert main(["sweep", str(base), "--samples", "0"]) == 2
 
 
 @pytest.mark.e2e

@@ -15,7 +15,7 @@ import dualarm
 from dualarm import inputs
 from dualarm.cli import main
 
-from .conftest import MODELS
+from .conftest import MODELS, short_scenario
 
 SCEN = json.loads((MODELS / "paper_rac.json").read_text())
 
@@ -62,11 +62,7 @@ class Late:
 
 
 def _short(folder, t_end=0.05):
-    doc = dict(SCEN, t_end=t_end, name="short_rac", model=str(MODELS / "paper.json"))
-    doc["trajectory"] = dict(SCEN["trajectory"], duration=t_end)
-    p = folder / "short.json"
-    p.write_text(json.dumps(doc))
-    return p
+    return short_scenario(folder, t_end, name="short_rac")
 
 
 @pytest.fixture(scope="module")

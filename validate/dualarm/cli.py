@@ -312,6 +312,13 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         controller=args.controller,
         threads=args.threads,
     )
+    if doc["interrupted"] and doc["samples_done"] == 0:
+        # nothing finished: an earlier report in --out stays as it was (never an emptier one)
+        print(
+            f"INTERRUPTED: 0/{doc['samples_requested']} samples finished; nothing written, "
+            f"{args.out} left as it was; no verdict"
+        )
+        return EXIT_INTERRUPTED
     from dualarm.workers import deferred_signals
 
     with deferred_signals():  # Ctrl-C while writing: the finished samples are written first
