@@ -509,3 +509,42 @@ def test_arm_sensitivity_catches_and_names_a_tenth_of_a_percent(tmp_path, capsys
     table = (out / "arm_sensitivity.md").read_text()
     assert "| mass | reading |" in table and "named first: met" in capsys.readouterr().out
     assert main(["arm-sensitivity", "--arm", str(f), "--out", str(out)]) == 2  # no --hand
+
+
+# -- NaN and inf never pass: every running worst case is NaN-aware ----------------------------
+
+
+@pytest.mark.unit
+def test_nan_max_keeps_nan_and_inf_where_max_drops_them():
+    from dualarm.gate.checks import Check, nan_max
+
+    assert max(0.0, float("nan")) == 0.0  # the trap: Python's max keeps its first argument
+    assert np.isnan(nan_max(0.0, float("nan"))) and np.isnan(nan_max(float("nan"), 1.0))
+    assert nan_max(0.0, float("inf")) == float("inf") and nan_max(1e-3, 2e-3) == 2e-3
+    assert Check("c", "L1", nan_max(0.0, float("nan")), 1e-12).severity == "fail"
+
+
+@pytest.mark.unit
+@pytest.mark.parametrize("bad", ["nan,0,0,1,0,0,0", "inf,0,0,1,0,0,0", "0,0,0,1,0,0", "a,b"])
+def test_check_arm_refuses_a_base_pose_that_is_not_seven_finite_numbers(bad, capsys):
+    from dualarm.cli import main
+
+    assert main(["check-arm", str(_robosuite("panda")), "--hand", "right_hand", "--base", bad]) == 2
+    err = capsys.readouterr().err
+    assert "--base" in err and err.count("\n") == 1, err
+
+
+@pytest.mark.unit
+def test_a_nan_reaching_the_arm_check_fails_every_quantity_it_touches(monkeypatch):
+    """NaN planted on the Rust side of the arm check (the reading was all NaN with a NaN base
+    and every difference printed 0): each quantity it reaches fails."""
+    m = compile_model(_robosuite("panda"))
+    arm = load_arm(_robosuite("panda"), "right_hand")
+    real = arm_check.ours
+
+    def poisoned(arm, q, qd):
+        return {k: np.full_like(np.asarray(v, float), np.nan) for k, v in real(arm, q, qd).items()}
+
+    monkeypatch.setattr(arm_check, "ours", poisoned)
+    worst = arm_check.worst_differences(m, arm, 3, 0, None)
+    assert all(np.isnan(v) for k, v in worst.items() if k != "passive"), worst

@@ -13,6 +13,8 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from dualarm.paths import TOLERANCES_FILE  # noqa: E402
 
 
@@ -117,6 +119,15 @@ class Check:
         if not math.isfinite(float(self.value)):
             d["value"] = str(self.value)
         return d
+
+
+def nan_max(*values: float) -> float:
+    """The largest of ``values``, NaN if any is NaN (Python's ``max(0.0, nan)`` is 0.0: a
+    difference that became NaN would pass). Every running worst-case reduction of a check uses
+    it, so that NaN or inf reaching a check makes it fail (:class:`Check` fails a non-finite
+    value, and its row prints it)."""
+    a = np.asarray(values, dtype=float)
+    return float(a.max()) if a.size else math.nan
 
 
 def scaled(budget: float, scale: float, kind: str = "max") -> float:

@@ -27,6 +27,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from dualarm.gate.checks import nan_max
 from dualarm.reference import mjcf
 from dualarm.reference.elements import Elements
 from dualarm.reference.mujoco_plant import load_mjcf
@@ -172,22 +173,24 @@ def static_check(
             d.qvel[:] = 0.0
             d.qvel[vadr] = qd
             mujoco.mj_forward(m, d)
-            err["tip"] = max(err["tip"], np.max(np.abs(d.site_xpos[site][:2] - arm.tip(q)[:2])))
+            err["tip"] = nan_max(err["tip"], np.max(np.abs(d.site_xpos[site][:2] - arm.tip(q)[:2])))
             if rigid:  # the hand's angle: the site's x axis in the world
                 xm = d.site_xmat[site]
                 ang = math.atan2(xm[3], xm[0]) - arm.tip(q)[2]
                 ang = abs(math.atan2(math.sin(ang), math.cos(ang)))
-                err["tip_angle"] = max(err["tip_angle"], ang)
+                err["tip_angle"] = nan_max(err["tip_angle"], ang)
             mujoco.mj_jacSite(m, d, jacp, jacr, site)
             jm = np.vstack([jacp[:2, vadr], jacr[2:3, vadr]]) if rigid else jacp[:2, vadr]
-            err["J"] = max(err["J"], np.max(np.abs(jm - arm.jacobian(q, rows_j))))
+            err["J"] = nan_max(err["J"], np.max(np.abs(jm - arm.jacobian(q, rows_j))))
             mujoco.mj_jacDot(m, d, jacp, jacr, d.site_xpos[site], body)
             jdqd = jacp[:2] @ d.qvel
-            err["Jdot_qdot"] = max(err["Jdot_qdot"], np.max(np.abs(jdqd - arm.jdot_qdot(q, qd))))
+            err["Jdot_qdot"] = nan_max(
+                err["Jdot_qdot"], np.max(np.abs(jdqd - arm.jdot_qdot(q, qd)))
+            )
             mujoco.mj_fullM(m, d, full_m)
             mm = full_m[np.ix_(vadr, vadr)]
-            err["M"] = max(err["M"], np.max(np.abs(mm - arm.mass_matrix(q, pad))))
-            err["h"] = max(err["h"], np.max(np.abs(d.qfrc_bias[vadr] - arm.bias(q, qd, pad))))
+            err["M"] = nan_max(err["M"], np.max(np.abs(mm - arm.mass_matrix(q, pad))))
+            err["h"] = nan_max(err["h"], np.max(np.abs(d.qfrc_bias[vadr] - arm.bias(q, qd, pad))))
         for k, v in err.items():
             out[f"arm{i}.{k}"] = float(v)
     out.update(object_check(model, m, d, el, rng, n_states))
@@ -200,7 +203,7 @@ def static_check(
         variant,
         n_states,
         out,
-        float(max(abs(a - b) for _, a, b, _ in rows)),
+        nan_max(*(abs(a - b) for _, a, b, _ in rows)),
         parameter_suspects(rows),
     )
 

@@ -29,11 +29,12 @@ if TYPE_CHECKING:
     from dualarm.gate.checks import Check
     from dualarm.spatial.arms import Arm3
 
+import math
 import time
 
 import numpy as np
 
-from dualarm.gate.checks import Check
+from dualarm.gate.checks import Check, nan_max
 
 #: Relative budget of every quantity: the measured floor is 4e-16 to 1.1e-14 (ten arms from
 #: robosuite, dm-control and gym-aloha, 1000 states each; round-off of the two evaluation
@@ -167,7 +168,7 @@ def worst_differences(
         ref, got = reference(m, d, arm, q, qd, base), ours(arm, q, qd)
         for k in worst:
             scale = max(1.0, float(np.abs(ref[k]).max()))
-            worst[k] = max(worst[k], float(np.abs(got[k] - ref[k]).max()) / scale)
+            worst[k] = nan_max(worst[k], float(np.abs(got[k] - ref[k]).max()) / scale)
     return worst
 
 
@@ -277,9 +278,14 @@ def cli(args: argparse.Namespace) -> int:
         raise ValidationError(f"--states = {args.states}: need 1..100000")
     base_pos = base_quat = None
     if args.base:
-        vals = [float(x) for x in args.base.split(",")]
+        try:
+            vals = [float(x) for x in args.base.split(",")]
+        except ValueError:
+            vals = []
         if len(vals) != 7:
             raise ValidationError(f"--base {args.base}: expected x,y,z,qw,qx,qy,qz")
+        if not all(math.isfinite(v) for v in vals):
+            raise ValidationError(f"--base {args.base}: every value must be finite")
         base_pos, base_quat = vals[:3], vals[3:]
     out = Path(args.out) if args.out else None
     if out is not None:

@@ -43,6 +43,7 @@ import numpy as np
 
 from dualarm._core import SpatialGrasp
 from dualarm.errors import ModelError, UnreachableError
+from dualarm.gate.checks import nan_max
 from dualarm.spatial.arms import quat_matrix
 
 if TYPE_CHECKING:
@@ -656,7 +657,7 @@ def spring_check(
             mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_BODY, pads[i], hv, 0)
             x_p = d.xpos[pads[i]]
             want = np.r_[w, v + np.cross(w, x_p - pos)]
-            worst["pad velocity"] = max(
+            worst["pad velocity"] = nan_max(
                 worst["pad velocity"], float(np.abs(hv - want).max()) / max(1.0, np.abs(want).max())
             )
             hb = m.body_parentid[pads[i]]
@@ -664,7 +665,7 @@ def spring_check(
             adr = [int(m.jnt_dofadr[j]) for j in pj[i]]
             tau_s, tau_b = d.qfrc_passive[adr[:3]], d.qfrc_passive[adr[3] : adr[3] + 3]
             theirs = np.r_[r_h @ tau_s, d.xmat[pads[i]].reshape(3, 3) @ tau_b]
-            worst["wrench"] = max(
+            worst["wrench"] = nan_max(
                 worst["wrench"],
                 float(np.abs(ours[i] - theirs).max()) / max(1.0, np.abs(theirs).max()),
             )
