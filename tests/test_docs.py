@@ -78,3 +78,32 @@ def test_the_readme_layout_names_every_source_file():
     mods = re.findall(r"^pub mod (\w+);", lib, re.M)
     assert len(mods) > 15
     assert [m for m in mods if f"[`{m}`]" not in doc] == []
+
+
+@pytest.mark.unit
+def test_a_test_without_exactly_one_tier_is_refused(tmp_path):
+    """The tier rule of tests/conftest.py fails the collection of an unmarked test and of a
+    test with two tiers, naming each, and passes a test with one."""
+    import shutil
+    import sys
+
+    d = tmp_path / "repo" / "tests"  # the conftest reads the README beside its folder
+    d.mkdir(parents=True)
+    (tmp_path / "repo" / "README.md").symlink_to(ROOT / "README.md")
+    shutil.copy(ROOT / "tests" / "conftest.py", d / "conftest.py")
+    (d / "test_x.py").write_text(
+        "import pytest\n\n"
+        "def test_unmarked(): pass\n\n"
+        "@pytest.mark.unit\n@pytest.mark.e2e\ndef test_two(): pass\n\n"
+        "@pytest.mark.unit\ndef test_one(): pass\n"
+    )
+    ini = ROOT / "pyproject.toml"
+    argv = [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-c", str(ini), str(d)]
+    r = subprocess.run(argv, cwd=d, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 4, r.stdout + r.stderr  # pytest's usage error
+    text = r.stdout + r.stderr
+    assert "test_x.py::test_unmarked: no tier" in text
+    assert "test_x.py::test_two: ['e2e', 'unit']" in text and "test_one" not in text
+    (d / "test_x.py").write_text("import pytest\n\n@pytest.mark.unit\ndef test_one(): pass\n")
+    r = subprocess.run(argv, cwd=d, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stdout + r.stderr

@@ -61,10 +61,15 @@ def run_bounded(
     with ex:
         pending: set[Any] = set()
         try:
-            for task in it:
-                pending.add(submit(task))
-                if len(pending) >= window:
-                    break
+            # the first window is submitted with SIGINT and SIGTERM held: the process pool
+            # forks its workers in these calls, and a signal that came in the middle of a fork
+            # was lost (the sweep then ran all its samples); held, it is raised here once every
+            # worker is registered, and the pool is killed below
+            with deferred_signals():
+                for task in it:
+                    pending.add(submit(task))
+                    if len(pending) >= window:
+                        break
             while pending:
                 done, pending = cf.wait(pending, return_when=cf.FIRST_COMPLETED)
                 for fut in done:
