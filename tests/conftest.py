@@ -51,7 +51,7 @@ def say_stop(p, sig, dt):
     )
 
 
-def signal_after_progress(p, sig, pattern, wait_s=600.0, settle_s=0.0):
+def signal_after_progress(p, sig, pattern, wait_s=600.0):
     """Send ``sig`` to the command ``p`` as soon as its progress on stderr matches ``pattern``
     (the state the test needs: its runs under way, its first finished sample or case), never
     after a fixed delay, which came too early on a loaded machine. The time from the signal to
@@ -70,7 +70,6 @@ def signal_after_progress(p, sig, pattern, wait_s=600.0, settle_s=0.0):
     reader = threading.Thread(target=read, daemon=True)
     reader.start()
     assert seen.wait(wait_s), f"no progress matching {pattern!r} within {wait_s} s"
-    time.sleep(settle_s)  # then ``settle_s`` more, where a test says why
     kids = psutil.Process(p.pid).children(recursive=True)
     t0 = time.perf_counter()
     p.send_signal(sig)

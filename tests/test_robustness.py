@@ -549,3 +549,33 @@ def test_ctrl_c_while_queueing_and_a_second_ctrl_c_exit_promptly_keeping_samples
     # no sample had finished (paper_rac samples take 5-20 s): nothing written, no verdict
     assert not (tmp_path / "s").exists()
     assert [q.name for q in tmp_path.iterdir() if q.name.startswith(".")] == []
+
+
+@pytest.mark.unit
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT], ids=["TERM", "INT"])
+def test_whatever_a_command_raises_after_a_signal_is_the_interruption(sig, monkeypatch, capsys):
+    """A signal handler's exception can surface as another one (an interrupted C-extension
+    import fails with ImportError, an interrupted Rust call with a panic): after a signal it is
+    the interruption, exit 130; the same error without a signal is an internal error, exit 2."""
+    from dualarm import cli
+
+    def interrupted_import(args):
+        try:
+            os.kill(os.getpid(), sig)  # the command's own handler raises here
+            time.sleep(5)
+        except KeyboardInterrupt:
+            raise ImportError("initialization failed") from None
+        raise AssertionError("the signal was not handled")
+
+    monkeypatch.setattr(cli, "cmd_bench", interrupted_import)
+    assert cli.main(["bench"]) == 130
+    name = "terminated (SIGTERM)" if sig == signal.SIGTERM else "interrupted (SIGINT)"
+    assert f"INTERRUPTED: {name}" in capsys.readouterr().err
+
+    def failing_import(args):
+        raise ImportError("initialization failed")
+
+    monkeypatch.setattr(cli, "cmd_bench", failing_import)
+    assert cli.main(["bench"]) == 2
+    assert "internal error (ImportError" in capsys.readouterr().err
+    assert signal.getsignal(signal.SIGTERM) is not cli._on_sigterm  # handlers restored

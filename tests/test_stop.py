@@ -57,13 +57,8 @@ def test_a_sweep_of_long_samples_stops_within_seconds(tmp_path, mode, sig):
     argv = ["sweep", str(MODELS / "paper_rac.json"), "--samples", "50", *mode, "--out", "s"]
     (tmp_path / "s").mkdir()
     (tmp_path / "s" / "sweep.json").write_text(EARLIER)  # an earlier sweep's report
-    # the signal 3 s after the progress bar shows the samples handed out (a sample takes 5-20 s
-    # here: still under way). Sooner, it lands in the command's start-up, where a defect is
-    # known and not yet fixed (the closing note of this change): a signal during a lazy import
-    # of a C extension is reported as an internal error (exit 2)
-    dt, rc, out, err, kids = _start_stop_after_progress(
-        argv, tmp_path, sig, r"\b0/50\b", settle_s=3.0
-    )
+    # the signal as soon as the progress bar shows the samples handed out
+    dt, rc, out, err, kids = _start_stop_after_progress(argv, tmp_path, sig, r"\b0/50\b")
     assert rc == 130, err
     assert dt < LIMIT_S, dt
     _none_left(kids)
@@ -79,9 +74,9 @@ def _short(tmp_path):
     return short_scenario(tmp_path, 0.3).name
 
 
-def _start_stop_after_progress(argv, tmp_path, sig, pattern, wait_s=600.0, settle_s=0.0):
+def _start_stop_after_progress(argv, tmp_path, sig, pattern, wait_s=600.0):
     """Start the command and signal it as :func:`signal_after_progress` does."""
-    return signal_after_progress(_start(argv, tmp_path), sig, pattern, wait_s, settle_s)
+    return signal_after_progress(_start(argv, tmp_path), sig, pattern, wait_s)
 
 
 def test_a_sweep_keeps_the_samples_that_finished_before_the_signal(tmp_path):
@@ -158,11 +153,7 @@ def test_a_sweep_on_a_dask_cluster_stops_and_cancels_its_tasks(tmp_path):
         argv = ["sweep", str(MODELS / "paper_rac.json"), "--samples", "20", "--scheduler",
                 cluster.scheduler_address, "--out", "s"]  # fmt: skip
         dt, rc, out, err, kids = _start_stop_after_progress(
-            argv,
-            tmp_path,
-            signal.SIGTERM,
-            r"\b0/20\b",
-            settle_s=3.0,  # as above
+            argv, tmp_path, signal.SIGTERM, r"\b0/20\b"
         )
         assert rc == 130 and dt < LIMIT_S, (rc, dt, err)
         _none_left(kids)
@@ -173,4 +164,6 @@ def test_a_sweep_on_a_dask_cluster_stops_and_cancels_its_tasks(tmp_path):
                 time.sleep(0.2)
             assert not any(c.processing().values())  # the cluster stopped the samples too
     assert not (tmp_path / "s").exists()  # no sample finished: nothing written
-    assert "0/20 samples finished; nothing written" in out
+    # no sample had finished: nothing written (said by the sweep, or by the command when the
+    # signal came before the samples were handed out)
+    assert "0/20 samples finished; nothing written" in out or "INTERRUPTED" in err

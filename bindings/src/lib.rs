@@ -16,6 +16,10 @@ use pyo3::prelude::*;
 /// The native module.
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    // NumPy's C API now, while the module is imported: rust-numpy otherwise imports it on the
+    // first array it makes, and a signal handler raising in that import (the CLI's SIGTERM
+    // handler, Ctrl-C) made it panic instead of interrupting
+    numpy::PyArray1::<f64>::zeros(m.py(), 0, false);
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     m.add(
         "DIVERGED_POSE_ERROR",

@@ -671,8 +671,21 @@ class Terminated(KeyboardInterrupt):
     """SIGTERM, turned into an interruption so that every writer cleans up on the way out."""
 
 
+#: The signals the running command received, first first. A handler's exception can surface
+#: as another one: an import it interrupted fails with ImportError ("initialization failed"),
+#: a Rust call it interrupted with a panic. Whatever a command raises after a signal came is
+#: the interruption (exit 130), never an internal error.
+_RECEIVED: list[str] = []
+
+
 def _on_sigterm(signum: int, frame: object) -> None:
+    _RECEIVED.append("SIGTERM")
     raise Terminated()
+
+
+def _on_sigint(signum: int, frame: object) -> None:
+    _RECEIVED.append("SIGINT")
+    raise KeyboardInterrupt
 
 
 def _one_line(e: BaseException) -> str:
@@ -697,25 +710,31 @@ def main(argv: list[str] | None = None) -> int:
     import signal
     import threading
 
-    previous = None
+    previous: dict[int, Any] = {}
+    _RECEIVED.clear()
     if threading.current_thread() is threading.main_thread():
-        previous = signal.signal(signal.SIGTERM, _on_sigterm)
+        previous[signal.SIGTERM] = signal.signal(signal.SIGTERM, _on_sigterm)
+        if signal.getsignal(signal.SIGINT) is signal.default_int_handler:  # not if ignored
+            previous[signal.SIGINT] = signal.signal(signal.SIGINT, _on_sigint)
     try:
         return int(args.func(args))
-    except (DualArmError, ValueError, OSError) as e:
-        if debug:
+    except BaseException as e:
+        if isinstance(e, KeyboardInterrupt) or (_RECEIVED and not isinstance(e, SystemExit)):
+            term = isinstance(e, Terminated) or (
+                not isinstance(e, KeyboardInterrupt) and _RECEIVED[0] == "SIGTERM"
+            )
+            what = "terminated (SIGTERM)" if term else "interrupted (SIGINT)"
+            print(
+                f"dualarm: INTERRUPTED: {what}; no verdict, outputs left as they were",
+                file=sys.stderr,
+            )
+            return EXIT_INTERRUPTED
+        if debug or not isinstance(e, Exception):
             raise
-        print(f"dualarm: error: {_one_line(e)}", file=sys.stderr)
-        return EXIT_INPUT
-    except KeyboardInterrupt as e:
-        what = "terminated (SIGTERM)" if isinstance(e, Terminated) else "interrupted (SIGINT)"
-        print(
-            f"dualarm: INTERRUPTED: {what}; no verdict, outputs left as they were", file=sys.stderr
-        )
-        return EXIT_INTERRUPTED
-    except Exception as e:  # a bug: still one line, and an exit code that says "not a pass"
-        if debug:
-            raise
+        if isinstance(e, (DualArmError, ValueError, OSError)):
+            print(f"dualarm: error: {_one_line(e)}", file=sys.stderr)
+            return EXIT_INPUT
+        # a bug: still one line, and an exit code that says "not a pass"
         print(
             f"dualarm: internal error ({type(e).__name__}: {_one_line(e)}); "
             "run with --debug for the traceback",
@@ -723,8 +742,8 @@ def main(argv: list[str] | None = None) -> int:
         )
         return EXIT_INPUT
     finally:
-        if previous is not None:
-            signal.signal(signal.SIGTERM, previous)
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
 
 
 if __name__ == "__main__":
