@@ -183,20 +183,27 @@ class IsolatedController:
         self.spec = spec
         self.pid = 0
         self.error: str | None = None
-        p_rd, c_wr = os.pipe()
-        c_rd, p_wr = os.pipe()
-        sys.stdout.flush()
-        sys.stderr.flush()
-        pid = os.fork()
-        if pid == 0:
-            os.close(p_rd)
-            os.close(p_wr)
-            _host(spec, scenario, c_rd, c_wr, construct)
-        os.close(c_rd)
-        os.close(c_wr)
-        self.pid, self._rd, self._wr = pid, p_rd, p_wr
-        with _LIVE_LOCK:
-            _LIVE.add(self)
+        from dualarm.workers import deferred_signals
+
+        # SIGINT and SIGTERM held over the fork: a handler that raised inside the fork's
+        # at-fork hooks was swallowed there ("Exception ignored") and left the logging module's
+        # lock held, so the next fork from a worker thread hung forever; held, the signal is
+        # raised here once the host is registered (and so is ended on the way out)
+        with deferred_signals():
+            p_rd, c_wr = os.pipe()
+            c_rd, p_wr = os.pipe()
+            sys.stdout.flush()
+            sys.stderr.flush()
+            pid = os.fork()
+            if pid == 0:
+                os.close(p_rd)
+                os.close(p_wr)
+                _host(spec, scenario, c_rd, c_wr, construct)
+            os.close(c_rd)
+            os.close(c_wr)
+            self.pid, self._rd, self._wr = pid, p_rd, p_wr
+            with _LIVE_LOCK:
+                _LIVE.add(self)
         tag, payload = self._call(None, "__init__")
         if tag == b"E":
             self.error = payload.decode()
