@@ -579,3 +579,34 @@ def test_whatever_a_command_raises_after_a_signal_is_the_interruption(sig, monke
     assert cli.main(["bench"]) == 2
     assert "internal error (ImportError" in capsys.readouterr().err
     assert signal.getsignal(signal.SIGTERM) is not cli._on_sigterm  # handlers restored
+
+
+@pytest.mark.e2e
+def test_an_output_folder_with_files_dualarm_did_not_write_is_refused_naming_them(tmp_path, capsys):
+    """Each folder dualarm writes lists what it wrote (its manifest); a file or folder the
+    user added there makes the next command refuse to replace it, before any work, naming the
+    entry, for every folder kind (here the planar report and the 3-D scene check); without
+    them it is replaced as before."""
+    short = short_scenario(tmp_path, 0.05)
+    scene = str(MODELS / "scenes" / "two_pandas_box_point.json")
+    cases = [
+        ("report", ["validate", "--scenario", str(short), "--variant", "pads", "--quiet"], 1),
+        ("check", ["check-scene", scene, "--states", "5", "--duration", "0.05"], 0),
+    ]
+    for name, argv, rc in cases:
+        out = tmp_path / name
+        assert main([*argv, "--out", str(out)]) == rc
+        (out / "notes.txt").write_text("keep me")
+        (out / "mydata").mkdir()
+        (out / "mydata" / "a.csv").write_text("1,2,3")
+        capsys.readouterr()
+        assert main([*argv, "--out", str(out)]) == 2
+        err = capsys.readouterr().err
+        assert "'mydata' and 2 more, which dualarm did not write there" in err, err
+        assert (out / "notes.txt").read_text() == "keep me"
+        assert (out / "mydata" / "a.csv").read_text() == "1,2,3"
+        (out / "notes.txt").unlink()
+        (out / "mydata" / "a.csv").unlink()
+        (out / "mydata").rmdir()
+        assert main([*argv, "--out", str(out)]) == rc  # its own files only: replaced
+    assert _litter(tmp_path) == []

@@ -4,9 +4,12 @@ Folders (reports, sweeps, sensitivity tables): files go to a temporary folder be
 which replaces the target in one rename when everything is written; an interrupted or failed
 write (exception, SIGINT, SIGTERM turned into an interruption by the CLI) leaves the old folder
 as it was and no temporary folder behind. A target that exists must be empty or hold a dualarm
-output of the same kind (its marker file with the right schema); anything else is refused
-before any work is done, so no command deletes a file it did not write. The final swap holds
-an exclusive lock on the parent folder, so concurrent writers to one target are serialised.
+output of the same kind (its marker file with the right schema) and nothing else: each folder
+dualarm writes carries a manifest (:data:`MANIFEST`) of every entry in it, and a folder with an
+entry the manifest does not list (a file the user added) is refused, naming the entry, before
+any work is done, so no command deletes a file it did not write. (A folder written before
+manifests existed is judged by its marker alone.) The final swap holds an exclusive lock on
+the parent folder, so concurrent writers to one target are serialised.
 
 Files (traces, MJCF, schemas): written to a temporary file in the same folder and renamed over
 the target; the temporary is removed on any failure.
@@ -15,6 +18,7 @@ the target; the temporary is removed on any failure.
 from __future__ import annotations
 
 import fcntl
+import json
 import os
 import shutil
 import tempfile
@@ -37,6 +41,28 @@ KINDS = {
     "scene-sweep": ("sweep.json", "dualarm.scene-sweep/"),
     "scene-sensitivity": ("scene_sensitivity.json", "dualarm.scene-sensitivity/"),
 }
+
+
+#: The manifest in every folder dualarm writes: the entries it wrote (relative paths, folders
+#: too), read by :func:`check_replaceable` before the folder may be replaced.
+MANIFEST = ".dualarm-manifest.json"
+MANIFEST_SCHEMA = "dualarm.manifest/1"
+
+
+def _entries(folder: Path) -> list[str]:
+    """Every entry below ``folder`` (files, folders, links; links not followed), as sorted
+    relative POSIX paths, the manifest itself left out."""
+    out = []
+    for root, dirs, files in os.walk(folder):
+        rel = Path(root).relative_to(folder)
+        out += [(rel / n).as_posix() for n in dirs + files]
+    return sorted(e for e in out if e != MANIFEST)
+
+
+def write_manifest(folder: Path, kind: str) -> None:
+    """Write the manifest of ``folder`` (a staged output of ``kind``): what dualarm wrote."""
+    doc = {"schema": MANIFEST_SCHEMA, "kind": kind, "entries": _entries(folder)}
+    (folder / MANIFEST).write_text(json.dumps(doc, indent=1) + "\n")
 
 
 @contextmanager
@@ -93,6 +119,25 @@ def _check_replaceable(out_dir: Path, kind: str) -> None:
             f"{out_dir}: not empty and not a dualarm {kind} folder (no {marker} with schema "
             f"{schema}N); refusing to replace it: give a new or empty folder"
         )
+    if not (out_dir / MANIFEST).exists():
+        return  # written before manifests: its marker is all there is to go by
+    try:
+        listed = read_json(out_dir / MANIFEST, "dualarm output manifest")
+        entries = listed["entries"] if listed.get("schema") == MANIFEST_SCHEMA else None
+    except (ValueError, KeyError, AttributeError, TypeError):
+        entries = None
+    if not isinstance(entries, list):
+        raise ValidationError(
+            f"{out_dir / MANIFEST}: not a dualarm manifest ({MANIFEST_SCHEMA}); refusing to "
+            "replace the folder: give a new or empty folder"
+        )
+    foreign = sorted(set(_entries(out_dir)) - set(map(str, entries)))
+    if foreign:
+        more = f" and {len(foreign) - 1} more" if len(foreign) > 1 else ""
+        raise ValidationError(
+            f"{out_dir}: holds {foreign[0]!r}{more}, which dualarm did not write there; "
+            "refusing to replace the folder: move your files out or give a new or empty folder"
+        )
 
 
 def _umask() -> int:
@@ -116,6 +161,7 @@ def commit_stage(tmp: Path, out_dir: Path, kind: str = "report") -> Path:
     """Move the staged folder ``tmp`` into place as ``out_dir`` (the old one, checked again to
     be replaceable, is removed only after the new one is in place)."""
     out_dir = Path(out_dir)
+    write_manifest(Path(tmp), kind)
     with _locked(out_dir.parent):
         _check_replaceable(out_dir, kind)
         old = None
