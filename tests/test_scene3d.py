@@ -182,3 +182,26 @@ def test_check_arm_places_the_reference_at_the_base_pose():
     assert all(ch.severity in ("pass", "na") for ch in checks), [
         (ch.name, ch.value) for ch in checks
     ]
+
+
+@pytest.mark.e2e
+def test_mujoco_writes_no_log_file_into_the_working_folder_on_a_3d_command(tmp_path):
+    """A 3-D command whose MuJoCo runs warn (an object of 1e308 kg) leaves no MUJOCO_LOG.TXT
+    in the working folder (MuJoCo's default warning handler appends to it: 476 KB once), in a
+    process of its own (the handler is process-wide)."""
+    import json
+    import subprocess
+    import sys
+
+    doc = json.loads((SCENES / "two_pandas_box_point.json").read_text())
+    doc["object"]["mass"] = 1e308
+    scene = tmp_path / "heavy.json"
+    scene.write_text(json.dumps(doc))
+    work = tmp_path / "work"
+    work.mkdir()
+    argv = [sys.executable, "-m", "dualarm.cli", "check-scene", str(scene), "--states", "5",
+            "--duration", "0.05"]  # fmt: skip
+    r = subprocess.run(argv, cwd=work, capture_output=True, text=True, timeout=300)
+    assert r.returncode in (1, 2), r.stderr
+    assert "Traceback" not in r.stderr
+    assert list(work.iterdir()) == [], r.stderr

@@ -50,7 +50,6 @@ if TYPE_CHECKING:
     from dualarm._core import Controller, Model, Object, Scenario
 
 import os
-import threading
 import time
 from pathlib import Path
 
@@ -62,27 +61,7 @@ from dualarm import _core
 from dualarm.errors import ModelError, SimulationError
 from dualarm.reference import mjcf
 from dualarm.reference.elements import Elements
-
-#: The text of the last MuJoCo warning of each thread (what MuJoCo would print and log):
-#: MuJoCo calls the handler on the thread that raised the warning.
-_WARNING_TEXT = threading.local()
-
-
-def _on_mujoco_warning(msg: str) -> None:
-    """MuJoCo's warning handler while the harness runs: keep the text for the named error
-    (:meth:`MujocoPlant.guard` sees the warning counter); nothing is printed, and MuJoCo does
-    not write ``MUJOCO_LOG.TXT`` into the user's working folder."""
-    _WARNING_TEXT.text = str(msg).strip()
-
-
-def _take_warning_text() -> str:
-    text = getattr(_WARNING_TEXT, "text", None)
-    _WARNING_TEXT.text = None
-    return f": {text}" if text else ""
-
-
-if mujoco.get_mju_user_warning() is None:  # a handler of the user's own is left in place
-    mujoco.set_mju_user_warning(_on_mujoco_warning)
+from dualarm.reference.mujoco_log import take_warning_text  # installs the handler
 
 #: MuJoCo warning names in index order of ``data.warning``.
 WARNING_NAMES = sorted(
@@ -162,7 +141,7 @@ def warning_message(index: int, period: int, t: float, lastinfo: int) -> str:
     time the physics step started from, MuJoCo's info/DOF and its text."""
     return (
         f"MuJoCo warning {WARNING_NAMES[index]} in control period {period} "
-        f"(the physics step from t = {t:.6f} s; info/DOF {lastinfo})" + _take_warning_text()
+        f"(the physics step from t = {t:.6f} s; info/DOF {lastinfo})" + take_warning_text()
     )
 
 

@@ -39,6 +39,7 @@ from pathlib import Path
 import numpy as np
 
 from dualarm.errors import ModelError
+from dualarm.reference import mujoco_log  # noqa: F401 (warnings kept, no log file)
 
 
 class Arm3:
