@@ -160,6 +160,21 @@ def test_an_endless_3d_scenario_is_refused_by_size(tmp_path):
 
 
 @pytest.mark.unit
+def test_a_3d_run_longer_than_the_period_bound_is_refused_before_it_starts(tmp_path):
+    """The planar bound (1e6 control periods) holds in 3-D: duration 1e5 s at 1 kHz is refused
+    naming the key, before any run (it ran on, memory growing about 3 MB/s)."""
+    doc = json.loads((SCENES / "two_pandas_box_point_rac.json").read_text())
+    doc["duration"] = 1e5
+    f = tmp_path / "long.json"
+    f.write_text(json.dumps(doc))
+    r = _cli("validate", "--scene", str(SCENES / "two_pandas_box_point.json"), "--scenario",
+             str(f), "--out", "r", cwd=tmp_path)  # fmt: skip
+    assert r.returncode == 2, r.stderr
+    assert "duration" in r.stderr and "at most 1e6 are allowed" in r.stderr, r.stderr
+    assert r.stderr.count("\n") == 1 and not (tmp_path / "r").exists()
+
+
+@pytest.mark.unit
 @pytest.mark.parametrize("grasp", ["rigid", "point"])
 def test_the_scenario_s_scene_key_is_needed_without_scene(tmp_path, grasp):
     doc = json.loads((SCENES / f"two_pandas_box_{grasp}_rac.json").read_text())

@@ -260,6 +260,18 @@ impl SpatialScenario {
         if !(self.dt.is_finite() && self.dt > 0.0 && self.dt <= self.duration) {
             return bad("dt", self.dt.to_string(), "finite, 0 < dt <= duration");
         }
+        // the planar scenarios' bound (a run records every period: memory)
+        if self.duration / self.dt > crate::model::MAX_STEPS as f64 {
+            return bad(
+                "duration",
+                self.duration.to_string(),
+                &format!(
+                    "duration / dt = {:.3e} control periods; at most {:.0e} are allowed",
+                    self.duration / self.dt,
+                    crate::model::MAX_STEPS as f64
+                ),
+            );
+        }
         let t = &self.trajectory;
         if !(t.lift.iter().chain(&t.turn).all(|x| x.is_finite())
             && t.start.is_finite()
