@@ -610,3 +610,30 @@ def test_an_output_folder_with_files_dualarm_did_not_write_is_refused_naming_the
         (out / "mydata").rmdir()
         assert main([*argv, "--out", str(out)]) == rc  # its own files only: replaced
     assert _litter(tmp_path) == []
+
+
+@pytest.mark.unit
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["sweep", "paper_rac", "--samples", "1"],
+        ["sensitivity", "--classes", "K_stiff"],
+        ["scene-sweep", str(MODELS / "scenes" / "two_pandas_box_point_rac.json"), "--samples", "1"],
+    ],
+    ids=["sweep", "sensitivity", "scene-sweep"],
+)
+def test_jobs_below_one_are_refused_and_above_the_cpus_clamped(argv, tmp_path, capsys, monkeypatch):
+    """``--jobs`` between 1 and the CPUs available: below, exit 2 naming it, before any work;
+    above, clamped and said (``--jobs 40`` started 40 workers, +0.8 GB; ``-5`` was accepted)."""
+    from dualarm import workers
+
+    out = ["--out", str(tmp_path / "o")]
+    assert main([*argv, "--jobs", "-5", *out]) == 2
+    assert "--jobs = -5" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()
+    cpus = len(os.sched_getaffinity(0))
+    assert workers.worker_count(cpus + 38) == cpus
+    assert (
+        f"--jobs {cpus + 38}: {cpus} CPUs available here, using {cpus}" in capsys.readouterr().err
+    )
+    assert workers.worker_count(1) == 1 and capsys.readouterr().err == ""

@@ -285,6 +285,10 @@ def cmd_sweep(args: argparse.Namespace) -> int:
             f"--samples = {args.samples}, --jobs = {args.jobs}, --threads = {args.threads}: "
             f"need 1 <= samples <= {sweep.MAX_SAMPLES}, jobs >= 1 and threads >= 1"
         )
+    from dualarm.workers import worker_count
+
+    args.jobs = worker_count(args.jobs, "--jobs")
+    args.threads = worker_count(args.threads, "--threads")
     from dualarm.outputs.staging import check_replaceable
 
     check_replaceable(Path(args.out), "sweep")
@@ -357,6 +361,9 @@ def cmd_sensitivity(args: argparse.Namespace) -> int:
     from dualarm.outputs.staging import check_replaceable
 
     check_replaceable(Path(args.out), "sensitivity")
+    from dualarm.workers import worker_count
+
+    args.jobs = worker_count(args.jobs, "--jobs")
     doc = sensitivity.run(
         files,
         classes,

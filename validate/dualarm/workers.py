@@ -35,6 +35,21 @@ def init_worker() -> None:
             pass
 
 
+def worker_count(n: int, flag: str = "--jobs") -> int:
+    """A ``--jobs`` or ``--threads`` value checked: at least 1 (else bad input, naming the
+    flag), at most the CPUs this process may run on; a larger one is clamped to them and said
+    on stderr (more workers than cores only add memory: 40 workers were 0.8 GB)."""
+    if n < 1:
+        from dualarm.errors import ValidationError
+
+        raise ValidationError(f"{flag} = {n}: need at least 1")
+    cpus = len(os.sched_getaffinity(0))
+    if n > cpus:
+        print(f"dualarm: {flag} {n}: {cpus} CPUs available here, using {cpus}", file=sys.stderr)
+        return cpus
+    return n
+
+
 def run_bounded(
     fn: Callable[[Any], Any],
     tasks: Iterable[Any],

@@ -190,6 +190,9 @@ def cli(args: argparse.Namespace) -> int:
 
     if not (1 <= args.samples <= 10_000):
         raise ValidationError(f"--samples = {args.samples}: need 1..10000")
+    from dualarm.workers import worker_count
+
+    args.jobs = worker_count(args.jobs, "--jobs")
     path = Path(args.scenario)
     from dualarm.spatial import scene3d, scene_control
 
