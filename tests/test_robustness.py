@@ -6,7 +6,9 @@ import os
 import signal
 import subprocess
 import sys
+import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 import numpy.ma as ma
@@ -231,9 +233,50 @@ def test_duplicate_keys_are_refused_and_a_bom_is_accepted(tmp_path):
 
 @pytest.mark.unit
 def test_an_endless_file_is_refused_by_size(capsys):
-    with pytest.raises(ModelError, match="larger than 16 MiB"):
-        dualarm.load_model("/dev/zero")
+    with pytest.raises(ModelError, match="not a regular file"):
+        dualarm.load_model("/dev/zero")  # a device: never read
     assert main(["validate", "--scenario", "/dev/zero"]) == 2
+    big = Path(tempfile.gettempdir()) / f"dualarm-big-{os.getpid()}.json"
+    try:
+        with open(big, "wb") as fh:  # a sparse regular file just over the cap
+            fh.truncate((16 << 20) + 1)
+        with pytest.raises(ModelError, match="larger than 16 MiB"):
+            dualarm.load_model(big)
+    finally:
+        big.unlink()
+
+
+@pytest.mark.unit
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["validate", "--scenario", "{f}"],
+        ["simulate", "{f}", "-o", "t.csv"],
+        ["check-scene", "{f}"],
+        ["check-arm", "{f}", "--hand", "right_hand"],
+        ["validate", "--scene", "{f}", "--scenario", "{rac3}"],
+        ["validate", "--scene", "{scene}", "--scenario", "{f}"],
+        ["report", "{d}"],
+    ],
+    ids=lambda a: " ".join(a[:2]),
+)
+def test_a_fifo_or_a_device_as_an_input_is_refused_by_name_not_read(argv, tmp_path, capsys):
+    """A FIFO, a device or a folder where a file is read is refused, naming the path, before it
+    is opened to read (a FIFO as the scene file blocked forever; SIGTERM could not end it)."""
+    fifo = tmp_path / "fifo.json"
+    os.mkfifo(fifo)
+    scenes = MODELS / "scenes"
+    d = tmp_path / "rep"
+    d.mkdir()
+    os.mkfifo(d / "report.json")
+    for f in (fifo, "/dev/zero"):
+        subst = {"f": str(f), "rac3": str(scenes / "two_pandas_box_point_rac.json"),
+                 "scene": str(scenes / "two_pandas_box_point.json"), "d": str(d)}  # fmt: skip
+        assert main([a.format(**subst) for a in argv]) == 2
+        err = capsys.readouterr().err
+        named = str(d / "report.json") if argv[0] == "report" else str(f)
+        assert f"{named}: " in err and ("not a regular file" in err or "not a file" in err), err
+        assert err.count("\n") == 1, err
 
 
 def _validate_doc(tmp_path, doc):

@@ -156,7 +156,7 @@ def test_bad_3d_scenarios_exit_2_with_one_line(tmp_path):
 def test_an_endless_3d_scenario_is_refused_by_size(tmp_path):
     r = _cli("validate", "--scene", str(SCENES / "two_pandas_box_point.json"), "--scenario",
              "/dev/zero", "--out", "r", cwd=tmp_path)  # fmt: skip
-    assert r.returncode == 2 and "larger than 16 MiB" in r.stderr, r.stderr
+    assert r.returncode == 2 and "not a regular file" in r.stderr, r.stderr  # a device: not read
 
 
 @pytest.mark.unit

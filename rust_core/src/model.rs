@@ -1201,8 +1201,8 @@ impl<'de> serde::de::DeserializeSeed<'de> for NoDuplicateKeys {
     }
 }
 
-/// Largest model or scenario file read, bytes (a bigger one, or a device like `/dev/zero`,
-/// is refused with a named error instead of being read until memory runs out).
+/// Largest model or scenario file read, bytes (a bigger one is refused with a named error
+/// instead of being read until memory runs out; a device like `/dev/zero` is not read at all).
 pub const MAX_FILE_BYTES: u64 = 16 << 20;
 
 fn read_file(path: &Path) -> Result<String> {
@@ -1211,6 +1211,17 @@ fn read_file(path: &Path) -> Result<String> {
         file: path.display().to_string(),
         reason,
     };
+    // a FIFO or a device is refused before it is opened (opening a FIFO to read waits for a
+    // writer forever, and no signal ends a read in Rust)
+    let meta = std::fs::metadata(path).map_err(|e| io(e.to_string()))?;
+    if meta.is_dir() {
+        return Err(io("is a folder, not a model or scenario file".into()));
+    }
+    if !meta.is_file() {
+        return Err(io(
+            "not a regular file (a FIFO, device or socket): not a model or scenario file".into(),
+        ));
+    }
     let f = std::fs::File::open(path).map_err(|e| io(e.to_string()))?;
     let mut bytes = Vec::new();
     f.take(MAX_FILE_BYTES + 1)
@@ -1477,8 +1488,20 @@ mod tests {
     }
 
     #[test]
-    fn an_endless_file_is_refused_by_size() {
+    fn a_device_is_refused_unread_and_a_big_file_by_size() {
         match Model::load("/dev/zero") {
+            Err(Error::Io { reason, .. }) => {
+                assert!(reason.contains("not a regular file"), "{reason}")
+            }
+            other => panic!("expected an I/O error, got {other:?}"),
+        }
+        let big = std::env::temp_dir().join(format!("dualarm-big-{}.json", std::process::id()));
+        std::fs::File::create(&big)
+            .and_then(|f| f.set_len(MAX_FILE_BYTES + 1)) // sparse: just over the cap
+            .unwrap();
+        let res = Model::load(&big);
+        std::fs::remove_file(&big).unwrap();
+        match res {
             Err(Error::Io { reason, .. }) => assert!(reason.contains("larger than"), "{reason}"),
             other => panic!("expected an I/O error, got {other:?}"),
         }

@@ -19,6 +19,8 @@ anywhere), so each read enforces, and names the path in every refusal
 from __future__ import annotations
 
 import json
+import os
+import stat
 import zipfile
 from pathlib import Path
 from typing import Any
@@ -34,12 +36,29 @@ MAX_TRACE_BYTES = 1 << 30
 MAX_DEPTH = 64
 
 
+def _file_kind(mode: int) -> str:
+    """What a non-regular file is, in words."""
+    for test, name in ((stat.S_ISFIFO, "a FIFO"), (stat.S_ISCHR, "a character device"),
+                       (stat.S_ISBLK, "a block device"), (stat.S_ISSOCK, "a socket")):  # fmt: skip
+        if test(mode):
+            return name
+    return "not a regular file"
+
+
 def read_bytes(path: Path, what: str, limit: int = MAX_BYTES) -> bytes:
     """The bytes of ``path`` (a :class:`InputError` naming it when it is missing, unreadable,
     a folder, or larger than ``limit``)."""
     path = Path(path)
     try:
-        with open(path, "rb") as fh:
+        # opened without blocking (a FIFO would wait for a writer forever), then refused
+        # unless it is a regular file: a FIFO or a device is never read
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK)
+        with open(fd, "rb") as fh:
+            mode = os.fstat(fd).st_mode
+            if stat.S_ISDIR(mode):
+                raise IsADirectoryError
+            if not stat.S_ISREG(mode):
+                raise InputError(path, f"not a regular file ({_file_kind(mode)}): not a {what}")
             data = fh.read(limit + 1)
     except IsADirectoryError:
         raise InputError(path, f"is a folder, not a {what}") from None

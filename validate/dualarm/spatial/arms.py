@@ -148,9 +148,11 @@ def compile_file(
     from dualarm.inputs import read_text
 
     p = Path(path)
-    if not p.is_file():
+    if not p.exists():
         raise ModelError(f"{p}: no such {what}")
-    text = read_text(p, what)  # the size cap and UTF-8, named, before MuJoCo reads it
+    # the size cap and UTF-8, named, before MuJoCo reads it; a folder, FIFO or device is
+    # refused by name, never opened to read
+    text = read_text(p, what)
     try:
         if p.suffix.lower() == ".urdf":
             return mujoco.MjModel.from_xml_string(urdf_for_dynamics(text, p)), text
