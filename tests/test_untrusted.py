@@ -391,3 +391,44 @@ def test_a_bad_trace_csv_is_named_with_its_cause(tmp_path):
     p.write_bytes(b"t [s]\n\xff\n")
     with pytest.raises(dualarm.InputError, match="not UTF-8"):
         dualarm.outputs.trace.load(p)
+
+
+def _3d(name):
+    return str(MODELS / "scenes" / name)
+
+
+@pytest.mark.unit
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["validate", "--scene", _3d("two_pandas_box_point.json"), "--scenario",
+         _3d("two_pandas_box_point_rac.json")],
+        ["validate", "--scenario", "paper_rac"],
+        ["check-scene", _3d("two_pandas_box_point.json")],
+        ["scene-sweep", _3d("two_pandas_box_point_rac.json"), "--samples", "1"],
+        ["scene-sensitivity", _3d("two_pandas_box_point.json")],
+        ["sweep", "paper_rac", "--samples", "1"],
+        ["sensitivity", "--classes", "K_stiff"],
+    ],
+    ids=lambda a: a[0] + (" 3-D" if any("scenes" in x for x in a) else ""),
+)  # fmt: skip
+def test_an_output_folder_that_cannot_be_made_is_refused_before_the_work(argv, capsys):
+    """``--out`` where no folder can be made (``/proc``) is exit 2 naming it before any run
+    (3-D commands found it after the whole run, 9.7 s for ``validate --scene``): stderr holds
+    the one error line and no progress line of a run."""
+    assert main([*argv, "--out", "/proc/dualarm/out"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("dualarm: error: /proc/dualarm/out: ") and err.count("\n") == 1, err
+
+
+@pytest.mark.unit
+def test_out_dot_and_an_empty_out_are_refused(tmp_path, monkeypatch, capsys):
+    """``--out .`` (it left an empty ``..old-XXXX`` folder) and ``--out ""`` (it was ignored:
+    the default folder was written) are exit 2 before any work; the folder stays empty."""
+    monkeypatch.chdir(tmp_path)
+    assert main(["validate", "--scenario", "paper_rac", "--out", "."]) == 2
+    assert "the working folder or a folder above it" in capsys.readouterr().err
+    assert main(["check-scene", _3d("two_pandas_box_point.json"), "--out", ".."]) == 2
+    assert main(["validate", "--scenario", "paper_rac", "--out", ""]) == 2
+    assert "--out: an empty path" in capsys.readouterr().err
+    assert list(tmp_path.iterdir()) == []

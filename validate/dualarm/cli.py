@@ -410,6 +410,13 @@ class _HelpWithDefaults(argparse.HelpFormatter):
         return f"{text} (default: %(default)s)".strip()
 
 
+def _out_folder(text: str) -> str:
+    """``--out``: a folder path; an empty one is bad usage (it was taken as 'not given')."""
+    if not text.strip():
+        raise argparse.ArgumentTypeError("an empty path: give a folder")
+    return text
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the ``dualarm`` command."""
     from dualarm import __version__
@@ -456,7 +463,9 @@ def build_parser() -> argparse.ArgumentParser:
         default=[],
         help="MJCF variant(s) to run (default: both; pads only with --mjcf)",
     )
-    v.add_argument("--out", default=None, help="report directory (default reports/<suite>)")
+    v.add_argument(
+        "--out", type=_out_folder, default=None, help="report directory (default reports/<suite>)"
+    )
     v.add_argument(
         "--tol-scale",
         type=float,
@@ -538,7 +547,9 @@ def build_parser() -> argparse.ArgumentParser:
         help="perturbation ranges file (default sweep_ranges.json; "
         "sweep_ranges_rigid.json for a rigid-grasp model)",
     )
-    w.add_argument("--out", default=str(Path("reports") / "sweep"), help="output folder")
+    w.add_argument(
+        "--out", type=_out_folder, default=str(Path("reports") / "sweep"), help="output folder"
+    )
     w.add_argument(
         "--max-fail-rate",
         type=float,
@@ -560,7 +571,12 @@ def build_parser() -> argparse.ArgumentParser:
         default=[],
         help="scenario file(s) (default: the paper suite)",
     )
-    n.add_argument("--out", default=str(Path("reports") / "sensitivity"), help="output folder")
+    n.add_argument(
+        "--out",
+        type=_out_folder,
+        default=str(Path("reports") / "sensitivity"),
+        help="output folder",
+    )
     n.add_argument("--classes", help="comma-separated parameter classes (default: all)")
     n.add_argument("--side", action="append", choices=("mjcf", "rust"), help="default: both")
     n.add_argument("--sizes", help="comma-separated relative sizes (default 1e-4,1e-3,1e-2)")
@@ -592,7 +608,7 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("--states", type=int, default=1000, help="random states compared")
     a.add_argument("--seed", type=int, default=0, help="seed of the states")
     a.add_argument("--base", help="base pose in the world: x,y,z,qw,qx,qy,qz")
-    a.add_argument("--out", help="write arm_check.json into this folder")
+    a.add_argument("--out", type=_out_folder, help="write arm_check.json into this folder")
     a.add_argument("--junit", help="also write JUnit XML here (one case per quantity)")
     a.set_defaults(func=cmd_check_arm)
 
@@ -618,7 +634,7 @@ def build_parser() -> argparse.ArgumentParser:
     cs.add_argument("--states", type=int, default=1000, help="random states of the L1 checks")
     cs.add_argument("--duration", type=float, default=0.05, help="L2 free-motion run, s")
     cs.add_argument("--seed", type=int, default=0, help="seed of the states")
-    cs.add_argument("--out", help="write scene_check.json into this folder")
+    cs.add_argument("--out", type=_out_folder, help="write scene_check.json into this folder")
     cs.add_argument("--junit", help="also write JUnit XML here")
     cs.set_defaults(func=cmd_check_scene)
 
@@ -631,7 +647,12 @@ def build_parser() -> argparse.ArgumentParser:
     ss.add_argument("--seed", type=int, default=0, help="seed of the samples")
     ss.add_argument("--jobs", type=int, default=1, help="worker processes (each sample also "
                     "runs its five plays in threads)")  # fmt: skip
-    ss.add_argument("--out", default=str(Path("reports") / "scene_sweep"), help="output folder")
+    ss.add_argument(
+        "--out",
+        type=_out_folder,
+        default=str(Path("reports") / "scene_sweep"),
+        help="output folder",
+    )
     ss.add_argument("--levels", choices=("all", "l2", "l3"), default="all",
                     help="L2 and L3 + L4 (all), or one of them")  # fmt: skip
     ss.add_argument(
@@ -649,7 +670,7 @@ def build_parser() -> argparse.ArgumentParser:
     sn.add_argument("--arms", default="0", help="arms whose parameters are planted: 0, 1 or 0,1")
     sn.add_argument("--scenario", help="3-D scenario of the L3 stage (default: the scene's "
                     "<scene>_rac.json beside it), cut to 1 s")  # fmt: skip
-    sn.add_argument("--out", default=str(Path("reports") / "scene_sensitivity"),
+    sn.add_argument("--out", type=_out_folder, default=str(Path("reports") / "scene_sensitivity"),
                     help="folder for scene_sensitivity.json and .md")  # fmt: skip
     sn.add_argument("--quiet", action="store_true", help="no progress lines")
     sn.set_defaults(func=cmd_scene_sensitivity)
@@ -664,7 +685,9 @@ def build_parser() -> argparse.ArgumentParser:
         "--sizes", help="relative sizes, comma-separated (default 1e-12 .. 1e-2, decades)"
     )
     asn.add_argument("--side", action="append", choices=("reading", "file"), help="one side")
-    asn.add_argument("--out", required=True, help="folder for arm_sensitivity.json and .md")
+    asn.add_argument(
+        "--out", type=_out_folder, required=True, help="folder for arm_sensitivity.json and .md"
+    )
     asn.add_argument("--quiet", action="store_true", help="no progress lines")
     asn.set_defaults(func=cmd_arm_sensitivity)
 

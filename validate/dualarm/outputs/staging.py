@@ -90,15 +90,27 @@ def check_parent(path: Path) -> Path:
 
 def check_replaceable(out_dir: Path, kind: str) -> None:
     """Refuse (:class:`ValidationError`) an ``out_dir`` that exists and is neither empty nor
-    a dualarm output of ``kind``; also a path whose parent is not a folder. Read under the
-    parent's lock, so a concurrent writer's swap is never seen half done."""
+    a dualarm output of ``kind``; also a path whose parent is not a folder, the working folder
+    or one above it (``--out .``), and (``OSError`` naming it) a folder that could not be
+    made there (probed). Read under the parent's lock, so a concurrent writer's swap is never
+    seen half done."""
     out_dir = Path(out_dir)
-    check_parent(out_dir)
+    target, cwd = out_dir.resolve(), Path.cwd().resolve()
+    if target == cwd or target in cwd.parents:
+        raise ValidationError(
+            f"{out_dir}: the working folder or a folder above it; refusing to replace it: "
+            "give a folder inside it"
+        )
+    parent = check_parent(out_dir)
     if out_dir.parent.is_dir():
         with _locked(out_dir.parent):
             _check_replaceable(out_dir, kind)
     else:
         _check_replaceable(out_dir, kind)
+    try:  # the folder can be made where it goes: probed before any work, removed at once
+        os.rmdir(tempfile.mkdtemp(prefix=f".{target.name}.probe-", dir=parent))
+    except OSError as e:
+        raise named(e, out_dir) from None
 
 
 def _check_replaceable(out_dir: Path, kind: str) -> None:
