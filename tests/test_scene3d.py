@@ -205,3 +205,55 @@ def test_mujoco_writes_no_log_file_into_the_working_folder_on_a_3d_command(tmp_p
     assert r.returncode in (1, 2), r.stderr
     assert "Traceback" not in r.stderr
     assert list(work.iterdir()) == [], r.stderr
+
+
+def _edit(path, value):
+    """A scene edit setting the key at ``path`` (a tuple of keys and indices) to ``value``."""
+
+    def edit(d):
+        for k in path[:-1]:
+            d = d[k]
+        d[path[-1]] = value
+
+    return edit
+
+
+@pytest.mark.unit
+@pytest.mark.parametrize(
+    "path,value,key",
+    [
+        (("object", "mass"), 1e999, "object.mass"),  # Infinity
+        (("object", "mass"), -1.0, "object.mass"),
+        (("object", "box"), [0.12, -0.25, 0.12], "object.box"),
+        (("object", "box"), [1e308, 1e308, 1e308], "object.box"),  # the inertia overflows
+        (("object", "pos"), [0.0, 1e999, 0.3], "object.pos"),
+        (("grasp", "hands", 0, "quat"), [2.0, 0.0, 0.0, 0.0], "grasp.hands[0].quat"),
+        (("arms", 1, "base_quat"), [1.0, 0.0, 0.0], "arms[1].base_quat"),
+        (("grasp", "compliance", 0, "k_lin"), 1e999, "grasp.compliance[0].k_lin"),
+        (("grasp", "compliance", 1, "d_lin"), -5.0, "grasp.compliance[1].d_lin"),
+        (("grasp", "pad", "mass"), 1e999, "grasp.pad.mass"),
+        (("gravity",), [0.0, 0.0, 1e999], "gravity"),
+        (("arms", 0, "file"), "pkg:robosuite/../robosuite/models/x.xml", "pkg: path"),
+    ],
+)
+def test_the_scene_reader_is_as_strict_as_the_core_s(tmp_path, path, value, key):
+    """Every number of a scene finite and in its range, every quaternion a unit one (a hand's
+    was normalised silently), ``pkg:`` paths inside their package: a ModelError naming the
+    file and the key, before any arm is read."""
+    from dualarm.errors import DualArmError
+
+    f = _write(tmp_path, _edit(path, value))
+    f.write_text(f.read_text().replace("Infinity", "1e999"))  # JSON's own way to overflow
+    with pytest.raises(DualArmError) as e:
+        scene3d.load_scene(f)
+    assert str(f) in str(e.value) or "pkg:" in str(e.value)
+    assert key in str(e.value), str(e.value)
+
+
+@pytest.mark.unit
+def test_nan_and_infinity_are_not_json_in_a_scene(tmp_path):
+    from dualarm.errors import InputError
+
+    f = _write(tmp_path, _edit(("object", "mass"), float("nan")))
+    with pytest.raises(InputError, match="NaN is not a JSON number"):
+        scene3d.load_scene(f)

@@ -110,12 +110,27 @@ def _depth(doc: object) -> int:
     return deepest
 
 
-def parse_json(text: str, path: Path | str, what: str) -> Any:
-    """Parse ``text`` (from ``path``) strictly: syntax, duplicate keys, nesting depth."""
+class _Constant(Exception):
+    pass
+
+
+def _no_constant(name: str) -> None:
+    raise _Constant(name)
+
+
+def parse_json(text: str, path: Path | str, what: str, finite: bool = False) -> Any:
+    """Parse ``text`` (from ``path``) strictly: syntax, duplicate keys, nesting depth; with
+    ``finite`` (a file a person writes: a scene), ``NaN`` and ``Infinity`` are not JSON
+    either (Python's reader takes them; the files dualarm writes may hold them)."""
     if not text.strip():
         raise InputError(path, f"empty file: not a {what}")
     try:
-        doc = json.loads(text, object_pairs_hook=_no_duplicates)
+        if finite:
+            doc = json.loads(text, object_pairs_hook=_no_duplicates, parse_constant=_no_constant)
+        else:
+            doc = json.loads(text, object_pairs_hook=_no_duplicates)
+    except _Constant as e:
+        raise InputError(path, f"{e.args[0]} is not a JSON number: not a valid {what}") from None
     except _Duplicate as e:
         raise InputError(path, f"duplicate key {e.args[0]!r}: not a valid {what}") from None
     except RecursionError:
@@ -129,10 +144,10 @@ def parse_json(text: str, path: Path | str, what: str) -> Any:
     return doc
 
 
-def read_json(path: Path, what: str, kind: type | None = dict) -> Any:
-    """The parsed JSON of ``path`` (:func:`read_text`, :func:`parse_json`); with ``kind``, the
-    top level must be of that type (an object by default)."""
-    doc = parse_json(read_text(path, what), path, what)
+def read_json(path: Path, what: str, kind: type | None = dict, finite: bool = False) -> Any:
+    """The parsed JSON of ``path`` (:func:`read_text`, :func:`parse_json`, ``finite`` as
+    there); with ``kind``, the top level must be of that type (an object by default)."""
+    doc = parse_json(read_text(path, what), path, what, finite)
     if kind is not None and not isinstance(doc, kind):
         raise InputError(path, f"top level is a JSON {type(doc).__name__}, expected an object")
     return doc

@@ -33,6 +33,7 @@ squeezed (:func:`pressed`, :func:`dualarm.spatial.scene_control.contact_checks`)
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from os import PathLike
@@ -105,12 +106,52 @@ def resolve(ref: str, base: Path) -> Path:
 
     if ref.startswith("pkg:"):
         pkg, _, rest = ref[4:].partition("/")
+        if ".." in Path(rest).parts or Path(rest).is_absolute():
+            raise ModelError(f"{ref}: a pkg: path stays inside its package (no '..', not absolute)")
         spec = importlib.util.find_spec(pkg) if pkg.isidentifier() else None
         if spec is None or not spec.submodule_search_locations:
             raise ModelError(f"{ref}: no installed package {pkg!r}")
         return Path(list(spec.submodule_search_locations)[0]) / rest
     p = Path(ref)
     return p if p.is_absolute() else base / p
+
+
+def _scalar(path: Path, key: str, value: Any, *, positive: bool = False) -> float:
+    """``value`` as a finite number (``positive``: > 0, else >= 0), or a ModelError naming the
+    file, the key and the value (``Infinity`` or ``1e999`` passed before)."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        v = math.nan
+    ok = math.isfinite(v) and (v > 0 if positive else v >= 0)
+    if not ok:
+        want = "a finite number > 0" if positive else "a finite number >= 0"
+        raise ModelError(f"{path}: {key} = {value!r}: expected {want}")
+    return v
+
+
+def _vector(path: Path, key: str, value: Any, n: int, positive: bool = False) -> np.ndarray:
+    """``value`` as ``n`` finite numbers (``positive``: each > 0), or a ModelError naming the
+    file, the key and the value."""
+    try:
+        v = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        v = np.full(0, math.nan)
+    if v.shape != (n,) or not np.all(np.isfinite(v)) or (positive and not np.all(v > 0)):
+        what = "> 0" if positive else "finite"
+        raise ModelError(f"{path}: {key} = {value!r}: expected {n} numbers, each {what}")
+    return v
+
+
+def _unit_quat(path: Path, key: str, value: Any) -> np.ndarray:
+    """``value`` as a unit quaternion ``[w, x, y, z]`` (norm 1 to 1e-9: never normalised
+    silently), or a ModelError naming the file and the key."""
+    q = _vector(path, key, value, 4)
+    if abs(np.linalg.norm(q) - 1) > 1e-9:
+        raise ModelError(
+            f"{path}: {key} = {value!r}: not a unit quaternion (norm {np.linalg.norm(q):.9g})"
+        )
+    return q
 
 
 def load_scene(path: str | PathLike[str]) -> Scene3:
@@ -122,7 +163,7 @@ def load_scene(path: str | PathLike[str]) -> Scene3:
     from dualarm.spatial.arms import compile_model, read_arm
 
     path = Path(path)
-    doc = read_json(path, "scene file")
+    doc = read_json(path, "scene file", finite=True)
     schemas.check(doc, schemas.SCENE, str(path))
 
     def need(d: dict[str, Any], key: str, where: str) -> Any:
@@ -138,31 +179,39 @@ def load_scene(path: str | PathLike[str]) -> Scene3:
         kind = SpatialGrasp(gtype)
     except (ValueError, TypeError):
         raise ModelError(f"{path}: grasp.type = {gtype!r}: expected 'rigid' or 'point'") from None
-    mass = float(need(obj, "mass", "object."))
+    mass = _scalar(path, "object.mass", need(obj, "mass", "object."), positive=True)
     if ("inertia" in obj) == ("box" in obj):
         raise ModelError(f"{path}: object: give either inertia (3 x 3) or box (its size), not both")
     if "box" in obj:
-        sx, sy, sz = (float(x) for x in obj["box"])
-        inertia = np.diag([sy**2 + sz**2, sx**2 + sz**2, sx**2 + sy**2]) * mass / 12
+        sx, sy, sz = _vector(path, "object.box", obj["box"], 3, positive=True)
+        with np.errstate(over="ignore"):  # an overflow is named below
+            inertia = np.diag([sy**2 + sz**2, sx**2 + sz**2, sx**2 + sy**2]) * mass / 12
+        if not np.all(np.isfinite(inertia)):
+            raise ModelError(f"{path}: object.box, object.mass: the inertia overflows")
     else:
         inertia = np.asarray(obj["inertia"], float)
-        if not (np.allclose(inertia, inertia.T) and np.all(np.linalg.eigvalsh(inertia) > 0)):
-            raise ModelError(f"{path}: object.inertia: must be symmetric positive definite")
-    pos = np.asarray(need(obj, "pos", "object."), float)
-    quat = np.asarray(obj.get("quat", [1.0, 0.0, 0.0, 0.0]), float)
-    if abs(np.linalg.norm(quat) - 1) > 1e-9:
-        raise ModelError(f"{path}: object.quat: not a unit quaternion")
+        if not (
+            inertia.shape == (3, 3)
+            and np.all(np.isfinite(inertia))
+            and np.allclose(inertia, inertia.T)
+            and np.all(np.linalg.eigvalsh(inertia) > 0)
+        ):
+            raise ModelError(
+                f"{path}: object.inertia: must be a finite symmetric positive definite 3 x 3"
+            )
+    pos = _vector(path, "object.pos", need(obj, "pos", "object."), 3)
+    quat = _unit_quat(path, "object.quat", obj.get("quat", [1.0, 0.0, 0.0, 0.0]))
     r_o = quat_matrix(quat)
     hands = need(grasp, "hands", "grasp.")
     comp = need(grasp, "compliance", "grasp.")
     pad = need(grasp, "pad", "grasp.")
-    gravity = np.asarray(doc.get("gravity", [0.0, 0.0, -9.81]), float)
+    gravity = _vector(path, "gravity", doc.get("gravity", [0.0, 0.0, -9.81]), 3)
     files, names, bpos, bquat, qs, pad_pos, pad_rot, compliance = [], [], [], [], [], [], [], []
     for i, arm_doc in enumerate(doc["arms"]):
         f = resolve(need(arm_doc, "file", f"arms[{i}]."), path.parent)
         hand = need(arm_doc, "hand", f"arms[{i}].")
-        bp = np.asarray(arm_doc.get("base_pos", [0.0, 0.0, 0.0]), float)
-        bq = np.asarray(arm_doc.get("base_quat", [1.0, 0.0, 0.0, 0.0]), float)
+        bp = _vector(path, f"arms[{i}].base_pos", arm_doc.get("base_pos", [0.0, 0.0, 0.0]), 3)
+        bq = _unit_quat(path, f"arms[{i}].base_quat", arm_doc.get("base_quat", [1.0, 0, 0, 0]))
         m = compile_model(f)
         if not np.allclose(m.opt.gravity, gravity):
             raise ModelError(
@@ -173,8 +222,10 @@ def load_scene(path: str | PathLike[str]) -> Scene3:
         if seed.shape != (arm.n,):
             raise ModelError(f"{path}: arms[{i}].q_seed: {arm.n} joints, got {seed.size} values")
         h = hands[i]
-        d_i = np.asarray(need(h, "pos", f"grasp.hands[{i}]."), float)
-        r_i = quat_matrix(h.get("quat", [1.0, 0.0, 0.0, 0.0]))
+        d_i = _vector(path, f"grasp.hands[{i}].pos", need(h, "pos", f"grasp.hands[{i}]."), 3)
+        r_i = quat_matrix(
+            _unit_quat(path, f"grasp.hands[{i}].quat", h.get("quat", [1.0, 0.0, 0.0, 0.0]))
+        )
         target = pos + r_o @ d_i
         rot = (r_o @ r_i).tolist() if kind.has_moment else None
         q = arm.inverse_kinematics(target, seed, rot=rot, what=f"{path}: arms[{i}] ({f.name})")
@@ -196,18 +247,21 @@ def load_scene(path: str | PathLike[str]) -> Scene3:
         # a point grasp's pad turns freely on the hand: its rest frame is the hand's
         pad_rot.append(r_i if kind.has_moment else r_o.T @ r_h)
         c = comp[i]
-        k_rot, d_rot = float(c.get("k_rot", 0.0)), float(c.get("d_rot", 0.0))
+        where = f"grasp.compliance[{i}]."
+        k_rot = _scalar(path, where + "k_rot", c.get("k_rot", 0.0))
+        d_rot = _scalar(path, where + "d_rot", c.get("d_rot", 0.0))
         if not kind.has_moment and (k_rot or d_rot):
             raise ModelError(f"{path}: grasp.compliance[{i}]: a point grasp passes no moment")
         compliance.append(
             (
-                float(need(c, "k_lin", f"grasp.compliance[{i}].")),
-                float(c.get("d_lin", 0.0)),
+                _scalar(path, where + "k_lin", need(c, "k_lin", where), positive=True),
+                _scalar(path, where + "d_lin", c.get("d_lin", 0.0)),
                 k_rot,
                 d_rot,
             )  # fmt: skip
         )
-    pm, pi = float(need(pad, "mass", "grasp.pad.")), float(need(pad, "inertia", "grasp.pad."))
+    pm = _scalar(path, "grasp.pad.mass", need(pad, "mass", "grasp.pad."), positive=True)
+    pi = _scalar(path, "grasp.pad.inertia", need(pad, "inertia", "grasp.pad."), positive=True)
     return Scene3(
         files=tuple(files),
         hands=tuple(names),
