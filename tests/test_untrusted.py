@@ -50,6 +50,18 @@ class BadInit:
     def __init__(self, s): raise RuntimeError("boom in init")
     def step(self, t, x, v, F): return [0.0] * 6
 
+class Endless:
+    def __init__(self, s): pass
+    def step(self, t, x, v, F):
+        while True:
+            pass
+
+class SlowInit:
+    def __init__(self, s):
+        import time
+        time.sleep(1e6)
+    def step(self, t, x, v, F): return [0.0] * 6
+
 class Late:
     """Exits after 20 periods: the rows before are kept."""
     def __init__(self, s): self.k = 0
@@ -432,3 +444,30 @@ def test_out_dot_and_an_empty_out_are_refused(tmp_path, monkeypatch, capsys):
     assert main(["validate", "--scenario", "paper_rac", "--out", ""]) == 2
     assert "--out: an empty path" in capsys.readouterr().err
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.e2e
+def test_an_endless_step_or_init_is_ended_at_its_time_limit_naming_it(
+    tmp_path, ctl, capsys, monkeypatch, no_new_children
+):
+    """A controller's ``step`` that never returns ends the run at the per-step limit as one
+    failed check naming the step's time (it hung validate, simulate and scene-sweep forever);
+    an ``__init__`` that never returns is exit 2 at the construction limit, naming it."""
+    scen = _short(tmp_path)
+    monkeypatch.setenv("DUALARM_CONTROLLER_STEP_S", "0.5")
+    out = tmp_path / "o"
+    argv = ["validate", "--scenario", str(scen), "--variant", "pads", "--controller",
+            f"{ctl}:Endless", "--out", str(out), "--quiet"]  # fmt: skip
+    assert main(argv) == 1
+    doc = json.loads((out / "report.json").read_text())
+    done = [c for c in doc["checks"] if c["name"].endswith("run completed")]
+    text = " ".join(c["detail"] for c in done)
+    assert "step at t = 0.0000 s did not return within 0.5 s" in text, text
+    assert "DUALARM_CONTROLLER_STEP_S" in text
+    monkeypatch.setenv("DUALARM_CONTROLLER_INIT_S", "0.5")
+    argv = ["validate", "--scenario", str(scen), "--controller", f"{ctl}:SlowInit", "--out",
+            str(tmp_path / "p"), "--quiet"]  # fmt: skip
+    _one_line_2(argv, capsys, f"{ctl}:SlowInit", "__init__ did not return within 0.5 s")
+    assert not (tmp_path / "p").exists()
+    monkeypatch.setenv("DUALARM_CONTROLLER_INIT_S", "-1")
+    _one_line_2(argv, capsys, "DUALARM_CONTROLLER_INIT_S = '-1'")

@@ -34,7 +34,9 @@ python=obj)``) runs your object in your process, as you asked: there the process
 
 from __future__ import annotations
 
+import math
 import os
+import select
 import signal
 import struct
 import sys
@@ -73,6 +75,38 @@ def _read_exact(fd: int, n: int) -> bytes:
         parts.append(b)
         got += len(b)
     return b"".join(parts)
+
+
+#: How long your controller may take, s: to import and construct (``__init__``), and per
+#: ``step`` or ``reset``. Far above what a correct controller needs (the example PD steps in
+#: microseconds; importing a large library takes seconds); an endless loop is ended at the
+#: limit as one failed check naming what and when. The environment variables change them.
+LIMITS_S = {
+    "__init__": ("DUALARM_CONTROLLER_INIT_S", 120.0),
+    "call": ("DUALARM_CONTROLLER_STEP_S", 10.0),
+}
+
+
+def limit_s(what: str) -> tuple[str, float]:
+    """The time limit for ``what`` (``__init__`` or a call): its variable and its seconds (a
+    variable that is not a positive number is bad input, named)."""
+    var, default = LIMITS_S["__init__" if what == "__init__" else "call"]
+    text = os.environ.get(var)
+    if text is None:
+        return var, default
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and value > 0):
+        raise ValidationError(f"{var} = {text!r}: expected a number of seconds > 0")
+    return var, value
+
+
+def _answered(fd: int, seconds: float) -> bool:
+    """Whether ``fd`` has something to read within ``seconds`` (a signal still interrupts)."""
+    ready, _, _ = select.select([fd], [], [], seconds)
+    return bool(ready)
 
 
 def _read(fd: int) -> tuple[bytes, bytes]:
@@ -204,15 +238,28 @@ class IsolatedController:
             self.pid, self._rd, self._wr = pid, p_rd, p_wr
             with _LIVE_LOCK:
                 _LIVE.add(self)
-        tag, payload = self._call(None, "__init__")
+        try:
+            tag, payload = self._call(None, "__init__")
+        except ControllerFailed:  # it did not answer in time, or its process ended
+            self.close()
+            return
         if tag == b"E":
             self.error = payload.decode()
             self.close()
 
     def _call(self, msg: tuple[bytes, bytes] | None, what: str) -> tuple[bytes, bytes]:
+        var, limit = limit_s(what)
         try:
             if msg is not None:
                 _write(self._wr, *msg)
+            if not _answered(self._rd, limit):
+                self.kill()
+                status = self._reap()
+                self.error = (
+                    f"{self.spec}: {what} did not return within {limit:g} s (the limit, "
+                    f"{var}); its process was ended ({status})"
+                )
+                raise ControllerFailed(self.error)
             return _read(self._rd)
         except (_Gone, BrokenPipeError):
             status = self._reap()
@@ -239,7 +286,7 @@ class IsolatedController:
         self._fail()
         x, v, F = (np.ascontiguousarray(a, dtype=np.float64) for a in (x, v, F))
         payload = _STEP.pack(float(t), len(x), len(v), len(F)) + x.tobytes() + v.tobytes()
-        tag, body = self._call((b"S", payload + F.tobytes()), "step")
+        tag, body = self._call((b"S", payload + F.tobytes()), f"step at t = {float(t):.4f} s")
         if tag == b"E":
             self.error = body.decode()
             raise ControllerFailed(self.error)
