@@ -242,6 +242,19 @@ def test_view_without_a_display_says_so_and_exits_2(capsys, monkeypatch):
 
 
 @pytest.mark.unit
+@pytest.mark.parametrize("scenario", ["paper_rac", "scenes/two_pandas_box_point_rac.json"])
+def test_view_on_a_display_that_cannot_be_opened_is_exit_2_naming_it(scenario, capsys, monkeypatch):
+    """A display no X server answers (MuJoCo's viewer ended the process with exit 1 from its
+    render thread: "could not initialize GLFW"), planar and 3-D: exit 2, one line naming it."""
+    monkeypatch.setenv("DISPLAY", ":7391")  # no server there
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    path = scenario if scenario == "paper_rac" else str(MODELS / scenario)
+    assert main(["view", path]) == 2
+    err = capsys.readouterr().err
+    assert "the display ':7391' cannot be used" in err and len(err.strip().splitlines()) == 1
+
+
+@pytest.mark.unit
 def test_help_states_the_defaults(capsys):
     with pytest.raises(SystemExit):
         dualarm.cli.build_parser().parse_args(["sweep", "--help"])

@@ -202,6 +202,34 @@ def _simulate_scene(args: argparse.Namespace, out: Path) -> int:
     return EXIT_OK
 
 
+def _check_display() -> None:
+    """Refuse (``OSError``, exit 2) a display GLFW cannot open: MuJoCo's viewer would end the
+    whole process with exit 1 from its render thread (``could not initialize GLFW``)."""
+    import os
+    import warnings
+
+    import glfw
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # glfw warns with the reason; it is said below
+        errors: list[str] = []
+
+        def said(code: int, text: str | bytes) -> None:  # bytes at run time, str in its stubs
+            errors.append(text.decode(errors="replace") if isinstance(text, bytes) else text)
+
+        glfw.set_error_callback(said)
+        ok = glfw.init()
+        glfw.set_error_callback(None)  # type: ignore[arg-type]  # None clears it (glfw's doc)
+    if not ok:
+        where = os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")
+        why = "; ".join(errors) or "GLFW could not start"
+        raise OSError(
+            f"dualarm view: the display {where!r} cannot be used ({why}); the report's "
+            "animations show the same runs (report.html)"
+        )
+    glfw.terminate()
+
+
 def cmd_view(args: argparse.Namespace) -> int:
     """Run a scenario's controller (or yours) on MuJoCo in ``mujoco.viewer``, real time."""
     import os
@@ -211,6 +239,7 @@ def cmd_view(args: argparse.Namespace) -> int:
             "dualarm view needs a display and there is none (DISPLAY and WAYLAND_DISPLAY are "
             "unset); the report's animations show the same runs (report.html)"
         )
+    _check_display()
     import dualarm
     from dualarm.paths import scenario_path
     from dualarm.suite import is_spatial_scenario
