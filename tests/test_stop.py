@@ -11,7 +11,7 @@ import time
 import psutil
 import pytest
 
-from .conftest import MODELS, short_scenario, sigint_default, signal_after_progress
+from .conftest import MODELS, say_stop, short_scenario, sigint_default, signal_after_progress
 
 pytestmark = pytest.mark.e2e
 
@@ -167,3 +167,26 @@ def test_a_sweep_on_a_dask_cluster_stops_and_cancels_its_tasks(tmp_path):
     # no sample had finished: nothing written (said by the sweep, or by the command when the
     # signal came before the samples were handed out)
     assert "0/20 samples finished; nothing written" in out or "INTERRUPTED" in err
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT], ids=["TERM", "INT"])
+def test_a_signal_ends_the_compile_of_a_large_model(tmp_path, sig):
+    """MuJoCo compiling a user's large file (100,000 bodies, 6 MB, under the 16 MiB cap; about
+    25 s here) is ended by SIGTERM or SIGINT within the promise: the compile runs beside the
+    main thread, which handles the signal (it held it until the compile was done). The signal
+    comes once the command has used 3 s of CPU (its imports take under 1.5 s): it is
+    compiling."""
+    bodies = "".join(f'<body pos="{i * 1e-3} 0 0"><geom size=".01"/></body>' for i in range(100000))
+    (tmp_path / "big.xml").write_text(f"<mujoco><worldbody>{bodies}</worldbody></mujoco>")
+    p = _start(["check-arm", "big.xml", "--hand", "hand"], tmp_path)
+    proc = psutil.Process(p.pid)
+    deadline = time.time() + 600
+    while p.poll() is None and sum(proc.cpu_times()[:2]) < 3.0 and time.time() < deadline:
+        time.sleep(0.05)
+    assert p.poll() is None, p.stderr.read().decode()  # still compiling
+    t0 = time.perf_counter()
+    p.send_signal(sig)
+    out, err = p.communicate(timeout=120)
+    dt = time.perf_counter() - t0
+    say_stop(p, sig, dt)
+    assert p.returncode == 130 and dt < LIMIT_S, (p.returncode, dt, err.decode())

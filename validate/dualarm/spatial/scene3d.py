@@ -45,7 +45,7 @@ import numpy as np
 from dualarm._core import SpatialGrasp
 from dualarm.errors import ModelError, UnreachableError
 from dualarm.gate.checks import nan_max
-from dualarm.spatial.arms import quat_matrix
+from dualarm.spatial.arms import interruptible, quat_matrix
 
 if TYPE_CHECKING:
     import mujoco
@@ -418,7 +418,7 @@ def mujoco_model(
     arms = arms_of(scene)
     pads = []
     for i, (f, hand) in enumerate(zip(scene.files, scene.hands, strict=True)):
-        child = mujoco.MjSpec.from_file(str(f))
+        child = interruptible(lambda: mujoco.MjSpec.from_file(str(f)))  # noqa: B023 (run now)
         for j in child.joints:
             j.frictionloss = 0.0
         # joints off the chain (a gripper's fingers) are held at qpos0, as the Rust arm lumps
@@ -515,7 +515,7 @@ def mujoco_model(
         spec.add_equality(type=mujoco.mjtEq.mjEQ_WELD, objtype=mujoco.mjtObj.mjOBJ_BODY,
                           name1="object", name2=f"pad{i}", data=rel,
                           solref=list(weld_solref), solimp=list(WELD_SOLIMP))  # fmt: skip
-    m = spec.compile()
+    m = interruptible(spec.compile)  # SIGTERM ends a long compile
     if edit is not None:
         edit(m)
     d = mujoco.MjData(m)
