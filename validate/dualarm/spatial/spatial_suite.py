@@ -120,7 +120,9 @@ def figure(name: str, traces: dict[str, Any], names: list[Any], path: Path) -> N
     axes[nb].legend(fontsize=7, loc="upper right")
     axes[nb].set_xlabel("t (s)")
     axes[0].set_title(name, fontsize=9)
-    fig.tight_layout()
+    # a fixed layout: tight_layout measured every label's extent, 1.4 s of the suite's figures
+    fig.subplots_adjust(left=0.12, right=0.98, bottom=0.35 / (nb + 1), top=1 - 0.3 / (nb + 1),
+                        hspace=0.15)  # fmt: skip
     fig.savefig(path, dpi=80)
     plt.close(fig)
 
@@ -200,7 +202,9 @@ def frames(scene: Scene3, traces: dict[str, Any], path: Path) -> str:
                 if r == 0:
                     axes[r, c].set_title(f"t = {tr['t'][k, 0]:.2f} s", fontsize=8)
             axes[r, 0].set_ylabel(plant, fontsize=9)
-        fig.tight_layout()
+        # a fixed layout (tight_layout measured every image's extent)
+        fig.subplots_adjust(left=0.04, right=0.995, bottom=0.01, top=0.92, wspace=0.03,
+                            hspace=0.12)  # fmt: skip
         fig.savefig(path, dpi=80)
     finally:
         plt.close(fig)
