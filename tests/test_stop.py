@@ -190,3 +190,22 @@ def test_a_signal_ends_the_compile_of_a_large_model(tmp_path, sig):
     dt = time.perf_counter() - t0
     say_stop(p, sig, dt)
     assert p.returncode == 130 and dt < LIMIT_S, (p.returncode, dt, err.decode())
+
+
+def test_arm_sensitivity_keeps_its_finished_changes_when_stopped(tmp_path):
+    """SIGTERM once the progress shows a finished planted change: exit 130 within the promise,
+    and the changes finished so far written, marked interrupted, with no verdict (none were
+    kept before)."""
+    import importlib.util
+
+    robosuite = importlib.util.find_spec("robosuite").submodule_search_locations[0]
+    panda = f"{robosuite}/models/assets/robots/panda/robot.xml"
+    argv = ["arm-sensitivity", "--arm", panda, "--hand", "right_hand", "--out", "a"]
+    dt, rc, out, err, kids = _start_stop_after_progress(
+        argv, tmp_path, signal.SIGTERM, r"\[arm-sensitivity\] "
+    )
+    assert rc == 130 and dt < LIMIT_S, (rc, dt, err)
+    doc = json.loads((tmp_path / "a" / "arm_sensitivity.json").read_text())
+    assert doc["interrupted"] is True and doc["rows"]
+    assert "INTERRUPTED" in out and "no verdict" in out
+    assert "**Interrupted**" in (tmp_path / "a" / "arm_sensitivity.md").read_text()

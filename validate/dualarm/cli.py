@@ -86,9 +86,18 @@ def cmd_arm_sensitivity(args: argparse.Namespace) -> int:
         tuple(args.side) if args.side else sens.SIDES,
         progress=None if args.quiet else lambda m: print(m, file=sys.stderr, flush=True),
     )
-    out = sens.write(doc, Path(args.out))
+    if doc["interrupted"] and not doc["rows"]:
+        print(f"INTERRUPTED: no planted change finished; nothing written, {args.out} as it was")
+        return EXIT_INTERRUPTED
+    from dualarm.workers import deferred_signals
+
+    with deferred_signals():  # a signal while writing: the finished changes are written first
+        out = sens.write(doc, Path(args.out))
     print(sens.markdown(doc).split("At 0.1 %:")[1].strip())
     print(f"report: {out / 'arm_sensitivity.md'}")
+    if doc["interrupted"]:
+        print(f"INTERRUPTED: {len(doc['rows'])} finished rows written; no verdict")
+        return EXIT_INTERRUPTED
     return EXIT_OK if all(v["met"] for v in doc["verdict"].values()) else EXIT_FAIL
 
 

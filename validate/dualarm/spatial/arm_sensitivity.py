@@ -93,8 +93,10 @@ def run_arm(
     sizes: tuple[float, ...] = SIZES,
     sides: tuple[str, ...] = SIDES,
     progress: Callable[[str], object] | None = None,
+    rows: list[dict[str, Any]] | None = None,
 ) -> list[dict[str, Any]]:
-    """The planted changes of one arm on both sides: one row per change and side."""
+    """The planted changes of one arm on both sides: one row per change and side, appended to
+    ``rows`` (a new list if none) as each change is finished, so an interruption keeps them."""
     from dualarm.spatial.arms import arm_params, build, compile_model
 
     path = Path(path)
@@ -104,7 +106,7 @@ def run_arm(
     states = list(arm_check.states(arm, STATES, 0))
     sig_a = _signature(arm, states)
     file_suspects = Suspects(params, hand, kind, info, states) if "file" in sides else None
-    rows: list[dict[str, Any]] = []
+    rows = [] if rows is None else rows
     for cls, label, apply in plants(m, arm, params):
         cases = {side: _row(path, hand, cls, label, side) for side in sides}
         for size in sorted(sizes):
@@ -216,6 +218,11 @@ def markdown(doc: dict[str, Any]) -> str:
     lines = [
         f"# dualarm arm-sensitivity ({doc['created']}, {doc['wall_s']:.0f} s)",
         "",
+        *(
+            ["**Interrupted**: the changes finished before the signal only; no verdict.", ""]
+            if doc.get("interrupted")
+            else []
+        ),
         "Planted relative changes of one number of a real arm (of `max(|value|, floor)`), read "
         "by the Rust core (`reading`: check-arm against MuJoCo on the file as it is, 1000 "
         "states, budget 1e-12) or written into a copy of the file (`file`: compare-arms, 40 "
@@ -258,11 +265,16 @@ def run(
     import datetime
 
     t0 = time.perf_counter()
-    rows = []
-    for path, hand in arms:
-        rows += run_arm(path, hand, sizes, sides, progress)
+    rows: list[dict[str, Any]] = []
+    interrupted = False
+    try:
+        for path, hand in arms:
+            run_arm(path, hand, sizes, sides, progress, rows)
+    except KeyboardInterrupt:  # Ctrl-C, SIGTERM: the finished changes are kept
+        interrupted = True
     return {
         "schema": "dualarm.arm-sensitivity/1",
+        "interrupted": interrupted,
         "created": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
         "wall_s": time.perf_counter() - t0,
         "sizes": sorted(sizes),
