@@ -3,8 +3,9 @@ load and turned into JSON Schemas; the model and scenario schemas come from the 
 tables (:func:`dualarm._core.json_schema`). ``dualarm schema NAME`` prints one; the committed
 copies under ``schemas/`` are checked against these definitions by a test.
 
-A spec is a dict ``key -> spec``: a type name (``"number"``, ``"positive"``, ``"integer"``,
-``"bool"``, ``"string"``, ``"pair"``, ``"vec3"``, ``"quat"``, ``"vector"``, ``"matrix3"``), a
+A spec is a dict ``key -> spec``: a type name (``"number"``, ``"positive"``, ``"nonneg"``,
+``"integer"``, ``"bool"``, ``"string"``, ``"pair"``, ``"vec3"``, ``"size3"``, ``"quat"``,
+``"vector"``, ``"matrix3"``; every number finite: ``1e999`` reads as infinity and is refused), a
 nested dict, or ``Two(dict)``: a list of exactly two objects of that spec (a scene's arms); the
 key ``"*"`` matches any other key (scenario names in ``L4``). Every key of a file must be in
 its spec.
@@ -136,7 +137,7 @@ SCENE = {
     "object": {
         "mass": "positive",
         "inertia": "matrix3",
-        "box": "vec3",
+        "box": "size3",
         "pos": "vec3",
         "quat": "quat",
     },
@@ -144,7 +145,7 @@ SCENE = {
         "type": "string",
         "hands": Two({"pos": "vec3", "quat": "quat"}),
         "compliance": Two(
-            {"k_lin": "positive", "d_lin": "number", "k_rot": "number", "d_rot": "number"}
+            {"k_lin": "positive", "d_lin": "nonneg", "k_rot": "nonneg", "d_rot": "nonneg"}
         ),
         "pad": {"mass": "positive", "inertia": "positive"},
     },
@@ -160,11 +161,18 @@ SPECS: dict[str, dict[str, Any]] = {
 _TYPES: dict[str, dict[str, Any]] = {
     "number": {"type": "number"},
     "positive": {"type": "number", "exclusiveMinimum": 0},
+    "nonneg": {"type": "number", "minimum": 0},
     "integer": {"type": "integer", "minimum": 1},
     "bool": {"type": "boolean"},
     "string": {"type": "string"},
     "pair": {"type": "array", "items": {"type": "number"}, "minItems": 2, "maxItems": 2},
     "vec3": {"type": "array", "items": {"type": "number"}, "minItems": 3, "maxItems": 3},
+    "size3": {
+        "type": "array",
+        "items": {"type": "number", "exclusiveMinimum": 0},
+        "minItems": 3,
+        "maxItems": 3,
+    },
     "quat": {"type": "array", "items": {"type": "number"}, "minItems": 4, "maxItems": 4},
     "vector": {"type": "array", "items": {"type": "number"}},
     "matrix3": {
@@ -178,21 +186,26 @@ _TYPES: dict[str, dict[str, Any]] = {
 
 def _ok(value: object, typ: str) -> bool:
     if typ == "number":
-        return isinstance(value, int | float) and not isinstance(value, bool)
+        return (
+            isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+        )
     if typ == "positive":
-        return isinstance(value, int | float) and not isinstance(value, bool) and value > 0
+        return _ok(value, "number") and value > 0  # type: ignore[operator]
+    if typ == "nonneg":
+        return _ok(value, "number") and value >= 0  # type: ignore[operator]
     if typ == "integer":
         return isinstance(value, int) and not isinstance(value, bool) and value >= 1
     if typ == "bool":
         return isinstance(value, bool)
     if typ == "string":
         return isinstance(value, str)
-    if typ in ("vec3", "quat", "vector"):
-        size = {"vec3": 3, "quat": 4}.get(typ)
+    if typ in ("vec3", "size3", "quat", "vector"):
+        size = {"vec3": 3, "size3": 3, "quat": 4}.get(typ)
+        each = "positive" if typ == "size3" else "number"
         return (
             isinstance(value, list)
             and (size is None or len(value) == size)
-            and all(_ok(x, "number") and math.isfinite(x) for x in value)
+            and all(_ok(x, each) for x in value)
         )
     if typ == "matrix3":
         return isinstance(value, list) and len(value) == 3 and all(_ok(r, "vec3") for r in value)

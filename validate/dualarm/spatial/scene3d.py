@@ -33,7 +33,6 @@ squeezed (:func:`pressed`, :func:`dualarm.spatial.scene_control.contact_checks`)
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from os import PathLike
@@ -116,37 +115,11 @@ def resolve(ref: str, base: Path) -> Path:
     return p if p.is_absolute() else base / p
 
 
-def _scalar(path: Path, key: str, value: Any, *, positive: bool = False) -> float:
-    """``value`` as a finite number (``positive``: > 0, else >= 0), or a ModelError naming the
-    file, the key and the value (``Infinity`` or ``1e999`` passed before)."""
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        v = math.nan
-    ok = math.isfinite(v) and (v > 0 if positive else v >= 0)
-    if not ok:
-        want = "a finite number > 0" if positive else "a finite number >= 0"
-        raise ModelError(f"{path}: {key} = {value!r}: expected {want}")
-    return v
-
-
-def _vector(path: Path, key: str, value: Any, n: int, positive: bool = False) -> np.ndarray:
-    """``value`` as ``n`` finite numbers (``positive``: each > 0), or a ModelError naming the
-    file, the key and the value."""
-    try:
-        v = np.asarray(value, dtype=float)
-    except (TypeError, ValueError):
-        v = np.full(0, math.nan)
-    if v.shape != (n,) or not np.all(np.isfinite(v)) or (positive and not np.all(v > 0)):
-        what = "> 0" if positive else "finite"
-        raise ModelError(f"{path}: {key} = {value!r}: expected {n} numbers, each {what}")
-    return v
-
-
 def _unit_quat(path: Path, key: str, value: Any) -> np.ndarray:
-    """``value`` as a unit quaternion ``[w, x, y, z]`` (norm 1 to 1e-9: never normalised
-    silently), or a ModelError naming the file and the key."""
-    q = _vector(path, key, value, 4)
+    """``value`` (four finite numbers: the schema checked them) as a unit quaternion
+    ``[w, x, y, z]`` (norm 1 to 1e-9: never normalised silently), or a ModelError naming the
+    file and the key."""
+    q = np.asarray(value, float)
     if abs(np.linalg.norm(q) - 1) > 1e-9:
         raise ModelError(
             f"{path}: {key} = {value!r}: not a unit quaternion (norm {np.linalg.norm(q):.9g})"
@@ -179,38 +152,31 @@ def load_scene(path: str | PathLike[str]) -> Scene3:
         kind = SpatialGrasp(gtype)
     except (ValueError, TypeError):
         raise ModelError(f"{path}: grasp.type = {gtype!r}: expected 'rigid' or 'point'") from None
-    mass = _scalar(path, "object.mass", need(obj, "mass", "object."), positive=True)
+    mass = float(need(obj, "mass", "object."))
     if ("inertia" in obj) == ("box" in obj):
         raise ModelError(f"{path}: object: give either inertia (3 x 3) or box (its size), not both")
     if "box" in obj:
-        sx, sy, sz = _vector(path, "object.box", obj["box"], 3, positive=True)
-        with np.errstate(over="ignore"):  # an overflow is named below
+        sx, sy, sz = np.asarray(obj["box"], float)  # numpy's: an overflow is inf, named below
+        with np.errstate(over="ignore"):
             inertia = np.diag([sy**2 + sz**2, sx**2 + sz**2, sx**2 + sy**2]) * mass / 12
         if not np.all(np.isfinite(inertia)):
             raise ModelError(f"{path}: object.box, object.mass: the inertia overflows")
     else:
         inertia = np.asarray(obj["inertia"], float)
-        if not (
-            inertia.shape == (3, 3)
-            and np.all(np.isfinite(inertia))
-            and np.allclose(inertia, inertia.T)
-            and np.all(np.linalg.eigvalsh(inertia) > 0)
-        ):
-            raise ModelError(
-                f"{path}: object.inertia: must be a finite symmetric positive definite 3 x 3"
-            )
-    pos = _vector(path, "object.pos", need(obj, "pos", "object."), 3)
+        if not (np.allclose(inertia, inertia.T) and np.all(np.linalg.eigvalsh(inertia) > 0)):
+            raise ModelError(f"{path}: object.inertia: must be symmetric positive definite")
+    pos = np.asarray(need(obj, "pos", "object."), float)
     quat = _unit_quat(path, "object.quat", obj.get("quat", [1.0, 0.0, 0.0, 0.0]))
     r_o = quat_matrix(quat)
     hands = need(grasp, "hands", "grasp.")
     comp = need(grasp, "compliance", "grasp.")
     pad = need(grasp, "pad", "grasp.")
-    gravity = _vector(path, "gravity", doc.get("gravity", [0.0, 0.0, -9.81]), 3)
+    gravity = np.asarray(doc.get("gravity", [0.0, 0.0, -9.81]), float)
     files, names, bpos, bquat, qs, pad_pos, pad_rot, compliance = [], [], [], [], [], [], [], []
     for i, arm_doc in enumerate(doc["arms"]):
         f = resolve(need(arm_doc, "file", f"arms[{i}]."), path.parent)
         hand = need(arm_doc, "hand", f"arms[{i}].")
-        bp = _vector(path, f"arms[{i}].base_pos", arm_doc.get("base_pos", [0.0, 0.0, 0.0]), 3)
+        bp = np.asarray(arm_doc.get("base_pos", [0.0, 0.0, 0.0]), float)
         bq = _unit_quat(path, f"arms[{i}].base_quat", arm_doc.get("base_quat", [1.0, 0, 0, 0]))
         m = compile_model(f)
         if not np.allclose(m.opt.gravity, gravity):
@@ -222,7 +188,7 @@ def load_scene(path: str | PathLike[str]) -> Scene3:
         if seed.shape != (arm.n,):
             raise ModelError(f"{path}: arms[{i}].q_seed: {arm.n} joints, got {seed.size} values")
         h = hands[i]
-        d_i = _vector(path, f"grasp.hands[{i}].pos", need(h, "pos", f"grasp.hands[{i}]."), 3)
+        d_i = np.asarray(need(h, "pos", f"grasp.hands[{i}]."), float)
         r_i = quat_matrix(
             _unit_quat(path, f"grasp.hands[{i}].quat", h.get("quat", [1.0, 0.0, 0.0, 0.0]))
         )
@@ -247,21 +213,18 @@ def load_scene(path: str | PathLike[str]) -> Scene3:
         # a point grasp's pad turns freely on the hand: its rest frame is the hand's
         pad_rot.append(r_i if kind.has_moment else r_o.T @ r_h)
         c = comp[i]
-        where = f"grasp.compliance[{i}]."
-        k_rot = _scalar(path, where + "k_rot", c.get("k_rot", 0.0))
-        d_rot = _scalar(path, where + "d_rot", c.get("d_rot", 0.0))
+        k_rot, d_rot = float(c.get("k_rot", 0.0)), float(c.get("d_rot", 0.0))
         if not kind.has_moment and (k_rot or d_rot):
             raise ModelError(f"{path}: grasp.compliance[{i}]: a point grasp passes no moment")
         compliance.append(
             (
-                _scalar(path, where + "k_lin", need(c, "k_lin", where), positive=True),
-                _scalar(path, where + "d_lin", c.get("d_lin", 0.0)),
+                float(need(c, "k_lin", f"grasp.compliance[{i}].")),
+                float(c.get("d_lin", 0.0)),
                 k_rot,
                 d_rot,
             )  # fmt: skip
         )
-    pm = _scalar(path, "grasp.pad.mass", need(pad, "mass", "grasp.pad."), positive=True)
-    pi = _scalar(path, "grasp.pad.inertia", need(pad, "inertia", "grasp.pad."), positive=True)
+    pm, pi = float(need(pad, "mass", "grasp.pad.")), float(need(pad, "inertia", "grasp.pad."))
     return Scene3(
         files=tuple(files),
         hands=tuple(names),
