@@ -318,12 +318,9 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     """Perturbed samples of a scenario on both plants, aggregated into a report."""
     from dualarm.tools import sweep
 
-    if not (1 <= args.samples <= sweep.MAX_SAMPLES) or args.jobs < 1 or args.threads < 1:
-        raise ValueError(
-            f"--samples = {args.samples}, --jobs = {args.jobs}, --threads = {args.threads}: "
-            f"need 1 <= samples <= {sweep.MAX_SAMPLES}, jobs >= 1 and threads >= 1"
-        )
-    from dualarm.workers import worker_count
+    if not (1 <= args.samples <= sweep.MAX_SAMPLES):
+        raise ValueError(f"--samples = {args.samples}: need 1 <= samples <= {sweep.MAX_SAMPLES}")
+    from dualarm.workers import worker_count  # --jobs, --threads: 1 .. the CPUs
 
     args.jobs = worker_count(args.jobs, "--jobs")
     args.threads = worker_count(args.threads, "--threads")
