@@ -16,7 +16,7 @@ import os
 import signal
 import sys
 from collections.abc import Callable, Iterable
-from typing import Any, Self
+from typing import Any, Self, TypeVar
 
 #: ``PR_SET_PDEATHSIG`` of prctl(2).
 _PR_SET_PDEATHSIG = 1
@@ -33,6 +33,36 @@ def init_worker() -> None:
             ctypes.CDLL("libc.so.6", use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
         except OSError:
             pass
+
+
+_T = TypeVar("_T")
+
+
+def interruptible(compile_: Callable[[], _T]) -> _T:
+    """``compile_()`` (a long call that releases the GIL: MuJoCo compiling a user's file) in a
+    thread of its own while the main thread waits, so that SIGINT and SIGTERM end the command
+    within moments (a 5 MB MJCF of 60,000 bodies compiled for 20 s with the signal held); off
+    the main thread it simply runs."""
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        return compile_()
+    out: list[Any] = []
+
+    def run() -> None:
+        try:
+            out.append(compile_())
+        except BaseException as e:  # noqa: BLE001 -- handed to the caller below
+            out.append(e)
+
+    t = threading.Thread(target=run, name="dualarm-mjcf-compile", daemon=True)
+    t.start()
+    while t.is_alive():
+        t.join(0.1)  # a signal's handler runs here, between the waits
+    if isinstance(out[0], BaseException):
+        raise out[0]
+    result: _T = out[0]
+    return result
 
 
 def worker_count(n: int, flag: str = "--jobs") -> int:

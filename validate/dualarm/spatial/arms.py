@@ -25,9 +25,9 @@ the arm reports it (:attr:`Arm3.frictionloss`) and leaves it out.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from os import PathLike
-from typing import TYPE_CHECKING, Any, TypeVar
+from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     import mujoco
@@ -40,6 +40,7 @@ import numpy as np
 
 from dualarm.errors import ModelError
 from dualarm.reference import mujoco_log  # noqa: F401 (warnings kept, no log file)
+from dualarm.workers import interruptible
 
 
 class Arm3:
@@ -133,36 +134,6 @@ def urdf_for_dynamics(text: str, source: str | PathLike[str]) -> str:
     ext = ET.SubElement(root, "mujoco")
     ET.SubElement(ext, "compiler", fusestatic="false", discardvisual="false")
     return ET.tostring(root, encoding="unicode")
-
-
-_T = TypeVar("_T")
-
-
-def interruptible(compile_: Callable[[], _T]) -> _T:
-    """``compile_()`` (MuJoCo compiling a user's file, which releases the GIL) in a thread of
-    its own while the main thread waits, so that SIGINT and SIGTERM end the command within
-    moments (a 5 MB MJCF of 60,000 bodies compiled for 20 s with the signal held); off the
-    main thread it simply runs."""
-    import threading
-
-    if threading.current_thread() is not threading.main_thread():
-        return compile_()
-    out: list[Any] = []
-
-    def run() -> None:
-        try:
-            out.append(compile_())
-        except BaseException as e:  # noqa: BLE001 -- handed to the caller below
-            out.append(e)
-
-    t = threading.Thread(target=run, name="dualarm-mjcf-compile", daemon=True)
-    t.start()
-    while t.is_alive():
-        t.join(0.1)  # a signal's handler runs here, between the waits
-    if isinstance(out[0], BaseException):
-        raise out[0]
-    result: _T = out[0]
-    return result
 
 
 def compile_file(

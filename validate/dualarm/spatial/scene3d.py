@@ -44,7 +44,8 @@ import numpy as np
 from dualarm._core import SpatialGrasp
 from dualarm.errors import ModelError, UnreachableError
 from dualarm.gate.checks import nan_max
-from dualarm.spatial.arms import interruptible, quat_matrix
+from dualarm.spatial.arms import quat_matrix
+from dualarm.workers import interruptible
 
 if TYPE_CHECKING:
     import mujoco
