@@ -303,7 +303,7 @@ def no_new_children():
         ("Exit0", "step raised SystemExit: 0"),
         ("OsExit", "its process ended (exit code 0) in step"),
         ("Interrupt", "step raised KeyboardInterrupt"),
-        ("Fork", "forked a process in step"),
+        ("Fork", "tried to fork a process in step"),
         ("BadReset", "reset raised RuntimeError: boom in reset"),
     ],
 )
@@ -471,3 +471,158 @@ def test_an_endless_step_or_init_is_ended_at_its_time_limit_naming_it(
     assert not (tmp_path / "p").exists()
     monkeypatch.setenv("DUALARM_CONTROLLER_INIT_S", "-1")
     _one_line_2(argv, capsys, "DUALARM_CONTROLLER_INIT_S = '-1'")
+
+
+# -- the controller's box: the kernel refuses what could reach the verdict ----------------------
+
+HOSTILE = '''
+import ctypes, os, subprocess, tempfile, threading
+import numpy as np
+
+libc = ctypes.CDLL(None, use_errno=True)
+
+
+class Base:
+    """Acts once, at its third step (a run under way), then returns zero torques."""
+    def __init__(self, s): self.k = 0
+    def step(self, t, x, v, F):
+        self.k += 1
+        if self.k == 3:
+            self.act()
+        return [0.0] * 6
+
+
+class Popen(Base):  # a process that would outlive the run
+    def act(self): subprocess.Popen(["sleep", "300"])
+
+class Exec(Base):
+    def act(self): os.execv("/bin/true", ["true"])
+
+class KillOther(Base):
+    def act(self): os.kill(int(os.environ["DUALARM_TEST_VICTIM"]), 9)
+
+class SignalParent(Base):  # SIGCONT: harmless to the test's runner should it get through
+    def act(self): os.kill(os.getppid(), 18)
+
+class Ptrace(Base):  # a debugger's attach
+    def act(self):
+        if libc.ptrace(16, int(os.environ["DUALARM_TEST_VICTIM"]), 0, 0) != 0:
+            e = ctypes.get_errno()
+            raise OSError(e, os.strerror(e), "ptrace")
+        libc.ptrace(17, int(os.environ["DUALARM_TEST_VICTIM"]), 0, 0)  # detach
+
+class WriteOutside(Base):
+    def act(self): open(os.environ["DUALARM_TEST_OUTSIDE"], "w").write("x")
+
+class Fine(Base):
+    """What a correct controller does: threads, BLAS, a temporary file, a signal to itself."""
+    def act(self):
+        th = threading.Thread(target=lambda: np.linalg.svd(np.random.rand(60, 60)))
+        th.start()
+        th.join()
+        with tempfile.NamedTemporaryFile("w") as f:
+            f.write("scratch")
+        os.kill(os.getpid(), 0)
+'''
+
+
+@pytest.fixture(scope="module")
+def box(tmp_path_factory):
+    """Each protection's status in a throwaway host (what this kernel offers)."""
+    from dualarm.isolation import IsolatedController
+
+    ctl = tmp_path_factory.mktemp("box") / "hostile.py"
+    ctl.write_text(HOSTILE)
+    c = IsolatedController(f"{ctl}:Fine", None, construct=False)
+    status, error = c.box, c.error
+    c.close()
+    assert error is None, error
+    return status
+
+
+@pytest.fixture()
+def victim():
+    """A process of the test's own that a controller tries to signal or attach to."""
+    import subprocess
+
+    p = subprocess.Popen(["sleep", "300"])
+    yield p
+    p.kill()
+    p.wait()
+
+
+@pytest.mark.e2e
+@pytest.mark.parametrize(
+    "cls,protection,says",
+    [
+        ("Popen", "seccomp", "step raised PermissionError: [Errno 1] Operation not permitted"),
+        ("Exec", "seccomp", "step raised PermissionError: [Errno 1] Operation not permitted"),
+        ("KillOther", "seccomp", "step raised PermissionError: [Errno 1]"),
+        ("SignalParent", "seccomp", "step raised PermissionError: [Errno 1]"),
+        ("Ptrace", "seccomp", "step raised PermissionError: [Errno 1] Operation not permitted"),
+        ("WriteOutside", "landlock", "step raised PermissionError: [Errno 13] Permission denied"),
+    ],
+)
+def test_the_box_refuses_what_could_reach_the_verdict(
+    tmp_path, box, victim, monkeypatch, capsys, cls, protection, says
+):
+    if box[protection] != "enforced":
+        pytest.skip(f"this kernel: {protection} {box[protection]}")
+    ctl = tmp_path / "hostile.py"
+    ctl.write_text(HOSTILE)
+    outside = tmp_path / "outside.txt"
+    monkeypatch.setenv("DUALARM_TEST_VICTIM", str(victim.pid))
+    monkeypatch.setenv("DUALARM_TEST_OUTSIDE", str(outside))
+    before = {p.pid for p in psutil.process_iter()}
+    out = tmp_path / "run.npz"
+    argv = ["simulate", str(_short(tmp_path)), "--plant", "rust", "--controller",
+            f"{ctl}:{cls}", "-o", str(out)]  # fmt: skip
+    assert main(argv) == 1
+    tr = dualarm.outputs.trace.load(out)
+    assert f"{ctl}:{cls}: {says}" in tr.failure and "at t = 0.0" in tr.failure
+    assert len(tr["t"]) == 2  # the rows before the act are kept
+    assert victim.poll() is None and psutil.Process(victim.pid).status() != "tracing-stop"
+    assert not outside.exists()
+    new = [p for p in psutil.process_iter(["cmdline"]) if p.pid not in before]
+    assert [p.info["cmdline"] for p in new if "300" in (p.info["cmdline"] or [])] == []
+
+
+@pytest.mark.e2e
+def test_a_correct_controller_works_in_the_box_and_its_scratch_is_removed(tmp_path, box, capsys):
+    from dualarm.isolation import IsolatedController
+
+    ctl = tmp_path / "hostile.py"
+    ctl.write_text(HOSTILE)
+    out = tmp_path / "run.npz"
+    argv = ["simulate", str(_short(tmp_path)), "--plant", "rust", "--controller",
+            f"{ctl}:Fine", "-o", str(out)]  # fmt: skip
+    assert main(argv) == 0, capsys.readouterr().err
+    assert dualarm.outputs.trace.load(out).failure is None
+    c = IsolatedController(f"{ctl}:Fine", dualarm.load_scenario(_short(tmp_path)))
+    scratch = c.scratch
+    assert c.error is None and scratch is not None and os.path.isdir(scratch)
+    c.close()
+    assert not os.path.exists(scratch)
+
+
+@pytest.mark.unit
+def test_this_machine_enforces_the_box(box):
+    """The kernel of the project's machines has seccomp and Landlock ABI 6 or later: a box
+    that silently stopped being entered (a wrong path, a refused filter) fails here."""
+    assert box == {"seccomp": "enforced", "landlock": "enforced"}
+
+
+@pytest.mark.unit
+def test_the_verdict_process_is_not_dumpable_once_a_controller_is_loaded(tmp_path):
+    import subprocess
+    import sys
+
+    ctl = tmp_path / "hostile.py"
+    ctl.write_text(HOSTILE)
+    code = (
+        "import ctypes; from dualarm.controllers import load_optional; libc = ctypes.CDLL(None);"
+        f"a = libc.prctl(3, 0, 0, 0, 0); load_optional({str(ctl) + ':Fine'!r});"
+        "print(a, libc.prctl(3, 0, 0, 0, 0))"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert r.stdout.split() == ["1", "0"], r.stderr

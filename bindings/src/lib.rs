@@ -4,6 +4,7 @@
 
 mod callback;
 mod control;
+mod controller_box;
 mod convert;
 mod model;
 mod native;
@@ -60,5 +61,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(native::mujoco_replay, m)?)?;
     m.add_function(wrap_pyfunction!(native::cancel, m)?)?;
     m.add_function(wrap_pyfunction!(native::cancelled, m)?)?;
+    m.add_function(wrap_pyfunction!(controller_box::enter_controller_box, m)?)?;
+    m.add_function(wrap_pyfunction!(controller_box::set_undumpable, m)?)?;
     Ok(())
 }

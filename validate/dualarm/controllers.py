@@ -87,10 +87,15 @@ def load_optional(spec: str | None, scenario: Scenario | SpatialSetup | None = N
     controller in a process of its own for every run, after a check in such a process that
     it imports, has ``step`` and (given ``scenario``) constructs (a :class:`ValidationError`
     naming the spec otherwise). The calling process never imports ``spec``: nothing the
-    controller does can end it or produce its verdict (:mod:`dualarm.isolation`)."""
+    controller does can end it or produce its verdict (:mod:`dualarm.isolation`); it is made
+    non-dumpable (``PR_SET_DUMPABLE``) for the rest of the command."""
     if not spec:
         return None
+    from dualarm import _core
     from dualarm.isolation import preflight
+
+    # the verdict process is not dumpable: no debugger attach to it, no /proc/PID/mem
+    _core.set_undumpable()
 
     return preflight(spec, scenario)
 

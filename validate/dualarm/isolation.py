@@ -15,18 +15,21 @@ controller and the act, the report is written and the gate says FAIL):
   (``sys.exit(0)``) and ``KeyboardInterrupt``: ``<spec>: step raised SystemExit: 0``;
 - end its process (``os._exit(0)``, a crash, a signal): ``<spec>: its process ended (exit
   code 0) in step``;
-- fork (``os.fork``, multiprocessing's fork): the forked copy ends at once, and the call
-  fails with ``<spec>: forked a process in step``;
+- fork (``os.fork``, multiprocessing's fork): refused by the box (or, where the kernel has no
+  seccomp, the forked copy ends at once), and the call fails with ``<spec>: tried to fork a
+  process in step``;
+- start a program, signal or attach to another process, write outside its scratch folder:
+  refused by the kernel (the box, :func:`_enter_box`): ``step raised PermissionError``;
 - print: its ``stdout`` goes to ``stderr``, so a command's own output stays clean.
 
 A real Ctrl-C or SIGTERM is the parent's: hosts ignore SIGINT, die with their parent
 (``PR_SET_PDEATHSIG``), and are killed when runs are cancelled (:func:`kill_all`), so an
 interrupted command leaves no process behind.
 
-This guards the verdict against a controller's accidents and shortcuts; it is not a security
-sandbox. The host runs with your privileges, so a controller that sets out to (killing its
-parent, writing files) can still do harm, though never turn a run into a pass: a parent
-killed by a signal never exits 0.
+The box (``bindings/src/controller_box.rs``: seccomp and Landlock, entered before the user's
+module is imported) is what makes the boundary hold against a controller that sets out to
+cross it; what it does not cover (reading files, the network) is in the README. Where the
+kernel lacks a protection, :func:`preflight` says which.
 
 The library API (``dualarm.simulate(s, controller=obj)``, ``dualarm.Controller(s,
 python=obj)``) runs your object in your process, as you asked: there the process is yours.
@@ -34,12 +37,15 @@ python=obj)``) runs your object in your process, as you asked: there the process
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import select
+import shutil
 import signal
 import struct
 import sys
+import tempfile
 import threading
 import weakref
 from typing import Any
@@ -130,7 +136,19 @@ def _die_with_parent() -> None:
         pass
 
 
-def _host(spec: str, scenario: Any, rd: int, wr: int, construct: bool) -> None:
+def _enter_box(scratch: str) -> dict[str, str]:
+    """Enter the kernel's box (``dualarm._core.enter_controller_box``: seccomp and Landlock)
+    before the user's module is imported; ``scratch`` becomes the one folder it may write in
+    (``TMPDIR``, :mod:`tempfile`). Returns each protection's status."""
+    from dualarm import _core
+
+    os.environ["TMPDIR"] = scratch
+    tempfile.tempdir = scratch
+    sys.dont_write_bytecode = True  # a cache beside the user's module is a write outside
+    return dict(_core.enter_controller_box(scratch))
+
+
+def _host(spec: str, scenario: Any, rd: int, wr: int, construct: bool, scratch: str) -> None:
     """The child's whole life: load, construct, then answer requests until told to quit or the
     pipe closes. Never returns (``os._exit``): the parent's stack, ``finally`` blocks and
     ``atexit`` handlers are not the child's to run."""
@@ -147,6 +165,7 @@ def _host(spec: str, scenario: Any, rd: int, wr: int, construct: bool) -> None:
         )
         from dualarm.controllers import instance, load
 
+        box = _enter_box(scratch)
         what = "import"
         try:
             cls = load(spec)
@@ -159,9 +178,9 @@ def _host(spec: str, scenario: Any, rd: int, wr: int, construct: bool) -> None:
             _write(wr, b"E", f"{spec}: {what} raised {_describe(e)}".encode())
             return
         if forked:
-            _write(wr, b"E", f"{spec}: forked a process in {what}".encode())
+            _write(wr, b"E", f"{spec}: tried to fork a process in {what}".encode())
             return
-        _write(wr, b"K")
+        _write(wr, b"K", json.dumps(box).encode())
         while True:
             try:
                 tag, payload = _read(rd)
@@ -189,7 +208,7 @@ def _host(spec: str, scenario: Any, rd: int, wr: int, construct: bool) -> None:
             except BaseException as e:  # noqa: BLE001 -- SystemExit, KeyboardInterrupt too
                 reply = (b"E", f"{spec}: {what} raised {_describe(e)}".encode())
             if forked:
-                reply = (b"E", f"{spec}: forked a process in {what}".encode())
+                reply = (b"E", f"{spec}: tried to fork a process in {what}".encode())
                 forked.clear()
             _write(wr, *reply)
     except BaseException:  # noqa: BLE001 -- a broken pipe, a signal: the host just ends
@@ -217,6 +236,11 @@ class IsolatedController:
         self.spec = spec
         self.pid = 0
         self.error: str | None = None
+        #: Each protection of the host's box and its status (``enforced``, ``partial: ...``,
+        #: ``missing: ...``), as the host reported it once constructed.
+        self.box: dict[str, str] = {}
+        # the host's own folder, the one place it may write (the box); removed with the host
+        self.scratch: str | None = tempfile.mkdtemp(prefix="dualarm-controller-")
         from dualarm.workers import deferred_signals
 
         # SIGINT and SIGTERM held over the fork: a handler that raised inside the fork's
@@ -232,7 +256,7 @@ class IsolatedController:
             if pid == 0:
                 os.close(p_rd)
                 os.close(p_wr)
-                _host(spec, scenario, c_rd, c_wr, construct)
+                _host(spec, scenario, c_rd, c_wr, construct, self.scratch)
             os.close(c_rd)
             os.close(c_wr)
             self.pid, self._rd, self._wr = pid, p_rd, p_wr
@@ -246,6 +270,8 @@ class IsolatedController:
         if tag == b"E":
             self.error = payload.decode()
             self.close()
+        else:
+            self.box = json.loads(payload)
 
     def _call(self, msg: tuple[bytes, bytes] | None, what: str) -> tuple[bytes, bytes]:
         var, limit = limit_s(what)
@@ -312,8 +338,12 @@ class IsolatedController:
                     pass
 
     def close(self) -> None:
-        """End the host (asked to quit, then killed if it does not) and reap it."""
+        """End the host (asked to quit, then killed if it does not), reap it and remove its
+        scratch folder."""
+        scratch, self.scratch = getattr(self, "scratch", None), None
         if not self.pid:
+            if scratch:
+                shutil.rmtree(scratch, ignore_errors=True)
             return
         pid, self.pid = self.pid, 0
         if getattr(self, "_wr", None) is not None:
@@ -332,6 +362,8 @@ class IsolatedController:
             pass
         with _LIVE_LOCK:
             _LIVE.discard(self)
+        if scratch:
+            shutil.rmtree(scratch, ignore_errors=True)
 
     def kill(self) -> None:
         """SIGKILL the host (the parent's cancel path); the run waiting on it then fails."""
@@ -376,8 +408,11 @@ def preflight(spec: str, scenario: Any = None) -> Isolated:
     if ":" not in spec:
         raise ValidationError(f"--controller {spec}: expected module:Class or file.py:Class")
     c = IsolatedController(spec, scenario, construct=scenario is not None)
-    err = c.error
+    err, box = c.error, c.box
     c.close()
     if err is not None:
         raise ValidationError(err if err.startswith("--controller") else f"--controller {err}")
+    for name, status in box.items():
+        if status != "enforced":
+            print(f"dualarm: warning: the controller's box: {name} {status}", file=sys.stderr)
     return Isolated(spec)
