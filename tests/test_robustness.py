@@ -279,6 +279,32 @@ def test_a_fifo_or_a_device_as_an_input_is_refused_by_name_not_read(argv, tmp_pa
         assert err.count("\n") == 1, err
 
 
+ARM_MJCF = """<mujoco><compiler meshdir="meshes"/>{include}
+<asset><mesh name="m" file="{mesh}"/></asset>
+<worldbody><body name="b"><joint name="j" type="hinge"/><geom size="0.1" mass="1"/>
+<site name="hand"/></body></worldbody></mujoco>"""
+
+
+@pytest.mark.unit
+@pytest.mark.parametrize("which", ["include", "mesh", "folder"])
+def test_a_fifo_that_an_mjcf_names_is_refused_before_mujoco_opens_it(tmp_path, capsys, which):
+    """An ``<include>`` or a mesh of an arm file that is a FIFO blocked MuJoCo's compile for
+    good: refused by name, exit 2, at once (a missing mesh is still MuJoCo's message)."""
+    (tmp_path / "meshes").mkdir()
+    os.mkfifo(tmp_path / "inc.xml")
+    os.mkfifo(tmp_path / "meshes" / "hand.stl")
+    (tmp_path / "meshes" / "dir.stl").mkdir()
+    include = '<include file="inc.xml"/>' if which == "include" else ""
+    mesh = {"include": "none.stl", "mesh": "hand.stl", "folder": "dir.stl"}[which]
+    arm = tmp_path / "arm.xml"
+    arm.write_text(ARM_MJCF.format(include=include, mesh=mesh))
+    assert main(["check-arm", str(arm), "--hand", "hand", "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    named = {"include": "inc.xml", "mesh": "meshes/hand.stl", "folder": "meshes/dir.stl"}[which]
+    assert f"{tmp_path / named}: " in err and err.count("\n") == 1, err
+    assert ("is a folder" if which == "folder" else "not a regular file (a FIFO)") in err
+
+
 def _validate_doc(tmp_path, doc):
     """``dualarm validate`` (pads) on a scenario document: exit code and report.json."""
     f = tmp_path / "scenario.json"

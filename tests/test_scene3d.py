@@ -232,6 +232,12 @@ def _edit(path, value):
         (("grasp", "compliance", 0, "k_lin"), 1e999, "grasp.compliance[0].k_lin"),
         (("grasp", "compliance", 1, "d_lin"), -5.0, "grasp.compliance[1].d_lin"),
         (("grasp", "pad", "mass"), 1e999, "grasp.pad.mass"),
+        (("grasp", "pad", "mass"), 1e308, "grasp.pad.mass"),  # object + pads overflows
+        (
+            ("arms", 0, "q_seed"),
+            [1e308, 0.6, 0.0, -1.8, 0.0, 2.4, 0.8],
+            "arms[0] (robot.xml): q_seed[0]",
+        ),
         (("gravity",), [0.0, 0.0, 1e999], "gravity"),
         (("arms", 0, "file"), "pkg:robosuite/../robosuite/models/x.xml", "pkg: path"),
     ],

@@ -174,6 +174,19 @@ def test_a_3d_run_longer_than_the_period_bound_is_refused_before_it_starts(tmp_p
     assert r.stderr.count("\n") == 1 and not (tmp_path / "r").exists()
 
 
+@pytest.mark.e2e
+def test_with_scene_the_scenario_needs_no_scene_key(tmp_path):
+    """docs/scenes.md: ``scene`` is needed only without ``--scene`` (it was demanded: exit 2)."""
+    doc = json.loads((SCENES / "two_pandas_box_point_rac.json").read_text())
+    del doc["scene"]
+    doc.update(duration=0.05, trajectory=dict(doc["trajectory"], start=0.01, end=0.04))
+    f = tmp_path / "noscene.json"
+    f.write_text(json.dumps(doc))
+    r = _cli("validate", "--scene", str(SCENES / "two_pandas_box_point.json"), "--scenario",
+             str(f), "--out", "r", "--quiet", cwd=tmp_path)  # fmt: skip
+    assert r.returncode in (0, 1) and (tmp_path / "r" / "report.json").is_file(), r.stderr
+
+
 @pytest.mark.unit
 @pytest.mark.parametrize("grasp", ["rigid", "point"])
 def test_the_scenario_s_scene_key_is_needed_without_scene(tmp_path, grasp):
@@ -453,3 +466,20 @@ def test_simulate_runs_a_3d_scenario_on_each_plant(tmp_path):
     here = Path(__file__).parent / "spatial_delegate.py"
     r = _cli("simulate", str(f), "--controller", f"{here}:Raises", "-o", "x.npz", cwd=tmp_path)
     assert r.returncode == 1 and "my bug" in r.stdout and not (tmp_path / "x.npz").exists()
+
+
+@pytest.mark.unit
+def test_a_verdict_line_prints_the_digits_that_show_why(capsys):
+    """A 3-D null-motion claim that warned at a ratio of 0.999986 printed ``1.00e+00 >=
+    1e+00``: the line now shows the digits that differ, and a warning says its detail."""
+    from dualarm.gate.checks import Check
+    from dualarm.spatial.arm_check import print_checks
+
+    c = Check("L4 rust null motion raises w", "L4", 0.999986, 1.0, "1", "s", "effect -1.4e-05",
+              kind="min")  # fmt: skip
+    ok = Check("L3 q", "L3", 3.2e-5, 1e-4, "rad", "s")
+    print_checks([c, ok])
+    out = capsys.readouterr().out.splitlines()
+    assert c.severity == "warn" and "9.9999e-01 >= 1.0000e+00" in out[1], out
+    assert out[2].strip() == "effect -1.4e-05"
+    assert out[3].endswith("3.20e-05 <= 1e-04"), out

@@ -311,3 +311,10 @@ pub fn mat_to_py<'py>(py: Python<'py>, m: &DMatrix<f64>) -> Bound<'py, PyArray2<
 pub fn vec_to_py<'py>(py: Python<'py>, v: &[f64]) -> Bound<'py, PyArray1<f64>> {
     PyArray1::from_slice(py, v)
 }
+
+/// `e` with `what: ` before its message, same exception type (an argument check that names
+/// the caller's input, e.g. a scene file's key, instead of the parameter).
+pub fn prefixed(py: Python<'_>, e: PyErr, what: &str) -> PyErr {
+    let msg = e.value(py).str().map(|s| s.to_string()).unwrap_or_default();
+    PyErr::from_type(e.get_type(py), format!("{what}: {msg}"))
+}

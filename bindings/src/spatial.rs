@@ -470,17 +470,18 @@ impl PySpatialArm {
         rot: Option<Vec<Vec<f64>>>,
         what: &str,
     ) -> PyResult<Bound<'py, PyArray1<f64>>> {
-        let p = vec_arg(py, pos, "pos", 3)?;
-        let mut q = self.joints(py, seed, "q")?;
+        let named = |e: PyErr| crate::convert::prefixed(py, e, what);
+        let p = vec_arg(py, pos, "target", 3).map_err(named)?;
+        let mut q = self.joints(py, seed, "q_seed").map_err(named)?;
         let r = match rot {
             Some(r) => {
                 if r.len() != 3
                     || r.iter()
                         .any(|x| x.len() != 3 || !x.iter().all(|v| v.is_finite()))
                 {
-                    return Err(pyo3::exceptions::PyValueError::new_err(
-                        "rot: expected a finite 3 x 3 matrix",
-                    ));
+                    return Err(named(pyo3::exceptions::PyValueError::new_err(
+                        "the hand's target attitude: expected a finite 3 x 3 matrix",
+                    )));
                 }
                 Some(nalgebra::Matrix3::from_fn(|i, j| r[i][j]))
             }

@@ -45,6 +45,19 @@ def _file_kind(mode: int) -> str:
     return "not a regular file"
 
 
+def regular_if_present(path: Path, what: str) -> None:
+    """Refuse ``path`` by name when it exists and is a folder, a FIFO, a device or a socket
+    (``stat`` only: nothing is opened); a missing one is left to whoever reads it."""
+    try:
+        mode = os.stat(path).st_mode
+    except OSError:
+        return
+    if stat.S_ISDIR(mode):
+        raise InputError(path, f"is a folder, not a {what}")
+    if not stat.S_ISREG(mode):
+        raise InputError(path, f"not a regular file ({_file_kind(mode)}): not a {what}")
+
+
 def read_bytes(path: Path, what: str, limit: int = MAX_BYTES) -> bytes:
     """The bytes of ``path`` (a :class:`InputError` naming it when it is missing, unreadable,
     a folder, or larger than ``limit``)."""

@@ -136,6 +136,39 @@ def urdf_for_dynamics(text: str, source: str | PathLike[str]) -> str:
     return ET.tostring(root, encoding="unicode")
 
 
+def _check_references(path: Path, text: str, depth: int = 0) -> None:
+    """Every file an MJCF names (``<include file>``, and the ``file`` of a mesh, texture,
+    height field, skin or model, looked for beside ``path`` and in the ``<compiler>``'s
+    ``meshdir``, ``texturedir`` and ``assetdir``) refused by name if it is a folder, a FIFO or
+    a device, before MuJoCo opens it (a FIFO blocked its compile for good); an include is read
+    through the input reader (size cap) and scanned the same way. Text that is not XML is left
+    to MuJoCo's own message."""
+    import xml.etree.ElementTree as ET
+
+    from dualarm.inputs import read_text, regular_if_present
+
+    try:
+        root = ET.fromstring(text)
+    except ET.ParseError:
+        return
+    base = path.parent
+    dirs = [base]
+    for c in root.iter("compiler"):
+        dirs += [base / c.get(k, "") for k in ("assetdir", "meshdir", "texturedir") if c.get(k)]
+    for e in root.iter():
+        name = e.get("file")
+        if not name:
+            continue
+        if e.tag == "include":
+            f = base / name
+            regular_if_present(f, f"MJCF file included by {path}")
+            if f.is_file() and depth < 20:
+                _check_references(f, read_text(f, f"MJCF file included by {path}"), depth + 1)
+            continue
+        for d in dirs:
+            regular_if_present(d / name, f"{e.tag} file of {path}")
+
+
 def compile_file(
     path: str | PathLike[str], what: str = "MJCF or URDF file"
 ) -> tuple[mujoco.MjModel, str]:
@@ -154,6 +187,8 @@ def compile_file(
     # the size cap and UTF-8, named, before MuJoCo reads it; a folder, FIFO or device is
     # refused by name, never opened to read
     text = read_text(p, what)
+    if p.suffix.lower() != ".urdf":  # a URDF's meshes are left out (urdf_for_dynamics)
+        _check_references(p, text)
     try:
         if p.suffix.lower() == ".urdf":
             xml = urdf_for_dynamics(text, p)

@@ -226,6 +226,10 @@ def load_scene(path: str | PathLike[str]) -> Scene3:
             )  # fmt: skip
         )
     pm, pi = float(need(pad, "mass", "grasp.pad.")), float(need(pad, "inertia", "grasp.pad."))
+    if not np.isfinite(mass + 2 * pm):  # the core sums them (the object with its pads)
+        raise ModelError(
+            f"{path}: object.mass + 2 grasp.pad.mass overflows ({mass:g} + 2 x {pm:g})"
+        )
     return Scene3(
         files=tuple(files),
         hands=tuple(names),

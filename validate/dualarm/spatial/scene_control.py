@@ -55,15 +55,20 @@ POSITION_TOL = 1e-3
 ANGLE_TOL = 1e-3
 
 
-def load_scenario(path: str | PathLike[str]) -> tuple[str, Path]:
-    """A 3-D scenario file: its text (checked by the core when a controller is built) and the
-    scene it names (``scene``, relative to the scenario's folder)."""
+def load_scenario(
+    path: str | PathLike[str], scene_file: str | PathLike[str] | None = None
+) -> tuple[str, Path]:
+    """A 3-D scenario file: its text (checked by the core when a controller is built) and its
+    scene: ``scene_file`` when given (``--scene``; the scenario's ``scene`` key is then not
+    needed), else the one it names (``scene``, relative to the scenario's folder)."""
     from dualarm.errors import ModelError
     from dualarm.inputs import parse_json, read_text
 
     path = Path(path)
     text = read_text(path, "3-D scenario file")  # the size cap, UTF-8, one line naming the file
     doc = parse_json(text, path, "3-D scenario file")
+    if scene_file is not None:
+        return text, Path(scene_file)
     scene = doc.get("scene") if isinstance(doc, dict) else None
     if not isinstance(scene, str) or not scene:
         raise ModelError(f"{path}: scene: missing (the scene file this scenario runs on)")
@@ -697,8 +702,13 @@ def l4_checks(
     if not runs:
         runs = run_jobs(l4_jobs(sides, text, file))
     base = {"rust": runs["rust_still"], "mujoco": runs["mujoco_still"]}
+    # what an effect must exceed to be seen: how far the two plants' kappa = 0 runs end apart
+    w_r, w_m = base["rust"]["w"][-1], base["mujoco"]["w"][-1]
+    noise = float(np.max(np.abs(w_r - w_m) / np.abs(w_r)))
     for plant, tr in traces.items():
-        gain = float((tr["w"][-1] / base[plant]["w"][-1]).min())
+        ratios = tr["w"][-1] / base[plant]["w"][-1]
+        gain = float(ratios.min())
+        each = ", ".join(f"arm {i + 1} {r - 1:+.2e}" for i, r in enumerate(ratios))
         out.append(
             Check(
                 f"L4 {plant} null motion raises w",
@@ -708,7 +718,9 @@ def l4_checks(
                 "1",
                 label,
                 "the smaller of both arms' final manipulability over the run with kappa = 0 "
-                "(must exceed 1)",
+                f"(must exceed 1); the effect of kappa, ratio - 1: {each}, beside "
+                f"{noise:.1e} between the two plants' kappa = 0 runs (an effect below that is "
+                "not visible: a larger kappa or a longer run shows it)",
                 kind="min",
             )
         )

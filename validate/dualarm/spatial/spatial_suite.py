@@ -257,9 +257,9 @@ def run_cli(args: argparse.Namespace) -> int:
     if args.scenario:
         runs: dict[str, Any] = {}
         for f in args.scenario:
-            text, named = scene_control.load_scenario(f)
-            scene_file = str(scene_check.scene_path(args.scene) if args.scene else named)
-            runs.setdefault(scene_file, []).append((Path(f), text))
+            given = scene_check.scene_path(args.scene) if args.scene else None
+            text, named = scene_control.load_scenario(f, given)
+            runs.setdefault(str(named), []).append((Path(f), text))
         name = "custom"
     else:
         if args.scene:
