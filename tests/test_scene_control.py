@@ -278,6 +278,24 @@ def test_the_spatial_command_writes_its_report(tmp_path):
     from dualarm.outputs.staging import check_replaceable
 
     check_replaceable(tmp_path / "r", "spatial-report")  # a second run may replace it
+    # `dualarm report` draws the same page and figures again from report.json and the traces
+    # (it refused 3-D reports); the report conforms to its published schema
+    from dualarm.outputs.output_schemas import SPATIAL_REPORT, conforms
+
+    assert conforms(out, SPATIAL_REPORT) == []
+    rep = tmp_path / "r"
+    drawn_files = ["report.html", "short.png", *drawn]
+    before = {n: (rep / n).read_bytes() for n in drawn_files}
+    for n in drawn_files:
+        (rep / n).unlink()
+    r = _cli("report", str(rep), cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert {n: (rep / n).read_bytes() for n in drawn_files} == before
+    # an entry naming a file outside the folder is refused before anything is written
+    bad = dict(out, scenarios=[dict(entry, traces=["../../etc/passwd.npz"])])
+    (rep / "report.json").write_text(json.dumps(bad))
+    r = _cli("report", str(rep), cwd=tmp_path)
+    assert r.returncode == 2 and "report.json" in r.stderr and r.stderr.count("\n") == 1
 
 
 @pytest.mark.e2e

@@ -275,9 +275,15 @@ def cmd_view(args: argparse.Namespace) -> int:
 
 def cmd_report(args: argparse.Namespace) -> int:
     """Re-render report.html (and the PNGs) from a report directory's JSON and traces."""
-    from dualarm.outputs.report import rerender
+    from dualarm.outputs.output_schemas import SPATIAL_REPORT_ID
+    from dualarm.outputs.report import read_report, rerender
 
-    print(rerender(Path(args.dir)))
+    if read_report(Path(args.dir)).get("schema") == SPATIAL_REPORT_ID:
+        from dualarm.spatial.spatial_suite import rerender as rerender_3d
+
+        print(rerender_3d(Path(args.dir)))
+    else:
+        print(rerender(Path(args.dir)))
     return EXIT_OK
 
 

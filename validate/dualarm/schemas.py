@@ -277,4 +277,13 @@ def json_schema(name: str) -> dict[str, Any]:
     }
 
 
-NAMES = ("model", "scenario", "tolerances", "sweep_ranges", "report", "sweep", "scene")
+NAMES = (
+    "model",
+    "scenario",
+    "tolerances",
+    "sweep_ranges",
+    "report",
+    "sweep",
+    "scene",
+    "spatial-report",
+)

@@ -170,7 +170,39 @@ SWEEP = {
     ),
 }
 
-OUTPUTS = {"report": REPORT, "sweep": SWEEP}
+SPATIAL_REPORT_ID = "dualarm.spatial-report/1"
+SPATIAL_RUN = obj(
+    {
+        "name": STR,
+        "file": {**STR, "description": "the 3-D scenario file"},
+        "scene": {**STR, "description": "the scene file it ran on"},
+        "grasp": {"enum": ["point", "rigid"]},
+        "internal": {**arr(STR), "description": "the internal wrench's components"},
+        "figure": {**STR_OR_NULL, "description": "PNG of the signals (null: no run to draw)"},
+        "traces": {**arr(STR), "description": "<name>_<plant>.npz, one per plant"},
+        "frames": {**STR_OR_NULL, "description": "PNG of 3-D frames of both plants"},
+        "frames_missing": {**STR_OR_NULL, "description": "why no frames were drawn"},
+    }
+)
+SPATIAL_REPORT = {
+    "$schema": "https://json-schema.org/draft/2020-12/schema",
+    "title": "dualarm 3-D report.json",
+    **obj(
+        {
+            "schema": {"const": SPATIAL_REPORT_ID},
+            "suite": STR,
+            "controller": {**STR, "description": "'scenario', or module:Class of yours"},
+            "scenarios": arr(SPATIAL_RUN),
+            "wall_s": {**NUM, "description": "the whole run, s, plots included"},
+            "summary": obj(
+                {"verdict": {"enum": ["pass", "fail"]}, "gate": COUNTS, "realism": COUNTS}
+            ),
+            "checks": arr(CHECK),
+        }
+    ),
+}
+
+OUTPUTS = {"report": REPORT, "sweep": SWEEP, "spatial-report": SPATIAL_REPORT}
 
 _PY = {
     "string": (str,),

@@ -716,6 +716,20 @@ class ReportWriter:
         shutil.rmtree(self.tmp, ignore_errors=True)
 
 
+def read_report(report_dir: Path) -> dict[str, Any]:
+    """``DIR/report.json`` of a report folder, read as untrusted input (:mod:`dualarm.inputs`,
+    :func:`inside`); its schema is the caller's to check."""
+    from dualarm.errors import InputError
+    from dualarm.inputs import read_json
+
+    if not Path(report_dir).is_dir():
+        raise InputError(report_dir, "not a folder: expected a report folder")
+    doc: dict[str, Any] = read_json(
+        inside(Path(report_dir), "report.json", "report", ".json"), "dualarm report"
+    )
+    return doc
+
+
 def rerender(report_dir: Path) -> Path:
     """``dualarm report DIR``: rebuild the PNGs and report.html from report.json + traces.
 
@@ -725,12 +739,9 @@ def rerender(report_dir: Path) -> Path:
     anything is written; a refusal is an :class:`~dualarm.errors.InputError` naming the entry."""
     import dualarm
     from dualarm.errors import InputError
-    from dualarm.inputs import read_json
 
     report_dir = Path(report_dir)
-    if not report_dir.is_dir():
-        raise InputError(report_dir, "not a folder: expected a report folder")
-    doc = read_json(inside(report_dir, "report.json", "report", ".json"), "dualarm report")
+    doc = read_report(report_dir)
     problems = validate_schema(doc)
     if problems:
         raise InputError(report_dir / "report.json", f"not a {SCHEMA} report: {problems[:3]}")

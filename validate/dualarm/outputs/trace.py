@@ -49,6 +49,18 @@ EXTRA_FIELDS: list[dict[str, Any]] = [
     },
 ]
 _BY_NAME = {f["name"]: f for f in TRACE_FIELDS + EXTRA_FIELDS}
+
+#: The 3-D trace fields (the core's ``spatial_trace_fields``): dicts ``name, width, units,
+#: scalar, doc``, every field a table (``t`` too, one column); a contact run's ``delta`` and
+#: ``cone`` beside them.
+SPATIAL_FIELDS: list[dict[str, Any]] = [
+    {"name": n, "width": w, "units": [u], "scalar": False, "doc": d}
+    for n, w, d, u in _core.spatial_trace_fields()
+]
+SPATIAL_EXTRA: list[dict[str, Any]] = [
+    {"name": "delta", "width": "2", "units": ["m"], "scalar": False, "doc": "penetration"},
+    {"name": "cone", "width": "2", "units": ["1"], "scalar": False, "doc": "friction-cone use"},
+]
 #: Keys of a trace dict that are not arrays.
 META_KEYS = ("failure", "scenario", "plant")
 FORMATS = (".npz", ".csv")
@@ -231,7 +243,11 @@ def load(path: Path) -> Trace:
     meta = parse_json(meta_text, f"{path}: __fields__", "trace field table")
     if not isinstance(meta, dict):
         raise InputError(path, "__fields__ is not a JSON object: not a dualarm trace")
-    _check_arrays(path, tr)
+    spatial = all(f["name"] in tr for f in SPATIAL_FIELDS) and "V_I" not in tr
+    if spatial:
+        _check_arrays(path, tr, SPATIAL_FIELDS, SPATIAL_EXTRA)
+    else:
+        _check_arrays(path, tr)
     events = meta.get("events") or []
     if not isinstance(events, list) or not all(_is_event(e) for e in events):
         raise InputError(path, "__fields__.events is not a list of contact events")
@@ -257,14 +273,20 @@ def _is_event(e: object) -> bool:
     )
 
 
-def _check_arrays(path: Path, tr: dict[str, Any]) -> None:
-    """Every Rust field present, numeric, with one row count (the rows of ``t``)."""
+def _check_arrays(
+    path: Path,
+    tr: dict[str, Any],
+    fields: list[dict[str, Any]] = TRACE_FIELDS,
+    extra: list[dict[str, Any]] = EXTRA_FIELDS,
+) -> None:
+    """Every Rust field (of the planar table, or the 3-D one) present, numeric, with one row
+    count (the rows of ``t``); the ``extra`` fields may be absent."""
     from dualarm.errors import InputError
 
-    for f in TRACE_FIELDS + EXTRA_FIELDS:
+    for f in fields + extra:
         name = f["name"]
         if name not in tr:
-            if f in EXTRA_FIELDS:
+            if f in extra:
                 continue
             raise InputError(path, f"no field {name!r}: not a dualarm trace")
         a = tr[name]

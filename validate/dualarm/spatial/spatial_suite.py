@@ -23,6 +23,7 @@ import html
 import json
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -242,6 +243,62 @@ def render_html(doc: dict[str, Any], out: Path) -> str:
         f"<p>controller: {html.escape(doc.get('controller', 'scenario'))}</p>"
         f"{_check_rows(checks, colour)}<h2>Runs</h2>{figs}"
     )
+
+
+def _drawer(draw: Callable[..., Any], *args: Any) -> Callable[[Path], None]:
+    """``draw(*args, path)`` as a writer of one path (:func:`write_file_atomic`)."""
+
+    def write(p: Path) -> None:
+        draw(*args, p)
+
+    return write
+
+
+def rerender(report_dir: Path) -> Path:
+    """``dualarm report DIR`` of a 3-D report: the figures, the 3-D frames and report.html
+    drawn again from report.json and the traces, read as untrusted input (the schema
+    ``dualarm.spatial-report/1``, every name a plain file inside DIR, every trace loaded) before
+    anything is written. The frames need the scene file the report names: where it cannot be
+    read (a report from another machine) the PNG there is kept and the reason printed."""
+    from dualarm.errors import DualArmError, InputError
+    from dualarm.outputs import trace
+    from dualarm.outputs.output_schemas import SPATIAL_REPORT, SPATIAL_REPORT_ID, conforms
+    from dualarm.outputs.report import inside, read_report
+    from dualarm.outputs.staging import write_file_atomic
+    from dualarm.spatial import scene3d
+
+    doc = read_report(report_dir)
+    where = report_dir / "report.json"
+    problems = conforms(doc, SPATIAL_REPORT)
+    if problems:
+        raise InputError(where, f"not a {SPATIAL_REPORT_ID} report: {problems[:3]}")
+    drawings: list[tuple[Path, Callable[[Path], Any]]] = []
+    for s in doc["scenarios"]:
+        label = s["name"]
+        traces = {}
+        for name in s["traces"]:
+            plant = name[len(label) + 1 : -len(".npz")] if name.startswith(f"{label}_") else ""
+            if not plant or "." in plant:
+                raise InputError(
+                    where, f"scenarios[].traces entry {name!r}: not {label}_<plant>.npz"
+                )
+            traces[plant] = dict(trace.load(inside(report_dir, name, "trace", ".npz")))
+        if s["figure"]:
+            fig = inside(report_dir, s["figure"], "scenarios[].figure", ".png")
+            drawings.append((fig, _drawer(figure, label, traces, s["internal"])))
+        if s["frames"]:
+            png = inside(report_dir, s["frames"], "scenarios[].frames", ".png")
+            try:
+                scene = scene3d.load_scene(s["scene"])
+            except DualArmError as e:
+                print(f"{label}: 3-D frames kept as they were: {e}", file=sys.stderr)
+                continue
+            drawings.append((png, _drawer(frames, scene, traces)))
+    for png, draw in drawings:
+        write_file_atomic(png, draw)
+    html_path = report_dir / "report.html"
+    write_file_atomic(html_path, lambda p: p.write_text(render_html(doc, report_dir)))
+    return html_path
 
 
 def run_cli(args: argparse.Namespace) -> int:
