@@ -14,7 +14,7 @@ import pytest
 import dualarm
 from dualarm.errors import ModelError
 from dualarm.spatial import arm_check
-from dualarm.spatial.arms import compile_model, load_arm
+from dualarm.spatial.arms import compile_model, load_arm, random_states
 
 
 def _package_dir(name: str) -> Path:
@@ -66,7 +66,7 @@ def _reference(m, d, arm, hand, q, qd):
 
 
 _ours = arm_check.ours
-_states = arm_check.states
+_states = random_states
 
 
 @pytest.mark.e2e

@@ -259,7 +259,11 @@ def test_help_states_the_defaults(capsys):
     with pytest.raises(SystemExit):
         dualarm.cli.build_parser().parse_args(["sweep", "--help"])
     out = capsys.readouterr().out
-    assert "(default: 200)" in out and "(default: 0)" in out and "--max-fail-rate" in out
+    assert (
+        "(default: 200; a 3-D scenario: 100)" in out
+        and "(default: 0)" in out
+        and "--max-fail-rate" in out
+    )
 
 
 @pytest.mark.e2e

@@ -501,3 +501,61 @@ def test_a_verdict_line_prints_the_digits_that_show_why(capsys):
     assert c.severity == "warn" and "9.9999e-01 >= 1.0000e+00" in out[1], out
     assert out[2].strip() == "effect -1.4e-05"
     assert out[3].endswith("3.20e-05 <= 1e-04"), out
+
+
+# -- one set of verbs for planar and 3-D -------------------------------------------------------
+
+
+@pytest.mark.e2e
+def test_sweep_sensitivity_and_validate_take_3d_inputs_and_the_retired_verbs_say_so(tmp_path):
+    """``sweep`` of a 3-D scenario is ``scene-sweep``'s run (the same sweep.json but for its
+    timings), ``validate --scene SCENE`` alone is ``check-scene``'s; the retired names still
+    work and print the command that replaces them."""
+    rac = str(SCENES / "two_pandas_box_point_rac.json")
+    r = _cli("sweep", rac, "--samples", "1", "--levels", "l2", "--out", "new", "--quiet",
+             cwd=tmp_path)  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    assert "is now" not in r.stderr
+    r = _cli("scene-sweep", rac, "--samples", "1", "--levels", "l2", "--out", "old", "--quiet",
+             cwd=tmp_path)  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    assert "`dualarm scene-sweep SCENARIO` is now `dualarm sweep SCENARIO`" in r.stderr
+
+    def untimed(doc):
+        if isinstance(doc, dict):
+            return {k: untimed(v) for k, v in doc.items() if not k.endswith(("wall_s", "_s"))}
+        return [untimed(v) for v in doc] if isinstance(doc, list) else doc
+
+    new, old = (json.loads((tmp_path / d / "sweep.json").read_text()) for d in ("new", "old"))
+    assert untimed(new) == untimed(old) and new["samples"]
+    r = _cli("validate", "--scene", str(SCENES / "two_pandas_box_point.json"), "--out", "sc",
+             cwd=tmp_path)  # fmt: skip
+    assert r.returncode == 0 and (tmp_path / "sc" / "scene_check.json").is_file(), r.stderr
+
+
+@pytest.mark.unit
+@pytest.mark.parametrize(
+    "argv,says",
+    [
+        (
+            ["sweep", "{rac3}", "--scheduler", "tcp://127.0.0.1:1"],
+            "--scheduler: planar scenarios only",
+        ),
+        (
+            ["sweep", "{rac3}", "--threads", "2", "--ranges", "r.json"],
+            "--threads, --ranges: planar",
+        ),
+        (["sweep", "{rac}", "--levels", "l2"], "--levels: for a 3-D scenario only"),
+        (
+            ["sensitivity", "--scene", "{scene}", "--sizes", "1e-3"],
+            "--sizes: planar scenarios only",
+        ),
+        (["sensitivity", "--size", "1e-2"], "--size: with --scene only"),
+    ],
+)
+def test_an_option_of_the_other_dimension_is_refused_by_name(tmp_path, argv, says):
+    subst = {"rac3": str(SCENES / "two_pandas_box_point_rac.json"), "scene": "two_pandas_box_point",
+             "rac": str(MODELS / "paper_rac.json")}  # fmt: skip
+    r = _cli(*[a.format(**subst) for a in argv], "--out", "o", cwd=tmp_path)
+    assert r.returncode == 2 and says in r.stderr and r.stderr.count("\n") == 1, r.stderr
+    assert not (tmp_path / "o").exists()

@@ -620,7 +620,7 @@ def test_the_verdict_process_is_not_dumpable_once_a_controller_is_loaded(tmp_pat
     ctl = tmp_path / "hostile.py"
     ctl.write_text(HOSTILE)
     code = (
-        "import ctypes; from dualarm.controllers import load_optional; libc = ctypes.CDLL(None);"
+        "import ctypes; from dualarm.isolation import load_optional; libc = ctypes.CDLL(None);"
         f"a = libc.prctl(3, 0, 0, 0, 0); load_optional({str(ctl) + ':Fine'!r});"
         "print(a, libc.prctl(3, 0, 0, 0, 0))"
     )

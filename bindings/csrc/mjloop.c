@@ -1,4 +1,4 @@
-/* The MuJoCo side of the native coupled loop (bindings/src/native.rs): the only code that knows
+/* The MuJoCo side of the native coupled loop (bindings/src/mujoco_abi.rs mirrors it): the only code that knows
  * the layout of mjModel / mjData, compiled against the C headers shipped inside the installed
  * `mujoco` Python package (bindings/build.rs finds them).
  *
@@ -370,7 +370,7 @@ int dm_arm_terms(const mjModel* m, mjData* d, int n, const int* qadr, const int*
   return 0;
 }
 
-/* --------------------------------------------------------- the 3-D scene (bindings/src/native.rs)
+/* --------------------------------------------------------- the 3-D scene (bindings/src/mujoco_spatial.rs)
  * Two arms, the free object and the sprung pads of dualarm.spatial.scene3d.mujoco_model, read and
  * driven exactly as the Python loop of dualarm.spatial.scene_control does. */
 

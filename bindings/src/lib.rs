@@ -7,10 +7,14 @@ mod control;
 mod controller_box;
 mod convert;
 mod model;
-mod native;
+mod mujoco_abi;
+mod mujoco_bench;
+mod mujoco_planar;
+mod mujoco_spatial;
 mod spatial;
 mod spatial_control;
 mod spatial_plant;
+mod stops;
 
 use pyo3::prelude::*;
 
@@ -33,7 +37,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<model::PyModel>()?;
     m.add_class::<spatial_plant::PySpatialPlant>()?;
     m.add_class::<spatial_plant::PySpatialGrasp>()?;
-    m.add_class::<native::PyStop>()?;
+    m.add_class::<stops::PyStop>()?;
     m.add_class::<spatial_control::PySpatialController>()?;
     m.add_function(wrap_pyfunction!(spatial_control::spatial_trace_fields, m)?)?;
     m.add_class::<model::PyArm>()?;
@@ -51,16 +55,16 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(control::trace_fields, m)?)?;
     m.add_function(wrap_pyfunction!(control::write_trace_csv, m)?)?;
     m.add_function(wrap_pyfunction!(control::time_rust_split, m)?)?;
-    m.add_function(wrap_pyfunction!(native::load_mujoco, m)?)?;
-    m.add_function(wrap_pyfunction!(native::header_version, m)?)?;
-    m.add_function(wrap_pyfunction!(native::profiling_timer_active, m)?)?;
-    m.add_function(wrap_pyfunction!(native::mujoco_run, m)?)?;
-    m.add_function(wrap_pyfunction!(native::mujoco_spatial_run, m)?)?;
-    m.add_function(wrap_pyfunction!(native::mujoco_bare_steps, m)?)?;
-    m.add_function(wrap_pyfunction!(native::mujoco_arm_terms, m)?)?;
-    m.add_function(wrap_pyfunction!(native::mujoco_replay, m)?)?;
-    m.add_function(wrap_pyfunction!(native::cancel, m)?)?;
-    m.add_function(wrap_pyfunction!(native::cancelled, m)?)?;
+    m.add_function(wrap_pyfunction!(mujoco_abi::load_mujoco, m)?)?;
+    m.add_function(wrap_pyfunction!(mujoco_abi::header_version, m)?)?;
+    m.add_function(wrap_pyfunction!(mujoco_abi::profiling_timer_active, m)?)?;
+    m.add_function(wrap_pyfunction!(mujoco_planar::mujoco_run, m)?)?;
+    m.add_function(wrap_pyfunction!(mujoco_spatial::mujoco_spatial_run, m)?)?;
+    m.add_function(wrap_pyfunction!(mujoco_bench::mujoco_bare_steps, m)?)?;
+    m.add_function(wrap_pyfunction!(mujoco_bench::mujoco_arm_terms, m)?)?;
+    m.add_function(wrap_pyfunction!(mujoco_planar::mujoco_replay, m)?)?;
+    m.add_function(wrap_pyfunction!(stops::cancel, m)?)?;
+    m.add_function(wrap_pyfunction!(stops::cancelled, m)?)?;
     m.add_function(wrap_pyfunction!(controller_box::enter_controller_box, m)?)?;
     m.add_function(wrap_pyfunction!(controller_box::set_undumpable, m)?)?;
     Ok(())

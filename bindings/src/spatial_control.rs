@@ -255,7 +255,7 @@ impl PySpatialController {
             let mut c = ctl.lock().unwrap();
             let mut p = pl.lock().unwrap();
             run_polled(&mut p, c.as_mut(), periods, substeps, &mut || {
-                stopped = crate::native::interrupted();
+                stopped = crate::stops::interrupted();
                 stopped
             })
         });

@@ -26,6 +26,7 @@ from dualarm._core import (
     scenario_from_json,
     simulate_trace,
 )
+from dualarm.controllers import as_scenario
 from dualarm.errors import (
     DimensionError,
     DualArmError,
@@ -38,13 +39,6 @@ from dualarm.errors import (
     ValidationError,
 )
 from dualarm.outputs import trace
-
-
-def as_scenario(scenario: "Scenario | str | Path") -> Scenario:
-    """A :class:`Scenario` from a scenario object or a path to a scenario file."""
-    if isinstance(scenario, Scenario):
-        return scenario
-    return load_scenario(Path(scenario))
 
 
 def _controller(kind: str, scenario: "Scenario | str | Path", record: bool) -> Controller:

@@ -16,7 +16,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from dualarm.errors import DualArmError
+from dualarm.errors import DualArmError, ValidationError
 
 EXIT_OK, EXIT_FAIL, EXIT_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
 
@@ -101,25 +101,52 @@ def cmd_arm_sensitivity(args: argparse.Namespace) -> int:
     return EXIT_OK if all(v["met"] for v in doc["verdict"].values()) else EXIT_FAIL
 
 
+def _retired(old: str, new: str) -> None:
+    """The note a retired 3-D verb prints once it ran (it keeps working for now), naming its
+    replacement."""
+    print(f"dualarm: note: `dualarm {old}` is now `dualarm {new}`; this name keeps working "
+          "for now", file=sys.stderr)  # fmt: skip
+
+
 def cmd_check_scene(args: argparse.Namespace) -> int:
-    """Two real arms and one object in 3-D: the Rust plant against MuJoCo."""
+    """Two real arms and one object in 3-D: the Rust plant against MuJoCo (L1, L2): retired
+    for ``dualarm validate --scene SCENE``."""
     from dualarm.spatial import scene_check
 
-    return scene_check.cli(args)
+    rc = scene_check.cli(args)
+    _retired(
+        "check-scene SCENE", "validate --scene SCENE"
+    )  # after the run: a refusal stays one line
+    return rc
 
 
 def cmd_scene_sweep(args: argparse.Namespace) -> int:
-    """Random correct variants of a 3-D scenario: no false alarm."""
+    """Random correct variants of a 3-D scenario: retired for ``dualarm sweep SCENARIO``."""
     from dualarm.spatial import scene_sweep
 
-    return scene_sweep.cli(args)
+    rc = scene_sweep.cli(args)
+    _retired("scene-sweep SCENARIO", "sweep SCENARIO")  # after the run: a refusal stays one line
+    return rc
 
 
 def cmd_scene_sensitivity(args: argparse.Namespace) -> int:
-    """Planted errors in a scene's MuJoCo model: caught and named."""
+    """Planted errors in a scene's MuJoCo model: retired for ``dualarm sensitivity --scene``."""
     from dualarm.spatial import scene_sensitivity
 
-    return scene_sensitivity.cli(args)
+    rc = scene_sensitivity.cli(args)
+    _retired(
+        "scene-sensitivity SCENE", "sensitivity --scene SCENE"
+    )  # after the run: a refusal stays one line
+    return rc
+
+
+def _not_for(args: argparse.Namespace, why: str, **defaults: Any) -> None:
+    """Refuse the options given (each at a value other than its default) that this kind of
+    run does not take, naming them and ``why``."""
+    given = [k for k, v in defaults.items() if getattr(args, k) != v]
+    if given:
+        names = ", ".join("--" + k.replace("_", "-") for k in given)
+        raise ValidationError(f"{names}: {why}")
 
 
 def cmd_compare_arms(args: argparse.Namespace) -> int:
@@ -147,7 +174,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     if is_spatial_scenario(args.scenario):
         return _simulate_scene(args, out)
     s = dualarm.load_scenario(scenario_path(args.scenario))
-    from dualarm.controllers import load_optional
+    from dualarm.isolation import load_optional
 
     controller = load_optional(args.controller, s)
     if args.plant == "rust":
@@ -175,8 +202,8 @@ def _simulate_scene(args: argparse.Namespace, out: Path) -> int:
     ends early, nothing and exit 1 naming why."""
     import numpy as np
 
-    from dualarm.controllers import load_optional
     from dualarm.errors import ModelError, ValidationError
+    from dualarm.isolation import load_optional
     from dualarm.outputs import trace
     from dualarm.outputs.staging import write_file_atomic
     from dualarm.spatial import scene3d, scene_control
@@ -263,7 +290,7 @@ def cmd_view(args: argparse.Namespace) -> int:
             return EXIT_FAIL
         return EXIT_OK
     s = dualarm.load_scenario(scenario_path(args.scenario))
-    from dualarm.controllers import load_optional
+    from dualarm.isolation import load_optional
 
     controller = load_optional(args.controller, s)
     failure = viewer.run(s, args.variant, controller, speed=args.speed, hold=not args.no_hold)
@@ -322,8 +349,21 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
 def cmd_sweep(args: argparse.Namespace) -> int:
     """Perturbed samples of a scenario on both plants, aggregated into a report."""
+    from dualarm.suite import is_spatial_scenario
     from dualarm.tools import sweep
 
+    if is_spatial_scenario(args.scenario):
+        from dualarm.spatial import scene_sweep
+
+        _not_for(args, "planar scenarios only, not a 3-D sweep (not built for 3-D yet)",
+                 threads=1, scheduler=None, ranges=None, max_fail_rate=0.0)  # fmt: skip
+        args.samples = 100 if args.samples is None else args.samples
+        args.jobs = 1 if args.jobs is None else args.jobs
+        return scene_sweep.cli(args)
+    if args.levels != "all":
+        raise ValidationError("--levels: for a 3-D scenario only")
+    args.samples = 200 if args.samples is None else args.samples
+    args.jobs = 2 if args.jobs is None else args.jobs
     if not (1 <= args.samples <= sweep.MAX_SAMPLES):
         raise ValueError(f"--samples = {args.samples}: need 1 <= samples <= {sweep.MAX_SAMPLES}")
     from dualarm.workers import worker_count  # --jobs, --threads: 1 .. the CPUs
@@ -341,7 +381,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     if not (0.0 <= args.max_fail_rate <= 1.0):
         raise ValueError(f"--max-fail-rate = {args.max_fail_rate}: need a fraction in [0, 1]")
     ranges = sweep.load_ranges(Path(args.ranges)) if args.ranges else None
-    from dualarm.controllers import load_optional
+    from dualarm.isolation import load_optional
 
     load_optional(args.controller, base_scenario)  # one that cannot load: exit 2, before work
     sweep.pyplot()  # imported now, not on an interrupted sweep's way out
@@ -386,6 +426,18 @@ def cmd_sensitivity(args: argparse.Namespace) -> int:
     from dualarm.paths import MODELS, scenario_path
     from dualarm.tools import sensitivity
 
+    if args.scene:
+        from dualarm.spatial import scene_sensitivity
+
+        _not_for(args, "planar scenarios only, not with --scene", classes=None, side=None,
+                 sizes=None, jobs=2)  # fmt: skip
+        if len(args.scenario) > 1:
+            raise ValidationError("--scenario: one 3-D scenario with --scene (its L3 stage)")
+        args.scenario = args.scenario[0] if args.scenario else None
+        if args.out == str(Path("reports") / "sensitivity"):
+            args.out = str(Path("reports") / "scene_sensitivity")
+        return scene_sensitivity.cli(args)
+    _not_for(args, "with --scene only (a 3-D scene's planted errors)", size=1e-3, arms="0")
     files = [scenario_path(f) for f in args.scenario] or [MODELS / f for f in suite.SUITES["paper"]]
     for f in files:
         if not f.is_file():
@@ -572,17 +624,28 @@ def build_parser() -> argparse.ArgumentParser:
     b.set_defaults(func=cmd_bench)
 
     w = sub.add_parser("sweep", help="perturbed samples of a scenario on both plants")
-    w.add_argument("scenario", help="base scenario file")
-    w.add_argument("--samples", type=int, default=200, help="number of perturbed samples")
+    w.add_argument("scenario", help="base scenario file: planar, or 3-D (its scene key "
+                   "names the scene)")  # fmt: skip
+    w.add_argument(
+        "--samples", type=int, help="number of samples (default: 200; a 3-D scenario: 100)"
+    )
     w.add_argument("--seed", type=int, default=0, help="seed of the sample generator")
-    w.add_argument("--jobs", type=int, default=2, help="parallel worker processes")
+    w.add_argument(
+        "--jobs",
+        type=int,
+        help="parallel worker processes (default: 2; a 3-D scenario: 1, each sample's five "
+        "plays in threads)",
+    )
+    w.add_argument("--levels", choices=("all", "l2", "l3"), default="all",
+                   help="3-D: L2 and L3 + L4 (all), or one of them")  # fmt: skip
     w.add_argument(
         "--threads",
         type=int,
         default=1,
         help="samples in this many threads of one process instead of --jobs processes",
     )
-    w.add_argument("--scheduler", help="Dask scheduler address tcp://HOST:PORT (optional)")
+    w.add_argument("--scheduler", help="Dask scheduler address tcp://HOST:PORT (optional; "
+                   "planar scenarios)")  # fmt: skip
     w.add_argument(
         "--ranges",
         help="perturbation ranges file (default sweep_ranges.json; "
@@ -618,6 +681,13 @@ def build_parser() -> argparse.ArgumentParser:
         default=str(Path("reports") / "sensitivity"),
         help="output folder",
     )
+    n.add_argument(
+        "--scene",
+        help="a 3-D scene (file or shipped name): planted 0.1 %% errors "
+        "in its MuJoCo model, caught and named at L2? (--scenario: its L3 stage)",
+    )
+    n.add_argument("--size", type=float, default=1e-3, help="3-D: relative size of each change")
+    n.add_argument("--arms", default="0", help="3-D: arms whose parameters are planted: 0, 1, 0,1")
     n.add_argument("--classes", help="comma-separated parameter classes (default: all)")
     n.add_argument("--side", action="append", choices=("mjcf", "rust"), help="default: both")
     n.add_argument("--sizes", help="comma-separated relative sizes (default 1e-4,1e-3,1e-2)")

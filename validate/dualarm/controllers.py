@@ -81,23 +81,13 @@ def load(spec: str) -> type:
     return result
 
 
-def load_optional(spec: str | None, scenario: Scenario | SpatialSetup | None = None) -> Any:
-    """The command line's ``--controller spec``: None (the scenario's own controller) when
-    none is given, else an :class:`dualarm.isolation.Isolated` factory that runs the
-    controller in a process of its own for every run, after a check in such a process that
-    it imports, has ``step`` and (given ``scenario``) constructs (a :class:`ValidationError`
-    naming the spec otherwise). The calling process never imports ``spec``: nothing the
-    controller does can end it or produce its verdict (:mod:`dualarm.isolation`); it is made
-    non-dumpable (``PR_SET_DUMPABLE``) for the rest of the command."""
-    if not spec:
-        return None
-    from dualarm import _core
-    from dualarm.isolation import preflight
+def as_scenario(scenario: Scenario | str | Path) -> Scenario:
+    """A :class:`dualarm.Scenario` from a scenario object or a path to a scenario file."""
+    from dualarm._core import Scenario, load_scenario
 
-    # the verdict process is not dumpable: no debugger attach to it, no /proc/PID/mem
-    _core.set_undumpable()
-
-    return preflight(spec, scenario)
+    if isinstance(scenario, Scenario):
+        return scenario
+    return load_scenario(Path(scenario))
 
 
 def instance(controller: Any, scenario: Scenario | SpatialSetup) -> Any:
@@ -111,8 +101,8 @@ def instance(controller: Any, scenario: Scenario | SpatialSetup) -> Any:
 def core_controller(scenario: Scenario, controller: Any = None, record: bool = False) -> Controller:
     """The :class:`dualarm.Controller` a MuJoCo loop steps: the scenario's own, or
     ``controller`` (yours, class or instance) run by the Rust core with its observer."""
-    import dualarm
+    from dualarm._core import Controller
 
     if controller is None:
-        return dualarm.Controller(scenario, record)
-    return dualarm.Controller(scenario, record, python=instance(controller, scenario))
+        return Controller(scenario, record)
+    return Controller(scenario, record, python=instance(controller, scenario))

@@ -53,6 +53,7 @@ from typing import Any
 import numpy as np
 
 from dualarm.errors import ValidationError
+from dualarm.parallel import on_cancel
 
 #: Exit code of a copy forked by a controller inside its host (it ends at once).
 FORKED_EXIT = 70
@@ -388,6 +389,9 @@ def kill_all() -> None:
         c.kill()
 
 
+on_cancel(kill_all)
+
+
 class Isolated:
     """``--controller SPEC`` for the harness: called with a scenario, it starts an
     :class:`IsolatedController` for that run (the harness's ``instance`` calls it)."""
@@ -400,6 +404,23 @@ class Isolated:
 
     def __repr__(self) -> str:
         return f"Isolated({self.spec!r})"
+
+
+def load_optional(spec: str | None, scenario: Any = None) -> Isolated | None:
+    """The command line's ``--controller spec``: None (the scenario's own controller) when
+    none is given, else an :class:`Isolated` factory that runs the controller in a process of
+    its own for every run, after a check in such a process that it imports, has ``step`` and
+    (given ``scenario``, a :class:`dualarm.Scenario` or a 3-D ``SpatialSetup``) constructs (a
+    :class:`ValidationError` naming the spec otherwise). The calling process never imports
+    ``spec``: nothing the controller does can end it or produce its verdict; it is made
+    non-dumpable (``PR_SET_DUMPABLE``) for the rest of the command."""
+    if not spec:
+        return None
+    from dualarm import _core
+
+    # the verdict process is not dumpable: no debugger attach to it, no /proc/PID/mem
+    _core.set_undumpable()
+    return preflight(spec, scenario)
 
 
 def preflight(spec: str, scenario: Any = None) -> Isolated:

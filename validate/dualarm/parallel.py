@@ -73,14 +73,25 @@ def in_serial(fn: Callable[..., T], *args: object) -> T:
         return fn(*args)
 
 
+#: Called by :func:`cancel_and_wait` before it waits: what else must stop for the runs to end
+#: (the controller hosts' :func:`dualarm.isolation.kill_all`, registered when that module is
+#: imported; before, no host exists).
+_ON_CANCEL: list[Callable[[], object]] = []
+
+
+def on_cancel(hook: Callable[[], object]) -> None:
+    """Have :func:`cancel_and_wait` call ``hook()`` (once per registration)."""
+    if hook not in _ON_CANCEL:
+        _ON_CANCEL.append(hook)
+
+
 def cancel_and_wait(wait: Callable[[], object]) -> None:
     """Stop the native runs going on in this process's worker threads at their next poll
     (:func:`dualarm._core.cancel`) and ``wait()`` for the threads to end; runs are allowed
     again afterwards, however the wait ends."""
     _core.cancel(True)
-    from dualarm.isolation import kill_all
-
-    kill_all()  # a run waiting on a controller's host would not see the cancel flag
+    for hook in _ON_CANCEL:
+        hook()  # a run waiting on a controller's host would not see the cancel flag
     try:
         wait()
     finally:

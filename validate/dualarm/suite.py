@@ -521,7 +521,7 @@ def run_cli(args: argparse.Namespace) -> int:
             variants = args.variant or ["pads"]
         if len(variants) != 1:
             raise ValidationError("--mjcf: give one --variant (the variant the MJCF is)")
-    from dualarm.controllers import load_optional
+    from dualarm.isolation import load_optional
 
     spec = getattr(args, "controller", None)
     scenarios = [dualarm.load_scenario(f) for f in files]

@@ -216,3 +216,32 @@ def summary_line(s: dict[str, Any]) -> str:
     if sum(r.values()):
         line += f"; realism (not gating) {counts(r)}"
     return line
+
+
+def print_checks(checks: list[Check]) -> None:
+    """One line per check: severity, name, value against its budget (or why it does not
+    apply), the names aligned; a line naming the scenario (or scene) before its checks."""
+    width = max(len(c.name) for c in checks)
+    where = ""
+    for c in checks:
+        if c.scenario and c.scenario != where:
+            where = c.scenario
+            print(f"{where}:")
+        if c.severity == "na":
+            print(f"N/A   {c.name:<{width}} {c.na}")
+        else:
+            cmp = ">=" if c.kind == "min" else "<="
+            value, budget = _apart(c.value, c.budget)
+            print(f"{c.severity.upper():<5} {c.name:<{width}} {value} {cmp} {budget}")
+            if c.severity in ("warn", "fail") and c.detail:
+                print(f"{'':<6}{c.detail}")
+
+
+def _apart(value: float, budget: float) -> tuple[str, str]:
+    """``value`` and ``budget`` printed with the digits that tell them apart (three, more
+    where three would print a ratio of 0.999986 as ``1.00e+00 >= 1e+00``)."""
+    for digits in range(2, 17):
+        v, b = f"{value:.{digits}e}", f"{budget:.{digits}e}"
+        if v != b or value == budget:
+            return v, (f"{budget:.0e}" if digits == 2 else b)
+    return repr(value), repr(budget)

@@ -56,9 +56,17 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-import dualarm
 from dualarm import _core
-from dualarm.errors import ModelError, SimulationError
+from dualarm.controllers import as_scenario
+from dualarm.errors import (
+    DimensionError,
+    DualArmError,
+    ModelError,
+    NonFiniteError,
+    SimulationError,
+    ValidationError,
+)
+from dualarm.outputs.trace import Trace
 from dualarm.reference import mjcf
 from dualarm.reference.elements import Elements
 from dualarm.reference.mujoco_log import take_warning_text  # installs the handler
@@ -93,9 +101,7 @@ def default_loop() -> str:
     """``native`` unless ``DUALARM_MUJOCO_LOOP`` says ``python``."""
     v = os.environ.get("DUALARM_MUJOCO_LOOP", "native").strip() or "native"
     if v not in LOOPS:
-        raise dualarm.ValidationError(
-            f"DUALARM_MUJOCO_LOOP={v!r}: expected one of {', '.join(LOOPS)}"
-        )
+        raise ValidationError(f"DUALARM_MUJOCO_LOOP={v!r}: expected one of {', '.join(LOOPS)}")
     return v
 
 
@@ -104,9 +110,9 @@ def _resolve_loop(loop: str | None) -> str:
     asked for and cannot run here."""
     loop = default_loop() if loop is None else loop
     if loop not in LOOPS:
-        raise dualarm.ValidationError(f"loop={loop!r}: expected one of {', '.join(LOOPS)}")
+        raise ValidationError(f"loop={loop!r}: expected one of {', '.join(LOOPS)}")
     if loop == "native" and NATIVE_UNAVAILABLE:
-        raise dualarm.SimulationError(
+        raise SimulationError(
             f"the native MuJoCo loop cannot run: {NATIVE_UNAVAILABLE} "
             "(DUALARM_MUJOCO_LOOP=python runs the Python loop)"
         )
@@ -370,11 +376,9 @@ class MujocoPlant:
             x = np.asarray(x, dtype=float)
             v = np.zeros_like(x) if v is None else np.asarray(v, dtype=float)
             if x.shape != (self.n + 3,) or v.shape != (self.n + 3,):
-                raise dualarm.DimensionError(
-                    f"x, v: expected {self.n + 3} values, got {x.size}, {v.size}"
-                )
+                raise DimensionError(f"x, v: expected {self.n + 3} values, got {x.size}, {v.size}")
             if not (np.all(np.isfinite(x)) and np.all(np.isfinite(v))):
-                raise dualarm.NonFiniteError("x, v: non-finite value")
+                raise NonFiniteError("x, v: non-finite value")
             self.d.qpos[self.qadr] = x
             self.d.qvel[self.vadr] = v
         self.d.ctrl[:] = 0.0
@@ -483,7 +487,7 @@ class MujocoPlant:
         t = self.t
         try:
             ctrl.step_into(t, self.x(), self.v(), self.forces(), tau)
-        except dualarm.DualArmError as e:
+        except DualArmError as e:
             return False, f"controller at t = {t:.4f} s: {e}"
         if diverged(ctrl, self.v(), self.n):
             return True, f"diverged at t = {t:.4f} s"
@@ -521,7 +525,7 @@ def run_mujoco(
     mjcf_file: str | PathLike[str] | None = None,
     connect_scale: float = 1.0,
     loop: str | None = None,
-) -> dualarm.Trace:
+) -> Trace:
     """Run ``scenario`` with its Rust controller, or with ``controller`` (yours: a class
     constructed with the scenario, or an instance, with ``step(t, x, v, F) -> tau``;
     :mod:`dualarm.controllers`), on MuJoCo.
@@ -538,7 +542,7 @@ def run_mujoco(
     inside the run (Ctrl-C in your controller, a MuJoCo callback of yours) propagates.
     """
     loop = _resolve_loop(loop)
-    scenario = dualarm.as_scenario(scenario)
+    scenario = as_scenario(scenario)
     plant = MujocoPlant(
         scenario,
         variant,
@@ -584,7 +588,7 @@ def run_mujoco(
     out["plant"] = f"mujoco-{variant}"
     out["loop_s"] = t_loop
     out.update(plant.reader.finish(out, scenario))
-    return dualarm.Trace(out)
+    return Trace(out)
 
 
 def diverged(ctrl: Controller, v: np.ndarray, n: int) -> bool:

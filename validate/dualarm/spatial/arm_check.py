@@ -18,7 +18,7 @@ nothing of it is compared.
 from __future__ import annotations
 
 import argparse
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from os import PathLike
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -34,7 +34,8 @@ import time
 
 import numpy as np
 
-from dualarm.gate.checks import Check, nan_max
+from dualarm.gate.checks import Check, nan_max, print_checks
+from dualarm.spatial.arms import random_states
 
 #: Relative budget of every quantity: the measured floor is 4e-16 to 1.1e-14 (ten arms from
 #: robosuite, dm-control and gym-aloha, 1000 states each; round-off of the two evaluation
@@ -142,15 +143,6 @@ def ours(arm: Arm3, q: np.ndarray, qd: np.ndarray) -> dict[str, Any]:
     }
 
 
-def states(arm: Arm3, count: int, seed: int = 0) -> Iterator[tuple[np.ndarray, np.ndarray]]:
-    """``count`` random states: ``q`` uniform within the joint ranges, ``q_dot`` normal (2
-    per s)."""
-    rng = np.random.default_rng(seed)
-    lo, hi = arm.limits.T
-    for _ in range(count):
-        yield rng.uniform(lo, hi), rng.normal(scale=2.0, size=arm.n)
-
-
 def worst_differences(
     m: mujoco.MjModel,
     arm: Arm3,
@@ -164,7 +156,7 @@ def worst_differences(
 
     d = mujoco.MjData(m)
     worst = dict.fromkeys(QUANTITIES, 0.0)
-    for q, qd in states(arm, count, seed):
+    for q, qd in random_states(arm, count, seed):
         ref, got = reference(m, d, arm, q, qd, base), ours(arm, q, qd)
         for k in worst:
             scale = max(1.0, float(np.abs(ref[k]).max()))
@@ -214,7 +206,7 @@ def suspects(m: mujoco.MjModel, arm: Arm3, params: dict[str, Any], seed: int = 0
 
     from dualarm.spatial.compare_arms import STATES, Suspects
 
-    sus = Suspects(params, arm.hand_name, arm.hand_kind, arm.info, states(arm, STATES, seed))
+    sus = Suspects(params, arm.hand_name, arm.hand_kind, arm.info, random_states(arm, STATES, seed))
     d = mujoco.MjData(m)
     target = []
     for q, qd in sus.states:
@@ -248,35 +240,6 @@ def document(
         "summary": summary(checks),
         "checks": [c.to_json() for c in checks],
     }
-
-
-def print_checks(checks: list[Check]) -> None:
-    """One line per check: severity, name, value against its budget (or why it does not
-    apply), the names aligned; a line naming the scenario (or scene) before its checks."""
-    width = max(len(c.name) for c in checks)
-    where = ""
-    for c in checks:
-        if c.scenario and c.scenario != where:
-            where = c.scenario
-            print(f"{where}:")
-        if c.severity == "na":
-            print(f"N/A   {c.name:<{width}} {c.na}")
-        else:
-            cmp = ">=" if c.kind == "min" else "<="
-            value, budget = _apart(c.value, c.budget)
-            print(f"{c.severity.upper():<5} {c.name:<{width}} {value} {cmp} {budget}")
-            if c.severity in ("warn", "fail") and c.detail:
-                print(f"{'':<6}{c.detail}")
-
-
-def _apart(value: float, budget: float) -> tuple[str, str]:
-    """``value`` and ``budget`` printed with the digits that tell them apart (three, more
-    where three would print a ratio of 0.999986 as ``1.00e+00 >= 1e+00``)."""
-    for digits in range(2, 17):
-        v, b = f"{value:.{digits}e}", f"{budget:.{digits}e}"
-        if v != b or value == budget:
-            return v, (f"{budget:.0e}" if digits == 2 else b)
-    return repr(value), repr(budget)
 
 
 def cli(args: argparse.Namespace) -> int:

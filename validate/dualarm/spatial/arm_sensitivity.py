@@ -40,6 +40,7 @@ from pathlib import Path
 import numpy as np
 
 from dualarm.spatial import arm_check
+from dualarm.spatial.arms import random_states
 from dualarm.spatial.compare_arms import STATES, Suspects, _signature
 
 SIZES = tuple(10.0**-k for k in range(12, 1, -1))  # 1e-12 .. 1e-2
@@ -103,7 +104,7 @@ def run_arm(
     m = compile_model(path)
     params, kind, info = arm_params(m, hand, str(path))
     arm = build(params, hand, kind, info)
-    states = list(arm_check.states(arm, STATES, 0))
+    states = list(random_states(arm, STATES, 0))
     sig_a = _signature(arm, states)
     file_suspects = Suspects(params, hand, kind, info, states) if "file" in sides else None
     rows = [] if rows is None else rows

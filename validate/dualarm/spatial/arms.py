@@ -25,7 +25,7 @@ the arm reports it (:attr:`Arm3.frictionloss`) and leaves it out.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from os import PathLike
 from typing import TYPE_CHECKING, Any
 
@@ -386,3 +386,12 @@ def load_arm(
     doc; a :class:`~dualarm.errors.ModelError` names what cannot be represented)."""
     m = compile_model(path)
     return read_arm(m, hand, str(path), base_pos, base_quat)
+
+
+def random_states(arm: Arm3, count: int, seed: int = 0) -> Iterator[tuple[np.ndarray, np.ndarray]]:
+    """``count`` random states: ``q`` uniform within the joint ranges, ``q_dot`` normal (2
+    per s)."""
+    rng = np.random.default_rng(seed)
+    lo, hi = arm.limits.T
+    for _ in range(count):
+        yield rng.uniform(lo, hi), rng.normal(scale=2.0, size=arm.n)

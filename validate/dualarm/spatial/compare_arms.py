@@ -184,8 +184,7 @@ def compare_models(
     """:func:`compare` of two compiled models (``suspects``: A's, computed before on the
     same states, reused)."""
     from dualarm.errors import ValidationError
-    from dualarm.spatial import arm_check
-    from dualarm.spatial.arms import arm_params, build
+    from dualarm.spatial.arms import arm_params, build, random_states
 
     pa, kind_a, info_a = arm_params(m_a, hand, sources[0])
     arm_a = build(pa, hand, kind_a, info_a)
@@ -197,7 +196,7 @@ def compare_models(
             "one arm"
         )
     if suspects is None:
-        suspects = Suspects(pa, hand, kind_a, info_a, arm_check.states(arm_a, count, seed))
+        suspects = Suspects(pa, hand, kind_a, info_a, random_states(arm_a, count, seed))
     res = suspects.explain(_signature(arm_b, suspects.states))
     return {**res, "arm_a": arm_a, "arm_b": arm_b}
 
@@ -228,8 +227,7 @@ def compare(
 def cli(args: argparse.Namespace) -> int:
     """``dualarm compare-arms``: print the differences and the suspects; the exit code."""
     from dualarm.errors import ValidationError
-    from dualarm.gate.checks import summary, summary_line
-    from dualarm.spatial.arm_check import print_checks
+    from dualarm.gate.checks import print_checks, summary, summary_line
 
     if not (args.rtol > 0 and math.isfinite(args.rtol)):
         raise ValidationError(f"--rtol = {args.rtol}: need a positive number")

@@ -297,10 +297,10 @@ def cli(args: argparse.Namespace) -> int:
     """``dualarm check-scene``: run, print, write ``--out`` and ``--junit``; the exit code."""
 
     from dualarm.errors import ValidationError
-    from dualarm.gate.checks import summary
+    from dualarm.gate.checks import print_checks, summary
     from dualarm.outputs import ci
     from dualarm.outputs.staging import check_replaceable
-    from dualarm.spatial.arm_check import finish, print_checks
+    from dualarm.spatial.arm_check import finish
 
     if not (1 <= args.states <= 100_000):
         raise ValidationError(f"--states = {args.states}: need 1..100000")

@@ -202,7 +202,7 @@ def cli(args: argparse.Namespace) -> int:
     scene_control.controller(sides, text, str(path))
     spec = getattr(args, "controller", None)
     if spec:  # imports and constructs, in a process of its own, before any work (else exit 2)
-        from dualarm.controllers import load_optional
+        from dualarm.isolation import load_optional
 
         load_optional(spec, scene_control.setup(sides, text, str(path)))
     out = Path(args.out)

@@ -303,13 +303,11 @@ def rerender(report_dir: Path) -> Path:
 
 def run_cli(args: argparse.Namespace) -> int:
     """Run the scenes and scenarios asked for, write the report; the exit code."""
-    from dualarm.errors import ValidationError
-    from dualarm.gate.checks import summary, summary_line
+    from dualarm.gate.checks import print_checks, summary, summary_line
     from dualarm.outputs import ci
     from dualarm.outputs.staging import check_replaceable, staged_dir
     from dualarm.outputs.trace import save_spatial
     from dualarm.spatial import scene3d, scene_check, scene_control
-    from dualarm.spatial.arm_check import print_checks
 
     if args.scenario:
         runs: dict[str, Any] = {}
@@ -319,8 +317,19 @@ def run_cli(args: argparse.Namespace) -> int:
             runs.setdefault(str(named), []).append((Path(f), text))
         name = "custom"
     else:
-        if args.scene:
-            raise ValidationError("--scene needs --scenario (the scenarios to run on it)")
+        if args.scene:  # the scene alone: its L1 and L2 checks (what check-scene ran)
+            from dualarm.spatial import scene_check
+
+            return scene_check.cli(
+                argparse.Namespace(
+                    scene=args.scene,
+                    states=1000,
+                    duration=0.05,
+                    seed=0,
+                    out=args.out,
+                    junit=args.junit,
+                )  # fmt: skip
+            )
         runs = {}
         for sc, scenario_files in SPATIAL.items():
             runs[str(MODELS / "scenes" / sc)] = [
@@ -335,7 +344,7 @@ def run_cli(args: argparse.Namespace) -> int:
         for f, text in scenarios:
             scene_control.controller(scene_control.Sides.same(scenes[scene_file]), text, str(f))
     # your own controller: imported and constructed in a process of its own, never here
-    from dualarm.controllers import load_optional
+    from dualarm.isolation import load_optional
 
     spec = getattr(args, "controller", None)
     user = None

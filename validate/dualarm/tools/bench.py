@@ -166,7 +166,8 @@ def arm_figures(
 ) -> dict[str, Any]:
     """The arm figures of the module doc: medians over ``repeats`` interleaved runs of
     ``passes`` passes over ``count`` random states."""
-    from dualarm.spatial import arm_check, arms
+    from dualarm.spatial import arms
+    from dualarm.spatial.arms import random_states
 
     path = Path(path)
     m = arms.compile_model(path)
@@ -175,7 +176,7 @@ def arm_figures(
     d.qpos[:] = m.qpos0
     d.qvel[:] = 0.0
     info = arm.info
-    qs, qds = zip(*arm_check.states(arm, count, seed=11), strict=True)
+    qs, qds = zip(*random_states(arm, count, seed=11), strict=True)
     q, qd = np.array(qs), np.array(qds)
     obj = mujoco.mjtObj
     if arm.hand_kind == "site":

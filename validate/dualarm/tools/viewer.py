@@ -106,8 +106,8 @@ def run_scene(
     Returns why it stopped early, or None."""
     import mujoco
 
-    from dualarm.controllers import load_optional
     from dualarm.errors import DualArmError
+    from dualarm.isolation import load_optional
     from dualarm.spatial import scene3d, scene_control
 
     if not speed > 0:
