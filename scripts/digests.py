@@ -4,7 +4,9 @@
 ``DIR`` (``reports/all``, ``reports/spatial``): every field of every trace file (``*.npz``:
 name, dtype, shape and the SHA-256 of its bytes) and every check of ``report.json`` (name,
 level, scenario, value, budget, floor, severity, detail, suspects). ``compare OLD.json
-DIR [DIR ...]`` computes the same and lists every difference (exit 1 if any, 0 if none).
+DIR [DIR ...]`` computes the same and lists every difference (exit 1 if any, 0 if none);
+``--rename OLD=NEW,...`` first renames the old digests' trace fields (a field renamed on
+purpose: its bits must still be the same).
 Timings and dates are not digested: they change from run to run.
 
 Compare on one machine: the traces were the same bits on both machines compared, but a few check
@@ -65,6 +67,11 @@ def _diff(old: object, new: object, path: str, out: list[str]) -> None:
 
 
 def main(argv: list[str]) -> int:
+    rename = ""
+    if "--rename" in argv:
+        i = argv.index("--rename")
+        rename = argv[i + 1]
+        argv = argv[:i] + argv[i + 2 :]
     if len(argv) < 3 or argv[0] not in ("write", "compare"):
         print(__doc__)
         return 2
@@ -75,6 +82,13 @@ def main(argv: list[str]) -> int:
         print(f"{argv[1]}: {n} digests")
         return 0
     old = json.loads(Path(argv[1]).read_text())
+    for pair in rename.split(",") if rename else []:
+        a, b = pair.split("=")
+        for v in old.values():
+            v["traces"] = {
+                (k.rsplit(":", 1)[0] + ":" + b if k.rsplit(":", 1)[1] == a else k): h
+                for k, h in v["traces"].items()
+            }
     diffs: list[str] = []
     _diff({k: old[k] for k in now if k in old}, now, "", diffs)
     for d in diffs:

@@ -87,7 +87,7 @@ def test_the_native_loop_is_the_python_loop_to_the_bit(name):
     assert native.keys() == python.keys()
     for k in native:
         np.testing.assert_array_equal(native[k], python[k], err_msg=k)
-    assert np.abs(native["v_i"]).max() > 1.0  # it squeezed: there was something to compare
+    assert np.abs(native["V_I"]).max() > 1.0  # it squeezed: there was something to compare
 
 
 @pytest.mark.unit
@@ -312,7 +312,7 @@ def test_the_contact_variant_holds_the_box_with_calibrated_springs():
     assert by["L3 contact run completed"].severity == "pass"
     con = traces["mujoco-contact"]
     k_lin = sc.compliance[0][0]
-    f = con["v_i"][-200:, 0]
+    f = con["V_I"][-200:, 0]
     depth = con["delta"][-200:].mean(axis=1)
     np.testing.assert_allclose(f / depth, k_lin, rtol=0.01)
     assert f.min() > 9.0  # the setpoint is 10 N
@@ -376,7 +376,7 @@ def test_your_own_3d_controller_runs_as_the_built_in_ones(name):
             )
         assert np.array_equal(mine["t"], theirs["t"])
         flipped = run(sides, text, "s.json", user=Flipped)
-        assert np.abs(flipped["v_i"] - theirs["v_i"]).max() > 1.0
+        assert np.abs(flipped["V_I"] - theirs["V_I"]).max() > 1.0
 
 
 @pytest.mark.e2e
@@ -473,7 +473,7 @@ def test_simulate_runs_a_3d_scenario_on_each_plant(tmp_path):
         r = _cli("simulate", str(f), *argv, "-o", out, cwd=tmp_path)
         assert r.returncode == 0, r.stderr
     rust = np.load(tmp_path / "rust.npz")
-    assert rust["q"].shape == (200, 14) and rust["wrench"].shape == (200, 6)
+    assert rust["q"].shape == (200, 14) and rust["F"].shape == (200, 6)
     contact = np.load(tmp_path / "contact.npz")
     assert (contact["delta"] > 0).all()  # started squeezed, kept
     lines = (tmp_path / "pads.csv").read_text().splitlines()

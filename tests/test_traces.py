@@ -130,3 +130,29 @@ def test_contact_events_survive_the_npz(tmp_path):
     p = tmp_path / "c.npz"
     trace.save(p, tr)
     assert trace.load(p)["events"] == tr["events"]
+
+
+@pytest.mark.unit
+def test_a_quantity_has_one_name_in_both_dimensions():
+    """The 3-D traces named the hands' wrenches, the internal wrench, its setpoint and the pose
+    error ``wrench``, ``v_i``, ``v_id``, ``pose_error``: the planar names now, from the two
+    field tables of the core."""
+    planar = {f["name"] for f in trace.TRACE_FIELDS}
+    spatial = {f["name"] for f in trace.SPATIAL_FIELDS}
+    shared = {"t", "q", "qd", "tau", "F", "V_I", "V_Id", "e", "n_dot", "n_dot_d", "w", "fallback"}
+    assert shared <= planar & spatial
+    assert not spatial & set(trace.SPATIAL_RENAMED)
+
+
+@pytest.mark.unit
+def test_a_3d_trace_written_with_the_earlier_names_loads_under_the_new_ones(tmp_path):
+    rows = 3
+    arrays = {f["name"]: np.zeros((rows, 2)) for f in trace.SPATIAL_FIELDS}
+    for was, now in trace.SPATIAL_RENAMED.items():
+        arrays[was] = np.full((rows, 2), 7.0)
+        del arrays[now]
+    f = tmp_path / "old.npz"
+    np.savez(f, **arrays)
+    tr = trace.load(f)
+    assert all((tr[now] == 7.0).all() for now in trace.SPATIAL_RENAMED.values())
+    assert not set(trace.SPATIAL_RENAMED) & set(tr)

@@ -220,14 +220,14 @@ impl PySpatialController {
         Ok(vec_to_py(py, &tau))
     }
 
-    /// The last step's diagnostics: `v_i`, `v_id`, `pose_error`, `n_dot`, `n_dot_d`, `w`,
+    /// The last step's diagnostics: `V_I`, `V_Id`, `e`, `n_dot`, `n_dot_d`, `w`,
     /// `fallback` (the trace's fields of the same names).
     fn diagnostics<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         let d = self.diag.lock().unwrap();
         let out = PyDict::new(py);
-        out.set_item("v_i", vec_to_py(py, &d.v_i))?;
-        out.set_item("v_id", vec_to_py(py, &d.v_id))?;
-        out.set_item("pose_error", vec_to_py(py, &d.pose_error))?;
+        out.set_item("V_I", vec_to_py(py, &d.v_i))?;
+        out.set_item("V_Id", vec_to_py(py, &d.v_id))?;
+        out.set_item("e", vec_to_py(py, &d.pose_error))?;
         out.set_item("n_dot", vec_to_py(py, &d.n_dot))?;
         out.set_item("n_dot_d", vec_to_py(py, &d.n_dot_d))?;
         out.set_item("w", vec_to_py(py, &d.w))?;

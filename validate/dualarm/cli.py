@@ -229,7 +229,7 @@ def _simulate_scene(args: argparse.Namespace, out: Path) -> int:
         print(f"{args.scenario} on {what}: FAILED: {' '.join(str(e).split())} (no trace written)")
         return EXIT_FAIL
     write_file_atomic(out, lambda p: trace.save_spatial(p, tr))
-    pe = tr["pose_error"][-1]
+    pe = tr["e"][-1]
     print(
         f"{args.scenario} on {what}: {len(tr['t'])} periods, final |e_p| = "
         f"{float(np.linalg.norm(pe[:3])):.3e} m, |e_o| = {float(np.linalg.norm(pe[3:])):.3e} "

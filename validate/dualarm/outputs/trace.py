@@ -57,6 +57,8 @@ SPATIAL_FIELDS: list[dict[str, Any]] = [
     {"name": n, "width": w, "units": [u], "scalar": False, "doc": d}
     for n, w, d, u in _core.spatial_trace_fields()
 ]
+#: The 3-D trace fields' earlier names: one name per quantity in both dimensions now.
+SPATIAL_RENAMED = {"wrench": "F", "v_i": "V_I", "v_id": "V_Id", "pose_error": "e"}
 SPATIAL_EXTRA: list[dict[str, Any]] = [
     {"name": "delta", "width": "2", "units": ["m"], "scalar": False, "doc": "penetration"},
     {"name": "cone", "width": "2", "units": ["1"], "scalar": False, "doc": "friction-cone use"},
@@ -243,8 +245,11 @@ def load(path: Path) -> Trace:
     meta = parse_json(meta_text, f"{path}: __fields__", "trace field table")
     if not isinstance(meta, dict):
         raise InputError(path, "__fields__ is not a JSON object: not a dualarm trace")
-    spatial = all(f["name"] in tr for f in SPATIAL_FIELDS) and "V_I" not in tr
+    spatial = "quat" in tr and "phi" not in tr  # the 3-D table: an attitude, no angle
     if spatial:
+        for was, now in SPATIAL_RENAMED.items():  # a 3-D trace written before the shared names
+            if was in tr and now not in tr:
+                tr[now] = tr.pop(was)
         _check_arrays(path, tr, SPATIAL_FIELDS, SPATIAL_EXTRA)
     else:
         _check_arrays(path, tr)
@@ -374,7 +379,11 @@ def markdown() -> str:
         "The runs of a 3-D scenario (`dualarm validate --suite spatial`; the Rust core's "
         "`SPATIAL_FIELDS`, `rust_core/src/spatial_run.rs`, `dualarm._core.spatial_trace_fields()`) "
         "record these fields, the same on both plants, one row per control period (the `.npz` "
-        "files beside the report):",
+        "files beside the report). A quantity has one name in both dimensions: `F` (the hands' "
+        "forces or wrenches on the object), `V_I` and `V_Id` (the internal force or wrench and "
+        "its setpoint), `e` (the object's pose error). 3-D traces written before these names "
+        "were shared called them `wrench`, `v_i`, `v_id` and `pose_error`; "
+        "`dualarm.outputs.trace.load` reads them under the new names.",
         "",
         "| field | columns | unit | what it holds |",
         "|---|---|---|---|",

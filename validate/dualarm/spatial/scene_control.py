@@ -367,7 +367,7 @@ def mujoco_trace(
             "pos": pos,
             "quat": quat,
             "twist": twist,
-            "wrench": wrench,
+            "F": wrench,
         }
         row.update(diag)
         if contact:
@@ -435,7 +435,7 @@ def diffs(
         "object angle": float(angle.max()),
     }
     for c, name in enumerate(internal_names):
-        out[f"internal {name}"] = float(np.abs(a["v_i"][:, c] - b["v_i"][:, c]).max())
+        out[f"internal {name}"] = float(np.abs(a["V_I"][:, c] - b["V_I"][:, c]).max())
     return out
 
 
@@ -554,9 +554,9 @@ def settled(
     uncontrolled axis)."""
     k = int(round(SETTLE / dt))
     keep = np.isfinite(scales)
-    vi, vid = tr["v_i"][-k:, keep], tr["v_id"][-k:, keep]
+    vi, vid = tr["V_I"][-k:, keep], tr["V_Id"][-k:, keep]
     force = float((np.abs(vi - vid) / scales[keep]).max()) if keep.any() else float("nan")
-    e = tr["pose_error"][-1]
+    e = tr["e"][-1]
     eo = e[3:].copy()
     if axis is not None:
         a = np.asarray(axis)
@@ -575,7 +575,7 @@ def _end_axis(ctl: SpatialController, tr: dict[str, Any]) -> list[float] | None:
         tr["pos"][-1],
         tr["quat"][-1],
         tr["twist"][-1],
-        tr["wrench"][-1],
+        tr["F"][-1],
         float(tr["t"][-1, 0]),
     )
     return ctl.uncontrolled()

@@ -104,10 +104,10 @@ def figure(name: str, traces: dict[str, Any], names: list[Any], path: Path) -> N
         tr = traces[plant]
         t = tr["t"][:, 0]
         for c in range(nb):
-            axes[c].plot(t, tr["v_i"][:, c], ls, label=f"{plant}")
+            axes[c].plot(t, tr["V_I"][:, c], ls, label=f"{plant}")
             if plant == "rust":
-                axes[c].plot(t, tr["v_id"][:, c], ":", color="k", label="setpoint")
-        e = tr["pose_error"]
+                axes[c].plot(t, tr["V_Id"][:, c], ":", color="k", label="setpoint")
+        e = tr["e"]
         axes[nb].semilogy(
             t, np.linalg.norm(e[:, :3], axis=1) + 1e-12, ls, label=f"{plant} position (m)"
         )
