@@ -1,6 +1,5 @@
-# The README's two commands: `make validate` (set up, run the validation suites: paper and rigid,
-# then the 3-D spatial suite; write their reports; the exit code is the first failing one's,
-# 130 at once when interrupted) and `make test` (every check and test). Both create .venv on
+# The README's two commands: `make validate` (set up, run the validation suites: paper, rigid
+# and the 3-D spatial one, into one report; its exit code) and `make test` (every check and test). Both create .venv on
 # first use.
 SHELL  := /bin/bash
 VENV   ?= .venv
@@ -50,10 +49,7 @@ check: lint rust-test
 	$(PY) -m pytest -q -m unit
 
 validate: $(STAMP)
-	@rc=0; $(VENV)/bin/dualarm validate --suite all || rc=$$?; \
-	[ $$rc -ne 130 ] || exit 130; \
-	$(VENV)/bin/dualarm validate --suite spatial || { r=$$?; [ $$rc -ne 0 ] && [ $$r -ne 130 ] || rc=$$r; }; \
-	exit $$rc
+	$(VENV)/bin/dualarm validate --suite all
 
 mjcf: $(STAMP)
 	$(VENV)/bin/dualarm mjcf models/paper.json --variant pads -o mjcf/paper_pads.xml

@@ -142,7 +142,7 @@ def readme_folder(tmp_path_factory) -> Path:
     return once_per_session(tmp_path_factory, "readme", _make_readme_folder)
 
 
-#: The README's command that runs the paper and rigid suites, whose report the tests of the
+#: The README's command that runs the paper, rigid and spatial suites, whose report the tests of the
 #: paper suite, its floors and its exit-0 path read (the suites run once per test session).
 SUITE_ALL = next(c for c in readme_commands() if c.startswith("dualarm validate --suite all"))
 

@@ -192,6 +192,42 @@ def test_cli_exit_codes(tmp_path, suite_all):
 
 
 @pytest.mark.e2e
+def test_suite_all_holds_the_planar_and_the_3d_scenarios_in_one_report(tmp_path, suite_all):
+    """``--suite all`` runs paper, rigid and spatial into one report: the 3-D scenarios'
+    checks beside the planar ones (0 gating warnings, 0 failures), their entries, traces,
+    figures and frames in the folder and the page; ``dualarm report`` draws it again, the
+    same bytes."""
+    import shutil
+
+    from dualarm.spatial.spatial_suite import SPATIAL
+
+    doc, out = suite_all["doc"], suite_all["out"]
+    want = {Path(f).stem for fs in SPATIAL.values() for f in fs}
+    entries = doc["spatial"]["scenarios"]
+    assert {e["name"] for e in entries} == want
+    scenarios = {c["scenario"] for c in doc["checks"]}
+    assert want <= scenarios and {s["name"] for s in doc["scenarios"]} <= scenarios
+    gate = doc["summary"]["gate"]
+    assert gate["warn"] == 0 and gate["fail"] == 0, gate
+    page = (out / "report.html").read_text()
+    assert "<h2>3-D scenarios</h2>" in page
+    for e in entries:
+        assert all((out / t).is_file() for t in e["traces"]) and (out / e["figure"]).is_file()
+        assert e["frames_missing"] or (out / e["frames"]).is_file()
+        assert not Path(e["file"]).is_absolute() and not Path(e["scene"]).is_absolute()
+    copy = tmp_path / "all"
+    shutil.copytree(out, copy)
+    # a rigid scenario's panels too: they were drawn with the paper's 3-link model (IndexError)
+    rigid = next(p for p in doc["artifacts"]["png"] if p.startswith("paper_rigid_"))
+    drawn = ["report.html", entries[0]["figure"], doc["artifacts"]["png"][0], rigid]
+    before = {n: (copy / n).read_bytes() for n in drawn}
+    for n in drawn:
+        (copy / n).unlink()
+    assert main(["report", str(copy)]) == 0
+    assert {n: (copy / n).read_bytes() for n in drawn} == before
+
+
+@pytest.mark.e2e
 def test_report_schema_rejects_broken_documents(tmp_path):
     scenario = str(short_scenario(tmp_path, 0.1))
     main(["validate", "--scenario", scenario, "--variant", "pads", "--out", str(tmp_path / "r"),

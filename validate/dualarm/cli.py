@@ -305,12 +305,27 @@ def cmd_report(args: argparse.Namespace) -> int:
     from dualarm.outputs.output_schemas import SPATIAL_REPORT_ID
     from dualarm.outputs.report import read_report, rerender
 
-    if read_report(Path(args.dir)).get("schema") == SPATIAL_REPORT_ID:
+    doc = read_report(Path(args.dir))
+    if doc.get("schema") == SPATIAL_REPORT_ID:
         from dualarm.spatial.spatial_suite import rerender as rerender_3d
 
         print(rerender_3d(Path(args.dir)))
-    else:
-        print(rerender(Path(args.dir)))
+        return EXIT_OK
+    more = []
+    spatial = doc.get("spatial")
+    if isinstance(spatial, dict) and isinstance(spatial.get("scenarios"), list):
+        # --suite all: its 3-D scenarios' drawings too (the schema is checked by rerender)
+        from dualarm.outputs.output_schemas import SPATIAL_RUN, arr, conforms
+
+        problems = conforms(spatial["scenarios"], arr(SPATIAL_RUN), "spatial.scenarios")
+        if problems:
+            from dualarm.errors import InputError
+
+            raise InputError(Path(args.dir) / "report.json", f"{problems[:3]}")
+        from dualarm.spatial.spatial_suite import spatial_drawings
+
+        more = spatial_drawings(Path(args.dir), spatial["scenarios"])
+    print(rerender(Path(args.dir), more))
     return EXIT_OK
 
 

@@ -66,6 +66,9 @@ SUITES = {
     ],
 }
 SUITES["all"] = SUITES["paper"] + SUITES["rigid"]
+#: The suites whose report also holds the 3-D suite (``--suite spatial``'s scenes and
+#: scenarios, :mod:`dualarm.spatial.spatial_suite`), in the same report.
+WITH_SPATIAL = ("all",)
 
 
 @dataclass
@@ -397,9 +400,12 @@ def build_report(
     variants: list[str],
     t0: float | None = None,
     controller: str | None = None,
+    spatial: tuple[list[dict[str, Any]], dict[str, Any]] | None = None,
 ) -> Path:
     """Write the report directory (JSON, HTML, PNG, GIF, traces) atomically. ``wall_s`` is
     the time from ``t0`` (the run's start) to the report written, plots included.
+    ``spatial``: the 3-D scenarios run beside (:func:`dualarm.spatial.spatial_suite.run`'s
+    entries and drawings; their checks are in ``res``), written into the same folder.
     ``report.json`` is self-contained: artifact paths relative to the report folder, the model
     and every scenario embedded (``content``), so ``dualarm report`` re-renders it anywhere."""
     t0 = time.perf_counter() - res.wall_s if t0 is None else t0
@@ -459,6 +465,11 @@ def build_report(
             "events": {k: tr["events"] for k, tr in res.traces.items() if tr.get("events")},
             "failures": {k: tr["failure"] for k, tr in res.traces.items() if tr.get("failure")},
         }
+        if spatial is not None:
+            from dualarm.spatial import spatial_suite
+
+            spatial_suite.write_artifacts(writer.tmp, *spatial)
+            doc["spatial"] = {"scenarios": spatial[0]}
         return writer.commit(doc, wall_from=t0)
     except BaseException:
         writer.abort()
@@ -524,6 +535,20 @@ def run_cli(args: argparse.Namespace) -> int:
     from dualarm.isolation import load_optional
 
     spec = getattr(args, "controller", None)
+    spatial_runs = None
+    if not args.scenario and args.suite in WITH_SPATIAL:
+        if spec:
+            raise ValidationError(
+                f"--controller with --suite {args.suite}: a controller is planar or 3-D; run it "
+                "with --suite paper, rigid or spatial"
+            )
+        from dualarm.spatial import scene3d, scene_control, spatial_suite
+
+        spatial_runs = spatial_suite.shipped_runs()
+        for scene_file, runs in spatial_runs.items():  # checked before any work
+            sides = scene_control.Sides.same(scene3d.load_scene(Path(scene_file)))
+            for f, text in runs:
+                scene_control.controller(sides, text, str(f))
     scenarios = [dualarm.load_scenario(f) for f in files]
     controller = load_optional(spec, scenarios[0] if scenarios else None)
     for s in scenarios:
@@ -551,8 +576,17 @@ def run_cli(args: argparse.Namespace) -> int:
     res = run_suite(
         scenarios, variants, scale, progress, mjcf_file=mjcf_file, controller=controller
     )
+    spatial_part = None
+    if spatial_runs is not None:
+        from dualarm.spatial import spatial_suite
+
+        sp_checks, sp_entries, sp_files = spatial_suite.run(spatial_runs, None, progress)
+        res.checks += sp_checks
+        spatial_part = (sp_entries, sp_files)
     progress(f"[report] {out}")
-    build_report(name, scenarios, res, scale, out, variants, t0=t0, controller=spec)
+    build_report(
+        name, scenarios, res, scale, out, variants, t0=t0, controller=spec, spatial=spatial_part
+    )
     res.wall_s = time.perf_counter() - t0
     doc = load_report(out / "report.json")
     print_table(res.checks)  # the verdict first: a JUnit or Markdown write failing below

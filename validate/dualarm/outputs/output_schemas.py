@@ -1,5 +1,5 @@
 """JSON Schemas (draft 2020-12) of the files dualarm writes: ``report.json``
-(``dualarm.report/2``) and ``sweep.json`` (``dualarm.sweep/2``), and
+(``dualarm.report/3``) and ``sweep.json`` (``dualarm.sweep/2``), and
 :func:`conforms`, the
 small validator that checks a document against them (the subset of JSON Schema used here:
 ``type``, ``const``, ``enum``, ``required``, ``properties``, ``additionalProperties``,
@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from typing import Any
 
-REPORT_ID = "dualarm.report/2"
+REPORT_ID = "dualarm.report/3"
 SWEEP_ID = "dualarm.sweep/2"
 
 STR = {"type": "string"}
@@ -68,6 +68,25 @@ FILE = obj(
     }
 )
 
+SPATIAL_RUN = obj(
+    {
+        "name": STR,
+        "file": {
+            **STR,
+            "description": "the 3-D scenario file, relative to where the run started, or its name",
+        },
+        "scene": {
+            **STR,
+            "description": "the scene file it ran on, likewise (a shipped scene: its name)",
+        },
+        "grasp": {"enum": ["point", "rigid"]},
+        "internal": {**arr(STR), "description": "the internal wrench's components"},
+        "figure": {**STR_OR_NULL, "description": "PNG of the signals (null: no run to draw)"},
+        "traces": {**arr(STR), "description": "<name>_<plant>.npz, one per plant"},
+        "frames": {**STR_OR_NULL, "description": "PNG of 3-D frames of both plants"},
+        "frames_missing": {**STR_OR_NULL, "description": "why no frames were drawn"},
+    }
+)
 REPORT = {
     "$schema": "https://json-schema.org/draft/2020-12/schema",
     "title": "dualarm report.json",
@@ -93,6 +112,11 @@ REPORT = {
             ),
             "events": {"type": "object", "additionalProperties": arr(ANY_OBJ)},
             "failures": {"type": "object", "additionalProperties": STR},
+            "spatial": {
+                **obj({"scenarios": arr(SPATIAL_RUN)}),
+                "description": "the 3-D scenarios of the run (--suite all): their checks are "
+                "in checks; their traces, figures and frames in this folder",
+            },
             "artifacts": obj(
                 {
                     "html": STR,
@@ -102,7 +126,8 @@ REPORT = {
                     "traces": arr(STR),
                 }
             ),
-        }
+        },
+        optional=("spatial",),
     ),
 }
 
@@ -171,19 +196,6 @@ SWEEP = {
 }
 
 SPATIAL_REPORT_ID = "dualarm.spatial-report/1"
-SPATIAL_RUN = obj(
-    {
-        "name": STR,
-        "file": {**STR, "description": "the 3-D scenario file"},
-        "scene": {**STR, "description": "the scene file it ran on"},
-        "grasp": {"enum": ["point", "rigid"]},
-        "internal": {**arr(STR), "description": "the internal wrench's components"},
-        "figure": {**STR_OR_NULL, "description": "PNG of the signals (null: no run to draw)"},
-        "traces": {**arr(STR), "description": "<name>_<plant>.npz, one per plant"},
-        "frames": {**STR_OR_NULL, "description": "PNG of 3-D frames of both plants"},
-        "frames_missing": {**STR_OR_NULL, "description": "why no frames were drawn"},
-    }
-)
 SPATIAL_REPORT = {
     "$schema": "https://json-schema.org/draft/2020-12/schema",
     "title": "dualarm 3-D report.json",

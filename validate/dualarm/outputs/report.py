@@ -476,6 +476,23 @@ def _embed(out_dir: Path, name: str, mime: str, style: str) -> str:
     return f"<img alt='{html.escape(name)}' style='{style}' src='data:{mime};base64,{b64}'/>"
 
 
+def spatial_figures_html(scenarios: list[dict[str, Any]], out_dir: Path) -> str:
+    """The 3-D scenarios' drawings of a report (:data:`SPATIAL_RUN` entries): per scenario its
+    frames of both plants (or why none were drawn) and its signals, embedded."""
+
+    def motion(s: dict[str, Any]) -> str:
+        if s.get("frames_missing"):
+            return f"<p>3-D frames not drawn: {html.escape(s['frames_missing'])}</p>"
+        return _embed(out_dir, s["frames"], "image/png", "max-width:100%")
+
+    return "".join(
+        f"<h3>{html.escape(s['name'])}</h3>"
+        + motion(s)
+        + (_embed(out_dir, s["figure"], "image/png", "max-width:100%") if s["figure"] else "")
+        for s in scenarios
+    )
+
+
 def render_html(doc: dict[str, Any], out_dir: Path) -> str:
     """Self-contained HTML of a report (PNG panels and GIF animations embedded as base64).
 
@@ -533,6 +550,14 @@ def render_html(doc: dict[str, Any], out_dir: Path) -> str:
     figs = "".join(
         f"<h3>{html.escape(png)}</h3>{_embed(out_dir, png, 'image/png', 'max-width:100%')}"
         for png in doc["artifacts"].get("png", [])
+    )
+    spatial = (
+        "<h2>3-D scenarios</h2><p>Two real arms holding one object (scenes): each run's frames "
+        "on both plants, then its signals (Rust solid, MuJoCo dashed, setpoints dotted). Their "
+        "checks are in the tables above, under the scenario's name.</p>"
+        + spatial_figures_html(doc["spatial"]["scenarios"], out_dir)
+        if doc.get("spatial")
+        else ""
     )
     v = doc["versions"]
     meta = (
@@ -619,6 +644,7 @@ time; contact events and an early stop in each title.</p>
 dashed, setpoints dotted, the MuJoCo - Rust difference beneath each panel; slip (orange) and
 separation (grey) shaded, an early stop as a red line.</p>
 {figs}
+{spatial}
 </body></html>
 """
 
@@ -730,7 +756,7 @@ def read_report(report_dir: Path) -> dict[str, Any]:
     return doc
 
 
-def rerender(report_dir: Path) -> Path:
+def rerender(report_dir: Path, more: Sequence[tuple[Path, Callable[[Path], Any]]] = ()) -> Path:
     """``dualarm report DIR``: rebuild the PNGs and report.html from report.json + traces.
 
     The folder is untrusted (a downloaded CI artifact): ``report.json`` is read through
@@ -742,6 +768,8 @@ def rerender(report_dir: Path) -> Path:
 
     report_dir = Path(report_dir)
     doc = read_report(report_dir)
+    if doc.get("schema") == "dualarm.report/2":  # the same document without its 3-D part
+        doc = dict(doc, schema=SCHEMA)
     problems = validate_schema(doc)
     if problems:
         raise InputError(report_dir / "report.json", f"not a {SCHEMA} report: {problems[:3]}")
@@ -752,7 +780,12 @@ def rerender(report_dir: Path) -> Path:
     for key, suffix in (("html", ".html"), ("json", ".json")):
         if key in art:
             inside(report_dir, art[key], f"artifacts.{key}", suffix)
-    model = dualarm.model_from_json(json.dumps(doc["model"]["content"]), doc["model"]["file"])
+    default = dualarm.model_from_json(json.dumps(doc["model"]["content"]), doc["model"]["file"])
+    models = {}  # each scenario's own model: --suite all mixes the paper's arms and the rigid's
+    for s in doc["scenarios"]:
+        inline = (s.get("content") or {}).get("model")
+        if isinstance(inline, dict):
+            models[s["name"]] = dualarm.model_from_json(json.dumps(inline), s["file"])
     drawings = []
     for png in art["png"]:
         name, _, variant = png[: -len(".png")].rpartition("_")
@@ -761,6 +794,7 @@ def rerender(report_dir: Path) -> Path:
                 report_dir / "report.json",
                 f"artifacts.png entry {png!r} is not <scenario>_<pads|contact>.png",
             )
+        model = models.get(name, default)
         files = [f"{name}_rust.npz", f"{name}_mujoco-{variant}.npz"]
         rust, mj = (dict(trace.load(inside(report_dir, f, "trace", ".npz"))) for f in files)
         drawings.append((png, controller_figure, (model, name, rust, mj, variant)))
@@ -773,6 +807,8 @@ def rerender(report_dir: Path) -> Path:
             d(*a, p)
 
         write_file_atomic(report_dir / fname, write)
+    for png, draw_more in more:  # the 3-D scenarios' drawings, checked by the caller
+        write_file_atomic(png, draw_more)
     write_file_atomic(
         report_dir / "report.html", lambda p: p.write_text(render_html(doc, report_dir))
     )

@@ -239,10 +239,11 @@ def run(
     path: str | PathLike[str], states: int = 1000, duration: float = 0.05, seed: int = 0
 ) -> tuple[list[Any], Scene3]:
     """Every check of the scene file ``path``, and the scene."""
+    from dualarm.paths import display_path
     from dualarm.spatial import arm_check, scene3d
 
     sc = scene3d.load_scene(path)
-    label = str(path)
+    label = display_path(path)  # no machine folder in a report
     checks = []
     for i, (f, hand) in enumerate(zip(sc.files, sc.hands, strict=True)):
         arm_checks, _, _ = arm_check.run(f, hand, states, seed, sc.base_pos[i], sc.base_quat[i])

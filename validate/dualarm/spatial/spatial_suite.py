@@ -216,23 +216,12 @@ def frames(scene: Scene3, traces: dict[str, Any], path: Path) -> str:
 
 def render_html(doc: dict[str, Any], out: Path) -> str:
     """The report page: verdict, the checks (failures first), the figures embedded."""
-    from dualarm.outputs.report import _check_rows, _embed
+    from dualarm.outputs.report import _check_rows, spatial_figures_html
 
     colour = {"pass": "#1a7f37", "warn": "#9a6700", "fail": "#cf222e", "na": "#57606a"}
     order = {"fail": 0, "warn": 1, "pass": 2, "na": 3}
     checks = sorted(doc["checks"], key=lambda c: order[c["severity"]])
-
-    def motion(s: dict[str, Any]) -> str:
-        if s.get("frames_missing"):
-            return f"<p>3-D frames not drawn: {html.escape(s['frames_missing'])}</p>"
-        return _embed(out, s["frames"], "image/png", "max-width:100%")
-
-    figs = "".join(
-        f"<h3>{html.escape(s['name'])}</h3>"
-        + motion(s)
-        + (_embed(out, s["figure"], "image/png", "max-width:100%") if s["figure"] else "")
-        for s in doc["scenarios"]
-    )
+    figs = spatial_figures_html(doc["scenarios"], out)
     s = doc["summary"]
     return (
         "<!doctype html><meta charset='utf-8'><title>dualarm spatial report</title>"
@@ -254,26 +243,22 @@ def _drawer(draw: Callable[..., Any], *args: Any) -> Callable[[Path], None]:
     return write
 
 
-def rerender(report_dir: Path) -> Path:
-    """``dualarm report DIR`` of a 3-D report: the figures, the 3-D frames and report.html
-    drawn again from report.json and the traces, read as untrusted input (the schema
-    ``dualarm.spatial-report/1``, every name a plain file inside DIR, every trace loaded) before
-    anything is written. The frames need the scene file the report names: where it cannot be
-    read (a report from another machine) the PNG there is kept and the reason printed."""
+def spatial_drawings(
+    report_dir: Path, scenarios: list[dict[str, Any]]
+) -> list[tuple[Path, Callable[[Path], Any]]]:
+    """What ``dualarm report`` draws again for a report's 3-D scenarios (:data:`SPATIAL_RUN`
+    entries): ``(png path, writer)`` pairs, every name checked to be a plain file inside
+    ``report_dir`` and every trace loaded before anything is written. The frames need the
+    scene file an entry names: where it cannot be read (a report from another machine) the
+    PNG there is kept and the reason printed."""
     from dualarm.errors import DualArmError, InputError
     from dualarm.outputs import trace
-    from dualarm.outputs.output_schemas import SPATIAL_REPORT, SPATIAL_REPORT_ID, conforms
-    from dualarm.outputs.report import inside, read_report
-    from dualarm.outputs.staging import write_file_atomic
-    from dualarm.spatial import scene3d
+    from dualarm.outputs.report import inside
+    from dualarm.spatial import scene3d, scene_check
 
-    doc = read_report(report_dir)
     where = report_dir / "report.json"
-    problems = conforms(doc, SPATIAL_REPORT)
-    if problems:
-        raise InputError(where, f"not a {SPATIAL_REPORT_ID} report: {problems[:3]}")
     drawings: list[tuple[Path, Callable[[Path], Any]]] = []
-    for s in doc["scenarios"]:
+    for s in scenarios:
         label = s["name"]
         traces = {}
         for name in s["traces"]:
@@ -289,11 +274,29 @@ def rerender(report_dir: Path) -> Path:
         if s["frames"]:
             png = inside(report_dir, s["frames"], "scenarios[].frames", ".png")
             try:
-                scene = scene3d.load_scene(s["scene"])
+                scene = scene3d.load_scene(scene_check.scene_path(s["scene"]))
             except DualArmError as e:
                 print(f"{label}: 3-D frames kept as they were: {e}", file=sys.stderr)
                 continue
             drawings.append((png, _drawer(frames, scene, traces)))
+    return drawings
+
+
+def rerender(report_dir: Path) -> Path:
+    """``dualarm report DIR`` of a 3-D report: the figures, the 3-D frames and report.html
+    drawn again from report.json and the traces, read as untrusted input (the schema
+    ``dualarm.spatial-report/1``; :func:`spatial_drawings`) before anything is written."""
+    from dualarm.errors import InputError
+    from dualarm.outputs.output_schemas import SPATIAL_REPORT, SPATIAL_REPORT_ID, conforms
+    from dualarm.outputs.report import read_report
+    from dualarm.outputs.staging import write_file_atomic
+
+    doc = read_report(report_dir)
+    where = report_dir / "report.json"
+    problems = conforms(doc, SPATIAL_REPORT)
+    if problems:
+        raise InputError(where, f"not a {SPATIAL_REPORT_ID} report: {problems[:3]}")
+    drawings = spatial_drawings(report_dir, doc["scenarios"])
     for png, draw in drawings:
         write_file_atomic(png, draw)
     html_path = report_dir / "report.html"
@@ -301,12 +304,85 @@ def rerender(report_dir: Path) -> Path:
     return html_path
 
 
+def shipped_runs() -> dict[str, list[tuple[Path, str]]]:
+    """The 3-D suite (:data:`SPATIAL`): scene file -> its scenarios ``(file, text)``."""
+    from dualarm.spatial import scene_control
+
+    return {
+        str(MODELS / "scenes" / sc): [
+            (MODELS / "scenes" / f, scene_control.load_scenario(MODELS / "scenes" / f)[0])
+            for f in scenario_files
+        ]
+        for sc, scenario_files in SPATIAL.items()
+    }
+
+
+def run(
+    runs: dict[str, list[tuple[Path, str]]], user: Any, progress: Callable[[str], None]
+) -> tuple[list[Any], list[dict[str, Any]], dict[str, tuple[Any, ...]]]:
+    """Every scene's L1 and L2 checks and every scenario's L3 and L4 on it (``runs``: scene
+    file -> its scenarios ``(file, text)``; ``user``: your controller's factory or None).
+    Returns the checks, one report entry per scenario (:data:`SPATIAL_RUN` of
+    :mod:`dualarm.outputs.output_schemas`, its figure and frames still to draw) and, per
+    scenario, what :func:`write_artifacts` draws from: ``(traces, internal names, scene)``."""
+    from dualarm.paths import display_path
+    from dualarm.spatial import scene_check, scene_control
+
+    checks: list[Any] = []
+    scen: list[dict[str, Any]] = []
+    files: dict[str, tuple[Any, ...]] = {}
+    for scene_file, scenarios in runs.items():
+        progress(f"[L1 L2] {Path(scene_file).name}")
+        c, scene = scene_check.run(Path(scene_file), states=200)
+        checks += c
+        for f, text in scenarios:
+            progress(f"[L3 L4] {f.name}")
+            label = f.stem
+            c, traces = scenario_checks(scene, text, str(f), label, user)
+            checks += c
+            ctl = scene_control.controller(scene_control.Sides.same(scene), text, str(f))
+            names = ctl.internal_names
+            entry = {
+                "name": label,
+                "file": display_path(f),
+                "scene": display_path(scene_file),
+                "grasp": str(scene.grasp),
+                "internal": names,
+                "figure": f"{label}.png",
+                "traces": [f"{label}_{p}.npz" for p in traces],
+            }
+            scen.append(entry)
+            files[label] = (traces, names, scene)
+    return checks, scen, files
+
+
+def write_artifacts(
+    folder: Path, scen: list[dict[str, Any]], files: dict[str, tuple[Any, ...]]
+) -> None:
+    """Into ``folder`` (a report's staging folder): each scenario's traces (``.npz``), its
+    figure and its 3-D frames; each entry of ``scen`` gets its ``frames`` and
+    ``frames_missing`` (or no figure, when your controller ended the run)."""
+    from dualarm.outputs.trace import save_spatial
+
+    for entry in scen:
+        label = entry["name"]
+        traces, names, scene = files[label]
+        for plant, tr in traces.items():
+            save_spatial(folder / f"{label}_{plant}.npz", tr)
+        if not traces:  # your controller ended the run: nothing to draw
+            entry["figure"], entry["frames"] = None, None
+            entry["frames_missing"] = "no run to draw"
+            continue
+        figure(label, traces, names, folder / f"{label}.png")
+        entry["frames"] = f"{label}_frames.png"
+        entry["frames_missing"] = frames(scene, traces, folder / entry["frames"])
+
+
 def run_cli(args: argparse.Namespace) -> int:
     """Run the scenes and scenarios asked for, write the report; the exit code."""
     from dualarm.gate.checks import print_checks, summary, summary_line
     from dualarm.outputs import ci
     from dualarm.outputs.staging import check_replaceable, staged_dir
-    from dualarm.outputs.trace import save_spatial
     from dualarm.spatial import scene3d, scene_check, scene_control
 
     if args.scenario:
@@ -330,12 +406,7 @@ def run_cli(args: argparse.Namespace) -> int:
                     junit=args.junit,
                 )  # fmt: skip
             )
-        runs = {}
-        for sc, scenario_files in SPATIAL.items():
-            runs[str(MODELS / "scenes" / sc)] = [
-                (MODELS / "scenes" / f, scene_control.load_scenario(MODELS / "scenes" / f)[0])
-                for f in scenario_files
-            ]
+        runs = shipped_runs()
         name = "spatial"
     # every scenario checked against its scene before any work (bad input exits 2 at once)
     scenes = {}
@@ -364,31 +435,7 @@ def run_cli(args: argparse.Namespace) -> int:
         if not args.quiet:
             print(f"{time.perf_counter() - t0:6.1f} s  {msg}", file=sys.stderr, flush=True)
 
-    checks: list[Any] = []
-    scen: list[dict[str, Any]] = []
-    files: dict[str, tuple[Any, ...]] = {}
-    for scene_file, scenarios in runs.items():
-        progress(f"[L1 L2] {Path(scene_file).name}")
-        c, scene = scene_check.run(Path(scene_file), states=200)
-        checks += c
-        for f, text in scenarios:
-            progress(f"[L3 L4] {f.name}")
-            label = f.stem
-            c, traces = scenario_checks(scene, text, str(f), label, user)
-            checks += c
-            ctl = scene_control.controller(scene_control.Sides.same(scene), text, str(f))
-            names = ctl.internal_names
-            entry = {
-                "name": label,
-                "file": str(f),
-                "scene": scene_file,
-                "grasp": str(scene.grasp),
-                "internal": names,
-                "figure": f"{label}.png",
-                "traces": [f"{label}_{p}.npz" for p in traces],
-            }
-            scen.append(entry)
-            files[label] = (traces, names, scene)
+    checks, scen, files = run(runs, user, progress)
     doc = {
         "schema": "dualarm.spatial-report/1",
         "suite": name,
@@ -399,18 +446,7 @@ def run_cli(args: argparse.Namespace) -> int:
         "checks": [c.to_json() for c in checks],
     }
     with staged_dir(out, "spatial-report") as tmp:
-        for entry in scen:
-            label = entry["name"]
-            traces, names, scene = files[label]
-            for plant, tr in traces.items():
-                save_spatial(tmp / f"{label}_{plant}.npz", tr)
-            if not traces:  # your controller ended the run: nothing to draw
-                entry["figure"], entry["frames"] = None, None
-                entry["frames_missing"] = "no run to draw"
-                continue
-            figure(label, traces, names, tmp / f"{label}.png")
-            entry["frames"] = f"{label}_frames.png"
-            entry["frames_missing"] = frames(scene, traces, tmp / entry["frames"])
+        write_artifacts(tmp, scen, files)
         doc["wall_s"] = time.perf_counter() - t0
         (tmp / "report.json").write_text(json.dumps(doc, indent=1) + "\n")
         (tmp / "report.html").write_text(render_html(doc, tmp))
