@@ -115,23 +115,20 @@ mod imp {
             libc::SYS_clone,
             vec![SeccompRule::new(vec![no_thread]).map_err(err)?],
         );
-        let filter = SeccompFilter::new(
-            rules,
-            SeccompAction::Allow,
-            SeccompAction::Errno(libc::EPERM as u32),
-            arch()?,
-        )
-        .map_err(err)?;
-        filter.try_into().map_err(err)
+        program(rules, libc::EPERM)
     }
 
     fn clone3_unsupported() -> Result<BpfProgram, String> {
+        program(BTreeMap::from([(libc::SYS_clone3, vec![])]), libc::ENOSYS)
+    }
+
+    /// The filter that fails the calls `rules` match with `errno` and allows every other.
+    fn program(rules: BTreeMap<i64, Vec<SeccompRule>>, errno: i32) -> Result<BpfProgram, String> {
         let err = |e: seccompiler::BackendError| e.to_string();
-        let rules = BTreeMap::from([(libc::SYS_clone3, vec![])]);
         let filter = SeccompFilter::new(
             rules,
             SeccompAction::Allow,
-            SeccompAction::Errno(libc::ENOSYS as u32),
+            SeccompAction::Errno(errno as u32),
             arch()?,
         )
         .map_err(err)?;

@@ -40,6 +40,8 @@ def arr(items: dict[str, Any]) -> dict[str, Any]:
 
 
 COUNTS = obj({"pass": INT, "warn": INT, "fail": INT, "na": INT}, optional=("na",))
+SUMMARY = obj({"verdict": {"enum": ["pass", "fail"]}, "gate": COUNTS, "realism": COUNTS})
+WALL_S = {**NUM, "description": "the whole run, s, plots included"}
 SUSPECT = {"type": "object", "required": ["parameter", "unit", "model", "mujoco", "relative"]}
 CHECK = obj(
     {
@@ -102,10 +104,8 @@ REPORT = {
             "controller": {**STR, "description": "'scenario', or module:Class of yours"},
             "model": FILE,
             "scenarios": arr(FILE),
-            "wall_s": {**NUM, "description": "the whole run, s, plots included"},
-            "summary": obj(
-                {"verdict": {"enum": ["pass", "fail"]}, "gate": COUNTS, "realism": COUNTS}
-            ),
+            "wall_s": WALL_S,
+            "summary": SUMMARY,
             "checks": arr(CHECK),
             "suspects": arr(
                 obj({"scenario": STR, "level": STR, "checks": arr(STR), "ranked": arr(SUSPECT)})
@@ -205,10 +205,8 @@ SPATIAL_REPORT = {
             "suite": STR,
             "controller": {**STR, "description": "'scenario', or module:Class of yours"},
             "scenarios": arr(SPATIAL_RUN),
-            "wall_s": {**NUM, "description": "the whole run, s, plots included"},
-            "summary": obj(
-                {"verdict": {"enum": ["pass", "fail"]}, "gate": COUNTS, "realism": COUNTS}
-            ),
+            "wall_s": WALL_S,
+            "summary": SUMMARY,
             "checks": arr(CHECK),
         }
     ),
