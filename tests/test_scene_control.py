@@ -537,13 +537,10 @@ def test_sweep_sensitivity_and_validate_take_3d_inputs_and_the_retired_verbs_say
 @pytest.mark.parametrize(
     "argv,says",
     [
+        (["sweep", "{rac3}", "--ranges", "r.json"], "--ranges: planar scenarios only"),
         (
-            ["sweep", "{rac3}", "--scheduler", "tcp://127.0.0.1:1"],
-            "--scheduler: planar scenarios only",
-        ),
-        (
-            ["sweep", "{rac3}", "--threads", "2", "--ranges", "r.json"],
-            "--threads, --ranges: planar",
+            ["sweep", "{rac3}", "--ranges", "r.json", "--max-fail-rate", "0.5"],
+            "--ranges, --max-fail-rate: planar",
         ),
         (["sweep", "{rac}", "--levels", "l2"], "--levels: for a 3-D scenario only"),
         (
@@ -559,3 +556,34 @@ def test_an_option_of_the_other_dimension_is_refused_by_name(tmp_path, argv, say
     r = _cli(*[a.format(**subst) for a in argv], "--out", "o", cwd=tmp_path)
     assert r.returncode == 2 and says in r.stderr and r.stderr.count("\n") == 1, r.stderr
     assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.e2e
+def test_a_3d_sweep_runs_on_a_dask_cluster_and_in_threads_with_the_serial_results(tmp_path):
+    """``dualarm sweep`` of a 3-D scenario on a real Dask scheduler (two worker processes over
+    TCP loopback) and in two threads: every sample's perturbation and check values are the
+    serial run's."""
+    from dualarm.cli import main
+
+    distributed = pytest.importorskip("distributed")
+    rac = str(SCENES / "two_pandas_box_point_rac.json")
+    argv = ["sweep", rac, "--samples", "2", "--levels", "l2", "--quiet"]
+
+    def values(folder):
+        doc = json.loads((tmp_path / folder / "sweep.json").read_text())
+        return [(r["index"], r["changes"], [(c["name"], c["value"]) for c in r["checks"]])
+                for r in doc["results"]], doc  # fmt: skip
+
+    assert main([*argv, "--out", str(tmp_path / "serial")]) == 0
+    assert main([*argv, "--threads", "2", "--out", str(tmp_path / "threads")]) == 0
+    with distributed.LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None
+    ) as cluster:
+        assert cluster.scheduler_address.startswith("tcp://127.0.0.1:")
+        sched = ["--scheduler", cluster.scheduler_address, "--out", str(tmp_path / "dask")]
+        assert main([*argv, *sched]) == 0
+    serial, _ = values("serial")
+    threaded, tdoc = values("threads")
+    dask, ddoc = values("dask")
+    assert len(serial) == 2 and threaded == serial and dask == serial
+    assert tdoc["threads"] == 2 and ddoc["scheduler"].startswith("tcp://127.0.0.1:")

@@ -370,8 +370,9 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     if is_spatial_scenario(args.scenario):
         from dualarm.spatial import scene_sweep
 
-        _not_for(args, "planar scenarios only, not a 3-D sweep (not built for 3-D yet)",
-                 threads=1, scheduler=None, ranges=None, max_fail_rate=0.0)  # fmt: skip
+        _not_for(args, "planar scenarios only (a 3-D sample perturbs its scene's arms, object and "
+                 "grasp by its own ranges; every sample's verdict counts)", ranges=None,
+                 max_fail_rate=0.0)  # fmt: skip
         args.samples = 100 if args.samples is None else args.samples
         args.jobs = 1 if args.jobs is None else args.jobs
         return scene_sweep.cli(args)
@@ -659,8 +660,8 @@ def build_parser() -> argparse.ArgumentParser:
         default=1,
         help="samples in this many threads of one process instead of --jobs processes",
     )
-    w.add_argument("--scheduler", help="Dask scheduler address tcp://HOST:PORT (optional; "
-                   "planar scenarios)")  # fmt: skip
+    w.add_argument("--scheduler", help="Dask scheduler address tcp://HOST:PORT (optional; a "
+                   "3-D scenario's workers must see its files at the same paths)")  # fmt: skip
     w.add_argument(
         "--ranges",
         help="perturbation ranges file (default sweep_ranges.json; "

@@ -179,3 +179,67 @@ class deferred_signals:  # noqa: N801 (a context manager used as a statement)
             if callable(h):
                 h(n, None)
             raise KeyboardInterrupt
+
+
+#: Seconds to wait for a Dask scheduler before a named error.
+SCHEDULER_TIMEOUT_S = 5
+
+
+def run_tasks(
+    fn: Callable[[Any], Any],
+    tasks: Iterable[Any],
+    keep: Callable[[Any], None],
+    jobs: int = 1,
+    threads: int = 1,
+    scheduler: str | None = None,
+    say: Callable[[str], None] = lambda msg: None,
+) -> None:
+    """``keep(fn(task))`` for every task, in completion order: on the Dask ``scheduler``
+    (``tcp://HOST:PORT``; the tasks and ``fn`` are pickled to its workers, which must see the
+    files a task names; a scheduler that does not answer within :data:`SCHEDULER_TIMEOUT_S`
+    is bad input, named), else in ``threads`` threads of this process, else in ``jobs``
+    worker processes (:func:`run_bounded`), else here, one after another. Ctrl-C cancels
+    what is in flight (on a cluster too) and raises :class:`KeyboardInterrupt` here."""
+    if scheduler:
+        from dask.distributed import Client, as_completed
+
+        from dualarm.errors import ValidationError
+
+        try:
+            client = Client(scheduler, timeout=SCHEDULER_TIMEOUT_S)
+        except (OSError, TimeoutError) as e:
+            raise ValidationError(
+                f"--scheduler {scheduler}: no Dask scheduler answered within "
+                f"{SCHEDULER_TIMEOUT_S} s ({type(e).__name__})"
+            ) from None
+        with client:
+            if _has_dashboard(client):
+                say(f"[sweep] Dask dashboard: {client.dashboard_link}")
+            futs = client.map(fn, list(tasks), pure=False)
+            try:
+                for fut in as_completed(futs):
+                    keep(fut.result())
+            except BaseException:
+                client.cancel(futs, force=True)  # the cluster stops them too
+                raise
+    elif threads > 1:
+        run_bounded(fn, tasks, threads, keep, threads=True)
+    elif jobs <= 1:
+        for t in tasks:
+            keep(fn(t))
+    else:
+        run_bounded(fn, tasks, jobs, keep)
+
+
+def _has_dashboard(client: Any) -> bool:
+    """Whether the scheduler's dashboard answers at ``client.dashboard_link`` (HTTP 200 within
+    2 s). The scheduler's ``services`` list a dashboard port even when it was started with
+    ``--no-dashboard`` or without bokeh (then the port answers 404), so the link is asked."""
+    import urllib.request
+
+    try:
+        with urllib.request.urlopen(client.dashboard_link, timeout=2.0) as r:
+            result: bool = r.status == 200
+            return result
+    except Exception:  # noqa: BLE001 -- no link rather than a wrong one
+        return False

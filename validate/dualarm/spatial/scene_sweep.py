@@ -186,13 +186,14 @@ def cli(args: argparse.Namespace) -> int:
     """Run the sweep; exit 1 when any sample fails or warns (a false alarm)."""
     from dualarm.errors import ValidationError
     from dualarm.outputs.staging import check_replaceable, staged_dir
-    from dualarm.workers import run_bounded
+    from dualarm.workers import run_tasks, worker_count
 
     if not (1 <= args.samples <= 10_000):
         raise ValidationError(f"--samples = {args.samples}: need 1..10000")
-    from dualarm.workers import worker_count
-
     args.jobs = worker_count(args.jobs, "--jobs")
+    # the retired scene-sweep verb has neither option
+    threads = worker_count(getattr(args, "threads", 1), "--threads")
+    scheduler = getattr(args, "scheduler", None)
     path = Path(args.scenario)
     from dualarm.spatial import scene3d, scene_control
 
@@ -225,13 +226,14 @@ def cli(args: argparse.Namespace) -> int:
     tasks = [(str(path), args.seed, i, levels, spec) for i in range(args.samples)]
     interrupted = False
     try:
-        if args.jobs <= 1:
-            for t in tasks:
-                done(run_sample(t))
-        else:
-            run_bounded(run_sample, tasks, args.jobs, done)
+        run_tasks(run_sample, tasks, done, jobs=args.jobs, threads=threads, scheduler=scheduler,
+                  say=lambda m: print(m, file=sys.stderr, flush=True))  # fmt: skip
     except KeyboardInterrupt:
         interrupted = True
+    if interrupted and not results:  # an earlier sweep.json in --out stays as it was
+        print(f"INTERRUPTED: 0/{args.samples} samples finished; nothing written, {out} left as "
+              "it was; no verdict")  # fmt: skip
+        return 130
     results.sort(key=lambda r: r["index"])
     ratios: dict[str, Any] = {}
     for r in results:
@@ -244,6 +246,9 @@ def cli(args: argparse.Namespace) -> int:
         "seed": args.seed,
         "levels": list(levels),
         "controller": spec or "scenario",
+        "jobs": args.jobs,
+        "threads": threads,
+        "scheduler": scheduler,
         "samples": len(results),
         "interrupted": interrupted,
         "false_alarms": sum(r["verdict"] != "pass" for r in results),

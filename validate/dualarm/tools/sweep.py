@@ -34,13 +34,10 @@ from typing import Any, TextIO
 
 import numpy as np
 
-from dualarm.errors import ValidationError
 from dualarm.gate.checks import ratio
 from dualarm.paths import RANGES_FILE, RANGES_RIGID_FILE, display_path  # noqa: E402
-from dualarm.workers import run_bounded
+from dualarm.workers import run_tasks
 
-#: Seconds to wait for a Dask scheduler before a named error.
-SCHEDULER_TIMEOUT_S = 5
 #: Most samples one sweep runs (every sample's checks stay in memory and in sweep.json).
 MAX_SAMPLES = 10000
 from dualarm.outputs.output_schemas import SWEEP_ID as SCHEMA  # noqa: E402
@@ -219,33 +216,7 @@ def run(
         progress.sample(r)
 
     try:
-        if scheduler:
-            from dask.distributed import Client, as_completed
-
-            try:
-                client = Client(scheduler, timeout=SCHEDULER_TIMEOUT_S)
-            except (OSError, TimeoutError) as e:
-                raise ValidationError(
-                    f"--scheduler {scheduler}: no Dask scheduler answered within "
-                    f"{SCHEDULER_TIMEOUT_S} s ({type(e).__name__})"
-                ) from None
-            with client:
-                if _has_dashboard(client):
-                    say(f"[sweep] Dask dashboard: {client.dashboard_link}")
-                futs = client.map(run_sample, list(tasks), pure=False)
-                try:
-                    for fut in as_completed(futs):
-                        keep(fut.result())
-                except BaseException:
-                    client.cancel(futs, force=True)  # the cluster stops them too
-                    raise
-        elif threads > 1:
-            run_bounded(run_sample, tasks, threads, keep, threads=True)
-        elif jobs <= 1:
-            for t in tasks:
-                keep(run_sample(t))
-        else:
-            run_bounded(run_sample, tasks, jobs, keep)
+        run_tasks(run_sample, tasks, keep, jobs=jobs, threads=threads, scheduler=scheduler, say=say)
     except KeyboardInterrupt:
         interrupted = True
         say(f"[sweep] interrupted: keeping {len(results)} finished samples")
@@ -506,20 +477,6 @@ def write(doc: dict[str, Any], out_dir: Path) -> Path:
         histograms_png(doc, tmp / "histograms.png")
         (tmp / "report.html").write_text(render_html(doc, tmp / "histograms.png"))
     return out_dir
-
-
-def _has_dashboard(client: Any) -> bool:
-    """Whether the scheduler's dashboard answers at ``client.dashboard_link`` (HTTP 200 within
-    2 s). The scheduler's ``services`` list a dashboard port even when it was started with
-    ``--no-dashboard`` or without bokeh (then the port answers 404), so the link is asked."""
-    import urllib.request
-
-    try:
-        with urllib.request.urlopen(client.dashboard_link, timeout=2.0) as r:
-            result: bool = r.status == 200
-            return result
-    except Exception:  # noqa: BLE001 -- no link rather than a wrong one
-        return False
 
 
 def _score(w: dict[str, Any]) -> str:
