@@ -587,3 +587,20 @@ def test_a_3d_sweep_runs_on_a_dask_cluster_and_in_threads_with_the_serial_result
     dask, ddoc = values("dask")
     assert len(serial) == 2 and threaded == serial and dask == serial
     assert tdoc["threads"] == 2 and ddoc["scheduler"].startswith("tcp://127.0.0.1:")
+
+
+@pytest.mark.e2e
+def test_an_interrupted_3d_sweep_with_no_finished_sample_writes_nothing(tmp_path, monkeypatch):
+    """Interrupted before any sample finished: exit 130, nothing written (a 0-sample sweep.json
+    replaced an earlier one)."""
+    from dualarm.cli import main
+    from dualarm.spatial import scene_sweep
+
+    def interrupted(task):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(scene_sweep, "run_sample", interrupted)
+    out = tmp_path / "o"
+    rac = str(SCENES / "two_pandas_box_point_rac.json")
+    assert main(["sweep", rac, "--samples", "2", "--jobs", "1", "--out", str(out)]) == 130
+    assert not out.exists()
