@@ -11,6 +11,8 @@ import time
 import psutil
 import pytest
 
+import dualarm
+
 from .conftest import MODELS, say_stop, short_scenario, sigint_default, signal_after_progress
 
 pytestmark = pytest.mark.e2e
@@ -209,3 +211,25 @@ def test_arm_sensitivity_keeps_its_finished_changes_when_stopped(tmp_path):
     assert doc["interrupted"] is True and doc["rows"]
     assert "INTERRUPTED" in out and "no verdict" in out
     assert "**Interrupted**" in (tmp_path / "a" / "arm_sensitivity.md").read_text()
+
+
+def test_an_interrupt_the_interrupted_code_swallowed_still_stops_the_native_runs(tmp_path):
+    """The CLI's handlers raise the native runs' cancel flag as well as their exception: a
+    KeyboardInterrupt raised while numpy.random's compiled module was being imported vanished
+    there and the sweep ran on (1 stop in 5 to 12 under a CPU hog); with the flag, the next
+    native run, in any thread, ends at its first poll."""
+    from dualarm import _core, cli
+    from dualarm.reference.mujoco_plant import run_mujoco
+
+    s = dualarm.load_scenario(short_scenario(tmp_path, 0.3))
+    try:
+        try:
+            cli._on_sigint(signal.SIGINT, None)
+        except KeyboardInterrupt:
+            pass  # what the interrupted import did with it
+        with pytest.raises(KeyboardInterrupt):
+            run_mujoco(s, "pads")
+    finally:
+        _core.cancel(False)
+        cli._RECEIVED.clear()
+    assert len(run_mujoco(s, "pads")["t"]) == 300  # lowered: runs go on again

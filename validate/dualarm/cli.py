@@ -16,6 +16,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from dualarm import _core
 from dualarm.errors import DualArmError, ValidationError
 
 EXIT_OK, EXIT_FAIL, EXIT_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
@@ -837,12 +838,21 @@ _RECEIVED: list[str] = []
 
 def _on_sigterm(signum: int, frame: object) -> None:
     _RECEIVED.append("SIGTERM")
+    _core.cancel(True)
     raise Terminated()
 
 
 def _on_sigint(signum: int, frame: object) -> None:
     _RECEIVED.append("SIGINT")
+    _core.cancel(True)
     raise KeyboardInterrupt
+
+
+# Each handler also raises the native runs' cancel flag (``dualarm._core.cancel``): every run
+# going on or started later, in any thread, stops at its next poll. The handler's own exception
+# can be swallowed by the code it interrupted: raised while numpy.random's compiled module was
+# being imported, a KeyboardInterrupt vanished and a sweep ran on (1 stop in 5 to 12 under a
+# CPU hog); the flag still ends the command within moments. ``main`` lowers it on the way out.
 
 
 def _one_line(e: BaseException) -> str:
@@ -877,9 +887,8 @@ def main(argv: list[str] | None = None) -> int:
         return int(args.func(args))
     except BaseException as e:
         if isinstance(e, KeyboardInterrupt) or (_RECEIVED and not isinstance(e, SystemExit)):
-            term = isinstance(e, Terminated) or (
-                not isinstance(e, KeyboardInterrupt) and _RECEIVED[0] == "SIGTERM"
-            )
+            # the first signal says which (a native run it cancelled ends in KeyboardInterrupt)
+            term = isinstance(e, Terminated) or (bool(_RECEIVED) and _RECEIVED[0] == "SIGTERM")
             what = "terminated (SIGTERM)" if term else "interrupted (SIGINT)"
             print(
                 f"dualarm: INTERRUPTED: {what}; no verdict, outputs left as they were",
@@ -901,6 +910,8 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
+        if _RECEIVED:
+            _core.cancel(False)  # a later command in this process may run again
 
 
 if __name__ == "__main__":

@@ -18,7 +18,7 @@ import concurrent.futures as cf
 import contextlib
 import os
 import threading
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from typing import Any, TypeVar
 
 from dualarm import _core
@@ -98,6 +98,20 @@ def cancel_and_wait(wait: Callable[[], object]) -> None:
         _core.cancel(False)
 
 
+def wait(
+    futs: Iterable[cf.Future[Any]], return_when: str = cf.ALL_COMPLETED
+) -> tuple[set[cf.Future[Any]], set[cf.Future[Any]]]:
+    """``concurrent.futures.wait`` in slices of 0.1 s, so that this thread (the main one)
+    runs the signal handlers between them. A process-directed SIGINT or SIGTERM that the
+    kernel hands to a worker thread does not wake the main thread's blocked wait: a Ctrl-C then
+    waited for every run in flight to end (over 120 s observed under load, one try in 12)."""
+    futs = set(futs)
+    while True:
+        done, pending = cf.wait(futs, timeout=0.1, return_when=return_when)
+        if not pending or (done and return_when == cf.FIRST_COMPLETED):
+            return done, pending
+
+
 def run_all(fns: list[Any], workers: int | None = None) -> list[Any]:
     """Call every ``fn()`` of ``fns``, in up to ``workers`` threads (default :func:`threads`),
     and return their results in the order given. The first exception (in that order) is
@@ -109,7 +123,7 @@ def run_all(fns: list[Any], workers: int | None = None) -> list[Any]:
     with cf.ThreadPoolExecutor(max_workers=min(n, len(fns)), thread_name_prefix="dualarm") as ex:
         futs = [ex.submit(in_serial, fn) for fn in fns]
         try:
-            cf.wait(futs)
+            wait(futs)
         except BaseException:
             for f in futs:
                 f.cancel()

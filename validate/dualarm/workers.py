@@ -91,6 +91,8 @@ def run_bounded(
     this process, each task's own MuJoCo runs kept in its thread), at most ``4 x jobs`` in
     flight, calling ``on_result(result)`` in completion order. On Ctrl-C the threads' native
     runs are cancelled (:func:`dualarm._core.cancel`)."""
+    from dualarm.parallel import wait  # the main thread's handlers run while it waits
+
     it = iter(tasks)
     window = 4 * max(jobs, 1)
     ex: cf.Executor
@@ -116,7 +118,7 @@ def run_bounded(
                     if len(pending) >= window:
                         break
             while pending:
-                done, pending = cf.wait(pending, return_when=cf.FIRST_COMPLETED)
+                done, pending = wait(pending, return_when=cf.FIRST_COMPLETED)
                 for fut in done:
                     on_result(fut.result())
                     for task in it:
