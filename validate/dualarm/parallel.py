@@ -102,9 +102,9 @@ def wait(
     futs: Iterable[cf.Future[Any]], return_when: str = cf.ALL_COMPLETED
 ) -> tuple[set[cf.Future[Any]], set[cf.Future[Any]]]:
     """``concurrent.futures.wait`` in slices of 0.1 s, so that this thread (the main one)
-    runs the signal handlers between them. A process-directed SIGINT or SIGTERM that the
-    kernel hands to a worker thread does not wake the main thread's blocked wait: a Ctrl-C then
-    waited for every run in flight to end (over 120 s observed under load, one try in 12)."""
+    runs the signal handlers between them: a process-directed SIGINT or SIGTERM that the
+    kernel hands to a worker thread does not wake a blocked wait of the main thread, whose
+    handler would then run only once every run in flight had ended."""
     futs = set(futs)
     while True:
         done, pending = cf.wait(futs, timeout=0.1, return_when=return_when)
