@@ -278,3 +278,31 @@ def test_simulate_cli_writes_npz(tmp_path):
     tr = dualarm.outputs.trace.load(out)
     assert tr["q"].shape == (200, 6)  # 0.2 s at 1 kHz
     assert tr["failure"] is None
+
+
+@pytest.mark.e2e
+@pytest.mark.parametrize("extra", [[], ["--tol-scale", "2"]], ids=["all", "tol-scale"])
+def test_suite_all_leaves_its_3d_part_out_with_a_planar_only_option(
+    tmp_path, monkeypatch, capsys, extra
+):
+    """``--suite all`` holds the 3-D suite, except with an option that speaks of planar runs
+    only (``--controller``, ``--tol-scale``, ``--mjcf``): then it runs its planar scenarios, as
+    before it held the 3-D ones, and says so (the 3-D suite is stubbed out here: its own run is
+    the session's README run)."""
+    from dualarm import suite
+    from dualarm.spatial import spatial_suite
+
+    monkeypatch.setitem(suite.SUITES, "all", [str(short_scenario(tmp_path, 0.1))])
+    called = []
+    monkeypatch.setattr(spatial_suite, "shipped_runs", lambda: called.append(1) or {})
+    monkeypatch.setattr(spatial_suite, "run", lambda runs, user, progress: ([], [], {}))
+    out = tmp_path / "r"
+    assert main(["validate", "--suite", "all", "--variant", "pads", "--out", str(out), "--quiet",
+                 *extra]) in (0, 1)  # fmt: skip
+    doc = json.loads((out / "report.json").read_text())
+    err = capsys.readouterr().err
+    if extra:
+        assert called == [] and "spatial" not in doc
+        assert "--suite all without its 3-D scenarios: --tol-scale applies to planar" in err
+    else:
+        assert called == [1] and doc["spatial"] == {"scenarios": []} and "note" not in err

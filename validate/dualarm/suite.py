@@ -536,12 +536,16 @@ def run_cli(args: argparse.Namespace) -> int:
 
     spec = getattr(args, "controller", None)
     spatial_runs = None
-    if not args.scenario and args.suite in WITH_SPATIAL:
-        if spec:
-            raise ValidationError(
-                f"--controller with --suite {args.suite}: a controller is planar or 3-D; run it "
-                "with --suite paper, rigid or spatial"
-            )
+    # options that speak of planar runs only (a controller of the planar protocol, scaled
+    # planar budgets, the user's planar MJCF): the suite then runs its planar scenarios, as it
+    # did before it held the 3-D ones, and says so
+    planar_only = [o for o, on in (("--controller", bool(spec)), ("--tol-scale", scale != 1.0),
+                                   ("--mjcf", mjcf_file is not None)) if on]  # fmt: skip
+    if not args.scenario and args.suite in WITH_SPATIAL and planar_only:
+        print(f"dualarm: note: --suite {args.suite} without its 3-D scenarios: "
+              f"{', '.join(planar_only)} applies to planar scenarios (the 3-D suite: "
+              "--suite spatial)", file=sys.stderr)  # fmt: skip
+    elif not args.scenario and args.suite in WITH_SPATIAL:
         from dualarm.spatial import scene3d, scene_control, spatial_suite
 
         spatial_runs = spatial_suite.shipped_runs()
