@@ -604,3 +604,17 @@ def test_an_interrupted_3d_sweep_with_no_finished_sample_writes_nothing(tmp_path
     rac = str(SCENES / "two_pandas_box_point_rac.json")
     assert main(["sweep", rac, "--samples", "2", "--jobs", "1", "--out", str(out)]) == 130
     assert not out.exists()
+
+
+@pytest.mark.unit
+def test_a_shipped_3d_scenario_is_found_by_its_name(tmp_path, monkeypatch):
+    """``dualarm sweep two_pandas_box_point_rac`` as ``sweep paper_rac`` works (it read
+    "cannot read: No such file" from an installed wheel)."""
+    from dualarm.paths import MODELS as SHIPPED
+    from dualarm.paths import scenario_path
+
+    monkeypatch.chdir(tmp_path)
+    for name in ("two_pandas_box_point_rac", "two_pandas_box_point_rac.json"):
+        assert scenario_path(name) == SHIPPED / "scenes" / "two_pandas_box_point_rac.json"
+    assert scenario_path("paper_rac") == SHIPPED / "paper_rac.json"
+    assert scenario_path("nope") == Path("nope")

@@ -172,6 +172,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     from dualarm.paths import scenario_path
     from dualarm.suite import is_spatial_scenario
 
+    args.scenario = str(scenario_path(args.scenario))  # a shipped name, planar or 3-D
     if is_spatial_scenario(args.scenario):
         return _simulate_scene(args, out)
     s = dualarm.load_scenario(scenario_path(args.scenario))
@@ -282,6 +283,7 @@ def cmd_view(args: argparse.Namespace) -> int:
     from dualarm.suite import is_spatial_scenario
     from dualarm.tools import viewer
 
+    args.scenario = str(scenario_path(args.scenario))  # a shipped name, planar or 3-D
     if is_spatial_scenario(args.scenario):
         failure = viewer.run_scene(
             Path(args.scenario), speed=args.speed, hold=not args.no_hold, user=args.controller
@@ -365,9 +367,11 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
 def cmd_sweep(args: argparse.Namespace) -> int:
     """Perturbed samples of a scenario on both plants, aggregated into a report."""
+    from dualarm.paths import scenario_path
     from dualarm.suite import is_spatial_scenario
     from dualarm.tools import sweep
 
+    args.scenario = str(scenario_path(args.scenario))  # a shipped name, planar or 3-D
     if is_spatial_scenario(args.scenario):
         from dualarm.spatial import scene_sweep
 

@@ -34,12 +34,14 @@ RANGES_RIGID_FILE = package_file("tools", "sweep_ranges_rigid.json")
 
 def scenario_path(arg: str | Path) -> Path:
     """A scenario given on the command line: the file when it exists, else the shipped
-    scenario of that name (``paper_rac`` or ``paper_rac.json``), else the path as given (the
-    loader then names it as missing)."""
+    scenario of that name, planar or 3-D (``paper_rac``, ``paper_rac.json``,
+    ``two_pandas_box_point_rac``), else the path as given (the loader then names it as
+    missing)."""
     p = Path(arg)
     if p.exists():
         return p
-    for cand in (MODELS / p.name, MODELS / f"{p.name}.json"):
+    for cand in (MODELS / p.name, MODELS / f"{p.name}.json", MODELS / "scenes" / p.name,
+                 MODELS / "scenes" / f"{p.name}.json"):  # fmt: skip
         if p.parent == Path(".") and cand.is_file():
             return cand
     return p
