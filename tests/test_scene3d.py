@@ -18,6 +18,8 @@ import pytest
 from dualarm.spatial import scene3d
 from tests.test_arms import _robosuite
 
+from .conftest import ROOT
+
 S2 = np.sqrt(0.5)
 Q0 = [
     np.array([0.3, 0.6, 0.0, -1.8, 0.0, 2.4, 0.8]),
@@ -263,3 +265,26 @@ def test_nan_and_infinity_are_not_json_in_a_scene(tmp_path):
     f = _write(tmp_path, _edit(("object", "mass"), float("nan")))
     with pytest.raises(InputError, match="NaN is not a JSON number"):
         scene3d.load_scene(f)
+
+
+@pytest.mark.unit
+def test_a_missing_arm_package_says_how_to_install_it_as_make_does():
+    """From a wheel without robosuite, ``--suite all`` read only "no installed package
+    'robosuite'": the message says the pin the Makefile installs (kept the same here)."""
+    import re
+
+    from dualarm.errors import ModelError
+
+    make = (ROOT / "Makefile").read_text()
+    pins = dict(
+        re.findall(r"([a-z][a-z-]+)==([\d.]+)", make.split("ARM_PACKAGES :=")[1].split("\n")[0])
+    )
+    for pkg, hint in scene3d.ARM_FILES_FROM.items():
+        name = pkg.replace("_", "-")
+        assert f"{name}=={pins[name]}" in hint, (pkg, pins)
+    with pytest.raises(ModelError, match=r"pip install --no-deps robosuite==1\.5\.2"):
+        scene3d.ARM_FILES_FROM["nope_pkg"] = scene3d.ARM_FILES_FROM["robosuite"]
+        try:
+            scene3d.resolve("pkg:nope_pkg/x.xml", ROOT)
+        finally:
+            del scene3d.ARM_FILES_FROM["nope_pkg"]
