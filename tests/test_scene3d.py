@@ -271,20 +271,16 @@ def test_nan_and_infinity_are_not_json_in_a_scene(tmp_path):
 def test_a_missing_arm_package_says_how_to_install_it_as_make_does():
     """From a wheel without robosuite, ``--suite all`` read only "no installed package
     'robosuite'": the message says the pin the Makefile installs (kept the same here)."""
-    import re
-
     from dualarm.errors import ModelError
 
     make = (ROOT / "Makefile").read_text()
-    pins = dict(
-        re.findall(r"([a-z][a-z-]+)==([\d.]+)", make.split("ARM_PACKAGES :=")[1].split("\n")[0])
-    )
-    for pkg, hint in scene3d.ARM_FILES_FROM.items():
-        name = pkg.replace("_", "-")
-        assert f"{name}=={pins[name]}" in hint, (pkg, pins)
-    with pytest.raises(ModelError, match=r"pip install --no-deps robosuite==1\.5\.2"):
-        scene3d.ARM_FILES_FROM["nope_pkg"] = scene3d.ARM_FILES_FROM["robosuite"]
-        try:
+    pins = make.split("ARM_PACKAGES :=")[1].split("\n")[0].split()
+    assert all(pin in pins for pin in scene3d.ARM_PACKAGES.values()), (pins, scene3d.ARM_PACKAGES)
+    for pkg, pin in scene3d.ARM_PACKAGES.items():
+        assert pin.split("==")[0] == pkg.replace("_", "-")
+    scene3d.ARM_PACKAGES["nope_pkg"] = "nope-pkg==1.0"
+    try:
+        with pytest.raises(ModelError, match=r"pip install --no-deps nope-pkg==1\.0, as make does"):
             scene3d.resolve("pkg:nope_pkg/x.xml", ROOT)
-        finally:
-            del scene3d.ARM_FILES_FROM["nope_pkg"]
+    finally:
+        del scene3d.ARM_PACKAGES["nope_pkg"]

@@ -102,11 +102,13 @@ def cmd_arm_sensitivity(args: argparse.Namespace) -> int:
     return EXIT_OK if all(v["met"] for v in doc["verdict"].values()) else EXIT_FAIL
 
 
-def _retired(old: str, new: str) -> None:
-    """The note a retired 3-D verb prints once it ran (it keeps working for now), naming its
-    replacement."""
+def _retired(run: Any, args: argparse.Namespace, old: str, new: str) -> int:
+    """A retired 3-D verb: ``run(args)``, then (a refusal stays one line) the note naming the
+    command that replaces it; it keeps working for now."""
+    rc = int(run(args))
     print(f"dualarm: note: `dualarm {old}` is now `dualarm {new}`; this name keeps working "
           "for now", file=sys.stderr)  # fmt: skip
+    return rc
 
 
 def cmd_check_scene(args: argparse.Namespace) -> int:
@@ -114,31 +116,23 @@ def cmd_check_scene(args: argparse.Namespace) -> int:
     for ``dualarm validate --scene SCENE``."""
     from dualarm.spatial import scene_check
 
-    rc = scene_check.cli(args)
-    _retired(
-        "check-scene SCENE", "validate --scene SCENE"
-    )  # after the run: a refusal stays one line
-    return rc
+    return _retired(scene_check.cli, args, "check-scene SCENE", "validate --scene SCENE")
 
 
 def cmd_scene_sweep(args: argparse.Namespace) -> int:
     """Random correct variants of a 3-D scenario: retired for ``dualarm sweep SCENARIO``."""
     from dualarm.spatial import scene_sweep
 
-    rc = scene_sweep.cli(args)
-    _retired("scene-sweep SCENARIO", "sweep SCENARIO")  # after the run: a refusal stays one line
-    return rc
+    return _retired(scene_sweep.cli, args, "scene-sweep SCENARIO", "sweep SCENARIO")
 
 
 def cmd_scene_sensitivity(args: argparse.Namespace) -> int:
     """Planted errors in a scene's MuJoCo model: retired for ``dualarm sensitivity --scene``."""
     from dualarm.spatial import scene_sensitivity
 
-    rc = scene_sensitivity.cli(args)
-    _retired(
-        "scene-sensitivity SCENE", "sensitivity --scene SCENE"
-    )  # after the run: a refusal stays one line
-    return rc
+    return _retired(
+        scene_sensitivity.cli, args, "scene-sensitivity SCENE", "sensitivity --scene SCENE"
+    )
 
 
 def _not_for(args: argparse.Namespace, why: str, **defaults: Any) -> None:
@@ -175,7 +169,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     args.scenario = str(scenario_path(args.scenario))  # a shipped name, planar or 3-D
     if is_spatial_scenario(args.scenario):
         return _simulate_scene(args, out)
-    s = dualarm.load_scenario(scenario_path(args.scenario))
+    s = dualarm.load_scenario(Path(args.scenario))
     from dualarm.isolation import load_optional
 
     controller = load_optional(args.controller, s)
@@ -292,7 +286,7 @@ def cmd_view(args: argparse.Namespace) -> int:
             print(f"{args.scenario}: run stopped: {failure}")
             return EXIT_FAIL
         return EXIT_OK
-    s = dualarm.load_scenario(scenario_path(args.scenario))
+    s = dualarm.load_scenario(Path(args.scenario))
     from dualarm.isolation import load_optional
 
     controller = load_optional(args.controller, s)
@@ -314,21 +308,9 @@ def cmd_report(args: argparse.Namespace) -> int:
 
         print(rerender_3d(Path(args.dir)))
         return EXIT_OK
-    more = []
-    spatial = doc.get("spatial")
-    if isinstance(spatial, dict) and isinstance(spatial.get("scenarios"), list):
-        # --suite all: its 3-D scenarios' drawings too (the schema is checked by rerender)
-        from dualarm.outputs.output_schemas import SPATIAL_RUN, arr, conforms
+    from dualarm.spatial.spatial_suite import spatial_drawings  # --suite all's 3-D part
 
-        problems = conforms(spatial["scenarios"], arr(SPATIAL_RUN), "spatial.scenarios")
-        if problems:
-            from dualarm.errors import InputError
-
-            raise InputError(Path(args.dir) / "report.json", f"{problems[:3]}")
-        from dualarm.spatial.spatial_suite import spatial_drawings
-
-        more = spatial_drawings(Path(args.dir), spatial["scenarios"])
-    print(rerender(Path(args.dir), more))
+    print(rerender(Path(args.dir), spatial_drawings))
     return EXIT_OK
 
 
@@ -395,9 +377,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
     check_replaceable(Path(args.out), "sweep")
     import dualarm
-    from dualarm.paths import scenario_path
 
-    base = scenario_path(args.scenario)
+    base = Path(args.scenario)
     base_scenario = dualarm.load_scenario(base)  # a base the loader refuses is bad input (exit 2)
     if not (0.0 <= args.max_fail_rate <= 1.0):
         raise ValueError(f"--max-fail-rate = {args.max_fail_rate}: need a fraction in [0, 1]")

@@ -45,6 +45,14 @@ def _file_kind(mode: int) -> str:
     return "not a regular file"
 
 
+def _regular(path: Path, mode: int, what: str) -> None:
+    """Refuse ``path`` by name unless ``mode`` (its ``stat``) is a regular file's."""
+    if stat.S_ISDIR(mode):
+        raise InputError(path, f"is a folder, not a {what}")
+    if not stat.S_ISREG(mode):
+        raise InputError(path, f"not a regular file ({_file_kind(mode)}): not a {what}")
+
+
 def regular_if_present(path: Path, what: str) -> None:
     """Refuse ``path`` by name when it exists and is a folder, a FIFO, a device or a socket
     (``stat`` only: nothing is opened); a missing one is left to whoever reads it."""
@@ -52,10 +60,7 @@ def regular_if_present(path: Path, what: str) -> None:
         mode = os.stat(path).st_mode
     except OSError:
         return
-    if stat.S_ISDIR(mode):
-        raise InputError(path, f"is a folder, not a {what}")
-    if not stat.S_ISREG(mode):
-        raise InputError(path, f"not a regular file ({_file_kind(mode)}): not a {what}")
+    _regular(path, mode, what)
 
 
 def read_bytes(path: Path, what: str, limit: int = MAX_BYTES) -> bytes:
@@ -67,13 +72,9 @@ def read_bytes(path: Path, what: str, limit: int = MAX_BYTES) -> bytes:
         # unless it is a regular file: a FIFO or a device is never read
         fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK)
         with open(fd, "rb") as fh:
-            mode = os.fstat(fd).st_mode
-            if stat.S_ISDIR(mode):
-                raise IsADirectoryError
-            if not stat.S_ISREG(mode):
-                raise InputError(path, f"not a regular file ({_file_kind(mode)}): not a {what}")
+            _regular(path, os.fstat(fd).st_mode, what)
             data = fh.read(limit + 1)
-    except IsADirectoryError:
+    except IsADirectoryError:  # where opening a folder itself fails
         raise InputError(path, f"is a folder, not a {what}") from None
     except OSError as e:
         raise InputError(path, e.strerror or type(e).__name__) from None

@@ -342,28 +342,25 @@ class IsolatedController:
         """End the host (asked to quit, then killed if it does not), reap it and remove its
         scratch folder."""
         scratch, self.scratch = getattr(self, "scratch", None), None
-        if not self.pid:
-            if scratch:
-                shutil.rmtree(scratch, ignore_errors=True)
-            return
-        pid, self.pid = self.pid, 0
-        if getattr(self, "_wr", None) is not None:
+        if self.pid:
+            pid, self.pid = self.pid, 0
+            if getattr(self, "_wr", None) is not None:
+                try:
+                    _write(self._wr, b"Q")
+                except OSError:
+                    pass
+            self._close_fds()
             try:
-                _write(self._wr, b"Q")
-            except OSError:
+                os.kill(pid, signal.SIGKILL)  # a host busy in step would not read "Q"
+            except ProcessLookupError:
                 pass
-        self._close_fds()
-        try:
-            os.kill(pid, signal.SIGKILL)  # a host busy in step would not read "Q"
-        except ProcessLookupError:
-            pass
-        try:
-            os.waitpid(pid, 0)
-        except ChildProcessError:
-            pass
-        with _LIVE_LOCK:
-            _LIVE.discard(self)
-        if scratch:
+            try:
+                os.waitpid(pid, 0)
+            except ChildProcessError:
+                pass
+            with _LIVE_LOCK:
+                _LIVE.discard(self)
+        if scratch:  # the host has ended: nothing writes there any more
             shutil.rmtree(scratch, ignore_errors=True)
 
     def kill(self) -> None:

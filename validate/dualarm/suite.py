@@ -546,13 +546,10 @@ def run_cli(args: argparse.Namespace) -> int:
               f"{', '.join(planar_only)} applies to planar scenarios (the 3-D suite: "
               "--suite spatial)", file=sys.stderr)  # fmt: skip
     elif not args.scenario and args.suite in WITH_SPATIAL:
-        from dualarm.spatial import scene3d, scene_control, spatial_suite
+        from dualarm.spatial import spatial_suite
 
         spatial_runs = spatial_suite.shipped_runs()
-        for scene_file, runs in spatial_runs.items():  # checked before any work
-            sides = scene_control.Sides.same(scene3d.load_scene(Path(scene_file)))
-            for f, text in runs:
-                scene_control.controller(sides, text, str(f))
+        spatial_suite.checked_sides(spatial_runs)  # before any work
     scenarios = [dualarm.load_scenario(f) for f in files]
     controller = load_optional(spec, scenarios[0] if scenarios else None)
     for s in scenarios:

@@ -15,6 +15,7 @@ import html
 import json
 import shutil
 from collections.abc import Callable, Iterable, Sequence
+from functools import partial
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, cast
 
@@ -756,13 +757,20 @@ def read_report(report_dir: Path) -> dict[str, Any]:
     return doc
 
 
-def rerender(report_dir: Path, more: Sequence[tuple[Path, Callable[[Path], Any]]] = ()) -> Path:
+def rerender(
+    report_dir: Path,
+    spatial_drawings: Callable[[Path, list[Any]], Sequence[tuple[Path, Callable[[Path], Any]]]]
+    | None = None,
+) -> Path:
     """``dualarm report DIR``: rebuild the PNGs and report.html from report.json + traces.
 
     The folder is untrusted (a downloaded CI artifact): ``report.json`` is read through
     :mod:`dualarm.inputs`, every name in it must be a plain file name inside DIR
     (:func:`inside`), and every trace must load (:func:`dualarm.outputs.trace.load`), all before
-    anything is written; a refusal is an :class:`~dualarm.errors.InputError` naming the entry."""
+    anything is written; a refusal is an :class:`~dualarm.errors.InputError` naming the entry.
+    ``spatial_drawings(report_dir, entries)``: what to draw again for the report's 3-D
+    scenarios (``--suite all``), checked the same way
+    (:func:`dualarm.spatial.spatial_suite.spatial_drawings`)."""
     import dualarm
     from dualarm.errors import InputError
 
@@ -801,13 +809,12 @@ def rerender(report_dir: Path, more: Sequence[tuple[Path, Callable[[Path], Any]]
         gif = f"{name}_{variant}.gif"
         if gif in art.get("gif", []):
             drawings.append((gif, animation_gif, (model, name, rust, mj, variant)))
+    more: Sequence[tuple[Path, Callable[[Path], Any]]] = ()
+    if doc.get("spatial") and spatial_drawings is not None:
+        more = spatial_drawings(report_dir, doc["spatial"]["scenarios"])
     for fname, draw, args in drawings:
-
-        def write(p: Path, d: Any = draw, a: tuple[Any, ...] = args) -> None:
-            d(*a, p)
-
-        write_file_atomic(report_dir / fname, write)
-    for png, draw_more in more:  # the 3-D scenarios' drawings, checked by the caller
+        write_file_atomic(report_dir / fname, partial(draw, *args))
+    for png, draw_more in more:
         write_file_atomic(png, draw_more)
     write_file_atomic(
         report_dir / "report.html", lambda p: p.write_text(render_html(doc, report_dir))

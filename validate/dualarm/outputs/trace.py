@@ -184,8 +184,7 @@ def save_spatial(path: Path, tr: Mapping[str, Any]) -> None:
     """Write a 3-D trace (the fields of :func:`dualarm._core.spatial_trace_fields`, and a
     contact run's ``delta`` and ``cone``) as ``.npz`` (one array per field) or ``.csv`` (one
     column per component, ``name[k] [unit]``; ``t [s]``), by the path's extension."""
-    units = {name: unit for name, _, _, unit in _core.spatial_trace_fields()}
-    units.update(delta="m", cone="1")
+    units = {f["name"]: f["units"][0] for f in SPATIAL_FIELDS + SPATIAL_EXTRA}
     if check_format(path) == ".npz":
         with open(path, "wb") as fh:  # np.savez on a path would append ".npz" to a temp name
             arrays = {k: np.asarray(v) for k, v in tr.items()}

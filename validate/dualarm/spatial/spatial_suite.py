@@ -24,6 +24,7 @@ import json
 import sys
 import time
 from collections.abc import Callable
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -234,15 +235,6 @@ def render_html(doc: dict[str, Any], out: Path) -> str:
     )
 
 
-def _drawer(draw: Callable[..., Any], *args: Any) -> Callable[[Path], None]:
-    """``draw(*args, path)`` as a writer of one path (:func:`write_file_atomic`)."""
-
-    def write(p: Path) -> None:
-        draw(*args, p)
-
-    return write
-
-
 def spatial_drawings(
     report_dir: Path, scenarios: list[dict[str, Any]]
 ) -> list[tuple[Path, Callable[[Path], Any]]]:
@@ -270,7 +262,7 @@ def spatial_drawings(
             traces[plant] = dict(trace.load(inside(report_dir, name, "trace", ".npz")))
         if s["figure"]:
             fig = inside(report_dir, s["figure"], "scenarios[].figure", ".png")
-            drawings.append((fig, _drawer(figure, label, traces, s["internal"])))
+            drawings.append((fig, partial(figure, label, traces, s["internal"])))
         if s["frames"]:
             png = inside(report_dir, s["frames"], "scenarios[].frames", ".png")
             try:
@@ -278,7 +270,7 @@ def spatial_drawings(
             except DualArmError as e:
                 print(f"{label}: 3-D frames kept as they were: {e}", file=sys.stderr)
                 continue
-            drawings.append((png, _drawer(frames, scene, traces)))
+            drawings.append((png, partial(frames, scene, traces)))
     return drawings
 
 
@@ -315,6 +307,20 @@ def shipped_runs() -> dict[str, list[tuple[Path, str]]]:
         ]
         for sc, scenario_files in SPATIAL.items()
     }
+
+
+def checked_sides(runs: dict[str, list[tuple[Path, str]]]) -> dict[str, Any]:
+    """Every scene of ``runs`` read and every scenario's controller built on it, before any
+    work (bad input is a named error, exit 2); each scene's
+    :class:`dualarm.spatial.scene_control.Sides` (its arms read once)."""
+    from dualarm.spatial import scene3d, scene_control
+
+    sides = {}
+    for scene_file, scenarios in runs.items():
+        sides[scene_file] = scene_control.Sides.same(scene3d.load_scene(Path(scene_file)))
+        for f, text in scenarios:
+            scene_control.controller(sides[scene_file], text, str(f))
+    return sides
 
 
 def run(
@@ -383,7 +389,7 @@ def run_cli(args: argparse.Namespace) -> int:
     from dualarm.gate.checks import print_checks, summary, summary_line
     from dualarm.outputs import ci
     from dualarm.outputs.staging import check_replaceable, staged_dir
-    from dualarm.spatial import scene3d, scene_check, scene_control
+    from dualarm.spatial import scene_check, scene_control
 
     if args.scenario:
         runs: dict[str, Any] = {}
@@ -394,8 +400,6 @@ def run_cli(args: argparse.Namespace) -> int:
         name = "custom"
     else:
         if args.scene:  # the scene alone: its L1 and L2 checks (what check-scene ran)
-            from dualarm.spatial import scene_check
-
             return scene_check.cli(
                 argparse.Namespace(
                     scene=args.scene,
@@ -408,12 +412,7 @@ def run_cli(args: argparse.Namespace) -> int:
             )
         runs = shipped_runs()
         name = "spatial"
-    # every scenario checked against its scene before any work (bad input exits 2 at once)
-    scenes = {}
-    for scene_file, scenarios in runs.items():
-        scenes[scene_file] = scene3d.load_scene(Path(scene_file))
-        for f, text in scenarios:
-            scene_control.controller(scene_control.Sides.same(scenes[scene_file]), text, str(f))
+    sides = checked_sides(runs)  # bad input exits 2 at once
     # your own controller: imported and constructed in a process of its own, never here
     from dualarm.isolation import load_optional
 
@@ -421,9 +420,8 @@ def run_cli(args: argparse.Namespace) -> int:
     user = None
     if spec:
         scene_file, scenarios = next(iter(runs.items()))
-        sides = scene_control.Sides.same(scenes[scene_file])
         f0, text0 = scenarios[0]
-        user = load_optional(spec, scene_control.setup(sides, text0, str(f0)))
+        user = load_optional(spec, scene_control.setup(sides[scene_file], text0, str(f0)))
     out = Path(args.out) if args.out else Path("reports") / name
     check_replaceable(out, "spatial-report")
     junit = Path(args.junit) if getattr(args, "junit", None) else None
