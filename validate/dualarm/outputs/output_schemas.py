@@ -35,6 +35,15 @@ def obj(
     }
 
 
+def document(title: str, props: dict[str, Any], optional: tuple[Any, ...] = ()) -> dict[str, Any]:
+    """The schema of a whole file: JSON Schema 2020-12, its ``title``, an :func:`obj`."""
+    return {
+        "$schema": "https://json-schema.org/draft/2020-12/schema",
+        "title": title,
+        **obj(props, optional=optional),
+    }
+
+
 def arr(items: dict[str, Any]) -> dict[str, Any]:
     return {"type": "array", "items": items}
 
@@ -89,47 +98,44 @@ SPATIAL_RUN = obj(
         "frames_missing": {**STR_OR_NULL, "description": "why no frames were drawn"},
     }
 )
-REPORT = {
-    "$schema": "https://json-schema.org/draft/2020-12/schema",
-    "title": "dualarm report.json",
-    **obj(
-        {
-            "schema": {"const": REPORT_ID},
-            "suite": STR,
-            "created": {**STR, "description": "UTC, ISO 8601"},
-            "commit": STR,
-            "versions": obj({"dualarm": STR, "mujoco": STR, "numpy": STR, "python": STR}),
-            "machine": {"type": "object"},
-            "tol_scale": NUM,
-            "controller": {**STR, "description": "'scenario', or module:Class of yours"},
-            "model": FILE,
-            "scenarios": arr(FILE),
-            "wall_s": WALL_S,
-            "summary": SUMMARY,
-            "checks": arr(CHECK),
-            "suspects": arr(
-                obj({"scenario": STR, "level": STR, "checks": arr(STR), "ranked": arr(SUSPECT)})
-            ),
-            "events": {"type": "object", "additionalProperties": arr(ANY_OBJ)},
-            "failures": {"type": "object", "additionalProperties": STR},
-            "spatial": {
-                **obj({"scenarios": arr(SPATIAL_RUN)}),
-                "description": "the 3-D scenarios of the run (--suite all): their checks are "
-                "in checks; their traces, figures and frames in this folder",
-            },
-            "artifacts": obj(
-                {
-                    "html": STR,
-                    "json": STR,
-                    "png": arr(STR),
-                    "gif": arr(STR),
-                    "traces": arr(STR),
-                }
-            ),
+REPORT = document(
+    "dualarm report.json",
+    {
+        "schema": {"const": REPORT_ID},
+        "suite": STR,
+        "created": {**STR, "description": "UTC, ISO 8601"},
+        "commit": STR,
+        "versions": obj({"dualarm": STR, "mujoco": STR, "numpy": STR, "python": STR}),
+        "machine": {"type": "object"},
+        "tol_scale": NUM,
+        "controller": {**STR, "description": "'scenario', or module:Class of yours"},
+        "model": FILE,
+        "scenarios": arr(FILE),
+        "wall_s": WALL_S,
+        "summary": SUMMARY,
+        "checks": arr(CHECK),
+        "suspects": arr(
+            obj({"scenario": STR, "level": STR, "checks": arr(STR), "ranked": arr(SUSPECT)})
+        ),
+        "events": {"type": "object", "additionalProperties": arr(ANY_OBJ)},
+        "failures": {"type": "object", "additionalProperties": STR},
+        "spatial": {
+            **obj({"scenarios": arr(SPATIAL_RUN)}),
+            "description": "the 3-D scenarios of the run (--suite all): their checks are "
+            "in checks; their traces, figures and frames in this folder",
         },
-        optional=("spatial",),
-    ),
-}
+        "artifacts": obj(
+            {
+                "html": STR,
+                "json": STR,
+                "png": arr(STR),
+                "gif": arr(STR),
+                "traces": arr(STR),
+            }
+        ),
+    },
+    optional=("spatial",),
+)
 
 SAMPLE = obj(
     {
@@ -144,73 +150,67 @@ SAMPLE = obj(
     }
 )
 
-SWEEP = {
-    "$schema": "https://json-schema.org/draft/2020-12/schema",
-    "title": "dualarm sweep.json",
-    **obj(
-        {
-            "schema": {"const": SWEEP_ID},
-            "gate": {
-                "enum": ["pass", "fail", "interrupted"],
-                "description": "fail_rate > max_fail_rate: fail; interrupted: no verdict",
-            },
-            "verdicts": COUNTS,
-            "fail_rate": NUM,
-            "max_fail_rate": NUM,
-            "base": STR,
-            "seed": INT,
-            "samples_requested": INT,
-            "samples_done": INT,
-            "interrupted": BOOL,
-            "jobs": INT,
-            "scheduler": STR_OR_NULL,
-            "wall_s": NUM,
-            "pass_rate": {
-                "type": "object",
-                "additionalProperties": obj(
-                    {"pass": NUM, "warn": NUM, "fail": NUM, "n": INT, "na": INT},
-                    optional=("na",),
-                ),
-            },
-            "samples_failed_to_run": arr(obj({"index": INT, "failure": STR_OR_NULL})),
-            "worst": arr(
-                obj(
-                    {
-                        "index": INT,
-                        "name": STR,
-                        "score": {
-                            "type": ["number", "null"],
-                            "description": "largest value/budget; null: did not complete",
-                        },
-                        "params": ANY_OBJ,
-                        "failure": STR_OR_NULL,
-                    }
-                )
-            ),
-            "results": arr(SAMPLE),
-            "controller": {**STR, "description": "'scenario', or module:Class of yours"},
-            "threads": {**INT, "description": "samples in this many threads (1: processes)"},
+SWEEP = document(
+    "dualarm sweep.json",
+    {
+        "schema": {"const": SWEEP_ID},
+        "gate": {
+            "enum": ["pass", "fail", "interrupted"],
+            "description": "fail_rate > max_fail_rate: fail; interrupted: no verdict",
         },
-        optional=("threads",),
-    ),
-}
+        "verdicts": COUNTS,
+        "fail_rate": NUM,
+        "max_fail_rate": NUM,
+        "base": STR,
+        "seed": INT,
+        "samples_requested": INT,
+        "samples_done": INT,
+        "interrupted": BOOL,
+        "jobs": INT,
+        "scheduler": STR_OR_NULL,
+        "wall_s": NUM,
+        "pass_rate": {
+            "type": "object",
+            "additionalProperties": obj(
+                {"pass": NUM, "warn": NUM, "fail": NUM, "n": INT, "na": INT},
+                optional=("na",),
+            ),
+        },
+        "samples_failed_to_run": arr(obj({"index": INT, "failure": STR_OR_NULL})),
+        "worst": arr(
+            obj(
+                {
+                    "index": INT,
+                    "name": STR,
+                    "score": {
+                        "type": ["number", "null"],
+                        "description": "largest value/budget; null: did not complete",
+                    },
+                    "params": ANY_OBJ,
+                    "failure": STR_OR_NULL,
+                }
+            )
+        ),
+        "results": arr(SAMPLE),
+        "controller": {**STR, "description": "'scenario', or module:Class of yours"},
+        "threads": {**INT, "description": "samples in this many threads (1: processes)"},
+    },
+    optional=("threads",),
+)
 
 SPATIAL_REPORT_ID = "dualarm.spatial-report/1"
-SPATIAL_REPORT = {
-    "$schema": "https://json-schema.org/draft/2020-12/schema",
-    "title": "dualarm 3-D report.json",
-    **obj(
-        {
-            "schema": {"const": SPATIAL_REPORT_ID},
-            "suite": STR,
-            "controller": {**STR, "description": "'scenario', or module:Class of yours"},
-            "scenarios": arr(SPATIAL_RUN),
-            "wall_s": WALL_S,
-            "summary": SUMMARY,
-            "checks": arr(CHECK),
-        }
-    ),
-}
+SPATIAL_REPORT = document(
+    "dualarm 3-D report.json",
+    {
+        "schema": {"const": SPATIAL_REPORT_ID},
+        "suite": STR,
+        "controller": {**STR, "description": "'scenario', or module:Class of yours"},
+        "scenarios": arr(SPATIAL_RUN),
+        "wall_s": WALL_S,
+        "summary": SUMMARY,
+        "checks": arr(CHECK),
+    },
+)
 
 OUTPUTS = {"report": REPORT, "sweep": SWEEP, "spatial-report": SPATIAL_REPORT}
 
