@@ -257,7 +257,7 @@ def test_the_spatial_command_writes_its_report(tmp_path):
              str(f), "--out", "r", "--quiet", "--junit", "j.xml", cwd=tmp_path)  # fmt: skip
     # 0.6 s is too short for the 1 % claim after settling: L4 may fail, the rest must pass
     out = json.loads((tmp_path / "r" / "report.json").read_text())
-    assert out["schema"] == "dualarm.spatial-report/1"
+    assert out["schema"] == "dualarm.report/3" and "model" not in out
     bad = [
         c["name"]
         for c in out["checks"]
@@ -270,19 +270,19 @@ def test_the_spatial_command_writes_its_report(tmp_path):
     assert (tmp_path / "r" / "short_mujoco-contact.npz").is_file()
     assert r.returncode in (0, 1), r.stderr
     # the 3-D frames need an OpenGL context (headless EGL); without one the report says why
-    entry = out["scenarios"][0]
+    entry = out["spatial"]["scenarios"][0]
     drawn = [] if entry["frames_missing"] else ["short_frames.png"]
     for name in ["report.html", "short.png", "short_rust.npz", "short_mujoco.npz", *drawn]:
         assert (tmp_path / "r" / name).is_file(), name
     assert (tmp_path / "j.xml").is_file()
     from dualarm.outputs.staging import check_replaceable
 
-    check_replaceable(tmp_path / "r", "spatial-report")  # a second run may replace it
+    check_replaceable(tmp_path / "r", "report")  # a second run may replace it
     # `dualarm report` draws the same page and figures again from report.json and the traces
     # (it refused 3-D reports); the report conforms to its published schema
-    from dualarm.outputs.output_schemas import SPATIAL_REPORT, conforms
+    from dualarm.outputs.report import validate_schema
 
-    assert conforms(out, SPATIAL_REPORT) == []
+    assert validate_schema(out) == []
     rep = tmp_path / "r"
     drawn_files = ["report.html", "short.png", *drawn]
     before = {n: (rep / n).read_bytes() for n in drawn_files}
@@ -292,7 +292,7 @@ def test_the_spatial_command_writes_its_report(tmp_path):
     assert r.returncode == 0, r.stderr
     assert {n: (rep / n).read_bytes() for n in drawn_files} == before
     # an entry naming a file outside the folder is refused before anything is written
-    bad = dict(out, scenarios=[dict(entry, traces=["../../etc/passwd.npz"])])
+    bad = dict(out, spatial={"scenarios": [dict(entry, traces=["../../etc/passwd.npz"])]})
     (rep / "report.json").write_text(json.dumps(bad))
     r = _cli("report", str(rep), cwd=tmp_path)
     assert r.returncode == 2 and "report.json" in r.stderr and r.stderr.count("\n") == 1

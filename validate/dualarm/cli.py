@@ -299,16 +299,8 @@ def cmd_view(args: argparse.Namespace) -> int:
 
 def cmd_report(args: argparse.Namespace) -> int:
     """Re-render report.html (and the PNGs) from a report directory's JSON and traces."""
-    from dualarm.outputs.output_schemas import SPATIAL_REPORT_ID
-    from dualarm.outputs.report import read_report, rerender
-
-    doc = read_report(Path(args.dir))
-    if doc.get("schema") == SPATIAL_REPORT_ID:
-        from dualarm.spatial.spatial_suite import rerender as rerender_3d
-
-        print(rerender_3d(Path(args.dir)))
-        return EXIT_OK
-    from dualarm.spatial.spatial_suite import spatial_drawings  # --suite all's 3-D part
+    from dualarm.outputs.report import rerender
+    from dualarm.spatial.spatial_suite import spatial_drawings  # a report's 3-D part
 
     print(rerender(Path(args.dir), spatial_drawings))
     return EXIT_OK

@@ -285,5 +285,4 @@ NAMES = (
     "report",
     "sweep",
     "scene",
-    "spatial-report",
 )

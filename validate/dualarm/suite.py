@@ -428,8 +428,7 @@ def build_report(
             ],
             workers=parallel.threads(),
         )
-        model = scenarios[0].model
-        doc = {
+        doc: dict[str, Any] = {
             "schema": SCHEMA,
             "suite": name,
             "created": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
@@ -443,12 +442,7 @@ def build_report(
             "machine": {"platform": platform.platform(), "cpu_count": os.cpu_count()},
             "tol_scale": float(scale),
             "controller": controller or "scenario",
-            "model": {
-                "name": model.name,
-                "file": display_path(model.file),
-                "sha256": _sha256(model.file) if Path(model.file).is_file() else "",
-                "content": _document(model.file) or (scenario_content(scenarios[0]) or {})["model"],
-            },
+            **_model_entry(scenarios),
             "scenarios": [
                 {
                     "name": s.name,
@@ -474,6 +468,21 @@ def build_report(
     except BaseException:
         writer.abort()
         raise
+
+
+def _model_entry(scenarios: list[Any]) -> dict[str, Any]:
+    """The report's ``model`` entry: the planar scenarios' model (none in a 3-D run)."""
+    if not scenarios:
+        return {}
+    model = scenarios[0].model
+    return {
+        "model": {
+            "name": model.name,
+            "file": display_path(model.file),
+            "sha256": _sha256(model.file) if Path(model.file).is_file() else "",
+            "content": _document(model.file) or (scenario_content(scenarios[0]) or {})["model"],
+        }
+    }
 
 
 def is_spatial_scenario(f: str | PathLike[str]) -> bool:
@@ -506,52 +515,72 @@ def spatial_request(args: argparse.Namespace) -> bool:
 
 def run_cli(args: argparse.Namespace) -> int:
     """``dualarm validate``: run, print the table, write the report (and the JUnit and
-    Markdown files asked for); the exit code."""
-    if spatial_request(args):
-        from dualarm.spatial import spatial_suite
-
-        return spatial_suite.run_cli(args)
-    if args.scenario:
-        from dualarm.paths import scenario_path
-
-        files = [scenario_path(f) for f in args.scenario]
-        name = args.suite if args.suite != "paper" else "custom"
-    else:
-        if args.suite not in SUITES:
-            raise ValidationError(f"unknown suite {args.suite!r}; expected one of {sorted(SUITES)}")
-        files = [MODELS / f for f in SUITES[args.suite]]
-        name = args.suite
-    scale = tol_scale(args.tol_scale)
-    variants = args.variant or ["pads", "contact"]
-    mjcf_file = getattr(args, "mjcf", None)
-    if mjcf_file is not None:
-        from dualarm.reference.mujoco_plant import load_mjcf
-
-        load_mjcf(mjcf_file)  # a file that does not compile is bad input (exit 2)
-        if len(variants) != 1:
-            variants = args.variant or ["pads"]
-        if len(variants) != 1:
-            raise ValidationError("--mjcf: give one --variant (the variant the MJCF is)")
+    Markdown files asked for); the exit code. Planar scenarios, 3-D ones
+    (:func:`spatial_request`) or both (``--suite all``) go into one report."""
     from dualarm.isolation import load_optional
 
     spec = getattr(args, "controller", None)
     spatial_runs = None
-    # options that speak of planar runs only (a controller of the planar protocol, scaled
-    # planar budgets, the user's planar MJCF): the suite then runs its planar scenarios, as it
-    # did before it held the 3-D ones, and says so
-    planar_only = [o for o, on in (("--controller", bool(spec)), ("--tol-scale", scale != 1.0),
-                                   ("--mjcf", mjcf_file is not None)) if on]  # fmt: skip
-    if not args.scenario and args.suite in WITH_SPATIAL and planar_only:
-        print(f"dualarm: note: --suite {args.suite} without its 3-D scenarios: "
-              f"{', '.join(planar_only)} applies to planar scenarios (the 3-D suite: "
-              "--suite spatial)", file=sys.stderr)  # fmt: skip
-    elif not args.scenario and args.suite in WITH_SPATIAL:
-        from dualarm.spatial import spatial_suite
+    scale = tol_scale(args.tol_scale)
+    variants = args.variant or ["pads", "contact"]
+    mjcf_file = getattr(args, "mjcf", None)
+    planar_controller = None
+    if spatial_request(args):
+        from dualarm.spatial import scene_check, spatial_suite
 
-        spatial_runs = spatial_suite.shipped_runs()
-        spatial_suite.checked_sides(spatial_runs)  # before any work
+        if args.scene and not args.scenario:  # the scene alone: its L1 and L2 checks
+            return scene_check.cli(
+                argparse.Namespace(
+                    scene=args.scene,
+                    states=1000,
+                    duration=0.05,
+                    seed=0,
+                    out=args.out,
+                    junit=args.junit,
+                )  # fmt: skip
+            )
+        spatial_runs, name, spatial_controller = spatial_suite.requested(args)
+        files: list[Path] = []
+        variants = []
+    else:
+        spatial_controller = None
+        if args.scenario:
+            from dualarm.paths import scenario_path
+
+            files = [scenario_path(f) for f in args.scenario]
+            name = args.suite if args.suite != "paper" else "custom"
+        else:
+            if args.suite not in SUITES:
+                raise ValidationError(
+                    f"unknown suite {args.suite!r}; expected one of {sorted(SUITES)}"
+                )
+            files = [MODELS / f for f in SUITES[args.suite]]
+            name = args.suite
+        if mjcf_file is not None:
+            from dualarm.reference.mujoco_plant import load_mjcf
+
+            load_mjcf(mjcf_file)  # a file that does not compile is bad input (exit 2)
+            if len(variants) != 1:
+                variants = args.variant or ["pads"]
+            if len(variants) != 1:
+                raise ValidationError("--mjcf: give one --variant (the variant the MJCF is)")
+        # options that speak of planar runs only (a controller of the planar protocol, scaled
+        # planar budgets, the user's planar MJCF): the suite then runs its planar scenarios, as
+        # it did before it held the 3-D ones, and says so
+        planar_only = [o for o, on in (("--controller", bool(spec)), ("--tol-scale", scale != 1.0),
+                                       ("--mjcf", mjcf_file is not None)) if on]  # fmt: skip
+        if not args.scenario and args.suite in WITH_SPATIAL and planar_only:
+            print(f"dualarm: note: --suite {args.suite} without its 3-D scenarios: "
+                  f"{', '.join(planar_only)} applies to planar scenarios (the 3-D suite: "
+                  "--suite spatial)", file=sys.stderr)  # fmt: skip
+        elif not args.scenario and args.suite in WITH_SPATIAL:
+            from dualarm.spatial import spatial_suite
+
+            spatial_runs = spatial_suite.shipped_runs()
+            spatial_suite.checked_sides(spatial_runs)  # before any work
     scenarios = [dualarm.load_scenario(f) for f in files]
-    controller = load_optional(spec, scenarios[0] if scenarios else None)
+    if scenarios:
+        planar_controller = load_optional(spec, scenarios[0])
     for s in scenarios:
         if s.model.object.rigid and variants == ["contact"]:
             raise ValidationError(
@@ -575,13 +604,15 @@ def run_cli(args: argparse.Namespace) -> int:
             print(f"{time.perf_counter() - t0:6.1f} s  {msg}", file=sys.stderr, flush=True)
 
     res = run_suite(
-        scenarios, variants, scale, progress, mjcf_file=mjcf_file, controller=controller
+        scenarios, variants, scale, progress, mjcf_file=mjcf_file, controller=planar_controller
     )
     spatial_part = None
     if spatial_runs is not None:
         from dualarm.spatial import spatial_suite
 
-        sp_checks, sp_entries, sp_files = spatial_suite.run(spatial_runs, None, progress)
+        sp_checks, sp_entries, sp_files = spatial_suite.run(
+            spatial_runs, spatial_controller, progress
+        )
         res.checks += sp_checks
         spatial_part = (sp_entries, sp_files)
     progress(f"[report] {out}")

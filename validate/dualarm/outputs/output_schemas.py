@@ -109,8 +109,8 @@ REPORT = document(
         "machine": {"type": "object"},
         "tol_scale": NUM,
         "controller": {**STR, "description": "'scenario', or module:Class of yours"},
-        "model": FILE,
-        "scenarios": arr(FILE),
+        "model": {**FILE, "description": "the planar scenarios' model (absent: none ran)"},
+        "scenarios": {**arr(FILE), "description": "the planar scenarios"},
         "wall_s": WALL_S,
         "summary": SUMMARY,
         "checks": arr(CHECK),
@@ -121,8 +121,9 @@ REPORT = document(
         "failures": {"type": "object", "additionalProperties": STR},
         "spatial": {
             **obj({"scenarios": arr(SPATIAL_RUN)}),
-            "description": "the 3-D scenarios of the run (--suite all): their checks are "
-            "in checks; their traces, figures and frames in this folder",
+            "description": "the 3-D scenarios of the run (--suite all, --suite spatial, "
+            "--scene): their checks are in checks; their traces, figures and frames in this "
+            "folder",
         },
         "artifacts": obj(
             {
@@ -134,7 +135,7 @@ REPORT = document(
             }
         ),
     },
-    optional=("spatial",),
+    optional=("model", "spatial"),
 )
 
 SAMPLE = obj(
@@ -198,21 +199,7 @@ SWEEP = document(
     optional=("threads",),
 )
 
-SPATIAL_REPORT_ID = "dualarm.spatial-report/1"
-SPATIAL_REPORT = document(
-    "dualarm 3-D report.json",
-    {
-        "schema": {"const": SPATIAL_REPORT_ID},
-        "suite": STR,
-        "controller": {**STR, "description": "'scenario', or module:Class of yours"},
-        "scenarios": arr(SPATIAL_RUN),
-        "wall_s": WALL_S,
-        "summary": SUMMARY,
-        "checks": arr(CHECK),
-    },
-)
-
-OUTPUTS = {"report": REPORT, "sweep": SWEEP, "spatial-report": SPATIAL_REPORT}
+OUTPUTS = {"report": REPORT, "sweep": SWEEP}
 
 _PY = {
     "string": (str,),

@@ -616,6 +616,24 @@ def render_html(doc: dict[str, Any], out_dir: Path) -> str:
         if sus_rows
         else ""
     )
+    planar = (
+        f"""<p style="font-size:12px">Model {html.escape(doc["model"]["file"])}
+(sha256 {doc["model"]["sha256"][:12]}); scenarios:</p><ul style="font-size:12px">{scen}</ul>"""
+        if "model" in doc
+        else ""
+    )
+    anims_caption = (
+        """<p style="font-size:12px;margin-top:0">The runs: Rust blue solid, MuJoCo red dashed,
+real time; contact events and an early stop in each title.</p>"""
+        if anims
+        else ""
+    )
+    if figs:
+        figs = f"""<h2>Figures</h2>
+<p>Per controller the paper's six panels (Figs. 2, 3): Rust closed-chain plant solid, MuJoCo
+dashed, setpoints dotted, the MuJoCo - Rust difference beneath each panel; slip (orange) and
+separation (grey) shaded, an early stop as a red line.</p>
+{figs}"""
     return f"""<!DOCTYPE html>
 <html><head><meta charset="utf-8"><title>dualarm report: {html.escape(doc["suite"])}</title>
 <style>body{{font-family:sans-serif;margin:1.2em;max-width:1500px}}
@@ -628,8 +646,7 @@ th{{background:#eee}}h1{{margin:0.2em 0}}h2{{font-size:1.15em;margin:0.8em 0 0.3
 <p id="summary"><b>{html.escape(summary_line(s))}</b></p>
 {first_html}
 <div id="animations">{anims}</div>
-<p style="font-size:12px;margin-top:0">The runs: Rust blue solid, MuJoCo red dashed, real
-time; contact events and an early stop in each title.</p>
+{anims_caption}
 {bad_html}
 {realism_html}
 {suspects}
@@ -637,13 +654,8 @@ time; contact events and an early stop in each title.</p>
 {_check_rows(passes, colour)}</details>
 {na_html}
 <p style="font-size:12px">{meta}</p>
-<p style="font-size:12px">Model {html.escape(doc["model"]["file"])}
-(sha256 {doc["model"]["sha256"][:12]}); scenarios:</p><ul style="font-size:12px">{scen}</ul>
+{planar}
 {events}
-<h2>Figures</h2>
-<p>Per controller the paper's six panels (Figs. 2, 3): Rust closed-chain plant solid, MuJoCo
-dashed, setpoints dotted, the MuJoCo - Rust difference beneath each panel; slip (orange) and
-separation (grey) shaded, an early stop as a red line.</p>
 {figs}
 {spatial}
 </body></html>
@@ -788,7 +800,11 @@ def rerender(
     for key, suffix in (("html", ".html"), ("json", ".json")):
         if key in art:
             inside(report_dir, art[key], f"artifacts.{key}", suffix)
-    default = dualarm.model_from_json(json.dumps(doc["model"]["content"]), doc["model"]["file"])
+    default = (
+        dualarm.model_from_json(json.dumps(doc["model"]["content"]), doc["model"]["file"])
+        if "model" in doc
+        else None
+    )
     models = {}  # each scenario's own model: --suite all mixes the paper's arms and the rigid's
     for s in doc["scenarios"]:
         inline = (s.get("content") or {}).get("model")
@@ -803,6 +819,10 @@ def rerender(
                 f"artifacts.png entry {png!r} is not <scenario>_<pads|contact>.png",
             )
         model = models.get(name, default)
+        if model is None:
+            raise InputError(
+                report_dir / "report.json", f"artifacts.png entry {png!r}: the report has no model"
+            )
         files = [f"{name}_rust.npz", f"{name}_mujoco-{variant}.npz"]
         rust, mj = (dict(trace.load(inside(report_dir, f, "trace", ".npz"))) for f in files)
         drawings.append((png, controller_figure, (model, name, rust, mj, variant)))

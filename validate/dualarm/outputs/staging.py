@@ -29,15 +29,16 @@ from pathlib import Path
 from dualarm.errors import ValidationError
 from dualarm.inputs import read_json
 
-#: Output kinds: marker file and schema family (any version) of a folder that may be replaced.
-KINDS = {
-    "report": ("report.json", "dualarm.report/"),
+#: Output kinds: marker file and schema families (any version) of a folder that may be
+#: replaced.
+KINDS: dict[str, tuple[str, str | tuple[str, ...]]] = {
+    # a 3-D report before one schema held both: dualarm.spatial-report/1
+    "report": ("report.json", ("dualarm.report/", "dualarm.spatial-report/")),
     "sweep": ("sweep.json", "dualarm.sweep/"),
     "sensitivity": ("sensitivity.json", "dualarm.sensitivity/"),
     "arm-check": ("arm_check.json", "dualarm.arm-check/"),
     "arm-sensitivity": ("arm_sensitivity.json", "dualarm.arm-sensitivity/"),
     "scene-check": ("scene_check.json", "dualarm.scene-check/"),
-    "spatial-report": ("report.json", "dualarm.spatial-report/"),
     "scene-sweep": ("sweep.json", "dualarm.scene-sweep/"),
     "scene-sensitivity": ("scene_sensitivity.json", "dualarm.scene-sensitivity/"),
 }
@@ -120,10 +121,11 @@ def _check_replaceable(out_dir: Path, kind: str) -> None:
         raise ValidationError(f"{out_dir}: exists and is not a folder; refusing to replace it")
     if not any(out_dir.iterdir()):
         return
-    marker, schema = KINDS[kind]
+    marker, families = KINDS[kind]
+    schema = families if isinstance(families, str) else families[0]
     try:
         doc = read_json(out_dir / marker, f"dualarm {kind} marker")
-        ok = str(doc.get("schema", "")).startswith(schema)
+        ok = str(doc.get("schema", "")).startswith(families)
     except ValueError:
         ok = False
     if not ok:

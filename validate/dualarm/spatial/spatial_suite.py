@@ -4,11 +4,11 @@ two real arms holding one object in 3-D, every level.
 Per scene: L1 and L2 as ``check-scene`` runs them (:mod:`dualarm.spatial.scene_check`); per
 scenario on
 it: L3 and L4 (:mod:`dualarm.spatial.scene_control`). The report folder (``--out``, default
-``reports/spatial``) gets ``report.json`` (schema ``dualarm.spatial-report/1``), ``report.html``
-(the checks and, per scenario, panels of every internal component against its setpoint and
-of the pose error on both plants) and each run's trace (``<scenario>_<plant>.npz``, the fields
-of :func:`dualarm._core.spatial_trace_fields`); ``--junit`` also writes JUnit XML. Exit codes
-as ``dualarm validate``'s.
+``reports/spatial``) is the one report of every suite (``dualarm.report/3``,
+:mod:`dualarm.suite`): its ``spatial.scenarios`` and, per scenario, panels of every internal
+component against its setpoint and of the pose error on both plants, the 3-D frames, and each
+run's trace (``<scenario>_<plant>.npz``, the fields of
+:func:`dualarm._core.spatial_trace_fields`).
 """
 
 from __future__ import annotations
@@ -19,10 +19,7 @@ if TYPE_CHECKING:
     from dualarm.spatial.scene3d import Scene3
 
 import argparse
-import html
-import json
 import sys
-import time
 from collections.abc import Callable
 from functools import partial
 from pathlib import Path
@@ -215,26 +212,6 @@ def frames(scene: Scene3, traces: dict[str, Any], path: Path) -> str:
     return ""
 
 
-def render_html(doc: dict[str, Any], out: Path) -> str:
-    """The report page: verdict, the checks (failures first), the figures embedded."""
-    from dualarm.outputs.report import _check_rows, spatial_figures_html
-
-    colour = {"pass": "#1a7f37", "warn": "#9a6700", "fail": "#cf222e", "na": "#57606a"}
-    order = {"fail": 0, "warn": 1, "pass": 2, "na": 3}
-    checks = sorted(doc["checks"], key=lambda c: order[c["severity"]])
-    figs = spatial_figures_html(doc["scenarios"], out)
-    s = doc["summary"]
-    return (
-        "<!doctype html><meta charset='utf-8'><title>dualarm spatial report</title>"
-        "<style>body{font-family:sans-serif;margin:2em}table{border-collapse:collapse}"
-        "td,th{border:1px solid #ddd;padding:3px 6px;font-size:13px}</style>"
-        f"<h1>dualarm spatial: <span style='color:{colour[s['verdict']]}'>"
-        f"{s['verdict'].upper()}</span></h1><p>{html.escape(json.dumps(s))}</p>"
-        f"<p>controller: {html.escape(doc.get('controller', 'scenario'))}</p>"
-        f"{_check_rows(checks, colour)}<h2>Runs</h2>{figs}"
-    )
-
-
 def spatial_drawings(
     report_dir: Path, scenarios: list[dict[str, Any]]
 ) -> list[tuple[Path, Callable[[Path], Any]]]:
@@ -272,28 +249,6 @@ def spatial_drawings(
                 continue
             drawings.append((png, partial(frames, scene, traces)))
     return drawings
-
-
-def rerender(report_dir: Path) -> Path:
-    """``dualarm report DIR`` of a 3-D report: the figures, the 3-D frames and report.html
-    drawn again from report.json and the traces, read as untrusted input (the schema
-    ``dualarm.spatial-report/1``; :func:`spatial_drawings`) before anything is written."""
-    from dualarm.errors import InputError
-    from dualarm.outputs.output_schemas import SPATIAL_REPORT, SPATIAL_REPORT_ID, conforms
-    from dualarm.outputs.report import read_report
-    from dualarm.outputs.staging import write_file_atomic
-
-    doc = read_report(report_dir)
-    where = report_dir / "report.json"
-    problems = conforms(doc, SPATIAL_REPORT)
-    if problems:
-        raise InputError(where, f"not a {SPATIAL_REPORT_ID} report: {problems[:3]}")
-    drawings = spatial_drawings(report_dir, doc["scenarios"])
-    for png, draw in drawings:
-        write_file_atomic(png, draw)
-    html_path = report_dir / "report.html"
-    write_file_atomic(html_path, lambda p: p.write_text(render_html(doc, report_dir)))
-    return html_path
 
 
 def shipped_runs() -> dict[str, list[tuple[Path, str]]]:
@@ -384,73 +339,29 @@ def write_artifacts(
         entry["frames_missing"] = frames(scene, traces, folder / entry["frames"])
 
 
-def run_cli(args: argparse.Namespace) -> int:
-    """Run the scenes and scenarios asked for, write the report; the exit code."""
-    from dualarm.gate.checks import print_checks, summary, summary_line
-    from dualarm.outputs import ci
-    from dualarm.outputs.staging import check_replaceable, staged_dir
+def requested(args: argparse.Namespace) -> tuple[dict[str, list[tuple[Path, str]]], str, Any]:
+    """What ``dualarm validate`` was asked to run in 3-D (``--suite spatial``, or ``--scene``
+    with ``--scenario`` files): ``(runs, suite name, your controller's factory or None)``,
+    every scene and scenario read and every controller built first (bad input exits 2 before
+    any work). Your controller is imported and constructed in a process of its own, never
+    here (:func:`dualarm.isolation.load_optional`)."""
+    from dualarm.isolation import load_optional
     from dualarm.spatial import scene_check, scene_control
 
     if args.scenario:
-        runs: dict[str, Any] = {}
+        runs: dict[str, list[tuple[Path, str]]] = {}
         for f in args.scenario:
             given = scene_check.scene_path(args.scene) if args.scene else None
             text, named = scene_control.load_scenario(f, given)
             runs.setdefault(str(named), []).append((Path(f), text))
         name = "custom"
     else:
-        if args.scene:  # the scene alone: its L1 and L2 checks (what check-scene ran)
-            return scene_check.cli(
-                argparse.Namespace(
-                    scene=args.scene,
-                    states=1000,
-                    duration=0.05,
-                    seed=0,
-                    out=args.out,
-                    junit=args.junit,
-                )  # fmt: skip
-            )
-        runs = shipped_runs()
-        name = "spatial"
-    sides = checked_sides(runs)  # bad input exits 2 at once
-    # your own controller: imported and constructed in a process of its own, never here
-    from dualarm.isolation import load_optional
-
+        runs, name = shipped_runs(), "spatial"
+    sides = checked_sides(runs)
     spec = getattr(args, "controller", None)
     user = None
     if spec:
         scene_file, scenarios = next(iter(runs.items()))
         f0, text0 = scenarios[0]
         user = load_optional(spec, scene_control.setup(sides[scene_file], text0, str(f0)))
-    out = Path(args.out) if args.out else Path("reports") / name
-    check_replaceable(out, "spatial-report")
-    junit = Path(args.junit) if getattr(args, "junit", None) else None
-    if junit is not None:
-        ci.check_junit_target(junit)
-    t0 = time.perf_counter()
-
-    def progress(msg: str) -> None:
-        if not args.quiet:
-            print(f"{time.perf_counter() - t0:6.1f} s  {msg}", file=sys.stderr, flush=True)
-
-    checks, scen, files = run(runs, user, progress)
-    doc = {
-        "schema": "dualarm.spatial-report/1",
-        "suite": name,
-        "controller": spec or "scenario",
-        "scenarios": scen,
-        "wall_s": time.perf_counter() - t0,
-        "summary": summary(checks),
-        "checks": [c.to_json() for c in checks],
-    }
-    with staged_dir(out, "spatial-report") as tmp:
-        write_artifacts(tmp, scen, files)
-        doc["wall_s"] = time.perf_counter() - t0
-        (tmp / "report.json").write_text(json.dumps(doc, indent=1) + "\n")
-        (tmp / "report.html").write_text(render_html(doc, tmp))
-    print_checks(checks)
-    print(f"report: {out / 'report.html'} ({time.perf_counter() - t0:.1f} s)")
-    if junit is not None:
-        ci.write_junit(doc, junit)
-    print(f"{name}: {summary_line(summary(checks))}")
-    return 1 if summary(checks)["verdict"] == "fail" else 0
+    return runs, name, user
