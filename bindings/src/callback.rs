@@ -244,7 +244,7 @@ impl PySpatialCallback {
     }
 }
 
-impl SpatialController for PySpatialCallback {
+impl Controller<SpatialMeasurement, SpatialDiagnostics> for PySpatialCallback {
     fn reset(&mut self) {
         self.reset_failure = Python::attach(|py| call_reset(py, &self.obj, &self.pending))
     }
@@ -287,7 +287,9 @@ impl SpatialController for PySpatialCallback {
     fn dt(&self) -> f64 {
         self.dt
     }
+}
 
+impl SpatialController for PySpatialCallback {
     fn kinematics(&self) -> &SpatialKinematics {
         &self.obs.kin
     }

@@ -33,7 +33,7 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
 use crate::control::PyController;
-use dualarm_core::spatial_run::POLL_PERIODS;
+use dualarm_core::run::POLL_PERIODS;
 
 /// Build the C plant from the MuJoCo objects and the Python plant's element indices, every
 /// index checked against the model's sizes (a refused call touches nothing).
@@ -220,7 +220,7 @@ struct MujocoPlant<'a> {
 }
 
 impl Plant for MujocoPlant<'_> {
-    fn measure(&self, meas: &mut Measurement) {
+    fn measure(&mut self, meas: &mut Measurement) -> Result<(), Stop> {
         let n = self.p.n as usize;
         let (mut x, mut v, mut f) = ([0.0; MAXJ + 3], [0.0; MAXJ + 3], [0.0; 6]);
         let (mut dl, mut r, mut t) = ([0.0; 2], 0.0, 0.0);
@@ -245,6 +245,7 @@ impl Plant for MujocoPlant<'_> {
         meas.f.copy_from_slice(&f[..nf]);
         self.delta.set(dl);
         self.residual.set(r);
+        Ok(())
     }
 
     fn step(&mut self, tau: &[f64]) -> Result<(), Stop> {

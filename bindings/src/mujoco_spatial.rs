@@ -8,10 +8,10 @@ use crate::mujoco_abi::{
     last_error, loaded, DmScene, TimerGuard, MAXJ,
 };
 use crate::stops::{interrupted, interruption};
+use dualarm_core::signals::Plant;
 use dualarm_core::signals::Stop;
 use dualarm_core::spatial_control::SpatialMeasurement;
 use dualarm_core::spatial_object::Pose;
-use dualarm_core::spatial_run::ScenePlant;
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
@@ -136,7 +136,7 @@ impl MujocoScene {
     }
 }
 
-impl ScenePlant for MujocoScene {
+impl Plant<SpatialMeasurement> for MujocoScene {
     fn measure(&mut self, meas: &mut SpatialMeasurement) -> Result<(), Stop> {
         use nalgebra::{Quaternion, UnitQuaternion, Vector3, Vector6};
         let (mut pos, mut twist, mut t) = ([0.0; 3], [0.0; 6], 0.0);
@@ -231,7 +231,10 @@ pub fn mujoco_spatial_run<'py>(
     let result = py.detach(move || {
         let _timer = TimerGuard::new(clear_timer);
         let mut plant = MujocoScene::new(s)?;
-        dualarm_core::spatial_run::run_scene(&mut plant, ctl, periods, &mut interrupted)
+        match dualarm_core::spatial_run::run_scene(&mut plant, ctl, periods, &mut interrupted) {
+            (trace, None) => Ok(trace),
+            (_, Some(stop)) => Err(stop),
+        }
     });
     // a user's controller met Ctrl-C or SystemExit: that, not the refused step
     c.reraise()?;

@@ -526,6 +526,92 @@ impl Decomposition {
     }
 }
 
+/// The controllers' shared terms in the decomposed joint space of one arm, planar and 3-D
+/// alike (module doc; eqs. 9, 11).
+impl Decomposition {
+    /// Null velocities `n_dot = Z q_dot`, desired `n_dot_d = kappa Z grad w` and the
+    /// feedforward `n_dd_d = kappa (Z_dot grad w + Z H_w q_dot)` of this arm (`r` rows each,
+    /// per s and per s^2), from its joint rates `qd`, the manipulability gradient `grad` and
+    /// `hq = H_w q_dot` (`n` each).
+    #[allow(clippy::too_many_arguments)]
+    pub fn null_terms(
+        &self,
+        qd: &[f64],
+        grad: &[f64],
+        hq: &[f64],
+        kappa: f64,
+        n_dot: &mut [f64],
+        n_dot_d: &mut [f64],
+        ndd_d: &mut [f64],
+    ) {
+        for k in 0..self.n - self.m {
+            let (mut nd, mut zg, mut zdg, mut zhq) = (0.0, 0.0, 0.0, 0.0);
+            for c in 0..self.n {
+                nd += self.z[(k, c)] * qd[c];
+                zg += self.z[(k, c)] * grad[c];
+                zdg += self.zdot[(k, c)] * grad[c];
+                zhq += self.z[(k, c)] * hq[c];
+            }
+            n_dot[k] = nd;
+            n_dot_d[k] = kappa * zg;
+            ndd_d[k] = kappa * (zdg + zhq);
+        }
+    }
+
+    /// Eq. 11's joint accelerations of this arm, `q_dd = R (J R)^-1 (p_dd - J_dot q_dot) +
+    /// N (Z N)^-1 (n_dd - Z_dot q_dot)`, from its task accelerations `pdd` and `J_dot q_dot`
+    /// (`m` each), null accelerations `nn` (`r`) and joint rates `qd` (`n`), into `qdd`.
+    pub fn joint_accelerations(
+        &self,
+        pdd: &[f64],
+        jdqd: &[f64],
+        nn: &[f64],
+        qd: &[f64],
+        qdd: &mut [f64],
+    ) {
+        let n = self.n;
+        for c in 0..self.m {
+            let a = pdd[c] - jdqd[c];
+            for k in 0..n {
+                qdd[k] += self.jpinv[(k, c)] * a;
+            }
+        }
+        for kk in 0..n - self.m {
+            let mut zq = 0.0;
+            for c in 0..n {
+                zq += self.zdot[(kk, c)] * qd[c];
+            }
+            let a = nn[kk] - zq;
+            for k in 0..n {
+                qdd[k] += self.nzn_inv[(k, kk)] * a;
+            }
+        }
+    }
+}
+
+/// Eq. 1 solved for the torques of one arm: `tau_a = base_a + sum_b M_ab q_dd_b + sum_c
+/// J_ca f_c` (N m; `base` the bias forces, less the passive ones in 3-D; `f` the wrench the
+/// hand applies on the object, `m` entries; `qdd` and `tau` `n` entries).
+pub fn arm_torques(
+    base: impl Fn(usize) -> f64,
+    mass: &DMatrix<f64>,
+    jac: &DMatrix<f64>,
+    qdd: &[f64],
+    f: &[f64],
+    tau: &mut [f64],
+) {
+    for (a, t) in tau.iter_mut().enumerate() {
+        let mut s = base(a);
+        for (b, x) in qdd.iter().enumerate() {
+            s += mass[(a, b)] * x;
+        }
+        for (c, fc) in f.iter().enumerate() {
+            s += jac[(c, a)] * fc;
+        }
+        *t = s;
+    }
+}
+
 /// Fallback weight `1 - (c / c_0)^2` below the threshold `c_0`, 0 at and above it; NaN
 /// counts as fully singular (1).
 fn damping_factor(c: f64, c0: f64) -> f64 {

@@ -9,16 +9,17 @@
 //! [`arm`] (kinematics and dynamics, eq. 1), [`object`] (`W`, `W^+`, `B`, `B_perp`, `J_o`;
 //! eqs. 2-6, 10), [`decompose`] (`R`, `N`, `Z`; eqs. 7-9), [`trajectory`] (the object's
 //! quintic and the force profile), [`grasp`] (the initial grasp by inverse kinematics),
-//! [`signals`] (what passes between plant and controller: measurement, diagnostics, the
-//! `Plant` trait), [`control`] (RAC, eq. 12; impedance, eq. 17; the observer), [`sim`] (the
+//! [`signals`] (what passes between plant and controller, in the plane and in space:
+//! measurement, diagnostics, the `Plant` and `Controller` traits, the stop), [`control`] (RAC,
+//! eq. 12; impedance, eq. 17; the observer), [`sim`] (the
 //! point grasp's closed-chain plant, RK4) and [`sim_rigid`] (the rigid grasp's), [`run`] (the
-//! closed loop), [`trace`] (its record, the fields named in one table), [`timing`] (the
+//! one closed loop, both dimensions), [`trace`] (its record, the fields named in one table), [`timing`] (the
 //! wall-clock split `dualarm bench` reports). In 3-D: [`spatial`] (spatial serial arms read from MuJoCo
 //! models: FK, `J`, `J_dot q_dot`, `M`, `h` with gravity, passive forces; eq. 1 in 3-D),
 //! [`spatial_object`] (the object in SE(3), the 3-D grasp matrix and internal-wrench basis;
 //! eqs. 2-5 in 3-D), [`spatial_plant`] (two spatial arms, the object and 6-D grasp springs:
 //! the 3-D reference plant), [`spatial_control`] (both controllers in 3-D, the observer, the
-//! 3-D scenario file), [`spatial_run`] (the closed loop on the 3-D plant, its trace). Shared:
+//! 3-D scenario file), [`spatial_run`] (3-D runs in the one loop, their trace). Shared:
 //! [`error`] (one error type), [`schema`] (the keys of the files and their JSON Schema). Units
 //! are SI, frames are the world's unless a name or doc says otherwise, and `F` is always the
 //! force (and moment) the arms apply **on the object**.

@@ -1,18 +1,20 @@
-//! Run a scenario: a controller in the loop of a [`Plant`], recorded in a [`Trace`]
-//! ([`crate::trace`]).
+//! The closed loop, one for every plant and both dimensions ([`closed_loop`]): a controller
+//! in the loop of a [`Plant`], recorded in a trace (a planar [`Trace`], [`crate::trace`]; a
+//! 3-D [`crate::spatial_run::SpatialTrace`]).
 //!
-//! Each period `k` (time `t_k = k dt`): the plant's [`Measurement`] (state at `t_k`, sensor
+//! Each period `k` (time `t_k = k dt`): the plant's measurement (state at `t_k`, sensor
 //! forces with the torque of period `k - 1`), the controller's torque `tau_k`, held over
 //! `[t_k, t_k+1)`, and the diagnostics are recorded as row `k`; then the plant steps. The run
-//! stops early, with [`Trace::failure`] set, when the plant or the controller fails or the run
-//! diverges (object pose error above [`DIVERGED_POSE_ERROR`] or a joint rate above
+//! stops early, the rows so far kept and the [`Stop`] said (planar: [`Trace::failure`]), when
+//! the plant or the controller fails, a poll asks it to, or the run diverges (an object pose
+//! error the grasp holds above [`DIVERGED_POSE_ERROR`] or a joint rate above
 //! [`DIVERGED_JOINT_RATE`]).
 
 use crate::control::{self, Controller};
 use crate::error::Result;
 use crate::grasp::initial_grasp;
 use crate::model::Scenario;
-use crate::signals::{Diagnostics, Measurement, Plant, Stop};
+use crate::signals::{Diagnosed, Diagnostics, Measured, Measurement, Plant, Record, Stop};
 use crate::sim::ClosedChain;
 use crate::sim_rigid::RigidChain;
 use crate::trace::Trace;
@@ -112,8 +114,8 @@ pub fn run(s: &Scenario, plant: &mut dyn Plant, controller: &mut dyn Controller)
     run_for(s, s.steps(), plant, controller)
 }
 
-/// [`run`] for `steps` periods: the one closed loop, whatever the plant (the Rust plants
-/// here, MuJoCo through the bindings).
+/// [`run`] for `steps` periods: the controller reset, then [`closed_loop`] into a planar
+/// [`Trace`] (its stop, if any, recorded in it).
 pub fn run_for(
     s: &Scenario,
     steps: usize,
@@ -125,36 +127,63 @@ pub fn run_for(
     let mut tau = vec![0.0; meas.q.len()];
     let mut trace = Trace::with_capacity(s, steps, &diag);
     controller.reset();
-    plant.measure(&mut meas);
-    for _ in 0..steps {
-        if let Err(e) = controller.step(&meas, &mut tau, &mut diag) {
-            trace.stop(Stop::Controller {
-                t: meas.t,
-                message: e.to_string(),
-            });
-            break;
-        }
-        trace.push(&meas, &tau, &diag, plant.delta(), plant.residual());
-        if diverged(&meas, &diag) {
-            trace.stop(Stop::Diverged { t: meas.t });
-            break;
-        }
-        if let Err(stop) = plant.step(&tau) {
-            trace.stop(stop);
-            break;
-        }
-        plant.measure(&mut meas);
+    let signals = (&mut meas, &mut diag, &mut tau[..]);
+    if let Some(stop) = closed_loop(plant, controller, &mut trace, signals, steps, &mut || false) {
+        trace.stop(stop);
     }
     trace
 }
 
+/// Control periods between two calls of [`closed_loop`]'s `poll`.
+pub const POLL_PERIODS: usize = 256;
+
+/// The one closed loop, of either dimension and whatever the plant: for each of `periods`
+/// control periods (each [`POLL_PERIODS`]-th first asking `poll` whether to end:
+/// [`Stop::Interrupted`]) the plant's measurement, the controller's torques, one row into
+/// `trace`, the divergence test on it ([`diverged`]), one plant period. The first stop ends
+/// the run and is returned; the rows up to it stay in `trace`. A refused control step is
+/// [`Stop::Controller`] at the measurement's time (no row for it). `signals`: the
+/// measurement, diagnostics and torque buffers, sized for the plant and the controller.
+pub fn closed_loop<M: Measured, D: Diagnosed>(
+    plant: &mut dyn Plant<M>,
+    controller: &mut dyn Controller<M, D>,
+    trace: &mut dyn Record<M, D>,
+    signals: (&mut M, &mut D, &mut [f64]),
+    periods: usize,
+    poll: &mut dyn FnMut() -> bool,
+) -> Option<Stop> {
+    let (meas, diag, tau) = signals;
+    for period in 0..periods {
+        if period % POLL_PERIODS == 0 && poll() {
+            return Some(Stop::Interrupted);
+        }
+        if let Err(stop) = plant.measure(meas) {
+            return Some(stop);
+        }
+        if let Err(e) = controller.step(meas, tau, diag) {
+            return Some(Stop::Controller {
+                t: meas.time(),
+                message: e.to_string(),
+            });
+        }
+        trace.push(&*plant, meas, tau, diag);
+        if diverged(meas, diag) {
+            return Some(Stop::Diverged { t: meas.time() });
+        }
+        if let Err(stop) = plant.step(tau) {
+            return Some(stop);
+        }
+    }
+    None
+}
+
 /// The divergence test on a recorded row: an object pose error beyond
 /// [`DIVERGED_POSE_ERROR`] or a joint rate beyond [`DIVERGED_JOINT_RATE`].
-pub fn diverged(meas: &Measurement, diag: &Diagnostics) -> bool {
-    diag.pose_error
+pub fn diverged(meas: &impl Measured, diag: &impl Diagnosed) -> bool {
+    diag.held_error()
         .iter()
         .any(|x| x.abs() > DIVERGED_POSE_ERROR)
-        || meas.qd.iter().any(|x| x.abs() > DIVERGED_JOINT_RATE)
+        || meas.rates().iter().any(|x| x.abs() > DIVERGED_JOINT_RATE)
 }
 
 /// Run a scenario on the Rust closed-chain plant with the controller it names.

@@ -71,23 +71,55 @@ pub const BOUND_FORCE: f64 = 1e7;
 /// Largest plausible time, s.
 pub const BOUND_TIME: f64 = 1e9;
 
-/// What a controller reports each step besides the torques.
+/// What a controller reports each period besides the torques, in the plane (`E = 3`:
+/// [`Diagnostics`]) or in space (`E = 6`: [`SpatialDiagnostics`]): one record, one name per
+/// quantity (the trace fields `V_I`, `V_Id`, `e`, `n_dot`, `n_dot_d`, `w`, `fallback`).
 #[derive(Debug, Clone, PartialEq)]
-pub struct Diagnostics {
-    /// Measured internal force `V_I = (B^T B)^-1 B^T F` (N; N, N m for a rigid grasp).
+pub struct DiagnosticsOf<const E: usize> {
+    /// Measured internal force `V_I = (B^T B)^-1 B^T F` (N; N m for moments: a rigid grasp's
+    /// components, in 3-D `crate::spatial_object::SpatialGrasp::internal_names`).
     pub v_i: Vec<f64>,
-    /// Desired internal force `V_Id`.
+    /// Desired internal force `V_Id`, the same units.
     pub v_id: Vec<f64>,
-    /// Object pose error `phi_d - phi` (m, m, rad).
-    pub pose_error: [f64; 3],
-    /// Null velocities `n_dot = Z q_dot`, arm 1 then arm 2 (`r_1 + r_2`).
+    /// Object pose error: planar `phi_d - phi` (m, m, rad); 3-D `[p_d - p; log(q_d q^-1)]`
+    /// of the object frame (m; rad, world).
+    pub pose_error: [f64; E],
+    /// Null velocities `n_dot = Z q_dot`, arm 1 then arm 2 (`r_1 + r_2`, per s).
     pub n_dot: Vec<f64>,
     /// Desired null velocities `kappa Z grad w`.
     pub n_dot_d: Vec<f64>,
-    /// Manipulability of each arm, m^2.
+    /// Manipulability of each arm's task rows, `sqrt(det(J J^T))` (m^2 planar point grasp;
+    /// m^3 for three position rows; with angle rows times rad per row).
     pub w: [f64; 2],
     /// Whether each arm's decomposition used the singular fallback.
     pub fallback: [bool; 2],
+    /// How many leading components of `pose_error` the grasp holds: all in the plane and for
+    /// a 3-D rigid grasp; 3 for a 3-D point grasp (the spin about the line through the hands
+    /// is free, its attitude error no sign of divergence). What the loop's divergence test
+    /// reads ([`Diagnosed::held_error`]).
+    pub held: usize,
+}
+
+/// A planar controller's diagnostics.
+pub type Diagnostics = DiagnosticsOf<3>;
+/// A 3-D controller's diagnostics ([`crate::spatial_control`]).
+pub type SpatialDiagnostics = DiagnosticsOf<6>;
+
+impl<const E: usize> DiagnosticsOf<E> {
+    /// Zeros for `nb` internal components and `r` null velocities, `held` pose-error
+    /// components held.
+    pub fn sized(nb: usize, r: usize, held: usize) -> DiagnosticsOf<E> {
+        DiagnosticsOf {
+            v_i: vec![0.0; nb],
+            v_id: vec![0.0; nb],
+            pose_error: [0.0; E],
+            n_dot: vec![0.0; r],
+            n_dot_d: vec![0.0; r],
+            w: [0.0; 2],
+            fallback: [false; 2],
+            held,
+        }
+    }
 }
 
 impl Diagnostics {
@@ -100,15 +132,7 @@ impl Diagnostics {
         };
         let m = model.object.grasp.task_dim();
         let r = model.arms[0].n() + model.arms[1].n() - 2 * m;
-        Diagnostics {
-            v_i: vec![0.0; nb],
-            v_id: vec![0.0; nb],
-            pose_error: [0.0; 3],
-            n_dot: vec![0.0; r],
-            n_dot_d: vec![0.0; r],
-            w: [0.0; 2],
-            fallback: [false; 2],
-        }
+        Diagnostics::sized(nb, r, 3)
     }
 }
 
@@ -212,14 +236,80 @@ impl std::fmt::Display for Stop {
     }
 }
 
-/// Whatever the controller drives.
-pub trait Plant {
-    /// Current measurement.
-    fn measure(&self, meas: &mut Measurement);
-    /// Advance one control period under `tau` (held); the [`Stop`] that ends the run, if any.
+/// What the closed loop ([`crate::run::closed_loop`]) reads of a measurement, planar
+/// ([`Measurement`]) or 3-D ([`crate::spatial_control::SpatialMeasurement`]).
+pub trait Measured {
+    /// Time of the measurement, s.
+    fn time(&self) -> f64;
+    /// Joint rates, arm 1 then arm 2, rad/s (m/s: slides).
+    fn rates(&self) -> &[f64];
+}
+
+/// What the closed loop reads of a controller's diagnostics, planar ([`Diagnostics`]) or 3-D
+/// ([`crate::spatial_control::SpatialDiagnostics`]).
+pub trait Diagnosed {
+    /// The components of the object pose error the grasp holds (m, rad; world): what the
+    /// divergence test reads (planar: all three; 3-D: `SpatialDiagnostics::held` of them).
+    fn held_error(&self) -> &[f64];
+}
+
+impl Measured for Measurement {
+    fn time(&self) -> f64 {
+        self.t
+    }
+    fn rates(&self) -> &[f64] {
+        &self.qd
+    }
+}
+
+impl<const E: usize> Diagnosed for DiagnosticsOf<E> {
+    fn held_error(&self) -> &[f64] {
+        &self.pose_error[..self.held]
+    }
+}
+
+/// Whatever a controller drives, in the plane (`M` = [`Measurement`]) or in space
+/// ([`crate::spatial_control::SpatialMeasurement`]): the Rust closed chains, MuJoCo through the
+/// bindings, hardware. The one plant trait of the one loop ([`crate::run::closed_loop`]).
+pub trait Plant<M = Measurement> {
+    /// The measurement at the current state (sensor forces with the torque held over the last
+    /// period) into `meas` (sized for the plant); the [`Stop`] that ends the run, if any.
+    fn measure(&mut self, meas: &mut M) -> std::result::Result<(), Stop>;
+    /// Advance one control period under `tau` (N m, arm 1 then arm 2; held); the [`Stop`]
+    /// that ends the run, if any.
     fn step(&mut self, tau: &[f64]) -> std::result::Result<(), Stop>;
-    /// Penetration of each contact, m.
-    fn delta(&self) -> [f64; 2];
-    /// Constraint residual, m.
-    fn residual(&self) -> f64;
+    /// Penetration of each contact at the last measurement, m (planar traces; 0: none).
+    fn delta(&self) -> [f64; 2] {
+        [0.0; 2]
+    }
+    /// Constraint residual at the last measurement, m (planar traces; 0: none).
+    fn residual(&self) -> f64 {
+        0.0
+    }
+    /// The object's attitude `(w, x, y, z)` to record for the last measurement when the plant
+    /// holds it otherwise than the measurement's unit quaternion (MuJoCo's own, not
+    /// renormalised; 3-D traces); `None`: the measurement's.
+    fn attitude(&self) -> Option<[f64; 4]> {
+        None
+    }
+}
+
+/// A joint-torque controller of the two arms, in the plane (`M`, `D` = [`Measurement`],
+/// [`Diagnostics`]) or in space ([`crate::spatial_control::SpatialController`]).
+pub trait Controller<M = Measurement, D = Diagnostics> {
+    /// Clear the integral states (and anything else that depends on history).
+    fn reset(&mut self);
+    /// One control step: stacked torques `tau` (`n_1 + n_2`, N m) for `meas`, diagnostics in
+    /// `diag`. A non-finite or wrongly sized measurement is an error and leaves `tau` unchanged.
+    fn step(&mut self, meas: &M, tau: &mut [f64], diag: &mut D) -> Result<()>;
+    /// Control period, s (the integrators use it).
+    fn dt(&self) -> f64;
+}
+
+/// The record the closed loop appends a row to each period: a planar [`crate::trace::Trace`]
+/// or a 3-D [`crate::spatial_run::SpatialTrace`].
+pub trait Record<M, D> {
+    /// Append the period's row: the measurement, the torques held over it, the diagnostics
+    /// and what `plant` holds beside the measurement ([`Plant::delta`], [`Plant::attitude`]).
+    fn push(&mut self, plant: &dyn Plant<M>, meas: &M, tau: &[f64], diag: &D);
 }

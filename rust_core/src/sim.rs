@@ -710,8 +710,9 @@ pub(crate) fn chol_solve(l: &DMatrix<f64>, b: &mut [f64]) {
 
 /// The closed loop's view of the plant ([`crate::run::run`]).
 impl Plant for ClosedChain {
-    fn measure(&self, meas: &mut Measurement) {
-        ClosedChain::measure(self, meas)
+    fn measure(&mut self, meas: &mut Measurement) -> std::result::Result<(), Stop> {
+        ClosedChain::measure(self, meas);
+        Ok(())
     }
     fn step(&mut self, tau: &[f64]) -> std::result::Result<(), Stop> {
         ClosedChain::step(self, tau).map_err(Stop::plant)

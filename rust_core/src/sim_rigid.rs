@@ -358,8 +358,9 @@ impl RigidChain {
 
 /// The closed loop's view of the plant ([`crate::run::run`]).
 impl Plant for RigidChain {
-    fn measure(&self, meas: &mut Measurement) {
-        RigidChain::measure(self, meas)
+    fn measure(&mut self, meas: &mut Measurement) -> std::result::Result<(), Stop> {
+        RigidChain::measure(self, meas);
+        Ok(())
     }
     fn step(&mut self, tau: &[f64]) -> std::result::Result<(), Stop> {
         RigidChain::step(self, tau).map_err(Stop::plant)

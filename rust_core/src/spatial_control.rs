@@ -62,9 +62,11 @@
 use nalgebra::{DMatrix, Matrix3, UnitQuaternion, Vector3, Vector6};
 use serde::Deserialize;
 
-use crate::decompose::Decomposition;
+use crate::decompose::{arm_torques, Decomposition};
 use crate::error::{check_finite, check_len, Error, Result};
 use crate::model::{SingularOptions, MAX_LINKS};
+pub use crate::signals::SpatialDiagnostics;
+use crate::signals::{Controller, Measured};
 use crate::spatial::{SpatialArm, SpatialTerms, SpatialWork};
 use crate::spatial_object::{orientation_error, Pose, SpatialGrasp, SpatialObject};
 use crate::spatial_plant::SpatialScene;
@@ -442,57 +444,28 @@ impl SpatialMeasurement {
     }
 }
 
-/// What a 3-D controller reports each period.
-#[derive(Debug, Clone, PartialEq)]
-pub struct SpatialDiagnostics {
-    /// Measured internal wrench `V_I = (B^T B)^-1 B^T F` (N; N m), [`SpatialGrasp::internal_names`].
-    pub v_i: Vec<f64>,
-    /// Its setpoint `V_Id`.
-    pub v_id: Vec<f64>,
-    /// Object pose error `[p_d - p; log(q_d q^-1)]` at the object frame (m; rad, world).
-    pub pose_error: [f64; 6],
-    /// Null velocities `Z q_dot`, arm 1 then arm 2 (`r_1 + r_2`).
-    pub n_dot: Vec<f64>,
-    /// Desired null velocities `kappa Z grad w`.
-    pub n_dot_d: Vec<f64>,
-    /// Each arm's manipulability of its task rows (m^3 for 3 rows; m^3 rad^3 for 6).
-    pub w: [f64; 2],
-    /// Whether each arm's decomposition used the singular fallback.
-    pub fallback: [bool; 2],
-}
-
 impl SpatialDiagnostics {
     /// Zeros sized for `kin`.
     pub fn zeros(kin: &SpatialKinematics) -> SpatialDiagnostics {
-        let nb = kin.nb;
-        let r = kin.r(0) + kin.r(1);
-        SpatialDiagnostics {
-            v_i: vec![0.0; nb],
-            v_id: vec![0.0; nb],
-            pose_error: [0.0; 6],
-            n_dot: vec![0.0; r],
-            n_dot_d: vec![0.0; r],
-            w: [0.0; 2],
-            fallback: [false; 2],
-        }
+        let held = if kin.body.grasp.has_moment() { 6 } else { 3 };
+        SpatialDiagnostics::sized(kin.nb, kin.r(0) + kin.r(1), held)
     }
 }
 
-/// A joint-torque controller of the two spatial arms.
-pub trait SpatialController {
-    /// Clear the integral states.
-    fn reset(&mut self);
-    /// One step: stacked torques `tau` (`n_1 + n_2`) for `meas`, diagnostics into `diag`.
-    fn step(
-        &mut self,
-        meas: &SpatialMeasurement,
-        tau: &mut [f64],
-        diag: &mut SpatialDiagnostics,
-    ) -> Result<()>;
-    /// Control period, s.
-    fn dt(&self) -> f64;
+/// A joint-torque controller of the two spatial arms: the loop's [`Controller`] of 3-D
+/// signals, with the workspace it shares.
+pub trait SpatialController: Controller<SpatialMeasurement, SpatialDiagnostics> {
     /// The shared workspace (sizes, the object model).
     fn kinematics(&self) -> &SpatialKinematics;
+}
+
+impl Measured for SpatialMeasurement {
+    fn time(&self) -> f64 {
+        self.t
+    }
+    fn rates(&self) -> &[f64] {
+        &self.qd
+    }
 }
 
 /// The diagnostics of a step for a controller that computes none itself (a user's own, from
@@ -907,21 +880,18 @@ impl SpatialKinematics {
     ) {
         let mut row = 0;
         for i in 0..2 {
-            let (o, n) = (self.off(i), self.ns[i]);
-            let d = &self.dec[i];
-            for k in 0..self.r(i) {
-                let (mut nd, mut zg, mut zdg, mut zhq) = (0.0, 0.0, 0.0, 0.0);
-                for c in 0..n {
-                    nd += d.z[(k, c)] * qd[o + c];
-                    zg += d.z[(k, c)] * self.grad[i][c];
-                    zdg += d.zdot[(k, c)] * self.grad[i][c];
-                    zhq += d.z[(k, c)] * self.hq[i][c];
-                }
-                n_dot[row] = nd;
-                n_dot_d[row] = kappa * zg;
-                ndd_d[row] = kappa * (zdg + zhq);
-                row += 1;
-            }
+            let (o, n, r) = (self.off(i), self.ns[i], self.r(i));
+            let rows = row..row + r;
+            self.dec[i].null_terms(
+                &qd[o..o + n],
+                &self.grad[i],
+                &self.hq[i],
+                kappa,
+                &mut n_dot[rows.clone()],
+                &mut n_dot_d[rows.clone()],
+                &mut ndd_d[rows],
+            );
+            row += r;
         }
     }
 
@@ -932,34 +902,26 @@ impl SpatialKinematics {
         let mut row = 0;
         for i in 0..2 {
             let (o, n, r) = (self.off(i), self.ns[i], self.r(i));
-            let d = &self.dec[i];
-            let t = &self.terms[i];
-            let qdi = &qd[o..o + n];
             let mut qdd = [0.0; MAX_LINKS];
-            for c in 0..m.min(n) {
-                let a = pdd[i * m + c] - self.jdqd[i * m + c];
-                for (k, x) in qdd.iter_mut().enumerate().take(n) {
-                    *x += d.jpinv[(k, c)] * a;
-                }
-            }
-            for kk in 0..r {
-                let zq: f64 = (0..n).map(|c| d.zdot[(kk, c)] * qdi[c]).sum();
-                let a = nn[row + kk] - zq;
-                for (k, x) in qdd.iter_mut().enumerate().take(n) {
-                    *x += d.nzn_inv[(k, kk)] * a;
-                }
-            }
+            let task = i * m..(i + 1) * m;
+            self.dec[i].joint_accelerations(
+                &pdd[task.clone()],
+                &self.jdqd[task.clone()],
+                &nn[row..row + r],
+                &qd[o..o + n],
+                &mut qdd,
+            );
             row += r;
-            for a in 0..n {
-                let mut s = t.bias[a] - self.passive[i][a];
-                for b in 0..n {
-                    s += t.mass[(a, b)] * qdd[b];
-                }
-                for c in 0..m {
-                    s += t.jac[(c, a)] * f_cmd[i * m + c];
-                }
-                tau[o + a] = s;
-            }
+            let (t, passive) = (&self.terms[i], &self.passive[i]);
+            let base = |a: usize| t.bias[a] - passive[a];
+            arm_torques(
+                base,
+                &t.mass,
+                &t.jac,
+                &qdd[..n],
+                &f_cmd[task],
+                &mut tau[o..o + n],
+            );
         }
     }
 
@@ -1170,7 +1132,7 @@ fn singular_options(s: &SpatialScenario) -> SingularOptions {
     }
 }
 
-impl SpatialController for SpatialRac {
+impl Controller<SpatialMeasurement, SpatialDiagnostics> for SpatialRac {
     fn reset(&mut self) {
         self.int_e = [0.0; 6];
         self.int_f.fill(0.0);
@@ -1199,7 +1161,9 @@ impl SpatialController for SpatialRac {
     fn dt(&self) -> f64 {
         self.dt
     }
+}
 
+impl SpatialController for SpatialRac {
     fn kinematics(&self) -> &SpatialKinematics {
         &self.kin
     }
@@ -1390,7 +1354,7 @@ impl SpatialImpedance {
     }
 }
 
-impl SpatialController for SpatialImpedance {
+impl Controller<SpatialMeasurement, SpatialDiagnostics> for SpatialImpedance {
     fn reset(&mut self) {}
 
     fn step(
@@ -1406,7 +1370,9 @@ impl SpatialController for SpatialImpedance {
     fn dt(&self) -> f64 {
         self.dt
     }
+}
 
+impl SpatialController for SpatialImpedance {
     fn kinematics(&self) -> &SpatialKinematics {
         &self.kin
     }

@@ -8,7 +8,8 @@
 //! same fields under the same names.
 
 use crate::error::{Error, Result};
-use crate::signals::Stop;
+use crate::run::closed_loop;
+use crate::signals::{Plant, Record, Stop};
 use crate::spatial_control::{SpatialController, SpatialDiagnostics, SpatialMeasurement};
 use crate::spatial_plant::{SpatialPlant, SpatialState};
 
@@ -126,40 +127,37 @@ pub fn measurement_for(plant: &SpatialPlant) -> SpatialMeasurement {
     )
 }
 
-/// A 3-D plant as the loop ([`run_scene`]) drives it: the Rust closed chain
-/// ([`RustScene`]), MuJoCo through the bindings. The 3-D counterpart of
-/// [`crate::signals::Plant`].
-pub trait ScenePlant {
-    /// The measurement at the current state (the hands' wrenches with the torque held over
-    /// the last period), into `meas` (sized for the scene: [`measurement_for`]).
-    fn measure(&mut self, meas: &mut SpatialMeasurement) -> std::result::Result<(), Stop>;
-    /// Advance one control period under `tau` (N m, arm 1 then arm 2; zero-order hold); the
-    /// [`Stop`] that ends the run, if any.
-    fn step(&mut self, tau: &[f64]) -> std::result::Result<(), Stop>;
-    /// The attitude `(w, x, y, z)` to record for the last measurement when the plant holds
-    /// it otherwise than the measurement's unit quaternion (MuJoCo's own, not renormalised);
-    /// `None`: the measurement's.
-    fn attitude(&self) -> Option<[f64; 4]> {
-        None
+/// The loop's 3-D record ([`crate::run::closed_loop`]): the row, its attitude the plant's own
+/// where it holds one ([`Plant::attitude`]).
+impl Record<SpatialMeasurement, SpatialDiagnostics> for SpatialTrace {
+    fn push(
+        &mut self,
+        plant: &dyn Plant<SpatialMeasurement>,
+        meas: &SpatialMeasurement,
+        tau: &[f64],
+        diag: &SpatialDiagnostics,
+    ) {
+        const QUAT: usize = 5;
+        debug_assert_eq!(SPATIAL_FIELDS[QUAT].0, "quat");
+        SpatialTrace::push(self, meas, tau, diag);
+        if let Some(q) = plant.attitude() {
+            let end = self.data[QUAT].len();
+            self.data[QUAT][end - 4..].copy_from_slice(&q);
+        }
     }
 }
 
-/// Control periods between two calls of the `stop` poll of [`run_scene`].
-pub const POLL_PERIODS: usize = 256;
-
-/// The one 3-D closed loop, whatever the plant: for each of `periods` control periods (each
-/// [`POLL_PERIODS`]-th first asking `poll` whether to end: [`Stop::Interrupted`]) the plant's
-/// measurement, the controller's torques, one trace row, one plant period. The first stop
-/// ends the run (the trace up to there is dropped with it: a run completes or says why not):
-/// a refused control step is [`Stop::Controller`] at the measurement's time.
+/// A 3-D scenario's closed loop on any plant ([`crate::run::closed_loop`], the one loop):
+/// `periods` control periods of `ctl`, polling `poll` every [`crate::run::POLL_PERIODS`]
+/// periods. The trace of the rows recorded, and the stop that ended the run early, if any
+/// (the divergence test included: [`crate::run::diverged`] on the position error, and the
+/// attitude error where the grasp holds it).
 pub fn run_scene(
-    plant: &mut dyn ScenePlant,
+    plant: &mut dyn Plant<SpatialMeasurement>,
     ctl: &mut dyn SpatialController,
     periods: usize,
     poll: &mut dyn FnMut() -> bool,
-) -> std::result::Result<SpatialTrace, Stop> {
-    const QUAT: usize = 5;
-    debug_assert_eq!(SPATIAL_FIELDS[QUAT].0, "quat");
+) -> (SpatialTrace, Option<Stop>) {
     let k = ctl.kinematics();
     let n = k.n_total();
     let nf = 2 * k.body.grasp.per_hand();
@@ -168,27 +166,12 @@ pub fn run_scene(
     let mut trace = SpatialTrace::new(n, nf, nb, r, periods);
     let mut meas = SpatialMeasurement::zeros(n, nf);
     let mut tau = vec![0.0; n];
-    for period in 0..periods {
-        if period % POLL_PERIODS == 0 && poll() {
-            return Err(Stop::Interrupted);
-        }
-        plant.measure(&mut meas)?;
-        ctl.step(&meas, &mut tau, &mut diag)
-            .map_err(|e| Stop::Controller {
-                t: meas.t,
-                message: e.to_string(),
-            })?;
-        trace.push(&meas, &tau, &diag);
-        if let Some(q) = plant.attitude() {
-            let end = trace.data[QUAT].len();
-            trace.data[QUAT][end - 4..].copy_from_slice(&q);
-        }
-        plant.step(&tau)?;
-    }
-    Ok(trace)
+    let signals = (&mut meas, &mut diag, &mut tau[..]);
+    let stop = closed_loop(plant, ctl, &mut trace, signals, periods, poll);
+    (trace, stop)
 }
 
-/// The Rust closed chain as a [`ScenePlant`]: each period `substeps` RK4 steps of `dt /
+/// The Rust closed chain as the loop's [`Plant`]: each period `substeps` RK4 steps of `dt /
 /// substeps` under the held torques; its errors are [`Stop::Plant`].
 pub struct RustScene<'a> {
     plant: &'a mut SpatialPlant,
@@ -221,7 +204,7 @@ impl<'a> RustScene<'a> {
     }
 }
 
-impl ScenePlant for RustScene<'_> {
+impl Plant<SpatialMeasurement> for RustScene<'_> {
     fn measure(&mut self, meas: &mut SpatialMeasurement) -> std::result::Result<(), Stop> {
         measure(self.plant, &mut self.state, meas).map_err(Stop::plant)
     }
@@ -249,7 +232,8 @@ pub fn run(
     run_polled(plant, ctl, periods, substeps, &mut || false)
 }
 
-/// [`run`] on the Rust plant through [`run_scene`], asking `stop` every [`POLL_PERIODS`]
+/// [`run`] on the Rust plant through [`run_scene`], asking `stop` every
+/// [`crate::run::POLL_PERIODS`]
 /// periods whether to end: when it says so the run ends with [`Error::External`]
 /// `"interrupted"` (the caller knows why).
 pub fn run_polled(
@@ -262,12 +246,12 @@ pub fn run_polled(
     let dt = ctl.dt();
     let mut scene = RustScene::new(plant, dt, substeps)?;
     match run_scene(&mut scene, ctl, periods, stop) {
-        Ok(trace) => Ok(trace),
-        Err(Stop::Interrupted) => Err(Error::External {
+        (trace, None) => Ok(trace),
+        (_, Some(Stop::Interrupted)) => Err(Error::External {
             reason: "interrupted".into(),
         }),
-        Err(Stop::Controller { t, message }) => Err(Error::Simulation { t, reason: message }),
-        Err(stop) => Err(Error::Simulation {
+        (_, Some(Stop::Controller { t, message })) => Err(Error::Simulation { t, reason: message }),
+        (_, Some(stop)) => Err(Error::Simulation {
             t: plant.time(),
             reason: match stop {
                 Stop::Plant { message } => message,

@@ -187,6 +187,20 @@ macro_rules! trace_fields {
     };
 }
 
+/// The loop's planar record ([`crate::run::closed_loop`]): the row and the plant's
+/// penetrations and residual.
+impl crate::signals::Record<Measurement, Diagnostics> for Trace {
+    fn push(
+        &mut self,
+        plant: &dyn crate::signals::Plant<Measurement>,
+        meas: &Measurement,
+        tau: &[f64],
+        diag: &Diagnostics,
+    ) {
+        Trace::push(self, meas, tau, diag, plant.delta(), plant.residual());
+    }
+}
+
 trace_fields! {
     push(meas, tau, d, delta, residual);
     t: "t", One, ["s"], [],

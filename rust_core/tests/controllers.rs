@@ -444,7 +444,7 @@ fn observer_diagnostics_equal_the_controllers_own_along_a_run() {
         let (mut dc, mut dobs) = (Diagnostics::zeros(&s.model), Diagnostics::zeros(&s.model));
         let mut tau = vec![0.0; meas.q.len()];
         for k in 0..1500 {
-            Plant::measure(&plant, &mut meas);
+            Plant::measure(&mut plant, &mut meas).unwrap();
             ctrl.step(&meas, &mut tau, &mut dc).unwrap();
             obs.observe(&meas, &mut dobs).unwrap();
             assert_eq!(dc, dobs, "{name}: row {k}");

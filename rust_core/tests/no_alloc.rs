@@ -59,7 +59,7 @@ fn allocations(dir: &str, name: &str, rigid: bool) -> usize {
     let mut tau = vec![0.0; meas.q.len()];
     let before = start();
     for _ in 0..200 {
-        plant.measure(&mut meas);
+        plant.measure(&mut meas).unwrap();
         ctrl.step(&meas, &mut tau, &mut diag).unwrap();
         plant.step(&tau).unwrap();
     }

@@ -271,3 +271,105 @@ fn scenario_files_are_strict() {
         .to_string();
     assert!(e.contains("controller.kp"), "{e}");
 }
+
+/// The Rust plant with a fault planted from period `at` on: the measured joint rates offset
+/// by `qd_offset` (rad/s), or the step refused.
+struct Faulty<'a> {
+    inner: dualarm_core::spatial_run::RustScene<'a>,
+    k: usize,
+    at: usize,
+    qd_offset: f64,
+}
+
+impl dualarm_core::signals::Plant<SpatialMeasurement> for Faulty<'_> {
+    fn measure(
+        &mut self,
+        meas: &mut SpatialMeasurement,
+    ) -> Result<(), dualarm_core::signals::Stop> {
+        self.inner.measure(meas)?;
+        if self.k >= self.at {
+            meas.qd[0] += self.qd_offset;
+        }
+        Ok(())
+    }
+    fn step(&mut self, tau: &[f64]) -> Result<(), dualarm_core::signals::Stop> {
+        self.k += 1;
+        if self.k > self.at && self.qd_offset == 0.0 {
+            return Err(dualarm_core::signals::Stop::plant("planted"));
+        }
+        self.inner.step(tau)
+    }
+}
+
+fn faulty_run(
+    grasp: SpatialGrasp,
+    at: usize,
+    qd_offset: f64,
+) -> (SpatialTrace, Option<dualarm_core::signals::Stop>) {
+    use dualarm_core::signals::Plant as _;
+    let (sc, st) = common::two_arm_scene(grasp, true, true);
+    let s = scenario(grasp, RAC);
+    let mut c = controller(&sc, &s, st.pose).unwrap();
+    let mut plant = SpatialPlant::new(sc, &st).unwrap();
+    let mut f = Faulty {
+        inner: dualarm_core::spatial_run::RustScene::new(&mut plant, 1e-3, 4).unwrap(),
+        k: 0,
+        at,
+        qd_offset,
+    };
+    let _ = f.delta(); // the planar extras default to none in 3-D
+    dualarm_core::spatial_run::run_scene(&mut f, c.as_mut(), 600, &mut || false)
+}
+
+#[test]
+fn the_loop_keeps_the_rows_before_a_stop_and_tests_divergence() {
+    use dualarm_core::run::DIVERGED_JOINT_RATE;
+    use dualarm_core::signals::Stop;
+    // the plant refuses its 301st step: 301 rows recorded (the row of the refused period too)
+    let (tr, stop) = faulty_run(SpatialGrasp::Rigid, 300, 0.0);
+    assert!(matches!(stop, Some(Stop::Plant { .. })), "{stop:?}");
+    assert_eq!(tr.rows, 301);
+    assert!(tr
+        .data
+        .iter()
+        .zip(tr.widths)
+        .all(|(d, w)| d.len() == w * 301));
+    // a joint rate beyond the bound diverges at that row, its row kept; unfaulted, the run
+    // goes through
+    for grasp in [SpatialGrasp::Rigid, SpatialGrasp::Point] {
+        let (tr, stop) = faulty_run(grasp, 200, DIVERGED_JOINT_RATE * 1.001);
+        assert!(
+            matches!(stop, Some(Stop::Diverged { t }) if (t - 0.2).abs() < 1e-9),
+            "{stop:?}"
+        );
+        assert_eq!(tr.rows, 201);
+        let (tr, stop) = faulty_run(grasp, usize::MAX, 1.0);
+        assert!(stop.is_none(), "{stop:?}");
+        assert_eq!(tr.rows, 600);
+    }
+}
+
+#[test]
+fn the_divergence_test_reads_the_pose_error_the_grasp_holds() {
+    use dualarm_core::run::{diverged, DIVERGED_JOINT_RATE, DIVERGED_POSE_ERROR};
+    let (sc, st) = common::two_arm_scene(SpatialGrasp::Point, true, true);
+    let k = SpatialKinematics::new(&sc, Default::default());
+    let mut meas = measurement_for(&SpatialPlant::new(sc, &st).unwrap());
+    let mut d = SpatialDiagnostics::zeros(&k);
+    meas.qd[3] = -DIVERGED_JOINT_RATE * 0.999; // the joint-rate bound, both sides
+    assert!(!diverged(&meas, &d));
+    meas.qd[3] = -DIVERGED_JOINT_RATE * 1.001;
+    assert!(diverged(&meas, &d));
+    meas.qd[3] = 0.0;
+    // a point grasp leaves the spin about the line through the hands free: an attitude error
+    // of any size is no divergence, a position error beyond the bound is
+    d.pose_error[3..].copy_from_slice(&[2.5, -2.5, 2.5]);
+    assert!(!diverged(&meas, &d));
+    d.pose_error[2] = DIVERGED_POSE_ERROR * 1.001;
+    assert!(diverged(&meas, &d));
+    let (sc, _) = common::two_arm_scene(SpatialGrasp::Rigid, true, true);
+    let k = SpatialKinematics::new(&sc, Default::default());
+    let mut d = SpatialDiagnostics::zeros(&k);
+    d.pose_error[5] = DIVERGED_POSE_ERROR * 1.001; // a rigid grasp holds the attitude
+    assert!(diverged(&meas, &d));
+}

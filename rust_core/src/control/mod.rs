@@ -23,7 +23,7 @@ pub mod rac;
 use nalgebra::{DMatrix, Matrix3};
 
 use crate::arm::{Arm, ArmEval};
-use crate::decompose::Decomposition;
+use crate::decompose::{arm_torques, Decomposition};
 use crate::error::{check_finite, Error, Result};
 use std::sync::Arc;
 
@@ -31,22 +31,13 @@ use crate::model::{
     ContactParams, ControllerParams, GraspType, Model, Scenario, SingularOptions, MAX_LINKS,
 };
 use crate::object::Object;
+/// The controller trait (the loop's, of both dimensions: [`crate::signals::Controller`]).
+pub use crate::signals::Controller;
 use crate::signals::{Diagnostics, Measurement};
 use crate::trajectory::{ForceProfile, ObjectRef, Quintic};
 
 pub use impedance::Impedance;
 pub use rac::Rac;
-
-/// A joint-torque controller of the two arms.
-pub trait Controller {
-    /// Clear the integral states (and anything else that depends on history).
-    fn reset(&mut self);
-    /// One control step: stacked torques `tau` (`n_1 + n_2`, N m) for `meas`, diagnostics in
-    /// `diag`. A non-finite or wrongly sized measurement is an error and leaves `tau` unchanged.
-    fn step(&mut self, meas: &Measurement, tau: &mut [f64], diag: &mut Diagnostics) -> Result<()>;
-    /// Control period, s (the integrators use it).
-    fn dt(&self) -> f64;
-}
 
 /// Build the controller a scenario names.
 pub fn from_scenario(s: &Scenario) -> Box<dyn Controller + Send + Sync> {
@@ -321,29 +312,24 @@ impl Kinematics {
     ) {
         let mut row = 0;
         for i in 0..2 {
-            let o = self.off(i);
-            let n = self.ns[i];
-            let d = &self.dec[i];
+            let (o, n, r) = (self.off(i), self.ns[i], self.r(i));
             let mut hq = [0.0; MAX_LINKS];
             for a in 0..n {
                 for b in 0..n {
                     hq[a] += self.ev[i].hess[(a, b)] * qd[o + b];
                 }
             }
-            for k in 0..self.r(i) {
-                let (mut nd, mut ndd, mut zg, mut zdg, mut zhq) = (0.0, 0.0, 0.0, 0.0, 0.0);
-                for c in 0..n {
-                    nd += d.z[(k, c)] * qd[o + c];
-                    zg += d.z[(k, c)] * self.ev[i].grad[c];
-                    zdg += d.zdot[(k, c)] * self.ev[i].grad[c];
-                    zhq += d.z[(k, c)] * hq[c];
-                }
-                ndd += kappa * (zdg + zhq);
-                n_dot[row] = nd;
-                n_dot_d[row] = kappa * zg;
-                ndd_d[row] = ndd;
-                row += 1;
-            }
+            let rows = row..row + r;
+            self.dec[i].null_terms(
+                &qd[o..o + n],
+                &self.ev[i].grad,
+                &hq[..n],
+                kappa,
+                &mut n_dot[rows.clone()],
+                &mut n_dot_d[rows.clone()],
+                &mut ndd_d[rows],
+            );
+            row += r;
         }
     }
 
@@ -353,39 +339,27 @@ impl Kinematics {
         let m = self.m;
         let mut row = 0;
         for i in 0..2 {
-            let o = self.off(i);
-            let n = self.ns[i];
-            let r = self.r(i);
-            let d = &self.dec[i];
-            let qdi = &qd[o..o + n];
+            let (o, n, r) = (self.off(i), self.ns[i], self.r(i));
             let mut qdd = [0.0; MAX_LINKS];
-            for c in 0..m {
-                let a = pdd[i * m + c] - self.jdqd[i * m + c];
-                for k in 0..n {
-                    qdd[k] += d.jpinv[(k, c)] * a;
-                }
-            }
-            for kk in 0..r {
-                let mut zq = 0.0;
-                for c in 0..n {
-                    zq += d.zdot[(kk, c)] * qdi[c];
-                }
-                let a = nn[row + kk] - zq;
-                for k in 0..n {
-                    qdd[k] += d.nzn_inv[(k, kk)] * a;
-                }
-            }
+            let task = i * m..(i + 1) * m;
+            self.dec[i].joint_accelerations(
+                &pdd[task.clone()],
+                &self.jdqd[task.clone()],
+                &nn[row..row + r],
+                &qd[o..o + n],
+                &mut qdd,
+            );
             row += r;
-            for a in 0..n {
-                let mut s = self.ev[i].h[a];
-                for b in 0..n {
-                    s += self.ev[i].mass[(a, b)] * qdd[b];
-                }
-                for c in 0..m {
-                    s += self.ev[i].j[(c, a)] * f_cmd[i * m + c];
-                }
-                tau[o + a] = s;
-            }
+            let ev = &self.ev[i];
+            let base = |a: usize| ev.h[a];
+            arm_torques(
+                base,
+                &ev.mass,
+                &ev.j,
+                &qdd[..n],
+                &f_cmd[task],
+                &mut tau[o..o + n],
+            );
         }
     }
 }
