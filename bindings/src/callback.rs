@@ -170,9 +170,9 @@ impl Controller for PyCallback {
         self.obs.observe(meas, &mut d)?;
         let n = self.n;
         self.x[..n].copy_from_slice(&meas.q);
-        self.x[n..].copy_from_slice(&meas.phi);
+        self.x[n..].copy_from_slice(&meas.pose);
         self.v[..n].copy_from_slice(&meas.qd);
-        self.v[n..].copy_from_slice(&meas.phi_dot);
+        self.v[n..].copy_from_slice(&meas.twist);
         let out = Python::attach(|py| {
             call_step(
                 py,
@@ -275,7 +275,7 @@ impl Controller<SpatialMeasurement, SpatialDiagnostics> for PySpatialCallback {
                 py,
                 &self.obj,
                 &self.pending,
-                (meas.t, &self.x, &self.v, &meas.wrench),
+                (meas.t, &self.x, &self.v, &meas.f),
                 n,
             )
         })?;

@@ -3,8 +3,9 @@
 use std::sync::Arc;
 
 use dualarm_core::control::{self, Controller};
+use dualarm_core::geometry::{Dim, GraspType};
 use dualarm_core::grasp::initial_grasp;
-use dualarm_core::model::{ControllerKind, ControllerParams, GraspType, Scenario};
+use dualarm_core::model::{ControllerKind, ControllerParams, Scenario};
 use dualarm_core::run::{initial_chain, simulate, simulate_on, simulate_with, ChainPlant};
 use dualarm_core::signals::{Diagnostics, Measurement};
 use dualarm_core::trace::{Shape, Trace, Width, FIELDS};
@@ -269,12 +270,13 @@ pub fn write_trace_csv(
             .position(|f| f.width == w)
             .map_or(0, |k| cols[k].1)
     };
-    let grasp = GraspType::from_task_dim(width_of(Width::Wrench) / 2).ok_or_else(|| {
-        pyo3::exceptions::PyValueError::new_err(format!(
-            "trace field \"F\": {} columns, expected 4 (point grasp) or 6 (rigid)",
-            width_of(Width::Wrench)
-        ))
-    })?;
+    let grasp =
+        GraspType::from_per_hand(Dim::Plane, width_of(Width::Wrench) / 2).ok_or_else(|| {
+            pyo3::exceptions::PyValueError::new_err(format!(
+                "trace field \"F\": {} columns, expected 4 (point grasp) or 6 (rigid)",
+                width_of(Width::Wrench)
+            ))
+        })?;
     let shape = Shape {
         grasp,
         ns: [width_of(Width::Joints), 0],
@@ -391,10 +393,10 @@ impl PyController {
         let mut buf = [0.0; 2 * dualarm_core::model::MAX_LINKS + 3];
         read_vec(py, x, "x", &mut buf[..n + 3])?;
         self.meas.q.copy_from_slice(&buf[..n]);
-        self.meas.phi.copy_from_slice(&buf[n..n + 3]);
+        self.meas.pose.copy_from_slice(&buf[n..n + 3]);
         read_vec(py, v, "v", &mut buf[..n + 3])?;
         self.meas.qd.copy_from_slice(&buf[..n]);
-        self.meas.phi_dot.copy_from_slice(&buf[n..n + 3]);
+        self.meas.twist.copy_from_slice(&buf[n..n + 3]);
         self.meas.t = t;
         Ok(())
     }
@@ -765,14 +767,14 @@ impl PyRustPlant {
             .meas
             .q
             .iter()
-            .chain(self.meas.phi.iter())
+            .chain(self.meas.pose.iter())
             .copied()
             .collect();
         let v: Vec<f64> = self
             .meas
             .qd
             .iter()
-            .chain(self.meas.phi_dot.iter())
+            .chain(self.meas.twist.iter())
             .copied()
             .collect();
         d.set_item("t", self.meas.t)?;

@@ -4,8 +4,9 @@ use std::sync::Arc;
 
 use dualarm_core::arm::Arm;
 use dualarm_core::decompose::Decomposition;
+use dualarm_core::geometry::{Dim, GraspType};
 use dualarm_core::grasp::initial_grasp;
-use dualarm_core::model::{GraspType, Model, Parameter, PathKey, SingularOptions};
+use dualarm_core::model::{Model, Parameter, PathKey, SingularOptions};
 use dualarm_core::object::Object;
 use nalgebra::DMatrix;
 use numpy::{PyArray1, PyArray2};
@@ -496,7 +497,7 @@ fn parameter(path: &[Bound<'_, PyAny>]) -> PyResult<Parameter> {
 
 /// The grasp a planar Jacobian's row count names (2 point, 3 rigid), or a ValueError.
 fn check_rows(rows: usize) -> PyResult<GraspType> {
-    GraspType::from_task_dim(rows).ok_or_else(|| {
+    GraspType::from_per_hand(Dim::Plane, rows).ok_or_else(|| {
         pyo3::exceptions::PyValueError::new_err(format!("rows: expected 2 or 3, got {rows}"))
     })
 }

@@ -25,7 +25,7 @@ use crate::mujoco_abi::{
     TimerGuard, MAXEQ, MAXJ,
 };
 use crate::stops::{interrupted, raise_stop, record_stop};
-use dualarm_core::model::GraspType;
+use dualarm_core::geometry::GraspType;
 use dualarm_core::signals::{Measurement, Plant, Stop};
 use numpy::{IntoPyArray, PyArrayMethods, PyReadonlyArray2, PyUntypedArrayMethods};
 use pyo3::exceptions::PyValueError;
@@ -238,9 +238,9 @@ impl Plant for MujocoPlant<'_> {
         };
         meas.t = t;
         meas.q.copy_from_slice(&x[..n]);
-        meas.phi.copy_from_slice(&x[n..n + 3]);
+        meas.pose.copy_from_slice(&x[n..n + 3]);
         meas.qd.copy_from_slice(&v[..n]);
-        meas.phi_dot.copy_from_slice(&v[n..n + 3]);
+        meas.twist.copy_from_slice(&v[n..n + 3]);
         let nf = meas.f.len();
         meas.f.copy_from_slice(&f[..nf]);
         self.delta.set(dl);

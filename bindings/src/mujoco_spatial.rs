@@ -149,7 +149,7 @@ impl Plant<SpatialMeasurement> for MujocoScene {
                 pos.as_mut_ptr(),
                 self.quat.as_mut_ptr(),
                 twist.as_mut_ptr(),
-                meas.wrench.as_mut_ptr(),
+                meas.f.as_mut_ptr(),
                 &mut t,
             )
         };

@@ -5,11 +5,11 @@
 use std::sync::Mutex;
 
 use dualarm_core::decompose::Decomposition;
+use dualarm_core::geometry::{Dim, GraspType};
 use dualarm_core::model::SingularOptions;
 use dualarm_core::spatial::{
     BodyParams, JointKind, JointParams, SpatialArm, SpatialParams, SpatialTerms, SpatialWork,
 };
-use dualarm_core::spatial_object::SpatialGrasp;
 use dualarm_core::Error;
 use nalgebra::DMatrix;
 use numpy::{PyArray1, PyArray2, PyReadonlyArray2, PyUntypedArrayMethods};
@@ -515,7 +515,7 @@ impl PySpatialArm {
         rows: usize,
     ) -> PyResult<Bound<'py, PyDict>> {
         let n = self.arm.n();
-        let grasp = match SpatialGrasp::from_per_hand(rows) {
+        let grasp = match GraspType::from_per_hand(Dim::Space, rows) {
             Some(g) if rows <= n => g,
             _ => {
                 return Err(pyo3::exceptions::PyValueError::new_err(format!(
@@ -533,7 +533,7 @@ impl PySpatialArm {
             j.rows(0, rows).clone_owned(),
             jd.rows(0, rows).clone_owned(),
         );
-        let mut d = Decomposition::spatial(grasp, n, self.arm.characteristic_length());
+        let mut d = Decomposition::for_hand(grasp, Dim::Space, n, self.arm.characteristic_length());
         d.compute(&j, &jd, &SingularOptions::default());
         decomposition_dict(py, &d)
     }

@@ -5,6 +5,7 @@
 
 use std::sync::Mutex;
 
+use dualarm_core::geometry::Dim;
 use dualarm_core::spatial_control::{
     controller, SpatialController, SpatialDiagnostics, SpatialMeasurement, SpatialScenario,
 };
@@ -90,7 +91,7 @@ impl PySpatialController {
         };
         let diag = SpatialDiagnostics::zeros(ctl.kinematics());
         Ok(PySpatialController {
-            nf: 2 * sc.body.grasp.per_hand(),
+            nf: 2 * sc.body.grasp.per_hand(Dim::Space),
             ctl: Mutex::new(ctl),
             diag: Mutex::new(diag),
             scenario: s,
@@ -157,7 +158,7 @@ impl PySpatialController {
             .kinematics()
             .body
             .grasp
-            .internal_names()
+            .internal_names(Dim::Space)
             .to_vec()
     }
 
@@ -208,7 +209,7 @@ impl PySpatialController {
                 q: UnitQuaternion::from_quaternion(qq),
             },
             twist: Vector6::from_column_slice(&twist),
-            wrench,
+            f: wrench,
             t,
         };
         let mut c = self.ctl.lock().unwrap();

@@ -4,7 +4,8 @@
 
 use std::sync::Mutex;
 
-use dualarm_core::spatial_object::{Pose, SpatialGrasp};
+use dualarm_core::geometry::{Dim, GraspType};
+use dualarm_core::spatial_object::Pose;
 use dualarm_core::spatial_plant::{Compliance, Pad, SpatialPlant, SpatialScene, SpatialState};
 use nalgebra::{Matrix3, Quaternion, UnitQuaternion, Vector3, Vector6};
 use numpy::PyArray1;
@@ -51,7 +52,7 @@ fn unit_quat(v: &[f64], what: &str) -> PyResult<UnitQuaternion<f64>> {
     Ok(UnitQuaternion::from_quaternion(q))
 }
 
-/// How the hands hold the object in 3-D (`dualarm_core::spatial_object::SpatialGrasp`), built
+/// How the hands hold the object in 3-D (`dualarm_core::geometry::GraspType`), built
 /// from its name in a scene file (`"point"` or `"rigid"`): the one place the name is read.
 /// Every size the harness needs comes from it: `per_hand` (rows of one hand's wrench: 3
 /// point, 6 rigid), `wrench_len` (both hands), `n_internal` (columns of `B`), `has_moment`
@@ -59,7 +60,7 @@ fn unit_quat(v: &[f64], what: &str) -> PyResult<UnitQuaternion<f64>> {
 #[pyclass(name = "SpatialGrasp", module = "dualarm._core", frozen, eq)]
 #[derive(Clone, Copy, PartialEq)]
 pub struct PySpatialGrasp {
-    pub(crate) inner: SpatialGrasp,
+    pub(crate) inner: GraspType,
 }
 
 #[pymethods]
@@ -67,8 +68,8 @@ impl PySpatialGrasp {
     #[new]
     fn new(name: &str) -> PyResult<Self> {
         let inner = match name {
-            "rigid" => SpatialGrasp::Rigid,
-            "point" => SpatialGrasp::Point,
+            "rigid" => GraspType::Rigid,
+            "point" => GraspType::Point,
             other => {
                 return Err(PyValueError::new_err(format!(
                     "grasp: {other:?}, expected \"rigid\" or \"point\""
@@ -82,27 +83,27 @@ impl PySpatialGrasp {
     #[getter]
     fn name(&self) -> &'static str {
         match self.inner {
-            SpatialGrasp::Point => "point",
-            SpatialGrasp::Rigid => "rigid",
+            GraspType::Point => "point",
+            GraspType::Rigid => "rigid",
         }
     }
 
     /// Rows of one hand's wrench (and task): 3 (point: force), 6 (rigid: force and moment).
     #[getter]
     fn per_hand(&self) -> usize {
-        self.inner.per_hand()
+        self.inner.per_hand(Dim::Space)
     }
 
     /// Components of both hands' stacked wrench `F`: 6 or 12.
     #[getter]
     fn wrench_len(&self) -> usize {
-        2 * self.inner.per_hand()
+        2 * self.inner.per_hand(Dim::Space)
     }
 
     /// Internal components (columns of `B`): 1 (point) or 6 (rigid).
     #[getter]
     fn n_internal(&self) -> usize {
-        self.inner.n_internal()
+        self.inner.n_internal(Dim::Space)
     }
 
     /// Whether each hand also applies a moment (the rigid grasp).
@@ -114,7 +115,7 @@ impl PySpatialGrasp {
     /// The internal components' names, in the order of `B`'s columns.
     #[getter]
     fn internal_names(&self) -> Vec<&'static str> {
-        self.inner.internal_names().to_vec()
+        self.inner.internal_names(Dim::Space).to_vec()
     }
 
     fn __str__(&self) -> &'static str {

@@ -31,9 +31,9 @@
 
 use nalgebra::DMatrix;
 
+use crate::geometry::{Dim, GraspType};
+use crate::model::SingularOptions;
 use crate::model::MAX_LINKS;
-use crate::model::{GraspType, SingularOptions};
-use crate::spatial_object::SpatialGrasp;
 
 /// Workspace and result of the decomposition of one arm's `m x n` Jacobian.
 #[derive(Debug, Clone)]
@@ -75,31 +75,22 @@ pub struct Decomposition {
 impl Decomposition {
     /// Workspace for an `m x n` Jacobian (`m <= n`, `n <= MAX_LINKS`) with no angle rows:
     /// `sigma` and `cond` in the Jacobian's own units. A controller's workspace comes from its
-    /// grasp ([`Decomposition::for_arm`], [`Decomposition::spatial`]).
+    /// grasp ([`Decomposition::for_hand`]).
     pub fn new(m: usize, n: usize) -> Decomposition {
         assert!(m >= 1 && m <= n && n <= MAX_LINKS);
         Decomposition::alloc(m, n, (m, 0))
     }
 
-    /// Workspace for a planar arm of `n` links under `grasp`: `m = grasp.task_dim()` rows,
-    /// the angle rows `grasp.angle_rows()` (the rigid grasp's hand angle) scaled by
-    /// [`Decomposition::with_angle_scale`].
-    pub fn for_grasp(grasp: GraspType, n: usize) -> Decomposition {
-        let m = grasp.task_dim();
+    /// Workspace for an arm of `n` joints holding the object by `grasp` in `dim`, as the
+    /// controllers decompose it: `m = grasp.per_hand(dim)` task rows (a point grasp in space:
+    /// the hand's translational rows; a rigid grasp: position over angle rows), the angle rows
+    /// (`grasp.angle_rows(dim)`) multiplied by the arm's characteristic length `l` (m) so that
+    /// `sigma`, `cond` and the fallback's damping are in metres
+    /// ([`Decomposition::with_angle_scale`]). `m <= n <= MAX_LINKS` (`r = n - m >= 0`).
+    pub fn for_hand(grasp: GraspType, dim: Dim, n: usize, l: f64) -> Decomposition {
+        let m = grasp.per_hand(dim);
         assert!(m <= n && n <= MAX_LINKS);
-        Decomposition::alloc(m, n, grasp.angle_rows())
-    }
-
-    /// Workspace for a spatial arm's `m x n` hand Jacobian ([`crate::spatial::SpatialArm`])
-    /// under `grasp`, `m = grasp.per_hand()`: the point grasp, its translational rows (no
-    /// scaling); the rigid grasp, the whole Jacobian, linear over angular rows, the three
-    /// angular rows multiplied by the arm's characteristic length `l` (m) as
-    /// [`Decomposition::with_angle_scale`] does for the plane's one. `m <= n <= MAX_LINKS`
-    /// (`r = n - m >= 0`).
-    pub fn spatial(grasp: SpatialGrasp, n: usize, l: f64) -> Decomposition {
-        let m = grasp.per_hand();
-        assert!(m <= n && n <= MAX_LINKS);
-        Decomposition::alloc(m, n, grasp.angle_rows()).with_angle_scale(l)
+        Decomposition::alloc(m, n, grasp.angle_rows(dim)).with_angle_scale(l)
     }
 
     fn alloc(m: usize, n: usize, angle_rows: (usize, usize)) -> Decomposition {
@@ -125,10 +116,9 @@ impl Decomposition {
         }
     }
 
-    /// Workspace for `arm` under `grasp`, as the controllers decompose it: the rigid grasp's
-    /// angle row scaled by the arm's characteristic length ([`Decomposition::with_angle_scale`]).
+    /// [`Decomposition::for_hand`] of a planar `arm`.
     pub fn for_arm(grasp: GraspType, arm: &crate::arm::Arm) -> Decomposition {
-        Decomposition::for_grasp(grasp, arm.n()).with_angle_scale(arm.characteristic_length())
+        Decomposition::for_hand(grasp, Dim::Plane, arm.n(), arm.characteristic_length())
     }
 
     /// `m = 3` (rigid grasp): decompose `S J` with `S = diag(1, 1, l)`, the tip-angle row
@@ -526,89 +516,92 @@ impl Decomposition {
     }
 }
 
-/// The controllers' shared terms in the decomposed joint space of one arm, planar and 3-D
-/// alike (module doc; eqs. 9, 11).
-impl Decomposition {
-    /// Null velocities `n_dot = Z q_dot`, desired `n_dot_d = kappa Z grad w` and the
-    /// feedforward `n_dd_d = kappa (Z_dot grad w + Z H_w q_dot)` of this arm (`r` rows each,
-    /// per s and per s^2), from its joint rates `qd`, the manipulability gradient `grad` and
-    /// `hq = H_w q_dot` (`n` each).
-    #[allow(clippy::too_many_arguments)]
-    pub fn null_terms(
-        &self,
-        qd: &[f64],
-        grad: &[f64],
-        hq: &[f64],
-        kappa: f64,
-        n_dot: &mut [f64],
-        n_dot_d: &mut [f64],
-        ndd_d: &mut [f64],
-    ) {
-        for k in 0..self.n - self.m {
+/// The controllers' shared terms in the decomposed joint space, planar and 3-D alike, for
+/// every arm holding the object (module doc; eqs. 1, 9, 11). Vectors are stacked arm after
+/// arm: joints (`n_i` each), task rows (`m_i`), null rows (`r_i = n_i - m_i`).
+///
+/// Null velocities `n_dot = Z q_dot`, desired `n_dot_d = kappa Z grad w` and the feedforward
+/// `n_dd_d = kappa (Z_dot grad w + Z H_w q_dot)` (per s, per s^2) of the arms `decs`, from the
+/// joint rates `qd`, each arm's manipulability gradient `grad[i]` and `hq[i] = H_w q_dot`
+/// (`n_i` each).
+#[allow(clippy::too_many_arguments)]
+pub fn null_terms(
+    decs: &[Decomposition],
+    qd: &[f64],
+    grad: &[&[f64]],
+    hq: &[&[f64]],
+    kappa: f64,
+    n_dot: &mut [f64],
+    n_dot_d: &mut [f64],
+    ndd_d: &mut [f64],
+) {
+    let (mut o, mut row) = (0, 0);
+    for (i, d) in decs.iter().enumerate() {
+        for k in 0..d.n - d.m {
             let (mut nd, mut zg, mut zdg, mut zhq) = (0.0, 0.0, 0.0, 0.0);
-            for c in 0..self.n {
-                nd += self.z[(k, c)] * qd[c];
-                zg += self.z[(k, c)] * grad[c];
-                zdg += self.zdot[(k, c)] * grad[c];
-                zhq += self.z[(k, c)] * hq[c];
+            for c in 0..d.n {
+                nd += d.z[(k, c)] * qd[o + c];
+                zg += d.z[(k, c)] * grad[i][c];
+                zdg += d.zdot[(k, c)] * grad[i][c];
+                zhq += d.z[(k, c)] * hq[i][c];
             }
-            n_dot[k] = nd;
-            n_dot_d[k] = kappa * zg;
-            ndd_d[k] = kappa * (zdg + zhq);
+            n_dot[row + k] = nd;
+            n_dot_d[row + k] = kappa * zg;
+            ndd_d[row + k] = kappa * (zdg + zhq);
         }
-    }
-
-    /// Eq. 11's joint accelerations of this arm, `q_dd = R (J R)^-1 (p_dd - J_dot q_dot) +
-    /// N (Z N)^-1 (n_dd - Z_dot q_dot)`, from its task accelerations `pdd` and `J_dot q_dot`
-    /// (`m` each), null accelerations `nn` (`r`) and joint rates `qd` (`n`), into `qdd`.
-    pub fn joint_accelerations(
-        &self,
-        pdd: &[f64],
-        jdqd: &[f64],
-        nn: &[f64],
-        qd: &[f64],
-        qdd: &mut [f64],
-    ) {
-        let n = self.n;
-        for c in 0..self.m {
-            let a = pdd[c] - jdqd[c];
-            for k in 0..n {
-                qdd[k] += self.jpinv[(k, c)] * a;
-            }
-        }
-        for kk in 0..n - self.m {
-            let mut zq = 0.0;
-            for c in 0..n {
-                zq += self.zdot[(kk, c)] * qd[c];
-            }
-            let a = nn[kk] - zq;
-            for k in 0..n {
-                qdd[k] += self.nzn_inv[(k, kk)] * a;
-            }
-        }
+        (o, row) = (o + d.n, row + d.n - d.m);
     }
 }
 
-/// Eq. 1 solved for the torques of one arm: `tau_a = base_a + sum_b M_ab q_dd_b + sum_c
-/// J_ca f_c` (N m; `base` the bias forces, less the passive ones in 3-D; `f` the wrench the
-/// hand applies on the object, `m` entries; `qdd` and `tau` `n` entries).
-pub fn arm_torques(
-    base: impl Fn(usize) -> f64,
-    mass: &DMatrix<f64>,
-    jac: &DMatrix<f64>,
-    qdd: &[f64],
-    f: &[f64],
+/// The joint torques of the arms `decs` (N m): per arm eq. 11's joint accelerations `q_dd =
+/// R (J R)^-1 (p_dd - J_dot q_dot) + N (Z N)^-1 (n_dd - Z_dot q_dot)` from the task
+/// accelerations `pdd` and `jdqd = J_dot q_dot` (stacked task rows), the null accelerations
+/// `nn` (null rows) and the joint rates `qd`, then eq. 1 solved for the torques, `tau_a =
+/// base_a + sum_b M_ab q_dd_b + sum_c J_ca f_c`: `base[i]` the arm's bias forces (less the
+/// passive ones in 3-D), `mass[i]` and `jac[i]` (its task rows first) its mass matrix and
+/// Jacobian, `f_cmd` the wrench each hand applies on the object (stacked task rows).
+#[allow(clippy::too_many_arguments)]
+pub fn torques(
+    decs: &[Decomposition],
+    qd: &[f64],
+    pdd: &[f64],
+    jdqd: &[f64],
+    nn: &[f64],
+    f_cmd: &[f64],
+    arm: &[(&[f64], &DMatrix<f64>, &DMatrix<f64>)],
     tau: &mut [f64],
 ) {
-    for (a, t) in tau.iter_mut().enumerate() {
-        let mut s = base(a);
-        for (b, x) in qdd.iter().enumerate() {
-            s += mass[(a, b)] * x;
+    let (mut o, mut task, mut row) = (0, 0, 0);
+    for (d, (base, mass, jac)) in decs.iter().zip(arm) {
+        let (n, m) = (d.n, d.m);
+        let mut qdd = [0.0; MAX_LINKS];
+        for c in 0..m {
+            let a = pdd[task + c] - jdqd[task + c];
+            for k in 0..n {
+                qdd[k] += d.jpinv[(k, c)] * a;
+            }
         }
-        for (c, fc) in f.iter().enumerate() {
-            s += jac[(c, a)] * fc;
+        for kk in 0..n - m {
+            let mut zq = 0.0;
+            for c in 0..n {
+                zq += d.zdot[(kk, c)] * qd[o + c];
+            }
+            let a = nn[row + kk] - zq;
+            for k in 0..n {
+                qdd[k] += d.nzn_inv[(k, kk)] * a;
+            }
         }
-        *t = s;
+        for a in 0..n {
+            let mut s = base[a];
+            for b in 0..n {
+                s += mass[(a, b)] * qdd[b];
+            }
+            for c in 0..m {
+                s += jac[(c, a)] * f_cmd[task + c];
+            }
+            tau[o + a] = s;
+        }
+        (o, task, row) = (o + n, task + m, row + n - m);
     }
 }
 

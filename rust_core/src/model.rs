@@ -24,57 +24,7 @@ use crate::error::{Error, Result};
 /// decomposition and controllers size their stack storage by it.
 pub const MAX_LINKS: usize = 16;
 
-/// Grasp type of the contacts (docs/equations.md, "Notation").
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum GraspType {
-    /// Point contact: force only, task dimension `m = 2` per arm, `B` is 4x1 (compression).
-    Point,
-    /// Rigid grasp: force and moment, `m = 3` per arm, `B` is 6x3 (compression, shear, bending).
-    Rigid,
-}
-
-impl GraspType {
-    /// Task dimension per arm: 2 for a point contact, 3 for a rigid grasp.
-    pub fn task_dim(self) -> usize {
-        match self {
-            GraspType::Point => 2,
-            GraspType::Rigid => 3,
-        }
-    }
-
-    /// The grasp whose task dimension per arm is `m` (2 or 3), if any: how an API that takes
-    /// a Jacobian's row count (`Arm.decompose(rows=...)`) names the grasp.
-    pub fn from_task_dim(m: usize) -> Option<GraspType> {
-        [GraspType::Point, GraspType::Rigid]
-            .into_iter()
-            .find(|g| g.task_dim() == m)
-    }
-
-    /// Number of internal-force components (columns of `B`, eq. 5): 1 (point: compression)
-    /// or 3 (rigid: compression, shear, bending).
-    pub fn n_internal(self) -> usize {
-        match self {
-            GraspType::Point => 1,
-            GraspType::Rigid => 3,
-        }
-    }
-
-    /// Whether each contact also carries a moment (the rigid grasp): the contact's third row
-    /// of `F` (N m), of the task (the hand angle, rad) and of `W`'s columns.
-    pub fn has_moment(self) -> bool {
-        match self {
-            GraspType::Point => false,
-            GraspType::Rigid => true,
-        }
-    }
-
-    /// The rows of one arm's task vector that are angles (rad): `(first, count)`, scaled by
-    /// the arm's characteristic length before a decomposition
-    /// ([`crate::decompose::Decomposition::for_arm`]).
-    pub fn angle_rows(self) -> (usize, usize) {
-        (2, usize::from(self.has_moment()))
-    }
-}
+pub use crate::geometry::{Dim, GraspType};
 
 /// Parameters of one planar serial arm with revolute joints about z.
 #[derive(Debug, Clone, PartialEq)]
@@ -1069,7 +1019,7 @@ impl Reader<'_> {
         let move_duration = self.positive_at(tv, "trajectory", "duration")?;
         let fv = self.field(root, "", "force")?;
         self.known_keys(fv, "force", &schema::names(schema::FORCE))?;
-        let nb = model.object.grasp.n_internal();
+        let nb = model.object.grasp.n_internal(Dim::Plane);
         let v_id = self.nums_at(fv, "force", "V_Id", Some(nb))?;
         if !(v_id[0] > 0.0) {
             return Err(self.err(

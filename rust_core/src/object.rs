@@ -12,7 +12,8 @@ use nalgebra::{DMatrix, Matrix3};
 
 use std::sync::Arc;
 
-use crate::model::{GraspType, ObjectParams};
+use crate::geometry::{Dim, GraspType};
+use crate::model::ObjectParams;
 
 /// The object (immutable model part).
 #[derive(Debug, Clone, PartialEq)]
@@ -32,12 +33,12 @@ impl Object {
 
     /// Rows of `F` per contact: 2 (point) or 3 (rigid).
     pub fn m(&self) -> usize {
-        self.params.grasp.task_dim()
+        self.params.grasp.per_hand(Dim::Plane)
     }
 
     /// Number of internal-force components: 1 (point: compression) or 3 (rigid).
     pub fn n_internal(&self) -> usize {
-        self.params.grasp.n_internal()
+        self.params.grasp.n_internal(Dim::Plane)
     }
 
     /// Body offsets `d_i` of the two contacts, m.

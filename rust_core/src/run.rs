@@ -12,6 +12,7 @@
 
 use crate::control::{self, Controller};
 use crate::error::Result;
+use crate::geometry::GraspType;
 use crate::grasp::initial_grasp;
 use crate::model::Scenario;
 use crate::signals::{Diagnosed, Diagnostics, Measured, Measurement, Plant, Record, Stop};
@@ -89,8 +90,8 @@ pub fn initial_chain(
     plant_model: &crate::model::Model,
 ) -> Result<Box<dyn ChainPlant>> {
     Ok(match plant_model.object.grasp {
-        crate::model::GraspType::Rigid => Box::new(initial_rigid_plant_of(s, plant_model)?),
-        crate::model::GraspType::Point => Box::new(initial_plant_of(s, plant_model)?),
+        GraspType::Rigid => Box::new(initial_rigid_plant_of(s, plant_model)?),
+        GraspType::Point => Box::new(initial_plant_of(s, plant_model)?),
     })
 }
 

@@ -5,25 +5,40 @@
 //! controllers depend on each other: both depend on this module.
 
 use crate::error::{check_finite, Result};
-use crate::model::{GraspType, Model};
+use crate::geometry::{Dim, GraspType};
+use nalgebra::Vector6;
 
-/// What a controller sees each period (both plants alike; docs/equations.md "Measurement").
+use crate::model::Model;
+use crate::spatial_object::Pose;
+
+/// What a controller sees each period, whichever plant (docs/equations.md "Measurement"), in
+/// the plane ([`Measurement`]: `P`, `V` = `[f64; 3]`) or in space ([`SpatialMeasurement`]: the
+/// object frame's [`Pose`] and twist): one record, one name per quantity (world frame, SI).
 #[derive(Debug, Clone, PartialEq)]
-pub struct Measurement {
+pub struct MeasurementOf<P, V> {
     /// Time, s.
     pub t: f64,
-    /// Joint angles of arm 1 then arm 2, rad (`n_1 + n_2`).
+    /// Joint angles of arm 1 then arm 2, rad (m: slides) (`n_1 + n_2`).
     pub q: Vec<f64>,
-    /// Joint rates, rad/s (`n_1 + n_2`).
+    /// Joint rates, rad/s (m/s: slides) (`n_1 + n_2`).
     pub qd: Vec<f64>,
-    /// Object pose `(x, y, theta)`, m, rad (world).
-    pub phi: [f64; 3],
-    /// Object velocity, m/s, rad/s.
-    pub phi_dot: [f64; 3],
-    /// Contact forces on the object, world frame, N (`2m`: `[f1x, f1y, f2x, f2y]` for point
-    /// contacts), as a wrist sensor reads them at this state with the previous torque.
+    /// Object pose: planar `(x, y, theta)`, m, rad (the trace's `phi`); 3-D the object
+    /// frame's position and attitude (`pos`, `quat`).
+    pub pose: P,
+    /// Object velocity: planar `(x_dot, y_dot, theta_dot)`, m/s, rad/s (`phi_dot`); 3-D the
+    /// object frame's twist `[v; omega]`, `v` of its origin (`twist`).
+    pub twist: V,
+    /// `F`, the force (and moment) each hand applies on the object, world frame, N (N m), as
+    /// a wrist sensor reads it at this state with the previous torque: planar `2m` entries
+    /// (`[f1x, f1y, f2x, f2y]` for point contacts); 3-D 6 (point) or 12 (rigid; the moment
+    /// about each hand's pad origin).
     pub f: Vec<f64>,
 }
+
+/// A planar measurement.
+pub type Measurement = MeasurementOf<[f64; 3], [f64; 3]>;
+/// A 3-D measurement ([`crate::spatial_control`]).
+pub type SpatialMeasurement = MeasurementOf<Pose, Vector6<f64>>;
 
 impl Measurement {
     /// A zero measurement sized for `model`.
@@ -33,9 +48,9 @@ impl Measurement {
             t: 0.0,
             q: vec![0.0; n],
             qd: vec![0.0; n],
-            phi: [0.0; 3],
-            phi_dot: [0.0; 3],
-            f: vec![0.0; 2 * model.object.grasp.task_dim()],
+            pose: [0.0; 3],
+            twist: [0.0; 3],
+            f: vec![0.0; 2 * model.object.grasp.per_hand(Dim::Plane)],
         }
     }
 
@@ -49,14 +64,14 @@ impl Measurement {
         check_finite("measurement.t", &[self.t])?;
         check_finite("measurement.q", &self.q)?;
         check_finite("measurement.qd", &self.qd)?;
-        check_finite("measurement.phi", &self.phi)?;
-        check_finite("measurement.phi_dot", &self.phi_dot)?;
+        check_finite("measurement.phi", &self.pose)?;
+        check_finite("measurement.phi_dot", &self.twist)?;
         check_finite("measurement.f", &self.f)?;
         crate::error::check_bound("measurement.t", &[self.t], BOUND_TIME)?;
         crate::error::check_bound("measurement.q", &self.q, BOUND_POSITION)?;
         crate::error::check_bound("measurement.qd", &self.qd, BOUND_RATE)?;
-        crate::error::check_bound("measurement.phi", &self.phi, BOUND_POSITION)?;
-        crate::error::check_bound("measurement.phi_dot", &self.phi_dot, BOUND_RATE)?;
+        crate::error::check_bound("measurement.phi", &self.pose, BOUND_POSITION)?;
+        crate::error::check_bound("measurement.phi_dot", &self.twist, BOUND_RATE)?;
         crate::error::check_bound("measurement.f", &self.f, BOUND_FORCE)
     }
 }
@@ -77,7 +92,7 @@ pub const BOUND_TIME: f64 = 1e9;
 #[derive(Debug, Clone, PartialEq)]
 pub struct DiagnosticsOf<const E: usize> {
     /// Measured internal force `V_I = (B^T B)^-1 B^T F` (N; N m for moments: a rigid grasp's
-    /// components, in 3-D `crate::spatial_object::SpatialGrasp::internal_names`).
+    /// components, in 3-D `crate::geometry::GraspType::internal_names`).
     pub v_i: Vec<f64>,
     /// Desired internal force `V_Id`, the same units.
     pub v_id: Vec<f64>,
@@ -130,7 +145,7 @@ impl Diagnostics {
         } else {
             3
         };
-        let m = model.object.grasp.task_dim();
+        let m = model.object.grasp.per_hand(Dim::Plane);
         let r = model.arms[0].n() + model.arms[1].n() - 2 * m;
         Diagnostics::sized(nb, r, 3)
     }
@@ -253,7 +268,7 @@ pub trait Diagnosed {
     fn held_error(&self) -> &[f64];
 }
 
-impl Measured for Measurement {
+impl<P, V> Measured for MeasurementOf<P, V> {
     fn time(&self) -> f64 {
         self.t
     }

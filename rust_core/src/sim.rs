@@ -24,8 +24,9 @@ use nalgebra::DMatrix;
 
 use crate::arm::{Arm, ArmEval};
 use crate::error::{check_finite, check_len, Error, Result};
+use crate::geometry::GraspType;
 use crate::model::MAX_LINKS;
-use crate::model::{ContactParams, GraspType, Model};
+use crate::model::{ContactParams, Model};
 use crate::object::Object;
 use crate::signals::{Measurement, Plant, Stop};
 use std::sync::Arc;
@@ -659,8 +660,8 @@ pub(crate) fn measure_state(t: f64, x: &[f64], v: &[f64], meas: &mut Measurement
     meas.t = t;
     meas.q.copy_from_slice(&x[..nq]);
     meas.qd.copy_from_slice(&v[..nq]);
-    meas.phi.copy_from_slice(&x[nq..]);
-    meas.phi_dot.copy_from_slice(&v[nq..]);
+    meas.pose.copy_from_slice(&x[nq..]);
+    meas.twist.copy_from_slice(&v[nq..]);
 }
 
 /// Lower Cholesky factor of the SPD matrix `a` into `l` (allocation-free).

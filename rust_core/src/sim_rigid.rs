@@ -29,7 +29,8 @@ use nalgebra::DMatrix;
 
 use crate::arm::{Arm, ArmEval};
 use crate::error::{check_finite, check_len, Error, Result};
-use crate::model::{ContactParams, GraspType, Model};
+use crate::geometry::GraspType;
+use crate::model::{ContactParams, Model};
 use crate::object::Object;
 use crate::signals::{Measurement, Plant, Stop};
 use crate::sim::{chol_solve, cholesky, measure_state, set_state};

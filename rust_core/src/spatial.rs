@@ -46,7 +46,7 @@
 //! frame of every body. Every method works in a [`SpatialWork`] allocated once
 //! ([`SpatialArm::work`]); kinematics, the Jacobian, `M`, `h`, `J_dot q_dot` and the passive
 //! forces and the manipulability with its gradient allocate nothing. The decomposition of eqs. 6-9 for the hand Jacobian is
-//! [`crate::decompose::Decomposition::spatial`].
+//! [`crate::decompose::Decomposition::for_hand`].
 
 use nalgebra::{DMatrix, Matrix3, Matrix6, Quaternion, UnitQuaternion, Vector3, Vector6};
 
@@ -594,7 +594,7 @@ impl SpatialArm {
     /// The arm's characteristic length, m: the chain's length at the reference configuration
     /// (anchor to anchor, then to the hand) over `n` (1 m for a chain of coincident points).
     /// It turns the Jacobian's angular rows (rad) into metres for the conditioning of the
-    /// decomposition ([`crate::decompose::Decomposition::spatial`]), as the planar arm's mean
+    /// decomposition ([`crate::decompose::Decomposition::for_hand`]), as the planar arm's mean
     /// link length does.
     pub fn characteristic_length(&self) -> f64 {
         self.length

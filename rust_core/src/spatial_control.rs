@@ -14,7 +14,7 @@
 //! (the scene's composite body), converting the measurement and the reference there.
 //!
 //! Shared per period ([`SpatialKinematics::update`]): per arm `J`, `J_dot q_dot`, `J_dot`, `M`,
-//! `h`, the passive forces, the decomposition (eqs. 7, 9; [`Decomposition::spatial`]), the
+//! `h`, the passive forces, the decomposition (eqs. 7, 9; [`Decomposition::for_hand`]), the
 //! manipulability `w` of the task rows with its gradient and `H_w q_dot` (the gradient's central
 //! difference along `q_dot`); for the object `W`, `W^+`, `B`, `(B^T B)^-1` at the measured pose
 //! and `J_o = W^T`, `J_o_dot V = [omega x (omega x r_i); 0]`. The torques of both controllers
@@ -62,14 +62,16 @@
 use nalgebra::{DMatrix, Matrix3, UnitQuaternion, Vector3, Vector6};
 use serde::Deserialize;
 
-use crate::decompose::{arm_torques, Decomposition};
+use crate::decompose::{self, Decomposition};
 use crate::error::{check_finite, check_len, Error, Result};
+use crate::geometry::{Dim, GraspType};
 use crate::model::{SingularOptions, MAX_LINKS};
-pub use crate::signals::SpatialDiagnostics;
-use crate::signals::{Controller, Measured};
+use crate::signals::Controller;
+pub use crate::signals::{SpatialDiagnostics, SpatialMeasurement};
 use crate::spatial::{SpatialArm, SpatialTerms, SpatialWork};
-use crate::spatial_object::{orientation_error, Pose, SpatialGrasp, SpatialObject};
+use crate::spatial_object::{orientation_error, Pose, SpatialObject};
 use crate::spatial_plant::SpatialScene;
+pub use crate::trajectory::{quintic, InternalSetpoint, SpatialRef, SpatialTrajectory};
 
 /// A 3-D scenario (JSON, strict keys; `docs/scenes.md`): how long, the control period, the
 /// object's trajectory, the internal-wrench setpoint and the controller.
@@ -125,33 +127,6 @@ impl Default for SingularSettings {
             damping: default_cond(),
         }
     }
-}
-
-/// The object's desired motion: from its initial pose, a rest-to-rest quintic over `[start,
-/// end]` (s) by `lift` (m, world) and a rotation by the rotation vector `turn` (rad, world
-/// axes, about the object frame's origin), held after.
-#[derive(Debug, Clone, Deserialize, PartialEq)]
-#[serde(deny_unknown_fields)]
-pub struct SpatialTrajectory {
-    /// Translation of the object frame's origin, m, world.
-    pub lift: [f64; 3],
-    /// Rotation vector, rad, world.
-    pub turn: [f64; 3],
-    /// Start of the motion, s.
-    pub start: f64,
-    /// End of the motion, s (> start).
-    pub end: f64,
-}
-
-/// The desired internal wrench: its components (as [`SpatialGrasp::internal_names`]: N, N m),
-/// reached from zero by a quintic ramp over `[0, ramp]` s (a step when `ramp == 0`).
-#[derive(Debug, Clone, Deserialize, PartialEq)]
-#[serde(deny_unknown_fields)]
-pub struct InternalSetpoint {
-    /// Target per component.
-    pub setpoint: Vec<f64>,
-    /// Ramp duration, s.
-    pub ramp: f64,
 }
 
 /// Which controller, with its gains.
@@ -338,8 +313,8 @@ impl SpatialScenario {
 
     /// The number of internal components the setpoint must have for `grasp`; an error naming
     /// the scenario when it has another.
-    pub fn check_grasp(&self, grasp: SpatialGrasp, file: &str) -> Result<()> {
-        let n = grasp.n_internal();
+    pub fn check_grasp(&self, grasp: GraspType, file: &str) -> Result<()> {
+        let n = grasp.n_internal(Dim::Space);
         if self.internal.setpoint.len() != n {
             return Err(Error::Model {
                 file: file.into(),
@@ -347,86 +322,12 @@ impl SpatialScenario {
                 value: format!("{:?}", self.internal.setpoint),
                 reason: format!(
                     "the grasp has {n} internal components ({})",
-                    grasp.internal_names().join(", ")
+                    grasp.internal_names(Dim::Space).join(", ")
                 ),
             });
         }
         Ok(())
     }
-}
-
-/// `s(tau) = 10 tau^3 - 15 tau^4 + 6 tau^5` over `[t0, t1]` (clamped), with its first and
-/// second time derivatives (1/s, 1/s^2): zero rate and acceleration at both ends.
-pub fn quintic(t: f64, t0: f64, t1: f64) -> (f64, f64, f64) {
-    let d = t1 - t0;
-    if d <= 0.0 {
-        return (if t >= t0 { 1.0 } else { 0.0 }, 0.0, 0.0);
-    }
-    let tau = ((t - t0) / d).clamp(0.0, 1.0);
-    let s = tau * tau * tau * (10.0 + tau * (-15.0 + 6.0 * tau));
-    if t <= t0 || t >= t1 {
-        return (s, 0.0, 0.0);
-    }
-    let sd = 30.0 * tau * tau * (1.0 - tau) * (1.0 - tau) / d;
-    let sdd = 60.0 * tau * (1.0 - tau) * (1.0 - 2.0 * tau) / (d * d);
-    (s, sd, sdd)
-}
-
-/// The desired motion of the object frame at one time: pose, twist `[v; omega]` and its rate
-/// (world; `v` of the frame's origin).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct SpatialRef {
-    /// Desired pose of the object frame.
-    pub pose: Pose,
-    /// Desired twist, m/s and rad/s.
-    pub twist: Vector6<f64>,
-    /// Desired twist rate, m/s^2 and rad/s^2.
-    pub acc: Vector6<f64>,
-}
-
-impl SpatialTrajectory {
-    /// The reference at `t` from the initial pose `pose0`: `p = p_0 + s lift`, `q =
-    /// exp(s turn) q_0` (a fixed world axis: `omega = s_dot turn`, `alpha = s_dd turn`).
-    pub fn eval(&self, pose0: &Pose, t: f64) -> SpatialRef {
-        let (s, sd, sdd) = quintic(t, self.start, self.end);
-        let lift = Vector3::from(self.lift);
-        let turn = Vector3::from(self.turn);
-        let q = UnitQuaternion::from_scaled_axis(turn * s) * pose0.q;
-        let (v, w) = (lift * sd, turn * sd);
-        let (a, al) = (lift * sdd, turn * sdd);
-        SpatialRef {
-            pose: Pose {
-                p: pose0.p + lift * s,
-                q,
-            },
-            twist: Vector6::new(v[0], v[1], v[2], w[0], w[1], w[2]),
-            acc: Vector6::new(a[0], a[1], a[2], al[0], al[1], al[2]),
-        }
-    }
-}
-
-impl InternalSetpoint {
-    /// `V_Id` of component `k` at `t`.
-    pub fn eval(&self, k: usize, t: f64) -> f64 {
-        self.setpoint[k] * quintic(t, 0.0, self.ramp).0
-    }
-}
-
-/// What a 3-D controller is given each period (world frame, SI).
-#[derive(Debug, Clone, PartialEq)]
-pub struct SpatialMeasurement {
-    /// Joint positions, arm 1 then arm 2.
-    pub q: Vec<f64>,
-    /// Joint rates, stacked as `q`.
-    pub qd: Vec<f64>,
-    /// The object frame's pose.
-    pub pose: Pose,
-    /// The object frame's twist `[v; omega]` (`v` of its origin).
-    pub twist: Vector6<f64>,
-    /// `F`: each hand's wrench on the object (6 point, 12 rigid; module doc).
-    pub wrench: Vec<f64>,
-    /// Time, s.
-    pub t: f64,
 }
 
 impl SpatialMeasurement {
@@ -438,7 +339,7 @@ impl SpatialMeasurement {
             qd: vec![0.0; n],
             pose: Pose::identity(),
             twist: Vector6::zeros(),
-            wrench: vec![0.0; nf],
+            f: vec![0.0; nf],
             t: 0.0,
         }
     }
@@ -457,15 +358,6 @@ impl SpatialDiagnostics {
 pub trait SpatialController: Controller<SpatialMeasurement, SpatialDiagnostics> {
     /// The shared workspace (sizes, the object model).
     fn kinematics(&self) -> &SpatialKinematics;
-}
-
-impl Measured for SpatialMeasurement {
-    fn time(&self) -> f64 {
-        self.t
-    }
-    fn rates(&self) -> &[f64] {
-        &self.qd
-    }
 }
 
 /// The diagnostics of a step for a controller that computes none itself (a user's own, from
@@ -514,7 +406,7 @@ impl SpatialObserver {
         self.kin.update(meas, self.kappa)?;
         let k = &self.kin;
         let rf = self.traj.eval(&self.pose0, meas.t);
-        k.internal_coords(&meas.wrench, &mut diag.v_i);
+        k.internal_coords(&meas.f, &mut diag.v_i);
         for c in 0..k.nb {
             diag.v_id[c] = self.internal.eval(c, meas.t);
         }
@@ -622,8 +514,8 @@ impl SpatialKinematics {
     /// Workspace for `scene` (the controller's model of the plant).
     pub fn new(scene: &SpatialScene, singular: SingularOptions) -> SpatialKinematics {
         let grasp = scene.body.grasp;
-        let m = grasp.per_hand();
-        let nb = grasp.n_internal();
+        let m = grasp.per_hand(Dim::Space);
+        let nb = grasp.n_internal(Dim::Space);
         let arms = scene.arms.clone();
         let ns = [arms[0].n(), arms[1].n()];
         let z2 = |r: usize| [DMatrix::zeros(r, ns[0]), DMatrix::zeros(r, ns[1])];
@@ -636,8 +528,9 @@ impl SpatialKinematics {
             jt: z2(m),
             jdt: z2(m),
             passive: v2(),
-            dec: [0, 1]
-                .map(|i| Decomposition::spatial(grasp, ns[i], arms[i].characteristic_length())),
+            dec: [0, 1].map(|i| {
+                Decomposition::for_hand(grasp, Dim::Space, ns[i], arms[i].characteristic_length())
+            }),
             w: [0.0; 2],
             grad: v2(),
             hq: v2(),
@@ -687,8 +580,8 @@ impl SpatialKinematics {
     /// through the hands) at the measured pose; `None` for a rigid grasp.
     pub fn uncontrolled(&self) -> Option<Vector3<f64>> {
         match self.body.grasp {
-            SpatialGrasp::Rigid => None,
-            SpatialGrasp::Point => {
+            GraspType::Rigid => None,
+            GraspType::Point => {
                 let e = self.pose.q * self.body.line_frame().column(0).into_owned();
                 Some(e)
             }
@@ -699,10 +592,10 @@ impl SpatialKinematics {
         let n = self.n_total();
         check_len("q", &meas.q, n)?;
         check_len("qd", &meas.qd, n)?;
-        check_len("wrench", &meas.wrench, 2 * self.body.grasp.per_hand())?;
+        check_len("wrench", &meas.f, 2 * self.body.grasp.per_hand(Dim::Space))?;
         check_finite("q", &meas.q)?;
         check_finite("qd", &meas.qd)?;
-        check_finite("wrench", &meas.wrench)?;
+        check_finite("wrench", &meas.f)?;
         let pose = [
             meas.pose.p[0],
             meas.pose.p[1],
@@ -878,51 +771,29 @@ impl SpatialKinematics {
         n_dot_d: &mut [f64],
         ndd_d: &mut [f64],
     ) {
-        let mut row = 0;
-        for i in 0..2 {
-            let (o, n, r) = (self.off(i), self.ns[i], self.r(i));
-            let rows = row..row + r;
-            self.dec[i].null_terms(
-                &qd[o..o + n],
-                &self.grad[i],
-                &self.hq[i],
-                kappa,
-                &mut n_dot[rows.clone()],
-                &mut n_dot_d[rows.clone()],
-                &mut ndd_d[rows],
-            );
-            row += r;
-        }
+        let grad = [&self.grad[0][..], &self.grad[1][..]];
+        let hq = [&self.hq[0][..], &self.hq[1][..]];
+        decompose::null_terms(&self.dec, qd, &grad, &hq, kappa, n_dot, n_dot_d, ndd_d);
     }
 
     /// The torques of the common frame (module doc) from the task accelerations `pdd` (`2m`),
     /// null accelerations `nn` and the wrench `f_cmd` (`2m`, on the object) into `tau`.
     pub fn assemble(&self, qd: &[f64], pdd: &[f64], nn: &[f64], f_cmd: &[f64], tau: &mut [f64]) {
-        let m = self.m;
-        let mut row = 0;
-        for i in 0..2 {
-            let (o, n, r) = (self.off(i), self.ns[i], self.r(i));
-            let mut qdd = [0.0; MAX_LINKS];
-            let task = i * m..(i + 1) * m;
-            self.dec[i].joint_accelerations(
-                &pdd[task.clone()],
-                &self.jdqd[task.clone()],
-                &nn[row..row + r],
-                &qd[o..o + n],
-                &mut qdd,
-            );
-            row += r;
-            let (t, passive) = (&self.terms[i], &self.passive[i]);
-            let base = |a: usize| t.bias[a] - passive[a];
-            arm_torques(
-                base,
-                &t.mass,
-                &t.jac,
-                &qdd[..n],
-                &f_cmd[task],
-                &mut tau[o..o + n],
-            );
+        let mut base = [[0.0; MAX_LINKS]; 2];
+        for (i, b) in base.iter_mut().enumerate() {
+            for (a, x) in b.iter_mut().enumerate().take(self.ns[i]) {
+                *x = self.terms[i].bias[a] - self.passive[i][a];
+            }
         }
+        let arm = |i: usize| {
+            (
+                &base[i][..self.ns[i]],
+                &self.terms[i].mass,
+                &self.terms[i].jac,
+            )
+        };
+        let arms = [arm(0), arm(1)];
+        decompose::torques(&self.dec, qd, pdd, &self.jdqd, nn, f_cmd, &arms, tau);
     }
 
     /// The wrench on the object (about its centre of mass, world) that gives it the
@@ -1067,7 +938,7 @@ impl SpatialRac {
         let (pose_d, tw_d, acc_d) = k.reference_at_com(&rf);
 
         // internal wrench: PI on V_Id - V_I
-        k.internal_coords(&meas.wrench, &mut diag.v_i);
+        k.internal_coords(&meas.f, &mut diag.v_i);
         let mut vcmd = [0.0; 6];
         for c in 0..nb {
             let vid = self.internal.eval(c, meas.t);
@@ -1231,7 +1102,7 @@ impl SpatialImpedance {
         let rf = self.traj.eval(&self.pose0, meas.t);
         let (pose_d, tw_d, acc_d) = k.reference_at_com(&rf);
         diag.pose_error = SpatialKinematics::pose_error(meas, &rf);
-        k.internal_coords(&meas.wrench, &mut diag.v_i);
+        k.internal_coords(&meas.f, &mut diag.v_i);
         let mut vid = [0.0; 6];
         for (c, v) in vid.iter_mut().enumerate().take(nb) {
             *v = self.internal.eval(c, meas.t);
@@ -1342,15 +1213,7 @@ impl SpatialImpedance {
             self.sc.nn[j] = self.sc.ndd_d[j] + g.b_null * (diag.n_dot_d[j] - diag.n_dot[j]);
         }
         let sc = &mut self.sc;
-        k.finish(
-            &meas.qd,
-            &sc.pdd,
-            &sc.nn,
-            &meas.wrench,
-            &mut sc.tau,
-            tau,
-            diag,
-        )
+        k.finish(&meas.qd, &sc.pdd, &sc.nn, &meas.f, &mut sc.tau, tau, diag)
     }
 }
 

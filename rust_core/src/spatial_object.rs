@@ -47,72 +47,7 @@
 use nalgebra::{DMatrix, Matrix3, Matrix6, Quaternion, UnitQuaternion, Vector3, Vector6};
 
 use crate::error::{Error, Result};
-
-/// How the hands hold the object.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum SpatialGrasp {
-    /// A 3-D force per hand through the hand point (rank `W` = 5; one internal component).
-    Point,
-    /// A 6-D wrench per hand (rank `W` = 6; six internal components).
-    Rigid,
-}
-
-impl SpatialGrasp {
-    /// Size of one hand's wrench: 3 (point) or 6 (rigid).
-    pub fn per_hand(self) -> usize {
-        match self {
-            SpatialGrasp::Point => 3,
-            SpatialGrasp::Rigid => 6,
-        }
-    }
-
-    /// The grasp whose wrench per hand has `m` rows (3 or 6), if any: how an API that takes a
-    /// Jacobian's row count (`SpatialArm.decompose(rows=...)`) names the grasp.
-    pub fn from_per_hand(m: usize) -> Option<SpatialGrasp> {
-        [SpatialGrasp::Point, SpatialGrasp::Rigid]
-            .into_iter()
-            .find(|g| g.per_hand() == m)
-    }
-
-    /// Number of internal components (columns of `B`): 1 or 6.
-    pub fn n_internal(self) -> usize {
-        match self {
-            SpatialGrasp::Point => 1,
-            SpatialGrasp::Rigid => 6,
-        }
-    }
-
-    /// Whether each hand also applies a moment (the rigid grasp): rows 4..6 of its wrench
-    /// (N m) and of its task (the hand's attitude, rad).
-    pub fn has_moment(self) -> bool {
-        match self {
-            SpatialGrasp::Point => false,
-            SpatialGrasp::Rigid => true,
-        }
-    }
-
-    /// The rows of one hand's task vector that are angles (rad): `(first, count)`, scaled by
-    /// the arm's characteristic length before a decomposition
-    /// ([`crate::decompose::Decomposition::spatial`]).
-    pub fn angle_rows(self) -> (usize, usize) {
-        (3, if self.has_moment() { 3 } else { 0 })
-    }
-
-    /// The internal components' names, in the order of `B`'s columns (module doc).
-    pub fn internal_names(self) -> &'static [&'static str] {
-        match self {
-            SpatialGrasp::Point => &["compression"],
-            SpatialGrasp::Rigid => &[
-                "compression",
-                "shear u",
-                "shear v",
-                "torsion",
-                "bending u",
-                "bending v",
-            ],
-        }
-    }
-}
+use crate::geometry::{Dim, GraspType};
 
 /// A rigid object held by two hands (module doc).
 #[derive(Debug, Clone, PartialEq)]
@@ -123,7 +58,7 @@ pub struct SpatialObject {
     /// definite).
     pub inertia: Matrix3<f64>,
     /// The grasp.
-    pub grasp: SpatialGrasp,
+    pub grasp: GraspType,
     /// Where the hands hold it, object frame, m (`d_1`, `d_2`).
     pub hands: [Vector3<f64>; 2],
     /// The line frame `(e, u, v)` in the object frame (orthonormal, right-handed; `e` from
@@ -156,7 +91,7 @@ impl SpatialObject {
     pub fn new(
         mass: f64,
         inertia: Matrix3<f64>,
-        grasp: SpatialGrasp,
+        grasp: GraspType,
         hands: [Vector3<f64>; 2],
         source: &str,
     ) -> Result<SpatialObject> {
@@ -209,7 +144,7 @@ impl SpatialObject {
 
     /// Length of `F` (6 or 12).
     pub fn wrench_len(&self) -> usize {
-        2 * self.grasp.per_hand()
+        2 * self.grasp.per_hand(Dim::Space)
     }
 
     /// The line frame `(e, u, v)` as columns, in the object frame.
@@ -242,7 +177,7 @@ impl SpatialObject {
     /// Grasp matrix `W` (eqs. 2, 4) at `pose` into `out` (`6 x 6` point, `6 x 12` rigid): the
     /// object's wrench about its centre of mass `[f; n]` from `F` (module doc).
     pub fn grasp_matrix(&self, pose: &Pose, out: &mut DMatrix<f64>) -> Result<()> {
-        let k = self.grasp.per_hand();
+        let k = self.grasp.per_hand(Dim::Space);
         self.check_out("W", out, 6, 2 * k)?;
         out.fill(0.0);
         for (i, r) in self.offsets(pose).iter().enumerate() {
@@ -266,8 +201,8 @@ impl SpatialObject {
     /// grasp (rank 6).
     pub fn uncontrolled(&self, pose: &Pose) -> Option<Vector6<f64>> {
         match self.grasp {
-            SpatialGrasp::Rigid => None,
-            SpatialGrasp::Point => {
+            GraspType::Rigid => None,
+            GraspType::Point => {
                 let r = self.offsets(pose);
                 let e = pose.q * self.line.column(0).into_owned();
                 let f = r[0].cross(&e);
@@ -307,11 +242,11 @@ impl SpatialObject {
     }
 
     /// Internal-wrench basis `B` (eq. 5; `2k x n_internal`, `W B = 0`) at `pose` into `out`,
-    /// columns as [`SpatialGrasp::internal_names`] (module doc). `V_I = (B^T B)^-1 B^T F` is then
+    /// columns as [`GraspType::internal_names`] (module doc). `V_I = (B^T B)^-1 B^T F` is then
     /// in N and N m.
     pub fn internal_basis(&self, pose: &Pose, out: &mut DMatrix<f64>) -> Result<()> {
-        let k = self.grasp.per_hand();
-        self.check_out("B", out, 2 * k, self.grasp.n_internal())?;
+        let k = self.grasp.per_hand(Dim::Space);
+        self.check_out("B", out, 2 * k, self.grasp.n_internal(Dim::Space))?;
         out.fill(0.0);
         let frame = pose.q.to_rotation_matrix() * self.line;
         let (e, u, v) = (
@@ -326,7 +261,7 @@ impl SpatialObject {
         };
         put(0, 0, 0, &e);
         put(0, 1, 0, &-e);
-        if self.grasp == SpatialGrasp::Rigid {
+        if self.grasp == GraspType::Rigid {
             let r = self.offsets(pose);
             let d = r[1] - r[0];
             for (col, s) in [(1, u), (2, v)] {

@@ -32,8 +32,9 @@
 use nalgebra::{DMatrix, Matrix3, Rotation3, UnitQuaternion, Vector3, Vector6};
 
 use crate::error::{Error, Result};
+use crate::geometry::GraspType;
 use crate::spatial::{SpatialArm, SpatialTerms, SpatialWork};
-use crate::spatial_object::{integrate_attitude, Pose, SpatialGrasp, SpatialObject};
+use crate::spatial_object::{integrate_attitude, Pose, SpatialObject};
 
 /// One hand's grasp compliance (module doc): translational stiffness (N/m) and damping (N
 /// s/m) of the three slides, rotational stiffness (N m/rad) and damping (N m s/rad) of the
@@ -92,7 +93,7 @@ impl SpatialScene {
         arms: [SpatialArm; 2],
         mass: f64,
         inertia: Matrix3<f64>,
-        grasp: SpatialGrasp,
+        grasp: GraspType,
         pads: [Pad; 2],
         compliance: [Compliance; 2],
         gravity: Vector3<f64>,
@@ -112,7 +113,7 @@ impl SpatialScene {
                     "finite, >= 0, k_lin > 0",
                 ));
             }
-            if grasp == SpatialGrasp::Point && (c.k_rot != 0.0 || c.d_rot != 0.0) {
+            if grasp == GraspType::Point && (c.k_rot != 0.0 || c.d_rot != 0.0) {
                 return Err(err(
                     format!("grasp.compliance[{i}]"),
                     format!("{v:?}"),

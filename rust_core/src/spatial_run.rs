@@ -8,6 +8,7 @@
 //! same fields under the same names.
 
 use crate::error::{Error, Result};
+use crate::geometry::Dim;
 use crate::run::closed_loop;
 use crate::signals::{Plant, Record, Stop};
 use crate::spatial_control::{SpatialController, SpatialDiagnostics, SpatialMeasurement};
@@ -73,7 +74,7 @@ impl SpatialTrace {
             p.p.as_slice(),
             &[q.w, q.i, q.j, q.k],
             meas.twist.as_slice(),
-            &meas.wrench,
+            &meas.f,
             &diag.v_i,
             &diag.v_id,
             &diag.pose_error,
@@ -107,11 +108,11 @@ pub fn measure(
     meas.pose = state.pose;
     meas.twist = state.twist;
     let grasp = plant.scene().body.grasp;
-    let k = grasp.per_hand();
+    let k = grasp.per_hand(Dim::Space);
     for i in 0..2 {
-        meas.wrench[i * k..i * k + 3].copy_from_slice(&f[i].as_slice()[..3]);
+        meas.f[i * k..i * k + 3].copy_from_slice(&f[i].as_slice()[..3]);
         if grasp.has_moment() {
-            meas.wrench[i * k + 3..i * k + 6].copy_from_slice(&f[i].as_slice()[3..]);
+            meas.f[i * k + 3..i * k + 6].copy_from_slice(&f[i].as_slice()[3..]);
         }
     }
     meas.t = plant.time();
@@ -123,7 +124,7 @@ pub fn measurement_for(plant: &SpatialPlant) -> SpatialMeasurement {
     let sc = plant.scene();
     SpatialMeasurement::zeros(
         sc.arms[0].n() + sc.arms[1].n(),
-        2 * sc.body.grasp.per_hand(),
+        2 * sc.body.grasp.per_hand(Dim::Space),
     )
 }
 
@@ -160,7 +161,7 @@ pub fn run_scene(
 ) -> (SpatialTrace, Option<Stop>) {
     let k = ctl.kinematics();
     let n = k.n_total();
-    let nf = 2 * k.body.grasp.per_hand();
+    let nf = 2 * k.body.grasp.per_hand(Dim::Space);
     let (nb, r) = (k.nb, k.r(0) + k.r(1));
     let mut diag = SpatialDiagnostics::zeros(k);
     let mut trace = SpatialTrace::new(n, nf, nb, r, periods);

@@ -16,7 +16,7 @@ pub struct Timing {
     pub plant_step: f64,
     /// Median seconds per controller step (both arms).
     pub controller_step: f64,
-    /// Median seconds per period of the full loop ([`simulate`] without the trace setup).
+    /// Median seconds per period of the full loop ([`crate::run::simulate`] without the trace setup).
     pub loop_step: f64,
 }
 

@@ -4,7 +4,8 @@
 //! and `docs/traces.md` read), [`Trace::columns`], [`Trace::values_mut`], the allocation and
 //! [`Trace::push`] all follow.
 
-use crate::model::{GraspType, Scenario};
+use crate::geometry::{Dim, GraspType};
+use crate::model::Scenario;
 use crate::signals::{Diagnostics, Measurement, Stop};
 
 /// How many values a field holds per row.
@@ -104,8 +105,8 @@ impl Shape {
             Width::Two => 2,
             Width::Three => 3,
             Width::Joints => self.ns[0] + self.ns[1],
-            Width::Wrench => 2 * self.grasp.task_dim(),
-            Width::Internal => self.grasp.n_internal(),
+            Width::Wrench => 2 * self.grasp.per_hand(Dim::Plane),
+            Width::Internal => self.grasp.n_internal(Dim::Plane),
             Width::Null => self.nr,
         }
     }
@@ -212,9 +213,9 @@ trace_fields! {
     tau: "tau", Joints, ["N m"], [],
         "joint torques applied over [t_k, t_k+1), arm 1 then arm 2", tau.iter().copied();
     phi: "phi", Three, ["m", "m", "rad"], [],
-        "object pose (x, y, theta), world frame", meas.phi.iter().copied();
+        "object pose (x, y, theta), world frame", meas.pose.iter().copied();
     phi_dot: "phi_dot", Three, ["m/s", "m/s", "rad/s"], [],
-        "object velocity (x_dot, y_dot, theta_dot), world frame", meas.phi_dot.iter().copied();
+        "object velocity (x_dot, y_dot, theta_dot), world frame", meas.twist.iter().copied();
     f: "F", Wrench, ["N"], ["N", "N", "N m", "N", "N", "N m"],
         "sensor forces on the object (f1x, f1y, f2x, f2y; rigid grasp f1x, f1y, n1, f2x, \
          f2y, n2 with the moments), world frame, measured with the torque of the previous \

@@ -1,7 +1,12 @@
 //! Desired object motion (quintic between poses, then hold) and the desired internal-force
-//! profile; the initial grasp is in [`crate::grasp`].
+//! profile, in the plane ([`Quintic`], [`ForceProfile`]) and in space ([`SpatialTrajectory`],
+//! [`InternalSetpoint`]); the initial grasp is in [`crate::grasp`].
+
+use nalgebra::{UnitQuaternion, Vector3, Vector6};
+use serde::Deserialize;
 
 use crate::model::Scenario;
+use crate::spatial_object::Pose;
 
 /// Desired object pose, velocity and acceleration at one time (world frame; m, rad, per s).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -117,6 +122,95 @@ impl Scenario {
             target: self.v_id.clone(),
             ramp: self.force_ramp,
         }
+    }
+}
+
+// ---------------------------------------------------------------------------------------
+// In 3-D (the scenario file's `trajectory` and `internal`, docs/scenes.md). Its quintic keeps
+// its own association order: merged with [`Quintic::eval`]'s, one dimension's traces would
+// move by an ulp (`30 tau tau` against `30 tau^2`).
+
+/// The object's desired motion: from its initial pose, a rest-to-rest quintic over `[start,
+/// end]` (s) by `lift` (m, world) and a rotation by the rotation vector `turn` (rad, world
+/// axes, about the object frame's origin), held after.
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct SpatialTrajectory {
+    /// Translation of the object frame's origin, m, world.
+    pub lift: [f64; 3],
+    /// Rotation vector, rad, world.
+    pub turn: [f64; 3],
+    /// Start of the motion, s.
+    pub start: f64,
+    /// End of the motion, s (> start).
+    pub end: f64,
+}
+
+/// The desired internal wrench: its components (as [`crate::geometry::GraspType::internal_names`]: N, N m),
+/// reached from zero by a quintic ramp over `[0, ramp]` s (a step when `ramp == 0`).
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct InternalSetpoint {
+    /// Target per component.
+    pub setpoint: Vec<f64>,
+    /// Ramp duration, s.
+    pub ramp: f64,
+}
+
+/// `s(tau) = 10 tau^3 - 15 tau^4 + 6 tau^5` over `[t0, t1]` (clamped), with its first and
+/// second time derivatives (1/s, 1/s^2): zero rate and acceleration at both ends.
+pub fn quintic(t: f64, t0: f64, t1: f64) -> (f64, f64, f64) {
+    let d = t1 - t0;
+    if d <= 0.0 {
+        return (if t >= t0 { 1.0 } else { 0.0 }, 0.0, 0.0);
+    }
+    let tau = ((t - t0) / d).clamp(0.0, 1.0);
+    let s = tau * tau * tau * (10.0 + tau * (-15.0 + 6.0 * tau));
+    if t <= t0 || t >= t1 {
+        return (s, 0.0, 0.0);
+    }
+    let sd = 30.0 * tau * tau * (1.0 - tau) * (1.0 - tau) / d;
+    let sdd = 60.0 * tau * (1.0 - tau) * (1.0 - 2.0 * tau) / (d * d);
+    (s, sd, sdd)
+}
+
+/// The desired motion of the object frame at one time: pose, twist `[v; omega]` and its rate
+/// (world; `v` of the frame's origin).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SpatialRef {
+    /// Desired pose of the object frame.
+    pub pose: Pose,
+    /// Desired twist, m/s and rad/s.
+    pub twist: Vector6<f64>,
+    /// Desired twist rate, m/s^2 and rad/s^2.
+    pub acc: Vector6<f64>,
+}
+
+impl SpatialTrajectory {
+    /// The reference at `t` from the initial pose `pose0`: `p = p_0 + s lift`, `q =
+    /// exp(s turn) q_0` (a fixed world axis: `omega = s_dot turn`, `alpha = s_dd turn`).
+    pub fn eval(&self, pose0: &Pose, t: f64) -> SpatialRef {
+        let (s, sd, sdd) = quintic(t, self.start, self.end);
+        let lift = Vector3::from(self.lift);
+        let turn = Vector3::from(self.turn);
+        let q = UnitQuaternion::from_scaled_axis(turn * s) * pose0.q;
+        let (v, w) = (lift * sd, turn * sd);
+        let (a, al) = (lift * sdd, turn * sdd);
+        SpatialRef {
+            pose: Pose {
+                p: pose0.p + lift * s,
+                q,
+            },
+            twist: Vector6::new(v[0], v[1], v[2], w[0], w[1], w[2]),
+            acc: Vector6::new(a[0], a[1], a[2], al[0], al[1], al[2]),
+        }
+    }
+}
+
+impl InternalSetpoint {
+    /// `V_Id` of component `k` at `t`.
+    pub fn eval(&self, k: usize, t: f64) -> f64 {
+        self.setpoint[k] * quintic(t, 0.0, self.ramp).0
     }
 }
 

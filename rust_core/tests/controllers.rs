@@ -37,8 +37,8 @@ fn random_measurement(s: &Scenario, rng: &mut Lcg) -> Measurement {
         m.qd[k] = 0.5 * rng.next();
     }
     for c in 0..3 {
-        m.phi[c] = phi[c] + 0.01 * rng.next();
-        m.phi_dot[c] = 0.05 * rng.next();
+        m.pose[c] = phi[c] + 0.01 * rng.next();
+        m.twist[c] = 0.05 * rng.next();
     }
     for f in m.f.iter_mut() {
         *f = 8.0 * rng.next();
@@ -180,12 +180,12 @@ fn rac_equals_direct_eq12() {
         ctrl.step(&meas, &mut tau, &mut diag).unwrap();
 
         let d = dense(&s, &meas);
-        let (w, b) = object_mats(&s, meas.phi[2]);
+        let (w, b) = object_mats(&s, meas.pose[2]);
         let wpinv = w.transpose() * (&w * w.transpose()).try_inverse().unwrap();
         let jo = w.transpose();
-        let wd = meas.phi_dot[2];
+        let wd = meas.twist[2];
         let a = s.model.object.half_length;
-        let (sn, c) = meas.phi[2].sin_cos();
+        let (sn, c) = meas.pose[2].sin_cos();
         let jod = DMatrix::from_row_slice(
             4,
             3,
@@ -212,13 +212,13 @@ fn rac_equals_direct_eq12() {
         let dt = s.dt;
         let ef = vid - vi;
         let fterm = &b * (vid + g.kfp * ef + g.kfi * ef * dt);
-        let phi = DVector::from_column_slice(&meas.phi);
+        let phi = DVector::from_column_slice(&meas.pose);
         let e = DVector::from_column_slice(&rf.pose) - &phi;
         let phid_tip = (&w * w.transpose()).try_inverse().unwrap() * &w * &d.j * &qd;
         let edot = DVector::from_column_slice(&rf.vel) - phid_tip;
         let acc = DVector::from_column_slice(&rf.acc) + g.kd * edot + g.kp * &e + g.ki * &e * dt;
         let pb = &b * (b.transpose() * &b).try_inverse().unwrap() * b.transpose();
-        let task = &jo * acc + &jod * DVector::from_column_slice(&meas.phi_dot)
+        let task = &jo * acc + &jod * DVector::from_column_slice(&meas.twist)
             - &d.jd * &qd
             - g.kdi * pb * &d.j * &qd;
         let ndot = &d.z * &qd;
@@ -267,7 +267,7 @@ fn impedance_equals_direct_eq17() {
         ctrl.step(&meas, &mut tau, &mut diag).unwrap();
 
         let d = dense(&s, &meas);
-        let (w, b) = object_mats(&s, meas.phi[2]);
+        let (w, b) = object_mats(&s, meas.pose[2]);
         let bperp = w.transpose().qr().q(); // orthonormal basis of range(W^T)
         let f = DVector::from_column_slice(&meas.f);
         let qd = DVector::from_column_slice(&meas.qd);
@@ -365,7 +365,7 @@ fn singular_configuration_uses_fallback_and_stays_finite() {
         meas.q[..3].copy_from_slice(&[1.0, 0.0, 0.0]);
         meas.q[3..].copy_from_slice(&qs[1]);
         meas.qd = vec![0.3, -0.2, 0.1, 0.0, 0.0, 0.0];
-        meas.phi = phi;
+        meas.pose = phi;
         meas.f = vec![5.0, 0.0, -5.0, 0.0];
         let mut ctrl = control::from_scenario(&s);
         let mut tau = vec![0.0; 6];
@@ -414,7 +414,7 @@ fn refused_steps_leave_the_controller_untouched() {
         let mut huge = good.clone();
         huge.f.iter_mut().for_each(|f| *f = 1e300); // finite, overflows the torques
         let mut glitch = good.clone();
-        glitch.phi[0] = 1e6; // a 1e6 m sensor glitch
+        glitch.pose[0] = 1e6; // a 1e6 m sensor glitch
         for bad in [&huge, &glitch] {
             let err = used.step(bad, &mut t2, &mut d).unwrap_err();
             assert!(

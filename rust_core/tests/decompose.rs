@@ -7,7 +7,8 @@ use approx::assert_abs_diff_eq;
 use common::arb_arm_state;
 use dualarm_core::arm::Arm;
 use dualarm_core::decompose::Decomposition;
-use dualarm_core::model::{ArmParams, GraspType, SingularOptions};
+use dualarm_core::geometry::{Dim, GraspType};
+use dualarm_core::model::{ArmParams, SingularOptions};
 use nalgebra::{DMatrix, DVector};
 use proptest::prelude::*;
 
@@ -265,7 +266,7 @@ proptest! {
         let mut jd = DMatrix::zeros(3, arm.n());
         arm.jacobian_dot_into(&q, &qd, &mut jd);
         let l = arm.characteristic_length();
-        let mut scaled = Decomposition::for_grasp(GraspType::Rigid, arm.n()).with_angle_scale(l);
+        let mut scaled = Decomposition::for_hand(GraspType::Rigid, Dim::Plane, arm.n(), l);
         scaled.compute(&j, &jd, &SingularOptions::default());
         prop_assume!(!plain.fallback && !scaled.fallback);
         let close = |a: &DMatrix<f64>, b: &DMatrix<f64>| (a - b).amax() / a.amax().max(1e-300);

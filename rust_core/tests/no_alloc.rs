@@ -8,6 +8,7 @@ use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 use dualarm_core::control;
+use dualarm_core::geometry::GraspType;
 use dualarm_core::model::Scenario;
 use dualarm_core::run::initial_plant;
 use dualarm_core::signals::{Diagnostics, Measurement};
@@ -90,7 +91,7 @@ fn control_and_plant_steps_allocate_nothing() {
 
 /// Allocations of 100 RK4 steps of the 3-D plant: two 7-joint arms, a box, rigid grasp.
 fn spatial_plant_allocations() -> usize {
-    use dualarm_core::spatial_object::{Pose, SpatialGrasp};
+    use dualarm_core::spatial_object::Pose;
     use dualarm_core::spatial_plant::{Compliance, Pad, SpatialPlant, SpatialScene, SpatialState};
     use nalgebra::{Matrix3, UnitQuaternion, Vector3, Vector6};
     let s2 = std::f64::consts::FRAC_1_SQRT_2;
@@ -115,7 +116,7 @@ fn spatial_plant_allocations() -> usize {
         arms,
         1.2,
         Matrix3::identity() * 5e-3,
-        SpatialGrasp::Rigid,
+        GraspType::Rigid,
         [pad(-0.1), pad(0.1)],
         [c, c],
         g,
@@ -190,8 +191,9 @@ fn spatial_allocations() -> usize {
     let mut t = arm.terms_buffer();
     let mut g = [0.0; 4];
     let mut jd = DMatrix::zeros(6, 4);
-    let mut dec = dualarm_core::decompose::Decomposition::spatial(
-        dualarm_core::spatial_object::SpatialGrasp::Point,
+    let mut dec = dualarm_core::decompose::Decomposition::for_hand(
+        dualarm_core::geometry::GraspType::Point,
+        dualarm_core::geometry::Dim::Space,
         4,
         0.3,
     );

@@ -336,7 +336,7 @@ fn the_weighted_internal_force_makes_the_fed_back_contact_stiffness_symmetric() 
     let (qs, _) = dualarm_core::grasp::initial_grasp(&s.model, &s.model.grasp).unwrap();
     let q0: Vec<f64> = qs[0].iter().chain(qs[1].iter()).copied().collect();
     meas.q.copy_from_slice(&q0);
-    meas.phi = [0.01, 0.35, 0.3];
+    meas.pose = [0.01, 0.35, 0.3];
     kin.update(&meas);
     let c = &s.model.contact;
     let mut kc = DMatrix::zeros(6, 6);
@@ -399,7 +399,7 @@ fn on_the_point_grasp_the_weighted_forms_are_the_plain_ones() {
     let (qs, _) = dualarm_core::grasp::initial_grasp(&s.model, &s.model.grasp).unwrap();
     let q0: Vec<f64> = qs[0].iter().chain(qs[1].iter()).copied().collect();
     meas.q.copy_from_slice(&q0);
-    meas.phi = [0.0, 0.35, 0.2];
+    meas.pose = [0.0, 0.35, 0.2];
     kin.update(&meas);
     let f = [3.0, -1.0, -2.0, 0.5];
     let (mut a, mut b) = ([0.0; 1], [0.0; 1]);

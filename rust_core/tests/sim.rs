@@ -22,7 +22,7 @@ fn moving_plant_with(damping: f64, substeps: usize, phi_dot: [f64; 3]) -> Closed
     let mut meas = Measurement::zeros(&s.model);
     plant.measure(&mut meas);
     let qd = [0.8, -0.5, 0.3, -0.6, 0.4, 0.9];
-    plant.reset(&meas.q, &qd, meas.phi, phi_dot).unwrap();
+    plant.reset(&meas.q, &qd, meas.pose, phi_dot).unwrap();
     plant
 }
 
@@ -116,7 +116,7 @@ fn each_body_obeys_its_equation_of_motion() {
     plant.step(&tau).unwrap(); // settle the held torque into the measured forces
     let mut m0 = Measurement::zeros(&s.model);
     plant.measure(&mut m0);
-    let x_obj = m0.phi;
+    let x_obj = m0.pose;
     let v0 = plant.v.clone();
     let q0 = plant.x.clone();
     plant.step(&tau).unwrap();

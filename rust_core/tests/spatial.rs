@@ -7,8 +7,8 @@ mod common;
 
 use approx::assert_relative_eq;
 use dualarm_core::arm::Arm;
+use dualarm_core::geometry::{Dim, GraspType};
 use dualarm_core::spatial::{SpatialArm, SpatialParams};
-use dualarm_core::spatial_object::SpatialGrasp;
 use nalgebra::DMatrix;
 use proptest::prelude::*;
 
@@ -210,12 +210,12 @@ fn the_spatial_decomposition_keeps_eq_7_and_eq_9() {
     let mut ws = arm.work();
     let opts = SingularOptions::default();
     let (mut j6, mut jd6) = (DMatrix::zeros(6, n), DMatrix::zeros(6, n));
-    for grasp in [SpatialGrasp::Rigid, SpatialGrasp::Point] {
-        let m = grasp.per_hand();
+    for grasp in [GraspType::Rigid, GraspType::Point] {
+        let m = grasp.per_hand(Dim::Space);
         let (mut eq9, mut fallback) = (0, 0);
-        let mut dec = Decomposition::spatial(grasp, n, l);
-        let mut dec_p = Decomposition::spatial(grasp, n, l);
-        let mut dec_m = Decomposition::spatial(grasp, n, l);
+        let mut dec = Decomposition::for_hand(grasp, Dim::Space, n, l);
+        let mut dec_p = Decomposition::for_hand(grasp, Dim::Space, n, l);
+        let mut dec_m = Decomposition::for_hand(grasp, Dim::Space, n, l);
         for seed in 100..140 {
             let (q, qd) = common::spatial_state(seed, n);
             let mut jz = |q: &[f64]| {

@@ -11,11 +11,12 @@
 mod common;
 
 use approx::assert_relative_eq;
+use dualarm_core::geometry::GraspType;
 use dualarm_core::spatial_control::{
     controller, SpatialController, SpatialDiagnostics, SpatialKinematics, SpatialMeasurement,
     SpatialObserver, SpatialScenario,
 };
-use dualarm_core::spatial_object::{integrate_attitude, Pose, SpatialGrasp};
+use dualarm_core::spatial_object::{integrate_attitude, Pose};
 use dualarm_core::spatial_plant::{SpatialPlant, SpatialScene, SpatialState};
 use dualarm_core::spatial_run::{measure, measurement_for, run, SpatialTrace};
 use nalgebra::{Vector3, Vector6};
@@ -25,10 +26,10 @@ const RAC: &str = r#"{"type": "rac", "kp": 100, "kd": 20, "ki": 0, "kfp": 0.5, "
 const IMPEDANCE: &str = r#"{"type": "impedance", "m_i": 1, "b_i": 60, "k_i": 900, "g": 1,
                             "m_o": 1, "b_o": 20, "k_o": 100, "kappa": 1, "b_null": 10}"#;
 
-fn scenario(grasp: SpatialGrasp, gains: &str) -> SpatialScenario {
+fn scenario(grasp: GraspType, gains: &str) -> SpatialScenario {
     let setpoint = match grasp {
-        SpatialGrasp::Point => "[10.0]",
-        SpatialGrasp::Rigid => "[10.0, 1.0, -1.0, 0.05, 0.1, -0.1]",
+        GraspType::Point => "[10.0]",
+        GraspType::Rigid => "[10.0, 1.0, -1.0, 0.05, 0.1, -0.1]",
     };
     let text = format!(
         r#"{{"duration": 4.0, "dt": 0.001,
@@ -41,7 +42,7 @@ fn scenario(grasp: SpatialGrasp, gains: &str) -> SpatialScenario {
 }
 
 fn run_case(
-    grasp: SpatialGrasp,
+    grasp: GraspType,
     gains: &str,
 ) -> (SpatialTrace, Box<dyn SpatialController + Send + Sync>) {
     let (sc, st) = common::two_arm_scene(grasp, true, true);
@@ -81,7 +82,7 @@ fn settled(tr: &SpatialTrace, axis: Option<Vector3<f64>>) -> (f64, f64, f64) {
 
 #[test]
 fn both_controllers_track_every_internal_component_and_the_pose_on_both_grasps() {
-    for grasp in [SpatialGrasp::Rigid, SpatialGrasp::Point] {
+    for grasp in [GraspType::Rigid, GraspType::Point] {
         for gains in [RAC, IMPEDANCE] {
             let (tr, c) = run_case(grasp, gains);
             let axis = c.kinematics().uncontrolled();
@@ -100,7 +101,7 @@ fn both_controllers_track_every_internal_component_and_the_pose_on_both_grasps()
 #[test]
 fn the_rigid_rac_needs_its_squeeze_damping() {
     let gains = RAC.replace(r#""kdi": 10"#, r#""kdi": 0"#);
-    let (tr, _) = run_case(SpatialGrasp::Rigid, &gains);
+    let (tr, _) = run_case(GraspType::Rigid, &gains);
     let (f, _, _) = settled(&tr, None);
     assert!(
         f > 0.1,
@@ -113,7 +114,7 @@ fn the_impedance_needs_its_load_push_under_gravity() {
     // the planar form pushes the desired hands by B V_Id alone: the box then hangs by its
     // weight's spring deflection (about 1.2 mm here), far outside the 0.5 mm of the claim
     let gains = IMPEDANCE.replace(r#""b_null": 10"#, r#""b_null": 10, "load_push": false"#);
-    let (tr, _) = run_case(SpatialGrasp::Rigid, &gains);
+    let (tr, _) = run_case(GraspType::Rigid, &gains);
     let (_, p, _) = settled(&tr, None);
     assert!(
         p > 1e-3,
@@ -124,7 +125,7 @@ fn the_impedance_needs_its_load_push_under_gravity() {
 #[test]
 fn null_motion_raises_the_manipulability() {
     let w_end = |gains: &str| {
-        let (tr, _) = run_case(SpatialGrasp::Rigid, gains);
+        let (tr, _) = run_case(GraspType::Rigid, gains);
         let w = rows(&tr, 13, tr.rows - 1).next().unwrap().to_vec();
         w
     };
@@ -141,7 +142,7 @@ fn null_motion_raises_the_manipulability() {
 }
 
 /// A measurement of the plant at a moving state.
-fn moving(grasp: SpatialGrasp, seed: u64) -> (SpatialScene, SpatialMeasurement, SpatialState) {
+fn moving(grasp: GraspType, seed: u64) -> (SpatialScene, SpatialMeasurement, SpatialState) {
     let (sc, mut st) = common::two_arm_scene(grasp, true, true);
     for i in 0..2 {
         let (dq, qd) = common::spatial_state(seed + i as u64, 7);
@@ -160,7 +161,7 @@ fn moving(grasp: SpatialGrasp, seed: u64) -> (SpatialScene, SpatialMeasurement, 
 
 #[test]
 fn shared_quantities_obey_their_identities() {
-    for grasp in [SpatialGrasp::Rigid, SpatialGrasp::Point] {
+    for grasp in [GraspType::Rigid, GraspType::Point] {
         let (sc, meas, _) = moving(grasp, 3);
         let mut k = SpatialKinematics::new(&sc, Default::default());
         k.update(&meas, 1.0).unwrap();
@@ -197,8 +198,8 @@ fn shared_quantities_obey_their_identities() {
 
 #[test]
 fn a_refused_step_changes_nothing() {
-    let (sc, mut meas, st) = moving(SpatialGrasp::Rigid, 5);
-    let s = scenario(SpatialGrasp::Rigid, RAC);
+    let (sc, mut meas, st) = moving(GraspType::Rigid, 5);
+    let s = scenario(GraspType::Rigid, RAC);
     let mut c = controller(&sc, &s, st.pose).unwrap();
     let mut diag = SpatialDiagnostics::zeros(c.kinematics());
     let mut tau = vec![0.0; 14];
@@ -207,7 +208,7 @@ fn a_refused_step_changes_nothing() {
     let mut twin = controller(&sc, &s, st.pose).unwrap();
     twin.step(&meas, &mut clone_tau, &mut diag).unwrap();
     let good = meas.clone();
-    meas.wrench[3] = f64::NAN;
+    meas.f[3] = f64::NAN;
     let before = tau.clone();
     assert!(c.step(&meas, &mut tau, &mut diag).is_err());
     assert_eq!(tau, before);
@@ -222,11 +223,11 @@ fn a_refused_step_changes_nothing() {
 fn the_observer_reports_what_the_controllers_report() {
     // a user's controller computes no diagnostics: the observer's must be the built-in ones
     // for the same measurement (at t = 1.2 s: mid-trajectory, the setpoint ramped up)
-    for grasp in [SpatialGrasp::Rigid, SpatialGrasp::Point] {
+    for grasp in [GraspType::Rigid, GraspType::Point] {
         for gains in [RAC, IMPEDANCE] {
             let (sc, mut meas, st) = moving(grasp, 7);
             meas.t = 1.2;
-            for (k, f) in meas.wrench.iter_mut().enumerate() {
+            for (k, f) in meas.f.iter_mut().enumerate() {
                 *f = 3.0 * (k as f64 + 1.0).sin();
             }
             let s = scenario(grasp, gains);
@@ -250,9 +251,9 @@ fn the_observer_reports_what_the_controllers_report() {
 
 #[test]
 fn scenario_files_are_strict() {
-    let ok = scenario(SpatialGrasp::Rigid, RAC);
+    let ok = scenario(GraspType::Rigid, RAC);
     assert!(
-        ok.check_grasp(SpatialGrasp::Point, "s").is_err(),
+        ok.check_grasp(GraspType::Point, "s").is_err(),
         "6 setpoints on a point grasp"
     );
     let bad = r#"{"duration": 1, "trajectory": {"lift": [0,0,0], "turn": [0,0,0], "start": 0,
@@ -302,7 +303,7 @@ impl dualarm_core::signals::Plant<SpatialMeasurement> for Faulty<'_> {
 }
 
 fn faulty_run(
-    grasp: SpatialGrasp,
+    grasp: GraspType,
     at: usize,
     qd_offset: f64,
 ) -> (SpatialTrace, Option<dualarm_core::signals::Stop>) {
@@ -326,7 +327,7 @@ fn the_loop_keeps_the_rows_before_a_stop_and_tests_divergence() {
     use dualarm_core::run::DIVERGED_JOINT_RATE;
     use dualarm_core::signals::Stop;
     // the plant refuses its 301st step: 301 rows recorded (the row of the refused period too)
-    let (tr, stop) = faulty_run(SpatialGrasp::Rigid, 300, 0.0);
+    let (tr, stop) = faulty_run(GraspType::Rigid, 300, 0.0);
     assert!(matches!(stop, Some(Stop::Plant { .. })), "{stop:?}");
     assert_eq!(tr.rows, 301);
     assert!(tr
@@ -336,7 +337,7 @@ fn the_loop_keeps_the_rows_before_a_stop_and_tests_divergence() {
         .all(|(d, w)| d.len() == w * 301));
     // a joint rate beyond the bound diverges at that row, its row kept; unfaulted, the run
     // goes through
-    for grasp in [SpatialGrasp::Rigid, SpatialGrasp::Point] {
+    for grasp in [GraspType::Rigid, GraspType::Point] {
         let (tr, stop) = faulty_run(grasp, 200, DIVERGED_JOINT_RATE * 1.001);
         assert!(
             matches!(stop, Some(Stop::Diverged { t }) if (t - 0.2).abs() < 1e-9),
@@ -352,7 +353,7 @@ fn the_loop_keeps_the_rows_before_a_stop_and_tests_divergence() {
 #[test]
 fn the_divergence_test_reads_the_pose_error_the_grasp_holds() {
     use dualarm_core::run::{diverged, DIVERGED_JOINT_RATE, DIVERGED_POSE_ERROR};
-    let (sc, st) = common::two_arm_scene(SpatialGrasp::Point, true, true);
+    let (sc, st) = common::two_arm_scene(GraspType::Point, true, true);
     let k = SpatialKinematics::new(&sc, Default::default());
     let mut meas = measurement_for(&SpatialPlant::new(sc, &st).unwrap());
     let mut d = SpatialDiagnostics::zeros(&k);
@@ -367,7 +368,7 @@ fn the_divergence_test_reads_the_pose_error_the_grasp_holds() {
     assert!(!diverged(&meas, &d));
     d.pose_error[2] = DIVERGED_POSE_ERROR * 1.001;
     assert!(diverged(&meas, &d));
-    let (sc, _) = common::two_arm_scene(SpatialGrasp::Rigid, true, true);
+    let (sc, _) = common::two_arm_scene(GraspType::Rigid, true, true);
     let k = SpatialKinematics::new(&sc, Default::default());
     let mut d = SpatialDiagnostics::zeros(&k);
     d.pose_error[5] = DIVERGED_POSE_ERROR * 1.001; // a rigid grasp holds the attitude

@@ -5,15 +5,16 @@
 //! frame, energy and angular momentum of the free object, and the attitude's exponential map.
 
 use approx::assert_relative_eq;
-use dualarm_core::model::{GraspType, ObjectParams};
+use dualarm_core::geometry::{Dim, GraspType};
+use dualarm_core::model::ObjectParams;
 use dualarm_core::object::Object;
 use dualarm_core::spatial_object::{
-    attitude_rate, integrate_attitude, orientation_error, Pose, SpatialGrasp, SpatialObject,
+    attitude_rate, integrate_attitude, orientation_error, Pose, SpatialObject,
 };
 use nalgebra::{DMatrix, Matrix3, UnitQuaternion, Vector3, Vector6};
 use proptest::prelude::*;
 
-fn object(grasp: SpatialGrasp) -> SpatialObject {
+fn object(grasp: GraspType) -> SpatialObject {
     let inertia = Matrix3::new(
         0.02, 0.001, -0.002, 0.001, 0.035, 0.0015, -0.002, 0.0015, 0.05,
     );
@@ -46,7 +47,7 @@ fn matrices(o: &SpatialObject) -> (DMatrix<f64>, DMatrix<f64>, DMatrix<f64>) {
     (
         DMatrix::zeros(6, k),
         DMatrix::zeros(k, 6),
-        DMatrix::zeros(k, o.grasp.n_internal()),
+        DMatrix::zeros(k, o.grasp.n_internal(Dim::Space)),
     )
 }
 
@@ -55,7 +56,7 @@ proptest! {
 
     #[test]
     fn w_b_is_zero_and_the_pseudo_inverse_is_moore_penrose(pose in arb_pose(), rigid in any::<bool>()) {
-        let grasp = if rigid { SpatialGrasp::Rigid } else { SpatialGrasp::Point };
+        let grasp = if rigid { GraspType::Rigid } else { GraspType::Point };
         let o = object(grasp);
         let (mut w, mut wp, mut b) = matrices(&o);
         o.grasp_matrix(&pose, &mut w).unwrap();
@@ -75,11 +76,11 @@ proptest! {
         let pw = &wp * &w;
         assert_relative_eq!(pw.clone(), pw.transpose(), epsilon = 1e-12);
         match grasp {
-            SpatialGrasp::Rigid => {
+            GraspType::Rigid => {
                 assert_relative_eq!(ww, DMatrix::identity(6, 6), epsilon = 1e-12);
                 prop_assert!(o.uncontrolled(&pose).is_none());
             }
-            SpatialGrasp::Point => {
+            GraspType::Point => {
                 prop_assert_eq!(w.rank(1e-10), 5);
                 let y = o.uncontrolled(&pose).unwrap();
                 let yv = DMatrix::from_column_slice(6, 1, y.as_slice());
@@ -94,7 +95,7 @@ proptest! {
     #[test]
     fn the_hands_move_with_w_transpose(pose in arb_pose(), t in prop::array::uniform6(-2.0f64..2.0)) {
         // J_o = W^T: the hand points' velocities (and, rigid, their angular velocities)
-        let o = object(SpatialGrasp::Rigid);
+        let o = object(GraspType::Rigid);
         let twist = Vector6::from(t);
         let (v, w) = (twist.fixed_rows::<3>(0).into_owned(), twist.fixed_rows::<3>(3).into_owned());
         let (mut wm, _, _) = matrices(&o);
@@ -114,7 +115,7 @@ proptest! {
 
     #[test]
     fn newton_euler_is_eulers_equations_in_the_body(pose in arb_pose(), t in prop::array::uniform6(-3.0f64..3.0), l in prop::array::uniform6(-5.0f64..5.0)) {
-        let o = object(SpatialGrasp::Rigid);
+        let o = object(GraspType::Rigid);
         let (twist, l) = (Vector6::from(t), Vector6::from(l));
         let g = Vector3::new(0.0, 0.0, -9.81);
         let acc = o.acceleration(&pose, &twist, &l, &g);
@@ -140,7 +141,7 @@ fn the_planar_rigid_grasp_is_the_spatial_one_in_the_plane() {
     let o = SpatialObject::new(
         2.0,
         Matrix3::from_diagonal(&Vector3::new(0.001, 0.006, 0.007)),
-        SpatialGrasp::Rigid,
+        GraspType::Rigid,
         [Vector3::new(-a, 0.0, 0.0), Vector3::new(a, 0.0, 0.0)],
         "plane",
     )
@@ -174,7 +175,7 @@ fn the_planar_rigid_grasp_is_the_spatial_one_in_the_plane() {
         }
     }
     assert_eq!(
-        SpatialGrasp::Rigid.internal_names(),
+        GraspType::Rigid.internal_names(Dim::Space),
         [
             "compression",
             "shear u",
@@ -190,7 +191,7 @@ fn the_planar_rigid_grasp_is_the_spatial_one_in_the_plane() {
 fn the_free_object_keeps_its_energy_and_angular_momentum() {
     // RK4 on Euler's equations in the body frame, the attitude by the exponential map at each
     // stage: no input, no gravity, an asymmetric body tumbling near its intermediate axis
-    let o = object(SpatialGrasp::Point);
+    let o = object(GraspType::Point);
     let mut pose = Pose {
         p: Vector3::zeros(),
         q: UnitQuaternion::identity(),
@@ -279,13 +280,13 @@ fn the_orientation_error_is_the_rotation_that_closes_it() {
 fn invalid_objects_and_buffers_are_named() {
     let i = Matrix3::identity() * 0.01;
     let h = [Vector3::new(-0.1, 0.0, 0.0), Vector3::new(0.1, 0.0, 0.0)];
-    let e = SpatialObject::new(1.0, i, SpatialGrasp::Point, [h[0], h[0]], "s.json").unwrap_err();
+    let e = SpatialObject::new(1.0, i, GraspType::Point, [h[0], h[0]], "s.json").unwrap_err();
     assert!(e.to_string().contains("one point"), "{e}");
-    let e = SpatialObject::new(1.0, -i, SpatialGrasp::Point, h, "s.json").unwrap_err();
+    let e = SpatialObject::new(1.0, -i, GraspType::Point, h, "s.json").unwrap_err();
     assert!(e.to_string().contains("positive definite"), "{e}");
-    let e = SpatialObject::new(0.0, i, SpatialGrasp::Point, h, "s.json").unwrap_err();
+    let e = SpatialObject::new(0.0, i, GraspType::Point, h, "s.json").unwrap_err();
     assert!(e.to_string().contains("object.mass"), "{e}");
-    let o = SpatialObject::new(1.0, i, SpatialGrasp::Rigid, h, "s.json").unwrap();
+    let o = SpatialObject::new(1.0, i, GraspType::Rigid, h, "s.json").unwrap();
     let pose = Pose {
         p: Vector3::zeros(),
         q: UnitQuaternion::identity(),

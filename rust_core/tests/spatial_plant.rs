@@ -8,7 +8,8 @@
 mod common;
 
 use approx::assert_relative_eq;
-use dualarm_core::spatial_object::{Pose, SpatialGrasp};
+use dualarm_core::geometry::GraspType;
+use dualarm_core::spatial_object::Pose;
 use dualarm_core::spatial_plant::{Pad, SpatialPlant, SpatialScene, SpatialState};
 use nalgebra::{Matrix3, UnitQuaternion, Vector3, Vector6};
 
@@ -26,7 +27,7 @@ fn moving(mut s: SpatialState) -> SpatialState {
 
 #[test]
 fn energy_is_conserved_without_damping_or_input() {
-    for grasp in [SpatialGrasp::Rigid, SpatialGrasp::Point] {
+    for grasp in [GraspType::Rigid, GraspType::Point] {
         let (sc, st) = common::two_arm_scene(grasp, false, true);
         let mut p = SpatialPlant::new(sc, &moving(st)).unwrap();
         let e0 = p.energy().unwrap();
@@ -51,7 +52,7 @@ fn energy_is_conserved_without_damping_or_input() {
 
 #[test]
 fn with_damping_the_energy_only_falls() {
-    let (sc, st) = common::two_arm_scene(SpatialGrasp::Rigid, true, false);
+    let (sc, st) = common::two_arm_scene(GraspType::Rigid, true, false);
     let mut p = SpatialPlant::new(sc, &moving(st)).unwrap();
     let zero = [0.0; 7];
     let mut last = p.energy().unwrap();
@@ -67,7 +68,7 @@ fn with_damping_the_energy_only_falls() {
 
 #[test]
 fn at_rest_in_the_springs_rest_pose_nothing_moves_and_the_state_round_trips() {
-    let (sc, st) = common::two_arm_scene(SpatialGrasp::Rigid, true, false);
+    let (sc, st) = common::two_arm_scene(GraspType::Rigid, true, false);
     let mut p = SpatialPlant::new(sc, &st).unwrap();
     let w = p.wrenches().unwrap();
     assert!(w[0].norm() < 1e-9 && w[1].norm() < 1e-9, "{w:?}");
@@ -95,12 +96,12 @@ fn at_rest_in_the_springs_rest_pose_nothing_moves_and_the_state_round_trips() {
 fn the_sensed_wrenches_drive_the_object_and_the_arms() {
     // over one tiny step from a moving state with gravity, the object's momentum changes by
     // (sum f + m g) dt and each arm's by eq. 1 with the hand wrench -F (first order in dt)
-    for grasp in [SpatialGrasp::Rigid, SpatialGrasp::Point] {
+    for grasp in [GraspType::Rigid, GraspType::Point] {
         let (sc, st) = common::two_arm_scene(grasp, true, true);
         let st = moving(st);
         let mut p = SpatialPlant::new(sc.clone(), &st).unwrap();
         let w = p.wrenches().unwrap();
-        if grasp == SpatialGrasp::Point {
+        if grasp == GraspType::Point {
             assert!(w[0].fixed_rows::<3>(3).norm() == 0.0);
         }
         let tau = [[0.5, -0.3, 0.2, 1.0, 0.1, -0.2, 0.05], [0.1; 7]];
@@ -152,7 +153,7 @@ fn the_sensed_wrenches_drive_the_object_and_the_arms() {
 
 #[test]
 fn a_point_grasp_with_rotational_compliance_or_another_gravity_is_refused() {
-    let (sc, _) = common::two_arm_scene(SpatialGrasp::Rigid, true, false);
+    let (sc, _) = common::two_arm_scene(GraspType::Rigid, true, false);
     let c = sc.compliance[0];
     let pads = [0, 1].map(|i| Pad {
         pos: sc.body.hands[i] + sc.com,
@@ -164,7 +165,7 @@ fn a_point_grasp_with_rotational_compliance_or_another_gravity_is_refused() {
         sc.arms.clone(),
         1.2,
         Matrix3::identity() * 1e-3,
-        SpatialGrasp::Point,
+        GraspType::Point,
         pads,
         [c, c],
         Vector3::zeros(),
@@ -178,7 +179,7 @@ fn a_point_grasp_with_rotational_compliance_or_another_gravity_is_refused() {
         sc.arms.clone(),
         1.2,
         Matrix3::identity() * 1e-3,
-        SpatialGrasp::Rigid,
+        GraspType::Rigid,
         pads,
         [c, c],
         Vector3::new(0.0, 0.0, -9.81),

@@ -243,7 +243,7 @@ impl Controller for Impedance {
         }
         let rf = self.refs.object(meas.t);
         for c in 0..3 {
-            diag.pose_error[c] = rf.pose[c] - meas.phi[c];
+            diag.pose_error[c] = rf.pose[c] - meas.pose[c];
         }
         diag.pose_error[2] = crate::trajectory::wrap(diag.pose_error[2]);
         // Null subspace.

@@ -23,13 +23,12 @@ pub mod rac;
 use nalgebra::{DMatrix, Matrix3};
 
 use crate::arm::{Arm, ArmEval};
-use crate::decompose::{arm_torques, Decomposition};
+use crate::decompose::{self, Decomposition};
 use crate::error::{check_finite, Error, Result};
+use crate::geometry::{Dim, GraspType};
 use std::sync::Arc;
 
-use crate::model::{
-    ContactParams, ControllerParams, GraspType, Model, Scenario, SingularOptions, MAX_LINKS,
-};
+use crate::model::{ContactParams, ControllerParams, Model, Scenario, SingularOptions, MAX_LINKS};
 use crate::object::Object;
 /// The controller trait (the loop's, of both dimensions: [`crate::signals::Controller`]).
 pub use crate::signals::Controller;
@@ -63,9 +62,9 @@ pub struct Kinematics {
     pub ns: [usize; 2],
     /// The grasp, from which every size below follows.
     pub grasp: GraspType,
-    /// Task rows per arm (`grasp.task_dim()`: 2 point, 3 rigid).
+    /// Task rows per arm (`grasp.per_hand(Dim::Plane)`: 2 point, 3 rigid).
     pub m: usize,
-    /// Internal-force components (`grasp.n_internal()`: 1 point, 3 rigid).
+    /// Internal-force components (`grasp.n_internal(Dim::Plane)`: 1 point, 3 rigid).
     pub nb: usize,
     /// Per arm `J`, `J_dot`, `M`, `h` (with the pad mass), `w`, `grad w`, `H_w`.
     pub ev: [ArmEval; 2],
@@ -110,7 +109,7 @@ impl Kinematics {
         ];
         let obj = Object::new(model.object.clone());
         let grasp = obj.params.grasp;
-        let (m, nb) = (grasp.task_dim(), grasp.n_internal());
+        let (m, nb) = (grasp.per_hand(Dim::Plane), grasp.n_internal(Dim::Plane));
         let ns = [arms[0].n(), arms[1].n()];
         Kinematics {
             contact: model.contact.clone(),
@@ -179,14 +178,14 @@ impl Kinematics {
                 self.jdqd[i * m + r] = if r < 2 { ev.jdqd[r] } else { 0.0 };
             }
         }
-        let th = meas.phi[2];
+        let th = meas.pose[2];
         self.obj.grasp_matrix_into(th, &mut self.wm);
         self.obj.grasp_pinv_into(&self.wm, &mut self.wpinv);
         self.obj.internal_basis_into(th, &mut self.b);
         self.obj.complement_basis_into(&self.wm, &mut self.bperp);
         self.obj.contact_jacobian_into(th, &mut self.jo);
         self.obj
-            .contact_jacobian_dot_into(th, meas.phi_dot[2], &mut self.jod);
+            .contact_jacobian_dot_into(th, meas.twist[2], &mut self.jod);
         match self.grasp {
             GraspType::Point => {
                 let mut s = 0.0;
@@ -310,57 +309,26 @@ impl Kinematics {
         n_dot_d: &mut [f64],
         ndd_d: &mut [f64],
     ) {
-        let mut row = 0;
-        for i in 0..2 {
-            let (o, n, r) = (self.off(i), self.ns[i], self.r(i));
-            let mut hq = [0.0; MAX_LINKS];
+        let mut hq = [[0.0; MAX_LINKS]; 2];
+        for (i, hq) in hq.iter_mut().enumerate() {
+            let (o, n) = (self.off(i), self.ns[i]);
             for a in 0..n {
                 for b in 0..n {
                     hq[a] += self.ev[i].hess[(a, b)] * qd[o + b];
                 }
             }
-            let rows = row..row + r;
-            self.dec[i].null_terms(
-                &qd[o..o + n],
-                &self.ev[i].grad,
-                &hq[..n],
-                kappa,
-                &mut n_dot[rows.clone()],
-                &mut n_dot_d[rows.clone()],
-                &mut ndd_d[rows],
-            );
-            row += r;
         }
+        let grad = [&self.ev[0].grad[..], &self.ev[1].grad[..]];
+        let hq = [&hq[0][..self.ns[0]], &hq[1][..self.ns[1]]];
+        decompose::null_terms(&self.dec, qd, &grad, &hq, kappa, n_dot, n_dot_d, ndd_d);
     }
 
     /// Torques of eq. (11)'s frame from task acceleration `pdd` (`2m`), null acceleration `nn`
     /// (`r_1 + r_2`) and contact force `f_cmd` (`2m`, on the object), into `tau` (stacked).
     pub fn assemble(&self, qd: &[f64], pdd: &[f64], nn: &[f64], f_cmd: &[f64], tau: &mut [f64]) {
-        let m = self.m;
-        let mut row = 0;
-        for i in 0..2 {
-            let (o, n, r) = (self.off(i), self.ns[i], self.r(i));
-            let mut qdd = [0.0; MAX_LINKS];
-            let task = i * m..(i + 1) * m;
-            self.dec[i].joint_accelerations(
-                &pdd[task.clone()],
-                &self.jdqd[task.clone()],
-                &nn[row..row + r],
-                &qd[o..o + n],
-                &mut qdd,
-            );
-            row += r;
-            let ev = &self.ev[i];
-            let base = |a: usize| ev.h[a];
-            arm_torques(
-                base,
-                &ev.mass,
-                &ev.j,
-                &qdd[..n],
-                &f_cmd[task],
-                &mut tau[o..o + n],
-            );
-        }
+        let arm = |i: usize| (&self.ev[i].h[..], &self.ev[i].mass, &self.ev[i].j);
+        let arms = [arm(0), arm(1)];
+        decompose::torques(&self.dec, qd, pdd, &self.jdqd, nn, f_cmd, &arms, tau);
     }
 }
 
@@ -498,7 +466,7 @@ impl Observer {
         }
         let rf = self.refs.object(meas.t);
         for c in 0..3 {
-            diag.pose_error[c] = rf.pose[c] - meas.phi[c];
+            diag.pose_error[c] = rf.pose[c] - meas.pose[c];
         }
         diag.pose_error[2] = crate::trajectory::wrap(diag.pose_error[2]);
         let mut ndd_d = [0.0; 2 * MAX_LINKS];

@@ -153,7 +153,7 @@ impl Rac {
         // Object pose error and its rate.
         let mut e = [0.0; 3];
         for c in 0..3 {
-            e[c] = rf.pose[c] - meas.phi[c];
+            e[c] = rf.pose[c] - meas.pose[c];
         }
         e[2] = wrap(e[2]);
         let phi_dot_fb = if g.tip_velocity_feedback {
@@ -166,7 +166,7 @@ impl Rac {
             }
             v
         } else {
-            meas.phi_dot
+            meas.twist
         };
         let mut acc = [0.0; 3];
         for c in 0..3 {
@@ -179,7 +179,7 @@ impl Rac {
         for r in 0..m2 {
             let mut s = 0.0;
             for c in 0..3 {
-                s += k.jo[(r, c)] * acc[c] + k.jod[(r, c)] * meas.phi_dot[c];
+                s += k.jo[(r, c)] * acc[c] + k.jod[(r, c)] * meas.twist[c];
             }
             self.pdd[r] = s;
         }

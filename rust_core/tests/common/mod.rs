@@ -2,6 +2,7 @@
 #![allow(dead_code)]
 
 use dualarm_core::arm::Arm;
+use dualarm_core::geometry::GraspType;
 use dualarm_core::model::ArmParams;
 use proptest::prelude::*;
 
@@ -210,14 +211,14 @@ pub fn spatial_state(seed: u64, n: usize) -> (Vec<f64>, Vec<f64>) {
     (q, qd)
 }
 
-use dualarm_core::spatial_object::{Pose, SpatialGrasp};
+use dualarm_core::spatial_object::Pose;
 use dualarm_core::spatial_plant::{Compliance, Pad, SpatialScene, SpatialState};
 use nalgebra::{Matrix3, UnitQuaternion, Vector3, Vector6};
 
 /// Two arms facing each other across the y axis, a 1.2 kg box held between their hands in
 /// the hands' own poses at `q` (the springs at rest there).
 pub fn two_arm_scene(
-    grasp: SpatialGrasp,
+    grasp: GraspType,
     damped: bool,
     gravity: bool,
 ) -> (SpatialScene, SpatialState) {
@@ -258,11 +259,7 @@ pub fn two_arm_scene(
         mass: 0.05,
         inertia: Matrix3::identity() * 2e-5,
     });
-    let rot = if grasp == SpatialGrasp::Rigid {
-        1.0
-    } else {
-        0.0
-    };
+    let rot = if grasp == GraspType::Rigid { 1.0 } else { 0.0 };
     let d = if damped { 1.0 } else { 0.0 };
     let c = Compliance {
         k_lin: 5e3,
