@@ -116,15 +116,26 @@ def readme_commands() -> list[str]:
     return out
 
 
+#: The README commands running now (their own process groups), ended with the session.
+_RUNNING: list[subprocess.Popen] = []
+
+
 def run_readme_command(cmd: str, folder: Path) -> dict:
     """Run one README command as written in ``folder``; its exit code and output's tails."""
     env = dict(os.environ)
     env["PATH"] = f"{Path(sys.executable).parent}{os.pathsep}{env['PATH']}"
     env["GITHUB_STEP_SUMMARY"] = str(folder / "step_summary.md")
-    r = subprocess.run(
-        ["bash", "-c", cmd], cwd=folder, env=env, capture_output=True, text=True, timeout=900
-    )
-    return {"cmd": cmd, "rc": r.returncode, "stdout": r.stdout[-4000:], "stderr": r.stderr[-4000:]}
+    p = subprocess.Popen(["bash", "-c", cmd], cwd=folder, env=env, stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, text=True, start_new_session=True)  # fmt: skip
+    _RUNNING.append(p)
+    try:
+        out, err = p.communicate(timeout=900)
+    finally:
+        _RUNNING.remove(p)
+        if p.poll() is None:
+            os.killpg(p.pid, signal.SIGKILL)
+            p.wait()
+    return {"cmd": cmd, "rc": p.returncode, "stdout": out[-4000:], "stderr": err[-4000:]}
 
 
 def _make_readme_folder(d: Path) -> dict:
@@ -147,14 +158,40 @@ def readme_folder(tmp_path_factory) -> Path:
 SUITE_ALL = next(c for c in readme_commands() if c.startswith("dualarm validate --suite all"))
 
 
+def _suite_all_marker(tmp_path_factory) -> Path:
+    """:data:`SUITE_ALL` run once per session (:func:`once_per_session`) in the README's folder."""
+    folder = once_per_session(tmp_path_factory, "readme", _make_readme_folder)
+    return once_per_session(
+        tmp_path_factory, "suite-all", lambda _: run_readme_command(SUITE_ALL, folder)
+    )
+
+
+def pytest_collection_finish(session):
+    """When a selected test reads :func:`suite_all`, start the suite at once in a thread of
+    every worker (the first to take its lock runs it, the others' threads wait on the lock):
+    the workers run the other tests meanwhile instead of both waiting for it at their first
+    test that reads it. The suite's own process is ended with the session
+    (:func:`pytest_unconfigure`)."""
+    if any("suite_all" in getattr(item, "fixturenames", ()) for item in session.items):
+        factory = session.config._tmp_path_factory
+        threading.Thread(target=_suite_all_marker, args=(factory,), daemon=True).start()
+
+
+def pytest_unconfigure(config):
+    """End a README command still running in the background (an interrupted session)."""
+    for p in list(_RUNNING):
+        try:
+            os.killpg(p.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+
+
 @pytest.fixture(scope="session")
 def suite_all(tmp_path_factory, readme_folder) -> dict:
     """The README's ``dualarm validate --suite all ...`` run once per session in the README's
     folder: its exit code and output (``rc``, ``stdout``, ``stderr``), the report's folder
     (``out``) and its parsed ``report.json`` (``doc``)."""
-    marker = once_per_session(
-        tmp_path_factory, "suite-all", lambda _: run_readme_command(SUITE_ALL, readme_folder)
-    )
+    marker = _suite_all_marker(tmp_path_factory)
     res = once_result(marker)
     out = readme_folder / "reports" / "all"
     doc = json.loads((out / "report.json").read_text()) if res["rc"] in (0, 1) else None

@@ -35,6 +35,14 @@ pub fn set_undumpable() -> bool {
     imp::undumpable()
 }
 
+/// Ask the kernel to send the calling process `signal` when its parent ends
+/// (`prctl(PR_SET_PDEATHSIG, signal)`): no orphan controller host or pool worker. Returns
+/// whether it took effect (false off Linux).
+#[pyfunction]
+pub fn die_with_parent(signal: i32) -> bool {
+    imp::die_with_parent(signal)
+}
+
 #[cfg(target_os = "linux")]
 mod imp {
     use landlock::{
@@ -184,6 +192,11 @@ mod imp {
         // SAFETY: prctl with integer arguments only
         unsafe { libc::prctl(libc::PR_SET_DUMPABLE, 0, 0, 0, 0) == 0 }
     }
+
+    pub fn die_with_parent(signal: i32) -> bool {
+        // SAFETY: prctl with integer arguments only
+        unsafe { libc::prctl(libc::PR_SET_PDEATHSIG, signal as libc::c_ulong, 0, 0, 0) == 0 }
+    }
 }
 
 #[cfg(not(target_os = "linux"))]
@@ -194,6 +207,10 @@ mod imp {
     }
 
     pub fn undumpable() -> bool {
+        false
+    }
+
+    pub fn die_with_parent(_signal: i32) -> bool {
         false
     }
 }

@@ -67,5 +67,6 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(stops::cancelled, m)?)?;
     m.add_function(wrap_pyfunction!(controller_box::enter_controller_box, m)?)?;
     m.add_function(wrap_pyfunction!(controller_box::set_undumpable, m)?)?;
+    m.add_function(wrap_pyfunction!(controller_box::die_with_parent, m)?)?;
     Ok(())
 }

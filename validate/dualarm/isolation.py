@@ -126,17 +126,6 @@ def _describe(e: BaseException) -> str:
     return f"{type(e).__name__}: {text}" if text else type(e).__name__
 
 
-def _die_with_parent() -> None:
-    """Ask Linux to SIGKILL this process when its parent ends (no orphan host)."""
-    try:
-        import ctypes
-
-        libc = ctypes.CDLL(None, use_errno=True)
-        libc.prctl(1, signal.SIGKILL, 0, 0, 0)  # PR_SET_PDEATHSIG
-    except (OSError, AttributeError):  # not Linux: the pipe's EOF still ends an idle host
-        pass
-
-
 def _enter_box(scratch: str) -> dict[str, str]:
     """Enter the kernel's box (``dualarm._core.enter_controller_box``: seccomp and Landlock)
     before the user's module is imported; ``scratch`` becomes the one folder it may write in
@@ -157,7 +146,9 @@ def _host(spec: str, scenario: Any, rd: int, wr: int, construct: bool, scratch: 
     try:
         signal.signal(signal.SIGINT, signal.SIG_IGN)
         signal.signal(signal.SIGTERM, signal.SIG_DFL)
-        _die_with_parent()
+        from dualarm import _core
+
+        _core.die_with_parent(signal.SIGKILL)  # no orphan host (off Linux: the pipe's EOF)
         os.dup2(2, 1)
         sys.stdout = sys.stderr
         forked = []

@@ -11,15 +11,11 @@ ignore SIGINT (the parent decides) and, on Linux, get SIGTERM when the parent di
 from __future__ import annotations
 
 import concurrent.futures as cf
-import ctypes
 import os
 import signal
 import sys
 from collections.abc import Callable, Iterable
 from typing import Any, Self, TypeVar
-
-#: ``PR_SET_PDEATHSIG`` of prctl(2).
-_PR_SET_PDEATHSIG = 1
 
 
 def init_worker() -> None:
@@ -28,11 +24,9 @@ def init_worker() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
     os.environ["DUALARM_THREADS"] = "1"
-    if sys.platform.startswith("linux"):
-        try:
-            ctypes.CDLL("libc.so.6", use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
-        except OSError:
-            pass
+    from dualarm import _core
+
+    _core.die_with_parent(signal.SIGTERM)
 
 
 _T = TypeVar("_T")
