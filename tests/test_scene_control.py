@@ -618,3 +618,29 @@ def test_a_shipped_3d_scenario_is_found_by_its_name(tmp_path, monkeypatch):
         assert scenario_path(name) == SHIPPED / "scenes" / "two_pandas_box_point_rac.json"
     assert scenario_path("paper_rac") == SHIPPED / "paper_rac.json"
     assert scenario_path("nope") == Path("nope")
+
+
+@pytest.mark.e2e
+def test_a_3d_run_that_diverges_is_a_failed_check_with_its_rows_kept(tmp_path):
+    # the one loop's divergence test in 3-D: a 3 m lift in 0.2 s drives the joint rates past
+    # their bound; the run stops there on both plants, keeps its rows (saved and drawn) and
+    # the gate fails on "L3 run completed" (exit 1; it was exit 2, "simulation failed")
+    doc = json.loads((SCENES / "two_pandas_box_rigid_rac.json").read_text())
+    doc.update(duration=1.0, scene=str(SCENES / "two_pandas_box_rigid.json"))
+    doc["trajectory"].update(lift=[0.0, 0.0, 3.0], start=0.1, end=0.3)
+    f = tmp_path / "fast.json"
+    f.write_text(json.dumps(doc))
+    r = _cli("validate", "--scenario", str(f), "--out", "r", "--quiet", cwd=tmp_path)
+    assert r.returncode == 1, r.stdout + r.stderr
+    out = json.loads((tmp_path / "r" / "report.json").read_text())
+    (done,) = [c for c in out["checks"] if c["name"] == "L3 run completed"]
+    assert done["severity"] == "fail" and "rust: diverged at t = " in done["detail"]
+    assert 0.5 < done["value"] < 1.0  # stopped part of the way
+    rust = np.load(tmp_path / "r" / "fast_rust.npz")
+    beyond = max(np.abs(rust["qd"][-1]).max() / 100.0, np.abs(rust["e"][-1]).max() / 0.5)
+    assert 10 < len(rust["t"]) < 1000 and beyond > 1.0  # the last row failed the test
+    # the same scenario at its shipped speed runs through: the divergence test is not a
+    # false alarm (the shipped runs end within 2 mm of their pose)
+    text, sc = _short("two_pandas_box_rigid_rac", 0.6)
+    tr = scene_control.rust_trace(scene_control.Sides.same(sc), text, "s.json")
+    assert "failure" not in tr and len(tr["t"]) == 600

@@ -7,7 +7,7 @@ use crate::mujoco_abi::{
     address, dm_nbody, dm_nq, dm_nv, dm_scene_forward, dm_scene_period, dm_scene_read, fill, ints,
     last_error, loaded, DmScene, TimerGuard, MAXJ,
 };
-use crate::stops::{interrupted, interruption};
+use crate::stops::interrupted;
 use dualarm_core::signals::Plant;
 use dualarm_core::signals::Stop;
 use dualarm_core::spatial_control::SpatialMeasurement;
@@ -196,9 +196,10 @@ impl Plant<SpatialMeasurement> for MujocoScene {
 /// native_layout()`) for its scenario's periods with the GIL released, in the core's 3-D loop
 /// ([`dualarm_core::spatial_run::run_scene`]): the same calls, in
 /// the same order, as the Python loop of `dualarm.spatial.scene_control.mujoco_trace` (tested equal
-/// to the bit), the trace as a dict of arrays (`spatial_trace_fields()`). A MuJoCo warning
-/// or error, or a refused control step, raises `SimulationError` naming the time; Ctrl-C and
-/// `cancel` stop the run (`KeyboardInterrupt`).
+/// to the bit), the trace as a dict of arrays (`spatial_trace_fields()`). A run that stops
+/// early (a MuJoCo warning or error, a refused control step, the divergence test) keeps its
+/// rows and says why in `failure`; a Python exception a MuJoCo callback raised is raised, and
+/// Ctrl-C and `cancel` stop the run (`KeyboardInterrupt`).
 #[pyfunction]
 pub fn mujoco_spatial_run<'py>(
     py: Python<'py>,
@@ -231,48 +232,25 @@ pub fn mujoco_spatial_run<'py>(
     let result = py.detach(move || {
         let _timer = TimerGuard::new(clear_timer);
         let mut plant = MujocoScene::new(s)?;
-        match dualarm_core::spatial_run::run_scene(&mut plant, ctl, periods, &mut interrupted) {
-            (trace, None) => Ok(trace),
-            (_, Some(stop)) => Err(stop),
-        }
+        Ok(dualarm_core::spatial_run::run_scene(
+            &mut plant,
+            ctl,
+            periods,
+            &mut interrupted,
+        ))
     });
     // a user's controller met Ctrl-C or SystemExit: that, not the refused step
     c.reraise()?;
-    match result {
-        Ok(tr) => crate::spatial_control::trace_dict(py, &tr),
-        Err(Stop::Interrupted) => Err(interruption(py)),
+    let (tr, stop) = match result {
+        Ok(done) => done,
         Err(stop) => {
-            if let Stop::Error { .. } = stop {
-                if let Some(e) = PyErr::take(py) {
-                    return Err(e);
-                }
-            }
-            let msg = match stop {
-                Stop::Controller { message, .. } => {
-                    format!("controller refused the step: {message}")
-                }
-                Stop::Warning {
-                    index,
-                    period,
-                    t,
-                    info,
-                } => {
-                    format!("MuJoCo warning {index} (info {info}) at period {period}, t = {t:.4} s")
-                }
-                Stop::Error { period, t, message } => {
-                    format!("MuJoCo error at period {period}, t = {t:.4} s: {message}")
-                }
-                Stop::Diverged { t } => format!("diverged at t = {t:.4} s"),
-                Stop::Plant { message } => format!("plant: {message}"),
-                Stop::Interrupted => unreachable!(),
-            };
-            Err(crate::convert::core_err(
-                py,
-                dualarm_core::Error::Simulation {
-                    t: 0.0,
-                    reason: msg,
-                },
-            ))
+            // the model could not be set up: no run to report
+            crate::stops::raise_stop(py, Some(&stop))?;
+            let reason = stop.to_string();
+            let e = dualarm_core::Error::Simulation { t: 0.0, reason };
+            return Err(crate::convert::core_err(py, e));
         }
-    }
+    };
+    crate::stops::raise_stop(py, stop.as_ref())?;
+    crate::spatial_control::trace_dict(py, &tr, stop.as_ref())
 }

@@ -6,12 +6,13 @@
 use std::sync::Mutex;
 
 use dualarm_core::geometry::Dim;
+use dualarm_core::signals::Stop;
 use dualarm_core::spatial_control::{
     controller, SpatialController, SpatialDiagnostics, SpatialMeasurement, SpatialScenario,
 };
 use dualarm_core::spatial_object::Pose;
 use dualarm_core::spatial_plant::SpatialState;
-use dualarm_core::spatial_run::{run_polled, SpatialTrace, SPATIAL_FIELDS};
+use dualarm_core::spatial_run::{run_scene, RustScene, SpatialTrace, SPATIAL_FIELDS};
 use nalgebra::{Quaternion, UnitQuaternion, Vector3, Vector6};
 use numpy::ndarray::Array2;
 use numpy::{IntoPyArray, PyArray1};
@@ -37,8 +38,15 @@ pub struct PySpatialController {
     pub(crate) pending: Option<crate::callback::Pending>,
 }
 
-pub(crate) fn trace_dict<'py>(py: Python<'py>, tr: &SpatialTrace) -> PyResult<Bound<'py, PyDict>> {
+pub(crate) fn trace_dict<'py>(
+    py: Python<'py>,
+    tr: &SpatialTrace,
+    stop: Option<&Stop>,
+) -> PyResult<Bound<'py, PyDict>> {
     let out = PyDict::new(py);
+    if let Some(stop) = stop {
+        out.set_item("failure", stop.to_string())?;
+    }
     for (k, (name, _, _, _)) in SPATIAL_FIELDS.iter().enumerate() {
         let w = tr.widths[k];
         let a = Array2::from_shape_vec((tr.rows, w), tr.data[k].clone())
@@ -240,8 +248,9 @@ impl PySpatialController {
     }
 
     /// The whole scenario in closed loop on the Rust plant `plant` (`substeps` RK4 steps per
-    /// control period), the GIL released: the trace as a dict of arrays (rows x width per
-    /// field, `spatial_trace_fields()`).
+    /// control period), the GIL released, in the core's one loop: the trace as a dict of arrays
+    /// (rows x width per field, `spatial_trace_fields()`); a run that stops early (a refused
+    /// step, a plant error, the divergence test) keeps its rows and says why in `failure`.
     fn run<'py>(
         &self,
         py: Python<'py>,
@@ -251,23 +260,18 @@ impl PySpatialController {
         let periods = self.periods_count();
         let ctl = &self.ctl;
         let pl = &plant.plant;
-        let mut stopped = false;
         let r = py.detach(|| {
             let mut c = ctl.lock().unwrap();
             let mut p = pl.lock().unwrap();
-            run_polled(&mut p, c.as_mut(), periods, substeps, &mut || {
-                stopped = crate::stops::interrupted();
-                stopped
-            })
+            let dt = c.dt();
+            let mut scene = RustScene::new(&mut p, dt, substeps)?;
+            let poll = &mut crate::stops::interrupted;
+            Ok::<_, dualarm_core::Error>(run_scene(&mut scene, c.as_mut(), periods, poll))
         });
-        if stopped {
-            // the signal handler's exception (main thread) is pending; else a cancel
-            return Err(PyErr::take(py)
-                .unwrap_or_else(|| pyo3::exceptions::PyKeyboardInterrupt::new_err("cancelled")));
-        }
         self.reraise()?;
-        let tr = r.py_err(py)?;
-        trace_dict(py, &tr)
+        let (tr, stop) = r.py_err(py)?;
+        crate::stops::raise_stop(py, stop.as_ref())?;
+        trace_dict(py, &tr, stop.as_ref())
     }
 }
 

@@ -44,9 +44,8 @@ pub(crate) fn interrupted() -> bool {
 /// The Python exception of an interrupted run: the one a signal handler raised, else
 /// `KeyboardInterrupt` (cancelled).
 pub(crate) fn interruption(py: Python<'_>) -> PyErr {
-    PyErr::take(py).unwrap_or_else(|| {
-        pyo3::exceptions::PyKeyboardInterrupt::new_err("native MuJoCo run cancelled")
-    })
+    PyErr::take(py)
+        .unwrap_or_else(|| pyo3::exceptions::PyKeyboardInterrupt::new_err("native run cancelled"))
 }
 
 /// Raise what a stopped run must raise: the interruption, or the Python exception a MuJoCo

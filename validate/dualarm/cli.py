@@ -219,6 +219,10 @@ def _simulate_scene(args: argparse.Namespace, out: Path) -> int:
             tr = scene_control.mujoco_trace(
                 start, squeezed, f, loop="python", variant="contact", user=user
             )
+        if tr.get("failure"):
+            from dualarm.errors import SimulationError
+
+            raise SimulationError(tr["failure"])
     except DualArmError as e:
         if isinstance(e, ValidationError | ModelError):
             raise

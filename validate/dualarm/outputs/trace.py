@@ -187,11 +187,13 @@ def save_spatial(path: Path, tr: Mapping[str, Any]) -> None:
     units = {f["name"]: f["units"][0] for f in SPATIAL_FIELDS + SPATIAL_EXTRA}
     if check_format(path) == ".npz":
         with open(path, "wb") as fh:  # np.savez on a path would append ".npz" to a temp name
-            arrays = {k: np.asarray(v) for k, v in tr.items()}
+            arrays = {k: np.asarray(v) for k, v in tr.items() if k != "failure"}
             np.savez_compressed(fh, **arrays)  # type: ignore[arg-type]  # numpy's stub: kwargs
         return
     names, cols = [], []
     for k, v in tr.items():
+        if k == "failure":  # a run that stopped early: its rows, not the reason
+            continue
         a = np.asarray(v, float).reshape(len(v), -1)
         for c in range(a.shape[1]):
             names.append(f"{k} [{units[k]}]" if k == "t" else f"{k}[{c}] [{units[k]}]")

@@ -152,7 +152,8 @@ def controller(sides: Sides, text: str, file: str, user: Any = None) -> SpatialC
 def rust_trace(
     sides: Sides, text: str, file: str, dt: float = DT, user: Any = None
 ) -> dict[str, Any]:
-    """The scenario on the Rust plant (physics step ``dt``; ``user``: :func:`controller`)."""
+    """The scenario on the Rust plant (physics step ``dt``; ``user``: :func:`controller`); a
+    run that stops early keeps its rows and says why in ``failure``."""
     from dualarm.spatial import scene3d
 
     plant = scene3d.rust_plant(sides.rust, arms=sides.arms)
@@ -333,7 +334,10 @@ def mujoco_trace(
     (:func:`dualarm.spatial.scene3d.mujoco_model`), in the loop below; its ``wrench`` is the
     fingertips' contact forces and its trace has two more fields, ``delta`` and ``cone``
     (per fingertip the penetration, m, and the friction cone's use:
-    :meth:`MujocoScene.contact_state`). ``user``: your own controller (:func:`controller`)."""
+    :meth:`MujocoScene.contact_state`). ``user``: your own controller (:func:`controller`).
+    The native loop's run that stops early (a MuJoCo warning, a refused step, the divergence
+    test) keeps its rows and says why in ``failure``; the loop below raises
+    :class:`~dualarm.errors.SimulationError`."""
     import mujoco
 
     from dualarm import _core
@@ -489,6 +493,11 @@ def l3_checks(
     muj_half, muj_weld = runs["mujoco_half"], runs["mujoco_weld"]
     if traces is not None:
         traces.update(rust=rust, mujoco=muj)
+    if any(tr.get("failure") for tr in runs.values()):  # compared over a whole run only
+        from dualarm.gate.floor import completed_check
+
+        periods = controller(sides, text, file).periods
+        return [completed_check("L3", "L3", label, runs, periods)]
     diff = diffs(rust, muj, names)
     step_r, step_m = diffs(rust, rust_half, names), diffs(muj, muj_half, names)
     weld_d = diffs(muj_half, muj_weld, names)
@@ -677,6 +686,9 @@ def l4_checks(
     the results of :func:`l4_jobs` when already run). ``user``: the traces are of your own
     controller, which makes no claim of the paper's null motion (that check is then not
     applicable)."""
+    if any(tr.get("failure") for tr in traces.values()):
+        return [Check.not_applicable("L4 claims", "L4", 0.0, "1", label,
+                                     "the run stopped early (L3 run completed)")]  # fmt: skip
     doc = json.loads(text)
     ctl = controller(sides, text, file)
     dt = ctl.dt
@@ -702,6 +714,11 @@ def l4_checks(
     if not runs:
         runs = run_jobs(l4_jobs(sides, text, file))
     base = {"rust": runs["rust_still"], "mujoco": runs["mujoco_still"]}
+    if any(tr.get("failure") for tr in base.values()):
+        from dualarm.gate.floor import completed_check
+
+        out.append(completed_check("L4 kappa = 0", "L4", label, base, ctl.periods))
+        return out
     # what an effect must exceed to be seen: how far the two plants' kappa = 0 runs end apart
     w_r, w_m = base["rust"]["w"][-1], base["mujoco"]["w"][-1]
     noise = float(np.max(np.abs(w_r - w_m) / np.abs(w_r)))
@@ -772,9 +789,14 @@ def contact_jobs(sides: Sides, text: str, file: str, user: Any = None) -> dict[s
     def caught(fn: Callable[[], dict[str, Any]]) -> Callable[[], dict[str, Any] | DualArmError]:
         def call() -> dict[str, Any] | DualArmError:
             try:
-                return fn()
+                tr = fn()
             except DualArmError as e:  # MuJoCo warned or diverged; your controller refused
                 return e
+            if tr.get("failure"):  # the native loop's stop: the same finding
+                from dualarm.errors import SimulationError
+
+                return SimulationError(tr["failure"])
+            return tr
 
         return call
 
