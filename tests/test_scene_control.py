@@ -390,10 +390,16 @@ def test_a_3d_controller_that_raises_or_returns_the_wrong_size_is_named():
         def step(self, t, x, v, F):  # noqa: N803
             return super().step(t, x, v, F)[:-1]
 
-    with pytest.raises(DualArmError, match="user controller raised RuntimeError: my bug"):
-        scene_control.rust_trace(sides, text, "s.json", user=Raises)
+    # the run stops at the refused step (it raises after 50 ms: the 50 rows before it kept),
+    # the trace saying why
+    tr = scene_control.rust_trace(sides, text, "s.json", user=Raises)
+    assert "user controller raised RuntimeError: my bug" in tr["failure"]
+    assert len(tr["t"]) == 50
+    tr = scene_control.mujoco_trace(sides, text, "s.json", user=Short)
+    assert "user controller's tau: expected 14 values, got 13" in tr["failure"]
+    # the Python loop (the contact variant's) raises it
     with pytest.raises(DualArmError, match="user controller's tau: expected 14 values, got 13"):
-        scene_control.mujoco_trace(sides, text, "s.json", user=Short)
+        scene_control.mujoco_trace(sides, text, "s.json", loop="python", user=Short)
 
 
 @pytest.mark.e2e

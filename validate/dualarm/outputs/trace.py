@@ -386,6 +386,14 @@ def markdown() -> str:
         "were shared called them `wrench`, `v_i`, `v_id` and `pose_error`; "
         "`dualarm.outputs.trace.load` reads them under the new names.",
         "",
+        "Both dimensions run in the core's one loop (`rust_core/src/run.rs`): a run that stops "
+        "early (a refused control step, a MuJoCo warning or error, the divergence test: a joint "
+        "rate beyond 100 rad/s or a pose error the grasp holds beyond 0.5 m or rad; a 3-D point "
+        "grasp's spin about the line through the hands is free and not tested) keeps the rows "
+        "up to its stop, and its trace dict says why in `failure` (absent from a 3-D run that "
+        "completed; the `.npz` holds the rows only). The report's `L3 run completed` check then "
+        "fails, naming each run that stopped.",
+        "",
         "| field | columns | unit | what it holds |",
         "|---|---|---|---|",
     ]
