@@ -363,8 +363,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         raise ValidationError("--levels: for a 3-D scenario only")
     args.samples = 200 if args.samples is None else args.samples
     args.jobs = 2 if args.jobs is None else args.jobs
-    if not (1 <= args.samples <= sweep.MAX_SAMPLES):
-        raise ValueError(f"--samples = {args.samples}: need 1 <= samples <= {sweep.MAX_SAMPLES}")
+    sweep.check_samples(args.samples)
     from dualarm.workers import worker_count  # --jobs, --threads: 1 .. the CPUs
 
     args.jobs = worker_count(args.jobs, "--jobs")

@@ -184,12 +184,11 @@ def run_sample(task: tuple[Any, ...]) -> dict[str, Any]:
 
 def cli(args: argparse.Namespace) -> int:
     """Run the sweep; exit 1 when any sample fails or warns (a false alarm)."""
-    from dualarm.errors import ValidationError
     from dualarm.outputs.staging import check_replaceable, staged_dir
+    from dualarm.tools.sweep import check_samples
     from dualarm.workers import run_tasks, worker_count
 
-    if not (1 <= args.samples <= 10_000):
-        raise ValidationError(f"--samples = {args.samples}: need 1..10000")
+    check_samples(args.samples)
     args.jobs = worker_count(args.jobs, "--jobs")
     # the retired scene-sweep verb has neither option
     threads = worker_count(getattr(args, "threads", 1), "--threads")

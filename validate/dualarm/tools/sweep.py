@@ -40,6 +40,14 @@ from dualarm.workers import run_tasks
 
 #: Most samples one sweep runs (every sample's checks stay in memory and in sweep.json).
 MAX_SAMPLES = 10000
+
+
+def check_samples(n: int) -> int:
+    """``--samples`` of a sweep of either dimension: ``n`` if in ``1..MAX_SAMPLES``, else a
+    :class:`ValueError` naming the range (exit 2)."""
+    if not (1 <= n <= MAX_SAMPLES):
+        raise ValueError(f"--samples = {n}: need 1 <= samples <= {MAX_SAMPLES}")
+    return n
 from dualarm.outputs.output_schemas import SWEEP_ID as SCHEMA  # noqa: E402
 
 
