@@ -137,6 +137,26 @@ impl<const E: usize> DiagnosticsOf<E> {
     }
 }
 
+impl<const E: usize> DiagnosticsOf<E> {
+    /// The common tail of a control step, either dimension: each arm's manipulability `w` and
+    /// fallback flag (`decs`) into these diagnostics, then the torques `buf` into `tau` only if
+    /// every one is finite (a controller never returns NaN torques; on error `tau` is left as
+    /// it was).
+    pub fn finish_step(
+        &mut self,
+        w: [f64; 2],
+        decs: &[crate::decompose::Decomposition],
+        buf: &[f64],
+        tau: &mut [f64],
+    ) -> Result<()> {
+        self.w = w;
+        self.fallback = [decs[0].fallback, decs[1].fallback];
+        check_finite("tau (controller output)", buf)?;
+        tau.copy_from_slice(buf);
+        Ok(())
+    }
+}
+
 impl Diagnostics {
     /// Zero diagnostics sized for `model`.
     pub fn zeros(model: &Model) -> Diagnostics {

@@ -846,11 +846,7 @@ impl SpatialKinematics {
         diag: &mut SpatialDiagnostics,
     ) -> Result<()> {
         self.assemble(qd, pdd, nn, f_cmd, buf);
-        diag.w = self.w;
-        diag.fallback = [self.dec[0].fallback, self.dec[1].fallback];
-        check_finite("tau (controller output)", buf)?;
-        tau.copy_from_slice(buf);
-        Ok(())
+        diag.finish_step(self.w, &self.dec, buf, tau)
     }
 }
 

@@ -24,7 +24,7 @@ use nalgebra::{DMatrix, Matrix3};
 
 use crate::arm::{Arm, ArmEval};
 use crate::decompose::{self, Decomposition};
-use crate::error::{check_finite, Error, Result};
+use crate::error::Result;
 use crate::geometry::{Dim, GraspType};
 use std::sync::Arc;
 
@@ -377,11 +377,7 @@ impl Kinematics {
         diag: &mut Diagnostics,
     ) -> Result<()> {
         self.assemble(qd, pdd, nn, f_cmd, tau_buf);
-        diag.w = [self.ev[0].w, self.ev[1].w];
-        diag.fallback = [self.dec[0].fallback, self.dec[1].fallback];
-        check_tau(tau_buf)?;
-        tau.copy_from_slice(tau_buf);
-        Ok(())
+        diag.finish_step([self.ev[0].w, self.ev[1].w], &self.dec, tau_buf, tau)
     }
 }
 
@@ -412,17 +408,6 @@ impl References {
 /// Validate a measurement against the workspace sizes; a size error names the vector.
 pub(crate) fn check_measurement(k: &Kinematics, meas: &Measurement) -> Result<()> {
     meas.validate(k.n_total(), 2 * k.m)
-}
-
-/// Check that every torque is finite (a controller never returns NaN torques).
-fn check_tau(tau: &[f64]) -> Result<()> {
-    check_finite("tau", tau).map_err(|e| match e {
-        Error::NonFinite { index, .. } => Error::NonFinite {
-            what: "tau (controller output)".into(),
-            index,
-        },
-        other => other,
-    })
 }
 
 /// The diagnostics both controllers record, computed from a measurement alone (no controller

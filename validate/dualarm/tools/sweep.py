@@ -35,7 +35,8 @@ from typing import Any, TextIO
 import numpy as np
 
 from dualarm.gate.checks import ratio
-from dualarm.paths import RANGES_FILE, RANGES_RIGID_FILE, display_path  # noqa: E402
+from dualarm.outputs.output_schemas import SWEEP_ID as SCHEMA
+from dualarm.paths import RANGES_FILE, RANGES_RIGID_FILE, display_path
 from dualarm.workers import run_tasks
 
 #: Most samples one sweep runs (every sample's checks stay in memory and in sweep.json).
@@ -48,7 +49,6 @@ def check_samples(n: int) -> int:
     if not (1 <= n <= MAX_SAMPLES):
         raise ValueError(f"--samples = {n}: need 1 <= samples <= {MAX_SAMPLES}")
     return n
-from dualarm.outputs.output_schemas import SWEEP_ID as SCHEMA  # noqa: E402
 
 
 def load_ranges(path: Path = RANGES_FILE) -> dict[str, Any]:
