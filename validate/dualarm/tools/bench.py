@@ -96,6 +96,15 @@ TARGETS = {
 }
 
 
+def _whole(tr: dict[str, Any], plant: str) -> None:
+    """Refuse a timed 3-D run that stopped early (its time per step would be a partial run's):
+    a :class:`~dualarm.errors.SimulationError` naming the plant and why."""
+    if tr.get("failure"):
+        from dualarm.errors import SimulationError
+
+        raise SimulationError(f"the timed 3-D run on the {plant} plant stopped: {tr['failure']}")
+
+
 def _pads_model(scenario: Scenario) -> tuple[mujoco.MjModel, mujoco.MjData]:
     m = mjcf.compile_model(scenario.model, "pads")[0]
     m.opt.timestep = scenario.dt
@@ -372,8 +381,9 @@ def scene_figures(
         ms = scene_control.MujocoScene(scene, dt)
         ctl = scene_control.controller(sides, text, str(path))
         t0 = time.thread_time()
-        _core.mujoco_spatial_run(ctl, ms.m, ms.d, ms.native_layout(sub), True)
+        tr = _core.mujoco_spatial_run(ctl, ms.m, ms.d, ms.native_layout(sub), True)
         samples["coupled"].append((time.thread_time() - t0) / steps)
+        _whole(tr, "MuJoCo")
         plant = scene3d.rust_plant(scene)
         t0 = time.thread_time()
         plant.step(zero[0], zero[1], dt, steps)
@@ -381,8 +391,9 @@ def scene_figures(
         plant = scene3d.rust_plant(scene)
         ctl = scene_control.controller(sides, text, str(path))
         t0 = time.thread_time()
-        ctl.run(plant, sub)
+        tr = ctl.run(plant, sub)
         samples["rust_loop"].append((time.thread_time() - t0) / steps)
+        _whole(tr, "Rust")
     med = {k: statistics.median(v) * 1e6 for k, v in samples.items()}
     return {
         "scene_scenario": str(path),
