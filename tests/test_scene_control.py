@@ -534,9 +534,14 @@ def test_sweep_sensitivity_and_validate_take_3d_inputs_and_the_retired_verbs_say
 
     new, old = (json.loads((tmp_path / d / "sweep.json").read_text()) for d in ("new", "old"))
     assert untimed(new) == untimed(old) and new["samples"]
+    # the scene alone: its L1 and L2 (check-scene's 1000 random states) in the one report
     r = _cli("validate", "--scene", str(SCENES / "two_pandas_box_point.json"), "--out", "sc",
              cwd=tmp_path)  # fmt: skip
-    assert r.returncode == 0 and (tmp_path / "sc" / "scene_check.json").is_file(), r.stderr
+    assert r.returncode == 0, r.stderr
+    doc = json.loads((tmp_path / "sc" / "report.json").read_text())
+    assert doc["schema"] == "dualarm.report/3" and doc["spatial"]["scenarios"] == []
+    assert {c["level"] for c in doc["checks"]} == {"L1", "L2"}
+    assert (tmp_path / "sc" / "report.html").is_file()
 
 
 @pytest.mark.unit

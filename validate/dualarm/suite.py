@@ -525,21 +525,11 @@ def run_cli(args: argparse.Namespace) -> int:
     variants = args.variant or ["pads", "contact"]
     mjcf_file = getattr(args, "mjcf", None)
     planar_controller = None
+    spatial_states = None
     if spatial_request(args):
-        from dualarm.spatial import scene_check, spatial_suite
+        from dualarm.spatial import spatial_suite
 
-        if args.scene and not args.scenario:  # the scene alone: its L1 and L2 checks
-            return scene_check.cli(
-                argparse.Namespace(
-                    scene=args.scene,
-                    states=1000,
-                    duration=0.05,
-                    seed=0,
-                    out=args.out,
-                    junit=args.junit,
-                )  # fmt: skip
-            )
-        spatial_runs, name, spatial_controller = spatial_suite.requested(args)
+        spatial_runs, name, spatial_controller, spatial_states = spatial_suite.requested(args)
         files: list[Path] = []
         variants = []
     else:
@@ -610,8 +600,9 @@ def run_cli(args: argparse.Namespace) -> int:
     if spatial_runs is not None:
         from dualarm.spatial import spatial_suite
 
+        states = spatial_states or spatial_suite.SUITE_STATES
         sp_checks, sp_entries, sp_files = spatial_suite.run(
-            spatial_runs, spatial_controller, progress
+            spatial_runs, spatial_controller, progress, states
         )
         res.checks += sp_checks
         spatial_part = (sp_entries, sp_files)

@@ -278,8 +278,15 @@ def checked_sides(runs: dict[str, list[tuple[Path, str]]]) -> dict[str, Any]:
     return sides
 
 
+#: Random states of each arm's L1 in the 3-D suite (``--scene`` alone: 1000, as check-scene).
+SUITE_STATES = 200
+
+
 def run(
-    runs: dict[str, list[tuple[Path, str]]], user: Any, progress: Callable[[str], None]
+    runs: dict[str, list[tuple[Path, str]]],
+    user: Any,
+    progress: Callable[[str], None],
+    states: int = SUITE_STATES,
 ) -> tuple[list[Any], list[dict[str, Any]], dict[str, tuple[Any, ...]]]:
     """Every scene's L1 and L2 checks and every scenario's L3 and L4 on it (``runs``: scene
     file -> its scenarios ``(file, text)``; ``user``: your controller's factory or None).
@@ -294,7 +301,7 @@ def run(
     files: dict[str, tuple[Any, ...]] = {}
     for scene_file, scenarios in runs.items():
         progress(f"[L1 L2] {Path(scene_file).name}")
-        c, scene = scene_check.run(Path(scene_file), states=200)
+        c, scene = scene_check.run(Path(scene_file), states=states)
         checks += c
         for f, text in scenarios:
             progress(f"[L3 L4] {f.name}")
@@ -339,15 +346,19 @@ def write_artifacts(
         entry["frames_missing"] = frames(scene, traces, folder / entry["frames"])
 
 
-def requested(args: argparse.Namespace) -> tuple[dict[str, list[tuple[Path, str]]], str, Any]:
-    """What ``dualarm validate`` was asked to run in 3-D (``--suite spatial``, or ``--scene``
-    with ``--scenario`` files): ``(runs, suite name, your controller's factory or None)``,
-    every scene and scenario read and every controller built first (bad input exits 2 before
-    any work). Your controller is imported and constructed in a process of its own, never
-    here (:func:`dualarm.isolation.load_optional`)."""
+def requested(
+    args: argparse.Namespace,
+) -> tuple[dict[str, list[tuple[Path, str]]], str, Any, int]:
+    """What ``dualarm validate`` was asked to run in 3-D (``--suite spatial``; ``--scene``
+    with ``--scenario`` files; ``--scene`` alone: the scene's L1 and L2 checks):
+    ``(runs, suite name, your controller's factory or None, L1's random states)``, every scene
+    and scenario read and every controller built first (bad input exits 2 before any work).
+    Your controller is imported and constructed in a process of its own, never here
+    (:func:`dualarm.isolation.load_optional`)."""
     from dualarm.isolation import load_optional
     from dualarm.spatial import scene_check, scene_control
 
+    states = SUITE_STATES
     if args.scenario:
         runs: dict[str, list[tuple[Path, str]]] = {}
         for f in args.scenario:
@@ -355,13 +366,20 @@ def requested(args: argparse.Namespace) -> tuple[dict[str, list[tuple[Path, str]
             text, named = scene_control.load_scenario(f, given)
             runs.setdefault(str(named), []).append((Path(f), text))
         name = "custom"
+    elif args.scene:  # the scene alone: its L1 and L2, with check-scene's random states
+        if getattr(args, "controller", None):
+            from dualarm.errors import ValidationError
+
+            raise ValidationError("--controller: give the --scenario it runs (--scene alone "
+                                  "checks the scene: L1 and L2)")  # fmt: skip
+        runs, name, states = {str(scene_check.scene_path(args.scene)): []}, "custom", 1000
     else:
         runs, name = shipped_runs(), "spatial"
     sides = checked_sides(runs)
     spec = getattr(args, "controller", None)
     user = None
-    if spec:
+    if spec and args.scenario:
         scene_file, scenarios = next(iter(runs.items()))
         f0, text0 = scenarios[0]
         user = load_optional(spec, scene_control.setup(sides[scene_file], text0, str(f0)))
-    return runs, name, user
+    return runs, name, user, states
