@@ -295,7 +295,7 @@ def test_suite_all_leaves_its_3d_part_out_with_a_planar_only_option(
     monkeypatch.setitem(suite.SUITES, "all", [str(short_scenario(tmp_path, 0.1))])
     called = []
     monkeypatch.setattr(spatial_suite, "shipped_runs", lambda: called.append(1) or {})
-    monkeypatch.setattr(spatial_suite, "run", lambda runs, user, progress: ([], [], {}))
+    monkeypatch.setattr(spatial_suite, "run", lambda runs, user, progress, states: ([], [], {}))
     out = tmp_path / "r"
     assert main(["validate", "--suite", "all", "--variant", "pads", "--out", str(out), "--quiet",
                  *extra]) in (0, 1)  # fmt: skip
