@@ -533,7 +533,15 @@ def test_sweep_sensitivity_and_validate_take_3d_inputs_and_the_retired_verbs_say
         return [untimed(v) for v in doc] if isinstance(doc, list) else doc
 
     new, old = (json.loads((tmp_path / d / "sweep.json").read_text()) for d in ("new", "old"))
-    assert untimed(new) == untimed(old) and new["samples"]
+    assert untimed(new) == untimed(old) and new["samples_done"] == 1
+    # the one sweep document of both dimensions (its schema, its page and figure)
+    from dualarm.outputs.output_schemas import SWEEP, conforms
+
+    assert new["schema"] == "dualarm.sweep/2" and conforms(new, SWEEP) == []
+    assert new["gate"] == "pass" and new["levels"] == ["L2"] and new["results"][0]["params"]
+    assert set(new["ratio_to_floor"]) == {c["name"] for c in new["results"][0]["checks"]}
+    assert (tmp_path / "new" / "report.html").is_file()
+    assert not list((tmp_path / "new").glob("worst_*.json"))  # no file reproduces a 3-D sample
     # the scene alone: its L1 and L2 (check-scene's 1000 random states) in the one report
     r = _cli("validate", "--scene", str(SCENES / "two_pandas_box_point.json"), "--out", "sc",
              cwd=tmp_path)  # fmt: skip
@@ -582,7 +590,7 @@ def test_a_3d_sweep_runs_on_a_dask_cluster_and_in_threads_with_the_serial_result
 
     def values(folder):
         doc = json.loads((tmp_path / folder / "sweep.json").read_text())
-        return [(r["index"], r["changes"], [(c["name"], c["value"]) for c in r["checks"]])
+        return [(r["index"], r["params"], [(c["name"], c["value"]) for c in r["checks"]])
                 for r in doc["results"]], doc  # fmt: skip
 
     assert main([*argv, "--out", str(tmp_path / "serial")]) == 0

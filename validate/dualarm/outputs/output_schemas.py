@@ -143,7 +143,11 @@ SAMPLE = obj(
         "index": INT,
         "name": STR,
         "params": ANY_OBJ,
-        "scenario": {**ANY_OBJ, "description": "the sample's scenario, model inlined"},
+        "scenario": {
+            "type": ["object", "null"],
+            "description": "the sample's scenario, model inlined (null: a 3-D sample, whose "
+            "changes to its scene are in params)",
+        },
         "checks": arr(CHECK),
         "l3": {"type": "object", "additionalProperties": {"type": ["number", "string"]}},
         "failure": STR_OR_NULL,
@@ -195,8 +199,14 @@ SWEEP = document(
         "results": arr(SAMPLE),
         "controller": {**STR, "description": "'scenario', or module:Class of yours"},
         "threads": {**INT, "description": "samples in this many threads (1: processes)"},
+        "levels": {**arr(STR), "description": "a 3-D sweep: the levels each sample ran"},
+        "ratio_to_floor": {
+            "type": "object",
+            "additionalProperties": obj({"min": NUM, "median": NUM, "max": NUM}),
+            "description": "a 3-D sweep: per check its value over its floor, over the samples",
+        },
     },
-    optional=("threads",),
+    optional=("threads", "levels", "ratio_to_floor"),
 )
 
 OUTPUTS = {"report": REPORT, "sweep": SWEEP}

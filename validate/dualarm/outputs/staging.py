@@ -34,12 +34,12 @@ from dualarm.inputs import read_json
 KINDS: dict[str, tuple[str, str | tuple[str, ...]]] = {
     # a 3-D report before one schema held both: dualarm.spatial-report/1
     "report": ("report.json", ("dualarm.report/", "dualarm.spatial-report/")),
-    "sweep": ("sweep.json", "dualarm.sweep/"),
+    # a 3-D sweep before one schema held both: dualarm.scene-sweep/1
+    "sweep": ("sweep.json", ("dualarm.sweep/", "dualarm.scene-sweep/")),
     "sensitivity": ("sensitivity.json", "dualarm.sensitivity/"),
     "arm-check": ("arm_check.json", "dualarm.arm-check/"),
     "arm-sensitivity": ("arm_sensitivity.json", "dualarm.arm-sensitivity/"),
     "scene-check": ("scene_check.json", "dualarm.scene-check/"),
-    "scene-sweep": ("sweep.json", "dualarm.scene-sweep/"),
     "scene-sensitivity": ("scene_sensitivity.json", "dualarm.scene-sensitivity/"),
 }
 

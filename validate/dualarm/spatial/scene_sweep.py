@@ -10,7 +10,9 @@ per hand the grasp's stiffnesses (translational and rotational) by a factor in `
 (log-uniform); the object's mass and principal inertias by a factor in ``0.5..2``; the
 trajectory (``lift`` each axis in ``+-0.1`` m, ``turn`` each axis in ``+-0.3`` rad); every
 controller gain by a factor in ``1 +- 0.2``. The results (``sweep.json``: per sample its
-changes, verdict, every check's value, budget and ratio to its floor) go to ``--out``.
+changes, verdict and every check; per check its ratio to the floor over the samples) go to
+``--out`` as the one sweep document (``dualarm.sweep/2``, with ``report.html`` and
+``histograms.png``), as a planar sweep's.
 """
 
 from __future__ import annotations
@@ -27,7 +29,6 @@ if TYPE_CHECKING:
 import dataclasses
 import json
 import math
-import sys
 import time
 from pathlib import Path
 
@@ -132,7 +133,10 @@ def sample(
 def run_sample(task: tuple[Any, ...]) -> dict[str, Any]:
     """One sample's checks (``task``: scenario path, seed, index, levels, and your own
     controller's ``module:Class`` or None: run in a process of its own,
-    :mod:`dualarm.isolation`)."""
+    :mod:`dualarm.isolation`), as a sample of ``dualarm.sweep/2``
+    (:data:`dualarm.outputs.output_schemas.SAMPLE`): its changes as ``params``, no
+    ``scenario`` file (the changes to the scene's arms, grasp and object live in MuJoCo's
+    compiled model and the Rust side, not in a file)."""
     from dualarm.isolation import Isolated
     from dualarm.spatial import scene3d, scene_check, scene_control
 
@@ -143,8 +147,9 @@ def run_sample(task: tuple[Any, ...]) -> dict[str, Any]:
     sides, text_i, changes = sample(scene, json.loads(text), seed, index)
     t0 = time.perf_counter()
     label = f"sample {index}"
+    checks: list[Any] = []
+    failure = None
     try:
-        checks = []
         if "L2" in levels:
             checks += scene_check.l2_checks(sides.mujoco, 0.05, rust_scene=sides.rust,
                                             edit=sides.edit, arms=sides.arms)  # fmt: skip
@@ -154,41 +159,47 @@ def run_sample(task: tuple[Any, ...]) -> dict[str, Any]:
                 sides, text_i, str(path), label, traces=traces, user=user
             )
             checks += scene_control.l4_checks(sides, text_i, str(path), label, traces, user=user)
-        failure = ""
+            stops = [tr["failure"] for tr in traces.values() if tr.get("failure")]
+            failure = stops[0] if stops else None
     except Exception as e:  # a run that breaks is a failed sample, named
         checks, failure = [], f"{type(e).__name__}: {e}"
-    rows = []
-    for c in checks:
-        fl = c.floor or {}
-        floor = fl.get("step_rust", 0) + fl.get("step_mujoco", 0) + 4 / 3 * fl.get("weld", 0)
-        rows.append(
-            {
-                "name": c.name,
-                "severity": c.severity,
-                "value": float(c.value),
-                "budget": float(c.budget),
-                "ratio": float(c.value) / floor if floor else None,
-            }
-        )
-    bad = [r["name"] for r in rows if r["severity"] in ("fail", "warn")]
     return {
         "index": index,
-        "changes": changes,
+        "name": f"{Path(path).stem}_sample{index:04d}",
+        "params": changes,
+        "scenario": None,
+        "checks": [c.to_json() for c in checks],
+        "l3": {c.name: c.value for c in checks if c.level == "L3"},
         "failure": failure,
-        "checks": rows,
-        "verdict": "fail" if failure or bad else "pass",
-        "false_alarms": bad,
         "wall_s": time.perf_counter() - t0,
     }
 
 
-def cli(args: argparse.Namespace) -> int:
-    """Run the sweep; exit 1 when any sample fails or warns (a false alarm)."""
-    from dualarm.outputs.staging import check_replaceable, staged_dir
-    from dualarm.tools.sweep import check_samples
-    from dualarm.workers import run_tasks, worker_count
+def ratio_to_floor(results: list[dict[str, Any]]) -> dict[str, Any]:
+    """Per L2/L3 check over the samples, its value over its measured floor (``step_rust +
+    step_mujoco + 4/3 weld``): min, median and max (how close the budgets sit to the floor)."""
+    ratios: dict[str, list[float]] = {}
+    for r in results:
+        for c in r["checks"]:
+            fl = c.get("floor") or {}
+            floor = fl.get("step_rust", 0) + fl.get("step_mujoco", 0) + 4 / 3 * fl.get("weld", 0)
+            if floor and isinstance(c["value"], float):
+                ratios.setdefault(c["name"], []).append(c["value"] / floor)
+    return {
+        k: {"min": min(v), "median": float(np.median(v)), "max": max(v)}
+        for k, v in sorted(ratios.items())
+    }
 
-    check_samples(args.samples)
+
+def cli(args: argparse.Namespace) -> int:
+    """Run the sweep into the one sweep document (``dualarm.sweep/2``: sweep.json, report.html,
+    histograms.png; :mod:`dualarm.tools.sweep`); exit 1 when any sample fails or warns (a
+    false alarm on a correct model), 130 when interrupted."""
+    from dualarm.outputs.staging import check_replaceable
+    from dualarm.tools import sweep
+    from dualarm.workers import deferred_signals, run_tasks, worker_count
+
+    sweep.check_samples(args.samples)
     args.jobs = worker_count(args.jobs, "--jobs")
     # the retired scene-sweep verb has neither option
     threads = worker_count(getattr(args, "threads", 1), "--threads")
@@ -206,66 +217,40 @@ def cli(args: argparse.Namespace) -> int:
 
         load_optional(spec, scene_control.setup(sides, text, str(path)))
     out = Path(args.out)
-    check_replaceable(out, "scene-sweep")
-    results: list[Any] = []
+    check_replaceable(out, "sweep")
+    sweep.pyplot()  # imported now, not on an interrupted sweep's way out
+    results: dict[int, dict[str, Any]] = {}
+    progress = sweep.Progress(args.samples, enabled=not args.quiet)
     t0 = time.perf_counter()
 
-    def done(r: dict[str, Any]) -> None:
-        results.append(r)
-        if not args.quiet:
-            print(
-                f"{time.perf_counter() - t0:7.1f} s  sample {r['index']}: {r['verdict']}"
-                f"{' ' + ', '.join(r['false_alarms']) if r['false_alarms'] else ''}"
-                f"{' ' + r['failure'] if r['failure'] else ''}",
-                file=sys.stderr,
-                flush=True,
-            )
+    def keep(r: dict[str, Any]) -> None:
+        results[r["index"]] = r
+        progress.sample(r)
 
     levels = {"all": ("L2", "L3"), "l2": ("L2",), "l3": ("L3",)}[args.levels]
     tasks = [(str(path), args.seed, i, levels, spec) for i in range(args.samples)]
     interrupted = False
     try:
-        run_tasks(run_sample, tasks, done, jobs=args.jobs, threads=threads, scheduler=scheduler,
-                  say=lambda m: print(m, file=sys.stderr, flush=True))  # fmt: skip
+        run_tasks(run_sample, tasks, keep, jobs=args.jobs, threads=threads, scheduler=scheduler,
+                  say=progress.say)  # fmt: skip
     except KeyboardInterrupt:
         interrupted = True
+    finally:
+        progress.close()
     if interrupted and not results:  # an earlier sweep.json in --out stays as it was
         print(f"INTERRUPTED: 0/{args.samples} samples finished; nothing written, {out} left as "
               "it was; no verdict")  # fmt: skip
         return 130
-    results.sort(key=lambda r: r["index"])
-    ratios: dict[str, Any] = {}
-    for r in results:
-        for c in r["checks"]:
-            if c["ratio"] is not None:
-                ratios.setdefault(c["name"], []).append(c["ratio"])
-    doc = {
-        "schema": "dualarm.scene-sweep/1",
-        "scenario": str(path),
-        "seed": args.seed,
-        "levels": list(levels),
-        "controller": spec or "scenario",
-        "jobs": args.jobs,
-        "threads": threads,
-        "scheduler": scheduler,
-        "samples": len(results),
-        "interrupted": interrupted,
-        "false_alarms": sum(r["verdict"] != "pass" for r in results),
-        "ratio_to_floor": {
-            k: {"min": min(v), "median": float(np.median(v)), "max": max(v)}
-            for k, v in sorted(ratios.items())
-        },
-        "wall_s": time.perf_counter() - t0,
-        "results": results,
-    }
-    with staged_dir(out, "scene-sweep") as tmp:
-        (tmp / "sweep.json").write_text(json.dumps(doc, indent=1) + "\n")
-    print(
-        f"{path.name}: {len(results)} samples, {doc['false_alarms']} false alarms; "
-        f"ratio to the floor: "
-        + ", ".join(f"{k} max {v['max']:.2f}" for k, v in doc["ratio_to_floor"].items())
-    )
+    ordered = [results[i] for i in sorted(results)]
+    doc = sweep.aggregate(ordered, path, args.samples, args.seed, args.jobs, scheduler,
+                          interrupted, time.perf_counter() - t0, strict=True)  # fmt: skip
+    doc.update(controller=spec or "scenario", threads=threads, levels=list(levels),
+               ratio_to_floor=ratio_to_floor(ordered))  # fmt: skip
+    with deferred_signals():  # Ctrl-C while writing: the finished samples are written first
+        sweep.write(doc, out)
+    sweep.print_summary(doc)
+    print(f"report: {out / 'report.html'}")
     if interrupted:
         print("INTERRUPTED")
         return 130
-    return 1 if doc["false_alarms"] else 0
+    return 1 if doc["gate"] == "fail" else 0

@@ -304,10 +304,13 @@ def aggregate(
     interrupted: bool,
     wall: float,
     max_fail_rate: float = 0.0,
+    strict: bool = False,
 ) -> dict[str, Any]:
     """Pass rate per check, the verdict of every sample, worst samples, the summary document.
     The sweep's gate (``gate``): ``fail`` when the fraction of finished samples whose verdict
-    is ``fail`` (:func:`sample_verdict`) exceeds ``max_fail_rate``."""
+    is ``fail`` (:func:`sample_verdict`) exceeds ``max_fail_rate``; ``strict`` (a 3-D sweep:
+    every sample is a correct model, so a warning too is a false alarm): when any sample's
+    verdict is not ``pass``."""
     names: dict[str, list[str]] = {}
     for r in results:
         for c in r["checks"]:
@@ -334,7 +337,8 @@ def aggregate(
     verdicts = {k: 0 for k in ("pass", "warn", "fail")}
     for r in results:
         verdicts[sample_verdict(r)] += 1
-    fail_rate = verdicts["fail"] / len(results) if results else 0.0
+    bad = verdicts["fail"] + (verdicts["warn"] if strict else 0)
+    fail_rate = bad / len(results) if results else 0.0
     return {
         "schema": SCHEMA,
         # an interrupted sweep has no verdict: its samples are kept, its gate is not claimed
@@ -419,7 +423,7 @@ def histograms_png(doc: dict[str, Any], path: Path) -> bool:
     axes[0][0].legend(fontsize=7)
     fig.suptitle(
         f"L3 over {doc['samples_done']} samples (seed {doc['seed']}): each difference against "
-        "its own budget (3 x its sample's floor)"
+        "its own budget (from its sample's measured floor)"
     )
     fig.savefig(path)
     plt.close(fig)
@@ -434,7 +438,8 @@ def render_html(doc: dict[str, Any], png: Path) -> str:
         for n, r in sorted(doc["pass_rate"].items(), key=lambda kv: kv[1]["pass"])
     )
     worst = "".join(
-        f"<tr><td>{w['index']}</td><td>{_score(w)}</td><td>worst_{k + 1:02d}.json</td>"
+        f"<tr><td>{w['index']}</td><td>{_score(w)}</td>"
+        f"<td>{'' if 'levels' in doc else f'worst_{k + 1:02d}.json'}</td>"
         f"<td>{html.escape(str(w['failure'] or ''))}</td>"
         f"<td><code>{html.escape(json.dumps(w['params']))}</code></td></tr>"
         for k, w in enumerate(doc["worst"])
@@ -446,6 +451,20 @@ def render_html(doc: dict[str, Any], png: Path) -> str:
         else "<p>No finished sample has an L3 check: nothing to draw.</p>"
     )
     state = " (interrupted)" if doc["interrupted"] else ""
+    if "levels" in doc:  # a 3-D sweep
+        checks = (f"Checks: {', '.join(doc['levels'])} of the 3-D scenario (L2 both plants free "
+                  "from a moving start; L3 and L4 in closed loop, budgets from each run's floor); "
+                  "a sample that fails or warns is a false alarm on a correct model.")  # fmt: skip
+        again = (
+            "Each sample's changes (its parameters below) live in the models it ran, not in a "
+            "file: <code>dualarm sweep</code> with the same seed runs it again."
+        )
+    else:
+        checks = ("Checks: every level (L1, L2, L3 against MuJoCo pads with budgets from each "
+                  "run's floor, L4 with L4.default, or L4.default_rigid for a rigid-grasp "
+                  "model).")  # fmt: skip
+        again = ("Reproduce one alone: <code>dualarm validate --scenario worst_01.json "
+                 "--variant pads</code>.")  # fmt: skip
     return f"""<!DOCTYPE html><html><head><meta charset="utf-8"><title>dualarm sweep</title>
 <style>body{{font-family:sans-serif;margin:1.5em}}table{{border-collapse:collapse;font-size:13px}}
 td,th{{border:1px solid #ccc;padding:3px 6px}}th{{background:#eee}}code{{font-size:11px}}</style>
@@ -458,12 +477,11 @@ td,th{{border:1px solid #ccc;padding:3px 6px}}th{{background:#eee}}code{{font-si
 <p>{doc["samples_done"]} of {doc["samples_requested"]} samples around
 {html.escape(doc["base"])}, seed {doc["seed"]}, {doc["wall_s"]:.1f} s wall
 ({doc["jobs"]} jobs{", scheduler " + html.escape(doc["scheduler"]) if doc["scheduler"] else ""}).
-Checks: every level (L1, L2, L3 against MuJoCo pads with budgets from each run's floor,
-L4 with L4.default, or L4.default_rigid for a rigid-grasp model).</p>
+{checks}</p>
 <h2>Pass rate per check (lowest first)</h2><table><tr><th>check</th><th>pass</th><th>warn</th>
 <th>fail</th><th>n</th></tr>{rows}</table>
 <h2>Worst samples</h2><p>Score: the largest value/budget ratio over the sample's checks.
-Reproduce one alone: <code>dualarm validate --scenario worst_01.json --variant pads</code>.</p>
+{again}</p>
 <table><tr><th>sample</th><th>score</th><th>file</th><th>stopped</th><th>parameters</th></tr>
 {worst}</table><h2>L3: each difference against its own budget</h2>{img}</body></html>
 """
@@ -478,9 +496,9 @@ def write(doc: dict[str, Any], out_dir: Path) -> Path:
     with staged_dir(out_dir, "sweep") as tmp:
         by_index = {r["index"]: r for r in doc["results"]}
         for k, w in enumerate(doc["worst"]):
-            (tmp / f"worst_{k + 1:02d}.json").write_text(
-                json.dumps(by_index[w["index"]]["scenario"], indent=2) + "\n"
-            )
+            scenario = by_index[w["index"]]["scenario"]
+            if scenario is not None:  # a 3-D sample's changes are in its params, not a file
+                (tmp / f"worst_{k + 1:02d}.json").write_text(json.dumps(scenario, indent=2) + "\n")
         (tmp / "sweep.json").write_text(json.dumps(doc, indent=1))
         histograms_png(doc, tmp / "histograms.png")
         (tmp / "report.html").write_text(render_html(doc, tmp / "histograms.png"))
@@ -499,8 +517,13 @@ def print_summary(doc: dict[str, Any], out: TextIO | None = None) -> None:
         f"{doc['samples_done']}/{doc['samples_requested']} samples in {doc['wall_s']:.1f} s"
         + (" (interrupted)" if doc["interrupted"] else "")
         + f": {v['pass']} pass, {v['warn']} warn, {v['fail']} fail; fail rate "
-        f"{doc['fail_rate'] * 100:.1f} % vs --max-fail-rate {doc['max_fail_rate'] * 100:.1f} %: "
-        f"{doc['gate'].upper()}",
+        f"{doc['fail_rate'] * 100:.1f} % vs "
+        + (
+            "0 % (3-D: a warning counts)"
+            if "levels" in doc
+            else f"--max-fail-rate {doc['max_fail_rate'] * 100:.1f} %"
+        )  # fmt: skip
+        + f": {doc['gate'].upper()}",
         file=out,
     )
     width = max([40, *(len(n) for n in doc["pass_rate"])])
@@ -511,8 +534,9 @@ def print_summary(doc: dict[str, Any], out: TextIO | None = None) -> None:
             file=out,
         )
     for k, w in enumerate(doc["worst"]):
+        where = "worst" if "levels" in doc else f"worst_{k + 1:02d}.json:"  # 3-D: no file
         print(
-            f"  worst_{k + 1:02d}.json: sample {w['index']}, score {_score(w)}"
+            f"  {where} sample {w['index']}, score {_score(w)}"
             + (f", {w['failure']}" if w["failure"] else ""),
             file=out,
         )
