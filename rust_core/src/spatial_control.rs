@@ -578,23 +578,6 @@ impl SpatialKinematics {
             Vector6::new(a[0], a[1], a[2], al[0], al[1], al[2]),
         )
     }
-
-    /// The finish of a step: torques assembled into `buf`, `w` and the fallback flags into
-    /// `diag`, then copied into `tau` if all are finite.
-    #[allow(clippy::too_many_arguments)]
-    fn finish(
-        &self,
-        qd: &[f64],
-        pdd: &[f64],
-        nn: &[f64],
-        f_cmd: &[f64],
-        buf: &mut [f64],
-        tau: &mut [f64],
-        diag: &mut SpatialDiagnostics,
-    ) -> Result<()> {
-        self.assemble(qd, pdd, nn, f_cmd, buf);
-        diag.finish_step(self.w, &self.dec, buf, tau)
-    }
 }
 
 /// Shared per-controller storage.
@@ -730,7 +713,8 @@ impl SpatialRac {
             self.sc.nn[j] = self.sc.ndd_d[j] + g.knull * en + g.knull_i * self.int_n[j];
         }
         let sc = &mut self.sc;
-        k.finish(&meas.qd, &sc.pdd, &sc.nn, &sc.fcmd, &mut sc.tau, tau, diag)
+        k.assemble(&meas.qd, &sc.pdd, &sc.nn, &sc.fcmd, &mut sc.tau);
+        diag.finish_step(k.w, &k.dec, &sc.tau, tau)
     }
 }
 
@@ -949,7 +933,8 @@ impl SpatialImpedance {
             self.sc.nn[j] = self.sc.ndd_d[j] + g.b_null * (diag.n_dot_d[j] - diag.n_dot[j]);
         }
         let sc = &mut self.sc;
-        k.finish(&meas.qd, &sc.pdd, &sc.nn, &meas.f, &mut sc.tau, tau, diag)
+        k.assemble(&meas.qd, &sc.pdd, &sc.nn, &meas.f, &mut sc.tau);
+        diag.finish_step(k.w, &k.dec, &sc.tau, tau)
     }
 }
 

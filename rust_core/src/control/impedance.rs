@@ -260,14 +260,7 @@ impl Controller for Impedance {
             let en = diag.n_dot_d[j] - diag.n_dot[j];
             self.nn[j] = ndd_d[j] + g.b_null * en / g.m_null;
         }
-        k.finish(
-            &meas.qd,
-            &self.pdd,
-            &self.nn,
-            &meas.f,
-            &mut self.tau,
-            tau,
-            diag,
-        )
+        k.assemble(&meas.qd, &self.pdd, &self.nn, &meas.f, &mut self.tau);
+        diag.finish_step([k.ev[0].w, k.ev[1].w], &k.dec, &self.tau, tau)
     }
 }

@@ -361,26 +361,6 @@ fn copy3(g: &Matrix3<f64>, out: &mut DMatrix<f64>) {
     }
 }
 
-impl Kinematics {
-    /// The common tail of a control step: [`Kinematics::assemble`] into the scratch
-    /// `tau_buf`, `w` and the fallback flags into `diag`, then the torques into `tau` only if
-    /// every one is finite (a controller never returns NaN torques; on error `tau` is left as
-    /// it was).
-    pub(crate) fn finish(
-        &self,
-        qd: &[f64],
-        pdd: &[f64],
-        nn: &[f64],
-        f_cmd: &[f64],
-        tau_buf: &mut [f64],
-        tau: &mut [f64],
-        diag: &mut Diagnostics,
-    ) -> Result<()> {
-        self.assemble(qd, pdd, nn, f_cmd, tau_buf);
-        diag.finish_step([self.ev[0].w, self.ev[1].w], &self.dec, tau_buf, tau)
-    }
-}
-
 /// Reference signals both controllers use: object trajectory and internal-force profile.
 #[derive(Debug, Clone)]
 pub struct References {

@@ -206,14 +206,7 @@ impl Rac {
             self.nn[j] = ndd_d[j] + g.knull * en + g.knull_i * self.int_n[j];
         }
 
-        k.finish(
-            &meas.qd,
-            &self.pdd,
-            &self.nn,
-            &self.fcmd,
-            &mut self.tau,
-            tau,
-            diag,
-        )
+        k.assemble(&meas.qd, &self.pdd, &self.nn, &self.fcmd, &mut self.tau);
+        diag.finish_step([k.ev[0].w, k.ev[1].w], &k.dec, &self.tau, tau)
     }
 }
