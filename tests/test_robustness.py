@@ -706,3 +706,20 @@ def test_jobs_below_one_are_refused_and_above_the_cpus_clamped(argv, tmp_path, c
         f"--jobs {cpus + 38}: {cpus} CPUs available here, using {cpus}" in capsys.readouterr().err
     )
     assert workers.worker_count(1) == 1 and capsys.readouterr().err == ""
+
+
+@pytest.mark.unit
+def test_after_an_interruption_a_second_signal_cannot_kill_the_exit():
+    """The console script's entry: once main decided 130, SIGINT and SIGTERM are ignored while
+    the interpreter shuts down (its finalization restores the signals' original dispositions,
+    and a second Ctrl-C 0.3 s after the first then killed a sweep: exit -2, not 130); any
+    other exit code leaves them as they were."""
+    code = (
+        "import signal, dualarm.cli as c; c.main = lambda: {rc}; print(c.entry(), "
+        "signal.getsignal(signal.SIGINT) is signal.SIG_IGN, "
+        "signal.getsignal(signal.SIGTERM) is signal.SIG_IGN)"
+    )
+    for rc, want in ((130, "130 True True"), (1, "1 False False")):
+        r = subprocess.run([sys.executable, "-c", code.format(rc=rc)], capture_output=True,
+                           text=True, timeout=60)  # fmt: skip
+        assert r.stdout.split() == want.split(), r.stderr

@@ -2,6 +2,6 @@
 
 import sys
 
-from dualarm.cli import main
+from dualarm.cli import entry
 
-sys.exit(main())
+sys.exit(entry())

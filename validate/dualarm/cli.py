@@ -894,5 +894,22 @@ def main(argv: list[str] | None = None) -> int:
             _core.cancel(False)  # a later command in this process may run again
 
 
+def entry() -> int:
+    """The ``dualarm`` console script, ``python -m dualarm`` and ``python -m dualarm.cli``:
+    :func:`main`; after an interruption (130) a second Ctrl-C or SIGTERM is ignored while the
+    interpreter shuts down (Python restores the signals' original dispositions there, and a
+    signal then killed the process: exit -2 instead of the 130 already decided; measured
+    once in a loaded fresh clone, two SIGINTs 0.3 s apart)."""
+    code = main()
+    if code == EXIT_INTERRUPTED:
+        import signal
+        import threading
+
+        if threading.current_thread() is threading.main_thread():
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
+            signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    return code
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(entry())
