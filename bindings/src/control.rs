@@ -758,9 +758,9 @@ impl PyRustPlant {
 
     /// Current state: dict with `t, x, v, F, delta, residual, energy`.
     fn state<'py>(&mut self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        // the Rust chains' measurement never fails; a stop would be a bug named here
         if let Err(stop) = self.plant.measure(&mut self.meas) {
             return Err(pyo3::exceptions::PyRuntimeError::new_err(stop.to_string()));
-            // the Rust chains' never fail
         }
         let d = PyDict::new(py);
         let x: Vec<f64> = self

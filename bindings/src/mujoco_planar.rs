@@ -194,7 +194,7 @@ pub fn mujoco_run<'py>(
             residual: Cell::new(0.0),
         };
         let (scenario, inner) = c.parts();
-        dualarm_core::run::run_for(scenario, steps, &mut plant, inner)
+        dualarm_core::run::run_for(scenario, steps, &mut plant, inner, &mut interrupted)
     });
     if let Some(pending) = ctrl.pending() {
         crate::callback::reraise(pending)?;
@@ -207,8 +207,8 @@ pub fn mujoco_run<'py>(
 
 /// The MuJoCo model as a core [`Plant`], for the core's loop ([`dualarm_core::run::run_for`]):
 /// `measure` reads the state, the sensor forces, the penetrations and the connect violation
-/// (`dm_read`); `step` holds the torques over one control period (`dm_period`), looking at
-/// Ctrl-C and [`cancel`] every [`POLL_PERIODS`] periods.
+/// (`dm_read`); `step` holds the torques over one control period (`dm_period`). The loop
+/// looks at Ctrl-C and [`cancel`] ([`interrupted`]) every [`POLL_PERIODS`] periods.
 struct MujocoPlant<'a> {
     p: &'a DmPlant,
     split: bool,
@@ -249,9 +249,6 @@ impl Plant for MujocoPlant<'_> {
     }
 
     fn step(&mut self, tau: &[f64]) -> Result<(), Stop> {
-        if self.k % POLL_PERIODS == POLL_PERIODS - 1 && interrupted() {
-            return Err(Stop::Interrupted);
-        }
         self.k += 1;
         period(self.p, tau, self.split, self.k - 1).map_or(Ok(()), Err)
     }

@@ -112,16 +112,18 @@ pub fn initial_plant_of(s: &Scenario, plant_model: &crate::model::Model) -> Resu
 
 /// Run `controller` on `plant` for the scenario's duration; see the module docs.
 pub fn run(s: &Scenario, plant: &mut dyn Plant, controller: &mut dyn Controller) -> Trace {
-    run_for(s, s.steps(), plant, controller)
+    run_for(s, s.steps(), plant, controller, &mut || false)
 }
 
-/// [`run`] for `steps` periods: the controller reset, then [`closed_loop`] into a planar
+/// [`run`] for `steps` periods, asking `poll` every [`POLL_PERIODS`] periods whether to end
+/// ([`Stop::Interrupted`]): the controller reset, then [`closed_loop`] into a planar
 /// [`Trace`] (its stop, if any, recorded in it).
 pub fn run_for(
     s: &Scenario,
     steps: usize,
     plant: &mut dyn Plant,
     controller: &mut dyn Controller,
+    poll: &mut dyn FnMut() -> bool,
 ) -> Trace {
     let mut meas = Measurement::zeros(&s.model);
     let mut diag = Diagnostics::zeros(&s.model);
@@ -129,7 +131,7 @@ pub fn run_for(
     let mut trace = Trace::with_capacity(s, steps, &diag);
     controller.reset();
     let signals = (&mut meas, &mut diag, &mut tau[..]);
-    if let Some(stop) = closed_loop(plant, controller, &mut trace, signals, steps, &mut || false) {
+    if let Some(stop) = closed_loop(plant, controller, &mut trace, signals, steps, poll) {
         trace.stop(stop);
     }
     trace

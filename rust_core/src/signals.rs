@@ -5,7 +5,7 @@
 //! controllers depend on each other: both depend on this module.
 
 use crate::error::{check_finite, Result};
-use crate::geometry::{Dim, GraspType};
+use crate::geometry::Dim;
 use nalgebra::Vector6;
 
 use crate::model::Model;
@@ -135,9 +135,7 @@ impl<const E: usize> DiagnosticsOf<E> {
             held,
         }
     }
-}
 
-impl<const E: usize> DiagnosticsOf<E> {
     /// The common tail of a control step, either dimension: each arm's manipulability `w` and
     /// fallback flag (`decs`) into these diagnostics, then the torques `buf` into `tau` only if
     /// every one is finite (a controller never returns NaN torques; on error `tau` is left as
@@ -160,11 +158,7 @@ impl<const E: usize> DiagnosticsOf<E> {
 impl Diagnostics {
     /// Zero diagnostics sized for `model`.
     pub fn zeros(model: &Model) -> Diagnostics {
-        let nb = if model.object.grasp == GraspType::Point {
-            1
-        } else {
-            3
-        };
+        let nb = model.object.grasp.n_internal(Dim::Plane);
         let m = model.object.grasp.per_hand(Dim::Plane);
         let r = model.arms[0].n() + model.arms[1].n() - 2 * m;
         Diagnostics::sized(nb, r, 3)

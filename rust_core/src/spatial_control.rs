@@ -59,7 +59,6 @@
 //! wrongly sized or non-finite measurement, non-finite torques) leaves the torques and the
 //! integral states as they were.
 
-use crate::spatial_scenario::singular_options;
 use nalgebra::{DMatrix, Matrix3, UnitQuaternion, Vector3, Vector6};
 
 use crate::decompose::{self, Decomposition};
@@ -71,6 +70,7 @@ pub use crate::signals::{SpatialDiagnostics, SpatialMeasurement};
 use crate::spatial::{SpatialArm, SpatialTerms, SpatialWork};
 use crate::spatial_object::{orientation_error, Pose, SpatialObject};
 use crate::spatial_plant::SpatialScene;
+use crate::spatial_scenario::singular_options;
 pub use crate::spatial_scenario::{
     SingularSettings, SpatialControllerParams, SpatialImpedanceGains, SpatialRacGains,
     SpatialScenario,

@@ -221,36 +221,19 @@ impl Plant<SpatialMeasurement> for RustScene<'_> {
 }
 
 /// Run `ctl` on `plant` for `periods` control periods of `ctl.dt()`, `substeps` plant steps
-/// each (`>= 1`). A refused control step or a failed plant step ends the run with
-/// [`Error::Simulation`] naming the time; the trace up to there is lost with it (a run either
-/// completes or says why not).
+/// each (`>= 1`), through [`run_scene`]. A refused control step or a failed plant step ends the
+/// run with [`Error::Simulation`] naming the time; the trace up to there is lost with it (a run
+/// either completes or says why not; the bindings keep it: [`run_scene`]).
 pub fn run(
     plant: &mut SpatialPlant,
     ctl: &mut dyn SpatialController,
     periods: usize,
     substeps: usize,
 ) -> Result<SpatialTrace> {
-    run_polled(plant, ctl, periods, substeps, &mut || false)
-}
-
-/// [`run`] on the Rust plant through [`run_scene`], asking `stop` every
-/// [`crate::run::POLL_PERIODS`]
-/// periods whether to end: when it says so the run ends with [`Error::External`]
-/// `"interrupted"` (the caller knows why).
-pub fn run_polled(
-    plant: &mut SpatialPlant,
-    ctl: &mut dyn SpatialController,
-    periods: usize,
-    substeps: usize,
-    stop: &mut dyn FnMut() -> bool,
-) -> Result<SpatialTrace> {
     let dt = ctl.dt();
     let mut scene = RustScene::new(plant, dt, substeps)?;
-    match run_scene(&mut scene, ctl, periods, stop) {
+    match run_scene(&mut scene, ctl, periods, &mut || false) {
         (trace, None) => Ok(trace),
-        (_, Some(Stop::Interrupted)) => Err(Error::External {
-            reason: "interrupted".into(),
-        }),
         (_, Some(Stop::Controller { t, message })) => Err(Error::Simulation { t, reason: message }),
         (_, Some(stop)) => Err(Error::Simulation {
             t: plant.time(),
