@@ -663,3 +663,13 @@ def test_a_3d_run_that_diverges_is_a_failed_check_with_its_rows_kept(tmp_path):
     text, sc = _short("two_pandas_box_rigid_rac", 0.6)
     tr = scene_control.rust_trace(scene_control.Sides.same(sc), text, "s.json")
     assert "failure" not in tr and len(tr["t"]) == 600
+
+
+@pytest.mark.e2e
+def test_suite_spatial_runs_your_controller(tmp_path):
+    # --suite spatial --controller runs yours on the shipped scenarios: one that cannot load is
+    # bad input at once (it was once ignored, and the suite ran the scenarios' own)
+    r = _cli("validate", "--suite", "spatial", "--controller", "no_such_module:Ctl", "--out",
+             "o", "--quiet", cwd=tmp_path)  # fmt: skip
+    assert r.returncode == 2 and "no_such_module" in r.stderr, r.stderr
+    assert r.stderr.count("\n") == 1 and not (tmp_path / "o").exists()

@@ -394,27 +394,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         controller=args.controller,
         threads=args.threads,
     )
-    if doc["interrupted"] and doc["samples_done"] == 0:
-        # nothing finished: an earlier report in --out stays as it was (never an emptier one)
-        print(
-            f"INTERRUPTED: 0/{doc['samples_requested']} samples finished; nothing written, "
-            f"{args.out} left as it was; no verdict"
-        )
-        return EXIT_INTERRUPTED
-    from dualarm.workers import deferred_signals
-
-    with deferred_signals():  # Ctrl-C while writing: the finished samples are written first
-        out = sweep.write(doc, Path(args.out))
-    sweep.print_summary(doc)
-    print(f"report: {out / 'report.html'}")
-    if doc["interrupted"]:
-        v = doc["verdicts"]
-        print(
-            f"INTERRUPTED: {doc['samples_done']}/{doc['samples_requested']} samples written "
-            f"({v['pass']} pass, {v['warn']} warn, {v['fail']} fail); no verdict"
-        )
-        return EXIT_INTERRUPTED
-    return EXIT_FAIL if doc["gate"] == "fail" else EXIT_OK
+    return sweep.finish(doc, Path(args.out))
 
 
 def cmd_sensitivity(args: argparse.Namespace) -> int:

@@ -52,6 +52,13 @@ class Signal:
         return f" after {self.t_from} s" if self.t_from > 0 else ""
 
 
+def weld_floor(step_rust: float, step_mujoco: float, weld: float) -> float:
+    """The floor of a 3-D comparison (its welds in place of the planar connects):
+    ``step_rust + step_mujoco + 4/3 weld``, ``weld`` the welds' time-constant-halving
+    difference (Richardson, as the planar ``connect`` term of :func:`floor_of`)."""
+    return step_rust + step_mujoco + RICHARDSON * weld
+
+
 def max_diff(a: dict[str, Any], b: dict[str, Any], sig: Signal) -> float:
     """Max over rows (``t >= sig.t_from``) and columns of ``|a - b|`` for ``sig``; rows both
     traces have (a failed run is shorter); NaN when none."""

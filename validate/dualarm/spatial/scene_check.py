@@ -35,6 +35,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from dualarm.gate.checks import Check
+from dualarm.gate.floor import weld_floor
 
 if TYPE_CHECKING:
     import mujoco
@@ -199,7 +200,7 @@ def l2_checks(
     weld_diff = _diffs(muj_half, muj_weld)
     out = []
     for key, v in diff.items():
-        floor = step_r[key] + step_m[key] + 4.0 / 3.0 * weld_diff[key]
+        floor = weld_floor(step_r[key], step_m[key], weld_diff[key])
         if floor == 0.0 and v == 0.0:
             out.append(
                 Check.not_applicable(

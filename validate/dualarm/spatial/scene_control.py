@@ -35,6 +35,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from dualarm.gate.checks import Check
+from dualarm.gate.floor import weld_floor
 
 if TYPE_CHECKING:
     import mujoco
@@ -504,7 +505,7 @@ def l3_checks(
     u = units(names)
     out = []
     for key, v in diff.items():
-        floor = step_r[key] + step_m[key] + 4.0 / 3.0 * weld_d[key]
+        floor = weld_floor(step_r[key], step_m[key], weld_d[key])
         name = f"L3 {key}"
         if floor == 0.0:
             out.append(

@@ -177,12 +177,15 @@ def run_sample(task: tuple[Any, ...]) -> dict[str, Any]:
 
 def ratio_to_floor(results: list[dict[str, Any]]) -> dict[str, Any]:
     """Per L2/L3 check over the samples, its value over its measured floor (``step_rust +
-    step_mujoco + 4/3 weld``): min, median and max (how close the budgets sit to the floor)."""
+    step_mujoco + 4/3 weld``, :func:`dualarm.gate.floor.weld_floor`): min, median and max
+    (how close the budgets sit to the floor)."""
+    from dualarm.gate.floor import weld_floor
+
     ratios: dict[str, list[float]] = {}
     for r in results:
         for c in r["checks"]:
             fl = c.get("floor") or {}
-            floor = fl.get("step_rust", 0) + fl.get("step_mujoco", 0) + 4 / 3 * fl.get("weld", 0)
+            floor = weld_floor(fl.get("step_rust", 0), fl.get("step_mujoco", 0), fl.get("weld", 0))
             if floor and isinstance(c["value"], float):
                 ratios.setdefault(c["name"], []).append(c["value"] / floor)
     return {
@@ -197,7 +200,7 @@ def cli(args: argparse.Namespace) -> int:
     false alarm on a correct model), 130 when interrupted."""
     from dualarm.outputs.staging import check_replaceable
     from dualarm.tools import sweep
-    from dualarm.workers import deferred_signals, run_tasks, worker_count
+    from dualarm.workers import worker_count
 
     sweep.check_samples(args.samples)
     args.jobs = worker_count(args.jobs, "--jobs")
@@ -219,38 +222,14 @@ def cli(args: argparse.Namespace) -> int:
     out = Path(args.out)
     check_replaceable(out, "sweep")
     sweep.pyplot()  # imported now, not on an interrupted sweep's way out
-    results: dict[int, dict[str, Any]] = {}
     progress = sweep.Progress(args.samples, enabled=not args.quiet)
-    t0 = time.perf_counter()
-
-    def keep(r: dict[str, Any]) -> None:
-        results[r["index"]] = r
-        progress.sample(r)
-
     levels = {"all": ("L2", "L3"), "l2": ("L2",), "l3": ("L3",)}[args.levels]
     tasks = [(str(path), args.seed, i, levels, spec) for i in range(args.samples)]
-    interrupted = False
-    try:
-        run_tasks(run_sample, tasks, keep, jobs=args.jobs, threads=threads, scheduler=scheduler,
-                  say=progress.say)  # fmt: skip
-    except KeyboardInterrupt:
-        interrupted = True
-    finally:
-        progress.close()
-    if interrupted and not results:  # an earlier sweep.json in --out stays as it was
-        print(f"INTERRUPTED: 0/{args.samples} samples finished; nothing written, {out} left as "
-              "it was; no verdict")  # fmt: skip
-        return 130
-    ordered = [results[i] for i in sorted(results)]
+    t0 = time.perf_counter()
+    ordered, interrupted = sweep.run_samples(run_sample, tasks, progress, args.jobs, threads,
+                                             scheduler)  # fmt: skip
     doc = sweep.aggregate(ordered, path, args.samples, args.seed, args.jobs, scheduler,
                           interrupted, time.perf_counter() - t0, strict=True)  # fmt: skip
     doc.update(controller=spec or "scenario", threads=threads, levels=list(levels),
                ratio_to_floor=ratio_to_floor(ordered))  # fmt: skip
-    with deferred_signals():  # Ctrl-C while writing: the finished samples are written first
-        sweep.write(doc, out)
-    sweep.print_summary(doc)
-    print(f"report: {out / 'report.html'}")
-    if interrupted:
-        print("INTERRUPTED")
-        return 130
-    return 1 if doc["gate"] == "fail" else 0
+    return sweep.finish(doc, out)

@@ -378,7 +378,7 @@ def requested(
     sides = checked_sides(runs)
     spec = getattr(args, "controller", None)
     user = None
-    if spec and args.scenario:
+    if spec:  # the first scenario's setup (--scene alone has none: refused above)
         scene_file, scenarios = next(iter(runs.items()))
         f0, text0 = scenarios[0]
         user = load_optional(spec, scene_control.setup(sides[scene_file], text0, str(f0)))

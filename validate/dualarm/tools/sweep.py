@@ -28,7 +28,7 @@ import json
 import math
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any, TextIO
 
@@ -201,7 +201,6 @@ def run(
     from dualarm.gate.checks import load_tolerances
 
     progress = progress or Progress(samples, enabled=False)
-    say = progress.say
     base_file = Path(base_file)
     from dualarm.inputs import read_json
 
@@ -215,22 +214,8 @@ def run(
     ranges = ranges or load_ranges(default_ranges_file(base_model))
     tol = load_tolerances()
     tasks = ((base_scenario, base_model, ranges, seed, i, tol, controller) for i in range(samples))
-    results: dict[int, dict[str, Any]] = {}
-    interrupted = False
     t0 = time.perf_counter()
-
-    def keep(r: dict[str, Any]) -> None:
-        results[r["index"]] = r
-        progress.sample(r)
-
-    try:
-        run_tasks(run_sample, tasks, keep, jobs=jobs, threads=threads, scheduler=scheduler, say=say)
-    except KeyboardInterrupt:
-        interrupted = True
-        say(f"[sweep] interrupted: keeping {len(results)} finished samples")
-    finally:
-        progress.close()
-    ordered = [results[i] for i in sorted(results)]
+    ordered, interrupted = run_samples(run_sample, tasks, progress, jobs, threads, scheduler)
     doc = aggregate(
         ordered,
         base_file,
@@ -245,6 +230,62 @@ def run(
     doc["controller"] = controller or "scenario"
     doc["threads"] = int(threads)
     return doc
+
+
+def run_samples(
+    worker: Any,
+    tasks: Iterable[Any],
+    progress: Progress,
+    jobs: int = 1,
+    threads: int = 1,
+    scheduler: str | None = None,
+) -> tuple[list[dict[str, Any]], bool]:
+    """Run ``worker`` on every task of a sweep of either dimension (:func:`run_tasks`: ``jobs``
+    processes, ``threads`` threads or the Dask ``scheduler``), each finished sample counted by
+    ``progress``: the finished samples in index order, and whether Ctrl-C ended it."""
+    results: dict[int, dict[str, Any]] = {}
+    interrupted = False
+
+    def keep(r: dict[str, Any]) -> None:
+        results[r["index"]] = r
+        progress.sample(r)
+
+    try:
+        run_tasks(worker, tasks, keep, jobs=jobs, threads=threads, scheduler=scheduler,
+                  say=progress.say)  # fmt: skip
+    except KeyboardInterrupt:
+        interrupted = True
+        progress.say(f"[sweep] interrupted: keeping {len(results)} finished samples")
+    finally:
+        progress.close()
+    return [results[i] for i in sorted(results)], interrupted
+
+
+def finish(doc: dict[str, Any], out: Path) -> int:
+    """The end of a sweep of either dimension: ``doc`` written to ``out`` (:func:`write`;
+    nothing when no sample finished, so an earlier report stays as it was), the summary
+    printed; the exit code: 130 interrupted, 1 the gate failed, else 0."""
+    if doc["interrupted"] and doc["samples_done"] == 0:
+        # nothing finished: an earlier report in --out stays as it was (never an emptier one)
+        print(
+            f"INTERRUPTED: 0/{doc['samples_requested']} samples finished; nothing written, "
+            f"{out} left as it was; no verdict"
+        )
+        return 130
+    from dualarm.workers import deferred_signals
+
+    with deferred_signals():  # Ctrl-C while writing: the finished samples are written first
+        write(doc, out)
+    print_summary(doc)
+    print(f"report: {out / 'report.html'}")
+    if doc["interrupted"]:
+        v = doc["verdicts"]
+        print(
+            f"INTERRUPTED: {doc['samples_done']}/{doc['samples_requested']} samples written "
+            f"({v['pass']} pass, {v['warn']} warn, {v['fail']} fail); no verdict"
+        )
+        return 130
+    return 1 if doc["gate"] == "fail" else 0
 
 
 def sample_verdict(r: dict[str, Any]) -> str:
