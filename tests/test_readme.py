@@ -3,6 +3,7 @@ like the repository: `models/`, `examples/`, the Cargo workspace linked in), eac
 `--suite all` command's run is the session's one run of the paper and rigid suites, which the
 harness and gate tests read too."""
 
+import json
 import re
 import shlex
 import subprocess
@@ -51,6 +52,15 @@ def test_readme_command_runs_as_written(cmd, readme_folder, request):
     for word in shlex.split(cmd):
         if word.endswith((".csv", ".npz", ".xml")) and word != "my_arms.xml":
             assert (readme_folder / word).is_file(), word
+    if "spatial_pd_controller.py:SpatialPD" in cmd:
+        # a user's 3-D controller through the command (in a process of its own) passes the
+        # gate; L4's null-motion claim is not one it makes
+        words = shlex.split(cmd)
+        report = readme_folder / words[words.index("--out") + 1] / "report.json"
+        out = json.loads(report.read_text())
+        assert out["controller"] == words[words.index("--controller") + 1]
+        na = {c["name"]: c["na"] for c in out["checks"] if c["severity"] == "na"}
+        assert "no claim of the paper's null motion" in na["L4 null motion raises w"], na
 
 
 @pytest.mark.e2e

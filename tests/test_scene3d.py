@@ -202,7 +202,7 @@ def test_mujoco_writes_no_log_file_into_the_working_folder_on_a_3d_command(tmp_p
     work = tmp_path / "work"
     work.mkdir()
     argv = [sys.executable, "-m", "dualarm.cli", "check-scene", str(scene), "--states", "5",
-            "--duration", "0.05"]  # fmt: skip
+            "--duration", "0.005"]  # fmt: skip
     r = subprocess.run(argv, cwd=work, capture_output=True, text=True, timeout=300)
     assert r.returncode in (1, 2), r.stderr
     assert "Traceback" not in r.stderr

@@ -174,19 +174,6 @@ def test_a_3d_run_longer_than_the_period_bound_is_refused_before_it_starts(tmp_p
     assert r.stderr.count("\n") == 1 and not (tmp_path / "r").exists()
 
 
-@pytest.mark.e2e
-def test_with_scene_the_scenario_needs_no_scene_key(tmp_path):
-    """docs/scenes.md: ``scene`` is needed only without ``--scene`` (it was demanded: exit 2)."""
-    doc = json.loads((SCENES / "two_pandas_box_point_rac.json").read_text())
-    del doc["scene"]
-    doc.update(duration=0.05, trajectory=dict(doc["trajectory"], start=0.01, end=0.04))
-    f = tmp_path / "noscene.json"
-    f.write_text(json.dumps(doc))
-    r = _cli("validate", "--scene", str(SCENES / "two_pandas_box_point.json"), "--scenario",
-             str(f), "--out", "r", "--quiet", cwd=tmp_path)  # fmt: skip
-    assert r.returncode in (0, 1) and (tmp_path / "r" / "report.json").is_file(), r.stderr
-
-
 @pytest.mark.unit
 @pytest.mark.parametrize("grasp", ["rigid", "point"])
 def test_the_scenario_s_scene_key_is_needed_without_scene(tmp_path, grasp):
@@ -251,6 +238,7 @@ def test_the_spatial_command_writes_its_report(tmp_path):
     doc = json.loads(text)
     doc["duration"], doc["internal"]["ramp"] = 0.6, 0.1
     doc["trajectory"].update(start=0.1, end=0.3)
+    del doc["scene"]  # docs/scenes.md: needed only without --scene (it was demanded: exit 2)
     f = tmp_path / "short.json"
     f.write_text(json.dumps(doc))
     r = _cli("validate", "--scene", str(SCENES / "two_pandas_box_point.json"), "--scenario",
@@ -404,30 +392,24 @@ def test_a_3d_controller_that_raises_or_returns_the_wrong_size_is_named():
 
 @pytest.mark.e2e
 def test_your_own_3d_controller_through_the_command(tmp_path):
-    # in a process of its own (dualarm.isolation), every level: the delegate passes the gate
-    # (exit 0: its runs are the built-in ones), the flipped wrench fails it (exit 1)
+    # in a process of its own (dualarm.isolation), every level: the flipped wrench fails the
+    # gate (exit 1). A user's controller passing it through this command is the README's
+    # `--controller examples/spatial_pd_controller.py:SpatialPD` (tests/test_readme.py)
     text, _ = _short("two_pandas_box_point_rac")
     doc = json.loads(text)
     doc["duration"] = 2.0
     f = tmp_path / "short.json"
     f.write_text(json.dumps(doc))
-    here = Path(__file__).parent / "spatial_delegate.py"
-    scene = str(SCENES / "two_pandas_box_point.json")
-    for cls, code in (("Delegate", 0), ("Flipped", 1)):
-        r = _cli("validate", "--scene", scene, "--scenario", str(f), "--out", cls, "--quiet",
-                 "--controller", f"{here}:{cls}", cwd=tmp_path)  # fmt: skip
-        out = json.loads((tmp_path / cls / "report.json").read_text())
-        assert out["controller"] == f"{here}:{cls}"
-        failed = [c["name"] for c in out["checks"] if c["severity"] == "fail" and c["gate"]]
-        assert r.returncode == code, (failed, r.stderr)
-        if code == 0:
-            na = {c["name"]: c["na"] for c in out["checks"] if c["severity"] == "na"}
-            assert "no claim of the paper's null motion" in na["L4 null motion raises w"]
-        else:
-            # the squeeze loop runs away: the run ends, one failed check says why
-            (why,) = [c["detail"] for c in out["checks"] if c["name"] == "L3 run completed"]
-            assert failed == ["L3 run completed"] and why, out["checks"]
-            print("flipped:", why)
+    ctl = f"{Path(__file__).parent / 'spatial_delegate.py'}:Flipped"
+    r = _cli("validate", "--scene", str(SCENES / "two_pandas_box_point.json"), "--scenario",
+             str(f), "--out", "F", "--quiet", "--controller", ctl, cwd=tmp_path)  # fmt: skip
+    out = json.loads((tmp_path / "F" / "report.json").read_text())
+    assert out["controller"] == ctl
+    failed = [c["name"] for c in out["checks"] if c["severity"] == "fail" and c["gate"]]
+    assert r.returncode == 1, (failed, r.stderr)
+    # the squeeze loop runs away: the run ends, one failed check says why
+    (why,) = [c["detail"] for c in out["checks"] if c["name"] == "L3 run completed"]
+    assert failed == ["L3 run completed"] and why, out["checks"]
 
 
 @pytest.mark.e2e
