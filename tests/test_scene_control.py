@@ -369,7 +369,6 @@ def test_your_own_3d_controller_runs_as_the_built_in_ones(name):
 
 @pytest.mark.e2e
 def test_a_3d_controller_that_raises_or_returns_the_wrong_size_is_named():
-    from dualarm.errors import DualArmError
 
     text, sc = _short("two_pandas_box_point_rac")
     sides = scene_control.Sides.same(sc)
@@ -385,9 +384,9 @@ def test_a_3d_controller_that_raises_or_returns_the_wrong_size_is_named():
     assert len(tr["t"]) == 50
     tr = scene_control.mujoco_trace(sides, text, "s.json", user=Short)
     assert "user controller's tau: expected 14 values, got 13" in tr["failure"]
-    # the Python loop (the contact variant's) raises it
-    with pytest.raises(DualArmError, match="user controller's tau: expected 14 values, got 13"):
-        scene_control.mujoco_trace(sides, text, "s.json", loop="python", user=Short)
+    # the Python loop (the contact variant's) stops as the native one, with the same words
+    py = scene_control.mujoco_trace(sides, text, "s.json", loop="python", user=Short)
+    assert py["failure"] == tr["failure"] and len(py["t"]) == len(tr["t"])
 
 
 @pytest.mark.e2e
@@ -640,6 +639,16 @@ def test_a_3d_run_that_diverges_is_a_failed_check_with_its_rows_kept(tmp_path):
     rust = np.load(tmp_path / "r" / "fast_rust.npz")
     beyond = max(np.abs(rust["qd"][-1]).max() / 100.0, np.abs(rust["e"][-1]).max() / 0.5)
     assert 10 < len(rust["t"]) < 1000 and beyond > 1.0  # the last row failed the test
+    # MuJoCo's Python loop (the contact variant's) applies the core's test too: the same stop,
+    # the same rows as the native loop
+    text = f.read_text()
+    sides = scene_control.Sides.same(scene3d.load_scene(SCENES / "two_pandas_box_rigid.json"))
+    native = scene_control.mujoco_trace(sides, text, str(f))
+    python = scene_control.mujoco_trace(sides, text, str(f), loop="python")
+    assert native["failure"].startswith("diverged at t = "), native["failure"]
+    assert python.keys() == native.keys() and python["failure"] == native["failure"]
+    for k in native.keys() - {"failure"}:
+        np.testing.assert_array_equal(python[k], native[k], err_msg=k)
     # the same scenario at its shipped speed runs through: the divergence test is not a
     # false alarm (the shipped runs end within 2 mm of their pose)
     text, sc = _short("two_pandas_box_rigid_rac", 0.6)

@@ -12,13 +12,10 @@
 
 use std::sync::{Arc, Mutex};
 
-use dualarm_core::control::{Controller, Observer};
+use dualarm_core::control::Observer;
+use dualarm_core::external::{External, TorqueSource};
 use dualarm_core::model::Scenario;
-use dualarm_core::signals::{Diagnostics, Measurement};
-use dualarm_core::spatial_control::{
-    SpatialController, SpatialDiagnostics, SpatialKinematics, SpatialMeasurement, SpatialObserver,
-    SpatialScenario,
-};
+use dualarm_core::spatial_control::{SpatialMeasurement, SpatialObserver, SpatialScenario};
 use dualarm_core::spatial_object::Pose;
 use dualarm_core::spatial_plant::SpatialScene;
 use dualarm_core::Error;
@@ -29,37 +26,38 @@ use pyo3::prelude::*;
 /// that met it stops, and re-raised by the binding that started the run.
 pub type Pending = Arc<Mutex<Option<PyErr>>>;
 
-/// A Python controller object behind the core [`Controller`] trait.
-pub struct PyCallback {
+/// A user's Python controller object as the torque source of an [`External`] controller.
+pub struct PySource {
     obj: Py<PyAny>,
-    obs: Observer,
-    dt: f64,
-    n: usize,
-    x: Vec<f64>,
-    v: Vec<f64>,
     /// The interruption met inside `step`, if any.
     pub pending: Pending,
-    /// Why the last `reset()` failed: the run's first `step` fails with it (a controller
-    /// whose reset raised is not in the state its author meant; it must not run as if reset).
-    reset_failure: Option<String>,
 }
 
-impl PyCallback {
-    /// Wrap `obj` (checked to have a callable `step`) for scenario `s`.
-    pub fn new(py: Python<'_>, obj: Py<PyAny>, s: &Scenario) -> PyResult<PyCallback> {
+impl PySource {
+    /// `obj`, checked to have a callable `step`.
+    fn new(py: Python<'_>, obj: Py<PyAny>) -> PyResult<PySource> {
         check_step(py, &obj)?;
-        let n = s.model.arms[0].n() + s.model.arms[1].n();
-        Ok(PyCallback {
+        Ok(PySource {
             obj,
-            obs: Observer::new(s),
-            dt: s.dt,
-            n,
-            x: vec![0.0; n + 3],
-            v: vec![0.0; n + 3],
             pending: Arc::new(Mutex::new(None)),
-            reset_failure: None,
         })
     }
+}
+
+/// A user's planar controller: its torques from Python, its diagnostics the core's
+/// [`Observer`]'s.
+pub type PyCallback = External<Observer, PySource>;
+
+/// Wrap `obj` (checked to have a callable `step`) for scenario `s`.
+pub fn planar(py: Python<'_>, obj: Py<PyAny>, s: &Scenario) -> PyResult<PyCallback> {
+    let n = s.model.arms[0].n() + s.model.arms[1].n();
+    let source = PySource::new(py, obj)?;
+    Ok(External::new::<dualarm_core::signals::Measurement>(
+        Observer::new(s),
+        source,
+        n,
+        s.dt,
+    ))
 }
 
 /// The run's error for exception `e` raised by a user's controller (`what`: where, e.g.
@@ -149,46 +147,23 @@ fn call_step(
     Ok(out)
 }
 
-impl Controller for PyCallback {
-    fn reset(&mut self) {
-        self.reset_failure = Python::attach(|py| call_reset(py, &self.obj, &self.pending))
+impl TorqueSource for PySource {
+    fn reset(&mut self) -> Option<String> {
+        Python::attach(|py| call_reset(py, &self.obj, &self.pending))
     }
 
     fn step(
         &mut self,
-        meas: &Measurement,
+        t: f64,
+        x: &[f64],
+        v: &[f64],
+        f: &[f64],
         tau: &mut [f64],
-        diag: &mut Diagnostics,
     ) -> dualarm_core::error::Result<()> {
-        dualarm_core::error::check_len("tau", tau, self.n)?;
-        if let Some(reason) = &self.reset_failure {
-            return Err(Error::External {
-                reason: reason.clone(),
-            });
-        }
-        let mut d = diag.clone();
-        self.obs.observe(meas, &mut d)?;
-        let n = self.n;
-        self.x[..n].copy_from_slice(&meas.q);
-        self.x[n..].copy_from_slice(&meas.pose);
-        self.v[..n].copy_from_slice(&meas.qd);
-        self.v[n..].copy_from_slice(&meas.twist);
-        let out = Python::attach(|py| {
-            call_step(
-                py,
-                &self.obj,
-                &self.pending,
-                (meas.t, &self.x, &self.v, &meas.f),
-                n,
-            )
-        })?;
+        let out =
+            Python::attach(|py| call_step(py, &self.obj, &self.pending, (t, x, v, f), tau.len()))?;
         tau.copy_from_slice(&out);
-        *diag = d;
         Ok(())
-    }
-
-    fn dt(&self) -> f64 {
-        self.dt
     }
 }
 
@@ -200,97 +175,26 @@ pub fn reraise(pending: &Pending) -> PyResult<()> {
     }
 }
 
-/// A Python object as a core [`SpatialController`]: a user's own controller of a 3-D scene,
-/// through the same protocol with the scene's sizes: `step(t, x, v, F) -> tau` with `x = [q_1,
-/// q_2, p, quat]` (rad; the object frame's origin, m, world; its attitude `w, x, y, z`), `v =
-/// [q_dot_1, q_dot_2, v, omega]` (per s; the origin's velocity and the angular velocity, world),
-/// `F` each hand's wrench on the object (world, N and N m about the pad origin: 6 values for a
-/// point grasp, 12 for a rigid one), `tau` the stacked joint torques; optional `reset()`. The
-/// diagnostics are the core's [`SpatialObserver`]'s.
-pub struct PySpatialCallback {
+/// A user's controller of a 3-D scene, through the same protocol with the scene's sizes:
+/// `step(t, x, v, F) -> tau` with `x = [q_1, q_2, p, quat]` (rad; the object frame's origin, m,
+/// world; its attitude `w, x, y, z`), `v = [q_dot_1, q_dot_2, v, omega]` (per s; the origin's
+/// velocity and the angular velocity, world), `F` each hand's wrench on the object (world, N
+/// and N m about the pad origin: 6 values for a point grasp, 12 for a rigid one), `tau` the
+/// stacked joint torques; optional `reset()`. The diagnostics are the core's
+/// [`SpatialObserver`]'s.
+pub type PySpatialCallback = External<SpatialObserver, PySource>;
+
+/// Wrap `obj` (checked to have a callable `step`) for scenario `s` on the model `scene`, the
+/// trajectory from `pose0`.
+pub fn spatial(
+    py: Python<'_>,
     obj: Py<PyAny>,
-    obs: SpatialObserver,
-    dt: f64,
-    x: Vec<f64>,
-    v: Vec<f64>,
-    /// The interruption met inside `step`, if any.
-    pub pending: Pending,
-    reset_failure: Option<String>,
-}
-
-impl PySpatialCallback {
-    /// Wrap `obj` (checked to have a callable `step`) for scenario `s` on the model `scene`,
-    /// the trajectory from `pose0`.
-    pub fn new(
-        py: Python<'_>,
-        obj: Py<PyAny>,
-        scene: &SpatialScene,
-        s: &SpatialScenario,
-        pose0: Pose,
-    ) -> PyResult<PySpatialCallback> {
-        check_step(py, &obj)?;
-        let obs =
-            SpatialObserver::new(scene, s, pose0).map_err(|e| crate::convert::core_err(py, e))?;
-        let n = obs.kin.n_total();
-        Ok(PySpatialCallback {
-            obj,
-            obs,
-            dt: s.dt,
-            x: vec![0.0; n + 7],
-            v: vec![0.0; n + 6],
-            pending: Arc::new(Mutex::new(None)),
-            reset_failure: None,
-        })
-    }
-}
-
-impl Controller<SpatialMeasurement, SpatialDiagnostics> for PySpatialCallback {
-    fn reset(&mut self) {
-        self.reset_failure = Python::attach(|py| call_reset(py, &self.obj, &self.pending))
-    }
-
-    fn step(
-        &mut self,
-        meas: &SpatialMeasurement,
-        tau: &mut [f64],
-        diag: &mut SpatialDiagnostics,
-    ) -> dualarm_core::error::Result<()> {
-        let n = self.obs.kin.n_total();
-        dualarm_core::error::check_len("tau", tau, n)?;
-        if let Some(reason) = &self.reset_failure {
-            return Err(Error::External {
-                reason: reason.clone(),
-            });
-        }
-        let mut d = diag.clone();
-        self.obs.observe(meas, &mut d)?;
-        let (p, q) = (meas.pose.p, meas.pose.q.quaternion());
-        self.x[..n].copy_from_slice(&meas.q);
-        self.x[n..n + 3].copy_from_slice(p.as_slice());
-        self.x[n + 3..].copy_from_slice(&[q.w, q.i, q.j, q.k]);
-        self.v[..n].copy_from_slice(&meas.qd);
-        self.v[n..].copy_from_slice(meas.twist.as_slice());
-        let out = Python::attach(|py| {
-            call_step(
-                py,
-                &self.obj,
-                &self.pending,
-                (meas.t, &self.x, &self.v, &meas.f),
-                n,
-            )
-        })?;
-        tau.copy_from_slice(&out);
-        *diag = d;
-        Ok(())
-    }
-
-    fn dt(&self) -> f64 {
-        self.dt
-    }
-}
-
-impl SpatialController for PySpatialCallback {
-    fn kinematics(&self) -> &SpatialKinematics {
-        &self.obs.kin
-    }
+    scene: &SpatialScene,
+    s: &SpatialScenario,
+    pose0: Pose,
+) -> PyResult<PySpatialCallback> {
+    let source = PySource::new(py, obj)?;
+    let obs = SpatialObserver::new(scene, s, pose0).map_err(|e| crate::convert::core_err(py, e))?;
+    let n = obs.kin.n_total();
+    Ok(External::new::<SpatialMeasurement>(obs, source, n, s.dt))
 }

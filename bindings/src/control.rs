@@ -336,8 +336,8 @@ pub fn simulate_trace<'py>(
             })
             .py_err(py)?,
         Some(obj) => {
-            let mut cb = crate::callback::PyCallback::new(py, obj, &s)?;
-            let pending = cb.pending.clone();
+            let mut cb = crate::callback::planar(py, obj, &s)?;
+            let pending = cb.source.pending.clone();
             let r = py.detach(|| {
                 let m: &dualarm_core::model::Model = pm.as_deref().unwrap_or(&s.model);
                 simulate_with(&s, m, &mut cb)
@@ -503,8 +503,8 @@ impl PyController {
         let trace = record.then(|| Trace::with_capacity(&s, s.steps(), &diag));
         let (inner, pending): (Box<dyn Controller + Send + Sync>, _) = match python {
             Some(obj) => {
-                let cb = crate::callback::PyCallback::new(py, obj, &s)?;
-                let p = cb.pending.clone();
+                let cb = crate::callback::planar(py, obj, &s)?;
+                let p = cb.source.pending.clone();
                 (Box::new(cb), Some(p))
             }
             None => (control::from_scenario(&s), None),
@@ -656,6 +656,14 @@ impl PyController {
         d.set_item("w", vec_to_py(py, &g.w))?;
         d.set_item("fallback", g.fallback.to_vec())?;
         Ok(d)
+    }
+
+    /// Whether the last step's row fails the core's divergence test
+    /// (`dualarm_core::run::diverged`: an object pose error above `DIVERGED_POSE_ERROR`, m or
+    /// rad, or a joint rate above `DIVERGED_JOINT_RATE`, rad/s): the core loop's test, for a
+    /// loop written in Python.
+    fn diverged(&self) -> bool {
+        dualarm_core::run::diverged(&self.meas, &self.diag)
     }
 
     /// The recorded steps (needs `record=True`), as `simulate` returns them; `delta` and

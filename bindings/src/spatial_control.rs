@@ -3,6 +3,7 @@
 //! a measurement from any plant (MuJoCo's), or a whole closed-loop run on the Rust plant with
 //! the GIL released.
 
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Mutex;
 
 use dualarm_core::geometry::Dim;
@@ -34,6 +35,8 @@ pub struct PySpatialController {
     pub(crate) diag: Mutex<SpatialDiagnostics>,
     scenario: SpatialScenario,
     nf: usize,
+    /// Whether the last step's row failed the core's divergence test.
+    diverged: AtomicBool,
     /// Set for a user's Python controller: the interruption its `step` met, if any.
     pub(crate) pending: Option<crate::callback::Pending>,
 }
@@ -92,8 +95,8 @@ impl PySpatialController {
         let (ctl, pending): (Box<dyn SpatialController + Send + Sync>, _) = match python {
             None => (controller(sc, &s, st.pose).py_err(py)?, None),
             Some(obj) => {
-                let cb = crate::callback::PySpatialCallback::new(py, obj, sc, &s, st.pose)?;
-                let pending = cb.pending.clone();
+                let cb = crate::callback::spatial(py, obj, sc, &s, st.pose)?;
+                let pending = cb.source.pending.clone();
                 (Box::new(cb), Some(pending))
             }
         };
@@ -102,6 +105,7 @@ impl PySpatialController {
             nf: 2 * sc.body.grasp.per_hand(Dim::Space),
             ctl: Mutex::new(ctl),
             diag: Mutex::new(diag),
+            diverged: AtomicBool::new(false),
             scenario: s,
             pending,
         })
@@ -226,7 +230,17 @@ impl PySpatialController {
         let r = c.step(&meas, &mut tau, &mut d);
         self.reraise()?;
         r.py_err(py)?;
+        let diverged = dualarm_core::run::diverged(&meas, &*d);
+        self.diverged.store(diverged, Ordering::Relaxed);
         Ok(vec_to_py(py, &tau))
+    }
+
+    /// Whether the last step's row fails the core's divergence test
+    /// (`dualarm_core::run::diverged`: the pose error the grasp holds above
+    /// `DIVERGED_POSE_ERROR`, m or rad, or a joint rate above `DIVERGED_JOINT_RATE`): the core
+    /// loop's test, for a loop written in Python.
+    fn diverged(&self) -> bool {
+        self.diverged.load(Ordering::Relaxed)
     }
 
     /// The last step's diagnostics: `V_I`, `V_Id`, `e`, `n_dot`, `n_dot_d`, `w`,

@@ -20,7 +20,7 @@
 //! eqs. 2-5 in 3-D), [`spatial_plant`] (two spatial arms, the object and 6-D grasp springs:
 //! the 3-D reference plant), [`spatial_control`] (both controllers in 3-D, the observer),
 //! [`spatial_scenario`] (the 3-D scenario file), [`spatial_run`] (3-D runs in the one loop, their trace). Shared:
-//! [`geometry`] (the plane and space, one grasp type for both), [`error`] (one error type), [`schema`] (the keys of the files and their JSON Schema). Units
+//! [`geometry`] (the plane and space, one grasp type for both), [`external`] (a controller whose torques come from outside the core, observed as the built-in ones), [`error`] (one error type), [`schema`] (the keys of the files and their JSON Schema). Units
 //! are SI, frames are the world's unless a name or doc says otherwise, and `F` is always the
 //! force (and moment) the arms apply **on the object**.
 
@@ -30,6 +30,7 @@ pub mod arm;
 pub mod control;
 pub mod decompose;
 pub mod error;
+pub mod external;
 pub mod geometry;
 pub mod grasp;
 pub mod model;

@@ -489,7 +489,7 @@ class MujocoPlant:
             ctrl.step_into(t, self.x(), self.v(), self.forces(), tau)
         except DualArmError as e:
             return False, f"controller at t = {t:.4f} s: {e}"
-        if diverged(ctrl, self.v(), self.n):
+        if ctrl.diverged():
             return True, f"diverged at t = {t:.4f} s"
         try:
             self.step(tau)
@@ -589,16 +589,6 @@ def run_mujoco(
     out["loop_s"] = t_loop
     out.update(plant.reader.finish(out, scenario))
     return Trace(out)
-
-
-def diverged(ctrl: Controller, v: np.ndarray, n: int) -> bool:
-    """The Rust runner's divergence test: pose error above ``DIVERGED_POSE_ERROR`` (m or rad)
-    or a joint rate above ``DIVERGED_JOINT_RATE`` (rad/s)."""
-    e = ctrl.diagnostics()["e"]
-    return bool(
-        np.max(np.abs(e)) > _core.DIVERGED_POSE_ERROR
-        or np.max(np.abs(v[:n])) > _core.DIVERGED_JOINT_RATE
-    )
 
 
 def inward_normals(model: Model, theta: float | np.ndarray) -> np.ndarray:

@@ -336,12 +336,12 @@ def mujoco_trace(
     fingertips' contact forces and its trace has two more fields, ``delta`` and ``cone``
     (per fingertip the penetration, m, and the friction cone's use:
     :meth:`MujocoScene.contact_state`). ``user``: your own controller (:func:`controller`).
-    The native loop's run that stops early (a MuJoCo warning, a refused step, the divergence
-    test) keeps its rows and says why in ``failure``; the loop below raises
-    :class:`~dualarm.errors.SimulationError`."""
+    A run that stops early (a MuJoCo warning or a state not finite, a refused step, the core's
+    divergence test) keeps its rows and says why in ``failure``, in either loop."""
     import mujoco
 
     from dualarm import _core
+    from dualarm.errors import DualArmError
 
     ctl = controller(sides, text, file, user)
     n = substeps(ctl.dt, dt)
@@ -357,12 +357,17 @@ def mujoco_trace(
         return _core.mujoco_spatial_run(ctl, m, d, ms.native_layout(n), False)
     names = [f[0] for f in _core.spatial_trace_fields()] + (["delta", "cone"] if contact else [])
     rows: dict[str, list[Any]] = {k: [] for k in names}
+    failure = None
     for k in range(ctl.periods):
         if k % 256 == 0 and _core.cancelled():
             raise KeyboardInterrupt  # the harness cancels the runs in its worker threads
         mujoco.mj_forward(m, d)
         q, qd, pos, quat, twist, wrench, t = ms.measure()
-        tau = ctl.step(q, qd, pos, quat, twist, wrench, t)
+        try:
+            tau = ctl.step(q, qd, pos, quat, twist, wrench, t)
+        except DualArmError as e:  # the core loop's Stop::Controller
+            failure = f"controller at t = {t:.4f} s: {e}"
+            break
         diag = ctl.diagnostics()
         row = {
             "t": [t],
@@ -379,18 +384,22 @@ def mujoco_trace(
             row["delta"], row["cone"] = ms.contact_state()
         for key in names:
             rows[key].append(np.asarray(row[key], float))
+        if ctl.diverged():  # the core loop's test, on the row just recorded
+            failure = f"diverged at t = {t:.4f} s"
+            break
         d.qfrc_applied[ms.dof] = tau
         mujoco.mj_step(m, d, nstep=n)
         bad = [mujoco.mjtWarning(w).name for w in range(len(d.warning)) if d.warning[w].number]
         if bad:
-            from dualarm.errors import SimulationError
-
-            raise SimulationError(f"MuJoCo warned {', '.join(bad)} by t = {d.time:.4f} s")
+            failure = f"MuJoCo warned {', '.join(bad)} by t = {d.time:.4f} s"
+            break
         if not np.isfinite(d.qpos).all():
-            from dualarm.errors import SimulationError
-
-            raise SimulationError(f"MuJoCo's state is not finite at t = {d.time:.4f} s")
-    return {k: np.array(v) for k, v in rows.items()}
+            failure = f"MuJoCo's state is not finite at t = {d.time:.4f} s"
+            break
+    out: dict[str, Any] = {k: np.array(v) for k, v in rows.items()}
+    if failure:
+        out["failure"] = failure
+    return out
 
 
 def _angles(qa: np.ndarray, qb: np.ndarray) -> np.ndarray:
@@ -791,9 +800,9 @@ def contact_jobs(sides: Sides, text: str, file: str, user: Any = None) -> dict[s
         def call() -> dict[str, Any] | DualArmError:
             try:
                 tr = fn()
-            except DualArmError as e:  # MuJoCo warned or diverged; your controller refused
+            except DualArmError as e:  # the run could not start (your controller refused)
                 return e
-            if tr.get("failure"):  # the native loop's stop: the same finding
+            if tr.get("failure"):  # a run that stopped early: the finding
                 from dualarm.errors import SimulationError
 
                 return SimulationError(tr["failure"])
