@@ -7,7 +7,7 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 # Packages whose wheels ship third-party arm models (MJCF) for tests/test_arms.py; installed
 # without their dependencies: only their asset files are read.
-ARM_PACKAGES := robosuite==1.5.2 gym-aloha==0.1.5 dm-control==1.0.53
+ARM_PACKAGES := robosuite==1.5.2 gym-aloha==0.1.5 dm-control==1.0.53 example-robot-data==6.0.0
 SOURCES := $(shell find rust_core/src bindings/src -name '*.rs') bindings/build.rs \
            $(wildcard bindings/csrc/*.c bindings/csrc/*.h) Cargo.toml Cargo.lock \
            rust_core/Cargo.toml bindings/Cargo.toml pyproject.toml

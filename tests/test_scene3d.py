@@ -10,6 +10,8 @@ object's mass shows as 15x (rigid) and 3000x (point) that floor, in the grasp's 
 6.6x and 1500x."""
 
 import dataclasses
+import os
+from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -284,3 +286,147 @@ def test_a_missing_arm_package_says_how_to_install_it_as_make_does():
             scene3d.resolve("pkg:nope_pkg/x.xml", ROOT)
     finally:
         del scene3d.ARM_PACKAGES["nope_pkg"]
+
+
+def _stl(path, scale=0.05):
+    """A binary STL of a tetrahedron (MuJoCo reads binary STL)."""
+    import struct
+
+    v = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], float) * scale
+    faces = [(0, 2, 1), (0, 1, 3), (0, 3, 2), (1, 2, 3)]
+    out = bytearray(80) + struct.pack("<I", len(faces))
+    for f in faces:
+        out += struct.pack("<3f", 0, 0, 0) + struct.pack("<9f", *v[list(f)].ravel())
+        out += struct.pack("<H", 0)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_bytes(bytes(out))
+
+
+_URDF = """<robot name="r"><link name="base"><inertial><mass value="1"/>
+<inertia ixx="0.01" ixy="0" ixz="0" iyy="0.01" iyz="0" izz="0.01"/></inertial>
+<visual><geometry><mesh filename="package://mypkg/meshes/look.dae"/></geometry></visual>
+<collision><geometry><mesh filename="package://mypkg/meshes/link.stl"/></geometry></collision>
+<collision><geometry><mesh filename="package://elsewhere/x.stl"/></geometry></collision>
+<collision><geometry><mesh filename="../meshes/link.stl"/></geometry></collision>
+<collision><geometry><box size="0.1 0.1 0.1"/></geometry></collision></link></robot>"""
+
+
+@pytest.mark.unit
+def test_a_urdf_s_package_meshes_are_found_as_ros_finds_them_and_the_rest_left_out(
+    tmp_path, monkeypatch
+):
+    """docs/scenes.md: ``package://NAME/...`` in ``ROS_PACKAGE_PATH`` (a folder holding the
+    package, one level down in a workspace's ``src``, or the package's own folder), then the
+    scene's folder; a relative mesh from the URDF's folder; a mesh not found or in a format
+    MuJoCo does not read (``.dae``) left out, each named with why."""
+    from dualarm.spatial.arms import urdf_for_scene
+
+    pkg = tmp_path / "ws" / "src" / "repo" / "mypkg"
+    (pkg / "package.xml").parent.mkdir(parents=True)
+    (pkg / "package.xml").write_text("<package><name>mypkg</name></package>")
+    _stl(pkg / "meshes" / "link.stl")
+    (pkg / "meshes" / "look.dae").write_text("<COLLADA/>")
+    urdf = pkg / "urdf" / "arm.urdf"
+    urdf.parent.mkdir()
+    urdf.write_text(_URDF)
+    monkeypatch.delenv("ROS_PACKAGE_PATH", raising=False)
+    xml, left = urdf_for_scene(_URDF, urdf)
+    assert sorted(left) == sorted([
+        ("package://mypkg/meshes/look.dae", "not found"),
+        ("package://mypkg/meshes/link.stl", "not found"),
+        ("package://elsewhere/x.stl", "not found"),
+    ])  # fmt: skip
+    m = mujoco.MjSpec.from_string(xml).compile()
+    assert m.nmesh == 1 and m.ngeom == 2  # the relative mesh and the box
+    for where in (tmp_path / "ws" / "src", pkg, tmp_path / "ws" / "src" / "repo"):
+        monkeypatch.setenv("ROS_PACKAGE_PATH", f"/nonexistent:{where}")
+        xml, left = urdf_for_scene(_URDF, urdf)
+        assert sorted(left) == [
+            ("package://elsewhere/x.stl", "not found"),
+            ("package://mypkg/meshes/look.dae", ".dae not read"),
+        ], where
+        m = mujoco.MjSpec.from_string(xml).compile()
+        assert m.nmesh == 1 and m.ngeom == 3, where  # one file, two geoms
+        assert str((pkg / "meshes" / "link.stl").resolve()) in xml
+    # the dynamics' reading leaves every geometry out, found or not
+    from dualarm.spatial.arms import urdf_for_dynamics
+
+    assert mujoco.MjSpec.from_string(urdf_for_dynamics(_URDF, urdf)).compile().ngeom == 0
+
+
+def _ur10():
+    """example-robot-data 6.0.0's UR10 URDF as published, and its package's parent folder
+    (what ROS_PACKAGE_PATH names); skipped with a message where it is not installed."""
+    from importlib import metadata
+
+    try:
+        share = Path(metadata.distribution("example-robot-data").locate_file("cmeel.prefix/share"))
+    except metadata.PackageNotFoundError:
+        pytest.skip("example-robot-data is not installed (make installs it: ARM_PACKAGES)")
+    return share / "example-robot-data/robots/ur_description/urdf/ur10_robot.urdf", share
+
+
+def _ur10_scene(tmp_path):
+    import json
+
+    urdf, share = _ur10()
+    doc = json.loads((SCENES / "two_pandas_box_point.json").read_text())
+    for arm, y, s in zip(doc["arms"], (-0.6, 0.6), (1, -1), strict=True):
+        arm.update(file=str(urdf), hand="tool0", base_pos=[0.0, y, 0.0],
+                   q_seed=[s * 1.2, -1.2, 1.6, -0.4, 1.57, 0.0])  # fmt: skip
+    doc["object"]["pos"] = [0.6, 0.0, 0.45]
+    (tmp_path / "ur10.json").write_text(json.dumps(doc))
+    rac = json.loads((SCENES / "two_pandas_box_point_rac.json").read_text())
+    rac.update(scene="ur10.json", duration=2.0)
+    rac["trajectory"].update(start=0.2, end=0.8)
+    rac["internal"]["ramp"] = 0.2
+    (tmp_path / "ur10_rac.json").write_text(json.dumps(rac))
+    return tmp_path / "ur10.json", tmp_path / "ur10_rac.json", share
+
+
+@pytest.mark.e2e
+def test_a_scene_of_urdfs_as_published_passes_and_draws_their_meshes_from_ros_package_path(
+    tmp_path, monkeypatch
+):
+    """Issue: a scene naming example-robot-data's ur10_robot.urdf exited 2 with "Error opening
+    file 'package:/example-robot-data/...'". Without ROS_PACKAGE_PATH its meshes are left out
+    with a one-line note and every level passes; with it the scene's MuJoCo model (what the
+    report's frames draw) carries the UR10's seven collision meshes (its .dae visuals: a
+    format MuJoCo does not read)."""
+    import subprocess
+    import sys
+
+    scene, rac, share = _ur10_scene(tmp_path)
+    monkeypatch.delenv("ROS_PACKAGE_PATH", raising=False)
+    argv = [sys.executable, "-m", "dualarm", "validate", "--quiet"]
+    r = subprocess.run([*argv, "--scene", str(scene), "--out", "a"], cwd=tmp_path,
+                       capture_output=True, text=True, timeout=600)  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    (note,) = [x for x in r.stderr.splitlines() if "meshes left out" in x]
+    assert (
+        "14 meshes left out of the scene's MuJoCo model (14 not found, e.g. package://example-robot-data/"
+        in note
+    ), note
+    env = {**os.environ, "ROS_PACKAGE_PATH": str(share)}
+    r = subprocess.run([*argv, "--scenario", str(rac), "--out", "b"], cwd=tmp_path, env=env,
+                       capture_output=True, text=True, timeout=600)  # fmt: skip
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "7 meshes left out of the scene's MuJoCo model (7 .dae not read" in r.stderr, r.stderr
+    monkeypatch.setenv("ROS_PACKAGE_PATH", str(share))
+    m, _, _ = scene3d.mujoco_model(scene3d.load_scene(scene), 1e-3)
+    assert m.nmesh == 14  # seven collision meshes per arm
+
+
+@pytest.mark.unit
+def test_an_arm_error_names_the_scene_the_arm_and_its_file(tmp_path):
+    import json
+
+    from dualarm.errors import ModelError
+
+    doc = json.loads((SCENES / "two_pandas_box_point.json").read_text())
+    doc["arms"][1]["file"] = "missing.urdf"
+    f = tmp_path / "s.json"
+    f.write_text(json.dumps(doc))
+    with pytest.raises(ModelError) as e:
+        scene3d.load_scene(f)
+    assert str(e.value).startswith(f"{f}: arms[1]: {tmp_path / 'missing.urdf'}: "), e.value

@@ -106,12 +106,13 @@ def _name(m: mujoco.MjModel, kind: int, i: int) -> str:
     return mujoco.mj_id2name(m, kind, i) or f"#{i}"
 
 
-def urdf_for_dynamics(text: str, source: str | PathLike[str]) -> str:
-    """A URDF as MuJoCo should compile it for the arm's dynamics: every fixed link kept as its
-    own body (``fusestatic="false"``, so a hand link keeps its name) and the visual and
-    collision geometry left out (meshes named as ``package://`` paths cannot be found outside
-    ROS, and geometry does not enter the dynamics: every link must then carry its own
-    ``<inertial>``, else a ModelError names it)."""
+#: The mesh files MuJoCo reads (its mesh asset's formats); a URDF's other meshes (Collada
+#: ``.dae``, the common visual format) are left out of a scene's model.
+MESH_FORMATS = (".stl", ".obj", ".msh")
+
+
+def _urdf_root(text: str, source: str | PathLike[str]) -> Any:
+    """The parsed ``<robot>`` of a URDF, checked as :func:`urdf_for_dynamics` says."""
     import xml.etree.ElementTree as ET
 
     try:
@@ -127,13 +128,105 @@ def urdf_for_dynamics(text: str, source: str | PathLike[str]) -> str:
                 f"{source}: link {link.get('name')!r} has geometry but no <inertial>: its mass "
                 "would come from its meshes, which the arm model does not read"
             )
-        for g in geometry:
-            link.remove(g)
+    return root
+
+
+def _urdf_text(root: Any) -> str:
+    """The URDF ``root`` with dualarm's MuJoCo extension (every fixed link its own body, so a
+    hand link keeps its name; the visual geometry kept where it is left in)."""
+    import xml.etree.ElementTree as ET
+
     for old in root.findall("mujoco"):
         root.remove(old)
     ext = ET.SubElement(root, "mujoco")
     ET.SubElement(ext, "compiler", fusestatic="false", discardvisual="false")
     return ET.tostring(root, encoding="unicode")
+
+
+def urdf_for_dynamics(text: str, source: str | PathLike[str]) -> str:
+    """A URDF as MuJoCo should compile it for the arm's dynamics: every fixed link kept as its
+    own body (``fusestatic="false"``, so a hand link keeps its name) and the visual and
+    collision geometry left out (geometry does not enter the dynamics: every link must then
+    carry its own ``<inertial>``, else a ModelError names it)."""
+    root = _urdf_root(text, source)
+    for link in root.findall("link"):
+        for g in link.findall("visual") + link.findall("collision"):
+            link.remove(g)
+    return _urdf_text(root)
+
+
+def package_roots(search: Sequence[Path] = ()) -> list[Path]:
+    """Where a URDF's ``package://NAME/...`` is looked for, in order: each folder of
+    ``ROS_PACKAGE_PATH`` (as ROS users set it), then ``search`` (a scene's own folder)."""
+    import os
+
+    env = [Path(p) for p in os.environ.get("ROS_PACKAGE_PATH", "").split(os.pathsep) if p]
+    return [*env, *search]
+
+
+def resolve_mesh(name: str, urdf: Path, roots: Sequence[Path]) -> Path | None:
+    """The file a URDF's mesh ``filename`` names, or None where it is not found:
+    ``package://NAME/rest`` as ``ROOT/NAME/rest`` for the first root of ``roots`` that has it
+    (a root may also be the package's folder itself, or hold it one level down beside its
+    ``package.xml``, as a workspace's ``src`` does), ``file://`` and absolute paths as they
+    are, a relative path from the URDF's folder."""
+    if name.startswith("package://"):
+        pkg, _, rest = name[len("package://") :].partition("/")
+        for root in roots:
+            dirs = [root / pkg, *([root] if root.name == pkg else [])]
+            dirs += [d.parent for d in sorted(root.glob(f"*/{pkg}/package.xml"))]
+            for d in dirs:
+                if (d / rest).is_file():
+                    return d / rest
+        return None
+    p = Path(name[len("file://") :] if name.startswith("file://") else name)
+    f = p if p.is_absolute() else urdf.parent / p
+    return f if f.is_file() else None
+
+
+def urdf_for_scene(
+    text: str, source: Path, search: Sequence[Path] = ()
+) -> tuple[str, list[tuple[str, str]]]:
+    """A URDF as a scene's MuJoCo model attaches it (the report's frames draw it): the bodies
+    of :func:`urdf_for_dynamics`, with each link's visual and collision meshes where MuJoCo
+    can read them (:func:`resolve_mesh` over :func:`package_roots`, as absolute paths; a
+    format of :data:`MESH_FORMATS`), the others left out: ``(xml, [(mesh, why left out)])``. The
+    dynamics are the links' ``<inertial>`` either way (the geometry carries no mass)."""
+    from dualarm.inputs import regular_if_present
+
+    root = _urdf_root(text, source)
+    roots = package_roots(search)
+    left: list[tuple[str, str]] = []
+    for link in root.findall("link"):
+        for g in link.findall("visual") + link.findall("collision"):
+            mesh = g.find("geometry/mesh")
+            if mesh is None:  # a box, cylinder or sphere: nothing to find
+                continue
+            name = mesh.get("filename", "")
+            f = resolve_mesh(name, source, roots)
+            if f is None or f.suffix.lower() not in MESH_FORMATS:
+                left.append((name, "not found" if f is None else f"{f.suffix} not read"))
+                link.remove(g)
+                continue
+            regular_if_present(f, f"mesh file of {source}")  # a FIFO never opened
+            mesh.set("filename", str(f.resolve()))
+    return _urdf_text(root), left
+
+
+def arm_spec(
+    path: Path, search: Sequence[Path] = ()
+) -> tuple[mujoco.MjSpec, list[tuple[str, str]]]:
+    """The ``mujoco.MjSpec`` of an arm file as a scene's MuJoCo model attaches it, and the
+    meshes it leaves out: an MJCF as written; a URDF through :func:`urdf_for_scene` (its
+    ``package://`` meshes found from ``search`` too)."""
+    import mujoco
+
+    from dualarm.inputs import read_text
+
+    if path.suffix.lower() != ".urdf":
+        return interruptible(lambda: mujoco.MjSpec.from_file(str(path))), []
+    xml, left = urdf_for_scene(read_text(path, "URDF file"), path, search)
+    return interruptible(lambda: mujoco.MjSpec.from_string(xml)), left
 
 
 def _check_references(path: Path, text: str, depth: int = 0) -> None:

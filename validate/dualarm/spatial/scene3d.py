@@ -97,6 +97,9 @@ class Scene3:
     #: The object's box size (m, object axes) when the file gives one (the contact variant's
     #: geometry), else None.
     box: np.ndarray | None = None
+    #: The scene file (its folder is where a URDF's ``package://`` meshes are looked for
+    #: after ``ROS_PACKAGE_PATH``), or None for a scene built in code.
+    file: Path | None = None
 
 
 #: The packages whose arm files the shipped scenes read, as pip installs their files alone
@@ -190,12 +193,15 @@ def load_scene(path: str | PathLike[str]) -> Scene3:
         hand = need(arm_doc, "hand", f"arms[{i}].")
         bp = np.asarray(arm_doc.get("base_pos", [0.0, 0.0, 0.0]), float)
         bq = _unit_quat(path, f"arms[{i}].base_quat", arm_doc.get("base_quat", [1.0, 0, 0, 0]))
-        m = compile_model(f)
+        try:  # what is wrong with an arm's file names the scene, the arm and the file
+            m = compile_model(f)
+            arm = read_arm(m, hand, str(f), bp, bq)
+        except ModelError as e:
+            raise ModelError(f"{path}: arms[{i}]: {e}") from None
         if not np.allclose(m.opt.gravity, gravity):
             raise ModelError(
                 f"{path}: gravity {gravity.tolist()}: {f} has {m.opt.gravity.tolist()}"
             )
-        arm = read_arm(m, hand, str(f), bp, bq)
         seed = np.asarray(arm_doc.get("q_seed", m.qpos0[arm.info["qpos"]]), float)
         if seed.shape != (arm.n,):
             raise ModelError(f"{path}: arms[{i}].q_seed: {arm.n} joints, got {seed.size} values")
@@ -259,6 +265,7 @@ def load_scene(path: str | PathLike[str]) -> Scene3:
         q=tuple(qs),
         gravity=gravity,
         box=np.array([float(x) for x in obj["box"]]) if "box" in obj else None,
+        file=path,
     )
 
 
@@ -361,6 +368,28 @@ def _mat2quat(r: np.ndarray) -> np.ndarray:
     return out
 
 
+#: The arm files whose left-out meshes were noted (once per file and process).
+_NOTED: set[str] = set()
+
+
+def _note_left_out(f: Path, left: list[tuple[str, str]]) -> None:
+    """One line on stderr, once per file, naming the meshes a scene's MuJoCo model of the URDF
+    ``f`` leaves out and why (the dynamics do not need them; the report's frames lack them)."""
+    import sys
+    from collections import Counter
+
+    if left and str(f) not in _NOTED:
+        _NOTED.add(str(f))
+        why = "; ".join(f"{n} {w}" for w, n in Counter(w for _, w in left).items())
+        print(
+            f"dualarm: note: {f}: {len(left)} meshes left out of the scene's MuJoCo model "
+            f"({why}, e.g. {left[0][0]}; package:// is looked for in ROS_PACKAGE_PATH, then "
+            "the scene's folder; MuJoCo reads .stl, .obj, .msh): the report's frames lack "
+            "them, the dynamics do not need them",
+            file=sys.stderr,
+        )
+
+
 def mujoco_model(
     scene: Scene3,
     dt: float,
@@ -377,7 +406,7 @@ def mujoco_model(
     ``a<i>/<name>``)."""
     import mujoco
 
-    from dualarm.spatial.arms import compile_model
+    from dualarm.spatial.arms import arm_spec, compile_model
 
     contact = variant == "contact"
     if variant not in ("pads", "contact"):
@@ -396,8 +425,14 @@ def mujoco_model(
     spec.option.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_LIMIT)
     arms = arms_of(scene)
     pads = []
+    search = [scene.file.parent] if scene.file else []
     for i, (f, hand) in enumerate(zip(scene.files, scene.hands, strict=True)):
-        child = interruptible(lambda: mujoco.MjSpec.from_file(str(f)))  # noqa: B023 (run now)
+        try:
+            child, left = arm_spec(Path(f), search)
+        except ValueError as e:  # MuJoCo refused a file the arm reading compiled: say which
+            why = "; ".join(x.strip() for x in str(e).splitlines() if x.strip())
+            raise ModelError(f"{scene.file or 'scene'}: arms[{i}]: {f}: {why}") from None
+        _note_left_out(f, left)
         for j in child.joints:
             j.frictionloss = 0.0
         # joints off the chain (a gripper's fingers) are held at qpos0, as the Rust arm lumps
