@@ -515,6 +515,12 @@ def test_sweep_sensitivity_and_validate_take_3d_inputs_and_the_retired_verbs_say
 
     new, old = (json.loads((tmp_path / d / "sweep.json").read_text()) for d in ("new", "old"))
     assert untimed(new) == untimed(old) and new["samples_done"] == 1
+    # --sample K: sample K of the sweep alone (3-D samples have no file to reproduce them)
+    r = _cli("sweep", rac, "--sample", "0", "--levels", "l2", "--out", "one", "--quiet",
+             cwd=tmp_path)  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    one = json.loads((tmp_path / "one" / "sweep.json").read_text())
+    assert one["sample"] == 0 and untimed(one["results"]) == untimed(new["results"])
     # the one sweep document of both dimensions (its schema, its page and figure)
     from dualarm.outputs.output_schemas import SWEEP, conforms
 

@@ -55,6 +55,19 @@ def test_same_seed_same_results_for_any_jobs(base, serial):
 
 
 @pytest.mark.e2e
+def test_one_sample_runs_alone_as_in_the_whole_sweep(base, serial, tmp_path, capsys):
+    """``--sample K``: sample K of the sweep of ``--seed`` alone, value for value (a 3-D
+    sample has no scenario file to reproduce it; this is how either dimension re-runs one)."""
+    alone = sweep.run(base, samples=1, seed=7, only=2)
+    assert alone["sample"] == 2 and alone["samples_done"] == 1
+    assert _values(alone) == _values(serial)[2:3]
+    argv = ["sweep", str(base), "--seed", "7", "--sample", "1", "--samples", "2"]
+    assert main([*argv, "--out", str(tmp_path / "o")]) == 2
+    assert "--sample K runs one sample of the sweep: not with --samples" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.e2e
 def test_threads_of_one_process_give_the_same_results(base, serial):
     """Samples in two threads (the native loop releases the GIL), the Python reference loop,
     and both at once: every sample's checks are the serial run's, value for value."""
@@ -245,3 +258,30 @@ def test_a_rigid_base_draws_from_the_rigid_ranges():
     base = json.loads((MODELS / "paper_rigid_shear_rac.json").read_text())
     ks = [sweep.sample_documents(base, rigid, r, 0, i)[1]["K_stiff_factor"] for i in range(50)]
     assert 0.3 <= min(ks) and max(ks) <= 2.0 and max(ks) > 1.5
+
+
+@pytest.mark.unit
+def test_the_summary_says_how_to_re_run_a_failed_sample_alone():
+    import io
+
+    from dualarm.gate.checks import Check
+
+    def result(index, value):
+        check = Check("L3 joints", "L3", value, 1.0, "rad").to_json()
+        return {"index": index, "name": f"s{index}", "params": {}, "checks": [check],
+                "failure": None}  # fmt: skip
+
+    results = [result(0, 0.5), result(1, 3.0), result(2, 1.5)]  # pass, fail, warn
+    doc = sweep.aggregate(results, MODELS / "paper_rac.json", 3, 5, 1, None, False, 1.0)
+    out = io.StringIO()
+    sweep.print_summary(doc, out)
+    assert f"re-run one: dualarm sweep {doc['base']} --seed 5 --sample 1\n" in out.getvalue()
+    doc3 = sweep.aggregate(results, MODELS / "paper_rac.json", 3, 5, 1, None, False, 1.0,
+                           strict=True) | {"levels": ["L2"]}  # fmt: skip
+    out = io.StringIO()
+    sweep.print_summary(doc3, out)
+    assert "--seed 5 --sample 1 --levels l2\n" in out.getvalue()
+    out = io.StringIO()
+    sweep.print_summary(sweep.aggregate(results[:1], MODELS / "paper_rac.json", 1, 5, 1, None,
+                                        False, 1.0), out)  # fmt: skip
+    assert "re-run" not in out.getvalue()  # nothing failed

@@ -167,6 +167,12 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     from dualarm.suite import is_spatial_scenario
 
     args.scenario = str(scenario_path(args.scenario))  # a shipped name, planar or 3-D
+    if args.sample is not None:
+        if args.samples is not None:
+            raise ValidationError("--sample K runs one sample of the sweep: not with --samples")
+        if args.sample < 0:
+            raise ValidationError(f"--sample {args.sample}: a sample's index is >= 0")
+        args.samples = 1
     if is_spatial_scenario(args.scenario):
         return _simulate_scene(args, out)
     s = dualarm.load_scenario(Path(args.scenario))
@@ -282,6 +288,12 @@ def cmd_view(args: argparse.Namespace) -> int:
     from dualarm.tools import viewer
 
     args.scenario = str(scenario_path(args.scenario))  # a shipped name, planar or 3-D
+    if args.sample is not None:
+        if args.samples is not None:
+            raise ValidationError("--sample K runs one sample of the sweep: not with --samples")
+        if args.sample < 0:
+            raise ValidationError(f"--sample {args.sample}: a sample's index is >= 0")
+        args.samples = 1
     if is_spatial_scenario(args.scenario):
         failure = viewer.run_scene(
             Path(args.scenario), speed=args.speed, hold=not args.no_hold, user=args.controller
@@ -350,6 +362,12 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     from dualarm.tools import sweep
 
     args.scenario = str(scenario_path(args.scenario))  # a shipped name, planar or 3-D
+    if args.sample is not None:
+        if args.samples is not None:
+            raise ValidationError("--sample K runs one sample of the sweep: not with --samples")
+        if args.sample < 0:
+            raise ValidationError(f"--sample {args.sample}: a sample's index is >= 0")
+        args.samples = 1
     if is_spatial_scenario(args.scenario):
         from dualarm.spatial import scene_sweep
 
@@ -393,6 +411,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         max_fail_rate=args.max_fail_rate,
         controller=args.controller,
         threads=args.threads,
+        only=args.sample,
     )
     return sweep.finish(doc, Path(args.out))
 
@@ -607,6 +626,9 @@ def build_parser() -> argparse.ArgumentParser:
         "--samples", type=int, help="number of samples (default: 200; a 3-D scenario: 100)"
     )
     w.add_argument("--seed", type=int, default=0, help="seed of the sample generator")
+    w.add_argument("--sample", type=int, metavar="K", help="run sample K of the sweep of --seed "
+                   "alone (its index in sweep.json): the same changes, checks and values as in "
+                   "the whole sweep")  # fmt: skip
     w.add_argument(
         "--jobs",
         type=int,

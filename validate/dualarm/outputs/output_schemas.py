@@ -205,8 +205,12 @@ SWEEP = document(
             "additionalProperties": obj({"min": NUM, "median": NUM, "max": NUM}),
             "description": "a 3-D sweep: per check its value over its floor, over the samples",
         },
+        "sample": {
+            **INT,
+            "description": "--sample K: the one sample of the sweep of seed that ran",
+        },
     },
-    optional=("threads", "levels", "ratio_to_floor"),
+    optional=("threads", "levels", "ratio_to_floor", "sample"),
 )
 
 OUTPUTS = {"report": REPORT, "sweep": SWEEP}

@@ -224,7 +224,8 @@ def cli(args: argparse.Namespace) -> int:
     sweep.pyplot()  # imported now, not on an interrupted sweep's way out
     progress = sweep.Progress(args.samples, enabled=not args.quiet)
     levels = {"all": ("L2", "L3"), "l2": ("L2",), "l3": ("L3",)}[args.levels]
-    tasks = [(str(path), args.seed, i, levels, spec) for i in range(args.samples)]
+    only = getattr(args, "sample", None)  # the retired scene-sweep verb has no --sample
+    tasks = [(str(path), args.seed, i, levels, spec) for i in sweep.indices(args.samples, only)]
     t0 = time.perf_counter()
     ordered, interrupted = sweep.run_samples(run_sample, tasks, progress, args.jobs, threads,
                                              scheduler)  # fmt: skip
@@ -232,4 +233,6 @@ def cli(args: argparse.Namespace) -> int:
                           interrupted, time.perf_counter() - t0, strict=True)  # fmt: skip
     doc.update(controller=spec or "scenario", threads=threads, levels=list(levels),
                ratio_to_floor=ratio_to_floor(ordered))  # fmt: skip
+    if only is not None:
+        doc["sample"] = only
     return sweep.finish(doc, out)

@@ -189,6 +189,7 @@ def run(
     max_fail_rate: float = 0.0,
     controller: str | None = None,
     threads: int = 1,
+    only: int | None = None,
 ) -> dict[str, Any]:
     """Run the sweep; returns the aggregate document (also on Ctrl-C, with the finished
     samples and ``interrupted: true``). Samples run in ``jobs`` worker processes, or with
@@ -197,7 +198,8 @@ def run(
     ``progress`` (a :class:`Progress`) sees every sample
     as it finishes; ``max_fail_rate`` is the gate's threshold (:func:`aggregate`);
     ``controller`` (``module:Class``, loaded in each worker) runs your controller on every
-    sample instead of the scenario's."""
+    sample instead of the scenario's; ``only``: sample ``only`` of the sweep of ``seed``
+    alone (:func:`indices`)."""
     from dualarm.gate.checks import load_tolerances
 
     progress = progress or Progress(samples, enabled=False)
@@ -213,7 +215,8 @@ def run(
     )
     ranges = ranges or load_ranges(default_ranges_file(base_model))
     tol = load_tolerances()
-    tasks = ((base_scenario, base_model, ranges, seed, i, tol, controller) for i in range(samples))
+    tasks = [(base_scenario, base_model, ranges, seed, i, tol, controller)
+             for i in indices(samples, only)]  # fmt: skip
     t0 = time.perf_counter()
     ordered, interrupted = run_samples(run_sample, tasks, progress, jobs, threads, scheduler)
     doc = aggregate(
@@ -229,7 +232,15 @@ def run(
     )
     doc["controller"] = controller or "scenario"
     doc["threads"] = int(threads)
+    if only is not None:
+        doc["sample"] = only
     return doc
+
+
+def indices(samples: int, only: int | None = None) -> list[int]:
+    """The indices of a sweep's samples: ``0 .. samples - 1``, or ``[only]`` (``--sample``:
+    sample ``only`` alone, its parameters drawn from ``[seed, only]`` as in the whole sweep)."""
+    return list(range(samples)) if only is None else [only]
 
 
 def run_samples(
@@ -581,3 +592,11 @@ def print_summary(doc: dict[str, Any], out: TextIO | None = None) -> None:
             + (f", {w['failure']}" if w["failure"] else ""),
             file=out,
         )
+    bad = [r["index"] for r in doc["results"] if sample_verdict(r) != "pass"]
+    if bad and "sample" not in doc:  # how to run one alone (a 3-D sample has no file)
+        print(
+            f"  re-run one: dualarm sweep {doc['base']} --seed {doc['seed']} --sample {bad[0]}"
+            + ("".join(f" --levels {x.lower()}" for x in doc["levels"][:1])
+               if len(doc.get("levels", ())) == 1 else ""),
+            file=out,
+        )  # fmt: skip
