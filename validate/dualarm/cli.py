@@ -167,12 +167,6 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     from dualarm.suite import is_spatial_scenario
 
     args.scenario = str(scenario_path(args.scenario))  # a shipped name, planar or 3-D
-    if args.sample is not None:
-        if args.samples is not None:
-            raise ValidationError("--sample K runs one sample of the sweep: not with --samples")
-        if args.sample < 0:
-            raise ValidationError(f"--sample {args.sample}: a sample's index is >= 0")
-        args.samples = 1
     if is_spatial_scenario(args.scenario):
         return _simulate_scene(args, out)
     s = dualarm.load_scenario(Path(args.scenario))
@@ -288,12 +282,6 @@ def cmd_view(args: argparse.Namespace) -> int:
     from dualarm.tools import viewer
 
     args.scenario = str(scenario_path(args.scenario))  # a shipped name, planar or 3-D
-    if args.sample is not None:
-        if args.samples is not None:
-            raise ValidationError("--sample K runs one sample of the sweep: not with --samples")
-        if args.sample < 0:
-            raise ValidationError(f"--sample {args.sample}: a sample's index is >= 0")
-        args.samples = 1
     if is_spatial_scenario(args.scenario):
         failure = viewer.run_scene(
             Path(args.scenario), speed=args.speed, hold=not args.no_hold, user=args.controller
