@@ -8,7 +8,7 @@ use dualarm_core::grasp::initial_grasp;
 use dualarm_core::model::{ControllerKind, ControllerParams, Scenario};
 use dualarm_core::run::{initial_chain, simulate, simulate_on, simulate_with, ChainPlant};
 use dualarm_core::signals::{Diagnostics, Measurement};
-use dualarm_core::trace::{Shape, Trace, Width, FIELDS};
+use dualarm_core::trace::{Field, Shape, Trace, Width, FIELDS};
 use numpy::ndarray::Array2;
 use numpy::{IntoPyArray, PyArray1, PyReadwriteArray1};
 use pyo3::prelude::*;
@@ -204,24 +204,35 @@ pub(crate) fn trace_dict<'py>(py: Python<'py>, tr: &Trace) -> PyResult<Bound<'py
     Ok(d)
 }
 
-/// The trace's fields in column order, each a dict `name, width, units, rigid_units, scalar,
-/// doc` (the names of the Python dict, the `.npz` file and the CSV header; `width` as
-/// `docs/traces.md` writes it; `units` one per component, the last repeating).
-#[pyfunction]
-pub fn trace_fields<'py>(py: Python<'py>) -> PyResult<Vec<Bound<'py, PyDict>>> {
-    FIELDS
+/// The fields of `table` in the dimension `dim` as dicts `name, width, units, rigid_units,
+/// scalar, doc` (`width` as `docs/traces.md` writes it; `units` one per component, the last
+/// repeating; `scalar`: a 1-D array in Python, planar `t` and `residual`: a 3-D trace holds
+/// every field as a table).
+pub(crate) fn field_dicts<'py>(
+    py: Python<'py>,
+    table: &[Field],
+    dim: Dim,
+) -> PyResult<Vec<Bound<'py, PyDict>>> {
+    table
         .iter()
         .map(|f| {
             let d = PyDict::new(py);
             d.set_item("name", f.name)?;
-            d.set_item("width", f.width.label())?;
+            d.set_item("width", f.width.label(dim))?;
             d.set_item("units", f.units.to_vec())?;
             d.set_item("rigid_units", f.rigid_units.to_vec())?;
-            d.set_item("scalar", f.scalar())?;
+            d.set_item("scalar", dim == Dim::Plane && f.scalar())?;
             d.set_item("doc", f.doc)?;
             Ok(d)
         })
         .collect()
+}
+
+/// The planar trace's fields in column order ([`field_dicts`]: the names of the Python dict,
+/// the `.npz` file and the CSV header).
+#[pyfunction]
+pub fn trace_fields<'py>(py: Python<'py>) -> PyResult<Vec<Bound<'py, PyDict>>> {
+    field_dicts(py, &FIELDS, Dim::Plane)
 }
 
 /// Write a trace dict (the Rust plant's or the MuJoCo plant's: the [`FIELDS`] arrays, other
@@ -278,6 +289,7 @@ pub fn write_trace_csv(
             ))
         })?;
     let shape = Shape {
+        dim: Dim::Plane,
         grasp,
         ns: [width_of(Width::Joints), 0],
         nr: width_of(Width::Null),

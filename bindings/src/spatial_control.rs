@@ -13,7 +13,8 @@ use dualarm_core::spatial_control::{
 };
 use dualarm_core::spatial_object::Pose;
 use dualarm_core::spatial_plant::SpatialState;
-use dualarm_core::spatial_run::{run_scene, RustScene, SpatialTrace, SPATIAL_FIELDS};
+use dualarm_core::spatial_run::{run_scene, RustScene, SpatialTrace};
+use dualarm_core::trace::SPATIAL_FIELDS;
 use nalgebra::{Quaternion, UnitQuaternion, Vector3, Vector6};
 use numpy::ndarray::Array2;
 use numpy::{IntoPyArray, PyArray1};
@@ -50,11 +51,11 @@ pub(crate) fn trace_dict<'py>(
     if let Some(stop) = stop {
         out.set_item("failure", stop.to_string())?;
     }
-    for (k, (name, _, _, _)) in SPATIAL_FIELDS.iter().enumerate() {
+    for (k, f) in SPATIAL_FIELDS.iter().enumerate() {
         let w = tr.widths[k];
         let a = Array2::from_shape_vec((tr.rows, w), tr.data[k].clone())
             .map_err(|e| PyValueError::new_err(e.to_string()))?;
-        out.set_item(*name, a.into_pyarray(py))?;
+        out.set_item(f.name, a.into_pyarray(py))?;
     }
     Ok(out)
 }
@@ -289,8 +290,8 @@ impl PySpatialController {
     }
 }
 
-/// The 3-D trace's fields: `(name, columns, meaning, unit)` in order.
+/// The 3-D trace's fields in column order, as `trace_fields()`'s dicts (every field a table).
 #[pyfunction]
-pub fn spatial_trace_fields() -> Vec<(&'static str, &'static str, &'static str, &'static str)> {
-    SPATIAL_FIELDS.to_vec()
+pub fn spatial_trace_fields<'py>(py: Python<'py>) -> PyResult<Vec<Bound<'py, PyDict>>> {
+    crate::control::field_dicts(py, &SPATIAL_FIELDS, Dim::Space)
 }

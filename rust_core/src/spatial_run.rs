@@ -3,9 +3,9 @@
 //! controller's torques are held over the period (zero-order hold, `substeps` RK4 steps of the
 //! plant), and one row per field is appended to a [`SpatialTrace`].
 //!
-//! The trace's fields are named once, in [`SPATIAL_FIELDS`] (name, what, unit); their widths
-//! follow from the scene ([`SpatialTrace::widths`]). The MuJoCo side of the harness records the
-//! same fields under the same names.
+//! The trace's fields are named once, in [`crate::trace::SPATIAL_FIELDS`] (the one vocabulary
+//! of both dimensions' traces); their widths follow from the scene's [`Shape`]. The MuJoCo side
+//! of the harness records the same fields under the same names.
 
 use crate::error::{Error, Result};
 use crate::geometry::Dim;
@@ -13,31 +13,12 @@ use crate::run::closed_loop;
 use crate::signals::{Plant, Record, Stop};
 use crate::spatial_control::{SpatialController, SpatialDiagnostics, SpatialMeasurement};
 use crate::spatial_plant::{SpatialPlant, SpatialState};
-
-/// The trace's fields: name, columns, meaning, unit (the widths themselves:
-/// [`SpatialTrace::widths`]).
-pub const SPATIAL_FIELDS: [(&str, &str, &str, &str); 15] = [
-    ("t", "1", "time at the start of the period", "s"),
-    ("q", "n_1 + n_2", "joint positions, arm 1 then arm 2", "rad (m: slides)"),
-    ("qd", "n_1 + n_2", "joint rates", "rad/s (m/s: slides)"),
-    ("tau", "n_1 + n_2", "joint torques held over the period", "N m (N: slides)"),
-    ("pos", "3", "object frame origin, world", "m"),
-    ("quat", "4", "object attitude (w, x, y, z), object to world", "1"),
-    ("twist", "6", "object twist [v; omega], v of the frame origin, world", "m/s, rad/s"),
-    ("F", "6 point, 12 rigid", "F: each hand's wrench on the object about its pad origin, world ([f_1; f_2] or [f_1; n_1; f_2; n_2])", "N, N m"),
-    ("V_I", "1 point, 6 rigid", "internal wrench (B^T B)^-1 B^T F: compression (rigid: shear u, shear v, torsion, bending u, bending v)", "N, N m"),
-    ("V_Id", "1 point, 6 rigid", "its setpoint", "N, N m"),
-    ("e", "6", "object pose error [p_d - p; log(q_d q^-1)], world", "m, rad"),
-    ("n_dot", "r_1 + r_2", "null velocities Z q_dot", "per s"),
-    ("n_dot_d", "r_1 + r_2", "desired null velocities kappa Z grad w", "per s"),
-    ("w", "2", "manipulability sqrt(det(J_t J_t^T)) of each arm's task rows", "m^3"),
-    ("fallback", "2", "the decomposition's singular fallback per arm, 0 or 1", "1"),
-];
+use crate::trace::{Shape, SPATIAL_FIELDS};
 
 /// One run's record: per field a row-major `rows x width` table.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SpatialTrace {
-    /// Per field (as [`SPATIAL_FIELDS`]) its width.
+    /// Per field (as [`crate::trace::SPATIAL_FIELDS`]) its width.
     pub widths: [usize; 15],
     /// Per field the values, row after row.
     pub data: [Vec<f64>; 15],
@@ -46,20 +27,14 @@ pub struct SpatialTrace {
 }
 
 impl SpatialTrace {
-    /// An empty trace for `n` joints in all, a wrench of `nf`, `nb` internal components and
-    /// `r` null velocities, with room for `rows` rows.
-    pub fn new(n: usize, nf: usize, nb: usize, r: usize, rows: usize) -> SpatialTrace {
-        let widths = Self::widths(n, nf, nb, r);
+    /// An empty trace of `shape` (its `dim` space) with room for `rows` rows.
+    pub fn new(shape: Shape, rows: usize) -> SpatialTrace {
+        let widths = SPATIAL_FIELDS.map(|f| shape.width(f.width));
         SpatialTrace {
             data: widths.map(|w| Vec::with_capacity(w * rows)),
             widths,
             rows: 0,
         }
-    }
-
-    /// The fields' widths, in the order of [`SPATIAL_FIELDS`].
-    pub fn widths(n: usize, nf: usize, nb: usize, r: usize) -> [usize; 15] {
-        [1, n, n, n, 3, 4, 6, nf, nb, nb, 6, r, r, 2, 2]
     }
 
     /// Append one period.
@@ -139,7 +114,7 @@ impl Record<SpatialMeasurement, SpatialDiagnostics> for SpatialTrace {
         diag: &SpatialDiagnostics,
     ) {
         const QUAT: usize = 5;
-        debug_assert_eq!(SPATIAL_FIELDS[QUAT].0, "quat");
+        debug_assert_eq!(SPATIAL_FIELDS[QUAT].name, "quat");
         SpatialTrace::push(self, meas, tau, diag);
         if let Some(q) = plant.attitude() {
             let end = self.data[QUAT].len();
@@ -162,9 +137,14 @@ pub fn run_scene(
     let k = ctl.kinematics();
     let n = k.n_total();
     let nf = 2 * k.body.grasp.per_hand(Dim::Space);
-    let (nb, r) = (k.nb, k.r(0) + k.r(1));
+    let shape = Shape {
+        dim: Dim::Space,
+        grasp: k.body.grasp,
+        ns: k.ns,
+        nr: k.r(0) + k.r(1),
+    };
     let mut diag = SpatialDiagnostics::zeros(k);
-    let mut trace = SpatialTrace::new(n, nf, nb, r, periods);
+    let mut trace = SpatialTrace::new(shape, periods);
     let mut meas = SpatialMeasurement::zeros(n, nf);
     let mut tau = vec![0.0; n];
     let signals = (&mut meas, &mut diag, &mut tau[..]);

@@ -1,8 +1,11 @@
-//! The record of a planar run: [`Trace`], one row per control period, its fields named once in
-//! the table of this file's `trace_fields!` invocation, from which the struct, [`FIELDS`]
-//! (names, widths, units, docs: what the bindings, the Python dict, the `.npz` and CSV files
-//! and `docs/traces.md` read), [`Trace::columns`], [`Trace::values_mut`], the allocation and
-//! [`Trace::push`] all follow.
+//! The trace fields of both dimensions, in one vocabulary ([`Field`], [`Width`], resolved by a
+//! [`Shape`]): a quantity has one name in the plane and in space. The planar run's record,
+//! [`Trace`], one row per control period, has its fields named once in the table of this file's
+//! `trace_fields!` invocation, from which the struct, [`FIELDS`] (names, widths, units, docs:
+//! what the bindings, the Python dict, the `.npz` and CSV files and `docs/traces.md` read),
+//! [`Trace::columns`], [`Trace::values_mut`], the allocation and [`Trace::push`] all follow;
+//! a 3-D run's record ([`crate::spatial_run::SpatialTrace`]) has the fields of
+//! [`SPATIAL_FIELDS`], beside it here.
 
 use crate::geometry::{Dim, GraspType};
 use crate::model::Scenario;
@@ -15,29 +18,38 @@ pub enum Width {
     One,
     /// Two: one per arm or per contact.
     Two,
-    /// Three: an object pose-sized vector (x, y, theta).
+    /// Three: an object pose-sized vector (x, y, theta), a 3-D position.
     Three,
+    /// Four: a unit quaternion (w, x, y, z).
+    Four,
+    /// Six: a 3-D twist or pose error `[linear; angular]`.
+    Six,
     /// The joints of both arms, `n_1 + n_2`.
     Joints,
-    /// The stacked contact forces `F`, `2 m` (4 point grasp, 6 rigid).
+    /// The stacked contact forces `F`, `2 m` (plane: 4 point grasp, 6 rigid; space: 6 point,
+    /// 12 rigid).
     Wrench,
-    /// The internal-force components (1 point grasp, 3 rigid).
+    /// The internal-force components (plane: 1 point grasp, 3 rigid; space: 1 point, 6 rigid).
     Internal,
     /// The null-space coordinates of both arms, `r_1 + r_2`.
     Null,
 }
 
 impl Width {
-    /// The width as `docs/traces.md` writes it.
-    pub fn label(self) -> &'static str {
-        match self {
-            Width::One => "1",
-            Width::Two => "2",
-            Width::Three => "3",
-            Width::Joints => "n_1 + n_2",
-            Width::Wrench => "2 m (4 point grasp, 6 rigid)",
-            Width::Internal => "1 point grasp, 3 rigid",
-            Width::Null => "r_1 + r_2",
+    /// The width as `docs/traces.md` writes it, in the dimension `dim`.
+    pub fn label(self, dim: Dim) -> &'static str {
+        match (self, dim) {
+            (Width::One, _) => "1",
+            (Width::Two, _) => "2",
+            (Width::Three, _) => "3",
+            (Width::Four, _) => "4",
+            (Width::Six, _) => "6",
+            (Width::Joints, _) => "n_1 + n_2",
+            (Width::Wrench, Dim::Plane) => "2 m (4 point grasp, 6 rigid)",
+            (Width::Wrench, Dim::Space) => "6 point, 12 rigid",
+            (Width::Internal, Dim::Plane) => "1 point grasp, 3 rigid",
+            (Width::Internal, Dim::Space) => "1 point, 6 rigid",
+            (Width::Null, _) => "r_1 + r_2",
         }
     }
 }
@@ -86,9 +98,11 @@ impl Field {
     }
 }
 
-/// The sizes a trace's widths resolve to, and its grasp.
+/// The sizes a trace's widths resolve to: its dimension and grasp.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Shape {
+    /// The plane or space (the sizes of `F` and `V_I`).
+    pub dim: Dim,
     /// The grasp (the units of `F` and `V_I`).
     pub grasp: GraspType,
     /// Joints per arm.
@@ -104,9 +118,11 @@ impl Shape {
             Width::One => 1,
             Width::Two => 2,
             Width::Three => 3,
+            Width::Four => 4,
+            Width::Six => 6,
             Width::Joints => self.ns[0] + self.ns[1],
-            Width::Wrench => 2 * self.grasp.per_hand(Dim::Plane),
-            Width::Internal => self.grasp.n_internal(Dim::Plane),
+            Width::Wrench => 2 * self.grasp.per_hand(self.dim),
+            Width::Internal => self.grasp.n_internal(self.dim),
             Width::Null => self.nr,
         }
     }
@@ -242,10 +258,50 @@ trace_fields! {
         "closed-chain constraint residual (0 for a plant without one)", [residual];
 }
 
+/// The fields of a 3-D run's record ([`crate::spatial_run::SpatialTrace`]), in column order:
+/// every field a table (`t` too, one column); the quantities both dimensions hold under the
+/// same names as in [`FIELDS`] (`t`, `q`, `qd`, `tau`, `F`, `V_I`, `V_Id`, `e`, `n_dot`,
+/// `n_dot_d`, `w`, `fallback`), the object's pose as `pos`, `quat` and `twist`.
+pub const SPATIAL_FIELDS: [Field; 15] = {
+    const fn f(
+        name: &'static str,
+        width: Width,
+        units: &'static [&'static str],
+        doc: &'static str,
+    ) -> Field {
+        Field {
+            name,
+            width,
+            units,
+            rigid_units: &[],
+            doc,
+        }
+    }
+    use Width::*;
+    [
+        f("t", One, &["s"], "time at the start of the period"),
+        f("q", Joints, &["rad (m: slides)"], "joint positions, arm 1 then arm 2"),
+        f("qd", Joints, &["rad/s (m/s: slides)"], "joint rates"),
+        f("tau", Joints, &["N m (N: slides)"], "joint torques held over the period"),
+        f("pos", Three, &["m"], "object frame origin, world"),
+        f("quat", Four, &["1"], "object attitude (w, x, y, z), object to world"),
+        f("twist", Six, &["m/s, rad/s"], "object twist [v; omega], v of the frame origin, world"),
+        f("F", Wrench, &["N, N m"], "F: each hand's wrench on the object about its pad origin, world ([f_1; f_2] or [f_1; n_1; f_2; n_2])"),
+        f("V_I", Internal, &["N, N m"], "internal wrench (B^T B)^-1 B^T F: compression (rigid: shear u, shear v, torsion, bending u, bending v)"),
+        f("V_Id", Internal, &["N, N m"], "its setpoint"),
+        f("e", Six, &["m, rad"], "object pose error [p_d - p; log(q_d q^-1)], world"),
+        f("n_dot", Null, &["per s"], "null velocities Z q_dot"),
+        f("n_dot_d", Null, &["per s"], "desired null velocities kappa Z grad w"),
+        f("w", Two, &["m^3"], "manipulability sqrt(det(J_t J_t^T)) of each arm's task rows"),
+        f("fallback", Two, &["1"], "the decomposition's singular fallback per arm, 0 or 1"),
+    ]
+};
+
 impl Trace {
     /// An empty trace for scenario `s` with room for `rows` rows, the null width from `d`.
     pub fn with_capacity(s: &Scenario, rows: usize, d: &Diagnostics) -> Trace {
         let shape = Shape {
+            dim: Dim::Plane,
             grasp: s.model.object.grasp,
             ns: [s.model.arms[0].n(), s.model.arms[1].n()],
             nr: d.n_dot.len(),
@@ -307,5 +363,49 @@ impl Trace {
             writeln!(out, "{line}")?;
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_quantity_has_one_name_and_one_width_kind_in_both_dimensions() {
+        let shared = [
+            "t", "q", "qd", "tau", "F", "V_I", "V_Id", "e", "n_dot", "n_dot_d", "w", "fallback",
+        ];
+        for table in [&FIELDS[..], &SPATIAL_FIELDS[..]] {
+            let mut names: Vec<_> = table.iter().map(|f| f.name).collect();
+            names.sort_unstable();
+            names.dedup();
+            assert_eq!(names.len(), table.len(), "a name twice in one table");
+        }
+        for f in &SPATIAL_FIELDS {
+            match FIELDS.iter().find(|p| p.name == f.name) {
+                // the pose error is 3 values in the plane, 6 in space
+                Some(p) if f.name == "e" => {
+                    assert_eq!((p.width, f.width), (Width::Three, Width::Six))
+                }
+                Some(p) => assert_eq!(p.width, f.width, "{}", f.name),
+                None => assert!(!shared.contains(&f.name)),
+            }
+        }
+        assert!(shared
+            .iter()
+            .all(|n| FIELDS.iter().any(|f| f.name == *n)
+                && SPATIAL_FIELDS.iter().any(|f| f.name == *n)));
+        // the widths a rigid 3-D grasp of a 7- and a 6-joint arm resolves to
+        let shape = Shape {
+            dim: Dim::Space,
+            grasp: GraspType::Rigid,
+            ns: [7, 6],
+            nr: 1,
+        };
+        let widths: Vec<_> = SPATIAL_FIELDS
+            .iter()
+            .map(|f| shape.width(f.width))
+            .collect();
+        assert_eq!(widths, [1, 13, 13, 13, 3, 4, 6, 12, 6, 6, 6, 1, 1, 2, 2]);
     }
 }

@@ -50,13 +50,10 @@ EXTRA_FIELDS: list[dict[str, Any]] = [
 ]
 _BY_NAME = {f["name"]: f for f in TRACE_FIELDS + EXTRA_FIELDS}
 
-#: The 3-D trace fields (the core's ``spatial_trace_fields``): dicts ``name, width, units,
-#: scalar, doc``, every field a table (``t`` too, one column); a contact run's ``delta`` and
-#: ``cone`` beside them.
-SPATIAL_FIELDS: list[dict[str, Any]] = [
-    {"name": n, "width": w, "units": [u], "scalar": False, "doc": d}
-    for n, w, d, u in _core.spatial_trace_fields()
-]
+#: The 3-D trace fields (the core's ``spatial_trace_fields``, the same vocabulary as
+#: :data:`TRACE_FIELDS`): dicts ``name, width, units, rigid_units, scalar, doc``, every field a
+#: table (``t`` too, one column); a contact run's ``delta`` and ``cone`` beside them.
+SPATIAL_FIELDS: list[dict[str, Any]] = _core.spatial_trace_fields()
 #: The 3-D trace fields' earlier names: one name per quantity in both dimensions now.
 SPATIAL_RENAMED = {"wrench": "F", "v_i": "V_I", "v_id": "V_Id", "pose_error": "e"}
 SPATIAL_EXTRA: list[dict[str, Any]] = [
@@ -378,7 +375,7 @@ def markdown() -> str:
         "## 3-D traces",
         "",
         "The runs of a 3-D scenario (`dualarm validate --suite spatial`; the Rust core's "
-        "`SPATIAL_FIELDS`, `rust_core/src/spatial_run.rs`, `dualarm._core.spatial_trace_fields()`) "
+        "`SPATIAL_FIELDS`, `rust_core/src/trace.rs`, `dualarm._core.spatial_trace_fields()`) "
         "record these fields, the same on both plants, one row per control period (the `.npz` "
         "files beside the report). A quantity has one name in both dimensions: `F` (the hands' "
         "forces or wrenches on the object), `V_I` and `V_Id` (the internal force or wrench and "
@@ -397,9 +394,7 @@ def markdown() -> str:
         "| field | columns | unit | what it holds |",
         "|---|---|---|---|",
     ]
-    from dualarm import _core
-
-    for name, cols, doc, unit in _core.spatial_trace_fields():
-        rows.append(f"| `{name}` | {cols} | {unit} | {doc} |")
+    for f in SPATIAL_FIELDS:
+        rows.append(f"| `{f['name']}` | {f['width']} | {', '.join(f['units'])} | {f['doc']} |")
     rows.append("")
     return "\n".join(rows)

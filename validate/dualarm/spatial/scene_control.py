@@ -355,7 +355,9 @@ def mujoco_trace(
         if NATIVE_UNAVAILABLE:
             raise ValidationError(f"the native MuJoCo loop cannot run: {NATIVE_UNAVAILABLE}")
         return _core.mujoco_spatial_run(ctl, m, d, ms.native_layout(n), False)
-    names = [f[0] for f in _core.spatial_trace_fields()] + (["delta", "cone"] if contact else [])
+    names = [f["name"] for f in _core.spatial_trace_fields()] + (
+        ["delta", "cone"] if contact else []
+    )
     rows: dict[str, list[Any]] = {k: [] for k in names}
     failure = None
     for k in range(ctl.periods):
