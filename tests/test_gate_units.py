@@ -241,3 +241,25 @@ def test_a_perturbation_moves_one_number_of_the_model_and_nothing_else():
     point = dualarm.load_scenario(MODELS / "paper_rac.json")
     with pytest.raises(dualarm.ModelError, match="grasp and link counts"):
         s.with_model(point.model)
+
+
+@pytest.mark.unit
+def test_a_3d_comparison_fails_a_difference_over_a_zero_floor_and_passes_within_4x():
+    """``weld_checks`` (L2 and L3 in 3-D): not applicable only where nothing moved at all; a
+    difference the reruns cannot explain (zero floor) fails; otherwise 4 x the floor."""
+    from dualarm.gate.floor import WELD_K, weld_checks
+
+    zero = {"still": 0.0, "offset": 0.0, "near": 1e-9, "far": 1e-9}
+    runs = {
+        "diff": {"still": 0.0, "offset": 1e-12, "near": 3.9e-9, "far": 4.1e-9},
+        "step_rust": zero,
+        "step_mujoco": {**zero, "near": 0.0, "far": 0.0},
+        "weld": {**zero, "near": 0.0, "far": 0.0},
+    }
+    units = dict.fromkeys(runs["diff"], "rad")
+    by = {c.name: c for c in weld_checks("L3", "L3", "the run", runs, units, "s")}
+    assert by["L3 still"].severity == "na"
+    assert by["L3 offset"].severity == "fail" and by["L3 offset"].budget == 0.0
+    assert by["L3 near"].severity == "pass" and by["L3 near"].budget == WELD_K * 1e-9
+    assert by["L3 far"].severity != "pass"
+    assert by["L3 near"].floor == {"step_rust": 1e-9, "step_mujoco": 0.0, "weld": 0.0}

@@ -14,6 +14,7 @@ import mujoco
 import numpy as np
 import pytest
 
+from dualarm.gate.floor import WELD_K
 from dualarm.spatial import scene3d, scene_control
 from dualarm.spatial.arms import quat_matrix
 
@@ -72,7 +73,7 @@ def test_l3_passes_the_nominal_run_and_fails_a_planted_object_mass():
     failed = [c.name for c in checks if c.severity == "fail"]
     print(
         "0.1 % object mass:",
-        [(c.name, f"{c.value / (c.budget / scene_control.K):.1f}") for c in checks],
+        [(c.name, f"{c.value / (c.budget / WELD_K):.1f}") for c in checks],
     )
     assert "L3 object position" in failed, failed
 

@@ -59,6 +59,61 @@ def weld_floor(step_rust: float, step_mujoco: float, weld: float) -> float:
     return step_rust + step_mujoco + RICHARDSON * weld
 
 
+#: A 3-D comparison's budget over its floor (L2 and L3): measured over 200 random correct
+#: variants (``dualarm sweep --levels``), the largest ratio was 1.55 at L2, 1.05 at L3.
+WELD_K = 4.0
+
+
+def weld_checks(
+    level: str,
+    label: str,
+    over: str,
+    runs: dict[str, dict[str, float]],
+    units: dict[str, str],
+    scenario: str = "",
+) -> list[Check]:
+    """One check per signal of a 3-D comparison (L2's free chain, L3's closed loop): the
+    difference ``runs["diff"][key]`` (max over the run of ``|Rust - MuJoCo|``) against
+    :data:`WELD_K` x its floor (:func:`weld_floor` of ``runs["step_rust"]``,
+    ``runs["step_mujoco"]`` and ``runs["weld"]``, the reruns' differences). The check is named
+    ``"<label> <key>"``; its detail says what it compared ``over``. Not applicable only where the
+    signal is identically the same on both plants and every rerun (floor and difference 0:
+    nothing to compare); a difference over a zero floor fails (budget 0)."""
+    out = []
+    for key, v in runs["diff"].items():
+        st_r, st_m, weld = runs["step_rust"][key], runs["step_mujoco"][key], runs["weld"][key]
+        floor = weld_floor(st_r, st_m, weld)
+        name = f"{label} {key}"
+        if floor == 0.0 and v == 0.0:
+            out.append(
+                Check.not_applicable(
+                    name,
+                    level,
+                    0.0,
+                    units[key],
+                    scenario,
+                    "identically the same on both plants and every rerun "
+                    "(the run does not move it): nothing to compare",
+                )  # fmt: skip
+            )
+            continue
+        out.append(
+            Check(
+                name,
+                level,
+                v,
+                WELD_K * floor,
+                units[key],
+                scenario,
+                f"max |Rust - MuJoCo| over {over}; budget {WELD_K:g} x floor {floor:.3e} (step "
+                f"Rust {st_r:.2e}, step MuJoCo {st_m:.2e}, weld 4/3 x {weld:.2e}); ratio to "
+                f"the floor {v / floor if floor else 0:.2f}",
+                floor={"step_rust": st_r, "step_mujoco": st_m, "weld": weld},
+            )
+        )
+    return out
+
+
 def max_diff(a: dict[str, Any], b: dict[str, Any], sig: Signal) -> float:
     """Max over rows (``t >= sig.t_from``) and columns of ``|a - b|`` for ``sig``; rows both
     traces have (a failed run is shorter); NaN when none."""

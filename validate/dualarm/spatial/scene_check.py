@@ -9,14 +9,15 @@ the Rust reference plant against MuJoCo (:mod:`dualarm.spatial.scene3d`), at two
 - **L2**: both plants free under gravity with zero torque for ``--duration`` s from the
   scene's initial pose moving (the object at :data:`TWIST0`, each arm carrying its hand with
   it; RK4 at :data:`DT` with the welds at :data:`WELD`): the largest difference of the joint
-  angles, the object's position and its attitude. Each signal's budget is ``K x floor``, the
+  angles, the object's position and its attitude. Each signal's budget is ``WELD_K x floor``
+  (:func:`dualarm.gate.floor.weld_checks`), the
   floor measured by reruns as for the planar plants (:mod:`dualarm.gate.floor`): the Rust plant at
   half the step, MuJoCo at half the step, and MuJoCo with the welds' time constant halved (the
   soft weld's error of the nominal run is ``4/3`` of that change, Richardson; the halved weld
   runs at half the step, since MuJoCo keeps a time constant of at least two steps). The
   difference is the floor: 1.00 x on the shipped scenes and at most 1.3 x over random correct
-  variants (``dualarm scene-sweep --levels l2``; ``reports/scene_sweep/``), so ``K`` =
-  :data:`K`; planted 0.1 % errors in MuJoCo's model and what catches them:
+  variants (``dualarm scene-sweep --levels l2``; ``reports/scene_sweep/``), so ``WELD_K`` =
+  :data:`dualarm.gate.floor.WELD_K`; planted 0.1 % errors in MuJoCo's model and what catches them:
   ``dualarm scene-sensitivity`` (``reports/scene_sensitivity/``).
 
 The report (``--out``: ``scene_check.json``, ``--junit``) and the exit codes are
@@ -35,7 +36,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from dualarm.gate.checks import Check
-from dualarm.gate.floor import weld_floor
+from dualarm.gate.floor import weld_checks
 
 if TYPE_CHECKING:
     import mujoco
@@ -46,8 +47,6 @@ if TYPE_CHECKING:
 #: L1 budgets of the grasp springs (relative to each quantity's scale, or 1).
 SPRING_BUDGET = 1e-11
 VELOCITY_BUDGET = 1e-12
-#: L2: budget = K x the measured floor (module doc).
-K = 4.0
 #: L2's step (s) and the welds' time constant and damping ratio there: stiffer than the closed
 #: loop's (0.25 ms at 0.1 ms, :data:`dualarm.spatial.scene3d.WELD_SOLREF`). The weld's softness is
 #: L2's whole floor (the steps' part is 1e-5 of it, measured), and it falls with the square of
@@ -195,45 +194,13 @@ def l2_checks(
     muj_weld = mujoco_run(scene, DT / 2, duration, weld, edit, mo)
     if runs is not None:
         runs.update(rust=rust, mujoco=muj)
-    diff = _diffs(rust, muj)
-    step_r, step_m = _diffs(rust, rust_half), _diffs(muj, muj_half)
-    weld_diff = _diffs(muj_half, muj_weld)
-    out = []
-    for key, v in diff.items():
-        floor = weld_floor(step_r[key], step_m[key], weld_diff[key])
-        if floor == 0.0 and v == 0.0:
-            out.append(
-                Check.not_applicable(
-                    f"L2 free chain {key}",
-                    "L2",
-                    0.0,
-                    UNITS[key],
-                    "",
-                    "identically the same on both plants and every rerun "
-                    "(the run does not move it): nothing to compare",
-                )  # fmt: skip
-            )
-            continue
-        out.append(
-            Check(
-                f"L2 free chain {key}",
-                "L2",
-                v,
-                K * floor,
-                UNITS[key],
-                "",
-                f"max |Rust - MuJoCo| over {duration} s free under gravity; budget {K:g} x "
-                f"floor {floor:.3e} (step Rust {step_r[key]:.2e}, step MuJoCo {step_m[key]:.2e},"
-                f" weld 4/3 x {weld_diff[key]:.2e}); ratio to the floor "
-                f"{v / floor if floor else 0:.2f}",
-                floor={
-                    "step_rust": step_r[key],
-                    "step_mujoco": step_m[key],
-                    "weld": weld_diff[key],
-                },
-            )
-        )
-    return out
+    diffs = {
+        "diff": _diffs(rust, muj),
+        "step_rust": _diffs(rust, rust_half),
+        "step_mujoco": _diffs(muj, muj_half),
+        "weld": _diffs(muj_half, muj_weld),
+    }
+    return weld_checks("L2", "L2 free chain", f"{duration} s free under gravity", diffs, UNITS)
 
 
 def run(

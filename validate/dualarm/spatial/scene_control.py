@@ -12,7 +12,8 @@ pad's frame: what a wrist sensor under the pad reads). The torques go into ``qfr
 held over the period. Both traces have the fields of :func:`dualarm._core.spatial_trace_fields`.
 
 - **L3** (:func:`l3_checks`): the difference of the two runs per signal (joints, torques, the
-  object's position and attitude, each internal component) against ``K x floor``, the floor
+  object's position and attitude, each internal component) against ``WELD_K x floor``
+  (:func:`dualarm.gate.floor.weld_checks`), the floor
   measured by reruns as L2 does (:mod:`dualarm.spatial.scene_check`: the Rust plant at half its
   step,
   MuJoCo at half its step, MuJoCo with the welds' time constant halved, weighted 4/3).
@@ -35,7 +36,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from dualarm.gate.checks import Check
-from dualarm.gate.floor import weld_floor
+from dualarm.gate.floor import weld_checks
 
 if TYPE_CHECKING:
     import mujoco
@@ -46,8 +47,6 @@ if TYPE_CHECKING:
 
 #: Physics step of both plants, s (MuJoCo's welds need at most half their 0.25 ms).
 DT = 1e-4
-#: L3: budget = K x the measured floor.
-K = 4.0
 #: L4: the settled window (s), the internal-force tolerance (relative to each setpoint), the
 #: final pose tolerances (m, rad).
 SETTLE = 0.5
@@ -510,41 +509,13 @@ def l3_checks(
 
         periods = controller(sides, text, file).periods
         return [completed_check("L3", "L3", label, runs, periods)]
-    diff = diffs(rust, muj, names)
-    step_r, step_m = diffs(rust, rust_half, names), diffs(muj, muj_half, names)
-    weld_d = diffs(muj_half, muj_weld, names)
-    u = units(names)
-    out = []
-    for key, v in diff.items():
-        floor = weld_floor(step_r[key], step_m[key], weld_d[key])
-        name = f"L3 {key}"
-        if floor == 0.0:
-            out.append(
-                Check.not_applicable(
-                    name,
-                    "L3",
-                    v,
-                    u[key],
-                    label,
-                    "the reruns do not move it: no floor to scale a budget",
-                )
-            )
-            continue
-        out.append(
-            Check(
-                name,
-                "L3",
-                v,
-                K * floor,
-                u[key],
-                label,
-                f"max |Rust - MuJoCo| over the closed-loop run; budget {K:g} x floor {floor:.3e} "
-                f"(step Rust {step_r[key]:.2e}, step MuJoCo {step_m[key]:.2e}, weld 4/3 x "
-                f"{weld_d[key]:.2e}); ratio to the floor {v / floor:.2f}",
-                floor={"step_rust": step_r[key], "step_mujoco": step_m[key], "weld": weld_d[key]},
-            )
-        )
-    return out
+    compared = {
+        "diff": diffs(rust, muj, names),
+        "step_rust": diffs(rust, rust_half, names),
+        "step_mujoco": diffs(muj, muj_half, names),
+        "weld": diffs(muj_half, muj_weld, names),
+    }
+    return weld_checks("L3", "L3", "the closed-loop run", compared, units(names), label)
 
 
 def force_scales(setpoint: np.ndarray, names: Sequence[str]) -> np.ndarray:
