@@ -117,11 +117,40 @@ pub trait SpatialController: Controller<SpatialMeasurement, SpatialDiagnostics> 
 pub struct SpatialObserver {
     /// Shared workspace (sizes, the object model), updated at each measurement.
     pub kin: SpatialKinematics,
+    refs: SpatialReferences,
+    kappa: f64,
+    ndd: Vec<f64>,
+}
+
+/// The reference signals of a 3-D scenario (the planar [`crate::control::References`]'s
+/// twin): the object frame's trajectory from its initial pose, and the internal setpoint.
+#[derive(Debug, Clone)]
+pub struct SpatialReferences {
     traj: SpatialTrajectory,
     internal: InternalSetpoint,
     pose0: Pose,
-    kappa: f64,
-    ndd: Vec<f64>,
+}
+
+impl SpatialReferences {
+    /// Scenario `s`'s references, the trajectory from the object frame's pose `pose0`.
+    pub fn new(s: &SpatialScenario, pose0: Pose) -> SpatialReferences {
+        SpatialReferences {
+            traj: s.trajectory.clone(),
+            internal: s.internal.clone(),
+            pose0,
+        }
+    }
+
+    /// The object frame's desired pose, twist `[v; omega]` and its rate at `t` (s): world
+    /// frame, m, rad, per s (`docs/equations.md`, "The controllers in 3-D").
+    pub fn object(&self, t: f64) -> SpatialRef {
+        self.traj.eval(&self.pose0, t)
+    }
+
+    /// Internal component `c`'s setpoint at `t` (N or N m).
+    pub fn internal(&self, c: usize, t: f64) -> f64 {
+        self.internal.eval(c, t)
+    }
 }
 
 impl SpatialObserver {
@@ -135,9 +164,7 @@ impl SpatialObserver {
         };
         Ok(SpatialObserver {
             ndd: vec![0.0; kin.r(0) + kin.r(1)],
-            traj: s.trajectory.clone(),
-            internal: s.internal.clone(),
-            pose0,
+            refs: SpatialReferences::new(s, pose0),
             kappa,
             kin,
         })
@@ -152,10 +179,10 @@ impl SpatialObserver {
     ) -> Result<()> {
         self.kin.update(meas, self.kappa)?;
         let k = &self.kin;
-        let rf = self.traj.eval(&self.pose0, meas.t);
+        let rf = self.refs.object(meas.t);
         k.internal_coords(&meas.f, &mut diag.v_i);
         for c in 0..k.nb {
-            diag.v_id[c] = self.internal.eval(c, meas.t);
+            diag.v_id[c] = self.refs.internal(c, meas.t);
         }
         diag.pose_error = SpatialKinematics::pose_error(meas, &rf);
         k.null_terms(
@@ -613,9 +640,7 @@ pub struct SpatialRac {
     pub gains: SpatialRacGains,
     /// Shared workspace.
     pub kin: SpatialKinematics,
-    traj: SpatialTrajectory,
-    internal: InternalSetpoint,
-    pose0: Pose,
+    refs: SpatialReferences,
     dt: f64,
     int_e: [f64; 6],
     int_f: Vec<f64>,
@@ -637,9 +662,7 @@ impl SpatialRac {
         let r = kin.r(0) + kin.r(1);
         SpatialRac {
             gains,
-            traj: s.trajectory.clone(),
-            internal: s.internal.clone(),
-            pose0,
+            refs: SpatialReferences::new(s, pose0),
             dt: s.dt,
             int_e: [0.0; 6],
             int_f: vec![0.0; kin.nb],
@@ -660,14 +683,14 @@ impl SpatialRac {
         self.kin.update(meas, g.kappa)?;
         let k = &self.kin;
         let (m2, nb, dt) = (2 * k.m, k.nb, self.dt);
-        let rf = self.traj.eval(&self.pose0, meas.t);
+        let rf = self.refs.object(meas.t);
         let (pose_d, tw_d, acc_d) = k.reference_at_com(&rf);
 
         // internal wrench: PI on V_Id - V_I
         k.internal_coords(&meas.f, &mut diag.v_i);
         let mut vcmd = [0.0; 6];
         for c in 0..nb {
-            let vid = self.internal.eval(c, meas.t);
+            let vid = self.refs.internal(c, meas.t);
             diag.v_id[c] = vid;
             self.int_f[c] += (vid - diag.v_i[c]) * dt;
             vcmd[c] = vid + g.kfp * (vid - diag.v_i[c]) + g.kfi * self.int_f[c];
@@ -767,9 +790,7 @@ pub struct SpatialImpedance {
     pub gains: SpatialImpedanceGains,
     /// Shared workspace.
     pub kin: SpatialKinematics,
-    traj: SpatialTrajectory,
-    internal: InternalSetpoint,
-    pose0: Pose,
+    refs: SpatialReferences,
     dt: f64,
     sc: Scratch,
     e: Vec<f64>,
@@ -793,9 +814,7 @@ impl SpatialImpedance {
         let k = 2 * kin.m;
         SpatialImpedance {
             gains,
-            traj: s.trajectory.clone(),
-            internal: s.internal.clone(),
-            pose0,
+            refs: SpatialReferences::new(s, pose0),
             dt: s.dt,
             sc: Scratch::new(&kin),
             e: vec![0.0; k],
@@ -819,13 +838,13 @@ impl SpatialImpedance {
         let k = &self.kin;
         let (m, nb) = (k.m, k.nb);
         let m2 = 2 * m;
-        let rf = self.traj.eval(&self.pose0, meas.t);
+        let rf = self.refs.object(meas.t);
         let (pose_d, tw_d, acc_d) = k.reference_at_com(&rf);
         diag.pose_error = SpatialKinematics::pose_error(meas, &rf);
         k.internal_coords(&meas.f, &mut diag.v_i);
         let mut vid = [0.0; 6];
         for (c, v) in vid.iter_mut().enumerate().take(nb) {
-            *v = self.internal.eval(c, meas.t);
+            *v = self.refs.internal(c, meas.t);
             diag.v_id[c] = *v;
         }
 
