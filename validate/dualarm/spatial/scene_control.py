@@ -316,6 +316,42 @@ class MujocoScene:
         return np.concatenate(parts)
 
 
+def period(
+    ms: MujocoScene, ctl: SpatialController, n: int
+) -> tuple[dict[str, Any] | None, str | None]:
+    """One control period of MuJoCo's loop in Python (the core loop's order, as the native one
+    runs it): the measurement, ``ctl``'s step and its diagnostics, the row (a contact variant's
+    with ``delta`` and ``cone``: :meth:`MujocoScene.contact_state`), the core's divergence test
+    on it, then the torques held over ``n`` MuJoCo steps. Returns the row (None when the
+    controller refused the step) and why the run must stop (None to go on): the refusal, the
+    divergence, a MuJoCo warning or a state not finite."""
+    import mujoco
+
+    from dualarm.errors import DualArmError
+
+    m, d = ms.m, ms.d
+    mujoco.mj_forward(m, d)
+    q, qd, pos, quat, twist, wrench, t = ms.measure()
+    try:
+        tau = ctl.step(q, qd, pos, quat, twist, wrench, t)
+    except DualArmError as e:  # the core loop's Stop::Controller
+        return None, f"controller at t = {t:.4f} s: {e}"
+    row = {"t": [t], "q": q, "qd": qd, "tau": tau, "pos": pos, "quat": quat, "twist": twist,
+           "F": wrench, **ctl.diagnostics()}  # fmt: skip
+    if ms.variant == "contact":
+        row["delta"], row["cone"] = ms.contact_state()
+    if ctl.diverged():  # the core loop's test, on the row just recorded
+        return row, f"diverged at t = {t:.4f} s"
+    d.qfrc_applied[ms.dof] = tau
+    mujoco.mj_step(m, d, nstep=n)
+    bad = [mujoco.mjtWarning(w).name for w in range(len(d.warning)) if d.warning[w].number]
+    if bad:
+        return row, f"MuJoCo warned {', '.join(bad)} by t = {d.time:.4f} s"
+    if not np.isfinite(d.qpos).all():
+        return row, f"MuJoCo's state is not finite at t = {d.time:.4f} s"
+    return row, None
+
+
 def mujoco_trace(
     sides: Sides,
     text: str,
@@ -337,10 +373,8 @@ def mujoco_trace(
     :meth:`MujocoScene.contact_state`). ``user``: your own controller (:func:`controller`).
     A run that stops early (a MuJoCo warning or a state not finite, a refused step, the core's
     divergence test) keeps its rows and says why in ``failure``, in either loop."""
-    import mujoco
 
     from dualarm import _core
-    from dualarm.errors import DualArmError
 
     ctl = controller(sides, text, file, user)
     n = substeps(ctl.dt, dt)
@@ -362,40 +396,11 @@ def mujoco_trace(
     for k in range(ctl.periods):
         if k % 256 == 0 and _core.cancelled():
             raise KeyboardInterrupt  # the harness cancels the runs in its worker threads
-        mujoco.mj_forward(m, d)
-        q, qd, pos, quat, twist, wrench, t = ms.measure()
-        try:
-            tau = ctl.step(q, qd, pos, quat, twist, wrench, t)
-        except DualArmError as e:  # the core loop's Stop::Controller
-            failure = f"controller at t = {t:.4f} s: {e}"
-            break
-        diag = ctl.diagnostics()
-        row = {
-            "t": [t],
-            "q": q,
-            "qd": qd,
-            "tau": tau,
-            "pos": pos,
-            "quat": quat,
-            "twist": twist,
-            "F": wrench,
-        }
-        row.update(diag)
-        if contact:
-            row["delta"], row["cone"] = ms.contact_state()
-        for key in names:
-            rows[key].append(np.asarray(row[key], float))
-        if ctl.diverged():  # the core loop's test, on the row just recorded
-            failure = f"diverged at t = {t:.4f} s"
-            break
-        d.qfrc_applied[ms.dof] = tau
-        mujoco.mj_step(m, d, nstep=n)
-        bad = [mujoco.mjtWarning(w).name for w in range(len(d.warning)) if d.warning[w].number]
-        if bad:
-            failure = f"MuJoCo warned {', '.join(bad)} by t = {d.time:.4f} s"
-            break
-        if not np.isfinite(d.qpos).all():
-            failure = f"MuJoCo's state is not finite at t = {d.time:.4f} s"
+        row, failure = period(ms, ctl, n)
+        if row is not None:
+            for key in names:
+                rows[key].append(np.asarray(row[key], float))
+        if failure:
             break
     out: dict[str, Any] = {k: np.array(v) for k, v in rows.items()}
     if failure:

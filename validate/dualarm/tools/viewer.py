@@ -104,9 +104,7 @@ def run_scene(
     controller (``user``: your own, ``module:Class``, in a process of its own), in real time:
     the loop of :func:`dualarm.spatial.scene_control.mujoco_trace`, one control period per frame.
     Returns why it stopped early, or None."""
-    import mujoco
 
-    from dualarm.errors import DualArmError
     from dualarm.isolation import load_optional
     from dualarm.spatial import scene3d, scene_control
 
@@ -121,13 +119,7 @@ def run_scene(
     n = scene_control.substeps(ctl.dt, scene_control.DT)
 
     def advance(_k: int) -> tuple[float, str | None]:
-        mujoco.mj_forward(ms.m, ms.d)
-        try:
-            tau = ctl.step(*ms.measure())
-        except (ValueError, DualArmError) as e:
-            return ms.d.time, str(e)
-        ms.d.qfrc_applied[ms.dof] = tau
-        mujoco.mj_step(ms.m, ms.d, nstep=n)
-        return ms.d.time, None
+        _, failure = scene_control.period(ms, ctl, n)  # the period of mujoco_trace
+        return ms.d.time, failure
 
     return _play(ms.m, ms.d, ctl.periods, advance, speed, hold)
