@@ -104,22 +104,8 @@ impl TorqueSource for Spatial {
     }
 }
 
-const RAC: &str = r#"{"type": "rac", "kp": 100, "kd": 20, "ki": 0, "kfp": 0.5, "kfi": 5,
-                      "kdi": 10, "kappa": 1, "knull": 10, "knull_i": 0}"#;
-
 fn spatial_scenario(grasp: GraspType) -> SpatialScenario {
-    let setpoint = match grasp {
-        GraspType::Point => "[10.0]",
-        GraspType::Rigid => "[10.0, 1.0, -1.0, 0.05, 0.1, -0.1]",
-    };
-    let text = format!(
-        r#"{{"duration": 1.0, "dt": 0.001,
-            "trajectory": {{"lift": [0.0, 0.0, 0.1], "turn": [0.0, 0.0, 0.3],
-                            "start": 0.2, "end": 0.8}},
-            "internal": {{"setpoint": {setpoint}, "ramp": 0.2}},
-            "controller": {RAC}}}"#
-    );
-    SpatialScenario::from_json(&text, "test").unwrap()
+    common::spatial_scenario(grasp, common::RAC, [1.0, 0.2, 0.8, 0.2])
 }
 
 #[test]

@@ -21,24 +21,10 @@ use dualarm_core::spatial_plant::{SpatialPlant, SpatialScene, SpatialState};
 use dualarm_core::spatial_run::{measure, measurement_for, run, SpatialTrace};
 use nalgebra::{Vector3, Vector6};
 
-const RAC: &str = r#"{"type": "rac", "kp": 100, "kd": 20, "ki": 0, "kfp": 0.5, "kfi": 5,
-                      "kdi": 10, "kappa": 1, "knull": 10, "knull_i": 0}"#;
-const IMPEDANCE: &str = r#"{"type": "impedance", "m_i": 1, "b_i": 60, "k_i": 900, "g": 1,
-                            "m_o": 1, "b_o": 20, "k_o": 100, "kappa": 1, "b_null": 10}"#;
+use common::{IMPEDANCE, RAC};
 
 fn scenario(grasp: GraspType, gains: &str) -> SpatialScenario {
-    let setpoint = match grasp {
-        GraspType::Point => "[10.0]",
-        GraspType::Rigid => "[10.0, 1.0, -1.0, 0.05, 0.1, -0.1]",
-    };
-    let text = format!(
-        r#"{{"duration": 4.0, "dt": 0.001,
-            "trajectory": {{"lift": [0.0, 0.0, 0.1], "turn": [0.0, 0.0, 0.3],
-                            "start": 0.5, "end": 2.0}},
-            "internal": {{"setpoint": {setpoint}, "ramp": 0.5}},
-            "controller": {gains}}}"#
-    );
-    SpatialScenario::from_json(&text, "test").unwrap()
+    common::spatial_scenario(grasp, gains, [4.0, 0.5, 2.0, 0.5])
 }
 
 fn run_case(

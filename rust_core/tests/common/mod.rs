@@ -277,3 +277,34 @@ pub fn two_arm_scene(
     };
     (sc, state)
 }
+
+use dualarm_core::spatial_control::SpatialScenario;
+
+/// The 3-D tests' RAC gains (a scenario's `controller`).
+pub const RAC: &str = r#"{"type": "rac", "kp": 100, "kd": 20, "ki": 0, "kfp": 0.5, "kfi": 5,
+                          "kdi": 10, "kappa": 1, "knull": 10, "knull_i": 0}"#;
+/// The 3-D tests' impedance gains.
+pub const IMPEDANCE: &str = r#"{"type": "impedance", "m_i": 1, "b_i": 60, "k_i": 900, "g": 1,
+                                "m_o": 1, "b_o": 20, "k_o": 100, "kappa": 1, "b_null": 10}"#;
+
+/// A 3-D scenario for `grasp` with `gains`, `duration` s long: the box lifted 10 cm and turned
+/// 0.3 rad from `start` to `end` (s), the internal setpoint (10 N of compression; a rigid grasp
+/// every component) ramped over `ramp` s.
+pub fn spatial_scenario(
+    grasp: GraspType,
+    gains: &str,
+    [duration, start, end, ramp]: [f64; 4],
+) -> SpatialScenario {
+    let setpoint = match grasp {
+        GraspType::Point => "[10.0]",
+        GraspType::Rigid => "[10.0, 1.0, -1.0, 0.05, 0.1, -0.1]",
+    };
+    let text = format!(
+        r#"{{"duration": {duration}, "dt": 0.001,
+            "trajectory": {{"lift": [0.0, 0.0, 0.1], "turn": [0.0, 0.0, 0.3],
+                            "start": {start}, "end": {end}}},
+            "internal": {{"setpoint": {setpoint}, "ramp": {ramp}}},
+            "controller": {gains}}}"#
+    );
+    SpatialScenario::from_json(&text, "test").unwrap()
+}
