@@ -136,10 +136,17 @@ impl<const E: usize> DiagnosticsOf<E> {
         }
     }
 
-    /// The common tail of a control step, either dimension: each arm's manipulability `w` and
-    /// fallback flag (`decs`) into these diagnostics, then the torques `buf` into `tau` only if
-    /// every one is finite (a controller never returns NaN torques; on error `tau` is left as
-    /// it was).
+    /// Each arm's manipulability `w` (m^2 planar, m^3 in 3-D) and singular-fallback flag (its
+    /// decomposition in `decs`, eqs. 7-9) into these diagnostics: what every controller and
+    /// observer records last.
+    pub fn record_arms(&mut self, w: [f64; 2], decs: &[crate::decompose::Decomposition]) {
+        self.w = w;
+        self.fallback = [decs[0].fallback, decs[1].fallback];
+    }
+
+    /// The common tail of a control step, either dimension: [`DiagnosticsOf::record_arms`],
+    /// then the torques `buf` into `tau` only if every one is finite (a controller never
+    /// returns NaN torques; on error `tau` is left as it was).
     pub fn finish_step(
         &mut self,
         w: [f64; 2],
@@ -147,8 +154,7 @@ impl<const E: usize> DiagnosticsOf<E> {
         buf: &[f64],
         tau: &mut [f64],
     ) -> Result<()> {
-        self.w = w;
-        self.fallback = [decs[0].fallback, decs[1].fallback];
+        self.record_arms(w, decs);
         check_finite("tau (controller output)", buf)?;
         tau.copy_from_slice(buf);
         Ok(())

@@ -192,8 +192,7 @@ impl SpatialObserver {
             &mut diag.n_dot_d,
             &mut self.ndd,
         );
-        diag.w = k.w;
-        diag.fallback = [k.dec[0].fallback, k.dec[1].fallback];
+        diag.record_arms(k.w, &k.dec);
         Ok(())
     }
 }

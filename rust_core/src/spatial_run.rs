@@ -13,7 +13,7 @@ use crate::run::closed_loop;
 use crate::signals::{Plant, Record, Stop};
 use crate::spatial_control::{SpatialController, SpatialDiagnostics, SpatialMeasurement};
 use crate::spatial_plant::{SpatialPlant, SpatialState};
-use crate::trace::{Shape, SPATIAL_FIELDS};
+use crate::trace::{Shape, Width, SPATIAL_FIELDS};
 
 /// One run's record: per field a row-major `rows x width` table.
 #[derive(Debug, Clone, PartialEq)]
@@ -135,14 +135,13 @@ pub fn run_scene(
     poll: &mut dyn FnMut() -> bool,
 ) -> (SpatialTrace, Option<Stop>) {
     let k = ctl.kinematics();
-    let n = k.n_total();
-    let nf = 2 * k.body.grasp.per_hand(Dim::Space);
     let shape = Shape {
         dim: Dim::Space,
         grasp: k.body.grasp,
         ns: k.ns,
         nr: k.r(0) + k.r(1),
     };
+    let (n, nf) = (shape.width(Width::Joints), shape.width(Width::Wrench));
     let mut diag = SpatialDiagnostics::zeros(k);
     let mut trace = SpatialTrace::new(shape, periods);
     let mut meas = SpatialMeasurement::zeros(n, nf);

@@ -443,8 +443,7 @@ impl Observer {
             &mut diag.n_dot_d,
             &mut ndd_d[..nr],
         );
-        diag.w = [k.ev[0].w, k.ev[1].w];
-        diag.fallback = [k.dec[0].fallback, k.dec[1].fallback];
+        diag.record_arms([k.ev[0].w, k.ev[1].w], &k.dec);
         Ok(())
     }
 }

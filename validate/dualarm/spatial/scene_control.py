@@ -388,9 +388,9 @@ def mujoco_trace(
         if NATIVE_UNAVAILABLE:
             raise ValidationError(f"the native MuJoCo loop cannot run: {NATIVE_UNAVAILABLE}")
         return _core.mujoco_spatial_run(ctl, m, d, ms.native_layout(n), False)
-    names = [f["name"] for f in _core.spatial_trace_fields()] + (
-        ["delta", "cone"] if contact else []
-    )
+    from dualarm.outputs.trace import SPATIAL_EXTRA, SPATIAL_FIELDS
+
+    names = [f["name"] for f in SPATIAL_FIELDS + (SPATIAL_EXTRA if contact else [])]
     rows: dict[str, list[Any]] = {k: [] for k in names}
     failure = None
     for k in range(ctl.periods):
@@ -502,7 +502,8 @@ def l3_checks(
     """L3 of the module doc for one scenario (``traces``: a dict the nominal traces are stored
     into; ``user``: your own controller, :func:`controller`; ``runs``: the results of
     :func:`l3_jobs` when already run)."""
-    names = controller(sides, text, file).internal_names
+    ctl = controller(sides, text, file)
+    names = ctl.internal_names
     if runs is None:
         runs = run_jobs(l3_jobs(sides, text, file, user))
     rust, rust_half, muj = runs["rust"], runs["rust_half"], runs["mujoco"]
@@ -512,8 +513,7 @@ def l3_checks(
     if any(tr.get("failure") for tr in runs.values()):  # compared over a whole run only
         from dualarm.gate.floor import completed_check
 
-        periods = controller(sides, text, file).periods
-        return [completed_check("L3", "L3", label, runs, periods)]
+        return [completed_check("L3", "L3", label, runs, ctl.periods)]
     compared = {
         "diff": diffs(rust, muj, names),
         "step_rust": diffs(rust, rust_half, names),

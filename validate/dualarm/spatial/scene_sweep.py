@@ -230,9 +230,8 @@ def cli(args: argparse.Namespace) -> int:
     ordered, interrupted = sweep.run_samples(run_sample, tasks, progress, args.jobs, threads,
                                              scheduler)  # fmt: skip
     doc = sweep.aggregate(ordered, path, args.samples, args.seed, args.jobs, scheduler,
-                          interrupted, time.perf_counter() - t0, strict=True)  # fmt: skip
+                          interrupted, time.perf_counter() - t0, strict=True,
+                          only=only)  # fmt: skip
     doc.update(controller=spec or "scenario", threads=threads, levels=list(levels),
                ratio_to_floor=ratio_to_floor(ordered))  # fmt: skip
-    if only is not None:
-        doc["sample"] = only
     return sweep.finish(doc, out)

@@ -229,11 +229,10 @@ def run(
         interrupted,
         time.perf_counter() - t0,
         max_fail_rate,
+        only=only,
     )
     doc["controller"] = controller or "scenario"
     doc["threads"] = int(threads)
-    if only is not None:
-        doc["sample"] = only
     return doc
 
 
@@ -357,12 +356,14 @@ def aggregate(
     wall: float,
     max_fail_rate: float = 0.0,
     strict: bool = False,
+    only: int | None = None,
 ) -> dict[str, Any]:
     """Pass rate per check, the verdict of every sample, worst samples, the summary document.
     The sweep's gate (``gate``): ``fail`` when the fraction of finished samples whose verdict
     is ``fail`` (:func:`sample_verdict`) exceeds ``max_fail_rate``; ``strict`` (a 3-D sweep:
     every sample is a correct model, so a warning too is a false alarm): when any sample's
-    verdict is not ``pass``."""
+    verdict is not ``pass``. ``only``: the sweep ran sample ``only`` alone (``--sample``),
+    recorded as ``sample``."""
     names: dict[str, list[str]] = {}
     for r in results:
         for c in r["checks"]:
@@ -421,6 +422,7 @@ def aggregate(
             for r in worst
         ],
         "results": results,
+        **({} if only is None else {"sample": only}),
     }
 
 
