@@ -548,3 +548,28 @@ def test_a_nan_reaching_the_arm_check_fails_every_quantity_it_touches(monkeypatc
     monkeypatch.setattr(arm_check, "ours", poisoned)
     worst = arm_check.worst_differences(m, arm, 3, 0, None)
     assert all(np.isnan(v) for k, v in worst.items() if k != "passive"), worst
+
+
+@pytest.mark.unit
+def test_a_file_is_compiled_once_while_it_and_its_includes_are_unchanged(tmp_path):
+    """``shared_model`` keeps the compiled model of a file; an edited include, or the file
+    itself edited, is compiled again; ``compile_model`` hands each caller its own copy."""
+    import os
+
+    from dualarm.spatial.arms import shared_model
+
+    part = tmp_path / "part.xml"
+    part.write_text('<mujoco><worldbody><body name="b"><joint/><geom size="0.1" mass="2"/>'
+                    "</body></worldbody></mujoco>")  # fmt: skip
+    f = tmp_path / "arm.xml"
+    f.write_text('<mujoco><include file="part.xml"/></mujoco>')
+    m1 = shared_model(f)
+    assert shared_model(f) is m1
+    mine = compile_model(f)
+    mine.body_mass[1] = 99.0
+    assert m1.body_mass[1] == pytest.approx(2.0) and shared_model(f).body_mass[1] == 2.0
+    part.write_text(part.read_text().replace('mass="2"', 'mass="3"'))
+    os.utime(part, ns=(m := part.stat().st_mtime_ns + 10**9, m))  # a later modification time
+    assert shared_model(f).body_mass[1] == pytest.approx(3.0)
+    f.write_text('<mujoco><include file="part.xml"/><option gravity="0 0 -1"/></mujoco>')
+    assert shared_model(f).opt.gravity[2] == -1.0

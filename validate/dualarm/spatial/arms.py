@@ -34,6 +34,7 @@ if TYPE_CHECKING:
 
     from dualarm._core import SpatialArm
 
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -229,13 +230,13 @@ def arm_spec(
     return interruptible(lambda: mujoco.MjSpec.from_string(xml)), left
 
 
-def _check_references(path: Path, text: str, depth: int = 0) -> None:
+def _check_references(path: Path, text: str, depth: int = 0) -> list[Path]:
     """Every file an MJCF names (``<include file>``, and the ``file`` of a mesh, texture,
     height field, skin or model, looked for beside ``path`` and in the ``<compiler>``'s
     ``meshdir``, ``texturedir`` and ``assetdir``) refused by name if it is a folder, a FIFO or
     a device, before MuJoCo opens it (a FIFO blocked its compile for good); an include is read
     through the input reader (size cap) and scanned the same way. Text that is not XML is left
-    to MuJoCo's own message."""
+    to MuJoCo's own message. The files found (what the compiled model depends on)."""
     import xml.etree.ElementTree as ET
 
     from dualarm.inputs import read_text, regular_if_present
@@ -243,7 +244,8 @@ def _check_references(path: Path, text: str, depth: int = 0) -> None:
     try:
         root = ET.fromstring(text)
     except ET.ParseError:
-        return
+        return []
+    found: list[Path] = []
     base = path.parent
     dirs = [base]
     for c in root.iter("compiler"):
@@ -256,10 +258,13 @@ def _check_references(path: Path, text: str, depth: int = 0) -> None:
             f = base / name
             regular_if_present(f, f"MJCF file included by {path}")
             if f.is_file() and depth < 20:
-                _check_references(f, read_text(f, f"MJCF file included by {path}"), depth + 1)
+                text_f = read_text(f, f"MJCF file included by {path}")
+                found += [f, *_check_references(f, text_f, depth + 1)]
             continue
         for d in dirs:
             regular_if_present(d / name, f"{e.tag} file of {path}")
+            found += [d / name] if (d / name).is_file() else []
+    return found
 
 
 def compile_file(
@@ -269,7 +274,22 @@ def compile_file(
     (size cap, UTF-8) and compiled by MuJoCo (a ``.urdf`` through :func:`urdf_for_dynamics`);
     a ModelError naming the file when it is missing or MuJoCo refuses it. The one compiler of
     users' model files: ``--mjcf`` (:func:`dualarm.reference.mujoco_plant.load_mjcf`) and the
-    arms."""
+    arms. The caller gets its own copy of the model (:func:`shared_model`)."""
+    import copy
+
+    m, text = _compiled(path, what)
+    return copy.copy(m), text
+
+
+def shared_model(path: str | PathLike[str]) -> mujoco.MjModel:
+    """The compiled model of :func:`compile_file`, shared with every caller that reads it (not
+    to be changed): a file compiled before in this process, with its text and every file it
+    names unchanged (path, modification time), is not compiled again (a 3-D command read each
+    arm file about twenty times, 44 ms a Panda; a copy costs 16 ms)."""
+    return _compiled(path, "MJCF or URDF file")[0]
+
+
+def _compiled(path: str | PathLike[str], what: str) -> tuple[mujoco.MjModel, str]:
     import mujoco
 
     from dualarm.inputs import read_text
@@ -280,16 +300,29 @@ def compile_file(
     # the size cap and UTF-8, named, before MuJoCo reads it; a folder, FIFO or device is
     # refused by name, never opened to read
     text = read_text(p, what)
-    if p.suffix.lower() != ".urdf":  # a URDF's meshes are left out (urdf_for_dynamics)
-        _check_references(p, text)
-    try:
-        if p.suffix.lower() == ".urdf":
-            xml = urdf_for_dynamics(text, p)
-            return interruptible(lambda: mujoco.MjModel.from_xml_string(xml)), text
-        return interruptible(lambda: mujoco.MjModel.from_xml_path(str(p))), text
-    except ValueError as e:
-        why = "; ".join(line.strip() for line in str(e).strip().splitlines() if line.strip())
-        raise ModelError(f"{p}: MuJoCo cannot compile it: {why}") from None
+    urdf = p.suffix.lower() == ".urdf"
+    refs = [] if urdf else _check_references(p, text)  # a URDF's meshes are left out
+    key = (str(p.resolve()), text, tuple((str(f), f.stat().st_mtime_ns) for f in refs))
+    m = _COMPILED.get(key)
+    if m is None:
+        try:
+            if urdf:
+                xml = urdf_for_dynamics(text, p)
+                m = interruptible(lambda: mujoco.MjModel.from_xml_string(xml))
+            else:
+                m = interruptible(lambda: mujoco.MjModel.from_xml_path(str(p)))
+        except ValueError as e:
+            why = "; ".join(line.strip() for line in str(e).strip().splitlines() if line.strip())
+            raise ModelError(f"{p}: MuJoCo cannot compile it: {why}") from None
+        with _COMPILED_LOCK:  # the levels' runs compile in threads
+            while len(_COMPILED) >= 32:  # oldest first
+                del _COMPILED[next(iter(_COMPILED))]
+            _COMPILED[key] = m
+    return m, text
+
+
+_COMPILED: dict[tuple[Any, ...], mujoco.MjModel] = {}
+_COMPILED_LOCK = threading.Lock()
 
 
 def compile_model(path: str | PathLike[str]) -> mujoco.MjModel:
@@ -477,8 +510,7 @@ def load_arm(
     """The spatial arm of an MJCF or URDF file whose hand is the site or body ``hand``,
     optionally placed at ``base_pos`` (m) and ``base_quat`` (w, x, y, z) in the world (module
     doc; a :class:`~dualarm.errors.ModelError` names what cannot be represented)."""
-    m = compile_model(path)
-    return read_arm(m, hand, str(path), base_pos, base_quat)
+    return read_arm(shared_model(path), hand, str(path), base_pos, base_quat)
 
 
 def random_states(arm: Arm3, count: int, seed: int = 0) -> Iterator[tuple[np.ndarray, np.ndarray]]:

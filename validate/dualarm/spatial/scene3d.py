@@ -148,7 +148,7 @@ def load_scene(path: str | PathLike[str]) -> Scene3:
     :class:`~dualarm.errors.UnreachableError` naming the arm for an unreachable grasp."""
     from dualarm import schemas
     from dualarm.inputs import read_json
-    from dualarm.spatial.arms import compile_model, read_arm
+    from dualarm.spatial.arms import read_arm, shared_model
 
     path = Path(path)
     doc = read_json(path, "scene file", finite=True)
@@ -194,7 +194,7 @@ def load_scene(path: str | PathLike[str]) -> Scene3:
         bp = np.asarray(arm_doc.get("base_pos", [0.0, 0.0, 0.0]), float)
         bq = _unit_quat(path, f"arms[{i}].base_quat", arm_doc.get("base_quat", [1.0, 0, 0, 0]))
         try:  # what is wrong with an arm's file names the scene, the arm and the file
-            m = compile_model(f)
+            m = shared_model(f)
             arm = read_arm(m, hand, str(f), bp, bq)
         except ModelError as e:
             raise ModelError(f"{path}: arms[{i}]: {e}") from None
@@ -406,7 +406,7 @@ def mujoco_model(
     ``a<i>/<name>``)."""
     import mujoco
 
-    from dualarm.spatial.arms import arm_spec, compile_model
+    from dualarm.spatial.arms import arm_spec, shared_model
 
     contact = variant == "contact"
     if variant not in ("pads", "contact"):
@@ -451,7 +451,7 @@ def mujoco_model(
         frame = spec.worldbody.add_frame(
             pos=np.asarray(scene.base_pos[i], float), quat=np.asarray(scene.base_quat[i], float)
         )
-        m_arm = compile_model(f)
+        m_arm = shared_model(f)
         # the file's top body that carries the hand (a file may hold more than one arm)
         root = _root_body(m_arm, arms[i])
         frame.attach_body(child.body(root), f"a{i}/", "")

@@ -37,10 +37,10 @@ TIE = 1e-6
 
 def _arm_parts(scene: Scene3) -> list[Any]:
     """Per arm its core parameters, hand kind and info (:func:`dualarm.spatial.arms.arm_params`)."""
-    from dualarm.spatial.arms import arm_params, compile_model
+    from dualarm.spatial.arms import arm_params, shared_model
 
     return [
-        arm_params(compile_model(f), h, str(f), p, q)
+        arm_params(shared_model(f), h, str(f), p, q)
         for f, h, p, q in zip(
             scene.files, scene.hands, scene.base_pos, scene.base_quat, strict=True
         )
