@@ -16,13 +16,11 @@ class Delegate:
     def __init__(self, setup):
         from dualarm import _core
 
-        self.n = sum(setup.joints)
         plant = scene3d.rust_plant(setup.scene, arms=setup.arms)
-        self.ctl = _core.SpatialController(plant, json.dumps(setup.scenario), "delegate")
+        self.ctl = _core.Controller.spatial(plant, json.dumps(setup.scenario), "delegate")
 
     def step(self, t, x, v, F):  # noqa: N803
-        n = self.n
-        return self.ctl.step(x[:n], v[:n], x[n : n + 3], x[n + 3 :], v[n:], self.sign * F, t)
+        return self.ctl.step(t, x, v, self.sign * F)[0]
 
 
 class Flipped(Delegate):

@@ -671,3 +671,42 @@ def test_suite_spatial_runs_your_controller(tmp_path):
              "o", "--quiet", cwd=tmp_path)  # fmt: skip
     assert r.returncode == 2 and "no_such_module" in r.stderr, r.stderr
     assert r.stderr.count("\n") == 1 and not (tmp_path / "o").exists()
+
+
+@pytest.mark.unit
+def test_one_controller_class_for_both_dimensions_and_its_refusals():
+    """``_core.Controller`` is the planar and the 3-D controller, stepped with the protocol of
+    user controllers (``x = [q, p, quat]``, ``v = [q_dot, twist]``); a method of the other
+    dimension, a wrongly sized ``x`` or an attitude that is not a unit quaternion is refused
+    and the last step's torques, diagnostics and divergence flag stay."""
+    from dualarm import _core
+
+    text, scene = _short("two_pandas_box_point_rac")
+    sides = scene_control.Sides.same(scene)
+    ctl = scene_control.controller(sides, text, "s.json")
+    planar = _core.Controller(_core.load_scenario(MODELS / "paper_rac.json"))
+    assert type(ctl) is type(planar) and (ctl.dim, planar.dim) == (3, 2)
+    assert ctl.internal_names == ["compression"] and planar.kind == ctl.kind == "rac"
+    st = scene3d.rust_plant(scene).state()
+    q, qd = np.concatenate([st["q0"], st["q1"]]), np.concatenate([st["qd0"], st["qd1"]])
+    x, v = np.concatenate([q, st["pos"], st["quat"]]), np.concatenate([qd, st["twist"]])
+    tau, diag = ctl.step(0.0, x, v, np.zeros(6))
+    assert tau.shape == (q.size,) and np.isfinite(tau).all() and not ctl.diverged()
+    before = {k: np.asarray(val, float) for k, val in ctl.diagnostics().items()}
+    bad_quat = x.copy()
+    bad_quat[-4:] *= 1.01
+    with pytest.raises(ValueError, match="unit quaternion"):
+        ctl.step(0.001, bad_quat, v, np.zeros(6))
+    from dualarm.errors import DimensionError
+
+    with pytest.raises(DimensionError, match="x"):
+        ctl.step(0.001, x[:-1], v, np.zeros(6))
+    with pytest.raises(ValueError, match="planar"):
+        ctl.step_into(0.001, x, v, np.zeros(6), np.zeros(q.size))
+    with pytest.raises(ValueError, match="3-D"):
+        planar.uncontrolled()
+    after = {k: np.asarray(val, float) for k, val in ctl.diagnostics().items()}
+    assert after.keys() == before.keys()
+    for k in before:
+        np.testing.assert_array_equal(after[k], before[k])
+    np.testing.assert_array_equal(ctl.step(0.0, x, v, np.zeros(6))[0], tau)  # integrals kept

@@ -1,16 +1,18 @@
-//! Python classes over the scenario, the controllers and the Rust plant.
+//! Python classes over the planar scenario and the Rust plant, and the traces of both
+//! dimensions as dicts of arrays.
 
 use std::sync::Arc;
 
-use dualarm_core::control::{self, Controller};
 use dualarm_core::geometry::{Dim, GraspType};
 use dualarm_core::grasp::initial_grasp;
 use dualarm_core::model::{ControllerKind, ControllerParams, Scenario};
 use dualarm_core::run::{initial_chain, simulate, simulate_on, simulate_with, ChainPlant};
-use dualarm_core::signals::{Diagnostics, Measurement};
-use dualarm_core::trace::{Field, Shape, Trace, Width, FIELDS};
+use dualarm_core::signals::{Measurement, Stop};
+use dualarm_core::spatial_run::SpatialTrace;
+use dualarm_core::trace::{Field, Shape, Trace, Width, FIELDS, SPATIAL_FIELDS};
 use numpy::ndarray::Array2;
-use numpy::{IntoPyArray, PyArray1, PyReadwriteArray1};
+use numpy::{IntoPyArray, PyArray1};
+use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
@@ -235,6 +237,32 @@ pub fn trace_fields<'py>(py: Python<'py>) -> PyResult<Vec<Bound<'py, PyDict>>> {
     field_dicts(py, &FIELDS, Dim::Plane)
 }
 
+/// The 3-D trace's fields in column order, as `trace_fields()`'s dicts (every field a table).
+#[pyfunction]
+pub fn spatial_trace_fields<'py>(py: Python<'py>) -> PyResult<Vec<Bound<'py, PyDict>>> {
+    field_dicts(py, &SPATIAL_FIELDS, Dim::Space)
+}
+
+/// A 3-D trace as a dict of arrays (rows x width per field, `SPATIAL_FIELDS`), with
+/// `failure` when the run stopped early.
+pub(crate) fn spatial_trace_dict<'py>(
+    py: Python<'py>,
+    tr: &SpatialTrace,
+    stop: Option<&Stop>,
+) -> PyResult<Bound<'py, PyDict>> {
+    let out = PyDict::new(py);
+    if let Some(stop) = stop {
+        out.set_item("failure", stop.to_string())?;
+    }
+    for (k, f) in SPATIAL_FIELDS.iter().enumerate() {
+        let w = tr.widths[k];
+        let a = Array2::from_shape_vec((tr.rows, w), tr.data[k].clone())
+            .map_err(|e| PyValueError::new_err(e.to_string()))?;
+        out.set_item(f.name, a.into_pyarray(py))?;
+    }
+    Ok(out)
+}
+
 /// Write a trace dict (the Rust plant's or the MuJoCo plant's: the [`FIELDS`] arrays, other
 /// keys ignored) to `path` as CSV, named columns with units in the header; the format of
 /// `Trace::write_csv`, so a CSV from Python and one from the Rust example read the same.
@@ -359,343 +387,6 @@ pub fn simulate_trace<'py>(
         }
     };
     trace_dict(py, &tr)
-}
-
-/// A controller of a scenario (RAC, eq. 12, or impedance, eq. 17, as the scenario says).
-///
-/// `step(t, x, v, F)` takes the stacked state `x = [q_1, q_2, phi]`, `v = [q_dot_1, q_dot_2,
-/// phi_dot]` (rad, m; per s) and the sensor forces on the object `F` (world, N) and returns the
-/// stacked joint torques (N m). With `record=True` each step's inputs, torques and diagnostics
-/// are kept in Rust; `trace()` returns them as arrays (the same fields as `simulate`).
-#[pyclass(name = "Controller", module = "dualarm._core")]
-pub struct PyController {
-    inner: Box<dyn Controller + Send + Sync>,
-    scen: Arc<Scenario>,
-    meas: Measurement,
-    diag: Diagnostics,
-    tau: Vec<f64>,
-    trace: Option<Trace>,
-    aux: Vec<f64>,
-    naux: usize,
-    /// Set for a user's Python controller: the interruption its `step` met, if any.
-    pending: Option<crate::callback::Pending>,
-}
-
-impl PyController {
-    fn read(
-        &mut self,
-        py: Python<'_>,
-        t: f64,
-        x: &Bound<'_, PyAny>,
-        v: &Bound<'_, PyAny>,
-        f: &Bound<'_, PyAny>,
-    ) -> PyResult<()> {
-        self.read_xv(py, t, x, v)?;
-        read_vec(py, f, "F", &mut self.meas.f)
-    }
-
-    fn read_xv(
-        &mut self,
-        py: Python<'_>,
-        t: f64,
-        x: &Bound<'_, PyAny>,
-        v: &Bound<'_, PyAny>,
-    ) -> PyResult<()> {
-        let n = self.meas.q.len();
-        let mut buf = [0.0; 2 * dualarm_core::model::MAX_LINKS + 3];
-        read_vec(py, x, "x", &mut buf[..n + 3])?;
-        self.meas.q.copy_from_slice(&buf[..n]);
-        self.meas.pose.copy_from_slice(&buf[n..n + 3]);
-        read_vec(py, v, "v", &mut buf[..n + 3])?;
-        self.meas.qd.copy_from_slice(&buf[..n]);
-        self.meas.twist.copy_from_slice(&buf[n..n + 3]);
-        self.meas.t = t;
-        Ok(())
-    }
-
-    /// Write the torques into `out`: fast for a contiguous writeable float64 array, checked
-    /// (rust-numpy borrow) for anything else.
-    fn write_any(&self, py: Python<'_>, out: &Bound<'_, PyAny>) -> PyResult<()> {
-        if crate::convert::write_contiguous_f64(py, out, &self.tau, "out")? {
-            return Ok(());
-        }
-        let out: PyReadwriteArray1<'_, f64> = out.extract()?;
-        self.write_out(py, out)
-    }
-
-    fn write_out(&self, py: Python<'_>, mut out: PyReadwriteArray1<'_, f64>) -> PyResult<()> {
-        let mut o = out.as_array_mut();
-        if o.len() != self.tau.len() {
-            return Err(crate::convert::core_err(
-                py,
-                dualarm_core::Error::Dimension {
-                    what: "out".into(),
-                    expected: self.tau.len(),
-                    got: o.len(),
-                },
-            ));
-        }
-        for (a, b) in o.iter_mut().zip(&self.tau) {
-            *a = *b;
-        }
-        Ok(())
-    }
-
-    fn record_aux(&mut self, aux: Option<Vec<Bound<'_, PyAny>>>) -> PyResult<()> {
-        if let (Some(aux), true) = (aux, self.trace.is_some()) {
-            let start = self.aux.len();
-            for a in &aux {
-                match crate::convert::contiguous_f64(a) {
-                    Some(sl) => self.aux.extend_from_slice(sl),
-                    None => {
-                        let v: Vec<f64> = a.extract()?;
-                        self.aux.extend_from_slice(&v);
-                    }
-                }
-            }
-            // the width was checked against the first call's before stepping (step_rows)
-            if self.naux == 0 {
-                self.naux = self.aux.len() - start;
-            }
-        }
-        Ok(())
-    }
-
-    fn run_step(&mut self, py: Python<'_>) -> PyResult<()> {
-        let r = self.inner.step(&self.meas, &mut self.tau, &mut self.diag);
-        if let Some(p) = &self.pending {
-            crate::callback::reraise(p)?;
-        }
-        r.py_err(py)?;
-        if let Some(tr) = self.trace.as_mut() {
-            tr.push(&self.meas, &self.tau, &self.diag, [0.0; 2], 0.0);
-        }
-        Ok(())
-    }
-}
-
-impl PyController {
-    /// Joints the controller drives (both arms).
-    pub(crate) fn n_joints(&self) -> usize {
-        self.meas.q.len()
-    }
-
-    /// The grasp of the controller's model.
-    pub(crate) fn grasp(&self) -> GraspType {
-        self.scen.model.object.grasp
-    }
-
-    /// The scenario and the core controller, for a run of the core's loop (the native MuJoCo
-    /// loop; the controller's own trace is not recorded there: the loop records its own).
-    pub(crate) fn parts(&mut self) -> (&Scenario, &mut (dyn Controller + Send + Sync)) {
-        (&self.scen, self.inner.as_mut())
-    }
-
-    /// The interruption a user's Python controller met, if it is one.
-    pub(crate) fn pending(&self) -> Option<&crate::callback::Pending> {
-        self.pending.as_ref()
-    }
-}
-
-#[pymethods]
-impl PyController {
-    /// The scenario's controller; with `python` (an object with `step(t, x, v, F) -> tau`,
-    /// see the module `callback`), that object instead, recorded with the core's observer.
-    #[new]
-    #[pyo3(signature = (scenario, record = false, python = None))]
-    fn new(
-        py: Python<'_>,
-        scenario: &PyScenario,
-        record: bool,
-        python: Option<Py<PyAny>>,
-    ) -> PyResult<PyController> {
-        let s = scenario.inner.clone();
-        let meas = Measurement::zeros(&s.model);
-        let diag = Diagnostics::zeros(&s.model);
-        let trace = record.then(|| Trace::with_capacity(&s, s.steps(), &diag));
-        let (inner, pending): (Box<dyn Controller + Send + Sync>, _) = match python {
-            Some(obj) => {
-                let cb = crate::callback::planar(py, obj, &s)?;
-                let p = cb.source.pending.clone();
-                (Box::new(cb), Some(p))
-            }
-            None => (control::from_scenario(&s), None),
-        };
-        Ok(PyController {
-            inner,
-            pending,
-            tau: vec![0.0; meas.q.len()],
-            meas,
-            diag,
-            trace,
-            aux: Vec::new(),
-            naux: 0,
-            scen: s,
-        })
-    }
-
-    /// `"rac"` or `"impedance"` (the scenario's), or `"python"` for a user's controller.
-    #[getter]
-    fn kind(&self) -> &'static str {
-        if self.pending.is_some() {
-            return "python";
-        }
-        match self.scen.controller.kind() {
-            ControllerKind::Rac => "rac",
-            ControllerKind::Impedance => "impedance",
-        }
-    }
-
-    /// Clear integral states and the recorded trace.
-    fn reset(&mut self) {
-        self.inner.reset();
-        if let Some(tr) = self.trace.as_mut() {
-            *tr = Trace::with_capacity(&self.scen, self.scen.steps(), &self.diag);
-        }
-        self.aux.clear();
-        self.naux = 0;
-    }
-
-    /// One control step: returns `(tau, diagnostics)`, the stacked torques (N m, a new array)
-    /// and the dict of `diagnostics()`. Raises `NonFiniteError` for a NaN/inf input and
-    /// `DimensionError` for a wrong length (torques are then not produced).
-    fn step<'py>(
-        &mut self,
-        py: Python<'py>,
-        t: f64,
-        x: &Bound<'py, PyAny>,
-        v: &Bound<'py, PyAny>,
-        f: &Bound<'py, PyAny>,
-    ) -> PyResult<(Bound<'py, PyArray1<f64>>, Bound<'py, PyDict>)> {
-        self.read(py, t, x, v, f)?;
-        self.run_step(py)?;
-        Ok((vec_to_py(py, &self.tau), self.diagnostics(py)?))
-    }
-
-    /// Like `step`, writing the torques into the float64 array `out` (e.g. MuJoCo's `ctrl`).
-    fn step_into(
-        &mut self,
-        py: Python<'_>,
-        t: f64,
-        x: &Bound<'_, PyAny>,
-        v: &Bound<'_, PyAny>,
-        f: &Bound<'_, PyAny>,
-        out: &Bound<'_, PyAny>,
-    ) -> PyResult<()> {
-        self.read(py, t, x, v, f)?;
-        self.run_step(py)?;
-        self.write_any(py, out)
-    }
-
-    /// Like `step_into`, with the sensor forces given as per-contact force rows: `rows` holds
-    /// `k` floats per contact (e.g. MuJoCo's connect rows of `efc_force`, k = 3) and
-    /// `F_i = sign * rows[k i .. k i + 2]`. Saves building `F` in Python on the hot path.
-    ///
-    /// `aux` (optional) is a list of float arrays whose values are recorded with the step (when
-    /// `record=True`) and returned by `trace()` as `aux` (one row per step): the harness keeps
-    /// plant-side signals (pad penetrations, connect violations) there without a Python copy.
-    #[pyo3(signature = (t, x, v, rows, out, sign = -1.0, aux = None))]
-    fn step_rows(
-        &mut self,
-        py: Python<'_>,
-        t: f64,
-        x: &Bound<'_, PyAny>,
-        v: &Bound<'_, PyAny>,
-        rows: &Bound<'_, PyAny>,
-        out: &Bound<'_, PyAny>,
-        sign: f64,
-        aux: Option<Vec<Bound<'_, PyAny>>>,
-    ) -> PyResult<()> {
-        let mut rbuf = [0.0; 16];
-        let r: &[f64] = match crate::convert::contiguous_f64(rows) {
-            Some(r) => r,
-            None => {
-                let n = rows.len()?.min(16);
-                read_vec(py, rows, "rows", &mut rbuf[..n])?;
-                &rbuf[..n]
-            }
-        };
-        let m = self.meas.f.len() / 2;
-        if r.len() < 2 * m || r.len() % 2 != 0 {
-            return Err(crate::convert::core_err(
-                py,
-                dualarm_core::Error::Dimension {
-                    what: "rows".into(),
-                    expected: 2 * m,
-                    got: r.len(),
-                },
-            ));
-        }
-        let k = r.len() / 2;
-        self.read_xv(py, t, x, v)?;
-        for i in 0..2 {
-            for c in 0..m {
-                self.meas.f[i * m + c] = sign * r[i * k + c];
-            }
-        }
-        dualarm_core::error::check_finite("rows", &self.meas.f).py_err(py)?;
-        if let (Some(a), true) = (&aux, self.naux != 0 && self.trace.is_some()) {
-            // refuse a changed aux width before stepping (a refused call changes nothing)
-            let mut width = 0;
-            for x in a {
-                width += x.len()?;
-            }
-            if width != self.naux {
-                return Err(crate::convert::core_err(
-                    py,
-                    dualarm_core::Error::Dimension {
-                        what: "aux".into(),
-                        expected: self.naux,
-                        got: width,
-                    },
-                ));
-            }
-        }
-        self.run_step(py)?;
-        self.record_aux(aux)?;
-        self.write_any(py, out)
-    }
-
-    /// Diagnostics of the last step: `V_I, V_Id, e, n_dot, n_dot_d, w, fallback`.
-    fn diagnostics<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
-        let d = PyDict::new(py);
-        let g = &self.diag;
-        d.set_item("V_I", vec_to_py(py, &g.v_i))?;
-        d.set_item("V_Id", vec_to_py(py, &g.v_id))?;
-        d.set_item("e", vec_to_py(py, &g.pose_error))?;
-        d.set_item("n_dot", vec_to_py(py, &g.n_dot))?;
-        d.set_item("n_dot_d", vec_to_py(py, &g.n_dot_d))?;
-        d.set_item("w", vec_to_py(py, &g.w))?;
-        d.set_item("fallback", g.fallback.to_vec())?;
-        Ok(d)
-    }
-
-    /// Whether the last step's row fails the core's divergence test
-    /// (`dualarm_core::run::diverged`: an object pose error above `DIVERGED_POSE_ERROR`, m or
-    /// rad, or a joint rate above `DIVERGED_JOINT_RATE`, rad/s): the core loop's test, for a
-    /// loop written in Python.
-    fn diverged(&self) -> bool {
-        dualarm_core::run::diverged(&self.meas, &self.diag)
-    }
-
-    /// The recorded steps (needs `record=True`), as `simulate` returns them; `delta` and
-    /// `residual` are zeros here (the plant records those).
-    fn trace<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
-        match &self.trace {
-            Some(tr) => {
-                let d = trace_dict(py, tr)?;
-                if let Some(rows) = self.aux.len().checked_div(self.naux) {
-                    let a = Array2::from_shape_vec((rows, self.naux), self.aux.clone())
-                        .map_err(|e| pyo3::exceptions::PyRuntimeError::new_err(e.to_string()))?;
-                    d.set_item("aux", a.into_pyarray(py))?;
-                }
-                Ok(d)
-            }
-            None => Err(pyo3::exceptions::PyValueError::new_err(
-                "trace(): the controller was created with record=False",
-            )),
-        }
-    }
 }
 
 /// Per-period wall time of the Rust plant alone, the controller alone and the full Rust loop

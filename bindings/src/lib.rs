@@ -4,6 +4,7 @@
 
 mod callback;
 mod control;
+mod controller;
 mod controller_box;
 mod convert;
 mod model;
@@ -12,7 +13,6 @@ mod mujoco_bench;
 mod mujoco_planar;
 mod mujoco_spatial;
 mod spatial;
-mod spatial_control;
 mod spatial_plant;
 mod stops;
 
@@ -38,8 +38,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<spatial_plant::PySpatialPlant>()?;
     m.add_class::<spatial_plant::PySpatialGrasp>()?;
     m.add_class::<stops::PyStop>()?;
-    m.add_class::<spatial_control::PySpatialController>()?;
-    m.add_function(wrap_pyfunction!(spatial_control::spatial_trace_fields, m)?)?;
+    m.add_function(wrap_pyfunction!(control::spatial_trace_fields, m)?)?;
     m.add_class::<model::PyArm>()?;
     m.add_class::<model::PyObjectModel>()?;
     m.add_class::<spatial::PySpatialArm>()?;
@@ -47,7 +46,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(model::model_from_json, m)?)?;
     m.add_function(wrap_pyfunction!(model::json_schema, m)?)?;
     m.add_class::<control::PyScenario>()?;
-    m.add_class::<control::PyController>()?;
+    m.add_class::<controller::PyController>()?;
     m.add_class::<control::PyRustPlant>()?;
     m.add_function(wrap_pyfunction!(control::load_scenario, m)?)?;
     m.add_function(wrap_pyfunction!(control::scenario_from_json, m)?)?;

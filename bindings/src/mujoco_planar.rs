@@ -32,7 +32,7 @@ use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
-use crate::control::PyController;
+use crate::controller::PyController;
 use dualarm_core::run::POLL_PERIODS;
 
 /// Build the C plant from the MuJoCo objects and the Python plant's element indices, every
@@ -167,7 +167,7 @@ pub fn mujoco_run<'py>(
 ) -> PyResult<Bound<'py, PyDict>> {
     loaded()?;
     let mut ctrl = controller.try_borrow_mut()?;
-    let p = plant(m, data, layout, substeps, Some(ctrl.grasp()))?;
+    let p = plant(m, data, layout, substeps, Some(ctrl.grasp_type()))?;
     let n = p.n as usize;
     if ctrl.n_joints() != n {
         return Err(PyValueError::new_err(format!(
@@ -184,6 +184,7 @@ pub fn mujoco_run<'py>(
     // SAFETY: p.m is live.
     let split = split && unsafe { dm_can_split(p.m) } != 0;
     let c: &mut PyController = &mut ctrl;
+    let parts = c.planar_parts()?;
     let trace = py.detach(move || {
         let _timer = TimerGuard::new(clear_timer);
         let mut plant = MujocoPlant {
@@ -193,12 +194,10 @@ pub fn mujoco_run<'py>(
             delta: Cell::new([0.0; 2]),
             residual: Cell::new(0.0),
         };
-        let (scenario, inner) = c.parts();
+        let (scenario, inner) = parts;
         dualarm_core::run::run_for(scenario, steps, &mut plant, inner, &mut interrupted)
     });
-    if let Some(pending) = ctrl.pending() {
-        crate::callback::reraise(pending)?;
-    }
+    ctrl.reraise()?;
     raise_stop(py, trace.stop.as_ref())?;
     let out = crate::control::trace_dict(py, &trace)?;
     record_stop(py, &out, trace.stop.as_ref())?;

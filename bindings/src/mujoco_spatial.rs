@@ -191,7 +191,7 @@ impl Plant<SpatialMeasurement> for MujocoScene {
     }
 }
 
-/// Run the 3-D `controller` (a `dualarm._core.SpatialController`) on the MuJoCo model of a
+/// Run the 3-D `controller` (a `dualarm._core.Controller` of a scene) on the MuJoCo model of a
 /// scene (`m`/`data`, at the scene's initial state; `layout` from `MujocoScene.
 /// native_layout()`) for its scenario's periods with the GIL released, in the core's 3-D loop
 /// ([`dualarm_core::spatial_run::run_scene`]): the same calls, in
@@ -203,7 +203,7 @@ impl Plant<SpatialMeasurement> for MujocoScene {
 #[pyfunction]
 pub fn mujoco_spatial_run<'py>(
     py: Python<'py>,
-    controller: &Bound<'py, crate::spatial_control::PySpatialController>,
+    controller: &Bound<'py, crate::controller::PyController>,
     m: &Bound<'py, PyAny>,
     data: &Bound<'py, PyAny>,
     layout: &Bound<'py, PyDict>,
@@ -211,9 +211,9 @@ pub fn mujoco_spatial_run<'py>(
 ) -> PyResult<Bound<'py, PyDict>> {
     loaded()?;
     let s = scene(m, data, layout)?;
-    let c = controller.borrow();
+    let mut c = controller.try_borrow_mut()?;
     let periods = c.periods_count();
-    let mut ctl = c.ctl.lock().unwrap();
+    let ctl = c.spatial_parts()?;
     let k = ctl.kinematics();
     let n = k.n_total();
     if n != s.n as usize {
@@ -227,8 +227,6 @@ pub fn mujoco_spatial_run<'py>(
             "native layout: the scene's grasp and the controller's differ",
         ));
     }
-    let ctl: &mut (dyn dualarm_core::spatial_control::SpatialController + Send + Sync) =
-        ctl.as_mut();
     let result = py.detach(move || {
         let _timer = TimerGuard::new(clear_timer);
         let mut plant = MujocoScene::new(s)?;
@@ -252,5 +250,5 @@ pub fn mujoco_spatial_run<'py>(
         }
     };
     crate::stops::raise_stop(py, stop.as_ref())?;
-    crate::spatial_control::trace_dict(py, &tr, stop.as_ref())
+    crate::control::spatial_trace_dict(py, &tr, stop.as_ref())
 }

@@ -1,6 +1,6 @@
 """A 3-D scenario in closed loop on both plants, and its levels L3 and L4.
 
-The Rust controller (:class:`dualarm._core.SpatialController`: RAC or impedance, as the
+The Rust controller (:meth:`dualarm._core.Controller.spatial`: RAC or impedance, as the
 scenario says) drives the Rust plant (:class:`dualarm._core.SpatialPlant`, the run in the core)
 and the MuJoCo reference model of the same scene (:func:`dualarm.spatial.scene3d.mujoco_model`, the
 loop here). Each control period MuJoCo's state is read as the controller sees the Rust plant's:
@@ -41,7 +41,7 @@ from dualarm.gate.floor import weld_checks
 if TYPE_CHECKING:
     import mujoco
 
-    from dualarm._core import SpatialController
+    from dualarm._core import Controller
     from dualarm.spatial.arms import Arm3
     from dualarm.spatial.scene3d import Scene3
 
@@ -132,21 +132,21 @@ def setup(sides: Sides, text: str, file: str) -> SpatialSetup:
     )
 
 
-def controller(sides: Sides, text: str, file: str, user: Any = None) -> SpatialController:
+def controller(sides: Sides, text: str, file: str, user: Any = None) -> Controller:
     """The Rust controller of scenario ``text`` on the Rust side's model (its initial state);
     ``user``: your own controller (class, factory or instance, or a
     :class:`dualarm.isolation.Isolated` one) instead, constructed with :func:`setup` and run
-    by the core with its observer (:class:`dualarm._core.SpatialController`'s ``python``)."""
+    by the core with its observer (:meth:`dualarm._core.Controller.spatial`'s ``python``)."""
     from dualarm import _core
     from dualarm.spatial import scene3d
 
     plant = scene3d.rust_plant(sides.rust, arms=sides.arms)
     if user is None:
-        return _core.SpatialController(plant, text, file)
+        return _core.Controller.spatial(plant, text, file)
     from dualarm.controllers import instance
 
     obj = instance(user, setup(sides, text, file))
-    return _core.SpatialController(plant, text, file, python=obj)
+    return _core.Controller.spatial(plant, text, file, python=obj)
 
 
 def rust_trace(
@@ -316,9 +316,7 @@ class MujocoScene:
         return np.concatenate(parts)
 
 
-def period(
-    ms: MujocoScene, ctl: SpatialController, n: int
-) -> tuple[dict[str, Any] | None, str | None]:
+def period(ms: MujocoScene, ctl: Controller, n: int) -> tuple[dict[str, Any] | None, str | None]:
     """One control period of MuJoCo's loop in Python (the core loop's order, as the native one
     runs it): the measurement, ``ctl``'s step and its diagnostics, the row (a contact variant's
     with ``delta`` and ``cone``: :meth:`MujocoScene.contact_state`), the core's divergence test
@@ -333,11 +331,11 @@ def period(
     mujoco.mj_forward(m, d)
     q, qd, pos, quat, twist, wrench, t = ms.measure()
     try:
-        tau = ctl.step(q, qd, pos, quat, twist, wrench, t)
+        tau, diag = ctl.step(t, np.concatenate([q, pos, quat]), np.concatenate([qd, twist]), wrench)
     except DualArmError as e:  # the core loop's Stop::Controller
         return None, f"controller at t = {t:.4f} s: {e}"
     row = {"t": [t], "q": q, "qd": qd, "tau": tau, "pos": pos, "quat": quat, "twist": twist,
-           "F": wrench, **ctl.diagnostics()}  # fmt: skip
+           "F": wrench, **diag}  # fmt: skip
     if ms.variant == "contact":
         row["delta"], row["cone"] = ms.contact_state()
     if ctl.diverged():  # the core loop's test, on the row just recorded
@@ -561,20 +559,13 @@ def settled(
     return force, float(np.linalg.norm(e[:3])), float(np.linalg.norm(eo))
 
 
-def _end_axis(ctl: SpatialController, tr: dict[str, Any]) -> list[float] | None:
+def _end_axis(ctl: Controller, tr: dict[str, Any]) -> list[float] | None:
     """A point grasp's uncontrolled axis at the end of ``tr`` (``ctl``, not stepped yet,
     takes its first step at the run's last state), else None (a rigid grasp)."""
     if ctl.grasp.has_moment:  # a rigid grasp controls every axis
         return None
-    ctl.step(
-        tr["q"][-1],
-        tr["qd"][-1],
-        tr["pos"][-1],
-        tr["quat"][-1],
-        tr["twist"][-1],
-        tr["F"][-1],
-        float(tr["t"][-1, 0]),
-    )
+    x = np.concatenate([tr["q"][-1], tr["pos"][-1], tr["quat"][-1]])
+    ctl.step(float(tr["t"][-1, 0]), x, np.concatenate([tr["qd"][-1], tr["twist"][-1]]), tr["F"][-1])
     return ctl.uncontrolled()
 
 
