@@ -18,7 +18,8 @@
 //! models: FK, `J`, `J_dot q_dot`, `M`, `h` with gravity, passive forces; eq. 1 in 3-D),
 //! [`spatial_object`] (the object in SE(3), the 3-D grasp matrix and internal-wrench basis;
 //! eqs. 2-5 in 3-D), [`spatial_plant`] (two spatial arms, the object and 6-D grasp springs:
-//! the 3-D reference plant), [`spatial_control`] (both controllers in 3-D, the observer),
+//! the 3-D reference plant), [`spatial_control`] (both controllers in 3-D, the observer), [`spatial_kinematics`] (what
+//! they share each period),
 //! [`spatial_scenario`] (the 3-D scenario file), [`spatial_run`] (3-D runs in the one loop, their trace). Shared:
 //! [`geometry`] (the plane and space, one grasp type for both), [`external`] (a controller whose torques come from outside the core, observed as the built-in ones), [`error`] (one error type), [`schema`] (the keys of the files and their JSON Schema). Units
 //! are SI, frames are the world's unless a name or doc says otherwise, and `F` is always the
@@ -42,6 +43,7 @@ pub mod sim;
 pub mod sim_rigid;
 pub mod spatial;
 pub mod spatial_control;
+pub mod spatial_kinematics;
 pub mod spatial_object;
 pub mod spatial_plant;
 pub mod spatial_run;
