@@ -468,10 +468,18 @@ def test_simulate_runs_a_3d_scenario_on_each_plant(tmp_path):
     assert len(lines) == 201 and lines[0].startswith("t [s],q[0] [rad")
     row = [float(x) for x in lines[-1].split(",")]
     np.testing.assert_allclose(row[1:15], rust["q"][-1], atol=1e-6)  # the plants agree
-    # a controller that raises: exit 1 naming it, and no trace written
+    # the files describe themselves as a planar trace's do: units per column, the failure
+    from dualarm.outputs.trace import load
+
+    tr = load(tmp_path / "rust.npz")
+    assert tr.spatial and tr.failure is None and tr.units("e") == ["m"] * 3 + ["rad"] * 3
+    assert lines[0].split(",")[-1] == "fallback[1] [1]" and "F[0] [N]" in lines[0]
+    # a controller that raises at 50 ms: exit 1 naming it; the rows before it kept, as planar
     here = Path(__file__).parent / "spatial_delegate.py"
     r = _cli("simulate", str(f), "--controller", f"{here}:Raises", "-o", "x.npz", cwd=tmp_path)
-    assert r.returncode == 1 and "my bug" in r.stdout and not (tmp_path / "x.npz").exists()
+    assert r.returncode == 1 and "my bug" in r.stdout, (r.stdout, r.stderr)
+    tr = load(tmp_path / "x.npz")
+    assert "my bug" in tr.failure and 40 <= len(tr["t"]) <= 60, (tr.failure, len(tr["t"]))
 
 
 @pytest.mark.unit

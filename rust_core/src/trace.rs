@@ -267,33 +267,36 @@ pub const SPATIAL_FIELDS: [Field; 15] = {
         name: &'static str,
         width: Width,
         units: &'static [&'static str],
+        rigid_units: &'static [&'static str],
         doc: &'static str,
     ) -> Field {
         Field {
             name,
             width,
             units,
-            rigid_units: &[],
+            rigid_units,
             doc,
         }
     }
     use Width::*;
+    const N: &str = "N";
+    const NM: &str = "N m";
     [
-        f("t", One, &["s"], "time at the start of the period"),
-        f("q", Joints, &["rad (m: slides)"], "joint positions, arm 1 then arm 2"),
-        f("qd", Joints, &["rad/s (m/s: slides)"], "joint rates"),
-        f("tau", Joints, &["N m (N: slides)"], "joint torques held over the period"),
-        f("pos", Three, &["m"], "object frame origin, world"),
-        f("quat", Four, &["1"], "object attitude (w, x, y, z), object to world"),
-        f("twist", Six, &["m/s, rad/s"], "object twist [v; omega], v of the frame origin, world"),
-        f("F", Wrench, &["N, N m"], "F: each hand's wrench on the object about its pad origin, world ([f_1; f_2] or [f_1; n_1; f_2; n_2])"),
-        f("V_I", Internal, &["N, N m"], "internal wrench (B^T B)^-1 B^T F: compression (rigid: shear u, shear v, torsion, bending u, bending v)"),
-        f("V_Id", Internal, &["N, N m"], "its setpoint"),
-        f("e", Six, &["m, rad"], "object pose error [p_d - p; log(q_d q^-1)], world"),
-        f("n_dot", Null, &["per s"], "null velocities Z q_dot"),
-        f("n_dot_d", Null, &["per s"], "desired null velocities kappa Z grad w"),
-        f("w", Two, &["m^3"], "manipulability sqrt(det(J_t J_t^T)) of each arm's task rows"),
-        f("fallback", Two, &["1"], "the decomposition's singular fallback per arm, 0 or 1"),
+        f("t", One, &["s"], &[], "time at the start of the period"),
+        f("q", Joints, &["rad (m: slides)"], &[], "joint positions, arm 1 then arm 2"),
+        f("qd", Joints, &["rad/s (m/s: slides)"], &[], "joint rates"),
+        f("tau", Joints, &["N m (N: slides)"], &[], "joint torques held over the period"),
+        f("pos", Three, &["m"], &[], "object frame origin, world"),
+        f("quat", Four, &["1"], &[], "object attitude (w, x, y, z), object to world"),
+        f("twist", Six, &["m/s", "m/s", "m/s", "rad/s"], &[], "object twist [v; omega], v of the frame origin, world"),
+        f("F", Wrench, &[N], &[N, N, N, NM, NM, NM, N, N, N, NM], "F: each hand's wrench on the object about its pad origin, world ([f_1; f_2] or [f_1; n_1; f_2; n_2])"),
+        f("V_I", Internal, &[N], &[N, N, N, NM], "internal wrench (B^T B)^-1 B^T F: compression (rigid: shear u, shear v, torsion, bending u, bending v)"),
+        f("V_Id", Internal, &[N], &[N, N, N, NM], "its setpoint"),
+        f("e", Six, &["m", "m", "m", "rad"], &[], "object pose error [p_d - p; log(q_d q^-1)], world"),
+        f("n_dot", Null, &["per s"], &[], "null velocities Z q_dot"),
+        f("n_dot_d", Null, &["per s"], &[], "desired null velocities kappa Z grad w"),
+        f("w", Two, &["m^3"], &[], "manipulability sqrt(det(J_t J_t^T)) of each arm's task rows"),
+        f("fallback", Two, &["1"], &[], "the decomposition's singular fallback per arm, 0 or 1"),
     ]
 };
 

@@ -194,8 +194,9 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 def _simulate_scene(args: argparse.Namespace, out: Path) -> int:
     """``dualarm simulate`` of a 3-D scenario: the Rust plant, MuJoCo's reference model
     (``pads``) or its contact variant (started squeezed, as the realism check runs it:
-    :func:`dualarm.spatial.scene_control.squeezed_start`); the trace written whole, or, when the run
-    ends early, nothing and exit 1 naming why."""
+    :func:`dualarm.spatial.scene_control.squeezed_start`); the trace written, as a planar
+    one: a run that ends early keeps its rows, its file says why (``failure``) and the exit
+    code is 1; a run that cannot start writes nothing (exit 1 naming why)."""
     import numpy as np
 
     from dualarm.errors import ModelError, ValidationError
@@ -219,23 +220,20 @@ def _simulate_scene(args: argparse.Namespace, out: Path) -> int:
             tr = scene_control.mujoco_trace(
                 start, squeezed, f, loop="python", variant="contact", user=user
             )
-        if tr.get("failure"):
-            from dualarm.errors import SimulationError
-
-            raise SimulationError(tr["failure"])
     except DualArmError as e:
         if isinstance(e, ValidationError | ModelError):
             raise
         print(f"{args.scenario} on {what}: FAILED: {' '.join(str(e).split())} (no trace written)")
         return EXIT_FAIL
-    write_file_atomic(out, lambda p: trace.save_spatial(p, tr))
-    pe = tr["e"][-1]
+    write_file_atomic(out, lambda p: trace.save(p, tr))
+    pe = tr["e"][-1] if len(tr["t"]) else [float("nan")] * 6
     print(
         f"{args.scenario} on {what}: {len(tr['t'])} periods, final |e_p| = "
-        f"{float(np.linalg.norm(pe[:3])):.3e} m, |e_o| = {float(np.linalg.norm(pe[3:])):.3e} "
-        f"rad -> {out}"
+        f"{float(np.linalg.norm(pe[:3])):.3e} m, |e_o| = {float(np.linalg.norm(pe[3:])):.3e} rad"
+        + (f", FAILED: {tr['failure']}" if tr.get("failure") else "")
+        + f" -> {out}"
     )
-    return EXIT_OK
+    return EXIT_FAIL if tr.get("failure") else EXIT_OK
 
 
 def _check_display() -> None:

@@ -1,16 +1,18 @@
 """Traces that describe themselves: the fields, their names and units, and the two file
-formats.
+formats, the same for planar and 3-D runs.
 
-A trace is one row per control period. Its fields are the Rust core's (``dualarm.TRACE_FIELDS``,
-the same names in the Python dict of :func:`dualarm.simulate` and of the MuJoCo runner, in the
-``.npz`` file, in the CSV header and in the Rust example's CSV), plus what the harness adds for
-the contact variant (``cone_use``, ``slip``). Files:
+A trace is one row per control period. Its fields are the Rust core's (``dualarm.TRACE_FIELDS``
+planar, :data:`SPATIAL_FIELDS` in 3-D: one name per quantity in both; the same names in the
+Python dict of :func:`dualarm.simulate` and of the MuJoCo runners, in the ``.npz`` file, in the
+CSV header and in the Rust example's CSV), plus what the harness adds for a contact variant
+(planar ``cone_use``, ``slip``; 3-D ``delta``, ``cone``). Files:
 
-- ``.npz``: one array per field under its name, and ``__fields__``: a JSON string with every
-  field's name, units, per-column names and meaning, the scenario, the plant, the failure and
-  the contact events (slips, separations) of a MuJoCo contact run.
-- ``.csv``: one column per component, headed ``name[k] [unit]`` (``t [s]`` for the scalar
-  fields), values in shortest round-trip form; written by the Rust core.
+- ``.npz``: one array per field under its name, ``failure`` (why the run stopped early; empty
+  when it ran through) and ``__fields__``: a JSON string with every field's name, units,
+  per-column names and meaning, the scenario, the plant, the failure and the contact events
+  (slips, separations) of a MuJoCo contact run.
+- ``.csv``: one column per component, headed ``name[k] [unit]`` (``t [s]`` for the time),
+  values in shortest round-trip form; a planar trace's written by the Rust core.
 
 Anything else is refused (:func:`save`).
 """
@@ -65,18 +67,27 @@ META_KEYS = ("failure", "scenario", "plant")
 FORMATS = (".npz", ".csv")
 
 
-def unit(name: str, k: int = 0, rigid: bool = False) -> str:
-    """Unit of component ``k`` of field ``name`` (``"1"``: dimensionless) in a trace of the
-    point grasp or, ``rigid``, of the rigid grasp (``F`` and ``V_I`` hold moments, N m)."""
-    f = _BY_NAME[name]
+_SPATIAL_BY_NAME = {f["name"]: f for f in SPATIAL_FIELDS + SPATIAL_EXTRA}
+
+
+def _table(spatial: bool) -> dict[str, dict[str, Any]]:
+    return _SPATIAL_BY_NAME if spatial else _BY_NAME
+
+
+def unit(name: str, k: int = 0, rigid: bool = False, spatial: bool = False) -> str:
+    """Unit of component ``k`` of field ``name`` (``"1"``: dimensionless) in a planar or,
+    ``spatial``, a 3-D trace of the point grasp or, ``rigid``, of the rigid grasp (``F`` and
+    ``V_I`` hold moments, N m)."""
+    f = _table(spatial)[name]
     u = f["rigid_units"] if rigid and f.get("rigid_units") else f["units"]
     result: str = u[min(k, len(u) - 1)]
     return result
 
 
-def column_names(name: str, width: int) -> list[str]:
-    """The column names of a field: ``[name]`` for a scalar field, else ``name[0] ...``."""
-    if _BY_NAME[name]["scalar"]:
+def column_names(name: str, width: int, spatial: bool = False) -> list[str]:
+    """The column names of a field: ``[name]`` for the time and a planar scalar field, else
+    ``name[0] ...``."""
+    if name == "t" or _table(spatial)[name]["scalar"]:
         return [name]
     return [f"{name}[{k}]" for k in range(width)]
 
@@ -88,9 +99,15 @@ class Trace(dict[str, Any]):
     stopped early (or None)."""
 
     @property
+    def spatial(self) -> bool:
+        """Whether the trace is of a 3-D run (an attitude, no planar angle)."""
+        return "quat" in self and "phi" not in self
+
+    @property
     def fields(self) -> list[str]:
         """The array fields present, in column order (Rust fields first)."""
-        return [f["name"] for f in TRACE_FIELDS + EXTRA_FIELDS if f["name"] in self]
+        table = SPATIAL_FIELDS + SPATIAL_EXTRA if self.spatial else TRACE_FIELDS + EXTRA_FIELDS
+        return [f["name"] for f in table if f["name"] in self]
 
     @property
     def failure(self) -> str | None:
@@ -104,19 +121,20 @@ class Trace(dict[str, Any]):
 
     @property
     def rigid(self) -> bool:
-        """Whether the trace is of a rigid grasp (six sensor components per row)."""
-        return "F" in self and self.width("F") == 6
+        """Whether the trace is of a rigid grasp (planar: six sensor components per row, 3-D:
+        twelve, the hands' moments among them)."""
+        return "F" in self and self.width("F") == (12 if self.spatial else 6)
 
     def units(self, name: str) -> list[str]:
         """The unit of each component of a field."""
-        return [unit(name, k, self.rigid) for k in range(self.width(name))]
+        return [unit(name, k, self.rigid, self.spatial) for k in range(self.width(name))]
 
     def columns(self) -> dict[str, str]:
         """Every column name (``q[0]``...) and its unit, in column order."""
         out = {}
         for name in self.fields:
-            for k, col in enumerate(column_names(name, self.width(name))):
-                out[col] = unit(name, k, self.rigid)
+            for k, col in enumerate(column_names(name, self.width(name), self.spatial)):
+                out[col] = unit(name, k, self.rigid, self.spatial)
         return out
 
     def to_dataframe(self) -> Any:
@@ -129,7 +147,7 @@ class Trace(dict[str, Any]):
         cols = {}
         for name in self.fields:
             a = np.asarray(self[name], dtype=float).reshape(len(self["t"]), -1)
-            for k, col in enumerate(column_names(name, self.width(name))):
+            for k, col in enumerate(column_names(name, self.width(name), self.spatial)):
                 cols[col] = a[:, k]
         df = pd.DataFrame(cols)
         df.attrs["units"] = self.columns()
@@ -147,8 +165,8 @@ def _meta(tr: Mapping[str, Any]) -> dict[str, Any]:
         {
             "name": n,
             "units": t.units(n),
-            "columns": column_names(n, t.width(n)),
-            "doc": _BY_NAME[n]["doc"],
+            "columns": column_names(n, t.width(n), t.spatial),
+            "doc": _table(t.spatial)[n]["doc"],
         }
         for n in t.fields
     ]
@@ -161,10 +179,10 @@ def _meta(tr: Mapping[str, Any]) -> dict[str, Any]:
 
 
 def save_npz(path: Path, tr: Mapping[str, Any]) -> None:
-    """Write a trace as ``.npz``: every array field, plus ``__fields__`` (names, units)."""
-    arrays = {
-        k: np.asarray(v) for k, v in tr.items() if isinstance(v, np.ndarray) and k in _BY_NAME
-    }
+    """Write a trace, planar or 3-D, as ``.npz``: every array field, ``failure`` and
+    ``__fields__`` (names, units)."""
+    names = set(Trace(tr).fields)
+    arrays = {k: np.asarray(v) for k, v in tr.items() if isinstance(v, np.ndarray) and k in names}
     arrays["failure"] = np.asarray(tr.get("failure") or "")
     arrays["__fields__"] = np.asarray(json.dumps(_meta(tr)))
     with open(path, "wb") as fh:  # np.savez on a path would append ".npz" to a temp name
@@ -177,23 +195,17 @@ def save_csv(path: Path, tr: Mapping[str, Any]) -> None:
     _core.write_trace_csv(Path(path), d)
 
 
-def save_spatial(path: Path, tr: Mapping[str, Any]) -> None:
-    """Write a 3-D trace (the fields of :func:`dualarm._core.spatial_trace_fields`, and a
-    contact run's ``delta`` and ``cone``) as ``.npz`` (one array per field) or ``.csv`` (one
-    column per component, ``name[k] [unit]``; ``t [s]``), by the path's extension."""
-    units = {f["name"]: f["units"][0] for f in SPATIAL_FIELDS + SPATIAL_EXTRA}
-    if check_format(path) == ".npz":
-        with open(path, "wb") as fh:  # np.savez on a path would append ".npz" to a temp name
-            arrays = {k: np.asarray(v) for k, v in tr.items() if k != "failure"}
-            np.savez_compressed(fh, **arrays)  # type: ignore[arg-type]  # numpy's stub: kwargs
-        return
+def _save_spatial_csv(path: Path, tr: Mapping[str, Any]) -> None:
+    """A 3-D trace as CSV: one column per component, ``name[k] [unit]`` (``t [s]``), the
+    format of the planar one (:func:`save_csv`)."""
+    t = tr if isinstance(tr, Trace) else Trace(tr)
     names, cols = [], []
-    for k, v in tr.items():
-        if k == "failure":  # a run that stopped early: its rows, not the reason
-            continue
-        a = np.asarray(v, float).reshape(len(v), -1)
-        for c in range(a.shape[1]):
-            names.append(f"{k} [{units[k]}]" if k == "t" else f"{k}[{c}] [{units[k]}]")
+    for k in t.fields:
+        a = np.asarray(t[k], float).reshape(len(t[k]), -1)
+        for c, (col, u) in enumerate(
+            zip(column_names(k, a.shape[1], True), t.units(k), strict=True)
+        ):
+            names.append(f"{col} [{u}]")
             cols.append(a[:, c])
     with open(path, "w", newline="") as fh:
         fh.write(",".join(f'"{n}"' if "," in n else n for n in names) + "\n")
@@ -213,11 +225,14 @@ def check_format(path: Path) -> str:
 
 
 def save(path: Path, tr: Mapping[str, Any]) -> None:
-    """Write a trace in the format of the path's extension (``.npz`` or ``.csv``)."""
-    if check_format(path) == ".csv":
-        save_csv(path, tr)
-    else:
+    """Write a trace, planar or 3-D, in the format of the path's extension (``.npz`` or
+    ``.csv``)."""
+    if check_format(path) == ".npz":
         save_npz(path, tr)
+    elif Trace(tr).spatial:
+        _save_spatial_csv(path, tr)
+    else:
+        save_csv(path, tr)
 
 
 def load(path: Path) -> Trace:
@@ -334,6 +349,14 @@ def _load_csv(path: Path) -> dict[str, Any]:
     return tr
 
 
+def _units_cell(f: dict[str, Any]) -> str:
+    """A field's units for a table: per component, the last repeating (rigid grasp apart)."""
+    u = ", ".join(f["units"])
+    if f.get("rigid_units"):
+        u += f" (rigid: {', '.join(f['rigid_units'])})"
+    return u
+
+
 def markdown() -> str:
     """``docs/traces.md``: every trace field with its unit and meaning (generated from
     :data:`TRACE_FIELDS` and :data:`EXTRA_FIELDS`; a test fails when the file drifts)."""
@@ -351,10 +374,7 @@ def markdown() -> str:
         "|---|---|---|---|",
     ]
     for f in TRACE_FIELDS:
-        u = ", ".join(f["units"])
-        if f.get("rigid_units"):
-            u += f" (rigid: {', '.join(f['rigid_units'])})"
-        rows.append(f"| `{f['name']}` | {f['width']} | {u} | {f['doc']} |")
+        rows.append(f"| `{f['name']}` | {f['width']} | {_units_cell(f)} | {f['doc']} |")
     rows += [
         "",
         "The MuJoCo runner adds, for the `contact` variant (and the Rust trace it is compared "
@@ -388,13 +408,14 @@ def markdown() -> str:
         "rate beyond 100 rad/s or a pose error the grasp holds beyond 0.5 m or rad; a 3-D point "
         "grasp's spin about the line through the hands is free and not tested) keeps the rows "
         "up to its stop, and its trace dict says why in `failure` (absent from a 3-D run that "
-        "completed; the `.npz` holds the rows only). The report's `L3 run completed` check then "
-        "fails, naming each run that stopped.",
+        "completed). A 3-D trace file is written as a planar one (`.npz` with `failure` and "
+        "`__fields__`, the units per column; `.csv` headed `name[k] [unit]`). The report's "
+        "`L3 run completed` check then fails, naming each run that stopped.",
         "",
         "| field | columns | unit | what it holds |",
         "|---|---|---|---|",
     ]
     for f in SPATIAL_FIELDS:
-        rows.append(f"| `{f['name']}` | {f['width']} | {', '.join(f['units'])} | {f['doc']} |")
+        rows.append(f"| `{f['name']}` | {f['width']} | {_units_cell(f)} | {f['doc']} |")
     rows.append("")
     return "\n".join(rows)

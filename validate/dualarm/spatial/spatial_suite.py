@@ -330,13 +330,13 @@ def write_artifacts(
     """Into ``folder`` (a report's staging folder): each scenario's traces (``.npz``), its
     figure and its 3-D frames; each entry of ``scen`` gets its ``frames`` and
     ``frames_missing`` (or no figure, when your controller ended the run)."""
-    from dualarm.outputs.trace import save_spatial
+    from dualarm.outputs.trace import save
 
     for entry in scen:
         label = entry["name"]
         traces, names, scene = files[label]
         for plant, tr in traces.items():
-            save_spatial(folder / f"{label}_{plant}.npz", tr)
+            save(folder / f"{label}_{plant}.npz", tr)
         if not traces:  # your controller ended the run: nothing to draw
             entry["figure"], entry["frames"] = None, None
             entry["frames_missing"] = "no run to draw"
