@@ -110,6 +110,7 @@ def _cli(*argv, cwd):
 def test_bad_3d_scenarios_exit_2_with_one_line(tmp_path):
     doc = json.loads((SCENES / "two_pandas_box_point_rac.json").read_text())
     doc["controller"]["kq"] = 1.0
+    doc["trajectory"]["lfit"] = doc["trajectory"].pop("lift")  # the first typo is named
     bad = tmp_path / "bad.json"
     bad.write_text(json.dumps(doc))
     r = _cli(
@@ -123,7 +124,11 @@ def test_bad_3d_scenarios_exit_2_with_one_line(tmp_path):
         cwd=tmp_path,
     )
     assert r.returncode == 2, r.stderr
-    assert len(r.stderr.strip().splitlines()) == 1 and "kq" in r.stderr, r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1, r.stderr
+    # as a planar file's: the JSON path, the value and the nearest valid key
+    assert 'bad.json: trajectory.lfit = [0.0,0.0,0.1]: unknown key; did you mean "lift"?' in (
+        r.stderr
+    ), r.stderr
     assert not (tmp_path / "r").exists()
     r = _cli(
         "validate",
@@ -138,6 +143,7 @@ def test_bad_3d_scenarios_exit_2_with_one_line(tmp_path):
     assert r.returncode == 2 and "mixed" in r.stderr, r.stderr
     six = dict(doc)
     del six["controller"]["kq"]
+    six["trajectory"]["lift"] = six["trajectory"].pop("lfit")
     six["internal"]["setpoint"] = [1.0] * 6
     bad.write_text(json.dumps(six))
     r = _cli(

@@ -597,15 +597,7 @@ impl Reader<'_> {
             if allowed.contains(&key.as_str()) {
                 continue;
             }
-            let best = allowed
-                .iter()
-                .map(|a| (strsim::levenshtein(key, a), *a))
-                .min()
-                .filter(|(d, a)| *d <= 3.max(a.len() / 3));
-            let hint = match best {
-                Some((_, a)) => format!("unknown key; did you mean \"{a}\"?"),
-                None => format!("unknown key; expected one of {}", allowed.join(", ")),
-            };
+            let hint = crate::strict::unknown_key(key, allowed);
             return Err(self.err(&join(path, key), map.get(key), hint));
         }
         Ok(())

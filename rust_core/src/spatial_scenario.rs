@@ -139,22 +139,10 @@ fn yes() -> bool {
 
 impl SpatialScenario {
     /// Parse a scenario from JSON text; `file` names it in errors.
+    /// A key, type or value serde refuses names its JSON path, the value there and, for an
+    /// unknown key, the nearest valid one ([`crate::strict::from_json`]).
     pub fn from_json(text: &str, file: &str) -> Result<SpatialScenario> {
-        let s: SpatialScenario = serde_json::from_str(text).map_err(|e| {
-            if e.is_data() {
-                Error::Schema {
-                    file: file.into(),
-                    reason: e.to_string(),
-                }
-            } else {
-                Error::Json {
-                    file: file.into(),
-                    line: e.line(),
-                    column: e.column(),
-                    reason: e.to_string(),
-                }
-            }
-        })?;
+        let s: SpatialScenario = crate::strict::from_json(text, file)?;
         s.validate(file)?;
         Ok(s)
     }
