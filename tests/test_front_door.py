@@ -400,6 +400,7 @@ def test_shipped_scenarios_run_by_name_from_any_folder(tmp_path, monkeypatch, ca
     monkeypatch.chdir(tmp_path)
     assert main(["simulate", "paper_rac", "-o", "t.npz"]) == 0
     assert dualarm.outputs.trace.load(tmp_path / "t.npz")["q"].shape == (4000, 6)
+    assert "fallback" not in capsys.readouterr().out  # the paper's arms never need it
     assert main(["simulate", "paper_rac.json", "-o", "t.csv"]) == 0
     assert main(["simulate", "no_such_scenario", "-o", "u.npz"]) == 2
     assert "no_such_scenario" in capsys.readouterr().err

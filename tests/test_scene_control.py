@@ -466,6 +466,8 @@ def test_simulate_runs_a_3d_scenario_on_each_plant(tmp_path):
     for out, argv in runs.items():
         r = _cli("simulate", str(f), *argv, "-o", out, cwd=tmp_path)
         assert r.returncode == 0, r.stderr
+        # the Panda's first three axes meet: eq. (9)'s Z from them has no rank (Z = N^T)
+        assert "singular fallback in 100 % / 100 % of the periods" in r.stdout, r.stdout
     rust = np.load(tmp_path / "rust.npz")
     assert rust["q"].shape == (200, 14) and rust["F"].shape == (200, 6)
     contact = np.load(tmp_path / "contact.npz")

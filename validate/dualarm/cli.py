@@ -185,10 +185,24 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         f"{s.name} on {args.plant}{'' if args.plant == 'rust' else '-' + args.variant}: "
         f"{len(tr['t'])} steps, final |e_xy| = {float((e[0] ** 2 + e[1] ** 2) ** 0.5):.3e} m, "
         f"e_theta = {float(e[2]):.3e} rad"
+        + _fallback_note(tr)
         + (f", FAILED: {tr['failure']}" if tr.get("failure") else "")
         + f" -> {out}"
     )
     return EXIT_FAIL if tr.get("failure") else EXIT_OK
+
+
+def _fallback_note(tr: dict[str, Any]) -> str:
+    """``, singular fallback in a % / b % of the periods`` when the decomposition of either
+    arm used its singular fallback (``docs/equations.md``: the damped inverse, or ``Z = N^T``
+    where eq. (9)'s ``Z`` loses rank), planar or 3-D; empty when it never did."""
+    import numpy as np
+
+    fb = np.asarray(tr.get("fallback", []), float).reshape(-1, 2)
+    if not len(fb) or not fb.any():
+        return ""
+    a, b = (100 * fb.mean(axis=0)).round(1)
+    return f", singular fallback in {a:g} % / {b:g} % of the periods (arm 1 / arm 2)"
 
 
 def _simulate_scene(args: argparse.Namespace, out: Path) -> int:
@@ -230,6 +244,7 @@ def _simulate_scene(args: argparse.Namespace, out: Path) -> int:
     print(
         f"{args.scenario} on {what}: {len(tr['t'])} periods, final |e_p| = "
         f"{float(np.linalg.norm(pe[:3])):.3e} m, |e_o| = {float(np.linalg.norm(pe[3:])):.3e} rad"
+        + _fallback_note(tr)
         + (f", FAILED: {tr['failure']}" if tr.get("failure") else "")
         + f" -> {out}"
     )
