@@ -51,6 +51,9 @@ struct Space {
     scen: SpatialScenario,
     meas: SpatialMeasurement,
     diag: SpatialDiagnostics,
+    /// The protocol's `x`, `v` and `F` as read, before they are taken (a refused call leaves
+    /// the measurement); sized once.
+    xvf: (Vec<f64>, Vec<f64>, Vec<f64>),
 }
 
 enum Inner {
@@ -95,6 +98,19 @@ fn only<T>(what: &str, dim: &str) -> PyResult<T> {
 }
 
 impl Plane {
+    /// The protocol's vectors into the measurement (`F` the sensor forces on the object).
+    fn read(
+        &mut self,
+        py: Python<'_>,
+        t: f64,
+        x: &Bound<'_, PyAny>,
+        v: &Bound<'_, PyAny>,
+        f: &Bound<'_, PyAny>,
+    ) -> PyResult<()> {
+        self.read_xv(py, t, x, v)?;
+        read_vec(py, f, "F", &mut self.meas.f)
+    }
+
     fn read_xv(
         &mut self,
         py: Python<'_>,
@@ -146,11 +162,10 @@ impl Space {
         f: &Bound<'_, PyAny>,
     ) -> PyResult<()> {
         let n = self.meas.q.len();
-        let (mut xs, mut vs) = (vec![0.0; n + 7], vec![0.0; n + 6]);
-        let mut fs = vec![0.0; self.meas.f.len()];
-        read_vec(py, x, "x", &mut xs)?;
-        read_vec(py, v, "v", &mut vs)?;
-        read_vec(py, f, "F", &mut fs)?;
+        let (xs, vs, fs) = &mut self.xvf;
+        read_vec(py, x, "x", xs)?;
+        read_vec(py, v, "v", vs)?;
+        read_vec(py, f, "F", fs)?;
         let qq = Quaternion::new(xs[n + 3], xs[n + 4], xs[n + 5], xs[n + 6]);
         if !(qq.norm() - 1.0).abs().lt(&1e-6) {
             return Err(PyValueError::new_err(
@@ -164,7 +179,7 @@ impl Space {
             q: UnitQuaternion::from_quaternion(qq),
         };
         self.meas.twist = Vector6::from_column_slice(&vs[n..]);
-        self.meas.f = fs;
+        self.meas.f.copy_from_slice(fs);
         self.meas.t = t;
         Ok(())
     }
@@ -359,6 +374,7 @@ impl PyController {
                 inner,
                 meas: SpatialMeasurement::zeros(nt, nf),
                 diag,
+                xvf: (vec![0.0; nt + 7], vec![0.0; nt + 6], vec![0.0; nf]),
                 scen: s,
             }),
         })
@@ -479,10 +495,7 @@ impl PyController {
         f: &Bound<'py, PyAny>,
     ) -> PyResult<(Bound<'py, PyArray1<f64>>, Bound<'py, PyDict>)> {
         match &mut self.inner {
-            Inner::Plane(p) => {
-                p.read_xv(py, t, x, v)?;
-                read_vec(py, f, "F", &mut p.meas.f)?;
-            }
+            Inner::Plane(p) => p.read(py, t, x, v, f)?,
             Inner::Space(s) => s.read(py, t, x, v, f)?,
         }
         self.run_step(py)?;
@@ -500,9 +513,7 @@ impl PyController {
         f: &Bound<'_, PyAny>,
         out: &Bound<'_, PyAny>,
     ) -> PyResult<()> {
-        let p = self.plane("step_into")?;
-        p.read_xv(py, t, x, v)?;
-        read_vec(py, f, "F", &mut p.meas.f)?;
+        self.plane("step_into")?.read(py, t, x, v, f)?;
         self.run_step(py)?;
         self.write_any(py, out)
     }

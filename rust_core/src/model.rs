@@ -1076,12 +1076,7 @@ fn join(path: &str, key: &str) -> String {
 fn parse_json(text: &str, file: &str) -> Result<Value> {
     // A UTF-8 byte-order mark (some editors write one) is not part of the JSON text.
     let text = text.strip_prefix('\u{feff}').unwrap_or(text);
-    let json_err = |e: serde_json::Error| Error::Json {
-        file: file.to_string(),
-        line: e.line(),
-        column: e.column(),
-        reason: e.to_string(),
-    };
+    let json_err = |e: serde_json::Error| crate::strict::json_error(file, &e);
     // Duplicate keys would silently keep the last value: refuse them (with their position).
     let mut de = serde_json::Deserializer::from_str(text);
     serde::de::Deserializer::deserialize_any(&mut de, NoDuplicateKeys).map_err(json_err)?;

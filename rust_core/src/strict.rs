@@ -40,10 +40,7 @@ pub fn from_json<T: DeserializeOwned>(text: &str, file: &str) -> Result<T> {
         return Err(json_error(file, &inner));
     }
     let text_of = inner.to_string();
-    let reason = match text_of.rfind(" at line ") {
-        Some(k) => &text_of[..k],
-        None => &text_of,
-    };
+    let reason = without_position(&text_of);
     let doc: Value = serde_json::from_str(text).unwrap_or(Value::Null);
     let (path, reason) = match unknown_field(reason) {
         Some((key, allowed)) => {
@@ -73,17 +70,22 @@ pub fn from_json<T: DeserializeOwned>(text: &str, file: &str) -> Result<T> {
     })
 }
 
-fn json_error(file: &str, e: &serde_json::Error) -> Error {
-    let text = e.to_string();
-    let reason = match text.rfind(" at line ") {
-        Some(k) => text[..k].to_string(),
-        None => text,
-    };
+/// A serde_json error on `file`'s text as [`Error::Json`] (its line and column, the reason
+/// without serde's own copy of them): every JSON reader's malformed-text error.
+pub fn json_error(file: &str, e: &serde_json::Error) -> Error {
     Error::Json {
         file: file.into(),
         line: e.line(),
         column: e.column(),
-        reason,
+        reason: without_position(&e.to_string()).to_string(),
+    }
+}
+
+/// serde_json's message without its trailing `" at line L column C"`.
+fn without_position(text: &str) -> &str {
+    match text.rfind(" at line ") {
+        Some(k) => &text[..k],
+        None => text,
     }
 }
 

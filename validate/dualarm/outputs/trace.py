@@ -159,8 +159,12 @@ class Trace(dict[str, Any]):
         save(path, self)
 
 
+def _as_trace(tr: Mapping[str, Any]) -> Trace:
+    return tr if isinstance(tr, Trace) else Trace(tr)
+
+
 def _meta(tr: Mapping[str, Any]) -> dict[str, Any]:
-    t = tr if isinstance(tr, Trace) else Trace(tr)
+    t = _as_trace(tr)
     fields = [
         {
             "name": n,
@@ -181,10 +185,11 @@ def _meta(tr: Mapping[str, Any]) -> dict[str, Any]:
 def save_npz(path: Path, tr: Mapping[str, Any]) -> None:
     """Write a trace, planar or 3-D, as ``.npz``: every array field, ``failure`` and
     ``__fields__`` (names, units)."""
-    names = set(Trace(tr).fields)
-    arrays = {k: np.asarray(v) for k, v in tr.items() if isinstance(v, np.ndarray) and k in names}
-    arrays["failure"] = np.asarray(tr.get("failure") or "")
-    arrays["__fields__"] = np.asarray(json.dumps(_meta(tr)))
+    t = _as_trace(tr)
+    names = set(t.fields)
+    arrays = {k: np.asarray(v) for k, v in t.items() if isinstance(v, np.ndarray) and k in names}
+    arrays["failure"] = np.asarray(t.get("failure") or "")
+    arrays["__fields__"] = np.asarray(json.dumps(_meta(t)))
     with open(path, "wb") as fh:  # np.savez on a path would append ".npz" to a temp name
         np.savez_compressed(fh, **arrays)  # type: ignore[arg-type]  # numpy's stub: kwargs
 
@@ -198,7 +203,7 @@ def save_csv(path: Path, tr: Mapping[str, Any]) -> None:
 def _save_spatial_csv(path: Path, tr: Mapping[str, Any]) -> None:
     """A 3-D trace as CSV: one column per component, ``name[k] [unit]`` (``t [s]``), the
     format of the planar one (:func:`save_csv`)."""
-    t = tr if isinstance(tr, Trace) else Trace(tr)
+    t = _as_trace(tr)
     names, cols = [], []
     for k in t.fields:
         a = np.asarray(t[k], float).reshape(len(t[k]), -1)
@@ -227,12 +232,13 @@ def check_format(path: Path) -> str:
 def save(path: Path, tr: Mapping[str, Any]) -> None:
     """Write a trace, planar or 3-D, in the format of the path's extension (``.npz`` or
     ``.csv``)."""
+    t = _as_trace(tr)
     if check_format(path) == ".npz":
-        save_npz(path, tr)
-    elif Trace(tr).spatial:
-        _save_spatial_csv(path, tr)
+        save_npz(path, t)
+    elif t.spatial:
+        _save_spatial_csv(path, t)
     else:
-        save_csv(path, tr)
+        save_csv(path, t)
 
 
 def load(path: Path) -> Trace:

@@ -371,7 +371,6 @@ def mujoco_trace(
     :meth:`MujocoScene.contact_state`). ``user``: your own controller (:func:`controller`).
     A run that stops early (a MuJoCo warning or a state not finite, a refused step, the core's
     divergence test) keeps its rows and says why in ``failure``, in either loop."""
-
     from dualarm import _core
 
     ctl = controller(sides, text, file, user)

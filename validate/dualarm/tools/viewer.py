@@ -104,7 +104,6 @@ def run_scene(
     controller (``user``: your own, ``module:Class``, in a process of its own), in real time:
     the loop of :func:`dualarm.spatial.scene_control.mujoco_trace`, one control period per frame.
     Returns why it stopped early, or None."""
-
     from dualarm.isolation import load_optional
     from dualarm.spatial import scene3d, scene_control
 
