@@ -358,6 +358,8 @@ pub fn write_trace_csv(
 /// With `controller` (an object with `step(t, x, v, F) -> tau`) that controller runs instead
 /// of the scenario's, recorded with the core's observer; an exception it raises ends the run
 /// with `failure` naming it (Ctrl-C is re-raised).
+/// A `ControllerLibrary` runs a controller it creates, in this process,
+/// without Python in the loop.
 #[pyfunction]
 #[pyo3(signature = (scenario, plant_model = None, controller = None))]
 pub fn simulate_trace<'py>(
@@ -375,6 +377,26 @@ pub fn simulate_trace<'py>(
                 None => simulate(&s),
             })
             .py_err(py)?,
+        Some(obj)
+            if obj
+                .bind(py)
+                .cast::<crate::compiled::PyControllerLibrary>()
+                .is_ok() =>
+        {
+            let lib = obj
+                .bind(py)
+                .cast::<crate::compiled::PyControllerLibrary>()?
+                .get()
+                .lib
+                .clone();
+            let mut c = crate::compiled::planar(lib, &s)
+                .map_err(pyo3::exceptions::PyValueError::new_err)?;
+            py.detach(|| {
+                let m: &dualarm_core::model::Model = pm.as_deref().unwrap_or(&s.model);
+                simulate_with(&s, m, &mut c)
+            })
+            .py_err(py)?
+        }
         Some(obj) => {
             let mut cb = crate::callback::planar(py, obj, &s)?;
             let pending = cb.source.pending.clone();

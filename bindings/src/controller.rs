@@ -28,6 +28,7 @@ use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
+use crate::compiled::PyControllerLibrary;
 use crate::control::PyScenario;
 use crate::convert::{read_vec, vec_to_py, IntoPy};
 use crate::spatial_plant::{PySpatialGrasp, PySpatialPlant};
@@ -74,6 +75,8 @@ pub struct PyController {
     diverged: bool,
     /// Set for a user's Python controller: the interruption its `step` met, if any.
     pending: Option<crate::callback::Pending>,
+    /// `"python"` or `"compiled"` for a user's controller, None for the scenario's own.
+    user: Option<&'static str>,
 }
 
 fn diagnostics_dict<'py, const E: usize>(
@@ -89,6 +92,25 @@ fn diagnostics_dict<'py, const E: usize>(
     d.set_item("w", vec_to_py(py, &g.w))?;
     d.set_item("fallback", g.fallback.to_vec())?;
     Ok(d)
+}
+
+/// Which user controller a constructor was given (both: refused).
+fn user_kind(
+    python: &Option<Py<PyAny>>,
+    library: &Option<PyRef<'_, PyControllerLibrary>>,
+) -> PyResult<Option<&'static str>> {
+    match (python.is_some(), library.is_some()) {
+        (true, true) => Err(PyValueError::new_err(
+            "python and library: give one controller of your own, not two",
+        )),
+        (true, false) => Ok(Some("python")),
+        (false, true) => Ok(Some("compiled")),
+        (false, false) => Ok(None),
+    }
+}
+
+fn refused(msg: String) -> PyErr {
+    PyValueError::new_err(msg)
 }
 
 fn only<T>(what: &str, dim: &str) -> PyResult<T> {
@@ -299,31 +321,41 @@ impl PyController {
 #[pymethods]
 impl PyController {
     /// The planar scenario's controller; with `python` (an object with `step(t, x, v, F) ->
-    /// tau`, see the module `callback`), that object instead, recorded with the core's observer.
+    /// tau`, see the module `callback`), that object instead, recorded with the core's
+    /// observer; with `library` (a `ControllerLibrary`), a controller that library creates,
+    /// called in this process (module `compiled`).
     #[new]
-    #[pyo3(signature = (scenario, record = false, python = None))]
+    #[pyo3(signature = (scenario, record = false, python = None, library = None))]
     fn new(
         py: Python<'_>,
         scenario: &PyScenario,
         record: bool,
         python: Option<Py<PyAny>>,
+        library: Option<PyRef<'_, PyControllerLibrary>>,
     ) -> PyResult<PyController> {
         let s = scenario.inner.clone();
         let meas = Measurement::zeros(&s.model);
         let diag = Diagnostics::zeros(&s.model);
         let trace = record.then(|| Trace::with_capacity(&s, s.steps(), &diag));
-        let (inner, pending): (Box<dyn PlanarController + Send + Sync>, _) = match python {
-            Some(obj) => {
+        let user = user_kind(&python, &library)?;
+        let (inner, pending): (Box<dyn PlanarController + Send + Sync>, _) = match (python, library)
+        {
+            (Some(obj), _) => {
                 let cb = crate::callback::planar(py, obj, &s)?;
                 let p = cb.source.pending.clone();
                 (Box::new(cb), Some(p))
             }
-            None => (control::from_scenario(&s), None),
+            (None, Some(lib)) => (
+                Box::new(crate::compiled::planar(lib.lib.clone(), &s).map_err(refused)?),
+                None,
+            ),
+            (None, None) => (control::from_scenario(&s), None),
         };
         Ok(PyController {
             tau: vec![0.0; meas.q.len()],
             diverged: false,
             pending,
+            user,
             inner: Inner::Plane(Plane {
                 inner,
                 meas,
@@ -338,15 +370,20 @@ impl PyController {
 
     /// The 3-D controller of `scenario` (JSON text; `file` names it in errors; strict keys,
     /// `docs/scenes.md`) on the model of `plant`'s scene, the object's trajectory starting at
-    /// the plant's current object pose; `python`: a user's own controller object instead.
+    /// the plant's current object pose; `python`: a user's own controller object instead;
+    /// `library` (a `ControllerLibrary`): a controller it creates, in this process, given the
+    /// scene file's text `scene` and path `scene_file` (module `compiled`).
     #[staticmethod]
-    #[pyo3(signature = (plant, scenario, file, python = None))]
+    #[pyo3(signature = (plant, scenario, file, python = None, library = None, scene = None, scene_file = None))]
     fn spatial(
         py: Python<'_>,
         plant: PyRef<'_, PySpatialPlant>,
         scenario: &str,
         file: &str,
         python: Option<Py<PyAny>>,
+        library: Option<PyRef<'_, PyControllerLibrary>>,
+        scene: Option<&str>,
+        scene_file: Option<&str>,
     ) -> PyResult<PyController> {
         let s = SpatialScenario::from_json(scenario, file).py_err(py)?;
         let p = plant.plant.lock().unwrap();
@@ -355,14 +392,23 @@ impl PyController {
         let n = [sc.arms[0].n(), sc.arms[1].n()];
         let mut st = SpatialState::zeros(n);
         p.state_into(&mut st);
-        let (inner, pending): (Box<dyn SpatialController + Send + Sync>, _) = match python {
-            None => (controller(sc, &s, st.pose).py_err(py)?, None),
-            Some(obj) => {
-                let cb = crate::callback::spatial(py, obj, sc, &s, st.pose)?;
-                let pending = cb.source.pending.clone();
-                (Box::new(cb), Some(pending))
-            }
-        };
+        let user = user_kind(&python, &library)?;
+        let (inner, pending): (Box<dyn SpatialController + Send + Sync>, _) =
+            match (python, library) {
+                (None, None) => (controller(sc, &s, st.pose).py_err(py)?, None),
+                (Some(obj), _) => {
+                    let cb = crate::callback::spatial(py, obj, sc, &s, st.pose)?;
+                    let pending = cb.source.pending.clone();
+                    (Box::new(cb), Some(pending))
+                }
+                (None, Some(lib)) => {
+                    let doc = (scene, scene_file);
+                    let c =
+                        crate::compiled::spatial(lib.lib.clone(), sc, &s, scenario, st.pose, doc)
+                            .map_err(refused)?;
+                    (Box::new(c), None)
+                }
+            };
         let diag = SpatialDiagnostics::zeros(inner.kinematics());
         let nf = 2 * sc.body.grasp.per_hand(Dim::Space);
         let nt = n[0] + n[1];
@@ -370,6 +416,7 @@ impl PyController {
             tau: vec![0.0; nt],
             diverged: false,
             pending,
+            user,
             inner: Inner::Space(Space {
                 inner,
                 meas: SpatialMeasurement::zeros(nt, nf),
@@ -389,11 +436,12 @@ impl PyController {
         }
     }
 
-    /// `"rac"` or `"impedance"` (the scenario's), or `"python"` for a user's controller.
+    /// `"rac"` or `"impedance"` (the scenario's), or `"python"` or `"compiled"` for a user's
+    /// controller.
     #[getter]
     fn kind(&self) -> &'static str {
-        if self.pending.is_some() {
-            return "python";
+        if let Some(k) = self.user {
+            return k;
         }
         let rac = match &self.inner {
             Inner::Plane(p) => p.scen.controller.kind() == ControllerKind::Rac,

@@ -3,6 +3,7 @@
 //! its errors onto the exception tree of `dualarm.errors`.
 
 mod callback;
+mod compiled;
 mod control;
 mod controller;
 mod controller_box;
@@ -47,6 +48,8 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(model::json_schema, m)?)?;
     m.add_class::<control::PyScenario>()?;
     m.add_class::<controller::PyController>()?;
+    m.add_class::<compiled::PyControllerLibrary>()?;
+    m.add_class::<compiled::PyCompiled>()?;
     m.add_class::<control::PyRustPlant>()?;
     m.add_function(wrap_pyfunction!(control::load_scenario, m)?)?;
     m.add_function(wrap_pyfunction!(control::scenario_from_json, m)?)?;

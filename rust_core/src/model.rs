@@ -562,6 +562,11 @@ pub struct Scenario {
     pub controller: ControllerParams,
     /// Singularity handling.
     pub singular: SingularOptions,
+    /// The scenario as read, one JSON document with its model inline (the `model` file's
+    /// object in place of its name): what a compiled controller is created with (its ABI's
+    /// `scenario_json`). Variants the harness derives (`with_kappa`, `with_model`) keep the
+    /// document of the file.
+    pub document: Arc<str>,
 }
 
 /// Largest number of control periods a scenario may ask for (`t_end / dt`; 1000 s at 1 kHz).
@@ -1061,6 +1066,7 @@ impl Reader<'_> {
             force_ramp,
             controller,
             singular,
+            document: Arc::from(""),
         })
     }
 }
@@ -1195,25 +1201,30 @@ impl Scenario {
         let root = parse_json(text, file)?;
         let r = Reader { file };
         let mv = r.field(&root, "", "model")?;
-        let model = match mv {
+        let (model, model_doc) = match mv {
             Value::String(s) => {
                 let p: PathBuf = base_dir.join(s);
-                Model::load(&p)?
+                let name = p.display().to_string();
+                let doc = parse_json(&read_file(&p)?, &name)?;
+                (Reader { file: &name }.model(&doc)?, doc)
             }
-            Value::Object(_) => Reader { file }.model(mv).map_err(|e| match e {
-                Error::Model {
-                    file,
-                    path,
-                    value,
-                    reason,
-                } => Error::Model {
-                    file,
-                    path: join("model", &path),
-                    value,
-                    reason,
-                },
-                other => other,
-            })?,
+            Value::Object(_) => (
+                Reader { file }.model(mv).map_err(|e| match e {
+                    Error::Model {
+                        file,
+                        path,
+                        value,
+                        reason,
+                    } => Error::Model {
+                        file,
+                        path: join("model", &path),
+                        value,
+                        reason,
+                    },
+                    other => other,
+                })?,
+                mv.clone(),
+            ),
             _ => {
                 return Err(r.err(
                     "model",
@@ -1222,7 +1233,11 @@ impl Scenario {
                 ))
             }
         };
-        r.scenario(&root, model)
+        let mut s = r.scenario(&root, model)?;
+        let mut doc = root;
+        doc["model"] = model_doc;
+        s.document = Arc::from(doc.to_string());
+        Ok(s)
     }
 
     /// Read, parse and validate a scenario file (and the model file it names).

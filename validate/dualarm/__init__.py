@@ -26,7 +26,7 @@ from dualarm._core import (
     scenario_from_json,
     simulate_trace,
 )
-from dualarm.controllers import as_scenario
+from dualarm.controllers import as_scenario, load_controller
 from dualarm.errors import (
     DimensionError,
     DualArmError,
@@ -84,8 +84,10 @@ def simulate(
     s = as_scenario(scenario)
     if controller is None:
         return Trace(simulate_trace(s, plant_model))
-    from dualarm.controllers import instance
+    from dualarm.controllers import Library, instance
 
+    if isinstance(controller, Library):  # in this process, no Python per period
+        return Trace(simulate_trace(s, plant_model, controller.core))
     return Trace(simulate_trace(s, plant_model, instance(controller, s)))
 
 
@@ -104,6 +106,7 @@ def __getattr__(name: str) -> Any:
 
 
 __all__ = [
+    "load_controller",
     "Arm",
     "Controller",
     "Impedance",

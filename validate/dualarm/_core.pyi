@@ -256,6 +256,33 @@ class Scenario:
     def initial_state(self) -> tuple[F64, F64]: ...
     def object_reference(self, t: float) -> tuple[F64, F64, F64]: ...
 
+class ControllerLibrary:
+    """A compiled controller library (C ABI, include/dualarm_controller.h), loaded and checked."""
+
+    def __init__(self, path: str | PathLike[str]) -> None: ...
+    @property
+    def path(self) -> str: ...
+    @property
+    def abi(self) -> int: ...
+    def planar(self, scenario: Scenario) -> CompiledController: ...
+    def spatial(
+        self,
+        joints: tuple[int, int],
+        rigid: bool,
+        dt: float,
+        scenario: str,
+        scene: str | None = None,
+        scene_file: str | None = None,
+    ) -> CompiledController: ...
+
+class CompiledController:
+    """One controller a library created, stepped from Python (the protocol's step and reset)."""
+
+    def step(self, t: float, x: ArrayLike, v: ArrayLike, F: ArrayLike) -> np.ndarray: ...  # noqa: N803
+    def reset(self) -> None: ...
+    @property
+    def path(self) -> str: ...
+
 class Controller:
     """A controller of a planar scenario or of a 3-D scenario on a scene (dualarm_core:
     RAC, eq. 12, or impedance, eq. 17, as the scenario says), stepped with the protocol of
@@ -266,11 +293,21 @@ class Controller:
     controller of the other dimension."""
 
     def __init__(
-        self, scenario: Scenario, record: bool = False, python: object | None = None
+        self,
+        scenario: Scenario,
+        record: bool = False,
+        python: object | None = None,
+        library: ControllerLibrary | None = None,
     ) -> None: ...
     @staticmethod
     def spatial(
-        plant: SpatialPlant, scenario: str, file: str, python: object | None = None
+        plant: SpatialPlant,
+        scenario: str,
+        file: str,
+        python: object | None = None,
+        library: ControllerLibrary | None = None,
+        scene: str | None = None,
+        scene_file: str | None = None,
     ) -> Controller: ...
     @property
     def dim(self) -> int: ...

@@ -172,7 +172,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     s = dualarm.load_scenario(Path(args.scenario))
     from dualarm.isolation import load_optional
 
-    controller = load_optional(args.controller, s)
+    controller = load_optional(args.controller, s, args.in_process)
     if args.plant == "rust":
         tr = dualarm.simulate(s, controller=controller)
     else:
@@ -222,7 +222,7 @@ def _simulate_scene(args: argparse.Namespace, out: Path) -> int:
     f = str(args.scenario)
     text, scene_file = scene_control.load_scenario(args.scenario)
     sides = scene_control.Sides.same(scene3d.load_scene(scene_file))
-    user = load_optional(args.controller, scene_control.setup(sides, text, f))
+    user = load_optional(args.controller, scene_control.setup(sides, text, f), args.in_process)
     what = args.plant if args.plant == "rust" else f"mujoco-{args.variant}"
     try:
         if args.plant == "rust":
@@ -297,7 +297,11 @@ def cmd_view(args: argparse.Namespace) -> int:
     args.scenario = str(scenario_path(args.scenario))  # a shipped name, planar or 3-D
     if is_spatial_scenario(args.scenario):
         failure = viewer.run_scene(
-            Path(args.scenario), speed=args.speed, hold=not args.no_hold, user=args.controller
+            Path(args.scenario),
+            speed=args.speed,
+            hold=not args.no_hold,
+            user=args.controller,
+            in_process=args.in_process,
         )
         if failure:
             print(f"{args.scenario}: run stopped: {failure}")
@@ -306,7 +310,7 @@ def cmd_view(args: argparse.Namespace) -> int:
     s = dualarm.load_scenario(Path(args.scenario))
     from dualarm.isolation import load_optional
 
-    controller = load_optional(args.controller, s)
+    controller = load_optional(args.controller, s, args.in_process)
     failure = viewer.run(s, args.variant, controller, speed=args.speed, hold=not args.no_hold)
     if failure:
         print(f"{s.name}: run stopped: {failure}")
@@ -399,7 +403,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     ranges = sweep.load_ranges(Path(args.ranges)) if args.ranges else None
     from dualarm.isolation import load_optional
 
-    load_optional(args.controller, base_scenario)  # one that cannot load: exit 2, before work
+    # one that cannot load: exit 2, before work
+    load_optional(args.controller, base_scenario, args.in_process)
     sweep.pyplot()  # imported now, not on an interrupted sweep's way out
     doc = sweep.run(
         base,
@@ -411,6 +416,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         progress=sweep.Progress(args.samples, enabled=not args.quiet),
         max_fail_rate=args.max_fail_rate,
         controller=args.controller,
+        in_process=args.in_process,
         threads=args.threads,
         only=args.sample,
     )
@@ -500,6 +506,23 @@ class _HelpWithDefaults(argparse.HelpFormatter):
         return f"{text} (default: %(default)s)".strip()
 
 
+def _controller_args(p: argparse.ArgumentParser, where: str) -> None:
+    """``--controller`` and ``--in-process`` of a command that runs a controller."""
+    p.add_argument(
+        "--controller",
+        default=None,
+        help=f"run your own controller {where}: module:Class or file.py:Class (step(t, x, v, "
+        "F) -> tau; README 'Bring your own controller'), or a compiled library path/libname.so "
+        "(C ABI, docs/compiled_controllers.md); in a process of its own",
+    )
+    p.add_argument(
+        "--in-process",
+        action="store_true",
+        help="a compiled --controller library you trust: run it in this process, on the native "
+        "loop (fast; a crash of the library is then this command's)",
+    )
+
+
 def _out_folder(text: str) -> str:
     """``--out``: a folder path; an empty one is bad usage (it was taken as 'not given')."""
     if not text.strip():
@@ -568,12 +591,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="run every level against this MuJoCo model (yours, named as the generator names "
         "its elements) instead of the generated one; default variant pads",
     )
-    v.add_argument(
-        "--controller",
-        default=None,
-        help="run your own controller, module:Class or file.py:Class (step(t, x, v, F) -> tau; "
-        "README 'Bring your own controller') on both plants instead of the scenario's",
-    )
+    _controller_args(v, "on both plants instead of the scenario's")
     v.add_argument("--junit", default=None, help="also write JUnit XML here (one case per check)")
     v.add_argument(
         "--summary-md",
@@ -589,7 +607,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument(
         "--variant", choices=("pads", "contact"), default="pads", help="MJCF variant (MuJoCo)"
     )
-    s.add_argument("--controller", default=None, help="your controller, module:Class")
+    _controller_args(s, "instead of the scenario's")
     s.add_argument(
         "-o",
         "--output",
@@ -660,9 +678,7 @@ def build_parser() -> argparse.ArgumentParser:
         default=0.0,
         help="exit 1 when more than this fraction of samples has a gating failure",
     )
-    w.add_argument(
-        "--controller", default=None, help="your controller on every sample, module:Class"
-    )
+    _controller_args(w, "on every sample")
     w.add_argument("--quiet", action="store_true", help="no progress bar")
     w.set_defaults(func=cmd_sweep)
 
@@ -705,7 +721,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     vw.add_argument("scenario", help="scenario JSON file")
     vw.add_argument("--variant", choices=("pads", "contact"), default="pads", help="MJCF variant")
-    vw.add_argument("--controller", default=None, help="your controller, module:Class")
+    _controller_args(vw, "instead of the scenario's")
     vw.add_argument("--speed", type=float, default=1.0, help="playback speed (1 = real time)")
     vw.add_argument("--no-hold", action="store_true", help="close the window when the run ends")
     vw.set_defaults(func=cmd_view)
@@ -766,9 +782,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     ss.add_argument("--levels", choices=("all", "l2", "l3"), default="all",
                     help="L2 and L3 + L4 (all), or one of them")  # fmt: skip
-    ss.add_argument(
-        "--controller", default=None, help="your controller on every sample, module:Class"
-    )
+    _controller_args(ss, "on every sample")
     ss.add_argument("--quiet", action="store_true", help="no progress lines")
     ss.set_defaults(func=cmd_scene_sweep)
 

@@ -31,6 +31,7 @@ if TYPE_CHECKING:
 
 import importlib
 import importlib.util
+import json
 import sys
 from pathlib import Path
 from typing import Protocol, runtime_checkable
@@ -49,12 +50,83 @@ class ControllerProtocol(Protocol):
         ...
 
 
-def load(spec: str) -> type:
+def is_library(spec: str) -> bool:
+    """Whether ``spec`` names a compiled controller library (``path/libname.so``, ``.so.N``,
+    ``.dylib``) rather than a Python ``module:Class``."""
+    name = Path(spec).name
+    return ":" not in spec and (name.endswith((".so", ".dylib")) or ".so." in name)
+
+
+class Library:
+    """A compiled controller library (C ABI, ``include/dualarm_controller.h``;
+    ``docs/compiled_controllers.md``), loaded and checked (:func:`load_controller`).
+
+    Called with a run's scenario (a :class:`Scenario`, or a 3-D :class:`SpatialSetup`) it
+    creates one controller stepped from Python (``dualarm._core.CompiledController``: what the
+    isolation host of ``--controller lib.so`` runs). Given as ``controller=`` to
+    :func:`dualarm.simulate` or to a MuJoCo run, it runs in this process on the core's loop,
+    without Python per period: the trusted path (``--in-process``), nothing protects the
+    process from the library."""
+
+    def __init__(self, path: str | Path) -> None:
+        from dualarm._core import ControllerLibrary
+
+        self.path = str(path)
+        try:
+            self.core = ControllerLibrary(self.path)
+        except ValueError as e:
+            raise ValidationError(f"--controller {e}") from None
+
+    def __call__(self, scenario: Scenario | SpatialSetup) -> Any:
+        from dualarm._core import Scenario
+
+        if not isinstance(scenario, Scenario):  # a 3-D SpatialSetup
+            doc = scene_document(scenario.scene)
+            return self.core.spatial(
+                tuple(scenario.joints),
+                scenario.wrench == 12,
+                scenario.dt,
+                json.dumps(scenario.scenario),
+                *doc,
+            )
+        return self.core.planar(scenario)
+
+    def __repr__(self) -> str:
+        return f"Library({self.path!r})"
+
+
+def scene_document(scene: Any) -> tuple[str | None, str | None]:
+    """A 3-D scene's file text and path for a compiled controller's ``create`` (both None for
+    a scene built in code)."""
+    f = getattr(scene, "file", None)
+    if f is None:
+        return None, None
+    from dualarm.inputs import read_text
+
+    return read_text(Path(f), "scene file"), str(f)
+
+
+def load_controller(path: str | Path) -> Library:
+    """The compiled controller library at ``path``, loaded in this process and checked (a
+    shared library for this machine exporting ``dualarm_controller`` of ABI version 1, with
+    ``create``, ``step`` and ``destroy``; a :class:`ValidationError` naming the file and what
+    was expected otherwise). Pass it as ``controller=`` wherever a controller of your own is
+    accepted; it then runs in this process (trust it as your own code)."""
+    return Library(path)
+
+
+#: What ``--controller`` takes.
+EXPECTED = "expected module:Class, file.py:Class or a compiled library path/libname.so"
+
+
+def load(spec: str) -> Any:
     """The controller class named by ``module:Class`` (an importable module) or
-    ``path/to/file.py:Class``; a :class:`ValidationError` naming the spec when it cannot be
-    found or has no ``step``."""
+    ``path/to/file.py:Class``, or the :class:`Library` of a compiled ``path/libname.so``; a
+    :class:`ValidationError` naming the spec when it cannot be found or has no ``step``."""
+    if is_library(spec):
+        return Library(spec)
     if ":" not in spec:
-        raise ValidationError(f"--controller {spec}: expected module:Class or file.py:Class")
+        raise ValidationError(f"--controller {spec}: {EXPECTED}")
     mod_name, _, cls_name = spec.rpartition(":")
     try:
         if mod_name.endswith(".py"):
@@ -105,4 +177,6 @@ def core_controller(scenario: Scenario, controller: Any = None, record: bool = F
 
     if controller is None:
         return Controller(scenario, record)
+    if isinstance(controller, Library):
+        return Controller(scenario, record, library=controller.core)
     return Controller(scenario, record, python=instance(controller, scenario))

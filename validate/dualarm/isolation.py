@@ -126,6 +126,15 @@ def _describe(e: BaseException) -> str:
     return f"{type(e).__name__}: {text}" if text else type(e).__name__
 
 
+def _failure(spec: str, what: str, e: BaseException) -> str:
+    """The message of ``e`` met in ``what``: a compiled library's own (it names the library
+    and its call) as it is, else ``<spec>: <what> raised <type>: <message>``."""
+    text = " ".join(str(e).split())
+    if isinstance(e, ValueError | RuntimeError) and text.startswith(f"{spec}: "):
+        return text
+    return f"{spec}: {what} raised {_describe(e)}"
+
+
 def _enter_box(scratch: str) -> dict[str, str]:
     """Enter the kernel's box (``dualarm._core.enter_controller_box``: seccomp and Landlock)
     before the user's module is imported; ``scratch`` becomes the one folder it may write in
@@ -167,7 +176,7 @@ def _host(spec: str, scenario: Any, rd: int, wr: int, construct: bool, scratch: 
             _write(wr, b"E", " ".join(str(e).split()).encode())
             return
         except BaseException as e:  # noqa: BLE001 -- whatever it is, the parent is told
-            _write(wr, b"E", f"{spec}: {what} raised {_describe(e)}".encode())
+            _write(wr, b"E", _failure(spec, what, e).encode())
             return
         if forked:
             _write(wr, b"E", f"{spec}: tried to fork a process in {what}".encode())
@@ -198,7 +207,7 @@ def _host(spec: str, scenario: Any, rd: int, wr: int, construct: bool, scratch: 
                         reset()
                     reply = (b"K", b"")
             except BaseException as e:  # noqa: BLE001 -- SystemExit, KeyboardInterrupt too
-                reply = (b"E", f"{spec}: {what} raised {_describe(e)}".encode())
+                reply = (b"E", _failure(spec, what, e).encode())
             if forked:
                 reply = (b"E", f"{spec}: tried to fork a process in {what}".encode())
                 forked.clear()
@@ -394,17 +403,51 @@ class Isolated:
         return f"Isolated({self.spec!r})"
 
 
-def load_optional(spec: str | None, scenario: Any = None) -> Isolated | None:
+def factory(spec: str | None, in_process: bool = False) -> Any:
+    """A worker's controller factory for ``--controller spec`` (already checked by
+    :func:`load_optional`): None, an :class:`Isolated` one, or (``in_process``) the compiled
+    library loaded in this process."""
+    if not spec:
+        return None
+    if in_process:
+        from dualarm.controllers import Library
+
+        return Library(spec)
+    return Isolated(spec)
+
+
+def load_optional(
+    spec: str | None, scenario: Any = None, in_process: bool = False
+) -> Isolated | Any | None:
     """The command line's ``--controller spec``: None (the scenario's own controller) when
     none is given, else an :class:`Isolated` factory that runs the controller in a process of
     its own for every run, after a check in such a process that it imports, has ``step`` and
     (given ``scenario``, a :class:`dualarm.Scenario` or a 3-D ``SpatialSetup``) constructs (a
     :class:`ValidationError` naming the spec otherwise). The calling process never imports
     ``spec``: nothing the controller does can end it or produce its verdict; it is made
-    non-dumpable (``PR_SET_DUMPABLE``) for the rest of the command."""
+    non-dumpable (``PR_SET_DUMPABLE``) for the rest of the command.
+
+    ``in_process`` (``--in-process``, a compiled library only): the library is loaded here and
+    runs on the core's loops without a host (:class:`dualarm.controllers.Library`; checked by
+    creating one controller for ``scenario``): for a library you trust, a crash of it is this
+    command's."""
     if not spec:
         return None
     from dualarm import _core
+    from dualarm.controllers import Library, is_library
+
+    if in_process:
+        if not is_library(spec):
+            raise ValidationError(
+                f"--in-process: for a compiled controller library (path/libname.so), not {spec}"
+            )
+        lib = Library(spec)
+        if scenario is not None:
+            try:
+                lib(scenario)
+            except ValueError as e:
+                raise ValidationError(f"--controller {e}") from None
+        return lib
 
     # the verdict process is not dumpable: no debugger attach to it, no /proc/PID/mem
     _core.set_undumpable()
@@ -414,8 +457,10 @@ def load_optional(spec: str | None, scenario: Any = None) -> Isolated | None:
 def preflight(spec: str, scenario: Any = None) -> Isolated:
     """Check, in a host, that ``spec`` imports, has ``step`` and (given ``scenario``)
     constructs; a :class:`ValidationError` naming it otherwise (exit 2, before any work)."""
-    if ":" not in spec:
-        raise ValidationError(f"--controller {spec}: expected module:Class or file.py:Class")
+    from dualarm.controllers import EXPECTED, is_library
+
+    if ":" not in spec and not is_library(spec):
+        raise ValidationError(f"--controller {spec}: {EXPECTED}")
     c = IsolatedController(spec, scenario, construct=scenario is not None)
     err, box = c.error, c.box
     c.close()

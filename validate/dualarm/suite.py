@@ -570,7 +570,7 @@ def run_cli(args: argparse.Namespace) -> int:
             spatial_suite.checked_sides(spatial_runs)  # before any work
     scenarios = [dualarm.load_scenario(f) for f in files]
     if scenarios:
-        planar_controller = load_optional(spec, scenarios[0])
+        planar_controller = load_optional(spec, scenarios[0], args.in_process)
     for s in scenarios:
         if s.model.object.rigid and variants == ["contact"]:
             raise ValidationError(

@@ -143,8 +143,13 @@ def controller(sides: Sides, text: str, file: str, user: Any = None) -> Controll
     plant = scene3d.rust_plant(sides.rust, arms=sides.arms)
     if user is None:
         return _core.Controller.spatial(plant, text, file)
-    from dualarm.controllers import instance
+    from dualarm.controllers import Library, instance, scene_document
 
+    if isinstance(user, Library):  # in this process, no Python per period
+        doc = scene_document(sides.rust)
+        return _core.Controller.spatial(
+            plant, text, file, library=user.core, scene=doc[0], scene_file=doc[1]
+        )
     obj = instance(user, setup(sides, text, file))
     return _core.Controller.spatial(plant, text, file, python=obj)
 

@@ -137,11 +137,11 @@ def run_sample(task: tuple[Any, ...]) -> dict[str, Any]:
     (:data:`dualarm.outputs.output_schemas.SAMPLE`): its changes as ``params``, no
     ``scenario`` file (the changes to the scene's arms, grasp and object live in MuJoCo's
     compiled model and the Rust side, not in a file)."""
-    from dualarm.isolation import Isolated
+    from dualarm.isolation import factory
     from dualarm.spatial import scene3d, scene_check, scene_control
 
-    path, seed, index, levels, spec = task
-    user = Isolated(spec) if spec else None
+    path, seed, index, levels, (spec, in_process) = task
+    user = factory(spec, in_process)
     text, scene_file = scene_control.load_scenario(path)
     scene = scene3d.load_scene(scene_file)
     sides, text_i, changes = sample(scene, json.loads(text), seed, index)
@@ -218,14 +218,16 @@ def cli(args: argparse.Namespace) -> int:
     if spec:  # imports and constructs, in a process of its own, before any work (else exit 2)
         from dualarm.isolation import load_optional
 
-        load_optional(spec, scene_control.setup(sides, text, str(path)))
+        setup = scene_control.setup(sides, text, str(path))
+        load_optional(spec, setup, getattr(args, "in_process", False))
     out = Path(args.out)
     check_replaceable(out, "sweep")
     sweep.pyplot()  # imported now, not on an interrupted sweep's way out
     progress = sweep.Progress(args.samples, enabled=not args.quiet)
     levels = {"all": ("L2", "L3"), "l2": ("L2",), "l3": ("L3",)}[args.levels]
     only = getattr(args, "sample", None)  # the retired scene-sweep verb has no --sample
-    tasks = [(str(path), args.seed, i, levels, spec) for i in sweep.indices(args.samples, only)]
+    mode = (spec, getattr(args, "in_process", False))
+    tasks = [(str(path), args.seed, i, levels, mode) for i in sweep.indices(args.samples, only)]
     t0 = time.perf_counter()
     ordered, interrupted = sweep.run_samples(run_sample, tasks, progress, args.jobs, threads,
                                              scheduler)  # fmt: skip

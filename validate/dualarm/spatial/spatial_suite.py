@@ -381,5 +381,6 @@ def requested(
     if spec:  # the first scenario's setup (--scene alone has none: refused above)
         scene_file, scenarios = next(iter(runs.items()))
         f0, text0 = scenarios[0]
-        user = load_optional(spec, scene_control.setup(sides[scene_file], text0, str(f0)))
+        setup = scene_control.setup(sides[scene_file], text0, str(f0))
+        user = load_optional(spec, setup, getattr(args, "in_process", False))
     return runs, name, user, states

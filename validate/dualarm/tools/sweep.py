@@ -164,9 +164,9 @@ def run_sample(task: tuple[Any, ...]) -> dict[str, Any]:
     t0 = time.perf_counter()
     try:
         s = dualarm.scenario_from_json(json.dumps(doc), f"<sweep sample {index}>")
-        from dualarm.isolation import Isolated
+        from dualarm.isolation import factory
 
-        controller = Isolated(controller_spec) if controller_spec else None
+        controller = factory(*controller_spec)
         checks, traces = scenario_checks(s, ["pads"], tolerances, 1.0, controller=controller)
         out["checks"] = [c.to_json() for c in checks]
         out["l3"] = {c.name: c.value for c in checks if c.level == "L3"}
@@ -190,6 +190,7 @@ def run(
     controller: str | None = None,
     threads: int = 1,
     only: int | None = None,
+    in_process: bool = False,
 ) -> dict[str, Any]:
     """Run the sweep; returns the aggregate document (also on Ctrl-C, with the finished
     samples and ``interrupted: true``). Samples run in ``jobs`` worker processes, or with
@@ -198,7 +199,8 @@ def run(
     ``progress`` (a :class:`Progress`) sees every sample
     as it finishes; ``max_fail_rate`` is the gate's threshold (:func:`aggregate`);
     ``controller`` (``module:Class``, loaded in each worker) runs your controller on every
-    sample instead of the scenario's; ``only``: sample ``only`` of the sweep of ``seed``
+    sample instead of the scenario's (``in_process``: a compiled library loaded in each
+    worker, no host); ``only``: sample ``only`` of the sweep of ``seed``
     alone (:func:`indices`)."""
     from dualarm.gate.checks import load_tolerances
 
@@ -215,7 +217,7 @@ def run(
     )
     ranges = ranges or load_ranges(default_ranges_file(base_model))
     tol = load_tolerances()
-    tasks = [(base_scenario, base_model, ranges, seed, i, tol, controller)
+    tasks = [(base_scenario, base_model, ranges, seed, i, tol, (controller, in_process))
              for i in indices(samples, only)]  # fmt: skip
     t0 = time.perf_counter()
     ordered, interrupted = run_samples(run_sample, tasks, progress, jobs, threads, scheduler)

@@ -98,7 +98,11 @@ def _play(
 
 
 def run_scene(
-    path: str | PathLike[str], speed: float = 1.0, hold: bool = True, user: str | None = None
+    path: str | PathLike[str],
+    speed: float = 1.0,
+    hold: bool = True,
+    user: str | None = None,
+    in_process: bool = False,
 ) -> str | None:
     """Show a 3-D scenario (``path``; its scene) on the scene's MuJoCo model driven by the Rust
     controller (``user``: your own, ``module:Class``, in a process of its own), in real time:
@@ -112,7 +116,8 @@ def run_scene(
     text, scene_file = scene_control.load_scenario(path)
     scene = scene3d.load_scene(scene_file)
     sides = scene_control.Sides.same(scene)
-    mine = load_optional(user, scene_control.setup(sides, text, str(path))) if user else None
+    setup = scene_control.setup(sides, text, str(path))
+    mine = load_optional(user, setup, in_process) if user else None
     ctl = scene_control.controller(sides, text, str(path), mine)
     ms = scene_control.MujocoScene(scene, scene_control.DT)
     n = scene_control.substeps(ctl.dt, scene_control.DT)

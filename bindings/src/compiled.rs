@@ -1,0 +1,553 @@
+//! Compiled controllers: a shared library speaking the C ABI of `include/dualarm_controller.h`
+//! (`dualarm_core::abi`) as the [`TorqueSource`] of a core [`External`] controller, so that
+//! its runs are observed, traced and gated as the built-in controllers', planar and 3-D.
+//!
+//! [`open`] loads a library and checks it before any run (a shared library for this machine,
+//! the entry point, the ABI version, the required functions): every refusal is one line naming
+//! the file and what was expected. [`CSource`] is one controller the library created. Python
+//! sees `ControllerLibrary` (the loaded library: `dualarm.load_controller`) and
+//! `CompiledController` (one controller stepped from Python: what the isolation host runs);
+//! `Controller(..., library=...)` runs a library in this process on the core's loops (the
+//! trusted, fast path: nothing protects the process from it).
+
+use std::ffi::{c_char, c_void, CString};
+use std::path::Path;
+use std::sync::{Arc, Mutex};
+
+use dualarm_core::abi::{self, Api, Setup};
+use dualarm_core::control::Observer;
+use dualarm_core::external::{External, TorqueSource};
+use dualarm_core::geometry::{Dim, GraspType};
+use dualarm_core::model::Scenario;
+use dualarm_core::spatial_control::{SpatialMeasurement, SpatialObserver, SpatialScenario};
+use dualarm_core::spatial_object::Pose;
+use dualarm_core::spatial_plant::SpatialScene;
+use dualarm_core::Error;
+use numpy::PyArray1;
+use pyo3::exceptions::{PyRuntimeError, PyValueError};
+use pyo3::prelude::*;
+
+use crate::control::PyScenario;
+use crate::convert::{read_vec, vec_to_py};
+
+/// Bytes of the error buffer handed to the library.
+const ERR_LEN: usize = 1024;
+
+/// A loaded controller library and its checked table.
+pub struct Library {
+    api: *const Api,
+    /// The file as given (every message names it).
+    pub path: String,
+    // last: the table points into the library, which must outlive every use of it
+    _lib: libloading::Library,
+}
+
+// SAFETY: the table is the library's static storage, only read; the library stays loaded as
+// long as this value (and every `CSource`, which holds it) lives.
+unsafe impl Send for Library {}
+// SAFETY: as above; no method mutates anything through a shared reference.
+unsafe impl Sync for Library {}
+
+impl Library {
+    fn api(&self) -> &Api {
+        // SAFETY: checked non-null in `open`; static storage of the loaded library.
+        unsafe { &*self.api }
+    }
+}
+
+/// The ELF machine number of this build's architecture (a library for another one is refused
+/// by name before `dlopen`).
+const HOST_MACHINE: (u16, &str) = if cfg!(target_arch = "x86_64") {
+    (62, "x86_64")
+} else if cfg!(target_arch = "aarch64") {
+    (183, "aarch64")
+} else {
+    (0, std::env::consts::ARCH)
+};
+
+fn machine_name(m: u16) -> &'static str {
+    match m {
+        3 => "i386",
+        8 => "MIPS",
+        20 => "PowerPC",
+        21 => "PowerPC 64",
+        40 => "ARM (32-bit)",
+        62 => "x86_64",
+        183 => "aarch64",
+        243 => "RISC-V",
+        _ => "another architecture",
+    }
+}
+
+/// The ELF header's verdict on `path` for this machine (Linux; elsewhere `dlopen` decides).
+fn check_elf(path: &Path, shown: &str) -> Result<(), String> {
+    if !cfg!(target_os = "linux") || HOST_MACHINE.0 == 0 {
+        return Ok(());
+    }
+    use std::io::Read;
+    let mut head = [0u8; 20];
+    let n = std::fs::File::open(path)
+        .and_then(|mut f| f.read(&mut head))
+        .map_err(|e| format!("{shown}: cannot read: {e}"))?;
+    if n < 20 || &head[..4] != b"\x7fELF" {
+        return Err(format!(
+            "{shown}: not a shared library (no ELF header; expected a .so built for {} Linux)",
+            HOST_MACHINE.1
+        ));
+    }
+    let machine = if head[5] == 2 {
+        u16::from_be_bytes([head[18], head[19]])
+    } else {
+        u16::from_le_bytes([head[18], head[19]])
+    };
+    if head[4] != 2 || machine != HOST_MACHINE.0 {
+        let bits = if head[4] == 1 { "32-bit " } else { "" };
+        return Err(format!(
+            "{shown}: a {bits}library for {} (ELF machine {machine}); this dualarm runs on 64-bit {}: rebuild it for this machine",
+            machine_name(machine),
+            HOST_MACHINE.1
+        ));
+    }
+    Ok(())
+}
+
+/// Load the controller library at `path` and check its table: a shared library for this
+/// machine exporting `dualarm_controller`, built for ABI [`abi::ABI`], with `create`, `step`
+/// and `destroy`. The error is one line naming `path`.
+pub fn open(path: &Path) -> Result<Library, String> {
+    let shown = path.display().to_string();
+    if !path.is_file() {
+        return Err(format!("{shown}: no such file"));
+    }
+    check_elf(path, &shown)?;
+    // SAFETY: loading runs the library's initialisers: the user asked for this library (the
+    // harness does it in the isolation host unless told the library is trusted).
+    let lib = unsafe { libloading::Library::new(path) }
+        .map_err(|e| format!("{shown}: cannot load it: {e}"))?;
+    // SAFETY: the symbol's type is the header's; a library exporting another type under this
+    // name breaks the contract it claims.
+    let entry: abi::EntryFn = unsafe {
+        *lib.get::<abi::EntryFn>(abi::ENTRY.as_bytes())
+            .map_err(|_| {
+                format!(
+                    "{shown}: exports no {}() (the entry point of include/dualarm_controller.h)",
+                    abi::ENTRY
+                )
+            })?
+    };
+    // SAFETY: the entry point takes nothing and returns a pointer to static storage.
+    let api = unsafe { entry() };
+    if api.is_null() {
+        return Err(format!("{shown}: {}() returned NULL", abi::ENTRY));
+    }
+    let out = Library {
+        api,
+        path: shown.clone(),
+        _lib: lib,
+    };
+    let t = out.api();
+    if t.abi != abi::ABI {
+        return Err(format!(
+            "{shown}: built for controller ABI version {}; this dualarm speaks version {} (include/dualarm_controller.h)",
+            t.abi,
+            abi::ABI
+        ));
+    }
+    for (name, present) in [
+        ("create", t.create.is_some()),
+        ("step", t.step.is_some()),
+        ("destroy", t.destroy.is_some()),
+    ] {
+        if !present {
+            return Err(format!(
+                "{shown}: its table's {name} is NULL (create, step and destroy are required)"
+            ));
+        }
+    }
+    Ok(out)
+}
+
+/// What `create` is handed, owned (the [`Setup`] points into it).
+pub struct SetupData {
+    dim: Dim,
+    joints: [u32; 2],
+    grasp: GraspType,
+    dt: f64,
+    scenario: CString,
+    scene: Option<CString>,
+    scene_file: Option<CString>,
+}
+
+fn c_text(what: &str, s: &str) -> Result<CString, String> {
+    CString::new(s).map_err(|_| format!("{what} holds a NUL byte"))
+}
+
+impl SetupData {
+    /// A planar scenario's: its sizes and its document (model inline).
+    pub fn planar(s: &Scenario) -> Result<SetupData, String> {
+        Ok(SetupData {
+            dim: Dim::Plane,
+            joints: [s.model.arms[0].n() as u32, s.model.arms[1].n() as u32],
+            grasp: s.model.object.grasp,
+            dt: s.dt,
+            scenario: c_text("the scenario", &s.document)?,
+            scene: None,
+            scene_file: None,
+        })
+    }
+
+    /// A 3-D scenario's (`scenario` its JSON text) on a scene of arms with `joints` and
+    /// `grasp`; the scene file's text and path when there is one.
+    pub fn spatial(
+        joints: [usize; 2],
+        grasp: GraspType,
+        dt: f64,
+        scenario: &str,
+        scene: Option<&str>,
+        scene_file: Option<&str>,
+    ) -> Result<SetupData, String> {
+        Ok(SetupData {
+            dim: Dim::Space,
+            joints: [joints[0] as u32, joints[1] as u32],
+            grasp,
+            dt,
+            scenario: c_text("the scenario", scenario)?,
+            scene: scene.map(|t| c_text("the scene", t)).transpose()?,
+            scene_file: scene_file
+                .map(|t| c_text("the scene's path", t))
+                .transpose()?,
+        })
+    }
+
+    /// Lengths of `x`, `v`, `f`, `tau`.
+    fn sizes(&self) -> [usize; 4] {
+        let n = (self.joints[0] + self.joints[1]) as usize;
+        let (pose, twist) = match self.dim {
+            Dim::Plane => (3, 3),
+            Dim::Space => (7, 6),
+        };
+        [n + pose, n + twist, 2 * self.grasp.per_hand(self.dim), n]
+    }
+}
+
+/// One controller a library created: its torques for an [`External`] controller.
+pub struct CSource {
+    lib: Arc<Library>,
+    ctl: *mut c_void,
+    out: Vec<f64>,
+    err: Vec<c_char>,
+    sizes: [usize; 4],
+}
+
+// SAFETY: the handle is used through `&mut self` only (one thread at a time, as the header
+// allows); several handles of one library may live in different threads (the header's promise).
+unsafe impl Send for CSource {}
+// SAFETY: no method reads or writes through the handle from a shared reference.
+unsafe impl Sync for CSource {}
+
+impl CSource {
+    /// `lib`'s `create` for `setup`; its message (named by the library) if it refuses.
+    pub fn create(lib: Arc<Library>, setup: &SetupData) -> Result<CSource, String> {
+        let sizes = setup.sizes();
+        let s = Setup {
+            abi: abi::ABI,
+            dim: match setup.dim {
+                Dim::Plane => 2,
+                Dim::Space => 3,
+            },
+            arms: 2,
+            grasp: if setup.grasp.has_moment() {
+                abi::GRASP_RIGID
+            } else {
+                abi::GRASP_POINT
+            },
+            joints: setup.joints.as_ptr(),
+            nx: sizes[0] as u32,
+            nv: sizes[1] as u32,
+            nf: sizes[2] as u32,
+            ntau: sizes[3] as u32,
+            dt: setup.dt,
+            scenario_json: setup.scenario.as_ptr(),
+            scene_json: setup
+                .scene
+                .as_ref()
+                .map_or(std::ptr::null(), |c| c.as_ptr()),
+            scene_file: setup
+                .scene_file
+                .as_ref()
+                .map_or(std::ptr::null(), |c| c.as_ptr()),
+        };
+        let mut err = vec![0 as c_char; ERR_LEN];
+        let create = lib.api().create.expect("checked in open");
+        // SAFETY: `s` and everything it points to live through the call; err is ERR_LEN bytes.
+        let ctl = unsafe { create(&s, err.as_mut_ptr(), ERR_LEN) };
+        if ctl.is_null() {
+            return Err(format!(
+                "{}: create refused: {}",
+                lib.path,
+                said(&abi::read_err(&err))
+            ));
+        }
+        Ok(CSource {
+            lib,
+            ctl,
+            out: vec![0.0; sizes[3]],
+            err,
+            sizes,
+        })
+    }
+
+    /// The library's file.
+    pub fn path(&self) -> &str {
+        &self.lib.path
+    }
+
+    fn failed(&self, what: &str, rc: i32) -> String {
+        format!(
+            "{}: {what} returned {rc}: {}",
+            self.lib.path,
+            said(&abi::read_err(&self.err))
+        )
+    }
+}
+
+fn said(msg: &str) -> &str {
+    if msg.is_empty() {
+        "(no message)"
+    } else {
+        msg
+    }
+}
+
+impl TorqueSource for CSource {
+    fn reset(&mut self) -> Option<String> {
+        let reset = self.lib.api().reset?;
+        self.err[0] = 0;
+        // SAFETY: the handle is live (destroyed in Drop only); err is ERR_LEN bytes.
+        let rc = unsafe { reset(self.ctl, self.err.as_mut_ptr(), ERR_LEN) };
+        (rc != 0).then(|| self.failed("reset", rc))
+    }
+
+    fn step(
+        &mut self,
+        t: f64,
+        x: &[f64],
+        v: &[f64],
+        f: &[f64],
+        tau: &mut [f64],
+    ) -> dualarm_core::Result<()> {
+        let [nx, nv, nf, nt] = self.sizes;
+        for (what, got, expected) in [
+            ("x", x.len(), nx),
+            ("v", v.len(), nv),
+            ("F", f.len(), nf),
+            ("tau", tau.len(), nt),
+        ] {
+            if got != expected {
+                return Err(Error::Dimension {
+                    what: what.into(),
+                    expected,
+                    got,
+                });
+            }
+        }
+        self.err[0] = 0;
+        let step = self.lib.api().step.expect("checked in open");
+        // SAFETY: every buffer has the length the setup told the library; the handle is live.
+        let rc = unsafe {
+            step(
+                self.ctl,
+                t,
+                x.as_ptr(),
+                v.as_ptr(),
+                f.as_ptr(),
+                self.out.as_mut_ptr(),
+                self.err.as_mut_ptr(),
+                ERR_LEN,
+            )
+        };
+        if rc != 0 {
+            return Err(Error::External {
+                reason: self.failed("step", rc),
+            });
+        }
+        if let Some(i) = self.out.iter().position(|x| !x.is_finite()) {
+            return Err(Error::External {
+                reason: format!(
+                    "{}: step returned tau[{i}] = {} (torques must be finite)",
+                    self.lib.path, self.out[i]
+                ),
+            });
+        }
+        tau.copy_from_slice(&self.out);
+        Ok(())
+    }
+}
+
+impl Drop for CSource {
+    fn drop(&mut self) {
+        let destroy = self.lib.api().destroy.expect("checked in open");
+        // SAFETY: created by this library's create, destroyed once.
+        unsafe { destroy(self.ctl) };
+    }
+}
+
+/// A planar scenario's controller from `lib` (in this process).
+pub fn planar(lib: Arc<Library>, s: &Scenario) -> Result<External<Observer, CSource>, String> {
+    let src = CSource::create(lib, &SetupData::planar(s)?)?;
+    let n = s.model.arms[0].n() + s.model.arms[1].n();
+    Ok(External::new::<dualarm_core::signals::Measurement>(
+        Observer::new(s),
+        src,
+        n,
+        s.dt,
+    ))
+}
+
+/// A 3-D scenario's controller from `lib` on `scene` (the trajectory from `pose0`).
+pub fn spatial(
+    lib: Arc<Library>,
+    scene: &SpatialScene,
+    s: &SpatialScenario,
+    text: &str,
+    pose0: Pose,
+    scene_doc: (Option<&str>, Option<&str>),
+) -> Result<External<SpatialObserver, CSource>, String> {
+    let obs = SpatialObserver::new(scene, s, pose0).map_err(|e| e.to_string())?;
+    let joints = [scene.arms[0].n(), scene.arms[1].n()];
+    let setup = SetupData::spatial(
+        joints,
+        scene.body.grasp,
+        s.dt,
+        text,
+        scene_doc.0,
+        scene_doc.1,
+    )?;
+    let src = CSource::create(lib, &setup)?;
+    let n = obs.kin.n_total();
+    Ok(External::new::<SpatialMeasurement>(obs, src, n, s.dt))
+}
+
+/// A loaded controller library (module doc): `ControllerLibrary(path)`, checked at once.
+#[pyclass(name = "ControllerLibrary", module = "dualarm._core", frozen)]
+pub struct PyControllerLibrary {
+    pub(crate) lib: Arc<Library>,
+}
+
+/// One controller a library created, stepped from Python with the protocol of user
+/// controllers (`step(t, x, v, F) -> tau`, `reset()`): what the isolation host runs.
+#[pyclass(name = "CompiledController", module = "dualarm._core")]
+pub struct PyCompiled {
+    src: Mutex<CSource>,
+    buf: (Vec<f64>, Vec<f64>, Vec<f64>),
+}
+
+fn refused(msg: String) -> PyErr {
+    PyValueError::new_err(msg)
+}
+
+fn compiled(src: CSource) -> PyCompiled {
+    let [nx, nv, nf, _] = src.sizes;
+    PyCompiled {
+        src: Mutex::new(src),
+        buf: (vec![0.0; nx], vec![0.0; nv], vec![0.0; nf]),
+    }
+}
+
+#[pymethods]
+impl PyControllerLibrary {
+    /// Load and check the library at `path` (ValueError naming it and what was expected).
+    #[new]
+    fn new(path: std::path::PathBuf) -> PyResult<Self> {
+        Ok(PyControllerLibrary {
+            lib: Arc::new(open(&path).map_err(refused)?),
+        })
+    }
+
+    /// The library's file, as given.
+    #[getter]
+    fn path(&self) -> String {
+        self.lib.path.clone()
+    }
+
+    /// The ABI version it was built for (the one this module speaks).
+    #[getter]
+    fn abi(&self) -> u32 {
+        self.lib.api().abi
+    }
+
+    /// A controller of the planar `scenario` (its `create` refusing: ValueError).
+    fn planar(&self, scenario: &PyScenario) -> PyResult<PyCompiled> {
+        let setup = SetupData::planar(&scenario.inner).map_err(refused)?;
+        Ok(compiled(
+            CSource::create(self.lib.clone(), &setup).map_err(refused)?,
+        ))
+    }
+
+    /// A controller of the 3-D `scenario` (JSON text) on arms of `joints` with a rigid or a
+    /// point grasp, period `dt` (s); `scene`, `scene_file`: the scene file's text and path.
+    #[pyo3(signature = (joints, rigid, dt, scenario, scene = None, scene_file = None))]
+    fn spatial(
+        &self,
+        joints: [usize; 2],
+        rigid: bool,
+        dt: f64,
+        scenario: &str,
+        scene: Option<&str>,
+        scene_file: Option<&str>,
+    ) -> PyResult<PyCompiled> {
+        let grasp = if rigid {
+            GraspType::Rigid
+        } else {
+            GraspType::Point
+        };
+        let setup =
+            SetupData::spatial(joints, grasp, dt, scenario, scene, scene_file).map_err(refused)?;
+        Ok(compiled(
+            CSource::create(self.lib.clone(), &setup).map_err(refused)?,
+        ))
+    }
+
+    fn __repr__(&self) -> String {
+        format!("ControllerLibrary({:?})", self.lib.path)
+    }
+}
+
+#[pymethods]
+impl PyCompiled {
+    /// The stacked joint torques (N m) for `(t, x, v, F)` (the protocol's vectors); the
+    /// library's failure or non-finite torques raise RuntimeError naming it.
+    #[allow(non_snake_case)]
+    fn step<'py>(
+        &mut self,
+        py: Python<'py>,
+        t: f64,
+        x: &Bound<'py, PyAny>,
+        v: &Bound<'py, PyAny>,
+        F: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let (xs, vs, fs) = &mut self.buf;
+        read_vec(py, x, "x", xs)?;
+        read_vec(py, v, "v", vs)?;
+        read_vec(py, F, "F", fs)?;
+        let mut src = self.src.lock().unwrap();
+        let mut tau = vec![0.0; src.sizes[3]];
+        src.step(t, xs, vs, fs, &mut tau)
+            .map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
+        Ok(vec_to_py(py, &tau))
+    }
+
+    /// The library's `reset` (RuntimeError naming it if it fails).
+    fn reset(&mut self) -> PyResult<()> {
+        match self.src.lock().unwrap().reset() {
+            Some(msg) => Err(PyRuntimeError::new_err(msg)),
+            None => Ok(()),
+        }
+    }
+
+    /// The library's file.
+    #[getter]
+    fn path(&self) -> String {
+        self.src.lock().unwrap().path().to_string()
+    }
+}
