@@ -80,8 +80,17 @@ typedef struct dualarm_controller_api {
     void (*destroy)(void *ctl);
 } dualarm_controller_api;
 
+/* Exported whatever the library's default visibility (-fvisibility=hidden). */
+#if defined(_WIN32)
+#define DUALARM_CONTROLLER_EXPORT __declspec(dllexport)
+#elif defined(__GNUC__)
+#define DUALARM_CONTROLLER_EXPORT __attribute__((visibility("default")))
+#else
+#define DUALARM_CONTROLLER_EXPORT
+#endif
+
 /* The one symbol a controller library exports: its table (static storage, never NULL). */
-const dualarm_controller_api *dualarm_controller(void);
+DUALARM_CONTROLLER_EXPORT const dualarm_controller_api *dualarm_controller(void);
 
 #ifdef __cplusplus
 }
