@@ -60,7 +60,9 @@ PANDA = $(shell $(PY) -c "import robosuite, os; print(os.path.join(os.path.dirna
 
 bench: $(STAMP)
 	cargo bench -p dualarm-core
-	$(VENV)/bin/dualarm bench --arm "$(PANDA)" --hand right_hand --scene models/scenes/two_pandas_box_rigid_rac.json
+	cargo build --release -q -p dualarm-example-controller
+	$(VENV)/bin/dualarm bench --arm "$(PANDA)" --hand right_hand --scene models/scenes/two_pandas_box_rigid_rac.json \
+	  --compiled target/release/libdualarm_example_controller.so
 
 clean:
 	rm -rf $(VENV) target reports/all

@@ -139,8 +139,8 @@ def run_readme_command(cmd: str, folder: Path) -> dict:
 
 
 def _make_readme_folder(d: Path) -> dict:
-    for name in ("models", "examples", "Cargo.toml", "Cargo.lock", "rust_core", "bindings",
-                 "target"):  # fmt: skip
+    for name in ("models", "examples", "include", "Cargo.toml", "Cargo.lock", "rust_core",
+                 "bindings", "target"):  # fmt: skip
         (d / name).symlink_to(ROOT / name)
     (d / "my_arms.xml").write_text((ROOT / "mjcf" / "paper_pads.xml").read_text())
     return {}

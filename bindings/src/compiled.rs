@@ -19,6 +19,7 @@ use dualarm_core::control::Observer;
 use dualarm_core::external::{External, TorqueSource};
 use dualarm_core::geometry::{Dim, GraspType};
 use dualarm_core::model::Scenario;
+use dualarm_core::run::simulate_with;
 use dualarm_core::spatial_control::{SpatialMeasurement, SpatialObserver, SpatialScenario};
 use dualarm_core::spatial_object::Pose;
 use dualarm_core::spatial_plant::SpatialScene;
@@ -26,9 +27,11 @@ use dualarm_core::Error;
 use numpy::PyArray1;
 use pyo3::exceptions::{PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
+use pyo3::types::PyDict;
 
-use crate::control::PyScenario;
-use crate::convert::{read_vec, vec_to_py};
+use crate::control::{trace_dict, PyScenario};
+use crate::convert::{read_vec, vec_to_py, IntoPy};
+use crate::model::PyModel;
 
 /// Bytes of the error buffer handed to the library.
 const ERR_LEN: usize = 1024;
@@ -426,6 +429,25 @@ pub fn spatial(
     let src = CSource::create(lib, &setup)?;
     let n = obs.kin.n_total();
     Ok(External::new::<SpatialMeasurement>(obs, src, n, s.dt))
+}
+
+/// The planar `scenario` on the Rust plant (of `plant_model` when given) with a controller
+/// `library` creates, in this process, no Python per period: `simulate_trace`'s dict.
+#[pyfunction]
+#[pyo3(signature = (scenario, library, plant_model = None))]
+pub fn simulate_compiled<'py>(
+    py: Python<'py>,
+    scenario: &PyScenario,
+    library: &PyControllerLibrary,
+    plant_model: Option<&PyModel>,
+) -> PyResult<Bound<'py, PyDict>> {
+    let s = scenario.inner.clone();
+    let pm = plant_model.map(|m| m.inner.clone());
+    let mut c = planar(library.lib.clone(), &s).map_err(refused)?;
+    let tr = py
+        .detach(|| simulate_with(&s, pm.as_deref().unwrap_or(&s.model), &mut c))
+        .py_err(py)?;
+    trace_dict(py, &tr)
 }
 
 /// A loaded controller library (module doc): `ControllerLibrary(path)`, checked at once.

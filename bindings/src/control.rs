@@ -144,6 +144,13 @@ impl PyScenario {
         Ok((vec_to_py(py, &q), vec_to_py(py, &phi)))
     }
 
+    /// The scenario as read, one JSON text with its model inline (what a compiled
+    /// controller's `create` is handed: `scenario_json`).
+    #[getter]
+    fn document(&self) -> String {
+        self.inner.document.to_string()
+    }
+
     /// Desired object pose, velocity, acceleration at time `t` (each 3).
     fn object_reference<'py>(&self, py: Python<'py>, t: f64) -> PyResult<Arrays3<'py>> {
         let t = crate::convert::finite(py, "t", t)?;
@@ -358,8 +365,6 @@ pub fn write_trace_csv(
 /// With `controller` (an object with `step(t, x, v, F) -> tau`) that controller runs instead
 /// of the scenario's, recorded with the core's observer; an exception it raises ends the run
 /// with `failure` naming it (Ctrl-C is re-raised).
-/// A `ControllerLibrary` runs a controller it creates, in this process,
-/// without Python in the loop.
 #[pyfunction]
 #[pyo3(signature = (scenario, plant_model = None, controller = None))]
 pub fn simulate_trace<'py>(
@@ -377,26 +382,6 @@ pub fn simulate_trace<'py>(
                 None => simulate(&s),
             })
             .py_err(py)?,
-        Some(obj)
-            if obj
-                .bind(py)
-                .cast::<crate::compiled::PyControllerLibrary>()
-                .is_ok() =>
-        {
-            let lib = obj
-                .bind(py)
-                .cast::<crate::compiled::PyControllerLibrary>()?
-                .get()
-                .lib
-                .clone();
-            let mut c = crate::compiled::planar(lib, &s)
-                .map_err(pyo3::exceptions::PyValueError::new_err)?;
-            py.detach(|| {
-                let m: &dualarm_core::model::Model = pm.as_deref().unwrap_or(&s.model);
-                simulate_with(&s, m, &mut c)
-            })
-            .py_err(py)?
-        }
         Some(obj) => {
             let mut cb = crate::callback::planar(py, obj, &s)?;
             let pending = cb.source.pending.clone();

@@ -50,6 +50,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<controller::PyController>()?;
     m.add_class::<compiled::PyControllerLibrary>()?;
     m.add_class::<compiled::PyCompiled>()?;
+    m.add_function(wrap_pyfunction!(compiled::simulate_compiled, m)?)?;
     m.add_class::<control::PyRustPlant>()?;
     m.add_function(wrap_pyfunction!(control::load_scenario, m)?)?;
     m.add_function(wrap_pyfunction!(control::scenario_from_json, m)?)?;

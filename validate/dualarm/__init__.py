@@ -87,7 +87,9 @@ def simulate(
     from dualarm.controllers import Library, instance
 
     if isinstance(controller, Library):  # in this process, no Python per period
-        return Trace(simulate_trace(s, plant_model, controller.core))
+        from dualarm._core import simulate_compiled
+
+        return Trace(simulate_compiled(s, controller.core, plant_model))
     return Trace(simulate_trace(s, plant_model, instance(controller, s)))
 
 

@@ -339,6 +339,12 @@ def cmd_bench(args: argparse.Namespace) -> int:
         raise ValueError(f"--sweep = {args.sweep}, --repeats = {args.repeats}: need >= 0, >= 1")
     if args.scene_only and args.scene is None:
         raise ValueError("--scene-only needs --scene SCENARIO")
+    if args.compiled_only and args.compiled is None:
+        raise ValueError("--compiled-only needs --compiled LIB")
+    if args.compiled is not None:
+        from dualarm.controllers import Library
+
+        Library(args.compiled)  # one that cannot load: exit 2, before the bench runs
     if (args.arm is None) != (args.hand is None) or (args.arm_only and args.arm is None):
         raise ValueError("--arm FILE and --hand NAME go together (and --arm-only needs them)")
     if not 1 <= args.arm_states <= 100000:
@@ -353,6 +359,8 @@ def cmd_bench(args: argparse.Namespace) -> int:
         scene=args.scene,
         scene_only=args.scene_only,
         arm_states=args.arm_states,
+        compiled=args.compiled,
+        compiled_only=args.compiled_only,
     )
     bench.print_summary(res)
     if args.json:
@@ -636,6 +644,12 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--scene", help="a 3-D scenario: time its coupled loop and both plants")
     b.add_argument("--scene-only", action="store_true", help="time the 3-D scenario alone")
     b.add_argument("--arm-states", type=int, default=200, help="random states per pass (--arm)")
+    b.add_argument(
+        "--compiled",
+        help="also time a compiled controller library (C ABI): its call in this process on "
+        "the native loop and through its isolation host, beside the built-in controller",
+    )
+    b.add_argument("--compiled-only", action="store_true", help="time the library alone")
     b.set_defaults(func=cmd_bench)
 
     w = sub.add_parser("sweep", help="perturbed samples of a scenario on both plants")

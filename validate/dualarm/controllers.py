@@ -33,6 +33,7 @@ import importlib
 import importlib.util
 import json
 import sys
+from os import PathLike
 from pathlib import Path
 from typing import Protocol, runtime_checkable
 
@@ -68,7 +69,7 @@ class Library:
     without Python per period: the trusted path (``--in-process``), nothing protects the
     process from the library."""
 
-    def __init__(self, path: str | Path) -> None:
+    def __init__(self, path: str | PathLike[str]) -> None:
         from dualarm._core import ControllerLibrary
 
         self.path = str(path)
@@ -106,7 +107,7 @@ def scene_document(scene: Any) -> tuple[str | None, str | None]:
     return read_text(Path(f), "scene file"), str(f)
 
 
-def load_controller(path: str | Path) -> Library:
+def load_controller(path: str | PathLike[str]) -> Library:
     """The compiled controller library at ``path``, loaded in this process and checked (a
     shared library for this machine exporting ``dualarm_controller`` of ABI version 1, with
     ``create``, ``step`` and ``destroy``; a :class:`ValidationError` naming the file and what

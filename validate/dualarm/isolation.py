@@ -37,6 +37,7 @@ python=obj)``) runs your object in your process, as you asked: there the process
 
 from __future__ import annotations
 
+import faulthandler
 import json
 import math
 import os
@@ -155,6 +156,9 @@ def _host(spec: str, scenario: Any, rd: int, wr: int, construct: bool, scratch: 
     try:
         signal.signal(signal.SIGINT, signal.SIG_IGN)
         signal.signal(signal.SIGTERM, signal.SIG_DFL)
+        # a crash of the controller (a compiled library's segfault) is the parent's to report,
+        # as one named failure: no traceback of the host's Python on the user's stderr
+        faulthandler.disable()
         from dualarm import _core
 
         _core.die_with_parent(signal.SIGKILL)  # no orphan host (off Linux: the pipe's EOF)

@@ -37,6 +37,16 @@ the
   are first checked to compute the same values (``arm_terms_agree``, relative to each
   quantity's scale); MuJoCo's ``mj_kinematics`` also places every geom and site of the file,
   which is part of its cost of the pose;
+- with ``--compiled LIB`` (a compiled controller library, C ABI;
+  ``examples/rust_controller`` is the built-in RAC behind it, so the differences are the ABI's
+  cost): ``compiled_builtin_coupled_step_us`` and ``compiled_in_process_coupled_step_us``, the
+  native MuJoCo loop's period (thread CPU time) with the built-in controller and with the
+  library called in this process (``--in-process``), and their ratio
+  ``compiled_in_process_over_builtin``; ``compiled_host_call_us``, one ``step`` through the
+  isolation host (the vectors down a pipe, the host's call, the torques back), and
+  ``compiled_python_call_us``, the same library's ``step`` called from Python in this process,
+  both wall time per call (the host's work is another process's CPU), medians of ``--repeats``
+  batches of 2000 calls interleaved;
 - with ``--sweep N``: ``sweep_speedup``, a sweep of ``N`` samples of each controller (every
   level, the same physics substeps) through the native loop in two threads of one process
   against the same samples through the Python loop, one run at a time in one process
@@ -408,6 +418,54 @@ def scene_figures(
     }
 
 
+def compiled_figures(
+    lib: str | PathLike[str], repeats: int, progress: Callable[[str], object] = print
+) -> dict[str, Any]:
+    """The compiled controller's figures of the module doc, on paper_rac (pads)."""
+    from dualarm.controllers import Library
+    from dualarm.isolation import IsolatedController
+
+    s = dualarm.load_scenario(MODELS / "paper_rac.json")
+    steps = s.steps
+    library = Library(lib)
+    tr = run_mujoco(s, "pads", loop="native")
+    _whole(tr, "the built-in controller")
+    calls = 2000
+    rows = [(float(t), x, v, f) for t, x, v, f in zip(
+        tr["t"][:calls], np.hstack([tr["q"], tr["phi"]])[:calls],
+        np.hstack([tr["qd"], tr["phi_dot"]])[:calls], tr["F"][:calls], strict=True)]  # fmt: skip
+    keys = ("builtin", "in_process", "host", "python")
+    samples: dict[str, list[float]] = {k: [] for k in keys}
+    host = IsolatedController(str(lib), s)
+    if host.error:
+        raise RuntimeError(host.error)
+    here = library(s)
+    try:
+        for r in range(repeats):
+            progress(f"[bench] repeat {r + 1}/{repeats}: compiled controller {lib}")
+            samples["builtin"].append(run_mujoco(s, "pads", loop="native")["loop_s"] / steps)
+            t = run_mujoco(s, "pads", loop="native", controller=library)
+            _whole(t, "the compiled controller")
+            samples["in_process"].append(t["loop_s"] / steps)
+            for name, c in (("host", host), ("python", here)):
+                c.reset()
+                w0 = time.perf_counter()
+                for row in rows:
+                    c.step(*row)
+                samples[name].append((time.perf_counter() - w0) / len(rows))
+    finally:
+        host.close()
+    med = {k: statistics.median(v) for k, v in samples.items()}
+    return {
+        "compiled_library": str(lib),
+        "compiled_builtin_coupled_step_us": med["builtin"] * 1e6,
+        "compiled_in_process_coupled_step_us": med["in_process"] * 1e6,
+        "compiled_in_process_over_builtin": med["in_process"] / med["builtin"],
+        "compiled_host_call_us": med["host"] * 1e6,
+        "compiled_python_call_us": med["python"] * 1e6,
+    }
+
+
 def run(
     repeats: int = 5,
     with_suite: bool = True,
@@ -418,6 +476,8 @@ def run(
     arm_states: int = 200,
     scene: str | PathLike[str] | None = None,
     scene_only: bool = False,
+    compiled: str | PathLike[str] | None = None,
+    compiled_only: bool = False,
 ) -> dict[str, Any]:
     """Measure every figure; returns the JSON-ready dict (figures, ratios, targets, versions).
     ``sweep`` > 0 adds the sweep figures with that many samples per controller; ``arm`` =
@@ -425,7 +485,9 @@ def run(
     arm_out = arm_figures(arm[0], arm[1], repeats, arm_states, progress=progress) if arm else {}
     if scene is not None:
         arm_out.update(scene_figures(scene, repeats, progress=progress))
-    if arm_only or scene_only:
+    if compiled is not None:
+        arm_out.update(compiled_figures(compiled, repeats, progress=progress))
+    if arm_only or scene_only or compiled_only:
         return _finish(arm_out, repeats, 0)
     s = dualarm.load_scenario(MODELS / "paper_rac.json")
     steps = s.steps
@@ -553,6 +615,11 @@ def print_summary(res: dict[str, Any], out: TextIO | None = None) -> None:
         "scene_coupled_step_us",
         "scene_rust_plant_step_us",
         "scene_rust_loop_step_us",
+        "compiled_builtin_coupled_step_us",
+        "compiled_in_process_coupled_step_us",
+        "compiled_in_process_over_builtin",
+        "compiled_host_call_us",
+        "compiled_python_call_us",
     ):
         if key in res:
             print(f"{key:<30} {res[key]:10.3f}", file=out)
