@@ -59,7 +59,8 @@ typedef struct dualarm_setup {
     /* The scenario as JSON text (NUL-terminated UTF-8): planar, the scenario file with its
      * model inline (the model file's object in place of its name); 3-D, the scenario file. */
     const char *scenario_json;
-    /* 3-D: the scene file's JSON text and its path (arm files are relative to its folder);
+    /* 3-D: the scene file as JSON text with each arms[i].file resolved to an absolute path
+     * (pkg: and relative names as dualarm reads them), and the scene file's absolute path;
      * NULL for a planar scenario, or for a scene built in code. */
     const char *scene_json;
     const char *scene_file;

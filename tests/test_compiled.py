@@ -8,7 +8,9 @@ run, the report written, no process left behind."""
 import json
 import shutil
 import subprocess
+from pathlib import Path
 
+import mujoco
 import numpy as np
 import psutil
 import pytest
@@ -25,12 +27,19 @@ ACTS = {"segv": 1, "abort": 2, "exit0": 3, "hang": 4, "nan": 5, "error": 6, "abi
         "no_step": 8, "create_fails": 9, "reset_fails": 10, "none": 11, "check": 12}  # fmt: skip
 CC = shutil.which("cc")
 CXX = shutil.which("c++")
+#: The mujoco package's folder: its headers and library, the 3-D examples' model library.
+MJ = Path(mujoco.__file__).parent
+MJ_LINK = [f"-I{MJ / 'include'}", f"-L{MJ}", f"-l:{next(MJ.glob('libmujoco.so*')).name}",
+           f"-Wl,-rpath,{MJ}"]  # fmt: skip
+SCENES = MODELS / "scenes"
 needs_cc = pytest.mark.skipif(CC is None, reason="no C compiler (cc) on this machine")
 
 
-def _cc(src, out, *flags, compiler=None):
-    cmd = [compiler or CC, "-std=c11", "-O2", "-Wall", "-Wextra", "-Werror", "-shared", "-fPIC",
-           f"-I{INCLUDE}", *flags, str(src), "-o", str(out), "-lm"]  # fmt: skip
+def _cc(src, out, *flags):
+    """``src`` compiled into the shared library ``out`` (``flags`` after the source: the
+    libraries it links come after what calls them)."""
+    cmd = [CC, "-std=c11", "-O2", "-Wall", "-Wextra", "-Werror", "-shared", "-fPIC",
+           f"-I{INCLUDE}", str(src), "-o", str(out), *flags, "-lm"]  # fmt: skip
     subprocess.run(cmd, check=True, capture_output=True, text=True)
     return out
 
@@ -45,6 +54,11 @@ def libs(tmp_path_factory):
     pd = ROOT / "examples" / "c_controller" / "pd_controller.c"
     out["pd"] = _cc(pd, d / "libpd.so")
     out["pd_flipped"] = _cc(pd, d / "libpd_flipped.so", "-DFLIP_FORCE_SIGN")
+    spd = ROOT / "examples" / "c_controller" / "spatial_pd_controller.c"
+    out["spd"] = _cc(spd, d / "libspd.so", *MJ_LINK)
+    out["spd_flipped"] = _cc(spd, d / "libspd_flipped.so", *MJ_LINK, "-DFLIP_FORCE_SIGN")
+    # linked without MuJoCo: mj_loadXML unresolved
+    out["unlinked"] = _cc(spd, d / "libunlinked.so", f"-I{MJ / 'include'}")
     out["no_entry"] = _cc(PLANTED, d / "libno_entry.so", "-Ddualarm_controller=another_name")
     elf = bytearray(out["none"].read_bytes())
     elf[18:20] = (183).to_bytes(2, "little")  # e_machine: aarch64
@@ -119,6 +133,7 @@ def test_the_headers_layout_is_the_cores(tmp_path):
         ("text", "not a shared library (no ELF header"),
         ("missing", "no such file"),
         ("create_fails", "create refused: this controller needs a rigid grasp"),
+        ("unlinked", "undefined symbol: mj_"),
     ],
 )
 def test_a_library_that_cannot_be_used_is_exit_2_naming_it(libs, tmp_path, capsys, name, says):
@@ -197,30 +212,36 @@ def pd_python_trace():
     return s, dualarm.simulate(s, controller=mod.PDInternalForce)
 
 
-def _cpp_library(tmp_path):
-    """The C++ example built by its CMake file when cmake is here, else by the compiler."""
-    src = ROOT / "examples" / "cpp_controller"
+@pytest.fixture(scope="module")
+def cpp_lib(tmp_path_factory):
+    """The C++ example (planar and 3-D in one library) built by its CMake file when cmake is
+    here, else by the compiler."""
+    if CXX is None:
+        pytest.skip("no C++ compiler (c++) on this machine")
+    src, d = ROOT / "examples" / "cpp_controller", tmp_path_factory.mktemp("cpp")
     if shutil.which("cmake"):
-        b = tmp_path / "build"
-        subprocess.run(["cmake", "-S", str(src), "-B", str(b)], check=True, capture_output=True)
+        b = d / "build"
+        subprocess.run(["cmake", "-S", str(src), "-B", str(b), f"-DMUJOCO_DIR={MJ}"], check=True,
+                       capture_output=True)  # fmt: skip
         subprocess.run(["cmake", "--build", str(b)], check=True, capture_output=True)
         return b / "libpd_controller_cpp.so"
-    out = tmp_path / "libpd_controller_cpp.so"
+    print("cmake not found: the C++ example built by the compiler alone")
+    out = d / "libpd_controller_cpp.so"
     subprocess.run([CXX, "-std=c++17", "-O2", "-Wall", "-Wextra", "-Wpedantic", "-Werror",
                     "-fvisibility=hidden", "-shared", "-fPIC", f"-I{INCLUDE}",
-                    str(src / "pd_controller.cpp"), "-o", str(out)], check=True)  # fmt: skip
+                    str(src / "pd_controller.cpp"), "-o", str(out), *MJ_LINK],
+                   check=True)  # fmt: skip
     return out
 
 
 @pytest.mark.e2e
 @needs_cc
-@pytest.mark.skipif(CXX is None, reason="no C++ compiler (c++) on this machine")
-def test_the_c_and_cpp_examples_give_the_python_examples_trace(libs, tmp_path, pd_python_trace):
+def test_the_c_and_cpp_examples_give_the_python_examples_trace(libs, cpp_lib, pd_python_trace):
     # the same controller written three times; the 4 s run differs by round-off only
     # (measured: |d tau| <= 2.2e-12 N m of 4.7, |d q| <= 7.3e-15 rad, both libraries)
     s, py = pd_python_trace
     assert py.get("failure") is None
-    for lib in (libs["pd"], _cpp_library(tmp_path)):
+    for lib in (libs["pd"], cpp_lib):
         tr = dualarm.simulate(s, controller=load_controller(lib))
         assert tr.get("failure") is None and len(tr["t"]) == len(py["t"]) == 4000
         np.testing.assert_allclose(tr["tau"], py["tau"], rtol=0, atol=1e-9)
@@ -242,6 +263,64 @@ def test_the_c_example_passes_the_gate_and_fails_with_the_force_sign_flipped(lib
         verdicts[name] = (code, doc["summary"]["verdict"], failed)
     assert verdicts["pd"] == (0, "pass", []), verdicts
     assert verdicts["pd_flipped"][:2] == (1, "fail") and len(verdicts["pd_flipped"][2]) >= 3
+
+
+def _panda_scenario(duration=None):
+    from dualarm.spatial import scene3d, scene_control
+
+    f = SCENES / "two_pandas_box_point_rac.json"
+    text, scene_file = scene_control.load_scenario(f)
+    if duration is not None:
+        doc = json.loads(text)
+        doc["duration"] = duration
+        text = json.dumps(doc)
+    return scene_control.Sides.same(scene3d.load_scene(scene_file)), text, str(f)
+
+
+@pytest.mark.e2e
+@needs_cc
+def test_the_3d_c_and_cpp_examples_give_the_python_examples_trace(libs, cpp_lib):
+    # examples/spatial_pd_controller.py in C and in C++, each arm's model from MuJoCo's C API
+    # on its own file (the Python one reads the core's arms): the whole 5 s on the Rust plant
+    # differs by round-off (measured: |d tau| <= 1.2e-11 N m of 36, |d q| <= 2.3e-14 rad)
+    import importlib.util
+
+    from dualarm.controllers import Library
+    from dualarm.spatial import scene_control
+
+    path = ROOT / "examples" / "spatial_pd_controller.py"
+    sp = importlib.util.spec_from_file_location("spatial_pd_c_test", path)
+    mod = importlib.util.module_from_spec(sp)
+    sp.loader.exec_module(mod)
+    sides, text, f = _panda_scenario()
+    py = scene_control.rust_trace(sides, text, f, user=mod.SpatialPD)
+    assert py.get("failure") is None and len(py["t"]) == 5000
+    for lib in (libs["spd"], cpp_lib):
+        tr = scene_control.rust_trace(sides, text, f, user=Library(lib))
+        assert tr.get("failure") is None and len(tr["t"]) == 5000
+        np.testing.assert_allclose(tr["tau"], py["tau"], rtol=0, atol=1e-9)
+        np.testing.assert_allclose(tr["q"], py["q"], rtol=0, atol=1e-12)
+        np.testing.assert_allclose(tr["V_I"], py["V_I"], rtol=0, atol=1e-9)
+
+
+@pytest.mark.e2e
+@needs_cc
+def test_the_3d_examples_pass_the_gate_and_fail_with_the_force_sign_flipped(
+    libs, cpp_lib, tmp_path
+):
+    # the C++ library (its 3-D controller) and the C one with its force sign flipped, each on
+    # the Panda pair through validate, in the isolation host
+    verdicts = {}
+    for name, lib in (("cpp", cpp_lib), ("c_flipped", libs["spd_flipped"])):
+        out = tmp_path / name
+        code = main(["validate", "--scene", str(SCENES / "two_pandas_box_point.json"), "--scenario",
+                     str(SCENES / "two_pandas_box_point_rac.json"), "--controller", str(lib),
+                     "--out", str(out), "--quiet"])  # fmt: skip
+        doc = json.loads((out / "report.json").read_text())
+        failed = [c["name"] for c in doc["checks"] if c["severity"] == "fail" and c["gate"]]
+        verdicts[name] = (code, doc["summary"]["verdict"], failed)
+    assert verdicts["cpp"] == (0, "pass", []), verdicts
+    assert verdicts["c_flipped"][:2] == (1, "fail") and verdicts["c_flipped"][2], verdicts
 
 
 @pytest.mark.e2e
@@ -306,16 +385,11 @@ def test_a_3d_scene_hands_the_library_the_headers_vectors(libs, no_new_children)
     # the run is the protocol's, identical in the host and in this process
     from dualarm.controllers import Library
     from dualarm.isolation import Isolated
-    from dualarm.spatial import scene3d, scene_control
+    from dualarm.spatial import scene_control
 
-    f = MODELS / "scenes" / "two_pandas_box_point_rac.json"
-    text, scene_file = scene_control.load_scenario(f)
-    doc = json.loads(text)
-    doc["duration"] = 0.05
-    text = json.dumps(doc)
-    sides = scene_control.Sides.same(scene3d.load_scene(scene_file))
-    here = scene_control.rust_trace(sides, text, str(f), user=Library(libs["check"]))
-    host = scene_control.rust_trace(sides, text, str(f), user=Isolated(str(libs["check"])))
+    sides, text, f = _panda_scenario(0.05)
+    here = scene_control.rust_trace(sides, text, f, user=Library(libs["check"]))
+    host = scene_control.rust_trace(sides, text, f, user=Isolated(str(libs["check"])))
     assert here.get("failure") is None and len(here["t"]) == 50, here.get("failure")
     _same(here, host)
     assert np.all(here["tau"] == 0.0)

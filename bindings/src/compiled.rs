@@ -114,6 +114,23 @@ fn check_elf(path: &Path, shown: &str) -> Result<(), String> {
     Ok(())
 }
 
+/// `dlopen` with every symbol bound now (`RTLD_NOW`): a library with an unresolved symbol
+/// (linked without a library it calls) is refused here, by name, not ended mid-run.
+fn load(path: &Path) -> Result<libloading::Library, libloading::Error> {
+    #[cfg(unix)]
+    {
+        use libloading::os::unix::{Library, RTLD_LOCAL, RTLD_NOW};
+        // SAFETY: loading runs the library's initialisers: the user asked for this library
+        // (the harness does it in the isolation host unless told the library is trusted).
+        unsafe { Library::open(Some(path), RTLD_NOW | RTLD_LOCAL) }.map(Into::into)
+    }
+    #[cfg(not(unix))]
+    {
+        // SAFETY: as above.
+        unsafe { libloading::Library::new(path) }
+    }
+}
+
 /// Load the controller library at `path` and check its table: a shared library for this
 /// machine exporting `dualarm_controller`, built for ABI [`abi::ABI`], with `create`, `step`
 /// and `destroy`. The error is one line naming `path`.
@@ -123,10 +140,11 @@ pub fn open(path: &Path) -> Result<Library, String> {
         return Err(format!("{shown}: no such file"));
     }
     check_elf(path, &shown)?;
-    // SAFETY: loading runs the library's initialisers: the user asked for this library (the
-    // harness does it in the isolation host unless told the library is trusted).
-    let lib = unsafe { libloading::Library::new(path) }
-        .map_err(|e| format!("{shown}: cannot load it: {e}"))?;
+    let lib = load(path).map_err(|e| {
+        // the loader's own words (dlerror) are the error's source
+        let why = std::error::Error::source(&e).map_or(e.to_string(), |s| s.to_string());
+        format!("{shown}: cannot load it: {why}")
+    })?;
     // SAFETY: the symbol's type is the header's; a library exporting another type under this
     // name breaks the contract it claims.
     let entry: abi::EntryFn = unsafe {

@@ -53,9 +53,10 @@ pub struct Setup {
     /// The scenario as NUL-terminated JSON text: planar, the scenario with its model inline
     /// ([`crate::model::Scenario::document`]); 3-D, the scenario file.
     pub scenario_json: *const c_char,
-    /// 3-D: the scene file's JSON text; null for a planar scenario or a scene built in code.
+    /// 3-D: the scene file as JSON text, each `arms[i].file` resolved to an absolute path;
+    /// null for a planar scenario or a scene built in code.
     pub scene_json: *const c_char,
-    /// 3-D: the scene file's path (arm files are relative to its folder), or null.
+    /// 3-D: the scene file's absolute path, or null.
     pub scene_file: *const c_char,
 }
 

@@ -97,14 +97,19 @@ class Library:
 
 
 def scene_document(scene: Any) -> tuple[str | None, str | None]:
-    """A 3-D scene's file text and path for a compiled controller's ``create`` (both None for
-    a scene built in code)."""
+    """A 3-D scene's document and path for a compiled controller's ``create``: the scene
+    file's JSON with each ``arms[i].file`` resolved to the absolute path the harness reads
+    (``pkg:`` and relative names resolved as :func:`dualarm.spatial.scene3d.resolve` does);
+    both None for a scene built in code."""
     f = getattr(scene, "file", None)
     if f is None:
         return None, None
-    from dualarm.inputs import read_text
+    from dualarm.inputs import read_json
 
-    return read_text(Path(f), "scene file"), str(f)
+    doc = read_json(Path(f), "scene file")
+    for arm, resolved in zip(doc["arms"], scene.files, strict=True):
+        arm["file"] = str(Path(resolved).resolve())
+    return json.dumps(doc), str(Path(f).resolve())
 
 
 def load_controller(path: str | PathLike[str]) -> Library:
