@@ -9,7 +9,8 @@
 // the object's load fed forward through W^+), each arm's M, h, passive forces, J and
 // J_dot q_dot from MuJoCo's C API on the arm's own file (the scene's arm files come resolved).
 // Exceptions never cross the ABI: each entry point turns them into the error code and message
-// the header asks for.
+// the header asks for. Built with -DFLIP_FORCE_SIGN both read the hands' forces with the wrong
+// sign (a planted error).
 //
 //   cmake -S examples/cpp_controller -B build && cmake --build build
 //   (or: MJ=$(python -c "import mujoco, os; print(os.path.dirname(mujoco.__file__))");
@@ -38,6 +39,13 @@
 namespace {
 
 constexpr double kPi = 3.14159265358979323846;
+// built with -DFLIP_FORCE_SIGN the controllers read the hands' forces with the wrong sign (a
+// planted error the gate must catch)
+#ifdef FLIP_FORCE_SIGN
+constexpr double kForceSign = -1.0;
+#else
+constexpr double kForceSign = 1.0;
+#endif
 
 // ---- a small JSON reader (numbers, strings, arrays, objects) --------------------------------
 
@@ -345,7 +353,7 @@ class PdInternalForce final : public Controller {
         // the squeeze: V_I = (B^T B)^-1 B^T F, PI toward V_Id
         double bf = 0.0, bp = 0.0;
         for (int k = 0; k < 4; ++k) {
-            bf += bvec[k] * f[k];
+            bf += kForceSign * bvec[k] * f[k];
             bp += bvec[k] * pdot[k];
         }
         const double err = v_id_ - bf / 2.0;
@@ -737,7 +745,7 @@ class SpatialPd final : public Controller {
                              -e[0] / std::sqrt(2.0), -e[1] / std::sqrt(2.0), -e[2] / std::sqrt(2.0)};
         // the squeeze: measured, PI toward the ramped setpoint (f_1 = c e, f_2 = -c e)
         const double v_id = setpoint_ * quintic(t, 0.0, ramp_)[0];
-        const double v_i = (dot(e, {f[0], f[1], f[2]}) - dot(e, {f[3], f[4], f[5]})) / 2.0;
+        const double v_i = kForceSign * (dot(e, {f[0], f[1], f[2]}) - dot(e, {f[3], f[4], f[5]})) / 2.0;
         const double err = v_id - v_i;
         int_f_ += err * dt_;
         const double v_cmd = v_id + K_fp * err + K_fi * int_f_;
