@@ -21,7 +21,7 @@ from dualarm.controllers import load_controller
 
 from .conftest import MODELS, ROOT, short_scenario
 
-INCLUDE = ROOT / "include"
+INCLUDE = dualarm.include_dir()  # the package's header (include/ links to it)
 PLANTED = ROOT / "tests" / "c" / "planted.c"
 ACTS = {"segv": 1, "abort": 2, "exit0": 3, "hang": 4, "nan": 5, "error": 6, "abi": 7,
         "no_step": 8, "create_fails": 9, "reset_fails": 10, "none": 11, "check": 12}  # fmt: skip

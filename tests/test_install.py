@@ -3,9 +3,11 @@ virtual environment outside the repository, run from an unrelated folder."""
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 import venv
+from pathlib import Path
 
 import pytest
 
@@ -88,3 +90,21 @@ def test_the_readme_s_validate_paper_runs_as_written_from_an_unrelated_folder(in
     doc = json.loads((work / "reports" / "paper" / "report.json").read_text())
     assert doc["summary"]["verdict"] == "pass" and doc["summary"]["gate"]["fail"] == 0
     assert (work / "reports" / "paper" / "report.html").is_file()
+
+
+@pytest.mark.skipif(shutil.which("cc") is None, reason="no C compiler (cc) on this machine")
+def test_a_compiled_controller_builds_against_the_installed_header(installed):
+    # the header ships with the package (dualarm.include_dir()): a user of the wheel compiles
+    # the C example against it and runs it from an unrelated folder
+    py, script, work = installed
+    r = _run([str(py), "-c", "import dualarm; print(dualarm.include_dir())"], work)
+    assert r.returncode == 0, r.stderr
+    inc = r.stdout.strip()
+    assert str(ROOT) not in inc and (Path(inc) / "dualarm_controller.h").is_file()
+    lib = work / "libpd.so"
+    src = ROOT / "examples" / "c_controller" / "pd_controller.c"
+    cc = ["cc", "-std=c11", "-O2", "-shared", "-fPIC", f"-I{inc}", str(src), "-o", str(lib), "-lm"]
+    assert _run(cc, work).returncode == 0
+    r = _run([str(script), "simulate", "paper_rac", "--controller", str(lib), "-o", "t.npz"], work)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert "paper_rac on rust: 4000 steps" in r.stdout

@@ -26,7 +26,7 @@ from dualarm._core import (
     scenario_from_json,
     simulate_trace,
 )
-from dualarm.controllers import as_scenario, load_controller
+from dualarm.controllers import as_scenario, include_dir, load_controller
 from dualarm.errors import (
     DimensionError,
     DualArmError,
@@ -108,6 +108,7 @@ def __getattr__(name: str) -> Any:
 
 
 __all__ = [
+    "include_dir",
     "load_controller",
     "Arm",
     "Controller",

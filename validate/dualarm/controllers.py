@@ -112,6 +112,13 @@ def scene_document(scene: Any) -> tuple[str | None, str | None]:
     return json.dumps(doc), str(Path(f).resolve())
 
 
+def include_dir() -> Path:
+    """The folder holding ``dualarm_controller.h``, the C ABI of a compiled controller (package
+    data of the installed package): ``cc -I$(python -c "import dualarm;
+    print(dualarm.include_dir())") ...``."""
+    return Path(__file__).parent / "include"
+
+
 def load_controller(path: str | PathLike[str]) -> Library:
     """The compiled controller library at ``path``, loaded in this process and checked (a
     shared library for this machine exporting ``dualarm_controller`` of ABI version 1, with
