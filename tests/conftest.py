@@ -37,6 +37,26 @@ def short_scenario(folder: Path, t_end: float = 0.1, base: str = "paper_rac.json
     return p
 
 
+def one_line_2(argv, capsys, *needles):
+    """``dualarm argv`` exits 2 with one line on stderr (no traceback) holding every needle."""
+    from dualarm.cli import main
+
+    assert main(argv) == 2, argv
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "Traceback" not in err, err
+    for n in needles:
+        assert n in err, (n, err)
+
+
+@pytest.fixture()
+def no_new_children():
+    """Fails the test if it leaves a process of its own behind (hosts, workers)."""
+    before = {p.pid for p in psutil.Process().children(recursive=True)}
+    yield
+    left = [p for p in psutil.Process().children(recursive=True) if p.pid not in before]
+    assert left == [], left
+
+
 def sigint_default() -> None:
     """In a command's child before exec: SIGINT back to its default (a shell that started
     pytest in the background ignores SIGINT for everything below it, and Python keeps an

@@ -12,14 +12,13 @@ from pathlib import Path
 
 import mujoco
 import numpy as np
-import psutil
 import pytest
 
 import dualarm
 from dualarm.cli import main
 from dualarm.controllers import load_controller
 
-from .conftest import MODELS, ROOT, short_scenario
+from .conftest import MODELS, ROOT, one_line_2, short_scenario
 
 INCLUDE = dualarm.include_dir()  # the package's header (include/ links to it)
 PLANTED = ROOT / "tests" / "c" / "planted.c"
@@ -80,23 +79,6 @@ def rust_lib():
     return ROOT / "target" / "release" / "libdualarm_example_controller.so"
 
 
-@pytest.fixture()
-def no_new_children():
-    """Fails the test if it leaves a process of its own behind (hosts, workers)."""
-    before = {p.pid for p in psutil.Process().children(recursive=True)}
-    yield
-    left = [p for p in psutil.Process().children(recursive=True) if p.pid not in before]
-    assert left == [], left
-
-
-def _one_line_2(argv, capsys, *needles):
-    assert main(argv) == 2, argv
-    err = capsys.readouterr().err.strip()
-    assert err.count("\n") == 0 and "Traceback" not in err, err
-    for n in needles:
-        assert n in err, (n, err)
-
-
 def _same(a, b, fields=None):
     """Every float field of two traces equal to the bit."""
     for k in fields or [k for k in a if k != "failure"]:
@@ -142,14 +124,14 @@ def test_a_library_that_cannot_be_used_is_exit_2_naming_it(libs, tmp_path, capsy
     for extra in ([], ["--in-process"]):
         argv = ["validate", "--scenario", str(scen), "--variant", "pads", "--controller",
                 str(libs[name]), "--out", str(out), "--quiet", *extra]  # fmt: skip
-        _one_line_2(argv, capsys, f"--controller {libs[name]}: ", says)
+        one_line_2(argv, capsys, f"--controller {libs[name]}: ", says)
         assert not out.exists()
 
 
 @pytest.mark.unit
 def test_bench_refuses_a_library_it_cannot_use_before_it_runs(libs, capsys):
     argv = ["bench", "--compiled", str(libs["abi"]), "--compiled-only", "--repeats", "1"]
-    _one_line_2(argv, capsys, f"--controller {libs['abi']}: built for controller ABI version 99")
+    one_line_2(argv, capsys, f"--controller {libs['abi']}: built for controller ABI version 99")
 
 
 @pytest.mark.unit
@@ -165,7 +147,7 @@ def test_in_process_is_for_a_compiled_library(tmp_path, capsys):
         "-o",
         str(tmp_path / "t.npz"),
     ]
-    _one_line_2(argv, capsys, "--in-process: for a compiled controller library")
+    one_line_2(argv, capsys, "--in-process: for a compiled controller library")
 
 
 @pytest.mark.unit

@@ -15,7 +15,7 @@ import dualarm
 from dualarm import inputs
 from dualarm.cli import main
 
-from .conftest import MODELS, short_scenario
+from .conftest import MODELS, one_line_2, short_scenario
 
 SCEN = json.loads((MODELS / "paper_rac.json").read_text())
 
@@ -103,14 +103,6 @@ def _edit(folder, fn):
     (folder / "report.json").write_text(json.dumps(doc))
 
 
-def _one_line_2(argv, capsys, *needles):
-    assert main(argv) == 2, argv
-    err = capsys.readouterr().err.strip()
-    assert err.count("\n") == 0 and "Traceback" not in err, err
-    for n in needles:
-        assert n in err, (n, err)
-
-
 def _snapshot(folder):
     return {p.name: p.read_bytes() for p in sorted(folder.iterdir())}
 
@@ -135,7 +127,7 @@ def test_report_names_outside_the_folder_are_refused_before_anything_is_written(
 ):
     _edit(copy, lambda d: d["artifacts"].__setitem__(key, [name]))
     before = _snapshot(copy)
-    _one_line_2(["report", str(copy)], capsys, repr(name), "report.json")
+    one_line_2(["report", str(copy)], capsys, repr(name), "report.json")
     assert _snapshot(copy) == before  # nothing rewritten, not even report.html
     assert (copy.parent / "victim" / "short_rac_pads.png").read_bytes() == b"a user's file"
     assert sorted(p.name for p in (copy.parent / "victim").iterdir()) == ["short_rac_pads.png"]
@@ -147,7 +139,7 @@ def test_a_trace_symlinked_out_of_the_folder_is_not_read(copy, capsys, tmp_path)
     outside = tmp_path / "outside.npz"
     shutil.move(copy / "short_rac_rust.npz", outside)
     (copy / "short_rac_rust.npz").symlink_to(outside)
-    _one_line_2(["report", str(copy)], capsys, "short_rac_rust.npz", "outside")
+    one_line_2(["report", str(copy)], capsys, "short_rac_rust.npz", "outside")
 
 
 @pytest.mark.e2e
@@ -198,7 +190,7 @@ def test_a_bad_trace_is_named_with_its_cause(copy, capsys, what, needle, monkeyp
         _npz_without(p, p, tau=np.array(["x"] * 50))
     else:  # the cap made small: the archive fits on disk but expands beyond it
         monkeypatch.setattr(inputs, "MAX_TRACE_BYTES", p.stat().st_size)
-    _one_line_2(["report", str(copy)], capsys, str(p), needle)
+    one_line_2(["report", str(copy)], capsys, str(p), needle)
 
 
 @pytest.mark.e2e
@@ -216,7 +208,7 @@ def test_a_bad_trace_is_named_with_its_cause(copy, capsys, what, needle, monkeyp
 )
 def test_a_bad_report_json_is_named_with_its_cause(copy, capsys, content, needle):
     (copy / "report.json").write_bytes(content)
-    _one_line_2(["report", str(copy)], capsys, str(copy / "report.json"), needle)
+    one_line_2(["report", str(copy)], capsys, str(copy / "report.json"), needle)
 
 
 @pytest.mark.e2e
@@ -224,7 +216,7 @@ def test_a_duplicate_key_deep_in_a_real_report_is_refused(copy, capsys):
     text = (copy / "report.json").read_text()
     text = text.replace('"suite":', '"suite": "x", "suite":', 1)
     (copy / "report.json").write_text(text)
-    _one_line_2(["report", str(copy)], capsys, "duplicate key 'suite'")
+    one_line_2(["report", str(copy)], capsys, "duplicate key 'suite'")
 
 
 # -- the input reader: every kind of file ---------------------------------------------------
@@ -240,11 +232,11 @@ def test_every_input_kind_goes_through_the_reader(tmp_path, capsys):
     dup = tmp_path / "dup.json"
     dup.write_text('{"a": 1, "a": 2}')
     common = ["--scenario", str(scen), "--out", str(tmp_path / "o"), "--quiet"]
-    _one_line_2(["validate", "--mjcf", str(big), *common], capsys, str(big), "16 MiB")
-    _one_line_2(["validate", "--mjcf", str(bad), *common], capsys, str(bad), "not UTF-8")
+    one_line_2(["validate", "--mjcf", str(big), *common], capsys, str(big), "16 MiB")
+    one_line_2(["validate", "--mjcf", str(bad), *common], capsys, str(bad), "not UTF-8")
     argv = ["sweep", str(scen), "--ranges", str(dup), "--samples", "1", "--out",
             str(tmp_path / "s"), "--quiet"]  # fmt: skip
-    _one_line_2(argv, capsys, str(dup), "duplicate key 'a'")
+    one_line_2(argv, capsys, str(dup), "duplicate key 'a'")
     assert not (tmp_path / "o").exists() and not (tmp_path / "s").exists()
     with pytest.raises(dualarm.InputError, match="duplicate key 'a'"):
         from dualarm.gate.checks import load_tolerances
@@ -262,7 +254,7 @@ def test_outputs_into_impossible_places_are_refused_before_the_work(tmp_path, ca
     for flag, target in (("--junit", "/proc/junit.xml"), ("--summary-md", "/proc/x/summary.md")):
         argv = ["validate", "--scenario", str(scen), "--variant", "pads", "--out", str(out),
                 flag, target, "--quiet"]  # fmt: skip
-        _one_line_2(argv, capsys, target)
+        one_line_2(argv, capsys, target)
         assert not out.exists()  # refused before the work: no report was written
 
 
@@ -285,15 +277,6 @@ def ctl(tmp_path):
     p = tmp_path / "se.py"
     p.write_text(CONTROLLERS)
     return p
-
-
-@pytest.fixture()
-def no_new_children():
-    """Fails the test if it leaves a process of its own behind (hosts, workers)."""
-    before = {p.pid for p in psutil.Process().children(recursive=True)}
-    yield
-    left = [p for p in psutil.Process().children(recursive=True) if p.pid not in before]
-    assert left == [], left
 
 
 @pytest.mark.e2e
@@ -338,7 +321,7 @@ def test_a_controller_that_raises_in_init_is_exit_2_naming_it(tmp_path, ctl, cap
     scen = _short(tmp_path)
     argv = ["validate", "--scenario", str(scen), "--controller", f"{ctl}:BadInit", "--out",
             str(tmp_path / "o"), "--quiet"]  # fmt: skip
-    _one_line_2(argv, capsys, f"{ctl}:BadInit", "__init__ raised RuntimeError: boom in init")
+    one_line_2(argv, capsys, f"{ctl}:BadInit", "__init__ raised RuntimeError: boom in init")
     assert not (tmp_path / "o").exists()
 
 
@@ -467,10 +450,10 @@ def test_an_endless_step_or_init_is_ended_at_its_time_limit_naming_it(
     monkeypatch.setenv("DUALARM_CONTROLLER_INIT_S", "0.5")
     argv = ["validate", "--scenario", str(scen), "--controller", f"{ctl}:SlowInit", "--out",
             str(tmp_path / "p"), "--quiet"]  # fmt: skip
-    _one_line_2(argv, capsys, f"{ctl}:SlowInit", "__init__ did not return within 0.5 s")
+    one_line_2(argv, capsys, f"{ctl}:SlowInit", "__init__ did not return within 0.5 s")
     assert not (tmp_path / "p").exists()
     monkeypatch.setenv("DUALARM_CONTROLLER_INIT_S", "-1")
-    _one_line_2(argv, capsys, "DUALARM_CONTROLLER_INIT_S = '-1'")
+    one_line_2(argv, capsys, "DUALARM_CONTROLLER_INIT_S = '-1'")
 
 
 # -- the controller's box: the kernel refuses what could reach the verdict ----------------------

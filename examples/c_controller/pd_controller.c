@@ -18,7 +18,6 @@
  * Built with -DFLIP_FORCE_SIGN it reads the contact forces with the wrong sign (a planted
  * error the gate must catch: tests/test_compiled.py).
  */
-#include <ctype.h>
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -29,141 +28,7 @@
 #define MAXN 16 /* links per arm */
 #define PI 3.14159265358979323846
 
-/* ---- a small JSON reader: numbers, strings, arrays, objects (what a scenario holds) ---- */
-
-typedef enum { J_NULL, J_BOOL, J_NUM, J_STR, J_ARR, J_OBJ } jkind;
-
-typedef struct jval {
-    jkind kind;
-    double num;
-    char *str;          /* J_STR; the key of a member of an object */
-    struct jval *items; /* J_ARR, J_OBJ: children (members carry their key in `key`) */
-    char **keys;
-    size_t len;
-} jval;
-
-typedef struct {
-    const char *s;
-    int depth;
-} jparser;
-
-static void jfree(jval *v) {
-    for (size_t i = 0; i < v->len; i++) {
-        jfree(&v->items[i]);
-        if (v->keys) free(v->keys[i]);
-    }
-    free(v->items);
-    free(v->keys);
-    free(v->str);
-}
-
-static void jskip(jparser *p) {
-    while (isspace((unsigned char)*p->s)) p->s++;
-}
-
-static int jparse(jparser *p, jval *out);
-
-static int jstring(jparser *p, char **out) {
-    if (*p->s != '"') return -1;
-    const char *start = ++p->s;
-    while (*p->s && *p->s != '"') p->s += (*p->s == '\\' && p->s[1]) ? 2 : 1;
-    if (*p->s != '"') return -1;
-    size_t n = (size_t)(p->s - start);
-    *out = malloc(n + 1);
-    if (!*out) return -1;
-    memcpy(*out, start, n); /* escapes are kept as written: keys here never hold any */
-    (*out)[n] = 0;
-    p->s++;
-    return 0;
-}
-
-static int jpush(jval *v, char *key, size_t *cap) {
-    if (v->len == *cap) {
-        *cap = *cap ? 2 * *cap : 4;
-        jval *items = realloc(v->items, *cap * sizeof *items);
-        if (!items) return -1;
-        v->items = items;
-        if (v->kind == J_OBJ) {
-            char **keys = realloc(v->keys, *cap * sizeof *keys);
-            if (!keys) return -1;
-            v->keys = keys;
-        }
-    }
-    memset(&v->items[v->len], 0, sizeof v->items[0]);
-    if (v->kind == J_OBJ) v->keys[v->len] = key;
-    v->len++;
-    return 0;
-}
-
-static int jcontainer(jparser *p, jval *out, char close) {
-    size_t cap = 0;
-    out->kind = close == '}' ? J_OBJ : J_ARR;
-    p->s++;
-    jskip(p);
-    if (*p->s == close) {
-        p->s++;
-        return 0;
-    }
-    for (;;) {
-        char *key = NULL;
-        jskip(p);
-        if (out->kind == J_OBJ) {
-            if (jstring(p, &key)) return -1;
-            jskip(p);
-            if (*p->s++ != ':') {
-                free(key);
-                return -1;
-            }
-        }
-        if (jpush(out, key, &cap)) {
-            free(key);
-            return -1;
-        }
-        if (jparse(p, &out->items[out->len - 1])) return -1;
-        jskip(p);
-        if (*p->s == ',') {
-            p->s++;
-            continue;
-        }
-        if (*p->s++ == close) return 0;
-        return -1;
-    }
-}
-
-static int jparse(jparser *p, jval *out) {
-    memset(out, 0, sizeof *out);
-    if (++p->depth > 64) return -1;
-    jskip(p);
-    int rc = 0;
-    if (*p->s == '{' || *p->s == '[') {
-        rc = jcontainer(p, out, *p->s == '{' ? '}' : ']');
-    } else if (*p->s == '"') {
-        out->kind = J_STR;
-        rc = jstring(p, &out->str);
-    } else if (!strncmp(p->s, "true", 4) || !strncmp(p->s, "false", 5)) {
-        out->kind = J_BOOL;
-        out->num = *p->s == 't';
-        p->s += *p->s == 't' ? 4 : 5;
-    } else if (!strncmp(p->s, "null", 4)) {
-        p->s += 4;
-    } else {
-        char *end;
-        out->kind = J_NUM;
-        out->num = strtod(p->s, &end); /* the shortest round-trip text: the exact double */
-        rc = end == p->s ? -1 : 0;
-        p->s = end;
-    }
-    p->depth--;
-    return rc;
-}
-
-/* The member `key` of object `v`, or NULL. */
-static const jval *jget(const jval *v, const char *key) {
-    if (!v || v->kind != J_OBJ) return NULL;
-    for (size_t i = 0; i < v->len; i++)
-        if (!strcmp(v->keys[i], key)) return &v->items[i];
-    return NULL;
-}
+#include "json_reader.h"
 
 /* ---- the controller ---- */
 
@@ -184,22 +49,6 @@ static const double K_FP = 0.5, K_FI = 30.0; /* internal force PI, 1 and 1/s */
 static const double K_SQUEEZE = 90.0;        /* damping of the squeeze rate, 1/s */
 static const double K_NULL = 20.0;           /* joint damping in the null space, 1/s */
 
-/* The numbers of array `v` (exactly `n` of them) into out; -1 if it is not one. */
-static int numbers(const jval *v, double *out, size_t n) {
-    if (!v || v->kind != J_ARR || v->len != n) return -1;
-    for (size_t i = 0; i < n; i++) {
-        if (v->items[i].kind != J_NUM) return -1;
-        out[i] = v->items[i].num;
-    }
-    return 0;
-}
-
-static int number(const jval *v, double *out) {
-    if (!v || v->kind != J_NUM) return -1;
-    *out = v->num;
-    return 0;
-}
-
 /* Read the model and the scenario's values; the reason into err when one is missing. */
 static int read_setup(pd_t *c, const jval *s, const dualarm_setup *setup, char *err, size_t len) {
     const jval *model = jget(s, "model"), *arms = jget(model, "arms");
@@ -216,9 +65,9 @@ static int read_setup(pd_t *c, const jval *s, const dualarm_setup *setup, char *
             snprintf(err, len, "arm %d: %d links (1 to %d supported)", i + 1, arm->n, MAXN);
             return -1;
         }
-        if (numbers(jget(a, "base"), arm->base, 2) || number(jget(a, "base_angle"), &arm->base_angle) ||
-            numbers(jget(a, "lengths"), arm->l, (size_t)arm->n) ||
-            numbers(jget(a, "masses"), arm->m, (size_t)arm->n)) {
+        if (numbers(jget(a, "base"), arm->base, 2, NULL) || number(jget(a, "base_angle"), &arm->base_angle) ||
+            numbers(jget(a, "lengths"), arm->l, (size_t)arm->n, NULL) ||
+            numbers(jget(a, "masses"), arm->m, (size_t)arm->n, NULL)) {
             snprintf(err, len, "model.arms[%d]: base, base_angle, lengths and masses needed", i);
             return -1;
         }
@@ -234,7 +83,7 @@ static int read_setup(pd_t *c, const jval *s, const dualarm_setup *setup, char *
         return -1;
     }
     if (number(jget(obj, "inertia"), &c->inertia)) {
-        if (numbers(jget(obj, "size"), size, 2)) {
+        if (numbers(jget(obj, "size"), size, 2, NULL)) {
             snprintf(err, len, "model.object: inertia or size needed");
             return -1;
         }
@@ -242,10 +91,10 @@ static int read_setup(pd_t *c, const jval *s, const dualarm_setup *setup, char *
     }
     if (number(jget(jget(model, "contact"), "pad_mass"), &c->pad)) c->pad = 0.0;
     double vid[1];
-    if (numbers(jget(jget(model, "grasp"), "object_pose"), c->start, 3) ||
-        numbers(jget(traj, "goal"), c->goal, 3) || number(jget(traj, "start"), &c->t0) ||
+    if (numbers(jget(jget(model, "grasp"), "object_pose"), c->start, 3, NULL) ||
+        numbers(jget(traj, "goal"), c->goal, 3, NULL) || number(jget(traj, "start"), &c->t0) ||
         number(jget(traj, "duration"), &c->duration) ||
-        numbers(jget(jget(s, "force"), "V_Id"), vid, 1)) {
+        numbers(jget(jget(s, "force"), "V_Id"), vid, 1, NULL)) {
         snprintf(err, len, "grasp.object_pose, trajectory (goal, start, duration) and force.V_Id needed");
         return -1;
     }
@@ -260,9 +109,9 @@ static void *create(const dualarm_setup *setup, char *err, size_t len) {
         snprintf(err, len, "written for a planar point grasp of two arms (ABI 1)");
         return NULL;
     }
-    jparser p = {setup->scenario_json, 0};
+    const char *p = setup->scenario_json;
     jval doc;
-    if (jparse(&p, &doc)) {
+    if (jparse(&p, &doc, 0)) {
         jfree(&doc);
         snprintf(err, len, "scenario_json: not JSON this reader understands");
         return NULL;
