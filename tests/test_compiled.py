@@ -8,6 +8,7 @@ run, the report written, no process left behind."""
 import json
 import shutil
 import subprocess
+import sys
 from pathlib import Path
 
 import mujoco
@@ -413,3 +414,20 @@ def test_python_and_library_at_once_are_refused(libs):
 
     with pytest.raises(ValueError, match="give one controller of your own, not two"):
         Controller(s, python=Zero(), library=load_controller(libs["none"]).core)
+
+
+@pytest.mark.release
+@needs_cc
+@pytest.mark.skipif(not shutil.which("xvfb-run"), reason="no xvfb-run (.ci/run installs it)")
+def test_view_runs_a_compiled_controller_in_a_virtual_display(libs):
+    # `dualarm view` with the C example: in its host and in-process, the run completes (exit 0);
+    # a library whose step fails stops the run, named (exit 1)
+    view = ["xvfb-run", "-a", "-s", "-screen 0 1280x1024x24", sys.executable, "-m", "dualarm",
+            "view", str(MODELS / "paper_rac.json"), "--speed", "8", "--no-hold"]  # fmt: skip
+    for extra in ([], ["--in-process"]):
+        r = subprocess.run([*view, "--controller", str(libs["pd"]), *extra], capture_output=True,
+                           text=True, timeout=300)  # fmt: skip
+        assert r.returncode == 0, r.stdout + r.stderr[-2000:]
+    r = subprocess.run([*view, "--controller", str(libs["error"])], capture_output=True,
+                       text=True, timeout=300)  # fmt: skip
+    assert r.returncode == 1 and "step returned 3: joint 3 past its limit" in r.stdout, r.stdout
