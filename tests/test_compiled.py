@@ -6,9 +6,12 @@ segfault, an abort, exit(0), an endless step, NaN torques, an error code) each o
 run, the report written, no process left behind."""
 
 import json
+import os
 import shutil
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import mujoco
@@ -19,7 +22,7 @@ import dualarm
 from dualarm.cli import main
 from dualarm.controllers import load_controller
 
-from .conftest import MODELS, ROOT, one_line_2, short_scenario
+from .conftest import MODELS, ROOT, one_line_2, short_scenario, sigint_default
 
 INCLUDE = dualarm.include_dir()  # the package's header (include/ links to it)
 PLANTED = ROOT / "tests" / "c" / "planted.c"
@@ -431,3 +434,35 @@ def test_view_runs_a_compiled_controller_in_a_virtual_display(libs):
     r = subprocess.run([*view, "--controller", str(libs["error"])], capture_output=True,
                        text=True, timeout=300)  # fmt: skip
     assert r.returncode == 1 and "step returned 3: joint 3 past its limit" in r.stdout, r.stdout
+
+
+@pytest.mark.e2e
+@needs_cc
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_a_library_that_never_returns_in_process_still_ends_on_a_signal(libs, tmp_path, sig):
+    # in-process a hung step holds the main thread, where Python's handlers run: the wake-up
+    # pipe's watchdog ends the command (exit 130, nothing written) a grace period after the
+    # signal; signalled once the library says it is in its step, allowing for a loaded machine
+    scen, mark, out = short_scenario(tmp_path, 0.05), tmp_path / "in_step", tmp_path / "t.npz"
+    cmd = [sys.executable, "-m", "dualarm", "simulate", str(scen), "--controller",
+           str(libs["hang"]), "--in-process", "-o", str(out)]  # fmt: skip
+    env = dict(os.environ, DUALARM_TEST_MARK=str(mark))
+    p = subprocess.Popen(cmd, env=env, stderr=subprocess.PIPE, text=True,
+                         preexec_fn=sigint_default)  # fmt: skip
+    try:
+        t0 = time.monotonic()
+        while not mark.exists():
+            assert p.poll() is None and time.monotonic() - t0 < 120, "never reached its step"
+            time.sleep(0.05)
+        p.send_signal(sig)
+        t1 = time.monotonic()
+        _, err = p.communicate(timeout=60)
+        took = time.monotonic() - t1
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+    print(f"[stop] in-process hung library, signal {int(sig)}: exit {p.returncode} in {took:.2f} s")
+    assert p.returncode == 130, err
+    assert "INTERRUPTED" in err and "did not return within 3 s" in err, err
+    assert not out.exists()

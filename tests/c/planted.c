@@ -103,8 +103,13 @@ static int step(void *p, double t, const double *x, const double *v, const doubl
         abort();
     case ACT_EXIT0:
         exit(0);
-    case ACT_HANG:
+    case ACT_HANG: {
+        /* say so first (the test signals on observed progress), then never return */
+        const char *mark = getenv("DUALARM_TEST_MARK");
+        FILE *fh = mark ? fopen(mark, "w") : NULL;
+        if (fh) fclose(fh);
         for (;;) pause();
+    }
     case ACT_NAN:
         tau[c->ntau - 1] = NAN;
         break;

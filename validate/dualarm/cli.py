@@ -866,6 +866,54 @@ def _on_sigint(signum: int, frame: object) -> None:
 # CPU hog); the flag still ends the command within moments. ``main`` lowers it on the way out.
 
 
+#: Seconds a command may take to end after SIGINT or SIGTERM while a compiled controller runs
+#: in its process (``--in-process``) before :func:`_watchdog` ends it.
+IN_PROCESS_GRACE_S = 3.0
+
+
+def _watchdog(grace: float = IN_PROCESS_GRACE_S) -> Any:
+    """``--in-process``: a compiled library runs in this process and may never return from a
+    call, and while it does the handlers above cannot run (Python runs them between bytecodes
+    of the main thread). CPython's C-level handler still writes the signal's number to the
+    wake-up pipe; this thread then ends the process with exit 130 and the INTERRUPTED line
+    when the command has not ended ``grace`` s later (nothing is half-written: outputs are
+    staged and renamed into place only after a run). Returns the undo (restores the wake-up
+    fd, ends the thread)."""
+    import os
+    import signal
+    import threading
+
+    rd, wr = os.pipe()
+    os.set_blocking(wr, False)
+    old = signal.set_wakeup_fd(wr, warn_on_full_buffer=False)
+    done = threading.Event()
+
+    def watch() -> None:
+        try:
+            got = os.read(rd, 1)
+        except OSError:
+            return
+        if not got or done.wait(grace):
+            return
+        what = "terminated (SIGTERM)" if got[0] == signal.SIGTERM else "interrupted (SIGINT)"
+        line = (f"dualarm: INTERRUPTED: {what}; the compiled controller did not return within "
+                f"{grace:g} s; no verdict, outputs left as they were\n")  # fmt: skip
+        os.write(2, line.encode())
+        os._exit(EXIT_INTERRUPTED)
+
+    thread = threading.Thread(target=watch, name="dualarm-in-process-watchdog", daemon=True)
+    thread.start()
+
+    def undo() -> None:
+        done.set()
+        signal.set_wakeup_fd(old)
+        os.close(wr)  # the reader sees the end of the pipe and returns
+        thread.join(timeout=5)
+        os.close(rd)
+
+    return undo
+
+
 def _one_line(e: BaseException) -> str:
     """An error as one line naming the path and the cause."""
     if isinstance(e, OSError) and e.filename is not None:
@@ -890,10 +938,13 @@ def main(argv: list[str] | None = None) -> int:
 
     previous: dict[int, Any] = {}
     _RECEIVED.clear()
+    undo_watchdog = None
     if threading.current_thread() is threading.main_thread():
         previous[signal.SIGTERM] = signal.signal(signal.SIGTERM, _on_sigterm)
         if signal.getsignal(signal.SIGINT) is signal.default_int_handler:  # not if ignored
             previous[signal.SIGINT] = signal.signal(signal.SIGINT, _on_sigint)
+        if getattr(args, "in_process", False) and getattr(args, "controller", None):
+            undo_watchdog = _watchdog()
     try:
         return int(args.func(args))
     except BaseException as e:
@@ -919,6 +970,8 @@ def main(argv: list[str] | None = None) -> int:
         )
         return EXIT_INPUT
     finally:
+        if undo_watchdog is not None:
+            undo_watchdog()
         for sig, handler in previous.items():
             signal.signal(sig, handler)
         if _RECEIVED:
