@@ -27,7 +27,8 @@ from .conftest import MODELS, ROOT, one_line_2, short_scenario, sigint_default
 INCLUDE = dualarm.include_dir()  # the package's header (include/ links to it)
 PLANTED = ROOT / "tests" / "c" / "planted.c"
 ACTS = {"segv": 1, "abort": 2, "exit0": 3, "hang": 4, "nan": 5, "error": 6, "abi": 7,
-        "no_step": 8, "create_fails": 9, "reset_fails": 10, "none": 11, "check": 12}  # fmt: skip
+        "no_step": 8, "create_fails": 9, "reset_fails": 10, "none": 11, "check": 12,
+        "diag": 13, "bad_names": 14, "record_fails": 15}  # fmt: skip
 CC = shutil.which("cc")
 CXX = shutil.which("c++")
 #: The mujoco package's folder: its headers and library, the 3-D examples' model library.
@@ -97,15 +98,16 @@ def test_the_headers_layout_is_the_cores(tmp_path):
     # the same numbers as dualarm_core::abi's layout test: C and Rust read one struct
     src = tmp_path / "layout.c"
     src.write_text('#include <stddef.h>\n#include <stdio.h>\n#include "dualarm_controller.h"\n'
-                   "int main(void) { printf(\"%zu %zu %zu %zu %zu %zu %u\\n\", "
+                   "int main(void) { printf(\"%zu %zu %zu %zu %zu %zu %zu %u\\n\", "
                    "sizeof(dualarm_setup), offsetof(dualarm_setup, joints), "
                    "offsetof(dualarm_setup, dt), offsetof(dualarm_setup, scene_file), "
                    "sizeof(dualarm_controller_api), offsetof(dualarm_controller_api, step), "
+                   "offsetof(dualarm_controller_api, record), "
                    "DUALARM_CONTROLLER_ABI); return 0; }\n")  # fmt: skip
     exe = tmp_path / "layout"
     subprocess.run([CC, "-std=c11", f"-I{INCLUDE}", str(src), "-o", str(exe)], check=True)
     out = subprocess.run([str(exe)], capture_output=True, text=True, check=True).stdout.split()
-    assert [int(x) for x in out] == [72, 16, 40, 64, 40, 24, 1]
+    assert [int(x) for x in out] == [72, 16, 40, 64, 56, 24, 48, 1]
 
 
 @pytest.mark.unit
@@ -119,6 +121,7 @@ def test_the_headers_layout_is_the_cores(tmp_path):
         ("text", "not a shared library (no ELF header"),
         ("missing", "no such file"),
         ("create_fails", "create refused: this controller needs a rigid grasp"),
+        ("bad_names", "diagnostics: name 1 = \"k\": letters, digits and '_', each once"),
         ("unlinked", "undefined symbol: mj_"),
     ],
 )
@@ -321,6 +324,7 @@ def test_the_3d_examples_pass_the_gate_and_fail_with_the_force_sign_flipped(
         ("nan", "step returned tau[5] = NaN (torques must be finite)"),
         ("error", "step returned 3: joint 3 past its limit"),
         ("reset_fails", "reset returned 2: calibration file missing"),
+        ("record_fails", "record returned 5: sensor model diverged"),
     ],
 )  # fmt: skip
 def test_a_misbehaving_library_is_one_named_failed_run(
@@ -466,3 +470,52 @@ def test_a_library_that_never_returns_in_process_still_ends_on_a_signal(libs, tm
     assert p.returncode == 130, err
     assert "INTERRUPTED" in err and "did not return within 3 s" in err, err
     assert not out.exists()
+
+
+@pytest.mark.e2e
+@needs_cc
+def test_a_librarys_own_diagnostics_are_recorded_on_every_plant_and_path(libs, tmp_path):
+    # the C example records its own squeeze estimate and PI integral: in the trace of the Rust
+    # plant and of MuJoCo (native and Python loops), in-process and through the host, one row
+    # per trace row; its estimate is the core's V_I (the same formula; measured 3.6e-15 N)
+    from dualarm.isolation import Isolated
+    from dualarm.reference.mujoco_plant import run_mujoco
+
+    s = dualarm.load_scenario(short_scenario(tmp_path, 0.2))
+    lib, host = load_controller(libs["pd"]), Isolated(str(libs["pd"]))
+    runs = {
+        "rust": dualarm.simulate(s, controller=lib),
+        "rust, host": dualarm.simulate(s, controller=host),
+        "native": run_mujoco(s, "pads", controller=lib),
+        "native, host": run_mujoco(s, "pads", controller=host),
+        "python loop, host": run_mujoco(s, "pads", loop="python", controller=host),
+    }
+    for name, tr in runs.items():
+        assert tr.get("failure") is None and tr["user_names"] == ["v_i", "int_f"], name
+        assert tr["user"].shape == (len(tr["t"]), 2) == (200, 2), name
+        np.testing.assert_allclose(tr["user"][:, 0], tr["V_I"][:, 0], rtol=0, atol=1e-12)
+    _same(runs["rust"], runs["rust, host"], ["user", "tau"])
+    # the file keeps them, named; a Python controller's trace has none
+    f = tmp_path / "t.npz"
+    dualarm.outputs.trace.save(f, runs["native"])
+    back = dualarm.outputs.trace.load(f)
+    assert back["user_names"] == ["v_i", "int_f"] and np.array_equal(
+        back["user"], runs["native"]["user"]
+    )
+    assert "user" not in dualarm.simulate(s)
+
+
+@pytest.mark.e2e
+@needs_cc
+def test_a_3d_librarys_own_diagnostics_are_recorded(libs, no_new_children):
+    from dualarm.controllers import Library
+    from dualarm.isolation import Isolated
+    from dualarm.spatial import scene_control
+
+    sides, text, f = _panda_scenario(0.05)
+    for user in (Library(libs["diag"]), Isolated(str(libs["diag"]))):
+        for tr in (scene_control.rust_trace(sides, text, f, user=user),
+                   scene_control.mujoco_trace(sides, text, f, user=user)):  # fmt: skip
+            assert tr["user_names"] == ["k", "t"]
+            np.testing.assert_array_equal(tr["user"][:, 0], np.arange(len(tr["t"])))
+            np.testing.assert_array_equal(tr["user"][:, 1], tr["t"][:, 0])

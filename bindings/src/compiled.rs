@@ -185,7 +185,31 @@ pub fn open(path: &Path) -> Result<Library, String> {
             ));
         }
     }
+    if t.diagnostics.is_some() != t.record.is_some() {
+        return Err(format!(
+            "{shown}: its table has one of diagnostics and record, not both"
+        ));
+    }
     Ok(out)
+}
+
+/// What a controller asked to have recorded: its names and every successful step's values
+/// (a row per step, as many values as names), shared with the bindings that read them after
+/// a run.
+#[derive(Debug, Default)]
+pub struct Recorded {
+    /// The names the library gave.
+    pub names: Vec<String>,
+    /// The rows, flat (`rows x names.len()`).
+    pub rows: Vec<f64>,
+}
+
+/// A shared [`Recorded`].
+pub type Rows = Arc<Mutex<Recorded>>;
+
+/// A diagnostic name as the header allows: letters, digits and '_', not empty.
+fn name_ok(n: &str) -> bool {
+    !n.is_empty() && n.chars().all(|c| c.is_ascii_alphanumeric() || c == '_')
 }
 
 /// What `create` is handed, owned (the [`Setup`] points into it).
@@ -258,6 +282,10 @@ pub struct CSource {
     out: Vec<f64>,
     err: Vec<c_char>,
     sizes: [usize; 4],
+    /// The values of the library's own diagnostics for the last step (none asked: empty).
+    values: Vec<f64>,
+    /// Its diagnostics' names and rows.
+    pub recorded: Rows,
 }
 
 // SAFETY: the handle is used through `&mut self` only (one thread at a time, as the header
@@ -309,13 +337,65 @@ impl CSource {
                 said(&abi::read_err(&err))
             ));
         }
-        Ok(CSource {
+        let mut src = CSource {
             lib,
             ctl,
             out: vec![0.0; sizes[3]],
             err,
             sizes,
-        })
+            values: Vec::new(),
+            recorded: Rows::default(),
+        };
+        let names = src.diagnostic_names()?;
+        src.values = vec![0.0; names.len()];
+        src.recorded.lock().unwrap().names = names;
+        Ok(src)
+    }
+
+    /// The names of the diagnostics the library wants recorded (none when it has no
+    /// `diagnostics`), checked as the header says; the refusal names the library.
+    fn diagnostic_names(&mut self) -> Result<Vec<String>, String> {
+        let Some(diagnostics) = self.lib.api().diagnostics else {
+            return Ok(Vec::new());
+        };
+        let max = abi::MAX_DIAGNOSTICS;
+        let mut ptrs = vec![std::ptr::null::<c_char>(); max as usize];
+        let mut count = 0u32;
+        self.err[0] = 0;
+        // SAFETY: the handle is live; ptrs holds `max` entries; err is ERR_LEN bytes.
+        let rc = unsafe {
+            diagnostics(
+                self.ctl,
+                ptrs.as_mut_ptr(),
+                max,
+                &mut count,
+                self.err.as_mut_ptr(),
+                ERR_LEN,
+            )
+        };
+        if rc != 0 {
+            return Err(self.failed("diagnostics", rc));
+        }
+        let path = &self.lib.path;
+        if count > max {
+            return Err(format!("{path}: diagnostics: {count} names, at most {max}"));
+        }
+        let mut names: Vec<String> = Vec::new();
+        for (i, p) in ptrs[..count as usize].iter().enumerate() {
+            // SAFETY: the library's names are NUL-terminated and live until destroy (the
+            // header); a null one is refused.
+            let name = unsafe { abi::text(*p) }.map(|c| c.into_owned());
+            match name {
+                Some(n) if name_ok(&n) && !names.contains(&n) => names.push(n),
+                Some(n) => {
+                    return Err(format!(
+                        "{path}: diagnostics: name {i} = {n:?}: letters, digits and '_', each once"
+                    ))
+                }
+                None => return Err(format!("{path}: diagnostics: name {i} is NULL")),
+            }
+        }
+        Ok(names)
     }
 
     /// The library's file.
@@ -342,6 +422,7 @@ fn said(msg: &str) -> &str {
 
 impl TorqueSource for CSource {
     fn reset(&mut self) -> Option<String> {
+        self.recorded.lock().unwrap().rows.clear(); // a run's rows are the run's
         let reset = self.lib.api().reset?;
         self.err[0] = 0;
         // SAFETY: the handle is live (destroyed in Drop only); err is ERR_LEN bytes.
@@ -399,6 +480,27 @@ impl TorqueSource for CSource {
                     self.lib.path, self.out[i]
                 ),
             });
+        }
+        if let Some(record) = self.lib.api().record {
+            // SAFETY: values holds as many entries as the library named; the handle is live.
+            let rc = unsafe {
+                record(
+                    self.ctl,
+                    self.values.as_mut_ptr(),
+                    self.err.as_mut_ptr(),
+                    ERR_LEN,
+                )
+            };
+            if rc != 0 {
+                return Err(Error::External {
+                    reason: self.failed("record", rc),
+                });
+            }
+            self.recorded
+                .lock()
+                .unwrap()
+                .rows
+                .extend_from_slice(&self.values);
         }
         tau.copy_from_slice(&self.out);
         Ok(())
@@ -465,7 +567,43 @@ pub fn simulate_compiled<'py>(
     let tr = py
         .detach(|| simulate_with(&s, pm.as_deref().unwrap_or(&s.model), &mut c))
         .py_err(py)?;
-    trace_dict(py, &tr)
+    let d = trace_dict(py, &tr)?;
+    let rows = d.get_item("t")?.map_or(Ok(0), |t| t.len())?;
+    add_recorded(py, &d, &c.source.recorded, rows)?;
+    Ok(d)
+}
+
+/// A library's own diagnostics into a trace dict of `rows` rows: `user` (`rows x names`, the
+/// first `rows` recorded) and `user_names`; nothing when it asked for none.
+pub(crate) fn add_recorded(
+    py: Python<'_>,
+    d: &Bound<'_, PyDict>,
+    recorded: &Rows,
+    rows: usize,
+) -> PyResult<()> {
+    if let Some((names, m)) = recorded_table(recorded, rows) {
+        d.set_item("user", crate::convert::mat_to_py(py, &m))?;
+        d.set_item("user_names", names)?;
+    }
+    Ok(())
+}
+
+/// The names and the first `rows` rows (at most what was recorded) of a library's own
+/// diagnostics, or None when it asked for none.
+pub(crate) fn recorded_table(
+    recorded: &Rows,
+    rows: usize,
+) -> Option<(Vec<String>, nalgebra::DMatrix<f64>)> {
+    let r = recorded.lock().unwrap();
+    let k = r.names.len();
+    if k == 0 {
+        return None;
+    }
+    let n = rows.min(r.rows.len() / k);
+    Some((
+        r.names.clone(),
+        nalgebra::DMatrix::from_fn(n, k, |i, j| r.rows[i * k + j]),
+    ))
 }
 
 /// A loaded controller library (module doc): `ControllerLibrary(path)`, checked at once.
@@ -589,5 +727,18 @@ impl PyCompiled {
     #[getter]
     fn path(&self) -> String {
         self.src.lock().unwrap().path().to_string()
+    }
+
+    /// The names of the diagnostics the library records (empty when none).
+    #[getter]
+    fn diagnostic_names(&self) -> Vec<String> {
+        let src = self.src.lock().unwrap();
+        let names = src.recorded.lock().unwrap().names.clone();
+        names
+    }
+
+    /// The values of those diagnostics for the last step (as many as names).
+    fn last_diagnostics<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        vec_to_py(py, &self.src.lock().unwrap().values)
     }
 }

@@ -77,6 +77,10 @@ pub struct PyController {
     pending: Option<crate::callback::Pending>,
     /// `"python"` or `"compiled"` for a user's controller, None for the scenario's own.
     user: Option<&'static str>,
+    /// A compiled controller's own diagnostics (names, rows), or a Python controller object
+    /// that may record some (`user_diagnostics()`).
+    recorded: Option<crate::compiled::Rows>,
+    python_obj: Option<Py<PyAny>>,
 }
 
 fn diagnostics_dict<'py, const E: usize>(
@@ -338,6 +342,8 @@ impl PyController {
         let diag = Diagnostics::zeros(&s.model);
         let trace = record.then(|| Trace::with_capacity(&s, s.steps(), &diag));
         let user = user_kind(&python, &library)?;
+        let python_obj = python.as_ref().map(|o| o.clone_ref(py));
+        let mut recorded = None;
         let (inner, pending): (Box<dyn PlanarController + Send + Sync>, _) = match (python, library)
         {
             (Some(obj), _) => {
@@ -345,10 +351,11 @@ impl PyController {
                 let p = cb.source.pending.clone();
                 (Box::new(cb), Some(p))
             }
-            (None, Some(lib)) => (
-                Box::new(crate::compiled::planar(lib.lib.clone(), &s).map_err(refused)?),
-                None,
-            ),
+            (None, Some(lib)) => {
+                let c = crate::compiled::planar(lib.lib.clone(), &s).map_err(refused)?;
+                recorded = Some(c.source.recorded.clone());
+                (Box::new(c), None)
+            }
             (None, None) => (control::from_scenario(&s), None),
         };
         Ok(PyController {
@@ -356,6 +363,8 @@ impl PyController {
             diverged: false,
             pending,
             user,
+            recorded,
+            python_obj,
             inner: Inner::Plane(Plane {
                 inner,
                 meas,
@@ -393,6 +402,8 @@ impl PyController {
         let mut st = SpatialState::zeros(n);
         p.state_into(&mut st);
         let user = user_kind(&python, &library)?;
+        let python_obj = python.as_ref().map(|o| o.clone_ref(py));
+        let mut recorded = None;
         let (inner, pending): (Box<dyn SpatialController + Send + Sync>, _) =
             match (python, library) {
                 (None, None) => (controller(sc, &s, st.pose).py_err(py)?, None),
@@ -406,6 +417,7 @@ impl PyController {
                     let c =
                         crate::compiled::spatial(lib.lib.clone(), sc, &s, scenario, st.pose, doc)
                             .map_err(refused)?;
+                    recorded = Some(c.source.recorded.clone());
                     (Box::new(c), None)
                 }
             };
@@ -417,6 +429,8 @@ impl PyController {
             diverged: false,
             pending,
             user,
+            recorded,
+            python_obj,
             inner: Inner::Space(Space {
                 inner,
                 meas: SpatialMeasurement::zeros(nt, nf),
@@ -425,6 +439,35 @@ impl PyController {
                 scen: s,
             }),
         })
+    }
+
+    /// Your controller's own diagnostics of the last run, its first `rows` steps: `(names,
+    /// values)` (`rows x names`) for a compiled controller that records some, what a Python
+    /// controller object's `user_diagnostics(rows)` returns (the isolation host's stand-in for
+    /// a compiled one has it), else None.
+    fn user_diagnostics<'py>(
+        &self,
+        py: Python<'py>,
+        rows: usize,
+    ) -> PyResult<Option<Bound<'py, PyAny>>> {
+        if let Some(rec) = &self.recorded {
+            return match crate::compiled::recorded_table(rec, rows) {
+                Some((names, m)) => Ok(Some(
+                    (names, crate::convert::mat_to_py(py, &m))
+                        .into_pyobject(py)?
+                        .into_any(),
+                )),
+                None => Ok(None),
+            };
+        }
+        if let Some(obj) = &self.python_obj {
+            let o = obj.bind(py);
+            if o.hasattr("user_diagnostics")? {
+                let r = o.call_method1("user_diagnostics", (rows,))?;
+                return Ok((!r.is_none()).then_some(r));
+            }
+        }
+        Ok(None)
     }
 
     /// 2 (planar) or 3.

@@ -41,7 +41,7 @@ typedef struct {
     arm_t arm[2];
     double mass, inertia, a, pad;
     double start[3], goal[3], t0, duration;
-    double v_id, dt, int_f;
+    double v_id, dt, int_f, v_i;
 } pd_t;
 
 static const double K_P = 140.0, K_D = 70.0; /* object pose PD, 1/s^2 and 1/s */
@@ -306,6 +306,7 @@ static int step(void *ctl, double t, const double *x, const double *v, const dou
         bp += bvec[k] * pdot[k];
     }
     const double v_i = bf / 2.0, ferr = c->v_id - v_i;
+    c->v_i = v_i;
     c->int_f += ferr * c->dt;
     const double v_cmd = c->v_id + K_FP * ferr + K_FI * c->int_f;
     const double wrench[3] = {c->mass * acc[0], c->mass * acc[1], c->inertia * acc[2]};
@@ -351,6 +352,30 @@ static int step(void *ctl, double t, const double *x, const double *v, const dou
 
 static void destroy(void *ctl) { free(ctl); }
 
-static const dualarm_controller_api API = {DUALARM_CONTROLLER_ABI, 0, create, reset, step, destroy};
+/* What it records beside the core's diagnostics: its own squeeze estimate (N; the core's
+ * observer computes the same V_I) and its PI integral (N s). */
+static int diagnostics(void *ctl, const char **names, uint32_t max, uint32_t *count, char *err,
+                       size_t len) {
+    (void)ctl;
+    if (max < 2) {
+        snprintf(err, len, "needs 2 diagnostics");
+        return 1;
+    }
+    names[0] = "v_i";
+    names[1] = "int_f";
+    *count = 2;
+    return 0;
+}
+
+static int record(void *ctl, double *values, char *err, size_t len) {
+    const pd_t *c = ctl;
+    (void)err, (void)len;
+    values[0] = c->v_i;
+    values[1] = c->int_f;
+    return 0;
+}
+
+static const dualarm_controller_api API = {DUALARM_CONTROLLER_ABI, 0, create, reset, step, destroy,
+                                           diagnostics, record};
 
 const dualarm_controller_api *dualarm_controller(void) { return &API; }

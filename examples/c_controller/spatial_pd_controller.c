@@ -505,6 +505,8 @@ static int step(void *p, double t, const double *x, const double *v, const doubl
     return 0;
 }
 
-static const dualarm_controller_api API = {DUALARM_CONTROLLER_ABI, 0, create, reset, step, destroy};
+/* no diagnostics of its own to record: those two entries stay NULL */
+static const dualarm_controller_api API = {
+    .abi = DUALARM_CONTROLLER_ABI, .create = create, .reset = reset, .step = step, .destroy = destroy};
 
 const dualarm_controller_api *dualarm_controller(void) { return &API; }

@@ -846,7 +846,9 @@ static int pd_step(void* ctl, double t, const double* x, const double* v, const 
 
 static void pd_destroy(void* ctl) { delete static_cast<Controller*>(ctl); }
 
-static const dualarm_controller_api kApi = {DUALARM_CONTROLLER_ABI, 0, pd_create, pd_reset, pd_step, pd_destroy};
+// no diagnostics of its own to record (the last two entries)
+static const dualarm_controller_api kApi = {DUALARM_CONTROLLER_ABI, 0,       pd_create, pd_reset,
+                                            pd_step,                pd_destroy, nullptr,   nullptr};
 
 const dualarm_controller_api* dualarm_controller(void) { return &kApi; }
 

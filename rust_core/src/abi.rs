@@ -19,6 +19,9 @@ pub const ABI: u32 = 1;
 /// *dualarm_controller(void)`.
 pub const ENTRY: &str = "dualarm_controller";
 
+/// The most diagnostics a controller may ask to have recorded ([`Api::diagnostics`]).
+pub const MAX_DIAGNOSTICS: u32 = 32;
+
 /// [`Setup::grasp`] of a point grasp (a force per hand).
 pub const GRASP_POINT: u32 = 0;
 
@@ -78,11 +81,24 @@ pub type StepFn = unsafe extern "C" fn(
 ) -> c_int;
 /// `destroy`: free the controller.
 pub type DestroyFn = unsafe extern "C" fn(*mut c_void);
+/// `diagnostics(ctl, names, max, count, err, err_len)`: the names of the values the controller
+/// wants recorded (at most `max`), asked once after `create`; 0 on success.
+pub type DiagnosticsFn = unsafe extern "C" fn(
+    *mut c_void,
+    *mut *const c_char,
+    u32,
+    *mut u32,
+    *mut c_char,
+    usize,
+) -> c_int;
+/// `record(ctl, values, err, err_len)`: those values for the step just taken; 0 on success.
+pub type RecordFn = unsafe extern "C" fn(*mut c_void, *mut f64, *mut c_char, usize) -> c_int;
 /// The exported entry point: the library's table.
 pub type EntryFn = unsafe extern "C" fn() -> *const Api;
 
 /// `dualarm_controller_api`: a library's functions and the ABI version it was built for.
-/// `reset` may be absent (null); the others are required.
+/// `reset` may be absent (null); `diagnostics` and `record` absent both or neither; the others
+/// are required.
 #[repr(C)]
 pub struct Api {
     /// [`ABI`] of the header the library was built with.
@@ -97,6 +113,10 @@ pub struct Api {
     pub step: Option<StepFn>,
     /// See [`DestroyFn`].
     pub destroy: Option<DestroyFn>,
+    /// See [`DiagnosticsFn`] (optional, with `record`).
+    pub diagnostics: Option<DiagnosticsFn>,
+    /// See [`RecordFn`] (optional, with `diagnostics`).
+    pub record: Option<RecordFn>,
 }
 
 /// Write `msg` into the host's error buffer `err` of `len` bytes, cut at a character
@@ -172,7 +192,8 @@ mod tests {
         assert_eq!(std::mem::offset_of!(Setup, joints), 16);
         assert_eq!(std::mem::offset_of!(Setup, dt), 40);
         assert_eq!(std::mem::offset_of!(Setup, scene_file), 64);
-        assert_eq!(std::mem::size_of::<Api>(), 40);
+        assert_eq!(std::mem::size_of::<Api>(), 56);
+        assert_eq!(std::mem::offset_of!(Api, record), 48);
         assert_eq!(std::mem::offset_of!(Api, step), 24);
     }
 }

@@ -25,6 +25,9 @@
 #define ACT_RESET_FAILS 10
 #define ACT_NONE 11
 #define ACT_CHECK_SETUP 12
+#define ACT_DIAG 13         /* records its step count and t */
+#define ACT_BAD_NAMES 14    /* names one diagnostic twice */
+#define ACT_RECORD_FAILS 15 /* record returns an error */
 
 #ifndef ACT
 #define ACT ACT_NONE
@@ -36,6 +39,7 @@
 typedef struct {
     unsigned ntau, dim;
     long k;
+    double t;
 } ctl_t;
 
 /* The reason the setup breaks the header's promises, or NULL. */
@@ -90,7 +94,8 @@ static int reset(void *p, char *err, size_t len) {
 static int step(void *p, double t, const double *x, const double *v, const double *f,
                 double *tau, char *err, size_t len) {
     ctl_t *c = p;
-    (void)t, (void)v, (void)f;
+    (void)v, (void)f;
+    c->t = t;
     for (unsigned i = 0; i < c->ntau; i++) tau[i] = 0.0;
     if (c->k++ < AFTER) return 0;
     switch (ACT) {
@@ -134,6 +139,29 @@ static int step(void *p, double t, const double *x, const double *v, const doubl
 
 static void destroy(void *p) { free(p); }
 
+static int diagnostics(void *p, const char **names, uint32_t max, uint32_t *count, char *err,
+                       size_t len) {
+    (void)p, (void)err, (void)len;
+    if (max < 2) return 1;
+    names[0] = "k";
+    names[1] = ACT == ACT_BAD_NAMES ? "k" : "t";
+    *count = 2;
+    return 0;
+}
+
+static int record(void *p, double *values, char *err, size_t len) {
+    ctl_t *c = p;
+    if (ACT == ACT_RECORD_FAILS && c->k > AFTER) {
+        snprintf(err, len, "sensor model diverged");
+        return 5;
+    }
+    values[0] = (double)(c->k - 1); /* the step just taken, from 0 */
+    values[1] = c->t;
+    return 0;
+}
+
+#define RECORDS (ACT == ACT_DIAG || ACT == ACT_BAD_NAMES || ACT == ACT_RECORD_FAILS)
+
 static const dualarm_controller_api API = {
     ACT == ACT_ABI ? 99u : DUALARM_CONTROLLER_ABI,
     0,
@@ -141,6 +169,8 @@ static const dualarm_controller_api API = {
     reset,
     ACT == ACT_NO_STEP ? NULL : step,
     destroy,
+    RECORDS ? diagnostics : NULL,
+    RECORDS ? record : NULL,
 };
 
 const dualarm_controller_api *dualarm_controller(void) { return &API; }

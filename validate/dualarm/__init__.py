@@ -84,13 +84,14 @@ def simulate(
     s = as_scenario(scenario)
     if controller is None:
         return Trace(simulate_trace(s, plant_model))
-    from dualarm.controllers import Library, instance
+    from dualarm.controllers import Library, instance, with_user_diagnostics
 
     if isinstance(controller, Library):  # in this process, no Python per period
         from dualarm._core import simulate_compiled
 
         return Trace(simulate_compiled(s, controller.core, plant_model))
-    return Trace(simulate_trace(s, plant_model, instance(controller, s)))
+    obj = instance(controller, s)
+    return Trace(with_user_diagnostics(simulate_trace(s, plant_model, obj), obj))
 
 
 def __getattr__(name: str) -> Any:

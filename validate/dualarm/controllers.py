@@ -183,6 +183,19 @@ def instance(controller: Any, scenario: Scenario | SpatialSetup) -> Any:
     return controller
 
 
+def with_user_diagnostics(tr: dict[str, Any], source: Any) -> dict[str, Any]:
+    """``tr`` with your compiled controller's own diagnostics, when it records some
+    (``dualarm_controller_api.diagnostics``): ``user`` (one row per row of the trace, a column
+    per name) and ``user_names``. ``source``: the run's :class:`dualarm.Controller`, or the
+    object stepped by :func:`dualarm.simulate`."""
+    get = getattr(source, "user_diagnostics", None)
+    got = get(len(tr["t"])) if callable(get) else None
+    if got is not None:
+        names, values = got
+        tr["user"], tr["user_names"] = np.asarray(values, dtype=np.float64), list(names)
+    return tr
+
+
 def core_controller(scenario: Scenario, controller: Any = None, record: bool = False) -> Controller:
     """The :class:`dualarm.Controller` a MuJoCo loop steps: the scenario's own, or
     ``controller`` (yours, class or instance) run by the Rust core with its observer."""

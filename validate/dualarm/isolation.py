@@ -185,7 +185,9 @@ def _host(spec: str, scenario: Any, rd: int, wr: int, construct: bool, scratch: 
         if forked:
             _write(wr, b"E", f"{spec}: tried to fork a process in {what}".encode())
             return
-        _write(wr, b"K", json.dumps(box).encode())
+        # a compiled controller's own diagnostics travel back with its torques (their names now)
+        names = list(obj.diagnostic_names) if isinstance(obj, _core.CompiledController) else []
+        _write(wr, b"K", json.dumps({"box": box, "diagnostics": names}).encode())
         while True:
             try:
                 tag, payload = _read(rd)
@@ -203,6 +205,8 @@ def _host(spec: str, scenario: Any, rd: int, wr: int, construct: bool, scratch: 
                     r = obj.step(t, x, v, f)
                     r = r.tolist() if hasattr(r, "tolist") else r
                     out = np.array([_real(c) for c in r], dtype=np.float64)
+                    if names:
+                        out = np.concatenate([out, obj.last_diagnostics()])
                     reply = (b"T", out.tobytes())
                 else:  # b"R"
                     what = "reset"
@@ -244,6 +248,9 @@ class IsolatedController:
         #: Each protection of the host's box and its status (``enforced``, ``partial: ...``,
         #: ``missing: ...``), as the host reported it once constructed.
         self.box: dict[str, str] = {}
+        #: A compiled controller's own diagnostics: their names, and a row per step.
+        self.diagnostic_names: list[str] = []
+        self._rows: list[np.ndarray] = []
         # the host's own folder, the one place it may write (the box); removed with the host
         self.scratch: str | None = tempfile.mkdtemp(prefix="dualarm-controller-")
         from dualarm.workers import deferred_signals
@@ -276,7 +283,9 @@ class IsolatedController:
             self.error = payload.decode()
             self.close()
         else:
-            self.box = json.loads(payload)
+            doc = json.loads(payload)
+            self.box = doc["box"]
+            self.diagnostic_names = list(doc["diagnostics"])
 
     def _call(self, msg: tuple[bytes, bytes] | None, what: str) -> tuple[bytes, bytes]:
         var, limit = limit_s(what)
@@ -321,16 +330,31 @@ class IsolatedController:
         if tag == b"E":
             self.error = body.decode()
             raise ControllerFailed(self.error)
-        result: np.ndarray = np.frombuffer(body, np.float64).tolist()
+        values = np.frombuffer(body, np.float64)
+        k = len(self.diagnostic_names)
+        if k:
+            self._rows.append(values[-k:].copy())
+            values = values[:-k]
+        result: np.ndarray = values.tolist()
         return result
 
     def reset(self) -> None:
         """Your controller's ``reset()``, if it has one."""
         self._fail()
         tag, body = self._call((b"R", b""), "reset")
+        self._rows = []
         if tag == b"E":
             self.error = body.decode()
             raise ControllerFailed(self.error)
+
+    def user_diagnostics(self, rows: int) -> tuple[list[str], np.ndarray] | None:
+        """A compiled controller's own diagnostics of the run: ``(names, values)`` of its
+        first ``rows`` steps, or None when it records none (a Python controller)."""
+        k = len(getattr(self, "diagnostic_names", []))
+        if not k:
+            return None
+        table = np.array(self._rows[:rows], dtype=np.float64).reshape(-1, k)
+        return list(self.diagnostic_names), table
 
     def _close_fds(self) -> None:
         for name in ("_rd", "_wr"):

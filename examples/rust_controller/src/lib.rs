@@ -153,6 +153,8 @@ static API: Api = Api {
     reset: Some(reset),
     step: Some(step),
     destroy: Some(destroy),
+    diagnostics: None,
+    record: None,
 };
 
 /// The library's table (the ABI's one exported symbol).

@@ -43,6 +43,9 @@ extern "C" {
 /* The ABI version this header describes. */
 #define DUALARM_CONTROLLER_ABI 1u
 
+/* The most diagnostics a controller may ask to have recorded. */
+#define DUALARM_MAX_DIAGNOSTICS 32u
+
 /* dualarm_setup.grasp */
 #define DUALARM_GRASP_POINT 0u
 #define DUALARM_GRASP_RIGID 1u
@@ -66,7 +69,8 @@ typedef struct dualarm_setup {
     const char *scene_file;
 } dualarm_setup;
 
-/* The controller's functions. `reset` may be NULL (nothing to reset). */
+/* The controller's functions. `reset` may be NULL (nothing to reset); `diagnostics` and
+ * `record` NULL both (nothing of its own to record) or neither. */
 typedef struct dualarm_controller_api {
     uint32_t abi;             /* DUALARM_CONTROLLER_ABI of the header the library was built with */
     uint32_t reserved;        /* 0 */
@@ -79,6 +83,15 @@ typedef struct dualarm_controller_api {
                 double *tau, char *err, size_t err_len);
     /* Free the controller (never called twice, never with NULL). */
     void (*destroy)(void *ctl);
+    /* The names of the values the controller wants recorded in the trace beside the core's
+     * diagnostics, asked once after create: at most `max` (DUALARM_MAX_DIAGNOSTICS) pointers
+     * to NUL-terminated names (letters, digits, '_'; distinct; valid until destroy) into
+     * names, their number into *count. 0 on success. */
+    int (*diagnostics)(void *ctl, const char **names, uint32_t max, uint32_t *count, char *err,
+                       size_t err_len);
+    /* The values of those diagnostics for the step just taken (count of them, in the order of
+     * the names), called after every successful step. 0 on success. */
+    int (*record)(void *ctl, double *values, char *err, size_t err_len);
 } dualarm_controller_api;
 
 /* Exported whatever the library's default visibility (-fvisibility=hidden). */

@@ -62,12 +62,25 @@ SPATIAL_EXTRA: list[dict[str, Any]] = [
     {"name": "delta", "width": "2", "units": ["m"], "scalar": False, "doc": "penetration"},
     {"name": "cone", "width": "2", "units": ["1"], "scalar": False, "doc": "friction-cone use"},
 ]
+#: A compiled controller's own diagnostics, in either dimension, when it records some
+#: (``dualarm_controller_api.diagnostics``; their names in ``user_names``).
+USER_FIELDS: list[dict[str, Any]] = [
+    {
+        "name": "user",
+        "width": "names",
+        "units": ["-"],
+        "scalar": False,
+        "doc": "your compiled controller's own diagnostics, one column per name of "
+        "user_names, in its own units",
+    },
+]
 #: Keys of a trace dict that are not arrays.
 META_KEYS = ("failure", "scenario", "plant")
 FORMATS = (".npz", ".csv")
 
 
-_SPATIAL_BY_NAME = {f["name"]: f for f in SPATIAL_FIELDS + SPATIAL_EXTRA}
+_SPATIAL_BY_NAME = {f["name"]: f for f in SPATIAL_FIELDS + SPATIAL_EXTRA + USER_FIELDS}
+_BY_NAME.update({f["name"]: f for f in USER_FIELDS})
 
 
 def _table(spatial: bool) -> dict[str, dict[str, Any]]:
@@ -107,7 +120,7 @@ class Trace(dict[str, Any]):
     def fields(self) -> list[str]:
         """The array fields present, in column order (Rust fields first)."""
         table = SPATIAL_FIELDS + SPATIAL_EXTRA if self.spatial else TRACE_FIELDS + EXTRA_FIELDS
-        return [f["name"] for f in table if f["name"] in self]
+        return [f["name"] for f in table + USER_FIELDS if f["name"] in self]
 
     @property
     def failure(self) -> str | None:
@@ -179,6 +192,7 @@ def _meta(tr: Mapping[str, Any]) -> dict[str, Any]:
         "fields": fields,
         **{k: tr.get(k) for k in META_KEYS if isinstance(tr.get(k), str | type(None))},
         "events": list(tr.get("events") or []),
+        **({"user_names": list(tr["user_names"])} if "user" in tr else {}),
     }
 
 
@@ -269,9 +283,9 @@ def load(path: Path) -> Trace:
         for was, now in SPATIAL_RENAMED.items():  # a 3-D trace written before the shared names
             if was in tr and now not in tr:
                 tr[now] = tr.pop(was)
-        _check_arrays(path, tr, SPATIAL_FIELDS, SPATIAL_EXTRA)
+        _check_arrays(path, tr, SPATIAL_FIELDS, SPATIAL_EXTRA + USER_FIELDS)
     else:
-        _check_arrays(path, tr)
+        _check_arrays(path, tr, TRACE_FIELDS, EXTRA_FIELDS + USER_FIELDS)
     events = meta.get("events") or []
     if not isinstance(events, list) or not all(_is_event(e) for e in events):
         raise InputError(path, "__fields__.events is not a list of contact events")
@@ -281,6 +295,12 @@ def load(path: Path) -> Trace:
             tr[k] = meta[k]
     if meta.get("events"):
         tr["events"] = meta["events"]
+    if "user" in tr:
+        names = meta.get("user_names")
+        if not (isinstance(names, list) and all(isinstance(n, str) for n in names)
+                and tr["user"].ndim == 2 and len(names) == tr["user"].shape[1]):  # fmt: skip
+            raise InputError(path, "field 'user' without its user_names in __fields__")
+        tr["user_names"] = names
     return Trace(tr)
 
 
@@ -423,5 +443,20 @@ def markdown() -> str:
     ]
     for f in SPATIAL_FIELDS:
         rows.append(f"| `{f['name']}` | {f['width']} | {_units_cell(f)} | {f['doc']} |")
+    rows += [
+        "",
+        "## Your compiled controller's own diagnostics",
+        "",
+        "A compiled controller that names values to record (`diagnostics` and `record` of "
+        "`include/dualarm_controller.h`, `docs/compiled_controllers.md`) adds, in either "
+        "dimension and on every plant, one more field, its names in `user_names` (in the "
+        "`.npz` file: `__fields__.user_names`). The planar CSV, written by the Rust core, holds "
+        "the core's fields only.",
+        "",
+        "| field | columns | unit | what it holds |",
+        "|---|---|---|---|",
+    ]
+    for f in USER_FIELDS:
+        rows.append(f"| `{f['name']}` | {f['width']} | {', '.join(f['units'])} | {f['doc']} |")
     rows.append("")
     return "\n".join(rows)

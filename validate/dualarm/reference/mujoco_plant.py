@@ -551,7 +551,7 @@ def run_mujoco(
         mjcf_file=mjcf_file,
         connect_scale=connect_scale,
     )
-    from dualarm.controllers import core_controller
+    from dualarm.controllers import core_controller, with_user_diagnostics
 
     # the reference loop reads the controller's own record; the native loop records its own
     ctrl = core_controller(scenario, controller, record=loop == "python")
@@ -587,6 +587,7 @@ def run_mujoco(
     t_loop = time.thread_time() - t_loop
     out["plant"] = f"mujoco-{variant}"
     out["loop_s"] = t_loop
+    with_user_diagnostics(out, ctrl)
     out.update(plant.reader.finish(out, scenario))
     return Trace(out)
 

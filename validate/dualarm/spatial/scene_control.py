@@ -162,8 +162,10 @@ def rust_trace(
     from dualarm.spatial import scene3d
 
     plant = scene3d.rust_plant(sides.rust, arms=sides.arms)
+    from dualarm.controllers import with_user_diagnostics
+
     ctl = controller(sides, text, file, user)
-    return ctl.run(plant, substeps(ctl.dt, dt))
+    return with_user_diagnostics(ctl.run(plant, substeps(ctl.dt, dt)), ctl)
 
 
 def substeps(period: float, dt: float) -> int:
@@ -377,6 +379,7 @@ def mujoco_trace(
     A run that stops early (a MuJoCo warning or a state not finite, a refused step, the core's
     divergence test) keeps its rows and says why in ``failure``, in either loop."""
     from dualarm import _core
+    from dualarm.controllers import with_user_diagnostics
 
     ctl = controller(sides, text, file, user)
     n = substeps(ctl.dt, dt)
@@ -389,7 +392,8 @@ def mujoco_trace(
 
         if NATIVE_UNAVAILABLE:
             raise ValidationError(f"the native MuJoCo loop cannot run: {NATIVE_UNAVAILABLE}")
-        return _core.mujoco_spatial_run(ctl, m, d, ms.native_layout(n), False)
+        tr = _core.mujoco_spatial_run(ctl, m, d, ms.native_layout(n), False)
+        return with_user_diagnostics(tr, ctl)
     from dualarm.outputs.trace import SPATIAL_EXTRA, SPATIAL_FIELDS
 
     names = [f["name"] for f in SPATIAL_FIELDS + (SPATIAL_EXTRA if contact else [])]
@@ -407,7 +411,7 @@ def mujoco_trace(
     out: dict[str, Any] = {k: np.array(v) for k, v in rows.items()}
     if failure:
         out["failure"] = failure
-    return out
+    return with_user_diagnostics(out, ctl)
 
 
 def _angles(qa: np.ndarray, qb: np.ndarray) -> np.ndarray:
