@@ -30,7 +30,7 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
 use crate::control::{trace_dict, PyScenario};
-use crate::convert::{read_vec, vec_to_py, IntoPy};
+use crate::convert::{read_protocol, vec_to_py, IntoPy};
 use crate::model::PyModel;
 
 /// Bytes of the error buffer handed to the library.
@@ -620,7 +620,9 @@ pub struct PyCompiled {
     buf: (Vec<f64>, Vec<f64>, Vec<f64>),
 }
 
-fn refused(msg: String) -> PyErr {
+/// A refusal (a library that cannot be used, a `create` that failed) as the ValueError the
+/// harness turns into exit 2.
+pub(crate) fn refused(msg: String) -> PyErr {
     PyValueError::new_err(msg)
 }
 
@@ -704,10 +706,8 @@ impl PyCompiled {
         v: &Bound<'py, PyAny>,
         F: &Bound<'py, PyAny>,
     ) -> PyResult<Bound<'py, PyArray1<f64>>> {
-        let (xs, vs, fs) = &mut self.buf;
-        read_vec(py, x, "x", xs)?;
-        read_vec(py, v, "v", vs)?;
-        read_vec(py, F, "F", fs)?;
+        read_protocol(py, x, v, F, &mut self.buf)?;
+        let (xs, vs, fs) = &self.buf;
         let mut src = self.src.lock().unwrap();
         let mut tau = vec![0.0; src.sizes[3]];
         src.step(t, xs, vs, fs, &mut tau)

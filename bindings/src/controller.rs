@@ -28,7 +28,7 @@ use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
-use crate::compiled::PyControllerLibrary;
+use crate::compiled::{refused, PyControllerLibrary};
 use crate::control::PyScenario;
 use crate::convert::{read_vec, vec_to_py, IntoPy};
 use crate::spatial_plant::{PySpatialGrasp, PySpatialPlant};
@@ -113,10 +113,6 @@ fn user_kind(
     }
 }
 
-fn refused(msg: String) -> PyErr {
-    PyValueError::new_err(msg)
-}
-
 fn only<T>(what: &str, dim: &str) -> PyResult<T> {
     Err(PyValueError::new_err(format!(
         "{what}: a {dim} controller's (this one is not)"
@@ -188,10 +184,8 @@ impl Space {
         f: &Bound<'_, PyAny>,
     ) -> PyResult<()> {
         let n = self.meas.q.len();
-        let (xs, vs, fs) = &mut self.xvf;
-        read_vec(py, x, "x", xs)?;
-        read_vec(py, v, "v", vs)?;
-        read_vec(py, f, "F", fs)?;
+        crate::convert::read_protocol(py, x, v, f, &mut self.xvf)?;
+        let (xs, vs, fs) = &self.xvf;
         let qq = Quaternion::new(xs[n + 3], xs[n + 4], xs[n + 5], xs[n + 6]);
         if !(qq.norm() - 1.0).abs().lt(&1e-6) {
             return Err(PyValueError::new_err(

@@ -137,6 +137,20 @@ impl<T> IntoPy<T> for dualarm_core::Result<T> {
     }
 }
 
+/// The controller protocol's `x`, `v` and `F` into their buffers (sized by the caller: the
+/// lengths they must have), each read and checked by [`read_vec`].
+pub fn read_protocol(
+    py: Python<'_>,
+    x: &Bound<'_, PyAny>,
+    v: &Bound<'_, PyAny>,
+    f: &Bound<'_, PyAny>,
+    bufs: &mut (Vec<f64>, Vec<f64>, Vec<f64>),
+) -> PyResult<()> {
+    read_vec(py, x, "x", &mut bufs.0)?;
+    read_vec(py, v, "v", &mut bufs.1)?;
+    read_vec(py, f, "F", &mut bufs.2)
+}
+
 /// Read a 1-D float argument (ndarray, list or tuple) of exactly `len` finite entries into
 /// `out`. Shape or length mismatches raise `dualarm.DimensionError` (a `ValueError`) saying
 /// expected vs got; NaN or inf raise `dualarm.NonFiniteError`.
