@@ -84,6 +84,8 @@ class SpatialPD:
         self.d = d
         self.p0, self.r0 = np.asarray(sc.pos, float), quat_matrix(sc.quat)
         traj = setup.scenario["trajectory"]
+        if "waypoints" in traj:
+            raise ValueError("SpatialPD follows the lift-and-turn shorthand, not waypoints")
         self.lift, self.turn = np.asarray(traj["lift"], float), np.asarray(traj["turn"], float)
         self.t0, self.t1 = float(traj["start"]), float(traj["end"])
         internal = setup.scenario["internal"]

@@ -552,8 +552,12 @@ pub struct Scenario {
     pub goal: [f64; 3],
     /// Start time of the quintic motion, s.
     pub move_start: f64,
-    /// Duration of the quintic motion, s (then hold).
+    /// Duration of the motion, s (then hold; with waypoints, from `move_start` to the last).
     pub move_duration: f64,
+    /// The poses the object passes through, `(t, (x, y, theta))` (s; m, rad), times
+    /// increasing after `move_start`; empty: one quintic to `goal` (the shorthand). With
+    /// waypoints, `goal` is the last one's pose.
+    pub waypoints: Vec<(f64, [f64; 3])>,
     /// Desired internal force `V_Id` (compression, N; for a rigid grasp also shear N, bending N m).
     pub v_id: Vec<f64>,
     /// Ramp time of the desired internal force, s (0 = step at t = 0).
@@ -1011,9 +1015,52 @@ impl Reader<'_> {
         }
         let tv = self.field(root, "", "trajectory")?;
         self.known_keys(tv, "trajectory", &schema::names(schema::TRAJECTORY))?;
-        let goal = self.nums_at(tv, "trajectory", "goal", Some(3))?;
         let move_start = self.opt_nonneg(tv, "trajectory", "start", 0.0)?;
-        let move_duration = self.positive_at(tv, "trajectory", "duration")?;
+        let (goal, move_duration, waypoints) = match self.opt(tv, "waypoints") {
+            None => (
+                self.nums_at(tv, "trajectory", "goal", Some(3))?,
+                self.positive_at(tv, "trajectory", "duration")?,
+                Vec::new(),
+            ),
+            Some(wv) => {
+                for key in ["goal", "duration"] {
+                    if let Some(v) = self.opt(tv, key) {
+                        return Err(self.err(
+                            &join("trajectory", key),
+                            Some(v),
+                            "goal and duration are the shorthand of one move; with waypoints, give the last pose as a waypoint",
+                        ));
+                    }
+                }
+                let wa = self.array(wv, "trajectory.waypoints")?;
+                if wa.is_empty() {
+                    return Err(self.err(
+                        "trajectory.waypoints",
+                        Some(wv),
+                        "at least one waypoint",
+                    ));
+                }
+                let mut points = Vec::with_capacity(wa.len());
+                let mut prev = move_start;
+                for (k, w) in wa.iter().enumerate() {
+                    let p = format!("trajectory.waypoints[{k}]");
+                    self.known_keys(w, &p, &schema::names(schema::WAYPOINT))?;
+                    let t = self.f64_at(w, &p, "t")?;
+                    if !(t > prev) {
+                        return Err(self.err(
+                            &join(&p, "t"),
+                            self.opt(w, "t"),
+                            "times must increase, the first after trajectory.start",
+                        ));
+                    }
+                    prev = t;
+                    let pose = self.nums_at(w, &p, "pose", Some(3))?;
+                    points.push((t, [pose[0], pose[1], pose[2]]));
+                }
+                let last = points[points.len() - 1];
+                (last.1.to_vec(), last.0 - move_start, points)
+            }
+        };
         let fv = self.field(root, "", "force")?;
         self.known_keys(fv, "force", &schema::names(schema::FORCE))?;
         let nb = model.object.grasp.n_internal(Dim::Plane);
@@ -1062,6 +1109,7 @@ impl Reader<'_> {
             goal: [goal[0], goal[1], goal[2]],
             move_start,
             move_duration,
+            waypoints,
             v_id,
             force_ramp,
             controller,

@@ -32,6 +32,8 @@ pub enum Kind {
     Object(&'static [Field]),
     /// An array of exactly `n` objects with these keys.
     Objects(usize, &'static [Field]),
+    /// A non-empty array of objects with these keys.
+    List(&'static [Field]),
     /// A model: a file name relative to the scenario, or the model object inline.
     ModelRef,
     /// The controller: `type` selects the gains and switches tables.
@@ -367,13 +369,23 @@ pub const IMPEDANCE_SWITCHES: &[Field] = &[
 ];
 /// Keys of the `controller` object (the gains and switches follow `type`).
 pub const CONTROLLER: &[&str] = &["type", "gains", "switches"];
-/// The object trajectory.
+/// One waypoint of the object's path (`trajectory.waypoints[k]`).
+pub const WAYPOINT: &[Field] = &[
+    f("t", Kind::NonNegative, true, "time of the waypoint, s"),
+    f(
+        "pose",
+        Kind::Numbers(Some(3)),
+        true,
+        "object pose there (x, y, theta), m and rad",
+    ),
+];
+/// The object trajectory: `goal` and `duration` (one quintic), or `waypoints`.
 pub const TRAJECTORY: &[Field] = &[
     f(
         "goal",
         Kind::Numbers(Some(3)),
-        true,
-        "goal object pose (x, y, theta)",
+        false,
+        "goal object pose (x, y, theta); required unless waypoints",
     ),
     f(
         "start",
@@ -384,8 +396,14 @@ pub const TRAJECTORY: &[Field] = &[
     f(
         "duration",
         Kind::Positive,
-        true,
-        "duration of the quintic move, s",
+        false,
+        "duration of the quintic move, s; required unless waypoints",
+    ),
+    f(
+        "waypoints",
+        Kind::List(WAYPOINT),
+        false,
+        "instead of goal and duration: poses the object passes through at rest-free times after start, smoothly (continuous acceleration), at rest at the last",
     ),
 ];
 /// The desired internal force.
@@ -513,6 +531,9 @@ fn kind_schema(k: Kind) -> Value {
         Kind::Object(fields) => object_schema(fields),
         Kind::Objects(n, fields) => {
             json!({"type": "array", "minItems": n, "maxItems": n, "items": object_schema(fields)})
+        }
+        Kind::List(fields) => {
+            json!({"type": "array", "minItems": 1, "items": object_schema(fields)})
         }
         Kind::ModelRef => json!({"oneOf": [{"type": "string"}, object_schema(MODEL)]}),
         Kind::Controller => json!({"oneOf": [

@@ -57,7 +57,7 @@
 
 use nalgebra::{DMatrix, Matrix3, UnitQuaternion, Vector3, Vector6};
 
-use crate::error::{check_len, Result};
+use crate::error::{check_len, Error, Result};
 use crate::signals::Controller;
 pub use crate::signals::{SpatialDiagnostics, SpatialMeasurement};
 pub use crate::spatial_kinematics::SpatialKinematics;
@@ -68,7 +68,9 @@ pub use crate::spatial_scenario::{
     SingularSettings, SpatialControllerParams, SpatialImpedanceGains, SpatialRacGains,
     SpatialScenario,
 };
-pub use crate::trajectory::{quintic, InternalSetpoint, SpatialRef, SpatialTrajectory};
+pub use crate::trajectory::{
+    quintic, InternalSetpoint, SpatialPath, SpatialRef, SpatialTrajectory, SpatialWaypoint,
+};
 
 impl SpatialMeasurement {
     /// A measurement of `n` joints in all and a wrench of `nf` entries, every entry zero and
@@ -119,19 +121,34 @@ pub struct SpatialObserver {
 /// twin): the object frame's trajectory from its initial pose, and the internal setpoint.
 #[derive(Debug, Clone)]
 pub struct SpatialReferences {
-    traj: SpatialTrajectory,
+    traj: SpatialPath,
     internal: InternalSetpoint,
     pose0: Pose,
 }
 
 impl SpatialReferences {
     /// Scenario `s`'s references, the trajectory from the object frame's pose `pose0`.
-    pub fn new(s: &SpatialScenario, pose0: Pose) -> SpatialReferences {
-        SpatialReferences {
-            traj: s.trajectory.clone(),
+    pub fn new(s: &SpatialScenario, pose0: Pose) -> Result<SpatialReferences> {
+        let traj = s
+            .trajectory
+            .path()
+            .map_err(|(key, value, reason)| Error::Model {
+                file: if s.name.is_empty() {
+                    "scenario".into()
+                } else {
+                    s.name.clone()
+                },
+                path: format!("trajectory.{key}")
+                    .trim_end_matches('.')
+                    .to_string(),
+                value,
+                reason,
+            })?;
+        Ok(SpatialReferences {
+            traj,
             internal: s.internal.clone(),
             pose0,
-        }
+        })
     }
 
     /// The object frame's desired pose, twist `[v; omega]` and its rate at `t` (s): world
@@ -157,7 +174,7 @@ impl SpatialObserver {
         };
         Ok(SpatialObserver {
             ndd: vec![0.0; kin.r(0) + kin.r(1)],
-            refs: SpatialReferences::new(s, pose0),
+            refs: SpatialReferences::new(s, pose0)?,
             kappa,
             kin,
         })
@@ -199,9 +216,9 @@ pub fn controller(
 ) -> Result<Box<dyn SpatialController + Send + Sync>> {
     s.check_grasp(scene.body.grasp, "scenario")?;
     Ok(match &s.controller {
-        SpatialControllerParams::Rac(g) => Box::new(SpatialRac::new(scene, s, *g, pose0)),
+        SpatialControllerParams::Rac(g) => Box::new(SpatialRac::new(scene, s, *g, pose0)?),
         SpatialControllerParams::Impedance(g) => {
-            Box::new(SpatialImpedance::new(scene, s, *g, pose0))
+            Box::new(SpatialImpedance::new(scene, s, *g, pose0)?)
         }
     })
 }
@@ -256,12 +273,12 @@ impl SpatialRac {
         s: &SpatialScenario,
         gains: SpatialRacGains,
         pose0: Pose,
-    ) -> SpatialRac {
+    ) -> Result<SpatialRac> {
         let kin = SpatialKinematics::new(scene, singular_options(s));
         let r = kin.r(0) + kin.r(1);
-        SpatialRac {
+        Ok(SpatialRac {
             gains,
-            refs: SpatialReferences::new(s, pose0),
+            refs: SpatialReferences::new(s, pose0)?,
             dt: s.dt,
             int_e: [0.0; 6],
             int_f: vec![0.0; kin.nb],
@@ -269,7 +286,7 @@ impl SpatialRac {
             saved: ([0.0; 6], vec![0.0; kin.nb], vec![0.0; r]),
             sc: Scratch::new(&kin),
             kin,
-        }
+        })
     }
 
     fn step_inner(
@@ -408,12 +425,12 @@ impl SpatialImpedance {
         s: &SpatialScenario,
         gains: SpatialImpedanceGains,
         pose0: Pose,
-    ) -> SpatialImpedance {
+    ) -> Result<SpatialImpedance> {
         let kin = SpatialKinematics::new(scene, singular_options(s));
         let k = 2 * kin.m;
-        SpatialImpedance {
+        Ok(SpatialImpedance {
             gains,
-            refs: SpatialReferences::new(s, pose0),
+            refs: SpatialReferences::new(s, pose0)?,
             dt: s.dt,
             sc: Scratch::new(&kin),
             e: vec![0.0; k],
@@ -423,7 +440,7 @@ impl SpatialImpedance {
             wd: DMatrix::zeros(6, k),
             wpd: DMatrix::zeros(k, 6),
             kin,
-        }
+        })
     }
 
     fn step_inner(

@@ -174,14 +174,13 @@ impl SpatialScenario {
                 ),
             );
         }
-        let t = &self.trajectory;
-        if !(t.lift.iter().chain(&t.turn).all(|x| x.is_finite())
-            && t.start.is_finite()
-            && t.end.is_finite()
-            && t.start >= 0.0
-            && t.end > t.start)
-        {
-            return bad("trajectory", format!("{t:?}"), "finite; 0 <= start < end");
+        if let Err((key, value, why)) = self.trajectory.path() {
+            let path = if key.is_empty() {
+                "trajectory".to_string()
+            } else {
+                format!("trajectory.{key}")
+            };
+            return bad(&path, value, &why);
         }
         let i = &self.internal;
         if !(i.setpoint.iter().all(|x| x.is_finite()) && i.ramp.is_finite() && i.ramp >= 0.0) {

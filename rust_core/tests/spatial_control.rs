@@ -10,7 +10,7 @@
 
 mod common;
 
-use approx::assert_relative_eq;
+use approx::{assert_abs_diff_eq, assert_relative_eq};
 use dualarm_core::geometry::GraspType;
 use dualarm_core::spatial_control::{
     controller, SpatialController, SpatialDiagnostics, SpatialKinematics, SpatialMeasurement,
@@ -359,4 +359,48 @@ fn the_divergence_test_reads_the_pose_error_the_grasp_holds() {
     let mut d = SpatialDiagnostics::zeros(&k);
     d.pose_error[5] = DIVERGED_POSE_ERROR * 1.001; // a rigid grasp holds the attitude
     assert!(diverged(&meas, &d));
+}
+
+/// The shipped waypoint scenario's path (`trajectory.waypoints`): from rest at the initial
+/// pose through every waypoint's pose at its time, at rest at the last; its twist and twist
+/// rate the pose's derivatives (central differences), continuous across every waypoint.
+#[test]
+fn waypoint_path_passes_its_poses_smoothly() {
+    use dualarm_core::spatial_control::SpatialPath;
+    use nalgebra::UnitQuaternion;
+    let f = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../models/scenes/two_pandas_box_rigid_rac_waypoints.json");
+    let s = SpatialScenario::from_json(&std::fs::read_to_string(f).unwrap(), "wp").unwrap();
+    let path = s.trajectory.path().unwrap();
+    assert!(matches!(path, SpatialPath::Waypoints { .. }));
+    let pose0 = Pose {
+        p: Vector3::new(0.4, -0.1, 0.3),
+        q: UnitQuaternion::from_euler_angles(0.1, -0.2, 0.3),
+    };
+    let at = |t: f64| path.eval(&pose0, t);
+    for w in s.trajectory.waypoints.as_ref().unwrap() {
+        let r = at(w.t);
+        assert_abs_diff_eq!(r.pose.p, pose0.p + Vector3::from(w.lift), epsilon = 1e-15);
+        let q = UnitQuaternion::from_scaled_axis(Vector3::from(w.turn)) * pose0.q;
+        assert!(r.pose.q.angle_to(&q) < 1e-14);
+        // continuous across the waypoint: both sides' twist and twist rate meet
+        let (l, rr) = (at(w.t - 1e-9), at(w.t + 1e-9));
+        assert_abs_diff_eq!(l.twist, rr.twist, epsilon = 1e-7);
+        assert_abs_diff_eq!(l.acc, rr.acc, epsilon = 1e-5);
+    }
+    for t in [0.0, 0.5, path.end(), s.duration] {
+        assert_abs_diff_eq!(at(t).twist.norm() + at(t).acc.norm(), 0.0);
+    }
+    let h = 1e-6;
+    for t in [0.7, 1.49, 1.8, 2.51, 3.2] {
+        let (a, b, c) = (at(t - h), at(t), at(t + h));
+        let v = (c.pose.p - a.pose.p) / (2.0 * h);
+        let w = (c.pose.q * a.pose.q.inverse()).scaled_axis() / (2.0 * h);
+        assert_abs_diff_eq!(
+            b.twist,
+            Vector6::new(v[0], v[1], v[2], w[0], w[1], w[2]),
+            epsilon = 1e-8
+        );
+        assert_abs_diff_eq!(b.acc, (c.twist - a.twist) / (2.0 * h), epsilon = 1e-6);
+    }
 }

@@ -33,7 +33,7 @@ use crate::object::Object;
 /// The controller trait (the loop's, of both dimensions: [`crate::signals::Controller`]).
 pub use crate::signals::Controller;
 use crate::signals::{Diagnostics, Measurement};
-use crate::trajectory::{ForceProfile, ObjectRef, Quintic};
+use crate::trajectory::{ForceProfile, ObjectPath, ObjectRef};
 
 pub use impedance::Impedance;
 pub use rac::Rac;
@@ -365,7 +365,7 @@ fn copy3(g: &Matrix3<f64>, out: &mut DMatrix<f64>) {
 #[derive(Debug, Clone)]
 pub struct References {
     /// Object trajectory.
-    pub traj: Quintic,
+    pub traj: ObjectPath,
     /// Desired internal force.
     pub force: ForceProfile,
 }

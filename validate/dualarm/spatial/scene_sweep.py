@@ -110,8 +110,13 @@ def sample(
         inertia=scene.inertia * np.sqrt(np.outer(f_i, f_i)),
     )
     d = json.loads(json.dumps(doc))
-    d["trajectory"]["lift"] = list(rng.uniform(-0.1, 0.1, 3))
-    d["trajectory"]["turn"] = list(rng.uniform(-0.3, 0.3, 3))
+    if "waypoints" in d["trajectory"]:  # each waypoint moved by what the shorthand draws
+        for w in d["trajectory"]["waypoints"]:
+            w["lift"] = [x + y for x, y in zip(w["lift"], rng.uniform(-0.1, 0.1, 3), strict=True)]
+            w["turn"] = [x + y for x, y in zip(w["turn"], rng.uniform(-0.3, 0.3, 3), strict=True)]
+    else:
+        d["trajectory"]["lift"] = list(rng.uniform(-0.1, 0.1, 3))
+        d["trajectory"]["turn"] = list(rng.uniform(-0.3, 0.3, 3))
     for k, v in d["controller"].items():
         if k != "type" and isinstance(v, (int, float)) and not isinstance(v, bool):
             d["controller"][k] = float(v) * rng.uniform(0.8, 1.2)

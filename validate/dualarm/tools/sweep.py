@@ -115,11 +115,19 @@ def sample_documents(
             params[f"{key}_factor"] = f
     start = np.array(model["grasp"]["object_pose"])
     amp = _uniform(rng, ranges["amplitude"])
-    goal = start + amp * (np.array(scen["trajectory"]["goal"]) - start)
-    scen["trajectory"]["goal"] = [float(g) for g in goal]
-    params["amplitude"] = amp
     dur = _uniform(rng, ranges["duration"])
-    scen["trajectory"]["duration"] = dur
+    traj = scen["trajectory"]
+    if "waypoints" in traj:  # every pose's move scaled by amp, the times to last at dur
+        t0 = float(traj.get("start", 0.0))
+        span = float(traj["waypoints"][-1]["t"]) - t0
+        for w in traj["waypoints"]:
+            w["pose"] = [float(g) for g in start + amp * (np.array(w["pose"]) - start)]
+            w["t"] = t0 + (float(w["t"]) - t0) * dur / span
+    else:
+        goal = start + amp * (np.array(traj["goal"]) - start)
+        traj["goal"] = [float(g) for g in goal]
+        traj["duration"] = dur
+    params["amplitude"] = amp
     params["duration_s"] = dur
     vid = _uniform(rng, ranges["V_Id"])
     # the compression setpoint is drawn; a rigid grasp's shear and bending scale with it
