@@ -188,6 +188,7 @@ def load_scene(path: str | PathLike[str]) -> Scene3:
     pad = need(grasp, "pad", "grasp.")
     gravity = np.asarray(doc.get("gravity", [0.0, 0.0, -9.81]), float)
     files, names, bpos, bquat, qs, pad_pos, pad_rot, compliance = [], [], [], [], [], [], [], []
+    read: list[tuple[Any, ...]] = []  # (file, hand, base pos, base quat, model, arm) per arm
     for i, arm_doc in enumerate(doc["arms"]):
         f = resolve(need(arm_doc, "file", f"arms[{i}]."), path.parent)
         hand = need(arm_doc, "hand", f"arms[{i}].")
@@ -195,9 +196,15 @@ def load_scene(path: str | PathLike[str]) -> Scene3:
         bq = _unit_quat(path, f"arms[{i}].base_quat", arm_doc.get("base_quat", [1.0, 0, 0, 0]))
         try:  # what is wrong with an arm's file names the scene, the arm and the file
             m = shared_model(f)
-            arm = read_arm(m, hand, str(f), bp, bq)
+            read.append((f, hand, bp, bq, m, read_arm(m, hand, str(f), bp, bq)))
         except ModelError as e:
             raise ModelError(f"{path}: arms[{i}]: {e}") from None
+    # before any grasp is solved: a trunk two hands share is the first thing wrong with a scene
+    f_, _, p_, q_, _, a_ = zip(*read, strict=True)
+    _shared_joints(
+        path, f_, a_, _robot_index(f_, a_, [tuple(x) for x in p_], [tuple(x) for x in q_])
+    )
+    for i, (arm_doc, (f, hand, bp, bq, m, arm)) in enumerate(zip(doc["arms"], read, strict=True)):
         if not np.allclose(m.opt.gravity, gravity):
             raise ModelError(
                 f"{path}: gravity {gravity.tolist()}: {f} has {m.opt.gravity.tolist()}"
@@ -279,6 +286,58 @@ def arms_of(scene: Scene3) -> list[Arm3]:
             scene.files, scene.hands, scene.base_pos, scene.base_quat, strict=True
         )
     ]
+
+
+def robots(scene: Scene3, arms: Sequence[Arm3] | None = None) -> list[int]:
+    """For each arm, the index of the first arm of its robot. Arms named from one file at one
+    base pose whose chains hang from one top body of that file (a two-armed robot's torso:
+    robosuite's Baxter) are one robot: MuJoCo holds it once, its shared bodies once, under
+    the first arm's prefix ``a<k>/``; the Rust side keeps one arm per chain (the other chains'
+    bodies, on the fixed trunk, do not move it). Arms of other files, base poses or top bodies
+    (gym-aloha's two ViperX in one file) are robots of their own."""
+    arms = arms_of(scene) if arms is None else arms
+    return _robot_index(scene.files, arms, scene.base_pos, scene.base_quat)
+
+
+def _robot_index(
+    files: Sequence[Any], arms: Sequence[Arm3], base_pos: Sequence[Any], base_quat: Sequence[Any]
+) -> list[int]:
+    """:func:`robots` of arms read from ``files`` at these base poses."""
+    from dualarm.spatial.arms import shared_model
+
+    first: dict[tuple[Any, ...], int] = {}
+    return [
+        first.setdefault(
+            (str(Path(f).resolve()), _root_body(shared_model(f), a), tuple(p), tuple(q)), i
+        )
+        for i, (f, a, p, q) in enumerate(zip(files, arms, base_pos, base_quat, strict=True))
+    ]
+
+
+def prefixes(scene: Scene3, arms: Sequence[Arm3] | None = None) -> list[str]:
+    """Each arm's name prefix in the scene's MuJoCo model (:func:`mujoco_model`): ``a<k>/``,
+    ``k`` the first arm of its robot (:func:`robots`)."""
+    return [f"a{k}/" for k in robots(scene, arms)]
+
+
+def _shared_joints(
+    path: Path, files: Sequence[Path], arms: Sequence[Arm3], robot: list[int]
+) -> None:
+    """Refuse two arms of one robot whose chains share a joint (a trunk both hands ride on:
+    the closed chain's model then couples the arms), naming both arms, their hands and the
+    joint."""
+    for j, k in enumerate(robot):
+        for i in range(k, j):
+            if robot[i] != k:
+                continue
+            shared = [n for n in arms[j].joint_names if n in arms[i].joint_names]
+            if shared:
+                raise ModelError(
+                    f"{path}: arms[{i}] and arms[{j}] ({Path(files[j]).name}): both hands "
+                    f"({arms[i].hand_name}, {arms[j].hand_name}) depend on joint "
+                    f"{shared[0]}; a trunk shared by two arms is not modelled (the closed "
+                    "chain would couple them): choose hands on separate chains"
+                )
 
 
 def grasp_at(
@@ -403,10 +462,10 @@ def mujoco_model(
     ``"contact"`` (the realism model, module doc; :func:`pressed` starts it squeezing).
     ``edit(m)``: a change to the
     compiled model before the data is made (a planted error: arm ``i``'s elements are named
-    ``a<i>/<name>``)."""
+    ``a<k>/<name>``, its prefix of :func:`prefixes`)."""
     import mujoco
 
-    from dualarm.spatial.arms import arm_spec, shared_model
+    from dualarm.spatial.arms import shared_model
 
     contact = variant == "contact"
     if variant not in ("pads", "contact"):
@@ -424,44 +483,21 @@ def mujoco_model(
         spec.option.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
     spec.option.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_LIMIT)
     arms = arms_of(scene)
+    robot = robots(scene, arms)
+    prefix = [f"a{k}/" for k in robot]
     pads = []
     search = [scene.file.parent] if scene.file else []
     for i, (f, hand) in enumerate(zip(scene.files, scene.hands, strict=True)):
-        try:
-            child, left = arm_spec(Path(f), search)
-        except ValueError as e:  # MuJoCo refused a file the arm reading compiled: say which
-            why = "; ".join(x.strip() for x in str(e).splitlines() if x.strip())
-            raise ModelError(f"{scene.file or 'scene'}: arms[{i}]: {f}: {why}") from None
-        _note_left_out(f, left)
-        for j in child.joints:
-            j.frictionloss = 0.0
-        # joints off the chain (a gripper's fingers) are held at qpos0, as the Rust arm lumps
-        # their bodies into the link they hang on
-        for name in arms[i].info["locked_joints"]:
-            child.delete(child.joint(name))
-        # the controller's torques act through qfrc_applied: the file's actuators (a position
-        # servo at ctrl 0 would pull every joint to 0) go, and with them its keyframes (of its
-        # own joints), and the couplings and sensors of the off-chain joints held above (the
-        # arm's reading refuses couplings on the chain)
-        for el in [*child.actuators, *child.keys, *child.equalities, *child.tendons,
-                   *child.sensors]:  # fmt: skip
-            child.delete(el)
-        # the file's camera clip planes, else MuJoCo warns of an attach conflict
-        spec.visual.map.znear, spec.visual.map.zfar = child.visual.map.znear, child.visual.map.zfar
-        frame = spec.worldbody.add_frame(
-            pos=np.asarray(scene.base_pos[i], float), quat=np.asarray(scene.base_quat[i], float)
-        )
         m_arm = shared_model(f)
-        # the file's top body that carries the hand (a file may hold more than one arm)
-        root = _root_body(m_arm, arms[i])
-        frame.attach_body(child.body(root), f"a{i}/", "")
+        if robot[i] == i:  # the robot's first arm attaches it (once for all its arms)
+            _attach(spec, scene, i, arms, robot, search)
         if arms[i].hand_kind == "site":
             sid = mujoco.mj_name2id(m_arm, mujoco.mjtObj.mjOBJ_SITE, hand)
             body = mujoco.mj_id2name(m_arm, mujoco.mjtObj.mjOBJ_BODY, int(m_arm.site_bodyid[sid]))
             pos, quat = m_arm.site_pos[sid].copy(), m_arm.site_quat[sid].copy()
         else:
             body, pos, quat = hand, np.zeros(3), np.array([1.0, 0, 0, 0])
-        parent = spec.body(f"a{i}/{body}")
+        parent = spec.body(f"{prefix[i]}{body}")
         pad = parent.add_body(name=f"pad{i}", pos=pos, quat=quat)
         # MjSpec's add_body(pos=...) leaves the inertial frame at that same offset: the pad's
         # centre of mass is its origin
@@ -536,7 +572,8 @@ def mujoco_model(
     names: dict[str, Any] = {"qpos": [], "dof": []}
     for i, arm in enumerate(arms):
         jid = [
-            mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, f"a{i}/{n}") for n in arm.joint_names
+            mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, f"{prefix[i]}{n}")
+            for n in arm.joint_names
         ]
         names["qpos"].append([int(m.jnt_qposadr[j]) for j in jid])
         names["dof"].append([int(m.jnt_dofadr[j]) for j in jid])
@@ -550,6 +587,48 @@ def mujoco_model(
         _calibrate_contact(m, d, scene)
     mujoco.mj_forward(m, d)
     return m, d, names
+
+
+def _attach(
+    spec: Any, scene: Scene3, i: int, arms: Sequence[Arm3], robot: list[int], search: list[Path]
+) -> None:
+    """Attach arm ``i``'s robot (``robot[i] == i``: the first of its arms) to ``spec`` at the
+    arm's base pose, named ``a<i>/...``: the file's top body carrying the hand, without the
+    joints off every one of the robot's chains (held at qpos0), its actuators, keyframes,
+    couplings, tendons and sensors."""
+    from dualarm.spatial.arms import arm_spec, shared_model
+
+    f = scene.files[i]
+    try:
+        child, left = arm_spec(Path(f), search)
+    except ValueError as e:  # MuJoCo refused a file the arm reading compiled: say which
+        why = "; ".join(x.strip() for x in str(e).splitlines() if x.strip())
+        raise ModelError(f"{scene.file or 'scene'}: arms[{i}]: {f}: {why}") from None
+    _note_left_out(f, left)
+    for j in child.joints:
+        j.frictionloss = 0.0
+    # joints off the chains (a gripper's fingers) are held at qpos0, as the Rust arm lumps
+    # their bodies into the link they hang on; a joint on another of the robot's chains stays
+    members = [arms[k] for k in range(len(arms)) if robot[k] == i]
+    on_chain = {n for a in members for n in a.joint_names}
+    for name in arms[i].info["locked_joints"]:
+        if name not in on_chain and all(name in a.info["locked_joints"] for a in members):
+            child.delete(child.joint(name))
+    # the controller's torques act through qfrc_applied: the file's actuators (a position
+    # servo at ctrl 0 would pull every joint to 0) go, and with them its keyframes (of its
+    # own joints), and the couplings and sensors of the off-chain joints held above (the
+    # arm's reading refuses couplings on the chain)
+    for el in [*child.actuators, *child.keys, *child.equalities, *child.tendons,
+               *child.sensors]:  # fmt: skip
+        child.delete(el)
+    # the file's camera clip planes, else MuJoCo warns of an attach conflict
+    spec.visual.map.znear, spec.visual.map.zfar = child.visual.map.znear, child.visual.map.zfar
+    frame = spec.worldbody.add_frame(
+        pos=np.asarray(scene.base_pos[i], float), quat=np.asarray(scene.base_quat[i], float)
+    )
+    # the file's top body that carries the hand (a file may hold more than one arm)
+    root = _root_body(shared_model(f), arms[i])
+    frame.attach_body(child.body(root), f"a{i}/", "")
 
 
 def pressed(scene: Scene3, depth: Sequence[float], arms: Sequence[Arm3] | None = None) -> Scene3:

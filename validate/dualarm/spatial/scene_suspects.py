@@ -181,21 +181,24 @@ def plant(
     dv = delta(prm, size)
     head, _, rest = label.partition(" ")
     if head.startswith("arm"):
+        from dualarm.spatial.scene3d import prefixes
+
         a = int(head[3:])
+        pre = prefixes(scene)[a]
         words = rest.split(" ")
         name, what = " ".join(words[:-1]), words[-1]
         obj = mujoco.mjtObj
 
         def edit(m: mujoco.MjModel) -> None:
             if what in ("armature", "damping"):
-                j = mujoco.mj_name2id(m, obj.mjOBJ_JOINT, f"a{a}/{name}")
+                j = mujoco.mj_name2id(m, obj.mjOBJ_JOINT, f"{pre}{name}")
                 arr = m.dof_armature if what == "armature" else m.dof_damping
                 arr[m.jnt_dofadr[j]] += dv
                 return
             body, kind = (" ".join(words[:-2]), words[-2]) if len(words) > 2 else (name, what)
-            b = mujoco.mj_name2id(m, obj.mjOBJ_BODY, f"a{a}/{body}")
+            b = mujoco.mj_name2id(m, obj.mjOBJ_BODY, f"{pre}{body}")
             if what == "mass":
-                m.body_mass[mujoco.mj_name2id(m, obj.mjOBJ_BODY, f"a{a}/{name}")] += dv
+                m.body_mass[mujoco.mj_name2id(m, obj.mjOBJ_BODY, f"{pre}{name}")] += dv
             elif kind == "com":
                 m.body_ipos[b]["xyz".index(what)] += dv
                 m.body_sameframe[b] = 0  # else MuJoCo keeps the centre of mass at the origin

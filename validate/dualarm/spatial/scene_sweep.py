@@ -65,6 +65,7 @@ def sample(
 ) -> tuple[Sides, str, dict[str, Any]]:
     """Sample ``index`` of the sweep: ``(Sides, scenario text, changes)`` (module doc)."""
     from dualarm.spatial.arms import build
+    from dualarm.spatial.scene3d import prefixes
     from dualarm.spatial.scene_control import Sides
     from dualarm.spatial.scene_suspects import _arm_parts
 
@@ -76,15 +77,19 @@ def sample(
         arm_changes.append(ch)
         arms.append(build(_apply(params, ch), hand, kind, info))
     names = [p[0]["body_names"] for p in parts]
+    pre = prefixes(scene)
 
     def edit(
-        m: mujoco.MjModel, arm_changes: list[Any] = arm_changes, names: list[Any] = names
+        m: mujoco.MjModel,
+        arm_changes: list[Any] = arm_changes,
+        names: list[Any] = names,
+        pre: list[str] = pre,
     ) -> None:
         import mujoco
 
         for a, ch in enumerate(arm_changes):
             for where, v in ch.items():
-                b = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, f"a{a}/{names[a][where[1]]}")
+                b = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, f"{pre[a]}{names[a][where[1]]}")
                 if where[0] == "body_mass":
                     m.body_mass[b] = v
                 elif where[0] == "body_ipos":

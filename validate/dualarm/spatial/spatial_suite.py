@@ -175,13 +175,17 @@ def frames(scene: Scene3, traces: dict[str, Any], path: Path) -> str:
         return np.flipud(rgb).copy()
 
     cam = mujoco.MjvCamera()
-    cam.lookat[:] = scene.pos
-    # look across the line through the hands (both arms side by side in the frame)
+    # look across the line through the hands (both arms side by side in the frame), from
+    # far enough that the sphere around every geom of the scene at its start fits the view
     from dualarm.spatial.arms import quat_matrix
 
+    mujoco.mj_forward(m, d)
+    centre, radius = _extent(m, d)
+    cam.lookat[:] = centre
     d_h = quat_matrix(scene.quat) @ (np.asarray(scene.pad_pos[1]) - scene.pad_pos[0])
     azimuth = float(np.degrees(np.arctan2(d_h[1], d_h[0]))) + 90.0
-    cam.distance, cam.azimuth, cam.elevation = 1.3, azimuth, -25.0
+    half = np.radians(float(m.vis.global_.fovy)) / 2
+    cam.distance, cam.azimuth, cam.elevation = radius / np.sin(half), azimuth, -25.0
     n = len(traces["rust"]["t"])
     rows = list(traces)
     fig, axes = plt.subplots(len(rows), FRAMES, figsize=(2.2 * FRAMES, 1.8 * len(rows)))
@@ -210,6 +214,18 @@ def frames(scene: Scene3, traces: dict[str, Any], path: Path) -> str:
         con.free()
         gl.free()
     return ""
+
+
+def _extent(m: Any, d: Any) -> tuple[np.ndarray, float]:
+    """The centre (world, m) of the box around every geom's bounding sphere in the state
+    ``d`` (planes, of no bound, left out), and the radius of the sphere about it holding
+    them all."""
+    keep = m.geom_rbound > 0
+    pos, r = d.geom_xpos[keep], m.geom_rbound[keep]
+    if not len(r):
+        return np.zeros(3), 1.0
+    centre = ((pos - r[:, None]).min(axis=0) + (pos + r[:, None]).max(axis=0)) / 2
+    return centre, float((np.linalg.norm(pos - centre, axis=1) + r).max())
 
 
 def spatial_drawings(
