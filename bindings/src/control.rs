@@ -326,7 +326,9 @@ pub fn write_trace_csv(
     let shape = Shape {
         dim: Dim::Plane,
         grasp,
-        ns: [width_of(Width::Joints), 0],
+        joints: width_of(Width::Joints),
+        arms: 2,
+        internal: grasp.n_internal(Dim::Plane),
         nr: width_of(Width::Null),
     };
     let mut tr = Trace::empty("", shape, 0);

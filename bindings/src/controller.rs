@@ -391,9 +391,9 @@ impl PyController {
         let s = SpatialScenario::from_json(scenario, file).py_err(py)?;
         let p = plant.plant.lock().unwrap();
         let sc = p.scene();
-        s.check_grasp(sc.body.grasp, file).py_err(py)?;
-        let n = [sc.arms[0].n(), sc.arms[1].n()];
-        let mut st = SpatialState::zeros(n);
+        s.check_grasp(&sc.body, file).py_err(py)?;
+        let n: Vec<usize> = sc.arms.iter().map(|a| a.n()).collect();
+        let mut st = SpatialState::zeros(&n);
         p.state_into(&mut st);
         let user = user_kind(&python, &library)?;
         let python_obj = python.as_ref().map(|o| o.clone_ref(py));

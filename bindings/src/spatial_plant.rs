@@ -185,28 +185,31 @@ impl PySpatialPlant {
                 inertia: m3(&pad_inertia[i], "pad_inertia")?,
             });
         }
-        let comp = compliance.map(|c| Compliance {
-            k_lin: c[0],
-            d_lin: c[1],
-            k_rot: c[2],
-            d_rot: c[3],
-        });
+        let comp = compliance
+            .iter()
+            .map(|c| Compliance {
+                k_lin: c[0],
+                d_lin: c[1],
+                k_rot: c[2],
+                d_rot: c[3],
+            })
+            .collect();
         if twist.len() != 6 || !twist.iter().all(|x| x.is_finite()) {
             return Err(PyValueError::new_err("twist: expected 6 finite numbers"));
         }
         let scene = SpatialScene::new(
-            [arms.0.arm.clone(), arms.1.arm.clone()],
+            vec![arms.0.arm.clone(), arms.1.arm.clone()],
             mass,
             m3(&inertia, "inertia")?,
             grasp,
-            [pads[0], pads[1]],
+            &pads,
             comp,
             v3(&gravity, "gravity")?,
         )
         .py_err(py)?;
         let state = SpatialState {
-            q,
-            qd,
+            q: q.to_vec(),
+            qd: qd.to_vec(),
             pose: Pose {
                 p: v3(&pos, "pos")?,
                 q: unit_quat(&quat, "quat")?,
@@ -237,7 +240,7 @@ impl PySpatialPlant {
         py.detach(|| {
             let mut p = plant.lock().unwrap();
             for _ in 0..steps {
-                p.step([&tau0, &tau1], dt)?;
+                p.step(&[&tau0, &tau1], dt)?;
             }
             Ok(())
         })

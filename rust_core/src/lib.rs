@@ -17,11 +17,11 @@
 //! wall-clock split `dualarm bench` reports). In 3-D: [`spatial`] (spatial serial arms read from MuJoCo
 //! models: FK, `J`, `J_dot q_dot`, `M`, `h` with gravity, passive forces; eq. 1 in 3-D),
 //! [`spatial_object`] (the object in SE(3), the 3-D grasp matrix and internal-wrench basis;
-//! eqs. 2-5 in 3-D), [`spatial_plant`] (two spatial arms, the object and 6-D grasp springs:
+//! eqs. 2-5 in 3-D), [`spatial_plant`] (two or more spatial arms, the object and 6-D grasp springs:
 //! the 3-D reference plant), [`spatial_control`] (both controllers in 3-D, the observer), [`spatial_kinematics`] (what
 //! they share each period),
 //! [`spatial_scenario`] (the 3-D scenario file), [`spatial_run`] (3-D runs in the one loop, their trace). Shared:
-//! [`geometry`] (the plane and space, one grasp type for both), [`linkage`] (the internal forces of any number of hands, both dimensions: the virtual-linkage basis; not yet used by the plants and controllers, which hold two arms), [`external`] (a controller whose torques come from outside the core, observed as the built-in ones), [`abi`] (the C ABI of compiled controllers, `include/dualarm_controller.h`), [`error`] (one error type), [`schema`] (the keys of the files and their JSON Schema), [`strict`] (files read by serde with the strict
+//! [`geometry`] (the plane and space, one grasp type for both), [`linkage`] (the internal forces of any number of hands, both dimensions: the virtual-linkage basis; the 3-D object's for three or more hands), [`external`] (a controller whose torques come from outside the core, observed as the built-in ones), [`abi`] (the C ABI of compiled controllers, `include/dualarm_controller.h`), [`error`] (one error type), [`schema`] (the keys of the files and their JSON Schema), [`strict`] (files read by serde with the strict
 //! reader's errors: the JSON path, the value, the nearest valid key). Units
 //! are SI, frames are the world's unless a name or doc says otherwise, and `F` is always the
 //! force (and moment) the arms apply **on the object**.

@@ -371,8 +371,6 @@ fn rank(w: &DMatrix<f64>) -> usize {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::object::Object;
-    use crate::spatial_object::{Pose, SpatialObject};
     use approx::assert_abs_diff_eq;
     use nalgebra::UnitQuaternion;
 
@@ -435,45 +433,6 @@ mod tests {
                     }
                 }
             }
-        }
-    }
-
-    /// Two hands: today's two-hand bases, column for column, in both dimensions.
-    #[test]
-    fn two_hands_are_the_two_hand_models() {
-        let hands = [
-            Vector3::new(0.02, -0.125, 0.01),
-            Vector3::new(-0.01, 0.125, 0.0),
-        ];
-        let pose = Pose {
-            p: Vector3::new(0.4, 0.1, 0.3),
-            q: UnitQuaternion::from_euler_angles(0.2, -0.3, 0.9),
-        };
-        for grasp in [GraspType::Point, GraspType::Rigid] {
-            let o = SpatialObject::new(1.0, Matrix3::identity(), grasp, hands, "t").unwrap();
-            let mut want = DMatrix::zeros(o.wrench_len(), grasp.n_internal(Dim::Space));
-            o.internal_basis(&pose, &mut want).unwrap();
-            let l = Linkage::new(Dim::Space, grasp, &hands, "t").unwrap();
-            let (_, got) = sized(&l, pose.q.to_rotation_matrix().matrix());
-            assert_abs_diff_eq!(got, want, epsilon = 1e-15);
-            assert_eq!(l.names(), grasp.internal_names(Dim::Space));
-        }
-        let model: crate::model::Model =
-            crate::model::Model::from_json_str(include_str!("../../models/paper.json"), "paper")
-                .unwrap();
-        let a = model.object.half_length;
-        for grasp in [GraspType::Point, GraspType::Rigid] {
-            let mut params = (*model.object).clone();
-            params.grasp = grasp;
-            let o = Object::new(params);
-            let theta = 0.7;
-            let mut want = DMatrix::zeros(2 * o.m(), o.n_internal());
-            o.internal_basis_into(theta, &mut want);
-            let d = [Vector3::new(-a, 0.0, 0.0), Vector3::new(a, 0.0, 0.0)];
-            let l = Linkage::new(Dim::Plane, grasp, &d, "t").unwrap();
-            let (_, got) = sized(&l, &rot_z(theta));
-            assert_abs_diff_eq!(got, want, epsilon = 1e-15);
-            assert_eq!(l.names(), grasp.internal_names(Dim::Plane));
         }
     }
 

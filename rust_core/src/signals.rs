@@ -105,9 +105,9 @@ pub struct DiagnosticsOf<const E: usize> {
     pub n_dot_d: Vec<f64>,
     /// Manipulability of each arm's task rows, `sqrt(det(J J^T))` (m^2 planar point grasp;
     /// m^3 for three position rows; with angle rows times rad per row).
-    pub w: [f64; 2],
+    pub w: Vec<f64>,
     /// Whether each arm's decomposition used the singular fallback.
-    pub fallback: [bool; 2],
+    pub fallback: Vec<bool>,
     /// How many leading components of `pose_error` the grasp holds: all in the plane and for
     /// a 3-D rigid grasp; 3 for a 3-D point grasp (the spin about the line through the hands
     /// is free, its attitude error no sign of divergence). What the loop's divergence test
@@ -121,17 +121,17 @@ pub type Diagnostics = DiagnosticsOf<3>;
 pub type SpatialDiagnostics = DiagnosticsOf<6>;
 
 impl<const E: usize> DiagnosticsOf<E> {
-    /// Zeros for `nb` internal components and `r` null velocities, `held` pose-error
-    /// components held.
-    pub fn sized(nb: usize, r: usize, held: usize) -> DiagnosticsOf<E> {
+    /// Zeros for `nb` internal components, `r` null velocities and `arms` arms, `held`
+    /// pose-error components held.
+    pub fn sized(nb: usize, r: usize, held: usize, arms: usize) -> DiagnosticsOf<E> {
         DiagnosticsOf {
             v_i: vec![0.0; nb],
             v_id: vec![0.0; nb],
             pose_error: [0.0; E],
             n_dot: vec![0.0; r],
             n_dot_d: vec![0.0; r],
-            w: [0.0; 2],
-            fallback: [false; 2],
+            w: vec![0.0; arms],
+            fallback: vec![false; arms],
             held,
         }
     }
@@ -139,9 +139,11 @@ impl<const E: usize> DiagnosticsOf<E> {
     /// Each arm's manipulability `w` (m^2 planar, m^3 in 3-D) and singular-fallback flag (its
     /// decomposition in `decs`, eqs. 7-9) into these diagnostics: what every controller and
     /// observer records last.
-    pub fn record_arms(&mut self, w: [f64; 2], decs: &[crate::decompose::Decomposition]) {
-        self.w = w;
-        self.fallback = [decs[0].fallback, decs[1].fallback];
+    pub fn record_arms(&mut self, w: &[f64], decs: &[crate::decompose::Decomposition]) {
+        self.w.copy_from_slice(w);
+        for (f, d) in self.fallback.iter_mut().zip(decs) {
+            *f = d.fallback;
+        }
     }
 
     /// The common tail of a control step, either dimension: [`DiagnosticsOf::record_arms`],
@@ -149,7 +151,7 @@ impl<const E: usize> DiagnosticsOf<E> {
     /// returns NaN torques; on error `tau` is left as it was).
     pub fn finish_step(
         &mut self,
-        w: [f64; 2],
+        w: &[f64],
         decs: &[crate::decompose::Decomposition],
         buf: &[f64],
         tau: &mut [f64],
@@ -167,7 +169,7 @@ impl Diagnostics {
         let nb = model.object.grasp.n_internal(Dim::Plane);
         let m = model.object.grasp.per_hand(Dim::Plane);
         let r = model.arms[0].n() + model.arms[1].n() - 2 * m;
-        Diagnostics::sized(nb, r, 3)
+        Diagnostics::sized(nb, r, 3, 2)
     }
 }
 

@@ -1,4 +1,4 @@
-//! The paper's two controllers in 3-D, for two spatial arms ([`crate::spatial`]) holding one
+//! The paper's two controllers in 3-D, for two or more spatial arms ([`crate::spatial`]) holding one
 //! object ([`crate::spatial_object`]) in the scene of [`crate::spatial_plant`]: RAC with PI
 //! control of every internal component (eq. 12) and impedance control in three subspaces (eq.
 //! 17), with null motion toward maximal manipulability where an arm is redundant (`r = n - m >
@@ -60,8 +60,8 @@ use nalgebra::{DMatrix, Matrix3, UnitQuaternion, Vector3, Vector6};
 use crate::error::{check_len, Error, Result};
 use crate::signals::Controller;
 pub use crate::signals::{SpatialDiagnostics, SpatialMeasurement};
-pub use crate::spatial_kinematics::SpatialKinematics;
-use crate::spatial_object::{orientation_error, Pose};
+pub use crate::spatial_kinematics::{SpatialKinematics, MAX_INTERNAL};
+use crate::spatial_object::{orientation_error, Pose, MAX_HANDS};
 use crate::spatial_plant::SpatialScene;
 use crate::spatial_scenario::singular_options;
 pub use crate::spatial_scenario::{
@@ -91,11 +91,11 @@ impl SpatialDiagnostics {
     /// Zeros sized for `kin`.
     pub fn zeros(kin: &SpatialKinematics) -> SpatialDiagnostics {
         let held = if kin.body.grasp.has_moment() { 6 } else { 3 };
-        SpatialDiagnostics::sized(kin.nb, kin.r(0) + kin.r(1), held)
+        SpatialDiagnostics::sized(kin.nb, kin.r_total(), held, kin.arms())
     }
 }
 
-/// A joint-torque controller of the two spatial arms: the loop's [`Controller`] of 3-D
+/// A joint-torque controller of the spatial arms: the loop's [`Controller`] of 3-D
 /// signals, with the workspace it shares.
 pub trait SpatialController: Controller<SpatialMeasurement, SpatialDiagnostics> {
     /// The shared workspace (sizes, the object model).
@@ -166,14 +166,14 @@ impl SpatialReferences {
 impl SpatialObserver {
     /// The observer of scenario `s` on the model `scene`, the trajectory from `pose0`.
     pub fn new(scene: &SpatialScene, s: &SpatialScenario, pose0: Pose) -> Result<SpatialObserver> {
-        s.check_grasp(scene.body.grasp, "scenario")?;
+        s.check_grasp(&scene.body, "scenario")?;
         let kin = SpatialKinematics::new(scene, singular_options(s));
         let kappa = match &s.controller {
             SpatialControllerParams::Rac(g) => g.kappa,
             SpatialControllerParams::Impedance(g) => g.kappa,
         };
         Ok(SpatialObserver {
-            ndd: vec![0.0; kin.r(0) + kin.r(1)],
+            ndd: vec![0.0; kin.r_total()],
             refs: SpatialReferences::new(s, pose0)?,
             kappa,
             kin,
@@ -202,7 +202,7 @@ impl SpatialObserver {
             &mut diag.n_dot_d,
             &mut self.ndd,
         );
-        diag.record_arms(k.w, &k.dec);
+        diag.record_arms(&k.w, &k.dec);
         Ok(())
     }
 }
@@ -214,7 +214,7 @@ pub fn controller(
     s: &SpatialScenario,
     pose0: Pose,
 ) -> Result<Box<dyn SpatialController + Send + Sync>> {
-    s.check_grasp(scene.body.grasp, "scenario")?;
+    s.check_grasp(&scene.body, "scenario")?;
     Ok(match &s.controller {
         SpatialControllerParams::Rac(g) => Box::new(SpatialRac::new(scene, s, *g, pose0)?),
         SpatialControllerParams::Impedance(g) => {
@@ -236,8 +236,8 @@ struct Scratch {
 
 impl Scratch {
     fn new(kin: &SpatialKinematics) -> Scratch {
-        let k = 2 * kin.m;
-        let r = kin.r(0) + kin.r(1);
+        let k = kin.body.wrench_len();
+        let r = kin.r_total();
         Scratch {
             pdd: vec![0.0; k],
             tmp: vec![0.0; k],
@@ -275,7 +275,7 @@ impl SpatialRac {
         pose0: Pose,
     ) -> Result<SpatialRac> {
         let kin = SpatialKinematics::new(scene, singular_options(s));
-        let r = kin.r(0) + kin.r(1);
+        let r = kin.r_total();
         Ok(SpatialRac {
             gains,
             refs: SpatialReferences::new(s, pose0)?,
@@ -298,13 +298,13 @@ impl SpatialRac {
         let g = self.gains;
         self.kin.update(meas, g.kappa)?;
         let k = &self.kin;
-        let (m2, nb, dt) = (2 * k.m, k.nb, self.dt);
+        let (m2, nb, dt) = (k.body.wrench_len(), k.nb, self.dt);
         let rf = self.refs.object(meas.t);
         let (pose_d, tw_d, acc_d) = k.reference_at_com(&rf);
 
         // internal wrench: PI on V_Id - V_I
         k.internal_coords(&meas.f, &mut diag.v_i);
-        let mut vcmd = [0.0; 6];
+        let mut vcmd = [0.0; MAX_INTERNAL];
         for c in 0..nb {
             let vid = self.refs.internal(c, meas.t);
             diag.v_id[c] = vid;
@@ -330,7 +330,7 @@ impl SpatialRac {
         diag.pose_error = SpatialKinematics::pose_error(meas, &rf);
         k.hand_acc(&acc, &mut self.sc.pdd);
         // squeeze damping: - K_dI P_B J q_dot
-        let mut coef = [0.0; 6];
+        let mut coef = [0.0; MAX_INTERNAL];
         k.internal_coords(&k.pdot, &mut coef);
         k.b_times(&coef[..nb], &mut self.sc.tmp);
         for r in 0..m2 {
@@ -353,7 +353,7 @@ impl SpatialRac {
         }
         let sc = &mut self.sc;
         k.assemble(&meas.qd, &sc.pdd, &sc.nn, &sc.fcmd, &mut sc.tau);
-        diag.finish_step(k.w, &k.dec, &sc.tau, tau)
+        diag.finish_step(&k.w, &k.dec, &sc.tau, tau)
     }
 }
 
@@ -427,7 +427,7 @@ impl SpatialImpedance {
         pose0: Pose,
     ) -> Result<SpatialImpedance> {
         let kin = SpatialKinematics::new(scene, singular_options(s));
-        let k = 2 * kin.m;
+        let k = kin.body.wrench_len();
         Ok(SpatialImpedance {
             gains,
             refs: SpatialReferences::new(s, pose0)?,
@@ -453,12 +453,12 @@ impl SpatialImpedance {
         self.kin.update(meas, g.kappa)?;
         let k = &self.kin;
         let (m, nb) = (k.m, k.nb);
-        let m2 = 2 * m;
+        let m2 = k.body.wrench_len();
         let rf = self.refs.object(meas.t);
         let (pose_d, tw_d, acc_d) = k.reference_at_com(&rf);
         diag.pose_error = SpatialKinematics::pose_error(meas, &rf);
         k.internal_coords(&meas.f, &mut diag.v_i);
-        let mut vid = [0.0; 6];
+        let mut vid = [0.0; MAX_INTERNAL];
         for (c, v) in vid.iter_mut().enumerate().take(nb) {
             *v = self.refs.internal(c, meas.t);
             diag.v_id[c] = *v;
@@ -466,7 +466,7 @@ impl SpatialImpedance {
 
         // the desired hand poses: the pads at the desired object pose, pushed by the
         // compliance under the desired internal wrench B V_Id (evaluated at the desired pose)
-        let mut f_d = [0.0; 12];
+        let mut f_d = [0.0; 6 * MAX_HANDS];
         {
             // the wrench the hands apply at the desired motion, B V_Id + W^+ L_d, at the
             // desired pose: B's blocks (directions fixed in the object) turned there from the
@@ -482,7 +482,7 @@ impl SpatialImpedance {
             for r in 0..m2 {
                 f_d[r] = (0..nb).map(|c| k.b[(r, c)] * vid[c]).sum::<f64>();
             }
-            for i in 0..2 {
+            for i in 0..k.arms() {
                 let lin = r_rel * Vector3::new(f_d[i * m], f_d[i * m + 1], f_d[i * m + 2]);
                 f_d[i * m..i * m + 3].copy_from_slice(lin.as_slice());
                 if k.body.grasp.has_moment() {
@@ -498,13 +498,12 @@ impl SpatialImpedance {
                 }
             }
         }
-        let pads_d = k.body.hand_points(&pose_d);
         let r_od = pose_d.q.to_rotation_matrix();
-        for i in 0..2 {
+        for i in 0..k.arms() {
             let t = &k.terms[i];
             let (kl, kr) = k.stiffness[i];
             let fd = Vector3::new(f_d[i * m], f_d[i * m + 1], f_d[i * m + 2]);
-            let xd = pads_d[i] + fd / kl;
+            let xd = k.body.hand_point(&pose_d, i) + fd / kl;
             let ex = xd - t.hand_pos;
             for c in 0..3 {
                 self.e[i * m + c] = ex[c];
@@ -529,17 +528,21 @@ impl SpatialImpedance {
         k.hand_acc(&acc_d, &mut self.pdd_d);
 
         // internal subspace
-        let (mut ei, mut edi, mut fi) = ([0.0; 6], [0.0; 6], [0.0; 6]);
+        let (mut ei, mut edi, mut fi) = (
+            [0.0; MAX_INTERNAL],
+            [0.0; MAX_INTERNAL],
+            [0.0; MAX_INTERNAL],
+        );
         k.b_transpose(&self.e, &mut ei);
         k.b_transpose(&self.edot, &mut edi);
         k.internal_coords(&self.pdd_d, &mut fi); // (B^T B)^-1 B^T pdd_d
-        let mut y = [0.0; 6];
+        let mut y = [0.0; MAX_INTERNAL];
         for c in 0..nb {
             let s = g.b_i * edi[c] + g.k_i * ei[c] + g.g * (vid[c] - diag.v_i[c]);
             // (B^T B)^-1 (...) / m_i
             y[c] = s / g.m_i;
         }
-        let mut yi = [0.0; 6];
+        let mut yi = [0.0; MAX_INTERNAL];
         for (r, o) in yi.iter_mut().enumerate().take(nb) {
             *o = fi[r] + (0..nb).map(|c| k.btb_inv[(r, c)] * y[c]).sum::<f64>();
         }
@@ -548,9 +551,9 @@ impl SpatialImpedance {
         for r in 0..m2 {
             self.sc.tmp[r] = self.pdd_d[r] + (g.b_o * self.edot[r] + g.k_o * self.e[r]) / g.m_o;
         }
-        let mut coef = [0.0; 6];
+        let mut coef = [0.0; MAX_INTERNAL];
         k.internal_coords(&self.sc.tmp, &mut coef);
-        let mut proj = [0.0; 12];
+        let mut proj = [0.0; 6 * MAX_HANDS];
         k.b_times(&coef[..nb], &mut proj[..m2]);
         for r in 0..m2 {
             self.sc.pdd[r] += self.sc.tmp[r] - proj[r];
@@ -569,7 +572,7 @@ impl SpatialImpedance {
         }
         let sc = &mut self.sc;
         k.assemble(&meas.qd, &sc.pdd, &sc.nn, &meas.f, &mut sc.tau);
-        diag.finish_step(k.w, &k.dec, &sc.tau, tau)
+        diag.finish_step(&k.w, &k.dec, &sc.tau, tau)
     }
 }
 

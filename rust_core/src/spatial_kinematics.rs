@@ -21,62 +21,67 @@ use crate::geometry::{Dim, GraspType};
 use crate::model::{SingularOptions, MAX_LINKS};
 use crate::signals::SpatialMeasurement;
 use crate::spatial::{SpatialArm, SpatialTerms, SpatialWork};
-use crate::spatial_object::{orientation_error, Pose, SpatialObject};
+use crate::spatial_object::{orientation_error, Pose, SpatialObject, MAX_HANDS};
 use crate::spatial_plant::SpatialScene;
 use crate::trajectory::SpatialRef;
+
+/// The most internal components (rigid grasps of [`MAX_HANDS`] hands: `6 MAX_HANDS - 6`).
+pub const MAX_INTERNAL: usize = 6 * MAX_HANDS - 6;
 
 /// Shared kinematic and dynamic quantities at the measured state (module doc).
 #[derive(Debug, Clone)]
 pub struct SpatialKinematics {
-    arms: [SpatialArm; 2],
+    arms: Vec<SpatialArm>,
     /// The object with its pads (the scene's composite body).
     pub body: SpatialObject,
     /// The composite's centre of mass in the object frame, m.
     pub com: Vector3<f64>,
     /// Each pad's orientation in the object frame.
-    pub pad_rot: [Matrix3<f64>; 2],
+    pub pad_rot: Vec<Matrix3<f64>>,
     /// Each hand's grasp stiffness `(k_lin, k_rot)` (N/m, N m/rad).
-    pub stiffness: [(f64, f64); 2],
+    pub stiffness: Vec<(f64, f64)>,
     /// Gravity, m/s^2.
     pub gravity: Vector3<f64>,
     singular: SingularOptions,
     /// Joints per arm.
-    pub ns: [usize; 2],
+    pub ns: Vec<usize>,
     /// Task rows per arm (3 point, 6 rigid).
     pub m: usize,
-    /// Internal components (1 point, 6 rigid).
+    /// Internal components (two arms: 1 point, 6 rigid; more: the linkage's).
     pub nb: usize,
-    ws: [SpatialWork; 2],
+    ws: Vec<SpatialWork>,
     /// Per arm: hand pose, `J` (6 x n), `J_dot q_dot`, `M`, `h`.
-    pub terms: [SpatialTerms; 2],
-    jd6: [DMatrix<f64>; 2],
-    jt: [DMatrix<f64>; 2],
-    jdt: [DMatrix<f64>; 2],
+    pub terms: Vec<SpatialTerms>,
+    jd6: Vec<DMatrix<f64>>,
+    jt: Vec<DMatrix<f64>>,
+    jdt: Vec<DMatrix<f64>>,
     /// Per arm passive forces.
-    pub passive: [Vec<f64>; 2],
+    pub passive: Vec<Vec<f64>>,
     /// Per arm decomposition of the task rows.
-    pub dec: [Decomposition; 2],
+    pub dec: Vec<Decomposition>,
     /// Per arm manipulability.
-    pub w: [f64; 2],
-    grad: [Vec<f64>; 2],
-    hq: [Vec<f64>; 2],
+    pub w: Vec<f64>,
+    grad: Vec<Vec<f64>>,
+    hq: Vec<Vec<f64>>,
+    /// `B^T B` and its inverse's scratch beyond six components (three or more arms).
+    btb_big: DMatrix<f64>,
     gtmp: Vec<f64>,
     qtmp: Vec<f64>,
     /// The composite's pose (centre of mass) at the measurement.
     pub pose: Pose,
     /// Its twist `[v; omega]` (of the centre of mass).
     pub twist: Vector6<f64>,
-    /// `W` (`6 x 2m`).
+    /// `W` (`6 x k m`, `k` arms).
     pub wm: DMatrix<f64>,
-    /// `W^+` (`2m x 6`).
+    /// `W^+` (`k m x 6`).
     pub wpinv: DMatrix<f64>,
-    /// `B` (`2m x nb`).
+    /// `B` (`k m x nb`).
     pub b: DMatrix<f64>,
     /// `(B^T B)^-1`.
     pub btb_inv: DMatrix<f64>,
-    /// Stacked hand task velocities `J q_dot` (`2m`).
+    /// Stacked hand task velocities `J q_dot` (`k m`).
     pub pdot: Vec<f64>,
-    /// Stacked `J_dot q_dot` (`2m`).
+    /// Stacked `J_dot q_dot` (`k m`).
     pub jdqd: Vec<f64>,
 }
 
@@ -100,25 +105,33 @@ impl SpatialKinematics {
     pub fn new(scene: &SpatialScene, singular: SingularOptions) -> SpatialKinematics {
         let grasp = scene.body.grasp;
         let m = grasp.per_hand(Dim::Space);
-        let nb = grasp.n_internal(Dim::Space);
+        let nb = scene.body.n_internal();
         let arms = scene.arms.clone();
-        let ns = [arms[0].n(), arms[1].n()];
-        let z2 = |r: usize| [DMatrix::zeros(r, ns[0]), DMatrix::zeros(r, ns[1])];
-        let v2 = || [vec![0.0; ns[0]], vec![0.0; ns[1]]];
-        let k = 2 * m;
+        let ns: Vec<usize> = arms.iter().map(|a| a.n()).collect();
+        let z2 = |r: usize| ns.iter().map(|n| DMatrix::zeros(r, *n)).collect();
+        let v2 = || ns.iter().map(|n| vec![0.0; *n]).collect();
+        let k = scene.body.wrench_len();
         SpatialKinematics {
-            ws: [arms[0].work(), arms[1].work()],
-            terms: [arms[0].terms_buffer(), arms[1].terms_buffer()],
+            ws: arms.iter().map(|a| a.work()).collect(),
+            terms: arms.iter().map(|a| a.terms_buffer()).collect(),
             jd6: z2(6),
             jt: z2(m),
             jdt: z2(m),
             passive: v2(),
-            dec: [0, 1].map(|i| {
-                Decomposition::for_hand(grasp, Dim::Space, ns[i], arms[i].characteristic_length())
-            }),
-            w: [0.0; 2],
+            dec: (0..ns.len())
+                .map(|i| {
+                    Decomposition::for_hand(
+                        grasp,
+                        Dim::Space,
+                        ns[i],
+                        arms[i].characteristic_length(),
+                    )
+                })
+                .collect(),
+            w: vec![0.0; ns.len()],
             grad: v2(),
             hq: v2(),
+            btb_big: DMatrix::zeros(if nb > 6 { nb } else { 0 }, if nb > 6 { nb } else { 0 }),
             gtmp: vec![0.0; MAX_LINKS],
             qtmp: vec![0.0; MAX_LINKS],
             pose: Pose::identity(),
@@ -131,8 +144,12 @@ impl SpatialKinematics {
             jdqd: vec![0.0; k],
             body: scene.body.clone(),
             com: scene.com,
-            pad_rot: scene.pad_rot,
-            stiffness: [0, 1].map(|i| (scene.compliance[i].k_lin, scene.compliance[i].k_rot)),
+            pad_rot: scene.pad_rot.clone(),
+            stiffness: scene
+                .compliance
+                .iter()
+                .map(|c| (c.k_lin, c.k_rot))
+                .collect(),
             gravity: scene.gravity,
             singular,
             ns,
@@ -144,7 +161,17 @@ impl SpatialKinematics {
 
     /// Total joints.
     pub fn n_total(&self) -> usize {
-        self.ns[0] + self.ns[1]
+        self.ns.iter().sum()
+    }
+
+    /// Number of arms.
+    pub fn arms(&self) -> usize {
+        self.ns.len()
+    }
+
+    /// Null-space coordinates of all arms, `r_1 + r_2 + ...`.
+    pub fn r_total(&self) -> usize {
+        (0..self.ns.len()).map(|i| self.r(i)).sum()
     }
 
     /// Redundancy `n_i - m` of arm `i` (0 when the arm has fewer joints than task rows).
@@ -154,18 +181,16 @@ impl SpatialKinematics {
 
     /// Offset of arm `i` in stacked joint vectors.
     pub fn off(&self, i: usize) -> usize {
-        if i == 0 {
-            0
-        } else {
-            self.ns[0]
-        }
+        self.ns[..i].iter().sum()
     }
 
-    /// The axis of object motion a point grasp leaves uncontrolled (unit, world: the line
-    /// through the hands) at the measured pose; `None` for a rigid grasp.
+    /// The axis of object motion a two-hand point grasp leaves uncontrolled (unit, world: the
+    /// line through the hands) at the measured pose; `None` for a rigid grasp or three or more
+    /// hands.
     pub fn uncontrolled(&self) -> Option<Vector3<f64>> {
         match self.body.grasp {
             GraspType::Rigid => None,
+            GraspType::Point if self.body.n_hands() > 2 => None,
             GraspType::Point => {
                 let e = self.pose.q * self.body.line_frame().column(0).into_owned();
                 Some(e)
@@ -177,7 +202,7 @@ impl SpatialKinematics {
         let n = self.n_total();
         check_len("q", &meas.q, n)?;
         check_len("qd", &meas.qd, n)?;
-        check_len("wrench", &meas.f, 2 * self.body.grasp.per_hand(Dim::Space))?;
+        check_len("wrench", &meas.f, self.body.wrench_len())?;
         check_finite("q", &meas.q)?;
         check_finite("qd", &meas.qd)?;
         check_finite("wrench", &meas.f)?;
@@ -206,7 +231,7 @@ impl SpatialKinematics {
     pub fn update(&mut self, meas: &SpatialMeasurement, kappa: f64) -> Result<()> {
         self.check(meas)?;
         let m = self.m;
-        for i in 0..2 {
+        for i in 0..self.ns.len() {
             let (o, n) = (self.off(i), self.ns[i]);
             let (q, qd) = (&meas.q[o..o + n], &meas.qd[o..o + n]);
             let arm = &self.arms[i];
@@ -254,12 +279,31 @@ impl SpatialKinematics {
             .grasp_pinv(&self.pose, &self.wm, &mut self.wpinv)?;
         self.body.internal_basis(&self.pose, &mut self.b)?;
         let nb = self.nb;
+        let rows = self.b.nrows();
+        if nb > 6 {
+            // three or more arms: B^T B in full (the linkage's columns are not orthogonal)
+            for r in 0..nb {
+                for c in 0..nb {
+                    self.btb_big[(r, c)] = (0..rows).map(|k| self.b[(k, r)] * self.b[(k, c)]).sum();
+                }
+            }
+            let lu = self.btb_big.clone_owned().lu();
+            let ok = lu.try_inverse_to(&mut self.btb_inv);
+            if !ok {
+                return Err(Error::Dimension {
+                    what: "B^T B (singular)".into(),
+                    expected: nb,
+                    got: 0,
+                });
+            }
+            return Ok(());
+        }
         // B^T B (its columns are mutually orthogonal, so it is diagonal; inverted in full all
         // the same)
         let mut btb = [[0.0; 6]; 6];
         for (r, row) in btb.iter_mut().enumerate().take(nb) {
             for (c, x) in row.iter_mut().enumerate().take(nb) {
-                *x = (0..2 * m).map(|k| self.b[(k, r)] * self.b[(k, c)]).sum();
+                *x = (0..rows).map(|k| self.b[(k, r)] * self.b[(k, c)]).sum();
             }
         }
         let full = nalgebra::Matrix6::from_fn(|r, c| {
@@ -284,11 +328,11 @@ impl SpatialKinematics {
         Ok(())
     }
 
-    /// `out = (B^T B)^-1 B^T x` (`nb`) for `x` (`2m`): the internal coordinates of `x`
+    /// `out = (B^T B)^-1 B^T x` (`nb`) for `x` (`k m`): the internal coordinates of `x`
     /// (`V_I` for `x = F`).
     pub fn internal_coords(&self, x: &[f64], out: &mut [f64]) {
         let nb = self.nb;
-        let mut btx = [0.0; 6];
+        let mut btx = [0.0; MAX_INTERNAL];
         for (c, v) in btx.iter_mut().enumerate().take(nb) {
             *v = (0..x.len()).map(|k| self.b[(k, c)] * x[k]).sum();
         }
@@ -320,7 +364,8 @@ impl SpatialKinematics {
         let a = Vector3::new(acc[0], acc[1], acc[2]);
         let al = Vector3::new(acc[3], acc[4], acc[5]);
         let m = self.m;
-        for (i, r) in self.body.offsets(&self.pose).iter().enumerate() {
+        for i in 0..self.ns.len() {
+            let r = &self.body.offset(&self.pose, i);
             let lin = a + al.cross(r) + w.cross(&w.cross(r));
             for c in 0..3 {
                 out[i * m + c] = lin[c];
@@ -336,7 +381,8 @@ impl SpatialKinematics {
         let lin = Vector3::new(v[0], v[1], v[2]);
         let w = Vector3::new(v[3], v[4], v[5]);
         let m = self.m;
-        for (i, r) in self.body.offsets(&self.pose).iter().enumerate() {
+        for i in 0..self.ns.len() {
+            let r = &self.body.offset(&self.pose, i);
             let l = lin + w.cross(r);
             for c in 0..3 {
                 out[i * m + c] = l[c];
@@ -347,7 +393,7 @@ impl SpatialKinematics {
         }
     }
 
-    /// Null terms (module doc) stacked over both arms: `n_dot`, `n_dot_d`, `n_dd_d`.
+    /// Null terms (module doc) stacked over the arms: `n_dot`, `n_dot_d`, `n_dd_d`.
     pub fn null_terms(
         &self,
         qd: &[f64],
@@ -356,16 +402,31 @@ impl SpatialKinematics {
         n_dot_d: &mut [f64],
         ndd_d: &mut [f64],
     ) {
-        let grad = [&self.grad[0][..], &self.grad[1][..]];
-        let hq = [&self.hq[0][..], &self.hq[1][..]];
-        decompose::null_terms(&self.dec, qd, &grad, &hq, kappa, n_dot, n_dot_d, ndd_d);
+        let k = self.ns.len();
+        let (mut grad, mut hq): ([&[f64]; MAX_HANDS], [&[f64]; MAX_HANDS]) =
+            ([&[]; MAX_HANDS], [&[]; MAX_HANDS]);
+        for i in 0..k {
+            grad[i] = &self.grad[i];
+            hq[i] = &self.hq[i];
+        }
+        decompose::null_terms(
+            &self.dec,
+            qd,
+            &grad[..k],
+            &hq[..k],
+            kappa,
+            n_dot,
+            n_dot_d,
+            ndd_d,
+        );
     }
 
     /// The torques of the common frame (module doc) from the task accelerations `pdd` (`2m`),
     /// null accelerations `nn` and the wrench `f_cmd` (`2m`, on the object) into `tau`.
     pub fn assemble(&self, qd: &[f64], pdd: &[f64], nn: &[f64], f_cmd: &[f64], tau: &mut [f64]) {
-        let mut base = [[0.0; MAX_LINKS]; 2];
-        for (i, b) in base.iter_mut().enumerate() {
+        let k = self.ns.len();
+        let mut base = [[0.0; MAX_LINKS]; MAX_HANDS];
+        for (i, b) in base.iter_mut().enumerate().take(k) {
             for (a, x) in b.iter_mut().enumerate().take(self.ns[i]) {
                 *x = self.terms[i].bias[a] - self.passive[i][a];
             }
@@ -377,8 +438,8 @@ impl SpatialKinematics {
                 &self.terms[i].jac,
             )
         };
-        let arms = [arm(0), arm(1)];
-        decompose::torques(&self.dec, qd, pdd, &self.jdqd, nn, f_cmd, &arms, tau);
+        let arms: [_; MAX_HANDS] = std::array::from_fn(|i| arm(i.min(k - 1)));
+        decompose::torques(&self.dec, qd, pdd, &self.jdqd, nn, f_cmd, &arms[..k], tau);
     }
 
     /// The wrench on the object (about its centre of mass, world) that gives it the

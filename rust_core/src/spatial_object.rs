@@ -1,7 +1,9 @@
-//! The held object in 3-D and the grasp of two hands on it: the paper's general form of eqs.
-//! 2-5 (the object's Newton-Euler equation with `omega x I omega`, a grasp matrix of size
-//! `6 x 6` or `6 x 12` for two hands, the internal-wrench basis `B` with `W B = 0`), and the
-//! object's pose in SE(3).
+//! The held object in 3-D and the grasp of two or more hands on it: the paper's general form
+//! of eqs. 2-5 (the object's Newton-Euler equation with `omega x I omega`, a grasp matrix of
+//! size `6 x 3k` or `6 x 6k` for `k` hands, the internal-wrench basis `B` with `W B = 0`), and
+//! the object's pose in SE(3). Two hands use the basis below; three or more the virtual
+//! linkage's ([`crate::linkage`]: each member's compression, pair shears and internal
+//! moments).
 //!
 //! Conventions (one for every quantity here, matching the spatial arm's Jacobian rows
 //! [`crate::spatial`]: linear over angular):
@@ -48,8 +50,12 @@ use nalgebra::{DMatrix, Matrix3, Matrix6, Quaternion, UnitQuaternion, Vector3, V
 
 use crate::error::{Error, Result};
 use crate::geometry::{Dim, GraspType};
+use crate::linkage::Linkage;
 
-/// A rigid object held by two hands (module doc).
+/// The most hands a grasp may have (the controllers' per-period buffers are sized by it).
+pub const MAX_HANDS: usize = 8;
+
+/// A rigid object held by two or more hands (module doc; three or more: [`Linkage`]).
 #[derive(Debug, Clone, PartialEq)]
 pub struct SpatialObject {
     /// Mass, kg.
@@ -59,11 +65,13 @@ pub struct SpatialObject {
     pub inertia: Matrix3<f64>,
     /// The grasp.
     pub grasp: GraspType,
-    /// Where the hands hold it, object frame, m (`d_1`, `d_2`).
-    pub hands: [Vector3<f64>; 2],
+    /// Where the hands hold it, object frame, m (`d_1`, `d_2`, ...).
+    pub hands: Vec<Vector3<f64>>,
     /// The line frame `(e, u, v)` in the object frame (orthonormal, right-handed; `e` from
     /// hand 1 to hand 2).
     line: Matrix3<f64>,
+    /// Three or more hands: the internal-force basis of the virtual linkage.
+    linkage: Option<Linkage>,
 }
 
 /// Pose of the object: centre of mass (m, world) and attitude (object to world).
@@ -87,12 +95,13 @@ impl Pose {
 
 impl SpatialObject {
     /// The object, checked: mass and inertia positive (inertia symmetric positive definite),
-    /// the two hands at distinct points. `source` names the file in errors.
+    /// two to [`MAX_HANDS`] hands at distinct points (three or more point contacts not on one
+    /// line). `source` names the file in errors.
     pub fn new(
         mass: f64,
         inertia: Matrix3<f64>,
         grasp: GraspType,
-        hands: [Vector3<f64>; 2],
+        hands: &[Vector3<f64>],
         source: &str,
     ) -> Result<SpatialObject> {
         let err = |path: &str, value: String, reason: &str| Error::Model {
@@ -110,6 +119,13 @@ impl SpatialObject {
                 "object.inertia",
                 format!("{inertia:?}"),
                 "must be symmetric positive definite",
+            ));
+        }
+        if !(2..=MAX_HANDS).contains(&hands.len()) {
+            return Err(err(
+                "grasp.hands",
+                hands.len().to_string(),
+                &format!("2 to {MAX_HANDS} hands"),
             ));
         }
         if !hands.iter().all(|h| h.iter().all(|x| x.is_finite())) {
@@ -133,18 +149,60 @@ impl SpatialObject {
         u[axis] = 1.0;
         u = (u - e * e.dot(&u)).normalize();
         let v = e.cross(&u);
+        let linkage = if hands.len() > 2 {
+            let l = Linkage::new(Dim::Space, grasp, hands, source)?;
+            if grasp == GraspType::Point && l.len() + 6 > l.wrench_len() {
+                return Err(err(
+                    "grasp.hands",
+                    format!("{hands:?}"),
+                    "point contacts on one line leave the rotation about it free",
+                ));
+            }
+            Some(l)
+        } else {
+            None
+        };
         Ok(SpatialObject {
             mass,
             inertia,
             grasp,
-            hands,
+            hands: hands.to_vec(),
             line: Matrix3::from_columns(&[e, u, v]),
+            linkage,
         })
     }
 
-    /// Length of `F` (6 or 12).
+    /// Number of hands.
+    pub fn n_hands(&self) -> usize {
+        self.hands.len()
+    }
+
+    /// Length of `F`: the hands times 3 (point) or 6 (rigid).
     pub fn wrench_len(&self) -> usize {
-        2 * self.grasp.per_hand(Dim::Space)
+        self.hands.len() * self.grasp.per_hand(Dim::Space)
+    }
+
+    /// Number of internal components (columns of `B`): two hands as
+    /// [`GraspType::n_internal`], more as their [`Linkage`].
+    pub fn n_internal(&self) -> usize {
+        match &self.linkage {
+            None => self.grasp.n_internal(Dim::Space),
+            Some(l) => l.len(),
+        }
+    }
+
+    /// The internal components' names, in `B`'s column order (two hands:
+    /// [`GraspType::internal_names`]; more: [`Linkage::names`]).
+    pub fn internal_names(&self) -> Vec<String> {
+        match &self.linkage {
+            None => self
+                .grasp
+                .internal_names(Dim::Space)
+                .iter()
+                .map(|x| x.to_string())
+                .collect(),
+            Some(l) => l.names().to_vec(),
+        }
     }
 
     /// The line frame `(e, u, v)` as columns, in the object frame.
@@ -152,15 +210,14 @@ impl SpatialObject {
         self.line
     }
 
-    /// The hands' world offsets from the centre of mass, `r_i = R d_i` (m).
-    pub fn offsets(&self, pose: &Pose) -> [Vector3<f64>; 2] {
-        [pose.q * self.hands[0], pose.q * self.hands[1]]
+    /// Hand `i`'s world offset from the centre of mass, `r_i = R d_i` (m).
+    pub fn offset(&self, pose: &Pose, i: usize) -> Vector3<f64> {
+        pose.q * self.hands[i]
     }
 
-    /// The hand points in the world, `p + r_i` (m).
-    pub fn hand_points(&self, pose: &Pose) -> [Vector3<f64>; 2] {
-        let r = self.offsets(pose);
-        [pose.p + r[0], pose.p + r[1]]
+    /// Hand `i`'s point in the world, `p + r_i` (m).
+    pub fn hand_point(&self, pose: &Pose, i: usize) -> Vector3<f64> {
+        pose.p + self.offset(pose, i)
     }
 
     fn check_out(&self, what: &str, out: &DMatrix<f64>, rows: usize, cols: usize) -> Result<()> {
@@ -178,11 +235,12 @@ impl SpatialObject {
     /// object's wrench about its centre of mass `[f; n]` from `F` (module doc).
     pub fn grasp_matrix(&self, pose: &Pose, out: &mut DMatrix<f64>) -> Result<()> {
         let k = self.grasp.per_hand(Dim::Space);
-        self.check_out("W", out, 6, 2 * k)?;
+        self.check_out("W", out, 6, self.wrench_len())?;
         out.fill(0.0);
-        for (i, r) in self.offsets(pose).iter().enumerate() {
+        for i in 0..self.hands.len() {
+            let r = self.offset(pose, i);
             let c = i * k;
-            let rx = skew(r);
+            let rx = skew(&r);
             for a in 0..3 {
                 out[(a, c + a)] = 1.0;
                 for b in 0..3 {
@@ -196,16 +254,16 @@ impl SpatialObject {
         Ok(())
     }
 
-    /// The left null vector of a point grasp's `W` (unit, `[r_1 x e; e]` normalised): the
-    /// moment about the line through the hands that the grasp cannot apply; `None` for a rigid
-    /// grasp (rank 6).
+    /// The left null vector of a two-hand point grasp's `W` (unit, `[r_1 x e; e]`
+    /// normalised): the moment about the line through the hands that the grasp cannot apply;
+    /// `None` for a rigid grasp or three or more hands (rank 6).
     pub fn uncontrolled(&self, pose: &Pose) -> Option<Vector6<f64>> {
         match self.grasp {
             GraspType::Rigid => None,
+            GraspType::Point if self.hands.len() > 2 => None,
             GraspType::Point => {
-                let r = self.offsets(pose);
                 let e = pose.q * self.line.column(0).into_owned();
-                let f = r[0].cross(&e);
+                let f = self.offset(pose, 0).cross(&e);
                 let y = Vector6::new(f[0], f[1], f[2], e[0], e[1], e[2]);
                 Some(y / y.norm())
             }
@@ -246,7 +304,11 @@ impl SpatialObject {
     /// in N and N m.
     pub fn internal_basis(&self, pose: &Pose, out: &mut DMatrix<f64>) -> Result<()> {
         let k = self.grasp.per_hand(Dim::Space);
-        self.check_out("B", out, 2 * k, self.grasp.n_internal(Dim::Space))?;
+        self.check_out("B", out, self.wrench_len(), self.n_internal())?;
+        if let Some(l) = &self.linkage {
+            l.basis(pose.q.to_rotation_matrix().matrix(), out);
+            return Ok(());
+        }
         out.fill(0.0);
         let frame = pose.q.to_rotation_matrix() * self.line;
         let (e, u, v) = (
@@ -262,8 +324,7 @@ impl SpatialObject {
         put(0, 0, 0, &e);
         put(0, 1, 0, &-e);
         if self.grasp == GraspType::Rigid {
-            let r = self.offsets(pose);
-            let d = r[1] - r[0];
+            let d = self.offset(pose, 1) - self.offset(pose, 0);
             for (col, s) in [(1, u), (2, v)] {
                 let n = d.cross(&s) * 0.5;
                 put(col, 0, 0, &s);

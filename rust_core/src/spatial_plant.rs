@@ -1,4 +1,4 @@
-//! The Rust reference plant in 3-D: two spatial arms ([`crate::spatial`]), the held object
+//! The Rust reference plant in 3-D: two or more spatial arms ([`crate::spatial`]), the held object
 //! ([`crate::spatial_object`]) and at each hand a 6-D spring-damper, integrated by RK4 with the
 //! torques held over the step (zero-order hold).
 //!
@@ -66,20 +66,21 @@ pub struct Pad {
     pub inertia: Matrix3<f64>,
 }
 
-/// The scene: two arms, the object with its pads as one rigid body, the compliances, gravity.
+/// The scene: two or more arms, the object with its pads as one rigid body, the compliances,
+/// gravity.
 #[derive(Debug, Clone)]
 pub struct SpatialScene {
-    /// The two arms (their base poses in the world).
-    pub arms: [SpatialArm; 2],
-    /// The object with both pads, about their common centre of mass; its hands are the pad
+    /// The arms (their base poses in the world), one per hand.
+    pub arms: Vec<SpatialArm>,
+    /// The object with its pads, about their common centre of mass; its hands are the pad
     /// origins.
     pub body: SpatialObject,
     /// The common centre of mass in the object frame, m.
     pub com: Vector3<f64>,
     /// Each pad's orientation in the object frame.
-    pub pad_rot: [Matrix3<f64>; 2],
+    pub pad_rot: Vec<Matrix3<f64>>,
     /// Each hand's compliance.
-    pub compliance: [Compliance; 2],
+    pub compliance: Vec<Compliance>,
     /// Gravity, m/s^2, world.
     pub gravity: Vector3<f64>,
 }
@@ -87,15 +88,16 @@ pub struct SpatialScene {
 impl SpatialScene {
     /// The scene of `arms` holding an object of `mass` (kg) and rotational inertia about its
     /// centre of mass `inertia` (kg m^2, object frame) by `pads` with `compliance`; a point
-    /// grasp must have no rotational compliance, and each arm the scene's `gravity`. Errors
+    /// grasp must have no rotational compliance, and each arm the scene's `gravity`; one pad
+    /// and one compliance per arm, two to [`crate::spatial_object::MAX_HANDS`] arms. Errors
     /// name the offending value.
     pub fn new(
-        arms: [SpatialArm; 2],
+        arms: Vec<SpatialArm>,
         mass: f64,
         inertia: Matrix3<f64>,
         grasp: GraspType,
-        pads: [Pad; 2],
-        compliance: [Compliance; 2],
+        pads: &[Pad],
+        compliance: Vec<Compliance>,
         gravity: Vector3<f64>,
     ) -> Result<SpatialScene> {
         let err = |path: String, value: String, reason: &str| Error::Model {
@@ -104,6 +106,18 @@ impl SpatialScene {
             value,
             reason: reason.into(),
         };
+        if pads.len() != arms.len() || compliance.len() != arms.len() {
+            return Err(err(
+                "grasp".into(),
+                format!(
+                    "{} arms, {} pads, {} compliances",
+                    arms.len(),
+                    pads.len(),
+                    compliance.len()
+                ),
+                "one pad and one compliance per arm",
+            ));
+        }
         for (i, c) in compliance.iter().enumerate() {
             let v = [c.k_lin, c.d_lin, c.k_rot, c.d_rot];
             if !v.iter().all(|x| x.is_finite() && *x >= 0.0) || c.k_lin <= 0.0 {
@@ -136,42 +150,40 @@ impl SpatialScene {
             }
         }
         // the composite: mass, centre of mass, inertia about it (parallel axes)
-        let total = mass + pads[0].mass + pads[1].mass;
-        let com = (pads[0].pos * pads[0].mass + pads[1].pos * pads[1].mass) / total;
+        let total = pads.iter().fold(mass, |s, p| s + p.mass);
+        let com = pads[1..]
+            .iter()
+            .fold(pads[0].pos * pads[0].mass, |s, p| s + p.pos * p.mass)
+            / total;
         let shift = |m: f64, r: Vector3<f64>| {
             (Matrix3::identity() * r.norm_squared() - r * r.transpose()) * m
         };
         let mut i_c = inertia + shift(mass, -com);
-        for p in &pads {
+        for p in pads {
             i_c += p.rot * p.inertia * p.rot.transpose() + shift(p.mass, p.pos - com);
         }
-        let body = SpatialObject::new(
-            total,
-            i_c,
-            grasp,
-            [pads[0].pos - com, pads[1].pos - com],
-            "scene",
-        )?;
+        let hands: Vec<Vector3<f64>> = pads.iter().map(|p| p.pos - com).collect();
+        let body = SpatialObject::new(total, i_c, grasp, &hands, "scene")?;
         Ok(SpatialScene {
             arms,
             body,
             com,
-            pad_rot: [pads[0].rot, pads[1].rot],
+            pad_rot: pads.iter().map(|p| p.rot).collect(),
             compliance,
             gravity,
         })
     }
 }
 
-/// The plant's state: both arms' joints, and the object's frame (origin at the object's own
+/// The plant's state: every arm's joints, and the object's frame (origin at the object's own
 /// centre of mass; attitude) with its twist `[v; omega]` (the origin's velocity, m/s; rad/s;
 /// world).
 #[derive(Debug, Clone, PartialEq)]
 pub struct SpatialState {
     /// Joint positions per arm.
-    pub q: [Vec<f64>; 2],
+    pub q: Vec<Vec<f64>>,
     /// Joint rates per arm.
-    pub qd: [Vec<f64>; 2],
+    pub qd: Vec<Vec<f64>>,
     /// The object frame.
     pub pose: Pose,
     /// The object frame's twist.
@@ -179,12 +191,12 @@ pub struct SpatialState {
 }
 
 impl SpatialState {
-    /// A state for arms of `n[0]` and `n[1]` joints, every entry zero and the object at the
+    /// A state for arms of `n[0]`, `n[1]`, ... joints, every entry zero and the object at the
     /// world frame (the buffer [`SpatialPlant::state_into`] fills).
-    pub fn zeros(n: [usize; 2]) -> SpatialState {
+    pub fn zeros(n: &[usize]) -> SpatialState {
         SpatialState {
-            q: n.map(|k| vec![0.0; k]),
-            qd: n.map(|k| vec![0.0; k]),
+            q: zeros_n(n),
+            qd: zeros_n(n),
             pose: Pose::identity(),
             twist: Vector6::zeros(),
         }
@@ -195,8 +207,8 @@ impl SpatialState {
 /// alpha]` (its centre of mass).
 #[derive(Debug, Clone)]
 struct Rates {
-    qd: [Vec<f64>; 2],
-    qdd: [Vec<f64>; 2],
+    qd: Vec<Vec<f64>>,
+    qdd: Vec<Vec<f64>>,
     v: Vector3<f64>,
     w: Vector3<f64>,
     acc: Vector6<f64>,
@@ -208,26 +220,27 @@ struct Rates {
 pub struct SpatialPlant {
     scene: SpatialScene,
     /// Composite state: joints, the composite's centre-of-mass pose and twist.
-    q: [Vec<f64>; 2],
-    qd: [Vec<f64>; 2],
+    q: Vec<Vec<f64>>,
+    qd: Vec<Vec<f64>>,
     pose: Pose,
     twist: Vector6<f64>,
-    ws: [SpatialWork; 2],
-    terms: [SpatialTerms; 2],
-    mass: [DMatrix<f64>; 2],
-    rhs: [Vec<f64>; 2],
-    passive: [Vec<f64>; 2],
+    ws: Vec<SpatialWork>,
+    terms: Vec<SpatialTerms>,
+    mass: Vec<DMatrix<f64>>,
+    rhs: Vec<Vec<f64>>,
+    passive: Vec<Vec<f64>>,
     stages: [Rates; 4],
-    sq: [Vec<f64>; 2],
-    sqd: [Vec<f64>; 2],
+    sq: Vec<Vec<f64>>,
+    sqd: Vec<Vec<f64>>,
     /// The wrench each hand applies on the object at the last evaluation `[f; n]` (N, N m,
     /// world, about the pad origin).
-    wrench: [Vector6<f64>; 2],
+    wrench: Vec<Vector6<f64>>,
     time: f64,
 }
 
-fn zeros2(n: [usize; 2]) -> [Vec<f64>; 2] {
-    [vec![0.0; n[0]], vec![0.0; n[1]]]
+/// A zero vector per arm of `n[i]` entries.
+fn zeros_n(n: &[usize]) -> Vec<Vec<f64>> {
+    n.iter().map(|k| vec![0.0; *k]).collect()
 }
 
 /// Solve `a x = b` for symmetric positive definite `a` in place (Cholesky; `a` destroyed,
@@ -272,28 +285,29 @@ fn solve_spd(a: &mut DMatrix<f64>, b: &mut [f64]) -> bool {
 impl SpatialPlant {
     /// The plant of `scene` at `state`.
     pub fn new(scene: SpatialScene, state: &SpatialState) -> Result<SpatialPlant> {
-        let n = [scene.arms[0].n(), scene.arms[1].n()];
+        let n: Vec<usize> = scene.arms.iter().map(|a| a.n()).collect();
+        let n = &n[..];
         let rates = || Rates {
-            qd: zeros2(n),
-            qdd: zeros2(n),
+            qd: zeros_n(n),
+            qdd: zeros_n(n),
             v: Vector3::zeros(),
             w: Vector3::zeros(),
             acc: Vector6::zeros(),
         };
         let mut p = SpatialPlant {
-            ws: [scene.arms[0].work(), scene.arms[1].work()],
-            terms: [scene.arms[0].terms_buffer(), scene.arms[1].terms_buffer()],
-            mass: [DMatrix::zeros(n[0], n[0]), DMatrix::zeros(n[1], n[1])],
-            rhs: zeros2(n),
-            passive: zeros2(n),
+            ws: scene.arms.iter().map(|a| a.work()).collect(),
+            terms: scene.arms.iter().map(|a| a.terms_buffer()).collect(),
+            mass: n.iter().map(|k| DMatrix::zeros(*k, *k)).collect(),
+            rhs: zeros_n(n),
+            passive: zeros_n(n),
             stages: [rates(), rates(), rates(), rates()],
-            sq: zeros2(n),
-            sqd: zeros2(n),
-            q: zeros2(n),
-            qd: zeros2(n),
+            sq: zeros_n(n),
+            sqd: zeros_n(n),
+            q: zeros_n(n),
+            qd: zeros_n(n),
             pose: state.pose,
             twist: state.twist,
-            wrench: [Vector6::zeros(); 2],
+            wrench: vec![Vector6::zeros(); n.len()],
             time: 0.0,
             scene,
         };
@@ -313,7 +327,14 @@ impl SpatialPlant {
 
     /// Set the state (the object frame's pose and twist converted to the composite's).
     pub fn set_state(&mut self, s: &SpatialState) -> Result<()> {
-        for i in 0..2 {
+        if s.q.len() != self.q.len() || s.qd.len() != self.q.len() {
+            return Err(Error::Dimension {
+                what: "state: arms".into(),
+                expected: self.q.len(),
+                got: s.q.len().min(s.qd.len()),
+            });
+        }
+        for i in 0..self.q.len() {
             crate::error::check_len("q", &s.q[i], self.q[i].len())?;
             crate::error::check_len("qd", &s.qd[i], self.qd[i].len())?;
             self.q[i].copy_from_slice(&s.q[i]);
@@ -332,7 +353,7 @@ impl SpatialPlant {
 
     /// The state (the object frame, module doc) into `out`.
     pub fn state_into(&self, out: &mut SpatialState) {
-        for i in 0..2 {
+        for i in 0..self.q.len() {
             out.q[i].copy_from_slice(&self.q[i]);
             out.qd[i].copy_from_slice(&self.qd[i]);
         }
@@ -351,7 +372,7 @@ impl SpatialPlant {
     /// positions: the least-norm `q_dot_i` with `J_i q_dot_i = [v + omega x (x_h,i - p);
     /// omega]` (the hand's whole twist, so the pads' joints stay at rest). An arm whose `J J^T`
     /// is singular (fewer than six joints, or a singular pose) is an error.
-    pub fn rates_with_object(&mut self, twist: &Vector6<f64>) -> Result<[Vec<f64>; 2]> {
+    pub fn rates_with_object(&mut self, twist: &Vector6<f64>) -> Result<Vec<Vec<f64>>> {
         let mut st = SpatialState {
             q: self.q.clone(),
             qd: self.qd.clone(),
@@ -361,8 +382,8 @@ impl SpatialPlant {
         self.state_into(&mut st);
         let v = Vector3::new(twist[0], twist[1], twist[2]);
         let w = Vector3::new(twist[3], twist[4], twist[5]);
-        let mut out = [Vec::new(), Vec::new()];
-        for i in 0..2 {
+        let mut out = vec![Vec::new(); self.q.len()];
+        for i in 0..self.q.len() {
             let arm = &self.scene.arms[i];
             let n = arm.n();
             arm.terms(&st.q[i], &vec![0.0; n], &mut self.ws[i], &mut self.terms[i])?;
@@ -384,8 +405,9 @@ impl SpatialPlant {
     }
 
     /// The wrench each hand applies on the object at the current state (`[f; n]`, N, N m,
-    /// world, about the pad origin), the force sensor's reading.
-    pub fn wrenches(&mut self) -> Result<[Vector6<f64>; 2]> {
+    /// world, about the pad origin), the force sensor's reading (also kept:
+    /// [`SpatialPlant::last_wrenches`]).
+    pub fn wrenches(&mut self) -> Result<&[Vector6<f64>]> {
         let (q, qd, pose, twist) = (
             std::mem::take(&mut self.q),
             std::mem::take(&mut self.qd),
@@ -394,23 +416,28 @@ impl SpatialPlant {
         );
         let r = self.evaluate_forces(&q, &qd, &pose, &twist);
         (self.q, self.qd) = (q, qd);
-        r.map(|_| self.wrench)
+        r.map(|_| &self.wrench[..])
+    }
+
+    /// The wrenches of the last evaluation ([`SpatialPlant::wrenches`], or a step's last
+    /// stage).
+    pub fn last_wrenches(&self) -> &[Vector6<f64>] {
+        &self.wrench
     }
 
     /// The grasp springs' wrenches at a state, into `self.wrench` and the arms' generalized
-    /// forces `J^T [f_h; n_h]` into `self.rhs` (after `terms` of both arms).
+    /// forces `J^T [f_h; n_h]` into `self.rhs` (after `terms` of every arm).
     fn evaluate_forces(
         &mut self,
-        q: &[Vec<f64>; 2],
-        qd: &[Vec<f64>; 2],
+        q: &[Vec<f64>],
+        qd: &[Vec<f64>],
         pose: &Pose,
         twist: &Vector6<f64>,
     ) -> Result<()> {
         let r_o = pose.q.to_rotation_matrix();
         let w = Vector3::new(twist[3], twist[4], twist[5]);
         let v = Vector3::new(twist[0], twist[1], twist[2]);
-        let offsets = self.scene.body.offsets(pose);
-        for i in 0..2 {
+        for i in 0..self.scene.arms.len() {
             let arm = &self.scene.arms[i];
             arm.terms(&q[i], &qd[i], &mut self.ws[i], &mut self.terms[i])?;
             let t = &self.terms[i];
@@ -423,7 +450,7 @@ impl SpatialPlant {
                 }
             }
             let (xh, rh) = (t.hand_pos, t.hand_rot);
-            let r = offsets[i];
+            let r = self.scene.body.offset(pose, i);
             let (xp, rp) = (pose.p + r, r_o * self.scene.pad_rot[i]);
             let (vp, wp) = (v + w.cross(&r), w);
             let c = &self.scene.compliance[i];
@@ -460,14 +487,14 @@ impl SpatialPlant {
     fn rates(
         &mut self,
         k: usize,
-        q: &[Vec<f64>; 2],
-        qd: &[Vec<f64>; 2],
+        q: &[Vec<f64>],
+        qd: &[Vec<f64>],
         pose: &Pose,
         twist: &Vector6<f64>,
-        tau: &[&[f64]; 2],
+        tau: &[&[f64]],
     ) -> Result<()> {
         self.evaluate_forces(q, qd, pose, twist)?;
-        for i in 0..2 {
+        for i in 0..self.scene.arms.len() {
             let arm = &self.scene.arms[i];
             arm.passive(&q[i], &qd[i], &mut self.passive[i])?;
             let t = &self.terms[i];
@@ -486,7 +513,8 @@ impl SpatialPlant {
             st.qdd[i].copy_from_slice(&self.rhs[i]);
         }
         let mut l = Vector6::zeros();
-        for (i, r) in self.scene.body.offsets(pose).iter().enumerate() {
+        for i in 0..self.scene.arms.len() {
+            let r = self.scene.body.offset(pose, i);
             let f = self.wrench[i].fixed_rows::<3>(0).into_owned();
             let n = self.wrench[i].fixed_rows::<3>(3).into_owned() + r.cross(&f);
             for a in 0..3 {
@@ -509,7 +537,7 @@ impl SpatialPlant {
     /// twist.
     fn stage_state(&mut self, prev: usize, c: f64) -> (Pose, Vector6<f64>) {
         let st = &self.stages[prev];
-        for i in 0..2 {
+        for i in 0..self.q.len() {
             for j in 0..self.q[i].len() {
                 self.sq[i][j] = self.q[i][j] + c * st.qd[i][j];
                 self.sqd[i][j] = self.qd[i][j] + c * st.qdd[i][j];
@@ -522,9 +550,17 @@ impl SpatialPlant {
         (pose, self.twist + st.acc * c)
     }
 
-    /// One RK4 step of `dt` (s) with the arms' torques `tau` (N m or N per joint) held.
-    pub fn step(&mut self, tau: [&[f64]; 2], dt: f64) -> Result<()> {
-        for i in 0..2 {
+    /// One RK4 step of `dt` (s) with the arms' torques `tau` (N m or N per joint, one slice
+    /// per arm) held.
+    pub fn step(&mut self, tau: &[&[f64]], dt: f64) -> Result<()> {
+        if tau.len() != self.q.len() {
+            return Err(Error::Dimension {
+                what: "tau: arms".into(),
+                expected: self.q.len(),
+                got: tau.len(),
+            });
+        }
+        for i in 0..self.q.len() {
             crate::error::check_len("tau", tau[i], self.q[i].len())?;
             crate::error::check_finite("tau", tau[i])?;
         }
@@ -534,13 +570,13 @@ impl SpatialPlant {
             self.pose,
             self.twist,
         );
-        let r = self.rates(0, &q, &qd, &pose, &twist, &tau);
+        let r = self.rates(0, &q, &qd, &pose, &twist, tau);
         (self.q, self.qd) = (q, qd);
         r?;
         for (k, c) in [(1, 0.5 * dt), (2, 0.5 * dt), (3, dt)] {
             let (p, t) = self.stage_state(k - 1, c);
             let (sq, sqd) = (std::mem::take(&mut self.sq), std::mem::take(&mut self.sqd));
-            let r = self.rates(k, &sq, &sqd, &p, &t, &tau);
+            let r = self.rates(k, &sq, &sqd, &p, &t, tau);
             (self.sq, self.sqd) = (sq, sqd);
             r?;
         }
@@ -549,7 +585,7 @@ impl SpatialPlant {
         let mut v = Vector3::zeros();
         let mut acc = Vector6::zeros();
         for (k, st) in self.stages.iter().enumerate() {
-            for i in 0..2 {
+            for i in 0..self.q.len() {
                 for j in 0..self.q[i].len() {
                     self.q[i][j] += b[k] * st.qd[i][j];
                     self.qd[i][j] += b[k] * st.qdd[i][j];
@@ -581,14 +617,14 @@ impl SpatialPlant {
         Ok(())
     }
 
-    /// Total mechanical energy (J): both arms' kinetic and gravity potential energy, the
+    /// Total mechanical energy (J): every arm's kinetic and gravity potential energy, the
     /// object's (with the pads), and the grasp springs'. Without damping or input it is
     /// conserved (tested).
     pub fn energy(&mut self) -> Result<f64> {
         let (q, qd, pose, twist) = (self.q.clone(), self.qd.clone(), self.pose, self.twist);
         self.evaluate_forces(&q, &qd, &pose, &twist)?;
         let mut e = 0.0;
-        for i in 0..2 {
+        for i in 0..self.scene.arms.len() {
             let arm = &self.scene.arms[i];
             let t = &self.terms[i];
             let n = arm.n();
@@ -605,7 +641,8 @@ impl SpatialPlant {
         let body = &self.scene.body;
         e += body.kinetic_energy(&pose, &twist) - body.mass * self.scene.gravity.dot(&pose.p);
         let r_o = pose.q.to_rotation_matrix();
-        for (i, r) in body.offsets(&pose).iter().enumerate() {
+        for i in 0..self.scene.arms.len() {
+            let r = body.offset(&pose, i);
             let t = &self.terms[i]; // the hand pose at this state (evaluate_forces above)
             let c = &self.scene.compliance[i];
             let s = t.hand_rot.transpose() * (pose.p + r - t.hand_pos);

@@ -12,6 +12,7 @@ use crate::geometry::Dim;
 use crate::run::closed_loop;
 use crate::signals::{Plant, Record, Stop};
 use crate::spatial_control::{SpatialController, SpatialDiagnostics, SpatialMeasurement};
+use crate::spatial_object::MAX_HANDS;
 use crate::spatial_plant::{SpatialPlant, SpatialState};
 use crate::trace::{Shape, Width, SPATIAL_FIELDS};
 
@@ -41,6 +42,10 @@ impl SpatialTrace {
     pub fn push(&mut self, meas: &SpatialMeasurement, tau: &[f64], diag: &SpatialDiagnostics) {
         let p = &meas.pose;
         let q = p.q.as_ref();
+        let mut fallback = [0.0; MAX_HANDS];
+        for (x, f) in fallback.iter_mut().zip(&diag.fallback) {
+            *x = *f as u8 as f64;
+        }
         let rows: [&[f64]; 15] = [
             &[meas.t],
             &meas.q,
@@ -56,7 +61,7 @@ impl SpatialTrace {
             &diag.n_dot,
             &diag.n_dot_d,
             &diag.w,
-            &[diag.fallback[0] as u8 as f64, diag.fallback[1] as u8 as f64],
+            &fallback[..diag.fallback.len()],
         ];
         for (k, r) in rows.iter().enumerate() {
             debug_assert_eq!(r.len(), self.widths[k]);
@@ -73,18 +78,20 @@ pub fn measure(
     state: &mut SpatialState,
     meas: &mut SpatialMeasurement,
 ) -> Result<()> {
-    let f = plant.wrenches()?;
+    plant.wrenches()?;
     plant.state_into(state);
-    let n0 = state.q[0].len();
-    meas.q[..n0].copy_from_slice(&state.q[0]);
-    meas.q[n0..].copy_from_slice(&state.q[1]);
-    meas.qd[..n0].copy_from_slice(&state.qd[0]);
-    meas.qd[n0..].copy_from_slice(&state.qd[1]);
+    let mut o = 0;
+    for (q, qd) in state.q.iter().zip(&state.qd) {
+        meas.q[o..o + q.len()].copy_from_slice(q);
+        meas.qd[o..o + q.len()].copy_from_slice(qd);
+        o += q.len();
+    }
     meas.pose = state.pose;
     meas.twist = state.twist;
     let grasp = plant.scene().body.grasp;
     let k = grasp.per_hand(Dim::Space);
-    for i in 0..2 {
+    let f = plant.last_wrenches();
+    for i in 0..f.len() {
         meas.f[i * k..i * k + 3].copy_from_slice(&f[i].as_slice()[..3]);
         if grasp.has_moment() {
             meas.f[i * k + 3..i * k + 6].copy_from_slice(&f[i].as_slice()[3..]);
@@ -97,10 +104,7 @@ pub fn measure(
 /// A measurement sized for `plant`'s scene, at rest.
 pub fn measurement_for(plant: &SpatialPlant) -> SpatialMeasurement {
     let sc = plant.scene();
-    SpatialMeasurement::zeros(
-        sc.arms[0].n() + sc.arms[1].n(),
-        2 * sc.body.grasp.per_hand(Dim::Space),
-    )
+    SpatialMeasurement::zeros(sc.arms.iter().map(|a| a.n()).sum(), sc.body.wrench_len())
 }
 
 /// The loop's 3-D record ([`crate::run::closed_loop`]): the row, its attitude the plant's own
@@ -138,8 +142,10 @@ pub fn run_scene(
     let shape = Shape {
         dim: Dim::Space,
         grasp: k.body.grasp,
-        ns: k.ns,
-        nr: k.r(0) + k.r(1),
+        joints: k.n_total(),
+        arms: k.ns.len(),
+        internal: k.nb,
+        nr: k.r_total(),
     };
     let (n, nf) = (shape.width(Width::Joints), shape.width(Width::Wrench));
     let mut diag = SpatialDiagnostics::zeros(k);
@@ -156,7 +162,8 @@ pub fn run_scene(
 pub struct RustScene<'a> {
     plant: &'a mut SpatialPlant,
     state: SpatialState,
-    n0: usize,
+    /// Where each arm's torques start in the stacked vector, and the total.
+    offs: Vec<usize>,
     substeps: usize,
     h: f64,
 }
@@ -171,13 +178,16 @@ impl<'a> RustScene<'a> {
                 got: 0,
             });
         }
-        let sc = plant.scene();
-        let (n0, n1) = (sc.arms[0].n(), sc.arms[1].n());
-        let state = SpatialState::zeros([n0, n1]);
+        let ns: Vec<usize> = plant.scene().arms.iter().map(|a| a.n()).collect();
+        let state = SpatialState::zeros(&ns);
+        let mut offs = vec![0];
+        for n in &ns {
+            offs.push(offs[offs.len() - 1] + n);
+        }
         Ok(RustScene {
             plant,
             state,
-            n0,
+            offs,
             substeps,
             h: dt / substeps as f64,
         })
@@ -190,10 +200,20 @@ impl Plant<SpatialMeasurement> for RustScene<'_> {
     }
 
     fn step(&mut self, tau: &[f64]) -> std::result::Result<(), Stop> {
+        let arms = self.offs.len() - 1;
+        if tau.len() != self.offs[arms] {
+            return Err(Stop::plant(Error::Dimension {
+                what: "tau".into(),
+                expected: self.offs[arms],
+                got: tau.len(),
+            }));
+        }
+        let mut per: [&[f64]; MAX_HANDS] = [&[]; MAX_HANDS];
+        for (i, p) in per.iter_mut().enumerate().take(arms) {
+            *p = &tau[self.offs[i]..self.offs[i + 1]];
+        }
         for _ in 0..self.substeps {
-            self.plant
-                .step([&tau[..self.n0], &tau[self.n0..]], self.h)
-                .map_err(Stop::plant)?;
+            self.plant.step(&per[..arms], self.h).map_err(Stop::plant)?;
         }
         Ok(())
     }

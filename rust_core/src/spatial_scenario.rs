@@ -6,8 +6,8 @@
 use serde::Deserialize;
 
 use crate::error::{Error, Result};
-use crate::geometry::{Dim, GraspType};
 use crate::model::SingularOptions;
+use crate::spatial_object::SpatialObject;
 use crate::trajectory::{InternalSetpoint, SpatialTrajectory};
 
 /// A 3-D scenario (JSON, strict keys; `docs/scenes.md`): how long, the control period, the
@@ -235,10 +235,11 @@ impl SpatialScenario {
         Ok(())
     }
 
-    /// The number of internal components the setpoint must have for `grasp`; an error naming
-    /// the scenario when it has another.
-    pub fn check_grasp(&self, grasp: GraspType, file: &str) -> Result<()> {
-        let n = grasp.n_internal(Dim::Space);
+    /// The number of internal components the setpoint must have for the grasp of `body` (its
+    /// hands and grasp type); an error naming the scenario and the components when it has
+    /// another.
+    pub fn check_grasp(&self, body: &SpatialObject, file: &str) -> Result<()> {
+        let n = body.n_internal();
         if self.internal.setpoint.len() != n {
             return Err(Error::Model {
                 file: file.into(),
@@ -246,7 +247,7 @@ impl SpatialScenario {
                 value: format!("{:?}", self.internal.setpoint),
                 reason: format!(
                     "the grasp has {n} internal components ({})",
-                    grasp.internal_names(Dim::Space).join(", ")
+                    body.internal_names().join(", ")
                 ),
             });
         }

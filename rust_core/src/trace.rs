@@ -16,8 +16,10 @@ use crate::signals::{Diagnostics, Measurement, Stop};
 pub enum Width {
     /// One (a scalar column: `t`, `residual`).
     One,
-    /// Two: one per arm or per contact.
+    /// Two: one per contact of the planar pair.
     Two,
+    /// One per arm (3-D: the scene's arms).
+    Arms,
     /// Three: an object pose-sized vector (x, y, theta), a 3-D position.
     Three,
     /// Four: a unit quaternion (w, x, y, z).
@@ -41,15 +43,18 @@ impl Width {
         match (self, dim) {
             (Width::One, _) => "1",
             (Width::Two, _) => "2",
+            (Width::Arms, _) => "one per arm",
             (Width::Three, _) => "3",
             (Width::Four, _) => "4",
             (Width::Six, _) => "6",
-            (Width::Joints, _) => "n_1 + n_2",
+            (Width::Joints, Dim::Plane) => "n_1 + n_2",
+            (Width::Joints, Dim::Space) => "n_1 + n_2 + ...",
             (Width::Wrench, Dim::Plane) => "2 m (4 point grasp, 6 rigid)",
-            (Width::Wrench, Dim::Space) => "6 point, 12 rigid",
+            (Width::Wrench, Dim::Space) => "3 (point) or 6 (rigid) per arm",
             (Width::Internal, Dim::Plane) => "1 point grasp, 3 rigid",
-            (Width::Internal, Dim::Space) => "1 point, 6 rigid",
-            (Width::Null, _) => "r_1 + r_2",
+            (Width::Internal, Dim::Space) => "two arms: 1 point, 6 rigid; more: the linkage's",
+            (Width::Null, Dim::Plane) => "r_1 + r_2",
+            (Width::Null, Dim::Space) => "r_1 + r_2 + ...",
         }
     }
 }
@@ -105,9 +110,13 @@ pub struct Shape {
     pub dim: Dim,
     /// The grasp (the units of `F` and `V_I`).
     pub grasp: GraspType,
-    /// Joints per arm.
-    pub ns: [usize; 2],
-    /// Null-space coordinates of both arms, `r_1 + r_2`.
+    /// Joints of all arms.
+    pub joints: usize,
+    /// Arms (hands on the object).
+    pub arms: usize,
+    /// Internal-force components.
+    pub internal: usize,
+    /// Null-space coordinates of all arms, `r_1 + r_2 + ...`.
     pub nr: usize,
 }
 
@@ -120,9 +129,10 @@ impl Shape {
             Width::Three => 3,
             Width::Four => 4,
             Width::Six => 6,
-            Width::Joints => self.ns[0] + self.ns[1],
-            Width::Wrench => 2 * self.grasp.per_hand(self.dim),
-            Width::Internal => self.grasp.n_internal(self.dim),
+            Width::Arms => self.arms,
+            Width::Joints => self.joints,
+            Width::Wrench => self.arms * self.grasp.per_hand(self.dim),
+            Width::Internal => self.internal,
             Width::Null => self.nr,
         }
     }
@@ -249,9 +259,9 @@ trace_fields! {
         "null velocities Z q_dot (eq. 9), arm 1 then arm 2", d.n_dot.iter().copied();
     n_dot_d: "n_dot_d", Null, ["rad/s"], [],
         "desired null velocities kappa Z grad w", d.n_dot_d.iter().copied();
-    w: "w", Two, ["m^2"], [],
+    w: "w", Arms, ["m^2"], [],
         "manipulability per arm", d.w.iter().copied();
-    fallback: "fallback", Two, ["1"], [],
+    fallback: "fallback", Arms, ["1"], [],
         "singular fallback active per arm, 0 or 1",
         d.fallback.iter().map(|&b| if b { 1.0 } else { 0.0 });
     residual: "residual", One, ["m"], [],
@@ -295,8 +305,8 @@ pub const SPATIAL_FIELDS: [Field; 15] = {
         f("e", Six, &["m", "m", "m", "rad"], &[], "object pose error [p_d - p; log(q_d q^-1)], world"),
         f("n_dot", Null, &["per s"], &[], "null velocities Z q_dot"),
         f("n_dot_d", Null, &["per s"], &[], "desired null velocities kappa Z grad w"),
-        f("w", Two, &["m^3"], &[], "manipulability sqrt(det(J_t J_t^T)) of each arm's task rows"),
-        f("fallback", Two, &["1"], &[], "the decomposition's singular fallback per arm, 0 or 1"),
+        f("w", Arms, &["m^3"], &[], "manipulability sqrt(det(J_t J_t^T)) of each arm's task rows"),
+        f("fallback", Arms, &["1"], &[], "the decomposition's singular fallback per arm, 0 or 1"),
     ]
 };
 
@@ -306,7 +316,9 @@ impl Trace {
         let shape = Shape {
             dim: Dim::Plane,
             grasp: s.model.object.grasp,
-            ns: [s.model.arms[0].n(), s.model.arms[1].n()],
+            joints: s.model.arms[0].n() + s.model.arms[1].n(),
+            arms: 2,
+            internal: s.model.object.grasp.n_internal(Dim::Plane),
             nr: d.n_dot.len(),
         };
         Trace::empty(&s.name, shape, rows)
@@ -402,7 +414,9 @@ mod tests {
         let shape = Shape {
             dim: Dim::Space,
             grasp: GraspType::Rigid,
-            ns: [7, 6],
+            joints: 13,
+            arms: 2,
+            internal: 6,
             nr: 1,
         };
         let widths: Vec<_> = SPATIAL_FIELDS

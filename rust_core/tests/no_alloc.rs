@@ -95,7 +95,7 @@ fn spatial_plant_allocations() -> usize {
     use dualarm_core::spatial_plant::{Compliance, Pad, SpatialPlant, SpatialScene, SpatialState};
     use nalgebra::{Matrix3, UnitQuaternion, Vector3, Vector6};
     let s2 = std::f64::consts::FRAC_1_SQRT_2;
-    let arms = [
+    let arms = vec![
         common::panda_like_at([0.0, -0.55, 0.0], [s2, 0.0, 0.0, s2]),
         common::panda_like_at([0.0, 0.55, 0.0], [s2, 0.0, 0.0, -s2]),
     ];
@@ -117,14 +117,14 @@ fn spatial_plant_allocations() -> usize {
         1.2,
         Matrix3::identity() * 5e-3,
         GraspType::Rigid,
-        [pad(-0.1), pad(0.1)],
-        [c, c],
+        &[pad(-0.1), pad(0.1)],
+        vec![c, c],
         g,
     )
     .unwrap();
     let state = SpatialState {
-        q: [vec![0.2; 7], vec![-0.2; 7]],
-        qd: [vec![0.1; 7], vec![-0.1; 7]],
+        q: vec![vec![0.2; 7], vec![-0.2; 7]],
+        qd: vec![vec![0.1; 7], vec![-0.1; 7]],
         pose: Pose {
             p: Vector3::new(0.0, 0.0, 0.6),
             q: UnitQuaternion::identity(),
@@ -135,7 +135,7 @@ fn spatial_plant_allocations() -> usize {
     let tau = [0.0; 7];
     let before = start();
     for _ in 0..100 {
-        plant.step([&tau, &tau], 1e-4).unwrap();
+        plant.step(&[&tau, &tau], 1e-4).unwrap();
     }
     stop(before)
 }

@@ -238,9 +238,16 @@ fn the_observer_reports_what_the_controllers_report() {
 #[test]
 fn scenario_files_are_strict() {
     let ok = scenario(GraspType::Rigid, RAC);
+    let (point, _) = common::two_arm_scene(GraspType::Point, true, true);
     assert!(
-        ok.check_grasp(GraspType::Point, "s").is_err(),
+        ok.check_grasp(&point.body, "s").is_err(),
         "6 setpoints on a point grasp"
+    );
+    let (three, _) = common::three_arm_scene(GraspType::Rigid, true, true);
+    let e = ok.check_grasp(&three.body, "s").unwrap_err().to_string();
+    assert!(
+        e.contains("12 internal components") && e.contains("compression 2-3"),
+        "{e}"
     );
     let bad = r#"{"duration": 1, "trajectory": {"lift": [0,0,0], "turn": [0,0,0], "start": 0,
         "end": 1}, "internal": {"setpoint": [1], "ramp": 0}, "controller": {"type": "rac",
@@ -402,5 +409,50 @@ fn waypoint_path_passes_its_poses_smoothly() {
             epsilon = 1e-8
         );
         assert_abs_diff_eq!(b.acc, (c.twist - a.twist) / (2.0 * h), epsilon = 1e-6);
+    }
+}
+
+/// Three arms around one box (the virtual linkage's internal forces, `dualarm_core::linkage`):
+/// both controllers on both grasps track every member's compression (and, rigid, the shears
+/// and internal moments) within 1 % over the last 0.5 s and the lifted and turned pose within
+/// 0.5 mm and 1 mrad, with the two-arm tests' gains (6 s: the rigid RAC's twelve integrals
+/// settle by about 4.5 s; measured at 6 s 4.1e-4 of the setpoints, at 4 s 1.9e-2).
+#[test]
+fn three_arms_hold_the_box_with_both_controllers() {
+    for grasp in [GraspType::Rigid, GraspType::Point] {
+        let setpoint = match grasp {
+            GraspType::Point => "[10.0, 10.0, 10.0]".to_string(),
+            GraspType::Rigid => {
+                "[10.0, 10.0, 10.0, 1.0, -1.0, 0.5, 0.05, 0.1, -0.1, -0.05, 0.08, 0.06]".into()
+            }
+        };
+        for gains in [RAC, IMPEDANCE] {
+            let text = format!(
+                r#"{{"duration": 6.0, "dt": 0.001,
+                    "trajectory": {{"lift": [0.0, 0.0, 0.1], "turn": [0.0, 0.0, 0.3],
+                                    "start": 0.5, "end": 2.0}},
+                    "internal": {{"setpoint": {setpoint}, "ramp": 0.5}},
+                    "controller": {gains}}}"#
+            );
+            let s = SpatialScenario::from_json(&text, "three").unwrap();
+            let (sc, st) = common::three_arm_scene(grasp, true, true);
+            assert_eq!(
+                sc.body.n_internal(),
+                if grasp == GraspType::Rigid { 12 } else { 3 }
+            );
+            let mut c = controller(&sc, &s, st.pose).unwrap();
+            assert!(c.kinematics().uncontrolled().is_none());
+            let mut plant = SpatialPlant::new(sc, &st).unwrap();
+            let tr = run(&mut plant, c.as_mut(), 6000, 4).unwrap();
+            assert_eq!(tr.widths[13], 3, "w: one per arm");
+            let (f, p, o) = settled(&tr, None);
+            println!(
+                "three arms, {grasp:?} {}: force {f:.2e}, position {p:.2e} m, angle {o:.2e} rad",
+                &gains[10..14]
+            );
+            assert!(f < 0.01, "{grasp:?}: internal force off by {f:.3e}");
+            assert!(p < 5e-4, "{grasp:?}: position off by {p:.3e} m");
+            assert!(o < 1e-3, "{grasp:?}: orientation off by {o:.3e} rad");
+        }
     }
 }

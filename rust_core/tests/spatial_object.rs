@@ -6,6 +6,7 @@
 
 use approx::assert_relative_eq;
 use dualarm_core::geometry::{Dim, GraspType};
+use dualarm_core::linkage::Linkage;
 use dualarm_core::model::ObjectParams;
 use dualarm_core::object::Object;
 use dualarm_core::spatial_object::{
@@ -22,7 +23,7 @@ fn object(grasp: GraspType) -> SpatialObject {
         1.7,
         inertia,
         grasp,
-        [
+        &[
             Vector3::new(-0.15, 0.02, 0.01),
             Vector3::new(0.14, -0.01, 0.03),
         ],
@@ -103,9 +104,9 @@ proptest! {
         let hv = wm.transpose() * DMatrix::from_column_slice(6, 1, twist.as_slice());
         let h = 1e-6;
         let moved = |s: f64| Pose { p: pose.p + v * s, q: integrate_attitude(&pose.q, &w, s) };
-        let (a, b) = (o.hand_points(&moved(h)), o.hand_points(&moved(-h)));
         for i in 0..2 {
-            let fd = (a[i] - b[i]) / (2.0 * h);
+            let (a, b) = (o.hand_point(&moved(h), i), o.hand_point(&moved(-h), i));
+            let fd = (a - b) / (2.0 * h);
             for c in 0..3 {
                 assert_relative_eq!(hv[(6 * i + c, 0)], fd[c], epsilon = 1e-7);
                 assert_relative_eq!(hv[(6 * i + 3 + c, 0)], w[c], epsilon = 1e-15);
@@ -142,7 +143,7 @@ fn the_planar_rigid_grasp_is_the_spatial_one_in_the_plane() {
         2.0,
         Matrix3::from_diagonal(&Vector3::new(0.001, 0.006, 0.007)),
         GraspType::Rigid,
-        [Vector3::new(-a, 0.0, 0.0), Vector3::new(a, 0.0, 0.0)],
+        &[Vector3::new(-a, 0.0, 0.0), Vector3::new(a, 0.0, 0.0)],
         "plane",
     )
     .unwrap();
@@ -280,13 +281,13 @@ fn the_orientation_error_is_the_rotation_that_closes_it() {
 fn invalid_objects_and_buffers_are_named() {
     let i = Matrix3::identity() * 0.01;
     let h = [Vector3::new(-0.1, 0.0, 0.0), Vector3::new(0.1, 0.0, 0.0)];
-    let e = SpatialObject::new(1.0, i, GraspType::Point, [h[0], h[0]], "s.json").unwrap_err();
+    let e = SpatialObject::new(1.0, i, GraspType::Point, &[h[0], h[0]], "s.json").unwrap_err();
     assert!(e.to_string().contains("one point"), "{e}");
-    let e = SpatialObject::new(1.0, -i, GraspType::Point, h, "s.json").unwrap_err();
+    let e = SpatialObject::new(1.0, -i, GraspType::Point, &h, "s.json").unwrap_err();
     assert!(e.to_string().contains("positive definite"), "{e}");
-    let e = SpatialObject::new(0.0, i, GraspType::Point, h, "s.json").unwrap_err();
+    let e = SpatialObject::new(0.0, i, GraspType::Point, &h, "s.json").unwrap_err();
     assert!(e.to_string().contains("object.mass"), "{e}");
-    let o = SpatialObject::new(1.0, i, GraspType::Rigid, h, "s.json").unwrap();
+    let o = SpatialObject::new(1.0, i, GraspType::Rigid, &h, "s.json").unwrap();
     let pose = Pose {
         p: Vector3::zeros(),
         q: UnitQuaternion::identity(),
@@ -294,4 +295,47 @@ fn invalid_objects_and_buffers_are_named() {
     let mut wrong = DMatrix::zeros(6, 6);
     assert!(o.grasp_matrix(&pose, &mut wrong).is_err());
     assert_eq!(wrong, DMatrix::zeros(6, 6)); // refused: untouched
+}
+
+/// The virtual linkage of two hands (`dualarm_core::linkage`) is today's two-hand basis,
+/// column for column, in both dimensions.
+#[test]
+fn two_hands_are_the_two_hand_models() {
+    let hands = [
+        Vector3::new(0.02, -0.125, 0.01),
+        Vector3::new(-0.01, 0.125, 0.0),
+    ];
+    let pose = Pose {
+        p: Vector3::new(0.4, 0.1, 0.3),
+        q: UnitQuaternion::from_euler_angles(0.2, -0.3, 0.9),
+    };
+    for grasp in [GraspType::Point, GraspType::Rigid] {
+        let o = SpatialObject::new(1.0, Matrix3::identity(), grasp, &hands, "t").unwrap();
+        let mut want = DMatrix::zeros(o.wrench_len(), grasp.n_internal(Dim::Space));
+        o.internal_basis(&pose, &mut want).unwrap();
+        let l = Linkage::new(Dim::Space, grasp, &hands, "t").unwrap();
+        let mut got = DMatrix::zeros(l.wrench_len(), l.len());
+        l.basis(pose.q.to_rotation_matrix().matrix(), &mut got);
+        approx::assert_abs_diff_eq!(got, want, epsilon = 1e-15);
+        assert_eq!(l.names(), grasp.internal_names(Dim::Space));
+    }
+    let model: dualarm_core::model::Model =
+        dualarm_core::model::Model::from_json_str(include_str!("../../models/paper.json"), "paper")
+            .unwrap();
+    let a = model.object.half_length;
+    for grasp in [GraspType::Point, GraspType::Rigid] {
+        let mut params = (*model.object).clone();
+        params.grasp = grasp;
+        let o = Object::new(params);
+        let theta = 0.7;
+        let mut want = DMatrix::zeros(2 * o.m(), o.n_internal());
+        o.internal_basis_into(theta, &mut want);
+        let d = [Vector3::new(-a, 0.0, 0.0), Vector3::new(a, 0.0, 0.0)];
+        let l = Linkage::new(Dim::Plane, grasp, &d, "t").unwrap();
+        let mut got = DMatrix::zeros(l.wrench_len(), l.len());
+        let rot = *nalgebra::Rotation3::from_axis_angle(&Vector3::z_axis(), theta).matrix();
+        l.basis(&rot, &mut got);
+        approx::assert_abs_diff_eq!(got, want, epsilon = 1e-15);
+        assert_eq!(l.names(), grasp.internal_names(Dim::Plane));
+    }
 }

@@ -261,6 +261,6 @@ impl Controller for Impedance {
             self.nn[j] = ndd_d[j] + g.b_null * en / g.m_null;
         }
         k.assemble(&meas.qd, &self.pdd, &self.nn, &meas.f, &mut self.tau);
-        diag.finish_step([k.ev[0].w, k.ev[1].w], &k.dec, &self.tau, tau)
+        diag.finish_step(&[k.ev[0].w, k.ev[1].w], &k.dec, &self.tau, tau)
     }
 }

@@ -443,7 +443,7 @@ impl Observer {
             &mut diag.n_dot_d,
             &mut ndd_d[..nr],
         );
-        diag.record_arms([k.ev[0].w, k.ev[1].w], &k.dec);
+        diag.record_arms(&[k.ev[0].w, k.ev[1].w], &k.dec);
         Ok(())
     }
 }

@@ -207,6 +207,6 @@ impl Rac {
         }
 
         k.assemble(&meas.qd, &self.pdd, &self.nn, &self.fcmd, &mut self.tau);
-        diag.finish_step([k.ev[0].w, k.ev[1].w], &k.dec, &self.tau, tau)
+        diag.finish_step(&[k.ev[0].w, k.ev[1].w], &k.dec, &self.tau, tau)
     }
 }

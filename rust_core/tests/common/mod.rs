@@ -223,10 +223,45 @@ pub fn two_arm_scene(
     gravity: bool,
 ) -> (SpatialScene, SpatialState) {
     let s2 = std::f64::consts::FRAC_1_SQRT_2;
-    let mut arms: [SpatialArm; 2] = [
+    let arms = vec![
         panda_like_at([0.0, -0.55, 0.0], [s2, 0.0, 0.0, s2]),
         panda_like_at([0.0, 0.55, 0.0], [s2, 0.0, 0.0, -s2]),
     ];
+    let q = vec![
+        vec![0.2, 0.5, -0.3, 0.05, 0.4, -0.6, 0.3],
+        vec![-0.2, 0.5, 0.3, 0.05, -0.4, -0.6, -0.3],
+    ];
+    scene_of(arms, q, grasp, damped, gravity)
+}
+
+/// Three arms at 120 degrees around the z axis, 0.55 m out, each facing the centre, a 1.2 kg
+/// box held by their hands in the hands' own poses (the springs at rest there).
+pub fn three_arm_scene(
+    grasp: GraspType,
+    damped: bool,
+    gravity: bool,
+) -> (SpatialScene, SpatialState) {
+    let arms = (0..3)
+        .map(|k| {
+            let phi = -std::f64::consts::FRAC_PI_2 + 2.0 * std::f64::consts::PI * k as f64 / 3.0;
+            let yaw = phi + std::f64::consts::PI;
+            let (s, c) = (yaw / 2.0).sin_cos();
+            panda_like_at([0.55 * phi.cos(), 0.55 * phi.sin(), 0.0], [c, 0.0, 0.0, s])
+        })
+        .collect();
+    let q = vec![vec![0.1, 0.5, -0.1, 0.05, 0.2, -0.6, 0.1]; 3];
+    scene_of(arms, q, grasp, damped, gravity)
+}
+
+/// The scene of `arms` at joint angles `q` holding the box (its centre between the hands).
+fn scene_of(
+    mut arms: Vec<SpatialArm>,
+    q: Vec<Vec<f64>>,
+    grasp: GraspType,
+    damped: bool,
+    gravity: bool,
+) -> (SpatialScene, SpatialState) {
+    let n = arms.len();
     let g = if gravity { [0.0, 0.0, -9.81] } else { [0.0; 3] };
     for a in &mut arms {
         let mut p = a.params().clone();
@@ -238,11 +273,7 @@ pub fn two_arm_scene(
         }
         *a = SpatialArm::new(p).unwrap();
     }
-    let q = [
-        vec![0.2, 0.5, -0.3, 0.05, 0.4, -0.6, 0.3],
-        vec![-0.2, 0.5, 0.3, 0.05, -0.4, -0.6, -0.3],
-    ];
-    let hands: Vec<(Vector3<f64>, Matrix3<f64>)> = (0..2)
+    let hands: Vec<(Vector3<f64>, Matrix3<f64>)> = (0..n)
         .map(|i| {
             let mut ws = arms[i].work();
             let mut t = arms[i].terms_buffer();
@@ -250,15 +281,17 @@ pub fn two_arm_scene(
             (t.hand_pos, t.hand_rot)
         })
         .collect();
-    let centre = (hands[0].0 + hands[1].0) / 2.0;
+    let centre = hands.iter().fold(Vector3::zeros(), |s, h| s + h.0) / n as f64;
     let att = UnitQuaternion::from_scaled_axis(Vector3::new(0.1, -0.2, 0.3));
     let ro = att.to_rotation_matrix();
-    let pads = [0, 1].map(|i| Pad {
-        pos: ro.transpose() * (hands[i].0 - centre),
-        rot: ro.transpose().matrix() * hands[i].1,
-        mass: 0.05,
-        inertia: Matrix3::identity() * 2e-5,
-    });
+    let pads: Vec<Pad> = (0..n)
+        .map(|i| Pad {
+            pos: ro.transpose() * (hands[i].0 - centre),
+            rot: ro.transpose().matrix() * hands[i].1,
+            mass: 0.05,
+            inertia: Matrix3::identity() * 2e-5,
+        })
+        .collect();
     let rot = if grasp == GraspType::Rigid { 1.0 } else { 0.0 };
     let d = if damped { 1.0 } else { 0.0 };
     let c = Compliance {
@@ -268,10 +301,19 @@ pub fn two_arm_scene(
         d_rot: 0.2 * rot * d,
     };
     let inertia = Matrix3::new(4e-3, 1e-4, 0.0, 1e-4, 6e-3, -2e-4, 0.0, -2e-4, 5e-3);
-    let sc = SpatialScene::new(arms, 1.2, inertia, grasp, pads, [c, c], Vector3::from(g)).unwrap();
+    let sc = SpatialScene::new(
+        arms,
+        1.2,
+        inertia,
+        grasp,
+        &pads,
+        vec![c; n],
+        Vector3::from(g),
+    )
+    .unwrap();
     let state = SpatialState {
-        q: q.clone(),
-        qd: [vec![0.0; 7], vec![0.0; 7]],
+        qd: q.iter().map(|x| vec![0.0; x.len()]).collect(),
+        q,
         pose: Pose { p: centre, q: att },
         twist: Vector6::zeros(),
     };
