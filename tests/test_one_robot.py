@@ -83,3 +83,52 @@ def test_shipped_baxter_scene_passes_every_level(tmp_path):
     )
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-2000:]
     assert "0 warn, 0 fail," in r.stdout, r.stdout[-2000:]
+
+
+@pytest.mark.unit
+def test_each_body_of_one_robot_is_one_parameter():
+    # Baxter's bodies are in both arms' files; each is planted and named once, by the arm
+    # whose chain carries it (the trunk by the first arm), and moves every arm's copy of it
+    from dualarm.spatial.scene_suspects import owners, parameters
+
+    sc = scene3d.load_scene(SCENES / "baxter_box_rigid.json")
+    own = owners(sc)
+    assert own[0]["right_wrist"] == own[1]["right_wrist"] == 0
+    assert own[0]["left_wrist"] == own[1]["left_wrist"] == 1
+    assert own[0]["torso"] == own[1]["torso"] == 0
+    labels = [p.label for p, _ in parameters(sc)]
+    targets = [lab.split(" ", 1)[1] for lab in labels if lab.startswith("arm")]
+    assert len(targets) == len(set(targets)), "a MuJoCo body planted twice"
+    assert "arm1 left_wrist mass" in labels and "arm0 left_wrist mass" not in labels
+    # a trunk offset moves both arms' bases in the Rust model, as in MuJoCo's one body
+    change = dict((p.label, c) for p, c in parameters(sc))["arm0 torso offset y"]
+    _, moved = change(0.01)
+    base = scene3d.arms_of(sc)
+    for a in (0, 1):
+        p0, _ = base[a].hand(sc.q[a])
+        p1, _ = moved[a].hand(sc.q[a])
+        assert abs(p1[1] - p0[1] - 0.01) < 1e-12, a
+    # two robots of one file: every body of each, as before (two copies, two parameters)
+    two = scene3d.load_scene(SCENES / "two_pandas_box_rigid.json")
+    labels = [p.label for p, _ in parameters(two)]
+    assert "arm0 link3 mass" in labels and "arm1 link3 mass" in labels
+
+
+@pytest.mark.e2e
+def test_a_sweep_sample_of_one_robot_is_one_model_on_both_plants():
+    # every arm's copy of a body takes one draw: L2 agrees as for the nominal scene
+    from dualarm.spatial import scene_check, scene_sweep
+
+    sc = scene3d.load_scene(SCENES / "baxter_box_rigid.json")
+    doc = json.loads((SCENES / "baxter_box_rigid_rac.json").read_text())
+    sides, _, changes = scene_sweep.sample(sc, doc, seed=3, index=1)
+    assert changes["arm parameters changed"] > 100
+
+    def l2(edit):
+        rust = scene_check.rust_run(sides.rust, scene_check.DT, 0.02, list(sides.arms))
+        muj = scene_check.mujoco_run(sides.mujoco, scene_check.DT, 0.02, scene_check.WELD,
+                                     edit)  # fmt: skip
+        return max(float(abs(a[0] - b[0]).max()) for a, b in zip(rust, muj, strict=True))
+
+    same, apart = l2(sides.edit), l2(None)
+    assert same < 1e-8 and apart > 100 * same, (same, apart)

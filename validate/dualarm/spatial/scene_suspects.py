@@ -47,30 +47,77 @@ def _arm_parts(scene: Scene3) -> list[Any]:
     ]
 
 
+def owners(scene: Scene3, parts: list[Any] | None = None) -> list[dict[str, int]]:
+    """Per arm, for each body its file gives, the arm whose Rust copy of it is the one that
+    moves: itself, but in a robot of several arms (:func:`dualarm.spatial.scene3d.robots`,
+    one MuJoCo body for all their copies) the arm whose chain carries the body, or for the
+    trunk (carried by none) the robot's first arm. Each body is then one parameter, planted
+    and changed once."""
+    from dualarm.spatial.scene3d import arms_of, robots
+
+    parts = _arm_parts(scene) if parts is None else parts
+    arms = arms_of(scene)
+    robot = robots(scene, arms)
+    moved = []
+    for (params, _, _), arm in zip(parts, arms, strict=True):
+        parent = params["body_parent"]
+        root = params["joint_body"][params["joint_names"].index(arm.joint_names[0])]
+
+        def carried(b: int, parent: list[int] = parent, root: int = root) -> bool:
+            while b >= 0 and b != root:
+                b = parent[b]
+            return b == root
+
+        moved.append({n for b, n in enumerate(params["body_names"]) if carried(b)})
+    out = []
+    for a, (params, _, _) in enumerate(parts):
+        group = [b for b in range(len(parts)) if robot[b] == robot[a]]
+        own = {}
+        for n in params["body_names"]:
+            movers = [b for b in group if n in moved[b]]
+            own[n] = movers[0] if movers else group[0]
+        out.append(own)
+    return out
+
+
 def parameters(scene: Scene3) -> list[tuple[Param, Callable[..., Any]]]:
     """``(Param, change)`` for every parameter of the module doc; ``change(delta)`` returns the
-    Rust side ``(scene, arms)`` with that parameter moved by ``delta`` (its unit)."""
+    Rust side ``(scene, arms)`` with that parameter moved by ``delta`` (its unit). A body of a
+    robot of several arms (:func:`owners`) is one parameter, named by its owner, that moves
+    every arm's copy of it, as its one MuJoCo body does."""
     from dualarm.spatial.arms import build
     from dualarm.spatial.compare_arms import _set
     from dualarm.spatial.compare_arms import parameters as arm_parameters
 
     parts = _arm_parts(scene)
     arms = [build(p, h, k, i) for (p, k, i), h in zip(parts, scene.hands, strict=True)]
+    own = owners(scene, parts)
     out: list[tuple[Param, Callable[..., Any]]] = []
-    for a, ((params, kind, info), hand) in enumerate(zip(parts, scene.hands, strict=True)):
+    for a, (params, _, _) in enumerate(parts):
         for prm, where in arm_parameters(params):
+            body = params["body_names"][where[1]] if where[0].startswith("body_") else None
+            if body is not None and own[a][body] != a:
+                continue  # another arm's copy of this body is the one that moves
+            # every arm holding a copy of the body (itself alone unless it shares a robot)
+            copies = [
+                (b, (where[0], parts[b][0]["body_names"].index(body), *where[2:]))
+                for b in range(len(parts))
+                if body is not None
+                and b != a
+                and own[b].get(body) == a
+                and body in parts[b][0]["body_names"]
+            ]
 
             def change_arm(
                 delta: float,
                 a: int = a,
                 where: tuple[Any, ...] = where,
-                params: dict[str, Any] = params,
-                kind: str = kind,
-                info: dict[str, Any] = info,
-                hand: str = hand,
+                copies: list[Any] = copies,
             ) -> tuple[Scene3, list[Any]]:
                 moved = list(arms)
-                moved[a] = build(_set(params, where, delta), hand, kind, info)
+                for b, w in [(a, where), *copies]:
+                    params, kind, info = parts[b]
+                    moved[b] = build(_set(params, w, delta), scene.hands[b], kind, info)
                 return scene, moved
 
             out.append((dataclasses.replace(prm, label=f"arm{a} {prm.label}"), change_arm))

@@ -67,16 +67,26 @@ def sample(
     from dualarm.spatial.arms import build
     from dualarm.spatial.scene3d import prefixes
     from dualarm.spatial.scene_control import Sides
-    from dualarm.spatial.scene_suspects import _arm_parts
+    from dualarm.spatial.scene_suspects import _arm_parts, owners
 
     rng = np.random.default_rng([seed, index])
     parts = _arm_parts(scene)
-    arms, arm_changes = [], []
-    for (params, kind, info), hand in zip(parts, scene.hands, strict=True):
-        ch = _arm_changes(rng, params)
-        arm_changes.append(ch)
-        arms.append(build(_apply(params, ch), hand, kind, info))
+    arm_changes = [_arm_changes(rng, params) for params, _, _ in parts]
     names = [p[0]["body_names"] for p in parts]
+    # a body of a robot of several arms is one MuJoCo body: every arm's copy takes its
+    # owner's draw (scene_suspects.owners), so both sides hold one value
+    own = owners(scene, parts)
+    for a, ch in enumerate(arm_changes):
+        for where in ch:
+            o = own[a][names[a][where[1]]]
+            if o != a:
+                ch[where] = arm_changes[o][
+                    (where[0], names[o].index(names[a][where[1]]), *where[2:])
+                ]
+    arms = [
+        build(_apply(params, ch), hand, kind, info)
+        for (params, kind, info), hand, ch in zip(parts, scene.hands, arm_changes, strict=True)
+    ]
     pre = prefixes(scene)
 
     def edit(
