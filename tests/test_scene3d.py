@@ -45,12 +45,12 @@ def _difference(scene, rust_scene, solref=scene3d.WELD_SOLREF, dt=1e-4, steps=50
     zero = [0.0] * 7
     worst = 0.0
     for _ in range(steps // 50):
-        p.step(zero, zero, dt, 50)
+        p.step([zero, zero], dt, 50)
         for _ in range(50):
             mujoco.mj_step(m, d)
         st = p.state()
         for i in range(2):
-            worst = max(worst, float(np.abs(st[f"q{i}"] - d.qpos[names["qpos"][i]]).max()))
+            worst = max(worst, float(np.abs(st["q"][i] - d.qpos[names["qpos"][i]]).max()))
     return worst
 
 

@@ -704,7 +704,7 @@ def test_one_controller_class_for_both_dimensions_and_its_refusals():
     assert type(ctl) is type(planar) and (ctl.dim, planar.dim) == (3, 2)
     assert ctl.internal_names == ["compression"] and planar.kind == ctl.kind == "rac"
     st = scene3d.rust_plant(scene).state()
-    q, qd = np.concatenate([st["q0"], st["q1"]]), np.concatenate([st["qd0"], st["qd1"]])
+    q, qd = np.concatenate(st["q"]), np.concatenate(st["qd"])
     x, v = np.concatenate([q, st["pos"], st["quat"]]), np.concatenate([qd, st["twist"]])
     tau, diag = ctl.step(0.0, x, v, np.zeros(6))
     assert tau.shape == (q.size,) and np.isfinite(tau).all() and not ctl.diverged()

@@ -215,7 +215,8 @@ fn name_ok(n: &str) -> bool {
 /// What `create` is handed, owned (the [`Setup`] points into it).
 pub struct SetupData {
     dim: Dim,
-    joints: [u32; 2],
+    /// Joints per arm (the `arms` of the setup: two in the plane, two or more in space).
+    joints: Vec<u32>,
     grasp: GraspType,
     dt: f64,
     scenario: CString,
@@ -232,7 +233,7 @@ impl SetupData {
     pub fn planar(s: &Scenario) -> Result<SetupData, String> {
         Ok(SetupData {
             dim: Dim::Plane,
-            joints: [s.model.arms[0].n() as u32, s.model.arms[1].n() as u32],
+            joints: vec![s.model.arms[0].n() as u32, s.model.arms[1].n() as u32],
             grasp: s.model.object.grasp,
             dt: s.dt,
             scenario: c_text("the scenario", &s.document)?,
@@ -241,10 +242,10 @@ impl SetupData {
         })
     }
 
-    /// A 3-D scenario's (`scenario` its JSON text) on a scene of arms with `joints` and
-    /// `grasp`; the scene file's text and path when there is one.
+    /// A 3-D scenario's (`scenario` its JSON text) on a scene of arms with `joints` (per arm)
+    /// and `grasp`; the scene file's text and path when there is one.
     pub fn spatial(
-        joints: [usize; 2],
+        joints: &[usize],
         grasp: GraspType,
         dt: f64,
         scenario: &str,
@@ -253,7 +254,7 @@ impl SetupData {
     ) -> Result<SetupData, String> {
         Ok(SetupData {
             dim: Dim::Space,
-            joints: [joints[0] as u32, joints[1] as u32],
+            joints: joints.iter().map(|n| *n as u32).collect(),
             grasp,
             dt,
             scenario: c_text("the scenario", scenario)?,
@@ -266,12 +267,18 @@ impl SetupData {
 
     /// Lengths of `x`, `v`, `f`, `tau`.
     fn sizes(&self) -> [usize; 4] {
-        let n = (self.joints[0] + self.joints[1]) as usize;
+        let n = self.joints.iter().sum::<u32>() as usize;
         let (pose, twist) = match self.dim {
             Dim::Plane => (3, 3),
             Dim::Space => (7, 6),
         };
-        [n + pose, n + twist, 2 * self.grasp.per_hand(self.dim), n]
+        let hands = self.joints.len();
+        [
+            n + pose,
+            n + twist,
+            hands * self.grasp.per_hand(self.dim),
+            n,
+        ]
     }
 }
 
@@ -304,7 +311,7 @@ impl CSource {
                 Dim::Plane => 2,
                 Dim::Space => 3,
             },
-            arms: 2,
+            arms: setup.joints.len() as u32,
             grasp: if setup.grasp.has_moment() {
                 abi::GRASP_RIGID
             } else {
@@ -537,9 +544,9 @@ pub fn spatial(
     scene_doc: (Option<&str>, Option<&str>),
 ) -> Result<External<SpatialObserver, CSource>, String> {
     let obs = SpatialObserver::new(scene, s, pose0).map_err(|e| e.to_string())?;
-    let joints = [scene.arms[0].n(), scene.arms[1].n()];
+    let joints: Vec<usize> = scene.arms.iter().map(|a| a.n()).collect();
     let setup = SetupData::spatial(
-        joints,
+        &joints,
         scene.body.grasp,
         s.dt,
         text,
@@ -669,7 +676,7 @@ impl PyControllerLibrary {
     #[pyo3(signature = (joints, rigid, dt, scenario, scene = None, scene_file = None))]
     fn spatial(
         &self,
-        joints: [usize; 2],
+        joints: Vec<usize>,
         rigid: bool,
         dt: f64,
         scenario: &str,
@@ -682,7 +689,7 @@ impl PyControllerLibrary {
             GraspType::Point
         };
         let setup =
-            SetupData::spatial(joints, grasp, dt, scenario, scene, scene_file).map_err(refused)?;
+            SetupData::spatial(&joints, grasp, dt, scenario, scene, scene_file).map_err(refused)?;
         Ok(compiled(
             CSource::create(self.lib.clone(), &setup).map_err(refused)?,
         ))

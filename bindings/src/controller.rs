@@ -416,8 +416,8 @@ impl PyController {
                 }
             };
         let diag = SpatialDiagnostics::zeros(inner.kinematics());
-        let nf = 2 * sc.body.grasp.per_hand(Dim::Space);
-        let nt = n[0] + n[1];
+        let nf = sc.body.wrench_len();
+        let nt: usize = n.iter().sum();
         Ok(PyController {
             tau: vec![0.0; nt],
             diverged: false,

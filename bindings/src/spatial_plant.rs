@@ -135,10 +135,8 @@ impl PySpatialGrasp {
     }
 }
 
-/// Joint rates of both arms, as two numpy arrays.
-type RatePair<'py> = (Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>);
-
-/// The 3-D reference plant (`dualarm_core::spatial_plant`; world frame, SI units): two arms,
+/// The 3-D reference plant (`dualarm_core::spatial_plant`; world frame, SI units): two or more
+/// arms (a list, up to 8; each with a pad and a compliance),
 /// the object (`mass`, kg; `inertia` about its centre of mass, object frame, kg m^2), the
 /// grasp (a [`PySpatialGrasp`]), per hand a pad (`pad_pos` m and `pad_rot` in the object
 /// frame, `pad_mass` kg, `pad_inertia` about its origin, pad frame) and its compliance
@@ -159,25 +157,41 @@ impl PySpatialPlant {
     #[allow(clippy::too_many_arguments)]
     fn new(
         py: Python<'_>,
-        arms: (PyRef<'_, PySpatialArm>, PyRef<'_, PySpatialArm>),
+        arms: Vec<PyRef<'_, PySpatialArm>>,
         mass: f64,
         inertia: Vec<Vec<f64>>,
         grasp: PyRef<'_, PySpatialGrasp>,
-        pad_pos: [Vec<f64>; 2],
-        pad_rot: [Vec<Vec<f64>>; 2],
-        pad_mass: [f64; 2],
-        pad_inertia: [Vec<Vec<f64>>; 2],
-        compliance: [[f64; 4]; 2],
+        pad_pos: Vec<Vec<f64>>,
+        pad_rot: Vec<Vec<Vec<f64>>>,
+        pad_mass: Vec<f64>,
+        pad_inertia: Vec<Vec<Vec<f64>>>,
+        compliance: Vec<[f64; 4]>,
         gravity: Vec<f64>,
-        q: [Vec<f64>; 2],
-        qd: [Vec<f64>; 2],
+        q: Vec<Vec<f64>>,
+        qd: Vec<Vec<f64>>,
         pos: Vec<f64>,
         quat: Vec<f64>,
         twist: Vec<f64>,
     ) -> PyResult<Self> {
         let grasp = grasp.inner;
+        let n = arms.len();
+        for (name, len) in [
+            ("pad_pos", pad_pos.len()),
+            ("pad_rot", pad_rot.len()),
+            ("pad_mass", pad_mass.len()),
+            ("pad_inertia", pad_inertia.len()),
+            ("compliance", compliance.len()),
+            ("q", q.len()),
+            ("qd", qd.len()),
+        ] {
+            if len != n {
+                return Err(PyValueError::new_err(format!(
+                    "{name}: {len} entries for {n} arms (one per arm)"
+                )));
+            }
+        }
         let mut pads = Vec::new();
-        for i in 0..2 {
+        for i in 0..n {
             pads.push(Pad {
                 pos: v3(&pad_pos[i], "pad_pos")?,
                 rot: m3(&pad_rot[i], "pad_rot")?,
@@ -198,7 +212,7 @@ impl PySpatialPlant {
             return Err(PyValueError::new_err("twist: expected 6 finite numbers"));
         }
         let scene = SpatialScene::new(
-            vec![arms.0.arm.clone(), arms.1.arm.clone()],
+            arms.iter().map(|a| a.arm.clone()).collect(),
             mass,
             m3(&inertia, "inertia")?,
             grasp,
@@ -208,8 +222,8 @@ impl PySpatialPlant {
         )
         .py_err(py)?;
         let state = SpatialState {
-            q: q.to_vec(),
-            qd: qd.to_vec(),
+            q,
+            qd,
             pose: Pose {
                 p: v3(&pos, "pos")?,
                 q: unit_quat(&quat, "quat")?,
@@ -223,40 +237,36 @@ impl PySpatialPlant {
         })
     }
 
-    /// `steps` RK4 steps of `dt` (s) with the torques `tau0`, `tau1` (per joint) held, the GIL
-    /// released.
-    fn step(
-        &self,
-        py: Python<'_>,
-        tau0: Vec<f64>,
-        tau1: Vec<f64>,
-        dt: f64,
-        steps: usize,
-    ) -> PyResult<()> {
+    /// `steps` RK4 steps of `dt` (s) with the torques `tau` (one list per arm, per joint: N m
+    /// or N) held, the GIL released.
+    fn step(&self, py: Python<'_>, tau: Vec<Vec<f64>>, dt: f64, steps: usize) -> PyResult<()> {
         if !(dt > 0.0 && dt.is_finite()) {
             return Err(PyValueError::new_err("dt: must be > 0"));
         }
         let plant = &self.plant;
         py.detach(|| {
             let mut p = plant.lock().unwrap();
+            let per: Vec<&[f64]> = tau.iter().map(|t| &t[..]).collect();
             for _ in 0..steps {
-                p.step(&[&tau0, &tau1], dt)?;
+                p.step(&per, dt)?;
             }
             Ok(())
         })
         .py_err(py)
     }
 
-    /// The state: dict with `q0`, `q1`, `qd0`, `qd1`, `pos`, `quat` (w, x, y, z), `twist`, `t`.
+    /// The state: dict with `q` and `qd` (one array per arm), `pos`, `quat` (w, x, y, z),
+    /// `twist`, `t`.
     fn state<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         let p = self.plant.lock().unwrap();
         let mut s = self.state.lock().unwrap();
         p.state_into(&mut s);
         let out = PyDict::new(py);
-        out.set_item("q0", vec_to_py(py, &s.q[0]))?;
-        out.set_item("q1", vec_to_py(py, &s.q[1]))?;
-        out.set_item("qd0", vec_to_py(py, &s.qd[0]))?;
-        out.set_item("qd1", vec_to_py(py, &s.qd[1]))?;
+        let per = |x: &[Vec<f64>]| -> Vec<Bound<'py, PyArray1<f64>>> {
+            x.iter().map(|v| vec_to_py(py, v)).collect()
+        };
+        out.set_item("q", per(&s.q))?;
+        out.set_item("qd", per(&s.qd))?;
         out.set_item("pos", vec_to_py(py, s.pose.p.as_slice()))?;
         let qq = s.pose.q.into_inner();
         out.set_item("quat", vec_to_py(py, &[qq.w, qq.i, qq.j, qq.k]))?;
@@ -265,8 +275,8 @@ impl PySpatialPlant {
         Ok(out)
     }
 
-    /// The wrench each hand applies on the object now (2 x 6: `[f; n]`, N, N m, world, about
-    /// the pad origin).
+    /// The wrench each hand applies on the object now (6 per arm, flat: `[f; n]`, N, N m,
+    /// world, about the pad origin).
     fn wrenches<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray1<f64>>> {
         let mut p = self.plant.lock().unwrap();
         let w = p.wrenches().py_err(py)?;
@@ -274,15 +284,26 @@ impl PySpatialPlant {
         Ok(vec_to_py(py, &flat))
     }
 
-    /// Joint rates per arm (two arrays) that carry each hand with the object at the object
-    /// frame's twist `twist` (`[v; omega]`, world): the least-norm solution of `J q_dot =` the
-    /// hand's twist on the moving object, from the current joint positions.
-    fn rates_with_object<'py>(&self, py: Python<'py>, twist: [f64; 6]) -> PyResult<RatePair<'py>> {
+    /// Joint rates per arm (one array each) that carry each hand with the object at the
+    /// object frame's twist `twist` (`[v; omega]`, world): the least-norm solution of `J q_dot
+    /// =` the hand's twist on the moving object, from the current joint positions.
+    fn rates_with_object<'py>(
+        &self,
+        py: Python<'py>,
+        twist: [f64; 6],
+    ) -> PyResult<Vec<Bound<'py, PyArray1<f64>>>> {
         let mut p = self.plant.lock().unwrap();
         let r = p
             .rates_with_object(&Vector6::from_column_slice(&twist))
             .py_err(py)?;
-        Ok((vec_to_py(py, &r[0]), vec_to_py(py, &r[1])))
+        Ok(r.iter().map(|x| vec_to_py(py, x)).collect())
+    }
+
+    /// The scene's internal components, in `B`'s column order (two arms: the grasp's names;
+    /// three or more: the virtual linkage's, `compression 1-2`, ...).
+    #[getter]
+    fn internal_names(&self) -> Vec<String> {
+        self.plant.lock().unwrap().scene().body.internal_names()
     }
 
     /// Total mechanical energy now (J).

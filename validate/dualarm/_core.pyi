@@ -1,5 +1,6 @@
 """Type stubs of the native module ``dualarm._core`` (Rust, PyO3)."""
 
+from collections.abc import Sequence
 from os import PathLike
 from typing import Any
 
@@ -110,13 +111,13 @@ class SpatialGrasp:
     def internal_names(self) -> list[str]: ...
 
 class SpatialPlant:
-    """The 3-D reference plant (dualarm_core::spatial_plant): two SpatialArms, the object with
-    its pads, a 6-D spring-damper per hand; RK4 with the torques held."""
+    """The 3-D reference plant (dualarm_core::spatial_plant): two or more SpatialArms, the
+    object with its pads, a 6-D spring-damper per hand; RK4 with the torques held."""
 
     def __init__(
         self,
         *,
-        arms: tuple[SpatialArm, SpatialArm],
+        arms: Sequence[SpatialArm],
         mass: float,
         inertia: list[list[float]],
         grasp: SpatialGrasp,
@@ -132,11 +133,13 @@ class SpatialPlant:
         quat: list[float],
         twist: list[float],
     ) -> None: ...
-    def step(self, tau0: list[float], tau1: list[float], dt: float, steps: int) -> None: ...
+    def step(self, tau: Sequence[Sequence[float]], dt: float, steps: int) -> None: ...
     def state(self) -> dict[str, Any]: ...
     def wrenches(self) -> F64: ...
-    def rates_with_object(self, twist: list[float]) -> tuple[F64, F64]: ...
+    def rates_with_object(self, twist: list[float]) -> list[F64]: ...
     def energy(self) -> float: ...
+    @property
+    def internal_names(self) -> list[str]: ...
 
 class Arm:
     """One planar arm (world frame, SI units)."""
@@ -273,7 +276,7 @@ class ControllerLibrary:
     def planar(self, scenario: Scenario) -> CompiledController: ...
     def spatial(
         self,
-        joints: tuple[int, int],
+        joints: Sequence[int],
         rigid: bool,
         dt: float,
         scenario: str,

@@ -401,7 +401,7 @@ def rust_plant(
     arms = arms_of(scene) if arms is None else arms
     q = scene.q if q is None else q
     return _core.SpatialPlant(
-        arms=(arms[0]._core, arms[1]._core),
+        arms=[a._core for a in arms],
         mass=scene.mass,
         inertia=scene.inertia.tolist(),
         grasp=scene.grasp,
@@ -753,7 +753,7 @@ def spring_check(
         mujoco.mju_mulQuat(quat, dq, scene.quat)
         twist = rng.normal(scale=0.3, size=6)
         p = rust_plant(scene, qs, qds, pos, quat, twist, arms)
-        ours = p.wrenches().reshape(2, 6)
+        ours = p.wrenches().reshape(-1, 6)
         r_o = quat_matrix(quat)
         v, w = twist[:3], twist[3:]
         d.qpos[:] = m.qpos0

@@ -94,9 +94,9 @@ def rust_run(
     per, count = _samples(duration, dt)
     out = []
     for _ in range(count):
-        p.step(zero[0], zero[1], dt, per)
+        p.step(zero, dt, per)
         st = p.state()
-        out.append((np.r_[st["q0"], st["q1"]], st["pos"].copy(), st["quat"].copy()))
+        out.append((np.concatenate(st["q"]), st["pos"].copy(), st["quat"].copy()))
     return out
 
 

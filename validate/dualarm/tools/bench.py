@@ -396,7 +396,7 @@ def scene_figures(
         _whole(tr, "MuJoCo")
         plant = scene3d.rust_plant(scene)
         t0 = time.thread_time()
-        plant.step(zero[0], zero[1], dt, steps)
+        plant.step(zero, dt, steps)
         samples["rust_plant"].append((time.thread_time() - t0) / steps)
         plant = scene3d.rust_plant(scene)
         ctl = scene_control.controller(sides, text, str(path))
