@@ -112,23 +112,3 @@ def test_each_body_of_one_robot_is_one_parameter():
     two = scene3d.load_scene(SCENES / "two_pandas_box_rigid.json")
     labels = [p.label for p, _ in parameters(two)]
     assert "arm0 link3 mass" in labels and "arm1 link3 mass" in labels
-
-
-@pytest.mark.e2e
-def test_a_sweep_sample_of_one_robot_is_one_model_on_both_plants():
-    # every arm's copy of a body takes one draw: L2 agrees as for the nominal scene
-    from dualarm.spatial import scene_check, scene_sweep
-
-    sc = scene3d.load_scene(SCENES / "baxter_box_rigid.json")
-    doc = json.loads((SCENES / "baxter_box_rigid_rac.json").read_text())
-    sides, _, changes = scene_sweep.sample(sc, doc, seed=3, index=1)
-    assert changes["arm parameters changed"] > 100
-
-    def l2(edit):
-        rust = scene_check.rust_run(sides.rust, scene_check.DT, 0.02, list(sides.arms))
-        muj = scene_check.mujoco_run(sides.mujoco, scene_check.DT, 0.02, scene_check.WELD,
-                                     edit)  # fmt: skip
-        return max(float(abs(a[0] - b[0]).max()) for a, b in zip(rust, muj, strict=True))
-
-    same, apart = l2(sides.edit), l2(None)
-    assert same < 1e-8 and apart > 100 * same, (same, apart)

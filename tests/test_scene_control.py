@@ -193,13 +193,15 @@ def test_the_scenario_s_scene_key_is_needed_without_scene(tmp_path, grasp):
 
 
 @pytest.mark.e2e
-def test_a_sweep_sample_is_one_model_on_both_plants():
+@pytest.mark.parametrize("name", ["two_pandas_box_point", "baxter_box_rigid"])
+def test_a_sweep_sample_is_one_model_on_both_plants(name):
     # a sample changes every carried body's inertial parameters, the grasp and the object on
-    # both sides alike: L2 passes; the same sample with MuJoCo's edit left out fails
+    # both sides alike: L2 passes; the same sample with MuJoCo's edit left out fails. Baxter's
+    # two arms are one robot: every arm's copy of a body takes one draw
     from dualarm.spatial import scene_check, scene_sweep
 
-    sc = scene3d.load_scene(SCENES / "two_pandas_box_point.json")
-    doc = json.loads((SCENES / "two_pandas_box_point_rac.json").read_text())
+    sc = scene3d.load_scene(SCENES / f"{name}.json")
+    doc = json.loads((SCENES / f"{name}_rac.json").read_text())
     sides, text, changes = scene_sweep.sample(sc, doc, seed=3, index=1)
     assert changes["arm parameters changed"] > 100
     again = scene_sweep.sample(sc, doc, seed=3, index=1)
