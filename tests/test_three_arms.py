@@ -2,7 +2,8 @@
 ``rust_core/tests`` for the physics): robosuite's Panda three times at 120 degrees around a
 box, a rigid grasp; the plant's internal components are the virtual linkage's twelve, and the
 built-in RAC stepped from Python squeezes every member to its setpoint and lifts the box.
-The scene files and the MuJoCo levels hold two arms for now."""
+The shipped three-Panda scenes pass L1 and L2 and a third arm's planted error fails L2; the
+closed loop on MuJoCo (L3, L4) holds two arms for now, so a scenario on three is refused."""
 
 import json
 import math
@@ -84,3 +85,53 @@ def test_three_arms_squeeze_and_lift_with_the_built_in_rac():
     np.testing.assert_allclose(vi[:3], vid[:3], rtol=0.01)  # each member's compression
     np.testing.assert_array_less(np.abs(diag["e"][:3]), 1e-3)  # lifted 5 cm: within 1 mm
     assert len(diag["w"]) == 3
+
+
+SCENES = MODELS / "scenes"
+
+
+@pytest.mark.e2e
+@pytest.mark.parametrize("grasp", ["rigid", "point"])
+def test_three_pandas_scene_passes_l1_and_l2_and_names_a_third_arm_error(grasp, tmp_path):
+    # the scene's models (each arm's L1, the grasp springs, the free chain at L2) agree; a
+    # 1 % mass error in the third arm's MuJoCo link fails L2
+    import subprocess
+    import sys
+
+    from dualarm.spatial import scene_check
+    from dualarm.spatial.scene_suspects import plant
+
+    f = SCENES / f"three_pandas_box_{grasp}.json"
+    argv = ["validate", "--scene", str(f), "--out", str(tmp_path / "r"), "--quiet"]
+    r = subprocess.run([sys.executable, "-m", "dualarm", *argv], capture_output=True, text=True)
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
+    report = json.loads((tmp_path / "r" / "report.json").read_text())
+    names = json.dumps(report)
+    assert "L1 arm 2" in names and "L1 grasp springs" in names
+    sc = scene3d.load_scene(f)
+    planted, edit = plant(sc, "arm2 link3 mass", 0.01)
+    checks = scene_check.l2_checks(planted, 0.05, rust_scene=sc, edit=edit)
+    assert any(c.severity == "fail" for c in checks), [(c.name, c.value / c.budget) for c in checks]
+
+
+@pytest.mark.unit
+def test_a_scenario_on_three_arms_is_refused_until_the_loop_holds_them(tmp_path, capsys):
+    from .conftest import one_line_2
+
+    doc = json.loads((SCENES / "two_pandas_box_point_rac.json").read_text())
+    doc["scene"] = str(SCENES / "three_pandas_box_point.json")
+    doc["internal"]["setpoint"] = [10.0, 10.0, 10.0]
+    s = tmp_path / "three_rac.json"
+    s.write_text(json.dumps(doc))
+    one_line_2(["validate", "--scenario", str(s), "--out", str(tmp_path / "o")], capsys,
+               "3 arms", "holds two arms for now", "--scene")  # fmt: skip
+    assert not (tmp_path / "o").exists()
+    bad = json.loads((SCENES / "three_pandas_box_point.json").read_text())
+    bad["grasp"]["hands"] = bad["grasp"]["hands"][:2]
+    f = tmp_path / "bad.json"
+    f.write_text(json.dumps(bad))
+    one_line_2(["validate", "--scene", str(f)], capsys, "grasp.hands: 2 entries for 3 arms")
+    bad = json.loads((SCENES / "three_pandas_box_point.json").read_text())
+    bad["arms"] = bad["arms"] * 3
+    f.write_text(json.dumps(bad))
+    one_line_2(["validate", "--scene", str(f)], capsys, "arms: expected a list of 2 to 8")

@@ -6,7 +6,7 @@ copies under ``schemas/`` are checked against these definitions by a test.
 A spec is a dict ``key -> spec``: a type name (``"number"``, ``"positive"``, ``"nonneg"``,
 ``"integer"``, ``"bool"``, ``"string"``, ``"pair"``, ``"vec3"``, ``"size3"``, ``"quat"``,
 ``"vector"``, ``"matrix3"``; every number finite: ``1e999`` reads as infinity and is refused), a
-nested dict, or ``Two(dict)``: a list of exactly two objects of that spec (a scene's arms); the
+nested dict, or ``Two(dict)``: a list of two to eight objects of that spec (a scene's arms); the
 key ``"*"`` matches any other key (scenario names in ``L4``). Every key of a file must be in
 its spec.
 """
@@ -119,7 +119,11 @@ SWEEP_RANGES = {
 
 
 class Two(dict[str, Any]):
-    """A list of exactly two objects of this spec (module doc)."""
+    """A list of two to :data:`MAX_ARMS` objects of this spec (module doc)."""
+
+
+#: The most arms a scene may hold (the Rust core's per-period buffers are sized for eight).
+MAX_ARMS = 8
 
 
 #: A 3-D scene of two arms holding one object (:mod:`dualarm.spatial.scene3d`, ``docs/scenes.md``).
@@ -232,8 +236,10 @@ def check(doc: object, spec: dict[str, Any], file: str, path: str = "") -> None:
             hint = f"did you mean {near[0]!r}?" if near else f"expected one of {sorted(spec)}"
             raise ValidationError(f"{file}: {where}: unknown key; {hint}")
         if isinstance(sub, Two):
-            if not (isinstance(value, list) and len(value) == 2):
-                raise ValidationError(f"{file}: {where}: expected a list of two objects")
+            if not (isinstance(value, list) and 2 <= len(value) <= MAX_ARMS):
+                raise ValidationError(
+                    f"{file}: {where}: expected a list of 2 to {MAX_ARMS} objects (one per arm)"
+                )
             for i, item in enumerate(value):
                 check(item, sub, file, f"{where}[{i}]")
         elif isinstance(sub, dict):
@@ -262,7 +268,12 @@ def json_schema(name: str) -> dict[str, Any]:
         props: dict[str, Any] = {}
         for k, v in spec.items():
             if isinstance(v, Two):
-                props[k] = {"type": "array", "minItems": 2, "maxItems": 2, "items": conv(v)}
+                props[k] = {
+                    "type": "array",
+                    "minItems": 2,
+                    "maxItems": MAX_ARMS,
+                    "items": conv(v),
+                }
             else:
                 props[k] = conv(v) if isinstance(v, dict) else dict(_TYPES[v])
         out: dict[str, Any] = {"type": "object", "additionalProperties": props.pop("*", False)}

@@ -185,6 +185,11 @@ def load_scene(path: str | PathLike[str]) -> Scene3:
     r_o = quat_matrix(quat)
     hands = need(grasp, "hands", "grasp.")
     comp = need(grasp, "compliance", "grasp.")
+    for key, items in (("grasp.hands", hands), ("grasp.compliance", comp)):
+        if len(items) != len(doc["arms"]):
+            raise ModelError(
+                f"{path}: {key}: {len(items)} entries for {len(doc['arms'])} arms (one per arm)"
+            )
     pad = need(grasp, "pad", "grasp.")
     gravity = np.asarray(doc.get("gravity", [0.0, 0.0, -9.81]), float)
     files, names, bpos, bquat, qs, pad_pos, pad_rot, compliance = [], [], [], [], [], [], [], []
@@ -250,9 +255,10 @@ def load_scene(path: str | PathLike[str]) -> Scene3:
             )  # fmt: skip
         )
     pm, pi = float(need(pad, "mass", "grasp.pad.")), float(need(pad, "inertia", "grasp.pad."))
-    if not np.isfinite(mass + 2 * pm):  # the core sums them (the object with its pads)
+    k = len(files)
+    if not np.isfinite(mass + k * pm):  # the core sums them (the object with its pads)
         raise ModelError(
-            f"{path}: object.mass + 2 grasp.pad.mass overflows ({mass:g} + 2 x {pm:g})"
+            f"{path}: object.mass + {k} grasp.pad.mass overflows ({mass:g} + {k} x {pm:g})"
         )
     return Scene3(
         files=tuple(files),
@@ -265,8 +271,8 @@ def load_scene(path: str | PathLike[str]) -> Scene3:
         quat=quat,
         pad_pos=tuple(pad_pos),
         pad_rot=tuple(pad_rot),
-        pad_mass=(pm, pm),
-        pad_inertia=(np.eye(3) * pi, np.eye(3) * pi),
+        pad_mass=(pm,) * k,
+        pad_inertia=tuple(np.eye(3) * pi for _ in range(k)),
         compliance=tuple(compliance),
         grasp=kind,
         q=tuple(qs),
@@ -560,7 +566,7 @@ def mujoco_model(
                 solimp=[CONTACT_D, CONTACT_D, 0.001, 0.5, 2],
                 solreffriction=list(CONTACT_SOLREFFRICTION),
             )
-    for i in range(0 if contact else 2):
+    for i in range(0 if contact else len(scene.files)):
         rel = np.r_[np.zeros(3), scene.pad_pos[i], _mat2quat(scene.pad_rot[i]), 1.0, 0.0]
         spec.add_equality(type=mujoco.mjtEq.mjEQ_WELD, objtype=mujoco.mjtObj.mjOBJ_BODY,
                           name1="object", name2=f"pad{i}", data=rel,
@@ -656,6 +662,8 @@ def contact_possible(scene: Scene3) -> None:
     contacts) on an object given as a box."""
     if scene.grasp.has_moment:
         raise ModelError("the contact variant builds point contacts only: the grasp is rigid")
+    if len(scene.files) != 2:
+        raise ModelError("the contact variant builds two fingertips: the scene has more arms")
     if scene.box is None:
         raise ModelError("the contact variant needs the object as a box (object.box)")
 
@@ -732,11 +740,12 @@ def spring_check(
     rng = np.random.default_rng(seed)
     arms = arms_of(scene)
     m, d, names = mujoco_model(mujoco_scene or scene, dt)
-    pads = [m.body(f"pad{i}").id for i in range(2)]
+    k = len(arms)
+    pads = [m.body(f"pad{i}").id for i in range(k)]
     pj = [
         [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, f"pad{i}_s{a}") for a in range(3)]
         + [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, f"pad{i}_ball")]
-        for i in range(2)
+        for i in range(k)
     ]
     worst = {"wrench": 0.0, "pad velocity": 0.0}
     for _ in range(count):
@@ -758,12 +767,12 @@ def spring_check(
         v, w = twist[:3], twist[3:]
         d.qpos[:] = m.qpos0
         d.qvel[:] = 0.0
-        for i in range(2):
+        for i in range(k):
             d.qpos[names["qpos"][i]] = qs[i]
             d.qvel[names["dof"][i]] = qds[i]
         mujoco.mj_kinematics(m, d)
         mujoco.mj_comPos(m, d)
-        for i in range(2):
+        for i in range(k):
             hb = m.body_parentid[pads[i]]
             # the hand frame is the pad's rest frame: the pad body's parent frame composed with
             # its fixed offset (identity joints)
@@ -780,7 +789,7 @@ def spring_check(
         mujoco.mj_kinematics(m, d)
         mujoco.mj_comPos(m, d)
         mujoco.mj_comVel(m, d)
-        for i in range(2):
+        for i in range(k):
             # the pad's velocity relative to the hand, in the pad joints' coordinates
             # with the pad joints' rates still zero, the pad moves with the hand: MuJoCo's
             # velocity of the hand's material point at the pad origin, [angular; linear], world
@@ -799,7 +808,7 @@ def spring_check(
             d.qvel[adr[:3]] = s_dot
             d.qvel[adr[3] : adr[3] + 3] = w_rel
         mujoco.mj_forward(m, d)
-        for i in range(2):
+        for i in range(k):
             hv = np.zeros(6)
             mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_BODY, pads[i], hv, 0)
             x_p = d.xpos[pads[i]]

@@ -119,8 +119,8 @@ def mujoco_run(
 
     qd, twist = motion or initial_motion(scene)
     m, d, names = scene3d.mujoco_model(scene, dt, solref, edit)
-    for i in range(2):
-        d.qvel[names["dof"][i]] = qd[i]
+    for i, dof in enumerate(names["dof"]):
+        d.qvel[dof] = qd[i]
     fd = names["free_dof"]
     d.qvel[fd : fd + 3] = twist[:3]
     d.qvel[fd + 3 : fd + 6] = quat_matrix(scene.quat).T @ twist[3:]  # body frame
@@ -130,7 +130,7 @@ def mujoco_run(
     out = []
     for _ in range(count):
         mujoco.mj_step(m, d, nstep=per)
-        qm = np.r_[d.qpos[names["qpos"][0]], d.qpos[names["qpos"][1]]]
+        qm = np.concatenate([d.qpos[a] for a in names["qpos"]])
         out.append((qm, d.qpos[fq : fq + 3].copy(), d.qpos[fq + 3 : fq + 7].copy()))
     return out
 

@@ -75,6 +75,20 @@ def load_scenario(
     return text, path.parent / scene
 
 
+def two_arms(scene: Scene3) -> None:
+    """A :class:`~dualarm.errors.ModelError` for a scene of more than two arms: the closed
+    loop on MuJoCo (L3, L4, sweeps, ``simulate``, ``view``) holds two for now; the scene's own
+    checks (L1, L2: ``dualarm validate --scene``) hold any number."""
+    from dualarm.errors import ModelError
+
+    if len(scene.files) != 2:
+        raise ModelError(
+            f"{scene.file or 'scene'}: {len(scene.files)} arms: the closed loop on MuJoCo "
+            "(L3, L4) holds two arms for now; `dualarm validate --scene` checks this "
+            "scene's models (L1, L2)"
+        )
+
+
 @dataclass(frozen=True)
 class Sides:
     """What each plant of a run is built from: the Rust side's scene and arms (``None``: read
@@ -195,6 +209,7 @@ class MujocoScene:
         from dualarm.spatial.arms import quat_matrix
 
         solref = scene3d.WELD_SOLREF if solref is None else solref
+        two_arms(scene)
         self.m, self.d, names = scene3d.mujoco_model(scene, dt, solref, edit, variant)
         self.variant = variant
         self.qpos = np.r_[names["qpos"][0], names["qpos"][1]].astype(int)

@@ -122,7 +122,7 @@ def parameters(scene: Scene3) -> list[tuple[Param, Callable[..., Any]]]:
 
             out.append((dataclasses.replace(prm, label=f"arm{a} {prm.label}"), change_arm))
     units = ("N/m", "N s/m", "N m/rad", "N m s/rad")
-    for i in range(2):
+    for i in range(len(scene.files)):
         for k, key in enumerate(("k_lin", "d_lin", "k_rot", "d_rot")):
             v = float(scene.compliance[i][k])
             if not scene.grasp.has_moment and k >= 2:
