@@ -38,6 +38,7 @@ rust-test:
 # once); PYTEST_WORKERS=0 runs them in this process.
 PYTEST_WORKERS ?= 2
 py-test: $(STAMP)
+	cargo build --release -q -p dualarm-example-controller  # the compiled-controller tests' crate
 	$(PY) -m pytest -q $(if $(filter 0,$(PYTEST_WORKERS)),,-n $(PYTEST_WORKERS) --dist loadscope)
 
 test: lint rust-test py-test

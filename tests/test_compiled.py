@@ -157,7 +157,7 @@ def test_in_process_is_for_a_compiled_library(tmp_path, capsys):
     one_line_2(argv, capsys, "--in-process: for a compiled controller library")
 
 
-@pytest.mark.unit
+@pytest.mark.e2e  # its fixture builds a crate: a minute or more on a loaded, cold machine
 @pytest.mark.parametrize("scenario", ["paper_rac", "paper_impedance", "paper_rigid_rac"])
 def test_the_rust_crate_gives_the_builtin_controllers_trace_bit_for_bit(rust_lib, scenario):
     # examples/rust_controller: the core's controller behind the C ABI, fed the protocol's
