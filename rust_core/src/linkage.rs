@@ -200,11 +200,6 @@ impl Linkage {
         Ok(l)
     }
 
-    /// Number of hands.
-    pub fn hands(&self) -> usize {
-        self.hands.len()
-    }
-
     /// Rows of `F`: the hands times their rows each ([`GraspType::per_hand`]).
     pub fn wrench_len(&self) -> usize {
         self.hands.len() * self.grasp.per_hand(self.dim)

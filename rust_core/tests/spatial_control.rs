@@ -66,20 +66,23 @@ fn settled(tr: &SpatialTrace, axis: Option<Vector3<f64>>) -> (f64, f64, f64) {
     (f, p, o)
 }
 
+/// The run held its object (`settled` over the last 0.5 s): every internal component within
+/// 1 %, the pose within 0.5 mm and 1 mrad (`axis`: a point grasp's free spin left out).
+fn assert_held(tr: &SpatialTrace, axis: Option<Vector3<f64>>, what: &str) {
+    let (f, p, o) = settled(tr, axis);
+    println!("{what}: force {f:.2e}, position {p:.2e} m, angle {o:.2e} rad");
+    assert!(f < 0.01, "{what}: internal force off by {f:.3e}");
+    assert!(p < 5e-4, "{what}: position off by {p:.3e} m");
+    assert!(o < 1e-3, "{what}: orientation off by {o:.3e} rad");
+}
+
 #[test]
 fn both_controllers_track_every_internal_component_and_the_pose_on_both_grasps() {
     for grasp in [GraspType::Rigid, GraspType::Point] {
         for gains in [RAC, IMPEDANCE] {
             let (tr, c) = run_case(grasp, gains);
-            let axis = c.kinematics().uncontrolled();
-            let (f, p, o) = settled(&tr, axis);
-            println!(
-                "{grasp:?} {}: force {f:.2e}, position {p:.2e} m, angle {o:.2e} rad",
-                &gains[10..14]
-            );
-            assert!(f < 0.01, "{grasp:?}: internal force off by {f:.3e}");
-            assert!(p < 5e-4, "{grasp:?}: position off by {p:.3e} m");
-            assert!(o < 1e-3, "{grasp:?}: orientation off by {o:.3e} rad");
+            let what = format!("{grasp:?} {}", &gains[10..14]);
+            assert_held(&tr, c.kinematics().uncontrolled(), &what);
         }
     }
 }
@@ -445,14 +448,11 @@ fn three_arms_hold_the_box_with_both_controllers() {
             let mut plant = SpatialPlant::new(sc, &st).unwrap();
             let tr = run(&mut plant, c.as_mut(), 6000, 4).unwrap();
             assert_eq!(tr.widths[13], 3, "w: one per arm");
-            let (f, p, o) = settled(&tr, None);
-            println!(
-                "three arms, {grasp:?} {}: force {f:.2e}, position {p:.2e} m, angle {o:.2e} rad",
-                &gains[10..14]
+            assert_held(
+                &tr,
+                None,
+                &format!("three arms, {grasp:?} {}", &gains[10..14]),
             );
-            assert!(f < 0.01, "{grasp:?}: internal force off by {f:.3e}");
-            assert!(p < 5e-4, "{grasp:?}: position off by {p:.3e} m");
-            assert!(o < 1e-3, "{grasp:?}: orientation off by {o:.3e} rad");
         }
     }
 }
