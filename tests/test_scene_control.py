@@ -79,7 +79,10 @@ def test_l3_passes_the_nominal_run_and_fails_a_planted_object_mass():
 
 
 @pytest.mark.e2e
-@pytest.mark.parametrize("name", ["two_pandas_box_rigid_rac", "two_pandas_box_point_impedance"])
+@pytest.mark.parametrize(
+    "name",
+    ["two_pandas_box_rigid_rac", "two_pandas_box_point_impedance", "three_pandas_box_rigid_rac"],
+)
 def test_the_native_loop_is_the_python_loop_to_the_bit(name):
     text, sc = _short(name, duration=0.3)
     sides = scene_control.Sides.same(sc)

@@ -2,8 +2,9 @@
 ``rust_core/tests`` for the physics): robosuite's Panda three times at 120 degrees around a
 box, a rigid grasp; the plant's internal components are the virtual linkage's twelve, and the
 built-in RAC stepped from Python squeezes every member to its setpoint and lifts the box.
-The shipped three-Panda scenes pass L1 and L2 and a third arm's planted error fails L2; the
-closed loop on MuJoCo (L3, L4) holds two arms for now, so a scenario on three is refused."""
+The shipped three-Panda scenes pass L1 and L2 and a third arm's planted error fails L2; a
+three-arm scenario passes the closed loop on MuJoCo (L3, L4) and a third pad's planted error
+fails L3."""
 
 import json
 import math
@@ -114,18 +115,44 @@ def test_three_pandas_scene_passes_l1_and_l2_and_names_a_third_arm_error(grasp, 
     assert any(c.severity == "fail" for c in checks), [(c.name, c.value / c.budget) for c in checks]
 
 
+@pytest.mark.e2e
+def test_a_three_arm_scenario_passes_every_level_and_l3_names_a_third_pad_error(tmp_path):
+    # the closed loop on MuJoCo holds three arms: the rigid RAC scenario cut short passes
+    # validate (L1-L4, the twelve internal components compared one by one), and 0.1 % more
+    # stiffness in the third pad's MuJoCo springs fails L3 on the internal components
+    import dataclasses
+    import subprocess
+    import sys
+
+    from dualarm.spatial import scene_control
+
+    doc = json.loads((SCENES / "three_pandas_box_rigid_rac.json").read_text())
+    doc.update(duration=3.0, scene=str(SCENES / "three_pandas_box_rigid.json"))
+    doc["trajectory"].update(start=0.2, end=1.2)
+    doc["internal"]["ramp"] = 0.2
+    f = tmp_path / "three_rac.json"
+    f.write_text(json.dumps(doc))
+    argv = ["validate", "--scenario", str(f), "--out", str(tmp_path / "r"), "--quiet"]
+    r = subprocess.run([sys.executable, "-m", "dualarm", *argv], capture_output=True, text=True)
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
+    report = json.loads((tmp_path / "r" / "report.json").read_text())
+    l3 = {c["name"] for c in report["checks"] if c["name"].startswith("L3 internal")}
+    assert {"L3 internal compression 2-3", "L3 internal bending v 1-3"} <= l3 and len(l3) == 12
+    text = json.dumps(doc | {"duration": 1.0})
+    sc = scene3d.load_scene(SCENES / "three_pandas_box_rigid.json")
+    comp = [list(c) for c in sc.compliance]
+    comp[2][0] *= 1.001
+    planted = scene_control.Sides(rust=sc, mujoco=dataclasses.replace(sc, compliance=comp))
+    checks = scene_control.l3_checks(planted, text, "three.json", "three")
+    failed = [c.name for c in checks if c.severity == "fail"]
+    print("0.1 % third pad stiffness:", [(c.name, f"{c.value / c.budget:.2f}") for c in checks])
+    assert any(n.startswith("L3 internal") for n in failed), failed
+
+
 @pytest.mark.unit
-def test_a_scenario_on_three_arms_is_refused_until_the_loop_holds_them(tmp_path, capsys):
+def test_a_scene_of_the_wrong_sizes_is_refused(tmp_path, capsys):
     from .conftest import one_line_2
 
-    doc = json.loads((SCENES / "two_pandas_box_point_rac.json").read_text())
-    doc["scene"] = str(SCENES / "three_pandas_box_point.json")
-    doc["internal"]["setpoint"] = [10.0, 10.0, 10.0]
-    s = tmp_path / "three_rac.json"
-    s.write_text(json.dumps(doc))
-    one_line_2(["validate", "--scenario", str(s), "--out", str(tmp_path / "o")], capsys,
-               "3 arms", "holds two arms for now", "--scene")  # fmt: skip
-    assert not (tmp_path / "o").exists()
     bad = json.loads((SCENES / "three_pandas_box_point.json").read_text())
     bad["grasp"]["hands"] = bad["grasp"]["hands"][:2]
     f = tmp_path / "bad.json"

@@ -371,22 +371,29 @@ int dm_arm_terms(const mjModel* m, mjData* d, int n, const int* qadr, const int*
 }
 
 /* --------------------------------------------------------- the 3-D scene (bindings/src/mujoco_spatial.rs)
- * Two arms, the free object and the sprung pads of dualarm.spatial.scene3d.mujoco_model, read and
- * driven exactly as the Python loop of dualarm.spatial.scene_control does. */
+ * Two to DM_MAXARMS arms, the free object and the sprung pads of
+ * dualarm.spatial.scene3d.mujoco_model, read and driven exactly as the Python loop of
+ * dualarm.spatial.scene_control does. */
+
+enum { DM_MAXARMS = 8 };
+
+/* The most arms a DmScene holds (the Rust side checks a layout against it). */
+int dm_max_arms(void) { return DM_MAXARMS; }
 
 typedef struct {
   const mjModel* m;
   mjData* d;
-  int n;                 /* arm joints, both arms stacked */
+  int n;                 /* arm joints, every arm's stacked */
   int substeps;
   int qadr[DM_MAXJ];
   int vadr[DM_MAXJ];
   int free_q, free_v, obj;
   int rigid;
-  int pad[2];            /* the pad bodies; their parents are the hands' bodies */
-  double hoff[2][9];     /* each hand's frame in its body's frame (the pad's rest rotation) */
-  int slide[2][3];       /* dof addresses of the pad slides */
-  int ball[2];           /* first dof address of the pad ball */
+  int arms;              /* pads (one per arm), 2..DM_MAXARMS */
+  int pad[DM_MAXARMS];   /* the pad bodies; their parents are the hands' bodies */
+  double hoff[DM_MAXARMS][9]; /* each hand's frame in its body's frame (the pad's rest rotation) */
+  int slide[DM_MAXARMS][3];   /* dof addresses of the pad slides */
+  int ball[DM_MAXARMS];       /* first dof address of the pad ball */
 } DmScene;
 
 /* The measurement at the current state (after mj_forward): joints, the object frame's pose
@@ -406,7 +413,7 @@ void dm_scene_read(const DmScene* s, double* q, double* qd, double* pos, double*
   for (int k = 0; k < 3; k++) twist[k] = d->qvel[s->free_v + k];
   api.mul_mat_vec3(twist + 3, d->xmat + 9 * s->obj, d->qvel + s->free_v + 3);
   int w = 0;
-  for (int i = 0; i < 2; i++) {
+  for (int i = 0; i < s->arms; i++) {
     const double* rb = d->xmat + 9 * m->body_parentid[s->pad[i]];
     double rh[9];
     api.mul_mat_mat(rh, rb, s->hoff[i], 3, 3, 3);

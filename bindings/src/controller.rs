@@ -515,14 +515,20 @@ impl PyController {
         }
     }
 
-    /// The internal components' names (the trace's `V_I` columns).
+    /// The internal components' names (the trace's `V_I` columns): the paper's pair in the
+    /// plane, in 3-D the scene's (two hands: the grasp type's; more: the virtual linkage's,
+    /// `compression 1-2`, ...).
     #[getter]
-    fn internal_names(&self) -> Vec<&'static str> {
-        let dim = match self.inner {
-            Inner::Plane(_) => Dim::Plane,
-            Inner::Space(_) => Dim::Space,
-        };
-        self.grasp_type().internal_names(dim).to_vec()
+    fn internal_names(&self) -> Vec<String> {
+        match &self.inner {
+            Inner::Plane(_) => self
+                .grasp_type()
+                .internal_names(Dim::Plane)
+                .iter()
+                .map(|s| s.to_string())
+                .collect(),
+            Inner::Space(s) => s.inner.kinematics().body.internal_names(),
+        }
     }
 
     /// 3-D: the duration, s.

@@ -12,6 +12,8 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
 pub(crate) const MAXJ: usize = 64;
+/// `DM_MAXARMS` of `csrc/mjloop.c`: the most arms (pads) a [`DmScene`] holds.
+pub(crate) const MAXARMS: usize = 8;
 
 pub(crate) const MAXEQ: usize = 64;
 
@@ -72,6 +74,7 @@ extern "C" {
     pub(crate) fn dm_set_timer(f: *mut c_void);
     pub(crate) fn dm_max_joints() -> c_int;
     pub(crate) fn dm_max_eq_rows() -> c_int;
+    pub(crate) fn dm_max_arms() -> c_int;
     pub(crate) fn dm_nu(m: *const c_void) -> c_int;
     pub(crate) fn dm_nq(m: *const c_void) -> c_int;
     pub(crate) fn dm_nv(m: *const c_void) -> c_int;
@@ -265,10 +268,11 @@ pub(crate) struct DmScene {
     pub(crate) free_v: c_int,
     pub(crate) obj: c_int,
     pub(crate) rigid: c_int,
-    pub(crate) pad: [c_int; 2],
-    pub(crate) hoff: [[f64; 9]; 2],
-    pub(crate) slide: [[c_int; 3]; 2],
-    pub(crate) ball: [c_int; 2],
+    pub(crate) arms: c_int,
+    pub(crate) pad: [c_int; MAXARMS],
+    pub(crate) hoff: [[f64; 9]; MAXARMS],
+    pub(crate) slide: [[c_int; 3]; MAXARMS],
+    pub(crate) ball: [c_int; MAXARMS],
 }
 
 // SAFETY: as DmPlant's: the caller's live objects, one user of that mjData for the run.

@@ -4,8 +4,8 @@
 use std::ffi::c_int;
 
 use crate::mujoco_abi::{
-    address, dm_nbody, dm_nq, dm_nv, dm_scene_forward, dm_scene_period, dm_scene_read, fill, ints,
-    last_error, loaded, DmScene, TimerGuard, MAXJ,
+    address, dm_max_arms, dm_nbody, dm_nq, dm_nv, dm_scene_forward, dm_scene_period, dm_scene_read,
+    fill, ints, last_error, loaded, DmScene, TimerGuard, MAXARMS, MAXJ,
 };
 use crate::stops::interrupted;
 use dualarm_core::signals::Plant;
@@ -52,10 +52,11 @@ fn scene(
         free_v: 0,
         obj: 0,
         rigid: 0,
-        pad: [0; 2],
-        hoff: [[0.0; 9]; 2],
-        slide: [[0; 3]; 2],
-        ball: [0; 2],
+        arms: 0,
+        pad: [0; MAXARMS],
+        hoff: [[0.0; 9]; MAXARMS],
+        slide: [[0; 3]; MAXARMS],
+        ball: [0; MAXARMS],
     };
     fill(&mut s.qadr, &qadr, "qadr", nq)?;
     fill(&mut s.vadr, &vadr, "vadr", nv)?;
@@ -82,25 +83,40 @@ fn scene(
         .get()
         .inner;
     s.rigid = c_int::from(grasp.has_moment());
-    fill(&mut s.pad, &ints(layout, "pad")?, "pad", nbody)?;
-    let slide = ints(layout, "slide")?;
-    if slide.len() != 6 {
-        return Err(PyValueError::new_err("native layout: slide: 3 per pad"));
+    // SAFETY: a constant.
+    debug_assert_eq!(unsafe { dm_max_arms() } as usize, MAXARMS);
+    let pad = ints(layout, "pad")?;
+    let arms = pad.len();
+    if !(2..=MAXARMS).contains(&arms) {
+        return Err(PyValueError::new_err(format!(
+            "native layout: pad: {arms} pads, the native loop holds 2..{MAXARMS}"
+        )));
     }
-    fill(&mut s.slide[0], &slide[..3], "slide", nv)?;
-    fill(&mut s.slide[1], &slide[3..], "slide", nv)?;
-    fill(&mut s.ball, &ints(layout, "ball")?, "ball", nv - 2)?;
+    s.arms = arms as c_int;
+    fill(&mut s.pad[..arms], &pad, "pad", nbody)?;
+    let slide = ints(layout, "slide")?;
+    let ball = ints(layout, "ball")?;
+    if slide.len() != 3 * arms || ball.len() != arms {
+        return Err(PyValueError::new_err(
+            "native layout: slide: 3 per pad, ball: 1 per pad",
+        ));
+    }
+    for (i, sl) in slide.chunks(3).enumerate() {
+        fill(&mut s.slide[i], sl, "slide", nv)?;
+    }
+    fill(&mut s.ball[..arms], &ball, "ball", nv - 2)?;
     let hoff: Vec<f64> = layout
         .get_item("hoff")?
         .ok_or_else(|| PyValueError::new_err("native layout: missing \"hoff\""))?
         .extract()?;
-    if hoff.len() != 18 || !hoff.iter().all(|x| x.is_finite()) {
+    if hoff.len() != 9 * arms || !hoff.iter().all(|x| x.is_finite()) {
         return Err(PyValueError::new_err(
-            "native layout: hoff: two finite 3 x 3 rotations",
+            "native layout: hoff: one finite 3 x 3 rotation per pad",
         ));
     }
-    s.hoff[0].copy_from_slice(&hoff[..9]);
-    s.hoff[1].copy_from_slice(&hoff[9..]);
+    for (i, h) in hoff.chunks(9).enumerate() {
+        s.hoff[i].copy_from_slice(h);
+    }
     Ok(s)
 }
 
@@ -220,6 +236,13 @@ pub fn mujoco_spatial_run<'py>(
         return Err(PyValueError::new_err(format!(
             "native layout: {} arm joints, the controller drives {n}",
             s.n
+        )));
+    }
+    if k.body.n_hands() != s.arms as usize {
+        return Err(PyValueError::new_err(format!(
+            "native layout: {} pads, the controller holds {} hands",
+            s.arms,
+            k.body.n_hands()
         )));
     }
     if k.body.grasp.has_moment() != (s.rigid != 0) {

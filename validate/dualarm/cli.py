@@ -193,16 +193,19 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
 
 def _fallback_note(tr: dict[str, Any]) -> str:
-    """``, singular fallback in a % / b % of the periods`` when the decomposition of either
-    arm used its singular fallback (``docs/equations.md``: the damped inverse, or ``Z = N^T``
-    where eq. (9)'s ``Z`` loses rank), planar or 3-D; empty when it never did."""
+    """``, singular fallback in a % / b % of the periods`` (one share per arm) when the
+    decomposition of an arm used its singular fallback (``docs/equations.md``: the damped
+    inverse, or ``Z = N^T`` where eq. (9)'s ``Z`` loses rank), planar or 3-D; empty when it
+    never did."""
     import numpy as np
 
-    fb = np.asarray(tr.get("fallback", []), float).reshape(-1, 2)
-    if not len(fb) or not fb.any():
+    fb = np.asarray(tr.get("fallback", []), float)
+    if not fb.size or not fb.any():
         return ""
-    a, b = (100 * fb.mean(axis=0)).round(1)
-    return f", singular fallback in {a:g} % / {b:g} % of the periods (arm 1 / arm 2)"
+    share = (100 * fb.reshape(len(fb), -1).mean(axis=0)).round(1)
+    each = " / ".join(f"{x:g} %" for x in share)
+    arms = " / ".join(f"arm {i + 1}" for i in range(len(share)))
+    return f", singular fallback in {each} of the periods ({arms})"
 
 
 def _simulate_scene(args: argparse.Namespace, out: Path) -> int:

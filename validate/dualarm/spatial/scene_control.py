@@ -20,7 +20,7 @@ held over the period. Both traces have the fields of :func:`dualarm._core.spatia
 - **L4** (:func:`l4_checks`): the claims on each plant: every internal component within 1 % of
   its setpoint over the last 0.5 s, the object's final position within 1 mm and attitude within
   1 mrad of the reference (a point grasp's rotation about the line through the hands, which it
-  cannot control, left out), and, where the arms are redundant, null motion raising both arms'
+  cannot control, left out), and, where the arms are redundant, null motion raising every arm's
   manipulability over the same run with ``kappa = 0``.
 """
 
@@ -75,20 +75,6 @@ def load_scenario(
     return text, path.parent / scene
 
 
-def two_arms(scene: Scene3) -> None:
-    """A :class:`~dualarm.errors.ModelError` for a scene of more than two arms: the closed
-    loop on MuJoCo (L3, L4, sweeps, ``simulate``, ``view``) holds two for now; the scene's own
-    checks (L1, L2: ``dualarm validate --scene``) hold any number."""
-    from dualarm.errors import ModelError
-
-    if len(scene.files) != 2:
-        raise ModelError(
-            f"{scene.file or 'scene'}: {len(scene.files)} arms: the closed loop on MuJoCo "
-            "(L3, L4) holds two arms for now; `dualarm validate --scene` checks this "
-            "scene's models (L1, L2)"
-        )
-
-
 @dataclass(frozen=True)
 class Sides:
     """What each plant of a run is built from: the Rust side's scene and arms (``None``: read
@@ -115,10 +101,11 @@ class SpatialSetup:
     """What your own controller of a 3-D scene is constructed with (``Class(setup)``; the
     protocol is the planar one with the scene's sizes, README "Bring your own controller"):
     the scenario file's keys (``scenario``: trajectory, setpoints, gains as written), the scene
-    (:class:`dualarm.spatial.scene3d.Scene3`), the two Rust arms of the scene's files
+    (:class:`dualarm.spatial.scene3d.Scene3`), the Rust arms of the scene's files, one per arm
     (:class:`dualarm._core.SpatialArm`: kinematics, ``M``, ``h``, Jacobians at their base
-    poses), the control period ``dt`` (s), the joints per arm, the wrench's size (6 for a point
-    grasp, 12 for a rigid one) and the internal components' names."""
+    poses), the control period ``dt`` (s), the joints per arm, the wrench's size (3 per hand
+    for a point grasp, 6 for a rigid one: 6 and 12 for two arms) and the internal components'
+    names."""
 
     scenario: dict[str, Any]
     scene: object
@@ -141,7 +128,7 @@ def setup(sides: Sides, text: str, file: str) -> SpatialSetup:
         arms=arms,
         dt=ctl.dt,
         joints=tuple(a.n for a in arms),
-        wrench=sides.rust.grasp.wrench_len,
+        wrench=len(arms) * (6 if sides.rust.grasp.has_moment else 3),
         internal_names=tuple(ctl.internal_names),
     )
 
@@ -209,16 +196,16 @@ class MujocoScene:
         from dualarm.spatial.arms import quat_matrix
 
         solref = scene3d.WELD_SOLREF if solref is None else solref
-        two_arms(scene)
         self.m, self.d, names = scene3d.mujoco_model(scene, dt, solref, edit, variant)
         self.variant = variant
-        self.qpos = np.r_[names["qpos"][0], names["qpos"][1]].astype(int)
-        self.dof = np.r_[names["dof"][0], names["dof"][1]].astype(int)
+        self.arms = len(scene.files)
+        self.qpos = np.concatenate(names["qpos"]).astype(int)
+        self.dof = np.concatenate(names["dof"]).astype(int)
         self.free, self.free_dof = names["free"], names["free_dof"]
         self.grasp = scene.grasp
         self.obj = self.m.body("object").id
         self.pads, self.hand_off, self.slides, self.balls = [], [], [], []
-        for i in range(2):
+        for i in range(self.arms):
             pad = self.m.body(f"pad{i}").id
             self.pads.append(pad)
             self.hand_off.append(quat_matrix(self.m.body_quat[pad]))
@@ -323,7 +310,7 @@ class MujocoScene:
 
         d = self.d
         parts = []
-        for i in range(2):
+        for i in range(self.arms):
             pad = self.pads[i]
             r_h = np.zeros((3, 3))
             rb = d.xmat[self.m.body_parentid[pad]].reshape(3, 3)
@@ -728,6 +715,9 @@ def l4_checks(
         ratios = tr["w"][-1] / base[plant]["w"][-1]
         gain = float(ratios.min())
         each = ", ".join(f"arm {i + 1} {r - 1:+.2e}" for i, r in enumerate(ratios))
+        which = (
+            "smaller of both arms'" if len(ratios) == 2 else f"smallest of the {len(ratios)} arms'"
+        )
         out.append(
             Check(
                 f"L4 {plant} null motion raises w",
@@ -736,7 +726,7 @@ def l4_checks(
                 1.0,
                 "1",
                 label,
-                "the smaller of both arms' final manipulability over the run with kappa = 0 "
+                f"the {which} final manipulability over the run with kappa = 0 "
                 f"(must exceed 1); the effect of kappa, ratio - 1: {each}, beside "
                 f"{noise:.1e} between the two plants' kappa = 0 runs (an effect below that is "
                 "not visible: a larger kappa or a longer run shows it)",

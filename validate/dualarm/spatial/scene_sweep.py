@@ -232,8 +232,6 @@ def cli(args: argparse.Namespace) -> int:
 
     text, scene_file = scene_control.load_scenario(path)
     scene = scene3d.load_scene(scene_file)
-    if args.levels != "l2":  # L3 and L4 run the closed loop on MuJoCo: two arms for now
-        scene_control.two_arms(scene)
     sides = scene_control.Sides.same(scene)
     scene_control.controller(sides, text, str(path))
     spec = getattr(args, "controller", None)

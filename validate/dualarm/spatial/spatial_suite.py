@@ -289,8 +289,6 @@ def checked_sides(runs: dict[str, list[tuple[Path, str]]]) -> dict[str, Any]:
     sides = {}
     for scene_file, scenarios in runs.items():
         sides[scene_file] = scene_control.Sides.same(scene3d.load_scene(Path(scene_file)))
-        if scenarios:
-            scene_control.two_arms(sides[scene_file].rust)
         for f, text in scenarios:
             scene_control.controller(sides[scene_file], text, str(f))
     return sides
