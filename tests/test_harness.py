@@ -306,3 +306,33 @@ def test_suite_all_leaves_its_3d_part_out_with_a_planar_only_option(
         assert "--suite all without its 3-D scenarios: --tol-scale applies to planar" in err
     else:
         assert called == [1] and doc["spatial"] == {"scenarios": []} and "note" not in err
+
+
+@pytest.mark.unit
+def test_suite_arms_runs_the_scenes_of_three_arms_and_of_one_robot_file(tmp_path, monkeypatch):
+    """``--suite arms``: Baxter's two arms from its one file and the three Pandas, each scene
+    with its RAC and impedance scenarios, read and built before any work (the runs stubbed
+    out; each scenario's own validate is an e2e test)."""
+    from dualarm.spatial import spatial_suite
+
+    seen = {}
+
+    def run(runs, user, progress, states):
+        seen.update({Path(k).name: [f.name for f, _ in v] for k, v in runs.items()})
+        return [], [], {}
+
+    monkeypatch.setattr(spatial_suite, "run", run)
+    out = tmp_path / "r"
+    assert main(["validate", "--suite", "arms", "--out", str(out), "--quiet"]) in (0, 1)
+    assert seen == {
+        "baxter_box_rigid.json": ["baxter_box_rigid_rac.json", "baxter_box_rigid_impedance.json"],
+        "three_pandas_box_rigid.json": [
+            "three_pandas_box_rigid_rac.json",
+            "three_pandas_box_rigid_impedance.json",
+        ],
+        "three_pandas_box_point.json": [
+            "three_pandas_box_point_rac.json",
+            "three_pandas_box_point_impedance.json",
+        ],
+    }
+    assert json.loads((out / "report.json").read_text())["spatial"] == {"scenarios": []}

@@ -55,8 +55,8 @@ fn unit_quat(v: &[f64], what: &str) -> PyResult<UnitQuaternion<f64>> {
 /// How the hands hold the object in 3-D (`dualarm_core::geometry::GraspType`), built
 /// from its name in a scene file (`"point"` or `"rigid"`): the one place the name is read.
 /// Every size the harness needs comes from it: `per_hand` (rows of one hand's wrench: 3
-/// point, 6 rigid), `wrench_len` (both hands), `n_internal` (columns of `B`), `has_moment`
-/// (whether a hand also applies a moment, N m), `internal_names`. `str()` gives the name back.
+/// point, 6 rigid), `wrench_len` (two hands), `n_internal` (columns of two hands' `B`),
+/// `has_moment` (whether a hand also applies a moment, N m), `internal_names` (two hands'). `str()` gives the name back.
 #[pyclass(name = "SpatialGrasp", module = "dualarm._core", frozen, eq)]
 #[derive(Clone, Copy, PartialEq)]
 pub struct PySpatialGrasp {
@@ -94,13 +94,14 @@ impl PySpatialGrasp {
         self.inner.per_hand(Dim::Space)
     }
 
-    /// Components of both hands' stacked wrench `F`: 6 or 12.
+    /// Components of two hands' stacked wrench `F`: 6 or 12 (`n` hands: `n * per_hand`).
     #[getter]
     fn wrench_len(&self) -> usize {
         2 * self.inner.per_hand(Dim::Space)
     }
 
-    /// Internal components (columns of `B`): 1 (point) or 6 (rigid).
+    /// Internal components (columns of `B`) of two hands: 1 (point) or 6 (rigid); three or
+    /// more hands have the virtual linkage's (`SpatialPlant.internal_names`).
     #[getter]
     fn n_internal(&self) -> usize {
         self.inner.n_internal(Dim::Space)
@@ -112,7 +113,8 @@ impl PySpatialGrasp {
         self.inner.has_moment()
     }
 
-    /// The internal components' names, in the order of `B`'s columns.
+    /// The internal components' names of two hands, in the order of `B`'s columns (three or
+    /// more hands: `SpatialPlant.internal_names`, `Controller.internal_names`).
     #[getter]
     fn internal_names(&self) -> Vec<&'static str> {
         self.inner.internal_names(Dim::Space).to_vec()

@@ -571,7 +571,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     v = sub.add_parser("validate", help="run a validation suite and write a report")
     v.add_argument(
-        "--suite", default="paper", help="paper | rigid | all (paper + rigid) | spatial (3-D)"
+        "--suite",
+        default="paper",
+        help="paper | rigid | all (paper + rigid + spatial) | spatial (3-D) | arms (3-D: "
+        "three arms, two from one robot file)",
     )
     v.add_argument("--scene", default=None, help="3-D: the scene file the --scenario files run on")
     v.add_argument(
@@ -720,7 +723,8 @@ def build_parser() -> argparse.ArgumentParser:
         "in its MuJoCo model, caught and named at L2? (--scenario: its L3 stage)",
     )
     n.add_argument("--size", type=float, default=1e-3, help="3-D: relative size of each change")
-    n.add_argument("--arms", default="0", help="3-D: arms whose parameters are planted: 0, 1, 0,1")
+    n.add_argument("--arms", default="0", help="3-D: arms whose parameters are planted: 0, 1, "
+                   "0,1, 0,1,2 (indices of the scene's arms)")  # fmt: skip
     n.add_argument("--classes", help="comma-separated parameter classes (default: all)")
     n.add_argument("--side", action="append", choices=("mjcf", "rust"), help="default: both")
     n.add_argument("--sizes", help="comma-separated relative sizes (default 1e-4,1e-3,1e-2)")
@@ -809,7 +813,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sn.add_argument("scene", help="scene file, or a shipped scene's name")
     sn.add_argument("--size", type=float, default=1e-3, help="relative size of each change")
-    sn.add_argument("--arms", default="0", help="arms whose parameters are planted: 0, 1 or 0,1")
+    sn.add_argument("--arms", default="0", help="arms whose parameters are planted: 0, 1, 0,1, "
+                    "0,1,2 (indices of the scene's arms)")  # fmt: skip
     sn.add_argument("--scenario", help="3-D scenario of the L3 stage (default: the scene's "
                     "<scene>_rac.json beside it), cut to 1 s")  # fmt: skip
     sn.add_argument("--out", type=_out_folder, default=str(Path("reports") / "scene_sensitivity"),

@@ -501,9 +501,9 @@ def is_spatial_scenario(f: str | PathLike[str]) -> bool:
 def spatial_request(args: argparse.Namespace) -> bool:
     """Whether ``dualarm validate`` was asked for the 3-D path
     (:mod:`dualarm.spatial.spatial_suite`):
-    ``--suite spatial``, ``--scene``, or scenarios that each name a scene (a 3-D scenario);
-    planar and 3-D scenarios mixed are bad input."""
-    if args.suite == "spatial" or getattr(args, "scene", None):
+    ``--suite spatial`` or ``arms``, ``--scene``, or scenarios that each name a scene (a 3-D
+    scenario); planar and 3-D scenarios mixed are bad input."""
+    if args.suite in ("spatial", "arms") or getattr(args, "scene", None):
         return True
     if not args.scenario:
         return False

@@ -128,7 +128,7 @@ def setup(sides: Sides, text: str, file: str) -> SpatialSetup:
         arms=arms,
         dt=ctl.dt,
         joints=tuple(a.n for a in arms),
-        wrench=len(arms) * (6 if sides.rust.grasp.has_moment else 3),
+        wrench=len(arms) * sides.rust.grasp.per_hand,
         internal_names=tuple(ctl.internal_names),
     )
 

@@ -97,6 +97,13 @@ def run(
 
     t0 = time.perf_counter()
     scene = scene3d.load_scene(scene_file)
+    if max(arms) >= len(scene.files):
+        from dualarm.errors import ValidationError
+
+        raise ValidationError(
+            f"--arms = {','.join(map(str, arms))}: {scene_file} has {len(scene.files)} arms "
+            f"(0 to {len(scene.files) - 1})"
+        )
     text3, file3 = l3_scenario(scene_file, scenario)
     duration = 0.05
     nominal = scene_check.l2_checks(scene, duration)
@@ -236,12 +243,13 @@ def cli(args: argparse.Namespace) -> int:
 
     if not (0 < args.size < 1):
         raise ValidationError(f"--size = {args.size}: need 0 < size < 1")
+    why = "arm indices from 0, comma-separated: 0, 1, 0,1 or 0,1,2"
     try:
         arms = tuple(sorted({int(a) for a in args.arms.split(",")}))
     except ValueError:
-        raise ValidationError(f"--arms = {args.arms!r}: 0, 1 or 0,1") from None
-    if not set(arms) <= {0, 1}:
-        raise ValidationError(f"--arms = {args.arms!r}: 0, 1 or 0,1")
+        raise ValidationError(f"--arms = {args.arms!r}: {why}") from None
+    if not arms or min(arms) < 0:
+        raise ValidationError(f"--arms = {args.arms!r}: {why}")
     out = Path(args.out)
     check_replaceable(out, "scene-sensitivity")
     t0 = time.perf_counter()

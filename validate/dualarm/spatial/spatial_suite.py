@@ -44,6 +44,22 @@ SPATIAL = {
         "two_viperx_box_rigid_impedance.json",
     ],
 }
+#: The arms suite (``--suite arms``): the scenes of more than two arms and of two arms from one
+#: robot file, each with RAC and impedance (a suite of its own: it costs as much again as the
+#: spatial suite).
+ARMS = {
+    "baxter_box_rigid.json": ["baxter_box_rigid_rac.json", "baxter_box_rigid_impedance.json"],
+    "three_pandas_box_rigid.json": [
+        "three_pandas_box_rigid_rac.json",
+        "three_pandas_box_rigid_impedance.json",
+    ],
+    "three_pandas_box_point.json": [
+        "three_pandas_box_point_rac.json",
+        "three_pandas_box_point_impedance.json",
+    ],
+}
+#: The 3-D suites by name.
+SUITES3 = {"spatial": SPATIAL, "arms": ARMS}
 
 
 def scenario_checks(
@@ -267,8 +283,9 @@ def spatial_drawings(
     return drawings
 
 
-def shipped_runs() -> dict[str, list[tuple[Path, str]]]:
-    """The 3-D suite (:data:`SPATIAL`): scene file -> its scenarios ``(file, text)``."""
+def shipped_runs(suite: str = "spatial") -> dict[str, list[tuple[Path, str]]]:
+    """A 3-D suite of :data:`SUITES3` (by default :data:`SPATIAL`): scene file -> its
+    scenarios ``(file, text)``."""
     from dualarm.spatial import scene_control
 
     return {
@@ -276,7 +293,7 @@ def shipped_runs() -> dict[str, list[tuple[Path, str]]]:
             (MODELS / "scenes" / f, scene_control.load_scenario(MODELS / "scenes" / f)[0])
             for f in scenario_files
         ]
-        for sc, scenario_files in SPATIAL.items()
+        for sc, scenario_files in SUITES3[suite].items()
     }
 
 
@@ -365,8 +382,8 @@ def write_artifacts(
 def requested(
     args: argparse.Namespace,
 ) -> tuple[dict[str, list[tuple[Path, str]]], str, Any, int]:
-    """What ``dualarm validate`` was asked to run in 3-D (``--suite spatial``; ``--scene``
-    with ``--scenario`` files; ``--scene`` alone: the scene's L1 and L2 checks):
+    """What ``dualarm validate`` was asked to run in 3-D (``--suite spatial`` or ``arms``;
+    ``--scene`` with ``--scenario`` files; ``--scene`` alone: the scene's L1 and L2 checks):
     ``(runs, suite name, your controller's factory or None, L1's random states)``, every scene
     and scenario read and every controller built first (bad input exits 2 before any work).
     Your controller is imported and constructed in a process of its own, never here
@@ -390,7 +407,7 @@ def requested(
                                   "checks the scene: L1 and L2)")  # fmt: skip
         runs, name, states = {str(scene_check.scene_path(args.scene)): []}, "custom", 1000
     else:
-        runs, name = shipped_runs(), "spatial"
+        runs, name = shipped_runs(args.suite), args.suite
     sides = checked_sides(runs)
     spec = getattr(args, "controller", None)
     user = None
