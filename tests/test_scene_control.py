@@ -731,3 +731,24 @@ def test_one_controller_class_for_both_dimensions_and_its_refusals():
     for k in before:
         np.testing.assert_array_equal(after[k], before[k])
     np.testing.assert_array_equal(ctl.step(0.0, x, v, np.zeros(6))[0], tau)  # integrals kept
+
+
+@pytest.mark.unit
+def test_the_null_motion_claim_leaves_out_an_arm_it_cannot_see():
+    # each arm's final manipulability over the kappa = 0 run's; the noise: how far the two
+    # plants' kappa = 0 runs end apart. An arm within it (at its self-motion's maximum) can
+    # show nothing and is left out, named; every arm within it: not applicable; an arm
+    # lowered beyond it (null motion of the wrong sign) is seen; NaN fails
+    check = scene_control.null_motion_check
+    c = check("rust", np.array([1.0 + 1e-3, 1.0 + 2e-3]), 1e-9, "s")
+    assert c.severity == "pass" and c.value == 1.0 + 1e-3 and "left out" not in c.detail
+    c = check("rust", np.array([1.0 - 1.3e-8, 1.0 + 4.9e-5, 1.0 + 2.9e-5]), 3.7e-7, "s")
+    assert c.severity == "pass" and c.value == 1.0 + 2.9e-5
+    assert "left out, within it: arm 1" in c.detail and "(2 of 3)" in c.detail
+    c = check("rust", np.array([1.0 - 1e-6, 1.0 + 4.9e-5]), 3.7e-7, "s")
+    assert c.severity != "pass" and c.value == 1.0 - 1e-6  # lowered beyond the noise
+    c = check("rust", np.array([1.0 + 1e-10, 1.0 - 2e-10]), 3.7e-7, "s")
+    assert c.severity == "na" and "not visible" in c.detail
+    for bad in (np.array([np.nan, 1.0 + 1e-3]), np.array([np.inf, 1.0])):
+        assert check("rust", bad, 1e-9, "s").severity == "fail"
+    assert check("rust", np.array([1.0 + 1e-3, 1.1]), float("nan"), "s").severity == "fail"

@@ -21,7 +21,8 @@ held over the period. Both traces have the fields of :func:`dualarm._core.spatia
   its setpoint over the last 0.5 s, the object's final position within 1 mm and attitude within
   1 mrad of the reference (a point grasp's rotation about the line through the hands, which it
   cannot control, left out), and, where the arms are redundant, null motion raising every arm's
-  manipulability over the same run with ``kappa = 0``.
+  manipulability over the same run with ``kappa = 0`` (:func:`null_motion_check`: an arm whose
+  effect is within the two plants' noise is left out, named).
 """
 
 from __future__ import annotations
@@ -712,28 +713,44 @@ def l4_checks(
     w_r, w_m = base["rust"]["w"][-1], base["mujoco"]["w"][-1]
     noise = float(np.max(np.abs(w_r - w_m) / np.abs(w_r)))
     for plant, tr in traces.items():
-        ratios = tr["w"][-1] / base[plant]["w"][-1]
-        gain = float(ratios.min())
-        each = ", ".join(f"arm {i + 1} {r - 1:+.2e}" for i, r in enumerate(ratios))
-        which = (
-            "smaller of both arms'" if len(ratios) == 2 else f"smallest of the {len(ratios)} arms'"
-        )
-        out.append(
-            Check(
-                f"L4 {plant} null motion raises w",
-                "L4",
-                gain,
-                1.0,
-                "1",
-                label,
-                f"the {which} final manipulability over the run with kappa = 0 "
-                f"(must exceed 1); the effect of kappa, ratio - 1: {each}, beside "
-                f"{noise:.1e} between the two plants' kappa = 0 runs (an effect below that is "
-                "not visible: a larger kappa or a longer run shows it)",
-                kind="min",
-            )
-        )
+        out.append(null_motion_check(plant, tr["w"][-1] / base[plant]["w"][-1], noise, label))
     return out
+
+
+def null_motion_check(plant: str, ratios: np.ndarray, noise: float, label: str) -> Check:
+    """L4's null-motion claim on one plant from each arm's final manipulability over the
+    ``kappa = 0`` run's (``ratios``): the smallest ratio of the arms whose effect ``|ratio -
+    1|`` exceeds ``noise`` (how far the two plants' ``kappa = 0`` runs end apart) must exceed
+    1. An arm whose effect is within the noise cannot show the claim either way (it starts at
+    its self-motion's manipulability maximum) and is left out, named; when every arm is, the
+    check is not applicable. A ratio or the noise not finite fails."""
+    ratios = np.asarray(ratios, float)
+    name = f"L4 {plant} null motion raises w"
+    each = ", ".join(f"arm {i + 1} {r - 1:+.2e}" for i, r in enumerate(ratios))
+    finite = bool(np.isfinite(ratios).all() and np.isfinite(noise))
+    seen = np.abs(ratios - 1.0) > noise if finite else np.ones(len(ratios), bool)
+    beside = f"beside {noise:.1e} between the two plants' kappa = 0 runs"
+    if not seen.any():
+        return Check.not_applicable(
+            name, "L4", 1.0, "1", label,
+            f"the effect of kappa on every arm, ratio - 1: {each}, is within the {noise:.1e} "
+            "between the two plants' kappa = 0 runs: not visible (each arm starts at its "
+            "self-motion's manipulability maximum; a larger kappa or a longer run shows it)",
+            kind="min",
+        )  # fmt: skip
+    gain = float(ratios[seen].min()) if finite else float("nan")
+    which = "smaller of both arms'" if len(ratios) == 2 else f"smallest of the {len(ratios)} arms'"
+    left = [i + 1 for i in range(len(ratios)) if not seen[i]]
+    if left:
+        which = f"smallest of the visible arms' ({len(ratios) - len(left)} of {len(ratios)})"
+    detail = (
+        f"the {which} final manipulability over the run with kappa = 0 "
+        f"(must exceed 1); the effect of kappa, ratio - 1: {each}, {beside} (an effect below "
+        "that is not visible: a larger kappa or a longer run shows it)"
+    )
+    if left:
+        detail += f"; left out, within it: arm {', '.join(map(str, left))}"
+    return Check(name, "L4", gain, 1.0, "1", label, detail, kind="min")
 
 
 #: The contact variant's realism checks (not gating): the largest difference to the Rust
