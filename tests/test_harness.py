@@ -324,15 +324,9 @@ def test_suite_arms_runs_the_scenes_of_three_arms_and_of_one_robot_file(tmp_path
     monkeypatch.setattr(spatial_suite, "run", run)
     out = tmp_path / "r"
     assert main(["validate", "--suite", "arms", "--out", str(out), "--quiet"]) in (0, 1)
-    assert seen == {
-        "baxter_box_rigid.json": ["baxter_box_rigid_rac.json", "baxter_box_rigid_impedance.json"],
-        "three_pandas_box_rigid.json": [
-            "three_pandas_box_rigid_rac.json",
-            "three_pandas_box_rigid_impedance.json",
-        ],
-        "three_pandas_box_point.json": [
-            "three_pandas_box_point_rac.json",
-            "three_pandas_box_point_impedance.json",
-        ],
-    }
+    assert seen == spatial_suite.ARMS  # what the table says, read and built
+    assert set(seen) == {f"{s}.json" for s in ("baxter_box_rigid", "three_pandas_box_rigid",
+                                               "three_pandas_box_point")}  # fmt: skip
+    for scene, files in seen.items():  # each with its RAC and impedance
+        assert files == [scene.replace(".json", f"_{c}.json") for c in ("rac", "impedance")]
     assert json.loads((out / "report.json").read_text())["spatial"] == {"scenarios": []}
