@@ -18,6 +18,14 @@ import pytest
 
 import dualarm
 
+# The signal tests send Ctrl-C (SIGINT) to commands, which, as a shell's background job, keep
+# an inherited SIG_IGN on purpose (``dualarm.cli``: "not if ignored"). A test session started
+# so (`make test &` in a non-interactive shell, nohup) would then see those commands ignore
+# it: the session restores Python's own handler once, here, as in a foreground terminal, so
+# every process it starts receives SIGINT.
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+
 ROOT = Path(__file__).resolve().parents[1]
 MODELS = ROOT / "models"
 README = (ROOT / "README.md").read_text()
