@@ -330,3 +330,25 @@ def test_suite_arms_runs_the_scenes_of_three_arms_and_of_one_robot_file(tmp_path
     for scene, files in seen.items():  # each with its RAC and impedance
         assert files == [scene.replace(".json", f"_{c}.json") for c in ("rac", "impedance")]
     assert json.loads((out / "report.json").read_text())["spatial"] == {"scenarios": []}
+
+
+@pytest.mark.unit
+def test_validate_takes_a_shipped_3d_scenario_by_its_name():
+    """``dualarm validate --scenario two_pandas_box_point_rac``, as the planar names and the
+    other commands: the 3-D path, its file and scene found (it was read as a planar file and
+    refused, "model = <missing>")."""
+    import argparse
+
+    from dualarm.spatial import spatial_suite
+
+    names = ["three_pandas_box_point_rac", "baxter_box_rigid_rac"]
+    args = argparse.Namespace(suite="paper", scene=None, controller=None, scenario=names)
+    assert suite.spatial_request(args)
+    runs, name, user, _ = spatial_suite.requested(args)
+    assert name == "custom" and user is None
+    assert {Path(k).name: [f.name for f, _ in v] for k, v in runs.items()} == {
+        "three_pandas_box_point.json": ["three_pandas_box_point_rac.json"],
+        "baxter_box_rigid.json": ["baxter_box_rigid_rac.json"],
+    }
+    args.scenario = ["paper_rac"]  # a planar name stays planar
+    assert not suite.spatial_request(args)

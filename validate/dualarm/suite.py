@@ -507,7 +507,11 @@ def spatial_request(args: argparse.Namespace) -> bool:
         return True
     if not args.scenario:
         return False
-    kinds = {"spatial" if is_spatial_scenario(f) else "planar" for f in args.scenario}
+    from dualarm.paths import scenario_path
+
+    kinds = {
+        "spatial" if is_spatial_scenario(scenario_path(f)) else "planar" for f in args.scenario
+    }
     if len(kinds) > 1:
         raise ValidationError("--scenario: planar and 3-D scenarios mixed; run them apart")
     return kinds == {"spatial"}

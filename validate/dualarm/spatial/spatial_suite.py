@@ -394,7 +394,9 @@ def requested(
     states = SUITE_STATES
     if args.scenario:
         runs: dict[str, list[tuple[Path, str]]] = {}
-        for f in args.scenario:
+        from dualarm.paths import scenario_path
+
+        for f in map(scenario_path, args.scenario):  # a file, or a shipped scenario's name
             given = scene_check.scene_path(args.scene) if args.scene else None
             text, named = scene_control.load_scenario(f, given)
             runs.setdefault(str(named), []).append((Path(f), text))
