@@ -35,6 +35,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
         "DIVERGED_JOINT_RATE",
         dualarm_core::run::DIVERGED_JOINT_RATE,
     )?;
+    m.add("MAX_HANDS", dualarm_core::spatial_object::MAX_HANDS)?;
     m.add_class::<model::PyModel>()?;
     m.add_class::<spatial_plant::PySpatialPlant>()?;
     m.add_class::<spatial_plant::PySpatialGrasp>()?;

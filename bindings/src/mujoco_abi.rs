@@ -12,8 +12,9 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
 pub(crate) const MAXJ: usize = 64;
-/// `DM_MAXARMS` of `csrc/mjloop.c`: the most arms (pads) a [`DmScene`] holds.
-pub(crate) const MAXARMS: usize = 8;
+/// `DM_MAXARMS` of `csrc/mjloop.c`: the most arms (pads) a [`DmScene`] holds, the core's
+/// most hands.
+pub(crate) const MAXARMS: usize = dualarm_core::spatial_object::MAX_HANDS;
 
 pub(crate) const MAXEQ: usize = 64;
 

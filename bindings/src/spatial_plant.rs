@@ -56,7 +56,8 @@ fn unit_quat(v: &[f64], what: &str) -> PyResult<UnitQuaternion<f64>> {
 /// from its name in a scene file (`"point"` or `"rigid"`): the one place the name is read.
 /// Every size the harness needs comes from it: `per_hand` (rows of one hand's wrench: 3
 /// point, 6 rigid), `wrench_len` (two hands), `n_internal` (columns of two hands' `B`),
-/// `has_moment` (whether a hand also applies a moment, N m), `internal_names` (two hands'). `str()` gives the name back.
+/// `has_moment` (whether a hand also applies a moment, N m), `internal_names` (two hands').
+/// `str()` gives the name back.
 #[pyclass(name = "SpatialGrasp", module = "dualarm._core", frozen, eq)]
 #[derive(Clone, Copy, PartialEq)]
 pub struct PySpatialGrasp {

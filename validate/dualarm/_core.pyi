@@ -10,6 +10,7 @@ from numpy.typing import ArrayLike, NDArray
 __version__: str
 DIVERGED_POSE_ERROR: float
 DIVERGED_JOINT_RATE: float
+MAX_HANDS: int
 
 F64 = NDArray[np.float64]
 

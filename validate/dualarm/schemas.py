@@ -19,6 +19,7 @@ import math
 from collections.abc import Iterable
 from typing import Any
 
+from dualarm import _core
 from dualarm.errors import ValidationError
 
 _BUDGETS_L1 = {
@@ -122,8 +123,9 @@ class Two(dict[str, Any]):
     """A list of two to :data:`MAX_ARMS` objects of this spec (module doc)."""
 
 
-#: The most arms a scene may hold (the Rust core's per-period buffers are sized for eight).
-MAX_ARMS = 8
+#: The most arms a scene may hold: the Rust core's most hands (its per-period buffers are sized
+#: for them).
+MAX_ARMS: int = _core.MAX_HANDS
 
 
 #: A 3-D scene of two arms holding one object (:mod:`dualarm.spatial.scene3d`, ``docs/scenes.md``).
@@ -253,8 +255,6 @@ def json_schema(name: str) -> dict[str, Any]:
     ``tolerances``, ``sweep_ranges`` (the specs above), ``report`` or ``sweep`` (the outputs,
     :mod:`dualarm.outputs.output_schemas`)."""
     if name in ("model", "scenario"):
-        from dualarm import _core
-
         result: dict[str, Any] = json.loads(_core.json_schema(name))
         return result
     from dualarm.outputs.output_schemas import OUTPUTS

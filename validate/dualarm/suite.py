@@ -503,7 +503,9 @@ def spatial_request(args: argparse.Namespace) -> bool:
     (:mod:`dualarm.spatial.spatial_suite`):
     ``--suite spatial`` or ``arms``, ``--scene``, or scenarios that each name a scene (a 3-D
     scenario); planar and 3-D scenarios mixed are bad input."""
-    if args.suite in ("spatial", "arms") or getattr(args, "scene", None):
+    from dualarm.spatial.spatial_suite import SUITES3
+
+    if args.suite in SUITES3 or getattr(args, "scene", None):
         return True
     if not args.scenario:
         return False

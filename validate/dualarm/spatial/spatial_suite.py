@@ -45,8 +45,8 @@ SPATIAL = {
     ],
 }
 #: The arms suite (``--suite arms``): the scenes of more than two arms and of two arms from one
-#: robot file, each with RAC and impedance (a suite of its own: it costs as much again as the
-#: spatial suite).
+#: robot file, each with RAC and impedance (a suite of its own, not in ``--suite all``: 131 s
+#: on this project's 2-core machine).
 ARMS = {
     "baxter_box_rigid.json": ["baxter_box_rigid_rac.json", "baxter_box_rigid_impedance.json"],
     "three_pandas_box_rigid.json": [
