@@ -50,7 +50,7 @@ pub type PyCallback = External<Observer, PySource>;
 
 /// Wrap `obj` (checked to have a callable `step`) for scenario `s`.
 pub fn planar(py: Python<'_>, obj: Py<PyAny>, s: &Scenario) -> PyResult<PyCallback> {
-    let n = s.model.arms[0].n() + s.model.arms[1].n();
+    let n = s.model.arms.iter().map(|a| a.n()).sum();
     let source = PySource::new(py, obj)?;
     Ok(External::new::<dualarm_core::signals::Measurement>(
         Observer::new(s),

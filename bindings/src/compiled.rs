@@ -233,7 +233,7 @@ impl SetupData {
     pub fn planar(s: &Scenario) -> Result<SetupData, String> {
         Ok(SetupData {
             dim: Dim::Plane,
-            joints: vec![s.model.arms[0].n() as u32, s.model.arms[1].n() as u32],
+            joints: s.model.arms.iter().map(|a| a.n() as u32).collect(),
             grasp: s.model.object.grasp,
             dt: s.dt,
             scenario: c_text("the scenario", &s.document)?,
@@ -525,7 +525,7 @@ impl Drop for CSource {
 /// A planar scenario's controller from `lib` (in this process).
 pub fn planar(lib: Arc<Library>, s: &Scenario) -> Result<External<Observer, CSource>, String> {
     let src = CSource::create(lib, &SetupData::planar(s)?)?;
-    let n = s.model.arms[0].n() + s.model.arms[1].n();
+    let n = s.model.arms.iter().map(|a| a.n()).sum();
     Ok(External::new::<dualarm_core::signals::Measurement>(
         Observer::new(s),
         src,

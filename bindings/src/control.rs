@@ -316,10 +316,14 @@ pub fn write_trace_csv(
             .position(|f| f.width == w)
             .map_or(0, |k| cols[k].1)
     };
-    let grasp =
-        GraspType::from_per_hand(Dim::Plane, width_of(Width::Wrench) / 2).ok_or_else(|| {
+    let arms = width_of(Width::Arms);
+    let grasp = (arms >= 2 && width_of(Width::Wrench) % arms == 0)
+        .then(|| GraspType::from_per_hand(Dim::Plane, width_of(Width::Wrench) / arms))
+        .flatten()
+        .ok_or_else(|| {
             pyo3::exceptions::PyValueError::new_err(format!(
-                "trace field \"F\": {} columns, expected 4 (point grasp) or 6 (rigid)",
+                "trace field \"F\": {} columns for {arms} arms, expected 2 (point grasp) or 3 \
+                 (rigid) per arm",
                 width_of(Width::Wrench)
             ))
         })?;
@@ -327,8 +331,8 @@ pub fn write_trace_csv(
         dim: Dim::Plane,
         grasp,
         joints: width_of(Width::Joints),
-        arms: 2,
-        internal: grasp.n_internal(Dim::Plane),
+        arms,
+        internal: width_of(Width::Internal),
         nr: width_of(Width::Null),
     };
     let mut tr = Trace::empty("", shape, 0);

@@ -238,7 +238,7 @@ impl PyController {
         self.diverged = diverged;
         if let Inner::Plane(p) = &mut self.inner {
             if let Some(tr) = p.trace.as_mut() {
-                tr.push(&p.meas, &self.tau, &p.diag, [0.0; 2], 0.0);
+                tr.push(&p.meas, &self.tau, &p.diag, &[], 0.0);
             }
         }
         Ok(())

@@ -11,7 +11,7 @@ use dualarm_core::object::Object;
 use nalgebra::DMatrix;
 use numpy::{PyArray1, PyArray2};
 use pyo3::prelude::*;
-use pyo3::types::PyDict;
+use pyo3::types::{PyDict, PyTuple};
 
 /// Three 1-D arrays (q1, q2, phi).
 pub(crate) type Arrays3<'py> = (
@@ -73,10 +73,10 @@ impl PyModel {
         self.inner.file.clone()
     }
 
-    /// The two arms, `[Arm, Arm]`.
+    /// The arms, `[Arm, Arm, ...]` (two to eight).
     #[getter]
     fn arms(&self) -> Vec<PyArm> {
-        (0..2)
+        (0..self.inner.arms.len())
             .map(|i| PyArm {
                 arm: Arm::new(self.inner.arms[i].clone()),
                 index: i,
@@ -127,24 +127,19 @@ impl PyModel {
     }
 
     /// Initial grasp by analytic planar IK (tips on the contact points pushed in by `delta_0`):
-    /// returns `(q1, q2, phi0)` as numpy arrays (rad, rad, (m, m, rad)). Raises
-    /// `UnreachableError` if an arm cannot reach.
-    fn initial_grasp<'py>(&self, py: Python<'py>) -> PyResult<Arrays3<'py>> {
+    /// returns `(q1, q2, ..., phi0)`, one numpy array per arm and the object pose (rad, ...,
+    /// (m, m, rad)). Raises `UnreachableError` if an arm cannot reach.
+    fn initial_grasp<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyTuple>> {
         let (qs, phi) = initial_grasp(&self.inner, &self.inner.grasp).py_err(py)?;
-        Ok((
-            vec_to_py(py, &qs[0]),
-            vec_to_py(py, &qs[1]),
-            vec_to_py(py, &phi),
-        ))
+        let mut items: Vec<Bound<'py, PyArray1<f64>>> =
+            qs.iter().map(|q| vec_to_py(py, q)).collect();
+        items.push(vec_to_py(py, &phi));
+        PyTuple::new(py, items)
     }
 
     fn __repr__(&self) -> String {
-        format!(
-            "Model({:?}, n = [{}, {}])",
-            self.inner.name,
-            self.inner.arms[0].n(),
-            self.inner.arms[1].n()
-        )
+        let n: Vec<String> = self.inner.arms.iter().map(|a| a.n().to_string()).collect();
+        format!("Model({:?}, n = [{}])", self.inner.name, n.join(", "))
     }
 }
 
@@ -525,6 +520,13 @@ impl PyObjectModel {
     fn half_length(&self) -> f64 {
         self.obj.params.half_length
     }
+    /// Where each arm holds the object, object frame: per arm `(at, normal)`, the contact
+    /// point on the undeformed surface (m) and the inward unit normal (the model's
+    /// `object.contacts`; by default `((-a, 0), (1, 0))` and `((a, 0), (-1, 0))`).
+    #[getter]
+    fn sites(&self) -> Vec<([f64; 2], [f64; 2])> {
+        self.obj.sites().iter().map(|s| (s.at, s.normal)).collect()
+    }
     /// Box size (along the grip, across), m.
     #[getter]
     fn size(&self) -> Vec<f64> {
@@ -553,11 +555,24 @@ impl PyObjectModel {
         self.obj.m()
     }
 
-    /// Internal-force components: 1 (point: compression), 3 (rigid: compression, shear,
-    /// bending).
+    /// Internal-force components: two arms 1 (point: compression), 3 (rigid: compression,
+    /// shear, bending); `n` arms `2 n - 3` (point) or `3 n - 3` (rigid), the virtual linkage's.
     #[getter]
     fn n_internal(&self) -> usize {
         self.obj.n_internal()
+    }
+
+    /// Number of contacts (one per arm).
+    #[getter]
+    fn hands(&self) -> usize {
+        self.obj.hands()
+    }
+
+    /// The internal components' names, in `B`'s column order (two arms: `compression`,
+    /// `shear`, `bending`; more: the virtual linkage's, `compression 1-2`, ...).
+    #[getter]
+    fn internal_names(&self) -> Vec<String> {
+        self.obj.internal_names()
     }
 
     /// Grasp matrix `W` (`3 x 2m`) at orientation `theta` (rad), eq. (4).
@@ -584,7 +599,7 @@ impl PyObjectModel {
         theta: f64,
     ) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let theta = finite(py, "theta", theta)?;
-        let mut b = DMatrix::zeros(2 * self.obj.m(), self.obj.n_internal());
+        let mut b = DMatrix::zeros(self.obj.wrench_len(), self.obj.n_internal());
         self.obj.internal_basis_into(theta, &mut b);
         Ok(mat_to_py(py, &b))
     }
@@ -607,7 +622,7 @@ impl PyObjectModel {
         theta: f64,
     ) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let theta = finite(py, "theta", theta)?;
-        let mut j = DMatrix::zeros(2 * self.obj.m(), 3);
+        let mut j = DMatrix::zeros(self.obj.wrench_len(), 3);
         self.obj.contact_jacobian_into(theta, &mut j);
         Ok(mat_to_py(py, &j))
     }
@@ -620,22 +635,24 @@ impl PyObjectModel {
     ) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let theta = finite(py, "theta", theta)?;
         let theta_dot = finite(py, "theta_dot", theta_dot)?;
-        let mut j = DMatrix::zeros(2 * self.obj.m(), 3);
+        let mut j = DMatrix::zeros(self.obj.wrench_len(), 3);
         self.obj.contact_jacobian_dot_into(theta, theta_dot, &mut j);
         Ok(mat_to_py(py, &j))
     }
-    /// Inward unit normals of the two contacts (2 x 2, one row each, world frame) at
-    /// orientation `theta` (rad): the directions of the compressive forces on the object.
+    /// Inward unit normals of the contacts (one row each, `n x 2`, world frame) at orientation
+    /// `theta` (rad): the directions of the compressive forces on the object.
     fn contact_normals<'py>(
         &self,
         py: Python<'py>,
         theta: f64,
     ) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let theta = finite(py, "theta", theta)?;
-        let nu = self.obj.contact_normals(theta);
-        Ok(mat_to_py(py, &DMatrix::from_fn(2, 2, |i, j| nu[i][j])))
+        let n = self.obj.hands();
+        let nu = DMatrix::from_fn(n, 2, |i, j| self.obj.contact_normal(i, theta)[j]);
+        Ok(mat_to_py(py, &nu))
     }
-    /// World contact points (2 x 2) of pose `phi`, pushed inward by `depth` (m, default 0).
+    /// World contact points (`n x 2`, m) of pose `phi`, pushed inward by `depth` (m, default
+    /// 0).
     #[pyo3(signature = (phi, depth = 0.0))]
     fn contact_points<'py>(
         &self,
@@ -645,14 +662,15 @@ impl PyObjectModel {
     ) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let depth = finite(py, "depth", depth)?;
         let phi = vec_arg(py, phi, "phi", 3)?;
-        let p = self.obj.contact_points(&phi, depth);
-        Ok(mat_to_py(py, &DMatrix::from_fn(2, 2, |i, j| p[i][j])))
+        let n = self.obj.hands();
+        let p = DMatrix::from_fn(n, 2, |i, j| self.obj.contact_point(i, &phi, depth)[j]);
+        Ok(mat_to_py(py, &p))
     }
 }
 
 impl PyObjectModel {
     fn w(&self, theta: f64) -> DMatrix<f64> {
-        let mut w = DMatrix::zeros(3, 2 * self.obj.m());
+        let mut w = DMatrix::zeros(3, self.obj.wrench_len());
         self.obj.grasp_matrix_into(theta, &mut w);
         w
     }

@@ -252,8 +252,8 @@ impl Plant for MujocoPlant<'_> {
         period(self.p, tau, self.split, self.k - 1).map_or(Ok(()), Err)
     }
 
-    fn delta(&self) -> [f64; 2] {
-        self.delta.get()
+    fn delta(&self) -> Vec<f64> {
+        self.delta.get().to_vec()
     }
 
     fn residual(&self) -> f64 {

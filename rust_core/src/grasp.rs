@@ -1,5 +1,5 @@
 //! The initial grasp: inverse kinematics of each arm for the object pose the model names, and
-//! the joint angles of both arms that hold it (point grasp: the tips on the contact points,
+//! the joint angles of every arm that holds it (point grasp: the tips on the contact points,
 //! pushed in by `delta_0`).
 //!
 //! The IK rule (docs/equations.md, "The reference scenario"): each tip is placed on its contact
@@ -56,16 +56,18 @@ pub fn arm_ik(
     Ok(q)
 }
 
-/// Initial grasp: joint angles of both arms and the object pose `phi_0`. Each tip sits on its
-/// contact point pushed inward by `delta_0` (so each contact carries `K_stiff delta_0`).
-pub fn initial_grasp(model: &Model, grasp: &GraspParams) -> Result<([Vec<f64>; 2], [f64; 3])> {
+/// Initial grasp: joint angles of every arm (in model order) and the object pose `phi_0`. Each
+/// tip sits on its contact point pushed inward by `delta_0` (so each contact carries
+/// `K_stiff delta_0`).
+pub fn initial_grasp(model: &Model, grasp: &GraspParams) -> Result<(Vec<Vec<f64>>, [f64; 3])> {
     let obj = Object::new(model.object.clone());
-    let pts = obj.contact_points(&grasp.object_pose, grasp.delta_0);
-    let mut qs: [Vec<f64>; 2] = [Vec::new(), Vec::new()];
-    for i in 0..2 {
-        let arm = Arm::new(model.arms[i].clone());
-        qs[i] = arm_ik(&arm, i, pts[i], &grasp.tail_angles[i], grasp.elbow[i])?;
-    }
+    let qs = (0..model.arms.len())
+        .map(|i| {
+            let arm = Arm::new(model.arms[i].clone());
+            let tip = obj.contact_point(i, &grasp.object_pose, grasp.delta_0);
+            arm_ik(&arm, i, tip, &grasp.tail_angles[i], grasp.elbow[i])
+        })
+        .collect::<Result<Vec<_>>>()?;
     Ok((qs, grasp.object_pose))
 }
 
@@ -80,12 +82,12 @@ mod tests {
             Model::from_json_str(include_str!("../../models/paper.json"), "paper.json").unwrap();
         let (qs, phi) = initial_grasp(&model, &model.grasp).unwrap();
         let obj = Object::new(model.object.clone());
-        let pts = obj.contact_points(&phi, model.grasp.delta_0);
         for i in 0..2 {
+            let pt = obj.contact_point(i, &phi, model.grasp.delta_0);
             let arm = Arm::new(model.arms[i].clone());
             let tip = arm.tip(&qs[i]);
-            assert_abs_diff_eq!(tip[0], pts[i][0], epsilon = 1e-14);
-            assert_abs_diff_eq!(tip[1], pts[i][1], epsilon = 1e-14);
+            assert_abs_diff_eq!(tip[0], pt[0], epsilon = 1e-14);
+            assert_abs_diff_eq!(tip[1], pt[1], epsilon = 1e-14);
             assert_abs_diff_eq!(
                 wrap(tip[2] - model.grasp.tail_angles[i][0]),
                 0.0,

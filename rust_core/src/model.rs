@@ -19,6 +19,7 @@ use crate::schema;
 use std::path::{Path, PathBuf};
 
 use crate::error::{Error, Result};
+use crate::spatial_object::MAX_HANDS;
 
 /// Largest number of links an arm may have: the loader refuses more, and the kinematics,
 /// decomposition and controllers size their stack storage by it.
@@ -55,12 +56,49 @@ pub struct ObjectParams {
     pub mass: f64,
     /// Inertia about the centre, `I_o`, kg m^2 (box `m (w^2 + h^2) / 12` unless given).
     pub inertia: f64,
-    /// Half distance between the two contacts, `a`, m: contacts at body `(-a, 0)` and `(+a, 0)`.
+    /// Half distance between the two contacts, `a`, m: by default the two arms hold the object
+    /// at body `(-a, 0)` and `(+a, 0)`; with [`ObjectParams::contacts`] given, the grasp's length
+    /// scale only (the default rotational stiffness `K_stiff a^2` and pad inertia).
     pub half_length: f64,
     /// Box size (width along the grip, height), m; used for drawing and the MuJoCo geometry.
     pub size: [f64; 2],
     /// Grasp type.
     pub grasp: GraspType,
+    /// Where each arm holds the object (`object.contacts`), one per arm; None: two arms at the
+    /// end faces `(-a, 0)`, `(+a, 0)` with inward normals `+x`, `-x` ([`ObjectParams::sites`]).
+    pub contacts: Option<Vec<ContactSite>>,
+}
+
+/// Where one arm holds the object: a point of the undeformed surface and the inward normal
+/// there, object frame (the arm's normal force pushes along `normal`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ContactSite {
+    /// The contact point `d_i`, object frame, m.
+    pub at: [f64; 2],
+    /// The inward unit normal `nu_b,i`, object frame.
+    pub normal: [f64; 2],
+}
+
+impl ObjectParams {
+    /// The contact sites in arm order: [`ObjectParams::contacts`], or the two end faces.
+    pub fn sites(&self) -> Vec<ContactSite> {
+        match &self.contacts {
+            Some(c) => c.clone(),
+            None => {
+                let a = self.half_length;
+                vec![
+                    ContactSite {
+                        at: [-a, 0.0],
+                        normal: [1.0, 0.0],
+                    },
+                    ContactSite {
+                        at: [a, 0.0],
+                        normal: [-1.0, 0.0],
+                    },
+                ]
+            }
+        }
+    }
 }
 
 /// Compliant contact parameters (eq. 13).
@@ -98,12 +136,13 @@ pub struct GraspParams {
     /// Initial penetration of each tip into the undeformed surface, m (> 0).
     pub delta_0: f64,
     /// Per arm, the world angles of links 3..n (n - 2 values each), rad: the redundancy rule.
-    pub tail_angles: [Vec<f64>; 2],
+    pub tail_angles: Vec<Vec<f64>>,
     /// Per arm, the sign of the elbow angle `q_2` (+1 or -1).
-    pub elbow: [f64; 2],
+    pub elbow: Vec<f64>,
 }
 
-/// A complete physical model: two arms, object, contact and reference grasp.
+/// A complete physical model: the arms (two to [`crate::spatial_object::MAX_HANDS`]), object,
+/// contact and reference grasp.
 ///
 /// Built once from the model file and never changed: the arms' and the object's parameters
 /// are held by [`Arc`], and every [`crate::arm::Arm`], [`crate::object::Object`], controller,
@@ -114,8 +153,8 @@ pub struct Model {
     pub name: String,
     /// File the model was read from (or `<string>`).
     pub file: String,
-    /// The two arms.
-    pub arms: [Arc<ArmParams>; 2],
+    /// The arms, in the order of the object's contacts.
+    pub arms: Vec<Arc<ArmParams>>,
     /// The object.
     pub object: Arc<ObjectParams>,
     /// The contact, shared with every plant and controller built on this model.
@@ -301,7 +340,7 @@ impl Model {
         let mut m = self.clone();
         m.file = file.to_string();
         let arm_slot = |m: &mut Model, arm: usize, link: Option<usize>| -> Result<()> {
-            let ok = arm < 2 && link.is_none_or(|k| k < m.arms[arm].n());
+            let ok = arm < m.arms.len() && link.is_none_or(|k| k < m.arms[arm].n());
             if ok {
                 Ok(())
             } else {
@@ -798,19 +837,27 @@ impl Reader<'_> {
         })
     }
 
-    fn grasp(&self, v: &Value, path: &str, arms: &[Arc<ArmParams>; 2]) -> Result<GraspParams> {
+    fn grasp(&self, v: &Value, path: &str, arms: &[Arc<ArmParams>]) -> Result<GraspParams> {
         self.known_keys(v, path, &schema::names(schema::GRASP))?;
         let pose = self.nums_at(v, path, "object_pose", Some(3))?;
         let delta_0 = self.positive_at(v, path, "delta_0")?;
         let tails_v = self.field(v, path, "tail_angles")?;
         let tp = join(path, "tail_angles");
         let tails = self.array(tails_v, &tp)?;
-        if tails.len() != 2 {
-            return Err(self.err(&tp, Some(tails_v), "expected one array per arm (2)"));
+        if tails.len() != arms.len() {
+            return Err(self.err(
+                &tp,
+                Some(tails_v),
+                format!("expected one array per arm ({})", arms.len()),
+            ));
         }
-        let t0 = self.nums(&tails[0], &format!("{tp}[0]"), Some(arms[0].n() - 2))?;
-        let t1 = self.nums(&tails[1], &format!("{tp}[1]"), Some(arms[1].n() - 2))?;
-        let elbow = self.nums_at(v, path, "elbow", Some(2))?;
+        let tail_angles = tails
+            .iter()
+            .zip(arms)
+            .enumerate()
+            .map(|(i, (t, a))| self.nums(t, &format!("{tp}[{i}]"), Some(a.n() - 2)))
+            .collect::<Result<Vec<_>>>()?;
+        let elbow = self.nums_at(v, path, "elbow", Some(arms.len()))?;
         for (i, e) in elbow.iter().enumerate() {
             if *e != 1.0 && *e != -1.0 {
                 return Err(self.err(
@@ -823,9 +870,68 @@ impl Reader<'_> {
         Ok(GraspParams {
             object_pose: [pose[0], pose[1], pose[2]],
             delta_0,
-            tail_angles: [t0, t1],
-            elbow: [elbow[0], elbow[1]],
+            tail_angles,
+            elbow,
         })
+    }
+
+    /// `object.contacts`: one site per arm, each point finite, each normal of unit length
+    /// (within 1e-9), no two at one point (the linkage's rule); required for three or more
+    /// arms. (In the plane two distinct contacts always hold every object wrench: `W` has rank
+    /// 3.)
+    fn contact_sites(
+        &self,
+        ov: &Value,
+        n_arms: usize,
+        grasp: GraspType,
+    ) -> Result<Option<Vec<ContactSite>>> {
+        let Some(cv) = self.opt(ov, "contacts") else {
+            if n_arms > 2 {
+                return Err(self.err(
+                    "object.contacts",
+                    None,
+                    format!("{n_arms} arms: say where each holds the object (one site per arm)"),
+                ));
+            }
+            return Ok(None);
+        };
+        let arr = self.array(cv, "object.contacts")?;
+        if arr.len() != n_arms {
+            return Err(self.err(
+                "object.contacts",
+                Some(cv),
+                format!("expected one site per arm ({n_arms}), got {}", arr.len()),
+            ));
+        }
+        let mut sites = Vec::with_capacity(n_arms);
+        for (i, sv) in arr.iter().enumerate() {
+            let p = format!("object.contacts[{i}]");
+            self.known_keys(sv, &p, &schema::names(schema::CONTACT_SITE))?;
+            let at = self.nums_at(sv, &p, "at", Some(2))?;
+            let nv = self.nums_at(sv, &p, "normal", Some(2))?;
+            if !((nv[0].hypot(nv[1]) - 1.0).abs() <= 1e-9) {
+                return Err(self.err(
+                    &join(&p, "normal"),
+                    self.opt(sv, "normal"),
+                    "must be a unit vector",
+                ));
+            }
+            sites.push(ContactSite {
+                at: [at[0], at[1]],
+                normal: [nv[0], nv[1]],
+            });
+        }
+        let hands: Vec<nalgebra::Vector3<f64>> = sites
+            .iter()
+            .map(|s| nalgebra::Vector3::new(s.at[0], s.at[1], 0.0))
+            .collect();
+        crate::linkage::Linkage::new(Dim::Plane, grasp, &hands, self.file).map_err(|e| match e {
+            Error::Model { value, reason, .. } => {
+                self.err("object.contacts", Some(cv), format!("{reason} ({value})"))
+            }
+            other => other,
+        })?;
+        Ok(Some(sites))
     }
 
     fn model(&self, root: &Value) -> Result<Model> {
@@ -833,17 +939,18 @@ impl Reader<'_> {
         let name = self.str_at(root, "", "name")?.to_string();
         let arms_v = self.field(root, "", "arms")?;
         let arms_a = self.array(arms_v, "arms")?;
-        if arms_a.len() != 2 {
+        if !(2..=MAX_HANDS).contains(&arms_a.len()) {
             return Err(self.err(
                 "arms",
                 Some(arms_v),
-                format!("expected 2 arms, got {}", arms_a.len()),
+                format!("expected 2..={MAX_HANDS} arms, got {}", arms_a.len()),
             ));
         }
-        let arms = [
-            Arc::new(self.arm(&arms_a[0], "arms[0]")?),
-            Arc::new(self.arm(&arms_a[1], "arms[1]")?),
-        ];
+        let arms = arms_a
+            .iter()
+            .enumerate()
+            .map(|(i, a)| Ok(Arc::new(self.arm(a, &format!("arms[{i}]"))?)))
+            .collect::<Result<Vec<_>>>()?;
         let ov = self.field(root, "", "object")?;
         self.known_keys(ov, "object", &schema::names(schema::OBJECT))?;
         let mass = self.positive_at(ov, "object", "mass")?;
@@ -874,6 +981,7 @@ impl Reader<'_> {
                 ))
             }
         };
+        let contacts = self.contact_sites(ov, arms.len(), grasp)?;
         let cv = self.field(root, "", "contact")?;
         self.known_keys(cv, "contact", &schema::names(schema::CONTACT))?;
         let k_stiff = self.positive_at(cv, "contact", "K_stiff")?;
@@ -908,6 +1016,7 @@ impl Reader<'_> {
                 half_length,
                 size: [size[0], size[1]],
                 grasp,
+                contacts,
             }),
             contact: Arc::new(contact),
             grasp: grasp_p,
@@ -1063,9 +1172,30 @@ impl Reader<'_> {
         };
         let fv = self.field(root, "", "force")?;
         self.known_keys(fv, "force", &schema::names(schema::FORCE))?;
-        let nb = model.object.grasp.n_internal(Dim::Plane);
+        let obj = crate::object::Object::new(model.object.clone());
+        let nb = obj.n_internal();
         let v_id = self.nums_at(fv, "force", "V_Id", Some(nb))?;
-        if !(v_id[0] > 0.0) {
+        if obj.hands() > 2 {
+            // each contact's normal force of F = B V_Id (object frame) must push
+            let mut b = nalgebra::DMatrix::zeros(obj.wrench_len(), nb);
+            obj.internal_basis_into(0.0, &mut b);
+            let f = &b * nalgebra::DVector::from_column_slice(&v_id);
+            let m = obj.m();
+            for (i, site) in obj.sites().iter().enumerate() {
+                let push = f[i * m] * site.normal[0] + f[i * m + 1] * site.normal[1];
+                if !(push > 0.0) {
+                    return Err(self.err(
+                        "force.V_Id",
+                        self.opt(fv, "V_Id"),
+                        format!(
+                            "B V_Id pulls at contact {} (normal force {push:.3} N): every \
+                             contact must be pressed (a tension would open the grasp)",
+                            i + 1
+                        ),
+                    ));
+                }
+            }
+        } else if !(v_id[0] > 0.0) {
             return Err(self.err(
                 "force.V_Id[0]",
                 Some(&Value::from(v_id[0])),

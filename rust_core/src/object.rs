@@ -3,31 +3,82 @@
 //! its time derivative (eqs. 6, 10).
 //!
 //! Conventions (docs/equations.md): object pose `phi = (x, y, theta)` in the world; contact `i` at body
-//! offset `d_1 = (-a, 0)`, `d_2 = (+a, 0)`, world offset `r_i = R(theta) d_i`; inward normals
-//! `nu_1 = +x_obj`, `nu_2 = -x_obj`. `F` stacks the forces (and, for a rigid grasp, moments) that
-//! the arms apply **on the object**: point `F = [f1x, f1y, f2x, f2y]`, rigid
-//! `F = [f1x, f1y, n1, f2x, f2y, n2]`. Then `I_o phi_dd = W F` (no gravity in the plane).
+//! offset `d_i`, world offset `r_i = R(theta) d_i`, inward body normal `nu_b,i`
+//! ([`crate::model::ContactSite`]): by default two arms at `d_1 = (-a, 0)`, `d_2 = (+a, 0)` with
+//! `nu_1 = +x_obj`, `nu_2 = -x_obj`; a model's `object.contacts` places two to eight. `F` stacks
+//! the forces (and, for a rigid grasp, moments) that the arms apply **on the object**: point
+//! `F = [f1x, f1y, f2x, f2y, ...]`, rigid `F = [f1x, f1y, n1, f2x, f2y, n2, ...]`. Then
+//! `I_o phi_dd = W F` (no gravity in the plane). With two arms `B` is the paper's (compression,
+//! shear, bending); with three or more the virtual linkage's ([`crate::linkage`]).
 
-use nalgebra::{DMatrix, Matrix3};
+use nalgebra::{DMatrix, Matrix3, Rotation3, Vector3};
 
 use std::sync::Arc;
 
 use crate::geometry::{Dim, GraspType};
-use crate::model::ObjectParams;
+use crate::linkage::Linkage;
+use crate::model::{ContactSite, ObjectParams};
 
 /// The object (immutable model part).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Object {
     /// The object's parameters, shared with the [`crate::model::Model`] they come from.
     pub params: Arc<ObjectParams>,
+    /// Where the arms hold it ([`ObjectParams::sites`]), in arm order.
+    sites: Vec<ContactSite>,
+    /// Three or more arms: the virtual linkage that names the internal forces.
+    linkage: Option<Linkage>,
 }
 
 impl Object {
     /// Wrap validated parameters: a model's shared ones (`model.object.clone()`, an [`Arc`]
-    /// clone) or an `ObjectParams` of its own.
+    /// clone) or an `ObjectParams` of its own. Panics on contacts the model loader refuses
+    /// (two at one point, a number that is not finite).
     pub fn new(params: impl Into<Arc<ObjectParams>>) -> Object {
+        let params: Arc<ObjectParams> = params.into();
+        let sites = params.sites();
+        let linkage = (sites.len() > 2).then(|| {
+            let hands: Vec<Vector3<f64>> = sites
+                .iter()
+                .map(|s| Vector3::new(s.at[0], s.at[1], 0.0))
+                .collect();
+            Linkage::new(Dim::Plane, params.grasp, &hands, "object.contacts")
+                .expect("object.contacts are checked by the model loader")
+        });
         Object {
-            params: params.into(),
+            params,
+            sites,
+            linkage,
+        }
+    }
+
+    /// Number of arms holding the object (contacts).
+    pub fn hands(&self) -> usize {
+        self.sites.len()
+    }
+
+    /// Where each arm holds the object, object frame ([`ContactSite`]), in arm order.
+    pub fn sites(&self) -> &[ContactSite] {
+        &self.sites
+    }
+
+    /// Rows of `F`: the contacts times [`Object::m`].
+    pub fn wrench_len(&self) -> usize {
+        self.hands() * self.m()
+    }
+
+    /// The internal components' names in `B`'s column order: the paper's for two arms
+    /// ([`GraspType::internal_names`]), the virtual linkage's for more.
+    pub fn internal_names(&self) -> Vec<String> {
+        match &self.linkage {
+            Some(l) => l.names().to_vec(),
+            None => self
+                .params
+                .grasp
+                .internal_names(Dim::Plane)
+                .iter()
+                .map(|s| s.to_string())
+                .collect(),
         }
     }
 
@@ -36,46 +87,38 @@ impl Object {
         self.params.grasp.per_hand(Dim::Plane)
     }
 
-    /// Number of internal-force components: 1 (point: compression) or 3 (rigid).
+    /// Number of internal-force components (columns of `B`): two arms 1 (point: compression)
+    /// or 3 (rigid); `n` arms `2 n - 3` (point) or `3 n - 3` (rigid).
     pub fn n_internal(&self) -> usize {
-        self.params.grasp.n_internal(Dim::Plane)
+        match &self.linkage {
+            Some(l) => l.len(),
+            None => self.params.grasp.n_internal(Dim::Plane),
+        }
     }
 
-    /// Body offsets `d_i` of the two contacts, m.
-    pub fn body_offsets(&self) -> [[f64; 2]; 2] {
-        let a = self.params.half_length;
-        [[-a, 0.0], [a, 0.0]]
-    }
-
-    /// Inward unit normals `nu_i` of the two contacts in the body frame.
-    pub fn body_normals(&self) -> [[f64; 2]; 2] {
-        [[1.0, 0.0], [-1.0, 0.0]]
-    }
-
-    /// Inward unit normals `nu_i = R(theta) nu_b,i` of the two contacts in the world frame at
-    /// orientation `theta` (rad): the directions of the compressive normal forces on the object.
-    pub fn contact_normals(&self, theta: f64) -> [[f64; 2]; 2] {
+    /// Inward unit normal `nu_i = R(theta) nu_b,i` of contact `i` in the world frame at
+    /// orientation `theta` (rad): the direction of its compressive normal force on the object.
+    pub fn contact_normal(&self, i: usize, theta: f64) -> [f64; 2] {
         let (s, c) = theta.sin_cos();
-        self.body_normals()
-            .map(|n| [c * n[0] - s * n[1], s * n[0] + c * n[1]])
+        let n = self.sites[i].normal;
+        [c * n[0] - s * n[1], s * n[0] + c * n[1]]
     }
 
-    /// World offsets `r_i = R(theta) d_i` of the contacts from the object centre, m.
-    pub fn contact_offsets(&self, theta: f64) -> [[f64; 2]; 2] {
+    /// World offset `r_i = R(theta) d_i` of contact `i` from the object centre, m.
+    pub fn contact_offset(&self, i: usize, theta: f64) -> [f64; 2] {
         let (s, c) = theta.sin_cos();
-        let a = self.params.half_length;
-        [[-a * c, -a * s], [a * c, a * s]]
+        let d = self.sites[i].at;
+        [c * d[0] - s * d[1], s * d[0] + c * d[1]]
     }
 
-    /// World contact points `x + R(theta) (d_i + depth nu_i)` for the pose `phi`, m: the material
-    /// points of the undeformed surface (`depth = 0`) or points pushed inward by `depth`.
-    pub fn contact_points(&self, phi: &[f64], depth: f64) -> [[f64; 2]; 2] {
+    /// World point `x + R(theta) (d_i + depth nu_b,i)` of contact `i` for the pose `phi`, m: the
+    /// material point of the undeformed surface (`depth = 0`) or the point pushed inward by
+    /// `depth`.
+    pub fn contact_point(&self, i: usize, phi: &[f64], depth: f64) -> [f64; 2] {
         let (s, c) = phi[2].sin_cos();
-        let a = self.params.half_length - depth;
-        [
-            [phi[0] - a * c, phi[1] - a * s],
-            [phi[0] + a * c, phi[1] + a * s],
-        ]
+        let ContactSite { at, normal } = self.sites[i];
+        let d = [at[0] + depth * normal[0], at[1] + depth * normal[1]];
+        [phi[0] + (c * d[0] - s * d[1]), phi[1] + (s * d[0] + c * d[1])]
     }
 
     /// Generalised inertia `I_o = diag(m_o, m_o, I_o)` (kg, kg, kg m^2).
@@ -83,18 +126,18 @@ impl Object {
         [self.params.mass, self.params.mass, self.params.inertia]
     }
 
-    /// Grasp matrix `W` (eq. 4; `3 x 2m`) at orientation `theta`: the wrench on the object about
-    /// its centre produced by `F`. Point: `[[1,0,1,0],[0,1,0,1],[-r1y, r1x, -r2y, r2x]]`.
+    /// Grasp matrix `W` (eq. 4; `3 x n m`) at orientation `theta`: the wrench on the object about
+    /// its centre produced by `F`. Point, two arms: `[[1,0,1,0],[0,1,0,1],[-r1y, r1x, -r2y, r2x]]`.
     pub fn grasp_matrix_into(&self, theta: f64, out: &mut DMatrix<f64>) {
-        let r = self.contact_offsets(theta);
         let m = self.m();
         out.fill(0.0);
-        for i in 0..2 {
+        for i in 0..self.hands() {
+            let r = self.contact_offset(i, theta);
             let o = i * m;
             out[(0, o)] = 1.0;
             out[(1, o + 1)] = 1.0;
-            out[(2, o)] = -r[i][1];
-            out[(2, o + 1)] = r[i][0];
+            out[(2, o)] = -r[1];
+            out[(2, o + 1)] = r[0];
             if self.params.grasp.has_moment() {
                 out[(2, o + 2)] = 1.0;
             }
@@ -128,9 +171,14 @@ impl Object {
     }
 
     /// Internal-force basis `B` (eq. 5; `W B = 0`) at orientation `theta`.
-    /// Point (`4 x 1`): `[cos, sin, -cos, -sin]^T`, the compression. Rigid (`6 x 3`): the paper's
-    /// columns compression, shear, bending. `V_I = (B^T B)^-1 B^T F` is then in N (and N m).
+    /// Two arms, point (`4 x 1`): `[cos, sin, -cos, -sin]^T`, the compression; rigid (`6 x 3`):
+    /// the paper's columns compression, shear, bending. Three or more: the virtual linkage's
+    /// columns ([`crate::linkage`]). `V_I = (B^T B)^-1 B^T F` is then in N (and N m).
     pub fn internal_basis_into(&self, theta: f64, out: &mut DMatrix<f64>) {
+        if let Some(l) = &self.linkage {
+            l.basis(&Rotation3::from_axis_angle(&Vector3::z_axis(), theta).into_inner(), out);
+            return;
+        }
         let (s, c) = theta.sin_cos();
         out.fill(0.0);
         match self.params.grasp {
@@ -187,15 +235,15 @@ impl Object {
     /// Contact Jacobian `J_o` (`2m x 3`, eq. 6): velocities of the contact points (and, rigid,
     /// the contact frames' rates) from `phi_dot`. Equal to `W^T` for both grasp types.
     pub fn contact_jacobian_into(&self, theta: f64, out: &mut DMatrix<f64>) {
-        let r = self.contact_offsets(theta);
         let m = self.m();
         out.fill(0.0);
-        for i in 0..2 {
+        for i in 0..self.hands() {
+            let r = self.contact_offset(i, theta);
             let o = i * m;
             out[(o, 0)] = 1.0;
-            out[(o, 2)] = -r[i][1];
+            out[(o, 2)] = -r[1];
             out[(o + 1, 1)] = 1.0;
-            out[(o + 1, 2)] = r[i][0];
+            out[(o + 1, 2)] = r[0];
             if self.params.grasp.has_moment() {
                 out[(o + 2, 2)] = 1.0;
             }
@@ -205,13 +253,13 @@ impl Object {
     /// `J_o_dot` (`2m x 3`, eq. 10) at `theta` with rate `theta_dot`: only the theta column is
     /// non-zero, `[-theta_dot r_ix, -theta_dot r_iy]` per contact.
     pub fn contact_jacobian_dot_into(&self, theta: f64, theta_dot: f64, out: &mut DMatrix<f64>) {
-        let r = self.contact_offsets(theta);
         let m = self.m();
         out.fill(0.0);
-        for i in 0..2 {
+        for i in 0..self.hands() {
+            let r = self.contact_offset(i, theta);
             let o = i * m;
-            out[(o, 2)] = -theta_dot * r[i][0];
-            out[(o + 1, 2)] = -theta_dot * r[i][1];
+            out[(o, 2)] = -theta_dot * r[0];
+            out[(o + 1, 2)] = -theta_dot * r[1];
         }
     }
 }
@@ -229,6 +277,7 @@ mod tests {
             half_length: 0.1,
             size: [0.2, 0.05],
             grasp,
+            contacts: None,
         })
     }
 

@@ -41,7 +41,7 @@ pub fn initial_rigid_plant_of(
 /// The grasp of `plant_model` by IK, at rest: stacked `q`, `q_dot = 0` and the object pose.
 fn initial_state(plant_model: &crate::model::Model) -> Result<(Vec<f64>, Vec<f64>, [f64; 3])> {
     let (qs, phi) = initial_grasp(plant_model, &plant_model.grasp)?;
-    let q: Vec<f64> = qs[0].iter().chain(qs[1].iter()).copied().collect();
+    let q: Vec<f64> = qs.concat();
     let qd = vec![0.0; q.len()];
     Ok((q, qd, phi))
 }
@@ -210,18 +210,15 @@ pub fn simulate_with(
     plant_model: &crate::model::Model,
     controller: &mut dyn Controller,
 ) -> Result<Trace> {
-    if plant_model.arms[0].n() != s.model.arms[0].n()
-        || plant_model.arms[1].n() != s.model.arms[1].n()
-    {
+    let links = |m: &crate::model::Model| m.arms.iter().map(|a| a.n()).collect::<Vec<_>>();
+    if links(plant_model) != links(&s.model) {
+        let l = links(plant_model).iter().map(|n| n.to_string()).collect::<Vec<_>>();
         return Err(crate::Error::Model {
             file: plant_model.file.clone(),
             path: "arms".into(),
-            value: format!(
-                "{} + {} links",
-                plant_model.arms[0].n(),
-                plant_model.arms[1].n()
-            ),
-            reason: "the plant model must have as many links as the controller's".into(),
+            value: format!("{} links", l.join(" + ")),
+            reason: "the plant model must have as many arms and links as the controller's"
+                .into(),
         });
     }
     if plant_model.object.grasp != s.model.object.grasp {

@@ -30,8 +30,8 @@ pub enum Kind {
     NumberArrays,
     /// An object with these keys.
     Object(&'static [Field]),
-    /// An array of exactly `n` objects with these keys.
-    Objects(usize, &'static [Field]),
+    /// An array of `lo..=hi` objects with these keys.
+    Objects(usize, usize, &'static [Field]),
     /// A non-empty array of objects with these keys.
     List(&'static [Field]),
     /// A model: a file name relative to the scenario, or the model object inline.
@@ -117,6 +117,28 @@ pub const OBJECT: &[Field] = &[
         true,
         "grasp type (eq. 4-5)",
     ),
+    f(
+        "contacts",
+        Kind::List(CONTACT_SITE),
+        false,
+        "per arm, where it holds the object (object frame; default for two arms: the end \
+         faces, at (-a, 0) and (+a, 0) with normals +x and -x; required for three or more)",
+    ),
+];
+/// Where one arm holds the object (`object.contacts[i]`).
+pub const CONTACT_SITE: &[Field] = &[
+    f(
+        "at",
+        Kind::Numbers(Some(2)),
+        true,
+        "the contact point on the undeformed surface, object frame, m",
+    ),
+    f(
+        "normal",
+        Kind::Numbers(Some(2)),
+        true,
+        "inward normal there (into the object; the arm pushes along it), object frame, unit",
+    ),
 ];
 /// The contact compliance (eq. 13).
 pub const CONTACT: &[Field] = &[
@@ -191,7 +213,7 @@ pub const GRASP: &[Field] = &[
     ),
     f(
         "elbow",
-        Kind::Numbers(Some(2)),
+        Kind::Numbers(None),
         true,
         "elbow branch per arm, +1 or -1",
     ),
@@ -200,7 +222,12 @@ pub const GRASP: &[Field] = &[
 pub const MODEL: &[Field] = &[
     f("name", Kind::Str, true, "model name"),
     f("description", Kind::Str, false, "free text"),
-    f("arms", Kind::Objects(2, ARM), true, "the two arms"),
+    f(
+        "arms",
+        Kind::Objects(2, crate::spatial_object::MAX_HANDS, ARM),
+        true,
+        "the arms, 2..=8 (three or more: object.contacts says where each holds it)",
+    ),
     f("object", Kind::Object(OBJECT), true, "the held object"),
     f("contact", Kind::Object(CONTACT), true, "contact compliance"),
     f("grasp", Kind::Object(GRASP), true, "initial grasp"),
@@ -525,12 +552,12 @@ fn kind_schema(k: Kind) -> Value {
         Kind::Numbers(None) => json!({"type": "array", "items": {"type": "number"}}),
         Kind::NullableNumbers => json!({"type": "array", "items": {"type": ["number", "null"]}}),
         Kind::NumberArrays => json!({
-            "type": "array", "minItems": 2, "maxItems": 2,
+            "type": "array", "minItems": 2, "maxItems": crate::spatial_object::MAX_HANDS,
             "items": {"type": "array", "items": {"type": "number"}},
         }),
         Kind::Object(fields) => object_schema(fields),
-        Kind::Objects(n, fields) => {
-            json!({"type": "array", "minItems": n, "maxItems": n, "items": object_schema(fields)})
+        Kind::Objects(lo, hi, fields) => {
+            json!({"type": "array", "minItems": lo, "maxItems": hi, "items": object_schema(fields)})
         }
         Kind::List(fields) => {
             json!({"type": "array", "minItems": 1, "items": object_schema(fields)})

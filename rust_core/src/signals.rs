@@ -43,14 +43,14 @@ pub type SpatialMeasurement = MeasurementOf<Pose, Vector6<f64>>;
 impl Measurement {
     /// A zero measurement sized for `model`.
     pub fn zeros(model: &Model) -> Measurement {
-        let n = model.arms[0].n() + model.arms[1].n();
+        let n: usize = model.arms.iter().map(|a| a.n()).sum();
         Measurement {
             t: 0.0,
             q: vec![0.0; n],
             qd: vec![0.0; n],
             pose: [0.0; 3],
             twist: [0.0; 3],
-            f: vec![0.0; 2 * model.object.grasp.per_hand(Dim::Plane)],
+            f: vec![0.0; model.arms.len() * model.object.grasp.per_hand(Dim::Plane)],
         }
     }
 
@@ -166,10 +166,10 @@ impl<const E: usize> DiagnosticsOf<E> {
 impl Diagnostics {
     /// Zero diagnostics sized for `model`.
     pub fn zeros(model: &Model) -> Diagnostics {
-        let nb = model.object.grasp.n_internal(Dim::Plane);
+        let nb = crate::object::Object::new(model.object.clone()).n_internal();
         let m = model.object.grasp.per_hand(Dim::Plane);
-        let r = model.arms[0].n() + model.arms[1].n() - 2 * m;
-        Diagnostics::sized(nb, r, 3, 2)
+        let r = model.arms.iter().map(|a| a.n() - m).sum();
+        Diagnostics::sized(nb, r, 3, model.arms.len())
     }
 }
 
@@ -315,9 +315,10 @@ pub trait Plant<M = Measurement> {
     /// Advance one control period under `tau` (N m, arm 1 then arm 2; held); the [`Stop`]
     /// that ends the run, if any.
     fn step(&mut self, tau: &[f64]) -> std::result::Result<(), Stop>;
-    /// Penetration of each contact at the last measurement, m (planar traces; 0: none).
-    fn delta(&self) -> [f64; 2] {
-        [0.0; 2]
+    /// Penetration of each contact at the last measurement, m (planar traces; empty: none,
+    /// recorded as 0).
+    fn delta(&self) -> Vec<f64> {
+        Vec::new()
     }
     /// Constraint residual at the last measurement, m (planar traces; 0: none).
     fn residual(&self) -> f64 {

@@ -1,18 +1,22 @@
-//! Closed-chain reference simulator: both arms + the object + compliant contact as one system.
+//! Closed-chain reference simulator: every arm + the object + compliant contact as one system.
 //!
-//! Generalised coordinates `x = (q_1, q_2, phi)` (`n_1 + n_2 + 3`). Contact `i` (point grasp):
-//! with `rel_i = p_i(q_i) - x_o`, inward world normal `nu_i = R(theta) nu_b,i` and tangent
-//! `t_i = R(theta) S nu_b,i`,
-//! - the penetration `delta_i = nu_i . rel_i + a` carries the normal force
+//! Generalised coordinates `x = (q_1, q_2, ..., phi)` (`n_1 + n_2 + ... + 3`). Contact `i`
+//! (point grasp) at body point `d_i` with inward body normal `nu_b,i` (the model's sites; by
+//! default `(-a, 0)`, `+x` and `(+a, 0)`, `-x`): with `rel_i = p_i(q_i) - x_o`, inward world
+//! normal `nu_i = R(theta) nu_b,i` and tangent `t_i = R(theta) S nu_b,i`,
+//! - the penetration `delta_i = nu_i . rel_i - nu_b,i . d_i` (`nu_i . rel_i + a` for the default
+//!   sites) carries the normal force
 //!   `f_n,i = K_stiff delta_i + D_stiff delta_dot_i` on the object along `nu_i` (eq. 13; a
 //!   potential `K delta^2 / 2` and a Rayleigh dissipation `D delta_dot^2 / 2`);
-//! - the tip is pinned tangentially to its material point, `g_i = t_i . rel_i = 0` (one
+//! - the tip is pinned tangentially to its material point, `g_i = t_i . rel_i - t_b,i . d_i = 0`
+//!   (one
 //!   holonomic constraint per contact, assumption (i)); its multiplier `lambda_i` is the
 //!   tangential force, `f_i = f_n,i nu_i - lambda_i t_i` on the object.
 //!
 //! `pad_mass` rides at each tip as a point mass (the MuJoCo pad). Each evaluation solves the
 //! constrained dynamics exactly (`M a = Q + G^T lambda`, `G a = -gamma`, by the Schur
-//! complement on the 2x2 `G M^-1 G^T`), RK4 integrates with the torque held over the period,
+//! complement on the `n x n` `G M^-1 G^T`: closed form for two arms, elimination with partial
+//! pivoting for more), RK4 integrates with the torque held over the period,
 //! and a step whose residual exceeds [`PROJECT_POSITION`] or [`PROJECT_VELOCITY`] ends with a
 //! projection back onto `g = 0`, `G v = 0` (mass-weighted Newton), so the residual stays near
 //! round-off. Everything is allocation-free after `new`.
@@ -29,9 +33,12 @@ use crate::model::MAX_LINKS;
 use crate::model::{ContactParams, Model};
 use crate::object::Object;
 use crate::signals::{Measurement, Plant, Stop};
+use crate::spatial_object::MAX_HANDS;
 use std::sync::Arc;
 
-const NMAX: usize = 2 * MAX_LINKS + 3;
+const NMAX: usize = MAX_HANDS * MAX_LINKS + 3;
+/// Contacts at most (one per arm).
+const H: usize = MAX_HANDS;
 /// Constraint residual (m) above which a step ends with a projection onto `g = 0`.
 pub const PROJECT_POSITION: f64 = 1e-12;
 /// Constraint-rate residual (m/s) above which a step ends with a projection onto `G v = 0`.
@@ -55,8 +62,12 @@ pub struct ContactState {
 /// The closed-chain plant.
 #[derive(Debug, Clone)]
 pub struct ClosedChain {
-    arms: [Arm; 2],
-    ns: [usize; 2],
+    arms: Vec<Arm>,
+    ns: Vec<usize>,
+    /// Offset of each arm in the stacked joints.
+    offs: Vec<usize>,
+    /// Per contact `(nu_b . d, t_b . d)`, m: the site's depth along its normal and tangent.
+    site_depth: Vec<[f64; 2]>,
     /// The object and the contact, shared with the model (no copies of their numbers).
     obj: Object,
     contact: Arc<ContactParams>,
@@ -72,16 +83,16 @@ pub struct ClosedChain {
     pub v: Vec<f64>,
     /// Torque held over the current period (stacked).
     pub tau: Vec<f64>,
-    /// Contacts at the current state with the held torque.
-    pub contacts: [ContactState; 2],
+    /// Contacts at the current state with the held torque (one per arm).
+    pub contacts: Vec<ContactState>,
     /// Number of periods that ended with a projection (diagnostic).
     pub projections: usize,
     /// The evaluation `refresh_contacts` made at the current state (its Cholesky factors are
     /// the ones in `chol`); the next RK4 stage 0 reuses it with the new torque.
     prepared: Option<Prepared>,
     // workspace
-    ev: [ArmEval; 2],
-    chol: [DMatrix<f64>; 2],
+    ev: Vec<ArmEval>,
+    chol: Vec<DMatrix<f64>>,
     k1: (Vec<f64>, Vec<f64>),
     k2: (Vec<f64>, Vec<f64>),
     k3: (Vec<f64>, Vec<f64>),
@@ -97,21 +108,21 @@ pub struct ClosedChain {
 /// The torque-independent part of one evaluation (see `ClosedChain::prepare`).
 #[derive(Debug, Clone, Copy)]
 struct Prepared {
-    g: [[f64; NMAX]; 2],
-    gamma: [f64; 2],
-    y: [[f64; NMAX]; 2],
-    sm: [[f64; 2]; 2],
+    g: [[f64; NMAX]; H],
+    gamma: [f64; H],
+    y: [[f64; NMAX]; H],
+    sm: [[f64; H]; H],
     det: f64,
     q_rest: [f64; NMAX],
-    fnorm: [f64; 2],
-    frames: [[[f64; 2]; 2]; 2],
+    fnorm: [f64; H],
+    frames: [[[f64; 2]; 2]; H],
 }
 
 /// Rows of the constraint Jacobian and the bias of one evaluation.
 struct Constraint {
-    g: [[f64; NMAX]; 2],
-    gamma: [f64; 2],
-    resid: [f64; 2],
+    g: [[f64; NMAX]; H],
+    gamma: [f64; H],
+    resid: [f64; H],
     /// Whether both arm inertia matrices factored (SPD).
     spd: bool,
 }
@@ -142,27 +153,28 @@ impl ClosedChain {
             });
         }
         check_period(model, dt, substeps)?;
-        let arms = [
-            Arm::new(model.arms[0].clone()),
-            Arm::new(model.arms[1].clone()),
-        ];
-        let ns = [arms[0].n(), arms[1].n()];
-        let nt = ns[0] + ns[1] + 3;
+        let arms: Vec<Arm> = model.arms.iter().map(|a| Arm::new(a.clone())).collect();
+        let ns: Vec<usize> = arms.iter().map(|a| a.n()).collect();
+        let nq: usize = ns.iter().sum();
+        let nt = nq + 3;
         let z = || (vec![0.0; nt], vec![0.0; nt]);
+        let obj = Object::new(model.object.clone());
         Ok(ClosedChain {
-            ev: [ArmEval::new(ns[0], 2, false), ArmEval::new(ns[1], 2, false)],
-            chol: [DMatrix::zeros(ns[0], ns[0]), DMatrix::zeros(ns[1], ns[1])],
+            ev: ns.iter().map(|&n| ArmEval::new(n, 2, false)).collect(),
+            chol: ns.iter().map(|&n| DMatrix::zeros(n, n)).collect(),
+            offs: (0..ns.len()).map(|i| ns[..i].iter().sum()).collect(),
+            site_depth: obj.sites().iter().map(site_depth).collect(),
+            contacts: vec![ContactState::default(); arms.len()],
             arms,
             ns,
-            obj: Object::new(model.object.clone()),
+            obj,
             contact: model.contact.clone(),
             dt,
             substeps,
             t: 0.0,
             x: vec![0.0; nt],
             v: vec![0.0; nt],
-            tau: vec![0.0; ns[0] + ns[1]],
-            contacts: [ContactState::default(); 2],
+            tau: vec![0.0; nq],
             projections: 0,
             prepared: None,
             k1: z(),
@@ -174,7 +186,7 @@ impl ClosedChain {
             acc: vec![0.0; nt],
             saved_x: vec![0.0; nt],
             saved_v: vec![0.0; nt],
-            saved_tau: vec![0.0; ns[0] + ns[1]],
+            saved_tau: vec![0.0; nq],
         })
     }
 
@@ -195,7 +207,12 @@ impl ClosedChain {
     }
 
     fn nq(&self) -> usize {
-        self.ns[0] + self.ns[1]
+        self.tau.len()
+    }
+
+    /// Number of arms (contacts).
+    pub fn hands(&self) -> usize {
+        self.arms.len()
     }
 
     /// Contact geometry at positions `x` and velocities `v`: constraint rows, bias, residuals,
@@ -204,25 +221,24 @@ impl ClosedChain {
         &mut self,
         x: &[f64],
         v: &[f64],
-        grad_delta: &mut [[f64; NMAX]; 2],
-        cs: &mut [ContactState; 2],
-        frames: &mut [[[f64; 2]; 2]; 2],
+        grad_delta: &mut [[f64; NMAX]; H],
+        cs: &mut [ContactState],
+        frames: &mut [[[f64; 2]; 2]; H],
     ) -> Constraint {
         let nq = self.nq();
         let nt = nq + 3;
         let th = x[nq + 2];
-        let (s, c) = th.sin_cos();
         let xo = [x[nq], x[nq + 1]];
         let vo = [v[nq], v[nq + 1]];
         let w = v[nq + 2];
         let mut con = Constraint {
-            g: [[0.0; NMAX]; 2],
-            gamma: [0.0; 2],
-            resid: [0.0; 2],
+            g: [[0.0; NMAX]; H],
+            gamma: [0.0; H],
+            resid: [0.0; H],
             spd: true,
         };
-        for i in 0..2 {
-            let o = if i == 0 { 0 } else { self.ns[0] };
+        for i in 0..self.hands() {
+            let o = self.offs[i];
             let n = self.ns[i];
             let q = &x[o..o + n];
             let qd = &v[o..o + n];
@@ -239,20 +255,20 @@ impl ClosedChain {
                     pd[r] += ev.j[(r, k)] * qd[k];
                 }
             }
-            let sg = if i == 0 { 1.0 } else { -1.0 };
-            let nu = [sg * c, sg * s];
+            let nu = self.obj.contact_normal(i, th);
             let tt = [-nu[1], nu[0]];
+            let [depth_n, depth_t] = self.site_depth[i];
             frames[i] = [nu, tt];
             let rel = [tip[0] - xo[0], tip[1] - xo[1]];
             let reld = [pd[0] - vo[0], pd[1] - vo[1]];
             let nu_rel = nu[0] * rel[0] + nu[1] * rel[1];
             let t_rel = tt[0] * rel[0] + tt[1] * rel[1];
-            let delta = nu_rel + self.obj.params.half_length;
+            let delta = nu_rel - depth_n;
             let delta_dot = nu[0] * reld[0] + nu[1] * reld[1] + w * t_rel;
             cs[i].delta = delta;
             cs[i].delta_dot = delta_dot;
-            cs[i].residual = t_rel;
-            con.resid[i] = t_rel;
+            cs[i].residual = t_rel - depth_t;
+            con.resid[i] = t_rel - depth_t;
             let gd = &mut grad_delta[i];
             gd.fill(0.0);
             let gr = &mut con.g[i];
@@ -280,7 +296,7 @@ impl ClosedChain {
         x: &[f64],
         v: &[f64],
         acc_out: Option<&mut [f64]>,
-        cs: &mut [ContactState; 2],
+        cs: &mut [ContactState],
     ) -> Result<()> {
         let p = self.prepare(x, v, cs)?;
         self.accelerate(&p, acc_out, cs);
@@ -290,11 +306,11 @@ impl ClosedChain {
     /// The torque-independent part of an evaluation at `(x, v)`: contact geometry, the
     /// Cholesky factors of `M` (left in `self.chol`), `Y = M^-1 G^T`, `S = G Y` and the
     /// generalised forces without the torque.
-    fn prepare(&mut self, x: &[f64], v: &[f64], cs: &mut [ContactState; 2]) -> Result<Prepared> {
+    fn prepare(&mut self, x: &[f64], v: &[f64], cs: &mut [ContactState]) -> Result<Prepared> {
         let nq = self.nq();
         let nt = nq + 3;
-        let mut gdel = [[0.0; NMAX]; 2];
-        let mut frames = [[[0.0; 2]; 2]; 2];
+        let mut gdel = [[0.0; NMAX]; H];
+        let mut frames = [[[0.0; 2]; 2]; H];
         let con = self.geometry(x, v, &mut gdel, cs, &mut frames);
         if !con.spd {
             return Err(Error::Simulation {
@@ -304,14 +320,14 @@ impl ClosedChain {
         }
         // Q without the torque: -h - sum_i f_n,i grad delta_i.
         let mut q_rest = [0.0; NMAX];
-        for i in 0..2 {
-            let o = if i == 0 { 0 } else { self.ns[0] };
+        for i in 0..self.hands() {
+            let o = self.offs[i];
             for k in 0..self.ns[i] {
                 q_rest[o + k] = -self.ev[i].h[k];
             }
         }
-        let mut fnorm = [0.0; 2];
-        for i in 0..2 {
+        let mut fnorm = [0.0; H];
+        for i in 0..self.hands() {
             fnorm[i] = self.contact.k_stiff * cs[i].delta + self.contact.d_stiff * cs[i].delta_dot;
             for k in 0..nt {
                 q_rest[k] -= fnorm[i] * gdel[i][k];
@@ -338,7 +354,7 @@ impl ClosedChain {
 
     /// Finish an evaluation for the held torque: `u = M^-1 Q`, `S lambda = -gamma - G u`,
     /// `a = u + Y lambda`, the contact forces on the object. Uses the factors of `prepare`.
-    fn accelerate(&self, p: &Prepared, acc_out: Option<&mut [f64]>, cs: &mut [ContactState; 2]) {
+    fn accelerate(&self, p: &Prepared, acc_out: Option<&mut [f64]>, cs: &mut [ContactState]) {
         let nq = self.nq();
         let nt = nq + 3;
         let mut u = p.q_rest;
@@ -346,19 +362,16 @@ impl ClosedChain {
             u[k] += self.tau[k];
         }
         self.solve_m(&mut u);
-        let mut rhs = [0.0; 2];
-        for a in 0..2 {
+        let nh = self.hands();
+        let mut rhs = [0.0; H];
+        for a in 0..nh {
             rhs[a] = -p.gamma[a];
             for k in 0..nt {
                 rhs[a] -= p.g[a][k] * u[k];
             }
         }
-        let sm = &p.sm;
-        let lam = [
-            (sm[1][1] * rhs[0] - sm[0][1] * rhs[1]) / p.det,
-            (-sm[1][0] * rhs[0] + sm[0][0] * rhs[1]) / p.det,
-        ];
-        for i in 0..2 {
+        let lam = schur_solve(&p.sm, p.det, &rhs, nh);
+        for i in 0..nh {
             let [nu, tt] = p.frames[i];
             cs[i].force = [
                 p.fnorm[i] * nu[0] - lam[i] * tt[0],
@@ -367,33 +380,45 @@ impl ClosedChain {
         }
         if let Some(acc) = acc_out {
             for k in 0..nt {
-                acc[k] = u[k] + p.y[0][k] * lam[0] + p.y[1][k] * lam[1];
+                let mut s = u[k];
+                for a in 0..nh {
+                    s += p.y[a][k] * lam[a];
+                }
+                acc[k] = s;
             }
         }
     }
 
-    /// `Y = M^-1 G^T` (as two rows), the Schur complement `S = G Y` (2x2) and `det S`, with the
+    /// `Y = M^-1 G^T` (one row per contact), the Schur complement `S = G Y` (`n x n`) and
+    /// its determinant (two arms) or smallest pivot's magnitude (more; 0: singular), with the
     /// current Cholesky factors. Row i of `G` touches only arm i and the object, so only those
     /// blocks are solved.
-    fn schur(&self, g: &[[f64; NMAX]; 2]) -> ([[f64; NMAX]; 2], [[f64; 2]; 2], f64) {
+    fn schur(&self, g: &[[f64; NMAX]; H]) -> ([[f64; NMAX]; H], [[f64; H]; H], f64) {
         let nt = self.nq() + 3; // not nx(): the callers have taken `x` out of self
+        let nh = self.hands();
         let mut y = *g;
-        self.solve_m_arm(&mut y[0], 0);
-        self.solve_m_arm(&mut y[1], 1);
-        let mut sm = [[0.0; 2]; 2];
-        for a in 0..2 {
-            for b in 0..2 {
+        for (i, yi) in y.iter_mut().enumerate().take(nh) {
+            self.solve_m_arm(yi, i);
+        }
+        let mut sm = [[0.0; H]; H];
+        for a in 0..nh {
+            for b in 0..nh {
                 for k in 0..nt {
                     sm[a][b] += g[a][k] * y[b][k];
                 }
             }
         }
-        (y, sm, sm[0][0] * sm[1][1] - sm[0][1] * sm[1][0])
+        let det = if nh == 2 {
+            sm[0][0] * sm[1][1] - sm[0][1] * sm[1][0]
+        } else {
+            smallest_pivot(&sm, nh)
+        };
+        (y, sm, det)
     }
 
     /// `v <- M^-1 v` for a `v` that is zero outside arm `arm` and the object.
     fn solve_m_arm(&self, v: &mut [f64; NMAX], arm: usize) {
-        let o = if arm == 0 { 0 } else { self.ns[0] };
+        let o = self.offs[arm];
         chol_solve(&self.chol[arm], &mut v[o..o + self.ns[arm]]);
         let nq = self.nq();
         for c in 0..3 {
@@ -403,8 +428,8 @@ impl ClosedChain {
 
     /// `v <- M^-1 v` in place (first `nt` entries), using the current Cholesky factors.
     fn solve_m(&self, v: &mut [f64; NMAX]) {
-        for i in 0..2 {
-            let o = if i == 0 { 0 } else { self.ns[0] };
+        for i in 0..self.hands() {
+            let o = self.offs[i];
             chol_solve(&self.chol[i], &mut v[o..o + self.ns[i]]);
         }
         let nq = self.nq();
@@ -416,7 +441,7 @@ impl ClosedChain {
     /// Recompute `contacts` (forces at the current state with the held torque).
     fn refresh_contacts(&mut self) {
         let (x, v) = (std::mem::take(&mut self.x), std::mem::take(&mut self.v));
-        let mut cs = [ContactState::default(); 2];
+        let mut cs = [ContactState::default(); H];
         self.prepared = match self.prepare(&x, &v, &mut cs) {
             Ok(p) => {
                 self.accelerate(&p, None, &mut cs);
@@ -426,7 +451,8 @@ impl ClosedChain {
         };
         self.x = x;
         self.v = v;
-        self.contacts = cs;
+        let nh = self.hands();
+        self.contacts.copy_from_slice(&cs[..nh]);
     }
 
     /// Project `(x, v)` onto `g = 0` (three Newton iterations, mass-weighted) and `G v = 0`.
@@ -435,9 +461,10 @@ impl ClosedChain {
         let nt = self.nx();
         let mut x = std::mem::take(&mut self.x);
         let mut v = std::mem::take(&mut self.v);
-        let mut gdel = [[0.0; NMAX]; 2];
-        let mut frames = [[[0.0; 2]; 2]; 2];
-        let mut cs = [ContactState::default(); 2];
+        let nh = self.hands();
+        let mut gdel = [[0.0; NMAX]; H];
+        let mut frames = [[[0.0; 2]; 2]; H];
+        let mut cs = [ContactState::default(); H];
         // One Newton pass on g = 0 (the RK4 drift is ~1e-12 m, so one pass reaches round-off),
         // then the velocity projection at the corrected positions.
         for pass in 0..2 {
@@ -453,21 +480,22 @@ impl ClosedChain {
             let rhs = if pass == 0 {
                 con.resid
             } else {
-                let mut r = [0.0; 2];
-                for a in 0..2 {
+                let mut r = [0.0; H];
+                for a in 0..nh {
                     for k in 0..nt {
                         r[a] += con.g[a][k] * v[k];
                     }
                 }
                 r
             };
-            let mu = [
-                (sm[1][1] * rhs[0] - sm[0][1] * rhs[1]) / det,
-                (-sm[1][0] * rhs[0] + sm[0][0] * rhs[1]) / det,
-            ];
+            let mu = schur_solve(&sm, det, &rhs, nh);
             let target = if pass == 0 { &mut x } else { &mut v };
             for k in 0..nt {
-                target[k] -= y[0][k] * mu[0] + y[1][k] * mu[1];
+                let mut s = 0.0;
+                for a in 0..nh {
+                    s += y[a][k] * mu[a];
+                }
+                target[k] -= s;
             }
         }
         self.x = x;
@@ -522,7 +550,7 @@ impl ClosedChain {
 
     fn rk4(&mut self, h: f64) -> Result<()> {
         let nt = self.nx();
-        let mut cs = [ContactState::default(); 2];
+        let mut cs = [ContactState::default(); H];
         let x0 = std::mem::take(&mut self.x);
         let v0 = std::mem::take(&mut self.v);
         let mut xs = std::mem::take(&mut self.xs);
@@ -591,7 +619,7 @@ impl ClosedChain {
     /// Fill `meas` with the current state and the contact forces (world, on the object).
     pub fn measure(&self, meas: &mut Measurement) {
         measure_state(self.t, &self.x, &self.v, meas);
-        for i in 0..2 {
+        for i in 0..self.hands() {
             meas.f[2 * i] = self.contacts[i].force[0];
             meas.f[2 * i + 1] = self.contacts[i].force[1];
         }
@@ -601,8 +629,8 @@ impl ClosedChain {
     pub fn energy(&self) -> f64 {
         let nq = self.nq();
         let mut e = 0.0;
-        for i in 0..2 {
-            let o = if i == 0 { 0 } else { self.ns[0] };
+        for i in 0..self.hands() {
+            let o = self.offs[i];
             let n = self.ns[i];
             e += self.arms[i].kinetic_energy(
                 &self.x[o..o + n],
@@ -621,10 +649,9 @@ impl ClosedChain {
 
     /// Largest tangential constraint residual `|g_i|`, m.
     pub fn residual(&self) -> f64 {
-        self.contacts[0]
-            .residual
-            .abs()
-            .max(self.contacts[1].residual.abs())
+        self.contacts[1..]
+            .iter()
+            .fold(self.contacts[0].residual.abs(), |m, c| m.max(c.residual.abs()))
     }
 }
 
@@ -662,6 +689,72 @@ pub(crate) fn measure_state(t: f64, x: &[f64], v: &[f64], meas: &mut Measurement
     meas.qd.copy_from_slice(&v[..nq]);
     meas.pose.copy_from_slice(&x[nq..]);
     meas.twist.copy_from_slice(&v[nq..]);
+}
+
+/// A contact site's `(nu_b . d, t_b . d)` (m, `t_b = S nu_b`): what the penetration and the
+/// tangential residual subtract (`-a` and 0 for the default sites).
+pub(crate) fn site_depth(s: &crate::model::ContactSite) -> [f64; 2] {
+    let (d, n) = (s.at, s.normal);
+    [n[0] * d[0] + n[1] * d[1], -n[1] * d[0] + n[0] * d[1]]
+}
+
+/// `S lambda = rhs` for the first `nh` rows of the Schur complement `sm`: two arms by the
+/// closed form with `det = det S` (the paper pair's bits), more by Gaussian elimination with
+/// partial pivoting on a copy (allocation-free).
+fn schur_solve(sm: &[[f64; H]; H], det: f64, rhs: &[f64; H], nh: usize) -> [f64; H] {
+    let mut x = [0.0; H];
+    if nh == 2 {
+        x[0] = (sm[1][1] * rhs[0] - sm[0][1] * rhs[1]) / det;
+        x[1] = (-sm[1][0] * rhs[0] + sm[0][0] * rhs[1]) / det;
+        return x;
+    }
+    let (mut a, mut b) = (*sm, *rhs);
+    for c in 0..nh {
+        let p = (c..nh)
+            .max_by(|&i, &j| a[i][c].abs().total_cmp(&a[j][c].abs()))
+            .unwrap_or(c);
+        a.swap(c, p);
+        b.swap(c, p);
+        for r in c + 1..nh {
+            let f = a[r][c] / a[c][c];
+            for k in c..nh {
+                a[r][k] -= f * a[c][k];
+            }
+            b[r] -= f * b[c];
+        }
+    }
+    for r in (0..nh).rev() {
+        let mut s = b[r];
+        for k in r + 1..nh {
+            s -= a[r][k] * x[k];
+        }
+        x[r] = s / a[r][r];
+    }
+    x
+}
+
+/// The smallest pivot's magnitude of the elimination [`schur_solve`] does (0 or NaN: `S` is
+/// singular): the singularity test for three or more contacts.
+fn smallest_pivot(sm: &[[f64; H]; H], nh: usize) -> f64 {
+    let mut a = *sm;
+    let mut smallest = f64::INFINITY;
+    for c in 0..nh {
+        let p = (c..nh)
+            .max_by(|&i, &j| a[i][c].abs().total_cmp(&a[j][c].abs()))
+            .unwrap_or(c);
+        a.swap(c, p);
+        smallest = smallest.min(a[c][c].abs());
+        if !(a[c][c].abs() > 0.0) {
+            return 0.0;
+        }
+        for r in c + 1..nh {
+            let f = a[r][c] / a[c][c];
+            for k in c..nh {
+                a[r][k] -= f * a[c][k];
+            }
+        }
+    }
+    smallest
 }
 
 /// Lower Cholesky factor of the SPD matrix `a` into `l` (allocation-free).
@@ -718,8 +811,8 @@ impl Plant for ClosedChain {
     fn step(&mut self, tau: &[f64]) -> std::result::Result<(), Stop> {
         ClosedChain::step(self, tau).map_err(Stop::plant)
     }
-    fn delta(&self) -> [f64; 2] {
-        [self.contacts[0].delta, self.contacts[1].delta]
+    fn delta(&self) -> Vec<f64> {
+        self.contacts.iter().map(|c| c.delta).collect()
     }
     fn residual(&self) -> f64 {
         ClosedChain::residual(self)

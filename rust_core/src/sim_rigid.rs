@@ -1,10 +1,11 @@
 //! Closed-chain reference simulator for the **rigid grasp** (the paper's section 2.2, planar
-//! rigid body): both arms, the object, and at each hand a compliant 3-DOF coupling.
+//! rigid body): every arm, the object, and at each hand a compliant 3-DOF coupling.
 //!
-//! Generalised coordinates `x = (q_1, q_2, phi)` (`n_1 + n_2 + 3`). Hand `i` holds a pad (mass
+//! Generalised coordinates `x = (q_1, q_2, ..., phi)` (`n_1 + n_2 + ... + 3`). Hand `i` holds a pad (mass
 //! `pad_mass`, inertia `pad_inertia` about its centre at the tip: they ride on the last link)
 //! coupled to the object's contact frame by three spring-dampers (eq. 13 extended to three
-//! directions). With the contact point `c_i = x_o + R(theta) d_i` (the undeformed surface),
+//! directions). With the contact point `c_i = x_o + R(theta) d_i` (the undeformed surface; `d_i`
+//! and the body normal the model's sites, by default `(-a, 0)`, `+x` and `(+a, 0)`, `-x`),
 //! inward normal `nu_i`, tangent `t_i = S nu_i` (`S` the 90-degree turn), tip `p_i` and tip
 //! angle `theta_t,i`:
 //! - penetration `delta_i = nu_i . (p_i - c_i)` (normal, `K_stiff`, `D_stiff`),
@@ -21,7 +22,7 @@
 //! object `I_o phi_dd = [sum f_i; sum (p_i - x_o) x f_i + n_i]`. No constraint is left, so each
 //! evaluation is exact (one Cholesky solve per arm); RK4 integrates with the torque held over
 //! the period (`substeps` steps of `dt / substeps`). The sensor reading
-//! `F = [f1x, f1y, n1, f2x, f2y, n2]` is the wrench the hand applies on the object at its tip (a
+//! `F = [f1x, f1y, n1, f2x, f2y, n2, ...]` is the wrench the hand applies on the object at its tip (a
 //! wrist force/torque sensor at the tip); it is a function of the state alone, so no torque lag
 //! arises. Everything is allocation-free after `new`.
 
@@ -34,6 +35,7 @@ use crate::model::{ContactParams, Model};
 use crate::object::Object;
 use crate::signals::{Measurement, Plant, Stop};
 use crate::sim::{chol_solve, cholesky, measure_state, set_state};
+use crate::spatial_object::MAX_HANDS;
 use std::sync::Arc;
 
 /// Per-hand quantities of one evaluation (world frame, SI units).
@@ -56,20 +58,20 @@ pub struct RigidContact {
 /// The immutable mechanics of the plant (arms, object, couplings, rest orientations).
 #[derive(Debug, Clone)]
 struct Body {
-    arms: [Arm; 2],
+    arms: Vec<Arm>,
     obj: Object,
-    ns: [usize; 2],
+    ns: Vec<usize>,
     /// The contact, shared with the model (no copy of its numbers).
     c: Arc<ContactParams>,
-    rho0: [f64; 2],
+    rho0: Vec<f64>,
 }
 
 /// Per-evaluation workspace.
 #[derive(Debug, Clone)]
 struct Work {
-    ev: [ArmEval; 2],
-    chol: [DMatrix<f64>; 2],
-    mass: [DMatrix<f64>; 2],
+    ev: Vec<ArmEval>,
+    chol: Vec<DMatrix<f64>>,
+    mass: Vec<DMatrix<f64>>,
 }
 
 /// The rigid-grasp closed-chain plant.
@@ -89,8 +91,8 @@ pub struct RigidChain {
     pub v: Vec<f64>,
     /// Torque held over the current period (stacked).
     pub tau: Vec<f64>,
-    /// The hands' couplings at the current state.
-    pub contacts: [RigidContact; 2],
+    /// The hands' couplings at the current state (one per arm).
+    pub contacts: Vec<RigidContact>,
     ks: [(Vec<f64>, Vec<f64>); 4],
     xs: Vec<f64>,
     vs: Vec<f64>,
@@ -99,7 +101,8 @@ pub struct RigidChain {
 }
 
 impl Body {
-    /// Accelerations at `(x, v)` under `tau` into `acc`; returns the hands' couplings.
+    /// Accelerations at `(x, v)` under `tau` into `acc`; the hands' couplings into `out` (one
+    /// per arm).
     fn eval(
         &self,
         ws: &mut Work,
@@ -107,25 +110,25 @@ impl Body {
         v: &[f64],
         tau: &[f64],
         acc: &mut [f64],
-    ) -> [RigidContact; 2] {
-        let nq = self.ns[0] + self.ns[1];
+        out: &mut [RigidContact],
+    ) {
+        let nq = tau.len();
         let phi = &x[nq..nq + 3];
         let phid = &v[nq..nq + 3];
         let (s, c) = phi[2].sin_cos();
-        let nub = self.obj.body_normals();
-        let db = self.obj.body_offsets();
-        let mut out = [RigidContact::default(); 2];
         let mut wrench = [0.0; 3];
         let mut o = 0;
-        for i in 0..2 {
+        for i in 0..self.arms.len() {
+            let site = self.obj.sites()[i];
+            let (nub, db) = (site.normal, site.at);
             let n = self.ns[i];
             let (q, qd) = (&x[o..o + n], &v[o..o + n]);
             self.arms[i].evaluate(q, qd, self.c.pad_mass, &mut ws.ev[i]);
             let ev = &ws.ev[i];
             // contact frame on the object
-            let nu = [c * nub[i][0] - s * nub[i][1], s * nub[i][0] + c * nub[i][1]];
+            let nu = [c * nub[0] - s * nub[1], s * nub[0] + c * nub[1]];
             let tg = [-nu[1], nu[0]];
-            let r = [c * db[i][0] - s * db[i][1], s * db[i][0] + c * db[i][1]];
+            let r = [c * db[0] - s * db[1], s * db[0] + c * db[1]];
             let cp = [phi[0] + r[0], phi[1] + r[1]];
             let cv = [phid[0] - phid[2] * r[1], phid[1] + phid[2] * r[0]];
             // tip velocity and rate
@@ -180,7 +183,6 @@ impl Body {
         for k in 0..3 {
             acc[nq + k] = wrench[k] / self.obj.inertia_diag()[k];
         }
-        out
     }
 }
 
@@ -197,44 +199,43 @@ impl RigidChain {
             });
         }
         crate::sim::check_period(model, dt, substeps)?;
-        let arms = [
-            Arm::new(model.arms[0].clone()),
-            Arm::new(model.arms[1].clone()),
-        ];
-        let ns = [arms[0].n(), arms[1].n()];
-        let nx = ns[0] + ns[1] + 3;
+        let arms: Vec<Arm> = model.arms.iter().map(|a| Arm::new(a.clone())).collect();
+        let ns: Vec<usize> = arms.iter().map(|a| a.n()).collect();
+        let nq: usize = ns.iter().sum();
+        let nx = nq + 3;
         let z = || (vec![0.0; nx], vec![0.0; nx]);
         let obj = Object::new(model.object.clone());
+        let square = || ns.iter().map(|&n| DMatrix::zeros(n, n)).collect();
         Ok(RigidChain {
+            ws: Work {
+                ev: ns.iter().map(|&n| ArmEval::new(n, 3, false)).collect(),
+                chol: square(),
+                mass: square(),
+            },
+            contacts: vec![RigidContact::default(); arms.len()],
             body: Body {
                 obj,
                 c: model.contact.clone(),
-                rho0: [0.0; 2],
+                rho0: vec![0.0; arms.len()],
                 ns,
                 arms,
-            },
-            ws: Work {
-                ev: [ArmEval::new(ns[0], 3, false), ArmEval::new(ns[1], 3, false)],
-                chol: [DMatrix::zeros(ns[0], ns[0]), DMatrix::zeros(ns[1], ns[1])],
-                mass: [DMatrix::zeros(ns[0], ns[0]), DMatrix::zeros(ns[1], ns[1])],
             },
             dt,
             substeps,
             t: 0.0,
             x: vec![0.0; nx],
             v: vec![0.0; nx],
-            tau: vec![0.0; ns[0] + ns[1]],
-            contacts: [RigidContact::default(); 2],
+            tau: vec![0.0; nq],
             ks: [z(), z(), z(), z()],
             xs: vec![0.0; nx],
             vs: vec![0.0; nx],
             acc: vec![0.0; nx],
-            zero: vec![0.0; ns[0] + ns[1]],
+            zero: vec![0.0; nq],
         })
     }
 
     fn nq(&self) -> usize {
-        self.body.ns[0] + self.body.ns[1]
+        self.tau.len()
     }
 
     /// Set the state; the hands' rest orientations `rho_0,i` are taken from it (no moment at
@@ -242,16 +243,21 @@ impl RigidChain {
     pub fn reset(&mut self, q: &[f64], qd: &[f64], phi: [f64; 3], phi_dot: [f64; 3]) -> Result<()> {
         set_state(&mut self.x, &mut self.v, q, qd, phi, phi_dot)?;
         let mut o = 0;
-        for i in 0..2 {
+        for i in 0..self.body.arms.len() {
             let tip = self.body.arms[i].tip(&q[o..o + self.body.ns[i]]);
             self.body.rho0[i] = tip[2] - phi[2];
             o += self.body.ns[i];
         }
         self.t = 0.0;
         self.tau.fill(0.0);
-        self.contacts = self
-            .body
-            .eval(&mut self.ws, &self.x, &self.v, &self.zero, &mut self.acc);
+        self.body.eval(
+            &mut self.ws,
+            &self.x,
+            &self.v,
+            &self.zero,
+            &mut self.acc,
+            &mut self.contacts,
+        );
         Ok(())
     }
 
@@ -263,6 +269,8 @@ impl RigidChain {
         self.tau.copy_from_slice(tau);
         let h = self.dt / self.substeps as f64;
         let nx = self.x.len();
+        let mut scratch = [RigidContact::default(); MAX_HANDS];
+        let nh = self.contacts.len();
         for _ in 0..self.substeps {
             for stage in 0..4 {
                 let w = [0.0, 0.5, 0.5, 1.0][stage];
@@ -277,8 +285,14 @@ impl RigidChain {
                 }
                 let (kx, kv) = &mut self.ks[stage];
                 kx.copy_from_slice(&self.vs);
-                self.body
-                    .eval(&mut self.ws, &self.xs, &self.vs, &self.tau, kv);
+                self.body.eval(
+                    &mut self.ws,
+                    &self.xs,
+                    &self.vs,
+                    &self.tau,
+                    kv,
+                    &mut scratch[..nh],
+                );
             }
             let k = &self.ks;
             for i in 0..nx {
@@ -298,9 +312,14 @@ impl RigidChain {
                 index,
             });
         }
-        self.contacts = self
-            .body
-            .eval(&mut self.ws, &self.x, &self.v, &self.tau, &mut self.acc);
+        self.body.eval(
+            &mut self.ws,
+            &self.x,
+            &self.v,
+            &self.tau,
+            &mut self.acc,
+            &mut self.contacts,
+        );
         Ok(())
     }
 
@@ -308,7 +327,7 @@ impl RigidChain {
     /// f2y, n2]` (world, on the object, at the tips; N and N m).
     pub fn measure(&self, meas: &mut Measurement) {
         measure_state(self.t, &self.x, &self.v, meas);
-        for i in 0..2 {
+        for i in 0..self.contacts.len() {
             meas.f[3 * i] = self.contacts[i].force[0];
             meas.f[3 * i + 1] = self.contacts[i].force[1];
             meas.f[3 * i + 2] = self.contacts[i].moment;
@@ -322,7 +341,7 @@ impl RigidChain {
         let mut e = 0.0;
         let b = &self.body;
         let mut o = 0;
-        for i in 0..2 {
+        for i in 0..b.arms.len() {
             let n = b.ns[i];
             let (q, qd) = (&self.x[o..o + n], &self.v[o..o + n]);
             e += b.arms[i].kinetic_energy(q, qd, b.c.pad_mass);
@@ -346,14 +365,15 @@ impl RigidChain {
     pub fn acceleration(&mut self, tau: &[f64]) -> Result<Vec<f64>> {
         check_len("tau", tau, self.nq())?;
         let mut acc = vec![0.0; self.x.len()];
+        let mut out = self.contacts.clone();
         self.body
-            .eval(&mut self.ws, &self.x, &self.v, tau, &mut acc);
+            .eval(&mut self.ws, &self.x, &self.v, tau, &mut acc, &mut out);
         Ok(acc)
     }
 
     /// Penetration of each hand, m.
-    pub fn delta(&self) -> [f64; 2] {
-        [self.contacts[0].delta[0], self.contacts[1].delta[0]]
+    pub fn delta(&self) -> Vec<f64> {
+        self.contacts.iter().map(|c| c.delta[0]).collect()
     }
 }
 
@@ -366,7 +386,7 @@ impl Plant for RigidChain {
     fn step(&mut self, tau: &[f64]) -> std::result::Result<(), Stop> {
         RigidChain::step(self, tau).map_err(Stop::plant)
     }
-    fn delta(&self) -> [f64; 2] {
+    fn delta(&self) -> Vec<f64> {
         RigidChain::delta(self)
     }
     fn residual(&self) -> f64 {

@@ -16,9 +16,7 @@ use crate::signals::{Diagnostics, Measurement, Stop};
 pub enum Width {
     /// One (a scalar column: `t`, `residual`).
     One,
-    /// Two: one per contact of the planar pair.
-    Two,
-    /// One per arm (3-D: the scene's arms).
+    /// One per arm (and contact).
     Arms,
     /// Three: an object pose-sized vector (x, y, theta), a 3-D position.
     Three,
@@ -42,19 +40,16 @@ impl Width {
     pub fn label(self, dim: Dim) -> &'static str {
         match (self, dim) {
             (Width::One, _) => "1",
-            (Width::Two, _) => "2",
             (Width::Arms, _) => "one per arm",
             (Width::Three, _) => "3",
             (Width::Four, _) => "4",
             (Width::Six, _) => "6",
-            (Width::Joints, Dim::Plane) => "n_1 + n_2",
-            (Width::Joints, Dim::Space) => "n_1 + n_2 + ...",
-            (Width::Wrench, Dim::Plane) => "2 m (4 point grasp, 6 rigid)",
+            (Width::Joints, _) => "n_1 + n_2 + ...",
+            (Width::Wrench, Dim::Plane) => "2 (point) or 3 (rigid) per arm",
             (Width::Wrench, Dim::Space) => "3 (point) or 6 (rigid) per arm",
-            (Width::Internal, Dim::Plane) => "1 point grasp, 3 rigid",
+            (Width::Internal, Dim::Plane) => "two arms: 1 point, 3 rigid; more: the linkage's",
             (Width::Internal, Dim::Space) => "two arms: 1 point, 6 rigid; more: the linkage's",
-            (Width::Null, Dim::Plane) => "r_1 + r_2",
-            (Width::Null, Dim::Space) => "r_1 + r_2 + ...",
+            (Width::Null, _) => "r_1 + r_2 + ...",
         }
     }
 }
@@ -125,7 +120,6 @@ impl Shape {
     pub fn width(&self, w: Width) -> usize {
         match w {
             Width::One => 1,
-            Width::Two => 2,
             Width::Three => 3,
             Width::Four => 4,
             Width::Six => 6,
@@ -204,7 +198,7 @@ macro_rules! trace_fields {
                 $meas: &Measurement,
                 $tau: &[f64],
                 $d: &Diagnostics,
-                $delta: [f64; 2],
+                $delta: &[f64],
                 $residual: f64,
             ) {
                 $( self.$id.extend($src); )*
@@ -224,7 +218,7 @@ impl crate::signals::Record<Measurement, Diagnostics> for Trace {
         tau: &[f64],
         diag: &Diagnostics,
     ) {
-        Trace::push(self, meas, tau, diag, plant.delta(), plant.residual());
+        Trace::push(self, meas, tau, diag, &plant.delta(), plant.residual());
     }
 }
 
@@ -251,8 +245,9 @@ trace_fields! {
          compression, shear, bending moment)", d.v_i.iter().copied();
     v_id: "V_Id", Internal, ["N"], ["N", "N", "N m"],
         "desired internal force", d.v_id.iter().copied();
-    delta: "delta", Two, ["m"], [],
-        "pad penetration per contact (eq. 13), positive when squeezed", delta;
+    delta: "delta", Arms, ["m"], [],
+        "pad penetration per contact (eq. 13), positive when squeezed",
+        (0..d.w.len()).map(|i| delta.get(i).copied().unwrap_or(0.0));
     e: "e", Three, ["m", "m", "rad"], [],
         "object pose error phi_d - phi, world frame", d.pose_error.iter().copied();
     n_dot: "n_dot", Null, ["rad/s"], [],
@@ -316,9 +311,9 @@ impl Trace {
         let shape = Shape {
             dim: Dim::Plane,
             grasp: s.model.object.grasp,
-            joints: s.model.arms[0].n() + s.model.arms[1].n(),
-            arms: 2,
-            internal: s.model.object.grasp.n_internal(Dim::Plane),
+            joints: s.model.arms.iter().map(|a| a.n()).sum(),
+            arms: s.model.arms.len(),
+            internal: crate::object::Object::new(s.model.object.clone()).n_internal(),
             nr: d.n_dot.len(),
         };
         Trace::empty(&s.name, shape, rows)

@@ -235,14 +235,14 @@ fn contact_normals_point_inward_along_the_object_axis() {
     )
     .unwrap();
     let obj = dualarm_core::object::Object::new(m.object.clone());
-    for theta in [0.0, 0.7, -2.5] {
-        let nu = obj.contact_normals(theta);
+    for theta in [0.0f64, 0.7, -2.5] {
+        let nu = [obj.contact_normal(0, theta), obj.contact_normal(1, theta)];
         approx::assert_relative_eq!(nu[0][0], theta.cos(), epsilon = 1e-15);
         approx::assert_relative_eq!(nu[0][1], theta.sin(), epsilon = 1e-15);
         approx::assert_relative_eq!(nu[1][0], -nu[0][0], epsilon = 1e-15);
         approx::assert_relative_eq!(nu[1][1], -nu[0][1], epsilon = 1e-15);
         // each normal points from its contact point towards the centre
-        let p = obj.contact_points(&[0.0, 0.0, theta], 0.0);
+        let p = [0, 1].map(|i| obj.contact_point(i, &[0.0, 0.0, theta], 0.0));
         for i in 0..2 {
             assert!(-(p[i][0] * nu[i][0] + p[i][1] * nu[i][1]) > 0.0);
         }

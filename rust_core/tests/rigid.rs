@@ -340,7 +340,8 @@ fn the_weighted_internal_force_makes_the_fed_back_contact_stiffness_symmetric() 
     kin.update(&meas);
     let c = &s.model.contact;
     let mut kc = DMatrix::zeros(6, 6);
-    for (i, nu) in kin.obj.contact_normals(0.3).iter().enumerate() {
+    for i in 0..2 {
+        let nu = kin.obj.contact_normal(i, 0.3);
         let tg = [-nu[1], nu[0]];
         for a in 0..2 {
             for b in 0..2 {

@@ -153,6 +153,7 @@ fn the_planar_rigid_grasp_is_the_spatial_one_in_the_plane() {
         half_length: a,
         size: [0.2, 0.05],
         grasp: GraspType::Rigid,
+        contacts: None,
     });
     let mut bp = DMatrix::zeros(6, 3);
     let (_, _, mut b) = matrices(&o);

@@ -19,17 +19,21 @@
 //! contribute to tracking".
 
 use crate::control::{
-    check_measurement, Controller, Diagnostics, Kinematics, Measurement, References,
+    check_measurement, Controller, Diagnostics, Kinematics, Measurement, References, NB_MAX,
 };
+use crate::spatial_object::MAX_HANDS;
 use crate::error::Result;
 use crate::model::{ImpedanceGains, Scenario};
 
 /// Each hand's world angle relative to the object at the model's initial grasp, rad (the last
 /// link's world angle of the grasp rule minus the object's angle; 0 for a point grasp).
-pub fn hand_angles(s: &Scenario) -> [f64; 2] {
+pub fn hand_angles(s: &Scenario) -> Vec<f64> {
     let g = &s.model.grasp;
     let th = g.object_pose[2];
-    [0, 1].map(|i| g.tail_angles[i].last().map_or(0.0, |a| a - th))
+    g.tail_angles
+        .iter()
+        .map(|t| t.last().map_or(0.0, |a| a - th))
+        .collect()
 }
 
 /// The impedance controller (eq. 17).
@@ -49,7 +53,7 @@ pub struct Impedance {
     tau: Vec<f64>,
     /// Rigid grasp: each hand's world angle relative to the object at the grasp (`theta_t,i -
     /// theta` of the model's initial grasp), rad; the desired hand angle is `theta_d + rho_0,i`.
-    rho0: [f64; 2],
+    rho0: Vec<f64>,
     /// `B` at `theta = 0`: the internal-force basis in the object's frame.
     b0: nalgebra::DMatrix<f64>,
 }
@@ -58,8 +62,8 @@ impl Impedance {
     /// Controller for scenario `s` with gains `gains`.
     pub fn new(s: &Scenario, gains: ImpedanceGains) -> Impedance {
         let kin = Kinematics::new(&s.model, s.singular.clone());
-        let m2 = 2 * kin.m;
-        let r = kin.r(0) + kin.r(1);
+        let m2 = kin.rows();
+        let r = (0..kin.hands()).map(|i| kin.r(i)).sum();
         let n = kin.n_total();
         Impedance {
             gains,
@@ -95,7 +99,7 @@ impl Impedance {
         let nb = self.kin.nb;
         let moment = self.kin.grasp.has_moment();
         // the desired internal force and its rates
-        let mut v = [[0.0; 3]; 3];
+        let mut v = [[0.0; NB_MAX]; 3];
         if self.gains.push_desired {
             for c in 0..nb {
                 let (f, fd, fdd) = self.refs.force.eval(c, t);
@@ -106,15 +110,14 @@ impl Impedance {
         }
         let (s, c) = rf.pose[2].sin_cos();
         let (w, wd) = (rf.vel[2], rf.acc[2]);
-        let db = self.kin.obj.body_offsets();
         let [k_n, k_t, k_r] = self.kin.k_contact();
-        let nub = self.kin.obj.body_normals();
-        for i in 0..2 {
+        for i in 0..self.kin.hands() {
             let o = i * m;
-            let nu = nub[i];
+            let site = self.kin.obj.sites()[i];
+            let nu = site.normal;
             let tg = [-nu[1], nu[0]];
             // body-frame offset of the desired tip, its rate and acceleration; hand angle offset
-            let mut ob = [[db[i][0], db[i][1]], [0.0; 2], [0.0; 2]];
+            let mut ob = [site.at, [0.0; 2], [0.0; 2]];
             let mut rot = [0.0; 3];
             for (d, vd) in v.iter().enumerate() {
                 let (mut fb, mut n) = ([0.0; 2], 0.0);
@@ -172,7 +175,7 @@ impl Controller for Impedance {
         self.desired_points(meas.t);
         let g = &self.gains;
         let k = &self.kin;
-        let m2 = 2 * k.m;
+        let m2 = k.rows();
         let nb = k.nb;
         // e_p = p_d - p, e_p_dot = p_d_dot - J q_dot (stored in ep / epd).
         for r in 0..m2 {
@@ -181,16 +184,16 @@ impl Controller for Impedance {
         }
         if k.grasp.has_moment() {
             // hand angles: the error on the circle
-            for i in 0..2 {
+            for i in 0..k.hands() {
                 self.ep[3 * i + 2] = crate::trajectory::wrap(self.ep[3 * i + 2]);
             }
         }
         k.internal_force(&meas.f, &mut diag.v_i);
         let sign = if g.corrected_force_sign { 1.0 } else { -1.0 };
         // Internal subspace: coefficient vector c_I = B^T pdd_d + M_I^-1 (...), nb entries.
-        let mut ci = [0.0; 3];
+        let mut ci = [0.0; NB_MAX];
         // The force error f_Id - f_I, weighted by the compliance (switch weighted_force_error).
-        let mut dfw = [0.0; 3];
+        let mut dfw = [0.0; NB_MAX];
         for c in 0..nb {
             let (fid, _, _) = self.refs.force.eval(c, meas.t);
             diag.v_id[c] = fid;
@@ -210,7 +213,7 @@ impl Controller for Impedance {
             ci[c] = bp + (g.b_i * eid + g.k_i * ei + sign * dfw[c]) / g.m_i;
         }
         // P_B c_I with P_B = B (B^T B)^-1 (or B).
-        let mut pc = [0.0; 3];
+        let mut pc = [0.0; NB_MAX];
         for r in 0..nb {
             if g.b_projection {
                 for c in 0..nb {
@@ -248,7 +251,7 @@ impl Controller for Impedance {
         diag.pose_error[2] = crate::trajectory::wrap(diag.pose_error[2]);
         // Null subspace.
         let nr = self.nn.len();
-        let mut ndd_d = [0.0; 2 * crate::model::MAX_LINKS];
+        let mut ndd_d = [0.0; MAX_HANDS * crate::model::MAX_LINKS];
         k.null_terms(
             &meas.qd,
             g.kappa,
@@ -261,6 +264,6 @@ impl Controller for Impedance {
             self.nn[j] = ndd_d[j] + g.b_null * en / g.m_null;
         }
         k.assemble(&meas.qd, &self.pdd, &self.nn, &meas.f, &mut self.tau);
-        diag.finish_step(&[k.ev[0].w, k.ev[1].w], &k.dec, &self.tau, tau)
+        diag.finish_step(&k.manipulabilities()[..k.hands()], &k.dec, &self.tau, tau)
     }
 }

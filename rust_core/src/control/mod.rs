@@ -29,6 +29,7 @@ use crate::geometry::{Dim, GraspType};
 use std::sync::Arc;
 
 use crate::model::{ContactParams, ControllerParams, Model, Scenario, SingularOptions, MAX_LINKS};
+use crate::spatial_object::MAX_HANDS;
 use crate::object::Object;
 /// The controller trait (the loop's, of both dimensions: [`crate::signals::Controller`]).
 pub use crate::signals::Controller;
@@ -49,8 +50,8 @@ pub fn from_scenario(s: &Scenario) -> Box<dyn Controller + Send + Sync> {
 /// Shared kinematic and dynamic quantities at the measured state (see the module docs).
 #[derive(Debug, Clone)]
 pub struct Kinematics {
-    /// The two arms.
-    pub arms: [Arm; 2],
+    /// The arms, in the model's order.
+    pub arms: Vec<Arm>,
     /// The object.
     pub obj: Object,
     /// The contact of the controller's model (shared with it: the pad mass the arms carry, kg;
@@ -59,18 +60,18 @@ pub struct Kinematics {
     /// Singularity options.
     pub singular: SingularOptions,
     /// Joints per arm.
-    pub ns: [usize; 2],
+    pub ns: Vec<usize>,
     /// The grasp, from which every size below follows.
     pub grasp: GraspType,
     /// Task rows per arm (`grasp.per_hand(Dim::Plane)`: 2 point, 3 rigid).
     pub m: usize,
-    /// Internal-force components (`grasp.n_internal(Dim::Plane)`: 1 point, 3 rigid).
+    /// Internal-force components ([`Object::n_internal`]: two arms 1 point, 3 rigid).
     pub nb: usize,
     /// Per arm `J`, `J_dot`, `M`, `h` (with the pad mass), `w`, `grad w`, `H_w`.
-    pub ev: [ArmEval; 2],
+    pub ev: Vec<ArmEval>,
     /// Per arm decomposition.
-    pub dec: [Decomposition; 2],
-    /// `W` (`3 x 2m`).
+    pub dec: Vec<Decomposition>,
+    /// `W` (`3 x 2m`; `2m` stands for the arms times `m` throughout).
     pub wm: DMatrix<f64>,
     /// `W^+` (`2m x 3`).
     pub wpinv: DMatrix<f64>,
@@ -103,34 +104,35 @@ pub struct Kinematics {
 impl Kinematics {
     /// Workspace sized for `model`, with singularity options `singular`.
     pub fn new(model: &Model, singular: SingularOptions) -> Kinematics {
-        let arms = [
-            Arm::new(model.arms[0].clone()),
-            Arm::new(model.arms[1].clone()),
-        ];
+        let arms: Vec<Arm> = model.arms.iter().map(|a| Arm::new(a.clone())).collect();
         let obj = Object::new(model.object.clone());
         let grasp = obj.params.grasp;
-        let (m, nb) = (grasp.per_hand(Dim::Plane), grasp.n_internal(Dim::Plane));
-        let ns = [arms[0].n(), arms[1].n()];
+        let (m, nb) = (grasp.per_hand(Dim::Plane), obj.n_internal());
+        let ns: Vec<usize> = arms.iter().map(|a| a.n()).collect();
+        let rows = obj.wrench_len();
         Kinematics {
             contact: model.contact.clone(),
             singular,
-            ns,
             grasp,
             m,
             nb,
-            ev: [ArmEval::new(ns[0], m, true), ArmEval::new(ns[1], m, true)],
-            dec: [0, 1].map(|i| Decomposition::for_arm(grasp, &arms[i])),
-            wm: DMatrix::zeros(3, 2 * m),
-            wpinv: DMatrix::zeros(2 * m, 3),
-            b: DMatrix::zeros(2 * m, nb),
+            ev: ns.iter().map(|&n| ArmEval::new(n, m, true)).collect(),
+            dec: arms
+                .iter()
+                .map(|a| Decomposition::for_arm(grasp, a))
+                .collect(),
+            ns,
+            wm: DMatrix::zeros(3, rows),
+            wpinv: DMatrix::zeros(rows, 3),
+            b: DMatrix::zeros(rows, nb),
             btb_inv: DMatrix::zeros(nb, nb),
-            bperp: DMatrix::zeros(2 * m, 3),
-            jo: DMatrix::zeros(2 * m, 3),
-            jod: DMatrix::zeros(2 * m, 3),
-            p: vec![0.0; 2 * m],
-            pdot: vec![0.0; 2 * m],
-            jdqd: vec![0.0; 2 * m],
-            cb: DMatrix::zeros(2 * m, nb),
+            bperp: DMatrix::zeros(rows, 3),
+            jo: DMatrix::zeros(rows, 3),
+            jod: DMatrix::zeros(rows, 3),
+            p: vec![0.0; rows],
+            pdot: vec![0.0; rows],
+            jdqd: vec![0.0; rows],
+            cb: DMatrix::zeros(rows, nb),
             btcb: DMatrix::zeros(nb, nb),
             btcb_inv: DMatrix::zeros(nb, nb),
             arms,
@@ -138,9 +140,29 @@ impl Kinematics {
         }
     }
 
-    /// Total joints `n_1 + n_2`.
+    /// Total joints `n_1 + n_2 + ...`.
     pub fn n_total(&self) -> usize {
-        self.ns[0] + self.ns[1]
+        self.ns.iter().sum()
+    }
+
+    /// Number of arms.
+    pub fn hands(&self) -> usize {
+        self.arms.len()
+    }
+
+    /// Rows of the stacked task and contact vectors (`p`, `F`): the arms times `m`.
+    pub fn rows(&self) -> usize {
+        self.arms.len() * self.m
+    }
+
+    /// Each arm's manipulability `w` at the last update (m^2; the first [`Kinematics::hands`]
+    /// entries, the rest 0).
+    pub fn manipulabilities(&self) -> [f64; MAX_HANDS] {
+        let mut w = [0.0; MAX_HANDS];
+        for (i, e) in self.ev.iter().enumerate() {
+            w[i] = e.w;
+        }
+        w
     }
 
     /// Redundancy of arm `i`.
@@ -150,17 +172,13 @@ impl Kinematics {
 
     /// Offset of arm `i` in stacked joint vectors.
     pub fn off(&self, i: usize) -> usize {
-        if i == 0 {
-            0
-        } else {
-            self.ns[0]
-        }
+        self.ns[..i].iter().sum()
     }
 
     /// Evaluate every shared quantity at `meas` (sizes already validated).
     pub fn update(&mut self, meas: &Measurement) {
         let m = self.m;
-        for i in 0..2 {
+        for i in 0..self.hands() {
             let o = self.off(i);
             let n = self.ns[i];
             let q = &meas.q[o..o + n];
@@ -186,18 +204,25 @@ impl Kinematics {
         self.obj.contact_jacobian_into(th, &mut self.jo);
         self.obj
             .contact_jacobian_dot_into(th, meas.twist[2], &mut self.jod);
-        match self.grasp {
-            GraspType::Point => {
+        match (self.grasp, self.hands()) {
+            (GraspType::Point, 2) => {
                 let mut s = 0.0;
                 for k in 0..2 * m {
                     s += self.b[(k, 0)] * self.b[(k, 0)];
                 }
                 self.btb_inv[(0, 0)] = 1.0 / s;
             }
-            GraspType::Rigid => {
+            (GraspType::Rigid, 2) => {
                 let g = gram3(&self.b, &self.b);
                 copy3(&inverse3(&g), &mut self.btb_inv);
                 self.compliance_terms(th);
+            }
+            (grasp, _) => {
+                // three or more arms: the linkage's columns are not orthogonal
+                inverse_gram(&self.b, &self.b, &mut self.btb_inv);
+                if grasp == GraspType::Rigid {
+                    self.compliance_terms(th);
+                }
             }
         }
     }
@@ -212,20 +237,25 @@ impl Kinematics {
     /// Rigid grasp: `C B`, `B^T C B` and its inverse at orientation `theta` (rad).
     fn compliance_terms(&mut self, theta: f64) {
         let [kn, kt, kr] = self.k_contact();
-        let nus = self.obj.contact_normals(theta);
-        for (i, nu) in nus.iter().enumerate() {
+        for i in 0..self.hands() {
+            let nu = self.obj.contact_normal(i, theta);
             let tg = [-nu[1], nu[0]];
             let cxy = |a: usize, b: usize| nu[a] * nu[b] / kn + tg[a] * tg[b] / kt;
-            for c in 0..3 {
+            for c in 0..self.nb {
                 let (bx, by) = (self.b[(3 * i, c)], self.b[(3 * i + 1, c)]);
                 self.cb[(3 * i, c)] = cxy(0, 0) * bx + cxy(0, 1) * by;
                 self.cb[(3 * i + 1, c)] = cxy(1, 0) * bx + cxy(1, 1) * by;
                 self.cb[(3 * i + 2, c)] = self.b[(3 * i + 2, c)] / kr;
             }
         }
-        let g = gram3(&self.b, &self.cb);
-        copy3(&g, &mut self.btcb);
-        copy3(&inverse3(&g), &mut self.btcb_inv);
+        if self.hands() == 2 {
+            let g = gram3(&self.b, &self.cb);
+            copy3(&g, &mut self.btcb);
+            copy3(&inverse3(&g), &mut self.btcb_inv);
+        } else {
+            gram_into(&self.b, &self.cb, &mut self.btcb);
+            inverse_gram(&self.b, &self.cb, &mut self.btcb_inv);
+        }
     }
 
     /// Compliance-weighted internal force `(B^T C B)^-1 B^T C F` into `out` (`nb`, N and N m):
@@ -253,13 +283,14 @@ impl Kinematics {
             out[..self.nb].copy_from_slice(&df[..self.nb]);
             return;
         }
-        let mut t = [0.0; 3];
-        for (r, v) in t.iter_mut().enumerate() {
-            *v = (0..3).map(|c| self.btcb[(r, c)] * df[c]).sum();
+        let nb = self.nb;
+        let mut t = [0.0; NB_MAX];
+        for (r, v) in t[..nb].iter_mut().enumerate() {
+            *v = (0..nb).map(|c| self.btcb[(r, c)] * df[c]).sum();
         }
-        for r in 0..3 {
+        for r in 0..nb {
             out[r] =
-                self.contact.k_stiff * (0..3).map(|c| self.btb_inv[(r, c)] * t[c]).sum::<f64>();
+                self.contact.k_stiff * (0..nb).map(|c| self.btb_inv[(r, c)] * t[c]).sum::<f64>();
         }
     }
 
@@ -271,9 +302,9 @@ impl Kinematics {
     /// `out = G X^T f` (`nb`) for `X` (`2m x nb`) and `G` (`nb x nb`): `V_I` with `(B, (B^T
     /// B)^-1)`, its compliance-weighted form with `(C B, (B^T C B)^-1)`.
     fn coefficients(&self, x: &DMatrix<f64>, g: &DMatrix<f64>, f: &[f64], out: &mut [f64]) {
-        let mut xtf = [0.0; 3];
+        let mut xtf = [0.0; NB_MAX];
         for c in 0..self.nb {
-            for k in 0..2 * self.m {
+            for k in 0..self.rows() {
                 xtf[c] += x[(k, c)] * f[k];
             }
         }
@@ -288,9 +319,9 @@ impl Kinematics {
 
     /// `out = B (B^T B)^-1 B^T v` (`2m`), the projection onto the internal-force directions.
     pub fn project_internal(&self, v: &[f64], out: &mut [f64]) {
-        let mut coef = [0.0; 3];
+        let mut coef = [0.0; NB_MAX];
         self.internal_force(v, &mut coef);
-        for k in 0..2 * self.m {
+        for k in 0..self.rows() {
             let mut s = 0.0;
             for c in 0..self.nb {
                 s += self.b[(k, c)] * coef[c];
@@ -309,8 +340,9 @@ impl Kinematics {
         n_dot_d: &mut [f64],
         ndd_d: &mut [f64],
     ) {
-        let mut hq = [[0.0; MAX_LINKS]; 2];
-        for (i, hq) in hq.iter_mut().enumerate() {
+        let nh = self.hands();
+        let mut hq = [[0.0; MAX_LINKS]; MAX_HANDS];
+        for (i, hq) in hq[..nh].iter_mut().enumerate() {
             let (o, n) = (self.off(i), self.ns[i]);
             for a in 0..n {
                 for b in 0..n {
@@ -318,17 +350,50 @@ impl Kinematics {
                 }
             }
         }
-        let grad = [&self.ev[0].grad[..], &self.ev[1].grad[..]];
-        let hq = [&hq[0][..self.ns[0]], &hq[1][..self.ns[1]]];
-        decompose::null_terms(&self.dec, qd, &grad, &hq, kappa, n_dot, n_dot_d, ndd_d);
+        let mut grad: [&[f64]; MAX_HANDS] = [&[]; MAX_HANDS];
+        let mut hqs: [&[f64]; MAX_HANDS] = [&[]; MAX_HANDS];
+        for i in 0..nh {
+            grad[i] = &self.ev[i].grad[..];
+            hqs[i] = &hq[i][..self.ns[i]];
+        }
+        decompose::null_terms(&self.dec, qd, &grad[..nh], &hqs[..nh], kappa, n_dot, n_dot_d, ndd_d);
     }
 
     /// Torques of eq. (11)'s frame from task acceleration `pdd` (`2m`), null acceleration `nn`
     /// (`r_1 + r_2`) and contact force `f_cmd` (`2m`, on the object), into `tau` (stacked).
     pub fn assemble(&self, qd: &[f64], pdd: &[f64], nn: &[f64], f_cmd: &[f64], tau: &mut [f64]) {
-        let arm = |i: usize| (&self.ev[i].h[..], &self.ev[i].mass, &self.ev[i].j);
-        let arms = [arm(0), arm(1)];
-        decompose::torques(&self.dec, qd, pdd, &self.jdqd, nn, f_cmd, &arms, tau);
+        let ev = |i: usize| (&self.ev[i].h[..], &self.ev[i].mass, &self.ev[i].j);
+        let mut arms = [ev(0); MAX_HANDS];
+        for (i, a) in arms.iter_mut().enumerate().take(self.hands()) {
+            *a = ev(i);
+        }
+        decompose::torques(&self.dec, qd, pdd, &self.jdqd, nn, f_cmd, &arms[..self.hands()], tau);
+    }
+}
+
+/// The most internal components of a planar grasp: rigid, [`MAX_HANDS`] arms (`3 n - 3`).
+pub const NB_MAX: usize = 3 * MAX_HANDS - 3;
+
+/// `A^T B` into `out` (`nb x nb`) for `A`, `B` (`rows x nb`).
+fn gram_into(a: &DMatrix<f64>, b: &DMatrix<f64>, out: &mut DMatrix<f64>) {
+    for r in 0..a.ncols() {
+        for c in 0..b.ncols() {
+            let mut s = 0.0;
+            for k in 0..a.nrows() {
+                s += a[(k, r)] * b[(k, c)];
+            }
+            out[(r, c)] = s;
+        }
+    }
+}
+
+/// `(A^T B)^-1` into `out` (three or more arms; zero if singular, as [`inverse3`]): an LU of
+/// a copy (this step allocates, as the 3-D core's beyond two arms).
+fn inverse_gram(a: &DMatrix<f64>, b: &DMatrix<f64>, out: &mut DMatrix<f64>) {
+    gram_into(a, b, out);
+    let lu = out.clone_owned().lu();
+    if !lu.try_inverse_to(out) {
+        out.fill(0.0);
     }
 }
 
@@ -387,7 +452,7 @@ impl References {
 
 /// Validate a measurement against the workspace sizes; a size error names the vector.
 pub(crate) fn check_measurement(k: &Kinematics, meas: &Measurement) -> Result<()> {
-    meas.validate(k.n_total(), 2 * k.m)
+    meas.validate(k.n_total(), k.rows())
 }
 
 /// The diagnostics both controllers record, computed from a measurement alone (no controller
@@ -434,7 +499,7 @@ impl Observer {
             diag.pose_error[c] = rf.pose[c] - meas.pose[c];
         }
         diag.pose_error[2] = crate::trajectory::wrap(diag.pose_error[2]);
-        let mut ndd_d = [0.0; 2 * MAX_LINKS];
+        let mut ndd_d = [0.0; MAX_HANDS * MAX_LINKS];
         let nr = diag.n_dot.len();
         k.null_terms(
             &meas.qd,
@@ -443,7 +508,7 @@ impl Observer {
             &mut diag.n_dot_d,
             &mut ndd_d[..nr],
         );
-        diag.record_arms(&[k.ev[0].w, k.ev[1].w], &k.dec);
+        diag.record_arms(&k.manipulabilities()[..k.hands()], &k.dec);
         Ok(())
     }
 }

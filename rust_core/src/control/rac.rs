@@ -18,8 +18,9 @@
 //! before use, and reset by [`Controller::reset`].
 
 use crate::control::{
-    check_measurement, Controller, Diagnostics, Kinematics, Measurement, References,
+    check_measurement, Controller, Diagnostics, Kinematics, Measurement, References, NB_MAX,
 };
+use crate::spatial_object::MAX_HANDS;
 use crate::error::Result;
 use crate::model::{RacGains, Scenario};
 use crate::trajectory::wrap;
@@ -52,8 +53,8 @@ impl Rac {
     /// Controller for scenario `s` with gains `gains`.
     pub fn new(s: &Scenario, gains: RacGains) -> Rac {
         let kin = Kinematics::new(&s.model, s.singular.clone());
-        let m2 = 2 * kin.m;
-        let r = kin.r(0) + kin.r(1);
+        let m2 = kin.rows();
+        let r = (0..kin.hands()).map(|i| kin.r(i)).sum();
         let n = kin.n_total();
         let nb = kin.nb;
         Rac {
@@ -115,7 +116,7 @@ impl Rac {
         let k = &mut self.kin;
         k.update(meas);
         let k = &self.kin;
-        let m2 = 2 * k.m;
+        let m2 = k.rows();
         let nb = k.nb;
         let dt = self.dt;
         let rf = self.refs.object(meas.t);
@@ -123,13 +124,13 @@ impl Rac {
         // Internal force: V_I from the sensor, PI on V_Id - V_I.
         k.internal_force(&meas.f, &mut diag.v_i);
         // The proportional term's V_I: compliance-weighted (switch 4) or V_I itself.
-        let mut v_p = [0.0; 3];
+        let mut v_p = [0.0; NB_MAX];
         if g.weighted_force_feedback {
             k.internal_force_weighted(&meas.f, &mut v_p);
         } else {
             v_p[..nb].copy_from_slice(&diag.v_i[..nb]);
         }
-        let mut vcmd = [0.0; 3];
+        let mut vcmd = [0.0; NB_MAX];
         for c in 0..nb {
             let (vid, _, _) = self.refs.force.eval(c, meas.t);
             diag.v_id[c] = vid;
@@ -191,7 +192,7 @@ impl Rac {
         }
 
         // Null motion toward kappa Z grad w.
-        let mut ndd_d = [0.0; 2 * crate::model::MAX_LINKS];
+        let mut ndd_d = [0.0; MAX_HANDS * crate::model::MAX_LINKS];
         let nr = self.nn.len();
         k.null_terms(
             &meas.qd,
@@ -207,6 +208,6 @@ impl Rac {
         }
 
         k.assemble(&meas.qd, &self.pdd, &self.nn, &self.fcmd, &mut self.tau);
-        diag.finish_step(&[k.ev[0].w, k.ev[1].w], &k.dec, &self.tau, tau)
+        diag.finish_step(&k.manipulabilities()[..k.hands()], &k.dec, &self.tau, tau)
     }
 }
