@@ -142,22 +142,24 @@ static void dm_log(const mjLogMessage* msg) {
 
 enum { DM_PADS = 0, DM_CONTACT = 1 };
 enum { DM_MAXJ = 64, DM_MAXEQ = 64 };
+enum { DM_MAXARMS = 8 }; /* the most arms (pads) a plant or a scene holds: the core's MAX_HANDS */
 
 /* What the loop reads and writes, found by the Python plant (names resolved there). */
 typedef struct {
   const mjModel* m;
   mjData* d;
-  int n;             /* arm joints, both arms */
+  int n;             /* arm joints, every arm */
   int substeps;      /* RK4 steps per period */
   int qadr[DM_MAXJ]; /* n + 3: arm joints then object x, y, theta */
   int vadr[DM_MAXJ];
   int acts[DM_MAXJ]; /* n */
   int variant;       /* DM_PADS, DM_CONTACT */
-  int pad_q[2], sens_adr[2], sens_site[2];
+  int pad_q[DM_MAXARMS], sens_adr[DM_MAXARMS], sens_site[DM_MAXARMS];
   int neq, eq_rows[DM_MAXEQ];
-  int finger[2];
-  int rigid;         /* pads of a rigid grasp: f = [f1x, f1y, n1, f2x, f2y, n2] */
-  int torque_adr[2]; /* rigid: the pads' torque sensors */
+  int finger[DM_MAXARMS];
+  int rigid;                  /* pads of a rigid grasp: f = [f1x, f1y, n1, f2x, f2y, n2, ...] */
+  int torque_adr[DM_MAXARMS]; /* rigid: the pads' torque sensors */
+  int arms;                   /* contacts (pads or fingers), 2..DM_MAXARMS */
 } DmPlant;
 
 /* Sizes the Rust side checks before filling a DmPlant. */
@@ -172,7 +174,7 @@ int dm_ngeom(const mjModel* m) { return m->ngeom; }
 int dm_nbody(const mjModel* m) { return m->nbody; }
 
 /* The measurement at the current state: x = [q, phi], v, the force on the object at each
- * contact f = [f1x, f1y, f2x, f2y] (world, N), the penetrations delta (m), the largest connect
+ * contact f = [f1x, f1y, f2x, f2y, ...] (world, N), the penetrations delta (m), the largest connect
  * violation (m) and the time (s). Exactly what the Python plant reads. */
 void dm_read(const DmPlant* p, double* x, double* v, double* f, double* delta, double* resid,
              double* t) {
@@ -185,7 +187,7 @@ void dm_read(const DmPlant* p, double* x, double* v, double* f, double* delta, d
   *t = d->time;
   if (p->variant == DM_PADS) {
     int w = p->rigid ? 3 : 2;
-    for (int i = 0; i < 2; i++) {
+    for (int i = 0; i < p->arms; i++) {
       mjtNum fw[3];
       const mjtNum* xm = d->site_xmat + 9 * p->sens_site[i];
       api.mul_mat_vec3(fw, xm, d->sensordata + p->sens_adr[i]);
@@ -207,11 +209,10 @@ void dm_read(const DmPlant* p, double* x, double* v, double* f, double* delta, d
     }
     *resid = r;
   } else {
-    f[0] = f[1] = f[2] = f[3] = 0.0;
-    delta[0] = delta[1] = 0.0;
+    for (int i = 0; i < p->arms; i++) f[2 * i] = f[2 * i + 1] = delta[i] = 0.0;
     for (int j = 0; j < d->ncon; j++) {
       const mjContact* con = d->contact + j;
-      for (int i = 0; i < 2; i++) {
+      for (int i = 0; i < p->arms; i++) {
         int g = p->finger[i];
         if (con->geom[0] != g && con->geom[1] != g) continue;
         mjtNum f6[6], fw[3];
@@ -374,8 +375,6 @@ int dm_arm_terms(const mjModel* m, mjData* d, int n, const int* qadr, const int*
  * Two to DM_MAXARMS arms, the free object and the sprung pads of
  * dualarm.spatial.scene3d.mujoco_model, read and driven exactly as the Python loop of
  * dualarm.spatial.scene_control does. */
-
-enum { DM_MAXARMS = 8 };
 
 /* The most arms a DmScene holds (the Rust side checks a layout against it). */
 int dm_max_arms(void) { return DM_MAXARMS; }

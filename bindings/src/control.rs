@@ -140,7 +140,7 @@ impl PyScenario {
     /// `phi` the object pose (m, m, rad); all at rest.
     fn initial_state<'py>(&self, py: Python<'py>) -> PyResult<Arrays2<'py>> {
         let (qs, phi) = initial_grasp(&self.inner.model, &self.inner.model.grasp).py_err(py)?;
-        let q: Vec<f64> = qs[0].iter().chain(qs[1].iter()).copied().collect();
+        let q: Vec<f64> = qs.concat();
         Ok((vec_to_py(py, &q), vec_to_py(py, &phi)))
     }
 

@@ -118,10 +118,7 @@ impl PyModel {
         let g = &self.inner.grasp;
         d.set_item("object_pose", g.object_pose.to_vec())?;
         d.set_item("delta_0", g.delta_0)?;
-        d.set_item(
-            "tail_angles",
-            vec![g.tail_angles[0].clone(), g.tail_angles[1].clone()],
-        )?;
+        d.set_item("tail_angles", g.tail_angles.clone())?;
         d.set_item("elbow", g.elbow.to_vec())?;
         Ok(d)
     }

@@ -29,14 +29,15 @@ pub(crate) struct DmPlant {
     pub(crate) vadr: [c_int; MAXJ],
     pub(crate) acts: [c_int; MAXJ],
     pub(crate) variant: c_int,
-    pub(crate) pad_q: [c_int; 2],
-    pub(crate) sens_adr: [c_int; 2],
-    pub(crate) sens_site: [c_int; 2],
+    pub(crate) pad_q: [c_int; MAXARMS],
+    pub(crate) sens_adr: [c_int; MAXARMS],
+    pub(crate) sens_site: [c_int; MAXARMS],
     pub(crate) neq: c_int,
     pub(crate) eq_rows: [c_int; MAXEQ],
-    pub(crate) finger: [c_int; 2],
+    pub(crate) finger: [c_int; MAXARMS],
     pub(crate) rigid: c_int,
-    pub(crate) torque_adr: [c_int; 2],
+    pub(crate) torque_adr: [c_int; MAXARMS],
+    pub(crate) arms: c_int,
 }
 
 impl DmPlant {
@@ -51,14 +52,15 @@ impl DmPlant {
             vadr: [0; MAXJ],
             acts: [0; MAXJ],
             variant: 0,
-            pad_q: [0; 2],
-            sens_adr: [0; 2],
-            sens_site: [0; 2],
+            pad_q: [0; MAXARMS],
+            sens_adr: [0; MAXARMS],
+            sens_site: [0; MAXARMS],
             neq: 0,
             eq_rows: [0; MAXEQ],
-            finger: [0; 2],
+            finger: [0; MAXARMS],
             rigid: 0,
-            torque_adr: [0; 2],
+            torque_adr: [0; MAXARMS],
+            arms: 0,
         }
     }
 }

@@ -20,9 +20,9 @@ use std::ffi::c_int;
 use std::cell::Cell;
 
 use crate::mujoco_abi::{
-    address, dm_can_split, dm_max_eq_rows, dm_max_joints, dm_ngeom, dm_nq, dm_nsensordata,
+    address, dm_can_split, dm_max_arms, dm_max_eq_rows, dm_max_joints, dm_ngeom, dm_nq, dm_nsensordata,
     dm_nsite, dm_nu, dm_nv, dm_period, dm_read, dm_state, fill, ints, last_error, loaded, DmPlant,
-    TimerGuard, MAXEQ, MAXJ,
+    TimerGuard, MAXARMS, MAXEQ, MAXJ,
 };
 use crate::stops::{interrupted, raise_stop, record_stop};
 use dualarm_core::geometry::GraspType;
@@ -60,6 +60,7 @@ fn plant(
     // SAFETY: constants.
     debug_assert_eq!(unsafe { dm_max_joints() } as usize, MAXJ);
     debug_assert_eq!(unsafe { dm_max_eq_rows() } as usize, MAXEQ);
+    debug_assert_eq!(unsafe { dm_max_arms() } as usize, MAXARMS);
     let qadr = ints(layout, "qadr")?;
     let vadr = ints(layout, "vadr")?;
     let acts = ints(layout, "acts")?;
@@ -91,15 +92,15 @@ fn plant(
     match variant.as_str() {
         "pads" => {
             p.variant = 0;
-            fill(&mut p.pad_q, &ints(layout, "pad_q")?, "pad_q", nq)?;
+            let pads = ints(layout, "pad_q")?;
+            p.arms = arms_of(pads.len(), "pad_q")?;
+            fill(&mut p.pad_q, &pads, "pad_q", nq)?;
             let adr = ints(layout, "sens_adr")?;
+            same_count(adr.len(), pads.len(), "sens_adr")?;
             fill(&mut p.sens_adr, &adr, "sens_adr", (nsd - 2).max(0))?;
-            fill(
-                &mut p.sens_site,
-                &ints(layout, "sens_site")?,
-                "sens_site",
-                nsite,
-            )?;
+            let sites = ints(layout, "sens_site")?;
+            same_count(sites.len(), pads.len(), "sens_site")?;
+            fill(&mut p.sens_site, &sites, "sens_site", nsite)?;
             let rows = ints(layout, "eq_rows")?;
             fill(&mut p.eq_rows, &rows, "eq_rows", i32::MAX)?;
             p.neq = rows.len() as c_int;
@@ -109,6 +110,7 @@ fn plant(
             match (grasp.map(GraspType::has_moment), torque) {
                 (Some(true), Some(t)) => {
                     let t: Vec<c_int> = t.extract()?;
+                    same_count(t.len(), pads.len(), "torque_adr")?;
                     fill(&mut p.torque_adr, &t, "torque_adr", (nsd - 2).max(0))?;
                     p.rigid = 1;
                 }
@@ -125,7 +127,9 @@ fn plant(
         }
         "contact" => {
             p.variant = 1;
-            fill(&mut p.finger, &ints(layout, "finger")?, "finger", ngeom)?;
+            let fingers = ints(layout, "finger")?;
+            p.arms = arms_of(fingers.len(), "finger")?;
+            fill(&mut p.finger, &fingers, "finger", ngeom)?;
         }
         other => {
             return Err(PyValueError::new_err(format!(
@@ -134,6 +138,28 @@ fn plant(
         }
     }
     Ok(p)
+}
+
+/// The arms a layout's `what` (one entry per contact) says: 2..=[`MAXARMS`], else a named error.
+fn arms_of(len: usize, what: &str) -> PyResult<c_int> {
+    if (2..=MAXARMS).contains(&len) {
+        Ok(len as c_int)
+    } else {
+        Err(PyValueError::new_err(format!(
+            "native layout: {what}: {len} contacts, expected 2..={MAXARMS}"
+        )))
+    }
+}
+
+/// A layout field with one entry per contact: `len` must be the pads' count.
+fn same_count(len: usize, pads: usize, what: &str) -> PyResult<()> {
+    if len == pads {
+        Ok(())
+    } else {
+        Err(PyValueError::new_err(format!(
+            "native layout: {what}: {len} entries for {pads} pads"
+        )))
+    }
 }
 
 /// Run `steps` control periods of `controller` (a `dualarm._core.Controller`, recording) on
@@ -146,7 +172,7 @@ fn plant(
 /// per period; `split` uses the split first substep (the Python loop's, bit for bit);
 /// `clear_timer` clears MuJoCo's profiling-timer callback `mjcb_time` for the run (it only
 /// feeds `data.timer`; restored afterwards). Returns a dict: `rows` (periods the controller
-/// recorded), `delta` (periods x 2, m), `residual` (m), and `failure` (None, or a string for a
+/// recorded), `delta` (periods x contacts, m), `residual` (m), and `failure` (None, or a string for a
 /// controller refusal or divergence), `warning` (None or `(index, period, t, lastinfo)`),
 /// `error` (None or `(period, t, message)`). A Python exception raised inside the run (a
 /// user's controller interrupted, a MuJoCo callback raising) is re-raised.
@@ -191,7 +217,7 @@ pub fn mujoco_run<'py>(
             p: &p,
             split,
             k: 0,
-            delta: Cell::new([0.0; 2]),
+            delta: Cell::new([0.0; MAXARMS]),
             residual: Cell::new(0.0),
         };
         let (scenario, inner) = parts;
@@ -213,16 +239,16 @@ struct MujocoPlant<'a> {
     split: bool,
     /// Periods stepped.
     k: usize,
-    /// What the last `measure` read beside the measurement.
-    delta: Cell<[f64; 2]>,
+    /// What the last `measure` read beside the measurement (one penetration per contact).
+    delta: Cell<[f64; MAXARMS]>,
     residual: Cell<f64>,
 }
 
 impl Plant for MujocoPlant<'_> {
     fn measure(&mut self, meas: &mut Measurement) -> Result<(), Stop> {
         let n = self.p.n as usize;
-        let (mut x, mut v, mut f) = ([0.0; MAXJ + 3], [0.0; MAXJ + 3], [0.0; 6]);
-        let (mut dl, mut r, mut t) = ([0.0; 2], 0.0, 0.0);
+        let (mut x, mut v, mut f) = ([0.0; MAXJ + 3], [0.0; MAXJ + 3], [0.0; 3 * MAXARMS]);
+        let (mut dl, mut r, mut t) = ([0.0; MAXARMS], 0.0, 0.0);
         // SAFETY: p is a checked plant over live objects; the buffers have the sizes read.
         unsafe {
             dm_read(
@@ -253,7 +279,7 @@ impl Plant for MujocoPlant<'_> {
     }
 
     fn delta(&self) -> Vec<f64> {
-        self.delta.get().to_vec()
+        self.delta.get()[..self.p.arms as usize].to_vec()
     }
 
     fn residual(&self) -> f64 {

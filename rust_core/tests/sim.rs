@@ -8,20 +8,34 @@ use dualarm_core::signals::Measurement;
 use dualarm_core::sim::ClosedChain;
 
 fn scenario() -> Scenario {
-    let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/paper_rac.json");
+    scenario_named("paper_rac.json")
+}
+
+/// The paper's pair, or with `paper_three_rac.json` three arms (the third from below).
+fn scenario_named(name: &str) -> Scenario {
+    let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../models").join(name);
     Scenario::load(p).unwrap()
 }
+
+const THREE: &str = "paper_three_rac.json";
 
 /// The paper grasp with joint rates of ~1 rad/s (projected onto the constraints; the object
 /// starts with what the projection gives it, `phi_dot_0`).
 fn moving_plant_with(damping: f64, substeps: usize, phi_dot: [f64; 3]) -> ClosedChain {
-    let mut s = scenario();
+    moving_plant_of(scenario(), damping, substeps, phi_dot)
+}
+
+/// `s`'s grasp with joint rates of ~1 rad/s (the first six as the pair's, then alternating).
+fn moving_plant_of(mut s: Scenario, damping: f64, substeps: usize, phi_dot: [f64; 3]) -> ClosedChain {
     std::sync::Arc::make_mut(&mut std::sync::Arc::make_mut(&mut s.model).contact).d_stiff = damping;
     s.substeps = substeps;
     let mut plant = initial_plant(&s).unwrap();
     let mut meas = Measurement::zeros(&s.model);
     plant.measure(&mut meas);
-    let qd = [0.8, -0.5, 0.3, -0.6, 0.4, 0.9];
+    let pair = [0.8, -0.5, 0.3, -0.6, 0.4, 0.9];
+    let qd: Vec<f64> = (0..meas.q.len())
+        .map(|k| pair.get(k).copied().unwrap_or(if k % 2 == 0 { 0.5 } else { -0.7 }))
+        .collect();
     plant.reset(&meas.q, &qd, meas.pose, phi_dot).unwrap();
     plant
 }
@@ -43,10 +57,14 @@ fn drift(plant: &mut ClosedChain, steps: usize) -> f64 {
 
 #[test]
 fn energy_is_conserved_without_input_or_damping() {
-    let mut plant = moving_plant(0.0);
+    energy_is_conserved(moving_plant(0.0));
+    energy_is_conserved(moving_plant_of(scenario_named(THREE), 0.0, 1, [0.0; 3]));
+}
+
+fn energy_is_conserved(mut plant: ClosedChain) {
     let e0 = plant.energy();
     assert!(e0 > 0.1, "test needs a moving chain, E0 = {e0}");
-    let tau = [0.0; 6];
+    let tau = vec![0.0; plant.nx() - 3];
     let mut worst = 0.0f64;
     let mut resid = 0.0f64;
     for _ in 0..10_000 {
@@ -107,12 +125,17 @@ fn initial_squeeze_force_is_k_delta0_along_the_normal() {
 
 #[test]
 fn each_body_obeys_its_equation_of_motion() {
+    each_body_obeys(scenario());
+    each_body_obeys(scenario_named(THREE));
+}
+
+fn each_body_obeys(s: Scenario) {
     // Over one short step, finite-difference accelerations of each arm satisfy
     // M q_dd + h = tau - J^T f and the object I_o phi_dd = W(actual contact points) F.
-    let s = scenario();
-    let mut plant = moving_plant(5.0);
+    let mut plant = moving_plant_of(s.clone(), 5.0, 1, [0.0; 3]);
     plant.dt = 1e-6;
-    let tau = [1.0, -2.0, 0.5, 0.3, 1.5, -0.7];
+    let nh = s.model.arms.len();
+    let tau: Vec<f64> = (0..3 * nh).map(|k| [1.0, -2.0, 0.5, 0.3, 1.5, -0.7][k % 6]).collect();
     plant.step(&tau).unwrap(); // settle the held torque into the measured forces
     let mut m0 = Measurement::zeros(&s.model);
     plant.measure(&mut m0);
@@ -130,12 +153,14 @@ fn each_body_obeys_its_equation_of_motion() {
         .collect();
     // Forces at the midpoint of the step (first order is enough at 1e-6 s).
     let f: Vec<f64> = m0.f.iter().zip(&m1.f).map(|(a, b)| 0.5 * (a + b)).collect();
-    let arms = [
-        dualarm_core::arm::Arm::new(s.model.arms[0].clone()),
-        dualarm_core::arm::Arm::new(s.model.arms[1].clone()),
-    ];
+    let arms: Vec<_> = s
+        .model
+        .arms
+        .iter()
+        .map(|a| dualarm_core::arm::Arm::new(a.clone()))
+        .collect();
     let pad = s.model.contact.pad_mass;
-    for i in 0..2 {
+    for i in 0..nh {
         let o = 3 * i;
         let q = &q0[o..o + 3];
         let qd = &v0[o..o + 3];
@@ -161,7 +186,7 @@ fn each_body_obeys_its_equation_of_motion() {
     let obj = Object::new(s.model.object.clone());
     let io = obj.inertia_diag();
     let mut wrench = [0.0; 3];
-    for i in 0..2 {
+    for i in 0..nh {
         let tip = arms[i].tip(&q0[3 * i..3 * i + 3]);
         let r = [tip[0] - x_obj[0], tip[1] - x_obj[1]];
         wrench[0] += f[2 * i];
@@ -169,7 +194,7 @@ fn each_body_obeys_its_equation_of_motion() {
         wrench[2] += r[0] * f[2 * i + 1] - r[1] * f[2 * i];
     }
     for c in 0..3 {
-        let lhs = io[c] * acc[6 + c];
+        let lhs = io[c] * acc[3 * nh + c];
         assert!(
             (lhs - wrench[c]).abs() < 1e-3,
             "object axis {c}: {lhs} vs {}",

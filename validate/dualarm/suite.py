@@ -49,6 +49,7 @@ from dualarm.outputs.output_schemas import REPORT_ID as SCHEMA
 from dualarm.outputs.report import ReportWriter
 from dualarm.outputs.staging import check_replaceable
 from dualarm.paths import MODELS, default_out, display_path
+from dualarm.reference import mjcf
 from dualarm.reference.mujoco_plant import READERS, contact_realism, run_mujoco
 from dualarm.reference.settings import RunSettings
 
@@ -197,7 +198,7 @@ def scenario_checks(
     ``L4.default``, or ``L4.default_rigid``, and without the null-motion claims)."""
     say = say or (lambda msg: None)
     ref = RunSettings.from_budgets(tol)
-    if s.model.object.rigid:  # the contact variant builds point contacts only
+    if not mjcf.contact_variant_applies(s.model):  # two arms' point contacts only
         variants = [v for v in variants if v == "pads"]
     kw: dict[str, Any] = {"model": mujoco_model, "mjcf_file": mjcf_file}
     ckw: dict[str, Any] = {"controller": controller}
@@ -578,10 +579,11 @@ def run_cli(args: argparse.Namespace) -> int:
     if scenarios:
         planar_controller = load_optional(spec, scenarios[0], args.in_process)
     for s in scenarios:
-        if s.model.object.rigid and variants == ["contact"]:
+        if not mjcf.contact_variant_applies(s.model) and variants == ["contact"]:
+            what = "a rigid grasp" if s.model.object.rigid else f"{len(s.model.arms)} arms"
             raise ValidationError(
-                f"{s.file}: a rigid grasp: the contact variant builds point contacts only "
-                "(the rigid grasp runs on --variant pads)"
+                f"{s.file}: {what}: the contact variant builds two arms' point contacts only "
+                "(run --variant pads)"
             )
     out = Path(args.out) if args.out else default_out(name)
     check_replaceable(out, "report")  # before any work: never over a user's own folder

@@ -88,15 +88,18 @@ def compiled_parameters(
     rows.append(("object inertia", m.body_inertia[ob][2], model.object.inertia, "kg m^2"))
     if el.variant == "pads":
         c = model.contact
-        for i in (1, 2):
+        a = model.object.half_length
+        for i, (at, _) in enumerate(model.object.sites, start=1):
             j = el.pad_slides[i - 1]
             b = m.jnt_bodyid[j]
             rows.append((f"pad {i} K_stiff", m.jnt_stiffness[j], c["K_stiff"], "N/m"))
             rows.append((f"pad {i} D_stiff", m.dof_damping[m.jnt_dofadr[j]], c["D_stiff"], "N s/m"))
             rows.append((f"pad {i} mass", m.body_mass[b], c["pad_mass"], "kg"))
-            rows.append(
-                (f"pad {i} half_length", abs(m.body_pos[b][0]), model.object.half_length, "m")
-            )
+            if at[1] == 0.0 and abs(at[0]) == a:  # an end face: the pair's distance a
+                rows.append((f"pad {i} half_length", abs(m.body_pos[b][0]), a, "m"))
+            else:
+                rows.append((f"pad {i} site x", m.body_pos[b][0], at[0], "m"))
+                rows.append((f"pad {i} site y", m.body_pos[b][1], at[1], "m"))
             rows.append(
                 (
                     f"pad {i} delta_0",
@@ -233,13 +236,14 @@ def object_check(
         pts = obj.contact_points(phi)
         w = obj.task_dim  # rigid: force and moment per contact
         nb = obj.n_internal
-        f = rng.uniform(-10.0, 10.0, 2 * w)
+        nh = len(model.arms)
+        f = rng.uniform(-10.0, 10.0, nh * w)
         for forces, err_kind in (
             (f, "W"),
             (obj.internal_basis(phi[2]) @ rng.uniform(-10, 10, nb), "WB"),
         ):
             qfrc[:] = 0.0
-            for i in range(2):
+            for i in range(nh):
                 force = np.array([forces[w * i], forces[w * i + 1], 0.0])
                 torque = np.array([0.0, 0.0, forces[w * i + 2] if w == 3 else 0.0])
                 point = np.array([pts[i, 0], pts[i, 1], 0.0])
@@ -255,8 +259,9 @@ def object_inertia_check(
     model: Model, m: mujoco.MjModel, d: mujoco.MjData, el: Elements
 ) -> dict[str, float]:
     """The object's 3x3 block of ``mj_fullM`` (pads at their springs' rest) against the Rust
-    model's object with the two pad masses it carries in ``pads``: ``diag(m_o + 2 m_pad,
-    m_o + 2 m_pad, I_o + 2 m_pad a^2)`` (kg, kg m^2)."""
+    model's object with the pad masses it carries in ``pads``: ``diag(m_o + n m_pad,
+    m_o + n m_pad, I_o + m_pad sum |d_i|^2 + n I_pad)`` (kg, kg m^2; two arms at the end faces:
+    ``I_o + 2 m_pad a^2``)."""
     jx = el.object_vadr()
     variant = el.variant
     mujoco.mj_resetDataKeyframe(m, d, 0)
@@ -268,9 +273,9 @@ def object_inertia_check(
     obj, c = model.object, model.contact
     mp = c["pad_mass"] if variant == "pads" else 0.0
     ip = c["pad_inertia"] if variant == "pads" and obj.rigid else 0.0
-    want = np.diag(
-        [obj.mass + 2 * mp, obj.mass + 2 * mp, obj.inertia + 2 * mp * obj.half_length**2 + 2 * ip]
-    )
+    nh = len(model.arms)
+    r2 = sum(at[0] * at[0] + at[1] * at[1] for at, _ in obj.sites)
+    want = np.diag([obj.mass + nh * mp, obj.mass + nh * mp, obj.inertia + mp * r2 + nh * ip])
     return {"object.M": float(np.max(np.abs(full[np.ix_(jx, jx)] - want)))}
 
 
@@ -302,23 +307,24 @@ def pad_check(
         d.qvel[:] = 0.0
         mujoco.mj_kinematics(m, d)
         pts = model.object.contact_points(phi)
-        for i in range(2):
+        nh = len(sites)
+        for i in range(nh):
             err_p = max(err_p, float(np.max(np.abs(d.site_xpos[sites[i]][:2] - pts[i]))))
-        delta = rng.uniform(-2e-3, 2e-3, 2)
-        rate = rng.uniform(-0.1, 0.1, 2)
+        delta = rng.uniform(-2e-3, 2e-3, nh)
+        rate = rng.uniform(-0.1, 0.1, nh)
         d.qpos[pq] = delta
         d.qvel[pv] = rate
         mujoco.mj_forward(m, d)
         want = -(c["K_stiff"] * delta + c["D_stiff"] * rate)
         err_k = max(err_k, float(np.max(np.abs(d.qfrc_passive[pv] - want))))
         if rigid:  # shear (m) and rotation (rad) springs of each pad
-            dis = rng.uniform(-2e-3, 2e-3, 4)
-            rr = rng.uniform(-0.1, 0.1, 4)
+            dis = rng.uniform(-2e-3, 2e-3, 2 * nh)
+            rr = rng.uniform(-0.1, 0.1, 2 * nh)
             d.qpos[rq] = dis
             d.qvel[rv] = rr
             mujoco.mj_forward(m, d)
-            k = np.array([c["K_shear"], c["K_rot"]] * 2)
-            dd = np.array([c["D_shear"], c["D_rot"]] * 2)
+            k = np.array([c["K_shear"], c["K_rot"]] * nh)
+            dd = np.array([c["D_shear"], c["D_rot"]] * nh)
             err_r = max(err_r, float(np.max(np.abs(d.qfrc_passive[rv] + k * dis + dd * rr))))
         mujoco.mj_fullM(m, d, full)
         err_m = max(err_m, float(np.max(np.abs(np.diag(full)[pv] - c["pad_mass"]))))

@@ -131,6 +131,7 @@ class Elements:
         if key < 0:
             raise ModelError(f"{where}: grasp: no such keyframe (the initial grasp)")
         state = tuple(j for arm in arms for j in arm) + obj
+        hands = range(1, len(model.arms) + 1)
         base = cls(
             where=where,
             variant=variant,
@@ -138,7 +139,7 @@ class Elements:
             object_joints=obj,
             object_body=ob,
             actuators=tuple(acts),
-            tip_sites=tuple(element_id(m, "site", f"arm{i}_tip", where) for i in (1, 2)),
+            tip_sites=tuple(element_id(m, "site", f"arm{i}_tip", where) for i in hands),
             key=key,
             qadr=_qadr(m, state),
             vadr=_vadr(m, state),
@@ -146,18 +147,18 @@ class Elements:
         if variant == "contact":
             return replace(
                 base,
-                fingers=tuple(element_id(m, "geom", f"arm{i}_finger", where) for i in (1, 2)),
+                fingers=tuple(element_id(m, "geom", f"arm{i}_finger", where) for i in hands),
                 object_geom=element_id(m, "geom", "object_geom", where),
             )
-        slides = _joints(m, [(f"pad{i}_slide", slide) for i in (1, 2)], where)
-        grips = tuple(element_id(m, "equality", f"grip{i}", where) for i in (1, 2))
-        sites = tuple(element_id(m, "site", f"pad{i}_site", where) for i in (1, 2))
+        slides = _joints(m, [(f"pad{i}_slide", slide) for i in hands], where)
+        grips = tuple(element_id(m, "equality", f"grip{i}", where) for i in hands)
+        sites = tuple(element_id(m, "site", f"pad{i}_site", where) for i in hands)
         force = _sensors(m, "force", mujoco.mjtSensor.mjSENS_FORCE, sites, where)
         rigid = model.object.rigid
         springs = (
             _joints(
                 m,
-                [(f"pad{i}_{k}", t) for i in (1, 2) for k, t in (("shear", slide), ("rot", hinge))],
+                [(f"pad{i}_{k}", t) for i in hands for k, t in (("shear", slide), ("rot", hinge))],
                 where,
             )
             if rigid
@@ -214,7 +215,9 @@ def _sensors(
     m: mujoco.MjModel, kind: str, stype: int, sites: tuple[int, ...], where: str
 ) -> tuple[int, ...]:
     """Ids of the sensors ``pad{i}_<kind>`` of type ``stype``, each on ``sites[i - 1]``."""
-    ids = tuple(element_id(m, "sensor", f"pad{i}_{kind}", where) for i in (1, 2))
+    ids = tuple(
+        element_id(m, "sensor", f"pad{i}_{kind}", where) for i in range(1, len(sites) + 1)
+    )
     for i, sid in enumerate(ids, start=1):
         if m.sensor_type[sid] != stype:
             raise ModelError(f"{where}: pad{i}_{kind}: not a {kind} sensor")

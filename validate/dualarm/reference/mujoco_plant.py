@@ -226,7 +226,7 @@ class PadsReader:
         sensors: ``[f1x, f1y, n1, f2x, f2y, n2]``."""
         fw, el = self._fw, self.el
         w = self.task_dim
-        for i in range(2):
+        for i in range(len(el.force_adr)):
             sd = d.sensordata[el.force_adr[i] : el.force_adr[i] + 3]
             mujoco.mju_mulMatVec3(fw, d.site_xmat[el.pad_sites[i]], sd)
             out[w * i : w * i + 2] = -fw[:2]
@@ -362,7 +362,7 @@ class MujocoPlant:
         self.reader: PadsReader | ContactReader = READERS[variant](self.el, phys.object)
         if connect_scale != 1.0:
             self.reader.scale_connect(self.m, connect_scale)
-        self._f4 = np.zeros(2 * phys.object.task_dim)
+        self._f4 = np.zeros(len(phys.arms) * phys.object.task_dim)
         self.reset()
 
     # -- state -----------------------------------------------------------------------------
