@@ -227,6 +227,7 @@ def scenario_checks(
     rust_half = closed_loop.rust_half_run(s, controller) if variants or twin else None
     lkw: dict[str, Any] = {
         "half_length": a,
+        "moments": [n.startswith(("bending", "torsion")) for n in s.model.object.internal_names],
         "kappa": s.kappa,
         "k_noise": float(tol["L3"]["pads"]["k"]),
     }

@@ -23,6 +23,7 @@ does not lower the manipulability, and is named so (``null motion keeps w vs kap
 """
 
 from __future__ import annotations
+from collections.abc import Sequence
 
 from typing import Any
 
@@ -39,17 +40,22 @@ def budgets(l4: dict[str, Any], name: str, rigid: bool, user: bool = False) -> d
     return result
 
 
-def v_i_error(tr: dict[str, Any], half_length: float = 1.0) -> np.ndarray:
+def v_i_error(
+    tr: dict[str, Any], half_length: float = 1.0, moments: Sequence[bool] | None = None
+) -> np.ndarray:
     """Per period, the largest internal-force error relative to the compression setpoint:
-    ``max_c |V_I,c - V_Id,c| / s_c`` with ``s_c = |V_Id,0|`` for the compression and (rigid
-    grasp) the shear, and ``|V_Id,0| a`` for the bending moment (the moment the compression
-    makes at a contact's distance ``a``). For a point grasp ``|V_I - V_Id| / V_Id``."""
+    ``max_c |V_I,c - V_Id,c| / s_c`` with ``s_c = |V_Id,0|`` for a force (a compression, a
+    shear) and ``|V_Id,0| a`` for a moment (the moment the compression makes at a contact's
+    distance ``a``). ``moments`` says which components are moments (the object's
+    ``internal_names``: bending, torsion); None: the pair's rigid layout, the third
+    (bending). For a point grasp of two arms ``|V_I - V_Id| / V_Id``."""
     vi = np.asarray(tr["V_I"]).reshape(len(tr["t"]), -1)
     vd = np.asarray(tr["V_Id"]).reshape(len(tr["t"]), -1)
     ref = np.maximum(np.abs(vd[:, 0]), 1e-12)
     rel = np.abs(vi[:, 0] - vd[:, 0]) / ref
     for c in range(1, vi.shape[1]):
-        s = ref * (half_length if c == 2 else 1.0)
+        moment = c == 2 if moments is None else moments[c]
+        s = ref * (half_length if moment else 1.0)
         rel = np.maximum(rel, np.abs(vi[:, c] - vd[:, c]) / s)
     result: np.ndarray = rel
     return result
@@ -78,6 +84,7 @@ def l4_checks(
     gate: bool = True,
     null_claims: bool = True,
     half_length: float = 1.0,
+    moments: Sequence[bool] | None = None,
     kappa: float = 1.0,
     w_noise: float = 0.0,
     k_noise: float = 3.0,
@@ -86,7 +93,7 @@ def l4_checks(
     ``null_claims = False`` (a user's controller) leaves out the claims of the paper's null
     motion (manipulability gain, advantage over ``kappa = 0``, null velocity tracking); arms
     without redundancy (``r = 0``: no null velocity) have no null velocity to track.
-    ``half_length`` (m) scales the bending component of a rigid grasp (:func:`v_i_error`).
+    ``half_length`` (m) scales the moments ``moments`` of a rigid grasp (:func:`v_i_error`).
     ``kappa``: the scenario's null-motion gain (0: the null claims do not apply);
     ``w_noise``: the relative step-halving change of ``w_end`` on this plant, ``k_noise`` its
     factor (module doc: the margin of "beats")."""
@@ -117,7 +124,7 @@ def l4_checks(
         "|e_xy| at t_end",
     )
     add("final angle error", float(abs(e[2])), b["final_angle"], "rad", "|e_theta| at t_end")
-    rel = v_i_error(tr, half_length)
+    rel = v_i_error(tr, half_length, moments)
     mask = tr["t"] >= b["V_I_settle_time"] - 1e-12
     if not mask.any():
         na(

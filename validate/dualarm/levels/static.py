@@ -261,7 +261,8 @@ def object_inertia_check(
     """The object's 3x3 block of ``mj_fullM`` (pads at their springs' rest) against the Rust
     model's object with the pad masses it carries in ``pads``: ``diag(m_o + n m_pad,
     m_o + n m_pad, I_o + m_pad sum |d_i|^2 + n I_pad)`` (kg, kg m^2; two arms at the end faces:
-    ``I_o + 2 m_pad a^2``)."""
+    ``I_o + 2 m_pad a^2``) and the coupling ``-m_pad sum r_y``, ``m_pad sum r_x`` of the pads'
+    world offsets ``r_i``."""
     jx = el.object_vadr()
     variant = el.variant
     mujoco.mj_resetDataKeyframe(m, d, 0)
@@ -276,6 +277,11 @@ def object_inertia_check(
     nh = len(model.arms)
     r2 = sum(at[0] * at[0] + at[1] * at[1] for at, _ in obj.sites)
     want = np.diag([obj.mass + nh * mp, obj.mass + nh * mp, obj.inertia + mp * r2 + nh * ip])
+    # the pads' coupling of translation and turn at the keyframe's angle: -m_pad sum r_y,
+    # m_pad sum r_x (0 for two end faces: their offsets cancel)
+    r = obj.contact_points([0.0, 0.0, float(d.qpos[el.object_qadr()[2]])])
+    want[0, 2] = want[2, 0] = -mp * float(np.sum(r[:, 1]))
+    want[1, 2] = want[2, 1] = mp * float(np.sum(r[:, 0]))
     return {"object.M": float(np.max(np.abs(full[np.ix_(jx, jx)] - want)))}
 
 

@@ -213,20 +213,26 @@ def controller_figure(
     joints = [f"arm{i + 1} j{k + 1}" for i, a in enumerate(model.arms) for k in range(a.n)]
     pair(0, 1, "tau", "(b) joint torques", "N m", labels=joints)
     vid = np.asarray(rust["V_Id"][:n]).reshape(n, -1)
-    if model.object.rigid:  # every component against its own setpoint
+    if model.object.n_internal > 1:  # every component against its own setpoint
 
         def setpoints(a: Any) -> None:
-            for c in range(3):
+            for c in range(vid.shape[1]):
                 a.plot(t, vid[:, c], ":", color="k", lw=0.8)
 
+        rigid = model.object.rigid
         pair(
             0,
             2,
             "V_I",
-            "(c) internal force: compression, shear (N), bending (N m)",
-            "N, N m",
+            "(c) internal force: "
+            + (
+                "compression, shear (N), bending (N m)"
+                if rigid and len(model.arms) == 2
+                else "the linkage's components (N" + (", N m)" if rigid else ")")
+            ),
+            "N, N m" if rigid else "N",
             extra=setpoints,
-            labels=["compression", "shear", "bending"],
+            labels=model.object.internal_names,
         )
     else:
         pair(
@@ -248,7 +254,7 @@ def controller_figure(
         "_d_panel",
         "(d) object deformation and position error",
         "mm",
-        labels=["delta_1", "delta_2", "|e_xy|"],
+        labels=[f"delta_{i + 1}" for i in range(len(model.arms))] + ["|e_xy|"],
     )
     pair(2, 1, "qd", "(e) joint velocities", "rad/s", labels=joints)
     pair(
@@ -328,7 +334,8 @@ def animation_gif(
     allx = np.concatenate([np.array(a.base)[:1] for a in model.arms])
     reach = max(sum(a.lengths) for a in model.arms)
     ax.set_xlim(allx.min() - 0.1 * reach, allx.max() + 0.1 * reach)
-    ax.set_ylim(-0.15 * reach, 1.05 * reach)
+    low = min([0.0] + [a.base[1] for a in model.arms])
+    ax.set_ylim(low - 0.15 * reach, 1.05 * reach)
     ax.set_aspect("equal")
     ax.set_xlabel("x [m]", fontsize=8)
     ax.set_ylabel("y [m]", fontsize=8)
