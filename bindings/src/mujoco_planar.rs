@@ -20,9 +20,9 @@ use std::ffi::c_int;
 use std::cell::Cell;
 
 use crate::mujoco_abi::{
-    address, dm_can_split, dm_max_arms, dm_max_eq_rows, dm_max_joints, dm_ngeom, dm_nq, dm_nsensordata,
-    dm_nsite, dm_nu, dm_nv, dm_period, dm_read, dm_state, fill, ints, last_error, loaded, DmPlant,
-    TimerGuard, MAXARMS, MAXEQ, MAXJ,
+    address, dm_can_split, dm_max_arms, dm_max_eq_rows, dm_max_joints, dm_ngeom, dm_nq,
+    dm_nsensordata, dm_nsite, dm_nu, dm_nv, dm_period, dm_read, dm_state, fill, ints, last_error,
+    loaded, DmPlant, TimerGuard, MAXARMS, MAXEQ, MAXJ,
 };
 use crate::stops::{interrupted, raise_stop, record_stop};
 use dualarm_core::geometry::GraspType;

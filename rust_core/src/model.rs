@@ -925,12 +925,14 @@ impl Reader<'_> {
             .iter()
             .map(|s| nalgebra::Vector3::new(s.at[0], s.at[1], 0.0))
             .collect();
-        crate::linkage::Linkage::new(Dim::Plane, grasp, &hands, self.file).map_err(|e| match e {
-            Error::Model { value, reason, .. } => {
-                self.err("object.contacts", Some(cv), format!("{reason} ({value})"))
-            }
-            other => other,
-        })?;
+        crate::linkage::Linkage::new(Dim::Plane, grasp, &hands, self.file).map_err(
+            |e| match e {
+                Error::Model { value, reason, .. } => {
+                    self.err("object.contacts", Some(cv), format!("{reason} ({value})"))
+                }
+                other => other,
+            },
+        )?;
         Ok(Some(sites))
     }
 
@@ -1172,16 +1174,35 @@ impl Reader<'_> {
         };
         let fv = self.field(root, "", "force")?;
         self.known_keys(fv, "force", &schema::names(schema::FORCE))?;
-        let obj = crate::object::Object::new(model.object.clone());
-        let nb = obj.n_internal();
+        let sites = model.object.sites();
+        let grasp = model.object.grasp;
+        // three or more arms: the virtual linkage's components (the object's B)
+        let linkage = match sites.len() {
+            2 => None,
+            _ => {
+                let hands: Vec<nalgebra::Vector3<f64>> = sites
+                    .iter()
+                    .map(|s| nalgebra::Vector3::new(s.at[0], s.at[1], 0.0))
+                    .collect();
+                Some(crate::linkage::Linkage::new(
+                    Dim::Plane,
+                    grasp,
+                    &hands,
+                    &model.file,
+                )?)
+            }
+        };
+        let nb = linkage
+            .as_ref()
+            .map_or(grasp.n_internal(Dim::Plane), |l| l.len());
         let v_id = self.nums_at(fv, "force", "V_Id", Some(nb))?;
-        if obj.hands() > 2 {
+        if let Some(l) = &linkage {
             // each contact's normal force of F = B V_Id (object frame) must push
-            let mut b = nalgebra::DMatrix::zeros(obj.wrench_len(), nb);
-            obj.internal_basis_into(0.0, &mut b);
+            let mut b = nalgebra::DMatrix::zeros(l.wrench_len(), nb);
+            l.basis(&nalgebra::Matrix3::identity(), &mut b);
             let f = &b * nalgebra::DVector::from_column_slice(&v_id);
-            let m = obj.m();
-            for (i, site) in obj.sites().iter().enumerate() {
+            let m = grasp.per_hand(Dim::Plane);
+            for (i, site) in sites.iter().enumerate() {
                 let push = f[i * m] * site.normal[0] + f[i * m + 1] * site.normal[1];
                 if !(push > 0.0) {
                     return Err(self.err(

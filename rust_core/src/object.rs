@@ -118,7 +118,10 @@ impl Object {
         let (s, c) = phi[2].sin_cos();
         let ContactSite { at, normal } = self.sites[i];
         let d = [at[0] + depth * normal[0], at[1] + depth * normal[1]];
-        [phi[0] + (c * d[0] - s * d[1]), phi[1] + (s * d[0] + c * d[1])]
+        [
+            phi[0] + (c * d[0] - s * d[1]),
+            phi[1] + (s * d[0] + c * d[1]),
+        ]
     }
 
     /// Generalised inertia `I_o = diag(m_o, m_o, I_o)` (kg, kg, kg m^2).
@@ -176,7 +179,10 @@ impl Object {
     /// columns ([`crate::linkage`]). `V_I = (B^T B)^-1 B^T F` is then in N (and N m).
     pub fn internal_basis_into(&self, theta: f64, out: &mut DMatrix<f64>) {
         if let Some(l) = &self.linkage {
-            l.basis(&Rotation3::from_axis_angle(&Vector3::z_axis(), theta).into_inner(), out);
+            l.basis(
+                &Rotation3::from_axis_angle(&Vector3::z_axis(), theta).into_inner(),
+                out,
+            );
             return;
         }
         let (s, c) = theta.sin_cos();

@@ -212,13 +212,15 @@ pub fn simulate_with(
 ) -> Result<Trace> {
     let links = |m: &crate::model::Model| m.arms.iter().map(|a| a.n()).collect::<Vec<_>>();
     if links(plant_model) != links(&s.model) {
-        let l = links(plant_model).iter().map(|n| n.to_string()).collect::<Vec<_>>();
+        let l = links(plant_model)
+            .iter()
+            .map(|n| n.to_string())
+            .collect::<Vec<_>>();
         return Err(crate::Error::Model {
             file: plant_model.file.clone(),
             path: "arms".into(),
             value: format!("{} links", l.join(" + ")),
-            reason: "the plant model must have as many arms and links as the controller's"
-                .into(),
+            reason: "the plant model must have as many arms and links as the controller's".into(),
         });
     }
     if plant_model.object.grasp != s.model.object.grasp {

@@ -651,7 +651,9 @@ impl ClosedChain {
     pub fn residual(&self) -> f64 {
         self.contacts[1..]
             .iter()
-            .fold(self.contacts[0].residual.abs(), |m, c| m.max(c.residual.abs()))
+            .fold(self.contacts[0].residual.abs(), |m, c| {
+                m.max(c.residual.abs())
+            })
     }
 }
 

@@ -13,7 +13,9 @@ fn scenario() -> Scenario {
 
 /// The paper's pair, or with `paper_three_rac.json` three arms (the third from below).
 fn scenario_named(name: &str) -> Scenario {
-    let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../models").join(name);
+    let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../models")
+        .join(name);
     Scenario::load(p).unwrap()
 }
 
@@ -26,7 +28,12 @@ fn moving_plant_with(damping: f64, substeps: usize, phi_dot: [f64; 3]) -> Closed
 }
 
 /// `s`'s grasp with joint rates of ~1 rad/s (the first six as the pair's, then alternating).
-fn moving_plant_of(mut s: Scenario, damping: f64, substeps: usize, phi_dot: [f64; 3]) -> ClosedChain {
+fn moving_plant_of(
+    mut s: Scenario,
+    damping: f64,
+    substeps: usize,
+    phi_dot: [f64; 3],
+) -> ClosedChain {
     std::sync::Arc::make_mut(&mut std::sync::Arc::make_mut(&mut s.model).contact).d_stiff = damping;
     s.substeps = substeps;
     let mut plant = initial_plant(&s).unwrap();
@@ -34,7 +41,11 @@ fn moving_plant_of(mut s: Scenario, damping: f64, substeps: usize, phi_dot: [f64
     plant.measure(&mut meas);
     let pair = [0.8, -0.5, 0.3, -0.6, 0.4, 0.9];
     let qd: Vec<f64> = (0..meas.q.len())
-        .map(|k| pair.get(k).copied().unwrap_or(if k % 2 == 0 { 0.5 } else { -0.7 }))
+        .map(|k| {
+            pair.get(k)
+                .copied()
+                .unwrap_or(if k % 2 == 0 { 0.5 } else { -0.7 })
+        })
         .collect();
     plant.reset(&meas.q, &qd, meas.pose, phi_dot).unwrap();
     plant
@@ -135,7 +146,9 @@ fn each_body_obeys(s: Scenario) {
     let mut plant = moving_plant_of(s.clone(), 5.0, 1, [0.0; 3]);
     plant.dt = 1e-6;
     let nh = s.model.arms.len();
-    let tau: Vec<f64> = (0..3 * nh).map(|k| [1.0, -2.0, 0.5, 0.3, 1.5, -0.7][k % 6]).collect();
+    let tau: Vec<f64> = (0..3 * nh)
+        .map(|k| [1.0, -2.0, 0.5, 0.3, 1.5, -0.7][k % 6])
+        .collect();
     plant.step(&tau).unwrap(); // settle the held torque into the measured forces
     let mut m0 = Measurement::zeros(&s.model);
     plant.measure(&mut m0);

@@ -573,8 +573,8 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument(
         "--suite",
         default="paper",
-        help="paper | rigid | all (paper + rigid + spatial) | spatial (3-D) | arms (3-D: "
-        "three arms, two from one robot file)",
+        help="paper | rigid | three (planar: three arms) | all (paper + rigid + spatial) | "
+        "spatial (3-D) | arms (3-D: three arms, two from one robot file)",
     )
     v.add_argument("--scene", default=None, help="3-D: the scene file the --scenario files run on")
     v.add_argument(

@@ -66,6 +66,14 @@ SUITES = {
         "paper_rigid3_impedance.json",
     ],
 }
+# three arms in the plane (object.contacts: the pair at the end faces, a third from below),
+# point and rigid grasps; a suite of its own (~30 s), not in "all"
+SUITES["three"] = [
+    "paper_three_rac.json",
+    "paper_three_impedance.json",
+    "paper_rigid_three_rac.json",
+    "paper_rigid_three_impedance.json",
+]
 SUITES["all"] = SUITES["paper"] + SUITES["rigid"]
 #: The suites whose report also holds the 3-D suite (``--suite spatial``'s scenes and
 #: scenarios, :mod:`dualarm.spatial.spatial_suite`), in the same report.

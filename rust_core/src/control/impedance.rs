@@ -21,9 +21,9 @@
 use crate::control::{
     check_measurement, Controller, Diagnostics, Kinematics, Measurement, References, NB_MAX,
 };
-use crate::spatial_object::MAX_HANDS;
 use crate::error::Result;
 use crate::model::{ImpedanceGains, Scenario};
+use crate::spatial_object::MAX_HANDS;
 
 /// Each hand's world angle relative to the object at the model's initial grasp, rad (the last
 /// link's world angle of the grasp rule minus the object's angle; 0 for a point grasp).

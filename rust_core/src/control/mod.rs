@@ -29,11 +29,11 @@ use crate::geometry::{Dim, GraspType};
 use std::sync::Arc;
 
 use crate::model::{ContactParams, ControllerParams, Model, Scenario, SingularOptions, MAX_LINKS};
-use crate::spatial_object::MAX_HANDS;
 use crate::object::Object;
 /// The controller trait (the loop's, of both dimensions: [`crate::signals::Controller`]).
 pub use crate::signals::Controller;
 use crate::signals::{Diagnostics, Measurement};
+use crate::spatial_object::MAX_HANDS;
 use crate::trajectory::{ForceProfile, ObjectPath, ObjectRef};
 
 pub use impedance::Impedance;
@@ -356,7 +356,16 @@ impl Kinematics {
             grad[i] = &self.ev[i].grad[..];
             hqs[i] = &hq[i][..self.ns[i]];
         }
-        decompose::null_terms(&self.dec, qd, &grad[..nh], &hqs[..nh], kappa, n_dot, n_dot_d, ndd_d);
+        decompose::null_terms(
+            &self.dec,
+            qd,
+            &grad[..nh],
+            &hqs[..nh],
+            kappa,
+            n_dot,
+            n_dot_d,
+            ndd_d,
+        );
     }
 
     /// Torques of eq. (11)'s frame from task acceleration `pdd` (`2m`), null acceleration `nn`
@@ -367,7 +376,16 @@ impl Kinematics {
         for (i, a) in arms.iter_mut().enumerate().take(self.hands()) {
             *a = ev(i);
         }
-        decompose::torques(&self.dec, qd, pdd, &self.jdqd, nn, f_cmd, &arms[..self.hands()], tau);
+        decompose::torques(
+            &self.dec,
+            qd,
+            pdd,
+            &self.jdqd,
+            nn,
+            f_cmd,
+            &arms[..self.hands()],
+            tau,
+        );
     }
 }
 

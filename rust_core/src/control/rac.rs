@@ -20,9 +20,9 @@
 use crate::control::{
     check_measurement, Controller, Diagnostics, Kinematics, Measurement, References, NB_MAX,
 };
-use crate::spatial_object::MAX_HANDS;
 use crate::error::Result;
 use crate::model::{RacGains, Scenario};
+use crate::spatial_object::MAX_HANDS;
 use crate::trajectory::wrap;
 
 /// The RAC controller (eq. 12).

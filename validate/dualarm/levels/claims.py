@@ -23,8 +23,8 @@ does not lower the manipulability, and is named so (``null motion keeps w vs kap
 """
 
 from __future__ import annotations
-from collections.abc import Sequence
 
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np

@@ -215,9 +215,7 @@ def _sensors(
     m: mujoco.MjModel, kind: str, stype: int, sites: tuple[int, ...], where: str
 ) -> tuple[int, ...]:
     """Ids of the sensors ``pad{i}_<kind>`` of type ``stype``, each on ``sites[i - 1]``."""
-    ids = tuple(
-        element_id(m, "sensor", f"pad{i}_{kind}", where) for i in range(1, len(sites) + 1)
-    )
+    ids = tuple(element_id(m, "sensor", f"pad{i}_{kind}", where) for i in range(1, len(sites) + 1))
     for i, sid in enumerate(ids, start=1):
         if m.sensor_type[sid] != stype:
             raise ModelError(f"{where}: pad{i}_{kind}: not a {kind} sensor")

@@ -24,8 +24,9 @@ Variants (README, "Your own MJCF" and "The gate"):
     cone), with the normal stiffness calibrated to ``K_stiff`` by :func:`calibrated_solref`
     (flat ``solimp`` ``d`` = :data:`CONTACT_D` and ``solref = (-K (1-d) A, -D (1-d) A)``, ``A``
     read from ``efc_R d / (1-d)``). The pad mass rides at each tip as a welded point body, as
-    in the Rust model (two arms only). The sphere rolls on the face when the last link turns, so the contact
-    point moves on the fingertip: one of the ways real contact strays from the ideal model.
+    in the Rust model. Two arms only. The sphere rolls on the face when the last link turns, so
+    the contact point moves on the fingertip: one of the ways real contact strays from the ideal
+    model.
 
 Names other code relies on: joints ``arm{i}_j{k}``, motors ``arm{i}_m{k}``, tip sites
 ``arm{i}_tip`` (i = 1, 2, ...; k = 1..n), body ``object`` with joints ``object_x``, ``object_y``,
