@@ -16,7 +16,7 @@ from dualarm.reference import mjcf
 
 from .conftest import MODELS
 
-THREE = ["paper_three_rac", "paper_three_impedance", "paper_rigid_three_rac", "paper_rigid_three_impedance"]  # fmt: skip
+THREE = [f"{m}_{c}" for m in ("paper_three", "paper_rigid_three") for c in ("rac", "impedance")]
 
 
 def _model_doc() -> dict:
