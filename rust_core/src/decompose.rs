@@ -522,14 +522,14 @@ impl Decomposition {
 ///
 /// Null velocities `n_dot = Z q_dot`, desired `n_dot_d = kappa Z grad w` and the feedforward
 /// `n_dd_d = kappa (Z_dot grad w + Z H_w q_dot)` (per s, per s^2) of the arms `decs`, from the
-/// joint rates `qd`, each arm's manipulability gradient `grad[i]` and `hq[i] = H_w q_dot`
+/// joint rates `qd`, each arm's manipulability gradient `grad(i)` and `hq(i) = H_w q_dot`
 /// (`n_i` each).
 #[allow(clippy::too_many_arguments)]
-pub fn null_terms(
+pub fn null_terms<'a>(
     decs: &[Decomposition],
     qd: &[f64],
-    grad: &[&[f64]],
-    hq: &[&[f64]],
+    grad: impl Fn(usize) -> &'a [f64],
+    hq: impl Fn(usize) -> &'a [f64],
     kappa: f64,
     n_dot: &mut [f64],
     n_dot_d: &mut [f64],
@@ -537,13 +537,14 @@ pub fn null_terms(
 ) {
     let (mut o, mut row) = (0, 0);
     for (i, d) in decs.iter().enumerate() {
+        let (g, h) = (grad(i), hq(i));
         for k in 0..d.n - d.m {
             let (mut nd, mut zg, mut zdg, mut zhq) = (0.0, 0.0, 0.0, 0.0);
             for c in 0..d.n {
                 nd += d.z[(k, c)] * qd[o + c];
-                zg += d.z[(k, c)] * grad[i][c];
-                zdg += d.zdot[(k, c)] * grad[i][c];
-                zhq += d.z[(k, c)] * hq[i][c];
+                zg += d.z[(k, c)] * g[c];
+                zdg += d.zdot[(k, c)] * g[c];
+                zhq += d.z[(k, c)] * h[c];
             }
             n_dot[row + k] = nd;
             n_dot_d[row + k] = kappa * zg;

@@ -402,18 +402,11 @@ impl SpatialKinematics {
         n_dot_d: &mut [f64],
         ndd_d: &mut [f64],
     ) {
-        let k = self.ns.len();
-        let (mut grad, mut hq): ([&[f64]; MAX_HANDS], [&[f64]; MAX_HANDS]) =
-            ([&[]; MAX_HANDS], [&[]; MAX_HANDS]);
-        for i in 0..k {
-            grad[i] = &self.grad[i];
-            hq[i] = &self.hq[i];
-        }
         decompose::null_terms(
             &self.dec,
             qd,
-            &grad[..k],
-            &hq[..k],
+            |i| &self.grad[i][..],
+            |i| &self.hq[i][..],
             kappa,
             n_dot,
             n_dot_d,

@@ -350,17 +350,11 @@ impl Kinematics {
                 }
             }
         }
-        let mut grad: [&[f64]; MAX_HANDS] = [&[]; MAX_HANDS];
-        let mut hqs: [&[f64]; MAX_HANDS] = [&[]; MAX_HANDS];
-        for i in 0..nh {
-            grad[i] = &self.ev[i].grad[..];
-            hqs[i] = &hq[i][..self.ns[i]];
-        }
         decompose::null_terms(
             &self.dec,
             qd,
-            &grad[..nh],
-            &hqs[..nh],
+            |i| &self.ev[i].grad[..],
+            |i| &hq[i][..self.ns[i]],
             kappa,
             n_dot,
             n_dot_d,

@@ -50,24 +50,23 @@ CLASSES = [
 ]
 SIDES = ("mjcf", "rust")
 SIZES = (1e-4, 1e-3, 1e-2)
-#: Which L1 compiled-parameter rows name which model parameter.
-_L1_NAMES = {
-    "pad 1 K_stiff": "K_stiff",
-    "pad 2 K_stiff": "K_stiff",
-    "pad 1 D_stiff": "D_stiff",
-    "pad 2 D_stiff": "D_stiff",
-    "pad 1 mass": "pad mass",
-    "pad 2 mass": "pad mass",
-    "pad 1 half_length": "object half_length",
-    "pad 2 half_length": "object half_length",
-    "pad 1 delta_0": "delta_0",
-    "pad 2 delta_0": "delta_0",
+#: Which L1 compiled-parameter rows of a pad (``pad <i> <row>``, every pad) name which model
+#: parameter.
+_L1_PAD_ROWS = {
+    "K_stiff": "K_stiff",
+    "D_stiff": "D_stiff",
+    "mass": "pad mass",
+    "half_length": "object half_length",
+    "delta_0": "delta_0",
 }
 
 
 def _names(suspect: str, param: str) -> bool:
     """Whether a suspect's label names model parameter ``param``."""
-    return _L1_NAMES.get(suspect, suspect) == param
+    words = suspect.split(" ")
+    if len(words) == 3 and words[0] == "pad" and words[1].isdigit():
+        return _L1_PAD_ROWS.get(words[2], suspect) == param
+    return suspect == param
 
 
 def run_case(task: tuple[Any, ...]) -> dict[str, Any]:
