@@ -45,7 +45,9 @@ def assert_same_trace(a: dict, b: dict) -> None:
 
 
 SUITE_FILES = sorted({f for files in SUITES.values() for f in files})
-RIGID = {f for f in SUITE_FILES if "rigid" in f}  # pads only: the rigid grasp has no contact run
+# pads only: the rigid grasp and three arms have no contact run (and the three arms' native
+# loop is the pair's code over every pad: its reference run is enough)
+RIGID = {f for f in SUITE_FILES if "rigid" in f} | set(SUITES["three"])
 RUNS = (
     [
         (name, variant, sub, scale)

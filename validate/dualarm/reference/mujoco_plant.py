@@ -575,13 +575,14 @@ def run_mujoco(
             rows = k + 1 if recorded else k
             if failure:
                 break
-        delta = np.array(delta_l).reshape(len(delta_l), 2)
+        nh = len(scenario.model.arms)
+        delta = np.array(delta_l).reshape(len(delta_l), nh)
         resid = np.array(resid_l)
         tr = ctrl.trace()
         rows = min(rows, len(tr["t"]))
         out = {k: (v[:rows] if isinstance(v, np.ndarray) else v) for k, v in tr.items()}
         out.pop("aux", None)
-        out["delta"] = np.ascontiguousarray(delta[:rows]).reshape(rows, 2)
+        out["delta"] = np.ascontiguousarray(delta[:rows]).reshape(rows, nh)
         out["residual"] = np.ascontiguousarray(resid[:rows])
         out["failure"] = failure
     t_loop = time.thread_time() - t_loop
@@ -593,10 +594,12 @@ def run_mujoco(
 
 
 def inward_normals(model: Model, theta: float | np.ndarray) -> np.ndarray:
-    """Inward unit normals of the two contacts (world) at orientations ``theta`` (array, rad),
-    shape ``(2, N, 2)``, from the Rust object model (:meth:`dualarm.Object.contact_normals`)."""
+    """Inward unit normals of the contacts (world) at orientations ``theta`` (array, rad),
+    shape ``(contacts, N, 2)``, from the Rust object model
+    (:meth:`dualarm.Object.contact_normals`)."""
     th = np.atleast_1d(np.asarray(theta, dtype=float))
-    nu = np.array([model.object.contact_normals(float(x)) for x in th]).reshape(len(th), 2, 2)
+    nh = len(model.arms)
+    nu = np.array([model.object.contact_normals(float(x)) for x in th]).reshape(len(th), nh, 2)
     return nu.transpose(1, 0, 2)
 
 
