@@ -79,6 +79,21 @@ pub struct ContactSite {
     pub normal: [f64; 2],
 }
 
+/// The virtual linkage ([`crate::linkage::Linkage`]) of planar `grasp` contacts at `sites`
+/// (object frame): the internal-force basis of three or more arms; an error naming `source`
+/// for sites the linkage refuses (two at one point, a number that is not finite).
+pub fn site_linkage(
+    grasp: GraspType,
+    sites: &[ContactSite],
+    source: &str,
+) -> Result<crate::linkage::Linkage> {
+    let hands: Vec<nalgebra::Vector3<f64>> = sites
+        .iter()
+        .map(|s| nalgebra::Vector3::new(s.at[0], s.at[1], 0.0))
+        .collect();
+    crate::linkage::Linkage::new(Dim::Plane, grasp, &hands, source)
+}
+
 impl ObjectParams {
     /// The contact sites in arm order: [`ObjectParams::contacts`], or the two end faces.
     pub fn sites(&self) -> Vec<ContactSite> {
@@ -921,18 +936,12 @@ impl Reader<'_> {
                 normal: [nv[0], nv[1]],
             });
         }
-        let hands: Vec<nalgebra::Vector3<f64>> = sites
-            .iter()
-            .map(|s| nalgebra::Vector3::new(s.at[0], s.at[1], 0.0))
-            .collect();
-        crate::linkage::Linkage::new(Dim::Plane, grasp, &hands, self.file).map_err(
-            |e| match e {
-                Error::Model { value, reason, .. } => {
-                    self.err("object.contacts", Some(cv), format!("{reason} ({value})"))
-                }
-                other => other,
-            },
-        )?;
+        site_linkage(grasp, &sites, self.file).map_err(|e| match e {
+            Error::Model { value, reason, .. } => {
+                self.err("object.contacts", Some(cv), format!("{reason} ({value})"))
+            }
+            other => other,
+        })?;
         Ok(Some(sites))
     }
 
@@ -1177,21 +1186,9 @@ impl Reader<'_> {
         let sites = model.object.sites();
         let grasp = model.object.grasp;
         // three or more arms: the virtual linkage's components (the object's B)
-        let linkage = match sites.len() {
-            2 => None,
-            _ => {
-                let hands: Vec<nalgebra::Vector3<f64>> = sites
-                    .iter()
-                    .map(|s| nalgebra::Vector3::new(s.at[0], s.at[1], 0.0))
-                    .collect();
-                Some(crate::linkage::Linkage::new(
-                    Dim::Plane,
-                    grasp,
-                    &hands,
-                    &model.file,
-                )?)
-            }
-        };
+        let linkage = (sites.len() > 2)
+            .then(|| site_linkage(grasp, &sites, &model.file))
+            .transpose()?;
         let nb = linkage
             .as_ref()
             .map_or(grasp.n_internal(Dim::Plane), |l| l.len());

@@ -17,7 +17,7 @@ use std::sync::Arc;
 
 use crate::geometry::{Dim, GraspType};
 use crate::linkage::Linkage;
-use crate::model::{ContactSite, ObjectParams};
+use crate::model::{site_linkage, ContactSite, ObjectParams};
 
 /// The object (immutable model part).
 #[derive(Debug, Clone, PartialEq)]
@@ -38,11 +38,7 @@ impl Object {
         let params: Arc<ObjectParams> = params.into();
         let sites = params.sites();
         let linkage = (sites.len() > 2).then(|| {
-            let hands: Vec<Vector3<f64>> = sites
-                .iter()
-                .map(|s| Vector3::new(s.at[0], s.at[1], 0.0))
-                .collect();
-            Linkage::new(Dim::Plane, params.grasp, &hands, "object.contacts")
+            site_linkage(params.grasp, &sites, "object.contacts")
                 .expect("object.contacts are checked by the model loader")
         });
         Object {

@@ -111,8 +111,7 @@ struct Prepared {
     g: [[f64; NMAX]; H],
     gamma: [f64; H],
     y: [[f64; NMAX]; H],
-    sm: [[f64; H]; H],
-    det: f64,
+    schur: Schur,
     q_rest: [f64; NMAX],
     fnorm: [f64; H],
     frames: [[[f64; 2]; 2]; H],
@@ -333,8 +332,8 @@ impl ClosedChain {
                 q_rest[k] -= fnorm[i] * gdel[i][k];
             }
         }
-        let (y, sm, det) = self.schur(&con.g);
-        if !(det.abs() > 0.0) {
+        let (y, schur) = self.schur(&con.g);
+        if !(schur.det.abs() > 0.0) {
             return Err(Error::Simulation {
                 t: self.t,
                 reason: "constraint matrix G M^-1 G^T singular".into(),
@@ -344,8 +343,7 @@ impl ClosedChain {
             g: con.g,
             gamma: con.gamma,
             y,
-            sm,
-            det,
+            schur,
             q_rest,
             fnorm,
             frames,
@@ -370,7 +368,7 @@ impl ClosedChain {
                 rhs[a] -= p.g[a][k] * u[k];
             }
         }
-        let lam = schur_solve(&p.sm, p.det, &rhs, nh);
+        let lam = p.schur.solve(&rhs);
         for i in 0..nh {
             let [nu, tt] = p.frames[i];
             cs[i].force = [
@@ -389,11 +387,10 @@ impl ClosedChain {
         }
     }
 
-    /// `Y = M^-1 G^T` (one row per contact), the Schur complement `S = G Y` (`n x n`) and
-    /// its determinant (two arms) or smallest pivot's magnitude (more; 0: singular), with the
-    /// current Cholesky factors. Row i of `G` touches only arm i and the object, so only those
+    /// `Y = M^-1 G^T` (one row per contact) and the Schur complement `S = G Y` (`n x n`),
+    /// factored ([`Schur`]), with the current Cholesky factors. Row i of `G` touches only arm i and the object, so only those
     /// blocks are solved.
-    fn schur(&self, g: &[[f64; NMAX]; H]) -> ([[f64; NMAX]; H], [[f64; H]; H], f64) {
+    fn schur(&self, g: &[[f64; NMAX]; H]) -> ([[f64; NMAX]; H], Schur) {
         let nt = self.nq() + 3; // not nx(): the callers have taken `x` out of self
         let nh = self.hands();
         let mut y = *g;
@@ -408,12 +405,7 @@ impl ClosedChain {
                 }
             }
         }
-        let det = if nh == 2 {
-            sm[0][0] * sm[1][1] - sm[0][1] * sm[1][0]
-        } else {
-            smallest_pivot(&sm, nh)
-        };
-        (y, sm, det)
+        (y, Schur::factor(sm, nh))
     }
 
     /// `v <- M^-1 v` for a `v` that is zero outside arm `arm` and the object.
@@ -472,8 +464,8 @@ impl ClosedChain {
             if !con.spd {
                 break;
             }
-            let (y, sm, det) = self.schur(&con.g);
-            if det.abs() == 0.0 {
+            let (y, schur) = self.schur(&con.g);
+            if schur.det.abs() == 0.0 {
                 break;
             }
             // rhs: position residual for the first passes, velocity residual for the last.
@@ -488,7 +480,7 @@ impl ClosedChain {
                 }
                 r
             };
-            let mu = schur_solve(&sm, det, &rhs, nh);
+            let mu = schur.solve(&rhs);
             let target = if pass == 0 { &mut x } else { &mut v };
             for k in 0..nt {
                 let mut s = 0.0;
@@ -700,63 +692,81 @@ pub(crate) fn site_depth(s: &crate::model::ContactSite) -> [f64; 2] {
     [n[0] * d[0] + n[1] * d[1], -n[1] * d[0] + n[0] * d[1]]
 }
 
-/// `S lambda = rhs` for the first `nh` rows of the Schur complement `sm`: two arms by the
-/// closed form with `det = det S` (the paper pair's bits), more by Gaussian elimination with
-/// partial pivoting on a copy (allocation-free).
-fn schur_solve(sm: &[[f64; H]; H], det: f64, rhs: &[f64; H], nh: usize) -> [f64; H] {
-    let mut x = [0.0; H];
-    if nh == 2 {
-        x[0] = (sm[1][1] * rhs[0] - sm[0][1] * rhs[1]) / det;
-        x[1] = (-sm[1][0] * rhs[0] + sm[0][0] * rhs[1]) / det;
-        return x;
-    }
-    let (mut a, mut b) = (*sm, *rhs);
-    for c in 0..nh {
-        let p = (c..nh)
-            .max_by(|&i, &j| a[i][c].abs().total_cmp(&a[j][c].abs()))
-            .unwrap_or(c);
-        a.swap(c, p);
-        b.swap(c, p);
-        for r in c + 1..nh {
-            let f = a[r][c] / a[c][c];
-            for k in c..nh {
-                a[r][k] -= f * a[c][k];
-            }
-            b[r] -= f * b[c];
-        }
-    }
-    for r in (0..nh).rev() {
-        let mut s = b[r];
-        for k in r + 1..nh {
-            s -= a[r][k] * x[k];
-        }
-        x[r] = s / a[r][r];
-    }
-    x
+/// The Schur complement `S = G M^-1 G^T` of one evaluation, ready to solve: two arms `S`
+/// itself and `det S` (the closed form: the paper pair's bits), more its LU factors by
+/// Gaussian elimination with partial pivoting (factored once, allocation-free).
+#[derive(Debug, Clone, Copy)]
+struct Schur {
+    /// `S` (two arms), or `L` below the diagonal (unit diagonal) and `U` on and above it.
+    m: [[f64; H]; H],
+    /// The row swapped into place at each elimination step (more than two arms).
+    piv: [usize; H],
+    /// `det S` (two arms), or the smallest pivot's magnitude (0 or NaN: singular).
+    det: f64,
+    nh: usize,
 }
 
-/// The smallest pivot's magnitude of the elimination [`schur_solve`] does (0 or NaN: `S` is
-/// singular): the singularity test for three or more contacts.
-fn smallest_pivot(sm: &[[f64; H]; H], nh: usize) -> f64 {
-    let mut a = *sm;
-    let mut smallest = f64::INFINITY;
-    for c in 0..nh {
-        let p = (c..nh)
-            .max_by(|&i, &j| a[i][c].abs().total_cmp(&a[j][c].abs()))
-            .unwrap_or(c);
-        a.swap(c, p);
-        smallest = smallest.min(a[c][c].abs());
-        if !(a[c][c].abs() > 0.0) {
-            return 0.0;
+impl Schur {
+    fn factor(sm: [[f64; H]; H], nh: usize) -> Schur {
+        let mut s = Schur {
+            m: sm,
+            piv: [0; H],
+            det: 0.0,
+            nh,
+        };
+        if nh == 2 {
+            s.det = sm[0][0] * sm[1][1] - sm[0][1] * sm[1][0];
+            return s;
         }
-        for r in c + 1..nh {
-            let f = a[r][c] / a[c][c];
-            for k in c..nh {
-                a[r][k] -= f * a[c][k];
+        let a = &mut s.m;
+        let mut smallest = f64::INFINITY;
+        for c in 0..nh {
+            let p = (c..nh)
+                .max_by(|&i, &j| a[i][c].abs().total_cmp(&a[j][c].abs()))
+                .unwrap_or(c);
+            a.swap(c, p);
+            s.piv[c] = p;
+            smallest = smallest.min(a[c][c].abs());
+            if !(a[c][c].abs() > 0.0) {
+                return s; // singular: det stays 0
+            }
+            for r in c + 1..nh {
+                let f = a[r][c] / a[c][c];
+                for k in c + 1..nh {
+                    a[r][k] -= f * a[c][k];
+                }
+                a[r][c] = f;
             }
         }
+        s.det = smallest;
+        s
     }
-    smallest
+
+    /// `S x = rhs` (first `nh` entries).
+    fn solve(&self, rhs: &[f64; H]) -> [f64; H] {
+        let (a, nh) = (&self.m, self.nh);
+        let mut x = [0.0; H];
+        if nh == 2 {
+            x[0] = (a[1][1] * rhs[0] - a[0][1] * rhs[1]) / self.det;
+            x[1] = (-a[1][0] * rhs[0] + a[0][0] * rhs[1]) / self.det;
+            return x;
+        }
+        let mut b = *rhs;
+        for c in 0..nh {
+            b.swap(c, self.piv[c]);
+            for r in c + 1..nh {
+                b[r] -= a[r][c] * b[c];
+            }
+        }
+        for r in (0..nh).rev() {
+            let mut s = b[r];
+            for k in r + 1..nh {
+                s -= a[r][k] * x[k];
+            }
+            x[r] = s / a[r][r];
+        }
+        x
+    }
 }
 
 /// Lower Cholesky factor of the SPD matrix `a` into `l` (allocation-free).
