@@ -37,6 +37,11 @@ use crate::spatial_object::MAX_HANDS;
 use std::sync::Arc;
 
 const NMAX: usize = MAX_HANDS * MAX_LINKS + 3;
+/// Entries of one contact's row: its arm's joints (at most `MAX_LINKS`), then the object's
+/// three. Row i of `G` (and of `grad delta`, `Y = M^-1 G^T`) is zero outside arm i and the
+/// object, so it is stored compactly: entry `k < n_i` is coordinate `offs[i] + k`, entry
+/// `n_i + c` the object's coordinate `c`.
+const R: usize = MAX_LINKS + 3;
 /// Contacts at most (one per arm).
 const H: usize = MAX_HANDS;
 /// Constraint residual (m) above which a step ends with a projection onto `g = 0`.
@@ -108,9 +113,9 @@ pub struct ClosedChain {
 /// The torque-independent part of one evaluation (see `ClosedChain::prepare`).
 #[derive(Debug, Clone, Copy)]
 struct Prepared {
-    g: [[f64; NMAX]; H],
+    g: [[f64; R]; H],
     gamma: [f64; H],
-    y: [[f64; NMAX]; H],
+    y: [[f64; R]; H],
     schur: Schur,
     q_rest: [f64; NMAX],
     fnorm: [f64; H],
@@ -119,7 +124,7 @@ struct Prepared {
 
 /// Rows of the constraint Jacobian and the bias of one evaluation.
 struct Constraint {
-    g: [[f64; NMAX]; H],
+    g: [[f64; R]; H],
     gamma: [f64; H],
     resid: [f64; H],
     /// Whether both arm inertia matrices factored (SPD).
@@ -220,18 +225,17 @@ impl ClosedChain {
         &mut self,
         x: &[f64],
         v: &[f64],
-        grad_delta: &mut [[f64; NMAX]; H],
+        grad_delta: &mut [[f64; R]; H],
         cs: &mut [ContactState],
         frames: &mut [[[f64; 2]; 2]; H],
     ) -> Constraint {
         let nq = self.nq();
-        let nt = nq + 3;
         let th = x[nq + 2];
         let xo = [x[nq], x[nq + 1]];
         let vo = [v[nq], v[nq + 1]];
         let w = v[nq + 2];
         let mut con = Constraint {
-            g: [[0.0; NMAX]; H],
+            g: [[0.0; R]; H],
             gamma: [0.0; H],
             resid: [0.0; H],
             spd: true,
@@ -272,16 +276,16 @@ impl ClosedChain {
             gd.fill(0.0);
             let gr = &mut con.g[i];
             for k in 0..n {
-                gd[o + k] = nu[0] * ev.j[(0, k)] + nu[1] * ev.j[(1, k)];
-                gr[o + k] = tt[0] * ev.j[(0, k)] + tt[1] * ev.j[(1, k)];
+                gd[k] = nu[0] * ev.j[(0, k)] + nu[1] * ev.j[(1, k)];
+                gr[k] = tt[0] * ev.j[(0, k)] + tt[1] * ev.j[(1, k)];
             }
-            gd[nq] = -nu[0];
-            gd[nq + 1] = -nu[1];
-            gd[nq + 2] = t_rel;
-            gr[nq] = -tt[0];
-            gr[nq + 1] = -tt[1];
-            gr[nq + 2] = -nu_rel;
-            cs[i].residual_rate = (0..nt).map(|k| gr[k] * v[k]).sum();
+            gd[n] = -nu[0];
+            gd[n + 1] = -nu[1];
+            gd[n + 2] = t_rel;
+            gr[n] = -tt[0];
+            gr[n + 1] = -tt[1];
+            gr[n + 2] = -nu_rel;
+            cs[i].residual_rate = self.row_dot(gr, i, v);
             con.gamma[i] = -w * w * t_rel - 2.0 * w * (nu[0] * reld[0] + nu[1] * reld[1])
                 + tt[0] * jdqd[0]
                 + tt[1] * jdqd[1];
@@ -307,8 +311,7 @@ impl ClosedChain {
     /// generalised forces without the torque.
     fn prepare(&mut self, x: &[f64], v: &[f64], cs: &mut [ContactState]) -> Result<Prepared> {
         let nq = self.nq();
-        let nt = nq + 3;
-        let mut gdel = [[0.0; NMAX]; H];
+        let mut gdel = [[0.0; R]; H];
         let mut frames = [[[0.0; 2]; 2]; H];
         let con = self.geometry(x, v, &mut gdel, cs, &mut frames);
         if !con.spd {
@@ -328,8 +331,12 @@ impl ClosedChain {
         let mut fnorm = [0.0; H];
         for i in 0..self.hands() {
             fnorm[i] = self.contact.k_stiff * cs[i].delta + self.contact.d_stiff * cs[i].delta_dot;
-            for k in 0..nt {
-                q_rest[k] -= fnorm[i] * gdel[i][k];
+            let (o, n) = (self.offs[i], self.ns[i]);
+            for k in 0..n {
+                q_rest[o + k] -= fnorm[i] * gdel[i][k];
+            }
+            for c in 0..3 {
+                q_rest[nq + c] -= fnorm[i] * gdel[i][n + c];
             }
         }
         let (y, schur) = self.schur(&con.g);
@@ -354,7 +361,6 @@ impl ClosedChain {
     /// `a = u + Y lambda`, the contact forces on the object. Uses the factors of `prepare`.
     fn accelerate(&self, p: &Prepared, acc_out: Option<&mut [f64]>, cs: &mut [ContactState]) {
         let nq = self.nq();
-        let nt = nq + 3;
         let mut u = p.q_rest;
         for k in 0..nq {
             u[k] += self.tau[k];
@@ -364,8 +370,12 @@ impl ClosedChain {
         let mut rhs = [0.0; H];
         for a in 0..nh {
             rhs[a] = -p.gamma[a];
-            for k in 0..nt {
-                rhs[a] -= p.g[a][k] * u[k];
+            let (o, n) = (self.offs[a], self.ns[a]);
+            for k in 0..n {
+                rhs[a] -= p.g[a][k] * u[o + k];
+            }
+            for c in 0..3 {
+                rhs[a] -= p.g[a][n + c] * u[nq + c];
             }
         }
         let lam = p.schur.solve(&rhs);
@@ -377,12 +387,19 @@ impl ClosedChain {
             ];
         }
         if let Some(acc) = acc_out {
-            for k in 0..nt {
-                let mut s = u[k];
-                for a in 0..nh {
-                    s += p.y[a][k] * lam[a];
+            // arm i's joints see only row i; the object every row, summed in row order
+            for i in 0..nh {
+                let (o, n) = (self.offs[i], self.ns[i]);
+                for k in 0..n {
+                    acc[o + k] = u[o + k] + p.y[i][k] * lam[i];
                 }
-                acc[k] = s;
+            }
+            for c in 0..3 {
+                let mut s = u[nq + c];
+                for a in 0..nh {
+                    s += p.y[a][self.ns[a] + c] * lam[a];
+                }
+                acc[nq + c] = s;
             }
         }
     }
@@ -390,31 +407,47 @@ impl ClosedChain {
     /// `Y = M^-1 G^T` (one row per contact) and the Schur complement `S = G Y` (`n x n`),
     /// factored ([`Schur`]), with the current Cholesky factors. Row i of `G` touches only arm i and the object, so only those
     /// blocks are solved.
-    fn schur(&self, g: &[[f64; NMAX]; H]) -> ([[f64; NMAX]; H], Schur) {
-        let nt = self.nq() + 3; // not nx(): the callers have taken `x` out of self
+    fn schur(&self, g: &[[f64; R]; H]) -> ([[f64; R]; H], Schur) {
         let nh = self.hands();
         let mut y = *g;
         for (i, yi) in y.iter_mut().enumerate().take(nh) {
             self.solve_m_arm(yi, i);
         }
+        // S_ab = G_a . Y_b: arm a's block where a = b, the object's entries always.
         let mut sm = [[0.0; H]; H];
         for a in 0..nh {
+            let na = self.ns[a];
             for b in 0..nh {
-                for k in 0..nt {
-                    sm[a][b] += g[a][k] * y[b][k];
+                let nb = self.ns[b];
+                if a == b {
+                    for k in 0..na {
+                        sm[a][b] += g[a][k] * y[b][k];
+                    }
+                }
+                for c in 0..3 {
+                    sm[a][b] += g[a][na + c] * y[b][nb + c];
                 }
             }
         }
         (y, Schur::factor(sm, nh))
     }
 
-    /// `v <- M^-1 v` for a `v` that is zero outside arm `arm` and the object.
-    fn solve_m_arm(&self, v: &mut [f64; NMAX], arm: usize) {
-        let o = self.offs[arm];
-        chol_solve(&self.chol[arm], &mut v[o..o + self.ns[arm]]);
-        let nq = self.nq();
+    /// `row . v` for contact `arm`'s compact row and a full coordinate vector `v`: its arm's
+    /// joints, then the object's three.
+    fn row_dot(&self, row: &[f64; R], arm: usize, v: &[f64]) -> f64 {
+        let (o, n, nq) = (self.offs[arm], self.ns[arm], self.nq());
+        (0..n)
+            .map(|k| row[k] * v[o + k])
+            .chain((0..3).map(|c| row[n + c] * v[nq + c]))
+            .sum()
+    }
+
+    /// `v <- M^-1 v` for contact `arm`'s compact row (zero outside its arm and the object).
+    fn solve_m_arm(&self, v: &mut [f64; R], arm: usize) {
+        let n = self.ns[arm];
+        chol_solve(&self.chol[arm], &mut v[..n]);
         for c in 0..3 {
-            v[nq + c] /= self.obj.inertia_diag()[c];
+            v[n + c] /= self.obj.inertia_diag()[c];
         }
     }
 
@@ -450,11 +483,11 @@ impl ClosedChain {
     /// Project `(x, v)` onto `g = 0` (three Newton iterations, mass-weighted) and `G v = 0`.
     fn project(&mut self) {
         self.prepared = None; // the factors in `chol` are about to change
-        let nt = self.nx();
+        let nq = self.nq();
         let mut x = std::mem::take(&mut self.x);
         let mut v = std::mem::take(&mut self.v);
         let nh = self.hands();
-        let mut gdel = [[0.0; NMAX]; H];
+        let mut gdel = [[0.0; R]; H];
         let mut frames = [[[0.0; 2]; 2]; H];
         let mut cs = [ContactState::default(); H];
         // One Newton pass on g = 0 (the RK4 drift is ~1e-12 m, so one pass reaches round-off),
@@ -474,20 +507,32 @@ impl ClosedChain {
             } else {
                 let mut r = [0.0; H];
                 for a in 0..nh {
-                    for k in 0..nt {
-                        r[a] += con.g[a][k] * v[k];
+                    let (o, n) = (self.offs[a], self.ns[a]);
+                    for k in 0..n {
+                        r[a] += con.g[a][k] * v[o + k];
+                    }
+                    for c in 0..3 {
+                        r[a] += con.g[a][n + c] * v[nq + c];
                     }
                 }
                 r
             };
             let mu = schur.solve(&rhs);
             let target = if pass == 0 { &mut x } else { &mut v };
-            for k in 0..nt {
+            for i in 0..nh {
+                let (o, n) = (self.offs[i], self.ns[i]);
+                for k in 0..n {
+                    let mut s = 0.0;
+                    s += y[i][k] * mu[i];
+                    target[o + k] -= s;
+                }
+            }
+            for c in 0..3 {
                 let mut s = 0.0;
                 for a in 0..nh {
-                    s += y[a][k] * mu[a];
+                    s += y[a][self.ns[a] + c] * mu[a];
                 }
-                target[k] -= s;
+                target[nq + c] -= s;
             }
         }
         self.x = x;
