@@ -137,3 +137,49 @@ def test_a_third_arm_error_in_mujoco_fails_and_is_named():
     l1 = next(c for c in res.checks if c.name.startswith("L1 pads") and c.suspects)
     assert l1.suspects[0]["parameter"] == "arm 3 link 1 mass", l1.suspects[:2]
     assert any(n.startswith("L2") for n in failing), sorted(failing)
+
+
+@pytest.mark.unit
+def test_the_stiff_rerun_quarters_both_parts_of_the_connects_softness():
+    # MuJoCo's constraint force solves (A + R) f = a_ref - a_0, R = (1 - d) / d * diagApprox
+    # with d clamped at 0.9999 whatever solimp says: the stiff rerun halves the solref time
+    # constant (the spring 4x stiffer) and quarters R (the regularisation), nothing else
+    from dualarm.reference.mujoco_plant import MujocoPlant
+
+    s = dualarm.load_scenario(MODELS / "paper_three_impedance.json")
+    nominal, stiff = (MujocoPlant(s, "pads", substeps=16, connect_scale=f) for f in (1.0, 0.5))
+    rows = nominal.reader.eq_rows
+    assert len(rows) == 9  # three connects, three rows each
+    np.testing.assert_allclose(stiff.d.efc_R[rows], nominal.d.efc_R[rows] / 4, rtol=1e-12)
+    grips = list(nominal.el.grips)
+    np.testing.assert_array_equal(stiff.m.eq_solref[grips, 0], nominal.m.eq_solref[grips, 0] / 2)
+    np.testing.assert_array_equal(stiff.m.body_mass, nominal.m.body_mass)
+    # the pinned force at rest moves toward the hard constraint's (the Rust plant's)
+    rust = dualarm.RustPlant(s)
+    f_rust, f_nom, f_stiff = rust.state()["F"], nominal.forces(), stiff.forces()
+    e_nom, e_stiff = np.abs(f_nom - f_rust).max(), np.abs(f_stiff - f_rust).max()
+    assert 3.5 < e_nom / e_stiff < 4.5, (e_nom, e_stiff)
+
+
+@pytest.mark.e2e
+def test_the_floor_accounts_for_the_whole_point_impedance_difference():
+    # Against MuJoCo made nearly exact (64 substeps, connect time constant / 8, regularisation
+    # / 64) the Rust plant agrees to about 1 % of its difference from the nominal reference:
+    # that difference is the reference's soft connect, and the floor's soft-connect term
+    # (4/3 of the stiff rerun's change) must cover it; with the time constant alone halved it
+    # came to 0.37 of it and the object angle warned on 25 of 50 sweep samples
+    from dualarm.gate.floor import RICHARDSON, Signal, max_diff
+    from dualarm.reference.mujoco_plant import run_mujoco
+
+    s = dualarm.load_scenario(MODELS / "paper_three_impedance.json")
+    rust = dualarm.simulate(s)
+    nom, half, stiff, exact = (
+        run_mujoco(s, "pads", substeps=sub, connect_scale=f)
+        for sub, f in ((8, 1.0), (16, 1.0), (16, 0.5), (64, 0.125))
+    )
+    for sig in (Signal("object angle", "phi", slice(2, 3), "rad"),
+                Signal("object position", "phi", slice(0, 2), "m")):  # fmt: skip
+        diff, soft = max_diff(rust, nom, sig), max_diff(nom, exact, sig)
+        assert max_diff(rust, exact, sig) < 0.03 * diff, (sig.label, diff)
+        term = RICHARDSON * max_diff(half, stiff, sig)
+        assert 1.0 <= term / soft < 1.4, (sig.label, term, soft)

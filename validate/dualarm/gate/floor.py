@@ -1,15 +1,17 @@
 """The numerical floor of a Rust-vs-MuJoCo comparison, and budgets derived from it.
 
 Two plants of the same mechanics never agree exactly: each integrates with a finite step, and
-MuJoCo's ``connect`` that pins a tip to its pad is a soft constraint (a violation ``~ f tau^2``,
-``tau`` the ``solref`` time constant). Each comparison measures its own floor by reruns, per
-signal (max over time of the absolute difference):
+MuJoCo's ``connect`` that pins a tip to its pad is a soft constraint: ``(A + R) f = a_ref - a_0``
+with a reference spring (``solref``, stiffness ``~ 1/tau^2``) and a regularisation ``R = (1 -
+d)/d diagApprox`` (``d`` at most 0.9999). Each comparison measures its own floor by reruns,
+per signal (max over time of the absolute difference):
 
 - ``step_rust``: Rust plant with twice the RK4 substeps against the nominal run;
 - ``step_mujoco``: MuJoCo with twice the physics substeps against the nominal run;
-- ``connect`` (pads only): MuJoCo at twice the substeps with the connects' time constant halved
-  (4x stiffer) against MuJoCo at twice the substeps; the soft-connect error of the nominal run
-  is ``4/3`` of that difference (Richardson: the error scales with ``tau^2``).
+- ``connect`` (pads only): MuJoCo at twice the substeps with the connects 4x stiffer (time
+  constant halved, ``R`` quartered: :meth:`dualarm.reference.mujoco_plant.PadsReader.scale_connect`)
+  against MuJoCo at twice the substeps; the soft-connect error of the nominal run is ``4/3`` of
+  that difference (Richardson: each part's error scales with its compliance).
 
 ``floor = step_rust + step_mujoco + 4/3 connect`` and the budget of the check is
 ``min(ceiling, max(abs_min, k * floor))`` with ``k``, ``abs_min`` and ``ceiling`` per signal in
@@ -27,7 +29,7 @@ import numpy as np
 
 from dualarm.gate.checks import Check, scaled
 
-#: Richardson factor of the soft-connect error from the connect-halving difference.
+#: Richardson factor of the soft-connect error from the 4x-stiffer rerun's difference.
 RICHARDSON = 4.0 / 3.0
 
 

@@ -200,8 +200,24 @@ class PadsReader:
         self._fw = np.zeros(3)
 
     def scale_connect(self, m: mujoco.MjModel, factor: float) -> None:
-        """Multiply the connects' ``solref`` time constant by ``factor``."""
-        m.eq_solref[list(self.el.grips), 0] *= factor
+        """Make the connects (welds, rigid grasp) ``1 / factor**2`` times stiffer in both
+        parts of their softness: the ``solref`` time constant times ``factor`` (the reference
+        spring, ``k ~ 1 / tau^2``) and the regularisation times ``factor**2``. MuJoCo solves
+        ``(A + R) f = a_ref - a_0`` with ``R = (1 - d) / d * diagApprox``, ``d`` clamped at
+        0.9999 (``mjMAXIMP``) whatever ``solimp`` asks, and ``diagApprox`` of a connect the sum
+        of its two bodies' ``body_invweight0``; scaling those two bodies' entries scales ``R``
+        (the pads' only constraints are the connects). Measured on ``paper_three_impedance``:
+        the regularisation, not the spring, sets the pinned force's error (the force at rest
+        0.25 % under the hard constraint's; the object angle's difference from the Rust plant
+        2.44e-7, 6.1e-8, 1.5e-8 rad with ``R`` 1, 1/4, 1/16 times, 2.28e-7 with the time
+        constant alone halved)."""
+        grips = list(self.el.grips)
+        m.eq_solref[grips, 0] *= factor
+        bodies = sorted(
+            {int(m.site_bodyid[m.eq_obj1id[g]]) for g in grips}
+            | {int(m.site_bodyid[m.eq_obj2id[g]]) for g in grips}
+        )
+        m.body_invweight0[bodies, :] *= factor**2
 
     def after_reset(self, d: mujoco.MjData) -> None:
         """Find the connect rows of the constraint arrays."""
@@ -323,8 +339,8 @@ class MujocoPlant:
     deliberately different model under the same controller); ``mjcf_file`` uses the user's own
     MJCF instead of a generated one (its timestep is replaced by ``dt / substeps``).
     ``substeps`` RK4 steps of MuJoCo per control period (torque held). ``connect_scale``
-    multiplies the connects' ``solref`` time constant (the floor's stiff-connect rerun uses 0.5:
-    a 4x stiffer connect).
+    multiplies the connects' ``solref`` time constant and its square their regularisation (the
+    floor's stiff-connect rerun uses 0.5: a 4x stiffer connect; :meth:`PadsReader.scale_connect`).
     """
 
     def __init__(
