@@ -39,7 +39,10 @@ def installed(tmp_path_factory):
     assert r.returncode == 0, r.stderr[-2000:]
     work = base / "elsewhere"
     work.mkdir()
-    return py, env_dir / "bin" / "dualarm", work
+    yield py, env_dir / "bin" / "dualarm", work
+    # the venv and the wheel (about 310 MB) made here go when the module is done, not at the
+    # session's end: a fresh CI machine's disk is the limit (README, "The two commands")
+    shutil.rmtree(base, ignore_errors=True)
 
 
 def test_the_installed_package_is_the_wheel_not_the_checkout(installed):
