@@ -506,14 +506,8 @@ impl ClosedChain {
                 con.resid
             } else {
                 let mut r = [0.0; H];
-                for a in 0..nh {
-                    let (o, n) = (self.offs[a], self.ns[a]);
-                    for k in 0..n {
-                        r[a] += con.g[a][k] * v[o + k];
-                    }
-                    for c in 0..3 {
-                        r[a] += con.g[a][n + c] * v[nq + c];
-                    }
+                for (a, ra) in r.iter_mut().enumerate().take(nh) {
+                    *ra = self.row_dot(&con.g[a], a, &v);
                 }
                 r
             };
