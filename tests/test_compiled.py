@@ -298,18 +298,60 @@ def test_the_3d_examples_pass_the_gate_and_fail_with_the_force_sign_flipped(
     libs, cpp_lib, tmp_path
 ):
     # the C++ library (its 3-D controller) and the C one with its force sign flipped, each on
-    # the Panda pair through validate, in the isolation host
+    # the Panda pair through validate, in the isolation host; the shipped scenario cut to 2 s
+    # (the squeeze ramped over 0.2 s, the move from 0.2 s to 1.2 s, L4's last 0.5 s settled)
+    doc = json.loads((SCENES / "two_pandas_box_point_rac.json").read_text())
+    doc.update(scene=str(SCENES / "two_pandas_box_point.json"), duration=2.0)
+    doc["trajectory"].update(start=0.2, end=1.2)
+    doc["internal"]["ramp"] = 0.2
+    scen = tmp_path / "two_pandas_box_point_rac.json"
+    scen.write_text(json.dumps(doc))
     verdicts = {}
     for name, lib in (("cpp", cpp_lib), ("c_flipped", libs["spd_flipped"])):
         out = tmp_path / name
-        code = main(["validate", "--scene", str(SCENES / "two_pandas_box_point.json"), "--scenario",
-                     str(SCENES / "two_pandas_box_point_rac.json"), "--controller", str(lib),
-                     "--out", str(out), "--quiet"])  # fmt: skip
+        code = main(["validate", "--scene", str(SCENES / "two_pandas_box_point.json"),
+                     "--scenario", str(scen), "--controller", str(lib), "--out", str(out),
+                     "--quiet"])  # fmt: skip
         doc = json.loads((out / "report.json").read_text())
         failed = [c["name"] for c in doc["checks"] if c["severity"] == "fail" and c["gate"]]
         verdicts[name] = (code, doc["summary"]["verdict"], failed)
     assert verdicts["cpp"] == (0, "pass", []), verdicts
     assert verdicts["c_flipped"][:2] == (1, "fail") and verdicts["c_flipped"][2], verdicts
+
+
+@pytest.mark.e2e
+@needs_cc
+def test_a_host_forked_while_another_thread_compiles_a_model_starts(libs, monkeypatch):
+    # MuJoCo's compiler holds process-wide mutexes (its mesh cache's); a controller's host
+    # forked while another thread of the levels compiled a model inherited one locked, and the
+    # C example's mj_loadXML of its arms waited for good (one 3-D validate in three, 120 s).
+    # Here a thread compiles the Panda's file (meshes and all) without pause while hosts start.
+    import threading
+
+    from dualarm.isolation import Isolated
+    from dualarm.spatial import scene_control
+    from dualarm.workers import interruptible
+
+    monkeypatch.setenv("DUALARM_CONTROLLER_INIT_S", "20")
+    sides, text, f = _panda_scenario(duration=0.002)
+    panda, stop, compiled = str(sides.rust.files[0]), threading.Event(), []
+
+    def compile_forever():
+        while not stop.is_set():
+            compiled.append(interruptible(lambda: mujoco.MjModel.from_xml_path(panda)).nbody)
+            time.sleep(0.001)
+
+    t = threading.Thread(target=compile_forever, daemon=True)
+    t.start()
+    lib = Isolated(str(libs["spd"]))
+    try:
+        failures = [
+            scene_control.rust_trace(sides, text, f, user=lib).get("failure") for _ in range(8)
+        ]
+    finally:
+        stop.set()
+        t.join()
+    assert len(compiled) > 8 and failures == [None] * 8, (len(compiled), failures)
 
 
 @pytest.mark.e2e

@@ -253,13 +253,14 @@ class IsolatedController:
         self._rows: list[np.ndarray] = []
         # the host's own folder, the one place it may write (the box); removed with the host
         self.scratch: str | None = tempfile.mkdtemp(prefix="dualarm-controller-")
-        from dualarm.workers import deferred_signals
+        from dualarm.workers import MUJOCO_COMPILING, deferred_signals
 
         # SIGINT and SIGTERM held over the fork: a handler that raised inside the fork's
         # at-fork hooks was swallowed there ("Exception ignored") and left the logging module's
         # lock held, so the next fork from a worker thread hung forever; held, the signal is
-        # raised here once the host is registered (and so is ended on the way out)
-        with deferred_signals():
+        # raised here once the host is registered (and so is ended on the way out); and never
+        # while another thread compiles a MuJoCo model (its locks would be the child's, held)
+        with deferred_signals(), MUJOCO_COMPILING:
             p_rd, c_wr = os.pipe()
             c_rd, p_wr = os.pipe()
             sys.stdout.flush()

@@ -14,8 +14,17 @@ import concurrent.futures as cf
 import os
 import signal
 import sys
+import threading
 from collections.abc import Callable, Iterable
 from typing import Any, Self, TypeVar
+
+#: Held by every MuJoCo compile of this process (:func:`interruptible`) and by the fork of a
+#: controller's host (:class:`dualarm.isolation.IsolatedController`). MuJoCo's compiler keeps
+#: process-wide mutexes (its asset cache's, taken for every mesh); a host forked while another
+#: thread of the levels compiled a model inherited that mutex locked, and its first
+#: ``mj_loadXML`` (a compiled 3-D controller reading its arms) waited forever: measured, one
+#: 3-D validate in three hung its contact run for the 120 s of ``__init__``'s limit.
+MUJOCO_COMPILING = threading.Lock()
 
 
 def init_worker() -> None:
@@ -36,16 +45,17 @@ def interruptible(compile_: Callable[[], _T]) -> _T:
     """``compile_()`` (a long call that releases the GIL: MuJoCo compiling a user's file) in a
     thread of its own while the main thread waits, so that SIGINT and SIGTERM end the command
     within moments (a 5 MB MJCF of 60,000 bodies compiled for 20 s with the signal held); off
-    the main thread it simply runs."""
-    import threading
-
+    the main thread it simply runs. Either way it holds :data:`MUJOCO_COMPILING` (no fork
+    while MuJoCo compiles)."""
     if threading.current_thread() is not threading.main_thread():
-        return compile_()
+        with MUJOCO_COMPILING:
+            return compile_()
     out: list[Any] = []
 
     def run() -> None:
         try:
-            out.append(compile_())
+            with MUJOCO_COMPILING:
+                out.append(compile_())
         except BaseException as e:  # noqa: BLE001 -- handed to the caller below
             out.append(e)
 

@@ -190,15 +190,17 @@ def compile_model(model: Model, variant: str = "pads") -> tuple[mujoco.MjModel, 
     up to 5e-7 relative away from the model file's."""
     import mujoco
 
+    from dualarm.workers import interruptible  # holds MuJoCo's compile lock
+
     contact = variant == "contact"
     text = _text(model, variant, (PLACEHOLDER_SOLREF, PLACEHOLDER_SOLREF) if contact else None)
     spec = mujoco.MjSpec.from_string(text)
-    m = spec.compile()
+    m = interruptible(spec.compile)
     if contact:
         refs = calibrated_solref(model, m)
         for i, ref in enumerate(refs, start=1):
             spec.pair(f"touch{i}").solref = ref
-        m = spec.compile()
+        m = interruptible(spec.compile)
         text = _text(model, variant, refs)
     return m, text
 
