@@ -112,3 +112,21 @@ def test_each_body_of_one_robot_is_one_parameter():
     two = scene3d.load_scene(SCENES / "two_pandas_box_rigid.json")
     labels = [p.label for p, _ in parameters(two)]
     assert "arm0 link3 mass" in labels and "arm1 link3 mass" in labels
+
+
+@pytest.mark.e2e
+def test_l2_fails_a_tenth_of_a_percent_of_one_joints_damping_on_baxter():
+    # MuJoCo's L2 runs a rigid grasp at a quarter of the Rust plant's step, its welds two of
+    # those steps: their softness (L2's floor) 16 x smaller than at the full step, where this
+    # change moved L2 to 1.24 x its budget (a warning, not caught) and now fails it
+    from dualarm.spatial import scene_check
+    from dualarm.spatial.scene_suspects import plant
+
+    sc = scene3d.load_scene(SCENES / "baxter_box_rigid.json")
+    assert scene_check.mujoco_dt(sc) == scene_check.DT / 4
+    nominal = scene_check.l2_checks(sc, 0.05)
+    assert [c.severity for c in nominal] == ["pass"] * 3, [c.detail for c in nominal]
+    planted, edit = plant(sc, "arm0 right_s1 damping", 1e-3)
+    checks = scene_check.l2_checks(planted, 0.05, rust_scene=sc, edit=edit)
+    worst = max(c.value / c.budget for c in checks)
+    assert any(c.severity == "fail" for c in checks) and worst > 2.0, worst

@@ -212,8 +212,8 @@ def test_a_sweep_sample_is_one_model_on_both_plants(name):
 
     def l2(edit):
         rust = scene_check.rust_run(sides.rust, scene_check.DT, 0.02, list(sides.arms))
-        muj = scene_check.mujoco_run(sides.mujoco, scene_check.DT, 0.02, scene_check.WELD,
-                                     edit)  # fmt: skip
+        muj = scene_check.mujoco_run(sides.mujoco, scene_check.mujoco_dt(sides.mujoco), 0.02,
+                                     scene_check.weld(sides.mujoco), edit)  # fmt: skip
         return max(float(np.abs(a[0] - b[0]).max()) for a, b in zip(rust, muj, strict=True))
 
     same, apart = l2(sides.edit), l2(None)

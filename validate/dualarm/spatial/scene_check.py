@@ -8,15 +8,17 @@ the Rust reference plant against MuJoCo (:mod:`dualarm.spatial.scene3d`), at two
   :data:`SPRING_BUDGET`, :data:`VELOCITY_BUDGET`, round-off scale: measured 5e-13 and 2e-14).
 - **L2**: both plants free under gravity with zero torque for ``--duration`` s from the
   scene's initial pose moving (the object at :data:`TWIST0`, each arm carrying its hand with
-  it; RK4 at :data:`DT` with the welds at :data:`WELD`): the largest difference of the joint
+  it; RK4, the Rust plant at :data:`DT`, MuJoCo at :func:`mujoco_dt` with the welds at
+  :func:`weld`): the largest difference of the joint
   angles, the object's position and its attitude. Each signal's budget is ``WELD_K x floor``
   (:func:`dualarm.gate.floor.weld_checks`), the
   floor measured by reruns as for the planar plants (:mod:`dualarm.gate.floor`): the Rust plant at
   half the step, MuJoCo at half the step, and MuJoCo with the welds' time constant halved (the
   soft weld's error of the nominal run is ``4/3`` of that change, Richardson; the halved weld
   runs at half the step, since MuJoCo keeps a time constant of at least two steps). The
-  difference is the floor: 1.00 x on the shipped scenes and at most 1.3 x over random correct
-  variants (``dualarm scene-sweep --levels l2``; ``reports/scene_sweep/``), so ``WELD_K`` =
+  difference is the floor: 1.00 x on the shipped scenes and at most 1.55 x (point grasps) and
+  1.14 x (rigid) over random correct variants (``dualarm sweep --levels l2``;
+  ``reports/scene_sweep/``), so ``WELD_K`` =
   :data:`dualarm.gate.floor.WELD_K`; planted 0.1 % errors in MuJoCo's model and what catches them:
   ``dualarm scene-sensitivity`` (``reports/scene_sensitivity/``).
 
@@ -47,13 +49,31 @@ if TYPE_CHECKING:
 #: L1 budgets of the grasp springs (relative to each quantity's scale, or 1).
 SPRING_BUDGET = 1e-11
 VELOCITY_BUDGET = 1e-12
-#: L2's step (s) and the welds' time constant and damping ratio there: stiffer than the closed
-#: loop's (0.25 ms at 0.1 ms, :data:`dualarm.spatial.scene3d.WELD_SOLREF`). The weld's softness is
-#: L2's whole floor (the steps' part is 1e-5 of it, measured), and it falls with the square of
-#: the time constant: at 0.05 ms (two steps of 25 us, MuJoCo's least) the floor is 25 x lower
-#: and L2 sees 25 x smaller model errors, for 50 ms runs that stay cheap.
+#: L2's step (s) of the Rust plant and of MuJoCo, and the welds' damping ratio there.
 DT = 2.5e-5
-WELD = (5e-5, 1.0)
+WELD_DAMPING = 1.0
+#: MuJoCo's L2 step per grasp, as a divisor of :data:`DT`; its welds' time constant is two of
+#: those steps (MuJoCo's least). The weld's softness is a rigid grasp's whole L2 floor (the
+#: steps' part is 1e-4 of it) and falls with the square of the time constant, measured on the
+#: four shipped rigid scenes to a quarter step (the difference 16.0 x smaller at DT / 4, 64 x at
+#: DT / 8): at DT / 4 the floor is 16 x lower and L2 sees 16 x smaller model errors (on Baxter,
+#: 0.1 % of a shoulder link's mass or a first joint's damping). A point grasp's difference
+#: stops falling at about 1e-12 already at DT / 2 (rad, m; round-off, which no rerun
+#: measures: 2 to 8 x the floor at DT / 4), so its MuJoCo runs stay at DT.
+MUJOCO_DIVISOR = {"rigid": 4, "point": 1}
+
+
+def mujoco_dt(scene: Scene3) -> float:
+    """MuJoCo's L2 step for ``scene`` (s): :data:`DT` over :data:`MUJOCO_DIVISOR` of its grasp."""
+    return DT / MUJOCO_DIVISOR[str(scene.grasp)]
+
+
+def weld(scene: Scene3) -> tuple[float, float]:
+    """The welds' ``solref`` of L2's nominal MuJoCo run of ``scene``: two of its steps, damped
+    at :data:`WELD_DAMPING`."""
+    return (2 * mujoco_dt(scene), WELD_DAMPING)
+
+
 #: The object's twist at the start of L2 (m/s, rad/s, world; the arms carrying their hands
 #: with it): a moving start excites every joint's inertia, armature and damping, which a fall
 #: from rest leaves nearly still (the first joint's vertical axis).
@@ -135,23 +155,6 @@ def mujoco_run(
     return out
 
 
-def _run(
-    scene: Scene3,
-    rust_scene: Scene3,
-    dt: float,
-    duration: float,
-    solref: Sequence[float],
-    edit: Callable[[mujoco.MjModel], object] | None = None,
-    motion: tuple[Any, ...] | None = None,
-    arms: Sequence[Arm3] | None = None,
-) -> tuple[list[Any], list[Any]]:
-    """Both plants from the same initial state (:func:`rust_run`, :func:`mujoco_run`)."""
-    return (
-        rust_run(rust_scene, dt, duration, arms, motion=motion),
-        mujoco_run(scene, dt, duration, solref, edit, motion),
-    )
-
-
 def _angle(qa: np.ndarray, qb: np.ndarray) -> float:
     """The rotation angle between two attitude quaternions, rad (from the relative
     quaternion's vector part: exact also for tiny angles, where an arccos of the dot product
@@ -187,11 +190,13 @@ def l2_checks(
     they differ from the files')."""
     rust_scene = rust_scene or scene
     mo = initial_motion(rust_scene, arms)  # both plants start alike: the Rust model's rates
-    rust, muj = _run(scene, rust_scene, DT, duration, WELD, edit, mo, arms)
-    rust_half, muj_half = _run(scene, rust_scene, DT / 2, duration, WELD, edit, mo, arms)
+    rust = rust_run(rust_scene, DT, duration, arms, motion=mo)
+    rust_half = rust_run(rust_scene, DT / 2, duration, arms, motion=mo)
+    dt, solref = mujoco_dt(scene), weld(scene)
+    muj = mujoco_run(scene, dt, duration, solref, edit, mo)
+    muj_half = mujoco_run(scene, dt / 2, duration, solref, edit, mo)
     # the weld halved at half the step (MuJoCo keeps a time constant >= 2 steps)
-    weld = (WELD[0] / 2, WELD[1])
-    muj_weld = mujoco_run(scene, DT / 2, duration, weld, edit, mo)
+    muj_weld = mujoco_run(scene, dt / 2, duration, (solref[0] / 2, solref[1]), edit, mo)
     if runs is not None:
         runs.update(rust=rust, mujoco=muj)
     diffs = {

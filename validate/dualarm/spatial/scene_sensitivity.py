@@ -140,7 +140,7 @@ def run(
         row["visible"] = row["caught"] or effect >= INVISIBLE
         if row["caught"]:
             m = scene_check.mujoco_run(
-                sc, scene_check.DT, duration, scene_check.WELD, edit, sus.motion
+                sc, scene_check.mujoco_dt(sc), duration, scene_check.weld(sc), edit, sus.motion
             )
             top = sus.explain(m, top=3)
             first = top[0]["parameter"] if top else ""
