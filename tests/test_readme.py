@@ -15,7 +15,8 @@ from .conftest import README, SUITE_ALL, readme_commands, run_readme_command
 
 #: Lines not run here, and where they are covered.
 NOT_HERE = {
-    "make ": "the README's two commands are what CI runs (.ci/run)",
+    "make ": "the README's two commands: CI runs `make test` (.ci/run), whose session runs "
+    "`make validate`'s `dualarm validate --suite all` (tests/test_harness.py)",
     "pip install": "tests/test_install.py builds and installs the wheel",
     "python -m dualarm validate --suite paper": "tests/test_install.py runs it as written, from "
     "the installed wheel in an unrelated folder",
