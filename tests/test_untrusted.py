@@ -609,3 +609,27 @@ def test_the_verdict_process_is_not_dumpable_once_a_controller_is_loaded(tmp_pat
     )
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert r.stdout.split() == ["1", "0"], r.stderr
+
+
+@pytest.mark.unit
+def test_a_host_may_compile_a_mujoco_model_itself(tmp_path, monkeypatch):
+    # the host is forked holding the harness's MuJoCo compile lock (no fork mid-compile); the
+    # child lets go of its copy, or a controller that compiles through dualarm (reading its
+    # arms) would wait on it until the init limit
+    from dualarm.isolation import IsolatedController
+
+    monkeypatch.setenv("DUALARM_CONTROLLER_INIT_S", "10")
+    f = tmp_path / "compiles.py"
+    f.write_text(
+        "from dualarm.workers import interruptible\n"
+        "class C:\n"
+        "    def __init__(self, scenario):\n"
+        "        self.n = interruptible(lambda: 6)\n"
+        "    def step(self, t, x, v, F):\n"
+        "        return [0.0] * self.n\n"
+    )
+    c = IsolatedController(f"{f}:C", dualarm.load_scenario(MODELS / "paper_rac.json"))
+    try:
+        assert c.error is None, c.error
+    finally:
+        c.close()

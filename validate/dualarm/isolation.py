@@ -267,6 +267,7 @@ class IsolatedController:
             sys.stderr.flush()
             pid = os.fork()
             if pid == 0:
+                MUJOCO_COMPILING.release()  # the child's copy: its own compiles may take it
                 os.close(p_rd)
                 os.close(p_wr)
                 _host(spec, scenario, c_rd, c_wr, construct, self.scratch)
