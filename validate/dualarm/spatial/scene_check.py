@@ -49,7 +49,8 @@ if TYPE_CHECKING:
 #: L1 budgets of the grasp springs (relative to each quantity's scale, or 1).
 SPRING_BUDGET = 1e-11
 VELOCITY_BUDGET = 1e-12
-#: L2's step (s) of the Rust plant and of MuJoCo, and the welds' damping ratio there.
+#: L2's step (s) of the Rust plant (and of MuJoCo with a point grasp), and the welds' damping
+#: ratio.
 DT = 2.5e-5
 WELD_DAMPING = 1.0
 #: MuJoCo's L2 step per grasp, as a divisor of :data:`DT`; its welds' time constant is two of

@@ -120,7 +120,8 @@ def run(
         rerun = scene_check.rust_run(sc_r, scene_check.DT, duration, arms_r, motion=sus.motion)
         effect = float(np.abs(vector(sus.nominal, rerun, budgets)).max())
         sc, edit = plant(scene, label, size)
-        checks = scene_check.l2_checks(sc, duration, rust_scene=scene, edit=edit)
+        l2_runs: dict[str, Any] = {}  # its MuJoCo run is the one the suspects explain
+        checks = scene_check.l2_checks(sc, duration, rust_scene=scene, edit=edit, runs=l2_runs)
         row = {
             "parameter": label,
             "class": klass(label),
@@ -139,10 +140,7 @@ def run(
         row["caught"] = bool(row["caught_l2"] or row["caught_l3"])
         row["visible"] = row["caught"] or effect >= INVISIBLE
         if row["caught"]:
-            m = scene_check.mujoco_run(
-                sc, scene_check.mujoco_dt(sc), duration, scene_check.weld(sc), edit, sus.motion
-            )
-            top = sus.explain(m, top=3)
+            top = sus.explain(l2_runs["mujoco"], top=3)
             first = top[0]["parameter"] if top else ""
             f = sus.cols.get(first, np.zeros(0))
             cos = (
