@@ -723,3 +723,37 @@ def test_after_an_interruption_a_second_signal_cannot_kill_the_exit():
         r = subprocess.run([sys.executable, "-c", code.format(rc=rc)], capture_output=True,
                            text=True, timeout=60)  # fmt: skip
         assert r.stdout.split() == want.split(), r.stderr
+
+
+@pytest.mark.unit
+@pytest.mark.parametrize("slow_s,finished", [(0.5, True), (30.0, False)])
+def test_the_exit_waits_for_a_compile_the_signal_left_running(tmp_path, slow_s, finished):
+    """A MuJoCo compile that a signal left running (its wait ended with the interruption)
+    must not return into the interpreter's shutdown: a short one did, and the bindings crashed
+    the process after the INTERRUPTED line (exit -11; 5 stops in 40 of a loop of compiles, once
+    in CI's bench). The exit waits for a compile that ends within the grace (``done`` is
+    written: the thread ran to its end); a longer one does not hold the exit past the grace
+    (exit 130 at once, the compile left to the operating system)."""
+    done = tmp_path / "done"
+    code = (
+        "import _thread, threading, time, dualarm.cli as c\n"
+        "from dualarm.workers import interruptible\n"
+        "def slow():\n"
+        f"    time.sleep({slow_s})\n"
+        f"    open({str(done)!r}, 'w').write('end')\n"
+        "def main():\n"
+        "    threading.Timer(0.2, _thread.interrupt_main).start()\n"
+        "    try:\n"
+        "        interruptible(slow)\n"
+        "    except KeyboardInterrupt:\n"
+        "        return 130\n"
+        "c.main = main\n"
+        "raise SystemExit(c.entry())\n"
+    )
+    t0 = time.perf_counter()
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    dt = time.perf_counter() - t0
+    assert r.returncode == 130, r.stderr
+    assert done.exists() is finished, (dt, r.stderr)
+    if not finished:  # the grace, not the compile's 30 s (imports and load allowed for)
+        assert dt < 15.0, dt

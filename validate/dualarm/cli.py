@@ -991,7 +991,12 @@ def entry() -> int:
     :func:`main`; after an interruption (130) a second Ctrl-C or SIGTERM is ignored while the
     interpreter shuts down (Python restores the signals' original dispositions there, and a
     signal then killed the process: exit -2 instead of the 130 already decided; measured
-    once in a loaded fresh clone, two SIGINTs 0.3 s apart)."""
+    once in a loaded fresh clone, two SIGINTs 0.3 s apart). A MuJoCo compile the signal left
+    running gets :data:`COMPILE_GRACE_S` to finish before the interpreter shuts down; one that
+    takes longer (a huge user file) is left to the operating system: the process ends at once
+    (``os._exit``, streams flushed; every output was staged and renamed into place or removed
+    on the way out of :func:`main`), since a compile returning into a shutting-down interpreter
+    crashed it (:data:`dualarm.workers._COMPILES`)."""
     code = main()
     if code == EXIT_INTERRUPTED:
         import signal
@@ -1000,7 +1005,20 @@ def entry() -> int:
         if threading.current_thread() is threading.main_thread():
             signal.signal(signal.SIGINT, signal.SIG_IGN)
             signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    from dualarm.workers import wait_for_compiles
+
+    if not wait_for_compiles(COMPILE_GRACE_S):
+        import os
+
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
     return code
+
+
+#: Seconds :func:`entry` waits for a MuJoCo compile a signal left running (most take
+#: milliseconds; the promise is an exit within 5 s of the signal).
+COMPILE_GRACE_S = 1.5
 
 
 if __name__ == "__main__":

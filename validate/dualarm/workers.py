@@ -10,6 +10,7 @@ ignore SIGINT (the parent decides) and, on Linux, get SIGTERM when the parent di
 
 from __future__ import annotations
 
+import atexit
 import concurrent.futures as cf
 import os
 import signal
@@ -40,6 +41,33 @@ def init_worker() -> None:
 
 _T = TypeVar("_T")
 
+#: The compiles of :func:`interruptible` inside MuJoCo now (``running``), and whether the
+#: process is shutting down (``closing``: no compile starts any more). A compile thread that a
+#: signal left running (the command ended its wait) must not return into an interpreter that
+#: is shutting down: the thread, stopped there by Python, unwound through the MuJoCo bindings'
+#: GIL release and crashed the process (SIGSEGV after the INTERRUPTED line, exit -11 instead of
+#: 130; 5 stops in 40 of a loop of short compiles, once in CI's ``bench``).
+_COMPILES = threading.Condition()
+_COMPILE_STATE = {"running": 0, "closing": False}
+
+
+def wait_for_compiles(timeout: float | None = None) -> bool:
+    """The process is shutting down: no compile of :func:`interruptible` starts from now on,
+    and this waits up to ``timeout`` s (``None``: as long as they take) for those inside
+    MuJoCo; True when none is left. Registered with :mod:`atexit` unbounded, so that a program
+    using the library never shuts down under one; the CLI bounds it first
+    (:func:`dualarm.cli.entry`)."""
+    with _COMPILES:
+        _COMPILE_STATE["closing"] = True
+        return _COMPILES.wait_for(lambda: _COMPILE_STATE["running"] == 0, timeout)
+
+
+atexit.register(wait_for_compiles)
+
+
+class _ShuttingDown(Exception):
+    """A compile asked for while the process shuts down (its caller was interrupted)."""
+
 
 def interruptible(compile_: Callable[[], _T]) -> _T:
     """``compile_()`` (a long call that releases the GIL: MuJoCo compiling a user's file) in a
@@ -53,11 +81,20 @@ def interruptible(compile_: Callable[[], _T]) -> _T:
     out: list[Any] = []
 
     def run() -> None:
+        with _COMPILES:
+            if _COMPILE_STATE["closing"]:
+                out.append(_ShuttingDown("the process is shutting down"))
+                return
+            _COMPILE_STATE["running"] += 1
         try:
             with MUJOCO_COMPILING:
                 out.append(compile_())
         except BaseException as e:  # noqa: BLE001 -- handed to the caller below
             out.append(e)
+        finally:
+            with _COMPILES:
+                _COMPILE_STATE["running"] -= 1
+                _COMPILES.notify_all()
 
     t = threading.Thread(target=run, name="dualarm-mjcf-compile", daemon=True)
     t.start()
