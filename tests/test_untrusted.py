@@ -633,3 +633,36 @@ def test_a_host_may_compile_a_mujoco_model_itself(tmp_path, monkeypatch):
         assert c.error is None, c.error
     finally:
         c.close()
+
+
+@pytest.mark.unit
+def test_a_child_forked_while_a_thread_held_the_compile_state_compiles():
+    # the shutdown's compile count (workers._COMPILES) is taken by each compile thread around
+    # its compile; a child forked while another thread held it would have inherited it locked
+    # and its first compile (a host reading its arms) waited for good: each child starts afresh
+    import os
+    import threading
+
+    from dualarm import workers
+
+    held, go = threading.Event(), threading.Event()
+
+    def hold():
+        with workers._COMPILES:
+            held.set()
+            go.wait(10)
+
+    t = threading.Thread(target=hold)
+    t.start()
+    held.wait(10)
+    try:
+        pid = os.fork()
+        if pid == 0:  # the child: one compile, then out without the parent's teardown
+            t2 = threading.Timer(5.0, lambda: os._exit(3))  # a hang ends as exit 3
+            t2.start()
+            os._exit(0 if workers.interruptible(lambda: 7) == 7 else 1)
+        _, status = os.waitpid(pid, 0)
+    finally:
+        go.set()
+        t.join()
+    assert os.waitstatus_to_exitcode(status) == 0

@@ -62,7 +62,16 @@ def wait_for_compiles(timeout: float | None = None) -> bool:
         return _COMPILES.wait_for(lambda: _COMPILE_STATE["running"] == 0, timeout)
 
 
+def _fresh_compile_state() -> None:
+    """A forked child's own state: no compile of its own is running, and a thread of the
+    parent may have held the condition's lock at the fork."""
+    global _COMPILES
+    _COMPILES = threading.Condition()
+    _COMPILE_STATE.update(running=0, closing=False)
+
+
 atexit.register(wait_for_compiles)
+os.register_at_fork(after_in_child=_fresh_compile_state)
 
 
 class _ShuttingDown(Exception):
