@@ -259,7 +259,8 @@ class IsolatedController:
         # at-fork hooks was swallowed there ("Exception ignored") and left the logging module's
         # lock held, so the next fork from a worker thread hung forever; held, the signal is
         # raised here once the host is registered (and so is ended on the way out); and never
-        # while another thread compiles a MuJoCo model (its locks would be the child's, held)
+        # while another thread compiles a MuJoCo model (its locks would be the child's, held;
+        # the child gets a lock of its own, dualarm.workers._fresh_compile_state)
         with deferred_signals(), MUJOCO_COMPILING:
             p_rd, c_wr = os.pipe()
             c_rd, p_wr = os.pipe()
@@ -267,7 +268,6 @@ class IsolatedController:
             sys.stderr.flush()
             pid = os.fork()
             if pid == 0:
-                MUJOCO_COMPILING.release()  # the child's copy: its own compiles may take it
                 os.close(p_rd)
                 os.close(p_wr)
                 _host(spec, scenario, c_rd, c_wr, construct, self.scratch)

@@ -63,10 +63,12 @@ def wait_for_compiles(timeout: float | None = None) -> bool:
 
 
 def _fresh_compile_state() -> None:
-    """A forked child's own state: no compile of its own is running, and a thread of the
-    parent may have held the condition's lock at the fork."""
-    global _COMPILES
+    """A forked child's own compile state: none of its compiles is running, and the locks
+    are its own (the parent held :data:`MUJOCO_COMPILING` over the fork of a controller's host,
+    and a thread of the parent may have held the condition's lock at the fork)."""
+    global _COMPILES, MUJOCO_COMPILING
     _COMPILES = threading.Condition()
+    MUJOCO_COMPILING = threading.Lock()
     _COMPILE_STATE.update(running=0, closing=False)
 
 
